@@ -1,0 +1,175 @@
+//! Seed 1's inner/outer loop controller (Zhou et al. 2010, Fig. 3), in PX4's arrangement.
+//!
+//! Inputs: [`NavState`] (NED position and velocity, attitude body->NED, FRD rates) and a
+//! [`PositionSetpoint`]. Output: a [`ThrustTorque`] wrench (N, N m).
+//!
+//! * Outer loop: position P -> velocity setpoint (+ feed-forward, speed-limited); velocity PID ->
+//!   acceleration setpoint (+ feed-forward) -> desired force `m (a - g)`, limited in tilt and
+//!   thrust -> desired attitude (thrust direction and yaw) and collective thrust.
+//! * Inner loop: attitude P on the quaternion error -> rate setpoint (limited); rate PID ->
+//!   angular acceleration -> torque `J a + w x J w`.
+//!
+//! Anti-windup: the velocity integrators hold while the force is limited on their axis, the
+//! rate integrators while the mixer saturates.
+
+use nalgebra::{UnitQuaternion, Vector3};
+
+use super::pid::Pid;
+use super::{
+    attitude_from_z_and_yaw, collective_thrust, force_for_acceleration, limit_force, ThrustLimits,
+};
+use crate::params::ControlParams;
+use crate::types::{AttitudeSetpoint, NavState, PositionSetpoint, RateSetpoint, ThrustTorque};
+
+#[derive(Debug, Clone)]
+pub struct Cascade {
+    mass_kg: f64,
+    inertia: Vector3<f64>,
+    limits: ThrustLimits,
+    pos_p: Vector3<f64>,
+    att_p: Vector3<f64>,
+    max_speed_xy_mps: f64,
+    max_climb_mps: f64,
+    max_descent_mps: f64,
+    max_rates_radps: Vector3<f64>,
+    vel: [Pid; 3],
+    rate: [Pid; 3],
+}
+
+impl Cascade {
+    pub fn new(
+        p: &ControlParams,
+        mass_kg: f64,
+        inertia: Vector3<f64>,
+        limits: ThrustLimits,
+    ) -> Self {
+        let g = link::GRAVITY_MPS2;
+        let vel = std::array::from_fn(|i| {
+            Pid::new(
+                p.vel_p[i],
+                p.vel_i[i],
+                p.vel_d[i],
+                2.0 * g / p.vel_i[i].max(1e-6),
+                3.0 * g,
+            )
+        });
+        let rate = std::array::from_fn(|i| {
+            Pid::new(
+                p.rate_p[i],
+                p.rate_i[i],
+                p.rate_d[i],
+                0.3 * p.rate_p[i] / p.rate_i[i].max(1e-6),
+                1e4,
+            )
+        });
+        Self {
+            mass_kg,
+            inertia,
+            limits,
+            pos_p: Vector3::from(p.pos_p),
+            att_p: Vector3::from(p.att_p),
+            max_speed_xy_mps: p.max_speed_xy_mps,
+            max_climb_mps: p.max_climb_mps,
+            max_descent_mps: p.max_descent_mps,
+            max_rates_radps: Vector3::new(
+                p.max_rate_roll_pitch_dps.to_radians(),
+                p.max_rate_roll_pitch_dps.to_radians(),
+                p.max_rate_yaw_dps.to_radians(),
+            ),
+            vel,
+            rate,
+        }
+    }
+
+    pub fn reset(&mut self) {
+        self.vel.iter_mut().for_each(Pid::reset);
+        self.rate.iter_mut().for_each(Pid::reset);
+    }
+
+    /// Outer loop: position and velocity to attitude and thrust.
+    pub fn position(&mut self, s: &NavState, sp: &PositionSetpoint, dt: f64) -> AttitudeSetpoint {
+        let mut v_sp = self.pos_p.component_mul(&(sp.pos_ned_m - s.pos_ned_m)) + sp.vel_ff_ned_mps;
+        if let Some(down) = sp.climb_override_mps {
+            v_sp.z = down;
+        }
+        let h = (v_sp.x * v_sp.x + v_sp.y * v_sp.y).sqrt();
+        if h > self.max_speed_xy_mps {
+            let k = self.max_speed_xy_mps / h;
+            v_sp.x *= k;
+            v_sp.y *= k;
+        }
+        v_sp.z = v_sp.z.clamp(-self.max_climb_mps, self.max_descent_mps);
+
+        // The force limits of the previous step decide which integrators may run.
+        let f_free = force_for_acceleration(self.mass_kg, &self.acc_guess(s, &v_sp, sp));
+        let (_, flags) = limit_force(f_free, &self.limits);
+        let mut acc = sp.acc_ff_ned_mps2;
+        for i in 0..3 {
+            let hold = if i < 2 {
+                flags.horizontal
+            } else {
+                flags.vertical
+            };
+            acc[i] += self.vel[i].update(v_sp[i], s.vel_ned_mps[i], dt, hold);
+        }
+        let (f, _) = limit_force(force_for_acceleration(self.mass_kg, &acc), &self.limits);
+        let r = attitude_from_z_and_yaw(&(-f).normalize(), sp.yaw_rad);
+        AttitudeSetpoint {
+            attitude: UnitQuaternion::from_rotation_matrix(&r),
+            thrust_n: collective_thrust(&f, &s.attitude, &self.limits),
+        }
+    }
+
+    fn acc_guess(&self, s: &NavState, v_sp: &Vector3<f64>, sp: &PositionSetpoint) -> Vector3<f64> {
+        let mut a = sp.acc_ff_ned_mps2;
+        for i in 0..3 {
+            a[i] += self.vel[i].kp * (v_sp[i] - s.vel_ned_mps[i])
+                + self.vel[i].ki * self.vel[i].integral();
+        }
+        a
+    }
+
+    /// Inner loop, attitude part: quaternion error to a rate setpoint.
+    pub fn attitude(&self, s: &NavState, sp: &AttitudeSetpoint) -> RateSetpoint {
+        let mut e = s.attitude.inverse() * sp.attitude;
+        if e.w < 0.0 {
+            e = UnitQuaternion::new_unchecked(-e.into_inner());
+        }
+        let axis_err = e.imag() * 2.0;
+        let rates = self.att_p.component_mul(&axis_err);
+        RateSetpoint {
+            rates_frd_radps: rates.zip_map(&self.max_rates_radps, |r, m| r.clamp(-m, m)),
+        }
+    }
+
+    /// Inner loop, rate part: rate PID to torque.
+    pub fn rates(
+        &mut self,
+        s: &NavState,
+        sp: &RateSetpoint,
+        dt: f64,
+        saturated: bool,
+    ) -> Vector3<f64> {
+        let w = s.rates_frd_radps;
+        let mut alpha = Vector3::zeros();
+        for i in 0..3 {
+            alpha[i] = self.rate[i].update(sp.rates_frd_radps[i], w[i], dt, saturated);
+        }
+        self.inertia.component_mul(&alpha) + w.cross(&self.inertia.component_mul(&w))
+    }
+
+    pub fn update(
+        &mut self,
+        s: &NavState,
+        sp: &PositionSetpoint,
+        dt: f64,
+        saturated: bool,
+    ) -> ThrustTorque {
+        let att = self.position(s, sp, dt);
+        let rates = self.attitude(s, &att);
+        ThrustTorque {
+            torque_frd_nm: self.rates(s, &rates, dt, saturated),
+            thrust_n: att.thrust_n,
+        }
+    }
+}

@@ -1,0 +1,274 @@
+//! Control allocation for "+" and "x" quadrotors, with saturation handling and compensation of
+//! the actuator lag.
+//!
+//! Allocation: per-rotor thrusts `T = B^-1 [tau_x, tau_y, tau_z, T_c]` with `B` from
+//! [`link::airframe::Airframe::effectiveness`]. When a rotor would leave its range the mixer
+//! keeps attitude authority in PX4's order of priority: roll and pitch first, then collective
+//! thrust (shifted, not clipped, so the torque survives), yaw last (scaled down until it fits).
+//!
+//! Actuator lag: both rotor models are first order (seed 1's `F = K w/(s+w) u`, or a motor
+//! time constant). The mixer runs the same model on its own commands to know each rotor's state
+//! `x^` and commands `x* + g (x* - x^)`, a proportional actuator-state feedback in the spirit of
+//! seed 1's state-space design (the actuator state `v` is part of its roll/pitch state vector).
+//! This raises the effective actuator bandwidth from `w` to about `w (1 + g)` while the
+//! command stays inside 0..1; `g = 0` switches it off.
+
+use link::airframe::{Airframe, RotorModel, MOTOR_COUNT};
+use nalgebra::{Matrix4, Vector3, Vector4};
+
+use crate::types::{MotorCommands, ThrustTorque};
+
+#[derive(Debug, Clone)]
+pub struct Mixer {
+    airframe: Airframe,
+    inverse: Matrix4<f64>,
+    /// Per-rotor thrust range used for allocation, N.
+    min_thrust_n: f64,
+    max_thrust_n: f64,
+    lead_gain: f64,
+    /// Modelled actuator state: thrust (N) or rotor speed (rad/s).
+    state: [f64; MOTOR_COUNT],
+}
+
+impl Mixer {
+    /// `idle_fraction` is the minimum per-rotor thrust while armed, as a fraction of the maximum.
+    pub fn new(airframe: &Airframe, idle_fraction: f64, lead_gain: f64) -> Self {
+        let inverse = airframe
+            .effectiveness()
+            .try_inverse()
+            .expect("validated airframes have an invertible effectiveness matrix");
+        let max = airframe.max_thrust_per_rotor_n();
+        Self {
+            airframe: airframe.clone(),
+            inverse,
+            min_thrust_n: idle_fraction * max,
+            max_thrust_n: max,
+            lead_gain,
+            state: [0.0; MOTOR_COUNT],
+        }
+    }
+
+    /// Per-rotor thrusts (N) for the wrench, saturation-handled. Returns the thrusts, whether any
+    /// limit was hit, and the fraction of yaw torque kept.
+    pub fn allocate(&self, w: &ThrustTorque) -> ([f64; MOTOR_COUNT], bool, f64) {
+        let (lo, hi) = (self.min_thrust_n, self.max_thrust_n);
+        let rp = self.inverse * Vector4::new(w.torque_frd_nm.x, w.torque_frd_nm.y, 0.0, 0.0);
+        let yaw = self.inverse * Vector4::new(0.0, 0.0, w.torque_frd_nm.z, 0.0);
+        let collective = self.inverse * Vector4::new(0.0, 0.0, 0.0, w.thrust_n);
+        let mut saturated = false;
+
+        // Roll/pitch must fit in the range on its own; scale it if even that is impossible.
+        let mut rp_scale: f64 = 1.0;
+        let spread = rp.max() - rp.min();
+        if spread > hi - lo {
+            rp_scale = (hi - lo) / spread;
+            saturated = true;
+        }
+        let mut t: Vector4<f64> = collective + rp * rp_scale;
+        // Shift the collective so the roll/pitch differential fits.
+        let over = t.max() - hi;
+        let under = lo - t.min();
+        if over > 0.0 {
+            t.add_scalar_mut(-over);
+            saturated = true;
+        } else if under > 0.0 {
+            t.add_scalar_mut(under);
+            saturated = true;
+        }
+        // Add as much yaw as fits.
+        let mut s: f64 = 1.0;
+        for i in 0..MOTOR_COUNT {
+            let y = yaw[i];
+            if y > 0.0 && t[i] + y > hi {
+                s = s.min(((hi - t[i]) / y).max(0.0));
+            } else if y < 0.0 && t[i] + y < lo {
+                s = s.min(((lo - t[i]) / y).max(0.0));
+            }
+        }
+        if s < 1.0 {
+            saturated = true;
+        }
+        t += yaw * s;
+        let out = std::array::from_fn(|i| t[i].clamp(lo, hi));
+        (out, saturated, s)
+    }
+
+    /// Allocates the wrench and turns the rotor thrusts into commands for one period `dt`,
+    /// advancing the actuator model.
+    pub fn mix(&mut self, w: &ThrustTorque, dt: f64) -> MotorCommands {
+        let (thrusts, saturated, yaw_fraction) = self.allocate(w);
+        let motors = std::array::from_fn(|i| self.command_rotor(i, thrusts[i], dt));
+        MotorCommands {
+            motors,
+            saturated,
+            yaw_fraction,
+        }
+    }
+
+    fn command_rotor(&mut self, i: usize, thrust_n: f64, dt: f64) -> f64 {
+        let g = self.lead_gain;
+        match self.airframe.rotor {
+            RotorModel::FirstOrder {
+                gain_n,
+                bandwidth_radps,
+                ..
+            } => {
+                let u = ((thrust_n + g * (thrust_n - self.state[i])) / gain_n).clamp(0.0, 1.0);
+                // Exact zero-order-hold step of the first-order model.
+                let a = (-bandwidth_radps * dt).exp();
+                self.state[i] = gain_n * u + (self.state[i] - gain_n * u) * a;
+                u
+            }
+            RotorModel::RotorSpeed {
+                thrust_coefficient_n_per_radps2: k,
+                max_speed_radps,
+                time_constant_up_s,
+                time_constant_down_s,
+                ..
+            } => {
+                let target = (thrust_n.max(0.0) / k).sqrt();
+                let u = ((target + g * (target - self.state[i])) / max_speed_radps).clamp(0.0, 1.0);
+                let w_cmd = u * max_speed_radps;
+                let tau = if w_cmd >= self.state[i] {
+                    time_constant_up_s
+                } else {
+                    time_constant_down_s
+                };
+                let a = (-dt / tau).exp();
+                self.state[i] = w_cmd + (self.state[i] - w_cmd) * a;
+                u
+            }
+        }
+    }
+
+    /// Motors off (disarmed): the model spins down too.
+    pub fn off(&mut self, dt: f64) -> MotorCommands {
+        for i in 0..MOTOR_COUNT {
+            self.command_rotor_raw(i, 0.0, dt);
+        }
+        MotorCommands::OFF
+    }
+
+    fn command_rotor_raw(&mut self, i: usize, u: f64, dt: f64) {
+        match self.airframe.rotor {
+            RotorModel::FirstOrder {
+                gain_n,
+                bandwidth_radps,
+                ..
+            } => {
+                let a = (-bandwidth_radps * dt).exp();
+                self.state[i] = gain_n * u + (self.state[i] - gain_n * u) * a;
+            }
+            RotorModel::RotorSpeed {
+                max_speed_radps,
+                time_constant_down_s,
+                ..
+            } => {
+                let a = (-dt / time_constant_down_s).exp();
+                let w = u * max_speed_radps;
+                self.state[i] = w + (self.state[i] - w) * a;
+            }
+        }
+    }
+
+    /// The wrench the given rotor thrusts produce (for tests and logs).
+    pub fn wrench_of(&self, thrusts: &[f64; MOTOR_COUNT]) -> ThrustTorque {
+        let w = self.airframe.effectiveness() * Vector4::from(*thrusts);
+        ThrustTorque {
+            torque_frd_nm: Vector3::new(w[0], w[1], w[2]),
+            thrust_n: w[3],
+        }
+    }
+
+    pub fn max_thrust_per_rotor_n(&self) -> f64 {
+        self.max_thrust_n
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use link::airframe::VehicleDoc;
+
+    fn mixer(name: &str) -> Mixer {
+        Mixer::new(&VehicleDoc::load(name).unwrap().airframe, 0.0, 0.0)
+    }
+
+    #[test]
+    fn unsaturated_allocation_is_the_exact_inverse_for_both_frames() {
+        for name in ["x500", "qball-x4"] {
+            let m = mixer(name);
+            let w = ThrustTorque {
+                torque_frd_nm: Vector3::new(0.2, -0.1, 0.03),
+                thrust_n: 15.0,
+            };
+            let (t, sat, yaw) = m.allocate(&w);
+            assert!(!sat && yaw == 1.0, "{name}");
+            let back = m.wrench_of(&t);
+            assert!(
+                (back.torque_frd_nm - w.torque_frd_nm).norm() < 1e-9,
+                "{name}"
+            );
+            assert!((back.thrust_n - w.thrust_n).abs() < 1e-9, "{name}");
+        }
+    }
+
+    #[test]
+    fn saturation_gives_up_yaw_before_roll_and_pitch() {
+        let m = mixer("x500");
+        let max = m.max_thrust_per_rotor_n();
+        // Near full thrust with a large yaw demand: roll is kept exactly, yaw is cut.
+        let w = ThrustTorque {
+            torque_frd_nm: Vector3::new(0.5, 0.0, 1.0),
+            thrust_n: 3.6 * max,
+        };
+        let (t, sat, yaw) = m.allocate(&w);
+        assert!(sat);
+        assert!(yaw < 1.0);
+        assert!(t.iter().all(|x| *x <= max + 1e-12 && *x >= -1e-12));
+        let back = m.wrench_of(&t);
+        assert!(
+            (back.torque_frd_nm.x - 0.5).abs() < 1e-9,
+            "roll kept: {}",
+            back.torque_frd_nm.x
+        );
+        assert!(
+            back.thrust_n < w.thrust_n,
+            "collective shifted down to keep roll"
+        );
+    }
+
+    #[test]
+    fn at_zero_thrust_collective_is_raised_to_keep_torque() {
+        let m = mixer("crazyflie");
+        let w = ThrustTorque {
+            torque_frd_nm: Vector3::new(0.0, 1e-3, 0.0),
+            thrust_n: 0.0,
+        };
+        let (t, sat, _) = m.allocate(&w);
+        assert!(sat);
+        let back = m.wrench_of(&t);
+        assert!((back.torque_frd_nm.y - 1e-3).abs() < 1e-12);
+    }
+
+    #[test]
+    fn lead_compensation_speeds_up_the_modelled_actuator() {
+        let af = VehicleDoc::load("qball-x4").unwrap().airframe;
+        let w = ThrustTorque {
+            torque_frd_nm: Vector3::zeros(),
+            thrust_n: af.weight_n(),
+        };
+        let rise = |g: f64| {
+            let mut m = Mixer::new(&af, 0.0, g);
+            let mut steps = 0;
+            while m.state[0] < 0.9 * af.weight_n() / 4.0 {
+                m.mix(&w, 0.004);
+                steps += 1;
+            }
+            steps
+        };
+        let slow = rise(0.0);
+        let fast = rise(3.0);
+        assert!(fast * 3 <= slow, "lead {fast} steps vs plain {slow}");
+    }
+}

@@ -1,0 +1,148 @@
+//! Seed 2's geometric controller on SE(3) (Lee, Leok, McClamroch, "Geometric tracking control of
+//! a quadrotor UAV on SE(3)", CDC 2010), in NED/FRD.
+//!
+//! ```text
+//! r''_des = r''_T - K_d e_v - K_p e_p - K_i int(e_v + K_p/K_d e_p)   (K_i: our addition, for wind)
+//! F_des   = m r''_des - m g e3                       (NED: e3 points down)
+//! b3_des  = -F_des / |F_des|,  b2_des = b3_des x a_psi / |.|,  b1_des = b2_des x b3_des
+//! u1      = -F_des . (R e3)
+//! e_R     = 1/2 (R_des^T R - R^T R_des)^v,   e_w = w - R^T R_des w_des   (w_des = 0)
+//! u2      = J (-K_R e_R - K_w e_w) + w x J w
+//! ```
+//! Gains are seed 2's normalised form (Table I units: 1/s^2 and 1/s). The integral term is held
+//! while the force is limited or the mixer saturates.
+
+use nalgebra::{Matrix3, Vector3};
+
+use super::{
+    attitude_from_z_and_yaw, collective_thrust, force_for_acceleration, limit_force, ThrustLimits,
+};
+use crate::params::ControlParams;
+use crate::types::{NavState, PositionSetpoint, ThrustTorque};
+
+#[derive(Debug, Clone)]
+pub struct Se3 {
+    mass_kg: f64,
+    inertia: Vector3<f64>,
+    limits: ThrustLimits,
+    kp: Vector3<f64>,
+    kd: Vector3<f64>,
+    ki: Vector3<f64>,
+    kr: Vector3<f64>,
+    kw: Vector3<f64>,
+    integral: Vector3<f64>,
+    integral_limit_m_s: f64,
+}
+
+fn vee(m: &Matrix3<f64>) -> Vector3<f64> {
+    Vector3::new(m[(2, 1)], m[(0, 2)], m[(1, 0)])
+}
+
+impl Se3 {
+    pub fn new(
+        p: &ControlParams,
+        mass_kg: f64,
+        inertia: Vector3<f64>,
+        limits: ThrustLimits,
+    ) -> Self {
+        Self {
+            mass_kg,
+            inertia,
+            limits,
+            kp: Vector3::from(p.se3_kp),
+            kd: Vector3::from(p.se3_kd),
+            ki: Vector3::from(p.se3_ki),
+            kr: Vector3::from(p.se3_kr),
+            kw: Vector3::from(p.se3_kw),
+            integral: Vector3::zeros(),
+            integral_limit_m_s: 5.0,
+        }
+    }
+
+    pub fn reset(&mut self) {
+        self.integral = Vector3::zeros();
+    }
+
+    pub fn update(
+        &mut self,
+        s: &NavState,
+        sp: &PositionSetpoint,
+        dt: f64,
+        saturated: bool,
+    ) -> ThrustTorque {
+        let mut e_p = s.pos_ned_m - sp.pos_ned_m;
+        let mut e_v = s.vel_ned_mps - sp.vel_ff_ned_mps;
+        if let Some(down) = sp.climb_override_mps {
+            e_p.z = 0.0;
+            e_v.z = s.vel_ned_mps.z - down;
+        }
+        let acc_des = |integral: &Vector3<f64>| {
+            sp.acc_ff_ned_mps2
+                - self.kp.component_mul(&e_p)
+                - self.kd.component_mul(&e_v)
+                - self.ki.component_mul(integral)
+        };
+        let (f, flags) = limit_force(
+            force_for_acceleration(self.mass_kg, &acc_des(&self.integral)),
+            &self.limits,
+        );
+        if !saturated && dt > 0.0 {
+            for i in 0..3 {
+                let hold = if i < 2 {
+                    flags.horizontal
+                } else {
+                    flags.vertical
+                };
+                if !hold {
+                    // The sliding variable e_v + (K_p/K_d) e_p is near zero along a damped
+                    // approach, so a step's transient does not wind the integral up; in steady
+                    // state it integrates the position error.
+                    let lambda = if self.kd[i] > 0.0 {
+                        self.kp[i] / self.kd[i]
+                    } else {
+                        0.0
+                    };
+                    let sliding = e_v[i] + lambda * e_p[i];
+                    self.integral[i] = (self.integral[i] + sliding * dt)
+                        .clamp(-self.integral_limit_m_s, self.integral_limit_m_s);
+                }
+            }
+        }
+        let r_des = attitude_from_z_and_yaw(&(-f).normalize(), sp.yaw_rad);
+        let r = s.attitude.to_rotation_matrix();
+        let rd = r_des.matrix();
+        let rm = r.matrix();
+        let e_r = vee(&(rd.transpose() * rm - rm.transpose() * rd)) * 0.5;
+        let w = s.rates_frd_radps;
+        let e_w = w; // w_des = 0
+        let alpha = -self.kr.component_mul(&e_r) - self.kw.component_mul(&e_w);
+        ThrustTorque {
+            torque_frd_nm: self.inertia.component_mul(&alpha)
+                + w.cross(&self.inertia.component_mul(&w)),
+            thrust_n: collective_thrust(&f, &s.attitude, &self.limits),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Rotation3, UnitQuaternion};
+
+    #[test]
+    fn attitude_error_is_zero_at_the_desired_attitude_and_restoring_otherwise() {
+        let rd = Rotation3::from_euler_angles(0.1, 0.0, 0.0);
+        let r = Rotation3::from_euler_angles(0.3, 0.0, 0.0);
+        let e = vee(&(rd.matrix().transpose() * r.matrix() - r.matrix().transpose() * rd.matrix()))
+            * 0.5;
+        assert!(
+            e.x > 0.0,
+            "rolled too far right: positive error, negative torque"
+        );
+        assert!(e.y.abs() < 1e-12 && e.z.abs() < 1e-12);
+        let e0 =
+            vee(&(rd.matrix().transpose() * rd.matrix() - rd.matrix().transpose() * rd.matrix()));
+        assert_eq!(e0, Vector3::zeros());
+        let _ = UnitQuaternion::from_rotation_matrix(&rd);
+    }
+}

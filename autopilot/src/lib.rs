@@ -1,0 +1,18 @@
+//! The flight stack as a pure, steppable core plus a thin I/O shell.
+//!
+//! * [`core::Autopilot`]: stepped once per simulator frame with that frame's sensors (and ground
+//!   truth for scoring); returns the motor commands.
+//! * [`control`]: seed 1's cascaded PID, seed 2's SE(3) controller, the mixer.
+//! * [`navigation`]: scenarios and trajectories.
+//! * [`score`]: tracking and step-response metrics against truth.
+//! * [`node`]: the UDP shell (lockstep simulator link); the binary is `src/bin/autopilot.rs`.
+
+pub mod control;
+pub mod core;
+pub mod navigation;
+pub mod node;
+pub mod params;
+pub mod score;
+pub mod types;
+
+pub use crate::core::{Autopilot, StepInput, StepOutput};

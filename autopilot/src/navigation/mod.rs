@@ -1,0 +1,5 @@
+//! Navigation: turns a plan into position setpoints. For now the bring-up scenarios
+//! ([`scenario`]); the mission modes join here.
+
+pub mod scenario;
+pub mod trajectory;

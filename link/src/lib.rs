@@ -1,0 +1,26 @@
+//! MAVLink vocabulary shared by both processes.
+//!
+//! * [`codec`]: MAVLink 1/2 frames to and from byte slices, with counted failures.
+//! * [`hil`]: the simulator link (PX4's HIL_* message set) as typed SI structs.
+//! * [`geo`]: WGS-84 home, NED offsets <-> latitude/longitude/altitude, wire units.
+//! * [`airframe`]: the vehicle description both ends load: mass, inertia, rotor layout and order.
+//! * [`udp`]: a lockstep-friendly UDP endpoint (spin briefly, then block).
+//!
+//! Frames: NED earth frame, FRD body frame, SI units. Wire units (degE7, mm, cm/s, gauss, hPa)
+//! exist only inside the conversion functions of [`hil`] and [`geo`].
+
+pub mod airframe;
+pub mod codec;
+pub mod geo;
+pub mod hil;
+pub mod udp;
+
+pub use mavlink;
+pub use mavlink::dialects::common;
+pub use mavlink::dialects::common::MavMessage;
+
+/// Standard gravity, m/s^2 (the value PX4 and the MAVLink HIL messages assume).
+pub const GRAVITY_MPS2: f64 = 9.80665;
+
+/// Default UDP port of the simulator link, as PX4 SITL.
+pub const DEFAULT_SIM_PORT: u16 = 4560;

@@ -1,0 +1,130 @@
+//! `simulator`: the physics process of the SITL pair.
+
+use std::net::{IpAddr, SocketAddr};
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::{bail, Context, Result};
+use clap::Parser;
+use link::airframe::VehicleDoc;
+use link::geo::Geodetic;
+use simulator::node::{self, NodeOptions, Outcome, Speed};
+use simulator::{SimConfig, Simulation, Wind};
+
+/// Quadrotor physics simulator speaking PX4's HIL MAVLink messages over UDP in lockstep.
+///
+/// Sends HIL_SENSOR / HIL_GPS / HIL_STATE_QUATERNION for time t, waits for the autopilot's
+/// HIL_ACTUATOR_CONTROLS answering t, integrates to t + 4 ms (RK4 at 1 kHz), repeats.
+/// Start it before or after the autopilot; each waits for the other.
+#[derive(Debug, Parser)]
+#[command(
+    version,
+    after_help = "Examples:\n  simulator --vehicle qball-x4 --speed max\n  simulator --wind 5:270:1 --home 47.397742,8.545594,488\n  simulator --vehicle ./my-quad.toml --port 0 --report sim.json"
+)]
+struct Args {
+    /// Stock vehicle (x500, qball-x4, crazyflie) or a vehicle file (.toml or .json).
+    #[arg(long, default_value = link::airframe::DEFAULT_VEHICLE)]
+    vehicle: String,
+    /// Simulated time per wall-clock time: 1 (real time), N (N times faster) or `max`.
+    #[arg(long, default_value = "1", value_parser = Speed::parse)]
+    speed: Speed,
+    /// Seed of all sensor noise and gusts; same seed and inputs give the same flight bit for bit.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Wind SPEED[:FROM_DEG[:GUST_SIGMA]] in m/s and degrees (meteorological: the direction it
+    /// blows from), e.g. 5:270:1 = 5 m/s from the west with 1 m/s gusts.
+    #[arg(long, default_value = "0", value_parser = Wind::parse)]
+    wind: Wind,
+    /// UDP port of the simulator link (0 = any free port; the chosen one is printed).
+    #[arg(long, default_value_t = link::DEFAULT_SIM_PORT)]
+    port: u16,
+    /// Address to bind.
+    #[arg(long, default_value = "127.0.0.1")]
+    bind: IpAddr,
+    /// Geodetic home LAT,LON,ALT (degrees, degrees, metres AMSL): where the vehicle starts.
+    #[arg(long, default_value = "47.397742,8.545594,488", value_parser = Geodetic::parse)]
+    home: Geodetic,
+    /// Seconds (wall clock) without an answer before running on with motors off.
+    #[arg(long, default_value_t = 1.0)]
+    autopilot_timeout: f64,
+    /// Stop after this many seconds of simulated time (outcome "timeout", exit code 3).
+    #[arg(long)]
+    max_sim_time: Option<f64>,
+    /// Exit (code 2) when the vehicle crashes.
+    #[arg(long)]
+    exit_on_crash: bool,
+    /// Write a JSON report (outcome, times, contacts, truth hash) here at exit.
+    #[arg(long)]
+    report: Option<PathBuf>,
+    /// Physics (RK4) rate in Hz.
+    #[arg(long, default_value_t = 1000)]
+    physics_rate: u32,
+    /// Lockstep frame (IMU) rate in Hz; must divide the physics rate.
+    #[arg(long, default_value_t = 250)]
+    frame_rate: u32,
+    /// Busy-poll window in microseconds before a blocking receive (speed vs. idle CPU).
+    #[arg(long, default_value_t = 300)]
+    spin_us: u64,
+}
+
+fn main() {
+    if let Err(e) = real_main() {
+        eprintln!("simulator: error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn real_main() -> Result<()> {
+    let args = Args::parse();
+    if !(args.autopilot_timeout.is_finite() && args.autopilot_timeout > 0.0) {
+        bail!("--autopilot-timeout must be a positive number of seconds");
+    }
+    if let Some(t) = args.max_sim_time {
+        if !(t.is_finite() && t > 0.0) {
+            bail!("--max-sim-time must be a positive number of seconds");
+        }
+    }
+    let doc = VehicleDoc::load(&args.vehicle)?;
+    let config = SimConfig {
+        seed: args.seed,
+        home: args.home,
+        wind: args.wind,
+        physics_rate_hz: args.physics_rate,
+        frame_rate_hz: args.frame_rate,
+        ..SimConfig::default()
+    };
+    let sim = Simulation::from_vehicle(&doc, config)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .context("installing signal handlers")?;
+    }
+    let opts = NodeOptions {
+        bind: SocketAddr::new(args.bind, args.port),
+        speed: args.speed,
+        autopilot_timeout: Duration::from_secs_f64(args.autopilot_timeout),
+        max_sim_time_s: args.max_sim_time,
+        exit_on_crash: args.exit_on_crash,
+        report: args.report,
+        spin: Duration::from_micros(args.spin_us),
+        vehicle: doc.name.clone(),
+        seed: args.seed,
+    };
+    let report = node::run(sim, &opts, stop)
+        .with_context(|| format!("simulator link on udp://{}", opts.bind))?;
+    eprintln!(
+        "simulator: done: {:.1} s simulated in {:.1} s wall ({:.0}x), {} frames, truth hash {}",
+        report.sim_time_s,
+        report.wall_time_s,
+        report.sim_time_s / report.wall_time_s.max(1e-9),
+        report.frames,
+        report.truth_hash
+    );
+    std::process::exit(match report.outcome {
+        Outcome::Stopped => 0,
+        Outcome::Crashed => 2,
+        Outcome::Timeout => 3,
+    });
+}

@@ -1,0 +1,16 @@
+//! The simulator: owns physical truth.
+//!
+//! Pure core ([`sim::Simulation`], stepped one lockstep frame at a time) built from
+//! [`physics`] (6-DOF rigid body, rotor models, drag, ground contact), [`wind`], and
+//! [`sensors`]; [`node`] is the I/O shell that speaks the HIL message set over UDP in lockstep.
+
+pub mod node;
+pub mod params;
+pub mod physics;
+pub mod rng;
+pub mod sensors;
+pub mod sim;
+pub mod wind;
+
+pub use params::{SimConfig, Wind};
+pub use sim::{Frame, Simulation};

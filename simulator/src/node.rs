@@ -1,0 +1,360 @@
+//! The simulator's I/O shell: the lockstep simulator link over UDP.
+//!
+//! Per frame: send one datagram with HIL_SENSOR, HIL_GPS (when a fix is due) and
+//! HIL_STATE_QUATERNION for time t; wait for HIL_ACTUATOR_CONTROLS answering t (re-sending the
+//! frame every 50 ms in case a datagram was lost); integrate to t + dt; repeat.
+//!
+//! * Before the first contact the simulator waits at t = 0 and says so; the autopilot announces
+//!   itself with a HEARTBEAT. Waiting at t = 0 keeps runs deterministic whichever process starts
+//!   first.
+//! * If the autopilot stays silent for `autopilot_timeout`, the simulator logs it and runs on with
+//!   motors off (paced at real time, or the requested speed), sending frames to the last peer;
+//!   when an autopilot (the same or a restarted one) talks again, lockstep resumes.
+//! * The peer is whoever last sent us a valid MAVLink frame.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use link::codec::{encode, DecodeStats, Decoder};
+use link::common::MavMessage;
+use link::hil::ActuatorCommand;
+use link::mavlink::{MavHeader, MavlinkVersion};
+use link::udp::{LockstepSocket, MAX_DATAGRAM};
+use serde::Serialize;
+
+use crate::sim::{ContactRecord, Simulation};
+
+/// How fast simulated time runs against the wall clock.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Speed {
+    /// N times real time (1 = real time).
+    Factor(f64),
+    /// As fast as the lockstep allows.
+    Max,
+}
+
+impl Speed {
+    pub fn parse(s: &str) -> Result<Self, String> {
+        if s.eq_ignore_ascii_case("max") {
+            return Ok(Speed::Max);
+        }
+        match s.parse::<f64>() {
+            Ok(v) if v.is_finite() && v > 0.0 && v <= 10_000.0 => Ok(Speed::Factor(v)),
+            _ => Err(format!(
+                "--speed must be a factor like 1, 10 or 0.5 (0 < N <= 10000) or `max`, got {s:?}"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for Speed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Speed::Factor(v) => write!(f, "{v}"),
+            Speed::Max => write!(f, "max"),
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct NodeOptions {
+    pub bind: SocketAddr,
+    pub speed: Speed,
+    pub autopilot_timeout: Duration,
+    pub max_sim_time_s: Option<f64>,
+    pub exit_on_crash: bool,
+    pub report: Option<PathBuf>,
+    /// Busy-poll window before a blocking receive.
+    pub spin: Duration,
+    pub vehicle: String,
+    pub seed: u64,
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    /// Stopped by a signal (or the autopilot finishing and the launcher stopping us).
+    Stopped,
+    Crashed,
+    Timeout,
+}
+
+/// Written as JSON to `--report` at exit.
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    pub outcome: Outcome,
+    pub vehicle: String,
+    pub seed: u64,
+    pub sim_time_s: f64,
+    pub wall_time_s: f64,
+    pub frames: u64,
+    pub truth_hash: String,
+    pub crashed: bool,
+    pub contacts: Vec<ContactRecord>,
+    pub max_touchdown_speed_mps: f64,
+    pub autopilot_timeouts: u64,
+    pub frames_resent: u64,
+    pub link_bad_crc: u64,
+    pub link_truncated: u64,
+    pub link_unknown_ids: u64,
+    pub final_pos_ned_m: [f64; 3],
+}
+
+const RESEND_INTERVAL: Duration = Duration::from_millis(50);
+const SYSTEM_ID: u8 = 1;
+/// MAV_COMP_ID_MISSIONPLANNER-free range: the simulator speaks as component 201 (a "user" id).
+const COMPONENT_ID: u8 = 201;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum LinkState {
+    WaitingForAutopilot,
+    Lockstep,
+    FreeRunning,
+}
+
+/// Runs the simulation until stopped, crashed (with `exit_on_crash`) or out of time.
+pub fn run(
+    mut sim: Simulation,
+    opts: &NodeOptions,
+    stop: Arc<AtomicBool>,
+) -> std::io::Result<Report> {
+    let mut socket = LockstepSocket::bind(opts.bind, opts.spin)?;
+    let local = socket.local_addr()?;
+    // The launcher reads this line to learn the port (the simulator may bind port 0).
+    println!("simulator: listening on udp://{local}");
+    eprintln!(
+        "simulator: {} seed {} speed {}; waiting for the autopilot to connect to udp://{local}",
+        opts.vehicle, opts.seed, opts.speed
+    );
+
+    let wall_start = Instant::now();
+    let mut decoder = Decoder::new();
+    let mut datagram = Vec::with_capacity(512);
+    let mut rx = [0u8; MAX_DATAGRAM];
+    let mut peer: Option<SocketAddr> = None;
+    let mut state = LinkState::WaitingForAutopilot;
+    let mut seq: u8 = 0;
+    let mut frames = 0u64;
+    let mut timeouts = 0u64;
+    let mut resent = 0u64;
+    let mut outcome = Outcome::Stopped;
+    // Pacing: wall time at which sim time `pace_sim0` was reached.
+    let mut pace_wall0 = Instant::now();
+    let mut pace_sim0 = 0.0;
+    let mut last_wait_notice = Instant::now();
+
+    while !stop.load(Ordering::Relaxed) {
+        if let Some(limit) = opts.max_sim_time_s {
+            if sim.time_s() >= limit {
+                eprintln!("simulator: reached the time limit of {limit} s of simulated time");
+                outcome = Outcome::Timeout;
+                break;
+            }
+        }
+        // Pace to the wall clock.
+        let factor = match (opts.speed, state) {
+            (Speed::Factor(f), _) => Some(f),
+            (Speed::Max, LinkState::FreeRunning) => Some(1.0),
+            (Speed::Max, _) => None,
+        };
+        if let Some(f) = factor {
+            let due = pace_wall0 + Duration::from_secs_f64((sim.time_s() - pace_sim0) / f);
+            let now = Instant::now();
+            if due > now {
+                std::thread::sleep(due - now);
+            }
+        }
+
+        encode_frame(&sim, &mut datagram, &mut seq);
+        let t_us = sim.time_us();
+        if let Some(p) = peer {
+            socket.send_to(&datagram, p)?;
+        }
+
+        // Wait for the answer to this frame.
+        let mut command: Option<ActuatorCommand> = None;
+        let wait_start = Instant::now();
+        let mut last_send = Instant::now();
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                break;
+            }
+            let budget = match state {
+                LinkState::FreeRunning => Duration::ZERO,
+                _ => RESEND_INTERVAL.saturating_sub(last_send.elapsed()),
+            };
+            let got = socket.recv(&mut rx, budget)?;
+            if let Some((n, from)) = got {
+                let mut heard = false;
+                decoder.decode(&rx[..n], |f| {
+                    heard = true;
+                    if let Ok(MavMessage::HIL_ACTUATOR_CONTROLS(m)) = &f.message {
+                        if m.time_usec == t_us {
+                            command = Some(ActuatorCommand::from_mavlink(m));
+                        }
+                    }
+                });
+                if heard {
+                    if peer != Some(from) {
+                        eprintln!(
+                            "simulator: autopilot connected from udp://{from} at t = {:.3} s",
+                            sim.time_s()
+                        );
+                        peer = Some(from);
+                    }
+                    match state {
+                        LinkState::WaitingForAutopilot => {
+                            state = LinkState::Lockstep;
+                            pace_wall0 = Instant::now();
+                            pace_sim0 = sim.time_s();
+                            break; // send frame t to the new peer
+                        }
+                        LinkState::FreeRunning => {
+                            eprintln!(
+                                "simulator: autopilot is back at t = {:.3} s; lockstep resumes",
+                                sim.time_s()
+                            );
+                            state = LinkState::Lockstep;
+                            pace_wall0 = Instant::now();
+                            pace_sim0 = sim.time_s();
+                        }
+                        LinkState::Lockstep => {}
+                    }
+                }
+                if command.is_some() {
+                    break;
+                }
+                continue;
+            }
+            match state {
+                LinkState::WaitingForAutopilot => {
+                    if last_wait_notice.elapsed() > Duration::from_secs(5) {
+                        eprintln!("simulator: still waiting for the autopilot on udp://{local}");
+                        last_wait_notice = Instant::now();
+                    }
+                    break;
+                }
+                LinkState::FreeRunning => break,
+                LinkState::Lockstep => {
+                    if wait_start.elapsed() >= opts.autopilot_timeout {
+                        timeouts += 1;
+                        eprintln!(
+                            "simulator: autopilot silent for {:.1} s at t = {:.3} s; continuing with motors off",
+                            opts.autopilot_timeout.as_secs_f64(),
+                            sim.time_s()
+                        );
+                        state = LinkState::FreeRunning;
+                        pace_wall0 = Instant::now();
+                        pace_sim0 = sim.time_s();
+                        break;
+                    }
+                    if let Some(p) = peer {
+                        socket.send_to(&datagram, p)?;
+                        resent += 1;
+                    }
+                    last_send = Instant::now();
+                }
+            }
+        }
+        if state == LinkState::WaitingForAutopilot
+            || (state == LinkState::Lockstep && command.is_none())
+        {
+            // Not answered yet (first contact, or a stop request): do not advance time.
+            continue;
+        }
+        let motors = command.map(|c| c.motors).unwrap_or([0.0; 4]);
+        let seen = sim.contacts.len();
+        sim.advance(&motors);
+        frames += 1;
+        let mut crashed_now = false;
+        for c in &sim.contacts[seen..] {
+            match c.kind {
+                "crash" => {
+                    crashed_now = true;
+                    eprintln!(
+                        "simulator: CRASH at t = {:.2} s: hit the ground at {:.2} m/s down, {:.2} m/s horizontal, tilt {:.0} deg",
+                        c.time_s, c.vertical_speed_mps, c.horizontal_speed_mps, c.tilt_deg
+                    );
+                }
+                "touchdown" => eprintln!(
+                    "simulator: touchdown at t = {:.2} s, {:.2} m/s down",
+                    c.time_s, c.vertical_speed_mps
+                ),
+                _ => {}
+            }
+        }
+        if crashed_now && opts.exit_on_crash {
+            outcome = Outcome::Crashed;
+            break;
+        }
+    }
+
+    let s = decoder.stats;
+    let report = make_report(&sim, opts, outcome, wall_start, frames, timeouts, resent, s);
+    if let Some(path) = &opts.report {
+        let text = serde_json::to_string_pretty(&report).expect("report serializes");
+        std::fs::write(path, text)?;
+    }
+    Ok(report)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn make_report(
+    sim: &Simulation,
+    opts: &NodeOptions,
+    outcome: Outcome,
+    wall_start: Instant,
+    frames: u64,
+    timeouts: u64,
+    resent: u64,
+    s: DecodeStats,
+) -> Report {
+    let p = sim.pos_ned_m();
+    Report {
+        outcome,
+        vehicle: opts.vehicle.clone(),
+        seed: opts.seed,
+        sim_time_s: sim.time_s(),
+        wall_time_s: wall_start.elapsed().as_secs_f64(),
+        frames,
+        truth_hash: sim.truth_hash(),
+        crashed: sim.crashed(),
+        contacts: sim.contacts.clone(),
+        max_touchdown_speed_mps: sim
+            .contacts
+            .iter()
+            .filter(|c| c.kind != "liftoff")
+            .map(|c| c.vertical_speed_mps)
+            .fold(0.0, f64::max),
+        autopilot_timeouts: timeouts,
+        frames_resent: resent,
+        link_bad_crc: s.bad_crc,
+        link_truncated: s.truncated,
+        link_unknown_ids: s.unknown_id,
+        final_pos_ned_m: [p.x, p.y, p.z],
+    }
+}
+
+/// One lockstep frame as one datagram.
+pub fn encode_frame(sim: &Simulation, out: &mut Vec<u8>, seq: &mut u8) {
+    out.clear();
+    let f = sim.frame();
+    let mut push = |msg: MavMessage| {
+        let header = MavHeader {
+            system_id: u32::from(SYSTEM_ID),
+            component_id: COMPONENT_ID,
+            sequence: *seq,
+        };
+        *seq = seq.wrapping_add(1);
+        encode(MavlinkVersion::V2, header, &msg, out);
+    };
+    push(MavMessage::HIL_SENSOR(f.sensors.to_mavlink()));
+    if let Some(g) = &f.gps {
+        push(MavMessage::HIL_GPS(g.to_mavlink()));
+    }
+    push(MavMessage::HIL_STATE_QUATERNION(f.truth.to_mavlink()));
+}

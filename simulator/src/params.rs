@@ -1,0 +1,315 @@
+//! The simulator's typed parameters: the `[simulator]` section of a vehicle file (drag, contact,
+//! sensor noise) plus the run options (rates, wind, home, seed). Units are in the field names.
+
+use link::geo::Geodetic;
+use serde::{Deserialize, Serialize};
+
+/// Body-axis (FRD) aerodynamic drag on the air-relative velocity:
+/// `F = -(c1 v + c2 |v| v)` per axis, and a rotational damping moment `-c_rot w`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Drag {
+    pub linear_n_per_mps: [f64; 3],
+    pub quadratic_n_per_mps2: [f64; 3],
+    pub rotational_nm_per_radps: [f64; 3],
+}
+
+impl Default for Drag {
+    fn default() -> Self {
+        Self {
+            linear_n_per_mps: [0.1, 0.1, 0.15],
+            quadratic_n_per_mps2: [0.05, 0.05, 0.1],
+            rotational_nm_per_radps: [0.002, 0.002, 0.003],
+        }
+    }
+}
+
+/// Ground contact limits: a touch-down faster than this, or tilted more, is a crash.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Contact {
+    pub max_touchdown_speed_mps: f64,
+    pub max_touchdown_tilt_deg: f64,
+    pub max_touchdown_horizontal_speed_mps: f64,
+}
+
+impl Default for Contact {
+    fn default() -> Self {
+        Self {
+            max_touchdown_speed_mps: 2.0,
+            max_touchdown_tilt_deg: 35.0,
+            max_touchdown_horizontal_speed_mps: 2.0,
+        }
+    }
+}
+
+/// Sensor models. Noise densities are continuous-time: the per-sample standard deviation is
+/// `density * sqrt(rate)`; random walks grow as `density * sqrt(t)`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Sensors {
+    pub gyro_noise_density_radps_per_rthz: f64,
+    pub gyro_bias_random_walk_radps2_per_rthz: f64,
+    /// Standard deviation of each axis's turn-on bias, rad/s.
+    pub gyro_initial_bias_sigma_radps: f64,
+    pub accel_noise_density_mps2_per_rthz: f64,
+    pub accel_bias_random_walk_mps3_per_rthz: f64,
+    pub accel_initial_bias_sigma_mps2: f64,
+    pub gps_rate_hz: f64,
+    pub gps_latency_s: f64,
+    pub gps_horizontal_sigma_m: f64,
+    pub gps_vertical_sigma_m: f64,
+    pub gps_velocity_sigma_mps: f64,
+    pub baro_rate_hz: f64,
+    pub baro_sigma_m: f64,
+    pub mag_rate_hz: f64,
+    pub mag_sigma_gauss: f64,
+}
+
+impl Default for Sensors {
+    fn default() -> Self {
+        Self {
+            gyro_noise_density_radps_per_rthz: 3.0e-4,
+            gyro_bias_random_walk_radps2_per_rthz: 2.0e-5,
+            gyro_initial_bias_sigma_radps: 2.0e-3,
+            accel_noise_density_mps2_per_rthz: 3.0e-3,
+            accel_bias_random_walk_mps3_per_rthz: 3.0e-4,
+            accel_initial_bias_sigma_mps2: 0.03,
+            gps_rate_hz: 10.0,
+            gps_latency_s: 0.05,
+            gps_horizontal_sigma_m: 0.5,
+            gps_vertical_sigma_m: 0.8,
+            gps_velocity_sigma_mps: 0.1,
+            baro_rate_hz: 50.0,
+            baro_sigma_m: 0.1,
+            mag_rate_hz: 50.0,
+            mag_sigma_gauss: 0.005,
+        }
+    }
+}
+
+/// The `[simulator]` table of a vehicle file.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimSection {
+    pub drag: Drag,
+    pub contact: Contact,
+    pub sensors: Sensors,
+}
+
+impl SimSection {
+    /// Checks every value; the error is `(field, message)`.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let non_negative = |name: &str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err((
+                    format!("simulator.{name}"),
+                    format!("must be a finite number >= 0, got {v}"),
+                ))
+            }
+        };
+        let positive = |name: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err((
+                    format!("simulator.{name}"),
+                    format!("must be a finite number > 0, got {v}"),
+                ))
+            }
+        };
+        for i in 0..3 {
+            non_negative(
+                &format!("drag.linear_n_per_mps[{i}]"),
+                self.drag.linear_n_per_mps[i],
+            )?;
+            non_negative(
+                &format!("drag.quadratic_n_per_mps2[{i}]"),
+                self.drag.quadratic_n_per_mps2[i],
+            )?;
+            non_negative(
+                &format!("drag.rotational_nm_per_radps[{i}]"),
+                self.drag.rotational_nm_per_radps[i],
+            )?;
+        }
+        positive(
+            "contact.max_touchdown_speed_mps",
+            self.contact.max_touchdown_speed_mps,
+        )?;
+        positive(
+            "contact.max_touchdown_tilt_deg",
+            self.contact.max_touchdown_tilt_deg,
+        )?;
+        positive(
+            "contact.max_touchdown_horizontal_speed_mps",
+            self.contact.max_touchdown_horizontal_speed_mps,
+        )?;
+        let s = &self.sensors;
+        for (n, v) in [
+            (
+                "sensors.gyro_noise_density_radps_per_rthz",
+                s.gyro_noise_density_radps_per_rthz,
+            ),
+            (
+                "sensors.gyro_bias_random_walk_radps2_per_rthz",
+                s.gyro_bias_random_walk_radps2_per_rthz,
+            ),
+            (
+                "sensors.gyro_initial_bias_sigma_radps",
+                s.gyro_initial_bias_sigma_radps,
+            ),
+            (
+                "sensors.accel_noise_density_mps2_per_rthz",
+                s.accel_noise_density_mps2_per_rthz,
+            ),
+            (
+                "sensors.accel_bias_random_walk_mps3_per_rthz",
+                s.accel_bias_random_walk_mps3_per_rthz,
+            ),
+            (
+                "sensors.accel_initial_bias_sigma_mps2",
+                s.accel_initial_bias_sigma_mps2,
+            ),
+            ("sensors.gps_latency_s", s.gps_latency_s),
+            ("sensors.gps_horizontal_sigma_m", s.gps_horizontal_sigma_m),
+            ("sensors.gps_vertical_sigma_m", s.gps_vertical_sigma_m),
+            ("sensors.gps_velocity_sigma_mps", s.gps_velocity_sigma_mps),
+            ("sensors.baro_sigma_m", s.baro_sigma_m),
+            ("sensors.mag_sigma_gauss", s.mag_sigma_gauss),
+        ] {
+            non_negative(n, v)?;
+        }
+        for (n, v) in [
+            ("sensors.gps_rate_hz", s.gps_rate_hz),
+            ("sensors.baro_rate_hz", s.baro_rate_hz),
+            ("sensors.mag_rate_hz", s.mag_rate_hz),
+        ] {
+            positive(n, v)?;
+        }
+        if s.gps_latency_s > 1.0 {
+            return Err((
+                "simulator.sensors.gps_latency_s".into(),
+                "must be at most 1 s".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Steady wind plus gusts (a first-order Gauss-Markov process per axis).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Wind {
+    /// Horizontal wind speed, m/s.
+    pub speed_mps: f64,
+    /// Direction the wind blows FROM, degrees clockwise from north (meteorological).
+    pub from_deg: f64,
+    /// Standard deviation of the gusts on each axis, m/s.
+    pub gust_sigma_mps: f64,
+    /// Correlation time of the gusts, s.
+    pub gust_time_constant_s: f64,
+}
+
+impl Default for Wind {
+    fn default() -> Self {
+        Self {
+            speed_mps: 0.0,
+            from_deg: 0.0,
+            gust_sigma_mps: 0.0,
+            gust_time_constant_s: 2.0,
+        }
+    }
+}
+
+impl Wind {
+    /// Parses `SPEED[:FROM_DEG[:GUST_SIGMA]]`, e.g. `5:270:1` = 5 m/s from the west with 1 m/s
+    /// gusts.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        let parts: Vec<&str> = s.split(':').collect();
+        if parts.is_empty() || parts.len() > 3 {
+            return Err(format!("expected SPEED[:FROM_DEG[:GUST_SIGMA]], got {s:?}"));
+        }
+        let num = |p: &str, what: &str| -> Result<f64, String> {
+            p.trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| format!("{what} must be a number, got {p:?} in {s:?}"))
+        };
+        let mut w = Self {
+            speed_mps: num(parts[0], "SPEED (m/s)")?,
+            ..Self::default()
+        };
+        if let Some(p) = parts.get(1) {
+            w.from_deg = num(p, "FROM_DEG")?;
+        }
+        if let Some(p) = parts.get(2) {
+            w.gust_sigma_mps = num(p, "GUST_SIGMA (m/s)")?;
+        }
+        if !(0.0..=50.0).contains(&w.speed_mps) {
+            return Err(format!("wind speed must be 0..50 m/s, got {}", w.speed_mps));
+        }
+        if !(0.0..=20.0).contains(&w.gust_sigma_mps) {
+            return Err(format!(
+                "gust sigma must be 0..20 m/s, got {}",
+                w.gust_sigma_mps
+            ));
+        }
+        Ok(w)
+    }
+
+    /// The steady wind velocity in NED (where the air moves TO), m/s.
+    pub fn steady_ned_mps(&self) -> nalgebra::Vector3<f64> {
+        let to = (self.from_deg + 180.0).to_radians();
+        nalgebra::Vector3::new(to.cos(), to.sin(), 0.0) * self.speed_mps
+    }
+}
+
+/// Everything a [`crate::sim::Simulation`] needs besides the airframe.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimConfig {
+    pub section: SimSection,
+    pub seed: u64,
+    pub home: Geodetic,
+    pub wind: Wind,
+    /// Physics integration rate, Hz (RK4).
+    pub physics_rate_hz: u32,
+    /// Lockstep frame (and IMU) rate, Hz; must divide the physics rate.
+    pub frame_rate_hz: u32,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            section: SimSection::default(),
+            seed: 1,
+            home: Geodetic::DEFAULT_HOME,
+            wind: Wind::default(),
+            physics_rate_hz: 1000,
+            frame_rate_hz: 250,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wind_from_the_west_blows_east() {
+        let w = Wind::parse("5:270").unwrap();
+        let v = w.steady_ned_mps();
+        assert!((v.y - 5.0).abs() < 1e-9 && v.x.abs() < 1e-9, "{v}");
+        assert_eq!(Wind::parse("3:0:1.5").unwrap().gust_sigma_mps, 1.5);
+        assert!(Wind::parse("fast").unwrap_err().contains("SPEED"));
+        assert!(Wind::parse("-1").is_err());
+    }
+
+    #[test]
+    fn bad_sections_name_the_field() {
+        let mut s = SimSection::default();
+        s.sensors.gps_rate_hz = 0.0;
+        assert_eq!(s.validate().unwrap_err().0, "simulator.sensors.gps_rate_hz");
+    }
+}

@@ -1,0 +1,477 @@
+//! The pure simulation: one lockstep frame at a time, no sockets, no clocks.
+//!
+//! ```text
+//! let mut sim = Simulation::new(&vehicle, config)?;
+//! let mut frame = sim.frame().clone();        // sensors + truth at t = 0
+//! loop {
+//!     let motors = autopilot(frame);          // answer for time t
+//!     frame = sim.advance(&motors).clone();   // integrate to t + 1/frame_rate, sample
+//! }
+//! ```
+//! The same code runs behind the UDP node, in the autopilot's closed-loop tests, and in batch.
+
+use link::airframe::{VehicleDoc, VehicleError, MOTOR_COUNT};
+use link::geo::LocalFrame;
+use link::hil::{GpsFix, SensorFrame, TruthState};
+use nalgebra::Vector3;
+use serde::Serialize;
+
+use crate::params::{SimConfig, SimSection};
+use crate::physics::{ContactEvent, Quadrotor};
+use crate::rng::Rng;
+use crate::sensors::SensorSuite;
+use crate::wind::WindModel;
+
+/// What the simulator publishes for one instant.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    pub sensors: SensorFrame,
+    pub gps: Option<GpsFix>,
+    pub truth: TruthState,
+}
+
+/// A contact event with its time.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ContactRecord {
+    pub time_s: f64,
+    pub kind: &'static str,
+    pub vertical_speed_mps: f64,
+    pub horizontal_speed_mps: f64,
+    pub tilt_deg: f64,
+}
+
+/// FNV-1a over the bit patterns of the truth state: two runs agree bit for bit iff their hashes
+/// agree (up to a 2^-64 collision).
+#[derive(Debug, Clone, Copy)]
+pub struct TruthHash(u64);
+
+impl TruthHash {
+    fn new() -> Self {
+        Self(0xCBF2_9CE4_8422_2325)
+    }
+    fn add(&mut self, v: f64) {
+        for b in v.to_bits().to_le_bytes() {
+            self.0 ^= u64::from(b);
+            self.0 = self.0.wrapping_mul(0x0000_0100_0000_01B3);
+        }
+    }
+    pub fn hex(&self) -> String {
+        format!("{:016x}", self.0)
+    }
+}
+
+#[derive(Debug)]
+pub struct Simulation {
+    quad: Quadrotor,
+    sensors: SensorSuite,
+    wind: WindModel,
+    local: LocalFrame,
+    frame_us: u64,
+    substeps: u32,
+    physics_dt_s: f64,
+    time_us: u64,
+    current: Frame,
+    hash: TruthHash,
+    pub contacts: Vec<ContactRecord>,
+    config: SimConfig,
+}
+
+/// Error building a simulation.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error(transparent)]
+    Vehicle(#[from] VehicleError),
+    #[error("{0}")]
+    Config(String),
+}
+
+impl Simulation {
+    /// Builds a simulation from a vehicle document (its `[simulator]` section) and run options.
+    /// `config.section` is replaced by the vehicle's section.
+    pub fn from_vehicle(doc: &VehicleDoc, mut config: SimConfig) -> Result<Self, SimError> {
+        let section: SimSection = doc.section("simulator")?;
+        section
+            .validate()
+            .map_err(|(f, m)| doc.field_error(&f, m))?;
+        config.section = section;
+        Self::new(doc, config)
+    }
+
+    /// Builds a simulation with `config.section` as given (tests override sensors this way).
+    pub fn new(doc: &VehicleDoc, config: SimConfig) -> Result<Self, SimError> {
+        if config.frame_rate_hz == 0
+            || config.physics_rate_hz == 0
+            || !config.physics_rate_hz.is_multiple_of(config.frame_rate_hz)
+        {
+            return Err(SimError::Config(format!(
+                "the physics rate ({} Hz) must be a multiple of the frame rate ({} Hz)",
+                config.physics_rate_hz, config.frame_rate_hz
+            )));
+        }
+        if config.physics_rate_hz < 1000 {
+            return Err(SimError::Config(format!(
+                "the physics rate must be at least 1000 Hz, got {}",
+                config.physics_rate_hz
+            )));
+        }
+        let mut rng = Rng::new(config.seed);
+        let local = LocalFrame::new(config.home);
+        let quad = Quadrotor::new(
+            doc.airframe.clone(),
+            config.section.drag.clone(),
+            config.section.contact.clone(),
+        );
+        let sensors = SensorSuite::new(
+            config.section.sensors.clone(),
+            local,
+            f64::from(config.frame_rate_hz),
+            &mut rng,
+        );
+        let wind = WindModel::new(config.wind, rng.fork(5));
+        let mut sim = Self {
+            quad,
+            sensors,
+            wind,
+            local,
+            frame_us: 1_000_000 / u64::from(config.frame_rate_hz),
+            substeps: config.physics_rate_hz / config.frame_rate_hz,
+            physics_dt_s: 1.0 / f64::from(config.physics_rate_hz),
+            time_us: 0,
+            current: Frame {
+                sensors: SensorFrame {
+                    time_us: 0,
+                    accel_frd_mps2: Vector3::zeros(),
+                    gyro_frd_radps: Vector3::zeros(),
+                    mag_frd_gauss: None,
+                    baro: None,
+                },
+                gps: None,
+                truth: TruthState {
+                    time_us: 0,
+                    attitude: Default::default(),
+                    rates_frd_radps: Vector3::zeros(),
+                    position: config.home,
+                    vel_ned_mps: Vector3::zeros(),
+                    accel_frd_mps2: Vector3::zeros(),
+                },
+            },
+            hash: TruthHash::new(),
+            contacts: Vec::new(),
+            config,
+        };
+        sim.sample();
+        Ok(sim)
+    }
+
+    /// The frame for the current time (sent to the autopilot, answered by `advance`).
+    pub fn frame(&self) -> &Frame {
+        &self.current
+    }
+
+    /// Applies the motor commands for one frame period, integrates, and samples the sensors at
+    /// the new time.
+    pub fn advance(&mut self, motors: &[f64; MOTOR_COUNT]) -> &Frame {
+        for _ in 0..self.substeps {
+            let wind = self.wind.step(self.physics_dt_s);
+            if let Some(ev) = self.quad.step(motors, &wind, self.physics_dt_s) {
+                self.record_contact(ev);
+            }
+        }
+        self.time_us += self.frame_us;
+        self.sample();
+        &self.current
+    }
+
+    fn record_contact(&mut self, ev: ContactEvent) {
+        let t = (self.time_us as f64) * 1e-6;
+        let rec = |kind, v, h, tilt| ContactRecord {
+            time_s: t,
+            kind,
+            vertical_speed_mps: v,
+            horizontal_speed_mps: h,
+            tilt_deg: tilt,
+        };
+        self.contacts.push(match ev {
+            ContactEvent::Touchdown {
+                vertical_speed_mps,
+                horizontal_speed_mps,
+                tilt_deg,
+            } => rec(
+                "touchdown",
+                vertical_speed_mps,
+                horizontal_speed_mps,
+                tilt_deg,
+            ),
+            ContactEvent::Crash {
+                vertical_speed_mps,
+                horizontal_speed_mps,
+                tilt_deg,
+            } => rec("crash", vertical_speed_mps, horizontal_speed_mps, tilt_deg),
+            ContactEvent::Liftoff => rec("liftoff", 0.0, 0.0, 0.0),
+        });
+    }
+
+    fn sample(&mut self) {
+        let (sensors, gps) = self.sensors.sample(self.time_us, &self.quad);
+        let s = &self.quad.state;
+        for v in s
+            .pos_ned_m
+            .iter()
+            .chain(s.vel_ned_mps.iter())
+            .chain(s.rates_frd_radps.iter())
+        {
+            self.hash.add(*v);
+        }
+        for v in s.attitude.coords.iter() {
+            self.hash.add(*v);
+        }
+        self.current = Frame {
+            sensors,
+            gps,
+            truth: TruthState {
+                time_us: self.time_us,
+                attitude: s.attitude,
+                rates_frd_radps: s.rates_frd_radps,
+                position: self.local.to_geodetic(&s.pos_ned_m),
+                vel_ned_mps: s.vel_ned_mps,
+                accel_frd_mps2: self.quad.specific_force_frd(),
+            },
+        };
+    }
+
+    pub fn time_s(&self) -> f64 {
+        self.time_us as f64 * 1e-6
+    }
+
+    pub fn time_us(&self) -> u64 {
+        self.time_us
+    }
+
+    pub fn frame_period_us(&self) -> u64 {
+        self.frame_us
+    }
+
+    pub fn quad(&self) -> &Quadrotor {
+        &self.quad
+    }
+
+    pub fn quad_mut(&mut self) -> &mut Quadrotor {
+        &mut self.quad
+    }
+
+    pub fn sensors_mut(&mut self) -> &mut SensorSuite {
+        &mut self.sensors
+    }
+
+    pub fn wind_mut(&mut self) -> &mut WindModel {
+        &mut self.wind
+    }
+
+    pub fn local_frame(&self) -> &LocalFrame {
+        &self.local
+    }
+
+    pub fn config(&self) -> &SimConfig {
+        &self.config
+    }
+
+    pub fn crashed(&self) -> bool {
+        self.quad.crashed
+    }
+
+    pub fn truth_hash(&self) -> String {
+        self.hash.hex()
+    }
+
+    /// True position in the local NED frame, m.
+    pub fn pos_ned_m(&self) -> Vector3<f64> {
+        self.quad.state.pos_ned_m
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::Sensors;
+
+    fn sim(seed: u64) -> Simulation {
+        let doc = VehicleDoc::load("x500").unwrap();
+        Simulation::from_vehicle(
+            &doc,
+            SimConfig {
+                seed,
+                ..SimConfig::default()
+            },
+        )
+        .unwrap()
+    }
+
+    fn run(seed: u64, frames: usize) -> (String, Vec<Frame>) {
+        let mut s = sim(seed);
+        let mut out = vec![];
+        for k in 0..frames {
+            let u = if k > 50 { 0.8 } else { 0.0 };
+            out.push(s.advance(&[u, u, u * 0.999, u]).clone());
+        }
+        (s.truth_hash(), out)
+    }
+
+    #[test]
+    fn same_seed_is_bit_identical_and_different_seed_differs() {
+        let (h1, f1) = run(7, 500);
+        let (h2, f2) = run(7, 500);
+        let (h3, f3) = run(8, 500);
+        assert_eq!(h1, h2);
+        assert_eq!(f1, f2);
+        assert_ne!(f1, f3, "the sensor noise depends on the seed");
+        // Same commands: truth is identical across seeds (noise is only in the sensors).
+        assert_eq!(h1, h3);
+    }
+
+    #[test]
+    fn rates_are_as_configured() {
+        let mut s = sim(1);
+        let (mut gps, mut baro, mut mag) = (0, 0, 0);
+        let frames = 250 * 10;
+        for _ in 0..frames {
+            let f = s.advance(&[0.0; 4]);
+            gps += usize::from(f.gps.is_some());
+            baro += usize::from(f.sensors.baro.is_some());
+            mag += usize::from(f.sensors.mag_frd_gauss.is_some());
+        }
+        assert!((99..=101).contains(&gps), "{gps}");
+        assert!((499..=501).contains(&baro), "{baro}");
+        assert!((499..=501).contains(&mag), "{mag}");
+    }
+
+    #[test]
+    fn gps_arrives_after_its_latency() {
+        let mut s = sim(1);
+        let latency_us = (s.config().section.sensors.gps_latency_s * 1e6) as u64;
+        for _ in 0..250 {
+            let f = s.advance(&[0.0; 4]).clone();
+            if let Some(g) = f.gps {
+                // Delivered with the first frame at or after the measurement time + latency.
+                let age = f.sensors.time_us - g.time_us;
+                assert!(
+                    age >= latency_us && age < latency_us + s.frame_period_us(),
+                    "{age}"
+                );
+            }
+        }
+    }
+
+    /// Noise statistics of a vehicle at rest match the configured parameters.
+    #[test]
+    fn sensor_noise_statistics_match_their_parameters() {
+        let doc = VehicleDoc::load("x500").unwrap();
+        let p = Sensors {
+            gyro_bias_random_walk_radps2_per_rthz: 0.0,
+            accel_bias_random_walk_mps3_per_rthz: 0.0,
+            ..Sensors::default()
+        };
+        let mut cfg = SimConfig {
+            seed: 11,
+            ..SimConfig::default()
+        };
+        cfg.section.sensors = p.clone();
+        let mut s = Simulation::new(&doc, cfg).unwrap();
+        let gyro_bias = s.sensors.gyro_bias_radps;
+        let accel_bias = s.sensors.accel_bias_mps2;
+        let n = 250 * 200;
+        let (mut g2, mut a2, mut gps_h2, mut gps_v2, mut baro2) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        let (mut ng, mut nb) = (0, 0);
+        let mut gyro_mean = Vector3::zeros();
+        let home_alt = s.config().home.alt_amsl_m;
+        let local = *s.local_frame();
+        for _ in 0..n {
+            let f = s.advance(&[0.0; 4]).clone();
+            let eg = f.sensors.gyro_frd_radps - gyro_bias;
+            gyro_mean += eg;
+            g2 += eg.x * eg.x;
+            let ea =
+                f.sensors.accel_frd_mps2 - accel_bias - Vector3::new(0.0, 0.0, -link::GRAVITY_MPS2);
+            a2 += ea.y * ea.y;
+            if let Some(g) = f.gps {
+                let e = local.to_ned(&g.position);
+                gps_h2 += e.x * e.x;
+                gps_v2 += e.z * e.z;
+                ng += 1;
+            }
+            if let Some(b) = f.sensors.baro {
+                baro2 += (b.pressure_alt_m - home_alt).powi(2);
+                nb += 1;
+            }
+        }
+        let nf = n as f64;
+        let rate: f64 = 250.0;
+        let expect_g = p.gyro_noise_density_radps_per_rthz * rate.sqrt();
+        let expect_a = p.accel_noise_density_mps2_per_rthz * rate.sqrt();
+        let within = |got: f64, want: f64, tol: f64| (got / want - 1.0).abs() < tol;
+        assert!((gyro_mean / nf).norm() < 3.0 * expect_g / nf.sqrt() * 2.0);
+        assert!(
+            within((g2 / nf).sqrt(), expect_g, 0.02),
+            "gyro {} vs {expect_g}",
+            (g2 / nf).sqrt()
+        );
+        assert!(
+            within((a2 / nf).sqrt(), expect_a, 0.02),
+            "accel {} vs {expect_a}",
+            (a2 / nf).sqrt()
+        );
+        assert!(within(
+            (gps_h2 / ng as f64).sqrt(),
+            p.gps_horizontal_sigma_m,
+            0.05
+        ));
+        assert!(within(
+            (gps_v2 / ng as f64).sqrt(),
+            p.gps_vertical_sigma_m,
+            0.05
+        ));
+        assert!(within((baro2 / nb as f64).sqrt(), p.baro_sigma_m, 0.05));
+    }
+
+    #[test]
+    fn bias_random_walk_grows_as_the_square_root_of_time() {
+        // Many independent walks: the spread after T seconds is density * sqrt(T).
+        let doc = VehicleDoc::load("x500").unwrap();
+        let walks = 200;
+        let t_s = 20.0;
+        let mut sq = 0.0;
+        let mut density = 0.0;
+        for seed in 0..walks {
+            let mut cfg = SimConfig {
+                seed,
+                ..SimConfig::default()
+            };
+            cfg.section.sensors.gyro_initial_bias_sigma_radps = 0.0;
+            density = cfg.section.sensors.gyro_bias_random_walk_radps2_per_rthz;
+            let mut s = Simulation::new(&doc, cfg).unwrap();
+            for _ in 0..(250.0 * t_s) as usize {
+                s.advance(&[0.0; 4]);
+            }
+            sq += s.sensors.gyro_bias_radps.x.powi(2);
+        }
+        let spread = (sq / walks as f64).sqrt();
+        let expected = density * f64::sqrt(t_s);
+        assert!(
+            (spread / expected - 1.0).abs() < 0.2,
+            "{spread} vs {expected}"
+        );
+    }
+
+    #[test]
+    fn bad_rates_are_refused() {
+        let doc = VehicleDoc::load("x500").unwrap();
+        let e = Simulation::new(
+            &doc,
+            SimConfig {
+                frame_rate_hz: 300,
+                ..SimConfig::default()
+            },
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("multiple"), "{e}");
+    }
+}
