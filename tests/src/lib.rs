@@ -1,1 +1,329 @@
-//! placeholder
+//! SITL launcher and end-to-end harness.
+//!
+//! [`launch`] starts `simulator` and `autopilot` as separate child processes (found next to the
+//! running executable), wires the simulator link's port between them, waits for the flight to
+//! end, stops both, and merges their reports into one [`Summary`]. The `sitl` binary is a thin
+//! command line over it; the end-to-end tests call the binary, as a user would.
+//!
+//! Children are stopped by closing their standard input (each runs with `--watch-stdin`): a
+//! clean stop that writes their reports, and one that also happens when the launcher dies.
+
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+use anyhow::{anyhow, bail, Context, Result};
+use serde::Serialize;
+use serde_json::Value;
+use tokio::io::{AsyncBufReadExt, BufReader};
+use tokio::process::{Child, Command};
+
+/// What to fly.
+#[derive(Debug, Clone)]
+pub struct LaunchOptions {
+    pub scenario: Option<String>,
+    pub vehicle: String,
+    pub controller: Option<String>,
+    /// `1`, `N` or `max`.
+    pub speed: String,
+    pub seed: u64,
+    pub home: String,
+    pub wind: String,
+    /// Simulated-time limit, s.
+    pub timeout_s: f64,
+    /// Where the children's reports go.
+    pub work_dir: PathBuf,
+    /// Directory holding the `simulator` and `autopilot` binaries.
+    pub bin_dir: PathBuf,
+}
+
+/// The launcher's summary: a public interface (scripts and CI read it); keys are only added.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    /// `landed`, `crashed`, `timeout`, or `aborted` (interrupted, or a process failed).
+    pub outcome: String,
+    pub scenario: Option<String>,
+    pub vehicle: String,
+    pub controller: Option<String>,
+    /// Which state the controllers flew on.
+    pub estimator: Option<String>,
+    pub seed: u64,
+    pub speed: String,
+    pub wind: String,
+    pub sim_time_s: f64,
+    pub wall_time_s: f64,
+    pub real_time_factor: f64,
+    pub max_tracking_error_m: Option<f64>,
+    pub rms_tracking_error_m: Option<f64>,
+    pub steps: Value,
+    pub max_touchdown_speed_mps: Option<f64>,
+    pub truth_hash: Option<String>,
+    pub autopilot_timeouts: Option<u64>,
+    pub message: String,
+    pub simulator_report: Value,
+    pub autopilot_report: Value,
+}
+
+impl Summary {
+    /// Process exit code for this outcome.
+    pub fn exit_code(&self) -> i32 {
+        match self.outcome.as_str() {
+            "landed" => 0,
+            "crashed" => 2,
+            "timeout" => 3,
+            _ => 4,
+        }
+    }
+}
+
+/// Finds a sibling binary of the running executable (`target/<profile>/NAME`).
+pub fn sibling_binary_dir() -> Result<PathBuf> {
+    let exe = std::env::current_exe().context("locating the running executable")?;
+    let mut dir = exe
+        .parent()
+        .map(Path::to_path_buf)
+        .ok_or_else(|| anyhow!("no parent dir"))?;
+    // Test executables live in target/<profile>/deps.
+    if dir.ends_with("deps") {
+        dir.pop();
+    }
+    Ok(dir)
+}
+
+fn spawn(bin: &Path, args: &[String], stdout: Stdio) -> Result<Child> {
+    Command::new(bin)
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(stdout)
+        .stderr(Stdio::inherit())
+        .kill_on_drop(true)
+        .spawn()
+        .with_context(|| {
+            format!(
+                "starting {} (build it with `cargo build --release --workspace`)",
+                bin.display()
+            )
+        })
+}
+
+/// A child and the write end of its stdin: dropping the handle asks the child to stop.
+/// (Tokio's `Child::wait` closes a stdin it still holds, so the handle lives here instead.)
+struct Proc {
+    child: Child,
+    stdin: Option<tokio::process::ChildStdin>,
+}
+
+impl Proc {
+    fn new(mut child: Child) -> Self {
+        let stdin = child.stdin.take();
+        Self { child, stdin }
+    }
+}
+
+/// Closes the child's stdin (a clean stop) and waits; kills it after `grace`.
+async fn stop(p: &mut Proc, grace: Duration) -> Option<i32> {
+    drop(p.stdin.take());
+    let child = &mut p.child;
+    match tokio::time::timeout(grace, child.wait()).await {
+        Ok(Ok(status)) => status.code(),
+        _ => {
+            let _ = child.kill().await;
+            None
+        }
+    }
+}
+
+fn read_report(path: &Path) -> Value {
+    std::fs::read_to_string(path)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or(Value::Null)
+}
+
+/// Runs one SITL flight; `interrupt` resolves when the user asks to stop (Ctrl-C).
+pub async fn launch(
+    opts: &LaunchOptions,
+    interrupt: impl std::future::Future<Output = ()>,
+) -> Result<Summary> {
+    let wall = Instant::now();
+    std::fs::create_dir_all(&opts.work_dir)
+        .with_context(|| format!("creating {}", opts.work_dir.display()))?;
+    let sim_report = opts.work_dir.join("simulator-report.json");
+    let ap_report = opts.work_dir.join("autopilot-report.json");
+    let _ = std::fs::remove_file(&sim_report);
+    let _ = std::fs::remove_file(&ap_report);
+
+    let mut sim_args: Vec<String> = vec![
+        "--vehicle".into(),
+        opts.vehicle.clone(),
+        "--speed".into(),
+        opts.speed.clone(),
+        "--seed".into(),
+        opts.seed.to_string(),
+        "--home".into(),
+        opts.home.clone(),
+        "--wind".into(),
+        opts.wind.clone(),
+        "--port".into(),
+        "0".into(),
+        "--report".into(),
+        sim_report.display().to_string(),
+        "--watch-stdin".into(),
+    ];
+    if opts.scenario.is_some() {
+        sim_args.extend([
+            "--exit-on-crash".into(),
+            "--max-sim-time".into(),
+            opts.timeout_s.to_string(),
+        ]);
+    }
+    let mut sim = Proc::new(spawn(
+        &opts.bin_dir.join("simulator"),
+        &sim_args,
+        Stdio::piped(),
+    )?);
+
+    // The simulator prints the address it bound as its first line on stdout.
+    let stdout = sim.child.stdout.take().expect("piped");
+    let mut lines = BufReader::new(stdout).lines();
+    let first = tokio::time::timeout(Duration::from_secs(10), lines.next_line())
+        .await
+        .map_err(|_| anyhow!("the simulator did not report its port within 10 s"))?
+        .context("reading the simulator's stdout")?;
+    let Some(line) = first else {
+        let code = stop(&mut sim, Duration::from_secs(1)).await;
+        bail!("the simulator exited before it was ready (exit code {code:?}); see its error above");
+    };
+    let addr = line
+        .strip_prefix("simulator: listening on udp://")
+        .ok_or_else(|| anyhow!("unexpected first line from the simulator: {line:?}"))?
+        .to_string();
+    tokio::spawn(async move { while let Ok(Some(_)) = lines.next_line().await {} });
+
+    let mut ap_args: Vec<String> = vec![
+        "--vehicle".into(),
+        opts.vehicle.clone(),
+        "--sim".into(),
+        addr.clone(),
+        "--home".into(),
+        opts.home.clone(),
+        "--report".into(),
+        ap_report.display().to_string(),
+        "--watch-stdin".into(),
+    ];
+    if let Some(s) = &opts.scenario {
+        ap_args.extend(["--scenario".into(), s.clone()]);
+    }
+    if let Some(c) = &opts.controller {
+        ap_args.extend(["--controller".into(), c.clone()]);
+    }
+    let mut ap = match spawn(&opts.bin_dir.join("autopilot"), &ap_args, Stdio::inherit()) {
+        Ok(c) => Proc::new(c),
+        Err(e) => {
+            stop(&mut sim, Duration::from_secs(2)).await;
+            return Err(e);
+        }
+    };
+    eprintln!("sitl: simulator on udp://{addr} (simulator link, lockstep), autopilot started");
+
+    enum Ended {
+        Autopilot(Option<i32>),
+        Simulator(Option<i32>),
+        Interrupted,
+    }
+    let ended = tokio::select! {
+        s = ap.child.wait() => Ended::Autopilot(s.ok().and_then(|s| s.code())),
+        s = sim.child.wait() => Ended::Simulator(s.ok().and_then(|s| s.code())),
+        _ = interrupt => Ended::Interrupted,
+    };
+    let grace = Duration::from_secs(5);
+    let (ap_code, sim_code) = match ended {
+        Ended::Autopilot(code) => (code, stop(&mut sim, grace).await),
+        Ended::Simulator(code) => (stop(&mut ap, grace).await, code),
+        Ended::Interrupted => {
+            let a = stop(&mut ap, grace).await;
+            (a, stop(&mut sim, grace).await)
+        }
+    };
+    let interrupted = matches!(ended, Ended::Interrupted);
+    let wall_time_s = wall.elapsed().as_secs_f64();
+    Ok(summarize(
+        opts,
+        read_report(&sim_report),
+        read_report(&ap_report),
+        ap_code,
+        sim_code,
+        interrupted,
+        wall_time_s,
+    ))
+}
+
+fn summarize(
+    opts: &LaunchOptions,
+    sim: Value,
+    ap: Value,
+    ap_code: Option<i32>,
+    sim_code: Option<i32>,
+    interrupted: bool,
+    wall_time_s: f64,
+) -> Summary {
+    let sim_outcome = sim.get("outcome").and_then(Value::as_str).unwrap_or("");
+    let ap_outcome = ap.get("outcome").and_then(Value::as_str).unwrap_or("");
+    let crashed = sim.get("crashed").and_then(Value::as_bool).unwrap_or(false);
+    let (outcome, message) = if crashed {
+        (
+            "crashed",
+            "the vehicle crashed (see the simulator's contacts)".to_string(),
+        )
+    } else if sim_outcome == "timeout" {
+        (
+            "timeout",
+            format!(
+                "the flight did not end within {} s of simulated time",
+                opts.timeout_s
+            ),
+        )
+    } else if ap_outcome == "landed" {
+        ("landed", "landed and disarmed".to_string())
+    } else if interrupted {
+        ("aborted", "interrupted".to_string())
+    } else {
+        (
+            "aborted",
+            format!("a process ended unexpectedly (autopilot exit {ap_code:?}, simulator exit {sim_code:?})"),
+        )
+    };
+    let f = |v: &Value, k: &str| v.get(k).and_then(Value::as_f64);
+    let sim_time_s = f(&sim, "sim_time_s").unwrap_or(0.0);
+    Summary {
+        outcome: outcome.into(),
+        scenario: opts.scenario.clone(),
+        vehicle: opts.vehicle.clone(),
+        controller: ap
+            .get("controller")
+            .and_then(Value::as_str)
+            .map(str::to_string),
+        estimator: ap
+            .get("estimator")
+            .and_then(Value::as_str)
+            .map(str::to_string),
+        seed: opts.seed,
+        speed: opts.speed.clone(),
+        wind: opts.wind.clone(),
+        sim_time_s,
+        wall_time_s,
+        real_time_factor: sim_time_s / wall_time_s.max(1e-9),
+        max_tracking_error_m: f(&ap, "max_tracking_error_m"),
+        rms_tracking_error_m: f(&ap, "rms_tracking_error_m"),
+        steps: ap.get("steps").cloned().unwrap_or(Value::Null),
+        max_touchdown_speed_mps: f(&sim, "max_touchdown_speed_mps"),
+        truth_hash: sim
+            .get("truth_hash")
+            .and_then(Value::as_str)
+            .map(str::to_string),
+        autopilot_timeouts: sim.get("autopilot_timeouts").and_then(Value::as_u64),
+        message,
+        simulator_report: sim,
+        autopilot_report: ap,
+    }
+}

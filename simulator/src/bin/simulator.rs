@@ -2,8 +2,6 @@
 
 use std::net::{IpAddr, SocketAddr};
 use std::path::PathBuf;
-use std::sync::atomic::AtomicBool;
-use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
@@ -67,6 +65,9 @@ struct Args {
     /// Busy-poll window in microseconds before a blocking receive (speed vs. idle CPU).
     #[arg(long, default_value_t = 300)]
     spin_us: u64,
+    /// Stop when standard input closes (used by the `sitl` launcher).
+    #[arg(long, hide = true)]
+    watch_stdin: bool,
 }
 
 fn main() {
@@ -96,11 +97,7 @@ fn real_main() -> Result<()> {
         ..SimConfig::default()
     };
     let sim = Simulation::from_vehicle(&doc, config)?;
-    let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, Arc::clone(&stop))
-            .context("installing signal handlers")?;
-    }
+    let stop = link::shutdown::install(args.watch_stdin).context("installing signal handlers")?;
     let opts = NodeOptions {
         bind: SocketAddr::new(args.bind, args.port),
         speed: args.speed,

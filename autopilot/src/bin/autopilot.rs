@@ -1,0 +1,98 @@
+//! `autopilot`: the flight-stack process of the SITL pair.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{bail, Context, Result};
+use autopilot::control::ControllerKind;
+use autopilot::core::Autopilot;
+use autopilot::node::{self, NodeOptions};
+use clap::Parser;
+use link::airframe::VehicleDoc;
+use link::geo::Geodetic;
+use missions::scenario::Scenario;
+
+/// Quadrotor flight stack: cascaded PID or SE(3) control, mixing, bring-up scenarios.
+///
+/// Talks to the simulator over UDP in lockstep (PX4's HIL messages: it answers each
+/// HIL_SENSOR frame with HIL_ACTUATOR_CONTROLS). Start it before or after the simulator.
+#[derive(Debug, Parser)]
+#[command(
+    version,
+    after_help = "Examples:\n  autopilot --scenario hover\n  autopilot --vehicle crazyflie --controller se3 --scenario step-xy --report ap.json"
+)]
+struct Args {
+    /// Stock vehicle (x500, qball-x4, crazyflie) or a vehicle file; must match the simulator's.
+    #[arg(long, default_value = link::airframe::DEFAULT_VEHICLE)]
+    vehicle: String,
+    /// Address of the simulator link.
+    #[arg(long, default_value = "127.0.0.1:4560")]
+    sim: SocketAddr,
+    /// Local address to bind (port 0 = any).
+    #[arg(long, default_value = "127.0.0.1:0")]
+    bind: SocketAddr,
+    /// Bring-up scenario to fly on its own: hover, step-z, step-xy, box. Without one the
+    /// vehicle waits on the ground, disarmed.
+    #[arg(long)]
+    scenario: Option<String>,
+    /// Position controller: cascade (seed 1's PID loops) or se3 (seed 2's geometric controller).
+    /// Default: the vehicle file's `autopilot.control.controller` (cascade).
+    #[arg(long)]
+    controller: Option<ControllerKind>,
+    /// Geodetic home LAT,LON,ALT, the local origin (default: the first position received).
+    #[arg(long, value_parser = Geodetic::parse)]
+    home: Option<Geodetic>,
+    /// Write a JSON report (outcome, tracking score) here at exit.
+    #[arg(long)]
+    report: Option<PathBuf>,
+    /// Wall-clock seconds without simulator frames before reporting it silent.
+    #[arg(long, default_value_t = 1.0)]
+    sim_timeout: f64,
+    /// Busy-poll window in microseconds before a blocking receive.
+    #[arg(long, default_value_t = 300)]
+    spin_us: u64,
+    /// Stop when standard input closes (used by the `sitl` launcher).
+    #[arg(long, hide = true)]
+    watch_stdin: bool,
+}
+
+fn main() {
+    if let Err(e) = real_main() {
+        eprintln!("autopilot: error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn real_main() -> Result<()> {
+    let args = Args::parse();
+    if !(args.sim_timeout.is_finite() && args.sim_timeout > 0.0) {
+        bail!("--sim-timeout must be a positive number of seconds");
+    }
+    let doc = VehicleDoc::load(&args.vehicle)?;
+    let scenario = match &args.scenario {
+        Some(name) => Some(Scenario::builtin(name).map_err(anyhow::Error::msg)?),
+        None => None,
+    };
+    let mut ap = Autopilot::new(&doc, args.controller, args.home, scenario)?;
+    let stop = link::shutdown::install(args.watch_stdin).context("installing signal handlers")?;
+    let opts = NodeOptions {
+        sim: args.sim,
+        bind: args.bind,
+        sim_timeout: Duration::from_secs_f64(args.sim_timeout),
+        exit_when_landed: args.scenario.is_some(),
+        report: args.report,
+        spin: Duration::from_micros(args.spin_us),
+        vehicle: doc.name.clone(),
+    };
+    let report = node::run(&mut ap, &opts, stop)
+        .with_context(|| format!("simulator link to udp://{}", opts.sim))?;
+    eprintln!(
+        "autopilot: done ({}): {:.1} s simulated, tracking error max {:.3} m, rms {:.3} m",
+        report.outcome,
+        report.sim_time_s,
+        report.score.max_tracking_error_m,
+        report.score.rms_tracking_error_m
+    );
+    Ok(())
+}
