@@ -4,6 +4,7 @@
 //! [`physics`] (6-DOF rigid body, rotor models, drag, ground contact), [`wind`], and
 //! [`sensors`]; [`node`] is the I/O shell that speaks the HIL message set over UDP in lockstep.
 
+pub mod fault;
 pub mod node;
 pub mod params;
 pub mod physics;

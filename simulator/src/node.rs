@@ -268,7 +268,11 @@ pub fn run(
         }
         let motors = command.map(|c| c.motors).unwrap_or([0.0; 4]);
         let seen = sim.contacts.len();
+        let faults_seen = sim.applied_faults.len();
         sim.advance(&motors);
+        for (t, what) in &sim.applied_faults[faults_seen..] {
+            eprintln!("simulator: fault {what} injected at t = {t:.2} s");
+        }
         frames += 1;
         let mut crashed_now = false;
         for c in &sim.contacts[seen..] {

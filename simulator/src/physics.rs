@@ -540,6 +540,49 @@ mod tests {
         );
     }
 
+    /// The simulator's side of the motor-order contract (link::airframe): more thrust on wire
+    /// motor 0 (front right, CCW on x; right, CCW on +) rolls the body left, pitches the nose up
+    /// (x frame) and yaws it clockwise seen from above.
+    #[test]
+    fn motor_order_and_spin_on_the_simulator_side() {
+        for name in ["x500", "qball-x4"] {
+            let mut q = vehicle(name, no_drag());
+            let af = q.airframe().clone();
+            let u = af.command_for_thrust(af.weight_n() / 4.0);
+            q.place_in_air(
+                Vector3::new(0.0, 0.0, -50.0),
+                Vector3::zeros(),
+                Vector3::zeros(),
+            );
+            q.set_rotor_steady(u);
+            for _ in 0..20 {
+                q.step(&[u * 1.05, u, u, u], &Vector3::zeros(), 0.001);
+            }
+            let w = q.state.rates_frd_radps;
+            assert!(w.x < 0.0, "{name}: roll rate {w}");
+            assert!(w.z > 0.0, "{name}: yaw rate {w}");
+            if name == "x500" {
+                assert!(w.y > 0.0, "{name}: pitch rate {w}");
+            }
+            // Motor 2 (front left on x, front on +) is CW: it yaws the other way.
+            let mut q = vehicle(name, no_drag());
+            q.place_in_air(
+                Vector3::new(0.0, 0.0, -50.0),
+                Vector3::zeros(),
+                Vector3::zeros(),
+            );
+            q.set_rotor_steady(u);
+            for _ in 0..20 {
+                q.step(&[u, u, u * 1.05, u], &Vector3::zeros(), 0.001);
+            }
+            assert!(q.state.rates_frd_radps.z < 0.0, "{name}");
+            assert!(
+                q.state.rates_frd_radps.y > 0.0,
+                "{name}: a front motor pitches the nose up"
+            );
+        }
+    }
+
     #[test]
     fn drag_pushes_a_hovering_vehicle_downwind() {
         let mut q = vehicle("x500", Drag::default());

@@ -16,6 +16,7 @@ use link::hil::{GpsFix, SensorFrame, TruthState};
 use nalgebra::Vector3;
 use serde::Serialize;
 
+use crate::fault::{Fault, FaultKind};
 use crate::params::{SimConfig, SimSection};
 use crate::physics::{ContactEvent, Quadrotor};
 use crate::rng::Rng;
@@ -74,6 +75,10 @@ pub struct Simulation {
     hash: TruthHash,
     pub contacts: Vec<ContactRecord>,
     config: SimConfig,
+    faults: Vec<Fault>,
+    motor_failed: [bool; MOTOR_COUNT],
+    /// Faults applied so far, with their time.
+    pub applied_faults: Vec<(f64, String)>,
 }
 
 /// Error building a simulation.
@@ -158,6 +163,9 @@ impl Simulation {
             hash: TruthHash::new(),
             contacts: Vec::new(),
             config,
+            faults: Vec::new(),
+            motor_failed: [false; MOTOR_COUNT],
+            applied_faults: Vec::new(),
         };
         sim.sample();
         Ok(sim)
@@ -171,6 +179,14 @@ impl Simulation {
     /// Applies the motor commands for one frame period, integrates, and samples the sensors at
     /// the new time.
     pub fn advance(&mut self, motors: &[f64; MOTOR_COUNT]) -> &Frame {
+        self.apply_due_faults();
+        let mut motors = *motors;
+        for (m, failed) in motors.iter_mut().zip(self.motor_failed) {
+            if failed {
+                *m = 0.0;
+            }
+        }
+        let motors = &motors;
         for _ in 0..self.substeps {
             let wind = self.wind.step(self.physics_dt_s);
             if let Some(ev) = self.quad.step(motors, &wind, self.physics_dt_s) {
@@ -180,6 +196,34 @@ impl Simulation {
         self.time_us += self.frame_us;
         self.sample();
         &self.current
+    }
+
+    /// Schedules faults (see [`crate::fault`]).
+    pub fn schedule_faults(&mut self, faults: &[Fault]) {
+        self.faults.extend_from_slice(faults);
+        self.faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+    }
+
+    fn apply_due_faults(&mut self) {
+        let now = self.time_s();
+        while self.faults.first().is_some_and(|f| f.at_s <= now + 1e-9) {
+            let f = self.faults.remove(0);
+            let what = match f.kind {
+                FaultKind::MotorOff(i) => {
+                    self.motor_failed[i] = true;
+                    format!("motor{}-off", i + 1)
+                }
+                FaultKind::GpsOff => {
+                    self.sensors.gps_enabled = false;
+                    "gps-off".to_string()
+                }
+                FaultKind::GpsOn => {
+                    self.sensors.gps_enabled = true;
+                    "gps-on".to_string()
+                }
+            };
+            self.applied_faults.push((now, what));
+        }
     }
 
     fn record_contact(&mut self, ev: ContactEvent) {
@@ -459,6 +503,26 @@ mod tests {
             (spread / expected - 1.0).abs() < 0.2,
             "{spread} vs {expected}"
         );
+    }
+
+    #[test]
+    fn a_failed_motor_makes_no_thrust_and_gps_can_be_switched_off() {
+        let mut s = sim(1);
+        s.schedule_faults(&[
+            Fault::parse("motor1-off@0.1").unwrap(),
+            Fault::parse("gps-off@0.1").unwrap(),
+        ]);
+        let mut gps_after = 0;
+        for _ in 0..250 {
+            let f = s.advance(&[1.0; 4]).clone();
+            if s.time_s() > 0.2 && f.gps.is_some() {
+                gps_after += 1;
+            }
+        }
+        assert!(s.quad().state.rotor[0] < 1e-6, "motor 1 spun down");
+        assert!(s.quad().state.rotor[1] > 0.0);
+        assert_eq!(gps_after, 0);
+        assert_eq!(s.applied_faults.len(), 2);
     }
 
     #[test]

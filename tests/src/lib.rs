@@ -29,6 +29,8 @@ pub struct LaunchOptions {
     pub seed: u64,
     pub home: String,
     pub wind: String,
+    /// Simulator faults, `KIND@SECONDS`.
+    pub faults: Vec<String>,
     /// Simulated-time limit, s.
     pub timeout_s: f64,
     /// Where the children's reports go.
@@ -170,6 +172,9 @@ pub async fn launch(
         sim_report.display().to_string(),
         "--watch-stdin".into(),
     ];
+    for f in &opts.faults {
+        sim_args.extend(["--fault".into(), f.clone()]);
+    }
     if opts.scenario.is_some() {
         sim_args.extend([
             "--exit-on-crash".into(),

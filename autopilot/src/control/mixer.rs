@@ -213,6 +213,46 @@ mod tests {
         }
     }
 
+    /// The autopilot's side of the motor-order contract (link::airframe): a roll-right demand
+    /// speeds up the left motors, nose-up the front ones, a clockwise yaw the CCW ones (0, 1).
+    #[test]
+    fn motor_order_and_spin_on_the_autopilot_side() {
+        let m = mixer("x500");
+        let hover = 5.0;
+        let alloc = |tau: Vector3<f64>| {
+            m.allocate(&ThrustTorque {
+                torque_frd_nm: tau,
+                thrust_n: 4.0 * hover,
+            })
+            .0
+        };
+        let t = alloc(Vector3::new(0.5, 0.0, 0.0));
+        // x order: 0 front right, 1 rear left, 2 front left, 3 rear right.
+        assert!(
+            t[1] > hover && t[2] > hover && t[0] < hover && t[3] < hover,
+            "{t:?}"
+        );
+        let t = alloc(Vector3::new(0.0, 0.5, 0.0));
+        assert!(
+            t[0] > hover && t[2] > hover && t[1] < hover && t[3] < hover,
+            "{t:?}"
+        );
+        let t = alloc(Vector3::new(0.0, 0.0, 0.05));
+        assert!(
+            t[0] > hover && t[1] > hover && t[2] < hover && t[3] < hover,
+            "{t:?}"
+        );
+        let plus = mixer("qball-x4");
+        let t = plus
+            .allocate(&ThrustTorque {
+                torque_frd_nm: Vector3::new(0.5, 0.0, 0.0),
+                thrust_n: 14.0,
+            })
+            .0;
+        // + order: 0 right, 1 left, 2 front, 3 rear.
+        assert!(t[1] > t[0] && (t[2] - t[3]).abs() < 1e-9, "{t:?}");
+    }
+
     #[test]
     fn saturation_gives_up_yaw_before_roll_and_pitch() {
         let m = mixer("x500");
@@ -220,7 +260,7 @@ mod tests {
         // Near full thrust with a large yaw demand: roll is kept exactly, yaw is cut.
         let w = ThrustTorque {
             torque_frd_nm: Vector3::new(0.5, 0.0, 1.0),
-            thrust_n: 3.6 * max,
+            thrust_n: 3.9 * max,
         };
         let (t, sat, yaw) = m.allocate(&w);
         assert!(sat);

@@ -65,6 +65,9 @@ struct Args {
     /// Busy-poll window in microseconds before a blocking receive (speed vs. idle CPU).
     #[arg(long, default_value_t = 300)]
     spin_us: u64,
+    /// Inject a fault KIND@SECONDS (repeatable): motor1-off..motor4-off, gps-off, gps-on.
+    #[arg(long, value_parser = simulator::fault::Fault::parse)]
+    fault: Vec<simulator::fault::Fault>,
     /// Stop when standard input closes (used by the `sitl` launcher).
     #[arg(long, hide = true)]
     watch_stdin: bool,
@@ -96,7 +99,8 @@ fn real_main() -> Result<()> {
         frame_rate_hz: args.frame_rate,
         ..SimConfig::default()
     };
-    let sim = Simulation::from_vehicle(&doc, config)?;
+    let mut sim = Simulation::from_vehicle(&doc, config)?;
+    sim.schedule_faults(&args.fault);
     let stop = link::shutdown::install(args.watch_stdin).context("installing signal handlers")?;
     let opts = NodeOptions {
         bind: SocketAddr::new(args.bind, args.port),

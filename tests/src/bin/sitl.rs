@@ -38,6 +38,10 @@ struct Args {
     /// Wind SPEED[:FROM_DEG[:GUST_SIGMA]] (m/s, degrees the wind blows from, m/s).
     #[arg(long, default_value = "0")]
     wind: String,
+    /// Inject a simulator fault KIND@SECONDS (repeatable): motor1-off..motor4-off, gps-off,
+    /// gps-on.
+    #[arg(long)]
+    fault: Vec<String>,
     /// Simulated-seconds limit of the flight (outcome "timeout").
     #[arg(long, default_value_t = 300.0)]
     timeout: f64,
@@ -90,6 +94,7 @@ async fn real_main() -> Result<i32> {
         seed: args.seed,
         home: args.home.clone(),
         wind: args.wind.clone(),
+        faults: args.fault.clone(),
         timeout_s: args.timeout,
         work_dir,
         bin_dir: sibling_binary_dir()?,

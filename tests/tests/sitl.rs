@@ -1,0 +1,385 @@
+//! End-to-end tests: the real `sitl`, `simulator` and `autopilot` binaries as separate processes
+//! over real UDP sockets (every port is chosen by the OS, so tests run in parallel).
+//!
+//! They need the release binaries: `cargo build --release --workspace` (the README's test
+//! command does it first).
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+fn bin_dir() -> PathBuf {
+    let dir = tests::sibling_binary_dir().unwrap();
+    for b in ["simulator", "autopilot"] {
+        assert!(
+            dir.join(b).exists(),
+            "{} is missing: run `cargo build --release --workspace` before the tests",
+            dir.join(b).display()
+        );
+    }
+    dir
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("sitl-e2e-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Waits for a child with a deadline, killing it on expiry.
+fn wait_with_deadline(mut child: Child, limit: Duration) -> Output {
+    let start = Instant::now();
+    loop {
+        if child.try_wait().unwrap().is_some() {
+            return child.wait_with_output().unwrap();
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            let out = child.wait_with_output().unwrap();
+            panic!(
+                "process did not finish within {limit:?}; stderr:\n{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Runs `sitl` with the given arguments and returns (exit code, summary, stderr).
+fn sitl(name: &str, args: &[&str]) -> (i32, Value, String) {
+    let dir = scratch(name);
+    let summary = dir.join("summary.json");
+    let child = Command::new(env!("CARGO_BIN_EXE_sitl"))
+        .args(args)
+        .arg("--summary-json")
+        .arg(&summary)
+        .arg("--work-dir")
+        .arg(dir.join("work"))
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let out = wait_with_deadline(child, Duration::from_secs(120));
+    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    let text = std::fs::read_to_string(&summary)
+        .unwrap_or_else(|_| panic!("no summary; stderr:\n{stderr}"));
+    (
+        out.status.code().unwrap_or(-1),
+        serde_json::from_str(&text).unwrap(),
+        stderr,
+    )
+}
+
+fn num(v: &Value, k: &str) -> f64 {
+    v[k].as_f64()
+        .unwrap_or_else(|| panic!("summary has no number {k}: {v}"))
+}
+
+#[test]
+fn hover_lands_for_every_vehicle_and_controller() {
+    bin_dir();
+    for vehicle in ["x500", "qball-x4", "crazyflie"] {
+        for controller in ["cascade", "se3"] {
+            let (code, s, err) = sitl(
+                &format!("hover-{vehicle}-{controller}"),
+                &[
+                    "--scenario",
+                    "hover",
+                    "--vehicle",
+                    vehicle,
+                    "--controller",
+                    controller,
+                    "--speed",
+                    "max",
+                ],
+            );
+            assert_eq!(code, 0, "{vehicle} {controller}: {err}");
+            assert_eq!(s["outcome"], "landed");
+            assert_eq!(s["vehicle"], vehicle);
+            assert_eq!(s["controller"], controller);
+            assert_eq!(s["estimator"], "truth");
+            assert_eq!(s["seed"], 1);
+            for k in [
+                "sim_time_s",
+                "wall_time_s",
+                "real_time_factor",
+                "max_tracking_error_m",
+                "rms_tracking_error_m",
+            ] {
+                assert!(num(&s, k).is_finite(), "{k}");
+            }
+            assert!(
+                num(&s, "sim_time_s") > 15.0,
+                "take-off, 10 s hold and landing"
+            );
+            assert!(
+                num(&s, "max_tracking_error_m") < 0.1,
+                "{vehicle} {controller}: {s}"
+            );
+            assert!(num(&s, "max_touchdown_speed_mps") < 1.0);
+            assert!(num(&s, "real_time_factor") > 1.0);
+            println!(
+                "{vehicle:10} {controller:8} max {:.3} m rms {:.3} m, {:.0}x real time",
+                num(&s, "max_tracking_error_m"),
+                num(&s, "rms_tracking_error_m"),
+                num(&s, "real_time_factor")
+            );
+        }
+    }
+}
+
+#[test]
+fn steps_and_box_complete_through_both_processes() {
+    bin_dir();
+    for scenario in ["step-z", "step-xy", "box"] {
+        let (code, s, err) = sitl(&format!("scn-{scenario}"), &["--scenario", scenario]);
+        assert_eq!(code, 0, "{scenario}: {err}");
+        assert_eq!(s["outcome"], "landed");
+        let steps = s["steps"].as_array().unwrap();
+        assert!(!steps.is_empty());
+        if scenario != "box" {
+            for st in steps {
+                assert!(st["overshoot_pct"].as_f64().unwrap() < 20.0, "{st}");
+                assert!(st["settling_time_s"].as_f64().unwrap() < 3.0, "{st}");
+            }
+        }
+    }
+}
+
+#[test]
+fn same_seed_gives_the_same_flight_bit_for_bit_and_another_seed_differs() {
+    bin_dir();
+    // Gusts are seeded, so the seed shapes the true trajectory even while control flies on truth.
+    let args = |seed: &'static str| ["--scenario", "box", "--wind", "3:45:1", "--seed", seed];
+    let (_, a, _) = sitl("det-a", &args("7"));
+    let (_, b, _) = sitl("det-b", &args("7"));
+    let (_, c, _) = sitl("det-c", &args("8"));
+    assert_eq!(a["outcome"], "landed");
+    assert_eq!(a["truth_hash"], b["truth_hash"], "same seed, same inputs");
+    assert_eq!(a["sim_time_s"], b["sim_time_s"]);
+    assert_ne!(
+        a["truth_hash"], c["truth_hash"],
+        "another seed, other gusts"
+    );
+}
+
+#[test]
+fn a_crash_is_detected_and_reported() {
+    bin_dir();
+    // A quadrotor that loses a motor in the air falls.
+    let (code, s, err) = sitl("crash", &["--scenario", "hover", "--fault", "motor1-off@8"]);
+    assert_eq!(s["outcome"], "crashed", "{err}");
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("fault motor1-off injected") && err.contains("CRASH"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_flight_that_does_not_end_in_time_is_a_timeout() {
+    bin_dir();
+    let (code, s, _) = sitl("timeout", &["--scenario", "hover", "--timeout", "4"]);
+    assert_eq!(s["outcome"], "timeout");
+    assert_eq!(code, 3);
+    assert!((num(&s, "sim_time_s") - 4.0).abs() < 0.01);
+}
+
+struct Sim {
+    child: Child,
+    addr: String,
+    stderr: std::thread::JoinHandle<String>,
+}
+
+fn start_simulator(extra: &[&str], report: &Path) -> Sim {
+    let mut child = Command::new(bin_dir().join("simulator"))
+        .args([
+            "--port",
+            "0",
+            "--speed",
+            "max",
+            "--report",
+            report.to_str().unwrap(),
+        ])
+        .args(extra)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addr = line
+        .trim()
+        .strip_prefix("simulator: listening on udp://")
+        .unwrap()
+        .to_string();
+    let err = child.stderr.take().unwrap();
+    let stderr = std::thread::spawn(move || {
+        let mut s = String::new();
+        for l in BufReader::new(err).lines().map_while(Result::ok) {
+            s.push_str(&l);
+            s.push('\n');
+        }
+        s
+    });
+    Sim {
+        child,
+        addr,
+        stderr,
+    }
+}
+
+fn autopilot(args: &[&str]) -> Command {
+    let mut c = Command::new(bin_dir().join("autopilot"));
+    c.args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+    c
+}
+
+fn stop_simulator(sim: Sim) -> (String, Value, PathBuf) {
+    let Sim {
+        mut child, stderr, ..
+    } = sim;
+    drop(child.stdin.take());
+    let _ = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status();
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "simulator did not stop"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    (stderr.join().unwrap(), Value::Null, PathBuf::new())
+}
+
+#[test]
+fn the_autopilot_may_start_first_and_the_simulator_waits_for_it_otherwise() {
+    let dir = scratch("order");
+    // Autopilot first: it announces itself to a port nobody listens on yet.
+    let port = {
+        let s = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        s.local_addr().unwrap().port()
+    };
+    let sim_addr = format!("127.0.0.1:{port}");
+    let ap = autopilot(&["--sim", &sim_addr, "--scenario", "hover"])
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    let report = dir.join("sim.json");
+    let mut sim = Command::new(bin_dir().join("simulator"))
+        .args([
+            "--port",
+            &port.to_string(),
+            "--speed",
+            "max",
+            "--report",
+            report.to_str().unwrap(),
+        ])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let out = wait_with_deadline(ap, Duration::from_secs(60));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("waiting for the simulator"), "{err}");
+    assert!(err.contains("landed and disarmed"), "{err}");
+    drop(sim.stdin.take());
+    let _ = Command::new("kill")
+        .args(["-INT", &sim.id().to_string()])
+        .status();
+    let sim_out = wait_with_deadline(sim, Duration::from_secs(10));
+    assert!(String::from_utf8_lossy(&sim_out.stderr).contains("autopilot connected"));
+}
+
+#[test]
+fn a_silent_autopilot_is_reported_and_a_restarted_one_takes_over() {
+    let dir = scratch("restart");
+    let report = dir.join("sim.json");
+    let sim = start_simulator(&["--autopilot-timeout", "0.3"], &report);
+    // First autopilot: no scenario, it just answers; then it is killed.
+    let mut first = autopilot(&["--sim", &sim.addr]).spawn().unwrap();
+    std::thread::sleep(Duration::from_millis(400));
+    first.kill().unwrap();
+    first.wait().unwrap();
+    // The simulator notices, runs on with motors off, and then a new autopilot flies.
+    std::thread::sleep(Duration::from_millis(700));
+    let second = autopilot(&["--sim", &sim.addr, "--scenario", "hover"])
+        .spawn()
+        .unwrap();
+    let out = wait_with_deadline(second, Duration::from_secs(60));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (err, _, _) = stop_simulator(sim);
+    assert!(err.contains("autopilot silent"), "{err}");
+    assert!(
+        err.contains("autopilot is back") || err.matches("autopilot connected").count() >= 2,
+        "{err}"
+    );
+    let r: Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert!(r["autopilot_timeouts"].as_u64().unwrap() >= 1);
+    assert_eq!(r["crashed"], false);
+}
+
+#[test]
+fn bad_files_and_options_get_errors_that_say_what_is_wrong() {
+    let dir = scratch("bad");
+    let path = dir.join("broken.toml");
+    std::fs::write(
+        &path,
+        include_str!("../../link/vehicles/x500.toml")
+            .replace("mass_kg = 2.064", "mass_kg = \"heavy\""),
+    )
+    .unwrap();
+    let out = Command::new(bin_dir().join("simulator"))
+        .args(["--vehicle", path.to_str().unwrap(), "--port", "0"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        err.contains("broken.toml") && err.contains("airframe.mass_kg"),
+        "{err}"
+    );
+
+    let out = Command::new(bin_dir().join("simulator"))
+        .args(["--speed", "fast"])
+        .output()
+        .unwrap();
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("--speed"),
+        "bad speed"
+    );
+    let out = Command::new(bin_dir().join("simulator"))
+        .args(["--home", "95,0,0"])
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("latitude"));
+    let out = Command::new(env!("CARGO_BIN_EXE_sitl"))
+        .args(["--scenario", "loop"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        err.contains("unknown scenario") && err.contains("hover"),
+        "{err}"
+    );
+}
