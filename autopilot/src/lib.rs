@@ -9,6 +9,7 @@
 
 pub mod control;
 pub mod core;
+pub mod estimation;
 pub mod navigation;
 pub mod node;
 pub mod params;

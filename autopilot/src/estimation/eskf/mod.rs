@@ -1,0 +1,1 @@
+//! Seed 2, section VI: the error-state EKF.
