@@ -354,6 +354,11 @@ impl Autopilot {
         *self = fresh;
     }
 
+    /// The local NED frame (set by the home, or the first valid position).
+    pub fn local_frame(&self) -> Option<&LocalFrame> {
+        self.local.as_ref()
+    }
+
     pub fn status(&self) -> FlightStatus {
         self.status
     }

@@ -10,6 +10,7 @@
 pub mod control;
 pub mod core;
 pub mod estimation;
+pub mod gcs;
 pub mod navigation;
 pub mod node;
 pub mod params;

@@ -25,6 +25,7 @@ use link::MavMessage;
 use serde::Serialize;
 
 use crate::core::{Autopilot, FlightStatus, StepInput};
+
 use crate::navigation::scenario::Phase;
 use crate::score::ScoreSummary;
 
@@ -39,6 +40,8 @@ pub struct NodeOptions {
     pub report: Option<PathBuf>,
     pub spin: Duration,
     pub vehicle: String,
+    /// Ground-station telemetry destinations.
+    pub gcs: Vec<SocketAddr>,
 }
 
 /// Written as JSON to `--report` at exit.
@@ -87,6 +90,8 @@ pub fn run(
         ap.state_source().name(),
         opts.sim
     );
+    let mut telemetry = crate::gcs::Telemetry::new(opts.gcs.clone())?;
+    let mut last_nav = None;
     let mut decoder = Decoder::new();
     let mut rx = [0u8; MAX_DATAGRAM];
     let mut tx = Vec::with_capacity(128);
@@ -122,6 +127,7 @@ pub fn run(
             );
             silent_reported = true;
         }
+        telemetry.poll(ap.armed(), last_nav.as_ref(), ap.local_frame());
         let Some((n, from)) = socket.recv(&mut rx, Duration::from_millis(100))? else {
             continue;
         };
@@ -171,6 +177,9 @@ pub fn run(
             truth: inc.truth.as_ref(),
         });
         frames += 1;
+        if out.nav.is_some() {
+            last_nav = out.nav;
+        }
         let phase = out.guidance.map(|g| g.phase);
         if phase.is_some() && phase != last_phase {
             if let Some(p) = phase {

@@ -229,7 +229,11 @@ pub async fn launch(
             return Err(e);
         }
     };
-    eprintln!("sitl: simulator on udp://{addr} (simulator link, lockstep), autopilot started");
+    eprintln!("sitl: simulator link (lockstep) on udp://{addr}; autopilot started");
+    eprintln!(
+        "sitl: ground stations: listen on udp port 14550 (QGroundControl, `mavproxy.py --master udpin:0.0.0.0:14550`, \
+         pymavlink `udpin:0.0.0.0:14550`) or 14540 (MAVSDK `udpin://0.0.0.0:14540`)"
+    );
 
     enum Ended {
         Autopilot(Option<i32>),

@@ -52,6 +52,13 @@ struct Args {
     /// Busy-poll window in microseconds before a blocking receive.
     #[arg(long, default_value_t = 300)]
     spin_us: u64,
+    /// Ground-station link udpout:HOST:PORT (repeatable; replaces the defaults
+    /// udpout:127.0.0.1:14550 for QGC/MAVProxy/pymavlink and udpout:127.0.0.1:14540 for MAVSDK).
+    #[arg(long, value_parser = autopilot::gcs::parse_gcs_link)]
+    gcs: Vec<SocketAddr>,
+    /// Send no ground-station telemetry.
+    #[arg(long)]
+    no_gcs: bool,
     /// Stop when standard input closes (used by the `sitl` launcher).
     #[arg(long, hide = true)]
     watch_stdin: bool,
@@ -84,7 +91,20 @@ fn real_main() -> Result<()> {
         report: args.report,
         spin: Duration::from_micros(args.spin_us),
         vehicle: doc.name.clone(),
+        gcs: if args.no_gcs {
+            vec![]
+        } else if args.gcs.is_empty() {
+            autopilot::gcs::DEFAULT_GCS_LINKS
+                .iter()
+                .map(|a| a.parse().expect("valid default"))
+                .collect()
+        } else {
+            args.gcs.clone()
+        },
     };
+    for g in &opts.gcs {
+        eprintln!("autopilot: ground-station telemetry to udp://{g}");
+    }
     let report = node::run(&mut ap, &opts, stop)
         .with_context(|| format!("simulator link to udp://{}", opts.sim))?;
     eprintln!(
