@@ -1,0 +1,11 @@
+#!/usr/bin/env bash
+# Builds everything and flies the default flight in SITL (two processes over UDP), writing the
+# summary to out/summary.json. Any arguments replace the default flight and go to `sitl`,
+# e.g. scripts/fly.sh --scenario box --vehicle qball-x4 --controller se3
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cargo build --release --workspace
+if [ "$#" -eq 0 ]; then
+  set -- --scenario hover
+fi
+exec ./target/release/sitl --summary-json out/summary.json "$@"

@@ -1,0 +1,9 @@
+#!/usr/bin/env bash
+# The whole test suite, exactly as CI runs it (.ci/run calls this script).
+# Needs only the Rust toolchain; builds the release binaries the end-to-end tests launch.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+echo "== format";  cargo fmt --all -- --check
+echo "== build";   cargo build --release --workspace --all-targets
+echo "== lint";    cargo clippy --release --workspace --all-targets -q -- -D warnings
+echo "== test";    cargo test --release --workspace
