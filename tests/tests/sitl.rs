@@ -383,3 +383,129 @@ fn bad_files_and_options_get_errors_that_say_what_is_wrong() {
         "{err}"
     );
 }
+
+/// Processes whose command line mentions `needle` (the per-test work directory).
+fn processes_mentioning(needle: &str) -> Vec<String> {
+    let out = Command::new("pgrep").args(["-f", needle]).output().unwrap();
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(str::to_string)
+        .collect()
+}
+
+fn wait_until_gone(needle: &str, limit: Duration) {
+    let start = Instant::now();
+    while !processes_mentioning(needle).is_empty() {
+        assert!(
+            start.elapsed() < limit,
+            "processes left behind: {:?}",
+            processes_mentioning(needle)
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn start_serving_sitl(dir: &Path) -> Child {
+    let child = Command::new(env!("CARGO_BIN_EXE_sitl"))
+        .arg("--work-dir")
+        .arg(dir.join("work"))
+        .args(["--speed", "max"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Both children are up once they mention the work dir in their command lines.
+    let needle = dir.join("work").display().to_string();
+    let start = Instant::now();
+    while processes_mentioning(&needle).len() < 2 {
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "children did not start"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    child
+}
+
+#[test]
+fn ctrl_c_stops_both_children_cleanly() {
+    bin_dir();
+    let dir = scratch("ctrl-c");
+    let sitl = start_serving_sitl(&dir);
+    std::thread::sleep(Duration::from_millis(500));
+    Command::new("kill")
+        .args(["-INT", &sitl.id().to_string()])
+        .status()
+        .unwrap();
+    let out = wait_with_deadline(sitl, Duration::from_secs(15));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("interrupted"), "{err}");
+    assert_eq!(out.status.code(), Some(4), "aborted");
+    wait_until_gone(
+        &dir.join("work").display().to_string(),
+        Duration::from_secs(5),
+    );
+    // Both wrote their reports on the way out: a clean stop, not a kill.
+    assert!(dir.join("work/simulator-report.json").exists());
+    assert!(dir.join("work/autopilot-report.json").exists());
+}
+
+#[test]
+fn killing_the_launcher_leaves_no_orphans() {
+    bin_dir();
+    let dir = scratch("kill-9");
+    let mut sitl = start_serving_sitl(&dir);
+    sitl.kill().unwrap(); // SIGKILL: no chance to clean up
+    sitl.wait().unwrap();
+    wait_until_gone(
+        &dir.join("work").display().to_string(),
+        Duration::from_secs(5),
+    );
+}
+
+#[test]
+fn a_restarted_simulator_resets_the_autopilot() {
+    let dir = scratch("sim-restart");
+    let port = {
+        let s = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        s.local_addr().unwrap().port()
+    };
+    let sim_cmd = || {
+        Command::new(bin_dir().join("simulator"))
+            .args(["--port", &port.to_string(), "--speed", "max", "--report"])
+            .arg(dir.join("sim.json"))
+            .stdin(Stdio::piped())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    let mut first = sim_cmd();
+    let mut ap = autopilot(&[
+        "--sim",
+        &format!("127.0.0.1:{port}"),
+        "--sim-timeout",
+        "0.3",
+    ])
+    .spawn()
+    .unwrap();
+    std::thread::sleep(Duration::from_millis(700));
+    first.kill().unwrap();
+    first.wait().unwrap();
+    std::thread::sleep(Duration::from_millis(800));
+    let mut second = sim_cmd();
+    std::thread::sleep(Duration::from_millis(700));
+    drop(ap.stdin.take());
+    drop(second.stdin.take());
+    let _ = Command::new("kill")
+        .args(["-INT", &ap.id().to_string()])
+        .status();
+    let out = wait_with_deadline(ap, Duration::from_secs(10));
+    let _ = second.kill();
+    let _ = second.wait();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("simulator silent"), "{err}");
+    assert!(err.contains("simulator is back"), "{err}");
+    assert!(err.contains("restarted); resetting"), "{err}");
+}
