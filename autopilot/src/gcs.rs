@@ -39,6 +39,26 @@ pub fn parse_gcs_link(s: &str) -> Result<SocketAddr, String> {
 /// PX4 SITL's default ground-station links.
 pub const DEFAULT_GCS_LINKS: [&str; 2] = ["127.0.0.1:14550", "127.0.0.1:14540"];
 
+/// The vehicle's HEARTBEAT: a PX4 quadrotor, armed or not, in Hold.
+pub fn heartbeat(armed: bool) -> MavMessage {
+    let mut base_mode = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+    if armed {
+        base_mode |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
+    }
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: px4_custom_mode(4, 3),
+        mavtype: MavType::MAV_TYPE_QUADROTOR,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+        base_mode,
+        system_status: if armed {
+            MavState::MAV_STATE_ACTIVE
+        } else {
+            MavState::MAV_STATE_STANDBY
+        },
+        mavlink_version: 3,
+    })
+}
+
 #[derive(Debug)]
 pub struct Telemetry {
     socket: UdpSocket,
@@ -83,23 +103,7 @@ impl Telemetry {
         }
         self.buf.clear();
         if Self::due(&mut self.last_heartbeat, Duration::from_secs(1)) {
-            let mut base_mode = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
-            if armed {
-                base_mode |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
-            }
-            let msg = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-                custom_mode: px4_custom_mode(4, 3),
-                mavtype: MavType::MAV_TYPE_QUADROTOR,
-                autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
-                base_mode,
-                system_status: if armed {
-                    MavState::MAV_STATE_ACTIVE
-                } else {
-                    MavState::MAV_STATE_STANDBY
-                },
-                mavlink_version: 3,
-            });
-            self.push(&msg);
+            self.push(&heartbeat(armed));
         }
         if let (Some(n), Some(l)) = (nav, local) {
             if Self::due(&mut self.last_state, Duration::from_millis(100)) {

@@ -17,7 +17,6 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use link::codec::{encode, Decoder};
-use link::common::{MavAutopilot, MavModeFlag, MavState, MavType, HEARTBEAT_DATA};
 use link::hil::{GpsFix, SensorFrame, TruthState};
 use link::mavlink::{MavHeader, MavlinkVersion};
 use link::udp::{LockstepSocket, MAX_DATAGRAM};
@@ -113,7 +112,7 @@ pub fn run(
             encode(
                 MavlinkVersion::V2,
                 header(&mut seq),
-                &heartbeat(ap.armed()),
+                &crate::gcs::heartbeat(ap.armed()),
                 &mut tx,
             );
             socket.send_to(&tx, opts.sim)?;
@@ -248,23 +247,4 @@ fn header(seq: &mut u8) -> MavHeader {
     };
     *seq = seq.wrapping_add(1);
     h
-}
-
-fn heartbeat(armed: bool) -> MavMessage {
-    let mut base_mode = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
-    if armed {
-        base_mode |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
-    }
-    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-        custom_mode: 0,
-        mavtype: MavType::MAV_TYPE_QUADROTOR,
-        autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
-        base_mode,
-        system_status: if armed {
-            MavState::MAV_STATE_ACTIVE
-        } else {
-            MavState::MAV_STATE_STANDBY
-        },
-        mavlink_version: 3,
-    })
 }
