@@ -4,8 +4,9 @@
 //! Pipeline per step: state source -> commander (arming, land detector) -> navigation
 //! (scenario) -> position controller -> mixer. Ground truth, when present, also feeds the score.
 //!
-//! State source: until the estimators land (issue 3) the controllers fly on ground truth from
-//! HIL_STATE_QUATERNION, as the only [`StateSource`]; the summary says so (`estimator: "truth"`).
+//! State source: the error-state EKF on the simulated sensors ([`EstimatorFrontEnd`]); under
+//! the debug parameter `state_source = "truth"` the simulator's ground truth instead (the
+//! summary then says `"estimator": "truth"`). Truth otherwise only feeds the scores.
 
 use link::airframe::{Airframe, VehicleDoc, VehicleError};
 use link::geo::{Geodetic, LocalFrame};
@@ -18,26 +19,22 @@ use crate::control::cascade::Cascade;
 use crate::control::mixer::Mixer;
 use crate::control::se3::Se3;
 use crate::control::{ControllerKind, PositionController, ThrustLimits};
+use crate::estimation::eskf::frontend::EstimatorStats;
+use crate::estimation::eskf::EstimatorFrontEnd;
 use crate::navigation::scenario::{Guidance, Phase, ScenarioRunner};
-use crate::params::AutopilotParams;
-use crate::score::{ScoreSummary, TrackingScore};
+use crate::params::{AutopilotParams, StateSourceKind};
+use crate::score::{EstimatorScore, EstimatorSummary, ScoreSummary, TrackingScore};
 use crate::types::{MotorCommands, NavState, PositionSetpoint, ThrustTorque};
 
 /// Where the controllers' state comes from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum StateSource {
-    /// Simulator ground truth (temporary, until the estimators land).
+#[derive(Debug)]
+enum StateSource {
+    Eskf(Box<EstimatorFrontEnd>),
     Truth,
 }
 
-impl StateSource {
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Truth => "truth",
-        }
-    }
-}
+/// How long the score keeps past truth, to compare GPS fixes at their measurement time.
+const TRUTH_HISTORY_US: u64 = 500_000;
 
 /// Inputs of one step: one simulator frame.
 #[derive(Debug, Clone, Copy)]
@@ -80,8 +77,10 @@ struct LandDetector {
 
 const CONTACT_CONFIRM_S: f64 = 0.2;
 const LAND_CONFIRM_S: f64 = 0.5;
-/// Seconds after the first valid state before a scenario arms.
-const ARM_DELAY_S: f64 = 1.0;
+/// Seconds the state must have been valid before a scenario arms: long enough for the
+/// estimator to settle on the ground (heading from the magnetometer, baro offset, biases), as
+/// PX4's preflight checks wait for EKF2's test ratios.
+const ARM_DELAY_S: f64 = 8.0;
 
 impl LandDetector {
     /// Returns (ground contact, landed).
@@ -112,6 +111,8 @@ pub struct Autopilot {
     mixer: Mixer,
     source: StateSource,
     local: Option<LocalFrame>,
+    estimator_score: EstimatorScore,
+    truth_history: std::collections::VecDeque<(u64, Vector3<f64>)>,
     home: Option<Geodetic>,
     scenario: Option<Scenario>,
     runner: Option<ScenarioRunner>,
@@ -143,6 +144,7 @@ impl Autopilot {
     pub fn new(
         doc: &VehicleDoc,
         controller: Option<ControllerKind>,
+        state_source: Option<StateSourceKind>,
         home: Option<Geodetic>,
         scenario: Option<Scenario>,
     ) -> Result<Self, AutopilotError> {
@@ -150,6 +152,9 @@ impl Autopilot {
         params.validate().map_err(|(f, m)| doc.field_error(&f, m))?;
         if let Some(c) = controller {
             params.control.controller = c;
+        }
+        if let Some(s) = state_source {
+            params.state_source = s;
         }
         Ok(Self::with_params(
             doc.airframe.clone(),
@@ -183,11 +188,19 @@ impl Autopilot {
             }
         };
         let mixer = Mixer::new(&airframe, c.idle_thrust_fraction, c.actuator_lead_gain);
+        let source = match params.state_source {
+            StateSourceKind::Eskf => {
+                StateSource::Eskf(Box::new(EstimatorFrontEnd::new(params.eskf.clone(), home)))
+            }
+            StateSourceKind::Truth => StateSource::Truth,
+        };
         Self {
             controller,
             mixer,
-            source: StateSource::Truth,
+            source,
             local: home.map(LocalFrame::new),
+            estimator_score: EstimatorScore::default(),
+            truth_history: std::collections::VecDeque::new(),
             home,
             scenario,
             runner: None,
@@ -224,6 +237,7 @@ impl Autopilot {
         let t_s = t_us as f64 * 1e-6;
 
         let nav = self.nav_state(input);
+        self.score_estimate(input, nav.as_ref());
         let true_pos = input
             .truth
             .and_then(|tr| self.local.map(|l| l.to_ned(&tr.position)));
@@ -325,7 +339,7 @@ impl Autopilot {
     }
 
     fn nav_state(&mut self, input: &StepInput<'_>) -> Option<NavState> {
-        match self.source {
+        match &mut self.source {
             StateSource::Truth => {
                 let tr = input.truth?;
                 let local = *self
@@ -339,6 +353,45 @@ impl Autopilot {
                     attitude: tr.attitude,
                     rates_frd_radps: tr.rates_frd_radps,
                 })
+            }
+            StateSource::Eskf(est) => {
+                let nav = est.step(input.sensors, input.gps);
+                if self.local.is_none() {
+                    self.local = est.local_frame().copied();
+                }
+                nav
+            }
+        }
+    }
+
+    /// Scores the estimate and the raw GPS against truth.
+    fn score_estimate(&mut self, input: &StepInput<'_>, nav: Option<&NavState>) {
+        let (Some(tr), Some(local)) = (input.truth, self.local) else {
+            return;
+        };
+        let true_pos = local.to_ned(&tr.position);
+        self.truth_history.push_back((tr.time_us, true_pos));
+        while self
+            .truth_history
+            .front()
+            .is_some_and(|(t, _)| tr.time_us.saturating_sub(*t) > TRUTH_HISTORY_US)
+        {
+            self.truth_history.pop_front();
+        }
+        if let StateSource::Eskf(_) = self.source {
+            if let Some(n) = nav {
+                self.estimator_score.record_estimate(
+                    &n.pos_ned_m,
+                    &n.attitude,
+                    &true_pos,
+                    &tr.attitude,
+                );
+            }
+            if let Some(g) = input.gps {
+                if let Some((_, p)) = self.truth_history.iter().find(|(t, _)| *t == g.time_us) {
+                    self.estimator_score
+                        .record_gps(&local.to_ned(&g.position), p);
+                }
             }
         }
     }
@@ -377,8 +430,27 @@ impl Autopilot {
         self.controller.kind()
     }
 
-    pub fn state_source(&self) -> StateSource {
-        self.source
+    /// `"eskf"` or `"truth"`.
+    pub fn state_source(&self) -> &'static str {
+        self.params.state_source.name()
+    }
+
+    /// The estimator's accuracy against truth (empty when flying on truth).
+    pub fn estimator_score(&self) -> EstimatorSummary {
+        self.estimator_score.summary()
+    }
+
+    /// The estimator's input and fusion counters (None when flying on truth).
+    pub fn estimator_stats(&self) -> Option<EstimatorStats> {
+        self.estimator().map(EstimatorFrontEnd::stats)
+    }
+
+    /// The estimator front-end, for logs (None when flying on truth).
+    pub fn estimator(&self) -> Option<&EstimatorFrontEnd> {
+        match &self.source {
+            StateSource::Eskf(e) => Some(e),
+            StateSource::Truth => None,
+        }
     }
 
     pub fn landed_at_s(&self) -> Option<f64> {

@@ -25,8 +25,9 @@ use serde::Serialize;
 
 use crate::core::{Autopilot, FlightStatus, StepInput};
 
+use crate::estimation::eskf::frontend::EstimatorStats;
 use crate::navigation::scenario::Phase;
-use crate::score::ScoreSummary;
+use crate::score::{EstimatorSummary, ScoreSummary};
 
 #[derive(Debug, Clone)]
 pub struct NodeOptions {
@@ -62,6 +63,23 @@ pub struct Report {
     pub link_unknown_ids: u64,
     #[serde(flatten)]
     pub score: ScoreSummary,
+    #[serde(flatten)]
+    pub estimator_score: EstimatorSummary,
+    /// Fraction of all GPS, baro and mag fusions whose innovation test ratio was below 1.
+    pub innovation_pass_fraction: Option<f64>,
+    pub estimator_stats: Option<EstimatorStats>,
+}
+
+/// Fraction of gated fusions (every aiding source) with a test ratio below 1.
+pub fn pass_fraction(s: &EstimatorStats) -> f64 {
+    let all = [s.gps_pos, s.gps_vel, s.baro, s.mag];
+    let accepted: u64 = all.iter().map(|c| c.accepted).sum();
+    let gated: u64 = all.iter().map(|c| c.accepted + c.rejected).sum();
+    if gated == 0 {
+        1.0
+    } else {
+        accepted as f64 / gated as f64
+    }
 }
 
 const HEARTBEAT_INTERVAL: Duration = Duration::from_millis(200);
@@ -86,7 +104,7 @@ pub fn run(
         "autopilot: {} ({} control, {} state); waiting for the simulator at udp://{}",
         opts.vehicle,
         ap.controller(),
-        ap.state_source().name(),
+        ap.state_source(),
         opts.sim
     );
     let mut telemetry = crate::gcs::Telemetry::new(opts.gcs.clone())?;
@@ -210,7 +228,10 @@ pub fn run(
         vehicle: opts.vehicle.clone(),
         scenario: ap.scenario_name(),
         controller: ap.controller().to_string(),
-        estimator: ap.state_source().name(),
+        estimator: ap.state_source(),
+        estimator_score: ap.estimator_score(),
+        innovation_pass_fraction: ap.estimator_stats().map(|s| pass_fraction(&s)),
+        estimator_stats: ap.estimator_stats(),
         sim_time_s: last_time.unwrap_or(0) as f64 * 1e-6,
         landed_at_s: ap.landed_at_s(),
         frames,

@@ -5,6 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::control::ControllerKind;
+use crate::estimation::eskf::EskfParams;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -83,12 +84,49 @@ impl Default for ControlParams {
     }
 }
 
+/// Where the controllers' state comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StateSourceKind {
+    /// The error-state EKF on the simulated sensors (the default).
+    #[default]
+    Eskf,
+    /// Debug only: the simulator's ground truth (HIL_STATE_QUATERNION). Flights on truth say so
+    /// in their summary (`"estimator": "truth"`).
+    Truth,
+}
+
+impl std::str::FromStr for StateSourceKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "eskf" => Ok(Self::Eskf),
+            "truth" => Ok(Self::Truth),
+            _ => Err(format!(
+                "state source must be `eskf` or `truth` (debug), got {s:?}"
+            )),
+        }
+    }
+}
+
+impl StateSourceKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Eskf => "eskf",
+            Self::Truth => "truth",
+        }
+    }
+}
+
 /// Everything of the `[autopilot]` table.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct AutopilotParams {
+    /// `eskf` (default) or `truth` (debug).
+    pub state_source: StateSourceKind,
     pub control: ControlParams,
     pub scenario: ScenarioParams,
+    pub eskf: EskfParams,
 }
 
 /// Bring-up scenario parameters.

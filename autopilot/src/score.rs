@@ -157,3 +157,90 @@ mod tests {
         assert!(m.overshoot_pct > 1.0);
     }
 }
+
+/// Estimator accuracy against truth, and the raw GPS error for comparison.
+#[derive(Debug, Clone, Default)]
+pub struct EstimatorScore {
+    n: u64,
+    horizontal_sq: f64,
+    vertical_sq: f64,
+    attitude_sq_deg2: f64,
+    max_horizontal_m: f64,
+    gps_n: u64,
+    gps_horizontal_sq: f64,
+    gps_vertical_sq: f64,
+}
+
+/// The finished estimator score.
+#[derive(Debug, Clone, Serialize)]
+pub struct EstimatorSummary {
+    pub est_samples: u64,
+    pub est_rms_horizontal_m: f64,
+    pub est_rms_vertical_m: f64,
+    pub est_max_horizontal_m: f64,
+    pub est_attitude_rms_deg: f64,
+    pub gps_rms_horizontal_m: f64,
+    pub gps_rms_vertical_m: f64,
+}
+
+impl EstimatorScore {
+    /// One estimate against the truth at the same time.
+    pub fn record_estimate(
+        &mut self,
+        est_pos_ned: &Vector3<f64>,
+        est_attitude: &nalgebra::UnitQuaternion<f64>,
+        true_pos_ned: &Vector3<f64>,
+        true_attitude: &nalgebra::UnitQuaternion<f64>,
+    ) {
+        let e = est_pos_ned - true_pos_ned;
+        let h2 = e.x * e.x + e.y * e.y;
+        self.n += 1;
+        self.horizontal_sq += h2;
+        self.vertical_sq += e.z * e.z;
+        self.max_horizontal_m = self.max_horizontal_m.max(h2.sqrt());
+        let a = est_attitude.angle_to(true_attitude).to_degrees();
+        self.attitude_sq_deg2 += a * a;
+    }
+
+    /// One raw GPS position against the truth at its measurement time.
+    pub fn record_gps(&mut self, gps_pos_ned: &Vector3<f64>, true_pos_ned: &Vector3<f64>) {
+        let e = gps_pos_ned - true_pos_ned;
+        self.gps_n += 1;
+        self.gps_horizontal_sq += e.x * e.x + e.y * e.y;
+        self.gps_vertical_sq += e.z * e.z;
+    }
+
+    pub fn summary(&self) -> EstimatorSummary {
+        let rms = |sq: f64, n: u64| if n > 0 { (sq / n as f64).sqrt() } else { 0.0 };
+        EstimatorSummary {
+            est_samples: self.n,
+            est_rms_horizontal_m: rms(self.horizontal_sq, self.n),
+            est_rms_vertical_m: rms(self.vertical_sq, self.n),
+            est_max_horizontal_m: self.max_horizontal_m,
+            est_attitude_rms_deg: rms(self.attitude_sq_deg2, self.n),
+            gps_rms_horizontal_m: rms(self.gps_horizontal_sq, self.gps_n),
+            gps_rms_vertical_m: rms(self.gps_vertical_sq, self.gps_n),
+        }
+    }
+}
+
+#[cfg(test)]
+mod estimator_tests {
+    use super::*;
+    use nalgebra::UnitQuaternion;
+
+    #[test]
+    fn estimator_rms_of_known_offsets() {
+        let mut s = EstimatorScore::default();
+        let q = UnitQuaternion::identity();
+        let q1 = UnitQuaternion::from_euler_angles(0.0, 0.0, 1f64.to_radians());
+        s.record_estimate(&Vector3::new(0.3, 0.4, 0.1), &q1, &Vector3::zeros(), &q);
+        s.record_gps(&Vector3::new(1.0, 0.0, 2.0), &Vector3::zeros());
+        let m = s.summary();
+        assert!((m.est_rms_horizontal_m - 0.5).abs() < 1e-12);
+        assert!((m.est_rms_vertical_m - 0.1).abs() < 1e-12);
+        assert!((m.est_attitude_rms_deg - 1.0).abs() < 1e-9);
+        assert!((m.gps_rms_horizontal_m - 1.0).abs() < 1e-12);
+        assert!((m.gps_rms_vertical_m - 2.0).abs() < 1e-12);
+    }
+}

@@ -30,7 +30,14 @@ fn fly(vehicle: &str, controller: ControllerKind, scenario: &str, wind: Wind, se
     };
     let mut sim = Simulation::from_vehicle(&doc, config.clone()).unwrap();
     let scenario = Scenario::builtin(scenario).unwrap();
-    let mut ap = Autopilot::new(&doc, Some(controller), Some(config.home), Some(scenario)).unwrap();
+    let mut ap = Autopilot::new(
+        &doc,
+        Some(controller),
+        Some(autopilot::params::StateSourceKind::Truth),
+        Some(config.home),
+        Some(scenario),
+    )
+    .unwrap();
     let local = *sim.local_frame();
     let mut hold_max: f64 = 0.0;
     let (mut hold_sq, mut hold_n) = (0.0, 0u32);

@@ -308,16 +308,12 @@ impl Quadrotor {
         }
     }
 
-    /// Specific force in the body frame (what an ideal accelerometer reads), m/s^2.
+    /// Specific force in the body frame (what an ideal accelerometer reads), m/s^2, from
+    /// `accel_ned_mps2` (the last step's, or the frame mean the simulation sets).
     pub fn specific_force_frd(&self) -> Vector3<f64> {
-        let a = if self.on_ground {
-            Vector3::zeros()
-        } else {
-            self.accel_ned_mps2
-        };
         self.state
             .attitude
-            .inverse_transform_vector(&(a - Vector3::new(0.0, 0.0, GRAVITY_MPS2)))
+            .inverse_transform_vector(&(self.accel_ned_mps2 - Vector3::new(0.0, 0.0, GRAVITY_MPS2)))
     }
 
     /// Angular momentum in NED, kg m^2/s.

@@ -187,12 +187,17 @@ impl Simulation {
             }
         }
         let motors = &motors;
+        let v_start = self.quad.state.vel_ned_mps;
         for _ in 0..self.substeps {
             let wind = self.wind.step(self.physics_dt_s);
             if let Some(ev) = self.quad.step(motors, &wind, self.physics_dt_s) {
                 self.record_contact(ev);
             }
         }
+        // The accelerometer reports the mean specific force over its sample period (a
+        // delta-velocity IMU), so a contact impulse shorter than the period still shows.
+        self.quad.accel_ned_mps2 =
+            (self.quad.state.vel_ned_mps - v_start) * (1e6 / self.frame_us as f64);
         self.time_us += self.frame_us;
         self.sample();
         &self.current

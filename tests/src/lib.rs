@@ -24,6 +24,8 @@ pub struct LaunchOptions {
     pub scenario: Option<String>,
     pub vehicle: String,
     pub controller: Option<String>,
+    /// `eskf` (default) or `truth` (debug).
+    pub state_source: Option<String>,
     /// `1`, `N` or `max`.
     pub speed: String,
     pub seed: u64,
@@ -221,6 +223,9 @@ pub async fn launch(
     }
     if let Some(c) = &opts.controller {
         ap_args.extend(["--controller".into(), c.clone()]);
+    }
+    if let Some(s) = &opts.state_source {
+        ap_args.extend(["--state-source".into(), s.clone()]);
     }
     let mut ap = match spawn(&opts.bin_dir.join("autopilot"), &ap_args, Stdio::inherit()) {
         Ok(c) => Proc::new(c),

@@ -40,6 +40,10 @@ struct Args {
     /// Default: the vehicle file's `autopilot.control.controller` (cascade).
     #[arg(long)]
     controller: Option<ControllerKind>,
+    /// State the controllers fly on: eskf (the error-state EKF on the simulated sensors, the
+    /// default) or truth (debug: the simulator's ground truth; the report says so).
+    #[arg(long)]
+    state_source: Option<autopilot::params::StateSourceKind>,
     /// Geodetic home LAT,LON,ALT, the local origin (default: the first position received).
     #[arg(long, value_parser = Geodetic::parse)]
     home: Option<Geodetic>,
@@ -81,7 +85,13 @@ fn real_main() -> Result<()> {
         Some(name) => Some(Scenario::builtin(name).map_err(anyhow::Error::msg)?),
         None => None,
     };
-    let mut ap = Autopilot::new(&doc, args.controller, args.home, scenario)?;
+    let mut ap = Autopilot::new(
+        &doc,
+        args.controller,
+        args.state_source,
+        args.home,
+        scenario,
+    )?;
     let stop = link::shutdown::install(args.watch_stdin).context("installing signal handlers")?;
     let opts = NodeOptions {
         sim: args.sim,

@@ -40,6 +40,7 @@ fn batch_flight(vehicle: &str, scenario: &str) -> Result<(f64, f64)> {
     let mut ap = Autopilot::new(
         &doc,
         None,
+        None,
         Some(config.home),
         Some(Scenario::builtin(scenario).map_err(anyhow::Error::msg)?),
     )?;
@@ -68,6 +69,7 @@ async fn main() -> Result<()> {
             scenario: Some(args.scenario.clone()),
             vehicle: args.vehicle.clone(),
             controller: None,
+            state_source: None,
             speed: "max".into(),
             seed: 1,
             home: "47.397742,8.545594,488".into(),

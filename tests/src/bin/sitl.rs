@@ -26,6 +26,10 @@ struct Args {
     /// Position controller: cascade (seed 1) or se3 (seed 2).
     #[arg(long)]
     controller: Option<String>,
+    /// State the controllers fly on: eskf (default: the error-state EKF on the simulated
+    /// sensors) or truth (debug: simulator ground truth; the summary says so).
+    #[arg(long)]
+    state_source: Option<String>,
     /// Simulated time per wall-clock time: 1, N or max. Default: max with a scenario, 1 without.
     #[arg(long)]
     speed: Option<String>,
@@ -90,6 +94,7 @@ async fn real_main() -> Result<i32> {
         scenario: args.scenario.clone(),
         vehicle: args.vehicle.clone(),
         controller: args.controller.clone(),
+        state_source: args.state_source.clone(),
         speed,
         seed: args.seed,
         home: args.home.clone(),

@@ -1,1 +1,1243 @@
-//! Seed 2, section VI: the error-state EKF.
+//! Seed 2, section VI: the error-state EKF (ES-EKF), after Sola, "Quaternion kinematics for the
+//! error-state Kalman filter" (2017), with the global-frame gravity held fixed.
+//!
+//! # State
+//!
+//! * Nominal state [`NominalState`]: position `p` (NED, m), velocity `v` (NED, m/s), attitude `q`
+//!   (unit quaternion, body FRD -> NED), accelerometer bias `a_b` (FRD, m/s^2), gyro bias `w_b`
+//!   (FRD, rad/s). Gravity is `g = (0, 0, link::GRAVITY_MPS2)` in NED.
+//! * Error state (15): `[dp, dv, dtheta, da_b, dw_b]`, indices [`POS`], [`VEL`], [`ATT`],
+//!   [`ACCEL_BIAS`], [`GYRO_BIAS`]. The angular error is LOCAL (body frame):
+//!   `q_true = q ⊗ Exp(dtheta)` (Sola sec. 5.3.3, 7.1).
+//!
+//! # Predict ([`Eskf::predict`]), at the IMU rate
+//!
+//! Inputs: specific force `a_m` (FRD, m/s^2) and rate `w_m` (FRD, rad/s) averaged over the step,
+//! step `dt_s`. Nominal kinematics (Sola eq. 260, local-error form):
+//! `p += v dt + 1/2 (R(a_m - a_b) + g) dt^2`, `v += (R(a_m - a_b) + g) dt`,
+//! `q = q ⊗ Exp((w_m - w_b) dt)`; the specific force is rotated with the mid-step attitude.
+//! Covariance: `P = Fx P Fx^T + Fi Qi Fi^T` (Sola eq. 269-270) with
+//! `dv/dtheta = -R [a_m - a_b]x dt`, `dv/da_b = -R dt`, `dtheta/dtheta = R((w_m - w_b) dt)^T`,
+//! `dtheta/dw_b = -I dt`, and `Qi = diag(s_a^2 dt, s_w^2 dt, s_ab^2 dt, s_wb^2 dt)` from the
+//! continuous noise densities of [`EskfParams`]. `Fx` is applied block-wise (3x3 blocks), so a
+//! predict is a few hundred flops, allocation-free.
+//!
+//! # Fusions (one file per aiding source)
+//!
+//! [`gps`] (position and velocity, against the delayed state), [`baro`] (height above the
+//! barometric reference), [`mag`] (heading). Each fusion computes all innovations and their
+//! variances `S = H P H^T + R` first and gates them PX4-style: `test_ratio = nu^2 / (gate^2 S)`
+//! per axis, the largest is reported, and above 1 the whole measurement is rejected
+//! ([`FusionReport::accepted`] false, nothing changes). Accepted measurements are fused one
+//! scalar at a time (equivalent to the batch update for a diagonal `R`) with the Joseph form
+//! `P = (I - K H) P (I - K H)^T + K R K^T` (seed 2's equation); the summed error estimate is then
+//! injected into the nominal state and the error is reset with `G = diag(I, I, I - [dtheta/2]x,
+//! I, I)`, `P = G P G^T` (Sola sec. 6.2-6.3). After every fusion `P` is symmetrised (the predict
+//! keeps it symmetric by construction) and after every step its diagonal is bounded (see
+//! [`Eskf::covariance`]).
+//!
+//! # Measurement delay
+//!
+//! The filter keeps a short ring of past nominal positions and velocities ([`HISTORY_LEN`]
+//! predict steps, about 0.25 s at 250 Hz). A delayed measurement (GPS: measured `age_s` before
+//! now) is compared with the buffered nominal state at its measurement time, shifted by every
+//! correction injected since (the corrections are assumed constant over the short delay), and
+//! fused into the CURRENT error state with `H_pos = [I, -age I, 0, 0, 0]` (first order:
+//! `dp(t - age) = dp(t) - age dv(t)`) and `H_vel = [0, I, 0, 0, 0]`. This is the simple
+//! alternative to PX4's delayed-horizon filter; its error is second order in the delay.
+//!
+//! The sensor front-end that turns HIL frames into these calls (timestamps, validation,
+//! alignment, bookkeeping) is [`frontend::EstimatorFrontEnd`].
+
+pub mod baro;
+pub mod frontend;
+pub mod gps;
+mod history;
+pub mod mag;
+
+use link::GRAVITY_MPS2;
+use nalgebra::{Matrix3, SMatrix, SVector, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+
+use history::History;
+
+pub use frontend::EstimatorFrontEnd;
+pub use history::HISTORY_LEN;
+
+/// Dimension of the error state.
+pub const ERROR_DIM: usize = 15;
+/// Index of `dp` (NED, m) in the error state.
+pub const POS: usize = 0;
+/// Index of `dv` (NED, m/s).
+pub const VEL: usize = 3;
+/// Index of `dtheta` (local/body rotation vector, rad).
+pub const ATT: usize = 6;
+/// Index of `da_b` (FRD, m/s^2).
+pub const ACCEL_BIAS: usize = 9;
+/// Index of `dw_b` (FRD, rad/s).
+pub const GYRO_BIAS: usize = 12;
+
+/// Error-state covariance.
+pub type Covariance = SMatrix<f64, ERROR_DIM, ERROR_DIM>;
+/// An error-state vector (or a measurement Jacobian row).
+pub type ErrorVector = SVector<f64, ERROR_DIM>;
+
+/// Longest step [`Eskf::predict`] integrates, s. Longer gaps are the front-end's business
+/// ([`Eskf::coast`]).
+pub const MAX_PREDICT_DT_S: f64 = 0.1;
+
+/// Bounds on the diagonal of `P`, per error block `[min, max]` variance (units squared of the
+/// block). The minimum keeps the filter from locking; the maximum keeps an unaided filter's
+/// numbers sane (100 m, 100 m/s, 1 rad, 1 m/s^2, 0.1 rad/s).
+const VARIANCE_BOUNDS: [[f64; 2]; 5] = [
+    [1e-6, 1e4],
+    [1e-6, 1e4],
+    [1e-10, 1.0],
+    [1e-12, 1.0],
+    [1e-14, 1e-2],
+];
+
+/// The ES-EKF's parameters, loaded once (serde, all fields default) and validated once
+/// ([`EskfParams::validate`]). The IMU noise defaults are the simulator's sensor defaults.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EskfParams {
+    // ---- process noise (continuous densities) ----
+    /// Accelerometer white noise density, m/s^2/sqrt(Hz).
+    pub accel_noise_mps2_per_rthz: f64,
+    /// Gyro white noise density, rad/s/sqrt(Hz).
+    pub gyro_noise_radps_per_rthz: f64,
+    /// Accelerometer bias random walk, m/s^3/sqrt(Hz).
+    pub accel_bias_random_walk_mps3_per_rthz: f64,
+    /// Gyro bias random walk, rad/s^2/sqrt(Hz).
+    pub gyro_bias_random_walk_radps2_per_rthz: f64,
+
+    // ---- initial uncertainty after alignment ----
+    /// 1-sigma initial velocity uncertainty per axis, m/s.
+    pub init_vel_sigma_mps: f64,
+    /// 1-sigma initial roll and pitch uncertainty, rad.
+    pub init_tilt_sigma_rad: f64,
+    /// 1-sigma initial heading uncertainty, rad.
+    pub init_yaw_sigma_rad: f64,
+    /// 1-sigma initial accelerometer bias per axis, m/s^2 (PX4 EKF2_ABIAS_INIT, 0.2 there for
+    /// uncalibrated IMUs; the simulated IMU's turn-on bias is 0.03). In hover this also bounds
+    /// the tilt error, since a horizontal bias and a tilt are indistinguishable there.
+    pub init_accel_bias_sigma_mps2: f64,
+    /// 1-sigma initial gyro bias per axis, rad/s (PX4 EKF2_GBIAS_INIT; simulated turn-on 0.002).
+    pub init_gyro_bias_sigma_radps: f64,
+
+    // ---- measurement noise ----
+    /// Floor on the GPS position noise (the fix's eph/epv are used when larger), m.
+    pub gps_pos_noise_min_m: f64,
+    /// GPS velocity noise per axis (HIL_GPS carries no speed accuracy), m/s.
+    pub gps_vel_noise_mps: f64,
+    /// Barometric altitude noise, m.
+    pub baro_noise_m: f64,
+    /// Magnetometer noise per axis, gauss; the heading noise is this over the horizontal field.
+    pub mag_noise_gauss: f64,
+    /// Floor on the heading noise, rad.
+    pub mag_heading_noise_min_rad: f64,
+    /// Magnetic declination (true heading = magnetic heading + declination), rad. The
+    /// simulator's dipole field has none.
+    pub mag_declination_rad: f64,
+    /// Random walk of the barometer's offset to the local frame, m/sqrt(s).
+    pub baro_offset_random_walk_m_per_rthz: f64,
+
+    // ---- innovation gates: a test ratio above 1 means an innovation beyond this many
+    // standard deviations of its predicted spread ----
+    /// GPS position gate, sigma (PX4 EKF2_GPS_P_GATE).
+    pub gps_pos_gate_sigma: f64,
+    /// GPS velocity gate, sigma (PX4 EKF2_GPS_V_GATE).
+    pub gps_vel_gate_sigma: f64,
+    /// Barometer gate, sigma (PX4 EKF2_BARO_GATE); also gates the baro-offset learning.
+    pub baro_gate_sigma: f64,
+    /// Heading gate, sigma (PX4 EKF2_HDG_GATE).
+    pub mag_gate_sigma: f64,
+
+    // ---- front-end ----
+    /// Seconds of stillness averaged for the alignment (tilt from gravity, heading from mag).
+    pub align_duration_s: f64,
+    /// Stillness: largest | |accel| - g | during the alignment, m/s^2.
+    pub align_max_accel_deviation_mps2: f64,
+    /// Stillness: largest |gyro| during the alignment, rad/s.
+    pub align_max_rate_radps: f64,
+    /// IMU steps longer than this are gaps: not integrated, coasted and counted, s.
+    pub max_imu_dt_s: f64,
+    /// At most this much of a gap is coasted at constant velocity, s.
+    pub max_coast_s: f64,
+    /// Unknown acceleration assumed during a gap (velocity uncertainty growth), m/s^2.
+    pub coast_accel_sigma_mps2: f64,
+    /// Unknown rotation rate assumed during a gap (attitude uncertainty growth), rad/s.
+    pub coast_rate_sigma_radps: f64,
+    /// Accelerometer samples above this magnitude are rejected as absurd, m/s^2 (20 g).
+    pub max_accel_mps2: f64,
+    /// Gyro samples above this magnitude are rejected as absurd, rad/s.
+    pub max_rate_radps: f64,
+    /// GPS fixes with a worse horizontal accuracy are not used, m.
+    pub gps_max_eph_m: f64,
+    /// GPS fixes with fewer satellites are not used (PX4 EKF2_REQ_NSATS).
+    pub gps_min_satellites: u8,
+    /// After GPS positions have been rejected this long, the position is reset to GPS, s.
+    pub gps_reset_timeout_s: f64,
+    /// After GPS velocities have been rejected this long, the velocity is reset to GPS, s.
+    /// (The simulator stops a landing vehicle within one physics step without an accelerometer
+    /// impulse; a real touchdown is milder but a stuck velocity must not outlive it.)
+    pub gps_vel_reset_timeout_s: f64,
+    /// The estimate stays valid this long without an accepted GPS position, s. PX4's
+    /// EKF2_NOAID_TOUT is 5 s; this IMU dead-reckons 10 s at 5 m/s within about 1 m.
+    pub dead_reckoning_timeout_s: f64,
+    /// The estimate is invalid while the horizontal position uncertainty exceeds this, m.
+    pub max_horizontal_pos_sigma_m: f64,
+    /// GPS is healthy while a position has been fused within this time, s.
+    pub gps_timeout_s: f64,
+    /// The barometer is healthy (and the height reference) while fused within this time, s.
+    pub baro_timeout_s: f64,
+    /// The magnetometer is healthy while a heading has been fused within this time, s.
+    pub mag_timeout_s: f64,
+    /// Magnetometer samples weaker than this are rejected, gauss.
+    pub mag_min_gauss: f64,
+    /// Magnetometer samples stronger than this are rejected, gauss.
+    pub mag_max_gauss: f64,
+}
+
+impl Default for EskfParams {
+    fn default() -> Self {
+        Self {
+            accel_noise_mps2_per_rthz: 3.0e-3,
+            gyro_noise_radps_per_rthz: 3.0e-4,
+            accel_bias_random_walk_mps3_per_rthz: 3.0e-4,
+            gyro_bias_random_walk_radps2_per_rthz: 2.0e-5,
+            init_vel_sigma_mps: 0.5,
+            init_tilt_sigma_rad: 0.02,
+            init_yaw_sigma_rad: 0.05,
+            init_accel_bias_sigma_mps2: 0.05,
+            init_gyro_bias_sigma_radps: 0.01,
+            gps_pos_noise_min_m: 0.3,
+            gps_vel_noise_mps: 0.1,
+            baro_noise_m: 0.1,
+            mag_noise_gauss: 0.005,
+            mag_heading_noise_min_rad: 0.005,
+            mag_declination_rad: 0.0,
+            baro_offset_random_walk_m_per_rthz: 0.01,
+            gps_pos_gate_sigma: 5.0,
+            gps_vel_gate_sigma: 5.0,
+            baro_gate_sigma: 5.0,
+            mag_gate_sigma: 5.0,
+            align_duration_s: 2.0,
+            align_max_accel_deviation_mps2: 1.0,
+            align_max_rate_radps: 0.2,
+            max_imu_dt_s: 0.1,
+            max_coast_s: 1.0,
+            coast_accel_sigma_mps2: 3.0,
+            coast_rate_sigma_radps: 0.1,
+            max_accel_mps2: 20.0 * GRAVITY_MPS2,
+            max_rate_radps: 35.0,
+            gps_max_eph_m: 5.0,
+            gps_min_satellites: 6,
+            gps_reset_timeout_s: 5.0,
+            gps_vel_reset_timeout_s: 1.0,
+            dead_reckoning_timeout_s: 15.0,
+            max_horizontal_pos_sigma_m: 5.0,
+            gps_timeout_s: 1.0,
+            baro_timeout_s: 0.5,
+            mag_timeout_s: 0.5,
+            mag_min_gauss: 0.05,
+            mag_max_gauss: 2.0,
+        }
+    }
+}
+
+impl EskfParams {
+    /// Checks every value; the error is `(field, message)`.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let positive = |name: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err((
+                    format!("eskf.{name}"),
+                    format!("must be a finite number > 0, got {v}"),
+                ))
+            }
+        };
+        for (n, v) in [
+            ("accel_noise_mps2_per_rthz", self.accel_noise_mps2_per_rthz),
+            ("gyro_noise_radps_per_rthz", self.gyro_noise_radps_per_rthz),
+            (
+                "accel_bias_random_walk_mps3_per_rthz",
+                self.accel_bias_random_walk_mps3_per_rthz,
+            ),
+            (
+                "gyro_bias_random_walk_radps2_per_rthz",
+                self.gyro_bias_random_walk_radps2_per_rthz,
+            ),
+            ("init_vel_sigma_mps", self.init_vel_sigma_mps),
+            ("init_tilt_sigma_rad", self.init_tilt_sigma_rad),
+            ("init_yaw_sigma_rad", self.init_yaw_sigma_rad),
+            (
+                "init_accel_bias_sigma_mps2",
+                self.init_accel_bias_sigma_mps2,
+            ),
+            (
+                "init_gyro_bias_sigma_radps",
+                self.init_gyro_bias_sigma_radps,
+            ),
+            ("gps_pos_noise_min_m", self.gps_pos_noise_min_m),
+            ("gps_vel_noise_mps", self.gps_vel_noise_mps),
+            ("baro_noise_m", self.baro_noise_m),
+            ("mag_noise_gauss", self.mag_noise_gauss),
+            ("mag_heading_noise_min_rad", self.mag_heading_noise_min_rad),
+            (
+                "baro_offset_random_walk_m_per_rthz",
+                self.baro_offset_random_walk_m_per_rthz,
+            ),
+            ("gps_pos_gate_sigma", self.gps_pos_gate_sigma),
+            ("gps_vel_gate_sigma", self.gps_vel_gate_sigma),
+            ("baro_gate_sigma", self.baro_gate_sigma),
+            ("mag_gate_sigma", self.mag_gate_sigma),
+            ("align_duration_s", self.align_duration_s),
+            (
+                "align_max_accel_deviation_mps2",
+                self.align_max_accel_deviation_mps2,
+            ),
+            ("align_max_rate_radps", self.align_max_rate_radps),
+            ("max_imu_dt_s", self.max_imu_dt_s),
+            ("max_coast_s", self.max_coast_s),
+            ("coast_accel_sigma_mps2", self.coast_accel_sigma_mps2),
+            ("coast_rate_sigma_radps", self.coast_rate_sigma_radps),
+            ("max_accel_mps2", self.max_accel_mps2),
+            ("max_rate_radps", self.max_rate_radps),
+            ("gps_max_eph_m", self.gps_max_eph_m),
+            ("gps_reset_timeout_s", self.gps_reset_timeout_s),
+            ("gps_vel_reset_timeout_s", self.gps_vel_reset_timeout_s),
+            ("dead_reckoning_timeout_s", self.dead_reckoning_timeout_s),
+            (
+                "max_horizontal_pos_sigma_m",
+                self.max_horizontal_pos_sigma_m,
+            ),
+            ("gps_timeout_s", self.gps_timeout_s),
+            ("baro_timeout_s", self.baro_timeout_s),
+            ("mag_timeout_s", self.mag_timeout_s),
+            ("mag_min_gauss", self.mag_min_gauss),
+            ("mag_max_gauss", self.mag_max_gauss),
+        ] {
+            positive(n, v)?;
+        }
+        if !self.mag_declination_rad.is_finite()
+            || self.mag_declination_rad.abs() > std::f64::consts::PI
+        {
+            return Err((
+                "eskf.mag_declination_rad".into(),
+                format!("must be within -pi..pi, got {}", self.mag_declination_rad),
+            ));
+        }
+        if self.max_imu_dt_s > MAX_PREDICT_DT_S {
+            return Err((
+                "eskf.max_imu_dt_s".into(),
+                format!(
+                    "must be at most {MAX_PREDICT_DT_S} s, got {}",
+                    self.max_imu_dt_s
+                ),
+            ));
+        }
+        if self.mag_min_gauss >= self.mag_max_gauss {
+            return Err((
+                "eskf.mag_min_gauss".into(),
+                format!(
+                    "must be below mag_max_gauss ({}), got {}",
+                    self.mag_max_gauss, self.mag_min_gauss
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The nominal (large-signal) state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NominalState {
+    pub pos_ned_m: Vector3<f64>,
+    pub vel_ned_mps: Vector3<f64>,
+    /// Body (FRD) to NED.
+    pub attitude: UnitQuaternion<f64>,
+    pub accel_bias_frd_mps2: Vector3<f64>,
+    pub gyro_bias_frd_radps: Vector3<f64>,
+}
+
+impl NominalState {
+    /// At rest at `pos_ned_m` with attitude `attitude` and zero biases.
+    pub fn at_rest(pos_ned_m: Vector3<f64>, attitude: UnitQuaternion<f64>) -> Self {
+        Self {
+            pos_ned_m,
+            vel_ned_mps: Vector3::zeros(),
+            attitude,
+            accel_bias_frd_mps2: Vector3::zeros(),
+            gyro_bias_frd_radps: Vector3::zeros(),
+        }
+    }
+
+    fn is_finite(&self) -> bool {
+        let v = |x: &Vector3<f64>| x.iter().all(|c| c.is_finite());
+        v(&self.pos_ned_m)
+            && v(&self.vel_ned_mps)
+            && self.attitude.coords.iter().all(|c| c.is_finite())
+            && v(&self.accel_bias_frd_mps2)
+            && v(&self.gyro_bias_frd_radps)
+    }
+}
+
+/// 1-sigma uncertainty of an initial state (a diagonal `P`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InitialSigmas {
+    /// m, per NED axis.
+    pub pos_ned_m: Vector3<f64>,
+    /// m/s, per NED axis.
+    pub vel_ned_mps: Vector3<f64>,
+    /// rad, per local (body) axis; the third is the heading for a level vehicle.
+    pub attitude_rad: Vector3<f64>,
+    /// m/s^2, per axis.
+    pub accel_bias_mps2: f64,
+    /// rad/s, per axis.
+    pub gyro_bias_radps: f64,
+}
+
+/// 1-sigma uncertainties read back from `P` (square roots of its diagonal).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ErrorSigmas {
+    pub pos_ned_m: Vector3<f64>,
+    pub vel_ned_mps: Vector3<f64>,
+    pub attitude_rad: Vector3<f64>,
+    pub accel_bias_frd_mps2: Vector3<f64>,
+    pub gyro_bias_frd_radps: Vector3<f64>,
+}
+
+/// Diagnostics of one fusion of an `N`-axis measurement.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct FusionReport<const N: usize> {
+    /// Measurement minus prediction, per axis, in the measurement's units.
+    pub innovation: SVector<f64, N>,
+    /// Innovation variance `H P H^T + R` per axis (the diagonal of `S`), units squared.
+    pub innovation_variance: SVector<f64, N>,
+    /// Largest `innovation^2 / (gate^2 * variance)` over the axes; above 1 rejects.
+    pub test_ratio: f64,
+    /// The measurement passed the gate and was fused.
+    pub accepted: bool,
+}
+
+/// Why a predict could not run (the state is left unchanged).
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum EskfError {
+    #[error("time step {0} s is not in (0, {MAX_PREDICT_DT_S}] s")]
+    BadTimeStep(f64),
+    #[error("IMU sample is not finite")]
+    NonFiniteImu,
+}
+
+/// Why a measurement could not be fused at all (as opposed to gated: see
+/// [`FusionReport::accepted`]). The state is left unchanged.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum FusionError {
+    #[error("measurement is not finite")]
+    NonFinite,
+    #[error("measurement noise {0} is not a positive finite number")]
+    BadNoise(f64),
+    #[error("measurement taken {age_s:.3} s ago is outside the {span_s:.3} s state history")]
+    OutsideHistory { age_s: f64, span_s: f64 },
+    #[error("innovation variance {0} is not positive")]
+    BadInnovationVariance(f64),
+    #[error("horizontal magnetic field {0:.3} gauss is too weak for a heading")]
+    WeakHorizontalField(f64),
+    #[error("the update produced a non-finite state")]
+    NumericalFailure,
+}
+
+/// One scalar observation of the error state: `innovation = z - h(x)`, Jacobian row `h` with
+/// respect to the error state, noise variance `r`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct ScalarObservation {
+    pub h: ErrorVector,
+    pub innovation: f64,
+    pub noise_var: f64,
+}
+
+/// The error-state EKF. Pure: time enters only as `dt_s` and measurement ages.
+#[derive(Debug, Clone)]
+pub struct Eskf {
+    params: EskfParams,
+    x: NominalState,
+    p: Covariance,
+    history: History,
+    /// Filter time: the sum of every predicted or coasted step, s.
+    elapsed_s: f64,
+    /// Sums of every position and velocity correction injected (for the delayed state).
+    corr_pos_m: Vector3<f64>,
+    corr_vel_mps: Vector3<f64>,
+}
+
+fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
+}
+
+fn gravity_ned() -> Vector3<f64> {
+    Vector3::new(0.0, 0.0, GRAVITY_MPS2)
+}
+
+fn all_finite<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> bool {
+    m.iter().all(|v| v.is_finite())
+}
+
+impl Eskf {
+    /// A filter at `nominal` with a diagonal covariance from `sigmas`.
+    pub fn new(params: EskfParams, nominal: NominalState, sigmas: &InitialSigmas) -> Self {
+        let mut f = Self {
+            params,
+            x: nominal,
+            p: Covariance::zeros(),
+            history: History::default(),
+            elapsed_s: 0.0,
+            corr_pos_m: Vector3::zeros(),
+            corr_vel_mps: Vector3::zeros(),
+        };
+        f.reset(nominal, sigmas);
+        f
+    }
+
+    /// Re-initialises the state and covariance (the time base continues; the delay history
+    /// restarts).
+    pub fn reset(&mut self, nominal: NominalState, sigmas: &InitialSigmas) {
+        self.x = nominal;
+        self.p = Covariance::zeros();
+        for i in 0..3 {
+            self.p[(POS + i, POS + i)] = sigmas.pos_ned_m[i].powi(2);
+            self.p[(VEL + i, VEL + i)] = sigmas.vel_ned_mps[i].powi(2);
+            self.p[(ATT + i, ATT + i)] = sigmas.attitude_rad[i].powi(2);
+            self.p[(ACCEL_BIAS + i, ACCEL_BIAS + i)] = sigmas.accel_bias_mps2.powi(2);
+            self.p[(GYRO_BIAS + i, GYRO_BIAS + i)] = sigmas.gyro_bias_radps.powi(2);
+        }
+        self.condition_covariance();
+        self.history.clear();
+        self.record();
+    }
+
+    pub fn params(&self) -> &EskfParams {
+        &self.params
+    }
+
+    pub fn nominal(&self) -> &NominalState {
+        &self.x
+    }
+
+    /// The error-state covariance: symmetric, with its diagonal within per-block bounds
+    /// (position 1e-3..100 m, velocity 1e-3..100 m/s, attitude 1e-5..1 rad, accel bias
+    /// 1e-6..1 m/s^2, gyro bias 1e-7..0.1 rad/s, as standard deviations).
+    pub fn covariance(&self) -> &Covariance {
+        &self.p
+    }
+
+    /// Standard deviations of the error state.
+    pub fn sigmas(&self) -> ErrorSigmas {
+        let s = |i: usize| {
+            Vector3::new(
+                self.p[(i, i)].sqrt(),
+                self.p[(i + 1, i + 1)].sqrt(),
+                self.p[(i + 2, i + 2)].sqrt(),
+            )
+        };
+        ErrorSigmas {
+            pos_ned_m: s(POS),
+            vel_ned_mps: s(VEL),
+            attitude_rad: s(ATT),
+            accel_bias_frd_mps2: s(ACCEL_BIAS),
+            gyro_bias_frd_radps: s(GYRO_BIAS),
+        }
+    }
+
+    /// Filter time (sum of all steps), s.
+    pub fn elapsed_s(&self) -> f64 {
+        self.elapsed_s
+    }
+
+    /// IMU propagation over `dt_s` with the specific force `accel_frd_mps2` and rate
+    /// `gyro_frd_radps` (both averaged over the step, bias not removed).
+    pub fn predict(
+        &mut self,
+        accel_frd_mps2: &Vector3<f64>,
+        gyro_frd_radps: &Vector3<f64>,
+        dt_s: f64,
+    ) -> Result<(), EskfError> {
+        if !(dt_s.is_finite() && dt_s > 0.0 && dt_s <= MAX_PREDICT_DT_S) {
+            return Err(EskfError::BadTimeStep(dt_s));
+        }
+        if !all_finite(accel_frd_mps2) || !all_finite(gyro_frd_radps) {
+            return Err(EskfError::NonFiniteImu);
+        }
+        let dt = dt_s;
+        let a = accel_frd_mps2 - self.x.accel_bias_frd_mps2;
+        let w = gyro_frd_radps - self.x.gyro_bias_frd_radps;
+        let r0 = *self.x.attitude.to_rotation_matrix().matrix();
+        let dq = UnitQuaternion::from_scaled_axis(w * dt);
+        let q_mid = self.x.attitude * UnitQuaternion::from_scaled_axis(w * (0.5 * dt));
+        let acc_ned = q_mid * a + gravity_ned();
+        self.x.pos_ned_m += self.x.vel_ned_mps * dt + acc_ned * (0.5 * dt * dt);
+        self.x.vel_ned_mps += acc_ned * dt;
+        self.x.attitude = UnitQuaternion::new_normalize((self.x.attitude * dq).into_inner());
+
+        let dv_dtheta = -(r0 * skew(&a)) * dt;
+        let dv_dab = -r0 * dt;
+        let dtheta_dtheta = dq.to_rotation_matrix().matrix().transpose();
+        propagate_covariance(&mut self.p, dt, &dv_dtheta, &dv_dab, &dtheta_dtheta);
+
+        let p = &self.params;
+        let q_diag = [
+            (VEL, p.accel_noise_mps2_per_rthz.powi(2) * dt),
+            (ATT, p.gyro_noise_radps_per_rthz.powi(2) * dt),
+            (
+                ACCEL_BIAS,
+                p.accel_bias_random_walk_mps3_per_rthz.powi(2) * dt,
+            ),
+            (
+                GYRO_BIAS,
+                p.gyro_bias_random_walk_radps2_per_rthz.powi(2) * dt,
+            ),
+        ];
+        for (i, q) in q_diag {
+            for k in i..i + 3 {
+                self.p[(k, k)] += q;
+            }
+        }
+        // propagate_covariance keeps P exactly symmetric.
+        self.bound_variances();
+        self.elapsed_s += dt;
+        self.record();
+        Ok(())
+    }
+
+    /// Bridges an IMU gap of `gap_s` without integrating the IMU: the position moves at the
+    /// current velocity for at most `max_motion_s`, and the covariance grows as if the vehicle
+    /// had accelerated with `accel_sigma_mps2` and rotated with `rate_sigma_radps` (1 sigma,
+    /// unknown) for the whole gap.
+    pub fn coast(
+        &mut self,
+        gap_s: f64,
+        max_motion_s: f64,
+        accel_sigma_mps2: f64,
+        rate_sigma_radps: f64,
+    ) -> Result<(), EskfError> {
+        if !(gap_s.is_finite() && gap_s > 0.0) {
+            return Err(EskfError::BadTimeStep(gap_s));
+        }
+        let motion_s = gap_s.min(max_motion_s.max(0.0));
+        self.x.pos_ned_m += self.x.vel_ned_mps * motion_s;
+        // dp' = dp + t dv: P_pp += t (P_vp + P_pv) + t^2 P_vv, P_pv += t P_vv (and rows).
+        let t = motion_s;
+        let pv_rows = self.p.fixed_rows::<3>(VEL).into_owned();
+        let mut new_rows = self.p.fixed_rows::<3>(POS).into_owned();
+        new_rows += pv_rows * t;
+        self.p.fixed_rows_mut::<3>(POS).copy_from(&new_rows);
+        let pv_cols = self.p.fixed_columns::<3>(VEL).into_owned();
+        let mut new_cols = self.p.fixed_columns::<3>(POS).into_owned();
+        new_cols += pv_cols * t;
+        self.p.fixed_columns_mut::<3>(POS).copy_from(&new_cols);
+        let vel_var = (accel_sigma_mps2 * gap_s).powi(2);
+        let att_var = (rate_sigma_radps * gap_s).powi(2);
+        for k in 0..3 {
+            self.p[(POS + k, POS + k)] += 0.25 * vel_var * motion_s * motion_s;
+            self.p[(VEL + k, VEL + k)] += vel_var;
+            self.p[(ATT + k, ATT + k)] += att_var;
+        }
+        self.condition_covariance();
+        self.elapsed_s += gap_s;
+        self.record();
+        Ok(())
+    }
+
+    /// Gates and fuses `N` scalar observations of the current error state (see the module
+    /// docs), then injects the correction and resets the error.
+    pub(crate) fn fuse_scalars<const N: usize>(
+        &mut self,
+        obs: &[ScalarObservation; N],
+        gate_sigma: f64,
+    ) -> Result<FusionReport<N>, FusionError> {
+        let mut innovation = SVector::<f64, N>::zeros();
+        let mut variance = SVector::<f64, N>::zeros();
+        let mut test_ratio: f64 = 0.0;
+        for (i, o) in obs.iter().enumerate() {
+            if !o.innovation.is_finite() || !all_finite(&o.h) {
+                return Err(FusionError::NonFinite);
+            }
+            if !(o.noise_var.is_finite() && o.noise_var > 0.0) {
+                return Err(FusionError::BadNoise(o.noise_var));
+            }
+            let s = o.h.dot(&(self.p * o.h)) + o.noise_var;
+            if !(s.is_finite() && s > 0.0) {
+                return Err(FusionError::BadInnovationVariance(s));
+            }
+            innovation[i] = o.innovation;
+            variance[i] = s;
+            test_ratio =
+                test_ratio.max(o.innovation * o.innovation / (gate_sigma * gate_sigma * s));
+        }
+        let report = FusionReport {
+            innovation,
+            innovation_variance: variance,
+            test_ratio,
+            accepted: test_ratio <= 1.0,
+        };
+        if !report.accepted {
+            return Ok(report);
+        }
+        let mut p = self.p;
+        let mut dx = ErrorVector::zeros();
+        for o in obs {
+            let u = p * o.h;
+            let s = o.h.dot(&u) + o.noise_var;
+            if !(s.is_finite() && s > 0.0) {
+                return Err(FusionError::BadInnovationVariance(s));
+            }
+            let k = u / s;
+            dx += k * (o.innovation - o.h.dot(&dx));
+            joseph_update(&mut p, &o.h, &u, &k, o.noise_var);
+        }
+        if !all_finite(&dx) || !all_finite(&p) {
+            return Err(FusionError::NumericalFailure);
+        }
+        let before = (self.x, self.corr_pos_m, self.corr_vel_mps);
+        self.p = p;
+        self.inject_and_reset(&dx);
+        if !self.x.is_finite() {
+            (self.x, self.corr_pos_m, self.corr_vel_mps) = before;
+            return Err(FusionError::NumericalFailure);
+        }
+        Ok(report)
+    }
+
+    /// Error injection `x = x ⊕ dx` and the ESKF reset `P = G P G^T` (Sola sec. 6.2-6.3).
+    fn inject_and_reset(&mut self, dx: &ErrorVector) {
+        let dp = dx.fixed_rows::<3>(POS).into_owned();
+        let dv = dx.fixed_rows::<3>(VEL).into_owned();
+        let dtheta = dx.fixed_rows::<3>(ATT).into_owned();
+        self.x.pos_ned_m += dp;
+        self.x.vel_ned_mps += dv;
+        self.x.attitude = UnitQuaternion::new_normalize(
+            (self.x.attitude * UnitQuaternion::from_scaled_axis(dtheta)).into_inner(),
+        );
+        self.x.accel_bias_frd_mps2 += dx.fixed_rows::<3>(ACCEL_BIAS);
+        self.x.gyro_bias_frd_radps += dx.fixed_rows::<3>(GYRO_BIAS);
+        self.corr_pos_m += dp;
+        self.corr_vel_mps += dv;
+
+        let g = Matrix3::identity() - skew(&(dtheta * 0.5));
+        let rows = g * self.p.fixed_rows::<3>(ATT);
+        self.p.fixed_rows_mut::<3>(ATT).copy_from(&rows);
+        let cols = self.p.fixed_columns::<3>(ATT) * g.transpose();
+        self.p.fixed_columns_mut::<3>(ATT).copy_from(&cols);
+        self.condition_covariance();
+    }
+
+    /// Sets the position (`VEL = false`: position; `true`: velocity) to `value` as it was
+    /// `age_s` ago (the current value moves by the same amount), with variance `sigma^2` and no
+    /// correlation to the rest.
+    pub(crate) fn reset_pos_or_vel<const VELOCITY: bool>(
+        &mut self,
+        value: &Vector3<f64>,
+        sigma: &Vector3<f64>,
+        age_s: f64,
+    ) -> Result<(), FusionError> {
+        let (then_pos, then_vel) = self.delayed_pos_vel(age_s)?;
+        let jump = value - if VELOCITY { then_vel } else { then_pos };
+        if !all_finite(&jump) || !all_finite(sigma) {
+            return Err(FusionError::NonFinite);
+        }
+        let idx = if VELOCITY {
+            self.x.vel_ned_mps += jump;
+            self.corr_vel_mps += jump;
+            VEL
+        } else {
+            self.x.pos_ned_m += jump;
+            self.corr_pos_m += jump;
+            POS
+        };
+        self.p.fixed_rows_mut::<3>(idx).fill(0.0);
+        self.p.fixed_columns_mut::<3>(idx).fill(0.0);
+        for k in 0..3 {
+            self.p[(idx + k, idx + k)] = sigma[k].powi(2);
+        }
+        self.condition_covariance();
+        Ok(())
+    }
+
+    /// The nominal position and velocity `age_s` ago, corrected by everything injected since.
+    pub(crate) fn delayed_pos_vel(
+        &self,
+        age_s: f64,
+    ) -> Result<(Vector3<f64>, Vector3<f64>), FusionError> {
+        if !age_s.is_finite() {
+            return Err(FusionError::NonFinite);
+        }
+        let span_s = self.history.span_s();
+        let Some(s) = self.history.at(self.elapsed_s - age_s.max(0.0)) else {
+            return Err(FusionError::OutsideHistory { age_s, span_s });
+        };
+        Ok((
+            s.pos_ned_m + (self.corr_pos_m - s.corr_pos_m),
+            s.vel_ned_mps + (self.corr_vel_mps - s.corr_vel_mps),
+        ))
+    }
+
+    fn record(&mut self) {
+        self.history.push(history::Snapshot {
+            t_s: self.elapsed_s,
+            pos_ned_m: self.x.pos_ned_m,
+            vel_ned_mps: self.x.vel_ned_mps,
+            corr_pos_m: self.corr_pos_m,
+            corr_vel_mps: self.corr_vel_mps,
+        });
+    }
+
+    /// Symmetrises `P` and bounds its diagonal: a variance below its block's minimum (or not
+    /// finite) is set to the minimum with its correlations removed; one above the maximum is
+    /// scaled down with its row and column, which keeps every correlation coefficient.
+    fn condition_covariance(&mut self) {
+        self.symmetrize();
+        self.bound_variances();
+    }
+
+    fn symmetrize(&mut self) {
+        let p = &mut self.p;
+        for i in 0..ERROR_DIM {
+            for j in (i + 1)..ERROR_DIM {
+                let m = 0.5 * (p[(i, j)] + p[(j, i)]);
+                p[(i, j)] = m;
+                p[(j, i)] = m;
+            }
+        }
+    }
+
+    fn bound_variances(&mut self) {
+        let p = &mut self.p;
+        for i in 0..ERROR_DIM {
+            let [lo, hi] = VARIANCE_BOUNDS[i / 3];
+            let d = p[(i, i)];
+            if !(d.is_finite() && d >= lo) {
+                p.row_mut(i).fill(0.0);
+                p.column_mut(i).fill(0.0);
+                p[(i, i)] = lo;
+            } else if d > hi {
+                let s = (hi / d).sqrt();
+                p.row_mut(i).scale_mut(s);
+                p.column_mut(i).scale_mut(s);
+            }
+        }
+        // Off-diagonals that are not finite (only after a numerical failure upstream; the sum
+        // is a cheap test).
+        if !p.sum().is_finite() {
+            for i in 0..ERROR_DIM {
+                for j in 0..ERROR_DIM {
+                    if i != j && !p[(i, j)].is_finite() {
+                        p[(i, j)] = 0.0;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// `P = (I - k h^T) P (I - k h^T)^T + r k k^T`, evaluated by its factors (`u = P h`).
+fn joseph_update(p: &mut Covariance, h: &ErrorVector, u: &ErrorVector, k: &ErrorVector, r: f64) {
+    // X = (I - k h^T) P = P - k u^T.
+    p.ger(-1.0, k, u, 1.0);
+    // X h = u - k (h . u);  X (I - h k^T) = X - (X h) k^T.
+    let xh = u - k * h.dot(u);
+    p.ger(-1.0, &xh, k, 1.0);
+    p.ger(r, k, k, 1.0);
+}
+
+/// `P = Fx P Fx^T` for the ESKF transition, block-wise. With 3x3 blocks `P_ij` (i, j over
+/// p, v, theta, a_b, w_b) and `Fx = [[I, dt I, 0, 0, 0], [0, I, A, B, 0], [0, 0, C, 0, -dt I],
+/// [0, 0, 0, I, 0], [0, 0, 0, 0, I]]`: `M = Fx P` for the first three block rows (the bias rows
+/// of `Fx` are identity), then the upper blocks of `M Fx^T`, mirrored, so `P` stays exactly
+/// symmetric. The bias-bias blocks do not change. About 600 multiply-adds.
+fn propagate_covariance(
+    p: &mut Covariance,
+    dt: f64,
+    a: &Matrix3<f64>,
+    b: &Matrix3<f64>,
+    c: &Matrix3<f64>,
+) {
+    let blk =
+        |i: usize, j: usize| -> Matrix3<f64> { p.fixed_view::<3, 3>(3 * i, 3 * j).into_owned() };
+    // The three changing block rows of M = Fx P, by block column j.
+    let m: [[Matrix3<f64>; 5]; 3] = [
+        std::array::from_fn(|j| blk(0, j) + blk(1, j) * dt),
+        std::array::from_fn(|j| blk(1, j) + a * blk(2, j) + b * blk(3, j)),
+        std::array::from_fn(|j| c * blk(2, j) - blk(4, j) * dt),
+    ];
+    let (at, bt, ct) = (a.transpose(), b.transpose(), c.transpose());
+    let mut put = |i: usize, j: usize, n: &Matrix3<f64>| {
+        p.fixed_view_mut::<3, 3>(3 * i, 3 * j).copy_from(n);
+        if i != j {
+            p.fixed_view_mut::<3, 3>(3 * j, 3 * i)
+                .copy_from(&n.transpose());
+        }
+    };
+    // N_i0 = M_i0 + dt M_i1, N_i1 = M_i1 + M_i2 A^T + M_i3 B^T, N_i2 = M_i2 C^T - dt M_i4,
+    // N_i3 = M_i3, N_i4 = M_i4; only j >= i.
+    put(0, 0, &(m[0][0] + m[0][1] * dt));
+    for (i, row) in m.iter().enumerate().take(2) {
+        put(i, 1, &(row[1] + row[2] * at + row[3] * bt));
+    }
+    for (i, row) in m.iter().enumerate() {
+        put(i, 2, &(row[2] * ct - row[4] * dt));
+        put(i, 3, &row[3]);
+        put(i, 4, &row[4]);
+    }
+    // Symmetric by construction up to rounding: average the diagonal blocks' halves.
+    for i in 0..3 {
+        let d = p.fixed_view::<3, 3>(3 * i, 3 * i).into_owned();
+        p.fixed_view_mut::<3, 3>(3 * i, 3 * i)
+            .copy_from(&((d + d.transpose()) * 0.5));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn level_filter() -> Eskf {
+        Eskf::new(
+            EskfParams::default(),
+            NominalState::at_rest(Vector3::zeros(), UnitQuaternion::identity()),
+            &InitialSigmas {
+                pos_ned_m: Vector3::repeat(1.0),
+                vel_ned_mps: Vector3::repeat(0.5),
+                attitude_rad: Vector3::repeat(0.05),
+                accel_bias_mps2: 0.1,
+                gyro_bias_radps: 0.01,
+            },
+        )
+    }
+
+    fn rest_accel() -> Vector3<f64> {
+        Vector3::new(0.0, 0.0, -GRAVITY_MPS2)
+    }
+
+    #[test]
+    fn a_resting_filter_stays_at_rest_with_noise_free_inputs() {
+        let mut f = level_filter();
+        for _ in 0..2500 {
+            f.predict(&rest_accel(), &Vector3::zeros(), 0.004).unwrap();
+        }
+        let x = f.nominal();
+        assert!(x.pos_ned_m.norm() < 1e-9, "{}", x.pos_ned_m);
+        assert!(x.vel_ned_mps.norm() < 1e-9);
+        assert!(x.attitude.angle() < 1e-12);
+        assert!((f.elapsed_s() - 10.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn uncertainty_grows_without_aiding() {
+        let mut f = level_filter();
+        let before = f.sigmas();
+        for _ in 0..250 {
+            f.predict(&rest_accel(), &Vector3::zeros(), 0.004).unwrap();
+        }
+        let after = f.sigmas();
+        assert!(after.pos_ned_m.x > before.pos_ned_m.x);
+        assert!(after.vel_ned_mps.x > before.vel_ned_mps.x);
+        assert!(after.attitude_rad.z > before.attitude_rad.z);
+    }
+
+    /// `x ⊕ dx`.
+    fn plus(x: &NominalState, dx: &ErrorVector) -> NominalState {
+        NominalState {
+            pos_ned_m: x.pos_ned_m + dx.fixed_rows::<3>(POS),
+            vel_ned_mps: x.vel_ned_mps + dx.fixed_rows::<3>(VEL),
+            attitude: x.attitude
+                * UnitQuaternion::from_scaled_axis(dx.fixed_rows::<3>(ATT).into_owned()),
+            accel_bias_frd_mps2: x.accel_bias_frd_mps2 + dx.fixed_rows::<3>(ACCEL_BIAS),
+            gyro_bias_frd_radps: x.gyro_bias_frd_radps + dx.fixed_rows::<3>(GYRO_BIAS),
+        }
+    }
+
+    /// `x_t ⊖ x`.
+    fn minus(xt: &NominalState, x: &NominalState) -> ErrorVector {
+        let mut d = ErrorVector::zeros();
+        d.fixed_rows_mut::<3>(POS)
+            .copy_from(&(xt.pos_ned_m - x.pos_ned_m));
+        d.fixed_rows_mut::<3>(VEL)
+            .copy_from(&(xt.vel_ned_mps - x.vel_ned_mps));
+        d.fixed_rows_mut::<3>(ATT)
+            .copy_from(&(x.attitude.inverse() * xt.attitude).scaled_axis());
+        d.fixed_rows_mut::<3>(ACCEL_BIAS)
+            .copy_from(&(xt.accel_bias_frd_mps2 - x.accel_bias_frd_mps2));
+        d.fixed_rows_mut::<3>(GYRO_BIAS)
+            .copy_from(&(xt.gyro_bias_frd_radps - x.gyro_bias_frd_radps));
+        d
+    }
+
+    fn dense_fx(
+        x: &NominalState,
+        accel: &Vector3<f64>,
+        gyro: &Vector3<f64>,
+        dt: f64,
+    ) -> Covariance {
+        let a = accel - x.accel_bias_frd_mps2;
+        let w = gyro - x.gyro_bias_frd_radps;
+        let r = *x.attitude.to_rotation_matrix().matrix();
+        let mut f = Covariance::identity();
+        f.fixed_view_mut::<3, 3>(POS, VEL)
+            .copy_from(&(Matrix3::identity() * dt));
+        f.fixed_view_mut::<3, 3>(VEL, ATT)
+            .copy_from(&(-(r * skew(&a)) * dt));
+        f.fixed_view_mut::<3, 3>(VEL, ACCEL_BIAS)
+            .copy_from(&(-r * dt));
+        f.fixed_view_mut::<3, 3>(ATT, ATT).copy_from(
+            &UnitQuaternion::from_scaled_axis(w * dt)
+                .to_rotation_matrix()
+                .matrix()
+                .transpose(),
+        );
+        f.fixed_view_mut::<3, 3>(ATT, GYRO_BIAS)
+            .copy_from(&(-Matrix3::identity() * dt));
+        f
+    }
+
+    fn tilted_state() -> NominalState {
+        NominalState {
+            pos_ned_m: Vector3::new(1.0, -2.0, -3.0),
+            vel_ned_mps: Vector3::new(2.0, 1.0, -0.5),
+            attitude: UnitQuaternion::from_euler_angles(0.2, -0.3, 1.1),
+            accel_bias_frd_mps2: Vector3::new(0.05, -0.02, 0.1),
+            gyro_bias_frd_radps: Vector3::new(0.01, -0.02, 0.005),
+        }
+    }
+
+    /// Propagating a perturbed state and differencing agrees with `Fx dx` to first order.
+    #[test]
+    fn error_transition_matches_finite_differences() {
+        let x0 = tilted_state();
+        let accel = Vector3::new(1.5, -0.7, -10.5);
+        let gyro = Vector3::new(0.8, -0.4, 0.6);
+        let dt = 0.004;
+        let fx = dense_fx(&x0, &accel, &gyro, dt);
+        let step = |x: &NominalState| {
+            let mut f = Eskf::new(
+                EskfParams::default(),
+                *x,
+                &InitialSigmas {
+                    pos_ned_m: Vector3::repeat(1.0),
+                    vel_ned_mps: Vector3::repeat(1.0),
+                    attitude_rad: Vector3::repeat(0.1),
+                    accel_bias_mps2: 0.1,
+                    gyro_bias_radps: 0.01,
+                },
+            );
+            f.predict(&accel, &gyro, dt).unwrap();
+            *f.nominal()
+        };
+        let x1 = step(&x0);
+        let eps = 1e-6;
+        for j in 0..ERROR_DIM {
+            let mut dx = ErrorVector::zeros();
+            dx[j] = eps;
+            let x1p = step(&plus(&x0, &dx));
+            let numeric = minus(&x1p, &x1) / eps;
+            let analytic = fx.column(j);
+            let err = (numeric - analytic).norm();
+            // Sola's Fx drops the O(dt^2) terms of the position row (and of the mid-step
+            // rotation), so agreement is to about g dt^2.
+            assert!(err < 2e-4, "column {j}: {err}\n{numeric}\n{analytic}");
+        }
+    }
+
+    #[test]
+    fn blockwise_propagation_equals_the_dense_product() {
+        let mut f = level_filter();
+        f.x = tilted_state();
+        // A full, correlated P.
+        let mut p = Covariance::zeros();
+        for i in 0..ERROR_DIM {
+            for j in 0..ERROR_DIM {
+                p[(i, j)] = ((i * 7 + j * 3) % 11) as f64 * 0.01;
+            }
+        }
+        f.p = p * p.transpose() + Covariance::identity() * 0.1;
+        let p0 = f.p;
+        let x0 = f.x;
+        let accel = Vector3::new(1.5, -0.7, -10.5);
+        let gyro = Vector3::new(0.8, -0.4, 0.6);
+        let dt = 0.004;
+        f.predict(&accel, &gyro, dt).unwrap();
+        let fx = dense_fx(&x0, &accel, &gyro, dt);
+        let mut expect = fx * p0 * fx.transpose();
+        let prm = EskfParams::default();
+        for k in 0..3 {
+            expect[(VEL + k, VEL + k)] += prm.accel_noise_mps2_per_rthz.powi(2) * dt;
+            expect[(ATT + k, ATT + k)] += prm.gyro_noise_radps_per_rthz.powi(2) * dt;
+            expect[(ACCEL_BIAS + k, ACCEL_BIAS + k)] +=
+                prm.accel_bias_random_walk_mps3_per_rthz.powi(2) * dt;
+            expect[(GYRO_BIAS + k, GYRO_BIAS + k)] +=
+                prm.gyro_bias_random_walk_radps2_per_rthz.powi(2) * dt;
+        }
+        // The gyro-bias block of this synthetic P exceeds its bound and is scaled; compare
+        // the rest.
+        let diff = (f.p - expect).fixed_view::<12, 12>(0, 0).norm();
+        assert!(diff < 1e-12, "{diff}");
+    }
+
+    fn position_obs(axis: usize, innovation: f64, r: f64) -> ScalarObservation {
+        let mut h = ErrorVector::zeros();
+        h[POS + axis] = 1.0;
+        ScalarObservation {
+            h,
+            innovation,
+            noise_var: r,
+        }
+    }
+
+    #[test]
+    fn a_fusion_reduces_the_covariance_and_moves_the_state_towards_the_measurement() {
+        let mut f = level_filter();
+        for _ in 0..100 {
+            f.predict(&rest_accel(), &Vector3::zeros(), 0.004).unwrap();
+        }
+        let before = *f.covariance();
+        let r = f.fuse_scalars(&[position_obs(0, 1.0, 0.25)], 5.0).unwrap();
+        assert!(r.accepted && r.test_ratio < 1.0);
+        assert!((r.innovation_variance[0] - (before[(0, 0)] + 0.25)).abs() < 1e-12);
+        let after = f.covariance();
+        assert!(after[(0, 0)] < before[(0, 0)]);
+        // No position or velocity variance grows (the reset may rotate the attitude block's
+        // axes a little, so its diagonal can shift); the trace drops.
+        for i in 0..ATT {
+            assert!(
+                after[(i, i)] <= before[(i, i)] * (1.0 + 1e-12),
+                "{i}: {} -> {}",
+                before[(i, i)],
+                after[(i, i)]
+            );
+        }
+        assert!(after.trace() < before.trace());
+        let expect_gain = before[(0, 0)] / (before[(0, 0)] + 0.25);
+        assert!((f.nominal().pos_ned_m.x - expect_gain).abs() < 1e-9);
+        // Symmetric and positive definite.
+        assert!((after - after.transpose()).norm() < 1e-15);
+        assert!(after.cholesky().is_some());
+    }
+
+    #[test]
+    fn joseph_form_equals_the_optimal_update() {
+        let mut p = Covariance::zeros();
+        for i in 0..ERROR_DIM {
+            for j in 0..ERROR_DIM {
+                p[(i, j)] = ((i * 5 + j * 2) % 7) as f64 * 0.02;
+            }
+        }
+        let p = p * p.transpose() + Covariance::identity() * 0.05;
+        let mut h = ErrorVector::zeros();
+        h[2] = -1.0;
+        h[4] = 0.3;
+        let r = 0.04;
+        let u = p * h;
+        let s = h.dot(&u) + r;
+        let k = u / s;
+        let mut joseph = p;
+        joseph_update(&mut joseph, &h, &u, &k, r);
+        let optimal = p - u * u.transpose() / s;
+        assert!((joseph - optimal).norm() < 1e-12);
+    }
+
+    #[test]
+    fn an_outlier_is_gated_and_changes_nothing() {
+        let mut f = level_filter();
+        let x = *f.nominal();
+        let p = *f.covariance();
+        let r = f.fuse_scalars(&[position_obs(0, 50.0, 0.25)], 5.0).unwrap();
+        assert!(!r.accepted);
+        assert!(r.test_ratio > 1.0);
+        assert_eq!(*f.nominal(), x);
+        assert_eq!(*f.covariance(), p);
+        assert_eq!(
+            f.fuse_scalars(&[position_obs(0, f64::NAN, 0.25)], 5.0),
+            Err(FusionError::NonFinite)
+        );
+        assert!(matches!(
+            f.fuse_scalars(&[position_obs(0, 1.0, 0.0)], 5.0),
+            Err(FusionError::BadNoise(_))
+        ));
+    }
+
+    #[test]
+    fn reset_rotates_the_attitude_covariance_with_the_correction() {
+        let mut f = level_filter();
+        let mut dx = ErrorVector::zeros();
+        dx[ATT + 2] = 0.2;
+        let p = f.p;
+        f.inject_and_reset(&dx);
+        let g = Matrix3::identity() - skew(&Vector3::new(0.0, 0.0, 0.1));
+        let expect = g * p.fixed_view::<3, 3>(ATT, ATT) * g.transpose();
+        assert!((f.p.fixed_view::<3, 3>(ATT, ATT) - expect).norm() < 1e-15);
+        assert!((f.nominal().attitude.euler_angles().2 - 0.2).abs() < 1e-12);
+    }
+
+    #[test]
+    fn bad_predict_inputs_are_refused_without_touching_the_state() {
+        let mut f = level_filter();
+        let x = *f.nominal();
+        assert_eq!(
+            f.predict(&rest_accel(), &Vector3::zeros(), 0.5),
+            Err(EskfError::BadTimeStep(0.5))
+        );
+        assert!(f.predict(&rest_accel(), &Vector3::zeros(), -1.0).is_err());
+        assert!(f
+            .predict(&rest_accel(), &Vector3::zeros(), f64::NAN)
+            .is_err());
+        assert_eq!(
+            f.predict(&Vector3::new(f64::NAN, 0.0, 0.0), &Vector3::zeros(), 0.004),
+            Err(EskfError::NonFiniteImu)
+        );
+        assert_eq!(*f.nominal(), x);
+    }
+
+    #[test]
+    fn covariance_bounds_hold() {
+        let mut f = level_filter();
+        f.p[(0, 0)] = 1e9;
+        f.p[(0, 3)] = 1e3;
+        f.p[(3, 0)] = 1e3;
+        f.p[(7, 7)] = -1.0;
+        f.condition_covariance();
+        assert!((f.p[(0, 0)] - 1e4).abs() < 1e-6);
+        assert!(f.p[(0, 3)] < 1e3, "the row is scaled with the variance");
+        assert_eq!(f.p[(7, 7)], VARIANCE_BOUNDS[2][0]);
+    }
+
+    #[test]
+    fn coasting_moves_at_constant_velocity_and_inflates_the_covariance() {
+        let mut f = level_filter();
+        f.x.vel_ned_mps = Vector3::new(2.0, 0.0, 0.0);
+        let before = f.sigmas();
+        f.coast(0.5, 1.0, 3.0, 0.5).unwrap();
+        assert!((f.nominal().pos_ned_m.x - 1.0).abs() < 1e-12);
+        assert!(f.sigmas().vel_ned_mps.x > before.vel_ned_mps.x);
+        assert!(f.sigmas().pos_ned_m.x > before.pos_ned_m.x);
+        assert!((f.elapsed_s() - 0.5).abs() < 1e-12);
+        // Capped motion for a very long gap.
+        f.coast(100.0, 1.0, 3.0, 0.5).unwrap();
+        assert!((f.nominal().pos_ned_m.x - 3.0).abs() < 1e-12);
+        assert!(f.covariance().cholesky().is_some());
+    }
+
+    #[test]
+    fn default_params_validate() {
+        assert!(EskfParams::default().validate().is_ok());
+        let p = EskfParams {
+            gps_pos_gate_sigma: 0.0,
+            ..EskfParams::default()
+        };
+        assert_eq!(p.validate().unwrap_err().0, "eskf.gps_pos_gate_sigma");
+        let p: EskfParams = serde_json::from_str(r#"{"baro_noise_m": 0.5}"#).unwrap();
+        assert_eq!(p.baro_noise_m, 0.5);
+        assert!(serde_json::from_str::<EskfParams>(r#"{"bogus": 1}"#).is_err());
+    }
+}

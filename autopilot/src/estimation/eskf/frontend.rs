@@ -1,0 +1,851 @@
+//! The ESKF's sensor front-end: HIL frames in, [`NavState`] out.
+//!
+//! Inputs per simulator frame ([`EstimatorFrontEnd::step`]): the [`SensorFrame`] (IMU every
+//! frame, mag and baro when updated; `time_us` is now) and optionally a [`GpsFix`] (its
+//! `time_us` is the MEASUREMENT time, `latency` before now). Output: the [`NavState`] (local NED
+//! position and velocity, attitude body FRD -> NED, FRD rates = gyro minus estimated bias) while
+//! [`EstimatorFrontEnd::valid`], else `None`.
+//!
+//! What it does, in order, each frame:
+//! 1. Timestamps: a frame whose time is not after the previous one (duplicate, out of order) is
+//!    ignored and counted. The IMU is checked (finite, |accel| <= 20 g, |gyro| <= 35 rad/s);
+//!    a bad sample is dropped and counted, and the next good one integrates across it.
+//! 2. Alignment (on the ground, before the filter exists): while the vehicle is still
+//!    (| |accel| - g | and |gyro| small) for `align_duration_s`, average the accelerometer
+//!    (roll and pitch from gravity), the magnetometer (tilt-compensated heading), the barometer
+//!    and the GPS fixes (position). Motion restarts the averaging (counted). The local origin
+//!    is the home given at construction, or else the first good GPS fix. The barometer's
+//!    offset to the local frame starts as `mean(baro) + mean(z_gps)`. Biases start at zero
+//!    with their initial uncertainty (PX4-style; the filter learns them on the ground already).
+//! 3. Predict with the trapezoidal mean of this and the previous IMU sample. A step longer
+//!    than `max_imu_dt_s` is not integrated: the filter coasts at constant velocity with an
+//!    inflated covariance ([`Eskf::coast`]) and the gap is counted.
+//! 4. Fusions: magnetometer heading, barometer height, GPS position and velocity against the
+//!    delayed state (age = filter time - measurement time). The barometer is the height
+//!    reference while it is healthy; the GPS height then only calibrates the baro offset
+//!    ([`BaroOffsetEstimator`]) and the GPS position fusion is horizontal. GPS positions
+//!    rejected for `gps_reset_timeout_s` in a row reset the position to GPS, velocities rejected
+//!    for `gps_vel_reset_timeout_s` the velocity (both counted).
+//! 5. Bookkeeping: the last report of each sensor, accept/reject counters, health.
+//!
+//! Validity: aligned, at least one GPS position fused since, the last accepted GPS position no
+//! older than `dead_reckoning_timeout_s`, and the horizontal position sigma within
+//! `max_horizontal_pos_sigma_m`.
+
+use link::geo::{Geodetic, LocalFrame};
+use link::hil::{BaroSample, GpsFix, SensorFrame};
+use link::GRAVITY_MPS2;
+use nalgebra::{UnitQuaternion, Vector3};
+use serde::Serialize;
+
+use super::baro::BaroOffsetEstimator;
+use super::gps::GpsObservation;
+use super::mag::heading_from_mag;
+use super::{Eskf, EskfParams, FusionError, FusionReport, InitialSigmas, NominalState};
+use crate::types::NavState;
+
+/// Accepted, gated and failed fusions of one sensor. A gated fusion is one whose test ratio
+/// exceeded 1, so `accepted / (accepted + rejected)` is the fraction with a test ratio below 1.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct FusionCounters {
+    pub accepted: u64,
+    /// Gated out (test ratio > 1).
+    pub rejected: u64,
+    /// Not fusable at all (a typed [`FusionError`]).
+    pub failed: u64,
+}
+
+impl FusionCounters {
+    /// Fraction of gated fusions whose test ratio was below 1 (1 when there were none).
+    pub fn pass_fraction(&self) -> f64 {
+        let n = self.accepted + self.rejected;
+        if n == 0 {
+            1.0
+        } else {
+            self.accepted as f64 / n as f64
+        }
+    }
+}
+
+/// Inputs that were refused or handled before reaching the filter.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct InputCounters {
+    pub frames: u64,
+    /// Frames with the same time as the previous one (ignored).
+    pub duplicate_frames: u64,
+    /// Frames older than the previous one (ignored).
+    pub out_of_order_frames: u64,
+    /// IMU samples with a NaN or infinite component (dropped).
+    pub imu_non_finite: u64,
+    /// IMU samples beyond `max_accel_mps2` / `max_rate_radps` (dropped).
+    pub imu_out_of_range: u64,
+    /// IMU steps longer than `max_imu_dt_s` (coasted, not integrated).
+    pub imu_gaps: u64,
+    /// Alignments restarted because the vehicle moved.
+    pub align_restarts: u64,
+    /// GPS fixes refused: no 3D fix, too few satellites, poor accuracy, not finite, absurd
+    /// velocity, or measured after the filter's time.
+    pub gps_invalid: u64,
+    /// GPS fixes not newer than the previous one.
+    pub gps_stale: u64,
+    /// Position resets to GPS after a long rejection.
+    pub gps_resets: u64,
+    /// Velocity resets to GPS after a long rejection.
+    pub gps_velocity_resets: u64,
+    /// GPS heights that failed the baro-offset gate.
+    pub baro_offset_rejected: u64,
+    /// Barometer samples refused (not finite, outside -500..10000 m).
+    pub baro_invalid: u64,
+    /// Magnetometer samples refused (not finite, magnitude out of range).
+    pub mag_invalid: u64,
+}
+
+/// Everything counted, for logs and SYS_STATUS.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct EstimatorStats {
+    pub inputs: InputCounters,
+    pub gps_pos: FusionCounters,
+    pub gps_vel: FusionCounters,
+    pub baro: FusionCounters,
+    pub mag: FusionCounters,
+}
+
+/// One aiding source's latest outcome.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SensorStatus<const N: usize> {
+    pub counters: FusionCounters,
+    pub last_report: Option<FusionReport<N>>,
+    pub last_error: Option<FusionError>,
+    /// Frame time of the last accepted fusion, us.
+    pub last_accepted_us: Option<u64>,
+}
+
+impl<const N: usize> SensorStatus<N> {
+    fn record(
+        &mut self,
+        t_us: u64,
+        r: Result<FusionReport<N>, FusionError>,
+    ) -> Option<FusionReport<N>> {
+        match r {
+            Ok(rep) => {
+                if rep.accepted {
+                    self.counters.accepted += 1;
+                    self.last_accepted_us = Some(t_us);
+                } else {
+                    self.counters.rejected += 1;
+                }
+                self.last_report = Some(rep);
+                Some(rep)
+            }
+            Err(e) => {
+                self.counters.failed += 1;
+                self.last_error = Some(e);
+                None
+            }
+        }
+    }
+
+    fn fresh(&self, now_us: u64, timeout_s: f64) -> bool {
+        self.last_accepted_us
+            .is_some_and(|t| (now_us.saturating_sub(t) as f64) * 1e-6 <= timeout_s)
+    }
+}
+
+/// The fusion reports produced by the latest [`EstimatorFrontEnd::step`] (for logging every
+/// innovation and test ratio).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StepFusions {
+    pub gps_pos: Option<FusionReport<3>>,
+    pub gps_vel: Option<FusionReport<3>>,
+    pub baro: Option<FusionReport<1>>,
+    pub mag: Option<FusionReport<1>>,
+}
+
+/// Per-sensor health and the overall validity.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct Health {
+    pub aligned: bool,
+    /// An IMU sample was integrated within `max_imu_dt_s` of the latest frame.
+    pub imu: bool,
+    /// A GPS position was accepted within `gps_timeout_s`.
+    pub gps: bool,
+    /// A barometer sample was accepted within `baro_timeout_s` (it is the height reference).
+    pub baro: bool,
+    /// A heading was accepted within `mag_timeout_s`.
+    pub mag: bool,
+    pub valid: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct ImuSample {
+    time_us: u64,
+    accel_frd_mps2: Vector3<f64>,
+    gyro_frd_radps: Vector3<f64>,
+}
+
+/// Averages of a still period.
+#[derive(Debug, Clone, Copy, Default)]
+struct Alignment {
+    start_us: u64,
+    imu_n: u32,
+    accel_sum: Vector3<f64>,
+    mag_n: u32,
+    mag_sum: Vector3<f64>,
+    baro_n: u32,
+    baro_sum_m: f64,
+    gps_n: u32,
+    gps_pos_sum: Vector3<f64>,
+    gps_eph_sum_m: f64,
+    gps_epv_sum_m: f64,
+}
+
+/// Recent barometer samples, to pair with a GPS height measured at the same time.
+#[derive(Debug, Clone, Copy, Default)]
+struct BaroRing {
+    samples: [(u64, f64); 16],
+    head: usize,
+    len: usize,
+}
+
+impl BaroRing {
+    fn push(&mut self, t_us: u64, alt_m: f64) {
+        self.head = (self.head + 1) % self.samples.len();
+        self.samples[self.head] = (t_us, alt_m);
+        self.len = (self.len + 1).min(self.samples.len());
+    }
+
+    /// The sample nearest `t_us`, if within `tol_us`.
+    fn near(&self, t_us: u64, tol_us: u64) -> Option<f64> {
+        let n = self.samples.len();
+        (0..self.len)
+            .map(|k| self.samples[(self.head + n - k) % n])
+            .min_by_key(|(t, _)| t.abs_diff(t_us))
+            .filter(|(t, _)| t.abs_diff(t_us) <= tol_us)
+            .map(|(_, a)| a)
+    }
+}
+
+/// Baro samples this close to a GPS measurement time pair with it, us.
+const BARO_PAIRING_TOLERANCE_US: u64 = 25_000;
+/// A GPS fix up to this far after the filter's time is taken as current, us.
+const GPS_FUTURE_TOLERANCE_US: u64 = 10_000;
+/// Faster GPS velocities are absurd for this vehicle class, m/s.
+const MAX_GPS_SPEED_MPS: f64 = 100.0;
+
+/// See the module docs.
+#[derive(Debug, Clone)]
+pub struct EstimatorFrontEnd {
+    params: EskfParams,
+    local: Option<LocalFrame>,
+    eskf: Option<Eskf>,
+    baro_offset: Option<BaroOffsetEstimator>,
+    align: Alignment,
+    baro_ring: BaroRing,
+    last_frame_us: Option<u64>,
+    /// Last IMU sample integrated (or averaged, before the filter exists).
+    last_imu: Option<ImuSample>,
+    /// Time of the filter's state, us.
+    filter_time_us: u64,
+    last_gps_time_us: Option<u64>,
+    gps_pos_rejected_since_us: Option<u64>,
+    gps_vel_rejected_since_us: Option<u64>,
+    /// Last GPS position fused or reset to (dead-reckoning timeout), us.
+    last_gps_aiding_us: Option<u64>,
+    inputs: InputCounters,
+    gps_pos: SensorStatus<3>,
+    gps_vel: SensorStatus<3>,
+    baro: SensorStatus<1>,
+    mag: SensorStatus<1>,
+    last_step: StepFusions,
+}
+
+fn finite3(v: &Vector3<f64>) -> bool {
+    v.iter().all(|c| c.is_finite())
+}
+
+impl EstimatorFrontEnd {
+    /// A front-end with validated `params`; `home` fixes the local origin (otherwise the first
+    /// good GPS fix is the origin).
+    pub fn new(params: EskfParams, home: Option<Geodetic>) -> Self {
+        Self {
+            params,
+            local: home.map(LocalFrame::new),
+            eskf: None,
+            baro_offset: None,
+            align: Alignment::default(),
+            baro_ring: BaroRing::default(),
+            last_frame_us: None,
+            last_imu: None,
+            filter_time_us: 0,
+            last_gps_time_us: None,
+            gps_pos_rejected_since_us: None,
+            gps_vel_rejected_since_us: None,
+            last_gps_aiding_us: None,
+            inputs: InputCounters::default(),
+            gps_pos: SensorStatus::default(),
+            gps_vel: SensorStatus::default(),
+            baro: SensorStatus::default(),
+            mag: SensorStatus::default(),
+            last_step: StepFusions::default(),
+        }
+    }
+
+    /// One simulator frame (see the module docs). Returns the state while valid.
+    pub fn step(&mut self, sensors: &SensorFrame, gps: Option<&GpsFix>) -> Option<NavState> {
+        self.last_step = StepFusions::default();
+        self.inputs.frames += 1;
+        let t_us = sensors.time_us;
+        if let Some(prev) = self.last_frame_us {
+            if t_us == prev {
+                self.inputs.duplicate_frames += 1;
+                return self.output();
+            }
+            if t_us < prev {
+                self.inputs.out_of_order_frames += 1;
+                return self.output();
+            }
+        }
+        self.last_frame_us = Some(t_us);
+        let imu = self.check_imu(sensors);
+        if self.eskf.is_none() {
+            self.align_step(t_us, imu, sensors, gps);
+        } else {
+            if let Some(imu) = imu {
+                self.propagate(&imu);
+            }
+            if let Some(m) = sensors.mag_frd_gauss {
+                self.fuse_mag(&m);
+            }
+            if let Some(b) = sensors.baro {
+                self.fuse_baro(t_us, &b);
+            }
+            if let Some(g) = gps {
+                self.fuse_gps(g);
+            }
+        }
+        self.output()
+    }
+
+    fn check_imu(&mut self, s: &SensorFrame) -> Option<ImuSample> {
+        if !finite3(&s.accel_frd_mps2) || !finite3(&s.gyro_frd_radps) {
+            self.inputs.imu_non_finite += 1;
+            return None;
+        }
+        if s.accel_frd_mps2.norm() > self.params.max_accel_mps2
+            || s.gyro_frd_radps.norm() > self.params.max_rate_radps
+        {
+            self.inputs.imu_out_of_range += 1;
+            return None;
+        }
+        Some(ImuSample {
+            time_us: s.time_us,
+            accel_frd_mps2: s.accel_frd_mps2,
+            gyro_frd_radps: s.gyro_frd_radps,
+        })
+    }
+
+    fn baro_ok(&mut self, b: &BaroSample) -> bool {
+        let ok = b.pressure_alt_m.is_finite() && (-500.0..=10_000.0).contains(&b.pressure_alt_m);
+        if !ok {
+            self.inputs.baro_invalid += 1;
+        }
+        ok
+    }
+
+    fn mag_ok(&mut self, m: &Vector3<f64>) -> bool {
+        let n = m.norm();
+        let ok =
+            n.is_finite() && (self.params.mag_min_gauss..=self.params.mag_max_gauss).contains(&n);
+        if !ok {
+            self.inputs.mag_invalid += 1;
+        }
+        ok
+    }
+
+    /// The fix in the local frame (creating the frame at the first good fix), or `None` if it
+    /// is unusable (counted).
+    fn gps_ned(&mut self, g: &GpsFix) -> Option<Vector3<f64>> {
+        let p = &self.params;
+        let ok = g.has_3d_fix()
+            && g.satellites >= p.gps_min_satellites
+            && g.eph_m.is_finite()
+            && g.epv_m.is_finite()
+            && g.eph_m <= p.gps_max_eph_m
+            && g.position.lat_deg.is_finite()
+            && g.position.lon_deg.is_finite()
+            && g.position.alt_amsl_m.is_finite()
+            && (-90.0..=90.0).contains(&g.position.lat_deg)
+            && (-180.0..=180.0).contains(&g.position.lon_deg)
+            && finite3(&g.vel_ned_mps)
+            && g.vel_ned_mps.norm() <= MAX_GPS_SPEED_MPS;
+        if !ok {
+            self.inputs.gps_invalid += 1;
+            return None;
+        }
+        if self.last_gps_time_us.is_some_and(|t| g.time_us <= t) {
+            self.inputs.gps_stale += 1;
+            return None;
+        }
+        let local = *self
+            .local
+            .get_or_insert_with(|| LocalFrame::new(g.position));
+        let pos = local.to_ned(&g.position);
+        if !finite3(&pos) {
+            self.inputs.gps_invalid += 1;
+            return None;
+        }
+        Some(pos)
+    }
+
+    fn align_step(
+        &mut self,
+        t_us: u64,
+        imu: Option<ImuSample>,
+        s: &SensorFrame,
+        gps: Option<&GpsFix>,
+    ) {
+        let Some(imu) = imu else {
+            return;
+        };
+        let p = &self.params;
+        let still = (imu.accel_frd_mps2.norm() - GRAVITY_MPS2).abs()
+            <= p.align_max_accel_deviation_mps2
+            && imu.gyro_frd_radps.norm() <= p.align_max_rate_radps;
+        if !still {
+            if self.align.imu_n > 0 {
+                self.inputs.align_restarts += 1;
+            }
+            self.align = Alignment::default();
+            return;
+        }
+        if self.align.imu_n == 0 {
+            self.align.start_us = t_us;
+        }
+        self.align.imu_n += 1;
+        self.align.accel_sum += imu.accel_frd_mps2;
+        self.last_imu = Some(imu);
+        self.filter_time_us = t_us;
+        if let Some(m) = s.mag_frd_gauss {
+            if self.mag_ok(&m) {
+                self.align.mag_n += 1;
+                self.align.mag_sum += m;
+            }
+        }
+        if let Some(b) = s.baro {
+            if self.baro_ok(&b) {
+                self.baro_ring.push(t_us, b.pressure_alt_m);
+                self.align.baro_n += 1;
+                self.align.baro_sum_m += b.pressure_alt_m;
+            }
+        }
+        if let Some(g) = gps {
+            if let Some(pos) = self.gps_ned(g) {
+                self.last_gps_time_us = Some(g.time_us);
+                self.align.gps_n += 1;
+                self.align.gps_pos_sum += pos;
+                self.align.gps_eph_sum_m += g.eph_m;
+                self.align.gps_epv_sum_m += g.epv_m;
+            }
+        }
+        let a = &self.align;
+        let long_enough = (t_us - a.start_us) as f64 * 1e-6 >= self.params.align_duration_s;
+        if long_enough && a.mag_n > 0 && a.gps_n > 0 {
+            self.initialise();
+        }
+    }
+
+    fn initialise(&mut self) {
+        let p = &self.params;
+        let a = &self.align;
+        let f = a.accel_sum / f64::from(a.imu_n);
+        let roll = (-f.y).atan2(-f.z);
+        let pitch = f.x.atan2(f.y.hypot(f.z));
+        let mag = a.mag_sum / f64::from(a.mag_n);
+        let yaw = heading_from_mag(&mag, roll, pitch, p.mag_declination_rad);
+        let n = f64::from(a.gps_n);
+        let pos = a.gps_pos_sum / n;
+        let eph = (a.gps_eph_sum_m / n).max(p.gps_pos_noise_min_m) / n.sqrt();
+        let epv = (a.gps_epv_sum_m / n).max(p.gps_pos_noise_min_m) / n.sqrt();
+        let nominal =
+            NominalState::at_rest(pos, UnitQuaternion::from_euler_angles(roll, pitch, yaw));
+        let sigmas = InitialSigmas {
+            pos_ned_m: Vector3::new(eph, eph, epv),
+            vel_ned_mps: Vector3::repeat(p.init_vel_sigma_mps),
+            attitude_rad: Vector3::new(
+                p.init_tilt_sigma_rad,
+                p.init_tilt_sigma_rad,
+                p.init_yaw_sigma_rad,
+            ),
+            accel_bias_mps2: p.init_accel_bias_sigma_mps2,
+            gyro_bias_radps: p.init_gyro_bias_sigma_radps,
+        };
+        if a.baro_n > 0 {
+            let nb = f64::from(a.baro_n);
+            let offset = a.baro_sum_m / nb + pos.z;
+            let sigma = (epv * epv + p.baro_noise_m.powi(2) / nb).sqrt();
+            self.baro_offset = Some(BaroOffsetEstimator::new(
+                offset,
+                sigma,
+                p.baro_offset_random_walk_m_per_rthz,
+            ));
+        }
+        self.eskf = Some(Eskf::new(p.clone(), nominal, &sigmas));
+    }
+
+    fn propagate(&mut self, imu: &ImuSample) {
+        let (Some(prev), Some(eskf)) = (self.last_imu, self.eskf.as_mut()) else {
+            return;
+        };
+        let p = &self.params;
+        let dt = (imu.time_us.saturating_sub(prev.time_us)) as f64 * 1e-6;
+        let result = if dt > p.max_imu_dt_s {
+            self.inputs.imu_gaps += 1;
+            eskf.coast(
+                dt,
+                p.max_coast_s,
+                p.coast_accel_sigma_mps2,
+                p.coast_rate_sigma_radps,
+            )
+        } else {
+            eskf.predict(
+                &((prev.accel_frd_mps2 + imu.accel_frd_mps2) * 0.5),
+                &((prev.gyro_frd_radps + imu.gyro_frd_radps) * 0.5),
+                dt,
+            )
+        };
+        match result {
+            Ok(()) => {
+                self.last_imu = Some(*imu);
+                self.filter_time_us = imu.time_us;
+            }
+            // Unreachable after the checks above (dt > 0, finite); never integrate it anyway.
+            Err(_) => self.inputs.imu_non_finite += 1,
+        }
+    }
+
+    fn fuse_mag(&mut self, m: &Vector3<f64>) {
+        if !self.mag_ok(m) {
+            return;
+        }
+        let Some(eskf) = self.eskf.as_mut() else {
+            return;
+        };
+        let r = eskf.fuse_mag_heading(m);
+        self.last_step.mag = self.mag.record(self.filter_time_us, r);
+    }
+
+    fn fuse_baro(&mut self, t_us: u64, b: &BaroSample) {
+        if !self.baro_ok(b) {
+            return;
+        }
+        self.baro_ring.push(t_us, b.pressure_alt_m);
+        let (Some(eskf), Some(offset)) = (self.eskf.as_mut(), self.baro_offset) else {
+            return;
+        };
+        let r = eskf.fuse_baro(
+            b.pressure_alt_m,
+            offset.offset_m(),
+            self.params.baro_noise_m,
+        );
+        self.last_step.baro = self.baro.record(self.filter_time_us, r);
+    }
+
+    fn fuse_gps(&mut self, g: &GpsFix) {
+        let Some(pos) = self.gps_ned(g) else {
+            return;
+        };
+        if g.time_us > self.filter_time_us + GPS_FUTURE_TOLERANCE_US {
+            self.inputs.gps_invalid += 1;
+            return;
+        }
+        self.last_gps_time_us = Some(g.time_us);
+        let p = &self.params;
+        let floor = p.gps_pos_noise_min_m;
+        let obs = GpsObservation {
+            pos_ned_m: pos,
+            vel_ned_mps: g.vel_ned_mps,
+            pos_sigma_ned_m: Vector3::new(
+                g.eph_m.max(floor),
+                g.eph_m.max(floor),
+                g.epv_m.max(floor),
+            ),
+            vel_sigma_mps: p.gps_vel_noise_mps,
+            age_s: self.filter_time_us.saturating_sub(g.time_us) as f64 * 1e-6,
+        };
+        self.update_baro_offset(g.time_us, &obs);
+        let now = self.filter_time_us;
+        let baro_is_reference =
+            self.baro_offset.is_some() && self.baro.fresh(now, self.params.baro_timeout_s);
+        let Some(eskf) = self.eskf.as_mut() else {
+            return;
+        };
+        let r = eskf.fuse_gps_position(&obs, !baro_is_reference);
+        let pos_report = self.gps_pos.record(now, r);
+        self.last_step.gps_pos = pos_report;
+        match pos_report {
+            Some(rep) if rep.accepted => {
+                self.gps_pos_rejected_since_us = None;
+                self.last_gps_aiding_us = Some(now);
+            }
+            Some(_) => {
+                let since = *self.gps_pos_rejected_since_us.get_or_insert(now);
+                if (now - since) as f64 * 1e-6 >= self.params.gps_reset_timeout_s
+                    && eskf.reset_position_to_gps(&obs).is_ok()
+                {
+                    self.inputs.gps_resets += 1;
+                    self.gps_pos_rejected_since_us = None;
+                    self.last_gps_aiding_us = Some(now);
+                }
+            }
+            None => {}
+        }
+        let r = eskf.fuse_gps_velocity(&obs);
+        let vel_report = self.gps_vel.record(now, r);
+        self.last_step.gps_vel = vel_report;
+        match vel_report {
+            Some(rep) if rep.accepted => self.gps_vel_rejected_since_us = None,
+            Some(_) => {
+                let since = *self.gps_vel_rejected_since_us.get_or_insert(now);
+                if (now - since) as f64 * 1e-6 >= self.params.gps_vel_reset_timeout_s
+                    && eskf.reset_velocity_to_gps(&obs).is_ok()
+                {
+                    self.inputs.gps_velocity_resets += 1;
+                    self.gps_vel_rejected_since_us = None;
+                }
+            }
+            None => {}
+        }
+    }
+
+    /// Pairs the GPS height with the barometer sample of the same time; gated at the baro gate.
+    fn update_baro_offset(&mut self, gps_time_us: u64, obs: &GpsObservation) {
+        let Some(alt) = self.baro_ring.near(gps_time_us, BARO_PAIRING_TOLERANCE_US) else {
+            return;
+        };
+        let var = obs.pos_sigma_ned_m.z.powi(2) + self.params.baro_noise_m.powi(2);
+        let t_s = gps_time_us as f64 * 1e-6;
+        match self.baro_offset.as_mut() {
+            Some(e) => {
+                let y = alt + obs.pos_ned_m.z;
+                let gate = self.params.baro_gate_sigma;
+                let s = e.sigma_m().powi(2) + var;
+                if (y - e.offset_m()).powi(2) <= gate * gate * s {
+                    e.update(t_s, alt, obs.pos_ned_m.z, var);
+                } else {
+                    self.inputs.baro_offset_rejected += 1;
+                }
+            }
+            None => {
+                let mut e = BaroOffsetEstimator::new(
+                    alt + obs.pos_ned_m.z,
+                    var.sqrt(),
+                    self.params.baro_offset_random_walk_m_per_rthz,
+                );
+                e.update(t_s, alt, obs.pos_ned_m.z, var);
+                self.baro_offset = Some(e);
+            }
+        }
+    }
+
+    fn output(&self) -> Option<NavState> {
+        if self.valid() {
+            self.nav_state()
+        } else {
+            None
+        }
+    }
+
+    /// The current estimate whether valid or not (`None` before the alignment).
+    pub fn nav_state(&self) -> Option<NavState> {
+        let eskf = self.eskf.as_ref()?;
+        let x = eskf.nominal();
+        let gyro = self
+            .last_imu
+            .map_or_else(Vector3::zeros, |i| i.gyro_frd_radps);
+        Some(NavState {
+            time_us: self.filter_time_us,
+            pos_ned_m: x.pos_ned_m,
+            vel_ned_mps: x.vel_ned_mps,
+            attitude: x.attitude,
+            rates_frd_radps: gyro - x.gyro_bias_frd_radps,
+        })
+    }
+
+    /// Aligned, GPS-aided, not dead-reckoning for longer than `dead_reckoning_timeout_s`, and
+    /// the horizontal position uncertainty within `max_horizontal_pos_sigma_m`.
+    pub fn valid(&self) -> bool {
+        let Some(eskf) = &self.eskf else {
+            return false;
+        };
+        let p = &self.params;
+        let s = eskf.sigmas().pos_ned_m;
+        self.last_gps_aiding_us.is_some_and(|t| {
+            (self.filter_time_us.saturating_sub(t) as f64) * 1e-6 <= p.dead_reckoning_timeout_s
+        }) && s.x.max(s.y) <= p.max_horizontal_pos_sigma_m
+    }
+
+    pub fn aligned(&self) -> bool {
+        self.eskf.is_some()
+    }
+
+    pub fn health(&self) -> Health {
+        let p = &self.params;
+        let now = self.filter_time_us;
+        let frame = self.last_frame_us.unwrap_or(0);
+        Health {
+            aligned: self.aligned(),
+            imu: self
+                .last_imu
+                .is_some_and(|i| (frame.saturating_sub(i.time_us) as f64) * 1e-6 <= p.max_imu_dt_s),
+            gps: self.gps_pos.fresh(now, p.gps_timeout_s),
+            baro: self.baro.fresh(now, p.baro_timeout_s),
+            mag: self.mag.fresh(now, p.mag_timeout_s),
+            valid: self.valid(),
+        }
+    }
+
+    pub fn stats(&self) -> EstimatorStats {
+        EstimatorStats {
+            inputs: self.inputs,
+            gps_pos: self.gps_pos.counters,
+            gps_vel: self.gps_vel.counters,
+            baro: self.baro.counters,
+            mag: self.mag.counters,
+        }
+    }
+
+    /// The reports of the latest step.
+    pub fn last_step(&self) -> &StepFusions {
+        &self.last_step
+    }
+
+    pub fn gps_position_status(&self) -> &SensorStatus<3> {
+        &self.gps_pos
+    }
+
+    pub fn gps_velocity_status(&self) -> &SensorStatus<3> {
+        &self.gps_vel
+    }
+
+    pub fn baro_status(&self) -> &SensorStatus<1> {
+        &self.baro
+    }
+
+    pub fn mag_status(&self) -> &SensorStatus<1> {
+        &self.mag
+    }
+
+    /// The filter (after the alignment).
+    pub fn eskf(&self) -> Option<&Eskf> {
+        self.eskf.as_ref()
+    }
+
+    /// The filter, for tests and re-initialisation.
+    pub fn eskf_mut(&mut self) -> Option<&mut Eskf> {
+        self.eskf.as_mut()
+    }
+
+    pub fn local_frame(&self) -> Option<&LocalFrame> {
+        self.local.as_ref()
+    }
+
+    pub fn baro_offset(&self) -> Option<&BaroOffsetEstimator> {
+        self.baro_offset.as_ref()
+    }
+
+    pub fn params(&self) -> &EskfParams {
+        &self.params
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const HOME: Geodetic = Geodetic::DEFAULT_HOME;
+
+    fn frame(t_us: u64) -> SensorFrame {
+        SensorFrame {
+            time_us: t_us,
+            accel_frd_mps2: Vector3::new(0.0, 0.0, -GRAVITY_MPS2),
+            gyro_frd_radps: Vector3::zeros(),
+            mag_frd_gauss: t_us
+                .is_multiple_of(20_000)
+                .then(|| Vector3::new(0.203, 0.0, 0.442)),
+            baro: t_us.is_multiple_of(20_000).then_some(BaroSample {
+                abs_pressure_hpa: 955.0,
+                pressure_alt_m: HOME.alt_amsl_m,
+                temperature_c: 12.0,
+            }),
+        }
+    }
+
+    fn fix(t_us: u64) -> GpsFix {
+        GpsFix {
+            time_us: t_us,
+            position: HOME,
+            vel_ned_mps: Vector3::zeros(),
+            eph_m: 0.5,
+            epv_m: 0.8,
+            fix_type: 3,
+            satellites: 12,
+        }
+    }
+
+    /// Noise-free sensors of a vehicle at rest at home, GPS at 10 Hz with 50 ms latency.
+    fn run(fe: &mut EstimatorFrontEnd, from_us: u64, frames: u64) -> Option<NavState> {
+        let mut out = None;
+        for k in 0..frames {
+            let t = from_us + k * 4000;
+            // Measured every 100 ms, delivered with the first frame 50 ms later.
+            let g = (t % 100_000 == 52_000).then(|| fix(t - 52_000));
+            out = fe.step(&frame(t), g.as_ref());
+        }
+        out
+    }
+
+    #[test]
+    fn aligns_at_rest_then_becomes_valid_with_gps() {
+        let mut fe = EstimatorFrontEnd::new(EskfParams::default(), Some(HOME));
+        assert!(run(&mut fe, 0, 400).is_none(), "1.6 s: still aligning");
+        assert!(!fe.aligned());
+        let nav = run(&mut fe, 400 * 4000, 400).expect("valid after alignment and GPS");
+        assert!(nav.pos_ned_m.norm() < 1e-6, "{}", nav.pos_ned_m);
+        assert!(nav.attitude.angle() < 1e-6);
+        let h = fe.health();
+        assert!(
+            h.aligned && h.imu && h.gps && h.baro && h.mag && h.valid,
+            "{h:?}"
+        );
+        let s = fe.stats();
+        assert!(s.gps_pos.accepted > 0 && s.baro.accepted > 0 && s.mag.accepted > 0);
+        assert_eq!(s.gps_pos.rejected + s.gps_vel.rejected + s.baro.rejected, 0);
+        assert!((fe.baro_offset().unwrap().offset_m() - HOME.alt_amsl_m).abs() < 1e-9);
+        // The barometer is the height reference: GPS position fusion is horizontal.
+        assert_eq!(
+            fe.gps_position_status().last_report.unwrap().innovation.z,
+            0.0
+        );
+    }
+
+    #[test]
+    fn motion_restarts_the_alignment() {
+        let mut fe = EstimatorFrontEnd::new(EskfParams::default(), Some(HOME));
+        run(&mut fe, 0, 200);
+        let mut moving = frame(200 * 4000);
+        moving.gyro_frd_radps = Vector3::new(1.0, 0.0, 0.0);
+        fe.step(&moving, None);
+        assert_eq!(fe.stats().inputs.align_restarts, 1);
+        run(&mut fe, 201 * 4000, 400);
+        assert!(!fe.aligned(), "needs a full still period after the motion");
+        run(&mut fe, 601 * 4000, 200);
+        assert!(fe.aligned());
+    }
+
+    #[test]
+    fn the_first_fix_is_the_origin_without_a_home() {
+        let mut fe = EstimatorFrontEnd::new(EskfParams::default(), None);
+        run(&mut fe, 0, 800);
+        assert_eq!(fe.local_frame().unwrap().home, HOME);
+    }
+}
