@@ -269,9 +269,11 @@ impl Rig {
         let doc = x500();
         let sim = simulation(&doc, seed, |_| {});
         let home = sim.config().home;
+        // The vehicle flies on truth; the estimator under test runs alongside on the same frames.
         let ap = Autopilot::new(
             &doc,
             None,
+            Some(autopilot::params::StateSourceKind::Truth),
             Some(home),
             Some(Scenario::builtin(name).unwrap()),
         )
