@@ -60,6 +60,14 @@ pub struct Summary {
     pub max_tracking_error_m: Option<f64>,
     pub rms_tracking_error_m: Option<f64>,
     pub steps: Value,
+    /// Estimate vs truth (absent when flying on truth).
+    pub est_rms_horizontal_m: Option<f64>,
+    pub est_rms_vertical_m: Option<f64>,
+    pub est_attitude_rms_deg: Option<f64>,
+    /// Raw GPS vs truth, for comparison.
+    pub gps_rms_horizontal_m: Option<f64>,
+    /// Fraction of estimator fusions whose innovation test ratio was below 1.
+    pub innovation_pass_fraction: Option<f64>,
     pub max_touchdown_speed_mps: Option<f64>,
     pub truth_hash: Option<String>,
     pub autopilot_timeouts: Option<u64>,
@@ -309,6 +317,7 @@ fn summarize(
     };
     let f = |v: &Value, k: &str| v.get(k).and_then(Value::as_f64);
     let sim_time_s = f(&sim, "sim_time_s").unwrap_or(0.0);
+    let eskf = ap.get("estimator").and_then(Value::as_str) == Some("eskf");
     Summary {
         outcome: outcome.into(),
         scenario: opts.scenario.clone(),
@@ -330,6 +339,11 @@ fn summarize(
         max_tracking_error_m: f(&ap, "max_tracking_error_m"),
         rms_tracking_error_m: f(&ap, "rms_tracking_error_m"),
         steps: ap.get("steps").cloned().unwrap_or(Value::Null),
+        est_rms_horizontal_m: eskf.then(|| f(&ap, "est_rms_horizontal_m")).flatten(),
+        est_rms_vertical_m: eskf.then(|| f(&ap, "est_rms_vertical_m")).flatten(),
+        est_attitude_rms_deg: eskf.then(|| f(&ap, "est_attitude_rms_deg")).flatten(),
+        gps_rms_horizontal_m: eskf.then(|| f(&ap, "gps_rms_horizontal_m")).flatten(),
+        innovation_pass_fraction: f(&ap, "innovation_pass_fraction"),
         max_touchdown_speed_mps: f(&sim, "max_touchdown_speed_mps"),
         truth_hash: sim
             .get("truth_hash")

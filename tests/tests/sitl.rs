@@ -167,13 +167,12 @@ fn the_eskf_flies_hover_and_box_within_the_estimation_targets() {
         let (code, s, err) = sitl(&format!("eskf-{scenario}"), &["--scenario", scenario]);
         assert_eq!(code, 0, "{scenario}: {err}");
         assert_eq!(s["estimator"], "eskf");
-        let a = &s["autopilot_report"];
-        let h = num(a, "est_rms_horizontal_m");
-        let v = num(a, "est_rms_vertical_m");
-        let gh = num(a, "gps_rms_horizontal_m");
-        let gv = num(a, "gps_rms_vertical_m");
-        let att = num(a, "est_attitude_rms_deg");
-        let pass = num(a, "innovation_pass_fraction");
+        let h = num(&s, "est_rms_horizontal_m");
+        let v = num(&s, "est_rms_vertical_m");
+        let gh = num(&s, "gps_rms_horizontal_m");
+        let gv = num(&s["autopilot_report"], "gps_rms_vertical_m");
+        let att = num(&s, "est_attitude_rms_deg");
+        let pass = num(&s, "innovation_pass_fraction");
         println!(
             "{scenario}: estimate rms horizontal {h:.3} m (raw GPS {gh:.3}), vertical {v:.3} m \
              (raw GPS {gv:.3}), attitude {att:.2} deg, test ratio < 1 in {:.2} %, tracking max {:.3} m",

@@ -154,6 +154,22 @@ fn print_summary(s: &Summary) {
             );
         }
     }
+    if let (Some(h), Some(v), Some(a), Some(g)) = (
+        s.est_rms_horizontal_m,
+        s.est_rms_vertical_m,
+        s.est_attitude_rms_deg,
+        s.gps_rms_horizontal_m,
+    ) {
+        eprintln!(
+            "  estimate vs truth  horizontal {h:.3} m, vertical {v:.3} m rms (raw GPS {g:.3} m), attitude {a:.2} deg"
+        );
+    }
+    if let Some(p) = s.innovation_pass_fraction {
+        eprintln!(
+            "  innovations        test ratio < 1 in {:.2} % of fusions",
+            p * 100.0
+        );
+    }
     if let Some(v) = s.max_touchdown_speed_mps {
         eprintln!("  touchdown          {v:.2} m/s");
     }
