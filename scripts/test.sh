@@ -3,6 +3,10 @@
 # Needs only the Rust toolchain; builds the release binaries the end-to-end tests launch.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+echo "== python"
+# Independent readers for the end-to-end checks (the Python `mcap` package), in an ignored venv.
+if [ ! -x .venv/bin/python ]; then python3 -m venv .venv; fi
+.venv/bin/python -m pip install -q --disable-pip-version-check mcap
 echo "== format";  cargo fmt --all -- --check
 echo "== build";   cargo build --release --workspace --all-targets
 echo "== lint";    cargo clippy --release --workspace --all-targets -q -- -D warnings

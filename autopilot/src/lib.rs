@@ -11,6 +11,7 @@ pub mod control;
 pub mod core;
 pub mod estimation;
 pub mod gcs;
+pub mod log;
 pub mod navigation;
 pub mod node;
 pub mod params;

@@ -1,0 +1,32 @@
+//! Flight logs: one MCAP file per flight that Foxglove and PlotJuggler open without
+//! configuration, and the review that turns it into numbers, plots and an HTML page.
+//!
+//! * [`FlightRecorder`] writes: JSON messages with JSON Schema, zstd chunks, simulation-time
+//!   stamps, a flush at least every 2 s of wall time (a killed process leaves a readable file),
+//!   summary and index on [`FlightRecorder::finish`].
+//! * [`topics`] binds each topic name to its record type and rate; [`records`] holds our typed
+//!   records (`autopilot.*` schemas), [`foxglove`] Foxglove's well-known ones (`foxglove.*`,
+//!   published in an ENU world / FLU body, as Foxglove's 3D panel expects).
+//! * [`review()`] reads a file (also a cut-off one) into a [`ReviewReport`]; [`write_plots`] and
+//!   [`write_html`] draw it.
+//!
+//! This module does I/O (files, and the wall clock for flushing) and sits beside the pure core:
+//! the node owns a recorder and feeds it what the core published each step.
+
+pub mod foxglove;
+pub mod html;
+pub mod plots;
+pub mod recorder;
+pub mod records;
+pub mod review;
+pub mod schema;
+pub mod topics;
+
+pub use html::write_html;
+pub use plots::write_plots;
+pub use recorder::{
+    FlightMetadata, FlightRecorder, RecorderError, RecorderOptions, RecordingSummary,
+};
+pub use review::{load, review, FlightLog, ReportError, ReviewError, ReviewReport};
+pub use schema::LogSchema;
+pub use topics::Topic;

@@ -1,0 +1,687 @@
+//! PNG plots of a reviewed flight ([`write_plots`]), drawn with `plotters` and an embedded
+//! DejaVu Sans font (no system fonts needed).
+//!
+//! | file | what |
+//! |---|---|
+//! | `track_plan.png` | plan view, east vs north, equal scale: desired path (setpoints, green), true (red dotted), estimated (black), GPS measured (blue dots), mission targets (after seed 1 Figs. 8-9) |
+//! | `estimation_error.png` | estimate - truth per N/E/D axis over time with the filter's ±1 sigma, and the GPS error for comparison (after seed 1 Figs. 10-11) |
+//! | `altitude_velocity.png` | altitude and N/E/D velocity: setpoint, estimate, truth |
+//! | `attitude.png` | roll, pitch, yaw: setpoint, estimate, truth |
+//! | `tracking_error.png` | truth - position setpoint per axis, and the cross-track deviation |
+//! | `motors.png` | motor commands with saturated intervals shaded |
+//! | `innovations.png` | test ratio of each fusion per sensor, gate at 1, rejections in red |
+//!
+//! A plot whose data the log lacks is not written. Long series are thinned to at most
+//! [`MAX_POINTS`] points per line for drawing (statistics use every sample).
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use nalgebra::Vector3;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+
+use super::review::{
+    est_pos, gps_errors, paired_errors, sp_pos, truth_pos, FlightLog, ReportError,
+};
+
+/// Points drawn per line at most.
+pub const MAX_POINTS: usize = 4000;
+
+const FONT: &str = "sans-serif";
+const WIDTH: u32 = 1400;
+const ROW_HEIGHT: u32 = 300;
+
+const DESIRED: RGBColor = RGBColor(0, 150, 60);
+const TRUE: RGBColor = RGBColor(215, 25, 28);
+const ESTIMATE: RGBColor = BLACK;
+const MEASURED: RGBColor = RGBColor(30, 90, 200);
+const SIGMA: RGBColor = RGBColor(150, 150, 150);
+const MOTOR_COLORS: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+];
+
+fn fonts() -> Result<(), String> {
+    static REGISTERED: OnceLock<Result<(), String>> = OnceLock::new();
+    REGISTERED
+        .get_or_init(|| {
+            plotters::style::register_font(FONT, FontStyle::Normal, dejavu::sans::regular())
+                .and_then(|()| {
+                    plotters::style::register_font(FONT, FontStyle::Bold, dejavu::sans::bold())
+                })
+                .map_err(|_| "the embedded DejaVu Sans font did not load".to_string())
+        })
+        .clone()
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Style {
+    Solid,
+    Thin,
+    Dashed,
+    Dotted,
+    Dots,
+}
+
+struct Line {
+    label: String,
+    color: RGBColor,
+    style: Style,
+    points: Vec<(f64, f64)>,
+}
+
+impl Line {
+    fn new(label: &str, color: RGBColor, style: Style, points: Vec<(f64, f64)>) -> Self {
+        Self {
+            label: label.into(),
+            color,
+            style,
+            points: thin(points),
+        }
+    }
+}
+
+fn thin(points: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
+    let points: Vec<_> = points
+        .into_iter()
+        .filter(|(x, y)| x.is_finite() && y.is_finite())
+        .collect();
+    if points.len() <= MAX_POINTS {
+        return points;
+    }
+    let step = points.len().div_ceil(MAX_POINTS);
+    points.into_iter().step_by(step).collect()
+}
+
+/// A shaded x interval (e.g. motor saturation).
+struct Band {
+    from: f64,
+    to: f64,
+}
+
+struct Panel {
+    title: String,
+    x_label: String,
+    y_label: String,
+    lines: Vec<Line>,
+    bands: Vec<Band>,
+    /// Horizontal reference line (e.g. the gate at 1).
+    hline: Option<(f64, String)>,
+    equal_aspect: bool,
+    y_min_span: f64,
+    /// Fixed y range instead of the data's.
+    y_range: Option<(f64, f64)>,
+}
+
+impl Panel {
+    fn new(title: &str, x_label: &str, y_label: &str) -> Self {
+        Self {
+            title: title.into(),
+            x_label: x_label.into(),
+            y_label: y_label.into(),
+            lines: Vec::new(),
+            bands: Vec::new(),
+            hline: None,
+            equal_aspect: false,
+            y_min_span: 1e-3,
+            y_range: None,
+        }
+    }
+
+    fn line(mut self, l: Line) -> Self {
+        if !l.points.is_empty() {
+            self.lines.push(l);
+        }
+        self
+    }
+
+    fn has_data(&self) -> bool {
+        !self.lines.is_empty()
+    }
+}
+
+fn padded(lo: f64, hi: f64, min_span: f64) -> (f64, f64) {
+    let (lo, hi) = if hi - lo < min_span {
+        let mid = 0.5 * (lo + hi);
+        (mid - 0.5 * min_span, mid + 0.5 * min_span)
+    } else {
+        (lo, hi)
+    };
+    let pad = 0.05 * (hi - lo);
+    (lo - pad, hi + pad)
+}
+
+fn ranges(p: &Panel, w_px: f64, h_px: f64) -> ((f64, f64), (f64, f64)) {
+    let mut xs = (f64::INFINITY, f64::NEG_INFINITY);
+    let mut ys = xs;
+    for l in &p.lines {
+        for &(x, y) in &l.points {
+            xs = (xs.0.min(x), xs.1.max(x));
+            ys = (ys.0.min(y), ys.1.max(y));
+        }
+    }
+    if let Some((y, _)) = p.hline {
+        ys = (ys.0.min(y), ys.1.max(y));
+    }
+    let mut xr = padded(xs.0, xs.1, 1e-3);
+    let mut yr = p
+        .y_range
+        .unwrap_or_else(|| padded(ys.0, ys.1, p.y_min_span));
+    if p.equal_aspect {
+        // Same metres per pixel on both axes: widen the tighter one.
+        let sx = (xr.1 - xr.0) / w_px;
+        let sy = (yr.1 - yr.0) / h_px;
+        if sx > sy {
+            let mid = 0.5 * (yr.0 + yr.1);
+            let half = 0.5 * sx * h_px;
+            yr = (mid - half, mid + half);
+        } else {
+            let mid = 0.5 * (xr.0 + xr.1);
+            let half = 0.5 * sy * w_px;
+            xr = (mid - half, mid + half);
+        }
+    }
+    (xr, yr)
+}
+
+fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> Result<(), String>
+where
+    DB::ErrorType: 'static,
+{
+    let (w, h) = area.dim_in_pixel();
+    let label_area_y = 80u32;
+    let label_area_x = 50u32;
+    let (xr, yr) = ranges(
+        p,
+        (w.saturating_sub(label_area_y + 30)) as f64,
+        (h.saturating_sub(label_area_x + 50)) as f64,
+    );
+    let mut chart = ChartBuilder::on(area)
+        .caption(&p.title, (FONT, 22).into_font().style(FontStyle::Bold))
+        .margin(12)
+        .x_label_area_size(label_area_x)
+        .y_label_area_size(label_area_y)
+        .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc(&p.x_label)
+        .y_desc(&p.y_label)
+        .label_style((FONT, 15))
+        .axis_desc_style((FONT, 17))
+        .light_line_style(RGBColor(235, 235, 235))
+        .bold_line_style(RGBColor(205, 205, 205))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    for b in &p.bands {
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(b.from, yr.0), (b.to.max(b.from + 1e-3), yr.1)],
+                TRUE.mix(0.12).filled(),
+            )))
+            .map_err(|e| e.to_string())?;
+    }
+    if let Some((y, label)) = &p.hline {
+        let c = RGBColor(120, 120, 120);
+        chart
+            .draw_series(DashedLineSeries::new(
+                vec![(xr.0, *y), (xr.1, *y)],
+                8,
+                6,
+                c.stroke_width(2),
+            ))
+            .map_err(|e| e.to_string())?
+            .label(label.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(2)));
+    }
+    for l in &p.lines {
+        let c = l.color;
+        let pts = l.points.clone();
+        let legend_style = match l.style {
+            Style::Thin => c.stroke_width(1),
+            _ => c.stroke_width(2),
+        };
+        let anno = match l.style {
+            Style::Solid => chart.draw_series(LineSeries::new(pts, c.stroke_width(2))),
+            Style::Thin => chart.draw_series(LineSeries::new(pts, c.stroke_width(1))),
+            Style::Dashed => {
+                chart.draw_series(DashedLineSeries::new(pts, 10, 6, c.stroke_width(2)))
+            }
+            Style::Dotted => chart.draw_series(DashedLineSeries::new(pts, 3, 4, c.stroke_width(3))),
+            Style::Dots => {
+                chart.draw_series(pts.into_iter().map(move |p| Circle::new(p, 2, c.filled())))
+            }
+        }
+        .map_err(|e| e.to_string())?;
+        if l.label.is_empty() {
+            continue;
+        }
+        if l.style == Style::Dots {
+            anno.label(l.label.as_str())
+                .legend(move |(x, y)| Circle::new((x + 12, y), 4, c.filled()));
+        } else {
+            anno.label(l.label.as_str())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], legend_style));
+        }
+    }
+    chart
+        .configure_series_labels()
+        .label_font((FONT, 15))
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(160, 160, 160))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(|e| e.to_string())?;
+    Ok(())
+}
+
+/// Draws `panels` stacked in one PNG at `path`.
+fn write_figure(
+    path: &Path,
+    title: &str,
+    panels: &[Panel],
+    height: u32,
+) -> Result<(), ReportError> {
+    let err = |reason: String| ReportError::Plot {
+        path: path.to_path_buf(),
+        reason,
+    };
+    fonts().map_err(err)?;
+    let root = BitMapBackend::new(path, (WIDTH, height)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    let body = root
+        .titled(title, (FONT, 28).into_font().style(FontStyle::Bold))
+        .map_err(|e| err(e.to_string()))?;
+    let rows = body.split_evenly((panels.len(), 1));
+    for (area, p) in rows.iter().zip(panels) {
+        draw_panel(area, p).map_err(err)?;
+    }
+    root.present().map_err(|e| err(e.to_string()))?;
+    Ok(())
+}
+
+fn series<T>(s: &[(f64, T)], f: impl Fn(&T) -> f64) -> Vec<(f64, f64)> {
+    s.iter().map(|(t, v)| (*t, f(v))).collect()
+}
+
+fn title_of(log: &FlightLog, what: &str) -> String {
+    let name = log
+        .path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let m = &log.metadata;
+    let tag: Vec<&str> = ["vehicle", "controller", "estimator", "scenario"]
+        .iter()
+        .filter_map(|k| m.get(*k).map(String::as_str))
+        .filter(|v| !v.is_empty())
+        .collect();
+    if tag.is_empty() {
+        format!("{what} - {name}")
+    } else {
+        format!("{what} - {name} ({})", tag.join(", "))
+    }
+}
+
+/// Writes the plots of `log` into `dir` (created if needed); returns the files written.
+pub fn write_plots(log: &FlightLog, dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
+    std::fs::create_dir_all(dir).map_err(|source| ReportError::Write {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    let mut written = Vec::new();
+    let mut emit = |file: &str, what: &str, panels: Vec<Panel>, row_h: u32| {
+        let panels: Vec<Panel> = panels.into_iter().filter(Panel::has_data).collect();
+        if panels.is_empty() {
+            return Ok(());
+        }
+        let path = dir.join(file);
+        let h = 60 + row_h * panels.len() as u32;
+        write_figure(&path, &title_of(log, what), &panels, h)?;
+        written.push(path);
+        Ok::<(), ReportError>(())
+    };
+
+    emit("track_plan.png", "Plan view", vec![plan_view(log)], 1000)?;
+    emit(
+        "estimation_error.png",
+        "Estimation error (estimate - truth)",
+        estimation_error(log),
+        ROW_HEIGHT,
+    )?;
+    emit(
+        "altitude_velocity.png",
+        "Altitude and velocity",
+        altitude_velocity(log),
+        ROW_HEIGHT,
+    )?;
+    emit(
+        "attitude.png",
+        "Attitude tracking",
+        attitude(log),
+        ROW_HEIGHT,
+    )?;
+    emit(
+        "tracking_error.png",
+        "Tracking error (truth - setpoint) and cross-track",
+        tracking(log),
+        ROW_HEIGHT,
+    )?;
+    emit("motors.png", "Motor outputs", vec![motors(log)], 420)?;
+    emit(
+        "innovations.png",
+        "Innovation test ratios",
+        innovations(log),
+        260,
+    )?;
+    Ok(written)
+}
+
+fn plan_view(log: &FlightLog) -> Panel {
+    let en = |v: Vector3<f64>| (v.y, v.x);
+    let mut p = Panel::new("Track, plan view", "east (m)", "north (m)");
+    p.equal_aspect = true;
+    p.y_min_span = 1.0;
+    let gps: Vec<(f64, f64)> = log
+        .gps
+        .iter()
+        .filter_map(|(_, g)| g.pos_ned_m.map(|v| en(v.to_vector())))
+        .collect();
+    let targets: Vec<(f64, f64)> = log
+        .mission_events
+        .iter()
+        .filter_map(|(_, e)| e.target_ned_m.map(|v| en(v.to_vector())))
+        .chain(
+            log.mission_progress
+                .iter()
+                .filter_map(|(_, e)| e.target_ned_m.map(|v| en(v.to_vector()))),
+        )
+        .collect();
+    let mut targets_dedup: Vec<(f64, f64)> = Vec::new();
+    for t in targets {
+        if !targets_dedup
+            .iter()
+            .any(|u| (u.0 - t.0).abs() < 1e-3 && (u.1 - t.1).abs() < 1e-3)
+        {
+            targets_dedup.push(t);
+        }
+    }
+    p.line(Line::new("GPS measured", MEASURED, Style::Dots, gps))
+        .line(Line::new(
+            "desired (position setpoint)",
+            DESIRED,
+            Style::Solid,
+            log.position_setpoints
+                .iter()
+                .map(|(_, s)| en(sp_pos(s)))
+                .collect(),
+        ))
+        .line(Line::new(
+            "true",
+            TRUE,
+            Style::Dotted,
+            log.truth.iter().map(|(_, s)| en(truth_pos(s))).collect(),
+        ))
+        .line(Line::new(
+            "estimated",
+            ESTIMATE,
+            Style::Thin,
+            log.estimate.iter().map(|(_, s)| en(est_pos(s))).collect(),
+        ))
+        .line(Line::new(
+            "mission targets",
+            RGBColor(255, 140, 0),
+            Style::Dots,
+            targets_dedup,
+        ))
+}
+
+fn estimation_error(log: &FlightLog) -> Vec<Panel> {
+    let est: Vec<_> = log
+        .estimate
+        .iter()
+        .filter(|(_, e)| e.valid)
+        .cloned()
+        .collect();
+    let err = paired_errors(&est, est_pos, &log.truth, truth_pos);
+    let gps = gps_errors(log);
+    let axes = ["north", "east", "down"];
+    (0..3)
+        .map(|k| {
+            let pick = |v: &Vector3<f64>| v[k];
+            let sigma: Vec<(f64, f64)> = est
+                .iter()
+                .filter_map(|(t, e)| e.sigma.map(|s| (*t, pick(&s.pos_ned_m.to_vector()))))
+                .collect();
+            Panel::new(
+                &format!("{} position error", axes[k]),
+                "time (s)",
+                &format!("{} error (m)", axes[k]),
+            )
+            .line(Line::new(
+                "GPS measurement - truth",
+                MEASURED,
+                Style::Thin,
+                gps.iter().map(|(t, e)| (*t, pick(e))).collect(),
+            ))
+            .line(Line::new(
+                "\u{b1}1 sigma (filter)",
+                SIGMA,
+                Style::Dashed,
+                sigma.clone(),
+            ))
+            .line(Line::new(
+                "",
+                SIGMA,
+                Style::Dashed,
+                sigma.iter().map(|(t, s)| (*t, -s)).collect(),
+            ))
+            .line(Line::new(
+                "estimate - truth",
+                ESTIMATE,
+                Style::Solid,
+                err.iter().map(|(t, e)| (*t, pick(e))).collect(),
+            ))
+        })
+        .collect()
+}
+
+fn altitude_velocity(log: &FlightLog) -> Vec<Panel> {
+    let mut panels = vec![
+        Panel::new("Altitude above home", "time (s)", "altitude (m)")
+            .line(Line::new(
+                "setpoint",
+                DESIRED,
+                Style::Solid,
+                series(&log.position_setpoints, |s| -s.pos_ned_m.z),
+            ))
+            .line(Line::new(
+                "truth",
+                TRUE,
+                Style::Dotted,
+                series(&log.truth, |s| -s.pos_ned_m.z),
+            ))
+            .line(Line::new(
+                "estimate",
+                ESTIMATE,
+                Style::Thin,
+                series(&log.estimate, |s| -s.pos_ned_m.z),
+            )),
+    ];
+    let axes = ["north", "east", "down"];
+    for (k, axis) in axes.iter().enumerate() {
+        let pick = move |v: &super::records::Vec3| [v.x, v.y, v.z][k];
+        panels.push(
+            Panel::new(
+                &format!("{axis} velocity"),
+                "time (s)",
+                &format!("{axis} velocity (m/s)"),
+            )
+            .line(Line::new(
+                "setpoint feed-forward",
+                DESIRED,
+                Style::Solid,
+                series(&log.position_setpoints, |s| pick(&s.vel_ff_ned_mps)),
+            ))
+            .line(Line::new(
+                "truth",
+                TRUE,
+                Style::Dotted,
+                series(&log.truth, |s| pick(&s.vel_ned_mps)),
+            ))
+            .line(Line::new(
+                "estimate",
+                ESTIMATE,
+                Style::Thin,
+                series(&log.estimate, |s| pick(&s.vel_ned_mps)),
+            )),
+        );
+    }
+    panels
+}
+
+fn attitude(log: &FlightLog) -> Vec<Panel> {
+    use super::records::EulerDeg;
+    let names = ["roll", "pitch", "yaw"];
+    (0..3)
+        .map(|k| {
+            let pick = move |e: &EulerDeg| [e.roll_deg, e.pitch_deg, e.yaw_deg][k];
+            Panel::new(names[k], "time (s)", &format!("{} (deg)", names[k]))
+                .line(Line::new(
+                    "setpoint",
+                    DESIRED,
+                    Style::Solid,
+                    series(&log.attitude_setpoints, |s| pick(&s.euler_deg)),
+                ))
+                .line(Line::new(
+                    "truth",
+                    TRUE,
+                    Style::Dotted,
+                    series(&log.truth, |s| pick(&s.euler_deg)),
+                ))
+                .line(Line::new(
+                    "estimate",
+                    ESTIMATE,
+                    Style::Thin,
+                    series(&log.estimate, |s| pick(&s.euler_deg)),
+                ))
+        })
+        .collect()
+}
+
+fn tracking(log: &FlightLog) -> Vec<Panel> {
+    let err = paired_errors(&log.truth, truth_pos, &log.position_setpoints, sp_pos);
+    let axis = |k: usize| err.iter().map(|(t, e)| (*t, e[k])).collect::<Vec<_>>();
+    vec![
+        Panel::new(
+            "Position tracking error",
+            "time (s)",
+            "truth - setpoint (m)",
+        )
+        .line(Line::new("north", MOTOR_COLORS[0], Style::Thin, axis(0)))
+        .line(Line::new("east", MOTOR_COLORS[1], Style::Thin, axis(1)))
+        .line(Line::new("down", MOTOR_COLORS[2], Style::Thin, axis(2))),
+        Panel::new(
+            "Deviation from the mission leg",
+            "time (s)",
+            "deviation (m)",
+        )
+        .line(Line::new(
+            "cross-track (+ right)",
+            MEASURED,
+            Style::Solid,
+            series(&log.cross_track, |c| c.cross_track_m),
+        ))
+        .line(Line::new(
+            "vertical (+ below)",
+            TRUE,
+            Style::Thin,
+            series(&log.cross_track, |c| c.vertical_m),
+        )),
+    ]
+}
+
+fn motors(log: &FlightLog) -> Panel {
+    let n = log
+        .motors
+        .iter()
+        .map(|(_, m)| m.motors.len())
+        .max()
+        .unwrap_or(0);
+    let mut p = Panel::new("Motor commands", "time (s)", "command (normalised, 0 to 1)");
+    p.y_range = Some((0.0, 1.05));
+    let mut run: Option<f64> = None;
+    let mut last_t = 0.0;
+    for (t, m) in &log.motors {
+        match (m.saturated, run) {
+            (true, None) => run = Some(*t),
+            (false, Some(s)) => {
+                p.bands.push(Band { from: s, to: *t });
+                run = None;
+            }
+            _ => {}
+        }
+        last_t = *t;
+    }
+    if let Some(s) = run {
+        p.bands.push(Band {
+            from: s,
+            to: last_t,
+        });
+    }
+    for k in 0..n {
+        p = p.line(Line::new(
+            &format!("motor {}", k + 1),
+            MOTOR_COLORS[k % MOTOR_COLORS.len()],
+            Style::Thin,
+            series(&log.motors, |m| {
+                m.motors.get(k).copied().unwrap_or(f64::NAN)
+            }),
+        ));
+    }
+    if !p.bands.is_empty() && p.has_data() {
+        p.title = format!(
+            "Motor commands (shaded: mixer saturated; {} saturated intervals)",
+            p.bands.len()
+        );
+    }
+    p
+}
+
+fn innovations(log: &FlightLog) -> Vec<Panel> {
+    log.innovations
+        .iter()
+        .filter(|(_, s)| s.iter().any(|(_, r)| r.test_ratio.is_some()))
+        .map(|(sensor, s)| {
+            let mut p = Panel::new(&format!("{sensor} fusions"), "time (s)", "test ratio (-)")
+                .line(Line::new(
+                    "accepted",
+                    ESTIMATE,
+                    Style::Dots,
+                    s.iter()
+                        .filter(|(_, r)| r.accepted)
+                        .filter_map(|(t, r)| r.test_ratio.map(|x| (*t, x)))
+                        .collect(),
+                ))
+                .line(Line::new(
+                    "rejected",
+                    TRUE,
+                    Style::Dots,
+                    s.iter()
+                        .filter(|(_, r)| !r.accepted)
+                        .filter_map(|(t, r)| r.test_ratio.map(|x| (*t, x)))
+                        .collect(),
+                ));
+            p.hline = Some((1.0, "gate (test ratio 1)".into()));
+            p
+        })
+        .collect()
+}

@@ -1,0 +1,473 @@
+//! [`FlightRecorder`]: writes one flight to one MCAP file.
+//!
+//! Contract:
+//! * Messages are JSON (`message_encoding = "json"`) with a JSON Schema (`schema encoding =
+//!   "jsonschema"`); each topic's channel and schema are registered the first time the topic is
+//!   recorded.
+//! * `log_time` and `publish_time` are the SIMULATION time of the record, in ns (from the
+//!   caller's `time_us`). Per topic they must not decrease (a decreasing time is refused with
+//!   [`RecorderError::TimeWentBack`]; the message is not written).
+//! * Chunks are zstd-compressed; a chunk is closed and the file flushed to the OS at least every
+//!   [`RecorderOptions::flush_interval`] of WALL time (2 s by default), so a killed process leaves
+//!   a file readable up to the last closed chunk ([`super::review()`] reads such files and says they
+//!   were cut off). The recorder reads the wall clock for this, only for this.
+//! * [`FlightRecorder::finish`] writes the summary section (statistics, chunk and metadata
+//!   indexes) and the footer. Dropping an unfinished recorder finishes the file too, ignoring
+//!   errors.
+//! * IMU frames go through [`FlightRecorder::record_imu`], which batches them (every sample
+//!   kept, exactly as received).
+//! * `sequence` is 0 (MCAP: not used).
+//! * Continuous topics are decimated to their [`Topic::max_rate_hz`]; [`FlightRecorder::wants`]
+//!   tells the caller beforehand, so it can skip building a record that would be dropped.
+//! * Flight metadata (vehicle, controller, seed, version...) goes into an MCAP Metadata record
+//!   named [`METADATA_NAME`]; files (mission plan, vehicle file) can be attached.
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use mcap::records::{MessageHeader, Metadata};
+use mcap::{Attachment, Compression, WriteOptions, Writer};
+use serde::{Deserialize, Serialize};
+
+use link::hil::SensorFrame;
+
+use super::records::ImuBatcher;
+use super::schema::LogSchema;
+use super::topics::Topic;
+use crate::estimation::eskf::frontend::StepFusions;
+
+/// Name of the MCAP Metadata record holding [`FlightMetadata`].
+pub const METADATA_NAME: &str = "flight";
+/// MCAP profile string of our files (no ROS profile: plain JSON).
+pub const PROFILE: &str = "";
+
+/// What flew, stored as the MCAP Metadata record [`METADATA_NAME`] (a string map).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct FlightMetadata {
+    pub vehicle: String,
+    pub controller: String,
+    pub estimator: String,
+    pub scenario: String,
+    pub seed: u64,
+    /// Software version (crate version; no git needed).
+    pub version: String,
+    /// Home position, `"lat,lon,alt"` in deg, deg, m AMSL.
+    pub home: String,
+    /// Anything else (wind, faults, command line...).
+    pub extra: BTreeMap<String, String>,
+}
+
+impl FlightMetadata {
+    /// Metadata with this crate's version filled in.
+    pub fn new(
+        vehicle: &str,
+        controller: &str,
+        estimator: &str,
+        scenario: &str,
+        seed: u64,
+    ) -> Self {
+        Self {
+            vehicle: vehicle.into(),
+            controller: controller.into(),
+            estimator: estimator.into(),
+            scenario: scenario.into(),
+            seed,
+            version: concat!("autopilot ", env!("CARGO_PKG_VERSION")).into(),
+            ..Self::default()
+        }
+    }
+
+    /// The string map written to the file.
+    pub fn to_map(&self) -> BTreeMap<String, String> {
+        let mut m = self.extra.clone();
+        for (k, v) in [
+            ("vehicle", &self.vehicle),
+            ("controller", &self.controller),
+            ("estimator", &self.estimator),
+            ("scenario", &self.scenario),
+            ("version", &self.version),
+            ("home", &self.home),
+        ] {
+            m.insert(k.into(), v.clone());
+        }
+        m.insert("seed".into(), self.seed.to_string());
+        m
+    }
+}
+
+/// How the recorder writes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecorderOptions {
+    /// Target uncompressed chunk size, bytes.
+    pub chunk_size_bytes: u64,
+    /// Longest wall time between flushes.
+    pub flush_interval: Duration,
+    /// zstd level (0 = zstd's default, 3).
+    pub compression_level: u32,
+    /// Ignore the topics' decimation and keep every message.
+    pub full_rate: bool,
+}
+
+impl Default for RecorderOptions {
+    fn default() -> Self {
+        Self {
+            chunk_size_bytes: 1024 * 1024,
+            flush_interval: Duration::from_secs(2),
+            compression_level: 0,
+            full_rate: false,
+        }
+    }
+}
+
+/// Why recording failed. Every variant names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum RecorderError {
+    #[error("cannot create flight log {path}: {source}")]
+    Create {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("writing flight log {path}: {source}")]
+    Write {
+        path: PathBuf,
+        source: mcap::McapError,
+    },
+    #[error("flight log {path}: cannot encode a `{topic}` message: {source}")]
+    Encode {
+        path: PathBuf,
+        topic: String,
+        source: serde_json::Error,
+    },
+    #[error(
+        "flight log {path}: `{topic}` time went back from {last_us} us to {time_us} us \
+         (one file per flight: start a new recorder after a simulator restart)"
+    )]
+    TimeWentBack {
+        path: PathBuf,
+        topic: String,
+        last_us: u64,
+        time_us: u64,
+    },
+}
+
+/// What [`FlightRecorder::finish`] wrote.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordingSummary {
+    pub path: PathBuf,
+    pub messages: u64,
+    pub bytes: u64,
+    /// Messages per topic.
+    pub topics: BTreeMap<String, u64>,
+}
+
+#[derive(Debug)]
+struct ChannelState {
+    id: u16,
+    last_time_us: Option<u64>,
+    /// Next decimation slot start, us.
+    next_due_us: u64,
+    messages: u64,
+}
+
+/// Writes one flight to one MCAP file. See the module docs for the contract.
+pub struct FlightRecorder {
+    writer: Writer<BufWriter<File>>,
+    path: PathBuf,
+    options: RecorderOptions,
+    channels: HashMap<&'static str, ChannelState>,
+    buf: Vec<u8>,
+    last_flush: Instant,
+    messages: u64,
+    imu: ImuBatcher,
+}
+
+impl std::fmt::Debug for FlightRecorder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FlightRecorder")
+            .field("path", &self.path)
+            .field("messages", &self.messages)
+            .field("channels", &self.channels.len())
+            .finish_non_exhaustive()
+    }
+}
+
+impl FlightRecorder {
+    /// Creates (truncates) `path` and writes the header and the metadata record.
+    pub fn create(
+        path: impl AsRef<Path>,
+        metadata: &FlightMetadata,
+    ) -> Result<Self, RecorderError> {
+        Self::create_with_options(path, metadata, RecorderOptions::default())
+    }
+
+    pub fn create_with_options(
+        path: impl AsRef<Path>,
+        metadata: &FlightMetadata,
+        options: RecorderOptions,
+    ) -> Result<Self, RecorderError> {
+        let path = path.as_ref().to_path_buf();
+        let file = File::create(&path).map_err(|source| RecorderError::Create {
+            path: path.clone(),
+            source,
+        })?;
+        let write_options = WriteOptions::new()
+            .compression(Some(Compression::Zstd))
+            .compression_level(options.compression_level)
+            // Compress on the caller's thread: the machine is shared and the log is small.
+            .compression_threads(0)
+            .chunk_size(Some(options.chunk_size_bytes))
+            .profile(PROFILE)
+            .library(concat!(
+                "autopilot ",
+                env!("CARGO_PKG_VERSION"),
+                " / mcap-rust"
+            ));
+        let mut writer = write_options
+            .create(BufWriter::with_capacity(256 * 1024, file))
+            .map_err(|source| RecorderError::Write {
+                path: path.clone(),
+                source,
+            })?;
+        writer
+            .write_metadata(&Metadata {
+                name: METADATA_NAME.into(),
+                metadata: metadata.to_map(),
+            })
+            .and_then(|()| writer.flush())
+            .map_err(|source| RecorderError::Write {
+                path: path.clone(),
+                source,
+            })?;
+        Ok(Self {
+            writer,
+            path,
+            options,
+            channels: HashMap::new(),
+            buf: Vec::with_capacity(4096),
+            last_flush: Instant::now(),
+            messages: 0,
+            imu: ImuBatcher::default(),
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Messages written so far.
+    pub fn messages(&self) -> u64 {
+        self.messages
+    }
+
+    /// Would a message on `topic` at `time_us` be kept (not decimated away)?
+    pub fn wants<M>(&self, topic: Topic<M>, time_us: u64) -> bool {
+        if self.options.full_rate || topic.max_rate_hz.is_none() {
+            return true;
+        }
+        self.channels
+            .get(topic.name)
+            .is_none_or(|c| time_us >= c.next_due_us)
+    }
+
+    /// Records `message` on `topic` at simulation time `time_us`. Returns `Ok(false)` when the
+    /// topic's decimation dropped it.
+    pub fn record<M: LogSchema>(
+        &mut self,
+        topic: Topic<M>,
+        time_us: u64,
+        message: &M,
+    ) -> Result<bool, RecorderError> {
+        if let Some(last) = self
+            .channels
+            .get(topic.name)
+            .and_then(|c| c.last_time_us)
+            .filter(|&last| time_us < last)
+        {
+            return Err(RecorderError::TimeWentBack {
+                path: self.path.clone(),
+                topic: topic.name.into(),
+                last_us: last,
+                time_us,
+            });
+        }
+        if !self.wants(topic, time_us) {
+            return Ok(false);
+        }
+        if !self.channels.contains_key(topic.name) {
+            let id = self.register::<M>(topic.name)?;
+            self.channels.insert(
+                topic.name,
+                ChannelState {
+                    id,
+                    last_time_us: None,
+                    next_due_us: 0,
+                    messages: 0,
+                },
+            );
+        }
+        let path = &self.path;
+        let ch = self
+            .channels
+            .get_mut(topic.name)
+            .expect("registered just above");
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, message).map_err(|source| RecorderError::Encode {
+            path: path.clone(),
+            topic: topic.name.into(),
+            source,
+        })?;
+        let time_ns = time_us.saturating_mul(1000);
+        let header = MessageHeader {
+            channel_id: ch.id,
+            // Zero: "no sequence" (MCAP's optional counter); a per-channel counter would cost
+            // about 2 bytes per message after compression, for gaps that cannot happen here.
+            sequence: 0,
+            log_time: time_ns,
+            publish_time: time_ns,
+        };
+        ch.last_time_us = Some(time_us);
+        ch.messages += 1;
+        if let (Some(hz), false) = (topic.max_rate_hz, self.options.full_rate) {
+            let period_us = ((1e6 / hz).round() as u64).max(1);
+            ch.next_due_us = (time_us / period_us + 1) * period_us;
+        }
+        self.writer
+            .write_to_known_channel(&header, &self.buf)
+            .map_err(|source| RecorderError::Write {
+                path: path.clone(),
+                source,
+            })?;
+        self.messages += 1;
+        if self.last_flush.elapsed() >= self.options.flush_interval {
+            self.flush()?;
+        }
+        Ok(true)
+    }
+
+    /// Records one IMU frame on [`topics::IMU`](super::topics::IMU): frames are batched
+    /// ([`ImuBatcher`], [`super::records::IMU_BATCH`] per message) and written when a batch is
+    /// full; [`Self::finish`] writes the last, partial one.
+    pub fn record_imu(&mut self, frame: &SensorFrame) -> Result<(), RecorderError> {
+        if let Some((t_us, batch)) = self.imu.push(frame) {
+            self.record(super::topics::IMU, t_us, &batch)?;
+        }
+        Ok(())
+    }
+
+    /// Records the fusions of one estimator step on `/estimator/innovations/*`.
+    pub fn record_fusions(&mut self, time_us: u64, f: &StepFusions) -> Result<(), RecorderError> {
+        use super::records::InnovationRecord as I;
+        use super::topics as t;
+        if let Some(r) = &f.gps_pos {
+            self.record(t::INNOVATIONS_GPS_POS, time_us, &I::from_report(r))?;
+        }
+        if let Some(r) = &f.gps_vel {
+            self.record(t::INNOVATIONS_GPS_VEL, time_us, &I::from_report(r))?;
+        }
+        if let Some(r) = &f.baro {
+            self.record(t::INNOVATIONS_BARO, time_us, &I::from_report(r))?;
+        }
+        if let Some(r) = &f.mag {
+            self.record(t::INNOVATIONS_MAG, time_us, &I::from_report(r))?;
+        }
+        Ok(())
+    }
+
+    fn register<M: LogSchema>(&mut self, topic: &str) -> Result<u16, RecorderError> {
+        let schema =
+            serde_json::to_vec(&M::json_schema()).map_err(|source| RecorderError::Encode {
+                path: self.path.clone(),
+                topic: topic.into(),
+                source,
+            })?;
+        let write_err = |source| RecorderError::Write {
+            path: self.path.clone(),
+            source,
+        };
+        let schema_id = self
+            .writer
+            .add_schema(M::SCHEMA_NAME, "jsonschema", &schema)
+            .map_err(write_err)?;
+        self.writer
+            .add_channel(schema_id, topic, "json", &BTreeMap::new())
+            .map_err(|source| RecorderError::Write {
+                path: self.path.clone(),
+                source,
+            })
+    }
+
+    /// Attaches a file (mission plan, vehicle description...) at simulation time `time_us`.
+    pub fn attach(
+        &mut self,
+        time_us: u64,
+        name: &str,
+        media_type: &str,
+        data: &[u8],
+    ) -> Result<(), RecorderError> {
+        let t = time_us.saturating_mul(1000);
+        self.writer
+            .attach(&Attachment {
+                log_time: t,
+                create_time: t,
+                name: name.into(),
+                media_type: media_type.into(),
+                data: std::borrow::Cow::Borrowed(data),
+            })
+            .map_err(|source| RecorderError::Write {
+                path: self.path.clone(),
+                source,
+            })
+    }
+
+    /// Closes the current chunk and hands everything to the OS.
+    pub fn flush(&mut self) -> Result<(), RecorderError> {
+        self.last_flush = Instant::now();
+        self.writer.flush().map_err(|source| RecorderError::Write {
+            path: self.path.clone(),
+            source,
+        })
+    }
+
+    /// Writes the summary section and footer and closes the file.
+    pub fn finish(mut self) -> Result<RecordingSummary, RecorderError> {
+        if let Some((t_us, batch)) = self.imu.take() {
+            self.record(super::topics::IMU, t_us, &batch)?;
+        }
+        let summary = self
+            .writer
+            .finish()
+            .map_err(|source| RecorderError::Write {
+                path: self.path.clone(),
+                source,
+            })?;
+        let _ = summary;
+        let path = self.path.clone();
+        let topics = self
+            .channels
+            .iter()
+            .map(|(k, c)| (k.to_string(), c.messages))
+            .collect();
+        let messages = self.messages;
+        let mut inner = self.writer.into_inner();
+        std::io::Write::flush(&mut inner).map_err(|source| RecorderError::Write {
+            path: path.clone(),
+            source: source.into(),
+        })?;
+        drop(inner);
+        let bytes = std::fs::metadata(&path)
+            .map_err(|source| RecorderError::Write {
+                path: path.clone(),
+                source: source.into(),
+            })?
+            .len();
+        Ok(RecordingSummary {
+            path,
+            messages,
+            bytes,
+            topics,
+        })
+    }
+}

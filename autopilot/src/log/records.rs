@@ -1,0 +1,1538 @@
+//! The autopilot's own log records (schema names `autopilot.*`): plain serde structs, one per
+//! topic kind, with the frame and unit in every field name so PlotJuggler's and Foxglove's plot
+//! paths read as documentation (`/estimator/state/pos_ned_m/x`).
+//!
+//! Frames: NED earth frame (north, east, down) relative to home, FRD body frame; quaternions
+//! rotate body FRD to NED, `{w, x, y, z}` Hamilton; Euler angles are ZYX (yaw, pitch, roll), in
+//! degrees for reading. The time of a record is the MCAP `log_time` (simulation time), not a field.
+//!
+//! Precision: sensor samples are logged exactly as they arrived on the HIL wire (`f32`, degE7,
+//! mm, cm/s values), so replaying a log's sensor stream reproduces the estimator bit for bit;
+//! IMU samples go [`IMU_BATCH`] to a message ([`ImuBatchRecord`]) to keep the file small.
+//! Derived quantities are rounded well below anything that matters, which keeps the JSON short
+//! and compressible: positions 0.1 mm, velocities 0.1 mm/s, quaternion components 1e-6, angles
+//! 1e-4 deg, rates 1e-5 rad/s, forces 1e-4 N, torques 1e-6 N m, motor commands 1e-5,
+//! variances and test ratios 5 significant digits. Nothing is NaN: absent values are omitted.
+
+use link::geo::LocalFrame;
+use link::hil::{BaroSample, GpsFix, SensorFrame, TruthState};
+use nalgebra::{UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use super::schema::{self, LogSchema};
+use crate::estimation::eskf::{ErrorSigmas, FusionReport};
+use crate::types::{
+    AttitudeSetpoint, MotorCommands, NavState, PositionSetpoint, RateSetpoint, ThrustTorque,
+};
+
+/// Rounds to `digits` decimal places (the result prints as the short decimal).
+pub(crate) fn round_dp(x: f64, digits: i32) -> f64 {
+    let s = 10f64.powi(digits);
+    (x * s).round() / s
+}
+
+/// Rounds to `digits` significant digits.
+pub(crate) fn round_sig(x: f64, digits: i32) -> f64 {
+    if x == 0.0 || !x.is_finite() {
+        return x;
+    }
+    let e = x.abs().log10().floor() as i32;
+    let d = digits - 1 - e;
+    if d >= 0 {
+        round_dp(x, d)
+    } else {
+        let s = 10f64.powi(-d);
+        (x / s).round() * s
+    }
+}
+
+const POS_DP: i32 = 4;
+const VEL_DP: i32 = 4;
+const QUAT_DP: i32 = 6;
+const DEG_DP: i32 = 4;
+const RATE_DP: i32 = 5;
+const FORCE_DP: i32 = 4;
+const TORQUE_DP: i32 = 6;
+const MOTOR_DP: i32 = 5;
+const SIG: i32 = 5;
+/// Latitude and longitude: 1e-9 deg (0.1 mm); leaves degE7 wire values unchanged.
+const LATLON_DP: i32 = 9;
+
+/// A 3-vector `{x, y, z}`; the frame and unit are in the field that holds it.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Vec3 {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+
+impl Vec3 {
+    pub fn new(x: f64, y: f64, z: f64) -> Self {
+        Self { x, y, z }
+    }
+
+    /// Rounded to `digits` decimal places.
+    pub fn rounded(v: &Vector3<f64>, digits: i32) -> Self {
+        Self::new(
+            round_dp(v.x, digits),
+            round_dp(v.y, digits),
+            round_dp(v.z, digits),
+        )
+    }
+
+    /// Rounded to `digits` significant digits per component.
+    pub fn significant(v: &Vector3<f64>, digits: i32) -> Self {
+        Self::new(
+            round_sig(v.x, digits),
+            round_sig(v.y, digits),
+            round_sig(v.z, digits),
+        )
+    }
+
+    pub fn to_vector(self) -> Vector3<f64> {
+        Vector3::new(self.x, self.y, self.z)
+    }
+
+    fn schema(description: &str) -> Value {
+        schema::vec3("", description)
+    }
+}
+
+/// A 3-vector of single-precision wire values (exact on replay).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Vec3F32 {
+    pub x: f32,
+    pub y: f32,
+    pub z: f32,
+}
+
+impl Vec3F32 {
+    pub fn from_vector(v: &Vector3<f64>) -> Self {
+        Self {
+            x: v.x as f32,
+            y: v.y as f32,
+            z: v.z as f32,
+        }
+    }
+
+    pub fn to_vector(self) -> Vector3<f64> {
+        Vector3::new(self.x as f64, self.y as f64, self.z as f64)
+    }
+}
+
+/// A unit quaternion `{w, x, y, z}` (the same JSON layout as `foxglove.Quaternion`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Quat {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    pub w: f64,
+}
+
+impl Quat {
+    pub const IDENTITY: Self = Self {
+        x: 0.0,
+        y: 0.0,
+        z: 0.0,
+        w: 1.0,
+    };
+
+    pub fn from_unit(q: &UnitQuaternion<f64>) -> Self {
+        let c = q.quaternion();
+        Self {
+            x: round_dp(c.i, QUAT_DP),
+            y: round_dp(c.j, QUAT_DP),
+            z: round_dp(c.k, QUAT_DP),
+            w: round_dp(c.w, QUAT_DP),
+        }
+    }
+
+    pub fn to_unit(self) -> UnitQuaternion<f64> {
+        UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(self.w, self.x, self.y, self.z))
+    }
+
+    fn schema(description: &str) -> Value {
+        schema::quaternion(description)
+    }
+}
+
+/// ZYX Euler angles in degrees (yaw in (-180, 180]).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct EulerDeg {
+    pub roll_deg: f64,
+    pub pitch_deg: f64,
+    pub yaw_deg: f64,
+}
+
+impl EulerDeg {
+    pub fn from_unit(q: &UnitQuaternion<f64>) -> Self {
+        let (r, p, y) = q.euler_angles();
+        Self {
+            roll_deg: round_dp(r.to_degrees(), DEG_DP),
+            pitch_deg: round_dp(p.to_degrees(), DEG_DP),
+            yaw_deg: round_dp(y.to_degrees(), DEG_DP),
+        }
+    }
+
+    fn schema(description: &str) -> Value {
+        schema::object(
+            "",
+            description,
+            vec![
+                ("roll_deg", schema::number("roll about body x, deg")),
+                ("pitch_deg", schema::number("pitch about body y, deg")),
+                ("yaw_deg", schema::number("yaw (heading) from north, deg")),
+            ],
+            &["roll_deg", "pitch_deg", "yaw_deg"],
+        )
+    }
+}
+
+macro_rules! log_schema {
+    ($ty:ty, $name:literal, $schema:expr) => {
+        impl LogSchema for $ty {
+            const SCHEMA_NAME: &'static str = $name;
+            fn json_schema() -> Value {
+                $schema
+            }
+        }
+    };
+}
+
+// ---------------------------------------------------------------------------------------------
+// Raw sensors
+
+/// IMU samples per `/sensors/imu` message (50 messages/s at 250 Hz).
+pub const IMU_BATCH: usize = 5;
+
+/// One IMU sample as received (HIL_SENSOR), exact.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ImuSample {
+    /// Sample time after the message's log time (the first sample's time), us.
+    pub t_offset_us: u32,
+    /// Specific force, body FRD, m/s^2 (level at rest: z = -g).
+    pub accel_frd_mps2: Vec3F32,
+    pub gyro_frd_radps: Vec3F32,
+}
+
+impl ImuSample {
+    pub fn from_frame(f: &SensorFrame, t_offset_us: u32) -> Self {
+        Self {
+            t_offset_us,
+            accel_frd_mps2: Vec3F32::from_vector(&f.accel_frd_mps2),
+            gyro_frd_radps: Vec3F32::from_vector(&f.gyro_frd_radps),
+        }
+    }
+}
+
+/// Consecutive IMU samples (`/sensors/imu`): every sample, exactly as received, [`IMU_BATCH`]
+/// per message. The log time is the first sample's; `samples[0]` is at the log time (plot
+/// `samples[0]` for a 50 Hz view). Batching keeps the full-rate log under 2 MB per flight
+/// minute: MCAP spends about 30 bytes per message (header and index) whatever its size.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ImuBatchRecord {
+    pub samples: Vec<ImuSample>,
+}
+
+log_schema!(
+    ImuBatchRecord,
+    "autopilot.ImuBatch",
+    schema::object(
+        "autopilot.ImuBatch",
+        "consecutive IMU samples as received (HIL_SENSOR); samples[0] at the log time",
+        vec![(
+            "samples",
+            schema::array(
+                schema::object(
+                    "autopilot.ImuSample",
+                    "one IMU sample",
+                    vec![
+                        (
+                            "t_offset_us",
+                            schema::unsigned("sample time after the log time, us")
+                        ),
+                        (
+                            "accel_frd_mps2",
+                            Vec3::schema("specific force, body FRD, m/s^2")
+                        ),
+                        (
+                            "gyro_frd_radps",
+                            Vec3::schema("angular rate, body FRD, rad/s")
+                        ),
+                    ],
+                    &["t_offset_us", "accel_frd_mps2", "gyro_frd_radps"],
+                ),
+                "samples in time order"
+            )
+        )],
+        &["samples"],
+    )
+);
+
+/// Collects IMU frames into [`ImuBatchRecord`]s of `size` samples.
+#[derive(Debug, Clone)]
+pub struct ImuBatcher {
+    size: usize,
+    start_us: u64,
+    samples: Vec<ImuSample>,
+}
+
+impl Default for ImuBatcher {
+    fn default() -> Self {
+        Self::new(IMU_BATCH)
+    }
+}
+
+impl ImuBatcher {
+    pub fn new(size: usize) -> Self {
+        Self {
+            size: size.max(1),
+            start_us: 0,
+            samples: Vec::with_capacity(size.max(1)),
+        }
+    }
+
+    /// Adds a frame; returns (log time us, batch) when `size` samples are collected, or when
+    /// this frame cannot join the batch (time went back or jumped more than 1 s).
+    pub fn push(&mut self, frame: &SensorFrame) -> Option<(u64, ImuBatchRecord)> {
+        let mut done = None;
+        if !self.samples.is_empty()
+            && (frame.time_us < self.start_us || frame.time_us - self.start_us > 1_000_000)
+        {
+            done = self.take();
+        }
+        if self.samples.is_empty() {
+            self.start_us = frame.time_us;
+        }
+        let offset = (frame.time_us - self.start_us) as u32;
+        self.samples.push(ImuSample::from_frame(frame, offset));
+        if done.is_none() && self.samples.len() >= self.size {
+            done = self.take();
+        }
+        done
+    }
+
+    /// The samples collected so far, if any (at the end of a flight).
+    pub fn take(&mut self) -> Option<(u64, ImuBatchRecord)> {
+        if self.samples.is_empty() {
+            return None;
+        }
+        let samples = std::mem::replace(&mut self.samples, Vec::with_capacity(self.size));
+        Some((self.start_us, ImuBatchRecord { samples }))
+    }
+}
+
+/// One GPS fix as received (`/sensors/gps`); the log time is when it arrived.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GpsRecord {
+    /// When the fix was measured (it arrives `latency` later), simulation time, us.
+    pub measured_time_us: u64,
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+    pub alt_amsl_m: f64,
+    /// The fix relative to home, when home is known.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pos_ned_m: Option<Vec3>,
+    pub vel_ned_mps: Vec3,
+    /// 1-sigma horizontal / vertical accuracy, m.
+    pub eph_m: f64,
+    pub epv_m: f64,
+    pub fix_type: u8,
+    pub satellites: u8,
+}
+
+impl GpsRecord {
+    pub fn new(fix: &GpsFix, frame: Option<&LocalFrame>) -> Self {
+        let exact = |v: &Vector3<f64>| Vec3::new(v.x, v.y, v.z);
+        Self {
+            measured_time_us: fix.time_us,
+            lat_deg: fix.position.lat_deg,
+            lon_deg: fix.position.lon_deg,
+            alt_amsl_m: fix.position.alt_amsl_m,
+            pos_ned_m: frame.map(|f| Vec3::rounded(&f.to_ned(&fix.position), POS_DP)),
+            vel_ned_mps: exact(&fix.vel_ned_mps),
+            eph_m: fix.eph_m,
+            epv_m: fix.epv_m,
+            fix_type: fix.fix_type,
+            satellites: fix.satellites,
+        }
+    }
+}
+
+log_schema!(
+    GpsRecord,
+    "autopilot.GpsFix",
+    schema::object(
+        "autopilot.GpsFix",
+        "GPS fix as received (HIL_GPS); log time = arrival",
+        vec![
+            (
+                "measured_time_us",
+                schema::unsigned("measurement time, simulation us")
+            ),
+            ("lat_deg", schema::number("latitude, deg")),
+            ("lon_deg", schema::number("longitude, deg")),
+            (
+                "alt_amsl_m",
+                schema::number("altitude above mean sea level, m")
+            ),
+            ("pos_ned_m", Vec3::schema("fix relative to home, NED, m")),
+            ("vel_ned_mps", Vec3::schema("velocity, NED, m/s")),
+            ("eph_m", schema::number("horizontal accuracy (1 sigma), m")),
+            ("epv_m", schema::number("vertical accuracy (1 sigma), m")),
+            ("fix_type", schema::unsigned("0-1 none, 2 2D, 3 3D")),
+            ("satellites", schema::unsigned("satellites visible")),
+        ],
+        &[
+            "measured_time_us",
+            "lat_deg",
+            "lon_deg",
+            "alt_amsl_m",
+            "vel_ned_mps",
+            "eph_m",
+            "epv_m",
+            "fix_type",
+            "satellites"
+        ],
+    )
+);
+
+/// One barometer sample (`/sensors/baro`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct BaroRecord {
+    pub pressure_hpa: f32,
+    /// ISA pressure altitude, m AMSL.
+    pub pressure_alt_m: f32,
+    pub temperature_c: f32,
+}
+
+impl BaroRecord {
+    pub fn new(b: &BaroSample) -> Self {
+        Self {
+            pressure_hpa: b.abs_pressure_hpa as f32,
+            pressure_alt_m: b.pressure_alt_m as f32,
+            temperature_c: b.temperature_c as f32,
+        }
+    }
+}
+
+log_schema!(
+    BaroRecord,
+    "autopilot.Baro",
+    schema::object(
+        "autopilot.Baro",
+        "barometer sample as received",
+        vec![
+            ("pressure_hpa", schema::number("absolute pressure, hPa")),
+            (
+                "pressure_alt_m",
+                schema::number("ISA pressure altitude, m AMSL")
+            ),
+            ("temperature_c", schema::number("temperature, deg C")),
+        ],
+        &["pressure_hpa", "pressure_alt_m", "temperature_c"],
+    )
+);
+
+/// One magnetometer sample (`/sensors/mag`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MagRecord {
+    pub field_frd_gauss: Vec3F32,
+}
+
+impl MagRecord {
+    pub fn new(field_frd_gauss: &Vector3<f64>) -> Self {
+        Self {
+            field_frd_gauss: Vec3F32::from_vector(field_frd_gauss),
+        }
+    }
+}
+
+log_schema!(
+    MagRecord,
+    "autopilot.Mag",
+    schema::object(
+        "autopilot.Mag",
+        "magnetometer sample as received",
+        vec![(
+            "field_frd_gauss",
+            Vec3::schema("magnetic field, body FRD, gauss")
+        )],
+        &["field_frd_gauss"],
+    )
+);
+
+// ---------------------------------------------------------------------------------------------
+// Estimator
+
+/// 1-sigma uncertainties: square roots of the covariance diagonal, in the state's units.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StateSigmas {
+    pub pos_ned_m: Vec3,
+    pub vel_ned_mps: Vec3,
+    /// Attitude error about the body axes, rad.
+    pub attitude_rad: Vec3,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub accel_bias_frd_mps2: Option<Vec3>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gyro_bias_frd_radps: Option<Vec3>,
+}
+
+impl StateSigmas {
+    pub fn new(
+        pos_ned_m: &Vector3<f64>,
+        vel_ned_mps: &Vector3<f64>,
+        attitude_rad: &Vector3<f64>,
+    ) -> Self {
+        Self {
+            pos_ned_m: Vec3::significant(pos_ned_m, SIG),
+            vel_ned_mps: Vec3::significant(vel_ned_mps, SIG),
+            attitude_rad: Vec3::significant(attitude_rad, SIG),
+            accel_bias_frd_mps2: None,
+            gyro_bias_frd_radps: None,
+        }
+    }
+
+    pub fn with_biases(
+        mut self,
+        accel_frd_mps2: &Vector3<f64>,
+        gyro_frd_radps: &Vector3<f64>,
+    ) -> Self {
+        self.accel_bias_frd_mps2 = Some(Vec3::significant(accel_frd_mps2, SIG));
+        self.gyro_bias_frd_radps = Some(Vec3::significant(gyro_frd_radps, SIG));
+        self
+    }
+
+    /// From the ES-EKF's `sqrt(diag(P))`.
+    pub fn from_eskf(s: &ErrorSigmas) -> Self {
+        Self::new(&s.pos_ned_m, &s.vel_ned_mps, &s.attitude_rad)
+            .with_biases(&s.accel_bias_frd_mps2, &s.gyro_bias_frd_radps)
+    }
+
+    fn schema() -> Value {
+        schema::object(
+            "",
+            "1-sigma uncertainty: sqrt of the covariance diagonal",
+            vec![
+                ("pos_ned_m", Vec3::schema("position sigma, NED, m")),
+                ("vel_ned_mps", Vec3::schema("velocity sigma, NED, m/s")),
+                (
+                    "attitude_rad",
+                    Vec3::schema("attitude error sigma, body axes, rad"),
+                ),
+                (
+                    "accel_bias_frd_mps2",
+                    Vec3::schema("accelerometer bias sigma, m/s^2"),
+                ),
+                (
+                    "gyro_bias_frd_radps",
+                    Vec3::schema("gyro bias sigma, rad/s"),
+                ),
+            ],
+            &["pos_ned_m", "vel_ned_mps", "attitude_rad"],
+        )
+    }
+}
+
+/// The estimator's output (`/estimator/state`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EstimatorStateRecord {
+    /// The estimate is valid for control.
+    pub valid: bool,
+    pub pos_ned_m: Vec3,
+    pub vel_ned_mps: Vec3,
+    /// Body FRD to NED.
+    pub attitude: Quat,
+    pub euler_deg: EulerDeg,
+    pub rates_frd_radps: Vec3,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub accel_bias_frd_mps2: Option<Vec3>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gyro_bias_frd_radps: Option<Vec3>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma: Option<StateSigmas>,
+}
+
+impl EstimatorStateRecord {
+    pub fn from_nav(nav: &NavState, valid: bool) -> Self {
+        Self {
+            valid,
+            pos_ned_m: Vec3::rounded(&nav.pos_ned_m, POS_DP),
+            vel_ned_mps: Vec3::rounded(&nav.vel_ned_mps, VEL_DP),
+            attitude: Quat::from_unit(&nav.attitude),
+            euler_deg: EulerDeg::from_unit(&nav.attitude),
+            rates_frd_radps: Vec3::rounded(&nav.rates_frd_radps, RATE_DP),
+            accel_bias_frd_mps2: None,
+            gyro_bias_frd_radps: None,
+            sigma: None,
+        }
+    }
+
+    pub fn with_biases(
+        mut self,
+        accel_frd_mps2: &Vector3<f64>,
+        gyro_frd_radps: &Vector3<f64>,
+    ) -> Self {
+        self.accel_bias_frd_mps2 = Some(Vec3::rounded(accel_frd_mps2, 6));
+        self.gyro_bias_frd_radps = Some(Vec3::rounded(gyro_frd_radps, 7));
+        self
+    }
+
+    pub fn with_sigma(mut self, sigma: StateSigmas) -> Self {
+        self.sigma = Some(sigma);
+        self
+    }
+}
+
+log_schema!(
+    EstimatorStateRecord,
+    "autopilot.EstimatorState",
+    schema::object(
+        "autopilot.EstimatorState",
+        "estimated vehicle state and its uncertainty",
+        vec![
+            (
+                "valid",
+                schema::boolean("the estimate is valid for control")
+            ),
+            (
+                "pos_ned_m",
+                Vec3::schema("position relative to home, NED, m")
+            ),
+            ("vel_ned_mps", Vec3::schema("velocity, NED, m/s")),
+            ("attitude", Quat::schema("body FRD to NED")),
+            (
+                "euler_deg",
+                EulerDeg::schema("attitude as ZYX Euler angles, deg")
+            ),
+            ("rates_frd_radps", Vec3::schema("body rates, FRD, rad/s")),
+            (
+                "accel_bias_frd_mps2",
+                Vec3::schema("accelerometer bias, FRD, m/s^2")
+            ),
+            ("gyro_bias_frd_radps", Vec3::schema("gyro bias, FRD, rad/s")),
+            ("sigma", StateSigmas::schema()),
+        ],
+        &[
+            "valid",
+            "pos_ned_m",
+            "vel_ned_mps",
+            "attitude",
+            "euler_deg",
+            "rates_frd_radps"
+        ],
+    )
+);
+
+/// One fusion of one aiding measurement (`/estimator/innovations/<sensor>`). Units of the
+/// per-axis arrays are the measurement's: `gps_pos` m (N, E, D), `gps_vel` m/s (N, E, D),
+/// `baro` m (height), `mag` rad (heading).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct InnovationRecord {
+    /// Measurement minus prediction, per axis.
+    pub innovation: Vec<f64>,
+    /// Innovation variance `H P H^T + R` per axis, units squared.
+    pub innovation_variance: Vec<f64>,
+    /// Largest `innovation^2 / (gate^2 variance)` over the axes; above 1 rejects. Absent when
+    /// the fusion failed before gating.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub test_ratio: Option<f64>,
+    /// Passed the gate and was fused.
+    pub accepted: bool,
+    /// Why the measurement could not be fused at all (not a gate rejection).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+}
+
+impl InnovationRecord {
+    pub fn new(innovation: &[f64], variance: &[f64], test_ratio: f64, accepted: bool) -> Self {
+        Self {
+            innovation: innovation.iter().map(|&x| round_sig(x, SIG)).collect(),
+            innovation_variance: variance.iter().map(|&x| round_sig(x, SIG)).collect(),
+            test_ratio: Some(round_sig(test_ratio, SIG)),
+            accepted,
+            error: None,
+        }
+    }
+
+    /// A measurement that could not be fused (non-finite, outside the history, ...).
+    pub fn failed(error: impl std::fmt::Display) -> Self {
+        Self {
+            innovation: Vec::new(),
+            innovation_variance: Vec::new(),
+            test_ratio: None,
+            accepted: false,
+            error: Some(error.to_string()),
+        }
+    }
+
+    /// From the ES-EKF's diagnostics of one fusion.
+    pub fn from_report<const N: usize>(r: &FusionReport<N>) -> Self {
+        Self::new(
+            r.innovation.as_slice(),
+            r.innovation_variance.as_slice(),
+            r.test_ratio,
+            r.accepted,
+        )
+    }
+
+    /// Gated out (a rejection), as opposed to accepted or failed.
+    pub fn rejected(&self) -> bool {
+        !self.accepted && self.error.is_none()
+    }
+}
+
+log_schema!(
+    InnovationRecord,
+    "autopilot.Innovation",
+    schema::object(
+        "autopilot.Innovation",
+        "one fusion's innovation, variance, test ratio and outcome (units: the measurement's)",
+        vec![
+            (
+                "innovation",
+                schema::array(schema::number("per axis"), "measurement minus prediction")
+            ),
+            (
+                "innovation_variance",
+                schema::array(schema::number("per axis"), "H P H^T + R, units squared")
+            ),
+            (
+                "test_ratio",
+                schema::number("innovation^2 / (gate^2 variance), max over axes; > 1 rejects")
+            ),
+            ("accepted", schema::boolean("passed the gate and was fused")),
+            ("error", schema::string("why it could not be fused at all")),
+        ],
+        &["innovation", "innovation_variance", "accepted"],
+    )
+);
+
+// ---------------------------------------------------------------------------------------------
+// Setpoints and actuators
+
+/// Navigation's request to the position controller (`/setpoint/position`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PositionSetpointRecord {
+    pub pos_ned_m: Vec3,
+    pub vel_ff_ned_mps: Vec3,
+    pub acc_ff_ned_mps2: Vec3,
+    pub yaw_deg: f64,
+    /// Vertical speed (down positive) tracked instead of the vertical position, m/s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub climb_override_mps: Option<f64>,
+}
+
+impl PositionSetpointRecord {
+    pub fn new(s: &PositionSetpoint) -> Self {
+        Self {
+            pos_ned_m: Vec3::rounded(&s.pos_ned_m, POS_DP),
+            vel_ff_ned_mps: Vec3::rounded(&s.vel_ff_ned_mps, VEL_DP),
+            acc_ff_ned_mps2: Vec3::rounded(&s.acc_ff_ned_mps2, VEL_DP),
+            yaw_deg: round_dp(s.yaw_rad.to_degrees(), DEG_DP),
+            climb_override_mps: s.climb_override_mps.map(|v| round_dp(v, VEL_DP)),
+        }
+    }
+}
+
+log_schema!(
+    PositionSetpointRecord,
+    "autopilot.PositionSetpoint",
+    schema::object(
+        "autopilot.PositionSetpoint",
+        "position setpoint with trajectory feed-forward",
+        vec![
+            ("pos_ned_m", Vec3::schema("position, NED, m")),
+            (
+                "vel_ff_ned_mps",
+                Vec3::schema("feed-forward velocity, NED, m/s")
+            ),
+            (
+                "acc_ff_ned_mps2",
+                Vec3::schema("feed-forward acceleration, NED, m/s^2")
+            ),
+            ("yaw_deg", schema::number("heading, deg from north")),
+            (
+                "climb_override_mps",
+                schema::number("vertical speed tracked instead of height (down positive), m/s")
+            ),
+        ],
+        &["pos_ned_m", "vel_ff_ned_mps", "acc_ff_ned_mps2", "yaw_deg"],
+    )
+);
+
+/// The position loop's output (`/setpoint/attitude`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct AttitudeSetpointRecord {
+    /// Desired body FRD to NED.
+    pub attitude: Quat,
+    pub euler_deg: EulerDeg,
+    /// Collective thrust along body -z, N.
+    pub thrust_n: f64,
+}
+
+impl AttitudeSetpointRecord {
+    pub fn new(s: &AttitudeSetpoint) -> Self {
+        Self {
+            attitude: Quat::from_unit(&s.attitude),
+            euler_deg: EulerDeg::from_unit(&s.attitude),
+            thrust_n: round_dp(s.thrust_n, FORCE_DP),
+        }
+    }
+}
+
+log_schema!(
+    AttitudeSetpointRecord,
+    "autopilot.AttitudeSetpoint",
+    schema::object(
+        "autopilot.AttitudeSetpoint",
+        "desired attitude and collective thrust",
+        vec![
+            ("attitude", Quat::schema("desired body FRD to NED")),
+            (
+                "euler_deg",
+                EulerDeg::schema("desired ZYX Euler angles, deg")
+            ),
+            (
+                "thrust_n",
+                schema::number("collective thrust along body -z, N")
+            ),
+        ],
+        &["attitude", "euler_deg", "thrust_n"],
+    )
+);
+
+/// The attitude loop's output (`/setpoint/rates`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RateSetpointRecord {
+    pub rates_frd_radps: Vec3,
+}
+
+impl RateSetpointRecord {
+    pub fn new(s: &RateSetpoint) -> Self {
+        Self {
+            rates_frd_radps: Vec3::rounded(&s.rates_frd_radps, RATE_DP),
+        }
+    }
+}
+
+log_schema!(
+    RateSetpointRecord,
+    "autopilot.RateSetpoint",
+    schema::object(
+        "autopilot.RateSetpoint",
+        "desired body rates",
+        vec![("rates_frd_radps", Vec3::schema("body rates, FRD, rad/s"))],
+        &["rates_frd_radps"],
+    )
+);
+
+/// The wrench asked of the mixer (`/control/thrust_torque`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ThrustTorqueRecord {
+    pub thrust_n: f64,
+    pub torque_frd_nm: Vec3,
+}
+
+impl ThrustTorqueRecord {
+    pub fn new(w: &ThrustTorque) -> Self {
+        Self {
+            thrust_n: round_dp(w.thrust_n, FORCE_DP),
+            torque_frd_nm: Vec3::rounded(&w.torque_frd_nm, TORQUE_DP),
+        }
+    }
+}
+
+log_schema!(
+    ThrustTorqueRecord,
+    "autopilot.ThrustTorque",
+    schema::object(
+        "autopilot.ThrustTorque",
+        "collective thrust and body torque asked of the mixer",
+        vec![
+            (
+                "thrust_n",
+                schema::number("collective thrust along body -z, N")
+            ),
+            ("torque_frd_nm", Vec3::schema("body torque, FRD, N m")),
+        ],
+        &["thrust_n", "torque_frd_nm"],
+    )
+);
+
+/// The mixer's output (`/actuators/motors`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MotorsRecord {
+    /// Normalised commands 0..1 in wire (PX4) motor order.
+    pub motors: Vec<f64>,
+    /// Some motor hit a limit.
+    pub saturated: bool,
+    /// Fraction of the requested yaw torque delivered (1 = all).
+    pub yaw_fraction: f64,
+}
+
+impl MotorsRecord {
+    pub fn new(m: &MotorCommands) -> Self {
+        Self {
+            motors: m.motors.iter().map(|&u| round_dp(u, MOTOR_DP)).collect(),
+            saturated: m.saturated,
+            yaw_fraction: round_dp(m.yaw_fraction, 4),
+        }
+    }
+}
+
+log_schema!(
+    MotorsRecord,
+    "autopilot.Motors",
+    schema::object(
+        "autopilot.Motors",
+        "motor commands and mixer saturation",
+        vec![
+            (
+                "motors",
+                schema::array(schema::number("0..1"), "commands in wire (PX4) motor order")
+            ),
+            ("saturated", schema::boolean("some motor hit a limit")),
+            (
+                "yaw_fraction",
+                schema::number("fraction of the requested yaw torque delivered")
+            ),
+        ],
+        &["motors", "saturated", "yaw_fraction"],
+    )
+);
+
+// ---------------------------------------------------------------------------------------------
+// Vehicle, mission, navigation
+
+/// Flight mode and arming (`/vehicle/status`): logged on every change (and may be repeated).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VehicleStatusRecord {
+    /// Flight mode name, e.g. `"takeoff"`, `"mission"`, `"rtl"`, `"land"`.
+    pub mode: String,
+    pub armed: bool,
+    /// Commander state, e.g. `"waiting"`, `"flying"`, `"landed"`.
+    pub flight_status: String,
+    /// Where the control state comes from, e.g. `"eskf"`, `"truth"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub state_source: Option<String>,
+}
+
+log_schema!(
+    VehicleStatusRecord,
+    "autopilot.VehicleStatus",
+    schema::object(
+        "autopilot.VehicleStatus",
+        "flight mode and arming state",
+        vec![
+            ("mode", schema::string("flight mode")),
+            ("armed", schema::boolean("motors armed")),
+            ("flight_status", schema::string("commander state")),
+            (
+                "state_source",
+                schema::string("source of the control state")
+            ),
+        ],
+        &["mode", "armed", "flight_status"],
+    )
+);
+
+/// Where the mission is (`/mission/progress`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MissionProgressRecord {
+    /// Index of the current item.
+    pub current_seq: u32,
+    pub total_items: u32,
+    /// Kind of the current item, e.g. `"waypoint"`.
+    pub item: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target_ned_m: Option<Vec3>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub distance_to_target_m: Option<f64>,
+}
+
+log_schema!(
+    MissionProgressRecord,
+    "autopilot.MissionProgress",
+    schema::object(
+        "autopilot.MissionProgress",
+        "current mission item and distance to its target",
+        vec![
+            ("current_seq", schema::unsigned("index of the current item")),
+            ("total_items", schema::unsigned("items in the mission")),
+            ("item", schema::string("kind of the current item")),
+            (
+                "target_ned_m",
+                Vec3::schema("target of the current item, NED, m")
+            ),
+            (
+                "distance_to_target_m",
+                schema::number("distance to the target, m")
+            ),
+        ],
+        &["current_seq", "total_items", "item"],
+    )
+);
+
+/// What happened to a mission item.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MissionEventKind {
+    /// A mission was uploaded or replaced.
+    Loaded,
+    /// The item became current.
+    Started,
+    /// Its target was reached (acceptance radius, hold time done).
+    Reached,
+    Skipped,
+    /// The last item finished.
+    Completed,
+    Aborted,
+    /// Any kind this build does not know (read side only).
+    #[serde(other)]
+    Other,
+}
+
+impl MissionEventKind {
+    pub const NAMES: [&'static str; 6] = [
+        "loaded",
+        "started",
+        "reached",
+        "skipped",
+        "completed",
+        "aborted",
+    ];
+}
+
+/// One mission item event (`/mission/events`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MissionEventRecord {
+    pub seq: u32,
+    pub event: MissionEventKind,
+    /// Kind of the item, e.g. `"waypoint"`, `"takeoff"`, `"land"`.
+    pub item: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target_ned_m: Option<Vec3>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub detail: Option<String>,
+}
+
+log_schema!(
+    MissionEventRecord,
+    "autopilot.MissionEvent",
+    schema::object(
+        "autopilot.MissionEvent",
+        "a mission item started, was reached, skipped, ...",
+        vec![
+            ("seq", schema::unsigned("item index")),
+            (
+                "event",
+                schema::string_enum("what happened", &MissionEventKind::NAMES)
+            ),
+            ("item", schema::string("kind of the item")),
+            ("target_ned_m", Vec3::schema("target of the item, NED, m")),
+            ("detail", schema::string("free text")),
+        ],
+        &["seq", "event", "item"],
+    )
+);
+
+/// Deviation from the current mission leg (`/navigation/cross_track`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CrossTrackRecord {
+    /// Horizontal distance from the leg line, positive right of the direction of travel, m.
+    pub cross_track_m: f64,
+    /// Vertical deviation from the leg, positive below it (NED down), m.
+    pub vertical_m: f64,
+    /// Progress along the leg from its start, m.
+    pub along_track_m: f64,
+    pub leg_length_m: f64,
+    /// Mission items the leg joins.
+    pub from_seq: u32,
+    pub to_seq: u32,
+}
+
+impl CrossTrackRecord {
+    /// Deviation of `pos_ned_m` from the leg `from -> to` (NED, m).
+    pub fn from_leg(
+        from_ned_m: &Vector3<f64>,
+        to_ned_m: &Vector3<f64>,
+        pos_ned_m: &Vector3<f64>,
+        from_seq: u32,
+        to_seq: u32,
+    ) -> Self {
+        let leg = to_ned_m - from_ned_m;
+        let rel = pos_ned_m - from_ned_m;
+        let horiz = nalgebra::Vector2::new(leg.x, leg.y);
+        let len_h = horiz.norm();
+        let (cross, along) = if len_h > 1e-6 {
+            let u = horiz / len_h;
+            // Right of travel in NED: (north, east) x direction -> (-u.y, u.x) points right.
+            let right = nalgebra::Vector2::new(-u.y, u.x);
+            let r = nalgebra::Vector2::new(rel.x, rel.y);
+            (r.dot(&right), r.dot(&u))
+        } else {
+            (nalgebra::Vector2::new(rel.x, rel.y).norm(), 0.0)
+        };
+        let frac = if len_h > 1e-6 {
+            (along / len_h).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let path_d = from_ned_m.z + frac * leg.z;
+        Self {
+            cross_track_m: round_dp(cross, POS_DP),
+            vertical_m: round_dp(pos_ned_m.z - path_d, POS_DP),
+            along_track_m: round_dp(along, POS_DP),
+            leg_length_m: round_dp(leg.norm(), POS_DP),
+            from_seq,
+            to_seq,
+        }
+    }
+}
+
+log_schema!(
+    CrossTrackRecord,
+    "autopilot.CrossTrack",
+    schema::object(
+        "autopilot.CrossTrack",
+        "deviation from the current mission leg",
+        vec![
+            (
+                "cross_track_m",
+                schema::number("horizontal distance from the leg, + right of travel, m")
+            ),
+            (
+                "vertical_m",
+                schema::number("vertical deviation, + below the leg, m")
+            ),
+            ("along_track_m", schema::number("progress along the leg, m")),
+            ("leg_length_m", schema::number("leg length, m")),
+            ("from_seq", schema::unsigned("item the leg starts at")),
+            ("to_seq", schema::unsigned("item the leg ends at")),
+        ],
+        &[
+            "cross_track_m",
+            "vertical_m",
+            "along_track_m",
+            "leg_length_m",
+            "from_seq",
+            "to_seq"
+        ],
+    )
+);
+
+/// A failsafe triggered or cleared (`/vehicle/failsafe`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FailsafeRecord {
+    /// What tripped, e.g. `"gps_lost"`, `"gcs_lost"`, `"geofence"`, `"estimator_invalid"`.
+    pub kind: String,
+    /// What the vehicle does about it, e.g. `"rtl"`, `"land"`, `"hold"`, `"none"`.
+    pub action: String,
+    /// Triggered (true) or cleared (false).
+    pub active: bool,
+    #[serde(default)]
+    pub detail: String,
+}
+
+log_schema!(
+    FailsafeRecord,
+    "autopilot.Failsafe",
+    schema::object(
+        "autopilot.Failsafe",
+        "a failsafe triggered or cleared",
+        vec![
+            ("kind", schema::string("what tripped")),
+            ("action", schema::string("what the vehicle does")),
+            (
+                "active",
+                schema::boolean("triggered (true) or cleared (false)")
+            ),
+            ("detail", schema::string("free text")),
+        ],
+        &["kind", "action", "active", "detail"],
+    )
+);
+
+/// A ground-station command and the autopilot's answer (`/gcs/commands`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GcsCommandRecord {
+    /// Command name, e.g. `"MAV_CMD_NAV_TAKEOFF"`, `"SET_MODE"`, `"MISSION_UPLOAD"`.
+    pub command: String,
+    /// MAVLink command id, when it is a COMMAND_LONG/INT.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command_id: Option<u32>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub params: Vec<f64>,
+    pub source_system: u8,
+    pub source_component: u8,
+    /// The answer, e.g. `"ACCEPTED"`, `"DENIED"`, `"UNSUPPORTED"`.
+    pub result: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub detail: Option<String>,
+}
+
+log_schema!(
+    GcsCommandRecord,
+    "autopilot.GcsCommand",
+    schema::object(
+        "autopilot.GcsCommand",
+        "a ground-station command and its result",
+        vec![
+            ("command", schema::string("command name")),
+            ("command_id", schema::unsigned("MAVLink command id")),
+            (
+                "params",
+                schema::array(schema::number("param"), "command parameters")
+            ),
+            (
+                "source_system",
+                schema::unsigned("sender's MAVLink system id")
+            ),
+            (
+                "source_component",
+                schema::unsigned("sender's MAVLink component id")
+            ),
+            ("result", schema::string("the answer (MAV_RESULT name)")),
+            ("detail", schema::string("free text")),
+        ],
+        &["command", "source_system", "source_component", "result"],
+    )
+);
+
+/// Why a parameter is logged.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ParameterReason {
+    /// Its value at start.
+    Initial,
+    /// Changed during the flight.
+    Changed,
+    #[serde(other)]
+    Other,
+}
+
+/// One parameter value (`/parameters`): all at start, then each change.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ParameterRecord {
+    /// MAVLink parameter name.
+    pub name: String,
+    pub value: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub previous: Option<f64>,
+    pub reason: ParameterReason,
+    /// Who changed it, e.g. `"gcs 255/190"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<String>,
+}
+
+log_schema!(
+    ParameterRecord,
+    "autopilot.Parameter",
+    schema::object(
+        "autopilot.Parameter",
+        "a parameter value at start or on change",
+        vec![
+            ("name", schema::string("MAVLink parameter name")),
+            ("value", schema::number("value")),
+            ("previous", schema::number("value before the change")),
+            (
+                "reason",
+                schema::string_enum("why it is logged", &["initial", "changed"])
+            ),
+            ("source", schema::string("who changed it")),
+        ],
+        &["name", "value", "reason"],
+    )
+);
+
+/// The simulator's ground truth (`/truth/state`): scoring and review only.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TruthStateRecord {
+    pub pos_ned_m: Vec3,
+    pub vel_ned_mps: Vec3,
+    /// Body FRD to NED.
+    pub attitude: Quat,
+    pub euler_deg: EulerDeg,
+    pub rates_frd_radps: Vec3,
+    pub accel_frd_mps2: Vec3,
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+    pub alt_amsl_m: f64,
+}
+
+impl TruthStateRecord {
+    pub fn new(t: &TruthState, frame: &LocalFrame) -> Self {
+        Self {
+            pos_ned_m: Vec3::rounded(&frame.to_ned(&t.position), POS_DP),
+            vel_ned_mps: Vec3::rounded(&t.vel_ned_mps, VEL_DP),
+            attitude: Quat::from_unit(&t.attitude),
+            euler_deg: EulerDeg::from_unit(&t.attitude),
+            rates_frd_radps: Vec3::rounded(&t.rates_frd_radps, RATE_DP),
+            accel_frd_mps2: Vec3::rounded(&t.accel_frd_mps2, 4),
+            lat_deg: round_dp(t.position.lat_deg, LATLON_DP),
+            lon_deg: round_dp(t.position.lon_deg, LATLON_DP),
+            alt_amsl_m: round_dp(t.position.alt_amsl_m, POS_DP),
+        }
+    }
+}
+
+log_schema!(
+    TruthStateRecord,
+    "autopilot.TruthState",
+    schema::object(
+        "autopilot.TruthState",
+        "the simulator's ground truth (HIL_STATE_QUATERNION)",
+        vec![
+            (
+                "pos_ned_m",
+                Vec3::schema("position relative to home, NED, m")
+            ),
+            ("vel_ned_mps", Vec3::schema("velocity, NED, m/s")),
+            ("attitude", Quat::schema("body FRD to NED")),
+            ("euler_deg", EulerDeg::schema("ZYX Euler angles, deg")),
+            ("rates_frd_radps", Vec3::schema("body rates, FRD, rad/s")),
+            (
+                "accel_frd_mps2",
+                Vec3::schema("specific force, body FRD, m/s^2")
+            ),
+            ("lat_deg", schema::number("latitude, deg")),
+            ("lon_deg", schema::number("longitude, deg")),
+            ("alt_amsl_m", schema::number("altitude AMSL, m")),
+        ],
+        &[
+            "pos_ned_m",
+            "vel_ned_mps",
+            "attitude",
+            "euler_deg",
+            "rates_frd_radps",
+            "accel_frd_mps2",
+            "lat_deg",
+            "lon_deg",
+            "alt_amsl_m"
+        ],
+    )
+);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::log::schema::check_against_schema;
+
+    fn holds_to_schema<M: LogSchema>(m: &M) {
+        let v = serde_json::to_value(m).unwrap();
+        check_against_schema(&v, &M::json_schema())
+            .unwrap_or_else(|e| panic!("{}: {e}\n{v}", M::SCHEMA_NAME));
+    }
+
+    #[test]
+    fn rounding_prints_short_decimals() {
+        assert_eq!(
+            serde_json::to_string(&round_dp(0.1 + 0.2, 4)).unwrap(),
+            "0.3"
+        );
+        assert_eq!(round_sig(123_456.0, 3), 123_000.0);
+        assert_eq!(
+            serde_json::to_string(&round_sig(0.000_123_456, 3)).unwrap(),
+            "0.000123"
+        );
+        assert_eq!(round_sig(0.0, 3), 0.0);
+    }
+
+    #[test]
+    fn every_record_matches_its_schema() {
+        let q = UnitQuaternion::from_euler_angles(0.1, -0.2, 2.0);
+        let nav = NavState {
+            time_us: 1,
+            pos_ned_m: Vector3::new(1.0, 2.0, -3.0),
+            vel_ned_mps: Vector3::new(0.1, 0.2, 0.3),
+            attitude: q,
+            rates_frd_radps: Vector3::new(0.01, 0.02, 0.03),
+        };
+        let v = Vector3::new(0.1, 0.2, 0.3);
+        let full = EstimatorStateRecord::from_nav(&nav, true)
+            .with_biases(&v, &v)
+            .with_sigma(StateSigmas::new(&v, &v, &v).with_biases(&v, &v));
+        holds_to_schema(&full);
+        holds_to_schema(&EstimatorStateRecord::from_nav(&nav, false));
+        let frame = SensorFrame {
+            time_us: 8000,
+            accel_frd_mps2: v,
+            gyro_frd_radps: v,
+            mag_frd_gauss: None,
+            baro: None,
+        };
+        holds_to_schema(&ImuBatchRecord {
+            samples: vec![
+                ImuSample::from_frame(&frame, 0),
+                ImuSample::from_frame(&frame, 4000),
+            ],
+        });
+        holds_to_schema(&MagRecord::new(&v));
+        holds_to_schema(&BaroRecord {
+            pressure_hpa: 1013.25,
+            pressure_alt_m: 10.0,
+            temperature_c: 15.0,
+        });
+        holds_to_schema(&InnovationRecord::new(
+            &[0.1, 0.2, 0.3],
+            &[1.0, 1.0, 2.0],
+            0.5,
+            true,
+        ));
+        holds_to_schema(&InnovationRecord::failed("not finite"));
+        let sp = PositionSetpoint::hold(Vector3::new(1.0, 2.0, -3.0), 0.5);
+        holds_to_schema(&PositionSetpointRecord::new(&sp));
+        holds_to_schema(&PositionSetpointRecord::new(&PositionSetpoint {
+            climb_override_mps: Some(0.5),
+            ..sp
+        }));
+        holds_to_schema(&AttitudeSetpointRecord::new(&AttitudeSetpoint {
+            attitude: q,
+            thrust_n: 9.8,
+        }));
+        holds_to_schema(&RateSetpointRecord::new(&RateSetpoint {
+            rates_frd_radps: v,
+        }));
+        holds_to_schema(&ThrustTorqueRecord::new(&ThrustTorque {
+            torque_frd_nm: v,
+            thrust_n: 9.8,
+        }));
+        holds_to_schema(&MotorsRecord::new(&MotorCommands::OFF));
+        holds_to_schema(&VehicleStatusRecord {
+            mode: "mission".into(),
+            armed: true,
+            flight_status: "flying".into(),
+            state_source: Some("eskf".into()),
+        });
+        holds_to_schema(&MissionProgressRecord {
+            current_seq: 1,
+            total_items: 4,
+            item: "waypoint".into(),
+            target_ned_m: Some(Vec3::new(1.0, 2.0, 3.0)),
+            distance_to_target_m: Some(3.0),
+        });
+        holds_to_schema(&MissionEventRecord {
+            seq: 1,
+            event: MissionEventKind::Reached,
+            item: "waypoint".into(),
+            target_ned_m: None,
+            detail: Some("within 0.5 m".into()),
+        });
+        holds_to_schema(&CrossTrackRecord::from_leg(
+            &Vector3::zeros(),
+            &Vector3::new(10.0, 0.0, 0.0),
+            &Vector3::new(5.0, 1.0, 0.5),
+            0,
+            1,
+        ));
+        holds_to_schema(&FailsafeRecord {
+            kind: "gps_lost".into(),
+            action: "land".into(),
+            active: true,
+            detail: String::new(),
+        });
+        holds_to_schema(&GcsCommandRecord {
+            command: "MAV_CMD_NAV_TAKEOFF".into(),
+            command_id: Some(22),
+            params: vec![0.0; 7],
+            source_system: 255,
+            source_component: 190,
+            result: "ACCEPTED".into(),
+            detail: None,
+        });
+        holds_to_schema(&ParameterRecord {
+            name: "MPC_XY_VEL_MAX".into(),
+            value: 5.0,
+            previous: Some(4.0),
+            reason: ParameterReason::Changed,
+            source: None,
+        });
+    }
+
+    #[test]
+    fn estimator_diagnostics_convert() {
+        let r = FusionReport::<3> {
+            innovation: nalgebra::SVector::<f64, 3>::new(0.1, -0.2, 0.3),
+            innovation_variance: nalgebra::SVector::<f64, 3>::new(0.25, 0.25, 0.64),
+            test_ratio: 1.25,
+            accepted: false,
+        };
+        let i = InnovationRecord::from_report(&r);
+        assert_eq!(i.innovation, [0.1, -0.2, 0.3]);
+        assert_eq!(i.innovation_variance, [0.25, 0.25, 0.64]);
+        assert_eq!(
+            (i.test_ratio, i.accepted, i.rejected()),
+            (Some(1.25), false, true)
+        );
+        let v = Vector3::new(0.5, 0.5, 0.8);
+        let s = StateSigmas::from_eskf(&ErrorSigmas {
+            pos_ned_m: v,
+            vel_ned_mps: v,
+            attitude_rad: v,
+            accel_bias_frd_mps2: v,
+            gyro_bias_frd_radps: v,
+        });
+        assert_eq!(s.gyro_bias_frd_radps, Some(Vec3::new(0.5, 0.5, 0.8)));
+    }
+
+    #[test]
+    fn imu_batches_hold_every_sample_in_order() {
+        let mut b = ImuBatcher::new(3);
+        let frame = |t: u64| SensorFrame {
+            time_us: t,
+            accel_frd_mps2: Vector3::new(t as f64, 0.0, 0.0),
+            gyro_frd_radps: Vector3::zeros(),
+            mag_frd_gauss: None,
+            baro: None,
+        };
+        assert!(b.push(&frame(4000)).is_none());
+        assert!(b.push(&frame(8000)).is_none());
+        let (t, batch) = b.push(&frame(12_000)).unwrap();
+        assert_eq!(t, 4000);
+        let offsets: Vec<u32> = batch.samples.iter().map(|s| s.t_offset_us).collect();
+        assert_eq!(offsets, [0, 4000, 8000]);
+        assert!(b.push(&frame(16_000)).is_none());
+        // Time going back closes the batch before the new sample.
+        let (t, batch) = b.push(&frame(100)).unwrap();
+        assert_eq!((t, batch.samples.len()), (16_000, 1));
+        let (t, batch) = b.take().unwrap();
+        assert_eq!((t, batch.samples[0].accel_frd_mps2.x), (100, 100.0));
+        assert!(b.take().is_none());
+    }
+
+    #[test]
+    fn cross_track_is_positive_right_of_travel_and_below() {
+        // Flying north; east of the line is right of travel.
+        let c = CrossTrackRecord::from_leg(
+            &Vector3::new(0.0, 0.0, -5.0),
+            &Vector3::new(10.0, 0.0, -5.0),
+            &Vector3::new(4.0, 1.5, -4.0),
+            0,
+            1,
+        );
+        assert_eq!(c.cross_track_m, 1.5);
+        assert_eq!(c.along_track_m, 4.0);
+        assert_eq!(c.vertical_m, 1.0);
+    }
+
+    #[test]
+    fn sensor_values_round_trip_exactly_through_json() {
+        let frame = SensorFrame {
+            time_us: 4000,
+            accel_frd_mps2: Vector3::new(
+                0.123_456_79_f32 as f64,
+                -9.806_65_f32 as f64,
+                1e-7_f32 as f64,
+            ),
+            gyro_frd_radps: Vector3::new(1.0e-3_f32 as f64, 3.3_f32 as f64, -0.7_f32 as f64),
+            mag_frd_gauss: None,
+            baro: None,
+        };
+        let rec = ImuSample::from_frame(&frame, 0);
+        let back: ImuSample = serde_json::from_str(&serde_json::to_string(&rec).unwrap()).unwrap();
+        assert_eq!(back.accel_frd_mps2.to_vector(), frame.accel_frd_mps2);
+        assert_eq!(back.gyro_frd_radps.to_vector(), frame.gyro_frd_radps);
+    }
+}

@@ -1,0 +1,1381 @@
+//! Reading a flight log back: [`load`] gives the typed series ([`FlightLog`]), [`review`] the
+//! numbers ([`ReviewReport`], `Serialize` for `--json`, `Display` for people).
+//!
+//! Contract:
+//! * Reads the file front to back (no index needed), so a file cut off by a killed process is
+//!   read up to its last complete record; [`FlightLog::cut_off`] then says where and why, and the
+//!   report carries it. A file without the MCAP magic, an empty file, or one whose records are
+//!   damaged before its end is an error naming the file ([`ReviewError`]); nothing panics.
+//! * A message that does not decode as its topic's record is counted per topic
+//!   ([`TopicSummary::undecodable`]) and skipped.
+//! * Times are simulation seconds (MCAP `log_time` / 1e9). Errors are "actual minus reference":
+//!   estimator error = estimate - truth, tracking error = truth - position setpoint, per NED axis,
+//!   metres. Series are paired by linear interpolation of the reference at the sample's time,
+//!   within [`PAIRING_GAP_S`].
+//! * Statistics count samples while armed when the log has a `/vehicle/status` (else all).
+
+use std::collections::BTreeMap;
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use mcap::records::Record;
+use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
+use nalgebra::Vector3;
+use serde::de::DeserializeOwned;
+use serde::Serialize;
+
+use super::foxglove::{Log, LogLevel};
+use super::recorder::METADATA_NAME;
+use super::records::*;
+use super::topics;
+
+/// Longest gap in a reference series across which it is interpolated, s.
+pub const PAIRING_GAP_S: f64 = 0.25;
+/// Motors saturated for more than this fraction of the armed time is an anomaly.
+pub const SATURATION_ANOMALY_FRACTION: f64 = 0.05;
+/// Fewer than this fraction of fusions with a test ratio below 1 is an anomaly (the ES-EKF
+/// target is 99 %).
+pub const TEST_RATIO_PASS_TARGET: f64 = 0.99;
+/// A test ratio above this (twice the gate in sigmas) is a large innovation.
+pub const LARGE_TEST_RATIO: f64 = 4.0;
+/// Estimator RMS position error above this, per horizontal/vertical, is an anomaly, m.
+pub const ESTIMATOR_RMS_ANOMALY_M: f64 = 0.5;
+/// An IMU gap longer than this is an anomaly, s.
+pub const IMU_GAP_ANOMALY_S: f64 = 0.1;
+
+/// Records up to this long are always accepted, bytes (see [`read_bytes`]).
+const MIN_RECORD_LIMIT_BYTES: usize = 64 << 20;
+
+/// Why a file could not be reviewed. Every variant names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum ReviewError {
+    #[error("cannot read flight log {path}: {source}")]
+    Open {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("flight log {path} is empty")]
+    Empty { path: PathBuf },
+    #[error("{path} is not an MCAP file (it does not start with the MCAP magic bytes)")]
+    NotMcap { path: PathBuf },
+    #[error("flight log {path} is damaged near byte {offset}: {reason}")]
+    Corrupt {
+        path: PathBuf,
+        offset: u64,
+        reason: String,
+    },
+}
+
+/// Why writing a plot or report failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    #[error("cannot write {path}: {source}")]
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("cannot draw {path}: {reason}")]
+    Plot { path: PathBuf, reason: String },
+}
+
+/// A time series: (simulation time s, value), in time order.
+pub type Series<T> = Vec<(f64, T)>;
+
+/// What was read about one topic.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct TopicSummary {
+    pub schema: String,
+    pub messages: u64,
+    /// Messages that did not decode as the topic's record (skipped).
+    pub undecodable: u64,
+    pub first_s: Option<f64>,
+    pub last_s: Option<f64>,
+    /// Longest time between two consecutive messages, s.
+    pub max_gap_s: f64,
+}
+
+impl TopicSummary {
+    /// Mean message rate, Hz.
+    pub fn rate_hz(&self) -> Option<f64> {
+        match (self.first_s, self.last_s) {
+            (Some(a), Some(b)) if b > a && self.messages > 1 => {
+                Some((self.messages - 1) as f64 / (b - a))
+            }
+            _ => None,
+        }
+    }
+}
+
+/// A flight log read into typed series (what the plots draw).
+#[derive(Debug, Clone, Default)]
+pub struct FlightLog {
+    pub path: PathBuf,
+    pub file_bytes: u64,
+    /// The `flight` metadata record.
+    pub metadata: BTreeMap<String, String>,
+    pub attachments: Vec<String>,
+    /// The footer was read: the recorder finished the file.
+    pub complete: bool,
+    /// Why reading stopped before the end of a complete file (a cut-off file).
+    pub cut_off: Option<String>,
+    pub topics: BTreeMap<String, TopicSummary>,
+    pub truth: Series<TruthStateRecord>,
+    pub estimate: Series<EstimatorStateRecord>,
+    pub gps: Series<GpsRecord>,
+    pub position_setpoints: Series<PositionSetpointRecord>,
+    pub attitude_setpoints: Series<AttitudeSetpointRecord>,
+    pub rate_setpoints: Series<RateSetpointRecord>,
+    pub motors: Series<MotorsRecord>,
+    /// Per sensor name (`gps_pos`, `gps_vel`, `baro`, `mag`).
+    pub innovations: BTreeMap<String, Series<InnovationRecord>>,
+    pub status: Series<VehicleStatusRecord>,
+    pub mission_events: Series<MissionEventRecord>,
+    pub mission_progress: Series<MissionProgressRecord>,
+    pub cross_track: Series<CrossTrackRecord>,
+    pub failsafes: Series<FailsafeRecord>,
+    pub logs: Series<Log>,
+    pub gcs_commands: Series<GcsCommandRecord>,
+    pub parameters: Series<ParameterRecord>,
+}
+
+impl FlightLog {
+    /// First and last message time over all topics, s.
+    pub fn time_span(&self) -> Option<(f64, f64)> {
+        let first = self
+            .topics
+            .values()
+            .filter_map(|t| t.first_s)
+            .reduce(f64::min)?;
+        let last = self
+            .topics
+            .values()
+            .filter_map(|t| t.last_s)
+            .reduce(f64::max)?;
+        Some((first, last))
+    }
+
+    /// Is the vehicle armed at `t_s`? `None` when the log has no status.
+    pub fn armed_at(&self, t_s: f64) -> Option<bool> {
+        if self.status.is_empty() {
+            return None;
+        }
+        let i = self.status.partition_point(|(t, _)| *t <= t_s);
+        Some(i > 0 && self.status[i - 1].1.armed)
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Kind {
+    Ignored,
+    Truth,
+    Estimate,
+    Gps,
+    PositionSetpoint,
+    AttitudeSetpoint,
+    RateSetpoint,
+    Motors,
+    Innovation(usize),
+    Status,
+    MissionEvent,
+    MissionProgress,
+    CrossTrack,
+    Failsafe,
+    Log,
+    GcsCommand,
+    Parameter,
+}
+
+fn kind_of(topic: &str) -> Kind {
+    if let Some(i) = topics::INNOVATION_TOPICS
+        .iter()
+        .position(|(_, t)| t.name == topic)
+    {
+        return Kind::Innovation(i);
+    }
+    match topic {
+        t if t == topics::TRUTH.name => Kind::Truth,
+        t if t == topics::ESTIMATOR_STATE.name => Kind::Estimate,
+        t if t == topics::GPS.name => Kind::Gps,
+        t if t == topics::SETPOINT_POSITION.name => Kind::PositionSetpoint,
+        t if t == topics::SETPOINT_ATTITUDE.name => Kind::AttitudeSetpoint,
+        t if t == topics::SETPOINT_RATES.name => Kind::RateSetpoint,
+        t if t == topics::MOTORS.name => Kind::Motors,
+        t if t == topics::VEHICLE_STATUS.name => Kind::Status,
+        t if t == topics::MISSION_EVENTS.name => Kind::MissionEvent,
+        t if t == topics::MISSION_PROGRESS.name => Kind::MissionProgress,
+        t if t == topics::CROSS_TRACK.name => Kind::CrossTrack,
+        t if t == topics::FAILSAFE.name => Kind::Failsafe,
+        t if t == topics::LOG.name => Kind::Log,
+        t if t == topics::GCS_COMMANDS.name => Kind::GcsCommand,
+        t if t == topics::PARAMETERS.name => Kind::Parameter,
+        _ => Kind::Ignored,
+    }
+}
+
+fn push<T: DeserializeOwned>(series: &mut Series<T>, t: f64, data: &[u8]) -> bool {
+    match serde_json::from_slice(data) {
+        Ok(v) => {
+            series.push((t, v));
+            true
+        }
+        Err(_) => false,
+    }
+}
+
+/// Reads a flight log (see the module docs for what a cut-off or damaged file gives).
+pub fn load(path: &Path) -> Result<FlightLog, ReviewError> {
+    let bytes = std::fs::read(path).map_err(|source| ReviewError::Open {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    read_bytes(path, &bytes)
+}
+
+/// [`load`] on bytes already in memory; `path` is only for messages.
+pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<FlightLog, ReviewError> {
+    if bytes.is_empty() {
+        return Err(ReviewError::Empty {
+            path: path.to_path_buf(),
+        });
+    }
+    let head = &bytes[..bytes.len().min(mcap::MAGIC.len())];
+    if !mcap::MAGIC.starts_with(head) {
+        return Err(ReviewError::NotMcap {
+            path: path.to_path_buf(),
+        });
+    }
+    let mut log = FlightLog {
+        path: path.to_path_buf(),
+        file_bytes: bytes.len() as u64,
+        ..FlightLog::default()
+    };
+    log.innovations = topics::INNOVATION_TOPICS
+        .iter()
+        .map(|(name, _)| (name.to_string(), Vec::new()))
+        .collect();
+    let innovation_names: Vec<String> = topics::INNOVATION_TOPICS
+        .iter()
+        .map(|(n, _)| n.to_string())
+        .collect();
+
+    let mut schemas: BTreeMap<u16, String> = BTreeMap::new();
+    let mut channels: BTreeMap<u16, (String, Kind)> = BTreeMap::new();
+    // A damaged length field must not make the reader allocate gigabytes: no record of a
+    // well-formed file is longer than the file, nor than a chunk (1 MiB by default).
+    let record_limit = bytes.len().max(MIN_RECORD_LIMIT_BYTES);
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_validate_chunk_crcs(true)
+            .with_record_length_limit(record_limit),
+    );
+    let mut fed = 0usize;
+    let outcome: Result<(), mcap::McapError> = loop {
+        let event = match reader.next_event() {
+            None => break Ok(()),
+            Some(Err(e)) => break Err(e),
+            Some(Ok(e)) => e,
+        };
+        match event {
+            LinearReadEvent::ReadRequest(need) => {
+                let n = need.min(bytes.len() - fed);
+                reader.insert(n).copy_from_slice(&bytes[fed..fed + n]);
+                reader.notify_read(n);
+                fed += n;
+            }
+            LinearReadEvent::Record { data, opcode } => {
+                let record = match mcap::parse_record(opcode, data) {
+                    Ok(r) => r,
+                    Err(e) => break Err(e),
+                };
+                match record {
+                    Record::Schema { header, .. } => {
+                        schemas.insert(header.id, header.name);
+                    }
+                    Record::Channel(c) => {
+                        let schema = schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                        let entry = log.topics.entry(c.topic.clone()).or_default();
+                        entry.schema = schema;
+                        channels.insert(c.id, (c.topic.clone(), kind_of(&c.topic)));
+                    }
+                    Record::Message { header, data } => {
+                        let t = header.log_time as f64 * 1e-9;
+                        let Some((topic, kind)) = channels.get(&header.channel_id) else {
+                            continue;
+                        };
+                        let summary = log.topics.entry(topic.clone()).or_default();
+                        summary.messages += 1;
+                        if let Some(last) = summary.last_s {
+                            summary.max_gap_s = summary.max_gap_s.max(t - last);
+                        }
+                        summary.first_s.get_or_insert(t);
+                        summary.last_s = Some(t);
+                        let ok = match *kind {
+                            Kind::Ignored => true,
+                            Kind::Truth => push(&mut log.truth, t, &data),
+                            Kind::Estimate => push(&mut log.estimate, t, &data),
+                            Kind::Gps => push(&mut log.gps, t, &data),
+                            Kind::PositionSetpoint => push(&mut log.position_setpoints, t, &data),
+                            Kind::AttitudeSetpoint => push(&mut log.attitude_setpoints, t, &data),
+                            Kind::RateSetpoint => push(&mut log.rate_setpoints, t, &data),
+                            Kind::Motors => push(&mut log.motors, t, &data),
+                            Kind::Innovation(i) => push(
+                                log.innovations
+                                    .get_mut(&innovation_names[i])
+                                    .expect("all innovation sensors inserted above"),
+                                t,
+                                &data,
+                            ),
+                            Kind::Status => push(&mut log.status, t, &data),
+                            Kind::MissionEvent => push(&mut log.mission_events, t, &data),
+                            Kind::MissionProgress => push(&mut log.mission_progress, t, &data),
+                            Kind::CrossTrack => push(&mut log.cross_track, t, &data),
+                            Kind::Failsafe => push(&mut log.failsafes, t, &data),
+                            Kind::Log => push(&mut log.logs, t, &data),
+                            Kind::GcsCommand => push(&mut log.gcs_commands, t, &data),
+                            Kind::Parameter => push(&mut log.parameters, t, &data),
+                        };
+                        if !ok {
+                            if let Some(s) = log.topics.get_mut(topic) {
+                                s.undecodable += 1;
+                            }
+                        }
+                    }
+                    Record::Metadata(m) if m.name == METADATA_NAME || log.metadata.is_empty() => {
+                        log.metadata.extend(m.metadata);
+                    }
+                    Record::Attachment { header, .. } => log.attachments.push(header.name),
+                    Record::Footer(_) => log.complete = true,
+                    _ => {}
+                }
+            }
+        }
+    };
+    if let Err(e) = outcome {
+        // Running out of bytes before the footer is a cut-off file, whatever record was being
+        // read (a record, a chunk, or a compressed stream inside one); anything else is damage.
+        let at_end = fed == bytes.len();
+        let eof_like = matches!(
+            e,
+            mcap::McapError::UnexpectedEof
+                | mcap::McapError::UnexpectedEoc
+                | mcap::McapError::DecompressionError(_)
+                | mcap::McapError::BadChunkLength { .. }
+                | mcap::McapError::Parse(_)
+        );
+        if at_end && eof_like {
+            log.cut_off = Some(format!(
+                "the file ends after {} bytes before the MCAP footer ({e}): the recorder did not \
+                 finish it (killed or crashed); everything up to the last complete record was read",
+                bytes.len()
+            ));
+        } else {
+            return Err(ReviewError::Corrupt {
+                path: path.to_path_buf(),
+                offset: fed as u64,
+                reason: e.to_string(),
+            });
+        }
+    } else if !log.complete {
+        log.cut_off = Some(format!(
+            "the file ends after {} bytes without the MCAP footer (the recorder did not finish)",
+            bytes.len()
+        ));
+    }
+    sort_all(&mut log);
+    Ok(log)
+}
+
+fn sort_series<T>(s: &mut Series<T>) {
+    if !s.is_sorted_by(|a, b| a.0 <= b.0) {
+        s.sort_by(|a, b| a.0.total_cmp(&b.0));
+    }
+}
+
+fn sort_all(log: &mut FlightLog) {
+    sort_series(&mut log.truth);
+    sort_series(&mut log.estimate);
+    sort_series(&mut log.gps);
+    sort_series(&mut log.position_setpoints);
+    sort_series(&mut log.attitude_setpoints);
+    sort_series(&mut log.rate_setpoints);
+    sort_series(&mut log.motors);
+    for s in log.innovations.values_mut() {
+        sort_series(s);
+    }
+    sort_series(&mut log.status);
+    sort_series(&mut log.mission_events);
+    sort_series(&mut log.mission_progress);
+    sort_series(&mut log.cross_track);
+    sort_series(&mut log.failsafes);
+    sort_series(&mut log.logs);
+    sort_series(&mut log.gcs_commands);
+    sort_series(&mut log.parameters);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Statistics
+
+/// Statistics of one error signal.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct ErrorStats {
+    pub samples: usize,
+    pub mean: f64,
+    pub rms: f64,
+    /// Largest absolute value and when it happened, s.
+    pub max_abs: f64,
+    pub max_at_s: f64,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Accumulator {
+    n: usize,
+    sum: f64,
+    sum_sq: f64,
+    max_abs: f64,
+    max_at_s: f64,
+}
+
+impl Accumulator {
+    fn add(&mut self, t_s: f64, x: f64) {
+        self.n += 1;
+        self.sum += x;
+        self.sum_sq += x * x;
+        if x.abs() > self.max_abs || self.n == 1 {
+            self.max_abs = x.abs();
+            self.max_at_s = t_s;
+        }
+    }
+
+    fn stats(&self) -> ErrorStats {
+        let n = self.n.max(1) as f64;
+        ErrorStats {
+            samples: self.n,
+            mean: self.sum / n,
+            rms: (self.sum_sq / n).sqrt(),
+            max_abs: self.max_abs,
+            max_at_s: self.max_at_s,
+        }
+    }
+}
+
+/// A 3-D error per NED axis, horizontal and total (norms), m or m/s.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct AxisErrors {
+    pub north: ErrorStats,
+    pub east: ErrorStats,
+    pub down: ErrorStats,
+    pub horizontal: ErrorStats,
+    pub total: ErrorStats,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct AxisAccumulator([Accumulator; 5]);
+
+impl AxisAccumulator {
+    fn add(&mut self, t_s: f64, e: &Vector3<f64>) {
+        self.0[0].add(t_s, e.x);
+        self.0[1].add(t_s, e.y);
+        self.0[2].add(t_s, e.z);
+        self.0[3].add(t_s, e.xy().norm());
+        self.0[4].add(t_s, e.norm());
+    }
+
+    fn stats(&self) -> Option<AxisErrors> {
+        (self.0[0].n > 0).then(|| AxisErrors {
+            north: self.0[0].stats(),
+            east: self.0[1].stats(),
+            down: self.0[2].stats(),
+            horizontal: self.0[3].stats(),
+            total: self.0[4].stats(),
+        })
+    }
+}
+
+/// Linear interpolation in a time-ordered series, for increasing query times.
+struct Interpolator<'a, T> {
+    series: &'a [(f64, T)],
+    get: fn(&T) -> Vector3<f64>,
+    i: usize,
+}
+
+impl<'a, T> Interpolator<'a, T> {
+    fn new(series: &'a [(f64, T)], get: fn(&T) -> Vector3<f64>) -> Self {
+        Self { series, get, i: 0 }
+    }
+
+    fn at(&mut self, t: f64) -> Option<Vector3<f64>> {
+        let s = self.series;
+        if s.is_empty() {
+            return None;
+        }
+        while self.i + 1 < s.len() && s[self.i + 1].0 <= t {
+            self.i += 1;
+        }
+        let (t0, ref a) = s[self.i];
+        if (t - t0).abs() < 1e-9 {
+            return Some((self.get)(a));
+        }
+        if t < t0 || self.i + 1 >= s.len() {
+            return None;
+        }
+        let (t1, ref b) = s[self.i + 1];
+        if t1 - t0 > PAIRING_GAP_S {
+            return None;
+        }
+        let w = (t - t0) / (t1 - t0);
+        Some((self.get)(a) * (1.0 - w) + (self.get)(b) * w)
+    }
+}
+
+/// Pairs each sample of `series` with `reference` at the same time: (t, sample - reference).
+pub fn paired_errors<A, B>(
+    series: &[(f64, A)],
+    value: fn(&A) -> Vector3<f64>,
+    reference: &[(f64, B)],
+    ref_value: fn(&B) -> Vector3<f64>,
+) -> Vec<(f64, Vector3<f64>)> {
+    let mut interp = Interpolator::new(reference, ref_value);
+    series
+        .iter()
+        .filter_map(|(t, a)| interp.at(*t).map(|r| (*t, value(a) - r)))
+        .collect()
+}
+
+pub(crate) fn truth_pos(r: &TruthStateRecord) -> Vector3<f64> {
+    r.pos_ned_m.to_vector()
+}
+pub(crate) fn truth_vel(r: &TruthStateRecord) -> Vector3<f64> {
+    r.vel_ned_mps.to_vector()
+}
+pub(crate) fn est_pos(r: &EstimatorStateRecord) -> Vector3<f64> {
+    r.pos_ned_m.to_vector()
+}
+pub(crate) fn est_vel(r: &EstimatorStateRecord) -> Vector3<f64> {
+    r.vel_ned_mps.to_vector()
+}
+pub(crate) fn sp_pos(r: &PositionSetpointRecord) -> Vector3<f64> {
+    r.pos_ned_m.to_vector()
+}
+
+/// The estimator error in one time window.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ErrorWindow {
+    /// Window start, s.
+    pub t_s: f64,
+    pub rms_north_m: f64,
+    pub rms_east_m: f64,
+    pub rms_down_m: f64,
+    pub max_horizontal_m: f64,
+}
+
+/// One change of mode or arming.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StatusChange {
+    pub t_s: f64,
+    pub mode: String,
+    pub armed: bool,
+    pub flight_status: String,
+}
+
+/// One mission item and when things happened to it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MissionItemReport {
+    pub seq: u32,
+    pub item: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub target_ned_m: Option<[f64; 3]>,
+    pub started_s: Option<f64>,
+    pub reached_s: Option<f64>,
+    pub skipped: bool,
+}
+
+/// Deviation from the mission legs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CrossTrackStats {
+    pub horizontal: ErrorStats,
+    pub vertical: ErrorStats,
+}
+
+/// One sensor's fusion outcomes.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct InnovationStats {
+    pub fusions: usize,
+    pub accepted: usize,
+    /// Gated out.
+    pub rejected: usize,
+    /// Could not be fused at all.
+    pub failed: usize,
+    /// Of the fusions with a test ratio, the fraction below 1.
+    pub fraction_below_1: f64,
+    pub max_test_ratio: f64,
+    pub max_test_ratio_at_s: f64,
+    /// RMS innovation per axis, in the measurement's units.
+    pub rms_innovation: Vec<f64>,
+}
+
+/// Motor outputs while armed.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MotorStats {
+    pub samples: usize,
+    pub saturated_fraction: f64,
+    pub longest_saturation_s: f64,
+    pub mean_command: Vec<f64>,
+    pub max_command: f64,
+}
+
+/// A timed event line (failsafe, command, log message, parameter change).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Event {
+    pub t_s: f64,
+    pub text: String,
+}
+
+/// Something a reviewer should look at.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Anomaly {
+    /// Stable identifier, e.g. `motors_saturated`, `large_innovation`, `log_cut_off`.
+    pub kind: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub t_s: Option<f64>,
+    pub detail: String,
+}
+
+/// The numbers of one flight (see the module docs for definitions).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ReviewReport {
+    pub file: String,
+    pub file_bytes: u64,
+    pub complete: bool,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cut_off: Option<String>,
+    pub metadata: BTreeMap<String, String>,
+    pub topics: BTreeMap<String, TopicSummary>,
+    pub start_s: f64,
+    pub end_s: f64,
+    pub duration_s: f64,
+    /// File size per minute of simulated flight, bytes.
+    pub bytes_per_flight_minute: Option<f64>,
+    /// Path length of the true trajectory, m.
+    pub distance_flown_m: Option<f64>,
+    /// Highest true altitude above home, m.
+    pub max_altitude_m: Option<f64>,
+    pub armed_time_s: f64,
+    pub timeline: Vec<StatusChange>,
+    pub mission_items: Vec<MissionItemReport>,
+    pub mission_completed_s: Option<f64>,
+    pub cross_track: Option<CrossTrackStats>,
+    /// Truth minus position setpoint, m.
+    pub tracking_error: Option<AxisErrors>,
+    /// Estimate minus truth, m.
+    pub estimator_position_error: Option<AxisErrors>,
+    /// Estimate minus truth, m/s.
+    pub estimator_velocity_error: Option<AxisErrors>,
+    /// GPS fix minus truth at the measurement time, m (what the estimator improves on).
+    pub gps_position_error: Option<AxisErrors>,
+    pub estimator_error_over_time: Vec<ErrorWindow>,
+    pub innovations: BTreeMap<String, InnovationStats>,
+    pub motors: Option<MotorStats>,
+    pub failsafes: Vec<Event>,
+    pub gcs_commands: Vec<Event>,
+    /// Log messages at WARNING or above.
+    pub warnings: Vec<Event>,
+    pub parameters_at_start: usize,
+    pub parameter_changes: Vec<Event>,
+    pub anomalies: Vec<Anomaly>,
+}
+
+/// Reads `path` and computes its report.
+pub fn review(path: &Path) -> Result<ReviewReport, ReviewError> {
+    Ok(ReviewReport::from_log(&load(path)?))
+}
+
+impl ReviewReport {
+    pub fn from_log(log: &FlightLog) -> Self {
+        let (start_s, end_s) = log.time_span().unwrap_or((0.0, 0.0));
+        let duration_s = end_s - start_s;
+        let counts = |t: f64| log.armed_at(t).unwrap_or(true);
+
+        let timeline = status_timeline(log);
+        let armed_time_s = armed_time(&timeline, end_s);
+
+        let distance_flown_m = (log.truth.len() >= 2).then(|| {
+            log.truth
+                .windows(2)
+                .map(|w| (truth_pos(&w[1].1) - truth_pos(&w[0].1)).norm())
+                .sum()
+        });
+        let max_altitude_m = log
+            .truth
+            .iter()
+            .map(|(_, r)| -r.pos_ned_m.z)
+            .reduce(f64::max);
+
+        let axis = |errs: &[(f64, Vector3<f64>)]| {
+            let mut acc = AxisAccumulator::default();
+            for (t, e) in errs.iter().filter(|(t, _)| counts(*t)) {
+                acc.add(*t, e);
+            }
+            acc.stats()
+        };
+        let tracking: Vec<_> =
+            paired_errors(&log.truth, truth_pos, &log.position_setpoints, sp_pos);
+        let valid_estimates: Vec<_> = log
+            .estimate
+            .iter()
+            .filter(|(_, e)| e.valid)
+            .cloned()
+            .collect();
+        let est_pos_err = paired_errors(&valid_estimates, est_pos, &log.truth, truth_pos);
+        let est_vel_err = paired_errors(&valid_estimates, est_vel, &log.truth, truth_vel);
+        let gps_err = gps_errors(log);
+
+        let report = Self {
+            file: log.path.display().to_string(),
+            file_bytes: log.file_bytes,
+            complete: log.complete,
+            cut_off: log.cut_off.clone(),
+            metadata: log.metadata.clone(),
+            topics: log.topics.clone(),
+            start_s,
+            end_s,
+            duration_s,
+            bytes_per_flight_minute: (duration_s > 0.0)
+                .then(|| log.file_bytes as f64 * 60.0 / duration_s),
+            distance_flown_m,
+            max_altitude_m,
+            armed_time_s,
+            timeline,
+            mission_items: mission_items(log),
+            mission_completed_s: log
+                .mission_events
+                .iter()
+                .find(|(_, e)| e.event == MissionEventKind::Completed)
+                .map(|(t, _)| *t),
+            cross_track: cross_track_stats(log, &counts),
+            tracking_error: axis(&tracking),
+            estimator_position_error: axis(&est_pos_err),
+            estimator_velocity_error: axis(&est_vel_err),
+            gps_position_error: axis(&gps_err),
+            estimator_error_over_time: error_windows(&est_pos_err, start_s, duration_s),
+            innovations: log
+                .innovations
+                .iter()
+                .filter(|(_, s)| !s.is_empty())
+                .map(|(k, s)| (k.clone(), innovation_stats(s)))
+                .collect(),
+            motors: motor_stats(log, &counts),
+            failsafes: log
+                .failsafes
+                .iter()
+                .map(|(t, f)| Event {
+                    t_s: *t,
+                    text: format!(
+                        "{} {} -> {}{}",
+                        f.kind,
+                        if f.active { "triggered" } else { "cleared" },
+                        f.action,
+                        if f.detail.is_empty() {
+                            String::new()
+                        } else {
+                            format!(" ({})", f.detail)
+                        }
+                    ),
+                })
+                .collect(),
+            gcs_commands: log
+                .gcs_commands
+                .iter()
+                .map(|(t, c)| Event {
+                    t_s: *t,
+                    text: format!(
+                        "{} from {}/{}: {}{}",
+                        c.command,
+                        c.source_system,
+                        c.source_component,
+                        c.result,
+                        c.detail
+                            .as_ref()
+                            .map(|d| format!(" ({d})"))
+                            .unwrap_or_default()
+                    ),
+                })
+                .collect(),
+            warnings: log
+                .logs
+                .iter()
+                .filter(|(_, l)| l.level >= LogLevel::Warning as u8)
+                .map(|(t, l)| Event {
+                    t_s: *t,
+                    text: format!("{} {}: {}", LogLevel::name(l.level), l.name, l.message),
+                })
+                .collect(),
+            parameters_at_start: log
+                .parameters
+                .iter()
+                .filter(|(_, p)| p.reason == ParameterReason::Initial)
+                .count(),
+            parameter_changes: log
+                .parameters
+                .iter()
+                .filter(|(_, p)| p.reason != ParameterReason::Initial)
+                .map(|(t, p)| Event {
+                    t_s: *t,
+                    text: match p.previous {
+                        Some(prev) => format!("{} {} -> {}", p.name, prev, p.value),
+                        None => format!("{} = {}", p.name, p.value),
+                    },
+                })
+                .collect(),
+            anomalies: Vec::new(),
+        };
+        let anomalies = anomalies(log, &report);
+        Self {
+            anomalies,
+            ..report
+        }
+    }
+}
+
+fn status_timeline(log: &FlightLog) -> Vec<StatusChange> {
+    let mut out: Vec<StatusChange> = Vec::new();
+    for (t, s) in &log.status {
+        let same = out.last().is_some_and(|l| {
+            l.mode == s.mode && l.armed == s.armed && l.flight_status == s.flight_status
+        });
+        if !same {
+            out.push(StatusChange {
+                t_s: *t,
+                mode: s.mode.clone(),
+                armed: s.armed,
+                flight_status: s.flight_status.clone(),
+            });
+        }
+    }
+    out
+}
+
+fn armed_time(timeline: &[StatusChange], end_s: f64) -> f64 {
+    timeline
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| c.armed)
+        .map(|(i, c)| timeline.get(i + 1).map_or(end_s, |n| n.t_s) - c.t_s)
+        .sum()
+}
+
+fn mission_items(log: &FlightLog) -> Vec<MissionItemReport> {
+    let mut items: BTreeMap<u32, MissionItemReport> = BTreeMap::new();
+    for (t, e) in &log.mission_events {
+        if matches!(e.event, MissionEventKind::Loaded | MissionEventKind::Other) {
+            continue;
+        }
+        if e.event == MissionEventKind::Completed && !items.contains_key(&e.seq) {
+            continue;
+        }
+        let it = items.entry(e.seq).or_insert_with(|| MissionItemReport {
+            seq: e.seq,
+            item: e.item.clone(),
+            target_ned_m: None,
+            started_s: None,
+            reached_s: None,
+            skipped: false,
+        });
+        if let Some(p) = e.target_ned_m {
+            it.target_ned_m = Some([p.x, p.y, p.z]);
+        }
+        match e.event {
+            MissionEventKind::Started => {
+                it.started_s.get_or_insert(*t);
+            }
+            MissionEventKind::Reached => {
+                it.reached_s.get_or_insert(*t);
+            }
+            MissionEventKind::Skipped => it.skipped = true,
+            _ => {}
+        }
+    }
+    items.into_values().collect()
+}
+
+fn cross_track_stats(log: &FlightLog, counts: &dyn Fn(f64) -> bool) -> Option<CrossTrackStats> {
+    let (mut h, mut v) = (Accumulator::default(), Accumulator::default());
+    for (t, c) in log.cross_track.iter().filter(|(t, _)| counts(*t)) {
+        h.add(*t, c.cross_track_m);
+        v.add(*t, c.vertical_m);
+    }
+    (h.n > 0).then(|| CrossTrackStats {
+        horizontal: h.stats(),
+        vertical: v.stats(),
+    })
+}
+
+/// GPS fix minus truth interpolated at the fix's measurement time.
+pub(crate) fn gps_errors(log: &FlightLog) -> Vec<(f64, Vector3<f64>)> {
+    let mut measured: Vec<(f64, Vector3<f64>)> = log
+        .gps
+        .iter()
+        .filter_map(|(_, g)| {
+            g.pos_ned_m
+                .map(|p| (g.measured_time_us as f64 * 1e-6, p.to_vector()))
+        })
+        .collect();
+    sort_series(&mut measured);
+    paired_errors(&measured, |p| *p, &log.truth, truth_pos)
+}
+
+fn error_windows(errs: &[(f64, Vector3<f64>)], start_s: f64, duration_s: f64) -> Vec<ErrorWindow> {
+    if errs.is_empty() {
+        return Vec::new();
+    }
+    let window = (duration_s / 200.0).max(1.0).ceil();
+    let mut out = Vec::new();
+    let mut k = 0;
+    while k < errs.len() {
+        let w0 = start_s + ((errs[k].0 - start_s) / window).floor() * window;
+        let (mut n, mut sq, mut hmax) = (0usize, Vector3::zeros(), 0.0f64);
+        while k < errs.len() && errs[k].0 < w0 + window {
+            let e = errs[k].1;
+            sq += e.component_mul(&e);
+            hmax = hmax.max(e.xy().norm());
+            n += 1;
+            k += 1;
+        }
+        let rms = (sq / n as f64).map(f64::sqrt);
+        out.push(ErrorWindow {
+            t_s: w0,
+            rms_north_m: rms.x,
+            rms_east_m: rms.y,
+            rms_down_m: rms.z,
+            max_horizontal_m: hmax,
+        });
+    }
+    out
+}
+
+fn innovation_stats(s: &Series<InnovationRecord>) -> InnovationStats {
+    let mut st = InnovationStats {
+        fusions: s.len(),
+        accepted: 0,
+        rejected: 0,
+        failed: 0,
+        fraction_below_1: 0.0,
+        max_test_ratio: 0.0,
+        max_test_ratio_at_s: 0.0,
+        rms_innovation: Vec::new(),
+    };
+    let (mut with_ratio, mut below) = (0usize, 0usize);
+    let mut sq: Vec<f64> = Vec::new();
+    let mut n_innov = 0usize;
+    for (t, r) in s {
+        if r.accepted {
+            st.accepted += 1;
+        } else if r.error.is_some() {
+            st.failed += 1;
+        } else {
+            st.rejected += 1;
+        }
+        if let Some(tr) = r.test_ratio {
+            with_ratio += 1;
+            if tr < 1.0 {
+                below += 1;
+            }
+            if tr > st.max_test_ratio {
+                st.max_test_ratio = tr;
+                st.max_test_ratio_at_s = *t;
+            }
+        }
+        if !r.innovation.is_empty() {
+            if sq.len() < r.innovation.len() {
+                sq.resize(r.innovation.len(), 0.0);
+            }
+            for (a, x) in sq.iter_mut().zip(&r.innovation) {
+                *a += x * x;
+            }
+            n_innov += 1;
+        }
+    }
+    st.fraction_below_1 = if with_ratio > 0 {
+        below as f64 / with_ratio as f64
+    } else {
+        0.0
+    };
+    st.rms_innovation = sq
+        .iter()
+        .map(|a| (a / n_innov.max(1) as f64).sqrt())
+        .collect();
+    st
+}
+
+fn motor_stats(log: &FlightLog, counts: &dyn Fn(f64) -> bool) -> Option<MotorStats> {
+    let samples: Vec<&(f64, MotorsRecord)> =
+        log.motors.iter().filter(|(t, _)| counts(*t)).collect();
+    if samples.is_empty() {
+        return None;
+    }
+    let n_motors = samples
+        .iter()
+        .map(|(_, m)| m.motors.len())
+        .max()
+        .unwrap_or(0);
+    let mut sum = vec![0.0; n_motors];
+    let mut max_command = 0.0f64;
+    let mut saturated = 0usize;
+    let (mut longest, mut run_start): (f64, Option<f64>) = (0.0, None);
+    for (t, m) in &samples {
+        for (s, u) in sum.iter_mut().zip(&m.motors) {
+            *s += u;
+            max_command = max_command.max(*u);
+        }
+        if m.saturated {
+            saturated += 1;
+            let s = *run_start.get_or_insert(*t);
+            longest = longest.max(t - s);
+        } else {
+            run_start = None;
+        }
+    }
+    let n = samples.len() as f64;
+    Some(MotorStats {
+        samples: samples.len(),
+        saturated_fraction: saturated as f64 / n,
+        longest_saturation_s: longest,
+        mean_command: sum.iter().map(|s| s / n).collect(),
+        max_command,
+    })
+}
+
+fn anomalies(log: &FlightLog, r: &ReviewReport) -> Vec<Anomaly> {
+    let mut out = Vec::new();
+    let mut add = |kind: &str, t_s: Option<f64>, detail: String| {
+        out.push(Anomaly {
+            kind: kind.into(),
+            t_s,
+            detail,
+        })
+    };
+    if let Some(why) = &r.cut_off {
+        add("log_cut_off", Some(r.end_s), why.clone());
+    }
+    for (topic, s) in &r.topics {
+        if s.undecodable > 0 {
+            add(
+                "undecodable_messages",
+                None,
+                format!(
+                    "{} of {} messages on {topic} did not decode",
+                    s.undecodable, s.messages
+                ),
+            );
+        }
+    }
+    if let Some(imu) = r.topics.get(topics::IMU.name) {
+        if imu.max_gap_s > IMU_GAP_ANOMALY_S {
+            add(
+                "sensor_gap",
+                None,
+                format!("IMU samples stopped for {:.3} s", imu.max_gap_s),
+            );
+        }
+    }
+    if let Some(m) = &r.motors {
+        if m.saturated_fraction > SATURATION_ANOMALY_FRACTION {
+            add(
+                "motors_saturated",
+                None,
+                format!(
+                    "motors saturated {:.1} % of the armed time (longest {:.2} s)",
+                    100.0 * m.saturated_fraction,
+                    m.longest_saturation_s
+                ),
+            );
+        }
+    }
+    for (sensor, s) in &r.innovations {
+        if s.max_test_ratio > LARGE_TEST_RATIO {
+            add(
+                "large_innovation",
+                Some(s.max_test_ratio_at_s),
+                format!("{sensor} test ratio reached {:.2}", s.max_test_ratio),
+            );
+        }
+        if s.fusions >= 20 && s.fraction_below_1 < TEST_RATIO_PASS_TARGET {
+            add(
+                "innovations_gated",
+                None,
+                format!(
+                    "{sensor}: only {:.1} % of test ratios below 1 (target {:.0} %), {} rejected",
+                    100.0 * s.fraction_below_1,
+                    100.0 * TEST_RATIO_PASS_TARGET,
+                    s.rejected
+                ),
+            );
+        }
+        if s.failed > 0 {
+            let first = log
+                .innovations
+                .get(sensor)
+                .and_then(|v| v.iter().find(|(_, x)| x.error.is_some()));
+            add(
+                "fusion_failed",
+                first.map(|(t, _)| *t),
+                format!(
+                    "{sensor}: {} measurements could not be fused ({})",
+                    s.failed,
+                    first.and_then(|(_, x)| x.error.clone()).unwrap_or_default()
+                ),
+            );
+        }
+    }
+    if let Some(e) = &r.estimator_position_error {
+        let h_rms = (e.north.rms.powi(2) + e.east.rms.powi(2)).sqrt();
+        if h_rms > ESTIMATOR_RMS_ANOMALY_M || e.down.rms > ESTIMATOR_RMS_ANOMALY_M {
+            add(
+                "estimator_error",
+                Some(e.total.max_at_s),
+                format!(
+                    "estimator RMS error {:.2} m horizontal, {:.2} m vertical (max {:.2} m)",
+                    h_rms, e.down.rms, e.total.max_abs
+                ),
+            );
+        }
+    }
+    let invalid_armed = log
+        .estimate
+        .iter()
+        .find(|(t, e)| !e.valid && log.armed_at(*t) == Some(true));
+    if let Some((t, _)) = invalid_armed {
+        add(
+            "estimator_invalid",
+            Some(*t),
+            "the estimate was invalid while armed".into(),
+        );
+    }
+    for it in &r.mission_items {
+        if it.reached_s.is_none() && !it.skipped {
+            add(
+                "item_not_reached",
+                it.started_s,
+                format!("mission item {} ({}) was never reached", it.seq, it.item),
+            );
+        }
+    }
+    for f in log.failsafes.iter().filter(|(_, f)| f.active) {
+        add(
+            "failsafe",
+            Some(f.0),
+            format!("{} -> {}", f.1.kind, f.1.action),
+        );
+    }
+    for (t, l) in log
+        .logs
+        .iter()
+        .filter(|(_, l)| l.level >= LogLevel::Error as u8)
+    {
+        add(
+            "error_message",
+            Some(*t),
+            format!("{}: {}", l.name, l.message),
+        );
+    }
+    for (t, c) in log
+        .gcs_commands
+        .iter()
+        .filter(|(_, c)| !c.result.eq_ignore_ascii_case("ACCEPTED"))
+    {
+        add(
+            "command_not_accepted",
+            Some(*t),
+            format!("{}: {}", c.command, c.result),
+        );
+    }
+    out
+}
+
+// ---------------------------------------------------------------------------------------------
+// Text
+
+fn fmt_stats(f: &mut fmt::Formatter<'_>, name: &str, unit: &str, e: &AxisErrors) -> fmt::Result {
+    writeln!(
+        f,
+        "  {name:<26} RMS N {:.3} E {:.3} D {:.3} {unit}; max N {:.3} E {:.3} D {:.3} {unit}; \
+         horizontal RMS {:.3} max {:.3} {unit} (t {:.1} s); {} samples",
+        e.north.rms,
+        e.east.rms,
+        e.down.rms,
+        e.north.max_abs,
+        e.east.max_abs,
+        e.down.max_abs,
+        e.horizontal.rms,
+        e.horizontal.max_abs,
+        e.horizontal.max_at_s,
+        e.north.samples
+    )
+}
+
+fn opt_s(t: Option<f64>) -> String {
+    t.map_or_else(|| "-".into(), |t| format!("{t:.2} s"))
+}
+
+impl fmt::Display for ReviewReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "Flight log {} ({:.1} kB)",
+            self.file,
+            self.file_bytes as f64 / 1000.0
+        )?;
+        if let Some(why) = &self.cut_off {
+            writeln!(f, "  CUT OFF: {why}")?;
+        }
+        if !self.metadata.is_empty() {
+            let m: Vec<String> = self
+                .metadata
+                .iter()
+                .filter(|(_, v)| !v.is_empty())
+                .map(|(k, v)| format!("{k}={v}"))
+                .collect();
+            writeln!(f, "  {}", m.join(", "))?;
+        }
+        writeln!(
+            f,
+            "  time {:.2} .. {:.2} s ({:.1} s simulated, {:.1} s armed){}",
+            self.start_s,
+            self.end_s,
+            self.duration_s,
+            self.armed_time_s,
+            self.bytes_per_flight_minute
+                .map(|b| format!(", {:.0} kB per flight minute", b / 1000.0))
+                .unwrap_or_default()
+        )?;
+        if let Some(d) = self.distance_flown_m {
+            writeln!(
+                f,
+                "  distance flown {d:.1} m (truth), max altitude {:.1} m",
+                self.max_altitude_m.unwrap_or(0.0)
+            )?;
+        }
+        if !self.timeline.is_empty() {
+            writeln!(f, "Mode and arming:")?;
+            for c in &self.timeline {
+                writeln!(
+                    f,
+                    "  {:>8.2} s  {:<12} {:<9} {}",
+                    c.t_s,
+                    c.mode,
+                    if c.armed { "armed" } else { "disarmed" },
+                    c.flight_status
+                )?;
+            }
+        }
+        if !self.mission_items.is_empty() {
+            writeln!(f, "Mission items:")?;
+            for it in &self.mission_items {
+                writeln!(
+                    f,
+                    "  #{:<3} {:<12} started {:>10}  reached {:>10}{}",
+                    it.seq,
+                    it.item,
+                    opt_s(it.started_s),
+                    opt_s(it.reached_s),
+                    if it.skipped { "  (skipped)" } else { "" }
+                )?;
+            }
+            if let Some(t) = self.mission_completed_s {
+                writeln!(f, "  mission completed at {t:.2} s")?;
+            }
+        }
+        writeln!(f, "Errors:")?;
+        if let Some(c) = &self.cross_track {
+            writeln!(
+                f,
+                "  {:<26} max {:.3} m, RMS {:.3} m (t {:.1} s); vertical max {:.3} m, RMS {:.3} m",
+                "cross-track",
+                c.horizontal.max_abs,
+                c.horizontal.rms,
+                c.horizontal.max_at_s,
+                c.vertical.max_abs,
+                c.vertical.rms
+            )?;
+        }
+        if let Some(e) = &self.tracking_error {
+            fmt_stats(f, "tracking (truth - setpoint)", "m", e)?;
+        }
+        if let Some(e) = &self.estimator_position_error {
+            fmt_stats(f, "estimator position", "m", e)?;
+        }
+        if let Some(e) = &self.estimator_velocity_error {
+            fmt_stats(f, "estimator velocity", "m/s", e)?;
+        }
+        if let Some(e) = &self.gps_position_error {
+            fmt_stats(f, "GPS fix (measured)", "m", e)?;
+        }
+        if !self.innovations.is_empty() {
+            writeln!(f, "Innovations:")?;
+            for (s, i) in &self.innovations {
+                writeln!(
+                    f,
+                    "  {s:<8} {} fusions: {} accepted, {} rejected, {} failed; test ratio < 1 \
+                     in {:.2} %, max {:.3} (t {:.1} s)",
+                    i.fusions,
+                    i.accepted,
+                    i.rejected,
+                    i.failed,
+                    100.0 * i.fraction_below_1,
+                    i.max_test_ratio,
+                    i.max_test_ratio_at_s
+                )?;
+            }
+        }
+        if let Some(m) = &self.motors {
+            let mean: Vec<String> = m.mean_command.iter().map(|u| format!("{u:.3}")).collect();
+            writeln!(
+                f,
+                "Motors: mean [{}], max {:.3}, saturated {:.1} % (longest {:.2} s)",
+                mean.join(", "),
+                m.max_command,
+                100.0 * m.saturated_fraction,
+                m.longest_saturation_s
+            )?;
+        }
+        for (title, events) in [
+            ("Failsafes", &self.failsafes),
+            ("Ground-station commands", &self.gcs_commands),
+            ("Warnings", &self.warnings),
+            ("Parameter changes", &self.parameter_changes),
+        ] {
+            if !events.is_empty() {
+                writeln!(f, "{title}:")?;
+                for e in events {
+                    writeln!(f, "  {:>8.2} s  {}", e.t_s, e.text)?;
+                }
+            }
+        }
+        if self.anomalies.is_empty() {
+            writeln!(f, "Anomalies: none")?;
+        } else {
+            writeln!(f, "Anomalies:")?;
+            for a in &self.anomalies {
+                writeln!(
+                    f,
+                    "  [{}]{} {}",
+                    a.kind,
+                    a.t_s.map(|t| format!(" at {t:.2} s:")).unwrap_or_default(),
+                    a.detail
+                )?;
+            }
+        }
+        writeln!(f, "Topics:")?;
+        for (name, t) in &self.topics {
+            writeln!(
+                f,
+                "  {name:<32} {:>8} msgs {:>8}  {}",
+                t.messages,
+                t.rate_hz()
+                    .map(|r| format!("{r:.1} Hz"))
+                    .unwrap_or_default(),
+                t.schema
+            )?;
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,152 @@
+//! Every topic of the flight log, bound to its message type, with the rate it is kept at.
+//!
+//! A [`Topic<M>`] ties a topic name to one record type, so the recorder cannot write the wrong
+//! type to a topic. `max_rate_hz` is the recorder's decimation for continuous signals (a sample
+//! is kept when it opens a new `1/max_rate_hz` slot of simulation time; slots are aligned to
+//! t = 0, so topics with the same rate keep the same instants and truth and estimate pair up
+//! exactly). Event topics (`None`) keep every message; raw sensors keep every sample. The rates
+//! keep a flight under 2 MB per flight minute (see `tests/log_roundtrip.rs`); [`super::RecorderOptions::full_rate`]
+//! turns decimation off.
+
+use std::fmt;
+use std::marker::PhantomData;
+
+use super::foxglove::{FrameTransform, LocationFix, Log, PoseInFrame, SceneUpdate};
+use super::records::*;
+
+/// A topic name bound to its message type.
+pub struct Topic<M> {
+    pub name: &'static str,
+    /// Decimation for continuous signals; `None` keeps every message.
+    pub max_rate_hz: Option<f64>,
+    _message: PhantomData<fn(&M)>,
+}
+
+impl<M> Topic<M> {
+    pub const fn new(name: &'static str) -> Self {
+        Self {
+            name,
+            max_rate_hz: None,
+            _message: PhantomData,
+        }
+    }
+
+    pub const fn at_most_hz(self, hz: f64) -> Self {
+        Self {
+            max_rate_hz: Some(hz),
+            ..self
+        }
+    }
+}
+
+impl<M> Clone for Topic<M> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<M> Copy for Topic<M> {}
+
+impl<M> fmt::Debug for Topic<M> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "Topic({})", self.name)
+    }
+}
+
+// Raw sensors, exactly as received, every sample.
+/// Batched: see [`ImuBatchRecord`] and [`super::FlightRecorder::record_imu`].
+pub const IMU: Topic<ImuBatchRecord> = Topic::new("/sensors/imu");
+pub const GPS: Topic<GpsRecord> = Topic::new("/sensors/gps");
+pub const BARO: Topic<BaroRecord> = Topic::new("/sensors/baro");
+pub const MAG: Topic<MagRecord> = Topic::new("/sensors/mag");
+
+// Estimator.
+pub const ESTIMATOR_STATE: Topic<EstimatorStateRecord> =
+    Topic::new("/estimator/state").at_most_hz(50.0);
+pub const INNOVATIONS_GPS_POS: Topic<InnovationRecord> =
+    Topic::new("/estimator/innovations/gps_pos");
+pub const INNOVATIONS_GPS_VEL: Topic<InnovationRecord> =
+    Topic::new("/estimator/innovations/gps_vel");
+pub const INNOVATIONS_BARO: Topic<InnovationRecord> = Topic::new("/estimator/innovations/baro");
+pub const INNOVATIONS_MAG: Topic<InnovationRecord> = Topic::new("/estimator/innovations/mag");
+
+// Control cascade.
+pub const SETPOINT_POSITION: Topic<PositionSetpointRecord> =
+    Topic::new("/setpoint/position").at_most_hz(25.0);
+pub const SETPOINT_ATTITUDE: Topic<AttitudeSetpointRecord> =
+    Topic::new("/setpoint/attitude").at_most_hz(25.0);
+pub const SETPOINT_RATES: Topic<RateSetpointRecord> =
+    Topic::new("/setpoint/rates").at_most_hz(10.0);
+pub const THRUST_TORQUE: Topic<ThrustTorqueRecord> =
+    Topic::new("/control/thrust_torque").at_most_hz(10.0);
+pub const MOTORS: Topic<MotorsRecord> = Topic::new("/actuators/motors").at_most_hz(25.0);
+
+// Vehicle, mission, navigation, ground station.
+pub const VEHICLE_STATUS: Topic<VehicleStatusRecord> = Topic::new("/vehicle/status");
+pub const FAILSAFE: Topic<FailsafeRecord> = Topic::new("/vehicle/failsafe");
+pub const MISSION_PROGRESS: Topic<MissionProgressRecord> =
+    Topic::new("/mission/progress").at_most_hz(5.0);
+pub const MISSION_EVENTS: Topic<MissionEventRecord> = Topic::new("/mission/events");
+pub const CROSS_TRACK: Topic<CrossTrackRecord> =
+    Topic::new("/navigation/cross_track").at_most_hz(10.0);
+pub const LOG: Topic<Log> = Topic::new("/log");
+pub const GCS_COMMANDS: Topic<GcsCommandRecord> = Topic::new("/gcs/commands");
+pub const PARAMETERS: Topic<ParameterRecord> = Topic::new("/parameters");
+
+// Ground truth.
+pub const TRUTH: Topic<TruthStateRecord> = Topic::new("/truth/state").at_most_hz(50.0);
+
+// Foxglove's well-known schemas, for its Map and 3D panels.
+pub const LOCATION: Topic<LocationFix> = Topic::new("/location");
+pub const LOCATION_ESTIMATE: Topic<LocationFix> = Topic::new("/location/estimate").at_most_hz(5.0);
+pub const POSE_ESTIMATE: Topic<PoseInFrame> = Topic::new("/pose/estimate").at_most_hz(10.0);
+pub const POSE_TRUTH: Topic<PoseInFrame> = Topic::new("/pose/truth").at_most_hz(10.0);
+pub const TF: Topic<FrameTransform> = Topic::new("/tf").at_most_hz(10.0);
+pub const SCENE_MISSION: Topic<SceneUpdate> = Topic::new("/scene/mission");
+
+/// Every topic name with its schema name, in the order above (for docs, checks and tests).
+pub fn all() -> Vec<(&'static str, &'static str)> {
+    use super::schema::LogSchema;
+    fn e<M: LogSchema>(t: Topic<M>) -> (&'static str, &'static str) {
+        (t.name, M::SCHEMA_NAME)
+    }
+    vec![
+        e(IMU),
+        e(GPS),
+        e(BARO),
+        e(MAG),
+        e(ESTIMATOR_STATE),
+        e(INNOVATIONS_GPS_POS),
+        e(INNOVATIONS_GPS_VEL),
+        e(INNOVATIONS_BARO),
+        e(INNOVATIONS_MAG),
+        e(SETPOINT_POSITION),
+        e(SETPOINT_ATTITUDE),
+        e(SETPOINT_RATES),
+        e(THRUST_TORQUE),
+        e(MOTORS),
+        e(VEHICLE_STATUS),
+        e(FAILSAFE),
+        e(MISSION_PROGRESS),
+        e(MISSION_EVENTS),
+        e(CROSS_TRACK),
+        e(LOG),
+        e(GCS_COMMANDS),
+        e(PARAMETERS),
+        e(TRUTH),
+        e(LOCATION),
+        e(LOCATION_ESTIMATE),
+        e(POSE_ESTIMATE),
+        e(POSE_TRUTH),
+        e(TF),
+        e(SCENE_MISSION),
+    ]
+}
+
+/// The innovation topics with the sensor name the review reports them under.
+pub const INNOVATION_TOPICS: [(&str, Topic<InnovationRecord>); 4] = [
+    ("gps_pos", INNOVATIONS_GPS_POS),
+    ("gps_vel", INNOVATIONS_GPS_VEL),
+    ("baro", INNOVATIONS_BARO),
+    ("mag", INNOVATIONS_MAG),
+];
