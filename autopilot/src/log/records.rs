@@ -1318,13 +1318,7 @@ log_schema!(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::log::schema::check_against_schema;
-
-    fn holds_to_schema<M: LogSchema>(m: &M) {
-        let v = serde_json::to_value(m).unwrap();
-        check_against_schema(&v, &M::json_schema())
-            .unwrap_or_else(|e| panic!("{}: {e}\n{v}", M::SCHEMA_NAME));
-    }
+    use crate::log::schema::assert_holds_to_schema as holds_to_schema;
 
     #[test]
     fn rounding_prints_short_decimals() {

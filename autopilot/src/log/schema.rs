@@ -199,6 +199,14 @@ fn check(value: &Value, schema: &Value, at: &str) -> Result<(), String> {
     }
 }
 
+/// Test helper: a record serializes to JSON its own schema accepts.
+#[cfg(test)]
+pub(crate) fn assert_holds_to_schema<M: super::LogSchema>(m: &M) {
+    let v = serde_json::to_value(m).unwrap();
+    check_against_schema(&v, &M::json_schema())
+        .unwrap_or_else(|e| panic!("{}: {e}\n{v}", M::SCHEMA_NAME));
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
