@@ -4,9 +4,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 echo "== python"
-# Independent readers for the end-to-end checks (the Python `mcap` package), in an ignored venv.
+# Real clients (pymavlink, MAVSDK classic and native, MAVProxy) and the independent MCAP
+# reader for the end-to-end tests, pinned in tests/python/requirements.txt, in an ignored venv.
 if [ ! -x .venv/bin/python ]; then python3 -m venv .venv; fi
-.venv/bin/python -m pip install -q --disable-pip-version-check mcap
+.venv/bin/python -m pip install -q --disable-pip-version-check -r tests/python/requirements.txt
 echo "== format";  cargo fmt --all -- --check
 echo "== build";   cargo build --release --workspace --all-targets
 echo "== lint";    cargo clippy --release --workspace --all-targets -q -- -D warnings

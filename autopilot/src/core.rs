@@ -15,6 +15,7 @@ use missions::scenario::Scenario;
 use nalgebra::Vector3;
 use serde::Serialize;
 
+use crate::commander::{Commander, Demand, NavParams, ParamStore, StepContext};
 use crate::control::cascade::Cascade;
 use crate::control::mixer::Mixer;
 use crate::control::se3::Se3;
@@ -61,6 +62,8 @@ pub struct StepOutput {
     pub command: ActuatorCommand,
     pub nav: Option<NavState>,
     pub guidance: Option<Guidance>,
+    /// The position setpoint flown this step (scenario or commander).
+    pub setpoint: Option<PositionSetpoint>,
     pub wrench: Option<ThrustTorque>,
     pub motors: MotorCommands,
 }
@@ -128,7 +131,17 @@ pub struct Autopilot {
     frame_dt_s: f64,
     last_guidance_phase: Option<Phase>,
     thrust_floor_n: f64,
+    commander: Commander,
+    param_store: ParamStore,
+    /// The last demand was a landing descent (feeds the land detector).
+    commander_landing: bool,
+    last_gps: Option<GpsFix>,
+    last_sensors: Option<SensorFrame>,
+    last_nav: Option<NavState>,
 }
+
+/// Seconds the estimate must have been valid before arming is allowed (settling on the ground).
+const PREARM_SETTLE_S: f64 = 5.0;
 
 /// Error building the autopilot.
 #[derive(Debug, thiserror::Error)]
@@ -216,6 +229,12 @@ impl Autopilot {
             frame_dt_s: 0.004,
             last_guidance_phase: None,
             thrust_floor_n: limits.min_n,
+            commander: Commander::new(NavParams::default()),
+            param_store: ParamStore::default(),
+            commander_landing: false,
+            last_gps: None,
+            last_sensors: None,
+            last_nav: None,
             airframe,
             params,
         }
@@ -252,13 +271,22 @@ impl Autopilot {
                 },
                 nav,
                 guidance: None,
+                setpoint: None,
                 wrench: None,
                 motors,
             }
         };
+        self.last_sensors = Some(*input.sensors);
+        if let Some(g) = input.gps {
+            self.last_gps = Some(*g);
+        }
         let Some(nav) = nav else {
             return off(self, None);
         };
+        self.last_nav = Some(nav);
+        if self.scenario.is_none() {
+            return self.step_commander(t_us, dt, nav, true_pos);
+        }
         if self.status == FlightStatus::Landed {
             return off(self, Some(nav));
         }
@@ -333,9 +361,218 @@ impl Autopilot {
             },
             nav: Some(nav),
             guidance: Some(guidance),
+            setpoint: Some(guidance.setpoint),
             wrench: Some(wrench),
             motors,
         }
+    }
+
+    /// The ground-station path: the commander decides arming, modes and setpoints.
+    fn step_commander(
+        &mut self,
+        t_us: u64,
+        dt: f64,
+        nav: NavState,
+        true_pos: Option<Vector3<f64>>,
+    ) -> StepOutput {
+        let t_s = t_us as f64 * 1e-6;
+        let local = self.local.unwrap_or_else(|| {
+            LocalFrame::new(Geodetic {
+                lat_deg: 0.0,
+                lon_deg: 0.0,
+                alt_amsl_m: 0.0,
+            })
+        });
+        let valid = match &self.source {
+            StateSource::Eskf(est) => est.health().valid,
+            StateSource::Truth => true,
+        };
+        if valid {
+            self.first_valid_s.get_or_insert(t_s);
+        }
+        let prearm = self.prearm_failure(t_s);
+        let (contact, landed) = if self.commander_landing {
+            self.land
+                .update(t_s, &nav, self.last_thrust_n, self.airframe.weight_n())
+        } else {
+            self.land = LandDetector::default();
+            (false, false)
+        };
+        let was_armed = self.commander.armed();
+        let demand = self.commander.update(
+            t_s,
+            &nav,
+            &StepContext {
+                local: &local,
+                prearm_failure: prearm.as_deref(),
+                landed,
+            },
+        );
+        self.armed = self.commander.armed();
+        if self.armed && !was_armed {
+            self.controller.reset();
+        }
+        if was_armed && !self.armed {
+            self.landed_at_s = Some(t_s);
+        }
+        self.status = if self.armed {
+            FlightStatus::Flying
+        } else if self.landed_at_s.is_some() {
+            FlightStatus::Landed
+        } else {
+            FlightStatus::Waiting
+        };
+        let (wrench, setpoint, armed) = match demand {
+            Demand::Off => {
+                self.commander_landing = false;
+                (None, None, false)
+            }
+            Demand::Idle => {
+                self.commander_landing = false;
+                self.controller.reset();
+                let w = ThrustTorque {
+                    torque_frd_nm: Vector3::zeros(),
+                    thrust_n: 0.0,
+                };
+                (Some(w), None, true)
+            }
+            Demand::Fly { setpoint, landing } => {
+                self.commander_landing = landing;
+                let w = if contact {
+                    self.controller.reset();
+                    ThrustTorque {
+                        torque_frd_nm: Vector3::zeros(),
+                        thrust_n: self.thrust_floor_n,
+                    }
+                } else {
+                    self.controller
+                        .update(&nav, &setpoint, dt, self.last_saturated)
+                };
+                if let Some(tp) = true_pos {
+                    self.score.record(t_s, &tp, &setpoint.pos_ned_m, true, None);
+                }
+                (Some(w), Some(setpoint), true)
+            }
+        };
+        let motors = match &wrench {
+            Some(w) => self.mixer.mix(w, dt),
+            None => self.mixer.off(dt),
+        };
+        self.last_saturated = motors.saturated;
+        self.last_thrust_n = wrench.map_or(0.0, |w| w.thrust_n);
+        StepOutput {
+            command: ActuatorCommand {
+                time_us: t_us,
+                motors: motors.motors,
+                armed,
+            },
+            nav: Some(nav),
+            guidance: None,
+            setpoint,
+            wrench,
+            motors,
+        }
+    }
+
+    /// Why arming would be refused now, in words a pilot can act on; `None` when ready.
+    pub fn prearm_failure(&self, t_s: f64) -> Option<String> {
+        if let StateSource::Eskf(est) = &self.source {
+            let h = est.health();
+            let missing: Vec<&str> = [
+                (h.imu, "IMU"),
+                (h.aligned, "alignment"),
+                (h.gps, "GPS"),
+                (h.baro, "barometer"),
+                (h.mag, "magnetometer"),
+            ]
+            .iter()
+            .filter(|(ok, _)| !ok)
+            .map(|(_, n)| *n)
+            .collect();
+            if !missing.is_empty() {
+                return Some(format!(
+                    "estimator not ready ({} not healthy)",
+                    missing.join(", ")
+                ));
+            }
+            if !h.valid {
+                return Some("estimator not ready (position not yet valid)".into());
+            }
+        }
+        let Some(first) = self.first_valid_s else {
+            return Some("no valid position yet".into());
+        };
+        if t_s - first < PREARM_SETTLE_S {
+            return Some(format!(
+                "estimator settling ({:.0} s left)",
+                (PREARM_SETTLE_S - (t_s - first)).ceil()
+            ));
+        }
+        None
+    }
+
+    /// The commander (modes, arming, mission), for the ground-station side.
+    pub fn commander(&self) -> &Commander {
+        &self.commander
+    }
+
+    pub fn commander_mut(&mut self) -> &mut Commander {
+        &mut self.commander
+    }
+
+    pub fn param_store(&self) -> &ParamStore {
+        &self.param_store
+    }
+
+    /// Sets a parameter and applies it; returns its index.
+    pub fn set_param(
+        &mut self,
+        name: &str,
+        value: f32,
+    ) -> Result<usize, crate::commander::params::ParamError> {
+        let i = self.param_store.set(name, value)?;
+        self.commander
+            .set_params(NavParams::from_store(&self.param_store));
+        Ok(i)
+    }
+
+    /// Replaces all parameter values (loaded from the data directory).
+    pub fn load_params(&mut self, store: ParamStore) {
+        self.param_store = store;
+        self.commander
+            .set_params(NavParams::from_store(&self.param_store));
+    }
+
+    /// The latest navigation state (what the controllers flew on).
+    pub fn nav(&self) -> Option<&NavState> {
+        self.last_nav.as_ref()
+    }
+
+    /// Simulation time of the latest step.
+    pub fn time_us(&self) -> Option<u64> {
+        self.last_time_us
+    }
+
+    /// [`Self::prearm_failure`] at the latest step's time.
+    pub fn prearm_failure_now(&self) -> Option<String> {
+        self.prearm_failure(self.last_time_us.unwrap_or(0) as f64 * 1e-6)
+    }
+
+    /// Collective thrust of the latest step as a fraction of the rotors' maximum.
+    pub fn throttle_fraction(&self) -> f64 {
+        if !self.armed {
+            return 0.0;
+        }
+        let max = 4.0 * self.airframe.max_thrust_per_rotor_n();
+        (self.last_thrust_n / max).clamp(0.0, 1.0)
+    }
+
+    pub fn last_gps(&self) -> Option<&GpsFix> {
+        self.last_gps.as_ref()
+    }
+
+    pub fn last_sensors(&self) -> Option<&SensorFrame> {
+        self.last_sensors.as_ref()
     }
 
     fn nav_state(&mut self, input: &StepInput<'_>) -> Option<NavState> {
@@ -404,7 +641,11 @@ impl Autopilot {
             self.home,
             self.scenario.clone(),
         );
+        let mission = self.commander.mission_items().to_vec();
+        let store = self.param_store.clone();
         *self = fresh;
+        self.load_params(store);
+        self.commander.set_mission(mission);
     }
 
     /// The local NED frame (set by the home, or the first valid position).

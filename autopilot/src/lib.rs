@@ -7,8 +7,10 @@
 //! * [`score`]: tracking and step-response metrics against truth.
 //! * [`node`]: the UDP shell (lockstep simulator link); the binary is `src/bin/autopilot.rs`.
 
+pub mod commander;
 pub mod control;
 pub mod core;
+pub mod datadir;
 pub mod estimation;
 pub mod gcs;
 pub mod log;

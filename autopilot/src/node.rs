@@ -9,6 +9,11 @@
 //!   again without stepping the core.
 //! * A frame older than the last one means the simulator restarted: the core is reset.
 //! * If the simulator goes silent, the node says so and keeps announcing itself.
+//!
+//! Ground stations are served from the same thread: their links' receive threads forward
+//! datagrams over a channel and wake the simulator socket, the [`GcsServer`] acts on the core,
+//! and its answers and telemetry go out on the links. The plan and changed parameters are
+//! saved to the data directory whenever they change.
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -16,14 +21,18 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use link::codec::{encode, Decoder};
+use link::codec::{encode, encode_raw_v2, Decoder};
 use link::hil::{GpsFix, SensorFrame, TruthState};
 use link::mavlink::{MavHeader, MavlinkVersion};
 use link::udp::{LockstepSocket, MAX_DATAGRAM};
 use link::MavMessage;
 use serde::Serialize;
 
+use crate::commander::{ParamStore, VehicleEvent};
 use crate::core::{Autopilot, FlightStatus, StepInput};
+use crate::datadir::DataDir;
+use crate::gcs::io::{LinkSpec, Links};
+use crate::gcs::{Dest, GcsServer, GcsStats, Outgoing};
 
 use crate::estimation::eskf::frontend::EstimatorStats;
 use crate::navigation::scenario::Phase;
@@ -40,8 +49,10 @@ pub struct NodeOptions {
     pub report: Option<PathBuf>,
     pub spin: Duration,
     pub vehicle: String,
-    /// Ground-station telemetry destinations.
-    pub gcs: Vec<SocketAddr>,
+    /// Ground-station links.
+    pub gcs: Vec<LinkSpec>,
+    /// Where the plan and parameters persist (None: nothing is stored).
+    pub data_dir: Option<PathBuf>,
 }
 
 /// Written as JSON to `--report` at exit.
@@ -68,6 +79,14 @@ pub struct Report {
     /// Fraction of all GPS, baro and mag fusions whose innovation test ratio was below 1.
     pub innovation_pass_fraction: Option<f64>,
     pub estimator_stats: Option<EstimatorStats>,
+    pub gcs: GcsStats,
+    /// Flight mode at exit (PX4 name).
+    pub mode: &'static str,
+    pub mission_items: usize,
+    pub fence_items: usize,
+    pub rally_items: usize,
+    /// Missions reached, in order (MISSION_ITEM_REACHED seqs).
+    pub items_reached: Vec<u16>,
 }
 
 /// Fraction of gated fusions (every aiding source) with a test ratio below 1.
@@ -107,8 +126,23 @@ pub fn run(
         ap.state_source(),
         opts.sim
     );
-    let mut telemetry = crate::gcs::Telemetry::new(opts.gcs.clone())?;
-    let mut last_nav = None;
+    let links = Links::open(&opts.gcs, socket.local_addr().ok())?;
+    for (spec, bound) in links.specs().iter().zip(&links.bound) {
+        eprintln!("autopilot: ground-station link {spec} (local {bound})");
+    }
+    let mut gcs = GcsServer::new(links.len());
+    let mut gcs_decoders: Vec<Decoder> = (0..links.len()).map(|_| Decoder::new()).collect();
+    let mut gcs_seq = vec![0u8; links.len()];
+    let data = match &opts.data_dir {
+        Some(d) => Some(DataDir::open(d).map_err(std::io::Error::other)?),
+        None => None,
+    };
+    if let Some(d) = &data {
+        load_data(d, ap, &mut gcs);
+    }
+    let started = Instant::now();
+    let mut last_tick: Option<Instant> = None;
+    let mut items_reached = Vec::new();
     let mut decoder = Decoder::new();
     let mut rx = [0u8; MAX_DATAGRAM];
     let mut tx = Vec::with_capacity(128);
@@ -130,7 +164,7 @@ pub fn run(
             encode(
                 MavlinkVersion::V2,
                 header(&mut seq),
-                &crate::gcs::heartbeat(ap.armed()),
+                &crate::gcs::telemetry::heartbeat(ap),
                 &mut tx,
             );
             socket.send_to(&tx, opts.sim)?;
@@ -144,10 +178,32 @@ pub fn run(
             );
             silent_reported = true;
         }
-        telemetry.poll(ap.armed(), last_nav.as_ref(), ap.local_frame());
-        let Some((n, from)) = socket.recv(&mut rx, Duration::from_millis(100))? else {
+        // Ground stations: what arrived, then streams and timeouts (every 5 ms of wall time).
+        let now = started.elapsed();
+        while let Some((link, bytes)) = links.try_recv() {
+            gcs_decoders[link].decode(&bytes, |f| gcs.handle(link, &f, now, ap));
+            forward_events(ap, &mut gcs, &mut items_reached);
+        }
+        if last_tick.is_none_or(|t| t.elapsed() >= Duration::from_millis(5)) {
+            last_tick = Some(Instant::now());
+            gcs.tick(now, unix_us(), ap);
+            forward_events(ap, &mut gcs, &mut items_reached);
+        }
+        flush_gcs(&mut gcs, &links, &mut gcs_seq);
+        if let Some(d) = &data {
+            persist(d, ap, &mut gcs);
+        }
+        let wait = if connected && !silent_reported {
+            Duration::from_millis(100)
+        } else {
+            Duration::from_millis(20)
+        };
+        let Some((n, from)) = socket.recv(&mut rx, wait)? else {
             continue;
         };
+        if Some(from) == links.waker_addr() {
+            continue;
+        }
         let mut inc = Incoming::default();
         decoder.decode(&rx[..n], |f| match f.message {
             Ok(MavMessage::HIL_SENSOR(m)) => inc.sensors = Some(SensorFrame::from_mavlink(&m)),
@@ -194,9 +250,7 @@ pub fn run(
             truth: inc.truth.as_ref(),
         });
         frames += 1;
-        if out.nav.is_some() {
-            last_nav = out.nav;
-        }
+        forward_events(ap, &mut gcs, &mut items_reached);
         let phase = out.guidance.map(|g| g.phase);
         if phase.is_some() && phase != last_phase {
             if let Some(p) = phase {
@@ -241,6 +295,12 @@ pub fn run(
         link_truncated: s.truncated,
         link_unknown_ids: s.unknown_id,
         score: ap.score(),
+        gcs: gcs.stats(),
+        mode: ap.commander().mode().name(),
+        mission_items: gcs.plan().mission.len(),
+        fence_items: gcs.plan().fence.len(),
+        rally_items: gcs.plan().rally.len(),
+        items_reached,
     };
     if let Some(path) = &opts.report {
         std::fs::write(
@@ -249,6 +309,102 @@ pub fn run(
         )?;
     }
     Ok(report)
+}
+
+fn unix_us() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64)
+}
+
+/// The commander's events to the ground stations and to the console.
+fn forward_events(ap: &mut Autopilot, gcs: &mut GcsServer, reached: &mut Vec<u16>) {
+    let events = ap.commander_mut().drain_events();
+    let t = ap.time_us().unwrap_or(0) as f64 * 1e-6;
+    for e in &events {
+        match e {
+            VehicleEvent::Text(_, text) => eprintln!("autopilot: t = {t:7.2} s  {text}"),
+            VehicleEvent::ModeChanged(m) => eprintln!("autopilot: t = {t:7.2} s  mode {m}"),
+            VehicleEvent::ItemReached(seq) => {
+                reached.push(*seq);
+                eprintln!("autopilot: t = {t:7.2} s  mission item {seq} reached");
+            }
+            _ => {}
+        }
+        gcs.on_event(e, ap);
+    }
+}
+
+/// Sends what the server queued, each link with its own sequence numbers.
+fn flush_gcs(gcs: &mut GcsServer, links: &Links, seq: &mut [u8]) {
+    let mut buf = Vec::with_capacity(280);
+    let out: Vec<_> = gcs.drain_output().collect();
+    for (dest, msg) in out {
+        let targets: Vec<usize> = match dest {
+            Dest::All => (0..links.len()).collect(),
+            Dest::Link(l) => vec![l],
+        };
+        for l in targets {
+            buf.clear();
+            let h = MavHeader {
+                system_id: crate::gcs::SYSTEM_ID.into(),
+                component_id: crate::gcs::COMPONENT_ID,
+                sequence: seq[l],
+            };
+            seq[l] = seq[l].wrapping_add(1);
+            match &msg {
+                Outgoing::Message(m) => encode(MavlinkVersion::V2, h, m, &mut buf),
+                Outgoing::Raw(id, payload) => {
+                    let _ = encode_raw_v2(h, *id, payload, &mut buf);
+                }
+            }
+            links.send(l, &buf);
+        }
+    }
+}
+
+/// Loads the stored plan and parameters; problems are reported, and what is readable loads.
+fn load_data(d: &DataDir, ap: &mut Autopilot, gcs: &mut GcsServer) {
+    match d.load_params() {
+        Ok(saved) => {
+            let mut store = ParamStore::default();
+            for e in store.load(&saved) {
+                eprintln!(
+                    "autopilot: data dir {}: parameter not restored: {e}",
+                    d.path().display()
+                );
+            }
+            ap.load_params(store);
+        }
+        Err(e) => eprintln!("autopilot: warning: {e}; using default parameters"),
+    }
+    match d.load_plan() {
+        Ok(Some(plan)) => {
+            eprintln!(
+                "autopilot: restored plan from {}: {} mission, {} fence, {} rally items",
+                d.path().display(),
+                plan.mission.len(),
+                plan.fence.len(),
+                plan.rally.len()
+            );
+            gcs.load_plan(plan, ap);
+        }
+        Ok(None) => {}
+        Err(e) => eprintln!("autopilot: warning: {e}; starting with no plan"),
+    }
+}
+
+fn persist(d: &DataDir, ap: &Autopilot, gcs: &mut GcsServer) {
+    if gcs.take_plan_dirty() {
+        if let Err(e) = d.save_plan(gcs.plan(), ap.commander().home().map(|h| h.geo)) {
+            eprintln!("autopilot: warning: {e}");
+        }
+    }
+    if gcs.take_params_dirty() {
+        if let Err(e) = d.save_params(&ap.param_store().saved()) {
+            eprintln!("autopilot: warning: {e}");
+        }
+    }
 }
 
 fn describe(p: Phase) -> String {

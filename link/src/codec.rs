@@ -183,10 +183,68 @@ pub fn encode(version: MavlinkVersion, header: MavHeader, msg: &MavMessage, out:
     }
 }
 
+/// Appends one unsigned MAVLink 2 frame with a raw payload to `out`: for answers whose fields
+/// the dialect cannot represent (a COMMAND_ACK naming an unknown MAV_CMD). Trailing zero bytes
+/// are truncated as MAVLink 2 requires; `None` if the dialect has no CRC_EXTRA for the id.
+pub fn encode_raw_v2(
+    header: MavHeader,
+    message_id: u32,
+    payload: &[u8],
+    out: &mut Vec<u8>,
+) -> Option<()> {
+    MavMessage::default_message_from_id(message_id)?;
+    let extra = MavMessage::extra_crc(message_id);
+    let mut len = payload.len().min(255);
+    while len > 1 && payload[len - 1] == 0 {
+        len -= 1;
+    }
+    let start = out.len();
+    let id = message_id.to_le_bytes();
+    out.extend_from_slice(&[
+        STX_V2,
+        len as u8,
+        0,
+        0,
+        header.sequence,
+        header.system_id as u8,
+        header.component_id,
+        id[0],
+        id[1],
+        id[2],
+    ]);
+    out.extend_from_slice(&payload[..len]);
+    let crc = calculate_crc(&out[start + 1..], extra);
+    out.extend_from_slice(&crc.to_le_bytes());
+    Some(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use mavlink::dialects::common::{HEARTBEAT_DATA, SYSTEM_TIME_DATA};
+
+    #[test]
+    fn a_raw_command_ack_for_an_unknown_command_decodes_with_its_id() {
+        // COMMAND_ACK (77): command 31999 (not in the dialect), result UNSUPPORTED (3).
+        let mut payload = [0u8; 10];
+        payload[..2].copy_from_slice(&31999u16.to_le_bytes());
+        payload[2] = 3;
+        payload[8] = 255;
+        let mut out = Vec::new();
+        encode_raw_v2(header(), 77, &payload, &mut out).unwrap();
+        let mut frames = Vec::new();
+        let mut d = Decoder::new();
+        d.decode(&out, |f| {
+            frames.push((f.message_id, f.payload.to_vec(), f.message.is_ok()))
+        });
+        assert_eq!(d.stats.bad_crc, 0);
+        assert_eq!(frames.len(), 1);
+        let (id, p, _) = &frames[0];
+        assert_eq!(*id, 77);
+        assert_eq!(u16::from_le_bytes([p[0], p[1]]), 31999);
+        assert_eq!(p[2], 3);
+        assert!(encode_raw_v2(header(), 60_000, &payload, &mut out).is_none());
+    }
 
     fn hb() -> MavMessage {
         MavMessage::HEARTBEAT(HEARTBEAT_DATA::default())

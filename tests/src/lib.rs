@@ -8,6 +8,8 @@
 //! Children are stopped by closing their standard input (each runs with `--watch-stdin`): a
 //! clean stop that writes their reports, and one that also happens when the launcher dies.
 
+pub mod clients;
+
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::time::{Duration, Instant};
@@ -39,6 +41,11 @@ pub struct LaunchOptions {
     pub work_dir: PathBuf,
     /// Directory holding the `simulator` and `autopilot` binaries.
     pub bin_dir: PathBuf,
+    /// Ground-station links for the autopilot (`--gcs`); None = its defaults (udpout to 14550
+    /// and 14540), `Some(vec![])` = none (`--no-gcs`).
+    pub gcs: Option<Vec<String>>,
+    /// The autopilot's data directory (plan and parameters); None = its default.
+    pub data_dir: Option<PathBuf>,
 }
 
 /// The launcher's summary: a public interface (scripts and CI read it); keys are only added.
@@ -235,6 +242,18 @@ pub async fn launch(
     if let Some(s) = &opts.state_source {
         ap_args.extend(["--state-source".into(), s.clone()]);
     }
+    match &opts.gcs {
+        Some(links) if links.is_empty() => ap_args.push("--no-gcs".into()),
+        Some(links) => {
+            for g in links {
+                ap_args.extend(["--gcs".into(), g.clone()]);
+            }
+        }
+        None => {}
+    }
+    if let Some(d) = &opts.data_dir {
+        ap_args.extend(["--data-dir".into(), d.display().to_string()]);
+    }
     let mut ap = match spawn(&opts.bin_dir.join("autopilot"), &ap_args, Stdio::inherit()) {
         Ok(c) => Proc::new(c),
         Err(e) => {
@@ -243,10 +262,14 @@ pub async fn launch(
         }
     };
     eprintln!("sitl: simulator link (lockstep) on udp://{addr}; autopilot started");
-    eprintln!(
-        "sitl: ground stations: listen on udp port 14550 (QGroundControl, `mavproxy.py --master udpin:0.0.0.0:14550`, \
-         pymavlink `udpin:0.0.0.0:14550`) or 14540 (MAVSDK `udpin://0.0.0.0:14540`)"
-    );
+    match &opts.gcs {
+        None => eprintln!(
+            "sitl: ground stations: listen on udp port 14550 (QGroundControl, `mavproxy.py --master udpin:0.0.0.0:14550`, \
+             pymavlink `udpin:0.0.0.0:14550`) or 14540 (MAVSDK `udpin://0.0.0.0:14540`)"
+        ),
+        Some(l) if l.is_empty() => eprintln!("sitl: no ground-station links (--no-gcs)"),
+        Some(l) => eprintln!("sitl: ground-station links: {}", l.join(", ")),
+    }
 
     enum Ended {
         Autopilot(Option<i32>),

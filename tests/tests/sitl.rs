@@ -55,6 +55,10 @@ fn sitl(name: &str, args: &[&str]) -> (i32, Value, String) {
     let summary = dir.join("summary.json");
     let child = Command::new(env!("CARGO_BIN_EXE_sitl"))
         .args(args)
+        // Other tests listen on the default ground-station ports; stay off them.
+        .arg("--no-gcs")
+        .arg("--data-dir")
+        .arg(dir.join("data"))
         .arg("--summary-json")
         .arg(&summary)
         .arg("--work-dir")
@@ -292,7 +296,11 @@ fn start_simulator(extra: &[&str], report: &Path) -> Sim {
 
 fn autopilot(args: &[&str]) -> Command {
     let mut c = Command::new(bin_dir().join("autopilot"));
+    let data = std::env::temp_dir().join(format!("sitl-e2e-{}-ap-data", std::process::id()));
     c.args(args)
+        .arg("--no-gcs")
+        .arg("--data-dir")
+        .arg(data)
         .stdin(Stdio::piped())
         .stdout(Stdio::null())
         .stderr(Stdio::piped());
@@ -462,6 +470,9 @@ fn start_serving_sitl(dir: &Path) -> Child {
     let child = Command::new(env!("CARGO_BIN_EXE_sitl"))
         .arg("--work-dir")
         .arg(dir.join("work"))
+        .arg("--no-gcs")
+        .arg("--data-dir")
+        .arg(dir.join("data"))
         .args(["--speed", "max"])
         .stdin(Stdio::null())
         .stdout(Stdio::null())

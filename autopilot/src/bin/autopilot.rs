@@ -56,13 +56,18 @@ struct Args {
     /// Busy-poll window in microseconds before a blocking receive.
     #[arg(long, default_value_t = 300)]
     spin_us: u64,
-    /// Ground-station link udpout:HOST:PORT (repeatable; replaces the defaults
-    /// udpout:127.0.0.1:14550 for QGC/MAVProxy/pymavlink and udpout:127.0.0.1:14540 for MAVSDK).
-    #[arg(long, value_parser = autopilot::gcs::parse_gcs_link)]
-    gcs: Vec<SocketAddr>,
-    /// Send no ground-station telemetry.
+    /// Ground-station link: udpout:HOST:PORT, udpin:HOST:PORT or tcpin:HOST:PORT (repeatable;
+    /// replaces the PX4 SITL defaults udpout:127.0.0.1:14550 for QGC/MAVProxy/pymavlink and
+    /// udpout:127.0.0.1:14540 for MAVSDK).
+    #[arg(long, value_parser = autopilot::gcs::parse_link)]
+    gcs: Vec<autopilot::gcs::LinkSpec>,
+    /// Open no ground-station links.
     #[arg(long)]
     no_gcs: bool,
+    /// Directory where the uploaded plan and changed parameters persist across restarts
+    /// (default: $XDG_STATE_HOME or ~/.local/state, under sitl-autopilot/VEHICLE).
+    #[arg(long)]
+    data_dir: Option<PathBuf>,
     /// Stop when standard input closes (used by the `sitl` launcher).
     #[arg(long, hide = true)]
     watch_stdin: bool,
@@ -106,15 +111,17 @@ fn real_main() -> Result<()> {
         } else if args.gcs.is_empty() {
             autopilot::gcs::DEFAULT_GCS_LINKS
                 .iter()
-                .map(|a| a.parse().expect("valid default"))
+                .map(|a| autopilot::gcs::parse_link(a).expect("valid default"))
                 .collect()
         } else {
             args.gcs.clone()
         },
+        data_dir: Some(
+            args.data_dir
+                .clone()
+                .unwrap_or_else(|| autopilot::datadir::default_dir(&doc.name)),
+        ),
     };
-    for g in &opts.gcs {
-        eprintln!("autopilot: ground-station telemetry to udp://{g}");
-    }
     let report = node::run(&mut ap, &opts, stop)
         .with_context(|| format!("simulator link to udp://{}", opts.sim))?;
     eprintln!(

@@ -78,6 +78,8 @@ async fn main() -> Result<()> {
             timeout_s: 300.0,
             work_dir: std::env::temp_dir().join(format!("sitl-bench-{}-{i}", std::process::id())),
             bin_dir: sibling_binary_dir()?,
+            gcs: Some(vec![]),
+            data_dir: None,
         };
         let s = launch(&opts, std::future::pending::<()>()).await?;
         let _ = std::fs::remove_dir_all(&opts.work_dir);

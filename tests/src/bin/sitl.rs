@@ -56,6 +56,18 @@ struct Args {
     /// temporary directory).
     #[arg(long)]
     work_dir: Option<PathBuf>,
+    /// Ground-station link for the autopilot: udpout:HOST:PORT, udpin:HOST:PORT or
+    /// tcpin:HOST:PORT (repeatable; default udpout:127.0.0.1:14550 and udpout:127.0.0.1:14540,
+    /// as PX4 SITL).
+    #[arg(long, conflicts_with = "no_gcs")]
+    gcs: Vec<String>,
+    /// Open no ground-station links (for scripted runs next to a live ground station).
+    #[arg(long)]
+    no_gcs: bool,
+    /// Where the autopilot keeps the uploaded plan and changed parameters across restarts
+    /// (default: the user's state directory, ~/.local/state/sitl-autopilot/VEHICLE).
+    #[arg(long)]
+    data_dir: Option<PathBuf>,
 }
 
 #[tokio::main(flavor = "current_thread")]
@@ -103,6 +115,14 @@ async fn real_main() -> Result<i32> {
         timeout_s: args.timeout,
         work_dir,
         bin_dir: sibling_binary_dir()?,
+        gcs: if args.no_gcs {
+            Some(vec![])
+        } else if args.gcs.is_empty() {
+            None
+        } else {
+            Some(args.gcs.clone())
+        },
+        data_dir: args.data_dir.clone(),
     };
     let interrupt = async {
         let _ = tokio::signal::ctrl_c().await;

@@ -1,0 +1,136 @@
+//! PX4 flight modes as ground stations see them: `custom_mode = (sub << 24) | (main << 16)`.
+
+use serde::Serialize;
+
+/// PX4 main modes.
+pub mod main_mode {
+    pub const MANUAL: u8 = 1;
+    pub const ALTCTL: u8 = 2;
+    pub const POSCTL: u8 = 3;
+    pub const AUTO: u8 = 4;
+    pub const ACRO: u8 = 5;
+    pub const OFFBOARD: u8 = 6;
+    pub const STABILIZED: u8 = 7;
+}
+
+/// PX4 AUTO sub-modes.
+pub mod auto_sub {
+    pub const READY: u8 = 1;
+    pub const TAKEOFF: u8 = 2;
+    pub const LOITER: u8 = 3;
+    pub const MISSION: u8 = 4;
+    pub const RTL: u8 = 5;
+    pub const LAND: u8 = 6;
+}
+
+/// The modes this vehicle flies. Manual modes need a pilot on sticks and OFFBOARD a companion
+/// setpoint stream; neither exists here, so switching to them is refused with a reason.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+pub enum FlightMode {
+    /// AUTO.TAKEOFF: climb to MIS_TAKEOFF_ALT (or the commanded altitude), then Hold.
+    Takeoff,
+    /// AUTO.LOITER (QGC's "Hold"): hold position; on the ground, wait.
+    Hold,
+    /// AUTO.MISSION.
+    Mission,
+    /// AUTO.RTL ("Return").
+    Return,
+    /// AUTO.LAND.
+    Land,
+}
+
+impl FlightMode {
+    pub fn custom_mode(self) -> u32 {
+        let (main, sub) = self.main_sub();
+        (u32::from(sub) << 24) | (u32::from(main) << 16)
+    }
+
+    pub fn main_sub(self) -> (u8, u8) {
+        let sub = match self {
+            Self::Takeoff => auto_sub::TAKEOFF,
+            Self::Hold => auto_sub::LOITER,
+            Self::Mission => auto_sub::MISSION,
+            Self::Return => auto_sub::RTL,
+            Self::Land => auto_sub::LAND,
+        };
+        (main_mode::AUTO, sub)
+    }
+
+    /// The name QGroundControl and MAVSDK show.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Takeoff => "Takeoff",
+            Self::Hold => "Hold",
+            Self::Mission => "Mission",
+            Self::Return => "Return",
+            Self::Land => "Land",
+        }
+    }
+
+    /// Decodes a requested PX4 mode. `Err` names a mode that exists in PX4 but not here.
+    pub fn from_main_sub(main: u8, sub: u8) -> Result<Self, String> {
+        use main_mode::*;
+        match (main, sub) {
+            (AUTO, auto_sub::TAKEOFF) => Ok(Self::Takeoff),
+            // READY is PX4's "auto, nothing to do": the same as Hold here.
+            (AUTO, auto_sub::LOITER | auto_sub::READY) => Ok(Self::Hold),
+            (AUTO, auto_sub::MISSION) => Ok(Self::Mission),
+            (AUTO, auto_sub::RTL) => Ok(Self::Return),
+            (AUTO, auto_sub::LAND) => Ok(Self::Land),
+            (MANUAL | ALTCTL | POSCTL | ACRO | STABILIZED, _) => Err(format!(
+                "{} needs manual control input, which this SITL vehicle has no source of",
+                main_name(main)
+            )),
+            (OFFBOARD, _) => Err("OFFBOARD is not supported".into()),
+            (AUTO, s) => Err(format!("AUTO sub-mode {s} is not supported")),
+            (m, _) => Err(format!("unknown PX4 main mode {m}")),
+        }
+    }
+
+    /// Decodes a packed `custom_mode` (SET_MODE, HEARTBEAT).
+    pub fn from_custom_mode(custom: u32) -> Result<Self, String> {
+        Self::from_main_sub(((custom >> 16) & 0xff) as u8, ((custom >> 24) & 0xff) as u8)
+    }
+}
+
+fn main_name(main: u8) -> &'static str {
+    use main_mode::*;
+    match main {
+        MANUAL => "MANUAL",
+        ALTCTL => "ALTCTL",
+        POSCTL => "POSCTL",
+        ACRO => "ACRO",
+        STABILIZED => "STABILIZED",
+        _ => "this mode",
+    }
+}
+
+impl std::fmt::Display for FlightMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn px4_encoding_round_trips() {
+        assert_eq!(FlightMode::Mission.custom_mode(), 0x0404_0000);
+        assert_eq!(FlightMode::Hold.custom_mode(), 0x0304_0000);
+        for m in [
+            FlightMode::Takeoff,
+            FlightMode::Hold,
+            FlightMode::Mission,
+            FlightMode::Return,
+            FlightMode::Land,
+        ] {
+            assert_eq!(FlightMode::from_custom_mode(m.custom_mode()), Ok(m));
+        }
+        assert!(FlightMode::from_main_sub(3, 0)
+            .unwrap_err()
+            .contains("POSCTL"));
+        assert!(FlightMode::from_main_sub(6, 0).is_err());
+    }
+}

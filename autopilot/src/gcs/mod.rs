@@ -1,0 +1,761 @@
+//! The vehicle side of MAVLink for ground stations (QGroundControl, MAVSDK, pymavlink,
+//! MAVProxy): identity and telemetry streams, commands with COMMAND_ACK, PX4 flight modes,
+//! parameters, and the mission microservice for mission, fence and rally plans.
+//!
+//! [`GcsServer`] is pure: it is handed decoded frames with the link they came from and the
+//! wall-clock time, acts on the [`Autopilot`], and queues what to send where. The sockets live
+//! in [`io`]; rates and protocol timeouts are on the wall clock because ground stations are.
+//! See `docs/GCS-CONTRACT.md` in the shared docs for what each client needs.
+
+// Legacy messages (SET_MODE, MISSION_ITEM, MISSION_REQUEST, PING ...) are served on purpose:
+// pymavlink scripts, MAVProxy and QGC still send them.
+#![allow(deprecated)]
+
+pub mod io;
+pub mod mission;
+pub mod telemetry;
+
+use std::collections::HashMap;
+use std::time::Duration;
+
+use link::codec::Frame;
+use link::common::*;
+use link::geo::e7_to_deg;
+use link::geo::Geodetic;
+use link::mavlink::{MavlinkVersion, MessageData};
+use link::MavMessage;
+use missions::item::{MissionType, Plan};
+
+use crate::commander::{
+    CommandOutcome, FlightMode, Severity, VehicleCommand, VehicleEvent, FORCE_MAGIC,
+};
+use crate::core::Autopilot;
+pub use io::{parse_link, LinkSpec, DEFAULT_GCS_LINKS};
+use mission::MissionService;
+
+/// The vehicle's MAVLink identity.
+pub const SYSTEM_ID: u8 = 1;
+pub const COMPONENT_ID: u8 = 1;
+
+/// Index of a link in the order they were configured.
+pub type LinkId = usize;
+
+/// A message to send (queued briefly, a few per step: size is not a concern).
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone)]
+pub enum Outgoing {
+    Message(MavMessage),
+    /// A raw payload for a message the dialect cannot represent (COMMAND_ACK of an unknown
+    /// command): message id and payload bytes.
+    Raw(u32, Vec<u8>),
+}
+
+/// Where a message goes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Dest {
+    All,
+    Link(LinkId),
+}
+
+#[derive(Debug, Default)]
+struct LinkState {
+    /// Stream interval overrides from SET_MESSAGE_INTERVAL (`None` = stopped).
+    intervals: HashMap<u32, Option<Duration>>,
+    last_sent: HashMap<u32, Duration>,
+    /// Last time anything arrived from a ground station on this link.
+    last_heard: Option<Duration>,
+    /// A client spoke MAVLink 1 only so far.
+    seen_v2: bool,
+}
+
+/// Counters for the report and the log.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct GcsStats {
+    pub frames: u64,
+    pub commands: u64,
+    pub commands_unsupported: u64,
+    pub not_for_us: u64,
+    pub undecodable: u64,
+    pub uploads_accepted: u64,
+    pub uploads_rejected: u64,
+    pub uploads_timed_out: u64,
+    pub params_set: u64,
+}
+
+/// A command handled, for logs: (command id, its name, result name, link).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CommandRecord {
+    pub command: u16,
+    pub name: String,
+    pub result: &'static str,
+    pub link: LinkId,
+}
+
+#[derive(Debug)]
+pub struct GcsServer {
+    links: Vec<LinkState>,
+    out: Vec<(Dest, Outgoing)>,
+    missions: MissionService,
+    stats: GcsStats,
+    plan_dirty: bool,
+    params_dirty: bool,
+    commands: Vec<CommandRecord>,
+    mission_current_dirty: bool,
+}
+
+impl GcsServer {
+    pub fn new(links: usize) -> Self {
+        Self {
+            links: (0..links).map(|_| LinkState::default()).collect(),
+            out: Vec::new(),
+            missions: MissionService::default(),
+            stats: GcsStats::default(),
+            plan_dirty: false,
+            params_dirty: false,
+            commands: Vec::new(),
+            mission_current_dirty: false,
+        }
+    }
+
+    pub fn stats(&self) -> GcsStats {
+        self.stats
+    }
+
+    pub fn plan(&self) -> &Plan {
+        self.missions.plan()
+    }
+
+    /// Installs a stored plan (from the data directory) without telling anyone.
+    pub fn load_plan(&mut self, plan: Plan, ap: &mut Autopilot) {
+        ap.commander_mut().set_mission(plan.mission.clone());
+        ap.commander_mut().drain_events();
+        self.missions.set_plan(plan);
+    }
+
+    /// The plan changed since the last call (to persist it).
+    pub fn take_plan_dirty(&mut self) -> bool {
+        std::mem::take(&mut self.plan_dirty)
+    }
+
+    /// A parameter changed since the last call.
+    pub fn take_params_dirty(&mut self) -> bool {
+        std::mem::take(&mut self.params_dirty)
+    }
+
+    /// Commands handled since the last call.
+    pub fn take_commands(&mut self) -> Vec<CommandRecord> {
+        std::mem::take(&mut self.commands)
+    }
+
+    /// What to send, in order.
+    pub fn drain_output(&mut self) -> std::vec::Drain<'_, (Dest, Outgoing)> {
+        self.out.drain(..)
+    }
+
+    fn send(&mut self, dest: Dest, msg: MavMessage) {
+        self.out.push((dest, Outgoing::Message(msg)));
+    }
+
+    /// Says something to every ground station (STATUSTEXT).
+    pub fn say(&mut self, sev: Severity, text: &str) {
+        self.send(Dest::All, telemetry::statustext(sev, text));
+    }
+
+    /// The commander's events: STATUSTEXT, MISSION_ITEM_REACHED, MISSION_CURRENT, and an
+    /// immediate HEARTBEAT on mode or arming changes (QGC reads the mode from it).
+    pub fn on_event(&mut self, e: &VehicleEvent, ap: &Autopilot) {
+        match e {
+            VehicleEvent::Text(sev, text) => self.say(*sev, text),
+            VehicleEvent::ModeChanged(_) | VehicleEvent::Armed | VehicleEvent::Disarmed(_) => {
+                self.send(Dest::All, telemetry::heartbeat(ap));
+                self.send(Dest::All, telemetry::extended_sys_state(ap));
+            }
+            VehicleEvent::ItemReached(seq) => {
+                self.send(
+                    Dest::All,
+                    MavMessage::MISSION_ITEM_REACHED(MISSION_ITEM_REACHED_DATA { seq: *seq }),
+                );
+                self.mission_current_dirty = true;
+            }
+            VehicleEvent::MissionCurrent => self.mission_current_dirty = true,
+            VehicleEvent::HomeSet(_) => {
+                if let Some(m) = telemetry::home_position(ap) {
+                    self.send(Dest::All, m);
+                }
+            }
+        }
+    }
+
+    /// Periodic work: telemetry streams, mission-transfer timeouts. `unix_us` stamps
+    /// SYSTEM_TIME.
+    pub fn tick(&mut self, now: Duration, unix_us: u64, ap: &mut Autopilot) {
+        if std::mem::take(&mut self.mission_current_dirty) {
+            self.send(Dest::All, telemetry::mission_current(ap));
+        }
+        let notes = self.missions.tick(now);
+        self.apply_mission_notes(notes, ap);
+        for link in 0..self.links.len() {
+            for &(id, default_ms) in telemetry::DEFAULT_STREAMS {
+                let interval = match self.links[link].intervals.get(&id) {
+                    Some(Some(i)) => *i,
+                    Some(None) => continue,
+                    None => Duration::from_millis(default_ms),
+                };
+                let last = self.links[link].last_sent.get(&id).copied();
+                if last.is_some_and(|l| now.saturating_sub(l) < interval) {
+                    continue;
+                }
+                if let Some(m) = telemetry::build(id, ap, unix_us) {
+                    self.links[link].last_sent.insert(id, now);
+                    self.send(Dest::Link(link), m);
+                }
+            }
+            // Streams a client asked for that are not default ones.
+            let extra: Vec<(u32, Duration)> = self.links[link]
+                .intervals
+                .iter()
+                .filter(|(id, _)| telemetry::default_interval(**id).is_none())
+                .filter_map(|(id, i)| i.map(|i| (*id, i)))
+                .collect();
+            for (id, interval) in extra {
+                let last = self.links[link].last_sent.get(&id).copied();
+                if last.is_some_and(|l| now.saturating_sub(l) < interval) {
+                    continue;
+                }
+                if let Some(m) = telemetry::build(id, ap, unix_us) {
+                    self.links[link].last_sent.insert(id, now);
+                    self.send(Dest::Link(link), m);
+                }
+            }
+        }
+    }
+
+    /// Seconds since any ground station was heard on any link (None: never).
+    pub fn silence(&self, now: Duration) -> Option<Duration> {
+        self.links
+            .iter()
+            .filter_map(|l| l.last_heard)
+            .max()
+            .map(|t| now.saturating_sub(t))
+    }
+
+    /// One frame from a ground station on `link`.
+    pub fn handle(&mut self, link: LinkId, frame: &Frame<'_>, now: Duration, ap: &mut Autopilot) {
+        self.stats.frames += 1;
+        if let Some(l) = self.links.get_mut(link) {
+            l.last_heard = Some(now);
+            l.seen_v2 |= frame.version == MavlinkVersion::V2;
+        }
+        let from = (frame.header.system_id as u8, frame.header.component_id);
+        let msg = match &frame.message {
+            Ok(m) => m,
+            Err(_) => {
+                self.handle_undecodable(link, frame, from, now, ap);
+                return;
+            }
+        };
+        if let Some((ts, tc)) = target_of(msg) {
+            if !for_us(ts, tc) {
+                self.stats.not_for_us += 1;
+                return;
+            }
+        }
+        match msg {
+            MavMessage::COMMAND_LONG(c) => {
+                let p = [
+                    c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
+                ];
+                self.command(link, from, c.command as u16, p, None, ap);
+            }
+            MavMessage::COMMAND_INT(c) => {
+                let p = [
+                    c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
+                ];
+                self.command(
+                    link,
+                    from,
+                    c.command as u16,
+                    p,
+                    Some((c.x, c.y, c.frame)),
+                    ap,
+                );
+            }
+            MavMessage::SET_MODE(m) => {
+                // QGC: no ACK; it checks the next HEARTBEAT.
+                match FlightMode::from_custom_mode(m.custom_mode) {
+                    Ok(mode) => {
+                        if let CommandOutcome::Denied(why)
+                        | CommandOutcome::TemporarilyRejected(why)
+                        | CommandOutcome::Failed(why) =
+                            ap.commander_mut().command(VehicleCommand::SetMode(mode))
+                        {
+                            self.say(Severity::Warning, &why);
+                        }
+                    }
+                    Err(why) => self.say(Severity::Warning, &format!("Mode change denied: {why}")),
+                }
+                self.send(Dest::All, telemetry::heartbeat(ap));
+            }
+            MavMessage::PARAM_REQUEST_LIST(_) => {
+                for i in 0..ap.param_store().len() {
+                    if let Some(m) = param_value(ap, i) {
+                        self.send(Dest::Link(link), m);
+                    }
+                }
+            }
+            MavMessage::PARAM_REQUEST_READ(r) => {
+                let index = if r.param_index >= 0 {
+                    Some(r.param_index as usize)
+                } else {
+                    crate::commander::ParamStore::index_of(param_name(&r.param_id))
+                };
+                if let Some(m) = index.and_then(|i| param_value(ap, i)) {
+                    self.send(Dest::Link(link), m);
+                }
+            }
+            MavMessage::PARAM_SET(s) => {
+                let name = param_name(&s.param_id).to_string();
+                match ap.set_param(&name, s.param_value) {
+                    Ok(i) => {
+                        self.stats.params_set += 1;
+                        self.params_dirty = true;
+                        if let Some(m) = param_value(ap, i) {
+                            self.send(Dest::All, m);
+                        }
+                    }
+                    Err(e) => {
+                        self.say(Severity::Warning, &format!("Param set refused: {e}"));
+                        // Always answer: the current value tells the client it did not take.
+                        if let Some(m) = crate::commander::ParamStore::index_of(&name)
+                            .and_then(|i| param_value(ap, i))
+                        {
+                            self.send(Dest::Link(link), m);
+                        }
+                    }
+                }
+            }
+            MavMessage::PING(p) => {
+                if p.target_system == 0 {
+                    self.send(
+                        Dest::Link(link),
+                        MavMessage::PING(PING_DATA {
+                            time_usec: p.time_usec,
+                            seq: p.seq,
+                            target_system: from.0,
+                            target_component: from.1,
+                        }),
+                    );
+                }
+            }
+            MavMessage::TIMESYNC(t) => {
+                if t.tc1 == 0 {
+                    let now_ns = ap.time_us().unwrap_or(0) as i64 * 1000;
+                    self.send(
+                        Dest::Link(link),
+                        MavMessage::TIMESYNC(TIMESYNC_DATA {
+                            tc1: now_ns,
+                            ts1: t.ts1,
+                            target_system: from.0,
+                            target_component: from.1,
+                        }),
+                    );
+                }
+            }
+            MavMessage::MISSION_SET_CURRENT(m) => {
+                let r = ap
+                    .commander_mut()
+                    .command(VehicleCommand::SetMissionCurrent(m.seq));
+                if let CommandOutcome::Denied(why) = r {
+                    self.say(Severity::Warning, &why);
+                }
+                self.send(Dest::All, telemetry::mission_current(ap));
+            }
+            MavMessage::HEARTBEAT(_) => {}
+            other => {
+                let notes = self.missions.handle(link, from, frame, other, now);
+                self.apply_mission_notes(notes, ap);
+            }
+        }
+    }
+
+    fn apply_mission_notes(&mut self, notes: Vec<mission::Note>, ap: &mut Autopilot) {
+        for n in notes {
+            match n {
+                mission::Note::Send(link, m) => self.send(Dest::Link(link), m),
+                mission::Note::Accepted(kind) => {
+                    self.stats.uploads_accepted += 1;
+                    self.plan_dirty = true;
+                    if kind == MissionType::Mission {
+                        let items = self.missions.plan().mission.clone();
+                        ap.commander_mut().set_mission(items);
+                    }
+                    let count = self.missions.plan().count(kind);
+                    self.say(Severity::Info, &format!("{kind} of {count} items accepted"));
+                }
+                mission::Note::Cleared(kinds) => {
+                    self.plan_dirty = true;
+                    if kinds.contains(&MissionType::Mission) {
+                        ap.commander_mut().set_mission(Vec::new());
+                    }
+                }
+                mission::Note::Rejected(text) => {
+                    self.stats.uploads_rejected += 1;
+                    self.say(Severity::Error, &text);
+                }
+                mission::Note::TimedOut(text) => {
+                    self.stats.uploads_timed_out += 1;
+                    self.say(Severity::Warning, &text);
+                }
+            }
+        }
+    }
+
+    /// A frame the dialect could not decode: an unknown command gets COMMAND_ACK UNSUPPORTED,
+    /// a mission item with an unknown command goes to the mission service (UNSUPPORTED).
+    fn handle_undecodable(
+        &mut self,
+        link: LinkId,
+        frame: &Frame<'_>,
+        from: (u8, u8),
+        now: Duration,
+        ap: &mut Autopilot,
+    ) {
+        self.stats.undecodable += 1;
+        match frame.message_id {
+            COMMAND_LONG_DATA::ID | COMMAND_INT_DATA::ID => {
+                let mut p = [0u8; 35];
+                let n = frame.payload.len().min(p.len());
+                p[..n].copy_from_slice(&frame.payload[..n]);
+                let command = u16::from_le_bytes([p[28], p[29]]);
+                let (ts, tc) = (p[30], p[31]);
+                if !for_us(ts, tc) {
+                    self.stats.not_for_us += 1;
+                    return;
+                }
+                self.stats.commands += 1;
+                self.stats.commands_unsupported += 1;
+                self.ack_raw(link, from, command, MavResult::MAV_RESULT_UNSUPPORTED);
+                self.commands.push(CommandRecord {
+                    command,
+                    name: format!("MAV_CMD {command}"),
+                    result: "UNSUPPORTED",
+                    link,
+                });
+            }
+            _ => {
+                let notes = self.missions.handle_raw(link, from, frame, now);
+                self.apply_mission_notes(notes, ap);
+            }
+        }
+    }
+
+    fn ack_raw(&mut self, link: LinkId, to: (u8, u8), command: u16, result: MavResult) {
+        let mut p = vec![0u8; 10];
+        p[..2].copy_from_slice(&command.to_le_bytes());
+        p[2] = result as u8;
+        p[8] = to.0;
+        p[9] = to.1;
+        self.out
+            .push((Dest::Link(link), Outgoing::Raw(COMMAND_ACK_DATA::ID, p)));
+    }
+
+    fn ack(&mut self, link: LinkId, to: (u8, u8), command: MavCmd, result: MavResult) {
+        self.send(
+            Dest::Link(link),
+            MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                command,
+                result,
+                progress: 0,
+                result_param2: 0,
+                target_system: to.0,
+                target_component: to.1,
+            }),
+        );
+    }
+
+    /// COMMAND_LONG / COMMAND_INT. `int` carries COMMAND_INT's x, y (degE7 in global frames)
+    /// and frame.
+    fn command(
+        &mut self,
+        link: LinkId,
+        from: (u8, u8),
+        id: u16,
+        p: [f32; 7],
+        int: Option<(i32, i32, MavFrame)>,
+        ap: &mut Autopilot,
+    ) {
+        use MavCmd::*;
+        self.stats.commands += 1;
+        let Some(cmd) = num_traits::FromPrimitive::from_u16(id) else {
+            self.ack_raw(link, from, id, MavResult::MAV_RESULT_UNSUPPORTED);
+            return;
+        };
+        let cmd: MavCmd = cmd;
+        let f = |i: usize| -> Option<f64> {
+            let v = f64::from(p[i]);
+            v.is_finite().then_some(v)
+        };
+        let vehicle = |c: VehicleCommand, ap: &mut Autopilot| ap.commander_mut().command(c);
+        let outcome: Result<CommandOutcome, MavResult> = match cmd {
+            MAV_CMD_COMPONENT_ARM_DISARM => {
+                let force = f(1).is_some_and(|v| v == FORCE_MAGIC || v == 2989.0);
+                Ok(if f(0).unwrap_or(0.0) >= 0.5 {
+                    vehicle(VehicleCommand::Arm { force }, ap)
+                } else {
+                    vehicle(VehicleCommand::Disarm { force }, ap)
+                })
+            }
+            MAV_CMD_NAV_TAKEOFF => {
+                let alt = f(6).filter(|a| *a != 0.0);
+                Ok(vehicle(VehicleCommand::Takeoff { alt_amsl_m: alt }, ap))
+            }
+            MAV_CMD_NAV_LAND => Ok(vehicle(VehicleCommand::Land, ap)),
+            MAV_CMD_NAV_RETURN_TO_LAUNCH => Ok(vehicle(VehicleCommand::Return, ap)),
+            MAV_CMD_DO_SET_MODE => {
+                let custom = f(0).unwrap_or(0.0) as u32 & 1 != 0;
+                if !custom {
+                    Ok(CommandOutcome::Denied(
+                        "Mode change denied: only PX4 custom modes are supported".into(),
+                    ))
+                } else {
+                    match FlightMode::from_main_sub(
+                        f(1).unwrap_or(0.0) as u8,
+                        f(2).unwrap_or(0.0) as u8,
+                    ) {
+                        Ok(m) => Ok(vehicle(VehicleCommand::SetMode(m), ap)),
+                        Err(why) => {
+                            Ok(CommandOutcome::Denied(format!("Mode change denied: {why}")))
+                        }
+                    }
+                }
+            }
+            MAV_CMD_MISSION_START => {
+                let first = f(0).filter(|v| *v > 0.0).map(|v| v as u16);
+                Ok(vehicle(VehicleCommand::MissionStart { first }, ap))
+            }
+            MAV_CMD_DO_SET_MISSION_CURRENT => {
+                let seq = f(0).unwrap_or(-1.0);
+                if seq < 0.0 {
+                    Ok(CommandOutcome::Accepted)
+                } else {
+                    Ok(vehicle(VehicleCommand::SetMissionCurrent(seq as u16), ap))
+                }
+            }
+            MAV_CMD_DO_REPOSITION => {
+                let lat_lon = match int {
+                    Some((x, y, _)) if x != 0 || y != 0 => Some((e7_to_deg(x), e7_to_deg(y))),
+                    Some(_) => None,
+                    None => f(4).zip(f(5)).filter(|(a, b)| *a != 0.0 || *b != 0.0),
+                };
+                Ok(vehicle(
+                    VehicleCommand::Reposition {
+                        lat_lon,
+                        alt_amsl_m: f(6),
+                        yaw_rad: f(3),
+                    },
+                    ap,
+                ))
+            }
+            MAV_CMD_DO_CHANGE_SPEED => {
+                let v = f(1).unwrap_or(-1.0);
+                if v == -1.0 {
+                    Ok(CommandOutcome::Accepted)
+                } else if v == -2.0 {
+                    Ok(vehicle(VehicleCommand::ChangeSpeed(None), ap))
+                } else {
+                    Ok(vehicle(VehicleCommand::ChangeSpeed(Some(v)), ap))
+                }
+            }
+            MAV_CMD_DO_SET_HOME => {
+                if f(0).unwrap_or(0.0) >= 0.5 {
+                    Ok(vehicle(VehicleCommand::SetHome(None), ap))
+                } else {
+                    let (lat, lon) = match int {
+                        Some((x, y, _)) => (Some(e7_to_deg(x)), Some(e7_to_deg(y))),
+                        None => (f(4), f(5)),
+                    };
+                    match (lat, lon, f(6)) {
+                        (Some(lat), Some(lon), Some(alt))
+                            if (-90.0..=90.0).contains(&lat) && (-180.0..=180.0).contains(&lon) =>
+                        {
+                            Ok(vehicle(
+                                VehicleCommand::SetHome(Some(Geodetic {
+                                    lat_deg: lat,
+                                    lon_deg: lon,
+                                    alt_amsl_m: alt,
+                                })),
+                                ap,
+                            ))
+                        }
+                        _ => Ok(CommandOutcome::Denied(
+                            "Set home denied: latitude/longitude/altitude missing or out of range"
+                                .into(),
+                        )),
+                    }
+                }
+            }
+            MAV_CMD_REQUEST_MESSAGE => {
+                let id = f(0).unwrap_or(-1.0);
+                if id < 0.0 {
+                    Err(MavResult::MAV_RESULT_DENIED)
+                } else {
+                    self.request_message(link, id as u32, ap)
+                }
+            }
+            MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
+                self.request_message(link, AUTOPILOT_VERSION_DATA::ID, ap)
+            }
+            MAV_CMD_GET_HOME_POSITION => self.request_message(link, HOME_POSITION_DATA::ID, ap),
+            MAV_CMD_REQUEST_PROTOCOL_VERSION => {
+                self.request_message(link, PROTOCOL_VERSION_DATA::ID, ap)
+            }
+            MAV_CMD_SET_MESSAGE_INTERVAL => {
+                let id = f(0).unwrap_or(-1.0);
+                let us = f(1).unwrap_or(0.0);
+                if id < 0.0
+                    || telemetry::build(id as u32, ap, 0).is_none()
+                        && telemetry::default_interval(id as u32).is_none()
+                {
+                    Err(MavResult::MAV_RESULT_UNSUPPORTED)
+                } else {
+                    let id = id as u32;
+                    let interval = if us < 0.0 {
+                        None
+                    } else if us == 0.0 {
+                        telemetry::default_interval(id)
+                    } else {
+                        Some(Duration::from_micros(us as u64))
+                    };
+                    if let Some(l) = self.links.get_mut(link) {
+                        l.intervals.insert(id, interval);
+                        l.last_sent.remove(&id);
+                    }
+                    Ok(CommandOutcome::Accepted)
+                }
+            }
+            MAV_CMD_GET_MESSAGE_INTERVAL => {
+                let id = f(0).unwrap_or(0.0) as u32;
+                let interval = self
+                    .links
+                    .get(link)
+                    .and_then(|l| l.intervals.get(&id).copied())
+                    .unwrap_or_else(|| telemetry::default_interval(id));
+                self.send(
+                    Dest::Link(link),
+                    MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA {
+                        interval_us: interval.map_or(-1, |d| d.as_micros() as i32),
+                        message_id: id as u16,
+                    }),
+                );
+                Ok(CommandOutcome::Accepted)
+            }
+            _ => Err(MavResult::MAV_RESULT_UNSUPPORTED),
+        };
+        let (result, why) = match outcome {
+            Ok(CommandOutcome::Accepted) => (MavResult::MAV_RESULT_ACCEPTED, None),
+            Ok(CommandOutcome::Denied(w)) => (MavResult::MAV_RESULT_DENIED, Some(w)),
+            Ok(CommandOutcome::TemporarilyRejected(w)) => {
+                (MavResult::MAV_RESULT_TEMPORARILY_REJECTED, Some(w))
+            }
+            Ok(CommandOutcome::Failed(w)) => (MavResult::MAV_RESULT_FAILED, Some(w)),
+            Err(r) => (r, None),
+        };
+        if result == MavResult::MAV_RESULT_UNSUPPORTED {
+            self.stats.commands_unsupported += 1;
+        }
+        self.ack(link, from, cmd, result);
+        if let Some(w) = why {
+            self.say(Severity::Critical, &w);
+        }
+        self.commands.push(CommandRecord {
+            command: id,
+            name: format!("{cmd:?}"),
+            result: result_name(result),
+            link,
+        });
+    }
+
+    /// REQUEST_MESSAGE and its legacy forms: send the message now on this link.
+    fn request_message(
+        &mut self,
+        link: LinkId,
+        id: u32,
+        ap: &Autopilot,
+    ) -> Result<CommandOutcome, MavResult> {
+        if id == HOME_POSITION_DATA::ID && ap.commander().home().is_none() {
+            return Ok(CommandOutcome::TemporarilyRejected(
+                "No home position yet (waiting for a valid position)".into(),
+            ));
+        }
+        match telemetry::build(id, ap, 0) {
+            Some(m) => {
+                self.send(Dest::Link(link), m);
+                Ok(CommandOutcome::Accepted)
+            }
+            None if MavMessage::default_message_from_id(id).is_some() => {
+                Err(MavResult::MAV_RESULT_UNSUPPORTED)
+            }
+            None => Err(MavResult::MAV_RESULT_DENIED),
+        }
+    }
+}
+
+use link::mavlink::Message;
+
+fn result_name(r: MavResult) -> &'static str {
+    match r {
+        MavResult::MAV_RESULT_ACCEPTED => "ACCEPTED",
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED => "TEMPORARILY_REJECTED",
+        MavResult::MAV_RESULT_DENIED => "DENIED",
+        MavResult::MAV_RESULT_UNSUPPORTED => "UNSUPPORTED",
+        MavResult::MAV_RESULT_FAILED => "FAILED",
+        MavResult::MAV_RESULT_IN_PROGRESS => "IN_PROGRESS",
+        _ => "OTHER",
+    }
+}
+
+/// Messages addressed to system 0 (broadcast) or 1, component 0 or 1, are ours.
+fn for_us(target_system: u8, target_component: u8) -> bool {
+    (target_system == 0 || target_system == SYSTEM_ID)
+        && (target_component == 0 || target_component == COMPONENT_ID)
+}
+
+/// The addressee of a targeted message.
+fn target_of(msg: &MavMessage) -> Option<(u8, u8)> {
+    Some(match msg {
+        MavMessage::COMMAND_LONG(m) => (m.target_system, m.target_component),
+        MavMessage::COMMAND_INT(m) => (m.target_system, m.target_component),
+        MavMessage::PARAM_REQUEST_LIST(m) => (m.target_system, m.target_component),
+        MavMessage::PARAM_REQUEST_READ(m) => (m.target_system, m.target_component),
+        MavMessage::PARAM_SET(m) => (m.target_system, m.target_component),
+        MavMessage::MISSION_COUNT(m) => (m.target_system, m.target_component),
+        MavMessage::MISSION_ITEM(m) => (m.target_system, m.target_component),
+        MavMessage::MISSION_ITEM_INT(m) => (m.target_system, m.target_component),
+        MavMessage::MISSION_REQUEST(m) => (m.target_system, m.target_component),
+        MavMessage::MISSION_REQUEST_INT(m) => (m.target_system, m.target_component),
+        MavMessage::MISSION_REQUEST_LIST(m) => (m.target_system, m.target_component),
+        MavMessage::MISSION_ACK(m) => (m.target_system, m.target_component),
+        MavMessage::MISSION_CLEAR_ALL(m) => (m.target_system, m.target_component),
+        MavMessage::MISSION_SET_CURRENT(m) => (m.target_system, m.target_component),
+        MavMessage::SET_MODE(m) => (m.target_system, 0),
+        _ => return None,
+    })
+}
+
+fn param_name(id: &link::mavlink::types::CharArray<16>) -> &str {
+    let bytes: &[u8] = &id[..];
+    let end = bytes.iter().position(|b| *b == 0).unwrap_or(bytes.len());
+    std::str::from_utf8(&bytes[..end]).unwrap_or("")
+}
+
+fn param_value(ap: &Autopilot, index: usize) -> Option<MavMessage> {
+    let store = ap.param_store();
+    let def = crate::commander::ParamStore::def(index)?;
+    Some(MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+        param_value: store.value(index)?,
+        param_count: store.len() as u16,
+        param_index: index as u16,
+        param_id: def.name.into(),
+        param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+    }))
+}

@@ -1,0 +1,374 @@
+//! The messages a ground station sees, built from the autopilot's state, and their default
+//! rates (PX4's defaults for a UDP link; MAVSDK sets no rates unless asked).
+
+// Legacy messages (SET_MODE, MISSION_ITEM, MISSION_REQUEST, PING ...) are served on purpose:
+// pymavlink scripts, MAVProxy and QGC still send them.
+#![allow(deprecated)]
+
+use std::time::Duration;
+
+use link::common::*;
+use link::geo::{deg_to_e7, m_to_mm, mps_to_cmps_i16};
+use link::MavMessage;
+
+use crate::commander::{FlightMode, LandedState, MissionProgress, Severity};
+use crate::core::Autopilot;
+
+/// Default stream intervals, by message id.
+pub const DEFAULT_STREAMS: &[(u32, u64)] = &[
+    (HEARTBEAT_DATA::ID, 1000),
+    (SYS_STATUS_DATA::ID, 500),
+    (EXTENDED_SYS_STATE_DATA::ID, 500),
+    (GLOBAL_POSITION_INT_DATA::ID, 100),
+    (LOCAL_POSITION_NED_DATA::ID, 100),
+    (ATTITUDE_DATA::ID, 50),
+    (ATTITUDE_QUATERNION_DATA::ID, 100),
+    (GPS_RAW_INT_DATA::ID, 200),
+    (HOME_POSITION_DATA::ID, 2000),
+    (BATTERY_STATUS_DATA::ID, 1000),
+    (VFR_HUD_DATA::ID, 250),
+    (MISSION_CURRENT_DATA::ID, 1000),
+    (SYSTEM_TIME_DATA::ID, 1000),
+];
+
+use link::mavlink::MessageData;
+
+/// The default interval of a stream (None: not streamed by default).
+pub fn default_interval(id: u32) -> Option<Duration> {
+    DEFAULT_STREAMS
+        .iter()
+        .find(|(m, _)| *m == id)
+        .map(|(_, ms)| Duration::from_millis(*ms))
+}
+
+pub fn heartbeat(ap: &Autopilot) -> MavMessage {
+    let c = ap.commander();
+    let mut base_mode = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        | MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED
+        | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED
+        | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED;
+    if c.armed() {
+        base_mode |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
+    }
+    let mode = if ap.scenario_name().is_some() {
+        FlightMode::Hold
+    } else {
+        c.mode()
+    };
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: mode.custom_mode(),
+        mavtype: MavType::MAV_TYPE_QUADROTOR,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+        base_mode,
+        system_status: if ap.armed() {
+            MavState::MAV_STATE_ACTIVE
+        } else {
+            MavState::MAV_STATE_STANDBY
+        },
+        mavlink_version: 3,
+    })
+}
+
+fn sensors_bits(ap: &Autopilot) -> (MavSysStatusSensor, MavSysStatusSensor) {
+    use MavSysStatusSensor as S;
+    let present = S::MAV_SYS_STATUS_SENSOR_3D_GYRO
+        | S::MAV_SYS_STATUS_SENSOR_3D_ACCEL
+        | S::MAV_SYS_STATUS_SENSOR_3D_MAG
+        | S::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+        | S::MAV_SYS_STATUS_SENSOR_GPS
+        | S::MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+        | S::MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+        | S::MAV_SYS_STATUS_SENSOR_YAW_POSITION
+        | S::MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+        | S::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+        | S::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+        | S::MAV_SYS_STATUS_AHRS
+        | S::MAV_SYS_STATUS_PREARM_CHECK
+        | S::MAV_SYS_STATUS_SENSOR_BATTERY;
+    let mut health = S::MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+        | S::MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+        | S::MAV_SYS_STATUS_SENSOR_YAW_POSITION
+        | S::MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+        | S::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+        | S::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+        | S::MAV_SYS_STATUS_SENSOR_BATTERY;
+    let fresh = ap.nav().is_some();
+    match ap.estimator() {
+        Some(est) => {
+            let h = est.health();
+            let mut set = |ok: bool, bit: S| {
+                if ok {
+                    health |= bit;
+                }
+            };
+            set(
+                h.imu,
+                S::MAV_SYS_STATUS_SENSOR_3D_GYRO | S::MAV_SYS_STATUS_SENSOR_3D_ACCEL,
+            );
+            set(h.mag, S::MAV_SYS_STATUS_SENSOR_3D_MAG);
+            set(h.baro, S::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE);
+            set(h.gps, S::MAV_SYS_STATUS_SENSOR_GPS);
+            set(h.valid, S::MAV_SYS_STATUS_AHRS);
+        }
+        None if fresh => {
+            health |= S::MAV_SYS_STATUS_SENSOR_3D_GYRO
+                | S::MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                | S::MAV_SYS_STATUS_SENSOR_3D_MAG
+                | S::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+                | S::MAV_SYS_STATUS_SENSOR_GPS
+                | S::MAV_SYS_STATUS_AHRS;
+        }
+        None => {}
+    }
+    if ap.prearm_failure_now().is_none() {
+        health |= S::MAV_SYS_STATUS_PREARM_CHECK;
+    }
+    (present, health)
+}
+
+pub fn sys_status(ap: &Autopilot) -> MavMessage {
+    let (present, health) = sensors_bits(ap);
+    MavMessage::SYS_STATUS(SYS_STATUS_DATA {
+        onboard_control_sensors_present: present,
+        onboard_control_sensors_enabled: present,
+        onboard_control_sensors_health: health,
+        load: 100,
+        voltage_battery: 16_200,
+        current_battery: -1,
+        battery_remaining: 100,
+        ..Default::default()
+    })
+}
+
+pub fn extended_sys_state(ap: &Autopilot) -> MavMessage {
+    let landed = match ap.commander().landed_state() {
+        LandedState::OnGround => MavLandedState::MAV_LANDED_STATE_ON_GROUND,
+        LandedState::TakingOff => MavLandedState::MAV_LANDED_STATE_TAKEOFF,
+        LandedState::InAir => MavLandedState::MAV_LANDED_STATE_IN_AIR,
+        LandedState::Landing => MavLandedState::MAV_LANDED_STATE_LANDING,
+    };
+    MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
+        vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
+        landed_state: landed,
+    })
+}
+
+/// The message for a stream id, if there is something to say.
+pub fn build(id: u32, ap: &Autopilot, unix_us: u64) -> Option<MavMessage> {
+    let t_ms = ap.time_us().map_or(0, |t| (t / 1000) as u32);
+    let nav = ap.nav();
+    let local = ap.local_frame();
+    Some(match id {
+        HEARTBEAT_DATA::ID => heartbeat(ap),
+        SYS_STATUS_DATA::ID => sys_status(ap),
+        EXTENDED_SYS_STATE_DATA::ID => extended_sys_state(ap),
+        GLOBAL_POSITION_INT_DATA::ID => {
+            let (n, l) = (nav?, local?);
+            let g = l.to_geodetic(&n.pos_ned_m);
+            let home_z = ap.commander().home().map_or(0.0, |h| h.ned.z);
+            let v = n.vel_ned_mps;
+            let (_, _, yaw) = n.attitude.euler_angles();
+            MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
+                time_boot_ms: t_ms,
+                lat: deg_to_e7(g.lat_deg),
+                lon: deg_to_e7(g.lon_deg),
+                alt: m_to_mm(g.alt_amsl_m),
+                relative_alt: m_to_mm(home_z - n.pos_ned_m.z),
+                vx: mps_to_cmps_i16(v.x),
+                vy: mps_to_cmps_i16(v.y),
+                vz: mps_to_cmps_i16(v.z),
+                hdg: (yaw.to_degrees().rem_euclid(360.0) * 100.0).round() as u16,
+            })
+        }
+        LOCAL_POSITION_NED_DATA::ID => {
+            let n = nav?;
+            MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+                time_boot_ms: t_ms,
+                x: n.pos_ned_m.x as f32,
+                y: n.pos_ned_m.y as f32,
+                z: n.pos_ned_m.z as f32,
+                vx: n.vel_ned_mps.x as f32,
+                vy: n.vel_ned_mps.y as f32,
+                vz: n.vel_ned_mps.z as f32,
+            })
+        }
+        ATTITUDE_DATA::ID => {
+            let n = nav?;
+            let (roll, pitch, yaw) = n.attitude.euler_angles();
+            MavMessage::ATTITUDE(ATTITUDE_DATA {
+                time_boot_ms: t_ms,
+                roll: roll as f32,
+                pitch: pitch as f32,
+                yaw: yaw as f32,
+                rollspeed: n.rates_frd_radps.x as f32,
+                pitchspeed: n.rates_frd_radps.y as f32,
+                yawspeed: n.rates_frd_radps.z as f32,
+            })
+        }
+        ATTITUDE_QUATERNION_DATA::ID => {
+            let n = nav?;
+            let q = n.attitude.quaternion();
+            MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
+                time_boot_ms: t_ms,
+                q1: q.w as f32,
+                q2: q.i as f32,
+                q3: q.j as f32,
+                q4: q.k as f32,
+                rollspeed: n.rates_frd_radps.x as f32,
+                pitchspeed: n.rates_frd_radps.y as f32,
+                yawspeed: n.rates_frd_radps.z as f32,
+                repr_offset_q: [0.0; 4],
+            })
+        }
+        GPS_RAW_INT_DATA::ID => {
+            let g = ap.last_gps()?;
+            let v = g.vel_ned_mps;
+            let speed = (v.x * v.x + v.y * v.y).sqrt();
+            MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
+                time_usec: g.time_us,
+                lat: deg_to_e7(g.position.lat_deg),
+                lon: deg_to_e7(g.position.lon_deg),
+                alt: m_to_mm(g.position.alt_amsl_m),
+                eph: (g.eph_m * 100.0).clamp(0.0, 65534.0) as u16,
+                epv: (g.epv_m * 100.0).clamp(0.0, 65534.0) as u16,
+                vel: (speed * 100.0).clamp(0.0, 65534.0) as u16,
+                cog: (v.y.atan2(v.x).to_degrees().rem_euclid(360.0) * 100.0) as u16,
+                fix_type: if g.fix_type >= 3 {
+                    GpsFixType::GPS_FIX_TYPE_3D_FIX
+                } else {
+                    GpsFixType::GPS_FIX_TYPE_NO_FIX
+                },
+                satellites_visible: g.satellites,
+                ..Default::default()
+            })
+        }
+        HOME_POSITION_DATA::ID => home_position(ap)?,
+        BATTERY_STATUS_DATA::ID => {
+            let mut voltages = [u16::MAX; 10];
+            voltages[0] = 16_200;
+            MavMessage::BATTERY_STATUS(BATTERY_STATUS_DATA {
+                voltages,
+                current_battery: -1,
+                current_consumed: -1,
+                energy_consumed: -1,
+                temperature: i16::MAX,
+                battery_function: MavBatteryFunction::MAV_BATTERY_FUNCTION_ALL,
+                mavtype: MavBatteryType::MAV_BATTERY_TYPE_LIPO,
+                battery_remaining: 100,
+                ..Default::default()
+            })
+        }
+        VFR_HUD_DATA::ID => {
+            let n = nav?;
+            let v = n.vel_ned_mps;
+            let (_, _, yaw) = n.attitude.euler_angles();
+            let alt = local.map_or(0.0, |l| l.to_geodetic(&n.pos_ned_m).alt_amsl_m);
+            let speed = (v.x * v.x + v.y * v.y).sqrt() as f32;
+            MavMessage::VFR_HUD(VFR_HUD_DATA {
+                airspeed: speed,
+                groundspeed: speed,
+                alt: alt as f32,
+                climb: -v.z as f32,
+                heading: yaw.to_degrees().rem_euclid(360.0) as i16,
+                throttle: (ap.throttle_fraction() * 100.0).round() as u16,
+            })
+        }
+        MISSION_CURRENT_DATA::ID => mission_current(ap),
+        SYSTEM_TIME_DATA::ID => MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
+            time_unix_usec: unix_us,
+            time_boot_ms: t_ms,
+        }),
+        AUTOPILOT_VERSION_DATA::ID => autopilot_version(),
+        PROTOCOL_VERSION_DATA::ID => MavMessage::PROTOCOL_VERSION(PROTOCOL_VERSION_DATA {
+            version: 200,
+            min_version: 100,
+            max_version: 200,
+            ..Default::default()
+        }),
+        _ => return None,
+    })
+}
+
+pub fn home_position(ap: &Autopilot) -> Option<MavMessage> {
+    let h = ap.commander().home()?;
+    Some(MavMessage::HOME_POSITION(HOME_POSITION_DATA {
+        latitude: deg_to_e7(h.geo.lat_deg),
+        longitude: deg_to_e7(h.geo.lon_deg),
+        altitude: m_to_mm(h.geo.alt_amsl_m),
+        x: h.ned.x as f32,
+        y: h.ned.y as f32,
+        z: h.ned.z as f32,
+        q: [1.0, 0.0, 0.0, 0.0],
+        approach_x: 0.0,
+        approach_y: 0.0,
+        approach_z: 0.0,
+        time_usec: ap.time_us().unwrap_or(0),
+    }))
+}
+
+pub fn mission_current(ap: &Autopilot) -> MavMessage {
+    let (seq, total, progress) = ap.commander().mission_status();
+    let state = match progress {
+        MissionProgress::NoMission => MissionState::MISSION_STATE_NO_MISSION,
+        MissionProgress::NotStarted => MissionState::MISSION_STATE_NOT_STARTED,
+        MissionProgress::Active => MissionState::MISSION_STATE_ACTIVE,
+        MissionProgress::Paused => MissionState::MISSION_STATE_PAUSED,
+        MissionProgress::Complete => MissionState::MISSION_STATE_COMPLETE,
+    };
+    // As PX4: a completed mission reports seq == total.
+    let seq = if progress == MissionProgress::Complete {
+        total
+    } else {
+        seq
+    };
+    MavMessage::MISSION_CURRENT(MISSION_CURRENT_DATA {
+        seq,
+        total,
+        mission_state: state,
+        mission_mode: u8::from(ap.commander().mode() == FlightMode::Mission),
+        ..Default::default()
+    })
+}
+
+pub fn autopilot_version() -> MavMessage {
+    use MavProtocolCapability as C;
+    MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
+        capabilities: C::MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+            | C::MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+            | C::MAV_PROTOCOL_CAPABILITY_MISSION_INT
+            | C::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | C::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+            | C::MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | C::MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+            | C::MAV_PROTOCOL_CAPABILITY_MISSION_RALLY,
+        uid: 0x5349_544c_0000_0001,
+        // 1.15.0 release (PX4's encoding: major.minor.patch.type, type 255 = release).
+        flight_sw_version: (1 << 24) | (15 << 16) | 255,
+        vendor_id: 0,
+        product_id: 0,
+        ..Default::default()
+    })
+}
+
+pub fn statustext(sev: Severity, text: &str) -> MavMessage {
+    let severity = match sev {
+        Severity::Emergency => MavSeverity::MAV_SEVERITY_EMERGENCY,
+        Severity::Alert => MavSeverity::MAV_SEVERITY_ALERT,
+        Severity::Critical => MavSeverity::MAV_SEVERITY_CRITICAL,
+        Severity::Error => MavSeverity::MAV_SEVERITY_ERROR,
+        Severity::Warning => MavSeverity::MAV_SEVERITY_WARNING,
+        Severity::Notice => MavSeverity::MAV_SEVERITY_NOTICE,
+        Severity::Info => MavSeverity::MAV_SEVERITY_INFO,
+    };
+    // 50 bytes; longer texts are cut at a character boundary.
+    let mut end = text.len().min(50);
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+        severity,
+        text: text[..end].into(),
+        id: 0,
+        chunk_seq: 0,
+    })
+}

@@ -1,0 +1,56 @@
+"""Shared helpers for the ground-station client tests (run by tests/tests/gcs*.rs).
+
+Every wait has a timeout; a failed expectation raises with what was seen.
+"""
+import sys
+import time
+
+from pymavlink import mavutil
+
+PREARM = mavutil.mavlink.MAV_SYS_STATUS_PREARM_CHECK
+
+
+def fail(msg):
+    print(f"FAIL: {msg}", flush=True)
+    sys.exit(1)
+
+
+def connect(port, timeout=15):
+    """Listens on udp PORT (the vehicle sends there, as PX4 SITL does to 14550)."""
+    m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
+    hb = m.wait_heartbeat(timeout=timeout)
+    if hb is None:
+        fail(f"no HEARTBEAT on udp port {port} within {timeout} s")
+    return m
+
+
+def recv(m, type_, timeout, cond=lambda msg: True):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        msg = m.recv_match(type=type_, blocking=True, timeout=max(0.01, deadline - time.time()))
+        if msg is not None and cond(msg):
+            return msg
+    return None
+
+
+def wait_armable(m, timeout=60):
+    s = recv(m, "SYS_STATUS", timeout, lambda s: s.onboard_control_sensors_health & PREARM)
+    if s is None:
+        fail(f"vehicle not armable within {timeout} s")
+
+
+def command(m, cmd, *params, timeout=3):
+    """COMMAND_LONG to system 1 component 1; returns the COMMAND_ACK result."""
+    p = list(params) + [0.0] * (7 - len(params))
+    m.mav.command_long_send(1, 1, cmd, 0, *p)
+    ack = recv(m, "COMMAND_ACK", timeout, lambda a: a.command == cmd)
+    if ack is None:
+        fail(f"no COMMAND_ACK for command {cmd} within {timeout} s")
+    return ack.result
+
+
+def wait_disarmed(m, timeout):
+    hb = recv(m, "HEARTBEAT", timeout,
+              lambda h: h.get_srcSystem() == 1 and not h.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+    if hb is None:
+        fail(f"not disarmed within {timeout} s")

@@ -1,0 +1,162 @@
+//! Helpers for end-to-end tests with real ground-station clients: a `sitl` serving ground
+//! stations (no scenario) on per-test ports and data directory, and the project venv's Python
+//! running a client script against it. Every wait has a deadline.
+
+use std::io::Read;
+use std::net::{TcpListener, UdpSocket};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// The repository root.
+pub fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("workspace root")
+        .to_path_buf()
+}
+
+/// The project venv's Python with the pinned clients (scripts/test.sh installs it).
+pub fn python() -> PathBuf {
+    let p = repo_root().join(".venv/bin/python");
+    assert!(
+        p.exists(),
+        "{} is missing: run scripts/test.sh (it installs tests/python/requirements.txt into .venv)",
+        p.display()
+    );
+    p
+}
+
+/// A UDP port that was free a moment ago (the OS picks it).
+pub fn free_udp_port() -> u16 {
+    UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .expect("bind")
+        .port()
+}
+
+pub fn free_tcp_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .expect("bind")
+        .port()
+}
+
+/// A fresh scratch directory for one test.
+pub fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("sitl-gcs-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("scratch dir");
+    d
+}
+
+/// `sitl` serving ground stations until stopped.
+#[derive(Debug)]
+pub struct ServingSitl {
+    child: Option<Child>,
+    pub dir: PathBuf,
+    pub summary: PathBuf,
+}
+
+impl ServingSitl {
+    /// Starts `sitl` (binary `sitl_bin`) with `args` plus a work dir, data dir and summary in
+    /// `dir`. Its stderr goes to `dir/sitl.log`.
+    pub fn start(sitl_bin: &Path, dir: &Path, args: &[String]) -> Self {
+        let log = std::fs::File::create(dir.join("sitl.log")).expect("log");
+        let summary = dir.join("summary.json");
+        let child = Command::new(sitl_bin)
+            .args(args)
+            .arg("--work-dir")
+            .arg(dir.join("work"))
+            .arg("--summary-json")
+            .arg(&summary)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(log)
+            .spawn()
+            .expect("spawn sitl");
+        Self {
+            child: Some(child),
+            dir: dir.to_path_buf(),
+            summary,
+        }
+    }
+
+    pub fn log(&self) -> String {
+        std::fs::read_to_string(self.dir.join("sitl.log")).unwrap_or_default()
+    }
+
+    /// Ctrl-C, then waits (killing after `limit`); returns the summary JSON.
+    pub fn stop(&mut self, limit: Duration) -> serde_json::Value {
+        if let Some(mut c) = self.child.take() {
+            let _ = Command::new("kill")
+                .args(["-INT", &c.id().to_string()])
+                .status();
+            let start = Instant::now();
+            while c.try_wait().ok().flatten().is_none() {
+                if start.elapsed() > limit {
+                    let _ = c.kill();
+                    let _ = c.wait();
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+        std::fs::read_to_string(&self.summary)
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+            .unwrap_or(serde_json::Value::Null)
+    }
+}
+
+impl Drop for ServingSitl {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// Runs `tests/python/gcs/SCRIPT ARGS...` with the venv Python; returns (success, output).
+pub fn run_client(script: &str, args: &[String], limit: Duration) -> (bool, String) {
+    let dir = repo_root().join("tests/python/gcs");
+    let mut child = Command::new(python())
+        .arg("-u")
+        .arg(dir.join(script))
+        .args(args)
+        .current_dir(&dir)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn python");
+    let start = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().expect("wait") {
+            break Some(s);
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let mut out = String::new();
+    if let Some(mut o) = child.stdout.take() {
+        let _ = o.read_to_string(&mut out);
+    }
+    if let Some(mut e) = child.stderr.take() {
+        let mut err = String::new();
+        let _ = e.read_to_string(&mut err);
+        if !err.is_empty() {
+            out.push_str("\n--- stderr ---\n");
+            out.push_str(&err);
+        }
+    }
+    match status {
+        Some(s) => (s.success() && out.contains("\nOK"), out),
+        None => (false, format!("{out}\n(killed after {limit:?})")),
+    }
+}
