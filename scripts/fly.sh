@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
 # Builds everything and flies the default flight in SITL (two processes over UDP), writing the
-# summary to out/summary.json. Any arguments replace the default flight and go to `sitl`,
+# summary to out/summary.json: by default the default mission (missions/examples/default.plan),
+# uploaded over the MAVLink mission protocol, armed, flown and landed. Any arguments replace the
+# default flight and go to `sitl`,
 # e.g. scripts/fly.sh --scenario box --vehicle qball-x4 --controller se3
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --workspace
 if [ "$#" -eq 0 ]; then
-  set -- --scenario hover
+  set -- --mission missions/examples/default.plan --data-dir out/data
 fi
 exec ./target/release/sitl --summary-json out/summary.json "$@"

@@ -66,6 +66,8 @@ pub struct Report {
     pub estimator: &'static str,
     pub sim_time_s: f64,
     pub landed_at_s: Option<f64>,
+    /// Simulation time of the first arming.
+    pub armed_at_s: Option<f64>,
     pub frames: u64,
     pub duplicate_frames: u64,
     pub simulator_restarts: u64,
@@ -143,6 +145,7 @@ pub fn run(
     let started = Instant::now();
     let mut last_tick: Option<Instant> = None;
     let mut items_reached = Vec::new();
+    let mut armed_at_s: Option<f64> = None;
     let mut decoder = Decoder::new();
     let mut rx = [0u8; MAX_DATAGRAM];
     let mut tx = Vec::with_capacity(128);
@@ -250,6 +253,9 @@ pub fn run(
             truth: inc.truth.as_ref(),
         });
         frames += 1;
+        if ap.armed() {
+            armed_at_s.get_or_insert(t as f64 * 1e-6);
+        }
         forward_events(ap, &mut gcs, &mut items_reached);
         let phase = out.guidance.map(|g| g.phase);
         if phase.is_some() && phase != last_phase {
@@ -288,6 +294,7 @@ pub fn run(
         estimator_stats: ap.estimator_stats(),
         sim_time_s: last_time.unwrap_or(0) as f64 * 1e-6,
         landed_at_s: ap.landed_at_s(),
+        armed_at_s,
         frames,
         duplicate_frames: duplicates,
         simulator_restarts: restarts,

@@ -9,6 +9,7 @@
 //! clean stop that writes their reports, and one that also happens when the launcher dies.
 
 pub mod clients;
+pub mod mission_client;
 
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
@@ -78,6 +79,17 @@ pub struct Summary {
     pub max_touchdown_speed_mps: Option<f64>,
     pub truth_hash: Option<String>,
     pub autopilot_timeouts: Option<u64>,
+    /// The mission file flown (`--mission`).
+    pub mission: Option<String>,
+    /// Mission items reached (MISSION_ITEM_REACHED, each seq once) and the navigation items
+    /// the mission holds.
+    pub waypoints_reached: Option<u64>,
+    pub waypoints_total: Option<u64>,
+    /// Simulated seconds from arming to disarming after the landing.
+    pub mission_time_s: Option<f64>,
+    /// Cross-track deviation from the mission legs (navigation issue; absent until measured).
+    pub max_cross_track_m: Option<f64>,
+    pub rms_cross_track_m: Option<f64>,
     pub message: String,
     pub simulator_report: Value,
     pub autopilot_report: Value,
@@ -373,6 +385,12 @@ fn summarize(
             .and_then(Value::as_str)
             .map(str::to_string),
         autopilot_timeouts: sim.get("autopilot_timeouts").and_then(Value::as_u64),
+        mission: None,
+        waypoints_reached: None,
+        waypoints_total: None,
+        mission_time_s: None,
+        max_cross_track_m: None,
+        rms_cross_track_m: None,
         message,
         simulator_report: sim,
         autopilot_report: ap,

@@ -59,3 +59,74 @@ fn mavsdk_classic_flies_takeoff_land_a_mission_with_rtl_and_uploads_a_fence() {
     let plan = std::fs::read_to_string(sitl.dir.join("data/plan.plan")).expect("plan saved");
     assert!(plan.contains("polygons"), "fence stored: {plan}");
 }
+
+/// Runs `sitl` to completion with a deadline; returns (exit code, summary, stderr).
+fn sitl_run(name: &str, args: &[&str]) -> (i32, serde_json::Value, String) {
+    let dir = scratch(name);
+    let summary = dir.join("summary.json");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_sitl"))
+        .args(args)
+        .arg("--data-dir")
+        .arg(dir.join("data"))
+        .arg("--work-dir")
+        .arg(dir.join("work"))
+        .arg("--summary-json")
+        .arg(&summary)
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::fs::File::create(dir.join("err.log")).unwrap())
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    let code = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s.code().unwrap_or(-1);
+        }
+        if start.elapsed() > Duration::from_secs(240) {
+            let _ = child.kill();
+            panic!("sitl did not finish in 240 s");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let err = std::fs::read_to_string(dir.join("err.log")).unwrap_or_default();
+    let s = std::fs::read_to_string(&summary)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or(serde_json::Value::Null);
+    (code, s, err)
+}
+
+#[test]
+fn sitl_mission_uploads_over_mavlink_flies_every_item_and_exits_landed() {
+    let plan = tests::clients::repo_root().join("missions/examples/default.plan");
+    let (code, s, err) = sitl_run(
+        "mission-default",
+        &["--mission", plan.to_str().unwrap(), "--no-gcs"],
+    );
+    assert_eq!(code, 0, "{s}\n{err}");
+    assert_eq!(s["outcome"], "landed", "{err}");
+    assert!(s["waypoints_total"].as_u64().unwrap() >= 4, "{s}");
+    assert_eq!(s["waypoints_reached"], s["waypoints_total"], "{err}");
+    let t = s["mission_time_s"].as_f64().unwrap();
+    assert!(t > 20.0 && t < 200.0, "mission time {t}");
+    assert!(err.contains("uploaded"), "{err}");
+}
+
+#[test]
+fn sitl_mission_with_a_bad_file_says_what_is_wrong() {
+    let dir = scratch("mission-bad");
+    let bad = dir.join("bad.plan");
+    std::fs::write(&bad, "{\"fileType\": \"Plan\", \"mission\": 3}").unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_sitl"))
+        .args(["--mission", bad.to_str().unwrap(), "--no-gcs"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("bad.plan"), "{err}");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_sitl"))
+        .args(["--mission", "/nonexistent/m.plan"])
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("cannot read mission file"));
+}

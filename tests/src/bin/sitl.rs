@@ -18,8 +18,13 @@ use tests::{launch, sibling_binary_dir, LaunchOptions, Summary};
 struct Args {
     /// Bring-up scenario: hover, step-z, step-xy, box. Without one, both processes run and the
     /// vehicle waits on the ground until Ctrl-C.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "mission")]
     scenario: Option<String>,
+    /// Mission file to fly (QGC .plan or WPL 110 .waypoints): the launcher uploads it through
+    /// the MAVLink mission protocol as a ground station would, arms, starts the mission, and
+    /// exits once the vehicle has landed and disarmed.
+    #[arg(long)]
+    mission: Option<PathBuf>,
     /// Stock vehicle (x500, qball-x4, crazyflie) or a vehicle file (.toml/.json).
     #[arg(long, default_value = "x500")]
     vehicle: String,
@@ -91,8 +96,12 @@ async fn real_main() -> Result<i32> {
     if !(args.timeout.is_finite() && args.timeout > 0.0) {
         bail!("--timeout must be a positive number of seconds");
     }
+    let plan = match &args.mission {
+        Some(p) => Some(tests::mission_client::load_plan(p)?),
+        None => None,
+    };
     let speed = args.speed.clone().unwrap_or_else(|| {
-        if args.scenario.is_some() {
+        if args.scenario.is_some() || plan.is_some() {
             "max".into()
         } else {
             "1".into()
@@ -102,6 +111,31 @@ async fn real_main() -> Result<i32> {
         .work_dir
         .clone()
         .unwrap_or_else(|| std::env::temp_dir().join(format!("sitl-{}", std::process::id())));
+    // With --mission the launcher is a ground station on a link of its own.
+    let (mission_socket, mission_link) = if plan.is_some() {
+        let s = tokio::net::UdpSocket::bind("127.0.0.1:0").await?;
+        let link = format!("udpout:{}", s.local_addr()?);
+        (Some(s), Some(link))
+    } else {
+        (None, None)
+    };
+    let mut gcs = if args.no_gcs {
+        Some(vec![])
+    } else if args.gcs.is_empty() {
+        None
+    } else {
+        Some(args.gcs.clone())
+    };
+    if let Some(l) = &mission_link {
+        let mut links = gcs.unwrap_or_else(|| {
+            autopilot::gcs::DEFAULT_GCS_LINKS
+                .iter()
+                .map(|s| s.to_string())
+                .collect()
+        });
+        links.push(l.clone());
+        gcs = Some(links);
+    }
     let opts = LaunchOptions {
         scenario: args.scenario.clone(),
         vehicle: args.vehicle.clone(),
@@ -115,20 +149,59 @@ async fn real_main() -> Result<i32> {
         timeout_s: args.timeout,
         work_dir,
         bin_dir: sibling_binary_dir()?,
-        gcs: if args.no_gcs {
-            Some(vec![])
-        } else if args.gcs.is_empty() {
-            None
-        } else {
-            Some(args.gcs.clone())
-        },
+        gcs,
         data_dir: args.data_dir.clone(),
     };
-    let interrupt = async {
-        let _ = tokio::signal::ctrl_c().await;
-        eprintln!("sitl: interrupted; stopping both processes");
+    let flown = std::sync::Arc::new(std::sync::Mutex::new(None));
+    let flown_by_client = flown.clone();
+    let limit = std::time::Duration::from_secs_f64(args.timeout.max(10.0) + 60.0);
+    let mission_plan = plan.clone();
+    let interrupt = async move {
+        let client = async {
+            match (mission_socket, mission_plan) {
+                (Some(s), Some(p)) => {
+                    let r = tests::mission_client::fly(s, p, limit).await;
+                    if let Err(e) = &r {
+                        eprintln!("sitl: mission: {e:#}");
+                    }
+                    *flown_by_client.lock().expect("lock") = Some(r);
+                }
+                _ => std::future::pending::<()>().await,
+            }
+        };
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => eprintln!("sitl: interrupted; stopping both processes"),
+            _ = client => {}
+        }
     };
-    let summary = launch(&opts, interrupt).await?;
+    let mut summary = launch(&opts, interrupt).await?;
+    if let (Some(p), Some(plan)) = (&args.mission, &plan) {
+        summary.mission = Some(p.display().to_string());
+        summary.waypoints_total =
+            Some(plan.mission.iter().filter(|i| i.is_navigation()).count() as u64);
+        let ap = &summary.autopilot_report;
+        if let (Some(a), Some(l)) = (ap["armed_at_s"].as_f64(), ap["landed_at_s"].as_f64()) {
+            summary.mission_time_s = Some(l - a);
+        }
+        let result = flown.lock().expect("lock").take();
+        match result {
+            Some(Ok(o)) => {
+                summary.waypoints_reached = Some(o.reached.len() as u64);
+                if o.landed && summary.outcome == "aborted" {
+                    summary.outcome = "landed".into();
+                    summary.message = format!(
+                        "mission flown: {} of {} navigation items reached, landed and disarmed",
+                        o.reached.len(),
+                        summary.waypoints_total.unwrap_or(0)
+                    );
+                }
+            }
+            Some(Err(e)) if summary.outcome == "aborted" => {
+                summary.message = format!("mission failed: {e:#}");
+            }
+            _ => {}
+        }
+    }
     print_summary(&summary);
     if let Some(path) = &args.summary_json {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {

@@ -1,0 +1,298 @@
+//! The launcher as a ground station for `sitl --mission FILE`: it listens where the autopilot
+//! sends (a `--gcs udpout` link to a port of ours), uploads the plan through the real MAVLink
+//! mission protocol (MISSION_COUNT, answering MISSION_REQUEST_INT, MISSION_ACK) for the
+//! mission, fence and rally lists, waits until the vehicle is ready to arm, arms, switches to
+//! AUTO.MISSION, and watches MISSION_ITEM_REACHED until the vehicle has landed and disarmed.
+
+use std::time::{Duration, Instant};
+
+use anyhow::{anyhow, bail, Result};
+use link::codec::{encode, Decoder};
+use link::common::*;
+use link::mavlink::{MavHeader, MavlinkVersion};
+use link::MavMessage;
+use missions::item::{MissionType, Plan};
+use tokio::net::UdpSocket;
+
+/// What the flight did, as the ground station saw it.
+#[derive(Debug, Clone, Default)]
+pub struct MissionOutcome {
+    pub landed: bool,
+    pub reached: Vec<u16>,
+    pub total: u16,
+    /// Wall seconds from MISSION_START's acceptance to disarm.
+    pub wall_s: f64,
+    /// Simulated seconds from start to disarm (from SYSTEM_TIME / time_boot_ms).
+    pub mission_time_s: Option<f64>,
+    pub texts: Vec<String>,
+}
+
+const GCS_SYS: u8 = 255;
+const GCS_COMP: u8 = 190;
+
+/// Loads a `.plan` (QGC JSON) or WPL 110 (`.waypoints`, `.txt`) file.
+pub fn load_plan(path: &std::path::Path) -> Result<Plan> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| anyhow!("cannot read mission file {}: {e}", path.display()))?;
+    if text.trim_start().starts_with("QGC WPL") {
+        let f = missions::wpl::WaypointFile::parse(&text)
+            .map_err(|e| anyhow!("{}: {e}", path.display()))?;
+        Ok(f.to_plan())
+    } else {
+        let plan =
+            missions::plan::parse_plan(&text).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+        if plan.mission.is_empty() {
+            bail!("{}: the plan has no mission items", path.display());
+        }
+        Ok(plan)
+    }
+}
+
+struct Gcs {
+    socket: UdpSocket,
+    peer: Option<std::net::SocketAddr>,
+    decoder: Decoder,
+    seq: u8,
+    buf: Vec<u8>,
+    rx: Vec<u8>,
+    texts: Vec<String>,
+    time_boot_ms: Option<u32>,
+}
+
+impl Gcs {
+    async fn send(&mut self, msg: MavMessage) -> Result<()> {
+        let Some(peer) = self.peer else {
+            bail!("no vehicle heard yet");
+        };
+        self.buf.clear();
+        let h = MavHeader {
+            system_id: GCS_SYS.into(),
+            component_id: GCS_COMP,
+            sequence: self.seq,
+        };
+        self.seq = self.seq.wrapping_add(1);
+        encode(MavlinkVersion::V2, h, &msg, &mut self.buf);
+        self.socket.send_to(&self.buf, peer).await?;
+        Ok(())
+    }
+
+    /// Next message from system 1 within `timeout` (None on timeout).
+    async fn recv(&mut self, timeout: Duration) -> Result<Option<MavMessage>> {
+        let deadline = tokio::time::Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(tokio::time::Instant::now());
+            if left.is_zero() {
+                return Ok(None);
+            }
+            let Ok(r) = tokio::time::timeout(left, self.socket.recv_from(&mut self.rx)).await
+            else {
+                return Ok(None);
+            };
+            let (n, from) = r?;
+            self.peer.get_or_insert(from);
+            let mut got = Vec::new();
+            self.decoder.decode(&self.rx[..n], |f| {
+                if f.header.system_id == 1 {
+                    if let Ok(m) = f.message {
+                        got.push(m);
+                    }
+                }
+            });
+            for m in got {
+                match &m {
+                    MavMessage::STATUSTEXT(t) => {
+                        let text = t.text.to_str().unwrap_or("").trim_end_matches('\0');
+                        eprintln!("sitl: vehicle says: {text}");
+                        self.texts.push(text.to_string());
+                    }
+                    MavMessage::GLOBAL_POSITION_INT(g) => self.time_boot_ms = Some(g.time_boot_ms),
+                    MavMessage::ATTITUDE(a) => self.time_boot_ms = Some(a.time_boot_ms),
+                    _ => {}
+                }
+                return Ok(Some(m));
+            }
+        }
+    }
+
+    async fn command(&mut self, cmd: MavCmd, p: [f32; 7]) -> Result<MavResult> {
+        for _ in 0..5 {
+            self.send(MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                param1: p[0],
+                param2: p[1],
+                param3: p[2],
+                param4: p[3],
+                param5: p[4],
+                param6: p[5],
+                param7: p[6],
+                command: cmd,
+                target_system: 1,
+                target_component: 1,
+                confirmation: 0,
+            }))
+            .await?;
+            let until = Instant::now() + Duration::from_millis(500);
+            while Instant::now() < until {
+                if let Some(MavMessage::COMMAND_ACK(a)) = self
+                    .recv(until.saturating_duration_since(Instant::now()))
+                    .await?
+                {
+                    if a.command == cmd {
+                        return Ok(a.result);
+                    }
+                }
+            }
+        }
+        bail!("no COMMAND_ACK for {cmd:?} after 5 tries")
+    }
+
+    async fn upload(&mut self, plan: &Plan, kind: MissionType) -> Result<()> {
+        let count = plan.count(kind) as u16;
+        let mut tries = 0;
+        'again: loop {
+            tries += 1;
+            if tries > 5 {
+                bail!("{kind} upload: the vehicle did not answer MISSION_COUNT");
+            }
+            self.send(MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+                count,
+                target_system: 1,
+                target_component: 1,
+                mission_type: kind.to_mav(),
+                opaque_id: 0,
+            }))
+            .await?;
+            let mut last = Instant::now();
+            loop {
+                if last.elapsed() > Duration::from_secs(2) {
+                    continue 'again;
+                }
+                let Some(m) = self.recv(Duration::from_millis(500)).await? else {
+                    continue;
+                };
+                match m {
+                    MavMessage::MISSION_REQUEST_INT(r) if r.mission_type == kind.to_mav() => {
+                        last = Instant::now();
+                        let item = plan.mission_item_int(kind, r.seq, 1, 1).ok_or_else(|| {
+                            anyhow!("vehicle asked for item {} of {count}", r.seq)
+                        })?;
+                        self.send(MavMessage::MISSION_ITEM_INT(item)).await?;
+                    }
+                    MavMessage::MISSION_ACK(a) if a.mission_type == kind.to_mav() => {
+                        if a.mavtype == MavMissionResult::MAV_MISSION_ACCEPTED {
+                            return Ok(());
+                        }
+                        let why = self.texts.last().cloned().unwrap_or_default();
+                        bail!("the vehicle rejected the {kind}: {:?} ({why})", a.mavtype);
+                    }
+                    _ => {}
+                }
+            }
+        }
+    }
+}
+
+/// Flies `plan`: upload, arm, mission, until disarmed after landing or `limit` wall time.
+pub async fn fly(socket: UdpSocket, plan: Plan, limit: Duration) -> Result<MissionOutcome> {
+    let mut g = Gcs {
+        socket,
+        peer: None,
+        decoder: Decoder::new(),
+        seq: 0,
+        buf: Vec::with_capacity(300),
+        rx: vec![0u8; 65_536],
+        texts: Vec::new(),
+        time_boot_ms: None,
+    };
+    let wall = Instant::now();
+    let deadline = wall + limit;
+    // The vehicle speaks first (HEARTBEAT), as PX4.
+    loop {
+        if Instant::now() > deadline {
+            bail!("no HEARTBEAT from the vehicle");
+        }
+        if let Some(MavMessage::HEARTBEAT(_)) = g.recv(Duration::from_secs(1)).await? {
+            break;
+        }
+    }
+    for kind in [MissionType::Mission, MissionType::Fence, MissionType::Rally] {
+        if plan.count(kind) > 0 || kind == MissionType::Mission {
+            g.upload(&plan, kind).await?;
+            eprintln!("sitl: uploaded {} {kind} items", plan.count(kind));
+        }
+    }
+    // Ready to arm: PREARM_CHECK healthy in SYS_STATUS.
+    loop {
+        if Instant::now() > deadline {
+            bail!("the vehicle did not become ready to arm");
+        }
+        if let Some(MavMessage::SYS_STATUS(s)) = g.recv(Duration::from_secs(1)).await? {
+            if s.onboard_control_sensors_health
+                .contains(MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK)
+            {
+                break;
+            }
+        }
+    }
+    let r = g
+        .command(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        )
+        .await?;
+    if r != MavResult::MAV_RESULT_ACCEPTED {
+        bail!(
+            "arming refused ({r:?}): {}",
+            g.texts.last().cloned().unwrap_or_default()
+        );
+    }
+    let r = g
+        .command(
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, 4.0, 4.0, 0.0, 0.0, 0.0, 0.0],
+        )
+        .await?;
+    if r != MavResult::MAV_RESULT_ACCEPTED {
+        bail!(
+            "mission start refused ({r:?}): {}",
+            g.texts.last().cloned().unwrap_or_default()
+        );
+    }
+    let start_wall = Instant::now();
+    let start_ms = g.time_boot_ms;
+    eprintln!("sitl: armed, mission started");
+    let mut out = MissionOutcome {
+        total: plan.mission.len() as u16,
+        ..MissionOutcome::default()
+    };
+    let mut was_armed = true;
+    while Instant::now() < deadline {
+        let Some(m) = g.recv(Duration::from_secs(1)).await? else {
+            continue;
+        };
+        match m {
+            MavMessage::MISSION_ITEM_REACHED(r) => {
+                if !out.reached.contains(&r.seq) {
+                    out.reached.push(r.seq);
+                }
+            }
+            MavMessage::HEARTBEAT(h) => {
+                let armed = h
+                    .base_mode
+                    .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+                if was_armed && !armed {
+                    out.landed = true;
+                    break;
+                }
+                was_armed = armed;
+            }
+            _ => {}
+        }
+    }
+    out.wall_s = start_wall.elapsed().as_secs_f64();
+    out.mission_time_s = match (start_ms, g.time_boot_ms) {
+        (Some(a), Some(b)) => Some(f64::from(b.saturating_sub(a)) * 1e-3),
+        _ => None,
+    };
+    out.texts = g.texts;
+    Ok(out)
+}
