@@ -57,6 +57,8 @@ struct Gcs {
     rx: Vec<u8>,
     texts: Vec<String>,
     time_boot_ms: Option<u32>,
+    /// Messages decoded from a datagram but not yet returned (a datagram may hold several).
+    pending: std::collections::VecDeque<MavMessage>,
 }
 
 impl Gcs {
@@ -80,25 +82,7 @@ impl Gcs {
     async fn recv(&mut self, timeout: Duration) -> Result<Option<MavMessage>> {
         let deadline = tokio::time::Instant::now() + timeout;
         loop {
-            let left = deadline.saturating_duration_since(tokio::time::Instant::now());
-            if left.is_zero() {
-                return Ok(None);
-            }
-            let Ok(r) = tokio::time::timeout(left, self.socket.recv_from(&mut self.rx)).await
-            else {
-                return Ok(None);
-            };
-            let (n, from) = r?;
-            self.peer.get_or_insert(from);
-            let mut got = Vec::new();
-            self.decoder.decode(&self.rx[..n], |f| {
-                if f.header.system_id == 1 {
-                    if let Ok(m) = f.message {
-                        got.push(m);
-                    }
-                }
-            });
-            for m in got {
+            if let Some(m) = self.pending.pop_front() {
                 match &m {
                     MavMessage::STATUSTEXT(t) => {
                         let text = t.text.to_str().unwrap_or("").trim_end_matches('\0');
@@ -111,6 +95,24 @@ impl Gcs {
                 }
                 return Ok(Some(m));
             }
+            let left = deadline.saturating_duration_since(tokio::time::Instant::now());
+            if left.is_zero() {
+                return Ok(None);
+            }
+            let Ok(r) = tokio::time::timeout(left, self.socket.recv_from(&mut self.rx)).await
+            else {
+                return Ok(None);
+            };
+            let (n, from) = r?;
+            self.peer.get_or_insert(from);
+            let pending = &mut self.pending;
+            self.decoder.decode(&self.rx[..n], |f| {
+                if f.header.system_id == 1 {
+                    if let Ok(m) = f.message {
+                        pending.push_back(m);
+                    }
+                }
+            });
         }
     }
 
@@ -202,6 +204,7 @@ pub async fn fly(socket: UdpSocket, plan: Plan, limit: Duration) -> Result<Missi
         rx: vec![0u8; 65_536],
         texts: Vec::new(),
         time_boot_ms: None,
+        pending: std::collections::VecDeque::new(),
     };
     let wall = Instant::now();
     let deadline = wall + limit;
@@ -270,10 +273,8 @@ pub async fn fly(socket: UdpSocket, plan: Plan, limit: Duration) -> Result<Missi
             continue;
         };
         match m {
-            MavMessage::MISSION_ITEM_REACHED(r) => {
-                if !out.reached.contains(&r.seq) {
-                    out.reached.push(r.seq);
-                }
+            MavMessage::MISSION_ITEM_REACHED(r) if !out.reached.contains(&r.seq) => {
+                out.reached.push(r.seq);
             }
             MavMessage::HEARTBEAT(h) => {
                 let armed = h
