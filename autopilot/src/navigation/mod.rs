@@ -1,5 +1,16 @@
-//! Navigation: turns a plan into position setpoints. For now the bring-up scenarios
-//! ([`scenario`]); the mission modes join here.
+//! Navigation: turns a plan into position setpoints.
+//!
+//! * [`scenario`]: the bring-up scenarios (take-off, steps, landing).
+//! * [`track`]: the leg geometry and the signed cross-track deviation dZ (seed 1 eq. 15).
+//! * [`switching`]: fly-by / fly-over waypoint switching (seed 1 section III-C).
+//! * [`trajectory`]: minimum-jerk segments and plans (seed 2 section VIII).
+//! * [`guidance`]: [`guidance::PathFollower`], the vehicle-agnostic waypoint follower the
+//!   mission modes call.
+//! * [`paper`]: seed 1's section IV replayed with the same guidance on a fixed-wing-like model.
 
+pub mod guidance;
+pub mod paper;
 pub mod scenario;
+pub mod switching;
+pub mod track;
 pub mod trajectory;

@@ -1,0 +1,1286 @@
+//! A vehicle-agnostic path follower: waypoints in, position setpoints out (seed 1 sections
+//! III-B/C, seed 2 sections III and VIII).
+//!
+//! # API (what the mission executor calls)
+//!
+//! ```text
+//! let mut f = PathFollower::new(GuidanceParams { switching, trajectory, cruise_speed_mps, .. })?;
+//! f.set_legs(&[Waypoint { pos_ned_m, acceptance_radius_m, speed_mps: None }, ..], start_ned_m)?;
+//! loop {
+//!     let g: Guidance = f.update(t_s, &nav_state);   // simulation time, s; NavState (NED)
+//!     controller.update(&nav_state, &g.setpoint, ..);
+//!     if let Some(i) = g.reached { /* MISSION_ITEM_REACHED for waypoint i, exactly once */ }
+//!     if g.finished { /* the last waypoint was reached; the setpoint holds on it */ }
+//! }
+//! f.set_cruise_speed(v_mps)?;                         // DO_CHANGE_SPEED / MPC_XY_CRUISE
+//! ```
+//!
+//! * **Inputs.** Waypoints in the local NED frame (m), each with an acceptance radius (m, > 0)
+//!   and an optional speed (m/s) for the leg that ends at it (else the cruise speed). The first
+//!   leg runs from `start_ned_m` to waypoint 0. Legs may change altitude: the speed on a leg is
+//!   the largest along-leg speed whose horizontal part is at most the leg's speed and whose
+//!   vertical part is within `max_climb_mps` / `max_descent_mps`. Each update takes the time
+//!   (s, any origin, non-decreasing) and the vehicle's [`NavState`] (position, velocity, attitude
+//!   for the held yaw).
+//! * **Output** [`Guidance`]: a [`PositionSetpoint`] (position, feed-forward velocity and
+//!   acceleration, yaw), the signed cross-track deviation dZ from the current leg (left of
+//!   travel positive, [`super::track`]), the vertical and along-track deviations, the index of
+//!   the waypoint being flown to, `reached` (the index of a waypoint passed at this update,
+//!   reported exactly once, at most one per update) and `finished`. The last waypoint is always
+//!   a stop; to hold at an intermediate waypoint (NAV_WAYPOINT hold time) end the legs there and
+//!   call [`PathFollower::set_legs`] again for the rest.
+//! * **Switching** ([`super::switching`]): fly-by or fly-over, a parameter. Both decide on the
+//!   vehicle's position, not the reference's.
+//! * **Trajectory kinds** ([`TrajectoryKind`]):
+//!   - `ConstantVelocity` (seed 2 section III): path following. The setpoint is the closest point
+//!     of the current leg to the vehicle (so the along-track error is zero and the cross-track
+//!     error is what the position controller removes, at most `capture_distance_m` at a time)
+//!     with a feed-forward velocity along the leg, piecewise constant: the leg's speed, reduced
+//!     to the corner speed near a turn ("speed reductions if there is a sharp turn"), and a
+//!     braking ramp `sqrt(2 a r)` to a stop (the last waypoint, or a turn sharper than
+//!     `stop_turn_deg`). The corner speed is the fastest at which the turn stays within the
+//!     waypoint's acceptance radius at `max_acc_mps2` ([`super::switching::corner_speed_mps`]),
+//!     never below `min_speed_mps` (the turn is designed for [`CORNER_MARGIN`] of the radius,
+//!     the rest is left for tracking error); fly-by switches at the turn anticipation for that speed
+//!     and then follows the turn arc tangent to both legs (with its centripetal acceleration as
+//!     feed-forward) onto the next leg; fly-over switches over the waypoint and converges onto
+//!     the next leg by cross-track correction alone, overshooting as seed 1 says.
+//!     Time-free: a vehicle held back by wind is not chased by a runaway reference.
+//!   - `MinJerk` (seed 2 section VIII): a [`MinJerkPlan`] through the waypoints (straight legs,
+//!     fly-by blends inside the corners or fly-over blends outside them, sized so that the turn
+//!     stays within the acceptance radius), within `cruise_speed_mps`, `max_acc_mps2` and
+//!     `max_jerk_mps3`, sampled in time. The reference clock slows and stops while the vehicle
+//!     is more than `max_lag_m` (up to twice that) behind. A cruise-speed change re-plans from
+//!     the next point of the plan where the reference flies straight.
+//! * **Frames, units**: NED, metres, seconds, radians; nothing reads a clock.
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use super::switching::{
+    anticipation_for_radius_m, corner_speed_mps, should_switch, turn_angle_rad, turn_radius_m,
+    WaypointSwitch,
+};
+use super::track::{Track, TrackDeviation};
+use super::trajectory::{
+    plan_min_jerk, unit_blend_excursion_m, CornerShape, MinJerkPlan, PlanLimits, PlanPoint,
+    SegmentKind,
+};
+use crate::types::{NavState, PositionSetpoint};
+
+/// Turns are designed to stay within this fraction of the acceptance radius, leaving the rest
+/// for the vehicle's tracking error.
+pub const CORNER_MARGIN: f64 = 0.75;
+
+/// A waypoint of the path, NED.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Waypoint {
+    pub pos_ned_m: Vector3<f64>,
+    /// m, > 0.
+    pub acceptance_radius_m: f64,
+    /// Horizontal speed on the leg that ends here, m/s; `None`: the cruise speed.
+    pub speed_mps: Option<f64>,
+}
+
+/// How the reference moves along the legs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum TrajectoryKind {
+    /// Constant-velocity segments with slow-down at sharp turns (seed 2 section III).
+    #[default]
+    ConstantVelocity,
+    /// Minimum-jerk segments through the waypoints (seed 2 section VIII).
+    MinJerk,
+}
+
+impl TrajectoryKind {
+    pub const ALL: [Self; 2] = [Self::ConstantVelocity, Self::MinJerk];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::ConstantVelocity => "constant-velocity",
+            Self::MinJerk => "min-jerk",
+        }
+    }
+}
+
+impl std::fmt::Display for TrajectoryKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for TrajectoryKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "constant-velocity" | "cv" | "constant_velocity" => Ok(Self::ConstantVelocity),
+            "min-jerk" | "minjerk" | "min_jerk" => Ok(Self::MinJerk),
+            _ => Err(format!(
+                "trajectory must be `constant-velocity` or `min-jerk`, got {s:?}"
+            )),
+        }
+    }
+}
+
+/// Where the nose points.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum YawMode {
+    /// Along the direction of travel (PX4 MPC_YAW_MODE 0, towards the waypoint).
+    #[default]
+    AlongTrack,
+    /// Keep the heading the vehicle had at the first update.
+    Hold,
+}
+
+/// Parameters of the [`PathFollower`] (PX4 names where there is one).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GuidanceParams {
+    pub switching: WaypointSwitch,
+    pub trajectory: TrajectoryKind,
+    /// Horizontal cruise speed, m/s (MPC_XY_CRUISE; DO_CHANGE_SPEED at runtime).
+    pub cruise_speed_mps: f64,
+    /// m/s (MPC_Z_V_AUTO_UP).
+    pub max_climb_mps: f64,
+    /// m/s (MPC_Z_V_AUTO_DN).
+    pub max_descent_mps: f64,
+    /// Acceleration limit, along the track and in turns, m/s^2 (MPC_ACC_HOR).
+    pub max_acc_mps2: f64,
+    /// Jerk limit of min-jerk plans, m/s^3 (MPC_JERK_AUTO).
+    pub max_jerk_mps3: f64,
+    /// The slowest the reference may go except at a stop, m/s (0 for multicopters; the cruise
+    /// speed for an aircraft that cannot slow down).
+    pub min_speed_mps: f64,
+    /// Turns sharper than this stop at the waypoint, degrees.
+    pub stop_turn_deg: f64,
+    /// Largest cross-track correction put into one setpoint, m.
+    pub capture_distance_m: f64,
+    /// Min-jerk: the reference slows beyond this distance from the vehicle and stops at twice
+    /// it, m.
+    pub max_lag_m: f64,
+    pub yaw: YawMode,
+}
+
+impl Default for GuidanceParams {
+    fn default() -> Self {
+        Self {
+            switching: WaypointSwitch::FlyBy,
+            trajectory: TrajectoryKind::ConstantVelocity,
+            cruise_speed_mps: 5.0,
+            max_climb_mps: 3.0,
+            max_descent_mps: 1.5,
+            max_acc_mps2: 3.0,
+            max_jerk_mps3: 4.0,
+            min_speed_mps: 0.0,
+            stop_turn_deg: 150.0,
+            capture_distance_m: 5.0,
+            max_lag_m: 3.0,
+            yaw: YawMode::AlongTrack,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Error)]
+pub enum GuidanceError {
+    #[error("guidance parameter {name} = {value} is out of range ({expected})")]
+    InvalidParameter {
+        name: &'static str,
+        value: f64,
+        expected: &'static str,
+    },
+    #[error("waypoint {index}: {field} = {value} is invalid ({expected})")]
+    InvalidWaypoint {
+        index: usize,
+        field: &'static str,
+        value: f64,
+        expected: &'static str,
+    },
+    #[error("the start position is not finite")]
+    InvalidStart,
+}
+
+impl GuidanceParams {
+    pub fn validate(&self) -> Result<(), GuidanceError> {
+        let positive = [
+            ("cruise_speed_mps", self.cruise_speed_mps),
+            ("max_climb_mps", self.max_climb_mps),
+            ("max_descent_mps", self.max_descent_mps),
+            ("max_acc_mps2", self.max_acc_mps2),
+            ("max_jerk_mps3", self.max_jerk_mps3),
+            ("capture_distance_m", self.capture_distance_m),
+            ("max_lag_m", self.max_lag_m),
+        ];
+        for (name, value) in positive {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(GuidanceError::InvalidParameter {
+                    name,
+                    value,
+                    expected: "finite and > 0",
+                });
+            }
+        }
+        if !(self.min_speed_mps.is_finite() && self.min_speed_mps >= 0.0) {
+            return Err(GuidanceError::InvalidParameter {
+                name: "min_speed_mps",
+                value: self.min_speed_mps,
+                expected: "finite and >= 0",
+            });
+        }
+        if !(self.stop_turn_deg > 0.0 && self.stop_turn_deg <= 180.0) {
+            return Err(GuidanceError::InvalidParameter {
+                name: "stop_turn_deg",
+                value: self.stop_turn_deg,
+                expected: "in (0, 180]",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// The follower's output for one update.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Guidance {
+    pub setpoint: PositionSetpoint,
+    /// dZ: signed horizontal distance from the current leg, positive LEFT of travel, m.
+    pub cross_track_m: f64,
+    /// Below the current leg positive, m.
+    pub vertical_m: f64,
+    /// Progress along the current leg from its start, m.
+    pub along_track_m: f64,
+    /// The waypoint being flown to (the last one once finished); `None` without waypoints.
+    pub target: Option<usize>,
+    /// Waypoint passed at this update (each exactly once).
+    pub reached: Option<usize>,
+    /// Every waypoint has been reached.
+    pub finished: bool,
+    /// Speed of the reference along the path, m/s.
+    pub speed_mps: f64,
+}
+
+/// What the follower knows about the turn at a waypoint.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Corner {
+    /// Between the incoming and outgoing legs, rad (0 for the last waypoint).
+    pub turn_rad: f64,
+    /// The vehicle stops here (the last waypoint or a turn sharper than `stop_turn_deg`).
+    pub stop: bool,
+    /// Constant-velocity corner speed, m/s.
+    pub speed_mps: f64,
+    /// Fly-by switching distance before the waypoint, m (0 for fly-over).
+    pub anticipation_m: f64,
+    /// Constant-velocity slow zone before and after the waypoint, m.
+    pub slow_before_m: f64,
+    pub slow_after_m: f64,
+    /// Constant-velocity fly-by: the turn arc tangent to both legs, flown after the switch.
+    pub arc: Option<TurnArc>,
+}
+
+/// A circular arc tangent to the incoming leg `anticipation` before the waypoint and to the
+/// outgoing leg as far after it, in the plane of the two legs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TurnArc {
+    pub center_ned_m: Vector3<f64>,
+    pub radius_m: f64,
+    /// Unit rotation axis `u_in x u_out`: the arc turns positively about it.
+    pub axis: Vector3<f64>,
+    /// Unit vector from the centre to the arc's start.
+    pub start_dir: Vector3<f64>,
+    /// Angle swept, rad (the turn angle).
+    pub sweep_rad: f64,
+}
+
+impl TurnArc {
+    fn new(
+        w: Vector3<f64>,
+        u_in: Vector3<f64>,
+        u_out: Vector3<f64>,
+        d: f64,
+        turn: f64,
+    ) -> Option<Self> {
+        let axis = u_in.cross(&u_out);
+        if axis.norm() < 1e-9 || d <= 1e-6 {
+            return None;
+        }
+        let axis = axis.normalize();
+        let radius_m = d / (0.5 * turn).tan();
+        let inward = (u_out - u_in).normalize();
+        let center_ned_m = w + inward * (radius_m / (0.5 * turn).cos());
+        let start = w - u_in * d;
+        Some(Self {
+            center_ned_m,
+            radius_m,
+            axis,
+            start_dir: (start - center_ned_m) / radius_m,
+            sweep_rad: turn,
+        })
+    }
+
+    /// The arc point closest to `p`, the unit tangent there, and how far round the arc it is
+    /// (rad, clamped to `[0, sweep]`).
+    fn closest(&self, p: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>, f64) {
+        let rel = p - self.center_ned_m;
+        let in_plane = rel - self.axis * rel.dot(&self.axis);
+        let raw = if in_plane.norm() < 1e-9 {
+            0.0
+        } else {
+            let r = in_plane.normalize();
+            self.start_dir
+                .cross(&r)
+                .dot(&self.axis)
+                .atan2(self.start_dir.dot(&r))
+                .rem_euclid(std::f64::consts::TAU)
+        };
+        // Angles in the gap beyond the end belong to the nearer end of the arc.
+        let gap_mid = self.sweep_rad + 0.5 * (std::f64::consts::TAU - self.sweep_rad);
+        let phi = if raw > gap_mid {
+            0.0
+        } else {
+            raw.min(self.sweep_rad)
+        };
+        let dir = nalgebra::UnitQuaternion::from_axis_angle(
+            &nalgebra::Unit::new_normalize(self.axis),
+            phi,
+        ) * self.start_dir;
+        (
+            self.center_ned_m + dir * self.radius_m,
+            self.axis.cross(&dir),
+            phi,
+        )
+    }
+}
+
+#[derive(Debug, Clone)]
+struct PlanState {
+    plan: MinJerkPlan,
+    /// Plan point `i` is waypoint `offset + i`.
+    offset: usize,
+    /// Reference time on the plan, s.
+    tau_s: f64,
+}
+
+/// The path follower (see the module doc).
+#[derive(Debug, Clone)]
+pub struct PathFollower {
+    params: GuidanceParams,
+    waypoints: Vec<Waypoint>,
+    tracks: Vec<Track>,
+    corners: Vec<Corner>,
+    current: usize,
+    finished: bool,
+    last_t_s: Option<f64>,
+    held_yaw_rad: Option<f64>,
+    last_yaw_rad: Option<f64>,
+    plan: Option<PlanState>,
+    replan_pending: bool,
+    /// The vehicle has come off the fly-by arc onto the current leg.
+    arc_done: bool,
+}
+
+impl PathFollower {
+    pub fn new(params: GuidanceParams) -> Result<Self, GuidanceError> {
+        params.validate()?;
+        Ok(Self {
+            params,
+            waypoints: Vec::new(),
+            tracks: Vec::new(),
+            corners: Vec::new(),
+            current: 0,
+            finished: true,
+            last_t_s: None,
+            held_yaw_rad: None,
+            last_yaw_rad: None,
+            plan: None,
+            replan_pending: false,
+            arc_done: false,
+        })
+    }
+
+    pub fn params(&self) -> &GuidanceParams {
+        &self.params
+    }
+
+    /// Replaces the path: legs `start -> waypoints[0] -> waypoints[1] -> ...`. Forgets the
+    /// progress on the previous path. A min-jerk plan starts at rest at `start_ned_m`.
+    pub fn set_legs(
+        &mut self,
+        waypoints: &[Waypoint],
+        start_ned_m: Vector3<f64>,
+    ) -> Result<(), GuidanceError> {
+        if !start_ned_m.iter().all(|v| v.is_finite()) {
+            return Err(GuidanceError::InvalidStart);
+        }
+        for (index, w) in waypoints.iter().enumerate() {
+            if let Some(&value) = w.pos_ned_m.iter().find(|v| !v.is_finite()) {
+                return Err(GuidanceError::InvalidWaypoint {
+                    index,
+                    field: "pos_ned_m",
+                    value,
+                    expected: "finite",
+                });
+            }
+            if !(w.acceptance_radius_m.is_finite() && w.acceptance_radius_m > 0.0) {
+                return Err(GuidanceError::InvalidWaypoint {
+                    index,
+                    field: "acceptance_radius_m",
+                    value: w.acceptance_radius_m,
+                    expected: "finite and > 0",
+                });
+            }
+            if let Some(v) = w.speed_mps {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(GuidanceError::InvalidWaypoint {
+                        index,
+                        field: "speed_mps",
+                        value: v,
+                        expected: "finite and > 0",
+                    });
+                }
+            }
+        }
+        self.waypoints = waypoints.to_vec();
+        self.tracks = waypoints
+            .iter()
+            .scan(start_ned_m, |from, w| {
+                let t = Track::new(*from, w.pos_ned_m);
+                *from = w.pos_ned_m;
+                Some(t)
+            })
+            .collect();
+        self.current = 0;
+        self.arc_done = false;
+        self.finished = waypoints.is_empty();
+        self.replan_pending = false;
+        self.plan = None;
+        self.compute_corners();
+        if self.params.trajectory == TrajectoryKind::MinJerk && !waypoints.is_empty() {
+            self.plan = Some(PlanState {
+                plan: self.build_plan(start_ned_m, 0.0, 0),
+                offset: 0,
+                tau_s: 0.0,
+            });
+        }
+        Ok(())
+    }
+
+    /// Changes the cruise speed (DO_CHANGE_SPEED, MPC_XY_CRUISE). Constant-velocity guidance
+    /// uses it at once; a min-jerk plan is re-planned from the next point where the reference
+    /// flies straight.
+    pub fn set_cruise_speed(&mut self, speed_mps: f64) -> Result<(), GuidanceError> {
+        if !(speed_mps.is_finite() && speed_mps > 0.0) {
+            return Err(GuidanceError::InvalidParameter {
+                name: "cruise_speed_mps",
+                value: speed_mps,
+                expected: "finite and > 0",
+            });
+        }
+        self.params.cruise_speed_mps = speed_mps;
+        self.compute_corners();
+        if self.plan.is_some() {
+            self.replan_pending = true;
+        }
+        Ok(())
+    }
+
+    pub fn cruise_speed_mps(&self) -> f64 {
+        self.params.cruise_speed_mps
+    }
+
+    pub fn waypoints(&self) -> &[Waypoint] {
+        &self.waypoints
+    }
+
+    /// The legs: leg `i` ends at waypoint `i`.
+    pub fn tracks(&self) -> &[Track] {
+        &self.tracks
+    }
+
+    /// Turn data per waypoint.
+    pub fn corners(&self) -> &[Corner] {
+        &self.corners
+    }
+
+    /// The min-jerk plan being flown (its time origin is the last (re-)plan).
+    pub fn plan(&self) -> Option<&MinJerkPlan> {
+        self.plan.as_ref().map(|p| &p.plan)
+    }
+
+    /// The waypoint being flown to.
+    pub fn current(&self) -> usize {
+        self.current
+    }
+
+    pub fn finished(&self) -> bool {
+        self.finished
+    }
+
+    /// The fly-by switching distance at waypoint `i` as used by [`Self::update`], m.
+    pub fn anticipation_m(&self, i: usize) -> f64 {
+        if self.params.switching == WaypointSwitch::FlyOver {
+            return 0.0;
+        }
+        match (&self.plan, self.params.trajectory) {
+            (Some(p), TrajectoryKind::MinJerk) if i >= p.offset => {
+                p.plan.corner_extent_m(i - p.offset).0
+            }
+            _ => self.corners.get(i).map_or(0.0, |c| c.anticipation_m),
+        }
+    }
+
+    /// One step at time `t_s` with the vehicle state `nav`.
+    pub fn update(&mut self, t_s: f64, nav: &NavState) -> Guidance {
+        let dt = self.last_t_s.map_or(0.0, |last| (t_s - last).max(0.0));
+        self.last_t_s = Some(t_s);
+        let pos = nav.pos_ned_m;
+        let vehicle_yaw = nav.attitude.euler_angles().2;
+        let held = *self.held_yaw_rad.get_or_insert(vehicle_yaw);
+        if self.waypoints.is_empty() {
+            let yaw = self.last_yaw_rad.unwrap_or(held);
+            return Guidance {
+                setpoint: PositionSetpoint::hold(pos, yaw),
+                cross_track_m: 0.0,
+                vertical_m: 0.0,
+                along_track_m: 0.0,
+                target: None,
+                reached: None,
+                finished: true,
+                speed_mps: 0.0,
+            };
+        }
+
+        let mut reached = None;
+        let mut dev = self.tracks[self.current].deviation(&pos);
+        if !self.finished {
+            let i = self.current;
+            let w = &self.waypoints[i];
+            let last = i + 1 == self.waypoints.len();
+            let track = &self.tracks[i];
+            // A stop is a stop: only the acceptance radius (or, for a vehicle that cannot
+            // stop, passing the waypoint) completes it.
+            let switch = if self.corners[i].stop && self.params.min_speed_mps == 0.0 {
+                dev.distance_to_end_m <= w.acceptance_radius_m || track.direction().is_none()
+            } else {
+                let strategy = if last {
+                    WaypointSwitch::FlyOver
+                } else {
+                    self.params.switching
+                };
+                should_switch(
+                    strategy,
+                    &dev,
+                    track.length_m(),
+                    w.acceptance_radius_m,
+                    self.anticipation_m(i),
+                )
+            };
+            if switch {
+                reached = Some(i);
+                if last {
+                    self.finished = true;
+                } else {
+                    self.current += 1;
+                    self.arc_done = false;
+                    dev = self.tracks[self.current].deviation(&pos);
+                }
+            }
+        }
+
+        let (setpoint, speed) = match self.params.trajectory {
+            TrajectoryKind::ConstantVelocity => self.constant_velocity_setpoint(&pos, &dev),
+            TrajectoryKind::MinJerk => self.min_jerk_setpoint(&pos, dt),
+        };
+        let yaw = match self.params.yaw {
+            YawMode::Hold => held,
+            YawMode::AlongTrack => {
+                let v = setpoint.vel_ff_ned_mps;
+                if v.x.hypot(v.y) > 0.3 {
+                    v.y.atan2(v.x)
+                } else if let (false, Some(c)) =
+                    (self.finished, self.tracks[self.current].course_rad())
+                {
+                    c
+                } else {
+                    self.last_yaw_rad.unwrap_or(vehicle_yaw)
+                }
+            }
+        };
+        self.last_yaw_rad = Some(yaw);
+        Guidance {
+            setpoint: PositionSetpoint {
+                yaw_rad: yaw,
+                ..setpoint
+            },
+            cross_track_m: dev.cross_track_m,
+            vertical_m: dev.vertical_m,
+            along_track_m: dev.along_track_m,
+            target: Some(self.current),
+            reached,
+            finished: self.finished,
+            speed_mps: speed,
+        }
+    }
+
+    /// The along-leg speed limit of leg `i`: horizontal part at most the leg's speed, vertical
+    /// part within the climb and descent limits.
+    fn leg_speed_mps(&self, i: usize) -> f64 {
+        let horizontal = self.waypoints[i]
+            .speed_mps
+            .unwrap_or(self.params.cruise_speed_mps);
+        let Some(u) = self.tracks[i].direction() else {
+            return horizontal;
+        };
+        let mut v = f64::INFINITY;
+        let uh = u.x.hypot(u.y);
+        if uh > 1e-9 {
+            v = v.min(horizontal / uh);
+        }
+        if u.z < -1e-9 {
+            v = v.min(self.params.max_climb_mps / -u.z);
+        } else if u.z > 1e-9 {
+            v = v.min(self.params.max_descent_mps / u.z);
+        }
+        v
+    }
+
+    /// Directions into and out of waypoint `i`, skipping zero-length legs.
+    fn corner_directions(&self, i: usize) -> (Option<Vector3<f64>>, Option<Vector3<f64>>) {
+        let u_in = self.tracks[..=i].iter().rev().find_map(Track::direction);
+        let u_out = self.tracks[i + 1..].iter().find_map(Track::direction);
+        (u_in, u_out)
+    }
+
+    fn compute_corners(&mut self) {
+        let p = self.params;
+        let n = self.waypoints.len();
+        let a = p.max_acc_mps2;
+        let mut corners = Vec::with_capacity(n);
+        for i in 0..n {
+            let last = i + 1 == n;
+            let (u_in, u_out) = self.corner_directions(i);
+            let turn = if last {
+                0.0
+            } else {
+                turn_angle_rad(u_in, u_out)
+            };
+            let stop = last || turn.to_degrees() >= p.stop_turn_deg;
+            let v_in = self.leg_speed_mps(i);
+            let v_out = if last {
+                v_in
+            } else {
+                self.leg_speed_mps(i + 1)
+            };
+            let r_acc = self.waypoints[i].acceptance_radius_m;
+            let (speed, anticipation) = if stop {
+                (p.min_speed_mps, 0.0)
+            } else {
+                let v = v_in
+                    .min(v_out)
+                    .min(corner_speed_mps(
+                        p.switching,
+                        turn,
+                        CORNER_MARGIN * r_acc,
+                        a,
+                    ))
+                    .max(p.min_speed_mps);
+                let max_d = 0.5
+                    * self.tracks[i].length_m().min(
+                        self.tracks[i + 1..]
+                            .iter()
+                            .map(Track::length_m)
+                            .fold(f64::INFINITY, |m, l| if l > 1e-6 { m.min(l) } else { m }),
+                    );
+                match p.switching {
+                    WaypointSwitch::FlyBy => {
+                        let d = anticipation_for_radius_m(turn_radius_m(v, a), turn, max_d);
+                        if turn > 1e-6 && d > 1e-6 {
+                            // A capped anticipation is a tighter arc: fly it slower.
+                            let r = d / (0.5 * turn).tan();
+                            ((a * r).sqrt().min(v).max(p.min_speed_mps), d)
+                        } else {
+                            (v, d)
+                        }
+                    }
+                    WaypointSwitch::FlyOver => (v, 0.0),
+                }
+            };
+            let arc = match (p.switching, stop, u_in, u_out) {
+                (WaypointSwitch::FlyBy, false, Some(ui), Some(uo)) => {
+                    TurnArc::new(self.waypoints[i].pos_ned_m, ui, uo, anticipation, turn)
+                }
+                _ => None,
+            };
+            let decel = |v_leg: f64| ((v_leg * v_leg - speed * speed).max(0.0)) / (2.0 * a);
+            corners.push(Corner {
+                turn_rad: turn,
+                stop,
+                speed_mps: speed,
+                anticipation_m: anticipation,
+                slow_before_m: anticipation + decel(v_in),
+                slow_after_m: anticipation.max(turn_radius_m(speed, a)) + decel(v_out),
+                arc,
+            });
+        }
+        self.corners = corners;
+    }
+
+    /// The min-jerk plan from `start` (moving at `start_speed` towards waypoint `from`) through
+    /// the remaining waypoints.
+    fn build_plan(&self, start: Vector3<f64>, start_speed: f64, from: usize) -> MinJerkPlan {
+        let p = self.params;
+        let n = self.waypoints.len();
+        let points: Vec<PlanPoint> = (from..n)
+            .map(|i| {
+                let w = &self.waypoints[i];
+                let last = i + 1 == n;
+                let c = &self.corners[i];
+                let corner = if last || c.stop {
+                    CornerShape::Stop
+                } else if c.turn_rad < 1e-3 {
+                    CornerShape::Pass
+                } else {
+                    let (u_in, u_out) = self.corner_directions(i);
+                    match (u_in, u_out) {
+                        (Some(a), Some(b)) => {
+                            let by = p.switching == WaypointSwitch::FlyBy;
+                            let ex = unit_blend_excursion_m(by, a, b).max(1e-9);
+                            let size = CORNER_MARGIN * w.acceptance_radius_m / ex;
+                            if by {
+                                CornerShape::FlyBy {
+                                    anticipation_m: size,
+                                }
+                            } else {
+                                CornerShape::FlyOver { rejoin_m: size }
+                            }
+                        }
+                        _ => CornerShape::Pass,
+                    }
+                };
+                PlanPoint {
+                    pos_ned_m: w.pos_ned_m,
+                    leg_speed_mps: self.leg_speed_mps(i),
+                    corner,
+                    corner_speed_mps: f64::INFINITY,
+                }
+            })
+            .collect();
+        plan_min_jerk(
+            start,
+            start_speed,
+            &points,
+            &PlanLimits {
+                max_acc_mps2: p.max_acc_mps2,
+                max_jerk_mps3: p.max_jerk_mps3,
+            },
+        )
+    }
+
+    fn constant_velocity_setpoint(
+        &mut self,
+        pos: &Vector3<f64>,
+        dev: &TrackDeviation,
+    ) -> (PositionSetpoint, f64) {
+        let p = &self.params;
+        let i = self.current;
+        let track = &self.tracks[i];
+        if self.finished {
+            return (PositionSetpoint::hold(track.to_ned_m, 0.0), 0.0);
+        }
+        let length = track.length_m();
+        let along = dev.along_track_m;
+        let remaining = length - along;
+        let here = &self.corners[i];
+        let mut v = self.leg_speed_mps(i);
+        if i > 0 {
+            let prev = &self.corners[i - 1];
+            if !prev.stop && along < prev.slow_after_m {
+                v = v.min(prev.speed_mps);
+            }
+        }
+        let stopping = here.stop && p.min_speed_mps == 0.0;
+        if stopping {
+            v = v.min((2.0 * p.max_acc_mps2 * remaining.max(0.0)).sqrt());
+        } else if remaining < here.slow_before_m {
+            v = v.min(here.speed_mps);
+        }
+        v = v.max(p.min_speed_mps);
+        // Fly-by: from the switch until the end of the turn arc, the arc is the path.
+        if let Some(arc) = (i > 0 && !self.arc_done)
+            .then(|| self.corners[i - 1].arc)
+            .flatten()
+        {
+            let (on_arc, tangent, phi) = arc.closest(pos);
+            if phi >= arc.sweep_rad {
+                self.arc_done = true;
+            } else {
+                let v = self.corners[i - 1].speed_mps.min(v).max(p.min_speed_mps);
+                let mut offset = on_arc - pos;
+                let n = offset.norm();
+                if n > p.capture_distance_m {
+                    offset *= p.capture_distance_m / n;
+                }
+                let centripetal =
+                    (arc.center_ned_m - on_arc) * (v * v / (arc.radius_m * arc.radius_m));
+                return (
+                    PositionSetpoint {
+                        pos_ned_m: pos + offset,
+                        vel_ff_ned_mps: tangent * v,
+                        acc_ff_ned_mps2: centripetal,
+                        yaw_rad: 0.0,
+                        climb_override_mps: None,
+                    },
+                    v,
+                );
+            }
+        }
+        let target_along = if stopping { along.min(length) } else { along };
+        let mut offset = track.point_at(target_along) - pos;
+        let n = offset.norm();
+        if n > p.capture_distance_m {
+            offset *= p.capture_distance_m / n;
+        }
+        let u = track.direction().unwrap_or_else(Vector3::zeros);
+        (
+            PositionSetpoint {
+                pos_ned_m: pos + offset,
+                vel_ff_ned_mps: u * v,
+                acc_ff_ned_mps2: Vector3::zeros(),
+                yaw_rad: 0.0,
+                climb_override_mps: None,
+            },
+            v,
+        )
+    }
+
+    fn min_jerk_setpoint(&mut self, pos: &Vector3<f64>, dt: f64) -> (PositionSetpoint, f64) {
+        self.maybe_replan(dt);
+        let max_lag = self.params.max_lag_m;
+        let Some(ps) = self.plan.as_mut() else {
+            let end = self.tracks[self.current].to_ned_m;
+            return (PositionSetpoint::hold(end, 0.0), 0.0);
+        };
+        let (p_ref, _, _) = ps.plan.sample(ps.tau_s);
+        let lag = (p_ref - pos).norm();
+        let rate = (2.0 - lag / max_lag).clamp(0.0, 1.0);
+        ps.tau_s += dt * rate;
+        let (p, v, a) = ps.plan.sample(ps.tau_s);
+        (
+            PositionSetpoint {
+                pos_ned_m: p,
+                vel_ff_ned_mps: v * rate,
+                acc_ff_ned_mps2: a * (rate * rate),
+                yaw_rad: 0.0,
+                climb_override_mps: None,
+            },
+            v.norm() * rate,
+        )
+    }
+
+    /// Applies a pending cruise-speed change to the min-jerk plan once the reference reaches a
+    /// point where it flies straight (inside a cruise segment, or at the start of a straight
+    /// speed change), re-planning the rest of the path from there.
+    fn maybe_replan(&mut self, dt: f64) {
+        if !self.replan_pending {
+            return;
+        }
+        let Some(ps) = &self.plan else {
+            self.replan_pending = false;
+            return;
+        };
+        let tau_next = ps.tau_s + dt;
+        let segs = ps.plan.segments();
+        let Some(k) = ps.plan.segment_index_at(ps.tau_s) else {
+            self.replan_pending = false;
+            return;
+        };
+        let eligible = |s: &super::trajectory::PlanSegment| match s.kind {
+            SegmentKind::Cruise { to_point } | SegmentKind::SpeedChange { to_point } => {
+                Some(to_point)
+            }
+            SegmentKind::Blend { .. } => None,
+        };
+        let (t_r, to_point) = match eligible(&segs[k]) {
+            Some(tp) if matches!(segs[k].kind, SegmentKind::Cruise { .. }) => (ps.tau_s, tp),
+            _ => match segs[k + 1..]
+                .iter()
+                .find_map(|s| eligible(s).map(|tp| (s.start_s, tp)))
+            {
+                Some(x) => x,
+                None => {
+                    // Nothing straight is left to re-plan from.
+                    self.replan_pending = false;
+                    return;
+                }
+            },
+        };
+        if t_r > tau_next {
+            return;
+        }
+        let (p, v, _) = ps.plan.sample(t_r);
+        let from = ps.offset + to_point;
+        let rest = tau_next - t_r;
+        let plan = self.build_plan(p, v.norm(), from);
+        // The follower adds dt again in min_jerk_setpoint; start so that it lands on `rest`.
+        self.plan = Some(PlanState {
+            plan,
+            offset: from,
+            tau_s: rest - dt,
+        });
+        self.replan_pending = false;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::UnitQuaternion;
+
+    fn nav(p: Vector3<f64>, v: Vector3<f64>) -> NavState {
+        NavState {
+            time_us: 0,
+            pos_ned_m: p,
+            vel_ned_mps: v,
+            attitude: UnitQuaternion::identity(),
+            rates_frd_radps: Vector3::zeros(),
+        }
+    }
+
+    fn wp(n: f64, e: f64, d: f64, r: f64) -> Waypoint {
+        Waypoint {
+            pos_ned_m: Vector3::new(n, e, d),
+            acceptance_radius_m: r,
+            speed_mps: None,
+        }
+    }
+
+    fn square(r: f64) -> Vec<Waypoint> {
+        vec![
+            wp(20.0, 0.0, -10.0, r),
+            wp(20.0, 20.0, -10.0, r),
+            wp(0.0, 20.0, -10.0, r),
+            wp(0.0, 0.0, -10.0, r),
+        ]
+    }
+
+    /// A point mass with a velocity loop like the cascade's (P on position plus feed-forward,
+    /// first-order velocity response, acceleration limit).
+    struct PointMass {
+        p: Vector3<f64>,
+        v: Vector3<f64>,
+    }
+
+    impl PointMass {
+        fn step(&mut self, sp: &PositionSetpoint, dt: f64) {
+            let v_cmd = (sp.pos_ned_m - self.p) * 1.2 + sp.vel_ff_ned_mps;
+            let mut a = (v_cmd - self.v) * 4.0 + sp.acc_ff_ned_mps2;
+            if a.norm() > 6.0 {
+                a *= 6.0 / a.norm();
+            }
+            self.v += a * dt;
+            self.p += self.v * dt;
+        }
+    }
+
+    struct Flight {
+        reached: Vec<(usize, f64)>,
+        min_dist: Vec<f64>,
+        max_speed: f64,
+        finished_at: Option<f64>,
+        max_path_dev: f64,
+    }
+
+    fn fly(params: GuidanceParams, wps: &[Waypoint], start: Vector3<f64>, t_max: f64) -> Flight {
+        let mut f = PathFollower::new(params).unwrap();
+        f.set_legs(wps, start).unwrap();
+        let mut m = PointMass {
+            p: start,
+            v: Vector3::zeros(),
+        };
+        let dt = 0.01;
+        let mut out = Flight {
+            reached: vec![],
+            min_dist: vec![f64::INFINITY; wps.len()],
+            max_speed: 0.0,
+            finished_at: None,
+            max_path_dev: 0.0,
+        };
+        let poly: Vec<Vector3<f64>> = std::iter::once(start)
+            .chain(wps.iter().map(|w| w.pos_ned_m))
+            .collect();
+        let mut t = 0.0;
+        while t < t_max {
+            let g = f.update(t, &nav(m.p, m.v));
+            if let Some(i) = g.reached {
+                out.reached.push((i, t));
+            }
+            for (k, w) in wps.iter().enumerate() {
+                out.min_dist[k] = out.min_dist[k].min((m.p - w.pos_ned_m).norm());
+            }
+            out.max_path_dev = out
+                .max_path_dev
+                .max(super::super::track::distance_to_polyline_m(&poly, &m.p));
+            if g.finished && out.finished_at.is_none() {
+                out.finished_at = Some(t);
+            }
+            m.step(&g.setpoint, dt);
+            out.max_speed = out.max_speed.max(m.v.xy().norm());
+            t += dt;
+        }
+        out
+    }
+
+    #[test]
+    fn invalid_parameters_and_waypoints_are_named() {
+        let bad = GuidanceParams {
+            cruise_speed_mps: -1.0,
+            ..GuidanceParams::default()
+        };
+        assert!(matches!(
+            PathFollower::new(bad),
+            Err(GuidanceError::InvalidParameter {
+                name: "cruise_speed_mps",
+                ..
+            })
+        ));
+        let mut f = PathFollower::new(GuidanceParams::default()).unwrap();
+        let mut w = square(1.0);
+        w[2].acceptance_radius_m = 0.0;
+        assert!(matches!(
+            f.set_legs(&w, Vector3::zeros()),
+            Err(GuidanceError::InvalidWaypoint {
+                index: 2,
+                field: "acceptance_radius_m",
+                ..
+            })
+        ));
+        w[2].acceptance_radius_m = 1.0;
+        w[1].pos_ned_m.x = f64::NAN;
+        assert!(f.set_legs(&w, Vector3::zeros()).is_err());
+        assert!(f.set_cruise_speed(0.0).is_err());
+    }
+
+    #[test]
+    fn a_point_mass_reaches_every_waypoint_once_in_order_with_every_combination() {
+        let start = Vector3::new(0.0, 0.0, -10.0);
+        for switching in WaypointSwitch::ALL {
+            for trajectory in TrajectoryKind::ALL {
+                let params = GuidanceParams {
+                    switching,
+                    trajectory,
+                    ..GuidanceParams::default()
+                };
+                let f = fly(params, &square(1.0), start, 60.0);
+                let order: Vec<usize> = f.reached.iter().map(|r| r.0).collect();
+                assert_eq!(order, vec![0, 1, 2, 3], "{switching} {trajectory}");
+                assert!(f.finished_at.is_some());
+                for (k, d) in f.min_dist.iter().enumerate() {
+                    assert!(
+                        *d <= 1.0,
+                        "{switching} {trajectory}: waypoint {k} at {d:.2} m"
+                    );
+                }
+                assert!(
+                    f.max_speed < 5.0 * 1.1,
+                    "{switching} {trajectory}: {}",
+                    f.max_speed
+                );
+                assert!(
+                    f.max_path_dev < 1.0,
+                    "{switching} {trajectory}: path deviation {:.2} m",
+                    f.max_path_dev
+                );
+                println!(
+                    "{switching:9} {trajectory:17}: finished at {:.1} s, max path dev {:.2} m",
+                    f.finished_at.unwrap(),
+                    f.max_path_dev
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn constant_velocity_slows_down_for_a_right_angle_and_not_on_a_straight_line() {
+        let params = GuidanceParams::default();
+        let mut f = PathFollower::new(params).unwrap();
+        let wps = [
+            wp(40.0, 0.0, 0.0, 1.0),
+            wp(40.0, 40.0, 0.0, 1.0),
+            wp(80.0, 40.0, 0.0, 1.0),
+        ];
+        f.set_legs(&wps, Vector3::zeros()).unwrap();
+        let c = f.corners()[0];
+        assert!((c.turn_rad.to_degrees() - 90.0).abs() < 1e-9);
+        // Fly-by keeps a right angle inside 0.75 of 1 m: R = 0.75/(sqrt 2 - 1) m, v = sqrt(3 R).
+        let r = CORNER_MARGIN / (2f64.sqrt() - 1.0);
+        assert!((c.speed_mps - (3.0 * r).sqrt()).abs() < 1e-9, "{c:?}");
+        assert!(c.speed_mps < 5.0);
+        assert!((c.anticipation_m - r).abs() < 1e-9);
+        // Mid-leg: cruise; just before the corner: the corner speed.
+        let mid = f.update(0.0, &nav(Vector3::new(10.0, 0.0, 0.0), Vector3::zeros()));
+        assert!((mid.speed_mps - 5.0).abs() < 1e-12);
+        assert!((mid.setpoint.vel_ff_ned_mps - Vector3::new(5.0, 0.0, 0.0)).norm() < 1e-12);
+        let near = f.update(0.1, &nav(Vector3::new(35.0, 0.0, 0.0), Vector3::zeros()));
+        assert!((near.speed_mps - c.speed_mps).abs() < 1e-12);
+        // A collinear waypoint costs no speed.
+        let mut g = PathFollower::new(params).unwrap();
+        g.set_legs(
+            &[wp(40.0, 0.0, 0.0, 1.0), wp(80.0, 0.0, 0.0, 1.0)],
+            Vector3::zeros(),
+        )
+        .unwrap();
+        assert_eq!(g.corners()[0].speed_mps, 5.0);
+        let at = g.update(0.0, &nav(Vector3::new(39.0, 0.0, 0.0), Vector3::zeros()));
+        assert_eq!(at.speed_mps, 5.0);
+        // Fly-over slows down more for the same corner.
+        let mut o = PathFollower::new(GuidanceParams {
+            switching: WaypointSwitch::FlyOver,
+            ..params
+        })
+        .unwrap();
+        o.set_legs(&wps, Vector3::zeros()).unwrap();
+        assert!(o.corners()[0].speed_mps < c.speed_mps);
+        assert_eq!(o.corners()[0].anticipation_m, 0.0);
+    }
+
+    #[test]
+    fn cross_track_error_is_removed_and_reported_left_positive() {
+        let params = GuidanceParams::default();
+        let mut f = PathFollower::new(params).unwrap();
+        f.set_legs(&[wp(100.0, 0.0, -5.0, 1.0)], Vector3::new(0.0, 0.0, -5.0))
+            .unwrap();
+        // 3 m west (left of northbound travel) and 1 m low.
+        let g = f.update(0.0, &nav(Vector3::new(10.0, -3.0, -4.0), Vector3::zeros()));
+        assert!((g.cross_track_m - 3.0).abs() < 1e-12);
+        assert!((g.vertical_m - 1.0).abs() < 1e-12);
+        // The setpoint is on the track, abeam the vehicle, with the cruise velocity along it.
+        assert!((g.setpoint.pos_ned_m - Vector3::new(10.0, 0.0, -5.0)).norm() < 1e-12);
+        assert!((g.setpoint.vel_ff_ned_mps - Vector3::new(5.0, 0.0, 0.0)).norm() < 1e-12);
+        assert!(g.setpoint.yaw_rad.abs() < 1e-12, "nose north");
+        // Far away, the correction is capped at the capture distance.
+        let far = f.update(0.1, &nav(Vector3::new(10.0, -30.0, -5.0), Vector3::zeros()));
+        assert!(
+            ((far.setpoint.pos_ned_m - Vector3::new(10.0, -30.0, -5.0)).norm() - 5.0).abs() < 1e-9
+        );
+        // Closed loop from 8 m off: converges onto the track.
+        let mut m = PointMass {
+            p: Vector3::new(0.0, 8.0, -5.0),
+            v: Vector3::zeros(),
+        };
+        let mut t = 0.2;
+        let mut last = 0.0;
+        while t < 15.0 {
+            let g = f.update(t, &nav(m.p, m.v));
+            m.step(&g.setpoint, 0.01);
+            last = g.cross_track_m;
+            t += 0.01;
+        }
+        assert!(last.abs() < 0.05, "{last}");
+    }
+
+    #[test]
+    fn climbing_legs_respect_the_vertical_speed_limits() {
+        let params = GuidanceParams::default();
+        let mut f = PathFollower::new(params).unwrap();
+        // 10 m north while climbing 10 m: 3 m/s up limits the along-leg speed to 3 sqrt 2.
+        f.set_legs(&[wp(10.0, 0.0, -10.0, 0.5)], Vector3::zeros())
+            .unwrap();
+        let g = f.update(0.0, &nav(Vector3::new(1.0, 0.0, -1.0), Vector3::zeros()));
+        assert!((g.setpoint.vel_ff_ned_mps.z + 3.0).abs() < 1e-9, "{g:?}");
+        assert!((g.setpoint.vel_ff_ned_mps.x - 3.0).abs() < 1e-9);
+        // A pure descent: 1.5 m/s down, yaw held from the vehicle.
+        f.set_legs(&[wp(0.0, 0.0, 0.0, 0.5)], Vector3::new(0.0, 0.0, -10.0))
+            .unwrap();
+        let g = f.update(1.0, &nav(Vector3::new(0.0, 0.0, -9.0), Vector3::zeros()));
+        assert!((g.setpoint.vel_ff_ned_mps.z - 1.5).abs() < 1e-9);
+        assert_eq!(g.cross_track_m, 0.0);
+        // A 3-D path flown by the point mass: every waypoint reached.
+        let wps = [
+            wp(0.0, 0.0, -10.0, 0.5),
+            wp(20.0, 10.0, -15.0, 0.5),
+            wp(30.0, -10.0, -5.0, 0.5),
+        ];
+        for trajectory in TrajectoryKind::ALL {
+            let fl = fly(
+                GuidanceParams {
+                    trajectory,
+                    ..params
+                },
+                &wps,
+                Vector3::zeros(),
+                60.0,
+            );
+            assert_eq!(fl.reached.len(), 3, "{trajectory}");
+            assert!(fl.min_dist.iter().all(|d| *d <= 0.5), "{:?}", fl.min_dist);
+        }
+    }
+
+    #[test]
+    fn cruise_speed_changes_at_runtime() {
+        for trajectory in TrajectoryKind::ALL {
+            let params = GuidanceParams {
+                trajectory,
+                ..GuidanceParams::default()
+            };
+            let mut f = PathFollower::new(params).unwrap();
+            let start = Vector3::zeros();
+            f.set_legs(&[wp(200.0, 0.0, 0.0, 1.0)], start).unwrap();
+            let mut m = PointMass {
+                p: start,
+                v: Vector3::zeros(),
+            };
+            let mut t = 0.0;
+            let mut speed_at = |f: &mut PathFollower, m: &mut PointMass, until: f64| {
+                while t < until {
+                    let g = f.update(t, &nav(m.p, m.v));
+                    m.step(&g.setpoint, 0.01);
+                    t += 0.01;
+                }
+                m.v.norm()
+            };
+            let v1 = speed_at(&mut f, &mut m, 10.0);
+            assert!((v1 - 5.0).abs() < 0.1, "{trajectory}: {v1}");
+            f.set_cruise_speed(8.0).unwrap();
+            let v2 = speed_at(&mut f, &mut m, 16.0);
+            assert!((v2 - 8.0).abs() < 0.1, "{trajectory}: {v2}");
+            f.set_cruise_speed(2.0).unwrap();
+            let v3 = speed_at(&mut f, &mut m, 22.0);
+            assert!((v3 - 2.0).abs() < 0.1, "{trajectory}: {v3}");
+        }
+    }
+
+    #[test]
+    fn duplicate_waypoints_are_each_reached_once() {
+        let wps = [
+            wp(10.0, 0.0, 0.0, 0.5),
+            wp(10.0, 0.0, 0.0, 0.5),
+            wp(10.0, 10.0, 0.0, 0.5),
+        ];
+        for trajectory in TrajectoryKind::ALL {
+            for switching in WaypointSwitch::ALL {
+                let fl = fly(
+                    GuidanceParams {
+                        trajectory,
+                        switching,
+                        ..GuidanceParams::default()
+                    },
+                    &wps,
+                    Vector3::zeros(),
+                    30.0,
+                );
+                let order: Vec<usize> = fl.reached.iter().map(|r| r.0).collect();
+                assert_eq!(order, vec![0, 1, 2], "{trajectory} {switching}");
+            }
+        }
+    }
+
+    #[test]
+    fn no_waypoints_holds_and_is_finished() {
+        let mut f = PathFollower::new(GuidanceParams::default()).unwrap();
+        f.set_legs(&[], Vector3::zeros()).unwrap();
+        let p = Vector3::new(1.0, 2.0, -3.0);
+        let g = f.update(0.0, &nav(p, Vector3::zeros()));
+        assert!(g.finished && g.target.is_none() && g.reached.is_none());
+        assert_eq!(g.setpoint.pos_ned_m, p);
+    }
+}

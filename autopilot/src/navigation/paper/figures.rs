@@ -1,0 +1,245 @@
+//! PNG figures of the replay, in the style of `log::plots` (plotters, the embedded DejaVu Sans
+//! font, the same colours for desired / true / measured / estimated).
+
+use std::path::Path;
+
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+
+use super::PaperError;
+
+const FONT: &str = "sans-serif";
+pub const DESIRED: RGBColor = RGBColor(0, 150, 60);
+pub const TRUE: RGBColor = RGBColor(215, 25, 28);
+pub const ESTIMATE: RGBColor = BLACK;
+pub const MEASURED: RGBColor = RGBColor(30, 90, 200);
+pub const OTHER: RGBColor = RGBColor(255, 127, 14);
+pub const WAYPOINT: RGBColor = RGBColor(255, 140, 0);
+
+/// Points drawn per line at most.
+const MAX_POINTS: usize = 5000;
+
+fn fonts() -> Result<(), String> {
+    static REGISTERED: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
+    REGISTERED
+        .get_or_init(|| {
+            plotters::style::register_font(FONT, FontStyle::Normal, dejavu::sans::regular())
+                .and_then(|()| {
+                    plotters::style::register_font(FONT, FontStyle::Bold, dejavu::sans::bold())
+                })
+                .map_err(|_| "the embedded DejaVu Sans font did not load".to_string())
+        })
+        .clone()
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Style {
+    Solid,
+    Thin,
+    Dashed,
+    Dotted,
+    Dots,
+    /// Large markers (waypoints).
+    Markers,
+}
+
+#[derive(Debug, Clone)]
+pub struct Line {
+    pub label: String,
+    pub color: RGBColor,
+    pub style: Style,
+    pub points: Vec<(f64, f64)>,
+}
+
+impl Line {
+    pub fn new(label: &str, color: RGBColor, style: Style, points: Vec<(f64, f64)>) -> Self {
+        let step = points.len().div_ceil(MAX_POINTS).max(1);
+        Self {
+            label: label.into(),
+            color,
+            style,
+            points: points
+                .into_iter()
+                .filter(|(x, y)| x.is_finite() && y.is_finite())
+                .step_by(step)
+                .collect(),
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct Panel {
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    pub lines: Vec<Line>,
+    pub equal_aspect: bool,
+    /// Fixed x and y ranges instead of the data's (a zoom).
+    pub window: Option<((f64, f64), (f64, f64))>,
+}
+
+impl Panel {
+    pub fn new(title: &str, x_label: &str, y_label: &str) -> Self {
+        Self {
+            title: title.into(),
+            x_label: x_label.into(),
+            y_label: y_label.into(),
+            lines: Vec::new(),
+            equal_aspect: false,
+            window: None,
+        }
+    }
+
+    pub fn line(mut self, l: Line) -> Self {
+        if !l.points.is_empty() {
+            self.lines.push(l);
+        }
+        self
+    }
+}
+
+fn ranges(p: &Panel, w_px: f64, h_px: f64) -> ((f64, f64), (f64, f64)) {
+    let (mut xr, mut yr) = match p.window {
+        Some(w) => w,
+        None => {
+            let mut xs = (f64::INFINITY, f64::NEG_INFINITY);
+            let mut ys = xs;
+            for l in &p.lines {
+                for &(x, y) in &l.points {
+                    xs = (xs.0.min(x), xs.1.max(x));
+                    ys = (ys.0.min(y), ys.1.max(y));
+                }
+            }
+            let pad = |(lo, hi): (f64, f64)| {
+                let span = (hi - lo).max(1e-3);
+                (lo - 0.05 * span, hi + 0.05 * span)
+            };
+            (pad(xs), pad(ys))
+        }
+    };
+    if p.equal_aspect {
+        let sx = (xr.1 - xr.0) / w_px;
+        let sy = (yr.1 - yr.0) / h_px;
+        if sx > sy {
+            let mid = 0.5 * (yr.0 + yr.1);
+            yr = (mid - 0.5 * sx * h_px, mid + 0.5 * sx * h_px);
+        } else {
+            let mid = 0.5 * (xr.0 + xr.1);
+            xr = (mid - 0.5 * sy * w_px, mid + 0.5 * sy * w_px);
+        }
+    }
+    (xr, yr)
+}
+
+fn draw_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    p: &Panel,
+) -> Result<(), String>
+where
+    DB::ErrorType: 'static,
+{
+    let (w, h) = area.dim_in_pixel();
+    let (xr, yr) = ranges(
+        p,
+        f64::from(w.saturating_sub(120)),
+        f64::from(h.saturating_sub(110)),
+    );
+    let mut chart = ChartBuilder::on(area)
+        .caption(&p.title, (FONT, 22).into_font().style(FontStyle::Bold))
+        .margin(12)
+        .x_label_area_size(50)
+        .y_label_area_size(80)
+        .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc(&p.x_label)
+        .y_desc(&p.y_label)
+        .label_style((FONT, 15))
+        .axis_desc_style((FONT, 17))
+        .light_line_style(RGBColor(235, 235, 235))
+        .bold_line_style(RGBColor(205, 205, 205))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    let inside = |&(x, y): &(f64, f64)| x >= xr.0 && x <= xr.1 && y >= yr.0 && y <= yr.1;
+    for l in &p.lines {
+        let c = l.color;
+        let pts: Vec<(f64, f64)> =
+            if p.window.is_some() && matches!(l.style, Style::Dots | Style::Markers) {
+                l.points.iter().copied().filter(inside).collect()
+            } else {
+                l.points.clone()
+            };
+        let anno = match l.style {
+            Style::Solid => chart.draw_series(LineSeries::new(pts, c.stroke_width(2))),
+            Style::Thin => chart.draw_series(LineSeries::new(pts, c.stroke_width(1))),
+            Style::Dashed => {
+                chart.draw_series(DashedLineSeries::new(pts, 10, 6, c.stroke_width(2)))
+            }
+            Style::Dotted => chart.draw_series(DashedLineSeries::new(pts, 3, 4, c.stroke_width(3))),
+            Style::Dots => {
+                chart.draw_series(pts.into_iter().map(move |q| Circle::new(q, 1, c.filled())))
+            }
+            Style::Markers => {
+                chart.draw_series(pts.into_iter().map(move |q| Circle::new(q, 7, c.filled())))
+            }
+        }
+        .map_err(|e| e.to_string())?;
+        if l.label.is_empty() {
+            continue;
+        }
+        match l.style {
+            Style::Dots | Style::Markers => {
+                anno.label(l.label.as_str())
+                    .legend(move |(x, y)| Circle::new((x + 12, y), 4, c.filled()));
+            }
+            Style::Thin => {
+                anno.label(l.label.as_str()).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(1))
+                });
+            }
+            _ => {
+                anno.label(l.label.as_str()).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(2))
+                });
+            }
+        }
+    }
+    chart
+        .configure_series_labels()
+        .label_font((FONT, 15))
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(160, 160, 160))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(|e| e.to_string())?;
+    Ok(())
+}
+
+/// Draws `panels` side by side (`columns`) in rows into one PNG.
+pub fn write_figure(
+    path: &Path,
+    title: &str,
+    panels: &[Panel],
+    columns: usize,
+    size: (u32, u32),
+) -> Result<(), PaperError> {
+    let err = |reason: String| PaperError::Figure {
+        path: path.to_path_buf(),
+        reason,
+    };
+    fonts().map_err(err)?;
+    let root = BitMapBackend::new(path, size).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    let body = root
+        .titled(title, (FONT, 26).into_font().style(FontStyle::Bold))
+        .map_err(|e| err(e.to_string()))?;
+    let columns = columns.max(1);
+    let rows = panels.len().div_ceil(columns);
+    let areas = body.split_evenly((rows, columns));
+    for (area, p) in areas.iter().zip(panels) {
+        draw_panel(area, p).map_err(err)?;
+    }
+    root.present().map_err(|e| err(e.to_string()))?;
+    Ok(())
+}
