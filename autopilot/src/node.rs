@@ -82,6 +82,10 @@ pub struct Report {
     pub innovation_pass_fraction: Option<f64>,
     pub estimator_stats: Option<EstimatorStats>,
     pub gcs: GcsStats,
+    /// What the ground-station links' decoders skipped (all links together).
+    pub gcs_link_bad_crc: u64,
+    pub gcs_link_truncated: u64,
+    pub gcs_link_unknown_ids: u64,
     /// Flight mode at exit (PX4 name).
     pub mode: &'static str,
     pub mission_items: usize,
@@ -303,6 +307,9 @@ pub fn run(
         link_unknown_ids: s.unknown_id,
         score: ap.score(),
         gcs: gcs.stats(),
+        gcs_link_bad_crc: gcs_decoders.iter().map(|d| d.stats.bad_crc).sum(),
+        gcs_link_truncated: gcs_decoders.iter().map(|d| d.stats.truncated).sum(),
+        gcs_link_unknown_ids: gcs_decoders.iter().map(|d| d.stats.unknown_id).sum(),
         mode: ap.commander().mode().name(),
         mission_items: gcs.plan().mission.len(),
         fence_items: gcs.plan().fence.len(),

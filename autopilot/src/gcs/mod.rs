@@ -158,7 +158,9 @@ impl GcsServer {
 
     /// Says something to every ground station (STATUSTEXT).
     pub fn say(&mut self, sev: Severity, text: &str) {
-        self.send(Dest::All, telemetry::statustext(sev, text));
+        for m in telemetry::statustext_chunks(sev, text) {
+            self.send(Dest::All, m);
+        }
     }
 
     /// The commander's events: STATUSTEXT, MISSION_ITEM_REACHED, MISSION_CURRENT, and an

@@ -350,8 +350,8 @@ pub fn autopilot_version() -> MavMessage {
     })
 }
 
-pub fn statustext(sev: Severity, text: &str) -> MavMessage {
-    let severity = match sev {
+fn severity(sev: Severity) -> MavSeverity {
+    match sev {
         Severity::Emergency => MavSeverity::MAV_SEVERITY_EMERGENCY,
         Severity::Alert => MavSeverity::MAV_SEVERITY_ALERT,
         Severity::Critical => MavSeverity::MAV_SEVERITY_CRITICAL,
@@ -359,16 +359,55 @@ pub fn statustext(sev: Severity, text: &str) -> MavMessage {
         Severity::Warning => MavSeverity::MAV_SEVERITY_WARNING,
         Severity::Notice => MavSeverity::MAV_SEVERITY_NOTICE,
         Severity::Info => MavSeverity::MAV_SEVERITY_INFO,
-    };
-    // 50 bytes; longer texts are cut at a character boundary.
+    }
+}
+
+/// One STATUSTEXT of at most 50 bytes; longer texts are cut at a character boundary.
+pub fn statustext(sev: Severity, text: &str) -> MavMessage {
     let mut end = text.len().min(50);
     while !text.is_char_boundary(end) {
         end -= 1;
     }
     MavMessage::STATUSTEXT(STATUSTEXT_DATA {
-        severity,
+        severity: severity(sev),
         text: text[..end].into(),
         id: 0,
         chunk_seq: 0,
     })
+}
+
+/// A text of any length as STATUSTEXT chunks (MAVLink 2): one message with id 0 when it fits
+/// in 50 bytes, else chunks of at most 50 bytes (cut at character boundaries) sharing a
+/// non-zero id, numbered by chunk_seq; the last chunk is shorter than 50 bytes (an empty one
+/// ends a text whose length is a multiple of 50), as MAVSDK, MAVProxy and QGC reassemble.
+pub fn statustext_chunks(sev: Severity, text: &str) -> Vec<MavMessage> {
+    use std::sync::atomic::{AtomicU16, Ordering};
+    static NEXT_ID: AtomicU16 = AtomicU16::new(1);
+    if text.len() <= 50 {
+        return vec![statustext(sev, text)];
+    }
+    let mut id = NEXT_ID.fetch_add(1, Ordering::Relaxed);
+    if id == 0 {
+        id = NEXT_ID.fetch_add(1, Ordering::Relaxed);
+    }
+    let mut out = Vec::new();
+    let mut rest = text;
+    // Ends after a chunk shorter than 50 bytes (possibly empty); at most 256 chunks.
+    while out.len() < 256 {
+        let mut end = rest.len().min(50);
+        while !rest.is_char_boundary(end) {
+            end -= 1;
+        }
+        out.push(MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+            severity: severity(sev),
+            text: rest[..end].into(),
+            id,
+            chunk_seq: out.len() as u8,
+        }));
+        rest = &rest[end..];
+        if end < 50 {
+            break;
+        }
+    }
+    out
 }

@@ -1,0 +1,68 @@
+//! More real ground-station clients against the real binaries over UDP: the native MAVSDK 4.x
+//! binding (`import mavsdk`, not the gRPC API) and MAVProxy driven headless. Each test runs its
+//! own `sitl` serving ground stations on its own port and data directory.
+
+use std::time::Duration;
+
+use tests::clients::{free_udp_port, repo_root, run_client, scratch, ServingSitl};
+
+fn serve(name: &str, port: u16) -> ServingSitl {
+    let dir = scratch(name);
+    let link = format!("udpout:127.0.0.1:{port}");
+    let args: Vec<String> = vec![
+        "--data-dir".into(),
+        dir.join("data").display().to_string(),
+        "--gcs".into(),
+        link,
+        "--speed".into(),
+        "8".into(),
+    ];
+    ServingSitl::start(env!("CARGO_BIN_EXE_sitl").as_ref(), &dir, &args)
+}
+
+fn check(name: &str, sitl: &mut ServingSitl, ok: bool, out: &str) {
+    let summary = sitl.stop(Duration::from_secs(10));
+    assert!(
+        ok,
+        "{name} client failed:\n{out}\n--- sitl ---\n{}",
+        sitl.log()
+    );
+    assert_ne!(
+        summary["outcome"],
+        "crashed",
+        "the vehicle crashed:\n{}",
+        sitl.log()
+    );
+}
+
+#[test]
+fn mavsdk_native_binding_takes_off_lands_and_flies_a_mission_with_rtl() {
+    let port = free_udp_port();
+    let mut sitl = serve("mavsdk-native", port);
+    let (ok, out) = run_client(
+        "mavsdk_native.py",
+        &[port.to_string()],
+        Duration::from_secs(170),
+    );
+    check("MAVSDK native", &mut sitl, ok, &out);
+    let plan = std::fs::read_to_string(sitl.dir.join("data/plan.plan")).expect("plan saved");
+    assert!(plan.contains("\"command\": 16"), "{plan}");
+}
+
+#[test]
+fn mavproxy_headless_loads_lists_and_saves_a_wpl_mission_identically() {
+    let port = free_udp_port();
+    // The survey example is laid out around the default home 47.397742,8.545594,488.
+    let mut sitl = serve("mavproxy", port);
+    let wpl = repo_root().join("missions/examples/survey-lawnmower.waypoints");
+    let (ok, out) = run_client(
+        "mavproxy_wp.py",
+        &[
+            port.to_string(),
+            sitl.dir.display().to_string(),
+            wpl.display().to_string(),
+        ],
+        Duration::from_secs(90),
+    );
+    check("MAVProxy", &mut sitl, ok, &out);
+}

@@ -1,0 +1,114 @@
+//! The vehicle's mission and command services against misbehaving and lossy ground links
+//! (pymavlink, tests/python/gcs/robustness.py). Each case runs its own `sitl` on its own port.
+
+use std::time::Duration;
+
+use tests::clients::{free_udp_port, run_client, scratch, ServingSitl};
+
+/// Runs robustness.py CASE against a fresh sitl; returns the client output and the summary.
+fn run_case(case: &str, limit: Duration) -> (String, serde_json::Value) {
+    let port = free_udp_port();
+    let dir = scratch(&format!("robust-{case}"));
+    let args: Vec<String> = vec![
+        "--data-dir".into(),
+        dir.join("data").display().to_string(),
+        "--gcs".into(),
+        format!("udpout:127.0.0.1:{port}"),
+        "--speed".into(),
+        "8".into(),
+    ];
+    let mut sitl = ServingSitl::start(env!("CARGO_BIN_EXE_sitl").as_ref(), &dir, &args);
+    let (ok, out) = run_client("robustness.py", &[case.into(), port.to_string()], limit);
+    let summary = sitl.stop(Duration::from_secs(10));
+    assert!(
+        ok,
+        "robustness.py {case} failed:\n{out}\n--- sitl ---\n{}",
+        sitl.log()
+    );
+    assert_ne!(
+        summary["outcome"],
+        "crashed",
+        "the vehicle crashed:\n{}",
+        sitl.log()
+    );
+    (out, summary)
+}
+
+#[test]
+fn unsupported_mission_command_is_nacked_and_the_old_plan_kept() {
+    let (_, s) = run_case("unsupported", Duration::from_secs(60));
+    assert!(
+        s["autopilot_report"]["gcs"]["uploads_rejected"].as_u64() >= Some(1),
+        "{s}"
+    );
+}
+
+#[test]
+fn abandoned_upload_is_cancelled_within_3_s_and_the_old_plan_kept() {
+    let (_, s) = run_case("abandoned", Duration::from_secs(60));
+    assert!(
+        s["autopilot_report"]["gcs"]["uploads_timed_out"].as_u64() >= Some(1),
+        "{s}"
+    );
+}
+
+#[test]
+fn mission_count_above_capacity_gets_no_space() {
+    run_case("nospace", Duration::from_secs(60));
+}
+
+#[test]
+fn nan_and_out_of_range_coordinates_get_invalid_param_naming_the_item() {
+    let (_, s) = run_case("badcoords", Duration::from_secs(60));
+    assert!(
+        s["autopilot_report"]["gcs"]["uploads_rejected"].as_u64() >= Some(3),
+        "{s}"
+    );
+}
+
+#[test]
+fn upload_through_a_lossy_link_completes_or_fails_cleanly() {
+    run_case("lossy", Duration::from_secs(120));
+}
+
+#[test]
+fn unknown_command_long_gets_command_ack_unsupported() {
+    let (_, s) = run_case("unknowncmd", Duration::from_secs(60));
+    assert!(
+        s["autopilot_report"]["gcs"]["commands_unsupported"].as_u64() >= Some(1),
+        "{s}"
+    );
+}
+
+#[test]
+fn corrupt_unknown_and_truncated_frames_during_a_hover_are_counted_and_ignored() {
+    let (out, s) = run_case("garbage", Duration::from_secs(120));
+    let sent = |k: &str| -> u64 {
+        out.split_whitespace()
+            .find_map(|w| w.strip_prefix(&format!("{k}=")))
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("no {k}= in:\n{out}"))
+    };
+    let gcs = &s["autopilot_report"]["gcs"];
+    // Frames with a valid CRC but an undecodable payload are counted as such ...
+    assert_eq!(
+        gcs["undecodable"].as_u64(),
+        Some(sent("undecodable")),
+        "{s}"
+    );
+    // ... bad-CRC, truncated and unknown-id frames in the ground-station links' counters ...
+    let ap = &s["autopilot_report"];
+    let counted = |k: &str| ap[k].as_u64().unwrap_or_else(|| panic!("no {k}: {s}"));
+    assert!(counted("gcs_link_bad_crc") >= sent("bad_crc"), "{s}");
+    assert!(counted("gcs_link_truncated") >= 1, "{s}");
+    assert!(counted("gcs_link_unknown_ids") >= sent("unknown_id"), "{s}");
+    // ... and none of it counts as frames (only the client's few commands and the
+    // undecodable ones do).
+    let garbage = sent("bad_crc") + sent("truncated") + sent("unknown_id");
+    let frames = gcs["frames"].as_u64().expect("gcs.frames");
+    assert!(
+        frames < sent("undecodable") + 50,
+        "garbage counted as frames ({frames}, {garbage} bad sent): {s}"
+    );
+    assert_eq!(s["autopilot_report"]["outcome"], "stopped", "{s}");
+}
