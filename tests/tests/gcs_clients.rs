@@ -4,7 +4,7 @@
 
 use std::time::Duration;
 
-use tests::clients::{free_udp_port, repo_root, run_client, scratch, ServingSitl};
+use tests::clients::{free_tcp_port, free_udp_port, repo_root, run_client, scratch, ServingSitl};
 
 fn serve(name: &str, port: u16) -> ServingSitl {
     let dir = scratch(name);
@@ -65,4 +65,34 @@ fn mavproxy_headless_loads_lists_and_saves_a_wpl_mission_identically() {
         Duration::from_secs(90),
     );
     check("MAVProxy", &mut sitl, ok, &out);
+}
+
+#[test]
+fn several_ground_stations_on_udpout_udpin_and_tcpin_are_each_answered_on_their_own_link() {
+    let (p_out, p_in, p_tcp) = (free_udp_port(), free_udp_port(), free_tcp_port());
+    let dir = scratch("multi-link");
+    let args: Vec<String> = vec![
+        "--data-dir".into(),
+        dir.join("data").display().to_string(),
+        "--gcs".into(),
+        format!("udpout:127.0.0.1:{p_out}"),
+        "--gcs".into(),
+        format!("udpin:127.0.0.1:{p_in}"),
+        "--gcs".into(),
+        format!("tcpin:127.0.0.1:{p_tcp}"),
+        "--speed".into(),
+        "4".into(),
+    ];
+    let mut sitl = ServingSitl::start(env!("CARGO_BIN_EXE_sitl").as_ref(), &dir, &args);
+    let (ok, out) = run_client(
+        "multi_link.py",
+        &[p_out.to_string(), p_in.to_string(), p_tcp.to_string()],
+        Duration::from_secs(60),
+    );
+    sitl.stop(Duration::from_secs(10));
+    assert!(
+        ok,
+        "multi_link.py failed:\n{out}\n--- sitl ---\n{}",
+        sitl.log()
+    );
 }

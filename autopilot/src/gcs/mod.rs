@@ -101,6 +101,8 @@ pub struct GcsServer {
     params_dirty: bool,
     commands: Vec<CommandRecord>,
     mission_current_dirty: bool,
+    /// Messages a command asked for, sent right after its COMMAND_ACK (as PX4 does).
+    after_ack: Vec<(Dest, MavMessage)>,
 }
 
 impl GcsServer {
@@ -114,6 +116,7 @@ impl GcsServer {
             params_dirty: false,
             commands: Vec::new(),
             mission_current_dirty: false,
+            after_ack: Vec::new(),
         }
     }
 
@@ -642,13 +645,13 @@ impl GcsServer {
                     .get(link)
                     .and_then(|l| l.intervals.get(&id).copied())
                     .unwrap_or_else(|| telemetry::default_interval(id));
-                self.send(
+                self.after_ack.push((
                     Dest::Link(link),
                     MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA {
                         interval_us: interval.map_or(-1, |d| d.as_micros() as i32),
                         message_id: id as u16,
                     }),
-                );
+                ));
                 Ok(CommandOutcome::Accepted)
             }
             _ => Err(MavResult::MAV_RESULT_UNSUPPORTED),
@@ -666,6 +669,9 @@ impl GcsServer {
             self.stats.commands_unsupported += 1;
         }
         self.ack(link, from, cmd, result);
+        for (dest, m) in std::mem::take(&mut self.after_ack) {
+            self.send(dest, m);
+        }
         if let Some(w) = why {
             self.say(Severity::Critical, &w);
         }
@@ -691,7 +697,7 @@ impl GcsServer {
         }
         match telemetry::build(id, ap, 0) {
             Some(m) => {
-                self.send(Dest::Link(link), m);
+                self.after_ack.push((Dest::Link(link), m));
                 Ok(CommandOutcome::Accepted)
             }
             None if MavMessage::default_message_from_id(id).is_some() => {

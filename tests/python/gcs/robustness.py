@@ -408,6 +408,44 @@ def main_garbage():
     print("OK")
 
 
+def case_prearm(m):
+    """Arming before the estimator is ready: DENIED with a STATUSTEXT saying why."""
+    m.mav.command_long_send(1, 1, ml.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    ack = recv(m, "COMMAND_ACK", 3, lambda a: a.command == ml.MAV_CMD_COMPONENT_ARM_DISARM)
+    if ack is None or ack.result not in (ml.MAV_RESULT_DENIED, ml.MAV_RESULT_TEMPORARILY_REJECTED):
+        fail(f"arming right after boot was not refused: {ack}")
+    seen, text = statustexts(m, 3, lambda t: "Arming denied" in t)
+    if text is None:
+        fail(f"no STATUSTEXT giving the reason; saw {seen}")
+    print("refused:", text, flush=True)
+    wait_armable(m)
+    if command(m, ml.MAV_CMD_COMPONENT_ARM_DISARM, 1) != ml.MAV_RESULT_ACCEPTED:
+        fail("arming refused once ready")
+    # Armed on the ground without a take-off: auto-disarm (COM_DISARM_PRFLT).
+    wait_disarmed(m, 30)
+    print("armed when ready, auto-disarmed without take-off", flush=True)
+
+
+def case_store(m):
+    """Uploads a plan and sets a parameter (checked after a restart by `restored`)."""
+    baseline(m)
+    m.mav.param_set_send(1, 1, b"MPC_XY_CRUISE", 3.5, ml.MAV_PARAM_TYPE_REAL32)
+    p = recv(m, "PARAM_VALUE", 3, lambda p: p.param_id == "MPC_XY_CRUISE")
+    if p is None or abs(p.param_value - 3.5) > 1e-6:
+        fail(f"param set: {p}")
+    time.sleep(0.5)
+
+
+def case_restored(m):
+    """After a restart with the same data directory: the plan and the parameter are back."""
+    expect_plan(m, [wp(0, 10, 0), wp(1, 10, 10), wp(2, 0, 10)], "after restart")
+    m.mav.param_request_read_send(1, 1, b"MPC_XY_CRUISE", -1)
+    p = recv(m, "PARAM_VALUE", 3, lambda p: p.param_id == "MPC_XY_CRUISE")
+    if p is None or abs(p.param_value - 3.5) > 1e-6:
+        fail(f"parameter not restored: {p}")
+    print("parameter restored", p.param_value, flush=True)
+
+
 if case == "lossy":
     main_lossy()
 elif case == "garbage":
