@@ -164,44 +164,55 @@ where
     let inside = |&(x, y): &(f64, f64)| x >= xr.0 && x <= xr.1 && y >= yr.0 && y <= yr.1;
     for l in &p.lines {
         let c = l.color;
-        let pts: Vec<(f64, f64)> =
-            if p.window.is_some() && matches!(l.style, Style::Dots | Style::Markers) {
-                l.points.iter().copied().filter(inside).collect()
-            } else {
-                l.points.clone()
-            };
-        let anno = match l.style {
-            Style::Solid => chart.draw_series(LineSeries::new(pts, c.stroke_width(2))),
-            Style::Thin => chart.draw_series(LineSeries::new(pts, c.stroke_width(1))),
-            Style::Dashed => {
-                chart.draw_series(DashedLineSeries::new(pts, 10, 6, c.stroke_width(2)))
+        // In a zoom, lines are cut where they leave the window (plotters would draw them along
+        // the border) and markers outside it dropped.
+        let runs: Vec<Vec<(f64, f64)>> = if p.window.is_some() {
+            let mut runs = vec![Vec::new()];
+            for q in &l.points {
+                if inside(q) {
+                    runs.last_mut().unwrap().push(*q);
+                } else if !runs.last().unwrap().is_empty() {
+                    runs.push(Vec::new());
+                }
             }
-            Style::Dotted => chart.draw_series(DashedLineSeries::new(pts, 3, 4, c.stroke_width(3))),
-            Style::Dots => {
-                chart.draw_series(pts.into_iter().map(move |q| Circle::new(q, 1, c.filled())))
+            runs
+        } else {
+            vec![l.points.clone()]
+        };
+        for (k, pts) in runs.into_iter().enumerate() {
+            if k > 0 && pts.is_empty() {
+                continue;
             }
-            Style::Markers => {
-                chart.draw_series(pts.into_iter().map(move |q| Circle::new(q, 7, c.filled())))
+            let anno =
+                match l.style {
+                    Style::Solid => chart.draw_series(LineSeries::new(pts, c.stroke_width(2))),
+                    Style::Thin => chart.draw_series(LineSeries::new(pts, c.stroke_width(1))),
+                    Style::Dashed => {
+                        chart.draw_series(DashedLineSeries::new(pts, 10, 6, c.stroke_width(2)))
+                    }
+                    Style::Dotted => {
+                        chart.draw_series(DashedLineSeries::new(pts, 3, 4, c.stroke_width(3)))
+                    }
+                    Style::Dots => chart
+                        .draw_series(pts.into_iter().map(move |q| Circle::new(q, 1, c.filled()))),
+                    Style::Markers => chart
+                        .draw_series(pts.into_iter().map(move |q| Circle::new(q, 7, c.filled()))),
+                }
+                .map_err(|e| e.to_string())?;
+            if l.label.is_empty() || k > 0 {
+                continue;
             }
-        }
-        .map_err(|e| e.to_string())?;
-        if l.label.is_empty() {
-            continue;
-        }
-        match l.style {
-            Style::Dots | Style::Markers => {
-                anno.label(l.label.as_str())
-                    .legend(move |(x, y)| Circle::new((x + 12, y), 4, c.filled()));
-            }
-            Style::Thin => {
-                anno.label(l.label.as_str()).legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(1))
-                });
-            }
-            _ => {
-                anno.label(l.label.as_str()).legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(2))
-                });
+            let width = if l.style == Style::Thin { 1 } else { 2 };
+            match l.style {
+                Style::Dots | Style::Markers => {
+                    anno.label(l.label.as_str())
+                        .legend(move |(x, y)| Circle::new((x + 12, y), 4, c.filled()));
+                }
+                _ => {
+                    anno.label(l.label.as_str()).legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(width))
+                    });
+                }
             }
         }
     }

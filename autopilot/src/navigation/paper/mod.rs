@@ -144,8 +144,9 @@ pub struct Sample {
 pub struct RunMetrics {
     pub max_abs_dz_m: f64,
     pub rms_dz_m: f64,
-    /// Per waypoint: (max |dZ|, RMS dZ) within `near_radius_m`.
-    pub near: Vec<(f64, f64)>,
+    /// Per waypoint: (max |dZ|, RMS dZ) within `near_radius_m`; `None` when the vehicle never
+    /// came that close (a fly-by turn cutting inside).
+    pub near: Vec<Option<(f64, f64)>>,
     /// Per turn (A, B): largest excursion outside the turn on the next leg, m.
     pub overshoot_m: Vec<f64>,
     /// Largest distance from the desired polyline, m.
@@ -378,10 +379,12 @@ fn metrics(
                 .filter(|s| (truth(s) - w).norm() <= opts.near_radius_m)
                 .map(|s| s.dz_true_m)
                 .collect();
-            (
-                dz.iter().fold(0.0f64, |m, d| m.max(d.abs())),
-                rms(dz.iter().copied()),
-            )
+            (!dz.is_empty()).then(|| {
+                (
+                    dz.iter().fold(0.0f64, |m, d| m.max(d.abs())),
+                    rms(dz.iter().copied()),
+                )
+            })
         })
         .collect();
     // Turn at waypoint i (between track i and i + 1): the outside is right of a left turn.
@@ -510,18 +513,18 @@ impl PaperReport {
         for r in &self.runs {
             let m = &r.metrics;
             s.push_str(&format!(
-                "{:>5.0} {:>8} {:>14} | {:>7.1} {:>6.1} | {:>6.1} {:>6.1} {:>6.1} | {:>6.1} {:>6.1} {:>6.1} | {:>6.1} {:>6.1} | {:>7.1} | {} {} | {}\n",
+                "{:>5.0} {:>8} {:>14} | {:>7.1} {:>6.1} | {} {} {} | {} {} {} | {:>6.1} {:>6.1} | {:>7.1} | {} {} | {}\n",
                 r.speed_mps,
                 r.strategy.name(),
                 r.source.name(),
                 m.max_abs_dz_m,
                 m.rms_dz_m,
-                m.near[0].0,
-                m.near[1].0,
-                m.near[2].0,
-                m.near[0].1,
-                m.near[1].1,
-                m.near[2].1,
+                fmt_opt(m.near[0].map(|n| n.0), 6, 1),
+                fmt_opt(m.near[1].map(|n| n.0), 6, 1),
+                fmt_opt(m.near[2].map(|n| n.0), 6, 1),
+                fmt_opt(m.near[0].map(|n| n.1), 6, 1),
+                fmt_opt(m.near[1].map(|n| n.1), 6, 1),
+                fmt_opt(m.near[2].map(|n| n.1), 6, 1),
                 m.overshoot_m[0],
                 m.overshoot_m[1],
                 m.max_path_deviation_m,
@@ -539,15 +542,19 @@ fn en(p: [f64; 2]) -> (f64, f64) {
 }
 
 fn desired_line() -> Line {
-    Line::new(
-        "desired path",
-        figures::DESIRED,
-        Style::Solid,
-        std::iter::once(START_M)
-            .chain(WAYPOINTS_M)
-            .map(en)
-            .collect(),
-    )
+    // Densely sampled, so that a zoom window still shows the legs that cross it.
+    let corners: Vec<[f64; 2]> = std::iter::once(START_M).chain(WAYPOINTS_M).collect();
+    let mut pts = Vec::new();
+    for w in corners.windows(2) {
+        let (a, b) = (Vector2::from(w[0]), Vector2::from(w[1]));
+        let n = ((b - a).norm() / 10.0).ceil().max(1.0) as usize;
+        pts.extend((0..n).map(|k| {
+            let p = a + (b - a) * (k as f64 / n as f64);
+            en([p.x, p.y])
+        }));
+    }
+    pts.push(en(*corners.last().unwrap()));
+    Line::new("desired path", figures::DESIRED, Style::Solid, pts)
 }
 
 fn waypoint_markers() -> Line {
@@ -660,13 +667,18 @@ fn write_figures(report: &PaperReport, dir: &Path) -> Result<Vec<PathBuf>, Paper
                 s.name()
             )));
             // Fig. 9: enlarged near B.
-            let b = WAYPOINTS_M[1];
-            let half = 0.15 * 4000.0;
+            // Between B and the closest the vehicle came to it.
+            let b = Vector2::from(WAYPOINTS_M[1]);
+            let closest = r
+                .samples
+                .iter()
+                .map(|x| Vector2::from(x.truth_m))
+                .min_by(|p, q| (p - b).norm().total_cmp(&(q - b).norm()))
+                .unwrap_or(b);
+            let mid = 0.5 * (b + closest);
+            let half = (0.6 * (closest - b).norm() + 150.0).max(300.0);
             let mut zoom = layers(plan("Enlarged near B"));
-            zoom.window = Some((
-                (b[1] - half, b[1] + half),
-                (b[0] - 1.4 * half, b[0] + 0.6 * half),
-            ));
+            zoom.window = Some(((mid.y - half, mid.y + half), (mid.x - half, mid.x + half)));
             let path = dir.join(format!("fig8_9_kalman_{v:.0}mps_{}.png", s.name()));
             figures::write_figure(
                 &path,
