@@ -13,7 +13,13 @@
 //!     if g.finished { /* the last waypoint was reached; the setpoint holds on it */ }
 //! }
 //! f.set_cruise_speed(v_mps)?;                         // DO_CHANGE_SPEED / MPC_XY_CRUISE
+//! let off_path_m = f.path_deviation_m(&nav_state.pos_ned_m); // for a "max cross-track" score
 //! ```
+//!
+//! `g.cross_track_m` is seed 1's dZ against the leg being flown (LEFT positive; the flight-log
+//! record `CrossTrackRecord::cross_track_m` is positive RIGHT, i.e. `-dZ`). Right after a fly-by
+//! switch it jumps to the offset from the new leg (`d sin(theta)` for an anticipation `d`), by
+//! definition; [`PathFollower::path_deviation_m`] is the distance from the whole path instead.
 //!
 //! * **Inputs.** Waypoints in the local NED frame (m), each with an acceptance radius (m, > 0)
 //!   and an optional speed (m/s) for the leg that ends at it (else the cruise speed). The first
@@ -514,6 +520,27 @@ impl PathFollower {
 
     pub fn finished(&self) -> bool {
         self.finished
+    }
+
+    /// The path as a polyline: the start, then every waypoint.
+    pub fn polyline(&self) -> Vec<Vector3<f64>> {
+        self.tracks
+            .first()
+            .map(|t| t.from_ned_m)
+            .into_iter()
+            .chain(self.waypoints.iter().map(|w| w.pos_ned_m))
+            .collect()
+    }
+
+    /// Distance of `pos_ned_m` from the whole path (its closed segments), m. Unlike dZ, which is
+    /// measured against the leg being flown and jumps by `d sin(theta)` at a fly-by switch,
+    /// this is what a person sees as "off the path": a fly-by corner cut or a fly-over
+    /// overshoot. 0 without waypoints.
+    pub fn path_deviation_m(&self, pos_ned_m: &Vector3<f64>) -> f64 {
+        if self.waypoints.is_empty() {
+            return 0.0;
+        }
+        super::track::distance_to_polyline_m(&self.polyline(), pos_ned_m)
     }
 
     /// The fly-by switching distance at waypoint `i` as used by [`Self::update`], m.
@@ -1272,6 +1299,16 @@ mod tests {
                 assert_eq!(order, vec![0, 1, 2], "{trajectory} {switching}");
             }
         }
+    }
+
+    #[test]
+    fn path_deviation_is_the_distance_from_the_polyline() {
+        let mut f = PathFollower::new(GuidanceParams::default()).unwrap();
+        f.set_legs(&square(1.0), Vector3::new(0.0, 0.0, -10.0))
+            .unwrap();
+        assert_eq!(f.polyline().len(), 5);
+        assert!((f.path_deviation_m(&Vector3::new(10.0, 0.5, -10.0)) - 0.5).abs() < 1e-12);
+        assert!((f.path_deviation_m(&Vector3::new(19.0, 1.0, -10.0)) - 1.0).abs() < 1e-12);
     }
 
     #[test]
