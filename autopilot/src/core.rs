@@ -138,6 +138,9 @@ pub struct Autopilot {
     last_gps: Option<GpsFix>,
     last_sensors: Option<SensorFrame>,
     last_nav: Option<NavState>,
+    /// True distance from the mission path while a waypoint run is flown: max, sum of squares,
+    /// samples.
+    cross_track: (f64, f64, u64),
 }
 
 /// Seconds the estimate must have been valid before arming is allowed (settling on the ground).
@@ -235,6 +238,7 @@ impl Autopilot {
             last_gps: None,
             last_sensors: None,
             last_nav: None,
+            cross_track: (0.0, 0.0, 0),
             airframe,
             params,
         }
@@ -408,6 +412,12 @@ impl Autopilot {
                 landed,
             },
         );
+        if let Some(d) = true_pos.and_then(|tp| self.commander.path_deviation_m(&tp)) {
+            let c = &mut self.cross_track;
+            c.0 = c.0.max(d);
+            c.1 += d * d;
+            c.2 += 1;
+        }
         self.armed = self.commander.armed();
         if self.armed && !was_armed {
             self.controller.reset();
@@ -565,6 +575,13 @@ impl Autopilot {
         }
         let max = 4.0 * self.airframe.max_thrust_per_rotor_n();
         (self.last_thrust_n / max).clamp(0.0, 1.0)
+    }
+
+    /// Max and RMS of the true distance from the mission path over the waypoint runs flown
+    /// (None before any).
+    pub fn cross_track_summary(&self) -> Option<(f64, f64)> {
+        let (max, sumsq, n) = self.cross_track;
+        (n > 0).then(|| (max, (sumsq / n as f64).sqrt()))
     }
 
     pub fn last_gps(&self) -> Option<&GpsFix> {

@@ -68,6 +68,9 @@ pub struct Report {
     pub landed_at_s: Option<f64>,
     /// Simulation time of the first arming.
     pub armed_at_s: Option<f64>,
+    /// True distance from the planned path over the waypoint runs of missions, m.
+    pub max_cross_track_m: Option<f64>,
+    pub rms_cross_track_m: Option<f64>,
     pub frames: u64,
     pub duplicate_frames: u64,
     pub simulator_restarts: u64,
@@ -299,6 +302,8 @@ pub fn run(
         sim_time_s: last_time.unwrap_or(0) as f64 * 1e-6,
         landed_at_s: ap.landed_at_s(),
         armed_at_s,
+        max_cross_track_m: ap.cross_track_summary().map(|c| c.0),
+        rms_cross_track_m: ap.cross_track_summary().map(|c| c.1),
         frames,
         duplicate_frames: duplicates,
         simulator_restarts: restarts,

@@ -130,3 +130,59 @@ fn sitl_mission_with_a_bad_file_says_what_is_wrong() {
         .unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("cannot read mission file"));
 }
+
+#[test]
+fn the_20m_square_at_5ms_in_5ms_wind_stays_within_1m_of_the_track_through_the_mission_protocol() {
+    let plan = tests::clients::repo_root().join("missions/examples/square-20m.plan");
+    let (code, s, err) = sitl_run(
+        "mission-square-wind",
+        &[
+            "--mission",
+            plan.to_str().unwrap(),
+            "--wind",
+            "5:270",
+            "--no-gcs",
+        ],
+    );
+    assert_eq!(code, 0, "{s}\n{err}");
+    assert_eq!(s["estimator"], "eskf");
+    assert_eq!(s["waypoints_reached"], s["waypoints_total"], "{err}");
+    let max = s["max_cross_track_m"].as_f64().expect("max_cross_track_m");
+    let rms = s["rms_cross_track_m"].as_f64().expect("rms_cross_track_m");
+    assert!(max <= 1.0, "max cross-track {max} m (rms {rms} m)");
+    assert!(rms < max && rms > 0.0, "rms {rms}");
+}
+
+#[test]
+fn sitl_replays_seed_1_section_iv_with_figures_and_a_table() {
+    let dir = scratch("qball-paper");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_sitl"))
+        .args(["--scenario", "qball-paper", "--work-dir"])
+        .arg(dir.join("fig"))
+        .arg("--summary-json")
+        .arg(dir.join("s.json"))
+        .output()
+        .unwrap();
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for needle in ["   75   fly-by", "  100 fly-over", "noise + KF"] {
+        assert!(table.contains(needle), "{needle:?} not in\n{table}");
+    }
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("s.json")).unwrap()).unwrap();
+    let figures = s["figures"].as_array().unwrap();
+    assert!(figures.len() >= 6, "{s}");
+    for f in figures {
+        let p = std::path::Path::new(f.as_str().unwrap());
+        let bytes = std::fs::read(p).unwrap();
+        assert!(
+            bytes.starts_with(b"\x89PNG") && bytes.len() > 10_000,
+            "{}",
+            p.display()
+        );
+    }
+}

@@ -20,7 +20,9 @@ use missions::item::{MissionItem, MissionPosition};
 use nalgebra::Vector3;
 use serde::Serialize;
 
+use crate::navigation::guidance::{GuidanceParams, PathFollower, TrajectoryKind, Waypoint};
 use crate::navigation::mission::{Altitude, DoEffect, Loiter, MissionSequence, NavStep};
+use crate::navigation::switching::WaypointSwitch;
 use crate::navigation::trajectory::MinJerkSegment;
 use crate::types::{NavState, PositionSetpoint};
 pub use mode::FlightMode;
@@ -245,6 +247,13 @@ enum StepExec {
         until_s: f64,
         pos: Vector3<f64>,
     },
+    /// Following a run of waypoints with [`Commander::path`] (fly-by/fly-over, trajectory).
+    Path,
+    /// Holding at a waypoint already reported (its hold time), then on to the next item.
+    HoldThere {
+        until_s: f64,
+        pos: Vector3<f64>,
+    },
     /// Flying to the landing point, then landing.
     LandAt(Move),
     Landing,
@@ -298,6 +307,32 @@ pub struct Commander {
     local: Option<LocalFrame>,
     /// The caller's pre-arm verdict (None = ready).
     prearm_failure: Option<String>,
+    /// The waypoint run being flown.
+    path: Option<PathRun>,
+    /// dZ and path deviation of the latest step on a waypoint run.
+    cross_track: Option<CrossTrack>,
+}
+
+/// A run of mission waypoints flown as one path.
+#[derive(Debug, Clone)]
+struct PathRun {
+    follower: PathFollower,
+    seqs: Vec<u16>,
+    speeds: Vec<Option<f64>>,
+    last_hold_s: f64,
+    last_pos: Vector3<f64>,
+}
+
+/// Seed 1's signed lateral deviation from the current leg (dZ, left positive) and the
+/// distance from the whole planned path, from the navigation state.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CrossTrack {
+    pub dz_m: f64,
+    pub path_deviation_m: f64,
+    /// Distance to the waypoint being flown to, m.
+    pub wp_distance_m: f64,
+    /// Seq of that waypoint.
+    pub target_seq: u16,
 }
 
 impl Commander {
@@ -319,6 +354,8 @@ impl Commander {
             nav: None,
             local: None,
             prearm_failure: Some("no navigation state yet".into()),
+            path: None,
+            cross_track: None,
         }
     }
 
@@ -1031,6 +1068,11 @@ impl Commander {
                 }
             }
             NavStep::Waypoint {
+                loiter: Loiter::No,
+                yaw_deg: None,
+                ..
+            } if self.start_path(from).is_some() => StepExec::Path,
+            NavStep::Waypoint {
                 position,
                 acceptance_radius_m,
                 yaw_deg,
@@ -1076,6 +1118,69 @@ impl Commander {
                 ))
             }
             NavStep::Return { .. } => StepExec::Return(self.start_rtl()),
+        }
+    }
+
+    /// Builds the path follower for the waypoint run at the current item; `None` when it
+    /// cannot (no home, no run, or the follower refused the legs: then the waypoint is flown as
+    /// a single move).
+    fn start_path(&mut self, from: Vector3<f64>) -> Option<()> {
+        let run = self.mission.waypoint_run(64);
+        if run.is_empty() {
+            return None;
+        }
+        let mut legs = Vec::with_capacity(run.len());
+        for w in &run {
+            legs.push(Waypoint {
+                pos_ned_m: self.mission_ned(&w.position)?,
+                acceptance_radius_m: w
+                    .acceptance_radius_m
+                    .unwrap_or(self.params.acceptance_radius_m)
+                    .max(0.1),
+                speed_mps: w.speed_mps.or(self.cruise_override),
+            });
+        }
+        let params = GuidanceParams {
+            switching: if self.params.fly_over {
+                WaypointSwitch::FlyOver
+            } else {
+                WaypointSwitch::FlyBy
+            },
+            trajectory: if self.params.min_jerk {
+                TrajectoryKind::MinJerk
+            } else {
+                TrajectoryKind::ConstantVelocity
+            },
+            cruise_speed_mps: self.cruise_mps(),
+            max_climb_mps: self.params.max_climb_mps,
+            max_descent_mps: self.params.max_descent_mps,
+            ..GuidanceParams::default()
+        };
+        let mut follower = PathFollower::new(params).ok()?;
+        follower.set_legs(&legs, from).ok()?;
+        let last = run.last().expect("non-empty");
+        self.path = Some(PathRun {
+            follower,
+            seqs: run.iter().map(|w| w.seq).collect(),
+            speeds: run.iter().map(|w| w.speed_mps).collect(),
+            last_hold_s: last.hold_s,
+            last_pos: legs.last().expect("non-empty").pos_ned_m,
+        });
+        Some(())
+    }
+
+    /// The latest cross-track deviation while flying a waypoint run.
+    pub fn cross_track(&self) -> Option<&CrossTrack> {
+        self.cross_track.as_ref()
+    }
+
+    /// Distance of `pos` from the waypoint run being flown (to score the true position).
+    pub fn path_deviation_m(&self, pos: &Vector3<f64>) -> Option<f64> {
+        match self.activity {
+            Activity::Mission(Some(StepExec::Path)) => {
+                self.path.as_ref().map(|p| p.follower.path_deviation_m(pos))
+            }
+            _ => None,
         }
     }
 
@@ -1157,6 +1262,58 @@ impl Commander {
                             return Some((sp, false));
                         }
                     }
+                }
+                StepExec::Path => {
+                    let Some(run) = self.path.as_mut() else {
+                        exec = None;
+                        continue;
+                    };
+                    let g = run.follower.update(t_s, nav);
+                    let target = g.target.unwrap_or(0).min(run.seqs.len() - 1);
+                    let wp = run.follower.waypoints()[target].pos_ned_m;
+                    self.cross_track = Some(CrossTrack {
+                        dz_m: g.cross_track_m,
+                        path_deviation_m: run.follower.path_deviation_m(&nav.pos_ned_m),
+                        wp_distance_m: (wp - nav.pos_ned_m).norm(),
+                        target_seq: run.seqs[target],
+                    });
+                    let mut reached = None;
+                    let mut speed = None;
+                    if let Some(i) = g.reached {
+                        reached = Some(run.seqs[i]);
+                        speed = run.speeds.get(i + 1).copied().flatten();
+                    }
+                    let finished = g.finished;
+                    let (hold_s, last_pos) = (run.last_hold_s, run.last_pos);
+                    if let Some(seq) = reached {
+                        self.reached(seq);
+                        self.mission.advance_past(seq);
+                        self.events.push(VehicleEvent::MissionCurrent);
+                        if speed.is_some() {
+                            self.cruise_override = speed;
+                        }
+                    }
+                    if finished {
+                        self.path = None;
+                        self.cross_track = None;
+                        self.last_setpoint =
+                            Some(PositionSetpoint::hold(last_pos, g.setpoint.yaw_rad));
+                        exec = (hold_s > 0.0).then_some(StepExec::HoldThere {
+                            until_s: t_s + hold_s,
+                            pos: last_pos,
+                        });
+                        continue;
+                    }
+                    self.activity = Activity::Mission(Some(StepExec::Path));
+                    return Some((g.setpoint, false));
+                }
+                StepExec::HoldThere { until_s, pos } => {
+                    if t_s >= until_s {
+                        exec = None;
+                        continue;
+                    }
+                    self.activity = Activity::Mission(Some(step));
+                    return Some((PositionSetpoint::hold(pos, self.current_yaw()), false));
                 }
                 StepExec::Delay { until_s, pos } => {
                     if t_s >= until_s {

@@ -28,6 +28,7 @@ pub const DEFAULT_STREAMS: &[(u32, u64)] = &[
     (BATTERY_STATUS_DATA::ID, 1000),
     (VFR_HUD_DATA::ID, 250),
     (MISSION_CURRENT_DATA::ID, 1000),
+    (NAV_CONTROLLER_OUTPUT_DATA::ID, 250),
     (SYSTEM_TIME_DATA::ID, 1000),
 ];
 
@@ -274,6 +275,15 @@ pub fn build(id: u32, ap: &Autopilot, unix_us: u64) -> Option<MavMessage> {
             })
         }
         MISSION_CURRENT_DATA::ID => mission_current(ap),
+        NAV_CONTROLLER_OUTPUT_DATA::ID => {
+            // Seed 1's dZ as xtrack_error (PX4 sign: positive right of the track, i.e. -dZ).
+            let x = ap.commander().cross_track()?;
+            MavMessage::NAV_CONTROLLER_OUTPUT(NAV_CONTROLLER_OUTPUT_DATA {
+                xtrack_error: -x.dz_m as f32,
+                wp_dist: x.wp_distance_m.round().clamp(0.0, 65535.0) as u16,
+                ..Default::default()
+            })
+        }
         SYSTEM_TIME_DATA::ID => MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
             time_unix_usec: unix_us,
             time_boot_ms: t_ms,

@@ -68,6 +68,17 @@ pub enum Loiter {
     Unlimited,
 }
 
+/// One waypoint of a [`MissionSequence::waypoint_run`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunWaypoint {
+    pub seq: u16,
+    pub position: MissionPosition,
+    pub acceptance_radius_m: Option<f64>,
+    pub hold_s: f64,
+    /// Speed of the leg ending here set by a DO_CHANGE_SPEED before it in the run.
+    pub speed_mps: Option<f64>,
+}
+
 /// A DO item's effect, for the commander to apply.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum DoEffect {
@@ -254,6 +265,53 @@ impl MissionSequence {
         None
     }
 
+    /// The run of waypoints from the current item (which must be a NAV_WAYPOINT): consecutive
+    /// NAV_WAYPOINTs with only DO_CHANGE_SPEED items between them, ending at the first
+    /// waypoint with a hold time or before any other item. These are flown as one path (so
+    /// that fly-by switching can anticipate the turns).
+    pub fn waypoint_run(&self, max: usize) -> Vec<RunWaypoint> {
+        let mut out = Vec::new();
+        let mut speed = None;
+        for (i, item) in self.items.iter().enumerate().skip(self.current) {
+            match item {
+                MissionItem::NavWaypoint {
+                    position,
+                    hold_s,
+                    acceptance_radius_m,
+                    ..
+                } => {
+                    out.push(RunWaypoint {
+                        seq: i as u16,
+                        position: *position,
+                        acceptance_radius_m: *acceptance_radius_m,
+                        hold_s: *hold_s,
+                        speed_mps: speed,
+                    });
+                    if *hold_s > 0.0 || out.len() >= max {
+                        break;
+                    }
+                }
+                MissionItem::DoChangeSpeed {
+                    speed_type: SpeedType::Groundspeed | SpeedType::Airspeed,
+                    speed_mps,
+                    ..
+                } if !out.is_empty() => match speed_mps {
+                    ChangeTo::Value(v) if *v > 0.0 => speed = Some(*v),
+                    ChangeTo::VehicleDefault => speed = None,
+                    _ => {}
+                },
+                _ => break,
+            }
+        }
+        out
+    }
+
+    /// Moves the current item past `seq` (a waypoint of a run reached) without touching the
+    /// DO_JUMP counters.
+    pub fn advance_past(&mut self, seq: u16) {
+        self.current = (usize::from(seq) + 1).min(self.items.len());
+    }
+
     /// The step at the current item is done: move past it; returns its seq.
     pub fn complete(&mut self) -> u16 {
         let seq = self.current as u16;
@@ -347,6 +405,37 @@ mod tests {
         assert_eq!(step.seq(), 2);
         assert_eq!(fx[0], DoEffect::CruiseSpeed(Some(3.0)));
         assert!(matches!(fx[1], DoEffect::NotExecuted(2000, 1)));
+    }
+
+    #[test]
+    fn a_waypoint_run_spans_speed_changes_and_ends_at_a_hold_or_another_item() {
+        let speed = |v| MissionItem::DoChangeSpeed {
+            speed_type: SpeedType::Groundspeed,
+            speed_mps: ChangeTo::Value(v),
+            throttle_pct: ChangeTo::NoChange,
+        };
+        let mut held = wp(3.0);
+        if let MissionItem::NavWaypoint { hold_s, .. } = &mut held {
+            *hold_s = 2.0;
+        }
+        let s = MissionSequence::new(vec![
+            wp(0.0),
+            speed(3.0),
+            wp(1.0),
+            held,
+            wp(4.0),
+            MissionItem::NavReturnToLaunch,
+        ]);
+        let run = s.waypoint_run(50);
+        assert_eq!(run.iter().map(|w| w.seq).collect::<Vec<_>>(), vec![0, 2, 3]);
+        assert_eq!(run[1].speed_mps, Some(3.0));
+        assert_eq!(run[0].speed_mps, None);
+        let mut s = s;
+        s.advance_past(3);
+        assert_eq!(
+            s.waypoint_run(50).iter().map(|w| w.seq).collect::<Vec<_>>(),
+            vec![4]
+        );
     }
 
     #[test]

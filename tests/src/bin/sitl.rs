@@ -13,7 +13,7 @@ use tests::{launch, sibling_binary_dir, LaunchOptions, Summary};
 #[derive(Debug, Parser)]
 #[command(
     version,
-    after_help = "Examples:\n  sitl --scenario hover\n  sitl --scenario box --vehicle qball-x4 --controller se3 --summary-json out/box.json\n  sitl --scenario hover --wind 5:270:1 --speed 1\n\nScenarios: hover (take off to 2 m, hold 10 s, land), step-z and step-xy (1 m steps),\nbox (a 3 m square). Vehicles: x500 (default), qball-x4, crazyflie, or a vehicle file."
+    after_help = "Examples:\n  sitl --mission missions/examples/default.plan\n  sitl --scenario hover\n  sitl --scenario box --vehicle qball-x4 --controller se3 --summary-json out/box.json\n  sitl --scenario hover --wind 5:270:1 --speed 1\n\nScenarios: hover (take off to 2 m, hold 10 s, land), step-z and step-xy (1 m steps),\nbox (a 3 m square), qball-paper (seed 1 section IV replayed: PNG figures and a table).\nWithout --scenario or --mission: serve ground stations in real time. Vehicles: x500 (default), qball-x4, crazyflie, or a vehicle file."
 )]
 struct Args {
     /// Bring-up scenario: hover, step-z, step-xy, box. Without one, both processes run and the
@@ -88,6 +88,9 @@ async fn main() {
 
 async fn real_main() -> Result<i32> {
     let args = Args::parse();
+    if args.scenario.as_deref() == Some("qball-paper") {
+        return qball_paper(&args);
+    }
     if let Some(s) = &args.scenario {
         if let Err(e) = missions::scenario::Scenario::builtin(s) {
             bail!(e);
@@ -183,6 +186,8 @@ async fn real_main() -> Result<i32> {
         if let (Some(a), Some(l)) = (ap["armed_at_s"].as_f64(), ap["landed_at_s"].as_f64()) {
             summary.mission_time_s = Some(l - a);
         }
+        summary.max_cross_track_m = ap["max_cross_track_m"].as_f64();
+        summary.rms_cross_track_m = ap["rms_cross_track_m"].as_f64();
         let result = flown.lock().expect("lock").take();
         match result {
             Some(Ok(o)) => {
@@ -214,6 +219,41 @@ async fn real_main() -> Result<i32> {
         let _ = std::fs::remove_dir_all(&opts.work_dir);
     }
     Ok(summary.exit_code())
+}
+
+/// Seed 1 section IV replayed (no processes: a 2-D point-mass aircraft with the same guidance,
+/// switching and Kalman filter code as the quadrotor); figures under `--work-dir` (default
+/// out/qball-paper), the table on stdout.
+fn qball_paper(args: &Args) -> Result<i32> {
+    use autopilot::navigation::paper::{self, PaperOptions};
+    let out = args
+        .work_dir
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out/qball-paper"));
+    eprintln!(
+        "sitl: replaying seed 1 section IV (A-B-C at 75 and 100 m/s, fly-by and fly-over, dead reckoning and Kalman filter), seed {}",
+        args.seed
+    );
+    let report = paper::run(&PaperOptions {
+        seed: args.seed,
+        out_dir: Some(out.clone()),
+        ..PaperOptions::default()
+    })?;
+    print!("{}", report.table());
+    for f in &report.figures {
+        eprintln!("sitl: wrote {}", f.display());
+    }
+    if let Some(path) = &args.summary_json {
+        let v = serde_json::json!({
+            "scenario": "qball-paper",
+            "seed": args.seed,
+            "outcome": "completed",
+            "figures": report.figures,
+            "table": report.table(),
+        });
+        std::fs::write(path, serde_json::to_string_pretty(&v)?)?;
+    }
+    Ok(0)
 }
 
 fn print_summary(s: &Summary) {
