@@ -60,6 +60,10 @@ async def main():
     items = [item(home.latitude_deg + n * k, home.longitude_deg + e * kl) for n, e in offsets]
     await drone.mission.set_return_to_launch_after_mission(True)
     await drone.mission.upload_mission(MissionPlan(items))
+    # Arm once the vehicle reports armable again after the landing (as a careful script does).
+    async for h in drone.telemetry.health():
+        if h.is_armable:
+            break
     await drone.action.arm()
     await drone.mission.start_mission()
     last = None

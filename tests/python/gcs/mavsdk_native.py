@@ -89,6 +89,9 @@ for a, b in zip(items, got):
         fail(f"downloaded item differs: {vars(a)} vs {vars(b)}")
 print("download matches", flush=True)
 
+# As a careful script does: arm only once the vehicle says it is armable again (the estimator
+# re-checks its sensors after the landing).
+until("armable again", 30, healthy)
 t0 = time.time()
 action.arm()
 mission.start_mission()
