@@ -1375,3 +1375,246 @@ impl Commander {
         self.touchdown(t_s);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::UnitQuaternion;
+
+    const HOME: Geodetic = Geodetic {
+        lat_deg: 47.397742,
+        lon_deg: 8.545594,
+        alt_amsl_m: 488.0,
+    };
+
+    /// A vehicle that is exactly where the commander asks (landing: sinks at the commanded
+    /// rate until the ground at z = 0).
+    struct Rig {
+        c: Commander,
+        local: LocalFrame,
+        pos: Vector3<f64>,
+        t: f64,
+        landing_on_ground: bool,
+    }
+
+    impl Rig {
+        fn new() -> Self {
+            Self {
+                c: Commander::new(NavParams::default()),
+                local: LocalFrame::new(HOME),
+                pos: Vector3::zeros(),
+                t: 0.0,
+                landing_on_ground: false,
+            }
+        }
+
+        fn step(&mut self, dt: f64) -> Demand {
+            self.t += dt;
+            let nav = NavState {
+                time_us: (self.t * 1e6) as u64,
+                pos_ned_m: self.pos,
+                vel_ned_mps: Vector3::zeros(),
+                attitude: UnitQuaternion::identity(),
+                rates_frd_radps: Vector3::zeros(),
+            };
+            let d = self.c.update(
+                self.t,
+                &nav,
+                &StepContext {
+                    local: &self.local,
+                    prearm_failure: None,
+                    landed: self.landing_on_ground,
+                },
+            );
+            match d {
+                Demand::Fly { setpoint, landing } => {
+                    if let Some(v) = setpoint.climb_override_mps {
+                        self.pos.x = setpoint.pos_ned_m.x;
+                        self.pos.y = setpoint.pos_ned_m.y;
+                        self.pos.z = (self.pos.z + v * dt).min(0.0);
+                    } else {
+                        self.pos = setpoint.pos_ned_m;
+                    }
+                    self.landing_on_ground = landing && self.pos.z >= -1e-9;
+                }
+                _ => self.landing_on_ground = false,
+            }
+            d
+        }
+
+        /// Steps until `f` holds; panics after `limit_s`.
+        fn until(&mut self, limit_s: f64, what: &str, f: impl Fn(&Self) -> bool) {
+            let end = self.t + limit_s;
+            while !f(self) {
+                assert!(
+                    self.t < end,
+                    "{what}: not within {limit_s} s (pos {:?}, mode {})",
+                    self.pos,
+                    self.c.mode()
+                );
+                self.step(0.02);
+            }
+        }
+
+        fn texts(&mut self) -> Vec<String> {
+            self.c
+                .drain_events()
+                .into_iter()
+                .filter_map(|e| match e {
+                    VehicleEvent::Text(_, t) => Some(t),
+                    _ => None,
+                })
+                .collect()
+        }
+    }
+
+    fn wp(local: &LocalFrame, n: f64, e: f64, alt: f64) -> MissionItem {
+        let g = local.to_geodetic(&Vector3::new(n, e, 0.0));
+        MissionItem::NavWaypoint {
+            position: MissionPosition::relative_home(g.lat_deg, g.lon_deg, alt),
+            hold_s: 0.0,
+            acceptance_radius_m: Some(1.0),
+            pass_radius_m: 0.0,
+            yaw_deg: None,
+        }
+    }
+
+    #[test]
+    fn return_climbs_to_rtl_return_alt_flies_home_lands_and_disarms() {
+        let mut r = Rig::new();
+        r.step(0.02);
+        assert_eq!(
+            r.c.command(VehicleCommand::Arm { force: false }),
+            CommandOutcome::Accepted
+        );
+        r.c.command(VehicleCommand::Takeoff { alt_amsl_m: None });
+        r.until(30.0, "takeoff", |r| {
+            r.c.mode() == FlightMode::Hold && r.c.in_air()
+        });
+        assert!((r.pos.z + NavParams::default().takeoff_alt_m).abs() < 0.01);
+        // Move away, then return.
+        let away = HOME_OFFSET;
+        r.c.command(VehicleCommand::Reposition {
+            lat_lon: Some({
+                let g = r.local.to_geodetic(&away);
+                (g.lat_deg, g.lon_deg)
+            }),
+            alt_amsl_m: None,
+            yaw_rad: None,
+        });
+        r.until(30.0, "reposition", |r| {
+            (r.pos - Vector3::new(away.x, away.y, r.pos.z)).norm() < 0.01
+        });
+        assert_eq!(
+            r.c.command(VehicleCommand::Return),
+            CommandOutcome::Accepted
+        );
+        let rtl_alt = NavParams::default().rtl_return_alt_m;
+        // Climb first, above the start point: horizontal position unchanged until at altitude.
+        r.until(30.0, "climb", |r| r.pos.z <= -rtl_alt + 0.01);
+        assert!((r.pos.x - away.x).abs() < 0.01 && (r.pos.y - away.y).abs() < 0.01);
+        r.until(60.0, "return", |r| {
+            r.pos.x.abs() < 0.01 && r.pos.y.abs() < 0.01
+        });
+        assert!(
+            (r.pos.z + rtl_alt).abs() < 0.01,
+            "returns at RTL_RETURN_ALT"
+        );
+        r.until(120.0, "landing", |r| {
+            r.c.landed_state() == LandedState::OnGround
+        });
+        assert!(r.c.armed(), "motors idle until COM_DISARM_LAND");
+        r.until(5.0, "auto-disarm", |r| !r.c.armed());
+        let texts = r.texts();
+        assert!(
+            texts.iter().any(|t| t.contains("Disarmed (landed)")),
+            "{texts:?}"
+        );
+    }
+
+    const HOME_OFFSET: Vector3<f64> = Vector3::new(20.0, 10.0, 0.0);
+
+    #[test]
+    fn a_mission_without_takeoff_climbs_first_pauses_resumes_and_reports_each_item_once() {
+        let mut r = Rig::new();
+        r.step(0.02);
+        let l = r.local;
+        r.c.set_mission(vec![
+            wp(&l, 10.0, 0.0, 5.0),
+            wp(&l, 10.0, 10.0, 5.0),
+            wp(&l, 0.0, 10.0, 5.0),
+            MissionItem::NavReturnToLaunch,
+        ]);
+        assert_eq!(
+            r.c.command(VehicleCommand::SetMode(FlightMode::Mission)),
+            CommandOutcome::Accepted
+        );
+        r.c.command(VehicleCommand::Arm { force: false });
+        r.until(30.0, "initial climb", |r| {
+            r.pos.z <= -NavParams::default().takeoff_alt_m + 0.01
+        });
+        let mut reached = Vec::new();
+        let collect = |r: &mut Rig, reached: &mut Vec<u16>| {
+            for e in r.c.drain_events() {
+                if let VehicleEvent::ItemReached(s) = e {
+                    reached.push(s);
+                }
+            }
+        };
+        r.until(60.0, "first waypoint", |r| r.c.mission_status().0 >= 1);
+        collect(&mut r, &mut reached);
+        // Pause: the vehicle holds where it is.
+        r.c.command(VehicleCommand::SetMode(FlightMode::Hold));
+        assert_eq!(r.c.mission_status().2, MissionProgress::Paused);
+        let held = r.pos;
+        for _ in 0..200 {
+            r.step(0.02);
+        }
+        assert!((r.pos - held).norm() < 1e-9, "holds while paused");
+        // Resume from the current item.
+        r.c.command(VehicleCommand::SetMode(FlightMode::Mission));
+        r.until(300.0, "mission end", |r| {
+            r.c.mission_status().2 == MissionProgress::Complete
+        });
+        collect(&mut r, &mut reached);
+        assert_eq!(
+            reached,
+            vec![0, 1, 2, 3],
+            "each item reached once, in order"
+        );
+        r.until(10.0, "disarm after the RTL landing", |r| !r.c.armed());
+    }
+
+    #[test]
+    fn arming_is_refused_with_the_reason_and_takeoff_needs_arming() {
+        let mut r = Rig::new();
+        let nav = NavState {
+            time_us: 0,
+            pos_ned_m: Vector3::zeros(),
+            vel_ned_mps: Vector3::zeros(),
+            attitude: UnitQuaternion::identity(),
+            rates_frd_radps: Vector3::zeros(),
+        };
+        r.c.update(
+            0.0,
+            &nav,
+            &StepContext {
+                local: &r.local,
+                prearm_failure: Some("estimator not ready (GPS not healthy)"),
+                landed: false,
+            },
+        );
+        match r.c.command(VehicleCommand::Arm { force: false }) {
+            CommandOutcome::Denied(why) => assert!(why.contains("GPS"), "{why}"),
+            other => panic!("{other:?}"),
+        }
+        assert!(matches!(
+            r.c.command(VehicleCommand::Takeoff { alt_amsl_m: None }),
+            CommandOutcome::Denied(_)
+        ));
+        assert_eq!(
+            r.c.command(VehicleCommand::Arm { force: true }),
+            CommandOutcome::Accepted
+        );
+    }
+}
