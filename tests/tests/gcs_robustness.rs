@@ -8,11 +8,16 @@ use tests::clients::{free_udp_port, run_client, scratch, ServingSitl};
 /// Runs robustness.py CASE against a fresh sitl; returns the client output and the summary.
 fn run_case(case: &str, limit: Duration) -> (String, serde_json::Value) {
     let dir = scratch(&format!("robust-{case}"));
-    run_case_in(case, &dir, limit)
+    run_case_in(case, &dir, limit, "8")
 }
 
 /// Same, with a given scratch directory (its `data/` is the autopilot's data directory).
-fn run_case_in(case: &str, dir: &std::path::Path, limit: Duration) -> (String, serde_json::Value) {
+fn run_case_in(
+    case: &str,
+    dir: &std::path::Path,
+    limit: Duration,
+    speed: &str,
+) -> (String, serde_json::Value) {
     let port = free_udp_port();
     let args: Vec<String> = vec![
         "--data-dir".into(),
@@ -20,7 +25,7 @@ fn run_case_in(case: &str, dir: &std::path::Path, limit: Duration) -> (String, s
         "--gcs".into(),
         format!("udpout:127.0.0.1:{port}"),
         "--speed".into(),
-        "8".into(),
+        speed.into(),
     ];
     let mut sitl = ServingSitl::start(env!("CARGO_BIN_EXE_sitl").as_ref(), dir, &args);
     let (ok, out) = run_client("robustness.py", &[case.into(), port.to_string()], limit);
@@ -120,14 +125,17 @@ fn corrupt_unknown_and_truncated_frames_during_a_hover_are_counted_and_ignored()
 
 #[test]
 fn arming_is_refused_with_a_reason_until_ready_then_accepted_and_auto_disarmed() {
-    run_case("prearm", Duration::from_secs(90));
+    // Real time: the estimator needs about 8 s of simulated time before arming is allowed,
+    // far more than the client needs to start and ask, even on a loaded machine.
+    let dir = scratch("robust-prearm");
+    run_case_in("prearm", &dir, Duration::from_secs(120), "1");
 }
 
 #[test]
 fn the_plan_and_parameters_survive_an_autopilot_restart() {
     let dir = scratch("robust-restart");
-    run_case_in("store", &dir, Duration::from_secs(60));
+    run_case_in("store", &dir, Duration::from_secs(60), "8");
     let plan = std::fs::read_to_string(dir.join("data/plan.plan")).expect("plan stored");
     assert!(plan.contains("\"command\": 16"), "{plan}");
-    run_case_in("restored", &dir, Duration::from_secs(60));
+    run_case_in("restored", &dir, Duration::from_secs(60), "8");
 }
