@@ -217,6 +217,18 @@ pub async fn fly(socket: UdpSocket, plan: Plan, limit: Duration) -> Result<Missi
             break;
         }
     }
+    // SYS_STATUS (PREARM_CHECK) at 50 Hz of wall time instead of 2 Hz: at --speed max the
+    // default rate would leave tens of simulated seconds between readiness and arming.
+    let sys_status_id = 1.0;
+    let r = g
+        .command(
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            [sys_status_id, 20_000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        )
+        .await?;
+    if r != MavResult::MAV_RESULT_ACCEPTED {
+        eprintln!("sitl: the vehicle refused a faster SYS_STATUS ({r:?}); arming may start late");
+    }
     for kind in [MissionType::Mission, MissionType::Fence, MissionType::Rally] {
         if plan.count(kind) > 0 || kind == MissionType::Mission {
             g.upload(&plan, kind).await?;

@@ -303,6 +303,12 @@ fn print_summary(s: &Summary) {
             p * 100.0
         );
     }
+    if let (Some(max), Some(rms)) = (s.max_cross_track_m, s.rms_cross_track_m) {
+        eprintln!("  cross-track        max {max:.3} m, rms {rms:.3} m (true distance from the planned path)");
+    }
+    if let Some(t) = s.mission_time_s {
+        eprintln!("  mission time       {t:.1} s from arming to disarming");
+    }
     if let Some(v) = s.max_touchdown_speed_mps {
         eprintln!("  touchdown          {v:.2} m/s");
     }
