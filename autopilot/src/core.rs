@@ -24,7 +24,7 @@ use crate::estimation::eskf::EstimatorFrontEnd;
 use crate::navigation::scenario::{Guidance, Phase, ScenarioRunner};
 use crate::params::{AutopilotParams, StateSourceKind};
 use crate::score::{EstimatorScore, EstimatorSummary, ScoreSummary, TrackingScore};
-use crate::types::{MotorCommands, NavState, PositionSetpoint, ThrustTorque};
+use crate::types::{ControlStages, MotorCommands, NavState, PositionSetpoint, ThrustTorque};
 
 /// Where the controllers' state comes from.
 #[derive(Debug)]
@@ -62,6 +62,9 @@ pub struct StepOutput {
     pub nav: Option<NavState>,
     pub guidance: Option<Guidance>,
     pub wrench: Option<ThrustTorque>,
+    /// The controller's setpoints below the position setpoint (velocity, attitude, rates), when
+    /// it ran this step (not on the ground or while disarmed).
+    pub stages: Option<ControlStages>,
     pub motors: MotorCommands,
 }
 
@@ -253,6 +256,7 @@ impl Autopilot {
                 nav,
                 guidance: None,
                 wrench: None,
+                stages: None,
                 motors,
             }
         };
@@ -311,16 +315,19 @@ impl Autopilot {
             return off(self, Some(nav));
         }
 
-        let wrench = if contact {
+        let (wrench, stages) = if contact {
             // On the ground: stop pushing against it.
             self.controller.reset();
-            ThrustTorque {
+            let floor = ThrustTorque {
                 torque_frd_nm: Vector3::zeros(),
                 thrust_n: self.thrust_floor_n,
-            }
+            };
+            (floor, None)
         } else {
-            self.controller
-                .update(&nav, &guidance.setpoint, dt, self.last_saturated)
+            let w = self
+                .controller
+                .update(&nav, &guidance.setpoint, dt, self.last_saturated);
+            (w, self.controller.stages())
         };
         let motors = self.mixer.mix(&wrench, dt);
         self.last_saturated = motors.saturated;
@@ -334,6 +341,7 @@ impl Autopilot {
             nav: Some(nav),
             guidance: Some(guidance),
             wrench: Some(wrench),
+            stages,
             motors,
         }
     }
@@ -459,6 +467,11 @@ impl Autopilot {
 
     pub fn scenario_name(&self) -> Option<&'static str> {
         self.scenario.as_ref().map(|s| s.name)
+    }
+
+    /// The scenario flown on its own, if any (its legs, for logs).
+    pub fn scenario(&self) -> Option<&Scenario> {
+        self.scenario.as_ref()
     }
 
     pub fn params(&self) -> &AutopilotParams {

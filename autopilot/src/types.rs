@@ -41,6 +41,15 @@ impl PositionSetpoint {
     }
 }
 
+/// The velocity loop's reference and output: what the position loop asked for (position error
+/// through its gain, plus the trajectory feed-forward, speed-limited) and the acceleration the
+/// velocity loop then demands (before the tilt and thrust limits).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VelocitySetpoint {
+    pub vel_ned_mps: Vector3<f64>,
+    pub acc_ned_mps2: Vector3<f64>,
+}
+
 /// Desired attitude and collective thrust (output of the position loop).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AttitudeSetpoint {
@@ -60,6 +69,17 @@ pub struct RateSetpoint {
 pub struct ThrustTorque {
     pub torque_frd_nm: Vector3<f64>,
     pub thrust_n: f64,
+}
+
+/// The setpoint at each stage of the cascade below the position setpoint, as computed in one
+/// control step (for logs and tests). The wrench is [`crate::StepOutput::wrench`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlStages {
+    pub velocity: VelocitySetpoint,
+    pub attitude: AttitudeSetpoint,
+    /// `None` for the SE(3) controller, which maps the attitude error straight to a torque
+    /// (its rate reference is zero: Lee et al.'s `w_des = 0`).
+    pub rates: Option<RateSetpoint>,
 }
 
 /// Per-motor commands 0..1 in wire order, and what the mixer had to give up.

@@ -19,7 +19,10 @@ use super::{
     attitude_from_z_and_yaw, collective_thrust, force_for_acceleration, limit_force, ThrustLimits,
 };
 use crate::params::ControlParams;
-use crate::types::{AttitudeSetpoint, NavState, PositionSetpoint, RateSetpoint, ThrustTorque};
+use crate::types::{
+    AttitudeSetpoint, ControlStages, NavState, PositionSetpoint, RateSetpoint, ThrustTorque,
+    VelocitySetpoint,
+};
 
 #[derive(Debug, Clone)]
 pub struct Cascade {
@@ -34,6 +37,10 @@ pub struct Cascade {
     max_rates_radps: Vector3<f64>,
     vel: [Pid; 3],
     rate: [Pid; 3],
+    /// The velocity loop's reference and output of the latest [`Self::position`].
+    velocity: Option<VelocitySetpoint>,
+    /// Every stage of the latest [`Self::update`].
+    stages: Option<ControlStages>,
 }
 
 impl Cascade {
@@ -78,12 +85,21 @@ impl Cascade {
             ),
             vel,
             rate,
+            velocity: None,
+            stages: None,
         }
     }
 
     pub fn reset(&mut self) {
         self.vel.iter_mut().for_each(Pid::reset);
         self.rate.iter_mut().for_each(Pid::reset);
+        self.velocity = None;
+        self.stages = None;
+    }
+
+    /// The setpoints of every stage in the latest [`Self::update`].
+    pub fn stages(&self) -> Option<ControlStages> {
+        self.stages
     }
 
     /// Outer loop: position and velocity to attitude and thrust.
@@ -112,6 +128,10 @@ impl Cascade {
             };
             acc[i] += self.vel[i].update(v_sp[i], s.vel_ned_mps[i], dt, hold);
         }
+        self.velocity = Some(VelocitySetpoint {
+            vel_ned_mps: v_sp,
+            acc_ned_mps2: acc,
+        });
         let (f, _) = limit_force(force_for_acceleration(self.mass_kg, &acc), &self.limits);
         let r = attitude_from_z_and_yaw(&(-f).normalize(), sp.yaw_rad);
         AttitudeSetpoint {
@@ -167,6 +187,11 @@ impl Cascade {
     ) -> ThrustTorque {
         let att = self.position(s, sp, dt);
         let rates = self.attitude(s, &att);
+        self.stages = self.velocity.map(|velocity| ControlStages {
+            velocity,
+            attitude: att,
+            rates: Some(rates),
+        });
         ThrustTorque {
             torque_frd_nm: self.rates(s, &rates, dt, saturated),
             thrust_n: att.thrust_n,

@@ -18,7 +18,7 @@ use link::GRAVITY_MPS2;
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::types::{NavState, PositionSetpoint, ThrustTorque};
+use crate::types::{ControlStages, NavState, PositionSetpoint, ThrustTorque};
 
 /// Which position/attitude controller flies.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -148,6 +148,14 @@ impl PositionController {
         match self {
             Self::Cascade(c) => c.reset(),
             Self::Se3(c) => c.reset(),
+        }
+    }
+
+    /// The setpoint at every stage of the latest [`Self::update`] (`None` after a reset).
+    pub fn stages(&self) -> Option<ControlStages> {
+        match self {
+            Self::Cascade(c) => c.stages(),
+            Self::Se3(c) => c.stages(),
         }
     }
 

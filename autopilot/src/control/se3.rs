@@ -12,13 +12,15 @@
 //! Gains are seed 2's normalised form (Table I units: 1/s^2 and 1/s). The integral term is held
 //! while the force is limited or the mixer saturates.
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
 use super::{
     attitude_from_z_and_yaw, collective_thrust, force_for_acceleration, limit_force, ThrustLimits,
 };
 use crate::params::ControlParams;
-use crate::types::{NavState, PositionSetpoint, ThrustTorque};
+use crate::types::{
+    AttitudeSetpoint, ControlStages, NavState, PositionSetpoint, ThrustTorque, VelocitySetpoint,
+};
 
 #[derive(Debug, Clone)]
 pub struct Se3 {
@@ -32,6 +34,8 @@ pub struct Se3 {
     kw: Vector3<f64>,
     integral: Vector3<f64>,
     integral_limit_m_s: f64,
+    /// Every stage of the latest [`Self::update`].
+    stages: Option<ControlStages>,
 }
 
 fn vee(m: &Matrix3<f64>) -> Vector3<f64> {
@@ -56,11 +60,19 @@ impl Se3 {
             kw: Vector3::from(p.se3_kw),
             integral: Vector3::zeros(),
             integral_limit_m_s: 5.0,
+            stages: None,
         }
     }
 
     pub fn reset(&mut self) {
         self.integral = Vector3::zeros();
+        self.stages = None;
+    }
+
+    /// The setpoints of every stage in the latest [`Self::update`]: the velocity reference is
+    /// the trajectory's (`e_v = v - v_ref`), the acceleration `r''_des` before the limits.
+    pub fn stages(&self) -> Option<ControlStages> {
+        self.stages
     }
 
     pub fn update(
@@ -82,10 +94,8 @@ impl Se3 {
                 - self.kd.component_mul(&e_v)
                 - self.ki.component_mul(integral)
         };
-        let (f, flags) = limit_force(
-            force_for_acceleration(self.mass_kg, &acc_des(&self.integral)),
-            &self.limits,
-        );
+        let acc_sp = acc_des(&self.integral);
+        let (f, flags) = limit_force(force_for_acceleration(self.mass_kg, &acc_sp), &self.limits);
         if !saturated && dt > 0.0 {
             for i in 0..3 {
                 let hold = if i < 2 {
@@ -116,10 +126,26 @@ impl Se3 {
         let w = s.rates_frd_radps;
         let e_w = w; // w_des = 0
         let alpha = -self.kr.component_mul(&e_r) - self.kw.component_mul(&e_w);
+        let thrust_n = collective_thrust(&f, &s.attitude, &self.limits);
+        let mut vel_ref = sp.vel_ff_ned_mps;
+        if let Some(down) = sp.climb_override_mps {
+            vel_ref.z = down;
+        }
+        self.stages = Some(ControlStages {
+            velocity: VelocitySetpoint {
+                vel_ned_mps: vel_ref,
+                acc_ned_mps2: acc_sp,
+            },
+            attitude: AttitudeSetpoint {
+                attitude: UnitQuaternion::from_rotation_matrix(&r_des),
+                thrust_n,
+            },
+            rates: None,
+        });
         ThrustTorque {
             torque_frd_nm: self.inertia.component_mul(&alpha)
                 + w.cross(&self.inertia.component_mul(&w)),
-            thrust_n: collective_thrust(&f, &s.attitude, &self.limits),
+            thrust_n,
         }
     }
 }
