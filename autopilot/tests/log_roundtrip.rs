@@ -17,6 +17,7 @@ use autopilot::log::{
 };
 use autopilot::types::{
     AttitudeSetpoint, MotorCommands, NavState, PositionSetpoint, RateSetpoint, ThrustTorque,
+    VelocitySetpoint,
 };
 use link::geo::{Geodetic, LocalFrame};
 use link::hil::{BaroSample, GpsFix, SensorFrame, TruthState};
@@ -428,6 +429,15 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
                 &PositionSetpointRecord::new(&psp),
             )
             .unwrap();
+            rec.record(
+                topics::SETPOINT_VELOCITY,
+                t_us,
+                &VelocitySetpointRecord::new(&VelocitySetpoint {
+                    vel_ned_mps: sp_vel,
+                    acc_ned_mps2: Vector3::zeros(),
+                }),
+            )
+            .unwrap();
             let asp = AttitudeSetpoint {
                 attitude: att,
                 thrust_n: 20.0 + noise.gauss(0.2),
@@ -586,6 +596,7 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
                     source_system: 255,
                     source_component: 190,
                     result: "ACCEPTED".into(),
+                    link: Some("udp:14550".into()),
                     detail: None,
                 },
             )
@@ -645,13 +656,8 @@ fn review_reads_back_the_numbers_of_a_synthetic_flight() {
     assert!(r.complete && r.cut_off.is_none());
     assert_eq!(r.metadata.get("vehicle").map(String::as_str), Some("x500"));
     assert_eq!(r.metadata.get("seed").map(String::as_str), Some("7"));
-    // The last message is the last IMU batch, stamped with its first sample.
-    approx(
-        r.duration_s,
-        60.0 - IMU_BATCH as f64 / RATE_HZ as f64,
-        1e-9,
-        "duration",
-    );
+    // The last messages are the baro and mag samples at 59.98 s (50 Hz).
+    approx(r.duration_s, 60.0 - 1.0 / 50.0, 1e-9, "duration");
 
     // Every topic is there, with its schema.
     for (topic, schema) in topics::all() {
@@ -674,7 +680,7 @@ fn review_reads_back_the_numbers_of_a_synthetic_flight() {
     );
     approx(
         r.topics["/estimator/state"].rate_hz().unwrap(),
-        50.0,
+        25.0,
         0.01,
         "estimator rate",
     );

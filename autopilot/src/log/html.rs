@@ -152,6 +152,13 @@ pub fn write_html(
         &report.gps_position_error,
     );
     let _ = writeln!(h, "</table>");
+    if let Some(e) = &report.estimator_attitude_error_deg {
+        let _ = writeln!(
+            h,
+            "<p>Estimator attitude (angle between estimate and truth): RMS {:.3} deg, max {:.3} deg (at {:.1} s).</p>",
+            e.rms, e.max_abs, e.max_at_s
+        );
+    }
     if let Some(c) = &report.cross_track {
         let _ = writeln!(
             h,

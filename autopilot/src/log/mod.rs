@@ -10,9 +10,15 @@
 //! * [`review()`] reads a file (also a cut-off one) into a [`ReviewReport`]; [`write_plots`] and
 //!   [`write_html`] draw it.
 //!
+//! * [`FlightLogger`] ([`flight`]) is what the node owns: one file per flight, fed each core
+//!   step, and the ground-station events ([`LogEvent`]).
+//! * [`command`] is `autopilot review FLIGHT.mcap [--plots DIR] [--html FILE] [--json]`.
+//!
 //! This module does I/O (files, and the wall clock for flushing) and sits beside the pure core:
-//! the node owns a recorder and feeds it what the core published each step.
+//! the node owns a logger and feeds it what the core published each step.
 
+pub mod command;
+pub mod flight;
 pub mod foxglove;
 pub mod html;
 pub mod plots;
@@ -22,6 +28,7 @@ pub mod review;
 pub mod schema;
 pub mod topics;
 
+pub use flight::{default_log_dir, FlightLogConfig, FlightLogger, LogEvent, LoggedFlight};
 pub use html::write_html;
 pub use plots::write_plots;
 pub use recorder::{

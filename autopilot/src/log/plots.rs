@@ -5,7 +5,7 @@
 //! |---|---|
 //! | `track_plan.png` | plan view, east vs north, equal scale: desired path (setpoints, green), true (red dotted), estimated (black), GPS measured (blue dots), mission targets (after seed 1 Figs. 8-9) |
 //! | `estimation_error.png` | estimate - truth per N/E/D axis over time with the filter's ±1 sigma, and the GPS error for comparison (after seed 1 Figs. 10-11) |
-//! | `altitude_velocity.png` | altitude and N/E/D velocity: setpoint, estimate, truth |
+//! | `altitude_velocity.png` | altitude and N/E/D velocity: setpoint (the velocity loop's, else the trajectory feed-forward), estimate, truth |
 //! | `attitude.png` | roll, pitch, yaw: setpoint, estimate, truth |
 //! | `tracking_error.png` | truth - position setpoint per axis, and the cross-track deviation |
 //! | `motors.png` | motor commands with saturated intervals shaded |
@@ -277,10 +277,38 @@ where
         .label_font((FONT, 15))
         .background_style(WHITE.mix(0.85))
         .border_style(RGBColor(160, 160, 160))
-        .position(SeriesLabelPosition::UpperRight)
+        .position(legend_corner(p, xr, yr))
         .draw()
         .map_err(|e| e.to_string())?;
     Ok(())
+}
+
+/// The corner whose quarter of the plot holds the fewest data points, so the legend hides as
+/// little as possible (upper right on a tie).
+fn legend_corner(p: &Panel, xr: (f64, f64), yr: (f64, f64)) -> SeriesLabelPosition {
+    let (w, h) = (xr.1 - xr.0, yr.1 - yr.0);
+    let corners = [
+        (SeriesLabelPosition::UpperRight, true, true),
+        (SeriesLabelPosition::UpperLeft, false, true),
+        (SeriesLabelPosition::LowerRight, true, false),
+        (SeriesLabelPosition::LowerLeft, false, false),
+    ];
+    let count = |right: bool, upper: bool| {
+        p.lines
+            .iter()
+            .flat_map(|l| l.points.iter())
+            .filter(|(x, y)| {
+                let fx = (x - xr.0) / w;
+                let fy = (y - yr.0) / h;
+                (if right { fx > 0.7 } else { fx < 0.3 })
+                    && (if upper { fy > 0.6 } else { fy < 0.4 })
+            })
+            .count()
+    };
+    corners
+        .into_iter()
+        .min_by_key(|(_, right, upper)| count(*right, *upper))
+        .map_or(SeriesLabelPosition::UpperRight, |(c, _, _)| c)
 }
 
 /// Draws `panels` stacked in one PNG at `path`.
@@ -371,7 +399,7 @@ pub fn write_plots(log: &FlightLog, dir: &Path) -> Result<Vec<PathBuf>, ReportEr
     )?;
     emit(
         "tracking_error.png",
-        "Tracking error (truth - setpoint) and cross-track",
+        "Tracking and cross-track error",
         tracking(log),
         ROW_HEIGHT,
     )?;
@@ -498,10 +526,14 @@ fn altitude_velocity(log: &FlightLog) -> Vec<Panel> {
     let mut panels = vec![
         Panel::new("Altitude above home", "time (s)", "altitude (m)")
             .line(Line::new(
-                "setpoint",
+                "setpoint (not while descending at a set speed)",
                 DESIRED,
                 Style::Solid,
-                series(&log.position_setpoints, |s| -s.pos_ned_m.z),
+                log.position_setpoints
+                    .iter()
+                    .filter(|(_, s)| s.climb_override_mps.is_none())
+                    .map(|(t, s)| (*t, -s.pos_ned_m.z))
+                    .collect(),
             ))
             .line(Line::new(
                 "truth",
@@ -525,12 +557,21 @@ fn altitude_velocity(log: &FlightLog) -> Vec<Panel> {
                 "time (s)",
                 &format!("{axis} velocity (m/s)"),
             )
-            .line(Line::new(
-                "setpoint feed-forward",
-                DESIRED,
-                Style::Solid,
-                series(&log.position_setpoints, |s| pick(&s.vel_ff_ned_mps)),
-            ))
+            .line(if log.velocity_setpoints.is_empty() {
+                Line::new(
+                    "setpoint feed-forward",
+                    DESIRED,
+                    Style::Solid,
+                    series(&log.position_setpoints, |s| pick(&s.vel_ff_ned_mps)),
+                )
+            } else {
+                Line::new(
+                    "velocity setpoint",
+                    DESIRED,
+                    Style::Solid,
+                    series(&log.velocity_setpoints, |s| pick(&s.vel_ned_mps)),
+                )
+            })
             .line(Line::new(
                 "truth",
                 TRUE,
@@ -579,16 +620,46 @@ fn attitude(log: &FlightLog) -> Vec<Panel> {
 
 fn tracking(log: &FlightLog) -> Vec<Panel> {
     let err = paired_errors(&log.truth, truth_pos, &log.position_setpoints, sp_pos);
-    let axis = |k: usize| err.iter().map(|(t, e)| (*t, e[k])).collect::<Vec<_>>();
+    // No vertical error while the vertical axis tracks a speed (a landing).
+    let speed_down: Vec<(f64, f64)> = log
+        .position_setpoints
+        .windows(2)
+        .filter(|w| w[0].1.climb_override_mps.is_some())
+        .map(|w| (w[0].0, w[1].0))
+        .collect();
+    let axis = |k: usize| {
+        err.iter()
+            .filter(|(t, _)| k < 2 || !speed_down.iter().any(|(a, b)| t >= a && t <= b))
+            .map(|(t, e)| (*t, e[k]))
+            .collect::<Vec<_>>()
+    };
+    let mut p = Panel::new(
+        "Position tracking error (shaded: not scored - a step's settling, the landing)",
+        "time (s)",
+        "truth - setpoint (m)",
+    )
+    .line(Line::new("north", MOTOR_COLORS[0], Style::Thin, axis(0)))
+    .line(Line::new("east", MOTOR_COLORS[1], Style::Thin, axis(1)))
+    .line(Line::new("down", MOTOR_COLORS[2], Style::Thin, axis(2)));
+    let mut from: Option<f64> = None;
+    for (t, s) in &log.position_setpoints {
+        match (s.is_scored(), from) {
+            (false, None) => from = Some(*t),
+            (true, Some(f)) => {
+                p.bands.push(Band { from: f, to: *t });
+                from = None;
+            }
+            _ => {}
+        }
+    }
+    if let (Some(f), Some((t, _))) = (from, log.position_setpoints.last()) {
+        p.bands.push(Band { from: f, to: *t });
+    }
+    if p.bands.is_empty() {
+        p.title = "Position tracking error".into();
+    }
     vec![
-        Panel::new(
-            "Position tracking error",
-            "time (s)",
-            "truth - setpoint (m)",
-        )
-        .line(Line::new("north", MOTOR_COLORS[0], Style::Thin, axis(0)))
-        .line(Line::new("east", MOTOR_COLORS[1], Style::Thin, axis(1)))
-        .line(Line::new("down", MOTOR_COLORS[2], Style::Thin, axis(2))),
+        p,
         Panel::new(
             "Deviation from the mission leg",
             "time (s)",

@@ -163,6 +163,31 @@ pub struct RecordingSummary {
     pub topics: BTreeMap<String, u64>,
 }
 
+/// FNV-1a for the topic-name map: SipHash's DoS resistance buys nothing for a fixed set of
+/// static names, and a lookup happens several times per recorded message.
+#[derive(Debug, Clone, Copy)]
+struct TopicHasher(u64);
+
+impl Default for TopicHasher {
+    fn default() -> Self {
+        Self(0xcbf2_9ce4_8422_2325)
+    }
+}
+
+impl std::hash::Hasher for TopicHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+
+    fn write(&mut self, bytes: &[u8]) {
+        for b in bytes {
+            self.0 = (self.0 ^ u64::from(*b)).wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+}
+
+type TopicMap<V> = HashMap<&'static str, V, std::hash::BuildHasherDefault<TopicHasher>>;
+
 #[derive(Debug)]
 struct ChannelState {
     id: u16,
@@ -177,7 +202,7 @@ pub struct FlightRecorder {
     writer: Writer<BufWriter<File>>,
     path: PathBuf,
     options: RecorderOptions,
-    channels: HashMap<&'static str, ChannelState>,
+    channels: TopicMap<ChannelState>,
     buf: Vec<u8>,
     last_flush: Instant,
     messages: u64,
@@ -245,7 +270,7 @@ impl FlightRecorder {
             writer,
             path,
             options,
-            channels: HashMap::new(),
+            channels: TopicMap::default(),
             buf: Vec::with_capacity(4096),
             last_flush: Instant::now(),
             messages: 0,
@@ -280,6 +305,28 @@ impl FlightRecorder {
         time_us: u64,
         message: &M,
     ) -> Result<bool, RecorderError> {
+        self.write(topic, time_us, message, false)
+    }
+
+    /// [`Self::record`] bypassing the topic's decimation, for an event on a topic that also
+    /// carries a decimated stream (e.g. a ground station's MISSION_CURRENT on
+    /// `/mission/progress`); the stream's own slots are unchanged.
+    pub fn record_event<M: LogSchema>(
+        &mut self,
+        topic: Topic<M>,
+        time_us: u64,
+        message: &M,
+    ) -> Result<(), RecorderError> {
+        self.write(topic, time_us, message, true).map(|_| ())
+    }
+
+    fn write<M: LogSchema>(
+        &mut self,
+        topic: Topic<M>,
+        time_us: u64,
+        message: &M,
+        event: bool,
+    ) -> Result<bool, RecorderError> {
         if let Some(last) = self
             .channels
             .get(topic.name)
@@ -293,7 +340,7 @@ impl FlightRecorder {
                 time_us,
             });
         }
-        if !self.wants(topic, time_us) {
+        if !event && !self.wants(topic, time_us) {
             return Ok(false);
         }
         if !self.channels.contains_key(topic.name) {
@@ -330,7 +377,7 @@ impl FlightRecorder {
         };
         ch.last_time_us = Some(time_us);
         ch.messages += 1;
-        if let (Some(hz), false) = (topic.max_rate_hz, self.options.full_rate) {
+        if let (Some(hz), false, false) = (topic.max_rate_hz, self.options.full_rate, event) {
             let period_us = ((1e6 / hz).round() as u64).max(1);
             ch.next_due_us = (time_us / period_us + 1) * period_us;
         }
@@ -420,6 +467,34 @@ impl FlightRecorder {
                 path: self.path.clone(),
                 source,
             })
+    }
+
+    /// Writes another metadata record (e.g. a `flight` record with the home position once it
+    /// is known; readers merge records of the same name).
+    pub fn add_metadata(
+        &mut self,
+        name: &str,
+        metadata: BTreeMap<String, String>,
+    ) -> Result<(), RecorderError> {
+        self.writer
+            .write_metadata(&Metadata {
+                name: name.into(),
+                metadata,
+            })
+            .map_err(|source| RecorderError::Write {
+                path: self.path.clone(),
+                source,
+            })
+    }
+
+    /// Flushes when the flush interval has passed since the last flush; for callers that may
+    /// stop recording for a while (a paused or silent simulator), so the file on disk stays
+    /// current.
+    pub fn flush_if_due(&mut self) -> Result<(), RecorderError> {
+        if self.last_flush.elapsed() >= self.options.flush_interval {
+            self.flush()?;
+        }
+        Ok(())
     }
 
     /// Closes the current chunk and hands everything to the OS.

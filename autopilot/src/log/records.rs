@@ -12,7 +12,8 @@
 //! Derived quantities are rounded well below anything that matters, which keeps the JSON short
 //! and compressible: positions 0.1 mm, velocities 0.1 mm/s, quaternion components 1e-6, angles
 //! 1e-4 deg, rates 1e-5 rad/s, forces 1e-4 N, torques 1e-6 N m, motor commands 1e-5,
-//! variances and test ratios 5 significant digits. Nothing is NaN: absent values are omitted.
+//! variances and test ratios 5 significant digits, standard deviations 3. Nothing is NaN: absent
+//! values are omitted.
 
 use link::geo::LocalFrame;
 use link::hil::{BaroSample, GpsFix, SensorFrame, TruthState};
@@ -24,6 +25,7 @@ use super::schema::{self, LogSchema};
 use crate::estimation::eskf::{ErrorSigmas, FusionReport};
 use crate::types::{
     AttitudeSetpoint, MotorCommands, NavState, PositionSetpoint, RateSetpoint, ThrustTorque,
+    VelocitySetpoint,
 };
 
 /// Rounds to `digits` decimal places (the result prints as the short decimal).
@@ -56,6 +58,9 @@ const FORCE_DP: i32 = 4;
 const TORQUE_DP: i32 = 6;
 const MOTOR_DP: i32 = 5;
 const SIG: i32 = 5;
+/// Standard deviations: 3 significant digits (0.1 %) is all a reader uses, and they change
+/// slowly, so short values compress well.
+const SIGMA_SIG: i32 = 3;
 /// Latitude and longitude: 1e-9 deg (0.1 mm); leaves degE7 wire values unchanged.
 const LATLON_DP: i32 = 9;
 
@@ -203,8 +208,8 @@ macro_rules! log_schema {
 // ---------------------------------------------------------------------------------------------
 // Raw sensors
 
-/// IMU samples per `/sensors/imu` message (50 messages/s at 250 Hz).
-pub const IMU_BATCH: usize = 5;
+/// IMU samples per `/sensors/imu` message (25 messages/s at 250 Hz).
+pub const IMU_BATCH: usize = 10;
 
 /// One IMU sample as received (HIL_SENSOR), exact.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -226,13 +231,83 @@ impl ImuSample {
     }
 }
 
+/// Per-axis columns of single-precision wire values: `x[i]`, `y[i]`, `z[i]` are sample `i`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Vec3Columns {
+    pub x: Vec<f32>,
+    pub y: Vec<f32>,
+    pub z: Vec<f32>,
+}
+
+impl Vec3Columns {
+    fn push(&mut self, v: Vec3F32) {
+        self.x.push(v.x);
+        self.y.push(v.y);
+        self.z.push(v.z);
+    }
+
+    fn get(&self, i: usize) -> Option<Vec3F32> {
+        Some(Vec3F32 {
+            x: *self.x.get(i)?,
+            y: *self.y.get(i)?,
+            z: *self.z.get(i)?,
+        })
+    }
+
+    fn schema(description: &str) -> Value {
+        let col =
+            |axis: &str| schema::array(schema::number(axis), &format!("{axis} of each sample"));
+        schema::object(
+            "",
+            description,
+            vec![("x", col("x")), ("y", col("y")), ("z", col("z"))],
+            &["x", "y", "z"],
+        )
+    }
+}
+
 /// Consecutive IMU samples (`/sensors/imu`): every sample, exactly as received, [`IMU_BATCH`]
-/// per message. The log time is the first sample's; `samples[0]` is at the log time (plot
-/// `samples[0]` for a 50 Hz view). Batching keeps the full-rate log under 2 MB per flight
-/// minute: MCAP spends about 30 bytes per message (header and index) whatever its size.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// per message, in columns (`accel_frd_mps2.x[i]` is sample `i`, taken `t_offset_us[i]` after
+/// the log time; index 0 is at the log time: plot `accel_frd_mps2.x[0]` for a 25 Hz view).
+/// Batching and columns keep the full-rate log under 2 MB per flight minute: MCAP spends about
+/// 30 bytes per message (header and index) whatever its size, and repeated field names cost
+/// serialization and compression time.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct ImuBatchRecord {
-    pub samples: Vec<ImuSample>,
+    pub t_offset_us: Vec<u32>,
+    /// Specific force, body FRD, m/s^2 (level at rest: z = -g).
+    pub accel_frd_mps2: Vec3Columns,
+    pub gyro_frd_radps: Vec3Columns,
+}
+
+impl ImuBatchRecord {
+    pub fn push(&mut self, s: ImuSample) {
+        self.t_offset_us.push(s.t_offset_us);
+        self.accel_frd_mps2.push(s.accel_frd_mps2);
+        self.gyro_frd_radps.push(s.gyro_frd_radps);
+    }
+
+    pub fn len(&self) -> usize {
+        self.t_offset_us.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.t_offset_us.is_empty()
+    }
+
+    /// Sample `i`, if every column has it.
+    pub fn sample(&self, i: usize) -> Option<ImuSample> {
+        Some(ImuSample {
+            t_offset_us: *self.t_offset_us.get(i)?,
+            accel_frd_mps2: self.accel_frd_mps2.get(i)?,
+            gyro_frd_radps: self.gyro_frd_radps.get(i)?,
+        })
+    }
+
+    /// The samples in time order.
+    pub fn samples(&self) -> Vec<ImuSample> {
+        (0..self.len()).filter_map(|i| self.sample(i)).collect()
+    }
 }
 
 log_schema!(
@@ -240,33 +315,25 @@ log_schema!(
     "autopilot.ImuBatch",
     schema::object(
         "autopilot.ImuBatch",
-        "consecutive IMU samples as received (HIL_SENSOR); samples[0] at the log time",
-        vec![(
-            "samples",
-            schema::array(
-                schema::object(
-                    "autopilot.ImuSample",
-                    "one IMU sample",
-                    vec![
-                        (
-                            "t_offset_us",
-                            schema::unsigned("sample time after the log time, us")
-                        ),
-                        (
-                            "accel_frd_mps2",
-                            Vec3::schema("specific force, body FRD, m/s^2")
-                        ),
-                        (
-                            "gyro_frd_radps",
-                            Vec3::schema("angular rate, body FRD, rad/s")
-                        ),
-                    ],
-                    &["t_offset_us", "accel_frd_mps2", "gyro_frd_radps"],
-                ),
-                "samples in time order"
-            )
-        )],
-        &["samples"],
+        "consecutive IMU samples as received (HIL_SENSOR), in columns; index 0 at the log time",
+        vec![
+            (
+                "t_offset_us",
+                schema::array(
+                    schema::unsigned("us"),
+                    "each sample's time after the log time, us"
+                )
+            ),
+            (
+                "accel_frd_mps2",
+                Vec3Columns::schema("specific force, body FRD, m/s^2")
+            ),
+            (
+                "gyro_frd_radps",
+                Vec3Columns::schema("angular rate, body FRD, rad/s")
+            ),
+        ],
+        &["t_offset_us", "accel_frd_mps2", "gyro_frd_radps"],
     )
 );
 
@@ -275,7 +342,7 @@ log_schema!(
 pub struct ImuBatcher {
     size: usize,
     start_us: u64,
-    samples: Vec<ImuSample>,
+    batch: ImuBatchRecord,
 }
 
 impl Default for ImuBatcher {
@@ -289,7 +356,7 @@ impl ImuBatcher {
         Self {
             size: size.max(1),
             start_us: 0,
-            samples: Vec::with_capacity(size.max(1)),
+            batch: ImuBatchRecord::default(),
         }
     }
 
@@ -297,17 +364,17 @@ impl ImuBatcher {
     /// this frame cannot join the batch (time went back or jumped more than 1 s).
     pub fn push(&mut self, frame: &SensorFrame) -> Option<(u64, ImuBatchRecord)> {
         let mut done = None;
-        if !self.samples.is_empty()
+        if !self.batch.is_empty()
             && (frame.time_us < self.start_us || frame.time_us - self.start_us > 1_000_000)
         {
             done = self.take();
         }
-        if self.samples.is_empty() {
+        if self.batch.is_empty() {
             self.start_us = frame.time_us;
         }
         let offset = (frame.time_us - self.start_us) as u32;
-        self.samples.push(ImuSample::from_frame(frame, offset));
-        if done.is_none() && self.samples.len() >= self.size {
+        self.batch.push(ImuSample::from_frame(frame, offset));
+        if done.is_none() && self.batch.len() >= self.size {
             done = self.take();
         }
         done
@@ -315,11 +382,10 @@ impl ImuBatcher {
 
     /// The samples collected so far, if any (at the end of a flight).
     pub fn take(&mut self) -> Option<(u64, ImuBatchRecord)> {
-        if self.samples.is_empty() {
+        if self.batch.is_empty() {
             return None;
         }
-        let samples = std::mem::replace(&mut self.samples, Vec::with_capacity(self.size));
-        Some((self.start_us, ImuBatchRecord { samples }))
+        Some((self.start_us, std::mem::take(&mut self.batch)))
     }
 }
 
@@ -486,9 +552,9 @@ impl StateSigmas {
         attitude_rad: &Vector3<f64>,
     ) -> Self {
         Self {
-            pos_ned_m: Vec3::significant(pos_ned_m, SIG),
-            vel_ned_mps: Vec3::significant(vel_ned_mps, SIG),
-            attitude_rad: Vec3::significant(attitude_rad, SIG),
+            pos_ned_m: Vec3::significant(pos_ned_m, SIGMA_SIG),
+            vel_ned_mps: Vec3::significant(vel_ned_mps, SIGMA_SIG),
+            attitude_rad: Vec3::significant(attitude_rad, SIGMA_SIG),
             accel_bias_frd_mps2: None,
             gyro_bias_frd_radps: None,
         }
@@ -499,8 +565,8 @@ impl StateSigmas {
         accel_frd_mps2: &Vector3<f64>,
         gyro_frd_radps: &Vector3<f64>,
     ) -> Self {
-        self.accel_bias_frd_mps2 = Some(Vec3::significant(accel_frd_mps2, SIG));
-        self.gyro_bias_frd_radps = Some(Vec3::significant(gyro_frd_radps, SIG));
+        self.accel_bias_frd_mps2 = Some(Vec3::significant(accel_frd_mps2, SIGMA_SIG));
+        self.gyro_bias_frd_radps = Some(Vec3::significant(gyro_frd_radps, SIGMA_SIG));
         self
     }
 
@@ -722,6 +788,10 @@ pub struct PositionSetpointRecord {
     /// Vertical speed (down positive) tracked instead of the vertical position, m/s.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub climb_override_mps: Option<f64>,
+    /// Whether this setpoint counts in the tracking score (false during a step's settling
+    /// transient and the landing descent, as in the autopilot's own score). Absent: it counts.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scored: Option<bool>,
 }
 
 impl PositionSetpointRecord {
@@ -732,7 +802,20 @@ impl PositionSetpointRecord {
             acc_ff_ned_mps2: Vec3::rounded(&s.acc_ff_ned_mps2, VEL_DP),
             yaw_deg: round_dp(s.yaw_rad.to_degrees(), DEG_DP),
             climb_override_mps: s.climb_override_mps.map(|v| round_dp(v, VEL_DP)),
+            scored: None,
         }
+    }
+
+    pub fn with_scored(self, scored: bool) -> Self {
+        Self {
+            scored: Some(scored),
+            ..self
+        }
+    }
+
+    /// Counts in the tracking score.
+    pub fn is_scored(&self) -> bool {
+        self.scored.unwrap_or(true)
     }
 }
 
@@ -757,8 +840,46 @@ log_schema!(
                 "climb_override_mps",
                 schema::number("vertical speed tracked instead of height (down positive), m/s")
             ),
+            (
+                "scored",
+                schema::boolean("counts in the tracking score (absent: true)")
+            ),
         ],
         &["pos_ned_m", "vel_ff_ned_mps", "acc_ff_ned_mps2", "yaw_deg"],
+    )
+);
+
+/// The velocity loop's reference and the acceleration it demands (`/setpoint/velocity`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct VelocitySetpointRecord {
+    pub vel_ned_mps: Vec3,
+    /// Demanded acceleration before the tilt and thrust limits.
+    pub acc_ned_mps2: Vec3,
+}
+
+impl VelocitySetpointRecord {
+    pub fn new(s: &VelocitySetpoint) -> Self {
+        Self {
+            vel_ned_mps: Vec3::rounded(&s.vel_ned_mps, VEL_DP),
+            acc_ned_mps2: Vec3::rounded(&s.acc_ned_mps2, VEL_DP),
+        }
+    }
+}
+
+log_schema!(
+    VelocitySetpointRecord,
+    "autopilot.VelocitySetpoint",
+    schema::object(
+        "autopilot.VelocitySetpoint",
+        "velocity setpoint of the position loop and the acceleration the velocity loop demands",
+        vec![
+            ("vel_ned_mps", Vec3::schema("velocity setpoint, NED, m/s")),
+            (
+                "acc_ned_mps2",
+                Vec3::schema("demanded acceleration before the limits, NED, m/s^2")
+            ),
+        ],
+        &["vel_ned_mps", "acc_ned_mps2"],
     )
 );
 
@@ -1075,10 +1196,15 @@ impl CrossTrackRecord {
         } else {
             (nalgebra::Vector2::new(rel.x, rel.y).norm(), 0.0)
         };
-        let frac = if len_h > 1e-6 {
-            (along / len_h).clamp(0.0, 1.0)
+        // Progress along the leg: horizontal for a leg that goes somewhere, vertical for a climb
+        // or a descent (so being on a vertical leg is no vertical deviation).
+        let (frac, along) = if len_h > 1e-6 {
+            ((along / len_h).clamp(0.0, 1.0), along)
+        } else if leg.z.abs() > 1e-6 {
+            let f = (rel.z / leg.z).clamp(0.0, 1.0);
+            (f, rel.z * leg.z.signum())
         } else {
-            0.0
+            (0.0, along)
         };
         let path_d = from_ned_m.z + frac * leg.z;
         Self {
@@ -1169,6 +1295,9 @@ pub struct GcsCommandRecord {
     pub source_component: u8,
     /// The answer, e.g. `"ACCEPTED"`, `"DENIED"`, `"UNSUPPORTED"`.
     pub result: String,
+    /// The ground-station link it came in on, e.g. `"udp:14550"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub link: Option<String>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub detail: Option<String>,
 }
@@ -1195,6 +1324,7 @@ log_schema!(
                 schema::unsigned("sender's MAVLink component id")
             ),
             ("result", schema::string("the answer (MAV_RESULT name)")),
+            ("link", schema::string("ground-station link it came in on")),
             ("detail", schema::string("free text")),
         ],
         &["command", "source_system", "source_component", "result"],
@@ -1357,12 +1487,10 @@ mod tests {
             mag_frd_gauss: None,
             baro: None,
         };
-        holds_to_schema(&ImuBatchRecord {
-            samples: vec![
-                ImuSample::from_frame(&frame, 0),
-                ImuSample::from_frame(&frame, 4000),
-            ],
-        });
+        let mut batch = ImuBatchRecord::default();
+        batch.push(ImuSample::from_frame(&frame, 0));
+        batch.push(ImuSample::from_frame(&frame, 4000));
+        holds_to_schema(&batch);
         holds_to_schema(&MagRecord::new(&v));
         holds_to_schema(&BaroRecord {
             pressure_hpa: 1013.25,
@@ -1434,8 +1562,14 @@ mod tests {
             source_system: 255,
             source_component: 190,
             result: "ACCEPTED".into(),
+            link: Some("udp:14550".into()),
             detail: None,
         });
+        holds_to_schema(&VelocitySetpointRecord::new(&VelocitySetpoint {
+            vel_ned_mps: v,
+            acc_ned_mps2: v,
+        }));
+        holds_to_schema(&PositionSetpointRecord::new(&sp).with_scored(false));
         holds_to_schema(&ParameterRecord {
             name: "MPC_XY_VEL_MAX".into(),
             value: 5.0,
@@ -1485,14 +1619,14 @@ mod tests {
         assert!(b.push(&frame(8000)).is_none());
         let (t, batch) = b.push(&frame(12_000)).unwrap();
         assert_eq!(t, 4000);
-        let offsets: Vec<u32> = batch.samples.iter().map(|s| s.t_offset_us).collect();
+        let offsets: Vec<u32> = batch.samples().iter().map(|s| s.t_offset_us).collect();
         assert_eq!(offsets, [0, 4000, 8000]);
         assert!(b.push(&frame(16_000)).is_none());
         // Time going back closes the batch before the new sample.
         let (t, batch) = b.push(&frame(100)).unwrap();
-        assert_eq!((t, batch.samples.len()), (16_000, 1));
+        assert_eq!((t, batch.len()), (16_000, 1));
         let (t, batch) = b.take().unwrap();
-        assert_eq!((t, batch.samples[0].accel_frd_mps2.x), (100, 100.0));
+        assert_eq!((t, batch.sample(0).unwrap().accel_frd_mps2.x), (100, 100.0));
         assert!(b.take().is_none());
     }
 
@@ -1509,6 +1643,18 @@ mod tests {
         assert_eq!(c.cross_track_m, 1.5);
         assert_eq!(c.along_track_m, 4.0);
         assert_eq!(c.vertical_m, 1.0);
+        // Climbing 5 m straight up: 0.2 m east of the line, 3 m up it, on it vertically.
+        let c = CrossTrackRecord::from_leg(
+            &Vector3::zeros(),
+            &Vector3::new(0.0, 0.0, -5.0),
+            &Vector3::new(0.0, 0.2, -3.0),
+            0,
+            1,
+        );
+        assert_eq!(
+            (c.cross_track_m, c.vertical_m, c.along_track_m),
+            (0.2, 0.0, 3.0)
+        );
     }
 
     #[test]

@@ -12,7 +12,12 @@
 //!   estimator error = estimate - truth, tracking error = truth - position setpoint, per NED axis,
 //!   metres. Series are paired by linear interpolation of the reference at the sample's time,
 //!   within [`PAIRING_GAP_S`].
-//! * Statistics count samples while armed when the log has a `/vehicle/status` (else all).
+//! * Tracking, cross-track and motor statistics count samples while armed when the log has a
+//!   `/vehicle/status` (else all); tracking also leaves out position setpoints marked
+//!   `scored: false` (a step's settling transient, the landing descent). Estimator and GPS
+//!   errors count every sample with a valid estimate, armed or not (the estimator runs on the
+//!   ground too). Both are the definitions of the autopilot's own score, so the review of a
+//!   flight agrees with the launcher's summary up to the log's sampling rates.
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -123,6 +128,7 @@ pub struct FlightLog {
     pub estimate: Series<EstimatorStateRecord>,
     pub gps: Series<GpsRecord>,
     pub position_setpoints: Series<PositionSetpointRecord>,
+    pub velocity_setpoints: Series<VelocitySetpointRecord>,
     pub attitude_setpoints: Series<AttitudeSetpointRecord>,
     pub rate_setpoints: Series<RateSetpointRecord>,
     pub motors: Series<MotorsRecord>,
@@ -171,6 +177,7 @@ enum Kind {
     Estimate,
     Gps,
     PositionSetpoint,
+    VelocitySetpoint,
     AttitudeSetpoint,
     RateSetpoint,
     Motors,
@@ -197,6 +204,7 @@ fn kind_of(topic: &str) -> Kind {
         t if t == topics::ESTIMATOR_STATE.name => Kind::Estimate,
         t if t == topics::GPS.name => Kind::Gps,
         t if t == topics::SETPOINT_POSITION.name => Kind::PositionSetpoint,
+        t if t == topics::SETPOINT_VELOCITY.name => Kind::VelocitySetpoint,
         t if t == topics::SETPOINT_ATTITUDE.name => Kind::AttitudeSetpoint,
         t if t == topics::SETPOINT_RATES.name => Kind::RateSetpoint,
         t if t == topics::MOTORS.name => Kind::Motors,
@@ -315,6 +323,7 @@ pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<FlightLog, ReviewError> {
                             Kind::Estimate => push(&mut log.estimate, t, &data),
                             Kind::Gps => push(&mut log.gps, t, &data),
                             Kind::PositionSetpoint => push(&mut log.position_setpoints, t, &data),
+                            Kind::VelocitySetpoint => push(&mut log.velocity_setpoints, t, &data),
                             Kind::AttitudeSetpoint => push(&mut log.attitude_setpoints, t, &data),
                             Kind::RateSetpoint => push(&mut log.rate_setpoints, t, &data),
                             Kind::Motors => push(&mut log.motors, t, &data),
@@ -396,6 +405,7 @@ fn sort_all(log: &mut FlightLog) {
     sort_series(&mut log.estimate);
     sort_series(&mut log.gps);
     sort_series(&mut log.position_setpoints);
+    sort_series(&mut log.velocity_setpoints);
     sort_series(&mut log.attitude_setpoints);
     sort_series(&mut log.rate_setpoints);
     sort_series(&mut log.motors);
@@ -670,6 +680,8 @@ pub struct ReviewReport {
     pub estimator_position_error: Option<AxisErrors>,
     /// Estimate minus truth, m/s.
     pub estimator_velocity_error: Option<AxisErrors>,
+    /// Angle between the estimated and the true attitude, deg.
+    pub estimator_attitude_error_deg: Option<ErrorStats>,
     /// GPS fix minus truth at the measurement time, m (what the estimator improves on).
     pub gps_position_error: Option<AxisErrors>,
     pub estimator_error_over_time: Vec<ErrorWindow>,
@@ -710,15 +722,22 @@ impl ReviewReport {
             .map(|(_, r)| -r.pos_ned_m.z)
             .reduce(f64::max);
 
-        let axis = |errs: &[(f64, Vector3<f64>)]| {
+        let axis_where = |errs: &[(f64, Vector3<f64>)], keep: &dyn Fn(f64) -> bool| {
             let mut acc = AxisAccumulator::default();
-            for (t, e) in errs.iter().filter(|(t, _)| counts(*t)) {
+            for (t, e) in errs.iter().filter(|(t, _)| keep(*t)) {
                 acc.add(*t, e);
             }
             acc.stats()
         };
-        let tracking: Vec<_> =
-            paired_errors(&log.truth, truth_pos, &log.position_setpoints, sp_pos);
+        let axis = |errs: &[(f64, Vector3<f64>)]| axis_where(errs, &counts);
+        let always = |_: f64| true;
+        let scored: Vec<_> = log
+            .position_setpoints
+            .iter()
+            .filter(|(_, s)| s.is_scored())
+            .cloned()
+            .collect();
+        let tracking: Vec<_> = paired_errors(&log.truth, truth_pos, &scored, sp_pos);
         let valid_estimates: Vec<_> = log
             .estimate
             .iter()
@@ -753,9 +772,10 @@ impl ReviewReport {
                 .map(|(t, _)| *t),
             cross_track: cross_track_stats(log, &counts),
             tracking_error: axis(&tracking),
-            estimator_position_error: axis(&est_pos_err),
-            estimator_velocity_error: axis(&est_vel_err),
-            gps_position_error: axis(&gps_err),
+            estimator_position_error: axis_where(&est_pos_err, &always),
+            estimator_velocity_error: axis_where(&est_vel_err, &always),
+            estimator_attitude_error_deg: attitude_errors(&valid_estimates, &log.truth),
+            gps_position_error: axis_where(&gps_err, &always),
             estimator_error_over_time: error_windows(&est_pos_err, start_s, duration_s),
             innovations: log
                 .innovations
@@ -921,6 +941,32 @@ pub(crate) fn gps_errors(log: &FlightLog) -> Vec<(f64, Vector3<f64>)> {
         .collect();
     sort_series(&mut measured);
     paired_errors(&measured, |p| *p, &log.truth, truth_pos)
+}
+
+/// Angle between estimated and true attitude at the instants both were logged (the recorder's
+/// decimation keeps the same instants for topics of the same rate), deg.
+fn attitude_errors(
+    estimates: &[(f64, EstimatorStateRecord)],
+    truth: &[(f64, TruthStateRecord)],
+) -> Option<ErrorStats> {
+    let mut acc = Accumulator::default();
+    let mut j = 0;
+    for (t, e) in estimates {
+        while j + 1 < truth.len() && truth[j].0 < t - 1e-7 {
+            j += 1;
+        }
+        if let Some((tt, tr)) = truth.get(j) {
+            if (tt - t).abs() < 1e-6 {
+                let a = e
+                    .attitude
+                    .to_unit()
+                    .angle_to(&tr.attitude.to_unit())
+                    .to_degrees();
+                acc.add(*t, a);
+            }
+        }
+    }
+    (acc.n > 0).then(|| acc.stats())
 }
 
 fn error_windows(errs: &[(f64, Vector3<f64>)], start_s: f64, duration_s: f64) -> Vec<ErrorWindow> {
@@ -1305,6 +1351,13 @@ impl fmt::Display for ReviewReport {
         }
         if let Some(e) = &self.estimator_velocity_error {
             fmt_stats(f, "estimator velocity", "m/s", e)?;
+        }
+        if let Some(e) = &self.estimator_attitude_error_deg {
+            writeln!(
+                f,
+                "  {:<26} RMS {:.3} deg, max {:.3} deg (t {:.1} s); {} samples",
+                "estimator attitude", e.rms, e.max_abs, e.max_at_s, e.samples
+            )?;
         }
         if let Some(e) = &self.gps_position_error {
             fmt_stats(f, "GPS fix (measured)", "m", e)?;

@@ -62,7 +62,7 @@ pub const MAG: Topic<MagRecord> = Topic::new("/sensors/mag");
 
 // Estimator.
 pub const ESTIMATOR_STATE: Topic<EstimatorStateRecord> =
-    Topic::new("/estimator/state").at_most_hz(50.0);
+    Topic::new("/estimator/state").at_most_hz(25.0);
 pub const INNOVATIONS_GPS_POS: Topic<InnovationRecord> =
     Topic::new("/estimator/innovations/gps_pos");
 pub const INNOVATIONS_GPS_VEL: Topic<InnovationRecord> =
@@ -73,6 +73,8 @@ pub const INNOVATIONS_MAG: Topic<InnovationRecord> = Topic::new("/estimator/inno
 // Control cascade.
 pub const SETPOINT_POSITION: Topic<PositionSetpointRecord> =
     Topic::new("/setpoint/position").at_most_hz(25.0);
+pub const SETPOINT_VELOCITY: Topic<VelocitySetpointRecord> =
+    Topic::new("/setpoint/velocity").at_most_hz(25.0);
 pub const SETPOINT_ATTITUDE: Topic<AttitudeSetpointRecord> =
     Topic::new("/setpoint/attitude").at_most_hz(25.0);
 pub const SETPOINT_RATES: Topic<RateSetpointRecord> =
@@ -94,7 +96,7 @@ pub const GCS_COMMANDS: Topic<GcsCommandRecord> = Topic::new("/gcs/commands");
 pub const PARAMETERS: Topic<ParameterRecord> = Topic::new("/parameters");
 
 // Ground truth.
-pub const TRUTH: Topic<TruthStateRecord> = Topic::new("/truth/state").at_most_hz(50.0);
+pub const TRUTH: Topic<TruthStateRecord> = Topic::new("/truth/state").at_most_hz(25.0);
 
 // Foxglove's well-known schemas, for its Map and 3D panels.
 pub const LOCATION: Topic<LocationFix> = Topic::new("/location");
@@ -121,6 +123,7 @@ pub fn all() -> Vec<(&'static str, &'static str)> {
         e(INNOVATIONS_BARO),
         e(INNOVATIONS_MAG),
         e(SETPOINT_POSITION),
+        e(SETPOINT_VELOCITY),
         e(SETPOINT_ATTITUDE),
         e(SETPOINT_RATES),
         e(THRUST_TORQUE),
