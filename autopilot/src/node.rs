@@ -9,6 +9,8 @@
 //!   again without stepping the core.
 //! * A frame older than the last one means the simulator restarted: the core is reset.
 //! * If the simulator goes silent, the node says so and keeps announcing itself.
+//! * Every stepped frame goes to the [`FlightLogger`] after it is answered (one MCAP file per
+//!   flight, see [`crate::log::flight`]); the logs are closed at exit, also on SIGINT/SIGTERM.
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -26,6 +28,7 @@ use serde::Serialize;
 use crate::core::{Autopilot, FlightStatus, StepInput};
 
 use crate::estimation::eskf::frontend::EstimatorStats;
+use crate::log::{FlightLogConfig, FlightLogger};
 use crate::navigation::scenario::Phase;
 use crate::score::{EstimatorSummary, ScoreSummary};
 
@@ -42,6 +45,8 @@ pub struct NodeOptions {
     pub vehicle: String,
     /// Ground-station telemetry destinations.
     pub gcs: Vec<SocketAddr>,
+    /// Flight logs (`None`: none are written).
+    pub log: Option<FlightLogConfig>,
 }
 
 /// Written as JSON to `--report` at exit.
@@ -68,6 +73,10 @@ pub struct Report {
     /// Fraction of all GPS, baro and mag fusions whose innovation test ratio was below 1.
     pub innovation_pass_fraction: Option<f64>,
     pub estimator_stats: Option<EstimatorStats>,
+    /// The flight log of this run (the last one when there were several flights).
+    pub log_path: Option<String>,
+    /// Every flight log of this run, in order.
+    pub log_paths: Vec<String>,
 }
 
 /// Fraction of gated fusions (every aiding source) with a test ratio below 1.
@@ -122,6 +131,7 @@ pub fn run(
     let (mut frames, mut duplicates, mut restarts) = (0u64, 0u64, 0u64);
     let mut last_phase: Option<Phase> = None;
     let mut outcome = "stopped";
+    let mut flight_log = FlightLogger::with_config(opts.log.clone());
 
     while !stop.load(Ordering::Relaxed) {
         let announce = !connected || last_heard.elapsed() > opts.sim_timeout;
@@ -145,6 +155,7 @@ pub fn run(
             silent_reported = true;
         }
         telemetry.poll(ap.armed(), last_nav.as_ref(), ap.local_frame());
+        flight_log.poll();
         let Some((n, from)) = socket.recv(&mut rx, Duration::from_millis(100))? else {
             continue;
         };
@@ -188,11 +199,12 @@ pub fn run(
             _ => {}
         }
         last_time = Some(t);
-        let out = ap.step(&StepInput {
+        let input = StepInput {
             sensors: &sensors,
             gps: inc.gps.as_ref(),
             truth: inc.truth.as_ref(),
-        });
+        };
+        let out = ap.step(&input);
         frames += 1;
         if out.nav.is_some() {
             last_nav = out.nav;
@@ -212,6 +224,8 @@ pub fn run(
             &mut last_answer,
         );
         socket.send_to(&last_answer, from)?;
+        // After answering: the simulator integrates while the frame is logged.
+        flight_log.on_step(&input, &out, ap);
         if ap.status() == FlightStatus::Landed && opts.exit_when_landed {
             eprintln!(
                 "autopilot: t = {:7.2} s  landed and disarmed",
@@ -222,6 +236,11 @@ pub fn run(
         }
     }
 
+    let log_paths: Vec<String> = flight_log
+        .finish()
+        .iter()
+        .map(|f| f.path.display().to_string())
+        .collect();
     let s = decoder.stats;
     let report = Report {
         outcome,
@@ -241,6 +260,8 @@ pub fn run(
         link_truncated: s.truncated,
         link_unknown_ids: s.unknown_id,
         score: ap.score(),
+        log_path: log_paths.last().cloned(),
+        log_paths,
     };
     if let Some(path) = &opts.report {
         std::fs::write(

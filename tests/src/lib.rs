@@ -39,6 +39,8 @@ pub struct LaunchOptions {
     pub work_dir: PathBuf,
     /// Directory holding the `simulator` and `autopilot` binaries.
     pub bin_dir: PathBuf,
+    /// The autopilot's flight-log directory (`--log-dir`); `None` records no log (`--no-log`).
+    pub log_dir: Option<PathBuf>,
 }
 
 /// The launcher's summary: a public interface (scripts and CI read it); keys are only added.
@@ -71,6 +73,11 @@ pub struct Summary {
     pub max_touchdown_speed_mps: Option<f64>,
     pub truth_hash: Option<String>,
     pub autopilot_timeouts: Option<u64>,
+    /// The flight's MCAP log (the autopilot's last one if it flew several; absent with
+    /// `--no-log` or when the autopilot wrote no report).
+    pub log_path: Option<String>,
+    /// Every flight log of the run.
+    pub log_paths: Vec<String>,
     pub message: String,
     pub simulator_report: Value,
     pub autopilot_report: Value,
@@ -235,6 +242,24 @@ pub async fn launch(
     if let Some(s) = &opts.state_source {
         ap_args.extend(["--state-source".into(), s.clone()]);
     }
+    match &opts.log_dir {
+        Some(dir) => {
+            ap_args.extend(["--log-dir".into(), dir.display().to_string()]);
+            // What only the simulator knows, for the log's metadata.
+            let mut meta = vec![
+                format!("seed={}", opts.seed),
+                format!("wind={}", opts.wind),
+                format!("speed={}", opts.speed),
+            ];
+            if !opts.faults.is_empty() {
+                meta.push(format!("faults={}", opts.faults.join(" ")));
+            }
+            for m in meta {
+                ap_args.extend(["--log-meta".into(), m]);
+            }
+        }
+        None => ap_args.push("--no-log".into()),
+    }
     let mut ap = match spawn(&opts.bin_dir.join("autopilot"), &ap_args, Stdio::inherit()) {
         Ok(c) => Proc::new(c),
         Err(e) => {
@@ -350,6 +375,19 @@ fn summarize(
             .and_then(Value::as_str)
             .map(str::to_string),
         autopilot_timeouts: sim.get("autopilot_timeouts").and_then(Value::as_u64),
+        log_path: ap
+            .get("log_path")
+            .and_then(Value::as_str)
+            .map(str::to_string),
+        log_paths: ap
+            .get("log_paths")
+            .and_then(Value::as_array)
+            .map(|a| {
+                a.iter()
+                    .filter_map(|p| p.as_str().map(str::to_string))
+                    .collect()
+            })
+            .unwrap_or_default(),
         message,
         simulator_report: sim,
         autopilot_report: ap,

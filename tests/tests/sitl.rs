@@ -292,7 +292,10 @@ fn start_simulator(extra: &[&str], report: &Path) -> Sim {
 
 fn autopilot(args: &[&str]) -> Command {
     let mut c = Command::new(bin_dir().join("autopilot"));
-    c.args(args)
+    // Flight logs go to a scratch directory, not the user's state directory.
+    c.arg("--log-dir")
+        .arg(std::env::temp_dir().join(format!("sitl-e2e-{}-autopilot-logs", std::process::id())))
+        .args(args)
         .stdin(Stdio::piped())
         .stdout(Stdio::null())
         .stderr(Stdio::piped());

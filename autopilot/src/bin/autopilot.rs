@@ -15,14 +15,19 @@ use missions::scenario::Scenario;
 
 /// Quadrotor flight stack: cascaded PID or SE(3) control, mixing, bring-up scenarios.
 ///
-/// Talks to the simulator over UDP in lockstep (PX4's HIL messages: it answers each
-/// HIL_SENSOR frame with HIL_ACTUATOR_CONTROLS). Start it before or after the simulator.
+/// Without a command it flies: it talks to the simulator over UDP in lockstep (PX4's HIL
+/// messages: it answers each HIL_SENSOR frame with HIL_ACTUATOR_CONTROLS; start it before or
+/// after the simulator) and records every flight to an MCAP log (see --log-dir). `autopilot
+/// review FLIGHT.mcap` reads such a log back.
 #[derive(Debug, Parser)]
 #[command(
     version,
-    after_help = "Examples:\n  autopilot --scenario hover\n  autopilot --vehicle crazyflie --controller se3 --scenario step-xy --report ap.json"
+    args_conflicts_with_subcommands = true,
+    after_help = "Examples:\n  autopilot --scenario hover\n  autopilot --vehicle crazyflie --controller se3 --scenario step-xy --report ap.json\n  autopilot review flight.mcap --plots plots/ --html review.html\n\nFlight logs: one MCAP file per flight (arming to disarming, with the ground time before\nand 5 s after), named flight-<UTC time>-p<pid>-<n>.mcap, in --log-dir (default\n$XDG_STATE_HOME/autopilot/logs, else ~/.local/state/autopilot/logs). Foxglove and\nPlotJuggler open them as they are."
 )]
 struct Args {
+    #[command(subcommand)]
+    command: Option<Command>,
     /// Stock vehicle (x500, qball-x4, crazyflie) or a vehicle file; must match the simulator's.
     #[arg(long, default_value = link::airframe::DEFAULT_VEHICLE)]
     vehicle: String,
@@ -63,9 +68,32 @@ struct Args {
     /// Send no ground-station telemetry.
     #[arg(long)]
     no_gcs: bool,
+    /// Directory of the flight logs (default: $XDG_STATE_HOME/autopilot/logs, else
+    /// ~/.local/state/autopilot/logs).
+    #[arg(long, value_name = "DIR")]
+    log_dir: Option<PathBuf>,
+    /// Record no flight log.
+    #[arg(long, conflicts_with = "log_dir")]
+    no_log: bool,
+    /// Extra KEY=VALUE for the flight log's metadata (repeatable; the `sitl` launcher passes
+    /// the simulator's seed, wind and faults).
+    #[arg(long, hide = true, value_parser = parse_key_value)]
+    log_meta: Vec<(String, String)>,
     /// Stop when standard input closes (used by the `sitl` launcher).
     #[arg(long, hide = true)]
     watch_stdin: bool,
+}
+
+#[derive(Debug, clap::Subcommand)]
+enum Command {
+    /// Review a flight log: summary, errors vs truth, events, anomalies; PNG plots, HTML, JSON.
+    Review(autopilot::log::command::ReviewArgs),
+}
+
+fn parse_key_value(s: &str) -> Result<(String, String), String> {
+    s.split_once('=')
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .ok_or_else(|| format!("expected KEY=VALUE, got {s:?}"))
 }
 
 fn main() {
@@ -77,6 +105,10 @@ fn main() {
 
 fn real_main() -> Result<()> {
     let args = Args::parse();
+    if let Some(Command::Review(r)) = &args.command {
+        autopilot::log::command::run(r)?;
+        return Ok(());
+    }
     if !(args.sim_timeout.is_finite() && args.sim_timeout > 0.0) {
         bail!("--sim-timeout must be a positive number of seconds");
     }
@@ -111,7 +143,20 @@ fn real_main() -> Result<()> {
         } else {
             args.gcs.clone()
         },
+        log: (!args.no_log).then(|| {
+            let dir = args
+                .log_dir
+                .clone()
+                .unwrap_or_else(autopilot::log::default_log_dir);
+            let mut c = autopilot::log::FlightLogConfig::new(dir, &doc.name);
+            c.extra_metadata = args.log_meta.iter().cloned().collect();
+            c
+        }),
     };
+    match &opts.log {
+        Some(c) => eprintln!("autopilot: flight logs in {}", c.dir.display()),
+        None => eprintln!("autopilot: no flight log (--no-log)"),
+    }
     for g in &opts.gcs {
         eprintln!("autopilot: ground-station telemetry to udp://{g}");
     }

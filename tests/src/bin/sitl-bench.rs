@@ -1,20 +1,29 @@
 //! `sitl-bench`: prints the real-time factor of SITL flights, as BENCHMARKS.md asks: the whole
 //! flight from process start to exit, median of several runs, configuration stated.
 //!
-//! * two-process lockstep over UDP (the `sitl` launcher's path), `--speed max`;
-//! * the same flight in one process (pure simulator + pure autopilot, no sockets).
+//! * two-process lockstep over UDP (the `sitl` launcher's path), `--speed max`, flight logging
+//!   on (as the autopilot runs by default) unless `--no-log`;
+//! * the same flight in one process (pure simulator + pure autopilot, no sockets, no log).
+//!
+//! `--log-compare` instead measures what flight logging costs: two-process runs alternating
+//! logging on and off (median of each, and the change), the log's size per flight minute, and
+//! the review of a long flight (`--review-minutes`, flown in one process with the logger on).
 
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::Result;
+use anyhow::{ensure, Result};
 use autopilot::core::{Autopilot, FlightStatus, StepInput};
+use autopilot::log::{FlightLogConfig, FlightLogger};
 use clap::Parser;
 use link::airframe::VehicleDoc;
-use missions::scenario::Scenario;
+use missions::scenario::{Leg, Scenario};
+use nalgebra::Vector3;
 use simulator::{SimConfig, Simulation};
-use tests::{launch, sibling_binary_dir, LaunchOptions};
+use tests::{launch, sibling_binary_dir, LaunchOptions, Summary};
 
-/// Measures the real-time factor of the two-process lockstep and of the in-process batch flight.
+/// Measures the real-time factor of the two-process lockstep and of the in-process batch flight,
+/// or (--log-compare) the cost of flight logging.
 #[derive(Debug, Parser)]
 #[command(version)]
 struct Args {
@@ -25,6 +34,19 @@ struct Args {
     /// Runs per configuration (the median is reported).
     #[arg(long, default_value_t = 5)]
     runs: usize,
+    /// Fly the two-process runs without a flight log.
+    #[arg(long)]
+    no_log: bool,
+    /// Measure logging on vs off, MB per flight minute, and the review of a long flight.
+    #[arg(long)]
+    log_compare: bool,
+    /// Length of the flight whose log is reviewed under --log-compare, simulated minutes.
+    #[arg(long, default_value_t = 10.0)]
+    review_minutes: f64,
+    /// Fly one in-process flight, with the logger (`log`) or without (`nolog`), and exit: for
+    /// instruction counts (`perf stat -e instructions:u`, `valgrind --tool=callgrind`).
+    #[arg(long, hide = true)]
+    batch_only: Option<String>,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -32,61 +54,111 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-fn batch_flight(vehicle: &str, scenario: &str) -> Result<(f64, f64)> {
+fn scratch(tag: &str) -> PathBuf {
+    std::env::temp_dir().join(format!("sitl-bench-{}-{tag}", std::process::id()))
+}
+
+/// One two-process flight; with `log` the flight log goes to a scratch directory.
+async fn two_process(args: &Args, tag: &str, log: bool) -> Result<(Summary, u64)> {
+    let work_dir = scratch(tag);
+    let opts = LaunchOptions {
+        scenario: Some(args.scenario.clone()),
+        vehicle: args.vehicle.clone(),
+        controller: None,
+        state_source: None,
+        speed: "max".into(),
+        seed: 1,
+        home: "47.397742,8.545594,488".into(),
+        wind: "0".into(),
+        faults: vec![],
+        timeout_s: 300.0,
+        log_dir: log.then(|| work_dir.join("logs")),
+        work_dir: work_dir.clone(),
+        bin_dir: sibling_binary_dir()?,
+    };
+    let s = launch(&opts, std::future::pending::<()>()).await?;
+    let log_bytes = s
+        .log_paths
+        .iter()
+        .filter_map(|p| std::fs::metadata(p).ok())
+        .map(|m| m.len())
+        .sum();
+    let _ = std::fs::remove_dir_all(&work_dir);
+    ensure!(
+        s.outcome == "landed",
+        "run {tag} ended {}: {}",
+        s.outcome,
+        s.message
+    );
+    ensure!(
+        !log || s.log_path.is_some(),
+        "run {tag} wrote no flight log"
+    );
+    Ok((s, log_bytes))
+}
+
+/// A scenario of about `minutes` of flight: take-off, laps of a 20 m square at 2 m, land.
+fn long_scenario(minutes: f64) -> Scenario {
+    let corner = |n: f64, e: f64| Leg::Hold {
+        offset_ned_m: Vector3::new(n, e, -2.0),
+        duration_s: 6.0,
+    };
+    let mut legs = vec![Leg::Takeoff { alt_m: 2.0 }];
+    let laps = ((minutes * 60.0 - 20.0) / 24.0).ceil().max(1.0) as usize;
+    for _ in 0..laps {
+        legs.extend([
+            corner(20.0, 0.0),
+            corner(20.0, 20.0),
+            corner(0.0, 20.0),
+            corner(0.0, 0.0),
+        ]);
+    }
+    legs.push(Leg::Land);
+    Scenario {
+        name: "laps",
+        description: "laps of a 20 m square (benchmark)",
+        legs,
+    }
+}
+
+/// Flies `scenario` in one process; with `log_dir` the logger records it. (sim s, wall s).
+fn batch_flight(
+    vehicle: &str,
+    scenario: Scenario,
+    log_dir: Option<&Path>,
+) -> Result<(f64, f64, Vec<PathBuf>)> {
     let doc = VehicleDoc::load(vehicle)?;
     let config = SimConfig::default();
     let start = Instant::now();
     let mut sim = Simulation::from_vehicle(&doc, config.clone())?;
-    let mut ap = Autopilot::new(
-        &doc,
-        None,
-        None,
-        Some(config.home),
-        Some(Scenario::builtin(scenario).map_err(anyhow::Error::msg)?),
-    )?;
-    while sim.time_s() < 300.0 && ap.status() != FlightStatus::Landed {
+    let mut ap = Autopilot::new(&doc, None, None, Some(config.home), Some(scenario))?;
+    let mut logger = FlightLogger::with_config(log_dir.map(|d| FlightLogConfig::new(d, &doc.name)));
+    while sim.time_s() < 3600.0 && ap.status() != FlightStatus::Landed {
         let f = sim.frame().clone();
-        let out = ap.step(&StepInput {
+        let input = StepInput {
             sensors: &f.sensors,
             gps: f.gps.as_ref(),
             truth: Some(&f.truth),
-        });
+        };
+        let out = ap.step(&input);
+        logger.on_step(&input, &out, &ap);
         sim.advance(&out.command.motors);
     }
-    Ok((sim.time_s(), start.elapsed().as_secs_f64()))
+    let paths = logger.finish().iter().map(|l| l.path.clone()).collect();
+    Ok((sim.time_s(), start.elapsed().as_secs_f64(), paths))
 }
 
-#[tokio::main(flavor = "current_thread")]
-async fn main() -> Result<()> {
-    let args = Args::parse();
+async fn rtf(args: &Args) -> Result<()> {
     println!(
-        "sitl-bench: scenario {} on {}, physics 1000 Hz RK4, lockstep exchange 250 Hz, {} runs each",
-        args.scenario, args.vehicle, args.runs
+        "sitl-bench: scenario {} on {}, physics 1000 Hz RK4, lockstep exchange 250 Hz, flight log {}, {} runs each",
+        args.scenario,
+        args.vehicle,
+        if args.no_log { "off" } else { "on" },
+        args.runs
     );
     let mut two = Vec::new();
     for i in 0..args.runs {
-        let opts = LaunchOptions {
-            scenario: Some(args.scenario.clone()),
-            vehicle: args.vehicle.clone(),
-            controller: None,
-            state_source: None,
-            speed: "max".into(),
-            seed: 1,
-            home: "47.397742,8.545594,488".into(),
-            wind: "0".into(),
-            faults: vec![],
-            timeout_s: 300.0,
-            work_dir: std::env::temp_dir().join(format!("sitl-bench-{}-{i}", std::process::id())),
-            bin_dir: sibling_binary_dir()?,
-        };
-        let s = launch(&opts, std::future::pending::<()>()).await?;
-        let _ = std::fs::remove_dir_all(&opts.work_dir);
-        anyhow::ensure!(
-            s.outcome == "landed",
-            "run {i} ended {}: {}",
-            s.outcome,
-            s.message
-        );
+        let (s, _) = two_process(args, &i.to_string(), !args.no_log).await?;
         println!(
             "  two-process run {}: {:.1} s simulated in {:.3} s wall = {:.0}x",
             i + 1,
@@ -98,7 +170,8 @@ async fn main() -> Result<()> {
     }
     let mut one = Vec::new();
     for i in 0..args.runs {
-        let (sim_s, wall_s) = batch_flight(&args.vehicle, &args.scenario)?;
+        let scenario = Scenario::builtin(&args.scenario).map_err(anyhow::Error::msg)?;
+        let (sim_s, wall_s, _) = batch_flight(&args.vehicle, scenario, None)?;
         println!(
             "  in-process run {}: {sim_s:.1} s simulated in {wall_s:.4} s wall = {:.0}x",
             i + 1,
@@ -115,4 +188,144 @@ async fn main() -> Result<()> {
         median(one)
     );
     Ok(())
+}
+
+/// The logger's cost per frame in one process: the same flight with and without it,
+/// alternating, medians of `runs`.
+fn in_process_cost(args: &Args) -> Result<()> {
+    let dir = scratch("inproc");
+    let (mut on, mut off) = (Vec::new(), Vec::new());
+    let mut frames = 0.0;
+    for _ in 0..args.runs {
+        for log in [true, false] {
+            let scenario = Scenario::builtin(&args.scenario).map_err(anyhow::Error::msg)?;
+            let (sim_s, wall_s, _) =
+                batch_flight(&args.vehicle, scenario, log.then_some(dir.as_path()))?;
+            frames = sim_s * 250.0;
+            if log {
+                on.push(wall_s)
+            } else {
+                off.push(wall_s)
+            }
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    let (m_on, m_off) = (median(on), median(off));
+    println!(
+        "one process: flight {:.3} s wall with the logger, {:.3} s without: the logger costs {:.2} us per 250 Hz frame ({:+.0} % of the batch flight)",
+        m_on,
+        m_off,
+        (m_on - m_off) / frames * 1e6,
+        (m_on / m_off - 1.0) * 100.0
+    );
+    Ok(())
+}
+
+async fn log_compare(args: &Args) -> Result<()> {
+    in_process_cost(args)?;
+    if std::env::var_os("SITL_BENCH_IN_PROCESS_ONLY").is_some() {
+        return Ok(());
+    }
+    println!(
+        "sitl-bench --log-compare: scenario {} on {}, two processes, --speed max, {} runs with \
+         the flight log and {} without, alternating",
+        args.scenario, args.vehicle, args.runs, args.runs
+    );
+    let (mut on, mut off, mut per_min) = (Vec::new(), Vec::new(), Vec::new());
+    for i in 0..args.runs {
+        for log in [true, false] {
+            let (s, bytes) = two_process(args, &format!("{i}-{log}"), log).await?;
+            println!(
+                "  run {} log {:3}: {:.1} s simulated in {:.3} s wall = {:.0}x{}",
+                i + 1,
+                if log { "on" } else { "off" },
+                s.sim_time_s,
+                s.wall_time_s,
+                s.real_time_factor,
+                if log {
+                    format!(
+                        ", log {:.0} kB = {:.3} MB per flight minute",
+                        bytes as f64 / 1e3,
+                        bytes as f64 / 1e6 / (s.sim_time_s / 60.0)
+                    )
+                } else {
+                    String::new()
+                }
+            );
+            if log {
+                on.push(s.real_time_factor);
+                per_min.push(bytes as f64 / 1e6 / (s.sim_time_s / 60.0));
+            } else {
+                off.push(s.real_time_factor);
+            }
+        }
+    }
+    let (m_on, m_off) = (median(on), median(off));
+    println!(
+        "real-time factor: log on median {m_on:.0}x, off median {m_off:.0}x: {:+.1} % with the log",
+        (m_on / m_off - 1.0) * 100.0
+    );
+    println!(
+        "log size: median {:.3} MB per flight minute",
+        median(per_min)
+    );
+
+    let dir = scratch("long");
+    let scenario = long_scenario(args.review_minutes);
+    let (sim_s, wall_s, paths) = batch_flight(&args.vehicle, scenario, Some(&dir))?;
+    ensure!(
+        paths.len() == 1,
+        "the long flight wrote {} logs",
+        paths.len()
+    );
+    let bytes = std::fs::metadata(&paths[0])?.len();
+    println!(
+        "long flight (one process, logger on): {:.1} min simulated in {wall_s:.2} s wall, log {:.2} MB = {:.3} MB per flight minute",
+        sim_s / 60.0,
+        bytes as f64 / 1e6,
+        bytes as f64 / 1e6 / (sim_s / 60.0)
+    );
+    let mut times = Vec::new();
+    for _ in 0..5 {
+        let t = Instant::now();
+        let r = autopilot::log::review(&paths[0])?;
+        times.push(t.elapsed().as_secs_f64());
+        ensure!(r.complete, "the long flight's log is not complete");
+    }
+    let t = Instant::now();
+    let log = autopilot::log::load(&paths[0])?;
+    let plots = autopilot::log::write_plots(&log, &dir.join("plots"))?;
+    let plot_s = t.elapsed().as_secs_f64();
+    println!(
+        "review of the {:.1}-minute log: median {:.3} s of {:?} s; load + {} plots {:.2} s",
+        sim_s / 60.0,
+        median(times.clone()),
+        times
+            .iter()
+            .map(|t| (t * 1000.0).round() / 1000.0)
+            .collect::<Vec<_>>(),
+        plots.len(),
+        plot_s
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}
+
+#[tokio::main(flavor = "current_thread")]
+async fn main() -> Result<()> {
+    let args = Args::parse();
+    if let Some(mode) = &args.batch_only {
+        let dir = scratch("batch-only");
+        let scenario = Scenario::builtin(&args.scenario).map_err(anyhow::Error::msg)?;
+        let log = (mode == "log").then_some(dir.as_path());
+        let (sim_s, wall_s, _) = batch_flight(&args.vehicle, scenario, log)?;
+        println!("{sim_s:.1} s simulated in {wall_s:.3} s wall ({mode})");
+        let _ = std::fs::remove_dir_all(&dir);
+        return Ok(());
+    }
+    if args.log_compare {
+        log_compare(&args).await
+    } else {
+        rtf(&args).await
+    }
 }

@@ -13,7 +13,7 @@ use tests::{launch, sibling_binary_dir, LaunchOptions, Summary};
 #[derive(Debug, Parser)]
 #[command(
     version,
-    after_help = "Examples:\n  sitl --scenario hover\n  sitl --scenario box --vehicle qball-x4 --controller se3 --summary-json out/box.json\n  sitl --scenario hover --wind 5:270:1 --speed 1\n\nScenarios: hover (take off to 2 m, hold 10 s, land), step-z and step-xy (1 m steps),\nbox (a 3 m square). Vehicles: x500 (default), qball-x4, crazyflie, or a vehicle file."
+    after_help = "Examples:\n  sitl --scenario hover\n  sitl --scenario box --log-dir logs/    (prints the log's path for `autopilot review`)\n  sitl --scenario box --vehicle qball-x4 --controller se3 --summary-json out/box.json\n  sitl --scenario hover --wind 5:270:1 --speed 1\n\nScenarios: hover (take off to 2 m, hold 10 s, land), step-z and step-xy (1 m steps),\nbox (a 3 m square). Vehicles: x500 (default), qball-x4, crazyflie, or a vehicle file."
 )]
 struct Args {
     /// Bring-up scenario: hover, step-z, step-xy, box. Without one, both processes run and the
@@ -53,9 +53,17 @@ struct Args {
     #[arg(long)]
     summary_json: Option<PathBuf>,
     /// Directory for the processes' own reports (default: a per-run folder under the system
-    /// temporary directory).
+    /// temporary directory, removed at the end).
     #[arg(long)]
     work_dir: Option<PathBuf>,
+    /// Directory of the autopilot's flight logs (MCAP, one per flight). Default: `logs/` in
+    /// --work-dir when that is given, else the autopilot's default ($XDG_STATE_HOME/autopilot/logs,
+    /// else ~/.local/state/autopilot/logs).
+    #[arg(long, value_name = "DIR")]
+    log_dir: Option<PathBuf>,
+    /// Record no flight log.
+    #[arg(long, conflicts_with = "log_dir")]
+    no_log: bool,
 }
 
 #[tokio::main(flavor = "current_thread")]
@@ -90,6 +98,14 @@ async fn real_main() -> Result<i32> {
         .work_dir
         .clone()
         .unwrap_or_else(|| std::env::temp_dir().join(format!("sitl-{}", std::process::id())));
+    let log_dir = (!args.no_log).then(|| {
+        args.log_dir
+            .clone()
+            .unwrap_or_else(|| match &args.work_dir {
+                Some(w) => w.join("logs"),
+                None => autopilot::log::default_log_dir(),
+            })
+    });
     let opts = LaunchOptions {
         scenario: args.scenario.clone(),
         vehicle: args.vehicle.clone(),
@@ -103,6 +119,7 @@ async fn real_main() -> Result<i32> {
         timeout_s: args.timeout,
         work_dir,
         bin_dir: sibling_binary_dir()?,
+        log_dir,
     };
     let interrupt = async {
         let _ = tokio::signal::ctrl_c().await;
@@ -172,6 +189,10 @@ fn print_summary(s: &Summary) {
     }
     if let Some(v) = s.max_touchdown_speed_mps {
         eprintln!("  touchdown          {v:.2} m/s");
+    }
+    if let Some(p) = &s.log_path {
+        eprintln!("  flight log         {p}");
+        eprintln!("                     (review: autopilot review {p} --html review.html)");
     }
     eprintln!();
 }

@@ -1,0 +1,139 @@
+#!/usr/bin/env python3
+"""Checks a flight log written by the autopilot process, with the reference MCAP reader (the
+`mcap` package, as Foxglove uses), independently of the Rust reader.
+
+usage: check_flight_log.py FLIGHT.mcap SPEC_JSON
+
+SPEC_JSON (all keys optional):
+  {"expected_topics": ["/sensors/imu", ...],     every one must have messages
+   "rates_hz": {"/sensors/imu": 50.0, ...},      messages per second over the topic's own span
+   "rate_tolerance": 0.03,                       relative, plus 2 messages
+   "max_time_s": 60.0,                           log times are simulation time: none later
+   "allow_truncated": false}                     a file without footer passes (a killed process)
+
+The file is read front to back with the streaming reader, so a file cut off by a killed
+process is read up to its last complete chunk. Checked: every channel has a schema with encoding
+"jsonschema" whose data is a JSON Schema, messages are "json"; every message parses and has its
+schema's required fields; log_time equals publish_time and never decreases within a channel;
+times are simulation time (from 0, not wall-clock epochs); the expected topics are present; the
+counts match the rates. Prints one JSON object on stdout (complete, truncated, counts,
+first/last times, schemas, failures); exit code 0 when all checks pass, 1 otherwise.
+"""
+
+import json
+import sys
+
+from mcap.records import Channel, Footer, Message, Schema
+from mcap.stream_reader import StreamReader
+
+
+def main(argv):
+    if len(argv) != 3:
+        print(__doc__, file=sys.stderr)
+        return 2
+    path, spec = argv[1], json.loads(argv[2])
+    failures = []
+    schemas, channels = {}, {}
+    counts, first, last = {}, {}, {}
+    required = {}
+    complete, truncated, read_error = False, False, None
+    with open(path, "rb") as f:
+        reader = StreamReader(f, skip_magic=False, emit_chunks=False, validate_crcs=True)
+        try:
+            for record in reader.records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    channels[record.id] = record
+                    schema = schemas.get(record.schema_id)
+                    if schema is None:
+                        failures.append(f"channel {record.topic} has no schema")
+                        continue
+                    if schema.encoding != "jsonschema":
+                        failures.append(f"channel {record.topic}: schema encoding {schema.encoding!r}")
+                    if record.message_encoding != "json":
+                        failures.append(
+                            f"channel {record.topic}: message encoding {record.message_encoding!r}"
+                        )
+                    try:
+                        js = json.loads(schema.data)
+                        required[record.id] = js.get("required", [])
+                        if js.get("type") != "object":
+                            failures.append(f"schema {schema.name} is not an object schema")
+                    except ValueError as e:
+                        failures.append(f"schema {schema.name} is not JSON: {e}")
+                elif isinstance(record, Message):
+                    ch = channels.get(record.channel_id)
+                    if ch is None:
+                        failures.append(f"message on unknown channel {record.channel_id}")
+                        continue
+                    topic = ch.topic
+                    counts[topic] = counts.get(topic, 0) + 1
+                    t = record.log_time
+                    if record.publish_time != t:
+                        failures.append(f"{topic}: publish_time {record.publish_time} != log_time {t}")
+                    prev = last.get(topic)
+                    if prev is not None and t < prev:
+                        failures.append(f"{topic}: log time went back {prev} -> {t}")
+                    first.setdefault(topic, t)
+                    last[topic] = t
+                    try:
+                        msg = json.loads(record.data)
+                        missing = [k for k in required.get(record.channel_id, []) if k not in msg]
+                        if missing:
+                            failures.append(f"{topic}: message lacks required fields {missing}")
+                    except ValueError as e:
+                        failures.append(f"{topic}: message is not JSON: {e}")
+                elif isinstance(record, Footer):
+                    complete = True
+        except Exception as e:  # the end of a cut-off file, or damage
+            truncated = True
+            read_error = f"{type(e).__name__}: {e}"
+
+    if truncated and not spec.get("allow_truncated", False):
+        failures.append(f"the file does not read to its end: {read_error}")
+    if not complete and not truncated and not spec.get("allow_truncated", False):
+        failures.append("no footer: the recorder did not finish the file")
+    max_time_ns = spec.get("max_time_s")
+    for topic, t in last.items():
+        if max_time_ns is not None and t > (max_time_ns + 1.0) * 1e9:
+            failures.append(f"{topic}: log time {t * 1e-9:.3f} s after the flight's end")
+        if first[topic] > 1e15:
+            failures.append(f"{topic}: log times look like wall-clock time, not simulation time")
+    for topic in spec.get("expected_topics", []):
+        if topic not in counts:
+            failures.append(f"expected topic {topic} is missing")
+    tol = spec.get("rate_tolerance", 0.03)
+    rates = {}
+    for topic, hz in spec.get("rates_hz", {}).items():
+        if topic not in counts:
+            failures.append(f"{topic}: no messages to check its rate")
+            continue
+        span = (last[topic] - first[topic]) * 1e-9
+        expected = hz * span + 1
+        rates[topic] = {"count": counts[topic], "span_s": span, "expected": expected}
+        if abs(counts[topic] - expected) > tol * expected + 2:
+            failures.append(
+                f"{topic}: {counts[topic]} messages over {span:.2f} s, expected {expected:.0f} at {hz} Hz"
+            )
+    out = {
+        "file": path,
+        "complete": complete,
+        "truncated": truncated,
+        "read_error": read_error,
+        "messages": sum(counts.values()),
+        "counts": counts,
+        "first_s": {k: v * 1e-9 for k, v in first.items()},
+        "last_s": {k: v * 1e-9 for k, v in last.items()},
+        "schemas": {ch.topic: schemas[ch.schema_id].name for ch in channels.values() if ch.schema_id in schemas},
+        "rates": rates,
+        "failures": failures[:100],
+    }
+    print(json.dumps(out, indent=1))
+    for f in failures[:50]:
+        print(f"FAIL: {f}", file=sys.stderr)
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))

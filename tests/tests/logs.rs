@@ -1,0 +1,624 @@
+//! End-to-end tests of the flight logs: the real `sitl`, `simulator` and `autopilot` binaries
+//! fly, the log is read back by an independent reader (the Python `mcap` package, in the
+//! project's venv; `scripts/test.sh` installs it) and by `autopilot review`, and the review's
+//! numbers are compared with the launcher's summary of the same flight.
+//!
+//! Ports are chosen by the OS; every wait has a deadline.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use autopilot::log::topics;
+use serde_json::{json, Value};
+
+fn bin_dir() -> PathBuf {
+    let dir = tests::sibling_binary_dir().unwrap();
+    for b in ["simulator", "autopilot"] {
+        assert!(
+            dir.join(b).exists(),
+            "{} is missing: run `cargo build --release --workspace` before the tests",
+            dir.join(b).display()
+        );
+    }
+    dir
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("sitl-logs-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn wait_with_deadline(mut child: Child, limit: Duration) -> Output {
+    let start = Instant::now();
+    loop {
+        if child.try_wait().unwrap().is_some() {
+            return child.wait_with_output().unwrap();
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            let out = child.wait_with_output().unwrap();
+            panic!(
+                "process did not finish within {limit:?}; stderr:\n{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn run(cmd: &mut Command, limit: Duration) -> Output {
+    let child = cmd
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_with_deadline(child, limit)
+}
+
+/// The venv's Python with the `mcap` package, or `None` (the test then says it skipped).
+fn python() -> Option<PathBuf> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+    let py = root.join(".venv/bin/python");
+    let ok = py.exists()
+        && Command::new(&py)
+            .args(["-c", "import mcap"])
+            .status()
+            .is_ok_and(|s| s.success());
+    if !ok {
+        println!(
+            "SKIPPED the Python checks: {} with the `mcap` package not found (scripts/test.sh installs it)",
+            py.display()
+        );
+    }
+    ok.then_some(py)
+}
+
+/// Runs tests/python/check_flight_log.py; returns (passed, its JSON output).
+fn check_with_python(py: &Path, log: &Path, spec: &Value) -> (bool, Value) {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/check_flight_log.py");
+    let out = run(
+        Command::new(py).arg(script).arg(log).arg(spec.to_string()),
+        Duration::from_secs(120),
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    eprint!("{}", String::from_utf8_lossy(&out.stderr));
+    let v: Value = serde_json::from_str(&stdout)
+        .unwrap_or_else(|e| panic!("check_flight_log.py printed no JSON ({e}): {stdout}"));
+    (out.status.success(), v)
+}
+
+fn autopilot_review(args: &[&str]) -> Output {
+    run(
+        Command::new(bin_dir().join("autopilot"))
+            .arg("review")
+            .args(args),
+        Duration::from_secs(60),
+    )
+}
+
+fn num(v: &Value, path: &str) -> f64 {
+    v.pointer(path)
+        .and_then(Value::as_f64)
+        .unwrap_or_else(|| panic!("no number at {path}"))
+}
+
+fn close(a: f64, b: f64, rel: f64, abs: f64, what: &str) {
+    assert!(
+        (a - b).abs() <= rel * b.abs() + abs,
+        "{what}: review {a} vs summary {b} (tolerance {rel} relative + {abs})"
+    );
+}
+
+fn mcap_files(dir: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map(|d| {
+            d.filter_map(Result::ok)
+                .map(|e| e.path())
+                .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+                .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+/// The simulator's sensor rates for the stock vehicles (README: IMU 250 Hz, batched 5 to a
+/// message; baro and mag 50 Hz; GPS 10 Hz) and the recorder's rates of continuous topics.
+fn expected_rates() -> Value {
+    let imu_batches = 250.0 / autopilot::log::records::IMU_BATCH as f64;
+    let mut r = serde_json::Map::new();
+    r.insert(topics::IMU.name.into(), json!(imu_batches));
+    r.insert(topics::BARO.name.into(), json!(50.0));
+    r.insert(topics::MAG.name.into(), json!(50.0));
+    r.insert(topics::GPS.name.into(), json!(10.0));
+    r.insert(topics::LOCATION.name.into(), json!(10.0));
+    for t in [
+        (topics::TRUTH.name, topics::TRUTH.max_rate_hz),
+        (
+            topics::ESTIMATOR_STATE.name,
+            topics::ESTIMATOR_STATE.max_rate_hz,
+        ),
+        (topics::MOTORS.name, topics::MOTORS.max_rate_hz),
+        (
+            topics::SETPOINT_POSITION.name,
+            topics::SETPOINT_POSITION.max_rate_hz,
+        ),
+        (topics::POSE_TRUTH.name, topics::POSE_TRUTH.max_rate_hz),
+        (topics::TF.name, topics::TF.max_rate_hz),
+    ] {
+        r.insert(t.0.into(), json!(t.1.unwrap()));
+    }
+    Value::Object(r)
+}
+
+/// Every topic a scenario flight with the ES-EKF and the cascade controller writes: all of
+/// them but the ground-station ones (no ground station commands a scenario).
+fn scenario_topics() -> Vec<&'static str> {
+    topics::all()
+        .into_iter()
+        .map(|(t, _)| t)
+        .filter(|t| *t != topics::GCS_COMMANDS.name && *t != topics::FAILSAFE.name)
+        .collect()
+}
+
+#[test]
+fn a_box_flight_leaves_one_log_that_reads_back_and_agrees_with_the_summary() {
+    bin_dir();
+    let dir = scratch("box");
+    let logs = dir.join("logs");
+    let summary_path = dir.join("summary.json");
+    let out = run(
+        Command::new(env!("CARGO_BIN_EXE_sitl"))
+            .args(["--scenario", "box", "--log-dir"])
+            .arg(&logs)
+            .arg("--summary-json")
+            .arg(&summary_path)
+            .arg("--work-dir")
+            .arg(dir.join("work")),
+        Duration::from_secs(120),
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    let s: Value = serde_json::from_str(&std::fs::read_to_string(&summary_path).unwrap()).unwrap();
+
+    // One file, named in the summary, the autopilot's report and on stderr.
+    let files = mcap_files(&logs);
+    assert_eq!(files.len(), 1, "{files:?}");
+    let log = &files[0];
+    let log_s = log.display().to_string();
+    assert_eq!(s["log_path"], log_s.as_str());
+    assert_eq!(s["log_paths"], json!([log_s.as_str()]));
+    assert_eq!(s["autopilot_report"]["log_path"], log_s.as_str());
+    assert!(stderr.contains(&format!("flight log {log_s}")), "{stderr}");
+    let sim_time_s = num(&s, "/sim_time_s");
+
+    // The independent reader.
+    if let Some(py) = python() {
+        let spec = json!({
+            "expected_topics": scenario_topics(),
+            "rates_hz": expected_rates(),
+            "max_time_s": sim_time_s,
+        });
+        let (ok, v) = check_with_python(&py, log, &spec);
+        println!("python: {} messages, rates {}", v["messages"], v["rates"]);
+        assert!(ok, "check_flight_log.py failed: {}", v["failures"]);
+        assert_eq!(v["complete"], true);
+        for (topic, schema) in topics::all() {
+            if let Some(got) = v["schemas"].get(topic) {
+                assert_eq!(got, schema, "{topic}");
+            }
+        }
+        assert!(
+            num(&v, "/first_s/~1sensors~1imu") < 0.01,
+            "the log starts at the first frame"
+        );
+    }
+
+    // The review, as a command: JSON, plots, HTML.
+    let plots = dir.join("plots");
+    let html = dir.join("review.html");
+    let out = autopilot_review(&[
+        &log_s,
+        "--json",
+        "--plots",
+        plots.to_str().unwrap(),
+        "--html",
+        html.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(r["complete"], true);
+    assert!(r["cut_off"].is_null());
+
+    // Agreement with the launcher's summary of the same flight. The autopilot scores every
+    // 250 Hz frame; the log keeps truth and estimate at 50 Hz and setpoints at 25 Hz.
+    close(num(&r, "/end_s"), sim_time_s, 0.0, 0.05, "end time");
+    close(num(&r, "/duration_s"), sim_time_s, 0.0, 0.05, "duration");
+    close(
+        num(&r, "/estimator_position_error/horizontal/rms"),
+        num(&s, "/est_rms_horizontal_m"),
+        0.05,
+        0.005,
+        "estimator horizontal RMS",
+    );
+    close(
+        num(&r, "/estimator_position_error/down/rms"),
+        num(&s, "/est_rms_vertical_m"),
+        0.05,
+        0.005,
+        "estimator vertical RMS",
+    );
+    close(
+        num(&r, "/estimator_attitude_error_deg/rms"),
+        num(&s, "/est_attitude_rms_deg"),
+        0.05,
+        0.01,
+        "estimator attitude RMS",
+    );
+    close(
+        num(&r, "/tracking_error/total/rms"),
+        num(&s, "/rms_tracking_error_m"),
+        0.05,
+        0.005,
+        "tracking RMS",
+    );
+    close(
+        num(&r, "/tracking_error/total/max_abs"),
+        num(&s, "/max_tracking_error_m"),
+        0.10,
+        0.01,
+        "tracking max",
+    );
+    let inn = r["innovations"].as_object().unwrap();
+    let (acc, gated): (f64, f64) = inn.values().fold((0.0, 0.0), |(a, g), i| {
+        (
+            a + num(i, "/accepted"),
+            g + num(i, "/accepted") + num(i, "/rejected"),
+        )
+    });
+    close(
+        acc / gated,
+        num(&s, "/innovation_pass_fraction"),
+        0.0,
+        0.002,
+        "innovation pass fraction",
+    );
+
+    // What happened: modes, arming, every scenario item reached, no anomaly.
+    let modes: Vec<&str> = r["timeline"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["mode"].as_str().unwrap())
+        .collect();
+    for m in ["AUTO.LOITER", "AUTO.TAKEOFF", "AUTO.MISSION", "AUTO.LAND"] {
+        assert!(modes.contains(&m), "{modes:?}");
+    }
+    let armed: Vec<bool> = r["timeline"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["armed"].as_bool().unwrap())
+        .collect();
+    assert_eq!(armed.first(), Some(&false));
+    assert_eq!(armed.last(), Some(&false));
+    assert!(armed.contains(&true));
+    let items = r["mission_items"].as_array().unwrap();
+    assert_eq!(items.len(), 7, "take-off, 5 corners, land: {items:?}");
+    for it in items {
+        assert!(it["reached_s"].is_number(), "{it}");
+    }
+    assert!(r["mission_completed_s"].is_number());
+    assert!(r["cross_track"]["horizontal"]["max_abs"].as_f64().unwrap() < 1.0);
+    assert!(r["parameters_at_start"].as_u64().unwrap() > 50);
+    assert!(
+        r["anomalies"].as_array().unwrap().is_empty(),
+        "{}",
+        r["anomalies"]
+    );
+    assert_eq!(r["metadata"]["seed"], "1");
+    assert_eq!(r["metadata"]["scenario"], "box");
+    assert!(r["metadata"]["home"].as_str().unwrap().starts_with("47.39"));
+    let per_min = num(&r, "/bytes_per_flight_minute");
+    println!(
+        "log {:.0} kB, {:.3} MB per flight minute",
+        num(&r, "/file_bytes") / 1e3,
+        per_min / 1e6
+    );
+    assert!(per_min <= 2.0e6, "{per_min} bytes per flight minute");
+
+    let pngs: Vec<String> = std::fs::read_dir(&plots)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(pngs.len(), 7, "{pngs:?}");
+    let page = std::fs::read_to_string(&html).unwrap();
+    assert!(page.contains("data:image/png;base64,iVBOR") && page.contains("Mission items"));
+
+    // The text form says the same.
+    let out = autopilot_review(&[&log_s]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success());
+    for needle in [
+        "Mode and arming:",
+        "Mission items:",
+        "estimator position",
+        "Innovations:",
+    ] {
+        assert!(text.contains(needle), "{needle}: {text}");
+    }
+}
+
+struct Sim {
+    child: Child,
+    addr: String,
+}
+
+fn start_simulator(speed: &str) -> Sim {
+    let mut child = Command::new(bin_dir().join("simulator"))
+        .args(["--port", "0", "--speed", speed])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut line = String::new();
+        let _ = BufReader::new(stdout).read_line(&mut line);
+        let _ = tx.send(line);
+    });
+    let line = rx
+        .recv_timeout(Duration::from_secs(10))
+        .expect("the simulator did not report its port within 10 s");
+    let addr = line
+        .trim()
+        .strip_prefix("simulator: listening on udp://")
+        .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
+        .to_string();
+    Sim { child, addr }
+}
+
+fn stop_simulator(mut sim: Sim) {
+    drop(sim.child.stdin.take());
+    let _ = sim.child.kill();
+    let _ = sim.child.wait();
+}
+
+#[test]
+fn a_killed_autopilot_leaves_a_log_readable_up_to_its_last_flush() {
+    bin_dir();
+    let dir = scratch("kill");
+    let logs = dir.join("logs");
+    // Five times real time: arming at about 10 s simulated, the box until about 41 s.
+    let sim = start_simulator("5");
+    let mut ap = Command::new(bin_dir().join("autopilot"))
+        .args([
+            "--sim",
+            &sim.addr,
+            "--scenario",
+            "box",
+            "--no-gcs",
+            "--log-dir",
+        ])
+        .arg(&logs)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Mid-flight: once the second corner is under way (17.8 s simulated), and then long
+    // enough for the recorder's 2 s flush to have written it.
+    let stderr = ap.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            if line.contains("holding setpoint of leg 2") {
+                let _ = tx.send(());
+            }
+        }
+    });
+    rx.recv_timeout(Duration::from_secs(60))
+        .expect("the autopilot did not reach the second corner within 60 s");
+    std::thread::sleep(Duration::from_millis(2500));
+    assert!(
+        ap.try_wait().unwrap().is_none(),
+        "the autopilot ended early"
+    );
+    ap.kill().unwrap(); // SIGKILL: no summary, no index, no destructor
+    ap.wait().unwrap();
+    stop_simulator(sim);
+
+    let files = mcap_files(&logs);
+    assert_eq!(files.len(), 1, "{files:?}");
+    let log = &files[0];
+    let log_s = log.display().to_string();
+
+    let python_messages = python().map(|py| {
+        let spec = json!({"allow_truncated": true, "expected_topics": ["/sensors/imu", "/estimator/state", "/vehicle/status"]});
+        let (ok, v) = check_with_python(&py, log, &spec);
+        assert!(ok, "check_flight_log.py failed on the cut-off log: {}", v["failures"]);
+        assert_eq!(v["complete"], false, "a killed recorder wrote no footer");
+        v["messages"].as_u64().unwrap()
+    });
+
+    let out = autopilot_review(&[&log_s, "--json"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("cut off"), "{stderr}");
+    let r: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(r["complete"], false);
+    assert!(
+        r["cut_off"].as_str().unwrap().contains("did not finish"),
+        "{}",
+        r["cut_off"]
+    );
+    assert!(r["anomalies"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|a| a["kind"] == "log_cut_off"));
+    let duration = num(&r, "/duration_s");
+    println!("cut-off log: {duration:.1} s of flight read");
+    assert!(duration >= 17.0, "{duration} s read");
+    // Mid-flight: it armed, and the last status read is armed.
+    let timeline = r["timeline"].as_array().unwrap();
+    assert_eq!(timeline.last().unwrap()["armed"], true, "{timeline:?}");
+    let messages: u64 = r["topics"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|t| t["messages"].as_u64().unwrap())
+        .sum();
+    if let Some(n) = python_messages {
+        assert_eq!(n, messages, "both readers read the same prefix");
+    }
+}
+
+#[test]
+fn review_refuses_what_is_not_a_flight_log_and_help_explains_both_uses() {
+    let dir = scratch("bad");
+    let text = dir.join("notes.txt");
+    std::fs::write(&text, "this is not an MCAP file\n").unwrap();
+    let out = autopilot_review(&[text.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("notes.txt") && err.contains("is not an MCAP file"),
+        "{err}"
+    );
+    assert!(out.stdout.is_empty());
+
+    let empty = dir.join("empty.mcap");
+    std::fs::write(&empty, b"").unwrap();
+    let out = autopilot_review(&[empty.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        err.contains("empty.mcap") && err.contains("is empty"),
+        "{err}"
+    );
+
+    let out = autopilot_review(&[dir.join("missing.mcap").to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(err.contains("missing.mcap"), "{err}");
+
+    let help = run(
+        Command::new(bin_dir().join("autopilot")).arg("--help"),
+        Duration::from_secs(10),
+    );
+    let h = String::from_utf8_lossy(&help.stdout);
+    for needle in [
+        "review",
+        "--scenario",
+        "--log-dir",
+        "--no-log",
+        "Flight logs",
+    ] {
+        assert!(h.contains(needle), "{needle} not in --help:\n{h}");
+    }
+    let help = run(
+        Command::new(bin_dir().join("autopilot")).args(["review", "--help"]),
+        Duration::from_secs(10),
+    );
+    let h = String::from_utf8_lossy(&help.stdout);
+    for needle in ["--plots", "--html", "--json"] {
+        assert!(h.contains(needle), "{needle} not in review --help:\n{h}");
+    }
+    // Flying options and the subcommand do not mix.
+    let out = run(
+        Command::new(bin_dir().join("autopilot")).args(["--scenario", "hover", "review", "x.mcap"]),
+        Duration::from_secs(10),
+    );
+    assert_eq!(out.status.code(), Some(2));
+}
+
+#[test]
+fn no_log_writes_nothing_and_the_summary_says_so() {
+    bin_dir();
+    let dir = scratch("nolog");
+    let summary_path = dir.join("summary.json");
+    let out = run(
+        Command::new(env!("CARGO_BIN_EXE_sitl"))
+            .args(["--scenario", "hover", "--state-source", "truth", "--no-log"])
+            .arg("--summary-json")
+            .arg(&summary_path)
+            .arg("--work-dir")
+            .arg(dir.join("work")),
+        Duration::from_secs(120),
+    );
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s: Value = serde_json::from_str(&std::fs::read_to_string(&summary_path).unwrap()).unwrap();
+    assert!(s["log_path"].is_null());
+    assert_eq!(s["log_paths"], json!([]));
+    assert!(mcap_files(&dir.join("work/logs")).is_empty());
+}
+
+#[test]
+fn sigterm_closes_the_log_with_its_summary_and_index() {
+    bin_dir();
+    let dir = scratch("sigterm");
+    let logs = dir.join("logs");
+    let sim = start_simulator("max");
+    // No scenario: the vehicle waits on the ground, a ground-only log.
+    let mut ap = Command::new(bin_dir().join("autopilot"))
+        .args(["--sim", &sim.addr, "--no-gcs", "--log-dir"])
+        .arg(&logs)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while mcap_files(&logs).is_empty() {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "no log file within 30 s"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(1000));
+    Command::new("kill")
+        .args(["-TERM", &ap.id().to_string()])
+        .status()
+        .unwrap();
+    let start = Instant::now();
+    while ap.try_wait().unwrap().is_none() {
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "the autopilot did not stop on SIGTERM"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut ap.stderr.take().unwrap(), &mut err).unwrap();
+    stop_simulator(sim);
+    let files = mcap_files(&logs);
+    assert_eq!(files.len(), 1, "{files:?}");
+    assert!(err.contains("closed (the autopilot stopped)"), "{err}");
+    if let Some(py) = python() {
+        let (ok, v) = check_with_python(&py, &files[0], &json!({}));
+        assert!(ok, "{}", v["failures"]);
+        assert_eq!(v["complete"], true, "summary, index and footer written");
+    }
+    let out = autopilot_review(&[files[0].to_str().unwrap(), "--json"]);
+    let r: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(r["complete"], true);
+    assert!(num(&r, "/duration_s") > 1.0);
+}
