@@ -259,12 +259,10 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
                 pressure_alt_m: home.alt_amsl_m - pos.z + noise.gauss(0.1),
                 temperature_c: 15.0,
             };
-            rec.record(topics::BARO, t_us, &BaroRecord::new(&b))
-                .unwrap();
-            rec.record(
-                topics::MAG,
+            rec.record_baro(t_us, BaroRecord::new(&b)).unwrap();
+            rec.record_mag(
                 t_us,
-                &MagRecord::new(&(Vector3::new(0.21, 0.0, 0.42) + noise.vec(0.005))),
+                MagRecord::new(&(Vector3::new(0.21, 0.0, 0.42) + noise.vec(0.005))),
             )
             .unwrap();
             let baro_innov = noise.gauss(0.1);
@@ -879,12 +877,16 @@ fn a_killed_recorder_leaves_everything_up_to_the_last_flush() {
         temperature_c: 15.0,
     };
     for k in 0..100 {
-        rec.record(topics::BARO, k * DT_US, &baro).unwrap();
+        rec.record_baro(k * DT_US, baro).unwrap();
     }
     // A kill: no finish, no destructor.
     std::mem::forget(rec);
     let r = review(&path).unwrap();
-    assert_eq!(r.topics["/sensors/baro"].messages, 100);
+    assert_eq!(
+        r.topics["/sensors/baro"].messages,
+        100 / SENSOR_BATCH as u64,
+        "every full batch"
+    );
     assert!(!r.complete);
     assert!(
         r.cut_off.as_deref().unwrap().contains("did not finish"),

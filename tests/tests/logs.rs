@@ -127,14 +127,14 @@ fn mcap_files(dir: &Path) -> Vec<PathBuf> {
     v
 }
 
-/// The simulator's sensor rates for the stock vehicles (README: IMU 250 Hz, batched 5 to a
-/// message; baro and mag 50 Hz; GPS 10 Hz) and the recorder's rates of continuous topics.
+/// The simulator's sensor rates for the stock vehicles (README: IMU 250 Hz, baro and mag 50 Hz,
+/// GPS 10 Hz; the raw sensors batched per message) and the recorder's rates of continuous topics.
 fn expected_rates() -> Value {
-    let imu_batches = 250.0 / autopilot::log::records::IMU_BATCH as f64;
+    use autopilot::log::records::{IMU_BATCH, SENSOR_BATCH};
     let mut r = serde_json::Map::new();
-    r.insert(topics::IMU.name.into(), json!(imu_batches));
-    r.insert(topics::BARO.name.into(), json!(50.0));
-    r.insert(topics::MAG.name.into(), json!(50.0));
+    r.insert(topics::IMU.name.into(), json!(250.0 / IMU_BATCH as f64));
+    r.insert(topics::BARO.name.into(), json!(50.0 / SENSOR_BATCH as f64));
+    r.insert(topics::MAG.name.into(), json!(50.0 / SENSOR_BATCH as f64));
     r.insert(topics::GPS.name.into(), json!(10.0));
     r.insert(topics::LOCATION.name.into(), json!(10.0));
     for t in [

@@ -1201,10 +1201,10 @@ impl Files {
         let rec = &mut o.rec;
         rec.record_imu(sensors)?;
         if let Some(b) = &sensors.baro {
-            rec.record(topics::BARO, t, &BaroRecord::new(b))?;
+            rec.record_baro(t, BaroRecord::new(b))?;
         }
         if let Some(m) = &sensors.mag_frd_gauss {
-            rec.record(topics::MAG, t, &MagRecord::new(m))?;
+            rec.record_mag(t, MagRecord::new(m))?;
         }
         if let Some(g) = gps {
             rec.record(topics::GPS, t, &GpsRecord::new(g, local))?;

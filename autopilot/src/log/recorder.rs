@@ -14,8 +14,9 @@
 //! * [`FlightRecorder::finish`] writes the summary section (statistics, chunk and metadata
 //!   indexes) and the footer. Dropping an unfinished recorder finishes the file too, ignoring
 //!   errors.
-//! * IMU frames go through [`FlightRecorder::record_imu`], which batches them (every sample
-//!   kept, exactly as received).
+//! * IMU frames go through [`FlightRecorder::record_imu`], barometer and magnetometer samples
+//!   through [`FlightRecorder::record_baro`] and [`FlightRecorder::record_mag`], which batch them
+//!   (every sample kept, exactly as received).
 //! * `sequence` is 0 (MCAP: not used).
 //! * Continuous topics are decimated to their [`Topic::max_rate_hz`]; [`FlightRecorder::wants`]
 //!   tells the caller beforehand, so it can skip building a record that would be dropped.
@@ -34,7 +35,7 @@ use serde::{Deserialize, Serialize};
 
 use link::hil::SensorFrame;
 
-use super::records::ImuBatcher;
+use super::records::{BaroRecord, ImuBatcher, MagRecord, SampleBatcher, SENSOR_BATCH};
 use super::schema::LogSchema;
 use super::topics::Topic;
 use crate::estimation::eskf::frontend::StepFusions;
@@ -207,6 +208,8 @@ pub struct FlightRecorder {
     last_flush: Instant,
     messages: u64,
     imu: ImuBatcher,
+    baro: SampleBatcher<BaroRecord>,
+    mag: SampleBatcher<MagRecord>,
 }
 
 impl std::fmt::Debug for FlightRecorder {
@@ -275,6 +278,8 @@ impl FlightRecorder {
             last_flush: Instant::now(),
             messages: 0,
             imu: ImuBatcher::default(),
+            baro: SampleBatcher::new(SENSOR_BATCH),
+            mag: SampleBatcher::new(SENSOR_BATCH),
         })
     }
 
@@ -404,6 +409,23 @@ impl FlightRecorder {
         Ok(())
     }
 
+    /// Records one barometer sample taken at `time_us` on [`topics::BARO`](super::topics::BARO),
+    /// batched as IMU frames are ([`SampleBatcher`], [`SENSOR_BATCH`] per message).
+    pub fn record_baro(&mut self, time_us: u64, sample: BaroRecord) -> Result<(), RecorderError> {
+        if let Some((t_us, batch)) = self.baro.push(time_us, sample) {
+            self.record(super::topics::BARO, t_us, &batch)?;
+        }
+        Ok(())
+    }
+
+    /// Records one magnetometer sample, as [`Self::record_baro`].
+    pub fn record_mag(&mut self, time_us: u64, sample: MagRecord) -> Result<(), RecorderError> {
+        if let Some((t_us, batch)) = self.mag.push(time_us, sample) {
+            self.record(super::topics::MAG, t_us, &batch)?;
+        }
+        Ok(())
+    }
+
     /// Records the fusions of one estimator step on `/estimator/innovations/*`.
     pub fn record_fusions(&mut self, time_us: u64, f: &StepFusions) -> Result<(), RecorderError> {
         use super::records::InnovationRecord as I;
@@ -510,6 +532,12 @@ impl FlightRecorder {
     pub fn finish(mut self) -> Result<RecordingSummary, RecorderError> {
         if let Some((t_us, batch)) = self.imu.take() {
             self.record(super::topics::IMU, t_us, &batch)?;
+        }
+        if let Some((t_us, batch)) = self.baro.take() {
+            self.record(super::topics::BARO, t_us, &batch)?;
+        }
+        if let Some((t_us, batch)) = self.mag.take() {
+            self.record(super::topics::MAG, t_us, &batch)?;
         }
         let summary = self
             .writer

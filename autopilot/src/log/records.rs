@@ -529,6 +529,129 @@ log_schema!(
     )
 );
 
+/// Barometer and magnetometer samples per `/sensors/baro` and `/sensors/mag` message (10
+/// messages/s at 50 Hz).
+pub const SENSOR_BATCH: usize = 5;
+
+/// A sample record that is logged in [`SampleBatch`]es, and the batch's schema name.
+pub trait BatchedSample: LogSchema {
+    const BATCH_SCHEMA_NAME: &'static str;
+}
+
+impl BatchedSample for BaroRecord {
+    const BATCH_SCHEMA_NAME: &'static str = "autopilot.BaroBatch";
+}
+
+impl BatchedSample for MagRecord {
+    const BATCH_SCHEMA_NAME: &'static str = "autopilot.MagBatch";
+}
+
+/// Consecutive samples of one sensor (`/sensors/baro`, `/sensors/mag`): every sample, exactly as
+/// received, [`SENSOR_BATCH`] per message; `samples[i]` was taken `t_offset_us[i]` after the log
+/// time (index 0 at the log time). One message per sample would spend more on MCAP's ~30 bytes
+/// of header and index per message than on the sample.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SampleBatch<T> {
+    pub t_offset_us: Vec<u32>,
+    pub samples: Vec<T>,
+}
+
+impl<T> Default for SampleBatch<T> {
+    fn default() -> Self {
+        Self {
+            t_offset_us: Vec::new(),
+            samples: Vec::new(),
+        }
+    }
+}
+
+impl<T> SampleBatch<T> {
+    pub fn len(&self) -> usize {
+        self.samples.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.samples.is_empty()
+    }
+
+    /// (time offset us, sample) pairs in time order.
+    pub fn iter(&self) -> impl Iterator<Item = (u32, &T)> {
+        self.t_offset_us.iter().copied().zip(&self.samples)
+    }
+}
+
+impl<T: BatchedSample> LogSchema for SampleBatch<T> {
+    const SCHEMA_NAME: &'static str = T::BATCH_SCHEMA_NAME;
+    fn json_schema() -> Value {
+        schema::object(
+            T::BATCH_SCHEMA_NAME,
+            "consecutive samples as received; samples[i] at t_offset_us[i] after the log time",
+            vec![
+                (
+                    "t_offset_us",
+                    schema::array(
+                        schema::unsigned("us"),
+                        "each sample's time after the log time, us",
+                    ),
+                ),
+                (
+                    "samples",
+                    schema::array(T::json_schema(), "samples in time order"),
+                ),
+            ],
+            &["t_offset_us", "samples"],
+        )
+    }
+}
+
+/// Collects samples into [`SampleBatch`]es of `size`, as [`ImuBatcher`] does for the IMU.
+#[derive(Debug, Clone)]
+pub struct SampleBatcher<T> {
+    size: usize,
+    start_us: u64,
+    batch: SampleBatch<T>,
+}
+
+impl<T> SampleBatcher<T> {
+    pub fn new(size: usize) -> Self {
+        Self {
+            size: size.max(1),
+            start_us: 0,
+            batch: SampleBatch::default(),
+        }
+    }
+
+    /// Adds a sample taken at `time_us`; returns (log time us, batch) when `size` samples are
+    /// collected, or when this one cannot join the batch (time went back or jumped over 1 s).
+    pub fn push(&mut self, time_us: u64, sample: T) -> Option<(u64, SampleBatch<T>)> {
+        let mut done = None;
+        if !self.batch.is_empty()
+            && (time_us < self.start_us || time_us - self.start_us > 1_000_000)
+        {
+            done = self.take();
+        }
+        if self.batch.is_empty() {
+            self.start_us = time_us;
+        }
+        self.batch
+            .t_offset_us
+            .push((time_us - self.start_us) as u32);
+        self.batch.samples.push(sample);
+        if done.is_none() && self.batch.len() >= self.size {
+            done = self.take();
+        }
+        done
+    }
+
+    /// The samples collected so far, if any (at the end of a flight).
+    pub fn take(&mut self) -> Option<(u64, SampleBatch<T>)> {
+        if self.batch.is_empty() {
+            return None;
+        }
+        Some((self.start_us, std::mem::take(&mut self.batch)))
+    }
+}
+
 // ---------------------------------------------------------------------------------------------
 // Estimator
 
@@ -1464,6 +1587,14 @@ mod tests {
         assert_eq!(round_sig(0.0, 3), 0.0);
     }
 
+    fn baro_sample() -> BaroSample {
+        BaroSample {
+            abs_pressure_hpa: 1013.25,
+            pressure_alt_m: 10.0,
+            temperature_c: 15.0,
+        }
+    }
+
     #[test]
     fn every_record_matches_its_schema() {
         let q = UnitQuaternion::from_euler_angles(0.1, -0.2, 2.0);
@@ -1492,6 +1623,20 @@ mod tests {
         batch.push(ImuSample::from_frame(&frame, 4000));
         holds_to_schema(&batch);
         holds_to_schema(&MagRecord::new(&v));
+        let mut baros = SampleBatcher::new(2);
+        assert!(baros
+            .push(20_000, BaroRecord::new(&baro_sample()))
+            .is_none());
+        let (t, batch) = baros.push(40_000, BaroRecord::new(&baro_sample())).unwrap();
+        assert_eq!(
+            (t, batch.t_offset_us.as_slice()),
+            (20_000, &[0, 20_000][..])
+        );
+        holds_to_schema(&batch);
+        let mut mags = SampleBatcher::new(5);
+        assert!(mags.push(20_000, MagRecord::new(&v)).is_none());
+        let (_, batch) = mags.take().unwrap();
+        holds_to_schema(&batch);
         holds_to_schema(&BaroRecord {
             pressure_hpa: 1013.25,
             pressure_alt_m: 10.0,

@@ -57,8 +57,10 @@ impl<M> fmt::Debug for Topic<M> {
 /// Batched: see [`ImuBatchRecord`] and [`super::FlightRecorder::record_imu`].
 pub const IMU: Topic<ImuBatchRecord> = Topic::new("/sensors/imu");
 pub const GPS: Topic<GpsRecord> = Topic::new("/sensors/gps");
-pub const BARO: Topic<BaroRecord> = Topic::new("/sensors/baro");
-pub const MAG: Topic<MagRecord> = Topic::new("/sensors/mag");
+/// Batched: see [`SampleBatch`] and [`super::FlightRecorder::record_baro`].
+pub const BARO: Topic<SampleBatch<BaroRecord>> = Topic::new("/sensors/baro");
+/// Batched: see [`SampleBatch`] and [`super::FlightRecorder::record_mag`].
+pub const MAG: Topic<SampleBatch<MagRecord>> = Topic::new("/sensors/mag");
 
 // Estimator.
 pub const ESTIMATOR_STATE: Topic<EstimatorStateRecord> =

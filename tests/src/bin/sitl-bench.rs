@@ -307,7 +307,11 @@ async fn log_compare(args: &Args) -> Result<()> {
         plots.len(),
         plot_s
     );
-    let _ = std::fs::remove_dir_all(&dir);
+    if std::env::var_os("SITL_BENCH_KEEP_LOGS").is_some() {
+        println!("kept {}", paths[0].display());
+    } else {
+        let _ = std::fs::remove_dir_all(&dir);
+    }
     Ok(())
 }
 
