@@ -352,3 +352,32 @@ fn the_review_agrees_with_the_autopilot_score_and_every_cascade_stage_is_logged(
         );
     }
 }
+
+#[test]
+fn a_simulator_restart_starts_a_new_file() {
+    let dir = out_dir("restart");
+    let mut rig = Rig::new(&dir, "hover", ControllerKind::Cascade, 5.0);
+    rig.fly(|_, t| t > 3.0);
+    // The simulator restarts: its time starts again from zero; the node resets the core.
+    let doc = VehicleDoc::load("x500").unwrap();
+    rig.sim = Simulation::from_vehicle(&doc, SimConfig::default()).unwrap();
+    rig.ap.reset();
+    rig.fly(|_, t| t > 2.0);
+    let written = rig.logger.finish().to_vec();
+    assert_eq!(written.len(), 2, "{written:?}");
+    let first = load(&written[0].path).unwrap();
+    let second = load(&written[1].path).unwrap();
+    assert!(first.complete && second.complete);
+    assert!(first
+        .logs
+        .iter()
+        .any(|(_, l)| l.message.contains("closed: the simulator restarted")));
+    assert!(second
+        .logs
+        .iter()
+        .any(|(_, l)| l.message.contains("opened after the simulator restarted")));
+    assert!(
+        second.time_span().unwrap().0 < 0.01,
+        "the new file starts at the new zero"
+    );
+}

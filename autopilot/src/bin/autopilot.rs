@@ -23,7 +23,7 @@ use missions::scenario::Scenario;
 #[command(
     version,
     args_conflicts_with_subcommands = true,
-    after_help = "Examples:\n  autopilot --scenario hover\n  autopilot --vehicle crazyflie --controller se3 --scenario step-xy --report ap.json\n  autopilot review flight.mcap --plots plots/ --html review.html\n\nFlight logs: one MCAP file per flight (arming to disarming, with the ground time before\nand 5 s after), named flight-<UTC time>-p<pid>-<n>.mcap, in --log-dir (default\n$XDG_STATE_HOME/autopilot/logs, else ~/.local/state/autopilot/logs). Foxglove and\nPlotJuggler open them as they are."
+    after_help = "Examples:\n  autopilot --scenario hover\n  autopilot --vehicle crazyflie --controller se3 --scenario step-xy --report ap.json\n  autopilot review flight.mcap --plots plots/ --html review.html\n\nFlight logs: one MCAP file per flight (arming to disarming, with the ground time before\nit and up to 5 s after), named flight-<UTC time>-p<pid>-<n>.mcap, in --log-dir (default\n$XDG_STATE_HOME/autopilot/logs, else ~/.local/state/autopilot/logs). Foxglove and\nPlotJuggler open them as they are."
 )]
 struct Args {
     #[command(subcommand)]

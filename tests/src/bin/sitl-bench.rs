@@ -260,10 +260,14 @@ async fn log_compare(args: &Args) -> Result<()> {
             }
         }
     }
+    // Each pair ran back to back, so its ratio is less exposed to the load changing.
+    let pairs: Vec<f64> = on.iter().zip(&off).map(|(a, b)| a / b).collect();
     let (m_on, m_off) = (median(on), median(off));
     println!(
-        "real-time factor: log on median {m_on:.0}x, off median {m_off:.0}x: {:+.1} % with the log",
-        (m_on / m_off - 1.0) * 100.0
+        "real-time factor: log on median {m_on:.0}x, off median {m_off:.0}x: {:+.1} % with the log; median of the {} pairs' ratios {:+.1} %",
+        (m_on / m_off - 1.0) * 100.0,
+        pairs.len(),
+        (median(pairs) - 1.0) * 100.0
     );
     println!(
         "log size: median {:.3} MB per flight minute",
