@@ -25,7 +25,7 @@ use crate::estimation::eskf::EstimatorFrontEnd;
 use crate::navigation::scenario::{Guidance, Phase, ScenarioRunner};
 use crate::params::{AutopilotParams, StateSourceKind};
 use crate::score::{EstimatorScore, EstimatorSummary, ScoreSummary, TrackingScore};
-use crate::types::{MotorCommands, NavState, PositionSetpoint, ThrustTorque};
+use crate::types::{ControlStages, MotorCommands, NavState, PositionSetpoint, ThrustTorque};
 
 /// Where the controllers' state comes from.
 #[derive(Debug)]
@@ -65,6 +65,9 @@ pub struct StepOutput {
     /// The position setpoint flown this step (scenario or commander).
     pub setpoint: Option<PositionSetpoint>,
     pub wrench: Option<ThrustTorque>,
+    /// The controller's setpoints below the position setpoint (velocity, attitude, rates), when
+    /// it ran this step (not on the ground or while disarmed).
+    pub stages: Option<ControlStages>,
     pub motors: MotorCommands,
 }
 
@@ -277,6 +280,7 @@ impl Autopilot {
                 guidance: None,
                 setpoint: None,
                 wrench: None,
+                stages: None,
                 motors,
             }
         };
@@ -343,16 +347,19 @@ impl Autopilot {
             return off(self, Some(nav));
         }
 
-        let wrench = if contact {
+        let (wrench, stages) = if contact {
             // On the ground: stop pushing against it.
             self.controller.reset();
-            ThrustTorque {
+            let floor = ThrustTorque {
                 torque_frd_nm: Vector3::zeros(),
                 thrust_n: self.thrust_floor_n,
-            }
+            };
+            (floor, None)
         } else {
-            self.controller
-                .update(&nav, &guidance.setpoint, dt, self.last_saturated)
+            let w = self
+                .controller
+                .update(&nav, &guidance.setpoint, dt, self.last_saturated);
+            (w, self.controller.stages())
         };
         let motors = self.mixer.mix(&wrench, dt);
         self.last_saturated = motors.saturated;
@@ -367,6 +374,7 @@ impl Autopilot {
             guidance: Some(guidance),
             setpoint: Some(guidance.setpoint),
             wrench: Some(wrench),
+            stages,
             motors,
         }
     }
@@ -464,6 +472,10 @@ impl Autopilot {
                 (Some(w), Some(setpoint), true)
             }
         };
+        let stages = match (&demand, contact) {
+            (Demand::Fly { .. }, false) => self.controller.stages(),
+            _ => None,
+        };
         let motors = match &wrench {
             Some(w) => self.mixer.mix(w, dt),
             None => self.mixer.off(dt),
@@ -479,6 +491,7 @@ impl Autopilot {
             nav: Some(nav),
             guidance: None,
             setpoint,
+            stages,
             wrench,
             motors,
         }
@@ -717,6 +730,11 @@ impl Autopilot {
 
     pub fn scenario_name(&self) -> Option<&'static str> {
         self.scenario.as_ref().map(|s| s.name)
+    }
+
+    /// The scenario flown on its own, if any (its legs, for logs).
+    pub fn scenario(&self) -> Option<&Scenario> {
+        self.scenario.as_ref()
     }
 
     pub fn params(&self) -> &AutopilotParams {

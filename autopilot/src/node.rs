@@ -14,6 +14,8 @@
 //! datagrams over a channel and wake the simulator socket, the [`GcsServer`] acts on the core,
 //! and its answers and telemetry go out on the links. The plan and changed parameters are
 //! saved to the data directory whenever they change.
+//! * Every stepped frame goes to the [`FlightLogger`] after it is answered (one MCAP file per
+//!   flight, see [`crate::log::flight`]); the logs are closed at exit, also on SIGINT/SIGTERM.
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -35,6 +37,7 @@ use crate::gcs::io::{LinkSpec, Links};
 use crate::gcs::{Dest, GcsServer, GcsStats, Outgoing};
 
 use crate::estimation::eskf::frontend::EstimatorStats;
+use crate::log::{FlightLogConfig, FlightLogger};
 use crate::navigation::scenario::Phase;
 use crate::score::{EstimatorSummary, ScoreSummary};
 
@@ -53,6 +56,8 @@ pub struct NodeOptions {
     pub gcs: Vec<LinkSpec>,
     /// Where the plan and parameters persist (None: nothing is stored).
     pub data_dir: Option<PathBuf>,
+    /// Flight logs (`None`: none are written).
+    pub log: Option<FlightLogConfig>,
 }
 
 /// Written as JSON to `--report` at exit.
@@ -96,6 +101,10 @@ pub struct Report {
     pub rally_items: usize,
     /// Missions reached, in order (MISSION_ITEM_REACHED seqs).
     pub items_reached: Vec<u16>,
+    /// The flight log of this run (the last one when there were several flights).
+    pub log_path: Option<String>,
+    /// Every flight log of this run, in order.
+    pub log_paths: Vec<String>,
 }
 
 /// Fraction of gated fusions (every aiding source) with a test ratio below 1.
@@ -166,6 +175,7 @@ pub fn run(
     let (mut frames, mut duplicates, mut restarts) = (0u64, 0u64, 0u64);
     let mut last_phase: Option<Phase> = None;
     let mut outcome = "stopped";
+    let mut flight_log = FlightLogger::with_config(opts.log.clone());
 
     while !stop.load(Ordering::Relaxed) {
         let announce = !connected || last_heard.elapsed() > opts.sim_timeout;
@@ -208,6 +218,7 @@ pub fn run(
         } else {
             Duration::from_millis(20)
         };
+        flight_log.poll();
         let Some((n, from)) = socket.recv(&mut rx, wait)? else {
             continue;
         };
@@ -254,11 +265,12 @@ pub fn run(
             _ => {}
         }
         last_time = Some(t);
-        let out = ap.step(&StepInput {
+        let input = StepInput {
             sensors: &sensors,
             gps: inc.gps.as_ref(),
             truth: inc.truth.as_ref(),
-        });
+        };
+        let out = ap.step(&input);
         frames += 1;
         if ap.armed() {
             armed_at_s.get_or_insert(t as f64 * 1e-6);
@@ -279,6 +291,8 @@ pub fn run(
             &mut last_answer,
         );
         socket.send_to(&last_answer, from)?;
+        // After answering: the simulator integrates while the frame is logged.
+        flight_log.on_step(&input, &out, ap);
         if ap.status() == FlightStatus::Landed && opts.exit_when_landed {
             eprintln!(
                 "autopilot: t = {:7.2} s  landed and disarmed",
@@ -289,6 +303,11 @@ pub fn run(
         }
     }
 
+    let log_paths: Vec<String> = flight_log
+        .finish()
+        .iter()
+        .map(|f| f.path.display().to_string())
+        .collect();
     let s = decoder.stats;
     let report = Report {
         outcome,
@@ -320,6 +339,8 @@ pub fn run(
         fence_items: gcs.plan().fence.len(),
         rally_items: gcs.plan().rally.len(),
         items_reached,
+        log_path: log_paths.last().cloned(),
+        log_paths,
     };
     if let Some(path) = &opts.report {
         std::fs::write(

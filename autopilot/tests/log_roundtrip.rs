@@ -17,6 +17,7 @@ use autopilot::log::{
 };
 use autopilot::types::{
     AttitudeSetpoint, MotorCommands, NavState, PositionSetpoint, RateSetpoint, ThrustTorque,
+    VelocitySetpoint,
 };
 use link::geo::{Geodetic, LocalFrame};
 use link::hil::{BaroSample, GpsFix, SensorFrame, TruthState};
@@ -258,12 +259,10 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
                 pressure_alt_m: home.alt_amsl_m - pos.z + noise.gauss(0.1),
                 temperature_c: 15.0,
             };
-            rec.record(topics::BARO, t_us, &BaroRecord::new(&b))
-                .unwrap();
-            rec.record(
-                topics::MAG,
+            rec.record_baro(t_us, BaroRecord::new(&b)).unwrap();
+            rec.record_mag(
                 t_us,
-                &MagRecord::new(&(Vector3::new(0.21, 0.0, 0.42) + noise.vec(0.005))),
+                MagRecord::new(&(Vector3::new(0.21, 0.0, 0.42) + noise.vec(0.005))),
             )
             .unwrap();
             let baro_innov = noise.gauss(0.1);
@@ -428,6 +427,15 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
                 &PositionSetpointRecord::new(&psp),
             )
             .unwrap();
+            rec.record(
+                topics::SETPOINT_VELOCITY,
+                t_us,
+                &VelocitySetpointRecord::new(&VelocitySetpoint {
+                    vel_ned_mps: sp_vel,
+                    acc_ned_mps2: Vector3::zeros(),
+                }),
+            )
+            .unwrap();
             let asp = AttitudeSetpoint {
                 attitude: att,
                 thrust_n: 20.0 + noise.gauss(0.2),
@@ -586,6 +594,7 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
                     source_system: 255,
                     source_component: 190,
                     result: "ACCEPTED".into(),
+                    link: Some("udp:14550".into()),
                     detail: None,
                 },
             )
@@ -645,13 +654,8 @@ fn review_reads_back_the_numbers_of_a_synthetic_flight() {
     assert!(r.complete && r.cut_off.is_none());
     assert_eq!(r.metadata.get("vehicle").map(String::as_str), Some("x500"));
     assert_eq!(r.metadata.get("seed").map(String::as_str), Some("7"));
-    // The last message is the last IMU batch, stamped with its first sample.
-    approx(
-        r.duration_s,
-        60.0 - IMU_BATCH as f64 / RATE_HZ as f64,
-        1e-9,
-        "duration",
-    );
+    // The last messages are the baro and mag samples at 59.98 s (50 Hz).
+    approx(r.duration_s, 60.0 - 1.0 / 50.0, 1e-9, "duration");
 
     // Every topic is there, with its schema.
     for (topic, schema) in topics::all() {
@@ -674,7 +678,7 @@ fn review_reads_back_the_numbers_of_a_synthetic_flight() {
     );
     approx(
         r.topics["/estimator/state"].rate_hz().unwrap(),
-        50.0,
+        25.0,
         0.01,
         "estimator rate",
     );
@@ -873,12 +877,16 @@ fn a_killed_recorder_leaves_everything_up_to_the_last_flush() {
         temperature_c: 15.0,
     };
     for k in 0..100 {
-        rec.record(topics::BARO, k * DT_US, &baro).unwrap();
+        rec.record_baro(k * DT_US, baro).unwrap();
     }
     // A kill: no finish, no destructor.
     std::mem::forget(rec);
     let r = review(&path).unwrap();
-    assert_eq!(r.topics["/sensors/baro"].messages, 100);
+    assert_eq!(
+        r.topics["/sensors/baro"].messages,
+        100 / SENSOR_BATCH as u64,
+        "every full batch"
+    );
     assert!(!r.complete);
     assert!(
         r.cut_off.as_deref().unwrap().contains("did not finish"),

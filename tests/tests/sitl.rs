@@ -297,7 +297,10 @@ fn start_simulator(extra: &[&str], report: &Path) -> Sim {
 fn autopilot(args: &[&str]) -> Command {
     let mut c = Command::new(bin_dir().join("autopilot"));
     let data = std::env::temp_dir().join(format!("sitl-e2e-{}-ap-data", std::process::id()));
-    c.args(args)
+    // Flight logs go to a scratch directory, not the user's state directory.
+    c.arg("--log-dir")
+        .arg(std::env::temp_dir().join(format!("sitl-e2e-{}-autopilot-logs", std::process::id())))
+        .args(args)
         .arg("--no-gcs")
         .arg("--data-dir")
         .arg(data)

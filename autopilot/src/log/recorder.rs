@@ -14,8 +14,9 @@
 //! * [`FlightRecorder::finish`] writes the summary section (statistics, chunk and metadata
 //!   indexes) and the footer. Dropping an unfinished recorder finishes the file too, ignoring
 //!   errors.
-//! * IMU frames go through [`FlightRecorder::record_imu`], which batches them (every sample
-//!   kept, exactly as received).
+//! * IMU frames go through [`FlightRecorder::record_imu`], barometer and magnetometer samples
+//!   through [`FlightRecorder::record_baro`] and [`FlightRecorder::record_mag`], which batch them
+//!   (every sample kept, exactly as received).
 //! * `sequence` is 0 (MCAP: not used).
 //! * Continuous topics are decimated to their [`Topic::max_rate_hz`]; [`FlightRecorder::wants`]
 //!   tells the caller beforehand, so it can skip building a record that would be dropped.
@@ -34,7 +35,7 @@ use serde::{Deserialize, Serialize};
 
 use link::hil::SensorFrame;
 
-use super::records::ImuBatcher;
+use super::records::{BaroRecord, ImuBatcher, MagRecord, SampleBatcher, SENSOR_BATCH};
 use super::schema::LogSchema;
 use super::topics::Topic;
 use crate::estimation::eskf::frontend::StepFusions;
@@ -163,6 +164,31 @@ pub struct RecordingSummary {
     pub topics: BTreeMap<String, u64>,
 }
 
+/// FNV-1a for the topic-name map: SipHash's DoS resistance buys nothing for a fixed set of
+/// static names, and a lookup happens several times per recorded message.
+#[derive(Debug, Clone, Copy)]
+struct TopicHasher(u64);
+
+impl Default for TopicHasher {
+    fn default() -> Self {
+        Self(0xcbf2_9ce4_8422_2325)
+    }
+}
+
+impl std::hash::Hasher for TopicHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+
+    fn write(&mut self, bytes: &[u8]) {
+        for b in bytes {
+            self.0 = (self.0 ^ u64::from(*b)).wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+}
+
+type TopicMap<V> = HashMap<&'static str, V, std::hash::BuildHasherDefault<TopicHasher>>;
+
 #[derive(Debug)]
 struct ChannelState {
     id: u16,
@@ -177,11 +203,13 @@ pub struct FlightRecorder {
     writer: Writer<BufWriter<File>>,
     path: PathBuf,
     options: RecorderOptions,
-    channels: HashMap<&'static str, ChannelState>,
+    channels: TopicMap<ChannelState>,
     buf: Vec<u8>,
     last_flush: Instant,
     messages: u64,
     imu: ImuBatcher,
+    baro: SampleBatcher<BaroRecord>,
+    mag: SampleBatcher<MagRecord>,
 }
 
 impl std::fmt::Debug for FlightRecorder {
@@ -245,11 +273,13 @@ impl FlightRecorder {
             writer,
             path,
             options,
-            channels: HashMap::new(),
+            channels: TopicMap::default(),
             buf: Vec::with_capacity(4096),
             last_flush: Instant::now(),
             messages: 0,
             imu: ImuBatcher::default(),
+            baro: SampleBatcher::new(SENSOR_BATCH),
+            mag: SampleBatcher::new(SENSOR_BATCH),
         })
     }
 
@@ -280,6 +310,28 @@ impl FlightRecorder {
         time_us: u64,
         message: &M,
     ) -> Result<bool, RecorderError> {
+        self.write(topic, time_us, message, false)
+    }
+
+    /// [`Self::record`] bypassing the topic's decimation, for an event on a topic that also
+    /// carries a decimated stream (e.g. a ground station's MISSION_CURRENT on
+    /// `/mission/progress`); the stream's own slots are unchanged.
+    pub fn record_event<M: LogSchema>(
+        &mut self,
+        topic: Topic<M>,
+        time_us: u64,
+        message: &M,
+    ) -> Result<(), RecorderError> {
+        self.write(topic, time_us, message, true).map(|_| ())
+    }
+
+    fn write<M: LogSchema>(
+        &mut self,
+        topic: Topic<M>,
+        time_us: u64,
+        message: &M,
+        event: bool,
+    ) -> Result<bool, RecorderError> {
         if let Some(last) = self
             .channels
             .get(topic.name)
@@ -293,7 +345,7 @@ impl FlightRecorder {
                 time_us,
             });
         }
-        if !self.wants(topic, time_us) {
+        if !event && !self.wants(topic, time_us) {
             return Ok(false);
         }
         if !self.channels.contains_key(topic.name) {
@@ -330,7 +382,7 @@ impl FlightRecorder {
         };
         ch.last_time_us = Some(time_us);
         ch.messages += 1;
-        if let (Some(hz), false) = (topic.max_rate_hz, self.options.full_rate) {
+        if let (Some(hz), false, false) = (topic.max_rate_hz, self.options.full_rate, event) {
             let period_us = ((1e6 / hz).round() as u64).max(1);
             ch.next_due_us = (time_us / period_us + 1) * period_us;
         }
@@ -353,6 +405,23 @@ impl FlightRecorder {
     pub fn record_imu(&mut self, frame: &SensorFrame) -> Result<(), RecorderError> {
         if let Some((t_us, batch)) = self.imu.push(frame) {
             self.record(super::topics::IMU, t_us, &batch)?;
+        }
+        Ok(())
+    }
+
+    /// Records one barometer sample taken at `time_us` on [`topics::BARO`](super::topics::BARO),
+    /// batched as IMU frames are ([`SampleBatcher`], [`SENSOR_BATCH`] per message).
+    pub fn record_baro(&mut self, time_us: u64, sample: BaroRecord) -> Result<(), RecorderError> {
+        if let Some((t_us, batch)) = self.baro.push(time_us, sample) {
+            self.record(super::topics::BARO, t_us, &batch)?;
+        }
+        Ok(())
+    }
+
+    /// Records one magnetometer sample, as [`Self::record_baro`].
+    pub fn record_mag(&mut self, time_us: u64, sample: MagRecord) -> Result<(), RecorderError> {
+        if let Some((t_us, batch)) = self.mag.push(time_us, sample) {
+            self.record(super::topics::MAG, t_us, &batch)?;
         }
         Ok(())
     }
@@ -422,6 +491,34 @@ impl FlightRecorder {
             })
     }
 
+    /// Writes another metadata record (e.g. a `flight` record with the home position once it
+    /// is known; readers merge records of the same name).
+    pub fn add_metadata(
+        &mut self,
+        name: &str,
+        metadata: BTreeMap<String, String>,
+    ) -> Result<(), RecorderError> {
+        self.writer
+            .write_metadata(&Metadata {
+                name: name.into(),
+                metadata,
+            })
+            .map_err(|source| RecorderError::Write {
+                path: self.path.clone(),
+                source,
+            })
+    }
+
+    /// Flushes when the flush interval has passed since the last flush; for callers that may
+    /// stop recording for a while (a paused or silent simulator), so the file on disk stays
+    /// current.
+    pub fn flush_if_due(&mut self) -> Result<(), RecorderError> {
+        if self.last_flush.elapsed() >= self.options.flush_interval {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
     /// Closes the current chunk and hands everything to the OS.
     pub fn flush(&mut self) -> Result<(), RecorderError> {
         self.last_flush = Instant::now();
@@ -435,6 +532,12 @@ impl FlightRecorder {
     pub fn finish(mut self) -> Result<RecordingSummary, RecorderError> {
         if let Some((t_us, batch)) = self.imu.take() {
             self.record(super::topics::IMU, t_us, &batch)?;
+        }
+        if let Some((t_us, batch)) = self.baro.take() {
+            self.record(super::topics::BARO, t_us, &batch)?;
+        }
+        if let Some((t_us, batch)) = self.mag.take() {
+            self.record(super::topics::MAG, t_us, &batch)?;
         }
         let summary = self
             .writer

@@ -13,7 +13,7 @@ use tests::{launch, sibling_binary_dir, LaunchOptions, Summary};
 #[derive(Debug, Parser)]
 #[command(
     version,
-    after_help = "Examples:\n  sitl --mission missions/examples/default.plan\n  sitl --scenario hover\n  sitl --scenario box --vehicle qball-x4 --controller se3 --summary-json out/box.json\n  sitl --scenario hover --wind 5:270:1 --speed 1\n\nScenarios: hover (take off to 2 m, hold 10 s, land), step-z and step-xy (1 m steps),\nbox (a 3 m square), qball-paper (seed 1 section IV replayed: PNG figures and a table).\nWithout --scenario or --mission: serve ground stations in real time. Vehicles: x500 (default), qball-x4, crazyflie, or a vehicle file."
+    after_help = "Examples:\n  sitl --mission missions/examples/default.plan\n  sitl --scenario hover\n  sitl --scenario box --log-dir logs/    (prints the log's path for `autopilot review`)\n  sitl --scenario box --vehicle qball-x4 --controller se3 --summary-json out/box.json\n  sitl --scenario hover --wind 5:270:1 --speed 1\n\nScenarios: hover (take off to 2 m, hold 10 s, land), step-z and step-xy (1 m steps),\nbox (a 3 m square), qball-paper (seed 1 section IV replayed: PNG figures and a table).\nWithout --scenario or --mission: serve ground stations in real time. Vehicles: x500 (default), qball-x4, crazyflie, or a vehicle file."
 )]
 struct Args {
     /// Bring-up scenario: hover, step-z, step-xy, box. Without one, both processes run and the
@@ -58,7 +58,7 @@ struct Args {
     #[arg(long)]
     summary_json: Option<PathBuf>,
     /// Directory for the processes' own reports (default: a per-run folder under the system
-    /// temporary directory).
+    /// temporary directory, removed at the end).
     #[arg(long)]
     work_dir: Option<PathBuf>,
     /// Ground-station link for the autopilot: udpout:HOST:PORT, udpin:HOST:PORT or
@@ -73,6 +73,14 @@ struct Args {
     /// (default: the user's state directory, ~/.local/state/sitl-autopilot/VEHICLE).
     #[arg(long)]
     data_dir: Option<PathBuf>,
+    /// Directory of the autopilot's flight logs (MCAP, one per flight). Default: `logs/` in
+    /// --work-dir when that is given, else the autopilot's default ($XDG_STATE_HOME/autopilot/logs,
+    /// else ~/.local/state/autopilot/logs).
+    #[arg(long, value_name = "DIR")]
+    log_dir: Option<PathBuf>,
+    /// Record no flight log.
+    #[arg(long, conflicts_with = "log_dir")]
+    no_log: bool,
 }
 
 #[tokio::main(flavor = "current_thread")]
@@ -139,6 +147,14 @@ async fn real_main() -> Result<i32> {
         links.push(l.clone());
         gcs = Some(links);
     }
+    let log_dir = (!args.no_log).then(|| {
+        args.log_dir
+            .clone()
+            .unwrap_or_else(|| match &args.work_dir {
+                Some(w) => w.join("logs"),
+                None => autopilot::log::default_log_dir(),
+            })
+    });
     let opts = LaunchOptions {
         scenario: args.scenario.clone(),
         vehicle: args.vehicle.clone(),
@@ -154,6 +170,7 @@ async fn real_main() -> Result<i32> {
         bin_dir: sibling_binary_dir()?,
         gcs,
         data_dir: args.data_dir.clone(),
+        log_dir,
     };
     let flown = std::sync::Arc::new(std::sync::Mutex::new(None));
     let flown_by_client = flown.clone();
@@ -311,6 +328,10 @@ fn print_summary(s: &Summary) {
     }
     if let Some(v) = s.max_touchdown_speed_mps {
         eprintln!("  touchdown          {v:.2} m/s");
+    }
+    if let Some(p) = &s.log_path {
+        eprintln!("  flight log         {p}");
+        eprintln!("                     (review: autopilot review {p} --html review.html)");
     }
     eprintln!();
 }
