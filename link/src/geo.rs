@@ -118,6 +118,19 @@ impl LocalFrame {
     }
 }
 
+/// Earth's magnetic field at latitude `lat_deg` from a centred dipole, NED, gauss: inclination
+/// `tan I = 2 tan(lat)`, strength `B0 sqrt(1 + 3 sin^2 lat)` with `B0 = 0.3` gauss, declination
+/// zero. The simulator's magnetometer measures this field and the autopilot's estimator takes
+/// its direction as the field model (the role the World Magnetic Model tables play in PX4);
+/// one definition keeps the two in step. Not a world magnetic model.
+pub fn dipole_field_ned_gauss(lat_deg: f64) -> Vector3<f64> {
+    const B0_GAUSS: f64 = 0.3;
+    let lat = lat_deg.to_radians();
+    let strength = B0_GAUSS * (1.0 + 3.0 * lat.sin().powi(2)).sqrt();
+    let incl = (2.0 * lat.tan()).atan();
+    Vector3::new(incl.cos(), 0.0, incl.sin()) * strength
+}
+
 /// Degrees to the MAVLink `degE7` integer (rounded to nearest).
 pub fn deg_to_e7(deg: f64) -> i32 {
     (deg * 1e7).round() as i32
@@ -168,6 +181,24 @@ mod tests {
         let g = frame().to_geodetic(&Vector3::new(1000.0, 0.0, 0.0));
         let dlat_m = (g.lat_deg - Geodetic::DEFAULT_HOME.lat_deg) * 111_180.0;
         assert!((dlat_m - 1000.0).abs() < 2.0, "{dlat_m}");
+    }
+
+    #[test]
+    fn dipole_field_points_north_and_down_in_the_northern_hemisphere() {
+        let b = dipole_field_ned_gauss(Geodetic::DEFAULT_HOME.lat_deg);
+        // 47.4 N: inclination atan(2 tan 47.4 deg) = 65.3 deg, 0.203 gauss north, 0.442 down.
+        assert!((b.z.atan2(b.x).to_degrees() - 65.3).abs() < 0.1, "{b}");
+        assert!(
+            (b.x - 0.203).abs() < 1e-3 && (b.z - 0.442).abs() < 1e-3,
+            "{b}"
+        );
+        assert_eq!(b.y, 0.0);
+        let equator = dipole_field_ned_gauss(0.0);
+        assert!((equator - Vector3::new(0.3, 0.0, 0.0)).norm() < 1e-12);
+        assert!(
+            dipole_field_ned_gauss(-30.0).z < 0.0,
+            "points up in the south"
+        );
     }
 
     #[test]

@@ -12,16 +12,8 @@ use crate::params::Sensors;
 use crate::physics::Quadrotor;
 use crate::rng::Rng;
 
-/// Earth's field at home from a centred dipole: inclination `tan I = 2 tan(lat)`, strength
-/// `B0 sqrt(1 + 3 sin^2 lat)`, declination zero. Good enough for heading (the autopilot learns
-/// the field it sees); not a world magnetic model.
-pub fn dipole_field_ned_gauss(lat_deg: f64) -> Vector3<f64> {
-    const B0_GAUSS: f64 = 0.3;
-    let lat = lat_deg.to_radians();
-    let strength = B0_GAUSS * (1.0 + 3.0 * lat.sin().powi(2)).sqrt();
-    let incl = (2.0 * lat.tan()).atan();
-    Vector3::new(incl.cos(), 0.0, incl.sin()) * strength
-}
+/// Earth's field at home (a centred dipole, shared with the autopilot's field model).
+pub use link::geo::dipole_field_ned_gauss;
 
 /// ISA static pressure at an altitude, hPa.
 pub fn isa_pressure_hpa(alt_amsl_m: f64) -> f64 {
