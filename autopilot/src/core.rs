@@ -81,6 +81,8 @@ const LAND_CONFIRM_S: f64 = 0.5;
 /// estimator to settle on the ground (heading from the magnetometer, baro offset, biases), as
 /// PX4's preflight checks wait for EKF2's test ratios.
 const ARM_DELAY_S: f64 = 8.0;
+/// Climbing this far above the height where it armed means the vehicle has lifted off, m.
+const LIFTOFF_HEIGHT_M: f64 = 0.3;
 
 impl LandDetector {
     /// Returns (ground contact, landed).
@@ -128,6 +130,11 @@ pub struct Autopilot {
     frame_dt_s: f64,
     last_guidance_phase: Option<Phase>,
     thrust_floor_n: f64,
+    /// Airborne: from lift-off until ground contact or disarming (the estimator's drag model
+    /// holds only in the air).
+    in_air: bool,
+    /// Estimated down position when the vehicle armed, m.
+    armed_down_m: f64,
 }
 
 /// Error building the autopilot.
@@ -216,6 +223,8 @@ impl Autopilot {
             frame_dt_s: 0.004,
             last_guidance_phase: None,
             thrust_floor_n: limits.min_n,
+            in_air: false,
+            armed_down_m: 0.0,
             airframe,
             params,
         }
@@ -243,6 +252,7 @@ impl Autopilot {
             .and_then(|tr| self.local.map(|l| l.to_ned(&tr.position)));
 
         let off = |this: &mut Self, nav| {
+            this.in_air = false;
             let motors = this.mixer.off(dt);
             StepOutput {
                 command: ActuatorCommand {
@@ -275,6 +285,7 @@ impl Autopilot {
                         &nav,
                     ));
                     self.armed = true;
+                    self.armed_down_m = nav.pos_ned_m.z;
                     self.status = FlightStatus::Flying;
                     self.controller.reset();
                 }
@@ -289,6 +300,8 @@ impl Autopilot {
         } else {
             (false, false)
         };
+        self.in_air =
+            !contact && (self.in_air || nav.pos_ned_m.z < self.armed_down_m - LIFTOFF_HEIGHT_M);
         let runner = self.runner.as_mut().expect("armed with a runner");
         let guidance = runner.update(t_s, landed);
         self.last_guidance_phase = Some(guidance.phase);
@@ -355,6 +368,7 @@ impl Autopilot {
                 })
             }
             StateSource::Eskf(est) => {
+                est.set_in_air(self.in_air);
                 let nav = est.step(input.sensors, input.gps);
                 if self.local.is_none() {
                     self.local = est.local_frame().copied();

@@ -72,7 +72,7 @@ pub struct Report {
 
 /// Fraction of gated fusions (every aiding source) with a test ratio below 1.
 pub fn pass_fraction(s: &EstimatorStats) -> f64 {
-    let all = [s.gps_pos, s.gps_vel, s.baro, s.mag];
+    let all = [s.gps_pos, s.gps_vel, s.baro, s.mag, s.drag];
     let accepted: u64 = all.iter().map(|c| c.accepted).sum();
     let gated: u64 = all.iter().map(|c| c.accepted + c.rejected).sum();
     if gated == 0 {

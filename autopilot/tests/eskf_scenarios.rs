@@ -232,6 +232,12 @@ fn x500() -> VehicleDoc {
     VehicleDoc::load("x500").unwrap()
 }
 
+/// The x500's estimator parameters (the defaults plus its drag model).
+fn x500_eskf_params() -> EskfParams {
+    let params: AutopilotParams = x500().section("autopilot").unwrap();
+    params.eskf
+}
+
 /// The x500's simulator section with `tweak` applied.
 fn simulation(doc: &VehicleDoc, seed: u64, tweak: impl FnOnce(&mut SimSection)) -> Simulation {
     let mut section: SimSection = doc.section("simulator").unwrap();
@@ -249,7 +255,7 @@ impl Rig {
         let home = sim.config().home;
         Self {
             local: LocalFrame::new(home),
-            fe: EstimatorFrontEnd::new(EskfParams::default(), Some(home)),
+            fe: EstimatorFrontEnd::new(x500_eskf_params(), Some(home)),
             sim,
             pilot,
             truth_pos: Vec::new(),
@@ -325,6 +331,9 @@ impl Rig {
             let idx = (g.time_us / FRAME_US) as usize;
             self.local.to_ned(&g.position) - self.truth_pos[idx]
         });
+        // The commander's in-air flag (the autopilot's land detector), here from the truth.
+        let in_air = !self.sim.quad().on_ground;
+        self.fe.set_in_air(in_air);
         feed(&mut self.fe, &frame);
         let motors = match &mut self.pilot {
             Pilot::Scenario { ap, start_s } => {
@@ -342,7 +351,6 @@ impl Rig {
             }
             Pilot::Trajectory(p) => p.motors(&truth, t_s),
         };
-        let in_air = !self.sim.quad().on_ground;
         self.sim.advance(&motors);
         assert!(!self.sim.crashed(), "the flight crashed at {t_s:.2} s");
         StepRecord {
@@ -396,6 +404,8 @@ impl Accuracy {
             f.gps_vel.map(|x| x.test_ratio),
             f.baro.map(|x| x.test_ratio),
             f.mag.map(|x| x.test_ratio),
+            f.mag_field.map(|x| x.test_ratio),
+            f.drag.map(|x| x.test_ratio),
         ]
         .into_iter()
         .flatten()

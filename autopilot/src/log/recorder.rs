@@ -373,6 +373,9 @@ impl FlightRecorder {
         if let Some(r) = &f.mag {
             self.record(t::INNOVATIONS_MAG, time_us, &I::from_report(r))?;
         }
+        if let Some(r) = &f.mag_field {
+            self.record(t::INNOVATIONS_MAG, time_us, &I::from_report(r))?;
+        }
         Ok(())
     }
 

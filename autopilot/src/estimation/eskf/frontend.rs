@@ -15,24 +15,31 @@
 //!    (roll and pitch from gravity), the magnetometer (tilt-compensated heading), the barometer
 //!    and the GPS fixes (position). Motion restarts the averaging (counted). The local origin
 //!    is the home given at construction, or else the first good GPS fix. The barometer's
-//!    offset to the local frame starts as `mean(baro) + mean(z_gps)`. Biases start at zero
+//!    offset to the local frame starts as `mean(baro) + mean(z_gps)`. The earth field for the
+//!    3-axis magnetometer fusion is the direction of the dipole model at the home latitude
+//!    ([`link::geo::dipole_field_ned_gauss`]) turned by `mag_declination_rad`, with the strength
+//!    of the averaged measurement. Biases start at zero
 //!    with their initial uncertainty (PX4-style; the filter learns them on the ground already).
 //! 3. Predict with the trapezoidal mean of this and the previous IMU sample. A step longer
 //!    than `max_imu_dt_s` is not integrated: the filter coasts at constant velocity with an
 //!    inflated covariance ([`Eskf::coast`]) and the gap is counted.
-//! 4. Fusions: magnetometer heading, barometer height, GPS position and velocity against the
+//! 4. Fusions: magnetometer (the 3-axis field against the earth-field model fixed at the
+//!    alignment, or the heading: `mag_fusion`), barometer height, GPS position and velocity against the
 //!    delayed state (age = filter time - measurement time). The barometer is the height
 //!    reference while it is healthy; the GPS height then only calibrates the baro offset
 //!    ([`BaroOffsetEstimator`]) and the GPS position fusion is horizontal. GPS positions
 //!    rejected for `gps_reset_timeout_s` in a row reset the position to GPS, velocities rejected
-//!    for `gps_vel_reset_timeout_s` the velocity (both counted).
+//!    for `gps_vel_reset_timeout_s` the velocity (both counted). While the commander says the
+//!    vehicle is airborne ([`EstimatorFrontEnd::set_in_air`]) and the parameters hold a drag
+//!    model, the accelerometer's body x and y are averaged over `drag_window_s` and fused as drag
+//!    ([`super::drag`]).
 //! 5. Bookkeeping: the last report of each sensor, accept/reject counters, health.
 //!
 //! Validity: aligned, at least one GPS position fused since, the last accepted GPS position no
 //! older than `dead_reckoning_timeout_s`, and the horizontal position sigma within
 //! `max_horizontal_pos_sigma_m`.
 
-use link::geo::{Geodetic, LocalFrame};
+use link::geo::{dipole_field_ned_gauss, Geodetic, LocalFrame};
 use link::hil::{BaroSample, GpsFix, SensorFrame};
 use link::GRAVITY_MPS2;
 use nalgebra::{UnitQuaternion, Vector3};
@@ -41,7 +48,7 @@ use serde::Serialize;
 use super::baro::BaroOffsetEstimator;
 use super::gps::GpsObservation;
 use super::mag::heading_from_mag;
-use super::{Eskf, EskfParams, FusionError, FusionReport, InitialSigmas, NominalState};
+use super::{Eskf, EskfParams, FusionError, FusionReport, InitialSigmas, MagFusion, NominalState};
 use crate::types::NavState;
 
 /// Accepted, gated and failed fusions of one sensor. A gated fusion is one whose test ratio
@@ -107,7 +114,9 @@ pub struct EstimatorStats {
     pub gps_pos: FusionCounters,
     pub gps_vel: FusionCounters,
     pub baro: FusionCounters,
+    /// Magnetometer fusions of either kind (`mag_fusion`).
     pub mag: FusionCounters,
+    pub drag: FusionCounters,
 }
 
 /// One aiding source's latest outcome.
@@ -158,7 +167,11 @@ pub struct StepFusions {
     pub gps_pos: Option<FusionReport<3>>,
     pub gps_vel: Option<FusionReport<3>>,
     pub baro: Option<FusionReport<1>>,
+    /// Heading fusion (`mag_fusion = heading`).
     pub mag: Option<FusionReport<1>>,
+    /// 3-axis field fusion (`mag_fusion = field`).
+    pub mag_field: Option<FusionReport<3>>,
+    pub drag: Option<FusionReport<2>>,
 }
 
 /// Per-sensor health and the overall validity.
@@ -171,7 +184,7 @@ pub struct Health {
     pub gps: bool,
     /// A barometer sample was accepted within `baro_timeout_s` (it is the height reference).
     pub baro: bool,
-    /// A heading was accepted within `mag_timeout_s`.
+    /// A magnetometer sample was accepted within `mag_timeout_s`.
     pub mag: bool,
     pub valid: bool,
 }
@@ -225,6 +238,14 @@ impl BaroRing {
     }
 }
 
+/// The accelerometer's body x and y summed over the current drag window.
+#[derive(Debug, Clone, Copy, Default)]
+struct DragWindow {
+    start_us: u64,
+    n: u32,
+    sum_xy_mps2: nalgebra::Vector2<f64>,
+}
+
 /// Baro samples this close to a GPS measurement time pair with it, us.
 const BARO_PAIRING_TOLERANCE_US: u64 = 25_000;
 /// A GPS fix up to this far after the filter's time is taken as current, us.
@@ -256,6 +277,13 @@ pub struct EstimatorFrontEnd {
     gps_vel: SensorStatus<3>,
     baro: SensorStatus<1>,
     mag: SensorStatus<1>,
+    mag_field: SensorStatus<3>,
+    /// Earth field for the 3-axis magnetometer fusion, NED, gauss (set at the alignment).
+    earth_field_ned_gauss: Option<Vector3<f64>>,
+    /// The commander's in-air state (drag is fused only in the air).
+    in_air: bool,
+    drag_window: DragWindow,
+    drag: SensorStatus<2>,
     last_step: StepFusions,
 }
 
@@ -286,6 +314,11 @@ impl EstimatorFrontEnd {
             gps_vel: SensorStatus::default(),
             baro: SensorStatus::default(),
             mag: SensorStatus::default(),
+            mag_field: SensorStatus::default(),
+            earth_field_ned_gauss: None,
+            in_air: false,
+            drag_window: DragWindow::default(),
+            drag: SensorStatus::default(),
             last_step: StepFusions::default(),
         }
     }
@@ -312,6 +345,7 @@ impl EstimatorFrontEnd {
         } else {
             if let Some(imu) = imu {
                 self.propagate(&imu);
+                self.fuse_drag(&imu);
             }
             if let Some(m) = sensors.mag_frd_gauss {
                 self.fuse_mag(&m);
@@ -462,6 +496,11 @@ impl EstimatorFrontEnd {
         let pitch = f.x.atan2(f.y.hypot(f.z));
         let mag = a.mag_sum / f64::from(a.mag_n);
         let yaw = heading_from_mag(&mag, roll, pitch, p.mag_declination_rad);
+        // A GPS fix has been averaged, so the local frame exists.
+        let lat_deg = self.local.map_or(0.0, |l| l.home.lat_deg);
+        let field_dir = UnitQuaternion::from_euler_angles(0.0, 0.0, p.mag_declination_rad)
+            * dipole_field_ned_gauss(lat_deg).normalize();
+        self.earth_field_ned_gauss = Some(field_dir * mag.norm());
         let n = f64::from(a.gps_n);
         let pos = a.gps_pos_sum / n;
         let eph = (a.gps_eph_sum_m / n).max(p.gps_pos_noise_min_m) / n.sqrt();
@@ -489,7 +528,9 @@ impl EstimatorFrontEnd {
                 p.baro_offset_random_walk_m_per_rthz,
             ));
         }
-        self.eskf = Some(Eskf::new(p.clone(), nominal, &sigmas));
+        let mut eskf = Eskf::new(p.clone(), nominal, &sigmas);
+        eskf.couple_alignment_to_accel_bias(&mag);
+        self.eskf = Some(eskf);
     }
 
     fn propagate(&mut self, imu: &ImuSample) {
@@ -523,6 +564,38 @@ impl EstimatorFrontEnd {
         }
     }
 
+    /// Averages the accelerometer's body x and y over `drag_window_s` while in the air and
+    /// fuses each average as drag.
+    fn fuse_drag(&mut self, imu: &ImuSample) {
+        let Some(eskf) = self.eskf.as_mut() else {
+            return;
+        };
+        if !self.in_air || !eskf.has_drag_model() {
+            self.drag_window = DragWindow::default();
+            return;
+        }
+        let w = &mut self.drag_window;
+        if w.n == 0 {
+            w.start_us = imu.time_us;
+        }
+        w.n += 1;
+        w.sum_xy_mps2 += imu.accel_frd_mps2.xy();
+        if (imu.time_us.saturating_sub(w.start_us) as f64) * 1e-6 + 1e-9 < self.params.drag_window_s
+        {
+            return;
+        }
+        let mean = w.sum_xy_mps2 / f64::from(w.n);
+        self.drag_window = DragWindow::default();
+        let r = eskf.fuse_drag(&mean);
+        self.last_step.drag = self.drag.record(self.filter_time_us, r);
+    }
+
+    /// The commander's in-air state (PX4's land detector): the drag model holds only in the
+    /// air, where nothing but the rotors and the air pushes on the vehicle.
+    pub fn set_in_air(&mut self, in_air: bool) {
+        self.in_air = in_air;
+    }
+
     fn fuse_mag(&mut self, m: &Vector3<f64>) {
         if !self.mag_ok(m) {
             return;
@@ -530,8 +603,17 @@ impl EstimatorFrontEnd {
         let Some(eskf) = self.eskf.as_mut() else {
             return;
         };
-        let r = eskf.fuse_mag_heading(m);
-        self.last_step.mag = self.mag.record(self.filter_time_us, r);
+        let t = self.filter_time_us;
+        match (self.params.mag_fusion, self.earth_field_ned_gauss) {
+            (MagFusion::Field, Some(field)) => {
+                let r = eskf.fuse_mag_field(m, &field);
+                self.last_step.mag_field = self.mag_field.record(t, r);
+            }
+            _ => {
+                let r = eskf.fuse_mag_heading(m);
+                self.last_step.mag = self.mag.record(t, r);
+            }
+        }
     }
 
     fn fuse_baro(&mut self, t_us: u64, b: &BaroSample) {
@@ -699,7 +781,7 @@ impl EstimatorFrontEnd {
                 .is_some_and(|i| (frame.saturating_sub(i.time_us) as f64) * 1e-6 <= p.max_imu_dt_s),
             gps: self.gps_pos.fresh(now, p.gps_timeout_s),
             baro: self.baro.fresh(now, p.baro_timeout_s),
-            mag: self.mag.fresh(now, p.mag_timeout_s),
+            mag: self.mag.fresh(now, p.mag_timeout_s) || self.mag_field.fresh(now, p.mag_timeout_s),
             valid: self.valid(),
         }
     }
@@ -710,7 +792,12 @@ impl EstimatorFrontEnd {
             gps_pos: self.gps_pos.counters,
             gps_vel: self.gps_vel.counters,
             baro: self.baro.counters,
-            mag: self.mag.counters,
+            mag: FusionCounters {
+                accepted: self.mag.counters.accepted + self.mag_field.counters.accepted,
+                rejected: self.mag.counters.rejected + self.mag_field.counters.rejected,
+                failed: self.mag.counters.failed + self.mag_field.counters.failed,
+            },
+            drag: self.drag.counters,
         }
     }
 
@@ -731,8 +818,24 @@ impl EstimatorFrontEnd {
         &self.baro
     }
 
+    /// The heading fusion's status (`mag_fusion = heading`).
     pub fn mag_status(&self) -> &SensorStatus<1> {
         &self.mag
+    }
+
+    /// The 3-axis field fusion's status (`mag_fusion = field`).
+    pub fn mag_field_status(&self) -> &SensorStatus<3> {
+        &self.mag_field
+    }
+
+    pub fn drag_status(&self) -> &SensorStatus<2> {
+        &self.drag
+    }
+
+    /// The earth field the 3-axis magnetometer fusion compares with, NED, gauss (after the
+    /// alignment).
+    pub fn earth_field_ned_gauss(&self) -> Option<&Vector3<f64>> {
+        self.earth_field_ned_gauss.as_ref()
     }
 
     /// The filter (after the alignment).
@@ -771,7 +874,7 @@ mod tests {
             gyro_frd_radps: Vector3::zeros(),
             mag_frd_gauss: t_us
                 .is_multiple_of(20_000)
-                .then(|| Vector3::new(0.203, 0.0, 0.442)),
+                .then(|| dipole_field_ned_gauss(HOME.lat_deg)),
             baro: t_us.is_multiple_of(20_000).then_some(BaroSample {
                 abs_pressure_hpa: 955.0,
                 pressure_alt_m: HOME.alt_amsl_m,

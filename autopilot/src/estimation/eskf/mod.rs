@@ -5,9 +5,11 @@
 //!
 //! * Nominal state [`NominalState`]: position `p` (NED, m), velocity `v` (NED, m/s), attitude `q`
 //!   (unit quaternion, body FRD -> NED), accelerometer bias `a_b` (FRD, m/s^2), gyro bias `w_b`
-//!   (FRD, rad/s). Gravity is `g = (0, 0, link::GRAVITY_MPS2)` in NED.
-//! * Error state (15): `[dp, dv, dtheta, da_b, dw_b]`, indices [`POS`], [`VEL`], [`ATT`],
-//!   [`ACCEL_BIAS`], [`GYRO_BIAS`]. The angular error is LOCAL (body frame):
+//!   (FRD, rad/s), horizontal wind `w` (north, east, m/s; a random walk that only the drag
+//!   fusion observes, as PX4 EKF2's wind states). Gravity is `g = (0, 0, link::GRAVITY_MPS2)` in
+//!   NED.
+//! * Error state (17): `[dp, dv, dtheta, da_b, dw_b, dw]`, indices [`POS`], [`VEL`], [`ATT`],
+//!   [`ACCEL_BIAS`], [`GYRO_BIAS`], [`WIND`]. The angular error is LOCAL (body frame):
 //!   `q_true = q ⊗ Exp(dtheta)` (Sola sec. 5.3.3, 7.1).
 //!
 //! # Predict ([`Eskf::predict`]), at the IMU rate
@@ -18,14 +20,17 @@
 //! `q = q ⊗ Exp((w_m - w_b) dt)`; the specific force is rotated with the mid-step attitude.
 //! Covariance: `P = Fx P Fx^T + Fi Qi Fi^T` (Sola eq. 269-270) with
 //! `dv/dtheta = -R [a_m - a_b]x dt`, `dv/da_b = -R dt`, `dtheta/dtheta = R((w_m - w_b) dt)^T`,
-//! `dtheta/dw_b = -I dt`, and `Qi = diag(s_a^2 dt, s_w^2 dt, s_ab^2 dt, s_wb^2 dt)` from the
-//! continuous noise densities of [`EskfParams`]. `Fx` is applied block-wise (3x3 blocks), so a
+//! `dtheta/dw_b = -I dt`, `dw/dw = I`, and
+//! `Qi = diag(s_a^2 dt, s_w^2 dt, s_ab^2 dt, s_wb^2 dt, s_wind^2 dt)` from the continuous noise
+//! densities of [`EskfParams`]. `Fx` is applied block-wise (3x3 blocks), so a
 //! predict is a few hundred flops, allocation-free.
 //!
 //! # Fusions (one file per aiding source)
 //!
 //! [`gps`] (position and velocity, against the delayed state), [`baro`] (height above the
-//! barometric reference), [`mag`] (heading). Each fusion computes all innovations and their
+//! barometric reference), [`mag`] (3-axis field against the earth-field model, or heading),
+//! [`drag`] (the horizontal specific force of a multicopter in flight: rotor and body drag on
+//! the air-relative velocity plus the accelerometer bias). Each fusion computes all innovations and their
 //! variances `S = H P H^T + R` first and gates them PX4-style: `test_ratio = nu^2 / (gate^2 S)`
 //! per axis, the largest is reported, and above 1 the whole measurement is rejected
 //! ([`FusionReport::accepted`] false, nothing changes). Accepted measurements are fused one
@@ -50,13 +55,14 @@
 //! alignment, bookkeeping) is [`frontend::EstimatorFrontEnd`].
 
 pub mod baro;
+pub mod drag;
 pub mod frontend;
 pub mod gps;
 mod history;
 pub mod mag;
 
 use link::GRAVITY_MPS2;
-use nalgebra::{Matrix3, SMatrix, SVector, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, SMatrix, SVector, UnitQuaternion, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
 use history::History;
@@ -65,7 +71,7 @@ pub use frontend::EstimatorFrontEnd;
 pub use history::HISTORY_LEN;
 
 /// Dimension of the error state.
-pub const ERROR_DIM: usize = 15;
+pub const ERROR_DIM: usize = 17;
 /// Index of `dp` (NED, m) in the error state.
 pub const POS: usize = 0;
 /// Index of `dv` (NED, m/s).
@@ -76,6 +82,8 @@ pub const ATT: usize = 6;
 pub const ACCEL_BIAS: usize = 9;
 /// Index of `dw_b` (FRD, rad/s).
 pub const GYRO_BIAS: usize = 12;
+/// Index of the horizontal wind error `dw` (north, east; m/s).
+pub const WIND: usize = 15;
 
 /// Error-state covariance.
 pub type Covariance = SMatrix<f64, ERROR_DIM, ERROR_DIM>;
@@ -87,15 +95,28 @@ pub type ErrorVector = SVector<f64, ERROR_DIM>;
 pub const MAX_PREDICT_DT_S: f64 = 0.1;
 
 /// Bounds on the diagonal of `P`, per error block `[min, max]` variance (units squared of the
-/// block). The minimum keeps the filter from locking; the maximum keeps an unaided filter's
-/// numbers sane (100 m, 100 m/s, 1 rad, 1 m/s^2, 0.1 rad/s).
-const VARIANCE_BOUNDS: [[f64; 2]; 5] = [
+/// block; the wind's two states are the sixth). The minimum keeps the filter from locking; the
+/// maximum keeps an unaided filter's numbers sane (100 m, 100 m/s, 1 rad, 1 m/s^2, 0.1 rad/s,
+/// 10 m/s).
+const VARIANCE_BOUNDS: [[f64; 2]; 6] = [
     [1e-6, 1e4],
     [1e-6, 1e4],
     [1e-10, 1.0],
     [1e-12, 1.0],
     [1e-14, 1e-2],
+    [1e-6, 1e2],
 ];
+
+/// How the magnetometer is fused (see [`mag`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MagFusion {
+    /// The 3-axis field against the earth-field model: corrects heading and tilt.
+    #[default]
+    Field,
+    /// The heading only: a disturbed field can never tilt the estimate.
+    Heading,
+}
 
 /// The ES-EKF's parameters, loaded once (serde, all fields default) and validated once
 /// ([`EskfParams::validate`]). The IMU noise defaults are the simulator's sensor defaults.
@@ -111,20 +132,31 @@ pub struct EskfParams {
     pub accel_bias_random_walk_mps3_per_rthz: f64,
     /// Gyro bias random walk, rad/s^2/sqrt(Hz).
     pub gyro_bias_random_walk_radps2_per_rthz: f64,
+    /// Horizontal wind random walk, m/s^2/sqrt(Hz) (PX4 EKF2_WIND_NSD).
+    pub wind_random_walk_mps2_per_rthz: f64,
 
     // ---- initial uncertainty after alignment ----
     /// 1-sigma initial velocity uncertainty per axis, m/s.
     pub init_vel_sigma_mps: f64,
-    /// 1-sigma initial roll and pitch uncertainty, rad.
+    /// 1-sigma initial roll and pitch uncertainty besides the accelerometer bias's share, rad
+    /// (the front-end adds that share, correlated with the bias:
+    /// [`Eskf::couple_alignment_to_accel_bias`]).
     pub init_tilt_sigma_rad: f64,
     /// 1-sigma initial heading uncertainty, rad.
     pub init_yaw_sigma_rad: f64,
     /// 1-sigma initial accelerometer bias per axis, m/s^2 (PX4 EKF2_ABIAS_INIT, 0.2 there for
-    /// uncalibrated IMUs; the simulated IMU's turn-on bias is 0.03). In hover this also bounds
-    /// the tilt error, since a horizontal bias and a tilt are indistinguishable there.
+    /// uncalibrated IMUs; the simulated IMU's turn-on bias is 0.03 per axis). On the ground and
+    /// in hover a horizontal bias and a tilt are indistinguishable to IMU and GPS; the drag fusion
+    /// then splits the measured offset between bias and wind in the ratio of this variance to
+    /// the wind's (`init_wind_sigma_mps` times the drag slope): 0.1 gives the bias about 80% on
+    /// the x500 (0.05 gave it a third).
     pub init_accel_bias_sigma_mps2: f64,
     /// 1-sigma initial gyro bias per axis, rad/s (PX4 EKF2_GBIAS_INIT; simulated turn-on 0.002).
     pub init_gyro_bias_sigma_radps: f64,
+    /// 1-sigma initial wind per horizontal axis, m/s (PX4 starts its wind states at zero with
+    /// 1 m/s). In hover a steady wind and a horizontal accelerometer bias both offset the
+    /// measured drag; this and `init_accel_bias_sigma_mps2` decide how the offset is shared.
+    pub init_wind_sigma_mps: f64,
 
     // ---- measurement noise ----
     /// Floor on the GPS position noise (the fix's eph/epv are used when larger), m.
@@ -143,6 +175,18 @@ pub struct EskfParams {
     /// Random walk of the barometer's offset to the local frame, m/sqrt(s).
     pub baro_offset_random_walk_m_per_rthz: f64,
 
+    // ---- drag model (see [`drag`]; all zero, the default, turns the drag fusion off, as
+    // PX4 ships EKF2_DRAG_CTRL) ----
+    /// Linear drag per unit mass along body x and y, 1/s (PX4 EKF2_MCOEF, rotor momentum drag).
+    pub drag_linear_per_s: [f64; 2],
+    /// Quadratic drag per unit mass along body x and y, 1/m (PX4's bluff-body term,
+    /// `rho / (2 EKF2_BCOEF)`), applied per axis as `k |u| u`.
+    pub drag_quadratic_per_m: [f64; 2],
+    /// Noise of the averaged horizontal specific force, per axis, m/s^2 (PX4 EKF2_DRAG_NOISE).
+    pub drag_noise_mps2: f64,
+    /// The accelerometer is averaged this long for each drag fusion, s.
+    pub drag_window_s: f64,
+
     // ---- innovation gates: a test ratio above 1 means an innovation beyond this many
     // standard deviations of its predicted spread ----
     /// GPS position gate, sigma (PX4 EKF2_GPS_P_GATE).
@@ -151,8 +195,14 @@ pub struct EskfParams {
     pub gps_vel_gate_sigma: f64,
     /// Barometer gate, sigma (PX4 EKF2_BARO_GATE); also gates the baro-offset learning.
     pub baro_gate_sigma: f64,
-    /// Heading gate, sigma (PX4 EKF2_HDG_GATE).
+    /// Magnetometer gate, sigma (PX4 EKF2_MAG_GATE / EKF2_HDG_GATE), per axis of the field or
+    /// on the heading.
     pub mag_gate_sigma: f64,
+    /// Drag gate, sigma (PX4 uses 5).
+    pub drag_gate_sigma: f64,
+    /// How the magnetometer is fused: `field` (3-axis, against the earth-field model) or
+    /// `heading` (PX4 EKF2_MAG_TYPE). See [`mag`].
+    pub mag_fusion: MagFusion,
 
     // ---- front-end ----
     /// Seconds of stillness averaged for the alignment (tilt from gravity, heading from mag).
@@ -207,11 +257,13 @@ impl Default for EskfParams {
             gyro_noise_radps_per_rthz: 3.0e-4,
             accel_bias_random_walk_mps3_per_rthz: 3.0e-4,
             gyro_bias_random_walk_radps2_per_rthz: 2.0e-5,
+            wind_random_walk_mps2_per_rthz: 0.05,
             init_vel_sigma_mps: 0.5,
-            init_tilt_sigma_rad: 0.02,
+            init_tilt_sigma_rad: 0.005,
             init_yaw_sigma_rad: 0.05,
-            init_accel_bias_sigma_mps2: 0.05,
+            init_accel_bias_sigma_mps2: 0.1,
             init_gyro_bias_sigma_radps: 0.01,
+            init_wind_sigma_mps: 1.0,
             gps_pos_noise_min_m: 0.3,
             gps_vel_noise_mps: 0.1,
             baro_noise_m: 0.1,
@@ -219,10 +271,16 @@ impl Default for EskfParams {
             mag_heading_noise_min_rad: 0.005,
             mag_declination_rad: 0.0,
             baro_offset_random_walk_m_per_rthz: 0.01,
+            drag_linear_per_s: [0.0; 2],
+            drag_quadratic_per_m: [0.0; 2],
+            drag_noise_mps2: 0.05,
+            drag_window_s: 0.05,
             gps_pos_gate_sigma: 5.0,
             gps_vel_gate_sigma: 5.0,
             baro_gate_sigma: 5.0,
             mag_gate_sigma: 5.0,
+            drag_gate_sigma: 5.0,
+            mag_fusion: MagFusion::Field,
             align_duration_s: 2.0,
             align_max_accel_deviation_mps2: 1.0,
             align_max_rate_radps: 0.2,
@@ -271,6 +329,11 @@ impl EskfParams {
                 "gyro_bias_random_walk_radps2_per_rthz",
                 self.gyro_bias_random_walk_radps2_per_rthz,
             ),
+            (
+                "wind_random_walk_mps2_per_rthz",
+                self.wind_random_walk_mps2_per_rthz,
+            ),
+            ("init_wind_sigma_mps", self.init_wind_sigma_mps),
             ("init_vel_sigma_mps", self.init_vel_sigma_mps),
             ("init_tilt_sigma_rad", self.init_tilt_sigma_rad),
             ("init_yaw_sigma_rad", self.init_yaw_sigma_rad),
@@ -295,6 +358,9 @@ impl EskfParams {
             ("gps_vel_gate_sigma", self.gps_vel_gate_sigma),
             ("baro_gate_sigma", self.baro_gate_sigma),
             ("mag_gate_sigma", self.mag_gate_sigma),
+            ("drag_gate_sigma", self.drag_gate_sigma),
+            ("drag_noise_mps2", self.drag_noise_mps2),
+            ("drag_window_s", self.drag_window_s),
             ("align_duration_s", self.align_duration_s),
             (
                 "align_max_accel_deviation_mps2",
@@ -322,6 +388,17 @@ impl EskfParams {
             ("mag_max_gauss", self.mag_max_gauss),
         ] {
             positive(n, v)?;
+        }
+        for (name, k) in [
+            ("drag_linear_per_s", self.drag_linear_per_s),
+            ("drag_quadratic_per_m", self.drag_quadratic_per_m),
+        ] {
+            if !k.iter().all(|v| v.is_finite() && *v >= 0.0) {
+                return Err((
+                    format!("eskf.{name}"),
+                    format!("must be finite numbers >= 0, got {k:?}"),
+                ));
+            }
         }
         if !self.mag_declination_rad.is_finite()
             || self.mag_declination_rad.abs() > std::f64::consts::PI
@@ -362,10 +439,12 @@ pub struct NominalState {
     pub attitude: UnitQuaternion<f64>,
     pub accel_bias_frd_mps2: Vector3<f64>,
     pub gyro_bias_frd_radps: Vector3<f64>,
+    /// Horizontal wind, north and east, m/s (the velocity of the air over ground).
+    pub wind_ne_mps: Vector2<f64>,
 }
 
 impl NominalState {
-    /// At rest at `pos_ned_m` with attitude `attitude` and zero biases.
+    /// At rest at `pos_ned_m` with attitude `attitude`, zero biases and still air.
     pub fn at_rest(pos_ned_m: Vector3<f64>, attitude: UnitQuaternion<f64>) -> Self {
         Self {
             pos_ned_m,
@@ -373,6 +452,7 @@ impl NominalState {
             attitude,
             accel_bias_frd_mps2: Vector3::zeros(),
             gyro_bias_frd_radps: Vector3::zeros(),
+            wind_ne_mps: Vector2::zeros(),
         }
     }
 
@@ -383,6 +463,7 @@ impl NominalState {
             && self.attitude.coords.iter().all(|c| c.is_finite())
             && v(&self.accel_bias_frd_mps2)
             && v(&self.gyro_bias_frd_radps)
+            && self.wind_ne_mps.iter().all(|c| c.is_finite())
     }
 }
 
@@ -447,6 +528,8 @@ pub enum FusionError {
     BadInnovationVariance(f64),
     #[error("horizontal magnetic field {0:.3} gauss is too weak for a heading")]
     WeakHorizontalField(f64),
+    #[error("no drag model: every drag coefficient is zero")]
+    NoDragModel,
     #[error("the update produced a non-finite state")]
     NumericalFailure,
 }
@@ -514,9 +597,56 @@ impl Eskf {
             self.p[(ACCEL_BIAS + i, ACCEL_BIAS + i)] = sigmas.accel_bias_mps2.powi(2);
             self.p[(GYRO_BIAS + i, GYRO_BIAS + i)] = sigmas.gyro_bias_radps.powi(2);
         }
+        for i in 0..2 {
+            self.p[(WIND + i, WIND + i)] = self.params.init_wind_sigma_mps.powi(2);
+        }
         self.condition_covariance();
         self.history.clear();
         self.record();
+    }
+
+    /// Adds to `P` the attitude error that levelling on the accelerometer inherits from its
+    /// bias, correlated with the bias: call after [`Eskf::new`] at the attitude of an alignment
+    /// that took roll and pitch from the mean specific force and the heading from the mean body
+    /// field `mag_frd_gauss` through that tilt. (Levelling reads a bias `b` as a tilt,
+    /// `dtheta = -[z_b]x b / g` with `z_b` the down axis in body axes, and the tilt-compensated
+    /// heading turns with the tilt about magnetic north, by the field's down-to-north ratio.)
+    /// Without the correlation the filter would take the tilt as known to `init_tilt_sigma_rad`
+    /// on its own and move it with every GPS velocity and magnetometer sample; with it, the
+    /// part of the tilt that is the bias moves only with the bias.
+    pub fn couple_alignment_to_accel_bias(&mut self, mag_frd_gauss: &Vector3<f64>) {
+        let r = *self.x.attitude.to_rotation_matrix().matrix();
+        let down = Vector3::z();
+        let z_b = r.transpose() * down;
+        let m = r * mag_frd_gauss;
+        let horizontal = Vector3::new(m.x, m.y, 0.0);
+        let east = down.cross(&horizontal.normalize());
+        let strength = down.cross(&m).dot(&east);
+        if !(strength.is_finite() && strength > 1e-9) {
+            return;
+        }
+        // Column k: the local attitude error (true minus estimate) left by a unit bias on body
+        // axis k. phi is the NED rotation from the truth to the estimate.
+        let column = |k: usize| {
+            let phi_tilt = r * z_b.cross(&Vector3::ith(k, 1.0)) / GRAVITY_MPS2;
+            let phi_heading = -phi_tilt.cross(&m).dot(&east) / strength;
+            -(r.transpose() * (phi_tilt + down * phi_heading))
+        };
+        let g = Matrix3::from_columns(&[column(0), column(1), column(2)]);
+        let p_bb = self
+            .p
+            .fixed_view::<3, 3>(ACCEL_BIAS, ACCEL_BIAS)
+            .into_owned();
+        let p_tb = g * p_bb;
+        let p_tt = p_tb * g.transpose() + self.p.fixed_view::<3, 3>(ATT, ATT);
+        self.p.fixed_view_mut::<3, 3>(ATT, ATT).copy_from(&p_tt);
+        self.p
+            .fixed_view_mut::<3, 3>(ATT, ACCEL_BIAS)
+            .copy_from(&p_tb);
+        self.p
+            .fixed_view_mut::<3, 3>(ACCEL_BIAS, ATT)
+            .copy_from(&p_tb.transpose());
+        self.condition_covariance();
     }
 
     pub fn params(&self) -> &EskfParams {
@@ -529,7 +659,7 @@ impl Eskf {
 
     /// The error-state covariance: symmetric, with its diagonal within per-block bounds
     /// (position 1e-3..100 m, velocity 1e-3..100 m/s, attitude 1e-5..1 rad, accel bias
-    /// 1e-6..1 m/s^2, gyro bias 1e-7..0.1 rad/s, as standard deviations).
+    /// 1e-6..1 m/s^2, gyro bias 1e-7..0.1 rad/s, wind 1e-3..10 m/s, as standard deviations).
     pub fn covariance(&self) -> &Covariance {
         &self.p
     }
@@ -550,6 +680,14 @@ impl Eskf {
             accel_bias_frd_mps2: s(ACCEL_BIAS),
             gyro_bias_frd_radps: s(GYRO_BIAS),
         }
+    }
+
+    /// Standard deviation of the wind estimate, north and east, m/s.
+    pub fn wind_sigma_ne_mps(&self) -> Vector2<f64> {
+        Vector2::new(
+            self.p[(WIND, WIND)].sqrt(),
+            self.p[(WIND + 1, WIND + 1)].sqrt(),
+        )
     }
 
     /// Filter time (sum of all steps), s.
@@ -605,6 +743,9 @@ impl Eskf {
                 self.p[(k, k)] += q;
             }
         }
+        let q_wind = p.wind_random_walk_mps2_per_rthz.powi(2) * dt;
+        self.p[(WIND, WIND)] += q_wind;
+        self.p[(WIND + 1, WIND + 1)] += q_wind;
         // propagate_covariance keeps P exactly symmetric.
         self.bound_variances();
         self.elapsed_s += dt;
@@ -723,6 +864,7 @@ impl Eskf {
         );
         self.x.accel_bias_frd_mps2 += dx.fixed_rows::<3>(ACCEL_BIAS);
         self.x.gyro_bias_frd_radps += dx.fixed_rows::<3>(GYRO_BIAS);
+        self.x.wind_ne_mps += dx.fixed_rows::<2>(WIND);
         self.corr_pos_m += dp;
         self.corr_vel_mps += dv;
 
@@ -872,6 +1014,14 @@ fn propagate_covariance(
         std::array::from_fn(|j| blk(1, j) + a * blk(2, j) + b * blk(3, j)),
         std::array::from_fn(|j| c * blk(2, j) - blk(4, j) * dt),
     ];
+    // Their wind columns: nothing depends on the wind and its rows of Fx are identity, so
+    // N_iw = M_iw.
+    let wcol = |i: usize| -> SMatrix<f64, 3, 2> { p.fixed_view::<3, 2>(3 * i, WIND).into_owned() };
+    let mw = [
+        wcol(0) + wcol(1) * dt,
+        wcol(1) + a * wcol(2) + b * wcol(3),
+        c * wcol(2) - wcol(4) * dt,
+    ];
     let (at, bt, ct) = (a.transpose(), b.transpose(), c.transpose());
     let mut put = |i: usize, j: usize, n: &Matrix3<f64>| {
         p.fixed_view_mut::<3, 3>(3 * i, 3 * j).copy_from(n);
@@ -890,6 +1040,11 @@ fn propagate_covariance(
         put(i, 2, &(row[2] * ct - row[4] * dt));
         put(i, 3, &row[3]);
         put(i, 4, &row[4]);
+    }
+    for (i, n) in mw.iter().enumerate() {
+        p.fixed_view_mut::<3, 2>(3 * i, WIND).copy_from(n);
+        p.fixed_view_mut::<2, 3>(WIND, 3 * i)
+            .copy_from(&n.transpose());
     }
     // Symmetric by construction up to rounding: average the diagonal blocks' halves.
     for i in 0..3 {
@@ -956,6 +1111,7 @@ mod tests {
                 * UnitQuaternion::from_scaled_axis(dx.fixed_rows::<3>(ATT).into_owned()),
             accel_bias_frd_mps2: x.accel_bias_frd_mps2 + dx.fixed_rows::<3>(ACCEL_BIAS),
             gyro_bias_frd_radps: x.gyro_bias_frd_radps + dx.fixed_rows::<3>(GYRO_BIAS),
+            wind_ne_mps: x.wind_ne_mps + dx.fixed_rows::<2>(WIND),
         }
     }
 
@@ -972,6 +1128,8 @@ mod tests {
             .copy_from(&(xt.accel_bias_frd_mps2 - x.accel_bias_frd_mps2));
         d.fixed_rows_mut::<3>(GYRO_BIAS)
             .copy_from(&(xt.gyro_bias_frd_radps - x.gyro_bias_frd_radps));
+        d.fixed_rows_mut::<2>(WIND)
+            .copy_from(&(xt.wind_ne_mps - x.wind_ne_mps));
         d
     }
 
@@ -1009,6 +1167,7 @@ mod tests {
             attitude: UnitQuaternion::from_euler_angles(0.2, -0.3, 1.1),
             accel_bias_frd_mps2: Vector3::new(0.05, -0.02, 0.1),
             gyro_bias_frd_radps: Vector3::new(0.01, -0.02, 0.005),
+            wind_ne_mps: Vector2::new(1.5, -0.5),
         }
     }
 
@@ -1079,10 +1238,58 @@ mod tests {
             expect[(GYRO_BIAS + k, GYRO_BIAS + k)] +=
                 prm.gyro_bias_random_walk_radps2_per_rthz.powi(2) * dt;
         }
-        // The gyro-bias block of this synthetic P exceeds its bound and is scaled; compare
-        // the rest.
-        let diff = (f.p - expect).fixed_view::<12, 12>(0, 0).norm();
+        for k in 0..2 {
+            expect[(WIND + k, WIND + k)] += prm.wind_random_walk_mps2_per_rthz.powi(2) * dt;
+        }
+        // The gyro-bias block of this synthetic P exceeds its bound and is scaled (with its
+        // rows and columns); compare the rest.
+        let d = f.p - expect;
+        let diff = d.fixed_view::<12, 12>(0, 0).norm()
+            + d.fixed_view::<2, 12>(WIND, 0).norm()
+            + d.fixed_view::<2, 2>(WIND, WIND).norm();
         assert!(diff < 1e-12, "{diff}");
+    }
+
+    /// Levelling a biased accelerometer and taking the heading through the resulting tilt
+    /// leaves exactly the attitude error the coupling predicts from the bias (to first order).
+    #[test]
+    fn alignment_coupling_predicts_the_attitude_error_of_a_biased_levelling() {
+        let field = Vector3::new(0.203, 0.0, 0.442);
+        let truth = UnitQuaternion::from_euler_angles(0.1, -0.05, 0.7);
+        let bias = Vector3::new(0.05, -0.08, 0.02);
+        // What the front-end's alignment computes from the mean specific force and field.
+        let f = truth.inverse_transform_vector(&-gravity_ned()) + bias;
+        let m_b = truth.inverse_transform_vector(&field);
+        let roll = (-f.y).atan2(-f.z);
+        let pitch = f.x.atan2(f.y.hypot(f.z));
+        let yaw = mag::heading_from_mag(&m_b, roll, pitch, 0.0);
+        let aligned = UnitQuaternion::from_euler_angles(roll, pitch, yaw);
+        let sigma_b = 0.1;
+        let mut eskf = Eskf::new(
+            EskfParams::default(),
+            NominalState::at_rest(Vector3::zeros(), aligned),
+            &InitialSigmas {
+                pos_ned_m: Vector3::repeat(1.0),
+                vel_ned_mps: Vector3::repeat(0.5),
+                attitude_rad: Vector3::repeat(0.005),
+                accel_bias_mps2: sigma_b,
+                gyro_bias_radps: 0.01,
+            },
+        );
+        eskf.couple_alignment_to_accel_bias(&m_b);
+        let p = eskf.covariance();
+        let g = p.fixed_view::<3, 3>(ATT, ACCEL_BIAS) / (sigma_b * sigma_b);
+        let actual = (aligned.inverse() * truth).scaled_axis();
+        let predicted = g * bias;
+        assert!(
+            (actual - predicted).norm() < 0.02 * actual.norm(),
+            "{actual} vs {predicted}"
+        );
+        // The attitude block grew by exactly the bias's share.
+        let expect_tt =
+            g * g.transpose() * sigma_b * sigma_b + Matrix3::from_diagonal_element(0.005 * 0.005);
+        assert!((p.fixed_view::<3, 3>(ATT, ATT) - expect_tt).norm() < 1e-15);
+        assert!((p - p.transpose()).norm() < 1e-18 && p.cholesky().is_some());
     }
 
     fn position_obs(axis: usize, innovation: f64, r: f64) -> ScalarObservation {
