@@ -9,7 +9,7 @@
 //! bias estimator with GPS as the height reference), so it never sees the filter's own height
 //! and there is no feedback loop. It starts from the alignment's averages.
 
-use super::{ErrorVector, Eskf, FusionError, FusionReport, ScalarObservation, POS};
+use super::{Eskf, FusionError, FusionReport, ScalarObservation, SparseRow, POS};
 
 impl Eskf {
     /// Fuses a barometric altitude `alt_amsl_m` (m AMSL) with noise `sigma_m`, given the
@@ -20,12 +20,10 @@ impl Eskf {
         offset_m: f64,
         sigma_m: f64,
     ) -> Result<FusionReport<1>, FusionError> {
-        let mut h = ErrorVector::zeros();
-        h[POS + 2] = -1.0;
         let predicted = -self.x.pos_ned_m.z + offset_m;
         self.fuse_scalars(
             &[ScalarObservation {
-                h,
+                h: SparseRow::default().with(POS + 2, -1.0),
                 innovation: alt_amsl_m - predicted,
                 noise_var: sigma_m * sigma_m,
             }],

@@ -25,8 +25,7 @@
 use nalgebra::Vector2;
 
 use super::{
-    skew, ErrorVector, Eskf, FusionError, FusionReport, ScalarObservation, ACCEL_BIAS, ATT, VEL,
-    WIND,
+    skew, Eskf, FusionError, FusionReport, ScalarObservation, SparseRow, ACCEL_BIAS, ATT, VEL, WIND,
 };
 
 impl Eskf {
@@ -72,14 +71,14 @@ impl Eskf {
         let noise_var = p.drag_noise_mps2.powi(2);
         let axis = |i: usize| {
             let slope = -(p.drag_linear_per_s[i] + 2.0 * p.drag_quadratic_per_m[i] * u[i].abs());
-            let mut h = ErrorVector::zeros();
-            for k in 0..3 {
-                h[VEL + k] = slope * r[(k, i)];
-                h[ATT + k] = slope * u_cross[(i, k)];
-            }
-            h[WIND] = -slope * r[(0, i)];
-            h[WIND + 1] = -slope * r[(1, i)];
-            h[ACCEL_BIAS + i] = 1.0;
+            let h = (0..3)
+                .fold(SparseRow::default(), |h, k| {
+                    h.with(VEL + k, slope * r[(k, i)])
+                        .with(ATT + k, slope * u_cross[(i, k)])
+                })
+                .with(WIND, -slope * r[(0, i)])
+                .with(WIND + 1, -slope * r[(1, i)])
+                .with(ACCEL_BIAS + i, 1.0);
             ScalarObservation {
                 h,
                 innovation: specific_force_xy_frd_mps2[i] - predicted[i],
@@ -92,7 +91,7 @@ impl Eskf {
 
 #[cfg(test)]
 mod tests {
-    use super::super::{EskfParams, InitialSigmas, NominalState, ERROR_DIM, POS};
+    use super::super::{ErrorVector, EskfParams, InitialSigmas, NominalState, ERROR_DIM, POS};
     use super::*;
     use nalgebra::{UnitQuaternion, Vector3};
 

@@ -12,7 +12,7 @@
 
 use nalgebra::Vector3;
 
-use super::{ErrorVector, Eskf, FusionError, FusionReport, ScalarObservation, POS, VEL};
+use super::{Eskf, FusionError, FusionReport, ScalarObservation, SparseRow, POS, VEL};
 
 /// One GPS fix in the filter's frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -40,15 +40,10 @@ impl Eskf {
         let (then_pos, _) = self.delayed_pos_vel(obs.age_s)?;
         let innovation = obs.pos_ned_m - then_pos;
         let age = obs.age_s.max(0.0);
-        let axis = |i: usize| {
-            let mut h = ErrorVector::zeros();
-            h[POS + i] = 1.0;
-            h[VEL + i] = -age;
-            ScalarObservation {
-                h,
-                innovation: innovation[i],
-                noise_var: obs.pos_sigma_ned_m[i].powi(2),
-            }
+        let axis = |i: usize| ScalarObservation {
+            h: SparseRow::default().with(POS + i, 1.0).with(VEL + i, -age),
+            innovation: innovation[i],
+            noise_var: obs.pos_sigma_ned_m[i].powi(2),
         };
         let gate = self.params.gps_pos_gate_sigma;
         if fuse_vertical {
@@ -76,14 +71,10 @@ impl Eskf {
         let (_, then_vel) = self.delayed_pos_vel(obs.age_s)?;
         let innovation = obs.vel_ned_mps - then_vel;
         let r = obs.vel_sigma_mps.powi(2);
-        let axis = |i: usize| {
-            let mut h = ErrorVector::zeros();
-            h[VEL + i] = 1.0;
-            ScalarObservation {
-                h,
-                innovation: innovation[i],
-                noise_var: r,
-            }
+        let axis = |i: usize| ScalarObservation {
+            h: SparseRow::default().with(VEL + i, 1.0),
+            innovation: innovation[i],
+            noise_var: r,
         };
         self.fuse_scalars(&[axis(0), axis(1), axis(2)], self.params.gps_vel_gate_sigma)
     }

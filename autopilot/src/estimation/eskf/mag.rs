@@ -36,7 +36,7 @@
 
 use nalgebra::{UnitQuaternion, Vector3};
 
-use super::{skew, ErrorVector, Eskf, FusionError, FusionReport, ScalarObservation, ATT};
+use super::{skew, Eskf, FusionError, FusionReport, ScalarObservation, SparseRow, ATT};
 
 /// Horizontal field weaker than this gives no usable heading, gauss.
 const MIN_HORIZONTAL_FIELD_GAUSS: f64 = 0.02;
@@ -89,16 +89,10 @@ impl Eskf {
         let innovation = mag_frd_gauss - predicted;
         let jac = skew(&predicted);
         let r = self.params.mag_noise_gauss.powi(2);
-        let axis = |i: usize| {
-            let mut h = ErrorVector::zeros();
-            for j in 0..3 {
-                h[ATT + j] = jac[(i, j)];
-            }
-            ScalarObservation {
-                h,
-                innovation: innovation[i],
-                noise_var: r,
-            }
+        let axis = |i: usize| ScalarObservation {
+            h: (0..3).fold(SparseRow::default(), |h, j| h.with(ATT + j, jac[(i, j)])),
+            innovation: innovation[i],
+            noise_var: r,
         };
         self.fuse_scalars(&[axis(0), axis(1), axis(2)], self.params.mag_gate_sigma)
     }
@@ -119,11 +113,8 @@ impl Eskf {
         }
         let sigma = (p.mag_noise_gauss / horizontal).max(p.mag_heading_noise_min_rad);
         let r = self.x.attitude.to_rotation_matrix();
-        let mut h = ErrorVector::zeros();
         // d(heading) / d(local dtheta) = e_z^T R: the third row of R.
-        for j in 0..3 {
-            h[ATT + j] = r[(2, j)];
-        }
+        let h = (0..3).fold(SparseRow::default(), |h, j| h.with(ATT + j, r[(2, j)]));
         self.fuse_scalars(
             &[ScalarObservation {
                 h,

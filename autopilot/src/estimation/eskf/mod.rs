@@ -22,24 +22,30 @@
 //! `dv/dtheta = -R [a_m - a_b]x dt`, `dv/da_b = -R dt`, `dtheta/dtheta = R((w_m - w_b) dt)^T`,
 //! `dtheta/dw_b = -I dt`, `dw/dw = I`, and
 //! `Qi = diag(s_a^2 dt, s_w^2 dt, s_ab^2 dt, s_wb^2 dt, s_wind^2 dt)` from the continuous noise
-//! densities of [`EskfParams`]. `Fx` is applied block-wise (3x3 blocks), so a
-//! predict is a few hundred flops, allocation-free.
+//! densities of [`EskfParams`]. `Fx` is applied by its non-identity blocks only (see
+//! `propagate_covariance`), so a predict is about 700 multiply-adds, allocation-free.
 //!
 //! # Fusions (one file per aiding source)
 //!
 //! [`gps`] (position and velocity, against the delayed state), [`baro`] (height above the
 //! barometric reference), [`mag`] (3-axis field against the earth-field model, or heading),
 //! [`drag`] (the horizontal specific force of a multicopter in flight: rotor and body drag on
-//! the air-relative velocity plus the accelerometer bias). Each fusion computes all innovations and their
-//! variances `S = H P H^T + R` first and gates them PX4-style: `test_ratio = nu^2 / (gate^2 S)`
-//! per axis, the largest is reported, and above 1 the whole measurement is rejected
-//! ([`FusionReport::accepted`] false, nothing changes). Accepted measurements are fused one
-//! scalar at a time (equivalent to the batch update for a diagonal `R`) with the Joseph form
-//! `P = (I - K H) P (I - K H)^T + K R K^T` (seed 2's equation); the summed error estimate is then
-//! injected into the nominal state and the error is reset with `G = diag(I, I, I - [dtheta/2]x,
-//! I, I)`, `P = G P G^T` (Sola sec. 6.2-6.3). After every fusion `P` is symmetrised (the predict
-//! keeps it symmetric by construction) and after every step its diagonal is bounded (see
-//! [`Eskf::covariance`]).
+//! the air-relative velocity plus the accelerometer bias). Each fusion computes all innovations
+//! and their variances `S = H P H^T + R` first and gates them PX4-style:
+//! `test_ratio = nu^2 / (gate^2 S)` per axis, the largest is reported, and above 1 the whole
+//! measurement is rejected ([`FusionReport::accepted`] false, nothing changes). Accepted
+//! measurements are fused one scalar at a time (equivalent to the batch update for a diagonal
+//! `R`): with `u = P h` (from the columns of `P` where `h` is not zero: a GPS axis has two),
+//! `s = h u + r`, `K = u / s`, the covariance update is `P - u u^T / s`, which for this optimal
+//! gain equals seed 2's Joseph form `(I - K H) P (I - K H)^T + K R K^T` (a property test checks
+//! both that and positive definiteness). The scalars' updates are expressed on the prior `P`
+//! and applied in one pass over its upper triangle, refused (`NumericalFailure`, nothing
+//! changes) if a variance would not stay positive, as PX4 EKF2 does. The summed error estimate
+//! is then injected into the nominal state and the error is reset with
+//! `G = diag(I, I, I - [dtheta/2]x, I, I, I)`, `P = G P G^T` (Sola sec. 6.2-6.3), which changes
+//! only the attitude rows and columns; the upper triangle is then mirrored, so `P` is exactly
+//! symmetric after every fusion, as after every predict. After every step its diagonal is
+//! bounded (see [`Eskf::covariance`]).
 //!
 //! # Measurement delay
 //!
@@ -534,13 +540,72 @@ pub enum FusionError {
     NumericalFailure,
 }
 
-/// One scalar observation of the error state: `innovation = z - h(x)`, Jacobian row `h` with
-/// respect to the error state, noise variance `r`.
+/// One scalar observation of the error state: `innovation = z - h(x)`, the Jacobian row `h`
+/// with respect to the error state (by its non-zero entries), noise variance `noise_var`.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct ScalarObservation {
-    pub h: ErrorVector,
+    pub h: SparseRow,
     pub innovation: f64,
     pub noise_var: f64,
+}
+
+/// A measurement Jacobian row by its non-zero entries (a GPS axis has two, the barometer one),
+/// so that `P h` reads only those columns of `P` and dot products cost a few multiplies.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct SparseRow {
+    len: usize,
+    index: [u8; ERROR_DIM],
+    value: [f64; ERROR_DIM],
+}
+
+impl SparseRow {
+    /// The row with `value` at error-state index `j` added (each index at most once; zeros are
+    /// left out).
+    pub fn with(mut self, j: usize, value: f64) -> Self {
+        assert!(j < ERROR_DIM && self.len < ERROR_DIM, "row entry {j}");
+        if value != 0.0 {
+            self.index[self.len] = j as u8;
+            self.value[self.len] = value;
+            self.len += 1;
+        }
+        self
+    }
+
+    /// The non-zero entries of a dense row.
+    #[cfg(test)]
+    pub fn from_dense(h: &ErrorVector) -> Self {
+        h.iter()
+            .enumerate()
+            .fold(Self::default(), |row, (j, &v)| row.with(j, v))
+    }
+
+    fn entries(&self) -> impl Iterator<Item = (usize, f64)> + '_ {
+        self.index[..self.len]
+            .iter()
+            .zip(&self.value[..self.len])
+            .map(|(&j, &v)| (usize::from(j), v))
+    }
+
+    fn is_finite(&self) -> bool {
+        self.value[..self.len].iter().all(|v| v.is_finite())
+    }
+
+    fn dot(&self, v: &ErrorVector) -> f64 {
+        self.entries().map(|(j, h)| h * v[j]).sum()
+    }
+
+    /// `P h`.
+    fn times(&self, p: &Covariance) -> ErrorVector {
+        let mut u = ErrorVector::zeros();
+        let ps = p.as_slice();
+        for (j, h) in self.entries() {
+            let col = &ps[j * ERROR_DIM..(j + 1) * ERROR_DIM];
+            for (ui, &pij) in u.as_mut_slice().iter_mut().zip(col) {
+                *ui += pij * h;
+            }
+        }
+        u
+    }
 }
 
 /// The error-state EKF. Pure: time enters only as `dt_s` and measurement ages.
@@ -566,7 +631,7 @@ fn gravity_ned() -> Vector3<f64> {
 }
 
 fn all_finite<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> bool {
-    m.iter().all(|v| v.is_finite())
+    m.as_slice().iter().all(|v| v.is_finite())
 }
 
 impl Eskf {
@@ -802,14 +867,17 @@ impl Eskf {
         let mut innovation = SVector::<f64, N>::zeros();
         let mut variance = SVector::<f64, N>::zeros();
         let mut test_ratio: f64 = 0.0;
+        // u_n = P h_n on the prior P, for the gate and as the start of the sequential update.
+        let mut u = [ErrorVector::zeros(); N];
         for (i, o) in obs.iter().enumerate() {
-            if !o.innovation.is_finite() || !all_finite(&o.h) {
+            if !o.innovation.is_finite() || !o.h.is_finite() {
                 return Err(FusionError::NonFinite);
             }
             if !(o.noise_var.is_finite() && o.noise_var > 0.0) {
                 return Err(FusionError::BadNoise(o.noise_var));
             }
-            let s = o.h.dot(&(self.p * o.h)) + o.noise_var;
+            u[i] = o.h.times(&self.p);
+            let s = o.h.dot(&u[i]) + o.noise_var;
             if !(s.is_finite() && s > 0.0) {
                 return Err(FusionError::BadInnovationVariance(s));
             }
@@ -827,53 +895,131 @@ impl Eskf {
         if !report.accepted {
             return Ok(report);
         }
-        let mut p = self.p;
+        // Sequential scalar updates, each against the covariance the previous ones left,
+        // expressed on the prior: P_n = P_{n-1} - u_n u_n^T / s_n, so
+        // u_n = P_{n-1} h_n = P h_n - sum_{m<n} u_m (u_m . h_n) / s_m.
+        let mut inv_s = [0.0; N];
         let mut dx = ErrorVector::zeros();
-        for o in obs {
-            let u = p * o.h;
-            let s = o.h.dot(&u) + o.noise_var;
+        for n in 0..N {
+            let h = &obs[n].h;
+            for m in 0..n {
+                let c = h.dot(&u[m]) * inv_s[m];
+                let um = u[m];
+                u[n].axpy(-c, &um, 1.0);
+            }
+            let s = h.dot(&u[n]) + obs[n].noise_var;
             if !(s.is_finite() && s > 0.0) {
                 return Err(FusionError::BadInnovationVariance(s));
             }
-            let k = u / s;
-            dx += k * (o.innovation - o.h.dot(&dx));
-            joseph_update(&mut p, &o.h, &u, &k, o.noise_var);
+            inv_s[n] = 1.0 / s;
+            dx.axpy((obs[n].innovation - h.dot(&dx)) * inv_s[n], &u[n], 1.0);
         }
-        if !all_finite(&dx) || !all_finite(&p) {
+        if !all_finite(&dx) {
             return Err(FusionError::NumericalFailure);
         }
-        let before = (self.x, self.corr_pos_m, self.corr_vel_mps);
-        self.p = p;
-        self.inject_and_reset(&dx);
-        if !self.x.is_finite() {
-            (self.x, self.corr_pos_m, self.corr_vel_mps) = before;
+        // Every variance must stay positive (it does in exact arithmetic: u_i^2 <= P_ii s);
+        // otherwise (or if a u is not finite) the update is refused, as PX4's EKF2 refuses an
+        // unhealthy one.
+        let healthy = (0..ERROR_DIM).all(|i| {
+            let drop: f64 = u.iter().zip(&inv_s).map(|(u, w)| u[i] * u[i] * w).sum();
+            drop < self.p[(i, i)]
+        });
+        if !healthy {
             return Err(FusionError::NumericalFailure);
         }
+        let Some(x) = self.injected(&dx) else {
+            return Err(FusionError::NumericalFailure);
+        };
+        // P -= sum_n u_n u_n^T / s_n, on the upper triangle (the reset below works on it too,
+        // and then mirrors it: P stays exactly symmetric).
+        let un: [[f64; ERROR_DIM]; N] = std::array::from_fn(|n| u[n].into());
+        for (j, col) in self
+            .p
+            .as_mut_slice()
+            .chunks_exact_mut(ERROR_DIM)
+            .enumerate()
+        {
+            let uw: [f64; N] = std::array::from_fn(|n| un[n][j] * inv_s[n]);
+            for (i, c) in col[..=j].iter_mut().enumerate() {
+                let mut d = 0.0;
+                for n in 0..N {
+                    d += un[n][i] * uw[n];
+                }
+                *c -= d;
+            }
+        }
+        self.commit_injection(x, &dx);
         Ok(report)
     }
 
-    /// Error injection `x = x ⊕ dx` and the ESKF reset `P = G P G^T` (Sola sec. 6.2-6.3).
-    fn inject_and_reset(&mut self, dx: &ErrorVector) {
-        let dp = dx.fixed_rows::<3>(POS).into_owned();
-        let dv = dx.fixed_rows::<3>(VEL).into_owned();
-        let dtheta = dx.fixed_rows::<3>(ATT).into_owned();
-        self.x.pos_ned_m += dp;
-        self.x.vel_ned_mps += dv;
-        self.x.attitude = UnitQuaternion::new_normalize(
-            (self.x.attitude * UnitQuaternion::from_scaled_axis(dtheta)).into_inner(),
-        );
-        self.x.accel_bias_frd_mps2 += dx.fixed_rows::<3>(ACCEL_BIAS);
-        self.x.gyro_bias_frd_radps += dx.fixed_rows::<3>(GYRO_BIAS);
-        self.x.wind_ne_mps += dx.fixed_rows::<2>(WIND);
-        self.corr_pos_m += dp;
-        self.corr_vel_mps += dv;
+    /// The nominal state `x ⊕ dx` (Sola sec. 6.2), if finite.
+    fn injected(&self, dx: &ErrorVector) -> Option<NominalState> {
+        let x = &self.x;
+        let next = NominalState {
+            pos_ned_m: x.pos_ned_m + dx.fixed_rows::<3>(POS),
+            vel_ned_mps: x.vel_ned_mps + dx.fixed_rows::<3>(VEL),
+            attitude: UnitQuaternion::new_normalize(
+                (x.attitude
+                    * UnitQuaternion::from_scaled_axis(dx.fixed_rows::<3>(ATT).into_owned()))
+                .into_inner(),
+            ),
+            accel_bias_frd_mps2: x.accel_bias_frd_mps2 + dx.fixed_rows::<3>(ACCEL_BIAS),
+            gyro_bias_frd_radps: x.gyro_bias_frd_radps + dx.fixed_rows::<3>(GYRO_BIAS),
+            wind_ne_mps: x.wind_ne_mps + dx.fixed_rows::<2>(WIND),
+        };
+        next.is_finite().then_some(next)
+    }
 
-        let g = Matrix3::identity() - skew(&(dtheta * 0.5));
-        let rows = g * self.p.fixed_rows::<3>(ATT);
-        self.p.fixed_rows_mut::<3>(ATT).copy_from(&rows);
-        let cols = self.p.fixed_columns::<3>(ATT) * g.transpose();
-        self.p.fixed_columns_mut::<3>(ATT).copy_from(&cols);
-        self.condition_covariance();
+    /// Error injection `x = x ⊕ dx` and the ESKF reset `P = G P G^T` (Sola sec. 6.2-6.3).
+    #[cfg(test)]
+    fn inject_and_reset(&mut self, dx: &ErrorVector) {
+        if let Some(x) = self.injected(dx) {
+            self.commit_injection(x, dx);
+        }
+    }
+
+    /// Takes the injected state `x` (from [`Self::injected`] with `dx`) and resets the error:
+    /// `G = diag(I, I, I - [dtheta/2]x, I, I, I)`, so only the attitude rows and columns of `P`
+    /// change, `P_aj = G P_aj` and `P_aa = G P_aa G^T`. Reads and writes the upper triangle of
+    /// `P` only (the fusion's update leaves the lower one stale), then mirrors it.
+    fn commit_injection(&mut self, x: NominalState, dx: &ErrorVector) {
+        const D: usize = ERROR_DIM;
+        self.corr_pos_m += x.pos_ned_m - self.x.pos_ned_m;
+        self.corr_vel_mps += x.vel_ned_mps - self.x.vel_ned_mps;
+        self.x = x;
+        let g = Matrix3::identity() - skew(&(dx.fixed_rows::<3>(ATT) * 0.5));
+        let ps = self.p.as_mut_slice();
+        // Above the attitude block: rows 0..ATT of the attitude columns, times G^T.
+        let old: [[f64; ATT]; 3] =
+            std::array::from_fn(|m| std::array::from_fn(|i| ps[(ATT + m) * D + i]));
+        for k in 0..3 {
+            let (g0, g1, g2) = (g[(k, 0)], g[(k, 1)], g[(k, 2)]);
+            for (i, c) in ps[(ATT + k) * D..(ATT + k) * D + ATT]
+                .iter_mut()
+                .enumerate()
+            {
+                *c = g0 * old[0][i] + g1 * old[1][i] + g2 * old[2][i];
+            }
+        }
+        // Right of it: the attitude rows of every later column, G times them.
+        for col in ps.chunks_exact_mut(D).skip(ATT + 3) {
+            let a = Vector3::new(col[ATT], col[ATT + 1], col[ATT + 2]);
+            let b = g * a;
+            col[ATT..ATT + 3].copy_from_slice(b.as_slice());
+        }
+        // The block itself (its upper triangle read as the symmetric block).
+        let blk = Matrix3::from_fn(|r, c| {
+            let (r, c) = (r.min(c), r.max(c));
+            ps[(ATT + c) * D + ATT + r]
+        });
+        let b = g * blk * g.transpose();
+        for c in 0..3 {
+            for r in 0..=c {
+                ps[(ATT + c) * D + ATT + r] = 0.5 * (b[(r, c)] + b[(c, r)]);
+            }
+        }
+        mirror_upper(&mut self.p);
+        self.bound_variances();
     }
 
     /// Sets the position (`VEL = false`: position; `true`: velocity) to `value` as it was
@@ -940,6 +1086,7 @@ impl Eskf {
     /// finite) is set to the minimum with its correlations removed; one above the maximum is
     /// scaled down with its row and column, which keeps every correlation coefficient.
     fn condition_covariance(&mut self) {
+        self.clear_non_finite();
         self.symmetrize();
         self.bound_variances();
     }
@@ -955,8 +1102,22 @@ impl Eskf {
         }
     }
 
+    /// The per-block bounds on the diagonal (the hot paths: predict and fusions, which keep `P`
+    /// finite and exactly symmetric themselves).
     fn bound_variances(&mut self) {
         let p = &mut self.p;
+        // The usual case first: every variance within its block's bounds (NaN fails).
+        let inside = |p: &Covariance| {
+            VARIANCE_BOUNDS.iter().enumerate().all(|(b, &[lo, hi])| {
+                (3 * b..(3 * b + 3).min(ERROR_DIM)).all(|i| {
+                    let d = p[(i, i)];
+                    d >= lo && d <= hi
+                })
+            })
+        };
+        if inside(p) {
+            return;
+        }
         for i in 0..ERROR_DIM {
             let [lo, hi] = VARIANCE_BOUNDS[i / 3];
             let d = p[(i, i)];
@@ -970,35 +1131,37 @@ impl Eskf {
                 p.column_mut(i).scale_mut(s);
             }
         }
-        // Off-diagonals that are not finite (only after a numerical failure upstream; the sum
-        // is a cheap test).
-        if !p.sum().is_finite() {
-            for i in 0..ERROR_DIM {
-                for j in 0..ERROR_DIM {
-                    if i != j && !p[(i, j)].is_finite() {
-                        p[(i, j)] = 0.0;
-                    }
-                }
+    }
+
+    /// Off-diagonals that are not finite are zeroed (only after a numerical failure upstream).
+    fn clear_non_finite(&mut self) {
+        for v in self.p.iter_mut() {
+            if !v.is_finite() {
+                *v = 0.0;
             }
         }
     }
 }
 
-/// `P = (I - k h^T) P (I - k h^T)^T + r k k^T`, evaluated by its factors (`u = P h`).
-fn joseph_update(p: &mut Covariance, h: &ErrorVector, u: &ErrorVector, k: &ErrorVector, r: f64) {
-    // X = (I - k h^T) P = P - k u^T.
-    p.ger(-1.0, k, u, 1.0);
-    // X h = u - k (h . u);  X (I - h k^T) = X - (X h) k^T.
-    let xh = u - k * h.dot(u);
-    p.ger(-1.0, &xh, k, 1.0);
-    p.ger(r, k, k, 1.0);
+/// Copies the upper triangle of `P` onto the lower one.
+fn mirror_upper(p: &mut Covariance) {
+    const D: usize = ERROR_DIM;
+    let ps = p.as_mut_slice();
+    for j in 1..D {
+        for i in 0..j {
+            ps[i * D + j] = ps[j * D + i];
+        }
+    }
 }
 
-/// `P = Fx P Fx^T` for the ESKF transition, block-wise. With 3x3 blocks `P_ij` (i, j over
-/// p, v, theta, a_b, w_b) and `Fx = [[I, dt I, 0, 0, 0], [0, I, A, B, 0], [0, 0, C, 0, -dt I],
-/// [0, 0, 0, I, 0], [0, 0, 0, 0, I]]`: `M = Fx P` for the first three block rows (the bias rows
-/// of `Fx` are identity), then the upper blocks of `M Fx^T`, mirrored, so `P` stays exactly
-/// symmetric. The bias-bias blocks do not change. About 600 multiply-adds.
+/// `P = Fx P Fx^T` for the ESKF transition, by columns. With 3x3 blocks (p, v, theta, a_b,
+/// w_b; the wind's two states follow) `Fx = [[I, dt I, 0, 0, 0], [0, I, A, B, 0],
+/// [0, 0, C, 0, -dt I], [0, 0, 0, I, 0], [0, 0, 0, 0, I]]` (and `I` for the wind), only the
+/// p, v and theta columns of `X = P Fx^T` differ from `P`'s; `P' = Fx X` then differs from `X`
+/// only in the p, v and theta rows, so the rows below of those nine columns are final (and,
+/// mirrored, their columns to the right) and only the top-left 9x9 block needs the second
+/// product; it is averaged with its transpose, which makes `P'` exactly symmetric. The bias and
+/// wind blocks do not change. About 700 multiply-adds, on contiguous columns.
 fn propagate_covariance(
     p: &mut Covariance,
     dt: f64,
@@ -1006,57 +1169,58 @@ fn propagate_covariance(
     b: &Matrix3<f64>,
     c: &Matrix3<f64>,
 ) {
-    let blk =
-        |i: usize, j: usize| -> Matrix3<f64> { p.fixed_view::<3, 3>(3 * i, 3 * j).into_owned() };
-    // The three changing block rows of M = Fx P, by block column j.
-    let m: [[Matrix3<f64>; 5]; 3] = [
-        std::array::from_fn(|j| blk(0, j) + blk(1, j) * dt),
-        std::array::from_fn(|j| blk(1, j) + a * blk(2, j) + b * blk(3, j)),
-        std::array::from_fn(|j| c * blk(2, j) - blk(4, j) * dt),
-    ];
-    // Their wind columns: nothing depends on the wind and its rows of Fx are identity, so
-    // N_iw = M_iw.
-    let wcol = |i: usize| -> SMatrix<f64, 3, 2> { p.fixed_view::<3, 2>(3 * i, WIND).into_owned() };
-    let mw = [
-        wcol(0) + wcol(1) * dt,
-        wcol(1) + a * wcol(2) + b * wcol(3),
-        c * wcol(2) - wcol(4) * dt,
-    ];
-    let (at, bt, ct) = (a.transpose(), b.transpose(), c.transpose());
-    let mut put = |i: usize, j: usize, n: &Matrix3<f64>| {
-        p.fixed_view_mut::<3, 3>(3 * i, 3 * j).copy_from(n);
-        if i != j {
-            p.fixed_view_mut::<3, 3>(3 * j, 3 * i)
-                .copy_from(&n.transpose());
+    // X = P Fx^T, its p, v and theta columns: X_p = P_p + dt P_v, X_v = P_v + P_theta A^T +
+    // P_ab B^T, X_theta = P_theta C^T - dt P_wb (column k of P_blk M^T is sum_m M[k, m] P_blk,m).
+    let mut x = SMatrix::<f64, ERROR_DIM, 9>::zeros();
+    for k in 0..3 {
+        let mut xp = x.column_mut(POS + k);
+        xp.copy_from(&p.column(POS + k));
+        xp.axpy(dt, &p.column(VEL + k), 1.0);
+        let mut xv = x.column_mut(VEL + k);
+        xv.copy_from(&p.column(VEL + k));
+        for m in 0..3 {
+            xv.axpy(a[(k, m)], &p.column(ATT + m), 1.0);
+            xv.axpy(b[(k, m)], &p.column(ACCEL_BIAS + m), 1.0);
         }
-    };
-    // N_i0 = M_i0 + dt M_i1, N_i1 = M_i1 + M_i2 A^T + M_i3 B^T, N_i2 = M_i2 C^T - dt M_i4,
-    // N_i3 = M_i3, N_i4 = M_i4; only j >= i.
-    put(0, 0, &(m[0][0] + m[0][1] * dt));
-    for (i, row) in m.iter().enumerate().take(2) {
-        put(i, 1, &(row[1] + row[2] * at + row[3] * bt));
+        let mut xt = x.column_mut(ATT + k);
+        xt.copy_from(&p.column(GYRO_BIAS + k));
+        xt.scale_mut(-dt);
+        for m in 0..3 {
+            xt.axpy(c[(k, m)], &p.column(ATT + m), 1.0);
+        }
     }
-    for (i, row) in m.iter().enumerate() {
-        put(i, 2, &(row[2] * ct - row[4] * dt));
-        put(i, 3, &row[3]);
-        put(i, 4, &row[4]);
+    // P' = Fx X, rows p, v, theta of the nine columns.
+    let mut top = SMatrix::<f64, 9, 9>::zeros();
+    for j in 0..9 {
+        let xj = x.column(j);
+        for k in 0..3 {
+            let mut v = xj[VEL + k];
+            let mut t = -dt * xj[GYRO_BIAS + k];
+            for m in 0..3 {
+                v += a[(k, m)] * xj[ATT + m] + b[(k, m)] * xj[ACCEL_BIAS + m];
+                t += c[(k, m)] * xj[ATT + m];
+            }
+            top[(POS + k, j)] = xj[POS + k] + dt * xj[VEL + k];
+            top[(VEL + k, j)] = v;
+            top[(ATT + k, j)] = t;
+        }
     }
-    for (i, n) in mw.iter().enumerate() {
-        p.fixed_view_mut::<3, 2>(3 * i, WIND).copy_from(n);
-        p.fixed_view_mut::<2, 3>(WIND, 3 * i)
-            .copy_from(&n.transpose());
-    }
-    // Symmetric by construction up to rounding: average the diagonal blocks' halves.
-    for i in 0..3 {
-        let d = p.fixed_view::<3, 3>(3 * i, 3 * i).into_owned();
-        p.fixed_view_mut::<3, 3>(3 * i, 3 * i)
-            .copy_from(&((d + d.transpose()) * 0.5));
+    for j in 0..9 {
+        for i in 0..9 {
+            p[(i, j)] = 0.5 * (top[(i, j)] + top[(j, i)]);
+        }
+        for i in 9..ERROR_DIM {
+            let v = x[(i, j)];
+            p[(i, j)] = v;
+            p[(j, i)] = v;
+        }
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
 
     fn level_filter() -> Eskf {
         Eskf::new(
@@ -1296,7 +1460,7 @@ mod tests {
         let mut h = ErrorVector::zeros();
         h[POS + axis] = 1.0;
         ScalarObservation {
-            h,
+            h: SparseRow::from_dense(&h),
             innovation,
             noise_var: r,
         }
@@ -1332,26 +1496,71 @@ mod tests {
         assert!(after.cholesky().is_some());
     }
 
-    #[test]
-    fn joseph_form_equals_the_optimal_update() {
+    /// A synthetic, correlated covariance within every block's bounds.
+    fn correlated_covariance() -> Covariance {
         let mut p = Covariance::zeros();
         for i in 0..ERROR_DIM {
             for j in 0..ERROR_DIM {
                 p[(i, j)] = ((i * 5 + j * 2) % 7) as f64 * 0.02;
             }
         }
-        let p = p * p.transpose() + Covariance::identity() * 0.05;
-        let mut h = ErrorVector::zeros();
-        h[2] = -1.0;
-        h[4] = 0.3;
-        let r = 0.04;
-        let u = p * h;
-        let s = h.dot(&u) + r;
-        let k = u / s;
-        let mut joseph = p;
-        joseph_update(&mut joseph, &h, &u, &k, r);
-        let optimal = p - u * u.transpose() / s;
-        assert!((joseph - optimal).norm() < 1e-12);
+        (p * p.transpose() + Covariance::identity() * 0.05) * 0.03
+    }
+
+    /// The Joseph form, by its definition.
+    fn joseph(p: &Covariance, h: &ErrorVector, r: f64) -> Covariance {
+        let s = h.dot(&(p * h)) + r;
+        let k = p * h / s;
+        let a = Covariance::identity() - k * h.transpose();
+        a * p * a.transpose() + k * k.transpose() * r
+    }
+
+    fn filter_with_covariance(p: Covariance) -> Eskf {
+        let mut f = level_filter();
+        f.p = p;
+        f
+    }
+
+    /// The covariance update (`P - u u^T / s` per scalar, applied once for all of them) equals
+    /// the Joseph form of each scalar in turn, and therefore the batch update.
+    #[test]
+    fn the_update_equals_the_joseph_form_and_the_batch_update() {
+        let p0 = correlated_covariance();
+        let mut h = [ErrorVector::zeros(); 3];
+        h[0][POS] = 1.0;
+        h[0][VEL] = -0.05;
+        h[1][POS + 1] = 1.0;
+        h[1][VEL + 1] = -0.05;
+        h[2][ATT] = 0.3;
+        h[2][ATT + 2] = -0.8;
+        h[2][ACCEL_BIAS] = 1.0;
+        let r = [0.25, 0.09, 0.01];
+        // Zero innovations: no correction, so the reset is the identity and P is the update's.
+        let obs: [ScalarObservation; 3] = std::array::from_fn(|n| ScalarObservation {
+            h: SparseRow::from_dense(&h[n]),
+            innovation: 0.0,
+            noise_var: r[n],
+        });
+        let mut f = filter_with_covariance(p0);
+        assert!(f.fuse_scalars(&obs, 5.0).unwrap().accepted);
+        let mut sequential = p0;
+        for n in 0..3 {
+            sequential = joseph(&sequential, &h[n], r[n]);
+        }
+        let hm = SMatrix::<f64, 3, ERROR_DIM>::from_rows(&[
+            h[0].transpose(),
+            h[1].transpose(),
+            h[2].transpose(),
+        ]);
+        let s = hm * p0 * hm.transpose() + Matrix3::from_diagonal(&Vector3::from(r));
+        let batch = p0 - p0 * hm.transpose() * s.try_inverse().unwrap() * hm * p0;
+        assert!(
+            (f.p - sequential).norm() < 1e-14,
+            "{}",
+            (f.p - sequential).norm()
+        );
+        assert!((f.p - batch).norm() < 1e-14, "{}", (f.p - batch).norm());
+        assert_eq!(f.p, f.p.transpose(), "exactly symmetric");
     }
 
     #[test]
@@ -1446,5 +1655,83 @@ mod tests {
         let p: EskfParams = serde_json::from_str(r#"{"baro_noise_m": 0.5}"#).unwrap();
         assert_eq!(p.baro_noise_m, 0.5);
         assert!(serde_json::from_str::<EskfParams>(r#"{"bogus": 1}"#).is_err());
+    }
+
+    /// A measurement row with `entries` (index, value) pairs.
+    fn row(entries: &[(usize, f64)]) -> ErrorVector {
+        let mut h = ErrorVector::zeros();
+        for &(j, v) in entries {
+            h[j] = v;
+        }
+        h
+    }
+
+    fn random_covariance(l: &[f64]) -> Covariance {
+        let l = Covariance::from_column_slice(l);
+        // Every variance within its block's bounds (up to 17 * 5e-4 + 1e-4 < 1e-2).
+        l * l.transpose() * 5e-4 + Covariance::identity() * 1e-4
+    }
+
+    fn entries_strategy() -> impl Strategy<Value = Vec<(usize, f64)>> {
+        prop::collection::vec((0..ERROR_DIM, -2.0f64..2.0), 1..5)
+    }
+
+    proptest! {
+        /// The symmetric update equals the Joseph form of each scalar in turn, and leaves `P`
+        /// exactly symmetric and positive definite, for any correlated `P`, measurement rows
+        /// and noises.
+        #[test]
+        fn fusion_equals_the_joseph_form_and_keeps_p_symmetric_positive_definite(
+            l in prop::collection::vec(-1.0f64..1.0, ERROR_DIM * ERROR_DIM),
+            rows in prop::array::uniform3(entries_strategy()),
+            r in prop::array::uniform3(1e-4f64..1.0),
+        ) {
+            let p0 = random_covariance(&l);
+            let h: [ErrorVector; 3] = std::array::from_fn(|n| row(&rows[n]));
+            let obs: [ScalarObservation; 3] = std::array::from_fn(|n| ScalarObservation {
+                h: SparseRow::from_dense(&h[n]),
+                innovation: 0.0,
+                noise_var: r[n],
+            });
+            let mut f = filter_with_covariance(p0);
+            let rep = f.fuse_scalars(&obs, 5.0).unwrap();
+            prop_assert!(rep.accepted);
+            let mut joseph_p = p0;
+            for n in 0..3 {
+                joseph_p = joseph(&joseph_p, &h[n], r[n]);
+            }
+            prop_assert!((f.p - joseph_p).norm() <= 1e-12 * p0.norm(), "{}", (f.p - joseph_p).norm());
+            prop_assert_eq!(f.p, f.p.transpose());
+            prop_assert!(f.p.cholesky().is_some());
+        }
+
+        /// With innovations (so the correction is injected and the attitude rows reset), through
+        /// many fusions and predicts: `P` stays exactly symmetric and positive definite.
+        #[test]
+        fn fusions_and_predicts_keep_p_symmetric_positive_definite(
+            l in prop::collection::vec(-1.0f64..1.0, ERROR_DIM * ERROR_DIM),
+            steps in prop::collection::vec(
+                (entries_strategy(), -1.0f64..1.0, 1e-4f64..1.0, prop::array::uniform3(-1.0f64..1.0)),
+                1..40,
+            ),
+        ) {
+            let mut f = filter_with_covariance(random_covariance(&l));
+            for (entries, nu, r, w) in steps {
+                let h = row(&entries);
+                let s = h.dot(&(f.p * h)) + r;
+                // An innovation inside the gate.
+                let obs = [ScalarObservation {
+                    h: SparseRow::from_dense(&h),
+                    innovation: nu * s.sqrt(),
+                    noise_var: r,
+                }];
+                let rep = f.fuse_scalars(&obs, 5.0).unwrap();
+                prop_assert!(rep.accepted);
+                f.predict(&(rest_accel() + Vector3::from(w)), &(Vector3::from(w) * 0.5), 0.004)
+                    .unwrap();
+                prop_assert_eq!(f.p, f.p.transpose());
+                prop_assert!(f.p.cholesky().is_some(), "not positive definite: {}", f.p);
+            }
+        }
     }
 }
