@@ -192,9 +192,7 @@ fn the_eskf_flies_hover_and_box_within_the_estimation_targets() {
             "{scenario}: vertical {v} vs GPS {gv}"
         );
         assert!(pass >= 0.99, "{scenario}: {pass}");
-        // Issue 3 asks for <= 1 deg; in hover a horizontal accelerometer bias is unobservable
-        // and leaks into heading through the magnetic inclination (see the issue notes).
-        assert!(att <= 1.5, "{scenario}: attitude {att} deg");
+        assert!(att <= 1.0, "{scenario}: attitude {att} deg");
         if scenario == "hover" {
             assert!(num(&s, "max_tracking_error_m") <= 0.3, "{s}");
         }
