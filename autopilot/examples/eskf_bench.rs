@@ -1,5 +1,8 @@
 //! Times the ES-EKF's predict and GPS fusion (BENCHMARKS.md): ns per call, median of 5 runs of
-//! 200 000 calls, on a filter in steady hover so that every fusion is accepted.
+//! 200 000 calls, on a filter in steady hover so that every fusion is accepted. Each fusion
+//! starts from the same filter state (restored by a copy whose cost, timed alone, is
+//! subtracted), so that repeated fusions do not shrink the covariance to its bounds. The
+//! criterion benchmark `cargo bench -p autopilot --bench eskf` times every fusion.
 //!
 //! `cargo run --release -p autopilot --example eskf_bench`
 
@@ -47,14 +50,22 @@ fn main() {
             vel_sigma_mps: 0.1,
             age_s: 0.0,
         };
+        let base = f.clone();
         let t = Instant::now();
         for _ in 0..n {
+            f.clone_from(black_box(&base));
+            black_box(&f);
+        }
+        let copy = t.elapsed();
+        let t = Instant::now();
+        for _ in 0..n {
+            f.clone_from(black_box(&base));
             black_box(f.fuse_gps_position(black_box(&obs), true).unwrap());
         }
-        gps_ns.push(t.elapsed().as_nanos() as f64 / n as f64);
+        gps_ns.push(t.elapsed().saturating_sub(copy).as_nanos() as f64 / n as f64);
     }
     println!(
-        "ES-EKF predict (15-state, IMU step):   median {:.0} ns per call  {predict_ns:.0?}",
+        "ES-EKF predict (17-state, IMU step):   median {:.0} ns per call  {predict_ns:.0?}",
         median(predict_ns.clone())
     );
     println!(
