@@ -87,6 +87,8 @@ const LAND_CONFIRM_S: f64 = 0.5;
 /// estimator to settle on the ground (heading from the magnetometer, baro offset, biases), as
 /// PX4's preflight checks wait for EKF2's test ratios.
 const ARM_DELAY_S: f64 = 8.0;
+/// Climbing this far above the height where it armed means the vehicle has lifted off, m.
+const LIFTOFF_HEIGHT_M: f64 = 0.3;
 
 impl LandDetector {
     /// Returns (ground contact, landed).
@@ -144,6 +146,11 @@ pub struct Autopilot {
     /// True distance from the mission path while a waypoint run is flown: max, sum of squares,
     /// samples.
     cross_track: (f64, f64, u64),
+    /// Airborne: from lift-off until ground contact or disarming (the estimator's drag model
+    /// holds only in the air).
+    in_air: bool,
+    /// Estimated down position when the vehicle armed, m.
+    armed_down_m: f64,
 }
 
 /// Seconds the estimate must have been valid before arming is allowed (settling on the ground).
@@ -242,6 +249,8 @@ impl Autopilot {
             last_sensors: None,
             last_nav: None,
             cross_track: (0.0, 0.0, 0),
+            in_air: false,
+            armed_down_m: 0.0,
             airframe,
             params,
         }
@@ -269,6 +278,7 @@ impl Autopilot {
             .and_then(|tr| self.local.map(|l| l.to_ned(&tr.position)));
 
         let off = |this: &mut Self, nav| {
+            this.in_air = false;
             let motors = this.mixer.off(dt);
             StepOutput {
                 command: ActuatorCommand {
@@ -311,6 +321,7 @@ impl Autopilot {
                         &nav,
                     ));
                     self.armed = true;
+                    self.armed_down_m = nav.pos_ned_m.z;
                     self.status = FlightStatus::Flying;
                     self.controller.reset();
                 }
@@ -325,6 +336,8 @@ impl Autopilot {
         } else {
             (false, false)
         };
+        self.in_air =
+            !contact && (self.in_air || nav.pos_ned_m.z < self.armed_down_m - LIFTOFF_HEIGHT_M);
         let runner = self.runner.as_mut().expect("armed with a runner");
         let guidance = runner.update(t_s, landed);
         self.last_guidance_phase = Some(guidance.phase);
@@ -429,7 +442,11 @@ impl Autopilot {
         self.armed = self.commander.armed();
         if self.armed && !was_armed {
             self.controller.reset();
+            self.armed_down_m = nav.pos_ned_m.z;
         }
+        self.in_air = self.armed
+            && !contact
+            && (self.in_air || nav.pos_ned_m.z < self.armed_down_m - LIFTOFF_HEIGHT_M);
         if was_armed && !self.armed {
             self.landed_at_s = Some(t_s);
         }
@@ -622,6 +639,7 @@ impl Autopilot {
                 })
             }
             StateSource::Eskf(est) => {
+                est.set_in_air(self.in_air);
                 let nav = est.step(input.sensors, input.gps);
                 if self.local.is_none() {
                     self.local = est.local_frame().copied();
