@@ -146,6 +146,8 @@ pub struct Autopilot {
     /// True distance from the mission path while a waypoint run is flown: max, sum of squares,
     /// samples.
     cross_track: (f64, f64, u64),
+    /// The true position's distance from the waypoint run at the last step (for the log).
+    last_path_deviation_m: Option<f64>,
     /// Airborne: from lift-off until ground contact or disarming (the estimator's drag model
     /// holds only in the air).
     in_air: bool,
@@ -249,6 +251,7 @@ impl Autopilot {
             last_sensors: None,
             last_nav: None,
             cross_track: (0.0, 0.0, 0),
+            last_path_deviation_m: None,
             in_air: false,
             armed_down_m: 0.0,
             airframe,
@@ -433,7 +436,8 @@ impl Autopilot {
                 landed,
             },
         );
-        if let Some(d) = true_pos.and_then(|tp| self.commander.path_deviation_m(&tp)) {
+        self.last_path_deviation_m = true_pos.and_then(|tp| self.commander.path_deviation_m(&tp));
+        if let Some(d) = self.last_path_deviation_m {
             let c = &mut self.cross_track;
             c.0 = c.0.max(d);
             c.1 += d * d;
@@ -609,6 +613,14 @@ impl Autopilot {
 
     /// Max and RMS of the true distance from the mission path over the waypoint runs flown
     /// (None before any).
+    /// The commander's deviation from the waypoint run being flown, with the true position's
+    /// distance from the planned path at the last step (`None` without ground truth).
+    pub fn cross_track_now(&self) -> Option<(crate::commander::CrossTrack, Option<f64>)> {
+        self.commander
+            .cross_track()
+            .map(|c| (*c, self.last_path_deviation_m))
+    }
+
     pub fn cross_track_summary(&self) -> Option<(f64, f64)> {
         let (max, sumsq, n) = self.cross_track;
         (n > 0).then(|| (max, (sumsq / n as f64).sqrt()))

@@ -30,14 +30,14 @@ use link::udp::{LockstepSocket, MAX_DATAGRAM};
 use link::MavMessage;
 use serde::Serialize;
 
-use crate::commander::{ParamStore, VehicleEvent};
+use crate::commander::{FlightMode, MissionProgress, ParamStore, VehicleEvent};
 use crate::core::{Autopilot, FlightStatus, StepInput};
 use crate::datadir::DataDir;
 use crate::gcs::io::{LinkSpec, Links};
 use crate::gcs::{Dest, GcsServer, GcsStats, Outgoing};
 
 use crate::estimation::eskf::frontend::EstimatorStats;
-use crate::log::{FlightLogConfig, FlightLogger};
+use crate::log::{FlightLogConfig, FlightLogger, LogEvent};
 use crate::navigation::scenario::Phase;
 use crate::score::{EstimatorSummary, ScoreSummary};
 
@@ -49,6 +49,9 @@ pub struct NodeOptions {
     pub sim_timeout: Duration,
     /// Exit once the scenario has landed and disarmed.
     pub exit_when_landed: bool,
+    /// Hold the lockstep from "ready to arm" until a ground station has armed and picked a
+    /// mode (at most this long): see [`ArmHold`].
+    pub hold_for_arm: Option<Duration>,
     pub report: Option<PathBuf>,
     pub spin: Duration,
     pub vehicle: String,
@@ -149,6 +152,7 @@ pub fn run(
         eprintln!("autopilot: ground-station link {spec} (local {bound})");
     }
     let mut gcs = GcsServer::new(links.len());
+    gcs.set_link_names(links.specs().iter().map(|s| s.to_string()).collect());
     let mut gcs_decoders: Vec<Decoder> = (0..links.len()).map(|_| Decoder::new()).collect();
     let mut gcs_seq = vec![0u8; links.len()];
     let data = match &opts.data_dir {
@@ -176,6 +180,7 @@ pub fn run(
     let mut last_phase: Option<Phase> = None;
     let mut outcome = "stopped";
     let mut flight_log = FlightLogger::with_config(opts.log.clone());
+    let mut arm_hold = opts.hold_for_arm.map(ArmHold::new);
 
     while !stop.load(Ordering::Relaxed) {
         let announce = !connected || last_heard.elapsed() > opts.sim_timeout;
@@ -202,12 +207,12 @@ pub fn run(
         let now = started.elapsed();
         while let Some((link, bytes)) = links.try_recv() {
             gcs_decoders[link].decode(&bytes, |f| gcs.handle(link, &f, now, ap));
-            forward_events(ap, &mut gcs, &mut items_reached);
+            forward_events(ap, &mut gcs, &mut flight_log, &mut items_reached);
         }
         if last_tick.is_none_or(|t| t.elapsed() >= Duration::from_millis(5)) {
             last_tick = Some(Instant::now());
             gcs.tick(now, unix_us(), ap);
-            forward_events(ap, &mut gcs, &mut items_reached);
+            forward_events(ap, &mut gcs, &mut flight_log, &mut items_reached);
         }
         flush_gcs(&mut gcs, &links, &mut gcs_seq);
         if let Some(d) = &data {
@@ -246,6 +251,11 @@ pub fn run(
             silent_reported = false;
         }
         let t = sensors.time_us;
+        if let Some(h) = arm_hold.as_mut() {
+            if last_time != Some(t) && h.holds(ap) {
+                continue;
+            }
+        }
         match last_time {
             Some(prev) if t == prev => {
                 duplicates += 1;
@@ -275,7 +285,7 @@ pub fn run(
         if ap.armed() {
             armed_at_s.get_or_insert(t as f64 * 1e-6);
         }
-        forward_events(ap, &mut gcs, &mut items_reached);
+        forward_events(ap, &mut gcs, &mut flight_log, &mut items_reached);
         let phase = out.guidance.map(|g| g.phase);
         if phase.is_some() && phase != last_phase {
             if let Some(p) = phase {
@@ -299,6 +309,8 @@ pub fn run(
                 t as f64 * 1e-6
             );
             outcome = "landed";
+            // Tell the ground stations (the disarm's HEARTBEAT) before leaving.
+            flush_gcs(&mut gcs, &links, &mut gcs_seq);
             break;
         }
     }
@@ -357,22 +369,178 @@ fn unix_us() -> u64 {
         .map_or(0, |d| d.as_micros() as u64)
 }
 
-/// The commander's events to the ground stations and to the console.
-fn forward_events(ap: &mut Autopilot, gcs: &mut GcsServer, reached: &mut Vec<u16>) {
+/// The commander's events to the ground stations, the console and the flight log; then what
+/// the ground-station side did (commands, STATUSTEXT, parameters, plans) to the flight log.
+fn forward_events(
+    ap: &mut Autopilot,
+    gcs: &mut GcsServer,
+    log: &mut FlightLogger,
+    reached: &mut Vec<u16>,
+) {
     let events = ap.commander_mut().drain_events();
-    let t = ap.time_us().unwrap_or(0) as f64 * 1e-6;
+    let time_us = ap.time_us().unwrap_or(0);
+    let t = time_us as f64 * 1e-6;
+    let mut arm_reason = None;
     for e in &events {
         match e {
             VehicleEvent::Text(_, text) => eprintln!("autopilot: t = {t:7.2} s  {text}"),
-            VehicleEvent::ModeChanged(m) => eprintln!("autopilot: t = {t:7.2} s  mode {m}"),
+            VehicleEvent::ModeChanged(m) => {
+                eprintln!("autopilot: t = {t:7.2} s  mode {m}");
+                let mode = m.px4_name().to_string();
+                log.on_event(time_us, LogEvent::ModeChanged { mode });
+            }
             VehicleEvent::ItemReached(seq) => {
                 reached.push(*seq);
                 eprintln!("autopilot: t = {t:7.2} s  mission item {seq} reached");
+                let (item, target_ned_m) = mission_item(ap, *seq);
+                let seq = u32::from(*seq);
+                let e = LogEvent::MissionItemReached {
+                    seq,
+                    item,
+                    target_ned_m,
+                };
+                log.on_event(time_us, e);
             }
-            _ => {}
+            VehicleEvent::Armed => arm_reason = Some(time_us),
+            VehicleEvent::Disarmed(reason) => {
+                let reason = reason.clone();
+                log.on_event(time_us, LogEvent::Disarmed { reason });
+            }
+            VehicleEvent::MissionCurrent => {
+                let (seq, total, progress) = ap.commander().mission_status();
+                // As MISSION_CURRENT: a completed mission reports seq == total.
+                let seq = if progress == MissionProgress::Complete {
+                    total
+                } else {
+                    seq
+                };
+                let (item, target_ned_m) = mission_item(ap, seq);
+                let e = LogEvent::MissionCurrent {
+                    seq: u32::from(seq),
+                    total: u32::from(total),
+                    item,
+                    target_ned_m,
+                };
+                log.on_event(time_us, e);
+            }
+            VehicleEvent::HomeSet(_) => {}
         }
         gcs.on_event(e, ap);
     }
+    let gcs_events = gcs.take_log_events();
+    if arm_reason.is_some() {
+        // Armed by the command handled just now (its record follows), or by the commander.
+        let reason = gcs_events
+            .iter()
+            .find_map(|e| match e {
+                LogEvent::GcsCommand {
+                    name,
+                    link,
+                    source_system,
+                    source_component,
+                    ..
+                } if name.contains("ARM") => Some(format!(
+                    "{name} from {source_system}/{source_component} on {link}"
+                )),
+                _ => None,
+            })
+            .unwrap_or_else(|| "commander".into());
+        log.on_event(time_us, LogEvent::Armed { reason });
+        let waypoints_ned_m = ap.commander().mission_waypoints_ned();
+        if !waypoints_ned_m.is_empty() {
+            log.on_event(time_us, LogEvent::MissionPath { waypoints_ned_m });
+        }
+    }
+    for e in gcs_events {
+        log.on_event(time_us, e);
+    }
+}
+
+/// Holding simulated time while a ground station arms the vehicle.
+///
+/// A script reacts to "ready to arm" (PREARM_CHECK in SYS_STATUS) after a wall-clock delay, in
+/// which a free-running lockstep advances a varying number of frames. Holding the frame after
+/// the vehicle became ready (not answering it; the simulator resends it every 50 ms) until the
+/// vehicle is armed in a mode other than Hold makes the flight start at the same simulated
+/// instant every run. It holds once per process, at most `limit` of wall time.
+#[derive(Debug)]
+struct ArmHold {
+    limit: Duration,
+    since: Option<Instant>,
+    done: bool,
+}
+
+impl ArmHold {
+    fn new(limit: Duration) -> Self {
+        Self {
+            limit,
+            since: None,
+            done: false,
+        }
+    }
+
+    /// Whether to leave the next frame unanswered for now. Judged on the state after the last
+    /// step (what the ground stations were told), so the frame after the first "ready" is held.
+    fn holds(&mut self, ap: &Autopilot) -> bool {
+        if self.done {
+            return false;
+        }
+        let Some(t_us) = ap.time_us() else {
+            return false;
+        };
+        let t = t_us as f64 * 1e-6;
+        // The commander's state: ground-station commands apply between steps.
+        let armed = ap.commander().armed();
+        if armed && ap.commander().mode() != FlightMode::Hold {
+            if self.since.is_some() {
+                eprintln!(
+                    "autopilot: t = {t:7.2} s  armed in {}; simulated time runs on",
+                    ap.commander().mode()
+                );
+            }
+            self.done = true;
+            return false;
+        }
+        if !armed && ap.prearm_failure(t).is_some() {
+            return false;
+        }
+        let since = *self.since.get_or_insert_with(|| {
+            eprintln!(
+                "autopilot: t = {t:7.2} s  ready to arm; holding simulated time until a ground station arms (at most {:.1} s)",
+                self.limit.as_secs_f64()
+            );
+            Instant::now()
+        });
+        if since.elapsed() >= self.limit {
+            eprintln!(
+                "autopilot: t = {t:7.2} s  not armed within {:.1} s; simulated time runs on",
+                self.limit.as_secs_f64()
+            );
+            self.done = true;
+            return false;
+        }
+        true
+    }
+}
+
+/// The kind of mission item `seq` (`"waypoint"`, `"takeoff"`, `"do_change_speed"`, ...) and
+/// its local position where it has one.
+fn mission_item(ap: &Autopilot, seq: u16) -> (String, Option<nalgebra::Vector3<f64>>) {
+    let c = ap.commander();
+    let Some(it) = c.mission_items().get(usize::from(seq)) else {
+        return ("end".into(), None);
+    };
+    let cmd = format!("{:?}", it.mav_cmd());
+    let name = cmd
+        .strip_prefix("MAV_CMD_NAV_")
+        .or_else(|| cmd.strip_prefix("MAV_CMD_"))
+        .unwrap_or(&cmd)
+        .to_ascii_lowercase();
+    let target = c
+        .mission_waypoints_ned()
+        .into_iter()
+        .find_map(|(s, p)| (s == u32::from(seq)).then_some(p));
+    (name, target)
 }
 
 /// Sends what the server queued, each link with its own sequence numbers.

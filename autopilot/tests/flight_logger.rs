@@ -147,8 +147,17 @@ fn ground_station_events_go_to_their_channels() {
                 (1, Vector3::new(10.0, 0.0, -5.0)),
             ],
         },
-        LogEvent::MissionCurrent { seq: 1, total: 3 },
-        LogEvent::MissionItemReached { seq: 1 },
+        LogEvent::MissionCurrent {
+            seq: 1,
+            total: 3,
+            item: "waypoint".into(),
+            target_ned_m: Some(Vector3::new(10.0, 0.0, -5.0)),
+        },
+        LogEvent::MissionItemReached {
+            seq: 1,
+            item: "waypoint".into(),
+            target_ned_m: Some(Vector3::new(10.0, 0.0, -5.0)),
+        },
         LogEvent::StatusText {
             severity: 4,
             text: "low battery".into(),
@@ -246,11 +255,11 @@ fn ground_station_events_go_to_their_channels() {
     assert!(log
         .mission_events
         .iter()
-        .any(|(_, e)| e.event == MissionEventKind::Reached && e.seq == 1 && e.item == "item"));
+        .any(|(_, e)| e.event == MissionEventKind::Reached && e.seq == 1 && e.item == "waypoint"));
     assert!(log
         .mission_progress
         .iter()
-        .any(|(_, m)| m.current_seq == 1 && m.total_items == 3 && m.item == "item"));
+        .any(|(_, m)| m.current_seq == 1 && m.total_items == 3 && m.item == "waypoint"));
     assert!(log
         .logs
         .iter()

@@ -536,9 +536,11 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
                 .unwrap();
             }
             if plan.mode(t) == "mission" {
+                let dz = CROSS_TRACK_AMPLITUDE_M * (std::f64::consts::TAU * 0.2 * t).sin();
                 let ct = CrossTrackRecord {
-                    cross_track_m: CROSS_TRACK_AMPLITUDE_M
-                        * (std::f64::consts::TAU * 0.2 * t).sin(),
+                    cross_track_m: -dz,
+                    dz_m: dz,
+                    path_deviation_m: Some(dz.abs()),
                     vertical_m: 0.0,
                     along_track_m: ((t - l.start_s) * SPEED_MPS).min(SQUARE_SIDE_M),
                     leg_length_m: SQUARE_SIDE_M,

@@ -49,6 +49,10 @@ pub struct LaunchOptions {
     pub data_dir: Option<PathBuf>,
     /// The autopilot's flight-log directory (`--log-dir`); `None` records no log (`--no-log`).
     pub log_dir: Option<PathBuf>,
+    /// A ground-station script arms the vehicle (`sitl --mission`): the autopilot holds the
+    /// lockstep from "ready to arm" until it is armed (`--hold-for-arm`), so the flight repeats
+    /// bit for bit.
+    pub scripted_arming: bool,
 }
 
 /// The launcher's summary: a public interface (scripts and CI read it); keys are only added.
@@ -211,6 +215,10 @@ pub async fn launch(
     for f in &opts.faults {
         sim_args.extend(["--fault".into(), f.clone()]);
     }
+    if opts.scripted_arming {
+        // Longer than the autopilot's hold, so the simulator waits for the held frame.
+        sim_args.extend(["--autopilot-timeout".into(), "15".into()]);
+    }
     if opts.scenario.is_some() {
         sim_args.extend([
             "--exit-on-crash".into(),
@@ -254,6 +262,14 @@ pub async fn launch(
     ];
     if let Some(s) = &opts.scenario {
         ap_args.extend(["--scenario".into(), s.clone()]);
+    }
+    if opts.scripted_arming {
+        // ... and ends the flight itself at the disarm, so the flight's last frame is the same.
+        ap_args.extend([
+            "--hold-for-arm".into(),
+            "10".into(),
+            "--exit-when-landed".into(),
+        ]);
     }
     if let Some(c) = &opts.controller {
         ap_args.extend(["--controller".into(), c.clone()]);

@@ -151,6 +151,98 @@ fn the_20m_square_at_5ms_in_5ms_wind_stays_within_1m_of_the_track_through_the_mi
     let rms = s["rms_cross_track_m"].as_f64().expect("rms_cross_track_m");
     assert!(max <= 1.0, "max cross-track {max} m (rms {rms} m)");
     assert!(rms < max && rms > 0.0, "rms {rms}");
+
+    // The flight log tells the same story: modes and arming from the commander, the launcher's
+    // commands, every item reached, and the true path deviation the summary scored.
+    let log = s["log_path"].as_str().expect("log_path");
+    let review = std::path::Path::new(env!("CARGO_BIN_EXE_sitl"))
+        .with_file_name("autopilot")
+        .to_path_buf();
+    let out = std::process::Command::new(review)
+        .args(["review", log, "--json"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let timeline = r["timeline"].as_array().unwrap();
+    let modes: Vec<&str> = timeline
+        .iter()
+        .map(|c| c["mode"].as_str().unwrap())
+        .collect();
+    assert_eq!(modes.first(), Some(&"AUTO.LOITER"), "{modes:?}");
+    assert!(modes.contains(&"AUTO.MISSION"), "{modes:?}");
+    let armed_at = timeline
+        .iter()
+        .find(|c| c["armed"] == true)
+        .map(|c| c["t_s"].as_f64().unwrap())
+        .expect("armed in the log");
+    let summary_armed = s["autopilot_report"]["armed_at_s"].as_f64().unwrap();
+    assert!(
+        (armed_at - summary_armed).abs() < 0.05,
+        "{armed_at} vs {summary_armed}"
+    );
+    assert_eq!(timeline.last().unwrap()["armed"], false);
+    let commands: Vec<String> = r["gcs_commands"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["text"].as_str().unwrap_or_default().to_string())
+        .collect();
+    assert!(
+        commands
+            .iter()
+            .any(|c| c.contains("MAV_CMD_COMPONENT_ARM_DISARM") && c.contains("ACCEPTED")),
+        "{commands:?}"
+    );
+    let reached = r["mission_items"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|it| it["reached_s"].is_number())
+        .count() as u64;
+    assert_eq!(
+        Some(reached),
+        s["waypoints_reached"].as_u64(),
+        "{}",
+        r["mission_items"]
+    );
+    let dev = &r["cross_track"]["path_deviation"];
+    let (lmax, lrms) = (
+        dev["max_abs"].as_f64().unwrap(),
+        dev["rms"].as_f64().unwrap(),
+    );
+    // The log keeps 25 of the score's 250 samples a second.
+    assert!(
+        lmax <= max + 1e-3 && lmax >= max - 0.1,
+        "log max {lmax} vs summary {max}"
+    );
+    assert!(
+        (lrms - rms).abs() <= 0.1 * rms,
+        "log rms {lrms} vs summary {rms}"
+    );
+}
+
+#[test]
+fn a_mission_flown_through_the_mission_protocol_repeats_bit_for_bit() {
+    let plan = tests::clients::repo_root().join("missions/examples/default.plan");
+    let args = ["--mission", plan.to_str().unwrap(), "--no-gcs", "--no-log"];
+    let (c1, a, e1) = sitl_run("mission-repeat-1", &args);
+    let (c2, b, e2) = sitl_run("mission-repeat-2", &args);
+    assert_eq!((c1, c2), (0, 0), "{e1}\n{e2}");
+    assert_eq!(a["outcome"], "landed", "{e1}");
+    for key in [
+        "truth_hash",
+        "sim_time_s",
+        "max_cross_track_m",
+        "mission_time_s",
+    ] {
+        assert_eq!(a[key], b[key], "{key} differs between two runs");
+    }
+    assert!(e1.contains("holding simulated time"), "{e1}");
 }
 
 #[test]

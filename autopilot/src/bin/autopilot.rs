@@ -84,6 +84,15 @@ struct Args {
     /// the simulator's seed, wind and faults).
     #[arg(long, hide = true, value_parser = parse_key_value)]
     log_meta: Vec<(String, String)>,
+    /// Once the vehicle is ready to arm, hold simulated time (at most this many wall-clock
+    /// seconds) until a ground station has armed it and chosen a mode other than Hold, so a
+    /// scripted flight starts at the same simulated instant every run (bit-for-bit repeatable).
+    /// The simulator's --autopilot-timeout must be longer. `sitl --mission` uses it.
+    #[arg(long, value_name = "SECONDS")]
+    hold_for_arm: Option<f64>,
+    /// Exit once the vehicle has flown, landed and disarmed (always so with --scenario).
+    #[arg(long)]
+    exit_when_landed: bool,
     /// Stop when standard input closes (used by the `sitl` launcher).
     #[arg(long, hide = true)]
     watch_stdin: bool,
@@ -134,7 +143,13 @@ fn real_main() -> Result<()> {
         sim: args.sim,
         bind: args.bind,
         sim_timeout: Duration::from_secs_f64(args.sim_timeout),
-        exit_when_landed: args.scenario.is_some(),
+        exit_when_landed: args.scenario.is_some() || args.exit_when_landed,
+        hold_for_arm: match args.hold_for_arm {
+            Some(s) if !(s.is_finite() && s > 0.0) => {
+                bail!("--hold-for-arm must be a positive number of seconds, not {s}")
+            }
+            s => s.map(Duration::from_secs_f64),
+        },
         report: args.report,
         spin: Duration::from_micros(args.spin_us),
         vehicle: doc.name.clone(),

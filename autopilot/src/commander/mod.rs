@@ -333,6 +333,15 @@ pub struct CrossTrack {
     pub wp_distance_m: f64,
     /// Seq of that waypoint.
     pub target_seq: u16,
+    /// Seq of the waypoint the leg starts from (the target's own seq on the first leg).
+    pub from_seq: u16,
+    /// The current leg, NED from the local origin, m.
+    pub leg_from_ned_m: Vector3<f64>,
+    pub leg_to_ned_m: Vector3<f64>,
+    /// Below the current leg positive, m.
+    pub vertical_m: f64,
+    /// Progress along the current leg from its start, m.
+    pub along_track_m: f64,
 }
 
 impl Commander {
@@ -492,6 +501,16 @@ impl Commander {
             });
             self.events.push(VehicleEvent::HomeSet(geo));
         }
+    }
+
+    /// The mission's positions in the local NED frame, by seq (empty before home is set).
+    pub fn mission_waypoints_ned(&self) -> Vec<(u32, Vector3<f64>)> {
+        self.mission
+            .items()
+            .iter()
+            .enumerate()
+            .filter_map(|(i, it)| Some((i as u32, self.mission_ned(&it.position()?)?)))
+            .collect()
     }
 
     /// NED position of a mission position (relative altitudes refer to home).
@@ -1171,7 +1190,11 @@ impl Commander {
 
     /// The latest cross-track deviation while flying a waypoint run.
     pub fn cross_track(&self) -> Option<&CrossTrack> {
-        self.cross_track.as_ref()
+        // Only while a waypoint run is flown (a paused or abandoned run keeps its last value).
+        match self.activity {
+            Activity::Mission(Some(StepExec::Path)) => self.cross_track.as_ref(),
+            _ => None,
+        }
     }
 
     /// Distance of `pos` from the waypoint run being flown (to score the true position).
@@ -1271,11 +1294,17 @@ impl Commander {
                     let g = run.follower.update(t_s, nav);
                     let target = g.target.unwrap_or(0).min(run.seqs.len() - 1);
                     let wp = run.follower.waypoints()[target].pos_ned_m;
+                    let leg = run.follower.tracks().get(target).copied();
                     self.cross_track = Some(CrossTrack {
                         dz_m: g.cross_track_m,
                         path_deviation_m: run.follower.path_deviation_m(&nav.pos_ned_m),
                         wp_distance_m: (wp - nav.pos_ned_m).norm(),
                         target_seq: run.seqs[target],
+                        from_seq: run.seqs[target.saturating_sub(1)],
+                        leg_from_ned_m: leg.map_or(wp, |l| l.from_ned_m),
+                        leg_to_ned_m: leg.map_or(wp, |l| l.to_ned_m),
+                        vertical_m: g.vertical_m,
+                        along_track_m: g.along_track_m,
                     });
                     let mut reached = None;
                     let mut speed = None;

@@ -67,6 +67,17 @@ impl FlightMode {
         }
     }
 
+    /// PX4's name of the mode (what `commander status` and Flight Review show).
+    pub fn px4_name(self) -> &'static str {
+        match self {
+            Self::Takeoff => "AUTO.TAKEOFF",
+            Self::Hold => "AUTO.LOITER",
+            Self::Mission => "AUTO.MISSION",
+            Self::Return => "AUTO.RTL",
+            Self::Land => "AUTO.LAND",
+        }
+    }
+
     /// Decodes a requested PX4 mode. `Err` names a mode that exists in PX4 but not here.
     pub fn from_main_sub(main: u8, sub: u8) -> Result<Self, String> {
         use main_mode::*;

@@ -30,6 +30,7 @@ use crate::commander::{
     CommandOutcome, FlightMode, Severity, VehicleCommand, VehicleEvent, FORCE_MAGIC,
 };
 use crate::core::Autopilot;
+use crate::log::LogEvent;
 pub use io::{parse_link, LinkSpec, DEFAULT_GCS_LINKS};
 use mission::MissionService;
 
@@ -82,15 +83,6 @@ pub struct GcsStats {
     pub params_set: u64,
 }
 
-/// A command handled, for logs: (command id, its name, result name, link).
-#[derive(Debug, Clone, PartialEq)]
-pub struct CommandRecord {
-    pub command: u16,
-    pub name: String,
-    pub result: &'static str,
-    pub link: LinkId,
-}
-
 #[derive(Debug)]
 pub struct GcsServer {
     links: Vec<LinkState>,
@@ -99,7 +91,10 @@ pub struct GcsServer {
     stats: GcsStats,
     plan_dirty: bool,
     params_dirty: bool,
-    commands: Vec<CommandRecord>,
+    /// What the flight log should record: commands and their results, STATUSTEXT, parameter
+    /// changes, plan uploads.
+    log: Vec<LogEvent>,
+    link_names: Vec<String>,
     mission_current_dirty: bool,
     /// Messages a command asked for, sent right after its COMMAND_ACK (as PX4 does).
     after_ack: Vec<(Dest, MavMessage)>,
@@ -114,7 +109,8 @@ impl GcsServer {
             stats: GcsStats::default(),
             plan_dirty: false,
             params_dirty: false,
-            commands: Vec::new(),
+            log: Vec::new(),
+            link_names: (0..links).map(|i| format!("link {i}")).collect(),
             mission_current_dirty: false,
             after_ack: Vec::new(),
         }
@@ -145,9 +141,30 @@ impl GcsServer {
         std::mem::take(&mut self.params_dirty)
     }
 
-    /// Commands handled since the last call.
-    pub fn take_commands(&mut self) -> Vec<CommandRecord> {
-        std::mem::take(&mut self.commands)
+    /// Names the links in log records (e.g. `udpout:127.0.0.1:14550`), by link id.
+    pub fn set_link_names(&mut self, names: Vec<String>) {
+        self.link_names = names;
+    }
+
+    /// Flight-log events since the last call, in order.
+    pub fn take_log_events(&mut self) -> Vec<LogEvent> {
+        std::mem::take(&mut self.log)
+    }
+
+    fn log_command(&mut self, link: LinkId, from: (u8, u8), id: u16, name: String, result: &str) {
+        let link = self
+            .link_names
+            .get(link)
+            .cloned()
+            .unwrap_or_else(|| format!("link {link}"));
+        self.log.push(LogEvent::GcsCommand {
+            command_id: id,
+            name,
+            result: result.to_string(),
+            link,
+            source_system: from.0,
+            source_component: from.1,
+        });
     }
 
     /// What to send, in order.
@@ -164,6 +181,10 @@ impl GcsServer {
         for m in telemetry::statustext_chunks(sev, text) {
             self.send(Dest::All, m);
         }
+        self.log.push(LogEvent::StatusText {
+            severity: sev as u8,
+            text: text.to_string(),
+        });
     }
 
     /// The commander's events: STATUSTEXT, MISSION_ITEM_REACHED, MISSION_CURRENT, and an
@@ -287,18 +308,23 @@ impl GcsServer {
             }
             MavMessage::SET_MODE(m) => {
                 // QGC: no ACK; it checks the next HEARTBEAT.
-                match FlightMode::from_custom_mode(m.custom_mode) {
-                    Ok(mode) => {
-                        if let CommandOutcome::Denied(why)
+                let result = match FlightMode::from_custom_mode(m.custom_mode) {
+                    Ok(mode) => match ap.commander_mut().command(VehicleCommand::SetMode(mode)) {
+                        CommandOutcome::Denied(why)
                         | CommandOutcome::TemporarilyRejected(why)
-                        | CommandOutcome::Failed(why) =
-                            ap.commander_mut().command(VehicleCommand::SetMode(mode))
-                        {
+                        | CommandOutcome::Failed(why) => {
                             self.say(Severity::Warning, &why);
+                            "DENIED"
                         }
+                        _ => "ACCEPTED",
+                    },
+                    Err(why) => {
+                        self.say(Severity::Warning, &format!("Mode change denied: {why}"));
+                        "DENIED"
                     }
-                    Err(why) => self.say(Severity::Warning, &format!("Mode change denied: {why}")),
-                }
+                };
+                let name = format!("SET_MODE {:#x}", m.custom_mode);
+                self.log_command(link, from, SET_MODE_DATA::ID as u16, name, result);
                 self.send(Dest::All, telemetry::heartbeat(ap));
             }
             MavMessage::PARAM_REQUEST_LIST(_) => {
@@ -324,6 +350,10 @@ impl GcsServer {
                     Ok(i) => {
                         self.stats.params_set += 1;
                         self.params_dirty = true;
+                        self.log.push(LogEvent::ParameterSet {
+                            name: name.clone(),
+                            value: f64::from(s.param_value),
+                        });
                         if let Some(m) = param_value(ap, i) {
                             self.send(Dest::All, m);
                         }
@@ -396,6 +426,15 @@ impl GcsServer {
                     }
                     let count = self.missions.plan().count(kind);
                     self.say(Severity::Info, &format!("{kind} of {count} items accepted"));
+                    self.log.push(LogEvent::PlanUploaded {
+                        mission_type: kind.to_string(),
+                        items: count as u32,
+                        waypoints_ned_m: if kind == MissionType::Mission {
+                            ap.commander().mission_waypoints_ned()
+                        } else {
+                            Vec::new()
+                        },
+                    });
                 }
                 mission::Note::Cleared(kinds) => {
                     self.plan_dirty = true;
@@ -440,12 +479,8 @@ impl GcsServer {
                 self.stats.commands += 1;
                 self.stats.commands_unsupported += 1;
                 self.ack_raw(link, from, command, MavResult::MAV_RESULT_UNSUPPORTED);
-                self.commands.push(CommandRecord {
-                    command,
-                    name: format!("MAV_CMD {command}"),
-                    result: "UNSUPPORTED",
-                    link,
-                });
+                let name = format!("MAV_CMD {command}");
+                self.log_command(link, from, command, name, "UNSUPPORTED");
             }
             _ => {
                 let notes = self.missions.handle_raw(link, from, frame, now);
@@ -675,12 +710,7 @@ impl GcsServer {
         if let Some(w) = why {
             self.say(Severity::Critical, &w);
         }
-        self.commands.push(CommandRecord {
-            command: id,
-            name: format!("{cmd:?}"),
-            result: result_name(result),
-            link,
-        });
+        self.log_command(link, from, id, format!("{cmd:?}"), result_name(result));
     }
 
     /// REQUEST_MESSAGE and its legacy forms: send the message now on this link.

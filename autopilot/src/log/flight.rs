@@ -52,6 +52,7 @@ use super::recorder::{
 };
 use super::records::*;
 use super::topics;
+use crate::commander::CrossTrack;
 use crate::core::{Autopilot, FlightStatus, StepInput, StepOutput};
 use crate::estimation::eskf::frontend::StepFusions;
 use crate::estimation::eskf::ErrorSigmas;
@@ -128,9 +129,20 @@ pub enum LogEvent {
     /// Disarmed, and why (e.g. `"landed"`, `"kill switch"`).
     Disarmed { reason: String },
     /// Mission item `seq` was reached (MISSION_ITEM_REACHED).
-    MissionItemReached { seq: u32 },
+    /// `item` names its kind (`"waypoint"`, `"takeoff"`, ...); `target_ned_m` is its position
+    /// in the local frame where it has one.
+    MissionItemReached {
+        seq: u32,
+        item: String,
+        target_ned_m: Option<Vector3<f64>>,
+    },
     /// The current mission item is `seq` of `total` (MISSION_CURRENT).
-    MissionCurrent { seq: u32, total: u32 },
+    MissionCurrent {
+        seq: u32,
+        total: u32,
+        item: String,
+        target_ned_m: Option<Vector3<f64>>,
+    },
     /// A STATUSTEXT sent to the ground station; `severity` is MAV_SEVERITY (0 emergency ..
     /// 7 debug). Also goes to `/log` as a `foxglove.Log`.
     StatusText { severity: u8, text: String },
@@ -164,6 +176,12 @@ pub enum LogEvent {
     PlanUploaded {
         mission_type: String,
         items: u32,
+        waypoints_ned_m: Vec<(u32, Vector3<f64>)>,
+    },
+    /// The mission's positions in the local frame (seq, NED from home), for Foxglove's 3D
+    /// panel: sent at arming, when home is known (a plan uploaded before the vehicle had a
+    /// position cannot be placed yet).
+    MissionPath {
         waypoints_ned_m: Vec<(u32, Vector3<f64>)>,
     },
 }
@@ -296,6 +314,8 @@ struct Snapshot {
     local: Option<LocalFrame>,
     armed: bool,
     status: FlightStatus,
+    /// The commander's deviation from the waypoint run (with the true distance from the path).
+    cross_track: Option<(CrossTrack, Option<f64>)>,
 }
 
 impl Snapshot {
@@ -317,6 +337,7 @@ impl Snapshot {
             local: ap.local_frame().copied(),
             armed: ap.armed(),
             status: ap.status(),
+            cross_track: ap.cross_track_now(),
         }
     }
 }
@@ -381,6 +402,8 @@ struct Files {
     parameters: BTreeMap<String, f64>,
     scenario: Option<ScenarioTrack>,
     gcs_mission_seq: Option<u32>,
+    /// Items in the mission flown (from MISSION_CURRENT).
+    gcs_mission_total: u32,
     shared: Arc<Mutex<Shared>>,
 }
 
@@ -659,6 +682,7 @@ impl Files {
             parameters: BTreeMap::new(),
             scenario: None,
             gcs_mission_seq: None,
+            gcs_mission_total: 0,
             shared,
         }
     }
@@ -1188,6 +1212,25 @@ impl Files {
 
         // The core reports no guidance once the scenario is done: landed and disarmed.
         let phase = phase.or((snap.status == FlightStatus::Landed).then_some(Phase::Done));
+        if !scenario_flight {
+            if let Some((c, truth)) = &snap.cross_track {
+                let o = self.open.as_mut().expect("open during a step");
+                if o.rec.wants(topics::CROSS_TRACK, t) {
+                    let r = CrossTrackRecord::from_commander(c, *truth);
+                    o.rec.record(topics::CROSS_TRACK, t, &r)?;
+                }
+                if o.rec.wants(topics::MISSION_PROGRESS, t) {
+                    let r = MissionProgressRecord {
+                        current_seq: u32::from(c.target_seq),
+                        total_items: self.gcs_mission_total,
+                        item: "waypoint".into(),
+                        target_ned_m: Some(Vec3::rounded(&c.leg_to_ned_m, 4)),
+                        distance_to_target_m: Some(round_dp(c.wp_distance_m, 4)),
+                    };
+                    o.rec.record(topics::MISSION_PROGRESS, t, &r)?;
+                }
+            }
+        }
         self.record_scenario_progress(t, phase, out)
     }
 
@@ -1375,20 +1418,30 @@ impl Files {
         let t = Self::stamp(o, time_us);
         match event {
             LogEvent::Armed { .. } | LogEvent::Disarmed { .. } | LogEvent::ModeChanged { .. } => {}
-            LogEvent::MissionItemReached { seq } => {
+            LogEvent::MissionItemReached {
+                seq,
+                item,
+                target_ned_m,
+            } => {
                 o.rec.record(
                     topics::MISSION_EVENTS,
                     t,
                     &MissionEventRecord {
                         seq,
                         event: MissionEventKind::Reached,
-                        item: "item".into(),
-                        target_ned_m: None,
+                        item,
+                        target_ned_m: target_ned_m.map(|p| Vec3::rounded(&p, 4)),
                         detail: None,
                     },
                 )?;
             }
-            LogEvent::MissionCurrent { seq, total } => {
+            LogEvent::MissionCurrent {
+                seq,
+                total,
+                item,
+                target_ned_m,
+            } => {
+                self.gcs_mission_total = total;
                 if self.gcs_mission_seq != Some(seq) {
                     self.gcs_mission_seq = Some(seq);
                     o.rec.record(
@@ -1396,9 +1449,13 @@ impl Files {
                         t,
                         &MissionEventRecord {
                             seq,
-                            event: MissionEventKind::Started,
-                            item: "item".into(),
-                            target_ned_m: None,
+                            event: if seq >= total {
+                                MissionEventKind::Completed
+                            } else {
+                                MissionEventKind::Started
+                            },
+                            item: item.clone(),
+                            target_ned_m: target_ned_m.map(|p| Vec3::rounded(&p, 4)),
                             detail: Some(format!("current item {seq} of {total}")),
                         },
                     )?;
@@ -1409,8 +1466,8 @@ impl Files {
                     &MissionProgressRecord {
                         current_seq: seq,
                         total_items: total,
-                        item: "item".into(),
-                        target_ned_m: None,
+                        item,
+                        target_ned_m: target_ned_m.map(|p| Vec3::rounded(&p, 4)),
                         distance_to_target_m: None,
                     },
                 )?;
@@ -1532,6 +1589,20 @@ impl Files {
                         ),
                     )?;
                 }
+            }
+            LogEvent::MissionPath { waypoints_ned_m } => {
+                o.rec.record(
+                    topics::SCENE_MISSION,
+                    t,
+                    &SceneUpdate::mission(
+                        t,
+                        &MissionScene {
+                            waypoints: waypoints_ned_m,
+                            acceptance_radius_m: ACCEPTANCE_RADIUS_M,
+                            ..MissionScene::default()
+                        },
+                    ),
+                )?;
             }
         }
         Ok(())

@@ -165,6 +165,13 @@ pub fn write_html(
             "<p>Cross-track: max {:.3} m, RMS {:.3} m (at {:.1} s); vertical max {:.3} m, RMS {:.3} m.</p>",
             c.horizontal.max_abs, c.horizontal.rms, c.horizontal.max_at_s, c.vertical.max_abs, c.vertical.rms
         );
+        if let Some(p) = &c.path_deviation {
+            let _ = writeln!(
+                h,
+                "<p>True position's distance from the planned path: max {:.3} m, RMS {:.3} m (at {:.1} s).</p>",
+                p.max_abs, p.rms, p.max_at_s
+            );
+        }
     }
 
     if !report.innovations.is_empty() {

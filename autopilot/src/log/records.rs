@@ -1295,6 +1295,14 @@ pub struct CrossTrackRecord {
     /// Mission items the leg joins.
     pub from_seq: u32,
     pub to_seq: u32,
+    /// Seed 1's dZ: the same horizontal distance signed the paper's way, + LEFT of travel, m.
+    #[serde(default)]
+    pub dz_m: f64,
+    /// Distance of the TRUE position from the whole planned path (what the launcher's
+    /// `max_cross_track_m` / `rms_cross_track_m` score), m; absent without ground truth or
+    /// outside a waypoint run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub path_deviation_m: Option<f64>,
 }
 
 impl CrossTrackRecord {
@@ -1337,6 +1345,23 @@ impl CrossTrackRecord {
             leg_length_m: round_dp(leg.norm(), POS_DP),
             from_seq,
             to_seq,
+            dz_m: round_dp(-cross, POS_DP),
+            path_deviation_m: None,
+        }
+    }
+
+    /// The commander's deviation from the waypoint run being flown (its dZ is the guidance's
+    /// own, from the estimate), with the true position's distance from the planned path.
+    pub fn from_commander(c: &crate::commander::CrossTrack, true_deviation_m: Option<f64>) -> Self {
+        Self {
+            cross_track_m: round_dp(-c.dz_m, POS_DP),
+            vertical_m: round_dp(c.vertical_m, POS_DP),
+            along_track_m: round_dp(c.along_track_m, POS_DP),
+            leg_length_m: round_dp((c.leg_to_ned_m - c.leg_from_ned_m).norm(), POS_DP),
+            from_seq: u32::from(c.from_seq),
+            to_seq: u32::from(c.target_seq),
+            dz_m: round_dp(c.dz_m, POS_DP),
+            path_deviation_m: true_deviation_m.map(|d| round_dp(d, POS_DP)),
         }
     }
 }
@@ -1360,6 +1385,16 @@ log_schema!(
             ("leg_length_m", schema::number("leg length, m")),
             ("from_seq", schema::unsigned("item the leg starts at")),
             ("to_seq", schema::unsigned("item the leg ends at")),
+            (
+                "dz_m",
+                schema::number(
+                    "seed 1's dZ: horizontal distance from the leg, + left of travel, m"
+                )
+            ),
+            (
+                "path_deviation_m",
+                schema::number("true position's distance from the planned path, m")
+            ),
         ],
         &[
             "cross_track_m",
@@ -1367,7 +1402,8 @@ log_schema!(
             "along_track_m",
             "leg_length_m",
             "from_seq",
-            "to_seq"
+            "to_seq",
+            "dz_m"
         ],
     )
 );

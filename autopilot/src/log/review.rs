@@ -604,6 +604,9 @@ pub struct MissionItemReport {
 pub struct CrossTrackStats {
     pub horizontal: ErrorStats,
     pub vertical: ErrorStats,
+    /// The true position's distance from the planned path (mission flights with ground truth):
+    /// what the launcher's `max_cross_track_m` / `rms_cross_track_m` measure.
+    pub path_deviation: Option<ErrorStats>,
 }
 
 /// One sensor's fusion outcomes.
@@ -863,12 +866,18 @@ fn status_timeline(log: &FlightLog) -> Vec<StatusChange> {
             l.mode == s.mode && l.armed == s.armed && l.flight_status == s.flight_status
         });
         if !same {
-            out.push(StatusChange {
+            let c = StatusChange {
                 t_s: *t,
                 mode: s.mode.clone(),
                 armed: s.armed,
                 flight_status: s.flight_status.clone(),
-            });
+            };
+            // Changes at the same instant (arming, then the mode the command asked for) are
+            // one row: the state they leave.
+            match out.last_mut() {
+                Some(l) if (*t - l.t_s).abs() < 1e-6 => *l = c,
+                _ => out.push(c),
+            }
         }
     }
     out
@@ -918,14 +927,22 @@ fn mission_items(log: &FlightLog) -> Vec<MissionItemReport> {
 }
 
 fn cross_track_stats(log: &FlightLog, counts: &dyn Fn(f64) -> bool) -> Option<CrossTrackStats> {
-    let (mut h, mut v) = (Accumulator::default(), Accumulator::default());
+    let (mut h, mut v, mut p) = (
+        Accumulator::default(),
+        Accumulator::default(),
+        Accumulator::default(),
+    );
     for (t, c) in log.cross_track.iter().filter(|(t, _)| counts(*t)) {
         h.add(*t, c.cross_track_m);
         v.add(*t, c.vertical_m);
+        if let Some(d) = c.path_deviation_m {
+            p.add(*t, d);
+        }
     }
     (h.n > 0).then(|| CrossTrackStats {
         horizontal: h.stats(),
         vertical: v.stats(),
+        path_deviation: (p.n > 0).then(|| p.stats()),
     })
 }
 
@@ -1335,13 +1352,20 @@ impl fmt::Display for ReviewReport {
             writeln!(
                 f,
                 "  {:<26} max {:.3} m, RMS {:.3} m (t {:.1} s); vertical max {:.3} m, RMS {:.3} m",
-                "cross-track",
+                "cross-track (dZ, own leg)",
                 c.horizontal.max_abs,
                 c.horizontal.rms,
                 c.horizontal.max_at_s,
                 c.vertical.max_abs,
                 c.vertical.rms
             )?;
+            if let Some(p) = &c.path_deviation {
+                writeln!(
+                    f,
+                    "  {:<26} max {:.3} m, RMS {:.3} m (t {:.1} s)",
+                    "path deviation (true)", p.max_abs, p.rms, p.max_at_s
+                )?;
+            }
         }
         if let Some(e) = &self.tracking_error {
             fmt_stats(f, "tracking (truth - setpoint)", "m", e)?;

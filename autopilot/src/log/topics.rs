@@ -92,7 +92,7 @@ pub const MISSION_PROGRESS: Topic<MissionProgressRecord> =
     Topic::new("/mission/progress").at_most_hz(5.0);
 pub const MISSION_EVENTS: Topic<MissionEventRecord> = Topic::new("/mission/events");
 pub const CROSS_TRACK: Topic<CrossTrackRecord> =
-    Topic::new("/navigation/cross_track").at_most_hz(10.0);
+    Topic::new("/navigation/cross_track").at_most_hz(25.0);
 pub const LOG: Topic<Log> = Topic::new("/log");
 pub const GCS_COMMANDS: Topic<GcsCommandRecord> = Topic::new("/gcs/commands");
 pub const PARAMETERS: Topic<ParameterRecord> = Topic::new("/parameters");

@@ -77,6 +77,7 @@ async fn two_process(args: &Args, tag: &str, log: bool) -> Result<(Summary, u64)
         bin_dir: sibling_binary_dir()?,
         gcs: Some(vec![]),
         data_dir: Some(work_dir.join("data")),
+        scripted_arming: false,
     };
     let s = launch(&opts, std::future::pending::<()>()).await?;
     let log_bytes = s

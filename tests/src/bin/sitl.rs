@@ -171,6 +171,7 @@ async fn real_main() -> Result<i32> {
         gcs,
         data_dir: args.data_dir.clone(),
         log_dir,
+        scripted_arming: args.mission.is_some(),
     };
     let flown = std::sync::Arc::new(std::sync::Mutex::new(None));
     let flown_by_client = flown.clone();
@@ -205,10 +206,27 @@ async fn real_main() -> Result<i32> {
         }
         summary.max_cross_track_m = ap["max_cross_track_m"].as_f64();
         summary.rms_cross_track_m = ap["rms_cross_track_m"].as_f64();
+        // Reached items as the vehicle counted them (the client's MISSION_ITEM_REACHED count
+        // can miss the last ones when the autopilot ends the flight at the disarm).
+        let reached = ap["items_reached"].as_array().map(|a| a.len() as u64);
+        summary.waypoints_reached = reached;
         let result = flown.lock().expect("lock").take();
+        if summary.outcome == "landed" {
+            summary.message = format!(
+                "mission flown: {} of {} navigation items reached, landed and disarmed",
+                reached.unwrap_or(0),
+                summary.waypoints_total.unwrap_or(0)
+            );
+        }
         match result {
             Some(Ok(o)) => {
-                summary.waypoints_reached = Some(o.reached.len() as u64);
+                if o.reached.len() as u64 != reached.unwrap_or(0) {
+                    eprintln!(
+                        "sitl: note: the ground-station client saw {} MISSION_ITEM_REACHED, the vehicle reached {}",
+                        o.reached.len(),
+                        reached.unwrap_or(0)
+                    );
+                }
                 if o.landed && summary.outcome == "aborted" {
                     summary.outcome = "landed".into();
                     summary.message = format!(
