@@ -205,6 +205,8 @@ pub fn run(
         }
         // Ground stations: what arrived, then streams and timeouts (every 5 ms of wall time).
         let now = started.elapsed();
+        let silence = gcs.silence(now).map(|d| d.as_secs_f64());
+        ap.commander_mut().set_gcs_silence(silence);
         while let Some((link, bytes)) = links.try_recv() {
             gcs_decoders[link].decode(&bytes, |f| gcs.handle(link, &f, now, ap));
             forward_events(ap, &mut gcs, &mut flight_log, &mut items_reached);
@@ -424,6 +426,15 @@ fn forward_events(
                 log.on_event(time_us, e);
             }
             VehicleEvent::HomeSet(_) => {}
+            VehicleEvent::Failsafe(f) => {
+                let e = LogEvent::Failsafe {
+                    kind: f.kind.to_string(),
+                    action: f.action.name().to_string(),
+                    active: f.active,
+                    text: f.text.clone(),
+                };
+                log.on_event(time_us, e);
+            }
         }
         gcs.on_event(e, ap);
     }

@@ -62,7 +62,11 @@ fn mavsdk_classic_flies_takeoff_land_a_mission_with_rtl_and_uploads_a_fence() {
 
 /// Runs `sitl` to completion with a deadline; returns (exit code, summary, stderr).
 fn sitl_run(name: &str, args: &[&str]) -> (i32, serde_json::Value, String) {
-    let dir = scratch(name);
+    sitl_run_in(&scratch(name), args)
+}
+
+/// [`sitl_run`] in a prepared scratch directory (its `data/` is the vehicle's data dir).
+fn sitl_run_in(dir: &std::path::Path, args: &[&str]) -> (i32, serde_json::Value, String) {
     let summary = dir.join("summary.json");
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_sitl"))
         .args(args)
@@ -154,20 +158,7 @@ fn the_20m_square_at_5ms_in_5ms_wind_stays_within_1m_of_the_track_through_the_mi
 
     // The flight log tells the same story: modes and arming from the commander, the launcher's
     // commands, every item reached, and the true path deviation the summary scored.
-    let log = s["log_path"].as_str().expect("log_path");
-    let review = std::path::Path::new(env!("CARGO_BIN_EXE_sitl"))
-        .with_file_name("autopilot")
-        .to_path_buf();
-    let out = std::process::Command::new(review)
-        .args(["review", log, "--json"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let r = review_json(&s);
     let timeline = r["timeline"].as_array().unwrap();
     let modes: Vec<&str> = timeline
         .iter()
@@ -223,6 +214,65 @@ fn the_20m_square_at_5ms_in_5ms_wind_stays_within_1m_of_the_track_through_the_mi
     assert!(
         (lrms - rms).abs() <= 0.1 * rms,
         "log rms {lrms} vs summary {rms}"
+    );
+}
+
+/// `autopilot review --json` of the flight's log.
+fn review_json(summary: &serde_json::Value) -> serde_json::Value {
+    let log = summary["log_path"].as_str().expect("log_path");
+    let review = std::path::Path::new(env!("CARGO_BIN_EXE_sitl")).with_file_name("autopilot");
+    let out = std::process::Command::new(review)
+        .args(["review", log, "--json"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn a_geofence_breach_during_a_mission_returns_home_and_the_log_shows_why() {
+    // GF_MAX_HOR_DIST 12 m with GF_ACTION 3 (return), stored as a ground station would leave
+    // them; the 20 m square leaves the fence on its first leg.
+    let dir = scratch("mission-geofence");
+    std::fs::create_dir_all(dir.join("data")).unwrap();
+    std::fs::write(
+        dir.join("data/params.json"),
+        r#"{"GF_MAX_HOR_DIST": 12.0, "GF_ACTION": 3}"#,
+    )
+    .unwrap();
+    let plan = tests::clients::repo_root().join("missions/examples/square-20m.plan");
+    let (code, s, err) = sitl_run_in(&dir, &["--mission", plan.to_str().unwrap(), "--no-gcs"]);
+    assert_eq!(code, 0, "{s}\n{err}");
+    assert_eq!(s["outcome"], "landed", "{err}");
+    assert!(err.contains("Geofence breached"), "{err}");
+    let reached = s["waypoints_reached"].as_u64().unwrap();
+    assert!(reached < s["waypoints_total"].as_u64().unwrap(), "{s}");
+    let end = &s["simulator_report"]["final_pos_ned_m"];
+    let home_dist = (end[0].as_f64().unwrap().powi(2) + end[1].as_f64().unwrap().powi(2)).sqrt();
+    assert!(home_dist < 1.5, "landed {home_dist} m from home");
+
+    let r = review_json(&s);
+    let failsafes = r["failsafes"].as_array().unwrap();
+    assert_eq!(failsafes.len(), 2, "triggered, then cleared: {failsafes:?}");
+    let first = failsafes[0]["text"].as_str().unwrap();
+    assert!(
+        first.contains("geofence") && first.contains("rtl"),
+        "{first}"
+    );
+    let timeline = r["timeline"].as_array().unwrap();
+    let t_rtl = timeline
+        .iter()
+        .find(|c| c["mode"] == "AUTO.RTL")
+        .map(|c| c["t_s"].as_f64().unwrap())
+        .expect("AUTO.RTL in the mode timeline");
+    let t_breach = failsafes[0]["t_s"].as_f64().unwrap();
+    assert!(
+        (t_rtl - t_breach).abs() < 0.05,
+        "RTL at {t_rtl} s, breach at {t_breach} s"
     );
 }
 

@@ -12,6 +12,7 @@
 //!
 //! Everything a ground station should hear about is queued as [`VehicleEvent`]s.
 
+pub mod failsafe;
 pub mod mode;
 pub mod params;
 
@@ -25,6 +26,7 @@ use crate::navigation::mission::{Altitude, DoEffect, Loiter, MissionSequence, Na
 use crate::navigation::switching::WaypointSwitch;
 use crate::navigation::trajectory::MinJerkSegment;
 use crate::types::{NavState, PositionSetpoint};
+pub use failsafe::{FailsafeAction, FailsafeEvent};
 pub use mode::FlightMode;
 pub use params::{NavParams, ParamStore};
 
@@ -61,6 +63,8 @@ pub enum VehicleEvent {
     /// The current mission item or the mission state changed.
     MissionCurrent,
     HomeSet(Geodetic),
+    /// A failsafe started or cleared (its STATUSTEXT comes as a `Text` event too).
+    Failsafe(FailsafeEvent),
 }
 
 /// A command from a ground station, decoded.
@@ -311,6 +315,11 @@ pub struct Commander {
     path: Option<PathRun>,
     /// dZ and path deviation of the latest step on a waypoint run.
     cross_track: Option<CrossTrack>,
+    failsafes: failsafe::Failsafes,
+    fence_items: Vec<missions::item::FenceItem>,
+    /// `fence_items` placed in the local frame (built when first needed).
+    fence: Option<failsafe::Fence>,
+    gcs_silence_s: Option<f64>,
 }
 
 /// A run of mission waypoints flown as one path.
@@ -365,6 +374,80 @@ impl Commander {
             prearm_failure: Some("no navigation state yet".into()),
             path: None,
             cross_track: None,
+            failsafes: failsafe::Failsafes::default(),
+            fence_items: Vec::new(),
+            fence: None,
+            gcs_silence_s: None,
+        }
+    }
+
+    /// The uploaded fence plan (placed in the local frame once there is one).
+    pub fn set_fence(&mut self, items: Vec<missions::item::FenceItem>) {
+        self.fence_items = items;
+        self.fence = None;
+    }
+
+    /// Wall-clock time since any ground station was heard (`None`: never), for the link-loss
+    /// failsafe; the node measures it.
+    pub fn set_gcs_silence(&mut self, s: Option<f64>) {
+        self.gcs_silence_s = s;
+    }
+
+    /// Failsafes active now: (link lost, geofence breached).
+    pub fn failsafes_active(&self) -> (bool, bool) {
+        (self.failsafes.link_lost(), self.failsafes.fence_breached())
+    }
+
+    fn run_failsafes(&mut self, nav: &NavState) {
+        let Some(local) = self.local else {
+            return;
+        };
+        let fence = self
+            .fence
+            .get_or_insert_with(|| failsafe::Fence::new(&self.fence_items, &local))
+            .clone();
+        let p = failsafe::FailsafeParams {
+            link_loss_s: self.params.link_loss_s,
+            link_loss_action: FailsafeAction::from_link_loss_param(self.params.link_loss_action),
+            fence_action: FailsafeAction::from_fence_param(self.params.fence_action),
+            fence_max_horizontal_m: self.params.fence_max_horizontal_m,
+            fence_max_vertical_m: self.params.fence_max_vertical_m,
+        };
+        let input = failsafe::FailsafeInput {
+            t_s: self.t_s,
+            in_air: self.in_air() && self.in_air_now(nav),
+            pos_ned_m: nav.pos_ned_m,
+            home_ned_m: self.home.map(|h| h.ned),
+            gcs_silence_s: self.gcs_silence_s,
+            fence: &fence,
+        };
+        for ev in self.failsafes.check(&p, &input) {
+            let sev = if ev.active {
+                Severity::Critical
+            } else {
+                Severity::Info
+            };
+            self.text(sev, ev.text.clone());
+            if ev.active {
+                let outcome = match ev.action {
+                    // Already in Hold (a reposition flies in Hold): stop the move here.
+                    FailsafeAction::Hold if self.mode == FlightMode::Hold => {
+                        self.activity = Activity::Hold(self.hold_position());
+                        None
+                    }
+                    FailsafeAction::Hold => Some(self.switch_mode(FlightMode::Hold)),
+                    FailsafeAction::Return => match self.switch_mode(FlightMode::Return) {
+                        CommandOutcome::Accepted => Some(CommandOutcome::Accepted),
+                        _ => Some(self.switch_mode(FlightMode::Land)),
+                    },
+                    FailsafeAction::Land => Some(self.switch_mode(FlightMode::Land)),
+                    FailsafeAction::None | FailsafeAction::Warn => None,
+                };
+                if let Some(CommandOutcome::Denied(w) | CommandOutcome::Failed(w)) = outcome {
+                    self.text(Severity::Critical, format!("Failsafe action failed: {w}"));
+                }
+            }
+            self.events.push(VehicleEvent::Failsafe(ev));
         }
     }
 
@@ -842,6 +925,7 @@ impl Commander {
         if !self.armed {
             return Demand::Off;
         }
+        self.run_failsafes(nav);
         let out = self.fly(t_s, nav, ctx.landed);
         match out {
             None => {
@@ -1562,6 +1646,135 @@ mod tests {
     }
 
     const HOME_OFFSET: Vector3<f64> = Vector3::new(20.0, 10.0, 0.0);
+
+    fn airborne_rig(params: NavParams) -> Rig {
+        let mut r = Rig::new();
+        r.c.set_params(params);
+        r.step(0.02);
+        r.c.command(VehicleCommand::Arm { force: false });
+        r.c.command(VehicleCommand::Takeoff { alt_amsl_m: None });
+        r.until(30.0, "takeoff", |r| {
+            r.c.mode() == FlightMode::Hold && r.c.in_air()
+        });
+        r
+    }
+
+    fn failsafes(r: &mut Rig) -> Vec<FailsafeEvent> {
+        r.c.drain_events()
+            .into_iter()
+            .filter_map(|e| match e {
+                VehicleEvent::Failsafe(f) => Some(f),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_geofence_breach_switches_to_return_once_and_says_why() {
+        let params = NavParams {
+            fence_max_horizontal_m: 15.0,
+            fence_action: 3,
+            ..NavParams::default()
+        };
+        let mut r = airborne_rig(params);
+        r.c.drain_events();
+        let away = r.local.to_geodetic(&HOME_OFFSET);
+        r.c.command(VehicleCommand::Reposition {
+            lat_lon: Some((away.lat_deg, away.lon_deg)),
+            alt_amsl_m: None,
+            yaw_rad: None,
+        });
+        r.until(30.0, "breach", |r| r.c.mode() == FlightMode::Return);
+        let horizontal = Vector3::new(r.pos.x, r.pos.y, 0.0).norm();
+        assert!(
+            (15.0..15.5).contains(&horizontal),
+            "breached at {horizontal} m"
+        );
+        let f = failsafes(&mut r);
+        assert_eq!(f.len(), 1, "{f:?}");
+        assert_eq!(
+            (f[0].kind, f[0].action, f[0].active),
+            ("geofence", FailsafeAction::Return, true)
+        );
+        assert!(f[0].text.contains("GF_MAX_HOR_DIST 15 m"), "{}", f[0].text);
+        // It flies home (back inside: cleared, once) and lands.
+        r.until(120.0, "landed", |r| !r.c.armed());
+        let f = failsafes(&mut r);
+        assert_eq!(f.len(), 1, "{f:?}");
+        assert!(!f[0].active);
+        assert!(r.pos.x.abs() < 0.01 && r.pos.y.abs() < 0.01);
+    }
+
+    #[test]
+    fn a_fence_polygon_from_the_plan_holds_the_vehicle_at_the_edge() {
+        let params = NavParams {
+            fence_action: 2,
+            ..NavParams::default()
+        };
+        let mut r = airborne_rig(params);
+        let corner = |n: f64, e: f64| {
+            let g = r.local.to_geodetic(&Vector3::new(n, e, 0.0));
+            missions::item::FenceItem::PolygonVertex {
+                zone: missions::item::FenceZone::Inclusion { group: 0 },
+                vertex_count: 4,
+                position: missions::item::LatLon {
+                    lat_deg: g.lat_deg,
+                    lon_deg: g.lon_deg,
+                },
+            }
+        };
+        let fence = vec![
+            corner(-10.0, -10.0),
+            corner(-10.0, 10.0),
+            corner(10.0, 10.0),
+            corner(10.0, -10.0),
+        ];
+        r.c.set_fence(fence);
+        r.c.drain_events();
+        let away = r.local.to_geodetic(&HOME_OFFSET);
+        r.c.command(VehicleCommand::Reposition {
+            lat_lon: Some((away.lat_deg, away.lon_deg)),
+            alt_amsl_m: None,
+            yaw_rad: None,
+        });
+        // (A reposition flies in Hold mode, as PX4's: the breach ends the move.)
+        r.until(30.0, "breach", |r| r.c.failsafes_active().1);
+        let f = failsafes(&mut r);
+        assert_eq!(
+            (f[0].kind, f[0].action),
+            ("geofence", FailsafeAction::Hold),
+            "{f:?}"
+        );
+        let edge = r.pos;
+        assert!(edge.x > 10.0 && edge.x < 10.5, "breached at {edge:?}");
+        r.step(5.0);
+        r.until(10.0, "stopped", |r| (r.pos - edge).norm() < 0.5);
+        assert_eq!(r.c.mode(), FlightMode::Hold);
+    }
+
+    #[test]
+    fn losing_the_ground_station_lands_when_nav_dll_act_says_so() {
+        let params = NavParams {
+            link_loss_action: 3,
+            ..NavParams::default()
+        };
+        let mut r = airborne_rig(params);
+        r.c.set_gcs_silence(Some(2.0));
+        r.step(0.02);
+        assert_eq!(r.c.mode(), FlightMode::Hold, "2 s is no loss");
+        r.c.set_gcs_silence(Some(10.5));
+        r.step(0.02);
+        assert_eq!(r.c.mode(), FlightMode::Land);
+        assert!(r.texts().iter().any(|t| t.contains("no ground station")));
+        r.c.set_gcs_silence(Some(0.1));
+        r.step(0.02);
+        assert_eq!(
+            r.c.mode(),
+            FlightMode::Land,
+            "stays landing; the pilot takes over"
+        );
+        r.until(60.0, "landed", |r| !r.c.armed());
+    }
 
     #[test]
     fn a_mission_without_takeoff_climbs_first_pauses_resumes_and_reports_each_item_once() {

@@ -147,13 +147,6 @@ pub const PARAMS: &[ParamDef] = &[
         10_000.0,
         "Largest height above home, m (0 = off)",
     ),
-    real(
-        "BAT_LOW_THR",
-        0.15,
-        0.05,
-        0.5,
-        "Battery low warning threshold, fraction",
-    ),
     int(
         "MIS_YAW_MODE",
         1.0,

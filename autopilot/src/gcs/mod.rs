@@ -127,6 +127,7 @@ impl GcsServer {
     /// Installs a stored plan (from the data directory) without telling anyone.
     pub fn load_plan(&mut self, plan: Plan, ap: &mut Autopilot) {
         ap.commander_mut().set_mission(plan.mission.clone());
+        ap.commander_mut().set_fence(plan.fence.clone());
         ap.commander_mut().drain_events();
         self.missions.set_plan(plan);
     }
@@ -209,6 +210,8 @@ impl GcsServer {
                     self.send(Dest::All, m);
                 }
             }
+            // Its STATUSTEXT is a Text event of its own; the mode change follows as usual.
+            VehicleEvent::Failsafe(_) => {}
         }
     }
 
@@ -424,6 +427,10 @@ impl GcsServer {
                         let items = self.missions.plan().mission.clone();
                         ap.commander_mut().set_mission(items);
                     }
+                    if kind == MissionType::Fence {
+                        let items = self.missions.plan().fence.clone();
+                        ap.commander_mut().set_fence(items);
+                    }
                     let count = self.missions.plan().count(kind);
                     self.say(Severity::Info, &format!("{kind} of {count} items accepted"));
                     self.log.push(LogEvent::PlanUploaded {
@@ -440,6 +447,9 @@ impl GcsServer {
                     self.plan_dirty = true;
                     if kinds.contains(&MissionType::Mission) {
                         ap.commander_mut().set_mission(Vec::new());
+                    }
+                    if kinds.contains(&MissionType::Fence) {
+                        ap.commander_mut().set_fence(Vec::new());
                     }
                 }
                 mission::Note::Rejected(text) => {
