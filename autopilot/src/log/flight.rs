@@ -1576,35 +1576,29 @@ impl Files {
                     ),
                 )?;
                 if !waypoints_ned_m.is_empty() {
-                    o.rec.record(
-                        topics::SCENE_MISSION,
-                        t,
-                        &SceneUpdate::mission(
-                            t,
-                            &MissionScene {
-                                waypoints: waypoints_ned_m,
-                                acceptance_radius_m: ACCEPTANCE_RADIUS_M,
-                                ..MissionScene::default()
-                            },
-                        ),
-                    )?;
+                    Self::write_mission_scene(o, t, waypoints_ned_m)?;
                 }
             }
             LogEvent::MissionPath { waypoints_ned_m } => {
-                o.rec.record(
-                    topics::SCENE_MISSION,
-                    t,
-                    &SceneUpdate::mission(
-                        t,
-                        &MissionScene {
-                            waypoints: waypoints_ned_m,
-                            acceptance_radius_m: ACCEPTANCE_RADIUS_M,
-                            ..MissionScene::default()
-                        },
-                    ),
-                )?;
+                Self::write_mission_scene(o, t, waypoints_ned_m)?;
             }
         }
+        Ok(())
+    }
+
+    /// The mission's waypoints in Foxglove's 3D panel.
+    fn write_mission_scene(
+        o: &mut OpenLog,
+        t: u64,
+        waypoints: Vec<(u32, Vector3<f64>)>,
+    ) -> Result<(), RecorderError> {
+        let scene = MissionScene {
+            waypoints,
+            acceptance_radius_m: ACCEPTANCE_RADIUS_M,
+            ..MissionScene::default()
+        };
+        o.rec
+            .record(topics::SCENE_MISSION, t, &SceneUpdate::mission(t, &scene))?;
         Ok(())
     }
 }

@@ -83,7 +83,7 @@ impl BaroOffsetEstimator {
 
 #[cfg(test)]
 mod tests {
-    use super::super::{EskfParams, InitialSigmas, NominalState};
+    use super::super::{EskfParams, NominalState};
     use super::*;
     use nalgebra::{UnitQuaternion, Vector3};
 
@@ -92,13 +92,7 @@ mod tests {
         let mut f = Eskf::new(
             EskfParams::default(),
             NominalState::at_rest(Vector3::new(0.0, 0.0, -2.0), UnitQuaternion::identity()),
-            &InitialSigmas {
-                pos_ned_m: Vector3::repeat(1.0),
-                vel_ned_mps: Vector3::repeat(0.5),
-                attitude_rad: Vector3::repeat(0.05),
-                accel_bias_mps2: 0.1,
-                gyro_bias_radps: 0.01,
-            },
+            &super::super::TEST_SIGMAS,
         );
         // 2 m up at a 488 m offset predicts 490 m; the barometer says 491 m: higher.
         let r = f.fuse_baro(491.0, 488.0, 0.1).unwrap();

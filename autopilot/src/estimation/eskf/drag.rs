@@ -91,7 +91,7 @@ impl Eskf {
 
 #[cfg(test)]
 mod tests {
-    use super::super::{ErrorVector, EskfParams, InitialSigmas, NominalState, ERROR_DIM, POS};
+    use super::super::{ErrorVector, EskfParams, NominalState, ERROR_DIM, POS};
     use super::*;
     use nalgebra::{UnitQuaternion, Vector3};
 
@@ -115,17 +115,7 @@ mod tests {
     }
 
     fn filter(p: EskfParams, x: NominalState) -> Eskf {
-        Eskf::new(
-            p,
-            x,
-            &InitialSigmas {
-                pos_ned_m: Vector3::repeat(1.0),
-                vel_ned_mps: Vector3::repeat(0.5),
-                attitude_rad: Vector3::repeat(0.05),
-                accel_bias_mps2: 0.1,
-                gyro_bias_radps: 0.01,
-            },
-        )
+        Eskf::new(p, x, &super::super::TEST_SIGMAS)
     }
 
     /// `x ⊕ dx` for the states the drag model reads.

@@ -473,6 +473,16 @@ impl NominalState {
     }
 }
 
+/// The initial uncertainty the fusion unit tests start from.
+#[cfg(test)]
+pub(crate) const TEST_SIGMAS: InitialSigmas = InitialSigmas {
+    pos_ned_m: Vector3::new(1.0, 1.0, 1.0),
+    vel_ned_mps: Vector3::new(0.5, 0.5, 0.5),
+    attitude_rad: Vector3::new(0.05, 0.05, 0.05),
+    accel_bias_mps2: 0.1,
+    gyro_bias_radps: 0.01,
+};
+
 /// 1-sigma uncertainty of an initial state (a diagonal `P`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct InitialSigmas {
@@ -1226,13 +1236,7 @@ mod tests {
         Eskf::new(
             EskfParams::default(),
             NominalState::at_rest(Vector3::zeros(), UnitQuaternion::identity()),
-            &InitialSigmas {
-                pos_ned_m: Vector3::repeat(1.0),
-                vel_ned_mps: Vector3::repeat(0.5),
-                attitude_rad: Vector3::repeat(0.05),
-                accel_bias_mps2: 0.1,
-                gyro_bias_radps: 0.01,
-            },
+            &TEST_SIGMAS,
         )
     }
 
