@@ -1,12 +1,45 @@
-//! Helpers for end-to-end tests with real ground-station clients: a `sitl` serving ground
-//! stations (no scenario) on per-test ports and data directory, and the project venv's Python
-//! running a client script against it. Every wait has a deadline.
+//! Helpers for the end-to-end tests: the release binaries, scratch directories, waiting for a
+//! process with a deadline, a `sitl` serving ground stations (no scenario) on per-test ports and
+//! data directory, and the project venv's Python running a client script against it. Every
+//! wait has a deadline.
 
 use std::io::Read;
 use std::net::{TcpListener, UdpSocket};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
+
+/// The directory of the release binaries, checked to hold the simulator and the autopilot.
+pub fn bin_dir() -> PathBuf {
+    let dir = crate::sibling_binary_dir().expect("binary directory");
+    for b in ["simulator", "autopilot"] {
+        assert!(
+            dir.join(b).exists(),
+            "{} is missing: run `cargo build --release --workspace` before the tests",
+            dir.join(b).display()
+        );
+    }
+    dir
+}
+
+/// Waits for a child with a deadline, killing it on expiry (the panic shows its stderr).
+pub fn wait_with_deadline(mut child: Child, limit: Duration) -> Output {
+    let start = Instant::now();
+    loop {
+        if child.try_wait().expect("wait").is_some() {
+            return child.wait_with_output().expect("output");
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            let out = child.wait_with_output().expect("output");
+            panic!(
+                "process did not finish within {limit:?}; stderr:\n{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
 
 /// The repository root.
 pub fn repo_root() -> PathBuf {
@@ -44,7 +77,7 @@ pub fn free_tcp_port() -> u16 {
 
 /// A fresh scratch directory for one test.
 pub fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("sitl-gcs-{}-{name}", std::process::id()));
+    let d = std::env::temp_dir().join(format!("sitl-test-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).expect("scratch dir");
     d
@@ -82,8 +115,30 @@ impl ServingSitl {
         }
     }
 
+    /// Starts `sitl` in `dir` with its data directory `dir/data` and `extra` arguments.
+    pub fn serve_in(sitl_bin: &Path, dir: &Path, extra: &[String]) -> Self {
+        let mut args: Vec<String> =
+            vec!["--data-dir".into(), dir.join("data").display().to_string()];
+        args.extend(extra.iter().cloned());
+        Self::start(sitl_bin, dir, &args)
+    }
+
     pub fn log(&self) -> String {
         std::fs::read_to_string(self.dir.join("sitl.log")).unwrap_or_default()
+    }
+
+    /// Stops it after a client ran: the client (`what`, its success and output) must have
+    /// succeeded and the vehicle must not have crashed. Returns the summary JSON.
+    pub fn finish(&mut self, what: &str, ok: bool, out: &str) -> serde_json::Value {
+        let summary = self.stop(Duration::from_secs(10));
+        assert!(ok, "{what} failed:\n{out}\n--- sitl ---\n{}", self.log());
+        assert_ne!(
+            summary["outcome"],
+            "crashed",
+            "the vehicle crashed:\n{}",
+            self.log()
+        );
+        summary
     }
 
     /// Ctrl-C, then waits (killing after `limit`); returns the summary JSON.

@@ -8,25 +8,12 @@ use std::time::Duration;
 use tests::clients::{free_tcp_port, free_udp_port, run_client, scratch, ServingSitl};
 
 fn serve(name: &str, extra: &[&str]) -> ServingSitl {
-    let dir = scratch(name);
-    let mut args: Vec<String> = vec!["--data-dir".into(), dir.join("data").display().to_string()];
-    args.extend(extra.iter().map(|s| s.to_string()));
-    ServingSitl::start(env!("CARGO_BIN_EXE_sitl").as_ref(), &dir, &args)
+    let extra: Vec<String> = extra.iter().map(|s| s.to_string()).collect();
+    ServingSitl::serve_in(env!("CARGO_BIN_EXE_sitl").as_ref(), &scratch(name), &extra)
 }
 
 fn check(name: &str, sitl: &mut ServingSitl, ok: bool, out: &str) {
-    let summary = sitl.stop(Duration::from_secs(10));
-    assert!(
-        ok,
-        "{name} client failed:\n{out}\n--- sitl ---\n{}",
-        sitl.log()
-    );
-    assert_ne!(
-        summary["outcome"],
-        "crashed",
-        "the vehicle crashed:\n{}",
-        sitl.log()
-    );
+    sitl.finish(&format!("{name} client"), ok, out);
 }
 
 #[test]

@@ -7,32 +7,17 @@ use std::time::Duration;
 use tests::clients::{free_tcp_port, free_udp_port, repo_root, run_client, scratch, ServingSitl};
 
 fn serve(name: &str, port: u16) -> ServingSitl {
-    let dir = scratch(name);
-    let link = format!("udpout:127.0.0.1:{port}");
     let args: Vec<String> = vec![
-        "--data-dir".into(),
-        dir.join("data").display().to_string(),
         "--gcs".into(),
-        link,
+        format!("udpout:127.0.0.1:{port}"),
         "--speed".into(),
         "8".into(),
     ];
-    ServingSitl::start(env!("CARGO_BIN_EXE_sitl").as_ref(), &dir, &args)
+    ServingSitl::serve_in(env!("CARGO_BIN_EXE_sitl").as_ref(), &scratch(name), &args)
 }
 
 fn check(name: &str, sitl: &mut ServingSitl, ok: bool, out: &str) {
-    let summary = sitl.stop(Duration::from_secs(10));
-    assert!(
-        ok,
-        "{name} client failed:\n{out}\n--- sitl ---\n{}",
-        sitl.log()
-    );
-    assert_ne!(
-        summary["outcome"],
-        "crashed",
-        "the vehicle crashed:\n{}",
-        sitl.log()
-    );
+    sitl.finish(&format!("{name} client"), ok, out);
 }
 
 #[test]

@@ -20,27 +20,14 @@ fn run_case_in(
 ) -> (String, serde_json::Value) {
     let port = free_udp_port();
     let args: Vec<String> = vec![
-        "--data-dir".into(),
-        dir.join("data").display().to_string(),
         "--gcs".into(),
         format!("udpout:127.0.0.1:{port}"),
         "--speed".into(),
         speed.into(),
     ];
-    let mut sitl = ServingSitl::start(env!("CARGO_BIN_EXE_sitl").as_ref(), dir, &args);
+    let mut sitl = ServingSitl::serve_in(env!("CARGO_BIN_EXE_sitl").as_ref(), dir, &args);
     let (ok, out) = run_client("robustness.py", &[case.into(), port.to_string()], limit);
-    let summary = sitl.stop(Duration::from_secs(10));
-    assert!(
-        ok,
-        "robustness.py {case} failed:\n{out}\n--- sitl ---\n{}",
-        sitl.log()
-    );
-    assert_ne!(
-        summary["outcome"],
-        "crashed",
-        "the vehicle crashed:\n{}",
-        sitl.log()
-    );
+    let summary = sitl.finish(&format!("robustness.py {case}"), ok, &out);
     (out, summary)
 }
 

@@ -12,43 +12,7 @@ use std::time::{Duration, Instant};
 
 use autopilot::log::topics;
 use serde_json::{json, Value};
-
-fn bin_dir() -> PathBuf {
-    let dir = tests::sibling_binary_dir().unwrap();
-    for b in ["simulator", "autopilot"] {
-        assert!(
-            dir.join(b).exists(),
-            "{} is missing: run `cargo build --release --workspace` before the tests",
-            dir.join(b).display()
-        );
-    }
-    dir
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("sitl-logs-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn wait_with_deadline(mut child: Child, limit: Duration) -> Output {
-    let start = Instant::now();
-    loop {
-        if child.try_wait().unwrap().is_some() {
-            return child.wait_with_output().unwrap();
-        }
-        if start.elapsed() > limit {
-            let _ = child.kill();
-            let out = child.wait_with_output().unwrap();
-            panic!(
-                "process did not finish within {limit:?}; stderr:\n{}",
-                String::from_utf8_lossy(&out.stderr)
-            );
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
+use tests::clients::{bin_dir, scratch, wait_with_deadline};
 
 fn run(cmd: &mut Command, limit: Duration) -> Output {
     let child = cmd
