@@ -30,6 +30,17 @@ struct Rig {
 
 impl Rig {
     fn new(dir: &Path, scenario: &str, controller: ControllerKind, ground_after_s: f64) -> Self {
+        Self::with_thread(dir, scenario, controller, ground_after_s, false)
+    }
+
+    /// `background`: log on the logger's own thread.
+    fn with_thread(
+        dir: &Path,
+        scenario: &str,
+        controller: ControllerKind,
+        ground_after_s: f64,
+        background: bool,
+    ) -> Self {
         let doc = VehicleDoc::load("x500").unwrap();
         let config = SimConfig::default();
         let sim = Simulation::from_vehicle(&doc, config.clone()).unwrap();
@@ -43,6 +54,7 @@ impl Rig {
         .unwrap();
         let mut c = FlightLogConfig::new(dir, &doc.name);
         c.ground_after_disarm_s = ground_after_s;
+        c.background = background;
         c.extra_metadata.insert("seed".into(), "1".into());
         Self {
             sim,
@@ -69,8 +81,14 @@ impl Rig {
 
 #[test]
 fn each_arm_disarm_cycle_gets_its_own_file_and_the_ground_after_the_last_is_dropped() {
-    let dir = out_dir("cycles");
-    let mut rig = Rig::new(&dir, "hover", ControllerKind::Cascade, 1.0);
+    for background in [false, true] {
+        cycles(background);
+    }
+}
+
+fn cycles(background: bool) {
+    let dir = out_dir(&format!("cycles-{background}"));
+    let mut rig = Rig::with_thread(&dir, "hover", ControllerKind::Cascade, 1.0, background);
     // First flight, and 2 s on the ground after it: the file closes 1 s after disarming.
     rig.fly(|ap, _| ap.status() == FlightStatus::Landed);
     let landed_at = rig.sim.time_s();
@@ -126,7 +144,8 @@ fn each_arm_disarm_cycle_gets_its_own_file_and_the_ground_after_the_last_is_drop
 #[test]
 fn ground_station_events_go_to_their_channels() {
     let dir = out_dir("events");
-    let mut rig = Rig::new(&dir, "hover", ControllerKind::Cascade, 5.0);
+    // On the logger's own thread: events and steps stay in order across the queue.
+    let mut rig = Rig::with_thread(&dir, "hover", ControllerKind::Cascade, 5.0, true);
     // Before the first frame: held, then written into the first file.
     rig.logger.on_event(
         0,

@@ -41,6 +41,8 @@ pub struct LaunchOptions {
     pub bin_dir: PathBuf,
     /// The autopilot's flight-log directory (`--log-dir`); `None` records no log (`--no-log`).
     pub log_dir: Option<PathBuf>,
+    /// More arguments for the autopilot (benchmarks).
+    pub autopilot_args: Vec<String>,
 }
 
 /// The launcher's summary: a public interface (scripts and CI read it); keys are only added.
@@ -260,6 +262,7 @@ pub async fn launch(
         }
         None => ap_args.push("--no-log".into()),
     }
+    ap_args.extend(opts.autopilot_args.iter().cloned());
     let mut ap = match spawn(&opts.bin_dir.join("autopilot"), &ap_args, Stdio::inherit()) {
         Ok(c) => Proc::new(c),
         Err(e) => {

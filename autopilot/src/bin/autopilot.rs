@@ -79,6 +79,10 @@ struct Args {
     /// the simulator's seed, wind and faults).
     #[arg(long, hide = true, value_parser = parse_key_value)]
     log_meta: Vec<(String, String)>,
+    /// Write the flight log on a thread of its own instead of in the flight loop (pays off
+    /// where a core is free; see `sitl-bench --log-compare`).
+    #[arg(long, hide = true)]
+    log_thread: bool,
     /// Stop when standard input closes (used by the `sitl` launcher).
     #[arg(long, hide = true)]
     watch_stdin: bool,
@@ -150,6 +154,7 @@ fn real_main() -> Result<()> {
                 .unwrap_or_else(autopilot::log::default_log_dir);
             let mut c = autopilot::log::FlightLogConfig::new(dir, &doc.name);
             c.extra_metadata = args.log_meta.iter().cloned().collect();
+            c.background = args.log_thread;
             c
         }),
     };

@@ -24,11 +24,16 @@
 //! (status, log, mission, commands, parameters, failsafes), so a ground-station event that
 //! reads a slightly older simulation time cannot make a topic's time go back.
 //!
-//! Threading: the calls only copy what the step published (a [`Snapshot`] of plain values,
-//! about 1.5 kB) into a batch; a worker thread (`flight-log`) builds the records, serializes,
-//! compresses and writes. The flight loop thus pays well under a microsecond per frame, and a
-//! full queue (a worker far behind) slows the flight instead of growing memory. A killed process
-//! loses the batch in transit (at most [`BATCH_FRAMES`] frames) beyond the recorder's last flush.
+//! Threading ([`FlightLogConfig::background`]): each step is first copied into a [`Snapshot`] of
+//! plain values (about 1.5 kB). By default the snapshot is logged right away in the caller's
+//! thread (records, JSON, zstd, file): the node calls [`FlightLogger::on_step`] after answering
+//! the frame, so this overlaps with the simulator computing the next one. With `background`, a
+//! `flight-log` thread does all of that from batches of [`BATCH_FRAMES`] snapshots; the caller
+//! then pays about 600 instructions per frame, a full queue (a worker far behind) slows the
+//! flight instead of growing memory, and a killed process also loses the batch in transit. The
+//! thread pays off where a core is free; on a 2-core machine whose both cores the lockstep pair
+//! keeps busy (both processes spin while waiting) its work comes straight out of the lockstep's
+//! time, and inline logging cost less (see `sitl-bench --log-compare`).
 //!
 //! A write error (disk full...) is printed once and stops logging for the rest of the process;
 //! it never stops the flight.
@@ -86,6 +91,9 @@ pub struct FlightLogConfig {
     /// More metadata (`seed`, `wind`, the command line...); a numeric `seed` also fills
     /// [`FlightMetadata::seed`].
     pub extra_metadata: BTreeMap<String, String>,
+    /// Log on a `flight-log` thread of its own (true) or in the caller's thread, right in
+    /// [`FlightLogger::on_step`] (false, the default: see the module docs).
+    pub background: bool,
 }
 
 impl FlightLogConfig {
@@ -99,6 +107,7 @@ impl FlightLogConfig {
             ground_after_disarm_s: DEFAULT_GROUND_AFTER_DISARM_S,
             vehicle: vehicle.into(),
             extra_metadata: BTreeMap::new(),
+            background: false,
         }
     }
 }
@@ -340,9 +349,11 @@ struct Shared {
     written: Vec<LoggedFlight>,
 }
 
-/// The worker thread and the batch being filled.
+/// The worker thread and the batch being filled; or, inline, the files themselves.
 #[derive(Debug)]
 struct Worker {
+    /// Logging in the flight loop's thread ([`FlightLogConfig::background`] false).
+    inline: Option<Box<Files>>,
     tx: Option<SyncSender<Vec<Item>>>,
     batch: Vec<Item>,
     frames_in_batch: usize,
@@ -556,7 +567,9 @@ impl FlightLogger {
     /// so a slow or paused flight still reaches the disk; the worker flushes the file every 2 s).
     pub fn poll(&mut self) {
         if let Some(w) = self.worker.as_mut() {
-            if !w.batch.is_empty() && w.last_send.elapsed() >= BATCH_MAX_AGE {
+            if let Some(files) = &mut w.inline {
+                files.poll();
+            } else if !w.batch.is_empty() && w.last_send.elapsed() >= BATCH_MAX_AGE {
                 w.send();
             }
         }
@@ -575,13 +588,26 @@ impl FlightLogger {
 
 impl Worker {
     fn start(config: FlightLogConfig) -> std::io::Result<Self> {
-        let (tx, rx) = mpsc::sync_channel::<Vec<Item>>(QUEUE_BATCHES);
         let shared = Arc::new(Mutex::new(Shared::default()));
+        let background = config.background;
         let files = Files::new(config, Arc::clone(&shared));
+        if !background {
+            return Ok(Self {
+                inline: Some(Box::new(files)),
+                tx: None,
+                batch: Vec::new(),
+                frames_in_batch: 0,
+                last_send: Instant::now(),
+                thread: None,
+                shared,
+            });
+        }
+        let (tx, rx) = mpsc::sync_channel::<Vec<Item>>(QUEUE_BATCHES);
         let thread = std::thread::Builder::new()
             .name("flight-log".into())
             .spawn(move || files.run(rx))?;
         Ok(Self {
+            inline: None,
             tx: Some(tx),
             batch: Vec::with_capacity(BATCH_FRAMES + 8),
             frames_in_batch: 0,
@@ -592,7 +618,10 @@ impl Worker {
     }
 
     fn push(&mut self, item: Item) {
-        self.batch.push(item);
+        match &mut self.inline {
+            Some(files) => files.handle(item),
+            None => self.batch.push(item),
+        }
     }
 
     fn send(&mut self) {
@@ -619,6 +648,10 @@ impl Worker {
     }
 
     fn finish(mut self) -> Vec<LoggedFlight> {
+        if let Some(mut files) = self.inline.take() {
+            files.close("the autopilot stopped", true);
+            files.publish();
+        }
         self.send();
         drop(self.tx.take());
         if let Some(t) = self.thread.take() {
@@ -633,6 +666,9 @@ impl Worker {
 
 impl Drop for Worker {
     fn drop(&mut self) {
+        if let Some(mut files) = self.inline.take() {
+            files.close("the autopilot stopped", true);
+        }
         self.send();
         drop(self.tx.take());
         if let Some(t) = self.thread.take() {
@@ -670,15 +706,7 @@ impl Files {
             match rx.recv_timeout(Duration::from_millis(250)) {
                 Ok(batch) => {
                     for item in batch {
-                        match item {
-                            Item::Info(i) => self.info = Some(*i),
-                            Item::Step(s) => self.on_step(&s),
-                            Item::Event(t, e) => self.on_event(t, e),
-                            Item::Sync(ack) => {
-                                self.publish();
-                                let _ = ack.send(());
-                            }
-                        }
+                        self.handle(item);
                     }
                     self.poll();
                 }
@@ -688,6 +716,18 @@ impl Files {
         }
         self.close("the autopilot stopped", true);
         self.publish();
+    }
+
+    fn handle(&mut self, item: Item) {
+        match item {
+            Item::Info(i) => self.info = Some(*i),
+            Item::Step(s) => self.on_step(&s),
+            Item::Event(t, e) => self.on_event(t, e),
+            Item::Sync(ack) => {
+                self.publish();
+                let _ = ack.send(());
+            }
+        }
     }
 
     /// Tells the flight loop which files exist.

@@ -5,9 +5,11 @@
 //!   on (as the autopilot runs by default) unless `--no-log`;
 //! * the same flight in one process (pure simulator + pure autopilot, no sockets, no log).
 //!
-//! `--log-compare` instead measures what flight logging costs: two-process runs alternating
-//! logging on and off (median of each, and the change), the log's size per flight minute, and
-//! the review of a long flight (`--review-minutes`, flown in one process with the logger on).
+//! `--log-compare` instead measures what flight logging costs: the logger's cost per frame in
+//! one process; two-process runs in turn with the log inline (the default), on a thread of its
+//! own (`--log-thread`) and off (medians, medians of the back-to-back ratios, best runs); the
+//! log's size per flight minute; and the review of a long flight (`--review-minutes`, flown in
+//! one process with the logger on).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -58,8 +60,19 @@ fn scratch(tag: &str) -> PathBuf {
     std::env::temp_dir().join(format!("sitl-bench-{}-{tag}", std::process::id()))
 }
 
+/// How a two-process flight logs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Logging {
+    Off,
+    /// On a `flight-log` thread of the autopilot's (`--log-thread`).
+    Thread,
+    /// In the autopilot's flight loop (the default).
+    Inline,
+}
+
 /// One two-process flight; with `log` the flight log goes to a scratch directory.
-async fn two_process(args: &Args, tag: &str, log: bool) -> Result<(Summary, u64)> {
+async fn two_process(args: &Args, tag: &str, logging: Logging) -> Result<(Summary, u64)> {
+    let log = logging != Logging::Off;
     let work_dir = scratch(tag);
     let opts = LaunchOptions {
         scenario: Some(args.scenario.clone()),
@@ -73,6 +86,11 @@ async fn two_process(args: &Args, tag: &str, log: bool) -> Result<(Summary, u64)
         faults: vec![],
         timeout_s: 300.0,
         log_dir: log.then(|| work_dir.join("logs")),
+        autopilot_args: if logging == Logging::Thread {
+            vec!["--log-thread".into()]
+        } else {
+            vec![]
+        },
         work_dir: work_dir.clone(),
         bin_dir: sibling_binary_dir()?,
     };
@@ -158,7 +176,12 @@ async fn rtf(args: &Args) -> Result<()> {
     );
     let mut two = Vec::new();
     for i in 0..args.runs {
-        let (s, _) = two_process(args, &i.to_string(), !args.no_log).await?;
+        let logging = if args.no_log {
+            Logging::Off
+        } else {
+            Logging::Inline
+        };
+        let (s, _) = two_process(args, &i.to_string(), logging).await?;
         println!(
             "  two-process run {}: {:.1} s simulated in {:.3} s wall = {:.0}x",
             i + 1,
@@ -227,47 +250,65 @@ async fn log_compare(args: &Args) -> Result<()> {
         return Ok(());
     }
     println!(
-        "sitl-bench --log-compare: scenario {} on {}, two processes, --speed max, {} runs with \
-         the flight log and {} without, alternating",
-        args.scenario, args.vehicle, args.runs, args.runs
+        "sitl-bench --log-compare: scenario {} on {}, two processes, --speed max, {} runs each \
+         with the flight log inline (the default), on a thread of its own (--log-thread) and \
+         without, in turn",
+        args.scenario, args.vehicle, args.runs
     );
-    let (mut on, mut off, mut per_min) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut thread, mut inline, mut off, mut per_min) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for i in 0..args.runs {
-        for log in [true, false] {
-            let (s, bytes) = two_process(args, &format!("{i}-{log}"), log).await?;
+        for logging in [Logging::Inline, Logging::Thread, Logging::Off] {
+            let (s, bytes) = two_process(args, &format!("{i}-{logging:?}"), logging).await?;
             println!(
-                "  run {} log {:3}: {:.1} s simulated in {:.3} s wall = {:.0}x{}",
+                "  run {} log {:7}: {:.1} s simulated in {:.3} s wall = {:.0}x{}",
                 i + 1,
-                if log { "on" } else { "off" },
+                format!("{logging:?}").to_lowercase(),
                 s.sim_time_s,
                 s.wall_time_s,
                 s.real_time_factor,
-                if log {
+                if logging == Logging::Off {
+                    String::new()
+                } else {
                     format!(
                         ", log {:.0} kB = {:.3} MB per flight minute",
                         bytes as f64 / 1e3,
                         bytes as f64 / 1e6 / (s.sim_time_s / 60.0)
                     )
-                } else {
-                    String::new()
                 }
             );
-            if log {
-                on.push(s.real_time_factor);
-                per_min.push(bytes as f64 / 1e6 / (s.sim_time_s / 60.0));
-            } else {
-                off.push(s.real_time_factor);
+            match logging {
+                Logging::Inline => {
+                    inline.push(s.real_time_factor);
+                    per_min.push(bytes as f64 / 1e6 / (s.sim_time_s / 60.0));
+                }
+                Logging::Thread => thread.push(s.real_time_factor),
+                Logging::Off => off.push(s.real_time_factor),
             }
         }
     }
-    // Each pair ran back to back, so its ratio is less exposed to the load changing.
-    let pairs: Vec<f64> = on.iter().zip(&off).map(|(a, b)| a / b).collect();
-    let (m_on, m_off) = (median(on), median(off));
+    // Each triple ran back to back, so its ratios are less exposed to the load changing.
+    let ratio = |on: &[f64]| median(on.iter().zip(&off).map(|(a, b)| a / b - 1.0).collect());
+    let m_off = median(off.clone());
+    // On a shared machine load only ever slows a run down: the best runs are the closest to
+    // an unloaded machine.
+    let best = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
     println!(
-        "real-time factor: log on median {m_on:.0}x, off median {m_off:.0}x: {:+.1} % with the log; median of the {} pairs' ratios {:+.1} %",
-        (m_on / m_off - 1.0) * 100.0,
-        pairs.len(),
-        (median(pairs) - 1.0) * 100.0
+        "best runs: log off {:.0}x, log inline {:.0}x ({:+.1} %), log on its thread {:.0}x ({:+.1} %)",
+        best(&off),
+        best(&inline),
+        (best(&inline) / best(&off) - 1.0) * 100.0,
+        best(&thread),
+        (best(&thread) / best(&off) - 1.0) * 100.0
+    );
+    println!(
+        "real-time factor: log off median {m_off:.0}x; log inline median {:.0}x ({:+.1} %, median of paired ratios {:+.1} %); log on its thread median {:.0}x ({:+.1} %, paired {:+.1} %)",
+        median(inline.clone()),
+        (median(inline.clone()) / m_off - 1.0) * 100.0,
+        ratio(&inline) * 100.0,
+        median(thread.clone()),
+        (median(thread.clone()) / m_off - 1.0) * 100.0,
+        ratio(&thread) * 100.0,
     );
     println!(
         "log size: median {:.3} MB per flight minute",

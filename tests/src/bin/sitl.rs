@@ -120,6 +120,7 @@ async fn real_main() -> Result<i32> {
         work_dir,
         bin_dir: sibling_binary_dir()?,
         log_dir,
+        autopilot_args: vec![],
     };
     let interrupt = async {
         let _ = tokio::signal::ctrl_c().await;
