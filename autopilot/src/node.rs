@@ -9,6 +9,11 @@
 //!   again without stepping the core.
 //! * A frame older than the last one means the simulator restarted: the core is reset.
 //! * If the simulator goes silent, the node says so and keeps announcing itself.
+//!
+//! Ground stations are served from the same thread: their links' receive threads forward
+//! datagrams over a channel and wake the simulator socket, the [`GcsServer`] acts on the core,
+//! and its answers and telemetry go out on the links. The plan and changed parameters are
+//! saved to the data directory whenever they change.
 //! * Every stepped frame goes to the [`FlightLogger`] after it is answered (one MCAP file per
 //!   flight, see [`crate::log::flight`]); the logs are closed at exit, also on SIGINT/SIGTERM.
 
@@ -18,14 +23,18 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use link::codec::{encode, Decoder};
+use link::codec::{encode, encode_raw_v2, Decoder};
 use link::hil::{GpsFix, SensorFrame, TruthState};
 use link::mavlink::{MavHeader, MavlinkVersion};
 use link::udp::{LockstepSocket, MAX_DATAGRAM};
 use link::MavMessage;
 use serde::Serialize;
 
+use crate::commander::{ParamStore, VehicleEvent};
 use crate::core::{Autopilot, FlightStatus, StepInput};
+use crate::datadir::DataDir;
+use crate::gcs::io::{LinkSpec, Links};
+use crate::gcs::{Dest, GcsServer, GcsStats, Outgoing};
 
 use crate::estimation::eskf::frontend::EstimatorStats;
 use crate::log::{FlightLogConfig, FlightLogger};
@@ -43,8 +52,10 @@ pub struct NodeOptions {
     pub report: Option<PathBuf>,
     pub spin: Duration,
     pub vehicle: String,
-    /// Ground-station telemetry destinations.
-    pub gcs: Vec<SocketAddr>,
+    /// Ground-station links.
+    pub gcs: Vec<LinkSpec>,
+    /// Where the plan and parameters persist (None: nothing is stored).
+    pub data_dir: Option<PathBuf>,
     /// Flight logs (`None`: none are written).
     pub log: Option<FlightLogConfig>,
 }
@@ -60,6 +71,11 @@ pub struct Report {
     pub estimator: &'static str,
     pub sim_time_s: f64,
     pub landed_at_s: Option<f64>,
+    /// Simulation time of the first arming.
+    pub armed_at_s: Option<f64>,
+    /// True distance from the planned path over the waypoint runs of missions, m.
+    pub max_cross_track_m: Option<f64>,
+    pub rms_cross_track_m: Option<f64>,
     pub frames: u64,
     pub duplicate_frames: u64,
     pub simulator_restarts: u64,
@@ -73,6 +89,18 @@ pub struct Report {
     /// Fraction of all GPS, baro and mag fusions whose innovation test ratio was below 1.
     pub innovation_pass_fraction: Option<f64>,
     pub estimator_stats: Option<EstimatorStats>,
+    pub gcs: GcsStats,
+    /// What the ground-station links' decoders skipped (all links together).
+    pub gcs_link_bad_crc: u64,
+    pub gcs_link_truncated: u64,
+    pub gcs_link_unknown_ids: u64,
+    /// Flight mode at exit (PX4 name).
+    pub mode: &'static str,
+    pub mission_items: usize,
+    pub fence_items: usize,
+    pub rally_items: usize,
+    /// Missions reached, in order (MISSION_ITEM_REACHED seqs).
+    pub items_reached: Vec<u16>,
     /// The flight log of this run (the last one when there were several flights).
     pub log_path: Option<String>,
     /// Every flight log of this run, in order.
@@ -81,7 +109,7 @@ pub struct Report {
 
 /// Fraction of gated fusions (every aiding source) with a test ratio below 1.
 pub fn pass_fraction(s: &EstimatorStats) -> f64 {
-    let all = [s.gps_pos, s.gps_vel, s.baro, s.mag];
+    let all = [s.gps_pos, s.gps_vel, s.baro, s.mag, s.drag];
     let accepted: u64 = all.iter().map(|c| c.accepted).sum();
     let gated: u64 = all.iter().map(|c| c.accepted + c.rejected).sum();
     if gated == 0 {
@@ -116,8 +144,24 @@ pub fn run(
         ap.state_source(),
         opts.sim
     );
-    let mut telemetry = crate::gcs::Telemetry::new(opts.gcs.clone())?;
-    let mut last_nav = None;
+    let links = Links::open(&opts.gcs, socket.local_addr().ok())?;
+    for (spec, bound) in links.specs().iter().zip(&links.bound) {
+        eprintln!("autopilot: ground-station link {spec} (local {bound})");
+    }
+    let mut gcs = GcsServer::new(links.len());
+    let mut gcs_decoders: Vec<Decoder> = (0..links.len()).map(|_| Decoder::new()).collect();
+    let mut gcs_seq = vec![0u8; links.len()];
+    let data = match &opts.data_dir {
+        Some(d) => Some(DataDir::open(d).map_err(std::io::Error::other)?),
+        None => None,
+    };
+    if let Some(d) = &data {
+        load_data(d, ap, &mut gcs);
+    }
+    let started = Instant::now();
+    let mut last_tick: Option<Instant> = None;
+    let mut items_reached = Vec::new();
+    let mut armed_at_s: Option<f64> = None;
     let mut decoder = Decoder::new();
     let mut rx = [0u8; MAX_DATAGRAM];
     let mut tx = Vec::with_capacity(128);
@@ -140,7 +184,7 @@ pub fn run(
             encode(
                 MavlinkVersion::V2,
                 header(&mut seq),
-                &crate::gcs::heartbeat(ap.armed()),
+                &crate::gcs::telemetry::heartbeat(ap),
                 &mut tx,
             );
             socket.send_to(&tx, opts.sim)?;
@@ -154,11 +198,33 @@ pub fn run(
             );
             silent_reported = true;
         }
-        telemetry.poll(ap.armed(), last_nav.as_ref(), ap.local_frame());
+        // Ground stations: what arrived, then streams and timeouts (every 5 ms of wall time).
+        let now = started.elapsed();
+        while let Some((link, bytes)) = links.try_recv() {
+            gcs_decoders[link].decode(&bytes, |f| gcs.handle(link, &f, now, ap));
+            forward_events(ap, &mut gcs, &mut items_reached);
+        }
+        if last_tick.is_none_or(|t| t.elapsed() >= Duration::from_millis(5)) {
+            last_tick = Some(Instant::now());
+            gcs.tick(now, unix_us(), ap);
+            forward_events(ap, &mut gcs, &mut items_reached);
+        }
+        flush_gcs(&mut gcs, &links, &mut gcs_seq);
+        if let Some(d) = &data {
+            persist(d, ap, &mut gcs);
+        }
+        let wait = if connected && !silent_reported {
+            Duration::from_millis(100)
+        } else {
+            Duration::from_millis(20)
+        };
         flight_log.poll();
-        let Some((n, from)) = socket.recv(&mut rx, Duration::from_millis(100))? else {
+        let Some((n, from)) = socket.recv(&mut rx, wait)? else {
             continue;
         };
+        if Some(from) == links.waker_addr() {
+            continue;
+        }
         let mut inc = Incoming::default();
         decoder.decode(&rx[..n], |f| match f.message {
             Ok(MavMessage::HIL_SENSOR(m)) => inc.sensors = Some(SensorFrame::from_mavlink(&m)),
@@ -206,9 +272,10 @@ pub fn run(
         };
         let out = ap.step(&input);
         frames += 1;
-        if out.nav.is_some() {
-            last_nav = out.nav;
+        if ap.armed() {
+            armed_at_s.get_or_insert(t as f64 * 1e-6);
         }
+        forward_events(ap, &mut gcs, &mut items_reached);
         let phase = out.guidance.map(|g| g.phase);
         if phase.is_some() && phase != last_phase {
             if let Some(p) = phase {
@@ -253,6 +320,9 @@ pub fn run(
         estimator_stats: ap.estimator_stats(),
         sim_time_s: last_time.unwrap_or(0) as f64 * 1e-6,
         landed_at_s: ap.landed_at_s(),
+        armed_at_s,
+        max_cross_track_m: ap.cross_track_summary().map(|c| c.0),
+        rms_cross_track_m: ap.cross_track_summary().map(|c| c.1),
         frames,
         duplicate_frames: duplicates,
         simulator_restarts: restarts,
@@ -260,6 +330,15 @@ pub fn run(
         link_truncated: s.truncated,
         link_unknown_ids: s.unknown_id,
         score: ap.score(),
+        gcs: gcs.stats(),
+        gcs_link_bad_crc: gcs_decoders.iter().map(|d| d.stats.bad_crc).sum(),
+        gcs_link_truncated: gcs_decoders.iter().map(|d| d.stats.truncated).sum(),
+        gcs_link_unknown_ids: gcs_decoders.iter().map(|d| d.stats.unknown_id).sum(),
+        mode: ap.commander().mode().name(),
+        mission_items: gcs.plan().mission.len(),
+        fence_items: gcs.plan().fence.len(),
+        rally_items: gcs.plan().rally.len(),
+        items_reached,
         log_path: log_paths.last().cloned(),
         log_paths,
     };
@@ -270,6 +349,102 @@ pub fn run(
         )?;
     }
     Ok(report)
+}
+
+fn unix_us() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64)
+}
+
+/// The commander's events to the ground stations and to the console.
+fn forward_events(ap: &mut Autopilot, gcs: &mut GcsServer, reached: &mut Vec<u16>) {
+    let events = ap.commander_mut().drain_events();
+    let t = ap.time_us().unwrap_or(0) as f64 * 1e-6;
+    for e in &events {
+        match e {
+            VehicleEvent::Text(_, text) => eprintln!("autopilot: t = {t:7.2} s  {text}"),
+            VehicleEvent::ModeChanged(m) => eprintln!("autopilot: t = {t:7.2} s  mode {m}"),
+            VehicleEvent::ItemReached(seq) => {
+                reached.push(*seq);
+                eprintln!("autopilot: t = {t:7.2} s  mission item {seq} reached");
+            }
+            _ => {}
+        }
+        gcs.on_event(e, ap);
+    }
+}
+
+/// Sends what the server queued, each link with its own sequence numbers.
+fn flush_gcs(gcs: &mut GcsServer, links: &Links, seq: &mut [u8]) {
+    let mut buf = Vec::with_capacity(280);
+    let out: Vec<_> = gcs.drain_output().collect();
+    for (dest, msg) in out {
+        let targets: Vec<usize> = match dest {
+            Dest::All => (0..links.len()).collect(),
+            Dest::Link(l) => vec![l],
+        };
+        for l in targets {
+            buf.clear();
+            let h = MavHeader {
+                system_id: crate::gcs::SYSTEM_ID.into(),
+                component_id: crate::gcs::COMPONENT_ID,
+                sequence: seq[l],
+            };
+            seq[l] = seq[l].wrapping_add(1);
+            match &msg {
+                Outgoing::Message(m) => encode(MavlinkVersion::V2, h, m, &mut buf),
+                Outgoing::Raw(id, payload) => {
+                    let _ = encode_raw_v2(h, *id, payload, &mut buf);
+                }
+            }
+            links.send(l, &buf);
+        }
+    }
+}
+
+/// Loads the stored plan and parameters; problems are reported, and what is readable loads.
+fn load_data(d: &DataDir, ap: &mut Autopilot, gcs: &mut GcsServer) {
+    match d.load_params() {
+        Ok(saved) => {
+            let mut store = ParamStore::default();
+            for e in store.load(&saved) {
+                eprintln!(
+                    "autopilot: data dir {}: parameter not restored: {e}",
+                    d.path().display()
+                );
+            }
+            ap.load_params(store);
+        }
+        Err(e) => eprintln!("autopilot: warning: {e}; using default parameters"),
+    }
+    match d.load_plan() {
+        Ok(Some(plan)) => {
+            eprintln!(
+                "autopilot: restored plan from {}: {} mission, {} fence, {} rally items",
+                d.path().display(),
+                plan.mission.len(),
+                plan.fence.len(),
+                plan.rally.len()
+            );
+            gcs.load_plan(plan, ap);
+        }
+        Ok(None) => {}
+        Err(e) => eprintln!("autopilot: warning: {e}; starting with no plan"),
+    }
+}
+
+fn persist(d: &DataDir, ap: &Autopilot, gcs: &mut GcsServer) {
+    if gcs.take_plan_dirty() {
+        if let Err(e) = d.save_plan(gcs.plan(), ap.commander().home().map(|h| h.geo)) {
+            eprintln!("autopilot: warning: {e}");
+        }
+    }
+    if gcs.take_params_dirty() {
+        if let Err(e) = d.save_params(&ap.param_store().saved()) {
+            eprintln!("autopilot: warning: {e}");
+        }
+    }
 }
 
 fn describe(p: Phase) -> String {

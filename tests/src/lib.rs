@@ -8,6 +8,9 @@
 //! Children are stopped by closing their standard input (each runs with `--watch-stdin`): a
 //! clean stop that writes their reports, and one that also happens when the launcher dies.
 
+pub mod clients;
+pub mod mission_client;
+
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::time::{Duration, Instant};
@@ -39,6 +42,11 @@ pub struct LaunchOptions {
     pub work_dir: PathBuf,
     /// Directory holding the `simulator` and `autopilot` binaries.
     pub bin_dir: PathBuf,
+    /// Ground-station links for the autopilot (`--gcs`); None = its defaults (udpout to 14550
+    /// and 14540), `Some(vec![])` = none (`--no-gcs`).
+    pub gcs: Option<Vec<String>>,
+    /// The autopilot's data directory (plan and parameters); None = its default.
+    pub data_dir: Option<PathBuf>,
     /// The autopilot's flight-log directory (`--log-dir`); `None` records no log (`--no-log`).
     pub log_dir: Option<PathBuf>,
     /// More arguments for the autopilot (benchmarks).
@@ -75,6 +83,17 @@ pub struct Summary {
     pub max_touchdown_speed_mps: Option<f64>,
     pub truth_hash: Option<String>,
     pub autopilot_timeouts: Option<u64>,
+    /// The mission file flown (`--mission`).
+    pub mission: Option<String>,
+    /// Mission items reached (MISSION_ITEM_REACHED, each seq once) and the navigation items
+    /// the mission holds.
+    pub waypoints_reached: Option<u64>,
+    pub waypoints_total: Option<u64>,
+    /// Simulated seconds from arming to disarming after the landing.
+    pub mission_time_s: Option<f64>,
+    /// Cross-track deviation from the mission legs (navigation issue; absent until measured).
+    pub max_cross_track_m: Option<f64>,
+    pub rms_cross_track_m: Option<f64>,
     /// The flight's MCAP log (the autopilot's last one if it flew several; absent with
     /// `--no-log` or when the autopilot wrote no report).
     pub log_path: Option<String>,
@@ -244,6 +263,18 @@ pub async fn launch(
     if let Some(s) = &opts.state_source {
         ap_args.extend(["--state-source".into(), s.clone()]);
     }
+    match &opts.gcs {
+        Some(links) if links.is_empty() => ap_args.push("--no-gcs".into()),
+        Some(links) => {
+            for g in links {
+                ap_args.extend(["--gcs".into(), g.clone()]);
+            }
+        }
+        None => {}
+    }
+    if let Some(d) = &opts.data_dir {
+        ap_args.extend(["--data-dir".into(), d.display().to_string()]);
+    }
     match &opts.log_dir {
         Some(dir) => {
             ap_args.extend(["--log-dir".into(), dir.display().to_string()]);
@@ -271,10 +302,14 @@ pub async fn launch(
         }
     };
     eprintln!("sitl: simulator link (lockstep) on udp://{addr}; autopilot started");
-    eprintln!(
-        "sitl: ground stations: listen on udp port 14550 (QGroundControl, `mavproxy.py --master udpin:0.0.0.0:14550`, \
-         pymavlink `udpin:0.0.0.0:14550`) or 14540 (MAVSDK `udpin://0.0.0.0:14540`)"
-    );
+    match &opts.gcs {
+        None => eprintln!(
+            "sitl: ground stations: listen on udp port 14550 (QGroundControl, `mavproxy.py --master udpin:0.0.0.0:14550`, \
+             pymavlink `udpin:0.0.0.0:14550`) or 14540 (MAVSDK `udpin://0.0.0.0:14540`)"
+        ),
+        Some(l) if l.is_empty() => eprintln!("sitl: no ground-station links (--no-gcs)"),
+        Some(l) => eprintln!("sitl: ground-station links: {}", l.join(", ")),
+    }
 
     enum Ended {
         Autopilot(Option<i32>),
@@ -378,6 +413,12 @@ fn summarize(
             .and_then(Value::as_str)
             .map(str::to_string),
         autopilot_timeouts: sim.get("autopilot_timeouts").and_then(Value::as_u64),
+        mission: None,
+        waypoints_reached: None,
+        waypoints_total: None,
+        mission_time_s: None,
+        max_cross_track_m: None,
+        rms_cross_track_m: None,
         log_path: ap
             .get("log_path")
             .and_then(Value::as_str)

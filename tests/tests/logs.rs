@@ -174,8 +174,10 @@ fn a_box_flight_leaves_one_log_that_reads_back_and_agrees_with_the_summary() {
     let summary_path = dir.join("summary.json");
     let out = run(
         Command::new(env!("CARGO_BIN_EXE_sitl"))
-            .args(["--scenario", "box", "--log-dir"])
+            .args(["--scenario", "box", "--no-gcs", "--log-dir"])
             .arg(&logs)
+            .arg("--data-dir")
+            .arg(dir.join("data"))
             .arg("--summary-json")
             .arg(&summary_path)
             .arg("--work-dir")
@@ -412,6 +414,8 @@ fn a_killed_autopilot_leaves_a_log_readable_up_to_its_last_flush() {
             "--log-dir",
         ])
         .arg(&logs)
+        .arg("--data-dir")
+        .arg(std::env::temp_dir().join(format!("logs-e2e-{}-data", std::process::id())))
         .stdin(Stdio::piped())
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
@@ -551,7 +555,16 @@ fn no_log_writes_nothing_and_the_summary_says_so() {
     let summary_path = dir.join("summary.json");
     let out = run(
         Command::new(env!("CARGO_BIN_EXE_sitl"))
-            .args(["--scenario", "hover", "--state-source", "truth", "--no-log"])
+            .args([
+                "--scenario",
+                "hover",
+                "--state-source",
+                "truth",
+                "--no-log",
+                "--no-gcs",
+            ])
+            .arg("--data-dir")
+            .arg(dir.join("data"))
             .arg("--summary-json")
             .arg(&summary_path)
             .arg("--work-dir")

@@ -55,6 +55,10 @@ fn sitl(name: &str, args: &[&str]) -> (i32, Value, String) {
     let summary = dir.join("summary.json");
     let child = Command::new(env!("CARGO_BIN_EXE_sitl"))
         .args(args)
+        // Other tests listen on the default ground-station ports; stay off them.
+        .arg("--no-gcs")
+        .arg("--data-dir")
+        .arg(dir.join("data"))
         .arg("--summary-json")
         .arg(&summary)
         .arg("--work-dir")
@@ -192,9 +196,7 @@ fn the_eskf_flies_hover_and_box_within_the_estimation_targets() {
             "{scenario}: vertical {v} vs GPS {gv}"
         );
         assert!(pass >= 0.99, "{scenario}: {pass}");
-        // Issue 3 asks for <= 1 deg; in hover a horizontal accelerometer bias is unobservable
-        // and leaks into heading through the magnetic inclination (see the issue notes).
-        assert!(att <= 1.5, "{scenario}: attitude {att} deg");
+        assert!(att <= 1.0, "{scenario}: attitude {att} deg");
         if scenario == "hover" {
             assert!(num(&s, "max_tracking_error_m") <= 0.3, "{s}");
         }
@@ -292,10 +294,14 @@ fn start_simulator(extra: &[&str], report: &Path) -> Sim {
 
 fn autopilot(args: &[&str]) -> Command {
     let mut c = Command::new(bin_dir().join("autopilot"));
+    let data = std::env::temp_dir().join(format!("sitl-e2e-{}-ap-data", std::process::id()));
     // Flight logs go to a scratch directory, not the user's state directory.
     c.arg("--log-dir")
         .arg(std::env::temp_dir().join(format!("sitl-e2e-{}-autopilot-logs", std::process::id())))
         .args(args)
+        .arg("--no-gcs")
+        .arg("--data-dir")
+        .arg(data)
         .stdin(Stdio::piped())
         .stdout(Stdio::null())
         .stderr(Stdio::piped());
@@ -465,6 +471,9 @@ fn start_serving_sitl(dir: &Path) -> Child {
     let child = Command::new(env!("CARGO_BIN_EXE_sitl"))
         .arg("--work-dir")
         .arg(dir.join("work"))
+        .arg("--no-gcs")
+        .arg("--data-dir")
+        .arg(dir.join("data"))
         .args(["--speed", "max"])
         .stdin(Stdio::null())
         .stdout(Stdio::null())

@@ -93,6 +93,8 @@ async fn two_process(args: &Args, tag: &str, logging: Logging) -> Result<(Summar
         },
         work_dir: work_dir.clone(),
         bin_dir: sibling_binary_dir()?,
+        gcs: Some(vec![]),
+        data_dir: Some(work_dir.join("data")),
     };
     let s = launch(&opts, std::future::pending::<()>()).await?;
     let log_bytes = s

@@ -13,13 +13,18 @@ use tests::{launch, sibling_binary_dir, LaunchOptions, Summary};
 #[derive(Debug, Parser)]
 #[command(
     version,
-    after_help = "Examples:\n  sitl --scenario hover\n  sitl --scenario box --log-dir logs/    (prints the log's path for `autopilot review`)\n  sitl --scenario box --vehicle qball-x4 --controller se3 --summary-json out/box.json\n  sitl --scenario hover --wind 5:270:1 --speed 1\n\nScenarios: hover (take off to 2 m, hold 10 s, land), step-z and step-xy (1 m steps),\nbox (a 3 m square). Vehicles: x500 (default), qball-x4, crazyflie, or a vehicle file."
+    after_help = "Examples:\n  sitl --mission missions/examples/default.plan\n  sitl --scenario hover\n  sitl --scenario box --log-dir logs/    (prints the log's path for `autopilot review`)\n  sitl --scenario box --vehicle qball-x4 --controller se3 --summary-json out/box.json\n  sitl --scenario hover --wind 5:270:1 --speed 1\n\nScenarios: hover (take off to 2 m, hold 10 s, land), step-z and step-xy (1 m steps),\nbox (a 3 m square), qball-paper (seed 1 section IV replayed: PNG figures and a table).\nWithout --scenario or --mission: serve ground stations in real time. Vehicles: x500 (default), qball-x4, crazyflie, or a vehicle file."
 )]
 struct Args {
     /// Bring-up scenario: hover, step-z, step-xy, box. Without one, both processes run and the
     /// vehicle waits on the ground until Ctrl-C.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "mission")]
     scenario: Option<String>,
+    /// Mission file to fly (QGC .plan or WPL 110 .waypoints): the launcher uploads it through
+    /// the MAVLink mission protocol as a ground station would, arms, starts the mission, and
+    /// exits once the vehicle has landed and disarmed.
+    #[arg(long)]
+    mission: Option<PathBuf>,
     /// Stock vehicle (x500, qball-x4, crazyflie) or a vehicle file (.toml/.json).
     #[arg(long, default_value = "x500")]
     vehicle: String,
@@ -56,6 +61,18 @@ struct Args {
     /// temporary directory, removed at the end).
     #[arg(long)]
     work_dir: Option<PathBuf>,
+    /// Ground-station link for the autopilot: udpout:HOST:PORT, udpin:HOST:PORT or
+    /// tcpin:HOST:PORT (repeatable; default udpout:127.0.0.1:14550 and udpout:127.0.0.1:14540,
+    /// as PX4 SITL).
+    #[arg(long, conflicts_with = "no_gcs")]
+    gcs: Vec<String>,
+    /// Open no ground-station links (for scripted runs next to a live ground station).
+    #[arg(long)]
+    no_gcs: bool,
+    /// Where the autopilot keeps the uploaded plan and changed parameters across restarts
+    /// (default: the user's state directory, ~/.local/state/sitl-autopilot/VEHICLE).
+    #[arg(long)]
+    data_dir: Option<PathBuf>,
     /// Directory of the autopilot's flight logs (MCAP, one per flight). Default: `logs/` in
     /// --work-dir when that is given, else the autopilot's default ($XDG_STATE_HOME/autopilot/logs,
     /// else ~/.local/state/autopilot/logs).
@@ -79,6 +96,9 @@ async fn main() {
 
 async fn real_main() -> Result<i32> {
     let args = Args::parse();
+    if args.scenario.as_deref() == Some("qball-paper") {
+        return qball_paper(&args);
+    }
     if let Some(s) = &args.scenario {
         if let Err(e) = missions::scenario::Scenario::builtin(s) {
             bail!(e);
@@ -87,8 +107,12 @@ async fn real_main() -> Result<i32> {
     if !(args.timeout.is_finite() && args.timeout > 0.0) {
         bail!("--timeout must be a positive number of seconds");
     }
+    let plan = match &args.mission {
+        Some(p) => Some(tests::mission_client::load_plan(p)?),
+        None => None,
+    };
     let speed = args.speed.clone().unwrap_or_else(|| {
-        if args.scenario.is_some() {
+        if args.scenario.is_some() || plan.is_some() {
             "max".into()
         } else {
             "1".into()
@@ -98,6 +122,31 @@ async fn real_main() -> Result<i32> {
         .work_dir
         .clone()
         .unwrap_or_else(|| std::env::temp_dir().join(format!("sitl-{}", std::process::id())));
+    // With --mission the launcher is a ground station on a link of its own.
+    let (mission_socket, mission_link) = if plan.is_some() {
+        let s = tokio::net::UdpSocket::bind("127.0.0.1:0").await?;
+        let link = format!("udpout:{}", s.local_addr()?);
+        (Some(s), Some(link))
+    } else {
+        (None, None)
+    };
+    let mut gcs = if args.no_gcs {
+        Some(vec![])
+    } else if args.gcs.is_empty() {
+        None
+    } else {
+        Some(args.gcs.clone())
+    };
+    if let Some(l) = &mission_link {
+        let mut links = gcs.unwrap_or_else(|| {
+            autopilot::gcs::DEFAULT_GCS_LINKS
+                .iter()
+                .map(|s| s.to_string())
+                .collect()
+        });
+        links.push(l.clone());
+        gcs = Some(links);
+    }
     let log_dir = (!args.no_log).then(|| {
         args.log_dir
             .clone()
@@ -119,14 +168,63 @@ async fn real_main() -> Result<i32> {
         timeout_s: args.timeout,
         work_dir,
         bin_dir: sibling_binary_dir()?,
+        gcs,
+        data_dir: args.data_dir.clone(),
         log_dir,
         autopilot_args: vec![],
     };
-    let interrupt = async {
-        let _ = tokio::signal::ctrl_c().await;
-        eprintln!("sitl: interrupted; stopping both processes");
+    let flown = std::sync::Arc::new(std::sync::Mutex::new(None));
+    let flown_by_client = flown.clone();
+    let limit = std::time::Duration::from_secs_f64(args.timeout.max(10.0) + 60.0);
+    let mission_plan = plan.clone();
+    let interrupt = async move {
+        let client = async {
+            match (mission_socket, mission_plan) {
+                (Some(s), Some(p)) => {
+                    let r = tests::mission_client::fly(s, p, limit).await;
+                    if let Err(e) = &r {
+                        eprintln!("sitl: mission: {e:#}");
+                    }
+                    *flown_by_client.lock().expect("lock") = Some(r);
+                }
+                _ => std::future::pending::<()>().await,
+            }
+        };
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => eprintln!("sitl: interrupted; stopping both processes"),
+            _ = client => {}
+        }
     };
-    let summary = launch(&opts, interrupt).await?;
+    let mut summary = launch(&opts, interrupt).await?;
+    if let (Some(p), Some(plan)) = (&args.mission, &plan) {
+        summary.mission = Some(p.display().to_string());
+        summary.waypoints_total =
+            Some(plan.mission.iter().filter(|i| i.is_navigation()).count() as u64);
+        let ap = &summary.autopilot_report;
+        if let (Some(a), Some(l)) = (ap["armed_at_s"].as_f64(), ap["landed_at_s"].as_f64()) {
+            summary.mission_time_s = Some(l - a);
+        }
+        summary.max_cross_track_m = ap["max_cross_track_m"].as_f64();
+        summary.rms_cross_track_m = ap["rms_cross_track_m"].as_f64();
+        let result = flown.lock().expect("lock").take();
+        match result {
+            Some(Ok(o)) => {
+                summary.waypoints_reached = Some(o.reached.len() as u64);
+                if o.landed && summary.outcome == "aborted" {
+                    summary.outcome = "landed".into();
+                    summary.message = format!(
+                        "mission flown: {} of {} navigation items reached, landed and disarmed",
+                        o.reached.len(),
+                        summary.waypoints_total.unwrap_or(0)
+                    );
+                }
+            }
+            Some(Err(e)) if summary.outcome == "aborted" => {
+                summary.message = format!("mission failed: {e:#}");
+            }
+            _ => {}
+        }
+    }
     print_summary(&summary);
     if let Some(path) = &args.summary_json {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -139,6 +237,41 @@ async fn real_main() -> Result<i32> {
         let _ = std::fs::remove_dir_all(&opts.work_dir);
     }
     Ok(summary.exit_code())
+}
+
+/// Seed 1 section IV replayed (no processes: a 2-D point-mass aircraft with the same guidance,
+/// switching and Kalman filter code as the quadrotor); figures under `--work-dir` (default
+/// out/qball-paper), the table on stdout.
+fn qball_paper(args: &Args) -> Result<i32> {
+    use autopilot::navigation::paper::{self, PaperOptions};
+    let out = args
+        .work_dir
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out/qball-paper"));
+    eprintln!(
+        "sitl: replaying seed 1 section IV (A-B-C at 75 and 100 m/s, fly-by and fly-over, dead reckoning and Kalman filter), seed {}",
+        args.seed
+    );
+    let report = paper::run(&PaperOptions {
+        seed: args.seed,
+        out_dir: Some(out.clone()),
+        ..PaperOptions::default()
+    })?;
+    print!("{}", report.table());
+    for f in &report.figures {
+        eprintln!("sitl: wrote {}", f.display());
+    }
+    if let Some(path) = &args.summary_json {
+        let v = serde_json::json!({
+            "scenario": "qball-paper",
+            "seed": args.seed,
+            "outcome": "completed",
+            "figures": report.figures,
+            "table": report.table(),
+        });
+        std::fs::write(path, serde_json::to_string_pretty(&v)?)?;
+    }
+    Ok(0)
 }
 
 fn print_summary(s: &Summary) {
@@ -187,6 +320,12 @@ fn print_summary(s: &Summary) {
             "  innovations        test ratio < 1 in {:.2} % of fusions",
             p * 100.0
         );
+    }
+    if let (Some(max), Some(rms)) = (s.max_cross_track_m, s.rms_cross_track_m) {
+        eprintln!("  cross-track        max {max:.3} m, rms {rms:.3} m (true distance from the planned path)");
+    }
+    if let Some(t) = s.mission_time_s {
+        eprintln!("  mission time       {t:.1} s from arming to disarming");
     }
     if let Some(v) = s.max_touchdown_speed_mps {
         eprintln!("  touchdown          {v:.2} m/s");
