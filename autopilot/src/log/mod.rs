@@ -21,6 +21,7 @@ pub mod command;
 pub mod flight;
 pub mod foxglove;
 pub mod html;
+pub mod mcap_writer;
 pub mod plots;
 pub mod recorder;
 pub mod records;

@@ -7,6 +7,8 @@
 //! * `log_time` and `publish_time` are the SIMULATION time of the record, in ns (from the
 //!   caller's `time_us`). Per topic they must not decrease (a decreasing time is refused with
 //!   [`RecorderError::TimeWentBack`]; the message is not written).
+//! * The container is written by [`super::mcap_writer::McapWriter`]; [`FlightRecorder::end_frame`]
+//!   (once per frame) compresses what accumulated a slice at a time.
 //! * Chunks are zstd-compressed; a chunk is closed and the file flushed to the OS at least every
 //!   [`RecorderOptions::flush_interval`] of WALL time (2 s by default), so a killed process leaves
 //!   a file readable up to the last closed chunk ([`super::review()`] reads such files and says they
@@ -23,21 +25,20 @@
 //! * Flight metadata (vehicle, controller, seed, version...) goes into an MCAP Metadata record
 //!   named [`METADATA_NAME`]; files (mission plan, vehicle file) can be attached.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use mcap::records::{MessageHeader, Metadata};
-use mcap::{Attachment, Compression, WriteOptions, Writer};
 use serde::{Deserialize, Serialize};
 
 use link::hil::SensorFrame;
 
+use super::mcap_writer::McapWriter;
 use super::records::{BaroRecord, ImuBatcher, MagRecord, SampleBatcher, SENSOR_BATCH};
 use super::schema::LogSchema;
-use super::topics::Topic;
+use super::topics::{self, Topic};
 use crate::estimation::eskf::frontend::StepFusions;
 
 /// Name of the MCAP Metadata record holding [`FlightMetadata`].
@@ -108,6 +109,9 @@ pub struct RecorderOptions {
     pub flush_interval: Duration,
     /// zstd level (0 = zstd's default, 3).
     pub compression_level: u32,
+    /// Bytes compressed per [`FlightRecorder::end_frame`] (0: each chunk in one go when it
+    /// closes). Each slice ends in a zstd block, so small slices cost ratio.
+    pub compress_slice_bytes: usize,
     /// Ignore the topics' decimation and keep every message.
     pub full_rate: bool,
 }
@@ -118,6 +122,7 @@ impl Default for RecorderOptions {
             chunk_size_bytes: 1024 * 1024,
             flush_interval: Duration::from_secs(2),
             compression_level: 0,
+            compress_slice_bytes: 0,
             full_rate: false,
         }
     }
@@ -134,7 +139,7 @@ pub enum RecorderError {
     #[error("writing flight log {path}: {source}")]
     Write {
         path: PathBuf,
-        source: mcap::McapError,
+        source: std::io::Error,
     },
     #[error("flight log {path}: cannot encode a `{topic}` message: {source}")]
     Encode {
@@ -164,31 +169,6 @@ pub struct RecordingSummary {
     pub topics: BTreeMap<String, u64>,
 }
 
-/// FNV-1a for the topic-name map: SipHash's DoS resistance buys nothing for a fixed set of
-/// static names, and a lookup happens several times per recorded message.
-#[derive(Debug, Clone, Copy)]
-struct TopicHasher(u64);
-
-impl Default for TopicHasher {
-    fn default() -> Self {
-        Self(0xcbf2_9ce4_8422_2325)
-    }
-}
-
-impl std::hash::Hasher for TopicHasher {
-    fn finish(&self) -> u64 {
-        self.0
-    }
-
-    fn write(&mut self, bytes: &[u8]) {
-        for b in bytes {
-            self.0 = (self.0 ^ u64::from(*b)).wrapping_mul(0x0000_0100_0000_01b3);
-        }
-    }
-}
-
-type TopicMap<V> = HashMap<&'static str, V, std::hash::BuildHasherDefault<TopicHasher>>;
-
 #[derive(Debug)]
 struct ChannelState {
     id: u16,
@@ -200,11 +180,13 @@ struct ChannelState {
 
 /// Writes one flight to one MCAP file. See the module docs for the contract.
 pub struct FlightRecorder {
-    writer: Writer<BufWriter<File>>,
+    writer: McapWriter<BufWriter<File>>,
     path: PathBuf,
     options: RecorderOptions,
-    channels: TopicMap<ChannelState>,
-    buf: Vec<u8>,
+    /// Indexed by [`Topic::id`].
+    channels: Vec<Option<ChannelState>>,
+    /// Topic names by [`Topic::id`], for the summary.
+    names: Vec<&'static str>,
     last_flush: Instant,
     messages: u64,
     imu: ImuBatcher,
@@ -241,29 +223,20 @@ impl FlightRecorder {
             path: path.clone(),
             source,
         })?;
-        let write_options = WriteOptions::new()
-            .compression(Some(Compression::Zstd))
-            .compression_level(options.compression_level)
-            // Compress on the caller's thread: the machine is shared and the log is small.
-            .compression_threads(0)
-            .chunk_size(Some(options.chunk_size_bytes))
-            .profile(PROFILE)
-            .library(concat!(
-                "autopilot ",
-                env!("CARGO_PKG_VERSION"),
-                " / mcap-rust"
-            ));
-        let mut writer = write_options
-            .create(BufWriter::with_capacity(256 * 1024, file))
-            .map_err(|source| RecorderError::Write {
-                path: path.clone(),
-                source,
-            })?;
+        let mut writer = McapWriter::new(
+            BufWriter::with_capacity(256 * 1024, file),
+            PROFILE,
+            concat!("autopilot ", env!("CARGO_PKG_VERSION")),
+            options.compression_level as i32,
+            options.chunk_size_bytes as usize,
+            options.compress_slice_bytes,
+        )
+        .map_err(|source| RecorderError::Write {
+            path: path.clone(),
+            source,
+        })?;
         writer
-            .write_metadata(&Metadata {
-                name: METADATA_NAME.into(),
-                metadata: metadata.to_map(),
-            })
+            .write_metadata(METADATA_NAME, &metadata.to_map())
             .and_then(|()| writer.flush())
             .map_err(|source| RecorderError::Write {
                 path: path.clone(),
@@ -273,8 +246,8 @@ impl FlightRecorder {
             writer,
             path,
             options,
-            channels: TopicMap::default(),
-            buf: Vec::with_capacity(4096),
+            channels: (0..topics::COUNT).map(|_| None).collect(),
+            names: vec![""; topics::COUNT],
             last_flush: Instant::now(),
             messages: 0,
             imu: ImuBatcher::default(),
@@ -297,9 +270,7 @@ impl FlightRecorder {
         if self.options.full_rate || topic.max_rate_hz.is_none() {
             return true;
         }
-        self.channels
-            .get(topic.name)
-            .is_none_or(|c| time_us >= c.next_due_us)
+        self.channel(topic).is_none_or(|c| time_us >= c.next_due_us)
     }
 
     /// Records `message` on `topic` at simulation time `time_us`. Returns `Ok(false)` when the
@@ -325,6 +296,10 @@ impl FlightRecorder {
         self.write(topic, time_us, message, true).map(|_| ())
     }
 
+    fn channel<M>(&self, topic: Topic<M>) -> Option<&ChannelState> {
+        self.channels.get(usize::from(topic.id))?.as_ref()
+    }
+
     fn write<M: LogSchema>(
         &mut self,
         topic: Topic<M>,
@@ -333,8 +308,7 @@ impl FlightRecorder {
         event: bool,
     ) -> Result<bool, RecorderError> {
         if let Some(last) = self
-            .channels
-            .get(topic.name)
+            .channel(topic)
             .and_then(|c| c.last_time_us)
             .filter(|&last| time_us < last)
         {
@@ -348,55 +322,58 @@ impl FlightRecorder {
         if !event && !self.wants(topic, time_us) {
             return Ok(false);
         }
-        if !self.channels.contains_key(topic.name) {
+        let slot = usize::from(topic.id);
+        if self.channels[slot].is_none() {
             let id = self.register::<M>(topic.name)?;
-            self.channels.insert(
-                topic.name,
-                ChannelState {
-                    id,
-                    last_time_us: None,
-                    next_due_us: 0,
-                    messages: 0,
-                },
-            );
+            self.channels[slot] = Some(ChannelState {
+                id,
+                last_time_us: None,
+                next_due_us: 0,
+                messages: 0,
+            });
+            self.names[slot] = topic.name;
         }
-        let path = &self.path;
-        let ch = self
-            .channels
-            .get_mut(topic.name)
-            .expect("registered just above");
-        self.buf.clear();
-        serde_json::to_writer(&mut self.buf, message).map_err(|source| RecorderError::Encode {
-            path: path.clone(),
-            topic: topic.name.into(),
-            source,
-        })?;
+        let ch = self.channels[slot].as_mut().expect("registered just above");
         let time_ns = time_us.saturating_mul(1000);
-        let header = MessageHeader {
-            channel_id: ch.id,
-            // Zero: "no sequence" (MCAP's optional counter); a per-channel counter would cost
-            // about 2 bytes per message after compression, for gaps that cannot happen here.
-            sequence: 0,
-            log_time: time_ns,
-            publish_time: time_ns,
-        };
+        // MCAP's `sequence` is 0 ("not used"): a per-channel counter would cost about 2 bytes
+        // per message after compression, for gaps that cannot happen here.
+        self.writer
+            .write_message(ch.id, time_ns, |buf| message.write_json(buf))
+            .map_err(|source| RecorderError::Encode {
+                path: self.path.clone(),
+                topic: topic.name.into(),
+                source,
+            })?;
         ch.last_time_us = Some(time_us);
         ch.messages += 1;
         if let (Some(hz), false, false) = (topic.max_rate_hz, self.options.full_rate, event) {
             let period_us = ((1e6 / hz).round() as u64).max(1);
             ch.next_due_us = (time_us / period_us + 1) * period_us;
         }
-        self.writer
-            .write_to_known_channel(&header, &self.buf)
-            .map_err(|source| RecorderError::Write {
-                path: path.clone(),
-                source,
-            })?;
         self.messages += 1;
+        if self.writer.chunk_full() {
+            self.writer
+                .finish_chunk()
+                .map_err(|e| self.write_error(e))?;
+        }
         if self.last_flush.elapsed() >= self.options.flush_interval {
             self.flush()?;
         }
         Ok(true)
+    }
+
+    fn write_error(&self, source: std::io::Error) -> RecorderError {
+        RecorderError::Write {
+            path: self.path.clone(),
+            source,
+        }
+    }
+
+    /// Compresses one slice of what accumulated ([`RecorderOptions::compress_slice_bytes`]):
+    /// call it once per frame, so the compression spreads over the frames instead of landing
+    /// on one. Without it, a chunk is compressed in one go when it closes.
+    pub fn end_frame(&mut self) -> Result<(), RecorderError> {
+        self.writer.compress_some().map_err(|e| self.write_error(e))
     }
 
     /// Records one IMU frame on [`topics::IMU`](super::topics::IMU): frames are batched
@@ -445,6 +422,9 @@ impl FlightRecorder {
         if let Some(r) = &f.mag_field {
             self.record(t::INNOVATIONS_MAG, time_us, &I::from_report(r))?;
         }
+        if let Some(r) = &f.drag {
+            self.record(t::INNOVATIONS_DRAG, time_us, &I::from_report(r))?;
+        }
         Ok(())
     }
 
@@ -455,20 +435,10 @@ impl FlightRecorder {
                 topic: topic.into(),
                 source,
             })?;
-        let write_err = |source| RecorderError::Write {
-            path: self.path.clone(),
-            source,
-        };
         let schema_id = self
             .writer
-            .add_schema(M::SCHEMA_NAME, "jsonschema", &schema)
-            .map_err(write_err)?;
-        self.writer
-            .add_channel(schema_id, topic, "json", &BTreeMap::new())
-            .map_err(|source| RecorderError::Write {
-                path: self.path.clone(),
-                source,
-            })
+            .add_schema(M::SCHEMA_NAME, "jsonschema", &schema);
+        Ok(self.writer.add_channel(schema_id, topic, "json"))
     }
 
     /// Attaches a file (mission plan, vehicle description...) at simulation time `time_us`.
@@ -481,17 +451,8 @@ impl FlightRecorder {
     ) -> Result<(), RecorderError> {
         let t = time_us.saturating_mul(1000);
         self.writer
-            .attach(&Attachment {
-                log_time: t,
-                create_time: t,
-                name: name.into(),
-                media_type: media_type.into(),
-                data: std::borrow::Cow::Borrowed(data),
-            })
-            .map_err(|source| RecorderError::Write {
-                path: self.path.clone(),
-                source,
-            })
+            .attach(t, t, name, media_type, data)
+            .map_err(|e| self.write_error(e))
     }
 
     /// Writes another metadata record (e.g. a `flight` record with the home position once it
@@ -502,14 +463,8 @@ impl FlightRecorder {
         metadata: BTreeMap<String, String>,
     ) -> Result<(), RecorderError> {
         self.writer
-            .write_metadata(&Metadata {
-                name: name.into(),
-                metadata,
-            })
-            .map_err(|source| RecorderError::Write {
-                path: self.path.clone(),
-                source,
-            })
+            .write_metadata(name, &metadata)
+            .map_err(|e| self.write_error(e))
     }
 
     /// Flushes when the flush interval has passed since the last flush; for callers that may
@@ -525,10 +480,7 @@ impl FlightRecorder {
     /// Closes the current chunk and hands everything to the OS.
     pub fn flush(&mut self) -> Result<(), RecorderError> {
         self.last_flush = Instant::now();
-        self.writer.flush().map_err(|source| RecorderError::Write {
-            path: self.path.clone(),
-            source,
-        })
+        self.writer.flush().map_err(|e| self.write_error(e))
     }
 
     /// Writes the summary section and footer and closes the file.
@@ -542,31 +494,27 @@ impl FlightRecorder {
         if let Some((t_us, batch)) = self.mag.take() {
             self.record(super::topics::MAG, t_us, &batch)?;
         }
-        let summary = self
+        let path = self.path.clone();
+        let topics = (self.names.iter().zip(&self.channels))
+            .filter_map(|(name, c)| Some((name.to_string(), c.as_ref()?.messages)))
+            .collect();
+        let messages = self.messages;
+        let inner = self
             .writer
             .finish()
             .map_err(|source| RecorderError::Write {
-                path: self.path.clone(),
+                path: path.clone(),
                 source,
             })?;
-        let _ = summary;
-        let path = self.path.clone();
-        let topics = self
-            .channels
-            .iter()
-            .map(|(k, c)| (k.to_string(), c.messages))
-            .collect();
-        let messages = self.messages;
-        let mut inner = self.writer.into_inner();
-        std::io::Write::flush(&mut inner).map_err(|source| RecorderError::Write {
+        let file = inner.into_inner().map_err(|e| RecorderError::Write {
             path: path.clone(),
-            source: source.into(),
+            source: e.into_error(),
         })?;
-        drop(inner);
+        drop(file);
         let bytes = std::fs::metadata(&path)
             .map_err(|source| RecorderError::Write {
                 path: path.clone(),
-                source: source.into(),
+                source,
             })?
             .len();
         Ok(RecordingSummary {

@@ -17,6 +17,11 @@ pub trait LogSchema: Serialize {
     const SCHEMA_NAME: &'static str;
     /// The JSON Schema of the serialized message.
     fn json_schema() -> Value;
+    /// Appends the message as JSON to `out`: serde's by default; the high-rate records write
+    /// it directly ([`super::json`]), the same document in fewer instructions.
+    fn write_json(&self, out: &mut Vec<u8>) -> Result<(), serde_json::Error> {
+        serde_json::to_writer(out, self)
+    }
 }
 
 pub(crate) fn number(description: &str) -> Value {
