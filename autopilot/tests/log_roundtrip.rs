@@ -277,6 +277,16 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
                 ),
             )
             .unwrap();
+            if armed && k % 25 == 0 {
+                // Drag: body x and y specific force, 20 Hz in the air in the estimator (10 here).
+                let d = [noise.gauss(0.05), noise.gauss(0.05)];
+                rec.record(
+                    topics::INNOVATIONS_DRAG,
+                    t_us,
+                    &InnovationRecord::new(&d, &[0.01, 0.01], d[0] * d[0] / (25.0 * 0.01), true),
+                )
+                .unwrap();
+            }
             let mag_innov = noise.gauss(0.02);
             rec.record(
                 topics::INNOVATIONS_MAG,

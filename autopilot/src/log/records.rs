@@ -816,7 +816,8 @@ log_schema!(
 
 /// One fusion of one aiding measurement (`/estimator/innovations/<sensor>`). Units of the
 /// per-axis arrays are the measurement's: `gps_pos` m (N, E, D), `gps_vel` m/s (N, E, D),
-/// `baro` m (height), `mag` rad (heading).
+/// `baro` m (height), `mag` rad (heading fusion) or gauss (body FRD, 3-axis field fusion),
+/// `drag` m/s^2 (body x, y specific force).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct InnovationRecord {
     /// Measurement minus prediction, per axis.

@@ -16,6 +16,8 @@ use super::records::*;
 
 /// A topic name bound to its message type.
 pub struct Topic<M> {
+    /// Dense index of the topic, `0..COUNT` (the recorder's channel table).
+    pub id: u8,
     pub name: &'static str,
     /// Decimation for continuous signals; `None` keeps every message.
     pub max_rate_hz: Option<f64>,
@@ -23,8 +25,9 @@ pub struct Topic<M> {
 }
 
 impl<M> Topic<M> {
-    pub const fn new(name: &'static str) -> Self {
+    pub const fn new(id: u8, name: &'static str) -> Self {
         Self {
+            id,
             name,
             max_rate_hz: None,
             _message: PhantomData,
@@ -55,58 +58,64 @@ impl<M> fmt::Debug for Topic<M> {
 
 // Raw sensors, exactly as received, every sample.
 /// Batched: see [`ImuBatchRecord`] and [`super::FlightRecorder::record_imu`].
-pub const IMU: Topic<ImuBatchRecord> = Topic::new("/sensors/imu");
-pub const GPS: Topic<GpsRecord> = Topic::new("/sensors/gps");
+pub const IMU: Topic<ImuBatchRecord> = Topic::new(0, "/sensors/imu");
+pub const GPS: Topic<GpsRecord> = Topic::new(1, "/sensors/gps");
 /// Batched: see [`SampleBatch`] and [`super::FlightRecorder::record_baro`].
-pub const BARO: Topic<SampleBatch<BaroRecord>> = Topic::new("/sensors/baro");
+pub const BARO: Topic<SampleBatch<BaroRecord>> = Topic::new(2, "/sensors/baro");
 /// Batched: see [`SampleBatch`] and [`super::FlightRecorder::record_mag`].
-pub const MAG: Topic<SampleBatch<MagRecord>> = Topic::new("/sensors/mag");
+pub const MAG: Topic<SampleBatch<MagRecord>> = Topic::new(3, "/sensors/mag");
 
 // Estimator.
 pub const ESTIMATOR_STATE: Topic<EstimatorStateRecord> =
-    Topic::new("/estimator/state").at_most_hz(25.0);
+    Topic::new(4, "/estimator/state").at_most_hz(25.0);
 pub const INNOVATIONS_GPS_POS: Topic<InnovationRecord> =
-    Topic::new("/estimator/innovations/gps_pos");
+    Topic::new(5, "/estimator/innovations/gps_pos");
 pub const INNOVATIONS_GPS_VEL: Topic<InnovationRecord> =
-    Topic::new("/estimator/innovations/gps_vel");
-pub const INNOVATIONS_BARO: Topic<InnovationRecord> = Topic::new("/estimator/innovations/baro");
-pub const INNOVATIONS_MAG: Topic<InnovationRecord> = Topic::new("/estimator/innovations/mag");
+    Topic::new(6, "/estimator/innovations/gps_vel");
+pub const INNOVATIONS_BARO: Topic<InnovationRecord> = Topic::new(7, "/estimator/innovations/baro");
+pub const INNOVATIONS_MAG: Topic<InnovationRecord> = Topic::new(8, "/estimator/innovations/mag");
+/// Rotor-drag fusion (specific force along body x and y explained by the air-relative velocity).
+pub const INNOVATIONS_DRAG: Topic<InnovationRecord> = Topic::new(30, "/estimator/innovations/drag");
 
 // Control cascade.
 pub const SETPOINT_POSITION: Topic<PositionSetpointRecord> =
-    Topic::new("/setpoint/position").at_most_hz(25.0);
+    Topic::new(9, "/setpoint/position").at_most_hz(25.0);
 pub const SETPOINT_VELOCITY: Topic<VelocitySetpointRecord> =
-    Topic::new("/setpoint/velocity").at_most_hz(25.0);
+    Topic::new(10, "/setpoint/velocity").at_most_hz(25.0);
 pub const SETPOINT_ATTITUDE: Topic<AttitudeSetpointRecord> =
-    Topic::new("/setpoint/attitude").at_most_hz(25.0);
+    Topic::new(11, "/setpoint/attitude").at_most_hz(25.0);
 pub const SETPOINT_RATES: Topic<RateSetpointRecord> =
-    Topic::new("/setpoint/rates").at_most_hz(10.0);
+    Topic::new(12, "/setpoint/rates").at_most_hz(10.0);
 pub const THRUST_TORQUE: Topic<ThrustTorqueRecord> =
-    Topic::new("/control/thrust_torque").at_most_hz(10.0);
-pub const MOTORS: Topic<MotorsRecord> = Topic::new("/actuators/motors").at_most_hz(25.0);
+    Topic::new(13, "/control/thrust_torque").at_most_hz(10.0);
+pub const MOTORS: Topic<MotorsRecord> = Topic::new(14, "/actuators/motors").at_most_hz(25.0);
 
 // Vehicle, mission, navigation, ground station.
-pub const VEHICLE_STATUS: Topic<VehicleStatusRecord> = Topic::new("/vehicle/status");
-pub const FAILSAFE: Topic<FailsafeRecord> = Topic::new("/vehicle/failsafe");
+pub const VEHICLE_STATUS: Topic<VehicleStatusRecord> = Topic::new(15, "/vehicle/status");
+pub const FAILSAFE: Topic<FailsafeRecord> = Topic::new(16, "/vehicle/failsafe");
 pub const MISSION_PROGRESS: Topic<MissionProgressRecord> =
-    Topic::new("/mission/progress").at_most_hz(5.0);
-pub const MISSION_EVENTS: Topic<MissionEventRecord> = Topic::new("/mission/events");
+    Topic::new(17, "/mission/progress").at_most_hz(5.0);
+pub const MISSION_EVENTS: Topic<MissionEventRecord> = Topic::new(18, "/mission/events");
 pub const CROSS_TRACK: Topic<CrossTrackRecord> =
-    Topic::new("/navigation/cross_track").at_most_hz(10.0);
-pub const LOG: Topic<Log> = Topic::new("/log");
-pub const GCS_COMMANDS: Topic<GcsCommandRecord> = Topic::new("/gcs/commands");
-pub const PARAMETERS: Topic<ParameterRecord> = Topic::new("/parameters");
+    Topic::new(19, "/navigation/cross_track").at_most_hz(10.0);
+pub const LOG: Topic<Log> = Topic::new(20, "/log");
+pub const GCS_COMMANDS: Topic<GcsCommandRecord> = Topic::new(21, "/gcs/commands");
+pub const PARAMETERS: Topic<ParameterRecord> = Topic::new(22, "/parameters");
 
 // Ground truth.
-pub const TRUTH: Topic<TruthStateRecord> = Topic::new("/truth/state").at_most_hz(25.0);
+pub const TRUTH: Topic<TruthStateRecord> = Topic::new(23, "/truth/state").at_most_hz(25.0);
 
 // Foxglove's well-known schemas, for its Map and 3D panels.
-pub const LOCATION: Topic<LocationFix> = Topic::new("/location");
-pub const LOCATION_ESTIMATE: Topic<LocationFix> = Topic::new("/location/estimate").at_most_hz(5.0);
-pub const POSE_ESTIMATE: Topic<PoseInFrame> = Topic::new("/pose/estimate").at_most_hz(10.0);
-pub const POSE_TRUTH: Topic<PoseInFrame> = Topic::new("/pose/truth").at_most_hz(10.0);
-pub const TF: Topic<FrameTransform> = Topic::new("/tf").at_most_hz(10.0);
-pub const SCENE_MISSION: Topic<SceneUpdate> = Topic::new("/scene/mission");
+pub const LOCATION: Topic<LocationFix> = Topic::new(24, "/location");
+pub const LOCATION_ESTIMATE: Topic<LocationFix> =
+    Topic::new(25, "/location/estimate").at_most_hz(5.0);
+pub const POSE_ESTIMATE: Topic<PoseInFrame> = Topic::new(26, "/pose/estimate").at_most_hz(10.0);
+pub const POSE_TRUTH: Topic<PoseInFrame> = Topic::new(27, "/pose/truth").at_most_hz(10.0);
+pub const TF: Topic<FrameTransform> = Topic::new(28, "/tf").at_most_hz(10.0);
+pub const SCENE_MISSION: Topic<SceneUpdate> = Topic::new(29, "/scene/mission");
+
+/// Number of topics: every [`Topic::id`] is below it.
+pub const COUNT: usize = 31;
 
 /// Every topic name with its schema name, in the order above (for docs, checks and tests).
 pub fn all() -> Vec<(&'static str, &'static str)> {
@@ -124,6 +133,7 @@ pub fn all() -> Vec<(&'static str, &'static str)> {
         e(INNOVATIONS_GPS_VEL),
         e(INNOVATIONS_BARO),
         e(INNOVATIONS_MAG),
+        e(INNOVATIONS_DRAG),
         e(SETPOINT_POSITION),
         e(SETPOINT_VELOCITY),
         e(SETPOINT_ATTITUDE),
@@ -149,9 +159,62 @@ pub fn all() -> Vec<(&'static str, &'static str)> {
 }
 
 /// The innovation topics with the sensor name the review reports them under.
-pub const INNOVATION_TOPICS: [(&str, Topic<InnovationRecord>); 4] = [
+pub const INNOVATION_TOPICS: [(&str, Topic<InnovationRecord>); 5] = [
     ("gps_pos", INNOVATIONS_GPS_POS),
     ("gps_vel", INNOVATIONS_GPS_VEL),
     ("baro", INNOVATIONS_BARO),
     ("mag", INNOVATIONS_MAG),
+    ("drag", INNOVATIONS_DRAG),
 ];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The ids index the recorder's channel table: one per topic, all below [`COUNT`].
+    #[test]
+    fn topic_ids_are_distinct_and_below_count() {
+        macro_rules! ids {
+            ($($t:expr),* $(,)?) => { vec![$(($t.id, $t.name)),*] };
+        }
+        let mut v = ids![
+            IMU,
+            GPS,
+            BARO,
+            MAG,
+            ESTIMATOR_STATE,
+            INNOVATIONS_GPS_POS,
+            INNOVATIONS_GPS_VEL,
+            INNOVATIONS_BARO,
+            INNOVATIONS_MAG,
+            INNOVATIONS_DRAG,
+            SETPOINT_POSITION,
+            SETPOINT_VELOCITY,
+            SETPOINT_ATTITUDE,
+            SETPOINT_RATES,
+            THRUST_TORQUE,
+            MOTORS,
+            VEHICLE_STATUS,
+            FAILSAFE,
+            MISSION_PROGRESS,
+            MISSION_EVENTS,
+            CROSS_TRACK,
+            LOG,
+            GCS_COMMANDS,
+            PARAMETERS,
+            TRUTH,
+            LOCATION,
+            LOCATION_ESTIMATE,
+            POSE_ESTIMATE,
+            POSE_TRUTH,
+            TF,
+            SCENE_MISSION,
+        ];
+        assert_eq!(v.len(), all().len(), "every topic of all() is listed here");
+        assert_eq!(v.len(), COUNT);
+        v.sort();
+        for (i, (id, name)) in v.iter().enumerate() {
+            assert_eq!(usize::from(*id), i, "{name}");
+        }
+    }
+}
