@@ -71,6 +71,11 @@ pub const ACCEPTANCE_RADIUS_M: f64 = 0.3;
 const MAX_PENDING_EVENTS: usize = 10_000;
 /// The flight mode reported before any is known: the vehicle's HEARTBEAT says PX4 Hold.
 const INITIAL_MODE: &str = "AUTO.LOITER";
+/// zstd input per frame at most ([`RecorderOptions::compress_slice_bytes`]), about 18 frames'
+/// worth: each slice is one zstd block (about 45 us here), so smaller slices spread the work
+/// thinner but cost ratio and instructions (4 kB: +6 % size, +18 % logging instructions; whole
+/// chunks: 1 MB compressed in one 5 ms stall). See docs/NOTES.md.
+pub const DEFAULT_COMPRESS_SLICE_BYTES: usize = 8192;
 /// Frames per batch handed to the worker.
 pub const BATCH_FRAMES: usize = 25;
 /// A batch is handed over at least this often (wall clock), for flights at real-time speed.
@@ -102,6 +107,7 @@ impl FlightLogConfig {
             dir: dir.into(),
             recorder: RecorderOptions {
                 compression_level: 1,
+                compress_slice_bytes: DEFAULT_COMPRESS_SLICE_BYTES,
                 ..RecorderOptions::default()
             },
             ground_after_disarm_s: DEFAULT_GROUND_AFTER_DISARM_S,
@@ -256,6 +262,11 @@ struct OpenLog {
     ever_armed: bool,
     disarmed_at_us: Option<u64>,
     home_written: bool,
+    /// The latest frame's cascade output and time, recorded with the next frame: on the
+    /// frames where the 25 Hz and 10 Hz slots open, this splits the work over two frames, so
+    /// each fits better in the flight loop's wait for the simulator (times and values are
+    /// the frame's own).
+    cascade_due: Option<(u64, StepOutput)>,
 }
 
 /// What does not change during a run, taken from the autopilot at the first step.
@@ -762,7 +773,10 @@ impl Files {
             }
             self.publish();
         }
-        if let Err(e) = self.record_step(t, snap) {
+        if let Err(e) = self
+            .record_step(t, snap)
+            .and_then(|()| self.open.as_mut().map_or(Ok(()), |o| o.rec.end_frame()))
+        {
             self.fail(e);
             return;
         }
@@ -872,6 +886,7 @@ impl Files {
             ever_armed: false,
             disarmed_at_us: None,
             home_written: snap.local.is_some(),
+            cascade_due: None,
         });
 
         let why = self
@@ -932,6 +947,9 @@ impl Files {
         let Some(mut o) = self.open.take() else {
             return;
         };
+        if let Some((tp, prev)) = o.cascade_due.take() {
+            let _ = Self::record_cascade(&mut o.rec, tp, &prev);
+        }
         let t = o.event_floor_us.max(self.last_step_us.unwrap_or(0));
         let _ = o.rec.record(
             topics::LOG,
@@ -1144,53 +1162,18 @@ impl Files {
                 }
             }
 
-            // The cascade, top to bottom.
-            if let Some(g) = &out.guidance {
-                if rec.wants(topics::SETPOINT_POSITION, t) {
-                    rec.record(
-                        topics::SETPOINT_POSITION,
-                        t,
-                        &PositionSetpointRecord::new(&g.setpoint).with_scored(g.scored),
-                    )?;
-                }
+            // The cascade, top to bottom: the previous frame's (see `OpenLog::cascade_due`).
+            if let Some((tp, prev)) = o.cascade_due.take() {
+                Self::record_cascade(&mut o.rec, tp, &prev)?;
             }
-            if let Some(st) = &out.stages {
-                if rec.wants(topics::SETPOINT_VELOCITY, t) {
-                    rec.record(
-                        topics::SETPOINT_VELOCITY,
-                        t,
-                        &VelocitySetpointRecord::new(&st.velocity),
-                    )?;
-                }
-                if rec.wants(topics::SETPOINT_ATTITUDE, t) {
-                    rec.record(
-                        topics::SETPOINT_ATTITUDE,
-                        t,
-                        &AttitudeSetpointRecord::new(&st.attitude),
-                    )?;
-                }
-                if let Some(r) = &st.rates {
-                    if rec.wants(topics::SETPOINT_RATES, t) {
-                        rec.record(topics::SETPOINT_RATES, t, &RateSetpointRecord::new(r))?;
-                    }
-                }
-            }
-            if let Some(w) = &out.wrench {
-                if rec.wants(topics::THRUST_TORQUE, t) {
-                    rec.record(topics::THRUST_TORQUE, t, &ThrustTorqueRecord::new(w))?;
-                }
-            }
-            if rec.wants(topics::MOTORS, t) {
-                rec.record(topics::MOTORS, t, &MotorsRecord::new(&out.motors))?;
-            }
+            o.cascade_due = Some((t, *out));
         }
 
         // Commander: status and arming.
         let phase = out.guidance.map(|g| g.phase);
-        let state_source = self.info.as_ref().map(|i| i.state_source.to_string());
+        let state_source = || self.info.as_ref().map(|i| i.state_source.to_string());
         let flight_status = status_name(snap.status);
-        let scenario = self.info.as_ref().and_then(|i| i.scenario.clone());
-        let scenario_flight = scenario.is_some();
+        let scenario_flight = self.info.as_ref().is_some_and(|i| i.scenario.is_some());
         let mut mode_changed = false;
         if scenario_flight && !self.mode_from_events {
             let m = if snap.armed {
@@ -1211,14 +1194,18 @@ impl Files {
                 (false, true) => "scenario complete, landed",
                 (_, false) => "commander",
             };
+            let state_source = state_source();
             if snap.armed {
-                if let (Some((name, legs)), Some(nav)) = (&scenario, &out.nav) {
+                let scenario = self.info.as_ref().and_then(|i| i.scenario.as_ref());
+                if let (Some((name, legs)), Some(nav)) = (scenario, &out.nav) {
+                    let name = *name;
                     self.scenario = Some(ScenarioTrack::new(legs, nav.pos_ned_m));
                     self.write_scenario_scene(t, name)?;
                 }
             }
-            self.set_armed(t, snap.armed, reason, state_source.clone())?;
+            self.set_armed(t, snap.armed, reason, state_source)?;
         } else if mode_changed || status_changed {
+            let state_source = state_source();
             self.write_status(t, state_source)?;
         }
         if mode_changed {
@@ -1229,6 +1216,53 @@ impl Files {
         // The core reports no guidance once the scenario is done: landed and disarmed.
         let phase = phase.or((snap.status == FlightStatus::Landed).then_some(Phase::Done));
         self.record_scenario_progress(t, phase, out)
+    }
+
+    /// The control cascade's records of one frame (setpoints at every stage, wrench, motors).
+    fn record_cascade(
+        rec: &mut FlightRecorder,
+        t: u64,
+        out: &StepOutput,
+    ) -> Result<(), RecorderError> {
+        if let Some(g) = &out.guidance {
+            if rec.wants(topics::SETPOINT_POSITION, t) {
+                rec.record(
+                    topics::SETPOINT_POSITION,
+                    t,
+                    &PositionSetpointRecord::new(&g.setpoint).with_scored(g.scored),
+                )?;
+            }
+        }
+        if let Some(st) = &out.stages {
+            if rec.wants(topics::SETPOINT_VELOCITY, t) {
+                rec.record(
+                    topics::SETPOINT_VELOCITY,
+                    t,
+                    &VelocitySetpointRecord::new(&st.velocity),
+                )?;
+            }
+            if rec.wants(topics::SETPOINT_ATTITUDE, t) {
+                rec.record(
+                    topics::SETPOINT_ATTITUDE,
+                    t,
+                    &AttitudeSetpointRecord::new(&st.attitude),
+                )?;
+            }
+            if let Some(r) = &st.rates {
+                if rec.wants(topics::SETPOINT_RATES, t) {
+                    rec.record(topics::SETPOINT_RATES, t, &RateSetpointRecord::new(r))?;
+                }
+            }
+        }
+        if let Some(w) = &out.wrench {
+            if rec.wants(topics::THRUST_TORQUE, t) {
+                rec.record(topics::THRUST_TORQUE, t, &ThrustTorqueRecord::new(w))?;
+            }
+        }
+        if rec.wants(topics::MOTORS, t) {
+            rec.record(topics::MOTORS, t, &MotorsRecord::new(&out.motors))?;
+        }
+        Ok(())
     }
 
     fn record_sensors(

@@ -152,7 +152,17 @@ fn batch_flight(
     let start = Instant::now();
     let mut sim = Simulation::from_vehicle(&doc, config.clone())?;
     let mut ap = Autopilot::new(&doc, None, None, Some(config.home), Some(scenario))?;
-    let mut logger = FlightLogger::with_config(log_dir.map(|d| FlightLogConfig::new(d, &doc.name)));
+    let mut logger = FlightLogger::with_config(log_dir.map(|d| {
+        let mut c = FlightLogConfig::new(d, &doc.name);
+        if let Some(b) = std::env::var("SITL_BENCH_SLICE")
+            .ok()
+            .and_then(|v| v.parse().ok())
+        {
+            c.recorder.compress_slice_bytes = b;
+        }
+        c
+    }));
+    let mut frame_ns: Vec<u64> = Vec::with_capacity(1 << 20);
     while sim.time_s() < 3600.0 && ap.status() != FlightStatus::Landed {
         let f = sim.frame().clone();
         let input = StepInput {
@@ -161,10 +171,40 @@ fn batch_flight(
             truth: Some(&f.truth),
         };
         let out = ap.step(&input);
+        let t0 = Instant::now();
         logger.on_step(&input, &out, &ap);
+        if logger.enabled() {
+            frame_ns.push(t0.elapsed().as_nanos() as u64);
+        }
         sim.advance(&out.command.motors);
     }
     let paths = logger.finish().iter().map(|l| l.path.clone()).collect();
+    if !frame_ns.is_empty() {
+        let n = frame_ns.len();
+        let sum: u64 = frame_ns.iter().sum();
+        if std::env::var_os("SITL_BENCH_FRAMES").is_some() {
+            let mut idx: Vec<usize> = (0..n).collect();
+            idx.sort_by_key(|&i| std::cmp::Reverse(frame_ns[i]));
+            for &i in idx.iter().take(80) {
+                eprint!("{}:{:.0} ", i, frame_ns[i] as f64 / 1e3);
+            }
+            eprintln!();
+        }
+        frame_ns.sort_unstable();
+        let p = |q: f64| frame_ns[((n as f64 - 1.0) * q) as usize] as f64 / 1e3;
+        let over = |us: f64| {
+            frame_ns
+                .iter()
+                .filter(|&&x| x as f64 > us * 1e3)
+                .map(|&x| x as f64 / 1e3 - us)
+                .sum::<f64>()
+                / n as f64
+        };
+        eprintln!(
+            "logger per frame: mean {:.2} us, p50 {:.2}, p90 {:.2}, p99 {:.2}, p99.9 {:.2}, max {:.1} us; time beyond 10/20 us per frame: {:.2}/{:.2} us",
+            sum as f64 / n as f64 / 1e3, p(0.5), p(0.9), p(0.99), p(0.999), p(1.0), over(10.0), over(20.0)
+        );
+    }
     Ok((sim.time_s(), start.elapsed().as_secs_f64(), paths))
 }
 
@@ -369,9 +409,15 @@ async fn main() -> Result<()> {
         let dir = scratch("batch-only");
         let scenario = Scenario::builtin(&args.scenario).map_err(anyhow::Error::msg)?;
         let log = (mode == "log").then_some(dir.as_path());
-        let (sim_s, wall_s, _) = batch_flight(&args.vehicle, scenario, log)?;
+        let (sim_s, wall_s, paths) = batch_flight(&args.vehicle, scenario, log)?;
         println!("{sim_s:.1} s simulated in {wall_s:.3} s wall ({mode})");
-        let _ = std::fs::remove_dir_all(&dir);
+        if std::env::var_os("SITL_BENCH_KEEP_LOGS").is_some() {
+            for p in &paths {
+                println!("kept {}", p.display());
+            }
+        } else {
+            let _ = std::fs::remove_dir_all(&dir);
+        }
         return Ok(());
     }
     if args.log_compare {
