@@ -71,11 +71,12 @@ pub const ACCEPTANCE_RADIUS_M: f64 = 0.3;
 const MAX_PENDING_EVENTS: usize = 10_000;
 /// The flight mode reported before any is known: the vehicle's HEARTBEAT says PX4 Hold.
 const INITIAL_MODE: &str = "AUTO.LOITER";
-/// zstd input per frame at most ([`RecorderOptions::compress_slice_bytes`]), about 18 frames'
-/// worth: each slice is one zstd block (about 45 us here), so smaller slices spread the work
-/// thinner but cost ratio and instructions (4 kB: +6 % size, +18 % logging instructions; whole
-/// chunks: 1 MB compressed in one 5 ms stall). See docs/NOTES.md.
-pub const DEFAULT_COMPRESS_SLICE_BYTES: usize = 8192;
+/// zstd input per frame at most ([`RecorderOptions::compress_slice_bytes`]), about 36 frames'
+/// worth: each slice is one zstd block (roughly 90 us here). Smaller slices spread the work
+/// thinner but cost ratio and instructions (8 kB: +3 % size, 4 kB: +6 % size and +18 % logging
+/// instructions), and the 2 MB per flight minute budget has no room for them; whole chunks
+/// mean one 5 ms stall per 1 MB. See docs/NOTES.md.
+pub const DEFAULT_COMPRESS_SLICE_BYTES: usize = 16 * 1024;
 /// Frames per batch handed to the worker.
 pub const BATCH_FRAMES: usize = 25;
 /// A batch is handed over at least this often (wall clock), for flights at real-time speed.

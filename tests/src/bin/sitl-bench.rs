@@ -299,9 +299,11 @@ async fn log_compare(args: &Args) -> Result<()> {
     );
     let (mut thread, mut inline, mut off, mut per_min) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut hashes = Vec::new();
     for i in 0..args.runs {
         for logging in [Logging::Inline, Logging::Thread, Logging::Off] {
             let (s, bytes) = two_process(args, &format!("{i}-{logging:?}"), logging).await?;
+            hashes.push(s.truth_hash.clone());
             println!(
                 "  run {} log {:7}: {:.1} s simulated in {:.3} s wall = {:.0}x{}",
                 i + 1,
@@ -329,6 +331,16 @@ async fn log_compare(args: &Args) -> Result<()> {
             }
         }
     }
+    // The flight must not depend on its log: one truth hash for every run.
+    ensure!(
+        hashes.iter().all(|h| h.is_some() && *h == hashes[0]),
+        "the truth hash differs between runs: {hashes:?}"
+    );
+    println!(
+        "determinism: all {} flights (log inline, thread, off) have truth hash {}",
+        hashes.len(),
+        hashes[0].as_deref().unwrap_or("-")
+    );
     // Each triple ran back to back, so its ratios are less exposed to the load changing.
     let ratio = |on: &[f64]| median(on.iter().zip(&off).map(|(a, b)| a / b - 1.0).collect());
     let m_off = median(off.clone());
