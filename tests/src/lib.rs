@@ -53,6 +53,8 @@ pub struct LaunchOptions {
     /// lockstep from "ready to arm" until it is armed (`--hold-for-arm`), so the flight repeats
     /// bit for bit.
     pub scripted_arming: bool,
+    /// More arguments for the autopilot (benchmarks).
+    pub autopilot_args: Vec<String>,
 }
 
 /// The launcher's summary: a public interface (scripts and CI read it); keys are only added.
@@ -307,6 +309,7 @@ pub async fn launch(
         }
         None => ap_args.push("--no-log".into()),
     }
+    ap_args.extend(opts.autopilot_args.iter().cloned());
     let mut ap = match spawn(&opts.bin_dir.join("autopilot"), &ap_args, Stdio::inherit()) {
         Ok(c) => Proc::new(c),
         Err(e) => {

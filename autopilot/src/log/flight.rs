@@ -24,11 +24,16 @@
 //! (status, log, mission, commands, parameters, failsafes), so a ground-station event that
 //! reads a slightly older simulation time cannot make a topic's time go back.
 //!
-//! Threading: the calls only copy what the step published (a [`Snapshot`] of plain values,
-//! about 1.5 kB) into a batch; a worker thread (`flight-log`) builds the records, serializes,
-//! compresses and writes. The flight loop thus pays well under a microsecond per frame, and a
-//! full queue (a worker far behind) slows the flight instead of growing memory. A killed process
-//! loses the batch in transit (at most [`BATCH_FRAMES`] frames) beyond the recorder's last flush.
+//! Threading ([`FlightLogConfig::background`]): each step is first copied into a [`Snapshot`] of
+//! plain values (about 1.5 kB). By default the snapshot is logged right away in the caller's
+//! thread (records, JSON, zstd, file): the node calls [`FlightLogger::on_step`] after answering
+//! the frame, so this overlaps with the simulator computing the next one. With `background`, a
+//! `flight-log` thread does all of that from batches of [`BATCH_FRAMES`] snapshots; the caller
+//! then pays about 600 instructions per frame, a full queue (a worker far behind) slows the
+//! flight instead of growing memory, and a killed process also loses the batch in transit. The
+//! thread pays off where a core is free; on a 2-core machine whose both cores the lockstep pair
+//! keeps busy (both processes spin while waiting) its work comes straight out of the lockstep's
+//! time, and inline logging cost less (see `sitl-bench --log-compare`).
 //!
 //! A write error (disk full...) is printed once and stops logging for the rest of the process;
 //! it never stops the flight.
@@ -67,6 +72,12 @@ pub const ACCEPTANCE_RADIUS_M: f64 = 0.3;
 const MAX_PENDING_EVENTS: usize = 10_000;
 /// The flight mode reported before any is known: the vehicle's HEARTBEAT says PX4 Hold.
 const INITIAL_MODE: &str = "AUTO.LOITER";
+/// zstd input per frame at most ([`RecorderOptions::compress_slice_bytes`]), about 36 frames'
+/// worth: each slice is one zstd block (roughly 90 us here). Smaller slices spread the work
+/// thinner but cost ratio and instructions (8 kB: +3 % size, 4 kB: +6 % size and +18 % logging
+/// instructions), and the 2 MB per flight minute budget has no room for them; whole chunks
+/// mean one 5 ms stall per 1 MB. See docs/NOTES.md.
+pub const DEFAULT_COMPRESS_SLICE_BYTES: usize = 16 * 1024;
 /// Frames per batch handed to the worker.
 pub const BATCH_FRAMES: usize = 25;
 /// A batch is handed over at least this often (wall clock), for flights at real-time speed.
@@ -87,6 +98,9 @@ pub struct FlightLogConfig {
     /// More metadata (`seed`, `wind`, the command line...); a numeric `seed` also fills
     /// [`FlightMetadata::seed`].
     pub extra_metadata: BTreeMap<String, String>,
+    /// Log on a `flight-log` thread of its own (true) or in the caller's thread, right in
+    /// [`FlightLogger::on_step`] (false, the default: see the module docs).
+    pub background: bool,
 }
 
 impl FlightLogConfig {
@@ -95,11 +109,13 @@ impl FlightLogConfig {
             dir: dir.into(),
             recorder: RecorderOptions {
                 compression_level: 1,
+                compress_slice_bytes: DEFAULT_COMPRESS_SLICE_BYTES,
                 ..RecorderOptions::default()
             },
             ground_after_disarm_s: DEFAULT_GROUND_AFTER_DISARM_S,
             vehicle: vehicle.into(),
             extra_metadata: BTreeMap::new(),
+            background: false,
         }
     }
 }
@@ -265,6 +281,11 @@ struct OpenLog {
     ever_armed: bool,
     disarmed_at_us: Option<u64>,
     home_written: bool,
+    /// The latest frame's cascade output and time, recorded with the next frame: on the
+    /// frames where the 25 Hz and 10 Hz slots open, this splits the work over two frames, so
+    /// each fits better in the flight loop's wait for the simulator (times and values are
+    /// the frame's own).
+    cascade_due: Option<(u64, StepOutput)>,
 }
 
 /// What does not change during a run, taken from the autopilot at the first step.
@@ -361,9 +382,11 @@ struct Shared {
     written: Vec<LoggedFlight>,
 }
 
-/// The worker thread and the batch being filled.
+/// The worker thread and the batch being filled; or, inline, the files themselves.
 #[derive(Debug)]
 struct Worker {
+    /// Logging in the flight loop's thread ([`FlightLogConfig::background`] false).
+    inline: Option<Box<Files>>,
     tx: Option<SyncSender<Vec<Item>>>,
     batch: Vec<Item>,
     frames_in_batch: usize,
@@ -579,7 +602,9 @@ impl FlightLogger {
     /// so a slow or paused flight still reaches the disk; the worker flushes the file every 2 s).
     pub fn poll(&mut self) {
         if let Some(w) = self.worker.as_mut() {
-            if !w.batch.is_empty() && w.last_send.elapsed() >= BATCH_MAX_AGE {
+            if let Some(files) = &mut w.inline {
+                files.poll();
+            } else if !w.batch.is_empty() && w.last_send.elapsed() >= BATCH_MAX_AGE {
                 w.send();
             }
         }
@@ -598,13 +623,26 @@ impl FlightLogger {
 
 impl Worker {
     fn start(config: FlightLogConfig) -> std::io::Result<Self> {
-        let (tx, rx) = mpsc::sync_channel::<Vec<Item>>(QUEUE_BATCHES);
         let shared = Arc::new(Mutex::new(Shared::default()));
+        let background = config.background;
         let files = Files::new(config, Arc::clone(&shared));
+        if !background {
+            return Ok(Self {
+                inline: Some(Box::new(files)),
+                tx: None,
+                batch: Vec::new(),
+                frames_in_batch: 0,
+                last_send: Instant::now(),
+                thread: None,
+                shared,
+            });
+        }
+        let (tx, rx) = mpsc::sync_channel::<Vec<Item>>(QUEUE_BATCHES);
         let thread = std::thread::Builder::new()
             .name("flight-log".into())
             .spawn(move || files.run(rx))?;
         Ok(Self {
+            inline: None,
             tx: Some(tx),
             batch: Vec::with_capacity(BATCH_FRAMES + 8),
             frames_in_batch: 0,
@@ -615,7 +653,10 @@ impl Worker {
     }
 
     fn push(&mut self, item: Item) {
-        self.batch.push(item);
+        match &mut self.inline {
+            Some(files) => files.handle(item),
+            None => self.batch.push(item),
+        }
     }
 
     fn send(&mut self) {
@@ -642,6 +683,10 @@ impl Worker {
     }
 
     fn finish(mut self) -> Vec<LoggedFlight> {
+        if let Some(mut files) = self.inline.take() {
+            files.close("the autopilot stopped", true);
+            files.publish();
+        }
         self.send();
         drop(self.tx.take());
         if let Some(t) = self.thread.take() {
@@ -656,6 +701,9 @@ impl Worker {
 
 impl Drop for Worker {
     fn drop(&mut self) {
+        if let Some(mut files) = self.inline.take() {
+            files.close("the autopilot stopped", true);
+        }
         self.send();
         drop(self.tx.take());
         if let Some(t) = self.thread.take() {
@@ -694,15 +742,7 @@ impl Files {
             match rx.recv_timeout(Duration::from_millis(250)) {
                 Ok(batch) => {
                     for item in batch {
-                        match item {
-                            Item::Info(i) => self.info = Some(*i),
-                            Item::Step(s) => self.on_step(&s),
-                            Item::Event(t, e) => self.on_event(t, e),
-                            Item::Sync(ack) => {
-                                self.publish();
-                                let _ = ack.send(());
-                            }
-                        }
+                        self.handle(item);
                     }
                     self.poll();
                 }
@@ -712,6 +752,18 @@ impl Files {
         }
         self.close("the autopilot stopped", true);
         self.publish();
+    }
+
+    fn handle(&mut self, item: Item) {
+        match item {
+            Item::Info(i) => self.info = Some(*i),
+            Item::Step(s) => self.on_step(&s),
+            Item::Event(t, e) => self.on_event(t, e),
+            Item::Sync(ack) => {
+                self.publish();
+                let _ = ack.send(());
+            }
+        }
     }
 
     /// Tells the flight loop which files exist.
@@ -746,7 +798,10 @@ impl Files {
             }
             self.publish();
         }
-        if let Err(e) = self.record_step(t, snap) {
+        if let Err(e) = self
+            .record_step(t, snap)
+            .and_then(|()| self.open.as_mut().map_or(Ok(()), |o| o.rec.end_frame()))
+        {
             self.fail(e);
             return;
         }
@@ -856,6 +911,7 @@ impl Files {
             ever_armed: false,
             disarmed_at_us: None,
             home_written: snap.local.is_some(),
+            cascade_due: None,
         });
 
         let why = self
@@ -916,6 +972,9 @@ impl Files {
         let Some(mut o) = self.open.take() else {
             return;
         };
+        if let Some((tp, prev)) = o.cascade_due.take() {
+            let _ = Self::record_cascade(&mut o.rec, tp, &prev);
+        }
         let t = o.event_floor_us.max(self.last_step_us.unwrap_or(0));
         let _ = o.rec.record(
             topics::LOG,
@@ -1128,53 +1187,18 @@ impl Files {
                 }
             }
 
-            // The cascade, top to bottom.
-            if let Some(g) = &out.guidance {
-                if rec.wants(topics::SETPOINT_POSITION, t) {
-                    rec.record(
-                        topics::SETPOINT_POSITION,
-                        t,
-                        &PositionSetpointRecord::new(&g.setpoint).with_scored(g.scored),
-                    )?;
-                }
+            // The cascade, top to bottom: the previous frame's (see `OpenLog::cascade_due`).
+            if let Some((tp, prev)) = o.cascade_due.take() {
+                Self::record_cascade(&mut o.rec, tp, &prev)?;
             }
-            if let Some(st) = &out.stages {
-                if rec.wants(topics::SETPOINT_VELOCITY, t) {
-                    rec.record(
-                        topics::SETPOINT_VELOCITY,
-                        t,
-                        &VelocitySetpointRecord::new(&st.velocity),
-                    )?;
-                }
-                if rec.wants(topics::SETPOINT_ATTITUDE, t) {
-                    rec.record(
-                        topics::SETPOINT_ATTITUDE,
-                        t,
-                        &AttitudeSetpointRecord::new(&st.attitude),
-                    )?;
-                }
-                if let Some(r) = &st.rates {
-                    if rec.wants(topics::SETPOINT_RATES, t) {
-                        rec.record(topics::SETPOINT_RATES, t, &RateSetpointRecord::new(r))?;
-                    }
-                }
-            }
-            if let Some(w) = &out.wrench {
-                if rec.wants(topics::THRUST_TORQUE, t) {
-                    rec.record(topics::THRUST_TORQUE, t, &ThrustTorqueRecord::new(w))?;
-                }
-            }
-            if rec.wants(topics::MOTORS, t) {
-                rec.record(topics::MOTORS, t, &MotorsRecord::new(&out.motors))?;
-            }
+            o.cascade_due = Some((t, *out));
         }
 
         // Commander: status and arming.
         let phase = out.guidance.map(|g| g.phase);
-        let state_source = self.info.as_ref().map(|i| i.state_source.to_string());
+        let state_source = || self.info.as_ref().map(|i| i.state_source.to_string());
         let flight_status = status_name(snap.status);
-        let scenario = self.info.as_ref().and_then(|i| i.scenario.clone());
-        let scenario_flight = scenario.is_some();
+        let scenario_flight = self.info.as_ref().is_some_and(|i| i.scenario.is_some());
         let mut mode_changed = false;
         if scenario_flight && !self.mode_from_events {
             let m = if snap.armed {
@@ -1195,14 +1219,18 @@ impl Files {
                 (false, true) => "scenario complete, landed",
                 (_, false) => "commander",
             };
+            let state_source = state_source();
             if snap.armed {
-                if let (Some((name, legs)), Some(nav)) = (&scenario, &out.nav) {
+                let scenario = self.info.as_ref().and_then(|i| i.scenario.as_ref());
+                if let (Some((name, legs)), Some(nav)) = (scenario, &out.nav) {
+                    let name = *name;
                     self.scenario = Some(ScenarioTrack::new(legs, nav.pos_ned_m));
                     self.write_scenario_scene(t, name)?;
                 }
             }
-            self.set_armed(t, snap.armed, reason, state_source.clone())?;
+            self.set_armed(t, snap.armed, reason, state_source)?;
         } else if mode_changed || status_changed {
+            let state_source = state_source();
             self.write_status(t, state_source)?;
         }
         if mode_changed {
@@ -1232,6 +1260,53 @@ impl Files {
             }
         }
         self.record_scenario_progress(t, phase, out)
+    }
+
+    /// The control cascade's records of one frame (setpoints at every stage, wrench, motors).
+    fn record_cascade(
+        rec: &mut FlightRecorder,
+        t: u64,
+        out: &StepOutput,
+    ) -> Result<(), RecorderError> {
+        if let Some(g) = &out.guidance {
+            if rec.wants(topics::SETPOINT_POSITION, t) {
+                rec.record(
+                    topics::SETPOINT_POSITION,
+                    t,
+                    &PositionSetpointRecord::new(&g.setpoint).with_scored(g.scored),
+                )?;
+            }
+        }
+        if let Some(st) = &out.stages {
+            if rec.wants(topics::SETPOINT_VELOCITY, t) {
+                rec.record(
+                    topics::SETPOINT_VELOCITY,
+                    t,
+                    &VelocitySetpointRecord::new(&st.velocity),
+                )?;
+            }
+            if rec.wants(topics::SETPOINT_ATTITUDE, t) {
+                rec.record(
+                    topics::SETPOINT_ATTITUDE,
+                    t,
+                    &AttitudeSetpointRecord::new(&st.attitude),
+                )?;
+            }
+            if let Some(r) = &st.rates {
+                if rec.wants(topics::SETPOINT_RATES, t) {
+                    rec.record(topics::SETPOINT_RATES, t, &RateSetpointRecord::new(r))?;
+                }
+            }
+        }
+        if let Some(w) = &out.wrench {
+            if rec.wants(topics::THRUST_TORQUE, t) {
+                rec.record(topics::THRUST_TORQUE, t, &ThrustTorqueRecord::new(w))?;
+            }
+        }
+        if rec.wants(topics::MOTORS, t) {
+            rec.record(topics::MOTORS, t, &MotorsRecord::new(&out.motors))?;
+        }
+        Ok(())
     }
 
     fn record_sensors(

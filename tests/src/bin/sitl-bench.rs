@@ -5,9 +5,11 @@
 //!   on (as the autopilot runs by default) unless `--no-log`;
 //! * the same flight in one process (pure simulator + pure autopilot, no sockets, no log).
 //!
-//! `--log-compare` instead measures what flight logging costs: two-process runs alternating
-//! logging on and off (median of each, and the change), the log's size per flight minute, and
-//! the review of a long flight (`--review-minutes`, flown in one process with the logger on).
+//! `--log-compare` instead measures what flight logging costs: the logger's cost per frame in
+//! one process; two-process runs in turn with the log inline (the default), on a thread of its
+//! own (`--log-thread`) and off (medians, medians of the back-to-back ratios, best runs); the
+//! log's size per flight minute; and the review of a long flight (`--review-minutes`, flown in
+//! one process with the logger on).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -58,8 +60,19 @@ fn scratch(tag: &str) -> PathBuf {
     std::env::temp_dir().join(format!("sitl-bench-{}-{tag}", std::process::id()))
 }
 
+/// How a two-process flight logs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Logging {
+    Off,
+    /// On a `flight-log` thread of the autopilot's (`--log-thread`).
+    Thread,
+    /// In the autopilot's flight loop (the default).
+    Inline,
+}
+
 /// One two-process flight; with `log` the flight log goes to a scratch directory.
-async fn two_process(args: &Args, tag: &str, log: bool) -> Result<(Summary, u64)> {
+async fn two_process(args: &Args, tag: &str, logging: Logging) -> Result<(Summary, u64)> {
+    let log = logging != Logging::Off;
     let work_dir = scratch(tag);
     let opts = LaunchOptions {
         scenario: Some(args.scenario.clone()),
@@ -73,6 +86,11 @@ async fn two_process(args: &Args, tag: &str, log: bool) -> Result<(Summary, u64)
         faults: vec![],
         timeout_s: 300.0,
         log_dir: log.then(|| work_dir.join("logs")),
+        autopilot_args: if logging == Logging::Thread {
+            vec!["--log-thread".into()]
+        } else {
+            vec![]
+        },
         work_dir: work_dir.clone(),
         bin_dir: sibling_binary_dir()?,
         gcs: Some(vec![]),
@@ -135,7 +153,17 @@ fn batch_flight(
     let start = Instant::now();
     let mut sim = Simulation::from_vehicle(&doc, config.clone())?;
     let mut ap = Autopilot::new(&doc, None, None, Some(config.home), Some(scenario))?;
-    let mut logger = FlightLogger::with_config(log_dir.map(|d| FlightLogConfig::new(d, &doc.name)));
+    let mut logger = FlightLogger::with_config(log_dir.map(|d| {
+        let mut c = FlightLogConfig::new(d, &doc.name);
+        if let Some(b) = std::env::var("SITL_BENCH_SLICE")
+            .ok()
+            .and_then(|v| v.parse().ok())
+        {
+            c.recorder.compress_slice_bytes = b;
+        }
+        c
+    }));
+    let mut frame_ns: Vec<u64> = Vec::with_capacity(1 << 20);
     while sim.time_s() < 3600.0 && ap.status() != FlightStatus::Landed {
         let f = sim.frame().clone();
         let input = StepInput {
@@ -144,10 +172,40 @@ fn batch_flight(
             truth: Some(&f.truth),
         };
         let out = ap.step(&input);
+        let t0 = Instant::now();
         logger.on_step(&input, &out, &ap);
+        if logger.enabled() {
+            frame_ns.push(t0.elapsed().as_nanos() as u64);
+        }
         sim.advance(&out.command.motors);
     }
     let paths = logger.finish().iter().map(|l| l.path.clone()).collect();
+    if !frame_ns.is_empty() {
+        let n = frame_ns.len();
+        let sum: u64 = frame_ns.iter().sum();
+        if std::env::var_os("SITL_BENCH_FRAMES").is_some() {
+            let mut idx: Vec<usize> = (0..n).collect();
+            idx.sort_by_key(|&i| std::cmp::Reverse(frame_ns[i]));
+            for &i in idx.iter().take(80) {
+                eprint!("{}:{:.0} ", i, frame_ns[i] as f64 / 1e3);
+            }
+            eprintln!();
+        }
+        frame_ns.sort_unstable();
+        let p = |q: f64| frame_ns[((n as f64 - 1.0) * q) as usize] as f64 / 1e3;
+        let over = |us: f64| {
+            frame_ns
+                .iter()
+                .filter(|&&x| x as f64 > us * 1e3)
+                .map(|&x| x as f64 / 1e3 - us)
+                .sum::<f64>()
+                / n as f64
+        };
+        eprintln!(
+            "logger per frame: mean {:.2} us, p50 {:.2}, p90 {:.2}, p99 {:.2}, p99.9 {:.2}, max {:.1} us; time beyond 10/20 us per frame: {:.2}/{:.2} us",
+            sum as f64 / n as f64 / 1e3, p(0.5), p(0.9), p(0.99), p(0.999), p(1.0), over(10.0), over(20.0)
+        );
+    }
     Ok((sim.time_s(), start.elapsed().as_secs_f64(), paths))
 }
 
@@ -161,7 +219,12 @@ async fn rtf(args: &Args) -> Result<()> {
     );
     let mut two = Vec::new();
     for i in 0..args.runs {
-        let (s, _) = two_process(args, &i.to_string(), !args.no_log).await?;
+        let logging = if args.no_log {
+            Logging::Off
+        } else {
+            Logging::Inline
+        };
+        let (s, _) = two_process(args, &i.to_string(), logging).await?;
         println!(
             "  two-process run {}: {:.1} s simulated in {:.3} s wall = {:.0}x",
             i + 1,
@@ -230,47 +293,77 @@ async fn log_compare(args: &Args) -> Result<()> {
         return Ok(());
     }
     println!(
-        "sitl-bench --log-compare: scenario {} on {}, two processes, --speed max, {} runs with \
-         the flight log and {} without, alternating",
-        args.scenario, args.vehicle, args.runs, args.runs
+        "sitl-bench --log-compare: scenario {} on {}, two processes, --speed max, {} runs each \
+         with the flight log inline (the default), on a thread of its own (--log-thread) and \
+         without, in turn",
+        args.scenario, args.vehicle, args.runs
     );
-    let (mut on, mut off, mut per_min) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut thread, mut inline, mut off, mut per_min) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut hashes = Vec::new();
     for i in 0..args.runs {
-        for log in [true, false] {
-            let (s, bytes) = two_process(args, &format!("{i}-{log}"), log).await?;
+        for logging in [Logging::Inline, Logging::Thread, Logging::Off] {
+            let (s, bytes) = two_process(args, &format!("{i}-{logging:?}"), logging).await?;
+            hashes.push(s.truth_hash.clone());
             println!(
-                "  run {} log {:3}: {:.1} s simulated in {:.3} s wall = {:.0}x{}",
+                "  run {} log {:7}: {:.1} s simulated in {:.3} s wall = {:.0}x{}",
                 i + 1,
-                if log { "on" } else { "off" },
+                format!("{logging:?}").to_lowercase(),
                 s.sim_time_s,
                 s.wall_time_s,
                 s.real_time_factor,
-                if log {
+                if logging == Logging::Off {
+                    String::new()
+                } else {
                     format!(
                         ", log {:.0} kB = {:.3} MB per flight minute",
                         bytes as f64 / 1e3,
                         bytes as f64 / 1e6 / (s.sim_time_s / 60.0)
                     )
-                } else {
-                    String::new()
                 }
             );
-            if log {
-                on.push(s.real_time_factor);
-                per_min.push(bytes as f64 / 1e6 / (s.sim_time_s / 60.0));
-            } else {
-                off.push(s.real_time_factor);
+            match logging {
+                Logging::Inline => {
+                    inline.push(s.real_time_factor);
+                    per_min.push(bytes as f64 / 1e6 / (s.sim_time_s / 60.0));
+                }
+                Logging::Thread => thread.push(s.real_time_factor),
+                Logging::Off => off.push(s.real_time_factor),
             }
         }
     }
-    // Each pair ran back to back, so its ratio is less exposed to the load changing.
-    let pairs: Vec<f64> = on.iter().zip(&off).map(|(a, b)| a / b).collect();
-    let (m_on, m_off) = (median(on), median(off));
+    // The flight must not depend on its log: one truth hash for every run.
+    ensure!(
+        hashes.iter().all(|h| h.is_some() && *h == hashes[0]),
+        "the truth hash differs between runs: {hashes:?}"
+    );
     println!(
-        "real-time factor: log on median {m_on:.0}x, off median {m_off:.0}x: {:+.1} % with the log; median of the {} pairs' ratios {:+.1} %",
-        (m_on / m_off - 1.0) * 100.0,
-        pairs.len(),
-        (median(pairs) - 1.0) * 100.0
+        "determinism: all {} flights (log inline, thread, off) have truth hash {}",
+        hashes.len(),
+        hashes[0].as_deref().unwrap_or("-")
+    );
+    // Each triple ran back to back, so its ratios are less exposed to the load changing.
+    let ratio = |on: &[f64]| median(on.iter().zip(&off).map(|(a, b)| a / b - 1.0).collect());
+    let m_off = median(off.clone());
+    // On a shared machine load only ever slows a run down: the best runs are the closest to
+    // an unloaded machine.
+    let best = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
+    println!(
+        "best runs: log off {:.0}x, log inline {:.0}x ({:+.1} %), log on its thread {:.0}x ({:+.1} %)",
+        best(&off),
+        best(&inline),
+        (best(&inline) / best(&off) - 1.0) * 100.0,
+        best(&thread),
+        (best(&thread) / best(&off) - 1.0) * 100.0
+    );
+    println!(
+        "real-time factor: log off median {m_off:.0}x; log inline median {:.0}x ({:+.1} %, median of paired ratios {:+.1} %); log on its thread median {:.0}x ({:+.1} %, paired {:+.1} %)",
+        median(inline.clone()),
+        (median(inline.clone()) / m_off - 1.0) * 100.0,
+        ratio(&inline) * 100.0,
+        median(thread.clone()),
+        (median(thread.clone()) / m_off - 1.0) * 100.0,
+        ratio(&thread) * 100.0,
     );
     println!(
         "log size: median {:.3} MB per flight minute",
@@ -329,9 +422,15 @@ async fn main() -> Result<()> {
         let dir = scratch("batch-only");
         let scenario = Scenario::builtin(&args.scenario).map_err(anyhow::Error::msg)?;
         let log = (mode == "log").then_some(dir.as_path());
-        let (sim_s, wall_s, _) = batch_flight(&args.vehicle, scenario, log)?;
+        let (sim_s, wall_s, paths) = batch_flight(&args.vehicle, scenario, log)?;
         println!("{sim_s:.1} s simulated in {wall_s:.3} s wall ({mode})");
-        let _ = std::fs::remove_dir_all(&dir);
+        if std::env::var_os("SITL_BENCH_KEEP_LOGS").is_some() {
+            for p in &paths {
+                println!("kept {}", p.display());
+            }
+        } else {
+            let _ = std::fs::remove_dir_all(&dir);
+        }
         return Ok(());
     }
     if args.log_compare {

@@ -172,6 +172,7 @@ async fn real_main() -> Result<i32> {
         data_dir: args.data_dir.clone(),
         log_dir,
         scripted_arming: args.mission.is_some(),
+        autopilot_args: vec![],
     };
     let flown = std::sync::Arc::new(std::sync::Mutex::new(None));
     let flown_by_client = flown.clone();
