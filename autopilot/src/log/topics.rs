@@ -97,7 +97,7 @@ pub const MISSION_PROGRESS: Topic<MissionProgressRecord> =
     Topic::new(17, "/mission/progress").at_most_hz(5.0);
 pub const MISSION_EVENTS: Topic<MissionEventRecord> = Topic::new(18, "/mission/events");
 pub const CROSS_TRACK: Topic<CrossTrackRecord> =
-    Topic::new(19, "/navigation/cross_track").at_most_hz(25.0);
+    Topic::new(19, "/navigation/cross_track").at_most_hz(10.0);
 pub const LOG: Topic<Log> = Topic::new(20, "/log");
 pub const GCS_COMMANDS: Topic<GcsCommandRecord> = Topic::new(21, "/gcs/commands");
 pub const PARAMETERS: Topic<ParameterRecord> = Topic::new(22, "/parameters");
