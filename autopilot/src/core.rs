@@ -89,6 +89,17 @@ const LAND_CONFIRM_S: f64 = 0.5;
 const ARM_DELAY_S: f64 = 8.0;
 /// Climbing this far above the height where it armed means the vehicle has lifted off, m.
 const LIFTOFF_HEIGHT_M: f64 = 0.3;
+/// A landing descent below this height above the arming point counts as on the ground for the
+/// estimator (its drag model does not hold through ground effect and the touch-down), m.
+const LANDING_GROUND_HEIGHT_M: f64 = 1.0;
+
+/// Airborne for the estimator: lifted off, no ground contact, and not in the last metre of a
+/// landing.
+fn airborne(was: bool, contact: bool, landing: bool, down_m: f64, armed_down_m: f64) -> bool {
+    let height = armed_down_m - down_m;
+    let near_ground = landing && height < LANDING_GROUND_HEIGHT_M;
+    !contact && !near_ground && (was || height > LIFTOFF_HEIGHT_M)
+}
 
 impl LandDetector {
     /// Returns (ground contact, landed).
@@ -339,8 +350,13 @@ impl Autopilot {
         } else {
             (false, false)
         };
-        self.in_air =
-            !contact && (self.in_air || nav.pos_ned_m.z < self.armed_down_m - LIFTOFF_HEIGHT_M);
+        self.in_air = airborne(
+            self.in_air,
+            contact,
+            landing,
+            nav.pos_ned_m.z,
+            self.armed_down_m,
+        );
         let runner = self.runner.as_mut().expect("armed with a runner");
         let guidance = runner.update(t_s, landed);
         self.last_guidance_phase = Some(guidance.phase);
@@ -449,8 +465,13 @@ impl Autopilot {
             self.armed_down_m = nav.pos_ned_m.z;
         }
         self.in_air = self.armed
-            && !contact
-            && (self.in_air || nav.pos_ned_m.z < self.armed_down_m - LIFTOFF_HEIGHT_M);
+            && airborne(
+                self.in_air,
+                contact,
+                self.commander_landing,
+                nav.pos_ned_m.z,
+                self.armed_down_m,
+            );
         if was_armed && !self.armed {
             self.landed_at_s = Some(t_s);
         }

@@ -286,21 +286,11 @@ fn a_box_flight_leaves_one_log_that_reads_back_and_agrees_with_the_summary() {
     assert!(r["mission_completed_s"].is_number());
     assert!(r["cross_track"]["horizontal"]["max_abs"].as_f64().unwrap() < 1.0);
     assert!(r["parameters_at_start"].as_u64().unwrap() > 50);
-    // Known estimator issue, not the log's: the drag fusion still runs for a moment after
-    // touch-down (the in-air flag lags), where the ground pushes on the vehicle; its test ratio
-    // then tops 1 once (9 on this flight, 0.7 s before the end).
-    let anomalies: Vec<_> = r["anomalies"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|a| {
-            !a["detail"]
-                .as_str()
-                .unwrap_or("")
-                .starts_with("drag test ratio")
-        })
-        .collect();
-    assert!(anomalies.is_empty(), "{anomalies:?}");
+    assert!(
+        r["anomalies"].as_array().unwrap().is_empty(),
+        "{}",
+        r["anomalies"]
+    );
     assert_eq!(r["metadata"]["seed"], "1");
     assert_eq!(r["metadata"]["scenario"], "box");
     assert!(r["metadata"]["home"].as_str().unwrap().starts_with("47.39"));
