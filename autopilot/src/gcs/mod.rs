@@ -224,29 +224,23 @@ impl GcsServer {
         let notes = self.missions.tick(now);
         self.apply_mission_notes(notes, ap);
         for link in 0..self.links.len() {
-            for &(id, default_ms) in telemetry::DEFAULT_STREAMS {
-                let interval = match self.links[link].intervals.get(&id) {
-                    Some(Some(i)) => *i,
-                    Some(None) => continue,
-                    None => Duration::from_millis(default_ms),
-                };
-                let last = self.links[link].last_sent.get(&id).copied();
-                if last.is_some_and(|l| now.saturating_sub(l) < interval) {
-                    continue;
-                }
-                if let Some(m) = telemetry::build(id, ap, unix_us) {
-                    self.links[link].last_sent.insert(id, now);
-                    self.send(Dest::Link(link), m);
-                }
-            }
-            // Streams a client asked for that are not default ones.
-            let extra: Vec<(u32, Duration)> = self.links[link]
-                .intervals
+            // The default streams at their rates unless changed or stopped, then the streams a
+            // client asked for that are not default ones.
+            let l = &self.links[link];
+            let streams: Vec<(u32, Duration)> = telemetry::DEFAULT_STREAMS
                 .iter()
-                .filter(|(id, _)| telemetry::default_interval(**id).is_none())
-                .filter_map(|(id, i)| i.map(|i| (*id, i)))
+                .filter_map(|&(id, ms)| match l.intervals.get(&id) {
+                    Some(set) => set.map(|i| (id, i)),
+                    None => Some((id, Duration::from_millis(ms))),
+                })
+                .chain(
+                    l.intervals
+                        .iter()
+                        .filter(|(id, _)| telemetry::default_interval(**id).is_none())
+                        .filter_map(|(id, i)| i.map(|i| (*id, i))),
+                )
                 .collect();
-            for (id, interval) in extra {
+            for (id, interval) in streams {
                 let last = self.links[link].last_sent.get(&id).copied();
                 if last.is_some_and(|l| now.saturating_sub(l) < interval) {
                     continue;

@@ -29,7 +29,7 @@ use super::review::{
 /// Points drawn per line at most.
 pub const MAX_POINTS: usize = 4000;
 
-const FONT: &str = "sans-serif";
+pub(crate) const FONT: &str = "sans-serif";
 const WIDTH: u32 = 1400;
 const ROW_HEIGHT: u32 = 300;
 
@@ -49,7 +49,8 @@ const MOTOR_COLORS: [RGBColor; 8] = [
     RGBColor(188, 189, 34),
 ];
 
-fn fonts() -> Result<(), String> {
+/// Registers the embedded DejaVu Sans (regular and bold) as [`FONT`], once per process.
+pub(crate) fn fonts() -> Result<(), String> {
     static REGISTERED: OnceLock<Result<(), String>> = OnceLock::new();
     REGISTERED
         .get_or_init(|| {

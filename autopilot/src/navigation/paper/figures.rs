@@ -8,7 +8,7 @@ use plotters::style::FontStyle;
 
 use super::PaperError;
 
-const FONT: &str = "sans-serif";
+use crate::log::plots::{fonts, FONT};
 pub const DESIRED: RGBColor = RGBColor(0, 150, 60);
 pub const TRUE: RGBColor = RGBColor(215, 25, 28);
 pub const ESTIMATE: RGBColor = BLACK;
@@ -18,19 +18,6 @@ pub const WAYPOINT: RGBColor = RGBColor(255, 140, 0);
 
 /// Points drawn per line at most.
 const MAX_POINTS: usize = 5000;
-
-fn fonts() -> Result<(), String> {
-    static REGISTERED: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
-    REGISTERED
-        .get_or_init(|| {
-            plotters::style::register_font(FONT, FontStyle::Normal, dejavu::sans::regular())
-                .and_then(|()| {
-                    plotters::style::register_font(FONT, FontStyle::Bold, dejavu::sans::bold())
-                })
-                .map_err(|_| "the embedded DejaVu Sans font did not load".to_string())
-        })
-        .clone()
-}
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Style {
