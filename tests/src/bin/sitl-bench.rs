@@ -10,6 +10,11 @@
 //! own (`--log-thread`) and off (medians, medians of the back-to-back ratios, best runs); the
 //! log's size per flight minute; and the review of a long flight (`--review-minutes`, flown in
 //! one process with the logger on).
+//!
+//! `--nav-compare` flies a mission (`--mission`, default the 20 m square, in `--wind`, default
+//! 5 m/s from 270 deg) through both processes and the MAVLink mission protocol with the ES-EKF
+//! flying, once per waypoint switching and trajectory kind (NAV_WP_SWITCH, NAV_TRAJ_TYPE, set in
+//! the vehicle's data directory), and prints one table from the summaries and the flight logs.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -49,6 +54,15 @@ struct Args {
     /// instruction counts (`perf stat -e instructions:u`, `valgrind --tool=callgrind`).
     #[arg(long, hide = true)]
     batch_only: Option<String>,
+    /// Compare fly-by/fly-over and constant-velocity/minimum-jerk on a mission, two processes.
+    #[arg(long)]
+    nav_compare: bool,
+    /// Mission for --nav-compare (default missions/examples/square-20m.plan).
+    #[arg(long)]
+    mission: Option<PathBuf>,
+    /// Wind for --nav-compare, SPEED[:FROM_DEG[:GUST]].
+    #[arg(long, default_value = "5:270")]
+    wind: String,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -415,9 +429,141 @@ async fn log_compare(args: &Args) -> Result<()> {
     Ok(())
 }
 
+/// One `sitl --mission` flight with NAV_WP_SWITCH / NAV_TRAJ_TYPE preset; its summary and log.
+fn nav_flight(args: &Args, plan: &Path, fly_over: bool, min_jerk: bool) -> Result<NavRow> {
+    let dir = scratch(&format!(
+        "nav-{}-{}",
+        u8::from(fly_over),
+        u8::from(min_jerk)
+    ));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(dir.join("data"))?;
+    std::fs::write(
+        dir.join("data/params.json"),
+        format!(
+            "{{\"NAV_WP_SWITCH\": {}, \"NAV_TRAJ_TYPE\": {}}}",
+            u8::from(fly_over),
+            u8::from(min_jerk)
+        ),
+    )?;
+    let summary = dir.join("summary.json");
+    let out = std::process::Command::new(sibling_binary_dir()?.join("sitl"))
+        .arg("--mission")
+        .arg(plan)
+        .args(["--wind", &args.wind, "--vehicle", &args.vehicle, "--no-gcs"])
+        .arg("--data-dir")
+        .arg(dir.join("data"))
+        .arg("--work-dir")
+        .arg(dir.join("work"))
+        .arg("--summary-json")
+        .arg(&summary)
+        .output()?;
+    ensure!(
+        out.status.success(),
+        "sitl --mission failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary)?)?;
+    let log_path = s["log_path"]
+        .as_str()
+        .ok_or_else(|| anyhow::anyhow!("no log_path in the summary"))?;
+    let log = autopilot::log::review::load(Path::new(log_path))?;
+    // Waypoint positions by seq (the items' events carry them).
+    let wp: std::collections::BTreeMap<u32, Vector3<f64>> = log
+        .mission_events
+        .iter()
+        .filter_map(|(_, e)| e.target_ned_m.map(|p| (e.seq, p.to_vector())))
+        .collect();
+    let (mut max_dz, mut overshoot) = (0.0f64, 0.0f64);
+    for (_, c) in &log.cross_track {
+        max_dz = max_dz.max(c.dz_m.abs());
+        // Overshoot: on the leg after a turn, the excursion to the outside of that turn.
+        let prev = wp.range(..c.from_seq).next_back().map(|(_, p)| *p);
+        if let (Some(p0), Some(p1), Some(p2)) = (prev, wp.get(&c.from_seq), wp.get(&c.to_seq)) {
+            let (a, b) = (p1 - p0, p2 - p1);
+            let cross = a.x * b.y - a.y * b.x;
+            if cross.abs() > 1e-6 {
+                let outside = if cross > 0.0 { c.dz_m } else { -c.dz_m };
+                overshoot = overshoot.max(outside);
+            }
+        }
+    }
+    let num = |k: &str| s[k].as_f64().unwrap_or(f64::NAN);
+    let row = NavRow {
+        switch: if fly_over { "fly-over" } else { "fly-by" },
+        trajectory: if min_jerk {
+            "minimum jerk"
+        } else {
+            "constant velocity"
+        },
+        mission_s: num("mission_time_s"),
+        max_path_m: num("max_cross_track_m"),
+        rms_path_m: num("rms_cross_track_m"),
+        max_dz_m: max_dz,
+        overshoot_m: overshoot.max(0.0),
+        reached: format!(
+            "{}/{}",
+            s["waypoints_reached"].as_u64().unwrap_or(0),
+            s["waypoints_total"].as_u64().unwrap_or(0)
+        ),
+    };
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(row)
+}
+
+#[derive(Debug)]
+struct NavRow {
+    switch: &'static str,
+    trajectory: &'static str,
+    mission_s: f64,
+    max_path_m: f64,
+    rms_path_m: f64,
+    max_dz_m: f64,
+    overshoot_m: f64,
+    reached: String,
+}
+
+fn nav_compare(args: &Args) -> Result<()> {
+    let plan = match &args.mission {
+        Some(p) => p.clone(),
+        None => Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../missions/examples/square-20m.plan")
+            .canonicalize()?,
+    };
+    println!(
+        "mission {} in wind {}, two processes, ES-EKF, seed 1 (path deviation: true position vs \
+         the planned path at 250 Hz; raw dZ against the leg flown and overshoot, the excursion to \
+         the outside of a turn on the leg after it, from the log at 10 Hz)",
+        plan.display(),
+        args.wind
+    );
+    println!(
+        "| switch / trajectory | mission s | max path deviation m | RMS m | max raw dZ m | overshoot m | items reached |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    for (fly_over, min_jerk) in [(false, false), (false, true), (true, false), (true, true)] {
+        let r = nav_flight(args, &plan, fly_over, min_jerk)?;
+        println!(
+            "| {}, {} | {:.1} | {:.2} | {:.2} | {:.2} | {:.2} | {} |",
+            r.switch,
+            r.trajectory,
+            r.mission_s,
+            r.max_path_m,
+            r.rms_path_m,
+            r.max_dz_m,
+            r.overshoot_m,
+            r.reached
+        );
+    }
+    Ok(())
+}
+
 #[tokio::main(flavor = "current_thread")]
 async fn main() -> Result<()> {
     let args = Args::parse();
+    if args.nav_compare {
+        return nav_compare(&args);
+    }
     if let Some(mode) = &args.batch_only {
         let dir = scratch("batch-only");
         let scenario = Scenario::builtin(&args.scenario).map_err(anyhow::Error::msg)?;
