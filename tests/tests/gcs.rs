@@ -188,6 +188,13 @@ fn the_20m_square_at_5ms_in_5ms_wind_stays_within_1m_of_the_track_through_the_mi
         "{}",
         r["mission_items"]
     );
+    // The commander's setpoints are logged: the review scores tracking as the summary does.
+    let track = r["tracking_error"]["total"]["max_abs"].as_f64();
+    let summary_track = s["max_tracking_error_m"].as_f64().unwrap();
+    assert!(
+        track.is_some_and(|t| t <= summary_track + 1e-3 && t > 0.8 * summary_track),
+        "review tracking {track:?} vs summary {summary_track}"
+    );
     let dev = &r["cross_track"]["path_deviation"];
     let (lmax, lrms) = (
         dev["max_abs"].as_f64().unwrap(),

@@ -1276,6 +1276,15 @@ impl Files {
                     &PositionSetpointRecord::new(&g.setpoint).with_scored(g.scored),
                 )?;
             }
+        } else if let Some(s) = &out.setpoint {
+            // The commander's setpoint (missions, ground-station modes): every one is scored.
+            if rec.wants(topics::SETPOINT_POSITION, t) {
+                rec.record(
+                    topics::SETPOINT_POSITION,
+                    t,
+                    &PositionSetpointRecord::new(s),
+                )?;
+            }
         }
         if let Some(st) = &out.stages {
             if rec.wants(topics::SETPOINT_VELOCITY, t) {
