@@ -458,8 +458,13 @@ fn forward_events(
             .unwrap_or_else(|| "commander".into());
         log.on_event(time_us, LogEvent::Armed { reason });
         let waypoints_ned_m = ap.commander().mission_waypoints_ned();
-        if !waypoints_ned_m.is_empty() {
-            log.on_event(time_us, LogEvent::MissionPath { waypoints_ned_m });
+        let fence_ned_m = ap.commander().fence_outline_ned_m();
+        if !waypoints_ned_m.is_empty() || !fence_ned_m.is_empty() {
+            let e = LogEvent::MissionPath {
+                waypoints_ned_m,
+                fence_ned_m,
+            };
+            log.on_event(time_us, e);
         }
     }
     for e in gcs_events {

@@ -268,6 +268,38 @@ fn a_geofence_breach_during_a_mission_returns_home_and_the_log_shows_why() {
         (t_rtl - t_breach).abs() < 0.05,
         "RTL at {t_rtl} s, breach at {t_breach} s"
     );
+
+    // Foxglove's 3D panel gets the fence: the GF_MAX_HOR_DIST circle around home (radius about
+    // its centre; home is where the position first became valid, near the origin), read back
+    // with the independent `mcap` reader.
+    let script = r#"
+import json, math, sys
+from mcap.reader import make_reader
+with open(sys.argv[1], 'rb') as f:
+    for _, ch, m in make_reader(f).iter_messages(topics=['/scene/mission']):
+        for e in json.loads(m.data)['entities']:
+            if e['id'] == 'fence':
+                pts = e['lines'][0]['points']
+                cx = sum(p['x'] for p in pts) / len(pts)
+                cy = sum(p['y'] for p in pts) / len(pts)
+                r = [math.hypot(p['x'] - cx, p['y'] - cy) for p in pts]
+                print(len(pts), min(r), max(r))
+"#;
+    let out = std::process::Command::new(tests::clients::python())
+        .args(["-c", script, s["log_path"].as_str().unwrap()])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text.lines().last().unwrap_or_default();
+    let v: Vec<f64> = line
+        .split_whitespace()
+        .filter_map(|x| x.parse().ok())
+        .collect();
+    assert!(
+        v.len() == 3 && v[0] >= 36.0 && (v[1] - 12.0).abs() < 0.01 && (v[2] - 12.0).abs() < 0.01,
+        "fence in /scene/mission: {text} {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 #[test]

@@ -166,6 +166,20 @@ impl Fence {
         self.inclusion.is_empty() && self.exclusion.is_empty()
     }
 
+    /// The first zone's outline (inclusion zones first; circles as 36-gons), north/east, m: what
+    /// a viewer draws.
+    pub fn first_outline(&self) -> Option<Vec<Vector2<f64>>> {
+        let zone = self
+            .inclusion
+            .first()
+            .map(|(_, z)| z)
+            .or(self.exclusion.first())?;
+        Some(match zone {
+            Zone::Polygon(v) => v.clone(),
+            Zone::Circle { center, radius_m } => circle(center, *radius_m),
+        })
+    }
+
     /// Why `p` (NED, m) breaches the fence, or `None` when it is allowed.
     pub fn breach(&self, p: &Vector3<f64>) -> Option<&'static str> {
         let ne = Vector2::new(p.x, p.y);
@@ -313,6 +327,16 @@ impl Failsafes {
         }
         i.fence.breach(&i.pos_ned_m).map(str::to_string)
     }
+}
+
+/// A circle as a 36-gon, north/east, m.
+pub fn circle(center: &Vector2<f64>, radius_m: f64) -> Vec<Vector2<f64>> {
+    (0..36)
+        .map(|i| {
+            let a = f64::from(i) * std::f64::consts::TAU / 36.0;
+            center + radius_m * Vector2::new(a.cos(), a.sin())
+        })
+        .collect()
 }
 
 fn describe(a: FailsafeAction) -> &'static str {

@@ -393,6 +393,25 @@ impl Commander {
         self.gcs_silence_s = s;
     }
 
+    /// The geofence to draw, NED at home's height: the uploaded fence's first zone, else the
+    /// GF_MAX_HOR_DIST circle around home; empty when there is neither (or no home yet).
+    pub fn fence_outline_ned_m(&self) -> Vec<Vector3<f64>> {
+        let (Some(local), Some(home)) = (self.local, self.home) else {
+            return Vec::new();
+        };
+        let outline = failsafe::Fence::new(&self.fence_items, &local)
+            .first_outline()
+            .or_else(|| {
+                let r = self.params.fence_max_horizontal_m;
+                (r > 0.0).then(|| failsafe::circle(&home.ned.xy(), r))
+            })
+            .unwrap_or_default();
+        outline
+            .iter()
+            .map(|p| Vector3::new(p.x, p.y, home.ned.z))
+            .collect()
+    }
+
     /// Failsafes active now: (link lost, geofence breached).
     pub fn failsafes_active(&self) -> (bool, bool) {
         (self.failsafes.link_lost(), self.failsafes.fence_breached())

@@ -199,6 +199,8 @@ pub enum LogEvent {
     /// position cannot be placed yet).
     MissionPath {
         waypoints_ned_m: Vec<(u32, Vector3<f64>)>,
+        /// The geofence outline to draw (NED, m); may be empty.
+        fence_ned_m: Vec<Vector3<f64>>,
     },
 }
 
@@ -1660,25 +1662,30 @@ impl Files {
                     ),
                 )?;
                 if !waypoints_ned_m.is_empty() {
-                    Self::write_mission_scene(o, t, waypoints_ned_m)?;
+                    Self::write_mission_scene(o, t, waypoints_ned_m, Vec::new())?;
                 }
             }
-            LogEvent::MissionPath { waypoints_ned_m } => {
-                Self::write_mission_scene(o, t, waypoints_ned_m)?;
+            LogEvent::MissionPath {
+                waypoints_ned_m,
+                fence_ned_m,
+            } => {
+                Self::write_mission_scene(o, t, waypoints_ned_m, fence_ned_m)?;
             }
         }
         Ok(())
     }
 
-    /// The mission's waypoints in Foxglove's 3D panel.
+    /// The mission's waypoints (and the geofence) in Foxglove's 3D panel.
     fn write_mission_scene(
         o: &mut OpenLog,
         t: u64,
         waypoints: Vec<(u32, Vector3<f64>)>,
+        fence_ned_m: Vec<Vector3<f64>>,
     ) -> Result<(), RecorderError> {
         let scene = MissionScene {
             waypoints,
             acceptance_radius_m: ACCEPTANCE_RADIUS_M,
+            fence_ned_m,
             ..MissionScene::default()
         };
         o.rec
