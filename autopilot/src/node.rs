@@ -382,7 +382,7 @@ fn forward_events(
     let events = ap.commander_mut().drain_events();
     let time_us = ap.time_us().unwrap_or(0);
     let t = time_us as f64 * 1e-6;
-    let mut arm_reason = None;
+    let mut armed = false;
     for e in &events {
         match e {
             VehicleEvent::Text(_, text) => eprintln!("autopilot: t = {t:7.2} s  {text}"),
@@ -403,7 +403,7 @@ fn forward_events(
                 };
                 log.on_event(time_us, e);
             }
-            VehicleEvent::Armed => arm_reason = Some(time_us),
+            VehicleEvent::Armed => armed = true,
             VehicleEvent::Disarmed(reason) => {
                 let reason = reason.clone();
                 log.on_event(time_us, LogEvent::Disarmed { reason });
@@ -439,7 +439,7 @@ fn forward_events(
         gcs.on_event(e, ap);
     }
     let gcs_events = gcs.take_log_events();
-    if arm_reason.is_some() {
+    if armed {
         // Armed by the command handled just now (its record follows), or by the commander.
         let reason = gcs_events
             .iter()
@@ -552,11 +552,7 @@ fn mission_item(ap: &Autopilot, seq: u16) -> (String, Option<nalgebra::Vector3<f
         .or_else(|| cmd.strip_prefix("MAV_CMD_"))
         .unwrap_or(&cmd)
         .to_ascii_lowercase();
-    let target = c
-        .mission_waypoints_ned()
-        .into_iter()
-        .find_map(|(s, p)| (s == u32::from(seq)).then_some(p));
-    (name, target)
+    (name, c.mission_item_ned(usize::from(seq)))
 }
 
 /// Sends what the server queued, each link with its own sequence numbers.

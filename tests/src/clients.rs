@@ -41,6 +41,19 @@ pub fn wait_with_deadline(mut child: Child, limit: Duration) -> Output {
     }
 }
 
+/// `autopilot review ARGS...` with a 60 s deadline.
+pub fn autopilot_review(args: &[&str]) -> Output {
+    let child = Command::new(bin_dir().join("autopilot"))
+        .arg("review")
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn autopilot review");
+    wait_with_deadline(child, Duration::from_secs(60))
+}
+
 /// The repository root.
 pub fn repo_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))

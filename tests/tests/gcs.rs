@@ -214,11 +214,7 @@ fn the_20m_square_at_5ms_in_5ms_wind_stays_within_1m_of_the_track_through_the_mi
 /// `autopilot review --json` of the flight's log.
 fn review_json(summary: &serde_json::Value) -> serde_json::Value {
     let log = summary["log_path"].as_str().expect("log_path");
-    let review = std::path::Path::new(env!("CARGO_BIN_EXE_sitl")).with_file_name("autopilot");
-    let out = std::process::Command::new(review)
-        .args(["review", log, "--json"])
-        .output()
-        .unwrap();
+    let out = tests::clients::autopilot_review(&[log, "--json"]);
     assert!(
         out.status.success(),
         "{}",

@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use autopilot::log::topics;
 use serde_json::{json, Value};
-use tests::clients::{bin_dir, scratch, wait_with_deadline};
+use tests::clients::{autopilot_review, bin_dir, scratch, wait_with_deadline};
 
 fn run(cmd: &mut Command, limit: Duration) -> Output {
     let child = cmd
@@ -54,15 +54,6 @@ fn check_with_python(py: &Path, log: &Path, spec: &Value) -> (bool, Value) {
     let v: Value = serde_json::from_str(&stdout)
         .unwrap_or_else(|e| panic!("check_flight_log.py printed no JSON ({e}): {stdout}"));
     (out.status.success(), v)
-}
-
-fn autopilot_review(args: &[&str]) -> Output {
-    run(
-        Command::new(bin_dir().join("autopilot"))
-            .arg("review")
-            .args(args),
-        Duration::from_secs(60),
-    )
 }
 
 fn num(v: &Value, path: &str) -> f64 {

@@ -162,10 +162,6 @@ impl Fence {
         }
     }
 
-    pub fn is_empty(&self) -> bool {
-        self.inclusion.is_empty() && self.exclusion.is_empty()
-    }
-
     /// The first zone's outline (inclusion zones first; circles as 36-gons), north/east, m: what
     /// a viewer draws.
     pub fn first_outline(&self) -> Option<Vec<Vector2<f64>>> {

@@ -317,7 +317,7 @@ pub struct Commander {
     cross_track: Option<CrossTrack>,
     failsafes: failsafe::Failsafes,
     fence_items: Vec<missions::item::FenceItem>,
-    /// `fence_items` placed in the local frame (built when first needed).
+    /// `fence_items` placed in the local frame (built at the first update after a change).
     fence: Option<failsafe::Fence>,
     gcs_silence_s: Option<f64>,
 }
@@ -396,11 +396,13 @@ impl Commander {
     /// The geofence to draw, NED at home's height: the uploaded fence's first zone, else the
     /// GF_MAX_HOR_DIST circle around home; empty when there is neither (or no home yet).
     pub fn fence_outline_ned_m(&self) -> Vec<Vector3<f64>> {
-        let (Some(local), Some(home)) = (self.local, self.home) else {
+        let Some(home) = self.home else {
             return Vec::new();
         };
-        let outline = failsafe::Fence::new(&self.fence_items, &local)
-            .first_outline()
+        let outline = self
+            .fence
+            .as_ref()
+            .and_then(failsafe::Fence::first_outline)
             .or_else(|| {
                 let r = self.params.fence_max_horizontal_m;
                 (r > 0.0).then(|| failsafe::circle(&home.ned.xy(), r))
@@ -418,13 +420,10 @@ impl Commander {
     }
 
     fn run_failsafes(&mut self, nav: &NavState) {
-        let Some(local) = self.local else {
+        let in_air = self.in_air() && self.in_air_now(nav);
+        let Some(fence) = self.fence.as_ref() else {
             return;
         };
-        let fence = self
-            .fence
-            .get_or_insert_with(|| failsafe::Fence::new(&self.fence_items, &local))
-            .clone();
         let p = failsafe::FailsafeParams {
             link_loss_s: self.params.link_loss_s,
             link_loss_action: FailsafeAction::from_link_loss_param(self.params.link_loss_action),
@@ -434,13 +433,14 @@ impl Commander {
         };
         let input = failsafe::FailsafeInput {
             t_s: self.t_s,
-            in_air: self.in_air() && self.in_air_now(nav),
+            in_air,
             pos_ned_m: nav.pos_ned_m,
             home_ned_m: self.home.map(|h| h.ned),
             gcs_silence_s: self.gcs_silence_s,
-            fence: &fence,
+            fence,
         };
-        for ev in self.failsafes.check(&p, &input) {
+        let events = self.failsafes.check(&p, &input);
+        for ev in events {
             let sev = if ev.active {
                 Severity::Critical
             } else {
@@ -607,12 +607,14 @@ impl Commander {
 
     /// The mission's positions in the local NED frame, by seq (empty before home is set).
     pub fn mission_waypoints_ned(&self) -> Vec<(u32, Vector3<f64>)> {
-        self.mission
-            .items()
-            .iter()
-            .enumerate()
-            .filter_map(|(i, it)| Some((i as u32, self.mission_ned(&it.position()?)?)))
+        (0..self.mission.len())
+            .filter_map(|i| Some((i as u32, self.mission_item_ned(i)?)))
             .collect()
+    }
+
+    /// The local NED position of mission item `seq`, where it has one (and home is set).
+    pub fn mission_item_ned(&self, seq: usize) -> Option<Vector3<f64>> {
+        self.mission_ned(&self.mission.items().get(seq)?.position()?)
     }
 
     /// NED position of a mission position (relative altitudes refer to home).
@@ -937,6 +939,9 @@ impl Commander {
         self.t_s = t_s;
         self.nav = Some(*nav);
         self.local = Some(*ctx.local);
+        if self.fence.is_none() {
+            self.fence = Some(failsafe::Fence::new(&self.fence_items, ctx.local));
+        }
         self.prearm_failure = ctx.prearm_failure.map(str::to_string);
         if self.home.is_none() && ctx.prearm_failure.is_none() {
             self.set_home_here();
@@ -1588,6 +1593,16 @@ mod tests {
             }
         }
 
+        /// DO_REPOSITION to `ned` (horizontal; altitude kept).
+        fn reposition(&mut self, ned: &Vector3<f64>) -> CommandOutcome {
+            let g = self.local.to_geodetic(ned);
+            self.c.command(VehicleCommand::Reposition {
+                lat_lon: Some((g.lat_deg, g.lon_deg)),
+                alt_amsl_m: None,
+                yaw_rad: None,
+            })
+        }
+
         fn texts(&mut self) -> Vec<String> {
             self.c
                 .drain_events()
@@ -1626,14 +1641,7 @@ mod tests {
         assert!((r.pos.z + NavParams::default().takeoff_alt_m).abs() < 0.01);
         // Move away, then return.
         let away = HOME_OFFSET;
-        r.c.command(VehicleCommand::Reposition {
-            lat_lon: Some({
-                let g = r.local.to_geodetic(&away);
-                (g.lat_deg, g.lon_deg)
-            }),
-            alt_amsl_m: None,
-            yaw_rad: None,
-        });
+        r.reposition(&away);
         r.until(30.0, "reposition", |r| {
             (r.pos - Vector3::new(away.x, away.y, r.pos.z)).norm() < 0.01
         });
@@ -1697,12 +1705,7 @@ mod tests {
         };
         let mut r = airborne_rig(params);
         r.c.drain_events();
-        let away = r.local.to_geodetic(&HOME_OFFSET);
-        r.c.command(VehicleCommand::Reposition {
-            lat_lon: Some((away.lat_deg, away.lon_deg)),
-            alt_amsl_m: None,
-            yaw_rad: None,
-        });
+        r.reposition(&HOME_OFFSET);
         r.until(30.0, "breach", |r| r.c.mode() == FlightMode::Return);
         let horizontal = Vector3::new(r.pos.x, r.pos.y, 0.0).norm();
         assert!(
@@ -1750,12 +1753,7 @@ mod tests {
         ];
         r.c.set_fence(fence);
         r.c.drain_events();
-        let away = r.local.to_geodetic(&HOME_OFFSET);
-        r.c.command(VehicleCommand::Reposition {
-            lat_lon: Some((away.lat_deg, away.lon_deg)),
-            alt_amsl_m: None,
-            yaw_rad: None,
-        });
+        r.reposition(&HOME_OFFSET);
         // (A reposition flies in Hold mode, as PX4's: the breach ends the move.)
         r.until(30.0, "breach", |r| r.c.failsafes_active().1);
         let f = failsafes(&mut r);
