@@ -9,12 +9,15 @@ SPEC_JSON (all keys optional):
    "rates_hz": {"/sensors/imu": 50.0, ...},      messages per second over the topic's own span
    "rate_tolerance": 0.03,                       relative, plus 2 messages
    "max_time_s": 60.0,                           log times are simulation time: none later
-   "allow_truncated": false}                     a file without footer passes (a killed process)
+   "allow_truncated": false,                     a file without footer passes (a killed process)
+   "protobuf_topics": ["/sensors/imu", ...]}     these must be protobuf, the others JSON
 
 The file is read front to back with the streaming reader, so a file cut off by a killed
-process is read up to its last complete chunk. Checked: every channel has a schema with encoding
-"jsonschema" whose data is a JSON Schema, messages are "json"; every message parses and has its
-schema's required fields; log_time equals publish_time and never decreases within a channel;
+process is read up to its last complete chunk. Checked: every channel has a schema, either
+encoding "jsonschema" whose data is a JSON Schema with messages "json", or encoding "protobuf"
+whose data is a FileDescriptorSet defining the schema's message with messages "protobuf"
+(decoded by `mcap-protobuf-support`, the Python reader Foxglove documents, on Google's protobuf
+runtime); every message parses and has its schema's required fields; log_time equals publish_time and never decreases within a channel;
 times are simulation time (from 0, not wall-clock epochs); the expected topics are present; the
 counts match the rates. Prints one JSON object on stdout (complete, truncated, counts,
 first/last times, schemas, failures); exit code 0 when all checks pass, 1 otherwise.
@@ -25,6 +28,7 @@ import sys
 
 from mcap.records import Channel, Footer, Message, Schema
 from mcap.stream_reader import StreamReader
+from mcap_protobuf.decoder import DecoderFactory
 
 
 def main(argv):
@@ -36,6 +40,9 @@ def main(argv):
     schemas, channels = {}, {}
     counts, first, last = {}, {}, {}
     required = {}
+    protobuf = DecoderFactory()
+    decoders = {}  # channel id -> protobuf decoder
+    want_protobuf = set(spec.get("protobuf_topics", []))
     complete, truncated, read_error = False, False, None
     with open(path, "rb") as f:
         reader = StreamReader(f, skip_magic=False, emit_chunks=False, validate_crcs=True)
@@ -49,12 +56,19 @@ def main(argv):
                     if schema is None:
                         failures.append(f"channel {record.topic} has no schema")
                         continue
-                    if schema.encoding != "jsonschema":
-                        failures.append(f"channel {record.topic}: schema encoding {schema.encoding!r}")
-                    if record.message_encoding != "json":
-                        failures.append(
-                            f"channel {record.topic}: message encoding {record.message_encoding!r}"
-                        )
+                    pair = (schema.encoding, record.message_encoding)
+                    if pair not in (("jsonschema", "json"), ("protobuf", "protobuf")):
+                        failures.append(f"channel {record.topic}: schema/message encoding {pair}")
+                        continue
+                    is_protobuf = pair[1] == "protobuf"
+                    if is_protobuf != (record.topic in want_protobuf) and "protobuf_topics" in spec:
+                        failures.append(f"channel {record.topic}: encoding {pair[1]}, expected otherwise")
+                    if is_protobuf:
+                        try:
+                            decoders[record.id] = protobuf.decoder_for("protobuf", schema)
+                        except Exception as e:  # not a FileDescriptorSet, or lacks the message
+                            failures.append(f"schema {schema.name}: no protobuf decoder: {e}")
+                        continue
                     try:
                         js = json.loads(schema.data)
                         required[record.id] = js.get("required", [])
@@ -77,6 +91,18 @@ def main(argv):
                         failures.append(f"{topic}: log time went back {prev} -> {t}")
                     first.setdefault(topic, t)
                     last[topic] = t
+                    decode = decoders.get(record.channel_id)
+                    if decode is not None:
+                        try:
+                            msg = decode(record.data)
+                            if not msg.IsInitialized():
+                                failures.append(
+                                    f"{topic}: message lacks required fields "
+                                    f"{msg.FindInitializationErrors()}"
+                                )
+                        except Exception as e:
+                            failures.append(f"{topic}: message does not decode as protobuf: {e}")
+                        continue
                     try:
                         msg = json.loads(record.data)
                         missing = [k for k in required.get(record.channel_id, []) if k not in msg]
@@ -126,6 +152,7 @@ def main(argv):
         "first_s": {k: v * 1e-9 for k, v in first.items()},
         "last_s": {k: v * 1e-9 for k, v in last.items()},
         "schemas": {ch.topic: schemas[ch.schema_id].name for ch in channels.values() if ch.schema_id in schemas},
+        "encodings": {ch.topic: ch.message_encoding for ch in channels.values()},
         "rates": rates,
         "failures": failures[:100],
     }

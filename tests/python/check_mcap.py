@@ -4,8 +4,10 @@
 usage: check_mcap.py FLIGHT.mcap '["/sensors/imu", "/estimator/state", ...]'
 
 Checks that the file reads to the end with its summary, that every channel has a schema
-(encoding "jsonschema", messages "json"), that every expected topic is present, that log times
-never decrease within a channel, and that every message parses as JSON. Prints the message count
+(encoding "jsonschema" with messages "json", or "protobuf" with a FileDescriptorSet and messages
+"protobuf"), that every expected topic is present, that log times never decrease within a
+channel, and that messages parse (JSON; protobuf with `mcap-protobuf-support`, required fields
+present). Prints the message count
 per topic. Exit code 0 when all checks pass, 1 otherwise (each failure printed on stderr).
 """
 
@@ -13,6 +15,7 @@ import json
 import sys
 
 from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
 
 
 def main(argv):
@@ -22,6 +25,7 @@ def main(argv):
     path, expected = argv[1], json.loads(argv[2])
     failures = []
     counts, last_time, schema_of = {}, {}, {}
+    protobuf, decoders = DecoderFactory(), {}
     with open(path, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
@@ -33,15 +37,20 @@ def main(argv):
                 if schema is None:
                     failures.append(f"channel {ch.topic} has no schema")
                     continue
-                if schema.encoding != "jsonschema":
-                    failures.append(f"channel {ch.topic}: schema encoding {schema.encoding!r}")
-                if ch.message_encoding != "json":
-                    failures.append(f"channel {ch.topic}: message encoding {ch.message_encoding!r}")
+                schema_of[ch.topic] = schema.name
+                pair = (schema.encoding, ch.message_encoding)
+                if pair == ("protobuf", "protobuf"):
+                    try:
+                        decoders[ch.id] = protobuf.decoder_for("protobuf", schema)
+                    except Exception as e:
+                        failures.append(f"schema {schema.name}: no protobuf decoder: {e}")
+                    continue
+                if pair != ("jsonschema", "json"):
+                    failures.append(f"channel {ch.topic}: schema/message encoding {pair}")
                 try:
                     json.loads(schema.data)
                 except ValueError as e:
                     failures.append(f"schema {schema.name} is not JSON: {e}")
-                schema_of[ch.topic] = schema.name
         for schema, channel, message in reader.iter_messages(log_time_order=False):
             topic = channel.topic
             if schema is None:
@@ -52,10 +61,15 @@ def main(argv):
                 failures.append(f"{topic}: log time went back {prev} -> {message.log_time}")
             last_time[topic] = message.log_time
             if counts[topic] <= 50:
+                decode = decoders.get(channel.id)
                 try:
-                    json.loads(message.data)
-                except ValueError as e:
-                    failures.append(f"{topic}: message is not JSON: {e}")
+                    if decode is not None:
+                        if not decode(message.data).IsInitialized():
+                            failures.append(f"{topic}: protobuf message lacks required fields")
+                    else:
+                        json.loads(message.data)
+                except Exception as e:
+                    failures.append(f"{topic}: message does not parse: {e}")
     for topic in expected:
         if topic not in counts:
             failures.append(f"expected topic {topic} is missing")

@@ -160,6 +160,7 @@ fn a_box_flight_leaves_one_log_that_reads_back_and_agrees_with_the_summary() {
             "expected_topics": scenario_topics(),
             "rates_hz": expected_rates(),
             "max_time_s": sim_time_s,
+            "protobuf_topics": topics::protobuf(),
         });
         let (ok, v) = check_with_python(&py, log, &spec);
         println!("python: {} messages, rates {}", v["messages"], v["rates"]);

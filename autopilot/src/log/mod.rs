@@ -1,7 +1,8 @@
 //! Flight logs: one MCAP file per flight that Foxglove and PlotJuggler open without
 //! configuration, and the review that turns it into numbers, plots and an HTML page.
 //!
-//! * [`FlightRecorder`] writes: JSON messages with JSON Schema, zstd chunks, simulation-time
+//! * [`FlightRecorder`] writes: JSON messages with JSON Schema (protobuf for the high-rate
+//!   records, [`proto`]), zstd chunks, simulation-time
 //!   stamps, a flush at least every 2 s of wall time (a killed process leaves a readable file),
 //!   summary and index on [`FlightRecorder::finish`].
 //! * [`topics`] binds each topic name to its record type and rate; [`records`] holds our typed
@@ -23,6 +24,7 @@ pub mod foxglove;
 pub mod html;
 pub mod mcap_writer;
 pub mod plots;
+pub mod proto;
 pub mod recorder;
 pub mod records;
 pub mod review;

@@ -2,8 +2,10 @@
 //!
 //! Contract:
 //! * Messages are JSON (`message_encoding = "json"`) with a JSON Schema (`schema encoding =
-//!   "jsonschema"`); each topic's channel and schema are registered the first time the topic is
-//!   recorded.
+//!   "jsonschema"`), or for the high-rate records ([`LogSchema::PROTOBUF`]) protobuf with a
+//!   binary `FileDescriptorSet` (`"protobuf"` / `"protobuf"`, the message type derived from
+//!   the same JSON Schema: [`super::proto`]); each topic's channel and schema are registered
+//!   the first time the topic is recorded.
 //! * `log_time` and `publish_time` are the SIMULATION time of the record, in ns (from the
 //!   caller's `time_us`). Per topic they must not decrease (a decreasing time is refused with
 //!   [`RecorderError::TimeWentBack`]; the message is not written).
@@ -36,6 +38,7 @@ use serde::{Deserialize, Serialize};
 use link::hil::SensorFrame;
 
 use super::mcap_writer::McapWriter;
+use super::proto::MessagePlan;
 use super::records::{BaroRecord, ImuBatcher, MagRecord, SampleBatcher, SENSOR_BATCH};
 use super::schema::LogSchema;
 use super::topics::{self, Topic};
@@ -145,7 +148,7 @@ pub enum RecorderError {
     Encode {
         path: PathBuf,
         topic: String,
-        source: serde_json::Error,
+        source: Box<dyn std::error::Error + Send + Sync>,
     },
     #[error(
         "flight log {path}: `{topic}` time went back from {last_us} us to {time_us} us \
@@ -176,6 +179,8 @@ struct ChannelState {
     /// Next decimation slot start, us.
     next_due_us: u64,
     messages: u64,
+    /// The protobuf message type, for a protobuf topic.
+    plan: Option<Box<MessagePlan>>,
 }
 
 /// Writes one flight to one MCAP file. See the module docs for the contract.
@@ -324,12 +329,13 @@ impl FlightRecorder {
         }
         let slot = usize::from(topic.id);
         if self.channels[slot].is_none() {
-            let id = self.register::<M>(topic.name)?;
+            let (id, plan) = self.register::<M>(topic.name)?;
             self.channels[slot] = Some(ChannelState {
                 id,
                 last_time_us: None,
                 next_due_us: 0,
                 messages: 0,
+                plan,
             });
             self.names[slot] = topic.name;
         }
@@ -337,13 +343,23 @@ impl FlightRecorder {
         let time_ns = time_us.saturating_mul(1000);
         // MCAP's `sequence` is 0 ("not used"): a per-channel counter would cost about 2 bytes
         // per message after compression, for gaps that cannot happen here.
-        self.writer
-            .write_message(ch.id, time_ns, |buf| message.write_json(buf))
-            .map_err(|source| RecorderError::Encode {
-                path: self.path.clone(),
-                topic: topic.name.into(),
-                source,
-            })?;
+        let written = match &ch.plan {
+            Some(plan) => self
+                .writer
+                .write_message(ch.id, time_ns, |buf| {
+                    super::proto::encode(message, plan, buf)
+                })
+                .map_err(|e| e.into()),
+            None => self
+                .writer
+                .write_message(ch.id, time_ns, |buf| serde_json::to_writer(buf, message))
+                .map_err(|e| e.into()),
+        };
+        written.map_err(|source| RecorderError::Encode {
+            path: self.path.clone(),
+            topic: topic.name.into(),
+            source,
+        })?;
         ch.last_time_us = Some(time_us);
         ch.messages += 1;
         if let (Some(hz), false, false) = (topic.max_rate_hz, self.options.full_rate, event) {
@@ -428,17 +444,32 @@ impl FlightRecorder {
         Ok(())
     }
 
-    fn register<M: LogSchema>(&mut self, topic: &str) -> Result<u16, RecorderError> {
-        let schema =
-            serde_json::to_vec(&M::json_schema()).map_err(|source| RecorderError::Encode {
+    /// Registers `topic`'s schema and channel: the channel id, and the protobuf message type
+    /// of a protobuf topic.
+    fn register<M: LogSchema>(
+        &mut self,
+        topic: &str,
+    ) -> Result<(u16, Option<Box<MessagePlan>>), RecorderError> {
+        let encode_error =
+            |source: Box<dyn std::error::Error + Send + Sync>| RecorderError::Encode {
                 path: self.path.clone(),
                 topic: topic.into(),
                 source,
-            })?;
+            };
+        if M::PROTOBUF {
+            let plan = MessagePlan::from_json_schema(M::SCHEMA_NAME, &M::json_schema())
+                .map_err(|e| encode_error(e.into()))?;
+            let schema_id =
+                self.writer
+                    .add_schema(M::SCHEMA_NAME, "protobuf", &plan.file_descriptor_set());
+            let id = self.writer.add_channel(schema_id, topic, "protobuf");
+            return Ok((id, Some(Box::new(plan))));
+        }
+        let schema = serde_json::to_vec(&M::json_schema()).map_err(|e| encode_error(e.into()))?;
         let schema_id = self
             .writer
             .add_schema(M::SCHEMA_NAME, "jsonschema", &schema);
-        Ok(self.writer.add_channel(schema_id, topic, "json"))
+        Ok((self.writer.add_channel(schema_id, topic, "json"), None))
     }
 
     /// Attaches a file (mission plan, vehicle description...) at simulation time `time_us`.

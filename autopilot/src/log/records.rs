@@ -203,6 +203,15 @@ macro_rules! log_schema {
             }
         }
     };
+    (protobuf $ty:ty, $name:literal, $schema:expr) => {
+        impl LogSchema for $ty {
+            const SCHEMA_NAME: &'static str = $name;
+            const PROTOBUF: bool = true;
+            fn json_schema() -> Value {
+                $schema
+            }
+        }
+    };
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -311,7 +320,7 @@ impl ImuBatchRecord {
 }
 
 log_schema!(
-    ImuBatchRecord,
+    protobuf ImuBatchRecord,
     "autopilot.ImuBatch",
     schema::object(
         "autopilot.ImuBatch",
@@ -427,7 +436,7 @@ impl GpsRecord {
 }
 
 log_schema!(
-    GpsRecord,
+    protobuf GpsRecord,
     "autopilot.GpsFix",
     schema::object(
         "autopilot.GpsFix",
@@ -437,8 +446,8 @@ log_schema!(
                 "measured_time_us",
                 schema::unsigned("measurement time, simulation us")
             ),
-            ("lat_deg", schema::number("latitude, deg")),
-            ("lon_deg", schema::number("longitude, deg")),
+            ("lat_deg", schema::double("latitude, deg")),
+            ("lon_deg", schema::double("longitude, deg")),
             (
                 "alt_amsl_m",
                 schema::number("altitude above mean sea level, m")
@@ -582,6 +591,7 @@ impl<T> SampleBatch<T> {
 
 impl<T: BatchedSample> LogSchema for SampleBatch<T> {
     const SCHEMA_NAME: &'static str = T::BATCH_SCHEMA_NAME;
+    const PROTOBUF: bool = true;
     fn json_schema() -> Value {
         schema::object(
             T::BATCH_SCHEMA_NAME,
@@ -775,7 +785,7 @@ impl EstimatorStateRecord {
 }
 
 log_schema!(
-    EstimatorStateRecord,
+    protobuf EstimatorStateRecord,
     "autopilot.EstimatorState",
     schema::object(
         "autopilot.EstimatorState",
@@ -874,7 +884,7 @@ impl InnovationRecord {
 }
 
 log_schema!(
-    InnovationRecord,
+    protobuf InnovationRecord,
     "autopilot.Innovation",
     schema::object(
         "autopilot.Innovation",
@@ -944,7 +954,7 @@ impl PositionSetpointRecord {
 }
 
 log_schema!(
-    PositionSetpointRecord,
+    protobuf PositionSetpointRecord,
     "autopilot.PositionSetpoint",
     schema::object(
         "autopilot.PositionSetpoint",
@@ -991,7 +1001,7 @@ impl VelocitySetpointRecord {
 }
 
 log_schema!(
-    VelocitySetpointRecord,
+    protobuf VelocitySetpointRecord,
     "autopilot.VelocitySetpoint",
     schema::object(
         "autopilot.VelocitySetpoint",
@@ -1028,7 +1038,7 @@ impl AttitudeSetpointRecord {
 }
 
 log_schema!(
-    AttitudeSetpointRecord,
+    protobuf AttitudeSetpointRecord,
     "autopilot.AttitudeSetpoint",
     schema::object(
         "autopilot.AttitudeSetpoint",
@@ -1063,7 +1073,7 @@ impl RateSetpointRecord {
 }
 
 log_schema!(
-    RateSetpointRecord,
+    protobuf RateSetpointRecord,
     "autopilot.RateSetpoint",
     schema::object(
         "autopilot.RateSetpoint",
@@ -1090,7 +1100,7 @@ impl ThrustTorqueRecord {
 }
 
 log_schema!(
-    ThrustTorqueRecord,
+    protobuf ThrustTorqueRecord,
     "autopilot.ThrustTorque",
     schema::object(
         "autopilot.ThrustTorque",
@@ -1128,7 +1138,7 @@ impl MotorsRecord {
 }
 
 log_schema!(
-    MotorsRecord,
+    protobuf MotorsRecord,
     "autopilot.Motors",
     schema::object(
         "autopilot.Motors",
@@ -1368,7 +1378,7 @@ impl CrossTrackRecord {
 }
 
 log_schema!(
-    CrossTrackRecord,
+    protobuf CrossTrackRecord,
     "autopilot.CrossTrack",
     schema::object(
         "autopilot.CrossTrack",
@@ -1569,7 +1579,7 @@ impl TruthStateRecord {
 }
 
 log_schema!(
-    TruthStateRecord,
+    protobuf TruthStateRecord,
     "autopilot.TruthState",
     schema::object(
         "autopilot.TruthState",
@@ -1587,8 +1597,8 @@ log_schema!(
                 "accel_frd_mps2",
                 Vec3::schema("specific force, body FRD, m/s^2")
             ),
-            ("lat_deg", schema::number("latitude, deg")),
-            ("lon_deg", schema::number("longitude, deg")),
+            ("lat_deg", schema::double("latitude, deg")),
+            ("lon_deg", schema::double("longitude, deg")),
             ("alt_amsl_m", schema::number("altitude AMSL, m")),
         ],
         &[

@@ -30,6 +30,7 @@ use serde::de::DeserializeOwned;
 use serde::Serialize;
 
 use super::foxglove::{Log, LogLevel};
+use super::proto::{self, MessagePlan};
 use super::recorder::METADATA_NAME;
 use super::records::*;
 use super::topics;
@@ -220,13 +221,30 @@ fn kind_of(topic: &str) -> Kind {
     }
 }
 
-fn push<T: DeserializeOwned>(series: &mut Series<T>, t: f64, data: &[u8]) -> bool {
-    match serde_json::from_slice(data) {
-        Ok(v) => {
+/// How a channel's messages decode.
+#[derive(Debug, Clone)]
+enum Decoder {
+    Json,
+    /// The message type from the channel's schema (a `FileDescriptorSet`).
+    Protobuf(std::rc::Rc<MessagePlan>),
+    /// An encoding or schema this reader cannot decode: every message counts as undecodable.
+    Unreadable,
+}
+
+fn push<T: DeserializeOwned>(series: &mut Series<T>, t: f64, data: &[u8], dec: &Decoder) -> bool {
+    let v = match dec {
+        Decoder::Json => serde_json::from_slice(data).ok(),
+        Decoder::Protobuf(plan) => proto::decode(data, plan)
+            .ok()
+            .and_then(|v| serde_json::from_value(v).ok()),
+        Decoder::Unreadable => None,
+    };
+    match v {
+        Some(v) => {
             series.push((t, v));
             true
         }
-        Err(_) => false,
+        None => false,
     }
 }
 
@@ -266,8 +284,9 @@ pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<FlightLog, ReviewError> {
         .map(|(n, _)| n.to_string())
         .collect();
 
-    let mut schemas: BTreeMap<u16, String> = BTreeMap::new();
-    let mut channels: BTreeMap<u16, (String, Kind)> = BTreeMap::new();
+    // Schema id -> (name, the protobuf message type of a protobuf schema that parses).
+    let mut schemas: BTreeMap<u16, (String, Option<std::rc::Rc<MessagePlan>>)> = BTreeMap::new();
+    let mut channels: BTreeMap<u16, (String, Kind, Decoder)> = BTreeMap::new();
     // A damaged length field must not make the reader allocate gigabytes: no record of a
     // well-formed file is longer than the file, nor than a chunk (1 MiB by default).
     let record_limit = bytes.len().max(MIN_RECORD_LIMIT_BYTES);
@@ -296,18 +315,27 @@ pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<FlightLog, ReviewError> {
                     Err(e) => break Err(e),
                 };
                 match record {
-                    Record::Schema { header, .. } => {
-                        schemas.insert(header.id, header.name);
+                    Record::Schema { header, data } => {
+                        let plan = (header.encoding == "protobuf")
+                            .then(|| MessagePlan::from_file_descriptor_set(&data, &header.name))
+                            .and_then(Result::ok)
+                            .map(std::rc::Rc::new);
+                        schemas.insert(header.id, (header.name, plan));
                     }
                     Record::Channel(c) => {
-                        let schema = schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                        let (schema, plan) = schemas.get(&c.schema_id).cloned().unwrap_or_default();
                         let entry = log.topics.entry(c.topic.clone()).or_default();
                         entry.schema = schema;
-                        channels.insert(c.id, (c.topic.clone(), kind_of(&c.topic)));
+                        let decoder = match (c.message_encoding.as_str(), plan) {
+                            ("json", _) => Decoder::Json,
+                            ("protobuf", Some(plan)) => Decoder::Protobuf(plan),
+                            _ => Decoder::Unreadable,
+                        };
+                        channels.insert(c.id, (c.topic.clone(), kind_of(&c.topic), decoder));
                     }
                     Record::Message { header, data } => {
                         let t = header.log_time as f64 * 1e-9;
-                        let Some((topic, kind)) = channels.get(&header.channel_id) else {
+                        let Some((topic, kind, dec)) = channels.get(&header.channel_id) else {
                             continue;
                         };
                         let summary = log.topics.entry(topic.clone()).or_default();
@@ -319,29 +347,36 @@ pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<FlightLog, ReviewError> {
                         summary.last_s = Some(t);
                         let ok = match *kind {
                             Kind::Ignored => true,
-                            Kind::Truth => push(&mut log.truth, t, &data),
-                            Kind::Estimate => push(&mut log.estimate, t, &data),
-                            Kind::Gps => push(&mut log.gps, t, &data),
-                            Kind::PositionSetpoint => push(&mut log.position_setpoints, t, &data),
-                            Kind::VelocitySetpoint => push(&mut log.velocity_setpoints, t, &data),
-                            Kind::AttitudeSetpoint => push(&mut log.attitude_setpoints, t, &data),
-                            Kind::RateSetpoint => push(&mut log.rate_setpoints, t, &data),
-                            Kind::Motors => push(&mut log.motors, t, &data),
+                            Kind::Truth => push(&mut log.truth, t, &data, dec),
+                            Kind::Estimate => push(&mut log.estimate, t, &data, dec),
+                            Kind::Gps => push(&mut log.gps, t, &data, dec),
+                            Kind::PositionSetpoint => {
+                                push(&mut log.position_setpoints, t, &data, dec)
+                            }
+                            Kind::VelocitySetpoint => {
+                                push(&mut log.velocity_setpoints, t, &data, dec)
+                            }
+                            Kind::AttitudeSetpoint => {
+                                push(&mut log.attitude_setpoints, t, &data, dec)
+                            }
+                            Kind::RateSetpoint => push(&mut log.rate_setpoints, t, &data, dec),
+                            Kind::Motors => push(&mut log.motors, t, &data, dec),
                             Kind::Innovation(i) => push(
                                 log.innovations
                                     .get_mut(&innovation_names[i])
                                     .expect("all innovation sensors inserted above"),
                                 t,
                                 &data,
+                                dec,
                             ),
-                            Kind::Status => push(&mut log.status, t, &data),
-                            Kind::MissionEvent => push(&mut log.mission_events, t, &data),
-                            Kind::MissionProgress => push(&mut log.mission_progress, t, &data),
-                            Kind::CrossTrack => push(&mut log.cross_track, t, &data),
-                            Kind::Failsafe => push(&mut log.failsafes, t, &data),
-                            Kind::Log => push(&mut log.logs, t, &data),
-                            Kind::GcsCommand => push(&mut log.gcs_commands, t, &data),
-                            Kind::Parameter => push(&mut log.parameters, t, &data),
+                            Kind::Status => push(&mut log.status, t, &data, dec),
+                            Kind::MissionEvent => push(&mut log.mission_events, t, &data, dec),
+                            Kind::MissionProgress => push(&mut log.mission_progress, t, &data, dec),
+                            Kind::CrossTrack => push(&mut log.cross_track, t, &data, dec),
+                            Kind::Failsafe => push(&mut log.failsafes, t, &data, dec),
+                            Kind::Log => push(&mut log.logs, t, &data, dec),
+                            Kind::GcsCommand => push(&mut log.gcs_commands, t, &data, dec),
+                            Kind::Parameter => push(&mut log.parameters, t, &data, dec),
                         };
                         if !ok {
                             if let Some(s) = log.topics.get_mut(topic) {

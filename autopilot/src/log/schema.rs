@@ -15,17 +15,22 @@ pub trait LogSchema: Serialize {
     /// Schema name in the MCAP file: `foxglove.*` for Foxglove's well-known schemas (so its
     /// panels recognise them), `autopilot.*` for ours.
     const SCHEMA_NAME: &'static str;
+    /// Logged as protobuf (the message type derived from [`Self::json_schema`], see
+    /// [`super::proto`]) instead of JSON: the high-rate records, where JSON's field names and
+    /// digits cost most of the logging time.
+    const PROTOBUF: bool = false;
     /// The JSON Schema of the serialized message.
     fn json_schema() -> Value;
-    /// Appends the message as JSON to `out`: serde's by default; the high-rate records write
-    /// it directly ([`super::json`]), the same document in fewer instructions.
-    fn write_json(&self, out: &mut Vec<u8>) -> Result<(), serde_json::Error> {
-        serde_json::to_writer(out, self)
-    }
 }
 
 pub(crate) fn number(description: &str) -> Value {
     json!({ "type": "number", "description": description })
+}
+
+/// A number that needs double precision in protobuf (latitude, longitude: `float` would keep
+/// 0.4 m); plain [`number`]s are single precision there.
+pub(crate) fn double(description: &str) -> Value {
+    json!({ "type": "number", "format": "double", "description": description })
 }
 
 pub(crate) fn unsigned(description: &str) -> Value {

@@ -119,9 +119,27 @@ pub const COUNT: usize = 31;
 
 /// Every topic name with its schema name, in the order above (for docs, checks and tests).
 pub fn all() -> Vec<(&'static str, &'static str)> {
+    all_with_encoding()
+        .into_iter()
+        .map(|(t, s, _)| (t, s))
+        .collect()
+}
+
+/// The topics whose messages are protobuf (the others are JSON).
+pub fn protobuf() -> Vec<&'static str> {
+    all_with_encoding()
+        .into_iter()
+        .filter_map(|(t, _, p)| p.then_some(t))
+        .collect()
+}
+
+/// Every topic name with its schema name and whether it is protobuf ([`LogSchema::PROTOBUF`]).
+///
+/// [`LogSchema::PROTOBUF`]: super::schema::LogSchema::PROTOBUF
+pub fn all_with_encoding() -> Vec<(&'static str, &'static str, bool)> {
     use super::schema::LogSchema;
-    fn e<M: LogSchema>(t: Topic<M>) -> (&'static str, &'static str) {
-        (t.name, M::SCHEMA_NAME)
+    fn e<M: LogSchema>(t: Topic<M>) -> (&'static str, &'static str, bool) {
+        (t.name, M::SCHEMA_NAME, M::PROTOBUF)
     }
     vec![
         e(IMU),
@@ -170,6 +188,48 @@ pub const INNOVATION_TOPICS: [(&str, Topic<InnovationRecord>); 5] = [
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every protobuf topic's message type derives from its JSON Schema, and the descriptor
+    /// set written into the file reads back as the same type.
+    #[test]
+    fn protobuf_topics_have_descriptors_that_read_back() {
+        use super::super::proto::MessagePlan;
+        use super::super::schema::LogSchema;
+        fn check<M: LogSchema>(t: Topic<M>) -> bool {
+            if !M::PROTOBUF {
+                return false;
+            }
+            let plan = MessagePlan::from_json_schema(M::SCHEMA_NAME, &M::json_schema())
+                .unwrap_or_else(|e| panic!("{}: {e}", t.name));
+            let fds = plan.file_descriptor_set();
+            let back = MessagePlan::from_file_descriptor_set(&fds, M::SCHEMA_NAME).unwrap();
+            assert_eq!(back, plan, "{}", t.name);
+            true
+        }
+        let n = [
+            check(IMU),
+            check(GPS),
+            check(BARO),
+            check(MAG),
+            check(ESTIMATOR_STATE),
+            check(INNOVATIONS_GPS_POS),
+            check(SETPOINT_POSITION),
+            check(SETPOINT_VELOCITY),
+            check(SETPOINT_ATTITUDE),
+            check(SETPOINT_RATES),
+            check(THRUST_TORQUE),
+            check(MOTORS),
+            check(CROSS_TRACK),
+            check(TRUTH),
+            check(MISSION_PROGRESS),
+            check(VEHICLE_STATUS),
+        ]
+        .iter()
+        .filter(|&&p| p)
+        .count();
+        assert_eq!(n, 14, "the high-rate records are protobuf, the events JSON");
+        assert_eq!(protobuf().len(), 18, "{:?}", protobuf());
+    }
 
     /// The ids index the recorder's channel table: one per topic, all below [`COUNT`].
     #[test]
