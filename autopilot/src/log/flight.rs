@@ -72,12 +72,16 @@ pub const ACCEPTANCE_RADIUS_M: f64 = 0.3;
 const MAX_PENDING_EVENTS: usize = 10_000;
 /// The flight mode reported before any is known: the vehicle's HEARTBEAT says PX4 Hold.
 const INITIAL_MODE: &str = "AUTO.LOITER";
-/// zstd input per frame at most ([`RecorderOptions::compress_slice_bytes`]), about 36 frames'
-/// worth: each slice is one zstd block (roughly 90 us here). Smaller slices spread the work
-/// thinner but cost ratio and instructions (8 kB: +3 % size, 4 kB: +6 % size and +18 % logging
-/// instructions), and the 2 MB per flight minute budget has no room for them; whole chunks
-/// mean one 5 ms stall per 1 MB. See docs/NOTES.md.
-pub const DEFAULT_COMPRESS_SLICE_BYTES: usize = 16 * 1024;
+/// zstd input per frame at most ([`RecorderOptions::compress_slice_bytes`]), about 5 frames'
+/// worth: each slice is one zstd block, about 6 us at level -1, so it fits in the wait for the
+/// simulator's next frame instead of stalling the lockstep (a 16 kB slice took ~60-100 us, a
+/// whole 1 MB chunk ~5 ms). Smaller blocks cost ratio (1 kB: ~+6 % size against 16 kB) and a
+/// fixed ~18k instructions each (zstd's entropy tables). See docs/NOTES.md.
+pub const DEFAULT_COMPRESS_SLICE_BYTES: usize = 1024;
+/// zstd level of the flight log: -1 is level 1 without Huffman coding of literals, which on
+/// these logs (mostly protobuf floats, few matches) costs ~4 % of size and saves ~30 % of the
+/// compression time, and more on small blocks (1 kB: 5.9 us against level 1's 13.7 us).
+pub const DEFAULT_ZSTD_LEVEL: i32 = -1;
 /// Frames per batch handed to the worker.
 pub const BATCH_FRAMES: usize = 25;
 /// A batch is handed over at least this often (wall clock), for flights at real-time speed.
@@ -108,7 +112,7 @@ impl FlightLogConfig {
         Self {
             dir: dir.into(),
             recorder: RecorderOptions {
-                compression_level: 1,
+                compression_level: DEFAULT_ZSTD_LEVEL,
                 compress_slice_bytes: DEFAULT_COMPRESS_SLICE_BYTES,
                 ..RecorderOptions::default()
             },

@@ -110,8 +110,9 @@ pub struct RecorderOptions {
     pub chunk_size_bytes: u64,
     /// Longest wall time between flushes.
     pub flush_interval: Duration,
-    /// zstd level (0 = zstd's default, 3).
-    pub compression_level: u32,
+    /// zstd level (0 = zstd's default, 3; negative: zstd's fast levels, no entropy coding of
+    /// literals).
+    pub compression_level: i32,
     /// Bytes compressed per [`FlightRecorder::end_frame`] (0: each chunk in one go when it
     /// closes). Each slice ends in a zstd block, so small slices cost ratio.
     pub compress_slice_bytes: usize,
@@ -232,7 +233,7 @@ impl FlightRecorder {
             BufWriter::with_capacity(256 * 1024, file),
             PROFILE,
             concat!("autopilot ", env!("CARGO_PKG_VERSION")),
-            options.compression_level as i32,
+            options.compression_level,
             options.chunk_size_bytes as usize,
             options.compress_slice_bytes,
         )

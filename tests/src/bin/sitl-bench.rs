@@ -175,6 +175,12 @@ fn batch_flight(
         {
             c.recorder.compress_slice_bytes = b;
         }
+        if let Some(l) = std::env::var("SITL_BENCH_LEVEL")
+            .ok()
+            .and_then(|v| v.parse().ok())
+        {
+            c.recorder.compression_level = l;
+        }
         c
     }));
     let mut frame_ns: Vec<u64> = Vec::with_capacity(1 << 20);
@@ -202,6 +208,19 @@ fn batch_flight(
             idx.sort_by_key(|&i| std::cmp::Reverse(frame_ns[i]));
             for &i in idx.iter().take(80) {
                 eprint!("{}:{:.0} ", i, frame_ns[i] as f64 / 1e3);
+            }
+            eprintln!();
+        }
+        if std::env::var_os("SITL_BENCH_PHASES").is_some() {
+            // Mean logger time by frame index modulo 50 (200 ms: the 25/10/5 Hz slots), with
+            // the frames that compressed a slice (over 40 us) left out.
+            let mut by = [(0u64, 0u64); 50];
+            for (i, &x) in frame_ns.iter().enumerate().filter(|(_, &x)| x < 40_000) {
+                by[i % 50].0 += x;
+                by[i % 50].1 += 1;
+            }
+            for (k, (s, c)) in by.iter().enumerate() {
+                eprint!("{k}:{:.1} ", *s as f64 / (*c).max(1) as f64 / 1e3);
             }
             eprintln!();
         }
