@@ -97,6 +97,12 @@ struct Args {
     /// where a core is free; see `sitl-bench --log-compare`).
     #[arg(long, hide = true)]
     log_thread: bool,
+    /// zstd level of the flight log (benchmarks: `sitl-bench --log-compare`).
+    #[arg(long, hide = true, allow_hyphen_values = true)]
+    log_zstd_level: Option<i32>,
+    /// Bytes of the flight log compressed per frame at most (benchmarks).
+    #[arg(long, hide = true)]
+    log_slice_bytes: Option<usize>,
     /// Stop when standard input closes (used by the `sitl` launcher).
     #[arg(long, hide = true)]
     watch_stdin: bool,
@@ -180,6 +186,12 @@ fn real_main() -> Result<()> {
             let mut c = autopilot::log::FlightLogConfig::new(dir, &doc.name);
             c.extra_metadata = args.log_meta.iter().cloned().collect();
             c.background = args.log_thread;
+            if let Some(l) = args.log_zstd_level {
+                c.recorder.compression_level = l;
+            }
+            if let Some(b) = args.log_slice_bytes {
+                c.recorder.compress_slice_bytes = b;
+            }
             c
         }),
     };

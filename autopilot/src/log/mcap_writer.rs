@@ -15,7 +15,10 @@
 //! uses them (so a linear reader of a cut-off file has them); zstd chunks, each followed by its
 //! message index records; metadata and attachment records between chunks; data end; summary
 //! (schemas, channels, statistics, metadata, attachment and chunk indexes, summary offsets);
-//! footer. CRC fields are 0 ("not computed", as the spec allows).
+//! footer. Each chunk carries the CRC-32 of its uncompressed records (computed slice by slice as
+//! they are compressed), so a reader that validates it (the review, the Python `mcap` reader)
+//! refuses a damaged chunk instead of decoding garbage; the data and summary section CRCs are 0
+//! ("not computed", as the spec allows).
 
 use std::collections::BTreeMap;
 use std::io::{self, Write};
@@ -153,6 +156,8 @@ pub struct McapWriter<W: Write> {
     len_at_frame_end: usize,
     compressed: Vec<u8>,
     encoder: Encoder<'static>,
+    /// CRC-32 of `records[..fed]`.
+    crc: crc32fast::Hasher,
     chunk_bounds: Option<(u64, u64)>,
     chunk_bytes: usize,
     slice_bytes: usize,
@@ -199,6 +204,7 @@ impl<W: Write> McapWriter<W> {
             len_at_frame_end: 0,
             compressed: Vec::with_capacity(chunk_bytes / 2),
             encoder: Encoder::new(zstd_level)?,
+            crc: crc32fast::Hasher::new(),
             chunk_bounds: None,
             chunk_bytes: chunk_bytes.max(1),
             slice_bytes,
@@ -362,6 +368,7 @@ impl<W: Write> McapWriter<W> {
                 self.compressed.reserve(64 * 1024);
             }
         }
+        self.crc.update(&self.records[self.fed..end]);
         self.fed = end;
         loop {
             if self.compressed.capacity() - self.compressed.len() < 1024 {
@@ -396,7 +403,7 @@ impl<W: Write> McapWriter<W> {
         b.u64(start_ns);
         b.u64(end_ns);
         b.u64(self.records.len() as u64);
-        b.u32(0);
+        b.u32(std::mem::take(&mut self.crc).finalize());
         b.str("zstd");
         b.u64(self.compressed.len() as u64);
         let header_len = b.len() as u64 + self.compressed.len() as u64 - at as u64 - 8;

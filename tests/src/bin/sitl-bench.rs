@@ -100,10 +100,21 @@ async fn two_process(args: &Args, tag: &str, logging: Logging) -> Result<(Summar
         faults: vec![],
         timeout_s: 300.0,
         log_dir: log.then(|| work_dir.join("logs")),
-        autopilot_args: if logging == Logging::Thread {
-            vec!["--log-thread".into()]
-        } else {
-            vec![]
+        autopilot_args: {
+            let mut a: Vec<String> = Vec::new();
+            if logging == Logging::Thread {
+                a.push("--log-thread".into());
+            }
+            // Logger settings to compare (hidden autopilot flags), as for --batch-only.
+            for (var, flag) in [
+                ("SITL_BENCH_LEVEL", "--log-zstd-level"),
+                ("SITL_BENCH_SLICE", "--log-slice-bytes"),
+            ] {
+                if let Ok(v) = std::env::var(var) {
+                    a.push(format!("{flag}={v}"));
+                }
+            }
+            a
         },
         work_dir: work_dir.clone(),
         bin_dir: sibling_binary_dir()?,
