@@ -72,12 +72,13 @@ pub const ACCEPTANCE_RADIUS_M: f64 = 0.3;
 const MAX_PENDING_EVENTS: usize = 10_000;
 /// The flight mode reported before any is known: the vehicle's HEARTBEAT says PX4 Hold.
 const INITIAL_MODE: &str = "AUTO.LOITER";
-/// zstd input per frame at most ([`RecorderOptions::compress_slice_bytes`]), about 5 frames'
-/// worth: each slice is one zstd block, about 6 us at level -1, so it fits in the wait for the
-/// simulator's next frame instead of stalling the lockstep (a 16 kB slice took ~60-100 us, a
-/// whole 1 MB chunk ~5 ms). Smaller blocks cost ratio (1 kB: ~+6 % size against 16 kB) and a
-/// fixed ~18k instructions each (zstd's entropy tables). See docs/NOTES.md.
-pub const DEFAULT_COMPRESS_SLICE_BYTES: usize = 1024;
+/// zstd input per frame at most ([`RecorderOptions::compress_slice_bytes`]), about 10 frames'
+/// worth: each slice is one zstd block, about 10 us at level -1, short enough to overlap with
+/// the simulator's next frame instead of stalling the lockstep (a 16 kB slice took ~60-100 us,
+/// a whole 1 MB chunk ~5 ms). Smaller blocks cost ratio and a fixed ~18k instructions each
+/// (zstd's entropy tables): 1 kB slices ~6 us but the 10-minute flight's log 2.00 MB per flight
+/// minute, 2 kB 1.98. See docs/NOTES.md.
+pub const DEFAULT_COMPRESS_SLICE_BYTES: usize = 2048;
 /// zstd level of the flight log: -1 is level 1 without Huffman coding of literals, which on
 /// these logs (mostly protobuf floats, few matches) costs ~4 % of size and saves ~30 % of the
 /// compression time, and more on small blocks (1 kB: 5.9 us against level 1's 13.7 us).

@@ -10,9 +10,13 @@
 //! barometer and magnetometer values as protobuf `float`, the GPS fix's degE7, mm and cm/s
 //! values as `double`), so replaying a log's sensor stream reproduces the estimator bit for bit;
 //! IMU samples go [`IMU_BATCH`] to a message ([`ImuBatchRecord`]) to keep the file small.
-//! Derived quantities of the protobuf records are single-precision floats (~7 significant
-//! digits: 0.1 mm at 1 km), written as computed; the JSON records round where it shortens the
-//! text. Nothing is NaN: absent values are omitted.
+//! Derived quantities are rounded well below anything that matters. In protobuf (single
+//! precision) this still pays: a slowly changing value rounds to the same float message after
+//! message, which zstd stores as a match (without the rounding the 10-minute flight's log grew
+//! from 1.99 to 2.20 MB per flight minute). Positions 0.1 mm, velocities 0.1 mm/s, quaternion components 1e-6, angles
+//! 1e-4 deg, rates 1e-5 rad/s, forces 1e-4 N, torques 1e-6 N m, motor commands 1e-5,
+//! variances and test ratios 5 significant digits, standard deviations 3. Nothing is NaN: absent
+//! values are omitted.
 
 use link::geo::LocalFrame;
 use link::hil::{BaroSample, GpsFix, SensorFrame, TruthState};
@@ -48,10 +52,20 @@ pub(crate) fn round_sig(x: f64, digits: i32) -> f64 {
     }
 }
 
-// The protobuf records (sensors, estimator, innovations, cascade, cross-track, truth) keep
-// their values as computed: the wire's single-precision floats hold ~7 significant digits
-// whatever the decimal rounding, so rounding would cost time (log10/round per value) and save
-// nothing. The JSON records round where it shortens the text (`Vec3::rounded`, `round_dp`).
+const POS_DP: i32 = 4;
+const VEL_DP: i32 = 4;
+const QUAT_DP: i32 = 6;
+const DEG_DP: i32 = 4;
+const RATE_DP: i32 = 5;
+const FORCE_DP: i32 = 4;
+const TORQUE_DP: i32 = 6;
+const MOTOR_DP: i32 = 5;
+const SIG: i32 = 5;
+/// Standard deviations: 3 significant digits (0.1 %) is all a reader uses, and they change
+/// slowly, so short values compress well.
+const SIGMA_SIG: i32 = 3;
+/// Latitude and longitude: 1e-9 deg (0.1 mm); leaves degE7 wire values unchanged.
+const LATLON_DP: i32 = 9;
 
 /// A 3-vector `{x, y, z}`; the frame and unit are in the field that holds it.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -66,13 +80,7 @@ impl Vec3 {
         Self { x, y, z }
     }
 
-    /// As is (the protobuf records: single-precision floats keep ~7 significant digits, and
-    /// rounding to decimals would cost time without saving a byte).
-    pub fn exact(v: &Vector3<f64>) -> Self {
-        Self::new(v.x, v.y, v.z)
-    }
-
-    /// Rounded to `digits` decimal places (the JSON records: fewer digits, fewer bytes).
+    /// Rounded to `digits` decimal places.
     pub fn rounded(v: &Vector3<f64>, digits: i32) -> Self {
         Self::new(
             round_dp(v.x, digits),
@@ -141,10 +149,10 @@ impl Quat {
     pub fn from_unit(q: &UnitQuaternion<f64>) -> Self {
         let c = q.quaternion();
         Self {
-            x: c.i,
-            y: c.j,
-            z: c.k,
-            w: c.w,
+            x: round_dp(c.i, QUAT_DP),
+            y: round_dp(c.j, QUAT_DP),
+            z: round_dp(c.k, QUAT_DP),
+            w: round_dp(c.w, QUAT_DP),
         }
     }
 
@@ -169,9 +177,9 @@ impl EulerDeg {
     pub fn from_unit(q: &UnitQuaternion<f64>) -> Self {
         let (r, p, y) = q.euler_angles();
         Self {
-            roll_deg: r.to_degrees(),
-            pitch_deg: p.to_degrees(),
-            yaw_deg: y.to_degrees(),
+            roll_deg: round_dp(r.to_degrees(), DEG_DP),
+            pitch_deg: round_dp(p.to_degrees(), DEG_DP),
+            yaw_deg: round_dp(y.to_degrees(), DEG_DP),
         }
     }
 
@@ -420,7 +428,7 @@ impl GpsRecord {
             lat_deg: fix.position.lat_deg,
             lon_deg: fix.position.lon_deg,
             alt_amsl_m: fix.position.alt_amsl_m,
-            pos_ned_m: frame.map(|f| Vec3::exact(&f.to_ned(&fix.position))),
+            pos_ned_m: frame.map(|f| Vec3::rounded(&f.to_ned(&fix.position), POS_DP)),
             vel_ned_mps: exact(&fix.vel_ned_mps),
             eph_m: fix.eph_m,
             epv_m: fix.epv_m,
@@ -692,9 +700,9 @@ impl StateSigmas {
         attitude_rad: &Vector3<f64>,
     ) -> Self {
         Self {
-            pos_ned_m: Vec3::exact(pos_ned_m),
-            vel_ned_mps: Vec3::exact(vel_ned_mps),
-            attitude_rad: Vec3::exact(attitude_rad),
+            pos_ned_m: Vec3::significant(pos_ned_m, SIGMA_SIG),
+            vel_ned_mps: Vec3::significant(vel_ned_mps, SIGMA_SIG),
+            attitude_rad: Vec3::significant(attitude_rad, SIGMA_SIG),
             accel_bias_frd_mps2: None,
             gyro_bias_frd_radps: None,
         }
@@ -705,8 +713,8 @@ impl StateSigmas {
         accel_frd_mps2: &Vector3<f64>,
         gyro_frd_radps: &Vector3<f64>,
     ) -> Self {
-        self.accel_bias_frd_mps2 = Some(Vec3::exact(accel_frd_mps2));
-        self.gyro_bias_frd_radps = Some(Vec3::exact(gyro_frd_radps));
+        self.accel_bias_frd_mps2 = Some(Vec3::significant(accel_frd_mps2, SIGMA_SIG));
+        self.gyro_bias_frd_radps = Some(Vec3::significant(gyro_frd_radps, SIGMA_SIG));
         self
     }
 
@@ -764,11 +772,11 @@ impl EstimatorStateRecord {
     pub fn from_nav(nav: &NavState, valid: bool) -> Self {
         Self {
             valid,
-            pos_ned_m: Vec3::exact(&nav.pos_ned_m),
-            vel_ned_mps: Vec3::exact(&nav.vel_ned_mps),
+            pos_ned_m: Vec3::rounded(&nav.pos_ned_m, POS_DP),
+            vel_ned_mps: Vec3::rounded(&nav.vel_ned_mps, VEL_DP),
             attitude: Quat::from_unit(&nav.attitude),
             euler_deg: EulerDeg::from_unit(&nav.attitude),
-            rates_frd_radps: Vec3::exact(&nav.rates_frd_radps),
+            rates_frd_radps: Vec3::rounded(&nav.rates_frd_radps, RATE_DP),
             accel_bias_frd_mps2: None,
             gyro_bias_frd_radps: None,
             sigma: None,
@@ -780,8 +788,8 @@ impl EstimatorStateRecord {
         accel_frd_mps2: &Vector3<f64>,
         gyro_frd_radps: &Vector3<f64>,
     ) -> Self {
-        self.accel_bias_frd_mps2 = Some(Vec3::exact(accel_frd_mps2));
-        self.gyro_bias_frd_radps = Some(Vec3::exact(gyro_frd_radps));
+        self.accel_bias_frd_mps2 = Some(Vec3::rounded(accel_frd_mps2, 6));
+        self.gyro_bias_frd_radps = Some(Vec3::rounded(gyro_frd_radps, 7));
         self
     }
 
@@ -855,9 +863,9 @@ pub struct InnovationRecord {
 impl InnovationRecord {
     pub fn new(innovation: &[f64], variance: &[f64], test_ratio: f64, accepted: bool) -> Self {
         Self {
-            innovation: innovation.to_vec(),
-            innovation_variance: variance.to_vec(),
-            test_ratio: Some(test_ratio),
+            innovation: innovation.iter().map(|&x| round_sig(x, SIG)).collect(),
+            innovation_variance: variance.iter().map(|&x| round_sig(x, SIG)).collect(),
+            test_ratio: Some(round_sig(test_ratio, SIG)),
             accepted,
             error: None,
         }
@@ -938,11 +946,11 @@ pub struct PositionSetpointRecord {
 impl PositionSetpointRecord {
     pub fn new(s: &PositionSetpoint) -> Self {
         Self {
-            pos_ned_m: Vec3::exact(&s.pos_ned_m),
-            vel_ff_ned_mps: Vec3::exact(&s.vel_ff_ned_mps),
-            acc_ff_ned_mps2: Vec3::exact(&s.acc_ff_ned_mps2),
-            yaw_deg: s.yaw_rad.to_degrees(),
-            climb_override_mps: s.climb_override_mps,
+            pos_ned_m: Vec3::rounded(&s.pos_ned_m, POS_DP),
+            vel_ff_ned_mps: Vec3::rounded(&s.vel_ff_ned_mps, VEL_DP),
+            acc_ff_ned_mps2: Vec3::rounded(&s.acc_ff_ned_mps2, VEL_DP),
+            yaw_deg: round_dp(s.yaw_rad.to_degrees(), DEG_DP),
+            climb_override_mps: s.climb_override_mps.map(|v| round_dp(v, VEL_DP)),
             scored: None,
         }
     }
@@ -1001,8 +1009,8 @@ pub struct VelocitySetpointRecord {
 impl VelocitySetpointRecord {
     pub fn new(s: &VelocitySetpoint) -> Self {
         Self {
-            vel_ned_mps: Vec3::exact(&s.vel_ned_mps),
-            acc_ned_mps2: Vec3::exact(&s.acc_ned_mps2),
+            vel_ned_mps: Vec3::rounded(&s.vel_ned_mps, VEL_DP),
+            acc_ned_mps2: Vec3::rounded(&s.acc_ned_mps2, VEL_DP),
         }
     }
 }
@@ -1039,7 +1047,7 @@ impl AttitudeSetpointRecord {
         Self {
             attitude: Quat::from_unit(&s.attitude),
             euler_deg: EulerDeg::from_unit(&s.attitude),
-            thrust_n: s.thrust_n,
+            thrust_n: round_dp(s.thrust_n, FORCE_DP),
         }
     }
 }
@@ -1074,7 +1082,7 @@ pub struct RateSetpointRecord {
 impl RateSetpointRecord {
     pub fn new(s: &RateSetpoint) -> Self {
         Self {
-            rates_frd_radps: Vec3::exact(&s.rates_frd_radps),
+            rates_frd_radps: Vec3::rounded(&s.rates_frd_radps, RATE_DP),
         }
     }
 }
@@ -1100,8 +1108,8 @@ pub struct ThrustTorqueRecord {
 impl ThrustTorqueRecord {
     pub fn new(w: &ThrustTorque) -> Self {
         Self {
-            thrust_n: w.thrust_n,
-            torque_frd_nm: Vec3::exact(&w.torque_frd_nm),
+            thrust_n: round_dp(w.thrust_n, FORCE_DP),
+            torque_frd_nm: Vec3::rounded(&w.torque_frd_nm, TORQUE_DP),
         }
     }
 }
@@ -1137,9 +1145,9 @@ pub struct MotorsRecord {
 impl MotorsRecord {
     pub fn new(m: &MotorCommands) -> Self {
         Self {
-            motors: m.motors.to_vec(),
+            motors: m.motors.iter().map(|&u| round_dp(u, MOTOR_DP)).collect(),
             saturated: m.saturated,
-            yaw_fraction: m.yaw_fraction,
+            yaw_fraction: round_dp(m.yaw_fraction, 4),
         }
     }
 }
@@ -1357,13 +1365,13 @@ impl CrossTrackRecord {
         };
         let path_d = from_ned_m.z + frac * leg.z;
         Self {
-            cross_track_m: cross,
-            vertical_m: pos_ned_m.z - path_d,
-            along_track_m: along,
-            leg_length_m: leg.norm(),
+            cross_track_m: round_dp(cross, POS_DP),
+            vertical_m: round_dp(pos_ned_m.z - path_d, POS_DP),
+            along_track_m: round_dp(along, POS_DP),
+            leg_length_m: round_dp(leg.norm(), POS_DP),
             from_seq,
             to_seq,
-            dz_m: -cross,
+            dz_m: round_dp(-cross, POS_DP),
             path_deviation_m: None,
         }
     }
@@ -1372,14 +1380,14 @@ impl CrossTrackRecord {
     /// own, from the estimate), with the true position's distance from the planned path.
     pub fn from_commander(c: &crate::commander::CrossTrack, true_deviation_m: Option<f64>) -> Self {
         Self {
-            cross_track_m: -c.dz_m,
-            vertical_m: c.vertical_m,
-            along_track_m: c.along_track_m,
-            leg_length_m: (c.leg_to_ned_m - c.leg_from_ned_m).norm(),
+            cross_track_m: round_dp(-c.dz_m, POS_DP),
+            vertical_m: round_dp(c.vertical_m, POS_DP),
+            along_track_m: round_dp(c.along_track_m, POS_DP),
+            leg_length_m: round_dp((c.leg_to_ned_m - c.leg_from_ned_m).norm(), POS_DP),
             from_seq: u32::from(c.from_seq),
             to_seq: u32::from(c.target_seq),
-            dz_m: c.dz_m,
-            path_deviation_m: true_deviation_m,
+            dz_m: round_dp(c.dz_m, POS_DP),
+            path_deviation_m: true_deviation_m.map(|d| round_dp(d, POS_DP)),
         }
     }
 }
@@ -1572,15 +1580,15 @@ pub struct TruthStateRecord {
 impl TruthStateRecord {
     pub fn new(t: &TruthState, frame: &LocalFrame) -> Self {
         Self {
-            pos_ned_m: Vec3::exact(&frame.to_ned(&t.position)),
-            vel_ned_mps: Vec3::exact(&t.vel_ned_mps),
+            pos_ned_m: Vec3::rounded(&frame.to_ned(&t.position), POS_DP),
+            vel_ned_mps: Vec3::rounded(&t.vel_ned_mps, VEL_DP),
             attitude: Quat::from_unit(&t.attitude),
             euler_deg: EulerDeg::from_unit(&t.attitude),
-            rates_frd_radps: Vec3::exact(&t.rates_frd_radps),
-            accel_frd_mps2: Vec3::exact(&t.accel_frd_mps2),
-            lat_deg: t.position.lat_deg,
-            lon_deg: t.position.lon_deg,
-            alt_amsl_m: t.position.alt_amsl_m,
+            rates_frd_radps: Vec3::rounded(&t.rates_frd_radps, RATE_DP),
+            accel_frd_mps2: Vec3::rounded(&t.accel_frd_mps2, 4),
+            lat_deg: round_dp(t.position.lat_deg, LATLON_DP),
+            lon_deg: round_dp(t.position.lon_deg, LATLON_DP),
+            alt_amsl_m: round_dp(t.position.alt_amsl_m, POS_DP),
         }
     }
 }
