@@ -630,6 +630,10 @@ impl FlightLogger {
 
 impl Worker {
     fn start(config: FlightLogConfig) -> std::io::Result<Self> {
+        // Before the first frame: the schemas of every topic (see `prepare_schemas`).
+        if let Err(e) = topics::prepare_schemas() {
+            eprintln!("autopilot: flight log schemas: {e}");
+        }
         let shared = Arc::new(Mutex::new(Shared::default()));
         let background = config.background;
         let files = Files::new(config, Arc::clone(&shared));

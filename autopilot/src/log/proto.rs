@@ -237,9 +237,13 @@ impl MessagePlan {
         Ok(FieldType::Scalar(scalar))
     }
 
-    /// The field called `name`.
+    /// The field called `name` (length and first byte compared first: the serializer looks a
+    /// field up by name for every value it writes).
     pub fn field(&self, name: &str) -> Option<&Field> {
-        self.fields.iter().find(|f| f.name == name)
+        let (len, first) = (name.len(), name.as_bytes().first());
+        self.fields
+            .iter()
+            .find(|f| f.name.len() == len && f.name.as_bytes().first() == first && f.name == name)
     }
 
     fn field_by_number(&self, number: u32) -> Option<&Field> {

@@ -31,6 +31,7 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
@@ -163,6 +164,48 @@ pub enum RecorderError {
     },
 }
 
+/// A record type's MCAP schema, built once per process ([`prepared_schema`]).
+#[derive(Debug)]
+pub struct PreparedSchema {
+    /// The schema record's data: JSON Schema text, or a protobuf `FileDescriptorSet`.
+    pub data: Vec<u8>,
+    /// The protobuf message type ([`LogSchema::PROTOBUF`]), else `None` (JSON).
+    pub plan: Option<Arc<MessagePlan>>,
+}
+
+type SchemaCache = Mutex<BTreeMap<&'static str, Arc<PreparedSchema>>>;
+
+/// `M`'s schema, built on first use and then shared by every file of the process: building the
+/// JSON Schemas and descriptor sets costs ~1 ms for all topics, which would otherwise land on
+/// the flight loop as each topic first appears ([`super::topics::prepare_schemas`] builds them
+/// all before the first frame).
+pub fn prepared_schema<M: LogSchema>() -> Result<Arc<PreparedSchema>, String> {
+    static CACHE: OnceLock<SchemaCache> = OnceLock::new();
+    let cache = CACHE.get_or_init(|| Mutex::new(BTreeMap::new()));
+    if let Some(s) = cache.lock().map_err(|e| e.to_string())?.get(M::SCHEMA_NAME) {
+        return Ok(Arc::clone(s));
+    }
+    let schema = M::json_schema();
+    let prepared = if M::PROTOBUF {
+        let plan = MessagePlan::from_json_schema(M::SCHEMA_NAME, &schema).map_err(|e| e.0)?;
+        PreparedSchema {
+            data: plan.file_descriptor_set(),
+            plan: Some(Arc::new(plan)),
+        }
+    } else {
+        PreparedSchema {
+            data: serde_json::to_vec(&schema).map_err(|e| e.to_string())?,
+            plan: None,
+        }
+    };
+    let prepared = Arc::new(prepared);
+    cache
+        .lock()
+        .map_err(|e| e.to_string())?
+        .insert(M::SCHEMA_NAME, Arc::clone(&prepared));
+    Ok(prepared)
+}
+
 /// What [`FlightRecorder::finish`] wrote.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RecordingSummary {
@@ -181,7 +224,7 @@ struct ChannelState {
     next_due_us: u64,
     messages: u64,
     /// The protobuf message type, for a protobuf topic.
-    plan: Option<Box<MessagePlan>>,
+    plan: Option<Arc<MessagePlan>>,
 }
 
 /// Writes one flight to one MCAP file. See the module docs for the contract.
@@ -398,7 +441,9 @@ impl FlightRecorder {
     /// full; [`Self::finish`] writes the last, partial one.
     pub fn record_imu(&mut self, frame: &SensorFrame) -> Result<(), RecorderError> {
         if let Some((t_us, batch)) = self.imu.push(frame) {
-            self.record(super::topics::IMU, t_us, &batch)?;
+            let written = self.record(super::topics::IMU, t_us, &batch);
+            self.imu.recycle(batch);
+            written?;
         }
         Ok(())
     }
@@ -450,27 +495,22 @@ impl FlightRecorder {
     fn register<M: LogSchema>(
         &mut self,
         topic: &str,
-    ) -> Result<(u16, Option<Box<MessagePlan>>), RecorderError> {
-        let encode_error =
-            |source: Box<dyn std::error::Error + Send + Sync>| RecorderError::Encode {
-                path: self.path.clone(),
-                topic: topic.into(),
-                source,
-            };
-        if M::PROTOBUF {
-            let plan = MessagePlan::from_json_schema(M::SCHEMA_NAME, &M::json_schema())
-                .map_err(|e| encode_error(e.into()))?;
-            let schema_id =
-                self.writer
-                    .add_schema(M::SCHEMA_NAME, "protobuf", &plan.file_descriptor_set());
-            let id = self.writer.add_channel(schema_id, topic, "protobuf");
-            return Ok((id, Some(Box::new(plan))));
-        }
-        let schema = serde_json::to_vec(&M::json_schema()).map_err(|e| encode_error(e.into()))?;
+    ) -> Result<(u16, Option<Arc<MessagePlan>>), RecorderError> {
+        let schema = prepared_schema::<M>().map_err(|source| RecorderError::Encode {
+            path: self.path.clone(),
+            topic: topic.into(),
+            source: source.into(),
+        })?;
+        let (encoding, message_encoding) = if schema.plan.is_some() {
+            ("protobuf", "protobuf")
+        } else {
+            ("jsonschema", "json")
+        };
         let schema_id = self
             .writer
-            .add_schema(M::SCHEMA_NAME, "jsonschema", &schema);
-        Ok((self.writer.add_channel(schema_id, topic, "json"), None))
+            .add_schema(M::SCHEMA_NAME, encoding, &schema.data);
+        let id = self.writer.add_channel(schema_id, topic, message_encoding);
+        Ok((id, schema.plan.clone()))
     }
 
     /// Attaches a file (mission plan, vehicle description...) at simulation time `time_us`.

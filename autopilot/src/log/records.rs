@@ -303,6 +303,16 @@ impl ImuBatchRecord {
         self.t_offset_us.len()
     }
 
+    /// Empties every column, keeping the capacity.
+    pub fn clear(&mut self) {
+        self.t_offset_us.clear();
+        for c in [&mut self.accel_frd_mps2, &mut self.gyro_frd_radps] {
+            c.x.clear();
+            c.y.clear();
+            c.z.clear();
+        }
+    }
+
     pub fn is_empty(&self) -> bool {
         self.t_offset_us.is_empty()
     }
@@ -398,6 +408,15 @@ impl ImuBatcher {
             return None;
         }
         Some((self.start_us, std::mem::take(&mut self.batch)))
+    }
+
+    /// Hands a written batch back for reuse (its columns keep their capacity, so the next
+    /// batch does not grow seven vectors again).
+    pub fn recycle(&mut self, mut done: ImuBatchRecord) {
+        if self.batch.is_empty() {
+            done.clear();
+            self.batch = done;
+        }
     }
 }
 

@@ -176,6 +176,38 @@ pub fn all_with_encoding() -> Vec<(&'static str, &'static str, bool)> {
     ]
 }
 
+/// Builds every topic's schema ([`super::recorder::prepared_schema`]) now, so that no flight
+/// frame pays for it; the first error (a record whose JSON Schema has no protobuf form).
+pub fn prepare_schemas() -> Result<(), String> {
+    use super::recorder::prepared_schema as p;
+    p::<ImuBatchRecord>()?;
+    p::<GpsRecord>()?;
+    p::<SampleBatch<BaroRecord>>()?;
+    p::<SampleBatch<MagRecord>>()?;
+    p::<EstimatorStateRecord>()?;
+    p::<InnovationRecord>()?;
+    p::<PositionSetpointRecord>()?;
+    p::<VelocitySetpointRecord>()?;
+    p::<AttitudeSetpointRecord>()?;
+    p::<RateSetpointRecord>()?;
+    p::<ThrustTorqueRecord>()?;
+    p::<MotorsRecord>()?;
+    p::<VehicleStatusRecord>()?;
+    p::<FailsafeRecord>()?;
+    p::<MissionProgressRecord>()?;
+    p::<MissionEventRecord>()?;
+    p::<CrossTrackRecord>()?;
+    p::<Log>()?;
+    p::<GcsCommandRecord>()?;
+    p::<ParameterRecord>()?;
+    p::<TruthStateRecord>()?;
+    p::<LocationFix>()?;
+    p::<PoseInFrame>()?;
+    p::<FrameTransform>()?;
+    p::<SceneUpdate>()?;
+    Ok(())
+}
+
 /// The innovation topics with the sensor name the review reports them under.
 pub const INNOVATION_TOPICS: [(&str, Topic<InnovationRecord>); 5] = [
     ("gps_pos", INNOVATIONS_GPS_POS),
