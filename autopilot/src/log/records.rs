@@ -31,10 +31,47 @@ use crate::types::{
     VelocitySetpoint,
 };
 
+/// Powers of ten 1e0..=1e22 (all exact in f64): the rounding below runs for every logged
+/// value, and a table costs less than `powi` and `log10`.
+const POW10: [f64; 23] = [
+    1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16,
+    1e17, 1e18, 1e19, 1e20, 1e21, 1e22,
+];
+
+fn pow10(n: i32) -> f64 {
+    usize::try_from(n)
+        .ok()
+        .and_then(|i| POW10.get(i).copied())
+        .unwrap_or_else(|| 10f64.powi(n))
+}
+
 /// Rounds to `digits` decimal places (the result prints as the short decimal).
 pub(crate) fn round_dp(x: f64, digits: i32) -> f64 {
-    let s = 10f64.powi(digits);
+    let s = pow10(digits);
     (x * s).round() / s
+}
+
+/// `floor(log10(a))` for a finite `a > 0`: counted against the table for 1e-12..1e22, else
+/// `log10`.
+fn decimal_exponent(a: f64) -> i32 {
+    if (1e-12..1e22).contains(&a) {
+        let (mut e, mut s) = (0, a);
+        if s < 1.0 {
+            // 1e-12 <= s < 1: scale up by whole powers (exact table values).
+            while s < 1.0 {
+                e -= 1;
+                s = a * pow10(-e);
+            }
+            e
+        } else {
+            while e < 22 && POW10[(e + 1) as usize] <= s {
+                e += 1;
+            }
+            e
+        }
+    } else {
+        a.log10().floor() as i32
+    }
 }
 
 /// Rounds to `digits` significant digits.
@@ -42,12 +79,12 @@ pub(crate) fn round_sig(x: f64, digits: i32) -> f64 {
     if x == 0.0 || !x.is_finite() {
         return x;
     }
-    let e = x.abs().log10().floor() as i32;
+    let e = decimal_exponent(x.abs());
     let d = digits - 1 - e;
     if d >= 0 {
         round_dp(x, d)
     } else {
-        let s = 10f64.powi(-d);
+        let s = pow10(-d);
         (x / s).round() * s
     }
 }
@@ -1666,6 +1703,24 @@ mod tests {
             "0.000123"
         );
         assert_eq!(round_sig(0.0, 3), 0.0);
+    }
+
+    /// The table-based exponent agrees with `floor(log10)` over the range it covers and
+    /// beyond (away from the exact powers, where `log10` itself may round either way).
+    #[test]
+    fn the_decimal_exponent_matches_log10() {
+        let mut a = 3.7e-15;
+        while a < 1e25 {
+            for x in [a, a * 1.0001, a * 0.9999] {
+                assert_eq!(decimal_exponent(x), x.log10().floor() as i32, "{x:e}");
+            }
+            a *= 1.37;
+        }
+        for (i, p) in POW10.iter().enumerate() {
+            assert_eq!(decimal_exponent(*p), i as i32, "1e{i}");
+        }
+        assert_eq!(round_sig(-0.012_345_6, 3), -0.0123);
+        assert_eq!(round_sig(98_765.4, 2), 99_000.0);
     }
 
     fn baro_sample() -> BaroSample {
