@@ -26,7 +26,7 @@
 //!
 //! Threading ([`FlightLogConfig::background`]): each step is first copied into a [`Snapshot`] of
 //! plain values (about 1.5 kB). By default the snapshot is logged right away in the caller's
-//! thread (records, JSON, zstd, file): the node calls [`FlightLogger::on_step`] after answering
+//! thread (records, protobuf/JSON, zstd, file): the node calls [`FlightLogger::on_step`] after answering
 //! the frame, so this overlaps with the simulator computing the next one. With `background`, a
 //! `flight-log` thread does all of that from batches of [`BATCH_FRAMES`] snapshots; the caller
 //! then pays about 600 instructions per frame, a full queue (a worker far behind) slows the

@@ -6,8 +6,10 @@
 //!   read up to its last complete record; [`FlightLog::cut_off`] then says where and why, and the
 //!   report carries it. A file without the MCAP magic, an empty file, or one whose records are
 //!   damaged before its end is an error naming the file ([`ReviewError`]); nothing panics.
-//! * A message that does not decode as its topic's record is counted per topic
-//!   ([`TopicSummary::undecodable`]) and skipped.
+//! * Messages decode by their channel's encoding: JSON, or protobuf with the message type read
+//!   from the channel's own schema record (a `FileDescriptorSet`, [`super::proto`]). A message
+//!   that does not decode as its topic's record (or a channel in an encoding this reader does
+//!   not know) is counted per topic ([`TopicSummary::undecodable`]) and skipped.
 //! * Times are simulation seconds (MCAP `log_time` / 1e9). Errors are "actual minus reference":
 //!   estimator error = estimate - truth, tracking error = truth - position setpoint, per NED axis,
 //!   metres. Series are paired by linear interpolation of the reference at the sample's time,
