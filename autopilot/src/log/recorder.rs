@@ -387,23 +387,19 @@ impl FlightRecorder {
         let time_ns = time_us.saturating_mul(1000);
         // MCAP's `sequence` is 0 ("not used"): a per-channel counter would cost about 2 bytes
         // per message after compression, for gaps that cannot happen here.
-        let written = match &ch.plan {
-            Some(plan) => self
-                .writer
-                .write_message(ch.id, time_ns, |buf| {
-                    super::proto::encode(message, plan, buf)
-                })
-                .map_err(|e| e.into()),
-            None => self
-                .writer
-                .write_message(ch.id, time_ns, |buf| serde_json::to_writer(buf, message))
-                .map_err(|e| e.into()),
-        };
-        written.map_err(|source| RecorderError::Encode {
-            path: self.path.clone(),
-            topic: topic.name.into(),
-            source,
-        })?;
+        let plan = ch.plan.as_deref();
+        self.writer
+            .write_message(ch.id, time_ns, |buf| match plan {
+                Some(plan) => super::proto::encode(message, plan, buf).map_err(Into::into),
+                None => serde_json::to_writer(buf, message).map_err(Into::into),
+            })
+            .map_err(
+                |source: Box<dyn std::error::Error + Send + Sync>| RecorderError::Encode {
+                    path: self.path.clone(),
+                    topic: topic.name.into(),
+                    source,
+                },
+            )?;
         ch.last_time_us = Some(time_us);
         ch.messages += 1;
         if let (Some(hz), false, false) = (topic.max_rate_hz, self.options.full_rate, event) {

@@ -133,79 +133,75 @@ pub fn protobuf() -> Vec<&'static str> {
         .collect()
 }
 
+/// Something done for every topic with its record type (Rust has no generic closures).
+pub trait TopicVisitor {
+    fn topic<M: super::schema::LogSchema>(&mut self, topic: Topic<M>);
+}
+
+/// Calls `v` for every topic, in the order above: the one list the per-topic loops share.
+pub fn visit_all(v: &mut impl TopicVisitor) {
+    v.topic(IMU);
+    v.topic(GPS);
+    v.topic(BARO);
+    v.topic(MAG);
+    v.topic(ESTIMATOR_STATE);
+    v.topic(INNOVATIONS_GPS_POS);
+    v.topic(INNOVATIONS_GPS_VEL);
+    v.topic(INNOVATIONS_BARO);
+    v.topic(INNOVATIONS_MAG);
+    v.topic(INNOVATIONS_DRAG);
+    v.topic(SETPOINT_POSITION);
+    v.topic(SETPOINT_VELOCITY);
+    v.topic(SETPOINT_ATTITUDE);
+    v.topic(SETPOINT_RATES);
+    v.topic(THRUST_TORQUE);
+    v.topic(MOTORS);
+    v.topic(VEHICLE_STATUS);
+    v.topic(FAILSAFE);
+    v.topic(MISSION_PROGRESS);
+    v.topic(MISSION_EVENTS);
+    v.topic(CROSS_TRACK);
+    v.topic(LOG);
+    v.topic(GCS_COMMANDS);
+    v.topic(PARAMETERS);
+    v.topic(TRUTH);
+    v.topic(LOCATION);
+    v.topic(LOCATION_ESTIMATE);
+    v.topic(POSE_ESTIMATE);
+    v.topic(POSE_TRUTH);
+    v.topic(TF);
+    v.topic(SCENE_MISSION);
+}
+
 /// Every topic name with its schema name and whether it is protobuf ([`LogSchema::PROTOBUF`]).
 ///
 /// [`LogSchema::PROTOBUF`]: super::schema::LogSchema::PROTOBUF
 pub fn all_with_encoding() -> Vec<(&'static str, &'static str, bool)> {
-    use super::schema::LogSchema;
-    fn e<M: LogSchema>(t: Topic<M>) -> (&'static str, &'static str, bool) {
-        (t.name, M::SCHEMA_NAME, M::PROTOBUF)
+    struct Collect(Vec<(&'static str, &'static str, bool)>);
+    impl TopicVisitor for Collect {
+        fn topic<M: super::schema::LogSchema>(&mut self, t: Topic<M>) {
+            self.0.push((t.name, M::SCHEMA_NAME, M::PROTOBUF));
+        }
     }
-    vec![
-        e(IMU),
-        e(GPS),
-        e(BARO),
-        e(MAG),
-        e(ESTIMATOR_STATE),
-        e(INNOVATIONS_GPS_POS),
-        e(INNOVATIONS_GPS_VEL),
-        e(INNOVATIONS_BARO),
-        e(INNOVATIONS_MAG),
-        e(INNOVATIONS_DRAG),
-        e(SETPOINT_POSITION),
-        e(SETPOINT_VELOCITY),
-        e(SETPOINT_ATTITUDE),
-        e(SETPOINT_RATES),
-        e(THRUST_TORQUE),
-        e(MOTORS),
-        e(VEHICLE_STATUS),
-        e(FAILSAFE),
-        e(MISSION_PROGRESS),
-        e(MISSION_EVENTS),
-        e(CROSS_TRACK),
-        e(LOG),
-        e(GCS_COMMANDS),
-        e(PARAMETERS),
-        e(TRUTH),
-        e(LOCATION),
-        e(LOCATION_ESTIMATE),
-        e(POSE_ESTIMATE),
-        e(POSE_TRUTH),
-        e(TF),
-        e(SCENE_MISSION),
-    ]
+    let mut c = Collect(Vec::with_capacity(COUNT));
+    visit_all(&mut c);
+    c.0
 }
 
 /// Builds every topic's schema ([`super::recorder::prepared_schema`]) now, so that no flight
 /// frame pays for it; the first error (a record whose JSON Schema has no protobuf form).
 pub fn prepare_schemas() -> Result<(), String> {
-    use super::recorder::prepared_schema as p;
-    p::<ImuBatchRecord>()?;
-    p::<GpsRecord>()?;
-    p::<SampleBatch<BaroRecord>>()?;
-    p::<SampleBatch<MagRecord>>()?;
-    p::<EstimatorStateRecord>()?;
-    p::<InnovationRecord>()?;
-    p::<PositionSetpointRecord>()?;
-    p::<VelocitySetpointRecord>()?;
-    p::<AttitudeSetpointRecord>()?;
-    p::<RateSetpointRecord>()?;
-    p::<ThrustTorqueRecord>()?;
-    p::<MotorsRecord>()?;
-    p::<VehicleStatusRecord>()?;
-    p::<FailsafeRecord>()?;
-    p::<MissionProgressRecord>()?;
-    p::<MissionEventRecord>()?;
-    p::<CrossTrackRecord>()?;
-    p::<Log>()?;
-    p::<GcsCommandRecord>()?;
-    p::<ParameterRecord>()?;
-    p::<TruthStateRecord>()?;
-    p::<LocationFix>()?;
-    p::<PoseInFrame>()?;
-    p::<FrameTransform>()?;
-    p::<SceneUpdate>()?;
-    Ok(())
+    struct Prepare(Result<(), String>);
+    impl TopicVisitor for Prepare {
+        fn topic<M: super::schema::LogSchema>(&mut self, _: Topic<M>) {
+            if self.0.is_ok() {
+                self.0 = super::recorder::prepared_schema::<M>().map(|_| ());
+            }
+        }
+    }
+    let mut p = Prepare(Ok(()));
+    visit_all(&mut p);
+    p.0
 }
 
 /// The innovation topics with the sensor name the review reports them under.
@@ -227,40 +223,27 @@ mod tests {
     fn protobuf_topics_have_descriptors_that_read_back() {
         use super::super::proto::MessagePlan;
         use super::super::schema::LogSchema;
-        fn check<M: LogSchema>(t: Topic<M>) -> bool {
-            if !M::PROTOBUF {
-                return false;
+        struct Check(usize);
+        impl TopicVisitor for Check {
+            fn topic<M: LogSchema>(&mut self, t: Topic<M>) {
+                if !M::PROTOBUF {
+                    return;
+                }
+                let plan = MessagePlan::from_json_schema(M::SCHEMA_NAME, &M::json_schema())
+                    .unwrap_or_else(|e| panic!("{}: {e}", t.name));
+                let fds = plan.file_descriptor_set();
+                let back = MessagePlan::from_file_descriptor_set(&fds, M::SCHEMA_NAME).unwrap();
+                assert_eq!(back, plan, "{}", t.name);
+                self.0 += 1;
             }
-            let plan = MessagePlan::from_json_schema(M::SCHEMA_NAME, &M::json_schema())
-                .unwrap_or_else(|e| panic!("{}: {e}", t.name));
-            let fds = plan.file_descriptor_set();
-            let back = MessagePlan::from_file_descriptor_set(&fds, M::SCHEMA_NAME).unwrap();
-            assert_eq!(back, plan, "{}", t.name);
-            true
         }
-        let n = [
-            check(IMU),
-            check(GPS),
-            check(BARO),
-            check(MAG),
-            check(ESTIMATOR_STATE),
-            check(INNOVATIONS_GPS_POS),
-            check(SETPOINT_POSITION),
-            check(SETPOINT_VELOCITY),
-            check(SETPOINT_ATTITUDE),
-            check(SETPOINT_RATES),
-            check(THRUST_TORQUE),
-            check(MOTORS),
-            check(CROSS_TRACK),
-            check(TRUTH),
-            check(MISSION_PROGRESS),
-            check(VEHICLE_STATUS),
-        ]
-        .iter()
-        .filter(|&&p| p)
-        .count();
-        assert_eq!(n, 14, "the high-rate records are protobuf, the events JSON");
+        let mut c = Check(0);
+        visit_all(&mut c);
+        assert_eq!(c.0, 18, "the high-rate records are protobuf");
         assert_eq!(protobuf().len(), 18, "{:?}", protobuf());
+        for event in [VEHICLE_STATUS.name, MISSION_PROGRESS.name, LOG.name] {
+            assert!(!protobuf().contains(&event), "{event} stays JSON");
+        }
     }
 
     /// The ids index the recorder's channel table: one per topic, all below [`COUNT`].
