@@ -266,10 +266,9 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
             )
             .unwrap();
             let baro_innov = noise.gauss(0.1);
-            rec.record(
-                topics::INNOVATIONS_BARO,
+            rec.record_baro_fusion(
                 t_us,
-                &InnovationRecord::new(
+                InnovationRecord::new(
                     &[baro_innov],
                     &[0.01],
                     baro_innov * baro_innov / (25.0 * 0.01),
@@ -288,10 +287,9 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
                 .unwrap();
             }
             let mag_innov = noise.gauss(0.02);
-            rec.record(
-                topics::INNOVATIONS_MAG,
+            rec.record_mag_fusion(
                 t_us,
-                &InnovationRecord::new(
+                InnovationRecord::new(
                     &[mag_innov],
                     &[0.0004],
                     mag_innov * mag_innov / (25.0 * 0.0004),
@@ -666,8 +664,9 @@ fn review_reads_back_the_numbers_of_a_synthetic_flight() {
     assert!(r.complete && r.cut_off.is_none());
     assert_eq!(r.metadata.get("vehicle").map(String::as_str), Some("x500"));
     assert_eq!(r.metadata.get("seed").map(String::as_str), Some("7"));
-    // The last messages are the baro and mag samples at 59.98 s (50 Hz).
-    approx(r.duration_s, 60.0 - 1.0 / 50.0, 1e-9, "duration");
+    // The last message is the IMU batch logged at 59.96 s (its 10 samples to 59.996 s); the
+    // last baro, mag and fusion batches are logged at 59.90 s (5 samples at 50 Hz).
+    approx(r.duration_s, 60.0 - 10.0 / 250.0, 1e-9, "duration");
 
     // Every topic is there, with its schema.
     for (topic, schema) in topics::all() {

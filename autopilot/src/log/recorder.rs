@@ -40,7 +40,9 @@ use link::hil::SensorFrame;
 
 use super::mcap_writer::McapWriter;
 use super::proto::MessagePlan;
-use super::records::{BaroRecord, ImuBatcher, MagRecord, SampleBatcher, SENSOR_BATCH};
+use super::records::{
+    BaroRecord, ImuBatcher, InnovationRecord, MagRecord, SampleBatcher, SENSOR_BATCH,
+};
 use super::schema::LogSchema;
 use super::topics::{self, Topic};
 use crate::estimation::eskf::frontend::StepFusions;
@@ -241,6 +243,8 @@ pub struct FlightRecorder {
     imu: ImuBatcher,
     baro: SampleBatcher<BaroRecord>,
     mag: SampleBatcher<MagRecord>,
+    baro_fusions: SampleBatcher<InnovationRecord>,
+    mag_fusions: SampleBatcher<InnovationRecord>,
 }
 
 impl std::fmt::Debug for FlightRecorder {
@@ -302,6 +306,8 @@ impl FlightRecorder {
             imu: ImuBatcher::default(),
             baro: SampleBatcher::new(SENSOR_BATCH),
             mag: SampleBatcher::new(SENSOR_BATCH),
+            baro_fusions: SampleBatcher::new(SENSOR_BATCH),
+            mag_fusions: SampleBatcher::new(SENSOR_BATCH),
         })
     }
 
@@ -461,7 +467,9 @@ impl FlightRecorder {
         Ok(())
     }
 
-    /// Records the fusions of one estimator step on `/estimator/innovations/*`.
+    /// Records the fusions of one estimator step on `/estimator/innovations/*`: one message
+    /// per GPS and drag fusion, the 50 Hz barometer and magnetometer fusions batched
+    /// ([`SENSOR_BATCH`] per message, as their sensors' samples).
     pub fn record_fusions(&mut self, time_us: u64, f: &StepFusions) -> Result<(), RecorderError> {
         use super::records::InnovationRecord as I;
         use super::topics as t;
@@ -472,16 +480,42 @@ impl FlightRecorder {
             self.record(t::INNOVATIONS_GPS_VEL, time_us, &I::from_report(r))?;
         }
         if let Some(r) = &f.baro {
-            self.record(t::INNOVATIONS_BARO, time_us, &I::from_report(r))?;
+            self.record_baro_fusion(time_us, I::from_report(r))?;
         }
         if let Some(r) = &f.mag {
-            self.record(t::INNOVATIONS_MAG, time_us, &I::from_report(r))?;
+            self.record_mag_fusion(time_us, I::from_report(r))?;
         }
         if let Some(r) = &f.mag_field {
-            self.record(t::INNOVATIONS_MAG, time_us, &I::from_report(r))?;
+            self.record_mag_fusion(time_us, I::from_report(r))?;
         }
         if let Some(r) = &f.drag {
             self.record(t::INNOVATIONS_DRAG, time_us, &I::from_report(r))?;
+        }
+        Ok(())
+    }
+
+    /// Records one barometer fusion on
+    /// [`topics::INNOVATIONS_BARO`](super::topics::INNOVATIONS_BARO), batched.
+    pub fn record_baro_fusion(
+        &mut self,
+        time_us: u64,
+        fusion: InnovationRecord,
+    ) -> Result<(), RecorderError> {
+        if let Some((t_us, batch)) = self.baro_fusions.push(time_us, fusion) {
+            self.record(super::topics::INNOVATIONS_BARO, t_us, &batch)?;
+        }
+        Ok(())
+    }
+
+    /// Records one magnetometer fusion (heading or 3-axis field), as
+    /// [`Self::record_baro_fusion`].
+    pub fn record_mag_fusion(
+        &mut self,
+        time_us: u64,
+        fusion: InnovationRecord,
+    ) -> Result<(), RecorderError> {
+        if let Some((t_us, batch)) = self.mag_fusions.push(time_us, fusion) {
+            self.record(super::topics::INNOVATIONS_MAG, t_us, &batch)?;
         }
         Ok(())
     }
@@ -561,6 +595,12 @@ impl FlightRecorder {
         }
         if let Some((t_us, batch)) = self.mag.take() {
             self.record(super::topics::MAG, t_us, &batch)?;
+        }
+        if let Some((t_us, batch)) = self.baro_fusions.take() {
+            self.record(super::topics::INNOVATIONS_BARO, t_us, &batch)?;
+        }
+        if let Some((t_us, batch)) = self.mag_fusions.take() {
+            self.record(super::topics::INNOVATIONS_MAG, t_us, &batch)?;
         }
         let path = self.path.clone();
         let topics = (self.names.iter().zip(&self.channels))

@@ -626,9 +626,16 @@ impl BatchedSample for MagRecord {
     const BATCH_SCHEMA_NAME: &'static str = "autopilot.MagBatch";
 }
 
+/// The 50 Hz fusions (barometer, magnetometer) are batched as their sensors are: at one
+/// message per fusion, MCAP's header and index would weigh more than the fusion.
+impl BatchedSample for InnovationRecord {
+    const BATCH_SCHEMA_NAME: &'static str = "autopilot.InnovationBatch";
+}
+
 /// Consecutive samples of one sensor (`/sensors/baro`, `/sensors/mag`): every sample, exactly as
 /// received, [`SENSOR_BATCH`] per message; `samples[i]` was taken `t_offset_us[i]` after the log
-/// time (index 0 at the log time). One message per sample would spend more on MCAP's ~30 bytes
+/// time (index 0 at the log time). The same for the fusions of those sensors
+/// (`/estimator/innovations/baro`, `/estimator/innovations/mag`). One message per sample would spend more on MCAP's ~30 bytes
 /// of header and index per message than on the sample.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SampleBatch<T> {

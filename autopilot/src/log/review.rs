@@ -29,7 +29,7 @@ use mcap::records::Record;
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use nalgebra::Vector3;
 use serde::de::DeserializeOwned;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::foxglove::{Log, LogLevel};
 use super::proto::{self, MessagePlan};
@@ -198,7 +198,7 @@ enum Kind {
 fn kind_of(topic: &str) -> Kind {
     if let Some(i) = topics::INNOVATION_TOPICS
         .iter()
-        .position(|(_, t)| t.name == topic)
+        .position(|(_, t)| *t == topic)
     {
         return Kind::Innovation(i);
     }
@@ -234,19 +234,44 @@ enum Decoder {
 }
 
 fn push<T: DeserializeOwned>(series: &mut Series<T>, t: f64, data: &[u8], dec: &Decoder) -> bool {
-    let v = match dec {
-        Decoder::Json => serde_json::from_slice(data).ok(),
-        Decoder::Protobuf(plan) => proto::decode(data, plan)
-            .ok()
-            .and_then(|v| serde_json::from_value(v).ok()),
-        Decoder::Unreadable => None,
-    };
-    match v {
+    match decode(data, dec) {
         Some(v) => {
             series.push((t, v));
             true
         }
         None => false,
+    }
+}
+
+/// An innovation topic's message: a batch (baro, mag) or one fusion (the others, and every
+/// topic in logs written before the batches).
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum Fusions {
+    Batch(SampleBatch<InnovationRecord>),
+    One(InnovationRecord),
+}
+
+/// Each fusion of an innovation message at its own time.
+fn push_fusions(series: &mut Series<InnovationRecord>, t: f64, data: &[u8], dec: &Decoder) -> bool {
+    match decode(data, dec) {
+        Some(Fusions::One(r)) => series.push((t, r)),
+        Some(Fusions::Batch(b)) => {
+            let times = b.t_offset_us.iter().map(|&dt| t + f64::from(dt) * 1e-6);
+            series.extend(times.zip(b.samples));
+        }
+        None => return false,
+    }
+    true
+}
+
+fn decode<T: DeserializeOwned>(data: &[u8], dec: &Decoder) -> Option<T> {
+    match dec {
+        Decoder::Json => serde_json::from_slice(data).ok(),
+        Decoder::Protobuf(plan) => proto::decode(data, plan)
+            .ok()
+            .and_then(|v| serde_json::from_value(v).ok()),
+        Decoder::Unreadable => None,
     }
 }
 
@@ -363,7 +388,7 @@ pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<FlightLog, ReviewError> {
                             }
                             Kind::RateSetpoint => push(&mut log.rate_setpoints, t, &data, dec),
                             Kind::Motors => push(&mut log.motors, t, &data, dec),
-                            Kind::Innovation(i) => push(
+                            Kind::Innovation(i) => push_fusions(
                                 log.innovations
                                     .get_mut(&innovation_names[i])
                                     .expect("all innovation sensors inserted above"),

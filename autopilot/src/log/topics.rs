@@ -72,8 +72,13 @@ pub const INNOVATIONS_GPS_POS: Topic<InnovationRecord> =
     Topic::new(5, "/estimator/innovations/gps_pos");
 pub const INNOVATIONS_GPS_VEL: Topic<InnovationRecord> =
     Topic::new(6, "/estimator/innovations/gps_vel");
-pub const INNOVATIONS_BARO: Topic<InnovationRecord> = Topic::new(7, "/estimator/innovations/baro");
-pub const INNOVATIONS_MAG: Topic<InnovationRecord> = Topic::new(8, "/estimator/innovations/mag");
+/// Batched as the barometer's samples: see [`SampleBatch`] and
+/// [`super::FlightRecorder::record_fusions`].
+pub const INNOVATIONS_BARO: Topic<SampleBatch<InnovationRecord>> =
+    Topic::new(7, "/estimator/innovations/baro");
+/// Batched as the magnetometer's samples (heading and 3-axis field fusions alike).
+pub const INNOVATIONS_MAG: Topic<SampleBatch<InnovationRecord>> =
+    Topic::new(8, "/estimator/innovations/mag");
 /// Rotor-drag fusion (specific force along body x and y explained by the air-relative velocity).
 pub const INNOVATIONS_DRAG: Topic<InnovationRecord> = Topic::new(30, "/estimator/innovations/drag");
 
@@ -204,13 +209,14 @@ pub fn prepare_schemas() -> Result<(), String> {
     p.0
 }
 
-/// The innovation topics with the sensor name the review reports them under.
-pub const INNOVATION_TOPICS: [(&str, Topic<InnovationRecord>); 5] = [
-    ("gps_pos", INNOVATIONS_GPS_POS),
-    ("gps_vel", INNOVATIONS_GPS_VEL),
-    ("baro", INNOVATIONS_BARO),
-    ("mag", INNOVATIONS_MAG),
-    ("drag", INNOVATIONS_DRAG),
+/// The innovation topics (sensor name the review reports them under, topic name); baro and
+/// mag carry [`SampleBatch`]es of [`InnovationRecord`], the others one record per message.
+pub const INNOVATION_TOPICS: [(&str, &str); 5] = [
+    ("gps_pos", INNOVATIONS_GPS_POS.name),
+    ("gps_vel", INNOVATIONS_GPS_VEL.name),
+    ("baro", INNOVATIONS_BARO.name),
+    ("mag", INNOVATIONS_MAG.name),
+    ("drag", INNOVATIONS_DRAG.name),
 ];
 
 #[cfg(test)]
