@@ -72,13 +72,15 @@ pub const ACCEPTANCE_RADIUS_M: f64 = 0.3;
 const MAX_PENDING_EVENTS: usize = 10_000;
 /// The flight mode reported before any is known: the vehicle's HEARTBEAT says PX4 Hold.
 const INITIAL_MODE: &str = "AUTO.LOITER";
-/// zstd input per frame at most ([`RecorderOptions::compress_slice_bytes`]), about 10 frames'
-/// worth: each slice is one zstd block, about 10 us at level -1, short enough to overlap with
-/// the simulator's next frame instead of stalling the lockstep (a 16 kB slice took ~60-100 us,
-/// a whole 1 MB chunk ~5 ms). Smaller blocks cost ratio and a fixed ~18k instructions each
-/// (zstd's entropy tables): 1 kB slices ~6 us but the 10-minute flight's log 2.00 MB per flight
-/// minute, 2 kB 1.98. See docs/NOTES.md.
-pub const DEFAULT_COMPRESS_SLICE_BYTES: usize = 2048;
+/// zstd input per frame at most ([`RecorderOptions::compress_slice_bytes`]), two or three
+/// frames' worth: each slice is one zstd block, compressed after the frame's answer is sent, and
+/// must fit in the ~10 us the simulator takes to compute the next frame: whatever outlasts it
+/// stalls the lockstep. Between frames the caches go cold: a 512-byte block takes ~9.5 us, 1 kB
+/// ~15 us, 2 kB ~27 us (a hover flight, log on vs off: 512 B -1..-4 % of the real-time factor,
+/// 1 kB -3..-6 %, 2 kB -5..-13 %). Smaller blocks cost ratio and a fixed ~18k instructions each
+/// (zstd's entropy tables): the 10-minute flight's log is 1.92 MB per flight minute with 512 B
+/// blocks, 1.88 with 1 kB, 1.87 with 2 kB. See docs/NOTES.md.
+pub const DEFAULT_COMPRESS_SLICE_BYTES: usize = 512;
 /// zstd level of the flight log: -1 is level 1 without Huffman coding of literals, which on
 /// these logs (mostly protobuf floats, few matches) costs ~4 % of size and saves ~30 % of the
 /// compression time, and more on small blocks (1 kB: 5.9 us against level 1's 13.7 us).
