@@ -140,6 +140,10 @@ pub fn run(
     stop: Arc<AtomicBool>,
 ) -> std::io::Result<Report> {
     let mut socket = LockstepSocket::bind(opts.bind, opts.spin)?;
+    if let Ok(local) = socket.local_addr() {
+        // A stop (stdin closed, SIGTERM) wakes the wait for the simulator's frame.
+        link::shutdown::wake_on_stop(local);
+    }
     eprintln!(
         "autopilot: {} ({} control, {} state); waiting for the simulator at udp://{}",
         opts.vehicle,

@@ -124,6 +124,8 @@ pub fn run(
 ) -> std::io::Result<Report> {
     let mut socket = LockstepSocket::bind(opts.bind, opts.spin)?;
     let local = socket.local_addr()?;
+    // A stop (stdin closed, SIGTERM) wakes the wait for the autopilot's answer.
+    link::shutdown::wake_on_stop(local);
     // The launcher reads this line to learn the port (the simulator may bind port 0).
     println!("simulator: listening on udp://{local}");
     eprintln!(
