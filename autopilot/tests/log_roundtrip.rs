@@ -907,6 +907,38 @@ fn a_killed_recorder_leaves_everything_up_to_the_last_flush() {
 }
 
 #[test]
+fn decimated_topics_keep_their_rates_and_the_slower_ones_shifted_slots() {
+    let path = out_dir().join("slots.mcap");
+    let mut rec = FlightRecorder::create(&path, &FlightMetadata::default()).unwrap();
+    let motors = MotorsRecord::new(&MotorCommands::OFF);
+    let rates = RateSetpointRecord {
+        rates_frd_radps: Vec3::new(0.0, 0.0, 0.0),
+    };
+    let (mut kept_motors, mut kept_rates) = (Vec::new(), Vec::new());
+    // Every 250 Hz frame for 1 s, as the flight logger offers them.
+    for k in 0..250u64 {
+        let t_us = k * 4000;
+        if rec.record(topics::MOTORS, t_us, &motors).unwrap() {
+            kept_motors.push(t_us / 1000);
+        }
+        if rec.record(topics::SETPOINT_RATES, t_us, &rates).unwrap() {
+            kept_rates.push(t_us / 1000);
+        }
+    }
+    rec.finish().unwrap();
+    // 25 Hz on the 40 ms instants from t = 0.
+    assert_eq!(kept_motors, (0..25).map(|i| i * 40).collect::<Vec<_>>());
+    // 10 Hz, the first message at once, then 12 ms after each 100 ms instant: never in a frame
+    // that also opens a 25 Hz slot.
+    let phase_ms = topics::SETPOINT_RATES.phase_us / 1000;
+    assert_eq!(phase_ms, 12);
+    let mut want = vec![0];
+    want.extend((0..10).map(|i| i * 100 + phase_ms));
+    assert_eq!(kept_rates, want);
+    assert!(kept_rates[1..].iter().all(|t| t % 40 != 0));
+}
+
+#[test]
 fn time_going_back_on_a_topic_is_refused() {
     let path = out_dir().join("back.mcap");
     let mut rec = FlightRecorder::create(&path, &FlightMetadata::default()).unwrap();

@@ -410,7 +410,11 @@ impl FlightRecorder {
         ch.messages += 1;
         if let (Some(hz), false, false) = (topic.max_rate_hz, self.options.full_rate, event) {
             let period_us = ((1e6 / hz).round() as u64).max(1);
-            ch.next_due_us = (time_us / period_us + 1) * period_us;
+            let phase = topic.phase_us % period_us;
+            ch.next_due_us = match time_us.checked_sub(phase) {
+                Some(since) => (since / period_us + 1) * period_us + phase,
+                None => phase,
+            };
         }
         self.messages += 1;
         if self.writer.chunk_full() {

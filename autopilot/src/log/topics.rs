@@ -2,9 +2,10 @@
 //!
 //! A [`Topic<M>`] ties a topic name to one record type, so the recorder cannot write the wrong
 //! type to a topic. `max_rate_hz` is the recorder's decimation for continuous signals (a sample
-//! is kept when it opens a new `1/max_rate_hz` slot of simulation time; slots are aligned to
-//! t = 0, so topics with the same rate keep the same instants and truth and estimate pair up
-//! exactly). Event topics (`None`) keep every message; raw sensors keep every sample. The rates
+//! is kept when it opens a new `1/max_rate_hz` slot of simulation time; the 25 Hz slots are
+//! aligned to t = 0, so truth, estimate and setpoints pair up exactly, and each 10 Hz or 5 Hz
+//! group is shifted by a few frames, [`Topic::shifted_ms`], keeping its own topics paired).
+//! Event topics (`None`) keep every message; raw sensors keep every sample. The rates
 //! keep a flight under 2 MB per flight minute (see `tests/log_roundtrip.rs`); [`super::RecorderOptions::full_rate`]
 //! turns decimation off.
 
@@ -21,6 +22,8 @@ pub struct Topic<M> {
     pub name: &'static str,
     /// Decimation for continuous signals; `None` keeps every message.
     pub max_rate_hz: Option<f64>,
+    /// Where the decimation's slots start, us after t = 0 (see [`Topic::shifted_ms`]).
+    pub phase_us: u64,
     _message: PhantomData<fn(&M)>,
 }
 
@@ -30,6 +33,7 @@ impl<M> Topic<M> {
             id,
             name,
             max_rate_hz: None,
+            phase_us: 0,
             _message: PhantomData,
         }
     }
@@ -37,6 +41,16 @@ impl<M> Topic<M> {
     pub const fn at_most_hz(self, hz: f64) -> Self {
         Self {
             max_rate_hz: Some(hz),
+            ..self
+        }
+    }
+
+    /// Slots start `ms` after t = 0 instead of at it: the 10 Hz and 5 Hz topics are kept a few
+    /// 250 Hz frames after the 25 Hz instants, so that no frame carries every decimated topic
+    /// at once (a frame's logging must fit in the time the simulator takes for the next one).
+    pub const fn shifted_ms(self, ms: u64) -> Self {
+        Self {
+            phase_us: ms * 1000,
             ..self
         }
     }
@@ -89,20 +103,24 @@ pub const SETPOINT_VELOCITY: Topic<VelocitySetpointRecord> =
     Topic::new(10, "/setpoint/velocity").at_most_hz(25.0);
 pub const SETPOINT_ATTITUDE: Topic<AttitudeSetpointRecord> =
     Topic::new(11, "/setpoint/attitude").at_most_hz(25.0);
-pub const SETPOINT_RATES: Topic<RateSetpointRecord> =
-    Topic::new(12, "/setpoint/rates").at_most_hz(10.0);
-pub const THRUST_TORQUE: Topic<ThrustTorqueRecord> =
-    Topic::new(13, "/control/thrust_torque").at_most_hz(10.0);
+pub const SETPOINT_RATES: Topic<RateSetpointRecord> = Topic::new(12, "/setpoint/rates")
+    .at_most_hz(10.0)
+    .shifted_ms(12);
+pub const THRUST_TORQUE: Topic<ThrustTorqueRecord> = Topic::new(13, "/control/thrust_torque")
+    .at_most_hz(10.0)
+    .shifted_ms(12);
 pub const MOTORS: Topic<MotorsRecord> = Topic::new(14, "/actuators/motors").at_most_hz(25.0);
 
 // Vehicle, mission, navigation, ground station.
 pub const VEHICLE_STATUS: Topic<VehicleStatusRecord> = Topic::new(15, "/vehicle/status");
 pub const FAILSAFE: Topic<FailsafeRecord> = Topic::new(16, "/vehicle/failsafe");
-pub const MISSION_PROGRESS: Topic<MissionProgressRecord> =
-    Topic::new(17, "/mission/progress").at_most_hz(5.0);
+pub const MISSION_PROGRESS: Topic<MissionProgressRecord> = Topic::new(17, "/mission/progress")
+    .at_most_hz(5.0)
+    .shifted_ms(24);
 pub const MISSION_EVENTS: Topic<MissionEventRecord> = Topic::new(18, "/mission/events");
-pub const CROSS_TRACK: Topic<CrossTrackRecord> =
-    Topic::new(19, "/navigation/cross_track").at_most_hz(10.0);
+pub const CROSS_TRACK: Topic<CrossTrackRecord> = Topic::new(19, "/navigation/cross_track")
+    .at_most_hz(10.0)
+    .shifted_ms(8);
 pub const LOG: Topic<Log> = Topic::new(20, "/log");
 pub const GCS_COMMANDS: Topic<GcsCommandRecord> = Topic::new(21, "/gcs/commands");
 pub const PARAMETERS: Topic<ParameterRecord> = Topic::new(22, "/parameters");
@@ -112,11 +130,15 @@ pub const TRUTH: Topic<TruthStateRecord> = Topic::new(23, "/truth/state").at_mos
 
 // Foxglove's well-known schemas, for its Map and 3D panels.
 pub const LOCATION: Topic<LocationFix> = Topic::new(24, "/location");
-pub const LOCATION_ESTIMATE: Topic<LocationFix> =
-    Topic::new(25, "/location/estimate").at_most_hz(5.0);
-pub const POSE_ESTIMATE: Topic<PoseInFrame> = Topic::new(26, "/pose/estimate").at_most_hz(10.0);
-pub const POSE_TRUTH: Topic<PoseInFrame> = Topic::new(27, "/pose/truth").at_most_hz(10.0);
-pub const TF: Topic<FrameTransform> = Topic::new(28, "/tf").at_most_hz(10.0);
+pub const LOCATION_ESTIMATE: Topic<LocationFix> = Topic::new(25, "/location/estimate")
+    .at_most_hz(5.0)
+    .shifted_ms(24);
+pub const POSE_ESTIMATE: Topic<PoseInFrame> = Topic::new(26, "/pose/estimate")
+    .at_most_hz(10.0)
+    .shifted_ms(8);
+pub const POSE_TRUTH: Topic<PoseInFrame> =
+    Topic::new(27, "/pose/truth").at_most_hz(10.0).shifted_ms(8);
+pub const TF: Topic<FrameTransform> = Topic::new(28, "/tf").at_most_hz(10.0).shifted_ms(8);
 pub const SCENE_MISSION: Topic<SceneUpdate> = Topic::new(29, "/scene/mission");
 
 /// Number of topics: every [`Topic::id`] is below it.
