@@ -11,4 +11,9 @@ if [ ! -x .venv/bin/python ]; then python3 -m venv .venv; fi
 echo "== format";  cargo fmt --all -- --check
 echo "== build";   cargo build --release --workspace --all-targets
 echo "== lint";    cargo clippy --release --workspace --all-targets -q -- -D warnings
+# The tests' scratch files (work directories, flight logs, data directories) go under target/
+# rather than piling up in /tmp: wiped at the start of each run, kept after it for a look at
+# a failure.
+export TMPDIR="$PWD/target/test-tmp"
+rm -rf "$TMPDIR" && mkdir -p "$TMPDIR"
 echo "== test";    cargo test --release --workspace
