@@ -5,8 +5,8 @@
 //!
 //! A loop that waits in a socket's receive registers the socket with [`wake_on_stop`]: when the
 //! flag is set, an empty datagram is sent to it, so the loop sees the flag at once rather than
-//! when its receive times out (the simulator waits up to 50 ms for an answer; without the wake
-//! every `sitl` run ended ~50 ms after the autopilot had exited).
+//! when its receive times out (without the wake every `sitl` run ended ~50 ms after the
+//! autopilot had exited, the simulator's answer timeout then).
 
 use std::io::Read;
 use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr, UdpSocket};
@@ -52,26 +52,37 @@ pub fn install(watch_stdin: bool) -> std::io::Result<Arc<AtomicBool>> {
 /// Sends an empty datagram to `addr` (a socket of this process; an unspecified address means
 /// the loopback) when the stop flag is set. Empty datagrams decode as nothing.
 pub fn wake_on_stop(addr: SocketAddr) {
+    let mut wake = WAKE.lock().unwrap_or_else(|e| e.into_inner());
+    wake.push(local(addr));
+}
+
+/// Sends an empty datagram to `addr` now (a socket of this process bound there, blocked in a
+/// receive, returns at once; an unspecified address means the loopback).
+pub fn wake(addr: SocketAddr) {
+    let target = local(addr);
+    let any: IpAddr = match target {
+        SocketAddr::V4(_) => Ipv4Addr::UNSPECIFIED.into(),
+        SocketAddr::V6(_) => Ipv6Addr::UNSPECIFIED.into(),
+    };
+    if let Ok(socket) = UdpSocket::bind(SocketAddr::new(any, 0)) {
+        let _ = socket.send_to(&[], target);
+    }
+}
+
+fn local(addr: SocketAddr) -> SocketAddr {
     let ip = match addr.ip() {
         IpAddr::V4(ip) if ip.is_unspecified() => IpAddr::V4(Ipv4Addr::LOCALHOST),
         IpAddr::V6(ip) if ip.is_unspecified() => IpAddr::V6(Ipv6Addr::LOCALHOST),
         ip => ip,
     };
-    let mut wake = WAKE.lock().unwrap_or_else(|e| e.into_inner());
-    wake.push(SocketAddr::new(ip, addr.port()));
+    SocketAddr::new(ip, addr.port())
 }
 
 fn stop_now(flag: &AtomicBool) {
     flag.store(true, Ordering::Relaxed);
     let targets = WAKE.lock().unwrap_or_else(|e| e.into_inner()).clone();
     for target in targets {
-        let any: IpAddr = match target {
-            SocketAddr::V4(_) => Ipv4Addr::UNSPECIFIED.into(),
-            SocketAddr::V6(_) => Ipv6Addr::UNSPECIFIED.into(),
-        };
-        if let Ok(socket) = UdpSocket::bind(SocketAddr::new(any, 0)) {
-            let _ = socket.send_to(&[], target);
-        }
+        wake(target);
     }
 }
 

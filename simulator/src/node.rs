@@ -104,7 +104,10 @@ pub struct Report {
     pub final_pos_ned_m: [f64; 3],
 }
 
-const RESEND_INTERVAL: Duration = Duration::from_millis(50);
+/// An unanswered frame is sent again this often (wall clock): a lost datagram, or an autopilot
+/// that holds simulated time until a ground station arms it (each resend lets it look again;
+/// at 50 ms the scripted arming of `sitl --mission` waited ~110 ms of wall time).
+const RESEND_INTERVAL: Duration = Duration::from_millis(10);
 const SYSTEM_ID: u8 = 1;
 /// MAV_COMP_ID_MISSIONPLANNER-free range: the simulator speaks as component 201 (a "user" id).
 const COMPONENT_ID: u8 = 201;

@@ -277,6 +277,11 @@ impl Links {
 impl Drop for Links {
     fn drop(&mut self) {
         self.stop.store(true, Ordering::Relaxed);
+        // The UDP receive threads wait up to RECV_POLL in a receive: wake them (a datagram to
+        // a TCP listener's port is simply refused), or every exit takes ~100 ms.
+        for addr in &self.bound {
+            link::shutdown::wake(*addr);
+        }
         for t in self.threads.drain(..) {
             let _ = t.join();
         }
