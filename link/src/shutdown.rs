@@ -52,8 +52,7 @@ pub fn install(watch_stdin: bool) -> std::io::Result<Arc<AtomicBool>> {
 /// Sends an empty datagram to `addr` (a socket of this process; an unspecified address means
 /// the loopback) when the stop flag is set. Empty datagrams decode as nothing.
 pub fn wake_on_stop(addr: SocketAddr) {
-    let mut wake = WAKE.lock().unwrap_or_else(|e| e.into_inner());
-    wake.push(local(addr));
+    WAKE.lock().unwrap_or_else(|e| e.into_inner()).push(addr);
 }
 
 /// Sends an empty datagram to `addr` now (a socket of this process bound there, blocked in a
