@@ -15,7 +15,7 @@ use missions::scenario::Scenario;
 use nalgebra::Vector3;
 use serde::Serialize;
 
-use crate::commander::{Commander, Demand, NavParams, ParamStore, StepContext};
+use crate::commander::{Commander, Demand, ParamStore, StepContext};
 use crate::control::cascade::Cascade;
 use crate::control::mixer::Mixer;
 use crate::control::se3::Se3;
@@ -23,6 +23,7 @@ use crate::control::{ControllerKind, PositionController, ThrustLimits};
 use crate::estimation::eskf::frontend::EstimatorStats;
 use crate::estimation::eskf::EstimatorFrontEnd;
 use crate::navigation::scenario::{Guidance, Phase, ScenarioRunner};
+use crate::navigation::NavParams;
 use crate::params::{AutopilotParams, StateSourceKind};
 use crate::score::{EstimatorScore, EstimatorSummary, ScoreSummary, TrackingScore};
 use crate::types::{ControlStages, MotorCommands, NavState, PositionSetpoint, ThrustTorque};
@@ -636,7 +637,7 @@ impl Autopilot {
     /// (None before any).
     /// The commander's deviation from the waypoint run being flown, with the true position's
     /// distance from the planned path at the last step (`None` without ground truth).
-    pub fn cross_track_now(&self) -> Option<(crate::commander::CrossTrack, Option<f64>)> {
+    pub fn cross_track_now(&self) -> Option<(crate::navigation::mission::CrossTrack, Option<f64>)> {
         self.commander
             .cross_track()
             .map(|c| (*c, self.last_path_deviation_m))

@@ -19,5 +19,6 @@ pub mod node;
 pub mod params;
 pub mod score;
 pub mod types;
+pub mod vehicle;
 
 pub use crate::core::{Autopilot, StepInput, StepOutput};

@@ -13,59 +13,7 @@ use link::geo::{Geodetic, LocalFrame};
 use missions::item::{FenceItem, FenceZone, LatLon};
 use nalgebra::{Vector2, Vector3};
 
-/// What a failsafe does, from NAV_DLL_ACT / GF_ACTION.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum FailsafeAction {
-    None,
-    Warn,
-    Hold,
-    Return,
-    Land,
-}
-
-impl FailsafeAction {
-    /// NAV_DLL_ACT: 0 none, 1 hold, 2 return, 3 land.
-    pub fn from_link_loss_param(v: u8) -> Self {
-        match v {
-            1 => Self::Hold,
-            2 => Self::Return,
-            3 => Self::Land,
-            _ => Self::None,
-        }
-    }
-
-    /// GF_ACTION: 0 none, 1 warning, 2 hold, 3 return, 5 land (4, terminate, is not offered).
-    pub fn from_fence_param(v: u8) -> Self {
-        match v {
-            1 => Self::Warn,
-            2 => Self::Hold,
-            3 => Self::Return,
-            5 => Self::Land,
-            _ => Self::None,
-        }
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::None => "none",
-            Self::Warn => "warn",
-            Self::Hold => "hold",
-            Self::Return => "rtl",
-            Self::Land => "land",
-        }
-    }
-}
-
-/// A failsafe that started (`active`) or cleared.
-#[derive(Debug, Clone, PartialEq)]
-pub struct FailsafeEvent {
-    /// `"gcs_lost"` or `"geofence"`.
-    pub kind: &'static str,
-    pub action: FailsafeAction,
-    pub active: bool,
-    /// What to tell the pilot.
-    pub text: String,
-}
+pub use crate::vehicle::{FailsafeAction, FailsafeEvent};
 
 /// A fence zone in the local frame (north, east), m.
 #[derive(Debug, Clone, PartialEq)]

@@ -1,133 +1,40 @@
-//! The commander: arming, flight modes, and what each mode flies (take-off, hold, mission,
-//! return, land), as a plain struct stepped with time and the navigation state.
+//! The commander: arming, mode switching and failsafes, as a plain struct stepped with time
+//! and the navigation state. What each mode flies is in [`crate::navigation::modes`]; the
+//! commander enters, updates and leaves them, and applies what they ask for.
 //!
 //! * Arming is refused with a reason until the pre-arm checks pass (the caller says what is
 //!   missing: estimator, sensors, home); force-arming (param2 = 21196) skips them.
 //! * Home is set when the position first becomes valid and again at arming, as PX4 does.
-//! * A mission without a take-off item first climbs to MIS_TAKEOFF_ALT. At its end the vehicle
-//!   holds at the last waypoint (or has landed, after a RTL or LAND item).
-//! * Return climbs to RTL_RETURN_ALT (or stays higher), flies home, waits RTL_LAND_DELAY, lands.
 //! * After landing the motors idle for COM_DISARM_LAND, then disarm; armed on the ground
 //!   without a take-off for COM_DISARM_PRFLT also disarms.
+//! * Failsafes (geofence, ground-station loss) switch modes as their parameters say.
 //!
 //! Everything a ground station should hear about is queued as [`VehicleEvent`]s.
 
 pub mod failsafe;
-pub mod mode;
 pub mod params;
 
 use link::geo::{Geodetic, LocalFrame};
-use missions::item::{MissionItem, MissionPosition};
+use missions::item::MissionItem;
 use nalgebra::Vector3;
-use serde::Serialize;
 
-use crate::navigation::guidance::{GuidanceParams, PathFollower, TrajectoryKind, Waypoint};
-use crate::navigation::mission::{Altitude, DoEffect, Loiter, MissionSequence, NavStep};
-use crate::navigation::switching::WaypointSwitch;
-use crate::navigation::trajectory::MinJerkSegment;
+use crate::navigation::mission::{executor::mission_ned, CrossTrack, MissionExecutor};
+use crate::navigation::modes::{
+    hold::Hold, land::Land, mission as mission_mode, rtl::Return, takeoff::TakeoffMode, ActiveMode,
+    ModeContext, ModeOutput, ModeRequest, ModeStep,
+};
+use crate::navigation::NavParams;
 use crate::types::{NavState, PositionSetpoint};
-pub use failsafe::{FailsafeAction, FailsafeEvent};
-pub use mode::FlightMode;
-pub use params::{NavParams, ParamStore};
+pub use crate::vehicle::{
+    CommandOutcome, FailsafeAction, FailsafeEvent, FlightMode, Home, LandedState, MissionProgress,
+    Severity, VehicleCommand, VehicleEvent,
+};
+pub use params::ParamStore;
 
 /// Force value of COMPONENT_ARM_DISARM param2 (PX4 and MAVSDK).
 pub const FORCE_MAGIC: f64 = 21196.0;
-/// Seconds of motor spin-up on the ground before a take-off climb.
-const SPOOL_UP_S: f64 = 1.0;
 /// Yaw setpoint slew rate, rad/s.
 const YAW_RATE_RADPS: f64 = 1.0;
-/// Below this height above home a landing descends at MPC_LAND_SPEED; above, faster.
-const LAND_SLOW_HEIGHT_M: f64 = 4.0;
-
-/// Severity of a STATUSTEXT, as MAV_SEVERITY.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-pub enum Severity {
-    Emergency = 0,
-    Alert = 1,
-    Critical = 2,
-    Error = 3,
-    Warning = 4,
-    Notice = 5,
-    Info = 6,
-}
-
-/// Something the ground station should hear about.
-#[derive(Debug, Clone, PartialEq)]
-pub enum VehicleEvent {
-    Text(Severity, String),
-    ModeChanged(FlightMode),
-    Armed,
-    Disarmed(String),
-    /// MISSION_ITEM_REACHED.
-    ItemReached(u16),
-    /// The current mission item or the mission state changed.
-    MissionCurrent,
-    HomeSet(Geodetic),
-    /// A failsafe started or cleared (its STATUSTEXT comes as a `Text` event too).
-    Failsafe(FailsafeEvent),
-}
-
-/// A command from a ground station, decoded.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum VehicleCommand {
-    Arm {
-        force: bool,
-    },
-    Disarm {
-        force: bool,
-    },
-    /// NAV_TAKEOFF; altitude AMSL or `None` for MIS_TAKEOFF_ALT above home.
-    Takeoff {
-        alt_amsl_m: Option<f64>,
-    },
-    Land,
-    Return,
-    SetMode(FlightMode),
-    /// MISSION_START from this item (None = the current one).
-    MissionStart {
-        first: Option<u16>,
-    },
-    /// DO_REPOSITION: fly to this position (missing parts keep the current) and hold.
-    Reposition {
-        lat_lon: Option<(f64, f64)>,
-        alt_amsl_m: Option<f64>,
-        yaw_rad: Option<f64>,
-    },
-    /// DO_CHANGE_SPEED: ground speed m/s; `None` = the default (MPC_XY_CRUISE).
-    ChangeSpeed(Option<f64>),
-    /// DO_SET_HOME: `None` = here.
-    SetHome(Option<Geodetic>),
-    SetMissionCurrent(u16),
-}
-
-/// How a command ended (maps to MAV_RESULT).
-#[derive(Debug, Clone, PartialEq)]
-pub enum CommandOutcome {
-    Accepted,
-    /// Cannot now, may later (e.g. estimator not ready).
-    TemporarilyRejected(String),
-    Denied(String),
-    Failed(String),
-}
-
-/// Where the vehicle is, for EXTENDED_SYS_STATE.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-pub enum LandedState {
-    OnGround,
-    TakingOff,
-    InAir,
-    Landing,
-}
-
-/// MISSION_CURRENT's mission_state.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-pub enum MissionProgress {
-    NoMission,
-    NotStarted,
-    Active,
-    Paused,
-    Complete,
-}
 
 /// What the commander wants from the controllers this step.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -143,152 +50,37 @@ pub enum Demand {
     },
 }
 
-/// The home position.
+/// Where the vehicle is, for the commander.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Home {
-    pub geo: Geodetic,
-    pub ned: Vector3<f64>,
-}
-
-/// A straight move of the setpoint on a minimum-jerk profile.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Move {
-    seg: MinJerkSegment,
-    start_s: f64,
-    yaw_rad: f64,
-}
-
-impl Move {
-    fn new(
-        from: Vector3<f64>,
-        to: Vector3<f64>,
-        t_s: f64,
-        p: &NavParams,
-        cruise: f64,
-        yaw: f64,
-    ) -> Self {
-        let d = to - from;
-        let horizontal = (d.x * d.x + d.y * d.y).sqrt();
-        let vz = if d.z < 0.0 {
-            p.max_climb_mps
-        } else {
-            p.max_descent_mps
-        };
-        // Minimum-jerk peak speed is 1.875 x the mean speed.
-        let duration = (1.875 * horizontal / cruise.max(0.1))
-            .max(1.875 * d.z.abs() / vz.max(0.1))
-            .max(0.2);
-        Self {
-            seg: MinJerkSegment {
-                from,
-                to,
-                duration_s: duration,
-            },
-            start_s: t_s,
-            yaw_rad: yaw,
-        }
-    }
-
-    fn setpoint(&self, t_s: f64) -> PositionSetpoint {
-        let (p, v, a) = self.seg.sample(t_s - self.start_s);
-        PositionSetpoint {
-            pos_ned_m: p,
-            vel_ff_ned_mps: v,
-            acc_ff_ned_mps2: a,
-            yaw_rad: self.yaw_rad,
-            climb_override_mps: None,
-        }
-    }
-
-    fn done(&self, t_s: f64) -> bool {
-        t_s - self.start_s >= self.seg.duration_s
-    }
-}
-
-/// Flying a position and waiting there.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Goto {
-    mv: Move,
-    /// Horizontal acceptance radius, m.
-    radius_m: f64,
-    arrived_s: Option<f64>,
-}
-
-impl Goto {
-    fn arrived(&mut self, t_s: f64, nav: &NavState) -> Option<f64> {
-        if self.arrived_s.is_none() && self.mv.done(t_s) {
-            let d = nav.pos_ned_m - self.mv.seg.to;
-            let horizontal = (d.x * d.x + d.y * d.y).sqrt();
-            if horizontal <= self.radius_m && d.z.abs() <= self.radius_m.max(1.0) {
-                self.arrived_s = Some(t_s);
-            }
-        }
-        self.arrived_s.map(|a| t_s - a)
-    }
-}
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum RtlPhase {
-    Climb(Move),
-    Return(Move),
-    Wait { since_s: f64, pos: Vector3<f64> },
-    Land,
-}
-
-/// What a mission step is doing.
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum StepExec {
-    /// `item`: a TAKEOFF item (else the climb PX4 adds before a mission without one).
-    Takeoff {
-        t: Takeoff,
-        item: Option<u16>,
-    },
-    Goto {
-        goto: Goto,
-        step: NavStep,
-    },
-    Delay {
-        until_s: f64,
-        pos: Vector3<f64>,
-    },
-    /// Following a run of waypoints with [`Commander::path`] (fly-by/fly-over, trajectory).
-    Path,
-    /// Holding at a waypoint already reported (its hold time), then on to the next item.
-    HoldThere {
-        until_s: f64,
-        pos: Vector3<f64>,
-    },
-    /// Flying to the landing point, then landing.
-    LandAt(Move),
-    Landing,
-    Return(RtlPhase),
-}
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Takeoff {
-    spool_until_s: f64,
-    target: Vector3<f64>,
-    climb: Option<Move>,
-}
-
-/// What the vehicle is doing.
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum Activity {
+enum Flight {
     /// On the ground (disarmed, or armed and idle).
     Ground,
-    Takeoff(Takeoff),
-    Hold(Vector3<f64>),
-    Goto(Goto),
-    Mission(Option<StepExec>),
-    /// Holding at the end of the mission, or paused.
-    MissionHold(Vector3<f64>),
-    Return(RtlPhase),
-    /// Landing at this horizontal position.
-    Land(Vector3<f64>),
+    /// Off the ground in a mode (taking off, flying or landing).
+    Air(ActiveMode),
     /// Landed, motors idle until the disarm delay.
-    Landed {
-        since_s: f64,
-    },
+    Landed { since_s: f64 },
+}
+
+/// The modes' view of the commander, built from its fields (so that the mission executor
+/// can be borrowed mutably beside it).
+macro_rules! mode_context {
+    ($c:ident, $in_air:expr) => {
+        match (&$c.nav, &$c.local) {
+            (Some(nav), Some(local)) => Some(ModeContext {
+                t_s: $c.t_s,
+                nav,
+                local,
+                home: $c.home.as_ref(),
+                params: &$c.params,
+                cruise_override: $c.cruise_override,
+                last_setpoint_ned_m: $c.last_setpoint.map(|s| s.pos_ned_m),
+                yaw_sp_rad: $c.yaw_sp,
+                landed: $c.landed,
+                in_air: $in_air,
+            }),
+            _ => None,
+        }
+    };
 }
 
 #[derive(Debug, Clone)]
@@ -297,10 +89,9 @@ pub struct Commander {
     mode: FlightMode,
     armed: bool,
     armed_at_s: f64,
-    activity: Activity,
+    flight: Flight,
     home: Option<Home>,
-    mission: MissionSequence,
-    progress: MissionProgress,
+    mission: MissionExecutor,
     /// DO_CHANGE_SPEED / command override of MPC_XY_CRUISE.
     cruise_override: Option<f64>,
     yaw_sp: Option<f64>,
@@ -311,46 +102,13 @@ pub struct Commander {
     local: Option<LocalFrame>,
     /// The caller's pre-arm verdict (None = ready).
     prearm_failure: Option<String>,
-    /// The waypoint run being flown.
-    path: Option<PathRun>,
-    /// dZ and path deviation of the latest step on a waypoint run.
-    cross_track: Option<CrossTrack>,
+    /// The land detector's verdict at the last step.
+    landed: bool,
     failsafes: failsafe::Failsafes,
     fence_items: Vec<missions::item::FenceItem>,
     /// `fence_items` placed in the local frame (built at the first update after a change).
     fence: Option<failsafe::Fence>,
     gcs_silence_s: Option<f64>,
-}
-
-/// A run of mission waypoints flown as one path.
-#[derive(Debug, Clone)]
-struct PathRun {
-    follower: PathFollower,
-    seqs: Vec<u16>,
-    speeds: Vec<Option<f64>>,
-    last_hold_s: f64,
-    last_pos: Vector3<f64>,
-}
-
-/// Seed 1's signed lateral deviation from the current leg (dZ, left positive) and the
-/// distance from the whole planned path, from the navigation state.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct CrossTrack {
-    pub dz_m: f64,
-    pub path_deviation_m: f64,
-    /// Distance to the waypoint being flown to, m.
-    pub wp_distance_m: f64,
-    /// Seq of that waypoint.
-    pub target_seq: u16,
-    /// Seq of the waypoint the leg starts from (the target's own seq on the first leg).
-    pub from_seq: u16,
-    /// The current leg, NED from the local origin, m.
-    pub leg_from_ned_m: Vector3<f64>,
-    pub leg_to_ned_m: Vector3<f64>,
-    /// Below the current leg positive, m.
-    pub vertical_m: f64,
-    /// Progress along the current leg from its start, m.
-    pub along_track_m: f64,
 }
 
 impl Commander {
@@ -360,10 +118,9 @@ impl Commander {
             mode: FlightMode::Hold,
             armed: false,
             armed_at_s: 0.0,
-            activity: Activity::Ground,
+            flight: Flight::Ground,
             home: None,
-            mission: MissionSequence::default(),
-            progress: MissionProgress::NoMission,
+            mission: MissionExecutor::default(),
             cruise_override: None,
             yaw_sp: None,
             last_setpoint: None,
@@ -372,8 +129,7 @@ impl Commander {
             nav: None,
             local: None,
             prearm_failure: Some("no navigation state yet".into()),
-            path: None,
-            cross_track: None,
+            landed: false,
             failsafes: failsafe::Failsafes::default(),
             fence_items: Vec::new(),
             fence: None,
@@ -420,7 +176,7 @@ impl Commander {
     }
 
     fn run_failsafes(&mut self, nav: &NavState) {
-        let in_air = self.in_air() && self.in_air_now(nav);
+        let in_air = self.in_air() && self.above_ground(nav);
         let Some(fence) = self.fence.as_ref() else {
             return;
         };
@@ -451,7 +207,10 @@ impl Commander {
                 let outcome = match ev.action {
                     // Already in Hold (a reposition flies in Hold): stop the move here.
                     FailsafeAction::Hold if self.mode == FlightMode::Hold => {
-                        self.activity = Activity::Hold(self.hold_position());
+                        if let Some(ctx) = self.context() {
+                            let hold = Hold::enter(&ctx);
+                            self.flight = Flight::Air(ActiveMode::Hold(hold));
+                        }
                         None
                     }
                     FailsafeAction::Hold => Some(self.switch_mode(FlightMode::Hold)),
@@ -491,15 +250,9 @@ impl Commander {
     }
 
     pub fn landed_state(&self) -> LandedState {
-        match self.activity {
-            Activity::Ground | Activity::Landed { .. } => LandedState::OnGround,
-            Activity::Takeoff(_) => LandedState::TakingOff,
-            Activity::Land(_)
-            | Activity::Return(RtlPhase::Land)
-            | Activity::Mission(Some(StepExec::Landing))
-            | Activity::Mission(Some(StepExec::Return(RtlPhase::Land))) => LandedState::Landing,
-            Activity::Mission(Some(StepExec::Takeoff { .. })) => LandedState::TakingOff,
-            _ => LandedState::InAir,
+        match &self.flight {
+            Flight::Ground | Flight::Landed { .. } => LandedState::OnGround,
+            Flight::Air(m) => m.landed_state(self.mission.landed_state()),
         }
     }
 
@@ -509,9 +262,7 @@ impl Commander {
 
     /// Current mission item, item count and state, for MISSION_CURRENT.
     pub fn mission_status(&self) -> (u16, u16, MissionProgress) {
-        let total = self.mission.len() as u16;
-        let seq = (self.mission.current() as u16).min(total.saturating_sub(1));
-        (seq, total, self.progress)
+        self.mission.status()
     }
 
     pub fn mission_items(&self) -> &[MissionItem] {
@@ -539,49 +290,41 @@ impl Commander {
         }
     }
 
-    fn set_progress(&mut self, p: MissionProgress) {
-        if self.progress != p {
-            self.progress = p;
-            self.events.push(VehicleEvent::MissionCurrent);
+    /// What the modes see now (`None` before the first navigation state).
+    fn context(&self) -> Option<ModeContext<'_>> {
+        let in_air = self.in_air();
+        mode_context!(self, in_air)
+    }
+
+    /// Applies what a mode asked for and queues what it said.
+    fn apply(&mut self, out: ModeOutput) {
+        self.events.extend(out.events);
+        for r in out.requests {
+            match r {
+                ModeRequest::SetCruise(v) => self.cruise_override = v,
+                ModeRequest::SetHome(h) => self.home = Some(h),
+                ModeRequest::SetYaw(y) => self.yaw_sp = Some(y),
+                ModeRequest::HoldAt(p) => {
+                    self.flight = Flight::Air(ActiveMode::Hold(Hold::At(p)));
+                    self.set_mode(FlightMode::Hold);
+                }
+            }
         }
     }
 
     /// A new mission replaced the stored one (a completed upload or a restart's reload).
     pub fn set_mission(&mut self, items: Vec<MissionItem>) {
-        let flying_it = matches!(self.activity, Activity::Mission(_));
-        self.mission = MissionSequence::new(items);
-        self.progress = if self.mission.is_empty() {
-            MissionProgress::NoMission
-        } else {
-            MissionProgress::NotStarted
-        };
-        self.events.push(VehicleEvent::MissionCurrent);
-        if flying_it {
-            let p = self.hold_position();
-            self.activity = Activity::MissionHold(p);
-            self.text(
-                Severity::Warning,
-                "Mission replaced in flight: holding; start it again",
-            );
-            self.set_progress(if self.mission.is_empty() {
-                MissionProgress::NoMission
-            } else {
-                MissionProgress::Paused
-            });
-        }
+        let hold_at = self
+            .in_mission_mode()
+            .then(|| self.context().map(|c| c.hold_position()))
+            .flatten();
+        let mut out = ModeOutput::default();
+        self.mission.replace(items, hold_at, &mut out);
+        self.apply(out);
     }
 
-    fn hold_position(&self) -> Vector3<f64> {
-        self.last_setpoint
-            .map(|s| s.pos_ned_m)
-            .or(self.nav.map(|n| n.pos_ned_m))
-            .unwrap_or_else(Vector3::zeros)
-    }
-
-    fn current_yaw(&self) -> f64 {
-        self.yaw_sp
-            .or(self.nav.map(|n| n.attitude.euler_angles().2))
-            .unwrap_or(0.0)
+    fn in_mission_mode(&self) -> bool {
+        matches!(self.flight, Flight::Air(ActiveMode::Mission))
     }
 
     fn set_home_here(&mut self) {
@@ -607,33 +350,37 @@ impl Commander {
 
     /// The mission's positions in the local NED frame, by seq (empty before home is set).
     pub fn mission_waypoints_ned(&self) -> Vec<(u32, Vector3<f64>)> {
-        (0..self.mission.len())
+        (0..self.mission.items().len())
             .filter_map(|i| Some((i as u32, self.mission_item_ned(i)?)))
             .collect()
     }
 
     /// The local NED position of mission item `seq`, where it has one (and home is set).
     pub fn mission_item_ned(&self, seq: usize) -> Option<Vector3<f64>> {
-        self.mission_ned(&self.mission.items().get(seq)?.position()?)
-    }
-
-    /// NED position of a mission position (relative altitudes refer to home).
-    fn mission_ned(&self, p: &MissionPosition) -> Option<Vector3<f64>> {
+        let p = self.mission.items().get(seq)?.position()?;
         let local = self.local?;
         let home = self.home?;
-        let alt = match p.alt_frame {
-            missions::item::AltFrame::Amsl => p.alt_m,
-            _ => home.geo.alt_amsl_m + p.alt_m,
+        // The mode context's conversion, without a navigation state.
+        let nav = NavState {
+            time_us: 0,
+            pos_ned_m: Vector3::zeros(),
+            vel_ned_mps: Vector3::zeros(),
+            attitude: nalgebra::UnitQuaternion::identity(),
+            rates_frd_radps: Vector3::zeros(),
         };
-        Some(local.to_ned(&Geodetic {
-            lat_deg: p.lat_deg,
-            lon_deg: p.lon_deg,
-            alt_amsl_m: alt,
-        }))
-    }
-
-    fn home_z(&self) -> f64 {
-        self.home.map_or(0.0, |h| h.ned.z)
+        let ctx = ModeContext {
+            t_s: self.t_s,
+            nav: &nav,
+            local: &local,
+            home: Some(&home),
+            params: &self.params,
+            cruise_override: None,
+            last_setpoint_ned_m: None,
+            yaw_sp_rad: None,
+            landed: false,
+            in_air: false,
+        };
+        mission_ned(&ctx, &p)
     }
 
     /// Handles a ground-station command.
@@ -673,7 +420,7 @@ impl Commander {
                     }
                     None => self.params.takeoff_alt_m,
                 };
-                if matches!(self.activity, Activity::Takeoff(_)) {
+                if matches!(self.flight, Flight::Air(ActiveMode::Takeoff(_))) {
                     return Accepted;
                 }
                 self.start_takeoff(rel);
@@ -687,10 +434,12 @@ impl Commander {
                     return Denied("Mission start denied: no mission uploaded".into());
                 }
                 if let Some(f) = first {
-                    if let Err(e) = self.mission.set_current(usize::from(f)) {
+                    let mut out = ModeOutput::default();
+                    let r = self.mission.start_from(f, &mut out);
+                    self.apply(out);
+                    if let Err(e) = r {
                         return Denied(format!("Mission start denied: {e}"));
                     }
-                    self.events.push(VehicleEvent::MissionCurrent);
                 }
                 self.switch_mode(FlightMode::Mission)
             }
@@ -702,24 +451,19 @@ impl Commander {
                 if !self.in_air() {
                     return Denied("Reposition denied: not flying".into());
                 }
-                let (Some(local), Some(nav)) = (self.local, self.nav) else {
+                let Some(ctx) = self.context() else {
                     return TemporarilyRejected("Reposition: no position estimate".into());
                 };
-                let here = local.to_geodetic(&self.hold_position());
+                let here = ctx.local.to_geodetic(&ctx.hold_position());
                 let target = Geodetic {
                     lat_deg: lat_lon.map_or(here.lat_deg, |l| l.0),
                     lon_deg: lat_lon.map_or(here.lon_deg, |l| l.1),
                     alt_amsl_m: alt_amsl_m.unwrap_or(here.alt_amsl_m),
                 };
-                let to = local.to_ned(&target);
-                let yaw = yaw_rad.unwrap_or_else(|| self.current_yaw());
-                let from = self.hold_position();
-                let _ = nav;
-                self.activity = Activity::Goto(Goto {
-                    mv: Move::new(from, to, self.t_s, &self.params, self.cruise_mps(), yaw),
-                    radius_m: self.params.acceptance_radius_m,
-                    arrived_s: None,
-                });
+                let to = ctx.local.to_ned(&target);
+                let yaw = yaw_rad.unwrap_or_else(|| ctx.current_yaw());
+                let hold = Hold::reposition(&ctx, to, yaw);
+                self.enter(ActiveMode::Hold(hold), false);
                 self.set_mode(FlightMode::Hold);
                 Accepted
             }
@@ -743,21 +487,25 @@ impl Commander {
                 Accepted
             }
             VehicleCommand::SetMissionCurrent(seq) => {
-                match self.mission.set_current(usize::from(seq)) {
-                    Ok(()) => {
-                        self.events.push(VehicleEvent::MissionCurrent);
-                        if let Activity::Mission(_) = self.activity {
-                            self.activity = Activity::Mission(None);
-                        }
-                        if self.progress == MissionProgress::Complete {
-                            self.set_progress(MissionProgress::NotStarted);
-                        }
-                        Accepted
-                    }
+                let mut out = ModeOutput::default();
+                let r = self.mission.set_current(seq, &mut out);
+                self.apply(out);
+                match r {
+                    Ok(()) => Accepted,
                     Err(e) => Denied(format!("Set current denied: {e}")),
                 }
             }
         }
+    }
+
+    /// Leaves the mode being flown (the mission pauses when `pause`) and flies `next`.
+    fn enter(&mut self, next: ActiveMode, pause: bool) {
+        if self.in_mission_mode() {
+            let mut out = ModeOutput::default();
+            mission_mode::exit(&mut self.mission, pause, &mut out);
+            self.apply(out);
+        }
+        self.flight = Flight::Air(next);
     }
 
     fn arm(&mut self, force: bool) -> CommandOutcome {
@@ -779,7 +527,7 @@ impl Commander {
         self.set_home_here();
         self.events.push(VehicleEvent::Armed);
         self.text(Severity::Info, "Armed");
-        self.activity = Activity::Ground;
+        self.flight = Flight::Ground;
         // A mode selected while disarmed starts now.
         match self.mode {
             FlightMode::Takeoff => self.start_takeoff(self.params.takeoff_alt_m),
@@ -792,8 +540,13 @@ impl Commander {
     }
 
     fn disarm(&mut self, why: &str) {
+        if self.in_mission_mode() {
+            let mut out = ModeOutput::default();
+            mission_mode::exit(&mut self.mission, false, &mut out);
+            self.apply(out);
+        }
         self.armed = false;
-        self.activity = Activity::Ground;
+        self.flight = Flight::Ground;
         self.last_setpoint = None;
         self.yaw_sp = None;
         self.events.push(VehicleEvent::Disarmed(why.to_string()));
@@ -812,13 +565,11 @@ impl Commander {
         }
         match m {
             FlightMode::Hold => {
-                match self.activity {
-                    Activity::Ground | Activity::Landed { .. } => {}
-                    Activity::Mission(_) => {
-                        self.activity = Activity::MissionHold(self.hold_position());
-                        self.set_progress(MissionProgress::Paused);
+                if self.in_air() {
+                    if let Some(ctx) = self.context() {
+                        let hold = Hold::enter(&ctx);
+                        self.enter(ActiveMode::Hold(hold), true);
                     }
-                    _ => self.activity = Activity::Hold(self.hold_position()),
                 }
                 self.set_mode(m);
             }
@@ -826,7 +577,10 @@ impl Commander {
                 if self.armed && !self.in_air() {
                     self.start_takeoff(self.params.takeoff_alt_m);
                 } else if self.in_air() {
-                    self.activity = Activity::Hold(self.hold_position());
+                    if let Some(ctx) = self.context() {
+                        let t = TakeoffMode::enter_in_air(&ctx);
+                        self.enter(ActiveMode::Takeoff(t), false);
+                    }
                 }
                 self.set_mode(m);
             }
@@ -850,12 +604,20 @@ impl Commander {
                 if self.home.is_none() {
                     return Denied("Return denied: no home position".into());
                 }
-                self.activity = Activity::Return(self.start_rtl());
+                let mut out = ModeOutput::default();
+                if let Some(ctx) = self.context() {
+                    let r = Return::enter(&ctx, &mut out);
+                    self.apply(out);
+                    self.enter(ActiveMode::Return(r), false);
+                }
                 self.set_mode(m);
             }
             FlightMode::Land => {
                 if self.in_air() {
-                    self.activity = Activity::Land(self.hold_position());
+                    if let Some(ctx) = self.context() {
+                        let land = Land::enter(&ctx);
+                        self.enter(ActiveMode::Land(land), false);
+                    }
                 }
                 self.set_mode(m);
             }
@@ -864,57 +626,45 @@ impl Commander {
     }
 
     fn start_takeoff(&mut self, rel_alt_m: f64) {
-        let pos = self.hold_position();
-        let z = self.home_z().min(pos.z) - rel_alt_m;
-        let t = Takeoff {
-            spool_until_s: if self.in_air() {
-                self.t_s
-            } else {
-                self.t_s + SPOOL_UP_S
-            },
-            target: Vector3::new(pos.x, pos.y, z),
-            climb: None,
-        };
-        self.activity = Activity::Takeoff(t);
-        self.text(Severity::Info, format!("Taking off to {rel_alt_m:.1} m"));
+        let mut out = ModeOutput::default();
+        if let Some(ctx) = self.context() {
+            let t = TakeoffMode::enter(&ctx, rel_alt_m, &mut out);
+            self.apply(out);
+            self.enter(ActiveMode::Takeoff(t), false);
+        }
     }
 
     fn start_mission(&mut self) -> Result<(), String> {
-        if self.mission.finished() {
-            self.mission.set_current(0)?;
-        }
-        self.set_progress(MissionProgress::Active);
-        self.events.push(VehicleEvent::MissionCurrent);
-        if !self.in_air() && !self.mission.starts_with_takeoff() {
-            // As PX4: a mission that does not start with a take-off climbs first.
-            let t = {
-                self.start_takeoff(self.params.takeoff_alt_m);
-                match self.activity {
-                    Activity::Takeoff(t) => t,
-                    _ => unreachable!("start_takeoff sets a take-off"),
-                }
-            };
-            self.activity = Activity::Mission(Some(StepExec::Takeoff { t, item: None }));
-        } else {
-            self.activity = Activity::Mission(None);
-        }
-        self.text(Severity::Info, "Mission started");
+        let in_air = self.in_air();
+        let mut out = ModeOutput::default();
+        let r = match mode_context!(self, in_air) {
+            Some(ctx) => mission_mode::enter(&mut self.mission, &ctx, &mut out),
+            None => Err("no navigation state".into()),
+        };
+        self.apply(out);
+        r?;
+        self.flight = Flight::Air(ActiveMode::Mission);
         Ok(())
     }
 
-    fn start_rtl(&mut self) -> RtlPhase {
-        let from = self.hold_position();
-        let z = (self.home_z() - self.params.rtl_return_alt_m).min(from.z);
-        let to = Vector3::new(from.x, from.y, z);
-        self.text(Severity::Info, "Returning to launch");
-        RtlPhase::Climb(Move::new(
-            from,
-            to,
-            self.t_s,
-            &self.params,
-            self.cruise_mps(),
-            self.current_yaw(),
-        ))
+    /// The latest cross-track deviation while flying a waypoint run.
+    pub fn cross_track(&self) -> Option<&CrossTrack> {
+        match self.flight {
+            Flight::Air(ActiveMode::Mission) => self.mission.cross_track(),
+            _ => None,
+        }
+    }
+
+    /// Distance of `pos` from the waypoint run being flown (to score the true position).
+    pub fn path_deviation_m(&self, pos: &Vector3<f64>) -> Option<f64> {
+        match self.flight {
+            Flight::Air(ActiveMode::Mission) => self.mission.path_deviation_m(pos),
+            _ => None,
+        }
+    }
+
+    fn above_ground(&self, nav: &NavState) -> bool {
+        self.home.map_or(0.0, |h| h.ned.z) - nav.pos_ned_m.z > 0.5
     }
 }
 
@@ -939,6 +689,7 @@ impl Commander {
         self.t_s = t_s;
         self.nav = Some(*nav);
         self.local = Some(*ctx.local);
+        self.landed = ctx.landed;
         if self.fence.is_none() {
             self.fence = Some(failsafe::Fence::new(&self.fence_items, ctx.local));
         }
@@ -950,7 +701,7 @@ impl Commander {
             return Demand::Off;
         }
         self.run_failsafes(nav);
-        let out = self.fly(t_s, nav, ctx.landed);
+        let out = self.fly(t_s);
         match out {
             None => {
                 self.last_setpoint = None;
@@ -977,545 +728,53 @@ impl Commander {
         }
     }
 
-    /// The setpoint of the current activity; `None` on the ground.
-    fn fly(&mut self, t_s: f64, nav: &NavState, landed: bool) -> Option<(PositionSetpoint, bool)> {
-        let hold = |p: Vector3<f64>, yaw: f64| Some((PositionSetpoint::hold(p, yaw), false));
-        let yaw = self.current_yaw();
-        match self.activity {
-            Activity::Ground => {
+    /// The setpoint of the mode being flown; `None` on the ground.
+    fn fly(&mut self, t_s: f64) -> Option<(PositionSetpoint, bool)> {
+        let mode = match self.flight {
+            Flight::Ground => {
                 let limit = self.params.disarm_preflight_s;
                 if limit > 0.0 && t_s - self.armed_at_s >= limit {
                     self.disarm("no take-off after arming");
                 }
-                None
+                return None;
             }
-            Activity::Landed { since_s } => {
+            Flight::Landed { since_s } => {
                 if t_s - since_s >= self.params.disarm_land_s {
                     self.disarm("landed");
                 }
+                return None;
+            }
+            Flight::Air(mode) => mode,
+        };
+        let in_air = self.in_air();
+        let mut mode = mode;
+        let mut out = ModeOutput::default();
+        let step = mode_context!(self, in_air).map(|ctx| match &mut mode {
+            ActiveMode::Takeoff(t) => t.update(&ctx, &mut out),
+            ActiveMode::Hold(h) => h.update(&ctx),
+            ActiveMode::Mission => mission_mode::update(&mut self.mission, &ctx, &mut out),
+            ActiveMode::Return(r) => r.update(&ctx, &mut out),
+            ActiveMode::Land(l) => l.update(&ctx),
+        });
+        // The mode's new state first: what it asked for may switch modes.
+        self.flight = Flight::Air(mode);
+        self.apply(out);
+        let step = step?;
+        match step {
+            ModeStep::Fly { setpoint, landing } => Some((setpoint, landing)),
+            ModeStep::Touchdown => {
+                self.flight = Flight::Landed { since_s: t_s };
+                self.text(Severity::Info, "Landed");
                 None
             }
-            Activity::Takeoff(mut t) => {
-                let (sp, done) = self.takeoff_setpoint(&mut t, t_s, nav);
-                self.activity = Activity::Takeoff(t);
-                if done {
-                    self.activity = Activity::Hold(t.target);
-                    self.text(Severity::Info, "Takeoff complete: holding");
-                    self.set_mode(FlightMode::Hold);
-                }
-                Some((sp, false))
-            }
-            Activity::Hold(p) | Activity::MissionHold(p) => hold(p, yaw),
-            Activity::Goto(mut g) => {
-                let sp = g.mv.setpoint(t_s);
-                g.arrived(t_s, nav);
-                self.activity = Activity::Goto(g);
-                Some((sp, false))
-            }
-            Activity::Land(p) => {
-                if landed {
-                    self.touchdown(t_s);
-                    return None;
-                }
-                Some((self.land_setpoint(p, yaw, nav), true))
-            }
-            Activity::Return(phase) => match self.rtl(phase, t_s, nav, landed) {
-                Ok((phase, out)) => {
-                    self.activity = Activity::Return(phase);
-                    Some(out)
-                }
-                Err(()) => {
-                    self.touchdown(t_s);
-                    None
-                }
-            },
-            Activity::Mission(exec) => self.fly_mission(exec, t_s, nav, landed),
         }
-    }
-
-    fn touchdown(&mut self, t_s: f64) {
-        self.activity = Activity::Landed { since_s: t_s };
-        self.text(Severity::Info, "Landed");
-    }
-
-    fn takeoff_setpoint(
-        &self,
-        t: &mut Takeoff,
-        t_s: f64,
-        nav: &NavState,
-    ) -> (PositionSetpoint, bool) {
-        let yaw = self.current_yaw();
-        if t_s < t.spool_until_s {
-            let mut p = t.target;
-            p.z = nav.pos_ned_m.z.max(self.home_z());
-            return (PositionSetpoint::hold(p, yaw), false);
-        }
-        let climb = *t.climb.get_or_insert_with(|| {
-            let mut from = t.target;
-            from.z = self
-                .last_setpoint
-                .map_or(nav.pos_ned_m.z, |s| s.pos_ned_m.z)
-                .max(nav.pos_ned_m.z.min(self.home_z()));
-            let mut p = self.params;
-            p.max_climb_mps = p.takeoff_speed_mps;
-            Move::new(from, t.target, t_s, &p, self.cruise_mps(), yaw)
-        });
-        let mut sp = climb.setpoint(t_s);
-        sp.yaw_rad = yaw;
-        let done = climb.done(t_s) && (nav.pos_ned_m.z - t.target.z).abs() < 0.5;
-        (sp, done)
-    }
-
-    fn land_setpoint(&self, p: Vector3<f64>, yaw: f64, nav: &NavState) -> PositionSetpoint {
-        let height = self.home_z() - nav.pos_ned_m.z;
-        let speed = if height > LAND_SLOW_HEIGHT_M {
-            self.params.max_descent_mps.max(self.params.land_speed_mps)
-        } else {
-            self.params.land_speed_mps
-        };
-        let mut sp = PositionSetpoint::hold(Vector3::new(p.x, p.y, nav.pos_ned_m.z), yaw);
-        sp.climb_override_mps = Some(speed);
-        sp
-    }
-
-    /// Steps the return; `Err` when it has landed.
-    #[allow(clippy::result_unit_err)]
-    fn rtl(
-        &mut self,
-        phase: RtlPhase,
-        t_s: f64,
-        nav: &NavState,
-        landed: bool,
-    ) -> Result<(RtlPhase, (PositionSetpoint, bool)), ()> {
-        let home = self.home.map_or(Vector3::zeros(), |h| h.ned);
-        match phase {
-            RtlPhase::Climb(mv) => {
-                if mv.done(t_s) {
-                    let to = Vector3::new(home.x, home.y, mv.seg.to.z);
-                    let d = to - mv.seg.to;
-                    let yaw = if (d.x * d.x + d.y * d.y).sqrt() > 2.0 {
-                        d.y.atan2(d.x)
-                    } else {
-                        self.current_yaw()
-                    };
-                    let next = RtlPhase::Return(Move::new(
-                        mv.seg.to,
-                        to,
-                        t_s,
-                        &self.params,
-                        self.cruise_mps(),
-                        yaw,
-                    ));
-                    return self.rtl(next, t_s, nav, landed);
-                }
-                Ok((phase, (mv.setpoint(t_s), false)))
-            }
-            RtlPhase::Return(mv) => {
-                if mv.done(t_s) {
-                    let next = RtlPhase::Wait {
-                        since_s: t_s,
-                        pos: mv.seg.to,
-                    };
-                    return self.rtl(next, t_s, nav, landed);
-                }
-                Ok((phase, (mv.setpoint(t_s), false)))
-            }
-            RtlPhase::Wait { since_s, pos } => {
-                if t_s - since_s >= self.params.rtl_land_delay_s {
-                    self.text(Severity::Info, "Landing at home");
-                    return self.rtl(RtlPhase::Land, t_s, nav, false);
-                }
-                Ok((
-                    phase,
-                    (PositionSetpoint::hold(pos, self.current_yaw()), false),
-                ))
-            }
-            RtlPhase::Land => {
-                if landed {
-                    return Err(());
-                }
-                Ok((
-                    phase,
-                    (self.land_setpoint(home, self.current_yaw(), nav), true),
-                ))
-            }
-        }
-    }
-
-    fn apply(&mut self, fx: &[DoEffect]) {
-        for e in fx {
-            match *e {
-                DoEffect::CruiseSpeed(v) => self.cruise_override = v,
-                DoEffect::SetHome(None) => self.set_home_here(),
-                DoEffect::SetHome(Some(p)) => {
-                    let alt = match p.alt_frame {
-                        missions::item::AltFrame::Amsl => p.alt_m,
-                        _ => self.home.map_or(0.0, |h| h.geo.alt_amsl_m) + p.alt_m,
-                    };
-                    self.set_home_at(Geodetic {
-                        lat_deg: p.lat_deg,
-                        lon_deg: p.lon_deg,
-                        alt_amsl_m: alt,
-                    })
-                }
-                DoEffect::NotExecuted(cmd, seq) => self.text(
-                    Severity::Notice,
-                    format!("Mission item {seq}: command {cmd} has no payload here; skipped"),
-                ),
-            }
-        }
-    }
-
-    fn begin_step(&mut self, step: NavStep, t_s: f64, nav: &NavState) -> StepExec {
-        let from = self.hold_position();
-        let cruise = self.cruise_mps();
-        match step {
-            NavStep::Takeoff { seq, alt, yaw_deg } => {
-                let rel = match alt {
-                    Altitude::RelativeHome(a) => a,
-                    Altitude::Amsl(a) => a - self.home.map_or(0.0, |h| h.geo.alt_amsl_m),
-                };
-                let in_air = self.in_air_now(nav);
-                let target_z = self.home_z() - rel.max(0.5);
-                let target = Vector3::new(
-                    from.x,
-                    from.y,
-                    target_z.min(if in_air { from.z } else { target_z }),
-                );
-                if let Some(y) = yaw_deg {
-                    self.yaw_sp = Some(y.to_radians());
-                }
-                StepExec::Takeoff {
-                    t: Takeoff {
-                        spool_until_s: if in_air { t_s } else { t_s + SPOOL_UP_S },
-                        target,
-                        climb: None,
-                    },
-                    item: Some(seq),
-                }
-            }
-            NavStep::Waypoint {
-                loiter: Loiter::No,
-                yaw_deg: None,
-                ..
-            } if self.start_path(from).is_some() => StepExec::Path,
-            NavStep::Waypoint {
-                position,
-                acceptance_radius_m,
-                yaw_deg,
-                ..
-            } => {
-                let to = self.mission_ned(&position).unwrap_or(from);
-                let d = to - from;
-                let yaw = match yaw_deg {
-                    Some(y) => y.to_radians(),
-                    None if self.params.yaw_to_waypoint && (d.x * d.x + d.y * d.y).sqrt() > 2.0 => {
-                        d.y.atan2(d.x)
-                    }
-                    None => self.current_yaw(),
-                };
-                StepExec::Goto {
-                    goto: Goto {
-                        mv: Move::new(from, to, t_s, &self.params, cruise, yaw),
-                        radius_m: acceptance_radius_m.unwrap_or(self.params.acceptance_radius_m),
-                        arrived_s: None,
-                    },
-                    step,
-                }
-            }
-            NavStep::Delay { seconds, .. } => StepExec::Delay {
-                until_s: t_s + seconds.max(0.0),
-                pos: from,
-            },
-            NavStep::Land { lat_lon, .. } => {
-                let to = lat_lon
-                    .and_then(|ll| {
-                        self.mission_ned(&MissionPosition::relative_home(
-                            ll.lat_deg, ll.lon_deg, 0.0,
-                        ))
-                    })
-                    .map_or(from, |p| Vector3::new(p.x, p.y, from.z));
-                StepExec::LandAt(Move::new(
-                    from,
-                    to,
-                    t_s,
-                    &self.params,
-                    cruise,
-                    self.current_yaw(),
-                ))
-            }
-            NavStep::Return { .. } => StepExec::Return(self.start_rtl()),
-        }
-    }
-
-    /// Builds the path follower for the waypoint run at the current item; `None` when it
-    /// cannot (no home, no run, or the follower refused the legs: then the waypoint is flown as
-    /// a single move).
-    fn start_path(&mut self, from: Vector3<f64>) -> Option<()> {
-        let run = self.mission.waypoint_run(64);
-        if run.is_empty() {
-            return None;
-        }
-        let mut legs = Vec::with_capacity(run.len());
-        for w in &run {
-            legs.push(Waypoint {
-                pos_ned_m: self.mission_ned(&w.position)?,
-                acceptance_radius_m: w
-                    .acceptance_radius_m
-                    .unwrap_or(self.params.acceptance_radius_m)
-                    .max(0.1),
-                speed_mps: w.speed_mps.or(self.cruise_override),
-            });
-        }
-        let params = GuidanceParams {
-            switching: if self.params.fly_over {
-                WaypointSwitch::FlyOver
-            } else {
-                WaypointSwitch::FlyBy
-            },
-            trajectory: if self.params.min_jerk {
-                TrajectoryKind::MinJerk
-            } else {
-                TrajectoryKind::ConstantVelocity
-            },
-            cruise_speed_mps: self.cruise_mps(),
-            max_climb_mps: self.params.max_climb_mps,
-            max_descent_mps: self.params.max_descent_mps,
-            ..GuidanceParams::default()
-        };
-        let mut follower = PathFollower::new(params).ok()?;
-        follower.set_legs(&legs, from).ok()?;
-        let last = run.last().expect("non-empty");
-        self.path = Some(PathRun {
-            follower,
-            seqs: run.iter().map(|w| w.seq).collect(),
-            speeds: run.iter().map(|w| w.speed_mps).collect(),
-            last_hold_s: last.hold_s,
-            last_pos: legs.last().expect("non-empty").pos_ned_m,
-        });
-        Some(())
-    }
-
-    /// The latest cross-track deviation while flying a waypoint run.
-    pub fn cross_track(&self) -> Option<&CrossTrack> {
-        // Only while a waypoint run is flown (a paused or abandoned run keeps its last value).
-        match self.activity {
-            Activity::Mission(Some(StepExec::Path)) => self.cross_track.as_ref(),
-            _ => None,
-        }
-    }
-
-    /// Distance of `pos` from the waypoint run being flown (to score the true position).
-    pub fn path_deviation_m(&self, pos: &Vector3<f64>) -> Option<f64> {
-        match self.activity {
-            Activity::Mission(Some(StepExec::Path)) => {
-                self.path.as_ref().map(|p| p.follower.path_deviation_m(pos))
-            }
-            _ => None,
-        }
-    }
-
-    fn in_air_now(&self, nav: &NavState) -> bool {
-        self.home_z() - nav.pos_ned_m.z > 0.5
-    }
-
-    fn reached(&mut self, seq: u16) {
-        self.events.push(VehicleEvent::ItemReached(seq));
-    }
-
-    fn fly_mission(
-        &mut self,
-        mut exec: Option<StepExec>,
-        t_s: f64,
-        nav: &NavState,
-        landed: bool,
-    ) -> Option<(PositionSetpoint, bool)> {
-        // Several steps may end in one call (DO items, zero-length moves); bounded.
-        for _ in 0..16 {
-            let Some(step) = exec else {
-                let mut fx = Vec::new();
-                let next = self.mission.next_step(&mut fx);
-                self.apply(&fx);
-                self.events.push(VehicleEvent::MissionCurrent);
-                match next {
-                    Some(s) => {
-                        exec = Some(self.begin_step(s, t_s, nav));
-                        continue;
-                    }
-                    None => {
-                        self.set_progress(MissionProgress::Complete);
-                        self.text(Severity::Info, "Mission finished: holding");
-                        let p = self.hold_position();
-                        self.activity = Activity::MissionHold(p);
-                        return Some((PositionSetpoint::hold(p, self.current_yaw()), false));
-                    }
-                }
-            };
-            match step {
-                StepExec::Takeoff { mut t, item } => {
-                    let (sp, done) = self.takeoff_setpoint(&mut t, t_s, nav);
-                    if !done {
-                        self.activity = Activity::Mission(Some(StepExec::Takeoff { t, item }));
-                        return Some((sp, false));
-                    }
-                    self.last_setpoint = Some(PositionSetpoint::hold(t.target, sp.yaw_rad));
-                    if let Some(seq) = item {
-                        self.reached(seq);
-                        self.mission.complete();
-                    }
-                    exec = None;
-                }
-                StepExec::Goto { mut goto, step } => {
-                    let sp = goto.mv.setpoint(t_s);
-                    let was_arrived = goto.arrived_s.is_some();
-                    let since = goto.arrived(t_s, nav);
-                    let seq = step.seq();
-                    if since.is_some() && !was_arrived {
-                        self.reached(seq);
-                    }
-                    let wait = match step {
-                        NavStep::Waypoint { hold_s, loiter, .. } => match loiter {
-                            Loiter::No => Some(hold_s.max(0.0)),
-                            Loiter::Time(s) => Some(s.max(0.0)),
-                            Loiter::Unlimited => None,
-                        },
-                        _ => Some(0.0),
-                    };
-                    match (since, wait) {
-                        (Some(s), Some(w)) if s >= w => {
-                            self.last_setpoint =
-                                Some(PositionSetpoint::hold(goto.mv.seg.to, sp.yaw_rad));
-                            self.mission.complete();
-                            exec = None;
-                        }
-                        _ => {
-                            self.activity = Activity::Mission(Some(StepExec::Goto { goto, step }));
-                            return Some((sp, false));
-                        }
-                    }
-                }
-                StepExec::Path => {
-                    let Some(run) = self.path.as_mut() else {
-                        exec = None;
-                        continue;
-                    };
-                    let g = run.follower.update(t_s, nav);
-                    let target = g.target.unwrap_or(0).min(run.seqs.len() - 1);
-                    let wp = run.follower.waypoints()[target].pos_ned_m;
-                    let leg = run.follower.tracks().get(target).copied();
-                    self.cross_track = Some(CrossTrack {
-                        dz_m: g.cross_track_m,
-                        path_deviation_m: run.follower.path_deviation_m(&nav.pos_ned_m),
-                        wp_distance_m: (wp - nav.pos_ned_m).norm(),
-                        target_seq: run.seqs[target],
-                        from_seq: run.seqs[target.saturating_sub(1)],
-                        leg_from_ned_m: leg.map_or(wp, |l| l.from_ned_m),
-                        leg_to_ned_m: leg.map_or(wp, |l| l.to_ned_m),
-                        vertical_m: g.vertical_m,
-                        along_track_m: g.along_track_m,
-                    });
-                    let mut reached = None;
-                    let mut speed = None;
-                    if let Some(i) = g.reached {
-                        reached = Some(run.seqs[i]);
-                        speed = run.speeds.get(i + 1).copied().flatten();
-                    }
-                    let finished = g.finished;
-                    let (hold_s, last_pos) = (run.last_hold_s, run.last_pos);
-                    if let Some(seq) = reached {
-                        self.reached(seq);
-                        self.mission.advance_past(seq);
-                        self.events.push(VehicleEvent::MissionCurrent);
-                        if speed.is_some() {
-                            self.cruise_override = speed;
-                        }
-                    }
-                    if finished {
-                        self.path = None;
-                        self.cross_track = None;
-                        self.last_setpoint =
-                            Some(PositionSetpoint::hold(last_pos, g.setpoint.yaw_rad));
-                        exec = (hold_s > 0.0).then_some(StepExec::HoldThere {
-                            until_s: t_s + hold_s,
-                            pos: last_pos,
-                        });
-                        continue;
-                    }
-                    self.activity = Activity::Mission(Some(StepExec::Path));
-                    return Some((g.setpoint, false));
-                }
-                StepExec::HoldThere { until_s, pos } => {
-                    if t_s >= until_s {
-                        exec = None;
-                        continue;
-                    }
-                    self.activity = Activity::Mission(Some(step));
-                    return Some((PositionSetpoint::hold(pos, self.current_yaw()), false));
-                }
-                StepExec::Delay { until_s, pos } => {
-                    if t_s >= until_s {
-                        let seq = self.mission.complete();
-                        self.reached(seq);
-                        exec = None;
-                        continue;
-                    }
-                    self.activity = Activity::Mission(Some(step));
-                    return Some((PositionSetpoint::hold(pos, self.current_yaw()), false));
-                }
-                StepExec::LandAt(mv) => {
-                    if mv.done(t_s) {
-                        self.last_setpoint = Some(PositionSetpoint::hold(mv.seg.to, mv.yaw_rad));
-                        exec = Some(StepExec::Landing);
-                        continue;
-                    }
-                    self.activity = Activity::Mission(Some(step));
-                    return Some((mv.setpoint(t_s), false));
-                }
-                StepExec::Landing => {
-                    if landed {
-                        self.mission_landed(t_s);
-                        return None;
-                    }
-                    self.activity = Activity::Mission(Some(step));
-                    let p = self.hold_position();
-                    return Some((self.land_setpoint(p, self.current_yaw(), nav), true));
-                }
-                StepExec::Return(phase) => match self.rtl(phase, t_s, nav, landed) {
-                    Ok((phase, out)) => {
-                        self.activity = Activity::Mission(Some(StepExec::Return(phase)));
-                        return Some(out);
-                    }
-                    Err(()) => {
-                        self.mission_landed(t_s);
-                        return None;
-                    }
-                },
-            }
-        }
-        self.activity = Activity::Mission(exec);
-        let p = self.hold_position();
-        Some((PositionSetpoint::hold(p, self.current_yaw()), false))
-    }
-
-    /// A LAND or RTL item touched down: the item is reached and the mission is over.
-    fn mission_landed(&mut self, t_s: f64) {
-        let seq = self.mission.complete();
-        self.reached(seq);
-        // Anything after a landing is not flown.
-        let _ = self
-            .mission
-            .set_current(self.mission.len().saturating_sub(1));
-        self.mission.complete();
-        self.set_progress(MissionProgress::Complete);
-        self.events.push(VehicleEvent::MissionCurrent);
-        self.text(Severity::Info, "Mission finished: landed");
-        self.touchdown(t_s);
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use missions::item::MissionPosition;
     use nalgebra::UnitQuaternion;
 
     const HOME: Geodetic = Geodetic {

@@ -57,10 +57,10 @@ use super::recorder::{
 };
 use super::records::*;
 use super::topics;
-use crate::commander::CrossTrack;
 use crate::core::{Autopilot, FlightStatus, StepInput, StepOutput};
 use crate::estimation::eskf::frontend::StepFusions;
 use crate::estimation::eskf::ErrorSigmas;
+use crate::navigation::mission::CrossTrack;
 use crate::navigation::scenario::Phase;
 use crate::types::NavState;
 

@@ -1441,7 +1441,10 @@ impl CrossTrackRecord {
 
     /// The commander's deviation from the waypoint run being flown (its dZ is the guidance's
     /// own, from the estimate), with the true position's distance from the planned path.
-    pub fn from_commander(c: &crate::commander::CrossTrack, true_deviation_m: Option<f64>) -> Self {
+    pub fn from_commander(
+        c: &crate::navigation::mission::CrossTrack,
+        true_deviation_m: Option<f64>,
+    ) -> Self {
         Self {
             cross_track_m: round_dp(-c.dz_m, POS_DP),
             vertical_m: round_dp(c.vertical_m, POS_DP),

@@ -11,8 +11,13 @@
 
 pub mod guidance;
 pub mod mission;
+pub mod modes;
+pub mod moves;
 pub mod paper;
+pub mod params;
 pub mod scenario;
 pub mod switching;
 pub mod track;
 pub mod trajectory;
+
+pub use params::NavParams;

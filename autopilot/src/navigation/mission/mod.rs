@@ -1,10 +1,13 @@
 //! The mission as a sequence: which navigation step comes next, with DO items applied on the
-//! way and DO_JUMP counted. Pure bookkeeping; flying a step is the commander's job.
+//! way and DO_JUMP counted. Pure bookkeeping; flying the steps is the [`executor`]'s job.
 //!
 //! Semantics follow PX4: DO items take effect when the sequence passes them; DO_JUMP with
 //! repeat `n` jumps `n` times, then continues (`-1` jumps forever); payload (camera, gimbal)
 //! items are passed and reported as not executed.
 
+pub mod executor;
+
+pub use executor::{CrossTrack, MissionExecutor};
 use missions::item::{ChangeTo, LatLon, MissionItem, MissionPosition, SpeedType};
 
 /// A navigation step of the mission, by its index `seq`.

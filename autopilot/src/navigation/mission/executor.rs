@@ -1,0 +1,673 @@
+//! The mission executor: flies the [`MissionSequence`] item by item, as ArduPilot's
+//! `AP_Mission` calls back its vehicle's start/verify: it starts each navigation step (a
+//! take-off, a waypoint, a run of waypoints flown as one path, a delay, a landing, a return),
+//! verifies it every step, and moves the sequence on. It lives beside the sequence and outlasts
+//! the mission mode: a pause (Hold) keeps the current item, a resume starts it again.
+//!
+//! * Consecutive NAV_WAYPOINTs (with only DO_CHANGE_SPEED between them) are one
+//!   [`PathFollower`] run, so fly-by can anticipate the turns; a hold time ends a run.
+//! * A mission without a take-off item first climbs to MIS_TAKEOFF_ALT (as PX4).
+//! * At its end the vehicle holds at the last setpoint (or has landed, after a LAND or RTL
+//!   item).
+//!
+//! Pure: time, the navigation state and the mode context in, setpoints, requests and events
+//! out. Positions NED from the local origin, m.
+
+use link::geo::Geodetic;
+use missions::item::{AltFrame, MissionItem, MissionPosition};
+use nalgebra::Vector3;
+use serde::Serialize;
+
+use super::{Altitude, DoEffect, Loiter, MissionSequence, NavStep};
+use crate::navigation::guidance::{GuidanceParams, PathFollower, TrajectoryKind, Waypoint};
+use crate::navigation::modes::land::land_setpoint;
+use crate::navigation::modes::rtl::Return;
+use crate::navigation::modes::takeoff::Takeoff;
+use crate::navigation::modes::{ModeContext, ModeOutput, ModeRequest, ModeStep};
+use crate::navigation::moves::{Goto, Move};
+use crate::navigation::switching::WaypointSwitch;
+use crate::vehicle::{Home, LandedState, MissionProgress, Severity, VehicleEvent};
+
+/// Seed 1's signed lateral deviation from the current leg (dZ, left positive) and the
+/// distance from the whole planned path, from the navigation state.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CrossTrack {
+    pub dz_m: f64,
+    pub path_deviation_m: f64,
+    /// Distance to the waypoint being flown to, m.
+    pub wp_distance_m: f64,
+    /// Seq of that waypoint.
+    pub target_seq: u16,
+    /// Seq of the waypoint the leg starts from (the target's own seq on the first leg).
+    pub from_seq: u16,
+    /// The current leg, NED from the local origin, m.
+    pub leg_from_ned_m: Vector3<f64>,
+    pub leg_to_ned_m: Vector3<f64>,
+    /// Below the current leg positive, m.
+    pub vertical_m: f64,
+    /// Progress along the current leg from its start, m.
+    pub along_track_m: f64,
+}
+
+/// What a mission step is doing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum StepExec {
+    /// `item`: a TAKEOFF item (else the climb PX4 adds before a mission without one).
+    Takeoff {
+        t: Takeoff,
+        item: Option<u16>,
+    },
+    Goto {
+        goto: Goto,
+        step: NavStep,
+    },
+    Delay {
+        until_s: f64,
+        pos: Vector3<f64>,
+    },
+    /// Following a run of waypoints with the executor's path (fly-by/fly-over, trajectory).
+    Path,
+    /// Holding at a waypoint already reported (its hold time), then on to the next item.
+    HoldThere {
+        until_s: f64,
+        pos: Vector3<f64>,
+    },
+    /// Flying to the landing point, then landing.
+    LandAt(Move),
+    Landing,
+    Return(Return),
+}
+
+/// Whether the mission is being flown.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum State {
+    /// Not in the mission mode.
+    Idle,
+    /// Flying this step (`None`: start the current item).
+    Running(Option<StepExec>),
+    /// In the mission mode, holding: the mission is complete, or was replaced in flight.
+    Holding(Vector3<f64>),
+}
+
+/// A run of mission waypoints flown as one path.
+#[derive(Debug, Clone)]
+struct PathRun {
+    follower: PathFollower,
+    seqs: Vec<u16>,
+    speeds: Vec<Option<f64>>,
+    last_hold_s: f64,
+    last_pos: Vector3<f64>,
+}
+
+/// What an update may change for the steps after it within the same update (a DO item's
+/// cruise speed or home, a step's end position, a take-off item's yaw); the commander gets
+/// the same as requests.
+#[derive(Debug, Clone, Copy)]
+struct Scratch {
+    last_setpoint_ned_m: Option<Vector3<f64>>,
+    yaw_sp_rad: Option<f64>,
+    cruise_override: Option<f64>,
+    home: Option<Home>,
+}
+
+impl Scratch {
+    fn of(ctx: &ModeContext<'_>) -> Self {
+        Self {
+            last_setpoint_ned_m: ctx.last_setpoint_ned_m,
+            yaw_sp_rad: ctx.yaw_sp_rad,
+            cruise_override: ctx.cruise_override,
+            home: ctx.home.copied(),
+        }
+    }
+
+    fn ctx<'a>(&'a self, base: &ModeContext<'a>) -> ModeContext<'a> {
+        ModeContext {
+            last_setpoint_ned_m: self.last_setpoint_ned_m,
+            yaw_sp_rad: self.yaw_sp_rad,
+            cruise_override: self.cruise_override,
+            home: self.home.as_ref(),
+            ..*base
+        }
+    }
+}
+
+/// The mission sequence and how far it has been flown.
+#[derive(Debug, Clone)]
+pub struct MissionExecutor {
+    sequence: MissionSequence,
+    progress: MissionProgress,
+    state: State,
+    path: Option<PathRun>,
+    cross_track: Option<CrossTrack>,
+}
+
+impl Default for MissionExecutor {
+    fn default() -> Self {
+        Self {
+            sequence: MissionSequence::default(),
+            progress: MissionProgress::NoMission,
+            state: State::Idle,
+            path: None,
+            cross_track: None,
+        }
+    }
+}
+
+/// NED position of a mission position (relative altitudes refer to home); `None` before
+/// home is set.
+pub fn mission_ned(ctx: &ModeContext<'_>, p: &MissionPosition) -> Option<Vector3<f64>> {
+    let home = ctx.home?;
+    let alt = match p.alt_frame {
+        AltFrame::Amsl => p.alt_m,
+        _ => home.geo.alt_amsl_m + p.alt_m,
+    };
+    Some(ctx.local.to_ned(&Geodetic {
+        lat_deg: p.lat_deg,
+        lon_deg: p.lon_deg,
+        alt_amsl_m: alt,
+    }))
+}
+
+impl MissionExecutor {
+    pub fn items(&self) -> &[MissionItem] {
+        self.sequence.items()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.sequence.is_empty()
+    }
+
+    pub fn progress(&self) -> MissionProgress {
+        self.progress
+    }
+
+    /// Current item, item count and state, for MISSION_CURRENT.
+    pub fn status(&self) -> (u16, u16, MissionProgress) {
+        let total = self.sequence.len() as u16;
+        let seq = (self.sequence.current() as u16).min(total.saturating_sub(1));
+        (seq, total, self.progress)
+    }
+
+    /// Being flown, step by step (not holding at its end, not paused).
+    pub fn running(&self) -> bool {
+        matches!(self.state, State::Running(_))
+    }
+
+    /// EXTENDED_SYS_STATE's landed state while the mission mode flies.
+    pub fn landed_state(&self) -> LandedState {
+        match self.state {
+            State::Running(Some(StepExec::Takeoff { .. })) => LandedState::TakingOff,
+            State::Running(Some(StepExec::Landing)) => LandedState::Landing,
+            State::Running(Some(StepExec::Return(r))) if r.landing() => LandedState::Landing,
+            _ => LandedState::InAir,
+        }
+    }
+
+    fn set_progress(&mut self, p: MissionProgress, out: &mut ModeOutput) {
+        if self.progress != p {
+            self.progress = p;
+            out.events.push(VehicleEvent::MissionCurrent);
+        }
+    }
+
+    /// A new mission replaced the stored one (a completed upload or a restart's reload).
+    /// `hold_at`: the mission mode was flying the old one, hold here.
+    pub fn replace(
+        &mut self,
+        items: Vec<MissionItem>,
+        hold_at: Option<Vector3<f64>>,
+        out: &mut ModeOutput,
+    ) {
+        let flying_it = self.running();
+        self.sequence = MissionSequence::new(items);
+        self.progress = if self.sequence.is_empty() {
+            MissionProgress::NoMission
+        } else {
+            MissionProgress::NotStarted
+        };
+        out.events.push(VehicleEvent::MissionCurrent);
+        if let (true, Some(p)) = (flying_it, hold_at) {
+            self.state = State::Holding(p);
+            out.text(
+                Severity::Warning,
+                "Mission replaced in flight: holding; start it again",
+            );
+            let p = if self.sequence.is_empty() {
+                MissionProgress::NoMission
+            } else {
+                MissionProgress::Paused
+            };
+            self.set_progress(p, out);
+        }
+    }
+
+    /// MISSION_SET_CURRENT: the next step starts at `seq` (the step being flown is dropped).
+    pub fn set_current(&mut self, seq: u16, out: &mut ModeOutput) -> Result<(), String> {
+        self.sequence.set_current(usize::from(seq))?;
+        out.events.push(VehicleEvent::MissionCurrent);
+        if let State::Running(_) = self.state {
+            self.state = State::Running(None);
+        }
+        if self.progress == MissionProgress::Complete {
+            self.set_progress(MissionProgress::NotStarted, out);
+        }
+        Ok(())
+    }
+
+    /// MISSION_START from `seq`: the sequence moves there (the mode switch follows).
+    pub fn start_from(&mut self, seq: u16, out: &mut ModeOutput) -> Result<(), String> {
+        self.sequence.set_current(usize::from(seq))?;
+        out.events.push(VehicleEvent::MissionCurrent);
+        Ok(())
+    }
+
+    /// The mission mode is entered armed: fly from the current item (from the start when it
+    /// had finished), climbing first when on the ground without a take-off item.
+    pub fn start(&mut self, ctx: &ModeContext<'_>, out: &mut ModeOutput) -> Result<(), String> {
+        if self.sequence.finished() {
+            self.sequence.set_current(0)?;
+        }
+        self.set_progress(MissionProgress::Active, out);
+        out.events.push(VehicleEvent::MissionCurrent);
+        self.state = if !ctx.in_air && !self.sequence.starts_with_takeoff() {
+            // As PX4: a mission that does not start with a take-off climbs first.
+            let t = Takeoff::to_height(ctx, ctx.params.takeoff_alt_m, out);
+            State::Running(Some(StepExec::Takeoff { t, item: None }))
+        } else {
+            State::Running(None)
+        };
+        out.text(Severity::Info, "Mission started");
+        Ok(())
+    }
+
+    /// The mission mode is left for another mode; `pause` (Hold) marks the mission paused.
+    pub fn leave(&mut self, pause: bool, out: &mut ModeOutput) {
+        if pause && self.running() {
+            self.set_progress(MissionProgress::Paused, out);
+        }
+        self.state = State::Idle;
+    }
+
+    /// The latest cross-track deviation, while a waypoint run is flown.
+    pub fn cross_track(&self) -> Option<&CrossTrack> {
+        // A paused or abandoned run keeps its last value: only while flying one.
+        match self.state {
+            State::Running(Some(StepExec::Path)) => self.cross_track.as_ref(),
+            _ => None,
+        }
+    }
+
+    /// Distance of `pos` from the waypoint run being flown.
+    pub fn path_deviation_m(&self, pos: &Vector3<f64>) -> Option<f64> {
+        match self.state {
+            State::Running(Some(StepExec::Path)) => {
+                self.path.as_ref().map(|p| p.follower.path_deviation_m(pos))
+            }
+            _ => None,
+        }
+    }
+
+    /// One step of the mission mode.
+    pub fn update(&mut self, ctx: &ModeContext<'_>, out: &mut ModeOutput) -> ModeStep {
+        let mut exec = match self.state {
+            State::Running(e) => e,
+            State::Holding(p) => return ModeStep::hold(p, ctx.current_yaw()),
+            State::Idle => None,
+        };
+        let mut s = Scratch::of(ctx);
+        let t_s = ctx.t_s;
+        let nav = ctx.nav;
+        // Several steps may end in one call (DO items, zero-length moves); bounded.
+        for _ in 0..16 {
+            let c = s.ctx(ctx);
+            let Some(step) = exec else {
+                let mut fx = Vec::new();
+                let next = self.sequence.next_step(&mut fx);
+                apply(&fx, &mut s, ctx, out);
+                out.events.push(VehicleEvent::MissionCurrent);
+                match next {
+                    Some(st) => {
+                        exec = Some(self.begin_step(st, ctx, &mut s, out));
+                        continue;
+                    }
+                    None => {
+                        self.set_progress(MissionProgress::Complete, out);
+                        out.text(Severity::Info, "Mission finished: holding");
+                        let c = s.ctx(ctx);
+                        let p = c.hold_position();
+                        self.state = State::Holding(p);
+                        return ModeStep::hold(p, c.current_yaw());
+                    }
+                }
+            };
+            match step {
+                StepExec::Takeoff { mut t, item } => {
+                    let (sp, done) = t.update(&c);
+                    if !done {
+                        self.state = State::Running(Some(StepExec::Takeoff { t, item }));
+                        return ModeStep::fly(sp);
+                    }
+                    s.last_setpoint_ned_m = Some(t.target);
+                    if let Some(seq) = item {
+                        out.events.push(VehicleEvent::ItemReached(seq));
+                        self.sequence.complete();
+                    }
+                    exec = None;
+                }
+                StepExec::Goto { mut goto, step } => {
+                    let sp = goto.mv.setpoint(t_s);
+                    let was_arrived = goto.arrived_s.is_some();
+                    let since = goto.arrived(t_s, nav);
+                    if since.is_some() && !was_arrived {
+                        out.events.push(VehicleEvent::ItemReached(step.seq()));
+                    }
+                    let wait = match step {
+                        NavStep::Waypoint { hold_s, loiter, .. } => match loiter {
+                            Loiter::No => Some(hold_s.max(0.0)),
+                            Loiter::Time(secs) => Some(secs.max(0.0)),
+                            Loiter::Unlimited => None,
+                        },
+                        _ => Some(0.0),
+                    };
+                    match (since, wait) {
+                        (Some(since), Some(w)) if since >= w => {
+                            s.last_setpoint_ned_m = Some(goto.mv.seg.to);
+                            self.sequence.complete();
+                            exec = None;
+                        }
+                        _ => {
+                            self.state = State::Running(Some(StepExec::Goto { goto, step }));
+                            return ModeStep::fly(sp);
+                        }
+                    }
+                }
+                StepExec::Path => {
+                    let Some(run) = self.path.as_mut() else {
+                        exec = None;
+                        continue;
+                    };
+                    let g = run.follower.update(t_s, nav);
+                    let target = g.target.unwrap_or(0).min(run.seqs.len() - 1);
+                    let wp = run.follower.waypoints()[target].pos_ned_m;
+                    let leg = run.follower.tracks().get(target).copied();
+                    self.cross_track = Some(CrossTrack {
+                        dz_m: g.cross_track_m,
+                        path_deviation_m: run.follower.path_deviation_m(&nav.pos_ned_m),
+                        wp_distance_m: (wp - nav.pos_ned_m).norm(),
+                        target_seq: run.seqs[target],
+                        from_seq: run.seqs[target.saturating_sub(1)],
+                        leg_from_ned_m: leg.map_or(wp, |l| l.from_ned_m),
+                        leg_to_ned_m: leg.map_or(wp, |l| l.to_ned_m),
+                        vertical_m: g.vertical_m,
+                        along_track_m: g.along_track_m,
+                    });
+                    let mut reached = None;
+                    let mut speed = None;
+                    if let Some(i) = g.reached {
+                        reached = Some(run.seqs[i]);
+                        speed = run.speeds.get(i + 1).copied().flatten();
+                    }
+                    let (hold_s, last_pos) = (run.last_hold_s, run.last_pos);
+                    if let Some(seq) = reached {
+                        out.events.push(VehicleEvent::ItemReached(seq));
+                        self.sequence.advance_past(seq);
+                        out.events.push(VehicleEvent::MissionCurrent);
+                        if speed.is_some() {
+                            s.cruise_override = speed;
+                            out.requests.push(ModeRequest::SetCruise(speed));
+                        }
+                    }
+                    if g.finished {
+                        self.path = None;
+                        self.cross_track = None;
+                        s.last_setpoint_ned_m = Some(last_pos);
+                        exec = (hold_s > 0.0).then_some(StepExec::HoldThere {
+                            until_s: t_s + hold_s,
+                            pos: last_pos,
+                        });
+                        continue;
+                    }
+                    self.state = State::Running(Some(StepExec::Path));
+                    return ModeStep::fly(g.setpoint);
+                }
+                StepExec::HoldThere { until_s, pos } => {
+                    if t_s >= until_s {
+                        exec = None;
+                        continue;
+                    }
+                    self.state = State::Running(Some(step));
+                    return ModeStep::hold(pos, c.current_yaw());
+                }
+                StepExec::Delay { until_s, pos } => {
+                    if t_s >= until_s {
+                        let seq = self.sequence.complete();
+                        out.events.push(VehicleEvent::ItemReached(seq));
+                        exec = None;
+                        continue;
+                    }
+                    self.state = State::Running(Some(step));
+                    return ModeStep::hold(pos, c.current_yaw());
+                }
+                StepExec::LandAt(mv) => {
+                    if mv.done(t_s) {
+                        s.last_setpoint_ned_m = Some(mv.seg.to);
+                        exec = Some(StepExec::Landing);
+                        continue;
+                    }
+                    self.state = State::Running(Some(step));
+                    return ModeStep::fly(mv.setpoint(t_s));
+                }
+                StepExec::Landing => {
+                    if c.landed {
+                        self.landed(out);
+                        return ModeStep::Touchdown;
+                    }
+                    self.state = State::Running(Some(step));
+                    return ModeStep::Fly {
+                        setpoint: land_setpoint(&c, c.hold_position(), c.current_yaw()),
+                        landing: true,
+                    };
+                }
+                StepExec::Return(mut r) => match r.update(&c, out) {
+                    ModeStep::Touchdown => {
+                        self.landed(out);
+                        return ModeStep::Touchdown;
+                    }
+                    step => {
+                        self.state = State::Running(Some(StepExec::Return(r)));
+                        return step;
+                    }
+                },
+            }
+        }
+        self.state = State::Running(exec);
+        let c = s.ctx(ctx);
+        ModeStep::hold(c.hold_position(), c.current_yaw())
+    }
+
+    /// A LAND or RTL item touched down: the item is reached and the mission is over.
+    fn landed(&mut self, out: &mut ModeOutput) {
+        let seq = self.sequence.complete();
+        out.events.push(VehicleEvent::ItemReached(seq));
+        // Anything after a landing is not flown.
+        let _ = self
+            .sequence
+            .set_current(self.sequence.len().saturating_sub(1));
+        self.sequence.complete();
+        self.set_progress(MissionProgress::Complete, out);
+        out.events.push(VehicleEvent::MissionCurrent);
+        out.text(Severity::Info, "Mission finished: landed");
+        self.state = State::Idle;
+    }
+
+    fn begin_step(
+        &mut self,
+        step: NavStep,
+        base: &ModeContext<'_>,
+        s: &mut Scratch,
+        out: &mut ModeOutput,
+    ) -> StepExec {
+        let scratch = *s;
+        let c = &scratch.ctx(base);
+        let from = c.hold_position();
+        let cruise = c.cruise_mps();
+        let t_s = c.t_s;
+        match step {
+            NavStep::Takeoff { seq, alt, yaw_deg } => {
+                let rel = match alt {
+                    Altitude::RelativeHome(a) => a,
+                    Altitude::Amsl(a) => a - c.home.map_or(0.0, |h| h.geo.alt_amsl_m),
+                };
+                let in_air = c.above_ground();
+                let target_z = c.home_z() - rel.max(0.5);
+                let target = Vector3::new(
+                    from.x,
+                    from.y,
+                    target_z.min(if in_air { from.z } else { target_z }),
+                );
+                if let Some(y) = yaw_deg {
+                    s.yaw_sp_rad = Some(y.to_radians());
+                    out.requests.push(ModeRequest::SetYaw(y.to_radians()));
+                }
+                StepExec::Takeoff {
+                    t: Takeoff::new(t_s, target, in_air),
+                    item: Some(seq),
+                }
+            }
+            NavStep::Waypoint {
+                loiter: Loiter::No,
+                yaw_deg: None,
+                ..
+            } if self.start_path(from, c).is_some() => StepExec::Path,
+            NavStep::Waypoint {
+                position,
+                acceptance_radius_m,
+                yaw_deg,
+                ..
+            } => {
+                let to = mission_ned(c, &position).unwrap_or(from);
+                let d = to - from;
+                let yaw = match yaw_deg {
+                    Some(y) => y.to_radians(),
+                    None if c.params.yaw_to_waypoint && (d.x * d.x + d.y * d.y).sqrt() > 2.0 => {
+                        d.y.atan2(d.x)
+                    }
+                    None => c.current_yaw(),
+                };
+                StepExec::Goto {
+                    goto: Goto {
+                        mv: Move::new(from, to, t_s, c.params, cruise, yaw),
+                        radius_m: acceptance_radius_m.unwrap_or(c.params.acceptance_radius_m),
+                        arrived_s: None,
+                    },
+                    step,
+                }
+            }
+            NavStep::Delay { seconds, .. } => StepExec::Delay {
+                until_s: t_s + seconds.max(0.0),
+                pos: from,
+            },
+            NavStep::Land { lat_lon, .. } => {
+                let to = lat_lon
+                    .and_then(|ll| {
+                        mission_ned(
+                            c,
+                            &MissionPosition::relative_home(ll.lat_deg, ll.lon_deg, 0.0),
+                        )
+                    })
+                    .map_or(from, |p| Vector3::new(p.x, p.y, from.z));
+                StepExec::LandAt(Move::new(from, to, t_s, c.params, cruise, c.current_yaw()))
+            }
+            NavStep::Return { .. } => StepExec::Return(Return::enter(c, out)),
+        }
+    }
+
+    /// Builds the path follower for the waypoint run at the current item; `None` when it
+    /// cannot (no home, no run, or the follower refused the legs: then the waypoint is flown as
+    /// a single move).
+    fn start_path(&mut self, from: Vector3<f64>, c: &ModeContext<'_>) -> Option<()> {
+        let run = self.sequence.waypoint_run(64);
+        if run.is_empty() {
+            return None;
+        }
+        let p = c.params;
+        let mut legs = Vec::with_capacity(run.len());
+        for w in &run {
+            legs.push(Waypoint {
+                pos_ned_m: mission_ned(c, &w.position)?,
+                acceptance_radius_m: w
+                    .acceptance_radius_m
+                    .unwrap_or(p.acceptance_radius_m)
+                    .max(0.1),
+                speed_mps: w.speed_mps.or(c.cruise_override),
+            });
+        }
+        let params = GuidanceParams {
+            switching: if p.fly_over {
+                WaypointSwitch::FlyOver
+            } else {
+                WaypointSwitch::FlyBy
+            },
+            trajectory: if p.min_jerk {
+                TrajectoryKind::MinJerk
+            } else {
+                TrajectoryKind::ConstantVelocity
+            },
+            cruise_speed_mps: c.cruise_mps(),
+            max_climb_mps: p.max_climb_mps,
+            max_descent_mps: p.max_descent_mps,
+            ..GuidanceParams::default()
+        };
+        let mut follower = PathFollower::new(params).ok()?;
+        follower.set_legs(&legs, from).ok()?;
+        let last = run.last().expect("non-empty");
+        self.path = Some(PathRun {
+            follower,
+            seqs: run.iter().map(|w| w.seq).collect(),
+            speeds: run.iter().map(|w| w.speed_mps).collect(),
+            last_hold_s: last.hold_s,
+            last_pos: legs.last().expect("non-empty").pos_ned_m,
+        });
+        Some(())
+    }
+}
+
+/// Applies the DO items passed on the way to the next step.
+fn apply(fx: &[DoEffect], s: &mut Scratch, base: &ModeContext<'_>, out: &mut ModeOutput) {
+    for e in fx {
+        match *e {
+            DoEffect::CruiseSpeed(v) => {
+                s.cruise_override = v;
+                out.requests.push(ModeRequest::SetCruise(v));
+            }
+            DoEffect::SetHome(None) => {
+                let ned = base.nav.pos_ned_m;
+                let geo = base.local.to_geodetic(&ned);
+                set_home(Home { geo, ned }, s, out);
+            }
+            DoEffect::SetHome(Some(p)) => {
+                let alt = match p.alt_frame {
+                    AltFrame::Amsl => p.alt_m,
+                    _ => s.home.map_or(0.0, |h| h.geo.alt_amsl_m) + p.alt_m,
+                };
+                let geo = Geodetic {
+                    lat_deg: p.lat_deg,
+                    lon_deg: p.lon_deg,
+                    alt_amsl_m: alt,
+                };
+                let ned = base.local.to_ned(&geo);
+                set_home(Home { geo, ned }, s, out);
+            }
+            DoEffect::NotExecuted(cmd, seq) => out.text(
+                Severity::Notice,
+                format!("Mission item {seq}: command {cmd} has no payload here; skipped"),
+            ),
+        }
+    }
+}
+
+fn set_home(h: Home, s: &mut Scratch, out: &mut ModeOutput) {
+    s.home = Some(h);
+    out.requests.push(ModeRequest::SetHome(h));
+    out.events.push(VehicleEvent::HomeSet(h.geo));
+}

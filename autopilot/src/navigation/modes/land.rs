@@ -1,0 +1,50 @@
+//! AUTO.LAND: descend at MPC_LAND_SPEED (faster, up to MPC_Z_VEL_MAX_DN, above
+//! [`LAND_SLOW_HEIGHT_M`]) over a fixed horizontal position until the land detector confirms
+//! touch-down.
+
+use nalgebra::Vector3;
+
+use super::{ModeContext, ModeStep};
+use crate::types::PositionSetpoint;
+
+/// Below this height above home a landing descends at MPC_LAND_SPEED; above, faster.
+pub const LAND_SLOW_HEIGHT_M: f64 = 4.0;
+
+/// The descent setpoint over `p` (north, east; its height is ignored).
+pub fn land_setpoint(ctx: &ModeContext<'_>, p: Vector3<f64>, yaw: f64) -> PositionSetpoint {
+    let nav = ctx.nav;
+    let height = ctx.home_z() - nav.pos_ned_m.z;
+    let speed = if height > LAND_SLOW_HEIGHT_M {
+        ctx.params.max_descent_mps.max(ctx.params.land_speed_mps)
+    } else {
+        ctx.params.land_speed_mps
+    };
+    let mut sp = PositionSetpoint::hold(Vector3::new(p.x, p.y, nav.pos_ned_m.z), yaw);
+    sp.climb_override_mps = Some(speed);
+    sp
+}
+
+/// Landing over a position.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Land {
+    over: Vector3<f64>,
+}
+
+impl Land {
+    /// Lands below where the vehicle is asked to be now.
+    pub fn enter(ctx: &ModeContext<'_>) -> Self {
+        Self {
+            over: ctx.hold_position(),
+        }
+    }
+
+    pub fn update(&mut self, ctx: &ModeContext<'_>) -> ModeStep {
+        if ctx.landed {
+            return ModeStep::Touchdown;
+        }
+        ModeStep::Fly {
+            setpoint: land_setpoint(ctx, self.over, ctx.current_yaw()),
+            landing: true,
+        }
+    }
+}

@@ -1,0 +1,162 @@
+//! The vehicle's vocabulary, shared by the commander, the flight modes, the ground-station
+//! server and the flight log: PX4 flight modes, commands and their outcomes, the events a ground
+//! station hears about, the home position, and failsafe actions.
+
+pub mod mode;
+
+use link::geo::Geodetic;
+use nalgebra::Vector3;
+use serde::Serialize;
+
+pub use mode::FlightMode;
+
+/// Severity of a STATUSTEXT, as MAV_SEVERITY.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Severity {
+    Emergency = 0,
+    Alert = 1,
+    Critical = 2,
+    Error = 3,
+    Warning = 4,
+    Notice = 5,
+    Info = 6,
+}
+
+/// Something the ground station should hear about.
+#[derive(Debug, Clone, PartialEq)]
+pub enum VehicleEvent {
+    Text(Severity, String),
+    ModeChanged(FlightMode),
+    Armed,
+    Disarmed(String),
+    /// MISSION_ITEM_REACHED.
+    ItemReached(u16),
+    /// The current mission item or the mission state changed.
+    MissionCurrent,
+    HomeSet(Geodetic),
+    /// A failsafe started or cleared (its STATUSTEXT comes as a `Text` event too).
+    Failsafe(FailsafeEvent),
+}
+
+/// A command from a ground station, decoded.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum VehicleCommand {
+    Arm {
+        force: bool,
+    },
+    Disarm {
+        force: bool,
+    },
+    /// NAV_TAKEOFF; altitude AMSL or `None` for MIS_TAKEOFF_ALT above home.
+    Takeoff {
+        alt_amsl_m: Option<f64>,
+    },
+    Land,
+    Return,
+    SetMode(FlightMode),
+    /// MISSION_START from this item (None = the current one).
+    MissionStart {
+        first: Option<u16>,
+    },
+    /// DO_REPOSITION: fly to this position (missing parts keep the current) and hold.
+    Reposition {
+        lat_lon: Option<(f64, f64)>,
+        alt_amsl_m: Option<f64>,
+        yaw_rad: Option<f64>,
+    },
+    /// DO_CHANGE_SPEED: ground speed m/s; `None` = the default (MPC_XY_CRUISE).
+    ChangeSpeed(Option<f64>),
+    /// DO_SET_HOME: `None` = here.
+    SetHome(Option<Geodetic>),
+    SetMissionCurrent(u16),
+}
+
+/// How a command ended (maps to MAV_RESULT).
+#[derive(Debug, Clone, PartialEq)]
+pub enum CommandOutcome {
+    Accepted,
+    /// Cannot now, may later (e.g. estimator not ready).
+    TemporarilyRejected(String),
+    Denied(String),
+    Failed(String),
+}
+
+/// Where the vehicle is, for EXTENDED_SYS_STATE.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum LandedState {
+    OnGround,
+    TakingOff,
+    InAir,
+    Landing,
+}
+
+/// MISSION_CURRENT's mission_state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum MissionProgress {
+    NoMission,
+    NotStarted,
+    Active,
+    Paused,
+    Complete,
+}
+
+/// The home position.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Home {
+    pub geo: Geodetic,
+    pub ned: Vector3<f64>,
+}
+
+/// What a failsafe does, from NAV_DLL_ACT / GF_ACTION.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FailsafeAction {
+    None,
+    Warn,
+    Hold,
+    Return,
+    Land,
+}
+
+impl FailsafeAction {
+    /// NAV_DLL_ACT: 0 none, 1 hold, 2 return, 3 land.
+    pub fn from_link_loss_param(v: u8) -> Self {
+        match v {
+            1 => Self::Hold,
+            2 => Self::Return,
+            3 => Self::Land,
+            _ => Self::None,
+        }
+    }
+
+    /// GF_ACTION: 0 none, 1 warning, 2 hold, 3 return, 5 land (4, terminate, is not offered).
+    pub fn from_fence_param(v: u8) -> Self {
+        match v {
+            1 => Self::Warn,
+            2 => Self::Hold,
+            3 => Self::Return,
+            5 => Self::Land,
+            _ => Self::None,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Warn => "warn",
+            Self::Hold => "hold",
+            Self::Return => "rtl",
+            Self::Land => "land",
+        }
+    }
+}
+
+/// A failsafe that started (`active`) or cleared.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FailsafeEvent {
+    /// `"gcs_lost"` or `"geofence"`.
+    pub kind: &'static str,
+    pub action: FailsafeAction,
+    pub active: bool,
+    /// What to tell the pilot.
+    pub text: String,
+}
