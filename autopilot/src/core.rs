@@ -1,12 +1,14 @@
 //! The autopilot's pure core: stepped once per simulator frame with that frame's inputs and
 //! simulation time, it returns the motor commands answering the frame. No clocks, no sockets.
 //!
-//! Pipeline per step: state source -> commander (arming, land detector) -> navigation
-//! (scenario) -> position controller -> mixer. Ground truth, when present, also feeds the score.
+//! One path per step, whoever flies the vehicle (a ground station's mission or commands, or
+//! the autopilot's own scenario option): state source -> commander (arming, modes, failsafes;
+//! the land detector) -> position controller -> mixer.
 //!
 //! State source: the error-state EKF on the simulated sensors ([`EstimatorFrontEnd`]); under
 //! the debug parameter `state_source = "truth"` the simulator's ground truth instead (the
-//! summary then says `"estimator": "truth"`). Truth otherwise only feeds the scores.
+//! summary then says `"estimator": "truth"`). Otherwise the core never reads the truth: the
+//! shell scores the flight with it ([`crate::score::FlightScore`]).
 
 use link::airframe::{Airframe, VehicleDoc, VehicleError};
 use link::geo::{Geodetic, LocalFrame};
@@ -22,11 +24,11 @@ use crate::control::se3::Se3;
 use crate::control::{ControllerKind, PositionController, ThrustLimits};
 use crate::estimation::eskf::frontend::EstimatorStats;
 use crate::estimation::eskf::EstimatorFrontEnd;
-use crate::navigation::scenario::{Guidance, Phase, ScenarioRunner};
+use crate::navigation::mission::CrossTrack;
 use crate::navigation::NavParams;
 use crate::params::{AutopilotParams, StateSourceKind};
-use crate::score::{EstimatorScore, EstimatorSummary, ScoreSummary, TrackingScore};
 use crate::types::{ControlStages, MotorCommands, NavState, PositionSetpoint, ThrustTorque};
+use crate::vehicle::{CommandOutcome, FlightMode, Severity, VehicleCommand};
 
 /// Where the controllers' state comes from.
 #[derive(Debug)]
@@ -34,9 +36,6 @@ enum StateSource {
     Eskf(Box<EstimatorFrontEnd>),
     Truth,
 }
-
-/// How long the score keeps past truth, to compare GPS fixes at their measurement time.
-const TRUTH_HISTORY_US: u64 = 500_000;
 
 /// Inputs of one step: one simulator frame.
 #[derive(Debug, Clone, Copy)]
@@ -53,23 +52,29 @@ pub enum FlightStatus {
     /// On the ground, disarmed, waiting for a valid state.
     Waiting,
     Flying,
-    /// Landed and disarmed after the scenario.
+    /// Landed and disarmed after a flight.
     Landed,
 }
 
-/// What the core publishes each step (for logs, telemetry and tests).
+/// What the core publishes each step (for logs, telemetry, scoring and tests).
 #[derive(Debug, Clone, Copy)]
 pub struct StepOutput {
     pub command: ActuatorCommand,
     pub nav: Option<NavState>,
-    pub guidance: Option<Guidance>,
-    /// The position setpoint flown this step (scenario or commander).
+    /// The position setpoint flown this step (none on the ground).
     pub setpoint: Option<PositionSetpoint>,
+    /// The setpoint is a landing descent (its vertical axis a speed, not a position).
+    pub landing: bool,
     pub wrench: Option<ThrustTorque>,
     /// The controller's setpoints below the position setpoint (velocity, attitude, rates), when
     /// it ran this step (not on the ground or while disarmed).
     pub stages: Option<ControlStages>,
     pub motors: MotorCommands,
+    /// The flight mode after this step.
+    pub mode: FlightMode,
+    pub status: FlightStatus,
+    /// The deviation from the waypoint run being flown, while one is.
+    pub cross_track: Option<CrossTrack>,
 }
 
 /// Land detector, after PX4's: while a landing descent is commanded, no vertical motion for
@@ -131,35 +136,25 @@ pub struct Autopilot {
     mixer: Mixer,
     source: StateSource,
     local: Option<LocalFrame>,
-    estimator_score: EstimatorScore,
-    truth_history: std::collections::VecDeque<(u64, Vector3<f64>)>,
     home: Option<Geodetic>,
-    scenario: Option<Scenario>,
-    runner: Option<ScenarioRunner>,
+    /// The autopilot's scenario option: its mission is loaded and started by itself.
+    scenario: Option<ScenarioStart>,
     status: FlightStatus,
-    armed: bool,
     first_valid_s: Option<f64>,
     last_time_us: Option<u64>,
     last_saturated: bool,
     last_thrust_n: f64,
     land: LandDetector,
-    score: TrackingScore,
     landed_at_s: Option<f64>,
     frame_dt_s: f64,
-    last_guidance_phase: Option<Phase>,
     thrust_floor_n: f64,
     commander: Commander,
     param_store: ParamStore,
     /// The last demand was a landing descent (feeds the land detector).
-    commander_landing: bool,
+    landing: bool,
     last_gps: Option<GpsFix>,
     last_sensors: Option<SensorFrame>,
     last_nav: Option<NavState>,
-    /// True distance from the mission path while a waypoint run is flown: max, sum of squares,
-    /// samples.
-    cross_track: (f64, f64, u64),
-    /// The true position's distance from the waypoint run at the last step (for the log).
-    last_path_deviation_m: Option<f64>,
     /// Airborne: from lift-off until ground contact or disarming (the estimator's drag model
     /// holds only in the air).
     in_air: bool,
@@ -169,6 +164,65 @@ pub struct Autopilot {
 
 /// Seconds the estimate must have been valid before arming is allowed (settling on the ground).
 const PREARM_SETTLE_S: f64 = 5.0;
+
+/// The autopilot's scenario option: a bring-up scenario is a mission the autopilot loads and
+/// starts by itself, as a ground station would (mission mode, arm), once the estimate has been
+/// valid for [`ARM_DELAY_S`]; a refused arming is said and tried again every second. Once per
+/// process start (a reset starts it again).
+#[derive(Debug, Clone)]
+struct ScenarioStart {
+    scenario: Scenario,
+    loaded: bool,
+    next_try_s: f64,
+    started: bool,
+}
+
+impl ScenarioStart {
+    fn new(scenario: Scenario) -> Self {
+        Self {
+            scenario,
+            loaded: false,
+            next_try_s: 0.0,
+            started: false,
+        }
+    }
+
+    /// Between two steps, as a ground station's commands are.
+    fn step(&mut self, t_s: f64, first_valid_s: Option<f64>, c: &mut Commander) {
+        if self.started || t_s < self.next_try_s {
+            return;
+        }
+        if first_valid_s.is_none_or(|f| t_s - f < ARM_DELAY_S) {
+            return;
+        }
+        let (Some(nav), Some(local)) = (c.nav().copied(), c.local_frame().copied()) else {
+            return;
+        };
+        if !self.loaded {
+            self.loaded = true;
+            // From where it stands: the home arming sets.
+            let origin = local.to_geodetic(&nav.pos_ned_m);
+            let items = self.scenario.mission(&origin);
+            let (name, n) = (self.scenario.name, items.len());
+            c.say(
+                Severity::Info,
+                format!("Scenario {name}: mission of {n} items loaded; starting it"),
+            );
+            c.set_mission(items);
+            c.command(VehicleCommand::SetMode(FlightMode::Mission));
+        }
+        match c.command(VehicleCommand::Arm { force: false }) {
+            CommandOutcome::Accepted => self.started = true,
+            CommandOutcome::Denied(why)
+            | CommandOutcome::TemporarilyRejected(why)
+            | CommandOutcome::Failed(why) => {
+                let name = self.scenario.name;
+                c.say(Severity::Warning, format!("Scenario {name}: {why}"));
+                self.next_try_s = t_s + 1.0;
+            }
+        }
+    }
+}
 
 /// Error building the autopilot.
 #[derive(Debug, thiserror::Error)]
@@ -180,7 +234,7 @@ pub enum AutopilotError {
 impl Autopilot {
     /// Builds the autopilot for a vehicle: its airframe and `[autopilot]` parameters.
     /// `controller` overrides the parameter; `home` fixes the local origin (otherwise the first
-    /// valid position is the origin).
+    /// valid position is the origin); `scenario` is flown by itself (see [`ScenarioStart`]).
     pub fn new(
         doc: &VehicleDoc,
         controller: Option<ControllerKind>,
@@ -234,44 +288,39 @@ impl Autopilot {
             }
             StateSourceKind::Truth => StateSource::Truth,
         };
-        Self {
+        let mut ap = Self {
             controller,
             mixer,
             source,
             local: home.map(LocalFrame::new),
-            estimator_score: EstimatorScore::default(),
-            truth_history: std::collections::VecDeque::new(),
             home,
-            scenario,
-            runner: None,
+            scenario: scenario.map(ScenarioStart::new),
             status: FlightStatus::Waiting,
-            armed: false,
             first_valid_s: None,
             last_time_us: None,
             last_saturated: false,
             last_thrust_n: 0.0,
             land: LandDetector::default(),
-            score: TrackingScore::default(),
             landed_at_s: None,
             frame_dt_s: 0.004,
-            last_guidance_phase: None,
             thrust_floor_n: limits.min_n,
             commander: Commander::new(NavParams::default()),
             param_store: ParamStore::default(),
-            commander_landing: false,
+            landing: false,
             last_gps: None,
             last_sensors: None,
             last_nav: None,
-            cross_track: (0.0, 0.0, 0),
-            last_path_deviation_m: None,
             in_air: false,
             armed_down_m: 0.0,
             airframe,
             params,
-        }
+        };
+        ap.apply_params();
+        ap
     }
 
-    /// One step for the frame at `input.sensors.time_us`.
+    /// One step for the frame at `input.sensors.time_us`: state source -> commander (modes,
+    /// arming, failsafes; the land detector) -> position controller -> mixer.
     pub fn step(&mut self, input: &StepInput<'_>) -> StepOutput {
         let t_us = input.sensors.time_us;
         let dt = match self.last_time_us {
@@ -287,140 +336,16 @@ impl Autopilot {
         let t_s = t_us as f64 * 1e-6;
 
         let nav = self.nav_state(input);
-        self.score_estimate(input, nav.as_ref());
-        let true_pos = input
-            .truth
-            .and_then(|tr| self.local.map(|l| l.to_ned(&tr.position)));
-
-        let off = |this: &mut Self, nav| {
-            this.in_air = false;
-            let motors = this.mixer.off(dt);
-            StepOutput {
-                command: ActuatorCommand {
-                    time_us: t_us,
-                    motors: motors.motors,
-                    armed: false,
-                },
-                nav,
-                guidance: None,
-                setpoint: None,
-                wrench: None,
-                stages: None,
-                motors,
-            }
-        };
         self.last_sensors = Some(*input.sensors);
         if let Some(g) = input.gps {
             self.last_gps = Some(*g);
         }
         let Some(nav) = nav else {
-            return off(self, None);
+            self.in_air = false;
+            let motors = self.mixer.off(dt);
+            return self.output(t_us, None, None, None, None, motors);
         };
         self.last_nav = Some(nav);
-        if self.scenario.is_none() {
-            return self.step_commander(t_us, dt, nav, true_pos);
-        }
-        if self.status == FlightStatus::Landed {
-            return off(self, Some(nav));
-        }
-
-        // Commander: arm once the state has been valid for a moment and there is a plan.
-        let first = *self.first_valid_s.get_or_insert(t_s);
-        if !self.armed {
-            match &self.scenario {
-                Some(s) if t_s - first >= ARM_DELAY_S => {
-                    self.runner = Some(ScenarioRunner::start(
-                        s.clone(),
-                        self.params.scenario.clone(),
-                        t_s,
-                        &nav,
-                    ));
-                    self.armed = true;
-                    self.armed_down_m = nav.pos_ned_m.z;
-                    self.status = FlightStatus::Flying;
-                    self.controller.reset();
-                }
-                _ => return off(self, Some(nav)),
-            }
-        }
-
-        let landing = self.last_guidance_phase == Some(Phase::Land);
-        let (contact, landed) = if landing {
-            self.land
-                .update(t_s, &nav, self.last_thrust_n, self.airframe.weight_n())
-        } else {
-            (false, false)
-        };
-        self.in_air = airborne(
-            self.in_air,
-            contact,
-            landing,
-            nav.pos_ned_m.z,
-            self.armed_down_m,
-        );
-        let runner = self.runner.as_mut().expect("armed with a runner");
-        let guidance = runner.update(t_s, landed);
-        self.last_guidance_phase = Some(guidance.phase);
-        if let Some(tp) = true_pos {
-            if guidance.phase == Phase::Land && guidance.new_step.is_none() {
-                self.score.finish_step();
-            }
-            self.score.record(
-                t_s,
-                &tp,
-                &guidance.setpoint.pos_ned_m,
-                guidance.scored,
-                guidance.new_step,
-            );
-        }
-        if guidance.phase == Phase::Done {
-            self.armed = false;
-            self.status = FlightStatus::Landed;
-            self.landed_at_s = Some(t_s);
-            return off(self, Some(nav));
-        }
-
-        let (wrench, stages) = if contact {
-            // On the ground: stop pushing against it.
-            self.controller.reset();
-            let floor = ThrustTorque {
-                torque_frd_nm: Vector3::zeros(),
-                thrust_n: self.thrust_floor_n,
-            };
-            (floor, None)
-        } else {
-            let w = self
-                .controller
-                .update(&nav, &guidance.setpoint, dt, self.last_saturated);
-            (w, self.controller.stages())
-        };
-        let motors = self.mixer.mix(&wrench, dt);
-        self.last_saturated = motors.saturated;
-        self.last_thrust_n = wrench.thrust_n;
-        StepOutput {
-            command: ActuatorCommand {
-                time_us: t_us,
-                motors: motors.motors,
-                armed: true,
-            },
-            nav: Some(nav),
-            guidance: Some(guidance),
-            setpoint: Some(guidance.setpoint),
-            wrench: Some(wrench),
-            stages,
-            motors,
-        }
-    }
-
-    /// The ground-station path: the commander decides arming, modes and setpoints.
-    fn step_commander(
-        &mut self,
-        t_us: u64,
-        dt: f64,
-        nav: NavState,
-        true_pos: Option<Vector3<f64>>,
-    ) -> StepOutput {
-        let t_s = t_us as f64 * 1e-6;
         let local = self.local.unwrap_or_else(|| {
             LocalFrame::new(Geodetic {
                 lat_deg: 0.0,
@@ -436,7 +361,7 @@ impl Autopilot {
             self.first_valid_s.get_or_insert(t_s);
         }
         let prearm = self.prearm_failure(t_s);
-        let (contact, landed) = if self.commander_landing {
+        let (contact, landed) = if self.landing {
             self.land
                 .update(t_s, &nav, self.last_thrust_n, self.airframe.weight_n())
         } else {
@@ -453,53 +378,47 @@ impl Autopilot {
                 landed,
             },
         );
-        self.last_path_deviation_m = true_pos.and_then(|tp| self.commander.path_deviation_m(&tp));
-        if let Some(d) = self.last_path_deviation_m {
-            let c = &mut self.cross_track;
-            c.0 = c.0.max(d);
-            c.1 += d * d;
-            c.2 += 1;
-        }
-        self.armed = self.commander.armed();
-        if self.armed && !was_armed {
+        let armed = self.commander.armed();
+        if armed && !was_armed {
             self.controller.reset();
             self.armed_down_m = nav.pos_ned_m.z;
         }
-        self.in_air = self.armed
+        self.in_air = armed
             && airborne(
                 self.in_air,
                 contact,
-                self.commander_landing,
+                self.landing,
                 nav.pos_ned_m.z,
                 self.armed_down_m,
             );
-        if was_armed && !self.armed {
+        if was_armed && !armed {
             self.landed_at_s = Some(t_s);
         }
-        self.status = if self.armed {
+        self.status = if armed {
             FlightStatus::Flying
         } else if self.landed_at_s.is_some() {
             FlightStatus::Landed
         } else {
             FlightStatus::Waiting
         };
-        let (wrench, setpoint, armed) = match demand {
+        let (wrench, setpoint) = match demand {
             Demand::Off => {
-                self.commander_landing = false;
-                (None, None, false)
+                self.landing = false;
+                (None, None)
             }
             Demand::Idle => {
-                self.commander_landing = false;
+                self.landing = false;
                 self.controller.reset();
                 let w = ThrustTorque {
                     torque_frd_nm: Vector3::zeros(),
                     thrust_n: 0.0,
                 };
-                (Some(w), None, true)
+                (Some(w), None)
             }
             Demand::Fly { setpoint, landing } => {
-                self.commander_landing = landing;
+                self.landing = landing;
                 let w = if contact {
+                    // On the ground: stop pushing against it.
                     self.controller.reset();
                     ThrustTorque {
                         torque_frd_nm: Vector3::zeros(),
@@ -509,34 +428,55 @@ impl Autopilot {
                     self.controller
                         .update(&nav, &setpoint, dt, self.last_saturated)
                 };
-                if let Some(tp) = true_pos {
-                    self.score.record(t_s, &tp, &setpoint.pos_ned_m, true, None);
-                }
-                (Some(w), Some(setpoint), true)
+                (Some(w), Some(setpoint))
             }
         };
         let stages = match (&demand, contact) {
             (Demand::Fly { .. }, false) => self.controller.stages(),
             _ => None,
         };
-        let motors = match &wrench {
+        let mut motors = match &wrench {
             Some(w) => self.mixer.mix(w, dt),
             None => self.mixer.off(dt),
         };
         self.last_saturated = motors.saturated;
+        if demand == Demand::Idle {
+            // Idle on the ground is the rotors' floor by request, not a saturation to report
+            // (the controller, reset meanwhile, still starts from the floor).
+            motors.saturated = false;
+        }
         self.last_thrust_n = wrench.map_or(0.0, |w| w.thrust_n);
+        if let Some(s) = &mut self.scenario {
+            s.step(t_s, self.first_valid_s, &mut self.commander);
+        }
+        self.output(t_us, Some(nav), setpoint, wrench, stages, motors)
+    }
+
+    fn output(
+        &self,
+        t_us: u64,
+        nav: Option<NavState>,
+        setpoint: Option<PositionSetpoint>,
+        wrench: Option<ThrustTorque>,
+        stages: Option<ControlStages>,
+        motors: MotorCommands,
+    ) -> StepOutput {
+        let armed = wrench.is_some();
         StepOutput {
             command: ActuatorCommand {
                 time_us: t_us,
                 motors: motors.motors,
                 armed,
             },
-            nav: Some(nav),
-            guidance: None,
+            nav,
             setpoint,
-            stages,
+            landing: setpoint.is_some() && self.landing,
             wrench,
+            stages,
             motors,
+            mode: self.commander.mode(),
+            status: self.status,
+            cross_track: self.commander.cross_track().copied(),
         }
     }
 
@@ -597,16 +537,30 @@ impl Autopilot {
         value: f32,
     ) -> Result<usize, crate::commander::params::ParamError> {
         let i = self.param_store.set(name, value)?;
-        self.commander
-            .set_params(NavParams::from_store(&self.param_store));
+        self.apply_params();
         Ok(i)
     }
 
     /// Replaces all parameter values (loaded from the data directory).
     pub fn load_params(&mut self, store: ParamStore) {
         self.param_store = store;
-        self.commander
-            .set_params(NavParams::from_store(&self.param_store));
+        self.apply_params();
+    }
+
+    /// The parameter values to the modules that use them (a scenario's own values over the
+    /// stored ones: [`Scenario::PARAMETERS`]).
+    fn apply_params(&mut self) {
+        let nav = match &self.scenario {
+            Some(_) => {
+                let mut store = self.param_store.clone();
+                for (name, v) in Scenario::PARAMETERS {
+                    store.set(name, *v).expect("scenario parameters are valid");
+                }
+                NavParams::from_store(&store)
+            }
+            None => NavParams::from_store(&self.param_store),
+        };
+        self.commander.set_params(nav);
     }
 
     /// The latest navigation state (what the controllers flew on).
@@ -626,26 +580,17 @@ impl Autopilot {
 
     /// Collective thrust of the latest step as a fraction of the rotors' maximum.
     pub fn throttle_fraction(&self) -> f64 {
-        if !self.armed {
+        if !self.armed() {
             return 0.0;
         }
         let max = 4.0 * self.airframe.max_thrust_per_rotor_n();
         (self.last_thrust_n / max).clamp(0.0, 1.0)
     }
 
-    /// Max and RMS of the true distance from the mission path over the waypoint runs flown
-    /// (None before any).
-    /// The commander's deviation from the waypoint run being flown, with the true position's
-    /// distance from the planned path at the last step (`None` without ground truth).
-    pub fn cross_track_now(&self) -> Option<(crate::navigation::mission::CrossTrack, Option<f64>)> {
-        self.commander
-            .cross_track()
-            .map(|c| (*c, self.last_path_deviation_m))
-    }
-
-    pub fn cross_track_summary(&self) -> Option<(f64, f64)> {
-        let (max, sumsq, n) = self.cross_track;
-        (n > 0).then(|| (max, (sumsq / n as f64).sqrt()))
+    /// The waypoint run being flown, as a polyline (NED, m): what the score measures the true
+    /// distance from.
+    pub fn path(&self) -> Option<&[Vector3<f64>]> {
+        self.commander.path()
     }
 
     pub fn last_gps(&self) -> Option<&GpsFix> {
@@ -683,45 +628,13 @@ impl Autopilot {
         }
     }
 
-    /// Scores the estimate and the raw GPS against truth.
-    fn score_estimate(&mut self, input: &StepInput<'_>, nav: Option<&NavState>) {
-        let (Some(tr), Some(local)) = (input.truth, self.local) else {
-            return;
-        };
-        let true_pos = local.to_ned(&tr.position);
-        self.truth_history.push_back((tr.time_us, true_pos));
-        while self
-            .truth_history
-            .front()
-            .is_some_and(|(t, _)| tr.time_us.saturating_sub(*t) > TRUTH_HISTORY_US)
-        {
-            self.truth_history.pop_front();
-        }
-        if let StateSource::Eskf(_) = self.source {
-            if let Some(n) = nav {
-                self.estimator_score.record_estimate(
-                    &n.pos_ned_m,
-                    &n.attitude,
-                    &true_pos,
-                    &tr.attitude,
-                );
-            }
-            if let Some(g) = input.gps {
-                if let Some((_, p)) = self.truth_history.iter().find(|(t, _)| *t == g.time_us) {
-                    self.estimator_score
-                        .record_gps(&local.to_ned(&g.position), p);
-                }
-            }
-        }
-    }
-
     /// Forget everything time-dependent (the simulator restarted: time went backwards).
     pub fn reset(&mut self) {
         let fresh = Self::with_params(
             self.airframe.clone(),
             self.params.clone(),
             self.home,
-            self.scenario.clone(),
+            self.scenario.as_ref().map(|s| s.scenario.clone()),
         );
         let mission = self.commander.mission_items().to_vec();
         let store = self.param_store.clone();
@@ -740,13 +653,7 @@ impl Autopilot {
     }
 
     pub fn armed(&self) -> bool {
-        self.armed
-    }
-
-    pub fn score(&self) -> ScoreSummary {
-        let mut s = self.score.clone();
-        s.finish_step();
-        s.summary()
+        self.commander.armed()
     }
 
     pub fn controller(&self) -> ControllerKind {
@@ -756,11 +663,6 @@ impl Autopilot {
     /// `"eskf"` or `"truth"`.
     pub fn state_source(&self) -> &'static str {
         self.params.state_source.name()
-    }
-
-    /// The estimator's accuracy against truth (empty when flying on truth).
-    pub fn estimator_score(&self) -> EstimatorSummary {
-        self.estimator_score.summary()
     }
 
     /// The estimator's input and fusion counters (None when flying on truth).
@@ -781,12 +683,7 @@ impl Autopilot {
     }
 
     pub fn scenario_name(&self) -> Option<&'static str> {
-        self.scenario.as_ref().map(|s| s.name)
-    }
-
-    /// The scenario flown on its own, if any (its legs, for logs).
-    pub fn scenario(&self) -> Option<&Scenario> {
-        self.scenario.as_ref()
+        self.scenario.as_ref().map(|s| s.scenario.name)
     }
 
     pub fn params(&self) -> &AutopilotParams {

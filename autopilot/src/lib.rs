@@ -16,6 +16,7 @@ pub mod gcs;
 pub mod log;
 pub mod navigation;
 pub mod node;
+pub mod observer;
 pub mod params;
 pub mod score;
 pub mod types;

@@ -30,15 +30,15 @@ use link::udp::{LockstepSocket, MAX_DATAGRAM};
 use link::MavMessage;
 use serde::Serialize;
 
-use crate::commander::{FlightMode, MissionProgress, ParamStore, VehicleEvent};
+use crate::commander::{FlightMode, ParamStore, VehicleEvent};
 use crate::core::{Autopilot, FlightStatus, StepInput};
 use crate::datadir::DataDir;
 use crate::gcs::io::{LinkSpec, Links};
 use crate::gcs::{Dest, GcsServer, GcsStats, Outgoing};
 
 use crate::estimation::eskf::frontend::EstimatorStats;
-use crate::log::{FlightLogConfig, FlightLogger, LogEvent};
-use crate::navigation::scenario::Phase;
+use crate::log::{FlightLogConfig, FlightLogger};
+use crate::observer::FlightObserver;
 use crate::score::{EstimatorSummary, ScoreSummary};
 
 #[derive(Debug, Clone)]
@@ -168,7 +168,6 @@ pub fn run(
     }
     let started = Instant::now();
     let mut last_tick: Option<Instant> = None;
-    let mut items_reached = Vec::new();
     let mut armed_at_s: Option<f64> = None;
     let mut decoder = Decoder::new();
     let mut rx = [0u8; MAX_DATAGRAM];
@@ -181,9 +180,8 @@ pub fn run(
     let mut connected = false;
     let mut silent_reported = false;
     let (mut frames, mut duplicates, mut restarts) = (0u64, 0u64, 0u64);
-    let mut last_phase: Option<Phase> = None;
     let mut outcome = "stopped";
-    let mut flight_log = FlightLogger::with_config(opts.log.clone());
+    let mut obs = FlightObserver::new(ap, FlightLogger::with_config(opts.log.clone()));
     let mut arm_hold = opts.hold_for_arm.map(ArmHold::new);
 
     while !stop.load(Ordering::Relaxed) {
@@ -213,12 +211,12 @@ pub fn run(
         ap.commander_mut().set_gcs_silence(silence);
         while let Some((link, bytes)) = links.try_recv() {
             gcs_decoders[link].decode(&bytes, |f| gcs.handle(link, &f, now, ap));
-            forward_events(ap, &mut gcs, &mut flight_log, &mut items_reached);
+            forward_events(ap, &mut gcs, &mut obs);
         }
         if last_tick.is_none_or(|t| t.elapsed() >= Duration::from_millis(5)) {
             last_tick = Some(Instant::now());
             gcs.tick(now, unix_us(), ap);
-            forward_events(ap, &mut gcs, &mut flight_log, &mut items_reached);
+            forward_events(ap, &mut gcs, &mut obs);
         }
         flush_gcs(&mut gcs, &links, &mut gcs_seq);
         if let Some(d) = &data {
@@ -229,7 +227,7 @@ pub fn run(
         } else {
             Duration::from_millis(20)
         };
-        flight_log.poll();
+        obs.log.poll();
         let Some((n, from)) = socket.recv(&mut rx, wait)? else {
             continue;
         };
@@ -276,7 +274,6 @@ pub fn run(
                     t as f64 * 1e-6
                 );
                 ap.reset();
-                last_phase = None;
             }
             _ => {}
         }
@@ -291,14 +288,7 @@ pub fn run(
         if ap.armed() {
             armed_at_s.get_or_insert(t as f64 * 1e-6);
         }
-        forward_events(ap, &mut gcs, &mut flight_log, &mut items_reached);
-        let phase = out.guidance.map(|g| g.phase);
-        if phase.is_some() && phase != last_phase {
-            if let Some(p) = phase {
-                eprintln!("autopilot: t = {:7.2} s  {}", t as f64 * 1e-6, describe(p));
-            }
-            last_phase = phase;
-        }
+        forward_events(ap, &mut gcs, &mut obs);
         last_answer.clear();
         encode(
             MavlinkVersion::V2,
@@ -307,8 +297,8 @@ pub fn run(
             &mut last_answer,
         );
         socket.send_to(&last_answer, from)?;
-        // After answering: the simulator integrates while the frame is logged.
-        flight_log.on_step(&input, &out, ap);
+        // After answering: the simulator integrates while the frame is scored and logged.
+        obs.observe(ap, &input, &out);
         if ap.status() == FlightStatus::Landed && opts.exit_when_landed {
             eprintln!(
                 "autopilot: t = {:7.2} s  landed and disarmed",
@@ -321,7 +311,8 @@ pub fn run(
         }
     }
 
-    let log_paths: Vec<String> = flight_log
+    let log_paths: Vec<String> = obs
+        .log
         .finish()
         .iter()
         .map(|f| f.path.display().to_string())
@@ -333,21 +324,21 @@ pub fn run(
         scenario: ap.scenario_name(),
         controller: ap.controller().to_string(),
         estimator: ap.state_source(),
-        estimator_score: ap.estimator_score(),
+        estimator_score: obs.score.estimator(),
         innovation_pass_fraction: ap.estimator_stats().map(|s| pass_fraction(&s)),
         estimator_stats: ap.estimator_stats(),
         sim_time_s: last_time.unwrap_or(0) as f64 * 1e-6,
         landed_at_s: ap.landed_at_s(),
         armed_at_s,
-        max_cross_track_m: ap.cross_track_summary().map(|c| c.0),
-        rms_cross_track_m: ap.cross_track_summary().map(|c| c.1),
+        max_cross_track_m: obs.score.cross_track().map(|c| c.0),
+        rms_cross_track_m: obs.score.cross_track().map(|c| c.1),
         frames,
         duplicate_frames: duplicates,
         simulator_restarts: restarts,
         link_bad_crc: s.bad_crc,
         link_truncated: s.truncated,
         link_unknown_ids: s.unknown_id,
-        score: ap.score(),
+        score: obs.score.tracking(),
         gcs: gcs.stats(),
         gcs_link_bad_crc: gcs_decoders.iter().map(|d| d.stats.bad_crc).sum(),
         gcs_link_truncated: gcs_decoders.iter().map(|d| d.stats.truncated).sum(),
@@ -356,7 +347,7 @@ pub fn run(
         mission_items: gcs.plan().mission.len(),
         fence_items: gcs.plan().fence.len(),
         rally_items: gcs.plan().rally.len(),
-        items_reached,
+        items_reached: obs.items_reached.clone(),
         log_path: log_paths.last().cloned(),
         log_paths,
     };
@@ -375,105 +366,23 @@ fn unix_us() -> u64 {
         .map_or(0, |d| d.as_micros() as u64)
 }
 
-/// The commander's events to the ground stations, the console and the flight log; then what
+/// The commander's events to the console, the ground stations and the flight log; then what
 /// the ground-station side did (commands, STATUSTEXT, parameters, plans) to the flight log.
-fn forward_events(
-    ap: &mut Autopilot,
-    gcs: &mut GcsServer,
-    log: &mut FlightLogger,
-    reached: &mut Vec<u16>,
-) {
+fn forward_events(ap: &mut Autopilot, gcs: &mut GcsServer, obs: &mut FlightObserver) {
     let events = ap.commander_mut().drain_events();
-    let time_us = ap.time_us().unwrap_or(0);
-    let t = time_us as f64 * 1e-6;
-    let mut armed = false;
+    let t = ap.time_us().unwrap_or(0) as f64 * 1e-6;
     for e in &events {
         match e {
             VehicleEvent::Text(_, text) => eprintln!("autopilot: t = {t:7.2} s  {text}"),
-            VehicleEvent::ModeChanged(m) => {
-                eprintln!("autopilot: t = {t:7.2} s  mode {m}");
-                let mode = m.px4_name().to_string();
-                log.on_event(time_us, LogEvent::ModeChanged { mode });
-            }
+            VehicleEvent::ModeChanged(m) => eprintln!("autopilot: t = {t:7.2} s  mode {m}"),
             VehicleEvent::ItemReached(seq) => {
-                reached.push(*seq);
-                eprintln!("autopilot: t = {t:7.2} s  mission item {seq} reached");
-                let (item, target_ned_m) = mission_item(ap, *seq);
-                let seq = u32::from(*seq);
-                let e = LogEvent::MissionItemReached {
-                    seq,
-                    item,
-                    target_ned_m,
-                };
-                log.on_event(time_us, e);
+                eprintln!("autopilot: t = {t:7.2} s  mission item {seq} reached")
             }
-            VehicleEvent::Armed => armed = true,
-            VehicleEvent::Disarmed(reason) => {
-                let reason = reason.clone();
-                log.on_event(time_us, LogEvent::Disarmed { reason });
-            }
-            VehicleEvent::MissionCurrent => {
-                let (seq, total, progress) = ap.commander().mission_status();
-                // As MISSION_CURRENT: a completed mission reports seq == total.
-                let seq = if progress == MissionProgress::Complete {
-                    total
-                } else {
-                    seq
-                };
-                let (item, target_ned_m) = mission_item(ap, seq);
-                let e = LogEvent::MissionCurrent {
-                    seq: u32::from(seq),
-                    total: u32::from(total),
-                    item,
-                    target_ned_m,
-                };
-                log.on_event(time_us, e);
-            }
-            VehicleEvent::HomeSet(_) => {}
-            VehicleEvent::Failsafe(f) => {
-                let e = LogEvent::Failsafe {
-                    kind: f.kind.to_string(),
-                    action: f.action.name().to_string(),
-                    active: f.active,
-                    text: f.text.clone(),
-                };
-                log.on_event(time_us, e);
-            }
+            _ => {}
         }
         gcs.on_event(e, ap);
     }
-    let gcs_events = gcs.take_log_events();
-    if armed {
-        // Armed by the command handled just now (its record follows), or by the commander.
-        let reason = gcs_events
-            .iter()
-            .find_map(|e| match e {
-                LogEvent::GcsCommand {
-                    name,
-                    link,
-                    source_system,
-                    source_component,
-                    ..
-                } if name.contains("ARM") => Some(format!(
-                    "{name} from {source_system}/{source_component} on {link}"
-                )),
-                _ => None,
-            })
-            .unwrap_or_else(|| "commander".into());
-        log.on_event(time_us, LogEvent::Armed { reason });
-        let waypoints_ned_m = ap.commander().mission_waypoints_ned();
-        let fence_ned_m = ap.commander().fence_outline_ned_m();
-        if !waypoints_ned_m.is_empty() || !fence_ned_m.is_empty() {
-            let e = LogEvent::MissionPath {
-                waypoints_ned_m,
-                fence_ned_m,
-            };
-            log.on_event(time_us, e);
-        }
-    }
-    for e in gcs_events {
-        log.on_event(time_us, e);
-    }
+    obs.record_events(ap, &events, gcs.take_log_events());
 }
 
 /// Holding simulated time while a ground station arms the vehicle.
@@ -541,22 +450,6 @@ impl ArmHold {
         }
         true
     }
-}
-
-/// The kind of mission item `seq` (`"waypoint"`, `"takeoff"`, `"do_change_speed"`, ...) and
-/// its local position where it has one.
-fn mission_item(ap: &Autopilot, seq: u16) -> (String, Option<nalgebra::Vector3<f64>>) {
-    let c = ap.commander();
-    let Some(it) = c.mission_items().get(usize::from(seq)) else {
-        return ("end".into(), None);
-    };
-    let cmd = format!("{:?}", it.mav_cmd());
-    let name = cmd
-        .strip_prefix("MAV_CMD_NAV_")
-        .or_else(|| cmd.strip_prefix("MAV_CMD_"))
-        .unwrap_or(&cmd)
-        .to_ascii_lowercase();
-    (name, c.mission_item_ned(usize::from(seq)))
 }
 
 /// Sends what the server queued, each link with its own sequence numbers.
@@ -628,15 +521,6 @@ fn persist(d: &DataDir, ap: &Autopilot, gcs: &mut GcsServer) {
         if let Err(e) = d.save_params(&ap.param_store().saved()) {
             eprintln!("autopilot: warning: {e}");
         }
-    }
-}
-
-fn describe(p: Phase) -> String {
-    match p {
-        Phase::Takeoff => "taking off".into(),
-        Phase::Hold(i) => format!("holding setpoint of leg {i}"),
-        Phase::Land => "landing".into(),
-        Phase::Done => "scenario complete".into(),
     }
 }
 

@@ -125,30 +125,7 @@ pub struct AutopilotParams {
     /// `eskf` (default) or `truth` (debug).
     pub state_source: StateSourceKind,
     pub control: ControlParams,
-    pub scenario: ScenarioParams,
     pub eskf: EskfParams,
-}
-
-/// Bring-up scenario parameters.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ScenarioParams {
-    /// Climb speed of the take-off trajectory, m/s.
-    pub takeoff_speed_mps: f64,
-    /// Descent speed when landing, m/s (PX4 MPC_LAND_SPEED).
-    pub land_speed_mps: f64,
-    /// Seconds after a new step setpoint that are left out of the tracking score.
-    pub settle_exclusion_s: f64,
-}
-
-impl Default for ScenarioParams {
-    fn default() -> Self {
-        Self {
-            takeoff_speed_mps: 1.0,
-            land_speed_mps: 0.7,
-            settle_exclusion_s: 3.0,
-        }
-    }
 }
 
 impl AutopilotParams {
@@ -199,15 +176,6 @@ impl AutopilotParams {
                 range(&format!("{name}[{i}]"), *g, 0.0, 1e5)?;
             }
         }
-        let s = &self.scenario;
-        range("scenario.takeoff_speed_mps", s.takeoff_speed_mps, 0.1, 10.0)?;
-        range("scenario.land_speed_mps", s.land_speed_mps, 0.1, 5.0)?;
-        range(
-            "scenario.settle_exclusion_s",
-            s.settle_exclusion_s,
-            0.0,
-            30.0,
-        )?;
         Ok(())
     }
 }

@@ -244,3 +244,166 @@ mod estimator_tests {
         assert!((m.gps_rms_vertical_m - 2.0).abs() < 1e-12);
     }
 }
+
+/// Seconds after a step of the setpoint that are left out of the tracking statistics (the
+/// transient, measured as the step response instead).
+pub const SETTLE_EXCLUSION_S: f64 = 3.0;
+/// The setpoint moving this far between two frames is a step (no trajectory moves that fast:
+/// 50 m/s at 250 Hz), m.
+pub const STEP_JUMP_M: f64 = 0.2;
+/// How long the score keeps past truth, to compare GPS fixes at their measurement time.
+const TRUTH_HISTORY_US: u64 = 500_000;
+
+/// How one frame was scored.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct FrameScore {
+    /// The true position in the autopilot's local frame (`None` without truth or frame).
+    pub true_pos_ned_m: Option<Vector3<f64>>,
+    /// The frame counts in the tracking statistics (a setpoint was flown, not within the
+    /// settling time after a step, not a landing descent).
+    pub scored: bool,
+    /// The true distance from the waypoint run being flown, m.
+    pub path_deviation_m: Option<f64>,
+}
+
+/// Scores a whole flight from outside the flight core, frame by frame: the truth against what
+/// the core flew (its setpoint and estimate) and against the raw GPS. The shell that runs the
+/// core (the node, a batch run, a test) feeds it; the core never sees the truth except as its
+/// debug state source.
+///
+/// * Tracking: the true position against the setpoint flown. A setpoint that jumps more than
+///   [`STEP_JUMP_M`] between two frames starts a step: its response is measured (overshoot,
+///   settling) until the next step or the landing, and the first `settle_exclusion_s` after it
+///   are left out of the error statistics, as is the landing descent.
+/// * Estimator (when the controllers fly on it): the estimate against the truth at the same
+///   frame, every raw GPS fix against the truth at its measurement time.
+/// * Cross-track: the true distance from the waypoint run's polyline while one is flown.
+#[derive(Debug, Clone)]
+pub struct FlightScore {
+    settle_exclusion_s: f64,
+    score_estimator: bool,
+    tracking: TrackingScore,
+    estimator: EstimatorScore,
+    truth_history: std::collections::VecDeque<(u64, Vector3<f64>)>,
+    last_setpoint_ned_m: Option<Vector3<f64>>,
+    last_step_s: Option<f64>,
+    was_landing: bool,
+    /// Max, sum of squares and count of the true path deviation.
+    cross_track: (f64, f64, u64),
+}
+
+/// What the score needs of one frame.
+#[derive(Debug, Clone, Copy)]
+pub struct ScoredFrame<'a> {
+    pub time_us: u64,
+    pub truth: Option<&'a link::hil::TruthState>,
+    pub gps: Option<&'a link::hil::GpsFix>,
+    /// The estimate the controllers flew on.
+    pub nav: Option<&'a crate::types::NavState>,
+    pub setpoint: Option<&'a crate::types::PositionSetpoint>,
+    pub landing: bool,
+    /// The autopilot's local frame (where truth is placed).
+    pub local: Option<&'a link::geo::LocalFrame>,
+    /// The waypoint run being flown, as a polyline (NED, m).
+    pub path: Option<&'a [Vector3<f64>]>,
+}
+
+impl FlightScore {
+    /// `score_estimator`: the controllers fly on the estimator (not on truth).
+    pub fn new(settle_exclusion_s: f64, score_estimator: bool) -> Self {
+        Self {
+            settle_exclusion_s,
+            score_estimator,
+            tracking: TrackingScore::default(),
+            estimator: EstimatorScore::default(),
+            truth_history: std::collections::VecDeque::new(),
+            last_setpoint_ned_m: None,
+            last_step_s: None,
+            was_landing: false,
+            cross_track: (0.0, 0.0, 0),
+        }
+    }
+
+    pub fn record(&mut self, f: &ScoredFrame<'_>) -> FrameScore {
+        let (Some(tr), Some(local)) = (f.truth, f.local) else {
+            return FrameScore::default();
+        };
+        let t_s = f.time_us as f64 * 1e-6;
+        let true_pos = local.to_ned(&tr.position);
+        self.truth_history.push_back((tr.time_us, true_pos));
+        while self
+            .truth_history
+            .front()
+            .is_some_and(|(t, _)| tr.time_us.saturating_sub(*t) > TRUTH_HISTORY_US)
+        {
+            self.truth_history.pop_front();
+        }
+        if self.score_estimator {
+            if let Some(n) = f.nav {
+                self.estimator
+                    .record_estimate(&n.pos_ned_m, &n.attitude, &true_pos, &tr.attitude);
+            }
+            if let Some(g) = f.gps {
+                if let Some((_, p)) = self.truth_history.iter().find(|(t, _)| *t == g.time_us) {
+                    self.estimator.record_gps(&local.to_ned(&g.position), p);
+                }
+            }
+        }
+        let mut scored = false;
+        match f.setpoint {
+            Some(sp) => {
+                let p = sp.pos_ned_m;
+                let new_step = self
+                    .last_setpoint_ned_m
+                    .filter(|prev| (p - prev).norm() > STEP_JUMP_M)
+                    .map(|prev| (prev, p));
+                if new_step.is_some() {
+                    self.last_step_s = Some(t_s);
+                }
+                if f.landing && !self.was_landing {
+                    self.tracking.finish_step();
+                }
+                let settling = self
+                    .last_step_s
+                    .is_some_and(|s| t_s - s < self.settle_exclusion_s);
+                scored = !f.landing && !settling;
+                self.tracking.record(t_s, &true_pos, &p, scored, new_step);
+                self.last_setpoint_ned_m = Some(p);
+            }
+            None => self.last_setpoint_ned_m = None,
+        }
+        self.was_landing = f.landing;
+        let path_deviation_m = f
+            .path
+            .filter(|p| !p.is_empty())
+            .map(|p| crate::navigation::track::distance_to_polyline_m(p, &true_pos));
+        if let Some(d) = path_deviation_m {
+            let c = &mut self.cross_track;
+            c.0 = c.0.max(d);
+            c.1 += d * d;
+            c.2 += 1;
+        }
+        FrameScore {
+            true_pos_ned_m: Some(true_pos),
+            scored,
+            path_deviation_m,
+        }
+    }
+
+    pub fn tracking(&self) -> ScoreSummary {
+        let mut s = self.tracking.clone();
+        s.finish_step();
+        s.summary()
+    }
+
+    /// The estimator's accuracy (empty when flying on truth).
+    pub fn estimator(&self) -> EstimatorSummary {
+        self.estimator.summary()
+    }
+
+    /// Max and RMS of the true distance from the waypoint runs flown (None before any).
+    pub fn cross_track(&self) -> Option<(f64, f64)> {
+        let (max, sumsq, n) = self.cross_track;
+        (n > 0).then(|| (max, (sumsq / n as f64).sqrt()))
+    }
+}

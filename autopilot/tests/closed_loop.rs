@@ -3,7 +3,8 @@
 
 use autopilot::control::ControllerKind;
 use autopilot::core::{Autopilot, FlightStatus, StepInput};
-use autopilot::navigation::scenario::Phase;
+use autopilot::log::FlightLogger;
+use autopilot::observer::FlightObserver;
 use link::airframe::VehicleDoc;
 use missions::scenario::Scenario;
 use simulator::{SimConfig, Simulation, Wind};
@@ -38,21 +39,25 @@ fn fly(vehicle: &str, controller: ControllerKind, scenario: &str, wind: Wind, se
         Some(scenario),
     )
     .unwrap();
-    let local = *sim.local_frame();
+    let mut obs = FlightObserver::new(&ap, FlightLogger::disabled());
     let mut hold_max: f64 = 0.0;
     let (mut hold_sq, mut hold_n) = (0.0, 0u32);
     let limit_s = 120.0;
     while sim.time_s() < limit_s {
         let frame = sim.frame().clone();
-        let out = ap.step(&StepInput {
+        let input = StepInput {
             sensors: &frame.sensors,
             gps: frame.gps.as_ref(),
             truth: Some(&frame.truth),
-        });
-        if let Some(g) = out.guidance {
-            if matches!(g.phase, Phase::Hold(_)) && g.scored {
-                let p = local.to_ned(&frame.truth.position);
-                let e = (p - g.setpoint.pos_ned_m).norm();
+        };
+        let out = ap.step(&input);
+        let scored = obs.after_step(&mut ap, &input, &out);
+        // Holding: after the take-off item, a scored setpoint that does not move (not a
+        // step's settling, not the landing).
+        let took_off = !obs.items_reached.is_empty();
+        if let (true, Some(sp), Some(p)) = (scored.scored, out.setpoint, scored.true_pos_ned_m) {
+            if took_off && sp.vel_ff_ned_mps == nalgebra::Vector3::zeros() {
+                let e = (p - sp.pos_ned_m).norm();
                 hold_max = hold_max.max(e);
                 hold_sq += e * e;
                 hold_n += 1;
@@ -63,7 +68,7 @@ fn fly(vehicle: &str, controller: ControllerKind, scenario: &str, wind: Wind, se
         }
         sim.advance(&out.command.motors);
     }
-    let score = ap.score();
+    let score = obs.score.tracking();
     Flight {
         status: ap.status(),
         crashed: sim.crashed(),

@@ -8,6 +8,7 @@ use autopilot::control::ControllerKind;
 use autopilot::core::{Autopilot, FlightStatus, StepInput};
 use autopilot::log::records::{MissionEventKind, ParameterReason};
 use autopilot::log::{load, review, FlightLogConfig, FlightLogger, LogEvent};
+use autopilot::observer::FlightObserver;
 use link::airframe::VehicleDoc;
 use missions::scenario::Scenario;
 use nalgebra::Vector3;
@@ -25,7 +26,7 @@ fn out_dir(name: &str) -> PathBuf {
 struct Rig {
     sim: Simulation,
     ap: Autopilot,
-    logger: FlightLogger,
+    obs: FlightObserver,
 }
 
 impl Rig {
@@ -56,11 +57,8 @@ impl Rig {
         c.ground_after_disarm_s = ground_after_s;
         c.background = background;
         c.extra_metadata.insert("seed".into(), "1".into());
-        Self {
-            sim,
-            ap,
-            logger: FlightLogger::new(c),
-        }
+        let obs = FlightObserver::new(&ap, FlightLogger::new(c));
+        Self { sim, ap, obs }
     }
 
     /// Steps until `until` says stop (or 200 s); calls `each` after every logged step.
@@ -72,8 +70,7 @@ impl Rig {
                 gps: f.gps.as_ref(),
                 truth: Some(&f.truth),
             };
-            let out = self.ap.step(&input);
-            self.logger.on_step(&input, &out, &self.ap);
+            let out = self.obs.step(&mut self.ap, &input);
             self.sim.advance(&out.command.motors);
         }
     }
@@ -93,8 +90,8 @@ fn cycles(background: bool) {
     rig.fly(|ap, _| ap.status() == FlightStatus::Landed);
     let landed_at = rig.sim.time_s();
     rig.fly(|_, t| t > landed_at + 2.0);
-    assert_eq!(rig.logger.written().len(), 1);
-    let second_file = rig.logger.current_path().unwrap().to_path_buf();
+    assert_eq!(rig.obs.log.written().len(), 1);
+    let second_file = rig.obs.log.current_path().unwrap().to_path_buf();
     // A fresh core flies the scenario again from where it landed (time goes on).
     rig.ap.reset();
     rig.fly(|ap, _| ap.status() == FlightStatus::Landed);
@@ -102,9 +99,9 @@ fn cycles(background: bool) {
     // Ground time after the last flight, longer than the 1 s kept: a third file that never
     // armed, removed at the end.
     rig.fly(|_, t| t > landed_again + 3.0);
-    assert!(rig.logger.current_path().is_some());
-    let third = rig.logger.current_path().unwrap().to_path_buf();
-    let written = rig.logger.finish().to_vec();
+    assert!(rig.obs.log.current_path().is_some());
+    let third = rig.obs.log.current_path().unwrap().to_path_buf();
+    let written = rig.obs.log.finish().to_vec();
     assert_eq!(written.len(), 2, "{written:?}");
     assert!(written.iter().all(|w| w.armed));
     assert_eq!(written[1].path, second_file);
@@ -147,7 +144,7 @@ fn ground_station_events_go_to_their_channels() {
     // On the logger's own thread: events and steps stay in order across the queue.
     let mut rig = Rig::with_thread(&dir, "hover", ControllerKind::Cascade, 5.0, true);
     // Before the first frame: held, then written into the first file.
-    rig.logger.on_event(
+    rig.obs.log.on_event(
         0,
         LogEvent::StatusText {
             severity: 6,
@@ -156,7 +153,7 @@ fn ground_station_events_go_to_their_channels() {
     );
     rig.fly(|ap, _| ap.armed());
     rig.fly(|_, t| t > 14.0);
-    let t = rig.logger.now_us();
+    let t = rig.obs.log.now_us();
     let events = vec![
         LogEvent::PlanUploaded {
             mission_type: "mission".into(),
@@ -208,10 +205,10 @@ fn ground_station_events_go_to_their_channels() {
     ];
     for (k, e) in events.into_iter().enumerate() {
         // Slightly old times must not make a topic go back.
-        rig.logger.on_event(t.saturating_sub(10_000) + k as u64, e);
+        rig.obs.log.on_event(t.saturating_sub(10_000) + k as u64, e);
     }
     rig.fly(|ap, _| ap.status() == FlightStatus::Landed);
-    let path = rig.logger.finish()[0].path.clone();
+    let path = rig.obs.log.finish()[0].path.clone();
 
     let log = load(&path).unwrap();
     assert!(log.complete);
@@ -270,7 +267,13 @@ fn ground_station_events_go_to_their_channels() {
         .filter(|(_, e)| e.event == MissionEventKind::Loaded)
         .map(|(_, e)| e.item.as_str())
         .collect();
-    assert_eq!(loaded, ["scenario", "mission"]);
+    assert_eq!(loaded, ["mission"]);
+    assert!(
+        log.logs
+            .iter()
+            .any(|(_, l)| l.message.starts_with("Scenario hover: mission of 3 items")),
+        "the scenario says what it loaded"
+    );
     assert!(log
         .mission_events
         .iter()
@@ -283,7 +286,7 @@ fn ground_station_events_go_to_their_channels() {
         .logs
         .iter()
         .any(|(_, l)| l.message == "armed: already armed: a repeated command"));
-    // The mode came from the event; from then on the scenario's phases no longer set it.
+    // Modes come from events only: the injected one stays until the vehicle reports another.
     let modes: Vec<&str> = log.status.iter().map(|(_, s)| s.mode.as_str()).collect();
     assert!(modes.contains(&"AUTO.RTL"), "{modes:?}");
     assert!(!modes[modes.iter().position(|m| *m == "AUTO.RTL").unwrap()..].contains(&"AUTO.LAND"));
@@ -300,10 +303,10 @@ fn the_review_agrees_with_the_autopilot_score_and_every_cascade_stage_is_logged(
         let dir = out_dir(&format!("score-{controller}"));
         let mut rig = Rig::new(&dir, "step-xy", controller, 5.0);
         rig.fly(|ap, _| ap.status() == FlightStatus::Landed);
-        let path = rig.logger.finish()[0].path.clone();
+        let path = rig.obs.log.finish()[0].path.clone();
         let r = review(&path).unwrap();
-        let score = rig.ap.score();
-        let est = rig.ap.estimator_score();
+        let score = rig.obs.score.tracking();
+        let est = rig.obs.score.estimator();
         let close = |a: f64, b: f64, rel: f64, abs: f64, what: &str| {
             assert!(
                 (a - b).abs() <= rel * b.abs() + abs,
@@ -391,7 +394,7 @@ fn a_simulator_restart_starts_a_new_file() {
     rig.sim = Simulation::from_vehicle(&doc, SimConfig::default()).unwrap();
     rig.ap.reset();
     rig.fly(|_, t| t > 2.0);
-    let written = rig.logger.finish().to_vec();
+    let written = rig.obs.log.finish().to_vec();
     assert_eq!(written.len(), 2, "{written:?}");
     let first = load(&written[0].path).unwrap();
     let second = load(&written[1].path).unwrap();

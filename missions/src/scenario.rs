@@ -1,8 +1,13 @@
-//! Bring-up scenarios: short, fixed setpoint sequences flown without a ground station.
+//! Bring-up scenarios: short, fixed flights without a ground station (seed 2's tuning
+//! flights), each an ordinary mission ([`Scenario::mission`]) that the autopilot flies like any
+//! uploaded one, with a few parameters of its own ([`Scenario::PARAMETERS`]).
 //!
-//! Positions are NED offsets in metres from the take-off point; `z` negative is up.
+//! Legs are NED offsets in metres from the take-off point; `z` negative is up.
 
+use link::geo::{Geodetic, LocalFrame};
 use nalgebra::Vector3;
+
+use crate::item::{AltFrame, MissionItem, MissionPosition};
 
 /// One leg of a scenario.
 #[derive(Debug, Clone, PartialEq)]
@@ -36,6 +41,57 @@ fn at(n: f64, e: f64, up: f64) -> Vector3<f64> {
 }
 
 impl Scenario {
+    /// The parameters a scenario flies with, whatever the stored ones say: held legs are steps
+    /// (the setpoint jumps: step responses are what these flights measure), the heading stays,
+    /// the take-off climbs at 1 m/s.
+    pub const PARAMETERS: &'static [(&'static str, f32)] = &[
+        ("NAV_TRAJ_TYPE", 2.0),
+        ("MIS_YAW_MODE", 0.0),
+        ("MPC_TKO_SPEED", 1.0),
+    ];
+
+    /// The scenario as mission items for a take-off at `origin`: a NAV_TAKEOFF, one
+    /// NAV_WAYPOINT per held leg (its hold time the leg's duration; altitudes above home) and a
+    /// NAV_LAND where the vehicle is.
+    pub fn mission(&self, origin: &Geodetic) -> Vec<MissionItem> {
+        let local = LocalFrame::new(*origin);
+        self.legs
+            .iter()
+            .map(|leg| match leg {
+                Leg::Takeoff { alt_m } => MissionItem::NavTakeoff {
+                    lat_lon: None,
+                    alt_m: *alt_m,
+                    alt_frame: AltFrame::RelativeHome,
+                    yaw_deg: None,
+                },
+                Leg::Hold {
+                    offset_ned_m,
+                    duration_s,
+                } => {
+                    let g = local.to_geodetic(&Vector3::new(offset_ned_m.x, offset_ned_m.y, 0.0));
+                    MissionItem::NavWaypoint {
+                        position: MissionPosition::relative_home(
+                            g.lat_deg,
+                            g.lon_deg,
+                            -offset_ned_m.z,
+                        ),
+                        hold_s: *duration_s,
+                        acceptance_radius_m: None,
+                        pass_radius_m: 0.0,
+                        yaw_deg: None,
+                    }
+                }
+                Leg::Land => MissionItem::NavLand {
+                    lat_lon: None,
+                    alt_m: 0.0,
+                    alt_frame: AltFrame::RelativeHome,
+                    abort_alt_m: None,
+                    yaw_deg: None,
+                },
+            })
+            .collect()
+    }
+
     pub fn builtin(name: &str) -> Result<Self, String> {
         let hold = |n, e, up, duration_s| Leg::Hold {
             offset_ned_m: at(n, e, up),
@@ -136,6 +192,48 @@ mod tests {
             .collect();
         for w in holds.windows(2) {
             assert!(((w[1] - w[0]).norm() - 1.0).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn a_scenario_is_a_mission_from_takeoff_to_landing_with_its_legs_in_place() {
+        let origin = Geodetic {
+            lat_deg: 47.397742,
+            lon_deg: 8.545594,
+            alt_amsl_m: 488.0,
+        };
+        let s = Scenario::builtin("box").unwrap();
+        let items = s.mission(&origin);
+        assert_eq!(items.len(), s.legs.len());
+        assert!(matches!(items[0], MissionItem::NavTakeoff { alt_m, .. } if alt_m == 2.0));
+        assert!(matches!(
+            items.last(),
+            Some(MissionItem::NavLand { lat_lon: None, .. })
+        ));
+        let local = LocalFrame::new(origin);
+        for (leg, item) in s.legs.iter().zip(&items) {
+            if let (
+                Leg::Hold {
+                    offset_ned_m,
+                    duration_s,
+                },
+                MissionItem::NavWaypoint {
+                    position, hold_s, ..
+                },
+            ) = (leg, item)
+            {
+                let p = local.to_ned(&Geodetic {
+                    lat_deg: position.lat_deg,
+                    lon_deg: position.lon_deg,
+                    alt_amsl_m: origin.alt_amsl_m,
+                });
+                assert!((p.x - offset_ned_m.x).abs() < 1e-6 && (p.y - offset_ned_m.y).abs() < 1e-6);
+                assert!(
+                    (position.alt_m + offset_ned_m.z).abs() < 1e-12,
+                    "altitude above home"
+                );
+                assert_eq!(hold_s, duration_s);
+            }
         }
     }
 

@@ -258,9 +258,11 @@ fn a_box_flight_leaves_one_log_that_reads_back_and_agrees_with_the_summary() {
         .iter()
         .map(|c| c["mode"].as_str().unwrap())
         .collect();
-    for m in ["AUTO.LOITER", "AUTO.TAKEOFF", "AUTO.MISSION", "AUTO.LAND"] {
-        assert!(modes.contains(&m), "{modes:?}");
-    }
+    // A scenario is a mission: on the ground in Hold, then its take-off, corners and landing
+    // in AUTO.MISSION (as PX4 flies a mission's take-off and land items).
+    let mut seen = modes.clone();
+    seen.dedup();
+    assert_eq!(seen, ["AUTO.LOITER", "AUTO.MISSION"], "{modes:?}");
     let armed: Vec<bool> = r["timeline"]
         .as_array()
         .unwrap()
@@ -383,7 +385,7 @@ fn a_killed_autopilot_leaves_a_log_readable_up_to_its_last_flush() {
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
         for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            if line.contains("holding setpoint of leg 2") {
+            if line.contains("mission item 2 reached") {
                 let _ = tx.send(());
             }
         }

@@ -249,6 +249,16 @@ impl Commander {
         self.home.as_ref()
     }
 
+    /// The navigation state of the latest step.
+    pub fn nav(&self) -> Option<&NavState> {
+        self.nav.as_ref()
+    }
+
+    /// The local frame of the latest step.
+    pub fn local_frame(&self) -> Option<&LocalFrame> {
+        self.local.as_ref()
+    }
+
     pub fn landed_state(&self) -> LandedState {
         match &self.flight {
             Flight::Ground | Flight::Landed { .. } => LandedState::OnGround,
@@ -277,6 +287,11 @@ impl Commander {
     /// Everything queued since the last call.
     pub fn drain_events(&mut self) -> Vec<VehicleEvent> {
         std::mem::take(&mut self.events)
+    }
+
+    /// Queues a STATUSTEXT for the ground stations.
+    pub fn say(&mut self, sev: Severity, s: impl Into<String>) {
+        self.text(sev, s);
     }
 
     fn text(&mut self, sev: Severity, s: impl Into<String>) {
@@ -655,10 +670,10 @@ impl Commander {
         }
     }
 
-    /// Distance of `pos` from the waypoint run being flown (to score the true position).
-    pub fn path_deviation_m(&self, pos: &Vector3<f64>) -> Option<f64> {
+    /// The waypoint run being flown, as a polyline (NED, m).
+    pub fn path(&self) -> Option<&[Vector3<f64>]> {
         match self.flight {
-            Flight::Air(ActiveMode::Mission) => self.mission.path_deviation_m(pos),
+            Flight::Air(ActiveMode::Mission) => self.mission.path(),
             _ => None,
         }
     }

@@ -164,8 +164,8 @@ pub const PARAMS: &[ParamDef] = &[
         "NAV_TRAJ_TYPE",
         1.0,
         0.0,
-        1.0,
-        "Trajectory: 0 constant velocity, 1 minimum jerk",
+        2.0,
+        "Trajectory: 0 constant velocity, 1 minimum jerk, 2 steps (the setpoint jumps to each waypoint: step-response tuning)",
     ),
 ];
 

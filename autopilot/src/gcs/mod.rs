@@ -177,22 +177,28 @@ impl GcsServer {
         self.out.push((dest, Outgoing::Message(msg)));
     }
 
-    /// Says something to every ground station (STATUSTEXT).
+    /// Says something of the server's own to every ground station (STATUSTEXT), and logs it.
     pub fn say(&mut self, sev: Severity, text: &str) {
-        for m in telemetry::statustext_chunks(sev, text) {
-            self.send(Dest::All, m);
-        }
+        self.send_text(sev, text);
         self.log.push(LogEvent::StatusText {
             severity: sev as u8,
             text: text.to_string(),
         });
     }
 
+    /// STATUSTEXT to every ground station (the vehicle's own texts are logged where they
+    /// come from).
+    fn send_text(&mut self, sev: Severity, text: &str) {
+        for m in telemetry::statustext_chunks(sev, text) {
+            self.send(Dest::All, m);
+        }
+    }
+
     /// The commander's events: STATUSTEXT, MISSION_ITEM_REACHED, MISSION_CURRENT, and an
     /// immediate HEARTBEAT on mode or arming changes (QGC reads the mode from it).
     pub fn on_event(&mut self, e: &VehicleEvent, ap: &Autopilot) {
         match e {
-            VehicleEvent::Text(sev, text) => self.say(*sev, text),
+            VehicleEvent::Text(sev, text) => self.send_text(*sev, text),
             VehicleEvent::ModeChanged(_) | VehicleEvent::Armed | VehicleEvent::Disarmed(_) => {
                 self.send(Dest::All, telemetry::heartbeat(ap));
                 self.send(Dest::All, telemetry::extended_sys_state(ap));

@@ -46,7 +46,6 @@ use std::time::{Duration, Instant};
 
 use link::geo::LocalFrame;
 use link::hil::{GpsFix, SensorFrame, TruthState};
-use missions::scenario::Leg;
 use nalgebra::Vector3;
 
 use super::foxglove::{
@@ -57,16 +56,16 @@ use super::recorder::{
 };
 use super::records::*;
 use super::topics;
-use crate::core::{Autopilot, FlightStatus, StepInput, StepOutput};
+use crate::core::{FlightStatus, StepInput, StepOutput};
 use crate::estimation::eskf::frontend::StepFusions;
 use crate::estimation::eskf::ErrorSigmas;
-use crate::navigation::mission::CrossTrack;
-use crate::navigation::scenario::Phase;
+use crate::estimation::eskf::EstimatorFrontEnd;
+use crate::score::FrameScore;
 use crate::types::NavState;
 
 /// Simulated seconds of ground time a flight's file keeps after disarming.
 pub const DEFAULT_GROUND_AFTER_DISARM_S: f64 = 5.0;
-/// A scenario item counts as reached within this distance of its target (3-D, estimate), m.
+/// Radius of the sphere drawn around each waypoint in the 3D scene, m.
 pub const ACCEPTANCE_RADIUS_M: f64 = 0.3;
 /// Events held while no file is open (before the first frame), at most.
 const MAX_PENDING_EVENTS: usize = 10_000;
@@ -145,7 +144,7 @@ pub fn default_log_dir() -> PathBuf {
 #[derive(Debug, Clone, PartialEq)]
 pub enum LogEvent {
     /// The flight mode changed; `mode` is PX4's name, e.g. `"AUTO.MISSION"`, `"POSCTL"`,
-    /// `"AUTO.RTL"`. Once one is received, the logger stops deriving the mode from scenarios.
+    /// `"AUTO.RTL"`.
     ModeChanged { mode: String },
     /// Armed, and why (e.g. `"MAV_CMD_COMPONENT_ARM_DISARM from 255/190"`).
     Armed { reason: String },
@@ -221,66 +220,6 @@ pub struct LoggedFlight {
     pub armed: bool,
 }
 
-/// A scenario item, for mission events and cross-track.
-#[derive(Debug, Clone, Copy)]
-struct ScenarioItem {
-    kind: &'static str,
-    from: Vector3<f64>,
-    target: Vector3<f64>,
-}
-
-/// Progress through the scenario flown (the core's legs, seen from outside).
-#[derive(Debug, Clone)]
-struct ScenarioTrack {
-    items: Vec<ScenarioItem>,
-    current: Option<usize>,
-    reached: bool,
-    completed: bool,
-}
-
-impl ScenarioTrack {
-    /// The items of `legs` for a runner started at `origin` (as [`crate::navigation::scenario`]
-    /// places them: offsets from the take-off point; landing below the last target).
-    fn new(legs: &[Leg], origin: Vector3<f64>) -> Self {
-        let mut from = origin;
-        let items = legs
-            .iter()
-            .map(|leg| {
-                let (kind, target) = match leg {
-                    Leg::Takeoff { alt_m } => ("takeoff", origin - Vector3::new(0.0, 0.0, *alt_m)),
-                    Leg::Hold { offset_ned_m, .. } => ("waypoint", origin + offset_ned_m),
-                    Leg::Land => ("land", Vector3::new(from.x, from.y, origin.z)),
-                };
-                let it = ScenarioItem { kind, from, target };
-                from = target;
-                it
-            })
-            .collect();
-        Self {
-            items,
-            current: None,
-            reached: false,
-            completed: false,
-        }
-    }
-
-    /// The item index of a phase (the runner reports hold legs by index).
-    fn index_of(&self, phase: Phase) -> usize {
-        let after = self.current.unwrap_or(0);
-        let find = |kind: &str| {
-            (after..self.items.len())
-                .find(|&i| self.items[i].kind == kind)
-                .unwrap_or(after)
-        };
-        match phase {
-            Phase::Takeoff => find("takeoff"),
-            Phase::Hold(i) => i,
-            Phase::Land => find("land"),
-            Phase::Done => self.items.len(),
-        }
-    }
-}
-
 /// The file being written and what belongs to it alone.
 #[derive(Debug)]
 struct OpenLog {
@@ -294,32 +233,48 @@ struct OpenLog {
     /// frames where the 25 Hz and 10 Hz slots open, this splits the work over two frames, so
     /// each fits better in the flight loop's wait for the simulator (times and values are
     /// the frame's own).
-    cascade_due: Option<(u64, StepOutput)>,
+    cascade_due: Option<(u64, StepOutput, bool)>,
 }
 
-/// What does not change during a run, taken from the autopilot at the first step.
-#[derive(Debug, Clone)]
-struct RunInfo {
-    controller: String,
-    state_source: &'static str,
-    scenario: Option<(&'static str, Vec<Leg>)>,
+/// What does not change during a run: the node describes it before the first step.
+#[derive(Debug, Clone, Default)]
+pub struct RunInfo {
+    pub controller: String,
+    pub state_source: &'static str,
+    /// The scenario the autopilot flies by itself, if any.
+    pub scenario: Option<&'static str>,
     /// Every numeric parameter, `a.b[i]` names.
-    parameters: Vec<(String, f64)>,
+    pub parameters: Vec<(String, f64)>,
 }
 
 impl RunInfo {
-    fn of(ap: &Autopilot) -> Self {
+    /// `params`: the typed parameters, every numeric leaf of which is recorded at the start.
+    pub fn new(
+        controller: String,
+        state_source: &'static str,
+        scenario: Option<&'static str>,
+        params: &impl serde::Serialize,
+    ) -> Self {
         let mut parameters = Vec::new();
-        if let Ok(v) = serde_json::to_value(ap.params()) {
+        if let Ok(v) = serde_json::to_value(params) {
             flatten_parameters("", &v, &mut parameters);
         }
         Self {
-            controller: ap.controller().to_string(),
-            state_source: ap.state_source(),
-            scenario: ap.scenario().map(|s| (s.name, s.legs.clone())),
+            controller,
+            state_source,
+            scenario,
             parameters,
         }
     }
+}
+
+/// What the node adds to a step for the log: the estimator's internals, the local frame, and
+/// how the frame was scored against truth.
+#[derive(Debug, Clone, Copy)]
+pub struct StepContext<'a> {
+    pub estimator: Option<&'a EstimatorFrontEnd>,
+    pub local: Option<&'a LocalFrame>,
+    pub score: &'a FrameScore,
 }
 
 /// The estimator's part of a step.
@@ -342,20 +297,17 @@ struct Snapshot {
     out: StepOutput,
     estimator: Option<EstimatorSnapshot>,
     local: Option<LocalFrame>,
-    armed: bool,
-    status: FlightStatus,
-    /// The commander's deviation from the waypoint run (with the true distance from the path).
-    cross_track: Option<(CrossTrack, Option<f64>)>,
+    score: FrameScore,
 }
 
 impl Snapshot {
-    fn of(input: &StepInput<'_>, out: &StepOutput, ap: &Autopilot) -> Self {
+    fn of(input: &StepInput<'_>, out: &StepOutput, ctx: &StepContext<'_>) -> Self {
         Self {
             sensors: *input.sensors,
             gps: input.gps.copied(),
             truth: input.truth.copied(),
             out: *out,
-            estimator: ap.estimator().map(|est| EstimatorSnapshot {
+            estimator: ctx.estimator.map(|est| EstimatorSnapshot {
                 nav: est.nav_state(),
                 valid: est.valid(),
                 filter: est.eskf().map(|e| {
@@ -364,10 +316,8 @@ impl Snapshot {
                 }),
                 fusions: *est.last_step(),
             }),
-            local: ap.local_frame().copied(),
-            armed: ap.armed(),
-            status: ap.status(),
-            cross_track: ap.cross_track_now(),
+            local: ctx.local.copied(),
+            score: *ctx.score,
         }
     }
 }
@@ -428,11 +378,9 @@ struct Files {
     next_open_reason: Option<String>,
     armed: bool,
     mode: String,
-    mode_from_events: bool,
     flight_status: &'static str,
     /// Last known value of each parameter.
     parameters: BTreeMap<String, f64>,
-    scenario: Option<ScenarioTrack>,
     gcs_mission_seq: Option<u32>,
     /// Items in the mission flown (from MISSION_CURRENT).
     gcs_mission_total: u32,
@@ -444,16 +392,6 @@ fn status_name(s: FlightStatus) -> &'static str {
         FlightStatus::Waiting => "waiting",
         FlightStatus::Flying => "flying",
         FlightStatus::Landed => "landed",
-    }
-}
-
-/// PX4's mode name for what a scenario is doing.
-fn scenario_mode(phase: Option<Phase>) -> &'static str {
-    match phase {
-        Some(Phase::Takeoff) => "AUTO.TAKEOFF",
-        Some(Phase::Hold(_)) => "AUTO.MISSION",
-        Some(Phase::Land) => "AUTO.LAND",
-        Some(Phase::Done) | None => INITIAL_MODE,
     }
 }
 
@@ -579,19 +517,27 @@ impl FlightLogger {
         self.last_step_us.unwrap_or(0)
     }
 
+    /// Describes the run (before the first step; the first file's metadata and parameters).
+    pub fn set_info(&mut self, info: RunInfo) {
+        if let Some(w) = self.worker.as_mut() {
+            self.info_sent = true;
+            w.push(Item::Info(Box::new(info)));
+        }
+    }
+
     /// Records one core step: the frame's sensors and truth, the estimator, every stage of
-    /// the control cascade, motors, status and scenario progress (see the module docs for
-    /// what goes into which file).
-    pub fn on_step(&mut self, input: &StepInput<'_>, out: &StepOutput, ap: &Autopilot) {
+    /// the control cascade, motors, status, cross-track (see the module docs for what goes
+    /// into which file). The modes, arming and mission progress come as events.
+    pub fn on_step(&mut self, input: &StepInput<'_>, out: &StepOutput, ctx: &StepContext<'_>) {
         let Some(w) = self.worker.as_mut() else {
             return;
         };
         if !self.info_sent {
             self.info_sent = true;
-            w.push(Item::Info(Box::new(RunInfo::of(ap))));
+            w.push(Item::Info(Box::default()));
         }
         self.last_step_us = Some(input.sensors.time_us);
-        w.push(Item::Step(Snapshot::of(input, out, ap)));
+        w.push(Item::Step(Snapshot::of(input, out, ctx)));
         w.frames_in_batch += 1;
         if w.frames_in_batch >= BATCH_FRAMES {
             w.send();
@@ -738,10 +684,8 @@ impl Files {
             next_open_reason: None,
             armed: false,
             mode: INITIAL_MODE.into(),
-            mode_from_events: false,
             flight_status: status_name(FlightStatus::Waiting),
             parameters: BTreeMap::new(),
-            scenario: None,
             gcs_mission_seq: None,
             gcs_mission_total: 0,
             shared,
@@ -801,7 +745,6 @@ impl Files {
             self.close(&why, false);
             self.next_open_reason = Some(why);
             self.armed = false;
-            self.scenario = None;
         }
         self.last_step_us = Some(t);
         if self.open.is_none() {
@@ -903,7 +846,7 @@ impl Files {
             &config.vehicle,
             &info.controller,
             info.state_source,
-            info.scenario.as_ref().map_or("", |(name, _)| name),
+            info.scenario.unwrap_or(""),
             seed,
         );
         meta.extra = config.extra_metadata.clone();
@@ -985,8 +928,8 @@ impl Files {
         let Some(mut o) = self.open.take() else {
             return;
         };
-        if let Some((tp, prev)) = o.cascade_due.take() {
-            let _ = Self::record_cascade(&mut o.rec, tp, &prev);
+        if let Some((tp, prev, scored)) = o.cascade_due.take() {
+            let _ = Self::record_cascade(&mut o.rec, tp, &prev, scored);
         }
         let t = o.event_floor_us.max(self.last_step_us.unwrap_or(0));
         let _ = o.rec.record(
@@ -1201,78 +1144,43 @@ impl Files {
             }
 
             // The cascade, top to bottom: the previous frame's (see `OpenLog::cascade_due`).
-            if let Some((tp, prev)) = o.cascade_due.take() {
-                Self::record_cascade(&mut o.rec, tp, &prev)?;
+            if let Some((tp, prev, scored)) = o.cascade_due.take() {
+                Self::record_cascade(&mut o.rec, tp, &prev, scored)?;
             }
-            o.cascade_due = Some((t, *out));
+            o.cascade_due = Some((t, *out, snap.score.scored));
         }
 
-        // Commander: status and arming.
-        let phase = out.guidance.map(|g| g.phase);
+        // Status and arming (the mode comes as an event; arming too, with its reason: a step
+        // that finds it changed without one records it here).
         let state_source = || self.info.as_ref().map(|i| i.state_source.to_string());
-        let flight_status = status_name(snap.status);
-        let scenario_flight = self.info.as_ref().is_some_and(|i| i.scenario.is_some());
-        let mut mode_changed = false;
-        if scenario_flight && !self.mode_from_events {
-            let m = if snap.armed {
-                scenario_mode(phase)
-            } else {
-                INITIAL_MODE
-            };
-            if m != self.mode {
-                self.mode = m.into();
-                mode_changed = true;
-            }
-        }
+        let flight_status = status_name(out.status);
         let status_changed = flight_status != self.flight_status;
         self.flight_status = flight_status;
-        if snap.armed != self.armed {
-            let reason = match (snap.armed, scenario_flight) {
-                (true, true) => "scenario start (the estimate has been valid long enough)",
-                (false, true) => "scenario complete, landed",
-                (_, false) => "commander",
-            };
+        if out.command.armed != self.armed {
             let state_source = state_source();
-            if snap.armed {
-                let scenario = self.info.as_ref().and_then(|i| i.scenario.as_ref());
-                if let (Some((name, legs)), Some(nav)) = (scenario, &out.nav) {
-                    let name = *name;
-                    self.scenario = Some(ScenarioTrack::new(legs, nav.pos_ned_m));
-                    self.write_scenario_scene(t, name)?;
-                }
-            }
-            self.set_armed(t, snap.armed, reason, state_source)?;
-        } else if mode_changed || status_changed {
+            self.set_armed(t, out.command.armed, "commander", state_source)?;
+        } else if status_changed {
             let state_source = state_source();
             self.write_status(t, state_source)?;
         }
-        if mode_changed {
+        if let Some(c) = &out.cross_track {
             let o = self.open.as_mut().expect("open during a step");
-            Self::log_line(o, t, LogLevel::Info, format!("mode {}", self.mode))?;
-        }
-
-        // The core reports no guidance once the scenario is done: landed and disarmed.
-        let phase = phase.or((snap.status == FlightStatus::Landed).then_some(Phase::Done));
-        if !scenario_flight {
-            if let Some((c, truth)) = &snap.cross_track {
-                let o = self.open.as_mut().expect("open during a step");
-                if o.rec.wants(topics::CROSS_TRACK, t) {
-                    let r = CrossTrackRecord::from_commander(c, *truth);
-                    o.rec.record(topics::CROSS_TRACK, t, &r)?;
-                }
-                if o.rec.wants(topics::MISSION_PROGRESS, t) {
-                    let r = MissionProgressRecord {
-                        current_seq: u32::from(c.target_seq),
-                        total_items: self.gcs_mission_total,
-                        item: "waypoint".into(),
-                        target_ned_m: Some(Vec3::rounded(&c.leg_to_ned_m, 4)),
-                        distance_to_target_m: Some(round_dp(c.wp_distance_m, 4)),
-                    };
-                    o.rec.record(topics::MISSION_PROGRESS, t, &r)?;
-                }
+            if o.rec.wants(topics::CROSS_TRACK, t) {
+                let r = CrossTrackRecord::from_commander(c, snap.score.path_deviation_m);
+                o.rec.record(topics::CROSS_TRACK, t, &r)?;
+            }
+            if o.rec.wants(topics::MISSION_PROGRESS, t) {
+                let r = MissionProgressRecord {
+                    current_seq: u32::from(c.target_seq),
+                    total_items: self.gcs_mission_total,
+                    item: "waypoint".into(),
+                    target_ned_m: Some(Vec3::rounded(&c.leg_to_ned_m, 4)),
+                    distance_to_target_m: Some(round_dp(c.wp_distance_m, 4)),
+                };
+                o.rec.record(topics::MISSION_PROGRESS, t, &r)?;
             }
         }
-        self.record_scenario_progress(t, phase, out)
+        Ok(())
     }
 
     /// The control cascade's records of one frame (setpoints at every stage, wrench, motors).
@@ -1280,22 +1188,14 @@ impl Files {
         rec: &mut FlightRecorder,
         t: u64,
         out: &StepOutput,
+        scored: bool,
     ) -> Result<(), RecorderError> {
-        if let Some(g) = &out.guidance {
+        if let Some(s) = &out.setpoint {
             if rec.wants(topics::SETPOINT_POSITION, t) {
                 rec.record(
                     topics::SETPOINT_POSITION,
                     t,
-                    &PositionSetpointRecord::new(&g.setpoint).with_scored(g.scored),
-                )?;
-            }
-        } else if let Some(s) = &out.setpoint {
-            // The commander's setpoint (missions, ground-station modes): every one is scored.
-            if rec.wants(topics::SETPOINT_POSITION, t) {
-                rec.record(
-                    topics::SETPOINT_POSITION,
-                    t,
-                    &PositionSetpointRecord::new(s),
+                    &PositionSetpointRecord::new(s).with_scored(scored),
                 )?;
             }
         }
@@ -1364,139 +1264,11 @@ impl Files {
         Ok(())
     }
 
-    fn write_scenario_scene(&mut self, t: u64, name: &str) -> Result<(), RecorderError> {
-        let (Some(o), Some(track)) = (self.open.as_mut(), &self.scenario) else {
-            return Ok(());
-        };
-        let t = Self::stamp(o, t);
-        let waypoints: Vec<(u32, Vector3<f64>)> = track
-            .items
-            .iter()
-            .enumerate()
-            .map(|(i, it)| (i as u32, it.target))
-            .collect();
-        o.rec.record(
-            topics::SCENE_MISSION,
-            t,
-            &SceneUpdate::mission(
-                t,
-                &MissionScene {
-                    waypoints,
-                    acceptance_radius_m: ACCEPTANCE_RADIUS_M,
-                    ..MissionScene::default()
-                },
-            ),
-        )?;
-        o.rec.record(
-            topics::MISSION_EVENTS,
-            t,
-            &MissionEventRecord {
-                seq: 0,
-                event: MissionEventKind::Loaded,
-                item: "scenario".into(),
-                target_ned_m: None,
-                detail: Some(format!("{name}: {} items", track.items.len())),
-            },
-        )?;
-        Ok(())
-    }
-
-    /// Scenario items: started, reached (within [`ACCEPTANCE_RADIUS_M`]; a landing at
-    /// touch-down), completed; progress and cross-track.
-    fn record_scenario_progress(
-        &mut self,
-        t: u64,
-        phase: Option<Phase>,
-        out: &StepOutput,
-    ) -> Result<(), RecorderError> {
-        let (Some(o), Some(track), Some(phase)) =
-            (self.open.as_mut(), self.scenario.as_mut(), phase)
-        else {
-            return Ok(());
-        };
-        let event = |o: &mut OpenLog,
-                     seq: usize,
-                     it: &ScenarioItem,
-                     event: MissionEventKind|
-         -> Result<(), RecorderError> {
-            let t = Self::stamp(o, t);
-            o.rec.record(
-                topics::MISSION_EVENTS,
-                t,
-                &MissionEventRecord {
-                    seq: seq as u32,
-                    event,
-                    item: it.kind.into(),
-                    target_ned_m: Some(Vec3::rounded(&it.target, 4)),
-                    detail: None,
-                },
-            )?;
-            Ok(())
-        };
-        let k = track.index_of(phase);
-        if track.current != Some(k) {
-            if let Some(prev) = track.current {
-                if track.items.get(prev).is_some_and(|it| it.kind == "land") && !track.reached {
-                    // A landing is reached when the scenario sees the touch-down.
-                    event(o, prev, &track.items[prev], MissionEventKind::Reached)?;
-                }
-            }
-            track.current = Some(k);
-            track.reached = false;
-            if let Some(it) = track.items.get(k) {
-                event(o, k, it, MissionEventKind::Started)?;
-            } else if !track.completed {
-                track.completed = true;
-                if let Some(last) = track.items.len().checked_sub(1) {
-                    event(o, last, &track.items[last], MissionEventKind::Completed)?;
-                }
-            }
-        }
-        let (Some(it), Some(nav)) = (track.items.get(k).copied(), out.nav) else {
-            return Ok(());
-        };
-        let pos = nav.pos_ned_m;
-        let dist = (pos - it.target).norm();
-        if !track.reached && it.kind != "land" && dist <= ACCEPTANCE_RADIUS_M {
-            track.reached = true;
-            event(o, k, &it, MissionEventKind::Reached)?;
-        }
-        if o.rec.wants(topics::MISSION_PROGRESS, t) {
-            let tp = Self::stamp(o, t);
-            o.rec.record(
-                topics::MISSION_PROGRESS,
-                tp,
-                &MissionProgressRecord {
-                    current_seq: k as u32,
-                    total_items: track.items.len() as u32,
-                    item: it.kind.into(),
-                    target_ned_m: Some(Vec3::rounded(&it.target, 4)),
-                    distance_to_target_m: Some(round_dp(dist, 4)),
-                },
-            )?;
-        }
-        if o.rec.wants(topics::CROSS_TRACK, t) {
-            o.rec.record(
-                topics::CROSS_TRACK,
-                t,
-                &CrossTrackRecord::from_leg(
-                    &it.from,
-                    &it.target,
-                    &pos,
-                    k.saturating_sub(1) as u32,
-                    k as u32,
-                ),
-            )?;
-        }
-        Ok(())
-    }
-
     fn write_event(&mut self, time_us: u64, event: LogEvent) -> Result<(), RecorderError> {
         match event {
             LogEvent::Armed { reason } => return self.set_armed(time_us, true, &reason, None),
             LogEvent::Disarmed { reason } => return self.set_armed(time_us, false, &reason, None),
             LogEvent::ModeChanged { mode } => {
-                self.mode_from_events = true;
                 if mode != self.mode {
                     self.mode = mode;
                     self.write_status(time_us, None)?;

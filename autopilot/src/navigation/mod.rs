@@ -1,7 +1,8 @@
 //! Navigation: turns a plan into position setpoints.
 //!
-//! * [`scenario`]: the bring-up scenarios (take-off, steps, landing).
-//! * [`mission`]: the mission sequence (DO items, DO_JUMP counting) the commander flies.
+//! * [`modes`]: the flight modes (take-off, hold, mission, return, land), one file each.
+//! * [`mission`]: the mission sequence (DO items, DO_JUMP counting) and its executor.
+//! * [`moves`]: point-to-point minimum-jerk moves of the setpoint.
 //! * [`track`]: the leg geometry and the signed cross-track deviation dZ (seed 1 eq. 15).
 //! * [`switching`]: fly-by / fly-over waypoint switching (seed 1 section III-C).
 //! * [`trajectory`]: minimum-jerk segments and plans (seed 2 section VIII).
@@ -15,7 +16,6 @@ pub mod modes;
 pub mod moves;
 pub mod paper;
 pub mod params;
-pub mod scenario;
 pub mod switching;
 pub mod track;
 pub mod trajectory;

@@ -51,6 +51,19 @@ impl Move {
         }
     }
 
+    /// A step: the setpoint is at `to` from `t_s` on.
+    pub fn jump(to: Vector3<f64>, t_s: f64, yaw: f64) -> Self {
+        Self {
+            seg: MinJerkSegment {
+                from: to,
+                to,
+                duration_s: 1e-3,
+            },
+            start_s: t_s,
+            yaw_rad: yaw,
+        }
+    }
+
     pub fn setpoint(&self, t_s: f64) -> PositionSetpoint {
         let (p, v, a) = self.seg.sample(t_s - self.start_s);
         PositionSetpoint {

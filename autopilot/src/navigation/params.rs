@@ -24,6 +24,8 @@ pub struct NavParams {
     pub yaw_to_waypoint: bool,
     pub fly_over: bool,
     pub min_jerk: bool,
+    /// Waypoints are steps: the setpoint jumps to each (NAV_TRAJ_TYPE 2).
+    pub steps: bool,
 }
 
 impl NavParams {
@@ -47,7 +49,8 @@ impl NavParams {
             fence_max_vertical_m: s.get("GF_MAX_VER_DIST"),
             yaw_to_waypoint: s.get("MIS_YAW_MODE") >= 0.5,
             fly_over: s.get("NAV_WP_SWITCH") >= 0.5,
-            min_jerk: s.get("NAV_TRAJ_TYPE") >= 0.5,
+            min_jerk: s.get("NAV_TRAJ_TYPE") == 1.0,
+            steps: s.get("NAV_TRAJ_TYPE") == 2.0,
         }
     }
 }

@@ -22,6 +22,7 @@ use std::time::Instant;
 use anyhow::{ensure, Result};
 use autopilot::core::{Autopilot, FlightStatus, StepInput};
 use autopilot::log::{FlightLogConfig, FlightLogger};
+use autopilot::observer::FlightObserver;
 use clap::Parser;
 use link::airframe::VehicleDoc;
 use missions::scenario::{Leg, Scenario};
@@ -178,7 +179,7 @@ fn batch_flight(
     let start = Instant::now();
     let mut sim = Simulation::from_vehicle(&doc, config.clone())?;
     let mut ap = Autopilot::new(&doc, None, None, Some(config.home), Some(scenario))?;
-    let mut logger = FlightLogger::with_config(log_dir.map(|d| {
+    let logger = FlightLogger::with_config(log_dir.map(|d| {
         let mut c = FlightLogConfig::new(d, &doc.name);
         if let Some(b) = std::env::var("SITL_BENCH_SLICE")
             .ok()
@@ -194,6 +195,7 @@ fn batch_flight(
         }
         c
     }));
+    let mut obs = FlightObserver::new(&ap, logger);
     let mut frame_ns: Vec<u64> = Vec::with_capacity(1 << 20);
     while sim.time_s() < 3600.0 && ap.status() != FlightStatus::Landed {
         let f = sim.frame().clone();
@@ -204,13 +206,13 @@ fn batch_flight(
         };
         let out = ap.step(&input);
         let t0 = Instant::now();
-        logger.on_step(&input, &out, &ap);
-        if logger.enabled() {
+        obs.after_step(&mut ap, &input, &out);
+        if obs.log.enabled() {
             frame_ns.push(t0.elapsed().as_nanos() as u64);
         }
         sim.advance(&out.command.motors);
     }
-    let paths = logger.finish().iter().map(|l| l.path.clone()).collect();
+    let paths = obs.log.finish().iter().map(|l| l.path.clone()).collect();
     if !frame_ns.is_empty() {
         let n = frame_ns.len();
         let sum: u64 = frame_ns.iter().sum();

@@ -26,6 +26,7 @@ use crate::navigation::modes::takeoff::Takeoff;
 use crate::navigation::modes::{ModeContext, ModeOutput, ModeRequest, ModeStep};
 use crate::navigation::moves::{Goto, Move};
 use crate::navigation::switching::WaypointSwitch;
+use crate::navigation::track::{distance_to_polyline_m, Track};
 use crate::vehicle::{Home, LandedState, MissionProgress, Severity, VehicleEvent};
 
 /// Seed 1's signed lateral deviation from the current leg (dZ, left positive) and the
@@ -60,6 +61,8 @@ enum StepExec {
     Goto {
         goto: Goto,
         step: NavStep,
+        /// Where the leg started.
+        from: Vector3<f64>,
     },
     Delay {
         until_s: f64,
@@ -93,6 +96,8 @@ enum State {
 #[derive(Debug, Clone)]
 struct PathRun {
     follower: PathFollower,
+    /// The run as a polyline: where it starts, then its waypoints.
+    polyline: Vec<Vector3<f64>>,
     seqs: Vec<u16>,
     speeds: Vec<Option<f64>>,
     last_hold_s: f64,
@@ -288,21 +293,22 @@ impl MissionExecutor {
         self.state = State::Idle;
     }
 
-    /// The latest cross-track deviation, while a waypoint run is flown.
+    /// The latest cross-track deviation, while a waypoint run or a single waypoint is flown.
     pub fn cross_track(&self) -> Option<&CrossTrack> {
-        // A paused or abandoned run keeps its last value: only while flying one.
+        // A paused or abandoned leg keeps its last value: only while flying one.
         match self.state {
-            State::Running(Some(StepExec::Path)) => self.cross_track.as_ref(),
+            State::Running(Some(StepExec::Path | StepExec::Goto { .. })) => {
+                self.cross_track.as_ref()
+            }
             _ => None,
         }
     }
 
-    /// Distance of `pos` from the waypoint run being flown.
-    pub fn path_deviation_m(&self, pos: &Vector3<f64>) -> Option<f64> {
+    /// The waypoint run being flown, as a polyline (NED, m): where it started, then its
+    /// waypoints.
+    pub fn path(&self) -> Option<&[Vector3<f64>]> {
         match self.state {
-            State::Running(Some(StepExec::Path)) => {
-                self.path.as_ref().map(|p| p.follower.path_deviation_m(pos))
-            }
+            State::Running(Some(StepExec::Path)) => self.path.as_ref().map(|p| &p.polyline[..]),
             _ => None,
         }
     }
@@ -354,8 +360,13 @@ impl MissionExecutor {
                     }
                     exec = None;
                 }
-                StepExec::Goto { mut goto, step } => {
+                StepExec::Goto {
+                    mut goto,
+                    step,
+                    from,
+                } => {
                     let sp = goto.mv.setpoint(t_s);
+                    self.cross_track = Some(leg_cross_track(from, goto.mv.seg.to, step.seq(), nav));
                     let was_arrived = goto.arrived_s.is_some();
                     let since = goto.arrived(t_s, nav);
                     if since.is_some() && !was_arrived {
@@ -371,12 +382,14 @@ impl MissionExecutor {
                     };
                     match (since, wait) {
                         (Some(since), Some(w)) if since >= w => {
+                            self.cross_track = None;
                             s.last_setpoint_ned_m = Some(goto.mv.seg.to);
                             self.sequence.complete();
                             exec = None;
                         }
                         _ => {
-                            self.state = State::Running(Some(StepExec::Goto { goto, step }));
+                            let exec = StepExec::Goto { goto, step, from };
+                            self.state = State::Running(Some(exec));
                             return ModeStep::fly(sp);
                         }
                     }
@@ -392,7 +405,7 @@ impl MissionExecutor {
                     let leg = run.follower.tracks().get(target).copied();
                     self.cross_track = Some(CrossTrack {
                         dz_m: g.cross_track_m,
-                        path_deviation_m: run.follower.path_deviation_m(&nav.pos_ned_m),
+                        path_deviation_m: distance_to_polyline_m(&run.polyline, &nav.pos_ned_m),
                         wp_distance_m: (wp - nav.pos_ned_m).norm(),
                         target_seq: run.seqs[target],
                         from_seq: run.seqs[target.saturating_sub(1)],
@@ -538,7 +551,7 @@ impl MissionExecutor {
                 loiter: Loiter::No,
                 yaw_deg: None,
                 ..
-            } if self.start_path(from, c).is_some() => StepExec::Path,
+            } if !c.params.steps && self.start_path(from, c).is_some() => StepExec::Path,
             NavStep::Waypoint {
                 position,
                 acceptance_radius_m,
@@ -554,13 +567,19 @@ impl MissionExecutor {
                     }
                     None => c.current_yaw(),
                 };
+                let mv = if c.params.steps {
+                    Move::jump(to, t_s, yaw)
+                } else {
+                    Move::new(from, to, t_s, c.params, cruise, yaw)
+                };
                 StepExec::Goto {
                     goto: Goto {
-                        mv: Move::new(from, to, t_s, c.params, cruise, yaw),
+                        mv,
                         radius_m: acceptance_radius_m.unwrap_or(c.params.acceptance_radius_m),
                         arrived_s: None,
                     },
                     step,
+                    from,
                 }
             }
             NavStep::Delay { seconds, .. } => StepExec::Delay {
@@ -622,6 +641,7 @@ impl MissionExecutor {
         follower.set_legs(&legs, from).ok()?;
         let last = run.last().expect("non-empty");
         self.path = Some(PathRun {
+            polyline: follower.polyline(),
             follower,
             seqs: run.iter().map(|w| w.seq).collect(),
             speeds: run.iter().map(|w| w.speed_mps).collect(),
@@ -629,6 +649,28 @@ impl MissionExecutor {
             last_pos: legs.last().expect("non-empty").pos_ned_m,
         });
         Some(())
+    }
+}
+
+/// The deviation from a single waypoint's leg (its start to its target, item `seq`).
+fn leg_cross_track(
+    from: Vector3<f64>,
+    to: Vector3<f64>,
+    seq: u16,
+    nav: &crate::types::NavState,
+) -> CrossTrack {
+    let leg = Track::new(from, to);
+    let d = leg.deviation(&nav.pos_ned_m);
+    CrossTrack {
+        dz_m: d.cross_track_m,
+        path_deviation_m: leg.distance_to_segment_m(&nav.pos_ned_m),
+        wp_distance_m: d.distance_to_end_m,
+        target_seq: seq,
+        from_seq: seq,
+        leg_from_ned_m: from,
+        leg_to_ned_m: to,
+        vertical_m: d.vertical_m,
+        along_track_m: d.along_track_m,
     }
 }
 
