@@ -13,6 +13,7 @@
 use link::airframe::{Airframe, VehicleDoc, VehicleError};
 use link::geo::{Geodetic, LocalFrame};
 use link::hil::{ActuatorCommand, GpsFix, SensorFrame, TruthState};
+use missions::item::{MissionType, Plan};
 use missions::scenario::Scenario;
 use nalgebra::Vector3;
 use serde::Serialize;
@@ -28,7 +29,7 @@ use crate::navigation::mission::CrossTrack;
 use crate::navigation::NavParams;
 use crate::params::{AutopilotParams, StateSourceKind};
 use crate::types::{ControlStages, MotorCommands, NavState, PositionSetpoint, ThrustTorque};
-use crate::vehicle::{CommandOutcome, FlightMode, Severity, VehicleCommand};
+use crate::vehicle::{CommandOutcome, FlightMode, Severity, VehicleCommand, VehicleEvent};
 
 /// Where the controllers' state comes from.
 #[derive(Debug)]
@@ -517,13 +518,35 @@ impl Autopilot {
         None
     }
 
-    /// The commander (modes, arming, mission), for the ground-station side.
+    /// The commander (modes, arming, mission), read-only.
     pub fn commander(&self) -> &Commander {
         &self.commander
     }
 
-    pub fn commander_mut(&mut self) -> &mut Commander {
-        &mut self.commander
+    /// A ground station's command, applied between two steps.
+    pub fn command(&mut self, cmd: VehicleCommand) -> CommandOutcome {
+        self.commander.command(cmd)
+    }
+
+    /// What the vehicle said since the last call (for ground stations, the log, the console).
+    pub fn drain_events(&mut self) -> Vec<VehicleEvent> {
+        self.commander.drain_events()
+    }
+
+    /// A plan's list of `kind` became the vehicle's (an upload, a clear, a restart's reload).
+    pub fn install_plan(&mut self, kind: MissionType, plan: &Plan) {
+        match kind {
+            MissionType::Mission => self.commander.set_mission(plan.mission.clone()),
+            MissionType::Fence => self.commander.set_fence(plan.fence.clone()),
+            // Rally points are served to ground stations; Return flies home.
+            MissionType::Rally => {}
+        }
+    }
+
+    /// Wall-clock time since any ground station was heard (`None`: never), for the link-loss
+    /// failsafe; the node measures it.
+    pub fn set_gcs_silence(&mut self, s: Option<f64>) {
+        self.commander.set_gcs_silence(s);
     }
 
     pub fn param_store(&self) -> &ParamStore {

@@ -11,8 +11,10 @@
 //! * If the simulator goes silent, the node says so and keeps announcing itself.
 //!
 //! Ground stations are served from the same thread: their links' receive threads forward
-//! datagrams over a channel and wake the simulator socket, the [`GcsServer`] acts on the core,
-//! and its answers and telemetry go out on the links. The plan and changed parameters are
+//! datagrams over a channel and wake the simulator socket; the [`GcsServer`] reads a
+//! [`VehicleView`] of the core and returns [`Action`]s, which the node applies to the core
+//! (handing the outcomes back for the replies), and its answers and telemetry go out on the
+//! links. The plan and changed parameters are
 //! saved to the data directory whenever they change.
 //! * Every stepped frame goes to the [`FlightLogger`] after it is answered (one MCAP file per
 //!   flight, see [`crate::log::flight`]); the logs are closed at exit, also on SIGINT/SIGTERM.
@@ -28,13 +30,14 @@ use link::hil::{GpsFix, SensorFrame, TruthState};
 use link::mavlink::{MavHeader, MavlinkVersion};
 use link::udp::{LockstepSocket, MAX_DATAGRAM};
 use link::MavMessage;
+use missions::item::MissionType;
 use serde::Serialize;
 
 use crate::commander::{FlightMode, ParamStore, VehicleEvent};
 use crate::core::{Autopilot, FlightStatus, StepInput};
 use crate::datadir::DataDir;
 use crate::gcs::io::{LinkSpec, Links};
-use crate::gcs::{Dest, GcsServer, GcsStats, Outgoing};
+use crate::gcs::{Action, Dest, GcsServer, GcsStats, Outgoing, SensorHealth, VehicleView};
 
 use crate::estimation::eskf::frontend::EstimatorStats;
 use crate::log::{FlightLogConfig, FlightLogger};
@@ -134,108 +137,273 @@ struct Incoming {
     truth: Option<TruthState>,
 }
 
+/// What the ground-station server may read of the vehicle now.
+pub fn view(ap: &Autopilot) -> VehicleView<'_> {
+    let c = ap.commander();
+    let health = match ap.estimator() {
+        Some(est) => {
+            let h = est.health();
+            SensorHealth {
+                imu: h.imu,
+                mag: h.mag,
+                baro: h.baro,
+                gps: h.gps,
+                attitude: h.valid,
+            }
+        }
+        // Flying on truth: every sensor "healthy" once there is a state.
+        None => {
+            let fresh = ap.nav().is_some();
+            SensorHealth {
+                imu: fresh,
+                mag: fresh,
+                baro: fresh,
+                gps: fresh,
+                attitude: fresh,
+            }
+        }
+    };
+    VehicleView {
+        time_us: ap.time_us(),
+        nav: ap.nav(),
+        local: ap.local_frame(),
+        home: c.home(),
+        mode: c.mode(),
+        armed: c.armed(),
+        landed_state: c.landed_state(),
+        mission: c.mission_status(),
+        cross_track: c.cross_track(),
+        gps: ap.last_gps(),
+        throttle: ap.throttle_fraction(),
+        health,
+        ready_to_arm: ap.prearm_failure_now().is_none(),
+        params: ap.param_store(),
+    }
+}
+
+/// The node's state: the core, its links and what it has counted.
+struct Node<'a> {
+    ap: &'a mut Autopilot,
+    opts: &'a NodeOptions,
+    socket: LockstepSocket,
+    links: Links,
+    gcs: GcsServer,
+    gcs_decoders: Vec<Decoder>,
+    gcs_seq: Vec<u8>,
+    data: Option<DataDir>,
+    obs: FlightObserver,
+    arm_hold: Option<ArmHold>,
+    started: Instant,
+    last_tick: Option<Instant>,
+    decoder: Decoder,
+    seq: u8,
+    tx: Vec<u8>,
+    last_time: Option<u64>,
+    last_answer: Vec<u8>,
+    last_heard: Instant,
+    last_heartbeat: Option<Instant>,
+    connected: bool,
+    silent_reported: bool,
+    frames: u64,
+    duplicates: u64,
+    restarts: u64,
+    armed_at_s: Option<f64>,
+}
+
+/// What a simulator frame led to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Flow {
+    Continue,
+    /// The flight ended (landed and disarmed, with `exit_when_landed`).
+    Landed,
+}
+
 pub fn run(
     ap: &mut Autopilot,
     opts: &NodeOptions,
     stop: Arc<AtomicBool>,
 ) -> std::io::Result<Report> {
-    let mut socket = LockstepSocket::bind(opts.bind, opts.spin)?;
-    if let Ok(local) = socket.local_addr() {
-        // A stop (stdin closed, SIGTERM) wakes the wait for the simulator's frame.
-        link::shutdown::wake_on_stop(local);
-    }
-    eprintln!(
-        "autopilot: {} ({} control, {} state); waiting for the simulator at udp://{}",
-        opts.vehicle,
-        ap.controller(),
-        ap.state_source(),
-        opts.sim
-    );
-    let links = Links::open(&opts.gcs, socket.local_addr().ok())?;
-    for (spec, bound) in links.specs().iter().zip(&links.bound) {
-        eprintln!("autopilot: ground-station link {spec} (local {bound})");
-    }
-    let mut gcs = GcsServer::new(links.len());
-    gcs.set_link_names(links.specs().iter().map(|s| s.to_string()).collect());
-    let mut gcs_decoders: Vec<Decoder> = (0..links.len()).map(|_| Decoder::new()).collect();
-    let mut gcs_seq = vec![0u8; links.len()];
-    let data = match &opts.data_dir {
-        Some(d) => Some(DataDir::open(d).map_err(std::io::Error::other)?),
-        None => None,
-    };
-    if let Some(d) = &data {
-        load_data(d, ap, &mut gcs);
-    }
-    let started = Instant::now();
-    let mut last_tick: Option<Instant> = None;
-    let mut armed_at_s: Option<f64> = None;
-    let mut decoder = Decoder::new();
+    let mut node = Node::open(ap, opts)?;
     let mut rx = [0u8; MAX_DATAGRAM];
-    let mut tx = Vec::with_capacity(128);
-    let mut seq: u8 = 0;
-    let mut last_time: Option<u64> = None;
-    let mut last_answer: Vec<u8> = Vec::new();
-    let mut last_heard = Instant::now();
-    let mut last_heartbeat: Option<Instant> = None;
-    let mut connected = false;
-    let mut silent_reported = false;
-    let (mut frames, mut duplicates, mut restarts) = (0u64, 0u64, 0u64);
     let mut outcome = "stopped";
-    let mut obs = FlightObserver::new(ap, FlightLogger::with_config(opts.log.clone()));
-    let mut arm_hold = opts.hold_for_arm.map(ArmHold::new);
-
     while !stop.load(Ordering::Relaxed) {
-        let announce = !connected || last_heard.elapsed() > opts.sim_timeout;
-        if announce && last_heartbeat.is_none_or(|t| t.elapsed() >= HEARTBEAT_INTERVAL) {
-            tx.clear();
-            encode(
-                MavlinkVersion::V2,
-                header(&mut seq),
-                &crate::gcs::telemetry::heartbeat(ap),
-                &mut tx,
-            );
-            socket.send_to(&tx, opts.sim)?;
-            last_heartbeat = Some(Instant::now());
-        }
-        if connected && !silent_reported && last_heard.elapsed() > opts.sim_timeout {
-            eprintln!(
-                "autopilot: simulator silent for {:.1} s; waiting for it at udp://{}",
-                opts.sim_timeout.as_secs_f64(),
-                opts.sim
-            );
-            silent_reported = true;
-        }
-        // Ground stations: what arrived, then streams and timeouts (every 5 ms of wall time).
-        let now = started.elapsed();
-        let silence = gcs.silence(now).map(|d| d.as_secs_f64());
-        ap.commander_mut().set_gcs_silence(silence);
-        while let Some((link, bytes)) = links.try_recv() {
-            gcs_decoders[link].decode(&bytes, |f| gcs.handle(link, &f, now, ap));
-            forward_events(ap, &mut gcs, &mut obs);
-        }
-        if last_tick.is_none_or(|t| t.elapsed() >= Duration::from_millis(5)) {
-            last_tick = Some(Instant::now());
-            gcs.tick(now, unix_us(), ap);
-            forward_events(ap, &mut gcs, &mut obs);
-        }
-        flush_gcs(&mut gcs, &links, &mut gcs_seq);
-        if let Some(d) = &data {
-            persist(d, ap, &mut gcs);
-        }
-        let wait = if connected && !silent_reported {
+        node.announce()?;
+        node.on_gcs();
+        let wait = if node.connected && !node.silent_reported {
             Duration::from_millis(100)
         } else {
             Duration::from_millis(20)
         };
-        obs.log.poll();
-        let Some((n, from)) = socket.recv(&mut rx, wait)? else {
+        node.obs.log.poll();
+        let Some((n, from)) = node.socket.recv(&mut rx, wait)? else {
             continue;
         };
-        if Some(from) == links.waker_addr() {
-            continue;
+        if node.on_sim_datagram(&rx[..n], from)? == Flow::Landed {
+            outcome = "landed";
+            break;
+        }
+    }
+    node.finish(outcome)
+}
+
+impl<'a> Node<'a> {
+    fn open(ap: &'a mut Autopilot, opts: &'a NodeOptions) -> std::io::Result<Self> {
+        let socket = LockstepSocket::bind(opts.bind, opts.spin)?;
+        if let Ok(local) = socket.local_addr() {
+            // A stop (stdin closed, SIGTERM) wakes the wait for the simulator's frame.
+            link::shutdown::wake_on_stop(local);
+        }
+        eprintln!(
+            "autopilot: {} ({} control, {} state); waiting for the simulator at udp://{}",
+            opts.vehicle,
+            ap.controller(),
+            ap.state_source(),
+            opts.sim
+        );
+        let links = Links::open(&opts.gcs, socket.local_addr().ok())?;
+        for (spec, bound) in links.specs().iter().zip(&links.bound) {
+            eprintln!("autopilot: ground-station link {spec} (local {bound})");
+        }
+        let mut gcs = GcsServer::new(links.len());
+        gcs.set_link_names(links.specs().iter().map(|s| s.to_string()).collect());
+        let data = match &opts.data_dir {
+            Some(d) => Some(DataDir::open(d).map_err(std::io::Error::other)?),
+            None => None,
+        };
+        if let Some(d) = &data {
+            load_data(d, ap, &mut gcs);
+        }
+        let obs = FlightObserver::new(ap, FlightLogger::with_config(opts.log.clone()));
+        Ok(Self {
+            gcs_decoders: (0..links.len()).map(|_| Decoder::new()).collect(),
+            gcs_seq: vec![0u8; links.len()],
+            ap,
+            opts,
+            socket,
+            links,
+            gcs,
+            data,
+            obs,
+            arm_hold: opts.hold_for_arm.map(ArmHold::new),
+            started: Instant::now(),
+            last_tick: None,
+            decoder: Decoder::new(),
+            seq: 0,
+            tx: Vec::with_capacity(128),
+            last_time: None,
+            last_answer: Vec::new(),
+            last_heard: Instant::now(),
+            last_heartbeat: None,
+            connected: false,
+            silent_reported: false,
+            frames: 0,
+            duplicates: 0,
+            restarts: 0,
+            armed_at_s: None,
+        })
+    }
+
+    /// Until frames arrive (or while the simulator is silent), a HEARTBEAT every 200 ms.
+    fn announce(&mut self) -> std::io::Result<()> {
+        let silent = self.last_heard.elapsed() > self.opts.sim_timeout;
+        let announce = !self.connected || silent;
+        if announce
+            && self
+                .last_heartbeat
+                .is_none_or(|t| t.elapsed() >= HEARTBEAT_INTERVAL)
+        {
+            self.tx.clear();
+            let hb = crate::gcs::telemetry::heartbeat(&view(self.ap));
+            encode(MavlinkVersion::V2, header(&mut self.seq), &hb, &mut self.tx);
+            self.socket.send_to(&self.tx, self.opts.sim)?;
+            self.last_heartbeat = Some(Instant::now());
+        }
+        if self.connected && !self.silent_reported && silent {
+            eprintln!(
+                "autopilot: simulator silent for {:.1} s; waiting for it at udp://{}",
+                self.opts.sim_timeout.as_secs_f64(),
+                self.opts.sim
+            );
+            self.silent_reported = true;
+        }
+        Ok(())
+    }
+
+    /// Ground stations: what arrived, then streams and timeouts (every 5 ms of wall time); the
+    /// answers go out, a changed plan or parameter is saved.
+    fn on_gcs(&mut self) {
+        let now = self.started.elapsed();
+        let silence = self.gcs.silence(now).map(|d| d.as_secs_f64());
+        self.ap.set_gcs_silence(silence);
+        while let Some((link, bytes)) = self.links.try_recv() {
+            let mut actions = Vec::new();
+            let (gcs, ap) = (&mut self.gcs, &*self.ap);
+            self.gcs_decoders[link].decode(&bytes, |f| {
+                actions.extend(gcs.handle(link, &f, now, &view(ap)));
+            });
+            self.apply(actions);
+            self.forward_events();
+        }
+        if self
+            .last_tick
+            .is_none_or(|t| t.elapsed() >= Duration::from_millis(5))
+        {
+            self.last_tick = Some(Instant::now());
+            self.gcs.tick(now, unix_us(), &view(self.ap));
+            self.forward_events();
+        }
+        flush_gcs(&mut self.gcs, &self.links, &mut self.gcs_seq);
+        if let Some(d) = &self.data {
+            persist(d, self.ap, &mut self.gcs);
+        }
+    }
+
+    /// What the ground-station server asked of the vehicle, applied, with the outcome back to
+    /// the server for its replies.
+    fn apply(&mut self, actions: Vec<Action>) {
+        for a in actions {
+            match a {
+                Action::Command(p) => {
+                    let outcome = self.ap.command(p.command);
+                    self.gcs.command_done(p, outcome, &view(self.ap));
+                }
+                Action::SetParam(p) => {
+                    let result = self.ap.set_param(&p.name, p.value);
+                    self.gcs.param_done(p, result, &view(self.ap));
+                }
+                Action::PlanChanged(kind) => self.ap.install_plan(kind, self.gcs.plan()),
+            }
+        }
+    }
+
+    /// The vehicle's events to the console, the ground stations and the flight log; then what
+    /// the ground-station side did (commands, STATUSTEXT, parameters, plans) to the log.
+    fn forward_events(&mut self) {
+        let events = self.ap.drain_events();
+        let t = self.ap.time_us().unwrap_or(0) as f64 * 1e-6;
+        for e in &events {
+            match e {
+                VehicleEvent::Text(_, text) => eprintln!("autopilot: t = {t:7.2} s  {text}"),
+                VehicleEvent::ModeChanged(m) => eprintln!("autopilot: t = {t:7.2} s  mode {m}"),
+                VehicleEvent::ItemReached(seq) => {
+                    eprintln!("autopilot: t = {t:7.2} s  mission item {seq} reached")
+                }
+                _ => {}
+            }
+            self.gcs.on_event(e, &view(self.ap));
+        }
+        self.obs
+            .record_events(self.ap, &events, self.gcs.take_log_events());
+    }
+
+    /// One datagram on the simulator socket: a frame is stepped and answered (a repeated one
+    /// answered again, an older one resets the core), then scored and logged.
+    fn on_sim_datagram(&mut self, bytes: &[u8], from: SocketAddr) -> std::io::Result<Flow> {
+        if Some(from) == self.links.waker_addr() {
+            return Ok(Flow::Continue);
         }
         let mut inc = Incoming::default();
-        decoder.decode(&rx[..n], |f| match f.message {
+        self.decoder.decode(bytes, |f| match f.message {
             Ok(MavMessage::HIL_SENSOR(m)) => inc.sensors = Some(SensorFrame::from_mavlink(&m)),
             Ok(MavMessage::HIL_GPS(m)) => inc.gps = Some(GpsFix::from_mavlink(&m)),
             Ok(MavMessage::HIL_STATE_QUATERNION(m)) => {
@@ -243,146 +411,139 @@ pub fn run(
             }
             _ => {}
         });
-        let Some(sensors) = inc.sensors else { continue };
-        last_heard = Instant::now();
-        if !connected || silent_reported {
+        let Some(sensors) = inc.sensors else {
+            return Ok(Flow::Continue);
+        };
+        self.last_heard = Instant::now();
+        if !self.connected || self.silent_reported {
             eprintln!(
                 "autopilot: simulator {} at udp://{from}, t = {:.3} s",
-                if connected { "is back" } else { "connected" },
+                if self.connected {
+                    "is back"
+                } else {
+                    "connected"
+                },
                 sensors.time_us as f64 * 1e-6
             );
-            connected = true;
-            silent_reported = false;
+            self.connected = true;
+            self.silent_reported = false;
         }
         let t = sensors.time_us;
-        if let Some(h) = arm_hold.as_mut() {
-            if last_time != Some(t) && h.holds(ap) {
-                continue;
+        if let Some(h) = self.arm_hold.as_mut() {
+            if self.last_time != Some(t) && h.holds(self.ap) {
+                return Ok(Flow::Continue);
             }
         }
-        match last_time {
+        match self.last_time {
             Some(prev) if t == prev => {
-                duplicates += 1;
-                socket.send_to(&last_answer, from)?;
-                continue;
+                self.duplicates += 1;
+                self.socket.send_to(&self.last_answer, from)?;
+                return Ok(Flow::Continue);
             }
             Some(prev) if t < prev => {
-                restarts += 1;
+                self.restarts += 1;
                 eprintln!(
                     "autopilot: simulator time went back from {:.3} s to {:.3} s (restarted); resetting",
                     prev as f64 * 1e-6,
                     t as f64 * 1e-6
                 );
-                ap.reset();
+                self.ap.reset();
             }
             _ => {}
         }
-        last_time = Some(t);
+        self.last_time = Some(t);
         let input = StepInput {
             sensors: &sensors,
             gps: inc.gps.as_ref(),
             truth: inc.truth.as_ref(),
         };
-        let out = ap.step(&input);
-        frames += 1;
-        if ap.armed() {
-            armed_at_s.get_or_insert(t as f64 * 1e-6);
+        let out = self.ap.step(&input);
+        self.frames += 1;
+        if self.ap.armed() {
+            self.armed_at_s.get_or_insert(t as f64 * 1e-6);
         }
-        forward_events(ap, &mut gcs, &mut obs);
-        last_answer.clear();
+        self.forward_events();
+        self.last_answer.clear();
         encode(
             MavlinkVersion::V2,
-            header(&mut seq),
+            header(&mut self.seq),
             &MavMessage::HIL_ACTUATOR_CONTROLS(out.command.to_mavlink()),
-            &mut last_answer,
+            &mut self.last_answer,
         );
-        socket.send_to(&last_answer, from)?;
+        self.socket.send_to(&self.last_answer, from)?;
         // After answering: the simulator integrates while the frame is scored and logged.
-        obs.observe(ap, &input, &out);
-        if ap.status() == FlightStatus::Landed && opts.exit_when_landed {
+        self.obs.observe(self.ap, &input, &out);
+        if self.ap.status() == FlightStatus::Landed && self.opts.exit_when_landed {
             eprintln!(
                 "autopilot: t = {:7.2} s  landed and disarmed",
                 t as f64 * 1e-6
             );
-            outcome = "landed";
             // Tell the ground stations (the disarm's HEARTBEAT) before leaving.
-            flush_gcs(&mut gcs, &links, &mut gcs_seq);
-            break;
+            flush_gcs(&mut self.gcs, &self.links, &mut self.gcs_seq);
+            return Ok(Flow::Landed);
         }
+        Ok(Flow::Continue)
     }
 
-    let log_paths: Vec<String> = obs
-        .log
-        .finish()
-        .iter()
-        .map(|f| f.path.display().to_string())
-        .collect();
-    let s = decoder.stats;
-    let report = Report {
-        outcome,
-        vehicle: opts.vehicle.clone(),
-        scenario: ap.scenario_name(),
-        controller: ap.controller().to_string(),
-        estimator: ap.state_source(),
-        estimator_score: obs.score.estimator(),
-        innovation_pass_fraction: ap.estimator_stats().map(|s| pass_fraction(&s)),
-        estimator_stats: ap.estimator_stats(),
-        sim_time_s: last_time.unwrap_or(0) as f64 * 1e-6,
-        landed_at_s: ap.landed_at_s(),
-        armed_at_s,
-        max_cross_track_m: obs.score.cross_track().map(|c| c.0),
-        rms_cross_track_m: obs.score.cross_track().map(|c| c.1),
-        frames,
-        duplicate_frames: duplicates,
-        simulator_restarts: restarts,
-        link_bad_crc: s.bad_crc,
-        link_truncated: s.truncated,
-        link_unknown_ids: s.unknown_id,
-        score: obs.score.tracking(),
-        gcs: gcs.stats(),
-        gcs_link_bad_crc: gcs_decoders.iter().map(|d| d.stats.bad_crc).sum(),
-        gcs_link_truncated: gcs_decoders.iter().map(|d| d.stats.truncated).sum(),
-        gcs_link_unknown_ids: gcs_decoders.iter().map(|d| d.stats.unknown_id).sum(),
-        mode: ap.commander().mode().name(),
-        mission_items: gcs.plan().mission.len(),
-        fence_items: gcs.plan().fence.len(),
-        rally_items: gcs.plan().rally.len(),
-        items_reached: obs.items_reached.clone(),
-        log_path: log_paths.last().cloned(),
-        log_paths,
-    };
-    if let Some(path) = &opts.report {
-        std::fs::write(
-            path,
-            serde_json::to_string_pretty(&report).expect("report serializes"),
-        )?;
+    /// Closes the logs and writes the report.
+    fn finish(mut self, outcome: &'static str) -> std::io::Result<Report> {
+        let log_paths: Vec<String> = self
+            .obs
+            .log
+            .finish()
+            .iter()
+            .map(|f| f.path.display().to_string())
+            .collect();
+        let ap = &*self.ap;
+        let s = self.decoder.stats;
+        let decoders = &self.gcs_decoders;
+        let report = Report {
+            outcome,
+            vehicle: self.opts.vehicle.clone(),
+            scenario: ap.scenario_name(),
+            controller: ap.controller().to_string(),
+            estimator: ap.state_source(),
+            estimator_score: self.obs.score.estimator(),
+            innovation_pass_fraction: ap.estimator_stats().map(|s| pass_fraction(&s)),
+            estimator_stats: ap.estimator_stats(),
+            sim_time_s: self.last_time.unwrap_or(0) as f64 * 1e-6,
+            landed_at_s: ap.landed_at_s(),
+            armed_at_s: self.armed_at_s,
+            max_cross_track_m: self.obs.score.cross_track().map(|c| c.0),
+            rms_cross_track_m: self.obs.score.cross_track().map(|c| c.1),
+            frames: self.frames,
+            duplicate_frames: self.duplicates,
+            simulator_restarts: self.restarts,
+            link_bad_crc: s.bad_crc,
+            link_truncated: s.truncated,
+            link_unknown_ids: s.unknown_id,
+            score: self.obs.score.tracking(),
+            gcs: self.gcs.stats(),
+            gcs_link_bad_crc: decoders.iter().map(|d| d.stats.bad_crc).sum(),
+            gcs_link_truncated: decoders.iter().map(|d| d.stats.truncated).sum(),
+            gcs_link_unknown_ids: decoders.iter().map(|d| d.stats.unknown_id).sum(),
+            mode: ap.commander().mode().name(),
+            mission_items: self.gcs.plan().mission.len(),
+            fence_items: self.gcs.plan().fence.len(),
+            rally_items: self.gcs.plan().rally.len(),
+            items_reached: self.obs.items_reached.clone(),
+            log_path: log_paths.last().cloned(),
+            log_paths,
+        };
+        if let Some(path) = &self.opts.report {
+            std::fs::write(
+                path,
+                serde_json::to_string_pretty(&report).expect("report serializes"),
+            )?;
+        }
+        Ok(report)
     }
-    Ok(report)
 }
 
 fn unix_us() -> u64 {
     std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_micros() as u64)
-}
-
-/// The commander's events to the console, the ground stations and the flight log; then what
-/// the ground-station side did (commands, STATUSTEXT, parameters, plans) to the flight log.
-fn forward_events(ap: &mut Autopilot, gcs: &mut GcsServer, obs: &mut FlightObserver) {
-    let events = ap.commander_mut().drain_events();
-    let t = ap.time_us().unwrap_or(0) as f64 * 1e-6;
-    for e in &events {
-        match e {
-            VehicleEvent::Text(_, text) => eprintln!("autopilot: t = {t:7.2} s  {text}"),
-            VehicleEvent::ModeChanged(m) => eprintln!("autopilot: t = {t:7.2} s  mode {m}"),
-            VehicleEvent::ItemReached(seq) => {
-                eprintln!("autopilot: t = {t:7.2} s  mission item {seq} reached")
-            }
-            _ => {}
-        }
-        gcs.on_event(e, ap);
-    }
-    obs.record_events(ap, &events, gcs.take_log_events());
 }
 
 /// Holding simulated time while a ground station arms the vehicle.
@@ -504,7 +665,12 @@ fn load_data(d: &DataDir, ap: &mut Autopilot, gcs: &mut GcsServer) {
                 plan.fence.len(),
                 plan.rally.len()
             );
-            gcs.load_plan(plan, ap);
+            for kind in [MissionType::Mission, MissionType::Fence] {
+                ap.install_plan(kind, &plan);
+            }
+            // Restored, not news: nobody hears of it.
+            ap.drain_events();
+            gcs.load_plan(plan);
         }
         Ok(None) => {}
         Err(e) => eprintln!("autopilot: warning: {e}; starting with no plan"),

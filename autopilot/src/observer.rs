@@ -75,7 +75,7 @@ impl FlightObserver {
         input: &StepInput<'_>,
         out: &StepOutput,
     ) -> FrameScore {
-        let events = ap.commander_mut().drain_events();
+        let events = ap.drain_events();
         self.record_events(ap, &events, Vec::new());
         self.observe(ap, input, out)
     }

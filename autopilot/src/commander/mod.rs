@@ -373,29 +373,7 @@ impl Commander {
     /// The local NED position of mission item `seq`, where it has one (and home is set).
     pub fn mission_item_ned(&self, seq: usize) -> Option<Vector3<f64>> {
         let p = self.mission.items().get(seq)?.position()?;
-        let local = self.local?;
-        let home = self.home?;
-        // The mode context's conversion, without a navigation state.
-        let nav = NavState {
-            time_us: 0,
-            pos_ned_m: Vector3::zeros(),
-            vel_ned_mps: Vector3::zeros(),
-            attitude: nalgebra::UnitQuaternion::identity(),
-            rates_frd_radps: Vector3::zeros(),
-        };
-        let ctx = ModeContext {
-            t_s: self.t_s,
-            nav: &nav,
-            local: &local,
-            home: Some(&home),
-            params: &self.params,
-            cruise_override: None,
-            last_setpoint_ned_m: None,
-            yaw_sp_rad: None,
-            landed: false,
-            in_air: false,
-        };
-        mission_ned(&ctx, &p)
+        Some(mission_ned(self.local.as_ref()?, self.home.as_ref()?, &p))
     }
 
     /// Handles a ground-station command.

@@ -2,10 +2,14 @@
 //! MAVProxy): identity and telemetry streams, commands with COMMAND_ACK, PX4 flight modes,
 //! parameters, and the mission microservice for mission, fence and rally plans.
 //!
-//! [`GcsServer`] is pure: it is handed decoded frames with the link they came from and the
-//! wall-clock time, acts on the [`Autopilot`], and queues what to send where. The sockets live
-//! in [`io`]; rates and protocol timeouts are on the wall clock because ground stations are.
-//! See `docs/GCS-CONTRACT.md` in the shared docs for what each client needs.
+//! [`GcsServer`] is a pure protocol machine: it is handed decoded frames with the link they
+//! came from, the wall-clock time and a read-only [`VehicleView`], and it answers with the
+//! messages to send where and the [`Action`]s the vehicle should take (a command, a parameter
+//! change, a new plan). The node applies each action to the core and hands the outcome back
+//! ([`GcsServer::command_done`], [`GcsServer::param_done`]) for the reply: a COMMAND_ACK
+//! carries the vehicle's real verdict. The sockets live in [`io`]; rates and protocol timeouts
+//! are on the wall clock because ground stations are. See `docs/GCS-CONTRACT.md` in the shared
+//! docs for what each client needs.
 
 // Legacy messages (SET_MODE, MISSION_ITEM, MISSION_REQUEST, PING ...) are served on purpose:
 // pymavlink scripts, MAVProxy and QGC still send them.
@@ -21,16 +25,21 @@ use std::time::Duration;
 use link::codec::Frame;
 use link::common::*;
 use link::geo::e7_to_deg;
-use link::geo::Geodetic;
+use link::geo::{Geodetic, LocalFrame};
+use link::hil::GpsFix;
 use link::mavlink::{MavlinkVersion, MessageData};
 use link::MavMessage;
 use missions::item::{MissionType, Plan};
 
-use crate::commander::{
-    CommandOutcome, FlightMode, Severity, VehicleCommand, VehicleEvent, FORCE_MAGIC,
-};
-use crate::core::Autopilot;
+use crate::commander::params::{ParamError, ParamStore};
+use crate::commander::FORCE_MAGIC;
 use crate::log::LogEvent;
+use crate::navigation::mission::{executor::mission_ned, CrossTrack};
+use crate::types::NavState;
+use crate::vehicle::{
+    CommandOutcome, FlightMode, Home, LandedState, MissionProgress, Severity, VehicleCommand,
+    VehicleEvent,
+};
 pub use io::{parse_link, LinkSpec, DEFAULT_GCS_LINKS};
 use mission::MissionService;
 
@@ -56,6 +65,80 @@ pub enum Outgoing {
 pub enum Dest {
     All,
     Link(LinkId),
+}
+
+/// Which sensors the estimator finds healthy (all of them, flying on truth with a state).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SensorHealth {
+    pub imu: bool,
+    pub mag: bool,
+    pub baro: bool,
+    pub gps: bool,
+    /// The attitude and position estimate is valid.
+    pub attitude: bool,
+}
+
+/// What the server reads of the vehicle: a snapshot the node takes from the core between
+/// frames (copies and borrows, cheap to build).
+#[derive(Debug, Clone, Copy)]
+pub struct VehicleView<'a> {
+    /// Simulation time of the latest step, us.
+    pub time_us: Option<u64>,
+    pub nav: Option<&'a NavState>,
+    pub local: Option<&'a LocalFrame>,
+    pub home: Option<&'a Home>,
+    pub mode: FlightMode,
+    pub armed: bool,
+    pub landed_state: LandedState,
+    /// Current item, item count and state (MISSION_CURRENT).
+    pub mission: (u16, u16, MissionProgress),
+    pub cross_track: Option<&'a CrossTrack>,
+    pub gps: Option<&'a GpsFix>,
+    /// Collective thrust, fraction of the rotors' maximum.
+    pub throttle: f64,
+    pub health: SensorHealth,
+    pub ready_to_arm: bool,
+    pub params: &'a ParamStore,
+}
+
+/// What the vehicle should do for a ground station; the node applies it and reports back.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Action {
+    /// Apply this command, then hand its outcome to [`GcsServer::command_done`].
+    Command(PendingCommand),
+    /// Set this parameter, then hand the result to [`GcsServer::param_done`].
+    SetParam(PendingParam),
+    /// The stored list of this kind changed (a complete upload or a clear): install
+    /// [`GcsServer::plan`]'s list on the vehicle.
+    PlanChanged(MissionType),
+}
+
+/// How a command is answered once the vehicle has decided.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Reply {
+    /// COMMAND_ACK for this command (number `id`).
+    Ack { cmd: MavCmd, id: u16 },
+    /// SET_MODE: no ACK; a HEARTBEAT with the mode in force (QGC checks it).
+    SetMode { custom_mode: u32 },
+    /// MISSION_SET_CURRENT: MISSION_CURRENT.
+    MissionSetCurrent,
+}
+
+/// A command for the vehicle, waiting for its outcome.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PendingCommand {
+    pub command: VehicleCommand,
+    link: LinkId,
+    from: (u8, u8),
+    reply: Reply,
+}
+
+/// A PARAM_SET for the vehicle, waiting for its result.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PendingParam {
+    pub name: String,
+    pub value: f32,
+    link: LinkId,
 }
 
 #[derive(Debug, Default)]
@@ -98,6 +181,8 @@ pub struct GcsServer {
     mission_current_dirty: bool,
     /// Messages a command asked for, sent right after its COMMAND_ACK (as PX4 does).
     after_ack: Vec<(Dest, MavMessage)>,
+    /// Id of the next chunked STATUSTEXT (never 0).
+    next_text_id: u16,
 }
 
 impl GcsServer {
@@ -113,6 +198,7 @@ impl GcsServer {
             link_names: (0..links).map(|i| format!("link {i}")).collect(),
             mission_current_dirty: false,
             after_ack: Vec::new(),
+            next_text_id: 1,
         }
     }
 
@@ -124,11 +210,9 @@ impl GcsServer {
         self.missions.plan()
     }
 
-    /// Installs a stored plan (from the data directory) without telling anyone.
-    pub fn load_plan(&mut self, plan: Plan, ap: &mut Autopilot) {
-        ap.commander_mut().set_mission(plan.mission.clone());
-        ap.commander_mut().set_fence(plan.fence.clone());
-        ap.commander_mut().drain_events();
+    /// Takes a stored plan (from the data directory) as the one served; the node installs it
+    /// on the vehicle.
+    pub fn load_plan(&mut self, plan: Plan) {
         self.missions.set_plan(plan);
     }
 
@@ -189,19 +273,21 @@ impl GcsServer {
     /// STATUSTEXT to every ground station (the vehicle's own texts are logged where they
     /// come from).
     fn send_text(&mut self, sev: Severity, text: &str) {
-        for m in telemetry::statustext_chunks(sev, text) {
+        let id = self.next_text_id;
+        self.next_text_id = self.next_text_id.checked_add(1).unwrap_or(1);
+        for m in telemetry::statustext_chunks(sev, text, id) {
             self.send(Dest::All, m);
         }
     }
 
     /// The commander's events: STATUSTEXT, MISSION_ITEM_REACHED, MISSION_CURRENT, and an
     /// immediate HEARTBEAT on mode or arming changes (QGC reads the mode from it).
-    pub fn on_event(&mut self, e: &VehicleEvent, ap: &Autopilot) {
+    pub fn on_event(&mut self, e: &VehicleEvent, v: &VehicleView<'_>) {
         match e {
             VehicleEvent::Text(sev, text) => self.send_text(*sev, text),
             VehicleEvent::ModeChanged(_) | VehicleEvent::Armed | VehicleEvent::Disarmed(_) => {
-                self.send(Dest::All, telemetry::heartbeat(ap));
-                self.send(Dest::All, telemetry::extended_sys_state(ap));
+                self.send(Dest::All, telemetry::heartbeat(v));
+                self.send(Dest::All, telemetry::extended_sys_state(v));
             }
             VehicleEvent::ItemReached(seq) => {
                 self.send(
@@ -212,7 +298,7 @@ impl GcsServer {
             }
             VehicleEvent::MissionCurrent => self.mission_current_dirty = true,
             VehicleEvent::HomeSet(_) => {
-                if let Some(m) = telemetry::home_position(ap) {
+                if let Some(m) = telemetry::home_position(v) {
                     self.send(Dest::All, m);
                 }
             }
@@ -223,12 +309,13 @@ impl GcsServer {
 
     /// Periodic work: telemetry streams, mission-transfer timeouts. `unix_us` stamps
     /// SYSTEM_TIME.
-    pub fn tick(&mut self, now: Duration, unix_us: u64, ap: &mut Autopilot) {
+    pub fn tick(&mut self, now: Duration, unix_us: u64, v: &VehicleView<'_>) {
         if std::mem::take(&mut self.mission_current_dirty) {
-            self.send(Dest::All, telemetry::mission_current(ap));
+            self.send(Dest::All, telemetry::mission_current(v));
         }
         let notes = self.missions.tick(now);
-        self.apply_mission_notes(notes, ap);
+        // A tick only re-requests items and times uploads out: no plan changes here.
+        let _ = self.apply_mission_notes(notes, v);
         for link in 0..self.links.len() {
             // The default streams at their rates unless changed or stopped, then the streams a
             // client asked for that are not default ones.
@@ -251,7 +338,7 @@ impl GcsServer {
                 if last.is_some_and(|l| now.saturating_sub(l) < interval) {
                     continue;
                 }
-                if let Some(m) = telemetry::build(id, ap, unix_us) {
+                if let Some(m) = telemetry::build(id, v, unix_us) {
                     self.links[link].last_sent.insert(id, now);
                     self.send(Dest::Link(link), m);
                 }
@@ -268,8 +355,15 @@ impl GcsServer {
             .map(|t| now.saturating_sub(t))
     }
 
-    /// One frame from a ground station on `link`.
-    pub fn handle(&mut self, link: LinkId, frame: &Frame<'_>, now: Duration, ap: &mut Autopilot) {
+    /// One frame from a ground station on `link`: what to send goes to the output queue, what
+    /// the vehicle should do is returned.
+    pub fn handle(
+        &mut self,
+        link: LinkId,
+        frame: &Frame<'_>,
+        now: Duration,
+        v: &VehicleView<'_>,
+    ) -> Vec<Action> {
         self.stats.frames += 1;
         if let Some(l) = self.links.get_mut(link) {
             l.last_heard = Some(now);
@@ -278,23 +372,28 @@ impl GcsServer {
         let from = (frame.header.system_id as u8, frame.header.component_id);
         let msg = match &frame.message {
             Ok(m) => m,
-            Err(_) => {
-                self.handle_undecodable(link, frame, from, now, ap);
-                return;
-            }
+            Err(_) => return self.handle_undecodable(link, frame, from, now, v),
         };
         if let Some((ts, tc)) = target_of(msg) {
             if !for_us(ts, tc) {
                 self.stats.not_for_us += 1;
-                return;
+                return Vec::new();
             }
         }
+        let pending = |command, reply| {
+            vec![Action::Command(PendingCommand {
+                command,
+                link,
+                from,
+                reply,
+            })]
+        };
         match msg {
             MavMessage::COMMAND_LONG(c) => {
                 let p = [
                     c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
                 ];
-                self.command(link, from, c.command as u16, p, None, ap);
+                self.command(link, from, c.command as u16, p, None, v)
             }
             MavMessage::COMMAND_INT(c) => {
                 let p = [
@@ -306,72 +405,47 @@ impl GcsServer {
                     c.command as u16,
                     p,
                     Some((c.x, c.y, c.frame)),
-                    ap,
-                );
+                    v,
+                )
             }
             MavMessage::SET_MODE(m) => {
                 // QGC: no ACK; it checks the next HEARTBEAT.
-                let result = match FlightMode::from_custom_mode(m.custom_mode) {
-                    Ok(mode) => match ap.commander_mut().command(VehicleCommand::SetMode(mode)) {
-                        CommandOutcome::Denied(why)
-                        | CommandOutcome::TemporarilyRejected(why)
-                        | CommandOutcome::Failed(why) => {
-                            self.say(Severity::Warning, &why);
-                            "DENIED"
-                        }
-                        _ => "ACCEPTED",
-                    },
-                    Err(why) => {
-                        self.say(Severity::Warning, &format!("Mode change denied: {why}"));
-                        "DENIED"
-                    }
+                let reply = Reply::SetMode {
+                    custom_mode: m.custom_mode,
                 };
-                let name = format!("SET_MODE {:#x}", m.custom_mode);
-                self.log_command(link, from, SET_MODE_DATA::ID as u16, name, result);
-                self.send(Dest::All, telemetry::heartbeat(ap));
+                match FlightMode::from_custom_mode(m.custom_mode) {
+                    Ok(mode) => pending(VehicleCommand::SetMode(mode), reply),
+                    Err(why) => {
+                        let outcome = CommandOutcome::Denied(format!("Mode change denied: {why}"));
+                        self.finish(link, from, reply, outcome, v);
+                        Vec::new()
+                    }
+                }
             }
             MavMessage::PARAM_REQUEST_LIST(_) => {
-                for i in 0..ap.param_store().len() {
-                    if let Some(m) = param_value(ap, i) {
+                for i in 0..v.params.len() {
+                    if let Some(m) = param_value(v.params, i) {
                         self.send(Dest::Link(link), m);
                     }
                 }
+                Vec::new()
             }
             MavMessage::PARAM_REQUEST_READ(r) => {
                 let index = if r.param_index >= 0 {
                     Some(r.param_index as usize)
                 } else {
-                    crate::commander::ParamStore::index_of(param_name(&r.param_id))
+                    ParamStore::index_of(param_name(&r.param_id))
                 };
-                if let Some(m) = index.and_then(|i| param_value(ap, i)) {
+                if let Some(m) = index.and_then(|i| param_value(v.params, i)) {
                     self.send(Dest::Link(link), m);
                 }
+                Vec::new()
             }
-            MavMessage::PARAM_SET(s) => {
-                let name = param_name(&s.param_id).to_string();
-                match ap.set_param(&name, s.param_value) {
-                    Ok(i) => {
-                        self.stats.params_set += 1;
-                        self.params_dirty = true;
-                        self.log.push(LogEvent::ParameterSet {
-                            name: name.clone(),
-                            value: f64::from(s.param_value),
-                        });
-                        if let Some(m) = param_value(ap, i) {
-                            self.send(Dest::All, m);
-                        }
-                    }
-                    Err(e) => {
-                        self.say(Severity::Warning, &format!("Param set refused: {e}"));
-                        // Always answer: the current value tells the client it did not take.
-                        if let Some(m) = crate::commander::ParamStore::index_of(&name)
-                            .and_then(|i| param_value(ap, i))
-                        {
-                            self.send(Dest::Link(link), m);
-                        }
-                    }
-                }
-            }
+            MavMessage::PARAM_SET(s) => vec![Action::SetParam(PendingParam {
+                name: param_name(&s.param_id).to_string(),
+                value: s.param_value,
+                link,
+            })],
             MavMessage::PING(p) => {
                 if p.target_system == 0 {
                     self.send(
@@ -384,10 +458,11 @@ impl GcsServer {
                         }),
                     );
                 }
+                Vec::new()
             }
             MavMessage::TIMESYNC(t) => {
                 if t.tc1 == 0 {
-                    let now_ns = ap.time_us().unwrap_or(0) as i64 * 1000;
+                    let now_ns = v.time_us.unwrap_or(0) as i64 * 1000;
                     self.send(
                         Dest::Link(link),
                         MavMessage::TIMESYNC(TIMESYNC_DATA {
@@ -398,59 +473,135 @@ impl GcsServer {
                         }),
                     );
                 }
+                Vec::new()
             }
-            MavMessage::MISSION_SET_CURRENT(m) => {
-                let r = ap
-                    .commander_mut()
-                    .command(VehicleCommand::SetMissionCurrent(m.seq));
-                if let CommandOutcome::Denied(why) = r {
-                    self.say(Severity::Warning, &why);
-                }
-                self.send(Dest::All, telemetry::mission_current(ap));
-            }
-            MavMessage::HEARTBEAT(_) => {}
+            MavMessage::MISSION_SET_CURRENT(m) => pending(
+                VehicleCommand::SetMissionCurrent(m.seq),
+                Reply::MissionSetCurrent,
+            ),
+            MavMessage::HEARTBEAT(_) => Vec::new(),
             other => {
                 let notes = self.missions.handle(link, from, frame, other, now);
-                self.apply_mission_notes(notes, ap);
+                self.apply_mission_notes(notes, v)
             }
         }
     }
 
-    fn apply_mission_notes(&mut self, notes: Vec<mission::Note>, ap: &mut Autopilot) {
+    /// The vehicle's verdict on a command from [`Action::Command`]: the reply (COMMAND_ACK,
+    /// or what SET_MODE / MISSION_SET_CURRENT answer with), a STATUSTEXT saying why when it
+    /// was refused, and the log record. `v` is the vehicle after the command.
+    pub fn command_done(
+        &mut self,
+        p: PendingCommand,
+        outcome: CommandOutcome,
+        v: &VehicleView<'_>,
+    ) {
+        self.finish(p.link, p.from, p.reply, outcome, v);
+    }
+
+    /// The vehicle's answer to a PARAM_SET from [`Action::SetParam`]: the parameter's index
+    /// when it took, else why not. Always answered with PARAM_VALUE (the current value tells
+    /// a client whose value was refused that it did not take).
+    pub fn param_done(
+        &mut self,
+        p: PendingParam,
+        result: Result<usize, ParamError>,
+        v: &VehicleView<'_>,
+    ) {
+        match result {
+            Ok(i) => {
+                self.stats.params_set += 1;
+                self.params_dirty = true;
+                self.log.push(LogEvent::ParameterSet {
+                    name: p.name.clone(),
+                    value: f64::from(p.value),
+                });
+                if let Some(m) = param_value(v.params, i) {
+                    self.send(Dest::All, m);
+                }
+            }
+            Err(e) => {
+                self.say(Severity::Warning, &format!("Param set refused: {e}"));
+                if let Some(m) =
+                    ParamStore::index_of(&p.name).and_then(|i| param_value(v.params, i))
+                {
+                    self.send(Dest::Link(p.link), m);
+                }
+            }
+        }
+    }
+
+    fn finish(
+        &mut self,
+        link: LinkId,
+        from: (u8, u8),
+        reply: Reply,
+        outcome: CommandOutcome,
+        v: &VehicleView<'_>,
+    ) {
+        match reply {
+            Reply::Ack { cmd, id } => self.ack_outcome(link, from, cmd, id, Ok(outcome)),
+            Reply::SetMode { custom_mode } => {
+                let result = match outcome {
+                    CommandOutcome::Accepted => "ACCEPTED",
+                    CommandOutcome::Denied(why)
+                    | CommandOutcome::TemporarilyRejected(why)
+                    | CommandOutcome::Failed(why) => {
+                        self.say(Severity::Warning, &why);
+                        "DENIED"
+                    }
+                };
+                let name = format!("SET_MODE {custom_mode:#x}");
+                self.log_command(link, from, SET_MODE_DATA::ID as u16, name, result);
+                self.send(Dest::All, telemetry::heartbeat(v));
+            }
+            Reply::MissionSetCurrent => {
+                if let CommandOutcome::Denied(why) = outcome {
+                    self.say(Severity::Warning, &why);
+                }
+                self.send(Dest::All, telemetry::mission_current(v));
+            }
+        }
+    }
+
+    fn apply_mission_notes(
+        &mut self,
+        notes: Vec<mission::Note>,
+        v: &VehicleView<'_>,
+    ) -> Vec<Action> {
+        let mut actions = Vec::new();
         for n in notes {
             match n {
                 mission::Note::Send(link, m) => self.send(Dest::Link(link), m),
                 mission::Note::Accepted(kind) => {
                     self.stats.uploads_accepted += 1;
                     self.plan_dirty = true;
-                    if kind == MissionType::Mission {
-                        let items = self.missions.plan().mission.clone();
-                        ap.commander_mut().set_mission(items);
-                    }
-                    if kind == MissionType::Fence {
-                        let items = self.missions.plan().fence.clone();
-                        ap.commander_mut().set_fence(items);
-                    }
+                    actions.push(Action::PlanChanged(kind));
                     let count = self.missions.plan().count(kind);
                     self.say(Severity::Info, &format!("{kind} of {count} items accepted"));
+                    let waypoints_ned_m = match (kind, v.local, v.home) {
+                        (MissionType::Mission, Some(local), Some(home)) => self
+                            .missions
+                            .plan()
+                            .mission
+                            .iter()
+                            .enumerate()
+                            .filter_map(|(i, it)| {
+                                let p = mission_ned(local, home, &it.position()?);
+                                Some((i as u32, p))
+                            })
+                            .collect(),
+                        _ => Vec::new(),
+                    };
                     self.log.push(LogEvent::PlanUploaded {
                         mission_type: kind.to_string(),
                         items: count as u32,
-                        waypoints_ned_m: if kind == MissionType::Mission {
-                            ap.commander().mission_waypoints_ned()
-                        } else {
-                            Vec::new()
-                        },
+                        waypoints_ned_m,
                     });
                 }
                 mission::Note::Cleared(kinds) => {
                     self.plan_dirty = true;
-                    if kinds.contains(&MissionType::Mission) {
-                        ap.commander_mut().set_mission(Vec::new());
-                    }
-                    if kinds.contains(&MissionType::Fence) {
-                        ap.commander_mut().set_fence(Vec::new());
-                    }
+                    actions.extend(kinds.into_iter().map(Action::PlanChanged));
                 }
                 mission::Note::Rejected(text) => {
                     self.stats.uploads_rejected += 1;
@@ -462,6 +613,7 @@ impl GcsServer {
                 }
             }
         }
+        actions
     }
 
     /// A frame the dialect could not decode: an unknown command gets COMMAND_ACK UNSUPPORTED,
@@ -472,8 +624,8 @@ impl GcsServer {
         frame: &Frame<'_>,
         from: (u8, u8),
         now: Duration,
-        ap: &mut Autopilot,
-    ) {
+        v: &VehicleView<'_>,
+    ) -> Vec<Action> {
         self.stats.undecodable += 1;
         match frame.message_id {
             COMMAND_LONG_DATA::ID | COMMAND_INT_DATA::ID => {
@@ -484,17 +636,18 @@ impl GcsServer {
                 let (ts, tc) = (p[30], p[31]);
                 if !for_us(ts, tc) {
                     self.stats.not_for_us += 1;
-                    return;
+                    return Vec::new();
                 }
                 self.stats.commands += 1;
                 self.stats.commands_unsupported += 1;
                 self.ack_raw(link, from, command, MavResult::MAV_RESULT_UNSUPPORTED);
                 let name = format!("MAV_CMD {command}");
                 self.log_command(link, from, command, name, "UNSUPPORTED");
+                Vec::new()
             }
             _ => {
                 let notes = self.missions.handle_raw(link, from, frame, now);
-                self.apply_mission_notes(notes, ap);
+                self.apply_mission_notes(notes, v)
             }
         }
     }
@@ -523,184 +676,16 @@ impl GcsServer {
         );
     }
 
-    /// COMMAND_LONG / COMMAND_INT. `int` carries COMMAND_INT's x, y (degE7 in global frames)
-    /// and frame.
-    fn command(
+    /// COMMAND_ACK with the result, what the command asked to be sent after it, a STATUSTEXT
+    /// saying why it was refused, and the log record.
+    fn ack_outcome(
         &mut self,
         link: LinkId,
         from: (u8, u8),
+        cmd: MavCmd,
         id: u16,
-        p: [f32; 7],
-        int: Option<(i32, i32, MavFrame)>,
-        ap: &mut Autopilot,
+        outcome: Result<CommandOutcome, MavResult>,
     ) {
-        use MavCmd::*;
-        self.stats.commands += 1;
-        let Some(cmd) = num_traits::FromPrimitive::from_u16(id) else {
-            self.ack_raw(link, from, id, MavResult::MAV_RESULT_UNSUPPORTED);
-            return;
-        };
-        let cmd: MavCmd = cmd;
-        let f = |i: usize| -> Option<f64> {
-            let v = f64::from(p[i]);
-            v.is_finite().then_some(v)
-        };
-        let vehicle = |c: VehicleCommand, ap: &mut Autopilot| ap.commander_mut().command(c);
-        let outcome: Result<CommandOutcome, MavResult> = match cmd {
-            MAV_CMD_COMPONENT_ARM_DISARM => {
-                let force = f(1).is_some_and(|v| v == FORCE_MAGIC || v == 2989.0);
-                Ok(if f(0).unwrap_or(0.0) >= 0.5 {
-                    vehicle(VehicleCommand::Arm { force }, ap)
-                } else {
-                    vehicle(VehicleCommand::Disarm { force }, ap)
-                })
-            }
-            MAV_CMD_NAV_TAKEOFF => {
-                let alt = f(6).filter(|a| *a != 0.0);
-                Ok(vehicle(VehicleCommand::Takeoff { alt_amsl_m: alt }, ap))
-            }
-            MAV_CMD_NAV_LAND => Ok(vehicle(VehicleCommand::Land, ap)),
-            MAV_CMD_NAV_RETURN_TO_LAUNCH => Ok(vehicle(VehicleCommand::Return, ap)),
-            MAV_CMD_DO_SET_MODE => {
-                let custom = f(0).unwrap_or(0.0) as u32 & 1 != 0;
-                if !custom {
-                    Ok(CommandOutcome::Denied(
-                        "Mode change denied: only PX4 custom modes are supported".into(),
-                    ))
-                } else {
-                    match FlightMode::from_main_sub(
-                        f(1).unwrap_or(0.0) as u8,
-                        f(2).unwrap_or(0.0) as u8,
-                    ) {
-                        Ok(m) => Ok(vehicle(VehicleCommand::SetMode(m), ap)),
-                        Err(why) => {
-                            Ok(CommandOutcome::Denied(format!("Mode change denied: {why}")))
-                        }
-                    }
-                }
-            }
-            MAV_CMD_MISSION_START => {
-                let first = f(0).filter(|v| *v > 0.0).map(|v| v as u16);
-                Ok(vehicle(VehicleCommand::MissionStart { first }, ap))
-            }
-            MAV_CMD_DO_SET_MISSION_CURRENT => {
-                let seq = f(0).unwrap_or(-1.0);
-                if seq < 0.0 {
-                    Ok(CommandOutcome::Accepted)
-                } else {
-                    Ok(vehicle(VehicleCommand::SetMissionCurrent(seq as u16), ap))
-                }
-            }
-            MAV_CMD_DO_REPOSITION => {
-                let lat_lon = match int {
-                    Some((x, y, _)) if x != 0 || y != 0 => Some((e7_to_deg(x), e7_to_deg(y))),
-                    Some(_) => None,
-                    None => f(4).zip(f(5)).filter(|(a, b)| *a != 0.0 || *b != 0.0),
-                };
-                Ok(vehicle(
-                    VehicleCommand::Reposition {
-                        lat_lon,
-                        alt_amsl_m: f(6),
-                        yaw_rad: f(3),
-                    },
-                    ap,
-                ))
-            }
-            MAV_CMD_DO_CHANGE_SPEED => {
-                let v = f(1).unwrap_or(-1.0);
-                if v == -1.0 {
-                    Ok(CommandOutcome::Accepted)
-                } else if v == -2.0 {
-                    Ok(vehicle(VehicleCommand::ChangeSpeed(None), ap))
-                } else {
-                    Ok(vehicle(VehicleCommand::ChangeSpeed(Some(v)), ap))
-                }
-            }
-            MAV_CMD_DO_SET_HOME => {
-                if f(0).unwrap_or(0.0) >= 0.5 {
-                    Ok(vehicle(VehicleCommand::SetHome(None), ap))
-                } else {
-                    let (lat, lon) = match int {
-                        Some((x, y, _)) => (Some(e7_to_deg(x)), Some(e7_to_deg(y))),
-                        None => (f(4), f(5)),
-                    };
-                    match (lat, lon, f(6)) {
-                        (Some(lat), Some(lon), Some(alt))
-                            if (-90.0..=90.0).contains(&lat) && (-180.0..=180.0).contains(&lon) =>
-                        {
-                            Ok(vehicle(
-                                VehicleCommand::SetHome(Some(Geodetic {
-                                    lat_deg: lat,
-                                    lon_deg: lon,
-                                    alt_amsl_m: alt,
-                                })),
-                                ap,
-                            ))
-                        }
-                        _ => Ok(CommandOutcome::Denied(
-                            "Set home denied: latitude/longitude/altitude missing or out of range"
-                                .into(),
-                        )),
-                    }
-                }
-            }
-            MAV_CMD_REQUEST_MESSAGE => {
-                let id = f(0).unwrap_or(-1.0);
-                if id < 0.0 {
-                    Err(MavResult::MAV_RESULT_DENIED)
-                } else {
-                    self.request_message(link, id as u32, ap)
-                }
-            }
-            MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
-                self.request_message(link, AUTOPILOT_VERSION_DATA::ID, ap)
-            }
-            MAV_CMD_GET_HOME_POSITION => self.request_message(link, HOME_POSITION_DATA::ID, ap),
-            MAV_CMD_REQUEST_PROTOCOL_VERSION => {
-                self.request_message(link, PROTOCOL_VERSION_DATA::ID, ap)
-            }
-            MAV_CMD_SET_MESSAGE_INTERVAL => {
-                let id = f(0).unwrap_or(-1.0);
-                let us = f(1).unwrap_or(0.0);
-                if id < 0.0
-                    || telemetry::build(id as u32, ap, 0).is_none()
-                        && telemetry::default_interval(id as u32).is_none()
-                {
-                    Err(MavResult::MAV_RESULT_UNSUPPORTED)
-                } else {
-                    let id = id as u32;
-                    let interval = if us < 0.0 {
-                        None
-                    } else if us == 0.0 {
-                        telemetry::default_interval(id)
-                    } else {
-                        Some(Duration::from_micros(us as u64))
-                    };
-                    if let Some(l) = self.links.get_mut(link) {
-                        l.intervals.insert(id, interval);
-                        l.last_sent.remove(&id);
-                    }
-                    Ok(CommandOutcome::Accepted)
-                }
-            }
-            MAV_CMD_GET_MESSAGE_INTERVAL => {
-                let id = f(0).unwrap_or(0.0) as u32;
-                let interval = self
-                    .links
-                    .get(link)
-                    .and_then(|l| l.intervals.get(&id).copied())
-                    .unwrap_or_else(|| telemetry::default_interval(id));
-                self.after_ack.push((
-                    Dest::Link(link),
-                    MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA {
-                        interval_us: interval.map_or(-1, |d| d.as_micros() as i32),
-                        message_id: id as u16,
-                    }),
-                ));
-                Ok(CommandOutcome::Accepted)
-            }
-            _ => Err(MavResult::MAV_RESULT_UNSUPPORTED),
-        };
         let (result, why) = match outcome {
             Ok(CommandOutcome::Accepted) => (MavResult::MAV_RESULT_ACCEPTED, None),
             Ok(CommandOutcome::Denied(w)) => (MavResult::MAV_RESULT_DENIED, Some(w)),
@@ -723,19 +708,213 @@ impl GcsServer {
         self.log_command(link, from, id, format!("{cmd:?}"), result_name(result));
     }
 
+    /// COMMAND_LONG / COMMAND_INT. `int` carries COMMAND_INT's x, y (degE7 in global frames)
+    /// and frame. A command for the vehicle is returned as an action (ACKed once applied);
+    /// the others are answered here.
+    fn command(
+        &mut self,
+        link: LinkId,
+        from: (u8, u8),
+        id: u16,
+        p: [f32; 7],
+        int: Option<(i32, i32, MavFrame)>,
+        v: &VehicleView<'_>,
+    ) -> Vec<Action> {
+        self.stats.commands += 1;
+        let Some(cmd) = num_traits::FromPrimitive::from_u16(id) else {
+            self.ack_raw(link, from, id, MavResult::MAV_RESULT_UNSUPPORTED);
+            return Vec::new();
+        };
+        let cmd: MavCmd = cmd;
+        match self.decode_command(link, cmd, p, int, v) {
+            Ok(command) => vec![Action::Command(PendingCommand {
+                command,
+                link,
+                from,
+                reply: Reply::Ack { cmd, id },
+            })],
+            Err(outcome) => {
+                self.ack_outcome(link, from, cmd, id, outcome);
+                Vec::new()
+            }
+        }
+    }
+
+    /// The vehicle command a COMMAND_LONG/INT asks for, or (`Err`) the answer to one the
+    /// server handles itself or refuses.
+    fn decode_command(
+        &mut self,
+        link: LinkId,
+        cmd: MavCmd,
+        p: [f32; 7],
+        int: Option<(i32, i32, MavFrame)>,
+        v: &VehicleView<'_>,
+    ) -> Result<VehicleCommand, Result<CommandOutcome, MavResult>> {
+        use MavCmd::*;
+        let f = |i: usize| -> Option<f64> {
+            let v = f64::from(p[i]);
+            v.is_finite().then_some(v)
+        };
+        let done = |o: CommandOutcome| Err(Ok(o));
+        match cmd {
+            MAV_CMD_COMPONENT_ARM_DISARM => {
+                let force = f(1).is_some_and(|v| v == FORCE_MAGIC || v == 2989.0);
+                Ok(if f(0).unwrap_or(0.0) >= 0.5 {
+                    VehicleCommand::Arm { force }
+                } else {
+                    VehicleCommand::Disarm { force }
+                })
+            }
+            MAV_CMD_NAV_TAKEOFF => {
+                let alt = f(6).filter(|a| *a != 0.0);
+                Ok(VehicleCommand::Takeoff { alt_amsl_m: alt })
+            }
+            MAV_CMD_NAV_LAND => Ok(VehicleCommand::Land),
+            MAV_CMD_NAV_RETURN_TO_LAUNCH => Ok(VehicleCommand::Return),
+            MAV_CMD_DO_SET_MODE => {
+                let custom = f(0).unwrap_or(0.0) as u32 & 1 != 0;
+                if !custom {
+                    return done(CommandOutcome::Denied(
+                        "Mode change denied: only PX4 custom modes are supported".into(),
+                    ));
+                }
+                match FlightMode::from_main_sub(
+                    f(1).unwrap_or(0.0) as u8,
+                    f(2).unwrap_or(0.0) as u8,
+                ) {
+                    Ok(m) => Ok(VehicleCommand::SetMode(m)),
+                    Err(why) => done(CommandOutcome::Denied(format!("Mode change denied: {why}"))),
+                }
+            }
+            MAV_CMD_MISSION_START => {
+                let first = f(0).filter(|v| *v > 0.0).map(|v| v as u16);
+                Ok(VehicleCommand::MissionStart { first })
+            }
+            MAV_CMD_DO_SET_MISSION_CURRENT => {
+                let seq = f(0).unwrap_or(-1.0);
+                if seq < 0.0 {
+                    done(CommandOutcome::Accepted)
+                } else {
+                    Ok(VehicleCommand::SetMissionCurrent(seq as u16))
+                }
+            }
+            MAV_CMD_DO_REPOSITION => {
+                let lat_lon = match int {
+                    Some((x, y, _)) if x != 0 || y != 0 => Some((e7_to_deg(x), e7_to_deg(y))),
+                    Some(_) => None,
+                    None => f(4).zip(f(5)).filter(|(a, b)| *a != 0.0 || *b != 0.0),
+                };
+                Ok(VehicleCommand::Reposition {
+                    lat_lon,
+                    alt_amsl_m: f(6),
+                    yaw_rad: f(3),
+                })
+            }
+            MAV_CMD_DO_CHANGE_SPEED => {
+                let v = f(1).unwrap_or(-1.0);
+                if v == -1.0 {
+                    done(CommandOutcome::Accepted)
+                } else if v == -2.0 {
+                    Ok(VehicleCommand::ChangeSpeed(None))
+                } else {
+                    Ok(VehicleCommand::ChangeSpeed(Some(v)))
+                }
+            }
+            MAV_CMD_DO_SET_HOME => {
+                if f(0).unwrap_or(0.0) >= 0.5 {
+                    return Ok(VehicleCommand::SetHome(None));
+                }
+                let (lat, lon) = match int {
+                    Some((x, y, _)) => (Some(e7_to_deg(x)), Some(e7_to_deg(y))),
+                    None => (f(4), f(5)),
+                };
+                match (lat, lon, f(6)) {
+                    (Some(lat), Some(lon), Some(alt))
+                        if (-90.0..=90.0).contains(&lat) && (-180.0..=180.0).contains(&lon) =>
+                    {
+                        Ok(VehicleCommand::SetHome(Some(Geodetic {
+                            lat_deg: lat,
+                            lon_deg: lon,
+                            alt_amsl_m: alt,
+                        })))
+                    }
+                    _ => done(CommandOutcome::Denied(
+                        "Set home denied: latitude/longitude/altitude missing or out of range"
+                            .into(),
+                    )),
+                }
+            }
+            MAV_CMD_REQUEST_MESSAGE => {
+                let id = f(0).unwrap_or(-1.0);
+                if id < 0.0 {
+                    Err(Err(MavResult::MAV_RESULT_DENIED))
+                } else {
+                    Err(self.request_message(link, id as u32, v))
+                }
+            }
+            MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
+                Err(self.request_message(link, AUTOPILOT_VERSION_DATA::ID, v))
+            }
+            MAV_CMD_GET_HOME_POSITION => Err(self.request_message(link, HOME_POSITION_DATA::ID, v)),
+            MAV_CMD_REQUEST_PROTOCOL_VERSION => {
+                Err(self.request_message(link, PROTOCOL_VERSION_DATA::ID, v))
+            }
+            MAV_CMD_SET_MESSAGE_INTERVAL => {
+                let id = f(0).unwrap_or(-1.0);
+                let us = f(1).unwrap_or(0.0);
+                if id < 0.0
+                    || telemetry::build(id as u32, v, 0).is_none()
+                        && telemetry::default_interval(id as u32).is_none()
+                {
+                    return Err(Err(MavResult::MAV_RESULT_UNSUPPORTED));
+                }
+                let id = id as u32;
+                let interval = if us < 0.0 {
+                    None
+                } else if us == 0.0 {
+                    telemetry::default_interval(id)
+                } else {
+                    Some(Duration::from_micros(us as u64))
+                };
+                if let Some(l) = self.links.get_mut(link) {
+                    l.intervals.insert(id, interval);
+                    l.last_sent.remove(&id);
+                }
+                done(CommandOutcome::Accepted)
+            }
+            MAV_CMD_GET_MESSAGE_INTERVAL => {
+                let id = f(0).unwrap_or(0.0) as u32;
+                let interval = self
+                    .links
+                    .get(link)
+                    .and_then(|l| l.intervals.get(&id).copied())
+                    .unwrap_or_else(|| telemetry::default_interval(id));
+                self.after_ack.push((
+                    Dest::Link(link),
+                    MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA {
+                        interval_us: interval.map_or(-1, |d| d.as_micros() as i32),
+                        message_id: id as u16,
+                    }),
+                ));
+                done(CommandOutcome::Accepted)
+            }
+            _ => Err(Err(MavResult::MAV_RESULT_UNSUPPORTED)),
+        }
+    }
+
     /// REQUEST_MESSAGE and its legacy forms: send the message now on this link.
     fn request_message(
         &mut self,
         link: LinkId,
         id: u32,
-        ap: &Autopilot,
+        v: &VehicleView<'_>,
     ) -> Result<CommandOutcome, MavResult> {
-        if id == HOME_POSITION_DATA::ID && ap.commander().home().is_none() {
+        if id == HOME_POSITION_DATA::ID && v.home.is_none() {
             return Ok(CommandOutcome::TemporarilyRejected(
                 "No home position yet (waiting for a valid position)".into(),
             ));
         }
-        match telemetry::build(id, ap, 0) {
+        match telemetry::build(id, v, 0) {
             Some(m) => {
                 self.after_ack.push((Dest::Link(link), m));
                 Ok(CommandOutcome::Accepted)
@@ -796,9 +975,8 @@ fn param_name(id: &link::mavlink::types::CharArray<16>) -> &str {
     std::str::from_utf8(&bytes[..end]).unwrap_or("")
 }
 
-fn param_value(ap: &Autopilot, index: usize) -> Option<MavMessage> {
-    let store = ap.param_store();
-    let def = crate::commander::ParamStore::def(index)?;
+fn param_value(store: &ParamStore, index: usize) -> Option<MavMessage> {
+    let def = ParamStore::def(index)?;
     Some(MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
         param_value: store.value(index)?,
         param_count: store.len() as u16,
@@ -807,3 +985,6 @@ fn param_value(ap: &Autopilot, index: usize) -> Option<MavMessage> {
         param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
     }))
 }
+
+#[cfg(test)]
+mod tests;

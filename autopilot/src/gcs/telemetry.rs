@@ -11,8 +11,8 @@ use link::common::*;
 use link::geo::{deg_to_e7, m_to_mm, mps_to_cmps_i16};
 use link::MavMessage;
 
-use crate::commander::{FlightMode, LandedState, MissionProgress, Severity};
-use crate::core::Autopilot;
+use super::VehicleView;
+use crate::vehicle::{FlightMode, LandedState, MissionProgress, Severity};
 
 /// Default stream intervals, by message id.
 pub const DEFAULT_STREAMS: &[(u32, u64)] = &[
@@ -42,26 +42,20 @@ pub fn default_interval(id: u32) -> Option<Duration> {
         .map(|(_, ms)| Duration::from_millis(*ms))
 }
 
-pub fn heartbeat(ap: &Autopilot) -> MavMessage {
-    let c = ap.commander();
+pub fn heartbeat(v: &VehicleView<'_>) -> MavMessage {
     let mut base_mode = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         | MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED
         | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED
         | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED;
-    if c.armed() {
+    if v.armed {
         base_mode |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
     }
-    let mode = if ap.scenario_name().is_some() {
-        FlightMode::Hold
-    } else {
-        c.mode()
-    };
     MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-        custom_mode: mode.custom_mode(),
+        custom_mode: v.mode.custom_mode(),
         mavtype: MavType::MAV_TYPE_QUADROTOR,
         autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
         base_mode,
-        system_status: if ap.armed() {
+        system_status: if v.armed {
             MavState::MAV_STATE_ACTIVE
         } else {
             MavState::MAV_STATE_STANDBY
@@ -70,7 +64,7 @@ pub fn heartbeat(ap: &Autopilot) -> MavMessage {
     })
 }
 
-fn sensors_bits(ap: &Autopilot) -> (MavSysStatusSensor, MavSysStatusSensor) {
+fn sensors_bits(v: &VehicleView<'_>) -> (MavSysStatusSensor, MavSysStatusSensor) {
     use MavSysStatusSensor as S;
     let present = S::MAV_SYS_STATUS_SENSOR_3D_GYRO
         | S::MAV_SYS_STATUS_SENSOR_3D_ACCEL
@@ -93,42 +87,26 @@ fn sensors_bits(ap: &Autopilot) -> (MavSysStatusSensor, MavSysStatusSensor) {
         | S::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
         | S::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
         | S::MAV_SYS_STATUS_SENSOR_BATTERY;
-    let fresh = ap.nav().is_some();
-    match ap.estimator() {
-        Some(est) => {
-            let h = est.health();
-            let mut set = |ok: bool, bit: S| {
-                if ok {
-                    health |= bit;
-                }
-            };
-            set(
-                h.imu,
-                S::MAV_SYS_STATUS_SENSOR_3D_GYRO | S::MAV_SYS_STATUS_SENSOR_3D_ACCEL,
-            );
-            set(h.mag, S::MAV_SYS_STATUS_SENSOR_3D_MAG);
-            set(h.baro, S::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE);
-            set(h.gps, S::MAV_SYS_STATUS_SENSOR_GPS);
-            set(h.valid, S::MAV_SYS_STATUS_AHRS);
+    let h = &v.health;
+    let mut set = |ok: bool, bit: S| {
+        if ok {
+            health |= bit;
         }
-        None if fresh => {
-            health |= S::MAV_SYS_STATUS_SENSOR_3D_GYRO
-                | S::MAV_SYS_STATUS_SENSOR_3D_ACCEL
-                | S::MAV_SYS_STATUS_SENSOR_3D_MAG
-                | S::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-                | S::MAV_SYS_STATUS_SENSOR_GPS
-                | S::MAV_SYS_STATUS_AHRS;
-        }
-        None => {}
-    }
-    if ap.prearm_failure_now().is_none() {
-        health |= S::MAV_SYS_STATUS_PREARM_CHECK;
-    }
+    };
+    set(
+        h.imu,
+        S::MAV_SYS_STATUS_SENSOR_3D_GYRO | S::MAV_SYS_STATUS_SENSOR_3D_ACCEL,
+    );
+    set(h.mag, S::MAV_SYS_STATUS_SENSOR_3D_MAG);
+    set(h.baro, S::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE);
+    set(h.gps, S::MAV_SYS_STATUS_SENSOR_GPS);
+    set(h.attitude, S::MAV_SYS_STATUS_AHRS);
+    set(v.ready_to_arm, S::MAV_SYS_STATUS_PREARM_CHECK);
     (present, health)
 }
 
-pub fn sys_status(ap: &Autopilot) -> MavMessage {
-    let (present, health) = sensors_bits(ap);
+pub fn sys_status(v: &VehicleView<'_>) -> MavMessage {
+    let (present, health) = sensors_bits(v);
     MavMessage::SYS_STATUS(SYS_STATUS_DATA {
         onboard_control_sensors_present: present,
         onboard_control_sensors_enabled: present,
@@ -141,8 +119,8 @@ pub fn sys_status(ap: &Autopilot) -> MavMessage {
     })
 }
 
-pub fn extended_sys_state(ap: &Autopilot) -> MavMessage {
-    let landed = match ap.commander().landed_state() {
+pub fn extended_sys_state(v: &VehicleView<'_>) -> MavMessage {
+    let landed = match v.landed_state {
         LandedState::OnGround => MavLandedState::MAV_LANDED_STATE_ON_GROUND,
         LandedState::TakingOff => MavLandedState::MAV_LANDED_STATE_TAKEOFF,
         LandedState::InAir => MavLandedState::MAV_LANDED_STATE_IN_AIR,
@@ -155,19 +133,19 @@ pub fn extended_sys_state(ap: &Autopilot) -> MavMessage {
 }
 
 /// The message for a stream id, if there is something to say.
-pub fn build(id: u32, ap: &Autopilot, unix_us: u64) -> Option<MavMessage> {
-    let t_ms = ap.time_us().map_or(0, |t| (t / 1000) as u32);
-    let nav = ap.nav();
-    let local = ap.local_frame();
+pub fn build(id: u32, v: &VehicleView<'_>, unix_us: u64) -> Option<MavMessage> {
+    let t_ms = v.time_us.map_or(0, |t| (t / 1000) as u32);
+    let nav = v.nav;
+    let local = v.local;
     Some(match id {
-        HEARTBEAT_DATA::ID => heartbeat(ap),
-        SYS_STATUS_DATA::ID => sys_status(ap),
-        EXTENDED_SYS_STATE_DATA::ID => extended_sys_state(ap),
+        HEARTBEAT_DATA::ID => heartbeat(v),
+        SYS_STATUS_DATA::ID => sys_status(v),
+        EXTENDED_SYS_STATE_DATA::ID => extended_sys_state(v),
         GLOBAL_POSITION_INT_DATA::ID => {
             let (n, l) = (nav?, local?);
             let g = l.to_geodetic(&n.pos_ned_m);
-            let home_z = ap.commander().home().map_or(0.0, |h| h.ned.z);
-            let v = n.vel_ned_mps;
+            let home_z = v.home.map_or(0.0, |h| h.ned.z);
+            let vel = n.vel_ned_mps;
             let (_, _, yaw) = n.attitude.euler_angles();
             MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
                 time_boot_ms: t_ms,
@@ -175,9 +153,9 @@ pub fn build(id: u32, ap: &Autopilot, unix_us: u64) -> Option<MavMessage> {
                 lon: deg_to_e7(g.lon_deg),
                 alt: m_to_mm(g.alt_amsl_m),
                 relative_alt: m_to_mm(home_z - n.pos_ned_m.z),
-                vx: mps_to_cmps_i16(v.x),
-                vy: mps_to_cmps_i16(v.y),
-                vz: mps_to_cmps_i16(v.z),
+                vx: mps_to_cmps_i16(vel.x),
+                vy: mps_to_cmps_i16(vel.y),
+                vz: mps_to_cmps_i16(vel.z),
                 hdg: (yaw.to_degrees().rem_euclid(360.0) * 100.0).round() as u16,
             })
         }
@@ -222,9 +200,9 @@ pub fn build(id: u32, ap: &Autopilot, unix_us: u64) -> Option<MavMessage> {
             })
         }
         GPS_RAW_INT_DATA::ID => {
-            let g = ap.last_gps()?;
-            let v = g.vel_ned_mps;
-            let speed = (v.x * v.x + v.y * v.y).sqrt();
+            let g = v.gps?;
+            let vel = g.vel_ned_mps;
+            let speed = (vel.x * vel.x + vel.y * vel.y).sqrt();
             MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
                 time_usec: g.time_us,
                 lat: deg_to_e7(g.position.lat_deg),
@@ -233,7 +211,7 @@ pub fn build(id: u32, ap: &Autopilot, unix_us: u64) -> Option<MavMessage> {
                 eph: (g.eph_m * 100.0).clamp(0.0, 65534.0) as u16,
                 epv: (g.epv_m * 100.0).clamp(0.0, 65534.0) as u16,
                 vel: (speed * 100.0).clamp(0.0, 65534.0) as u16,
-                cog: (v.y.atan2(v.x).to_degrees().rem_euclid(360.0) * 100.0) as u16,
+                cog: (vel.y.atan2(vel.x).to_degrees().rem_euclid(360.0) * 100.0) as u16,
                 fix_type: if g.fix_type >= 3 {
                     GpsFixType::GPS_FIX_TYPE_3D_FIX
                 } else {
@@ -243,7 +221,7 @@ pub fn build(id: u32, ap: &Autopilot, unix_us: u64) -> Option<MavMessage> {
                 ..Default::default()
             })
         }
-        HOME_POSITION_DATA::ID => home_position(ap)?,
+        HOME_POSITION_DATA::ID => home_position(v)?,
         BATTERY_STATUS_DATA::ID => {
             let mut voltages = [u16::MAX; 10];
             voltages[0] = 16_200;
@@ -261,23 +239,23 @@ pub fn build(id: u32, ap: &Autopilot, unix_us: u64) -> Option<MavMessage> {
         }
         VFR_HUD_DATA::ID => {
             let n = nav?;
-            let v = n.vel_ned_mps;
+            let vel = n.vel_ned_mps;
             let (_, _, yaw) = n.attitude.euler_angles();
             let alt = local.map_or(0.0, |l| l.to_geodetic(&n.pos_ned_m).alt_amsl_m);
-            let speed = (v.x * v.x + v.y * v.y).sqrt() as f32;
+            let speed = (vel.x * vel.x + vel.y * vel.y).sqrt() as f32;
             MavMessage::VFR_HUD(VFR_HUD_DATA {
                 airspeed: speed,
                 groundspeed: speed,
                 alt: alt as f32,
-                climb: -v.z as f32,
+                climb: -vel.z as f32,
                 heading: yaw.to_degrees().rem_euclid(360.0) as i16,
-                throttle: (ap.throttle_fraction() * 100.0).round() as u16,
+                throttle: (v.throttle * 100.0).round() as u16,
             })
         }
-        MISSION_CURRENT_DATA::ID => mission_current(ap),
+        MISSION_CURRENT_DATA::ID => mission_current(v),
         NAV_CONTROLLER_OUTPUT_DATA::ID => {
             // Seed 1's dZ as xtrack_error (PX4 sign: positive right of the track, i.e. -dZ).
-            let x = ap.commander().cross_track()?;
+            let x = v.cross_track?;
             MavMessage::NAV_CONTROLLER_OUTPUT(NAV_CONTROLLER_OUTPUT_DATA {
                 xtrack_error: -x.dz_m as f32,
                 wp_dist: x.wp_distance_m.round().clamp(0.0, 65535.0) as u16,
@@ -299,8 +277,8 @@ pub fn build(id: u32, ap: &Autopilot, unix_us: u64) -> Option<MavMessage> {
     })
 }
 
-pub fn home_position(ap: &Autopilot) -> Option<MavMessage> {
-    let h = ap.commander().home()?;
+pub fn home_position(v: &VehicleView<'_>) -> Option<MavMessage> {
+    let h = v.home?;
     Some(MavMessage::HOME_POSITION(HOME_POSITION_DATA {
         latitude: deg_to_e7(h.geo.lat_deg),
         longitude: deg_to_e7(h.geo.lon_deg),
@@ -312,12 +290,12 @@ pub fn home_position(ap: &Autopilot) -> Option<MavMessage> {
         approach_x: 0.0,
         approach_y: 0.0,
         approach_z: 0.0,
-        time_usec: ap.time_us().unwrap_or(0),
+        time_usec: v.time_us.unwrap_or(0),
     }))
 }
 
-pub fn mission_current(ap: &Autopilot) -> MavMessage {
-    let (seq, total, progress) = ap.commander().mission_status();
+pub fn mission_current(v: &VehicleView<'_>) -> MavMessage {
+    let (seq, total, progress) = v.mission;
     let state = match progress {
         MissionProgress::NoMission => MissionState::MISSION_STATE_NO_MISSION,
         MissionProgress::NotStarted => MissionState::MISSION_STATE_NOT_STARTED,
@@ -335,7 +313,7 @@ pub fn mission_current(ap: &Autopilot) -> MavMessage {
         seq,
         total,
         mission_state: state,
-        mission_mode: u8::from(ap.commander().mode() == FlightMode::Mission),
+        mission_mode: u8::from(v.mode == FlightMode::Mission),
         ..Default::default()
     })
 }
@@ -388,17 +366,11 @@ pub fn statustext(sev: Severity, text: &str) -> MavMessage {
 
 /// A text of any length as STATUSTEXT chunks (MAVLink 2): one message with id 0 when it fits
 /// in 50 bytes, else chunks of at most 50 bytes (cut at character boundaries) sharing a
-/// non-zero id, numbered by chunk_seq; the last chunk is shorter than 50 bytes (an empty one
+/// non-zero `id`, numbered by chunk_seq; the last chunk is shorter than 50 bytes (an empty one
 /// ends a text whose length is a multiple of 50), as MAVSDK, MAVProxy and QGC reassemble.
-pub fn statustext_chunks(sev: Severity, text: &str) -> Vec<MavMessage> {
-    use std::sync::atomic::{AtomicU16, Ordering};
-    static NEXT_ID: AtomicU16 = AtomicU16::new(1);
+pub fn statustext_chunks(sev: Severity, text: &str, id: u16) -> Vec<MavMessage> {
     if text.len() <= 50 {
         return vec![statustext(sev, text)];
-    }
-    let mut id = NEXT_ID.fetch_add(1, Ordering::Relaxed);
-    if id == 0 {
-        id = NEXT_ID.fetch_add(1, Ordering::Relaxed);
     }
     let mut out = Vec::new();
     let mut rest = text;

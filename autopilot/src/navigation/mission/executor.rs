@@ -13,7 +13,7 @@
 //! Pure: time, the navigation state and the mode context in, setpoints, requests and events
 //! out. Positions NED from the local origin, m.
 
-use link::geo::Geodetic;
+use link::geo::{Geodetic, LocalFrame};
 use missions::item::{AltFrame, MissionItem, MissionPosition};
 use nalgebra::Vector3;
 use serde::Serialize;
@@ -158,19 +158,22 @@ impl Default for MissionExecutor {
     }
 }
 
-/// NED position of a mission position (relative altitudes refer to home); `None` before
-/// home is set.
-pub fn mission_ned(ctx: &ModeContext<'_>, p: &MissionPosition) -> Option<Vector3<f64>> {
-    let home = ctx.home?;
+/// NED position of a mission position in `local` (relative altitudes refer to `home`).
+pub fn mission_ned(local: &LocalFrame, home: &Home, p: &MissionPosition) -> Vector3<f64> {
     let alt = match p.alt_frame {
         AltFrame::Amsl => p.alt_m,
         _ => home.geo.alt_amsl_m + p.alt_m,
     };
-    Some(ctx.local.to_ned(&Geodetic {
+    local.to_ned(&Geodetic {
         lat_deg: p.lat_deg,
         lon_deg: p.lon_deg,
         alt_amsl_m: alt,
-    }))
+    })
+}
+
+/// [`mission_ned`] with the context's frame and home; `None` before home is set.
+fn ctx_ned(ctx: &ModeContext<'_>, p: &MissionPosition) -> Option<Vector3<f64>> {
+    Some(mission_ned(ctx.local, ctx.home?, p))
 }
 
 impl MissionExecutor {
@@ -558,7 +561,7 @@ impl MissionExecutor {
                 yaw_deg,
                 ..
             } => {
-                let to = mission_ned(c, &position).unwrap_or(from);
+                let to = ctx_ned(c, &position).unwrap_or(from);
                 let d = to - from;
                 let yaw = match yaw_deg {
                     Some(y) => y.to_radians(),
@@ -589,7 +592,7 @@ impl MissionExecutor {
             NavStep::Land { lat_lon, .. } => {
                 let to = lat_lon
                     .and_then(|ll| {
-                        mission_ned(
+                        ctx_ned(
                             c,
                             &MissionPosition::relative_home(ll.lat_deg, ll.lon_deg, 0.0),
                         )
@@ -613,7 +616,7 @@ impl MissionExecutor {
         let mut legs = Vec::with_capacity(run.len());
         for w in &run {
             legs.push(Waypoint {
-                pos_ned_m: mission_ned(c, &w.position)?,
+                pos_ned_m: ctx_ned(c, &w.position)?,
                 acceptance_radius_m: w
                     .acceptance_radius_m
                     .unwrap_or(p.acceptance_radius_m)

@@ -1,0 +1,872 @@
+//! The ground-station server as a protocol machine: scripted client frames (encoded and
+//! decoded as on the wire), a fake wall clock, and a fake vehicle that applies the server's
+//! actions. Each test plays what a real client does (MAVSDK, pymavlink, MAVProxy, QGC).
+
+#![allow(deprecated)]
+
+use std::time::Duration;
+
+use link::codec::{encode, encode_raw_v2, Decoder};
+use link::common::*;
+use link::geo::{Geodetic, LocalFrame};
+use link::mavlink::{MavHeader, MavlinkVersion, MessageData};
+use link::MavMessage;
+use missions::item::MissionType;
+use nalgebra::{UnitQuaternion, Vector3};
+
+use super::*;
+use crate::commander::params::ParamStore;
+use crate::types::NavState;
+use crate::vehicle::{CommandOutcome, FlightMode, Home, LandedState, MissionProgress};
+
+const HOME: Geodetic = Geodetic {
+    lat_deg: 47.397742,
+    lon_deg: 8.545594,
+    alt_amsl_m: 488.0,
+};
+
+/// A ground station: its ids and protocol version.
+#[derive(Debug, Clone, Copy)]
+struct Client {
+    sys: u8,
+    comp: u8,
+    version: MavlinkVersion,
+}
+
+const MAVSDK: Client = Client {
+    sys: 245,
+    comp: 190,
+    version: MavlinkVersion::V2,
+};
+const PYMAVLINK: Client = Client {
+    sys: 255,
+    comp: 0,
+    version: MavlinkVersion::V1,
+};
+
+/// A queued message: decoded, or a raw payload (message id, bytes).
+type Sent = Result<MavMessage, (u32, Vec<u8>)>;
+
+/// A vehicle that takes every action and answers as told.
+struct Rig {
+    server: GcsServer,
+    now: Duration,
+    params: ParamStore,
+    nav: NavState,
+    local: LocalFrame,
+    home: Home,
+    mode: FlightMode,
+    armed: bool,
+    /// What the vehicle answers to commands (default: accepted).
+    answer: Box<dyn Fn(&VehicleCommand) -> CommandOutcome>,
+    commands: Vec<VehicleCommand>,
+    installed: Vec<MissionType>,
+}
+
+impl Rig {
+    fn new(links: usize) -> Self {
+        Self {
+            server: GcsServer::new(links),
+            now: Duration::ZERO,
+            params: ParamStore::default(),
+            nav: NavState {
+                time_us: 10_000_000,
+                pos_ned_m: Vector3::zeros(),
+                vel_ned_mps: Vector3::zeros(),
+                attitude: UnitQuaternion::identity(),
+                rates_frd_radps: Vector3::zeros(),
+            },
+            local: LocalFrame::new(HOME),
+            home: Home {
+                geo: HOME,
+                ned: Vector3::zeros(),
+            },
+            mode: FlightMode::Hold,
+            armed: false,
+            answer: Box::new(|_| CommandOutcome::Accepted),
+            commands: Vec::new(),
+            installed: Vec::new(),
+        }
+    }
+
+    fn view(&self) -> VehicleView<'_> {
+        VehicleView {
+            time_us: Some(self.nav.time_us),
+            nav: Some(&self.nav),
+            local: Some(&self.local),
+            home: Some(&self.home),
+            mode: self.mode,
+            armed: self.armed,
+            landed_state: LandedState::OnGround,
+            mission: (
+                0,
+                self.server.plan().mission.len() as u16,
+                MissionProgress::NotStarted,
+            ),
+            cross_track: None,
+            gps: None,
+            throttle: 0.0,
+            health: SensorHealth {
+                imu: true,
+                mag: true,
+                baro: true,
+                gps: true,
+                attitude: true,
+            },
+            ready_to_arm: true,
+            params: &self.params,
+        }
+    }
+
+    /// `msg` from `c` on `link`, through the wire; the actions applied as the node does.
+    fn send(&mut self, link: LinkId, c: Client, msg: &MavMessage) {
+        let mut bytes = Vec::new();
+        let h = MavHeader {
+            system_id: c.sys.into(),
+            component_id: c.comp,
+            sequence: 0,
+        };
+        encode(c.version, h, msg, &mut bytes);
+        self.deliver(link, &bytes);
+    }
+
+    fn deliver(&mut self, link: LinkId, bytes: &[u8]) {
+        let mut actions = Vec::new();
+        let mut d = Decoder::new();
+        let now = self.now;
+        // The view borrows the rig; the server is moved out meanwhile.
+        let mut server = std::mem::replace(&mut self.server, GcsServer::new(0));
+        d.decode(bytes, |f| {
+            actions.extend(server.handle(link, &f, now, &self.view()))
+        });
+        self.server = server;
+        for a in actions {
+            match a {
+                Action::Command(p) => {
+                    let outcome = (self.answer)(&p.command);
+                    if let (VehicleCommand::SetMode(m), CommandOutcome::Accepted) =
+                        (p.command, &outcome)
+                    {
+                        self.mode = m;
+                    }
+                    self.commands.push(p.command);
+                    let mut server = std::mem::replace(&mut self.server, GcsServer::new(0));
+                    server.command_done(p, outcome, &self.view());
+                    self.server = server;
+                }
+                Action::SetParam(p) => {
+                    let r = self.params.set(&p.name, p.value);
+                    let mut server = std::mem::replace(&mut self.server, GcsServer::new(0));
+                    server.param_done(p, r, &self.view());
+                    self.server = server;
+                }
+                Action::PlanChanged(kind) => self.installed.push(kind),
+            }
+        }
+    }
+
+    /// The fake clock moves on; the server's periodic work runs.
+    fn advance(&mut self, dt: Duration) {
+        self.now += dt;
+        let mut server = std::mem::replace(&mut self.server, GcsServer::new(0));
+        server.tick(self.now, 0, &self.view());
+        self.server = server;
+    }
+
+    /// What the server queued since the last call (raw payloads as (id, bytes)).
+    fn out(&mut self) -> Vec<(Dest, Sent)> {
+        self.server
+            .drain_output()
+            .map(|(d, o)| match o {
+                Outgoing::Message(m) => (d, Ok(m)),
+                Outgoing::Raw(id, p) => (d, Err((id, p))),
+            })
+            .collect()
+    }
+
+    fn messages(&mut self) -> Vec<MavMessage> {
+        self.out().into_iter().filter_map(|(_, m)| m.ok()).collect()
+    }
+
+    /// The STATUSTEXTs, chunks of one text (same non-zero id) put back together.
+    fn texts(msgs: &[MavMessage]) -> Vec<String> {
+        let mut out: Vec<(u16, String)> = Vec::new();
+        for m in msgs {
+            if let MavMessage::STATUSTEXT(t) = m {
+                let part = t.text.to_str().unwrap_or("");
+                match out.last_mut() {
+                    Some((id, text)) if t.id != 0 && *id == t.id => text.push_str(part),
+                    _ => out.push((t.id, part.to_string())),
+                }
+            }
+        }
+        out.into_iter().map(|(_, t)| t).collect()
+    }
+}
+
+fn requests(msgs: &[MavMessage]) -> Vec<u16> {
+    msgs.iter()
+        .filter_map(|m| match m {
+            MavMessage::MISSION_REQUEST_INT(r) => Some(r.seq),
+            _ => None,
+        })
+        .collect()
+}
+
+fn acks(msgs: &[MavMessage]) -> Vec<MavMissionResult> {
+    msgs.iter()
+        .filter_map(|m| match m {
+            MavMessage::MISSION_ACK(a) => Some(a.mavtype),
+            _ => None,
+        })
+        .collect()
+}
+
+fn count(n: u16, kind: MavMissionType) -> MavMessage {
+    MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+        count: n,
+        target_system: 1,
+        target_component: 1,
+        mission_type: kind,
+        opaque_id: 0,
+    })
+}
+
+/// A relative-altitude waypoint `n` metres north of home, as MAVSDK sends it.
+fn waypoint(seq: u16, n: f64) -> MavMessage {
+    let g = LocalFrame::new(HOME).to_geodetic(&Vector3::new(n, 0.0, 0.0));
+    MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA {
+        param1: 0.0,
+        param2: 1.0,
+        param3: 0.0,
+        param4: f32::NAN,
+        x: (g.lat_deg * 1e7).round() as i32,
+        y: (g.lon_deg * 1e7).round() as i32,
+        z: 10.0,
+        seq,
+        command: MavCmd::MAV_CMD_NAV_WAYPOINT,
+        target_system: 1,
+        target_component: 1,
+        frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        current: 0,
+        autocontinue: 1,
+        mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+    })
+}
+
+/// A circular exclusion zone of 5 m around a point `n` metres north of home.
+fn fence_circle(seq: u16, n: f64) -> MavMessage {
+    let g = LocalFrame::new(HOME).to_geodetic(&Vector3::new(n, 0.0, 0.0));
+    MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA {
+        param1: 5.0,
+        x: (g.lat_deg * 1e7).round() as i32,
+        y: (g.lon_deg * 1e7).round() as i32,
+        seq,
+        command: MavCmd::MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
+        target_system: 1,
+        target_component: 1,
+        frame: MavFrame::MAV_FRAME_GLOBAL_INT,
+        autocontinue: 1,
+        mission_type: MavMissionType::MAV_MISSION_TYPE_FENCE,
+        ..MISSION_ITEM_INT_DATA::default()
+    })
+}
+
+fn upload(rig: &mut Rig, link: LinkId, c: Client, norths: &[f64]) -> Vec<MavMessage> {
+    rig.send(
+        link,
+        c,
+        &count(
+            norths.len() as u16,
+            MavMissionType::MAV_MISSION_TYPE_MISSION,
+        ),
+    );
+    for (i, n) in norths.iter().enumerate() {
+        rig.send(link, c, &waypoint(i as u16, *n));
+    }
+    rig.messages()
+}
+
+#[test]
+fn an_upload_requests_every_item_in_order_acks_once_and_installs_the_plan() {
+    let mut r = Rig::new(1);
+    r.send(
+        0,
+        MAVSDK,
+        &count(3, MavMissionType::MAV_MISSION_TYPE_MISSION),
+    );
+    let m = r.messages();
+    assert_eq!(requests(&m), [0]);
+    match &m[0] {
+        MavMessage::MISSION_REQUEST_INT(q) => {
+            assert_eq!(
+                (q.target_system, q.target_component),
+                (245, 190),
+                "to the uploader"
+            );
+        }
+        other => panic!("{other:?}"),
+    }
+    r.send(0, MAVSDK, &waypoint(0, 10.0));
+    r.send(0, MAVSDK, &waypoint(1, 20.0));
+    assert_eq!(requests(&r.messages()), [1, 2]);
+    assert!(
+        r.installed.is_empty(),
+        "nothing replaced before the last item"
+    );
+    r.send(0, MAVSDK, &waypoint(2, 30.0));
+    let m = r.messages();
+    assert_eq!(acks(&m), [MavMissionResult::MAV_MISSION_ACCEPTED]);
+    assert_eq!(r.installed, [MissionType::Mission]);
+    assert_eq!(r.server.plan().mission.len(), 3);
+    assert!(r.server.take_plan_dirty());
+    assert_eq!(r.server.stats().uploads_accepted, 1);
+}
+
+#[test]
+fn a_lost_item_is_requested_again_and_a_client_that_goes_quiet_keeps_the_previous_plan() {
+    let mut r = Rig::new(1);
+    upload(&mut r, 0, MAVSDK, &[5.0, 6.0]);
+    r.installed.clear();
+    r.send(
+        0,
+        MAVSDK,
+        &count(3, MavMissionType::MAV_MISSION_TYPE_MISSION),
+    );
+    r.send(0, MAVSDK, &waypoint(0, 10.0));
+    assert_eq!(requests(&r.messages()), [0, 1]);
+    // Item 1 lost: after the item timeout (250 ms) it is requested again, and again.
+    r.advance(Duration::from_millis(100));
+    assert!(requests(&r.messages()).is_empty(), "not before the timeout");
+    r.advance(Duration::from_millis(200));
+    assert_eq!(requests(&r.messages()), [1]);
+    r.advance(Duration::from_millis(260));
+    assert_eq!(requests(&r.messages()), [1]);
+    // The client never answers: the upload is cancelled, the old plan stays.
+    let mut all = Vec::new();
+    for _ in 0..20 {
+        r.advance(Duration::from_millis(260));
+        all.extend(r.messages());
+    }
+    assert_eq!(
+        acks(&all),
+        [MavMissionResult::MAV_MISSION_OPERATION_CANCELLED]
+    );
+    assert!(
+        Rig::texts(&all).iter().any(|t| t.contains("timed out")),
+        "{:?}",
+        Rig::texts(&all)
+    );
+    assert!(r.installed.is_empty());
+    assert_eq!(r.server.plan().mission.len(), 2, "previous plan kept");
+    assert_eq!(r.server.stats().uploads_timed_out, 1);
+}
+
+#[test]
+fn duplicates_and_items_ahead_of_a_lost_one_get_the_missing_item_requested() {
+    let mut r = Rig::new(1);
+    r.send(
+        0,
+        MAVSDK,
+        &count(3, MavMissionType::MAV_MISSION_TYPE_MISSION),
+    );
+    r.send(0, MAVSDK, &waypoint(0, 10.0));
+    r.messages();
+    r.send(0, MAVSDK, &waypoint(0, 10.0));
+    assert_eq!(
+        requests(&r.messages()),
+        [1],
+        "a duplicate: ask for the next one"
+    );
+    r.send(0, MAVSDK, &waypoint(2, 30.0));
+    assert_eq!(
+        requests(&r.messages()),
+        [1],
+        "ahead of the lost one: ask for it"
+    );
+    r.send(0, MAVSDK, &waypoint(1, 20.0));
+    r.send(0, MAVSDK, &waypoint(2, 30.0));
+    assert_eq!(
+        acks(&r.messages()),
+        [MavMissionResult::MAV_MISSION_ACCEPTED]
+    );
+    // Our ACK was lost and the client sends its last item again: the same ACK again.
+    r.send(0, MAVSDK, &waypoint(2, 30.0));
+    assert_eq!(
+        acks(&r.messages()),
+        [MavMissionResult::MAV_MISSION_ACCEPTED]
+    );
+    assert_eq!(r.installed, [MissionType::Mission], "installed once");
+}
+
+#[test]
+fn two_clients_on_two_links_upload_a_mission_and_a_fence_interleaved() {
+    let mut r = Rig::new(2);
+    let qgc = Client {
+        sys: 255,
+        comp: 190,
+        version: MavlinkVersion::V2,
+    };
+    r.send(
+        0,
+        MAVSDK,
+        &count(2, MavMissionType::MAV_MISSION_TYPE_MISSION),
+    );
+    r.send(1, qgc, &count(1, MavMissionType::MAV_MISSION_TYPE_FENCE));
+    r.send(0, MAVSDK, &waypoint(0, 10.0));
+    r.send(1, qgc, &fence_circle(0, 40.0));
+    r.send(0, MAVSDK, &waypoint(1, 20.0));
+    let out = r.out();
+    let acked: Vec<(Dest, MavMissionType)> = out
+        .iter()
+        .filter_map(|(d, m)| match m {
+            Ok(MavMessage::MISSION_ACK(a)) => {
+                assert_eq!(a.mavtype, MavMissionResult::MAV_MISSION_ACCEPTED);
+                Some((*d, a.mission_type))
+            }
+            _ => None,
+        })
+        .collect();
+    assert_eq!(
+        acked,
+        [
+            (Dest::Link(1), MavMissionType::MAV_MISSION_TYPE_FENCE),
+            (Dest::Link(0), MavMissionType::MAV_MISSION_TYPE_MISSION),
+        ]
+    );
+    assert_eq!(r.installed, [MissionType::Fence, MissionType::Mission]);
+    assert_eq!(
+        (r.server.plan().mission.len(), r.server.plan().fence.len()),
+        (2, 1)
+    );
+}
+
+#[test]
+fn a_second_client_on_a_link_with_an_upload_under_way_is_denied() {
+    let mut r = Rig::new(1);
+    r.send(
+        0,
+        MAVSDK,
+        &count(2, MavMissionType::MAV_MISSION_TYPE_MISSION),
+    );
+    r.messages();
+    r.send(
+        0,
+        PYMAVLINK,
+        &count(1, MavMissionType::MAV_MISSION_TYPE_MISSION),
+    );
+    let m = r.messages();
+    assert_eq!(acks(&m), [MavMissionResult::MAV_MISSION_DENIED]);
+    assert!(
+        Rig::texts(&m)[0].contains("another upload"),
+        "{:?}",
+        Rig::texts(&m)
+    );
+    // The first upload goes on.
+    r.send(0, MAVSDK, &waypoint(0, 10.0));
+    r.send(0, MAVSDK, &waypoint(1, 20.0));
+    assert_eq!(
+        acks(&r.messages()),
+        [MavMissionResult::MAV_MISSION_ACCEPTED]
+    );
+}
+
+#[test]
+fn a_mavlink1_client_uploads_float_items_without_a_mission_type() {
+    // pymavlink starts in MAVLink 1: no extension fields, so no mission_type (= mission).
+    let mut r = Rig::new(1);
+    r.send(
+        0,
+        PYMAVLINK,
+        &count(1, MavMissionType::MAV_MISSION_TYPE_MISSION),
+    );
+    assert_eq!(requests(&r.messages()), [0]);
+    let g = LocalFrame::new(HOME).to_geodetic(&Vector3::new(10.0, 0.0, 0.0));
+    r.send(
+        0,
+        PYMAVLINK,
+        &MavMessage::MISSION_ITEM(MISSION_ITEM_DATA {
+            x: g.lat_deg as f32,
+            y: g.lon_deg as f32,
+            z: 10.0,
+            seq: 0,
+            command: MavCmd::MAV_CMD_NAV_WAYPOINT,
+            target_system: 1,
+            target_component: 0,
+            frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT,
+            autocontinue: 1,
+            ..MISSION_ITEM_DATA::default()
+        }),
+    );
+    assert_eq!(
+        acks(&r.messages()),
+        [MavMissionResult::MAV_MISSION_ACCEPTED]
+    );
+    assert_eq!(r.installed, [MissionType::Mission]);
+}
+
+#[test]
+fn a_download_answers_count_then_each_item_in_the_relative_altitude_int_frame() {
+    let mut r = Rig::new(1);
+    upload(&mut r, 0, MAVSDK, &[10.0, 20.0]);
+    r.send(
+        0,
+        MAVSDK,
+        &MavMessage::MISSION_REQUEST_LIST(MISSION_REQUEST_LIST_DATA {
+            target_system: 1,
+            target_component: 1,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+        }),
+    );
+    let m = r.messages();
+    assert!(matches!(&m[..], [MavMessage::MISSION_COUNT(c)] if c.count == 2));
+    for seq in [1, 0] {
+        r.send(
+            0,
+            MAVSDK,
+            &MavMessage::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
+                seq,
+                target_system: 1,
+                target_component: 1,
+                mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+            }),
+        );
+        match &r.messages()[..] {
+            [MavMessage::MISSION_ITEM_INT(it)] => {
+                assert_eq!(it.seq, seq);
+                assert_eq!(it.frame, MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT);
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+}
+
+#[test]
+fn clearing_the_mission_clears_it_on_the_vehicle_too() {
+    let mut r = Rig::new(1);
+    upload(&mut r, 0, MAVSDK, &[10.0]);
+    r.installed.clear();
+    r.send(
+        0,
+        MAVSDK,
+        &MavMessage::MISSION_CLEAR_ALL(MISSION_CLEAR_ALL_DATA {
+            target_system: 1,
+            target_component: 1,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+        }),
+    );
+    assert_eq!(
+        acks(&r.messages()),
+        [MavMissionResult::MAV_MISSION_ACCEPTED]
+    );
+    assert_eq!(r.installed, [MissionType::Mission]);
+    assert!(r.server.plan().mission.is_empty());
+}
+
+fn param_values(msgs: &[MavMessage]) -> Vec<(String, f32, u16, u16)> {
+    msgs.iter()
+        .filter_map(|m| match m {
+            MavMessage::PARAM_VALUE(p) => Some((
+                p.param_id.to_str().unwrap_or("").to_string(),
+                p.param_value,
+                p.param_index,
+                p.param_count,
+            )),
+            _ => None,
+        })
+        .collect()
+}
+
+fn param_set(name: &str, value: f32) -> MavMessage {
+    MavMessage::PARAM_SET(PARAM_SET_DATA {
+        param_value: value,
+        target_system: 1,
+        target_component: 1,
+        param_id: name.into(),
+        param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+    })
+}
+
+#[test]
+fn the_parameter_list_has_stable_indices_and_reads_by_name_and_by_index() {
+    let mut r = Rig::new(1);
+    r.send(
+        0,
+        MAVSDK,
+        &MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA {
+            target_system: 1,
+            target_component: 0,
+        }),
+    );
+    let list = param_values(&r.messages());
+    let n = r.params.len();
+    assert_eq!(list.len(), n);
+    for (i, (_, _, index, count)) in list.iter().enumerate() {
+        assert_eq!((*index as usize, *count as usize), (i, n));
+    }
+    let (name, value, index, _) = list[3].clone();
+    r.send(
+        0,
+        PYMAVLINK,
+        &MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+            param_index: -1,
+            target_system: 1,
+            target_component: 1,
+            param_id: name.as_str().into(),
+        }),
+    );
+    assert_eq!(
+        param_values(&r.messages()),
+        [(name.clone(), value, index, n as u16)]
+    );
+    r.send(
+        0,
+        PYMAVLINK,
+        &MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+            param_index: index as i16,
+            target_system: 1,
+            target_component: 1,
+            param_id: "".into(),
+        }),
+    );
+    assert_eq!(param_values(&r.messages())[0].0, name);
+}
+
+#[test]
+fn a_parameter_set_is_answered_with_its_value_taken_or_refused() {
+    let mut r = Rig::new(2);
+    r.send(0, MAVSDK, &param_set("MPC_XY_CRUISE", 7.5));
+    let out = r.out();
+    let to_all: Vec<_> = out
+        .iter()
+        .filter(|(d, m)| *d == Dest::All && matches!(m, Ok(MavMessage::PARAM_VALUE(_))))
+        .collect();
+    assert_eq!(to_all.len(), 1, "every link hears of a change");
+    assert_eq!(r.params.get("MPC_XY_CRUISE"), 7.5);
+    assert!(r.server.take_params_dirty());
+    // Out of range: refused with a reason, the old value answered on the asking link.
+    r.send(1, PYMAVLINK, &param_set("MPC_XY_CRUISE", 500.0));
+    let out = r.out();
+    let msgs: Vec<MavMessage> = out.iter().filter_map(|(_, m)| m.clone().ok()).collect();
+    assert!(
+        Rig::texts(&msgs)[0].contains("out of range"),
+        "{:?}",
+        Rig::texts(&msgs)
+    );
+    let answered: Vec<_> = out
+        .iter()
+        .filter_map(|(d, m)| match m {
+            Ok(MavMessage::PARAM_VALUE(p)) => Some((*d, p.param_value)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(answered, [(Dest::Link(1), 7.5)]);
+    assert_eq!(r.params.get("MPC_XY_CRUISE"), 7.5);
+    assert!(!r.server.take_params_dirty());
+}
+
+fn command_long(cmd: MavCmd, p: [f32; 7], target: (u8, u8)) -> MavMessage {
+    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: p[0],
+        param2: p[1],
+        param3: p[2],
+        param4: p[3],
+        param5: p[4],
+        param6: p[5],
+        param7: p[6],
+        command: cmd,
+        target_system: target.0,
+        target_component: target.1,
+        confirmation: 0,
+    })
+}
+
+fn command_acks(msgs: &[MavMessage]) -> Vec<(MavCmd, MavResult)> {
+    msgs.iter()
+        .filter_map(|m| match m {
+            MavMessage::COMMAND_ACK(a) => Some((a.command, a.result)),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn a_command_is_acked_with_the_vehicles_verdict_and_a_refusal_says_why() {
+    let mut r = Rig::new(1);
+    r.answer = Box::new(|c| match c {
+        VehicleCommand::Arm { .. } => {
+            CommandOutcome::Denied("Arming denied: estimator not ready".into())
+        }
+        _ => CommandOutcome::Accepted,
+    });
+    let arm = command_long(
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        (1, 1),
+    );
+    r.send(0, MAVSDK, &arm);
+    let m = r.messages();
+    assert_eq!(
+        command_acks(&m),
+        [(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            MavResult::MAV_RESULT_DENIED
+        )]
+    );
+    assert_eq!(Rig::texts(&m), ["Arming denied: estimator not ready"]);
+    // MAVSDK resends without bumping `confirmation`: each gets its answer.
+    r.send(0, MAVSDK, &arm);
+    r.send(0, MAVSDK, &arm);
+    assert_eq!(command_acks(&r.messages()).len(), 2);
+    assert_eq!(r.commands, vec![VehicleCommand::Arm { force: false }; 3]);
+    // Force-arming (21196) reaches the vehicle as such; a takeoff's NaN altitude is unset.
+    r.send(
+        0,
+        MAVSDK,
+        &command_long(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 21196.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            (1, 1),
+        ),
+    );
+    r.send(
+        0,
+        MAVSDK,
+        &command_long(
+            MavCmd::MAV_CMD_NAV_TAKEOFF,
+            [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::NAN],
+            (1, 0),
+        ),
+    );
+    assert_eq!(
+        &r.commands[3..],
+        [
+            VehicleCommand::Arm { force: true },
+            VehicleCommand::Takeoff { alt_amsl_m: None }
+        ]
+    );
+    assert_eq!(
+        command_acks(&r.messages())[1],
+        (MavCmd::MAV_CMD_NAV_TAKEOFF, MavResult::MAV_RESULT_ACCEPTED)
+    );
+}
+
+#[test]
+fn commands_for_another_vehicle_are_ignored_and_unknown_ones_get_unsupported() {
+    let mut r = Rig::new(1);
+    r.send(
+        0,
+        MAVSDK,
+        &command_long(MavCmd::MAV_CMD_NAV_LAND, [0.0; 7], (2, 1)),
+    );
+    assert!(r.out().is_empty());
+    assert!(r.commands.is_empty());
+    assert_eq!(r.server.stats().not_for_us, 1);
+    // A command number the dialect does not know: the raw frame still gets its ACK.
+    let mut payload = vec![0u8; 33];
+    payload[28..30].copy_from_slice(&31_999u16.to_le_bytes());
+    payload[30] = 1;
+    payload[31] = 1;
+    let mut bytes = Vec::new();
+    let h = MavHeader {
+        system_id: 245,
+        component_id: 190,
+        sequence: 0,
+    };
+    encode_raw_v2(h, COMMAND_LONG_DATA::ID, &payload, &mut bytes).unwrap();
+    r.deliver(0, &bytes);
+    match &r.out()[..] {
+        [(Dest::Link(0), Err((id, p)))] => {
+            assert_eq!(*id, COMMAND_ACK_DATA::ID);
+            assert_eq!(u16::from_le_bytes([p[0], p[1]]), 31_999);
+            assert_eq!(p[2], MavResult::MAV_RESULT_UNSUPPORTED as u8);
+            assert_eq!((p[8], p[9]), (245, 190), "to the sender");
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(r.commands.is_empty());
+}
+
+#[test]
+fn a_requested_message_follows_its_ack_and_a_message_interval_changes_the_stream() {
+    let mut r = Rig::new(1);
+    r.send(
+        0,
+        MAVSDK,
+        &command_long(
+            MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            [
+                AUTOPILOT_VERSION_DATA::ID as f32,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            ],
+            (1, 1),
+        ),
+    );
+    let m = r.messages();
+    assert!(matches!(
+        &m[..],
+        [MavMessage::COMMAND_ACK(a), MavMessage::AUTOPILOT_VERSION(_)]
+            if a.result == MavResult::MAV_RESULT_ACCEPTED
+    ));
+    // ATTITUDE streams at 20 Hz by default; asked for 1 Hz, 2 s bring about 2.
+    r.send(
+        0,
+        MAVSDK,
+        &command_long(
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            [ATTITUDE_DATA::ID as f32, 1e6, 0.0, 0.0, 0.0, 0.0, 0.0],
+            (1, 1),
+        ),
+    );
+    r.messages();
+    let mut attitudes = 0;
+    for _ in 0..400 {
+        r.advance(Duration::from_millis(5));
+        attitudes += r
+            .messages()
+            .iter()
+            .filter(|m| matches!(m, MavMessage::ATTITUDE(_)))
+            .count();
+    }
+    assert!((2..=3).contains(&attitudes), "{attitudes}");
+}
+
+#[test]
+fn set_mode_has_no_ack_but_a_heartbeat_with_the_mode_in_force() {
+    let mut r = Rig::new(1);
+    r.send(
+        0,
+        MAVSDK,
+        &MavMessage::SET_MODE(SET_MODE_DATA {
+            custom_mode: FlightMode::Mission.custom_mode(),
+            target_system: 1,
+            base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        }),
+    );
+    let m = r.messages();
+    assert!(command_acks(&m).is_empty());
+    match &m[..] {
+        [MavMessage::HEARTBEAT(h)] => {
+            assert_eq!(h.custom_mode, FlightMode::Mission.custom_mode())
+        }
+        other => panic!("{other:?}"),
+    }
+    // A PX4 mode this vehicle cannot fly: refused with the reason, the heartbeat unchanged.
+    r.send(
+        0,
+        MAVSDK,
+        &MavMessage::SET_MODE(SET_MODE_DATA {
+            custom_mode: 3 << 16,
+            target_system: 1,
+            base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        }),
+    );
+    let m = r.messages();
+    assert!(Rig::texts(&m)[0].contains("POSCTL"), "{:?}", Rig::texts(&m));
+    assert!(m.iter().any(|x| matches!(x, MavMessage::HEARTBEAT(h) if h.custom_mode == FlightMode::Mission.custom_mode())));
+}
