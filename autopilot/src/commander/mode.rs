@@ -102,6 +102,34 @@ impl FlightMode {
     pub fn from_custom_mode(custom: u32) -> Result<Self, String> {
         Self::from_main_sub(((custom >> 16) & 0xff) as u8, ((custom >> 24) & 0xff) as u8)
     }
+
+    /// Decodes MAV_CMD_DO_SET_MODE's (base mode, main mode, sub-mode) as PX4's commander does.
+    /// With MAV_MODE_FLAG_CUSTOM_MODE_ENABLED in the base mode: the PX4 custom mode, where AUTO
+    /// without a sub-mode means MISSION. Without it, the base mode's flags: AUTO_ENABLED means
+    /// MISSION (what MAVProxy's numeric `mode 4` and scripts sending MAV_MODE_AUTO_ARMED ask
+    /// for), MANUAL_INPUT_ENABLED a manual mode.
+    pub fn from_px4_request(base_mode: u8, main: u8, sub: u8) -> Result<Self, String> {
+        const CUSTOM_MODE_ENABLED: u8 = 1;
+        const AUTO_ENABLED: u8 = 4;
+        const MANUAL_INPUT_ENABLED: u8 = 64;
+        if base_mode & CUSTOM_MODE_ENABLED != 0 {
+            if main == main_mode::AUTO && sub == 0 {
+                return Ok(Self::Mission);
+            }
+            Self::from_main_sub(main, sub)
+        } else if base_mode & AUTO_ENABLED != 0 {
+            Ok(Self::Mission)
+        } else if base_mode & MANUAL_INPUT_ENABLED != 0 {
+            Err(
+                "manual modes need manual control input, which this SITL vehicle has no source of"
+                    .into(),
+            )
+        } else {
+            Err(format!(
+                "base mode {base_mode:#x} names no mode (no custom-mode, auto or manual-input flag)"
+            ))
+        }
+    }
 }
 
 fn main_name(main: u8) -> &'static str {
@@ -143,5 +171,27 @@ mod tests {
             .unwrap_err()
             .contains("POSCTL"));
         assert!(FlightMode::from_main_sub(6, 0).is_err());
+    }
+
+    #[test]
+    fn do_set_mode_requests_decode_as_px4_decodes_them() {
+        use FlightMode::*;
+        // PX4 custom modes (MAVSDK, QGC, MAVProxy's `long DO_SET_MODE 1 4 4`), armed or not.
+        assert_eq!(FlightMode::from_px4_request(1, 4, 4), Ok(Mission));
+        assert_eq!(FlightMode::from_px4_request(129, 4, 3), Ok(Hold));
+        assert_eq!(FlightMode::from_px4_request(157, 4, 6), Ok(Land));
+        assert_eq!(FlightMode::from_px4_request(1, 4, 0), Ok(Mission));
+        assert!(FlightMode::from_px4_request(1, 3, 0)
+            .unwrap_err()
+            .contains("POSCTL"));
+        // Base-mode flags only: MAVProxy's `mode 4`, MAV_MODE_AUTO_ARMED (220), MAV_MODE_AUTO_DISARMED (92).
+        for base in [4, 220, 92] {
+            assert_eq!(FlightMode::from_px4_request(base, 0, 0), Ok(Mission));
+        }
+        // MAV_MODE_MANUAL_ARMED (192), and nothing at all.
+        assert!(FlightMode::from_px4_request(192, 0, 0)
+            .unwrap_err()
+            .contains("manual"));
+        assert!(FlightMode::from_px4_request(0, 4, 4).is_err());
     }
 }

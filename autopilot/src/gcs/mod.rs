@@ -556,21 +556,10 @@ impl GcsServer {
             MAV_CMD_NAV_LAND => Ok(vehicle(VehicleCommand::Land, ap)),
             MAV_CMD_NAV_RETURN_TO_LAUNCH => Ok(vehicle(VehicleCommand::Return, ap)),
             MAV_CMD_DO_SET_MODE => {
-                let custom = f(0).unwrap_or(0.0) as u32 & 1 != 0;
-                if !custom {
-                    Ok(CommandOutcome::Denied(
-                        "Mode change denied: only PX4 custom modes are supported".into(),
-                    ))
-                } else {
-                    match FlightMode::from_main_sub(
-                        f(1).unwrap_or(0.0) as u8,
-                        f(2).unwrap_or(0.0) as u8,
-                    ) {
-                        Ok(m) => Ok(vehicle(VehicleCommand::SetMode(m), ap)),
-                        Err(why) => {
-                            Ok(CommandOutcome::Denied(format!("Mode change denied: {why}")))
-                        }
-                    }
+                let byte = |i: usize| f(i).unwrap_or(0.0) as u8;
+                match FlightMode::from_px4_request(byte(0), byte(1), byte(2)) {
+                    Ok(m) => Ok(vehicle(VehicleCommand::SetMode(m), ap)),
+                    Err(why) => Ok(CommandOutcome::Denied(format!("Mode change denied: {why}"))),
                 }
             }
             MAV_CMD_MISSION_START => {
