@@ -10,6 +10,7 @@
 
 pub mod clients;
 pub mod mission_client;
+pub mod readme;
 
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
