@@ -18,6 +18,9 @@
 //! Two recipes are not run as written, and the README says so: `scripts/test.sh` (the suite
 //! itself: its steps are checked instead) and QGroundControl (a GUI: a socket bound to 14550
 //! must receive the HEARTBEAT). The benchmarks run in their cheapest form.
+//!
+//! `README_ONLY=TEXT cargo test --release --workspace --test readme` runs only the recipes whose
+//! name (`README.md:LINE ...`, or `` `PROGRAM --help`: ... ``) contains TEXT.
 
 use std::collections::{BTreeMap, HashSet};
 use std::fs;
@@ -375,8 +378,13 @@ fn job(
 
 /// Runs the heavy jobs in order on this thread and the others alongside; panics listing every
 /// failure.
-fn run_all(ctx: Arc<Ctx>, jobs: Vec<Job>) {
+fn run_all(ctx: Arc<Ctx>, mut jobs: Vec<Job>) {
     let start = Instant::now();
+    // README_ONLY=TEXT runs only the recipes whose name contains TEXT (to work on one).
+    if let Ok(only) = std::env::var("README_ONLY") {
+        jobs.retain(|j| j.name.contains(&only));
+        println!("README_ONLY={only}: {} recipes", jobs.len());
+    }
     let (heavy, light): (Vec<Job>, Vec<Job>) = jobs.into_iter().partition(|j| j.heavy);
     let mut handles = Vec::new();
     for j in light {
