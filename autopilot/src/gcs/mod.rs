@@ -772,16 +772,8 @@ impl GcsServer {
             MAV_CMD_NAV_LAND => Ok(VehicleCommand::Land),
             MAV_CMD_NAV_RETURN_TO_LAUNCH => Ok(VehicleCommand::Return),
             MAV_CMD_DO_SET_MODE => {
-                let custom = f(0).unwrap_or(0.0) as u32 & 1 != 0;
-                if !custom {
-                    return done(CommandOutcome::Denied(
-                        "Mode change denied: only PX4 custom modes are supported".into(),
-                    ));
-                }
-                match FlightMode::from_main_sub(
-                    f(1).unwrap_or(0.0) as u8,
-                    f(2).unwrap_or(0.0) as u8,
-                ) {
+                let byte = |i: usize| f(i).unwrap_or(0.0) as u8;
+                match FlightMode::from_px4_request(byte(0), byte(1), byte(2)) {
                     Ok(m) => Ok(VehicleCommand::SetMode(m)),
                     Err(why) => done(CommandOutcome::Denied(format!("Mode change denied: {why}"))),
                 }
