@@ -10,6 +10,7 @@
 //! * [`fence`]: the geofence grouped into polygons and circles.
 //! * [`plan`]: QGroundControl `.plan` JSON files; [`wpl`]: QGC WPL 110 text (`.waypoints`).
 //! * [`scenario`]: setpoint scenarios used to bring a vehicle up without a ground station.
+//! * [`world`]: obstacle worlds (seed 2's course map files), placed at home, NED.
 //!
 //! Nothing here reads a clock or a socket; [`load_plan_file`] is the one function that touches
 //! the file system, for binaries and tests.
@@ -20,6 +21,7 @@ pub mod plan;
 pub mod scenario;
 pub mod validate;
 pub mod wire;
+pub mod world;
 pub mod wpl;
 
 pub use fence::Geofence;
