@@ -7,11 +7,14 @@
 //! * [`trajectory`]: minimum-jerk segments and plans (seed 2 section VIII).
 //! * [`guidance`]: [`guidance::PathFollower`], the vehicle-agnostic waypoint follower the
 //!   mission modes call.
+//! * [`planning`]: global planning on a known map: voxel grid, A*, RDP, trajectory check
+//!   (seed 2 sections III and VIII).
 //! * [`paper`]: seed 1's section IV replayed with the same guidance on a fixed-wing-like model.
 
 pub mod guidance;
 pub mod mission;
 pub mod paper;
+pub mod planning;
 pub mod scenario;
 pub mod switching;
 pub mod track;

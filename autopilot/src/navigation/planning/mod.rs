@@ -1,0 +1,337 @@
+//! Global planning on a known map (seed 2 section III and VIII): occupancy voxel grid inflated
+//! by a margin, 26-connected A* (or Dijkstra), Ramer-Douglas-Peucker sparsification that never
+//! simplifies through an obstacle, and a check of the flown trajectory against the map that puts
+//! path points back where a corner is cut.
+//!
+//! Pure functions and structs: maps, positions and parameters in, paths out; no clock, no I/O
+//! (the caller measures how long planning took).
+//!
+//! ```text
+//! let map = KnownMap::from_world(&world).with_prisms(fence_zones)?;      // NED, m
+//! let planner = Planner::new(map, PlanParams::default())?;               // builds the grid
+//! let path = planner.plan(from_ned_m, to_ned_m)?;                        // A* + RDP
+//! let path = planner.plan_checked(from_ned_m, to_ned_m,                  // + trajectory check
+//!     &FollowerReference::new(guidance_params, acceptance_radius_m)?,
+//!     &TrajectoryCheckParams { body_radius_m, ..Default::default() })?;
+//! path.waypoints_ned_m  // the legs to fly, start first
+//! ```
+//!
+//! * [`obstacles`]: [`KnownMap`] (a world's blocks and walls, plus vertical [`Prism`]s for fence
+//!   exclusion zones) and its exact signed clearance.
+//! * [`grid`]: [`OccupancyGrid`], the inflated bitset.
+//! * [`search`]: A* / Dijkstra on the grid.
+//! * [`rdp`]: RDP, plain and collision-aware.
+//! * [`check`]: sampling the trajectory a follower flies and repairing it.
+//!
+//! Frames and units: the local NED frame of the autopilot (a world is placed at home, see
+//! [`missions::world`]), metres. The path starts exactly at `from` and ends exactly at `to`;
+//! the points between are voxel centres.
+
+pub mod check;
+pub mod grid;
+pub mod obstacles;
+pub mod rdp;
+pub mod search;
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+pub use check::{
+    check_trajectory, CheckedTrajectory, FollowerReference, StraightLegs, TrajectoryCheckParams,
+    TrajectoryReport, TrajectorySampler,
+};
+pub use grid::{OccupancyGrid, Voxel};
+pub use obstacles::{Footprint, KnownMap, MapClearance, ObstacleClearance, ObstacleId, Prism};
+pub use search::{search, Algorithm, SearchPath};
+
+/// Why no plan came out.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum PlanError {
+    #[error("planning parameter {name} = {value} is out of range ({expected})")]
+    InvalidParameter {
+        name: &'static str,
+        value: f64,
+        expected: &'static str,
+    },
+    #[error("obstacle zone {index}: {reason}")]
+    InvalidObstacle { index: usize, reason: &'static str },
+    #[error("the grid would have {voxels} voxels (at most {limit}); use a coarser resolution")]
+    GridTooLarge { voxels: f64, limit: usize },
+    #[error(
+        "the grid was built at {grid_resolution_m} m / margin {grid_margin_m} m, the parameters \
+         ask for {resolution_m} m / {margin_m} m"
+    )]
+    GridMismatch {
+        grid_resolution_m: f64,
+        grid_margin_m: f64,
+        resolution_m: f64,
+        margin_m: f64,
+    },
+    #[error("the {what} ({}, {}, {}) NED is outside the map", pos_ned_m.x, pos_ned_m.y, pos_ned_m.z)]
+    Outside {
+        what: &'static str,
+        pos_ned_m: Vector3<f64>,
+    },
+    #[error(
+        "the {what} ({}, {}, {}) NED is within the margin of an obstacle{}",
+        pos_ned_m.x, pos_ned_m.y, pos_ned_m.z,
+        nearest.map_or(String::new(), |c| format!(" ({} at {:.3} m)", c.obstacle, c.distance_m))
+    )]
+    Blocked {
+        what: &'static str,
+        pos_ned_m: Vector3<f64>,
+        /// The nearest obstacle, when the exact map is known.
+        nearest: Option<MapClearance>,
+    },
+    #[error("the {what} voxel {voxel:?} is occupied")]
+    VoxelOccupied { what: &'static str, voxel: Voxel },
+    #[error("no path exists (searched {nodes_expanded} voxels)")]
+    NoPath { nodes_expanded: usize },
+    #[error(
+        "the trajectory comes within {clearance_m:.3} m of an obstacle at ({}, {}, {}) NED \
+         (needs {required_m:.3} m) after {rounds} rounds",
+        at_ned_m.x, at_ned_m.y, at_ned_m.z
+    )]
+    TrajectoryCollides {
+        at_ned_m: Vector3<f64>,
+        clearance_m: f64,
+        required_m: f64,
+        rounds: usize,
+    },
+}
+
+/// Planning parameters (seed 2's constant-velocity values as defaults; its minimum-jerk flights
+/// used 0.2 m voxels, a 0.5-0.57 m margin and epsilon 0.05 m).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlanParams {
+    /// Voxel edge, m (seed 2: 0.25).
+    pub resolution_m: f64,
+    /// Obstacle inflation, m: the vehicle's radius plus a safety margin (seed 2: 0.2).
+    pub margin_m: f64,
+    /// RDP tolerance, m (seed 2: 0.1).
+    pub rdp_epsilon_m: f64,
+    pub algorithm: Algorithm,
+    /// After RDP, join waypoints that see each other through free voxels
+    /// ([`rdp::shortcut_visible`]); off reproduces seed 2's pipeline.
+    pub line_of_sight: bool,
+}
+
+impl Default for PlanParams {
+    fn default() -> Self {
+        Self {
+            resolution_m: 0.25,
+            margin_m: 0.2,
+            rdp_epsilon_m: 0.1,
+            algorithm: Algorithm::AStar,
+            line_of_sight: true,
+        }
+    }
+}
+
+impl PlanParams {
+    pub fn validate(&self) -> Result<(), PlanError> {
+        let checks = [
+            (
+                "resolution_m",
+                self.resolution_m,
+                self.resolution_m > 0.0,
+                "finite and > 0",
+            ),
+            (
+                "margin_m",
+                self.margin_m,
+                self.margin_m >= 0.0,
+                "finite and >= 0",
+            ),
+            (
+                "rdp_epsilon_m",
+                self.rdp_epsilon_m,
+                self.rdp_epsilon_m >= 0.0,
+                "finite and >= 0",
+            ),
+        ];
+        for (name, value, ok, expected) in checks {
+            if !(value.is_finite() && ok) {
+                return Err(PlanError::InvalidParameter {
+                    name,
+                    value,
+                    expected,
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A planned path (NED, m).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlannedPath {
+    pub algorithm: Algorithm,
+    /// The search's path: `from`, the centres of the voxels between, `to`.
+    pub dense_ned_m: Vec<Vector3<f64>>,
+    /// Which dense points are waypoints (increasing; first and last always).
+    pub waypoint_indices: Vec<usize>,
+    /// The waypoints to fly, `from` first, `to` last.
+    pub waypoints_ned_m: Vec<Vector3<f64>>,
+    /// Length of the waypoint polyline, m.
+    pub length_m: f64,
+    /// Length of the dense polyline, m.
+    pub dense_length_m: f64,
+    /// The search's cost between voxel centres, m (what A* minimised).
+    pub search_cost_m: f64,
+    pub nodes_expanded: usize,
+    /// Set by [`Planner::plan_checked`].
+    pub trajectory: Option<TrajectoryReport>,
+}
+
+fn polyline_length_m(points: &[Vector3<f64>]) -> f64 {
+    points.windows(2).map(|w| (w[1] - w[0]).norm()).sum()
+}
+
+impl PlannedPath {
+    fn set_waypoints(&mut self, indices: Vec<usize>) {
+        self.waypoints_ned_m = indices.iter().map(|&i| self.dense_ned_m[i]).collect();
+        self.length_m = polyline_length_m(&self.waypoints_ned_m);
+        self.waypoint_indices = indices;
+    }
+}
+
+/// Plans from `from` to `to` on `grid` (built at `params`' resolution and margin): search, then
+/// collision-aware RDP, then (if `line_of_sight`) the line-of-sight shortcut.
+pub fn plan(
+    grid: &OccupancyGrid,
+    from_ned_m: Vector3<f64>,
+    to_ned_m: Vector3<f64>,
+    params: &PlanParams,
+) -> Result<PlannedPath, PlanError> {
+    params.validate()?;
+    if grid.resolution_m() != params.resolution_m || grid.margin_m() != params.margin_m {
+        return Err(PlanError::GridMismatch {
+            grid_resolution_m: grid.resolution_m(),
+            grid_margin_m: grid.margin_m(),
+            resolution_m: params.resolution_m,
+            margin_m: params.margin_m,
+        });
+    }
+    let mut ends = [[0usize; 3]; 2];
+    for (slot, (what, p)) in ends
+        .iter_mut()
+        .zip([("start", from_ned_m), ("goal", to_ned_m)])
+    {
+        let v = grid
+            .voxel_of(&p)
+            .ok_or(PlanError::Outside { what, pos_ned_m: p })?;
+        if grid.is_occupied(v) {
+            return Err(PlanError::Blocked {
+                what,
+                pos_ned_m: p,
+                nearest: None,
+            });
+        }
+        *slot = v;
+    }
+    let found = search(grid, ends[0], ends[1], params.algorithm)?;
+    let n = found.voxels.len();
+    let dense_ned_m: Vec<Vector3<f64>> = std::iter::once(from_ned_m)
+        .chain(
+            found
+                .voxels
+                .iter()
+                .take(n.saturating_sub(1))
+                .skip(1)
+                .map(|&v| grid.center_ned_m(v)),
+        )
+        .chain(std::iter::once(to_ned_m))
+        .collect();
+    let free = |a: &Vector3<f64>, b: &Vector3<f64>| grid.segment_is_free(a, b);
+    let mut kept = rdp::rdp_collision_free(&dense_ned_m, params.rdp_epsilon_m, free);
+    if params.line_of_sight {
+        kept = rdp::shortcut_visible(&dense_ned_m, &kept, free);
+    }
+    let mut path = PlannedPath {
+        algorithm: params.algorithm,
+        dense_length_m: polyline_length_m(&dense_ned_m),
+        dense_ned_m,
+        waypoint_indices: Vec::new(),
+        waypoints_ned_m: Vec::new(),
+        length_m: 0.0,
+        search_cost_m: found.cost_m,
+        nodes_expanded: found.nodes_expanded,
+        trajectory: None,
+    };
+    path.set_waypoints(kept);
+    Ok(path)
+}
+
+/// A known map with its grid, built once for many plans.
+#[derive(Debug, Clone)]
+pub struct Planner {
+    map: KnownMap,
+    grid: OccupancyGrid,
+    params: PlanParams,
+}
+
+impl Planner {
+    pub fn new(map: KnownMap, params: PlanParams) -> Result<Self, PlanError> {
+        params.validate()?;
+        let grid = OccupancyGrid::build(&map, params.resolution_m, params.margin_m)?;
+        Ok(Self { map, grid, params })
+    }
+
+    pub fn map(&self) -> &KnownMap {
+        &self.map
+    }
+
+    pub fn grid(&self) -> &OccupancyGrid {
+        &self.grid
+    }
+
+    pub fn params(&self) -> &PlanParams {
+        &self.params
+    }
+
+    /// [`plan`] on this map; a blocked start or goal names the nearest obstacle.
+    pub fn plan(
+        &self,
+        from_ned_m: Vector3<f64>,
+        to_ned_m: Vector3<f64>,
+    ) -> Result<PlannedPath, PlanError> {
+        plan(&self.grid, from_ned_m, to_ned_m, &self.params).map_err(|e| match e {
+            PlanError::Blocked {
+                what, pos_ned_m, ..
+            } => PlanError::Blocked {
+                what,
+                pos_ned_m,
+                nearest: Some(self.map.clearance(&pos_ned_m)),
+            },
+            other => other,
+        })
+    }
+
+    /// [`Self::plan`], then the trajectory `sampler` draws through the waypoints is checked
+    /// against the exact map and repaired ([`check_trajectory`]).
+    pub fn plan_checked(
+        &self,
+        from_ned_m: Vector3<f64>,
+        to_ned_m: Vector3<f64>,
+        sampler: &impl TrajectorySampler,
+        check: &TrajectoryCheckParams,
+    ) -> Result<PlannedPath, PlanError> {
+        let mut path = self.plan(from_ned_m, to_ned_m)?;
+        let checked = check_trajectory(
+            &self.map,
+            &path.dense_ned_m,
+            &path.waypoint_indices,
+            sampler,
+            check,
+        )?;
+        path.set_waypoints(checked.waypoint_indices);
+        path.trajectory = Some(checked.report);
+        Ok(path)
+    }
+}
+
+#[cfg(test)]
+mod tests;
