@@ -268,6 +268,11 @@ impl OccupancyGrid {
         [i - 1, j - 1, k - 1]
     }
 
+    /// The occupancy bits, padded index order (bits past the array are set).
+    pub(crate) fn words(&self) -> &[u64] {
+        &self.bits
+    }
+
     pub(crate) fn strides(&self) -> [usize; 3] {
         self.strides
     }

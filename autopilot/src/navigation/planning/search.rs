@@ -11,16 +11,20 @@
 //!   is tighter than seed 2's straight-line distance (equal on the axes and diagonals, larger
 //!   between them), so A* closes fewer nodes for the same optimal cost. Dijkstra is the same
 //!   code with a zero heuristic.
-//! * **Implementation.** Flat arrays over the padded grid (cost so far as `f32` in voxel units,
-//!   the parent as a direction byte, a closed bitset: 5 bytes and a bit per voxel), a binary
-//!   heap with lazy deletion (a node improved while open is pushed again, the stale entry
-//!   skipped when popped), ties in `f` broken towards the larger cost so far (deeper nodes
-//!   first, which closes far fewer equal-`f` nodes in open space), precomputed neighbour offsets
-//!   (the grid's occupied border spares every bounds check).
+//! * **Implementation.** Flat arrays over the padded grid: the cost so far as `f32` in voxel
+//!   units, with occupied and closed voxels marked by negative values so that the inner loop
+//!   reads one array and makes one comparison per neighbour, and the parent as a direction byte
+//!   (5 bytes per voxel while a search runs). The open list is a radix heap (`radix-heap`; A*
+//!   with a consistent heuristic pops in non-decreasing `f`, so a monotone queue suffices and
+//!   pushes are appends, not sifts through a heap of a million entries) with lazy deletion (a
+//!   node improved while open is pushed again, the stale entry skipped when popped); equal `f`s
+//!   come out last in, first out (deeper nodes first, which closes far fewer equal-`f` nodes in
+//!   open space). Neighbour offsets are precomputed; the grid's occupied border spares every
+//!   bounds check. Against a binary heap and separate closed/occupied bitsets, this took the
+//!   search on seed 2's `over_under` at 0.25 m from ~1800 to ~1100 instructions per expanded
+//!   node (callgrind), see BENCHMARKS.md.
 
-use std::cmp::Reverse;
-use std::collections::BinaryHeap;
-
+use radix_heap::RadixHeapMap;
 use serde::{Deserialize, Serialize};
 
 use super::grid::{OccupancyGrid, Voxel};
@@ -126,11 +130,54 @@ fn octile(a: [i32; 3], b: [i32; 3]) -> f32 {
     d[0] + (SQRT2 - 1.0) * d[1] + (SQRT3 - SQRT2) * d[2]
 }
 
-/// Heap key: `f`, then the larger `g` first. Both are non-negative finite `f32`s, whose bit
-/// patterns order like the numbers.
+/// Marks in the cost array: below every cost (costs are >= 0), so `g_new < g[n]` is false for
+/// them and the inner loop needs no other test.
+const OCCUPIED: f32 = -1.0;
+const CLOSED: f32 = -2.0;
+
+/// Priority in the open list (a max-queue): smaller `f` first. `f` is a non-negative finite
+/// `f32`, whose bit pattern orders like the number.
 #[inline]
-fn key(f: f32, g: f32) -> u64 {
-    (u64::from(f.to_bits()) << 32) | u64::from(u32::MAX - g.to_bits())
+fn priority(f: f32) -> u32 {
+    !f.to_bits()
+}
+
+/// The open list: a radix heap (a monotone queue: nothing pushed may outrank what was popped).
+/// A* with a consistent heuristic pops in non-decreasing `f`, but rounding can make a pushed `f`
+/// an ulp smaller than the last popped one; it is clamped to that, so it is popped next, which
+/// is where an exact heap would put it. Entries carry the node's index and the bits of the `g`
+/// it was pushed with, to tell stale entries. Equal `f`s come out last in, first out: the most
+/// recently reached (deepest) first, the tie-break that keeps A* from closing a whole plateau
+/// of equal `f` in open space.
+struct OpenList(RadixHeapMap<u32, u64>);
+
+impl OpenList {
+    fn push(&mut self, p: u32, idx: usize, g: f32) {
+        let p = self.0.top().map_or(p, |top| p.min(top));
+        self.0.push(p, (idx as u64) << 32 | u64::from(g.to_bits()));
+    }
+
+    /// The next node's index and the `g` bits it was pushed with.
+    fn pop(&mut self) -> Option<(usize, u32)> {
+        self.0.pop().map(|(_, e)| ((e >> 32) as usize, e as u32))
+    }
+}
+
+/// The cost array of a new search: `f32::INFINITY` for free voxels, [`OCCUPIED`] for the rest.
+fn initial_costs(grid: &OccupancyGrid) -> Vec<f32> {
+    let len = grid.padded_len();
+    let mut g = Vec::with_capacity(len);
+    for (w, &word) in grid.words().iter().enumerate() {
+        let n = (len - (w << 6)).min(64);
+        g.extend((0..n).map(|b| {
+            if (word >> b) & 1 == 1 {
+                OCCUPIED
+            } else {
+                f32::INFINITY
+            }
+        }));
+    }
+    g
 }
 
 /// Searches from `start` to `goal` (see the module doc). Both must be free voxels of `grid`.
@@ -153,10 +200,8 @@ pub fn search(
             + isize::from(d[1]) * strides[1] as isize
             + isize::from(d[2]) * strides[2] as isize
     });
-    let len = grid.padded_len();
-    let mut g = vec![f32::INFINITY; len];
-    let mut parent = vec![NO_PARENT; len];
-    let mut closed = vec![0u64; len.div_ceil(64)];
+    let mut g = initial_costs(grid);
+    let mut parent = vec![NO_PARENT; g.len()];
     let to_i32 = |v: Voxel| [v[0] as i32, v[1] as i32, v[2] as i32];
     let goal_c = to_i32(goal);
     let heuristic = |c: [i32; 3]| match algorithm {
@@ -166,33 +211,25 @@ pub fn search(
     let start_idx = grid.index(start);
     let goal_idx = grid.index(goal);
     g[start_idx] = 0.0;
-    let mut heap: BinaryHeap<Reverse<(u64, u32)>> = BinaryHeap::with_capacity(1024);
-    heap.push(Reverse((
-        key(heuristic(to_i32(start)), 0.0),
-        start_idx as u32,
-    )));
+    let mut open = OpenList(RadixHeapMap::new());
+    open.push(priority(heuristic(to_i32(start))), start_idx, 0.0);
     let mut expanded = 0usize;
-    while let Some(Reverse((k, idx))) = heap.pop() {
-        let idx = idx as usize;
-        if (closed[idx >> 6] >> (idx & 63)) & 1 == 1 {
-            continue;
-        }
+    let mut goal_cost = None;
+    while let Some((idx, pushed_g)) = open.pop() {
         let gi = g[idx];
-        // A stale entry: the node was pushed again with a smaller cost.
-        if u32::MAX - (k as u32) != gi.to_bits() {
+        // Closed (negative), or a stale entry: the node was pushed again with a smaller cost.
+        if pushed_g != gi.to_bits() {
             continue;
         }
-        closed[idx >> 6] |= 1 << (idx & 63);
+        g[idx] = CLOSED;
         expanded += 1;
         if idx == goal_idx {
+            goal_cost = Some(gi);
             break;
         }
         let c = to_i32(grid.voxel_of_index(idx));
         for n in 0..26 {
             let nb = idx.wrapping_add_signed(offsets[n]);
-            if grid.occupied_index(nb) || (closed[nb >> 6] >> (nb & 63)) & 1 == 1 {
-                continue;
-            }
             let (d, cost) = steps[n];
             let gn = gi + cost;
             if gn < g[nb] {
@@ -203,15 +240,15 @@ pub fn search(
                     c[1] + i32::from(d[1]),
                     c[2] + i32::from(d[2]),
                 ];
-                heap.push(Reverse((key(gn + heuristic(cn), gn), nb as u32)));
+                open.push(priority(gn + heuristic(cn)), nb, gn);
             }
         }
     }
-    if (closed[goal_idx >> 6] >> (goal_idx & 63)) & 1 == 0 {
+    let Some(goal_cost) = goal_cost else {
         return Err(PlanError::NoPath {
             nodes_expanded: expanded,
         });
-    }
+    };
     let mut voxels = vec![goal];
     let mut idx = goal_idx;
     while idx != start_idx {
@@ -222,7 +259,7 @@ pub fn search(
     voxels.reverse();
     Ok(SearchPath {
         voxels,
-        cost_m: f64::from(g[goal_idx]) * grid.resolution_m(),
+        cost_m: f64::from(goal_cost) * grid.resolution_m(),
         nodes_expanded: expanded,
     })
 }
