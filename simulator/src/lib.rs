@@ -2,7 +2,8 @@
 //!
 //! Pure core ([`sim::Simulation`], stepped one lockstep frame at a time) built from
 //! [`physics`] (6-DOF rigid body, rotor models, drag, ground contact), [`wind`], and
-//! [`sensors`]; [`node`] is the I/O shell that speaks the HIL message set over UDP in lockstep.
+//! [`sensors`]; [`world`] checks the body against a world's blocks and bounds (not wired in
+//! yet); [`node`] is the I/O shell that speaks the HIL message set over UDP in lockstep.
 
 pub mod fault;
 pub mod node;
@@ -12,6 +13,7 @@ pub mod rng;
 pub mod sensors;
 pub mod sim;
 pub mod wind;
+pub mod world;
 
 pub use params::{SimConfig, Wind};
 pub use sim::{Frame, Simulation};
