@@ -38,21 +38,24 @@ fn polyline_clearance_m(w: &World, points: &[Vector3<f64>]) -> f64 {
     worst
 }
 
+/// Both trajectory kinds, gentle (2 m/s, 0.5 m acceptance radius) and aggressive (5 m/s,
+/// 1.5 m; on these maps the blends are then limited by half the legs, not the radius).
 fn followers() -> Vec<(String, FollowerReference)> {
-    TrajectoryKind::ALL
-        .into_iter()
-        .map(|trajectory| {
+    let mut out = Vec::new();
+    for (cruise_speed_mps, radius_m) in [(2.0, 0.5), (5.0, 1.5)] {
+        for trajectory in TrajectoryKind::ALL {
             let params = GuidanceParams {
                 trajectory,
-                cruise_speed_mps: 2.0,
+                cruise_speed_mps,
                 ..GuidanceParams::default()
             };
-            (
-                trajectory.to_string(),
-                FollowerReference::new(params, 0.5).unwrap(),
-            )
-        })
-        .collect()
+            out.push((
+                format!("{trajectory} {cruise_speed_mps} m/s r {radius_m} m"),
+                FollowerReference::new(params, radius_m).unwrap(),
+            ));
+        }
+    }
+    out
 }
 
 #[test]
