@@ -8,6 +8,8 @@
 //! * [`trajectory`]: minimum-jerk segments and plans (seed 2 section VIII).
 //! * [`guidance`]: [`guidance::PathFollower`], the vehicle-agnostic waypoint follower the
 //!   mission modes call.
+//! * [`planning`]: global planning on a known map: voxel grid, A*, RDP, trajectory check
+//!   (seed 2 sections III and VIII).
 //! * [`paper`]: seed 1's section IV replayed with the same guidance on a fixed-wing-like model.
 
 pub mod guidance;
@@ -16,6 +18,7 @@ pub mod modes;
 pub mod moves;
 pub mod paper;
 pub mod params;
+pub mod planning;
 pub mod switching;
 pub mod track;
 pub mod trajectory;
