@@ -18,7 +18,7 @@ use missions::scenario::Scenario;
 use nalgebra::Vector3;
 use serde::Serialize;
 
-use crate::commander::{Commander, Demand, ParamStore, StepContext};
+use crate::commander::{Commander, Demand, StepContext};
 use crate::control::cascade::Cascade;
 use crate::control::mixer::Mixer;
 use crate::control::se3::Se3;
@@ -26,8 +26,7 @@ use crate::control::{ControllerKind, PositionController, ThrustLimits};
 use crate::estimation::eskf::frontend::EstimatorStats;
 use crate::estimation::eskf::EstimatorFrontEnd;
 use crate::navigation::mission::CrossTrack;
-use crate::navigation::NavParams;
-use crate::params::{AutopilotParams, StateSourceKind};
+use crate::params::{AutopilotParams, ControlParams, ParamStore, SavedParams, StateSourceKind};
 use crate::types::{ControlStages, MotorCommands, NavState, PositionSetpoint, ThrustTorque};
 use crate::vehicle::{CommandOutcome, FlightMode, Severity, VehicleCommand, VehicleEvent};
 
@@ -225,6 +224,17 @@ impl ScenarioStart {
     }
 }
 
+/// The position controller's thrust and tilt limits for `airframe`.
+fn thrust_limits(airframe: &Airframe, c: &ControlParams) -> ThrustLimits {
+    let weight = airframe.weight_n();
+    let rotor_max = 4.0 * airframe.max_thrust_per_rotor_n();
+    ThrustLimits {
+        min_n: c.min_thrust_to_weight * weight,
+        max_n: (c.max_thrust_to_weight * weight).min(0.95 * rotor_max),
+        max_tilt_rad: c.max_tilt_deg.to_radians(),
+    }
+}
+
 /// Error building the autopilot.
 #[derive(Debug, thiserror::Error)]
 pub enum AutopilotError {
@@ -266,13 +276,7 @@ impl Autopilot {
         scenario: Option<Scenario>,
     ) -> Self {
         let c = &params.control;
-        let weight = airframe.weight_n();
-        let rotor_max = 4.0 * airframe.max_thrust_per_rotor_n();
-        let limits = ThrustLimits {
-            min_n: c.min_thrust_to_weight * weight,
-            max_n: (c.max_thrust_to_weight * weight).min(0.95 * rotor_max),
-            max_tilt_rad: c.max_tilt_deg.to_radians(),
-        };
+        let limits = thrust_limits(&airframe, c);
         let inertia = Vector3::from(airframe.inertia_kgm2);
         let controller = match c.controller {
             ControllerKind::Cascade => {
@@ -305,8 +309,8 @@ impl Autopilot {
             landed_at_s: None,
             frame_dt_s: 0.004,
             thrust_floor_n: limits.min_n,
-            commander: Commander::new(NavParams::default()),
-            param_store: ParamStore::default(),
+            commander: Commander::new(params.nav_params(), params.commander),
+            param_store: ParamStore::new(params.clone()),
             landing: false,
             last_gps: None,
             last_sensors: None,
@@ -553,37 +557,45 @@ impl Autopilot {
         &self.param_store
     }
 
-    /// Sets a parameter and applies it; returns its index.
-    pub fn set_param(
-        &mut self,
-        name: &str,
-        value: f32,
-    ) -> Result<usize, crate::commander::params::ParamError> {
+    /// Sets a parameter and applies it where it acts; returns its index.
+    pub fn set_param(&mut self, name: &str, value: f32) -> Result<usize, link::param::ParamError> {
         let i = self.param_store.set(name, value)?;
         self.apply_params();
         Ok(i)
     }
 
-    /// Replaces all parameter values (loaded from the data directory).
-    pub fn load_params(&mut self, store: ParamStore) {
-        self.param_store = store;
+    /// Applies stored values (from the data directory) over the vehicle's; returns why any
+    /// could not be (the others apply).
+    pub fn load_saved_params(&mut self, saved: &SavedParams) -> Vec<String> {
+        let errors = self.param_store.load(saved);
         self.apply_params();
+        errors
     }
 
-    /// The parameter values to the modules that use them (a scenario's own values over the
-    /// stored ones: [`Scenario::PARAMETERS`]).
+    /// The parameter values to the modules that use them: the commander and its modes, the
+    /// position controller, the mixer, the estimator (a scenario's own values over the stored
+    /// ones: [`Scenario::PARAMETERS`]).
     fn apply_params(&mut self) {
-        let nav = match &self.scenario {
+        let store = match &self.scenario {
             Some(_) => {
                 let mut store = self.param_store.clone();
                 for (name, v) in Scenario::PARAMETERS {
                     store.set(name, *v).expect("scenario parameters are valid");
                 }
-                NavParams::from_store(&store)
+                std::borrow::Cow::Owned(store)
             }
-            None => NavParams::from_store(&self.param_store),
+            None => std::borrow::Cow::Borrowed(&self.param_store),
         };
-        self.commander.set_params(nav);
+        let p = store.params();
+        self.commander.set_params(p.nav_params(), p.commander);
+        let limits = thrust_limits(&self.airframe, &p.control);
+        self.controller.set_params(&p.control, limits);
+        self.mixer
+            .set_params(p.control.idle_thrust_fraction, p.control.actuator_lead_gain);
+        self.thrust_floor_n = limits.min_n;
+        if let StateSource::Eskf(est) = &mut self.source {
+            est.set_params(&p.eskf);
+        }
     }
 
     /// The latest navigation state (what the controllers flew on).
@@ -662,7 +674,8 @@ impl Autopilot {
         let mission = self.commander.mission_items().to_vec();
         let store = self.param_store.clone();
         *self = fresh;
-        self.load_params(store);
+        self.param_store = store;
+        self.apply_params();
         self.commander.set_mission(mission);
     }
 
@@ -709,8 +722,19 @@ impl Autopilot {
         self.scenario.as_ref().map(|s| s.scenario.name)
     }
 
+    /// The parameters in force (the vehicle's, with every change applied).
     pub fn params(&self) -> &AutopilotParams {
-        &self.params
+        self.param_store.params()
+    }
+
+    /// What the position controller flies with (the live copy, not the store's).
+    pub fn control_params(&self) -> &ControlParams {
+        self.controller.params()
+    }
+
+    /// The mixer's idle fraction and lag-compensation gain in force.
+    pub fn mixer_params(&self) -> (f64, f64) {
+        self.mixer.params()
     }
 
     /// A hold setpoint at the current position (for tests that drive the controller directly).

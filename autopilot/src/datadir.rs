@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use missions::item::Plan;
 
-use crate::commander::params::SavedParams;
+use crate::params::SavedParams;
 
 pub const PLAN_FILE: &str = "plan.plan";
 pub const PARAMS_FILE: &str = "params.json";

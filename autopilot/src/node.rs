@@ -33,7 +33,7 @@ use link::MavMessage;
 use missions::item::MissionType;
 use serde::Serialize;
 
-use crate::commander::{FlightMode, ParamStore, VehicleEvent};
+use crate::commander::{FlightMode, VehicleEvent};
 use crate::core::{Autopilot, FlightStatus, StepInput};
 use crate::datadir::DataDir;
 use crate::gcs::io::{LinkSpec, Links};
@@ -645,14 +645,12 @@ fn flush_gcs(gcs: &mut GcsServer, links: &Links, seq: &mut [u8]) {
 fn load_data(d: &DataDir, ap: &mut Autopilot, gcs: &mut GcsServer) {
     match d.load_params() {
         Ok(saved) => {
-            let mut store = ParamStore::default();
-            for e in store.load(&saved) {
+            for e in ap.load_saved_params(&saved) {
                 eprintln!(
                     "autopilot: data dir {}: parameter not restored: {e}",
                     d.path().display()
                 );
             }
-            ap.load_params(store);
         }
         Err(e) => eprintln!("autopilot: warning: {e}; using default parameters"),
     }

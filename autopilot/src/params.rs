@@ -1,88 +1,19 @@
-//! The autopilot's typed parameters, loaded once and validated once: defaults here, overridden
-//! by the `[autopilot]` table of the vehicle file. Units are in the doc comments; gains are
-//! normalised by mass and inertia (1/s, 1/s^2), so the defaults fit every stock airframe.
+//! The autopilot's typed parameters, loaded once and validated once: each module's struct
+//! (defaults beside it), overridden by the `[autopilot]` table of the vehicle file, and the
+//! MAVLink parameter table ([`ParamStore`]) generated from the modules' definitions
+//! ([`ControlParams::PARAMS`], [`EskfParams::PARAMS`], [`NavParams::PARAMS`],
+//! [`CommanderParams::PARAMS`]): the vehicle file gives a parameter's default, a ground station
+//! changes it by PARAM_SET, and the module that uses it gets the new struct.
 
+use std::collections::BTreeMap;
+
+use link::param::{ParamError, ParamKind, ParamMeta, ParamSpec};
 use serde::{Deserialize, Serialize};
 
-use crate::control::ControllerKind;
-use crate::estimation::eskf::EskfParams;
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ControlParams {
-    /// `cascade` (seed 1) or `se3` (seed 2).
-    pub controller: ControllerKind,
-    /// Largest tilt the position loop may ask for, degrees.
-    pub max_tilt_deg: f64,
-    /// Collective thrust ceiling as a multiple of the weight (also capped by the rotors).
-    pub max_thrust_to_weight: f64,
-    /// Collective thrust floor in flight as a multiple of the weight.
-    pub min_thrust_to_weight: f64,
-    /// Per-rotor idle thrust while armed, fraction of the rotor's maximum.
-    pub idle_thrust_fraction: f64,
-    /// Actuator-state feedback gain of the mixer's lag compensation (0 = off).
-    pub actuator_lead_gain: f64,
-    /// Horizontal speed limit of the position loop, m/s (PX4 MPC_XY_VEL_MAX).
-    pub max_speed_xy_mps: f64,
-    /// m/s (PX4 MPC_Z_VEL_MAX_UP).
-    pub max_climb_mps: f64,
-    /// m/s (PX4 MPC_Z_VEL_MAX_DN).
-    pub max_descent_mps: f64,
-    /// deg/s.
-    pub max_rate_roll_pitch_dps: f64,
-    /// deg/s.
-    pub max_rate_yaw_dps: f64,
-
-    // Cascade (seed 1): position P (1/s), velocity PID (1/s, 1/s^2, -), attitude P (1/s),
-    // rate PID (1/s, 1/s^2, -), each [x/roll, y/pitch, z/yaw].
-    pub pos_p: [f64; 3],
-    pub vel_p: [f64; 3],
-    pub vel_i: [f64; 3],
-    pub vel_d: [f64; 3],
-    pub att_p: [f64; 3],
-    pub rate_p: [f64; 3],
-    pub rate_i: [f64; 3],
-    pub rate_d: [f64; 3],
-
-    // SE(3) (seed 2, Table I form): K_p (1/s^2), K_d (1/s), K_i (1/s^3, our addition),
-    // K_R (1/s^2), K_w (1/s).
-    pub se3_kp: [f64; 3],
-    pub se3_kd: [f64; 3],
-    pub se3_ki: [f64; 3],
-    pub se3_kr: [f64; 3],
-    pub se3_kw: [f64; 3],
-}
-
-impl Default for ControlParams {
-    fn default() -> Self {
-        Self {
-            controller: ControllerKind::Cascade,
-            max_tilt_deg: 35.0,
-            max_thrust_to_weight: 3.0,
-            min_thrust_to_weight: 0.1,
-            idle_thrust_fraction: 0.01,
-            actuator_lead_gain: 3.0,
-            max_speed_xy_mps: 8.0,
-            max_climb_mps: 3.0,
-            max_descent_mps: 1.5,
-            max_rate_roll_pitch_dps: 220.0,
-            max_rate_yaw_dps: 120.0,
-            pos_p: [1.2, 1.2, 1.4],
-            vel_p: [4.0, 4.0, 5.0],
-            vel_i: [2.5, 2.5, 2.5],
-            vel_d: [0.0, 0.0, 0.0],
-            att_p: [8.0, 8.0, 4.0],
-            rate_p: [25.0, 25.0, 12.0],
-            rate_i: [5.0, 5.0, 2.0],
-            rate_d: [0.0, 0.0, 0.0],
-            se3_kp: [4.8, 4.8, 7.0],
-            se3_kd: [4.0, 4.0, 5.0],
-            se3_ki: [2.5, 2.5, 2.5],
-            se3_kr: [150.0, 150.0, 30.0],
-            se3_kw: [22.0, 22.0, 10.0],
-        }
-    }
-}
+pub use crate::commander::params::CommanderParams;
+pub use crate::control::params::ControlParams;
+pub use crate::estimation::eskf::EskfParams;
+pub use crate::navigation::NavParams;
 
 /// Where the controllers' state comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -126,6 +57,8 @@ pub struct AutopilotParams {
     pub state_source: StateSourceKind,
     pub control: ControlParams,
     pub eskf: EskfParams,
+    pub nav: NavParams,
+    pub commander: CommanderParams,
 }
 
 impl AutopilotParams {
@@ -150,12 +83,8 @@ impl AutopilotParams {
         range("max_speed_xy_mps", c.max_speed_xy_mps, 0.1, 100.0)?;
         range("max_climb_mps", c.max_climb_mps, 0.1, 20.0)?;
         range("max_descent_mps", c.max_descent_mps, 0.1, 20.0)?;
-        range(
-            "max_rate_roll_pitch_dps",
-            c.max_rate_roll_pitch_dps,
-            10.0,
-            2000.0,
-        )?;
+        range("max_rate_roll_dps", c.max_rate_roll_dps, 10.0, 2000.0)?;
+        range("max_rate_pitch_dps", c.max_rate_pitch_dps, 10.0, 2000.0)?;
         range("max_rate_yaw_dps", c.max_rate_yaw_dps, 10.0, 2000.0)?;
         for (name, v) in [
             ("pos_p", c.pos_p),
@@ -176,13 +105,317 @@ impl AutopilotParams {
                 range(&format!("{name}[{i}]"), *g, 0.0, 1e5)?;
             }
         }
+        let spec_error =
+            |group: &str, e: ParamError| (format!("autopilot.{group}"), format!("{e}"));
+        link::param::validate_specs(NavParams::PARAMS, &self.nav)
+            .map_err(|e| spec_error("nav", e))?;
+        link::param::validate_specs(CommanderParams::PARAMS, &self.commander)
+            .map_err(|e| spec_error("commander", e))?;
+        link::param::validate_specs(ControlParams::PARAMS, &self.control)
+            .map_err(|e| spec_error("control", e))?;
+        link::param::validate_specs(EskfParams::PARAMS, &self.eskf)
+            .map_err(|e| spec_error("eskf", e))?;
         Ok(())
+    }
+
+    /// The navigation's parameters with the controller's climb and descent limits (one
+    /// definition: MPC_Z_VEL_MAX_UP / _DN are the controller's).
+    pub fn nav_params(&self) -> NavParams {
+        NavParams {
+            max_climb_mps: self.control.max_climb_mps,
+            max_descent_mps: self.control.max_descent_mps,
+            ..self.nav
+        }
+    }
+}
+
+/// Which module's list a MAVLink parameter comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Group {
+    Nav,
+    Commander,
+    Control,
+    Eskf,
+}
+
+const GROUPS: [Group; 4] = [Group::Nav, Group::Commander, Group::Control, Group::Eskf];
+
+impl Group {
+    fn len(self) -> usize {
+        match self {
+            Self::Nav => NavParams::PARAMS.len(),
+            Self::Commander => CommanderParams::PARAMS.len(),
+            Self::Control => ControlParams::PARAMS.len(),
+            Self::Eskf => EskfParams::PARAMS.len(),
+        }
+    }
+
+    fn meta(self, k: usize) -> &'static ParamMeta {
+        match self {
+            Self::Nav => &NavParams::PARAMS[k].meta,
+            Self::Commander => &CommanderParams::PARAMS[k].meta,
+            Self::Control => &ControlParams::PARAMS[k].meta,
+            Self::Eskf => &EskfParams::PARAMS[k].meta,
+        }
+    }
+
+    fn get(self, k: usize, p: &AutopilotParams) -> f64 {
+        fn g<T>(s: &[ParamSpec<T>], k: usize, v: &T) -> f64 {
+            (s[k].get)(v)
+        }
+        match self {
+            Self::Nav => g(NavParams::PARAMS, k, &p.nav),
+            Self::Commander => g(CommanderParams::PARAMS, k, &p.commander),
+            Self::Control => g(ControlParams::PARAMS, k, &p.control),
+            Self::Eskf => g(EskfParams::PARAMS, k, &p.eskf),
+        }
+    }
+
+    fn set(self, k: usize, p: &mut AutopilotParams, v: f64) {
+        fn s<T>(s: &[ParamSpec<T>], k: usize, p: &mut T, v: f64) {
+            (s[k].set)(p, v)
+        }
+        match self {
+            Self::Nav => s(NavParams::PARAMS, k, &mut p.nav, v),
+            Self::Commander => s(CommanderParams::PARAMS, k, &mut p.commander, v),
+            Self::Control => s(ControlParams::PARAMS, k, &mut p.control, v),
+            Self::Eskf => s(EskfParams::PARAMS, k, &mut p.eskf, v),
+        }
+    }
+}
+
+/// The MAVLink parameter table over the typed parameters: every module's list in turn (the
+/// stable `param_index`), the values in the typed structs, the vehicle's own values as the
+/// defaults (what is saved is what differs from them).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParamStore {
+    values: AutopilotParams,
+    defaults: AutopilotParams,
+}
+
+impl Default for ParamStore {
+    fn default() -> Self {
+        Self::new(AutopilotParams::default())
+    }
+}
+
+/// Stored form: name -> value, so files stay readable and survive reordering.
+pub type SavedParams = BTreeMap<String, f32>;
+
+impl ParamStore {
+    /// The table over `params`, which are also the defaults.
+    pub fn new(params: AutopilotParams) -> Self {
+        Self {
+            defaults: params.clone(),
+            values: params,
+        }
+    }
+
+    fn entry(index: usize) -> Option<(Group, usize)> {
+        let mut k = index;
+        for g in GROUPS {
+            if k < g.len() {
+                return Some((g, k));
+            }
+            k -= g.len();
+        }
+        None
+    }
+
+    /// How many parameters the table has.
+    pub fn len(&self) -> usize {
+        GROUPS.iter().map(|g| g.len()).sum()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    pub fn index_of(name: &str) -> Option<usize> {
+        let mut base = 0;
+        for g in GROUPS {
+            if let Some(k) = (0..g.len()).find(|&k| g.meta(k).name == name) {
+                return Some(base + k);
+            }
+            base += g.len();
+        }
+        None
+    }
+
+    /// The definition of parameter `index`.
+    pub fn def(index: usize) -> Option<&'static ParamMeta> {
+        Self::entry(index).map(|(g, k)| g.meta(k))
+    }
+
+    /// Its value as sent (REAL32).
+    pub fn value(&self, index: usize) -> Option<f32> {
+        Self::entry(index).map(|(g, k)| g.get(k, &self.values) as f32)
+    }
+
+    /// The value of a parameter by name.
+    pub fn get(&self, name: &str) -> Option<f64> {
+        let (g, k) = Self::entry(Self::index_of(name)?)?;
+        Some(g.get(k, &self.values))
+    }
+
+    /// Sets a value after checking it; returns the index.
+    pub fn set(&mut self, name: &str, value: f32) -> Result<usize, ParamError> {
+        let i = Self::index_of(name).ok_or_else(|| ParamError::Unknown(name.to_string()))?;
+        let (g, k) = Self::entry(i).expect("indexed");
+        let v = f64::from(value);
+        g.meta(k).check(v)?;
+        g.set(k, &mut self.values, v);
+        Ok(i)
+    }
+
+    /// The typed parameters with every change applied.
+    pub fn params(&self) -> &AutopilotParams {
+        &self.values
+    }
+
+    /// The values that differ from the defaults.
+    pub fn saved(&self) -> SavedParams {
+        (0..self.len())
+            .filter_map(|i| {
+                let (g, k) = Self::entry(i)?;
+                let (v, d) = (g.get(k, &self.values), g.get(k, &self.defaults));
+                (v.to_bits() != d.to_bits()).then(|| (g.meta(k).name.to_string(), v as f32))
+            })
+            .collect()
+    }
+
+    /// The table as text: name, value, unit, range, description; `markdown` for a Markdown
+    /// table (docs/PARAMETERS.md is this for the stock vehicle), else aligned columns.
+    pub fn table(&self, markdown: bool) -> String {
+        let rows: Vec<[String; 4]> = (0..self.len())
+            .filter_map(|i| {
+                let d = Self::def(i)?;
+                let v = self.value(i)?;
+                let range = match d.kind {
+                    ParamKind::Enum(_) | ParamKind::Bool => String::new(),
+                    _ => format!("{} .. {}", d.min, d.max),
+                };
+                Some([d.name.to_string(), format!("{v}"), range, d.help()])
+            })
+            .collect();
+        let mut out = String::new();
+        if markdown {
+            out.push_str("| Name | Value | Range | Description |\n|---|---|---|---|\n");
+            for [n, v, r, h] in &rows {
+                out.push_str(&format!(
+                    "| `{n}` | {v} | {r} | {} |\n",
+                    h.replace('|', "\\|")
+                ));
+            }
+        } else {
+            for [n, v, r, h] in &rows {
+                out.push_str(&format!("{n:<16} {v:>10}  {r:<16} {h}\n"));
+            }
+        }
+        out
+    }
+
+    /// Applies stored values; returns one message per value that could not be applied (an
+    /// unknown name from an older version, a value now out of range). The rest still apply.
+    pub fn load(&mut self, saved: &SavedParams) -> Vec<String> {
+        saved
+            .iter()
+            .filter_map(|(k, v)| self.set(k, *v).err().map(|e| e.to_string()))
+            .collect()
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_table_covers_every_module_with_unique_names_and_in_range_defaults() {
+        let store = ParamStore::default();
+        let n = store.len();
+        assert_eq!(
+            n,
+            NavParams::PARAMS.len()
+                + CommanderParams::PARAMS.len()
+                + ControlParams::PARAMS.len()
+                + EskfParams::PARAMS.len()
+        );
+        for i in 0..n {
+            let d = ParamStore::def(i).unwrap();
+            assert!(d.name.len() <= 16, "{}", d.name);
+            assert_eq!(
+                ParamStore::index_of(d.name),
+                Some(i),
+                "duplicate {}",
+                d.name
+            );
+            d.check(f64::from(store.value(i).unwrap()))
+                .unwrap_or_else(|e| panic!("default of {}: {e}", d.name));
+        }
+        assert!(ParamStore::def(n).is_none());
+        for name in [
+            "MPC_Z_VEL_MAX_UP",
+            "MPC_XY_P",
+            "MC_ROLLRATE_P",
+            "EKF2_GPS_P_GATE",
+            "GF_ACTION",
+        ] {
+            assert!(ParamStore::index_of(name).is_some(), "{name}");
+        }
+    }
+
+    #[test]
+    fn set_checks_range_kind_and_name_and_keeps_the_old_value() {
+        let mut s = ParamStore::default();
+        assert!(s.set("MIS_TAKEOFF_ALT", 5.0).is_ok());
+        assert_eq!(s.get("MIS_TAKEOFF_ALT"), Some(5.0));
+        assert_eq!(s.params().nav.takeoff_alt_m, 5.0, "the typed struct has it");
+        assert!(matches!(
+            s.set("MIS_TAKEOFF_ALT", 1000.0),
+            Err(ParamError::OutOfRange { .. })
+        ));
+        assert!(matches!(
+            s.set("MIS_TAKEOFF_ALT", f32::NAN),
+            Err(ParamError::NotFinite { .. })
+        ));
+        assert!(matches!(
+            s.set("GF_ACTION", 4.0),
+            Err(ParamError::NotAChoice { .. })
+        ));
+        assert!(matches!(s.set("NOPE", 1.0), Err(ParamError::Unknown(_))));
+        assert_eq!(s.get("MIS_TAKEOFF_ALT"), Some(5.0));
+        // An action is typed in the struct, a code on the wire.
+        s.set("GF_ACTION", 3.0).unwrap();
+        assert_eq!(
+            s.params().commander.fence_action,
+            crate::vehicle::FailsafeAction::Return
+        );
+        assert_eq!(s.get("GF_ACTION"), Some(3.0));
+    }
+
+    #[test]
+    fn saved_values_are_the_changed_ones_and_load_back_with_bad_ones_reported() {
+        let mut s = ParamStore::default();
+        s.set("MPC_XY_CRUISE", 7.5).unwrap();
+        s.set("MC_ROLLRATE_P", 30.0).unwrap();
+        let mut saved = s.saved();
+        assert_eq!(saved.len(), 2, "{saved:?}");
+        saved.insert("GONE_PARAM".into(), 1.0);
+        let mut t = ParamStore::default();
+        let errors = t.load(&saved);
+        assert_eq!(errors.len(), 1, "{errors:?}");
+        assert_eq!(t.get("MPC_XY_CRUISE"), Some(7.5));
+        assert_eq!(t.params().control.rate_p[0], 30.0);
+    }
+
+    #[test]
+    fn a_vehicle_files_values_are_the_defaults_a_ground_station_reads() {
+        let doc = VehicleDoc::load("qball-x4").unwrap();
+        let p: AutopilotParams = doc.section("autopilot").unwrap();
+        let s = ParamStore::new(p);
+        assert_eq!(s.get("MC_TWR_MAX"), Some(2.0));
+        assert!(s.saved().is_empty());
+    }
     use link::airframe::VehicleDoc;
 
     #[test]

@@ -13,6 +13,7 @@ pub mod airframe;
 pub mod codec;
 pub mod geo;
 pub mod hil;
+pub mod param;
 pub mod shutdown;
 pub mod udp;
 

@@ -112,6 +112,26 @@ struct Args {
 enum Command {
     /// Review a flight log: summary, errors vs truth, events, anomalies; PNG plots, HTML, JSON.
     Review(autopilot::log::command::ReviewArgs),
+    /// List the parameters a ground station can read and set (PARAM_SET, QGC's parameter
+    /// editor, MAVSDK's param plugin): name, the vehicle's value, range, what it does.
+    Params(ParamsArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct ParamsArgs {
+    /// Stock vehicle (x500, qball-x4, crazyflie) or a vehicle file whose values to show.
+    #[arg(long, default_value = link::airframe::DEFAULT_VEHICLE)]
+    vehicle: String,
+    /// A Markdown table (docs/PARAMETERS.md is this for the stock vehicle).
+    #[arg(long)]
+    markdown: bool,
+}
+
+fn list_params(p: &ParamsArgs) -> Result<()> {
+    let doc = VehicleDoc::load(&p.vehicle)?;
+    let ap = Autopilot::new(&doc, None, None, None, None)?;
+    print!("{}", ap.param_store().table(p.markdown));
+    Ok(())
 }
 
 fn parse_key_value(s: &str) -> Result<(String, String), String> {
@@ -132,6 +152,9 @@ fn real_main() -> Result<()> {
     if let Some(Command::Review(r)) = &args.command {
         autopilot::log::command::run(r)?;
         return Ok(());
+    }
+    if let Some(Command::Params(p)) = &args.command {
+        return list_params(p);
     }
     if !(args.sim_timeout.is_finite() && args.sim_timeout > 0.0) {
         bail!("--sim-timeout must be a positive number of seconds");

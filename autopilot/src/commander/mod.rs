@@ -29,7 +29,7 @@ pub use crate::vehicle::{
     CommandOutcome, FailsafeAction, FailsafeEvent, FlightMode, Home, LandedState, MissionProgress,
     Severity, VehicleCommand, VehicleEvent,
 };
-pub use params::ParamStore;
+pub use params::CommanderParams;
 
 /// Force value of COMPONENT_ARM_DISARM param2 (PX4 and MAVSDK).
 pub const FORCE_MAGIC: f64 = 21196.0;
@@ -86,6 +86,7 @@ macro_rules! mode_context {
 #[derive(Debug, Clone)]
 pub struct Commander {
     params: NavParams,
+    cfg: CommanderParams,
     mode: FlightMode,
     armed: bool,
     armed_at_s: f64,
@@ -112,9 +113,10 @@ pub struct Commander {
 }
 
 impl Commander {
-    pub fn new(params: NavParams) -> Self {
+    pub fn new(params: NavParams, cfg: CommanderParams) -> Self {
         Self {
             params,
+            cfg,
             mode: FlightMode::Hold,
             armed: false,
             armed_at_s: 0.0,
@@ -160,7 +162,7 @@ impl Commander {
             .as_ref()
             .and_then(failsafe::Fence::first_outline)
             .or_else(|| {
-                let r = self.params.fence_max_horizontal_m;
+                let r = self.cfg.fence_max_horizontal_m;
                 (r > 0.0).then(|| failsafe::circle(&home.ned.xy(), r))
             })
             .unwrap_or_default();
@@ -181,11 +183,11 @@ impl Commander {
             return;
         };
         let p = failsafe::FailsafeParams {
-            link_loss_s: self.params.link_loss_s,
-            link_loss_action: FailsafeAction::from_link_loss_param(self.params.link_loss_action),
-            fence_action: FailsafeAction::from_fence_param(self.params.fence_action),
-            fence_max_horizontal_m: self.params.fence_max_horizontal_m,
-            fence_max_vertical_m: self.params.fence_max_vertical_m,
+            link_loss_s: self.cfg.link_loss_s,
+            link_loss_action: self.cfg.link_loss_action,
+            fence_action: self.cfg.fence_action,
+            fence_max_horizontal_m: self.cfg.fence_max_horizontal_m,
+            fence_max_vertical_m: self.cfg.fence_max_vertical_m,
         };
         let input = failsafe::FailsafeInput {
             t_s: self.t_s,
@@ -229,12 +231,19 @@ impl Commander {
         }
     }
 
+    /// The navigation's parameters the modes fly with.
     pub fn params(&self) -> &NavParams {
         &self.params
     }
 
-    pub fn set_params(&mut self, p: NavParams) {
-        self.params = p;
+    /// The commander's own (disarming, failsafes).
+    pub fn commander_params(&self) -> &CommanderParams {
+        &self.cfg
+    }
+
+    pub fn set_params(&mut self, nav: NavParams, cfg: CommanderParams) {
+        self.params = nav;
+        self.cfg = cfg;
     }
 
     pub fn mode(&self) -> FlightMode {
@@ -725,14 +734,14 @@ impl Commander {
     fn fly(&mut self, t_s: f64) -> Option<(PositionSetpoint, bool)> {
         let mode = match self.flight {
             Flight::Ground => {
-                let limit = self.params.disarm_preflight_s;
+                let limit = self.cfg.disarm_preflight_s;
                 if limit > 0.0 && t_s - self.armed_at_s >= limit {
                     self.disarm("no take-off after arming");
                 }
                 return None;
             }
             Flight::Landed { since_s } => {
-                if t_s - since_s >= self.params.disarm_land_s {
+                if t_s - since_s >= self.cfg.disarm_land_s {
                     self.disarm("landed");
                 }
                 return None;
@@ -789,7 +798,7 @@ mod tests {
     impl Rig {
         fn new() -> Self {
             Self {
-                c: Commander::new(NavParams::default()),
+                c: Commander::new(NavParams::default(), CommanderParams::default()),
                 local: LocalFrame::new(HOME),
                 pos: Vector3::zeros(),
                 t: 0.0,
@@ -926,9 +935,9 @@ mod tests {
 
     const HOME_OFFSET: Vector3<f64> = Vector3::new(20.0, 10.0, 0.0);
 
-    fn airborne_rig(params: NavParams) -> Rig {
+    fn airborne_rig(params: CommanderParams) -> Rig {
         let mut r = Rig::new();
-        r.c.set_params(params);
+        r.c.set_params(NavParams::default(), params);
         r.step(0.02);
         r.c.command(VehicleCommand::Arm { force: false });
         r.c.command(VehicleCommand::Takeoff { alt_amsl_m: None });
@@ -950,10 +959,10 @@ mod tests {
 
     #[test]
     fn a_geofence_breach_switches_to_return_once_and_says_why() {
-        let params = NavParams {
+        let params = CommanderParams {
             fence_max_horizontal_m: 15.0,
-            fence_action: 3,
-            ..NavParams::default()
+            fence_action: FailsafeAction::Return,
+            ..CommanderParams::default()
         };
         let mut r = airborne_rig(params);
         r.c.drain_events();
@@ -981,9 +990,9 @@ mod tests {
 
     #[test]
     fn a_fence_polygon_from_the_plan_holds_the_vehicle_at_the_edge() {
-        let params = NavParams {
-            fence_action: 2,
-            ..NavParams::default()
+        let params = CommanderParams {
+            fence_action: FailsafeAction::Hold,
+            ..CommanderParams::default()
         };
         let mut r = airborne_rig(params);
         let corner = |n: f64, e: f64| {
@@ -1023,9 +1032,9 @@ mod tests {
 
     #[test]
     fn losing_the_ground_station_lands_when_nav_dll_act_says_so() {
-        let params = NavParams {
-            link_loss_action: 3,
-            ..NavParams::default()
+        let params = CommanderParams {
+            link_loss_action: FailsafeAction::Land,
+            ..CommanderParams::default()
         };
         let mut r = airborne_rig(params);
         r.c.set_gcs_silence(Some(2.0));

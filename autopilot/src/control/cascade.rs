@@ -14,11 +14,11 @@
 
 use nalgebra::{UnitQuaternion, Vector3};
 
+use super::params::ControlParams;
 use super::pid::Pid;
 use super::{
     attitude_from_z_and_yaw, collective_thrust, force_for_acceleration, limit_force, ThrustLimits,
 };
-use crate::params::ControlParams;
 use crate::types::{
     AttitudeSetpoint, ControlStages, NavState, PositionSetpoint, RateSetpoint, ThrustTorque,
     VelocitySetpoint,
@@ -41,6 +41,8 @@ pub struct Cascade {
     velocity: Option<VelocitySetpoint>,
     /// Every stage of the latest [`Self::update`].
     stages: Option<ControlStages>,
+    /// The parameters in force.
+    params: ControlParams,
 }
 
 impl Cascade {
@@ -50,44 +52,62 @@ impl Cascade {
         inertia: Vector3<f64>,
         limits: ThrustLimits,
     ) -> Self {
+        let mut c = Self {
+            mass_kg,
+            inertia,
+            limits,
+            pos_p: Vector3::zeros(),
+            att_p: Vector3::zeros(),
+            max_speed_xy_mps: 0.0,
+            max_climb_mps: 0.0,
+            max_descent_mps: 0.0,
+            max_rates_radps: Vector3::zeros(),
+            vel: [Pid::new(0.0, 0.0, 0.0, 0.0, 0.0); 3],
+            rate: [Pid::new(0.0, 0.0, 0.0, 0.0, 0.0); 3],
+            velocity: None,
+            stages: None,
+            params: p.clone(),
+        };
+        c.set_params(p, limits);
+        c
+    }
+
+    /// New gains and limits, keeping the loops' state.
+    pub fn set_params(&mut self, p: &ControlParams, limits: ThrustLimits) {
+        self.params = p.clone();
         let g = link::GRAVITY_MPS2;
-        let vel = std::array::from_fn(|i| {
-            Pid::new(
+        for i in 0..3 {
+            self.vel[i].set_gains(
                 p.vel_p[i],
                 p.vel_i[i],
                 p.vel_d[i],
                 2.0 * g / p.vel_i[i].max(1e-6),
                 3.0 * g,
-            )
-        });
-        let rate = std::array::from_fn(|i| {
-            Pid::new(
+            );
+            self.rate[i].set_gains(
                 p.rate_p[i],
                 p.rate_i[i],
                 p.rate_d[i],
                 0.3 * p.rate_p[i] / p.rate_i[i].max(1e-6),
                 1e4,
-            )
-        });
-        Self {
-            mass_kg,
-            inertia,
-            limits,
-            pos_p: Vector3::from(p.pos_p),
-            att_p: Vector3::from(p.att_p),
-            max_speed_xy_mps: p.max_speed_xy_mps,
-            max_climb_mps: p.max_climb_mps,
-            max_descent_mps: p.max_descent_mps,
-            max_rates_radps: Vector3::new(
-                p.max_rate_roll_pitch_dps.to_radians(),
-                p.max_rate_roll_pitch_dps.to_radians(),
-                p.max_rate_yaw_dps.to_radians(),
-            ),
-            vel,
-            rate,
-            velocity: None,
-            stages: None,
+            );
         }
+        self.limits = limits;
+        self.pos_p = Vector3::from(p.pos_p);
+        self.att_p = Vector3::from(p.att_p);
+        self.max_speed_xy_mps = p.max_speed_xy_mps;
+        self.max_climb_mps = p.max_climb_mps;
+        self.max_descent_mps = p.max_descent_mps;
+        self.max_rates_radps = Vector3::new(
+            p.max_rate_roll_dps.to_radians(),
+            p.max_rate_pitch_dps.to_radians(),
+            p.max_rate_yaw_dps.to_radians(),
+        );
+    }
+
+    /// The parameters in force.
+    pub fn params(&self) -> &ControlParams {
+        &self.params
     }
 
     pub fn reset(&mut self) {

@@ -48,6 +48,17 @@ impl Mixer {
         }
     }
 
+    /// A new idle fraction and lag-compensation gain, keeping the actuator model's state.
+    pub fn set_params(&mut self, idle_fraction: f64, lead_gain: f64) {
+        self.min_thrust_n = idle_fraction * self.max_thrust_n;
+        self.lead_gain = lead_gain;
+    }
+
+    /// The idle thrust as a fraction of a rotor's maximum, and the lag-compensation gain.
+    pub fn params(&self) -> (f64, f64) {
+        (self.min_thrust_n / self.max_thrust_n, self.lead_gain)
+    }
+
     /// Per-rotor thrusts (N) for the wrench, saturation-handled. Returns the thrusts, whether any
     /// limit was hit, and the fraction of yaw torque kept.
     pub fn allocate(&self, w: &ThrustTorque) -> ([f64; MOTOR_COUNT], bool, f64) {

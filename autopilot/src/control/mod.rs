@@ -11,6 +11,7 @@
 
 pub mod cascade;
 pub mod mixer;
+pub mod params;
 pub mod pid;
 pub mod se3;
 
@@ -156,6 +157,22 @@ impl PositionController {
         match self {
             Self::Cascade(c) => c.stages(),
             Self::Se3(c) => c.stages(),
+        }
+    }
+
+    /// New gains and limits (a ground station's PARAM_SET), keeping the loops' state.
+    pub fn set_params(&mut self, p: &params::ControlParams, limits: ThrustLimits) {
+        match self {
+            Self::Cascade(c) => c.set_params(p, limits),
+            Self::Se3(c) => c.set_params(p, limits),
+        }
+    }
+
+    /// The parameters in force.
+    pub fn params(&self) -> &params::ControlParams {
+        match self {
+            Self::Cascade(c) => c.params(),
+            Self::Se3(c) => c.params(),
         }
     }
 

@@ -29,6 +29,17 @@ impl Pid {
         }
     }
 
+    /// New gains and limits, keeping the integrator (clamped to the new limit) and the last
+    /// measurement: a ground station's retuning in flight does not kick.
+    pub fn set_gains(&mut self, kp: f64, ki: f64, kd: f64, integral_limit: f64, output_limit: f64) {
+        self.kp = kp;
+        self.ki = ki;
+        self.kd = kd;
+        self.integral_limit = integral_limit;
+        self.output_limit = output_limit;
+        self.integral = self.integral.clamp(-integral_limit, integral_limit);
+    }
+
     /// One update. `hold_integrator` freezes integration (downstream saturation).
     pub fn update(
         &mut self,

@@ -14,10 +14,10 @@
 
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
+use super::params::ControlParams;
 use super::{
     attitude_from_z_and_yaw, collective_thrust, force_for_acceleration, limit_force, ThrustLimits,
 };
-use crate::params::ControlParams;
 use crate::types::{
     AttitudeSetpoint, ControlStages, NavState, PositionSetpoint, ThrustTorque, VelocitySetpoint,
 };
@@ -36,6 +36,8 @@ pub struct Se3 {
     integral_limit_m_s: f64,
     /// Every stage of the latest [`Self::update`].
     stages: Option<ControlStages>,
+    /// The parameters in force.
+    params: ControlParams,
 }
 
 fn vee(m: &Matrix3<f64>) -> Vector3<f64> {
@@ -49,19 +51,38 @@ impl Se3 {
         inertia: Vector3<f64>,
         limits: ThrustLimits,
     ) -> Self {
-        Self {
+        let mut c = Self {
             mass_kg,
             inertia,
             limits,
-            kp: Vector3::from(p.se3_kp),
-            kd: Vector3::from(p.se3_kd),
-            ki: Vector3::from(p.se3_ki),
-            kr: Vector3::from(p.se3_kr),
-            kw: Vector3::from(p.se3_kw),
+            kp: Vector3::zeros(),
+            kd: Vector3::zeros(),
+            ki: Vector3::zeros(),
+            kr: Vector3::zeros(),
+            kw: Vector3::zeros(),
             integral: Vector3::zeros(),
             integral_limit_m_s: 5.0,
             stages: None,
-        }
+            params: p.clone(),
+        };
+        c.set_params(p, limits);
+        c
+    }
+
+    /// New gains and limits, keeping the integral.
+    pub fn set_params(&mut self, p: &ControlParams, limits: ThrustLimits) {
+        self.params = p.clone();
+        self.limits = limits;
+        self.kp = Vector3::from(p.se3_kp);
+        self.kd = Vector3::from(p.se3_kd);
+        self.ki = Vector3::from(p.se3_ki);
+        self.kr = Vector3::from(p.se3_kr);
+        self.kw = Vector3::from(p.se3_kw);
+    }
+
+    /// The parameters in force.
+    pub fn params(&self) -> &ControlParams {
+        &self.params
     }
 
     pub fn reset(&mut self) {

@@ -31,16 +31,17 @@ use link::mavlink::{MavlinkVersion, MessageData};
 use link::MavMessage;
 use missions::item::{MissionType, Plan};
 
-use crate::commander::params::{ParamError, ParamStore};
 use crate::commander::FORCE_MAGIC;
 use crate::log::LogEvent;
 use crate::navigation::mission::{executor::mission_ned, CrossTrack};
+use crate::params::ParamStore;
 use crate::types::NavState;
 use crate::vehicle::{
     CommandOutcome, FlightMode, Home, LandedState, MissionProgress, Severity, VehicleCommand,
     VehicleEvent,
 };
 pub use io::{parse_link, LinkSpec, DEFAULT_GCS_LINKS};
+use link::param::ParamError;
 use mission::MissionService;
 
 /// The vehicle's MAVLink identity.

@@ -15,7 +15,7 @@ use missions::item::MissionType;
 use nalgebra::{UnitQuaternion, Vector3};
 
 use super::*;
-use crate::commander::params::ParamStore;
+use crate::params::ParamStore;
 use crate::types::NavState;
 use crate::vehicle::{CommandOutcome, FlightMode, Home, LandedState, MissionProgress};
 
@@ -642,7 +642,7 @@ fn a_parameter_set_is_answered_with_its_value_taken_or_refused() {
         .filter(|(d, m)| *d == Dest::All && matches!(m, Ok(MavMessage::PARAM_VALUE(_))))
         .collect();
     assert_eq!(to_all.len(), 1, "every link hears of a change");
-    assert_eq!(r.params.get("MPC_XY_CRUISE"), 7.5);
+    assert_eq!(r.params.get("MPC_XY_CRUISE"), Some(7.5));
     assert!(r.server.take_params_dirty());
     // Out of range: refused with a reason, the old value answered on the asking link.
     r.send(1, PYMAVLINK, &param_set("MPC_XY_CRUISE", 500.0));
@@ -661,7 +661,7 @@ fn a_parameter_set_is_answered_with_its_value_taken_or_refused() {
         })
         .collect();
     assert_eq!(answered, [(Dest::Link(1), 7.5)]);
-    assert_eq!(r.params.get("MPC_XY_CRUISE"), 7.5);
+    assert_eq!(r.params.get("MPC_XY_CRUISE"), Some(7.5));
     assert!(!r.server.take_params_dirty());
 }
 

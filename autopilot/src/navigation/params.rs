@@ -1,62 +1,233 @@
-//! The navigation's parameters, as typed values (MAVLink names in `commander::params`).
+//! The navigation's parameters: what the flight modes, the mission executor and the path
+//! follower read (PX4 names), with their MAVLink definitions ([`NavParams::PARAMS`]).
+//!
+//! MAVLink values are REAL32: defaults are float32 numbers, so that a value a ground station
+//! reads and writes back is the same, bit for bit.
 
+use link::param::{choice, flag, real, ParamSpec};
 use serde::{Deserialize, Serialize};
 
-/// The subset of parameters navigation reads every step, as typed values.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct NavParams {
-    pub takeoff_alt_m: f64,
-    pub cruise_mps: f64,
-    pub takeoff_speed_mps: f64,
-    pub land_speed_mps: f64,
-    pub max_climb_mps: f64,
-    pub max_descent_mps: f64,
-    pub acceptance_radius_m: f64,
-    pub rtl_return_alt_m: f64,
-    pub rtl_land_delay_s: f64,
-    pub disarm_land_s: f64,
-    pub disarm_preflight_s: f64,
-    pub link_loss_s: f64,
-    pub link_loss_action: u8,
-    pub fence_action: u8,
-    pub fence_max_horizontal_m: f64,
-    pub fence_max_vertical_m: f64,
-    pub yaw_to_waypoint: bool,
-    pub fly_over: bool,
-    pub min_jerk: bool,
-    /// Waypoints are steps: the setpoint jumps to each (NAV_TRAJ_TYPE 2).
-    pub steps: bool,
+use super::switching::WaypointSwitch;
+
+/// How consecutive mission waypoints are flown (NAV_TRAJ_TYPE).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MissionTrajectory {
+    /// Constant-velocity legs, slowing down at sharp turns (seed 2).
+    ConstantVelocity,
+    /// Minimum-jerk segments through the waypoints (seed 2).
+    #[default]
+    MinJerk,
+    /// The setpoint jumps to each waypoint: step responses (controller tuning).
+    Steps,
 }
 
-impl NavParams {
-    pub fn from_store(s: &crate::commander::params::ParamStore) -> Self {
-        Self {
-            takeoff_alt_m: s.get("MIS_TAKEOFF_ALT"),
-            cruise_mps: s.get("MPC_XY_CRUISE"),
-            takeoff_speed_mps: s.get("MPC_TKO_SPEED"),
-            land_speed_mps: s.get("MPC_LAND_SPEED"),
-            max_climb_mps: s.get("MPC_Z_VEL_MAX_UP"),
-            max_descent_mps: s.get("MPC_Z_VEL_MAX_DN"),
-            acceptance_radius_m: s.get("NAV_ACC_RAD"),
-            rtl_return_alt_m: s.get("RTL_RETURN_ALT"),
-            rtl_land_delay_s: s.get("RTL_LAND_DELAY"),
-            disarm_land_s: s.get("COM_DISARM_LAND"),
-            disarm_preflight_s: s.get("COM_DISARM_PRFLT"),
-            link_loss_s: s.get("COM_DL_LOSS_T"),
-            link_loss_action: s.get("NAV_DLL_ACT") as u8,
-            fence_action: s.get("GF_ACTION") as u8,
-            fence_max_horizontal_m: s.get("GF_MAX_HOR_DIST"),
-            fence_max_vertical_m: s.get("GF_MAX_VER_DIST"),
-            yaw_to_waypoint: s.get("MIS_YAW_MODE") >= 0.5,
-            fly_over: s.get("NAV_WP_SWITCH") >= 0.5,
-            min_jerk: s.get("NAV_TRAJ_TYPE") == 1.0,
-            steps: s.get("NAV_TRAJ_TYPE") == 2.0,
+impl MissionTrajectory {
+    fn code(self) -> f64 {
+        match self {
+            Self::ConstantVelocity => 0.0,
+            Self::MinJerk => 1.0,
+            Self::Steps => 2.0,
+        }
+    }
+
+    fn from_code(v: f64) -> Self {
+        match v as i32 {
+            0 => Self::ConstantVelocity,
+            2 => Self::Steps,
+            _ => Self::MinJerk,
         }
     }
 }
 
+fn r32(v: f32) -> f64 {
+    f64::from(v)
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NavParams {
+    /// Take-off altitude above home, m (MIS_TAKEOFF_ALT).
+    pub takeoff_alt_m: f64,
+    /// Cruise speed between waypoints, m/s (MPC_XY_CRUISE; DO_CHANGE_SPEED overrides it).
+    pub cruise_mps: f64,
+    /// Take-off climb speed, m/s (MPC_TKO_SPEED).
+    pub takeoff_speed_mps: f64,
+    /// Landing descent speed, m/s (MPC_LAND_SPEED).
+    pub land_speed_mps: f64,
+    /// Default waypoint acceptance radius, m (NAV_ACC_RAD).
+    pub acceptance_radius_m: f64,
+    /// Return altitude above home, m (RTL_RETURN_ALT).
+    pub rtl_return_alt_m: f64,
+    /// Hover above home before landing, s (RTL_LAND_DELAY).
+    pub rtl_land_delay_s: f64,
+    /// Face the next waypoint (MIS_YAW_MODE 1) or keep the heading (0).
+    pub yaw_to_waypoint: bool,
+    /// Waypoint switching, seed 1 section III-C (NAV_WP_SWITCH).
+    pub switching: WaypointSwitch,
+    /// NAV_TRAJ_TYPE.
+    pub trajectory: MissionTrajectory,
+    /// Horizontal acceleration limit of the path follower, m/s^2 (MPC_ACC_HOR).
+    pub max_acc_mps2: f64,
+    /// Jerk limit of minimum-jerk plans, m/s^3 (MPC_JERK_AUTO).
+    pub max_jerk_mps3: f64,
+    /// The position controller's climb and descent limits, m/s: not parameters of their own
+    /// (MPC_Z_VEL_MAX_UP / _DN are the controller's), copied in so that what is planned is
+    /// what the controller flies.
+    #[serde(skip)]
+    pub max_climb_mps: f64,
+    #[serde(skip)]
+    pub max_descent_mps: f64,
+}
+
 impl Default for NavParams {
     fn default() -> Self {
-        Self::from_store(&crate::commander::params::ParamStore::default())
+        Self {
+            takeoff_alt_m: r32(2.5),
+            cruise_mps: r32(5.0),
+            takeoff_speed_mps: r32(1.5),
+            land_speed_mps: r32(0.7),
+            acceptance_radius_m: r32(1.0),
+            rtl_return_alt_m: r32(15.0),
+            rtl_land_delay_s: 0.0,
+            yaw_to_waypoint: true,
+            switching: WaypointSwitch::FlyBy,
+            trajectory: MissionTrajectory::MinJerk,
+            max_acc_mps2: r32(3.0),
+            max_jerk_mps3: r32(4.0),
+            max_climb_mps: r32(3.0),
+            max_descent_mps: r32(1.5),
+        }
     }
+}
+
+impl NavParams {
+    pub fn min_jerk(&self) -> bool {
+        self.trajectory == MissionTrajectory::MinJerk
+    }
+
+    /// Waypoints are flown as steps of the setpoint.
+    pub fn steps(&self) -> bool {
+        self.trajectory == MissionTrajectory::Steps
+    }
+
+    pub const PARAMS: &'static [ParamSpec<Self>] = &[
+        real(
+            "MIS_TAKEOFF_ALT",
+            "m",
+            0.5,
+            100.0,
+            "Take-off altitude above home",
+            |p| p.takeoff_alt_m,
+            |p, v| p.takeoff_alt_m = v,
+        ),
+        real(
+            "MPC_XY_CRUISE",
+            "m/s",
+            0.5,
+            12.0,
+            "Cruise speed between waypoints",
+            |p| p.cruise_mps,
+            |p, v| p.cruise_mps = v,
+        ),
+        real(
+            "MPC_TKO_SPEED",
+            "m/s",
+            0.3,
+            3.0,
+            "Take-off climb speed",
+            |p| p.takeoff_speed_mps,
+            |p, v| p.takeoff_speed_mps = v,
+        ),
+        real(
+            "MPC_LAND_SPEED",
+            "m/s",
+            0.2,
+            2.0,
+            "Landing descent speed",
+            |p| p.land_speed_mps,
+            |p, v| p.land_speed_mps = v,
+        ),
+        real(
+            "NAV_ACC_RAD",
+            "m",
+            0.1,
+            50.0,
+            "Default waypoint acceptance radius",
+            |p| p.acceptance_radius_m,
+            |p, v| p.acceptance_radius_m = v,
+        ),
+        real(
+            "RTL_RETURN_ALT",
+            "m",
+            2.0,
+            150.0,
+            "Return altitude above home",
+            |p| p.rtl_return_alt_m,
+            |p, v| p.rtl_return_alt_m = v,
+        ),
+        real(
+            "RTL_LAND_DELAY",
+            "s",
+            0.0,
+            300.0,
+            "Hover above home before landing",
+            |p| p.rtl_land_delay_s,
+            |p, v| p.rtl_land_delay_s = v,
+        ),
+        flag(
+            "MIS_YAW_MODE",
+            "Mission yaw: 0 keep heading, 1 face the next waypoint",
+            |p| f64::from(u8::from(p.yaw_to_waypoint)),
+            |p, v| p.yaw_to_waypoint = v >= 0.5,
+        ),
+        choice(
+            "NAV_WP_SWITCH",
+            &[(0, "fly-by"), (1, "fly-over")],
+            "Waypoint switching (seed 1, III-C)",
+            |p| match p.switching {
+                WaypointSwitch::FlyBy => 0.0,
+                WaypointSwitch::FlyOver => 1.0,
+            },
+            |p, v| {
+                p.switching = if v >= 0.5 {
+                    WaypointSwitch::FlyOver
+                } else {
+                    WaypointSwitch::FlyBy
+                }
+            },
+        ),
+        choice(
+            "NAV_TRAJ_TYPE",
+            &[
+                (0, "constant velocity"),
+                (1, "minimum jerk"),
+                (
+                    2,
+                    "steps (the setpoint jumps to each waypoint: step-response tuning)",
+                ),
+            ],
+            "Trajectory through mission waypoints",
+            |p| p.trajectory.code(),
+            |p, v| p.trajectory = MissionTrajectory::from_code(v),
+        ),
+        real(
+            "MPC_ACC_HOR",
+            "m/s^2",
+            0.5,
+            15.0,
+            "Horizontal acceleration limit of mission paths",
+            |p| p.max_acc_mps2,
+            |p, v| p.max_acc_mps2 = v,
+        ),
+        real(
+            "MPC_JERK_AUTO",
+            "m/s^3",
+            0.5,
+            80.0,
+            "Jerk limit of minimum-jerk mission paths",
+            |p| p.max_jerk_mps3,
+            |p, v| p.max_jerk_mps3 = v,
+        ),
+    ];
 }

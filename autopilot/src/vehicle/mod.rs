@@ -108,7 +108,8 @@ pub struct Home {
 }
 
 /// What a failsafe does, from NAV_DLL_ACT / GF_ACTION.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum FailsafeAction {
     None,
     Warn,
@@ -136,6 +137,27 @@ impl FailsafeAction {
             3 => Self::Return,
             5 => Self::Land,
             _ => Self::None,
+        }
+    }
+
+    /// NAV_DLL_ACT's code (Warn, which it has not, reads as none).
+    pub fn link_loss_code(self) -> u8 {
+        match self {
+            Self::None | Self::Warn => 0,
+            Self::Hold => 1,
+            Self::Return => 2,
+            Self::Land => 3,
+        }
+    }
+
+    /// GF_ACTION's code.
+    pub fn fence_code(self) -> u8 {
+        match self {
+            Self::None => 0,
+            Self::Warn => 1,
+            Self::Hold => 2,
+            Self::Return => 3,
+            Self::Land => 5,
         }
     }
 

@@ -856,6 +856,15 @@ impl EstimatorFrontEnd {
         self.baro_offset.as_ref()
     }
 
+    /// New parameters (a ground station's PARAM_SET), used from the next step on; the filter's
+    /// state stays.
+    pub fn set_params(&mut self, p: &EskfParams) {
+        self.params = p.clone();
+        if let Some(e) = &mut self.eskf {
+            e.set_params(p);
+        }
+    }
+
     pub fn params(&self) -> &EskfParams {
         &self.params
     }

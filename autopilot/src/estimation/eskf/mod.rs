@@ -66,6 +66,7 @@ pub mod frontend;
 pub mod gps;
 mod history;
 pub mod mag;
+pub mod params;
 
 use link::GRAVITY_MPS2;
 use nalgebra::{Matrix3, SMatrix, SVector, UnitQuaternion, Vector2, Vector3};
@@ -642,6 +643,13 @@ fn gravity_ned() -> Vector3<f64> {
 
 fn all_finite<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> bool {
     m.as_slice().iter().all(|v| v.is_finite())
+}
+
+impl Eskf {
+    /// New noise and gate parameters from the next call on; the state and covariance stay.
+    pub fn set_params(&mut self, p: &EskfParams) {
+        self.params = p.clone();
+    }
 }
 
 impl Eskf {

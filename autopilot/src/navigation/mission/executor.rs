@@ -25,7 +25,6 @@ use crate::navigation::modes::rtl::Return;
 use crate::navigation::modes::takeoff::Takeoff;
 use crate::navigation::modes::{ModeContext, ModeOutput, ModeRequest, ModeStep};
 use crate::navigation::moves::{Goto, Move};
-use crate::navigation::switching::WaypointSwitch;
 use crate::navigation::track::{distance_to_polyline_m, Track};
 use crate::vehicle::{Home, LandedState, MissionProgress, Severity, VehicleEvent};
 
@@ -554,7 +553,7 @@ impl MissionExecutor {
                 loiter: Loiter::No,
                 yaw_deg: None,
                 ..
-            } if !c.params.steps && self.start_path(from, c).is_some() => StepExec::Path,
+            } if !c.params.steps() && self.start_path(from, c).is_some() => StepExec::Path,
             NavStep::Waypoint {
                 position,
                 acceptance_radius_m,
@@ -570,7 +569,7 @@ impl MissionExecutor {
                     }
                     None => c.current_yaw(),
                 };
-                let mv = if c.params.steps {
+                let mv = if c.params.steps() {
                     Move::jump(to, t_s, yaw)
                 } else {
                     Move::new(from, to, t_s, c.params, cruise, yaw)
@@ -625,12 +624,8 @@ impl MissionExecutor {
             });
         }
         let params = GuidanceParams {
-            switching: if p.fly_over {
-                WaypointSwitch::FlyOver
-            } else {
-                WaypointSwitch::FlyBy
-            },
-            trajectory: if p.min_jerk {
+            switching: p.switching,
+            trajectory: if p.min_jerk() {
                 TrajectoryKind::MinJerk
             } else {
                 TrajectoryKind::ConstantVelocity
@@ -638,6 +633,8 @@ impl MissionExecutor {
             cruise_speed_mps: c.cruise_mps(),
             max_climb_mps: p.max_climb_mps,
             max_descent_mps: p.max_descent_mps,
+            max_acc_mps2: p.max_acc_mps2,
+            max_jerk_mps3: p.max_jerk_mps3,
             ..GuidanceParams::default()
         };
         let mut follower = PathFollower::new(params).ok()?;

@@ -1,0 +1,324 @@
+//! Parameters as typed definitions (PX4's `module.yaml`, ArduPilot's `@Range`/`@Units`): each
+//! module declares, beside its parameter struct, one [`ParamSpec`] per setting a ground station
+//! may read and change — the MAVLink name (PX4's where a PX4 parameter means the same thing),
+//! unit, range, kind, whether it needs a restart — with the accessors into the struct. The
+//! MAVLink parameter table is generated from these lists; no name, range or default is written
+//! twice. Values are REAL32 on the wire.
+
+/// What values a parameter takes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ParamKind {
+    Real,
+    /// Whole numbers (a count).
+    Integer,
+    /// 0 or 1.
+    Bool,
+    /// One of these codes, each with what it means.
+    Enum(&'static [(i32, &'static str)]),
+}
+
+/// A parameter's description, without its accessors.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ParamMeta {
+    /// The MAVLink name (at most 16 characters).
+    pub name: &'static str,
+    /// SI unit of the value as sent ("" for a number without one).
+    pub unit: &'static str,
+    pub min: f64,
+    pub max: f64,
+    pub kind: ParamKind,
+    /// A change takes effect at the next start only.
+    pub reboot_required: bool,
+    pub description: &'static str,
+}
+
+/// One parameter of a module's parameter struct `T`.
+#[derive(Debug)]
+pub struct ParamSpec<T> {
+    pub meta: ParamMeta,
+    /// The value in the struct, as sent.
+    pub get: fn(&T) -> f64,
+    /// Puts a value (already checked with [`ParamMeta::check`]) into the struct.
+    pub set: fn(&mut T, f64),
+}
+
+/// A real number in `min..=max`.
+pub const fn real<T>(
+    name: &'static str,
+    unit: &'static str,
+    min: f64,
+    max: f64,
+    description: &'static str,
+    get: fn(&T) -> f64,
+    set: fn(&mut T, f64),
+) -> ParamSpec<T> {
+    ParamSpec {
+        meta: ParamMeta {
+            name,
+            unit,
+            min,
+            max,
+            kind: ParamKind::Real,
+            reboot_required: false,
+            description,
+        },
+        get,
+        set,
+    }
+}
+
+/// A whole number in `min..=max`.
+pub const fn integer<T>(
+    name: &'static str,
+    min: f64,
+    max: f64,
+    description: &'static str,
+    get: fn(&T) -> f64,
+    set: fn(&mut T, f64),
+) -> ParamSpec<T> {
+    ParamSpec {
+        meta: ParamMeta {
+            name,
+            unit: "",
+            min,
+            max,
+            kind: ParamKind::Integer,
+            reboot_required: false,
+            description,
+        },
+        get,
+        set,
+    }
+}
+
+/// One of `choices` (code, meaning).
+pub const fn choice<T>(
+    name: &'static str,
+    choices: &'static [(i32, &'static str)],
+    description: &'static str,
+    get: fn(&T) -> f64,
+    set: fn(&mut T, f64),
+) -> ParamSpec<T> {
+    let (mut min, mut max, mut i) = (i32::MAX, i32::MIN, 0);
+    while i < choices.len() {
+        let c = choices[i].0;
+        if c < min {
+            min = c;
+        }
+        if c > max {
+            max = c;
+        }
+        i += 1;
+    }
+    ParamSpec {
+        meta: ParamMeta {
+            name,
+            unit: "",
+            min: min as f64,
+            max: max as f64,
+            kind: ParamKind::Enum(choices),
+            reboot_required: false,
+            description,
+        },
+        get,
+        set,
+    }
+}
+
+/// 0 (off) or 1 (on).
+pub const fn flag<T>(
+    name: &'static str,
+    description: &'static str,
+    get: fn(&T) -> f64,
+    set: fn(&mut T, f64),
+) -> ParamSpec<T> {
+    ParamSpec {
+        meta: ParamMeta {
+            name,
+            unit: "",
+            min: 0.0,
+            max: 1.0,
+            kind: ParamKind::Bool,
+            reboot_required: false,
+            description,
+        },
+        get,
+        set,
+    }
+}
+
+/// Why a value was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ParamError {
+    #[error("no parameter named {0:?}")]
+    Unknown(String),
+    #[error("{name} = {value} is out of range [{min}, {max}]")]
+    OutOfRange {
+        name: &'static str,
+        value: f64,
+        min: f64,
+        max: f64,
+    },
+    #[error("{name} must be a whole number (got {value})")]
+    NotInteger { name: &'static str, value: f64 },
+    #[error("{name} = {value} is not a number")]
+    NotFinite { name: &'static str, value: f64 },
+    #[error("{name} = {value} is not one of {choices}")]
+    NotAChoice {
+        name: &'static str,
+        value: f64,
+        choices: String,
+    },
+}
+
+impl ParamMeta {
+    /// Whether `value` may be set.
+    pub fn check(&self, value: f64) -> Result<(), ParamError> {
+        let name = self.name;
+        if !value.is_finite() {
+            return Err(ParamError::NotFinite { name, value });
+        }
+        if value < self.min || value > self.max {
+            return Err(ParamError::OutOfRange {
+                name,
+                value,
+                min: self.min,
+                max: self.max,
+            });
+        }
+        match self.kind {
+            ParamKind::Real => Ok(()),
+            ParamKind::Integer | ParamKind::Bool if value.fract() != 0.0 => {
+                Err(ParamError::NotInteger { name, value })
+            }
+            ParamKind::Integer | ParamKind::Bool => Ok(()),
+            ParamKind::Enum(choices) => {
+                if choices.iter().any(|(c, _)| f64::from(*c) == value) {
+                    Ok(())
+                } else {
+                    let list: Vec<String> =
+                        choices.iter().map(|(c, m)| format!("{c} {m}")).collect();
+                    Err(ParamError::NotAChoice {
+                        name,
+                        value,
+                        choices: list.join(", "),
+                    })
+                }
+            }
+        }
+    }
+
+    /// The description with the unit and, for a choice, what each code means.
+    pub fn help(&self) -> String {
+        let mut s = self.description.to_string();
+        if !self.unit.is_empty() {
+            s.push_str(&format!(", {}", self.unit));
+        }
+        if let ParamKind::Enum(choices) = self.kind {
+            let list: Vec<String> = choices.iter().map(|(c, m)| format!("{c} {m}")).collect();
+            s.push_str(&format!(" ({})", list.join(", ")));
+        }
+        if self.reboot_required {
+            s.push_str(" [restart to apply]");
+        }
+        s
+    }
+}
+
+/// Checks a module's list: names fit MAVLink and are unique, the struct's values are in range.
+pub fn validate_specs<T>(specs: &[ParamSpec<T>], values: &T) -> Result<(), ParamError> {
+    for (i, s) in specs.iter().enumerate() {
+        assert!(
+            s.meta.name.len() <= 16,
+            "parameter name {} is longer than MAVLink's 16 characters",
+            s.meta.name
+        );
+        assert!(
+            specs[..i].iter().all(|o| o.meta.name != s.meta.name),
+            "parameter {} is defined twice",
+            s.meta.name
+        );
+        s.meta.check((s.get)(values))?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Debug, Default)]
+    struct P {
+        speed: f64,
+        count: u8,
+        mode: u8,
+    }
+
+    const SPECS: &[ParamSpec<P>] = &[
+        real(
+            "SPEED",
+            "m/s",
+            0.5,
+            10.0,
+            "Cruise speed",
+            |p| p.speed,
+            |p, v| p.speed = v,
+        ),
+        integer(
+            "COUNT",
+            0.0,
+            9.0,
+            "Count",
+            |p| f64::from(p.count),
+            |p, v| p.count = v as u8,
+        ),
+        choice(
+            "MODE",
+            &[(0, "off"), (1, "warn"), (5, "land")],
+            "Action",
+            |p| f64::from(p.mode),
+            |p, v| p.mode = v as u8,
+        ),
+    ];
+
+    #[test]
+    fn values_are_checked_against_range_kind_and_choices() {
+        let [speed, count, mode] = [&SPECS[0].meta, &SPECS[1].meta, &SPECS[2].meta];
+        assert!(speed.check(5.0).is_ok());
+        assert!(matches!(
+            speed.check(11.0),
+            Err(ParamError::OutOfRange { .. })
+        ));
+        assert!(matches!(
+            speed.check(f64::NAN),
+            Err(ParamError::NotFinite { .. })
+        ));
+        assert!(matches!(
+            count.check(1.5),
+            Err(ParamError::NotInteger { .. })
+        ));
+        assert_eq!((mode.min, mode.max), (0.0, 5.0));
+        let e = mode.check(3.0).unwrap_err();
+        assert!(e.to_string().contains("0 off, 1 warn, 5 land"), "{e}");
+        assert!(mode.check(5.0).is_ok());
+        assert!(mode.help().contains("5 land"));
+        assert!(speed.help().ends_with("m/s"));
+    }
+
+    #[test]
+    fn accessors_reach_the_struct_and_validation_reads_through_them() {
+        let mut p = P::default();
+        assert!(matches!(
+            validate_specs(SPECS, &p),
+            Err(ParamError::OutOfRange { name: "SPEED", .. })
+        ));
+        (SPECS[0].set)(&mut p, 7.5);
+        assert_eq!((SPECS[0].get)(&p), 7.5);
+        assert_eq!(validate_specs(SPECS, &p), Ok(()));
+        p.mode = 2;
+        assert!(matches!(
+            validate_specs(SPECS, &p),
+            Err(ParamError::NotAChoice { name: "MODE", .. })
+        ));
+    }
+}
