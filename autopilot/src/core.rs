@@ -15,6 +15,7 @@ use link::geo::{Geodetic, LocalFrame};
 use link::hil::{ActuatorCommand, GpsFix, SensorFrame, TruthState};
 use missions::item::{MissionType, Plan};
 use missions::scenario::Scenario;
+use missions::world::World;
 use nalgebra::Vector3;
 use serde::Serialize;
 
@@ -26,6 +27,7 @@ use crate::control::{ControllerKind, PositionController, ThrustLimits};
 use crate::estimation::eskf::frontend::EstimatorStats;
 use crate::estimation::eskf::EstimatorFrontEnd;
 use crate::navigation::mission::CrossTrack;
+use crate::navigation::planning::route::RoutePlanner;
 use crate::params::{AutopilotParams, ControlParams, ParamStore, SavedParams, StateSourceKind};
 use crate::types::{ControlStages, MotorCommands, NavState, PositionSetpoint, ThrustTorque};
 use crate::vehicle::{CommandOutcome, FlightMode, Severity, VehicleCommand, VehicleEvent};
@@ -139,6 +141,8 @@ pub struct Autopilot {
     home: Option<Geodetic>,
     /// The autopilot's scenario option: its mission is loaded and started by itself.
     scenario: Option<ScenarioStart>,
+    /// The obstacle world planned around (placed at the local origin).
+    world: Option<World>,
     status: FlightStatus,
     first_valid_s: Option<f64>,
     last_time_us: Option<u64>,
@@ -300,6 +304,7 @@ impl Autopilot {
             local: home.map(LocalFrame::new),
             home,
             scenario: scenario.map(ScenarioStart::new),
+            world: None,
             status: FlightStatus::Waiting,
             first_valid_s: None,
             last_time_us: None,
@@ -320,8 +325,29 @@ impl Autopilot {
             airframe,
             params,
         };
+        ap.commander.set_route_planner(RoutePlanner::new(
+            None,
+            ap.airframe.collision_radius_m(),
+            ap.params.planning,
+        ));
         ap.apply_params();
         ap
+    }
+
+    /// An obstacle world to plan every leg around, its origin at the local origin (home when
+    /// one was given, else the first position; `sitl` gives both processes the same home).
+    pub fn set_world(&mut self, world: World) {
+        let route = RoutePlanner::new(
+            Some((&world, Vector3::zeros())),
+            self.airframe.collision_radius_m(),
+            self.param_store.params().planning,
+        );
+        self.commander.set_route_planner(route);
+        self.world = Some(world);
+    }
+
+    pub fn world(&self) -> Option<&World> {
+        self.world.as_ref()
     }
 
     /// One step for the frame at `input.sensors.time_us`: state source -> commander (modes,
@@ -588,6 +614,7 @@ impl Autopilot {
         };
         let p = store.params();
         self.commander.set_params(p.nav_params(), p.commander);
+        self.commander.set_route_params(p.planning);
         let limits = thrust_limits(&self.airframe, &p.control);
         self.controller.set_params(&p.control, limits);
         self.mixer
@@ -673,8 +700,12 @@ impl Autopilot {
         );
         let mission = self.commander.mission_items().to_vec();
         let store = self.param_store.clone();
+        let world = self.world.take();
         *self = fresh;
         self.param_store = store;
+        if let Some(w) = world {
+            self.set_world(w);
+        }
         self.apply_params();
         self.commander.set_mission(mission);
     }

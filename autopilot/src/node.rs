@@ -111,6 +111,15 @@ pub struct Report {
     pub log_path: Option<String>,
     /// Every flight log of this run, in order.
     pub log_paths: Vec<String>,
+    /// The obstacle world planned around (`--world`), its file name.
+    pub world: Option<String>,
+    /// Routes planned around obstacles (a world's blocks, fence exclusion zones).
+    pub routes_planned: usize,
+    /// Wall time of the planning, ms, all routes together (`None`: nothing planned). Measured
+    /// around the core calls that planned, so it includes the rest of those steps (tens of us).
+    pub planning_ms: Option<f64>,
+    /// Length of the planned routes, m, together (`None`: nothing planned).
+    pub planned_length_m: Option<f64>,
 }
 
 /// Fraction of gated fusions (every aiding source) with a test ratio below 1.
@@ -208,6 +217,11 @@ struct Node<'a> {
     duplicates: u64,
     restarts: u64,
     armed_at_s: Option<f64>,
+    /// Wall time spent in the core since the events were last forwarded.
+    core_wall: Duration,
+    /// Wall time of the core calls that planned a route (they include the rest of that step
+    /// or command, tens of microseconds).
+    planning_wall: Duration,
 }
 
 /// What a simulator frame led to.
@@ -300,6 +314,8 @@ impl<'a> Node<'a> {
             duplicates: 0,
             restarts: 0,
             armed_at_s: None,
+            core_wall: Duration::ZERO,
+            planning_wall: Duration::ZERO,
         })
     }
 
@@ -338,10 +354,12 @@ impl<'a> Node<'a> {
         while let Some((link, bytes)) = self.links.try_recv() {
             let mut actions = Vec::new();
             let (gcs, ap) = (&mut self.gcs, &*self.ap);
+            let t0 = Instant::now();
             self.gcs_decoders[link].decode(&bytes, |f| {
                 actions.extend(gcs.handle(link, &f, now, &view(ap)));
             });
             self.apply(actions);
+            self.core_wall += t0.elapsed();
             self.forward_events();
         }
         if self
@@ -380,6 +398,13 @@ impl<'a> Node<'a> {
     /// the ground-station side did (commands, STATUSTEXT, parameters, plans) to the log.
     fn forward_events(&mut self) {
         let events = self.ap.drain_events();
+        if events
+            .iter()
+            .any(|e| matches!(e, VehicleEvent::RoutePlanned(_)))
+        {
+            self.planning_wall += self.core_wall;
+        }
+        self.core_wall = Duration::ZERO;
         let t = self.ap.time_us().unwrap_or(0) as f64 * 1e-6;
         for e in &events {
             match e {
@@ -388,6 +413,12 @@ impl<'a> Node<'a> {
                 VehicleEvent::ItemReached(seq) => {
                     eprintln!("autopilot: t = {t:7.2} s  mission item {seq} reached")
                 }
+                VehicleEvent::RoutePlanned(r) => eprintln!(
+                    "autopilot: t = {t:7.2} s  route planned{}: {} points, {:.1} m",
+                    r.to_seq.map_or(String::new(), |s| format!(" to item {s}")),
+                    r.points_ned_m.len() - 1,
+                    r.length_m
+                ),
                 _ => {}
             }
             self.gcs.on_event(e, &view(self.ap));
@@ -457,7 +488,9 @@ impl<'a> Node<'a> {
             gps: inc.gps.as_ref(),
             truth: inc.truth.as_ref(),
         };
+        let t0 = Instant::now();
         let out = self.ap.step(&input);
+        self.core_wall += t0.elapsed();
         self.frames += 1;
         if self.ap.armed() {
             self.armed_at_s.get_or_insert(t as f64 * 1e-6);
@@ -529,6 +562,12 @@ impl<'a> Node<'a> {
             items_reached: self.obs.items_reached.clone(),
             log_path: log_paths.last().cloned(),
             log_paths,
+            world: ap.world().map(|w| w.name.clone()),
+            routes_planned: self.obs.routes.len(),
+            planning_ms: (!self.obs.routes.is_empty())
+                .then_some(self.planning_wall.as_secs_f64() * 1e3),
+            planned_length_m: (!self.obs.routes.is_empty())
+                .then(|| self.obs.routes.iter().map(|r| r.length_m).sum()),
         };
         if let Some(path) = &self.opts.report {
             std::fs::write(

@@ -16,6 +16,8 @@ pub struct FlightObserver {
     pub log: FlightLogger,
     /// Mission items reached, in order (MISSION_ITEM_REACHED seqs).
     pub items_reached: Vec<u16>,
+    /// Routes planned around obstacles, in order.
+    pub routes: Vec<crate::vehicle::PlannedRoute>,
 }
 
 impl FlightObserver {
@@ -31,6 +33,7 @@ impl FlightObserver {
             score: FlightScore::new(SETTLE_EXCLUSION_S, ap.estimator().is_some()),
             log,
             items_reached: Vec::new(),
+            routes: Vec::new(),
         }
     }
 
@@ -143,6 +146,7 @@ impl FlightObserver {
                     log.on_event(time_us, e);
                 }
                 VehicleEvent::HomeSet(_) => {}
+                VehicleEvent::RoutePlanned(r) => self.routes.push(r.clone()),
             }
         }
         if armed {

@@ -10,6 +10,8 @@ use std::collections::BTreeMap;
 use link::param::{ParamError, ParamKind, ParamMeta, ParamSpec};
 use serde::{Deserialize, Serialize};
 
+pub use crate::navigation::planning::route::RouteParams;
+
 pub use crate::commander::params::CommanderParams;
 pub use crate::control::params::ControlParams;
 pub use crate::estimation::eskf::EskfParams;
@@ -59,6 +61,8 @@ pub struct AutopilotParams {
     pub eskf: EskfParams,
     pub nav: NavParams,
     pub commander: CommanderParams,
+    /// Planning around obstacles (`[autopilot.planning]`, PLN_*).
+    pub planning: RouteParams,
 }
 
 impl AutopilotParams {
@@ -115,6 +119,8 @@ impl AutopilotParams {
             .map_err(|e| spec_error("control", e))?;
         link::param::validate_specs(EskfParams::PARAMS, &self.eskf)
             .map_err(|e| spec_error("eskf", e))?;
+        link::param::validate_specs(RouteParams::PARAMS, &self.planning)
+            .map_err(|e| spec_error("planning", e))?;
         Ok(())
     }
 
@@ -136,9 +142,16 @@ enum Group {
     Commander,
     Control,
     Eskf,
+    Planning,
 }
 
-const GROUPS: [Group; 4] = [Group::Nav, Group::Commander, Group::Control, Group::Eskf];
+const GROUPS: [Group; 5] = [
+    Group::Nav,
+    Group::Commander,
+    Group::Control,
+    Group::Eskf,
+    Group::Planning,
+];
 
 impl Group {
     fn len(self) -> usize {
@@ -147,6 +160,7 @@ impl Group {
             Self::Commander => CommanderParams::PARAMS.len(),
             Self::Control => ControlParams::PARAMS.len(),
             Self::Eskf => EskfParams::PARAMS.len(),
+            Self::Planning => RouteParams::PARAMS.len(),
         }
     }
 
@@ -156,6 +170,7 @@ impl Group {
             Self::Commander => &CommanderParams::PARAMS[k].meta,
             Self::Control => &ControlParams::PARAMS[k].meta,
             Self::Eskf => &EskfParams::PARAMS[k].meta,
+            Self::Planning => &RouteParams::PARAMS[k].meta,
         }
     }
 
@@ -168,6 +183,7 @@ impl Group {
             Self::Commander => g(CommanderParams::PARAMS, k, &p.commander),
             Self::Control => g(ControlParams::PARAMS, k, &p.control),
             Self::Eskf => g(EskfParams::PARAMS, k, &p.eskf),
+            Self::Planning => g(RouteParams::PARAMS, k, &p.planning),
         }
     }
 
@@ -180,6 +196,7 @@ impl Group {
             Self::Commander => s(CommanderParams::PARAMS, k, &mut p.commander, v),
             Self::Control => s(ControlParams::PARAMS, k, &mut p.control, v),
             Self::Eskf => s(EskfParams::PARAMS, k, &mut p.eskf, v),
+            Self::Planning => s(RouteParams::PARAMS, k, &mut p.planning, v),
         }
     }
 }
@@ -339,6 +356,7 @@ mod tests {
                 + CommanderParams::PARAMS.len()
                 + ControlParams::PARAMS.len()
                 + EskfParams::PARAMS.len()
+                + RouteParams::PARAMS.len()
         );
         for i in 0..n {
             let d = ParamStore::def(i).unwrap();

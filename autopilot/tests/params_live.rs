@@ -89,8 +89,9 @@ fn autopilot(vehicle: &str) -> Autopilot {
 /// What each module flies with, as one comparable snapshot.
 fn live(ap: &Autopilot) -> String {
     format!(
-        "{:?}\n{:?}\n{:?}\n{:?}\n{:?}",
+        "{:?}\n{:?}\n{:?}\n{:?}\n{:?}\n{:?}",
         ap.commander().params(),
+        ap.commander().route_planner().params(),
         ap.commander().commander_params(),
         ap.control_params(),
         ap.mixer_params(),
@@ -112,6 +113,11 @@ fn assert_modules_follow_the_table(ap: &Autopilot, context: &str) {
         "{context}: failsafes"
     );
     assert_eq!(ap.control_params(), &p.control, "{context}: controller");
+    assert_eq!(
+        ap.commander().route_planner().params(),
+        &p.planning,
+        "{context}: planner"
+    );
     assert_eq!(
         ap.mixer_params(),
         (p.control.idle_thrust_fraction, p.control.actuator_lead_gain),

@@ -52,6 +52,11 @@ struct Args {
     /// Geodetic home LAT,LON,ALT, the local origin (default: the first position received).
     #[arg(long, value_parser = Geodetic::parse)]
     home: Option<Geodetic>,
+    /// Obstacle world to plan every leg around (seed 2's course map format, e.g.
+    /// ../shared/worlds/maze.json): its origin at --home, x east, y north, z up. The uploaded
+    /// fence's exclusion zones are planned around with or without one.
+    #[arg(long, value_name = "FILE")]
+    world: Option<PathBuf>,
     /// Write a JSON report (outcome, tracking score) here at exit.
     #[arg(long)]
     report: Option<PathBuf>,
@@ -171,6 +176,25 @@ fn real_main() -> Result<()> {
         args.home,
         scenario,
     )?;
+    if let Some(path) = &args.world {
+        let world = missions::world::World::load(path)?;
+        for k in &world.ignored_keys {
+            eprintln!("autopilot: {}: unknown key {k} ignored", world.name);
+        }
+        if args.home.is_none() {
+            eprintln!(
+                "autopilot: {}: placed at the first position received (give --home, as `sitl` \
+                 does, to place it where the simulator does)",
+                world.name
+            );
+        }
+        eprintln!(
+            "autopilot: planning around {} ({} blocks)",
+            world.name,
+            world.blocks.len()
+        );
+        ap.set_world(world);
+    }
     let stop = link::shutdown::install(args.watch_stdin).context("installing signal handlers")?;
     let opts = NodeOptions {
         sim: args.sim,

@@ -23,6 +23,7 @@ use crate::navigation::modes::{
     hold::Hold, land::Land, mission as mission_mode, rtl::Return, takeoff::TakeoffMode, ActiveMode,
     ModeContext, ModeOutput, ModeRequest, ModeStep,
 };
+use crate::navigation::planning::route::{exclusion_zones, RouteParams, RoutePlanner};
 use crate::navigation::NavParams;
 use crate::types::{NavState, PositionSetpoint};
 pub use crate::vehicle::{
@@ -77,6 +78,7 @@ macro_rules! mode_context {
                 yaw_sp_rad: $c.yaw_sp,
                 landed: $c.landed,
                 in_air: $in_air,
+                route: $c.route.active().then_some(&$c.route),
             }),
             _ => None,
         }
@@ -110,6 +112,8 @@ pub struct Commander {
     /// `fence_items` placed in the local frame (built at the first update after a change).
     fence: Option<failsafe::Fence>,
     gcs_silence_s: Option<f64>,
+    /// The known obstacles (a world, the fence's exclusion zones) and how to plan around them.
+    route: RoutePlanner,
 }
 
 impl Commander {
@@ -136,7 +140,23 @@ impl Commander {
             fence_items: Vec::new(),
             fence: None,
             gcs_silence_s: None,
+            route: RoutePlanner::new(None, 0.0, RouteParams::default()),
         }
+    }
+
+    /// The obstacles to plan around and how (the core builds it from the world file, the
+    /// vehicle's body radius and the PLN_* parameters); the fence's zones are added to it.
+    pub fn set_route_planner(&mut self, mut route: RoutePlanner) {
+        route.set_zones(self.route.zones().to_vec());
+        self.route = route;
+    }
+
+    pub fn set_route_params(&mut self, p: RouteParams) {
+        self.route.set_params(p);
+    }
+
+    pub fn route_planner(&self) -> &RoutePlanner {
+        &self.route
     }
 
     /// The uploaded fence plan (placed in the local frame once there is one).
@@ -694,6 +714,8 @@ impl Commander {
         self.landed = ctx.landed;
         if self.fence.is_none() {
             self.fence = Some(failsafe::Fence::new(&self.fence_items, ctx.local));
+            self.route
+                .set_zones(exclusion_zones(&self.fence_items, ctx.local));
         }
         self.prearm_failure = ctx.prearm_failure.map(str::to_string);
         if self.home.is_none() && ctx.prearm_failure.is_none() {

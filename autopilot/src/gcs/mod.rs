@@ -305,6 +305,8 @@ impl GcsServer {
             }
             // Its STATUSTEXT is a Text event of its own; the mode change follows as usual.
             VehicleEvent::Failsafe(_) => {}
+            // Ground stations see the route in the setpoints (POSITION_TARGET_LOCAL_NED).
+            VehicleEvent::RoutePlanned(_) => {}
         }
     }
 

@@ -6,9 +6,77 @@
 
 use nalgebra::Vector3;
 
+use super::guidance::{GuidanceParams, PathFollower, TrajectoryKind, Waypoint};
+use super::planning::route::Route;
 use super::trajectory::MinJerkSegment;
 use super::NavParams;
 use crate::types::{NavState, PositionSetpoint};
+
+/// The path follower's parameters for mission runs and planned moves at `cruise` m/s.
+pub fn guidance_params(p: &NavParams, cruise: f64) -> GuidanceParams {
+    GuidanceParams {
+        switching: p.switching,
+        trajectory: if p.min_jerk() {
+            TrajectoryKind::MinJerk
+        } else {
+            TrajectoryKind::ConstantVelocity
+        },
+        cruise_speed_mps: cruise,
+        max_climb_mps: p.max_climb_mps,
+        max_descent_mps: p.max_descent_mps,
+        max_acc_mps2: p.max_acc_mps2,
+        max_jerk_mps3: p.max_jerk_mps3,
+        ..GuidanceParams::default()
+    }
+}
+
+/// A move along a planned route (around obstacles), flown by the path follower; over once the
+/// follower has passed the route's last point.
+#[derive(Debug, Clone)]
+pub struct PlannedMove {
+    follower: PathFollower,
+    /// The route as a polyline: where it starts, then its points.
+    pub polyline: Vec<Vector3<f64>>,
+    pub to: Vector3<f64>,
+    finished: bool,
+}
+
+impl PlannedMove {
+    /// `None` when the follower refuses the route (it was checked: not expected).
+    pub fn new(from: Vector3<f64>, route: &Route, guidance: GuidanceParams) -> Option<Self> {
+        let legs: Vec<Waypoint> = route
+            .points
+            .iter()
+            .map(|p| Waypoint {
+                pos_ned_m: p.pos_ned_m,
+                acceptance_radius_m: p.acceptance_radius_m.max(0.05),
+                speed_mps: None,
+            })
+            .collect();
+        let mut follower = PathFollower::new(guidance).ok()?;
+        follower.set_legs(&legs, from).ok()?;
+        Some(Self {
+            polyline: follower.polyline(),
+            to: legs.last()?.pos_ned_m,
+            follower,
+            finished: false,
+        })
+    }
+
+    /// The setpoint at `t_s`; after the end, a hold at the last point.
+    pub fn setpoint(&mut self, t_s: f64, nav: &NavState, yaw: f64) -> PositionSetpoint {
+        if self.finished {
+            return PositionSetpoint::hold(self.to, yaw);
+        }
+        let g = self.follower.update(t_s, nav);
+        self.finished = g.finished;
+        g.setpoint
+    }
+
+    pub fn done(&self) -> bool {
+        self.finished
+    }
+}
 
 /// A straight move of the setpoint on a minimum-jerk profile.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -36,6 +36,20 @@ pub enum VehicleEvent {
     HomeSet(Geodetic),
     /// A failsafe started or cleared (its STATUSTEXT comes as a `Text` event too).
     Failsafe(FailsafeEvent),
+    /// A way around known obstacles was planned (for the log, the scene and the report).
+    RoutePlanned(PlannedRoute),
+}
+
+/// A route planned around obstacles: where it starts, its points, what it ends at.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PlannedRoute {
+    /// The mission item it ends at (`None`: a reposition or a return).
+    pub to_seq: Option<u16>,
+    /// The start, then every point flown through, NED from the local origin, m.
+    pub points_ned_m: Vec<Vector3<f64>>,
+    pub length_m: f64,
+    /// Voxels the searches expanded.
+    pub nodes_expanded: usize,
 }
 
 /// A command from a ground station, decoded.

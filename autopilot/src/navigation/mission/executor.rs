@@ -19,14 +19,15 @@ use nalgebra::Vector3;
 use serde::Serialize;
 
 use super::{Altitude, DoEffect, Loiter, MissionSequence, NavStep};
-use crate::navigation::guidance::{GuidanceParams, PathFollower, TrajectoryKind, Waypoint};
+use crate::navigation::guidance::{PathFollower, Waypoint};
 use crate::navigation::modes::land::land_setpoint;
 use crate::navigation::modes::rtl::Return;
 use crate::navigation::modes::takeoff::Takeoff;
 use crate::navigation::modes::{ModeContext, ModeOutput, ModeRequest, ModeStep};
-use crate::navigation::moves::{Goto, Move};
+use crate::navigation::moves::{guidance_params, Goto, Move, PlannedMove};
+use crate::navigation::planning::route::{Route, RoutePoint};
 use crate::navigation::track::{distance_to_polyline_m, Track};
-use crate::vehicle::{Home, LandedState, MissionProgress, Severity, VehicleEvent};
+use crate::vehicle::{Home, LandedState, MissionProgress, PlannedRoute, Severity, VehicleEvent};
 
 /// Seed 1's signed lateral deviation from the current leg (dZ, left positive) and the
 /// distance from the whole planned path, from the navigation state.
@@ -69,6 +70,15 @@ enum StepExec {
     },
     /// Following a run of waypoints with the executor's path (fly-by/fly-over, trajectory).
     Path,
+    /// Flying the planned way to a single waypoint (the executor's `planned`), then `step`
+    /// is flown from there as a [`StepExec::Goto`] (its hold, loiter, yaw).
+    Planned {
+        step: NavStep,
+    },
+    /// No way to the next item: holding here (said once, when it was found).
+    Blocked {
+        pos: Vector3<f64>,
+    },
     /// Holding at a waypoint already reported (its hold time), then on to the next item.
     HoldThere {
         until_s: f64,
@@ -91,13 +101,17 @@ enum State {
     Holding(Vector3<f64>),
 }
 
-/// A run of mission waypoints flown as one path.
+/// A run of mission waypoints flown as one path (with the points planned around obstacles
+/// between them).
 #[derive(Debug, Clone)]
 struct PathRun {
     follower: PathFollower,
     /// The run as a polyline: where it starts, then its waypoints.
     polyline: Vec<Vector3<f64>>,
-    seqs: Vec<u16>,
+    /// Per follower waypoint: its mission item (`None`: a planned point).
+    seqs: Vec<Option<u16>>,
+    /// Per follower waypoint: the mission item its leg ends at.
+    leg_seqs: Vec<u16>,
     speeds: Vec<Option<f64>>,
     last_hold_s: f64,
     last_pos: Vector3<f64>,
@@ -142,6 +156,8 @@ pub struct MissionExecutor {
     progress: MissionProgress,
     state: State,
     path: Option<PathRun>,
+    /// The planned way to a single waypoint ([`StepExec::Planned`]).
+    planned: Option<PlannedMove>,
     cross_track: Option<CrossTrack>,
 }
 
@@ -152,9 +168,19 @@ impl Default for MissionExecutor {
             progress: MissionProgress::NoMission,
             state: State::Idle,
             path: None,
+            planned: None,
             cross_track: None,
         }
     }
+}
+
+/// How starting a waypoint run went.
+enum PathStart {
+    Started,
+    /// Not a run the follower can fly (no home, no run, legs refused): a single move.
+    NotApplicable,
+    /// No way around the obstacles: why.
+    Blocked(String),
 }
 
 /// NED position of a mission position in `local` (relative altitudes refer to `home`).
@@ -311,6 +337,9 @@ impl MissionExecutor {
     pub fn path(&self) -> Option<&[Vector3<f64>]> {
         match self.state {
             State::Running(Some(StepExec::Path)) => self.path.as_ref().map(|p| &p.polyline[..]),
+            State::Running(Some(StepExec::Planned { .. })) => {
+                self.planned.as_ref().map(|p| &p.polyline[..])
+            }
             _ => None,
         }
     }
@@ -409,8 +438,8 @@ impl MissionExecutor {
                         dz_m: g.cross_track_m,
                         path_deviation_m: distance_to_polyline_m(&run.polyline, &nav.pos_ned_m),
                         wp_distance_m: (wp - nav.pos_ned_m).norm(),
-                        target_seq: run.seqs[target],
-                        from_seq: run.seqs[target.saturating_sub(1)],
+                        target_seq: run.leg_seqs[target],
+                        from_seq: run.leg_seqs[target.saturating_sub(1)],
                         leg_from_ned_m: leg.map_or(wp, |l| l.from_ned_m),
                         leg_to_ned_m: leg.map_or(wp, |l| l.to_ned_m),
                         vertical_m: g.vertical_m,
@@ -419,7 +448,7 @@ impl MissionExecutor {
                     let mut reached = None;
                     let mut speed = None;
                     if let Some(i) = g.reached {
-                        reached = Some(run.seqs[i]);
+                        reached = run.seqs[i];
                         speed = run.speeds.get(i + 1).copied().flatten();
                     }
                     let (hold_s, last_pos) = (run.last_hold_s, run.last_pos);
@@ -444,6 +473,26 @@ impl MissionExecutor {
                     }
                     self.state = State::Running(Some(StepExec::Path));
                     return ModeStep::fly(g.setpoint);
+                }
+                StepExec::Planned { step } => {
+                    let Some(mv) = self.planned.as_mut() else {
+                        exec = None;
+                        continue;
+                    };
+                    let sp = mv.setpoint(t_s, nav, c.current_yaw());
+                    if !mv.done() {
+                        self.state = State::Running(Some(StepExec::Planned { step }));
+                        return ModeStep::fly(sp);
+                    }
+                    // There: the waypoint's own step from here (its hold, loiter and yaw).
+                    let to = mv.to;
+                    self.planned = None;
+                    s.last_setpoint_ned_m = Some(to);
+                    exec = Some(self.goto(step, to, &s.ctx(ctx)));
+                }
+                StepExec::Blocked { pos } => {
+                    self.state = State::Running(Some(step));
+                    return ModeStep::hold(pos, c.current_yaw());
                 }
                 StepExec::HoldThere { until_s, pos } => {
                     if t_s >= until_s {
@@ -553,37 +602,12 @@ impl MissionExecutor {
                 loiter: Loiter::No,
                 yaw_deg: None,
                 ..
-            } if !c.params.steps() && self.start_path(from, c).is_some() => StepExec::Path,
-            NavStep::Waypoint {
-                position,
-                acceptance_radius_m,
-                yaw_deg,
-                ..
-            } => {
-                let to = ctx_ned(c, &position).unwrap_or(from);
-                let d = to - from;
-                let yaw = match yaw_deg {
-                    Some(y) => y.to_radians(),
-                    None if c.params.yaw_to_waypoint && (d.x * d.x + d.y * d.y).sqrt() > 2.0 => {
-                        d.y.atan2(d.x)
-                    }
-                    None => c.current_yaw(),
-                };
-                let mv = if c.params.steps() {
-                    Move::jump(to, t_s, yaw)
-                } else {
-                    Move::new(from, to, t_s, c.params, cruise, yaw)
-                };
-                StepExec::Goto {
-                    goto: Goto {
-                        mv,
-                        radius_m: acceptance_radius_m.unwrap_or(c.params.acceptance_radius_m),
-                        arrived_s: None,
-                    },
-                    step,
-                    from,
-                }
-            }
+            } if !c.params.steps() => match self.start_path(from, c, out) {
+                PathStart::Started => StepExec::Path,
+                PathStart::Blocked(why) => self.blocked(step.seq(), from, why, out),
+                PathStart::NotApplicable => self.single_waypoint(step, from, c, out),
+            },
+            NavStep::Waypoint { .. } => self.single_waypoint(step, from, c, out),
             NavStep::Delay { seconds, .. } => StepExec::Delay {
                 until_s: t_s + seconds.max(0.0),
                 pos: from,
@@ -603,53 +627,204 @@ impl MissionExecutor {
         }
     }
 
+    /// A single waypoint (a hold time or loiter, a yaw, or a step): planned around known
+    /// obstacles when the straight move would meet one, else a straight move.
+    fn single_waypoint(
+        &mut self,
+        step: NavStep,
+        from: Vector3<f64>,
+        c: &ModeContext<'_>,
+        out: &mut ModeOutput,
+    ) -> StepExec {
+        let NavStep::Waypoint {
+            position,
+            acceptance_radius_m,
+            ..
+        } = step
+        else {
+            return self.goto(step, from, c);
+        };
+        let (Some(route), Some(to)) = (c.route, ctx_ned(c, &position)) else {
+            return self.goto(step, from, c);
+        };
+        let point = RoutePoint {
+            pos_ned_m: to,
+            seq: Some(step.seq()),
+            acceptance_radius_m: acceptance_radius_m
+                .unwrap_or(c.params.acceptance_radius_m)
+                .max(0.05),
+        };
+        let guidance = guidance_params(c.params, c.cruise_mps());
+        match route.route(from, &[point], &guidance) {
+            Ok(r) if r.planned => match PlannedMove::new(from, &r, guidance) {
+                Some(mv) => {
+                    out.events.push(planned_event(Some(step.seq()), from, &r));
+                    self.planned = Some(mv);
+                    StepExec::Planned { step }
+                }
+                None => self.goto(step, from, c),
+            },
+            Ok(_) => self.goto(step, from, c),
+            Err(e) => self.blocked(step.seq(), from, e.to_string(), out),
+        }
+    }
+
+    /// No way to item `seq`: hold at `from` and say why.
+    fn blocked(
+        &mut self,
+        seq: u16,
+        from: Vector3<f64>,
+        why: String,
+        out: &mut ModeOutput,
+    ) -> StepExec {
+        out.text(
+            Severity::Critical,
+            format!("Mission item {seq}: no way around the obstacles ({why}); holding"),
+        );
+        self.set_progress(MissionProgress::Paused, out);
+        StepExec::Blocked { pos: from }
+    }
+
+    /// A straight move from `from` to the waypoint of `step` (a step of the setpoint in the
+    /// steps trajectory), then its wait.
+    fn goto(&self, step: NavStep, from: Vector3<f64>, c: &ModeContext<'_>) -> StepExec {
+        let NavStep::Waypoint {
+            position,
+            acceptance_radius_m,
+            yaw_deg,
+            ..
+        } = step
+        else {
+            unreachable!("goto is for waypoints")
+        };
+        let t_s = c.t_s;
+        let to = ctx_ned(c, &position).unwrap_or(from);
+        let d = to - from;
+        let yaw = match yaw_deg {
+            Some(y) => y.to_radians(),
+            None if c.params.yaw_to_waypoint && (d.x * d.x + d.y * d.y).sqrt() > 2.0 => {
+                d.y.atan2(d.x)
+            }
+            None => c.current_yaw(),
+        };
+        let mv = if c.params.steps() {
+            Move::jump(to, t_s, yaw)
+        } else {
+            Move::new(from, to, t_s, c.params, c.cruise_mps(), yaw)
+        };
+        StepExec::Goto {
+            goto: Goto {
+                mv,
+                radius_m: acceptance_radius_m.unwrap_or(c.params.acceptance_radius_m),
+                arrived_s: None,
+            },
+            step,
+            from,
+        }
+    }
+
     /// Builds the path follower for the waypoint run at the current item; `None` when it
     /// cannot (no home, no run, or the follower refused the legs: then the waypoint is flown as
     /// a single move).
-    fn start_path(&mut self, from: Vector3<f64>, c: &ModeContext<'_>) -> Option<()> {
+    fn start_path(
+        &mut self,
+        from: Vector3<f64>,
+        c: &ModeContext<'_>,
+        out: &mut ModeOutput,
+    ) -> PathStart {
         let run = self.sequence.waypoint_run(64);
         if run.is_empty() {
-            return None;
+            return PathStart::NotApplicable;
         }
         let p = c.params;
-        let mut legs = Vec::with_capacity(run.len());
+        let mut points = Vec::with_capacity(run.len());
         for w in &run {
-            legs.push(Waypoint {
-                pos_ned_m: ctx_ned(c, &w.position)?,
+            let Some(pos) = ctx_ned(c, &w.position) else {
+                return PathStart::NotApplicable;
+            };
+            points.push(RoutePoint {
+                pos_ned_m: pos,
+                seq: Some(w.seq),
                 acceptance_radius_m: w
                     .acceptance_radius_m
                     .unwrap_or(p.acceptance_radius_m)
                     .max(0.1),
-                speed_mps: w.speed_mps.or(c.cruise_override),
             });
         }
-        let params = GuidanceParams {
-            switching: p.switching,
-            trajectory: if p.min_jerk() {
-                TrajectoryKind::MinJerk
-            } else {
-                TrajectoryKind::ConstantVelocity
+        let params = guidance_params(p, c.cruise_mps());
+        let route = match c.route {
+            Some(r) => match r.route(from, &points, &params) {
+                Ok(route) => {
+                    if route.planned {
+                        let to = route.points.last().and_then(|p| p.seq);
+                        out.events.push(planned_event(to, from, &route));
+                    }
+                    route
+                }
+                Err(e) => {
+                    let seq = points.get(e.leg).and_then(|p| p.seq).unwrap_or(0);
+                    return PathStart::Blocked(format!("to item {seq}: {e}"));
+                }
             },
-            cruise_speed_mps: c.cruise_mps(),
-            max_climb_mps: p.max_climb_mps,
-            max_descent_mps: p.max_descent_mps,
-            max_acc_mps2: p.max_acc_mps2,
-            max_jerk_mps3: p.max_jerk_mps3,
-            ..GuidanceParams::default()
+            None => Route {
+                points: points.clone(),
+                planned: false,
+                nodes_expanded: 0,
+                length_m: 0.0,
+                min_clearance_m: None,
+            },
         };
-        let mut follower = PathFollower::new(params).ok()?;
-        follower.set_legs(&legs, from).ok()?;
+        // Each follower point: its mission item, and the item (and speed) of its leg.
+        let mut leg_seqs = Vec::with_capacity(route.points.len());
+        let mut speeds = Vec::with_capacity(route.points.len());
+        let mut k = 0;
+        for rp in &route.points {
+            leg_seqs.push(run[k].seq);
+            speeds.push(run[k].speed_mps);
+            if rp.seq.is_some() {
+                k = (k + 1).min(run.len() - 1);
+            }
+        }
+        let legs: Vec<Waypoint> = route
+            .points
+            .iter()
+            .zip(&speeds)
+            .map(|(rp, v)| Waypoint {
+                pos_ned_m: rp.pos_ned_m,
+                acceptance_radius_m: rp.acceptance_radius_m,
+                speed_mps: v.or(c.cruise_override),
+            })
+            .collect();
+        let Ok(mut follower) = PathFollower::new(params) else {
+            return PathStart::NotApplicable;
+        };
+        if follower.set_legs(&legs, from).is_err() {
+            return PathStart::NotApplicable;
+        }
         let last = run.last().expect("non-empty");
         self.path = Some(PathRun {
             polyline: follower.polyline(),
             follower,
-            seqs: run.iter().map(|w| w.seq).collect(),
-            speeds: run.iter().map(|w| w.speed_mps).collect(),
+            seqs: route.points.iter().map(|p| p.seq).collect(),
+            leg_seqs,
+            speeds,
             last_hold_s: last.hold_s,
             last_pos: legs.last().expect("non-empty").pos_ned_m,
         });
-        Some(())
+        PathStart::Started
     }
+}
+
+/// The event saying a route was planned from `from`.
+pub fn planned_event(to_seq: Option<u16>, from: Vector3<f64>, r: &Route) -> VehicleEvent {
+    VehicleEvent::RoutePlanned(PlannedRoute {
+        to_seq,
+        points_ned_m: std::iter::once(from)
+            .chain(r.points.iter().map(|p| p.pos_ned_m))
+            .collect(),
+        length_m: r.length_m,
+        nodes_expanded: r.nodes_expanded,
+    })
 }
 
 /// The deviation from a single waypoint's leg (its start to its target, item `seq`).

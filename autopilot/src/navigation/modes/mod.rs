@@ -26,6 +26,7 @@ pub mod takeoff;
 use link::geo::LocalFrame;
 use nalgebra::Vector3;
 
+use super::planning::route::RoutePlanner;
 use super::NavParams;
 use crate::types::{NavState, PositionSetpoint};
 use crate::vehicle::{FlightMode, Home, LandedState, Severity, VehicleEvent};
@@ -48,6 +49,8 @@ pub struct ModeContext<'a> {
     pub landed: bool,
     /// Off the ground (taking off, flying or landing), as the commander tracks it.
     pub in_air: bool,
+    /// The known obstacles to plan around (`None`: none known, or planning is off).
+    pub route: Option<&'a RoutePlanner>,
 }
 
 impl ModeContext<'_> {

@@ -31,6 +31,7 @@ pub mod check;
 pub mod grid;
 pub mod obstacles;
 pub mod rdp;
+pub mod route;
 pub mod search;
 
 use nalgebra::Vector3;

@@ -1,0 +1,164 @@
+//! Missions flown through obstacle worlds by the pure autopilot against the pure simulator (no
+//! sockets): the autopilot knows the world and plans each leg around its blocks; the test
+//! measures the true body's clearance from the blocks at every frame.
+//!
+//! The simulator spawns the vehicle where the test puts home (on the floor below the world's
+//! `start`); the autopilot's local origin is the world's origin, as `sitl --world` arranges.
+
+use autopilot::core::{Autopilot, FlightStatus, StepInput};
+use autopilot::log::FlightLogger;
+use autopilot::observer::FlightObserver;
+use autopilot::params::StateSourceKind;
+use autopilot::vehicle::{CommandOutcome, FlightMode, VehicleCommand};
+use link::airframe::VehicleDoc;
+use link::geo::{Geodetic, LocalFrame};
+use missions::item::{AltFrame, MissionItem, MissionPosition, MissionType, Plan};
+use missions::world::World;
+use nalgebra::Vector3;
+use simulator::{SimConfig, Simulation};
+
+const ORIGIN: Geodetic = Geodetic {
+    lat_deg: 47.397742,
+    lon_deg: 8.545594,
+    alt_amsl_m: 488.0,
+};
+
+struct Flown {
+    landed: bool,
+    /// Smallest true clearance of the body (centre distance minus radius) above the floor.
+    min_clearance_m: f64,
+    goal_error_m: f64,
+    routes: usize,
+    texts: Vec<String>,
+}
+
+fn worlds_dir() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/worlds")
+}
+
+/// Flies takeoff -> goal -> land in `world` with `vehicle`, extra waypoints (world NED) first.
+fn fly(world: &World, vehicle: &str, source: StateSourceKind, via: &[Vector3<f64>]) -> Flown {
+    let doc = VehicleDoc::load(vehicle).unwrap();
+    let world_frame = LocalFrame::new(ORIGIN);
+    let start = world.start_ned_m.unwrap();
+    let goal = world.goal_ned_m.unwrap();
+    let spawn = world_frame.to_geodetic(&Vector3::new(start.x, start.y, 0.0));
+    let config = SimConfig {
+        home: spawn,
+        ..SimConfig::default()
+    };
+    let mut sim = Simulation::from_vehicle(&doc, config).unwrap();
+    let mut ap = Autopilot::new(&doc, None, Some(source), Some(ORIGIN), None).unwrap();
+    ap.set_world(world.clone());
+    let radius = doc.airframe.collision_radius_m();
+    let at = |p: &Vector3<f64>| {
+        let g = world_frame.to_geodetic(p);
+        MissionPosition::relative_home(g.lat_deg, g.lon_deg, -p.z)
+    };
+    let mut mission = vec![MissionItem::NavTakeoff {
+        lat_lon: None,
+        alt_m: -start.z,
+        alt_frame: AltFrame::RelativeHome,
+        yaw_deg: None,
+    }];
+    for p in via.iter().chain([&goal]) {
+        mission.push(MissionItem::NavWaypoint {
+            position: at(p),
+            hold_s: 0.0,
+            acceptance_radius_m: Some(0.05),
+            pass_radius_m: 0.0,
+            yaw_deg: None,
+        });
+    }
+    mission.push(MissionItem::NavLand {
+        lat_lon: None,
+        alt_m: 0.0,
+        alt_frame: AltFrame::RelativeHome,
+        abort_alt_m: None,
+        yaw_deg: None,
+    });
+    let plan = Plan {
+        mission,
+        ..Plan::default()
+    };
+    ap.install_plan(MissionType::Mission, &plan);
+    let mut obs = FlightObserver::new(&ap, FlightLogger::disabled());
+    let (mut started, mut min_clearance, mut goal_error) = (false, f64::INFINITY, f64::NAN);
+    let mut texts = Vec::new();
+    while sim.time_s() < 90.0 {
+        let frame = sim.frame().clone();
+        let input = StepInput {
+            sensors: &frame.sensors,
+            gps: frame.gps.as_ref(),
+            truth: Some(&frame.truth),
+        };
+        let out = ap.step(&input);
+        let events = ap.drain_events();
+        for e in &events {
+            if let autopilot::vehicle::VehicleEvent::Text(_, t) = e {
+                texts.push(t.clone());
+            }
+        }
+        obs.record_events(&ap, &events, Vec::new());
+        if !started && ap.prearm_failure_now().is_none() && sim.time_s() > 1.0 {
+            assert_eq!(
+                ap.command(VehicleCommand::Arm { force: false }),
+                CommandOutcome::Accepted
+            );
+            assert_eq!(
+                ap.command(VehicleCommand::SetMode(FlightMode::Mission)),
+                CommandOutcome::Accepted
+            );
+            started = true;
+        }
+        let p = world_frame.to_ned(&frame.truth.position);
+        // Off the floor and until the landing (which may come down on a block's top: the
+        // simulator's ground is the floor): the body against the blocks and the walls.
+        if -p.z > radius + 0.05 && goal_error.is_nan() && !out.landing {
+            min_clearance = min_clearance.min(world.clearance(&p).distance_m - radius);
+        }
+        if out.landing && goal_error.is_nan() {
+            goal_error = ((p - goal).xy()).norm();
+        }
+        if ap.status() == FlightStatus::Landed || sim.crashed() {
+            break;
+        }
+        sim.advance(&out.command.motors);
+    }
+    Flown {
+        landed: ap.status() == FlightStatus::Landed,
+        min_clearance_m: min_clearance,
+        goal_error_m: goal_error,
+        routes: obs.routes.len(),
+        texts,
+    }
+}
+
+#[test]
+fn the_course_maps_are_flown_to_the_goal_without_touching_a_block() {
+    // over_under starts and ends above blocks: its flights need the simulator's ground to be the
+    // surface below the vehicle (the world-aware simulator, tests/tests/worlds.rs).
+    for name in ["maze", "window", "forest"] {
+        let world = World::load(&worlds_dir().join(format!("{name}.json"))).unwrap();
+        for source in [StateSourceKind::Truth, StateSourceKind::Eskf] {
+            let f = fly(&world, "crazyflie", source, &[]);
+            let what = format!("{name} on {source:?}: {:?}", f.texts);
+            assert!(f.landed, "{what}");
+            assert!(f.routes >= 1, "{what}");
+            assert!(
+                f.min_clearance_m > 0.0,
+                "{what}: clearance {}",
+                f.min_clearance_m
+            );
+            assert!(
+                f.goal_error_m < 0.15,
+                "{what}: goal error {}",
+                f.goal_error_m
+            );
+            eprintln!(
+                "{name} {source:?}: clearance {:.3} m, goal error {:.3} m",
+                f.min_clearance_m, f.goal_error_m
+            );
+        }
+    }
+}
