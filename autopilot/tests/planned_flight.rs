@@ -162,3 +162,100 @@ fn the_course_maps_are_flown_to_the_goal_without_touching_a_block() {
         }
     }
 }
+
+/// Takes off at the maze's start, repositions to its goal (a ground station's "go to"), then
+/// returns: both go around the walls.
+#[test]
+fn a_reposition_and_a_return_in_a_world_go_around_the_blocks() {
+    let world = World::load(&worlds_dir().join("maze.json")).unwrap();
+    let doc = VehicleDoc::load("crazyflie").unwrap();
+    let world_frame = LocalFrame::new(ORIGIN);
+    let (start, goal) = (world.start_ned_m.unwrap(), world.goal_ned_m.unwrap());
+    let spawn = world_frame.to_geodetic(&Vector3::new(start.x, start.y, 0.0));
+    let config = SimConfig {
+        home: spawn,
+        ..SimConfig::default()
+    };
+    let mut sim = Simulation::from_vehicle(&doc, config).unwrap();
+    let mut ap =
+        Autopilot::new(&doc, None, Some(StateSourceKind::Truth), Some(ORIGIN), None).unwrap();
+    ap.set_world(world.clone());
+    let radius = doc.airframe.collision_radius_m();
+    let goal_geo = world_frame.to_geodetic(&goal);
+    #[derive(PartialEq, Debug)]
+    enum Phase {
+        Ground,
+        TakingOff,
+        Going,
+        Returning,
+    }
+    let mut phase = Phase::Ground;
+    let (mut min_clearance, mut closest_to_goal) = (f64::INFINITY, f64::INFINITY);
+    let mut routes = 0;
+    while sim.time_s() < 120.0 {
+        let frame = sim.frame().clone();
+        let input = StepInput {
+            sensors: &frame.sensors,
+            gps: frame.gps.as_ref(),
+            truth: Some(&frame.truth),
+        };
+        let out = ap.step(&input);
+        routes += ap
+            .drain_events()
+            .iter()
+            .filter(|e| matches!(e, autopilot::vehicle::VehicleEvent::RoutePlanned(_)))
+            .count();
+        let p = world_frame.to_ned(&frame.truth.position);
+        let still = frame.truth.vel_ned_mps.norm() < 0.05;
+        match phase {
+            Phase::Ground if ap.prearm_failure_now().is_none() && sim.time_s() > 1.0 => {
+                ap.command(VehicleCommand::Arm { force: false });
+                let tk = VehicleCommand::Takeoff {
+                    alt_amsl_m: Some(ORIGIN.alt_amsl_m - start.z),
+                };
+                assert_eq!(ap.command(tk), CommandOutcome::Accepted);
+                phase = Phase::TakingOff;
+            }
+            Phase::TakingOff if ap.commander().mode() == FlightMode::Hold && still => {
+                let go = VehicleCommand::Reposition {
+                    lat_lon: Some((goal_geo.lat_deg, goal_geo.lon_deg)),
+                    alt_amsl_m: Some(goal_geo.alt_amsl_m),
+                    yaw_rad: None,
+                };
+                assert_eq!(ap.command(go), CommandOutcome::Accepted);
+                phase = Phase::Going;
+            }
+            Phase::Going if (p - goal).norm() < 0.3 && still => {
+                assert_eq!(ap.command(VehicleCommand::Return), CommandOutcome::Accepted);
+                phase = Phase::Returning;
+            }
+            _ => {}
+        }
+        if phase == Phase::Going {
+            closest_to_goal = closest_to_goal.min((p - goal).norm());
+        }
+        if -p.z > radius + 0.05 && !out.landing {
+            min_clearance = min_clearance.min(world.clearance(&p).distance_m - radius);
+        }
+        if ap.status() == FlightStatus::Landed || sim.crashed() {
+            break;
+        }
+        sim.advance(&out.command.motors);
+    }
+    assert_eq!(
+        phase,
+        Phase::Returning,
+        "closest to the goal {closest_to_goal:.2} m"
+    );
+    assert!(ap.status() == FlightStatus::Landed, "landed back");
+    assert!(
+        routes >= 2,
+        "the reposition and the return were planned ({routes})"
+    );
+    assert!(min_clearance > 0.0, "clearance {min_clearance}");
+    let home = world_frame.to_ned(&sim.frame().truth.position);
+    assert!(
+        ((home - start).xy()).norm() < 0.3,
+        "landed at the start: {home:?}"
+    );
+}

@@ -52,7 +52,7 @@ pub enum Demand {
 }
 
 /// Where the vehicle is, for the commander.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 enum Flight {
     /// On the ground (disarmed, or armed and idle).
     Ground,
@@ -484,7 +484,12 @@ impl Commander {
                 };
                 let to = ctx.local.to_ned(&target);
                 let yaw = yaw_rad.unwrap_or_else(|| ctx.current_yaw());
-                let hold = Hold::reposition(&ctx, to, yaw);
+                let mut out = ModeOutput::default();
+                let hold = match Hold::reposition(&ctx, to, yaw, &mut out) {
+                    Ok(h) => h,
+                    Err(why) => return Denied(format!("Reposition denied: {why}")),
+                };
+                self.apply(out);
                 self.enter(ActiveMode::Hold(hold), false);
                 self.set_mode(FlightMode::Hold);
                 Accepted
@@ -768,10 +773,17 @@ impl Commander {
                 }
                 return None;
             }
-            Flight::Air(mode) => mode,
+            Flight::Air(_) => {
+                let in_air = self.in_air();
+                // The mode is taken out while it runs (it may hold a planned route) and put
+                // back before its requests are applied.
+                match std::mem::replace(&mut self.flight, Flight::Ground) {
+                    Flight::Air(mode) => (mode, in_air),
+                    _ => unreachable!("matched Air"),
+                }
+            }
         };
-        let in_air = self.in_air();
-        let mut mode = mode;
+        let (mut mode, in_air) = mode;
         let mut out = ModeOutput::default();
         let step = mode_context!(self, in_air).map(|ctx| match &mut mode {
             ActiveMode::Takeoff(t) => t.update(&ctx, &mut out),

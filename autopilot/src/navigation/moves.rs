@@ -78,6 +78,13 @@ impl PlannedMove {
     }
 }
 
+/// Two planned moves are the same move when they fly the same route from the same start.
+impl PartialEq for PlannedMove {
+    fn eq(&self, other: &Self) -> bool {
+        self.polyline == other.polyline && self.finished == other.finished
+    }
+}
+
 /// A straight move of the setpoint on a minimum-jerk profile.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Move {

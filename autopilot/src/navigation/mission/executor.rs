@@ -87,7 +87,8 @@ enum StepExec {
     /// Flying to the landing point, then landing.
     LandAt(Move),
     Landing,
-    Return(Return),
+    /// A RETURN_TO_LAUNCH item, flown by the executor's `ret`.
+    Return,
 }
 
 /// Whether the mission is being flown.
@@ -158,6 +159,8 @@ pub struct MissionExecutor {
     path: Option<PathRun>,
     /// The planned way to a single waypoint ([`StepExec::Planned`]).
     planned: Option<PlannedMove>,
+    /// A RETURN_TO_LAUNCH item being flown ([`StepExec::Return`]).
+    ret: Option<Return>,
     cross_track: Option<CrossTrack>,
 }
 
@@ -169,6 +172,7 @@ impl Default for MissionExecutor {
             state: State::Idle,
             path: None,
             planned: None,
+            ret: None,
             cross_track: None,
         }
     }
@@ -231,7 +235,11 @@ impl MissionExecutor {
         match self.state {
             State::Running(Some(StepExec::Takeoff { .. })) => LandedState::TakingOff,
             State::Running(Some(StepExec::Landing)) => LandedState::Landing,
-            State::Running(Some(StepExec::Return(r))) if r.landing() => LandedState::Landing,
+            State::Running(Some(StepExec::Return))
+                if self.ret.as_ref().is_some_and(Return::landing) =>
+            {
+                LandedState::Landing
+            }
             _ => LandedState::InAir,
         }
     }
@@ -532,16 +540,23 @@ impl MissionExecutor {
                         landing: true,
                     };
                 }
-                StepExec::Return(mut r) => match r.update(&c, out) {
-                    ModeStep::Touchdown => {
-                        self.landed(out);
-                        return ModeStep::Touchdown;
+                StepExec::Return => {
+                    let Some(r) = self.ret.as_mut() else {
+                        exec = None;
+                        continue;
+                    };
+                    match r.update(&c, out) {
+                        ModeStep::Touchdown => {
+                            self.ret = None;
+                            self.landed(out);
+                            return ModeStep::Touchdown;
+                        }
+                        step => {
+                            self.state = State::Running(Some(StepExec::Return));
+                            return step;
+                        }
                     }
-                    step => {
-                        self.state = State::Running(Some(StepExec::Return(r)));
-                        return step;
-                    }
-                },
+                }
             }
         }
         self.state = State::Running(exec);
@@ -623,7 +638,10 @@ impl MissionExecutor {
                     .map_or(from, |p| Vector3::new(p.x, p.y, from.z));
                 StepExec::LandAt(Move::new(from, to, t_s, c.params, cruise, c.current_yaw()))
             }
-            NavStep::Return { .. } => StepExec::Return(Return::enter(c, out)),
+            NavStep::Return { .. } => {
+                self.ret = Some(Return::enter(c, out));
+                StepExec::Return
+            }
         }
     }
 

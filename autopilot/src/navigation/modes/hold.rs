@@ -3,13 +3,19 @@
 
 use nalgebra::Vector3;
 
-use super::{ModeContext, ModeStep};
-use crate::navigation::moves::{Goto, Move};
+use super::{ModeContext, ModeOutput, ModeStep};
+use crate::navigation::mission::executor::planned_event;
+use crate::navigation::moves::{guidance_params, Goto, Move, PlannedMove};
+use crate::navigation::planning::route::RoutePoint;
+use crate::vehicle::Severity;
 
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum Hold {
     At(Vector3<f64>),
     Reposition(Goto),
+    /// A reposition planned around known obstacles, then a hold at its end (turned to the
+    /// yaw asked for).
+    Planned(Box<PlannedMove>, f64),
 }
 
 impl Hold {
@@ -18,9 +24,45 @@ impl Hold {
         Self::At(ctx.hold_position())
     }
 
-    /// Flies from the last setpoint to `to`, turning to `yaw_rad`, then holds there.
-    pub fn reposition(ctx: &ModeContext<'_>, to: Vector3<f64>, yaw_rad: f64) -> Self {
+    /// Flies from the last setpoint to `to`, turning to `yaw_rad`, then holds there; around
+    /// known obstacles when the straight move would meet one. `Err`: there is no way (the
+    /// vehicle keeps what it was doing).
+    pub fn reposition(
+        ctx: &ModeContext<'_>,
+        to: Vector3<f64>,
+        yaw_rad: f64,
+        out: &mut ModeOutput,
+    ) -> Result<Self, String> {
         let from = ctx.hold_position();
+        if let Some(route) = ctx.route {
+            let point = RoutePoint {
+                pos_ned_m: to,
+                seq: None,
+                acceptance_radius_m: ctx.params.acceptance_radius_m,
+            };
+            let guidance = guidance_params(ctx.params, ctx.cruise_mps());
+            let r = route
+                .route(from, &[point], &guidance)
+                .map_err(|e| format!("no way around the obstacles: {e}"))?;
+            if r.planned {
+                if let Some(mv) = PlannedMove::new(from, &r, guidance) {
+                    out.events.push(planned_event(None, from, &r));
+                    out.text(
+                        Severity::Info,
+                        format!(
+                            "Reposition planned around obstacles: {} points, {:.1} m",
+                            r.points.len(),
+                            r.length_m
+                        ),
+                    );
+                    return Ok(Self::Planned(Box::new(mv), yaw_rad));
+                }
+            }
+        }
+        Ok(Self::straight(ctx, from, to, yaw_rad))
+    }
+
+    fn straight(ctx: &ModeContext<'_>, from: Vector3<f64>, to: Vector3<f64>, yaw_rad: f64) -> Self {
         Self::Reposition(Goto {
             mv: Move::new(from, to, ctx.t_s, ctx.params, ctx.cruise_mps(), yaw_rad),
             radius_m: ctx.params.acceptance_radius_m,
@@ -34,6 +76,13 @@ impl Hold {
             Self::Reposition(g) => {
                 let sp = g.mv.setpoint(ctx.t_s);
                 g.arrived(ctx.t_s, ctx.nav);
+                ModeStep::fly(sp)
+            }
+            Self::Planned(mv, yaw) => {
+                let sp = mv.setpoint(ctx.t_s, ctx.nav, *yaw);
+                if mv.done() {
+                    *self = Self::At(mv.to);
+                }
                 ModeStep::fly(sp)
             }
         }

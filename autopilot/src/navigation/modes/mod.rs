@@ -133,7 +133,7 @@ impl ModeStep {
 
 /// The mode being flown while off the ground. The mission's state lives in the commander's
 /// [`crate::navigation::mission::MissionExecutor`] (it outlasts the mode: pause and resume).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum ActiveMode {
     Takeoff(takeoff::TakeoffMode),
     Hold(hold::Hold),

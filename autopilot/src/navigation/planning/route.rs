@@ -304,6 +304,14 @@ impl RoutePlanner {
         &self.zones
     }
 
+    /// The highest a route may go in the world (NED down, m): the ceiling less the
+    /// inflation; `None` without a world.
+    pub fn ceiling_down_m(&self) -> Option<f64> {
+        self.world
+            .as_ref()
+            .map(|w| w.bounds.min_ned_m.z + self.inflation_m() + 0.5 * self.params.resolution_m)
+    }
+
     pub fn body_radius_m(&self) -> f64 {
         self.body_radius_m
     }
