@@ -21,6 +21,7 @@ use autopilot::types::{
 };
 use link::geo::{Geodetic, LocalFrame};
 use link::hil::{BaroSample, GpsFix, SensorFrame, TruthState};
+use link::rng::Rng;
 use nalgebra::{UnitQuaternion, Vector3};
 
 const RATE_HZ: u64 = 250;
@@ -41,25 +42,6 @@ fn out_dir() -> PathBuf {
     let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("log_roundtrip");
     std::fs::create_dir_all(&d).unwrap();
     d
-}
-
-/// Deterministic Gaussian noise (xorshift + Box-Muller).
-struct Noise(u64);
-
-impl Noise {
-    fn uniform(&mut self) -> f64 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        ((self.0 >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-    }
-    fn gauss(&mut self, sigma: f64) -> f64 {
-        let (u, v) = (self.uniform(), self.uniform());
-        sigma * (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
-    }
-    fn vec(&mut self, sigma: f64) -> Vector3<f64> {
-        Vector3::new(self.gauss(sigma), self.gauss(sigma), self.gauss(sigma))
-    }
 }
 
 /// The plan: take off 0..5 m in 5 s from t = 1 s, fly squares until `duration - 6` s, land in
@@ -193,7 +175,7 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
     let mut rec = FlightRecorder::create_with_options(&path, &meta, options).unwrap();
     rec.attach(0, "plan.txt", "text/plain", b"a synthetic square")
         .unwrap();
-    let mut noise = Noise(0x9E37_79B9_7F4A_7C15);
+    let mut noise = Rng::new(0x9E37_79B9_7F4A_7C15);
 
     for i in 0..40 {
         let p = ParameterRecord {
@@ -247,25 +229,25 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
         // Sensors.
         let imu = SensorFrame {
             time_us: t_us,
-            accel_frd_mps2: Vector3::new(0.0, 0.0, -9.80665) + noise.vec(0.05),
-            gyro_frd_radps: rates + noise.vec(0.005),
+            accel_frd_mps2: Vector3::new(0.0, 0.0, -9.80665) + noise.normal3(0.05),
+            gyro_frd_radps: rates + noise.normal3(0.005),
             mag_frd_gauss: None,
             baro: None,
         };
         rec.record_imu(&imu).unwrap();
         if k % 5 == 0 {
             let b = BaroSample {
-                abs_pressure_hpa: 1013.25 - 0.12 * (-pos.z) + noise.gauss(0.01),
-                pressure_alt_m: home.alt_amsl_m - pos.z + noise.gauss(0.1),
+                abs_pressure_hpa: 1013.25 - 0.12 * (-pos.z) + 0.01 * noise.normal(),
+                pressure_alt_m: home.alt_amsl_m - pos.z + 0.1 * noise.normal(),
                 temperature_c: 15.0,
             };
             rec.record_baro(t_us, BaroRecord::new(&b)).unwrap();
             rec.record_mag(
                 t_us,
-                MagRecord::new(&(Vector3::new(0.21, 0.0, 0.42) + noise.vec(0.005))),
+                MagRecord::new(&(Vector3::new(0.21, 0.0, 0.42) + noise.normal3(0.005))),
             )
             .unwrap();
-            let baro_innov = noise.gauss(0.1);
+            let baro_innov = 0.1 * noise.normal();
             rec.record_baro_fusion(
                 t_us,
                 InnovationRecord::new(
@@ -278,7 +260,7 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
             .unwrap();
             if armed && k % 25 == 0 {
                 // Drag: body x and y specific force, 20 Hz in the air in the estimator (10 here).
-                let d = [noise.gauss(0.05), noise.gauss(0.05)];
+                let d = [0.05 * noise.normal(), 0.05 * noise.normal()];
                 rec.record(
                     topics::INNOVATIONS_DRAG,
                     t_us,
@@ -286,7 +268,7 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
                 )
                 .unwrap();
             }
-            let mag_innov = noise.gauss(0.02);
+            let mag_innov = 0.02 * noise.normal();
             rec.record_mag_fusion(
                 t_us,
                 InnovationRecord::new(
@@ -305,9 +287,14 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
             let fix = GpsFix {
                 time_us: measured_us,
                 position: frame.to_geodetic(
-                    &(m_pos + Vector3::new(noise.gauss(0.5), noise.gauss(0.5), noise.gauss(0.8))),
+                    &(m_pos
+                        + Vector3::new(
+                            0.5 * noise.normal(),
+                            0.5 * noise.normal(),
+                            0.8 * noise.normal(),
+                        )),
                 ),
-                vel_ned_mps: sp_vel + noise.vec(0.1),
+                vel_ned_mps: sp_vel + noise.normal3(0.1),
                 eph_m: 0.5,
                 epv_m: 0.8,
                 fix_type: 3,
@@ -330,7 +317,7 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
             .unwrap();
             gps_pos_fusions += 1;
             let reject = gps_pos_fusions % GPS_REJECT_EVERY == 0;
-            let innov = noise.vec(0.5);
+            let innov = noise.normal3(0.5);
             let ratio = if reject {
                 1.5
             } else {
@@ -349,7 +336,7 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
                 topics::INNOVATIONS_GPS_VEL,
                 t_us,
                 &InnovationRecord::new(
-                    noise.vec(0.1).as_slice(),
+                    noise.normal3(0.1).as_slice(),
                     &[0.02, 0.02, 0.03],
                     0.1 + 0.3 * noise.uniform(),
                     true,
@@ -446,7 +433,7 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
             .unwrap();
             let asp = AttitudeSetpoint {
                 attitude: att,
-                thrust_n: 20.0 + noise.gauss(0.2),
+                thrust_n: 20.0 + 0.2 * noise.normal(),
             };
             rec.record(
                 topics::SETPOINT_ATTITUDE,
@@ -466,7 +453,7 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
                 topics::THRUST_TORQUE,
                 t_us,
                 &ThrustTorqueRecord::new(&ThrustTorque {
-                    torque_frd_nm: noise.vec(0.01),
+                    torque_frd_nm: noise.normal3(0.01),
                     thrust_n: asp.thrust_n,
                 }),
             )
@@ -477,7 +464,7 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
                 *u = if sat && j == 0 {
                     1.0
                 } else {
-                    0.55 + noise.gauss(0.02)
+                    0.55 + 0.02 * noise.normal()
                 };
             }
             m.saturated = sat;

@@ -5,6 +5,7 @@
 //! * [`geo`]: WGS-84 home, NED offsets <-> latitude/longitude/altitude, wire units.
 //! * [`airframe`]: the vehicle description both ends load: mass, inertia, rotor layout and order.
 //! * [`udp`]: a lockstep-friendly UDP endpoint (spin briefly, then block).
+//! * [`rng`]: the deterministic random streams (simulator noise, paper replay, tests).
 //!
 //! Frames: NED earth frame, FRD body frame, SI units. Wire units (degE7, mm, cm/s, gauss, hPa)
 //! exist only inside the conversion functions of [`hil`] and [`geo`].
@@ -14,6 +15,7 @@ pub mod codec;
 pub mod geo;
 pub mod hil;
 pub mod param;
+pub mod rng;
 pub mod shutdown;
 pub mod udp;
 

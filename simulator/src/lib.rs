@@ -9,11 +9,12 @@ pub mod fault;
 pub mod node;
 pub mod params;
 pub mod physics;
-pub mod rng;
 pub mod sensors;
 pub mod sim;
 pub mod wind;
 pub mod world;
 
+/// The noise streams' generator, shared with the autopilot's tests and paper replay.
+pub use link::rng;
 pub use params::{SimConfig, Wind};
 pub use sim::{Frame, Simulation};

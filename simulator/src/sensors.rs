@@ -6,11 +6,11 @@ use std::collections::VecDeque;
 
 use link::geo::LocalFrame;
 use link::hil::{BaroSample, GpsFix, SensorFrame};
+use link::rng::Rng;
 use nalgebra::Vector3;
 
 use crate::params::Sensors;
 use crate::physics::Quadrotor;
-use crate::rng::Rng;
 
 /// Earth's field at home (a centred dipole, shared with the autopilot's field model).
 pub use link::geo::dipole_field_ned_gauss;

@@ -1,10 +1,10 @@
 //! Wind at the vehicle: the steady part plus gusts, each axis a first-order Gauss-Markov process
 //! `g' = -g/tau + sigma sqrt(2/tau) w`, discretised exactly for the step.
 
+use link::rng::Rng;
 use nalgebra::Vector3;
 
 use crate::params::Wind;
-use crate::rng::Rng;
 
 #[derive(Debug, Clone)]
 pub struct WindModel {

@@ -376,6 +376,7 @@ fn symmetrized<const D: usize>(m: SMatrix<f64, D, D>) -> SMatrix<f64, D, D> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use link::rng::SplitMix64;
     use nalgebra::{Matrix1, Vector1};
     use proptest::prelude::*;
 
@@ -543,29 +544,6 @@ mod tests {
         }
     }
 
-    /// SplitMix64 (Steele, Lea, Flood 2014) with Box-Muller: deterministic noise, no dependency.
-    struct SplitMix64(u64);
-
-    impl SplitMix64 {
-        fn next_u64(&mut self) -> u64 {
-            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^ (z >> 31)
-        }
-
-        /// Uniform on the open interval (0, 1).
-        fn uniform(&mut self) -> f64 {
-            ((self.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-        }
-
-        fn standard_normal(&mut self) -> f64 {
-            let (u1, u2) = (self.uniform(), self.uniform());
-            (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-        }
-    }
-
     /// Seed 1 section IV: start (0, -1000) m, then waypoints A (0, 0), B (4000, 2000),
     /// C (0, 4000) m.
     const PAPER_PATH_M: [[f64; 2]; 4] =
@@ -621,7 +599,7 @@ mod tests {
         const ACCEL_PSD_M2PS3: f64 = 100.0;
         for (speed_mps, seed) in [(75.0, 75), (100.0, 100)] {
             let truth = paper_truth(speed_mps);
-            let mut rng = SplitMix64(seed);
+            let mut rng = SplitMix64::new(seed);
             let fixes: Vec<[f64; 2]> = truth
                 .iter()
                 .map(|t| {

@@ -20,7 +20,7 @@
 //! of each waypoint, the overshoot at each turn (largest excursion outside the turn on the
 //! next leg), raw vs filtered position RMSE, and the flight time. dZ in the table is the TRUE
 //! position against the leg being flown (left of travel positive). Everything is deterministic
-//! for a seed (SplitMix64 + Box-Muller).
+//! for a seed (`link::rng::SplitMix64` + Box-Muller).
 //!
 //! The paper gives no noise level, acceptance radius, bank limit or filter tuning; the defaults
 //! of [`PaperOptions`] are ours: 30 m per axis (a coarse fix, large against the 1.5-2 m the
@@ -32,6 +32,7 @@ pub mod figures;
 
 use std::path::{Path, PathBuf};
 
+use link::rng::SplitMix64;
 use nalgebra::{UnitQuaternion, Vector2, Vector3};
 use thiserror::Error;
 
@@ -178,29 +179,6 @@ pub struct PaperReport {
     pub figures: Vec<PathBuf>,
 }
 
-/// SplitMix64 (Steele, Lea, Flood 2014) with Box-Muller.
-#[derive(Debug, Clone)]
-struct Noise(u64);
-
-impl Noise {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    fn uniform(&mut self) -> f64 {
-        ((self.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-    }
-
-    fn standard_normal(&mut self) -> f64 {
-        let (u1, u2) = (self.uniform(), self.uniform());
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    }
-}
-
 fn v3(p: [f64; 2]) -> Vector3<f64> {
     Vector3::new(p[0], p[1], 0.0)
 }
@@ -261,7 +239,7 @@ fn fly(
     };
     let mut aircraft = CoordinatedTurnAircraft::new(opts.aircraft, start, first_course, speed_mps);
     let mut dr = DeadReckoning::new(Vector3::new(start.x, start.y, 0.0));
-    let mut noise = Noise(seed);
+    let mut noise = SplitMix64::new(seed);
     let sigma = opts.noise_sigma_m;
     let mut kf: Option<LinearKf<4, 2>> = None;
     let mut first_fix: Option<[f64; 2]> = None;
