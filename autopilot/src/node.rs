@@ -550,7 +550,7 @@ fn unix_us() -> u64 {
 ///
 /// A script reacts to "ready to arm" (PREARM_CHECK in SYS_STATUS) after a wall-clock delay, in
 /// which a free-running lockstep advances a varying number of frames. Holding the frame after
-/// the vehicle became ready (not answering it; the simulator resends it every 50 ms) until the
+/// the vehicle became ready (not answering it; the simulator resends it every 10 ms) until the
 /// vehicle is armed in a mode other than Hold makes the flight start at the same simulated
 /// instant every run. It holds once per process, at most `limit` of wall time.
 #[derive(Debug)]

@@ -2,7 +2,8 @@
 //!
 //! Per frame: send one datagram with HIL_SENSOR, HIL_GPS (when a fix is due) and
 //! HIL_STATE_QUATERNION for time t; wait for HIL_ACTUATOR_CONTROLS answering t (re-sending the
-//! frame every 50 ms in case a datagram was lost); integrate to t + dt; repeat.
+//! frame every 10 ms of wall time, `RESEND_INTERVAL`, in case a datagram was lost or the
+//! autopilot holds the frame); integrate to t + dt; repeat.
 //!
 //! * Before the first contact the simulator waits at t = 0 and says so; the autopilot announces
 //!   itself with a HEARTBEAT. Waiting at t = 0 keeps runs deterministic whichever process starts
