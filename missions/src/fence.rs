@@ -2,9 +2,9 @@
 //! protocol carries (MAVLink mission protocol, "Geofence" section: a polygon of N vertices is N
 //! consecutive vertex items that all say N), plus the optional breach return point.
 
+use crate::error::{ItemError, ItemErrorKind, SequenceFault};
 use crate::item::{FenceItem, FenceZone, LatLon, MissionPosition, MissionType};
-use crate::validate::{ItemError, ItemErrorKind, ParamCheck, SequenceFault};
-use crate::wire::PlanItem;
+use crate::wire::{ParamCheck, PlanItem};
 
 /// A polygon zone; vertices in order (QGC draws them clockwise; either winding is accepted).
 #[derive(Debug, Clone, PartialEq)]

@@ -5,8 +5,9 @@
 //!   protocol (`mission_type` 0, 1, 2).
 //! * [`wire`]: MISSION_ITEM_INT / MISSION_ITEM <-> the model ([`PlanItem`]), and a hand decoder
 //!   of their payloads ([`RawMissionItem`]) so that unknown commands can be NACKed.
-//! * [`mod@validate`]: typed errors naming list, item and field ([`ItemError`]), their MISSION_ACK
-//!   results, and the whole-list checks (DO_JUMP targets, fence polygons).
+//! * [`error`]: typed errors naming list, item and field ([`ItemError`]), their MISSION_ACK
+//!   results, and the value ranges of the per-item checks.
+//! * [`mod@validate`]: the whole-list checks (DO_JUMP targets, fence polygons), capacity.
 //! * [`fence`]: the geofence grouped into polygons and circles.
 //! * [`plan`]: QGroundControl `.plan` JSON files; [`wpl`]: QGC WPL 110 text (`.waypoints`).
 //! * [`scenario`]: setpoint scenarios used to bring a vehicle up without a ground station.
@@ -15,6 +16,7 @@
 //! Nothing here reads a clock or a socket; [`load_plan_file`] is the one function that touches
 //! the file system, for binaries and tests.
 
+pub mod error;
 pub mod fence;
 pub mod item;
 pub mod plan;
@@ -24,12 +26,13 @@ pub mod wire;
 pub mod world;
 pub mod wpl;
 
+pub use error::{ItemError, ItemErrorKind};
 pub use fence::Geofence;
 pub use item::{
     AltFrame, ChangeTo, FenceItem, FenceZone, ItemFrame, LatLon, MissionItem, MissionPosition,
     MissionType, PayloadCommand, Plan, PlanList, RallyPoint, SpeedType,
 };
-pub use validate::{validate, ItemError, ItemErrorKind};
+pub use validate::validate;
 pub use wire::{ItemEncoding, ItemFields, PlanItem, RawMissionItem};
 
 use std::path::{Path, PathBuf};

@@ -25,9 +25,10 @@ use serde_json::{json, Map, Value};
 
 use link::geo::Geodetic;
 
+use crate::error::ItemError;
 use crate::fence::Geofence;
 use crate::item::{AltFrame, FenceItem, FenceZone, ItemFrame, MissionItem, Plan, RallyPoint};
-use crate::validate::{self, ItemError};
+use crate::validate;
 use crate::wire::{ItemFields, PlanItem};
 
 const CMD_DO_JUMP: u16 = 177;

@@ -36,11 +36,14 @@ use link::common::{MavFrame, MISSION_ITEM_DATA, MISSION_ITEM_INT_DATA};
 use link::mavlink::{MavlinkVersion, Message};
 use link::MavMessage;
 
-use crate::item::{
-    AltFrame, ChangeTo, FenceItem, FenceZone, ItemFrame, MissionItem, MissionType, PayloadCommand,
-    Plan, PlanList, RallyPoint, SpeedType,
+use crate::error::{
+    ItemError, ItemErrorKind, ParamFault, ALT_AMSL_RANGE_M, ALT_RELATIVE_RANGE_M, LAT_RANGE_DEG,
+    LON_RANGE_DEG,
 };
-use crate::validate::{ItemError, ParamCheck, ALT_RELATIVE_RANGE_M};
+use crate::item::{
+    AltFrame, ChangeTo, FenceItem, FenceZone, ItemFrame, LatLon, MissionItem, MissionPosition,
+    MissionType, PayloadCommand, Plan, PlanList, RallyPoint, SpeedType,
+};
 
 /// Message id of MISSION_ITEM (float coordinates, deprecated but sent by pymavlink scripts).
 pub const MISSION_ITEM_ID: u32 = 39;
@@ -95,6 +98,208 @@ pub fn item_frame(frame: u8) -> Option<ItemFrame> {
             global(AltFrame::Terrain)
         }
         _ => None,
+    }
+}
+
+/// Reads the params of one item and refuses values the command cannot take; each refusal
+/// names the param and what it means for this command.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct ParamCheck<'a> {
+    kind: MissionType,
+    seq: u16,
+    fields: &'a ItemFields,
+}
+
+impl<'a> ParamCheck<'a> {
+    pub(crate) fn new(kind: MissionType, seq: u16, fields: &'a ItemFields) -> Self {
+        Self { kind, seq, fields }
+    }
+
+    pub(crate) fn error(&self, kind: ItemErrorKind) -> ItemError {
+        ItemError::new(self.kind, self.seq, kind)
+    }
+
+    fn fault(&self, param: u8, field: &'static str, fault: ParamFault) -> ItemError {
+        self.error(ItemErrorKind::InvalidParam {
+            param,
+            field,
+            fault,
+        })
+    }
+
+    pub(crate) fn unsupported_command(&self) -> ItemError {
+        self.error(ItemErrorKind::UnsupportedCommand {
+            command: self.fields.command,
+        })
+    }
+
+    fn raw(&self, param: u8) -> f64 {
+        self.fields.params[usize::from(param - 1)]
+    }
+
+    fn check_range(
+        &self,
+        param: u8,
+        field: &'static str,
+        value: f64,
+        (min, max): (f64, f64),
+    ) -> Result<f64, ItemError> {
+        if (min..=max).contains(&value) {
+            Ok(value)
+        } else {
+            Err(self.fault(param, field, ParamFault::OutOfRange { value, min, max }))
+        }
+    }
+
+    /// A value that must be given.
+    pub(crate) fn required(
+        &self,
+        param: u8,
+        field: &'static str,
+        range: (f64, f64),
+    ) -> Result<f64, ItemError> {
+        let v = self.raw(param);
+        if v.is_nan() {
+            return Err(self.fault(param, field, ParamFault::Missing));
+        }
+        self.check_range(param, field, v, range)
+    }
+
+    /// A value that may be NaN (unset).
+    pub(crate) fn optional(
+        &self,
+        param: u8,
+        field: &'static str,
+        range: (f64, f64),
+    ) -> Result<Option<f64>, ItemError> {
+        let v = self.raw(param);
+        if v.is_nan() {
+            return Ok(None);
+        }
+        self.check_range(param, field, v, range).map(Some)
+    }
+
+    /// A strictly positive value that must be given.
+    pub(crate) fn positive(
+        &self,
+        param: u8,
+        field: &'static str,
+        max: f64,
+    ) -> Result<f64, ItemError> {
+        let v = self.required(param, field, (f64::NEG_INFINITY, max))?;
+        if v > 0.0 {
+            Ok(v)
+        } else {
+            Err(self.fault(param, field, ParamFault::NotPositive(v)))
+        }
+    }
+
+    /// A whole number that must be given (MAVLink sends counts and indices as floats).
+    pub(crate) fn whole(
+        &self,
+        param: u8,
+        field: &'static str,
+        range: (f64, f64),
+    ) -> Result<i64, ItemError> {
+        let v = self.required(param, field, range)?;
+        if v.fract() != 0.0 {
+            return Err(self.fault(param, field, ParamFault::NotWhole(v)));
+        }
+        Ok(v as i64)
+    }
+
+    /// A whole number where NaN means `default`.
+    pub(crate) fn whole_or(
+        &self,
+        param: u8,
+        field: &'static str,
+        range: (f64, f64),
+        default: i64,
+    ) -> Result<i64, ItemError> {
+        if self.raw(param).is_nan() {
+            Ok(default)
+        } else {
+            self.whole(param, field, range)
+        }
+    }
+
+    /// MAV_BOOL: exactly 0 or 1.
+    pub(crate) fn flag(&self, param: u8, field: &'static str) -> Result<bool, ItemError> {
+        let v = self.raw(param);
+        match v {
+            0.0 => Ok(false),
+            1.0 => Ok(true),
+            _ => Err(self.fault(
+                param,
+                field,
+                ParamFault::NotOneOf {
+                    value: v,
+                    allowed: "0, 1",
+                },
+            )),
+        }
+    }
+
+    /// A heading in degrees; NaN = keep the vehicle's yaw mode.
+    pub(crate) fn yaw(&self, param: u8) -> Result<Option<f64>, ItemError> {
+        self.optional(param, "yaw, deg", (-360.0, 360.0))
+    }
+
+    pub(crate) fn refuse(&self, param: u8, field: &'static str, why: &'static str) -> ItemError {
+        self.fault(param, field, ParamFault::Unsupported(why))
+    }
+
+    pub(crate) fn vertex_run(&self, declared: u16, found: usize) -> ItemError {
+        self.fault(1, "vertex count", ParamFault::VertexRun { declared, found })
+    }
+
+    /// The altitude reference of a positional item (MAV_MISSION_UNSUPPORTED_FRAME otherwise).
+    pub(crate) fn alt_frame(&self) -> Result<AltFrame, ItemError> {
+        match item_frame(self.fields.frame) {
+            Some(ItemFrame::Global(f)) => Ok(f),
+            _ => Err(self.error(ItemErrorKind::UnsupportedFrame {
+                command: self.fields.command,
+                frame: self.fields.frame,
+            })),
+        }
+    }
+
+    /// Latitude (p5) and longitude (p6), both required.
+    pub(crate) fn lat_lon(&self) -> Result<LatLon, ItemError> {
+        Ok(LatLon {
+            lat_deg: self.required(5, "latitude, deg", LAT_RANGE_DEG)?,
+            lon_deg: self.required(6, "longitude, deg", LON_RANGE_DEG)?,
+        })
+    }
+
+    /// Latitude and longitude where both 0 or both NaN mean "where the vehicle is".
+    pub(crate) fn lat_lon_or_here(&self) -> Result<Option<LatLon>, ItemError> {
+        let (lat, lon) = (self.raw(5), self.raw(6));
+        if (lat == 0.0 && lon == 0.0) || (lat.is_nan() && lon.is_nan()) {
+            return Ok(None);
+        }
+        self.lat_lon().map(Some)
+    }
+
+    /// Altitude (p7) in `frame`, required.
+    pub(crate) fn alt(&self, frame: AltFrame) -> Result<f64, ItemError> {
+        let range = match frame {
+            AltFrame::Amsl => ALT_AMSL_RANGE_M,
+            AltFrame::RelativeHome | AltFrame::Terrain => ALT_RELATIVE_RANGE_M,
+        };
+        self.required(7, "altitude, m", range)
+    }
+
+    /// A full position: global frame, latitude, longitude and altitude.
+    pub(crate) fn position(&self) -> Result<MissionPosition, ItemError> {
+        let alt_frame = self.alt_frame()?;
+        let ll = self.lat_lon()?;
+        Ok(MissionPosition {
+            lat_deg: ll.lat_deg,
+            lon_deg: ll.lon_deg,
+            alt_m: self.alt(alt_frame)?,
+            alt_frame,
+        })
     }
 }
 
@@ -380,7 +585,7 @@ impl PlanItem for MissionItem {
             id => match PayloadCommand::from_id(id) {
                 Some(command) => {
                     let frame = item_frame(f.frame).ok_or_else(|| {
-                        c.error(crate::validate::ItemErrorKind::UnsupportedFrame {
+                        c.error(ItemErrorKind::UnsupportedFrame {
                             command: id,
                             frame: f.frame,
                         })
@@ -948,8 +1153,8 @@ impl From<&MISSION_ITEM_DATA> for RawMissionItem {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::error::ItemErrorKind;
     use crate::item::{LatLon, MissionPosition};
-    use crate::validate::ItemErrorKind;
     use link::common::{MavCmd, MavMissionResult, MavMissionType};
     use link::mavlink::{MavHeader, MessageData};
     use proptest::prelude::*;

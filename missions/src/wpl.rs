@@ -22,8 +22,9 @@
 
 use link::geo::Geodetic;
 
+use crate::error::ItemError;
 use crate::item::{AltFrame, MissionItem, MissionPosition, Plan};
-use crate::validate::{self, ItemError};
+use crate::validate;
 use crate::wire::{ItemEncoding, ItemFields, PlanItem, RawCoordinates, RawMissionItem};
 
 /// The header line this module reads and writes.

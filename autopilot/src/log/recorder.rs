@@ -31,7 +31,7 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
@@ -43,7 +43,7 @@ use super::proto::MessagePlan;
 use super::records::{
     BaroRecord, ImuBatcher, InnovationRecord, MagRecord, SampleBatcher, SENSOR_BATCH,
 };
-use super::schema::LogSchema;
+use super::schema::{prepared_schema, LogSchema};
 use super::topics::{self, Topic};
 use crate::estimation::eskf::frontend::StepFusions;
 
@@ -164,48 +164,6 @@ pub enum RecorderError {
         last_us: u64,
         time_us: u64,
     },
-}
-
-/// A record type's MCAP schema, built once per process ([`prepared_schema`]).
-#[derive(Debug)]
-pub struct PreparedSchema {
-    /// The schema record's data: JSON Schema text, or a protobuf `FileDescriptorSet`.
-    pub data: Vec<u8>,
-    /// The protobuf message type ([`LogSchema::PROTOBUF`]), else `None` (JSON).
-    pub plan: Option<Arc<MessagePlan>>,
-}
-
-type SchemaCache = Mutex<BTreeMap<&'static str, Arc<PreparedSchema>>>;
-
-/// `M`'s schema, built on first use and then shared by every file of the process: building the
-/// JSON Schemas and descriptor sets costs ~1 ms for all topics, which would otherwise land on
-/// the flight loop as each topic first appears ([`super::topics::prepare_schemas`] builds them
-/// all before the first frame).
-pub fn prepared_schema<M: LogSchema>() -> Result<Arc<PreparedSchema>, String> {
-    static CACHE: OnceLock<SchemaCache> = OnceLock::new();
-    let cache = CACHE.get_or_init(|| Mutex::new(BTreeMap::new()));
-    if let Some(s) = cache.lock().map_err(|e| e.to_string())?.get(M::SCHEMA_NAME) {
-        return Ok(Arc::clone(s));
-    }
-    let schema = M::json_schema();
-    let prepared = if M::PROTOBUF {
-        let plan = MessagePlan::from_json_schema(M::SCHEMA_NAME, &schema).map_err(|e| e.0)?;
-        PreparedSchema {
-            data: plan.file_descriptor_set(),
-            plan: Some(Arc::new(plan)),
-        }
-    } else {
-        PreparedSchema {
-            data: serde_json::to_vec(&schema).map_err(|e| e.to_string())?,
-            plan: None,
-        }
-    };
-    let prepared = Arc::new(prepared);
-    cache
-        .lock()
-        .map_err(|e| e.to_string())?
-        .insert(M::SCHEMA_NAME, Arc::clone(&prepared));
-    Ok(prepared)
 }
 
 /// What [`FlightRecorder::finish`] wrote.

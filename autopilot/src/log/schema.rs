@@ -1,14 +1,21 @@
 //! JSON Schema for the log's messages: the [`LogSchema`] trait every record implements, small
-//! builders for the schemas (written by hand, draft 2020-12 subset), and a checker that tests use
-//! to hold each record's serialized JSON to its schema.
+//! builders for the schemas (written by hand, draft 2020-12 subset), the per-process cache of each
+//! record's MCAP schema ([`prepared_schema`]: the JSON text or the protobuf descriptor set, which
+//! the recorder and [`super::topics::prepare_schemas`] share), and a checker that tests use to
+//! hold each record's serialized JSON to its schema.
 //!
 //! The subset is what Foxglove's and PlotJuggler's JSON-Schema readers understand: `object` with
 //! `properties` (no `$ref`, no type unions), `array` with `items`, `number`, `integer`, `string`,
 //! `boolean`, and integer enumerations as `oneOf` of `const` (Foxglove's own style). Optional
 //! fields are left out of `required` and omitted from the message when absent (never `null`).
 
+use std::collections::BTreeMap;
+use std::sync::{Arc, Mutex, OnceLock};
+
 use serde::Serialize;
 use serde_json::{json, Map, Value};
+
+use super::proto::MessagePlan;
 
 /// A message type that can be logged: its MCAP schema name and its JSON Schema.
 pub trait LogSchema: Serialize {
@@ -21,6 +28,48 @@ pub trait LogSchema: Serialize {
     const PROTOBUF: bool = false;
     /// The JSON Schema of the serialized message.
     fn json_schema() -> Value;
+}
+
+/// A record type's MCAP schema, built once per process ([`prepared_schema`]).
+#[derive(Debug)]
+pub struct PreparedSchema {
+    /// The schema record's data: JSON Schema text, or a protobuf `FileDescriptorSet`.
+    pub data: Vec<u8>,
+    /// The protobuf message type ([`LogSchema::PROTOBUF`]), else `None` (JSON).
+    pub plan: Option<Arc<MessagePlan>>,
+}
+
+type SchemaCache = Mutex<BTreeMap<&'static str, Arc<PreparedSchema>>>;
+
+/// `M`'s schema, built on first use and then shared by every file of the process: building the
+/// JSON Schemas and descriptor sets costs ~1 ms for all topics, which would otherwise land on
+/// the flight loop as each topic first appears ([`super::topics::prepare_schemas`] builds them
+/// all before the first frame).
+pub fn prepared_schema<M: LogSchema>() -> Result<Arc<PreparedSchema>, String> {
+    static CACHE: OnceLock<SchemaCache> = OnceLock::new();
+    let cache = CACHE.get_or_init(|| Mutex::new(BTreeMap::new()));
+    if let Some(s) = cache.lock().map_err(|e| e.to_string())?.get(M::SCHEMA_NAME) {
+        return Ok(Arc::clone(s));
+    }
+    let schema = M::json_schema();
+    let prepared = if M::PROTOBUF {
+        let plan = MessagePlan::from_json_schema(M::SCHEMA_NAME, &schema).map_err(|e| e.0)?;
+        PreparedSchema {
+            data: plan.file_descriptor_set(),
+            plan: Some(Arc::new(plan)),
+        }
+    } else {
+        PreparedSchema {
+            data: serde_json::to_vec(&schema).map_err(|e| e.to_string())?,
+            plan: None,
+        }
+    };
+    let prepared = Arc::new(prepared);
+    cache
+        .lock()
+        .map_err(|e| e.to_string())?
+        .insert(M::SCHEMA_NAME, Arc::clone(&prepared));
+    Ok(prepared)
 }
 
 pub(crate) fn number(description: &str) -> Value {

@@ -215,14 +215,14 @@ pub fn all_with_encoding() -> Vec<(&'static str, &'static str, bool)> {
     c.0
 }
 
-/// Builds every topic's schema ([`super::recorder::prepared_schema`]) now, so that no flight
+/// Builds every topic's schema ([`super::schema::prepared_schema`]) now, so that no flight
 /// frame pays for it; the first error (a record whose JSON Schema has no protobuf form).
 pub fn prepare_schemas() -> Result<(), String> {
     struct Prepare(Result<(), String>);
     impl TopicVisitor for Prepare {
         fn topic<M: super::schema::LogSchema>(&mut self, _: Topic<M>) {
             if self.0.is_ok() {
-                self.0 = super::recorder::prepared_schema::<M>().map(|_| ());
+                self.0 = super::schema::prepared_schema::<M>().map(|_| ());
             }
         }
     }
