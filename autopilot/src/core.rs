@@ -12,11 +12,10 @@
 
 use link::airframe::{Airframe, VehicleDoc, VehicleError};
 use link::geo::{Geodetic, LocalFrame};
-use link::hil::{ActuatorCommand, GpsFix, SensorFrame, TruthState};
+use link::hil::{ActuatorCommand, GpsFix, SensorFrame};
 use missions::item::{MissionType, Plan};
 use missions::scenario::Scenario;
 use nalgebra::Vector3;
-use serde::Serialize;
 
 use crate::commander::{Commander, Demand, StepContext};
 use crate::control::cascade::Cascade;
@@ -25,56 +24,17 @@ use crate::control::se3::Se3;
 use crate::control::{ControllerKind, PositionController, ThrustLimits};
 use crate::estimation::eskf::frontend::EstimatorStats;
 use crate::estimation::eskf::EstimatorFrontEnd;
-use crate::navigation::mission::CrossTrack;
 use crate::params::{AutopilotParams, ControlParams, ParamStore, SavedParams, StateSourceKind};
 use crate::types::{ControlStages, MotorCommands, NavState, PositionSetpoint, ThrustTorque};
 use crate::vehicle::{CommandOutcome, FlightMode, Severity, VehicleCommand, VehicleEvent};
+
+pub use crate::step::{FlightStatus, StepInput, StepOutput};
 
 /// Where the controllers' state comes from.
 #[derive(Debug)]
 enum StateSource {
     Eskf(Box<EstimatorFrontEnd>),
     Truth,
-}
-
-/// Inputs of one step: one simulator frame.
-#[derive(Debug, Clone, Copy)]
-pub struct StepInput<'a> {
-    pub sensors: &'a SensorFrame,
-    pub gps: Option<&'a GpsFix>,
-    pub truth: Option<&'a TruthState>,
-}
-
-/// Where the flight is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum FlightStatus {
-    /// On the ground, disarmed, waiting for a valid state.
-    Waiting,
-    Flying,
-    /// Landed and disarmed after a flight.
-    Landed,
-}
-
-/// What the core publishes each step (for logs, telemetry, scoring and tests).
-#[derive(Debug, Clone, Copy)]
-pub struct StepOutput {
-    pub command: ActuatorCommand,
-    pub nav: Option<NavState>,
-    /// The position setpoint flown this step (none on the ground).
-    pub setpoint: Option<PositionSetpoint>,
-    /// The setpoint is a landing descent (its vertical axis a speed, not a position).
-    pub landing: bool,
-    pub wrench: Option<ThrustTorque>,
-    /// The controller's setpoints below the position setpoint (velocity, attitude, rates), when
-    /// it ran this step (not on the ground or while disarmed).
-    pub stages: Option<ControlStages>,
-    pub motors: MotorCommands,
-    /// The flight mode after this step.
-    pub mode: FlightMode,
-    pub status: FlightStatus,
-    /// The deviation from the waypoint run being flown, while one is.
-    pub cross_track: Option<CrossTrack>,
 }
 
 /// Land detector, after PX4's: while a landing descent is commanded, no vertical motion for

@@ -6,19 +6,26 @@
 //! * [`navigation`]: scenarios and trajectories.
 //! * [`score`]: tracking and step-response metrics against truth.
 //! * [`node`]: the UDP shell (lockstep simulator link); the binary is `src/bin/autopilot.rs`.
+//! * [`log`]: the flight log (MCAP) and its review. It reads only plain data: [`step`] (what a
+//!   core step took and published), [`events`] (what happened), [`types`], [`vehicle`] and
+//!   estimation types, never the core, the commander or the ground-station server; its figures
+//!   share [`plotting`] with the paper replay's.
 
 pub mod commander;
 pub mod control;
 pub mod core;
 pub mod datadir;
 pub mod estimation;
+pub mod events;
 pub mod gcs;
 pub mod log;
 pub mod navigation;
 pub mod node;
 pub mod observer;
 pub mod params;
+pub mod plotting;
 pub mod score;
+pub mod step;
 pub mod types;
 pub mod vehicle;
 

@@ -32,7 +32,7 @@ use link::MavMessage;
 use missions::item::{MissionType, Plan};
 
 use crate::commander::FORCE_MAGIC;
-use crate::log::LogEvent;
+use crate::events::LogEvent;
 use crate::navigation::mission::{executor::mission_ned, CrossTrack};
 use crate::params::ParamStore;
 use crate::types::NavState;

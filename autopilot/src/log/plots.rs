@@ -1,5 +1,5 @@
 //! PNG plots of a reviewed flight ([`write_plots`]), drawn with `plotters` and an embedded
-//! DejaVu Sans font (no system fonts needed).
+//! DejaVu Sans font (no system fonts needed; [`crate::plotting`]).
 //!
 //! | file | what |
 //! |---|---|
@@ -15,7 +15,6 @@
 //! [`MAX_POINTS`] points per line for drawing (statistics use every sample).
 
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
 
 use nalgebra::Vector3;
 use plotters::coord::Shift;
@@ -25,18 +24,17 @@ use plotters::style::FontStyle;
 use super::review::{
     est_pos, gps_errors, paired_errors, sp_pos, truth_pos, FlightLog, ReportError,
 };
+use crate::plotting::{
+    draw_legend, fonts, panel_chart, DESIRED, ESTIMATE, FONT, MEASURED, TRUE, X_LABEL_AREA_PX,
+    Y_LABEL_AREA_PX,
+};
 
 /// Points drawn per line at most.
 pub const MAX_POINTS: usize = 4000;
 
-pub(crate) const FONT: &str = "sans-serif";
 const WIDTH: u32 = 1400;
 const ROW_HEIGHT: u32 = 300;
 
-const DESIRED: RGBColor = RGBColor(0, 150, 60);
-const TRUE: RGBColor = RGBColor(215, 25, 28);
-const ESTIMATE: RGBColor = BLACK;
-const MEASURED: RGBColor = RGBColor(30, 90, 200);
 const SIGMA: RGBColor = RGBColor(150, 150, 150);
 const MOTOR_COLORS: [RGBColor; 8] = [
     RGBColor(31, 119, 180),
@@ -48,20 +46,6 @@ const MOTOR_COLORS: [RGBColor; 8] = [
     RGBColor(127, 127, 127),
     RGBColor(188, 189, 34),
 ];
-
-/// Registers the embedded DejaVu Sans (regular and bold) as [`FONT`], once per process.
-pub(crate) fn fonts() -> Result<(), String> {
-    static REGISTERED: OnceLock<Result<(), String>> = OnceLock::new();
-    REGISTERED
-        .get_or_init(|| {
-            plotters::style::register_font(FONT, FontStyle::Normal, dejavu::sans::regular())
-                .and_then(|()| {
-                    plotters::style::register_font(FONT, FontStyle::Bold, dejavu::sans::bold())
-                })
-                .map_err(|_| "the embedded DejaVu Sans font did not load".to_string())
-        })
-        .clone()
-}
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Style {
@@ -198,30 +182,12 @@ where
     DB::ErrorType: 'static,
 {
     let (w, h) = area.dim_in_pixel();
-    let label_area_y = 80u32;
-    let label_area_x = 50u32;
     let (xr, yr) = ranges(
         p,
-        (w.saturating_sub(label_area_y + 30)) as f64,
-        (h.saturating_sub(label_area_x + 50)) as f64,
+        (w.saturating_sub(Y_LABEL_AREA_PX + 30)) as f64,
+        (h.saturating_sub(X_LABEL_AREA_PX + 50)) as f64,
     );
-    let mut chart = ChartBuilder::on(area)
-        .caption(&p.title, (FONT, 22).into_font().style(FontStyle::Bold))
-        .margin(12)
-        .x_label_area_size(label_area_x)
-        .y_label_area_size(label_area_y)
-        .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)
-        .map_err(|e| e.to_string())?;
-    chart
-        .configure_mesh()
-        .x_desc(&p.x_label)
-        .y_desc(&p.y_label)
-        .label_style((FONT, 15))
-        .axis_desc_style((FONT, 17))
-        .light_line_style(RGBColor(235, 235, 235))
-        .bold_line_style(RGBColor(205, 205, 205))
-        .draw()
-        .map_err(|e| e.to_string())?;
+    let mut chart = panel_chart(area, &p.title, (&p.x_label, &p.y_label), xr, yr)?;
     for b in &p.bands {
         chart
             .draw_series(std::iter::once(Rectangle::new(
@@ -273,15 +239,7 @@ where
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], legend_style));
         }
     }
-    chart
-        .configure_series_labels()
-        .label_font((FONT, 15))
-        .background_style(WHITE.mix(0.85))
-        .border_style(RGBColor(160, 160, 160))
-        .position(legend_corner(p, xr, yr))
-        .draw()
-        .map_err(|e| e.to_string())?;
-    Ok(())
+    draw_legend(&mut chart, legend_corner(p, xr, yr))
 }
 
 /// The corner whose quarter of the plot holds the fewest data points, so the legend hides as

@@ -1,5 +1,6 @@
-//! PNG figures of the replay, in the style of `log::plots` (plotters, the embedded DejaVu Sans
-//! font, the same colours for desired / true / measured / estimated).
+//! PNG figures of the replay, in the style of the flight review's plots (plotters, and from
+//! [`crate::plotting`] the embedded DejaVu Sans font and the colours for desired / true /
+//! measured / estimated).
 
 use std::path::Path;
 
@@ -8,11 +9,8 @@ use plotters::style::FontStyle;
 
 use super::PaperError;
 
-use crate::log::plots::{fonts, FONT};
-pub const DESIRED: RGBColor = RGBColor(0, 150, 60);
-pub const TRUE: RGBColor = RGBColor(215, 25, 28);
-pub const ESTIMATE: RGBColor = BLACK;
-pub const MEASURED: RGBColor = RGBColor(30, 90, 200);
+use crate::plotting::{draw_legend, fonts, panel_chart, FONT};
+pub use crate::plotting::{DESIRED, ESTIMATE, MEASURED, TRUE};
 pub const OTHER: RGBColor = RGBColor(255, 127, 14);
 pub const WAYPOINT: RGBColor = RGBColor(255, 140, 0);
 
@@ -131,23 +129,7 @@ where
         f64::from(w.saturating_sub(120)),
         f64::from(h.saturating_sub(110)),
     );
-    let mut chart = ChartBuilder::on(area)
-        .caption(&p.title, (FONT, 22).into_font().style(FontStyle::Bold))
-        .margin(12)
-        .x_label_area_size(50)
-        .y_label_area_size(80)
-        .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)
-        .map_err(|e| e.to_string())?;
-    chart
-        .configure_mesh()
-        .x_desc(&p.x_label)
-        .y_desc(&p.y_label)
-        .label_style((FONT, 15))
-        .axis_desc_style((FONT, 17))
-        .light_line_style(RGBColor(235, 235, 235))
-        .bold_line_style(RGBColor(205, 205, 205))
-        .draw()
-        .map_err(|e| e.to_string())?;
+    let mut chart = panel_chart(area, &p.title, (&p.x_label, &p.y_label), xr, yr)?;
     let inside = |&(x, y): &(f64, f64)| x >= xr.0 && x <= xr.1 && y >= yr.0 && y <= yr.1;
     for l in &p.lines {
         let c = l.color;
@@ -203,15 +185,7 @@ where
             }
         }
     }
-    chart
-        .configure_series_labels()
-        .label_font((FONT, 15))
-        .background_style(WHITE.mix(0.85))
-        .border_style(RGBColor(160, 160, 160))
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()
-        .map_err(|e| e.to_string())?;
-    Ok(())
+    draw_legend(&mut chart, SeriesLabelPosition::UpperRight)
 }
 
 /// Draws `panels` side by side (`columns`) in rows into one PNG.
