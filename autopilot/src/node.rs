@@ -187,6 +187,7 @@ pub fn view(ap: &Autopilot) -> VehicleView<'_> {
         health,
         ready_to_arm: ap.prearm_failure_now().is_none(),
         params: ap.param_store(),
+        route: Some(c.route_planner()).filter(|r| r.active()),
     }
 }
 

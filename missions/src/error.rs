@@ -43,6 +43,10 @@ pub enum ItemErrorKind {
     InvalidSequence(SequenceFault),
     #[error("{count} items do not fit; the vehicle stores at most {capacity}")]
     NoSpace { count: usize, capacity: usize },
+    /// The vehicle knows obstacles (a world, fence exclusion zones) and finds no way to the
+    /// item from the one before it.
+    #[error("no way around the obstacles from the item before: {0}")]
+    NoRoute(String),
 }
 
 /// Why a param value is refused.
@@ -106,6 +110,7 @@ impl ItemError {
             },
             ItemErrorKind::InvalidSequence(_) => MAV_MISSION_INVALID_SEQUENCE,
             ItemErrorKind::NoSpace { .. } => MAV_MISSION_NO_SPACE,
+            ItemErrorKind::NoRoute(_) => MAV_MISSION_ERROR,
         }
     }
 }

@@ -91,6 +91,10 @@ fn check_item(kind: MissionType, seq: u16, f: &ItemFields) -> Result<(), ItemErr
     }
 }
 
+/// The vehicle's own check of a complete, valid list before it replaces the stored one (the
+/// legs of a mission against known obstacles).
+pub type PlanCheck<'a> = dyn Fn(&PlanList) -> Result<(), ItemError> + 'a;
+
 fn kind_of(t: MavMissionType) -> Option<MissionType> {
     MissionType::from_mav(t)
 }
@@ -142,12 +146,13 @@ impl MissionService {
         frame: &Frame<'_>,
         msg: &MavMessage,
         now: Duration,
+        check: &PlanCheck<'_>,
     ) -> Vec<Note> {
         match msg {
             MavMessage::MISSION_COUNT(m) => self.count(link, from, m, now),
             MavMessage::MISSION_ITEM_INT(_) | MavMessage::MISSION_ITEM(_) => {
                 match RawMissionItem::from_payload(frame.message_id, frame.payload, frame.version) {
-                    Ok(raw) => self.item(link, from, &raw, now),
+                    Ok(raw) => self.item(link, from, &raw, now, check),
                     Err(_) => Vec::new(),
                 }
             }
@@ -226,6 +231,7 @@ impl MissionService {
         from: (u8, u8),
         frame: &Frame<'_>,
         now: Duration,
+        check: &PlanCheck<'_>,
     ) -> Vec<Note> {
         if frame.message_id != MISSION_ITEM_INT_DATA::ID
             && frame.message_id != MISSION_ITEM_DATA::ID
@@ -234,7 +240,7 @@ impl MissionService {
         }
         match RawMissionItem::from_payload(frame.message_id, frame.payload, frame.version) {
             Ok(raw) if for_us(raw.target_system, raw.target_component) => {
-                self.item(link, from, &raw, now)
+                self.item(link, from, &raw, now, check)
             }
             _ => Vec::new(),
         }
@@ -295,6 +301,7 @@ impl MissionService {
         from: (u8, u8),
         raw: &RawMissionItem,
         now: Duration,
+        check: &PlanCheck<'_>,
     ) -> Vec<Note> {
         let Some(kind) = MissionType::from_wire(raw.mission_type) else {
             return Vec::new();
@@ -328,7 +335,7 @@ impl MissionService {
             return vec![Self::request(link, from, kind, next + 1)];
         }
         let items = std::mem::take(&mut u.items);
-        match PlanList::from_fields(kind, &items) {
+        match PlanList::from_fields(kind, &items).and_then(|list| check(&list).map(|()| list)) {
             Ok(list) => {
                 self.plan.replace(list);
                 self.finish(link, from, kind, Ok(()))

@@ -29,11 +29,15 @@ use link::geo::{Geodetic, LocalFrame};
 use link::hil::GpsFix;
 use link::mavlink::{MavlinkVersion, MessageData};
 use link::MavMessage;
-use missions::item::{MissionType, Plan};
+use missions::error::{ItemError, ItemErrorKind};
+use missions::item::{MissionType, Plan, PlanList};
+use nalgebra::Vector3;
 
 use crate::commander::FORCE_MAGIC;
 use crate::events::LogEvent;
-use crate::navigation::mission::{executor::mission_ned, CrossTrack};
+use crate::navigation::mission::executor::{mission_ned, mission_polyline};
+use crate::navigation::mission::CrossTrack;
+use crate::navigation::planning::route::RoutePlanner;
 use crate::params::ParamStore;
 use crate::types::NavState;
 use crate::vehicle::{
@@ -100,6 +104,38 @@ pub struct VehicleView<'a> {
     pub health: SensorHealth,
     pub ready_to_arm: bool,
     pub params: &'a ParamStore,
+    /// The known obstacles an uploaded mission is checked against (`None`: none known).
+    pub route: Option<&'a RoutePlanner>,
+}
+
+/// An upload's last check: with obstacles known, each leg of a mission must have a way
+/// around them (from where the mission starts: the vehicle in the air, else home at the
+/// take-off height). Before home is known nothing is checked (the legs are planned in flight,
+/// and a leg with no way holds there).
+pub fn check_plan(v: &VehicleView<'_>, list: &PlanList) -> Result<(), ItemError> {
+    let (PlanList::Mission(items), Some(route), Some(local), Some(home)) =
+        (list, v.route, v.local, v.home)
+    else {
+        return Ok(());
+    };
+    let in_air = v.landed_state == LandedState::InAir;
+    let start = match v.nav {
+        Some(n) if in_air => n.pos_ned_m,
+        _ => {
+            let alt = v.params.params().nav.takeoff_alt_m;
+            Vector3::new(home.ned.x, home.ned.y, home.ned.z - alt)
+        }
+    };
+    let points = mission_polyline(items, local, home, start);
+    let polyline: Vec<Vector3<f64>> = points.iter().map(|(_, p)| *p).collect();
+    route.check_legs(&polyline).map_err(|e| {
+        let seq = points.get(e.leg + 1).and_then(|(s, _)| *s).unwrap_or(0);
+        ItemError {
+            mission_type: MissionType::Mission,
+            seq,
+            kind: ItemErrorKind::NoRoute(e.error.to_string()),
+        }
+    })
 }
 
 /// What the vehicle should do for a ground station; the node applies it and reports back.
@@ -484,7 +520,8 @@ impl GcsServer {
             ),
             MavMessage::HEARTBEAT(_) => Vec::new(),
             other => {
-                let notes = self.missions.handle(link, from, frame, other, now);
+                let check = |l: &PlanList| check_plan(v, l);
+                let notes = self.missions.handle(link, from, frame, other, now, &check);
                 self.apply_mission_notes(notes, v)
             }
         }
@@ -649,7 +686,8 @@ impl GcsServer {
                 Vec::new()
             }
             _ => {
-                let notes = self.missions.handle_raw(link, from, frame, now);
+                let check = |l: &PlanList| check_plan(v, l);
+                let notes = self.missions.handle_raw(link, from, frame, now, &check);
                 self.apply_mission_notes(notes, v)
             }
         }

@@ -15,6 +15,8 @@ use missions::item::MissionType;
 use nalgebra::{UnitQuaternion, Vector3};
 
 use super::*;
+use crate::navigation::planning::route::{RouteParams, RoutePlanner};
+use crate::navigation::planning::{Footprint, Prism};
 use crate::params::ParamStore;
 use crate::types::NavState;
 use crate::vehicle::{CommandOutcome, FlightMode, Home, LandedState, MissionProgress};
@@ -61,6 +63,8 @@ struct Rig {
     answer: Box<dyn Fn(&VehicleCommand) -> CommandOutcome>,
     commands: Vec<VehicleCommand>,
     installed: Vec<MissionType>,
+    /// Known obstacles (none by default).
+    route: Option<RoutePlanner>,
 }
 
 impl Rig {
@@ -86,6 +90,7 @@ impl Rig {
             answer: Box::new(|_| CommandOutcome::Accepted),
             commands: Vec::new(),
             installed: Vec::new(),
+            route: None,
         }
     }
 
@@ -115,6 +120,7 @@ impl Rig {
             },
             ready_to_arm: true,
             params: &self.params,
+            route: self.route.as_ref(),
         }
     }
 
@@ -869,4 +875,39 @@ fn set_mode_has_no_ack_but_a_heartbeat_with_the_mode_in_force() {
     let m = r.messages();
     assert!(Rig::texts(&m)[0].contains("POSCTL"), "{:?}", Rig::texts(&m));
     assert!(m.iter().any(|x| matches!(x, MavMessage::HEARTBEAT(h) if h.custom_mode == FlightMode::Mission.custom_mode())));
+}
+
+#[test]
+fn a_mission_leg_with_no_way_around_known_obstacles_is_refused_naming_the_item() {
+    let mut r = Rig::new(1);
+    // An exclusion zone of 5 m around a point 30 m north of home, as an uploaded fence gives.
+    let mut route = RoutePlanner::new(None, 0.37, RouteParams::default());
+    route.set_zones(vec![Prism {
+        footprint: Footprint::Circle {
+            center_ne_m: nalgebra::Vector2::new(30.0, 0.0),
+            radius_m: 5.0,
+        },
+        top_down_m: f64::NEG_INFINITY,
+        bottom_down_m: f64::INFINITY,
+    }]);
+    r.route = Some(route);
+    // Across the zone: planned around it in flight, so accepted.
+    let m = upload(&mut r, 0, MAVSDK, &[10.0, 60.0]);
+    assert_eq!(acks(&m), [MavMissionResult::MAV_MISSION_ACCEPTED]);
+    assert_eq!(r.server.plan().mission.len(), 2);
+    // Item 2 inside it: refused with the item named, the previous mission kept.
+    let m = upload(&mut r, 0, MAVSDK, &[10.0, 60.0, 30.0]);
+    assert_eq!(acks(&m), [MavMissionResult::MAV_MISSION_ERROR]);
+    let texts = Rig::texts(&m);
+    assert!(
+        texts
+            .iter()
+            .any(|t| t.contains("item 2") && t.contains("no way around")),
+        "{texts:?}"
+    );
+    assert_eq!(r.server.plan().mission.len(), 2);
+    // Without obstacles known the same mission is taken.
+    r.route = None;
+    let m = upload(&mut r, 0, MAVSDK, &[10.0, 60.0, 30.0]);
+    assert_eq!(acks(&m), [MavMissionResult::MAV_MISSION_ACCEPTED]);
 }

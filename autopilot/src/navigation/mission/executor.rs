@@ -200,6 +200,51 @@ pub fn mission_ned(local: &LocalFrame, home: &Home, p: &MissionPosition) -> Vect
     })
 }
 
+/// The positions a mission flies through in order, with the item each is (NED, m), from
+/// `start`: a take-off climbs where the vehicle is (or at its own position), a landing
+/// position is flown to at the height before it, waypoints and loiters are their position.
+/// What an upload is checked against when obstacles are known. Returns and jumps are left out
+/// (a return is planned when it is flown).
+pub fn mission_polyline(
+    items: &[MissionItem],
+    local: &LocalFrame,
+    home: &Home,
+    start: Vector3<f64>,
+) -> Vec<(Option<u16>, Vector3<f64>)> {
+    let mut out = vec![(None, start)];
+    let mut last = start;
+    for (i, item) in items.iter().enumerate() {
+        let seq = Some(i as u16);
+        let p = match item {
+            MissionItem::NavTakeoff {
+                alt_m, alt_frame, ..
+            } => {
+                let alt = match alt_frame {
+                    AltFrame::Amsl => *alt_m - home.geo.alt_amsl_m,
+                    _ => *alt_m,
+                };
+                let xy = item
+                    .position()
+                    .map_or(last, |p| mission_ned(local, home, &p));
+                Vector3::new(xy.x, xy.y, (home.ned.z - alt).min(last.z))
+            }
+            MissionItem::NavLand {
+                lat_lon: Some(_), ..
+            } => {
+                let p = mission_ned(local, home, &item.position().expect("has a position"));
+                Vector3::new(p.x, p.y, last.z)
+            }
+            _ => match item.position() {
+                Some(p) => mission_ned(local, home, &p),
+                None => continue,
+            },
+        };
+        out.push((seq, p));
+        last = p;
+    }
+    out
+}
+
 /// [`mission_ned`] with the context's frame and home; `None` before home is set.
 fn ctx_ned(ctx: &ModeContext<'_>, p: &MissionPosition) -> Option<Vector3<f64>> {
     Some(mission_ned(ctx.local, ctx.home?, p))
