@@ -74,4 +74,11 @@ pub enum LogEvent {
         /// The geofence outline to draw (NED, m); may be empty.
         fence_ned_m: Vec<Vector3<f64>>,
     },
+    /// A route was planned around known obstacles: its start, then its points (NED, m).
+    RoutePlanned {
+        /// The mission item it ends at (`None`: a reposition or a return).
+        to_seq: Option<u32>,
+        points_ned_m: Vec<Vector3<f64>>,
+        length_m: f64,
+    },
 }

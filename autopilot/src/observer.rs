@@ -23,12 +23,20 @@ pub struct FlightObserver {
 impl FlightObserver {
     /// Scores the flight of `ap` and records it with `log` (which may be disabled).
     pub fn new(ap: &Autopilot, mut log: FlightLogger) -> Self {
-        log.set_info(RunInfo::new(
+        let mut info = RunInfo::new(
             ap.controller().to_string(),
             ap.state_source(),
             ap.scenario_name(),
             ap.params(),
-        ));
+        );
+        if let Some(w) = ap.world() {
+            info.obstacles_ned_m = w
+                .blocks
+                .iter()
+                .map(|b| (b.aabb.center_ned_m(), b.aabb.size_m()))
+                .collect();
+        }
+        log.set_info(info);
         Self {
             score: FlightScore::new(SETTLE_EXCLUSION_S, ap.estimator().is_some()),
             log,
@@ -146,7 +154,15 @@ impl FlightObserver {
                     log.on_event(time_us, e);
                 }
                 VehicleEvent::HomeSet(_) => {}
-                VehicleEvent::RoutePlanned(r) => self.routes.push(r.clone()),
+                VehicleEvent::RoutePlanned(r) => {
+                    self.routes.push(r.clone());
+                    let e = LogEvent::RoutePlanned {
+                        to_seq: r.to_seq.map(u32::from),
+                        points_ned_m: r.points_ned_m.clone(),
+                        length_m: r.length_m,
+                    };
+                    log.on_event(time_us, e);
+                }
             }
         }
         if armed {

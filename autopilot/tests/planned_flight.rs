@@ -6,7 +6,7 @@
 //! `start`); the autopilot's local origin is the world's origin, as `sitl --world` arranges.
 
 use autopilot::core::{Autopilot, FlightStatus, StepInput};
-use autopilot::log::FlightLogger;
+use autopilot::log::{FlightLogConfig, FlightLogger};
 use autopilot::observer::FlightObserver;
 use autopilot::params::StateSourceKind;
 use autopilot::vehicle::{CommandOutcome, FlightMode, VehicleCommand};
@@ -177,9 +177,15 @@ fn a_reposition_and_a_return_in_a_world_go_around_the_blocks() {
         ..SimConfig::default()
     };
     let mut sim = Simulation::from_vehicle(&doc, config).unwrap();
+    let dir = std::env::temp_dir().join(format!("planned-flight-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
     let mut ap =
         Autopilot::new(&doc, None, Some(StateSourceKind::Truth), Some(ORIGIN), None).unwrap();
     ap.set_world(world.clone());
+    let mut obs = FlightObserver::new(
+        &ap,
+        FlightLogger::new(FlightLogConfig::new(dir.clone(), "crazyflie")),
+    );
     let radius = doc.airframe.collision_radius_m();
     let goal_geo = world_frame.to_geodetic(&goal);
     #[derive(PartialEq, Debug)]
@@ -191,7 +197,6 @@ fn a_reposition_and_a_return_in_a_world_go_around_the_blocks() {
     }
     let mut phase = Phase::Ground;
     let (mut min_clearance, mut closest_to_goal) = (f64::INFINITY, f64::INFINITY);
-    let mut routes = 0;
     while sim.time_s() < 120.0 {
         let frame = sim.frame().clone();
         let input = StepInput {
@@ -200,11 +205,7 @@ fn a_reposition_and_a_return_in_a_world_go_around_the_blocks() {
             truth: Some(&frame.truth),
         };
         let out = ap.step(&input);
-        routes += ap
-            .drain_events()
-            .iter()
-            .filter(|e| matches!(e, autopilot::vehicle::VehicleEvent::RoutePlanned(_)))
-            .count();
+        obs.after_step(&mut ap, &input, &out);
         let p = world_frame.to_ned(&frame.truth.position);
         let still = frame.truth.vel_ned_mps.norm() < 0.05;
         match phase {
@@ -248,6 +249,7 @@ fn a_reposition_and_a_return_in_a_world_go_around_the_blocks() {
         "closest to the goal {closest_to_goal:.2} m"
     );
     assert!(ap.status() == FlightStatus::Landed, "landed back");
+    let routes = obs.routes.len();
     assert!(
         routes >= 2,
         "the reposition and the return were planned ({routes})"
@@ -258,4 +260,24 @@ fn a_reposition_and_a_return_in_a_world_go_around_the_blocks() {
         ((home - start).xy()).norm() < 0.3,
         "landed at the start: {home:?}"
     );
+    // The log's 3D scene has the world's blocks and each planned route.
+    let path = obs.log.finish()[0].path.clone();
+    let bytes = std::fs::read(&path).unwrap();
+    let scene: Vec<String> = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| m.unwrap())
+        .filter(|m| m.channel.topic == "/scene/mission")
+        .map(|m| String::from_utf8_lossy(&m.data).into_owned())
+        .collect();
+    assert!(
+        scene.iter().any(|s| s.contains("world")),
+        "the world's blocks are drawn"
+    );
+    // A route's own update names only it (a mission's names its entities, "fence" among them).
+    let drawn = scene
+        .iter()
+        .filter(|s| s.contains("route") && !s.contains("fence"))
+        .count();
+    assert!(drawn >= routes, "{drawn} route updates for {routes} routes");
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -175,6 +175,8 @@ pub struct RunInfo {
     pub scenario: Option<&'static str>,
     /// Every numeric parameter, `a.b[i]` names.
     pub parameters: Vec<(String, f64)>,
+    /// A world's blocks (centre, size along N, E, D; NED, m), drawn in the 3D scene.
+    pub obstacles_ned_m: Vec<(Vector3<f64>, Vector3<f64>)>,
 }
 
 impl RunInfo {
@@ -194,6 +196,7 @@ impl RunInfo {
             state_source,
             scenario,
             parameters,
+            obstacles_ned_m: Vec::new(),
         }
     }
 }
@@ -816,6 +819,14 @@ impl Files {
                 format!("flight log {} opened{why}", self.files_opened),
             ),
         )?;
+        // The world's blocks in the 3D scene, for the whole file.
+        if let Some(info) = self.info.as_ref().filter(|i| !i.obstacles_ned_m.is_empty()) {
+            o.rec.record(
+                topics::SCENE_MISSION,
+                t_us,
+                &SceneUpdate::world(t_us, &info.obstacles_ned_m),
+            )?;
+        }
         // Parameters at start: every numeric field of the typed parameters (their values now).
         let params = self
             .info
@@ -1383,6 +1394,31 @@ impl Files {
                 fence_ned_m,
             } => {
                 Self::write_mission_scene(o, t, waypoints_ned_m, fence_ned_m)?;
+            }
+            LogEvent::RoutePlanned {
+                to_seq,
+                points_ned_m,
+                length_m,
+            } => {
+                let to = to_seq.map_or(String::new(), |s| format!(" to item {s}"));
+                o.rec.record(
+                    topics::LOG,
+                    t,
+                    &Log::new(
+                        t,
+                        LogLevel::Info,
+                        "autopilot",
+                        format!(
+                            "route planned{to}: {} points, {length_m:.2} m",
+                            points_ned_m.len().saturating_sub(1)
+                        ),
+                    ),
+                )?;
+                o.rec.record(
+                    topics::SCENE_MISSION,
+                    t,
+                    &SceneUpdate::route(t, &points_ned_m),
+                )?;
             }
         }
         Ok(())

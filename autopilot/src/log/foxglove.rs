@@ -549,6 +549,7 @@ impl SceneUpdate {
     const FENCE: Color = Color::rgba(0.9, 0.15, 0.1, 1.0);
     const OBSTACLE: Color = Color::rgba(0.55, 0.55, 0.6, 0.8);
     const LABEL: Color = Color::rgba(1.0, 1.0, 1.0, 1.0);
+    const ROUTE: Color = Color::rgba(1.0, 0.55, 0.0, 1.0);
 
     /// Replaces everything on the topic with the mission's waypoints (spheres, labels and the
     /// path as a line strip), the fence (a loop) and the obstacles (boxes), in the ENU world.
@@ -617,13 +618,61 @@ impl SceneUpdate {
             }
             entities.push(obstacles);
         }
+        // Replaces the mission's own entities and the route planned for the previous one; the
+        // world's blocks (entity "world") stay.
+        Self {
+            deletions: ["mission", "fence", "obstacles", "route"]
+                .iter()
+                .map(|id| SceneEntityDeletion {
+                    timestamp: t,
+                    deletion_type: 0,
+                    id: (*id).to_string(),
+                })
+                .collect(),
+            entities,
+        }
+    }
+
+    /// A world's blocks as boxes (centre, size along N, E, D), entity "world".
+    pub fn world(time_us: u64, blocks: &[(Vector3<f64>, Vector3<f64>)]) -> Self {
+        let mut world = SceneEntity::new(time_us, "world");
+        for (c, s) in blocks {
+            world.cubes.push(CubePrimitive {
+                pose: Pose::at_ned(c),
+                size: Vec3::new(s.y.abs(), s.x.abs(), s.z.abs()),
+                color: Self::OBSTACLE,
+            });
+        }
+        Self {
+            deletions: Vec::new(),
+            entities: vec![world],
+        }
+    }
+
+    /// A planned route as a line strip (its start first), entity "route", replacing the last.
+    pub fn route(time_us: u64, points_ned_m: &[Vector3<f64>]) -> Self {
+        let t = Time::from_us(time_us);
+        let mut route = SceneEntity::new(time_us, "route");
+        route.lines.push(LinePrimitive {
+            line_type: line_type::LINE_STRIP,
+            pose: Pose::at_ned(&Vector3::zeros()),
+            thickness: 3.0,
+            scale_invariant: true,
+            points: points_ned_m
+                .iter()
+                .map(|p| Vec3::rounded(&ned_to_enu(p), 4))
+                .collect(),
+            color: Self::ROUTE,
+            colors: Vec::new(),
+            indices: Vec::new(),
+        });
         Self {
             deletions: vec![SceneEntityDeletion {
                 timestamp: t,
-                deletion_type: 1,
-                id: String::new(),
+                deletion_type: 0,
+                id: "route".into(),
             }],
-            entities,
+            entities: vec![route],
         }
     }
 }
