@@ -91,8 +91,20 @@ pub struct Airframe {
     pub inertia_kgm2: [f64; 3],
     /// Distance from the centre of mass to each rotor hub, m.
     pub arm_length_m: f64,
+    /// Radius of the sphere around the centre of mass that holds the whole vehicle (frame,
+    /// propeller discs, guard or cage), m: what the simulator checks against a world's blocks
+    /// and walls. At least the arm length. Files written before it existed get
+    /// [`BODY_RADIUS_PER_ARM`] arm lengths ([`Airframe::collision_radius_m`]).
+    #[serde(default = "Option::default", skip_serializing_if = "Option::is_none")]
+    pub body_radius_m: Option<f64>,
     pub rotor: RotorModel,
 }
+
+/// The body radius of a vehicle file without `body_radius_m`, in arm lengths: the hub plus a
+/// propeller of 0.65 arm lengths (the stock vehicles' propellers are 0.52 (x500, 10-inch on a
+/// 0.246 m arm), 0.55 (CrazyFlie, 47 mm on 0.043 m) and 0.64 (Qball-X4, 10-inch on 0.2 m) arm
+/// lengths in radius).
+pub const BODY_RADIUS_PER_ARM: f64 = 1.65;
 
 /// One rotor's place on the body.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -198,6 +210,13 @@ impl Airframe {
         inv * Vector4::new(torque_frd_nm.x, torque_frd_nm.y, torque_frd_nm.z, thrust_n)
     }
 
+    /// The body radius the simulator checks against a world, m: the file's `body_radius_m`,
+    /// else [`BODY_RADIUS_PER_ARM`] arm lengths.
+    pub fn collision_radius_m(&self) -> f64 {
+        self.body_radius_m
+            .unwrap_or(BODY_RADIUS_PER_ARM * self.arm_length_m)
+    }
+
     pub fn weight_n(&self) -> f64 {
         self.mass_kg * crate::GRAVITY_MPS2
     }
@@ -219,6 +238,18 @@ impl Airframe {
             positive(&format!("airframe.inertia_kgm2[{i}]"), *j)?;
         }
         positive("airframe.arm_length_m", self.arm_length_m)?;
+        if let Some(r) = self.body_radius_m {
+            positive("airframe.body_radius_m", r)?;
+            if r < self.arm_length_m {
+                return Err((
+                    "airframe.body_radius_m".into(),
+                    format!(
+                        "{r} m is less than the arm length ({} m): the body must hold the rotors",
+                        self.arm_length_m
+                    ),
+                ));
+            }
+        }
         match self.rotor {
             RotorModel::FirstOrder {
                 gain_n,
@@ -372,6 +403,14 @@ impl VehicleDoc {
             .get("airframe")
             .cloned()
             .ok_or_else(|| field_err("airframe", "the [airframe] table is required".into()))?;
+        // TOML's `nan` arrives as null in the JSON value: for the optional body radius that
+        // would read as "not given" instead of a bad value.
+        if airframe_value.get("body_radius_m") == Some(&serde_json::Value::Null) {
+            return Err(field_err(
+                "airframe.body_radius_m",
+                "must be a finite number, positive (not NaN or null)".into(),
+            ));
+        }
         let airframe: Airframe = deserialize_at(source_name, "airframe", airframe_value)?;
         airframe
             .validate()
@@ -548,6 +587,42 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("cannot fly"), "{e}");
+    }
+
+    #[test]
+    fn body_radius_is_read_checked_and_defaulted_for_older_files() {
+        // The stock files give theirs (rotor hubs plus propellers, or the cage).
+        assert_eq!(stock("x500").collision_radius_m(), 0.37);
+        assert_eq!(stock("qball-x4").collision_radius_m(), 0.35);
+        assert_eq!(stock("crazyflie").collision_radius_m(), 0.1);
+        for name in ["x500", "qball-x4", "crazyflie"] {
+            let a = stock(name);
+            assert!(a.collision_radius_m() > a.arm_length_m, "{name}");
+        }
+        // A file from before the field existed: BODY_RADIUS_PER_ARM arm lengths.
+        let text = include_str!("../vehicles/x500.toml").replace("body_radius_m = 0.37", "");
+        let old = VehicleDoc::parse("old.toml", &text, false)
+            .unwrap()
+            .airframe;
+        assert_eq!(old.body_radius_m, None);
+        assert!((old.collision_radius_m() - 1.65 * 0.246).abs() < 1e-12);
+        // Refused: not positive, not finite, smaller than the arm.
+        for (bad, why) in [
+            ("-0.1", "positive"),
+            ("0.0", "positive"),
+            ("nan", "positive"),
+            ("0.2", "less than the arm length"),
+        ] {
+            let text = include_str!("../vehicles/x500.toml")
+                .replace("body_radius_m = 0.37", &format!("body_radius_m = {bad}"));
+            let e = VehicleDoc::parse("r.toml", &text, false)
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("r.toml") && e.contains("airframe.body_radius_m") && e.contains(why),
+                "{bad}: {e}"
+            );
+        }
     }
 
     #[test]
