@@ -64,6 +64,8 @@ pub struct NodeOptions {
     pub data_dir: Option<PathBuf>,
     /// Flight logs (`None`: none are written).
     pub log: Option<FlightLogConfig>,
+    /// The obstacle world given with `--world` (loaded and validated; not used yet).
+    pub world: Option<missions::world::World>,
 }
 
 /// Written as JSON to `--report` at exit.

@@ -2,8 +2,8 @@
 //!
 //! Pure core ([`sim::Simulation`], stepped one lockstep frame at a time) built from
 //! [`physics`] (6-DOF rigid body, rotor models, drag, ground contact), [`wind`], and
-//! [`sensors`]; [`world`] checks the body against a world's blocks and bounds (not wired in
-//! yet); [`node`] is the I/O shell that speaks the HIL message set over UDP in lockstep.
+//! [`sensors`]; [`world`] checks the body against a world's blocks and bounds at every physics
+//! step (with [`SimConfig::world`]) and scores the course; [`node`] is the I/O shell that speaks the HIL message set over UDP in lockstep.
 
 pub mod fault;
 pub mod node;

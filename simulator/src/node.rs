@@ -102,6 +102,10 @@ pub struct Report {
     pub link_truncated: u64,
     pub link_unknown_ids: u64,
     pub final_pos_ned_m: [f64; 3],
+    /// With `--world`: the world's keys (`world`, `collisions`, `collision`, `min_clearance_m`,
+    /// `goal_error_m`, `time_to_goal_s`, `path_length_m`, ...; see [`crate::world::WorldReport`]).
+    #[serde(flatten)]
+    pub world: Option<crate::world::WorldReport>,
 }
 
 /// An unanswered frame is sent again this often (wall clock): a lost datagram, or an autopilot
@@ -289,6 +293,22 @@ pub fn run(
                         c.time_s, c.vertical_speed_mps, c.horizontal_speed_mps, c.tilt_deg
                     );
                 }
+                "collision" => {
+                    crashed_now = true;
+                    if let Some((w, hit)) =
+                        sim.world().and_then(|w| Some((w, w.first_collision()?)))
+                    {
+                        eprintln!(
+                            "simulator: CRASH at t = {:.3} s: collision with {} at world ({:.2}, {:.2}, {:.2}) m, {:.2} m/s",
+                            hit.time_s,
+                            w.describe(hit),
+                            hit.pos_world_m[0],
+                            hit.pos_world_m[1],
+                            hit.pos_world_m[2],
+                            hit.speed_mps
+                        );
+                    }
+                }
                 "touchdown" => eprintln!(
                     "simulator: touchdown at t = {:.2} s, {:.2} m/s down",
                     c.time_s, c.vertical_speed_mps
@@ -345,6 +365,7 @@ fn make_report(
         link_truncated: s.truncated,
         link_unknown_ids: s.unknown_id,
         final_pos_ned_m: [p.x, p.y, p.z],
+        world: sim.world().map(|w| w.report()),
     }
 }
 

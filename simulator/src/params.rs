@@ -277,6 +277,9 @@ pub struct SimConfig {
     pub physics_rate_hz: u32,
     /// Lockstep frame (and IMU) rate, Hz; must divide the physics rate.
     pub frame_rate_hz: u32,
+    /// An obstacle world placed at home: the vehicle starts on the floor below its `start`,
+    /// and a contact with a block or a wall is a collision ([`crate::world`]).
+    pub world: Option<missions::world::World>,
 }
 
 impl Default for SimConfig {
@@ -288,6 +291,7 @@ impl Default for SimConfig {
             wind: Wind::default(),
             physics_rate_hz: 1000,
             frame_rate_hz: 250,
+            world: None,
         }
     }
 }

@@ -22,6 +22,7 @@ use crate::physics::{ContactEvent, Quadrotor};
 use crate::rng::Rng;
 use crate::sensors::SensorSuite;
 use crate::wind::WindModel;
+use crate::world::{WorldMonitor, WorldSetupError};
 
 /// What the simulator publishes for one instant.
 #[derive(Debug, Clone, PartialEq)]
@@ -79,6 +80,8 @@ pub struct Simulation {
     motor_failed: [bool; MOTOR_COUNT],
     /// Faults applied so far, with their time.
     pub applied_faults: Vec<(f64, String)>,
+    /// The world's collision check and scoring (with `config.world`).
+    world: Option<WorldMonitor>,
 }
 
 /// Error building a simulation.
@@ -88,6 +91,8 @@ pub enum SimError {
     Vehicle(#[from] VehicleError),
     #[error("{0}")]
     Config(String),
+    #[error(transparent)]
+    World(#[from] WorldSetupError),
 }
 
 impl Simulation {
@@ -121,11 +126,19 @@ impl Simulation {
         }
         let mut rng = Rng::new(config.seed);
         let local = LocalFrame::new(config.home);
-        let quad = Quadrotor::new(
+        let mut quad = Quadrotor::new(
             doc.airframe.clone(),
             config.section.drag.clone(),
             config.section.contact.clone(),
         );
+        let world = match &config.world {
+            Some(w) => {
+                let m = WorldMonitor::new(w.clone(), doc.airframe.collision_radius_m())?;
+                quad.state.pos_ned_m = m.spawn_ned_m();
+                Some(m)
+            }
+            None => None,
+        };
         let sensors = SensorSuite::new(
             config.section.sensors.clone(),
             local,
@@ -166,6 +179,7 @@ impl Simulation {
             faults: Vec::new(),
             motor_failed: [false; MOTOR_COUNT],
             applied_faults: Vec::new(),
+            world,
         };
         sim.sample();
         Ok(sim)
@@ -188,11 +202,13 @@ impl Simulation {
         }
         let motors = &motors;
         let v_start = self.quad.state.vel_ned_mps;
-        for _ in 0..self.substeps {
+        for k in 0..self.substeps {
             let wind = self.wind.step(self.physics_dt_s);
+            let before = self.quad.state.pos_ned_m;
             if let Some(ev) = self.quad.step(motors, &wind, self.physics_dt_s) {
                 self.record_contact(ev);
             }
+            self.check_world(k, &before);
         }
         // The accelerometer reports the mean specific force over its sample period (a
         // delta-velocity IMU), so a contact impulse shorter than the period still shows.
@@ -200,7 +216,56 @@ impl Simulation {
             (self.quad.state.vel_ned_mps - v_start) * (1e6 / self.frame_us as f64);
         self.time_us += self.frame_us;
         self.sample();
+        if let Some(w) = &mut self.world {
+            let s = &self.quad.state;
+            w.frame(self.time_us as f64 * 1e-6, &s.pos_ned_m, &s.vel_ned_mps);
+        }
         &self.current
+    }
+
+    /// The world check of physics step `k` of this frame, which moved the body from `before`:
+    /// a contact crashes the vehicle where it touched (motors cut, velocity and rates zeroed;
+    /// the wreck falls from there), like a hard landing.
+    fn check_world(&mut self, k: u32, before: &Vector3<f64>) {
+        let Some(w) = &mut self.world else { return };
+        if self.quad.crashed {
+            return;
+        }
+        let t0_s = self.time_us as f64 * 1e-6 + f64::from(k) * self.physics_dt_s;
+        let s = self.quad.state;
+        let airborne = !self.quad.on_ground;
+        let Some(hit) = w.physics_step(
+            t0_s,
+            self.physics_dt_s,
+            before,
+            &s.pos_ned_m,
+            &s.vel_ned_mps,
+            airborne,
+        ) else {
+            return;
+        };
+        let v = s.vel_ned_mps;
+        let tilt = {
+            let z = s.attitude.transform_vector(&Vector3::z());
+            z.z.clamp(-1.0, 1.0).acos().to_degrees()
+        };
+        self.contacts.push(ContactRecord {
+            time_s: hit.time_s,
+            kind: "collision",
+            vertical_speed_mps: v.z,
+            horizontal_speed_mps: v.xy().norm(),
+            tilt_deg: tilt,
+        });
+        let q = &mut self.quad;
+        q.crashed = true;
+        q.state.pos_ned_m = Vector3::from(hit.pos_ned_m);
+        q.state.vel_ned_mps = Vector3::zeros();
+        q.state.rates_frd_radps = Vector3::zeros();
+    }
+
+    /// The world's collision check and scoring, with `config.world`.
+    pub fn world(&self) -> Option<&WorldMonitor> {
+        self.world.as_ref()
     }
 
     /// Schedules faults (see [`crate::fault`]).
@@ -542,5 +607,93 @@ mod tests {
         )
         .unwrap_err();
         assert!(e.to_string().contains("multiple"), "{e}");
+    }
+
+    fn world_sim(world: &str) -> Simulation {
+        let doc = VehicleDoc::load("crazyflie").unwrap();
+        let world = missions::world::World::parse(world, "w.json").unwrap();
+        Simulation::from_vehicle(
+            &doc,
+            SimConfig {
+                world: Some(world),
+                ..SimConfig::default()
+            },
+        )
+        .unwrap()
+    }
+
+    /// A 4 x 4 x 3 m room; start 1 m east, 1 m north, 0.5 m up.
+    const ROOM: &str = r#"{"bounds": {"extents": [0, 4, 0, 4, 0, 3]}, "blocks": [BLOCKS],
+        "start": [1, 1, 0.5], "goal": [3, 3, 0.5]}"#;
+
+    #[test]
+    fn with_a_world_the_vehicle_starts_on_the_floor_below_start() {
+        let s = world_sim(&ROOM.replace("BLOCKS", ""));
+        assert_eq!(s.pos_ned_m(), Vector3::new(1.0, 1.0, 0.0));
+        let ned = s.local_frame().to_ned(&s.frame().truth.position);
+        assert!((ned - Vector3::new(1.0, 1.0, 0.0)).norm() < 1e-6, "{ned}");
+        // Resting there a while: no collision.
+        let mut s = s;
+        for _ in 0..250 {
+            s.advance(&[0.0; 4]);
+        }
+        let r = s.world().unwrap().report();
+        assert_eq!((r.collisions, r.min_clearance_m), (0, None));
+        assert!(!s.crashed());
+    }
+
+    #[test]
+    fn climbing_into_a_block_is_a_crash_that_names_it() {
+        // A slab overhead from 1 to 1.5 m up, red.
+        let mut s = world_sim(&ROOM.replace(
+            "BLOCKS",
+            r#"{"extents": [0.5, 1.5, 0.5, 1.5, 1.0, 1.5], "color": [1, 0, 0]}"#,
+        ));
+        for _ in 0..500 {
+            s.advance(&[1.0; 4]);
+            if s.crashed() {
+                break;
+            }
+        }
+        assert!(s.crashed(), "{:?}", s.pos_ned_m());
+        let w = s.world().unwrap();
+        let hit = w.first_collision().unwrap().clone();
+        assert_eq!(hit.obstacle, "blocks[0]");
+        let b = hit.block.as_ref().unwrap();
+        assert_eq!(b.index, 0);
+        assert_eq!(b.color, Some([1.0, 0.0, 0.0]));
+        // The body (0.1 m) touches the slab's underside with its centre 0.9 m up.
+        assert!((hit.pos_world_m[2] - 0.9).abs() < 1e-6, "{hit:?}");
+        assert!((hit.pos_world_m[0] - 1.0).abs() < 1e-3 && (hit.pos_world_m[1] - 1.0).abs() < 1e-3);
+        assert!(hit.time_s > 0.0 && hit.time_s <= s.time_s());
+        assert!(s.contacts.iter().any(|c| c.kind == "collision"));
+        let r = w.report();
+        assert_eq!(r.collisions, 1);
+        assert_eq!(r.min_clearance_m, Some(0.0));
+        assert_eq!(r.time_to_goal_s, None);
+        // The wreck falls from where it touched: motors are off.
+        let z = s.pos_ned_m().z;
+        for _ in 0..100 {
+            s.advance(&[1.0; 4]);
+        }
+        assert!(s.pos_ned_m().z > z, "it falls");
+        assert_eq!(s.world().unwrap().collisions(), 1);
+    }
+
+    #[test]
+    fn climbing_into_the_ceiling_names_the_bound() {
+        let mut s = world_sim(&ROOM.replace("BLOCKS", ""));
+        for _ in 0..1000 {
+            s.advance(&[1.0; 4]);
+            if s.crashed() {
+                break;
+            }
+        }
+        let hit = s.world().unwrap().first_collision().unwrap().clone();
+        assert_eq!((hit.obstacle.as_str(), hit.bound), ("bounds", Some("zmax")));
+        assert!((hit.pos_world_m[2] - 2.9).abs() < 1e-6, "{hit:?}");
+        // On the way up the nearest was the ceiling or a wall, never the floor: the
+        // clearance went down to 0 at the contact.
+        assert_eq!(s.world().unwrap().report().min_clearance_m, Some(0.0));
     }
 }

@@ -14,9 +14,16 @@
 //! * **Sweeping.** [`CollisionChecker::first_contact`] marches along the step by the clearance
 //!   it has left (sphere tracing: clearance is 1-Lipschitz, so no step skips a contact), so the
 //!   contact found is the first along the motion, at any speed, located to well below a micrometre.
+//! * **Spawning.** [`spawn_point`]: the vehicle starts on the ground (the floor) below the world's
+//!   `start`, and a world that cannot be flown from there is refused before the flight.
+//! * **Watching a flight.** [`WorldMonitor`] runs the check for every physics step of a
+//!   [`crate::Simulation`] and keeps what the report says about the world: collisions (the first
+//!   one crashes the vehicle), the smallest clearance while airborne, and the course's timing
+//!   ([`CourseTiming`]: leaving `start`, stopping at `goal`, the path flown between).
 
-use missions::world::{Aabb, Obstacle, World};
+use missions::world::{ned_to_world, Aabb, Obstacle, World};
 use nalgebra::Vector3;
+use serde::Serialize;
 
 /// Whether the bounds' floor is a wall (see the module doc).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -102,6 +109,11 @@ impl CollisionChecker {
         self.floor
     }
 
+    /// The bounds as walls: open below with [`Floor::Ground`].
+    pub fn walls(&self) -> &Aabb {
+        &self.walls
+    }
+
     /// Distance from the body's centre to the nearest block or wall surface, m (negative
     /// inside a block or beyond a wall), and which it is.
     pub fn clearance(&self, p_ned_m: &Vector3<f64>) -> (f64, Obstacle) {
@@ -182,6 +194,451 @@ impl CollisionChecker {
         }
         // A step grazing a surface for more than MAX_MARCHES * MIN_MARCH_M: judge its end.
         self.contact_at(b_ned_m).map(|c| contact(len, c))
+    }
+}
+
+/// Why a world cannot be flown by this vehicle; names the file and the field, like the
+/// parser's errors (`maze.json: start: ...`).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{file}: {field}: {message}")]
+pub struct WorldSetupError {
+    pub file: String,
+    pub field: &'static str,
+    pub message: String,
+}
+
+/// Where the vehicle starts in `checker`'s world, NED m: on the ground (NED z = 0, the world's
+/// z = 0 at home) below `start`. Refused: a world without `start`; bounds whose floor is above
+/// the ground (`zmin > 0`: the physics' ground is z = 0, there would be nothing to stand on);
+/// a body at that spot, on the climb from there to `start`, or at `goal`, that touches a block
+/// or a wall (the take-off is a vertical climb and the vehicle has to stop at the goal).
+pub fn spawn_point(checker: &CollisionChecker) -> Result<Vector3<f64>, WorldSetupError> {
+    let w = checker.world();
+    let err = |field, message: String| WorldSetupError {
+        file: w.name.clone(),
+        field,
+        message,
+    };
+    let r = checker.body_radius_m();
+    let zmin = w.bounds.world_extents()[4];
+    if zmin > 0.0 {
+        return Err(err(
+            "bounds.extents",
+            format!(
+                "zmin {zmin} > 0: the floor is above the ground (z = 0 at home), where the \
+                 vehicle stands; place the world's floor at z = 0"
+            ),
+        ));
+    }
+    let start = w.start_ned_m.ok_or_else(|| {
+        err(
+            "start",
+            "missing: the simulator spawns the vehicle on the floor below it".into(),
+        )
+    })?;
+    let spawn = Vector3::new(start.x, start.y, 0.0);
+    let what = |c: &Collision| describe(checker, c);
+    if let Some(c) = checker.contact_at(&spawn) {
+        return Err(err(
+            "start",
+            format!(
+                "the vehicle's body (radius {r} m) on the floor below it touches {}",
+                what(&c)
+            ),
+        ));
+    }
+    if let Some(c) = checker.first_contact(&spawn, &start) {
+        return Err(err(
+            "start",
+            format!(
+                "the vehicle's body (radius {r} m) climbing from the floor to it touches {} at \
+                 z = {:.2} m",
+                what(&c.collision),
+                -c.collision.at_ned_m.z
+            ),
+        ));
+    }
+    if let Some(goal) = w.goal_ned_m {
+        if let Some(c) = checker.contact_at(&goal) {
+            return Err(err(
+                "goal",
+                format!(
+                    "the vehicle's body (radius {r} m) there touches {}",
+                    what(&c)
+                ),
+            ));
+        }
+    }
+    Ok(spawn)
+}
+
+/// `blocks[3] [x0, x1, y0, y1, z0, z1]` or `the bounds' xmax wall`, in the file's axes.
+fn describe(checker: &CollisionChecker, c: &Collision) -> String {
+    match c.obstacle {
+        Obstacle::Block(i) => format!(
+            "blocks[{i}] {:?}",
+            checker.world().blocks[i].aabb.world_extents()
+        ),
+        Obstacle::Bounds => format!(
+            "the bounds' {} wall",
+            bound_face(checker.walls(), &c.at_ned_m)
+        ),
+    }
+}
+
+/// Which face of `bounds` (a checker's [`CollisionChecker::walls`], whose floor may be open)
+/// a point is nearest to (or furthest beyond), named in the world file's axes: `xmin` (west), `xmax` (east), `ymin` (south), `ymax` (north), `zmin` (floor),
+/// `zmax` (ceiling).
+pub fn bound_face(bounds: &Aabb, p_ned_m: &Vector3<f64>) -> &'static str {
+    let (lo, hi) = (bounds.min_ned_m, bounds.max_ned_m);
+    // Clearance to each face (negative beyond it); NED x is the world's y, NED y its x, and
+    // NED z its -z.
+    [
+        (p_ned_m.y - lo.y, "xmin"),
+        (hi.y - p_ned_m.y, "xmax"),
+        (p_ned_m.x - lo.x, "ymin"),
+        (hi.x - p_ned_m.x, "ymax"),
+        (hi.z - p_ned_m.z, "zmin"),
+        (p_ned_m.z - lo.z, "zmax"),
+    ]
+    .into_iter()
+    .min_by(|a, b| a.0.total_cmp(&b.0))
+    .map(|f| f.1)
+    .expect("six faces")
+}
+
+/// A block as the report names it: its index in the file, extents and colour (file axes).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BlockRecord {
+    pub index: usize,
+    pub extents: [f64; 6],
+    pub color: Option<[f64; 3]>,
+}
+
+/// A collision as the reports give it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CollisionRecord {
+    /// Simulation time of the first contact, s.
+    pub time_s: f64,
+    /// The body's centre at the contact: local NED (origin at home) and the world file's axes.
+    pub pos_ned_m: [f64; 3],
+    pub pos_world_m: [f64; 3],
+    /// Speed at the contact, m/s.
+    pub speed_mps: f64,
+    /// `blocks[i]` or `bounds`.
+    pub obstacle: String,
+    /// The block hit (`null` for a wall).
+    pub block: Option<BlockRecord>,
+    /// The bounds' face hit (`xmin` .. `zmax`, see [`bound_face`]; `null` for a block).
+    pub bound: Option<&'static str>,
+}
+
+/// Where the smallest clearance was.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ClearanceRecord {
+    pub time_s: f64,
+    pub pos_world_m: [f64; 3],
+    /// `blocks[i]` or `bounds`.
+    pub obstacle: String,
+}
+
+/// As an array, with -0.0 written as 0.0 (the floor's z).
+fn arr(v: Vector3<f64>) -> [f64; 3] {
+    [v.x + 0.0, v.y + 0.0, v.z + 0.0]
+}
+
+/// The course's timing from the true trajectory (seed 2's course timed a flight that began
+/// hovering at `start` and ended stopped at `goal`):
+///
+/// * **Leaving start**: the last instant the horizontal speed was below [`STILL_MPS`] before the
+///   vehicle first got [`LEAVE_RADIUS_M`] (or half the horizontal start-goal distance, if
+///   smaller) from `start` horizontally: the instant the horizontal flight toward the goal began,
+///   after the vertical take-off (the launcher's mission item 1).
+/// * **Stopped at the goal**: after leaving, the first instant within [`GOAL_RADIUS_M`] of `goal`
+///   (3-D) with a speed below [`STOP_MPS`], or, if the landing begins first, the first instant
+///   there descending faster than [`LANDING_MPS`] with a horizontal speed below [`STILL_LAND_MPS`].
+/// * `goal_error_m` is the distance from `goal` at that stop, `time_to_goal_s` the time from
+///   leaving to the stop, `path_length_m` the true path flown between them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CourseTiming {
+    start_ned_m: Vector3<f64>,
+    goal_ned_m: Vector3<f64>,
+    leave_radius_m: f64,
+    path_m: f64,
+    prev: Option<Vector3<f64>>,
+    still: (f64, f64),
+    left: Option<(f64, f64)>,
+    stop: Option<GoalStop>,
+}
+
+/// The stop at the goal.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GoalStop {
+    pub left_start_at_s: f64,
+    pub stopped_at_s: f64,
+    pub goal_error_m: f64,
+    pub path_length_m: f64,
+}
+
+pub const STILL_MPS: f64 = 0.05;
+pub const LEAVE_RADIUS_M: f64 = 0.5;
+pub const GOAL_RADIUS_M: f64 = 0.5;
+pub const STOP_MPS: f64 = 0.05;
+pub const LANDING_MPS: f64 = 0.1;
+pub const STILL_LAND_MPS: f64 = 0.1;
+
+impl CourseTiming {
+    pub fn new(start_ned_m: Vector3<f64>, goal_ned_m: Vector3<f64>) -> Self {
+        let apart = (goal_ned_m - start_ned_m).xy().norm();
+        Self {
+            start_ned_m,
+            goal_ned_m,
+            leave_radius_m: LEAVE_RADIUS_M.min(0.5 * apart),
+            path_m: 0.0,
+            prev: None,
+            still: (0.0, 0.0),
+            left: None,
+            stop: None,
+        }
+    }
+
+    /// One sample of the true trajectory at `t_s`.
+    pub fn update(&mut self, t_s: f64, p_ned_m: &Vector3<f64>, v_ned_mps: &Vector3<f64>) {
+        if self.stop.is_some() {
+            return;
+        }
+        if let Some(prev) = self.prev {
+            self.path_m += (p_ned_m - prev).norm();
+        }
+        self.prev = Some(*p_ned_m);
+        let horizontal = v_ned_mps.xy().norm();
+        let Some((left_s, left_path)) = self.left else {
+            if horizontal < STILL_MPS {
+                self.still = (t_s, self.path_m);
+            }
+            let away = (p_ned_m - self.start_ned_m).xy().norm();
+            if self.leave_radius_m > 0.0 && away > self.leave_radius_m {
+                self.left = Some(self.still);
+            }
+            return;
+        };
+        let error = (p_ned_m - self.goal_ned_m).norm();
+        let stopped = v_ned_mps.norm() < STOP_MPS;
+        let landing = v_ned_mps.z > LANDING_MPS && horizontal < STILL_LAND_MPS;
+        if error < GOAL_RADIUS_M && (stopped || landing) {
+            self.stop = Some(GoalStop {
+                left_start_at_s: left_s,
+                stopped_at_s: t_s,
+                goal_error_m: error,
+                path_length_m: self.path_m - left_path,
+            });
+        }
+    }
+
+    pub fn left_start_at_s(&self) -> Option<f64> {
+        self.left.map(|l| l.0)
+    }
+
+    pub fn stop(&self) -> Option<GoalStop> {
+        self.stop
+    }
+}
+
+/// What the simulator reports about a world flight (keys of its JSON report).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct WorldReport {
+    /// The world file's name.
+    pub world: String,
+    pub body_radius_m: f64,
+    /// Where the vehicle started, in the world file's axes.
+    pub spawn_world_m: [f64; 3],
+    /// Contacts of the flying vehicle with a block or a wall (each contact counted once,
+    /// however long it lasts); the first one crashes it.
+    pub collisions: u64,
+    /// The first collision, `null` without one.
+    pub collision: Option<CollisionRecord>,
+    /// Smallest true distance from the body's surface to a block or a wall (not the floor)
+    /// while airborne, m; `null` if it never took off.
+    pub min_clearance_m: Option<f64>,
+    pub min_clearance_at: Option<ClearanceRecord>,
+    /// See [`CourseTiming`]; `null` without a goal, or when the vehicle did not get there.
+    pub left_start_at_s: Option<f64>,
+    pub stopped_at_goal_s: Option<f64>,
+    pub time_to_goal_s: Option<f64>,
+    pub goal_error_m: Option<f64>,
+    pub path_length_m: Option<f64>,
+}
+
+/// A world flight's collision check and scoring, step by step (see the module doc).
+#[derive(Debug, Clone)]
+pub struct WorldMonitor {
+    checker: CollisionChecker,
+    spawn_ned_m: Vector3<f64>,
+    collisions: u64,
+    first: Option<CollisionRecord>,
+    in_contact: bool,
+    min_clearance: Option<(f64, ClearanceRecord)>,
+    course: Option<CourseTiming>,
+}
+
+impl WorldMonitor {
+    /// Checks that the world can be flown (see [`spawn_point`]); the vehicle starts at
+    /// [`WorldMonitor::spawn_ned_m`]. The floor is the ground ([`Floor::Ground`]).
+    pub fn new(world: World, body_radius_m: f64) -> Result<Self, WorldSetupError> {
+        let name = world.name.clone();
+        let checker = CollisionChecker::new(world, body_radius_m, Floor::Ground).map_err(|e| {
+            WorldSetupError {
+                file: name,
+                field: "vehicle",
+                message: e.to_string(),
+            }
+        })?;
+        let spawn_ned_m = spawn_point(&checker)?;
+        let w = checker.world();
+        let course = w
+            .start_ned_m
+            .zip(w.goal_ned_m)
+            .map(|(s, g)| CourseTiming::new(s, g));
+        Ok(Self {
+            checker,
+            spawn_ned_m,
+            collisions: 0,
+            first: None,
+            in_contact: false,
+            min_clearance: None,
+            course,
+        })
+    }
+
+    pub fn spawn_ned_m(&self) -> Vector3<f64> {
+        self.spawn_ned_m
+    }
+
+    pub fn checker(&self) -> &CollisionChecker {
+        &self.checker
+    }
+
+    pub fn collisions(&self) -> u64 {
+        self.collisions
+    }
+
+    pub fn first_collision(&self) -> Option<&CollisionRecord> {
+        self.first.as_ref()
+    }
+
+    /// One physics step of the flying vehicle's centre from `a` (at `t0_s`) to `b` (at
+    /// `t0_s + dt_s`), with its velocity at the end. Returns the collision when the body comes
+    /// into contact during this step (a contact that lasts is one collision). The clearance
+    /// counts only `airborne` steps: the floor is the ground, and the body's bottom below it
+    /// while standing there is no contact and no zero clearance.
+    pub fn physics_step(
+        &mut self,
+        t0_s: f64,
+        dt_s: f64,
+        a_ned_m: &Vector3<f64>,
+        b_ned_m: &Vector3<f64>,
+        vel_ned_mps: &Vector3<f64>,
+        airborne: bool,
+    ) -> Option<CollisionRecord> {
+        let hit = if self.in_contact {
+            None
+        } else {
+            self.checker.first_contact(a_ned_m, b_ned_m)
+        };
+        let r = self.checker.body_radius_m();
+        let (d, obstacle) = self.checker.clearance(b_ned_m);
+        self.in_contact = d < r;
+        if airborne || hit.is_some() {
+            // In contact the distance is 0 (not the penetration's negative depth).
+            let (surface, at, when, what) = match &hit {
+                Some(h) => (
+                    0.0,
+                    h.collision.at_ned_m,
+                    t0_s + h.fraction * dt_s,
+                    h.collision.obstacle,
+                ),
+                None => ((d - r).max(0.0), *b_ned_m, t0_s + dt_s, obstacle),
+            };
+            if self.min_clearance.as_ref().is_none_or(|m| surface < m.0) {
+                self.min_clearance = Some((
+                    surface,
+                    ClearanceRecord {
+                        time_s: when,
+                        pos_world_m: arr(ned_to_world(at)),
+                        obstacle: what.to_string(),
+                    },
+                ));
+            }
+        }
+        let h = hit?;
+        self.collisions += 1;
+        let c = h.collision;
+        let w = self.checker.world();
+        let record = CollisionRecord {
+            time_s: t0_s + h.fraction * dt_s,
+            pos_ned_m: arr(c.at_ned_m),
+            pos_world_m: arr(ned_to_world(c.at_ned_m)),
+            speed_mps: vel_ned_mps.norm(),
+            obstacle: match c.obstacle {
+                Obstacle::Block(i) => format!("blocks[{i}]"),
+                Obstacle::Bounds => "bounds".into(),
+            },
+            block: match c.obstacle {
+                Obstacle::Block(i) => Some(BlockRecord {
+                    index: i,
+                    extents: w.blocks[i].aabb.world_extents(),
+                    color: w.blocks[i].color_rgb,
+                }),
+                Obstacle::Bounds => None,
+            },
+            bound: match c.obstacle {
+                Obstacle::Block(_) => None,
+                Obstacle::Bounds => Some(bound_face(self.checker.walls(), &c.at_ned_m)),
+            },
+        };
+        self.first.get_or_insert_with(|| record.clone());
+        Some(record)
+    }
+
+    /// One lockstep frame's true state, for the course's timing.
+    pub fn frame(&mut self, t_s: f64, p_ned_m: &Vector3<f64>, v_ned_mps: &Vector3<f64>) {
+        if let Some(c) = &mut self.course {
+            c.update(t_s, p_ned_m, v_ned_mps);
+        }
+    }
+
+    /// A sentence for logs: `blocks[3] [..] (colour ..)` or `the bounds' xmax wall`.
+    pub fn describe(&self, c: &CollisionRecord) -> String {
+        match (&c.block, c.bound) {
+            (Some(b), _) => format!(
+                "blocks[{}] {:?}{}",
+                b.index,
+                b.extents,
+                b.color
+                    .map(|c| format!(" (colour {c:?})"))
+                    .unwrap_or_default()
+            ),
+            (None, Some(face)) => format!("the bounds' {face} wall"),
+            (None, None) => c.obstacle.clone(),
+        }
+    }
+
+    pub fn report(&self) -> WorldReport {
+        let stop = self.course.as_ref().and_then(CourseTiming::stop);
+        WorldReport {
+            world: self.checker.world().name.clone(),
+            body_radius_m: self.checker.body_radius_m(),
+            spawn_world_m: arr(ned_to_world(self.spawn_ned_m)),
+            collisions: self.collisions,
+            collision: self.first.clone(),
+            min_clearance_m: self.min_clearance.as_ref().map(|m| m.0),
+            min_clearance_at: self.min_clearance.as_ref().map(|m| m.1.clone()),
+            left_start_at_s: self.course.as_ref().and_then(CourseTiming::left_start_at_s),
+            stopped_at_goal_s: stop.map(|s| s.stopped_at_s),
+            time_to_goal_s: stop.map(|s| s.stopped_at_s - s.left_start_at_s),
+            goal_error_m: stop.map(|s| s.goal_error_m),
+            path_length_m: stop.map(|s| s.path_length_m),
+        }
     }
 }
 
@@ -268,5 +725,242 @@ mod tests {
             assert!(c.contact_at(&g).is_none(), "{name} goal");
         }
         assert!(CollisionChecker::new(small(), -1.0, Floor::Ground).is_err());
+    }
+
+    fn parse(text: &str) -> World {
+        World::parse(text, "t.json").unwrap()
+    }
+
+    #[test]
+    fn the_vehicle_spawns_on_the_floor_below_start() {
+        let c = CollisionChecker::new(small(), 0.1, Floor::Ground).unwrap();
+        // start [1, 1, 1]: 1 m east, 1 m north, 1 m up; the floor below it is NED z = 0.
+        assert_eq!(spawn_point(&c).unwrap(), Vector3::new(1.0, 1.0, 0.0));
+    }
+
+    #[test]
+    fn worlds_that_cannot_be_flown_from_start_are_refused_naming_the_field() {
+        let cases = [
+            // The floor above the ground.
+            (
+                r#"{"bounds": {"extents": [0, 10, 0, 10, 0.5, 4]}, "blocks": [], "start": [1, 1, 1]}"#,
+                "bounds.extents",
+                "zmin 0.5 > 0",
+            ),
+            (
+                r#"{"bounds": {"extents": [0, 10, 0, 10, 0, 4]}, "blocks": []}"#,
+                "start",
+                "missing",
+            ),
+            // A shelf under the start: the climb passes through it.
+            (
+                r#"{"bounds": {"extents": [0, 10, 0, 10, 0, 4]},
+                    "blocks": [{"extents": [0.5, 1.5, 0.5, 1.5, 0.3, 0.6]}], "start": [1, 1, 1]}"#,
+                "start",
+                "climbing from the floor to it touches blocks[0]",
+            ),
+            // Standing 5 cm from a wall with a 0.1 m body.
+            (
+                r#"{"bounds": {"extents": [0, 10, 0, 10, 0, 4]}, "blocks": [], "start": [0.05, 5, 1]}"#,
+                "start",
+                "on the floor below it touches the bounds' xmin wall",
+            ),
+            // The goal within a body radius of a block.
+            (
+                r#"{"bounds": {"extents": [0, 10, 0, 10, 0, 4]},
+                    "blocks": [{"extents": [5, 6, 5, 6, 0, 4], "color": [0, 1, 0]}],
+                    "start": [1, 1, 1], "goal": [4.95, 5.5, 1]}"#,
+                "goal",
+                "touches blocks[0]",
+            ),
+        ];
+        for (text, field, message) in cases {
+            let e = WorldMonitor::new(parse(text), 0.1).unwrap_err();
+            assert_eq!(e.field, field, "{e}");
+            let shown = e.to_string();
+            assert!(shown.starts_with(&format!("t.json: {field}: ")), "{shown}");
+            assert!(shown.contains(message), "{shown} lacks {message:?}");
+        }
+    }
+
+    #[test]
+    fn bound_faces_are_named_in_the_file_axes() {
+        let b = small().bounds; // x 0..10 east, y 0..10 north, z 0..4 up
+        let at = |x: f64, y: f64, z: f64| {
+            bound_face(&b, &missions::world::world_to_ned(Vector3::new(x, y, z)))
+        };
+        assert_eq!(at(0.05, 5.0, 2.0), "xmin");
+        assert_eq!(at(9.95, 5.0, 2.0), "xmax");
+        assert_eq!(at(5.0, 0.05, 2.0), "ymin");
+        assert_eq!(at(5.0, 10.2, 2.0), "ymax");
+        assert_eq!(at(5.0, 5.0, 3.99), "zmax");
+        assert_eq!(at(5.0, 5.0, 0.01), "zmin");
+    }
+
+    /// A flight in `small()` (block 4..6 m east and north, up to 2 m) by a body of 0.1 m.
+    fn monitor() -> WorldMonitor {
+        WorldMonitor::new(small(), 0.1).unwrap()
+    }
+
+    #[test]
+    fn standing_on_the_floor_is_neither_a_collision_nor_zero_clearance() {
+        let mut m = monitor();
+        let spawn = m.spawn_ned_m();
+        // Resting (the body's lower half below the floor plane): no contact, no clearance yet.
+        for k in 0..10 {
+            let t = f64::from(k) * 1e-3;
+            assert!(m
+                .physics_step(t, 1e-3, &spawn, &spawn, &Vector3::zeros(), false)
+                .is_none());
+        }
+        let r = m.report();
+        assert_eq!(r.collisions, 0);
+        assert_eq!(r.min_clearance_m, None);
+        assert_eq!(r.spawn_world_m, [1.0, 1.0, 0.0]);
+        // Airborne 0.3 m up: the floor still does not count; the nearest is a side wall 1 m
+        // away (start is 1 m from the xmin and ymin walls), minus the body.
+        let up = Vector3::new(1.0, 1.0, -0.3);
+        assert!(m
+            .physics_step(0.01, 1e-3, &spawn, &up, &Vector3::zeros(), true)
+            .is_none());
+        let r = m.report();
+        assert!((r.min_clearance_m.unwrap() - 0.9).abs() < 1e-12, "{r:?}");
+        assert_eq!(r.min_clearance_at.unwrap().obstacle, "the bounds");
+    }
+
+    #[test]
+    fn flying_into_a_block_is_one_collision_that_names_it() {
+        let mut m = monitor();
+        // Eastwards at 1.5 m up, 5 m north, towards the block's west face (4 m east).
+        let v = Vector3::new(0.0, 2.0, 0.0);
+        let mut hits = vec![];
+        let mut p = Vector3::new(5.0, 3.0, -1.5);
+        for k in 0..1000 {
+            let next = p + v * 1e-3;
+            if let Some(h) = m.physics_step(f64::from(k) * 1e-3, 1e-3, &p, &next, &v, true) {
+                hits.push(h);
+            }
+            p = next;
+        }
+        // It kept going through the block (nothing stops it here): one contact, counted once.
+        assert_eq!(hits.len(), 1);
+        let h = &hits[0];
+        assert_eq!(h.obstacle, "blocks[0]");
+        let b = h.block.as_ref().unwrap();
+        assert_eq!((b.index, b.extents), (0, [4.0, 6.0, 4.0, 6.0, 0.0, 2.0]));
+        assert_eq!(h.bound, None);
+        // The body touches the face (east 4.0) with its centre at 3.9: 0.45 s after 3.0.
+        assert!((h.pos_world_m[0] - 3.9).abs() < 1e-6, "{h:?}");
+        assert!((h.time_s - 0.45).abs() < 1e-6, "{h:?}");
+        assert!((h.speed_mps - 2.0).abs() < 1e-12);
+        let r = m.report();
+        assert_eq!(r.collisions, 1);
+        assert_eq!(r.collision.as_ref(), Some(h));
+        assert_eq!(r.min_clearance_m, Some(0.0));
+        assert!(m
+            .describe(h)
+            .starts_with("blocks[0] [4.0, 6.0, 4.0, 6.0, 0.0, 2.0]"));
+    }
+
+    #[test]
+    fn a_wall_contact_names_the_face() {
+        let mut m = monitor();
+        let v = Vector3::new(3.0, 0.0, 0.0); // north, towards ymax (10 m)
+        let a = Vector3::new(9.85, 1.0, -1.0);
+        let b = a + v * 1e-1;
+        let h = m.physics_step(1.0, 1e-1, &a, &b, &v, true).unwrap();
+        assert_eq!((h.obstacle.as_str(), h.bound), ("bounds", Some("ymax")));
+        assert!(h.block.is_none());
+        assert!((h.pos_world_m[1] - 9.9).abs() < 1e-6);
+    }
+
+    /// The course timing on a made-up flight: climb at start, wait, fly 8 m east at 2 m/s
+    /// (accelerating over 1 s), stop at the goal, then land.
+    #[test]
+    fn course_timing_from_leaving_start_to_the_stop_at_the_goal() {
+        let start = Vector3::new(1.0, 1.0, -1.0);
+        let goal = Vector3::new(1.0, 9.0, -1.0);
+        let mut c = CourseTiming::new(start, goal);
+        let dt = 0.004;
+        let mut t = 0.0;
+        let feed = |c: &mut CourseTiming, p: Vector3<f64>, v: Vector3<f64>, t: &mut f64| {
+            c.update(*t, &p, &v);
+            *t += dt;
+        };
+        // Climb 1 m in 2 s, hover 1 s.
+        for k in 0..500 {
+            let z = -(f64::from(k) * dt / 2.0);
+            feed(
+                &mut c,
+                Vector3::new(1.0, 1.0, z),
+                Vector3::new(0.0, 0.0, -0.5),
+                &mut t,
+            );
+        }
+        for _ in 0..250 {
+            feed(&mut c, start, Vector3::zeros(), &mut t);
+        }
+        let leave_t = t;
+        // Trapezoid: 0 -> 2 m/s in 1 s, 3 s at 2 m/s, 2 -> 0 in 1 s: 8 m in 5 s.
+        let (a, vmax) = (2.0, 2.0);
+        let (mut e, mut v) = (0.0f64, 0.0f64);
+        while c.stop().is_none() && e < 8.0 {
+            let to_go = 8.0 - e;
+            v = if to_go <= v * v / (2.0 * a) {
+                (v - a * dt).max(0.0)
+            } else {
+                (v + a * dt).min(vmax)
+            };
+            e = (e + v * dt).min(8.0);
+            feed(
+                &mut c,
+                Vector3::new(1.0, 1.0 + e, -1.0),
+                Vector3::new(0.0, v, 0.0),
+                &mut t,
+            );
+        }
+        let s = c.stop().unwrap();
+        // Left at the last still sample, stopped when the speed fell below 0.05 m/s (25 ms
+        // and 0.6 mm before the end of the braking).
+        // (the first 20 ms of the acceleration are below 0.05 m/s too).
+        assert!(
+            (s.left_start_at_s - leave_t - 0.02).abs() < 1e-6,
+            "{s:?} {leave_t}"
+        );
+        assert!((s.stopped_at_s - leave_t - 5.0).abs() < 0.05, "{s:?}");
+        assert!(s.goal_error_m < 2e-3, "{s:?}");
+        assert!((s.path_length_m - 8.0).abs() < 2e-3, "{s:?}");
+        // Nothing after the stop counts.
+        feed(
+            &mut c,
+            Vector3::new(1.0, 9.0, -0.5),
+            Vector3::new(0.0, 0.0, 0.5),
+            &mut t,
+        );
+        assert_eq!(c.stop(), Some(s));
+    }
+
+    #[test]
+    fn a_landing_that_begins_before_a_full_stop_ends_the_course() {
+        let start = Vector3::new(0.0, 0.0, -1.0);
+        let goal = Vector3::new(0.0, 2.0, -1.0);
+        let mut c = CourseTiming::new(start, goal);
+        c.update(0.0, &start, &Vector3::zeros());
+        c.update(
+            1.0,
+            &Vector3::new(0.0, 1.0, -1.0),
+            &Vector3::new(0.0, 1.0, 0.0),
+        );
+        // 3 cm short, drifting at 0.08 m/s, and already descending at 0.3 m/s: landing.
+        c.update(
+            2.0,
+            &Vector3::new(0.0, 1.97, -1.0),
+            &Vector3::new(0.0, 0.08, 0.3),
+        );
+        let s = c.stop().unwrap();
+        assert_eq!(s.stopped_at_s, 2.0);
+        assert!((s.goal_error_m - 0.03).abs() < 1e-9);
+        assert_eq!(s.left_start_at_s, 0.0);
+        assert!((s.path_length_m - 1.97).abs() < 1e-9);
     }
 }

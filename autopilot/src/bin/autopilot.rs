@@ -103,6 +103,11 @@ struct Args {
     /// Bytes of the flight log compressed per frame at most (benchmarks).
     #[arg(long, hide = true)]
     log_slice_bytes: Option<usize>,
+    /// Obstacle world (seed 2's course format, e.g. ../shared/worlds/maze.json) placed at
+    /// --home (world x = east, y = north, z = up). Loaded and checked; planning around it is
+    /// not wired in yet.
+    #[arg(long, value_name = "FILE")]
+    world: Option<PathBuf>,
     /// Stop when standard input closes (used by the `sitl` launcher).
     #[arg(long, hide = true)]
     watch_stdin: bool,
@@ -160,6 +165,18 @@ fn real_main() -> Result<()> {
         bail!("--sim-timeout must be a positive number of seconds");
     }
     let doc = VehicleDoc::load(&args.vehicle)?;
+    let world = match &args.world {
+        Some(p) => {
+            let w = missions::world::World::load(p)?;
+            eprintln!(
+                "autopilot: world {}: {} blocks (placed at home)",
+                w.name,
+                w.blocks.len()
+            );
+            Some(w)
+        }
+        None => None,
+    };
     let scenario = match &args.scenario {
         Some(name) => Some(Scenario::builtin(name).map_err(anyhow::Error::msg)?),
         None => None,
@@ -217,6 +234,7 @@ fn real_main() -> Result<()> {
             }
             c
         }),
+        world,
     };
     match &opts.log {
         Some(c) => eprintln!("autopilot: flight logs in {}", c.dir.display()),

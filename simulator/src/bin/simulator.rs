@@ -19,7 +19,7 @@ use simulator::{SimConfig, Simulation, Wind};
 #[derive(Debug, Parser)]
 #[command(
     version,
-    after_help = "Examples:\n  simulator --vehicle qball-x4 --speed max\n  simulator --wind 5:270:1 --home 47.397742,8.545594,488\n  simulator --vehicle ./my-quad.toml --port 0 --report sim.json"
+    after_help = "Examples:\n  simulator --vehicle qball-x4 --speed max\n  simulator --wind 5:270:1 --home 47.397742,8.545594,488\n  simulator --vehicle ./my-quad.toml --port 0 --report sim.json\n  simulator --vehicle crazyflie --world ../shared/worlds/maze.json --exit-on-crash"
 )]
 struct Args {
     /// Stock vehicle (x500, qball-x4, crazyflie) or a vehicle file (.toml or .json).
@@ -68,6 +68,13 @@ struct Args {
     /// Inject a fault KIND@SECONDS (repeatable): motor1-off..motor4-off, gps-off, gps-on.
     #[arg(long, value_parser = simulator::fault::Fault::parse)]
     fault: Vec<simulator::fault::Fault>,
+    /// Obstacle world (seed 2's course format, e.g. ../shared/worlds/maze.json) placed at home
+    /// (world x = east, y = north, z = up): the vehicle starts on the floor below its `start`;
+    /// touching a block or a wall (not the floor) is a collision: a crash (exit code 2 with
+    /// --exit-on-crash). The report gains `collisions`, `collision`, `min_clearance_m`,
+    /// `goal_error_m`, `time_to_goal_s`, `path_length_m`.
+    #[arg(long, value_name = "FILE")]
+    world: Option<PathBuf>,
     /// Stop when standard input closes (used by the `sitl` launcher).
     #[arg(long, hide = true)]
     watch_stdin: bool,
@@ -91,15 +98,38 @@ fn real_main() -> Result<()> {
         }
     }
     let doc = VehicleDoc::load(&args.vehicle)?;
+    let world = match &args.world {
+        Some(p) => {
+            let w = missions::world::World::load(p)?;
+            for k in &w.ignored_keys {
+                eprintln!("simulator: warning: {}: unknown key {k} ignored", w.name);
+            }
+            Some(w)
+        }
+        None => None,
+    };
     let config = SimConfig {
         seed: args.seed,
         home: args.home,
         wind: args.wind,
         physics_rate_hz: args.physics_rate,
         frame_rate_hz: args.frame_rate,
+        world,
         ..SimConfig::default()
     };
     let mut sim = Simulation::from_vehicle(&doc, config)?;
+    if let Some(w) = sim.world() {
+        let s = missions::world::ned_to_world(w.spawn_ned_m());
+        eprintln!(
+            "simulator: world {}: {} blocks, body radius {} m, starting on the floor at ({:.2}, {:.2}, {:.2}) m",
+            w.checker().world().name,
+            w.checker().world().blocks.len(),
+            w.checker().body_radius_m(),
+            s.x,
+            s.y,
+            s.z
+        );
+    }
     sim.schedule_faults(&args.fault);
     let stop = link::shutdown::install(args.watch_stdin).context("installing signal handlers")?;
     let opts = NodeOptions {
