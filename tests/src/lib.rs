@@ -11,6 +11,7 @@
 pub mod clients;
 pub mod mission_client;
 pub mod readme;
+pub mod world_mission;
 
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
@@ -56,6 +57,9 @@ pub struct LaunchOptions {
     pub scripted_arming: bool,
     /// More arguments for the autopilot (benchmarks).
     pub autopilot_args: Vec<String>,
+    /// An obstacle world for both processes (`--world`): the simulator starts the vehicle
+    /// below its `start` and ends the flight at a collision; the autopilot loads it too.
+    pub world: Option<PathBuf>,
 }
 
 /// The launcher's summary: a public interface (scripts and CI read it); keys are only added.
@@ -105,6 +109,26 @@ pub struct Summary {
     /// Every flight log of the run.
     pub log_paths: Vec<String>,
     pub message: String,
+    /// The world file flown (`--world`); the keys below are `null` without one.
+    pub world: Option<String>,
+    /// Contacts of the body (the vehicle file's `body_radius_m`) with a block or a wall of
+    /// the world; the first one is a crash.
+    pub collisions: Option<u64>,
+    /// The collision: `{time_s, pos (the world file's axes, m), pos_ned_m, speed_mps,
+    /// obstacle ("blocks[i]" or "bounds"), block ({index, extents, color}) or null, bound
+    /// ("xmin" .. "zmax") or null}`; `null` without one.
+    pub collision: Value,
+    /// Smallest true distance from the body's surface to a block or a wall (the floor is the
+    /// ground and does not count) while airborne, m.
+    pub min_clearance_m: Option<f64>,
+    /// True distance from the world's goal when stopped there (see README, Worlds), m.
+    pub goal_error_m: Option<f64>,
+    /// Simulated seconds from leaving `start` to the stop at the goal.
+    pub time_to_goal_s: Option<f64>,
+    /// True path length flown from leaving `start` to the stop at the goal, m.
+    pub path_length_m: Option<f64>,
+    /// The autopilot's planning time (its report's `planning_ms`), when it reports one.
+    pub planning_ms: Option<f64>,
     pub simulator_report: Value,
     pub autopilot_report: Value,
 }
@@ -116,6 +140,7 @@ impl Summary {
             "landed" => 0,
             "crashed" => 2,
             "timeout" => 3,
+            "mission_rejected" => 5,
             _ => 4,
         }
     }
@@ -222,6 +247,13 @@ pub async fn launch(
         // Longer than the autopilot's hold, so the simulator waits for the held frame.
         sim_args.extend(["--autopilot-timeout".into(), "15".into()]);
     }
+    if let Some(w) = &opts.world {
+        sim_args.extend(["--world".into(), w.display().to_string()]);
+        if opts.scenario.is_none() {
+            // A collision ends the flight (a scenario passes this below).
+            sim_args.push("--exit-on-crash".into());
+        }
+    }
     if opts.scenario.is_some() {
         sim_args.extend([
             "--exit-on-crash".into(),
@@ -273,6 +305,9 @@ pub async fn launch(
             "10".into(),
             "--exit-when-landed".into(),
         ]);
+    }
+    if let Some(w) = &opts.world {
+        ap_args.extend(["--world".into(), w.display().to_string()]);
     }
     if let Some(c) = &opts.controller {
         ap_args.extend(["--controller".into(), c.clone()]);
@@ -372,10 +407,21 @@ fn summarize(
     let sim_outcome = sim.get("outcome").and_then(Value::as_str).unwrap_or("");
     let ap_outcome = ap.get("outcome").and_then(Value::as_str).unwrap_or("");
     let crashed = sim.get("crashed").and_then(Value::as_bool).unwrap_or(false);
+    let collision = world_collision(&sim);
     let (outcome, message) = if crashed {
         (
             "crashed",
-            "the vehicle crashed (see the simulator's contacts)".to_string(),
+            match &collision {
+                Value::Null => "the vehicle crashed (see the simulator's contacts)".to_string(),
+                c => format!(
+                    "collision with {} at t = {:.2} s, at ({:.2}, {:.2}, {:.2}) m in the world's axes",
+                    c["what"].as_str().unwrap_or("?"),
+                    c["time_s"].as_f64().unwrap_or(f64::NAN),
+                    c["pos"][0].as_f64().unwrap_or(f64::NAN),
+                    c["pos"][1].as_f64().unwrap_or(f64::NAN),
+                    c["pos"][2].as_f64().unwrap_or(f64::NAN),
+                ),
+            },
         )
     } else if sim_outcome == "timeout" {
         (
@@ -450,7 +496,53 @@ fn summarize(
             })
             .unwrap_or_default(),
         message,
+        world: opts.world.as_ref().map(|w| w.display().to_string()),
+        collisions: sim.get("collisions").and_then(Value::as_u64),
+        collision: match collision {
+            Value::Object(mut c) => {
+                c.remove("what");
+                Value::Object(c)
+            }
+            v => v,
+        },
+        min_clearance_m: f(&sim, "min_clearance_m"),
+        goal_error_m: f(&sim, "goal_error_m"),
+        time_to_goal_s: f(&sim, "time_to_goal_s"),
+        path_length_m: f(&sim, "path_length_m"),
+        planning_ms: f(&ap, "planning_ms"),
         simulator_report: sim,
         autopilot_report: ap,
     }
+}
+
+/// The simulator report's world collision in the summary's shape (plus `what`, a phrase for
+/// the message), or null.
+fn world_collision(sim: &Value) -> Value {
+    let c = &sim["collision"];
+    if !c.is_object() {
+        return Value::Null;
+    }
+    let what = match (&c["block"], c["bound"].as_str()) {
+        (Value::Object(b), _) => format!(
+            "blocks[{}] {}{}",
+            b["index"],
+            b["extents"],
+            match &b["color"] {
+                Value::Null => String::new(),
+                col => format!(" (colour {col})"),
+            }
+        ),
+        (_, Some(face)) => format!("the bounds' {face} wall"),
+        _ => c["obstacle"].as_str().unwrap_or("?").to_string(),
+    };
+    serde_json::json!({
+        "time_s": c["time_s"],
+        "pos": c["pos_world_m"],
+        "pos_ned_m": c["pos_ned_m"],
+        "speed_mps": c["speed_mps"],
+        "obstacle": c["obstacle"],
+        "block": c["block"],
+        "bound": c["bound"],
+        "what": what,
+    })
 }

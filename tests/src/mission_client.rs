@@ -27,6 +27,29 @@ pub struct MissionOutcome {
     pub texts: Vec<String>,
 }
 
+/// The vehicle answered an upload with a MISSION_ACK other than ACCEPTED (the error
+/// [`fly`] returns then; `sitl` reports it as the outcome `mission_rejected`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MissionRejected {
+    pub kind: MissionType,
+    /// The MAV_MISSION_RESULT, e.g. `MAV_MISSION_INVALID_SEQUENCE`.
+    pub result: String,
+    /// The vehicle's STATUSTEXT about it (empty if it sent none).
+    pub reason: String,
+}
+
+impl std::fmt::Display for MissionRejected {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "the vehicle rejected the {}: {}", self.kind, self.result)?;
+        if !self.reason.is_empty() {
+            write!(f, " ({})", self.reason)?;
+        }
+        Ok(())
+    }
+}
+
+impl std::error::Error for MissionRejected {}
+
 const GCS_SYS: u8 = 255;
 const GCS_COMP: u8 = 190;
 
@@ -183,8 +206,23 @@ impl Gcs {
                         if a.mavtype == MavMissionResult::MAV_MISSION_ACCEPTED {
                             return Ok(());
                         }
-                        let why = self.texts.last().cloned().unwrap_or_default();
-                        bail!("the vehicle rejected the {kind}: {:?} ({why})", a.mavtype);
+                        // The vehicle's STATUSTEXT with the reason comes just before or
+                        // just after its MISSION_ACK.
+                        let mut reason = self.texts.last().cloned();
+                        let until = Instant::now() + Duration::from_millis(300);
+                        while Instant::now() < until {
+                            let left = until.saturating_duration_since(Instant::now());
+                            if let Some(MavMessage::STATUSTEXT(_)) = self.recv(left).await? {
+                                reason = self.texts.last().cloned();
+                                break;
+                            }
+                        }
+                        return Err(MissionRejected {
+                            kind,
+                            result: format!("{:?}", a.mavtype),
+                            reason: reason.unwrap_or_default(),
+                        }
+                        .into());
                     }
                     _ => {}
                 }

@@ -122,6 +122,7 @@ async fn two_process(args: &Args, tag: &str, logging: Logging) -> Result<(Summar
         gcs: Some(vec![]),
         data_dir: Some(work_dir.join("data")),
         scripted_arming: false,
+        world: None,
     };
     let s = launch(&opts, std::future::pending::<()>()).await?;
     let log_bytes = s

@@ -9,11 +9,12 @@ use tests::{launch, sibling_binary_dir, LaunchOptions, Summary};
 /// Software-in-the-loop quadrotor: starts `simulator` and `autopilot` as separate processes
 /// talking MAVLink (PX4's HIL messages) over UDP in lockstep, flies, and summarises the flight.
 ///
-/// Exit code: 0 landed, 2 crashed, 3 timeout, 4 aborted, 1 error.
+/// Exit code: 0 landed, 2 crashed (a collision with a world included), 3 timeout, 4 aborted,
+/// 5 mission rejected by the vehicle, 1 error.
 #[derive(Debug, Parser)]
 #[command(
     version,
-    after_help = "Examples:\n  sitl --mission missions/examples/default.plan\n  sitl --scenario hover\n  sitl --scenario box --log-dir logs/    (prints the log's path for `autopilot review`)\n  sitl --scenario box --vehicle qball-x4 --controller se3 --summary-json out/box.json\n  sitl --scenario hover --wind 5:270:1 --speed 1\n\nScenarios: hover (take off to 2 m, hold 10 s, land), step-z and step-xy (1 m steps),\nbox (a 3 m square), qball-paper (seed 1 section IV replayed: PNG figures and a table).\nWithout --scenario or --mission: serve ground stations in real time. Vehicles: x500 (default), qball-x4, crazyflie, or a vehicle file."
+    after_help = "Examples:\n  sitl --mission missions/examples/default.plan\n  sitl --scenario hover\n  sitl --scenario box --log-dir logs/    (prints the log's path for `autopilot review`)\n  sitl --scenario box --vehicle qball-x4 --controller se3 --summary-json out/box.json\n  sitl --scenario hover --wind 5:270:1 --speed 1\n  sitl --world missions/examples/worlds/pillars.json --vehicle crazyflie\n\nScenarios: hover (take off to 2 m, hold 10 s, land), step-z and step-xy (1 m steps),\nbox (a 3 m square), qball-paper (seed 1 section IV replayed: PNG figures and a table).\n--world FILE alone flies the world's start to its goal (take-off to start's height, a waypoint\nat the goal, land; collisions crash); with --mission FILE that mission in the world; not with\n--scenario. Without --scenario, --mission or --world: serve ground stations in real time. Vehicles: x500 (default), qball-x4, crazyflie, or a vehicle file."
 )]
 struct Args {
     /// Bring-up scenario: hover, step-z, step-xy, box. Without one, both processes run and the
@@ -25,6 +26,15 @@ struct Args {
     /// exits once the vehicle has landed and disarmed.
     #[arg(long)]
     mission: Option<PathBuf>,
+    /// Obstacle world (seed 2's course format: ../shared/worlds/*.json or your own) placed at
+    /// --home (world x = east, y = north, z = up), for both processes. The vehicle starts on
+    /// the floor below the world's `start`; touching a block or a wall (the vehicle file's
+    /// body_radius_m) is a collision: outcome crashed. Alone, the launcher uploads and flies
+    /// take-off to start's height, a waypoint at `goal`, land; with --mission, that mission
+    /// in the world. The summary gains world, collisions, collision, min_clearance_m,
+    /// goal_error_m, time_to_goal_s, path_length_m, planning_ms.
+    #[arg(long, value_name = "FILE", conflicts_with = "scenario")]
+    world: Option<PathBuf>,
     /// Stock vehicle (x500, qball-x4, crazyflie) or a vehicle file (.toml/.json).
     #[arg(long, default_value = "x500")]
     vehicle: String,
@@ -107,9 +117,23 @@ async fn real_main() -> Result<i32> {
     if !(args.timeout.is_finite() && args.timeout > 0.0) {
         bail!("--timeout must be a positive number of seconds");
     }
-    let plan = match &args.mission {
-        Some(p) => Some(tests::mission_client::load_plan(p)?),
+    let world = match &args.world {
+        Some(p) => {
+            let w = missions::world::World::load(p)?;
+            // Refused before anything starts: a world this vehicle cannot fly from its start.
+            let doc = link::airframe::VehicleDoc::load(&args.vehicle)?;
+            simulator::world::WorldMonitor::new(w.clone(), doc.airframe.collision_radius_m())?;
+            Some(w)
+        }
         None => None,
+    };
+    let plan = match (&args.mission, &world) {
+        (Some(p), _) => Some(tests::mission_client::load_plan(p)?),
+        (None, Some(w)) => {
+            let home = link::geo::Geodetic::parse(&args.home).map_err(anyhow::Error::msg)?;
+            Some(tests::world_mission::plan(w, home)?)
+        }
+        (None, None) => None,
     };
     let speed = args.speed.clone().unwrap_or_else(|| {
         if args.scenario.is_some() || plan.is_some() {
@@ -171,8 +195,9 @@ async fn real_main() -> Result<i32> {
         gcs,
         data_dir: args.data_dir.clone(),
         log_dir,
-        scripted_arming: args.mission.is_some(),
+        scripted_arming: plan.is_some(),
         autopilot_args: vec![],
+        world: args.world.clone(),
     };
     let flown = std::sync::Arc::new(std::sync::Mutex::new(None));
     let flown_by_client = flown.clone();
@@ -197,8 +222,12 @@ async fn real_main() -> Result<i32> {
         }
     };
     let mut summary = launch(&opts, interrupt).await?;
-    if let (Some(p), Some(plan)) = (&args.mission, &plan) {
-        summary.mission = Some(p.display().to_string());
+    if let Some(plan) = &plan {
+        summary.mission = Some(match (&args.mission, &args.world) {
+            (Some(p), _) => p.display().to_string(),
+            (None, Some(w)) => format!("{}: start to goal", w.display()),
+            (None, None) => unreachable!("a plan comes from --mission or --world"),
+        });
         summary.waypoints_total =
             Some(plan.mission.iter().filter(|i| i.is_navigation()).count() as u64);
         let ap = &summary.autopilot_report;
@@ -238,7 +267,13 @@ async fn real_main() -> Result<i32> {
                 }
             }
             Some(Err(e)) if summary.outcome == "aborted" => {
-                summary.message = format!("mission failed: {e:#}");
+                match e.downcast_ref::<tests::mission_client::MissionRejected>() {
+                    Some(r) => {
+                        summary.outcome = "mission_rejected".into();
+                        summary.message = r.to_string();
+                    }
+                    None => summary.message = format!("mission failed: {e:#}"),
+                }
             }
             _ => {}
         }
@@ -341,6 +376,22 @@ fn print_summary(s: &Summary) {
     }
     if let (Some(max), Some(rms)) = (s.max_cross_track_m, s.rms_cross_track_m) {
         eprintln!("  cross-track        max {max:.3} m, rms {rms:.3} m (true distance from the planned path)");
+    }
+    if let Some(w) = &s.world {
+        eprintln!(
+            "  world              {w}: {} collision(s), min clearance {}",
+            s.collisions.unwrap_or(0),
+            m(s.min_clearance_m)
+        );
+        let secs = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.2} s"));
+        eprintln!(
+            "  goal               error {}, time to goal {}, path {}, planning {}",
+            m(s.goal_error_m),
+            secs(s.time_to_goal_s),
+            m(s.path_length_m),
+            s.planning_ms
+                .map_or("-".to_string(), |x| format!("{x:.1} ms"))
+        );
     }
     if let Some(t) = s.mission_time_s {
         eprintln!("  mission time       {t:.1} s from arming to disarming");
