@@ -546,3 +546,94 @@ fn world_collision(sim: &Value) -> Value {
         "what": what,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn opts(world: Option<&str>) -> LaunchOptions {
+        LaunchOptions {
+            scenario: None,
+            vehicle: "crazyflie".into(),
+            controller: None,
+            state_source: None,
+            speed: "max".into(),
+            seed: 1,
+            home: "47.397742,8.545594,488".into(),
+            wind: "0".into(),
+            faults: vec![],
+            timeout_s: 300.0,
+            work_dir: PathBuf::from("w"),
+            bin_dir: PathBuf::from("b"),
+            gcs: Some(vec![]),
+            data_dir: None,
+            log_dir: None,
+            scripted_arming: true,
+            autopilot_args: vec![],
+            world: world.map(PathBuf::from),
+        }
+    }
+
+    #[test]
+    fn a_world_collision_is_a_crash_that_names_the_block() {
+        let sim = serde_json::json!({
+            "outcome": "crashed", "crashed": true, "sim_time_s": 11.5, "truth_hash": "ab",
+            "world": "maze.json", "collisions": 1, "min_clearance_m": 0.0,
+            "goal_error_m": null, "time_to_goal_s": null, "path_length_m": null,
+            "collision": {
+                "time_s": 11.5, "pos_ned_m": [5.14, 1.9, -1.58], "pos_world_m": [1.9, 5.14, 1.58],
+                "speed_mps": 2.08, "obstacle": "blocks[3]",
+                "block": {"index": 3, "extents": [2.0, 2.1, 3.0, 8.0, 0.0, 3.0], "color": null},
+                "bound": null
+            }
+        });
+        let s = summarize(
+            &opts(Some("maze.json")),
+            sim,
+            serde_json::json!({"outcome": "stopped", "planning_ms": 1.5}),
+            Some(0),
+            Some(2),
+            false,
+            1.0,
+        );
+        assert_eq!((s.outcome.as_str(), s.exit_code()), ("crashed", 2));
+        assert_eq!(
+            s.message,
+            "collision with blocks[3] [2.0,2.1,3.0,8.0,0.0,3.0] at t = 11.50 s, at (1.90, 5.14, 1.58) m in the world's axes"
+        );
+        assert_eq!(s.collision["block"]["index"], 3);
+        assert_eq!(s.collision["pos"], serde_json::json!([1.9, 5.14, 1.58]));
+        assert!(s.collision.get("what").is_none());
+        assert_eq!((s.collisions, s.min_clearance_m), (Some(1), Some(0.0)));
+        assert_eq!(s.world.as_deref(), Some("maze.json"));
+        assert_eq!(s.planning_ms, Some(1.5));
+        // Without a world the keys are there, null.
+        let s = summarize(
+            &opts(None),
+            serde_json::json!({"outcome": "stopped", "crashed": false}),
+            serde_json::json!({"outcome": "landed"}),
+            Some(0),
+            Some(0),
+            false,
+            1.0,
+        );
+        let v = serde_json::to_value(&s).unwrap();
+        for k in [
+            "world",
+            "collisions",
+            "collision",
+            "min_clearance_m",
+            "goal_error_m",
+            "time_to_goal_s",
+            "path_length_m",
+            "planning_ms",
+        ] {
+            assert!(v.get(k).is_some_and(Value::is_null), "{k}: {v}");
+        }
+        let rejected = Summary {
+            outcome: "mission_rejected".into(),
+            ..s
+        };
+        assert_eq!(rejected.exit_code(), 5);
+    }
+}

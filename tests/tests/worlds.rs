@@ -1,0 +1,217 @@
+//! Obstacle worlds end to end: `sitl --world` with the real `simulator` and `autopilot`
+//! processes over UDP, the mission uploaded through the MAVLink mission protocol.
+//!
+//! The collision check itself (a vehicle driven into a block, the block named, the floor not a
+//! wall) is tested in the simulator crate on the pure `Simulation`; these tests are about what
+//! the launcher and the processes make of a world: a clear course flown and scored, broken or
+//! unflyable files refused naming the file and the field, and `impossible.json` read as it is.
+//!
+//! They need the release binaries: `cargo build --release --workspace`.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use serde_json::Value;
+use tests::clients::{bin_dir, scratch, wait_with_deadline};
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// Runs `sitl --no-gcs` with `args`; (exit code, summary or null, stderr).
+fn sitl(name: &str, args: &[&str]) -> (i32, Value, String) {
+    let dir = scratch(name);
+    let summary = dir.join("summary.json");
+    let child = Command::new(env!("CARGO_BIN_EXE_sitl"))
+        .args(args)
+        .arg("--no-gcs")
+        .arg("--no-log")
+        .arg("--data-dir")
+        .arg(dir.join("data"))
+        .arg("--summary-json")
+        .arg(&summary)
+        .arg("--work-dir")
+        .arg(dir.join("work"))
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let out = wait_with_deadline(child, Duration::from_secs(120));
+    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    let summary = std::fs::read_to_string(&summary)
+        .map(|t| serde_json::from_str(&t).unwrap())
+        .unwrap_or(Value::Null);
+    (out.status.code().unwrap_or(-1), summary, stderr)
+}
+
+fn num(v: &Value, k: &str) -> f64 {
+    v[k].as_f64()
+        .unwrap_or_else(|| panic!("summary has no number {k}: {v}"))
+}
+
+/// `missions/examples/worlds/pillars.json`: an 8 x 4 x 3 m hall, start (1.5, 2, 1) and goal
+/// (6.5, 2, 1); two pillars 1 m to either side of the straight line and a lintel 1 m above
+/// it. Without planning the vehicle flies that straight line.
+const PILLARS: &str = "missions/examples/worlds/pillars.json";
+
+#[test]
+fn a_clear_world_is_flown_from_start_to_goal_and_scored() {
+    bin_dir();
+    let world = repo().join(PILLARS);
+    let w = world.to_str().unwrap();
+    let (code, s, err) = sitl("world-pillars", &["--world", w, "--vehicle", "crazyflie"]);
+    assert_eq!((code, s["outcome"].as_str()), (0, Some("landed")), "{err}");
+    assert_eq!(s["world"], w);
+    assert_eq!(s["collisions"], 0, "{err}");
+    assert!(s["collision"].is_null());
+    assert_eq!(s["waypoints_reached"], 3, "take-off, goal, land: {s}");
+    // Stopped near the goal (ES-EKF: its error is a tenth of a metre or so).
+    let goal_error = num(&s, "goal_error_m");
+    assert!(goal_error < 0.3, "{goal_error}");
+    // The nearest obstacles are 1 m from the straight line; the body is 0.1 m.
+    let clearance = num(&s, "min_clearance_m");
+    assert!(clearance > 0.5 && clearance < 0.95, "{clearance}");
+    // 5 m at the crazyflie's cruise speed, from the start of the horizontal flight.
+    let t = num(&s, "time_to_goal_s");
+    assert!(t > 1.0 && t < 15.0, "{t}");
+    let path = num(&s, "path_length_m");
+    assert!(path > 4.5 && path < 6.0, "{path}");
+    assert!(s.get("planning_ms").is_some(), "the key is there (null until planning reports)");
+    // The simulator started the vehicle on the floor below start and says where.
+    let r = &s["simulator_report"];
+    assert_eq!(r["spawn_world_m"], serde_json::json!([1.5, 2.0, 0.0]));
+    assert_eq!(r["body_radius_m"], 0.1);
+    let left = r["left_start_at_s"].as_f64().unwrap();
+    let stopped = r["stopped_at_goal_s"].as_f64().unwrap();
+    assert!((stopped - left - t).abs() < 1e-9);
+    assert!(err.contains("world") && err.contains("0 collision(s)"), "{err}");
+
+    // Bit for bit again.
+    let (_, again, err) = sitl("world-pillars-again", &["--world", w, "--vehicle", "crazyflie"]);
+    assert_eq!(again["truth_hash"], s["truth_hash"], "{err}");
+    assert_eq!(again["time_to_goal_s"], s["time_to_goal_s"]);
+}
+
+#[test]
+fn broken_or_unflyable_world_files_are_refused_naming_the_file_and_the_field() {
+    let dir = scratch("world-broken");
+    let broken = dir.join("broken.json");
+    std::fs::write(
+        &broken,
+        r#"{"bounds": {"extents": [0, 10, 0, 10, 0, 3]},
+            "blocks": [{"extents": [5, 4, 0, 1, 0, 1]}], "start": [1, 1, 1], "goal": [9, 9, 1]}"#,
+    )
+    .unwrap();
+    // Start 0.2 m from the west wall: fine for a crazyflie (0.1 m), not for an x500 (0.37 m).
+    let tight = dir.join("tight.json");
+    std::fs::write(
+        &tight,
+        r#"{"bounds": {"extents": [0, 10, 0, 10, 0, 3]}, "blocks": [],
+            "start": [0.2, 5, 1], "goal": [9, 5, 1]}"#,
+    )
+    .unwrap();
+    let cases: [(&Path, &str, &str); 3] = [
+        (&broken, "x500", "broken.json: blocks[0].extents: xmin 5 > xmax 4"),
+        (&tight, "x500", "tight.json: start: the vehicle's body (radius 0.37 m)"),
+        (Path::new("/nonexistent/w.json"), "x500", "/nonexistent/w.json: "),
+    ];
+    for (file, vehicle, message) in cases {
+        let f = file.to_str().unwrap();
+        let out = Command::new(env!("CARGO_BIN_EXE_sitl"))
+            .args(["--world", f, "--vehicle", vehicle, "--no-gcs", "--no-log"])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{err}");
+        assert!(err.contains(message), "{err} lacks {message:?}");
+        // The simulator alone says the same.
+        let out = Command::new(bin_dir().join("simulator"))
+            .args(["--world", f, "--vehicle", vehicle, "--port", "0"])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{err}");
+        assert!(err.contains(message), "simulator: {err} lacks {message:?}");
+        // And the autopilot reads the file the same way (the tight start is the simulator's
+        // business: the autopilot does not check the body against the walls).
+        if file != tight {
+            let out = Command::new(bin_dir().join("autopilot"))
+                .args(["--world", f, "--no-gcs", "--no-log", "--sim", "127.0.0.1:9"])
+                .stdin(Stdio::null())
+                .output()
+                .unwrap();
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(1), "{err}");
+            assert!(err.contains(message), "autopilot: {err} lacks {message:?}");
+        }
+    }
+    // A world with a scenario: refused by the command line.
+    let out = Command::new(env!("CARGO_BIN_EXE_sitl"))
+        .args(["--world", tight.to_str().unwrap(), "--scenario", "hover"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "clap's usage error");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--scenario"));
+}
+
+/// `impossible.json` has the non-JSON `Infinity` the course's files use and a wall across the
+/// whole hall between start and goal. It loads; the flight ends either in a collision with
+/// that wall (a vehicle flying the straight line, before the autopilot plans) or in the
+/// vehicle refusing the mission because no path exists (once it does): never landed.
+#[test]
+fn impossible_json_loads_and_its_flight_never_lands() {
+    bin_dir();
+    let shared = repo().join("../shared/worlds/impossible.json");
+    if !shared.exists() {
+        eprintln!("skipped: {} is not here", shared.display());
+        return;
+    }
+    let (code, s, err) = sitl(
+        "world-impossible",
+        &["--world", shared.to_str().unwrap(), "--vehicle", "crazyflie"],
+    );
+    match s["outcome"].as_str() {
+        Some("crashed") => {
+            assert_eq!(code, 2, "{err}");
+            assert_eq!(s["collision"]["obstacle"], "blocks[0]", "{s}");
+            assert_eq!(s["collision"]["block"]["index"], 0);
+            assert_eq!(
+                s["collision"]["block"]["extents"],
+                serde_json::json!([0.0, 2.0, 2.4, 2.6, 0.0, 1.0])
+            );
+            assert!(s["message"].as_str().unwrap().contains("collision with blocks[0]"));
+            assert_eq!(s["collisions"], 1);
+            assert_eq!(s["min_clearance_m"], 0.0);
+            assert!(s["time_to_goal_s"].is_null());
+        }
+        Some("mission_rejected") => {
+            assert_eq!(code, 5, "{err}");
+            assert!(s["message"].as_str().unwrap().contains("rejected"), "{s}");
+        }
+        other => panic!("outcome {other:?}: {err}"),
+    }
+}
+
+/// The vehicle NACKs an upload (here: more items than it holds); the launcher says so, with the
+/// vehicle's result and reason, and exits 5.
+#[test]
+fn a_mission_the_vehicle_rejects_is_reported_with_its_reason() {
+    bin_dir();
+    let dir = scratch("world-rejected");
+    let mut text = String::from("QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t47.397742\t8.545594\t488\t1\n");
+    for i in 1..=2001 {
+        text.push_str(&format!("{i}\t0\t3\t16\t0\t0\t0\t0\t47.3978\t8.5456\t5\t1\n"));
+    }
+    let file = dir.join("big.waypoints");
+    std::fs::write(&file, text).unwrap();
+    let (code, s, err) = sitl("world-rejected-run", &["--mission", file.to_str().unwrap()]);
+    assert_eq!((code, s["outcome"].as_str()), (5, Some("mission_rejected")), "{err}");
+    let m = s["message"].as_str().unwrap();
+    assert!(
+        m.starts_with("the vehicle rejected the mission: MAV_MISSION_NO_SPACE")
+            && m.contains("mission upload rejected"),
+        "{m}"
+    );
+}
