@@ -1386,6 +1386,11 @@ const SITL_CASES: &[Case] = &[
         how: How::Flight(Expect::Landed),
     },
     Case {
+        uses: &["--world FILE"],
+        args: "--world missions/examples/worlds/pillars.json --vehicle crazyflie --summary-json s.json",
+        how: How::Flight(Expect::Landed),
+    },
+    Case {
         uses: &["--scenario step-z", "--speed N"],
         args: "--scenario step-z --speed 20 --summary-json s.json",
         how: How::Flight(Expect::Landed),
