@@ -356,7 +356,7 @@ fn make_report(
         max_touchdown_speed_mps: sim
             .contacts
             .iter()
-            .filter(|c| c.kind != "liftoff")
+            .filter(|c| matches!(c.kind, "touchdown" | "crash"))
             .map(|c| c.vertical_speed_mps)
             .fold(0.0, f64::max),
         autopilot_timeouts: timeouts,
