@@ -1387,7 +1387,7 @@ const SITL_CASES: &[Case] = &[
     },
     Case {
         uses: &["--world FILE"],
-        args: "--world missions/examples/worlds/pillars.json --vehicle crazyflie --summary-json s.json",
+        args: "--world missions/worlds/pillars.json --vehicle crazyflie --summary-json s.json",
         how: How::Flight(Expect::Landed),
     },
     Case {

@@ -51,10 +51,10 @@ fn num(v: &Value, k: &str) -> f64 {
         .unwrap_or_else(|| panic!("summary has no number {k}: {v}"))
 }
 
-/// `missions/examples/worlds/pillars.json`: an 8 x 4 x 3 m hall, start (1.5, 2, 1) and goal
+/// `missions/worlds/pillars.json`: an 8 x 4 x 3 m hall, start (1.5, 2, 1) and goal
 /// (6.5, 2, 1); two pillars 1 m to either side of the straight line and a lintel 1 m above
 /// it. Without planning the vehicle flies that straight line.
-const PILLARS: &str = "missions/examples/worlds/pillars.json";
+const PILLARS: &str = "missions/worlds/pillars.json";
 
 #[test]
 fn a_clear_world_is_flown_from_start_to_goal_and_scored() {
@@ -78,7 +78,10 @@ fn a_clear_world_is_flown_from_start_to_goal_and_scored() {
     assert!(t > 1.0 && t < 15.0, "{t}");
     let path = num(&s, "path_length_m");
     assert!(path > 4.5 && path < 6.0, "{path}");
-    assert!(s.get("planning_ms").is_some(), "the key is there (null until planning reports)");
+    assert!(
+        s.get("planning_ms").is_some(),
+        "the key is there (null until planning reports)"
+    );
     // The simulator started the vehicle on the floor below start and says where.
     let r = &s["simulator_report"];
     assert_eq!(r["spawn_world_m"], serde_json::json!([1.5, 2.0, 0.0]));
@@ -86,10 +89,16 @@ fn a_clear_world_is_flown_from_start_to_goal_and_scored() {
     let left = r["left_start_at_s"].as_f64().unwrap();
     let stopped = r["stopped_at_goal_s"].as_f64().unwrap();
     assert!((stopped - left - t).abs() < 1e-9);
-    assert!(err.contains("world") && err.contains("0 collision(s)"), "{err}");
+    assert!(
+        err.contains("world") && err.contains("0 collision(s)"),
+        "{err}"
+    );
 
     // Bit for bit again.
-    let (_, again, err) = sitl("world-pillars-again", &["--world", w, "--vehicle", "crazyflie"]);
+    let (_, again, err) = sitl(
+        "world-pillars-again",
+        &["--world", w, "--vehicle", "crazyflie"],
+    );
     assert_eq!(again["truth_hash"], s["truth_hash"], "{err}");
     assert_eq!(again["time_to_goal_s"], s["time_to_goal_s"]);
 }
@@ -113,9 +122,21 @@ fn broken_or_unflyable_world_files_are_refused_naming_the_file_and_the_field() {
     )
     .unwrap();
     let cases: [(&Path, &str, &str); 3] = [
-        (&broken, "x500", "broken.json: blocks[0].extents: xmin 5 > xmax 4"),
-        (&tight, "x500", "tight.json: start: the vehicle's body (radius 0.37 m)"),
-        (Path::new("/nonexistent/w.json"), "x500", "/nonexistent/w.json: "),
+        (
+            &broken,
+            "x500",
+            "broken.json: blocks[0].extents: xmin 5 > xmax 4",
+        ),
+        (
+            &tight,
+            "x500",
+            "tight.json: start: the vehicle's body (radius 0.37 m)",
+        ),
+        (
+            Path::new("/nonexistent/w.json"),
+            "x500",
+            "/nonexistent/w.json: ",
+        ),
     ];
     for (file, vehicle, message) in cases {
         let f = file.to_str().unwrap();
@@ -170,7 +191,12 @@ fn impossible_json_loads_and_its_flight_never_lands() {
     }
     let (code, s, err) = sitl(
         "world-impossible",
-        &["--world", shared.to_str().unwrap(), "--vehicle", "crazyflie"],
+        &[
+            "--world",
+            shared.to_str().unwrap(),
+            "--vehicle",
+            "crazyflie",
+        ],
     );
     match s["outcome"].as_str() {
         Some("crashed") => {
@@ -181,7 +207,10 @@ fn impossible_json_loads_and_its_flight_never_lands() {
                 s["collision"]["block"]["extents"],
                 serde_json::json!([0.0, 2.0, 2.4, 2.6, 0.0, 1.0])
             );
-            assert!(s["message"].as_str().unwrap().contains("collision with blocks[0]"));
+            assert!(s["message"]
+                .as_str()
+                .unwrap()
+                .contains("collision with blocks[0]"));
             assert_eq!(s["collisions"], 1);
             assert_eq!(s["min_clearance_m"], 0.0);
             assert!(s["time_to_goal_s"].is_null());
@@ -200,14 +229,21 @@ fn impossible_json_loads_and_its_flight_never_lands() {
 fn a_mission_the_vehicle_rejects_is_reported_with_its_reason() {
     bin_dir();
     let dir = scratch("world-rejected");
-    let mut text = String::from("QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t47.397742\t8.545594\t488\t1\n");
+    let mut text =
+        String::from("QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t47.397742\t8.545594\t488\t1\n");
     for i in 1..=2001 {
-        text.push_str(&format!("{i}\t0\t3\t16\t0\t0\t0\t0\t47.3978\t8.5456\t5\t1\n"));
+        text.push_str(&format!(
+            "{i}\t0\t3\t16\t0\t0\t0\t0\t47.3978\t8.5456\t5\t1\n"
+        ));
     }
     let file = dir.join("big.waypoints");
     std::fs::write(&file, text).unwrap();
     let (code, s, err) = sitl("world-rejected-run", &["--mission", file.to_str().unwrap()]);
-    assert_eq!((code, s["outcome"].as_str()), (5, Some("mission_rejected")), "{err}");
+    assert_eq!(
+        (code, s["outcome"].as_str()),
+        (5, Some("mission_rejected")),
+        "{err}"
+    );
     let m = s["message"].as_str().unwrap();
     assert!(
         m.starts_with("the vehicle rejected the mission: MAV_MISSION_NO_SPACE")
