@@ -27,6 +27,29 @@ pub struct MissionOutcome {
     pub texts: Vec<String>,
 }
 
+/// The vehicle answered an upload with a MISSION_ACK other than ACCEPTED (the error
+/// [`fly`] returns then; `sitl` reports it as the outcome `mission_rejected`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MissionRejected {
+    pub kind: MissionType,
+    /// The MAV_MISSION_RESULT, e.g. `MAV_MISSION_INVALID_SEQUENCE`.
+    pub result: String,
+    /// The vehicle's STATUSTEXT about it (empty if it sent none).
+    pub reason: String,
+}
+
+impl std::fmt::Display for MissionRejected {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "the vehicle rejected the {}: {}", self.kind, self.result)?;
+        if !self.reason.is_empty() {
+            write!(f, " ({})", self.reason)?;
+        }
+        Ok(())
+    }
+}
+
+impl std::error::Error for MissionRejected {}
+
 const GCS_SYS: u8 = 255;
 const GCS_COMP: u8 = 190;
 
@@ -56,6 +79,8 @@ struct Gcs {
     buf: Vec<u8>,
     rx: Vec<u8>,
     texts: Vec<String>,
+    /// The id of a STATUSTEXT whose chunks are still arriving (MAVLink 2 `id`/`chunk_seq`).
+    text_open: Option<u16>,
     time_boot_ms: Option<u32>,
     /// Messages decoded from a datagram but not yet returned (a datagram may hold several).
     pending: std::collections::VecDeque<MavMessage>,
@@ -86,8 +111,21 @@ impl Gcs {
                 match &m {
                     MavMessage::STATUSTEXT(t) => {
                         let text = t.text.to_str().unwrap_or("").trim_end_matches('\0');
-                        eprintln!("sitl: vehicle says: {text}");
-                        self.texts.push(text.to_string());
+                        // A long text comes in 50-character chunks of one id: joined.
+                        match self.texts.last_mut() {
+                            Some(last)
+                                if t.id != 0 && self.text_open == Some(t.id) && t.chunk_seq > 0 =>
+                            {
+                                last.push_str(text)
+                            }
+                            _ => self.texts.push(text.to_string()),
+                        }
+                        if text.len() < 50 || t.id == 0 {
+                            self.text_open = None;
+                            eprintln!("sitl: vehicle says: {}", self.texts.last().expect("pushed"));
+                        } else {
+                            self.text_open = Some(t.id);
+                        }
                     }
                     MavMessage::GLOBAL_POSITION_INT(g) => self.time_boot_ms = Some(g.time_boot_ms),
                     MavMessage::ATTITUDE(a) => self.time_boot_ms = Some(a.time_boot_ms),
@@ -183,8 +221,25 @@ impl Gcs {
                         if a.mavtype == MavMissionResult::MAV_MISSION_ACCEPTED {
                             return Ok(());
                         }
-                        let why = self.texts.last().cloned().unwrap_or_default();
-                        bail!("the vehicle rejected the {kind}: {:?} ({why})", a.mavtype);
+                        // The vehicle's STATUSTEXT with the reason comes just before or
+                        // just after its MISSION_ACK.
+                        let mut reason = self.texts.last().cloned();
+                        let until = Instant::now() + Duration::from_millis(300);
+                        while Instant::now() < until {
+                            let left = until.saturating_duration_since(Instant::now());
+                            if let Some(MavMessage::STATUSTEXT(_)) = self.recv(left).await? {
+                                reason = self.texts.last().cloned();
+                                if self.text_open.is_none() {
+                                    break;
+                                }
+                            }
+                        }
+                        return Err(MissionRejected {
+                            kind,
+                            result: format!("{:?}", a.mavtype),
+                            reason: reason.unwrap_or_default(),
+                        }
+                        .into());
                     }
                     _ => {}
                 }
@@ -203,6 +258,7 @@ pub async fn fly(socket: UdpSocket, plan: Plan, limit: Duration) -> Result<Missi
         buf: Vec::with_capacity(300),
         rx: vec![0u8; 65_536],
         texts: Vec::new(),
+        text_open: None,
         time_boot_ms: None,
         pending: std::collections::VecDeque::new(),
     };
@@ -229,12 +285,6 @@ pub async fn fly(socket: UdpSocket, plan: Plan, limit: Duration) -> Result<Missi
     if r != MavResult::MAV_RESULT_ACCEPTED {
         eprintln!("sitl: the vehicle refused a faster SYS_STATUS ({r:?}); arming may start late");
     }
-    for kind in [MissionType::Mission, MissionType::Fence, MissionType::Rally] {
-        if plan.count(kind) > 0 || kind == MissionType::Mission {
-            g.upload(&plan, kind).await?;
-            eprintln!("sitl: uploaded {} {kind} items", plan.count(kind));
-        }
-    }
     // Ready to arm: PREARM_CHECK healthy in SYS_STATUS.
     loop {
         if Instant::now() > deadline {
@@ -246,6 +296,15 @@ pub async fn fly(socket: UdpSocket, plan: Plan, limit: Duration) -> Result<Missi
             {
                 break;
             }
+        }
+    }
+    // Uploaded once the vehicle is ready to arm: it then knows where it is, so it checks the
+    // mission's legs against the obstacles it knows (the fence first, whose exclusion zones
+    // are among them).
+    for kind in [MissionType::Fence, MissionType::Rally, MissionType::Mission] {
+        if plan.count(kind) > 0 || kind == MissionType::Mission {
+            g.upload(&plan, kind).await?;
+            eprintln!("sitl: uploaded {} {kind} items", plan.count(kind));
         }
     }
     let r = g

@@ -163,6 +163,13 @@ impl Commander {
     pub fn set_fence(&mut self, items: Vec<missions::item::FenceItem>) {
         self.fence_items = items;
         self.fence = None;
+        // Placed now when the frame is known, so that a mission uploaded next is checked
+        // against the new zones.
+        if let Some(local) = self.local {
+            self.fence = Some(failsafe::Fence::new(&self.fence_items, &local));
+            self.route
+                .set_zones(exclusion_zones(&self.fence_items, &local));
+        }
     }
 
     /// Wall-clock time since any ground station was heard (`None`: never), for the link-loss

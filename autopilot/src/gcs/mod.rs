@@ -30,7 +30,7 @@ use link::hil::GpsFix;
 use link::mavlink::{MavlinkVersion, MessageData};
 use link::MavMessage;
 use missions::error::{ItemError, ItemErrorKind};
-use missions::item::{MissionType, Plan, PlanList};
+use missions::item::{MissionItem, MissionType, Plan, PlanList};
 use nalgebra::Vector3;
 
 use crate::commander::FORCE_MAGIC;
@@ -122,7 +122,21 @@ pub fn check_plan(v: &VehicleView<'_>, list: &PlanList) -> Result<(), ItemError>
     let start = match v.nav {
         Some(n) if in_air => n.pos_ned_m,
         _ => {
-            let alt = v.params.params().nav.takeoff_alt_m;
+            // Above home at the take-off height: the mission's own take-off item's (its
+            // climb is from the ground) or, without one first, MIS_TAKEOFF_ALT (as flown).
+            let first_takeoff = items
+                .iter()
+                .find(|i| i.is_navigation())
+                .and_then(|i| match i {
+                    MissionItem::NavTakeoff {
+                        alt_m, alt_frame, ..
+                    } => Some(match alt_frame {
+                        missions::item::AltFrame::Amsl => alt_m - home.geo.alt_amsl_m,
+                        _ => *alt_m,
+                    }),
+                    _ => None,
+                });
+            let alt = first_takeoff.unwrap_or(v.params.params().nav.takeoff_alt_m);
             Vector3::new(home.ned.x, home.ned.y, home.ned.z - alt)
         }
     };

@@ -226,7 +226,7 @@ pub fn mission_polyline(
                 let xy = item
                     .position()
                     .map_or(last, |p| mission_ned(local, home, &p));
-                Vector3::new(xy.x, xy.y, (home.ned.z - alt).min(last.z))
+                Vector3::new(xy.x, xy.y, home.ned.z - alt)
             }
             MissionItem::NavLand {
                 lat_lon: Some(_), ..
