@@ -19,7 +19,7 @@ use simulator::{SimConfig, Simulation, Wind};
 #[derive(Debug, Parser)]
 #[command(
     version,
-    after_help = "Examples:\n  simulator --vehicle qball-x4 --speed max\n  simulator --wind 5:270:1 --home 47.397742,8.545594,488\n  simulator --vehicle ./my-quad.toml --port 0 --report sim.json\n  simulator --vehicle crazyflie --world ../shared/worlds/maze.json --exit-on-crash"
+    after_help = "Examples:\n  simulator --vehicle qball-x4 --speed max\n  simulator --wind 5:270:1 --home 47.397742,8.545594,488\n  simulator --vehicle ./my-quad.toml --port 0 --report sim.json"
 )]
 struct Args {
     /// Stock vehicle (x500, qball-x4, crazyflie) or a vehicle file (.toml or .json).
