@@ -281,3 +281,98 @@ fn a_reposition_and_a_return_in_a_world_go_around_the_blocks() {
     assert!(drawn >= routes, "{drawn} route updates for {routes} routes");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// An x500 mission in open space with a fence exclusion circle across its straight leg: the
+/// leg is planned around it, and the vehicle never enters it (nor comes within its body).
+#[test]
+fn a_mission_leg_across_a_fence_exclusion_zone_goes_around_it() {
+    use missions::item::{FenceItem, FenceZone, LatLon};
+    let doc = VehicleDoc::load("x500").unwrap();
+    let config = SimConfig::default();
+    let frame = LocalFrame::new(config.home);
+    let mut sim = Simulation::from_vehicle(&doc, config.clone()).unwrap();
+    let mut ap = Autopilot::new(
+        &doc,
+        None,
+        Some(StateSourceKind::Eskf),
+        Some(config.home),
+        None,
+    )
+    .unwrap();
+    let at = |n: f64, e: f64, up: f64| {
+        let g = frame.to_geodetic(&Vector3::new(n, e, 0.0));
+        MissionPosition::relative_home(g.lat_deg, g.lon_deg, up)
+    };
+    let (centre, radius) = (Vector3::new(20.0, 1.0, 0.0), 6.0);
+    let c = frame.to_geodetic(&centre);
+    let plan = Plan {
+        mission: vec![
+            MissionItem::NavTakeoff {
+                lat_lon: None,
+                alt_m: 5.0,
+                alt_frame: AltFrame::RelativeHome,
+                yaw_deg: None,
+            },
+            MissionItem::NavWaypoint {
+                position: at(40.0, 0.0, 5.0),
+                hold_s: 0.0,
+                acceptance_radius_m: None,
+                pass_radius_m: 0.0,
+                yaw_deg: None,
+            },
+            MissionItem::NavLand {
+                lat_lon: None,
+                alt_m: 0.0,
+                alt_frame: AltFrame::RelativeHome,
+                abort_alt_m: None,
+                yaw_deg: None,
+            },
+        ],
+        fence: vec![FenceItem::Circle {
+            zone: FenceZone::Exclusion,
+            center: LatLon {
+                lat_deg: c.lat_deg,
+                lon_deg: c.lon_deg,
+            },
+            radius_m: radius,
+        }],
+        ..Plan::default()
+    };
+    ap.install_plan(MissionType::Fence, &plan);
+    ap.install_plan(MissionType::Mission, &plan);
+    let mut obs = FlightObserver::new(&ap, FlightLogger::disabled());
+    let (mut started, mut closest, mut far_north) = (false, f64::INFINITY, 0.0f64);
+    while sim.time_s() < 120.0 {
+        let f = sim.frame().clone();
+        let input = StepInput {
+            sensors: &f.sensors,
+            gps: f.gps.as_ref(),
+            truth: Some(&f.truth),
+        };
+        let out = ap.step(&input);
+        obs.after_step(&mut ap, &input, &out);
+        if !started && ap.prearm_failure_now().is_none() && sim.time_s() > 1.0 {
+            ap.command(VehicleCommand::Arm { force: false });
+            ap.command(VehicleCommand::SetMode(FlightMode::Mission));
+            started = true;
+        }
+        let p = frame.to_ned(&f.truth.position);
+        closest = closest.min((p - centre).xy().norm() - radius);
+        far_north = far_north.max(p.x);
+        if ap.status() == FlightStatus::Landed || sim.crashed() {
+            break;
+        }
+        sim.advance(&out.command.motors);
+    }
+    assert_eq!(ap.status(), FlightStatus::Landed);
+    assert!(
+        far_north > 39.0,
+        "reached the waypoint 40 m north ({far_north:.1})"
+    );
+    assert_eq!(obs.routes.len(), 1, "the leg was planned");
+    let body = doc.airframe.collision_radius_m();
+    assert!(
+        closest > body,
+        "closest approach to the zone {closest:.2} m (body {body} m)"
+    );
+}

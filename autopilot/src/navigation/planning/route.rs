@@ -21,6 +21,7 @@ use std::borrow::Cow;
 
 use link::geo::LocalFrame;
 use link::param::{choice, flag, real, ParamSpec};
+use missions::fence::Geofence;
 use missions::item::{FenceItem, FenceZone, LatLon};
 use missions::world::{Aabb, World};
 use nalgebra::{Vector2, Vector3};
@@ -213,7 +214,8 @@ fn placed(world: &World, origin_ned_m: Vector3<f64>) -> KnownMap {
     map
 }
 
-/// The fence's exclusion zones as prisms of every height, local north-east.
+/// The fence's exclusion zones as prisms of every height, local north-east (a list the upload
+/// validated; one that does not group is taken as having none).
 pub fn exclusion_zones(items: &[FenceItem], local: &LocalFrame) -> Vec<Prism> {
     let ne = |ll: &LatLon| {
         let p = local.to_ned(&link::geo::Geodetic {
@@ -223,53 +225,28 @@ pub fn exclusion_zones(items: &[FenceItem], local: &LocalFrame) -> Vec<Prism> {
         });
         Vector2::new(p.x, p.y)
     };
-    let mut out = Vec::new();
-    let mut i = 0;
-    while i < items.len() {
-        match &items[i] {
-            FenceItem::PolygonVertex {
-                zone: FenceZone::Exclusion,
-                vertex_count,
-                ..
-            } => {
-                let n = usize::from(*vertex_count).max(1);
-                let verts: Vec<Vector2<f64>> = items[i..(i + n).min(items.len())]
-                    .iter()
-                    .filter_map(|it| match it {
-                        FenceItem::PolygonVertex { position, .. } => Some(ne(position)),
-                        _ => None,
-                    })
-                    .collect();
-                if verts.len() >= 3 {
-                    out.push(Prism {
-                        footprint: Footprint::Polygon(verts),
-                        top_down_m: f64::NEG_INFINITY,
-                        bottom_down_m: f64::INFINITY,
-                    });
-                }
-                i += n;
-            }
-            FenceItem::Circle {
-                zone: FenceZone::Exclusion,
-                center,
-                radius_m,
-            } => {
-                if radius_m.is_finite() && *radius_m > 0.0 {
-                    out.push(Prism {
-                        footprint: Footprint::Circle {
-                            center_ne_m: ne(center),
-                            radius_m: *radius_m,
-                        },
-                        top_down_m: f64::NEG_INFINITY,
-                        bottom_down_m: f64::INFINITY,
-                    });
-                }
-                i += 1;
-            }
-            _ => i += 1,
-        }
-    }
-    out
+    let fence = Geofence::from_items(items).unwrap_or_default();
+    let every_height = |footprint| Prism {
+        footprint,
+        top_down_m: f64::NEG_INFINITY,
+        bottom_down_m: f64::INFINITY,
+    };
+    let polygons = fence
+        .polygons
+        .iter()
+        .filter(|p| p.zone == FenceZone::Exclusion && p.vertices.len() >= 3)
+        .map(|p| every_height(Footprint::Polygon(p.vertices.iter().map(ne).collect())));
+    let circles = fence
+        .circles
+        .iter()
+        .filter(|c| c.zone == FenceZone::Exclusion && c.radius_m.is_finite() && c.radius_m > 0.0)
+        .map(|c| {
+            every_height(Footprint::Circle {
+                center_ne_m: ne(&c.center),
+                radius_m: c.radius_m,
+            })
+        });
+    polygons.chain(circles).collect()
 }
 
 impl RoutePlanner {
