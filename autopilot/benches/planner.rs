@@ -28,7 +28,7 @@ const RESOLUTIONS_M: [f64; 2] = [0.25, 0.1];
 
 fn world(name: &str) -> World {
     let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared/worlds")
+        .join("../missions/worlds/course")
         .join(format!("{name}.json"));
     World::load(&p).unwrap_or_else(|e| panic!("{e}"))
 }

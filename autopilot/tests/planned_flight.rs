@@ -33,7 +33,7 @@ struct Flown {
 }
 
 fn worlds_dir() -> std::path::PathBuf {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/worlds")
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../missions/worlds/course")
 }
 
 /// Flies takeoff -> goal -> land in `world` with `vehicle`, extra waypoints (world NED) first.

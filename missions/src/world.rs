@@ -665,7 +665,7 @@ mod tests {
     use std::path::PathBuf;
 
     fn shared_worlds() -> Vec<PathBuf> {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/worlds");
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/course");
         let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
             .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
             .map(|e| e.unwrap().path())
@@ -677,7 +677,7 @@ mod tests {
 
     fn shared(name: &str) -> World {
         let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../shared/worlds")
+            .join("worlds/course")
             .join(name);
         World::load(&p).unwrap()
     }

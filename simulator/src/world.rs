@@ -649,7 +649,7 @@ mod tests {
 
     fn world(name: &str) -> World {
         let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../shared/worlds")
+            .join("../missions/worlds/course")
             .join(name);
         World::load(&p).unwrap()
     }

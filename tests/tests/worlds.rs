@@ -178,17 +178,12 @@ fn broken_or_unflyable_world_files_are_refused_naming_the_file_and_the_field() {
 }
 
 /// `impossible.json` has the non-JSON `Infinity` the course's files use and a wall across the
-/// whole hall between start and goal. It loads; the flight ends either in a collision with
-/// that wall (a vehicle flying the straight line, before the autopilot plans) or in the
-/// vehicle refusing the mission because no path exists (once it does): never landed.
+/// whole hall between start and goal. It loads, and the vehicle refuses the mission because
+/// no path exists: never flown.
 #[test]
 fn impossible_json_loads_and_its_flight_never_lands() {
     bin_dir();
-    let shared = repo().join("../shared/worlds/impossible.json");
-    if !shared.exists() {
-        eprintln!("skipped: {} is not here", shared.display());
-        return;
-    }
+    let shared = repo().join("missions/worlds/course/impossible.json");
     let (code, s, err) = sitl(
         "world-impossible",
         &[
@@ -198,29 +193,16 @@ fn impossible_json_loads_and_its_flight_never_lands() {
             "crazyflie",
         ],
     );
-    match s["outcome"].as_str() {
-        Some("crashed") => {
-            assert_eq!(code, 2, "{err}");
-            assert_eq!(s["collision"]["obstacle"], "blocks[0]", "{s}");
-            assert_eq!(s["collision"]["block"]["index"], 0);
-            assert_eq!(
-                s["collision"]["block"]["extents"],
-                serde_json::json!([0.0, 2.0, 2.4, 2.6, 0.0, 1.0])
-            );
-            assert!(s["message"]
-                .as_str()
-                .unwrap()
-                .contains("collision with blocks[0]"));
-            assert_eq!(s["collisions"], 1);
-            assert_eq!(s["min_clearance_m"], 0.0);
-            assert!(s["time_to_goal_s"].is_null());
-        }
-        Some("mission_rejected") => {
-            assert_eq!(code, 5, "{err}");
-            assert!(s["message"].as_str().unwrap().contains("rejected"), "{s}");
-        }
-        other => panic!("outcome {other:?}: {err}"),
-    }
+    // The autopilot finds no way to the goal and refuses the mission at upload, naming the
+    // item; nothing is flown.
+    assert_eq!(s["outcome"], "mission_rejected", "{s}\n{err}");
+    assert_eq!(code, 5, "{err}");
+    let message = s["message"].as_str().unwrap();
+    assert!(
+        message.contains("mission item 1") && message.contains("no way around the obstacles"),
+        "{message}"
+    );
+    assert_eq!(s["collisions"], 0, "{s}");
 }
 
 /// The vehicle NACKs an upload (here: more items than it holds); the launcher says so, with the

@@ -12,7 +12,7 @@ const COURSE: [&str; 4] = ["maze.json", "over_under.json", "window.json", "fores
 
 fn world(name: &str) -> World {
     let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared/worlds")
+        .join("../missions/worlds/course")
         .join(name);
     World::load(&p).unwrap_or_else(|e| panic!("{e}"))
 }
