@@ -617,6 +617,28 @@ fn shell(ctx: &Ctx, name: &str, cmd: &str, section: &str) -> Result<Vec<Job>, St
         }
         return Ok(vec![job(name, true, move |c, p| review(c, p, &cmd))]);
     }
+    // `autopilot params`: the parameter table, every row a parameter with a value.
+    if prog == "autopilot" && args.first().map(String::as_str) == Some("params") {
+        return Ok(vec![job(name, false, move |c, p| {
+            let out = sh(c, p, &p.work, &cmd, Duration::from_secs(30), &[]);
+            if out.code != Some(0) {
+                return Err(format!("exit code {:?}\n{}", out.code, out.show()));
+            }
+            let rows: Vec<&str> = out.stdout.lines().collect();
+            let named = |n: &str| rows.iter().any(|r| r.split_whitespace().next() == Some(n));
+            for n in [
+                "MPC_XY_CRUISE",
+                "MPC_Z_VEL_MAX_UP",
+                "EKF2_GPS_P_GATE",
+                "PLN_RES",
+            ] {
+                if !named(n) {
+                    return Err(format!("{n} is not listed\n{}", out.show()));
+                }
+            }
+            Ok(format!("{} parameters listed", rows.len()))
+        })]);
+    }
     if args.is_empty() {
         return Ok(match (prog.as_str(), first.starts_with("target/")) {
             // Start `target/release/sitl`: the server the ground-station recipes run against.
