@@ -21,6 +21,7 @@
 use link::geo::LocalFrame;
 use link::hil::{BaroSample, GpsFix, SensorFrame, TruthState};
 use nalgebra::{UnitQuaternion, Vector3};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
@@ -105,7 +106,7 @@ const SIGMA_SIG: i32 = 3;
 const LATLON_DP: i32 = 9;
 
 /// A 3-vector `{x, y, z}`; the frame and unit are in the field that holds it.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 pub struct Vec3 {
     pub x: f64,
     pub y: f64,
@@ -249,6 +250,15 @@ macro_rules! log_schema {
             const PROTOBUF: bool = true;
             fn json_schema() -> Value {
                 $schema
+            }
+        }
+    };
+    // JSON, the schema derived from the type (its doc comments are the descriptions).
+    (derived $ty:ty, $name:literal) => {
+        impl LogSchema for $ty {
+            const SCHEMA_NAME: &'static str = $name;
+            fn json_schema() -> Value {
+                schema::derived::<$ty>($name)
             }
         }
     };
@@ -1240,10 +1250,11 @@ log_schema!(
 // Vehicle, mission, navigation
 
 /// Flight mode and arming (`/vehicle/status`): logged on every change (and may be repeated).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct VehicleStatusRecord {
     /// Flight mode name, e.g. `"takeoff"`, `"mission"`, `"rtl"`, `"land"`.
     pub mode: String,
+    /// Motors armed.
     pub armed: bool,
     /// Commander state, e.g. `"waiting"`, `"flying"`, `"landed"`.
     pub flight_status: String,
@@ -1252,64 +1263,29 @@ pub struct VehicleStatusRecord {
     pub state_source: Option<String>,
 }
 
-log_schema!(
-    VehicleStatusRecord,
-    "autopilot.VehicleStatus",
-    schema::object(
-        "autopilot.VehicleStatus",
-        "flight mode and arming state",
-        vec![
-            ("mode", schema::string("flight mode")),
-            ("armed", schema::boolean("motors armed")),
-            ("flight_status", schema::string("commander state")),
-            (
-                "state_source",
-                schema::string("source of the control state")
-            ),
-        ],
-        &["mode", "armed", "flight_status"],
-    )
-);
+log_schema!(derived VehicleStatusRecord, "autopilot.VehicleStatus");
 
 /// Where the mission is (`/mission/progress`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct MissionProgressRecord {
     /// Index of the current item.
     pub current_seq: u32,
+    /// Items in the mission.
     pub total_items: u32,
     /// Kind of the current item, e.g. `"waypoint"`.
     pub item: String,
+    /// Target of the current item, NED, m.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub target_ned_m: Option<Vec3>,
+    /// Distance to the target, m.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub distance_to_target_m: Option<f64>,
 }
 
-log_schema!(
-    MissionProgressRecord,
-    "autopilot.MissionProgress",
-    schema::object(
-        "autopilot.MissionProgress",
-        "current mission item and distance to its target",
-        vec![
-            ("current_seq", schema::unsigned("index of the current item")),
-            ("total_items", schema::unsigned("items in the mission")),
-            ("item", schema::string("kind of the current item")),
-            (
-                "target_ned_m",
-                Vec3::schema("target of the current item, NED, m")
-            ),
-            (
-                "distance_to_target_m",
-                schema::number("distance to the target, m")
-            ),
-        ],
-        &["current_seq", "total_items", "item"],
-    )
-);
+log_schema!(derived MissionProgressRecord, "autopilot.MissionProgress");
 
 /// What happened to a mission item.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum MissionEventKind {
     /// A mission was uploaded or replaced.
@@ -1318,58 +1294,36 @@ pub enum MissionEventKind {
     Started,
     /// Its target was reached (acceptance radius, hold time done).
     Reached,
+    /// The item was passed over without being reached.
     Skipped,
     /// The last item finished.
     Completed,
+    /// The mission was stopped before its end.
     Aborted,
-    /// Any kind this build does not know (read side only).
+    /// Any kind this build does not know (read side only: never written, not in the schema).
     #[serde(other)]
+    #[schemars(skip)]
     Other,
 }
 
-impl MissionEventKind {
-    pub const NAMES: [&'static str; 6] = [
-        "loaded",
-        "started",
-        "reached",
-        "skipped",
-        "completed",
-        "aborted",
-    ];
-}
-
-/// One mission item event (`/mission/events`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// One mission item event (`/mission/events`): an item started, was reached, skipped, ...
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct MissionEventRecord {
+    /// Item index.
     pub seq: u32,
+    /// What happened.
     pub event: MissionEventKind,
     /// Kind of the item, e.g. `"waypoint"`, `"takeoff"`, `"land"`.
     pub item: String,
+    /// Target of the item, NED, m.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub target_ned_m: Option<Vec3>,
+    /// Free text.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub detail: Option<String>,
 }
 
-log_schema!(
-    MissionEventRecord,
-    "autopilot.MissionEvent",
-    schema::object(
-        "autopilot.MissionEvent",
-        "a mission item started, was reached, skipped, ...",
-        vec![
-            ("seq", schema::unsigned("item index")),
-            (
-                "event",
-                schema::string_enum("what happened", &MissionEventKind::NAMES)
-            ),
-            ("item", schema::string("kind of the item")),
-            ("target_ned_m", Vec3::schema("target of the item, NED, m")),
-            ("detail", schema::string("free text")),
-        ],
-        &["seq", "event", "item"],
-    )
-);
+log_schema!(derived MissionEventRecord, "autopilot.MissionEvent");
 
 /// Deviation from the current mission leg (`/navigation/cross_track`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -1501,7 +1455,7 @@ log_schema!(
 );
 
 /// A failsafe triggered or cleared (`/vehicle/failsafe`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct FailsafeRecord {
     /// What tripped, e.g. `"gps_lost"`, `"gcs_lost"`, `"geofence"`, `"estimator_invalid"`.
     pub kind: String,
@@ -1509,124 +1463,72 @@ pub struct FailsafeRecord {
     pub action: String,
     /// Triggered (true) or cleared (false).
     pub active: bool,
+    /// Free text (may be empty).
     #[serde(default)]
     pub detail: String,
 }
 
-log_schema!(
-    FailsafeRecord,
-    "autopilot.Failsafe",
-    schema::object(
-        "autopilot.Failsafe",
-        "a failsafe triggered or cleared",
-        vec![
-            ("kind", schema::string("what tripped")),
-            ("action", schema::string("what the vehicle does")),
-            (
-                "active",
-                schema::boolean("triggered (true) or cleared (false)")
-            ),
-            ("detail", schema::string("free text")),
-        ],
-        &["kind", "action", "active", "detail"],
-    )
-);
+log_schema!(derived FailsafeRecord, "autopilot.Failsafe");
 
 /// A ground-station command and the autopilot's answer (`/gcs/commands`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct GcsCommandRecord {
     /// Command name, e.g. `"MAV_CMD_NAV_TAKEOFF"`, `"SET_MODE"`, `"MISSION_UPLOAD"`.
     pub command: String,
     /// MAVLink command id, when it is a COMMAND_LONG/INT.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub command_id: Option<u32>,
+    /// Command parameters (left out when there are none).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub params: Vec<f64>,
+    /// Sender's MAVLink system id.
     pub source_system: u8,
+    /// Sender's MAVLink component id.
     pub source_component: u8,
     /// The answer, e.g. `"ACCEPTED"`, `"DENIED"`, `"UNSUPPORTED"`.
     pub result: String,
     /// The ground-station link it came in on, e.g. `"udp:14550"`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub link: Option<String>,
+    /// Free text.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub detail: Option<String>,
 }
 
-log_schema!(
-    GcsCommandRecord,
-    "autopilot.GcsCommand",
-    schema::object(
-        "autopilot.GcsCommand",
-        "a ground-station command and its result",
-        vec![
-            ("command", schema::string("command name")),
-            ("command_id", schema::unsigned("MAVLink command id")),
-            (
-                "params",
-                schema::array(schema::number("param"), "command parameters")
-            ),
-            (
-                "source_system",
-                schema::unsigned("sender's MAVLink system id")
-            ),
-            (
-                "source_component",
-                schema::unsigned("sender's MAVLink component id")
-            ),
-            ("result", schema::string("the answer (MAV_RESULT name)")),
-            ("link", schema::string("ground-station link it came in on")),
-            ("detail", schema::string("free text")),
-        ],
-        &["command", "source_system", "source_component", "result"],
-    )
-);
+log_schema!(derived GcsCommandRecord, "autopilot.GcsCommand");
 
 /// Why a parameter is logged.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum ParameterReason {
     /// Its value at start.
     Initial,
     /// Changed during the flight.
     Changed,
+    /// Any reason this build does not know (read side only: never written, not in the schema).
     #[serde(other)]
+    #[schemars(skip)]
     Other,
 }
 
 /// One parameter value (`/parameters`): all at start, then each change.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct ParameterRecord {
     /// MAVLink parameter name.
     pub name: String,
+    /// Value.
     pub value: f64,
+    /// Value before the change.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub previous: Option<f64>,
+    /// Why it is logged.
     pub reason: ParameterReason,
     /// Who changed it, e.g. `"gcs 255/190"`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub source: Option<String>,
 }
 
-log_schema!(
-    ParameterRecord,
-    "autopilot.Parameter",
-    schema::object(
-        "autopilot.Parameter",
-        "a parameter value at start or on change",
-        vec![
-            ("name", schema::string("MAVLink parameter name")),
-            ("value", schema::number("value")),
-            ("previous", schema::number("value before the change")),
-            (
-                "reason",
-                schema::string_enum("why it is logged", &["initial", "changed"])
-            ),
-            ("source", schema::string("who changed it")),
-        ],
-        &["name", "value", "reason"],
-    )
-);
+log_schema!(derived ParameterRecord, "autopilot.Parameter");
 
 /// The simulator's ground truth (`/truth/state`): scoring and review only.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -1,8 +1,11 @@
-//! JSON Schema for the log's messages: the [`LogSchema`] trait every record implements, small
-//! builders for the schemas (written by hand, draft 2020-12 subset), the per-process cache of each
-//! record's MCAP schema ([`prepared_schema`]: the JSON text or the protobuf descriptor set, which
-//! the recorder and [`super::topics::prepare_schemas`] share), and a checker that tests use to
-//! hold each record's serialized JSON to its schema.
+//! JSON Schema for the log's messages: the [`LogSchema`] trait every record implements, the
+//! schemas derived from the record types ([`derived`], `schemars`, for the JSON-only event
+//! records), small builders for the ones still written by hand (draft 2020-12 subset: the
+//! protobuf records, whose descriptors [`super::proto`] builds from them, and Foxglove's
+//! well-known schemas), the per-process cache of each record's MCAP schema ([`prepared_schema`]:
+//! the JSON text or the protobuf descriptor set, which the recorder and
+//! [`super::topics::prepare_schemas`] share), and checkers that tests use to hold each schema to
+//! the subset ([`check_dialect`]) and each record's serialized JSON to its schema.
 //!
 //! The subset is what Foxglove's and PlotJuggler's JSON-Schema readers understand: `object` with
 //! `properties` (no `$ref`, no type unions), `array` with `items`, `number`, `integer`, `string`,
@@ -12,6 +15,9 @@
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex, OnceLock};
 
+use schemars::generate::SchemaSettings;
+use schemars::transform::RecursiveTransform;
+use schemars::JsonSchema;
 use serde::Serialize;
 use serde_json::{json, Map, Value};
 
@@ -72,6 +78,81 @@ pub fn prepared_schema<M: LogSchema>() -> Result<Arc<PreparedSchema>, String> {
     Ok(prepared)
 }
 
+/// `T`'s schema from `#[derive(JsonSchema)]`, in the subset above, titled `title` (the MCAP
+/// schema name, as the hand-written ones are): subschemas inlined, no `$schema`, the schema of
+/// what serializes (a `#[serde(default)]` field is required, a `skip_serializing_if` one is
+/// not), an `Option` as its inner type (absent, never `null`), no `format` (in this subset a
+/// `format` would mean a protobuf `double`), and a unit-variant enumeration as a string `enum`.
+/// The doc comments are the descriptions.
+pub fn derived<T: JsonSchema>(title: &str) -> Value {
+    let generator = SchemaSettings::draft2020_12()
+        .for_serialize()
+        .with(|s| {
+            s.inline_subschemas = true;
+            s.meta_schema = None;
+        })
+        .with_transform(RecursiveTransform(narrow_to_subset))
+        .into_generator();
+    let mut schema = generator.into_root_schema_for::<T>().to_value();
+    if let Some(o) = schema.as_object_mut() {
+        o.insert("title".into(), json!(title));
+    }
+    schema
+}
+
+/// One schema object of [`derived`], without its subschemas (the [`RecursiveTransform`] visits
+/// those).
+fn narrow_to_subset(schema: &mut schemars::Schema) {
+    let Some(o) = schema.as_object_mut() else {
+        return;
+    };
+    o.remove("format");
+    // An annotation of `#[serde(default)]` fields; a reader has no use for it here.
+    o.remove("default");
+    // `Option<T>`: `"type": [T, "null"]` or `"anyOf": [T, {"type": "null"}]`.
+    if let Some(Value::Array(types)) = o.get_mut("type") {
+        types.retain(|t| t != "null");
+        if let [only] = types.as_slice() {
+            let only = only.clone();
+            o.insert("type".into(), only);
+        }
+    }
+    if let Some(Value::Array(alts)) = o.get("anyOf") {
+        let not_null: Vec<&Value> = alts
+            .iter()
+            .filter(|a| a.get("type").and_then(Value::as_str) != Some("null"))
+            .collect();
+        if let [Value::Object(inner)] = not_null.as_slice() {
+            let inner = inner.clone();
+            o.remove("anyOf");
+            for (k, v) in inner {
+                // The field's own metadata (its doc comment) wins over the type's.
+                o.entry(k).or_insert(v);
+            }
+        }
+    }
+    // Documented unit variants: `"oneOf": [{"type": "string", "const": "a", ...}, ...]`, the
+    // undocumented ones gathered in one `{"type": "string", "enum": [...]}` among them.
+    if let Some(Value::Array(alts)) = o.get("oneOf") {
+        let strings = |a: &Value| -> Option<Vec<Value>> {
+            if a.get("type").and_then(Value::as_str) != Some("string") {
+                return None;
+            }
+            match (a.get("const"), a.get("enum")) {
+                (Some(c), None) if c.is_string() => Some(vec![c.clone()]),
+                (None, Some(Value::Array(e))) if e.iter().all(Value::is_string) => Some(e.clone()),
+                _ => None,
+            }
+        };
+        let consts: Option<Vec<Vec<Value>>> = alts.iter().map(strings).collect();
+        if let Some(consts) = consts.map(|c| c.concat()) {
+            o.remove("oneOf");
+            o.insert("type".into(), json!("string"));
+            o.insert("enum".into(), Value::Array(consts));
+        }
+    }
+}
+
 pub(crate) fn number(description: &str) -> Value {
     json!({ "type": "number", "description": description })
 }
@@ -92,11 +173,6 @@ pub(crate) fn boolean(description: &str) -> Value {
 
 pub(crate) fn string(description: &str) -> Value {
     json!({ "type": "string", "description": description })
-}
-
-/// A string from a closed set.
-pub(crate) fn string_enum(description: &str, values: &[&str]) -> Value {
-    json!({ "type": "string", "enum": values, "description": description })
 }
 
 /// An integer enumeration as Foxglove writes it: `oneOf` of titled constants.
@@ -176,6 +252,106 @@ pub(crate) fn time(description: &str) -> Value {
         },
         "required": ["sec", "nsec"]
     })
+}
+
+/// The keywords of the subset above.
+const SUBSET_KEYWORDS: [&str; 14] = [
+    "type",
+    "title",
+    "description",
+    "properties",
+    "required",
+    "items",
+    "minItems",
+    "maxItems",
+    "minimum",
+    "maximum",
+    "enum",
+    "oneOf",
+    "const",
+    "format",
+];
+
+/// Holds a schema to the subset above: only its keywords; every schema has one `type` (a
+/// string, no union), or is an integer enumeration (`oneOf` of integer `const`s); objects have
+/// `properties` and `required` names only fields they describe; arrays have `items`; `enum`
+/// values have the schema's type; `format` is only `double` on a number. Returns the first
+/// departure as a path and a reason.
+pub fn check_dialect(schema: &Value) -> Result<(), String> {
+    dialect(schema, "")
+}
+
+fn dialect(schema: &Value, at: &str) -> Result<(), String> {
+    let fail = |why: String| Err(format!("{}: {why}", if at.is_empty() { "/" } else { at }));
+    let Some(o) = schema.as_object() else {
+        return fail(format!("schema {schema} is not an object"));
+    };
+    if let Some(k) = o.keys().find(|k| !SUBSET_KEYWORDS.contains(&k.as_str())) {
+        return fail(format!("keyword `{k}` is outside the subset"));
+    }
+    if let Some(one_of) = o.get("oneOf") {
+        let ok = one_of.as_array().is_some_and(|alts| {
+            !alts.is_empty()
+                && alts.iter().all(|a| {
+                    a.get("const").is_some_and(|c| c.is_i64() || c.is_u64())
+                        && a.as_object().is_some_and(|a| {
+                            a.keys()
+                                .all(|k| ["const", "title", "description"].contains(&k.as_str()))
+                        })
+                })
+        });
+        return if ok && !o.contains_key("type") {
+            Ok(())
+        } else {
+            fail("`oneOf` is only an integer enumeration of titled constants".into())
+        };
+    }
+    let Some(ty) = o.get("type").and_then(Value::as_str) else {
+        return fail(format!("no single type: {:?}", o.get("type")));
+    };
+    if let Some(f) = o.get("format") {
+        if !(ty == "number" && f == "double") {
+            return fail(format!("format {f} on {ty}"));
+        }
+    }
+    if let Some(values) = o.get("enum") {
+        let same_type = |v: &Value| match ty {
+            "string" => v.is_string(),
+            "integer" => v.is_i64() || v.is_u64(),
+            "number" => v.is_number(),
+            _ => false,
+        };
+        if !values
+            .as_array()
+            .is_some_and(|v| !v.is_empty() && v.iter().all(same_type))
+        {
+            return fail(format!("enum {values} is not a list of {ty} values"));
+        }
+    }
+    match ty {
+        "object" => {
+            let Some(props) = o.get("properties").and_then(Value::as_object) else {
+                return fail("object without `properties`".into());
+            };
+            let required = o.get("required").and_then(Value::as_array);
+            for r in required.into_iter().flatten() {
+                match r.as_str() {
+                    Some(name) if props.contains_key(name) => {}
+                    _ => return fail(format!("required {r} is not a property")),
+                }
+            }
+            for (k, sub) in props {
+                dialect(sub, &format!("{at}/{k}"))?;
+            }
+            Ok(())
+        }
+        "array" => match o.get("items") {
+            Some(items) => dialect(items, &format!("{at}/items")),
+            None => fail("array without `items`".into()),
+        },
+        "number" | "integer" | "string" | "boolean" => Ok(()),
+        _ => fail(format!("type `{ty}` is outside the subset")),
+    }
 }
 
 /// Checks `value` against `schema` (the subset above): types, required fields, no field the
@@ -288,5 +464,95 @@ mod tests {
         let level = integer_enum("L", "level", &[("A", 1), ("B", 2)]);
         assert!(check_against_schema(&json!(2), &level).is_ok());
         assert!(check_against_schema(&json!(3), &level).is_err());
+    }
+
+    #[test]
+    fn the_dialect_check_refuses_refs_unions_and_nulls() {
+        assert!(check_dialect(&vec3("", "a vector")).is_ok());
+        assert!(check_dialect(&integer_enum("L", "level", &[("A", 1)])).is_ok());
+        let refused = [
+            json!({"$ref": "#/$defs/Vec3"}),
+            json!({"type": ["number", "null"]}),
+            json!({"anyOf": [{"type": "number"}, {"type": "null"}]}),
+            json!({"type": "object", "properties": {}, "required": ["x"]}),
+            json!({"type": "array"}),
+            json!({"type": "integer", "format": "uint32"}),
+            json!({"type": "string", "enum": [1]}),
+            json!({"oneOf": [{"const": "a"}]}),
+        ];
+        for s in refused {
+            assert!(check_dialect(&s).is_err(), "{s}");
+        }
+    }
+
+    /// A derived schema is in the subset: an option is its inner type and not required, a
+    /// `#[serde(default)]` field is required (it is always written), nested structs are
+    /// inlined with their field's doc comment, documented unit variants are a string `enum`
+    /// without the read-side catch-all, and nothing carries a `format`.
+    #[test]
+    fn derived_schemas_are_in_the_subset() {
+        #[derive(Serialize, JsonSchema)]
+        #[serde(rename_all = "snake_case")]
+        enum Kind {
+            /// The first.
+            First,
+            Second,
+            /// Read side only.
+            #[schemars(skip)]
+            #[allow(dead_code)]
+            Other,
+        }
+        /// A test record.
+        #[derive(Serialize, JsonSchema)]
+        struct Rec {
+            /// A count.
+            n: u32,
+            /// A value.
+            #[serde(skip_serializing_if = "Option::is_none")]
+            x: Option<f64>,
+            /// Where.
+            #[serde(skip_serializing_if = "Option::is_none")]
+            at: Option<super::super::records::Vec3>,
+            #[serde(default)]
+            note: String,
+            kind: Kind,
+        }
+        let s = derived::<Rec>("test.Rec");
+        check_dialect(&s).unwrap_or_else(|e| panic!("{e}\n{s:#}"));
+        assert_eq!(s["title"], "test.Rec");
+        assert_eq!(s["description"], "A test record.");
+        assert_eq!(s["required"], json!(["n", "note", "kind"]));
+        assert_eq!(
+            s["properties"]["n"],
+            json!({"type": "integer", "minimum": 0, "description": "A count."})
+        );
+        assert_eq!(
+            s["properties"]["x"],
+            json!({"type": "number", "description": "A value."})
+        );
+        let at = &s["properties"]["at"];
+        assert_eq!(
+            (&at["type"], &at["description"]),
+            (&json!("object"), &json!("Where."))
+        );
+        assert_eq!(at["required"], json!(["x", "y", "z"]));
+        assert_eq!(s["properties"]["kind"]["enum"], json!(["second", "first"]));
+        let full = Rec {
+            n: 1,
+            x: Some(0.5),
+            at: Some(super::super::records::Vec3::new(1.0, 2.0, 3.0)),
+            note: String::new(),
+            kind: Kind::Second,
+        };
+        let empty = Rec {
+            n: 0,
+            x: None,
+            at: None,
+            note: "a note".into(),
+            kind: Kind::First,
+        };
+        for r in [full, empty] {
+            check_against_schema(&serde_json::to_value(&r).unwrap(), &s).unwrap();
+        }
     }
 }
