@@ -1,17 +1,23 @@
 //! The node's flight logger on in-process flights (pure core against the pure simulator, no
 //! sockets): one file per arm/disarm cycle, the ground-station event API on its channels, the
-//! review's numbers against the autopilot's own score, and the setpoints of every cascade stage.
+//! review's numbers against the autopilot's own score, the setpoints of every cascade stage, and
+//! every message of a file against its channel's schema.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use autopilot::control::ControllerKind;
 use autopilot::core::{Autopilot, FlightStatus, StepInput};
+use autopilot::log::proto::{self, MessagePlan};
 use autopilot::log::records::{MissionEventKind, ParameterReason};
+use autopilot::log::schema::{check_against_schema, check_dialect, prepared_schema, LogSchema};
+use autopilot::log::topics::{self, Topic, TopicVisitor};
 use autopilot::log::{load, review, FlightLogConfig, FlightLogger, LogEvent};
 use autopilot::observer::FlightObserver;
 use link::airframe::VehicleDoc;
 use missions::scenario::Scenario;
 use nalgebra::Vector3;
+use serde_json::Value;
 use simulator::{SimConfig, Simulation};
 
 fn out_dir(name: &str) -> PathBuf {
@@ -74,6 +80,85 @@ impl Rig {
             self.sim.advance(&out.command.motors);
         }
     }
+}
+
+/// Every topic's record type has its JSON Schema by name, the schema is in the log's subset
+/// (what Foxglove's reader and the protobuf descriptors need, [`check_dialect`]), and a JSON
+/// topic's schema record carries exactly that schema.
+fn record_schemas() -> BTreeMap<&'static str, Value> {
+    struct Collect(BTreeMap<&'static str, Value>);
+    impl TopicVisitor for Collect {
+        fn topic<M: LogSchema>(&mut self, t: Topic<M>) {
+            let s = M::json_schema();
+            check_dialect(&s)
+                .unwrap_or_else(|e| panic!("{} ({}): {e}\n{s:#}", t.name, M::SCHEMA_NAME));
+            assert_eq!(
+                (&s["type"], &s["title"]),
+                (&"object".into(), &M::SCHEMA_NAME.into()),
+                "{}",
+                t.name
+            );
+            let prepared = prepared_schema::<M>().unwrap();
+            if !M::PROTOBUF {
+                let written: Value = serde_json::from_slice(&prepared.data).unwrap();
+                assert_eq!(written, s, "{}", t.name);
+            }
+            self.0.insert(M::SCHEMA_NAME, s);
+        }
+    }
+    let mut c = Collect(BTreeMap::new());
+    topics::visit_all(&mut c);
+    c.0
+}
+
+#[test]
+fn every_topic_schema_is_in_the_log_subset() {
+    let schemas = record_schemas();
+    let names: std::collections::BTreeSet<&str> = topics::all().iter().map(|(_, s)| *s).collect();
+    assert_eq!(schemas.len(), names.len());
+}
+
+/// Every message of the file holds to its channel's schema: a JSON one to the JSON Schema the
+/// file carries (what Foxglove reads), a protobuf one, decoded with the file's own descriptor
+/// set, to its record type's JSON Schema. Messages per topic.
+fn every_message_holds_to_its_schema(path: &Path) -> BTreeMap<String, usize> {
+    let by_name = record_schemas();
+    let bytes = std::fs::read(path).unwrap();
+    // Schema id -> (JSON Schema, protobuf message type).
+    let mut schemas: BTreeMap<u16, (Value, Option<MessagePlan>)> = BTreeMap::new();
+    let mut counts = BTreeMap::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let topic = &m.channel.topic;
+        let schema = m
+            .channel
+            .schema
+            .as_ref()
+            .unwrap_or_else(|| panic!("{topic}: no schema"));
+        let (json_schema, plan) = schemas.entry(schema.id).or_insert_with(|| {
+            match (
+                schema.encoding.as_str(),
+                m.channel.message_encoding.as_str(),
+            ) {
+                ("jsonschema", "json") => (serde_json::from_slice(&schema.data).unwrap(), None),
+                ("protobuf", "protobuf") => (
+                    by_name[schema.name.as_str()].clone(),
+                    Some(
+                        MessagePlan::from_file_descriptor_set(&schema.data, &schema.name).unwrap(),
+                    ),
+                ),
+                other => panic!("{topic}: encodings {other:?}"),
+            }
+        });
+        let value: Value = match plan {
+            Some(plan) => proto::decode(&m.data, plan).unwrap(),
+            None => serde_json::from_slice(&m.data).unwrap(),
+        };
+        check_against_schema(&value, json_schema)
+            .unwrap_or_else(|e| panic!("{topic} ({}): {e}\n{value}", schema.name));
+        *counts.entry(topic.clone()).or_insert(0) += 1;
+    }
+    counts
 }
 
 #[test]
@@ -209,6 +294,22 @@ fn ground_station_events_go_to_their_channels() {
     }
     rig.fly(|ap, _| ap.status() == FlightStatus::Landed);
     let path = rig.obs.log.finish()[0].path.clone();
+
+    let counts = every_message_holds_to_its_schema(&path);
+    for t in [
+        topics::VEHICLE_STATUS.name,
+        topics::FAILSAFE.name,
+        topics::MISSION_PROGRESS.name,
+        topics::MISSION_EVENTS.name,
+        topics::GCS_COMMANDS.name,
+        topics::PARAMETERS.name,
+        topics::LOG.name,
+        topics::SCENE_MISSION.name,
+        topics::IMU.name,
+        topics::TRUTH.name,
+    ] {
+        assert!(counts.get(t).is_some_and(|&n| n > 0), "{t}: {counts:?}");
+    }
 
     let log = load(&path).unwrap();
     assert!(log.complete);

@@ -17,7 +17,8 @@ process is read up to its last complete chunk. Checked: every channel has a sche
 encoding "jsonschema" whose data is a JSON Schema with messages "json", or encoding "protobuf"
 whose data is a FileDescriptorSet defining the schema's message with messages "protobuf"
 (decoded by `mcap-protobuf-support`, the Python reader Foxglove documents, on Google's protobuf
-runtime); every message parses and has its schema's required fields; log_time equals publish_time and never decreases within a channel;
+runtime); a JSON Schema is valid draft 2020-12 (`jsonschema`'s meta-schema check) and every JSON
+message validates against it; every message parses and has its schema's required fields; log_time equals publish_time and never decreases within a channel;
 times are simulation time (from 0, not wall-clock epochs); the expected topics are present; the
 counts match the rates. Prints one JSON object on stdout (complete, truncated, counts,
 first/last times, schemas, failures); exit code 0 when all checks pass, 1 otherwise.
@@ -26,6 +27,8 @@ first/last times, schemas, failures); exit code 0 when all checks pass, 1 otherw
 import json
 import sys
 
+from jsonschema import Draft202012Validator
+from jsonschema.exceptions import SchemaError
 from mcap.records import Channel, Footer, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap_protobuf.decoder import DecoderFactory
@@ -40,6 +43,8 @@ def main(argv):
     schemas, channels = {}, {}
     counts, first, last = {}, {}, {}
     required = {}
+    validators = {}  # channel id -> JSON Schema validator
+    invalid = set()  # topics with a message that does not validate (reported once)
     protobuf = DecoderFactory()
     decoders = {}  # channel id -> protobuf decoder
     want_protobuf = set(spec.get("protobuf_topics", []))
@@ -74,8 +79,12 @@ def main(argv):
                         required[record.id] = js.get("required", [])
                         if js.get("type") != "object":
                             failures.append(f"schema {schema.name} is not an object schema")
+                        Draft202012Validator.check_schema(js)
+                        validators[record.id] = Draft202012Validator(js)
                     except ValueError as e:
                         failures.append(f"schema {schema.name} is not JSON: {e}")
+                    except SchemaError as e:
+                        failures.append(f"schema {schema.name} is not a valid JSON Schema: {e.message}")
                 elif isinstance(record, Message):
                     ch = channels.get(record.channel_id)
                     if ch is None:
@@ -108,6 +117,12 @@ def main(argv):
                         missing = [k for k in required.get(record.channel_id, []) if k not in msg]
                         if missing:
                             failures.append(f"{topic}: message lacks required fields {missing}")
+                        validator = validators.get(record.channel_id)
+                        error = validator and next(validator.iter_errors(msg), None)
+                        if error is not None and topic not in invalid:
+                            invalid.add(topic)
+                            path = "/" + "/".join(str(p) for p in error.absolute_path)
+                            failures.append(f"{topic}: message does not validate at {path}: {error.message}")
                     except ValueError as e:
                         failures.append(f"{topic}: message is not JSON: {e}")
                 elif isinstance(record, Footer):
