@@ -829,13 +829,7 @@ impl MissionExecutor {
                     return PathStart::Blocked(format!("to item {seq}: {e}"));
                 }
             },
-            None => Route {
-                points: points.clone(),
-                planned: false,
-                nodes_expanded: 0,
-                length_m: 0.0,
-                min_clearance_m: None,
-            },
+            None => Route::straight(from, &points),
         };
         // Each follower point: its mission item, and the item (and speed) of its leg.
         let mut leg_seqs = Vec::with_capacity(route.points.len());

@@ -187,7 +187,7 @@ pub struct PlannedPath {
     pub trajectory: Option<TrajectoryReport>,
 }
 
-fn polyline_length_m(points: &[Vector3<f64>]) -> f64 {
+pub(crate) fn polyline_length_m(points: &[Vector3<f64>]) -> f64 {
     points.windows(2).map(|w| (w[1] - w[0]).norm()).sum()
 }
 

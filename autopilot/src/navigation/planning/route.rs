@@ -28,8 +28,8 @@ use nalgebra::{Vector2, Vector3};
 use serde::Serialize;
 
 use super::{
-    check_trajectory, Algorithm, FollowerReference, Footprint, KnownMap, PlanError, PlanParams,
-    Planner, Prism, TrajectoryCheckParams,
+    check_trajectory, polyline_length_m, Algorithm, FollowerReference, Footprint, KnownMap,
+    PlanError, PlanParams, Planner, Prism, TrajectoryCheckParams,
 };
 use crate::navigation::guidance::GuidanceParams;
 
@@ -170,6 +170,27 @@ pub struct Route {
     pub length_m: f64,
     /// Smallest clearance of the checked trajectory, m (centre to surface), when planned.
     pub min_clearance_m: Option<f64>,
+}
+
+/// Length of the polyline from `from` through `points`, m.
+fn route_length_m(from: Vector3<f64>, points: &[RoutePoint]) -> f64 {
+    let line: Vec<Vector3<f64>> = std::iter::once(from)
+        .chain(points.iter().map(|p| p.pos_ned_m))
+        .collect();
+    polyline_length_m(&line)
+}
+
+impl Route {
+    /// The straight legs from `from` through `run`, nothing planned.
+    pub fn straight(from: Vector3<f64>, run: &[RoutePoint]) -> Self {
+        Self {
+            points: run.to_vec(),
+            planned: false,
+            nodes_expanded: 0,
+            length_m: route_length_m(from, run),
+            min_clearance_m: None,
+        }
+    }
 }
 
 /// Why a leg cannot be flown.
@@ -414,18 +435,7 @@ impl RoutePlanner {
         run: &[RoutePoint],
         guidance: &GuidanceParams,
     ) -> Result<Route, RouteError> {
-        let straight = || Route {
-            points: run.to_vec(),
-            planned: false,
-            nodes_expanded: 0,
-            length_m: std::iter::once(from)
-                .chain(run.iter().map(|p| p.pos_ned_m))
-                .collect::<Vec<_>>()
-                .windows(2)
-                .map(|w| (w[1] - w[0]).norm())
-                .sum(),
-            min_clearance_m: None,
-        };
+        let straight = || Route::straight(from, run);
         if run.is_empty() || !self.active() {
             return Ok(straight());
         }
@@ -505,12 +515,7 @@ impl RoutePlanner {
                 },
             })
             .collect();
-        let length_m = std::iter::once(from)
-            .chain(points.iter().map(|p| p.pos_ned_m))
-            .collect::<Vec<_>>()
-            .windows(2)
-            .map(|w| (w[1] - w[0]).norm())
-            .sum();
+        let length_m = route_length_m(from, &points);
         Ok(Route {
             points,
             planned: true,
