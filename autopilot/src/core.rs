@@ -359,6 +359,10 @@ impl Autopilot {
             self.land = LandDetector::default();
             (false, false)
         };
+        let pos_sigma_m = match &self.source {
+            StateSource::Eskf(est) => est.eskf().map_or(0.0, |e| e.sigmas().pos_ned_m.norm()),
+            StateSource::Truth => 0.0,
+        };
         let was_armed = self.commander.armed();
         let demand = self.commander.update(
             t_s,
@@ -367,6 +371,7 @@ impl Autopilot {
                 local: &local,
                 prearm_failure: prearm.as_deref(),
                 landed,
+                pos_sigma_m,
             },
         );
         let armed = self.commander.armed();

@@ -415,10 +415,18 @@ impl<'a> Node<'a> {
                     eprintln!("autopilot: t = {t:7.2} s  mission item {seq} reached")
                 }
                 VehicleEvent::RoutePlanned(r) => eprintln!(
-                    "autopilot: t = {t:7.2} s  route planned{}: {} points, {:.1} m",
+                    "autopilot: t = {t:7.2} s  route planned{}: {} points, {:.1} m, \
+                     {:.2} m extra clearance for {:.2} m position uncertainty{}",
                     r.to_seq.map_or(String::new(), |s| format!(" to item {s}")),
                     r.points_ned_m.len() - 1,
-                    r.length_m
+                    r.length_m,
+                    r.extra_clearance_m,
+                    r.uncertainty_m,
+                    if r.extra_clearance_m < r.wanted_extra_m {
+                        format!(" (wanted {:.2} m: narrower there)", r.wanted_extra_m)
+                    } else {
+                        String::new()
+                    }
                 ),
                 _ => {}
             }

@@ -65,6 +65,23 @@ pub enum ContactEvent {
     Liftoff,
 }
 
+/// A horizontal surface the vehicle can stand on above the ground: a block's top (NED, m).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pad {
+    /// The footprint's north-east corners.
+    pub min_ne_m: [f64; 2],
+    pub max_ne_m: [f64; 2],
+    /// Down coordinate of the surface (negative: above the ground).
+    pub top_down_m: f64,
+}
+
+impl Pad {
+    fn under(&self, p: &Vector3<f64>) -> bool {
+        (self.min_ne_m[0]..=self.max_ne_m[0]).contains(&p.x)
+            && (self.min_ne_m[1]..=self.max_ne_m[1]).contains(&p.y)
+    }
+}
+
 /// The vehicle's physical model.
 #[derive(Debug, Clone)]
 pub struct Quadrotor {
@@ -78,6 +95,10 @@ pub struct Quadrotor {
     pub crashed: bool,
     /// Kinematic acceleration (NED) at the end of the last step, for the accelerometer.
     pub accel_ned_mps2: Vector3<f64>,
+    /// Surfaces to stand on besides the ground (z = 0).
+    pads: Vec<Pad>,
+    /// Down coordinate of what the vehicle stands on while `on_ground`.
+    ground_down_m: f64,
 }
 
 impl Quadrotor {
@@ -93,7 +114,32 @@ impl Quadrotor {
             on_ground: true,
             crashed: false,
             accel_ned_mps2: Vector3::zeros(),
+            pads: Vec::new(),
+            ground_down_m: 0.0,
         }
+    }
+
+    /// Surfaces to stand on besides the ground (a world's block tops).
+    pub fn set_pads(&mut self, pads: Vec<Pad>) {
+        self.pads = pads;
+    }
+
+    /// Puts the vehicle at rest on what is below `pos_ned_m` (a pad or the ground).
+    pub fn rest_at(&mut self, pos_ned_m: Vector3<f64>) {
+        self.ground_down_m = self.ground_below_m(&pos_ned_m);
+        self.state.pos_ned_m = pos_ned_m;
+        self.on_ground = true;
+        self.rest_on_ground();
+    }
+
+    /// Down coordinate of the surface below `p`: the highest pad top under it at or below it,
+    /// else the ground (0).
+    pub fn ground_below_m(&self, p: &Vector3<f64>) -> f64 {
+        self.pads
+            .iter()
+            .filter(|pad| pad.under(p) && pad.top_down_m >= p.z - 1e-9)
+            .map(|pad| pad.top_down_m)
+            .fold(0.0, f64::min)
     }
 
     pub fn airframe(&self) -> &Airframe {
@@ -224,6 +270,11 @@ impl Quadrotor {
             u.map(|c| c.clamp(0.0, 1.0))
         };
         let s = self.state;
+        let ground = if self.on_ground {
+            self.ground_down_m
+        } else {
+            self.ground_below_m(&s.pos_ned_m)
+        };
         let k1 = self.derivative(&s, &u, wind_ned);
         let k2 = self.derivative(&Self::advance(&s, &k1, dt / 2.0), &u, wind_ned);
         let k3 = self.derivative(&Self::advance(&s, &k2, dt / 2.0), &u, wind_ned);
@@ -248,7 +299,7 @@ impl Quadrotor {
         let accel = (next.vel_ned_mps - s.vel_ned_mps) / dt;
         self.state = next;
         self.accel_ned_mps2 = accel;
-        self.resolve_ground(&u, wind_ned)
+        self.resolve_ground(&u, wind_ned, ground)
     }
 
     fn tilt_deg(&self) -> f64 {
@@ -258,7 +309,7 @@ impl Quadrotor {
 
     fn rest_on_ground(&mut self) {
         let (_, _, yaw) = self.state.attitude.euler_angles();
-        self.state.pos_ned_m.z = 0.0;
+        self.state.pos_ned_m.z = self.ground_down_m;
         self.state.vel_ned_mps = Vector3::zeros();
         self.state.rates_frd_radps = Vector3::zeros();
         self.state.attitude = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw);
@@ -269,6 +320,7 @@ impl Quadrotor {
         &mut self,
         u: &[f64; MOTOR_COUNT],
         wind_ned: &Vector3<f64>,
+        ground_down_m: f64,
     ) -> Option<ContactEvent> {
         if self.on_ground {
             // Lift off only when the net vertical force points up.
@@ -280,9 +332,10 @@ impl Quadrotor {
             self.rest_on_ground();
             return None;
         }
-        if self.state.pos_ned_m.z < 0.0 {
+        if self.state.pos_ned_m.z < ground_down_m {
             return None;
         }
+        self.ground_down_m = ground_down_m;
         let v = self.state.vel_ned_mps;
         let vertical = v.z;
         let horizontal = (v.x * v.x + v.y * v.y).sqrt();
@@ -575,6 +628,39 @@ mod tests {
             assert!(
                 q.state.rates_frd_radps.y > 0.0,
                 "{name}: a front motor pitches the nose up"
+            );
+        }
+    }
+
+    #[test]
+    fn a_vehicle_lands_on_a_pad_and_rests_there_and_falls_past_one_it_is_not_over() {
+        let pad = Pad {
+            min_ne_m: [-1.0, -1.0],
+            max_ne_m: [1.0, 1.0],
+            top_down_m: -2.0,
+        };
+        for (north, rest_down) in [(0.0, -2.0), (3.0, 0.0)] {
+            let mut q = vehicle("crazyflie", no_drag());
+            q.set_pads(vec![pad]);
+            q.place_in_air(
+                Vector3::new(north, 0.0, -2.5),
+                Vector3::new(0.0, 0.0, 0.5),
+                Vector3::zeros(),
+            );
+            let mut event = None;
+            for _ in 0..5000 {
+                if let Some(e) = q.step(&[0.0; MOTOR_COUNT], &Vector3::zeros(), 1e-3) {
+                    event.get_or_insert(e);
+                }
+            }
+            assert!(q.on_ground, "north {north}");
+            assert_eq!(q.state.pos_ned_m.z, rest_down, "north {north}");
+            assert!(
+                matches!(
+                    event,
+                    Some(ContactEvent::Crash { .. } | ContactEvent::Touchdown { .. })
+                ),
+                "{event:?}"
             );
         }
     }

@@ -134,7 +134,8 @@ impl Simulation {
         let world = match &config.world {
             Some(w) => {
                 let m = WorldMonitor::new(w.clone(), doc.airframe.collision_radius_m())?;
-                quad.state.pos_ned_m = m.spawn_ned_m();
+                quad.set_pads(m.checker().pads());
+                quad.rest_at(m.spawn_ned_m());
                 Some(m)
             }
             None => None,

@@ -8,13 +8,16 @@
 //!   body's centre was, the obstacle's surface point nearest to it, and how deep the body was.
 //! * **The floor.** With [`Floor::Ground`] the bounds' floor is not a wall: the physics already
 //!   models the ground (the plane z = 0 at home, where seed 2's maps have their floor), and a
-//!   vehicle resting or landing on it has not crashed. Every other face of the bounds, and every
-//!   block (including one standing on the floor), is a collision. [`Floor::Wall`] treats the
-//!   floor like the other walls.
+//!   vehicle resting or landing on it has not crashed. A block's top is ground too, for a
+//!   vehicle whose centre is over it (inside its footprint, at or above its top face): the
+//!   physics stands the vehicle on it ([`crate::physics::Pad`]) and judges a touch-down there
+//!   as on the floor (too fast or tilted is a crash), and it counts in no clearance. Every
+//!   other face of the bounds and of every block is a collision. [`Floor::Wall`] treats the
+//!   floor like the other walls and block tops like their sides.
 //! * **Sweeping.** [`CollisionChecker::first_contact`] marches along the step by the clearance
 //!   it has left (sphere tracing: clearance is 1-Lipschitz, so no step skips a contact), so the
 //!   contact found is the first along the motion, at any speed, located to well below a micrometre.
-//! * **Spawning.** [`spawn_point`]: the vehicle starts on the ground (the floor) below the world's
+//! * **Spawning.** [`spawn_point`]: the vehicle starts on the ground (the floor or a block's top) below the world's
 //!   `start`, and a world that cannot be flown from there is refused before the flight.
 //! * **Watching a flight.** [`WorldMonitor`] runs the check for every physics step of a
 //!   [`crate::Simulation`] and keeps what the report says about the world: collisions (the first
@@ -23,6 +26,8 @@
 
 use missions::world::{ned_to_world, Aabb, Obstacle, World};
 use nalgebra::Vector3;
+
+use crate::physics::Pad;
 use serde::Serialize;
 
 /// Whether the bounds' floor is a wall (see the module doc).
@@ -118,10 +123,55 @@ impl CollisionChecker {
     /// inside a block or beyond a wall), and which it is.
     pub fn clearance(&self, p_ned_m: &Vector3<f64>) -> (f64, Obstacle) {
         let walls = -self.walls.signed_distance_m(p_ned_m);
-        match self.world.nearest_block(p_ned_m) {
+        match self.nearest_block(p_ned_m) {
             Some((i, d)) if d < walls => (d, Obstacle::Block(i)),
             _ => (walls, Obstacle::Bounds),
         }
+    }
+
+    /// The nearest block and the signed distance to it, m; with [`Floor::Ground`] a block
+    /// whose top the centre is over (inside its footprint, at or above its top) is ground
+    /// there, not an obstacle (see the module doc).
+    fn nearest_block(&self, p: &Vector3<f64>) -> Option<(usize, f64)> {
+        self.world
+            .blocks
+            .iter()
+            .map(|b| {
+                if self.floor == Floor::Ground && is_over_top(&b.aabb, p) {
+                    f64::INFINITY
+                } else {
+                    b.aabb.signed_distance_m(p)
+                }
+            })
+            .enumerate()
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+    }
+
+    /// The surfaces the vehicle can stand on besides the ground: every block's top.
+    pub fn pads(&self) -> Vec<Pad> {
+        self.world
+            .blocks
+            .iter()
+            .map(|b| Pad {
+                min_ne_m: [b.aabb.min_ned_m.x, b.aabb.min_ned_m.y],
+                max_ne_m: [b.aabb.max_ned_m.x, b.aabb.max_ned_m.y],
+                top_down_m: b.aabb.min_ned_m.z,
+            })
+            .collect()
+    }
+
+    /// Down coordinate of the ground below `p`: the highest block top under it at or below
+    /// it, else the floor (0).
+    pub fn ground_below_m(&self, p: &Vector3<f64>) -> f64 {
+        if self.floor == Floor::Wall {
+            return 0.0;
+        }
+        self.world
+            .blocks
+            .iter()
+            .filter(|b| is_over_top(&b.aabb, &(p - Vector3::new(0.0, 0.0, 1e-9))))
+            .map(|b| b.aabb.min_ned_m.z)
+            .fold(0.0, f64::min)
     }
 
     /// The body at `p` touches a block or a wall (touching exactly is clear).
@@ -197,6 +247,13 @@ impl CollisionChecker {
     }
 }
 
+/// `p` is over `b`'s top: inside its north-east footprint, at or above its top face.
+fn is_over_top(b: &Aabb, p: &Vector3<f64>) -> bool {
+    (b.min_ned_m.x..=b.max_ned_m.x).contains(&p.x)
+        && (b.min_ned_m.y..=b.max_ned_m.y).contains(&p.y)
+        && p.z <= b.min_ned_m.z
+}
+
 /// Why a world cannot be flown by this vehicle; names the file and the field, like the
 /// parser's errors (`maze.json: start: ...`).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -236,13 +293,14 @@ pub fn spawn_point(checker: &CollisionChecker) -> Result<Vector3<f64>, WorldSetu
             "missing: the simulator spawns the vehicle on the floor below it".into(),
         )
     })?;
-    let spawn = Vector3::new(start.x, start.y, 0.0);
+    let spawn = Vector3::new(start.x, start.y, checker.ground_below_m(&start));
     let what = |c: &Collision| describe(checker, c);
     if let Some(c) = checker.contact_at(&spawn) {
         return Err(err(
             "start",
             format!(
-                "the vehicle's body (radius {r} m) on the floor below it touches {}",
+                "the vehicle's body (radius {r} m) on the ground below it (the floor or a \
+                 block's top) touches {}",
                 what(&c)
             ),
         ));
@@ -251,7 +309,7 @@ pub fn spawn_point(checker: &CollisionChecker) -> Result<Vector3<f64>, WorldSetu
         return Err(err(
             "start",
             format!(
-                "the vehicle's body (radius {r} m) climbing from the floor to it touches {} at \
+                "the vehicle's body (radius {r} m) climbing from the ground to it touches {} at \
                  z = {:.2} m",
                 what(&c.collision),
                 -c.collision.at_ned_m.z
@@ -752,18 +810,25 @@ mod tests {
                 "start",
                 "missing",
             ),
-            // A shelf under the start: the climb passes through it.
+            // A shelf beside the start's column, 5 cm from it: the climb grazes its side.
             (
                 r#"{"bounds": {"extents": [0, 10, 0, 10, 0, 4]},
-                    "blocks": [{"extents": [0.5, 1.5, 0.5, 1.5, 0.3, 0.6]}], "start": [1, 1, 1]}"#,
+                    "blocks": [{"extents": [1.05, 2, 0.5, 1.5, 0.3, 0.6]}], "start": [1, 1, 1]}"#,
                 "start",
-                "climbing from the floor to it touches blocks[0]",
+                "climbing from the ground to it touches blocks[0]",
+            ),
+            // Under a ceiling block: standing on the floor below it is fine, the climb is not.
+            (
+                r#"{"bounds": {"extents": [0, 10, 0, 10, 0, 4]},
+                    "blocks": [{"extents": [0, 10, 0, 10, 2, 4]}], "start": [1, 1, 1.95]}"#,
+                "start",
+                "climbing from the ground to it touches blocks[0]",
             ),
             // Standing 5 cm from a wall with a 0.1 m body.
             (
                 r#"{"bounds": {"extents": [0, 10, 0, 10, 0, 4]}, "blocks": [], "start": [0.05, 5, 1]}"#,
                 "start",
-                "on the floor below it touches the bounds' xmin wall",
+                "on the ground below it (the floor or a block's top) touches the bounds' xmin wall",
             ),
             // The goal within a body radius of a block.
             (
@@ -826,6 +891,58 @@ mod tests {
         let r = m.report();
         assert!((r.min_clearance_m.unwrap() - 0.9).abs() < 1e-12, "{r:?}");
         assert_eq!(r.min_clearance_at.unwrap().obstacle, "the bounds");
+    }
+
+    #[test]
+    fn a_block_top_is_ground_from_above_and_its_sides_and_edges_are_not() {
+        // small(): block 4..6 m east and north, 0..2 m up; NED x north, y east, z down.
+        let m = WorldMonitor::new(
+            World::parse(
+                r#"{"bounds": {"extents": [0, 10, 0, 10, 0, 4]},
+                    "blocks": [{"extents": [4, 6, 4, 6, 0, 2]}],
+                    "start": [5, 5, 3], "goal": [9, 9, 3]}"#,
+                "top.json",
+            )
+            .unwrap(),
+            0.1,
+        )
+        .unwrap();
+        // The start is over the block: the vehicle stands on its top, 2 m up.
+        assert_eq!(m.spawn_ned_m(), Vector3::new(5.0, 5.0, -2.0));
+        assert_eq!(m.report().spawn_world_m, [5.0, 5.0, 2.0]);
+        let c = m.checker();
+        assert_eq!(c.ground_below_m(&Vector3::new(5.0, 5.0, -3.0)), -2.0);
+        assert_eq!(
+            c.ground_below_m(&Vector3::new(5.0, 5.0, -1.0)),
+            0.0,
+            "under the top"
+        );
+        assert_eq!(
+            c.ground_below_m(&Vector3::new(7.0, 5.0, -3.0)),
+            0.0,
+            "beside it"
+        );
+        // Resting on the top (the body's lower half below it) is no contact ...
+        assert!(c.contact_at(&Vector3::new(5.0, 5.0, -2.0)).is_none());
+        // ... but the same height just outside the footprint touches the side, and the top's
+        // edge seen from beside it is an edge.
+        let side = c.contact_at(&Vector3::new(5.0, 6.05, -1.9)).unwrap();
+        assert_eq!(side.obstacle, Obstacle::Block(0));
+        assert!(c.contact_at(&Vector3::new(5.0, 6.05, -2.05)).is_some());
+        // A descent straight onto the top: no collision on the way down.
+        let mut m = m;
+        let mut p = Vector3::new(5.0, 5.0, -3.0);
+        let v = Vector3::new(0.0, 0.0, 0.5);
+        for k in 0..2000 {
+            let next = p + v * 1e-3;
+            if next.z > -2.0 {
+                break;
+            }
+            let hit = m.physics_step(f64::from(k) * 1e-3, 1e-3, &p, &next, &v, true);
+            assert!(hit.is_none(), "{hit:?} at {next}");
+            p = next;
+        }
+        assert_eq!(m.report().collisions, 0);
     }
 
     #[test]

@@ -114,7 +114,13 @@ pub struct Commander {
     gcs_silence_s: Option<f64>,
     /// The known obstacles (a world, the fence's exclusion zones) and how to plan around them.
     route: RoutePlanner,
+    /// Mean square of the distance from the position setpoint while flying on it, m^2 (an
+    /// exponential average over [`TRACKING_TAU_S`]).
+    tracking_ms_m2: f64,
 }
+
+/// Time constant of the tracking-error average the planner's uncertainty uses, s.
+const TRACKING_TAU_S: f64 = 3.0;
 
 impl Commander {
     pub fn new(params: NavParams, cfg: CommanderParams) -> Self {
@@ -141,6 +147,7 @@ impl Commander {
             fence: None,
             gcs_silence_s: None,
             route: RoutePlanner::new(None, 0.0, RouteParams::default()),
+            tracking_ms_m2: 0.0,
         }
     }
 
@@ -710,6 +717,9 @@ pub struct StepContext<'a> {
     pub prearm_failure: Option<&'a str>,
     /// The land detector confirmed touch-down.
     pub landed: bool,
+    /// The state source's position uncertainty, m (the root of the estimator's position
+    /// variances summed; 0 on truth).
+    pub pos_sigma_m: f64,
 }
 
 fn wrap_pi(a: f64) -> f64 {
@@ -733,6 +743,7 @@ impl Commander {
         if self.home.is_none() && ctx.prearm_failure.is_none() {
             self.set_home_here();
         }
+        self.track_uncertainty(dt, nav, ctx.pos_sigma_m);
         if !self.armed {
             return Demand::Off;
         }
@@ -762,6 +773,21 @@ impl Commander {
                 }
             }
         }
+    }
+
+    /// How far the vehicle may be from where it means to be, for the planner: the estimator's
+    /// sigma and the RMS distance from the position setpoint seen in the air (not while a climb
+    /// rate is flown instead of a position: take-off and landing).
+    fn track_uncertainty(&mut self, dt: f64, nav: &NavState, pos_sigma_m: f64) {
+        if let (true, Some(sp)) = (self.armed && self.in_air(), self.last_setpoint) {
+            if sp.climb_override_mps.is_none() {
+                let e2 = (nav.pos_ned_m - sp.pos_ned_m).norm_squared();
+                let a = (dt / TRACKING_TAU_S).min(1.0);
+                self.tracking_ms_m2 += a * (e2 - self.tracking_ms_m2);
+            }
+        }
+        let u = (pos_sigma_m * pos_sigma_m + self.tracking_ms_m2).sqrt();
+        self.route.set_uncertainty(u);
     }
 
     /// The setpoint of the mode being flown; `None` on the ground.
@@ -863,6 +889,7 @@ mod tests {
                     local: &self.local,
                     prearm_failure: None,
                     landed: self.landing_on_ground,
+                    pos_sigma_m: 0.0,
                 },
             );
             match d {
@@ -1163,6 +1190,7 @@ mod tests {
                 local: &r.local,
                 prearm_failure: Some("estimator not ready (GPS not healthy)"),
                 landed: false,
+                pos_sigma_m: 0.0,
             },
         );
         match r.c.command(VehicleCommand::Arm { force: false }) {

@@ -50,6 +50,12 @@ pub struct PlannedRoute {
     pub length_m: f64,
     /// Voxels the searches expanded.
     pub nodes_expanded: usize,
+    /// The position uncertainty it was planned with, m.
+    pub uncertainty_m: f64,
+    /// The clearance kept beyond the margin on every leg, m, and what the uncertainty asked
+    /// for (less where the way is narrower).
+    pub extra_clearance_m: f64,
+    pub wanted_extra_m: f64,
 }
 
 /// A command from a ground station, decoded.

@@ -721,7 +721,7 @@ impl MissionExecutor {
         match route.route(from, &[point], &guidance) {
             Ok(r) if r.planned => match PlannedMove::new(from, &r, guidance) {
                 Some(mv) => {
-                    out.events.push(planned_event(Some(step.seq()), from, &r));
+                    push_planned(out, Some(step.seq()), from, &r);
                     self.planned = Some(mv);
                     StepExec::Planned { step }
                 }
@@ -820,7 +820,7 @@ impl MissionExecutor {
                 Ok(route) => {
                     if route.planned {
                         let to = route.points.last().and_then(|p| p.seq);
-                        out.events.push(planned_event(to, from, &route));
+                        push_planned(out, to, from, &route);
                     }
                     route
                 }
@@ -872,8 +872,26 @@ impl MissionExecutor {
     }
 }
 
-/// The event saying a route was planned from `from`.
-pub fn planned_event(to_seq: Option<u16>, from: Vector3<f64>, r: &Route) -> VehicleEvent {
+/// The event saying a route was planned from `from`, and a warning when it keeps less
+/// clearance than the position uncertainty asks for (the way is narrower).
+pub fn push_planned(out: &mut ModeOutput, to_seq: Option<u16>, from: Vector3<f64>, r: &Route) {
+    if r.extra_clearance_m < r.wanted_extra_m {
+        out.text(
+            Severity::Warning,
+            format!(
+                "Route{}: the way is narrow for a {:.2} m position uncertainty \
+                 ({:.2} m of {:.2} m extra clearance kept)",
+                to_seq.map_or(String::new(), |s| format!(" to item {s}")),
+                r.uncertainty_m,
+                r.extra_clearance_m,
+                r.wanted_extra_m
+            ),
+        );
+    }
+    out.events.push(planned_event(to_seq, from, r));
+}
+
+fn planned_event(to_seq: Option<u16>, from: Vector3<f64>, r: &Route) -> VehicleEvent {
     VehicleEvent::RoutePlanned(PlannedRoute {
         to_seq,
         points_ned_m: std::iter::once(from)
@@ -881,6 +899,9 @@ pub fn planned_event(to_seq: Option<u16>, from: Vector3<f64>, r: &Route) -> Vehi
             .collect(),
         length_m: r.length_m,
         nodes_expanded: r.nodes_expanded,
+        uncertainty_m: r.uncertainty_m,
+        extra_clearance_m: r.extra_clearance_m,
+        wanted_extra_m: r.wanted_extra_m,
     })
 }
 

@@ -4,7 +4,7 @@
 use nalgebra::Vector3;
 
 use super::{ModeContext, ModeOutput, ModeStep};
-use crate::navigation::mission::executor::planned_event;
+use crate::navigation::mission::executor::push_planned;
 use crate::navigation::moves::{guidance_params, Goto, Move, PlannedMove};
 use crate::navigation::planning::route::RoutePoint;
 use crate::vehicle::Severity;
@@ -46,7 +46,7 @@ impl Hold {
                 .map_err(|e| format!("no way around the obstacles: {e}"))?;
             if r.planned {
                 if let Some(mv) = PlannedMove::new(from, &r, guidance) {
-                    out.events.push(planned_event(None, from, &r));
+                    push_planned(out, None, from, &r);
                     out.text(
                         Severity::Info,
                         format!(

@@ -6,7 +6,7 @@ use nalgebra::Vector3;
 
 use super::land::land_setpoint;
 use super::{ModeContext, ModeOutput, ModeStep};
-use crate::navigation::mission::executor::planned_event;
+use crate::navigation::mission::executor::push_planned;
 use crate::navigation::moves::{guidance_params, Move, PlannedMove};
 use crate::navigation::planning::route::RoutePoint;
 use crate::types::PositionSetpoint;
@@ -71,7 +71,7 @@ impl Return {
         match route.route(from, &[point], &guidance) {
             Ok(r) if r.planned => {
                 let mv = PlannedMove::new(from, &r, guidance)?;
-                out.events.push(planned_event(None, from, &r));
+                push_planned(out, None, from, &r);
                 Some(mv)
             }
             Ok(_) => None,

@@ -11,13 +11,20 @@
 //!   waypoint keeps a smaller radius of its own), so that what was checked is what is flown.
 //! * **Inflation:** the body radius (the vehicle file's) plus `PLN_MARGIN`; the trajectory must
 //!   clear the body radius plus half that margin (the rest is room for tracking error).
+//! * **Uncertainty:** the caller says how far the vehicle may be from where it thinks it is
+//!   and from its setpoint ([`RoutePlanner::set_uncertainty`]: the estimator's position sigma
+//!   and the tracking error seen, combined); each leg is first planned on a grid inflated by
+//!   `PLN_UNC_K` times that more, then by half of it, then by the margin alone, and keeps the
+//!   widest that has a way at most `PLN_UNC_DETOUR` times as long as the margin's. A leg whose start or end lies within the wider inflation (a goal
+//!   close to a wall) leaves and reaches it on the narrower grid's straight segment to the
+//!   nearest voxel free in the wider one. Only the margin alone decides whether a way exists.
 //! * **Without a world:** each run gets a grid of its own around its legs and the zones near
 //!   them, coarsened if needed so it stays small.
 //!
 //! Pure: positions in, waypoints out (NED from the local origin, m). The caller measures how
 //! long planning took.
 
-use std::borrow::Cow;
+use std::sync::{Arc, Mutex};
 
 use link::geo::LocalFrame;
 use link::param::{choice, flag, real, ParamSpec};
@@ -29,7 +36,7 @@ use serde::Serialize;
 
 use super::{
     check_trajectory, polyline_length_m, Algorithm, FollowerReference, Footprint, KnownMap,
-    PlanError, PlanParams, Planner, Prism, TrajectoryCheckParams,
+    PlanError, PlanParams, PlannedPath, Planner, Prism, TrajectoryCheckParams,
 };
 use crate::navigation::guidance::GuidanceParams;
 
@@ -38,6 +45,15 @@ use crate::navigation::guidance::GuidanceParams;
 const RUN_GRID_VOXELS: f64 = 2.0e6;
 /// Room around a run's legs in its own grid, m.
 const RUN_GRID_PAD_M: f64 = 10.0;
+/// The extra clearance each attempt keeps, as a fraction of `PLN_UNC_K` times the uncertainty,
+/// widest first; the last (none) is the margin alone.
+const EXTRA_TIERS: [f64; 3] = [1.0, 0.5, 0.0];
+/// Extra clearance is rounded down to this step, m (a grid is built per step and kept).
+const EXTRA_STEP_M: f64 = 0.05;
+/// At most this much extra clearance, m.
+const EXTRA_MAX_M: f64 = 2.0;
+/// Grids kept for the world at extra clearances (besides the margin's own two).
+const GRID_CACHE_LEN: usize = 8;
 
 /// The planning parameters (`PLN_*`, see [`crate::navigation::params`]).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
@@ -58,6 +74,11 @@ pub struct RouteParams {
     pub line_of_sight: bool,
     /// Corner radius of planned points, m (PLN_ACC_RAD): where fly-by starts its turn.
     pub corner_radius_m: f64,
+    /// Extra clearance per metre of position uncertainty (PLN_UNC_K; 0: the margin alone).
+    pub uncertainty_gain: f64,
+    /// The longest a leg with the extra clearance may be, in lengths of the leg with the margin
+    /// alone (PLN_UNC_DETOUR): a longer way round is not taken for the clearance.
+    pub max_detour: f64,
 }
 
 /// Defaults are REAL32 values, so that a value read back over MAVLink equals the default.
@@ -75,6 +96,8 @@ impl Default for RouteParams {
             algorithm: Algorithm::AStar,
             line_of_sight: true,
             corner_radius_m: r32(0.3),
+            uncertainty_gain: r32(3.0),
+            max_detour: r32(1.3),
         }
     }
 }
@@ -145,6 +168,24 @@ impl RouteParams {
             |p| p.corner_radius_m,
             |p, v| p.corner_radius_m = v,
         ),
+        real(
+            "PLN_UNC_K",
+            "",
+            0.0,
+            10.0,
+            "Clearance kept per metre of position uncertainty (estimator sigma and tracking error), where there is room",
+            |p| p.uncertainty_gain,
+            |p, v| p.uncertainty_gain = v,
+        ),
+        real(
+            "PLN_UNC_DETOUR",
+            "",
+            1.0,
+            10.0,
+            "Longest detour taken for the uncertainty's clearance, in lengths of the narrower way",
+            |p| p.max_detour,
+            |p, v| p.max_detour = v,
+        ),
     ];
 }
 
@@ -170,6 +211,13 @@ pub struct Route {
     pub length_m: f64,
     /// Smallest clearance of the checked trajectory, m (centre to surface), when planned.
     pub min_clearance_m: Option<f64>,
+    /// The position uncertainty planned with, m ([`RoutePlanner::set_uncertainty`]).
+    pub uncertainty_m: f64,
+    /// The extra clearance every leg kept beyond the margin, m (the least over the legs; the
+    /// grid inflation's, so the trajectory may pass up to half a voxel diagonal closer).
+    pub extra_clearance_m: f64,
+    /// The extra clearance the uncertainty asked for, m.
+    pub wanted_extra_m: f64,
 }
 
 /// Length of the polyline from `from` through `points`, m.
@@ -189,6 +237,9 @@ impl Route {
             nodes_expanded: 0,
             length_m: route_length_m(from, run),
             min_clearance_m: None,
+            uncertainty_m: 0.0,
+            extra_clearance_m: 0.0,
+            wanted_extra_m: 0.0,
         }
     }
 }
@@ -216,9 +267,42 @@ pub struct RoutePlanner {
     world: Option<KnownMap>,
     /// Fence exclusion zones, local north-east.
     zones: Vec<Prism>,
-    /// The world (and the zones) on a grid, built when either changes: inflated by the body
-    /// and the margin, and by half a voxel diagonal more (see [`RoutePlanner::route`]).
-    planner: Option<[Result<Planner, PlanError>; 2]>,
+    /// How far the vehicle may be from where it means to be, m.
+    uncertainty_m: f64,
+    /// The world (and the zones) on grids, built when either changes or on first use: by
+    /// extra clearance and tight/wide (see [`RoutePlanner::route`]).
+    grids: GridCache,
+}
+
+/// A grid's key: its extra clearance (a multiple of [`EXTRA_STEP_M`], in steps) and whether
+/// it is the wide one.
+type GridKey = (u32, bool);
+
+/// The world's grids (a memo: planning takes `&self`).
+#[derive(Debug, Default)]
+struct GridCache(Mutex<Vec<(GridKey, Grid)>>);
+
+/// A grid built (or why it could not be).
+type Grid = Result<Arc<Planner>, PlanError>;
+
+impl GridCache {
+    fn entries(&self) -> std::sync::MutexGuard<'_, Vec<(GridKey, Grid)>> {
+        self.0
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+}
+
+impl Clone for GridCache {
+    fn clone(&self) -> Self {
+        Self(Mutex::new(self.entries().clone()))
+    }
+}
+
+/// `x` rounded down to a multiple of [`EXTRA_STEP_M`], in steps.
+fn extra_steps(x: f64) -> u32 {
+    // Saturating cast; a tiny tolerance so that 0.15 / 0.05 counts as 3.
+    ((x.clamp(0.0, EXTRA_MAX_M) / EXTRA_STEP_M) + 1e-9).floor() as u32
 }
 
 /// `world` with its origin at `origin_ned_m` of the local frame.
@@ -283,7 +367,8 @@ impl RoutePlanner {
             body_radius_m,
             world: world.map(|(w, o)| placed(w, o)),
             zones: Vec::new(),
-            planner: None,
+            uncertainty_m: 0.0,
+            grids: GridCache::default(),
         };
         r.rebuild();
         r
@@ -334,26 +419,59 @@ impl RoutePlanner {
         }
     }
 
+    /// How far the vehicle may be from where it means to be, m (the estimator's position
+    /// sigma and the tracking error seen, combined; 0 on truth in still air). Later routes
+    /// keep `PLN_UNC_K` times this more clearance where there is room.
+    pub fn set_uncertainty(&mut self, uncertainty_m: f64) {
+        self.uncertainty_m = if uncertainty_m.is_finite() {
+            uncertainty_m.max(0.0)
+        } else {
+            EXTRA_MAX_M
+        };
+    }
+
+    pub fn uncertainty_m(&self) -> f64 {
+        self.uncertainty_m
+    }
+
+    /// The extra clearance the uncertainty asks for, m (rounded down to [`EXTRA_STEP_M`]).
+    pub fn wanted_extra_m(&self) -> f64 {
+        f64::from(extra_steps(
+            self.params.uncertainty_gain * self.uncertainty_m,
+        )) * EXTRA_STEP_M
+    }
+
+    /// The extra clearances to try, widest first, the margin alone (0) last; in steps.
+    fn tiers(&self) -> Vec<u32> {
+        let wanted = self.params.uncertainty_gain * self.uncertainty_m;
+        let mut t: Vec<u32> = EXTRA_TIERS
+            .iter()
+            .map(|f| extra_steps(wanted * f))
+            .collect();
+        t.dedup();
+        t
+    }
+
     fn inflation_m(&self) -> f64 {
         self.body_radius_m + self.params.margin_m
     }
 
-    /// The inflation of the `wide` grid: the paths between its free voxel centres clear the
-    /// trajectory check's requirement (they pass at most half a voxel diagonal closer).
-    fn inflation_for(&self, wide: bool, resolution_m: f64) -> f64 {
+    /// The grid inflation for `extra` steps of extra clearance; the `wide` grid's is at least
+    /// so much that the paths between its free voxel centres clear the trajectory check's
+    /// requirement (they pass at most half a voxel diagonal closer).
+    fn grid_margin_m(&self, wide: bool, resolution_m: f64, extra: u32) -> f64 {
+        let tight = self.inflation_m() + f64::from(extra) * EXTRA_STEP_M;
         if wide {
-            self.check_params().required_clearance_m() + 0.5 * 3f64.sqrt() * resolution_m
+            tight.max(self.check_params().required_clearance_m() + 0.5 * 3f64.sqrt() * resolution_m)
         } else {
-            self.inflation_m()
+            tight
         }
     }
 
-    fn plan_params(&self, resolution_m: f64, wide: bool) -> PlanParams {
+    fn plan_params(&self, resolution_m: f64, wide: bool, extra: u32) -> PlanParams {
         PlanParams {
             resolution_m,
-            margin_m: self
-                .inflation_for(wide, resolution_m)
-                .max(self.inflation_m()),
+            margin_m: self.grid_margin_m(wide, resolution_m, extra),
             rdp_epsilon_m: self.params.rdp_epsilon_m,
             algorithm: self.params.algorithm,
             line_of_sight: self.params.line_of_sight,
@@ -367,23 +485,50 @@ impl RoutePlanner {
         }
     }
 
-    fn rebuild(&mut self) {
-        self.planner = self.world.as_ref().map(|w| {
-            [false, true].map(|wide| {
-                let map = w.clone().with_prisms(self.zones.clone())?;
-                Planner::new(map, self.plan_params(self.params.resolution_m, wide))
+    /// The world's grid for `key`, built now if it is not kept.
+    fn world_grid(&self, world: &KnownMap, key: GridKey) -> Result<Arc<Planner>, PlanError> {
+        let mut grids = self.grids.entries();
+        if let Some((_, g)) = grids.iter().find(|(k, _)| *k == key) {
+            return g.clone();
+        }
+        let (extra, wide) = key;
+        let built = world
+            .clone()
+            .with_prisms(self.zones.clone())
+            .and_then(|map| {
+                Planner::new(map, self.plan_params(self.params.resolution_m, wide, extra))
             })
-        });
+            .map(Arc::new);
+        // Keep the margin's own grids; drop the oldest of the others.
+        if grids.iter().filter(|(k, _)| k.0 != 0).count() >= GRID_CACHE_LEN {
+            if let Some(i) = grids.iter().position(|(k, _)| k.0 != 0) {
+                drop(grids.remove(i));
+            }
+        }
+        grids.push((key, built.clone()));
+        built
     }
 
-    /// The exact map a run is checked against: the world with the zones, or the zones in a
-    /// box around `points`.
-    fn map_for(&self, points: &[Vector3<f64>], wide: bool) -> Result<Cow<'_, Planner>, PlanError> {
-        if let Some(p) = &self.planner {
-            return p[usize::from(wide)]
-                .as_ref()
-                .map(Cow::Borrowed)
-                .map_err(Clone::clone);
+    fn rebuild(&mut self) {
+        self.grids.entries().clear();
+        if let Some(w) = &self.world {
+            for wide in [false, true] {
+                // Built now so that the first plan does not pay for them; errors are kept.
+                let _ = self.world_grid(w, (0, wide));
+            }
+        }
+    }
+
+    /// The grid a run is planned on: the world's with the zones, or the zones in a box around
+    /// `points`.
+    fn map_for(
+        &self,
+        points: &[Vector3<f64>],
+        wide: bool,
+        extra: u32,
+    ) -> Result<Arc<Planner>, PlanError> {
+        if let Some(w) = &self.world {
+            return self.world_grid(w, (extra, wide));
         }
         let (mut lo, mut hi) = (points[0], points[0]);
         for p in points {
@@ -402,7 +547,7 @@ impl RoutePlanner {
             .resolution_m
             .max((volume / RUN_GRID_VOXELS).cbrt());
         let map = KnownMap::empty(bounds).with_prisms(self.zones.clone())?;
-        Planner::new(map, self.plan_params(resolution, wide)).map(Cow::Owned)
+        Planner::new(map, self.plan_params(resolution, wide, extra)).map(Arc::new)
     }
 
     /// Whether the straight legs through `points` clear every obstacle by the inflation plus
@@ -446,20 +591,24 @@ impl RoutePlanner {
             .iter()
             .map(|p| p.acceptance_radius_m)
             .fold(0.0, f64::max);
-        if self.world.is_none() && self.straight_is_clear(&polyline, widest) {
+        if self.world.is_none() && self.straight_is_clear(&polyline, widest + self.wanted_extra_m())
+        {
             return Ok(straight());
         }
-        // The tight grid first (the body and the margin, seed 2's inflation); where the path
-        // between its voxel centres passes too close for the trajectory check, the wide one.
-        match self.route_on(false, from, run, &polyline, guidance) {
+        // The tight grids first (the body and the margin, seed 2's inflation, and the
+        // uncertainty's extra); where the path between their voxel centres passes too close for
+        // the trajectory check, the wide ones.
+        let tiers = self.tiers();
+        match self.route_on(false, from, run, &polyline, guidance, &tiers) {
             Err(RouteError {
                 error: PlanError::TrajectoryCollides { .. },
                 ..
-            }) => self.route_on(true, from, run, &polyline, guidance),
+            }) => self.route_on(true, from, run, &polyline, guidance, &tiers),
             r => r,
         }
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn route_on(
         &self,
         wide: bool,
@@ -467,16 +616,40 @@ impl RoutePlanner {
         run: &[RoutePoint],
         polyline: &[Vector3<f64>],
         guidance: &GuidanceParams,
+        tiers: &[u32],
     ) -> Result<Route, RouteError> {
         let err = |leg, error| RouteError { leg, error };
-        let planner = self.map_for(polyline, wide).map_err(|e| err(0, e))?;
+        let planner = self.map_for(polyline, wide, 0).map_err(|e| err(0, e))?;
+        // The wider grids that could be built (one that cannot is skipped: the margin's decides).
+        let wider: Vec<(u32, Arc<Planner>)> = tiers
+            .iter()
+            .filter(|&&e| e > 0)
+            .filter_map(|&e| self.map_for(polyline, wide, e).ok().map(|g| (e, g)))
+            .collect();
         // Each leg planned; the legs joined into one dense path whose run points stay.
         let mut dense = vec![from];
         let mut kept = vec![0usize];
         let mut owner: Vec<Option<usize>> = vec![None];
         let mut nodes = 0;
+        let mut extra_kept = u32::MAX;
         for (k, w) in polyline.windows(2).enumerate() {
-            let leg = planner.plan(w[0], w[1]).map_err(|e| err(k, e))?;
+            let (mut leg, extra) = plan_leg(&planner, &wider, self.params.max_detour, w[0], w[1])
+                .map_err(|e| err(k, e))?;
+            if self.params.line_of_sight {
+                // Line of sight on the exact map: the grid's is conservative by up to half a
+                // voxel diagonal (more on the wide grid), and every point kept is a corner the
+                // trajectory slows for.
+                let need = self.inflation_m() + f64::from(extra) * EXTRA_STEP_M;
+                let map = planner.map();
+                let all: Vec<usize> = (0..leg.dense_ned_m.len()).collect();
+                let kept = super::rdp::shortcut_visible(&leg.dense_ned_m, &all, |a, b| {
+                    segment_clears(map, a, b, need)
+                });
+                if kept.len() < leg.waypoint_indices.len() {
+                    leg.set_waypoints(kept);
+                }
+            }
+            extra_kept = extra_kept.min(extra);
             nodes += leg.nodes_expanded;
             let base = dense.len() - 1;
             dense.extend(leg.dense_ned_m.iter().skip(1));
@@ -522,6 +695,9 @@ impl RoutePlanner {
             nodes_expanded: nodes,
             length_m,
             min_clearance_m: Some(checked.report.min_clearance_m),
+            uncertainty_m: self.uncertainty_m,
+            extra_clearance_m: f64::from(extra_kept) * EXTRA_STEP_M,
+            wanted_extra_m: self.wanted_extra_m(),
         })
     }
 
@@ -536,7 +712,7 @@ impl RoutePlanner {
             return Ok(());
         }
         let planner = self
-            .map_for(polyline, false)
+            .map_for(polyline, false, 0)
             .map_err(|error| RouteError { leg: 0, error })?;
         for (k, w) in polyline.windows(2).enumerate() {
             if (w[1] - w[0]).norm() < 1e-9 {
@@ -548,6 +724,111 @@ impl RoutePlanner {
         }
         Ok(())
     }
+}
+
+/// The leg from `a` to `b` on the widest of `wider` that has a way at most `detour` times as
+/// long as `base`'s (with its extra clearance, in steps), else on `base` (extra 0; its error
+/// is the leg's: whether a way exists is the margin's to say).
+fn plan_leg(
+    base: &Planner,
+    wider: &[(u32, Arc<Planner>)],
+    detour: f64,
+    a: Vector3<f64>,
+    b: Vector3<f64>,
+) -> Result<(PlannedPath, u32), PlanError> {
+    let narrow = base.plan(a, b)?;
+    for (extra, grid) in wider {
+        if let Some(p) = plan_entering(grid, base, a, b) {
+            if p.length_m <= detour * narrow.length_m + 1e-9 {
+                return Ok((p, *extra));
+            }
+        }
+    }
+    Ok((narrow, 0))
+}
+
+/// Every point of the segment from `a` to `b` is at least `need_m` from every obstacle of
+/// `map` (sphere tracing: the clearance is 1-Lipschitz, so a step by the clearance to spare
+/// skips nothing).
+fn segment_clears(map: &KnownMap, a: &Vector3<f64>, b: &Vector3<f64>, need_m: f64) -> bool {
+    let d = b - a;
+    let len = d.norm();
+    let mut s = 0.0;
+    loop {
+        let p = if len > 0.0 { a + d * (s / len) } else { *a };
+        let spare = map.clearance(&p).distance_m - need_m;
+        if spare < 0.0 {
+            return false;
+        }
+        if s >= len {
+            return true;
+        }
+        s = (s + spare.max(1e-3)).min(len);
+    }
+}
+
+/// The path from `a` to `b` on `wide`, where an end inside `wide`'s inflation is joined to
+/// the nearest voxel free in `wide` by a straight segment free in `base`; `None` if there is
+/// no such path.
+fn plan_entering(
+    wide: &Planner,
+    base: &Planner,
+    a: Vector3<f64>,
+    b: Vector3<f64>,
+) -> Option<PlannedPath> {
+    let (a2, b2) = (portal(wide, base, a)?, portal(wide, base, b)?);
+    let mut p = wide.plan(a2, b2).ok()?;
+    if a2 != a {
+        p.dense_ned_m.insert(0, a);
+        let shifted = p.waypoint_indices.iter().map(|i| i + 1);
+        p.waypoint_indices = std::iter::once(0).chain(shifted).collect();
+    }
+    if b2 != b {
+        p.dense_ned_m.push(b);
+        p.waypoint_indices.push(p.dense_ned_m.len() - 1);
+    }
+    let kept = std::mem::take(&mut p.waypoint_indices);
+    p.set_waypoints(kept);
+    Some(p)
+}
+
+/// `p` if it is free in `wide`'s grid, else the nearest centre of a voxel free there that a
+/// straight segment free in `base`'s grid reaches; `None` if none within the difference of
+/// their inflations (and a voxel).
+fn portal(wide: &Planner, base: &Planner, p: Vector3<f64>) -> Option<Vector3<f64>> {
+    let (g, b) = (wide.grid(), base.grid());
+    if g.is_free_at(&p) {
+        return Some(p);
+    }
+    if !b.is_free_at(&p) {
+        return None;
+    }
+    let r = g.resolution_m();
+    let reach = (g.margin_m() - b.margin_m()).max(0.0) + 2.0 * r;
+    let n = (reach / r).ceil() as i64;
+    let at = g.voxel_of(&p)?;
+    let dims = g.dims();
+    let mut best: Option<(f64, Vector3<f64>)> = None;
+    for i in -n..=n {
+        for j in -n..=n {
+            for k in -n..=n {
+                let v = [(at[0] as i64 + i), (at[1] as i64 + j), (at[2] as i64 + k)];
+                if (0..3).any(|a| v[a] < 0 || v[a] >= dims[a] as i64) {
+                    continue;
+                }
+                let v = [v[0] as usize, v[1] as usize, v[2] as usize];
+                let c = g.center_ned_m(v);
+                let d = (c - p).norm();
+                if d > reach || best.is_some_and(|(bd, _)| bd <= d) || g.is_occupied(v) {
+                    continue;
+                }
+                if b.segment_is_free(&p, &c) {
+                    best = Some((d, c));
+                }
+            }
+        }
+    }
+    best.map(|(_, c)| c)
 }
 
 fn invalid_corner(v: f64) -> PlanError {
@@ -636,6 +917,74 @@ mod tests {
             // Up past the wall's end and back: at least twice its 7 m from the start's row.
             assert!(route.length_m > 2.0 * 7.0, "{}", route.length_m);
         }
+    }
+
+    #[test]
+    fn position_uncertainty_buys_clearance_where_there_is_room() {
+        let w = walled();
+        let mut r = RoutePlanner::new(Some((&w, Vector3::zeros())), 0.1, RouteParams::default());
+        let from = Vector3::new(1.0, 1.0, -1.5);
+        let to = [point(1.0, 9.0, -1.5, 3)];
+        let g = guidance(TrajectoryKind::MinJerk);
+        let calm = r.route(from, &to, &g).unwrap();
+        assert_eq!((calm.extra_clearance_m, calm.wanted_extra_m), (0.0, 0.0));
+        // 0.1 m of uncertainty, PLN_UNC_K 3: 0.3 m more, and the wall's open end (2 m) has room.
+        r.set_uncertainty(0.1);
+        let wary = r.route(from, &to, &g).unwrap();
+        assert!((wary.wanted_extra_m - 0.3).abs() < 1e-9, "{wary:?}");
+        assert_eq!(wary.extra_clearance_m, wary.wanted_extra_m);
+        let (c0, c1) = (calm.min_clearance_m.unwrap(), wary.min_clearance_m.unwrap());
+        assert!(c1 >= 0.1 + 0.3 && c1 > c0 + 0.15, "calm {c0}, wary {c1}");
+        assert_eq!(wary.points.last().unwrap().seq, Some(3));
+        // PLN_UNC_K 0: the margin alone, as in still air on truth.
+        r.set_params(RouteParams {
+            uncertainty_gain: 0.0,
+            ..RouteParams::default()
+        });
+        assert_eq!(r.route(from, &to, &g).unwrap().points, calm.points);
+    }
+
+    /// A wall across a 10 x `len` m room with a 0.6 m slot at 5..5.6 m north, open beyond
+    /// `wall_to` m north.
+    fn slotted(len: f64, wall_to: f64) -> World {
+        world(&format!(
+            r#"{{"bounds": {{"extents": [0, 10, 0, {len}, 0, 3]}},
+                "blocks": [{{"extents": [4, 5, 0, 5, 0, 3]}}, {{"extents": [4, 5, 5.6, {wall_to}, 0, 3]}}]}}"#
+        ))
+    }
+
+    #[test]
+    fn a_slot_narrower_than_the_uncertainty_asks_is_flown_with_the_margin_alone() {
+        // World (1, 5.3) to (9, 5.3) through the slot: NED north 5.3, east 1 -> 9.
+        let from = Vector3::new(5.3, 1.0, -1.5);
+        let to = [point(5.3, 9.0, -1.5, 2)];
+        let g = guidance(TrajectoryKind::MinJerk);
+        // No other way: the slot, with what the margin allows.
+        let w = slotted(10.0, 10.0);
+        let mut r = RoutePlanner::new(Some((&w, Vector3::zeros())), 0.1, RouteParams::default());
+        r.set_uncertainty(0.1);
+        let route = r.route(from, &to, &g).unwrap();
+        assert_eq!(route.extra_clearance_m, 0.0);
+        assert!((route.wanted_extra_m - 0.3).abs() < 1e-9);
+        assert!(route.length_m < 9.0, "through the slot: {}", route.length_m);
+        // A wide way round the wall's end, three times as long: not taken for the clearance
+        // (PLN_UNC_DETOUR 1.3) unless the user allows the detour.
+        let w = slotted(20.0, 15.0);
+        let mut r = RoutePlanner::new(Some((&w, Vector3::zeros())), 0.1, RouteParams::default());
+        r.set_uncertainty(0.1);
+        let short = r.route(from, &to, &g).unwrap();
+        assert!(
+            short.length_m < 9.0 && short.extra_clearance_m == 0.0,
+            "{short:?}"
+        );
+        r.set_params(RouteParams {
+            max_detour: 10.0,
+            ..RouteParams::default()
+        });
+        let round = r.route(from, &to, &g).unwrap();
+        assert!(round.length_m > 20.0, "{}", round.length_m);
+        assert!((round.extra_clearance_m - 0.3).abs() < 1e-9, "{round:?}");
+        assert!(round.points.iter().any(|p| p.pos_ned_m.x > 15.0));
     }
 
     #[test]
