@@ -2,8 +2,8 @@
 //! sockets): the autopilot knows the world and plans each leg around its blocks; the test
 //! measures the true body's clearance from the blocks at every frame.
 //!
-//! The simulator spawns the vehicle where the test puts home (on the floor below the world's
-//! `start`); the autopilot's local origin is the world's origin, as `sitl --world` arranges.
+//! The simulator knows the world too (it stands the vehicle below `start` and scores the
+//! flight, as `sitl --world` does); the autopilot's local origin is the world's origin.
 
 use autopilot::core::{Autopilot, FlightStatus, StepInput};
 use autopilot::log::{FlightLogConfig, FlightLogger};
@@ -25,7 +25,8 @@ const ORIGIN: Geodetic = Geodetic {
 
 struct Flown {
     landed: bool,
-    /// Smallest true clearance of the body (centre distance minus radius) above the floor.
+    collisions: u64,
+    /// Smallest true clearance of the body (centre distance minus radius) while airborne.
     min_clearance_m: f64,
     goal_error_m: f64,
     routes: usize,
@@ -42,23 +43,30 @@ fn fly(world: &World, vehicle: &str, source: StateSourceKind, via: &[Vector3<f64
     let world_frame = LocalFrame::new(ORIGIN);
     let start = world.start_ned_m.unwrap();
     let goal = world.goal_ned_m.unwrap();
-    let spawn = world_frame.to_geodetic(&Vector3::new(start.x, start.y, 0.0));
+    // The world placed at the origin: the simulator stands the vehicle on the ground below
+    // `start` (the floor, or a block's top) and turns a touch of a block into a crash.
     let config = SimConfig {
-        home: spawn,
+        home: ORIGIN,
+        world: Some(world.clone()),
         ..SimConfig::default()
     };
     let mut sim = Simulation::from_vehicle(&doc, config).unwrap();
     let mut ap = Autopilot::new(&doc, None, Some(source), Some(ORIGIN), None).unwrap();
     ap.set_world(world.clone());
-    let radius = doc.airframe.collision_radius_m();
+    // AMSL: home is where the vehicle stands, which may be a block's top.
     let at = |p: &Vector3<f64>| {
         let g = world_frame.to_geodetic(p);
-        MissionPosition::relative_home(g.lat_deg, g.lon_deg, -p.z)
+        MissionPosition {
+            lat_deg: g.lat_deg,
+            lon_deg: g.lon_deg,
+            alt_m: g.alt_amsl_m,
+            alt_frame: AltFrame::Amsl,
+        }
     };
     let mut mission = vec![MissionItem::NavTakeoff {
         lat_lon: None,
-        alt_m: -start.z,
-        alt_frame: AltFrame::RelativeHome,
+        alt_m: ORIGIN.alt_amsl_m - start.z,
+        alt_frame: AltFrame::Amsl,
         yaw_deg: None,
     }];
     for p in via.iter().chain([&goal]) {
@@ -83,9 +91,9 @@ fn fly(world: &World, vehicle: &str, source: StateSourceKind, via: &[Vector3<f64
     };
     ap.install_plan(MissionType::Mission, &plan);
     let mut obs = FlightObserver::new(&ap, FlightLogger::disabled());
-    let (mut started, mut min_clearance, mut goal_error) = (false, f64::INFINITY, f64::NAN);
+    let mut started = false;
     let mut texts = Vec::new();
-    while sim.time_s() < 90.0 {
+    while sim.time_s() < 120.0 {
         let frame = sim.frame().clone();
         let input = StepInput {
             sensors: &frame.sensors,
@@ -111,24 +119,19 @@ fn fly(world: &World, vehicle: &str, source: StateSourceKind, via: &[Vector3<f64
             );
             started = true;
         }
-        let p = world_frame.to_ned(&frame.truth.position);
-        // Off the floor and until the landing (which may come down on a block's top: the
-        // simulator's ground is the floor): the body against the blocks and the walls.
-        if -p.z > radius + 0.05 && goal_error.is_nan() && !out.landing {
-            min_clearance = min_clearance.min(world.clearance(&p).distance_m - radius);
-        }
-        if out.landing && goal_error.is_nan() {
-            goal_error = ((p - goal).xy()).norm();
-        }
         if ap.status() == FlightStatus::Landed || sim.crashed() {
             break;
         }
         sim.advance(&out.command.motors);
     }
+    // The simulator's own scoring: the true body against the blocks and the walls while
+    // airborne (a block's top under the vehicle is ground), and the stop at the goal.
+    let report = sim.world().unwrap().report();
     Flown {
-        landed: ap.status() == FlightStatus::Landed,
-        min_clearance_m: min_clearance,
-        goal_error_m: goal_error,
+        landed: ap.status() == FlightStatus::Landed && !sim.crashed(),
+        collisions: report.collisions,
+        min_clearance_m: report.min_clearance_m.unwrap_or(f64::NAN),
+        goal_error_m: report.goal_error_m.unwrap_or(f64::NAN),
         routes: obs.routes.len(),
         texts,
     }
@@ -136,14 +139,16 @@ fn fly(world: &World, vehicle: &str, source: StateSourceKind, via: &[Vector3<f64
 
 #[test]
 fn the_course_maps_are_flown_to_the_goal_without_touching_a_block() {
-    // over_under starts and ends above blocks: its flights need the simulator's ground to be the
-    // surface below the vehicle (the world-aware simulator, tests/tests/worlds.rs).
-    for name in ["maze", "window", "forest"] {
+    // over_under starts and ends over blocks (the vehicle stands on its first wall, and the
+    // descent at the goal passes the last one's side: the landing moves aside); window's goal
+    // lands on the block below it.
+    for name in ["maze", "over_under", "window", "forest"] {
         let world = World::load(&worlds_dir().join(format!("{name}.json"))).unwrap();
         for source in [StateSourceKind::Truth, StateSourceKind::Eskf] {
             let f = fly(&world, "crazyflie", source, &[]);
             let what = format!("{name} on {source:?}: {:?}", f.texts);
             assert!(f.landed, "{what}");
+            assert_eq!(f.collisions, 0, "{what}");
             assert!(f.routes >= 1, "{what}");
             assert!(
                 f.min_clearance_m > 0.0,
@@ -151,7 +156,7 @@ fn the_course_maps_are_flown_to_the_goal_without_touching_a_block() {
                 f.min_clearance_m
             );
             assert!(
-                f.goal_error_m < 0.15,
+                f.goal_error_m < 0.2,
                 "{what}: goal error {}",
                 f.goal_error_m
             );

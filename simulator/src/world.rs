@@ -169,7 +169,7 @@ impl CollisionChecker {
         self.world
             .blocks
             .iter()
-            .filter(|b| is_over_top(&b.aabb, &(p - Vector3::new(0.0, 0.0, 1e-9))))
+            .filter(|b| is_over_top(&b.aabb, p))
             .map(|b| b.aabb.min_ned_m.z)
             .fold(0.0, f64::min)
     }
@@ -247,11 +247,16 @@ impl CollisionChecker {
     }
 }
 
+/// How far below a block's top the centre may be and still stand on it, m: the physics puts
+/// a vehicle that sinks into what it stands on back on top at its next step (a lift-off can
+/// first move it down by rounding).
+const ON_TOP_TOLERANCE_M: f64 = 1e-3;
+
 /// `p` is over `b`'s top: inside its north-east footprint, at or above its top face.
 fn is_over_top(b: &Aabb, p: &Vector3<f64>) -> bool {
     (b.min_ned_m.x..=b.max_ned_m.x).contains(&p.x)
         && (b.min_ned_m.y..=b.max_ned_m.y).contains(&p.y)
-        && p.z <= b.min_ned_m.z
+        && p.z <= b.min_ned_m.z + ON_TOP_TOLERANCE_M
 }
 
 /// Why a world cannot be flown by this vehicle; names the file and the field, like the

@@ -566,7 +566,7 @@ impl MissionExecutor {
                     return ModeStep::hold(pos, c.current_yaw());
                 }
                 StepExec::LandAt(mv) => {
-                    if mv.done(t_s) {
+                    if mv.done(t_s) && settled_over(&mv, t_s, c.nav) {
                         s.last_setpoint_ned_m = Some(mv.seg.to);
                         exec = Some(StepExec::Landing);
                         continue;
@@ -681,7 +681,40 @@ impl MissionExecutor {
                         )
                     })
                     .map_or(from, |p| Vector3::new(p.x, p.y, from.z));
-                StepExec::LandAt(Move::new(from, to, t_s, c.params, cruise, c.current_yaw()))
+                // A landing moved aside for a block first stops where it was asked for (so that
+                // it is seen there, as it would have landed), then moves.
+                let mut settle_s = 0.0;
+                let to = match c.route.map(|r| (r, r.landing_spot(to))) {
+                    Some((_, Some(spot))) if spot != to => {
+                        settle_s = LAND_ASIDE_SETTLE_S;
+                        let d = spot - to;
+                        out.text(
+                            Severity::Info,
+                            format!(
+                                "Landing {:.2} m north, {:.2} m east of the landing point: a block is too close to the descent there",
+                                d.x, d.y
+                            ),
+                        );
+                        spot
+                    }
+                    Some((r, None)) if r.world().is_some() && r.params().enabled => {
+                        out.text(
+                            Severity::Warning,
+                            "No clear descent near the landing point: landing where it is",
+                        );
+                        to
+                    }
+                    _ => to,
+                };
+                let start_s = t_s + settle_s;
+                StepExec::LandAt(Move::new(
+                    from,
+                    to,
+                    start_s,
+                    c.params,
+                    cruise,
+                    c.current_yaw(),
+                ))
             }
             NavStep::Return { .. } => {
                 self.ret = Some(Return::enter(c, out));
@@ -871,6 +904,26 @@ impl MissionExecutor {
         PathStart::Started
     }
 }
+
+/// The descent of a mission landing starts once the vehicle is within this of the landing
+/// point horizontally, m, ...
+const LAND_SETTLE_RADIUS_M: f64 = 0.1;
+/// ... and slower than this horizontally, m/s ...
+const LAND_SETTLE_SPEED_MPS: f64 = 0.1;
+/// ... or this long after its move to the point ended, s.
+const LAND_SETTLE_TIMEOUT_S: f64 = 3.0;
+
+/// Whether a landing's move to its point `mv` is over and the vehicle has settled there, so that
+/// it lands where it was asked to (a fast arrival would otherwise overshoot and land beside).
+fn settled_over(mv: &Move, t_s: f64, nav: &crate::types::NavState) -> bool {
+    let off = (nav.pos_ned_m - mv.seg.to).xy().norm();
+    let speed = nav.vel_ned_mps.xy().norm();
+    (off <= LAND_SETTLE_RADIUS_M && speed <= LAND_SETTLE_SPEED_MPS)
+        || t_s - mv.start_s - mv.seg.duration_s >= LAND_SETTLE_TIMEOUT_S
+}
+
+/// How long a landing moved aside for a block holds over the landing point first, s.
+const LAND_ASIDE_SETTLE_S: f64 = 1.0;
 
 /// The event saying a route was planned from `from`, and a warning when it keeps less
 /// clearance than the position uncertainty asks for (the way is narrower).

@@ -47,11 +47,13 @@ const RUN_GRID_VOXELS: f64 = 2.0e6;
 const RUN_GRID_PAD_M: f64 = 10.0;
 /// The extra clearance each attempt keeps, as a fraction of `PLN_UNC_K` times the uncertainty,
 /// widest first; the last (none) is the margin alone.
-const EXTRA_TIERS: [f64; 3] = [1.0, 0.5, 0.0];
+const EXTRA_TIERS: [f64; 5] = [1.0, 0.75, 0.5, 0.25, 0.0];
 /// Extra clearance is rounded down to this step, m (a grid is built per step and kept).
 const EXTRA_STEP_M: f64 = 0.05;
 /// At most this much extra clearance, m.
 const EXTRA_MAX_M: f64 = 2.0;
+/// How far from where a landing was asked for a clear column to land in is looked for, m.
+pub const LAND_SEARCH_M: f64 = 3.0;
 /// Grids kept for the world at extra clearances (besides the margin's own two).
 const GRID_CACHE_LEN: usize = 8;
 
@@ -701,6 +703,97 @@ impl RoutePlanner {
         })
     }
 
+    /// Where to land from `p` (NED): `p` itself when the column below it, down to the ground
+    /// there (the floor, or the top of the block under it), clears every other obstacle by the
+    /// inflation; else the nearest point at `p`'s height, within [`LAND_SEARCH_M`], whose
+    /// column clears and that a straight segment from `p` reaches with the inflation. `None`
+    /// without a world, or when there is no such point (then land where it is).
+    pub fn landing_spot(&self, p: Vector3<f64>) -> Option<Vector3<f64>> {
+        let map = self.world.as_ref()?;
+        if !self.params.enabled {
+            return None;
+        }
+        let need = self.inflation_m();
+        if self.column_clears(map, &p, need) {
+            return Some(p);
+        }
+        let step = self.params.resolution_m.clamp(0.05, 0.5);
+        let rings = (LAND_SEARCH_M / step).ceil() as usize;
+        for k in 1..=rings {
+            let r = k as f64 * step;
+            let n = ((2.0 * std::f64::consts::PI * r / step).ceil() as usize).max(8);
+            for j in 0..n {
+                let a = 2.0 * std::f64::consts::PI * j as f64 / n as f64;
+                let c = p + Vector3::new(r * a.cos(), r * a.sin(), 0.0);
+                // The move there may start closer than the inflation (it is already there),
+                // never get closer than it starts.
+                let move_need = need.min(map.clearance(&p).distance_m);
+                if self.column_clears(map, &c, need)
+                    && self.segment_clears_all(map, &p, &c, move_need)
+                {
+                    return Some(c);
+                }
+            }
+        }
+        None
+    }
+
+    /// The straight segment clears the world and the zones by `need`.
+    fn segment_clears_all(
+        &self,
+        map: &KnownMap,
+        a: &Vector3<f64>,
+        b: &Vector3<f64>,
+        need: f64,
+    ) -> bool {
+        let zones_clear =
+            |q: &Vector3<f64>| self.zones.iter().all(|z| z.signed_distance_m(q) >= need);
+        segment_clears(map, a, b, need) && zones_clear(a) && zones_clear(b)
+    }
+
+    /// The vertical column from `p` down to the ground below it clears every block but the one
+    /// it ends on, the side walls and the zones by `need`.
+    fn column_clears(&self, map: &KnownMap, p: &Vector3<f64>, need: f64) -> bool {
+        let b = &map.bounds;
+        let inside = |q: &Vector3<f64>| {
+            q.x - b.min_ned_m.x >= need
+                && b.max_ned_m.x - q.x >= need
+                && q.y - b.min_ned_m.y >= need
+                && b.max_ned_m.y - q.y >= need
+        };
+        if !inside(p) {
+            return false;
+        }
+        let under = |blk: &Aabb| {
+            (blk.min_ned_m.x..=blk.max_ned_m.x).contains(&p.x)
+                && (blk.min_ned_m.y..=blk.max_ned_m.y).contains(&p.y)
+                && blk.min_ned_m.z >= p.z
+        };
+        // The ground: the highest block top under p, else the floor.
+        let (pad, ground) = map
+            .blocks
+            .iter()
+            .enumerate()
+            .filter(|(_, blk)| under(blk))
+            .map(|(i, blk)| (Some(i), blk.min_ned_m.z))
+            .fold(
+                (None, b.max_ned_m.z),
+                |best, c| if c.1 < best.1 { c } else { best },
+            );
+        if self.zones.iter().any(|z| z.signed_distance_m(p) < need) {
+            return false;
+        }
+        let n = (((ground - p.z) / 0.05).ceil().max(1.0)) as usize;
+        (0..=n).all(|k| {
+            let q = Vector3::new(p.x, p.y, p.z + (ground - p.z) * k as f64 / n as f64);
+            map.blocks
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| Some(*i) != pad)
+                .all(|(_, blk)| blk.signed_distance_m(&q) >= need)
+        })
+    }
+
     /// Whether each leg of `polyline` (a mission's positions in order, from where it starts)
     /// has a way around the obstacles: the search only, for an upload's check. Returns the
     /// first leg (index of its end) that has none.
@@ -985,6 +1078,39 @@ mod tests {
         assert!(round.length_m > 20.0, "{}", round.length_m);
         assert!((round.extra_clearance_m - 0.3).abs() < 1e-9, "{round:?}");
         assert!(round.points.iter().any(|p| p.pos_ned_m.x > 15.0));
+    }
+
+    #[test]
+    fn a_landing_beside_a_block_moves_to_the_nearest_clear_column() {
+        // A low block 4..6 m east and north, 1 m high, in a 10 x 10 x 3 m room.
+        let w = world(
+            r#"{"bounds": {"extents": [0, 10, 0, 10, 0, 3]},
+                "blocks": [{"extents": [4, 6, 4, 6, 0, 1]}]}"#,
+        );
+        let r = RoutePlanner::new(Some((&w, Vector3::zeros())), 0.1, RouteParams::default());
+        // In the open, and over the block's top (it lands on the top): where it is.
+        for p in [Vector3::new(2.0, 2.0, -2.0), Vector3::new(5.0, 5.0, -2.0)] {
+            assert_eq!(r.landing_spot(p), Some(p));
+        }
+        // 5 cm beside the block's east face: the descent would graze it.
+        let p = Vector3::new(5.0, 6.05, -2.0);
+        let spot = r.landing_spot(p).unwrap();
+        assert_ne!(spot, p);
+        assert_eq!(spot.z, p.z, "moves at its height");
+        assert!((spot - p).norm() <= 0.25, "the nearest: {spot}");
+        let over_top = (4.0..=6.0).contains(&spot.x) && (4.0..=6.0).contains(&spot.y);
+        let beside = w.blocks[0]
+            .aabb
+            .signed_distance_m(&Vector3::new(spot.x, spot.y, -0.5));
+        assert!(over_top || beside >= 0.2, "{spot}: {beside}");
+        // 5 cm from a wall of the room: away from it.
+        let spot = r.landing_spot(Vector3::new(9.95, 2.0, -2.0)).unwrap();
+        assert!(spot.x <= 10.0 - 0.2 + 1e-9, "{spot}");
+        // Without a world there is nothing to look at.
+        assert_eq!(
+            RoutePlanner::new(None, 0.1, RouteParams::default()).landing_spot(p),
+            None
+        );
     }
 
     #[test]
