@@ -31,7 +31,7 @@ use nalgebra::Vector3;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
-use super::foxglove::{Log, LogLevel};
+use super::foxglove::{Log, LogLevel, SceneUpdate};
 use super::proto::{self, MessagePlan};
 use super::recorder::METADATA_NAME;
 use super::records::*;
@@ -145,6 +145,116 @@ pub struct FlightLog {
     pub logs: Series<Log>,
     pub gcs_commands: Series<GcsCommandRecord>,
     pub parameters: Series<ParameterRecord>,
+    /// The world's blocks (the `world` entity of `/scene/mission`); empty without a world.
+    pub blocks: Vec<LoggedBlock>,
+    /// Every route planned around the world's blocks or the fence, in time order (the `route`
+    /// entities of `/scene/mission`, each with the `/log` line written with it).
+    pub routes: Vec<LoggedRoute>,
+}
+
+/// A block of the world the flight was flown in: an axis-aligned box, NED from the local
+/// origin, m (read back from the ENU boxes of the 3D scene).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoggedBlock {
+    pub center_ned_m: Vector3<f64>,
+    /// Size along N, E, D, m.
+    pub size_ned_m: Vector3<f64>,
+}
+
+impl LoggedBlock {
+    pub fn min_ned_m(&self) -> Vector3<f64> {
+        self.center_ned_m - 0.5 * self.size_ned_m
+    }
+
+    pub fn max_ned_m(&self) -> Vector3<f64> {
+        self.center_ned_m + 0.5 * self.size_ned_m
+    }
+
+    /// Is `p` inside the block's footprint grown by `margin_m` (north-east plane)?
+    pub fn footprint_contains(&self, p_ned_m: &Vector3<f64>, margin_m: f64) -> bool {
+        let (lo, hi) = (self.min_ned_m(), self.max_ned_m());
+        (lo.x - margin_m..=hi.x + margin_m).contains(&p_ned_m.x)
+            && (lo.y - margin_m..=hi.y + margin_m).contains(&p_ned_m.y)
+    }
+
+    /// Distance from `p` to the block's surface, m; negative inside (minus the depth).
+    pub fn signed_distance_m(&self, p_ned_m: &Vector3<f64>) -> f64 {
+        let d = (p_ned_m - self.center_ned_m).abs() - 0.5 * self.size_ned_m;
+        let outside = d.map(|x| x.max(0.0)).norm();
+        outside + d.max().min(0.0)
+    }
+}
+
+/// A route planned during the flight.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoggedRoute {
+    /// When it was planned (the message's log time), s.
+    pub t_s: f64,
+    /// The mission item it ends at (`None`: a reposition or a return, or a log without the
+    /// route's `/log` line).
+    pub to_seq: Option<u32>,
+    /// The start, then every point to fly through, NED from the local origin, m (to 0.1 mm).
+    pub points_ned_m: Vec<Vector3<f64>>,
+}
+
+impl LoggedRoute {
+    /// Length of the polyline, m.
+    pub fn length_m(&self) -> f64 {
+        self.points_ned_m
+            .windows(2)
+            .map(|w| (w[1] - w[0]).norm())
+            .sum()
+    }
+}
+
+/// Reads the world's blocks and the planned routes from one `/scene/mission` update.
+fn read_scene(log: &mut FlightLog, t: f64, data: &[u8], dec: &Decoder) -> bool {
+    let Some(update) = decode::<SceneUpdate>(data, dec) else {
+        return false;
+    };
+    // The scene is ENU (x east, y north, z up); the log's other positions are NED.
+    let ned = |v: &Vec3| Vector3::new(v.y, v.x, -v.z);
+    for e in &update.entities {
+        match e.id.as_str() {
+            // Written once per file: the same world each time.
+            "world" => {
+                log.blocks = e
+                    .cubes
+                    .iter()
+                    .map(|c| LoggedBlock {
+                        center_ned_m: ned(&c.pose.position),
+                        size_ned_m: Vector3::new(c.size.y, c.size.x, c.size.z).abs(),
+                    })
+                    .collect();
+            }
+            "route" => {
+                for l in &e.lines {
+                    log.routes.push(LoggedRoute {
+                        t_s: t,
+                        to_seq: None,
+                        points_ned_m: l.points.iter().map(ned).collect(),
+                    });
+                }
+            }
+            _ => {}
+        }
+    }
+    true
+}
+
+/// The mission item a route ends at, from the `/log` line the recorder writes with it
+/// ("route planned to item N: ...").
+fn route_targets(log: &mut FlightLog) {
+    for r in &mut log.routes {
+        r.to_seq = log
+            .logs
+            .iter()
+            .filter(|(t, _)| (t - r.t_s).abs() < 1e-6)
+            .find_map(|(_, l)| {
+                let rest = l.message.strip_prefix("route planned to item ")?;
+                rest.split(':').next()?.trim().parse().ok()
+            });
+    }
 }
 
 impl FlightLog {
@@ -193,6 +303,7 @@ enum Kind {
     Log,
     GcsCommand,
     Parameter,
+    Scene,
 }
 
 fn kind_of(topic: &str) -> Kind {
@@ -219,6 +330,7 @@ fn kind_of(topic: &str) -> Kind {
         t if t == topics::LOG.name => Kind::Log,
         t if t == topics::GCS_COMMANDS.name => Kind::GcsCommand,
         t if t == topics::PARAMETERS.name => Kind::Parameter,
+        t if t == topics::SCENE_MISSION.name => Kind::Scene,
         _ => Kind::Ignored,
     }
 }
@@ -404,6 +516,7 @@ pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<FlightLog, ReviewError> {
                             Kind::Log => push(&mut log.logs, t, &data, dec),
                             Kind::GcsCommand => push(&mut log.gcs_commands, t, &data, dec),
                             Kind::Parameter => push(&mut log.parameters, t, &data, dec),
+                            Kind::Scene => read_scene(&mut log, t, &data, dec),
                         };
                         if !ok {
                             if let Some(s) = log.topics.get_mut(topic) {
@@ -453,6 +566,7 @@ pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<FlightLog, ReviewError> {
         ));
     }
     sort_all(&mut log);
+    route_targets(&mut log);
     Ok(log)
 }
 
@@ -482,6 +596,9 @@ fn sort_all(log: &mut FlightLog) {
     sort_series(&mut log.logs);
     sort_series(&mut log.gcs_commands);
     sort_series(&mut log.parameters);
+    if !log.routes.is_sorted_by(|a, b| a.t_s <= b.t_s) {
+        log.routes.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -715,6 +832,35 @@ pub struct Anomaly {
     pub detail: String,
 }
 
+/// One planned route.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RouteReport {
+    /// When it was planned, s.
+    pub t_s: f64,
+    /// The mission item it ends at (`null`: a reposition or a return).
+    pub to_seq: Option<u32>,
+    /// The start and every point to fly through.
+    pub vertices: usize,
+    pub from_ned_m: [f64; 3],
+    pub to_ned_m: [f64; 3],
+    pub length_m: f64,
+}
+
+/// The obstacle world and the routes planned in it, when the log has them.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct WorldReport {
+    /// The world's blocks.
+    pub blocks: usize,
+    pub routes_planned: usize,
+    /// Sum of the planned routes' lengths (a leg planned again counts again), m.
+    pub planned_length_m: f64,
+    pub routes: Vec<RouteReport>,
+    /// Closest the true position came to a block's surface while armed, m (the vehicle's
+    /// centre: subtract its body radius for the clearance; negative inside a block).
+    pub closest_block_distance_m: Option<f64>,
+    pub closest_block_at_s: Option<f64>,
+}
+
 /// The numbers of one flight (see the module docs for definitions).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ReviewReport {
@@ -759,6 +905,8 @@ pub struct ReviewReport {
     pub parameters_at_start: usize,
     pub parameter_changes: Vec<Event>,
     pub anomalies: Vec<Anomaly>,
+    /// The world's blocks and the planned routes (`null`: the log has neither).
+    pub world: Option<WorldReport>,
 }
 
 /// Reads `path` and computes its report.
@@ -912,6 +1060,7 @@ impl ReviewReport {
                 })
                 .collect(),
             anomalies: Vec::new(),
+            world: world_report(log, &counts),
         };
         let anomalies = anomalies(log, &report);
         Self {
@@ -919,6 +1068,47 @@ impl ReviewReport {
             ..report
         }
     }
+}
+
+fn world_report(log: &FlightLog, counts: &dyn Fn(f64) -> bool) -> Option<WorldReport> {
+    if log.blocks.is_empty() && log.routes.is_empty() {
+        return None;
+    }
+    let arr = |v: Option<&Vector3<f64>>| v.map_or([f64::NAN; 3], |v| [v.x, v.y, v.z]);
+    let routes: Vec<RouteReport> = log
+        .routes
+        .iter()
+        .map(|r| RouteReport {
+            t_s: r.t_s,
+            to_seq: r.to_seq,
+            vertices: r.points_ned_m.len(),
+            from_ned_m: arr(r.points_ned_m.first()),
+            to_ned_m: arr(r.points_ned_m.last()),
+            length_m: r.length_m(),
+        })
+        .collect();
+    let closest = log
+        .truth
+        .iter()
+        .filter(|(t, _)| counts(*t))
+        .filter_map(|(t, s)| {
+            let p = truth_pos(s);
+            let d = log
+                .blocks
+                .iter()
+                .map(|b| b.signed_distance_m(&p))
+                .reduce(f64::min)?;
+            Some((*t, d))
+        })
+        .min_by(|a, b| a.1.total_cmp(&b.1));
+    Some(WorldReport {
+        blocks: log.blocks.len(),
+        routes_planned: routes.len(),
+        planned_length_m: routes.iter().map(|r| r.length_m).sum(),
+        routes,
+        closest_block_distance_m: closest.map(|c| c.1),
+        closest_block_at_s: closest.map(|c| c.0),
+    })
 }
 
 fn status_timeline(log: &FlightLog) -> Vec<StatusChange> {
@@ -1284,6 +1474,20 @@ fn anomalies(log: &FlightLog, r: &ReviewReport) -> Vec<Anomaly> {
             );
         }
     }
+    if let Some(w) = &r.world {
+        if let (Some(d), Some(t)) = (w.closest_block_distance_m, w.closest_block_at_s) {
+            if d < 0.0 {
+                add(
+                    "inside_block",
+                    Some(t),
+                    format!(
+                        "the true position was {:.3} m inside a block of the world",
+                        -d
+                    ),
+                );
+            }
+        }
+    }
     for f in log.failsafes.iter().filter(|(_, f)| f.active) {
         add(
             "failsafe",
@@ -1378,6 +1582,36 @@ impl fmt::Display for ReviewReport {
                 "  distance flown {d:.1} m (truth), max altitude {:.1} m",
                 self.max_altitude_m.unwrap_or(0.0)
             )?;
+        }
+        if let Some(w) = &self.world {
+            writeln!(
+                f,
+                "World: {} blocks; {} route(s) planned, {:.2} m in all{}",
+                w.blocks,
+                w.routes_planned,
+                w.planned_length_m,
+                w.closest_block_distance_m
+                    .zip(w.closest_block_at_s)
+                    .map(|(d, t)| format!(
+                        "; true position at least {d:.3} m from a block (t {t:.1} s)"
+                    ))
+                    .unwrap_or_default()
+            )?;
+            for r in &w.routes {
+                writeln!(
+                    f,
+                    "  {:>8.2} s  route to {}: {} vertices, {:.2} m, from N {:.2} E {:.2} to N {:.2} E {:.2} m",
+                    r.t_s,
+                    r.to_seq
+                        .map_or_else(|| "a position".into(), |s| format!("item {s}")),
+                    r.vertices,
+                    r.length_m,
+                    r.from_ned_m[0],
+                    r.from_ned_m[1],
+                    r.to_ned_m[0],
+                    r.to_ned_m[1]
+                )?;
+            }
         }
         if !self.timeline.is_empty() {
             writeln!(f, "Mode and arming:")?;
