@@ -29,7 +29,34 @@ fn axis_rows(h: &mut String, name: &str, unit: &str, e: &Option<AxisErrors>) {
     let _ = writeln!(h, "<td>{unit}</td><td>{}</td></tr>", e.north.samples);
 }
 
-/// Writes `file`: the report's tables with `plots` (PNG files) embedded.
+/// The top and side views of a world flight ([`super::plots`]'s `world_*.png`).
+fn is_world_view(p: &Path) -> bool {
+    p.file_name()
+        .and_then(|n| n.to_str())
+        .is_some_and(|n| n.starts_with("world_"))
+}
+
+/// Embeds the PNG `p` as a figure.
+fn figure(h: &mut String, p: &Path) -> Result<(), ReportError> {
+    let data = std::fs::read(p).map_err(|source| ReportError::Write {
+        path: p.to_path_buf(),
+        source,
+    })?;
+    let name = p
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let _ = writeln!(
+        h,
+        "<figure><img alt=\"{0}\" src=\"data:image/png;base64,{1}\"><figcaption>{0}</figcaption></figure>",
+        esc(&name),
+        BASE64.encode(&data)
+    );
+    Ok(())
+}
+
+/// Writes `file`: the report's tables with `plots` (PNG files) embedded (a world flight's top
+/// and side views in its World section, the others under Plots).
 pub fn write_html(
     report: &ReviewReport,
     plots: &[PathBuf],
@@ -85,6 +112,52 @@ pub fn write_html(
             .map_or("-".into(), |b| format!("{:.0} kB", b / 1000.0)),
     );
     let _ = writeln!(h, "</table>");
+
+    if let Some(w) = &report.world {
+        let _ = writeln!(h, "<h2>World</h2><table>");
+        let mut kv = |k: &str, v: String| {
+            let _ = writeln!(
+                h,
+                "<tr><th class=\"l\">{}</th><td class=\"l\">{}</td></tr>",
+                esc(k),
+                esc(&v)
+            );
+        };
+        kv("blocks", w.blocks.to_string());
+        kv("routes planned", w.routes_planned.to_string());
+        kv(
+            "planned length (all routes)",
+            format!("{:.2} m", w.planned_length_m),
+        );
+        kv(
+            "closest to a block (true position, vehicle centre)",
+            match (w.closest_block_distance_m, w.closest_block_at_s) {
+                (Some(d), Some(t)) => format!("{d:.3} m at {t:.1} s"),
+                _ => "-".into(),
+            },
+        );
+        let _ = writeln!(h, "</table>");
+        if !w.routes.is_empty() {
+            let _ = writeln!(h, "<table><tr><th>planned at</th><th class=\"l\">to</th><th>vertices</th><th>length</th><th>from (N, E, D)</th><th>to (N, E, D)</th></tr>");
+            let ned = |p: &[f64; 3]| format!("{:.2}, {:.2}, {:.2} m", p[0], p[1], p[2]);
+            for r in &w.routes {
+                let _ = writeln!(
+                    h,
+                    "<tr><td>{:.2} s</td><td class=\"l\">{}</td><td>{}</td><td>{:.2} m</td><td>{}</td><td>{}</td></tr>",
+                    r.t_s,
+                    r.to_seq.map_or_else(|| "a position".into(), |s| format!("item {s}")),
+                    r.vertices,
+                    r.length_m,
+                    ned(&r.from_ned_m),
+                    ned(&r.to_ned_m)
+                );
+            }
+            let _ = writeln!(h, "</table>");
+        }
+        for p in plots.iter().filter(|p| is_world_view(p)) {
+            figure(&mut h, p)?;
+        }
+    }
 
     if !report.anomalies.is_empty() {
         let _ = writeln!(h, "<h2>Anomalies</h2><table><tr><th class=\"l\">kind</th><th>time</th><th class=\"l\">detail</th></tr>");
@@ -227,21 +300,12 @@ pub fn write_html(
     }
 
     let _ = writeln!(h, "<h2>Plots</h2>");
-    for p in plots {
-        let data = std::fs::read(p).map_err(|source| ReportError::Write {
-            path: p.clone(),
-            source,
-        })?;
-        let name = p
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        let _ = writeln!(
-            h,
-            "<figure><img alt=\"{0}\" src=\"data:image/png;base64,{1}\"><figcaption>{0}</figcaption></figure>",
-            esc(&name),
-            BASE64.encode(&data)
-        );
+    // The world views are in the World section (when the report has one).
+    for p in plots
+        .iter()
+        .filter(|p| report.world.is_none() || !is_world_view(p))
+    {
+        figure(&mut h, p)?;
     }
 
     let _ = writeln!(h, "<h2>Topics</h2><table><tr><th class=\"l\">topic</th><th class=\"l\">schema</th><th>messages</th><th>rate</th><th>longest gap</th></tr>");

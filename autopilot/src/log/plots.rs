@@ -4,6 +4,8 @@
 //! | file | what |
 //! |---|---|
 //! | `track_plan.png` | plan view, east vs north, equal scale: desired path (setpoints, green), true (red dotted), estimated (black), GPS measured (blue dots), mission targets (after seed 1 Figs. 8-9) |
+//! | `world_top.png` | top view of a world flight, east vs north, equal scale: the blocks' footprints (grey), every planned route (later over earlier), true and estimated path |
+//! | `world_side.png` | side view of a world flight: altitude vs distance along the true track; the blocks the track passes over or under (dark grey) and those beside it (light grey, within [`SIDE_CORRIDOR_M`]), the planned routes, true and estimated path |
 //! | `estimation_error.png` | estimate - truth per N/E/D axis over time with the filter's ±1 sigma, and the GPS error for comparison (after seed 1 Figs. 10-11) |
 //! | `altitude_velocity.png` | altitude and N/E/D velocity: setpoint (the velocity loop's, else the trajectory feed-forward), estimate, truth |
 //! | `attitude.png` | roll, pitch, yaw: setpoint, estimate, truth |
@@ -11,7 +13,8 @@
 //! | `motors.png` | motor commands with saturated intervals shaded |
 //! | `innovations.png` | test ratio of each fusion per sensor, gate at 1, rejections in red |
 //!
-//! A plot whose data the log lacks is not written. Long series are thinned to at most
+//! A plot whose data the log lacks is not written (the two world views only for a log with
+//! blocks or planned routes). Long series are thinned to at most
 //! [`MAX_POINTS`] points per line for drawing (statistics use every sample).
 
 use std::path::{Path, PathBuf};
@@ -31,6 +34,25 @@ use crate::plotting::{
 
 /// Points drawn per line at most.
 pub const MAX_POINTS: usize = 4000;
+
+/// The side view shades the blocks whose footprint comes within this of the true track, m
+/// (lighter than those the track passes over or under).
+pub const SIDE_CORRIDOR_M: f64 = 0.5;
+
+/// Fill of a block in the world views (opaque, so the block's pixels have exactly it).
+pub const BLOCK: RGBColor = RGBColor(128, 128, 140);
+/// Fill of a block beside the track in the side view.
+pub const BLOCK_BESIDE: RGBColor = RGBColor(205, 205, 215);
+/// Planned routes, the latest first (the latest is the 3D scene's orange).
+pub const ROUTE_COLORS: [RGBColor; 5] = [
+    RGBColor(255, 140, 0),
+    RGBColor(148, 103, 189),
+    RGBColor(23, 160, 180),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+];
+/// Routes given their own legend entry at most (the earlier ones share one).
+const ROUTES_LABELLED: usize = 4;
 
 const WIDTH: u32 = 1400;
 const ROW_HEIGHT: u32 = 300;
@@ -92,18 +114,30 @@ struct Band {
     to: f64,
 }
 
+/// Filled rectangles with one legend entry, drawn under the lines.
+struct Rects {
+    label: String,
+    color: RGBColor,
+    /// (x from, x to, y from, y to).
+    rects: Vec<(f64, f64, f64, f64)>,
+}
+
 struct Panel {
     title: String,
     x_label: String,
     y_label: String,
     lines: Vec<Line>,
     bands: Vec<Band>,
+    rects: Vec<Rects>,
     /// Horizontal reference line (e.g. the gate at 1).
     hline: Option<(f64, String)>,
     equal_aspect: bool,
     y_min_span: f64,
     /// Fixed y range instead of the data's.
     y_range: Option<(f64, f64)>,
+    /// Room above the data for the legend, a fraction of the y span (the world views, whose
+    /// blocks fill every corner).
+    legend_room: f64,
 }
 
 impl Panel {
@@ -114,10 +148,12 @@ impl Panel {
             y_label: y_label.into(),
             lines: Vec::new(),
             bands: Vec::new(),
+            rects: Vec::new(),
             hline: None,
             equal_aspect: false,
             y_min_span: 1e-3,
             y_range: None,
+            legend_room: 0.0,
         }
     }
 
@@ -129,7 +165,7 @@ impl Panel {
     }
 
     fn has_data(&self) -> bool {
-        !self.lines.is_empty()
+        !self.lines.is_empty() || self.rects.iter().any(|r| !r.rects.is_empty())
     }
 }
 
@@ -153,6 +189,10 @@ fn ranges(p: &Panel, w_px: f64, h_px: f64) -> ((f64, f64), (f64, f64)) {
             ys = (ys.0.min(y), ys.1.max(y));
         }
     }
+    for &(x0, x1, y0, y1) in p.rects.iter().flat_map(|r| &r.rects) {
+        xs = (xs.0.min(x0.min(x1)), xs.1.max(x0.max(x1)));
+        ys = (ys.0.min(y0.min(y1)), ys.1.max(y0.max(y1)));
+    }
     if let Some((y, _)) = p.hline {
         ys = (ys.0.min(y), ys.1.max(y));
     }
@@ -160,6 +200,7 @@ fn ranges(p: &Panel, w_px: f64, h_px: f64) -> ((f64, f64), (f64, f64)) {
     let mut yr = p
         .y_range
         .unwrap_or_else(|| padded(ys.0, ys.1, p.y_min_span));
+    yr.1 += p.legend_room * (yr.1 - yr.0);
     if p.equal_aspect {
         // Same metres per pixel on both axes: widen the tighter one.
         let sx = (xr.1 - xr.0) / w_px;
@@ -195,6 +236,20 @@ where
                 TRUE.mix(0.12).filled(),
             )))
             .map_err(|e| e.to_string())?;
+    }
+    for r in p.rects.iter().filter(|r| !r.rects.is_empty()) {
+        let c = r.color;
+        let anno = chart
+            .draw_series(
+                r.rects
+                    .iter()
+                    .map(move |&(x0, x1, y0, y1)| Rectangle::new([(x0, y0), (x1, y1)], c.filled())),
+            )
+            .map_err(|e| e.to_string())?;
+        if !r.label.is_empty() {
+            anno.label(r.label.as_str())
+                .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 24, y + 6)], c.filled()));
+        }
     }
     if let Some((y, label)) = &p.hline {
         let c = RGBColor(120, 120, 120);
@@ -252,10 +307,28 @@ fn legend_corner(p: &Panel, xr: (f64, f64), yr: (f64, f64)) -> SeriesLabelPositi
         (SeriesLabelPosition::LowerRight, true, false),
         (SeriesLabelPosition::LowerLeft, false, false),
     ];
+    // Filled rectangles count by a grid of points over them (a block under the legend hides
+    // as much as a line).
+    let in_rects: Vec<(f64, f64)> = p
+        .rects
+        .iter()
+        .flat_map(|r| &r.rects)
+        .flat_map(|&(x0, x1, y0, y1)| {
+            (0..=4).flat_map(move |i| {
+                (0..=4).map(move |j| {
+                    (
+                        x0 + (x1 - x0) * f64::from(i) / 4.0,
+                        y0 + (y1 - y0) * f64::from(j) / 4.0,
+                    )
+                })
+            })
+        })
+        .collect();
     let count = |right: bool, upper: bool| {
         p.lines
             .iter()
             .flat_map(|l| l.points.iter())
+            .chain(&in_rects)
             .filter(|(x, y)| {
                 let fx = (x - xr.0) / w;
                 let fy = (y - yr.0) / h;
@@ -338,6 +411,10 @@ pub fn write_plots(log: &FlightLog, dir: &Path) -> Result<Vec<PathBuf>, ReportEr
     };
 
     emit("track_plan.png", "Plan view", vec![plan_view(log)], 1000)?;
+    if !log.blocks.is_empty() || !log.routes.is_empty() {
+        emit("world_top.png", "Top view", vec![top_view(log)], 1000)?;
+        emit("world_side.png", "Side view", vec![side_view(log)], 520)?;
+    }
     emit(
         "estimation_error.png",
         "Estimation error (estimate - truth)",
@@ -429,6 +506,219 @@ fn plan_view(log: &FlightLog) -> Panel {
             Style::Dots,
             targets_dedup,
         ))
+}
+
+/// The planned routes as lines (earlier first, so later ones are drawn over them), each point
+/// mapped by `f`; the latest has the first colour of [`ROUTE_COLORS`].
+fn route_lines(
+    log: &FlightLog,
+    f: impl Fn(usize, &[Vector3<f64>]) -> Vec<(f64, f64)>,
+) -> Vec<Line> {
+    let n = log.routes.len();
+    log.routes
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let age = n - 1 - i;
+            let label = if age < ROUTES_LABELLED {
+                format!(
+                    "planned route {} ({:.1} s, {}, {:.2} m)",
+                    i + 1,
+                    r.t_s,
+                    r.to_seq
+                        .map_or_else(|| "to a position".into(), |s| format!("to item {s}")),
+                    r.length_m()
+                )
+            } else if age == ROUTES_LABELLED {
+                format!("planned routes 1 to {} (earlier)", i + 1)
+            } else {
+                String::new()
+            };
+            let color = ROUTE_COLORS[age.min(ROUTE_COLORS.len() - 1)];
+            Line::new(&label, color, Style::Solid, f(i, &r.points_ned_m))
+        })
+        .collect()
+}
+
+/// The world from above: blocks, planned routes, true and estimated path (east, north).
+fn top_view(log: &FlightLog) -> Panel {
+    let en = |v: Vector3<f64>| (v.y, v.x);
+    let mut p = Panel::new(
+        "Top view: blocks (footprint), planned route(s), flown path",
+        "east (m)",
+        "north (m)",
+    );
+    p.equal_aspect = true;
+    p.y_min_span = 1.0;
+    p.legend_room = 0.15;
+    p.rects.push(Rects {
+        label: format!("blocks ({})", log.blocks.len()),
+        color: BLOCK,
+        rects: log
+            .blocks
+            .iter()
+            .map(|b| {
+                let (lo, hi) = (b.min_ned_m(), b.max_ned_m());
+                (lo.y, hi.y, lo.x, hi.x)
+            })
+            .collect(),
+    });
+    for l in route_lines(log, |_, pts| pts.iter().map(|v| en(*v)).collect()) {
+        p = p.line(l);
+    }
+    p.line(Line::new(
+        "true",
+        TRUE,
+        Style::Dotted,
+        log.truth.iter().map(|(_, s)| en(truth_pos(s))).collect(),
+    ))
+    .line(Line::new(
+        "estimated",
+        ESTIMATE,
+        Style::Thin,
+        log.estimate.iter().map(|(_, s)| en(est_pos(s))).collect(),
+    ))
+}
+
+/// Horizontal distance flown along the true track at each truth sample, m: (time, distance).
+fn distance_along_track(log: &FlightLog) -> Vec<(f64, f64)> {
+    let mut s = 0.0;
+    let mut last: Option<Vector3<f64>> = None;
+    log.truth
+        .iter()
+        .map(|(t, r)| {
+            let p = truth_pos(r);
+            if let Some(q) = last {
+                s += (p - q).xy().norm();
+            }
+            last = Some(p);
+            (*t, s)
+        })
+        .collect()
+}
+
+/// Linear interpolation of `(t, value)` pairs at `t` (clamped to the ends).
+fn interpolate(series: &[(f64, f64)], t: f64) -> Option<f64> {
+    let i = series.partition_point(|(ti, _)| *ti <= t);
+    match (i.checked_sub(1).map(|k| series[k]), series.get(i)) {
+        (Some((t0, a)), Some(&(t1, b))) if t1 > t0 => Some(a + (b - a) * (t - t0) / (t1 - t0)),
+        (Some((_, a)), _) => Some(a),
+        (None, Some(&(_, b))) => Some(b),
+        (None, None) => None,
+    }
+}
+
+/// The stretches of the true track (distance from, to) over which `inside` holds.
+fn stretches(
+    log: &FlightLog,
+    along: &[(f64, f64)],
+    inside: impl Fn(&Vector3<f64>) -> bool,
+) -> Vec<(f64, f64)> {
+    let mut out: Vec<(f64, f64)> = Vec::new();
+    let mut open: Option<(f64, f64)> = None;
+    for ((_, r), (_, s)) in log.truth.iter().zip(along) {
+        match (inside(&truth_pos(r)), open.as_mut()) {
+            (true, Some(o)) => o.1 = *s,
+            (true, None) => open = Some((*s, *s)),
+            (false, Some(_)) => out.extend(open.take()),
+            (false, None) => {}
+        }
+    }
+    out.extend(open);
+    // A stretch of one sample still shows.
+    out.into_iter().map(|(a, b)| (a, b.max(a + 0.02))).collect()
+}
+
+/// The flight unrolled along its track: altitude vs horizontal distance along the true path.
+/// A maze's walls all rise from the floor past the flight's height, so a north-up (or
+/// east-up) projection would be one grey wall; along the track, the blocks shown are the ones
+/// the vehicle flew over or under (dark) and the walls it flew beside (light), over the
+/// stretch where it did.
+fn side_view(log: &FlightLog) -> Panel {
+    let along = distance_along_track(log);
+    let mut p = Panel::new(
+        &format!(
+            "Side view along the true track: blocks passed over or under (dark) and within \
+             {SIDE_CORRIDOR_M} m beside it (light)"
+        ),
+        "horizontal distance along the true track (m)",
+        "altitude above the origin (m)",
+    );
+    p.y_min_span = 1.0;
+    p.legend_room = 0.4;
+    let up = |b: &super::review::LoggedBlock| (-b.max_ned_m().z, -b.min_ned_m().z);
+    let (mut over_under, mut beside) = (Vec::new(), Vec::new());
+    for b in &log.blocks {
+        let (lo, hi) = up(b);
+        for (a, c) in stretches(log, &along, |q| b.footprint_contains(q, 0.0)) {
+            over_under.push((a, c, lo, hi));
+        }
+        for (a, c) in stretches(log, &along, |q| b.footprint_contains(q, SIDE_CORRIDOR_M)) {
+            beside.push((a, c, lo, hi));
+        }
+    }
+    let n_over = log
+        .blocks
+        .iter()
+        .filter(|b| {
+            log.truth
+                .iter()
+                .any(|(_, r)| b.footprint_contains(&truth_pos(r), 0.0))
+        })
+        .count();
+    let n_beside = log
+        .blocks
+        .iter()
+        .filter(|b| {
+            log.truth
+                .iter()
+                .any(|(_, r)| b.footprint_contains(&truth_pos(r), SIDE_CORRIDOR_M))
+        })
+        .count();
+    p.rects.push(Rects {
+        label: format!("blocks within {SIDE_CORRIDOR_M} m of the track ({n_beside})"),
+        color: BLOCK_BESIDE,
+        rects: beside,
+    });
+    p.rects.push(Rects {
+        label: format!("blocks passed over or under ({n_over})"),
+        color: BLOCK,
+        rects: over_under,
+    });
+    // A route starts where the vehicle was when it was planned and runs along its own length.
+    let routes = route_lines(log, |i, pts| {
+        let mut s = interpolate(&along, log.routes[i].t_s).unwrap_or(0.0);
+        let mut out = Vec::with_capacity(pts.len());
+        for (k, q) in pts.iter().enumerate() {
+            if k > 0 {
+                s += (q - pts[k - 1]).xy().norm();
+            }
+            out.push((s, -q.z));
+        }
+        out
+    });
+    for l in routes {
+        p = p.line(l);
+    }
+    p.line(Line::new(
+        "true",
+        TRUE,
+        Style::Dotted,
+        log.truth
+            .iter()
+            .zip(&along)
+            .map(|((_, r), (_, s))| (*s, -r.pos_ned_m.z))
+            .collect(),
+    ))
+    .line(Line::new(
+        "estimated (at the true track's distance at its time)",
+        ESTIMATE,
+        Style::Thin,
+        log.estimate
+            .iter()
+            .filter_map(|(t, e)| interpolate(&along, *t).map(|s| (s, -e.pos_ned_m.z)))
+            .collect(),
+    ))
 }
 
 fn estimation_error(log: &FlightLog) -> Vec<Panel> {
