@@ -14,6 +14,7 @@ use autopilot::log::review::read_bytes;
 use autopilot::log::topics;
 use autopilot::log::{
     review, write_html, write_plots, FlightMetadata, FlightRecorder, RecorderOptions, ReviewError,
+    ReviewReport,
 };
 use autopilot::types::{
     AttitudeSetpoint, MotorCommands, NavState, PositionSetpoint, RateSetpoint, ThrustTorque,
@@ -797,6 +798,14 @@ fn review_reads_back_the_numbers_of_a_synthetic_flight() {
         dir.display()
     );
     assert_eq!(plots.len(), 7, "{plots:?}");
+    // No world: no world views, no world report (the mission's own obstacle box is not one).
+    assert!(log.blocks.is_empty() && log.routes.is_empty());
+    assert!(r.world.is_none());
+    assert!(json.contains("\"world\": null"));
+    assert!(
+        !plots.iter().any(|p| p.to_string_lossy().contains("world_")),
+        "{plots:?}"
+    );
     for p in &plots {
         assert!(
             std::fs::metadata(p).unwrap().len() > 10_000,
@@ -1088,4 +1097,246 @@ fn size_per_flight_minute_and_review_time() {
         2e-4,
         "10 min north RMS",
     );
+}
+
+/// Pixels of exactly `rgb` in the PNG at `path`.
+fn pixels_of(path: &Path, rgb: (u8, u8, u8)) -> usize {
+    let decoder = png::Decoder::new(std::fs::File::open(path).unwrap());
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    let channels = info.color_type.samples();
+    assert!(channels >= 3, "{}: {:?}", path.display(), info.color_type);
+    buf[..info.buffer_size()]
+        .chunks_exact(channels)
+        .filter(|p| (p[0], p[1], p[2]) == rgb)
+        .count()
+}
+
+fn rgb(c: plotters::style::RGBColor) -> (u8, u8, u8) {
+    (c.0, c.1, c.2)
+}
+
+/// A short flight in a world of two blocks, as the flight logger writes one: the world's blocks
+/// (`SceneUpdate::world`) when the file opens, each planned route (`SceneUpdate::route`) with
+/// its `/log` line. Returns the blocks (centre, size; NED) and the routes (time s, item, points).
+#[allow(clippy::type_complexity)]
+fn fly_world(
+    name: &str,
+) -> (
+    PathBuf,
+    Vec<(Vector3<f64>, Vector3<f64>)>,
+    Vec<(f64, Option<u32>, Vec<Vector3<f64>>)>,
+) {
+    let path = out_dir().join(name);
+    let home = Geodetic {
+        lat_deg: 47.397742,
+        lon_deg: 8.545594,
+        alt_amsl_m: 488.0,
+    };
+    let frame = LocalFrame::new(home);
+    let meta = FlightMetadata::new("crazyflie", "cascade", "synthetic", "world", 3);
+    let mut rec = FlightRecorder::create(&path, &meta).unwrap();
+    // A low block the track passes over (1 m high, longer east than north), and a wall 0.3 m
+    // east of the track (within the side view's corridor).
+    let blocks = vec![
+        (Vector3::new(5.0, 0.0, -0.5), Vector3::new(2.0, 4.0, 1.0)),
+        (Vector3::new(14.0, 0.4, -1.5), Vector3::new(4.0, 0.2, 3.0)),
+    ];
+    rec.record(topics::SCENE_MISSION, 0, &SceneUpdate::world(0, &blocks))
+        .unwrap();
+    let routes = vec![
+        (
+            2.0,
+            Some(1),
+            vec![
+                Vector3::new(0.0, 0.0, -2.0),
+                Vector3::new(8.0, -0.5, -2.0),
+                Vector3::new(20.0, 0.0, -2.0),
+            ],
+        ),
+        (
+            12.0,
+            None,
+            vec![Vector3::new(20.0, 0.0, -2.0), Vector3::new(20.0, 5.0, -3.0)],
+        ),
+    ];
+    let mut pending: Vec<_> = routes.clone();
+    // 0-1 s on the ground, armed from 0.5 s; climb to 2 m by 2 s; 2 m/s north to 20 m by 12 s;
+    // then to 5 m east and 3 m up by 14 s; hold to 15 s.
+    let at = |t: f64| -> Vector3<f64> {
+        if t < 1.0 {
+            Vector3::zeros()
+        } else if t < 2.0 {
+            Vector3::new(0.0, 0.0, -2.0 * (t - 1.0))
+        } else if t < 12.0 {
+            Vector3::new(2.0 * (t - 2.0), 0.0, -2.0)
+        } else if t < 14.0 {
+            let s = (t - 12.0) / 2.0;
+            Vector3::new(20.0, 5.0 * s, -2.0 - s)
+        } else {
+            Vector3::new(20.0, 5.0, -3.0)
+        }
+    };
+    for k in 0..=15 * 25 {
+        let t_us = k * 40_000;
+        let t = t_us as f64 * 1e-6;
+        if k == 0 || k == 12 {
+            rec.record(
+                topics::VEHICLE_STATUS,
+                t_us,
+                &VehicleStatusRecord {
+                    mode: "mission".into(),
+                    armed: k > 0,
+                    flight_status: "flying".into(),
+                    state_source: None,
+                },
+            )
+            .unwrap();
+        }
+        while pending.first().is_some_and(|r| r.0 <= t) {
+            let (_, to_seq, points) = pending.remove(0);
+            let to = to_seq.map_or(String::new(), |s| format!(" to item {s}"));
+            let line = format!("route planned{to}: {} points, 9.99 m", points.len() - 1);
+            rec.record(
+                topics::LOG,
+                t_us,
+                &Log::new(t_us, LogLevel::Info, "autopilot", line),
+            )
+            .unwrap();
+            rec.record(
+                topics::SCENE_MISSION,
+                t_us,
+                &SceneUpdate::route(t_us, &points),
+            )
+            .unwrap();
+        }
+        let pos = at(t);
+        let att = UnitQuaternion::identity();
+        let truth = TruthState {
+            time_us: t_us,
+            attitude: att,
+            rates_frd_radps: Vector3::zeros(),
+            position: frame.to_geodetic(&pos),
+            vel_ned_mps: Vector3::zeros(),
+            accel_frd_mps2: Vector3::new(0.0, 0.0, -9.80665),
+        };
+        rec.record(topics::TRUTH, t_us, &TruthStateRecord::new(&truth, &frame))
+            .unwrap();
+        let nav = NavState {
+            time_us: t_us,
+            pos_ned_m: pos + Vector3::new(0.1, 0.0, 0.0),
+            vel_ned_mps: Vector3::zeros(),
+            attitude: att,
+            rates_frd_radps: Vector3::zeros(),
+        };
+        rec.record(
+            topics::ESTIMATOR_STATE,
+            t_us,
+            &EstimatorStateRecord::from_nav(&nav, true),
+        )
+        .unwrap();
+    }
+    rec.finish().unwrap();
+    (path, blocks, routes)
+}
+
+#[test]
+fn a_world_flight_reads_back_its_blocks_and_routes_and_draws_both_views() {
+    let (path, blocks, routes) = fly_world("world_15s.mcap");
+    let log = autopilot::log::load(&path).unwrap();
+    assert_eq!(log.topics["/scene/mission"].undecodable, 0);
+
+    // The blocks, NED again (the scene is ENU), the routes with their time and item.
+    assert_eq!(log.blocks.len(), blocks.len());
+    for (b, (c, s)) in log.blocks.iter().zip(&blocks) {
+        assert!((b.center_ned_m - c).norm() < 1e-9, "{b:?} vs {c}");
+        assert!((b.size_ned_m - s).norm() < 1e-9, "{b:?} vs {s}");
+    }
+    assert_eq!(log.routes.len(), routes.len());
+    for (r, (t, to_seq, points)) in log.routes.iter().zip(&routes) {
+        approx(r.t_s, *t, 1e-9, "route time");
+        assert_eq!(r.to_seq, *to_seq);
+        assert_eq!(r.points_ned_m.len(), points.len());
+        for (a, b) in r.points_ned_m.iter().zip(points) {
+            assert!((a - b).norm() < 1e-4, "{a} vs {b}");
+        }
+    }
+
+    // The report: counts, lengths, the closest approach (the wall, 0.3 m east of the track,
+    // passed between 8 and 10 s; the low block is 1 m below it).
+    let r = ReviewReport::from_log(&log);
+    let w = r.world.as_ref().expect("a world report");
+    assert_eq!((w.blocks, w.routes_planned), (2, 2));
+    let len0 = (64.0f64 + 0.25).sqrt() + (144.0f64 + 0.25).sqrt();
+    let len1 = 26f64.sqrt();
+    approx(w.routes[0].length_m, len0, 1e-3, "route 1 length");
+    approx(w.routes[1].length_m, len1, 1e-3, "route 2 length");
+    approx(w.planned_length_m, len0 + len1, 1e-3, "planned length");
+    assert_eq!(w.routes[0].vertices, 3);
+    assert_eq!(w.routes[1].to_seq, None);
+    assert_eq!(w.routes[1].to_ned_m, [20.0, 5.0, -3.0]);
+    approx(
+        w.closest_block_distance_m.unwrap(),
+        0.3,
+        1e-6,
+        "closest to a block",
+    );
+    let at = w.closest_block_at_s.unwrap();
+    assert!((8.0..=10.0).contains(&at), "{at}");
+    assert!(!r.anomalies.iter().any(|a| a.kind == "inside_block"));
+    let json = serde_json::to_value(&r).unwrap();
+    assert_eq!(json["world"]["routes_planned"], 2);
+    assert_eq!(json["world"]["blocks"], 2);
+    let text = r.to_string();
+    assert!(
+        text.contains("World: 2 blocks; 2 route(s) planned"),
+        "{text}"
+    );
+
+    // Both views, with the blocks and the routes in them.
+    let dir = out_dir().join("world_plots");
+    let _ = std::fs::remove_dir_all(&dir);
+    let plots = write_plots(&log, &dir).unwrap();
+    let top = dir.join("world_top.png");
+    let side = dir.join("world_side.png");
+    assert!(plots.contains(&top) && plots.contains(&side), "{plots:?}");
+    for p in [&top, &side] {
+        assert!(
+            std::fs::metadata(p).unwrap().len() > 10_000,
+            "{}",
+            p.display()
+        );
+    }
+    use autopilot::log::plots::{BLOCK, BLOCK_BESIDE, ROUTE_COLORS};
+    // The blocks' footprints: 8 m² and 0.8 m² of a view about 26 m tall and 1000 px high.
+    let top_blocks = pixels_of(&top, rgb(BLOCK));
+    assert!(
+        top_blocks > 5_000,
+        "block pixels in the top view: {top_blocks}"
+    );
+    let latest = pixels_of(&top, rgb(ROUTE_COLORS[0]));
+    let earlier = pixels_of(&top, rgb(ROUTE_COLORS[1]));
+    assert!(
+        latest > 100 && earlier > 100,
+        "route pixels {latest} {earlier}"
+    );
+    // Passed over the low block (dark), beside the wall (light).
+    let over = pixels_of(&side, rgb(BLOCK));
+    let beside = pixels_of(&side, rgb(BLOCK_BESIDE));
+    assert!(
+        over > 2_000 && beside > 2_000,
+        "side view blocks {over} {beside}"
+    );
+
+    // The HTML page shows them in its World section.
+    let html = out_dir().join("world_review.html");
+    write_html(&r, &plots, &html).unwrap();
+    let page = std::fs::read_to_string(&html).unwrap();
+    let world_at = page.find("<h2>World</h2>").expect("a World section");
+    let top_at = page.find("<figcaption>world_top.png").unwrap();
+    let side_at = page.find("<figcaption>world_side.png").unwrap();
+    let plots_at = page.find("<h2>Plots</h2>").unwrap();
+    assert!(world_at < top_at && top_at < side_at && side_at < plots_at);
+    assert_eq!(page.matches("<figcaption>world_top.png").count(), 1);
 }

@@ -279,6 +279,37 @@ fn a_reposition_and_a_return_in_a_world_go_around_the_blocks() {
         .filter(|s| s.contains("route") && !s.contains("fence"))
         .count();
     assert!(drawn >= routes, "{drawn} route updates for {routes} routes");
+    // The review reads the world and the routes back: the blocks flown among and every route
+    // planned, as planned (to the scene's 0.1 mm), and draws the top and side views.
+    let log = autopilot::log::load(&path).unwrap();
+    assert_eq!(log.blocks.len(), world.blocks.len());
+    for (b, w) in log.blocks.iter().zip(&world.blocks) {
+        let (c, s) = (w.aabb.center_ned_m(), w.aabb.size_m());
+        assert!((b.center_ned_m - c).norm() < 1e-4, "{b:?} vs {c} {s}");
+        assert!((b.size_ned_m - s).norm() < 1e-9, "{b:?} vs {c} {s}");
+    }
+    assert_eq!(log.routes.len(), obs.routes.len());
+    for (a, b) in log.routes.iter().zip(&obs.routes) {
+        assert_eq!(a.to_seq, b.to_seq.map(u32::from));
+        assert_eq!(a.points_ned_m.len(), b.points_ned_m.len());
+        for (p, q) in a.points_ned_m.iter().zip(&b.points_ned_m) {
+            assert!((p - q).norm() < 1e-4, "{p} vs {q}");
+        }
+        assert!((a.length_m() - b.length_m).abs() < 1e-3);
+    }
+    let report = autopilot::log::ReviewReport::from_log(&log);
+    let w = report.world.as_ref().unwrap();
+    assert_eq!((w.blocks, w.routes_planned), (world.blocks.len(), routes));
+    let planned: f64 = obs.routes.iter().map(|r| r.length_m).sum();
+    assert!((w.planned_length_m - planned).abs() < 1e-3);
+    // The true position stayed out of the blocks (the clearance above, with the body radius).
+    assert!(w.closest_block_distance_m.unwrap() > radius);
+    let plots = autopilot::log::write_plots(&log, &dir.join("plots")).unwrap();
+    for view in ["world_top.png", "world_side.png"] {
+        let p = dir.join("plots").join(view);
+        assert!(plots.contains(&p), "{plots:?}");
+        assert!(std::fs::metadata(&p).unwrap().len() > 10_000, "{view}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
 
