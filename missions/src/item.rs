@@ -289,6 +289,44 @@ pub enum MissionItem {
 }
 
 impl MissionItem {
+    /// NAV_TAKEOFF where the vehicle stands, to `alt_m` in `alt_frame`, keeping its heading.
+    pub fn takeoff(alt_m: f64, alt_frame: AltFrame) -> Self {
+        Self::NavTakeoff {
+            lat_lon: None,
+            alt_m,
+            alt_frame,
+            yaw_deg: None,
+        }
+    }
+
+    /// NAV_WAYPOINT at `position`, flown through (no pass radius) in the vehicle's yaw mode;
+    /// `acceptance_radius_m` `None` uses the vehicle's NAV_ACC_RAD.
+    pub fn waypoint(
+        position: MissionPosition,
+        hold_s: f64,
+        acceptance_radius_m: Option<f64>,
+    ) -> Self {
+        Self::NavWaypoint {
+            position,
+            hold_s,
+            acceptance_radius_m,
+            pass_radius_m: 0.0,
+            yaw_deg: None,
+        }
+    }
+
+    /// NAV_LAND where the vehicle is (ground at home's altitude, the vehicle's abort altitude
+    /// and yaw mode).
+    pub fn land_here() -> Self {
+        Self::NavLand {
+            lat_lon: None,
+            alt_m: 0.0,
+            alt_frame: AltFrame::RelativeHome,
+            abort_alt_m: None,
+            yaw_deg: None,
+        }
+    }
+
     /// Whether the item moves the vehicle or waits (a NAV command) rather than acting (DO).
     pub fn is_navigation(&self) -> bool {
         matches!(

@@ -58,36 +58,17 @@ impl Scenario {
         self.legs
             .iter()
             .map(|leg| match leg {
-                Leg::Takeoff { alt_m } => MissionItem::NavTakeoff {
-                    lat_lon: None,
-                    alt_m: *alt_m,
-                    alt_frame: AltFrame::RelativeHome,
-                    yaw_deg: None,
-                },
+                Leg::Takeoff { alt_m } => MissionItem::takeoff(*alt_m, AltFrame::RelativeHome),
                 Leg::Hold {
                     offset_ned_m,
                     duration_s,
                 } => {
                     let g = local.to_geodetic(&Vector3::new(offset_ned_m.x, offset_ned_m.y, 0.0));
-                    MissionItem::NavWaypoint {
-                        position: MissionPosition::relative_home(
-                            g.lat_deg,
-                            g.lon_deg,
-                            -offset_ned_m.z,
-                        ),
-                        hold_s: *duration_s,
-                        acceptance_radius_m: None,
-                        pass_radius_m: 0.0,
-                        yaw_deg: None,
-                    }
+                    let position =
+                        MissionPosition::relative_home(g.lat_deg, g.lon_deg, -offset_ned_m.z);
+                    MissionItem::waypoint(position, *duration_s, None)
                 }
-                Leg::Land => MissionItem::NavLand {
-                    lat_lon: None,
-                    alt_m: 0.0,
-                    alt_frame: AltFrame::RelativeHome,
-                    abort_alt_m: None,
-                    yaw_deg: None,
-                },
+                Leg::Land => MissionItem::land_here(),
             })
             .collect()
     }

@@ -1210,19 +1210,8 @@ mod tests {
                 abort_alt_m: Some(5.0),
                 yaw_deg: Some(-45.0),
             },
-            MissionItem::NavLand {
-                lat_lon: None,
-                alt_m: 0.0,
-                alt_frame: AltFrame::RelativeHome,
-                abort_alt_m: None,
-                yaw_deg: None,
-            },
-            MissionItem::NavTakeoff {
-                lat_lon: None,
-                alt_m: 10.0,
-                alt_frame: AltFrame::RelativeHome,
-                yaw_deg: None,
-            },
+            MissionItem::land_here(),
+            MissionItem::takeoff(10.0, AltFrame::RelativeHome),
             MissionItem::NavTakeoff {
                 lat_lon: ll,
                 alt_m: 500.0,

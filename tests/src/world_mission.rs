@@ -33,31 +33,13 @@ pub fn plan(world: &World, home: Geodetic) -> Result<Plan> {
     Ok(Plan {
         planned_home: Some(home),
         mission: vec![
-            MissionItem::NavTakeoff {
-                lat_lon: None,
-                alt_m: home.alt_amsl_m - start.z,
-                alt_frame: AltFrame::Amsl,
-                yaw_deg: None,
-            },
-            MissionItem::NavWaypoint {
-                position: MissionPosition {
-                    lat_deg: g.lat_deg,
-                    lon_deg: g.lon_deg,
-                    alt_m: g.alt_amsl_m,
-                    alt_frame: AltFrame::Amsl,
-                },
-                hold_s: 0.0,
-                acceptance_radius_m: Some(GOAL_ACCEPTANCE_M),
-                pass_radius_m: 0.0,
-                yaw_deg: None,
-            },
-            MissionItem::NavLand {
-                lat_lon: None,
-                alt_m: 0.0,
-                alt_frame: AltFrame::RelativeHome,
-                abort_alt_m: None,
-                yaw_deg: None,
-            },
+            MissionItem::takeoff(home.alt_amsl_m - start.z, AltFrame::Amsl),
+            MissionItem::waypoint(
+                MissionPosition::amsl(g.lat_deg, g.lon_deg, g.alt_amsl_m),
+                0.0,
+                Some(GOAL_ACCEPTANCE_M),
+            ),
+            MissionItem::land_here(),
         ],
         fence: vec![],
         rally: vec![],
