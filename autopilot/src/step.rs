@@ -18,6 +18,22 @@ pub struct StepInput<'a> {
     pub truth: Option<&'a TruthState>,
 }
 
+impl<'a> StepInput<'a> {
+    /// A frame with the true state next to the measurements (in-process flights against the
+    /// simulator, which knows it).
+    pub fn with_truth(
+        sensors: &'a SensorFrame,
+        gps: Option<&'a GpsFix>,
+        truth: &'a TruthState,
+    ) -> Self {
+        Self {
+            sensors,
+            gps,
+            truth: Some(truth),
+        }
+    }
+}
+
 /// Where the flight is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]

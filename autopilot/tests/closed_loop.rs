@@ -1,8 +1,12 @@
 //! Closed-loop flights of the pure autopilot against the pure simulator, in one process and
 //! without sockets: the controllers' acceptance tests.
 
+mod common;
+
+use std::ops::ControlFlow;
+
 use autopilot::control::ControllerKind;
-use autopilot::core::{Autopilot, FlightStatus, StepInput};
+use autopilot::core::{Autopilot, FlightStatus};
 use autopilot::log::FlightLogger;
 use autopilot::observer::FlightObserver;
 use link::airframe::VehicleDoc;
@@ -42,20 +46,12 @@ fn fly(vehicle: &str, controller: ControllerKind, scenario: &str, wind: Wind, se
     let mut obs = FlightObserver::new(&ap, FlightLogger::disabled());
     let mut hold_max: f64 = 0.0;
     let (mut hold_sq, mut hold_n) = (0.0, 0u32);
-    let limit_s = 120.0;
-    while sim.time_s() < limit_s {
-        let frame = sim.frame().clone();
-        let input = StepInput {
-            sensors: &frame.sensors,
-            gps: frame.gps.as_ref(),
-            truth: Some(&frame.truth),
-        };
-        let out = ap.step(&input);
-        let scored = obs.after_step(&mut ap, &input, &out);
+    common::fly(&mut sim, &mut ap, 120.0, |ap, s| {
+        let scored = obs.after_step(ap, s.input, s.out);
         // Holding: after the take-off item, a scored setpoint that does not move (not a
         // step's settling, not the landing).
         let took_off = !obs.items_reached.is_empty();
-        if let (true, Some(sp), Some(p)) = (scored.scored, out.setpoint, scored.true_pos_ned_m) {
+        if let (true, Some(sp), Some(p)) = (scored.scored, s.out.setpoint, scored.true_pos_ned_m) {
             if took_off && sp.vel_ff_ned_mps == nalgebra::Vector3::zeros() {
                 let e = (p - sp.pos_ned_m).norm();
                 hold_max = hold_max.max(e);
@@ -63,11 +59,8 @@ fn fly(vehicle: &str, controller: ControllerKind, scenario: &str, wind: Wind, se
                 hold_n += 1;
             }
         }
-        if ap.status() == FlightStatus::Landed || sim.crashed() {
-            break;
-        }
-        sim.advance(&out.command.motors);
-    }
+        ControlFlow::Continue(())
+    });
     let score = obs.score.tracking();
     Flight {
         status: ap.status(),

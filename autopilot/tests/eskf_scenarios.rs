@@ -338,13 +338,9 @@ impl Rig {
         let motors = match &mut self.pilot {
             Pilot::Scenario { ap, start_s } => {
                 if t_s >= *start_s {
-                    ap.step(&StepInput {
-                        sensors: &frame.sensors,
-                        gps: frame.gps.as_ref(),
-                        truth: Some(&frame.truth),
-                    })
-                    .command
-                    .motors
+                    let input =
+                        StepInput::with_truth(&frame.sensors, frame.gps.as_ref(), &frame.truth);
+                    ap.step(&input).command.motors
                 } else {
                     [0.0; 4]
                 }

@@ -71,11 +71,7 @@ impl Rig {
     fn fly(&mut self, mut until: impl FnMut(&Autopilot, f64) -> bool) {
         while self.sim.time_s() < 200.0 && !until(&self.ap, self.sim.time_s()) {
             let f = self.sim.frame().clone();
-            let input = StepInput {
-                sensors: &f.sensors,
-                gps: f.gps.as_ref(),
-                truth: Some(&f.truth),
-            };
+            let input = StepInput::with_truth(&f.sensors, f.gps.as_ref(), &f.truth);
             let out = self.obs.step(&mut self.ap, &input);
             self.sim.advance(&out.command.motors);
         }

@@ -3,9 +3,12 @@
 //! node applies it, and then found in the live copy of its module (commander and modes, position
 //! controller, mixer, estimator). One parameter is then flown: a raised climb limit climbs faster.
 
+mod common;
+
+use std::ops::ControlFlow;
 use std::time::Duration;
 
-use autopilot::core::{Autopilot, FlightStatus, StepInput};
+use autopilot::core::{Autopilot, FlightStatus};
 use autopilot::gcs::{Action, GcsServer, Outgoing};
 use autopilot::node::view;
 use autopilot::params::{ParamStore, StateSourceKind};
@@ -15,7 +18,7 @@ use link::codec::{encode, Decoder};
 use link::common::{MavMessage, MavParamType, PARAM_SET_DATA};
 use link::mavlink::{MavHeader, MavlinkVersion};
 use link::param::{ParamKind, ParamMeta};
-use simulator::{SimConfig, Simulation};
+use simulator::SimConfig;
 
 /// A PARAM_SET from a MAVSDK-like client through the server; the actions applied as
 /// `autopilot::node` applies them. Returns the PARAM_VALUE answers.
@@ -168,34 +171,17 @@ fn a_refused_parameter_changes_no_module() {
 
 /// Takes off to 5 m, then repositions 40 m higher; the fastest true climb on the way, m/s.
 fn fastest_climb(max_up: Option<f32>) -> f64 {
-    let doc = VehicleDoc::load("x500").unwrap();
     let config = SimConfig::default();
-    let mut sim = Simulation::from_vehicle(&doc, config.clone()).unwrap();
-    let mut ap = Autopilot::new(
-        &doc,
-        None,
-        Some(StateSourceKind::Eskf),
-        Some(config.home),
-        None,
-    )
-    .unwrap();
+    let home_alt = config.home.alt_amsl_m;
+    let (_, mut sim, mut ap) = common::sim_and_autopilot("x500", config, StateSourceKind::Eskf);
     if let Some(v) = max_up {
         let mut server = GcsServer::new(1);
         assert_eq!(param_set(&mut server, &mut ap, "MPC_Z_VEL_MAX_UP", v), [v]);
     }
-    let home_alt = config.home.alt_amsl_m;
     let (mut took_off, mut repositioned) = (false, false);
     let mut fastest: f64 = 0.0;
-    while sim.time_s() < 90.0 {
-        let frame = sim.frame().clone();
-        let input = StepInput {
-            sensors: &frame.sensors,
-            gps: frame.gps.as_ref(),
-            truth: Some(&frame.truth),
-        };
-        let out = ap.step(&input);
-        let t = sim.time_s();
-        if !took_off && ap.prearm_failure_now().is_none() && t > 1.0 {
+    common::fly(&mut sim, &mut ap, 90.0, |ap, s| {
+        if !took_off && common::may_arm(ap, s.t_s) {
             let tk = VehicleCommand::Takeoff {
                 alt_amsl_m: Some(home_alt + 5.0),
             };
@@ -206,8 +192,8 @@ fn fastest_climb(max_up: Option<f32>) -> f64 {
             assert_eq!(ap.command(tk), CommandOutcome::Accepted);
             took_off = true;
         }
-        let alt = -frame.truth.vel_ned_mps.z;
-        let height = frame.truth.position.alt_amsl_m - home_alt;
+        let alt = -s.frame.truth.vel_ned_mps.z;
+        let height = s.frame.truth.position.alt_amsl_m - home_alt;
         if took_off && !repositioned && height > 4.9 && alt.abs() < 0.2 {
             let up = VehicleCommand::Reposition {
                 lat_lon: None,
@@ -220,12 +206,12 @@ fn fastest_climb(max_up: Option<f32>) -> f64 {
         if repositioned {
             fastest = fastest.max(alt);
             if height > 44.0 {
-                break;
+                return ControlFlow::Break(());
             }
         }
-        assert!(!sim.crashed() && ap.status() != FlightStatus::Landed);
-        sim.advance(&out.command.motors);
-    }
+        assert!(!s.crashed && ap.status() != FlightStatus::Landed);
+        ControlFlow::Continue(())
+    });
     assert!(repositioned, "never got to 5 m");
     fastest
 }

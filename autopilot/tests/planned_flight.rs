@@ -5,7 +5,11 @@
 //! The simulator spawns the vehicle where the test puts home (on the floor below the world's
 //! `start`); the autopilot's local origin is the world's origin, as `sitl --world` arranges.
 
-use autopilot::core::{Autopilot, FlightStatus, StepInput};
+mod common;
+
+use std::ops::ControlFlow;
+
+use autopilot::core::{Autopilot, FlightStatus};
 use autopilot::log::{FlightLogConfig, FlightLogger};
 use autopilot::observer::FlightObserver;
 use autopilot::params::StateSourceKind;
@@ -37,46 +41,42 @@ fn worlds_dir() -> std::path::PathBuf {
 }
 
 /// Flies takeoff -> goal -> land in `world` with `vehicle`, extra waypoints (world NED) first.
-fn fly(world: &World, vehicle: &str, source: StateSourceKind, via: &[Vector3<f64>]) -> Flown {
+/// The simulator with `vehicle` on the floor below `world`'s start, and the autopilot on `source`
+/// knowing the world, its local origin the world's origin.
+fn in_world(
+    world: &World,
+    vehicle: &str,
+    source: StateSourceKind,
+) -> (VehicleDoc, Simulation, Autopilot) {
     let doc = VehicleDoc::load(vehicle).unwrap();
-    let world_frame = LocalFrame::new(ORIGIN);
     let start = world.start_ned_m.unwrap();
-    let goal = world.goal_ned_m.unwrap();
-    let spawn = world_frame.to_geodetic(&Vector3::new(start.x, start.y, 0.0));
+    let spawn = LocalFrame::new(ORIGIN).to_geodetic(&Vector3::new(start.x, start.y, 0.0));
     let config = SimConfig {
         home: spawn,
         ..SimConfig::default()
     };
-    let mut sim = Simulation::from_vehicle(&doc, config).unwrap();
+    let sim = Simulation::from_vehicle(&doc, config).unwrap();
     let mut ap = Autopilot::new(&doc, None, Some(source), Some(ORIGIN), None).unwrap();
     ap.set_world(world.clone());
+    (doc, sim, ap)
+}
+
+/// Flies takeoff -> goal -> land in `world` with `vehicle`, extra waypoints (world NED) first.
+fn fly(world: &World, vehicle: &str, source: StateSourceKind, via: &[Vector3<f64>]) -> Flown {
+    let (doc, mut sim, mut ap) = in_world(world, vehicle, source);
+    let world_frame = LocalFrame::new(ORIGIN);
+    let start = world.start_ned_m.unwrap();
+    let goal = world.goal_ned_m.unwrap();
     let radius = doc.airframe.collision_radius_m();
     let at = |p: &Vector3<f64>| {
         let g = world_frame.to_geodetic(p);
         MissionPosition::relative_home(g.lat_deg, g.lon_deg, -p.z)
     };
-    let mut mission = vec![MissionItem::NavTakeoff {
-        lat_lon: None,
-        alt_m: -start.z,
-        alt_frame: AltFrame::RelativeHome,
-        yaw_deg: None,
-    }];
+    let mut mission = vec![MissionItem::takeoff(-start.z, AltFrame::RelativeHome)];
     for p in via.iter().chain([&goal]) {
-        mission.push(MissionItem::NavWaypoint {
-            position: at(p),
-            hold_s: 0.0,
-            acceptance_radius_m: Some(0.05),
-            pass_radius_m: 0.0,
-            yaw_deg: None,
-        });
+        mission.push(MissionItem::waypoint(at(p), 0.0, Some(0.05)));
     }
-    mission.push(MissionItem::NavLand {
-        lat_lon: None,
-        alt_m: 0.0,
-        alt_frame: AltFrame::RelativeHome,
-        abort_alt_m: None,
-        yaw_deg: None,
-    });
+    mission.push(MissionItem::land_here());
     let plan = Plan {
         mission,
         ..Plan::default()
@@ -85,22 +85,15 @@ fn fly(world: &World, vehicle: &str, source: StateSourceKind, via: &[Vector3<f64
     let mut obs = FlightObserver::new(&ap, FlightLogger::disabled());
     let (mut started, mut min_clearance, mut goal_error) = (false, f64::INFINITY, f64::NAN);
     let mut texts = Vec::new();
-    while sim.time_s() < 90.0 {
-        let frame = sim.frame().clone();
-        let input = StepInput {
-            sensors: &frame.sensors,
-            gps: frame.gps.as_ref(),
-            truth: Some(&frame.truth),
-        };
-        let out = ap.step(&input);
+    common::fly(&mut sim, &mut ap, 90.0, |ap, s| {
         let events = ap.drain_events();
         for e in &events {
             if let autopilot::vehicle::VehicleEvent::Text(_, t) = e {
                 texts.push(t.clone());
             }
         }
-        obs.record_events(&ap, &events, Vec::new());
-        if !started && ap.prearm_failure_now().is_none() && sim.time_s() > 1.0 {
+        obs.record_events(ap, &events, Vec::new());
+        if !started && common::may_arm(ap, s.t_s) {
             assert_eq!(
                 ap.command(VehicleCommand::Arm { force: false }),
                 CommandOutcome::Accepted
@@ -111,20 +104,17 @@ fn fly(world: &World, vehicle: &str, source: StateSourceKind, via: &[Vector3<f64
             );
             started = true;
         }
-        let p = world_frame.to_ned(&frame.truth.position);
+        let p = world_frame.to_ned(&s.frame.truth.position);
         // Off the floor and until the landing (which may come down on a block's top: the
         // simulator's ground is the floor): the body against the blocks and the walls.
-        if -p.z > radius + 0.05 && goal_error.is_nan() && !out.landing {
+        if -p.z > radius + 0.05 && goal_error.is_nan() && !s.out.landing {
             min_clearance = min_clearance.min(world.clearance(&p).distance_m - radius);
         }
-        if out.landing && goal_error.is_nan() {
+        if s.out.landing && goal_error.is_nan() {
             goal_error = ((p - goal).xy()).norm();
         }
-        if ap.status() == FlightStatus::Landed || sim.crashed() {
-            break;
-        }
-        sim.advance(&out.command.motors);
-    }
+        ControlFlow::Continue(())
+    });
     Flown {
         landed: ap.status() == FlightStatus::Landed,
         min_clearance_m: min_clearance,
@@ -168,20 +158,11 @@ fn the_course_maps_are_flown_to_the_goal_without_touching_a_block() {
 #[test]
 fn a_reposition_and_a_return_in_a_world_go_around_the_blocks() {
     let world = World::load(&worlds_dir().join("maze.json")).unwrap();
-    let doc = VehicleDoc::load("crazyflie").unwrap();
+    let (doc, mut sim, mut ap) = in_world(&world, "crazyflie", StateSourceKind::Truth);
     let world_frame = LocalFrame::new(ORIGIN);
     let (start, goal) = (world.start_ned_m.unwrap(), world.goal_ned_m.unwrap());
-    let spawn = world_frame.to_geodetic(&Vector3::new(start.x, start.y, 0.0));
-    let config = SimConfig {
-        home: spawn,
-        ..SimConfig::default()
-    };
-    let mut sim = Simulation::from_vehicle(&doc, config).unwrap();
     let dir = std::env::temp_dir().join(format!("planned-flight-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let mut ap =
-        Autopilot::new(&doc, None, Some(StateSourceKind::Truth), Some(ORIGIN), None).unwrap();
-    ap.set_world(world.clone());
     let mut obs = FlightObserver::new(
         &ap,
         FlightLogger::new(FlightLogConfig::new(dir.clone(), "crazyflie")),
@@ -197,19 +178,12 @@ fn a_reposition_and_a_return_in_a_world_go_around_the_blocks() {
     }
     let mut phase = Phase::Ground;
     let (mut min_clearance, mut closest_to_goal) = (f64::INFINITY, f64::INFINITY);
-    while sim.time_s() < 120.0 {
-        let frame = sim.frame().clone();
-        let input = StepInput {
-            sensors: &frame.sensors,
-            gps: frame.gps.as_ref(),
-            truth: Some(&frame.truth),
-        };
-        let out = ap.step(&input);
-        obs.after_step(&mut ap, &input, &out);
-        let p = world_frame.to_ned(&frame.truth.position);
-        let still = frame.truth.vel_ned_mps.norm() < 0.05;
+    common::fly(&mut sim, &mut ap, 120.0, |ap, s| {
+        obs.after_step(ap, s.input, s.out);
+        let p = world_frame.to_ned(&s.frame.truth.position);
+        let still = s.frame.truth.vel_ned_mps.norm() < 0.05;
         match phase {
-            Phase::Ground if ap.prearm_failure_now().is_none() && sim.time_s() > 1.0 => {
+            Phase::Ground if common::may_arm(ap, s.t_s) => {
                 ap.command(VehicleCommand::Arm { force: false });
                 let tk = VehicleCommand::Takeoff {
                     alt_amsl_m: Some(ORIGIN.alt_amsl_m - start.z),
@@ -235,14 +209,11 @@ fn a_reposition_and_a_return_in_a_world_go_around_the_blocks() {
         if phase == Phase::Going {
             closest_to_goal = closest_to_goal.min((p - goal).norm());
         }
-        if -p.z > radius + 0.05 && !out.landing {
+        if -p.z > radius + 0.05 && !s.out.landing {
             min_clearance = min_clearance.min(world.clearance(&p).distance_m - radius);
         }
-        if ap.status() == FlightStatus::Landed || sim.crashed() {
-            break;
-        }
-        sim.advance(&out.command.motors);
-    }
+        ControlFlow::Continue(())
+    });
     assert_eq!(
         phase,
         Phase::Returning,
@@ -287,18 +258,9 @@ fn a_reposition_and_a_return_in_a_world_go_around_the_blocks() {
 #[test]
 fn a_mission_leg_across_a_fence_exclusion_zone_goes_around_it() {
     use missions::item::{FenceItem, FenceZone, LatLon};
-    let doc = VehicleDoc::load("x500").unwrap();
     let config = SimConfig::default();
     let frame = LocalFrame::new(config.home);
-    let mut sim = Simulation::from_vehicle(&doc, config.clone()).unwrap();
-    let mut ap = Autopilot::new(
-        &doc,
-        None,
-        Some(StateSourceKind::Eskf),
-        Some(config.home),
-        None,
-    )
-    .unwrap();
+    let (doc, mut sim, mut ap) = common::sim_and_autopilot("x500", config, StateSourceKind::Eskf);
     let at = |n: f64, e: f64, up: f64| {
         let g = frame.to_geodetic(&Vector3::new(n, e, 0.0));
         MissionPosition::relative_home(g.lat_deg, g.lon_deg, up)
@@ -307,26 +269,9 @@ fn a_mission_leg_across_a_fence_exclusion_zone_goes_around_it() {
     let c = frame.to_geodetic(&centre);
     let plan = Plan {
         mission: vec![
-            MissionItem::NavTakeoff {
-                lat_lon: None,
-                alt_m: 5.0,
-                alt_frame: AltFrame::RelativeHome,
-                yaw_deg: None,
-            },
-            MissionItem::NavWaypoint {
-                position: at(40.0, 0.0, 5.0),
-                hold_s: 0.0,
-                acceptance_radius_m: None,
-                pass_radius_m: 0.0,
-                yaw_deg: None,
-            },
-            MissionItem::NavLand {
-                lat_lon: None,
-                alt_m: 0.0,
-                alt_frame: AltFrame::RelativeHome,
-                abort_alt_m: None,
-                yaw_deg: None,
-            },
+            MissionItem::takeoff(5.0, AltFrame::RelativeHome),
+            MissionItem::waypoint(at(40.0, 0.0, 5.0), 0.0, None),
+            MissionItem::land_here(),
         ],
         fence: vec![FenceItem::Circle {
             zone: FenceZone::Exclusion,
@@ -342,28 +287,18 @@ fn a_mission_leg_across_a_fence_exclusion_zone_goes_around_it() {
     ap.install_plan(MissionType::Mission, &plan);
     let mut obs = FlightObserver::new(&ap, FlightLogger::disabled());
     let (mut started, mut closest, mut far_north) = (false, f64::INFINITY, 0.0f64);
-    while sim.time_s() < 120.0 {
-        let f = sim.frame().clone();
-        let input = StepInput {
-            sensors: &f.sensors,
-            gps: f.gps.as_ref(),
-            truth: Some(&f.truth),
-        };
-        let out = ap.step(&input);
-        obs.after_step(&mut ap, &input, &out);
-        if !started && ap.prearm_failure_now().is_none() && sim.time_s() > 1.0 {
+    common::fly(&mut sim, &mut ap, 120.0, |ap, s| {
+        obs.after_step(ap, s.input, s.out);
+        if !started && common::may_arm(ap, s.t_s) {
             ap.command(VehicleCommand::Arm { force: false });
             ap.command(VehicleCommand::SetMode(FlightMode::Mission));
             started = true;
         }
-        let p = frame.to_ned(&f.truth.position);
+        let p = frame.to_ned(&s.frame.truth.position);
         closest = closest.min((p - centre).xy().norm() - radius);
         far_north = far_north.max(p.x);
-        if ap.status() == FlightStatus::Landed || sim.crashed() {
-            break;
-        }
-        sim.advance(&out.command.motors);
-    }
+        ControlFlow::Continue(())
+    });
     assert_eq!(ap.status(), FlightStatus::Landed);
     assert!(
         far_north > 39.0,
