@@ -41,6 +41,97 @@ pub fn wait_with_deadline(mut child: Child, limit: Duration) -> Output {
     }
 }
 
+/// Polls `done` every `every` until it holds, failing with `what()` once `limit` has passed.
+pub fn wait_until(
+    limit: Duration,
+    every: Duration,
+    mut done: impl FnMut() -> bool,
+    what: impl Fn() -> String,
+) {
+    let start = Instant::now();
+    while !done() {
+        assert!(start.elapsed() < limit, "{}", what());
+        std::thread::sleep(every);
+    }
+}
+
+/// Waits for `child` to exit, failing with `what` after `limit`.
+pub fn wait_for_exit(child: &mut Child, limit: Duration, what: &str) {
+    let every = Duration::from_millis(20);
+    wait_until(
+        limit,
+        every,
+        || child.try_wait().unwrap().is_some(),
+        || what.into(),
+    );
+}
+
+/// Runs `cmd` to its end (no input): its exit code and its stderr.
+pub fn exit_and_stderr(cmd: &mut Command) -> (Option<i32>, String) {
+    let out = cmd.stdin(Stdio::null()).output().expect("spawn");
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    (out.status.code(), err)
+}
+
+/// `sitl ARGS --work-dir DIR/work --summary-json DIR/summary.json` with no input or output
+/// (the caller says where stderr goes), and the summary's path.
+fn sitl_in<S: AsRef<std::ffi::OsStr>>(
+    sitl_bin: &Path,
+    dir: &Path,
+    args: &[S],
+) -> (Command, PathBuf) {
+    let summary = dir.join("summary.json");
+    let mut cmd = Command::new(sitl_bin);
+    cmd.args(args)
+        .arg("--work-dir")
+        .arg(dir.join("work"))
+        .arg("--summary-json")
+        .arg(&summary)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null());
+    (cmd, summary)
+}
+
+/// A finished `sitl` run ([`run_sitl`]).
+#[derive(Debug)]
+pub struct SitlRun {
+    /// The exit code (-1 when killed by a signal).
+    pub code: i32,
+    /// The summary it wrote, if any.
+    pub summary: Option<serde_json::Value>,
+    pub stderr: String,
+}
+
+impl SitlRun {
+    /// The summary, which the run must have written.
+    pub fn summary(&self) -> serde_json::Value {
+        self.summary
+            .clone()
+            .unwrap_or_else(|| panic!("no summary; stderr:\n{}", self.stderr))
+    }
+}
+
+/// `sitl ARGS --data-dir DIR/data --summary-json DIR/summary.json --work-dir DIR/work` (binary
+/// `sitl_bin`), run to its end within `limit` (stdout dropped, stderr kept in `DIR/sitl.err`).
+pub fn run_sitl(sitl_bin: &Path, dir: &Path, args: &[&str], limit: Duration) -> SitlRun {
+    let err_log = dir.join("sitl.err");
+    let (mut cmd, summary) = sitl_in(sitl_bin, dir, args);
+    let child = cmd
+        .arg("--data-dir")
+        .arg(dir.join("data"))
+        .stderr(std::fs::File::create(&err_log).expect("stderr file"))
+        .spawn()
+        .expect("spawn sitl");
+    let out = wait_with_deadline(child, limit);
+    SitlRun {
+        code: out.status.code().unwrap_or(-1),
+        summary: std::fs::read_to_string(&summary)
+            .ok()
+            .map(|t| serde_json::from_str(&t).expect("summary JSON")),
+        stderr: std::fs::read_to_string(&err_log).unwrap_or_default(),
+    }
+}
+
 /// `autopilot review ARGS...` with a 60 s deadline.
 pub fn autopilot_review(args: &[&str]) -> Output {
     let child = Command::new(bin_dir().join("autopilot"))
@@ -109,23 +200,18 @@ impl ServingSitl {
     /// `dir`. Its stderr goes to `dir/sitl.log`.
     pub fn start(sitl_bin: &Path, dir: &Path, args: &[String]) -> Self {
         let log = std::fs::File::create(dir.join("sitl.log")).expect("log");
-        let summary = dir.join("summary.json");
-        let child = Command::new(sitl_bin)
-            .args(args)
-            .arg("--work-dir")
-            .arg(dir.join("work"))
-            .arg("--summary-json")
-            .arg(&summary)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(log)
-            .spawn()
-            .expect("spawn sitl");
+        let (mut cmd, summary) = sitl_in(sitl_bin, dir, args);
+        let child = cmd.stderr(log).spawn().expect("spawn sitl");
         Self {
             child: Some(child),
             dir: dir.to_path_buf(),
             summary,
         }
+    }
+
+    /// The plan the autopilot saved in its data directory (`dir/data/plan.plan`).
+    pub fn saved_plan(&self) -> String {
+        std::fs::read_to_string(self.dir.join("data/plan.plan")).expect("plan saved")
     }
 
     /// Starts `sitl` in `dir` with its data directory `dir/data` and `extra` arguments.

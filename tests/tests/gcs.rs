@@ -5,7 +5,9 @@
 
 use std::time::Duration;
 
-use tests::clients::{free_tcp_port, free_udp_port, run_client, scratch, ServingSitl};
+use tests::clients::{
+    exit_and_stderr, free_tcp_port, free_udp_port, run_client, run_sitl, scratch, ServingSitl,
+};
 
 fn serve(name: &str, extra: &[&str]) -> ServingSitl {
     let extra: Vec<String> = extra.iter().map(|s| s.to_string()).collect();
@@ -28,7 +30,7 @@ fn pymavlink_uploads_a_wpl_mission_on_14550_flies_it_and_sets_parameters() {
     );
     check("pymavlink", &mut sitl, ok, &out);
     // The uploaded mission persisted in the data directory.
-    let plan = std::fs::read_to_string(sitl.dir.join("data/plan.plan")).expect("plan saved");
+    let plan = sitl.saved_plan();
     assert!(plan.contains("\"command\": 16"), "{plan}");
 }
 
@@ -43,7 +45,7 @@ fn mavsdk_classic_flies_takeoff_land_a_mission_with_rtl_and_uploads_a_fence() {
         Duration::from_secs(170),
     );
     check("MAVSDK classic", &mut sitl, ok, &out);
-    let plan = std::fs::read_to_string(sitl.dir.join("data/plan.plan")).expect("plan saved");
+    let plan = sitl.saved_plan();
     assert!(plan.contains("polygons"), "fence stored: {plan}");
 }
 
@@ -54,37 +56,9 @@ fn sitl_run(name: &str, args: &[&str]) -> (i32, serde_json::Value, String) {
 
 /// [`sitl_run`] in a prepared scratch directory (its `data/` is the vehicle's data dir).
 fn sitl_run_in(dir: &std::path::Path, args: &[&str]) -> (i32, serde_json::Value, String) {
-    let summary = dir.join("summary.json");
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_sitl"))
-        .args(args)
-        .arg("--data-dir")
-        .arg(dir.join("data"))
-        .arg("--work-dir")
-        .arg(dir.join("work"))
-        .arg("--summary-json")
-        .arg(&summary)
-        .stdin(std::process::Stdio::null())
-        .stdout(std::process::Stdio::null())
-        .stderr(std::fs::File::create(dir.join("err.log")).unwrap())
-        .spawn()
-        .unwrap();
-    let start = std::time::Instant::now();
-    let code = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s.code().unwrap_or(-1);
-        }
-        if start.elapsed() > Duration::from_secs(240) {
-            let _ = child.kill();
-            panic!("sitl did not finish in 240 s");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    let err = std::fs::read_to_string(dir.join("err.log")).unwrap_or_default();
-    let s = std::fs::read_to_string(&summary)
-        .ok()
-        .and_then(|t| serde_json::from_str(&t).ok())
-        .unwrap_or(serde_json::Value::Null);
-    (code, s, err)
+    let sitl_bin = std::path::Path::new(env!("CARGO_BIN_EXE_sitl"));
+    let r = run_sitl(sitl_bin, dir, args, Duration::from_secs(240));
+    (r.code, r.summary.unwrap_or_default(), r.stderr)
 }
 
 #[test]
@@ -108,18 +82,13 @@ fn sitl_mission_with_a_bad_file_says_what_is_wrong() {
     let dir = scratch("mission-bad");
     let bad = dir.join("bad.plan");
     std::fs::write(&bad, "{\"fileType\": \"Plan\", \"mission\": 3}").unwrap();
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_sitl"))
-        .args(["--mission", bad.to_str().unwrap(), "--no-gcs"])
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{err}");
+    let sitl = || std::process::Command::new(env!("CARGO_BIN_EXE_sitl"));
+    let (code, err) =
+        exit_and_stderr(sitl().args(["--mission", bad.to_str().unwrap(), "--no-gcs"]));
+    assert_eq!(code, Some(1), "{err}");
     assert!(err.contains("bad.plan"), "{err}");
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_sitl"))
-        .args(["--mission", "/nonexistent/m.plan"])
-        .output()
-        .unwrap();
-    assert!(String::from_utf8_lossy(&out.stderr).contains("cannot read mission file"));
+    let (_, err) = exit_and_stderr(sitl().args(["--mission", "/nonexistent/m.plan"]));
+    assert!(err.contains("cannot read mission file"));
 }
 
 #[test]

@@ -30,7 +30,7 @@ fn mavsdk_native_binding_takes_off_lands_and_flies_a_mission_with_rtl() {
         Duration::from_secs(170),
     );
     check("MAVSDK native", &mut sitl, ok, &out);
-    let plan = std::fs::read_to_string(sitl.dir.join("data/plan.plan")).expect("plan saved");
+    let plan = sitl.saved_plan();
     assert!(plan.contains("\"command\": 16"), "{plan}");
 }
 

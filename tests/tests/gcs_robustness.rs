@@ -31,22 +31,20 @@ fn run_case_in(
     (out, summary)
 }
 
+/// Runs CASE (60 s); the autopilot's ground-station report counts `key` at least `n` times.
+fn counts_at_least(case: &str, key: &str, n: u64) {
+    let (_, s) = run_case(case, Duration::from_secs(60));
+    assert!(s["autopilot_report"]["gcs"][key].as_u64() >= Some(n), "{s}");
+}
+
 #[test]
 fn unsupported_mission_command_is_nacked_and_the_old_plan_kept() {
-    let (_, s) = run_case("unsupported", Duration::from_secs(60));
-    assert!(
-        s["autopilot_report"]["gcs"]["uploads_rejected"].as_u64() >= Some(1),
-        "{s}"
-    );
+    counts_at_least("unsupported", "uploads_rejected", 1);
 }
 
 #[test]
 fn abandoned_upload_is_cancelled_within_3_s_and_the_old_plan_kept() {
-    let (_, s) = run_case("abandoned", Duration::from_secs(60));
-    assert!(
-        s["autopilot_report"]["gcs"]["uploads_timed_out"].as_u64() >= Some(1),
-        "{s}"
-    );
+    counts_at_least("abandoned", "uploads_timed_out", 1);
 }
 
 #[test]
@@ -56,11 +54,7 @@ fn mission_count_above_capacity_gets_no_space() {
 
 #[test]
 fn nan_and_out_of_range_coordinates_get_invalid_param_naming_the_item() {
-    let (_, s) = run_case("badcoords", Duration::from_secs(60));
-    assert!(
-        s["autopilot_report"]["gcs"]["uploads_rejected"].as_u64() >= Some(3),
-        "{s}"
-    );
+    counts_at_least("badcoords", "uploads_rejected", 3);
 }
 
 #[test]
@@ -70,11 +64,7 @@ fn upload_through_a_lossy_link_completes_or_fails_cleanly() {
 
 #[test]
 fn unknown_command_long_gets_command_ack_unsupported() {
-    let (_, s) = run_case("unknowncmd", Duration::from_secs(60));
-    assert!(
-        s["autopilot_report"]["gcs"]["commands_unsupported"].as_u64() >= Some(1),
-        "{s}"
-    );
+    counts_at_least("unknowncmd", "commands_unsupported", 1);
 }
 
 #[test]

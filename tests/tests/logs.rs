@@ -8,11 +8,17 @@
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use autopilot::log::topics;
 use serde_json::{json, Value};
-use tests::clients::{autopilot_review, bin_dir, scratch, wait_with_deadline};
+use tests::clients::{
+    autopilot_review, bin_dir, run_sitl, scratch, wait_for_exit, wait_until, wait_with_deadline,
+};
+
+fn sitl_bin() -> &'static Path {
+    Path::new(env!("CARGO_BIN_EXE_sitl"))
+}
 
 fn run(cmd: &mut Command, limit: Duration) -> Output {
     let child = cmd
@@ -126,22 +132,17 @@ fn a_box_flight_leaves_one_log_that_reads_back_and_agrees_with_the_summary() {
     bin_dir();
     let dir = scratch("box");
     let logs = dir.join("logs");
-    let summary_path = dir.join("summary.json");
-    let out = run(
-        Command::new(env!("CARGO_BIN_EXE_sitl"))
-            .args(["--scenario", "box", "--no-gcs", "--log-dir"])
-            .arg(&logs)
-            .arg("--data-dir")
-            .arg(dir.join("data"))
-            .arg("--summary-json")
-            .arg(&summary_path)
-            .arg("--work-dir")
-            .arg(dir.join("work")),
-        Duration::from_secs(120),
-    );
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(0), "{stderr}");
-    let s: Value = serde_json::from_str(&std::fs::read_to_string(&summary_path).unwrap()).unwrap();
+    let args = [
+        "--scenario",
+        "box",
+        "--no-gcs",
+        "--log-dir",
+        logs.to_str().unwrap(),
+    ];
+    let run = run_sitl(sitl_bin(), &dir, &args, Duration::from_secs(120));
+    let stderr = &run.stderr;
+    assert_eq!(run.code, 0, "{stderr}");
+    let s = run.summary();
 
     // One file, named in the summary, the autopilot's report and on stderr.
     let files = mcap_files(&logs);
@@ -201,41 +202,46 @@ fn a_box_flight_leaves_one_log_that_reads_back_and_agrees_with_the_summary() {
     // 250 Hz frame; the log keeps truth and estimate at 50 Hz and setpoints at 25 Hz.
     close(num(&r, "/end_s"), sim_time_s, 0.0, 0.05, "end time");
     close(num(&r, "/duration_s"), sim_time_s, 0.0, 0.05, "duration");
-    close(
-        num(&r, "/estimator_position_error/horizontal/rms"),
-        num(&s, "/est_rms_horizontal_m"),
-        0.05,
-        0.005,
-        "estimator horizontal RMS",
-    );
-    close(
-        num(&r, "/estimator_position_error/down/rms"),
-        num(&s, "/est_rms_vertical_m"),
-        0.05,
-        0.005,
-        "estimator vertical RMS",
-    );
-    close(
-        num(&r, "/estimator_attitude_error_deg/rms"),
-        num(&s, "/est_attitude_rms_deg"),
-        0.05,
-        0.01,
-        "estimator attitude RMS",
-    );
-    close(
-        num(&r, "/tracking_error/total/rms"),
-        num(&s, "/rms_tracking_error_m"),
-        0.05,
-        0.005,
-        "tracking RMS",
-    );
-    close(
-        num(&r, "/tracking_error/total/max_abs"),
-        num(&s, "/max_tracking_error_m"),
-        0.10,
-        0.01,
-        "tracking max",
-    );
+    // (review, summary, relative and absolute tolerance, what)
+    for (review, summary, rel, abs, what) in [
+        (
+            "/estimator_position_error/horizontal/rms",
+            "/est_rms_horizontal_m",
+            0.05,
+            0.005,
+            "estimator horizontal RMS",
+        ),
+        (
+            "/estimator_position_error/down/rms",
+            "/est_rms_vertical_m",
+            0.05,
+            0.005,
+            "estimator vertical RMS",
+        ),
+        (
+            "/estimator_attitude_error_deg/rms",
+            "/est_attitude_rms_deg",
+            0.05,
+            0.01,
+            "estimator attitude RMS",
+        ),
+        (
+            "/tracking_error/total/rms",
+            "/rms_tracking_error_m",
+            0.05,
+            0.005,
+            "tracking RMS",
+        ),
+        (
+            "/tracking_error/total/max_abs",
+            "/max_tracking_error_m",
+            0.10,
+            0.01,
+            "tracking max",
+        ),
+    ] {
+        close(num(&r, review), num(&s, summary), rel, abs, what);
+    }
     let inn = r["innovations"].as_object().unwrap();
     let (acc, gated): (f64, f64) = inn.values().fold((0.0, 0.0), |(a, g), i| {
         (
@@ -510,32 +516,17 @@ fn review_refuses_what_is_not_a_flight_log_and_help_explains_both_uses() {
 fn no_log_writes_nothing_and_the_summary_says_so() {
     bin_dir();
     let dir = scratch("nolog");
-    let summary_path = dir.join("summary.json");
-    let out = run(
-        Command::new(env!("CARGO_BIN_EXE_sitl"))
-            .args([
-                "--scenario",
-                "hover",
-                "--state-source",
-                "truth",
-                "--no-log",
-                "--no-gcs",
-            ])
-            .arg("--data-dir")
-            .arg(dir.join("data"))
-            .arg("--summary-json")
-            .arg(&summary_path)
-            .arg("--work-dir")
-            .arg(dir.join("work")),
-        Duration::from_secs(120),
-    );
-    assert_eq!(
-        out.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let s: Value = serde_json::from_str(&std::fs::read_to_string(&summary_path).unwrap()).unwrap();
+    let args = [
+        "--scenario",
+        "hover",
+        "--state-source",
+        "truth",
+        "--no-log",
+        "--no-gcs",
+    ];
+    let run = run_sitl(sitl_bin(), &dir, &args, Duration::from_secs(120));
+    assert_eq!(run.code, 0, "{}", run.stderr);
+    let s = run.summary();
     assert!(s["log_path"].is_null());
     assert_eq!(s["log_paths"], json!([]));
     assert!(mcap_files(&dir.join("work/logs")).is_empty());
@@ -556,27 +547,22 @@ fn sigterm_closes_the_log_with_its_summary_and_index() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let start = Instant::now();
-    while mcap_files(&logs).is_empty() {
-        assert!(
-            start.elapsed() < Duration::from_secs(30),
-            "no log file within 30 s"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_until(
+        Duration::from_secs(30),
+        Duration::from_millis(50),
+        || !mcap_files(&logs).is_empty(),
+        || "no log file within 30 s".into(),
+    );
     std::thread::sleep(Duration::from_millis(1000));
     Command::new("kill")
         .args(["-TERM", &ap.id().to_string()])
         .status()
         .unwrap();
-    let start = Instant::now();
-    while ap.try_wait().unwrap().is_none() {
-        assert!(
-            start.elapsed() < Duration::from_secs(10),
-            "the autopilot did not stop on SIGTERM"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_for_exit(
+        &mut ap,
+        Duration::from_secs(10),
+        "the autopilot did not stop on SIGTERM",
+    );
     let mut err = String::new();
     std::io::Read::read_to_string(&mut ap.stderr.take().unwrap(), &mut err).unwrap();
     stop_simulator(sim);

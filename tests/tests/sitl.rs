@@ -7,39 +7,21 @@
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use serde_json::Value;
-use tests::clients::{bin_dir, scratch, wait_with_deadline};
+use tests::clients::{
+    bin_dir, exit_and_stderr, free_udp_port, run_sitl, scratch, wait_for_exit, wait_until,
+    wait_with_deadline,
+};
 
 /// Runs `sitl` with the given arguments and returns (exit code, summary, stderr).
 fn sitl(name: &str, args: &[&str]) -> (i32, Value, String) {
-    let dir = scratch(name);
-    let summary = dir.join("summary.json");
-    let child = Command::new(env!("CARGO_BIN_EXE_sitl"))
-        .args(args)
-        // Other tests listen on the default ground-station ports; stay off them.
-        .arg("--no-gcs")
-        .arg("--data-dir")
-        .arg(dir.join("data"))
-        .arg("--summary-json")
-        .arg(&summary)
-        .arg("--work-dir")
-        .arg(dir.join("work"))
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let out = wait_with_deadline(child, Duration::from_secs(120));
-    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
-    let text = std::fs::read_to_string(&summary)
-        .unwrap_or_else(|_| panic!("no summary; stderr:\n{stderr}"));
-    (
-        out.status.code().unwrap_or(-1),
-        serde_json::from_str(&text).unwrap(),
-        stderr,
-    )
+    // Other tests listen on the default ground-station ports; stay off them.
+    let args = [args, &["--no-gcs"]].concat();
+    let sitl_bin = Path::new(env!("CARGO_BIN_EXE_sitl"));
+    let r = run_sitl(sitl_bin, &scratch(name), &args, Duration::from_secs(120));
+    (r.code, r.summary(), r.stderr)
 }
 
 fn num(v: &Value, k: &str) -> f64 {
@@ -279,14 +261,11 @@ fn stop_simulator(sim: Sim) -> (String, Value, PathBuf) {
     let _ = Command::new("kill")
         .args(["-INT", &child.id().to_string()])
         .status();
-    let start = Instant::now();
-    while child.try_wait().unwrap().is_none() {
-        assert!(
-            start.elapsed() < Duration::from_secs(10),
-            "simulator did not stop"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_for_exit(
+        &mut child,
+        Duration::from_secs(10),
+        "simulator did not stop",
+    );
     (stderr.join().unwrap(), Value::Null, PathBuf::new())
 }
 
@@ -294,10 +273,7 @@ fn stop_simulator(sim: Sim) -> (String, Value, PathBuf) {
 fn the_autopilot_may_start_first_and_the_simulator_waits_for_it_otherwise() {
     let dir = scratch("order");
     // Autopilot first: it announces itself to a port nobody listens on yet.
-    let port = {
-        let s = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-        s.local_addr().unwrap().port()
-    };
+    let port = free_udp_port();
     let sim_addr = format!("127.0.0.1:{port}");
     let ap = autopilot(&["--sim", &sim_addr, "--scenario", "hover"])
         .spawn()
@@ -373,36 +349,22 @@ fn bad_files_and_options_get_errors_that_say_what_is_wrong() {
             .replace("mass_kg = 2.064", "mass_kg = \"heavy\""),
     )
     .unwrap();
-    let out = Command::new(bin_dir().join("simulator"))
-        .args(["--vehicle", path.to_str().unwrap(), "--port", "0"])
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1));
+    let simulator = || Command::new(bin_dir().join("simulator"));
+    let (code, err) =
+        exit_and_stderr(simulator().args(["--vehicle", path.to_str().unwrap(), "--port", "0"]));
+    assert_eq!(code, Some(1));
     assert!(
         err.contains("broken.toml") && err.contains("airframe.mass_kg"),
         "{err}"
     );
 
-    let out = Command::new(bin_dir().join("simulator"))
-        .args(["--speed", "fast"])
-        .output()
-        .unwrap();
-    assert!(
-        String::from_utf8_lossy(&out.stderr).contains("--speed"),
-        "bad speed"
-    );
-    let out = Command::new(bin_dir().join("simulator"))
-        .args(["--home", "95,0,0"])
-        .output()
-        .unwrap();
-    assert!(String::from_utf8_lossy(&out.stderr).contains("latitude"));
-    let out = Command::new(env!("CARGO_BIN_EXE_sitl"))
-        .args(["--scenario", "loop"])
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1));
+    let (_, err) = exit_and_stderr(simulator().args(["--speed", "fast"]));
+    assert!(err.contains("--speed"), "bad speed");
+    let (_, err) = exit_and_stderr(simulator().args(["--home", "95,0,0"]));
+    assert!(err.contains("latitude"));
+    let (code, err) =
+        exit_and_stderr(Command::new(env!("CARGO_BIN_EXE_sitl")).args(["--scenario", "loop"]));
+    assert_eq!(code, Some(1));
     assert!(
         err.contains("unknown scenario") && err.contains("hover"),
         "{err}"
@@ -419,15 +381,12 @@ fn processes_mentioning(needle: &str) -> Vec<String> {
 }
 
 fn wait_until_gone(needle: &str, limit: Duration) {
-    let start = Instant::now();
-    while !processes_mentioning(needle).is_empty() {
-        assert!(
-            start.elapsed() < limit,
-            "processes left behind: {:?}",
-            processes_mentioning(needle)
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_until(
+        limit,
+        Duration::from_millis(50),
+        || processes_mentioning(needle).is_empty(),
+        || format!("processes left behind: {:?}", processes_mentioning(needle)),
+    );
 }
 
 fn start_serving_sitl(dir: &Path) -> Child {
@@ -445,14 +404,12 @@ fn start_serving_sitl(dir: &Path) -> Child {
         .unwrap();
     // Both children are up once they mention the work dir in their command lines.
     let needle = dir.join("work").display().to_string();
-    let start = Instant::now();
-    while processes_mentioning(&needle).len() < 2 {
-        assert!(
-            start.elapsed() < Duration::from_secs(10),
-            "children did not start"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_until(
+        Duration::from_secs(10),
+        Duration::from_millis(50),
+        || processes_mentioning(&needle).len() >= 2,
+        || "children did not start".into(),
+    );
     child
 }
 
@@ -495,10 +452,7 @@ fn killing_the_launcher_leaves_no_orphans() {
 #[test]
 fn a_restarted_simulator_resets_the_autopilot() {
     let dir = scratch("sim-restart");
-    let port = {
-        let s = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-        s.local_addr().unwrap().port()
-    };
+    let port = free_udp_port();
     let sim_cmd = || {
         Command::new(bin_dir().join("simulator"))
             .args(["--port", &port.to_string(), "--speed", "max", "--report"])

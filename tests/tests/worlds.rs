@@ -9,11 +9,11 @@
 //! They need the release binaries: `cargo build --release --workspace`.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::Duration;
 
 use serde_json::Value;
-use tests::clients::{bin_dir, scratch, wait_with_deadline};
+use tests::clients::{bin_dir, exit_and_stderr, run_sitl, scratch};
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -21,29 +21,10 @@ fn repo() -> PathBuf {
 
 /// Runs `sitl --no-gcs` with `args`; (exit code, summary or null, stderr).
 fn sitl(name: &str, args: &[&str]) -> (i32, Value, String) {
-    let dir = scratch(name);
-    let summary = dir.join("summary.json");
-    let child = Command::new(env!("CARGO_BIN_EXE_sitl"))
-        .args(args)
-        .arg("--no-gcs")
-        .arg("--no-log")
-        .arg("--data-dir")
-        .arg(dir.join("data"))
-        .arg("--summary-json")
-        .arg(&summary)
-        .arg("--work-dir")
-        .arg(dir.join("work"))
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let out = wait_with_deadline(child, Duration::from_secs(120));
-    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
-    let summary = std::fs::read_to_string(&summary)
-        .map(|t| serde_json::from_str(&t).unwrap())
-        .unwrap_or(Value::Null);
-    (out.status.code().unwrap_or(-1), summary, stderr)
+    let args = [args, &["--no-gcs", "--no-log"]].concat();
+    let sitl_bin = Path::new(env!("CARGO_BIN_EXE_sitl"));
+    let r = run_sitl(sitl_bin, &scratch(name), &args, Duration::from_secs(120));
+    (r.code, r.summary.unwrap_or(Value::Null), r.stderr)
 }
 
 fn num(v: &Value, k: &str) -> f64 {
@@ -140,32 +121,26 @@ fn broken_or_unflyable_world_files_are_refused_naming_the_file_and_the_field() {
     ];
     for (file, vehicle, message) in cases {
         let f = file.to_str().unwrap();
-        let out = Command::new(env!("CARGO_BIN_EXE_sitl"))
-            .args(["--world", f, "--vehicle", vehicle, "--no-gcs", "--no-log"])
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(1), "{err}");
-        assert!(err.contains(message), "{err} lacks {message:?}");
-        // The simulator alone says the same.
-        let out = Command::new(bin_dir().join("simulator"))
-            .args(["--world", f, "--vehicle", vehicle, "--port", "0"])
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(1), "{err}");
-        assert!(err.contains(message), "simulator: {err} lacks {message:?}");
+        let sitl = PathBuf::from(env!("CARGO_BIN_EXE_sitl"));
+        let mut runs = vec![
+            ("", sitl, vec!["--vehicle", vehicle, "--no-gcs", "--no-log"]),
+            // The simulator alone says the same.
+            (
+                "simulator: ",
+                bin_dir().join("simulator"),
+                vec!["--vehicle", vehicle, "--port", "0"],
+            ),
+        ];
         // And the autopilot reads the file the same way (the tight start is the simulator's
         // business: the autopilot does not check the body against the walls).
         if file != tight {
-            let out = Command::new(bin_dir().join("autopilot"))
-                .args(["--world", f, "--no-gcs", "--no-log", "--sim", "127.0.0.1:9"])
-                .stdin(Stdio::null())
-                .output()
-                .unwrap();
-            let err = String::from_utf8_lossy(&out.stderr);
-            assert_eq!(out.status.code(), Some(1), "{err}");
-            assert!(err.contains(message), "autopilot: {err} lacks {message:?}");
+            let args = vec!["--no-gcs", "--no-log", "--sim", "127.0.0.1:9"];
+            runs.push(("autopilot: ", bin_dir().join("autopilot"), args));
+        }
+        for (who, bin, args) in runs {
+            let (code, err) = exit_and_stderr(Command::new(bin).args(["--world", f]).args(args));
+            assert_eq!(code, Some(1), "{err}");
+            assert!(err.contains(message), "{who}{err} lacks {message:?}");
         }
     }
     // A world with a scenario: refused by the command line.
