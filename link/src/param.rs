@@ -42,12 +42,14 @@ pub struct ParamSpec<T> {
     pub set: fn(&mut T, f64),
 }
 
-/// A real number in `min..=max`.
-pub const fn real<T>(
+/// A parameter of `kind` that takes effect at once.
+#[allow(clippy::too_many_arguments)]
+const fn spec<T>(
     name: &'static str,
     unit: &'static str,
     min: f64,
     max: f64,
+    kind: ParamKind,
     description: &'static str,
     get: fn(&T) -> f64,
     set: fn(&mut T, f64),
@@ -58,13 +60,26 @@ pub const fn real<T>(
             unit,
             min,
             max,
-            kind: ParamKind::Real,
+            kind,
             reboot_required: false,
             description,
         },
         get,
         set,
     }
+}
+
+/// A real number in `min..=max`.
+pub const fn real<T>(
+    name: &'static str,
+    unit: &'static str,
+    min: f64,
+    max: f64,
+    description: &'static str,
+    get: fn(&T) -> f64,
+    set: fn(&mut T, f64),
+) -> ParamSpec<T> {
+    spec(name, unit, min, max, ParamKind::Real, description, get, set)
 }
 
 /// A whole number in `min..=max`.
@@ -76,19 +91,16 @@ pub const fn integer<T>(
     get: fn(&T) -> f64,
     set: fn(&mut T, f64),
 ) -> ParamSpec<T> {
-    ParamSpec {
-        meta: ParamMeta {
-            name,
-            unit: "",
-            min,
-            max,
-            kind: ParamKind::Integer,
-            reboot_required: false,
-            description,
-        },
+    spec(
+        name,
+        "",
+        min,
+        max,
+        ParamKind::Integer,
+        description,
         get,
         set,
-    }
+    )
 }
 
 /// One of `choices` (code, meaning).
@@ -110,19 +122,17 @@ pub const fn choice<T>(
         }
         i += 1;
     }
-    ParamSpec {
-        meta: ParamMeta {
-            name,
-            unit: "",
-            min: min as f64,
-            max: max as f64,
-            kind: ParamKind::Enum(choices),
-            reboot_required: false,
-            description,
-        },
+    let kind = ParamKind::Enum(choices);
+    spec(
+        name,
+        "",
+        min as f64,
+        max as f64,
+        kind,
+        description,
         get,
         set,
-    }
+    )
 }
 
 /// 0 (off) or 1 (on).
@@ -132,19 +142,7 @@ pub const fn flag<T>(
     get: fn(&T) -> f64,
     set: fn(&mut T, f64),
 ) -> ParamSpec<T> {
-    ParamSpec {
-        meta: ParamMeta {
-            name,
-            unit: "",
-            min: 0.0,
-            max: 1.0,
-            kind: ParamKind::Bool,
-            reboot_required: false,
-            description,
-        },
-        get,
-        set,
-    }
+    spec(name, "", 0.0, 1.0, ParamKind::Bool, description, get, set)
 }
 
 /// Why a value was refused.
