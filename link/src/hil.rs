@@ -154,16 +154,8 @@ impl GpsFix {
     pub fn from_mavlink(m: &HIL_GPS_DATA) -> Self {
         Self {
             time_us: m.time_usec,
-            position: Geodetic {
-                lat_deg: e7_to_deg(m.lat),
-                lon_deg: e7_to_deg(m.lon),
-                alt_amsl_m: f64::from(m.alt) / 1000.0,
-            },
-            vel_ned_mps: Vector3::new(
-                f64::from(m.vn) / 100.0,
-                f64::from(m.ve) / 100.0,
-                f64::from(m.vd) / 100.0,
-            ),
+            position: geodetic_from_wire(m.lat, m.lon, m.alt),
+            vel_ned_mps: cmps_to_mps(m.vn, m.ve, m.vd),
             eph_m: f64::from(m.eph) / 100.0,
             epv_m: f64::from(m.epv) / 100.0,
             fix_type: m.fix_type,
@@ -187,6 +179,20 @@ pub struct TruthState {
     pub vel_ned_mps: Vector3<f64>,
     /// Specific force in the body frame, m/s^2 (mG on the wire).
     pub accel_frd_mps2: Vector3<f64>,
+}
+
+/// A position from the wire's degE7 latitude and longitude and mm altitude.
+fn geodetic_from_wire(lat_e7: i32, lon_e7: i32, alt_mm: i32) -> Geodetic {
+    Geodetic {
+        lat_deg: e7_to_deg(lat_e7),
+        lon_deg: e7_to_deg(lon_e7),
+        alt_amsl_m: f64::from(alt_mm) / 1000.0,
+    }
+}
+
+/// A velocity from the wire's cm/s components.
+fn cmps_to_mps(x: i16, y: i16, z: i16) -> Vector3<f64> {
+    Vector3::new(x, y, z).map(|v| f64::from(v) / 100.0)
 }
 
 const MG_PER_MPS2: f64 = 1000.0 / crate::GRAVITY_MPS2;
@@ -228,16 +234,8 @@ impl TruthState {
                 f64::from(m.pitchspeed),
                 f64::from(m.yawspeed),
             ),
-            position: Geodetic {
-                lat_deg: e7_to_deg(m.lat),
-                lon_deg: e7_to_deg(m.lon),
-                alt_amsl_m: f64::from(m.alt) / 1000.0,
-            },
-            vel_ned_mps: Vector3::new(
-                f64::from(m.vx) / 100.0,
-                f64::from(m.vy) / 100.0,
-                f64::from(m.vz) / 100.0,
-            ),
+            position: geodetic_from_wire(m.lat, m.lon, m.alt),
+            vel_ned_mps: cmps_to_mps(m.vx, m.vy, m.vz),
             accel_frd_mps2: Vector3::new(
                 f64::from(m.xacc) / MG_PER_MPS2,
                 f64::from(m.yacc) / MG_PER_MPS2,
