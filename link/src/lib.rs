@@ -23,6 +23,25 @@ pub use mavlink;
 pub use mavlink::dialects::common;
 pub use mavlink::dialects::common::MavMessage;
 
+/// A COMMAND_LONG of `command` with `params` 1 to 7 for `target` (system, component), as first
+/// sent (confirmation 0).
+pub fn command_long(command: common::MavCmd, params: [f32; 7], target: (u8, u8)) -> MavMessage {
+    let [param1, param2, param3, param4, param5, param6, param7] = params;
+    MavMessage::COMMAND_LONG(common::COMMAND_LONG_DATA {
+        param1,
+        param2,
+        param3,
+        param4,
+        param5,
+        param6,
+        param7,
+        command,
+        target_system: target.0,
+        target_component: target.1,
+        confirmation: 0,
+    })
+}
+
 /// Standard gravity, m/s^2 (the value PX4 and the MAVLink HIL messages assume).
 pub const GRAVITY_MPS2: f64 = 9.80665;
 

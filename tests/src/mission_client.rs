@@ -154,22 +154,21 @@ impl Gcs {
         }
     }
 
+    /// [`Self::command`], an error naming `what` and the last STATUSTEXT unless it is accepted.
+    async fn command_accepted(&mut self, cmd: MavCmd, p: [f32; 7], what: &str) -> Result<()> {
+        let r = self.command(cmd, p).await?;
+        if r != MavResult::MAV_RESULT_ACCEPTED {
+            bail!(
+                "{what} refused ({r:?}): {}",
+                self.texts.last().cloned().unwrap_or_default()
+            );
+        }
+        Ok(())
+    }
+
     async fn command(&mut self, cmd: MavCmd, p: [f32; 7]) -> Result<MavResult> {
         for _ in 0..5 {
-            self.send(MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-                param1: p[0],
-                param2: p[1],
-                param3: p[2],
-                param4: p[3],
-                param5: p[4],
-                param6: p[5],
-                param7: p[6],
-                command: cmd,
-                target_system: 1,
-                target_component: 1,
-                confirmation: 0,
-            }))
-            .await?;
+            self.send(link::command_long(cmd, p, (1, 1))).await?;
             let until = Instant::now() + Duration::from_millis(500);
             while Instant::now() < until {
                 if let Some(MavMessage::COMMAND_ACK(a)) = self
@@ -307,30 +306,12 @@ pub async fn fly(socket: UdpSocket, plan: Plan, limit: Duration) -> Result<Missi
             eprintln!("sitl: uploaded {} {kind} items", plan.count(kind));
         }
     }
-    let r = g
-        .command(
-            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-        )
+    let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    g.command_accepted(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm, "arming")
         .await?;
-    if r != MavResult::MAV_RESULT_ACCEPTED {
-        bail!(
-            "arming refused ({r:?}): {}",
-            g.texts.last().cloned().unwrap_or_default()
-        );
-    }
-    let r = g
-        .command(
-            MavCmd::MAV_CMD_DO_SET_MODE,
-            [1.0, 4.0, 4.0, 0.0, 0.0, 0.0, 0.0],
-        )
+    let mission_mode = [1.0, 4.0, 4.0, 0.0, 0.0, 0.0, 0.0];
+    g.command_accepted(MavCmd::MAV_CMD_DO_SET_MODE, mission_mode, "mission start")
         .await?;
-    if r != MavResult::MAV_RESULT_ACCEPTED {
-        bail!(
-            "mission start refused ({r:?}): {}",
-            g.texts.last().cloned().unwrap_or_default()
-        );
-    }
     let start_wall = Instant::now();
     let start_ms = g.time_boot_ms;
     eprintln!("sitl: armed, mission started");

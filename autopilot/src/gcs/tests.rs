@@ -10,7 +10,7 @@ use link::codec::{encode, encode_raw_v2, Decoder};
 use link::common::*;
 use link::geo::{Geodetic, LocalFrame};
 use link::mavlink::{MavHeader, MavlinkVersion, MessageData};
-use link::MavMessage;
+use link::{command_long, MavMessage};
 use missions::item::MissionType;
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -669,22 +669,6 @@ fn a_parameter_set_is_answered_with_its_value_taken_or_refused() {
     assert_eq!(answered, [(Dest::Link(1), 7.5)]);
     assert_eq!(r.params.get("MPC_XY_CRUISE"), Some(7.5));
     assert!(!r.server.take_params_dirty());
-}
-
-fn command_long(cmd: MavCmd, p: [f32; 7], target: (u8, u8)) -> MavMessage {
-    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-        param1: p[0],
-        param2: p[1],
-        param3: p[2],
-        param4: p[3],
-        param5: p[4],
-        param6: p[5],
-        param7: p[6],
-        command: cmd,
-        target_system: target.0,
-        target_component: target.1,
-        confirmation: 0,
-    })
 }
 
 fn command_acks(msgs: &[MavMessage]) -> Vec<(MavCmd, MavResult)> {
