@@ -114,3 +114,13 @@ impl ItemError {
         }
     }
 }
+
+/// Asserts that `e` refuses `command` as unsupported, and that the MISSION_ACK says so.
+#[cfg(test)]
+pub(crate) fn assert_unsupported(e: &ItemError, command: u16) {
+    assert_eq!(e.kind, ItemErrorKind::UnsupportedCommand { command });
+    assert_eq!(
+        e.to_mav_mission_result(),
+        MavMissionResult::MAV_MISSION_UNSUPPORTED
+    );
+}

@@ -208,14 +208,7 @@ mod tests {
     #[test]
     fn unknown_and_wrong_list_commands_are_unsupported() {
         let e = mission_error(&fields(31_337, 2, [0.0; 7]));
-        assert_eq!(
-            e.kind,
-            ItemErrorKind::UnsupportedCommand { command: 31_337 }
-        );
-        assert_eq!(
-            e.to_mav_mission_result(),
-            MavMissionResult::MAV_MISSION_UNSUPPORTED
-        );
+        crate::error::assert_unsupported(&e, 31_337);
         // A fence vertex in the mission list, and a waypoint in the fence list.
         let vertex = fields(5001, 0, [4.0, 0.0, 0.0, 0.0, 47.0, 8.0, 0.0]);
         assert!(matches!(

@@ -1108,52 +1108,39 @@ impl RawMissionItem {
     }
 }
 
-impl From<&MISSION_ITEM_INT_DATA> for RawMissionItem {
-    fn from(m: &MISSION_ITEM_INT_DATA) -> Self {
-        Self {
-            target_system: m.target_system,
-            target_component: m.target_component,
-            seq: m.seq,
-            frame: m.frame as u8,
-            command: m.command as u16,
-            current: m.current,
-            autocontinue: m.autocontinue,
-            param1: m.param1,
-            param2: m.param2,
-            param3: m.param3,
-            param4: m.param4,
-            xy: RawCoordinates::Int { x: m.x, y: m.y },
-            z: m.z,
-            mission_type: m.mission_type as u8,
+/// `From<&$data>` for a MISSION_ITEM_INT or a MISSION_ITEM: the same fields, `x`/`y` kept as
+/// [`RawCoordinates::$xy`].
+macro_rules! raw_item_from {
+    ($data:ty, $xy:ident) => {
+        impl From<&$data> for RawMissionItem {
+            fn from(m: &$data) -> Self {
+                Self {
+                    target_system: m.target_system,
+                    target_component: m.target_component,
+                    seq: m.seq,
+                    frame: m.frame as u8,
+                    command: m.command as u16,
+                    current: m.current,
+                    autocontinue: m.autocontinue,
+                    param1: m.param1,
+                    param2: m.param2,
+                    param3: m.param3,
+                    param4: m.param4,
+                    xy: RawCoordinates::$xy { x: m.x, y: m.y },
+                    z: m.z,
+                    mission_type: m.mission_type as u8,
+                }
+            }
         }
-    }
+    };
 }
 
-impl From<&MISSION_ITEM_DATA> for RawMissionItem {
-    fn from(m: &MISSION_ITEM_DATA) -> Self {
-        Self {
-            target_system: m.target_system,
-            target_component: m.target_component,
-            seq: m.seq,
-            frame: m.frame as u8,
-            command: m.command as u16,
-            current: m.current,
-            autocontinue: m.autocontinue,
-            param1: m.param1,
-            param2: m.param2,
-            param3: m.param3,
-            param4: m.param4,
-            xy: RawCoordinates::Float { x: m.x, y: m.y },
-            z: m.z,
-            mission_type: m.mission_type as u8,
-        }
-    }
-}
+raw_item_from!(MISSION_ITEM_INT_DATA, Int);
+raw_item_from!(MISSION_ITEM_DATA, Float);
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::error::ItemErrorKind;
     use crate::item::{LatLon, MissionPosition};
     use link::common::{MavCmd, MavMissionResult, MavMissionType};
     use link::mavlink::{MavHeader, MessageData};
@@ -1675,14 +1662,7 @@ mod tests {
         assert_eq!(decoded.seq, 0x1234);
         let e = RallyPoint::from_raw(&decoded).unwrap_err();
         assert_eq!(e.seq, 0x1234);
-        assert_eq!(
-            e.kind,
-            ItemErrorKind::UnsupportedCommand { command: 31_337 }
-        );
-        assert_eq!(
-            e.to_mav_mission_result(),
-            MavMissionResult::MAV_MISSION_UNSUPPORTED
-        );
+        crate::error::assert_unsupported(&e, 31_337);
     }
 
     #[test]
