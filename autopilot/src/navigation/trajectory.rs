@@ -501,15 +501,17 @@ pub fn plan_min_jerk(
     }
 
     let mut segments = Vec::new();
-    let mut t = 0.0;
     let z = Vector3::zeros();
-    let push = |segments: &mut Vec<PlanSegment>, t: &mut f64, q: Quintic, kind| {
+    // Each segment starts where the one before it ends.
+    let push = |segments: &mut Vec<PlanSegment>, q: Quintic, kind| {
+        let start_s = segments
+            .last()
+            .map_or(0.0, |l: &PlanSegment| l.start_s + l.quintic.duration_s);
         segments.push(PlanSegment {
-            start_s: *t,
+            start_s,
             quintic: q,
             kind,
         });
-        *t += q.duration_s;
     };
     for k in 0..n {
         let u = dir[k];
@@ -517,6 +519,7 @@ pub fn plan_min_jerk(
         let x = q[k] + u * out_prev;
         let s = straight[k];
         let (v_in, v_out) = (c[k], c[k + 1]);
+        let speed_change_kind = SegmentKind::SpeedChange { to_point: kept[k] };
         // The fastest peak speed within the leg's limit whose speed changes fit the straight
         // part (below the entry speed after a re-plan to a lower cruise speed).
         let v_max = leg_speed[k].max(v_out);
@@ -543,12 +546,7 @@ pub fn plan_min_jerk(
             if s > 1e-9 && v_in + v_out > 1e-9 {
                 let dur = 2.0 * s / (v_in + v_out);
                 let qd = Quintic::hermite(x, u * v_in, z, x + u * s, u * v_out, z, dur);
-                push(
-                    &mut segments,
-                    &mut t,
-                    qd,
-                    SegmentKind::SpeedChange { to_point: kept[k] },
-                );
+                push(&mut segments, qd, speed_change_kind);
             }
         } else {
             let (t1, d1) = speed_change(v_in, vp, lim);
@@ -556,43 +554,23 @@ pub fn plan_min_jerk(
             let mut p = x;
             if t1 > 0.0 {
                 let qa = Quintic::hermite(p, u * v_in, z, p + u * d1, u * vp, z, t1);
-                push(
-                    &mut segments,
-                    &mut t,
-                    qa,
-                    SegmentKind::SpeedChange { to_point: kept[k] },
-                );
+                push(&mut segments, qa, speed_change_kind);
                 p += u * d1;
             }
             let cruise = s - d1 - d2;
             if cruise > 1e-9 && vp > 1e-9 {
                 let qc = Quintic::hermite(p, u * vp, z, p + u * cruise, u * vp, z, cruise / vp);
-                push(
-                    &mut segments,
-                    &mut t,
-                    qc,
-                    SegmentKind::Cruise { to_point: kept[k] },
-                );
+                push(&mut segments, qc, SegmentKind::Cruise { to_point: kept[k] });
                 p += u * cruise;
             }
             if t2 > 0.0 {
                 let qd = Quintic::hermite(p, u * vp, z, p + u * d2, u * v_out, z, t2);
-                push(
-                    &mut segments,
-                    &mut t,
-                    qd,
-                    SegmentKind::SpeedChange { to_point: kept[k] },
-                );
+                push(&mut segments, qd, speed_change_kind);
             }
         }
         if let Some(unit) = &blends[k].unit {
             let qb = scaled_blend(unit, c[k + 1]);
-            push(
-                &mut segments,
-                &mut t,
-                qb,
-                SegmentKind::Blend { point: kept[k] },
-            );
+            push(&mut segments, qb, SegmentKind::Blend { point: kept[k] });
         }
     }
     MinJerkPlan {
