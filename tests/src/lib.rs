@@ -62,6 +62,34 @@ pub struct LaunchOptions {
     pub world: Option<PathBuf>,
 }
 
+impl LaunchOptions {
+    /// `vehicle` with the launcher's defaults (seed 1, the default home, no wind or faults, a
+    /// 300 s limit, as fast as it goes) and nothing else: no scenario, world or log, no
+    /// ground-station links, the autopilot's default data directory.
+    pub fn headless(vehicle: &str, work_dir: PathBuf, bin_dir: PathBuf) -> Self {
+        Self {
+            scenario: None,
+            vehicle: vehicle.into(),
+            controller: None,
+            state_source: None,
+            speed: "max".into(),
+            seed: 1,
+            home: "47.397742,8.545594,488".into(),
+            wind: "0".into(),
+            faults: vec![],
+            timeout_s: 300.0,
+            work_dir,
+            bin_dir,
+            gcs: Some(vec![]),
+            data_dir: None,
+            log_dir: None,
+            scripted_arming: false,
+            autopilot_args: vec![],
+            world: None,
+        }
+    }
+}
+
 /// The launcher's summary: a public interface (scripts and CI read it); keys are only added.
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
@@ -553,24 +581,9 @@ mod tests {
 
     fn opts(world: Option<&str>) -> LaunchOptions {
         LaunchOptions {
-            scenario: None,
-            vehicle: "crazyflie".into(),
-            controller: None,
-            state_source: None,
-            speed: "max".into(),
-            seed: 1,
-            home: "47.397742,8.545594,488".into(),
-            wind: "0".into(),
-            faults: vec![],
-            timeout_s: 300.0,
-            work_dir: PathBuf::from("w"),
-            bin_dir: PathBuf::from("b"),
-            gcs: Some(vec![]),
-            data_dir: None,
-            log_dir: None,
             scripted_arming: true,
-            autopilot_args: vec![],
             world: world.map(PathBuf::from),
+            ..LaunchOptions::headless("crazyflie", PathBuf::from("w"), PathBuf::from("b"))
         }
     }
 

@@ -91,15 +91,6 @@ async fn two_process(args: &Args, tag: &str, logging: Logging) -> Result<(Summar
     let work_dir = scratch(tag);
     let opts = LaunchOptions {
         scenario: Some(args.scenario.clone()),
-        vehicle: args.vehicle.clone(),
-        controller: None,
-        state_source: None,
-        speed: "max".into(),
-        seed: 1,
-        home: "47.397742,8.545594,488".into(),
-        wind: "0".into(),
-        faults: vec![],
-        timeout_s: 300.0,
         log_dir: log.then(|| work_dir.join("logs")),
         autopilot_args: {
             let mut a: Vec<String> = Vec::new();
@@ -117,12 +108,8 @@ async fn two_process(args: &Args, tag: &str, logging: Logging) -> Result<(Summar
             }
             a
         },
-        work_dir: work_dir.clone(),
-        bin_dir: sibling_binary_dir()?,
-        gcs: Some(vec![]),
         data_dir: Some(work_dir.join("data")),
-        scripted_arming: false,
-        world: None,
+        ..LaunchOptions::headless(&args.vehicle, work_dir.clone(), sibling_binary_dir()?)
     };
     let s = launch(&opts, std::future::pending::<()>()).await?;
     let log_bytes = s
