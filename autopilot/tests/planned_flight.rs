@@ -82,9 +82,11 @@ fn fly(world: &World, vehicle: &str, source: StateSourceKind, via: &[Vector3<f64
         ORIGIN.alt_amsl_m - start.z,
         AltFrame::Amsl,
     )];
-    for p in via.iter().chain([&goal]) {
+    for p in via {
         mission.push(MissionItem::waypoint(at(p), 0.0, Some(0.05)));
     }
+    // As the launcher's world mission: a second's hold at the goal before the landing.
+    mission.push(MissionItem::waypoint(at(&goal), 1.0, Some(0.05)));
     mission.push(MissionItem::land_here());
     let plan = Plan {
         mission,

@@ -2,7 +2,8 @@
 //! map from its `start` to its `goal` (pure: a world and a home in, a plan out).
 //!
 //! 1. NAV_TAKEOFF where the vehicle stands (on the floor below `start`) to `start`'s height;
-//! 2. NAV_WAYPOINT at `goal`, acceptance radius [`GOAL_ACCEPTANCE_M`], no hold;
+//! 2. NAV_WAYPOINT at `goal`, acceptance radius [`GOAL_ACCEPTANCE_M`], hold [`GOAL_HOLD_S`]
+//!    (seed 2's course ended hovering at the goal: the vehicle stops there before it lands);
 //! 3. NAV_LAND where it is (at the goal).
 //!
 //! The world is placed at home (its origin is `home`; x east, y north, z up, see
@@ -16,6 +17,9 @@ use missions::world::World;
 
 /// Acceptance radius of the goal waypoint, m: small, so the vehicle flies to the goal itself.
 pub const GOAL_ACCEPTANCE_M: f64 = 0.05;
+/// Hold at the goal before the landing, s: a fast arrival that overshoots comes back to it
+/// (the descent would otherwise start at the overshoot).
+pub const GOAL_HOLD_S: f64 = 1.0;
 
 /// The plan for flying `world` from its start to its goal with the world placed at `home`.
 pub fn plan(world: &World, home: Geodetic) -> Result<Plan> {
@@ -36,7 +40,7 @@ pub fn plan(world: &World, home: Geodetic) -> Result<Plan> {
             MissionItem::takeoff(home.alt_amsl_m - start.z, AltFrame::Amsl),
             MissionItem::waypoint(
                 MissionPosition::amsl(g.lat_deg, g.lon_deg, g.alt_amsl_m),
-                0.0,
+                GOAL_HOLD_S,
                 Some(GOAL_ACCEPTANCE_M),
             ),
             MissionItem::land_here(),
@@ -75,7 +79,7 @@ mod tests {
         else {
             panic!("{:?}", p.mission[1])
         };
-        assert_eq!((acceptance_radius_m, hold_s), (Some(0.05), 0.0));
+        assert_eq!((acceptance_radius_m, hold_s), (Some(0.05), GOAL_HOLD_S));
         // Goal [9, 4, 2]: 9 m east, 4 m north, 2 m up of home.
         let ned = LocalFrame::new(home).to_ned(&Geodetic {
             lat_deg: position.lat_deg,

@@ -30,7 +30,7 @@ struct Args {
     /// --home (world x = east, y = north, z = up), for both processes. The vehicle starts on
     /// the floor below the world's `start`; touching a block or a wall (the vehicle file's
     /// body_radius_m) is a collision: outcome crashed. Alone, the launcher uploads and flies
-    /// take-off to start's height, a waypoint at `goal`, land; with --mission, that mission
+    /// take-off to start's height, a waypoint at `goal` (1 s hold), land; with --mission, that mission
     /// in the world. The summary gains world, collisions, collision, min_clearance_m,
     /// goal_error_m, time_to_goal_s, path_length_m, planning_ms.
     #[arg(long, value_name = "FILE", conflicts_with = "scenario")]

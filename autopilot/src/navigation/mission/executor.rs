@@ -566,7 +566,7 @@ impl MissionExecutor {
                     return ModeStep::hold(pos, c.current_yaw());
                 }
                 StepExec::LandAt(mv) => {
-                    if mv.done(t_s) && settled_over(&mv, t_s, c.nav) {
+                    if mv.done(t_s) {
                         s.last_setpoint_ned_m = Some(mv.seg.to);
                         exec = Some(StepExec::Landing);
                         continue;
@@ -903,23 +903,6 @@ impl MissionExecutor {
         });
         PathStart::Started
     }
-}
-
-/// The descent of a mission landing starts once the vehicle is within this of the landing
-/// point horizontally, m, ...
-const LAND_SETTLE_RADIUS_M: f64 = 0.1;
-/// ... and slower than this horizontally, m/s ...
-const LAND_SETTLE_SPEED_MPS: f64 = 0.1;
-/// ... or this long after its move to the point ended, s.
-const LAND_SETTLE_TIMEOUT_S: f64 = 3.0;
-
-/// Whether a landing's move to its point `mv` is over and the vehicle has settled there, so that
-/// it lands where it was asked to (a fast arrival would otherwise overshoot and land beside).
-fn settled_over(mv: &Move, t_s: f64, nav: &crate::types::NavState) -> bool {
-    let off = (nav.pos_ned_m - mv.seg.to).xy().norm();
-    let speed = nav.vel_ned_mps.xy().norm();
-    (off <= LAND_SETTLE_RADIUS_M && speed <= LAND_SETTLE_SPEED_MPS)
-        || t_s - mv.start_s - mv.seg.duration_s >= LAND_SETTLE_TIMEOUT_S
 }
 
 /// How long a landing moved aside for a block holds over the landing point first, s.
