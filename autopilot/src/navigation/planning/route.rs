@@ -538,10 +538,31 @@ impl RoutePlanner {
             hi = hi.sup(p);
         }
         let pad = Vector3::new(RUN_GRID_PAD_M, RUN_GRID_PAD_M, 3.0);
-        let bounds = Aabb {
+        let mut bounds = Aabb {
             min_ned_m: lo - pad,
             max_ned_m: hi + pad,
         };
+        // Every zone that reaches into the box is taken in whole, with the same room around
+        // it (else a zone wider than that room across a leg walls the grid off: no way round);
+        // until no other zone reaches in (each pass takes in at least one more).
+        for _ in 0..=self.zones.len() {
+            let mut grown = bounds;
+            for z in &self.zones {
+                let (zlo, zhi) = z.footprint_bounds_ne_m();
+                let (blo, bhi) = (bounds.min_ned_m.xy(), bounds.max_ned_m.xy());
+                if zlo.x <= bhi.x && zhi.x >= blo.x && zlo.y <= bhi.y && zhi.y >= blo.y {
+                    let (zlo, zhi) = (zlo - pad.xy(), zhi + pad.xy());
+                    grown.min_ned_m.x = grown.min_ned_m.x.min(zlo.x);
+                    grown.min_ned_m.y = grown.min_ned_m.y.min(zlo.y);
+                    grown.max_ned_m.x = grown.max_ned_m.x.max(zhi.x);
+                    grown.max_ned_m.y = grown.max_ned_m.y.max(zhi.y);
+                }
+            }
+            if grown == bounds {
+                break;
+            }
+            bounds = grown;
+        }
         let size = bounds.size_m();
         let volume = size.x * size.y * size.z;
         let resolution = self
@@ -1156,6 +1177,38 @@ mod tests {
             }
         }
         assert_eq!(route.points.last().unwrap().seq, Some(1));
+    }
+
+    #[test]
+    fn a_zone_wider_than_the_run_grids_room_is_still_flown_around() {
+        // 15 m either side of the leg: more than the room around the legs alone, and a second
+        // zone beside it that reaches into the grid only once the first is taken in.
+        let mut r = RoutePlanner::new(None, 0.37, RouteParams::default());
+        r.set_zones(vec![
+            circle_zone(25.0, 0.0, 15.0),
+            circle_zone(25.0, -30.0, 12.0),
+        ]);
+        let (a, b) = (Vector3::new(0.0, 0.0, -5.0), Vector3::new(50.0, 0.0, -5.0));
+        assert!(r.check_legs(&[a, b]).is_ok());
+        let route = r
+            .route(
+                a,
+                &[point(50.0, 0.0, -5.0, 1)],
+                &guidance(TrajectoryKind::MinJerk),
+            )
+            .unwrap();
+        assert!(route.planned);
+        let pts: Vec<Vector3<f64>> = std::iter::once(a)
+            .chain(route.points.iter().map(|p| p.pos_ned_m))
+            .collect();
+        for w in pts.windows(2) {
+            for s in 0..=100 {
+                let p = w[0] + (w[1] - w[0]) * (f64::from(s) / 100.0);
+                for z in r.zones() {
+                    assert!(z.signed_distance_m(&p) > 0.37, "{p:?}");
+                }
+            }
+        }
     }
 
     #[test]
