@@ -355,7 +355,8 @@ impl GcsServer {
             }
             // Its STATUSTEXT is a Text event of its own; the mode change follows as usual.
             VehicleEvent::Failsafe(_) => {}
-            // Ground stations see the route in the setpoints (POSITION_TARGET_LOCAL_NED).
+            // Its STATUSTEXT (points, length, clearance) is a Text event of its own; the route
+            // itself is drawn in the flight log's 3D scene (MAVLink has no message for it).
             VehicleEvent::RoutePlanned(_) => {}
         }
     }

@@ -911,6 +911,19 @@ const LAND_ASIDE_SETTLE_S: f64 = 1.0;
 /// The event saying a route was planned from `from`, and a warning when it keeps less
 /// clearance than the position uncertainty asks for (the way is narrower).
 pub fn push_planned(out: &mut ModeOutput, to_seq: Option<u16>, from: Vector3<f64>, r: &Route) {
+    let to = to_seq.map_or(String::new(), |s| format!(" to item {s}"));
+    out.text(
+        Severity::Info,
+        format!(
+            "Route{to} planned around obstacles: {} point{}, {:.1} m{}",
+            r.points.len(),
+            if r.points.len() == 1 { "" } else { "s" },
+            r.length_m,
+            r.min_clearance_m.map_or(String::new(), |c| format!(
+                ", centre {c:.2} m from the nearest"
+            ))
+        ),
+    );
     if r.extra_clearance_m < r.wanted_extra_m {
         out.text(
             Severity::Warning,
