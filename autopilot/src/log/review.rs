@@ -162,6 +162,13 @@ pub struct LoggedBlock {
 }
 
 impl LoggedBlock {
+    /// `p` is over this block's top: inside its footprint, at or up to 1 mm below the top
+    /// (where the simulator stands a vehicle on it).
+    pub fn is_under(&self, p: &Vector3<f64>) -> bool {
+        let (lo, hi) = (self.min_ned_m(), self.center_ned_m + 0.5 * self.size_ned_m);
+        (lo.x..=hi.x).contains(&p.x) && (lo.y..=hi.y).contains(&p.y) && p.z <= lo.z + 1e-3
+    }
+
     pub fn min_ned_m(&self) -> Vector3<f64> {
         self.center_ned_m - 0.5 * self.size_ned_m
     }
@@ -856,7 +863,8 @@ pub struct WorldReport {
     pub planned_length_m: f64,
     pub routes: Vec<RouteReport>,
     /// Closest the true position came to a block's surface while armed, m (the vehicle's
-    /// centre: subtract its body radius for the clearance; negative inside a block).
+    /// centre: subtract its body radius for the clearance; negative inside a block; a block
+    /// whose top the vehicle is over does not count: that top is ground).
     pub closest_block_distance_m: Option<f64>,
     pub closest_block_at_s: Option<f64>,
 }
@@ -1093,9 +1101,12 @@ fn world_report(log: &FlightLog, counts: &dyn Fn(f64) -> bool) -> Option<WorldRe
         .filter(|(t, _)| counts(*t))
         .filter_map(|(t, s)| {
             let p = truth_pos(s);
+            // A block's top under the vehicle is ground (standing or landing on it), as the
+            // simulator counts it: not a block there.
             let d = log
                 .blocks
                 .iter()
+                .filter(|b| !b.is_under(&p))
                 .map(|b| b.signed_distance_m(&p))
                 .reduce(f64::min)?;
             Some((*t, d))
