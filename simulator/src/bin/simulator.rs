@@ -69,8 +69,9 @@ struct Args {
     #[arg(long, value_parser = simulator::fault::Fault::parse)]
     fault: Vec<simulator::fault::Fault>,
     /// Obstacle world (seed 2's course format, e.g. ../shared/worlds/maze.json) placed at home
-    /// (world x = east, y = north, z = up): the vehicle starts on the floor below its `start`;
-    /// touching a block or a wall (not the floor) is a collision: a crash (exit code 2 with
+    /// (world x = east, y = north, z = up): the vehicle starts on the ground below its `start`
+    /// (the floor or a block's top: ground for a vehicle over it); touching a block's side or
+    /// a wall is a collision: a crash (exit code 2 with
     /// --exit-on-crash). The report gains `collisions`, `collision`, `min_clearance_m`,
     /// `goal_error_m`, `time_to_goal_s`, `path_length_m`.
     #[arg(long, value_name = "FILE")]

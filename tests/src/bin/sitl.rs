@@ -28,7 +28,8 @@ struct Args {
     mission: Option<PathBuf>,
     /// Obstacle world (seed 2's course format: ../shared/worlds/*.json or your own) placed at
     /// --home (world x = east, y = north, z = up), for both processes. The vehicle starts on
-    /// the floor below the world's `start`; touching a block or a wall (the vehicle file's
+    /// the ground below the world's `start` (the floor or a block's top; a block's top is
+    /// ground for a vehicle over it); touching a block's side or a wall (the vehicle file's
     /// body_radius_m) is a collision: outcome crashed. Alone, the launcher uploads and flies
     /// take-off to start's height, a waypoint at `goal` (1 s hold), land; with --mission, that mission
     /// in the world. The summary gains world, collisions, collision, min_clearance_m,
