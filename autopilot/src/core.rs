@@ -582,6 +582,8 @@ impl Autopilot {
         self.commander.set_route_params(p.planning);
         let limits = thrust_limits(&self.airframe, &p.control);
         self.controller.set_params(&p.control, limits);
+        self.controller
+            .set_drag_model(p.eskf.drag_linear_per_s, p.eskf.drag_quadratic_per_m);
         self.mixer
             .set_params(p.control.idle_thrust_fraction, p.control.actuator_lead_gain);
         self.thrust_floor_n = limits.min_n;

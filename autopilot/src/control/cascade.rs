@@ -43,6 +43,9 @@ pub struct Cascade {
     stages: Option<ControlStages>,
     /// The parameters in force.
     params: ControlParams,
+    /// The drag model fed forward with MPC_DRAG_FF: horizontal linear (1/s) and quadratic
+    /// (1/m) deceleration coefficients.
+    drag: ([f64; 2], [f64; 2]),
 }
 
 impl Cascade {
@@ -67,6 +70,7 @@ impl Cascade {
             velocity: None,
             stages: None,
             params: p.clone(),
+            drag: ([0.0; 2], [0.0; 2]),
         };
         c.set_params(p, limits);
         c
@@ -105,6 +109,25 @@ impl Cascade {
         );
     }
 
+    /// The drag model MPC_DRAG_FF feeds forward (the estimator's).
+    pub fn set_drag_model(&mut self, linear_per_s: [f64; 2], quadratic_per_m: [f64; 2]) {
+        self.drag = (linear_per_s, quadratic_per_m);
+    }
+
+    /// The acceleration that holds the reference velocity against the modelled drag (zero
+    /// without MPC_DRAG_FF).
+    fn drag_ff(&self, sp: &PositionSetpoint) -> Vector3<f64> {
+        let mut a = Vector3::zeros();
+        if self.params.drag_feedforward {
+            let (lin, quad) = self.drag;
+            for i in 0..2 {
+                let v = sp.vel_ff_ned_mps[i];
+                a[i] = lin[i] * v + quad[i] * v.abs() * v;
+            }
+        }
+        a
+    }
+
     /// The parameters in force.
     pub fn params(&self) -> &ControlParams {
         &self.params
@@ -139,7 +162,7 @@ impl Cascade {
         // The force limits of the previous step decide which integrators may run.
         let f_free = force_for_acceleration(self.mass_kg, &self.acc_guess(s, &v_sp, sp));
         let (_, flags) = limit_force(f_free, &self.limits);
-        let mut acc = sp.acc_ff_ned_mps2;
+        let mut acc = sp.acc_ff_ned_mps2 + self.drag_ff(sp);
         for i in 0..3 {
             let hold = if i < 2 {
                 flags.horizontal
@@ -161,7 +184,7 @@ impl Cascade {
     }
 
     fn acc_guess(&self, s: &NavState, v_sp: &Vector3<f64>, sp: &PositionSetpoint) -> Vector3<f64> {
-        let mut a = sp.acc_ff_ned_mps2;
+        let mut a = sp.acc_ff_ned_mps2 + self.drag_ff(sp);
         for i in 0..3 {
             a[i] += self.vel[i].kp * (v_sp[i] - s.vel_ned_mps[i])
                 + self.vel[i].ki * self.vel[i].integral();
@@ -216,5 +239,50 @@ impl Cascade {
             torque_frd_nm: self.rates(s, &rates, dt, saturated),
             thrust_n: att.thrust_n,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector3;
+
+    /// Flying the reference exactly at 3 m/s north: the velocity loop has no error, so what
+    /// tilts the vehicle forward is the drag fed forward, and only with MPC_DRAG_FF.
+    #[test]
+    fn drag_is_fed_forward_only_when_asked() {
+        let limits = ThrustLimits {
+            min_n: 0.03,
+            max_n: 0.9,
+            max_tilt_rad: 45f64.to_radians(),
+        };
+        let nav = NavState {
+            time_us: 0,
+            pos_ned_m: Vector3::zeros(),
+            vel_ned_mps: Vector3::new(3.0, 0.0, 0.0),
+            attitude: UnitQuaternion::identity(),
+            rates_frd_radps: Vector3::zeros(),
+        };
+        let sp = PositionSetpoint {
+            vel_ff_ned_mps: Vector3::new(3.0, 0.0, 0.0),
+            ..PositionSetpoint::hold(Vector3::zeros(), 0.0)
+        };
+        let pitch_deg = |ff: bool| {
+            let p = ControlParams {
+                drag_feedforward: ff,
+                ..ControlParams::default()
+            };
+            let mut c = Cascade::new(&p, 0.03, Vector3::new(1.4e-5, 1.4e-5, 2.9e-5), limits);
+            c.set_drag_model([0.2, 0.2], [0.1, 0.1]);
+            -c.position(&nav, &sp, 0.004)
+                .attitude
+                .euler_angles()
+                .1
+                .to_degrees()
+        };
+        // 0.2 * 3 + 0.1 * 9 = 1.5 m/s^2 forward: atan(1.5 / g) = 8.7 degrees nose down.
+        let want = (1.5f64 / link::GRAVITY_MPS2).atan().to_degrees();
+        assert!((pitch_deg(true) - want).abs() < 0.2, "{}", pitch_deg(true));
+        assert!(pitch_deg(false).abs() < 0.05, "{}", pitch_deg(false));
     }
 }

@@ -168,6 +168,13 @@ impl PositionController {
         }
     }
 
+    /// The drag model the cascade feeds forward with MPC_DRAG_FF (the estimator's).
+    pub fn set_drag_model(&mut self, linear_per_s: [f64; 2], quadratic_per_m: [f64; 2]) {
+        if let Self::Cascade(c) = self {
+            c.set_drag_model(linear_per_s, quadratic_per_m);
+        }
+    }
+
     /// The parameters in force.
     pub fn params(&self) -> &params::ControlParams {
         match self {

@@ -4,7 +4,7 @@
 //! The gains are normalised by mass and inertia (1/s, 1/s^2), so one set flies every stock
 //! airframe: they are not PX4's numbers, though PX4's names say which loop they belong to.
 
-use link::param::{real, ParamSpec};
+use link::param::{flag, real, ParamSpec};
 use serde::{Deserialize, Serialize};
 
 use super::ControllerKind;
@@ -36,6 +36,10 @@ pub struct ControlParams {
     pub max_rate_pitch_dps: f64,
     /// deg/s.
     pub max_rate_yaw_dps: f64,
+    /// Feed the estimator's drag model (`[autopilot.eskf]` drag coefficients) forward in the
+    /// cascade's velocity loop, so its integrators do not carry the drag of a fast leg into
+    /// the stop (MPC_DRAG_FF; off: the integrators take the drag out, as before).
+    pub drag_feedforward: bool,
 
     // Cascade (seed 1): position P (1/s), velocity PID (1/s, 1/s^2, -), attitude P (1/s),
     // rate PID (1/s, 1/s^2, -), each [x/roll, y/pitch, z/yaw].
@@ -72,6 +76,7 @@ impl Default for ControlParams {
             max_rate_roll_dps: 220.0,
             max_rate_pitch_dps: 220.0,
             max_rate_yaw_dps: 120.0,
+            drag_feedforward: false,
             pos_p: [1.2, 1.2, 1.4],
             vel_p: [4.0, 4.0, 5.0],
             vel_i: [2.5, 2.5, 2.5],
@@ -91,6 +96,12 @@ impl Default for ControlParams {
 
 impl ControlParams {
     pub const PARAMS: &'static [ParamSpec<Self>] = &[
+        flag(
+            "MPC_DRAG_FF",
+            "Feed the estimator's drag model forward in the cascade's velocity loop",
+            |p| f64::from(u8::from(p.drag_feedforward)),
+            |p, v| p.drag_feedforward = v != 0.0,
+        ),
         real(
             "MPC_XY_VEL_MAX",
             "m/s",
