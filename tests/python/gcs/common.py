@@ -2,6 +2,7 @@
 
 Every wait has a timeout; a failed expectation raises with what was seen.
 """
+import socket
 import sys
 import time
 
@@ -22,6 +23,15 @@ def connect(port, timeout=15):
     if hb is None:
         fail(f"no HEARTBEAT on udp port {port} within {timeout} s")
     return m
+
+
+def free_port(kind=socket.SOCK_DGRAM):
+    """A port on 127.0.0.1 free right now (udp, or tcp with SOCK_STREAM)."""
+    s = socket.socket(socket.AF_INET, kind)
+    s.bind(("127.0.0.1", 0))
+    p = s.getsockname()[1]
+    s.close()
+    return p
 
 
 def recv(m, type_, timeout, cond=lambda msg: True):
@@ -49,8 +59,38 @@ def command(m, cmd, *params, timeout=3):
     return ack.result
 
 
+def home_position(m):
+    """HOME_POSITION asked for with REQUEST_MESSAGE; fails when refused or not sent."""
+    ml = mavutil.mavlink
+    if command(m, ml.MAV_CMD_REQUEST_MESSAGE, ml.MAVLINK_MSG_ID_HOME_POSITION) != ml.MAV_RESULT_ACCEPTED:
+        fail("REQUEST_MESSAGE HOME_POSITION refused")
+    home = recv(m, "HOME_POSITION", 3)
+    if home is None:
+        fail("no HOME_POSITION")
+    return home
+
+
 def wait_disarmed(m, timeout):
     hb = recv(m, "HEARTBEAT", timeout,
               lambda h: h.get_srcSystem() == 1 and not h.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
     if hb is None:
         fail(f"not disarmed within {timeout} s")
+
+
+async def mavsdk_connected(port, grpc_port):
+    """A MAVSDK-Python classic (gRPC) System on udp PORT, its mavsdk_server on GRPC_PORT, once
+    connected."""
+    from mavsdk_grpc import System
+    drone = System(port=grpc_port)
+    await drone.connect(system_address=f"udpin://0.0.0.0:{port}")
+    async for s in drone.core.connection_state():
+        if s.is_connected:
+            break
+    return drone
+
+
+def mavsdk_waypoint(lat, lon, alt):
+    """A classic MAVSDK MissionItem: fly through at 3 m/s, 1 m acceptance, no camera or action."""
+    from mavsdk_grpc.mission import MissionItem
+    return MissionItem(lat, lon, alt, 3.0, True, float("nan"), float("nan"), MissionItem.CameraAction.NONE,
+                       float("nan"), float("nan"), 1.0, float("nan"), float("nan"), MissionItem.VehicleAction.NONE)

@@ -16,7 +16,7 @@ import time
 
 from pymavlink import mavutil
 
-from common import command, connect, fail, recv, wait_armable
+from common import command, connect, fail, home_position, recv, wait_armable
 
 port, body = int(sys.argv[1]), float(sys.argv[2])
 planning_off = "--planning-off" in sys.argv[3:]
@@ -25,11 +25,7 @@ t0 = time.time()
 m = connect(port)
 wait_armable(m)
 
-if command(m, ml.MAV_CMD_REQUEST_MESSAGE, ml.MAVLINK_MSG_ID_HOME_POSITION) != ml.MAV_RESULT_ACCEPTED:
-    fail("REQUEST_MESSAGE HOME_POSITION refused")
-home = recv(m, "HOME_POSITION", 3)
-if home is None:
-    fail("no HOME_POSITION")
+home = home_position(m)
 lat0, lon0 = home.latitude * 1e-7, home.longitude * 1e-7
 
 # Flat earth about home on the WGS84 ellipsoid (radii of curvature at home's latitude): good to

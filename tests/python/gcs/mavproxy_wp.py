@@ -6,15 +6,16 @@ usage: mavproxy_wp.py PORT WORKDIR WPLFILE
 """
 import math
 import os
-import queue
-import subprocess
 import sys
-import threading
 import time
 
 port, work, wpl = int(sys.argv[1]), os.path.abspath(sys.argv[2]), os.path.abspath(sys.argv[3])
 mavproxy = os.path.join(os.path.dirname(sys.executable), "mavproxy.py")
 saved = os.path.join(work, "mavproxy-saved.waypoints")
+
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+from console import Console  # noqa: E402  (tests/python)
 
 
 def fail(msg):
@@ -23,55 +24,24 @@ def fail(msg):
     sys.exit(1)
 
 
-proc = subprocess.Popen(
+console = Console(
     [sys.executable, mavproxy, f"--master=udpin:127.0.0.1:{port}", "--no-state",
      "--default-modules=wp,cmdlong,mode"],
-    cwd=work, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1)
-lines = queue.Queue()
-transcript = []
-
-
-def reader():
-    for line in proc.stdout:
-        lines.put(line.rstrip("\n"))
-
-
-threading.Thread(target=reader, daemon=True).start()
+    cwd=work)
+proc = console.proc
+send = console.send
 
 
 def stop():
-    if proc.poll() is None:
-        try:
-            proc.stdin.write("exit\n")
-            proc.stdin.close()  # MAVProxy ends on exit + end of input
-        except OSError:
-            pass
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-            print("MAVProxy killed after 10 s", flush=True)
+    if console.stop():
+        print("MAVProxy killed after 10 s", flush=True)
 
 
 def expect(pattern, timeout):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        try:
-            line = lines.get(timeout=max(0.01, deadline - time.time()))
-        except queue.Empty:
-            break
-        transcript.append(line)
-        print("mavproxy|", line, flush=True)
-        if pattern in line:
-            return line
-    fail(f"MAVProxy did not print {pattern!r} within {timeout} s")
-
-
-def send(cmd):
-    print("mavproxy<", cmd, flush=True)
-    proc.stdin.write(cmd + "\n")
-    proc.stdin.flush()
+    line = console.expect(lambda line: pattern in line, timeout)
+    if line is None:
+        fail(f"MAVProxy did not print {pattern!r} within {timeout} s")
+    return line
 
 
 def items(path):

@@ -9,29 +9,20 @@ import math
 import sys
 import time
 
-from mavsdk_grpc import System
 from mavsdk_grpc.geofence import FenceType, GeofenceData, Point, Polygon
-from mavsdk_grpc.mission import MissionItem, MissionPlan
+from mavsdk_grpc.mission import MissionPlan
+
+from common import fail, mavsdk_connected, mavsdk_waypoint
 
 port, grpc_port = int(sys.argv[1]), int(sys.argv[2])
 
 
-def fail(msg):
-    print(f"FAIL: {msg}", flush=True)
-    sys.exit(1)
-
-
 def item(lat, lon):
-    return MissionItem(lat, lon, 5.0, 3.0, True, float("nan"), float("nan"), MissionItem.CameraAction.NONE,
-                       float("nan"), float("nan"), 1.0, float("nan"), float("nan"), MissionItem.VehicleAction.NONE)
+    return mavsdk_waypoint(lat, lon, 5.0)
 
 
 async def main():
-    drone = System(port=grpc_port)
-    await drone.connect(system_address=f"udpin://0.0.0.0:{port}")
-    async for s in drone.core.connection_state():
-        if s.is_connected:
-            break
+    drone = await mavsdk_connected(port, grpc_port)
     async for h in drone.telemetry.health():
         if h.is_global_position_ok and h.is_home_position_ok and h.is_armable:
             break

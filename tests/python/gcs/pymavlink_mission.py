@@ -12,7 +12,7 @@ import time
 
 from pymavlink import mavutil, mavwp
 
-from common import command, connect, fail, recv, wait_armable, wait_disarmed
+from common import command, connect, fail, home_position, recv, wait_armable, wait_disarmed
 
 port, work = int(sys.argv[1]), sys.argv[2]
 ml = mavutil.mavlink
@@ -22,11 +22,7 @@ if m.flightmode not in ("LOITER", "HOLD", "AUTO"):
 print("mode", m.flightmode, flush=True)
 wait_armable(m)
 
-if command(m, ml.MAV_CMD_REQUEST_MESSAGE, ml.MAVLINK_MSG_ID_HOME_POSITION) != ml.MAV_RESULT_ACCEPTED:
-    fail("REQUEST_MESSAGE HOME_POSITION refused")
-home = recv(m, "HOME_POSITION", 3)
-if home is None:
-    fail("no HOME_POSITION")
+home = home_position(m)
 lat0, lon0, alt0 = home.latitude * 1e-7, home.longitude * 1e-7, home.altitude * 1e-3
 
 # A QGC WPL 110 file: line 0 is home (not uploaded to a PX4 vehicle), then a square at 5 m.

@@ -24,7 +24,7 @@ import time
 
 from pymavlink import mavutil
 
-from common import command, connect, fail, recv, wait_armable, wait_disarmed
+from common import command, connect, fail, free_port, recv, wait_armable, wait_disarmed
 
 ml = mavutil.mavlink
 case, port = sys.argv[1], int(sys.argv[2])
@@ -276,10 +276,7 @@ def case_lossy(_m_unused):
 
 
 def main_lossy():
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    client_port = s.getsockname()[1]
-    s.close()
+    client_port = free_port()
     relay = LossyRelay(port, client_port, 0.2, seed=20240613)
     m = connect(client_port, timeout=20)
     old = [wp(0, 10, 0), wp(1, 10, 10), wp(2, 0, 10)]
@@ -347,10 +344,7 @@ def garbage_frames(rng, vehicle_seen_seq):
 def main_garbage():
     # A loss-free relay in front of the client learns the vehicle's address from the source of
     # its first datagram (the vehicle receives on the socket it sends from).
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    client_port = s.getsockname()[1]
-    s.close()
+    client_port = free_port()
     relay = LossyRelay(port, client_port, 0.0, seed=1)
     m = connect(client_port)
     vehicle = relay.vehicle

@@ -5,34 +5,22 @@ usage: .venv/bin/python tests/python/gcs/upload_bench.py [N_ITEMS]
 """
 import asyncio, math, os, signal, socket, subprocess, sys, tempfile, time
 
-from mavsdk_grpc import System
-from mavsdk_grpc.mission import MissionItem, MissionPlan
+from mavsdk_grpc.mission import MissionPlan
+
+from common import free_port, mavsdk_connected, mavsdk_waypoint
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "../../.."))
 N = int(sys.argv[1]) if len(sys.argv) > 1 else 500
 
 
-def free(kind):
-    s = socket.socket(socket.AF_INET, kind)
-    s.bind(("127.0.0.1", 0))
-    p = s.getsockname()[1]
-    s.close()
-    return p
-
-
 async def main(port, grpc_port):
-    drone = System(port=grpc_port)
-    await drone.connect(system_address=f"udpin://0.0.0.0:{port}")
-    async for s in drone.core.connection_state():
-        if s.is_connected:
-            break
+    drone = await mavsdk_connected(port, grpc_port)
     async for home in drone.telemetry.home():
         break
     k = 1.0 / 111_320.0
     kl = k / math.cos(math.radians(home.latitude_deg))
-    items = [MissionItem(home.latitude_deg + (i % 25) * 2 * k, home.longitude_deg + (i // 25) * 2 * kl, 10.0, 3.0, True,
-                         float("nan"), float("nan"), MissionItem.CameraAction.NONE, float("nan"), float("nan"), 1.0,
-                         float("nan"), float("nan"), MissionItem.VehicleAction.NONE) for i in range(N)]
+    items = [mavsdk_waypoint(home.latitude_deg + (i % 25) * 2 * k, home.longitude_deg + (i // 25) * 2 * kl, 10.0)
+             for i in range(N)]
     t0 = time.perf_counter()
     await drone.mission.upload_mission(MissionPlan(items))
     dt = time.perf_counter() - t0
@@ -40,7 +28,7 @@ async def main(port, grpc_port):
     return dt
 
 
-port, grpc_port = free(socket.SOCK_DGRAM), free(socket.SOCK_STREAM)
+port, grpc_port = free_port(), free_port(socket.SOCK_STREAM)
 d = tempfile.mkdtemp(prefix="upload-bench-")
 sitl = subprocess.Popen([os.path.join(ROOT, "target/release/sitl"), "--gcs", f"udpout:127.0.0.1:{port}", "--speed", "8",
                          "--data-dir", f"{d}/data", "--work-dir", f"{d}/work", "--summary-json", f"{d}/s.json"],

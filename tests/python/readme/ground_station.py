@@ -24,16 +24,17 @@ import ast
 import asyncio
 import inspect
 import os
-import queue
 import re
 import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 
 from pymavlink import mavutil
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+from console import Console  # noqa: E402  (tests/python)
 
 ml = mavutil.mavlink
 sitl_proc = None
@@ -232,48 +233,17 @@ def mavproxy(cmd, console):
     with open("FILE") as f:
         items = sum(1 for line in f.readlines()[1:] if line.strip())
     print(f"mavproxy$ {cmd}", flush=True)
-    proc = subprocess.Popen(["sh", "-c", "exec " + cmd], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, bufsize=1)
-    lines = queue.Queue()
-    seen = []
-
-    def reader():
-        for line in proc.stdout:
-            lines.put(line.rstrip("\n"))
-
-    threading.Thread(target=reader, daemon=True).start()
-
-    def quit_mavproxy():
-        if proc.poll() is None:
-            try:
-                proc.stdin.write("exit\n")
-                proc.stdin.close()
-            except OSError:
-                pass
-            try:
-                proc.wait(10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+    mavproxy_console = Console(["sh", "-c", "exec " + cmd])
+    seen = mavproxy_console.seen
+    quit_mavproxy = mavproxy_console.stop
+    send = mavproxy_console.send
 
     def expect(pattern, timeout):
-        deadline = time.time() + timeout
-        while time.time() < deadline:
-            try:
-                line = lines.get(timeout=max(0.01, deadline - time.time()))
-            except queue.Empty:
-                break
-            seen.append(line)
-            print("mavproxy|", line, flush=True)
-            if re.search(pattern, line):
-                return line
-        quit_mavproxy()
-        fail(f"MAVProxy did not print /{pattern}/ within {timeout} s")
-
-    def send(c):
-        print("mavproxy<", c, flush=True)
-        proc.stdin.write(c + "\n")
-        proc.stdin.flush()
+        line = mavproxy_console.expect(lambda line: re.search(pattern, line), timeout)
+        if line is None:
+            quit_mavproxy()
+            fail(f"MAVProxy did not print /{pattern}/ within {timeout} s")
+        return line
 
     expect(r"Detected vehicle 1:1", 30)
     for c in console:
