@@ -31,6 +31,34 @@ pub const ESTIMATE: RGBColor = BLACK;
 pub const MEASURED: RGBColor = RGBColor(30, 90, 200);
 
 /// Registers the embedded DejaVu Sans (regular and bold) as [`FONT`], once per process.
+/// The extent of some lines' points: ((x min, x max), (y min, y max)); (inf, -inf) on an axis
+/// without points.
+pub fn extent<'a>(lines: impl IntoIterator<Item = &'a [(f64, f64)]>) -> ((f64, f64), (f64, f64)) {
+    let mut xs = (f64::INFINITY, f64::NEG_INFINITY);
+    let mut ys = xs;
+    for &(x, y) in lines.into_iter().flatten() {
+        xs = (xs.0.min(x), xs.1.max(x));
+        ys = (ys.0.min(y), ys.1.max(y));
+    }
+    (xs, ys)
+}
+
+/// Same units per pixel on both axes of a `w_px` x `h_px` plot: widens the tighter range about
+/// its middle.
+pub fn equal_aspect(xr: &mut (f64, f64), yr: &mut (f64, f64), w_px: f64, h_px: f64) {
+    let sx = (xr.1 - xr.0) / w_px;
+    let sy = (yr.1 - yr.0) / h_px;
+    if sx > sy {
+        let mid = 0.5 * (yr.0 + yr.1);
+        let half = 0.5 * sx * h_px;
+        *yr = (mid - half, mid + half);
+    } else {
+        let mid = 0.5 * (xr.0 + xr.1);
+        let half = 0.5 * sy * w_px;
+        *xr = (mid - half, mid + half);
+    }
+}
+
 pub fn fonts() -> Result<(), String> {
     static REGISTERED: OnceLock<Result<(), String>> = OnceLock::new();
     REGISTERED

@@ -24,12 +24,13 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
+use super::records::{EstimatorStateRecord, TruthStateRecord};
 use super::review::{
     est_pos, gps_errors, paired_errors, sp_pos, truth_pos, FlightLog, ReportError,
 };
 use crate::plotting::{
-    draw_legend, fonts, panel_chart, DESIRED, ESTIMATE, FONT, MEASURED, TRUE, X_LABEL_AREA_PX,
-    Y_LABEL_AREA_PX,
+    draw_legend, equal_aspect, extent, fonts, panel_chart, DESIRED, ESTIMATE, FONT, MEASURED, TRUE,
+    X_LABEL_AREA_PX, Y_LABEL_AREA_PX,
 };
 
 /// Points drawn per line at most.
@@ -164,6 +165,45 @@ impl Panel {
         self
     }
 
+    /// The true (dotted) and the estimated (thin) value over time, as `truth` and `estimate`
+    /// read it from the log's records.
+    fn truth_and_estimate(
+        self,
+        log: &FlightLog,
+        truth: impl Fn(&TruthStateRecord) -> f64,
+        estimate: impl Fn(&EstimatorStateRecord) -> f64,
+    ) -> Self {
+        self.line(Line::new(
+            "truth",
+            TRUE,
+            Style::Dotted,
+            series(&log.truth, truth),
+        ))
+        .line(Line::new(
+            "estimate",
+            ESTIMATE,
+            Style::Thin,
+            series(&log.estimate, estimate),
+        ))
+    }
+
+    /// The true (dotted) and the estimated (thin) track seen from above: east, north.
+    fn true_and_estimated_tracks(self, log: &FlightLog) -> Self {
+        let en = |v: Vector3<f64>| (v.y, v.x);
+        self.line(Line::new(
+            "true",
+            TRUE,
+            Style::Dotted,
+            log.truth.iter().map(|(_, s)| en(truth_pos(s))).collect(),
+        ))
+        .line(Line::new(
+            "estimated",
+            ESTIMATE,
+            Style::Thin,
+            log.estimate.iter().map(|(_, s)| en(est_pos(s))).collect(),
+        ))
+    }
+
     fn has_data(&self) -> bool {
         !self.lines.is_empty() || self.rects.iter().any(|r| !r.rects.is_empty())
     }
@@ -181,14 +221,7 @@ fn padded(lo: f64, hi: f64, min_span: f64) -> (f64, f64) {
 }
 
 fn ranges(p: &Panel, w_px: f64, h_px: f64) -> ((f64, f64), (f64, f64)) {
-    let mut xs = (f64::INFINITY, f64::NEG_INFINITY);
-    let mut ys = xs;
-    for l in &p.lines {
-        for &(x, y) in &l.points {
-            xs = (xs.0.min(x), xs.1.max(x));
-            ys = (ys.0.min(y), ys.1.max(y));
-        }
-    }
+    let (mut xs, mut ys) = extent(p.lines.iter().map(|l| l.points.as_slice()));
     for &(x0, x1, y0, y1) in p.rects.iter().flat_map(|r| &r.rects) {
         xs = (xs.0.min(x0.min(x1)), xs.1.max(x0.max(x1)));
         ys = (ys.0.min(y0.min(y1)), ys.1.max(y0.max(y1)));
@@ -203,17 +236,7 @@ fn ranges(p: &Panel, w_px: f64, h_px: f64) -> ((f64, f64), (f64, f64)) {
     yr.1 += p.legend_room * (yr.1 - yr.0);
     if p.equal_aspect {
         // Same metres per pixel on both axes: widen the tighter one.
-        let sx = (xr.1 - xr.0) / w_px;
-        let sy = (yr.1 - yr.0) / h_px;
-        if sx > sy {
-            let mid = 0.5 * (yr.0 + yr.1);
-            let half = 0.5 * sx * h_px;
-            yr = (mid - half, mid + half);
-        } else {
-            let mid = 0.5 * (xr.0 + xr.1);
-            let half = 0.5 * sy * w_px;
-            xr = (mid - half, mid + half);
-        }
+        equal_aspect(&mut xr, &mut yr, w_px, h_px);
     }
     (xr, yr)
 }
@@ -488,18 +511,7 @@ fn plan_view(log: &FlightLog) -> Panel {
                 .map(|(_, s)| en(sp_pos(s)))
                 .collect(),
         ))
-        .line(Line::new(
-            "true",
-            TRUE,
-            Style::Dotted,
-            log.truth.iter().map(|(_, s)| en(truth_pos(s))).collect(),
-        ))
-        .line(Line::new(
-            "estimated",
-            ESTIMATE,
-            Style::Thin,
-            log.estimate.iter().map(|(_, s)| en(est_pos(s))).collect(),
-        ))
+        .true_and_estimated_tracks(log)
         .line(Line::new(
             "mission targets",
             RGBColor(255, 140, 0),
@@ -566,18 +578,7 @@ fn top_view(log: &FlightLog) -> Panel {
     for l in route_lines(log, |_, pts| pts.iter().map(|v| en(*v)).collect()) {
         p = p.line(l);
     }
-    p.line(Line::new(
-        "true",
-        TRUE,
-        Style::Dotted,
-        log.truth.iter().map(|(_, s)| en(truth_pos(s))).collect(),
-    ))
-    .line(Line::new(
-        "estimated",
-        ESTIMATE,
-        Style::Thin,
-        log.estimate.iter().map(|(_, s)| en(est_pos(s))).collect(),
-    ))
+    p.true_and_estimated_tracks(log)
 }
 
 /// Horizontal distance flown along the true track at each truth sample, m: (time, distance).
@@ -722,12 +723,7 @@ fn side_view(log: &FlightLog) -> Panel {
 }
 
 fn estimation_error(log: &FlightLog) -> Vec<Panel> {
-    let est: Vec<_> = log
-        .estimate
-        .iter()
-        .filter(|(_, e)| e.valid)
-        .cloned()
-        .collect();
+    let est = log.valid_estimates();
     let err = paired_errors(&est, est_pos, &log.truth, truth_pos);
     let gps = gps_errors(log);
     let axes = ["north", "east", "down"];
@@ -784,18 +780,7 @@ fn altitude_velocity(log: &FlightLog) -> Vec<Panel> {
                     .map(|(t, s)| (*t, -s.pos_ned_m.z))
                     .collect(),
             ))
-            .line(Line::new(
-                "truth",
-                TRUE,
-                Style::Dotted,
-                series(&log.truth, |s| -s.pos_ned_m.z),
-            ))
-            .line(Line::new(
-                "estimate",
-                ESTIMATE,
-                Style::Thin,
-                series(&log.estimate, |s| -s.pos_ned_m.z),
-            )),
+            .truth_and_estimate(log, |s| -s.pos_ned_m.z, |s| -s.pos_ned_m.z),
     ];
     let axes = ["north", "east", "down"];
     for (k, axis) in axes.iter().enumerate() {
@@ -821,18 +806,11 @@ fn altitude_velocity(log: &FlightLog) -> Vec<Panel> {
                     series(&log.velocity_setpoints, |s| pick(&s.vel_ned_mps)),
                 )
             })
-            .line(Line::new(
-                "truth",
-                TRUE,
-                Style::Dotted,
-                series(&log.truth, |s| pick(&s.vel_ned_mps)),
-            ))
-            .line(Line::new(
-                "estimate",
-                ESTIMATE,
-                Style::Thin,
-                series(&log.estimate, |s| pick(&s.vel_ned_mps)),
-            )),
+            .truth_and_estimate(
+                log,
+                |s| pick(&s.vel_ned_mps),
+                |s| pick(&s.vel_ned_mps),
+            ),
         );
     }
     panels
@@ -851,18 +829,7 @@ fn attitude(log: &FlightLog) -> Vec<Panel> {
                     Style::Solid,
                     series(&log.attitude_setpoints, |s| pick(&s.euler_deg)),
                 ))
-                .line(Line::new(
-                    "truth",
-                    TRUE,
-                    Style::Dotted,
-                    series(&log.truth, |s| pick(&s.euler_deg)),
-                ))
-                .line(Line::new(
-                    "estimate",
-                    ESTIMATE,
-                    Style::Thin,
-                    series(&log.estimate, |s| pick(&s.euler_deg)),
-                ))
+                .truth_and_estimate(log, |s| pick(&s.euler_deg), |s| pick(&s.euler_deg))
         })
         .collect()
 }

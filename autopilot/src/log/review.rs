@@ -258,6 +258,15 @@ fn route_targets(log: &mut FlightLog) {
 }
 
 impl FlightLog {
+    /// The estimates the filter marked valid (what the error plots and the report compare).
+    pub fn valid_estimates(&self) -> Series<EstimatorStateRecord> {
+        self.estimate
+            .iter()
+            .filter(|(_, e)| e.valid)
+            .cloned()
+            .collect()
+    }
+
     /// First and last message time over all topics, s.
     pub fn time_span(&self) -> Option<(f64, f64)> {
         let first = self
@@ -951,12 +960,7 @@ impl ReviewReport {
             .cloned()
             .collect();
         let tracking: Vec<_> = paired_errors(&log.truth, truth_pos, &scored, sp_pos);
-        let valid_estimates: Vec<_> = log
-            .estimate
-            .iter()
-            .filter(|(_, e)| e.valid)
-            .cloned()
-            .collect();
+        let valid_estimates = log.valid_estimates();
         let est_pos_err = paired_errors(&valid_estimates, est_pos, &log.truth, truth_pos);
         let est_vel_err = paired_errors(&valid_estimates, est_vel, &log.truth, truth_vel);
         let gps_err = gps_errors(log);

@@ -9,7 +9,7 @@ use plotters::style::FontStyle;
 
 use super::PaperError;
 
-use crate::plotting::{draw_legend, fonts, panel_chart, FONT};
+use crate::plotting::{draw_legend, equal_aspect, extent, fonts, panel_chart, FONT};
 pub use crate::plotting::{DESIRED, ESTIMATE, MEASURED, TRUE};
 pub const OTHER: RGBColor = RGBColor(255, 127, 14);
 pub const WAYPOINT: RGBColor = RGBColor(255, 140, 0);
@@ -87,14 +87,7 @@ fn ranges(p: &Panel, w_px: f64, h_px: f64) -> ((f64, f64), (f64, f64)) {
     let (mut xr, mut yr) = match p.window {
         Some(w) => w,
         None => {
-            let mut xs = (f64::INFINITY, f64::NEG_INFINITY);
-            let mut ys = xs;
-            for l in &p.lines {
-                for &(x, y) in &l.points {
-                    xs = (xs.0.min(x), xs.1.max(x));
-                    ys = (ys.0.min(y), ys.1.max(y));
-                }
-            }
+            let (xs, ys) = extent(p.lines.iter().map(|l| l.points.as_slice()));
             let pad = |(lo, hi): (f64, f64)| {
                 let span = (hi - lo).max(1e-3);
                 (lo - 0.05 * span, hi + 0.05 * span)
@@ -103,15 +96,7 @@ fn ranges(p: &Panel, w_px: f64, h_px: f64) -> ((f64, f64), (f64, f64)) {
         }
     };
     if p.equal_aspect {
-        let sx = (xr.1 - xr.0) / w_px;
-        let sy = (yr.1 - yr.0) / h_px;
-        if sx > sy {
-            let mid = 0.5 * (yr.0 + yr.1);
-            yr = (mid - 0.5 * sx * h_px, mid + 0.5 * sx * h_px);
-        } else {
-            let mid = 0.5 * (xr.0 + xr.1);
-            xr = (mid - 0.5 * sy * w_px, mid + 0.5 * sy * w_px);
-        }
+        equal_aspect(&mut xr, &mut yr, w_px, h_px);
     }
     (xr, yr)
 }
