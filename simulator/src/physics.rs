@@ -420,6 +420,26 @@ mod tests {
         Quadrotor::new(doc.airframe, drag, Contact::default())
     }
 
+    /// At rest `down_m` (NED down, negative up) above the origin, level.
+    fn at_rest_in_air(name: &str, drag: Drag, down_m: f64) -> Quadrotor {
+        let mut q = vehicle(name, drag);
+        q.place_in_air(
+            Vector3::new(0.0, 0.0, down_m),
+            Vector3::zeros(),
+            Vector3::zeros(),
+        );
+        q
+    }
+
+    /// As [`at_rest_in_air`], the rotors already at the hover command, which is returned.
+    fn hovering(name: &str, drag: Drag, down_m: f64) -> (Quadrotor, f64) {
+        let mut q = at_rest_in_air(name, drag, down_m);
+        let af = q.airframe();
+        let u = af.command_for_thrust(af.weight_n() / 4.0);
+        q.set_rotor_steady(u);
+        (q, u)
+    }
+
     fn no_drag() -> Drag {
         Drag {
             linear_n_per_mps: [0.0; 3],
@@ -430,12 +450,7 @@ mod tests {
 
     #[test]
     fn free_fall_matches_the_closed_form() {
-        let mut q = vehicle("x500", no_drag());
-        q.place_in_air(
-            Vector3::new(0.0, 0.0, -100.0),
-            Vector3::zeros(),
-            Vector3::zeros(),
-        );
+        let mut q = at_rest_in_air("x500", no_drag(), -100.0);
         let dt = 0.001;
         for _ in 0..2000 {
             q.step(&[0.0; 4], &Vector3::zeros(), dt);
@@ -455,15 +470,8 @@ mod tests {
     #[test]
     fn hover_thrust_equals_weight_for_every_vehicle() {
         for name in ["x500", "qball-x4", "crazyflie"] {
-            let mut q = vehicle(name, no_drag());
+            let (mut q, u) = hovering(name, no_drag(), -10.0);
             let af = q.airframe().clone();
-            let u = af.command_for_thrust(af.weight_n() / 4.0);
-            q.place_in_air(
-                Vector3::new(0.0, 0.0, -10.0),
-                Vector3::zeros(),
-                Vector3::zeros(),
-            );
-            q.set_rotor_steady(u);
             for _ in 0..5000 {
                 q.step(&[u; 4], &Vector3::zeros(), 0.001);
             }
@@ -523,12 +531,7 @@ mod tests {
 
     #[test]
     fn first_order_actuator_reaches_63_percent_after_one_time_constant() {
-        let mut q = vehicle("qball-x4", no_drag());
-        q.place_in_air(
-            Vector3::new(0.0, 0.0, -100.0),
-            Vector3::zeros(),
-            Vector3::zeros(),
-        );
+        let mut q = at_rest_in_air("qball-x4", no_drag(), -100.0);
         // w = 15 rad/s: after 1/15 s the thrust is 1 - 1/e of K u.
         let steps = (1000.0_f64 / 15.0).round() as usize;
         for _ in 0..steps {
@@ -550,6 +553,13 @@ mod tests {
         assert!((q.specific_force_frd() - Vector3::new(0.0, 0.0, -GRAVITY_MPS2)).norm() < 1e-12);
     }
 
+    /// `steps` ms with the motors off and no wind; the contact events.
+    fn fall_for(q: &mut Quadrotor, steps: usize) -> Vec<ContactEvent> {
+        (0..steps)
+            .filter_map(|_| q.step(&[0.0; 4], &Vector3::zeros(), 0.001))
+            .collect()
+    }
+
     #[test]
     fn fast_touchdown_is_a_crash_and_slow_one_is_not() {
         let mut q = vehicle("x500", no_drag());
@@ -558,26 +568,15 @@ mod tests {
             Vector3::new(0.0, 0.0, 0.5),
             Vector3::zeros(),
         );
-        let mut events = vec![];
-        for _ in 0..100 {
-            events.extend(q.step(&[0.0; 4], &Vector3::zeros(), 0.001));
-        }
+        let events = fall_for(&mut q, 100);
         assert!(
             matches!(events[0], ContactEvent::Touchdown { .. }),
             "{events:?}"
         );
         assert!(!q.crashed);
 
-        let mut q = vehicle("x500", no_drag());
-        q.place_in_air(
-            Vector3::new(0.0, 0.0, -5.0),
-            Vector3::zeros(),
-            Vector3::zeros(),
-        );
-        let mut events = vec![];
-        for _ in 0..2000 {
-            events.extend(q.step(&[0.0; 4], &Vector3::zeros(), 0.001));
-        }
+        let mut q = at_rest_in_air("x500", no_drag(), -5.0);
+        let events = fall_for(&mut q, 2000);
         assert!(
             matches!(events[0], ContactEvent::Crash { .. }),
             "{events:?}"
@@ -595,15 +594,7 @@ mod tests {
     #[test]
     fn motor_order_and_spin_on_the_simulator_side() {
         for name in ["x500", "qball-x4"] {
-            let mut q = vehicle(name, no_drag());
-            let af = q.airframe().clone();
-            let u = af.command_for_thrust(af.weight_n() / 4.0);
-            q.place_in_air(
-                Vector3::new(0.0, 0.0, -50.0),
-                Vector3::zeros(),
-                Vector3::zeros(),
-            );
-            q.set_rotor_steady(u);
+            let (mut q, u) = hovering(name, no_drag(), -50.0);
             for _ in 0..20 {
                 q.step(&[u * 1.05, u, u, u], &Vector3::zeros(), 0.001);
             }
@@ -614,12 +605,7 @@ mod tests {
                 assert!(w.y > 0.0, "{name}: pitch rate {w}");
             }
             // Motor 2 (front left on x, front on +) is CW: it yaws the other way.
-            let mut q = vehicle(name, no_drag());
-            q.place_in_air(
-                Vector3::new(0.0, 0.0, -50.0),
-                Vector3::zeros(),
-                Vector3::zeros(),
-            );
+            let mut q = at_rest_in_air(name, no_drag(), -50.0);
             q.set_rotor_steady(u);
             for _ in 0..20 {
                 q.step(&[u, u, u * 1.05, u], &Vector3::zeros(), 0.001);
@@ -667,15 +653,7 @@ mod tests {
 
     #[test]
     fn drag_pushes_a_hovering_vehicle_downwind() {
-        let mut q = vehicle("x500", Drag::default());
-        let af = q.airframe().clone();
-        let u = af.command_for_thrust(af.weight_n() / 4.0);
-        q.place_in_air(
-            Vector3::new(0.0, 0.0, -10.0),
-            Vector3::zeros(),
-            Vector3::zeros(),
-        );
-        q.set_rotor_steady(u);
+        let (mut q, u) = hovering("x500", Drag::default(), -10.0);
         for _ in 0..100 {
             q.step(&[u; 4], &Vector3::new(0.0, 5.0, 0.0), 0.001);
         }
