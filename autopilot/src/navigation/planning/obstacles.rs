@@ -200,29 +200,30 @@ impl KnownMap {
 
     /// Signed distance to the nearest block, prism or wall, and which (walls win ties).
     pub fn clearance(&self, p_ned_m: &Vector3<f64>) -> MapClearance {
-        let mut best = MapClearance {
+        let walls = MapClearance {
             distance_m: -self.bounds.signed_distance_m(p_ned_m),
             obstacle: ObstacleId::Bounds,
         };
-        for (i, b) in self.blocks.iter().enumerate() {
-            let d = b.signed_distance_m(p_ned_m);
-            if d < best.distance_m {
-                best = MapClearance {
-                    distance_m: d,
-                    obstacle: ObstacleId::Block(i),
-                };
+        let blocks = self.blocks.iter().enumerate().map(|(i, b)| MapClearance {
+            distance_m: b.signed_distance_m(p_ned_m),
+            obstacle: ObstacleId::Block(i),
+        });
+        let prisms = self
+            .prisms
+            .iter()
+            .enumerate()
+            .map(|(i, prism)| MapClearance {
+                distance_m: prism.signed_distance_m(p_ned_m),
+                obstacle: ObstacleId::Prism(i),
+            });
+        // The first of the nearest: walls, then blocks, then prisms in order win ties.
+        blocks.chain(prisms).fold(walls, |best, c| {
+            if c.distance_m < best.distance_m {
+                c
+            } else {
+                best
             }
-        }
-        for (i, prism) in self.prisms.iter().enumerate() {
-            let d = prism.signed_distance_m(p_ned_m);
-            if d < best.distance_m {
-                best = MapClearance {
-                    distance_m: d,
-                    obstacle: ObstacleId::Prism(i),
-                };
-            }
-        }
-        best
+        })
     }
 }
 
