@@ -9,6 +9,16 @@ use base64::Engine as _;
 
 use super::review::{AxisErrors, ReportError, ReviewReport};
 
+/// A key/value row of a two-column table.
+fn kv_row(h: &mut String, k: &str, v: &str) {
+    let _ = writeln!(
+        h,
+        "<tr><th class=\"l\">{}</th><td class=\"l\">{}</td></tr>",
+        esc(k),
+        esc(v)
+    );
+}
+
 fn esc(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")
@@ -80,14 +90,7 @@ pub fn write_html(
         let _ = writeln!(h, "<p class=\"warn\">Cut off: {}</p>", esc(why));
     }
     let _ = writeln!(h, "<h2>Flight</h2><table>");
-    let mut kv = |k: &str, v: String| {
-        let _ = writeln!(
-            h,
-            "<tr><th class=\"l\">{}</th><td class=\"l\">{}</td></tr>",
-            esc(k),
-            esc(&v)
-        );
-    };
+    let mut kv = |k: &str, v: String| kv_row(&mut h, k, &v);
     for (k, v) in &report.metadata {
         kv(k, v.clone());
     }
@@ -115,14 +118,7 @@ pub fn write_html(
 
     if let Some(w) = &report.world {
         let _ = writeln!(h, "<h2>World</h2><table>");
-        let mut kv = |k: &str, v: String| {
-            let _ = writeln!(
-                h,
-                "<tr><th class=\"l\">{}</th><td class=\"l\">{}</td></tr>",
-                esc(k),
-                esc(&v)
-            );
-        };
+        let mut kv = |k: &str, v: String| kv_row(&mut h, k, &v);
         kv("blocks", w.blocks.to_string());
         kv("routes planned", w.routes_planned.to_string());
         kv(

@@ -297,6 +297,18 @@ impl FlightRecorder {
         self.write(topic, time_us, message, false)
     }
 
+    /// Records a batch that a batcher completed (`None`: nothing yet).
+    fn record_batch<M: LogSchema>(
+        &mut self,
+        topic: Topic<M>,
+        batch: Option<(u64, M)>,
+    ) -> Result<(), RecorderError> {
+        if let Some((t_us, batch)) = batch {
+            self.record(topic, t_us, &batch)?;
+        }
+        Ok(())
+    }
+
     /// [`Self::record`] bypassing the topic's decimation, for an event on a topic that also
     /// carries a decimated stream (e.g. a ground station's MISSION_CURRENT on
     /// `/mission/progress`); the stream's own slots are unchanged.
@@ -415,18 +427,14 @@ impl FlightRecorder {
     /// Records one barometer sample taken at `time_us` on [`topics::BARO`](super::topics::BARO),
     /// batched as IMU frames are ([`SampleBatcher`], [`SENSOR_BATCH`] per message).
     pub fn record_baro(&mut self, time_us: u64, sample: BaroRecord) -> Result<(), RecorderError> {
-        if let Some((t_us, batch)) = self.baro.push(time_us, sample) {
-            self.record(super::topics::BARO, t_us, &batch)?;
-        }
-        Ok(())
+        let batch = self.baro.push(time_us, sample);
+        self.record_batch(super::topics::BARO, batch)
     }
 
     /// Records one magnetometer sample, as [`Self::record_baro`].
     pub fn record_mag(&mut self, time_us: u64, sample: MagRecord) -> Result<(), RecorderError> {
-        if let Some((t_us, batch)) = self.mag.push(time_us, sample) {
-            self.record(super::topics::MAG, t_us, &batch)?;
-        }
-        Ok(())
+        let batch = self.mag.push(time_us, sample);
+        self.record_batch(super::topics::MAG, batch)
     }
 
     /// Records the fusions of one estimator step on `/estimator/innovations/*`: one message
@@ -463,10 +471,8 @@ impl FlightRecorder {
         time_us: u64,
         fusion: InnovationRecord,
     ) -> Result<(), RecorderError> {
-        if let Some((t_us, batch)) = self.baro_fusions.push(time_us, fusion) {
-            self.record(super::topics::INNOVATIONS_BARO, t_us, &batch)?;
-        }
-        Ok(())
+        let batch = self.baro_fusions.push(time_us, fusion);
+        self.record_batch(super::topics::INNOVATIONS_BARO, batch)
     }
 
     /// Records one magnetometer fusion (heading or 3-axis field), as
@@ -476,10 +482,8 @@ impl FlightRecorder {
         time_us: u64,
         fusion: InnovationRecord,
     ) -> Result<(), RecorderError> {
-        if let Some((t_us, batch)) = self.mag_fusions.push(time_us, fusion) {
-            self.record(super::topics::INNOVATIONS_MAG, t_us, &batch)?;
-        }
-        Ok(())
+        let batch = self.mag_fusions.push(time_us, fusion);
+        self.record_batch(super::topics::INNOVATIONS_MAG, batch)
     }
 
     /// Registers `topic`'s schema and channel: the channel id, and the protobuf message type
@@ -549,21 +553,16 @@ impl FlightRecorder {
 
     /// Writes the summary section and footer and closes the file.
     pub fn finish(mut self) -> Result<RecordingSummary, RecorderError> {
-        if let Some((t_us, batch)) = self.imu.take() {
-            self.record(super::topics::IMU, t_us, &batch)?;
-        }
-        if let Some((t_us, batch)) = self.baro.take() {
-            self.record(super::topics::BARO, t_us, &batch)?;
-        }
-        if let Some((t_us, batch)) = self.mag.take() {
-            self.record(super::topics::MAG, t_us, &batch)?;
-        }
-        if let Some((t_us, batch)) = self.baro_fusions.take() {
-            self.record(super::topics::INNOVATIONS_BARO, t_us, &batch)?;
-        }
-        if let Some((t_us, batch)) = self.mag_fusions.take() {
-            self.record(super::topics::INNOVATIONS_MAG, t_us, &batch)?;
-        }
+        let batch = self.imu.take();
+        self.record_batch(super::topics::IMU, batch)?;
+        let batch = self.baro.take();
+        self.record_batch(super::topics::BARO, batch)?;
+        let batch = self.mag.take();
+        self.record_batch(super::topics::MAG, batch)?;
+        let batch = self.baro_fusions.take();
+        self.record_batch(super::topics::INNOVATIONS_BARO, batch)?;
+        let batch = self.mag_fusions.take();
+        self.record_batch(super::topics::INNOVATIONS_MAG, batch)?;
         let path = self.path.clone();
         let topics = (self.names.iter().zip(&self.channels))
             .filter_map(|(name, c)| Some((name.to_string(), c.as_ref()?.messages)))
