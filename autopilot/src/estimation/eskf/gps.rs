@@ -103,6 +103,16 @@ mod tests {
     use link::GRAVITY_MPS2;
     use nalgebra::UnitQuaternion;
 
+    /// [`moving_filter`] after 0.4 s of flight (100 predictions, level, unaccelerated).
+    fn flown_north() -> Eskf {
+        let mut f = moving_filter();
+        let g = Vector3::new(0.0, 0.0, -GRAVITY_MPS2);
+        for _ in 0..100 {
+            f.predict(&g, &Vector3::zeros(), 0.004).unwrap();
+        }
+        f
+    }
+
     fn moving_filter() -> Eskf {
         let mut x = NominalState::at_rest(Vector3::zeros(), UnitQuaternion::identity());
         x.vel_ned_mps = Vector3::new(5.0, 0.0, 0.0);
@@ -133,11 +143,7 @@ mod tests {
     /// consistent (zero innovation), although the vehicle is 0.25 m further on now.
     #[test]
     fn a_delayed_fix_is_compared_with_the_state_at_its_measurement_time() {
-        let mut f = moving_filter();
-        let g = Vector3::new(0.0, 0.0, -GRAVITY_MPS2);
-        for _ in 0..100 {
-            f.predict(&g, &Vector3::zeros(), 0.004).unwrap();
-        }
+        let mut f = flown_north();
         let now = f.nominal().pos_ned_m;
         let then = now - Vector3::new(0.25, 0.0, 0.0);
         let r = f.fuse_gps_position(&obs(then, 0.05), true).unwrap();
@@ -151,11 +157,7 @@ mod tests {
 
     #[test]
     fn corrections_since_the_measurement_shift_the_delayed_state() {
-        let mut f = moving_filter();
-        let g = Vector3::new(0.0, 0.0, -GRAVITY_MPS2);
-        for _ in 0..100 {
-            f.predict(&g, &Vector3::zeros(), 0.004).unwrap();
-        }
+        let mut f = flown_north();
         let then = f.delayed_pos_vel(0.05).unwrap().0;
         // A 1 m correction now...
         f.fuse_gps_position(&obs(f.nominal().pos_ned_m + Vector3::x(), 0.0), true)
