@@ -280,16 +280,21 @@ fn reachable(v0: f64, s_m: f64, v_max: f64, lim: &PlanLimits) -> f64 {
     if speed_change(v0, v_max, lim).1 <= s_m {
         return v_max;
     }
-    let (mut lo, mut hi) = (v0, v_max);
-    for _ in 0..60 {
+    bisect(v0, v_max, 60, |v| speed_change(v0, v, lim).1 <= s_m).0
+}
+
+/// `iterations` halvings of `[lo, hi]` about the edge of `holds`, true at `lo` and false at
+/// `hi`, kept so: the final `(lo, hi)`.
+fn bisect(mut lo: f64, mut hi: f64, iterations: usize, holds: impl Fn(f64) -> bool) -> (f64, f64) {
+    for _ in 0..iterations {
         let mid = 0.5 * (lo + hi);
-        if speed_change(v0, mid, lim).1 <= s_m {
+        if holds(mid) {
             lo = mid;
         } else {
             hi = mid;
         }
     }
-    lo
+    (lo, hi)
 }
 
 /// A blend quintic from `(a, ua)` to `(b, ub)` (unit boundary velocities) with the shortest
@@ -310,14 +315,7 @@ fn unit_blend(
         lo = hi;
         hi *= 1.5;
     }
-    for _ in 0..50 {
-        let mid = 0.5 * (lo + hi);
-        if too_fast(mid) {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
+    let (_, hi) = bisect(lo, hi, 50, too_fast);
     make(hi)
 }
 
@@ -528,16 +526,7 @@ pub fn plan_min_jerk(
         let vp = if fits(v_max) {
             v_max
         } else if fits(lo) {
-            let (mut a, mut b) = (lo, v_max);
-            for _ in 0..60 {
-                let m = 0.5 * (a + b);
-                if fits(m) {
-                    a = m;
-                } else {
-                    b = m;
-                }
-            }
-            a
+            bisect(lo, v_max, 60, fits).0
         } else {
             f64::NAN
         };
