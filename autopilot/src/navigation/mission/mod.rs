@@ -42,6 +42,19 @@ pub enum NavStep {
 }
 
 impl NavStep {
+    /// A loiter item's step: a waypoint at `position` with no hold and the default acceptance
+    /// radius, left as `loiter` says.
+    fn loiter(seq: u16, position: MissionPosition, yaw_deg: Option<f64>, loiter: Loiter) -> Self {
+        Self::Waypoint {
+            seq,
+            position,
+            hold_s: 0.0,
+            acceptance_radius_m: None,
+            yaw_deg,
+            loiter,
+        }
+    }
+
     pub fn seq(&self) -> u16 {
         match *self {
             Self::Takeoff { seq, .. }
@@ -194,28 +207,10 @@ impl MissionSequence {
                 }
                 MissionItem::NavLoiterTime {
                     position, time_s, ..
-                } => {
-                    return Some(NavStep::Waypoint {
-                        seq,
-                        position,
-                        hold_s: 0.0,
-                        acceptance_radius_m: None,
-                        yaw_deg: None,
-                        loiter: Loiter::Time(time_s),
-                    })
-                }
+                } => return Some(NavStep::loiter(seq, position, None, Loiter::Time(time_s))),
                 MissionItem::NavLoiterUnlim {
                     position, yaw_deg, ..
-                } => {
-                    return Some(NavStep::Waypoint {
-                        seq,
-                        position,
-                        hold_s: 0.0,
-                        acceptance_radius_m: None,
-                        yaw_deg,
-                        loiter: Loiter::Unlimited,
-                    })
-                }
+                } => return Some(NavStep::loiter(seq, position, yaw_deg, Loiter::Unlimited)),
                 MissionItem::NavDelay { seconds } => return Some(NavStep::Delay { seq, seconds }),
                 MissionItem::NavLand {
                     lat_lon, yaw_deg, ..
