@@ -383,18 +383,25 @@ mod tests {
         p
     }
 
-    #[test]
-    fn straight_legs_through_the_corner_clear_and_need_nothing() {
-        let map = corner_map();
-        let dense = corner_path();
-        let r = check_trajectory(
-            &map,
-            &dense,
-            &[0, 40, 80],
-            &StraightLegs,
+    /// [`check_trajectory`] on [`corner_map`] with the default parameters.
+    fn check_corner(
+        dense: &[Vector3<f64>],
+        waypoint_indices: &[usize],
+        sampler: &impl TrajectorySampler,
+    ) -> Result<CheckedTrajectory, PlanError> {
+        check_trajectory(
+            &corner_map(),
+            dense,
+            waypoint_indices,
+            sampler,
             &TrajectoryCheckParams::default(),
         )
-        .unwrap();
+    }
+
+    #[test]
+    fn straight_legs_through_the_corner_clear_and_need_nothing() {
+        let dense = corner_path();
+        let r = check_corner(&dense, &[0, 40, 80], &StraightLegs).unwrap();
         assert_eq!(r.waypoint_indices, [0, 40, 80]);
         assert_eq!(r.report.inserted, 0);
         assert!(r.report.min_clearance_m >= 0.1);
@@ -457,19 +464,11 @@ mod tests {
 
     #[test]
     fn a_path_that_itself_touches_a_block_fails_with_the_contact() {
-        let map = corner_map();
         // Hugging the block's face at 5 cm: no waypoint helps a 0.1 m body.
         let dense: Vec<_> = (0..=20)
             .map(|i| v(f64::from(i) * 0.25, 0.95, -1.5))
             .collect();
-        let e = check_trajectory(
-            &map,
-            &dense,
-            &[0, 20],
-            &StraightLegs,
-            &TrajectoryCheckParams::default(),
-        )
-        .unwrap_err();
+        let e = check_corner(&dense, &[0, 20], &StraightLegs).unwrap_err();
         match e {
             PlanError::TrajectoryCollides {
                 clearance_m,
@@ -482,18 +481,10 @@ mod tests {
 
     #[test]
     fn a_closure_is_a_sampler() {
-        let map = corner_map();
         let dense = corner_path();
         // The straight chord from start to end cuts through the block; a closure drawing it.
         let chord = |w: &[Vector3<f64>], s: f64| StraightLegs.sample_positions(w, s);
-        let r = check_trajectory(
-            &map,
-            &dense,
-            &[0, 80],
-            &chord,
-            &TrajectoryCheckParams::default(),
-        )
-        .unwrap();
+        let r = check_corner(&dense, &[0, 80], &chord).unwrap();
         assert!(r.waypoint_indices.len() > 2);
     }
 }
