@@ -15,7 +15,7 @@ use autopilot::core::{Autopilot, FlightStatus, StepInput};
 use autopilot::estimation::eskf::frontend::StepFusions;
 use autopilot::estimation::eskf::gps::GpsObservation;
 use autopilot::estimation::eskf::{
-    Eskf, EskfParams, EstimatorFrontEnd, InitialSigmas, NominalState,
+    ErrorSigmas, Eskf, EskfParams, EstimatorFrontEnd, InitialSigmas, NominalState,
 };
 use autopilot::navigation::trajectory::MinJerkSegment;
 use autopilot::params::AutopilotParams;
@@ -600,49 +600,67 @@ fn fly_with_biases(
     (rig, samples)
 }
 
+/// Prints a bias estimate through the flight and at its end (`prec` decimals), the filter's
+/// 1-sigma beside it, and asserts that the end's largest error component is below `tolerance`.
+#[allow(clippy::too_many_arguments)]
+fn assert_bias_estimated(
+    what: &str,
+    unit: &str,
+    prec: usize,
+    truth: Vector3<f64>,
+    tolerance: f64,
+    (rig, samples): (Rig, Vec<(f64, NominalState)>),
+    bias: fn(&NominalState) -> Vector3<f64>,
+    sigma: fn(&ErrorSigmas) -> Vector3<f64>,
+) {
+    for (t, x) in &samples {
+        let (b, e) = (bias(x), bias(x) - truth);
+        println!(
+            "{what} at {t:5.1} s of flight: estimate [{:+.prec$} {:+.prec$} {:+.prec$}] {unit}, error [{:+.prec$} {:+.prec$} {:+.prec$}]",
+            b.x, b.y, b.z, e.x, e.y, e.z
+        );
+    }
+    let eskf = rig.fe.eskf().unwrap();
+    let err = bias(eskf.nominal()) - truth;
+    println!(
+        "{what} after 60 s: error max {:.prec$} {unit}, filter 1-sigma {:.prec$?}",
+        err.amax(),
+        sigma(&eskf.sigmas()).as_slice()
+    );
+    assert!(err.amax() < tolerance, "{err}");
+}
+
 /// (2) A 0.1 m/s^2 accelerometer bias on every axis is estimated to 0.01 m/s^2 after 60 s of
 /// flight with GPS.
 #[test]
 fn accelerometer_bias_is_estimated_in_flight() {
     let truth = Vector3::new(0.1, -0.1, 0.1);
-    let (rig, samples) = fly_with_biases(41, truth, Vector3::zeros());
-    for (t, x) in &samples {
-        let e = x.accel_bias_frd_mps2 - truth;
-        println!(
-            "accel bias at {t:5.1} s of flight: estimate [{:+.4} {:+.4} {:+.4}] m/s^2, error [{:+.4} {:+.4} {:+.4}]",
-            x.accel_bias_frd_mps2.x, x.accel_bias_frd_mps2.y, x.accel_bias_frd_mps2.z, e.x, e.y, e.z
-        );
-    }
-    let eskf = rig.fe.eskf().unwrap();
-    let err = eskf.nominal().accel_bias_frd_mps2 - truth;
-    println!(
-        "accel bias after 60 s: error max {:.4} m/s^2, filter 1-sigma {:.4?}",
-        err.amax(),
-        eskf.sigmas().accel_bias_frd_mps2.as_slice()
+    assert_bias_estimated(
+        "accel bias",
+        "m/s^2",
+        4,
+        truth,
+        0.01,
+        fly_with_biases(41, truth, Vector3::zeros()),
+        |x| x.accel_bias_frd_mps2,
+        |s| s.accel_bias_frd_mps2,
     );
-    assert!(err.amax() < 0.01, "{err}");
 }
 
 /// (3) A 0.01 rad/s gyro bias on every axis is estimated to 0.001 rad/s.
 #[test]
 fn gyro_bias_is_estimated_in_flight() {
     let truth = Vector3::new(0.01, -0.01, 0.01);
-    let (rig, samples) = fly_with_biases(42, Vector3::zeros(), truth);
-    for (t, x) in &samples {
-        let e = x.gyro_bias_frd_radps - truth;
-        println!(
-            "gyro bias at {t:5.1} s of flight: estimate [{:+.5} {:+.5} {:+.5}] rad/s, error [{:+.5} {:+.5} {:+.5}]",
-            x.gyro_bias_frd_radps.x, x.gyro_bias_frd_radps.y, x.gyro_bias_frd_radps.z, e.x, e.y, e.z
-        );
-    }
-    let eskf = rig.fe.eskf().unwrap();
-    let err = eskf.nominal().gyro_bias_frd_radps - truth;
-    println!(
-        "gyro bias after 60 s: error max {:.5} rad/s, filter 1-sigma {:.5?}",
-        err.amax(),
-        eskf.sigmas().gyro_bias_frd_radps.as_slice()
+    assert_bias_estimated(
+        "gyro bias",
+        "rad/s",
+        5,
+        truth,
+        0.001,
+        fly_with_biases(42, Vector3::zeros(), truth),
+        |x| x.gyro_bias_frd_radps,
+        |s| s.gyro_bias_frd_radps,
     );
-    assert!(err.amax() < 0.001, "{err}");
 }
 
 /// Moves a fix by `offset_ned_m`.
