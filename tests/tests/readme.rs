@@ -443,6 +443,24 @@ fn program(word: &str) -> &str {
 }
 
 /// The value after `flag` in `args`.
+/// Whether the JSON report `file` (`report`) holds, at each `(flag, key)`, the value `args`
+/// gives the flag (flags not given are not checked); the error names the first that differs.
+fn says_as_flagged(
+    file: &str,
+    report: &Value,
+    args: &[String],
+    flags: &[(&str, &str)],
+) -> Result<(), String> {
+    for &(flag, key) in flags {
+        if let Some(v) = arg(args, flag) {
+            if report[key] != v {
+                return Err(format!("{file}: {key} {} for {flag} {v}", report[key]));
+            }
+        }
+    }
+    Ok(())
+}
+
 fn arg<'a>(args: &'a [String], flag: &str) -> Option<&'a str> {
     args.iter()
         .position(|a| a == flag)
@@ -894,17 +912,14 @@ fn flight_checks(
         if s["outcome"] != outcome {
             return fail(format!("{path}: outcome {}", s["outcome"]));
         }
-        for (flag, key) in [
+        let flags = [
             ("--vehicle", "vehicle"),
             ("--controller", "controller"),
             ("--wind", "wind"),
             ("--speed", "speed"),
-        ] {
-            if let Some(v) = arg(args, flag) {
-                if s[key] != v {
-                    return fail(format!("{path}: {key} {} for {flag} {v}", s[key]));
-                }
-            }
+        ];
+        if let Err(why) = says_as_flagged(path, &s, args, &flags) {
+            return fail(why);
         }
         notes.push(format!("{path} with the README's {} keys", keys.len()));
     }
@@ -1232,17 +1247,12 @@ fn autopilot_flight(ctx: &Ctx, p: &Place, cmd: &str, args: &[String]) -> Result<
         if rep["outcome"] != "landed" {
             return Err(format!("{r}: outcome {}", rep["outcome"]));
         }
-        for (flag, key) in [
+        let flags = [
             ("--controller", "controller"),
             ("--scenario", "scenario"),
             ("--vehicle", "vehicle"),
-        ] {
-            if let Some(v) = arg(args, flag) {
-                if rep[key] != v {
-                    return Err(format!("{r}: {key} {} for {flag} {v}", rep[key]));
-                }
-            }
-        }
+        ];
+        says_as_flagged(r, &rep, args, &flags)?;
         notes.push(format!("{r} says so"));
     }
     Ok(notes.join(", "))
