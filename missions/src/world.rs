@@ -64,6 +64,25 @@ pub struct Aabb {
     pub max_ned_m: Vector3<f64>,
 }
 
+/// Down coordinate of what stands below `p`: the highest top of `boxes` that `p` is over
+/// ([`Aabb::is_over_top`] with `tolerance_m`), else `floor_down_m`; with the box's index.
+pub fn ground_below<'a>(
+    boxes: impl IntoIterator<Item = &'a Aabb>,
+    p_ned_m: &Vector3<f64>,
+    tolerance_m: f64,
+    floor_down_m: f64,
+) -> (Option<usize>, f64) {
+    boxes
+        .into_iter()
+        .enumerate()
+        .filter(|(_, b)| b.is_over_top(p_ned_m, tolerance_m))
+        .map(|(i, b)| (Some(i), b.min_ned_m.z))
+        .fold(
+            (None, floor_down_m),
+            |best, c| if c.1 < best.1 { c } else { best },
+        )
+}
+
 impl Aabb {
     /// From a world file's `extents` `[xmin, xmax, ymin, ymax, zmin, zmax]` (ENU, see the module
     /// doc). The caller has checked that they are ordered.
@@ -91,6 +110,14 @@ impl Aabb {
     /// `p` is in the closed box.
     pub fn contains(&self, p_ned_m: &Vector3<f64>) -> bool {
         (0..3).all(|i| p_ned_m[i] >= self.min_ned_m[i] && p_ned_m[i] <= self.max_ned_m[i])
+    }
+
+    /// `p` is over the box's top: inside its north-east footprint, at or above its top face,
+    /// or up to `tolerance_m` below it.
+    pub fn is_over_top(&self, p_ned_m: &Vector3<f64>, tolerance_m: f64) -> bool {
+        (self.min_ned_m.x..=self.max_ned_m.x).contains(&p_ned_m.x)
+            && (self.min_ned_m.y..=self.max_ned_m.y).contains(&p_ned_m.y)
+            && p_ned_m.z <= self.min_ned_m.z + tolerance_m
     }
 
     /// The point of the closed box nearest to `p` (`p` itself when inside).

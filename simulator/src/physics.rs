@@ -12,6 +12,7 @@
 
 use link::airframe::{Airframe, Motor, RotorModel, MOTOR_COUNT};
 use link::GRAVITY_MPS2;
+use missions::world::{ground_below, Aabb};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 use crate::params::{Contact, Drag};
@@ -65,23 +66,6 @@ pub enum ContactEvent {
     Liftoff,
 }
 
-/// A horizontal surface the vehicle can stand on above the ground: a block's top (NED, m).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Pad {
-    /// The footprint's north-east corners.
-    pub min_ne_m: [f64; 2],
-    pub max_ne_m: [f64; 2],
-    /// Down coordinate of the surface (negative: above the ground).
-    pub top_down_m: f64,
-}
-
-impl Pad {
-    fn under(&self, p: &Vector3<f64>) -> bool {
-        (self.min_ne_m[0]..=self.max_ne_m[0]).contains(&p.x)
-            && (self.min_ne_m[1]..=self.max_ne_m[1]).contains(&p.y)
-    }
-}
-
 /// The vehicle's physical model.
 #[derive(Debug, Clone)]
 pub struct Quadrotor {
@@ -95,8 +79,8 @@ pub struct Quadrotor {
     pub crashed: bool,
     /// Kinematic acceleration (NED) at the end of the last step, for the accelerometer.
     pub accel_ned_mps2: Vector3<f64>,
-    /// Surfaces to stand on besides the ground (z = 0).
-    pads: Vec<Pad>,
+    /// Boxes whose tops the vehicle can stand on besides the ground (z = 0): a world's blocks.
+    pads: Vec<Aabb>,
     /// Down coordinate of what the vehicle stands on while `on_ground`.
     ground_down_m: f64,
 }
@@ -119,8 +103,8 @@ impl Quadrotor {
         }
     }
 
-    /// Surfaces to stand on besides the ground (a world's block tops).
-    pub fn set_pads(&mut self, pads: Vec<Pad>) {
+    /// Boxes whose tops the vehicle can stand on besides the ground (a world's blocks).
+    pub fn set_pads(&mut self, pads: Vec<Aabb>) {
         self.pads = pads;
     }
 
@@ -135,11 +119,7 @@ impl Quadrotor {
     /// Down coordinate of the surface below `p`: the highest pad top under it at or below it,
     /// else the ground (0).
     pub fn ground_below_m(&self, p: &Vector3<f64>) -> f64 {
-        self.pads
-            .iter()
-            .filter(|pad| pad.under(p) && pad.top_down_m >= p.z - 1e-9)
-            .map(|pad| pad.top_down_m)
-            .fold(0.0, f64::min)
+        ground_below(&self.pads, p, 1e-9, 0.0).1
     }
 
     pub fn airframe(&self) -> &Airframe {
@@ -620,10 +600,9 @@ mod tests {
 
     #[test]
     fn a_vehicle_lands_on_a_pad_and_rests_there_and_falls_past_one_it_is_not_over() {
-        let pad = Pad {
-            min_ne_m: [-1.0, -1.0],
-            max_ne_m: [1.0, 1.0],
-            top_down_m: -2.0,
+        let pad = Aabb {
+            min_ned_m: Vector3::new(-1.0, -1.0, -2.0),
+            max_ned_m: Vector3::new(1.0, 1.0, 0.0),
         };
         for (north, rest_down) in [(0.0, -2.0), (3.0, 0.0)] {
             let mut q = vehicle("crazyflie", no_drag());

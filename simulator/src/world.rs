@@ -10,7 +10,7 @@
 //!   models the ground (the plane z = 0 at home, where seed 2's maps have their floor), and a
 //!   vehicle resting or landing on it has not crashed. A block's top is ground too, for a
 //!   vehicle whose centre is over it (inside its footprint, at or above its top face): the
-//!   physics stands the vehicle on it ([`crate::physics::Pad`]) and judges a touch-down there
+//!   physics stands the vehicle on it ([`crate::physics::Quadrotor::set_pads`]) and judges a touch-down there
 //!   as on the floor (too fast or tilted is a crash), and it counts in no clearance. Every
 //!   other face of the bounds and of every block is a collision. [`Floor::Wall`] treats the
 //!   floor like the other walls and block tops like their sides.
@@ -24,10 +24,9 @@
 //!   one crashes the vehicle), the smallest clearance while airborne, and the course's timing
 //!   ([`CourseTiming`]: leaving `start`, stopping at `goal`, the path flown between).
 
-use missions::world::{ned_to_world, Aabb, Obstacle, World};
+use missions::world::{ground_below, ned_to_world, Aabb, Obstacle, World};
 use nalgebra::Vector3;
 
-use crate::physics::Pad;
 use serde::Serialize;
 
 /// Whether the bounds' floor is a wall (see the module doc).
@@ -137,7 +136,7 @@ impl CollisionChecker {
             .blocks
             .iter()
             .map(|b| {
-                if self.floor == Floor::Ground && is_over_top(&b.aabb, p) {
+                if self.floor == Floor::Ground && b.aabb.is_over_top(p, ON_TOP_TOLERANCE_M) {
                     f64::INFINITY
                 } else {
                     b.aabb.signed_distance_m(p)
@@ -147,17 +146,9 @@ impl CollisionChecker {
             .min_by(|a, b| a.1.total_cmp(&b.1))
     }
 
-    /// The surfaces the vehicle can stand on besides the ground: every block's top.
-    pub fn pads(&self) -> Vec<Pad> {
-        self.world
-            .blocks
-            .iter()
-            .map(|b| Pad {
-                min_ne_m: [b.aabb.min_ned_m.x, b.aabb.min_ned_m.y],
-                max_ne_m: [b.aabb.max_ned_m.x, b.aabb.max_ned_m.y],
-                top_down_m: b.aabb.min_ned_m.z,
-            })
-            .collect()
+    /// The boxes whose tops the vehicle can stand on besides the ground: every block.
+    pub fn pads(&self) -> Vec<Aabb> {
+        self.world.blocks.iter().map(|b| b.aabb).collect()
     }
 
     /// Down coordinate of the ground below `p`: the highest block top under it at or below
@@ -166,12 +157,8 @@ impl CollisionChecker {
         if self.floor == Floor::Wall {
             return 0.0;
         }
-        self.world
-            .blocks
-            .iter()
-            .filter(|b| is_over_top(&b.aabb, p))
-            .map(|b| b.aabb.min_ned_m.z)
-            .fold(0.0, f64::min)
+        let blocks = self.world.blocks.iter().map(|b| &b.aabb);
+        ground_below(blocks, p, ON_TOP_TOLERANCE_M, 0.0).1
     }
 
     /// The body at `p` touches a block or a wall (touching exactly is clear).
@@ -251,13 +238,6 @@ impl CollisionChecker {
 /// a vehicle that sinks into what it stands on back on top at its next step (a lift-off can
 /// first move it down by rounding).
 const ON_TOP_TOLERANCE_M: f64 = 1e-3;
-
-/// `p` is over `b`'s top: inside its north-east footprint, at or above its top face.
-fn is_over_top(b: &Aabb, p: &Vector3<f64>) -> bool {
-    (b.min_ned_m.x..=b.max_ned_m.x).contains(&p.x)
-        && (b.min_ned_m.y..=b.max_ned_m.y).contains(&p.y)
-        && p.z <= b.min_ned_m.z + ON_TOP_TOLERANCE_M
-}
 
 /// Why a world cannot be flown by this vehicle; names the file and the field, like the
 /// parser's errors (`maze.json: start: ...`).

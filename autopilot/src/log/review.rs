@@ -165,8 +165,11 @@ impl LoggedBlock {
     /// `p` is over this block's top: inside its footprint, at or up to 1 mm below the top
     /// (where the simulator stands a vehicle on it).
     pub fn is_under(&self, p: &Vector3<f64>) -> bool {
-        let (lo, hi) = (self.min_ned_m(), self.center_ned_m + 0.5 * self.size_ned_m);
-        (lo.x..=hi.x).contains(&p.x) && (lo.y..=hi.y).contains(&p.y) && p.z <= lo.z + 1e-3
+        let b = missions::world::Aabb {
+            min_ned_m: self.min_ned_m(),
+            max_ned_m: self.center_ned_m + 0.5 * self.size_ned_m,
+        };
+        b.is_over_top(p, 1e-3)
     }
 
     pub fn min_ned_m(&self) -> Vector3<f64> {

@@ -30,7 +30,7 @@ use link::geo::LocalFrame;
 use link::param::{choice, flag, real, ParamSpec};
 use missions::fence::Geofence;
 use missions::item::{FenceItem, FenceZone, LatLon};
-use missions::world::{Aabb, World};
+use missions::world::{ground_below, Aabb, World};
 use nalgebra::{Vector2, Vector3};
 use serde::Serialize;
 
@@ -577,22 +577,24 @@ impl RoutePlanner {
     /// `corner_m` (how far a fly-by corner may leave the polyline).
     fn straight_is_clear(&self, points: &[Vector3<f64>], corner_m: f64) -> bool {
         let need = self.inflation_m() + corner_m;
-        let clearance = |p: &Vector3<f64>| -> f64 {
-            let zones = self
-                .zones
-                .iter()
-                .map(|z| z.signed_distance_m(p))
-                .fold(f64::INFINITY, f64::min);
-            match &self.world {
-                Some(w) => w.clearance(p).distance_m.min(zones),
-                None => zones,
-            }
-        };
         points.windows(2).all(|w| {
             let (a, b) = (w[0], w[1]);
             let n = ((b - a).norm() / 0.05).ceil().max(1.0) as usize;
-            (0..=n).all(|s| clearance(&(a + (b - a) * (s as f64 / n as f64))) >= need)
+            (0..=n).all(|s| self.clearance_m(&(a + (b - a) * (s as f64 / n as f64))) >= need)
         })
+    }
+
+    /// Distance from `p` to the nearest block, wall or zone, m (negative inside).
+    fn clearance_m(&self, p: &Vector3<f64>) -> f64 {
+        let zones = self
+            .zones
+            .iter()
+            .map(|z| z.signed_distance_m(p))
+            .fold(f64::INFINITY, f64::min);
+        match &self.world {
+            Some(w) => w.clearance(p).distance_m.min(zones),
+            None => zones,
+        }
     }
 
     /// The route from `from` through `run` (the run's points with their seqs and acceptance
@@ -666,7 +668,7 @@ impl RoutePlanner {
                 let map = planner.map();
                 let all: Vec<usize> = (0..leg.dense_ned_m.len()).collect();
                 let kept = super::rdp::shortcut_visible(&leg.dense_ned_m, &all, |a, b| {
-                    segment_clears(map, a, b, need)
+                    segment_clears(|q| map.clearance(q).distance_m, a, b, need)
                 });
                 if kept.len() < leg.waypoint_indices.len() {
                     leg.set_waypoints(kept);
@@ -740,36 +742,23 @@ impl RoutePlanner {
         }
         let step = self.params.resolution_m.clamp(0.05, 0.5);
         let rings = (LAND_SEARCH_M / step).ceil() as usize;
+        // The move there may start closer than the inflation (it is already there), never
+        // get closer than it starts.
+        let move_need = need.min(self.clearance_m(&p));
+        let clearance = |q: &Vector3<f64>| self.clearance_m(q);
         for k in 1..=rings {
             let r = k as f64 * step;
             let n = ((2.0 * std::f64::consts::PI * r / step).ceil() as usize).max(8);
             for j in 0..n {
                 let a = 2.0 * std::f64::consts::PI * j as f64 / n as f64;
                 let c = p + Vector3::new(r * a.cos(), r * a.sin(), 0.0);
-                // The move there may start closer than the inflation (it is already there),
-                // never get closer than it starts.
-                let move_need = need.min(map.clearance(&p).distance_m);
-                if self.column_clears(map, &c, need)
-                    && self.segment_clears_all(map, &p, &c, move_need)
+                if self.column_clears(map, &c, need) && segment_clears(clearance, &p, &c, move_need)
                 {
                     return Some(c);
                 }
             }
         }
         None
-    }
-
-    /// The straight segment clears the world and the zones by `need`.
-    fn segment_clears_all(
-        &self,
-        map: &KnownMap,
-        a: &Vector3<f64>,
-        b: &Vector3<f64>,
-        need: f64,
-    ) -> bool {
-        let zones_clear =
-            |q: &Vector3<f64>| self.zones.iter().all(|z| z.signed_distance_m(q) >= need);
-        segment_clears(map, a, b, need) && zones_clear(a) && zones_clear(b)
     }
 
     /// The vertical column from `p` down to the ground below it clears every block but the one
@@ -785,22 +774,8 @@ impl RoutePlanner {
         if !inside(p) {
             return false;
         }
-        let under = |blk: &Aabb| {
-            (blk.min_ned_m.x..=blk.max_ned_m.x).contains(&p.x)
-                && (blk.min_ned_m.y..=blk.max_ned_m.y).contains(&p.y)
-                && blk.min_ned_m.z >= p.z
-        };
         // The ground: the highest block top under p, else the floor.
-        let (pad, ground) = map
-            .blocks
-            .iter()
-            .enumerate()
-            .filter(|(_, blk)| under(blk))
-            .map(|(i, blk)| (Some(i), blk.min_ned_m.z))
-            .fold(
-                (None, b.max_ned_m.z),
-                |best, c| if c.1 < best.1 { c } else { best },
-            );
+        let (pad, ground) = ground_below(&map.blocks, p, 0.0, b.max_ned_m.z);
         if self.zones.iter().any(|z| z.signed_distance_m(p) < need) {
             return false;
         }
@@ -861,16 +836,21 @@ fn plan_leg(
     Ok((narrow, 0))
 }
 
-/// Every point of the segment from `a` to `b` is at least `need_m` from every obstacle of
-/// `map` (sphere tracing: the clearance is 1-Lipschitz, so a step by the clearance to spare
-/// skips nothing).
-fn segment_clears(map: &KnownMap, a: &Vector3<f64>, b: &Vector3<f64>, need_m: f64) -> bool {
+/// Every point of the segment from `a` to `b` is at least `need_m` from every obstacle, by
+/// `clearance` (sphere tracing: a clearance is 1-Lipschitz, so a step by the clearance to
+/// spare skips nothing).
+fn segment_clears(
+    clearance: impl Fn(&Vector3<f64>) -> f64,
+    a: &Vector3<f64>,
+    b: &Vector3<f64>,
+    need_m: f64,
+) -> bool {
     let d = b - a;
     let len = d.norm();
     let mut s = 0.0;
     loop {
         let p = if len > 0.0 { a + d * (s / len) } else { *a };
-        let spare = map.clearance(&p).distance_m - need_m;
+        let spare = clearance(&p) - need_m;
         if spare < 0.0 {
             return false;
         }
