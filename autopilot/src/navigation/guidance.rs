@@ -64,6 +64,7 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+use super::spline::{plan_spline, SplineLimits, SplinePoint};
 use super::switching::{
     anticipation_for_radius_m, corner_speed_mps, should_switch, turn_angle_rad, turn_radius_m,
     WaypointSwitch,
@@ -98,6 +99,10 @@ pub enum TrajectoryKind {
     ConstantVelocity,
     /// Minimum-jerk segments through the waypoints (seed 2 section VIII).
     MinJerk,
+    /// The globally minimum-jerk spline through the waypoints ([`super::spline`]): corners
+    /// flown at speed, off the straight legs. For routes checked against obstacles; not in
+    /// [`Self::ALL`] (the corners leave the acceptance radii).
+    Spline,
 }
 
 impl TrajectoryKind {
@@ -107,6 +112,7 @@ impl TrajectoryKind {
         match self {
             Self::ConstantVelocity => "constant-velocity",
             Self::MinJerk => "min-jerk",
+            Self::Spline => "min-jerk-spline",
         }
     }
 }
@@ -123,8 +129,9 @@ impl std::str::FromStr for TrajectoryKind {
         match s {
             "constant-velocity" | "cv" | "constant_velocity" => Ok(Self::ConstantVelocity),
             "min-jerk" | "minjerk" | "min_jerk" => Ok(Self::MinJerk),
+            "min-jerk-spline" | "spline" => Ok(Self::Spline),
             _ => Err(format!(
-                "trajectory must be `constant-velocity` or `min-jerk`, got {s:?}"
+                "trajectory must be `constant-velocity`, `min-jerk` or `min-jerk-spline`, got {s:?}"
             )),
         }
     }
@@ -461,9 +468,10 @@ impl PathFollower {
         self.replan_pending = false;
         self.plan = None;
         self.compute_corners();
-        if self.params.trajectory == TrajectoryKind::MinJerk && !waypoints.is_empty() {
+        if self.params.trajectory != TrajectoryKind::ConstantVelocity && !waypoints.is_empty() {
+            let z = Vector3::zeros();
             self.plan = Some(PlanState {
-                plan: self.build_plan(start_ned_m, 0.0, 0),
+                plan: self.build_plan(start_ned_m, z, z, 0),
                 offset: 0,
                 tau_s: 0.0,
             });
@@ -586,7 +594,11 @@ impl PathFollower {
             let track = &self.tracks[i];
             // A stop is a stop: only the acceptance radius (or, for a vehicle that cannot
             // stop, passing the waypoint) completes it.
-            let switch = if self.corners[i].stop && self.params.min_speed_mps == 0.0 {
+            let switch = if self.params.trajectory == TrajectoryKind::Spline && !last {
+                // The spline passes its points off the legs' geometry: the reference passing
+                // the point (its clock waits for a lagging vehicle) is the switch.
+                self.spline_passed(i)
+            } else if self.corners[i].stop && self.params.min_speed_mps == 0.0 {
                 dev.distance_to_end_m <= w.acceptance_radius_m || track.direction().is_none()
             } else {
                 let strategy = if last {
@@ -616,7 +628,7 @@ impl PathFollower {
 
         let (setpoint, speed) = match self.params.trajectory {
             TrajectoryKind::ConstantVelocity => self.constant_velocity_setpoint(&pos, &dev),
-            TrajectoryKind::MinJerk => self.min_jerk_setpoint(&pos, dt),
+            TrajectoryKind::MinJerk | TrajectoryKind::Spline => self.min_jerk_setpoint(&pos, dt),
         };
         let yaw = match self.params.yaw {
             YawMode::Hold => held,
@@ -752,9 +764,74 @@ impl PathFollower {
         self.corners = corners;
     }
 
-    /// The min-jerk plan from `start` (moving at `start_speed` towards waypoint `from`) through
-    /// the remaining waypoints.
-    fn build_plan(&self, start: Vector3<f64>, start_speed: f64, from: usize) -> MinJerkPlan {
+    /// Whether the spline's reference has passed waypoint `i`.
+    fn spline_passed(&self, i: usize) -> bool {
+        let Some(ps) = &self.plan else {
+            return true;
+        };
+        let Some(j) = i.checked_sub(ps.offset) else {
+            return true;
+        };
+        // The end of the last piece of the leg to `j`; a point dropped (a zero-length leg) is
+        // passed with the leg before it.
+        let mut end_s = None;
+        for s in ps.plan.segments() {
+            if let SegmentKind::Spline { to_point } = s.kind {
+                if to_point == j {
+                    end_s = Some(s.start_s + s.quintic.duration_s);
+                } else if to_point > j {
+                    return ps.tau_s >= end_s.unwrap_or(s.start_s);
+                }
+            }
+        }
+        ps.tau_s >= end_s.unwrap_or_else(|| ps.plan.duration_s())
+    }
+
+    /// The spline from `start` (velocity `start_vel`, acceleration `start_acc`) through
+    /// waypoints `from..`.
+    fn build_spline(
+        &self,
+        start: Vector3<f64>,
+        start_vel: Vector3<f64>,
+        start_acc: Vector3<f64>,
+        from: usize,
+    ) -> MinJerkPlan {
+        let p = self.params;
+        let points: Vec<SplinePoint> = (from..self.waypoints.len())
+            .map(|i| SplinePoint {
+                pos_ned_m: self.waypoints[i].pos_ned_m,
+                leg_speed_mps: self.waypoints[i].speed_mps.unwrap_or(p.cruise_speed_mps),
+                stop: self.corners[i].stop,
+            })
+            .collect();
+        plan_spline(
+            start,
+            start_vel,
+            start_acc,
+            &points,
+            &SplineLimits {
+                max_acc_mps2: p.max_acc_mps2,
+                max_jerk_mps3: p.max_jerk_mps3,
+                max_climb_mps: p.max_climb_mps,
+                max_descent_mps: p.max_descent_mps,
+            },
+        )
+    }
+
+    /// The plan from `start` (moving at `start_vel`, accelerating at `start_acc`) through
+    /// waypoints `from..`: for min-jerk straight legs and blends (the start's speed along the
+    /// first leg), or the spline.
+    fn build_plan(
+        &self,
+        start: Vector3<f64>,
+        start_vel: Vector3<f64>,
+        start_acc: Vector3<f64>,
+        from: usize,
+    ) -> MinJerkPlan {
+        if self.params.trajectory == TrajectoryKind::Spline {
+            return self.build_spline(start, start_vel, start_acc, from);
+        }
+        let start_speed = start_vel.norm();
         let p = self.params;
         let n = self.waypoints.len();
         let points: Vec<PlanPoint> = (from..n)
@@ -922,9 +999,9 @@ impl PathFollower {
             return;
         };
         let eligible = |s: &super::trajectory::PlanSegment| match s.kind {
-            SegmentKind::Cruise { to_point } | SegmentKind::SpeedChange { to_point } => {
-                Some(to_point)
-            }
+            SegmentKind::Cruise { to_point }
+            | SegmentKind::SpeedChange { to_point }
+            | SegmentKind::Spline { to_point } => Some(to_point),
             SegmentKind::Blend { .. } => None,
         };
         let (t_r, to_point) = match eligible(&segs[k]) {
@@ -944,10 +1021,10 @@ impl PathFollower {
         if t_r > tau_next {
             return;
         }
-        let (p, v, _) = ps.plan.sample(t_r);
+        let (p, v, a) = ps.plan.sample(t_r);
         let from = ps.offset + to_point;
         let rest = tau_next - t_r;
-        let plan = self.build_plan(p, v.norm(), from);
+        let plan = self.build_plan(p, v, a, from);
         // The follower adds dt again in min_jerk_setpoint; start so that it lands on `rest`.
         self.plan = Some(PlanState {
             plan,
@@ -1055,6 +1132,62 @@ mod tests {
             t += dt;
         }
         out
+    }
+
+    #[test]
+    fn the_spline_reaches_every_waypoint_once_in_order_faster_than_the_blends_and_a_speed_change_replans_it(
+    ) {
+        let wps = [
+            wp(3.0, 2.0, -2.0, 0.3),
+            wp(6.0, -1.0, -3.0, 0.3),
+            wp(9.0, 2.0, -2.0, 0.3),
+            wp(12.0, 0.0, -2.5, 0.3),
+        ];
+        let start = Vector3::new(0.0, 0.0, -2.0);
+        let params = |trajectory| GuidanceParams {
+            trajectory,
+            cruise_speed_mps: 3.0,
+            max_jerk_mps3: 10.0,
+            ..GuidanceParams::default()
+        };
+        let spline = fly(params(TrajectoryKind::Spline), &wps, start, 30.0);
+        let order: Vec<usize> = spline.reached.iter().map(|r| r.0).collect();
+        assert_eq!(order, vec![0, 1, 2, 3]);
+        let t_spline = spline.finished_at.expect("finished");
+        // It passed near every point (the reference passes through them) and stopped on the
+        // last.
+        for (k, d) in spline.min_dist.iter().enumerate() {
+            assert!(*d < 0.3, "waypoint {k}: {d}");
+        }
+        let blends = fly(params(TrajectoryKind::MinJerk), &wps, start, 30.0);
+        let t_blends = blends.finished_at.expect("finished");
+        assert!(
+            t_spline < 0.9 * t_blends,
+            "spline {t_spline} s, blends {t_blends} s"
+        );
+
+        // A lower cruise speed replans the rest from the next knot, within the new speed.
+        let mut f = PathFollower::new(params(TrajectoryKind::Spline)).unwrap();
+        f.set_legs(&wps, start).unwrap();
+        let mut m = PointMass {
+            p: start,
+            v: Vector3::zeros(),
+        };
+        let (mut t, mut fastest_after, mut finished) = (0.0f64, 0.0f64, false);
+        while t < 40.0 && !finished {
+            if (t - 2.0).abs() < 1e-9 {
+                f.set_cruise_speed(1.0).unwrap();
+            }
+            let g = f.update(t, &nav(m.p, m.v));
+            if t > 6.0 {
+                fastest_after = fastest_after.max(g.setpoint.vel_ff_ned_mps.xy().norm());
+            }
+            finished = g.finished;
+            m.step(&g.setpoint, 0.01);
+            t = ((t + 0.01) * 100.0).round() / 100.0;
+        }
+        assert!(finished, "the replanned spline finishes");
+        assert!(fastest_after <= 1.0 + 0.02, "{fastest_after}");
     }
 
     #[test]

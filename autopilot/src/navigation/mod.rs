@@ -6,6 +6,7 @@
 //! * [`track`]: the leg geometry and the signed cross-track deviation dZ (seed 1 eq. 15).
 //! * [`switching`]: fly-by / fly-over waypoint switching (seed 1 section III-C).
 //! * [`trajectory`]: minimum-jerk segments and plans (seed 2 section VIII).
+//! * [`spline`]: the globally minimum-jerk spline through waypoints, for planned routes.
 //! * [`guidance`]: [`guidance::PathFollower`], the vehicle-agnostic waypoint follower the
 //!   mission modes call.
 //! * [`planning`]: global planning on a known map: voxel grid, A*, RDP, trajectory check
@@ -19,6 +20,7 @@ pub mod moves;
 pub mod paper;
 pub mod params;
 pub mod planning;
+pub mod spline;
 pub mod switching;
 pub mod track;
 pub mod trajectory;

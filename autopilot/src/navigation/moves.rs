@@ -53,7 +53,12 @@ impl PlannedMove {
                 speed_mps: None,
             })
             .collect();
-        let mut follower = PathFollower::new(guidance).ok()?;
+        // The trajectory that was checked against the map.
+        let mut follower = PathFollower::new(GuidanceParams {
+            trajectory: route.trajectory,
+            ..guidance
+        })
+        .ok()?;
         follower.set_legs(&legs, from).ok()?;
         Some(Self {
             polyline: follower.polyline(),

@@ -197,6 +197,8 @@ pub enum SegmentKind {
     Cruise { to_point: usize },
     /// Turn at the point `point` (index into the plan's points).
     Blend { point: usize },
+    /// A leg of a [`crate::navigation::spline`] ending at point `to_point`.
+    Spline { to_point: usize },
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -216,6 +218,20 @@ pub struct MinJerkPlan {
 }
 
 impl MinJerkPlan {
+    /// A plan of these segments (each starting where the one before ends) over `points`
+    /// points, with no corner blends.
+    pub(crate) fn from_segments(
+        segments: Vec<PlanSegment>,
+        end_ned_m: Vector3<f64>,
+        points: usize,
+    ) -> Self {
+        Self {
+            segments,
+            end_ned_m,
+            corner_extent_m: vec![(0.0, 0.0); points],
+        }
+    }
+
     pub fn segments(&self) -> &[PlanSegment] {
         &self.segments
     }

@@ -141,7 +141,7 @@ impl TrajectorySampler for FollowerReference {
             return StraightLegs.sample_positions(w, spacing_m);
         };
         match self.params.trajectory {
-            TrajectoryKind::MinJerk => {
+            TrajectoryKind::MinJerk | TrajectoryKind::Spline => {
                 let Some(plan) = f.plan() else {
                     return StraightLegs.sample_positions(w, spacing_m);
                 };

@@ -38,7 +38,7 @@ use super::{
     check_trajectory, polyline_length_m, Algorithm, FollowerReference, Footprint, KnownMap,
     PlanError, PlanParams, PlannedPath, Planner, Prism, TrajectoryCheckParams,
 };
-use crate::navigation::guidance::GuidanceParams;
+use crate::navigation::guidance::{GuidanceParams, TrajectoryKind};
 
 /// At most this many voxels in a grid built for one run (without a world); the resolution is
 /// coarsened to fit.
@@ -81,6 +81,11 @@ pub struct RouteParams {
     /// The longest a leg with the extra clearance may be, in lengths of the leg with the margin
     /// alone (PLN_UNC_DETOUR): a longer way round is not taken for the clearance.
     pub max_detour: f64,
+    /// A planned route flown by a minimum-jerk follower is flown as one minimum-jerk spline
+    /// through its points (seed 2 section VIII's fully constrained trajectory, corners at
+    /// speed), checked against the map like the straight legs (PLN_SMOOTH); where it cannot
+    /// be made to clear, or off, the straight legs and blends.
+    pub smooth: bool,
 }
 
 /// Defaults are REAL32 values, so that a value read back over MAVLink equals the default.
@@ -100,6 +105,7 @@ impl Default for RouteParams {
             corner_radius_m: r32(0.3),
             uncertainty_gain: r32(3.0),
             max_detour: r32(1.3),
+            smooth: true,
         }
     }
 }
@@ -188,6 +194,12 @@ impl RouteParams {
             |p| p.max_detour,
             |p, v| p.max_detour = v,
         ),
+        flag(
+            "PLN_SMOOTH",
+            "Fly planned routes as one minimum-jerk spline through their points (NAV_TRAJ_TYPE 1), checked against the map",
+            |p| f64::from(u8::from(p.smooth)),
+            |p, v| p.smooth = v != 0.0,
+        ),
     ];
 }
 
@@ -220,6 +232,9 @@ pub struct Route {
     pub extra_clearance_m: f64,
     /// The extra clearance the uncertainty asked for, m.
     pub wanted_extra_m: f64,
+    /// How the follower flies the points: the caller's trajectory, or the spline when planned
+    /// with PLN_SMOOTH (the trajectory that was checked).
+    pub trajectory: TrajectoryKind,
 }
 
 /// Length of the polyline from `from` through `points`, m.
@@ -231,8 +246,8 @@ fn route_length_m(from: Vector3<f64>, points: &[RoutePoint]) -> f64 {
 }
 
 impl Route {
-    /// The straight legs from `from` through `run`, nothing planned.
-    pub fn straight(from: Vector3<f64>, run: &[RoutePoint]) -> Self {
+    /// The straight legs from `from` through `run`, nothing planned, flown with `trajectory`.
+    pub fn straight(from: Vector3<f64>, run: &[RoutePoint], trajectory: TrajectoryKind) -> Self {
         Self {
             points: run.to_vec(),
             planned: false,
@@ -242,6 +257,7 @@ impl Route {
             uncertainty_m: 0.0,
             extra_clearance_m: 0.0,
             wanted_extra_m: 0.0,
+            trajectory,
         }
     }
 }
@@ -605,7 +621,7 @@ impl RoutePlanner {
         run: &[RoutePoint],
         guidance: &GuidanceParams,
     ) -> Result<Route, RouteError> {
-        let straight = || Route::straight(from, run);
+        let straight = || Route::straight(from, run, guidance.trajectory);
         if run.is_empty() || !self.active() {
             return Ok(straight());
         }
@@ -683,20 +699,42 @@ impl RoutePlanner {
             owner[dense.len() - 1] = Some(k);
         }
         let corner = self.params.corner_radius_m;
-        let sampler = FollowerReference::new(*guidance, corner)
-            .map_err(|_| err(0, invalid_corner(corner)))?;
-        let checked =
-            check_trajectory(planner.map(), &dense, &kept, &sampler, &self.check_params())
-                .map_err(|e| {
-                    // Name the leg the contact is nearest to.
-                    let leg = match &e {
-                        PlanError::TrajectoryCollides { at_ned_m, .. } => {
-                            nearest_leg(polyline, at_ned_m)
-                        }
-                        _ => 0,
-                    };
-                    err(leg, e)
-                })?;
+        let check = |g: GuidanceParams| {
+            let sampler =
+                FollowerReference::new(g, corner).map_err(|_| err(0, invalid_corner(corner)))?;
+            // The spline leaves the legs: it must keep the whole margin the legs were planned
+            // with (the grid's inflation), not only the half the legs' blends may use.
+            let params = match g.trajectory {
+                TrajectoryKind::Spline => TrajectoryCheckParams {
+                    body_radius_m: self.inflation_m(),
+                    ..self.check_params()
+                },
+                _ => self.check_params(),
+            };
+            Ok::<_, RouteError>(
+                check_trajectory(planner.map(), &dense, &kept, &sampler, &params)
+                    .map(|c| (c, g.trajectory)),
+            )
+        };
+        // The spline first where asked for; the straight legs and blends where it cannot be
+        // made to clear.
+        let spline = GuidanceParams {
+            trajectory: TrajectoryKind::Spline,
+            ..*guidance
+        };
+        let smooth = self.params.smooth && guidance.trajectory == TrajectoryKind::MinJerk;
+        let checked = match smooth.then(|| check(spline)).transpose()? {
+            Some(Ok(c)) => Ok(c),
+            _ => check(*guidance)?,
+        };
+        let (checked, trajectory) = checked.map_err(|e| {
+            // Name the leg the contact is nearest to.
+            let leg = match &e {
+                PlanError::TrajectoryCollides { at_ned_m, .. } => nearest_leg(polyline, at_ned_m),
+                _ => 0,
+            };
+            err(leg, e)
+        })?;
         let points: Vec<RoutePoint> = checked
             .waypoint_indices
             .iter()
@@ -723,6 +761,7 @@ impl RoutePlanner {
             uncertainty_m: self.uncertainty_m,
             extra_clearance_m: f64::from(extra_kept) * EXTRA_STEP_M,
             wanted_extra_m: self.wanted_extra_m(),
+            trajectory,
         })
     }
 
@@ -1011,6 +1050,50 @@ mod tests {
             // Up past the wall's end and back: at least twice its 7 m from the start's row.
             assert!(route.length_m > 2.0 * 7.0, "{}", route.length_m);
         }
+    }
+
+    #[test]
+    fn a_min_jerk_route_is_flown_as_the_spline_it_was_checked_as_unless_smoothing_is_off() {
+        let w = walled();
+        let mut r = RoutePlanner::new(Some((&w, Vector3::zeros())), 0.1, RouteParams::default());
+        let from = Vector3::new(1.0, 1.0, -1.5);
+        let to = [point(1.0, 9.0, -1.5, 3)];
+        let spline = r
+            .route(from, &to, &guidance(TrajectoryKind::MinJerk))
+            .unwrap();
+        assert_eq!(spline.trajectory, TrajectoryKind::Spline);
+        // What the follower flies through the route's points clears the wall by the body and
+        // half the margin, sampled densely here independently of the check's own samples.
+        let g = GuidanceParams {
+            trajectory: spline.trajectory,
+            ..guidance(TrajectoryKind::MinJerk)
+        };
+        let line: Vec<Vector3<f64>> = std::iter::once(from)
+            .chain(spline.points.iter().map(|p| p.pos_ned_m))
+            .collect();
+        let sampler = FollowerReference::new(g, r.params().corner_radius_m).unwrap();
+        let map = r.world().unwrap();
+        for p in super::super::TrajectorySampler::sample_positions(&sampler, &line, 0.01) {
+            assert!(map.clearance(&p).distance_m >= 0.1 + 0.05 - 0.01, "{p}");
+        }
+        // Constant velocity is flown as it is; PLN_SMOOTH 0 keeps the legs and blends.
+        let cv = r.route(from, &to, &guidance(TrajectoryKind::ConstantVelocity));
+        assert_eq!(cv.unwrap().trajectory, TrajectoryKind::ConstantVelocity);
+        r.set_params(RouteParams {
+            smooth: false,
+            ..RouteParams::default()
+        });
+        let legs = r
+            .route(from, &to, &guidance(TrajectoryKind::MinJerk))
+            .unwrap();
+        assert_eq!(legs.trajectory, TrajectoryKind::MinJerk);
+        // Open space: nothing planned, the caller's trajectory.
+        let open = r.route(
+            from,
+            &[point(1.0, 2.0, -1.5, 1)],
+            &guidance(TrajectoryKind::MinJerk),
+        );
+        assert_eq!(open.unwrap().trajectory, TrajectoryKind::MinJerk);
     }
 
     #[test]
