@@ -422,8 +422,13 @@ macro_rules! refuse {
     };
 }
 
+/// What every serializer here has: no value of its own (it writes into its buffer), a
+/// [`ProtoError`] for what does not fit, and no protobuf form for chars, bytes, units, maps
+/// and the compound kinds of enums and tuple structs.
 macro_rules! refuse_compound {
     () => {
+        type Ok = ();
+        type Error = ProtoError;
         type SerializeTupleStruct = Impossible<(), ProtoError>;
         type SerializeTupleVariant = Impossible<(), ProtoError>;
         type SerializeMap = Impossible<(), ProtoError>;
@@ -452,41 +457,54 @@ macro_rules! refuse_compound {
     };
 }
 
-/// The numeric serializer methods, each handing a [`Number`] to `$put`.
+/// What a message (a struct) and a packed element (a number) are not: a string, an absent
+/// value, an enum's name or a sequence.
+macro_rules! no_strings_or_sequences {
+    () => {
+        type SerializeSeq = Impossible<(), ProtoError>;
+        type SerializeTuple = Impossible<(), ProtoError>;
+        refuse! {
+            serialize_str(&str) -> ();
+            serialize_none() -> ();
+            serialize_unit_variant(&'static str, u32, &'static str) -> ();
+            serialize_seq(Option<usize>) -> Self::SerializeSeq;
+            serialize_tuple(usize) -> Self::SerializeTuple;
+        }
+    };
+}
+
+/// The numeric serializer methods, each handing a [`Number`] to `$put`: one line per
+/// [`Number`] variant, with the methods whose values it holds.
 macro_rules! numbers {
     ($put:ident) => {
-        fn serialize_bool(self, v: bool) -> Result<(), ProtoError> {
-            self.$put(Number::B(v))
+        numbers! {
+            $put:
+            B(serialize_bool: bool),
+            I(serialize_i8: i8, serialize_i16: i16, serialize_i32: i32, serialize_i64: i64),
+            U(serialize_u8: u8, serialize_u16: u16, serialize_u32: u32, serialize_u64: u64),
+            F32(serialize_f32: f32),
+            F64(serialize_f64: f64),
         }
-        fn serialize_i8(self, v: i8) -> Result<(), ProtoError> {
-            self.$put(Number::I(v.into()))
+    };
+    ($put:ident: $($variant:ident($($method:ident: $ty:ty),*),)*) => {
+        $($(fn $method(self, v: $ty) -> Result<(), ProtoError> {
+            self.$put(Number::$variant(v.into()))
+        })*)*
+    };
+}
+
+/// `Some(v)` and a newtype struct around `v` serialize as `v`.
+macro_rules! transparent {
+    () => {
+        fn serialize_some<T: Serialize + ?Sized>(self, v: &T) -> Result<(), ProtoError> {
+            v.serialize(self)
         }
-        fn serialize_i16(self, v: i16) -> Result<(), ProtoError> {
-            self.$put(Number::I(v.into()))
-        }
-        fn serialize_i32(self, v: i32) -> Result<(), ProtoError> {
-            self.$put(Number::I(v.into()))
-        }
-        fn serialize_i64(self, v: i64) -> Result<(), ProtoError> {
-            self.$put(Number::I(v))
-        }
-        fn serialize_u8(self, v: u8) -> Result<(), ProtoError> {
-            self.$put(Number::U(v.into()))
-        }
-        fn serialize_u16(self, v: u16) -> Result<(), ProtoError> {
-            self.$put(Number::U(v.into()))
-        }
-        fn serialize_u32(self, v: u32) -> Result<(), ProtoError> {
-            self.$put(Number::U(v.into()))
-        }
-        fn serialize_u64(self, v: u64) -> Result<(), ProtoError> {
-            self.$put(Number::U(v))
-        }
-        fn serialize_f32(self, v: f32) -> Result<(), ProtoError> {
-            self.$put(Number::F32(v))
-        }
-        fn serialize_f64(self, v: f64) -> Result<(), ProtoError> {
-            self.$put(Number::F64(v))
+        fn serialize_newtype_struct<T: Serialize + ?Sized>(
+            self,
+            _: &'static str,
+            v: &T,
+        ) -> Result<(), ProtoError> {
+            v.serialize(self)
         }
     };
 }
@@ -501,30 +519,11 @@ impl<'a> MessageSerializer<'a> {
 }
 
 impl<'a> ser::Serializer for MessageSerializer<'a> {
-    type Ok = ();
-    type Error = ProtoError;
-    type SerializeSeq = Impossible<(), ProtoError>;
-    type SerializeTuple = Impossible<(), ProtoError>;
     type SerializeStruct = Fields<'a>;
     refuse_compound!();
     numbers!(not_a_message);
-    refuse! {
-        serialize_str(&str) -> ();
-        serialize_none() -> ();
-        serialize_unit_variant(&'static str, u32, &'static str) -> ();
-        serialize_seq(Option<usize>) -> Self::SerializeSeq;
-        serialize_tuple(usize) -> Self::SerializeTuple;
-    }
-    fn serialize_some<T: Serialize + ?Sized>(self, v: &T) -> Result<(), ProtoError> {
-        v.serialize(self)
-    }
-    fn serialize_newtype_struct<T: Serialize + ?Sized>(
-        self,
-        _: &'static str,
-        v: &T,
-    ) -> Result<(), ProtoError> {
-        v.serialize(self)
-    }
+    no_strings_or_sequences!();
+    transparent!();
     fn serialize_struct(self, _: &'static str, _: usize) -> Result<Fields<'a>, ProtoError> {
         Ok(Fields {
             out: self.out,
@@ -577,8 +576,6 @@ impl FieldSerializer<'_> {
 }
 
 impl<'a> ser::Serializer for FieldSerializer<'a> {
-    type Ok = ();
-    type Error = ProtoError;
     type SerializeSeq = Elements<'a>;
     type SerializeTuple = Elements<'a>;
     type SerializeStruct = Fields<'a>;
@@ -604,16 +601,7 @@ impl<'a> ser::Serializer for FieldSerializer<'a> {
     fn serialize_none(self) -> Result<(), ProtoError> {
         Ok(())
     }
-    fn serialize_some<T: Serialize + ?Sized>(self, v: &T) -> Result<(), ProtoError> {
-        v.serialize(self)
-    }
-    fn serialize_newtype_struct<T: Serialize + ?Sized>(
-        self,
-        _: &'static str,
-        v: &T,
-    ) -> Result<(), ProtoError> {
-        v.serialize(self)
-    }
+    transparent!();
     fn serialize_seq(self, _: Option<usize>) -> Result<Elements<'a>, ProtoError> {
         if !self.field.repeated {
             return err("a sequence needs a repeated field");
@@ -681,27 +669,26 @@ impl Elements<'_> {
     }
 }
 
-impl ser::SerializeSeq for Elements<'_> {
-    type Ok = ();
-    type Error = ProtoError;
-    fn serialize_element<T: Serialize + ?Sized>(&mut self, value: &T) -> Result<(), ProtoError> {
-        self.element(value)
-    }
-    fn end(self) -> Result<(), ProtoError> {
-        self.finish()
-    }
+/// A sequence and a tuple (a fixed-size array) both fill a repeated field.
+macro_rules! elements_serialize {
+    ($($serialize:ident),*) => {
+        $(impl ser::$serialize for Elements<'_> {
+            type Ok = ();
+            type Error = ProtoError;
+            fn serialize_element<T: Serialize + ?Sized>(
+                &mut self,
+                value: &T,
+            ) -> Result<(), ProtoError> {
+                self.element(value)
+            }
+            fn end(self) -> Result<(), ProtoError> {
+                self.finish()
+            }
+        })*
+    };
 }
 
-impl ser::SerializeTuple for Elements<'_> {
-    type Ok = ();
-    type Error = ProtoError;
-    fn serialize_element<T: Serialize + ?Sized>(&mut self, value: &T) -> Result<(), ProtoError> {
-        self.element(value)
-    }
-    fn end(self) -> Result<(), ProtoError> {
-        self.finish()
-    }
-}
+elements_serialize!(SerializeSeq, SerializeTuple);
 
 impl ElementSerializer<'_> {
     fn put(self, n: Number) -> Result<(), ProtoError> {
@@ -710,31 +697,14 @@ impl ElementSerializer<'_> {
 }
 
 impl ser::Serializer for ElementSerializer<'_> {
-    type Ok = ();
-    type Error = ProtoError;
-    type SerializeSeq = Impossible<(), ProtoError>;
-    type SerializeTuple = Impossible<(), ProtoError>;
     type SerializeStruct = Impossible<(), ProtoError>;
     refuse_compound!();
     numbers!(put);
+    no_strings_or_sequences!();
     refuse! {
-        serialize_str(&str) -> ();
-        serialize_none() -> ();
-        serialize_unit_variant(&'static str, u32, &'static str) -> ();
-        serialize_seq(Option<usize>) -> Self::SerializeSeq;
-        serialize_tuple(usize) -> Self::SerializeTuple;
         serialize_struct(&'static str, usize) -> Self::SerializeStruct;
     }
-    fn serialize_some<T: Serialize + ?Sized>(self, v: &T) -> Result<(), ProtoError> {
-        v.serialize(self)
-    }
-    fn serialize_newtype_struct<T: Serialize + ?Sized>(
-        self,
-        _: &'static str,
-        v: &T,
-    ) -> Result<(), ProtoError> {
-        v.serialize(self)
-    }
+    transparent!();
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -1010,6 +980,14 @@ struct RawField {
     type_name: String,
 }
 
+/// A message as a descriptor gives it, its nested types still serialized.
+#[derive(Debug, Default)]
+struct RawMessage<'a> {
+    name: String,
+    fields: Vec<RawField>,
+    nested: Vec<&'a [u8]>,
+}
+
 fn read_string(r: &mut Reader<'_>) -> Result<String, ProtoError> {
     let b = r.len_delimited()?;
     String::from_utf8(b.to_vec()).map_err(|_| ProtoError("name is not UTF-8".into()))
@@ -1041,46 +1019,48 @@ fn read_message(
     if depth > MAX_DEPTH {
         return err("descriptor nested too deep");
     }
-    let mut name = String::new();
-    let mut fields = Vec::new();
-    let mut nested = Vec::new();
+    // DescriptorProto: name 1, field 2, nested_type 3.
+    let mut m = RawMessage::default();
     let mut r = Reader::new(data);
     while !r.done() {
         match r.tag()? {
-            (1, LEN) => name = read_string(&mut r)?,
-            (2, LEN) => {
-                let mut f = RawField::default();
-                let mut fr = Reader::new(r.len_delimited()?);
-                while !fr.done() {
-                    match fr.tag()? {
-                        (1, LEN) => f.name = read_string(&mut fr)?,
-                        (3, VARINT) => {
-                            f.number = u32::try_from(fr.varint()?)
-                                .map_err(|_| ProtoError("field number overflows".into()))?
-                        }
-                        (4, VARINT) => f.label = fr.varint()?,
-                        (5, VARINT) => f.ty = fr.varint()?,
-                        (6, LEN) => f.type_name = read_string(&mut fr)?,
-                        (_, wire) => fr.skip(wire)?,
-                    }
-                }
-                fields.push(f);
-            }
-            (3, LEN) => nested.push(r.len_delimited()?),
+            (1, LEN) => m.name = read_string(&mut r)?,
+            (2, LEN) => m.fields.push(read_field(r.len_delimited()?)?),
+            (3, LEN) => m.nested.push(r.len_delimited()?),
             (_, wire) => r.skip(wire)?,
         }
     }
     let full = if scope.is_empty() {
-        name
+        m.name
     } else {
-        format!("{scope}.{name}")
+        format!("{scope}.{}", m.name)
     };
-    for n in nested {
+    for n in m.nested {
         read_message(n, &full, out, depth + 1)?;
     }
-    fields.sort_by_key(|f| f.number);
-    out.insert(full, fields);
+    m.fields.sort_by_key(|f| f.number);
+    out.insert(full, m.fields);
     Ok(())
+}
+
+/// A FieldDescriptorProto.
+fn read_field(data: &[u8]) -> Result<RawField, ProtoError> {
+    let mut f = RawField::default();
+    let mut r = Reader::new(data);
+    while !r.done() {
+        match r.tag()? {
+            (1, LEN) => f.name = read_string(&mut r)?,
+            (3, VARINT) => {
+                f.number = u32::try_from(r.varint()?)
+                    .map_err(|_| ProtoError("field number overflows".into()))?
+            }
+            (4, VARINT) => f.label = r.varint()?,
+            (5, VARINT) => f.ty = r.varint()?,
+            (6, LEN) => f.type_name = read_string(&mut r)?,
+            (_, wire) => r.skip(wire)?,
+        }
+    }
+    Ok(f)
 }
 
 fn resolve(
