@@ -549,6 +549,21 @@ impl Commander {
         self.flight = Flight::Air(next);
     }
 
+    /// [`Self::enter`]s the mode `make` sets up from the current context (nothing without a
+    /// navigation state), applying what it asked for on the way in.
+    fn enter_from_context(
+        &mut self,
+        pause: bool,
+        make: impl FnOnce(&ModeContext<'_>, &mut ModeOutput) -> ActiveMode,
+    ) {
+        let mut out = ModeOutput::default();
+        if let Some(ctx) = self.context() {
+            let next = make(&ctx, &mut out);
+            self.apply(out);
+            self.enter(next, pause);
+        }
+    }
+
     fn arm(&mut self, force: bool) -> CommandOutcome {
         if self.armed {
             return CommandOutcome::Accepted;
@@ -607,10 +622,7 @@ impl Commander {
         match m {
             FlightMode::Hold => {
                 if self.in_air() {
-                    if let Some(ctx) = self.context() {
-                        let hold = Hold::enter(&ctx);
-                        self.enter(ActiveMode::Hold(hold), true);
-                    }
+                    self.enter_from_context(true, |ctx, _| ActiveMode::Hold(Hold::enter(ctx)));
                 }
                 self.set_mode(m);
             }
@@ -618,10 +630,9 @@ impl Commander {
                 if self.armed && !self.in_air() {
                     self.start_takeoff(self.params.takeoff_alt_m);
                 } else if self.in_air() {
-                    if let Some(ctx) = self.context() {
-                        let t = TakeoffMode::enter_in_air(&ctx);
-                        self.enter(ActiveMode::Takeoff(t), false);
-                    }
+                    self.enter_from_context(false, |ctx, _| {
+                        ActiveMode::Takeoff(TakeoffMode::enter_in_air(ctx))
+                    });
                 }
                 self.set_mode(m);
             }
@@ -645,20 +656,14 @@ impl Commander {
                 if self.home.is_none() {
                     return Denied("Return denied: no home position".into());
                 }
-                let mut out = ModeOutput::default();
-                if let Some(ctx) = self.context() {
-                    let r = Return::enter(&ctx, &mut out);
-                    self.apply(out);
-                    self.enter(ActiveMode::Return(r), false);
-                }
+                self.enter_from_context(false, |ctx, out| {
+                    ActiveMode::Return(Return::enter(ctx, out))
+                });
                 self.set_mode(m);
             }
             FlightMode::Land => {
                 if self.in_air() {
-                    if let Some(ctx) = self.context() {
-                        let land = Land::enter(&ctx);
-                        self.enter(ActiveMode::Land(land), false);
-                    }
+                    self.enter_from_context(false, |ctx, _| ActiveMode::Land(Land::enter(ctx)));
                 }
                 self.set_mode(m);
             }
@@ -667,12 +672,9 @@ impl Commander {
     }
 
     fn start_takeoff(&mut self, rel_alt_m: f64) {
-        let mut out = ModeOutput::default();
-        if let Some(ctx) = self.context() {
-            let t = TakeoffMode::enter(&ctx, rel_alt_m, &mut out);
-            self.apply(out);
-            self.enter(ActiveMode::Takeoff(t), false);
-        }
+        self.enter_from_context(false, |ctx, out| {
+            ActiveMode::Takeoff(TakeoffMode::enter(ctx, rel_alt_m, out))
+        });
     }
 
     fn start_mission(&mut self) -> Result<(), String> {
@@ -1003,7 +1005,10 @@ mod tests {
 
     const HOME_OFFSET: Vector3<f64> = Vector3::new(20.0, 10.0, 0.0);
 
-    fn airborne_rig(params: CommanderParams) -> Rig {
+    /// A rig hovering after a take-off, on the default parameters as `change` sets them.
+    fn airborne_rig(change: impl FnOnce(&mut CommanderParams)) -> Rig {
+        let mut params = CommanderParams::default();
+        change(&mut params);
         let mut r = Rig::new();
         r.c.set_params(NavParams::default(), params);
         r.step(0.02);
@@ -1027,12 +1032,10 @@ mod tests {
 
     #[test]
     fn a_geofence_breach_switches_to_return_once_and_says_why() {
-        let params = CommanderParams {
-            fence_max_horizontal_m: 15.0,
-            fence_action: FailsafeAction::Return,
-            ..CommanderParams::default()
-        };
-        let mut r = airborne_rig(params);
+        let mut r = airborne_rig(|p| {
+            p.fence_max_horizontal_m = 15.0;
+            p.fence_action = FailsafeAction::Return;
+        });
         r.c.drain_events();
         r.reposition(&HOME_OFFSET);
         r.until(30.0, "breach", |r| r.c.mode() == FlightMode::Return);
@@ -1058,11 +1061,7 @@ mod tests {
 
     #[test]
     fn a_fence_polygon_from_the_plan_holds_the_vehicle_at_the_edge() {
-        let params = CommanderParams {
-            fence_action: FailsafeAction::Hold,
-            ..CommanderParams::default()
-        };
-        let mut r = airborne_rig(params);
+        let mut r = airborne_rig(|p| p.fence_action = FailsafeAction::Hold);
         let corner = |n: f64, e: f64| {
             let g = r.local.to_geodetic(&Vector3::new(n, e, 0.0));
             missions::item::FenceItem::PolygonVertex {
@@ -1100,11 +1099,7 @@ mod tests {
 
     #[test]
     fn losing_the_ground_station_lands_when_nav_dll_act_says_so() {
-        let params = CommanderParams {
-            link_loss_action: FailsafeAction::Land,
-            ..CommanderParams::default()
-        };
-        let mut r = airborne_rig(params);
+        let mut r = airborne_rig(|p| p.link_loss_action = FailsafeAction::Land);
         r.c.set_gcs_silence(Some(2.0));
         r.step(0.02);
         assert_eq!(r.c.mode(), FlightMode::Hold, "2 s is no loss");
