@@ -184,6 +184,29 @@ pub struct Failsafes {
     inside_since_s: Option<f64>,
 }
 
+/// One failsafe's change, if any: it starts (`active` set) with the text of `start` and ends
+/// with the text of `end`.
+fn latch(
+    active: &mut bool,
+    kind: &'static str,
+    action: FailsafeAction,
+    start: Option<String>,
+    end: Option<&str>,
+) -> Option<FailsafeEvent> {
+    let (now_active, text) = match (*active, start, end) {
+        (false, Some(text), _) => (true, text),
+        (true, _, Some(text)) => (false, text.to_string()),
+        _ => return None,
+    };
+    *active = now_active;
+    Some(FailsafeEvent {
+        kind,
+        action,
+        active: now_active,
+        text,
+    })
+}
+
 impl Failsafes {
     pub fn link_lost(&self) -> bool {
         self.link_lost
@@ -195,61 +218,36 @@ impl Failsafes {
 
     /// Starts and clears; at most one event per failsafe per call.
     pub fn check(&mut self, p: &FailsafeParams, i: &FailsafeInput<'_>) -> Vec<FailsafeEvent> {
-        let mut out = Vec::new();
+        let act = |action: FailsafeAction| i.in_air && action != FailsafeAction::None;
         let silent = i.gcs_silence_s.filter(|s| *s >= p.link_loss_s);
-        match (self.link_lost, silent) {
-            (false, Some(s)) if i.in_air && p.link_loss_action != FailsafeAction::None => {
-                self.link_lost = true;
-                out.push(FailsafeEvent {
-                    kind: "gcs_lost",
-                    action: p.link_loss_action,
-                    active: true,
-                    text: format!(
-                        "Failsafe: no ground station for {s:.0} s (COM_DL_LOSS_T {:.0} s), {}",
-                        p.link_loss_s,
-                        describe(p.link_loss_action)
-                    ),
-                });
-            }
-            (true, None) => {
-                self.link_lost = false;
-                out.push(FailsafeEvent {
-                    kind: "gcs_lost",
-                    action: p.link_loss_action,
-                    active: false,
-                    text: "Ground station link regained".into(),
-                });
-            }
-            _ => {}
-        }
+        let link = latch(
+            &mut self.link_lost,
+            "gcs_lost",
+            p.link_loss_action,
+            silent.filter(|_| act(p.link_loss_action)).map(|s| {
+                format!(
+                    "Failsafe: no ground station for {s:.0} s (COM_DL_LOSS_T {:.0} s), {}",
+                    p.link_loss_s,
+                    describe(p.link_loss_action)
+                )
+            }),
+            silent.is_none().then_some("Ground station link regained"),
+        );
         let why = self.fence_breach(p, i);
         if why.is_some() {
             self.inside_since_s = None;
         }
         let inside_long_enough =
             why.is_none() && i.t_s - *self.inside_since_s.get_or_insert(i.t_s) >= FENCE_CLEAR_S;
-        match (self.fence_breached, why) {
-            (false, Some(why)) if i.in_air && p.fence_action != FailsafeAction::None => {
-                self.fence_breached = true;
-                out.push(FailsafeEvent {
-                    kind: "geofence",
-                    action: p.fence_action,
-                    active: true,
-                    text: format!("Geofence breached: {why}, {}", describe(p.fence_action)),
-                });
-            }
-            (true, None) if inside_long_enough => {
-                self.fence_breached = false;
-                out.push(FailsafeEvent {
-                    kind: "geofence",
-                    action: p.fence_action,
-                    active: false,
-                    text: "Back inside the geofence".into(),
-                });
-            }
-            _ => {}
-        }
-        out
+        let fence = latch(
+            &mut self.fence_breached,
+            "geofence",
+            p.fence_action,
+            why.filter(|_| act(p.fence_action))
+                .map(|why| format!("Geofence breached: {why}, {}", describe(p.fence_action))),
+            inside_long_enough.then_some("Back inside the geofence"),
+        );
+        link.into_iter().chain(fence).collect()
     }
 
     fn fence_breach(&self, p: &FailsafeParams, i: &FailsafeInput<'_>) -> Option<String> {
