@@ -246,6 +246,27 @@ struct DragWindow {
     sum_xy_mps2: nalgebra::Vector2<f64>,
 }
 
+/// One GPS measurement's (position's or velocity's) rejections in a row: the state is reset
+/// to the measurement once they have lasted its reset timeout.
+#[derive(Debug, Clone, Copy, Default)]
+struct Rejections {
+    /// Time of the first rejection of the run, us (`None`: no run).
+    since_us: Option<u64>,
+}
+
+impl Rejections {
+    /// Adds a rejection at `now`; whether the run has lasted `timeout_s`.
+    fn lasted(&mut self, now: u64, timeout_s: f64) -> bool {
+        let since = *self.since_us.get_or_insert(now);
+        (now - since) as f64 * 1e-6 >= timeout_s
+    }
+
+    /// An accepted fusion or a reset ends the run.
+    fn end(&mut self) {
+        self.since_us = None;
+    }
+}
+
 /// Baro samples this close to a GPS measurement time pair with it, us.
 const BARO_PAIRING_TOLERANCE_US: u64 = 25_000;
 /// A GPS fix up to this far after the filter's time is taken as current, us.
@@ -268,8 +289,8 @@ pub struct EstimatorFrontEnd {
     /// Time of the filter's state, us.
     filter_time_us: u64,
     last_gps_time_us: Option<u64>,
-    gps_pos_rejected_since_us: Option<u64>,
-    gps_vel_rejected_since_us: Option<u64>,
+    gps_pos_rejected: Rejections,
+    gps_vel_rejected: Rejections,
     /// Last GPS position fused or reset to (dead-reckoning timeout), us.
     last_gps_aiding_us: Option<u64>,
     inputs: InputCounters,
@@ -306,8 +327,8 @@ impl EstimatorFrontEnd {
             last_imu: None,
             filter_time_us: 0,
             last_gps_time_us: None,
-            gps_pos_rejected_since_us: None,
-            gps_vel_rejected_since_us: None,
+            gps_pos_rejected: Rejections::default(),
+            gps_vel_rejected: Rejections::default(),
             last_gps_aiding_us: None,
             inputs: InputCounters::default(),
             gps_pos: SensorStatus::default(),
@@ -661,21 +682,20 @@ impl EstimatorFrontEnd {
         let Some(eskf) = self.eskf.as_mut() else {
             return;
         };
+        let p = &self.params;
         let r = eskf.fuse_gps_position(&obs, !baro_is_reference);
         let pos_report = self.gps_pos.record(now, r);
         self.last_step.gps_pos = pos_report;
         match pos_report {
             Some(rep) if rep.accepted => {
-                self.gps_pos_rejected_since_us = None;
+                self.gps_pos_rejected.end();
                 self.last_gps_aiding_us = Some(now);
             }
             Some(_) => {
-                let since = *self.gps_pos_rejected_since_us.get_or_insert(now);
-                if (now - since) as f64 * 1e-6 >= self.params.gps_reset_timeout_s
-                    && eskf.reset_position_to_gps(&obs).is_ok()
-                {
+                let due = self.gps_pos_rejected.lasted(now, p.gps_reset_timeout_s);
+                if due && eskf.reset_position_to_gps(&obs).is_ok() {
                     self.inputs.gps_resets += 1;
-                    self.gps_pos_rejected_since_us = None;
+                    self.gps_pos_rejected.end();
                     self.last_gps_aiding_us = Some(now);
                 }
             }
@@ -685,14 +705,12 @@ impl EstimatorFrontEnd {
         let vel_report = self.gps_vel.record(now, r);
         self.last_step.gps_vel = vel_report;
         match vel_report {
-            Some(rep) if rep.accepted => self.gps_vel_rejected_since_us = None,
+            Some(rep) if rep.accepted => self.gps_vel_rejected.end(),
             Some(_) => {
-                let since = *self.gps_vel_rejected_since_us.get_or_insert(now);
-                if (now - since) as f64 * 1e-6 >= self.params.gps_vel_reset_timeout_s
-                    && eskf.reset_velocity_to_gps(&obs).is_ok()
-                {
+                let due = self.gps_vel_rejected.lasted(now, p.gps_vel_reset_timeout_s);
+                if due && eskf.reset_velocity_to_gps(&obs).is_ok() {
                     self.inputs.gps_velocity_resets += 1;
-                    self.gps_vel_rejected_since_us = None;
+                    self.gps_vel_rejected.end();
                 }
             }
             None => {}
