@@ -13,8 +13,8 @@ use autopilot::log::records::*;
 use autopilot::log::review::read_bytes;
 use autopilot::log::topics;
 use autopilot::log::{
-    review, write_html, write_plots, FlightMetadata, FlightRecorder, RecorderOptions, ReviewError,
-    ReviewReport,
+    review, write_html, write_plots, BatchedFusion, FlightMetadata, FlightRecorder,
+    RecorderOptions, ReviewError, ReviewReport,
 };
 use autopilot::types::{
     AttitudeSetpoint, MotorCommands, NavState, PositionSetpoint, RateSetpoint, ThrustTorque,
@@ -249,7 +249,8 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
             )
             .unwrap();
             let baro_innov = 0.1 * noise.normal();
-            rec.record_baro_fusion(
+            rec.record_batched_fusion(
+                BatchedFusion::Baro,
                 t_us,
                 InnovationRecord::new(
                     &[baro_innov],
@@ -270,7 +271,8 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
                 .unwrap();
             }
             let mag_innov = 0.02 * noise.normal();
-            rec.record_mag_fusion(
+            rec.record_batched_fusion(
+                BatchedFusion::Mag,
                 t_us,
                 InnovationRecord::new(
                     &[mag_innov],

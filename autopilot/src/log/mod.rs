@@ -35,7 +35,7 @@ pub use flight::{default_log_dir, FlightLogConfig, FlightLogger, LogEvent, Logge
 pub use html::write_html;
 pub use plots::write_plots;
 pub use recorder::{
-    FlightMetadata, FlightRecorder, RecorderError, RecorderOptions, RecordingSummary,
+    BatchedFusion, FlightMetadata, FlightRecorder, RecorderError, RecorderOptions, RecordingSummary,
 };
 pub use review::{load, review, FlightLog, ReportError, ReviewError, ReviewReport};
 pub use schema::LogSchema;

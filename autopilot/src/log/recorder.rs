@@ -187,6 +187,15 @@ struct ChannelState {
     plan: Option<Arc<MessagePlan>>,
 }
 
+/// The estimator fusions that are batched as their sensors' samples (50 Hz).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BatchedFusion {
+    /// The barometer height, on [`topics::INNOVATIONS_BARO`].
+    Baro,
+    /// The magnetometer (heading or 3-axis field), on [`topics::INNOVATIONS_MAG`].
+    Mag,
+}
+
 /// Writes one flight to one MCAP file. See the module docs for the contract.
 pub struct FlightRecorder {
     writer: McapWriter<BufWriter<File>>,
@@ -450,13 +459,13 @@ impl FlightRecorder {
             self.record(t::INNOVATIONS_GPS_VEL, time_us, &I::from_report(r))?;
         }
         if let Some(r) = &f.baro {
-            self.record_baro_fusion(time_us, I::from_report(r))?;
+            self.record_batched_fusion(BatchedFusion::Baro, time_us, I::from_report(r))?;
         }
         if let Some(r) = &f.mag {
-            self.record_mag_fusion(time_us, I::from_report(r))?;
+            self.record_batched_fusion(BatchedFusion::Mag, time_us, I::from_report(r))?;
         }
         if let Some(r) = &f.mag_field {
-            self.record_mag_fusion(time_us, I::from_report(r))?;
+            self.record_batched_fusion(BatchedFusion::Mag, time_us, I::from_report(r))?;
         }
         if let Some(r) = &f.drag {
             self.record(t::INNOVATIONS_DRAG, time_us, &I::from_report(r))?;
@@ -464,26 +473,21 @@ impl FlightRecorder {
         Ok(())
     }
 
-    /// Records one barometer fusion on
-    /// [`topics::INNOVATIONS_BARO`](super::topics::INNOVATIONS_BARO), batched.
-    pub fn record_baro_fusion(
+    /// Records one barometer or magnetometer fusion (heading or 3-axis field) on its
+    /// `/estimator/innovations/*` topic, batched as the sensor's samples are (see
+    /// [`Self::record_baro`]).
+    pub fn record_batched_fusion(
         &mut self,
+        sensor: BatchedFusion,
         time_us: u64,
         fusion: InnovationRecord,
     ) -> Result<(), RecorderError> {
-        let batch = self.baro_fusions.push(time_us, fusion);
-        self.record_batch(super::topics::INNOVATIONS_BARO, batch)
-    }
-
-    /// Records one magnetometer fusion (heading or 3-axis field), as
-    /// [`Self::record_baro_fusion`].
-    pub fn record_mag_fusion(
-        &mut self,
-        time_us: u64,
-        fusion: InnovationRecord,
-    ) -> Result<(), RecorderError> {
-        let batch = self.mag_fusions.push(time_us, fusion);
-        self.record_batch(super::topics::INNOVATIONS_MAG, batch)
+        let (batcher, topic) = match sensor {
+            BatchedFusion::Baro => (&mut self.baro_fusions, topics::INNOVATIONS_BARO),
+            BatchedFusion::Mag => (&mut self.mag_fusions, topics::INNOVATIONS_MAG),
+        };
+        let batch = batcher.push(time_us, fusion);
+        self.record_batch(topic, batch)
     }
 
     /// Registers `topic`'s schema and channel: the channel id, and the protobuf message type
