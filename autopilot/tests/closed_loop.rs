@@ -87,89 +87,94 @@ fn calm() -> Wind {
     Wind::default()
 }
 
-#[test]
-fn hover_holds_within_5_cm_for_both_controllers_and_all_vehicles() {
-    for v in VEHICLES {
+/// Flies `scenario` on each of `vehicles` with each controller and hands every flight to
+/// `check`.
+fn fly_each(
+    vehicles: &[&str],
+    scenario: &str,
+    wind: Wind,
+    seed: u64,
+    mut check: impl FnMut(&str, ControllerKind, &Flight),
+) {
+    for &v in vehicles {
         for c in CONTROLLERS {
-            let f = fly(v, c, "hover", calm(), 1);
-            println!(
-                "hover {v:10} {c:8}: hold max {:.3} m, tracking max {:.3} rms {:.3} m, touchdown {:.2} m/s, {:.1} s",
-                f.hold_max_m, f.max_error_m, f.rms_error_m, f.max_touchdown_mps, f.sim_time_s
-            );
-            assert_eq!(f.status, FlightStatus::Landed, "{v} {c}");
-            assert!(!f.crashed, "{v} {c}");
-            assert!(
-                f.hold_max_m < 0.05,
-                "{v} {c}: hold error {:.3} m",
-                f.hold_max_m
-            );
+            check(v, c, &fly(v, c, scenario, wind, seed));
         }
     }
 }
 
 #[test]
+fn hover_holds_within_5_cm_for_both_controllers_and_all_vehicles() {
+    fly_each(&VEHICLES, "hover", calm(), 1, |v, c, f| {
+        println!(
+            "hover {v:10} {c:8}: hold max {:.3} m, tracking max {:.3} rms {:.3} m, touchdown {:.2} m/s, {:.1} s",
+            f.hold_max_m, f.max_error_m, f.rms_error_m, f.max_touchdown_mps, f.sim_time_s
+        );
+        assert_eq!(f.status, FlightStatus::Landed, "{v} {c}");
+        assert!(!f.crashed, "{v} {c}");
+        assert!(
+            f.hold_max_m < 0.05,
+            "{v} {c}: hold error {:.3} m",
+            f.hold_max_m
+        );
+    });
+}
+
+#[test]
 fn one_metre_steps_settle_within_3_s_with_less_than_20_percent_overshoot() {
-    for v in VEHICLES {
-        for c in CONTROLLERS {
-            for scenario in ["step-z", "step-xy"] {
-                let f = fly(v, c, scenario, calm(), 2);
-                assert_eq!(f.status, FlightStatus::Landed, "{v} {c} {scenario}");
-                assert!(!f.steps.is_empty());
-                for s in &f.steps {
-                    println!(
-                        "{scenario:8} {v:10} {c:8}: step {:?} overshoot {:5.1} %, settled in {:.2} s",
-                        s.direction_ned.map(|x| x.round()),
-                        s.overshoot_pct,
-                        s.settling_time_s
-                    );
-                    assert!(s.overshoot_pct < 20.0, "{v} {c} {scenario}: {s:?}");
-                    assert!(s.settling_time_s < 3.0, "{v} {c} {scenario}: {s:?}");
-                }
+    for scenario in ["step-z", "step-xy"] {
+        fly_each(&VEHICLES, scenario, calm(), 2, |v, c, f| {
+            assert_eq!(f.status, FlightStatus::Landed, "{v} {c} {scenario}");
+            assert!(!f.steps.is_empty());
+            for s in &f.steps {
+                println!(
+                    "{scenario:8} {v:10} {c:8}: step {:?} overshoot {:5.1} %, settled in {:.2} s",
+                    s.direction_ned.map(|x| x.round()),
+                    s.overshoot_pct,
+                    s.settling_time_s
+                );
+                assert!(s.overshoot_pct < 20.0, "{v} {c} {scenario}: {s:?}");
+                assert!(s.settling_time_s < 3.0, "{v} {c} {scenario}: {s:?}");
             }
-        }
+        });
     }
 }
 
 #[test]
 fn box_completes_for_every_vehicle_and_controller() {
-    for v in VEHICLES {
-        for c in CONTROLLERS {
-            let f = fly(v, c, "box", calm(), 3);
-            println!(
-                "box {v:10} {c:8}: tracking max {:.3} rms {:.3} m, {:.1} s",
-                f.max_error_m, f.rms_error_m, f.sim_time_s
-            );
-            assert_eq!(f.status, FlightStatus::Landed, "{v} {c}");
-            assert!(!f.crashed);
-            assert_eq!(f.steps.len(), 4, "{v} {c}: four corners");
-        }
-    }
+    fly_each(&VEHICLES, "box", calm(), 3, |v, c, f| {
+        println!(
+            "box {v:10} {c:8}: tracking max {:.3} rms {:.3} m, {:.1} s",
+            f.max_error_m, f.rms_error_m, f.sim_time_s
+        );
+        assert_eq!(f.status, FlightStatus::Landed, "{v} {c}");
+        assert!(!f.crashed);
+        assert_eq!(f.steps.len(), 4, "{v} {c}: four corners");
+    });
 }
 
 #[test]
 fn a_5_mps_wind_is_rejected() {
     // 5 m/s from the west: steady, then with 1 m/s gusts. The integrators take the drag out.
     for (wind, max_m, rms_m) in [("5:270", 0.1, 0.05), ("5:270:1", 0.3, 0.15)] {
-        for v in ["x500", "qball-x4"] {
-            for c in CONTROLLERS {
-                let f = fly(v, c, "hover", Wind::parse(wind).unwrap(), 4);
-                println!(
-                    "wind {wind:8} {v:10} {c:8}: hold max {:.3} m, rms {:.3} m",
-                    f.hold_max_m, f.hold_rms_m
-                );
-                assert_eq!(f.status, FlightStatus::Landed, "{v} {c}");
-                assert!(
-                    f.hold_max_m < max_m,
-                    "{v} {c} {wind}: {:.3} m",
-                    f.hold_max_m
-                );
-                assert!(
-                    f.hold_rms_m < rms_m,
-                    "{v} {c} {wind}: rms {:.3} m",
-                    f.hold_rms_m
-                );
-            }
-        }
+        let w = Wind::parse(wind).unwrap();
+        fly_each(&["x500", "qball-x4"], "hover", w, 4, |v, c, f| {
+            println!(
+                "wind {wind:8} {v:10} {c:8}: hold max {:.3} m, rms {:.3} m",
+                f.hold_max_m, f.hold_rms_m
+            );
+            assert_eq!(f.status, FlightStatus::Landed, "{v} {c}");
+            assert!(
+                f.hold_max_m < max_m,
+                "{v} {c} {wind}: {:.3} m",
+                f.hold_max_m
+            );
+            assert!(
+                f.hold_rms_m < rms_m,
+                "{v} {c} {wind}: rms {:.3} m",
+                f.hold_rms_m
+            );
+        });
     }
 }
 
