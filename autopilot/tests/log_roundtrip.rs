@@ -3,6 +3,11 @@
 //! reference Python MCAP reader agrees (when the project venv has it); size per flight minute
 //! and review time are printed (`--nocapture`).
 
+// The venv lookup the end-to-end tests use (the `tests` crate's, shared as a file: that crate
+// depends on this one).
+#[path = "../../tests/src/venv.rs"]
+mod venv;
+
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -998,26 +1003,10 @@ fn foreign_empty_and_damaged_files_are_refused_by_name() {
 
 #[test]
 fn the_reference_python_reader_accepts_the_file() {
+    let Some(python) = venv::python_with_mcap() else {
+        return;
+    };
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
-    let python = root.join(".venv/bin/python");
-    if !python.exists() {
-        println!(
-            "SKIPPED: {} not found (the test script installs the venv)",
-            python.display()
-        );
-        return;
-    }
-    let has_mcap = std::process::Command::new(&python)
-        .args(["-c", "import mcap"])
-        .status()
-        .is_ok_and(|s| s.success());
-    if !has_mcap {
-        println!(
-            "SKIPPED: the Python package `mcap` is not installed in {}",
-            python.display()
-        );
-        return;
-    }
     let f = fly("synthetic_python.mcap", 25.0, RecorderOptions::default());
     let expected: Vec<&str> = topics::all().iter().map(|(t, _)| *t).collect();
     let out = std::process::Command::new(&python)

@@ -155,7 +155,7 @@ pub fn repo_root() -> PathBuf {
 
 /// The project venv's Python with the pinned clients (scripts/test.sh installs it).
 pub fn python() -> PathBuf {
-    let p = repo_root().join(".venv/bin/python");
+    let p = crate::venv::python_path();
     assert!(
         p.exists(),
         "{} is missing: run scripts/test.sh (it installs tests/python/requirements.txt into .venv)",

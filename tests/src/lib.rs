@@ -11,6 +11,7 @@
 pub mod clients;
 pub mod mission_client;
 pub mod readme;
+pub mod venv;
 pub mod world_mission;
 
 use std::path::{Path, PathBuf};

@@ -15,6 +15,7 @@ use serde_json::{json, Value};
 use tests::clients::{
     autopilot_review, bin_dir, run_sitl, scratch, wait_for_exit, wait_until, wait_with_deadline,
 };
+use tests::venv::python_with_mcap;
 
 fn sitl_bin() -> &'static Path {
     Path::new(env!("CARGO_BIN_EXE_sitl"))
@@ -28,24 +29,6 @@ fn run(cmd: &mut Command, limit: Duration) -> Output {
         .spawn()
         .unwrap();
     wait_with_deadline(child, limit)
-}
-
-/// The venv's Python with the `mcap` package, or `None` (the test then says it skipped).
-fn python() -> Option<PathBuf> {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
-    let py = root.join(".venv/bin/python");
-    let ok = py.exists()
-        && Command::new(&py)
-            .args(["-c", "import mcap"])
-            .status()
-            .is_ok_and(|s| s.success());
-    if !ok {
-        println!(
-            "SKIPPED the Python checks: {} with the `mcap` package not found (scripts/test.sh installs it)",
-            py.display()
-        );
-    }
-    ok.then_some(py)
 }
 
 /// Runs tests/python/check_flight_log.py; returns (passed, its JSON output).
@@ -156,7 +139,7 @@ fn a_box_flight_leaves_one_log_that_reads_back_and_agrees_with_the_summary() {
     let sim_time_s = num(&s, "/sim_time_s");
 
     // The independent reader.
-    if let Some(py) = python() {
+    if let Some(py) = python_with_mcap() {
         let spec = json!({
             "expected_topics": scenario_topics(),
             "rates_hz": expected_rates(),
@@ -412,7 +395,7 @@ fn a_killed_autopilot_leaves_a_log_readable_up_to_its_last_flush() {
     let log = &files[0];
     let log_s = log.display().to_string();
 
-    let python_messages = python().map(|py| {
+    let python_messages = python_with_mcap().map(|py| {
         let spec = json!({"allow_truncated": true, "expected_topics": ["/sensors/imu", "/estimator/state", "/vehicle/status"]});
         let (ok, v) = check_with_python(&py, log, &spec);
         assert!(ok, "check_flight_log.py failed on the cut-off log: {}", v["failures"]);
@@ -569,7 +552,7 @@ fn sigterm_closes_the_log_with_its_summary_and_index() {
     let files = mcap_files(&logs);
     assert_eq!(files.len(), 1, "{files:?}");
     assert!(err.contains("closed (the autopilot stopped)"), "{err}");
-    if let Some(py) = python() {
+    if let Some(py) = python_with_mcap() {
         let (ok, v) = check_with_python(&py, &files[0], &json!({}));
         assert!(ok, "{}", v["failures"]);
         assert_eq!(v["complete"], true, "summary, index and footer written");
