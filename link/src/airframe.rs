@@ -27,6 +27,8 @@ use nalgebra::{Matrix4, Vector3, Vector4};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
+use crate::validate::positive;
+
 /// Number of rotors of every supported airframe.
 pub const MOTOR_COUNT: usize = 4;
 
@@ -223,19 +225,9 @@ impl Airframe {
 
     /// Checks every field is physical; the error names the field.
     pub fn validate(&self) -> Result<(), (String, String)> {
-        let positive = |name: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err((
-                    name.to_string(),
-                    format!("must be a positive number, got {v}"),
-                ))
-            }
-        };
         positive("airframe.mass_kg", self.mass_kg)?;
         for (i, j) in self.inertia_kgm2.iter().enumerate() {
-            positive(&format!("airframe.inertia_kgm2[{i}]"), *j)?;
+            positive(format_args!("airframe.inertia_kgm2[{i}]"), *j)?;
         }
         positive("airframe.arm_length_m", self.arm_length_m)?;
         if let Some(r) = self.body_radius_m {

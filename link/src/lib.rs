@@ -6,6 +6,7 @@
 //! * [`airframe`]: the vehicle description both ends load: mass, inertia, rotor layout and order.
 //! * [`udp`]: a lockstep-friendly UDP endpoint (spin briefly, then block).
 //! * [`rng`]: the deterministic random streams (simulator noise, paper replay, tests).
+//! * [`validate`]: the range checks of configuration values.
 //!
 //! Frames: NED earth frame, FRD body frame, SI units. Wire units (degE7, mm, cm/s, gauss, hPa)
 //! exist only inside the conversion functions of [`hil`] and [`geo`].
@@ -18,6 +19,7 @@ pub mod param;
 pub mod rng;
 pub mod shutdown;
 pub mod udp;
+pub mod validate;
 
 pub use mavlink;
 pub use mavlink::dialects::common;

@@ -2,6 +2,7 @@
 //! sensor noise) plus the run options (rates, wind, home, seed). Units are in the field names.
 
 use link::geo::Geodetic;
+use link::validate;
 use serde::{Deserialize, Serialize};
 
 /// Body-axis (FRD) aerodynamic drag on the air-relative velocity:
@@ -100,26 +101,9 @@ pub struct SimSection {
 impl SimSection {
     /// Checks every value; the error is `(field, message)`.
     pub fn validate(&self) -> Result<(), (String, String)> {
-        let non_negative = |name: &str, v: f64| {
-            if v.is_finite() && v >= 0.0 {
-                Ok(())
-            } else {
-                Err((
-                    format!("simulator.{name}"),
-                    format!("must be a finite number >= 0, got {v}"),
-                ))
-            }
-        };
-        let positive = |name: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err((
-                    format!("simulator.{name}"),
-                    format!("must be a finite number > 0, got {v}"),
-                ))
-            }
-        };
+        let non_negative =
+            |name: &str, v: f64| validate::non_negative(format_args!("simulator.{name}"), v);
+        let positive = |name: &str, v: f64| validate::positive(format_args!("simulator.{name}"), v);
         for i in 0..3 {
             non_negative(
                 &format!("drag.linear_n_per_mps[{i}]"),

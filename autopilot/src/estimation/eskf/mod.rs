@@ -315,16 +315,6 @@ impl Default for EskfParams {
 impl EskfParams {
     /// Checks every value; the error is `(field, message)`.
     pub fn validate(&self) -> Result<(), (String, String)> {
-        let positive = |name: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err((
-                    format!("eskf.{name}"),
-                    format!("must be a finite number > 0, got {v}"),
-                ))
-            }
-        };
         for (n, v) in [
             ("accel_noise_mps2_per_rthz", self.accel_noise_mps2_per_rthz),
             ("gyro_noise_radps_per_rthz", self.gyro_noise_radps_per_rthz),
@@ -394,7 +384,7 @@ impl EskfParams {
             ("mag_min_gauss", self.mag_min_gauss),
             ("mag_max_gauss", self.mag_max_gauss),
         ] {
-            positive(n, v)?;
+            link::validate::positive(format_args!("eskf.{n}"), v)?;
         }
         for (name, k) in [
             ("drag_linear_per_s", self.drag_linear_per_s),
