@@ -79,6 +79,16 @@ impl Scenario {
             duration_s,
         };
         let takeoff = Leg::Takeoff { alt_m: ALT_M };
+        // Take-off, a hold of `first_s` over home, then the corners of a square of `side_m`
+        // (north, north-east, east) and home again, `corner_s` at each; land.
+        let square = |side_m: f64, first_s: f64, corner_s: f64| {
+            let mut legs = vec![takeoff.clone(), hold(0.0, 0.0, ALT_M, first_s)];
+            for (n, e) in [(1.0, 0.0), (1.0, 1.0), (0.0, 1.0), (0.0, 0.0)] {
+                legs.push(hold(n * side_m, e * side_m, ALT_M, corner_s));
+            }
+            legs.push(Leg::Land);
+            legs
+        };
         let (description, legs) = match name {
             "hover" => ("take off to 2 m, hold 10 s, land", vec![takeoff, hold(0.0, 0.0, ALT_M, 10.0), Leg::Land]),
             "step-z" => (
@@ -93,27 +103,11 @@ impl Scenario {
             ),
             "step-xy" => (
                 "take off to 2 m, 1 m steps north, east and back (seed 2's lateral tuning flight), land",
-                vec![
-                    takeoff,
-                    hold(0.0, 0.0, ALT_M, 5.0),
-                    hold(1.0, 0.0, ALT_M, 6.0),
-                    hold(1.0, 1.0, ALT_M, 6.0),
-                    hold(0.0, 1.0, ALT_M, 6.0),
-                    hold(0.0, 0.0, ALT_M, 6.0),
-                    Leg::Land,
-                ],
+                square(1.0, 5.0, 6.0),
             ),
             "box" => (
                 "take off to 2 m, fly the corners of a 3 m square (seed 2's box), land",
-                vec![
-                    takeoff,
-                    hold(0.0, 0.0, ALT_M, 3.0),
-                    hold(3.0, 0.0, ALT_M, 5.0),
-                    hold(3.0, 3.0, ALT_M, 5.0),
-                    hold(0.0, 3.0, ALT_M, 5.0),
-                    hold(0.0, 0.0, ALT_M, 5.0),
-                    Leg::Land,
-                ],
+                square(3.0, 3.0, 5.0),
             ),
             _ => {
                 return Err(format!(
