@@ -462,19 +462,17 @@ impl<W: Write> McapWriter<W> {
         name: &str,
         metadata: &BTreeMap<String, String>,
     ) -> io::Result<()> {
-        self.finish_chunk()?;
-        let mut b = Vec::new();
-        let at = b.open(op::METADATA);
-        b.str(name);
-        b.string_map(metadata);
-        b.close(at);
+        let (offset, length) = self.write_record(op::METADATA, |b| {
+            b.str(name);
+            b.string_map(metadata);
+        })?;
         self.metadata_indexes.push(NamedIndex {
-            offset: self.pos,
-            length: b.len() as u64,
+            offset,
+            length,
             name: name.into(),
             attachment: None,
         });
-        self.emit(&b)
+        Ok(())
     }
 
     /// Writes an attachment record (between chunks).
@@ -486,20 +484,18 @@ impl<W: Write> McapWriter<W> {
         media_type: &str,
         data: &[u8],
     ) -> io::Result<()> {
-        self.finish_chunk()?;
-        let mut b = Vec::new();
-        let at = b.open(op::ATTACHMENT);
-        b.u64(log_time_ns);
-        b.u64(create_time_ns);
-        b.str(name);
-        b.str(media_type);
-        b.u64(data.len() as u64);
-        b.extend_from_slice(data);
-        b.u32(0);
-        b.close(at);
+        let (offset, length) = self.write_record(op::ATTACHMENT, |b| {
+            b.u64(log_time_ns);
+            b.u64(create_time_ns);
+            b.str(name);
+            b.str(media_type);
+            b.u64(data.len() as u64);
+            b.extend_from_slice(data);
+            b.u32(0);
+        })?;
         self.attachment_indexes.push(NamedIndex {
-            offset: self.pos,
-            length: b.len() as u64,
+            offset,
+            length,
             name: name.into(),
             attachment: Some((
                 log_time_ns,
@@ -508,7 +504,24 @@ impl<W: Write> McapWriter<W> {
                 media_type.into(),
             )),
         });
-        self.emit(&b)
+        Ok(())
+    }
+
+    /// Writes one record between the chunks (closing the open chunk first): `opcode`, its
+    /// content written by `content`. Returns where it starts in the file and its length.
+    fn write_record(
+        &mut self,
+        opcode: u8,
+        content: impl FnOnce(&mut Vec<u8>),
+    ) -> io::Result<(u64, u64)> {
+        self.finish_chunk()?;
+        let mut b = Vec::new();
+        let at = b.open(opcode);
+        content(&mut b);
+        b.close(at);
+        let offset = self.pos;
+        self.emit(&b)?;
+        Ok((offset, b.len() as u64))
     }
 
     /// Closes the open chunk and flushes the output.
@@ -530,12 +543,7 @@ impl<W: Write> McapWriter<W> {
     }
 
     fn write_summary(&mut self) -> io::Result<()> {
-        self.finish_chunk()?;
-        let mut b = Vec::new();
-        let at = b.open(op::DATA_END);
-        b.u32(0);
-        b.close(at);
-        self.emit(&b)?;
+        self.write_record(op::DATA_END, |b| b.u32(0))?;
 
         let summary_start = self.pos;
         let mut b = Vec::new();
