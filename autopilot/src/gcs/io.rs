@@ -321,22 +321,24 @@ mod tests {
 
     #[test]
     fn link_urls_parse() {
-        assert_eq!(
-            parse_link("udpout:127.0.0.1:14550"),
-            Ok(LinkSpec::UdpOut("127.0.0.1:14550".parse().unwrap()))
-        );
-        assert_eq!(
-            parse_link("127.0.0.1:14540"),
-            Ok(LinkSpec::UdpOut("127.0.0.1:14540".parse().unwrap()))
-        );
-        assert_eq!(
-            parse_link("udpin://0.0.0.0:14560"),
-            Ok(LinkSpec::UdpIn("0.0.0.0:14560".parse().unwrap()))
-        );
-        assert_eq!(
-            parse_link("tcpin:127.0.0.1:5760"),
-            Ok(LinkSpec::TcpIn("127.0.0.1:5760".parse().unwrap()))
-        );
+        let addr = |s: &str| -> SocketAddr { s.parse().unwrap() };
+        for (url, link) in [
+            (
+                "udpout:127.0.0.1:14550",
+                LinkSpec::UdpOut(addr("127.0.0.1:14550")),
+            ),
+            ("127.0.0.1:14540", LinkSpec::UdpOut(addr("127.0.0.1:14540"))),
+            (
+                "udpin://0.0.0.0:14560",
+                LinkSpec::UdpIn(addr("0.0.0.0:14560")),
+            ),
+            (
+                "tcpin:127.0.0.1:5760",
+                LinkSpec::TcpIn(addr("127.0.0.1:5760")),
+            ),
+        ] {
+            assert_eq!(parse_link(url), Ok(link), "{url}");
+        }
         assert!(parse_link("serial:/dev/ttyUSB0")
             .unwrap_err()
             .contains("udpout:HOST:PORT"));
