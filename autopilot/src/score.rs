@@ -106,19 +106,25 @@ impl TrackingScore {
         ScoreSummary {
             samples: self.n,
             max_tracking_error_m: self.max_m,
-            rms_tracking_error_m: if self.n > 0 {
-                (self.sum_sq / self.n as f64).sqrt()
-            } else {
-                0.0
-            },
+            rms_tracking_error_m: rms(self.sum_sq, self.n),
             steps: self.steps.clone(),
         }
+    }
+}
+
+/// The root mean square of `n` values whose squares sum to `sum_sq` (0 without values).
+fn rms(sum_sq: f64, n: u64) -> f64 {
+    if n > 0 {
+        (sum_sq / n as f64).sqrt()
+    } else {
+        0.0
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::UnitQuaternion;
 
     #[test]
     fn rms_and_max_of_known_errors() {
@@ -155,6 +161,21 @@ mod tests {
         assert!((m.overshoot_pct - (peak - 1.0) * 100.0).abs() < 1e-9);
         assert!((m.settling_time_s - last_out).abs() < 1e-9);
         assert!(m.overshoot_pct > 1.0);
+    }
+
+    #[test]
+    fn estimator_rms_of_known_offsets() {
+        let mut s = EstimatorScore::default();
+        let q = UnitQuaternion::identity();
+        let q1 = UnitQuaternion::from_euler_angles(0.0, 0.0, 1f64.to_radians());
+        s.record_estimate(&Vector3::new(0.3, 0.4, 0.1), &q1, &Vector3::zeros(), &q);
+        s.record_gps(&Vector3::new(1.0, 0.0, 2.0), &Vector3::zeros());
+        let m = s.summary();
+        assert!((m.est_rms_horizontal_m - 0.5).abs() < 1e-12);
+        assert!((m.est_rms_vertical_m - 0.1).abs() < 1e-12);
+        assert!((m.est_attitude_rms_deg - 1.0).abs() < 1e-9);
+        assert!((m.gps_rms_horizontal_m - 1.0).abs() < 1e-12);
+        assert!((m.gps_rms_vertical_m - 2.0).abs() < 1e-12);
     }
 }
 
@@ -211,7 +232,6 @@ impl EstimatorScore {
     }
 
     pub fn summary(&self) -> EstimatorSummary {
-        let rms = |sq: f64, n: u64| if n > 0 { (sq / n as f64).sqrt() } else { 0.0 };
         EstimatorSummary {
             est_samples: self.n,
             est_rms_horizontal_m: rms(self.horizontal_sq, self.n),
@@ -221,27 +241,6 @@ impl EstimatorScore {
             gps_rms_horizontal_m: rms(self.gps_horizontal_sq, self.gps_n),
             gps_rms_vertical_m: rms(self.gps_vertical_sq, self.gps_n),
         }
-    }
-}
-
-#[cfg(test)]
-mod estimator_tests {
-    use super::*;
-    use nalgebra::UnitQuaternion;
-
-    #[test]
-    fn estimator_rms_of_known_offsets() {
-        let mut s = EstimatorScore::default();
-        let q = UnitQuaternion::identity();
-        let q1 = UnitQuaternion::from_euler_angles(0.0, 0.0, 1f64.to_radians());
-        s.record_estimate(&Vector3::new(0.3, 0.4, 0.1), &q1, &Vector3::zeros(), &q);
-        s.record_gps(&Vector3::new(1.0, 0.0, 2.0), &Vector3::zeros());
-        let m = s.summary();
-        assert!((m.est_rms_horizontal_m - 0.5).abs() < 1e-12);
-        assert!((m.est_rms_vertical_m - 0.1).abs() < 1e-12);
-        assert!((m.est_attitude_rms_deg - 1.0).abs() < 1e-9);
-        assert!((m.gps_rms_horizontal_m - 1.0).abs() < 1e-12);
-        assert!((m.gps_rms_vertical_m - 2.0).abs() < 1e-12);
     }
 }
 
@@ -404,6 +403,6 @@ impl FlightScore {
     /// Max and RMS of the true distance from the waypoint runs flown (None before any).
     pub fn cross_track(&self) -> Option<(f64, f64)> {
         let (max, sumsq, n) = self.cross_track;
-        (n > 0).then(|| (max, (sumsq / n as f64).sqrt()))
+        (n > 0).then(|| (max, rms(sumsq, n)))
     }
 }
