@@ -3,7 +3,7 @@
 //! data directory, and the project venv's Python running a client script against it. Every
 //! wait has a deadline.
 
-use std::io::Read;
+use std::io::{BufRead, BufReader, Read};
 use std::net::{TcpListener, UdpSocket};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -20,6 +20,50 @@ pub fn bin_dir() -> PathBuf {
         );
     }
     dir
+}
+
+/// The first line of a child's `output` that `wanted` accepts, within `limit`. A thread reads
+/// the output to its end, so that the child never blocks on a full pipe.
+pub fn first_line(
+    output: impl Read + Send + 'static,
+    limit: Duration,
+    wanted: impl Fn(&str) -> bool + Send + 'static,
+) -> Option<String> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(output).lines().map_while(Result::ok) {
+            if wanted(&line) {
+                let _ = tx.send(line);
+            }
+        }
+    });
+    rx.recv_timeout(limit).ok()
+}
+
+/// The release `simulator` on a port the OS picks, with `args`, its stdin piped (closing it
+/// stops the simulator) and its stderr to `stderr`; with the address it listens on, the first
+/// line it prints.
+pub fn start_simulator(args: &[&str], stderr: Stdio) -> (Child, String) {
+    let mut child = Command::new(bin_dir().join("simulator"))
+        .args(["--port", "0"])
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(stderr)
+        .spawn()
+        .expect("spawn simulator");
+    let line = first_line(
+        child.stdout.take().unwrap(),
+        Duration::from_secs(10),
+        |_| true,
+    )
+    .expect("the simulator did not report its port within 10 s");
+    let addr = line
+        .trim()
+        .strip_prefix("simulator: listening on udp://")
+        .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
+        .to_string();
+    (child, addr)
 }
 
 /// Waits for a child with a deadline, killing it on expiry (the panic shows its stderr).

@@ -5,7 +5,6 @@
 //!
 //! Ports are chosen by the OS; every wait has a deadline.
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::Duration;
@@ -13,7 +12,8 @@ use std::time::Duration;
 use autopilot::log::topics;
 use serde_json::{json, Value};
 use tests::clients::{
-    autopilot_review, bin_dir, run_sitl, scratch, wait_for_exit, wait_until, wait_with_deadline,
+    autopilot_review, bin_dir, first_line, run_sitl, scratch, start_simulator, wait_for_exit,
+    wait_until, wait_with_deadline,
 };
 use tests::venv::python_with_mcap;
 
@@ -307,80 +307,45 @@ fn a_box_flight_leaves_one_log_that_reads_back_and_agrees_with_the_summary() {
     }
 }
 
-struct Sim {
-    child: Child,
-    addr: String,
-}
-
-fn start_simulator(speed: &str) -> Sim {
-    let mut child = Command::new(bin_dir().join("simulator"))
-        .args(["--port", "0", "--speed", speed])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let stdout = child.stdout.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        let mut line = String::new();
-        let _ = BufReader::new(stdout).read_line(&mut line);
-        let _ = tx.send(line);
-    });
-    let line = rx
-        .recv_timeout(Duration::from_secs(10))
-        .expect("the simulator did not report its port within 10 s");
-    let addr = line
-        .trim()
-        .strip_prefix("simulator: listening on udp://")
-        .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
-        .to_string();
-    Sim { child, addr }
-}
-
-fn stop_simulator(mut sim: Sim) {
-    drop(sim.child.stdin.take());
-    let _ = sim.child.kill();
-    let _ = sim.child.wait();
-}
-
-#[test]
-fn a_killed_autopilot_leaves_a_log_readable_up_to_its_last_flush() {
-    bin_dir();
-    let dir = scratch("kill");
-    let logs = dir.join("logs");
-    // Five times real time: arming at about 10 s simulated, the box until about 41 s.
-    let sim = start_simulator("5");
-    let mut ap = Command::new(bin_dir().join("autopilot"))
-        .args([
-            "--sim",
-            &sim.addr,
-            "--scenario",
-            "box",
-            "--no-gcs",
-            "--log-dir",
-        ])
+/// `autopilot` with `args` against a new simulator at `speed`, without ground stations, its
+/// flight logs in the scratch directory `name`'s `logs/` (returned); its stderr is piped.
+fn fly_against_simulator(name: &str, speed: &str, args: &[&str]) -> (Child, Child, PathBuf) {
+    let logs = scratch(name).join("logs");
+    let (sim, addr) = start_simulator(&["--speed", speed], Stdio::null());
+    let ap = Command::new(bin_dir().join("autopilot"))
+        .args(["--sim", &addr, "--no-gcs", "--log-dir"])
         .arg(&logs)
-        .arg("--data-dir")
-        .arg(std::env::temp_dir().join(format!("logs-e2e-{}-data", std::process::id())))
+        .args(args)
         .stdin(Stdio::piped())
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
+    (sim, ap, logs)
+}
+
+fn stop_simulator(mut sim: Child) {
+    drop(sim.stdin.take());
+    let _ = sim.kill();
+    let _ = sim.wait();
+}
+
+#[test]
+fn a_killed_autopilot_leaves_a_log_readable_up_to_its_last_flush() {
+    bin_dir();
+    let data = std::env::temp_dir().join(format!("logs-e2e-{}-data", std::process::id()));
+    // Five times real time: arming at about 10 s simulated, the box until about 41 s.
+    let (sim, mut ap, logs) = fly_against_simulator(
+        "kill",
+        "5",
+        &["--scenario", "box", "--data-dir", data.to_str().unwrap()],
+    );
     // Mid-flight: once the second corner is under way (17.8 s simulated), and then long
     // enough for the recorder's 2 s flush to have written it.
-    let stderr = ap.stderr.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            if line.contains("mission item 2 reached") {
-                let _ = tx.send(());
-            }
-        }
-    });
-    rx.recv_timeout(Duration::from_secs(60))
-        .expect("the autopilot did not reach the second corner within 60 s");
+    first_line(ap.stderr.take().unwrap(), Duration::from_secs(60), |l| {
+        l.contains("mission item 2 reached")
+    })
+    .expect("the autopilot did not reach the second corner within 60 s");
     std::thread::sleep(Duration::from_millis(2500));
     assert!(
         ap.try_wait().unwrap().is_none(),
@@ -518,18 +483,8 @@ fn no_log_writes_nothing_and_the_summary_says_so() {
 #[test]
 fn sigterm_closes_the_log_with_its_summary_and_index() {
     bin_dir();
-    let dir = scratch("sigterm");
-    let logs = dir.join("logs");
-    let sim = start_simulator("max");
     // No scenario: the vehicle waits on the ground, a ground-only log.
-    let mut ap = Command::new(bin_dir().join("autopilot"))
-        .args(["--sim", &sim.addr, "--no-gcs", "--log-dir"])
-        .arg(&logs)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let (sim, mut ap, logs) = fly_against_simulator("sigterm", "max", &[]);
     wait_until(
         Duration::from_secs(30),
         Duration::from_millis(50),

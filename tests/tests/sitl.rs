@@ -11,7 +11,7 @@ use std::time::Duration;
 
 use serde_json::Value;
 use tests::clients::{
-    bin_dir, exit_and_stderr, free_udp_port, run_sitl, scratch, wait_for_exit, wait_until,
+    self, bin_dir, exit_and_stderr, free_udp_port, run_sitl, scratch, wait_for_exit, wait_until,
     wait_with_deadline,
 };
 
@@ -197,30 +197,12 @@ struct Sim {
 }
 
 fn start_simulator(extra: &[&str], report: &Path) -> Sim {
-    let mut child = Command::new(bin_dir().join("simulator"))
-        .args([
-            "--port",
-            "0",
-            "--speed",
-            "max",
-            "--report",
-            report.to_str().unwrap(),
-        ])
-        .args(extra)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let addr = line
-        .trim()
-        .strip_prefix("simulator: listening on udp://")
-        .unwrap()
-        .to_string();
+    let report = report.to_str().unwrap();
+    let args: Vec<&str> = ["--speed", "max", "--report", report]
+        .into_iter()
+        .chain(extra.iter().copied())
+        .collect();
+    let (mut child, addr) = clients::start_simulator(&args, Stdio::piped());
     let err = child.stderr.take().unwrap();
     let stderr = std::thread::spawn(move || {
         let mut s = String::new();
