@@ -258,6 +258,12 @@ impl ServingSitl {
         std::fs::read_to_string(self.dir.join("data/plan.plan")).expect("plan saved")
     }
 
+    /// Asserts that the plan the autopilot saved holds the uploaded mission's waypoints.
+    pub fn assert_saved_mission(&self) {
+        let plan = self.saved_plan();
+        assert!(plan.contains("\"command\": 16"), "{plan}");
+    }
+
     /// Starts `sitl` in `dir` with its data directory `dir/data` and `extra` arguments.
     pub fn serve_in(sitl_bin: &Path, dir: &Path, extra: &[String]) -> Self {
         let mut args: Vec<String> =
@@ -282,6 +288,19 @@ impl ServingSitl {
             self.log()
         );
         summary
+    }
+
+    /// Runs the client `script` with `args` against it ([`run_client`]), then [`Self::finish`]es
+    /// with what the client said. Returns the client's output and the summary JSON.
+    pub fn run_and_finish(
+        &mut self,
+        script: &str,
+        args: &[String],
+        limit: Duration,
+    ) -> (String, serde_json::Value) {
+        let (ok, out) = run_client(script, args, limit);
+        let summary = self.finish(&format!("{script} {}", args.join(" ")), ok, &out);
+        (out, summary)
     }
 
     /// Ctrl-C, then waits (killing after `limit`); returns the summary JSON.

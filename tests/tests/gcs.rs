@@ -6,7 +6,7 @@
 use std::time::Duration;
 
 use tests::clients::{
-    exit_and_stderr, free_tcp_port, free_udp_port, run_client, run_sitl, scratch, ServingSitl,
+    exit_and_stderr, free_tcp_port, free_udp_port, run_sitl, scratch, ServingSitl,
 };
 
 fn serve(name: &str, extra: &[&str]) -> ServingSitl {
@@ -14,24 +14,18 @@ fn serve(name: &str, extra: &[&str]) -> ServingSitl {
     ServingSitl::serve_in(env!("CARGO_BIN_EXE_sitl").as_ref(), &scratch(name), &extra)
 }
 
-fn check(name: &str, sitl: &mut ServingSitl, ok: bool, out: &str) {
-    sitl.finish(&format!("{name} client"), ok, out);
-}
-
 #[test]
 fn pymavlink_uploads_a_wpl_mission_on_14550_flies_it_and_sets_parameters() {
     // Default links (udpout 14550 and 14540), as PX4 SITL.
     let mut sitl = serve("pymavlink", &["--speed", "8"]);
     let work = sitl.dir.display().to_string();
-    let (ok, out) = run_client(
+    sitl.run_and_finish(
         "pymavlink_mission.py",
         &["14550".into(), work],
         Duration::from_secs(150),
     );
-    check("pymavlink", &mut sitl, ok, &out);
     // The uploaded mission persisted in the data directory.
-    let plan = sitl.saved_plan();
-    assert!(plan.contains("\"command\": 16"), "{plan}");
+    sitl.assert_saved_mission();
 }
 
 #[test]
@@ -39,12 +33,11 @@ fn mavsdk_classic_flies_takeoff_land_a_mission_with_rtl_and_uploads_a_fence() {
     let port = free_udp_port();
     let link = format!("udpout:127.0.0.1:{port}");
     let mut sitl = serve("mavsdk-classic", &["--gcs", &link, "--speed", "8"]);
-    let (ok, out) = run_client(
+    sitl.run_and_finish(
         "mavsdk_classic.py",
         &[port.to_string(), free_tcp_port().to_string()],
         Duration::from_secs(170),
     );
-    check("MAVSDK classic", &mut sitl, ok, &out);
     let plan = sitl.saved_plan();
     assert!(plan.contains("polygons"), "fence stored: {plan}");
 }

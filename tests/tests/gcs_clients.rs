@@ -16,22 +16,16 @@ fn serve(name: &str, port: u16) -> ServingSitl {
     ServingSitl::serve_in(env!("CARGO_BIN_EXE_sitl").as_ref(), &scratch(name), &args)
 }
 
-fn check(name: &str, sitl: &mut ServingSitl, ok: bool, out: &str) {
-    sitl.finish(&format!("{name} client"), ok, out);
-}
-
 #[test]
 fn mavsdk_native_binding_takes_off_lands_and_flies_a_mission_with_rtl() {
     let port = free_udp_port();
     let mut sitl = serve("mavsdk-native", port);
-    let (ok, out) = run_client(
+    sitl.run_and_finish(
         "mavsdk_native.py",
         &[port.to_string()],
         Duration::from_secs(170),
     );
-    check("MAVSDK native", &mut sitl, ok, &out);
-    let plan = sitl.saved_plan();
-    assert!(plan.contains("\"command\": 16"), "{plan}");
+    sitl.assert_saved_mission();
 }
 
 #[test]
@@ -40,7 +34,7 @@ fn mavproxy_headless_loads_lists_and_saves_a_wpl_mission_identically() {
     // The survey example is laid out around the default home 47.397742,8.545594,488.
     let mut sitl = serve("mavproxy", port);
     let wpl = repo_root().join("missions/examples/survey-lawnmower.waypoints");
-    let (ok, out) = run_client(
+    sitl.run_and_finish(
         "mavproxy_wp.py",
         &[
             port.to_string(),
@@ -49,7 +43,6 @@ fn mavproxy_headless_loads_lists_and_saves_a_wpl_mission_identically() {
         ],
         Duration::from_secs(90),
     );
-    check("MAVProxy", &mut sitl, ok, &out);
 }
 
 #[test]

@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use tests::clients::{free_udp_port, run_client, scratch, ServingSitl};
+use tests::clients::{free_udp_port, scratch, ServingSitl};
 
 /// Runs robustness.py CASE against a fresh sitl; returns the client output and the summary.
 fn run_case(case: &str, limit: Duration) -> (String, serde_json::Value) {
@@ -26,9 +26,7 @@ fn run_case_in(
         speed.into(),
     ];
     let mut sitl = ServingSitl::serve_in(env!("CARGO_BIN_EXE_sitl").as_ref(), dir, &args);
-    let (ok, out) = run_client("robustness.py", &[case.into(), port.to_string()], limit);
-    let summary = sitl.finish(&format!("robustness.py {case}"), ok, &out);
-    (out, summary)
+    sitl.run_and_finish("robustness.py", &[case.into(), port.to_string()], limit)
 }
 
 /// Runs CASE (60 s); the autopilot's ground-station report counts `key` at least `n` times.
