@@ -49,6 +49,15 @@ pub fn install(watch_stdin: bool) -> std::io::Result<Arc<AtomicBool>> {
     Ok(stop)
 }
 
+/// How a binary ends on an error: `NAME: error: ...` with its causes on stderr, exit status 1.
+/// `result` is what the binary's main work returned; its value on success is handed back.
+pub fn or_exit<T, E: std::fmt::Display>(name: &str, result: Result<T, E>) -> T {
+    result.unwrap_or_else(|e| {
+        eprintln!("{name}: error: {e:#}");
+        std::process::exit(1)
+    })
+}
+
 /// Sends an empty datagram to `addr` (a socket of this process; an unspecified address means
 /// the loopback) when the stop flag is set. Empty datagrams decode as nothing.
 pub fn wake_on_stop(addr: SocketAddr) {

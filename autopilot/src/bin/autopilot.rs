@@ -146,10 +146,7 @@ fn parse_key_value(s: &str) -> Result<(String, String), String> {
 }
 
 fn main() {
-    if let Err(e) = real_main() {
-        eprintln!("autopilot: error: {e:#}");
-        std::process::exit(1);
-    }
+    link::shutdown::or_exit("autopilot", real_main());
 }
 
 fn real_main() -> Result<()> {

@@ -82,10 +82,7 @@ struct Args {
 }
 
 fn main() {
-    if let Err(e) = real_main() {
-        eprintln!("simulator: error: {e:#}");
-        std::process::exit(1);
-    }
+    link::shutdown::or_exit("simulator", real_main());
 }
 
 fn real_main() -> Result<()> {

@@ -96,13 +96,7 @@ struct Args {
 
 #[tokio::main(flavor = "current_thread")]
 async fn main() {
-    match real_main().await {
-        Ok(code) => std::process::exit(code),
-        Err(e) => {
-            eprintln!("sitl: error: {e:#}");
-            std::process::exit(1);
-        }
-    }
+    std::process::exit(link::shutdown::or_exit("sitl", real_main().await));
 }
 
 async fn real_main() -> Result<i32> {
