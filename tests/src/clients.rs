@@ -3,7 +3,7 @@
 //! data directory, and the project venv's Python running a client script against it. Every
 //! wait has a deadline.
 
-use std::io::Read;
+use std::io::{BufRead, BufReader, Read};
 use std::net::{TcpListener, UdpSocket};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -20,6 +20,50 @@ pub fn bin_dir() -> PathBuf {
         );
     }
     dir
+}
+
+/// The first line of a child's `output` that `wanted` accepts, within `limit`. A thread reads
+/// the output to its end, so that the child never blocks on a full pipe.
+pub fn first_line(
+    output: impl Read + Send + 'static,
+    limit: Duration,
+    wanted: impl Fn(&str) -> bool + Send + 'static,
+) -> Option<String> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(output).lines().map_while(Result::ok) {
+            if wanted(&line) {
+                let _ = tx.send(line);
+            }
+        }
+    });
+    rx.recv_timeout(limit).ok()
+}
+
+/// The release `simulator` on a port the OS picks, with `args`, its stdin piped (closing it
+/// stops the simulator) and its stderr to `stderr`; with the address it listens on, the first
+/// line it prints.
+pub fn start_simulator(args: &[&str], stderr: Stdio) -> (Child, String) {
+    let mut child = Command::new(bin_dir().join("simulator"))
+        .args(["--port", "0"])
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(stderr)
+        .spawn()
+        .expect("spawn simulator");
+    let line = first_line(
+        child.stdout.take().unwrap(),
+        Duration::from_secs(10),
+        |_| true,
+    )
+    .expect("the simulator did not report its port within 10 s");
+    let addr = line
+        .trim()
+        .strip_prefix("simulator: listening on udp://")
+        .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
+        .to_string();
+    (child, addr)
 }
 
 /// Waits for a child with a deadline, killing it on expiry (the panic shows its stderr).
@@ -155,7 +199,7 @@ pub fn repo_root() -> PathBuf {
 
 /// The project venv's Python with the pinned clients (scripts/test.sh installs it).
 pub fn python() -> PathBuf {
-    let p = repo_root().join(".venv/bin/python");
+    let p = crate::venv::python_path();
     assert!(
         p.exists(),
         "{} is missing: run scripts/test.sh (it installs tests/python/requirements.txt into .venv)",
@@ -214,6 +258,12 @@ impl ServingSitl {
         std::fs::read_to_string(self.dir.join("data/plan.plan")).expect("plan saved")
     }
 
+    /// Asserts that the plan the autopilot saved holds the uploaded mission's waypoints.
+    pub fn assert_saved_mission(&self) {
+        let plan = self.saved_plan();
+        assert!(plan.contains("\"command\": 16"), "{plan}");
+    }
+
     /// Starts `sitl` in `dir` with its data directory `dir/data` and `extra` arguments.
     pub fn serve_in(sitl_bin: &Path, dir: &Path, extra: &[String]) -> Self {
         let mut args: Vec<String> =
@@ -238,6 +288,19 @@ impl ServingSitl {
             self.log()
         );
         summary
+    }
+
+    /// Runs the client `script` with `args` against it ([`run_client`]), then [`Self::finish`]es
+    /// with what the client said. Returns the client's output and the summary JSON.
+    pub fn run_and_finish(
+        &mut self,
+        script: &str,
+        args: &[String],
+        limit: Duration,
+    ) -> (String, serde_json::Value) {
+        let (ok, out) = run_client(script, args, limit);
+        let summary = self.finish(&format!("{script} {}", args.join(" ")), ok, &out);
+        (out, summary)
     }
 
     /// Ctrl-C, then waits (killing after `limit`); returns the summary JSON.
