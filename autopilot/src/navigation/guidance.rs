@@ -787,37 +787,6 @@ impl PathFollower {
         ps.tau_s >= end_s.unwrap_or_else(|| ps.plan.duration_s())
     }
 
-    /// The spline from `start` (velocity `start_vel`, acceleration `start_acc`) through
-    /// waypoints `from..`.
-    fn build_spline(
-        &self,
-        start: Vector3<f64>,
-        start_vel: Vector3<f64>,
-        start_acc: Vector3<f64>,
-        from: usize,
-    ) -> MinJerkPlan {
-        let p = self.params;
-        let points: Vec<SplinePoint> = (from..self.waypoints.len())
-            .map(|i| SplinePoint {
-                pos_ned_m: self.waypoints[i].pos_ned_m,
-                leg_speed_mps: self.waypoints[i].speed_mps.unwrap_or(p.cruise_speed_mps),
-                stop: self.corners[i].stop,
-            })
-            .collect();
-        plan_spline(
-            start,
-            start_vel,
-            start_acc,
-            &points,
-            &SplineLimits {
-                max_acc_mps2: p.max_acc_mps2,
-                max_jerk_mps3: p.max_jerk_mps3,
-                max_climb_mps: p.max_climb_mps,
-                max_descent_mps: p.max_descent_mps,
-            },
-        )
-    }
-
     /// The plan from `start` (moving at `start_vel`, accelerating at `start_acc`) through
     /// waypoints `from..`: for min-jerk straight legs and blends (the start's speed along the
     /// first leg), or the spline.
@@ -828,11 +797,24 @@ impl PathFollower {
         start_acc: Vector3<f64>,
         from: usize,
     ) -> MinJerkPlan {
-        if self.params.trajectory == TrajectoryKind::Spline {
-            return self.build_spline(start, start_vel, start_acc, from);
+        let p = self.params;
+        if p.trajectory == TrajectoryKind::Spline {
+            let points: Vec<SplinePoint> = (from..self.waypoints.len())
+                .map(|i| SplinePoint {
+                    pos_ned_m: self.waypoints[i].pos_ned_m,
+                    leg_speed_mps: self.waypoints[i].speed_mps.unwrap_or(p.cruise_speed_mps),
+                    stop: self.corners[i].stop,
+                })
+                .collect();
+            let lim = SplineLimits {
+                max_acc_mps2: p.max_acc_mps2,
+                max_jerk_mps3: p.max_jerk_mps3,
+                max_climb_mps: p.max_climb_mps,
+                max_descent_mps: p.max_descent_mps,
+            };
+            return plan_spline(start, start_vel, start_acc, &points, &lim);
         }
         let start_speed = start_vel.norm();
-        let p = self.params;
         let n = self.waypoints.len();
         let points: Vec<PlanPoint> = (from..n)
             .map(|i| {
