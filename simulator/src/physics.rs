@@ -85,6 +85,11 @@ pub struct Quadrotor {
     ground_down_m: f64,
 }
 
+/// How fast a vehicle standing tilted rotates level on its legs, rad/s.
+const LEVEL_RATE_RADPS: f64 = 1.5;
+/// Closer to level than this is level, rad.
+const LEVELLED_RAD: f64 = 1e-6;
+
 impl Quadrotor {
     pub fn new(airframe: Airframe, drag: Drag, contact: Contact) -> Self {
         let inertia = Vector3::from(airframe.inertia_kgm2);
@@ -113,7 +118,7 @@ impl Quadrotor {
         self.ground_down_m = self.ground_below_m(&pos_ned_m);
         self.state.pos_ned_m = pos_ned_m;
         self.on_ground = true;
-        self.rest_on_ground();
+        self.rest_on_ground(None);
     }
 
     /// Down coordinate of the surface below `p`: the highest pad top under it at or below it,
@@ -279,7 +284,7 @@ impl Quadrotor {
         let accel = (next.vel_ned_mps - s.vel_ned_mps) / dt;
         self.state = next;
         self.accel_ned_mps2 = accel;
-        self.resolve_ground(&u, wind_ned, ground)
+        self.resolve_ground(&u, wind_ned, ground, dt)
     }
 
     fn tilt_deg(&self) -> f64 {
@@ -287,13 +292,30 @@ impl Quadrotor {
         z_body_in_ned.z.clamp(-1.0, 1.0).acos().to_degrees()
     }
 
-    fn rest_on_ground(&mut self) {
+    /// Holds the vehicle on what it stands on. Placed there (`dt` `None`: a spawn) it is set
+    /// level at once; in flight (`Some(dt)`, after a touchdown or while standing) it rotates
+    /// level at a finite rate that is its body rate, so the gyro sees the rotation a real
+    /// airframe makes settling on its legs: an attitude set level without one is a tilt the
+    /// estimator can never see, and kept it as an attitude error (issue 15: 13.6 deg after a
+    /// gusty landing, then mag and GPS velocity fusions gated out).
+    fn rest_on_ground(&mut self, dt: Option<f64>) {
         let (_, _, yaw) = self.state.attitude.euler_angles();
         self.state.pos_ned_m.z = self.ground_down_m;
         self.state.vel_ned_mps = Vector3::zeros();
-        self.state.rates_frd_radps = Vector3::zeros();
-        self.state.attitude = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw);
         self.accel_ned_mps2 = Vector3::zeros();
+        let level = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw);
+        // The rotation from the body to level, in the body frame (FRD).
+        let to_level = self.state.attitude.inverse() * level;
+        match (dt, to_level.axis_angle()) {
+            (Some(dt), Some((axis, angle))) if dt > 0.0 && angle > LEVELLED_RAD => {
+                self.state.rates_frd_radps = axis.into_inner() * (angle / dt).min(LEVEL_RATE_RADPS);
+            }
+            _ => {
+                // Level to within a micro-radian (or placed): the rest is not a rotation.
+                self.state.rates_frd_radps = Vector3::zeros();
+                self.state.attitude = level;
+            }
+        }
     }
 
     fn resolve_ground(
@@ -301,6 +323,7 @@ impl Quadrotor {
         u: &[f64; MOTOR_COUNT],
         wind_ned: &Vector3<f64>,
         ground_down_m: f64,
+        dt: f64,
     ) -> Option<ContactEvent> {
         if self.on_ground {
             // Lift off only when the net vertical force points up.
@@ -309,7 +332,7 @@ impl Quadrotor {
                 self.on_ground = false;
                 return Some(ContactEvent::Liftoff);
             }
-            self.rest_on_ground();
+            self.rest_on_ground(Some(dt));
             return None;
         }
         if self.state.pos_ned_m.z < ground_down_m {
@@ -324,7 +347,7 @@ impl Quadrotor {
         let crash = vertical > self.contact.max_touchdown_speed_mps
             || horizontal > self.contact.max_touchdown_horizontal_speed_mps
             || tilt > self.contact.max_touchdown_tilt_deg;
-        self.rest_on_ground();
+        self.rest_on_ground(Some(dt));
         if crash {
             self.crashed = true;
             Some(ContactEvent::Crash {
