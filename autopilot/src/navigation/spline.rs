@@ -312,8 +312,9 @@ pub fn plan_spline(
         .collect();
     let free: Vec<bool> = (0..=n).map(|k| k > 0 && k < n && !knot_stop[k]).collect();
     let mut durations = first_guess(&q, &speed, &knot_stop, start_vel_ned_mps.norm(), lim);
-    let build = |durations: &[f64]| {
-        let (vel, acc) = solve_knots(&q, &free, start_vel_ned_mps, start_acc_ned_mps2, durations);
+    let mut free = free;
+    let build = |free: &[bool], durations: &[f64]| {
+        let (vel, acc) = solve_knots(&q, free, start_vel_ned_mps, start_acc_ned_mps2, durations);
         legs(&q, &vel, &acc, durations)
     };
     let worst = |quintics: &[Quintic]| {
@@ -325,7 +326,7 @@ pub fn plan_spline(
     };
     // All legs stretched (or shrunk) together until the worst meets its limit: with the start
     // and the end at rest this is a time scaling, exact in one step; a moving start takes a few.
-    let mut quintics = build(&durations);
+    let mut quintics = build(&free, &durations);
     for _ in 0..STRETCH_ROUNDS {
         let r = worst(&quintics);
         if r.is_finite() && (0.999..=1.0).contains(&r) {
@@ -335,7 +336,29 @@ pub fn plan_spline(
         for d in durations.iter_mut() {
             *d = (*d * if r > 1.0 { f.max(1.001) } else { f }).max(MIN_LEG_S);
         }
-        quintics = build(&durations);
+        quintics = build(&free, &durations);
+    }
+    // A solve that went wrong (not expected): every point a stop, each leg its own quintic.
+    if !worst(&quintics).is_finite() {
+        free = vec![false; n + 1];
+        durations = first_guess(
+            &q,
+            &speed,
+            &vec![true; n + 1],
+            start_vel_ned_mps.norm(),
+            lim,
+        );
+        quintics = build(&free, &durations);
+        for _ in 0..STRETCH_ROUNDS {
+            let r = worst(&quintics);
+            if !(r.is_finite() && r > 1.0) {
+                break;
+            }
+            for d in durations.iter_mut() {
+                *d *= r.max(1.001);
+            }
+            quintics = build(&free, &durations);
+        }
     }
     // Then leg by leg: a leg is shortened while every limit still holds (each trial re-solves
     // the knots, so its neighbours adapt), in coarser then finer steps.
@@ -349,7 +372,7 @@ pub fn plan_spline(
                         continue;
                     }
                     durations[i] = keep * step;
-                    let trial = build(&durations);
+                    let trial = build(&free, &durations);
                     if worst(&trial) <= 1.0 {
                         quintics = trial;
                         shrunk = true;

@@ -37,6 +37,9 @@ use crate::navigation::guidance::{
 };
 use crate::navigation::track::Track;
 
+/// The most samples a trajectory is checked with (a 100 km flight at 2 cm).
+const MAX_SAMPLES: f64 = 5.0e6;
+
 /// Positions along the trajectory flown through waypoints (see the module doc).
 pub trait TrajectorySampler {
     /// `waypoints_ned_m[0]` is where the trajectory starts; consecutive samples at most
@@ -147,7 +150,13 @@ impl TrajectorySampler for FollowerReference {
                 };
                 let duration = plan.duration_s();
                 let speed = plan.peaks().speed_mps.max(1e-6);
-                let n = (duration * speed / spacing_m).ceil().max(1.0) as usize;
+                let n = (duration * speed / spacing_m).ceil();
+                if !(duration.is_finite() && n.is_finite() && n <= MAX_SAMPLES) {
+                    // A plan no vehicle would fly (a runaway time allocation): judged as drawn,
+                    // never sampled into memory it cannot have.
+                    return StraightLegs.sample_positions(w, spacing_m);
+                }
+                let n = n.max(1.0) as usize;
                 (0..=n)
                     .map(|s| plan.sample(duration * s as f64 / n as f64).0)
                     .collect()
