@@ -452,6 +452,43 @@ mod tests {
     }
 
     #[test]
+    fn a_tilted_touchdown_levels_at_a_rate_the_gyro_sees() {
+        // 10 deg of roll, 2 cm up, sinking at 0.2 m/s, motors off.
+        let mut q = at_rest_in_air("x500", no_drag(), -0.02);
+        q.state.attitude = UnitQuaternion::from_euler_angles(10f64.to_radians(), 0.0, 0.3);
+        q.state.vel_ned_mps = Vector3::new(0.0, 0.0, 0.2);
+        let dt = 0.001;
+        let mut touched = None;
+        for k in 0..1000 {
+            let (before, rates) = (q.state.attitude, q.state.rates_frd_radps);
+            q.step(&[0.0; 4], &Vector3::zeros(), dt);
+            if q.on_ground && touched.is_none() {
+                touched = Some(k);
+            }
+            // Every rotation on the ground is one the body rates make: no unseen step.
+            let turned = (before.inverse() * q.state.attitude).angle();
+            if touched.is_some_and(|t| k > t) {
+                assert!(
+                    (turned - rates.norm() * dt).abs() < 1e-6,
+                    "step {k}: turned {turned}, rates {rates}"
+                );
+            }
+            assert!(q.state.rates_frd_radps.norm() <= LEVEL_RATE_RADPS + 1e-9);
+        }
+        let t = touched.expect("it touched down");
+        assert!(!q.crashed);
+        assert!(q.tilt_deg() < 1e-3, "level after 1 s: {} deg", q.tilt_deg());
+        // 10 deg at 1.5 rad/s takes about 0.12 s, not one step.
+        assert!(t < 200, "touched down at step {t}");
+        let (_, _, yaw) = q.state.attitude.euler_angles();
+        assert!((yaw - 0.3).abs() < 1e-6, "yaw kept: {yaw}");
+        // A placement is level at once.
+        q.state.attitude = UnitQuaternion::from_euler_angles(0.2, 0.0, 0.0);
+        q.rest_at(Vector3::zeros());
+        assert!(q.tilt_deg() < 1e-9 && q.state.rates_frd_radps.norm() == 0.0);
+    }
+
+    #[test]
     fn free_fall_matches_the_closed_form() {
         let mut q = at_rest_in_air("x500", no_drag(), -100.0);
         let dt = 0.001;
