@@ -53,12 +53,7 @@ impl PlannedMove {
                 speed_mps: None,
             })
             .collect();
-        // The trajectory that was checked against the map.
-        let mut follower = PathFollower::new(GuidanceParams {
-            trajectory: route.trajectory,
-            ..guidance
-        })
-        .ok()?;
+        let mut follower = PathFollower::new(route.guidance(guidance)).ok()?;
         follower.set_legs(&legs, from).ok()?;
         Some(Self {
             polyline: follower.polyline(),

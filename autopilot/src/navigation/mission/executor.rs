@@ -19,7 +19,7 @@ use nalgebra::Vector3;
 use serde::Serialize;
 
 use super::{Altitude, DoEffect, Loiter, MissionSequence, NavStep};
-use crate::navigation::guidance::{GuidanceParams, PathFollower, TrajectoryKind, Waypoint};
+use crate::navigation::guidance::{PathFollower, Waypoint};
 use crate::navigation::modes::land::land_setpoint;
 use crate::navigation::modes::rtl::Return;
 use crate::navigation::modes::takeoff::Takeoff;
@@ -862,7 +862,7 @@ impl MissionExecutor {
                     return PathStart::Blocked(format!("to item {seq}: {e}"));
                 }
             },
-            None => Route::straight(from, &points, params.trajectory),
+            None => Route::straight(from, &points),
         };
         // Each follower point: its mission item, and the item (and speed) of its leg.
         let mut leg_seqs = Vec::with_capacity(route.points.len());
@@ -885,10 +885,7 @@ impl MissionExecutor {
                 speed_mps: v.or(c.cruise_override),
             })
             .collect();
-        let Ok(mut follower) = PathFollower::new(GuidanceParams {
-            trajectory: route.trajectory,
-            ..params
-        }) else {
+        let Ok(mut follower) = PathFollower::new(route.guidance(params)) else {
             return PathStart::NotApplicable;
         };
         if follower.set_legs(&legs, from).is_err() {
@@ -925,7 +922,7 @@ pub fn push_planned(out: &mut ModeOutput, to_seq: Option<u16>, from: Vector3<f64
             r.min_clearance_m.map_or(String::new(), |c| format!(
                 ", centre {c:.2} m from the nearest"
             )),
-            if r.trajectory == TrajectoryKind::Spline {
+            if r.spline {
                 ", flown as one min-jerk spline"
             } else {
                 ""

@@ -232,9 +232,9 @@ pub struct Route {
     pub extra_clearance_m: f64,
     /// The extra clearance the uncertainty asked for, m.
     pub wanted_extra_m: f64,
-    /// How the follower flies the points: the caller's trajectory, or the spline when planned
-    /// with PLN_SMOOTH (the trajectory that was checked).
-    pub trajectory: TrajectoryKind,
+    /// Checked, and to be flown, as the minimum-jerk spline (PLN_SMOOTH); else with the
+    /// caller's own trajectory.
+    pub spline: bool,
 }
 
 /// Length of the polyline from `from` through `points`, m.
@@ -246,8 +246,8 @@ fn route_length_m(from: Vector3<f64>, points: &[RoutePoint]) -> f64 {
 }
 
 impl Route {
-    /// The straight legs from `from` through `run`, nothing planned, flown with `trajectory`.
-    pub fn straight(from: Vector3<f64>, run: &[RoutePoint], trajectory: TrajectoryKind) -> Self {
+    /// The straight legs from `from` through `run`, nothing planned.
+    pub fn straight(from: Vector3<f64>, run: &[RoutePoint]) -> Self {
         Self {
             points: run.to_vec(),
             planned: false,
@@ -257,7 +257,20 @@ impl Route {
             uncertainty_m: 0.0,
             extra_clearance_m: 0.0,
             wanted_extra_m: 0.0,
-            trajectory,
+            spline: false,
+        }
+    }
+
+    /// The follower's parameters for flying this route with `guidance`: the trajectory that
+    /// was checked against the map.
+    pub fn guidance(&self, guidance: GuidanceParams) -> GuidanceParams {
+        GuidanceParams {
+            trajectory: if self.spline {
+                TrajectoryKind::Spline
+            } else {
+                guidance.trajectory
+            },
+            ..guidance
         }
     }
 }
@@ -621,7 +634,7 @@ impl RoutePlanner {
         run: &[RoutePoint],
         guidance: &GuidanceParams,
     ) -> Result<Route, RouteError> {
-        let straight = || Route::straight(from, run, guidance.trajectory);
+        let straight = || Route::straight(from, run);
         if run.is_empty() || !self.active() {
             return Ok(straight());
         }
@@ -713,7 +726,7 @@ impl RoutePlanner {
             };
             Ok::<_, RouteError>(
                 check_trajectory(planner.map(), &dense, &kept, &sampler, &params)
-                    .map(|c| (c, g.trajectory)),
+                    .map(|c| (c, g.trajectory == TrajectoryKind::Spline)),
             )
         };
         // The spline first where asked for; the straight legs and blends where it cannot be
@@ -727,7 +740,7 @@ impl RoutePlanner {
             Some(Ok(c)) => Ok(c),
             _ => check(*guidance)?,
         };
-        let (checked, trajectory) = checked.map_err(|e| {
+        let (checked, spline) = checked.map_err(|e| {
             // Name the leg the contact is nearest to.
             let leg = match &e {
                 PlanError::TrajectoryCollides { at_ned_m, .. } => nearest_leg(polyline, at_ned_m),
@@ -761,7 +774,7 @@ impl RoutePlanner {
             uncertainty_m: self.uncertainty_m,
             extra_clearance_m: f64::from(extra_kept) * EXTRA_STEP_M,
             wanted_extra_m: self.wanted_extra_m(),
-            trajectory,
+            spline,
         })
     }
 
@@ -1061,13 +1074,11 @@ mod tests {
         let spline = r
             .route(from, &to, &guidance(TrajectoryKind::MinJerk))
             .unwrap();
-        assert_eq!(spline.trajectory, TrajectoryKind::Spline);
+        assert!(spline.spline);
         // What the follower flies through the route's points clears the wall by the body and
         // half the margin, sampled densely here independently of the check's own samples.
-        let g = GuidanceParams {
-            trajectory: spline.trajectory,
-            ..guidance(TrajectoryKind::MinJerk)
-        };
+        let g = spline.guidance(guidance(TrajectoryKind::MinJerk));
+        assert_eq!(g.trajectory, TrajectoryKind::Spline);
         let line: Vec<Vector3<f64>> = std::iter::once(from)
             .chain(spline.points.iter().map(|p| p.pos_ned_m))
             .collect();
@@ -1078,7 +1089,10 @@ mod tests {
         }
         // Constant velocity is flown as it is; PLN_SMOOTH 0 keeps the legs and blends.
         let cv = r.route(from, &to, &guidance(TrajectoryKind::ConstantVelocity));
-        assert_eq!(cv.unwrap().trajectory, TrajectoryKind::ConstantVelocity);
+        let cv = cv
+            .unwrap()
+            .guidance(guidance(TrajectoryKind::ConstantVelocity));
+        assert_eq!(cv.trajectory, TrajectoryKind::ConstantVelocity);
         r.set_params(RouteParams {
             smooth: false,
             ..RouteParams::default()
@@ -1086,14 +1100,14 @@ mod tests {
         let legs = r
             .route(from, &to, &guidance(TrajectoryKind::MinJerk))
             .unwrap();
-        assert_eq!(legs.trajectory, TrajectoryKind::MinJerk);
+        assert!(!legs.spline);
         // Open space: nothing planned, the caller's trajectory.
         let open = r.route(
             from,
             &[point(1.0, 2.0, -1.5, 1)],
             &guidance(TrajectoryKind::MinJerk),
         );
-        assert_eq!(open.unwrap().trajectory, TrajectoryKind::MinJerk);
+        assert!(!open.unwrap().spline);
     }
 
     #[test]
