@@ -6,10 +6,14 @@
 //! [`DecodeStats`], never propagated. A frame whose CRC is good but whose payload the dialect
 //! cannot represent (an unknown enum value, say) is still returned, with its raw payload, so
 //! that the vehicle can answer it (COMMAND_ACK UNSUPPORTED) instead of dropping it silently.
+//!
+//! Two dialects are read: `common` (every ground-station and HIL message) and our own
+//! [`crate::sitl`] (ids 53000-53099, the simulator link's range scans), which comes back in
+//! [`Frame::sitl`] with `message` an error naming it.
 
 use mavlink::{calculate_crc, MavHeader, MavlinkVersion, Message};
 
-use crate::MavMessage;
+use crate::{sitl, MavMessage};
 
 const STX_V1: u8 = 0xFE;
 const STX_V2: u8 = 0xFD;
@@ -31,6 +35,8 @@ pub struct Frame<'a> {
     pub signed: bool,
     /// The decoded message, or why the dialect could not represent it.
     pub message: Result<MavMessage, String>,
+    /// A message of our own [`crate::sitl`] dialect (then `message` is an error).
+    pub sitl: Option<sitl::MavMessage>,
 }
 
 /// Counters of what the decoder skipped.
@@ -64,7 +70,7 @@ impl Decoder {
                 STX_V2 | STX_V1 => match self.frame_at(&buf[i..]) {
                     Ok((frame, len)) => {
                         self.stats.frames += 1;
-                        if frame.message.is_err() {
+                        if frame.message.is_err() && frame.sitl.is_none() {
                             self.stats.undecodable_payload += 1;
                         }
                         f(frame);
@@ -125,8 +131,14 @@ impl Decoder {
         if b.len() < total {
             return Err(Skip::Truncated);
         }
-        let extra = MavMessage::extra_crc(message_id);
-        let known = extra != 0 || MavMessage::default_message_from_id(message_id).is_some();
+        let ours = MavMessage::default_message_from_id(message_id).is_none()
+            && sitl::MavMessage::default_message_from_id(message_id).is_some();
+        let extra = if ours {
+            sitl::MavMessage::extra_crc(message_id)
+        } else {
+            MavMessage::extra_crc(message_id)
+        };
+        let known = ours || extra != 0 || MavMessage::default_message_from_id(message_id).is_some();
         let crc = calculate_crc(&b[1..header_len + payload_len], extra);
         let wire_crc = u16::from_le_bytes([b[crc_end - 2], b[crc_end - 1]]);
         if crc != wire_crc {
@@ -145,7 +157,17 @@ impl Decoder {
             MavlinkVersion::V1
         };
         let payload = &b[header_len..header_len + payload_len];
-        let message = MavMessage::parse(version, message_id, payload).map_err(|e| e.to_string());
+        let (message, sitl) = if ours {
+            match sitl::MavMessage::parse(version, message_id, payload) {
+                Ok(m) => (Err("a message of the sitl dialect".to_string()), Some(m)),
+                Err(e) => (Err(e.to_string()), None),
+            }
+        } else {
+            (
+                MavMessage::parse(version, message_id, payload).map_err(|e| e.to_string()),
+                None,
+            )
+        };
         Ok((
             Frame {
                 version,
@@ -155,6 +177,7 @@ impl Decoder {
                 raw: &b[..total],
                 signed,
                 message,
+                sitl,
             },
             total,
         ))
@@ -167,8 +190,8 @@ enum Skip {
     UnknownId(usize),
 }
 
-/// Appends one unsigned frame of `msg` to `out`.
-pub fn encode(version: MavlinkVersion, header: MavHeader, msg: &MavMessage, out: &mut Vec<u8>) {
+/// Appends one unsigned frame of `msg` (of either dialect) to `out`.
+pub fn encode<M: Message>(version: MavlinkVersion, header: MavHeader, msg: &M, out: &mut Vec<u8>) {
     match version {
         MavlinkVersion::V2 => {
             let mut raw = mavlink::MAVLinkV2MessageRaw::new();
@@ -315,6 +338,44 @@ mod tests {
         let mut d = Decoder::new();
         assert_eq!(decode_all(&mut d, &buf), vec![(0, true)]);
         assert_eq!(d.stats.unknown_id, 1);
+    }
+
+    #[test]
+    fn a_sitl_dialect_frame_round_trips_beside_common_ones() {
+        let mut row = sitl::RANGE_SCAN_DATA {
+            time_usec: 1_234_567,
+            elevation: -0.25,
+            azimuth_start: -3.1,
+            azimuth_increment: 0.087,
+            max_range: 5.0,
+            row: 3,
+            rows: 19,
+            count: 72,
+            ..Default::default()
+        };
+        row.ranges[0] = 1500;
+        row.ranges[71] = u16::MAX;
+        let mut buf = Vec::new();
+        encode(MavlinkVersion::V2, header(), &hb(), &mut buf);
+        encode(
+            MavlinkVersion::V2,
+            header(),
+            &sitl::MavMessage::RANGE_SCAN(row.clone()),
+            &mut buf,
+        );
+        let mut d = Decoder::new();
+        let mut got = Vec::new();
+        d.decode(&buf, |f| {
+            got.push((f.message_id, f.message.is_ok(), f.sitl))
+        });
+        assert_eq!(d.stats.frames, 2);
+        assert_eq!(d.stats.undecodable_payload, 0);
+        assert_eq!(d.stats.unknown_id, 0);
+        assert_eq!(got[0].0, 0);
+        assert!(got[0].1);
+        assert_eq!(got[1].0, 53000);
+        assert!(!got[1].1);
+        assert_eq!(got[1].2, Some(sitl::MavMessage::RANGE_SCAN(row)));
     }
 
     #[test]

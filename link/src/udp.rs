@@ -10,7 +10,7 @@ use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
 /// Largest datagram the link carries (several MAVLink frames).
-pub const MAX_DATAGRAM: usize = 2048;
+pub const MAX_DATAGRAM: usize = 32768;
 
 #[derive(Debug)]
 pub struct LockstepSocket {
