@@ -2,13 +2,14 @@
 //!
 //! Pure core ([`sim::Simulation`], stepped one lockstep frame at a time) built from
 //! [`physics`] (6-DOF rigid body, rotor models, drag, ground contact), [`wind`], and
-//! [`sensors`]; [`world`] checks the body against a world's blocks and bounds at every physics
+//! [`sensors`] and [`range`] (the range sensor's rays); [`world`] checks the body against a world's blocks and bounds at every physics
 //! step (with [`SimConfig::world`]) and scores the course; [`node`] is the I/O shell that speaks the HIL message set over UDP in lockstep.
 
 pub mod fault;
 pub mod node;
 pub mod params;
 pub mod physics;
+pub mod range;
 pub mod sensors;
 pub mod sim;
 pub mod wind;

@@ -374,18 +374,31 @@ fn make_report(
 pub fn encode_frame(sim: &Simulation, out: &mut Vec<u8>, seq: &mut u8) {
     out.clear();
     let f = sim.frame();
-    let mut push = |msg: MavMessage| {
+    let mut next_header = || {
         let header = MavHeader {
             system_id: u32::from(SYSTEM_ID),
             component_id: COMPONENT_ID,
             sequence: *seq,
         };
         *seq = seq.wrapping_add(1);
-        encode(MavlinkVersion::V2, header, &msg, out);
+        header
     };
-    push(MavMessage::HIL_SENSOR(f.sensors.to_mavlink()));
-    if let Some(g) = &f.gps {
-        push(MavMessage::HIL_GPS(g.to_mavlink()));
+    for msg in [
+        Some(MavMessage::HIL_SENSOR(f.sensors.to_mavlink())),
+        f.gps.as_ref().map(|g| MavMessage::HIL_GPS(g.to_mavlink())),
+        Some(MavMessage::HIL_STATE_QUATERNION(f.truth.to_mavlink())),
+    ]
+    .into_iter()
+    .flatten()
+    {
+        encode(MavlinkVersion::V2, next_header(), &msg, out);
     }
-    push(MavMessage::HIL_STATE_QUATERNION(f.truth.to_mavlink()));
+    // A scan's rows ride in the same datagram (at most 64 rows of 251 bytes: within
+    // MAX_DATAGRAM).
+    if let Some(scan) = &f.scan {
+        for row in scan.to_mavlink() {
+            let msg = link::sitl::MavMessage::RANGE_SCAN(row);
+            encode(MavlinkVersion::V2, next_header(), &msg, out);
+        }
+    }
 }

@@ -89,6 +89,92 @@ impl Default for Sensors {
     }
 }
 
+/// The range sensor (`[simulator.range_sensor]`): a 3-D lidar or depth camera fixed to the
+/// body at its centre, rows of rays at equal elevations (`elevation_min_deg` to
+/// `elevation_max_deg`, up positive), each row `azimuth_rays` rays over `azimuth_fov_deg`
+/// (360: all round; less: centred on forward). Scanning only with the simulator's
+/// `--range-sensor` (which `sitl --explore` passes). Defaults: 100 x 31 rays (3.6 deg by
+/// 3 deg), +-45 deg, 5 m (seed 2's sensor range), 10 Hz, 1 cm noise (a small 3-D lidar; a
+/// sparser pattern leaves a wall's top edge between rays until the vehicle is close).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RangeSensorParams {
+    pub rate_hz: f64,
+    pub max_range_m: f64,
+    pub azimuth_fov_deg: f64,
+    pub azimuth_rays: usize,
+    pub elevation_min_deg: f64,
+    pub elevation_max_deg: f64,
+    pub elevation_rows: usize,
+    /// Standard deviation of a hit's range, m.
+    pub range_sigma_m: f64,
+}
+
+impl Default for RangeSensorParams {
+    fn default() -> Self {
+        Self {
+            rate_hz: 10.0,
+            max_range_m: 5.0,
+            azimuth_fov_deg: 360.0,
+            azimuth_rays: 100,
+            elevation_min_deg: -45.0,
+            elevation_max_deg: 45.0,
+            elevation_rows: 31,
+            range_sigma_m: 0.01,
+        }
+    }
+}
+
+impl RangeSensorParams {
+    fn validate(&self) -> Result<(), (String, String)> {
+        let f = |n: &str| format!("simulator.range_sensor.{n}");
+        validate::positive(format_args!("simulator.range_sensor.rate_hz"), self.rate_hz)?;
+        validate::non_negative(
+            format_args!("simulator.range_sensor.range_sigma_m"),
+            self.range_sigma_m,
+        )?;
+        if !(self.max_range_m.is_finite() && self.max_range_m > 0.0 && self.max_range_m <= 60.0) {
+            return Err((
+                f("max_range_m"),
+                "must be in (0, 60] m (the wire carries mm in 16 bits)".into(),
+            ));
+        }
+        if !(self.azimuth_fov_deg.is_finite()
+            && self.azimuth_fov_deg > 0.0
+            && self.azimuth_fov_deg <= 360.0)
+        {
+            return Err((f("azimuth_fov_deg"), "must be in (0, 360]".into()));
+        }
+        if !(1..=link::range::MAX_RAYS_PER_ROW).contains(&self.azimuth_rays) {
+            return Err((
+                f("azimuth_rays"),
+                format!("must be 1..={}", link::range::MAX_RAYS_PER_ROW),
+            ));
+        }
+        if !(1..=link::range::MAX_ROWS).contains(&self.elevation_rows) {
+            return Err((
+                f("elevation_rows"),
+                format!("must be 1..={}", link::range::MAX_ROWS),
+            ));
+        }
+        for (n, v) in [
+            ("elevation_min_deg", self.elevation_min_deg),
+            ("elevation_max_deg", self.elevation_max_deg),
+        ] {
+            if !(v.is_finite() && (-90.0..=90.0).contains(&v)) {
+                return Err((f(n), "must be in [-90, 90]".into()));
+            }
+        }
+        if self.elevation_min_deg > self.elevation_max_deg {
+            return Err((
+                f("elevation_min_deg"),
+                "must be at most elevation_max_deg".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// The `[simulator]` table of a vehicle file.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -96,6 +182,7 @@ pub struct SimSection {
     pub drag: Drag,
     pub contact: Contact,
     pub sensors: Sensors,
+    pub range_sensor: RangeSensorParams,
 }
 
 impl SimSection {
@@ -172,6 +259,7 @@ impl SimSection {
         ] {
             positive(n, v)?;
         }
+        self.range_sensor.validate()?;
         if s.gps_latency_s > 1.0 {
             return Err((
                 "simulator.sensors.gps_latency_s".into(),
@@ -264,6 +352,8 @@ pub struct SimConfig {
     /// An obstacle world placed at home: the vehicle starts on the floor below its `start`,
     /// and a contact with a block or a wall is a collision ([`crate::world`]).
     pub world: Option<missions::world::World>,
+    /// Scan with the range sensor ([`RangeSensorParams`]) and send the scans.
+    pub range_sensor: bool,
 }
 
 impl Default for SimConfig {
@@ -276,6 +366,7 @@ impl Default for SimConfig {
             physics_rate_hz: 1000,
             frame_rate_hz: 250,
             world: None,
+            range_sensor: false,
         }
     }
 }

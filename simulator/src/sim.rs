@@ -19,10 +19,12 @@ use serde::Serialize;
 use crate::fault::{Fault, FaultKind};
 use crate::params::{SimConfig, SimSection};
 use crate::physics::{ContactEvent, Quadrotor};
+use crate::range::RangeSensor;
 use crate::rng::Rng;
 use crate::sensors::SensorSuite;
 use crate::wind::WindModel;
 use crate::world::{WorldMonitor, WorldSetupError};
+use link::range::RangeScan;
 
 /// What the simulator publishes for one instant.
 #[derive(Debug, Clone, PartialEq)]
@@ -30,6 +32,8 @@ pub struct Frame {
     pub sensors: SensorFrame,
     pub gps: Option<GpsFix>,
     pub truth: TruthState,
+    /// A range scan taken at this frame (with [`SimConfig::range_sensor`], at its rate).
+    pub scan: Option<RangeScan>,
 }
 
 /// A contact event with its time.
@@ -82,6 +86,7 @@ pub struct Simulation {
     pub applied_faults: Vec<(f64, String)>,
     /// The world's collision check and scoring (with `config.world`).
     world: Option<WorldMonitor>,
+    range: Option<RangeSensor>,
 }
 
 /// Error building a simulation.
@@ -147,6 +152,10 @@ impl Simulation {
             &mut rng,
         );
         let wind = WindModel::new(config.wind, rng.fork(5));
+        // Forked after the others: switching it on changes no other stream.
+        let range = config
+            .range_sensor
+            .then(|| RangeSensor::new(config.section.range_sensor.clone(), rng.fork(6)));
         let mut sim = Self {
             quad,
             sensors,
@@ -165,6 +174,7 @@ impl Simulation {
                     baro: None,
                 },
                 gps: None,
+                scan: None,
                 truth: TruthState {
                     time_us: 0,
                     attitude: Default::default(),
@@ -181,6 +191,7 @@ impl Simulation {
             motor_failed: [false; MOTOR_COUNT],
             applied_faults: Vec::new(),
             world,
+            range,
         };
         sim.sample();
         Ok(sim)
@@ -340,9 +351,15 @@ impl Simulation {
         for v in s.attitude.coords.iter() {
             self.hash.add(*v);
         }
+        let world = self.world.as_ref().map(|w| w.checker().world());
+        let scan = self
+            .range
+            .as_mut()
+            .and_then(|r| r.sample(self.time_us, &s.pos_ned_m, &s.attitude, world));
         self.current = Frame {
             sensors,
             gps,
+            scan,
             truth: TruthState {
                 time_us: self.time_us,
                 attitude: s.attitude,

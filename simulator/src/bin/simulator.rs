@@ -76,6 +76,12 @@ struct Args {
     /// `goal_error_m`, `time_to_goal_s`, `path_length_m`.
     #[arg(long, value_name = "FILE")]
     world: Option<PathBuf>,
+    /// Scan with the vehicle's range sensor (`[simulator.range_sensor]`: a 3-D lidar, by
+    /// default 72 x 19 rays over 360 x +-45 deg, 5 m, 10 Hz) against the world's blocks, walls
+    /// and floor (the ground alone without a world), and send each scan to the autopilot as
+    /// RANGE_SCAN rows (our `sitl` dialect, id 53000). `sitl --explore` turns it on.
+    #[arg(long)]
+    range_sensor: bool,
     /// Stop when standard input closes (used by the `sitl` launcher).
     #[arg(long, hide = true)]
     watch_stdin: bool,
@@ -113,6 +119,7 @@ fn real_main() -> Result<()> {
         physics_rate_hz: args.physics_rate,
         frame_rate_hz: args.frame_rate,
         world,
+        range_sensor: args.range_sensor,
         ..SimConfig::default()
     };
     let mut sim = Simulation::from_vehicle(&doc, config)?;
