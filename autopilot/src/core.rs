@@ -25,7 +25,9 @@ use crate::control::se3::Se3;
 use crate::control::{ControllerKind, PositionController, ThrustLimits};
 use crate::estimation::eskf::frontend::EstimatorStats;
 use crate::estimation::eskf::EstimatorFrontEnd;
+use crate::navigation::planning::explore::LocalMap;
 use crate::navigation::planning::route::RoutePlanner;
+use crate::navigation::planning::PlanError;
 use crate::params::{AutopilotParams, ControlParams, ParamStore, SavedParams, StateSourceKind};
 use crate::types::{ControlStages, MotorCommands, NavState, PositionSetpoint, ThrustTorque};
 use crate::vehicle::{CommandOutcome, FlightMode, Severity, VehicleCommand, VehicleEvent};
@@ -310,6 +312,18 @@ impl Autopilot {
         self.world.as_ref()
     }
 
+    /// Explore a world known only by its `bounds` (NED from the local origin): the range
+    /// sensor's scans build the map mission waypoints are flown on with online replanning.
+    pub fn set_explore(&mut self, bounds: missions::world::Aabb) -> Result<(), PlanError> {
+        let params = self
+            .param_store
+            .params()
+            .planning
+            .explore(self.airframe.collision_radius_m());
+        self.commander.set_explore(LocalMap::new(bounds, params)?);
+        Ok(())
+    }
+
     /// One step for the frame at `input.sensors.time_us`: state source -> commander (modes,
     /// arming, failsafes; the land detector) -> position controller -> mixer.
     pub fn step(&mut self, input: &StepInput<'_>) -> StepOutput {
@@ -363,6 +377,9 @@ impl Autopilot {
             StateSource::Eskf(est) => est.eskf().map_or(0.0, |e| e.sigmas().pos_ned_m.norm()),
             StateSource::Truth => 0.0,
         };
+        if let (Some(scan), Some(map)) = (input.scan, self.commander.explore_map_mut()) {
+            map.insert_scan(scan, &nav.pos_ned_m, &nav.attitude);
+        }
         let was_armed = self.commander.armed();
         let demand = self.commander.update(
             t_s,

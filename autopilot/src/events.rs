@@ -81,4 +81,16 @@ pub enum LogEvent {
         points_ned_m: Vec<Vector3<f64>>,
         length_m: f64,
     },
+    /// Exploring: the online planner planned again (`reason`: start, collision, periodic);
+    /// its points (start first; empty: no way, stopping), the local goal, how the trajectory
+    /// was made, and the map's voxels that became occupied since the last replan (centres,
+    /// `voxel_m` edge), which draw the map as it grows.
+    Replanned {
+        reason: String,
+        points_ned_m: Vec<Vector3<f64>>,
+        local_goal_ned_m: Vector3<f64>,
+        trajectory: String,
+        new_occupied_ned_m: Vec<Vector3<f64>>,
+        voxel_m: f64,
+    },
 }

@@ -120,6 +120,17 @@ pub struct Report {
     pub planning_ms: Option<f64>,
     /// Length of the planned routes, m, together (`None`: nothing planned).
     pub planned_length_m: Option<f64>,
+    /// Exploring: plans of the online planner (each move's first included), those made for a
+    /// predicted collision, the periodic ones, and those that found no way (`None`: not
+    /// exploring).
+    pub replans: Option<usize>,
+    pub replans_collision: Option<usize>,
+    pub replans_periodic: Option<usize>,
+    pub replans_failed: Option<usize>,
+    /// Exploring: range scans received, and the map's occupied and free voxels at the end.
+    pub scans: Option<u64>,
+    pub map_occupied_voxels: Option<usize>,
+    pub map_free_voxels: Option<usize>,
 }
 
 /// Fraction of gated fusions (every aiding source) with a test ratio below 1.
@@ -206,6 +217,10 @@ struct Node<'a> {
     started: Instant,
     last_tick: Option<Instant>,
     decoder: Decoder,
+    /// The range sensor's rows, assembled into scans.
+    scans: link::range::ScanAssembler,
+    /// A complete scan not stepped yet (its rows may come before the frame's HIL_SENSOR).
+    pending_scan: Option<link::range::RangeScan>,
     seq: u8,
     tx: Vec<u8>,
     last_time: Option<u64>,
@@ -303,6 +318,8 @@ impl<'a> Node<'a> {
             started: Instant::now(),
             last_tick: None,
             decoder: Decoder::new(),
+            scans: link::range::ScanAssembler::default(),
+            pending_scan: None,
             seq: 0,
             tx: Vec::with_capacity(128),
             last_time: None,
@@ -443,7 +460,16 @@ impl<'a> Node<'a> {
             return Ok(Flow::Continue);
         }
         let mut inc = Incoming::default();
+        let scans = &mut self.scans;
+        let pending_scan = &mut self.pending_scan;
         self.decoder.decode(bytes, |f| match f.message {
+            _ if f.sitl.is_some() => {
+                if let Some(link::sitl::MavMessage::RANGE_SCAN(m)) = &f.sitl {
+                    if let Some(scan) = scans.push(m) {
+                        *pending_scan = Some(scan);
+                    }
+                }
+            }
             Ok(MavMessage::HIL_SENSOR(m)) => inc.sensors = Some(SensorFrame::from_mavlink(&m)),
             Ok(MavMessage::HIL_GPS(m)) => inc.gps = Some(GpsFix::from_mavlink(&m)),
             Ok(MavMessage::HIL_STATE_QUATERNION(m)) => {
@@ -492,10 +518,12 @@ impl<'a> Node<'a> {
             _ => {}
         }
         self.last_time = Some(t);
+        let scan = self.pending_scan.take();
         let input = StepInput {
             sensors: &sensors,
             gps: inc.gps.as_ref(),
             truth: inc.truth.as_ref(),
+            scan: scan.as_ref(),
         };
         let t0 = Instant::now();
         let out = self.ap.step(&input);
@@ -537,6 +565,7 @@ impl<'a> Node<'a> {
             .map(|f| f.path.display().to_string())
             .collect();
         let ap = &*self.ap;
+        let explore = ap.commander().explore_map();
         let s = self.decoder.stats;
         let decoders = &self.gcs_decoders;
         let report = Report {
@@ -577,6 +606,13 @@ impl<'a> Node<'a> {
                 .then_some(self.planning_wall.as_secs_f64() * 1e3),
             planned_length_m: (!self.obs.routes.is_empty())
                 .then(|| self.obs.routes.iter().map(|r| r.length_m).sum()),
+            replans: explore.map(|_| self.obs.replans.replans),
+            replans_collision: explore.map(|_| self.obs.replans.collision),
+            replans_periodic: explore.map(|_| self.obs.replans.periodic),
+            replans_failed: explore.map(|_| self.obs.replans.failed),
+            scans: explore.map(|m| m.scans),
+            map_occupied_voxels: explore.map(|m| m.occupied_count()),
+            map_free_voxels: explore.map(|m| m.free_count()),
         };
         if let Some(path) = &self.opts.report {
             std::fs::write(

@@ -18,6 +18,21 @@ pub struct FlightObserver {
     pub items_reached: Vec<u16>,
     /// Routes planned around obstacles, in order.
     pub routes: Vec<crate::vehicle::PlannedRoute>,
+    /// Exploring: replans by reason.
+    pub replans: ReplanCounts,
+    /// Occupied voxels of the explored map already drawn in the scene.
+    map_drawn: usize,
+}
+
+/// Replans of the online planner, by reason.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct ReplanCounts {
+    /// Every plan made (the first plans of each move included).
+    pub replans: usize,
+    pub collision: usize,
+    pub periodic: usize,
+    /// Plans that found no way (the vehicle stopped and tried again).
+    pub failed: usize,
 }
 
 impl FlightObserver {
@@ -42,6 +57,8 @@ impl FlightObserver {
             log,
             items_reached: Vec::new(),
             routes: Vec::new(),
+            replans: ReplanCounts::default(),
+            map_drawn: 0,
         }
     }
 
@@ -154,6 +171,35 @@ impl FlightObserver {
                     log.on_event(time_us, e);
                 }
                 VehicleEvent::HomeSet(_) => {}
+                VehicleEvent::Replanned(r) => {
+                    use crate::navigation::planning::explore::ReplanReason;
+                    self.replans.replans += 1;
+                    match r.reason {
+                        ReplanReason::Collision => self.replans.collision += 1,
+                        ReplanReason::Periodic => self.replans.periodic += 1,
+                        ReplanReason::Start => {}
+                    }
+                    if r.points_ned_m.is_empty() {
+                        self.replans.failed += 1;
+                    }
+                    let (new_occupied_ned_m, voxel_m) = match ap.commander().explore_map() {
+                        Some(m) => {
+                            let new = m.occupied_since(self.map_drawn);
+                            self.map_drawn += new.len();
+                            (new, m.resolution_m())
+                        }
+                        None => (Vec::new(), 0.0),
+                    };
+                    let e = LogEvent::Replanned {
+                        reason: r.reason.name().to_string(),
+                        points_ned_m: r.points_ned_m.clone(),
+                        local_goal_ned_m: r.local_goal_ned_m,
+                        trajectory: r.trajectory.to_string(),
+                        new_occupied_ned_m,
+                        voxel_m,
+                    };
+                    log.on_event(time_us, e);
+                }
                 VehicleEvent::RoutePlanned(r) => {
                     self.routes.push(r.clone());
                     let e = LogEvent::RoutePlanned {

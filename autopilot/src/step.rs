@@ -4,6 +4,7 @@
 //! and the shells that read it (the observer, the flight log), so that those never need the core.
 
 use link::hil::{ActuatorCommand, GpsFix, SensorFrame, TruthState};
+use link::range::RangeScan;
 use serde::Serialize;
 
 use crate::navigation::mission::CrossTrack;
@@ -16,6 +17,8 @@ pub struct StepInput<'a> {
     pub sensors: &'a SensorFrame,
     pub gps: Option<&'a GpsFix>,
     pub truth: Option<&'a TruthState>,
+    /// A range scan taken at this frame (the simulator's `--range-sensor`).
+    pub scan: Option<&'a RangeScan>,
 }
 
 impl<'a> StepInput<'a> {
@@ -30,6 +33,7 @@ impl<'a> StepInput<'a> {
             sensors,
             gps,
             truth: Some(truth),
+            scan: None,
         }
     }
 }

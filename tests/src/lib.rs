@@ -61,6 +61,9 @@ pub struct LaunchOptions {
     /// An obstacle world for both processes (`--world`): the simulator starts the vehicle
     /// below its `start` and ends the flight at a collision; the autopilot loads it too.
     pub world: Option<PathBuf>,
+    /// With `world`: the autopilot is told only its bounds and explores it with the range
+    /// sensor (the simulator's `--range-sensor`, the autopilot's `--explore-bounds`).
+    pub explore: bool,
 }
 
 impl LaunchOptions {
@@ -87,6 +90,7 @@ impl LaunchOptions {
             scripted_arming: false,
             autopilot_args: vec![],
             world: None,
+            explore: false,
         }
     }
 }
@@ -158,6 +162,13 @@ pub struct Summary {
     pub path_length_m: Option<f64>,
     /// The autopilot's planning time (its report's `planning_ms`), when it reports one.
     pub planning_ms: Option<f64>,
+    /// `--explore`: the world was flown known only by its bounds, mapped by the range sensor.
+    pub explore: bool,
+    /// Exploring: the online planner's plans (each move's first included), those for a
+    /// predicted collision, and the periodic ones (`null` when not exploring).
+    pub replans: Option<u64>,
+    pub replans_collision: Option<u64>,
+    pub replans_periodic: Option<u64>,
     pub simulator_report: Value,
     pub autopilot_report: Value,
 }
@@ -278,6 +289,9 @@ pub async fn launch(
     }
     if let Some(w) = &opts.world {
         sim_args.extend(["--world".into(), w.display().to_string()]);
+        if opts.explore {
+            sim_args.push("--range-sensor".into());
+        }
         if opts.scenario.is_none() {
             // A collision ends the flight (a scenario passes this below).
             sim_args.push("--exit-on-crash".into());
@@ -336,7 +350,14 @@ pub async fn launch(
         ]);
     }
     if let Some(w) = &opts.world {
-        ap_args.extend(["--world".into(), w.display().to_string()]);
+        if opts.explore {
+            // The bounds only: the blocks are for the range sensor to find.
+            let e = missions::world::World::load(w)?.bounds.world_extents();
+            let b: Vec<String> = e.iter().map(|v| v.to_string()).collect();
+            ap_args.extend(["--explore-bounds".into(), b.join(",")]);
+        } else {
+            ap_args.extend(["--world".into(), w.display().to_string()]);
+        }
     }
     if let Some(c) = &opts.controller {
         ap_args.extend(["--controller".into(), c.clone()]);
@@ -539,6 +560,10 @@ fn summarize(
         time_to_goal_s: f(&sim, "time_to_goal_s"),
         path_length_m: f(&sim, "path_length_m"),
         planning_ms: f(&ap, "planning_ms"),
+        explore: opts.explore,
+        replans: ap.get("replans").and_then(Value::as_u64),
+        replans_collision: ap.get("replans_collision").and_then(Value::as_u64),
+        replans_periodic: ap.get("replans_periodic").and_then(Value::as_u64),
         simulator_report: sim,
         autopilot_report: ap,
     }

@@ -208,3 +208,50 @@ fn a_mission_the_vehicle_rejects_is_reported_with_its_reason() {
         "{m}"
     );
 }
+
+/// A world the vehicle does not know: an 8 x 6 x 3 m room with a wall across the straight
+/// line from start to goal, its gap at the east end; and a pocket (a U of walls open towards
+/// the start) in front of the wall, so that the local goal straight ahead leads into a dead end.
+const UNKNOWN_ROOM: &str = r#"{
+    "bounds": {"extents": [0, 8, 0, 7, 0, 3]},
+    "blocks": [
+        {"extents": [0.0, 6.0, 4.4, 4.6, 0.0, 3.0], "color": [1, 0, 0]},
+        {"extents": [2.5, 5.5, 3.2, 3.4, 0.0, 3.0]},
+        {"extents": [2.5, 2.7, 2.2, 3.4, 0.0, 3.0]},
+        {"extents": [5.3, 5.5, 2.2, 3.4, 0.0, 3.0]}
+    ],
+    "start": [4.0, 1.0, 1.0],
+    "goal": [4.0, 6.0, 1.0]
+}"#;
+
+#[test]
+fn an_unknown_world_is_explored_with_the_range_sensor_and_flown_without_a_collision() {
+    bin_dir();
+    let dir = scratch("world-explore");
+    let world = dir.join("unknown-room.json");
+    std::fs::write(&world, UNKNOWN_ROOM).unwrap();
+    let w = world.to_str().unwrap();
+    let (code, s, err) = sitl(
+        "world-explore-run",
+        &["--world", w, "--explore", "--vehicle", "crazyflie"],
+    );
+    assert_eq!((code, s["outcome"].as_str()), (0, Some("landed")), "{err}");
+    assert_eq!(s["explore"], true);
+    assert_eq!(s["collisions"], 0, "{err}");
+    let ap = &s["autopilot_report"];
+    // The autopilot was told the bounds only, and found the walls with its scans.
+    assert!(ap["world"].is_null(), "{ap}");
+    assert!(ap["scans"].as_u64().unwrap() > 50, "{ap}");
+    assert!(ap["map_occupied_voxels"].as_u64().unwrap() > 500, "{ap}");
+    // The straight line runs into the pocket and the wall: the plan changed on the way.
+    let replans = s["replans"].as_u64().unwrap();
+    let collision = s["replans_collision"].as_u64().unwrap();
+    let periodic = s["replans_periodic"].as_u64().unwrap();
+    assert!(collision >= 1 && periodic >= 1, "{s}");
+    assert!(replans >= collision + periodic, "{s}");
+    assert!(num(&s, "goal_error_m") < 0.3, "{s}");
+    // Out of the pocket and round the wall's east end (at least 2 x 2.2 m further than the
+    // 5 m straight line).
+    assert!(num(&s, "path_length_m") > 8.0, "{s}");
+    assert!(num(&s, "min_clearance_m") > 0.0, "{s}");
+}

@@ -57,6 +57,12 @@ struct Args {
     /// fence's exclusion zones are planned around with or without one.
     #[arg(long, value_name = "FILE")]
     world: Option<PathBuf>,
+    /// Explore a world known only by its bounds XMIN,XMAX,YMIN,YMAX,ZMIN,ZMAX (m, the world
+    /// file's axes: x east, y north, z up, origin at --home): every mission waypoint is flown
+    /// with online replanning on the map the range sensor's scans build (RANGE_SCAN from a
+    /// simulator run with --range-sensor; PLN_EXP_* parameters). `sitl --explore` passes it.
+    #[arg(long, value_name = "BOUNDS", value_parser = parse_bounds, conflicts_with = "world")]
+    explore_bounds: Option<missions::world::Aabb>,
     /// Write a JSON report (outcome, tracking score) here at exit.
     #[arg(long)]
     report: Option<PathBuf>,
@@ -192,6 +198,15 @@ fn real_main() -> Result<()> {
         );
         ap.set_world(world);
     }
+    if let Some(b) = args.explore_bounds {
+        ap.set_explore(b)
+            .map_err(|e| anyhow::anyhow!("--explore-bounds: {e}"))?;
+        let s = b.size_m();
+        eprintln!(
+            "autopilot: exploring a {:.1} x {:.1} x {:.1} m world known by its bounds only; waypoints flown with online replanning",
+            s.y, s.x, s.z
+        );
+    }
     let stop = link::shutdown::install(args.watch_stdin).context("installing signal handlers")?;
     let opts = NodeOptions {
         sim: args.sim,
@@ -253,4 +268,25 @@ fn real_main() -> Result<()> {
         report.score.rms_tracking_error_m
     );
     Ok(())
+}
+
+/// `XMIN,XMAX,YMIN,YMAX,ZMIN,ZMAX` in the world file's axes (x east, y north, z up).
+fn parse_bounds(s: &str) -> Result<missions::world::Aabb, String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| {
+            p.trim()
+                .parse::<f64>()
+                .map_err(|_| format!("{p:?} is not a number"))
+        })
+        .collect::<Result<_, _>>()?;
+    let e: [f64; 6] = v
+        .try_into()
+        .map_err(|_| format!("expected XMIN,XMAX,YMIN,YMAX,ZMIN,ZMAX (6 numbers), got {s:?}"))?;
+    if e.iter().any(|x| !x.is_finite()) || e[0] >= e[1] || e[2] >= e[3] || e[4] >= e[5] {
+        return Err(format!(
+            "bounds must be finite with each minimum below its maximum, got {s:?}"
+        ));
+    }
+    Ok(missions::world::Aabb::from_world_extents(e))
 }

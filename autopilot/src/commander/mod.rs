@@ -23,6 +23,7 @@ use crate::navigation::modes::{
     hold::Hold, land::Land, mission as mission_mode, rtl::Return, takeoff::TakeoffMode, ActiveMode,
     ModeContext, ModeOutput, ModeRequest, ModeStep,
 };
+use crate::navigation::planning::explore::LocalMap;
 use crate::navigation::planning::route::{exclusion_zones, RouteParams, RoutePlanner};
 use crate::navigation::NavParams;
 use crate::types::{NavState, PositionSetpoint};
@@ -79,6 +80,7 @@ macro_rules! mode_context {
                 landed: $c.landed,
                 in_air: $in_air,
                 route: $c.route.active().then_some(&$c.route),
+                explore: $c.explore.as_ref(),
             }),
             _ => None,
         }
@@ -114,6 +116,8 @@ pub struct Commander {
     gcs_silence_s: Option<f64>,
     /// The known obstacles (a world, the fence's exclusion zones) and how to plan around them.
     route: RoutePlanner,
+    /// Exploring: the map built from the range sensor (the world's bounds only, at first).
+    explore: Option<LocalMap>,
     /// Mean square of the distance from the position setpoint while flying on it, m^2 (an
     /// exponential average over [`TRACKING_TAU_S`]).
     tracking_ms_m2: f64,
@@ -147,6 +151,7 @@ impl Commander {
             fence: None,
             gcs_silence_s: None,
             route: RoutePlanner::new(None, 0.0, RouteParams::default()),
+            explore: None,
             tracking_ms_m2: 0.0,
         }
     }
@@ -160,6 +165,20 @@ impl Commander {
 
     pub fn set_route_params(&mut self, p: RouteParams) {
         self.route.set_params(p);
+    }
+
+    /// Explore a world known only by its bounds: mission waypoints are flown with online
+    /// replanning on the map the range sensor builds.
+    pub fn set_explore(&mut self, map: LocalMap) {
+        self.explore = Some(map);
+    }
+
+    pub fn explore_map(&self) -> Option<&LocalMap> {
+        self.explore.as_ref()
+    }
+
+    pub fn explore_map_mut(&mut self) -> Option<&mut LocalMap> {
+        self.explore.as_mut()
     }
 
     pub fn route_planner(&self) -> &RoutePlanner {

@@ -357,7 +357,7 @@ impl GcsServer {
             VehicleEvent::Failsafe(_) => {}
             // Its STATUSTEXT (points, length, clearance) is a Text event of its own; the route
             // itself is drawn in the flight log's 3D scene (MAVLink has no message for it).
-            VehicleEvent::RoutePlanned(_) => {}
+            VehicleEvent::RoutePlanned(_) | VehicleEvent::Replanned(_) => {}
         }
     }
 

@@ -164,6 +164,8 @@ struct OpenLog {
     /// each fits better in the flight loop's wait for the simulator (times and values are
     /// the frame's own).
     cascade_due: Option<(u64, StepOutput, bool)>,
+    /// Chunks of the explored map drawn so far (entity ids "map-N").
+    map_chunks: u64,
 }
 
 /// What does not change during a run: the node describes it before the first step.
@@ -801,6 +803,7 @@ impl Files {
             disarmed_at_us: None,
             home_written: snap.local.is_some(),
             cascade_due: None,
+            map_chunks: 0,
         });
 
         let why = self
@@ -1419,6 +1422,44 @@ impl Files {
                     t,
                     &SceneUpdate::route(t, &points_ned_m),
                 )?;
+            }
+            LogEvent::Replanned {
+                reason,
+                points_ned_m,
+                local_goal_ned_m,
+                trajectory,
+                new_occupied_ned_m,
+                voxel_m,
+            } => {
+                o.rec.record(
+                    topics::LOG,
+                    t,
+                    &Log::new(
+                        t,
+                        LogLevel::Debug,
+                        "autopilot",
+                        format!(
+                            "replanned ({reason}): {} points to the local goal ({:.2}, {:.2}, {:.2}) NED, {trajectory}",
+                            points_ned_m.len().saturating_sub(1),
+                            local_goal_ned_m.x,
+                            local_goal_ned_m.y,
+                            local_goal_ned_m.z
+                        ),
+                    ),
+                )?;
+                o.rec.record(
+                    topics::SCENE_MISSION,
+                    t,
+                    &SceneUpdate::replan(t, &points_ned_m, &local_goal_ned_m),
+                )?;
+                if !new_occupied_ned_m.is_empty() {
+                    o.map_chunks += 1;
+                    o.rec.record(
+                        topics::SCENE_MISSION,
+                        t,
+                        &SceneUpdate::map_voxels(t, o.map_chunks, &new_occupied_ned_m, voxel_m),
+                    )?;
+                }
             }
         }
         Ok(())

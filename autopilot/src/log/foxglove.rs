@@ -550,6 +550,8 @@ impl SceneUpdate {
     const OBSTACLE: Color = Color::rgba(0.55, 0.55, 0.6, 0.8);
     const LABEL: Color = Color::rgba(1.0, 1.0, 1.0, 1.0);
     const ROUTE: Color = Color::rgba(1.0, 0.55, 0.0, 1.0);
+    const LOCAL_GOAL: Color = Color::rgba(1.0, 0.85, 0.1, 0.9);
+    const MAP: Color = Color::rgba(0.2, 0.5, 0.95, 0.6);
 
     /// Replaces everything on the topic with the mission's waypoints (spheres, labels and the
     /// path as a line strip), the fence (a loop) and the obstacles (boxes), in the ENU world.
@@ -646,6 +648,45 @@ impl SceneUpdate {
         Self {
             deletions: Vec::new(),
             entities: vec![world],
+        }
+    }
+
+    /// An online replan: its path as a line strip and its local goal as a sphere, entity
+    /// "route" (replacing the last).
+    pub fn replan(
+        time_us: u64,
+        points_ned_m: &[Vector3<f64>],
+        local_goal_ned_m: &Vector3<f64>,
+    ) -> Self {
+        let mut u = Self::route(time_us, points_ned_m);
+        u.entities[0].spheres.push(CubePrimitive {
+            pose: Pose::at_ned(local_goal_ned_m),
+            size: Vec3::new(0.25, 0.25, 0.25),
+            color: Self::LOCAL_GOAL,
+        });
+        u
+    }
+
+    /// Voxels of the explored map that became occupied (centres, edge `voxel_m`), as cubes in
+    /// entity "map-`chunk`": each chunk is kept, so the map grows in the scene as it did in
+    /// flight.
+    pub fn map_voxels(
+        time_us: u64,
+        chunk: u64,
+        centres_ned_m: &[Vector3<f64>],
+        voxel_m: f64,
+    ) -> Self {
+        let mut map = SceneEntity::new(time_us, format!("map-{chunk}"));
+        for c in centres_ned_m {
+            map.cubes.push(CubePrimitive {
+                pose: Pose::at_ned(c),
+                size: Vec3::new(voxel_m, voxel_m, voxel_m),
+                color: Self::MAP,
+            });
+        }
+        Self {
+            deletions: Vec::new(),
+            entities: vec![map],
         }
     }
 

@@ -38,6 +38,8 @@ pub enum VehicleEvent {
     Failsafe(FailsafeEvent),
     /// A way around known obstacles was planned (for the log, the scene and the report).
     RoutePlanned(PlannedRoute),
+    /// Exploring: the online planner planned again (for the log, the scene and the counts).
+    Replanned(crate::navigation::planning::explore::Replan),
 }
 
 /// A route planned around obstacles: where it starts, its points, what it ends at.

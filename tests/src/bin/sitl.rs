@@ -36,6 +36,14 @@ struct Args {
     /// goal_error_m, time_to_goal_s, path_length_m, planning_ms.
     #[arg(long, value_name = "FILE", conflicts_with = "scenario")]
     world: Option<PathBuf>,
+    /// With --world: the autopilot is told only the world's bounds and finds the blocks with
+    /// the vehicle's range sensor (the simulator's --range-sensor: a 3-D lidar, 5 m, 10 Hz, in
+    /// the vehicle file's [simulator.range_sensor]); every waypoint is flown with seed 2's
+    /// online replanning (a local goal 7.5 m ahead, A* + RDP on the map seen so far, a check of
+    /// the trajectory every step). The summary gains explore, replans, replans_collision,
+    /// replans_periodic.
+    #[arg(long, requires = "world")]
+    explore: bool,
     /// Stock vehicle (x500, qball-x4, crazyflie) or a vehicle file (.toml/.json).
     #[arg(long, default_value = "x500")]
     vehicle: String,
@@ -193,6 +201,7 @@ async fn real_main() -> Result<i32> {
         scripted_arming: plan.is_some(),
         autopilot_args: vec![],
         world: args.world.clone(),
+        explore: args.explore,
     };
     let flown = std::sync::Arc::new(std::sync::Mutex::new(None));
     let flown_by_client = flown.clone();
@@ -387,6 +396,14 @@ fn print_summary(s: &Summary) {
             s.planning_ms
                 .map_or("-".to_string(), |x| format!("{x:.1} ms"))
         );
+        if s.explore {
+            eprintln!(
+                "  explore            {} replans ({} for a blocked trajectory, {} periodic), range sensor only",
+                s.replans.unwrap_or(0),
+                s.replans_collision.unwrap_or(0),
+                s.replans_periodic.unwrap_or(0)
+            );
+        }
     }
     if let Some(t) = s.mission_time_s {
         eprintln!("  mission time       {t:.1} s from arming to disarming");

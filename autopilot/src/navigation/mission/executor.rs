@@ -25,7 +25,9 @@ use crate::navigation::modes::rtl::Return;
 use crate::navigation::modes::takeoff::Takeoff;
 use crate::navigation::modes::{ModeContext, ModeOutput, ModeRequest, ModeStep};
 use crate::navigation::moves::{guidance_params, Goto, Move, PlannedMove};
+use crate::navigation::planning::explore::{MoveLimits, OnlineMove};
 use crate::navigation::planning::route::{Route, RoutePoint};
+use crate::navigation::spline::SplineLimits;
 use crate::navigation::track::{distance_to_polyline_m, Track};
 use crate::vehicle::{Home, LandedState, MissionProgress, PlannedRoute, Severity, VehicleEvent};
 
@@ -73,6 +75,11 @@ enum StepExec {
     /// Flying the planned way to a single waypoint (the executor's `planned`), then `step`
     /// is flown from there as a [`StepExec::Goto`] (its hold, loiter, yaw).
     Planned {
+        step: NavStep,
+    },
+    /// Flying to a waypoint with online replanning on the range sensor's map (the executor's
+    /// `online`), then `step` is flown from there as a [`StepExec::Goto`].
+    Explore {
         step: NavStep,
     },
     /// No way to the next item: holding here (said once, when it was found).
@@ -161,6 +168,8 @@ pub struct MissionExecutor {
     planned: Option<PlannedMove>,
     /// A RETURN_TO_LAUNCH item being flown ([`StepExec::Return`]).
     ret: Option<Return>,
+    /// The online move to a waypoint while exploring ([`StepExec::Explore`]).
+    online: Option<OnlineMove>,
     cross_track: Option<CrossTrack>,
 }
 
@@ -173,6 +182,7 @@ impl Default for MissionExecutor {
             path: None,
             planned: None,
             ret: None,
+            online: None,
             cross_track: None,
         }
     }
@@ -185,6 +195,23 @@ enum PathStart {
     NotApplicable,
     /// No way around the obstacles: why.
     Blocked(String),
+}
+
+/// The largest acceptance radius a waypoint gets while exploring, m (the goal of a course is
+/// a point to stop at, among obstacles).
+const EXPLORE_MAX_RADIUS_M: f64 = 0.3;
+
+/// The limits of an online move from the navigation parameters in force.
+fn move_limits(c: &ModeContext<'_>) -> MoveLimits {
+    MoveLimits {
+        cruise_mps: c.cruise_mps(),
+        spline: SplineLimits {
+            max_acc_mps2: c.params.max_acc_mps2,
+            max_jerk_mps3: c.params.max_jerk_mps3,
+            max_climb_mps: c.params.max_climb_mps,
+            max_descent_mps: c.params.max_descent_mps,
+        },
+    }
 }
 
 /// NED position of a mission position in `local` (relative altitudes refer to `home`).
@@ -543,6 +570,37 @@ impl MissionExecutor {
                     s.last_setpoint_ned_m = Some(to);
                     exec = Some(self.goto(step, to, &s.ctx(ctx)));
                 }
+                StepExec::Explore { step } => {
+                    let (Some(mv), Some(map)) = (self.online.as_mut(), c.explore) else {
+                        exec = Some(self.goto(step, c.hold_position(), &c));
+                        continue;
+                    };
+                    let was_stuck = mv.stuck;
+                    let (sp, replan) = mv.update(t_s, map, &nav.pos_ned_m, &move_limits(&c));
+                    if let Some(r) = replan {
+                        if mv.stuck && !was_stuck {
+                            out.text(
+                                Severity::Warning,
+                                format!(
+                                    "Mission item {}: no way on the map seen so far; stopping and trying again",
+                                    step.seq()
+                                ),
+                            );
+                        }
+                        out.events.push(VehicleEvent::Replanned(r));
+                    }
+                    self.cross_track =
+                        Some(leg_cross_track(c.hold_position(), mv.goal, step.seq(), nav));
+                    if !mv.done() {
+                        self.state = State::Running(Some(StepExec::Explore { step }));
+                        return ModeStep::fly(sp);
+                    }
+                    let to = mv.goal;
+                    self.online = None;
+                    self.cross_track = None;
+                    s.last_setpoint_ned_m = Some(to);
+                    exec = Some(self.goto(step, to, &s.ctx(ctx)));
+                }
                 StepExec::Blocked { pos } => {
                     self.state = State::Running(Some(step));
                     return ModeStep::hold(pos, c.current_yaw());
@@ -658,6 +716,9 @@ impl MissionExecutor {
                     item: Some(seq),
                 }
             }
+            NavStep::Waypoint { .. } if c.explore.is_some() => {
+                self.explore_waypoint(step, from, c, out)
+            }
             NavStep::Waypoint {
                 loiter: Loiter::No,
                 yaw_deg: None,
@@ -763,6 +824,52 @@ impl MissionExecutor {
             Ok(_) => self.goto(step, from, c),
             Err(e) => self.blocked(step.seq(), from, e.to_string(), out),
         }
+    }
+
+    /// A waypoint while exploring: an [`OnlineMove`] from `from` (at rest).
+    fn explore_waypoint(
+        &mut self,
+        step: NavStep,
+        from: Vector3<f64>,
+        c: &ModeContext<'_>,
+        out: &mut ModeOutput,
+    ) -> StepExec {
+        let NavStep::Waypoint {
+            position,
+            acceptance_radius_m,
+            ..
+        } = step
+        else {
+            return self.goto(step, from, c);
+        };
+        let (Some(map), Some(to)) = (c.explore, ctx_ned(c, &position)) else {
+            return self.goto(step, from, c);
+        };
+        let radius = acceptance_radius_m
+            .unwrap_or(c.params.acceptance_radius_m)
+            .clamp(0.05, EXPLORE_MAX_RADIUS_M);
+        let (mv, replan) = OnlineMove::start(
+            c.t_s,
+            map,
+            (from, Vector3::zeros(), Vector3::zeros()),
+            &c.nav.pos_ned_m,
+            to,
+            radius,
+            c.current_yaw(),
+            &move_limits(c),
+        );
+        if mv.stuck {
+            out.text(
+                Severity::Warning,
+                format!(
+                    "Mission item {}: no way seen yet on the map so far; waiting for the range sensor",
+                    step.seq()
+                ),
+            );
+        }
+        out.events.push(VehicleEvent::Replanned(replan));
+        self.online = Some(mv);
+        StepExec::Explore { step }
     }
 
     /// No way to item `seq`: hold at `from` and say why.

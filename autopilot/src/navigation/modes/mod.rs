@@ -26,6 +26,7 @@ pub mod takeoff;
 use link::geo::LocalFrame;
 use nalgebra::Vector3;
 
+use super::planning::explore::LocalMap;
 use super::planning::route::RoutePlanner;
 use super::NavParams;
 use crate::types::{NavState, PositionSetpoint};
@@ -51,6 +52,9 @@ pub struct ModeContext<'a> {
     pub in_air: bool,
     /// The known obstacles to plan around (`None`: none known, or planning is off).
     pub route: Option<&'a RoutePlanner>,
+    /// Exploring: the map the vehicle builds from its range sensor, which mission waypoints
+    /// are flown through with online replanning (`None`: not exploring).
+    pub explore: Option<&'a LocalMap>,
 }
 
 impl ModeContext<'_> {

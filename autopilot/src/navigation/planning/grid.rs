@@ -277,6 +277,50 @@ impl OccupancyGrid {
         self.strides
     }
 
+    /// A grid of `dims` voxels of edge `resolution_m` from `origin_ned_m`, occupied where
+    /// `occupied` says (a map the vehicle builds itself, [`super::explore::LocalMap`]);
+    /// `margin_m` is what the occupancy stands for (the inflation it was built with), checked
+    /// against the plan's parameters like a built grid's.
+    pub fn from_predicate(
+        origin_ned_m: Vector3<f64>,
+        resolution_m: f64,
+        margin_m: f64,
+        dims: [usize; 3],
+        mut occupied: impl FnMut(Voxel) -> bool,
+    ) -> Result<Self, PlanError> {
+        let voxels = dims[0] * dims[1] * dims[2];
+        if voxels == 0 || voxels > MAX_VOXELS {
+            return Err(PlanError::GridTooLarge {
+                voxels: voxels as f64,
+                limit: MAX_VOXELS,
+            });
+        }
+        let padded = [dims[0] + 2, dims[1] + 2, dims[2] + 2];
+        let strides = [1, padded[0], padded[0] * padded[1]];
+        let padded_len = padded[0] * padded[1] * padded[2];
+        let mut grid = Self {
+            origin_ned_m,
+            resolution_m,
+            margin_m,
+            dims,
+            strides,
+            padded_len,
+            bits: vec![u64::MAX; padded_len.div_ceil(64)],
+        };
+        for k in 0..dims[2] {
+            for j in 0..dims[1] {
+                let row = grid.index([0, j, k]);
+                grid.clear_run(row, dims[0]);
+                for i in 0..dims[0] {
+                    if occupied([i, j, k]) {
+                        grid.set(row + i);
+                    }
+                }
+            }
+        }
+        Ok(grid)
+    }
+
     /// Length of the padded array (border included).
     pub(crate) fn padded_len(&self) -> usize {
         self.padded_len

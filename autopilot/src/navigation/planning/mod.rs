@@ -28,6 +28,7 @@
 //! the points between are voxel centres.
 
 pub mod check;
+pub mod explore;
 pub mod grid;
 pub mod obstacles;
 pub mod rdp;

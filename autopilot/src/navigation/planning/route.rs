@@ -86,6 +86,17 @@ pub struct RouteParams {
     /// speed), checked against the map like the straight legs (PLN_SMOOTH); where it cannot
     /// be made to clear, or off, the straight legs and blends.
     pub smooth: bool,
+    /// Exploring (online replanning on the range sensor's map): its voxel edge, m
+    /// (PLN_EXP_RES).
+    pub explore_resolution_m: f64,
+    /// Exploring: the local goal's distance along the line to the goal, m (PLN_EXP_HOR;
+    /// seed 2: 7.5).
+    pub explore_horizon_m: f64,
+    /// Exploring: unknown space nearer than this to the vehicle is not free, m
+    /// (PLN_EXP_NEAR).
+    pub explore_near_m: f64,
+    /// Exploring: periodic replanning, s (PLN_EXP_PERIOD; a predicted collision replans at once).
+    pub explore_period_s: f64,
 }
 
 /// Defaults are REAL32 values, so that a value read back over MAVLink equals the default.
@@ -106,11 +117,28 @@ impl Default for RouteParams {
             uncertainty_gain: r32(3.0),
             max_detour: r32(1.3),
             smooth: true,
+            explore_resolution_m: r32(0.1),
+            explore_horizon_m: r32(7.5),
+            explore_near_m: r32(2.0),
+            explore_period_s: r32(0.25),
         }
     }
 }
 
 impl RouteParams {
+    /// The online planner's parameters for a body of `body_radius_m`.
+    pub fn explore(&self, body_radius_m: f64) -> super::explore::ExploreParams {
+        super::explore::ExploreParams {
+            resolution_m: self.explore_resolution_m,
+            body_radius_m,
+            margin_m: self.margin_m,
+            horizon_m: self.explore_horizon_m,
+            near_m: self.explore_near_m,
+            period_s: self.explore_period_s,
+            rdp_epsilon_m: self.rdp_epsilon_m,
+        }
+    }
+
     pub const PARAMS: &'static [ParamSpec<Self>] = &[
         flag(
             "PLN_ENABLE",
@@ -199,6 +227,42 @@ impl RouteParams {
             "Fly planned routes as one minimum-jerk spline through their points (NAV_TRAJ_TYPE 1), checked against the map",
             |p| f64::from(u8::from(p.smooth)),
             |p, v| p.smooth = v != 0.0,
+        ),
+        real(
+            "PLN_EXP_RES",
+            "m",
+            0.05,
+            1.0,
+            "Exploring: voxel edge of the map built from the range sensor",
+            |p| p.explore_resolution_m,
+            |p, v| p.explore_resolution_m = v,
+        ),
+        real(
+            "PLN_EXP_HOR",
+            "m",
+            0.5,
+            50.0,
+            "Exploring: distance of the local goal along the line to the goal (seed 2: 7.5)",
+            |p| p.explore_horizon_m,
+            |p, v| p.explore_horizon_m = v,
+        ),
+        real(
+            "PLN_EXP_NEAR",
+            "m",
+            0.0,
+            20.0,
+            "Exploring: unknown space nearer than this to the vehicle is not free",
+            |p| p.explore_near_m,
+            |p, v| p.explore_near_m = v,
+        ),
+        real(
+            "PLN_EXP_PERIOD",
+            "s",
+            0.02,
+            10.0,
+            "Exploring: periodic replanning (a predicted collision replans at once)",
+            |p| p.explore_period_s,
+            |p, v| p.explore_period_s = v,
         ),
     ];
 }
