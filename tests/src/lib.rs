@@ -39,7 +39,8 @@ pub struct LaunchOptions {
     pub wind: String,
     /// Simulator faults, `KIND@SECONDS`.
     pub faults: Vec<String>,
-    /// Simulated-time limit, s.
+    /// Simulated-time limit of a flight ([`LaunchOptions::is_flight`]), s: the simulator stops
+    /// there (outcome `timeout`).
     pub timeout_s: f64,
     /// Where the children's reports go.
     pub work_dir: PathBuf,
@@ -64,6 +65,13 @@ pub struct LaunchOptions {
 }
 
 impl LaunchOptions {
+    /// A flight with an end (a scenario, a mission flown by the launcher's ground station, or a
+    /// world's start to goal), which `timeout_s` limits; otherwise the run serves ground
+    /// stations until stopped.
+    pub fn is_flight(&self) -> bool {
+        self.scenario.is_some() || self.scripted_arming || self.world.is_some()
+    }
+
     /// `vehicle` with the launcher's defaults (seed 1, the default home, no wind or faults, a
     /// 300 s limit, as fast as it goes) and nothing else: no scenario, world or log, no
     /// ground-station links, the autopilot's default data directory.
@@ -278,17 +286,13 @@ pub async fn launch(
     }
     if let Some(w) = &opts.world {
         sim_args.extend(["--world".into(), w.display().to_string()]);
-        if opts.scenario.is_none() {
-            // A collision ends the flight (a scenario passes this below).
-            sim_args.push("--exit-on-crash".into());
-        }
     }
-    if opts.scenario.is_some() {
-        sim_args.extend([
-            "--exit-on-crash".into(),
-            "--max-sim-time".into(),
-            opts.timeout_s.to_string(),
-        ]);
+    // A crash (the ground or a world's block) ends every kind of run at once.
+    sim_args.push("--exit-on-crash".into());
+    if opts.is_flight() {
+        // A flight with an end also ends at its simulated-time limit; serving ground stations
+        // (no scenario, mission or world) runs until stopped.
+        sim_args.extend(["--max-sim-time".into(), opts.timeout_s.to_string()]);
     }
     let mut sim = Proc::new(spawn(
         &opts.bin_dir.join("simulator"),
@@ -441,7 +445,7 @@ fn summarize(
         (
             "crashed",
             match &collision {
-                Value::Null => "the vehicle crashed (see the simulator's contacts)".to_string(),
+                Value::Null => ground_crash(&sim),
                 c => format!(
                     "collision with {} at t = {:.2} s, at ({:.2}, {:.2}, {:.2}) m in the world's axes",
                     c["what"].as_str().unwrap_or("?"),
@@ -541,6 +545,21 @@ fn summarize(
         planning_ms: f(&ap, "planning_ms"),
         simulator_report: sim,
         autopilot_report: ap,
+    }
+}
+
+/// The message for a crash on the ground: its time and speeds from the simulator's contacts.
+fn ground_crash(sim: &Value) -> String {
+    let contacts = sim["contacts"].as_array().map(Vec::as_slice).unwrap_or(&[]);
+    match contacts.iter().find(|c| c["kind"] == "crash") {
+        Some(c) => format!(
+            "hit the ground at t = {:.2} s, {:.2} m/s down, {:.2} m/s horizontal, tilt {:.0} deg",
+            c["time_s"].as_f64().unwrap_or(f64::NAN),
+            c["vertical_speed_mps"].as_f64().unwrap_or(f64::NAN),
+            c["horizontal_speed_mps"].as_f64().unwrap_or(f64::NAN),
+            c["tilt_deg"].as_f64().unwrap_or(f64::NAN),
+        ),
+        None => "the vehicle crashed (see the simulator's contacts)".to_string(),
     }
 }
 
@@ -644,6 +663,24 @@ mod tests {
         ] {
             assert!(v.get(k).is_some_and(Value::is_null), "{k}: {v}");
         }
+        // A crash on the ground says when and how hard.
+        let s = summarize(
+            &opts(None),
+            serde_json::json!({"outcome": "crashed", "crashed": true, "contacts": [
+                {"time_s": 3.0, "kind": "touchdown", "vertical_speed_mps": 0.3,
+                 "horizontal_speed_mps": 0.0, "tilt_deg": 1.0},
+                {"time_s": 36.08, "kind": "crash", "vertical_speed_mps": 8.88,
+                 "horizontal_speed_mps": 1.5, "tilt_deg": 12.0}]}),
+            serde_json::json!({"outcome": "stopped"}),
+            None,
+            Some(2),
+            false,
+            1.0,
+        );
+        assert_eq!(
+            s.message,
+            "hit the ground at t = 36.08 s, 8.88 m/s down, 1.50 m/s horizontal, tilt 12 deg"
+        );
         let rejected = Summary {
             outcome: "mission_rejected".into(),
             ..s

@@ -190,6 +190,58 @@ fn a_flight_that_does_not_end_in_time_is_a_timeout() {
     assert!((num(&s, "sim_time_s") - 4.0).abs() < 0.01);
 }
 
+fn default_plan() -> String {
+    clients::repo_root()
+        .join("missions/examples/default.plan")
+        .display()
+        .to_string()
+}
+
+/// Issue 18: a mission flight that crashes ended only at the launcher's wall-clock limit (the
+/// simulator ran on with the wreck for thousands of simulated seconds and the log grew to
+/// 200 MB): a crash now ends every kind of run at once.
+#[test]
+fn a_mission_that_crashes_ends_at_once_as_crashed() {
+    bin_dir();
+    let plan = default_plan();
+    let started = std::time::Instant::now();
+    let (code, s, err) = sitl(
+        "mission-crash",
+        &[
+            "--mission",
+            &plan,
+            "--fault",
+            "gps-off@20",
+            "--speed",
+            "max",
+        ],
+    );
+    assert_eq!(s["outcome"], "crashed", "{err}");
+    assert_eq!(code, 2);
+    assert!(err.contains("CRASH"), "{err}");
+    let t = num(&s, "sim_time_s");
+    assert!(
+        t > 20.0 && t < 120.0,
+        "ended at the crash, not later: {t} s"
+    );
+    assert!(
+        started.elapsed() < Duration::from_secs(60),
+        "{:?}",
+        started.elapsed()
+    );
+}
+
+/// ... and a mission flight ends at its simulated-time limit like a scenario.
+#[test]
+fn a_mission_that_does_not_end_in_time_is_a_timeout() {
+    bin_dir();
+    let plan = default_plan();
+    let (code, s, err) = sitl("mission-timeout", &["--mission", &plan, "--timeout", "20"]);
+    assert_eq!(s["outcome"], "timeout", "{err}");
+    assert_eq!(code, 3);
+    assert!((num(&s, "sim_time_s") - 20.0).abs() < 0.01, "{s}");
+}
+
 struct Sim {
     child: Child,
     addr: String,

@@ -62,9 +62,11 @@ struct Args {
     /// gps-on.
     #[arg(long)]
     fault: Vec<String>,
-    /// Simulated-seconds limit of the flight (outcome "timeout").
-    #[arg(long, default_value_t = 300.0)]
-    timeout: f64,
+    /// Simulated-seconds limit of a scenario, mission or world flight (outcome "timeout", exit
+    /// code 3). Default: 300 s, or 1800 s with --mission (longer than the stock vehicles'
+    /// batteries last). Serving ground stations has no limit.
+    #[arg(long, value_name = "S")]
+    timeout: Option<f64>,
     /// Write the summary as JSON here.
     #[arg(long)]
     summary_json: Option<PathBuf>,
@@ -94,6 +96,13 @@ struct Args {
     no_log: bool,
 }
 
+/// Default simulated-time limit of a scenario or a world's start-to-goal flight, s.
+const FLIGHT_TIMEOUT_S: f64 = 300.0;
+/// Default simulated-time limit of a `--mission` flight, s: half an hour, longer than the stock
+/// vehicles' batteries would last, so only a flight gone wrong (a vehicle holding on a drifting
+/// estimate) meets it.
+const MISSION_TIMEOUT_S: f64 = 1800.0;
+
 #[tokio::main(flavor = "current_thread")]
 async fn main() {
     std::process::exit(link::shutdown::or_exit("sitl", real_main().await));
@@ -109,7 +118,12 @@ async fn real_main() -> Result<i32> {
             bail!(e);
         }
     }
-    if !(args.timeout.is_finite() && args.timeout > 0.0) {
+    let timeout = args.timeout.unwrap_or(if args.mission.is_some() {
+        MISSION_TIMEOUT_S
+    } else {
+        FLIGHT_TIMEOUT_S
+    });
+    if !(timeout.is_finite() && timeout > 0.0) {
         bail!("--timeout must be a positive number of seconds");
     }
     let world = match &args.world {
@@ -184,7 +198,7 @@ async fn real_main() -> Result<i32> {
         home: args.home.clone(),
         wind: args.wind.clone(),
         faults: args.fault.clone(),
-        timeout_s: args.timeout,
+        timeout_s: timeout,
         work_dir,
         bin_dir: sibling_binary_dir()?,
         gcs,
@@ -196,7 +210,7 @@ async fn real_main() -> Result<i32> {
     };
     let flown = std::sync::Arc::new(std::sync::Mutex::new(None));
     let flown_by_client = flown.clone();
-    let limit = std::time::Duration::from_secs_f64(args.timeout.max(10.0) + 60.0);
+    let limit = std::time::Duration::from_secs_f64(timeout.max(10.0) + 60.0);
     let mission_plan = plan.clone();
     let interrupt = async move {
         let client = async {
