@@ -909,6 +909,29 @@ fn a_killed_recorder_leaves_everything_up_to_the_last_flush() {
     );
 }
 
+/// Issue 18: faster than real time, the wall-clock flush alone left many seconds of flight in
+/// memory; the recorder also flushes every simulated second, so a kill loses at most ~1 s.
+#[test]
+fn a_killed_recorder_loses_at_most_a_second_of_flight_whatever_the_speed() {
+    let path = out_dir().join("killed-fast.mcap");
+    let opts = RecorderOptions {
+        // No wall-clock flush during the test: only simulated time can trigger one.
+        flush_interval: Duration::from_secs(3600),
+        ..RecorderOptions::default()
+    };
+    let mut rec =
+        FlightRecorder::create_with_options(&path, &FlightMetadata::default(), opts).unwrap();
+    let motors = MotorsRecord::new(&MotorCommands::OFF);
+    // 10.5 s of flight at 250 Hz, written as fast as it goes.
+    for k in 0..2625u64 {
+        rec.record(topics::MOTORS, k * 4000, &motors).unwrap();
+    }
+    std::mem::forget(rec);
+    let r = review(&path).unwrap();
+    assert!(!r.complete);
+    assert!(r.duration_s >= 9.4, "{} s of 10.5 read", r.duration_s);
+}
+
 #[test]
 fn decimated_topics_keep_their_rates_and_the_slower_ones_shifted_slots() {
     let path = out_dir().join("slots.mcap");

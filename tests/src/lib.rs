@@ -469,13 +469,22 @@ fn summarize(
     } else if interrupted {
         ("aborted", "interrupted".to_string())
     } else {
+        let code =
+            |c: Option<i32>| c.map_or("killed by a signal".to_string(), |c| format!("exit {c}"));
         (
             "aborted",
-            format!("a process ended unexpectedly (autopilot exit {ap_code:?}, simulator exit {sim_code:?})"),
+            format!(
+                "a process ended unexpectedly (autopilot {}, simulator {})",
+                code(ap_code),
+                code(sim_code)
+            ),
         )
     };
     let f = |v: &Value, k: &str| v.get(k).and_then(Value::as_f64);
-    let sim_time_s = f(&sim, "sim_time_s").unwrap_or(0.0);
+    // A simulator killed mid-flight wrote no report: the autopilot's last frame is the time.
+    let sim_time_s = f(&sim, "sim_time_s")
+        .or_else(|| f(&ap, "sim_time_s"))
+        .unwrap_or(0.0);
     let eskf = ap.get("estimator").and_then(Value::as_str) == Some("eskf");
     Summary {
         outcome: outcome.into(),

@@ -341,7 +341,7 @@ fn a_killed_autopilot_leaves_a_log_readable_up_to_its_last_flush() {
         &["--scenario", "box", "--data-dir", data.to_str().unwrap()],
     );
     // Mid-flight: once the second corner is under way (17.8 s simulated), and then long
-    // enough for the recorder's 2 s flush to have written it.
+    // enough for the recorder's flush (every second) to have written it.
     first_line(ap.stderr.take().unwrap(), Duration::from_secs(60), |l| {
         l.contains("mission item 2 reached")
     })

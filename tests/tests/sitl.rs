@@ -242,6 +242,65 @@ fn a_mission_that_does_not_end_in_time_is_a_timeout() {
     assert!((num(&s, "sim_time_s") - 20.0).abs() < 0.01, "{s}");
 }
 
+/// Issue 18: a simulator killed mid-flight writes no report; the summary said `sim_time_s 0.0`
+/// though the autopilot had flown on to 14 s. It reports the autopilot's last frame now.
+#[test]
+fn a_killed_simulator_leaves_the_autopilots_sim_time_in_the_summary() {
+    bin_dir();
+    let dir = scratch("kill-sim");
+    let work = dir.join("work");
+    let summary = dir.join("summary.json");
+    let mut sitl = Command::new(env!("CARGO_BIN_EXE_sitl"))
+        .args(["--scenario", "box", "--speed", "5", "--no-gcs", "--no-log"])
+        .arg("--work-dir")
+        .arg(&work)
+        .arg("--summary-json")
+        .arg(&summary)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let needle = work.display().to_string();
+    let simulator = || {
+        processes_mentioning(&needle).into_iter().find(|pid| {
+            std::fs::read(format!("/proc/{pid}/cmdline"))
+                .map(|c| {
+                    c.split(|b| *b == 0)
+                        .next()
+                        .unwrap_or(&[])
+                        .ends_with(b"simulator")
+                })
+                .unwrap_or(false)
+        })
+    };
+    wait_until(
+        Duration::from_secs(10),
+        Duration::from_millis(50),
+        || simulator().is_some(),
+        || "the simulator did not start".into(),
+    );
+    // About 10 s simulated at five times real time (the launch itself takes a moment).
+    std::thread::sleep(Duration::from_secs(3));
+    let pid = simulator().expect("the simulator is running");
+    Command::new("kill").args(["-9", &pid]).status().unwrap();
+    let out = wait_with_deadline(sitl, Duration::from_secs(30));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(4), "aborted: {err}");
+    let s: Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert_eq!(s["outcome"], "aborted");
+    assert!(
+        s["message"]
+            .as_str()
+            .unwrap()
+            .contains("simulator killed by a signal"),
+        "{s}"
+    );
+    let t = num(&s, "sim_time_s");
+    assert!(t > 8.0 && t < 20.0, "the autopilot's last frame: {t} s");
+    assert_eq!(t, num(&s["autopilot_report"], "sim_time_s"));
+}
+
 struct Sim {
     child: Child,
     addr: String,

@@ -487,7 +487,7 @@ impl FlightLogger {
     }
 
     /// Hands a batch older than 100 ms of wall time to the worker (call it every loop turn,
-    /// so a slow or paused flight still reaches the disk; the worker flushes the file every 2 s).
+    /// so a slow or paused flight still reaches the disk; the worker flushes the file every second).
     pub fn poll(&mut self) {
         if let Some(w) = self.worker.as_mut() {
             if let Some(files) = &mut w.inline {

@@ -2,9 +2,9 @@
 //! configuration, and the review that turns it into numbers, plots and an HTML page.
 //!
 //! * [`FlightRecorder`] writes: JSON messages with JSON Schema (protobuf for the high-rate
-//!   records, [`proto`]), zstd chunks, simulation-time
-//!   stamps, a flush at least every 2 s of wall time (a killed process leaves a readable file),
-//!   summary and index on [`FlightRecorder::finish`].
+//!   records, [`proto`]), zstd chunks, simulation-time stamps, a flush at least every second of
+//!   wall time and of simulated time (a killed process leaves a readable file and loses at most
+//!   a second of flight), summary and index on [`FlightRecorder::finish`].
 //! * [`topics`] binds each topic name to its record type and rate; [`records`] holds our typed
 //!   records (`autopilot.*` schemas), [`foxglove`] Foxglove's well-known ones (`foxglove.*`,
 //!   published in an ENU world / FLU body, as Foxglove's 3D panel expects).

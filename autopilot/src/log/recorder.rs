@@ -12,8 +12,10 @@
 //! * The container is written by [`super::mcap_writer::McapWriter`]; [`FlightRecorder::end_frame`]
 //!   (once per frame) compresses what accumulated a slice at a time.
 //! * Chunks are zstd-compressed; a chunk is closed and the file flushed to the OS at least every
-//!   [`RecorderOptions::flush_interval`] of WALL time (2 s by default), so a killed process leaves
-//!   a file readable up to the last closed chunk ([`super::review()`] reads such files and says they
+//!   [`RecorderOptions::flush_interval`] of WALL time and every
+//!   [`RecorderOptions::flush_interval_sim`] of simulated time (1 s each by default), so a killed
+//!   process loses at most a second of flight and leaves a file readable up to the last closed
+//!   chunk ([`super::review()`] reads such files and says they
 //!   were cut off). The recorder reads the wall clock for this, only for this.
 //! * [`FlightRecorder::finish`] writes the summary section (statistics, chunk and metadata
 //!   indexes) and the footer. Dropping an unfinished recorder finishes the file too, ignoring
@@ -113,6 +115,9 @@ pub struct RecorderOptions {
     pub chunk_size_bytes: u64,
     /// Longest wall time between flushes.
     pub flush_interval: Duration,
+    /// Longest simulated time between flushes (by the records' times), so that faster than
+    /// real time too a killed process loses at most this much of the flight.
+    pub flush_interval_sim: Duration,
     /// zstd level (0 = zstd's default, 3; negative: zstd's fast levels, no entropy coding of
     /// literals).
     pub compression_level: i32,
@@ -127,7 +132,8 @@ impl Default for RecorderOptions {
     fn default() -> Self {
         Self {
             chunk_size_bytes: 1024 * 1024,
-            flush_interval: Duration::from_secs(2),
+            flush_interval: Duration::from_secs(1),
+            flush_interval_sim: Duration::from_secs(1),
             compression_level: 0,
             compress_slice_bytes: 0,
             full_rate: false,
@@ -206,6 +212,10 @@ pub struct FlightRecorder {
     /// Topic names by [`Topic::id`], for the summary.
     names: Vec<&'static str>,
     last_flush: Instant,
+    /// The latest record's time at the last flush (simulated), us.
+    last_flush_sim_us: Option<u64>,
+    /// The latest record's time, us.
+    latest_us: u64,
     messages: u64,
     imu: ImuBatcher,
     baro: SampleBatcher<BaroRecord>,
@@ -269,6 +279,8 @@ impl FlightRecorder {
             channels: (0..topics::COUNT).map(|_| None).collect(),
             names: vec![""; topics::COUNT],
             last_flush: Instant::now(),
+            last_flush_sim_us: None,
+            latest_us: 0,
             messages: 0,
             imu: ImuBatcher::default(),
             baro: SampleBatcher::new(SENSOR_BATCH),
@@ -401,7 +413,11 @@ impl FlightRecorder {
                 .finish_chunk()
                 .map_err(|e| self.write_error(e))?;
         }
-        if self.last_flush.elapsed() >= self.options.flush_interval {
+        self.latest_us = self.latest_us.max(time_us);
+        let since_sim = self.latest_us - *self.last_flush_sim_us.get_or_insert(self.latest_us);
+        if self.last_flush.elapsed() >= self.options.flush_interval
+            || since_sim >= self.options.flush_interval_sim.as_micros() as u64
+        {
             self.flush()?;
         }
         Ok(true)
@@ -552,6 +568,7 @@ impl FlightRecorder {
     /// Closes the current chunk and hands everything to the OS.
     pub fn flush(&mut self) -> Result<(), RecorderError> {
         self.last_flush = Instant::now();
+        self.last_flush_sim_us = Some(self.latest_us);
         self.writer.flush().map_err(|e| self.write_error(e))
     }
 
