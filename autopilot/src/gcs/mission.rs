@@ -57,13 +57,15 @@ struct Upload {
     retries: u32,
 }
 
-/// The outcome of a finished upload, to answer a client that re-sends the last item because
-/// our ACK was lost.
+/// The outcome of a finished upload, to answer a client that re-sends the item that ended it
+/// (the last one, or the one refused) because our ACK was lost: PX4 answers such a duplicate
+/// with the ACK again, and a client that hears nothing re-sends until it gives up.
 #[derive(Debug, Clone, Copy)]
 struct Finished {
     partner: (u8, u8),
     kind: MissionType,
-    count: u16,
+    /// The item whose arrival ended the upload.
+    seq: u16,
     result: MavMissionResult,
 }
 
@@ -307,9 +309,10 @@ impl MissionService {
             return Vec::new();
         };
         let Some(u) = self.uploads.get_mut(&link) else {
-            // Our final ACK was lost and the client re-sends its last item: ACK again.
+            // Our final ACK (accepting or refusing) was lost and the client re-sends the item
+            // that ended the upload: the same ACK again.
             if let Some(f) = self.finished.get(&link) {
-                if f.partner == from && f.kind == kind && raw.seq + 1 == f.count {
+                if f.partner == from && f.kind == kind && raw.seq == f.seq {
                     return vec![Self::ack(link, from, kind, f.result)];
                 }
             }
@@ -326,7 +329,7 @@ impl MissionService {
         }
         let fields = raw.fields();
         if let Err(e) = check_item(kind, raw.seq, &fields) {
-            return self.finish(link, from, kind, Err(e));
+            return self.finish(link, from, kind, raw.seq, Err(e));
         }
         u.items.push(fields);
         u.retries = 0;
@@ -338,9 +341,9 @@ impl MissionService {
         match PlanList::from_fields(kind, &items).and_then(|list| check(&list).map(|()| list)) {
             Ok(list) => {
                 self.plan.replace(list);
-                self.finish(link, from, kind, Ok(()))
+                self.finish(link, from, kind, raw.seq, Ok(()))
             }
-            Err(e) => self.finish(link, from, kind, Err(e)),
+            Err(e) => self.finish(link, from, kind, raw.seq, Err(e)),
         }
     }
 
@@ -349,10 +352,10 @@ impl MissionService {
         link: LinkId,
         from: (u8, u8),
         kind: MissionType,
+        seq: u16,
         r: Result<(), ItemError>,
     ) -> Vec<Note> {
-        let u = self.uploads.remove(&link);
-        let count = u.map_or(0, |u| u.count);
+        self.uploads.remove(&link);
         let (result, note) = match r {
             Ok(()) => (MavMissionResult::MAV_MISSION_ACCEPTED, Note::Accepted(kind)),
             Err(e) => (
@@ -365,7 +368,7 @@ impl MissionService {
             Finished {
                 partner: from,
                 kind,
-                count,
+                seq,
                 result,
             },
         );

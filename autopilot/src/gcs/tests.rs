@@ -405,6 +405,51 @@ fn duplicates_and_items_ahead_of_a_lost_one_get_the_missing_item_requested() {
     assert_eq!(r.installed, [MissionType::Mission], "installed once");
 }
 
+/// Issue 18: through a lossy link, a rejecting MISSION_ACK that was lost left the client
+/// re-sending the refused item to silence until it gave up (> 60 s).
+#[test]
+fn a_refused_item_sent_again_after_a_lost_ack_gets_the_same_refusal_again() {
+    let mut r = Rig::new(1);
+    upload(&mut r, 0, MAVSDK, &[5.0, 6.0]);
+    r.installed.clear();
+    r.send(
+        0,
+        MAVSDK,
+        &count(3, MavMissionType::MAV_MISSION_TYPE_MISSION),
+    );
+    r.send(0, MAVSDK, &waypoint(0, 10.0));
+    r.messages();
+    let bad = |seq| match waypoint(seq, 20.0) {
+        MavMessage::MISSION_ITEM_INT(mut w) => {
+            w.param1 = -5.0; // a negative hold time
+            MavMessage::MISSION_ITEM_INT(w)
+        }
+        _ => unreachable!(),
+    };
+    r.send(0, MAVSDK, &bad(1));
+    let refusal = [MavMissionResult::MAV_MISSION_INVALID_PARAM1];
+    let m = r.messages();
+    assert_eq!(acks(&m), refusal);
+    assert!(requests(&m).is_empty());
+    // That ACK is lost: the client sends item 1 again, and again.
+    for _ in 0..3 {
+        r.advance(Duration::from_millis(300));
+        r.send(0, MAVSDK, &bad(1));
+        let m = r.messages();
+        assert_eq!(acks(&m), refusal, "{m:?}");
+        assert!(requests(&m).is_empty(), "no new upload started: {m:?}");
+    }
+    // Another item, another client or another list is not answered for it.
+    r.send(0, MAVSDK, &waypoint(0, 10.0));
+    r.send(0, PYMAVLINK, &bad(1));
+    assert!(acks(&r.messages()).is_empty());
+    assert!(r.installed.is_empty());
+    assert_eq!(r.server.plan().mission.len(), 2, "previous plan kept");
+    // A new upload starts afresh.
+    upload(&mut r, 0, MAVSDK, &[1.0]);
+    assert_eq!(r.server.plan().mission.len(), 1);
+}
+
 #[test]
 fn two_clients_on_two_links_upload_a_mission_and_a_fence_interleaved() {
     let mut r = Rig::new(2);
