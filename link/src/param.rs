@@ -161,6 +161,16 @@ pub enum ParamError {
     NotInteger { name: &'static str, value: f64 },
     #[error("{name} = {value} is not a number")]
     NotFinite { name: &'static str, value: f64 },
+    /// -0 or a subnormal REAL32 (below 1.2e-38): the bit patterns of the integers i32::MIN and
+    /// 1..8388607 sent bytewise (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE), never a
+    /// setting anyone means; refused for every parameter, real or whole.
+    #[error("{name} = {shown} is not a usable value ({why}); this vehicle takes parameter values as plain REAL32 numbers (C cast), not integers sent bytewise")]
+    NotPlain {
+        name: &'static str,
+        value: f64,
+        shown: String,
+        why: &'static str,
+    },
     #[error("{name} = {value} is not one of {choices}")]
     NotAChoice {
         name: &'static str,
@@ -175,6 +185,21 @@ impl ParamMeta {
         let name = self.name;
         if !value.is_finite() {
             return Err(ParamError::NotFinite { name, value });
+        }
+        let why = if value == 0.0 && value.is_sign_negative() {
+            Some("negative zero")
+        } else if value != 0.0 && value.abs() < f64::from(f32::MIN_POSITIVE) {
+            Some("a subnormal number, below 1.2e-38")
+        } else {
+            None
+        };
+        if let Some(why) = why {
+            return Err(ParamError::NotPlain {
+                name,
+                value,
+                shown: format!("{:e}", value as f32),
+                why,
+            });
         }
         if value < self.min || value > self.max {
             return Err(ParamError::OutOfRange {
@@ -295,6 +320,28 @@ mod tests {
             count.check(1.5),
             Err(ParamError::NotInteger { .. })
         ));
+        // -0 and subnormals are integers sent bytewise (i32::MIN, 1, ...), whatever the kind.
+        for meta in [speed, count, mode] {
+            for v in [-0.0, f64::from(f32::from_bits(1)), -1e-40] {
+                let e = meta.check(v).unwrap_err();
+                assert!(matches!(e, ParamError::NotPlain { .. }), "{v}: {e}");
+            }
+        }
+        let e = count
+            .check(f64::from(f32::from_bits(1)))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("COUNT = 1e-45") && e.contains("subnormal"),
+            "{e}"
+        );
+        assert!(mode
+            .check(-0.0)
+            .unwrap_err()
+            .to_string()
+            .contains("negative zero"));
+        assert!(count.check(0.0).is_ok() && mode.check(0.0).is_ok());
+        assert!(speed.check(f64::from(f32::MIN_POSITIVE) + 0.5).is_ok());
         assert_eq!((mode.min, mode.max), (0.0, 5.0));
         let e = mode.check(3.0).unwrap_err();
         assert!(e.to_string().contains("0 off, 1 warn, 5 land"), "{e}");

@@ -29,7 +29,7 @@ use link::geo::{Geodetic, LocalFrame};
 use link::hil::GpsFix;
 use link::mavlink::{MavlinkVersion, MessageData};
 use link::MavMessage;
-use missions::error::{ItemError, ItemErrorKind};
+use missions::error::{ItemError, ItemErrorKind, ALT_AMSL_RANGE_M, LAT_RANGE_DEG, LON_RANGE_DEG};
 use missions::item::{MissionItem, MissionType, Plan, PlanList};
 use nalgebra::Vector3;
 
@@ -822,8 +822,14 @@ impl GcsServer {
                 })
             }
             MAV_CMD_NAV_TAKEOFF => {
-                let alt = f(6).filter(|a| *a != 0.0);
-                Ok(VehicleCommand::Takeoff { alt_amsl_m: alt })
+                let deny =
+                    |why: String| done(CommandOutcome::Denied(format!("Takeoff denied: {why}")));
+                match ranged("altitude (param7), m AMSL", p[6], ALT_AMSL_RANGE_M) {
+                    Ok(alt) => Ok(VehicleCommand::Takeoff {
+                        alt_amsl_m: alt.filter(|a| *a != 0.0),
+                    }),
+                    Err(why) => deny(why),
+                }
             }
             MAV_CMD_NAV_LAND => Ok(VehicleCommand::Land),
             MAV_CMD_NAV_RETURN_TO_LAUNCH => Ok(VehicleCommand::Return),
@@ -847,18 +853,43 @@ impl GcsServer {
                 }
             }
             MAV_CMD_DO_REPOSITION => {
-                let lat_lon = match int {
-                    Some((x, y, _)) if x != 0 || y != 0 => Some((e7_to_deg(x), e7_to_deg(y))),
-                    Some(_) => None,
-                    None => f(4).zip(f(5)).filter(|(a, b)| *a != 0.0 || *b != 0.0),
+                let checked = || -> Result<VehicleCommand, String> {
+                    const LAT: &str = "latitude (param5), deg";
+                    const LON: &str = "longitude (param6), deg";
+                    let lat_lon = match int {
+                        Some((x, y, _)) if x != 0 || y != 0 => {
+                            let (lat, lon) = (e7_to_deg(x), e7_to_deg(y));
+                            ranged_f64(LAT, lat, LAT_RANGE_DEG)?;
+                            ranged_f64(LON, lon, LON_RANGE_DEG)?;
+                            Some((lat, lon))
+                        }
+                        Some(_) => None,
+                        None if p[4].is_nan() && p[5].is_nan() => None,
+                        None if p[4] == 0.0 && p[5] == 0.0 => None,
+                        None if p[4].is_nan() || p[5].is_nan() => {
+                            return Err("latitude and longitude must be given together".into())
+                        }
+                        None => {
+                            ranged(LAT, p[4], LAT_RANGE_DEG)?.zip(ranged(LON, p[5], LON_RANGE_DEG)?)
+                        }
+                    };
+                    Ok(VehicleCommand::Reposition {
+                        lat_lon,
+                        alt_amsl_m: ranged("altitude (param7), m AMSL", p[6], ALT_AMSL_RANGE_M)?,
+                        yaw_rad: ranged("yaw (param4), rad", p[3], YAW_RANGE_RAD)?,
+                    })
                 };
-                Ok(VehicleCommand::Reposition {
-                    lat_lon,
-                    alt_amsl_m: f(6),
-                    yaw_rad: f(3),
+                checked().or_else(|why| {
+                    done(CommandOutcome::Denied(format!("Reposition denied: {why}")))
                 })
             }
             MAV_CMD_DO_CHANGE_SPEED => {
+                if p[1].is_infinite() {
+                    return done(CommandOutcome::Denied(format!(
+                        "Speed change denied: speed (param2) {} is not a number of m/s",
+                        p[1]
+                    )));
+                }
                 let v = f(1).unwrap_or(-1.0);
                 if v == -1.0 {
                     done(CommandOutcome::Accepted)
@@ -872,24 +903,32 @@ impl GcsServer {
                 if f(0).unwrap_or(0.0) >= 0.5 {
                     return Ok(VehicleCommand::SetHome(None));
                 }
-                let (lat, lon) = match int {
-                    Some((x, y, _)) => (Some(e7_to_deg(x)), Some(e7_to_deg(y))),
-                    None => (f(4), f(5)),
+                let checked = || -> Result<Geodetic, String> {
+                    let required = |field: &str, v: Result<Option<f64>, String>| {
+                        v?.ok_or_else(|| format!("{field} is missing (NaN)"))
+                    };
+                    const LAT: &str = "latitude (param5), deg";
+                    const LON: &str = "longitude (param6), deg";
+                    let (lat, lon) = match int {
+                        Some((x, y, _)) => (
+                            ranged_f64(LAT, e7_to_deg(x), LAT_RANGE_DEG),
+                            ranged_f64(LON, e7_to_deg(y), LON_RANGE_DEG),
+                        ),
+                        None => (
+                            ranged(LAT, p[4], LAT_RANGE_DEG),
+                            ranged(LON, p[5], LON_RANGE_DEG),
+                        ),
+                    };
+                    const ALT: &str = "altitude (param7), m AMSL";
+                    Ok(Geodetic {
+                        lat_deg: required(LAT, lat)?,
+                        lon_deg: required(LON, lon)?,
+                        alt_amsl_m: required(ALT, ranged(ALT, p[6], ALT_AMSL_RANGE_M))?,
+                    })
                 };
-                match (lat, lon, f(6)) {
-                    (Some(lat), Some(lon), Some(alt))
-                        if (-90.0..=90.0).contains(&lat) && (-180.0..=180.0).contains(&lon) =>
-                    {
-                        Ok(VehicleCommand::SetHome(Some(Geodetic {
-                            lat_deg: lat,
-                            lon_deg: lon,
-                            alt_amsl_m: alt,
-                        })))
-                    }
-                    _ => done(CommandOutcome::Denied(
-                        "Set home denied: latitude/longitude/altitude missing or out of range"
-                            .into(),
-                    )),
+                match checked() {
+                    Ok(g) => Ok(VehicleCommand::SetHome(Some(g))),
+                    Err(why) => done(CommandOutcome::Denied(format!("Set home denied: {why}"))),
                 }
             }
             MAV_CMD_REQUEST_MESSAGE => {
@@ -976,6 +1015,44 @@ impl GcsServer {
 }
 
 use link::mavlink::Message;
+
+/// Yaw of a command, radians (as PX4 and MAVSDK send DO_REPOSITION's param4): one turn either way.
+const YAW_RANGE_RAD: (f64, f64) = (-std::f64::consts::TAU, std::f64::consts::TAU);
+
+/// A command parameter within `range` (the mission items' ranges, `missions::error`): NaN is
+/// "not given" (`None`); a value outside, an infinity included, is refused naming the field.
+fn ranged(field: &str, v: f32, range: (f64, f64)) -> Result<Option<f64>, String> {
+    check_range(field, f64::from(v), range, || short(v))
+}
+
+fn ranged_f64(field: &str, v: f64, range: (f64, f64)) -> Result<Option<f64>, String> {
+    check_range(field, v, range, || short(v))
+}
+
+fn check_range(
+    field: &str,
+    v: f64,
+    (lo, hi): (f64, f64),
+    shown: impl Fn() -> String,
+) -> Result<Option<f64>, String> {
+    if v.is_nan() {
+        Ok(None)
+    } else if (lo..=hi).contains(&v) {
+        Ok(Some(v))
+    } else {
+        Err(format!("{field} {} is outside {lo}..={hi}", shown()))
+    }
+}
+
+/// A number as a person writes it: 3.4e38, not 39 digits.
+fn short<T: std::fmt::Display + std::fmt::LowerExp + Into<f64> + Copy>(v: T) -> String {
+    let x: f64 = v.into();
+    if x != 0.0 && x.is_finite() && !(1e-4..1e7).contains(&x.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
 
 fn result_name(r: MavResult) -> &'static str {
     match r {

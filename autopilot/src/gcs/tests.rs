@@ -786,6 +786,221 @@ fn a_command_is_acked_with_the_vehicles_verdict_and_a_refusal_says_why() {
     );
 }
 
+/// Issue 18: a takeoff to 3.4e38 m, a reposition to latitude 214.7 deg (COMMAND_INT x =
+/// i32::MAX) or 1e30, a home at an absurd altitude were all accepted. They are denied with
+/// the field named, the vehicle never sees them; sane ones still pass.
+#[test]
+fn commands_with_values_out_of_range_are_denied_naming_the_field() {
+    let mut r = Rig::new(1);
+    let long = |cmd, p: [f32; 7]| command_long(cmd, p, (1, 1));
+    let reposition_int = |x: i32, y: i32, z: f32| {
+        MavMessage::COMMAND_INT(COMMAND_INT_DATA {
+            param1: -1.0,
+            param2: 0.0,
+            param3: 0.0,
+            param4: f32::NAN,
+            x,
+            y,
+            z,
+            command: MavCmd::MAV_CMD_DO_REPOSITION,
+            target_system: 1,
+            target_component: 1,
+            frame: MavFrame::MAV_FRAME_GLOBAL_INT,
+            current: 0,
+            autocontinue: 0,
+        })
+    };
+    let nan = f32::NAN;
+    use MavCmd::*;
+    let cases: Vec<(MavMessage, MavCmd, &str)> = vec![
+        (
+            long(MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, nan, nan, nan, 3.4e38]),
+            MAV_CMD_NAV_TAKEOFF,
+            "Takeoff denied: altitude (param7), m AMSL 3.4e38 is outside -500..=10000",
+        ),
+        (
+            long(
+                MAV_CMD_NAV_TAKEOFF,
+                [0.0, 0.0, 0.0, nan, nan, nan, f32::INFINITY],
+            ),
+            MAV_CMD_NAV_TAKEOFF,
+            "Takeoff denied: altitude (param7), m AMSL inf is outside",
+        ),
+        (
+            reposition_int(i32::MAX, 85_455_940, 500.0),
+            MAV_CMD_DO_REPOSITION,
+            "Reposition denied: latitude (param5), deg 214.7483647 is outside -90..=90",
+        ),
+        (
+            long(
+                MAV_CMD_DO_REPOSITION,
+                [-1.0, 0.0, 0.0, nan, 1e30, 8.5, 500.0],
+            ),
+            MAV_CMD_DO_REPOSITION,
+            "Reposition denied: latitude (param5), deg 1e30 is outside",
+        ),
+        (
+            long(MAV_CMD_DO_REPOSITION, [-1.0, 0.0, 0.0, nan, nan, nan, -1e9]),
+            MAV_CMD_DO_REPOSITION,
+            "Reposition denied: altitude (param7), m AMSL -1e9 is outside",
+        ),
+        (
+            long(MAV_CMD_DO_REPOSITION, [-1.0, 0.0, 0.0, 90.0, nan, nan, nan]),
+            MAV_CMD_DO_REPOSITION,
+            "Reposition denied: yaw (param4), rad 90 is outside",
+        ),
+        (
+            long(MAV_CMD_DO_REPOSITION, [-1.0, 0.0, 0.0, nan, 47.4, nan, nan]),
+            MAV_CMD_DO_REPOSITION,
+            "Reposition denied: latitude and longitude must be given together",
+        ),
+        (
+            long(MAV_CMD_DO_SET_HOME, [0.0, 0.0, 0.0, 0.0, 47.4, 8.5, 1e30]),
+            MAV_CMD_DO_SET_HOME,
+            "Set home denied: altitude (param7), m AMSL 1e30 is outside",
+        ),
+        (
+            long(MAV_CMD_DO_SET_HOME, [0.0, 0.0, 0.0, 0.0, 47.4, 8.5, nan]),
+            MAV_CMD_DO_SET_HOME,
+            "Set home denied: altitude (param7), m AMSL is missing",
+        ),
+        (
+            long(
+                MAV_CMD_DO_CHANGE_SPEED,
+                [1.0, f32::INFINITY, -1.0, 0.0, 0.0, 0.0, 0.0],
+            ),
+            MAV_CMD_DO_CHANGE_SPEED,
+            "Speed change denied: speed (param2) inf",
+        ),
+    ];
+    for (msg, cmd, text) in cases {
+        r.send(0, MAVSDK, &msg);
+        let m = r.messages();
+        assert_eq!(
+            command_acks(&m),
+            [(cmd, MavResult::MAV_RESULT_DENIED)],
+            "{text}"
+        );
+        let texts = Rig::texts(&m);
+        assert!(
+            texts.len() == 1 && texts[0].starts_with(text),
+            "{texts:?} should start with {text:?}"
+        );
+    }
+    assert!(r.commands.is_empty(), "{:?}", r.commands);
+    // In range they reach the vehicle.
+    r.send(
+        0,
+        MAVSDK,
+        &long(MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, nan, nan, nan, 498.0]),
+    );
+    r.send(0, MAVSDK, &reposition_int(473_977_420, 85_455_940, 500.0));
+    r.send(
+        0,
+        MAVSDK,
+        &long(MAV_CMD_DO_SET_HOME, [0.0, 0.0, 0.0, 0.0, 47.4, 8.5, 490.0]),
+    );
+    assert_eq!(r.commands.len(), 3, "{:?}", r.commands);
+    assert_eq!(
+        r.commands[0],
+        VehicleCommand::Takeoff {
+            alt_amsl_m: Some(498.0)
+        }
+    );
+}
+
+/// ... and the same values in mission items are refused at upload, the old plan kept.
+#[test]
+fn mission_items_with_values_out_of_range_are_refused_at_upload() {
+    let mut r = Rig::new(1);
+    upload(&mut r, 0, MAVSDK, &[5.0, 6.0]);
+    r.installed.clear();
+    let with = |seq, f: &dyn Fn(&mut MISSION_ITEM_INT_DATA)| match waypoint(seq, 10.0) {
+        MavMessage::MISSION_ITEM_INT(mut w) => {
+            f(&mut w);
+            MavMessage::MISSION_ITEM_INT(w)
+        }
+        _ => unreachable!(),
+    };
+    let cases: Vec<(MavMessage, MavMissionResult, &str)> = vec![
+        (
+            with(0, &|w| {
+                w.command = MavCmd::MAV_CMD_NAV_TAKEOFF;
+                w.z = 3.4e38;
+            }),
+            MavMissionResult::MAV_MISSION_INVALID_PARAM7,
+            "altitude",
+        ),
+        (
+            with(0, &|w| w.x = i32::MAX),
+            MavMissionResult::MAV_MISSION_INVALID_PARAM5_X,
+            "latitude",
+        ),
+        (
+            with(0, &|w| {
+                w.command = MavCmd::MAV_CMD_DO_SET_HOME;
+                w.param1 = 0.0;
+                w.z = 1e30;
+            }),
+            MavMissionResult::MAV_MISSION_INVALID_PARAM7,
+            "altitude",
+        ),
+    ];
+    for (item, result, field) in cases {
+        r.send(
+            0,
+            MAVSDK,
+            &count(1, MavMissionType::MAV_MISSION_TYPE_MISSION),
+        );
+        r.send(0, MAVSDK, &item);
+        let m = r.messages();
+        assert_eq!(acks(&m), [result]);
+        let texts = Rig::texts(&m);
+        assert!(
+            texts
+                .iter()
+                .any(|t| t.contains(field) && t.contains("previous plan kept")),
+            "{texts:?}"
+        );
+    }
+    assert!(r.installed.is_empty());
+    assert_eq!(r.server.plan().mission.len(), 2, "previous plan kept");
+}
+
+/// PARAM_SET of a value that is an integer sent bytewise (1e-45 is the bit pattern of 1, -0.0
+/// that of i32::MIN) was taken and saved; it is refused for every parameter, the value kept.
+#[test]
+fn a_parameter_set_to_negative_zero_or_a_subnormal_is_refused_and_not_saved() {
+    let mut r = Rig::new(1);
+    let before = (r.params.get("GF_MAX_HOR_DIST"), r.params.get("GF_ACTION"));
+    for (name, value, why) in [
+        ("GF_MAX_HOR_DIST", f32::from_bits(1), "subnormal"),
+        ("GF_ACTION", -0.0, "negative zero"),
+        ("MPC_XY_CRUISE", -0.0, "negative zero"),
+    ] {
+        r.send(0, MAVSDK, &param_set(name, value));
+        let m = r.messages();
+        let texts = Rig::texts(&m);
+        assert!(
+            texts.len() == 1 && texts[0].contains(name) && texts[0].contains(why),
+            "{texts:?}"
+        );
+        let answered = param_values(&m);
+        assert_eq!(answered.len(), 1);
+        assert_eq!(
+            f64::from(answered[0].1),
+            r.params.get(name).unwrap(),
+            "the value in force"
+        );
+    }
+    assert_eq!(
+        (r.params.get("GF_MAX_HOR_DIST"), r.params.get("GF_ACTION")),
+        before
+    );
+    assert!(!r.server.take_params_dirty());
+    assert!(r.params.saved().is_empty());
+}
+
 #[test]
 fn commands_for_another_vehicle_are_ignored_and_unknown_ones_get_unsupported() {
     let mut r = Rig::new(1);
