@@ -36,7 +36,7 @@ use serde::Serialize;
 use crate::commander::{FlightMode, VehicleEvent};
 use crate::core::{Autopilot, FlightStatus, StepInput};
 use crate::datadir::DataDir;
-use crate::gcs::io::{LinkSpec, Links};
+use crate::gcs::io::{Incoming as LinkEvent, LinkSpec, Links};
 use crate::gcs::{Action, Dest, GcsServer, GcsStats, Outgoing, SensorHealth, VehicleView};
 
 use crate::estimation::eskf::frontend::EstimatorStats;
@@ -279,8 +279,8 @@ impl<'a> Node<'a> {
         for (spec, bound) in links.specs().iter().zip(&links.bound) {
             eprintln!("autopilot: ground-station link {spec} (local {bound})");
         }
-        let mut gcs = GcsServer::new(links.len());
-        gcs.set_link_names(links.specs().iter().map(|s| s.to_string()).collect());
+        // One server link per peer (channel); they open as the peers come (udpout's at once).
+        let mut gcs = GcsServer::new(0);
         let data = match &opts.data_dir {
             Some(d) => Some(DataDir::open(d).map_err(std::io::Error::other)?),
             None => None,
@@ -290,8 +290,8 @@ impl<'a> Node<'a> {
         }
         let obs = FlightObserver::new(ap, FlightLogger::with_config(opts.log.clone()));
         Ok(Self {
-            gcs_decoders: (0..links.len()).map(|_| Decoder::new()).collect(),
-            gcs_seq: vec![0u8; links.len()],
+            gcs_decoders: Vec::new(),
+            gcs_seq: Vec::new(),
             ap,
             opts,
             socket,
@@ -352,7 +352,27 @@ impl<'a> Node<'a> {
         let now = self.started.elapsed();
         let silence = self.gcs.silence(now).map(|d| d.as_secs_f64());
         self.ap.set_gcs_silence(silence);
-        while let Some((link, bytes)) = self.links.try_recv() {
+        while let Some(incoming) = self.links.try_recv() {
+            let (link, bytes) = match incoming {
+                LinkEvent::Opened(ch, name) => {
+                    if self.gcs_decoders.len() <= ch {
+                        self.gcs_decoders.resize_with(ch + 1, Decoder::new);
+                        self.gcs_seq.resize(ch + 1, 0);
+                    }
+                    self.gcs_decoders[ch] = Decoder::new();
+                    self.gcs_seq[ch] = 0;
+                    self.gcs.open_link(ch, name);
+                    continue;
+                }
+                LinkEvent::Closed(ch) => {
+                    self.gcs.close_link(ch);
+                    continue;
+                }
+                LinkEvent::Data(ch, bytes) => (ch, bytes),
+            };
+            if link >= self.gcs_decoders.len() {
+                continue;
+            }
             let mut actions = Vec::new();
             let (gcs, ap) = (&mut self.gcs, &*self.ap);
             let t0 = Instant::now();
@@ -667,10 +687,13 @@ fn flush_gcs(gcs: &mut GcsServer, links: &Links, seq: &mut [u8]) {
     let out: Vec<_> = gcs.drain_output().collect();
     for (dest, msg) in out {
         let targets: Vec<usize> = match dest {
-            Dest::All => (0..links.len()).collect(),
+            Dest::All => links.open_channels(),
             Dest::Link(l) => vec![l],
         };
         for l in targets {
+            if l >= seq.len() {
+                continue; // not announced to the server yet
+            }
             buf.clear();
             let h = MavHeader {
                 system_id: crate::gcs::SYSTEM_ID.into(),

@@ -1,9 +1,19 @@
 //! Ground-station links, the I/O shell of [`super::GcsServer`].
 //!
 //! * `udpout:HOST:PORT` (or plain `HOST:PORT`): send to a fixed address from an ephemeral
-//!   port, and read replies there (PX4 SITL's 14550 and 14540 links).
-//! * `udpin:HOST:PORT`: listen; answer every peer that has written to it.
-//! * `tcpin:HOST:PORT`: listen for TCP clients (MAVLink byte stream).
+//!   port, and read replies there (PX4 SITL's 14550 and 14540 links). The socket binds
+//!   127.0.0.1 when the target is a loopback address (nothing off the machine can reach it),
+//!   else 0.0.0.0 (the user asked for a ground station elsewhere).
+//! * `udpin:HOST:PORT`: listen; answer every peer that has written to it, at most
+//!   [`MAX_UDP_PEERS`] at a time, each dropped after [`PEER_TIMEOUT`] of silence (so spoofed
+//!   one-datagram senders do not each get a telemetry stream).
+//! * `tcpin:HOST:PORT`: listen for TCP clients (MAVLink byte stream), at most
+//!   [`MAX_TCP_CLIENTS`] at a time (more are closed at once).
+//!
+//! Each peer is a **channel** of its own ([`ChannelId`]: a udpout link's target, a udpin
+//! sender, a TCP connection), which the server serves as a link of its own: message rates,
+//! uploads and answers are per peer. Channel ids of departed peers are reused, announced with
+//! [`Incoming::Opened`] / [`Incoming::Closed`] before any data.
 //!
 //! One receive thread per link forwards whole datagrams (for TCP: whole frames) over a
 //! channel and wakes the node's simulator socket with an empty datagram, so that the single
@@ -15,9 +25,93 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, Sender};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use super::LinkId;
+
+/// One peer of one link: what the server serves as a link ([`super::GcsServer`]'s `LinkId`).
+pub type ChannelId = usize;
+
+/// Most peers a `udpin` link serves at once; datagrams from more are dropped.
+pub const MAX_UDP_PEERS: usize = 16;
+/// Most clients a `tcpin` link serves at once; more connections are closed at once.
+pub const MAX_TCP_CLIENTS: usize = 16;
+/// A `udpin` peer silent this long is forgotten (no more telemetry to it). Ground stations
+/// send a HEARTBEAT every second.
+pub const PEER_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// What the receive threads report, in order.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Incoming {
+    /// A new peer: the channel id (maybe a reused one) and a name for logs.
+    Opened(ChannelId, String),
+    /// A peer left (silent too long, or its connection closed).
+    Closed(ChannelId),
+    Data(ChannelId, Vec<u8>),
+}
+
+/// Where a channel's bytes go.
+#[derive(Debug)]
+enum Peer {
+    Udp(SocketAddr),
+    /// A TCP client, by connection number.
+    Tcp(u64),
+}
+
+#[derive(Debug)]
+struct Channel {
+    link: LinkId,
+    peer: Peer,
+    last_heard: Instant,
+}
+
+/// Every link's peers; slots of departed ones are reused.
+#[derive(Debug, Default)]
+struct Channels {
+    slots: Vec<Option<Channel>>,
+}
+
+impl Channels {
+    fn open(&mut self, link: LinkId, peer: Peer) -> ChannelId {
+        let c = Channel {
+            link,
+            peer,
+            last_heard: Instant::now(),
+        };
+        match self.slots.iter().position(Option::is_none) {
+            Some(i) => {
+                self.slots[i] = Some(c);
+                i
+            }
+            None => {
+                self.slots.push(Some(c));
+                self.slots.len() - 1
+            }
+        }
+    }
+
+    fn count(&self, link: LinkId) -> usize {
+        self.slots
+            .iter()
+            .flatten()
+            .filter(|c| c.link == link)
+            .count()
+    }
+
+    fn find_udp(&self, link: LinkId, addr: SocketAddr) -> Option<ChannelId> {
+        self.slots.iter().position(|c| {
+            c.as_ref()
+                .is_some_and(|c| c.link == link && matches!(c.peer, Peer::Udp(a) if a == addr))
+        })
+    }
+
+    fn find_tcp(&self, link: LinkId, conn: u64) -> Option<ChannelId> {
+        self.slots.iter().position(|c| {
+            c.as_ref()
+                .is_some_and(|c| c.link == link && matches!(c.peer, Peer::Tcp(n) if n == conn))
+        })
+    }
+}
 
 /// PX4 SITL's default ground-station links: QGC/MAVProxy/pymavlink and MAVSDK.
 pub const DEFAULT_GCS_LINKS: [&str; 2] = ["udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540"];
@@ -64,10 +158,10 @@ pub fn parse_link(s: &str) -> Result<LinkSpec, String> {
 enum Sink {
     Udp {
         socket: UdpSocket,
-        peers: Arc<Mutex<Vec<SocketAddr>>>,
     },
     Tcp {
-        clients: Arc<Mutex<Vec<TcpStream>>>,
+        /// Connection number and write half.
+        clients: Arc<Mutex<Vec<(u64, TcpStream)>>>,
     },
 }
 
@@ -75,7 +169,8 @@ enum Sink {
 pub struct Links {
     specs: Vec<LinkSpec>,
     sinks: Vec<Sink>,
-    rx: Receiver<(LinkId, Vec<u8>)>,
+    channels: Arc<Mutex<Channels>>,
+    rx: Receiver<Incoming>,
     stop: Arc<AtomicBool>,
     threads: Vec<JoinHandle<()>>,
     /// Local addresses actually bound (for udpin/tcpin with port 0, and logs).
@@ -99,9 +194,11 @@ impl Links {
         let stop = Arc::new(AtomicBool::new(false));
         let waker = UdpSocket::bind("127.0.0.1:0")?;
         let waker_addr = waker.local_addr().ok();
+        let channels = Arc::new(Mutex::new(Channels::default()));
         let mut links = Self {
             specs: specs.to_vec(),
             sinks: Vec::new(),
+            channels: channels.clone(),
             rx,
             stop: stop.clone(),
             threads: Vec::new(),
@@ -119,46 +216,99 @@ impl Links {
                     w
                 }
             });
-            let notify = move |tx: &Sender<(LinkId, Vec<u8>)>, data: Vec<u8>| {
-                let ok = tx.send((id, data)).is_ok();
+            let notify = move |tx: &Sender<Incoming>, event: Incoming| {
+                let ok = tx.send(event).is_ok();
                 if let Some(w) = wake_to {
                     let _ = waker.send_to(&[], w);
                 }
                 ok
             };
+            let name = spec.to_string();
             match spec {
                 LinkSpec::UdpOut(_) | LinkSpec::UdpIn(_) => {
-                    let (socket, peers) = match spec {
-                        LinkSpec::UdpOut(to) => (UdpSocket::bind("0.0.0.0:0")?, vec![*to]),
-                        LinkSpec::UdpIn(at) => (
-                            UdpSocket::bind(at).map_err(|e| {
-                                std::io::Error::new(
-                                    e.kind(),
-                                    format!("cannot listen on {spec}: {e}"),
-                                )
-                            })?,
-                            Vec::new(),
-                        ),
+                    let socket = match spec {
+                        LinkSpec::UdpOut(to) => {
+                            let socket = UdpSocket::bind(udpout_bind(to))?;
+                            // The target is this link's one channel, from the start (PX4
+                            // SITL streams to 14550 before anyone answers).
+                            let ch = channels.lock().expect("channels").open(id, Peer::Udp(*to));
+                            let _ = tx.send(Incoming::Opened(ch, name.clone()));
+                            socket
+                        }
+                        LinkSpec::UdpIn(at) => UdpSocket::bind(at).map_err(|e| {
+                            std::io::Error::new(e.kind(), format!("cannot listen on {spec}: {e}"))
+                        })?,
                         LinkSpec::TcpIn(_) => unreachable!(),
                     };
                     links.bound.push(socket.local_addr()?);
                     let fixed = matches!(spec, LinkSpec::UdpOut(_));
-                    let peers = Arc::new(Mutex::new(peers));
                     let recv = socket.try_clone()?;
                     recv.set_read_timeout(Some(RECV_POLL))?;
-                    let thread_peers = peers.clone();
+                    let channels = channels.clone();
                     links.threads.push(std::thread::spawn(move || {
                         let mut buf = vec![0u8; 65_536];
+                        let mut refused = 0u64;
+                        let mut last_prune = Instant::now();
                         while !stop.load(Ordering::Relaxed) {
+                            if !fixed && last_prune.elapsed() >= RECV_POLL {
+                                last_prune = Instant::now();
+                                let gone = {
+                                    let mut c = channels.lock().expect("channels");
+                                    let gone: Vec<ChannelId> = (0..c.slots.len())
+                                        .filter(|&i| {
+                                            c.slots[i].as_ref().is_some_and(|ch| {
+                                                ch.link == id
+                                                    && ch.last_heard.elapsed() >= PEER_TIMEOUT
+                                            })
+                                        })
+                                        .collect();
+                                    // Announced before the slot can be reused.
+                                    for &i in &gone {
+                                        let _ = tx.send(Incoming::Closed(i));
+                                        c.slots[i] = None;
+                                    }
+                                    gone
+                                };
+                                drop(gone);
+                            }
                             match recv.recv_from(&mut buf) {
                                 Ok((n, from)) => {
-                                    if !fixed {
-                                        let mut p = thread_peers.lock().expect("peers lock");
-                                        if !p.contains(&from) {
-                                            p.push(from);
+                                    let ch = {
+                                        let mut c = channels.lock().expect("channels");
+                                        if fixed {
+                                            // Replies from anyone reach the link's one channel.
+                                            c.slots.iter().position(|s| {
+                                                s.as_ref().is_some_and(|s| s.link == id)
+                                            })
+                                        } else if let Some(ch) = c.find_udp(id, from) {
+                                            Some(ch)
+                                        } else if c.count(id) < MAX_UDP_PEERS {
+                                            let ch = c.open(id, Peer::Udp(from));
+                                            let _ = tx.send(Incoming::Opened(
+                                                ch,
+                                                format!("{name} from {from}"),
+                                            ));
+                                            Some(ch)
+                                        } else {
+                                            None
                                         }
-                                    }
-                                    if !notify(&tx, buf[..n].to_vec()) {
+                                        .inspect(|&ch| {
+                                            if let Some(s) = c.slots[ch].as_mut() {
+                                                s.last_heard = Instant::now();
+                                            }
+                                        })
+                                    };
+                                    let Some(ch) = ch else {
+                                        refused += 1;
+                                        if refused == 1 {
+                                            eprintln!(
+                                                "autopilot: {name}: {MAX_UDP_PEERS} peers already; datagrams from {from} and other new peers are dropped until one has been silent for {} s",
+                                                PEER_TIMEOUT.as_secs()
+                                            );
+                                        }
+                                        continue;
+                                    };
+                                    if !notify(&tx, Incoming::Data(ch, buf[..n].to_vec())) {
                                         return;
                                     }
                                 }
@@ -173,7 +323,7 @@ impl Links {
                             }
                         }
                     }));
-                    links.sinks.push(Sink::Udp { socket, peers });
+                    links.sinks.push(Sink::Udp { socket });
                 }
                 LinkSpec::TcpIn(at) => {
                     let listener = TcpListener::bind(at).map_err(|e| {
@@ -181,31 +331,55 @@ impl Links {
                     })?;
                     links.bound.push(listener.local_addr()?);
                     listener.set_nonblocking(true)?;
-                    let clients = Arc::new(Mutex::new(Vec::<TcpStream>::new()));
+                    let clients = Arc::new(Mutex::new(Vec::<(u64, TcpStream)>::new()));
                     let accept_clients = clients.clone();
+                    let channels = channels.clone();
                     links.threads.push(std::thread::spawn(move || {
-                        let mut readers: Vec<(TcpStream, Vec<u8>)> = Vec::new();
+                        // (connection, channel, stream, bytes not yet a whole frame)
+                        let mut readers: Vec<(u64, ChannelId, TcpStream, Vec<u8>)> = Vec::new();
                         let mut buf = vec![0u8; 65_536];
+                        let mut next_conn = 0u64;
+                        let mut refused = 0u64;
                         while !stop.load(Ordering::Relaxed) {
                             let mut idle = true;
-                            if let Ok((s, _)) = listener.accept() {
-                                let _ = s.set_nodelay(true);
-                                let _ = s.set_nonblocking(true);
-                                if let Ok(w) = s.try_clone() {
-                                    accept_clients.lock().expect("clients lock").push(w);
-                                }
-                                readers.push((s, Vec::new()));
+                            if let Ok((s, from)) = listener.accept() {
                                 idle = false;
+                                if readers.len() >= MAX_TCP_CLIENTS {
+                                    // Closed at once (dropped): the cap holds descriptors too.
+                                    refused += 1;
+                                    if refused == 1 {
+                                        eprintln!(
+                                            "autopilot: {name}: {MAX_TCP_CLIENTS} clients already; closing the connection from {from} and further ones while full"
+                                        );
+                                    }
+                                    drop(s);
+                                } else {
+                                    let _ = s.set_nodelay(true);
+                                    let _ = s.set_nonblocking(true);
+                                    if let Ok(w) = s.try_clone() {
+                                        let conn = next_conn;
+                                        next_conn += 1;
+                                        let ch = channels
+                                            .lock()
+                                            .expect("channels")
+                                            .open(id, Peer::Tcp(conn));
+                                        accept_clients.lock().expect("clients lock").push((conn, w));
+                                        if !notify(&tx, Incoming::Opened(ch, format!("{name} from {from}"))) {
+                                            return;
+                                        }
+                                        readers.push((conn, ch, s, Vec::new()));
+                                    }
+                                }
                             }
                             let mut closed = Vec::new();
-                            for (i, (s, pending)) in readers.iter_mut().enumerate() {
+                            for (i, (_, ch, s, pending)) in readers.iter_mut().enumerate() {
                                 match s.read(&mut buf) {
                                     Ok(0) => closed.push(i),
                                     Ok(n) => {
                                         idle = false;
                                         pending.extend_from_slice(&buf[..n]);
                                         for frame in split_frames(pending) {
-                                            if !notify(&tx, frame) {
+                                            if !notify(&tx, Incoming::Data(*ch, frame)) {
                                                 return;
                                             }
                                         }
@@ -215,7 +389,16 @@ impl Links {
                                 }
                             }
                             for i in closed.into_iter().rev() {
-                                readers.remove(i);
+                                let (conn, _, _, _) = readers.remove(i);
+                                accept_clients
+                                    .lock()
+                                    .expect("clients lock")
+                                    .retain(|(c, _)| *c != conn);
+                                let mut c = channels.lock().expect("channels");
+                                if let Some(ch) = c.find_tcp(id, conn) {
+                                    let _ = tx.send(Incoming::Closed(ch));
+                                    c.slots[ch] = None;
+                                }
                             }
                             if idle {
                                 std::thread::sleep(Duration::from_millis(2));
@@ -246,30 +429,64 @@ impl Links {
         self.waker_addr
     }
 
-    /// Everything received so far.
-    pub fn try_recv(&self) -> Option<(LinkId, Vec<u8>)> {
+    /// What arrived (and which peers came and went) so far, in order.
+    pub fn try_recv(&self) -> Option<Incoming> {
         self.rx.try_recv().ok()
     }
 
-    /// Sends bytes on one link (to every peer it has). Errors are not fatal: a ground station
-    /// that is not running is normal.
-    pub fn send(&self, link: LinkId, bytes: &[u8]) {
-        match &self.sinks[link] {
-            Sink::Udp { socket, peers } => {
-                for p in peers.lock().expect("peers lock").iter() {
-                    let _ = socket.send_to(bytes, p);
-                }
+    /// The channels open now (every peer of every link).
+    pub fn open_channels(&self) -> Vec<ChannelId> {
+        let c = self.channels.lock().expect("channels");
+        (0..c.slots.len())
+            .filter(|&i| c.slots[i].is_some())
+            .collect()
+    }
+
+    /// Sends bytes to one peer. Errors are not fatal: a ground station that is not running is
+    /// normal; a channel that has closed meanwhile sends nothing.
+    pub fn send(&self, channel: ChannelId, bytes: &[u8]) {
+        let target = {
+            let c = self.channels.lock().expect("channels");
+            match c.slots.get(channel).and_then(Option::as_ref) {
+                Some(Channel {
+                    link,
+                    peer: Peer::Udp(a),
+                    ..
+                }) => Some((*link, Some(*a), 0)),
+                Some(Channel {
+                    link,
+                    peer: Peer::Tcp(n),
+                    ..
+                }) => Some((*link, None, *n)),
+                None => None,
             }
-            Sink::Tcp { clients } => {
+        };
+        let Some((link, addr, conn)) = target else {
+            return;
+        };
+        match (&self.sinks[link], addr) {
+            (Sink::Udp { socket }, Some(a)) => {
+                let _ = socket.send_to(bytes, a);
+            }
+            (Sink::Tcp { clients }, None) => {
                 let mut c = clients.lock().expect("clients lock");
-                c.retain_mut(|s| {
-                    // Non-blocking: a client that cannot keep up is dropped, not waited for.
+                c.retain_mut(|(n, s)| {
+                    if *n != conn {
+                        return true;
+                    }
+                    // Non-blocking: a client that cannot keep up is dropped, not waited for
+                    // (its reader sees the closed stream and closes the channel).
                     match s.write_all(bytes) {
                         Ok(()) => true,
-                        Err(e) => e.kind() == std::io::ErrorKind::WouldBlock,
+                        Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => true,
+                        Err(_) => {
+                            let _ = s.shutdown(std::net::Shutdown::Both);
+                            false
+                        }
                     }
                 });
             }
+            _ => {}
         }
     }
 }
@@ -285,6 +502,16 @@ impl Drop for Links {
         for t in self.threads.drain(..) {
             let _ = t.join();
         }
+    }
+}
+
+/// Where a udpout socket binds: loopback for a loopback target (reachable from this machine
+/// only), every interface otherwise (a ground station elsewhere must be routable).
+fn udpout_bind(to: &SocketAddr) -> SocketAddr {
+    if to.ip().is_loopback() {
+        SocketAddr::from(([127, 0, 0, 1], 0))
+    } else {
+        SocketAddr::from(([0, 0, 0, 0], 0))
     }
 }
 

@@ -110,6 +110,12 @@ impl MissionService {
         self.plan = plan;
     }
 
+    /// A link's peer left or a new one took its id: its upload and finished outcome go.
+    pub fn forget_link(&mut self, link: LinkId) {
+        self.uploads.remove(&link);
+        self.finished.remove(&link);
+    }
+
     /// Whether an upload is in progress on any link.
     pub fn uploading(&self) -> bool {
         !self.uploads.is_empty()

@@ -194,6 +194,8 @@ pub struct PendingParam {
 
 #[derive(Debug, Default)]
 struct LinkState {
+    /// Served (a peer is there); a closed link streams nothing.
+    open: bool,
     /// Stream interval overrides from SET_MESSAGE_INTERVAL (`None` = stopped).
     intervals: HashMap<u32, Option<Duration>>,
     last_sent: HashMap<u32, Duration>,
@@ -234,12 +236,19 @@ pub struct GcsServer {
     after_ack: Vec<(Dest, MavMessage)>,
     /// Id of the next chunked STATUSTEXT (never 0).
     next_text_id: u16,
+    /// Last time anything arrived on any link (outlives a pruned peer's link).
+    last_heard: Option<Duration>,
 }
 
 impl GcsServer {
     pub fn new(links: usize) -> Self {
         Self {
-            links: (0..links).map(|_| LinkState::default()).collect(),
+            links: (0..links)
+                .map(|_| LinkState {
+                    open: true,
+                    ..LinkState::default()
+                })
+                .collect(),
             out: Vec::new(),
             missions: MissionService::default(),
             stats: GcsStats::default(),
@@ -250,7 +259,31 @@ impl GcsServer {
             mission_current_dirty: false,
             after_ack: Vec::new(),
             next_text_id: 1,
+            last_heard: None,
         }
+    }
+
+    /// A new peer on link `id` (maybe the id of one that left): served from scratch, with
+    /// default message rates, no upload under way; `name` goes into log records.
+    pub fn open_link(&mut self, id: LinkId, name: String) {
+        if self.links.len() <= id {
+            self.links.resize_with(id + 1, LinkState::default);
+            self.link_names.resize_with(id + 1, String::new);
+        }
+        self.links[id] = LinkState {
+            open: true,
+            ..LinkState::default()
+        };
+        self.link_names[id] = name;
+        self.missions.forget_link(id);
+    }
+
+    /// The peer on link `id` left: nothing more is sent to it, its upload (if any) ends.
+    pub fn close_link(&mut self, id: LinkId) {
+        if let Some(l) = self.links.get_mut(id) {
+            *l = LinkState::default();
+        }
+        self.missions.forget_link(id);
     }
 
     pub fn stats(&self) -> GcsStats {
@@ -371,6 +404,9 @@ impl GcsServer {
         // A tick only re-requests items and times uploads out: no plan changes here.
         let _ = self.apply_mission_notes(notes, v);
         for link in 0..self.links.len() {
+            if !self.links[link].open {
+                continue;
+            }
             // The default streams at their rates unless changed or stopped, then the streams a
             // client asked for that are not default ones.
             let l = &self.links[link];
@@ -402,11 +438,7 @@ impl GcsServer {
 
     /// Seconds since any ground station was heard on any link (None: never).
     pub fn silence(&self, now: Duration) -> Option<Duration> {
-        self.links
-            .iter()
-            .filter_map(|l| l.last_heard)
-            .max()
-            .map(|t| now.saturating_sub(t))
+        self.last_heard.map(|t| now.saturating_sub(t))
     }
 
     /// One frame from a ground station on `link`: what to send goes to the output queue, what
@@ -419,6 +451,7 @@ impl GcsServer {
         v: &VehicleView<'_>,
     ) -> Vec<Action> {
         self.stats.frames += 1;
+        self.last_heard = Some(now);
         if let Some(l) = self.links.get_mut(link) {
             l.last_heard = Some(now);
             l.seen_v2 |= frame.version == MavlinkVersion::V2;
