@@ -272,14 +272,28 @@ impl Airframe {
                 positive("airframe.rotor.time_constant_down_s", time_constant_down_s)?;
             }
         }
-        let max_total = MOTOR_COUNT as f64 * self.max_thrust_per_rotor_n();
+        let per_rotor = self.max_thrust_per_rotor_n();
+        let max_total = MOTOR_COUNT as f64 * per_rotor;
         if max_total < 1.2 * self.weight_n() {
+            let (field, lever) = match self.rotor {
+                RotorModel::FirstOrder { .. } => ("airframe.rotor.gain_n", "gain_n"),
+                RotorModel::RotorSpeed { .. } => (
+                    "airframe.rotor",
+                    "thrust_coefficient_n_per_radps2 or max_speed_radps",
+                ),
+            };
             return Err((
-                "airframe.rotor".into(),
+                field.into(),
                 format!(
-                    "the four rotors make at most {max_total:.3} N, less than 1.2 x the weight \
-                     ({:.3} N): the vehicle cannot fly",
-                    self.weight_n()
+                    "the four rotors make {} N at full command ({} N each), but hovering needs \
+                     {} N (the weight: {} kg x {} m/s^2) and control at least 1.2 x that, {} N: \
+                     the vehicle cannot fly; raise {lever} or lower mass_kg",
+                    sig(max_total),
+                    sig(per_rotor),
+                    sig(self.weight_n()),
+                    sig(self.mass_kg),
+                    crate::GRAVITY_MPS2,
+                    sig(1.2 * self.weight_n()),
                 ),
             ));
         }
@@ -436,6 +450,21 @@ impl VehicleDoc {
     }
 }
 
+/// A value with 4 significant digits, in scientific notation when very small or large (a
+/// thrust of 4e-6 N is not "0.000 N").
+fn sig(v: f64) -> String {
+    if v != 0.0 && v.is_finite() && !(1e-3..1e6).contains(&v.abs()) {
+        format!("{v:.3e}")
+    } else {
+        let digits = if v == 0.0 {
+            0
+        } else {
+            (3 - v.abs().log10().floor() as i32).max(0) as usize
+        };
+        format!("{v:.digits$}")
+    }
+}
+
 fn deserialize_at<T: DeserializeOwned>(
     source_name: &str,
     prefix: &str,
@@ -450,7 +479,17 @@ fn deserialize_at<T: DeserializeOwned>(
             } else {
                 format!("{prefix}.{path}")
             },
-            message: e.into_inner().to_string(),
+            message: {
+                let inner = e.into_inner().to_string();
+                // TOML's `nan` and `inf` (and JSON's null) arrive as null: say what is wrong
+                // with the value, not serde's "invalid type: null, expected f64".
+                if inner.starts_with("invalid type: null") {
+                    "must be a finite number (NaN, infinities and null are not accepted)"
+                        .to_string()
+                } else {
+                    inner
+                }
+            },
         }
     })
 }
@@ -579,6 +618,49 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("cannot fly"), "{e}");
+    }
+
+    /// Issue 18: `mass_kg = nan` said "invalid type: null, expected f64", and a vehicle that
+    /// cannot lift itself "at most 0.000 N".
+    #[test]
+    fn a_nan_field_and_an_underpowered_vehicle_are_explained() {
+        for bad in ["nan", "inf", "-inf"] {
+            let text = include_str!("../vehicles/x500.toml")
+                .replace("mass_kg = 2.064", &format!("mass_kg = {bad}"));
+            let e = VehicleDoc::parse("n.toml", &text, false)
+                .unwrap_err()
+                .to_string();
+            assert_eq!(
+                e,
+                "vehicle n.toml: field `airframe.mass_kg`: must be a finite number (NaN, infinities and null are not accepted)",
+                "{bad}"
+            );
+        }
+        // A rotor a million times too weak: the numbers are shown, not rounded to zero.
+        let text = include_str!("../vehicles/x500.toml").replace(
+            "thrust_coefficient_n_per_radps2 = 8.54858e-6",
+            "thrust_coefficient_n_per_radps2 = 8.54858e-12",
+        );
+        let e = VehicleDoc::parse("weak.toml", &text, false)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("the four rotors make 3.419e-5 N at full command (8.549e-6 N each)")
+                && e.contains("hovering needs 20.24 N (the weight: 2.064 kg")
+                && e.contains("at least 1.2 x that, 24.29 N")
+                && e.contains("raise thrust_coefficient_n_per_radps2 or max_speed_radps"),
+            "{e}"
+        );
+        assert!(!e.contains("0.000"), "{e}");
+        let text =
+            include_str!("../vehicles/qball-x4.toml").replace("gain_n = 120.0", "gain_n = 4.0");
+        let e = VehicleDoc::parse("q.toml", &text, false)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("field `airframe.rotor.gain_n`") && e.contains("make 16.00 N"),
+            "{e}"
+        );
     }
 
     #[test]

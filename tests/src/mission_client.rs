@@ -53,21 +53,85 @@ impl std::error::Error for MissionRejected {}
 const GCS_SYS: u8 = 255;
 const GCS_COMP: u8 = 190;
 
-/// Loads a `.plan` (QGC JSON) or WPL 110 (`.waypoints`, `.txt`) file.
+/// Loads a `.plan` (QGC JSON) or WPL 110 (`.waypoints`, `.txt`) file. The extension chooses
+/// the parser (so an empty or junk `.waypoints` file is reported as a bad WPL file, not as bad
+/// JSON); only a file with another extension is told apart by its content.
 pub fn load_plan(path: &std::path::Path) -> Result<Plan> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| anyhow!("cannot read mission file {}: {e}", path.display()))?;
-    if text.trim_start().starts_with("QGC WPL") {
-        let f = missions::wpl::WaypointFile::parse(&text)
-            .map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    let wpl = match ext.as_deref() {
+        Some("plan") => false,
+        Some("waypoints" | "txt") => true,
+        _ => text.trim_start().starts_with("QGC WPL"),
+    };
+    let empty = if text.trim().is_empty() {
+        " (the file is empty)"
+    } else {
+        ""
+    };
+    if wpl {
+        let f = missions::wpl::WaypointFile::parse(&text).map_err(|e| {
+            anyhow!(
+                "{}: not a valid QGC WPL 110 waypoints file{empty}: {e}",
+                path.display()
+            )
+        })?;
         Ok(f.to_plan())
     } else {
-        let plan =
-            missions::plan::parse_plan(&text).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+        let plan = missions::plan::parse_plan(&text).map_err(|e| {
+            anyhow!(
+                "{}: not a valid QGC .plan (JSON) file{empty}: {e}",
+                path.display()
+            )
+        })?;
         if plan.mission.is_empty() {
             bail!("{}: the plan has no mission items", path.display());
         }
         Ok(plan)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Issue 18: an empty or junk `.waypoints` file was reported as "not valid JSON".
+    #[test]
+    fn the_extension_chooses_the_parser_and_the_error_says_which_format() {
+        let dir = std::env::temp_dir().join(format!("load-plan-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let write = |name: &str, text: &str| {
+            let p = dir.join(name);
+            std::fs::write(&p, text).unwrap();
+            p
+        };
+        let err = |p: &std::path::Path| format!("{:#}", load_plan(p).unwrap_err());
+        let e = err(&write("empty.waypoints", ""));
+        assert!(
+            e.contains("not a valid QGC WPL 110 waypoints file (the file is empty)")
+                && e.contains("QGC WPL 110"),
+            "{e}"
+        );
+        let e = err(&write("junk.waypoints", "hello\nworld\n"));
+        assert!(
+            e.contains("not a valid QGC WPL 110 waypoints file: line 1") && !e.contains("JSON"),
+            "{e}"
+        );
+        let e = err(&write("junk.txt", "{}"));
+        assert!(e.contains("WPL"), "{e}");
+        let e = err(&write("junk.plan", "QGC WPL 110\n"));
+        assert!(e.contains("not a valid QGC .plan (JSON) file"), "{e}");
+        // Another extension: the content decides.
+        let wpl = "QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t47.397742\t8.545594\t488\t1\n\
+                   1\t0\t3\t22\t0\t0\t0\t0\t0\t0\t10\t1\n";
+        assert!(load_plan(&write("m.mission", wpl)).is_ok());
+        let e = err(&write("m.mission", "nonsense"));
+        assert!(e.contains("JSON"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
 

@@ -82,6 +82,17 @@ fn sitl_mission_with_a_bad_file_says_what_is_wrong() {
     assert!(err.contains("bad.plan"), "{err}");
     let (_, err) = exit_and_stderr(sitl().args(["--mission", "/nonexistent/m.plan"]));
     assert!(err.contains("cannot read mission file"));
+    // Issue 18: an empty .waypoints file is a bad WPL file, not bad JSON.
+    let empty = dir.join("empty.waypoints");
+    std::fs::write(&empty, "").unwrap();
+    let (code, err) =
+        exit_and_stderr(sitl().args(["--mission", empty.to_str().unwrap(), "--no-gcs"]));
+    assert_eq!(code, Some(1), "{err}");
+    assert!(
+        err.contains("empty.waypoints: not a valid QGC WPL 110 waypoints file (the file is empty)")
+            && !err.contains("JSON"),
+        "{err}"
+    );
 }
 
 #[test]

@@ -451,6 +451,21 @@ fn bad_files_and_options_get_errors_that_say_what_is_wrong() {
         "{err}"
     );
 
+    // Issue 18: NaN says the field and that it must be a finite number.
+    std::fs::write(
+        &path,
+        include_str!("../../link/vehicles/x500.toml").replace("mass_kg = 2.064", "mass_kg = nan"),
+    )
+    .unwrap();
+    let (code, err) =
+        exit_and_stderr(simulator().args(["--vehicle", path.to_str().unwrap(), "--port", "0"]));
+    assert_eq!(code, Some(1));
+    assert!(
+        err.contains("airframe.mass_kg") && err.contains("must be a finite number"),
+        "{err}"
+    );
+    assert!(!err.contains("invalid type"), "{err}");
+
     let (_, err) = exit_and_stderr(simulator().args(["--speed", "fast"]));
     assert!(err.contains("--speed"), "bad speed");
     let (_, err) = exit_and_stderr(simulator().args(["--home", "95,0,0"]));
