@@ -95,46 +95,6 @@ pub fn load_plan(path: &std::path::Path) -> Result<Plan> {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// Issue 18: an empty or junk `.waypoints` file was reported as "not valid JSON".
-    #[test]
-    fn the_extension_chooses_the_parser_and_the_error_says_which_format() {
-        let dir = std::env::temp_dir().join(format!("load-plan-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let write = |name: &str, text: &str| {
-            let p = dir.join(name);
-            std::fs::write(&p, text).unwrap();
-            p
-        };
-        let err = |p: &std::path::Path| format!("{:#}", load_plan(p).unwrap_err());
-        let e = err(&write("empty.waypoints", ""));
-        assert!(
-            e.contains("not a valid QGC WPL 110 waypoints file (the file is empty)")
-                && e.contains("QGC WPL 110"),
-            "{e}"
-        );
-        let e = err(&write("junk.waypoints", "hello\nworld\n"));
-        assert!(
-            e.contains("not a valid QGC WPL 110 waypoints file: line 1") && !e.contains("JSON"),
-            "{e}"
-        );
-        let e = err(&write("junk.txt", "{}"));
-        assert!(e.contains("WPL"), "{e}");
-        let e = err(&write("junk.plan", "QGC WPL 110\n"));
-        assert!(e.contains("not a valid QGC .plan (JSON) file"), "{e}");
-        // Another extension: the content decides.
-        let wpl = "QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t47.397742\t8.545594\t488\t1\n\
-                   1\t0\t3\t22\t0\t0\t0\t0\t0\t0\t10\t1\n";
-        assert!(load_plan(&write("m.mission", wpl)).is_ok());
-        let e = err(&write("m.mission", "nonsense"));
-        assert!(e.contains("JSON"), "{e}");
-        let _ = std::fs::remove_dir_all(&dir);
-    }
-}
-
 struct Gcs {
     socket: UdpSocket,
     peer: Option<std::net::SocketAddr>,
@@ -412,4 +372,44 @@ pub async fn fly(socket: UdpSocket, plan: Plan, limit: Duration) -> Result<Missi
     };
     out.texts = g.texts;
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Issue 18: an empty or junk `.waypoints` file was reported as "not valid JSON".
+    #[test]
+    fn the_extension_chooses_the_parser_and_the_error_says_which_format() {
+        let dir = std::env::temp_dir().join(format!("load-plan-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let write = |name: &str, text: &str| {
+            let p = dir.join(name);
+            std::fs::write(&p, text).unwrap();
+            p
+        };
+        let err = |p: &std::path::Path| format!("{:#}", load_plan(p).unwrap_err());
+        let e = err(&write("empty.waypoints", ""));
+        assert!(
+            e.contains("not a valid QGC WPL 110 waypoints file (the file is empty)")
+                && e.contains("QGC WPL 110"),
+            "{e}"
+        );
+        let e = err(&write("junk.waypoints", "hello\nworld\n"));
+        assert!(
+            e.contains("not a valid QGC WPL 110 waypoints file: line 1") && !e.contains("JSON"),
+            "{e}"
+        );
+        let e = err(&write("junk.txt", "{}"));
+        assert!(e.contains("WPL"), "{e}");
+        let e = err(&write("junk.plan", "QGC WPL 110\n"));
+        assert!(e.contains("not a valid QGC .plan (JSON) file"), "{e}");
+        // Another extension: the content decides.
+        let wpl = "QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t47.397742\t8.545594\t488\t1\n\
+                   1\t0\t3\t22\t0\t0\t0\t0\t0\t0\t10\t1\n";
+        assert!(load_plan(&write("m.mission", wpl)).is_ok());
+        let e = err(&write("m.mission", "nonsense"));
+        assert!(e.contains("JSON"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

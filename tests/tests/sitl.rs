@@ -250,7 +250,7 @@ fn a_killed_simulator_leaves_the_autopilots_sim_time_in_the_summary() {
     let dir = scratch("kill-sim");
     let work = dir.join("work");
     let summary = dir.join("summary.json");
-    let mut sitl = Command::new(env!("CARGO_BIN_EXE_sitl"))
+    let sitl = Command::new(env!("CARGO_BIN_EXE_sitl"))
         .args(["--scenario", "box", "--speed", "5", "--no-gcs", "--no-log"])
         .arg("--work-dir")
         .arg(&work)
