@@ -39,7 +39,8 @@ pub struct LaunchOptions {
     pub wind: String,
     /// Simulator faults, `KIND@SECONDS`.
     pub faults: Vec<String>,
-    /// Simulated-time limit, s.
+    /// Simulated-time limit of a flight ([`LaunchOptions::is_flight`]), s: the simulator stops
+    /// there (outcome `timeout`).
     pub timeout_s: f64,
     /// Where the children's reports go.
     pub work_dir: PathBuf,
@@ -67,6 +68,13 @@ pub struct LaunchOptions {
 }
 
 impl LaunchOptions {
+    /// A flight with an end (a scenario, a mission flown by the launcher's ground station, or a
+    /// world's start to goal), which `timeout_s` limits; otherwise the run serves ground
+    /// stations until stopped.
+    pub fn is_flight(&self) -> bool {
+        self.scenario.is_some() || self.scripted_arming || self.world.is_some()
+    }
+
     /// `vehicle` with the launcher's defaults (seed 1, the default home, no wind or faults, a
     /// 300 s limit, as fast as it goes) and nothing else: no scenario, world or log, no
     /// ground-station links, the autopilot's default data directory.
@@ -292,17 +300,13 @@ pub async fn launch(
         if opts.explore {
             sim_args.push("--range-sensor".into());
         }
-        if opts.scenario.is_none() {
-            // A collision ends the flight (a scenario passes this below).
-            sim_args.push("--exit-on-crash".into());
-        }
     }
-    if opts.scenario.is_some() {
-        sim_args.extend([
-            "--exit-on-crash".into(),
-            "--max-sim-time".into(),
-            opts.timeout_s.to_string(),
-        ]);
+    // A crash (the ground or a world's block) ends every kind of run at once.
+    sim_args.push("--exit-on-crash".into());
+    if opts.is_flight() {
+        // A flight with an end also ends at its simulated-time limit; serving ground stations
+        // (no scenario, mission or world) runs until stopped.
+        sim_args.extend(["--max-sim-time".into(), opts.timeout_s.to_string()]);
     }
     let mut sim = Proc::new(spawn(
         &opts.bin_dir.join("simulator"),
@@ -462,7 +466,7 @@ fn summarize(
         (
             "crashed",
             match &collision {
-                Value::Null => "the vehicle crashed (see the simulator's contacts)".to_string(),
+                Value::Null => ground_crash(&sim),
                 c => format!(
                     "collision with {} at t = {:.2} s, at ({:.2}, {:.2}, {:.2}) m in the world's axes",
                     c["what"].as_str().unwrap_or("?"),
@@ -486,13 +490,22 @@ fn summarize(
     } else if interrupted {
         ("aborted", "interrupted".to_string())
     } else {
+        let code =
+            |c: Option<i32>| c.map_or("killed by a signal".to_string(), |c| format!("exit {c}"));
         (
             "aborted",
-            format!("a process ended unexpectedly (autopilot exit {ap_code:?}, simulator exit {sim_code:?})"),
+            format!(
+                "a process ended unexpectedly (autopilot {}, simulator {})",
+                code(ap_code),
+                code(sim_code)
+            ),
         )
     };
     let f = |v: &Value, k: &str| v.get(k).and_then(Value::as_f64);
-    let sim_time_s = f(&sim, "sim_time_s").unwrap_or(0.0);
+    // A simulator killed mid-flight wrote no report: the autopilot's last frame is the time.
+    let sim_time_s = f(&sim, "sim_time_s")
+        .or_else(|| f(&ap, "sim_time_s"))
+        .unwrap_or(0.0);
     let eskf = ap.get("estimator").and_then(Value::as_str) == Some("eskf");
     Summary {
         outcome: outcome.into(),
@@ -566,6 +579,21 @@ fn summarize(
         replans_periodic: ap.get("replans_periodic").and_then(Value::as_u64),
         simulator_report: sim,
         autopilot_report: ap,
+    }
+}
+
+/// The message for a crash on the ground: its time and speeds from the simulator's contacts.
+fn ground_crash(sim: &Value) -> String {
+    let contacts = sim["contacts"].as_array().map(Vec::as_slice).unwrap_or(&[]);
+    match contacts.iter().find(|c| c["kind"] == "crash") {
+        Some(c) => format!(
+            "hit the ground at t = {:.2} s, {:.2} m/s down, {:.2} m/s horizontal, tilt {:.0} deg",
+            c["time_s"].as_f64().unwrap_or(f64::NAN),
+            c["vertical_speed_mps"].as_f64().unwrap_or(f64::NAN),
+            c["horizontal_speed_mps"].as_f64().unwrap_or(f64::NAN),
+            c["tilt_deg"].as_f64().unwrap_or(f64::NAN),
+        ),
+        None => "the vehicle crashed (see the simulator's contacts)".to_string(),
     }
 }
 
@@ -669,6 +697,24 @@ mod tests {
         ] {
             assert!(v.get(k).is_some_and(Value::is_null), "{k}: {v}");
         }
+        // A crash on the ground says when and how hard.
+        let s = summarize(
+            &opts(None),
+            serde_json::json!({"outcome": "crashed", "crashed": true, "contacts": [
+                {"time_s": 3.0, "kind": "touchdown", "vertical_speed_mps": 0.3,
+                 "horizontal_speed_mps": 0.0, "tilt_deg": 1.0},
+                {"time_s": 36.08, "kind": "crash", "vertical_speed_mps": 8.88,
+                 "horizontal_speed_mps": 1.5, "tilt_deg": 12.0}]}),
+            serde_json::json!({"outcome": "stopped"}),
+            None,
+            Some(2),
+            false,
+            1.0,
+        );
+        assert_eq!(
+            s.message,
+            "hit the ground at t = 36.08 s, 8.88 m/s down, 1.50 m/s horizontal, tilt 12 deg"
+        );
         let rejected = Summary {
             outcome: "mission_rejected".into(),
             ..s

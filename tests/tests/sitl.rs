@@ -190,6 +190,117 @@ fn a_flight_that_does_not_end_in_time_is_a_timeout() {
     assert!((num(&s, "sim_time_s") - 4.0).abs() < 0.01);
 }
 
+fn default_plan() -> String {
+    clients::repo_root()
+        .join("missions/examples/default.plan")
+        .display()
+        .to_string()
+}
+
+/// Issue 18: a mission flight that crashes ended only at the launcher's wall-clock limit (the
+/// simulator ran on with the wreck for thousands of simulated seconds and the log grew to
+/// 200 MB): a crash now ends every kind of run at once.
+#[test]
+fn a_mission_that_crashes_ends_at_once_as_crashed() {
+    bin_dir();
+    let plan = default_plan();
+    let started = std::time::Instant::now();
+    let (code, s, err) = sitl(
+        "mission-crash",
+        &[
+            "--mission",
+            &plan,
+            "--fault",
+            "gps-off@20",
+            "--speed",
+            "max",
+        ],
+    );
+    assert_eq!(s["outcome"], "crashed", "{err}");
+    assert_eq!(code, 2);
+    assert!(err.contains("CRASH"), "{err}");
+    let t = num(&s, "sim_time_s");
+    assert!(
+        t > 20.0 && t < 120.0,
+        "ended at the crash, not later: {t} s"
+    );
+    assert!(
+        started.elapsed() < Duration::from_secs(60),
+        "{:?}",
+        started.elapsed()
+    );
+}
+
+/// ... and a mission flight ends at its simulated-time limit like a scenario.
+#[test]
+fn a_mission_that_does_not_end_in_time_is_a_timeout() {
+    bin_dir();
+    let plan = default_plan();
+    let (code, s, err) = sitl("mission-timeout", &["--mission", &plan, "--timeout", "20"]);
+    assert_eq!(s["outcome"], "timeout", "{err}");
+    assert_eq!(code, 3);
+    assert!((num(&s, "sim_time_s") - 20.0).abs() < 0.01, "{s}");
+}
+
+/// Issue 18: a simulator killed mid-flight writes no report; the summary said `sim_time_s 0.0`
+/// though the autopilot had flown on to 14 s. It reports the autopilot's last frame now.
+#[test]
+fn a_killed_simulator_leaves_the_autopilots_sim_time_in_the_summary() {
+    bin_dir();
+    let dir = scratch("kill-sim");
+    let work = dir.join("work");
+    let summary = dir.join("summary.json");
+    let sitl = Command::new(env!("CARGO_BIN_EXE_sitl"))
+        .args(["--scenario", "box", "--speed", "5", "--no-gcs", "--no-log"])
+        .arg("--work-dir")
+        .arg(&work)
+        .arg("--summary-json")
+        .arg(&summary)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let needle = work.display().to_string();
+    let simulator = || {
+        processes_mentioning(&needle).into_iter().find(|pid| {
+            std::fs::read(format!("/proc/{pid}/cmdline"))
+                .map(|c| {
+                    c.split(|b| *b == 0)
+                        .next()
+                        .unwrap_or(&[])
+                        .ends_with(b"simulator")
+                })
+                .unwrap_or(false)
+        })
+    };
+    wait_until(
+        Duration::from_secs(10),
+        Duration::from_millis(50),
+        || simulator().is_some(),
+        || "the simulator did not start".into(),
+    );
+    // About 10 s simulated at five times real time (the launch itself takes a moment).
+    std::thread::sleep(Duration::from_secs(3));
+    let pid = simulator().expect("the simulator is running");
+    Command::new("kill").args(["-9", &pid]).status().unwrap();
+    let out = wait_with_deadline(sitl, Duration::from_secs(30));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(4), "aborted: {err}");
+    let s: Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert_eq!(s["outcome"], "aborted");
+    assert!(
+        s["message"]
+            .as_str()
+            .unwrap()
+            .contains("simulator killed by a signal"),
+        "{s}"
+    );
+    let t = num(&s, "sim_time_s");
+    assert!(t > 8.0 && t < 20.0, "the autopilot's last frame: {t} s");
+    assert_eq!(t, num(&s["autopilot_report"], "sim_time_s"));
+}
+
 struct Sim {
     child: Child,
     addr: String,
@@ -339,6 +450,21 @@ fn bad_files_and_options_get_errors_that_say_what_is_wrong() {
         err.contains("broken.toml") && err.contains("airframe.mass_kg"),
         "{err}"
     );
+
+    // Issue 18: NaN says the field and that it must be a finite number.
+    std::fs::write(
+        &path,
+        include_str!("../../link/vehicles/x500.toml").replace("mass_kg = 2.064", "mass_kg = nan"),
+    )
+    .unwrap();
+    let (code, err) =
+        exit_and_stderr(simulator().args(["--vehicle", path.to_str().unwrap(), "--port", "0"]));
+    assert_eq!(code, Some(1));
+    assert!(
+        err.contains("airframe.mass_kg") && err.contains("must be a finite number"),
+        "{err}"
+    );
+    assert!(!err.contains("invalid type"), "{err}");
 
     let (_, err) = exit_and_stderr(simulator().args(["--speed", "fast"]));
     assert!(err.contains("--speed"), "bad speed");

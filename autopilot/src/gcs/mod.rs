@@ -29,7 +29,7 @@ use link::geo::{Geodetic, LocalFrame};
 use link::hil::GpsFix;
 use link::mavlink::{MavlinkVersion, MessageData};
 use link::MavMessage;
-use missions::error::{ItemError, ItemErrorKind};
+use missions::error::{ItemError, ItemErrorKind, ALT_AMSL_RANGE_M, LAT_RANGE_DEG, LON_RANGE_DEG};
 use missions::item::{MissionItem, MissionType, Plan, PlanList};
 use nalgebra::Vector3;
 
@@ -194,6 +194,8 @@ pub struct PendingParam {
 
 #[derive(Debug, Default)]
 struct LinkState {
+    /// Served (a peer is there); a closed link streams nothing.
+    open: bool,
     /// Stream interval overrides from SET_MESSAGE_INTERVAL (`None` = stopped).
     intervals: HashMap<u32, Option<Duration>>,
     last_sent: HashMap<u32, Duration>,
@@ -234,12 +236,19 @@ pub struct GcsServer {
     after_ack: Vec<(Dest, MavMessage)>,
     /// Id of the next chunked STATUSTEXT (never 0).
     next_text_id: u16,
+    /// Last time anything arrived on any link (outlives a pruned peer's link).
+    last_heard: Option<Duration>,
 }
 
 impl GcsServer {
     pub fn new(links: usize) -> Self {
         Self {
-            links: (0..links).map(|_| LinkState::default()).collect(),
+            links: (0..links)
+                .map(|_| LinkState {
+                    open: true,
+                    ..LinkState::default()
+                })
+                .collect(),
             out: Vec::new(),
             missions: MissionService::default(),
             stats: GcsStats::default(),
@@ -250,7 +259,31 @@ impl GcsServer {
             mission_current_dirty: false,
             after_ack: Vec::new(),
             next_text_id: 1,
+            last_heard: None,
         }
+    }
+
+    /// A new peer on link `id` (maybe the id of one that left): served from scratch, with
+    /// default message rates, no upload under way; `name` goes into log records.
+    pub fn open_link(&mut self, id: LinkId, name: String) {
+        if self.links.len() <= id {
+            self.links.resize_with(id + 1, LinkState::default);
+            self.link_names.resize_with(id + 1, String::new);
+        }
+        self.links[id] = LinkState {
+            open: true,
+            ..LinkState::default()
+        };
+        self.link_names[id] = name;
+        self.missions.forget_link(id);
+    }
+
+    /// The peer on link `id` left: nothing more is sent to it, its upload (if any) ends.
+    pub fn close_link(&mut self, id: LinkId) {
+        if let Some(l) = self.links.get_mut(id) {
+            *l = LinkState::default();
+        }
+        self.missions.forget_link(id);
     }
 
     pub fn stats(&self) -> GcsStats {
@@ -371,6 +404,9 @@ impl GcsServer {
         // A tick only re-requests items and times uploads out: no plan changes here.
         let _ = self.apply_mission_notes(notes, v);
         for link in 0..self.links.len() {
+            if !self.links[link].open {
+                continue;
+            }
             // The default streams at their rates unless changed or stopped, then the streams a
             // client asked for that are not default ones.
             let l = &self.links[link];
@@ -402,11 +438,7 @@ impl GcsServer {
 
     /// Seconds since any ground station was heard on any link (None: never).
     pub fn silence(&self, now: Duration) -> Option<Duration> {
-        self.links
-            .iter()
-            .filter_map(|l| l.last_heard)
-            .max()
-            .map(|t| now.saturating_sub(t))
+        self.last_heard.map(|t| now.saturating_sub(t))
     }
 
     /// One frame from a ground station on `link`: what to send goes to the output queue, what
@@ -419,6 +451,7 @@ impl GcsServer {
         v: &VehicleView<'_>,
     ) -> Vec<Action> {
         self.stats.frames += 1;
+        self.last_heard = Some(now);
         if let Some(l) = self.links.get_mut(link) {
             l.last_heard = Some(now);
             l.seen_v2 |= frame.version == MavlinkVersion::V2;
@@ -822,8 +855,14 @@ impl GcsServer {
                 })
             }
             MAV_CMD_NAV_TAKEOFF => {
-                let alt = f(6).filter(|a| *a != 0.0);
-                Ok(VehicleCommand::Takeoff { alt_amsl_m: alt })
+                let deny =
+                    |why: String| done(CommandOutcome::Denied(format!("Takeoff denied: {why}")));
+                match ranged("altitude (param7), m AMSL", p[6], ALT_AMSL_RANGE_M) {
+                    Ok(alt) => Ok(VehicleCommand::Takeoff {
+                        alt_amsl_m: alt.filter(|a| *a != 0.0),
+                    }),
+                    Err(why) => deny(why),
+                }
             }
             MAV_CMD_NAV_LAND => Ok(VehicleCommand::Land),
             MAV_CMD_NAV_RETURN_TO_LAUNCH => Ok(VehicleCommand::Return),
@@ -847,18 +886,43 @@ impl GcsServer {
                 }
             }
             MAV_CMD_DO_REPOSITION => {
-                let lat_lon = match int {
-                    Some((x, y, _)) if x != 0 || y != 0 => Some((e7_to_deg(x), e7_to_deg(y))),
-                    Some(_) => None,
-                    None => f(4).zip(f(5)).filter(|(a, b)| *a != 0.0 || *b != 0.0),
+                let checked = || -> Result<VehicleCommand, String> {
+                    const LAT: &str = "latitude (param5), deg";
+                    const LON: &str = "longitude (param6), deg";
+                    let lat_lon = match int {
+                        Some((x, y, _)) if x != 0 || y != 0 => {
+                            let (lat, lon) = (e7_to_deg(x), e7_to_deg(y));
+                            ranged_f64(LAT, lat, LAT_RANGE_DEG)?;
+                            ranged_f64(LON, lon, LON_RANGE_DEG)?;
+                            Some((lat, lon))
+                        }
+                        Some(_) => None,
+                        None if p[4].is_nan() && p[5].is_nan() => None,
+                        None if p[4] == 0.0 && p[5] == 0.0 => None,
+                        None if p[4].is_nan() || p[5].is_nan() => {
+                            return Err("latitude and longitude must be given together".into())
+                        }
+                        None => {
+                            ranged(LAT, p[4], LAT_RANGE_DEG)?.zip(ranged(LON, p[5], LON_RANGE_DEG)?)
+                        }
+                    };
+                    Ok(VehicleCommand::Reposition {
+                        lat_lon,
+                        alt_amsl_m: ranged("altitude (param7), m AMSL", p[6], ALT_AMSL_RANGE_M)?,
+                        yaw_rad: ranged("yaw (param4), rad", p[3], YAW_RANGE_RAD)?,
+                    })
                 };
-                Ok(VehicleCommand::Reposition {
-                    lat_lon,
-                    alt_amsl_m: f(6),
-                    yaw_rad: f(3),
+                checked().or_else(|why| {
+                    done(CommandOutcome::Denied(format!("Reposition denied: {why}")))
                 })
             }
             MAV_CMD_DO_CHANGE_SPEED => {
+                if p[1].is_infinite() {
+                    return done(CommandOutcome::Denied(format!(
+                        "Speed change denied: speed (param2) {} is not a number of m/s",
+                        p[1]
+                    )));
+                }
                 let v = f(1).unwrap_or(-1.0);
                 if v == -1.0 {
                     done(CommandOutcome::Accepted)
@@ -872,24 +936,32 @@ impl GcsServer {
                 if f(0).unwrap_or(0.0) >= 0.5 {
                     return Ok(VehicleCommand::SetHome(None));
                 }
-                let (lat, lon) = match int {
-                    Some((x, y, _)) => (Some(e7_to_deg(x)), Some(e7_to_deg(y))),
-                    None => (f(4), f(5)),
+                let checked = || -> Result<Geodetic, String> {
+                    let required = |field: &str, v: Result<Option<f64>, String>| {
+                        v?.ok_or_else(|| format!("{field} is missing (NaN)"))
+                    };
+                    const LAT: &str = "latitude (param5), deg";
+                    const LON: &str = "longitude (param6), deg";
+                    let (lat, lon) = match int {
+                        Some((x, y, _)) => (
+                            ranged_f64(LAT, e7_to_deg(x), LAT_RANGE_DEG),
+                            ranged_f64(LON, e7_to_deg(y), LON_RANGE_DEG),
+                        ),
+                        None => (
+                            ranged(LAT, p[4], LAT_RANGE_DEG),
+                            ranged(LON, p[5], LON_RANGE_DEG),
+                        ),
+                    };
+                    const ALT: &str = "altitude (param7), m AMSL";
+                    Ok(Geodetic {
+                        lat_deg: required(LAT, lat)?,
+                        lon_deg: required(LON, lon)?,
+                        alt_amsl_m: required(ALT, ranged(ALT, p[6], ALT_AMSL_RANGE_M))?,
+                    })
                 };
-                match (lat, lon, f(6)) {
-                    (Some(lat), Some(lon), Some(alt))
-                        if (-90.0..=90.0).contains(&lat) && (-180.0..=180.0).contains(&lon) =>
-                    {
-                        Ok(VehicleCommand::SetHome(Some(Geodetic {
-                            lat_deg: lat,
-                            lon_deg: lon,
-                            alt_amsl_m: alt,
-                        })))
-                    }
-                    _ => done(CommandOutcome::Denied(
-                        "Set home denied: latitude/longitude/altitude missing or out of range"
-                            .into(),
-                    )),
+                match checked() {
+                    Ok(g) => Ok(VehicleCommand::SetHome(Some(g))),
+                    Err(why) => done(CommandOutcome::Denied(format!("Set home denied: {why}"))),
                 }
             }
             MAV_CMD_REQUEST_MESSAGE => {
@@ -976,6 +1048,44 @@ impl GcsServer {
 }
 
 use link::mavlink::Message;
+
+/// Yaw of a command, radians (as PX4 and MAVSDK send DO_REPOSITION's param4): one turn either way.
+const YAW_RANGE_RAD: (f64, f64) = (-std::f64::consts::TAU, std::f64::consts::TAU);
+
+/// A command parameter within `range` (the mission items' ranges, `missions::error`): NaN is
+/// "not given" (`None`); a value outside, an infinity included, is refused naming the field.
+fn ranged(field: &str, v: f32, range: (f64, f64)) -> Result<Option<f64>, String> {
+    check_range(field, f64::from(v), range, || short(v))
+}
+
+fn ranged_f64(field: &str, v: f64, range: (f64, f64)) -> Result<Option<f64>, String> {
+    check_range(field, v, range, || short(v))
+}
+
+fn check_range(
+    field: &str,
+    v: f64,
+    (lo, hi): (f64, f64),
+    shown: impl Fn() -> String,
+) -> Result<Option<f64>, String> {
+    if v.is_nan() {
+        Ok(None)
+    } else if (lo..=hi).contains(&v) {
+        Ok(Some(v))
+    } else {
+        Err(format!("{field} {} is outside {lo}..={hi}", shown()))
+    }
+}
+
+/// A number as a person writes it: 3.4e38, not 39 digits.
+fn short<T: std::fmt::Display + std::fmt::LowerExp + Into<f64> + Copy>(v: T) -> String {
+    let x: f64 = v.into();
+    if x != 0.0 && x.is_finite() && !(1e-4..1e7).contains(&x.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
 
 fn result_name(r: MavResult) -> &'static str {
     match r {
