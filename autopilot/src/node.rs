@@ -523,6 +523,9 @@ impl<'a> Node<'a> {
         match self.last_time {
             Some(prev) if t == prev => {
                 self.duplicates += 1;
+                // A resent frame's scan was stepped with the frame the first time: inserting
+                // it again, a step later, would make the map depend on wall-clock resends.
+                self.pending_scan = None;
                 self.socket.send_to(&self.last_answer, from)?;
                 return Ok(Flow::Continue);
             }

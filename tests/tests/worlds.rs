@@ -254,4 +254,12 @@ fn an_unknown_world_is_explored_with_the_range_sensor_and_flown_without_a_collis
     // 5 m straight line).
     assert!(num(&s, "path_length_m") > 8.0, "{s}");
     assert!(num(&s, "min_clearance_m") > 0.0, "{s}");
+    // The same flight again, bit for bit, whatever frames the simulator had to resend (a
+    // resent frame carries its scan again).
+    let (_, again, err) = sitl(
+        "world-explore-again",
+        &["--world", w, "--explore", "--vehicle", "crazyflie"],
+    );
+    assert_eq!(again["truth_hash"], s["truth_hash"], "{err}");
+    assert_eq!(again["replans"], s["replans"]);
 }

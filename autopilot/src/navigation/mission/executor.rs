@@ -637,6 +637,40 @@ impl MissionExecutor {
                         self.landed(out);
                         return ModeStep::Touchdown;
                     }
+                    // Exploring, the descent keeps being checked on the map as the sensor
+                    // sees the walls beside it: moved aside (at the altitude it is at) when a
+                    // wall turns up too close; not in the last metre over the ground below (a
+                    // sideways move is no touchdown).
+                    // Height over what it will land on (a block's top is ground).
+                    let above = |m: &crate::navigation::planning::explore::LocalMap| {
+                        m.height_above_ground_m(&nav.pos_ned_m) > LAND_ASIDE_MIN_HEIGHT_M
+                    };
+                    if let Some(map) = c.explore.filter(|m| above(m)) {
+                        let over = c.hold_position();
+                        let here = Vector3::new(over.x, over.y, nav.pos_ned_m.z);
+                        let extra = c.route.map_or(0.0, |r| r.wanted_extra_m());
+                        if !map.column_clears(&here, extra) {
+                            if let Some(spot) =
+                                map.landing_spot(&here, extra).filter(|q| *q != here)
+                            {
+                                let d = spot - here;
+                                out.text(
+                                    Severity::Info,
+                                    format!(
+                                        "Landing moved {:.2} m north, {:.2} m east: a wall is too close to the descent",
+                                        d.x, d.y
+                                    ),
+                                );
+                                let yaw = c.current_yaw();
+                                s.last_setpoint_ned_m = Some(Vector3::new(spot.x, spot.y, over.z));
+                                self.state = State::Running(Some(step));
+                                return ModeStep::Fly {
+                                    setpoint: land_setpoint(&s.ctx(ctx), spot, yaw),
+                                    landing: true,
+                                };
+                            }
+                        }
+                    }
                     self.state = State::Running(Some(step));
                     return ModeStep::Fly {
                         setpoint: land_setpoint(&c, c.hold_position(), c.current_yaw()),
@@ -745,7 +779,19 @@ impl MissionExecutor {
                 // A landing moved aside for a block first stops where it was asked for (so that
                 // it is seen there, as it would have landed), then moves.
                 let mut settle_s = 0.0;
-                let to = match c.route.map(|r| (r, r.landing_spot(to))) {
+                let spot = match (c.explore, c.route) {
+                    // Exploring: on the map the sensor drew.
+                    (Some(map), route) => Some((
+                        true,
+                        map.landing_spot(&to, route.map_or(0.0, |r| r.wanted_extra_m())),
+                    )),
+                    (None, Some(r)) => Some((
+                        r.world().is_some() && r.params().enabled,
+                        r.landing_spot(to),
+                    )),
+                    (None, None) => None,
+                };
+                let to = match spot {
                     Some((_, Some(spot))) if spot != to => {
                         settle_s = LAND_ASIDE_SETTLE_S;
                         let d = spot - to;
@@ -758,7 +804,7 @@ impl MissionExecutor {
                         );
                         spot
                     }
-                    Some((r, None)) if r.world().is_some() && r.params().enabled => {
+                    Some((true, None)) => {
                         out.text(
                             Severity::Warning,
                             "No clear descent near the landing point: landing where it is",
@@ -1013,6 +1059,8 @@ impl MissionExecutor {
 }
 
 /// How long a landing moved aside for a block holds over the landing point first, s.
+/// Exploring, a descent is moved aside for a wall seen beside it only above this height, m.
+const LAND_ASIDE_MIN_HEIGHT_M: f64 = 1.0;
 const LAND_ASIDE_SETTLE_S: f64 = 1.0;
 
 /// The event saying a route was planned from `from`, and a warning when it keeps less

@@ -4,8 +4,14 @@
 //! * **The map ([`LocalMap`]).** Voxels over the world's bounds (the only thing the vehicle is
 //!   told), each unknown, free or occupied. A ray carves every voxel it passes through as free
 //!   and marks the voxel of its return occupied (a ray with no return carves to the maximum
-//!   range); occupied is never carved back (the world is static, and a grazing ray or a noisy
-//!   range must not erase a wall). The body's own ball is free wherever the vehicle is. The
+//!   range). Each voxel keeps a score, updated once per scan (a return in it wins over rays
+//!   passing through it, as OctoMap's scan insertion): a return adds [`HIT_GAIN`], a scan whose
+//!   rays only pass through takes [`MISS_LOSS`] off, clamped to [`SCORE_MIN`]..[`SCORE_MAX`];
+//!   one return makes a voxel occupied, and only [`SCORE_MAX`] / [`MISS_LOSS`] scans that see
+//!   through it make it free again. The world is static, but the map is drawn at the estimated
+//!   pose: when the estimate drifts, the walls drawn where the vehicle once thought it saw them
+//!   are seen through and cleared, instead of closing a gap for good. The body's own ball is
+//!   free wherever the vehicle is. The
 //!   bounds are walls from the start. Two inflation counts are kept per voxel, updated as
 //!   voxels become occupied: occupied voxels within the planning radius (body + PLN_MARGIN +
 //!   half a voxel diagonal: a free centre is then farther than body + margin from every
@@ -49,6 +55,16 @@ use crate::types::PositionSetpoint;
 const UNKNOWN: u8 = 0;
 const FREE: u8 = 1;
 const OCCUPIED: u8 = 2;
+/// Score a return adds to its voxel (once per scan).
+pub const HIT_GAIN: i8 = 3;
+/// Score a scan takes off a voxel its rays only passed through.
+pub const MISS_LOSS: i8 = 1;
+/// Score bounds: at most this many scans seeing through a voxel clear its returns ...
+pub const SCORE_MAX: i8 = 6;
+/// ... and a return on a voxel seen free for a long time still makes it occupied.
+pub const SCORE_MIN: i8 = -2;
+/// Occupied at this score and above.
+const SCORE_OCCUPIED: i8 = 1;
 
 /// The crop around the vehicle and the local goal is grown by this on every side, m.
 pub const CROP_M: f64 = 2.0;
@@ -71,6 +87,8 @@ const CHECK_NEAR_FRACTION: f64 = 0.75;
 const RETRY_S: f64 = 0.1;
 /// How far a blocked local goal may be moved to a free voxel, m.
 const GOAL_SNAP_M: f64 = 1.5;
+/// How far a landing may be moved aside to a clear descent, m.
+pub const LAND_SEARCH_M: f64 = 2.0;
 
 /// The online planner's parameters (PLN_EXP_*, with PLN_MARGIN).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -87,6 +105,9 @@ pub struct ExploreParams {
     pub near_m: f64,
     /// Periodic replanning, s.
     pub period_s: f64,
+    /// Clearance beyond the body the check keeps, m (at most `margin_m`): room for the
+    /// estimate's error, which the map drawn at the estimated pose does not show.
+    pub check_margin_m: f64,
     pub rdp_epsilon_m: f64,
 }
 
@@ -99,7 +120,9 @@ impl ExploreParams {
 
     /// Occupied voxels within this of a voxel's centre fail the check there, m.
     pub fn check_radius_m(&self) -> f64 {
-        self.body_radius_m + 3f64.sqrt() * self.resolution_m
+        self.body_radius_m
+            + self.check_margin_m.min(self.margin_m)
+            + 3f64.sqrt() * self.resolution_m
     }
 }
 
@@ -111,6 +134,11 @@ pub struct LocalMap {
     res: f64,
     dims: [usize; 3],
     state: Vec<u8>,
+    score: Vec<i8>,
+    /// The scan that last changed a voxel's score (hits and misses count once per scan).
+    hit_stamp: Vec<u32>,
+    miss_stamp: Vec<u32>,
+    stamp: u32,
     occ_plan: Vec<u16>,
     occ_check: Vec<u16>,
     /// Per coarse cell ([`SEEN_CELL`] voxels a side): a ray has passed through it.
@@ -123,8 +151,10 @@ pub struct LocalMap {
     version: u64,
     occupied: usize,
     free: usize,
-    /// Every voxel that became occupied, in order.
+    /// Every voxel that became occupied, in order (again when it did again).
     occupied_list: Vec<usize>,
+    /// Voxels that were occupied and were seen through until they were free.
+    pub cleared: u64,
     pub scans: u64,
     pub rays: u64,
 }
@@ -194,6 +224,11 @@ impl LocalMap {
             ("horizon_m", params.horizon_m, params.horizon_m > 0.0),
             ("near_m", params.near_m, params.near_m >= 0.0),
             ("period_s", params.period_s, params.period_s > 0.0),
+            (
+                "check_margin_m",
+                params.check_margin_m,
+                params.check_margin_m >= 0.0,
+            ),
         ];
         for (name, value, ok) in checks {
             if !(value.is_finite() && ok) {
@@ -236,6 +271,11 @@ impl LocalMap {
             res,
             dims,
             state: vec![UNKNOWN; n],
+            score: vec![0; n],
+            hit_stamp: vec![0; n],
+            miss_stamp: vec![0; n],
+            stamp: 0,
+            cleared: 0,
             occ_plan: vec![0; n],
             occ_check: vec![0; n],
             plan_offsets: ball_offsets(params.plan_radius_m() / res),
@@ -391,6 +431,7 @@ impl LocalMap {
         self.state[idx] != UNKNOWN || self.seen[self.seen_index(idx)]
     }
 
+    /// Unknown becomes free (the body's ball).
     fn mark_free(&mut self, idx: usize) {
         if self.state[idx] == UNKNOWN {
             let c = self.seen_index(idx);
@@ -398,6 +439,57 @@ impl LocalMap {
             self.state[idx] = FREE;
             self.free += 1;
             self.version += 1;
+        }
+    }
+
+    /// The vehicle's body is in voxel `idx`: free, whatever was drawn there.
+    fn clear(&mut self, idx: usize) {
+        self.mark_free(idx);
+        if self.state[idx] == OCCUPIED {
+            self.state[idx] = FREE;
+            self.occupied -= 1;
+            self.free += 1;
+            self.version += 1;
+            self.cleared += 1;
+            self.inflate(idx, false);
+        }
+        self.score[idx] = self.score[idx].min(0);
+    }
+
+    /// A ray of the current scan passed through voxel `idx`.
+    fn miss(&mut self, idx: usize) {
+        if self.hit_stamp[idx] == self.stamp || self.miss_stamp[idx] == self.stamp {
+            return;
+        }
+        self.miss_stamp[idx] = self.stamp;
+        match self.state[idx] {
+            UNKNOWN => {
+                self.mark_free(idx);
+                self.score[idx] = (-MISS_LOSS).max(SCORE_MIN);
+            }
+            _ => {
+                self.score[idx] = (self.score[idx] - MISS_LOSS).max(SCORE_MIN);
+                if self.state[idx] == OCCUPIED && self.score[idx] < SCORE_OCCUPIED {
+                    self.state[idx] = FREE;
+                    self.occupied -= 1;
+                    self.free += 1;
+                    self.version += 1;
+                    self.cleared += 1;
+                    self.inflate(idx, false);
+                }
+            }
+        }
+    }
+
+    /// A ray of the current scan returned from voxel `idx`.
+    fn hit(&mut self, idx: usize) {
+        if self.hit_stamp[idx] == self.stamp {
+            return;
+        }
+        self.hit_stamp[idx] = self.stamp;
+        self.score[idx] = (self.score[idx] + HIT_GAIN).min(SCORE_MAX);
+        if self.score[idx] >= SCORE_OCCUPIED {
+            self.mark_occupied(idx);
         }
     }
 
@@ -413,9 +505,14 @@ impl LocalMap {
         self.occupied += 1;
         self.version += 1;
         self.occupied_list.push(idx);
+        self.inflate(idx, true);
+    }
+
+    /// Counts voxel `idx` in (or out of) its neighbours' inflation counts.
+    fn inflate(&mut self, idx: usize, add: bool) {
         let v = self.voxel_of_index(idx);
         let dims = self.dims;
-        let add = |counts: &mut Vec<u16>, offsets: &[[i32; 3]]| {
+        let update = |counts: &mut Vec<u16>, offsets: &[[i32; 3]]| {
             for o in offsets {
                 let mut w = [0usize; 3];
                 let mut inside = true;
@@ -429,12 +526,16 @@ impl LocalMap {
                 }
                 if inside {
                     let j = w[0] + dims[0] * (w[1] + dims[1] * w[2]);
-                    counts[j] = counts[j].saturating_add(1);
+                    counts[j] = if add {
+                        counts[j].saturating_add(1)
+                    } else {
+                        counts[j].saturating_sub(1)
+                    };
                 }
             }
         };
-        add(&mut self.occ_plan, &self.plan_offsets);
-        add(&mut self.occ_check, &self.check_offsets);
+        update(&mut self.occ_plan, &self.plan_offsets);
+        update(&mut self.occ_check, &self.check_offsets);
     }
 
     /// The vehicle is at `p`: its body's ball is free.
@@ -454,15 +555,21 @@ impl LocalMap {
                     let v = [w[0] as usize, w[1] as usize, w[2] as usize];
                     if (self.center_ned_m(v) - p_ned_m).norm() <= r + 0.5 * self.res {
                         let idx = self.index(v);
-                        self.mark_free(idx);
+                        self.clear(idx);
                     }
                 }
             }
         }
     }
 
-    /// One ray from `o` along the unit `d`: free up to `length`, its end occupied when `hit`.
+    /// One ray from `o` along the unit `d`, a scan of its own: what it passes through is seen
+    /// through, its end returns when `hit`.
     pub fn carve_ray(&mut self, o: &Vector3<f64>, d: &Vector3<f64>, length_m: f64, hit: bool) {
+        self.stamp += 1;
+        self.trace(o, d, length_m, hit);
+    }
+
+    fn trace(&mut self, o: &Vector3<f64>, d: &Vector3<f64>, length_m: f64, hit: bool) {
         let Some(mut v) = self.voxel_of(o) else {
             return;
         };
@@ -493,13 +600,13 @@ impl LocalMap {
             };
             if t_max[a] >= length_m {
                 if hit {
-                    self.mark_occupied(idx);
+                    self.hit(idx);
                 } else {
-                    self.mark_free(idx);
+                    self.miss(idx);
                 }
                 return;
             }
-            self.mark_free(idx);
+            self.miss(idx);
             let next = v[a] as i64 + step[a];
             if next < 0 || next >= self.dims[a] as i64 {
                 return;
@@ -517,19 +624,155 @@ impl LocalMap {
         attitude: &UnitQuaternion<f64>,
     ) {
         self.scans += 1;
+        self.stamp += 1;
         self.carve_body(pos_ned_m);
+        // The returns first, so that a voxel with a return is not also seen through.
+        for row in &scan.rows {
+            for (i, r) in row.ranges_m.iter().enumerate() {
+                if let Some(r) = r.filter(|r| *r >= self.params.body_radius_m && r.is_finite()) {
+                    let d = attitude * row.direction_frd(i);
+                    if let Some(v) = self.voxel_of(&(pos_ned_m + d * r)) {
+                        let idx = self.index(v);
+                        self.hit(idx);
+                    }
+                }
+            }
+        }
         for row in &scan.rows {
             for (i, r) in row.ranges_m.iter().enumerate() {
                 let d = attitude * row.direction_frd(i);
                 match r {
                     // A return inside the body is the vehicle itself (or nonsense).
                     Some(r) if *r < self.params.body_radius_m || !r.is_finite() => {}
-                    Some(r) => self.carve_ray(pos_ned_m, &d, *r, true),
-                    None => self.carve_ray(pos_ned_m, &d, scan.max_range_m, false),
+                    Some(r) => self.trace(pos_ned_m, &d, *r, true),
+                    None => self.trace(pos_ned_m, &d, scan.max_range_m, false),
                 }
                 self.rays += 1;
             }
         }
+    }
+
+    /// The vertical column from `p` down to what it lands on (the first occupied voxel under
+    /// its axis, else the floor) keeps body + margin + `extra_m` (room for the estimate's
+    /// error: the walls beside a descent were drawn from farther away, at an older estimate)
+    /// from every occupied voxel and from the side walls; unknown counts as clear (the sensor
+    /// rarely sees straight down).
+    pub fn column_clears(&self, p: &Vector3<f64>, extra_m: f64) -> bool {
+        let need = self.params.body_radius_m + self.params.margin_m + extra_m.max(0.0);
+        let b = &self.bounds;
+        if p.x - b.min_ned_m.x < need
+            || b.max_ned_m.x - p.x < need
+            || p.y - b.min_ned_m.y < need
+            || b.max_ned_m.y - p.y < need
+        {
+            return false;
+        }
+        let Some(top) = self.voxel_of(p) else {
+            return false;
+        };
+        let reach = (need / self.res).ceil() as i64 + 1;
+        let half = 0.5 * self.res;
+        // The bottom layer is the floor's (its returns are ground, not walls).
+        for k in top[2]..self.dims[2].saturating_sub(1) {
+            if self.state[self.index([top[0], top[1], k])] == OCCUPIED {
+                // The ground it lands on: a block's top only when it is seen under the whole
+                // body, not the edge of a wall (nor a top whose edge is not known).
+                return self.pad_under(p, k);
+            }
+            for dj in -reach..=reach {
+                for di in -reach..=reach {
+                    let (i, j) = (top[0] as i64 + di, top[1] as i64 + dj);
+                    if i < 0 || j < 0 || i >= self.dims[0] as i64 || j >= self.dims[1] as i64 {
+                        continue;
+                    }
+                    let v = [i as usize, j as usize, k];
+                    if self.state[self.index(v)] != OCCUPIED {
+                        continue;
+                    }
+                    let c = self.center_ned_m(v);
+                    let dx = ((c.x - p.x).abs() - half).max(0.0);
+                    let dy = ((c.y - p.y).abs() - half).max(0.0);
+                    if dx * dx + dy * dy < need * need {
+                        return false;
+                    }
+                }
+            }
+        }
+        true
+    }
+
+    /// Height of `p` over what is below it on the map: the top of the first occupied voxel
+    /// under it, else the floor (the bounds' bottom), m.
+    pub fn height_above_ground_m(&self, p: &Vector3<f64>) -> f64 {
+        let floor = self.bounds.max_ned_m.z;
+        let Some(v) = self.voxel_of(p) else {
+            return floor - p.z;
+        };
+        let ground = (v[2]..self.dims[2])
+            .find(|&k| self.state[self.index([v[0], v[1], k])] == OCCUPIED)
+            .map_or(floor, |k| self.origin_ned_m.z + k as f64 * self.res);
+        ground - p.z
+    }
+
+    /// Layer `k` is occupied within the body's radius of the axis through `p`.
+    fn pad_under(&self, p: &Vector3<f64>, k: usize) -> bool {
+        let r = self.params.body_radius_m + 0.5 * self.res;
+        let reach = (r / self.res).ceil() as i64;
+        let Some(c) = self.voxel_of(p) else {
+            return false;
+        };
+        for dj in -reach..=reach {
+            for di in -reach..=reach {
+                let (i, j) = (c[0] as i64 + di, c[1] as i64 + dj);
+                if i < 0 || j < 0 || i >= self.dims[0] as i64 || j >= self.dims[1] as i64 {
+                    return false;
+                }
+                let v = [i as usize, j as usize, k];
+                let q = self.center_ned_m(v);
+                let d2 = (q.x - p.x).powi(2) + (q.y - p.y).powi(2);
+                if d2 <= r * r && self.state[self.index(v)] != OCCUPIED {
+                    return false;
+                }
+            }
+        }
+        true
+    }
+
+    /// Where to land near `p` on what the sensor has seen: `p` when its column clears, else
+    /// the nearest point within [`LAND_SEARCH_M`] (same altitude) whose column does and that
+    /// the vehicle reaches in a straight line that passes the check; `None` when there is
+    /// none.
+    pub fn landing_spot(&self, p: &Vector3<f64>, extra_m: f64) -> Option<Vector3<f64>> {
+        if self.column_clears(p, extra_m) {
+            return Some(*p);
+        }
+        let step = self.res.max(0.05);
+        let rings = (LAND_SEARCH_M / step).ceil() as usize;
+        for k in 1..=rings {
+            let r = k as f64 * step;
+            let n = ((2.0 * std::f64::consts::PI * r / step).ceil() as usize).max(8);
+            for j in 0..n {
+                let a = 2.0 * std::f64::consts::PI * j as f64 / n as f64;
+                let c = p + Vector3::new(r * a.cos(), r * a.sin(), 0.0);
+                if !self.column_clears(&c, extra_m) {
+                    continue;
+                }
+                // A start already within the check's inflation (a wall beside the descent)
+                // may leave through it; once clear, the way stays clear.
+                let samples = (r / (0.5 * self.res)).ceil() as usize;
+                let mut left = self.check_clear(p, p);
+                let reachable = (1..=samples).all(|i| {
+                    let q = p + (c - p) * (i as f64 / samples as f64);
+                    let clear = self.check_clear(&q, p);
+                    left |= clear;
+                    clear || !left
+                });
+                if reachable {
+                    return Some(c);
+                }
+            }
+        }
+        None
     }
 
     /// Blocked for planning: near an occupied voxel or a wall, or unknown within the near
@@ -1018,6 +1261,7 @@ mod tests {
             horizon_m: 7.5,
             near_m: 2.0,
             period_s: 0.25,
+            check_margin_m: 0.0,
             rdp_epsilon_m: 0.1,
         }
     }
@@ -1043,7 +1287,7 @@ mod tests {
         // Beyond the return: unknown; beside the ray: unknown.
         assert!(m.is_unknown(m.voxel_of(&(o + Vector3::x() * 3.2)).unwrap()));
         assert!(m.is_unknown(m.voxel_of(&(o + Vector3::y() * 0.3)).unwrap()));
-        // A ray through the occupied voxel does not carve it back.
+        // One scan seeing through the occupied voxel does not carve it back.
         m.carve_ray(&Vector3::new(4.05, 1.05, -2.05), &Vector3::y(), 4.0, false);
         assert!(m.is_occupied(end));
         // A ray with no return carves to its length, its last voxel free.
@@ -1064,6 +1308,101 @@ mod tests {
             last = v;
         }
         assert!(m.occupied_count() >= 2 && m.free_count() > 60);
+    }
+
+    #[test]
+    fn a_return_seen_through_scan_after_scan_is_cleared_and_its_inflation_with_it() {
+        let mut m = LocalMap::new(room(), params()).unwrap();
+        let o = Vector3::new(1.05, 3.05, -2.05);
+        let wall = Vector3::new(4.05, 3.05, -2.05);
+        let v = m.voxel_of(&wall).unwrap();
+        let idx = m.index(v);
+        // Two scans with a return there (drawn at an older estimate, say).
+        m.carve_ray(&o, &Vector3::x(), 3.0, true);
+        m.carve_ray(&o, &Vector3::x(), 3.0, true);
+        assert!(m.is_occupied(v));
+        assert!(m.occ_plan[idx] > 0 && m.occ_check[idx] > 0);
+        let before = m.occupied_count();
+        // Later scans see through it: it holds for a few, then it is free, and nothing is
+        // inflated around it any more.
+        let mut scans = 0;
+        while m.is_occupied(v) {
+            m.carve_ray(&o, &Vector3::x(), 4.0, true);
+            scans += 1;
+            assert!(
+                scans <= (SCORE_MAX / MISS_LOSS) as usize,
+                "still occupied after {scans}"
+            );
+        }
+        assert!(scans >= 2, "cleared by {scans} scan(s)");
+        assert!(m.is_free(v));
+        assert_eq!(
+            m.occupied_count(),
+            before,
+            "the new return counted, the old one gone"
+        );
+        assert_eq!(m.cleared, 1);
+        assert_eq!(m.occ_check[idx], 0);
+        assert_eq!(m.occ_plan[idx], 0);
+        // Within one scan a return wins over the rays that pass through its voxel.
+        let mut scan = m.clone();
+        let row = ScanRow {
+            elevation_rad: 0.0,
+            azimuth_start_rad: 0.0,
+            azimuth_step_rad: 0.0,
+            ranges_m: vec![Some(1.0), None],
+        };
+        let scan_msg = RangeScan {
+            time_us: 0,
+            max_range_m: 5.0,
+            rows: vec![row],
+        };
+        scan.insert_scan(
+            &scan_msg,
+            &Vector3::new(6.05, 3.05, -2.05),
+            &UnitQuaternion::identity(),
+        );
+        assert!(scan.is_occupied(scan.voxel_of(&Vector3::new(7.05, 3.05, -2.05)).unwrap()));
+    }
+
+    #[test]
+    fn a_descent_beside_a_wall_moves_aside_and_a_top_under_the_whole_body_is_ground() {
+        let mut m = LocalMap::new(room(), params()).unwrap();
+        let need = params().body_radius_m + params().margin_m;
+        // A wall 0.1 m north of the landing point, floor to 3 m, seen from the south.
+        for k in 0..30 {
+            let z = -0.05 - 0.1 * k as f64;
+            for j in 0..20 {
+                let y = 2.05 + 0.1 * j as f64;
+                m.carve_ray(&Vector3::new(3.05, y, z), &Vector3::x(), 2.0, true);
+            }
+        }
+        let p = Vector3::new(4.95, 3.05, -2.95);
+        assert!(!m.column_clears(&p, 0.0));
+        let spot = m.landing_spot(&p, 0.0).unwrap();
+        assert!(m.column_clears(&spot, 0.0));
+        assert!(spot.x <= 5.0 - need + 1e-9, "{spot:?}");
+        assert!((spot - p).norm() <= LAND_SEARCH_M);
+        // More room for the estimate's error moves it farther.
+        let wide = m.landing_spot(&p, 0.3).unwrap();
+        assert!(
+            wide.x <= 5.0 - need - 0.3 + 1e-9 && wide.x < spot.x,
+            "{wide:?} vs {spot:?}"
+        );
+        // On the wall's top edge the top is not ground: its far side was never seen.
+        let edge = Vector3::new(5.02, 3.05, -3.5);
+        assert!(!m.column_clears(&edge, 0.0));
+        // A block's top seen under the whole body is ground to land on, not a wall.
+        let mut pad = LocalMap::new(room(), params()).unwrap();
+        for i in 0..20 {
+            for j in 0..20 {
+                let q = Vector3::new(7.05 + 0.1 * i as f64, 2.05 + 0.1 * j as f64, -2.5);
+                pad.carve_ray(&q, &Vector3::z(), 0.5, true);
+            }
+        }
+        assert!(pad.column_clears(&Vector3::new(8.0, 3.0, -3.5), 0.0));
+        // Its edge is not.
+        assert!(!pad.column_clears(&Vector3::new(7.02, 3.0, -3.5), 0.0));
     }
 
     #[test]

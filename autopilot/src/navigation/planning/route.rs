@@ -97,6 +97,9 @@ pub struct RouteParams {
     pub explore_near_m: f64,
     /// Exploring: periodic replanning, s (PLN_EXP_PERIOD; a predicted collision replans at once).
     pub explore_period_s: f64,
+    /// Exploring: clearance beyond the body the trajectory check keeps, m (PLN_EXP_CHK; at
+    /// most PLN_MARGIN, which the planner keeps).
+    pub explore_check_m: f64,
 }
 
 /// Defaults are REAL32 values, so that a value read back over MAVLink equals the default.
@@ -121,6 +124,7 @@ impl Default for RouteParams {
             explore_horizon_m: r32(7.5),
             explore_near_m: r32(2.0),
             explore_period_s: r32(0.25),
+            explore_check_m: r32(0.0),
         }
     }
 }
@@ -135,6 +139,7 @@ impl RouteParams {
             horizon_m: self.explore_horizon_m,
             near_m: self.explore_near_m,
             period_s: self.explore_period_s,
+            check_margin_m: self.explore_check_m.min(self.margin_m),
             rdp_epsilon_m: self.rdp_epsilon_m,
         }
     }
@@ -263,6 +268,15 @@ impl RouteParams {
             "Exploring: periodic replanning (a predicted collision replans at once)",
             |p| p.explore_period_s,
             |p, v| p.explore_period_s = v,
+        ),
+        real(
+            "PLN_EXP_CHK",
+            "m",
+            0.0,
+            1.0,
+            "Exploring: clearance beyond the body the trajectory check keeps (at most PLN_MARGIN)",
+            |p| p.explore_check_m,
+            |p, v| p.explore_check_m = v,
         ),
     ];
 }
