@@ -640,10 +640,13 @@ impl MissionExecutor {
                     // Exploring, the descent keeps being checked on the map as the sensor
                     // sees the walls beside it: moved aside (at the altitude it is at) when a
                     // wall turns up too close; not in the last metre over the ground below (a
-                    // sideways move is no touchdown).
-                    // Height over what it will land on (a block's top is ground).
+                    // sideways move is no touchdown), and only while it is coming down (a
+                    // vehicle standing on a block's top the map has not seen under it must not
+                    // be moved sideways).
+                    let descending = nav.vel_ned_mps.z > LAND_ASIDE_MIN_DESCENT_MPS;
                     let above = |m: &crate::navigation::planning::explore::LocalMap| {
-                        m.height_above_ground_m(&nav.pos_ned_m) > LAND_ASIDE_MIN_HEIGHT_M
+                        descending
+                            && m.height_above_ground_m(&nav.pos_ned_m) > LAND_ASIDE_MIN_HEIGHT_M
                     };
                     if let Some(map) = c.explore.filter(|m| above(m)) {
                         let over = c.hold_position();
@@ -661,13 +664,17 @@ impl MissionExecutor {
                                         d.x, d.y
                                     ),
                                 );
-                                let yaw = c.current_yaw();
-                                s.last_setpoint_ned_m = Some(Vector3::new(spot.x, spot.y, over.z));
-                                self.state = State::Running(Some(step));
-                                return ModeStep::Fly {
-                                    setpoint: land_setpoint(&s.ctx(ctx), spot, yaw),
-                                    landing: true,
-                                };
+                                // Across at this altitude first, then down (no touchdown on
+                                // the way across).
+                                exec = Some(StepExec::LandAt(Move::new(
+                                    here,
+                                    spot,
+                                    t_s,
+                                    c.params,
+                                    c.cruise_mps(),
+                                    c.current_yaw(),
+                                )));
+                                continue;
                             }
                         }
                     }
@@ -1061,6 +1068,8 @@ impl MissionExecutor {
 /// How long a landing moved aside for a block holds over the landing point first, s.
 /// Exploring, a descent is moved aside for a wall seen beside it only above this height, m.
 const LAND_ASIDE_MIN_HEIGHT_M: f64 = 1.0;
+/// ... and only while descending faster than this, m/s.
+const LAND_ASIDE_MIN_DESCENT_MPS: f64 = 0.2;
 const LAND_ASIDE_SETTLE_S: f64 = 1.0;
 
 /// The event saying a route was planned from `from`, and a warning when it keeps less
