@@ -277,6 +277,20 @@ fn ctx_ned(ctx: &ModeContext<'_>, p: &MissionPosition) -> Option<Vector3<f64>> {
     Some(mission_ned(ctx.local, ctx.home?, p))
 }
 
+/// A waypoint step's position (NED) and acceptance radius; `None` for another step or
+/// before home is set.
+fn waypoint_ned(step: &NavStep, ctx: &ModeContext<'_>) -> Option<(Vector3<f64>, Option<f64>)> {
+    let NavStep::Waypoint {
+        position,
+        acceptance_radius_m,
+        ..
+    } = step
+    else {
+        return None;
+    };
+    Some((ctx_ned(ctx, position)?, *acceptance_radius_m))
+}
+
 impl MissionExecutor {
     pub fn items(&self) -> &[MissionItem] {
         self.sequence.items()
@@ -846,15 +860,8 @@ impl MissionExecutor {
         c: &ModeContext<'_>,
         out: &mut ModeOutput,
     ) -> StepExec {
-        let NavStep::Waypoint {
-            position,
-            acceptance_radius_m,
-            ..
-        } = step
+        let (Some(route), Some((to, acceptance_radius_m))) = (c.route, waypoint_ned(&step, c))
         else {
-            return self.goto(step, from, c);
-        };
-        let (Some(route), Some(to)) = (c.route, ctx_ned(c, &position)) else {
             return self.goto(step, from, c);
         };
         let point = RoutePoint {
@@ -887,15 +894,8 @@ impl MissionExecutor {
         c: &ModeContext<'_>,
         out: &mut ModeOutput,
     ) -> StepExec {
-        let NavStep::Waypoint {
-            position,
-            acceptance_radius_m,
-            ..
-        } = step
+        let (Some(map), Some((to, acceptance_radius_m))) = (c.explore, waypoint_ned(&step, c))
         else {
-            return self.goto(step, from, c);
-        };
-        let (Some(map), Some(to)) = (c.explore, ctx_ned(c, &position)) else {
             return self.goto(step, from, c);
         };
         let radius = acceptance_radius_m
