@@ -372,20 +372,11 @@ impl LocalMap {
 
     /// The voxel containing `p`, if inside the map.
     pub fn voxel_of(&self, p_ned_m: &Vector3<f64>) -> Option<Voxel> {
-        let mut v = [0usize; 3];
-        for a in 0..3 {
-            let f = ((p_ned_m[a] - self.origin_ned_m[a]) / self.res).floor();
-            if !(f >= 0.0 && f < self.dims[a] as f64) {
-                return None;
-            }
-            v[a] = f as usize;
-        }
-        Some(v)
+        super::grid::voxel_containing(&self.origin_ned_m, self.res, self.dims, p_ned_m)
     }
 
     pub fn center_ned_m(&self, v: Voxel) -> Vector3<f64> {
-        self.origin_ned_m
-            + Vector3::new(v[0] as f64 + 0.5, v[1] as f64 + 0.5, v[2] as f64 + 0.5) * self.res
+        super::grid::voxel_centre(&self.origin_ned_m, self.res, v)
     }
 
     pub fn is_occupied(&self, v: Voxel) -> bool {
@@ -446,14 +437,19 @@ impl LocalMap {
     fn clear(&mut self, idx: usize) {
         self.mark_free(idx);
         if self.state[idx] == OCCUPIED {
-            self.state[idx] = FREE;
-            self.occupied -= 1;
-            self.free += 1;
-            self.version += 1;
-            self.cleared += 1;
-            self.inflate(idx, false);
+            self.unoccupy(idx);
         }
         self.score[idx] = self.score[idx].min(0);
+    }
+
+    /// An occupied voxel becomes free, its inflation with it.
+    fn unoccupy(&mut self, idx: usize) {
+        self.state[idx] = FREE;
+        self.occupied -= 1;
+        self.free += 1;
+        self.version += 1;
+        self.cleared += 1;
+        self.inflate(idx, false);
     }
 
     /// A ray of the current scan passed through voxel `idx`.
@@ -470,12 +466,7 @@ impl LocalMap {
             _ => {
                 self.score[idx] = (self.score[idx] - MISS_LOSS).max(SCORE_MIN);
                 if self.state[idx] == OCCUPIED && self.score[idx] < SCORE_OCCUPIED {
-                    self.state[idx] = FREE;
-                    self.occupied -= 1;
-                    self.free += 1;
-                    self.version += 1;
-                    self.cleared += 1;
-                    self.inflate(idx, false);
+                    self.unoccupy(idx);
                 }
             }
         }
@@ -746,33 +737,21 @@ impl LocalMap {
         if self.column_clears(p, extra_m) {
             return Some(*p);
         }
-        let step = self.res.max(0.05);
-        let rings = (LAND_SEARCH_M / step).ceil() as usize;
-        for k in 1..=rings {
-            let r = k as f64 * step;
-            let n = ((2.0 * std::f64::consts::PI * r / step).ceil() as usize).max(8);
-            for j in 0..n {
-                let a = 2.0 * std::f64::consts::PI * j as f64 / n as f64;
-                let c = p + Vector3::new(r * a.cos(), r * a.sin(), 0.0);
-                if !self.column_clears(&c, extra_m) {
-                    continue;
-                }
-                // A start already within the check's inflation (a wall beside the descent)
-                // may leave through it; once clear, the way stays clear.
-                let samples = (r / (0.5 * self.res)).ceil() as usize;
-                let mut left = self.check_clear(p, p);
-                let reachable = (1..=samples).all(|i| {
-                    let q = p + (c - p) * (i as f64 / samples as f64);
-                    let clear = self.check_clear(&q, p);
-                    left |= clear;
-                    clear || !left
-                });
-                if reachable {
-                    return Some(c);
-                }
+        super::route::nearest_on_rings(p, self.res.max(0.05), LAND_SEARCH_M, |c| {
+            if !self.column_clears(c, extra_m) {
+                return false;
             }
-        }
-        None
+            // A start already within the check's inflation (a wall beside the descent) may
+            // leave through it; once clear, the way stays clear.
+            let samples = ((c - p).norm() / (0.5 * self.res)).ceil() as usize;
+            let mut left = self.check_clear(p, p);
+            (1..=samples).all(|i| {
+                let q = p + (c - p) * (i as f64 / samples as f64);
+                let clear = self.check_clear(&q, p);
+                left |= clear;
+                clear || !left
+            })
+        })
     }
 
     /// Blocked for planning: near an occupied voxel or a wall, or unknown within the near

@@ -57,6 +57,35 @@ fn centre_range(o: f64, r: f64, n: usize, a: f64, b: f64) -> Option<(usize, usiz
     (lo <= hi).then_some((lo as usize, hi as usize))
 }
 
+/// The voxel of a `dims` grid of edge `resolution_m` from `origin_ned_m` containing `p`, if
+/// inside it (the occupancy grid's and the explore map's).
+pub(crate) fn voxel_containing(
+    origin_ned_m: &Vector3<f64>,
+    resolution_m: f64,
+    dims: [usize; 3],
+    p_ned_m: &Vector3<f64>,
+) -> Option<Voxel> {
+    let mut v = [0usize; 3];
+    for a in 0..3 {
+        let f = ((p_ned_m[a] - origin_ned_m[a]) / resolution_m).floor();
+        if !(f >= 0.0 && f < dims[a] as f64) {
+            return None;
+        }
+        v[a] = f as usize;
+    }
+    Some(v)
+}
+
+/// The centre of voxel `v` of a grid of edge `resolution_m` from `origin_ned_m`.
+pub(crate) fn voxel_centre(
+    origin_ned_m: &Vector3<f64>,
+    resolution_m: f64,
+    v: Voxel,
+) -> Vector3<f64> {
+    origin_ned_m
+        + Vector3::new(v[0] as f64 + 0.5, v[1] as f64 + 0.5, v[2] as f64 + 0.5) * resolution_m
+}
+
 impl OccupancyGrid {
     /// Builds the grid over `map.bounds` (see the module doc for the rules).
     pub fn build(map: &KnownMap, resolution_m: f64, margin_m: f64) -> Result<Self, PlanError> {
@@ -95,19 +124,8 @@ impl OccupancyGrid {
                 limit: MAX_VOXELS,
             });
         }
-        let padded = [dims[0] + 2, dims[1] + 2, dims[2] + 2];
-        let strides = [1, padded[0], padded[0] * padded[1]];
-        let padded_len = padded[0] * padded[1] * padded[2];
-        let mut grid = Self {
-            origin_ned_m: bounds.min_ned_m,
-            resolution_m,
-            margin_m,
-            dims,
-            strides,
-            padded_len,
-            // Everything starts occupied; the free interior is cleared row by row.
-            bits: vec![u64::MAX; padded_len.div_ceil(64)],
-        };
+        // Everything starts occupied; the free interior is cleared row by row.
+        let mut grid = Self::all_occupied(bounds.min_ned_m, resolution_m, margin_m, dims);
         grid.clear_free_interior(&bounds);
         for b in &map.blocks {
             grid.rasterize_block(b);
@@ -116,6 +134,26 @@ impl OccupancyGrid {
             grid.rasterize_prism(prism);
         }
         Ok(grid)
+    }
+
+    /// A grid of `dims` voxels (with its one-voxel border) with every voxel occupied.
+    fn all_occupied(
+        origin_ned_m: Vector3<f64>,
+        resolution_m: f64,
+        margin_m: f64,
+        dims: [usize; 3],
+    ) -> Self {
+        let padded = [dims[0] + 2, dims[1] + 2, dims[2] + 2];
+        let padded_len = padded[0] * padded[1] * padded[2];
+        Self {
+            origin_ned_m,
+            resolution_m,
+            margin_m,
+            dims,
+            strides: [1, padded[0], padded[0] * padded[1]],
+            padded_len,
+            bits: vec![u64::MAX; padded_len.div_ceil(64)],
+        }
     }
 
     /// Clears every voxel whose centre is inside the bounds and farther than the margin from
@@ -295,18 +333,7 @@ impl OccupancyGrid {
                 limit: MAX_VOXELS,
             });
         }
-        let padded = [dims[0] + 2, dims[1] + 2, dims[2] + 2];
-        let strides = [1, padded[0], padded[0] * padded[1]];
-        let padded_len = padded[0] * padded[1] * padded[2];
-        let mut grid = Self {
-            origin_ned_m,
-            resolution_m,
-            margin_m,
-            dims,
-            strides,
-            padded_len,
-            bits: vec![u64::MAX; padded_len.div_ceil(64)],
-        };
+        let mut grid = Self::all_occupied(origin_ned_m, resolution_m, margin_m, dims);
         for k in 0..dims[2] {
             for j in 0..dims[1] {
                 let row = grid.index([0, j, k]);
@@ -365,21 +392,11 @@ impl OccupancyGrid {
 
     /// The voxel containing `p`, if inside the grid.
     pub fn voxel_of(&self, p_ned_m: &Vector3<f64>) -> Option<Voxel> {
-        let mut v = [0usize; 3];
-        for a in 0..3 {
-            let f = ((p_ned_m[a] - self.origin_ned_m[a]) / self.resolution_m).floor();
-            if !(f >= 0.0 && f < self.dims[a] as f64) {
-                return None;
-            }
-            v[a] = f as usize;
-        }
-        Some(v)
+        voxel_containing(&self.origin_ned_m, self.resolution_m, self.dims, p_ned_m)
     }
 
     pub fn center_ned_m(&self, v: Voxel) -> Vector3<f64> {
-        self.origin_ned_m
-            + Vector3::new(v[0] as f64 + 0.5, v[1] as f64 + 0.5, v[2] as f64 + 0.5)
-                * self.resolution_m
+        voxel_centre(&self.origin_ned_m, self.resolution_m, v)
     }
 
     /// Voxels outside the grid count as occupied.

@@ -281,6 +281,30 @@ impl RouteParams {
     ];
 }
 
+/// The first point around `p` (same altitude) that `accept` takes, on rings `step` apart out
+/// to `max_m` (each ring at least 8 points, about `step` apart, from north clockwise through
+/// east); `p` itself is not tried.
+pub(crate) fn nearest_on_rings(
+    p: &Vector3<f64>,
+    step: f64,
+    max_m: f64,
+    mut accept: impl FnMut(&Vector3<f64>) -> bool,
+) -> Option<Vector3<f64>> {
+    let rings = (max_m / step).ceil() as usize;
+    for k in 1..=rings {
+        let r = k as f64 * step;
+        let n = ((2.0 * std::f64::consts::PI * r / step).ceil() as usize).max(8);
+        for j in 0..n {
+            let a = 2.0 * std::f64::consts::PI * j as f64 / n as f64;
+            let c = p + Vector3::new(r * a.cos(), r * a.sin(), 0.0);
+            if accept(&c) {
+                return Some(c);
+            }
+        }
+    }
+    None
+}
+
 /// A point of a route: where, and which mission item it is (`None`: a planned point).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RoutePoint {
@@ -871,24 +895,13 @@ impl RoutePlanner {
             return Some(p);
         }
         let step = self.params.resolution_m.clamp(0.05, 0.5);
-        let rings = (LAND_SEARCH_M / step).ceil() as usize;
         // The move there may start closer than the inflation (it is already there), never
         // get closer than it starts.
         let move_need = need.min(self.clearance_m(&p));
         let clearance = |q: &Vector3<f64>| self.clearance_m(q);
-        for k in 1..=rings {
-            let r = k as f64 * step;
-            let n = ((2.0 * std::f64::consts::PI * r / step).ceil() as usize).max(8);
-            for j in 0..n {
-                let a = 2.0 * std::f64::consts::PI * j as f64 / n as f64;
-                let c = p + Vector3::new(r * a.cos(), r * a.sin(), 0.0);
-                if self.column_clears(map, &c, need) && segment_clears(clearance, &p, &c, move_need)
-                {
-                    return Some(c);
-                }
-            }
-        }
-        None
+        nearest_on_rings(&p, step, LAND_SEARCH_M, |c| {
+            self.column_clears(map, c, need) && segment_clears(clearance, &p, c, move_need)
+        })
     }
 
     /// The vertical column from `p` down to the ground below it clears every block but the one
