@@ -1,6 +1,8 @@
 //! Criterion benchmarks of the ES-EKF's per-call cost (BENCHMARKS.md: predict and GPS fusion
 //! <= 1 us each): predict, GPS position (3 axes, and 2 with the barometer as height reference,
-//! as in flight), GPS velocity, barometer, magnetometer (3-axis field and heading) and drag.
+//! as in flight), GPS velocity, barometer, magnetometer (3-axis field and heading), drag, and a
+//! stereo frame of 1, 50 and 150 features (seed 2's camera looking at a wall of landmarks 3 m
+//! ahead; the frame 0.03 s old, against the delayed state).
 //!
 //! `cargo bench -p autopilot --bench eskf`
 //!
@@ -13,9 +15,11 @@ use std::hint::black_box;
 use std::time::{Duration, Instant};
 
 use autopilot::estimation::eskf::gps::GpsObservation;
+use autopilot::estimation::eskf::vision::StereoFeature;
 use autopilot::estimation::eskf::{Eskf, EskfParams, InitialSigmas, NominalState};
 use criterion::{criterion_group, criterion_main, Criterion};
 use link::geo::{dipole_field_ned_gauss, Geodetic};
+use link::vision::StereoCamera;
 use nalgebra::{UnitQuaternion, Vector2, Vector3};
 
 const DT_S: f64 = 0.004;
@@ -78,8 +82,37 @@ fn hovering_filter() -> Eskf {
     f
 }
 
+/// Up to `n` landmarks on a wall 3 m north of the hovering filter as its camera sees them from
+/// where it is (zero innovations), spread over the image.
+fn wall_features(f: &Eskf, cam: &StereoCamera, n: usize) -> Vec<StereoFeature> {
+    let x = f.nominal();
+    let mut v = Vec::new();
+    for i in -7..=7 {
+        for k in -5..=5 {
+            let l = Vector3::new(3.0, 0.3 * f64::from(i), -5.0 + 0.3 * f64::from(k));
+            let pc = cam.body_to_camera(&(x.attitude.inverse() * (l - x.pos_ned_m)));
+            if let Some((a, b)) = cam.project(&pc) {
+                if cam.in_image(&a) && cam.in_image(&b) {
+                    v.push(StereoFeature {
+                        landmark_ned_m: l,
+                        left_px: a,
+                        right_px: b,
+                    });
+                }
+            }
+        }
+    }
+    assert!(v.len() >= n, "{} landmarks in view", v.len());
+    v.truncate(n);
+    v
+}
+
 fn bench(c: &mut Criterion) {
     let base = hovering_filter();
+    let cam = StereoCamera::default();
+    let one = wall_features(&base, &cam, 1);
+    let fifty = wall_features(&base, &cam, 50);
+    let full = wall_features(&base, &cam, 150);
     let mut g = c.benchmark_group("eskf");
 
     let mut f = base.clone();
@@ -124,6 +157,27 @@ fn bench(c: &mut Criterion) {
         .fuse_mag_field(black_box(&field()), &field()));
     fusion!("mag_heading", |e| e.fuse_mag_heading(black_box(&field())));
     fusion!("drag", |e| e.fuse_drag(black_box(&Vector2::zeros())));
+    fusion!("vision_1_feature", |e| e.fuse_stereo_frame(
+        &cam,
+        black_box(&one),
+        0.03,
+        1.0,
+        5.0
+    ));
+    fusion!("vision_frame_50_features", |e| e.fuse_stereo_frame(
+        &cam,
+        black_box(&fifty),
+        0.03,
+        1.0,
+        5.0
+    ));
+    fusion!("vision_frame_150_features", |e| e.fuse_stereo_frame(
+        &cam,
+        black_box(&full),
+        0.03,
+        1.0,
+        5.0
+    ));
     g.finish();
 }
 

@@ -13,6 +13,7 @@
 use link::airframe::{Airframe, VehicleDoc, VehicleError};
 use link::geo::{Geodetic, LocalFrame};
 use link::hil::{ActuatorCommand, GpsFix, SensorFrame};
+use link::vision::StereoCamera;
 use missions::item::{MissionType, Plan};
 use missions::scenario::Scenario;
 use missions::world::World;
@@ -105,6 +106,8 @@ pub struct Autopilot {
     scenario: Option<ScenarioStart>,
     /// The obstacle world planned around (placed at the local origin).
     world: Option<World>,
+    /// The stereo camera's geometry (the vehicle file's `[camera]`), for vision aiding.
+    camera: StereoCamera,
     status: FlightStatus,
     first_valid_s: Option<f64>,
     last_time_us: Option<u64>,
@@ -201,6 +204,10 @@ fn thrust_limits(airframe: &Airframe, c: &ControlParams) -> ThrustLimits {
     }
 }
 
+/// 1-sigma of the position a GPS-denied alignment starts from (the vehicle stands where the
+/// world's start or home says, give or take its placement), m.
+const INITIAL_POSITION_SIGMA_M: f64 = 0.3;
+
 /// Error building the autopilot.
 #[derive(Debug, thiserror::Error)]
 pub enum AutopilotError {
@@ -227,12 +234,42 @@ impl Autopilot {
         if let Some(s) = state_source {
             params.state_source = s;
         }
-        Ok(Self::with_params(
-            doc.airframe.clone(),
-            params,
-            home,
-            scenario,
-        ))
+        let camera: StereoCamera = doc.section("camera")?;
+        camera.validate().map_err(|(f, m)| doc.field_error(&f, m))?;
+        let mut ap = Self::with_params(doc.airframe.clone(), params, home, scenario);
+        ap.set_camera(camera);
+        Ok(ap)
+    }
+
+    /// The stereo camera whose frames the ES-EKF fuses (`EKF2_EV_CTRL`).
+    pub fn set_camera(&mut self, camera: StereoCamera) {
+        self.camera = camera;
+        self.configure_vision();
+    }
+
+    /// Gives the estimator the camera, the landmarks of the world (the ground's without one)
+    /// and where the vehicle stands at the start (for a GPS-denied alignment): below the
+    /// world's start, on the floor or a block's top, as the simulator places it; else home.
+    fn configure_vision(&mut self) {
+        let StateSource::Eskf(est) = &mut self.source else {
+            return;
+        };
+        est.set_vision(
+            self.camera.clone(),
+            missions::landmarks::LandmarkMap::stock(self.world.as_ref()),
+        );
+        let start = self
+            .world
+            .as_ref()
+            .and_then(|w| {
+                let s = w.start_ned_m?;
+                let ground =
+                    missions::world::ground_below(w.blocks.iter().map(|b| &b.aabb), &s, 1e-9, 0.0)
+                        .1;
+                Some(Vector3::new(s.x, s.y, ground))
+            })
+            .unwrap_or_else(Vector3::zeros);
+        est.set_initial_position(start, INITIAL_POSITION_SIGMA_M);
     }
 
     pub fn with_params(
@@ -267,6 +304,7 @@ impl Autopilot {
             home,
             scenario: scenario.map(ScenarioStart::new),
             world: None,
+            camera: StereoCamera::default(),
             status: FlightStatus::Waiting,
             first_valid_s: None,
             last_time_us: None,
@@ -306,6 +344,7 @@ impl Autopilot {
         );
         self.commander.set_route_planner(route);
         self.world = Some(world);
+        self.configure_vision();
     }
 
     pub fn world(&self) -> Option<&World> {
@@ -497,10 +536,16 @@ impl Autopilot {
     pub fn prearm_failure(&self, t_s: f64) -> Option<String> {
         if let StateSource::Eskf(est) = &self.source {
             let h = est.health();
+            // Position aiding: GPS, or the stereo camera once its frames arrive.
+            let aiding = if est.stats().vision.frames > 0 {
+                "GPS or vision"
+            } else {
+                "GPS"
+            };
             let missing: Vec<&str> = [
                 (h.imu, "IMU"),
                 (h.aligned, "alignment"),
-                (h.gps, "GPS"),
+                (h.gps || h.vision, aiding),
                 (h.baro, "barometer"),
                 (h.mag, "magnetometer"),
             ]
@@ -665,7 +710,11 @@ impl Autopilot {
             }
             StateSource::Eskf(est) => {
                 est.set_in_air(self.in_air);
-                let nav = est.step(input.sensors, input.gps);
+                let mut nav = est.step(input.sensors, input.gps);
+                if let Some(f) = input.features {
+                    est.fuse_vision(f);
+                    nav = if est.valid() { est.nav_state() } else { None };
+                }
                 if self.local.is_none() {
                     self.local = est.local_frame().copied();
                 }
@@ -685,8 +734,10 @@ impl Autopilot {
         let mission = self.commander.mission_items().to_vec();
         let store = self.param_store.clone();
         let world = self.world.take();
+        let camera = self.camera.clone();
         *self = fresh;
         self.param_store = store;
+        self.set_camera(camera);
         if let Some(w) = world {
             self.set_world(w);
         }

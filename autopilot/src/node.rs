@@ -221,6 +221,10 @@ struct Node<'a> {
     scans: link::range::ScanAssembler,
     /// A complete scan not stepped yet (its rows may come before the frame's HIL_SENSOR).
     pending_scan: Option<link::range::RangeScan>,
+    /// The stereo camera's messages, assembled into frames.
+    features: link::vision::FeatureAssembler,
+    /// A complete stereo frame not stepped yet.
+    pending_features: Option<link::vision::FeatureFrame>,
     seq: u8,
     tx: Vec<u8>,
     last_time: Option<u64>,
@@ -320,6 +324,8 @@ impl<'a> Node<'a> {
             decoder: Decoder::new(),
             scans: link::range::ScanAssembler::default(),
             pending_scan: None,
+            features: link::vision::FeatureAssembler::default(),
+            pending_features: None,
             seq: 0,
             tx: Vec::with_capacity(128),
             last_time: None,
@@ -482,14 +488,22 @@ impl<'a> Node<'a> {
         let mut inc = Incoming::default();
         let scans = &mut self.scans;
         let pending_scan = &mut self.pending_scan;
+        let features = &mut self.features;
+        let pending_features = &mut self.pending_features;
         self.decoder.decode(bytes, |f| match f.message {
-            _ if f.sitl.is_some() => {
-                if let Some(link::sitl::MavMessage::RANGE_SCAN(m)) = &f.sitl {
+            _ if f.sitl.is_some() => match &f.sitl {
+                Some(link::sitl::MavMessage::RANGE_SCAN(m)) => {
                     if let Some(scan) = scans.push(m) {
                         *pending_scan = Some(scan);
                     }
                 }
-            }
+                Some(link::sitl::MavMessage::STEREO_FEATURES(m)) => {
+                    if let Some(frame) = features.push(m) {
+                        *pending_features = Some(frame);
+                    }
+                }
+                _ => {}
+            },
             Ok(MavMessage::HIL_SENSOR(m)) => inc.sensors = Some(SensorFrame::from_mavlink(&m)),
             Ok(MavMessage::HIL_GPS(m)) => inc.gps = Some(GpsFix::from_mavlink(&m)),
             Ok(MavMessage::HIL_STATE_QUATERNION(m)) => {
@@ -526,6 +540,7 @@ impl<'a> Node<'a> {
                 // A resent frame's scan was stepped with the frame the first time: inserting
                 // it again, a step later, would make the map depend on wall-clock resends.
                 self.pending_scan = None;
+                self.pending_features = None;
                 self.socket.send_to(&self.last_answer, from)?;
                 return Ok(Flow::Continue);
             }
@@ -542,11 +557,13 @@ impl<'a> Node<'a> {
         }
         self.last_time = Some(t);
         let scan = self.pending_scan.take();
+        let features = self.pending_features.take();
         let input = StepInput {
             sensors: &sensors,
             gps: inc.gps.as_ref(),
             truth: inc.truth.as_ref(),
             scan: scan.as_ref(),
+            features: features.as_ref(),
         };
         let t0 = Instant::now();
         let out = self.ap.step(&input);

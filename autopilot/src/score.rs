@@ -176,6 +176,18 @@ mod tests {
         assert!((m.est_attitude_rms_deg - 1.0).abs() < 1e-9);
         assert!((m.gps_rms_horizontal_m - 1.0).abs() < 1e-12);
         assert!((m.gps_rms_vertical_m - 2.0).abs() < 1e-12);
+        // 10 m flown north, ending 0.2 m east of the truth: 2 % drift.
+        s.record_estimate(
+            &Vector3::new(10.0, 0.2, 0.0),
+            &q,
+            &Vector3::new(10.0, 0.0, 0.0),
+            &q,
+        );
+        let m = s.summary();
+        assert!((m.est_distance_m - 10.0).abs() < 1e-12);
+        assert!((m.est_final_error_m - 0.2).abs() < 1e-12);
+        assert!((m.est_final_horizontal_m - 0.2).abs() < 1e-12);
+        assert!((m.est_drift_percent - 2.0).abs() < 1e-9);
     }
 }
 
@@ -190,6 +202,11 @@ pub struct EstimatorScore {
     gps_n: u64,
     gps_horizontal_sq: f64,
     gps_vertical_sq: f64,
+    /// The latest estimate's error, NED m.
+    last_error_ned_m: Option<Vector3<f64>>,
+    /// The previous scored true position, and the true distance flown so far, m.
+    last_true_ned_m: Option<Vector3<f64>>,
+    distance_m: f64,
 }
 
 /// The finished estimator score.
@@ -202,6 +219,14 @@ pub struct EstimatorSummary {
     pub est_attitude_rms_deg: f64,
     pub gps_rms_horizontal_m: f64,
     pub gps_rms_vertical_m: f64,
+    /// The last estimate's error (3-D and horizontal), m.
+    pub est_final_error_m: f64,
+    pub est_final_horizontal_m: f64,
+    /// True distance flown while scored, m.
+    pub est_distance_m: f64,
+    /// The final 3-D error as a percentage of the distance flown (odometry drift; 0 before
+    /// any distance).
+    pub est_drift_percent: f64,
 }
 
 impl EstimatorScore {
@@ -221,6 +246,11 @@ impl EstimatorScore {
         self.max_horizontal_m = self.max_horizontal_m.max(h2.sqrt());
         let a = est_attitude.angle_to(true_attitude).to_degrees();
         self.attitude_sq_deg2 += a * a;
+        self.last_error_ned_m = Some(e);
+        if let Some(prev) = self.last_true_ned_m {
+            self.distance_m += (true_pos_ned - prev).norm();
+        }
+        self.last_true_ned_m = Some(*true_pos_ned);
     }
 
     /// One raw GPS position against the truth at its measurement time.
@@ -240,6 +270,13 @@ impl EstimatorScore {
             est_attitude_rms_deg: rms(self.attitude_sq_deg2, self.n),
             gps_rms_horizontal_m: rms(self.gps_horizontal_sq, self.gps_n),
             gps_rms_vertical_m: rms(self.gps_vertical_sq, self.gps_n),
+            est_final_error_m: self.last_error_ned_m.map_or(0.0, |e| e.norm()),
+            est_final_horizontal_m: self.last_error_ned_m.map_or(0.0, |e| e.xy().norm()),
+            est_distance_m: self.distance_m,
+            est_drift_percent: match self.last_error_ned_m {
+                Some(e) if self.distance_m > 0.0 => 100.0 * e.norm() / self.distance_m,
+                _ => 0.0,
+            },
         }
     }
 }

@@ -5,6 +5,7 @@
 
 use link::hil::{ActuatorCommand, GpsFix, SensorFrame, TruthState};
 use link::range::RangeScan;
+use link::vision::FeatureFrame;
 use serde::Serialize;
 
 use crate::navigation::mission::CrossTrack;
@@ -19,6 +20,9 @@ pub struct StepInput<'a> {
     pub truth: Option<&'a TruthState>,
     /// A range scan taken at this frame (the simulator's `--range-sensor`).
     pub scan: Option<&'a RangeScan>,
+    /// A stereo frame delivered with this frame (the simulator's `--camera`; its `time_us` is
+    /// the image time, a latency earlier).
+    pub features: Option<&'a FeatureFrame>,
 }
 
 impl<'a> StepInput<'a> {
@@ -34,6 +38,7 @@ impl<'a> StepInput<'a> {
             gps,
             truth: Some(truth),
             scan: None,
+            features: None,
         }
     }
 }

@@ -265,6 +265,26 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
                 ),
             )
             .unwrap();
+            if k % 12 == 0 {
+                // A stereo frame (20 Hz in the estimator, 30 ms old).
+                let fused = 15 + (k / 12 % 5) as u32;
+                let v = autopilot::estimation::eskf::frontend::VisionStep {
+                    image_time_us: t_us.saturating_sub(30_000),
+                    report: autopilot::estimation::eskf::vision::VisionReport {
+                        features: fused + 1,
+                        fused,
+                        rejected: 1,
+                        skipped: 0,
+                        max_test_ratio: 0.5 + 0.1 * noise.normal().abs(),
+                        innovation_rms_px: 1.0 + 0.05 * noise.normal(),
+                        mean_nis: 4.0 + 0.3 * noise.normal(),
+                    },
+                    mean_track_frames: 12.0,
+                    ended_tracks: [1, 0, 0, 2, 0, 0, 0, 0],
+                };
+                rec.record(topics::VISION, t_us, &VisionRecord::from_step(&v))
+                    .unwrap();
+            }
             if armed && k % 25 == 0 {
                 // Drag: body x and y specific force, 20 Hz in the air in the estimator (10 here).
                 let d = [0.05 * noise.normal(), 0.05 * noise.normal()];

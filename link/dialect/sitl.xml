@@ -1,6 +1,6 @@
 <?xml version="1.0"?>
 <!--
-  The simulator link's own messages: what no standard MAVLink message carries.
+  The simulator link's own messages: what no standard MAVLink message carries (a 3-D range scan, stereo feature observations).
   Message ids 53000-53099 (not allocated to any dialect in mavlink/mavlink's all.xml).
   Compiled by mavlink-bindgen in link/build.rs into link::sitl.
 -->
@@ -19,6 +19,18 @@
       <field type="uint8_t" name="row">Index of this row in the scan (0 = lowest elevation).</field>
       <field type="uint8_t" name="rows">Rows in the scan.</field>
       <field type="uint8_t" name="count">Rays in this row (at most 100).</field>
+    </message>
+    <message id="53001" name="STEREO_FEATURES">
+      <description>Part of one stereo camera frame's feature observations: per feature a persistent id (the landmark it is a view of) and its pixel coordinates in the left and right rectified images. A frame is `parts` messages with the same time_usec (a frame without features is one message with count 0). No standard message carries feature tracks (ODOMETRY and VISION_POSITION_ESTIMATE carry a pose already estimated).</description>
+      <field type="uint64_t" name="time_usec" units="us">Time the images were taken (simulation time, as HIL_SENSOR's).</field>
+      <field type="uint32_t[20]" name="id">Feature ids of the first `count` entries.</field>
+      <field type="uint16_t[20]" name="u_left">Left image column, 1/16 px, from the left edge.</field>
+      <field type="uint16_t[20]" name="v_left">Left image row, 1/16 px, from the top edge.</field>
+      <field type="uint16_t[20]" name="u_right">Right image column, 1/16 px.</field>
+      <field type="uint16_t[20]" name="v_right">Right image row, 1/16 px.</field>
+      <field type="uint8_t" name="part">Index of this message in the frame.</field>
+      <field type="uint8_t" name="parts">Messages in the frame.</field>
+      <field type="uint8_t" name="count">Features in this message (at most 20).</field>
     </message>
   </messages>
 </mavlink>

@@ -344,7 +344,16 @@ pub struct VehicleDoc {
     doc: serde_json::Map<String, serde_json::Value>,
 }
 
-const TOP_LEVEL_KEYS: [&str; 5] = ["name", "description", "airframe", "simulator", "autopilot"];
+/// `camera`: the stereo camera's intrinsics and mounting ([`crate::vision::StereoCamera`]),
+/// which both processes read.
+const TOP_LEVEL_KEYS: [&str; 6] = [
+    "name",
+    "description",
+    "airframe",
+    "camera",
+    "simulator",
+    "autopilot",
+];
 
 impl VehicleDoc {
     /// Loads a stock vehicle by name, or a `.toml` / `.json` file by path.
@@ -504,10 +513,36 @@ mod tests {
 
     #[test]
     fn every_stock_vehicle_loads_and_validates() {
-        for (name, _) in EMBEDDED_VEHICLES {
+        for (name, text) in EMBEDDED_VEHICLES {
             let v = VehicleDoc::load(name).unwrap();
             assert_eq!(v.name, name);
+            // Each gives its stereo camera, valid.
+            assert!(text.contains("\n[camera]\n"), "{name}");
+            let c: crate::vision::StereoCamera = v.section("camera").unwrap();
+            c.validate().unwrap();
         }
+        // The crazyflie's looks forward (seed 2's course camera: the defaults), the others'
+        // down.
+        let camera = |name| -> crate::vision::StereoCamera {
+            VehicleDoc::load(name).unwrap().section("camera").unwrap()
+        };
+        assert_eq!(camera("crazyflie"), crate::vision::StereoCamera::default());
+        for name in ["x500", "qball-x4"] {
+            let c = camera(name);
+            assert_eq!(
+                (c.pitch_down_deg, c.min_range_m, c.max_range_m),
+                (90.0, 0.3, 30.0)
+            );
+            assert!(c.position_frd_m[2] > 0.0, "{name}: below the centre");
+        }
+        // An unknown camera field is named.
+        let text = include_str!("../vehicles/x500.toml").replace("focal_px", "focal_length_px");
+        let e = VehicleDoc::parse("c.toml", &text, false)
+            .unwrap()
+            .section::<crate::vision::StereoCamera>("camera")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("camera.focal_length_px"), "{e}");
     }
 
     /// Pins the wire order and spin directions: changing them breaks compatibility with PX4

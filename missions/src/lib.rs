@@ -19,6 +19,7 @@
 pub mod error;
 pub mod fence;
 pub mod item;
+pub mod landmarks;
 pub mod plan;
 pub mod scenario;
 pub mod validate;

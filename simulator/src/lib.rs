@@ -1,10 +1,12 @@
 //! The simulator: owns physical truth.
 //!
 //! Pure core ([`sim::Simulation`], stepped one lockstep frame at a time) built from
-//! [`physics`] (6-DOF rigid body, rotor models, drag, ground contact), [`wind`], and
-//! [`sensors`] and [`range`] (the range sensor's rays); [`world`] checks the body against a world's blocks and bounds at every physics
+//! [`physics`] (6-DOF rigid body, rotor models, drag, ground contact), [`wind`],
+//! [`sensors`], [`range`] (the range sensor's rays) and [`camera`] (the stereo camera's
+//! features); [`world`] checks the body against a world's blocks and bounds at every physics
 //! step (with [`SimConfig::world`]) and scores the course; [`node`] is the I/O shell that speaks the HIL message set over UDP in lockstep.
 
+pub mod camera;
 pub mod fault;
 pub mod node;
 pub mod params;

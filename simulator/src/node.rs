@@ -1,7 +1,8 @@
 //! The simulator's I/O shell: the lockstep simulator link over UDP.
 //!
-//! Per frame: send one datagram with HIL_SENSOR, HIL_GPS (when a fix is due) and
-//! HIL_STATE_QUATERNION for time t; wait for HIL_ACTUATOR_CONTROLS answering t (re-sending the
+//! Per frame: send one datagram with HIL_SENSOR, HIL_GPS (when a fix is due),
+//! HIL_STATE_QUATERNION, and the range scan's RANGE_SCAN rows and the stereo camera's
+//! STEREO_FEATURES parts when one is due, for time t; wait for HIL_ACTUATOR_CONTROLS answering t (re-sending the
 //! frame every 10 ms of wall time, `RESEND_INTERVAL`, in case a datagram was lost or the
 //! autopilot holds the frame); integrate to t + dt; repeat.
 //!
@@ -26,7 +27,7 @@ use link::mavlink::{MavHeader, MavlinkVersion};
 use link::udp::{LockstepSocket, MAX_DATAGRAM};
 use serde::Serialize;
 
-use crate::sim::{ContactRecord, Simulation};
+use crate::sim::{ContactRecord, Frame, Simulation};
 
 /// How fast simulated time runs against the wall clock.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -107,6 +108,20 @@ pub struct Report {
     /// `goal_error_m`, `time_to_goal_s`, `path_length_m`, ...; see [`crate::world::WorldReport`]).
     #[serde(flatten)]
     pub world: Option<crate::world::WorldReport>,
+    /// With `--camera`: frames and features sent.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub camera: Option<CameraCounts>,
+}
+
+/// The stereo camera's counters in the report.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct CameraCounts {
+    /// Frames taken.
+    pub captured: u64,
+    /// Frames delivered (sent with a lockstep frame).
+    pub frames: u64,
+    /// Features in the frames delivered.
+    pub features: u64,
 }
 
 /// An unanswered frame is sent again this often (wall clock): a lost datagram, or an autopilot
@@ -367,13 +382,23 @@ fn make_report(
         link_unknown_ids: s.unknown_id,
         final_pos_ned_m: [p.x, p.y, p.z],
         world: sim.world().map(|w| w.report()),
+        camera: sim.camera().map(|c| CameraCounts {
+            captured: c.captured,
+            frames: c.frames,
+            features: c.features,
+        }),
     }
 }
 
 /// One lockstep frame as one datagram.
 pub fn encode_frame(sim: &Simulation, out: &mut Vec<u8>, seq: &mut u8) {
+    encode_sim_frame(sim.frame(), out, seq);
+}
+
+/// `f` as one datagram: HIL_SENSOR, HIL_GPS, HIL_STATE_QUATERNION, RANGE_SCAN rows,
+/// STEREO_FEATURES parts.
+pub fn encode_sim_frame(f: &Frame, out: &mut Vec<u8>, seq: &mut u8) {
     out.clear();
-    let f = sim.frame();
     let mut next_header = || {
         let header = MavHeader {
             system_id: u32::from(SYSTEM_ID),
@@ -393,12 +418,103 @@ pub fn encode_frame(sim: &Simulation, out: &mut Vec<u8>, seq: &mut u8) {
     {
         encode(MavlinkVersion::V2, next_header(), &msg, out);
     }
-    // A scan's rows ride in the same datagram (at most 64 rows of 251 bytes: within
-    // MAX_DATAGRAM).
+    // A scan's rows and a feature frame's parts ride in the same datagram (at most 64 rows
+    // and 13 parts of 263 bytes each: 20.5 kB with the rest, within MAX_DATAGRAM).
     if let Some(scan) = &f.scan {
         for row in scan.to_mavlink() {
             let msg = link::sitl::MavMessage::RANGE_SCAN(row);
             encode(MavlinkVersion::V2, next_header(), &msg, out);
         }
+    }
+    if let Some(frame) = &f.features {
+        for part in frame.to_mavlink() {
+            let msg = link::sitl::MavMessage::STEREO_FEATURES(part);
+            encode(MavlinkVersion::V2, next_header(), &msg, out);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use link::airframe::VehicleDoc;
+    use link::range::{RangeScan, ScanRow};
+    use link::vision::{Feature, FeatureAssembler, FeatureFrame};
+    use nalgebra::Vector2;
+
+    use crate::SimConfig;
+
+    /// The largest datagram: a GPS fix, a full scan (64 rows of 100 rays) and a full feature
+    /// frame (255 features, 13 parts) with the frame; decoded back whole.
+    #[test]
+    fn the_largest_frame_fits_one_datagram_and_decodes() {
+        let doc = VehicleDoc::load("x500").unwrap();
+        let sim = Simulation::from_vehicle(
+            &doc,
+            SimConfig {
+                camera: true,
+                range_sensor: true,
+                ..SimConfig::default()
+            },
+        )
+        .unwrap();
+        let mut f = sim.frame().clone();
+        // The first frame has both (at t = 0 with no latency on the scan).
+        assert!(f.scan.is_some());
+        f.gps = Some(link::hil::GpsFix {
+            time_us: 0,
+            position: sim.config().home,
+            vel_ned_mps: nalgebra::Vector3::zeros(),
+            eph_m: 1.0,
+            epv_m: 1.0,
+            fix_type: 3,
+            satellites: 12,
+        });
+        f.scan = Some(RangeScan {
+            time_us: 0,
+            max_range_m: 5.0,
+            rows: (0..link::range::MAX_ROWS)
+                .map(|k| ScanRow {
+                    elevation_rad: k as f64 * 0.01,
+                    azimuth_start_rad: 0.0,
+                    azimuth_step_rad: 0.01,
+                    ranges_m: vec![Some(1.0); link::range::MAX_RAYS_PER_ROW],
+                })
+                .collect(),
+        });
+        let features = FeatureFrame {
+            time_us: 0,
+            features: (0..255)
+                .map(|i| Feature {
+                    id: i,
+                    left_px: Vector2::new(f64::from(i), 10.0),
+                    right_px: Vector2::new(f64::from(i) * 0.5, 10.0),
+                })
+                .collect(),
+        };
+        f.features = Some(features.clone());
+        let mut out = Vec::new();
+        let mut seq = 0;
+        encode_sim_frame(&f, &mut out, &mut seq);
+        // 3 + 64 + 13 messages.
+        assert_eq!(seq, 80);
+        assert!(out.len() < MAX_DATAGRAM, "{} bytes", out.len());
+        assert!(out.len() < 64 * 1024);
+        let mut d = Decoder::new();
+        let mut a = FeatureAssembler::default();
+        let (mut got, mut sensor) = (None, false);
+        d.decode(&out, |m| {
+            if let Ok(MavMessage::HIL_SENSOR(_)) = &m.message {
+                sensor = true;
+            }
+            if let Some(link::sitl::MavMessage::STEREO_FEATURES(p)) = &m.sitl {
+                if let Some(frame) = a.push(p) {
+                    got = Some(frame);
+                }
+            }
+        });
+        assert!(sensor);
+        assert_eq!(d.stats.frames, 80);
+        assert_eq!(got.map(|g| g.features.len()), Some(255));
     }
 }

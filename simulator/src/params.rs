@@ -175,6 +175,56 @@ impl RangeSensorParams {
     }
 }
 
+/// The stereo camera's simulation (`[simulator.camera]`; its geometry is the vehicle file's
+/// shared `[camera]` table, [`link::vision::StereoCamera`]): frames at `rate_hz` on the frame
+/// clock, each delivered `latency_s` after it was taken (with the first lockstep frame at or
+/// after that time), at most `max_features` features per frame, each pixel coordinate with
+/// independent Gaussian noise of `pixel_sigma_px`. Taking frames only with the simulator's
+/// `--camera`. Defaults: 20 Hz, 1 px, 150 features, 30 ms (a VIO front end's tracker on a
+/// global-shutter stereo pair, as the EuRoC VI-sensor's).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CameraParams {
+    pub rate_hz: f64,
+    /// Standard deviation of each of u_left, v_left, u_right, v_right, px.
+    pub pixel_sigma_px: f64,
+    /// Features per frame at most (1..=255: a frame is at most 13 messages of 20).
+    pub max_features: usize,
+    /// Capture to delivery, s (0..=0.2).
+    pub latency_s: f64,
+}
+
+impl Default for CameraParams {
+    fn default() -> Self {
+        Self {
+            rate_hz: 20.0,
+            pixel_sigma_px: 1.0,
+            max_features: 150,
+            latency_s: 0.03,
+        }
+    }
+}
+
+impl CameraParams {
+    fn validate(&self) -> Result<(), (String, String)> {
+        let f = |n: &str| format!("simulator.camera.{n}");
+        validate::positive(format_args!("simulator.camera.rate_hz"), self.rate_hz)?;
+        validate::non_negative(
+            format_args!("simulator.camera.pixel_sigma_px"),
+            self.pixel_sigma_px,
+        )?;
+        // A frame is at most MAX_PARTS messages of FEATURES_PER_MESSAGE (260), and its
+        // feature count is carried in a byte.
+        if !(1..=255).contains(&self.max_features) {
+            return Err((f("max_features"), "must be 1..=255".into()));
+        }
+        if !(self.latency_s.is_finite() && (0.0..=0.2).contains(&self.latency_s)) {
+            return Err((f("latency_s"), "must be in [0, 0.2] s".into()));
+        }
+        Ok(())
+    }
+}
+
 /// The `[simulator]` table of a vehicle file.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -183,6 +233,7 @@ pub struct SimSection {
     pub contact: Contact,
     pub sensors: Sensors,
     pub range_sensor: RangeSensorParams,
+    pub camera: CameraParams,
 }
 
 impl SimSection {
@@ -260,6 +311,7 @@ impl SimSection {
             positive(n, v)?;
         }
         self.range_sensor.validate()?;
+        self.camera.validate()?;
         if s.gps_latency_s > 1.0 {
             return Err((
                 "simulator.sensors.gps_latency_s".into(),
@@ -354,6 +406,13 @@ pub struct SimConfig {
     pub world: Option<missions::world::World>,
     /// Scan with the range sensor ([`RangeSensorParams`]) and send the scans.
     pub range_sensor: bool,
+    /// Take stereo feature frames ([`CameraParams`], the vehicle file's `[camera]`) and send
+    /// them.
+    pub camera: bool,
+    /// GPS-denied: no fix is published (they are still drawn, so every other random stream,
+    /// and the GPS stream itself, stays as without it; a `gps-on` fault does not bring them
+    /// back).
+    pub no_gps: bool,
 }
 
 impl Default for SimConfig {
@@ -367,6 +426,8 @@ impl Default for SimConfig {
             frame_rate_hz: 250,
             world: None,
             range_sensor: false,
+            camera: false,
+            no_gps: false,
         }
     }
 }
@@ -390,5 +451,55 @@ mod tests {
         let mut s = SimSection::default();
         s.sensors.gps_rate_hz = 0.0;
         assert_eq!(s.validate().unwrap_err().0, "simulator.sensors.gps_rate_hz");
+        let bad = |c: CameraParams| {
+            SimSection {
+                camera: c,
+                ..SimSection::default()
+            }
+            .validate()
+            .unwrap_err()
+            .0
+        };
+        let c = CameraParams::default();
+        assert_eq!(
+            bad(CameraParams {
+                rate_hz: 0.0,
+                ..c.clone()
+            }),
+            "simulator.camera.rate_hz"
+        );
+        assert_eq!(
+            bad(CameraParams {
+                pixel_sigma_px: f64::NAN,
+                ..c.clone()
+            }),
+            "simulator.camera.pixel_sigma_px"
+        );
+        for n in [0, 256] {
+            assert_eq!(
+                bad(CameraParams {
+                    max_features: n,
+                    ..c.clone()
+                }),
+                "simulator.camera.max_features"
+            );
+        }
+        assert_eq!(
+            bad(CameraParams {
+                latency_s: 0.21,
+                ..c.clone()
+            }),
+            "simulator.camera.latency_s"
+        );
+        assert!(SimSection {
+            camera: CameraParams {
+                max_features: 255,
+                latency_s: 0.0,
+                ..c
+            },
+            ..SimSection::default()
+        }
+        .validate()
+        .is_ok());
     }
 }

@@ -30,7 +30,7 @@ pub struct RangeSensor {
 
 /// Entry distance of the ray `o + t d` (t >= 0) into `b`, if it enters within `t_max`
 /// (slab test; a ray starting inside reads 0).
-fn ray_box(o: &Vector3<f64>, inv_d: &Vector3<f64>, b: &Aabb, t_max: f64) -> Option<f64> {
+pub(crate) fn ray_box(o: &Vector3<f64>, inv_d: &Vector3<f64>, b: &Aabb, t_max: f64) -> Option<f64> {
     let mut t0 = 0.0f64;
     let mut t1 = t_max;
     for a in 0..3 {

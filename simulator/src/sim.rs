@@ -13,9 +13,11 @@
 use link::airframe::{VehicleDoc, VehicleError, MOTOR_COUNT};
 use link::geo::LocalFrame;
 use link::hil::{GpsFix, SensorFrame, TruthState};
+use link::vision::{FeatureFrame, StereoCamera};
 use nalgebra::Vector3;
 use serde::Serialize;
 
+use crate::camera::StereoCameraSensor;
 use crate::fault::{Fault, FaultKind};
 use crate::params::{SimConfig, SimSection};
 use crate::physics::{ContactEvent, Quadrotor};
@@ -34,6 +36,9 @@ pub struct Frame {
     pub truth: TruthState,
     /// A range scan taken at this frame (with [`SimConfig::range_sensor`], at its rate).
     pub scan: Option<RangeScan>,
+    /// A stereo feature frame delivered at this frame (with [`SimConfig::camera`], at its
+    /// rate; taken its latency earlier, stamped with that time).
+    pub features: Option<FeatureFrame>,
 }
 
 /// A contact event with its time.
@@ -87,6 +92,7 @@ pub struct Simulation {
     /// The world's collision check and scoring (with `config.world`).
     world: Option<WorldMonitor>,
     range: Option<RangeSensor>,
+    camera: Option<StereoCameraSensor>,
 }
 
 /// Error building a simulation.
@@ -109,6 +115,8 @@ impl Simulation {
             .validate()
             .map_err(|(f, m)| doc.field_error(&f, m))?;
         config.section = section;
+        // The shared `[camera]` table is checked whether or not this run uses it.
+        camera_geometry(doc)?;
         Self::new(doc, config)
     }
 
@@ -152,10 +160,23 @@ impl Simulation {
             &mut rng,
         );
         let wind = WindModel::new(config.wind, rng.fork(5));
+        // The camera's stream forks from the same state as the range sensor's (with another
+        // salt): each is the same whether or not the other is on.
+        let mut camera_parent = rng.clone();
         // Forked after the others: switching it on changes no other stream.
         let range = config
             .range_sensor
             .then(|| RangeSensor::new(config.section.range_sensor.clone(), rng.fork(6)));
+        let camera = if config.camera {
+            Some(StereoCameraSensor::new(
+                camera_geometry(doc)?,
+                config.section.camera.clone(),
+                world.as_ref().map(|w| w.checker().world()),
+                camera_parent.fork(7),
+            ))
+        } else {
+            None
+        };
         let mut sim = Self {
             quad,
             sensors,
@@ -175,6 +196,7 @@ impl Simulation {
                 },
                 gps: None,
                 scan: None,
+                features: None,
                 truth: TruthState {
                     time_us: 0,
                     attitude: Default::default(),
@@ -192,6 +214,7 @@ impl Simulation {
             applied_faults: Vec::new(),
             world,
             range,
+            camera,
         };
         sim.sample();
         Ok(sim)
@@ -339,6 +362,8 @@ impl Simulation {
 
     fn sample(&mut self) {
         let (sensors, gps) = self.sensors.sample(self.time_us, &self.quad);
+        // GPS-denied: the fix was drawn (every stream as with GPS) and is not published.
+        let gps = gps.filter(|_| !self.config.no_gps);
         let s = &self.quad.state;
         for v in s
             .pos_ned_m
@@ -356,10 +381,15 @@ impl Simulation {
             .range
             .as_mut()
             .and_then(|r| r.sample(self.time_us, &s.pos_ned_m, &s.attitude, world));
+        let features = self
+            .camera
+            .as_mut()
+            .and_then(|c| c.sample(self.time_us, &s.pos_ned_m, &s.attitude));
         self.current = Frame {
             sensors,
             gps,
             scan,
+            features,
             truth: TruthState {
                 time_us: self.time_us,
                 attitude: s.attitude,
@@ -369,6 +399,11 @@ impl Simulation {
                 accel_frd_mps2: self.quad.specific_force_frd(),
             },
         };
+    }
+
+    /// The stereo camera (with [`SimConfig::camera`]): its counters.
+    pub fn camera(&self) -> Option<&StereoCameraSensor> {
+        self.camera.as_ref()
     }
 
     pub fn time_s(&self) -> f64 {
@@ -421,6 +456,13 @@ impl Simulation {
     }
 }
 
+/// The vehicle file's `[camera]` table (its defaults without one), checked.
+fn camera_geometry(doc: &VehicleDoc) -> Result<StereoCamera, SimError> {
+    let g: StereoCamera = doc.section("camera")?;
+    g.validate().map_err(|(f, m)| doc.field_error(&f, m))?;
+    Ok(g)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -458,6 +500,110 @@ mod tests {
         assert_ne!(f1, f3, "the sensor noise depends on the seed");
         // Same commands: truth is identical across seeds (noise is only in the sensors).
         assert_eq!(h1, h3);
+    }
+
+    fn run_with(config: SimConfig, frames: usize) -> (String, Vec<Frame>) {
+        let doc = VehicleDoc::load("x500").unwrap();
+        let mut s = Simulation::from_vehicle(&doc, config).unwrap();
+        s.schedule_faults(&[Fault::parse("gps-on@1").unwrap()]);
+        let mut out = vec![];
+        for k in 0..frames {
+            let u = if k > 50 { 0.8 } else { 0.0 };
+            out.push(s.advance(&[u, u, u * 0.999, u]).clone());
+        }
+        (s.truth_hash(), out)
+    }
+
+    /// The camera and GPS denial add or drop their own outputs and change nothing else: the
+    /// truth, the IMU, baro, magnetometer, GPS (when sent) and range scans are bit for bit
+    /// those of a run without them.
+    #[test]
+    fn the_camera_and_gps_denial_change_no_other_stream() {
+        let cfg = |camera, no_gps, range_sensor| SimConfig {
+            seed: 7,
+            camera,
+            no_gps,
+            range_sensor,
+            ..SimConfig::default()
+        };
+        let (h0, base) = run_with(cfg(false, false, true), 500);
+        let (h1, cam) = run_with(cfg(true, false, true), 500);
+        let (h2, denied) = run_with(cfg(true, true, true), 500);
+        let (h3, cam_alone) = run_with(cfg(true, false, false), 500);
+        assert_eq!((&h0, &h0, &h0), (&h1, &h2, &h3));
+        for (k, (((a, b), c), d)) in base
+            .iter()
+            .zip(&cam)
+            .zip(&denied)
+            .zip(&cam_alone)
+            .enumerate()
+        {
+            assert_eq!(
+                (&a.sensors, &a.truth, &a.scan),
+                (&b.sensors, &b.truth, &b.scan),
+                "{k}"
+            );
+            assert_eq!((&a.sensors, &a.scan), (&c.sensors, &c.scan), "{k}");
+            assert_eq!(a.gps, b.gps, "{k}");
+            assert_eq!(a.features, None);
+            // GPS-denied: none at all (even after the gps-on fault); the camera's frames
+            // are as with GPS, and as without the range sensor.
+            assert_eq!(c.gps, None, "{k}");
+            assert_eq!(b.features, c.features, "{k}");
+            assert_eq!(b.features, d.features, "{k}");
+        }
+        assert!(base.iter().filter(|f| f.gps.is_some()).count() > 15);
+        // 2 s at 20 Hz: captures at 0 .. 1.952 s, each delivered 30 .. 34 ms later.
+        let delivered: Vec<(u64, &FeatureFrame)> = cam
+            .iter()
+            .filter_map(|f| Some((f.sensors.time_us, f.features.as_ref()?)))
+            .collect();
+        assert_eq!(delivered.len(), 40);
+        for (t, f) in &delivered {
+            assert!(
+                (30_000..34_000).contains(&(t - f.time_us)),
+                "{t} {}",
+                f.time_us
+            );
+        }
+        // The x500 looks down: on the ground (its camera 6 cm below the centre) it sees
+        // nothing, climbing it sees the ground grid.
+        assert!(delivered[0].1.features.is_empty());
+        let last = delivered.last().unwrap().1;
+        assert!(!last.features.is_empty(), "{:?}", cam.last().unwrap().truth);
+    }
+
+    #[test]
+    fn a_bad_camera_table_is_refused_naming_the_field() {
+        let text = include_str!("../../link/vehicles/x500.toml")
+            .replace("pitch_down_deg = 90.0", "pitch_down_deg = 95.0");
+        let doc = VehicleDoc::parse("cam.toml", &text, false).unwrap();
+        // Checked with the camera off too (the file is wrong whoever reads it).
+        for camera in [false, true] {
+            let e = Simulation::from_vehicle(
+                &doc,
+                SimConfig {
+                    camera,
+                    ..SimConfig::default()
+                },
+            )
+            .unwrap_err()
+            .to_string();
+            assert!(
+                e.contains("cam.toml") && e.contains("camera.pitch_down_deg"),
+                "{e}"
+            );
+        }
+        let text = include_str!("../../link/vehicles/x500.toml").replacen(
+            "\n[simulator.drag]",
+            "\n[simulator.camera]\nmax_features = 300\n\n[simulator.drag]",
+            1,
+        );
+        let doc = VehicleDoc::parse("cam.toml", &text, false).unwrap();
+        let e = Simulation::from_vehicle(&doc, SimConfig::default())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("simulator.camera.max_features"), "{e}");
     }
 
     #[test]

@@ -65,6 +65,11 @@ pub struct LaunchOptions {
     /// With `world`: the autopilot is told only its bounds and explores it with the range
     /// sensor (the simulator's `--range-sensor`, the autopilot's `--explore-bounds`).
     pub explore: bool,
+    /// The simulator sends GPS fixes (`--gps on`, the default); off: none at all
+    /// (GPS-denied; the camera then comes on too).
+    pub gps: bool,
+    /// The simulator's stereo camera (`--camera`), its features fused by the ES-EKF.
+    pub camera: bool,
 }
 
 impl LaunchOptions {
@@ -99,7 +104,14 @@ impl LaunchOptions {
             autopilot_args: vec![],
             world: None,
             explore: false,
+            gps: true,
+            camera: false,
         }
+    }
+
+    /// The simulator's camera is on (`camera`, or GPS-denied).
+    pub fn camera_on(&self) -> bool {
+        self.camera || !self.gps
     }
 }
 
@@ -177,6 +189,18 @@ pub struct Summary {
     pub replans: Option<u64>,
     pub replans_collision: Option<u64>,
     pub replans_periodic: Option<u64>,
+    /// `on` or `off` (`--gps off`: GPS-denied).
+    pub gps: String,
+    /// The stereo camera was on (`--camera`, or `--gps off`).
+    pub camera: bool,
+    /// The estimate's error at the end of the flight (3-D, horizontal), m, and that as a
+    /// percentage of the true distance flown (`null` when flying on truth).
+    pub est_final_error_m: Option<f64>,
+    pub est_final_horizontal_m: Option<f64>,
+    pub est_drift_percent: Option<f64>,
+    /// With the camera: stereo frames fused, and features fused per frame.
+    pub vision_frames: Option<u64>,
+    pub vision_features_per_frame: Option<f64>,
     pub simulator_report: Value,
     pub autopilot_report: Value,
 }
@@ -300,6 +324,12 @@ pub async fn launch(
         if opts.explore {
             sim_args.push("--range-sensor".into());
         }
+    }
+    if !opts.gps {
+        sim_args.push("--no-gps".into());
+    }
+    if opts.camera_on() {
+        sim_args.push("--camera".into());
     }
     // A crash (the ground or a world's block) ends every kind of run at once.
     sim_args.push("--exit-on-crash".into());
@@ -577,6 +607,23 @@ fn summarize(
         replans: ap.get("replans").and_then(Value::as_u64),
         replans_collision: ap.get("replans_collision").and_then(Value::as_u64),
         replans_periodic: ap.get("replans_periodic").and_then(Value::as_u64),
+        gps: if opts.gps { "on" } else { "off" }.into(),
+        camera: opts.camera_on(),
+        est_final_error_m: eskf.then(|| f(&ap, "est_final_error_m")).flatten(),
+        est_final_horizontal_m: eskf.then(|| f(&ap, "est_final_horizontal_m")).flatten(),
+        est_drift_percent: eskf.then(|| f(&ap, "est_drift_percent")).flatten(),
+        vision_frames: opts
+            .camera_on()
+            .then(|| ap["estimator_stats"]["vision"]["frames"].as_u64())
+            .flatten(),
+        vision_features_per_frame: opts
+            .camera_on()
+            .then(|| {
+                let v = &ap["estimator_stats"]["vision"];
+                let n = v["frames"].as_u64()?;
+                Some(v["features_fused"].as_u64()? as f64 / n.max(1) as f64)
+            })
+            .flatten(),
         simulator_report: sim,
         autopilot_report: ap,
     }

@@ -486,6 +486,13 @@ impl FlightRecorder {
         if let Some(r) = &f.drag {
             self.record(t::INNOVATIONS_DRAG, time_us, &I::from_report(r))?;
         }
+        if let Some(v) = &f.vision {
+            self.record(
+                t::VISION,
+                time_us,
+                &super::records::VisionRecord::from_step(v),
+            )?;
+        }
         Ok(())
     }
 

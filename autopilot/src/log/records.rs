@@ -997,6 +997,83 @@ log_schema!(
     )
 );
 
+/// One stereo frame's fusion (`/estimator/vision`): how many features were offered, fused,
+/// gated and skipped, the innovations' size and consistency, and how long the features had
+/// been tracked.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VisionRecord {
+    /// Image time, simulation us (the log time is the fusion's, a latency later).
+    pub image_time_us: u64,
+    pub features: u32,
+    pub fused: u32,
+    pub rejected: u32,
+    pub skipped: u32,
+    pub max_test_ratio: f64,
+    pub innovation_rms_px: f64,
+    /// Mean over fused features of sum(nu^2 / S) over their four coordinates (about 4).
+    pub mean_nis: f64,
+    /// Mean length of this frame's feature tracks (consecutive frames each id has been seen).
+    pub mean_track_frames: f64,
+    /// Tracks that ended with this frame, counted per length bin: 1, 2, 3-4, 5-8, 9-16,
+    /// 17-32, 33-64, more frames.
+    pub ended_tracks: Vec<u32>,
+}
+
+impl VisionRecord {
+    pub fn from_step(v: &crate::estimation::eskf::frontend::VisionStep) -> Self {
+        let r = &v.report;
+        Self {
+            image_time_us: v.image_time_us,
+            features: r.features,
+            fused: r.fused,
+            rejected: r.rejected,
+            skipped: r.skipped,
+            max_test_ratio: round_sig(r.max_test_ratio, SIG),
+            innovation_rms_px: round_sig(r.innovation_rms_px, SIG),
+            mean_nis: round_sig(r.mean_nis, SIG),
+            mean_track_frames: round_sig(v.mean_track_frames, SIG),
+            ended_tracks: v.ended_tracks.to_vec(),
+        }
+    }
+}
+
+log_schema!(
+    protobuf VisionRecord,
+    "autopilot.Vision",
+    schema::object(
+        "autopilot.Vision",
+        "one stereo frame's fusion: features offered, fused, gated, skipped; innovations; tracks",
+        vec![
+            ("image_time_us", schema::unsigned("image time, simulation us")),
+            ("features", schema::unsigned("features offered")),
+            ("fused", schema::unsigned("features fused")),
+            ("rejected", schema::unsigned("features gated out (test ratio > 1)")),
+            (
+                "skipped",
+                schema::unsigned("features skipped (unknown landmark, predicted behind)")
+            ),
+            ("max_test_ratio", schema::number("largest test ratio of the frame")),
+            ("innovation_rms_px", schema::number("RMS innovation of the fused features, px")),
+            (
+                "mean_nis",
+                schema::number("mean normalised innovation squared per feature (about 4)")
+            ),
+            (
+                "mean_track_frames",
+                schema::number("mean track length of the frame's features, frames")
+            ),
+            (
+                "ended_tracks",
+                schema::array(
+                    schema::unsigned("tracks"),
+                    "tracks ended with this frame per length bin: 1, 2, 3-4, 5-8, 9-16, 17-32, 33-64, more frames"
+                )
+            ),
+        ],
+        &["image_time_us", "features", "fused", "rejected", "skipped"],
+    )
+);
+
 // ---------------------------------------------------------------------------------------------
 // Setpoints and actuators
 

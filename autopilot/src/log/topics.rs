@@ -95,6 +95,8 @@ pub const INNOVATIONS_MAG: Topic<SampleBatch<InnovationRecord>> =
     Topic::new(8, "/estimator/innovations/mag");
 /// Rotor-drag fusion (specific force along body x and y explained by the air-relative velocity).
 pub const INNOVATIONS_DRAG: Topic<InnovationRecord> = Topic::new(30, "/estimator/innovations/drag");
+/// One message per stereo frame fused: see [`VisionRecord`].
+pub const VISION: Topic<VisionRecord> = Topic::new(31, "/estimator/vision");
 
 // Control cascade.
 pub const SETPOINT_POSITION: Topic<PositionSetpointRecord> =
@@ -142,7 +144,7 @@ pub const TF: Topic<FrameTransform> = Topic::new(28, "/tf").at_most_hz(10.0).shi
 pub const SCENE_MISSION: Topic<SceneUpdate> = Topic::new(29, "/scene/mission");
 
 /// Number of topics: every [`Topic::id`] is below it.
-pub const COUNT: usize = 31;
+pub const COUNT: usize = 32;
 
 /// Every topic name with its schema name, in the order above (for docs, checks and tests).
 pub fn all() -> Vec<(&'static str, &'static str)> {
@@ -177,6 +179,7 @@ pub fn visit_all(v: &mut impl TopicVisitor) {
     v.topic(INNOVATIONS_BARO);
     v.topic(INNOVATIONS_MAG);
     v.topic(INNOVATIONS_DRAG);
+    v.topic(VISION);
     v.topic(SETPOINT_POSITION);
     v.topic(SETPOINT_VELOCITY);
     v.topic(SETPOINT_ATTITUDE);
@@ -267,8 +270,8 @@ mod tests {
         }
         let mut c = Check(0);
         visit_all(&mut c);
-        assert_eq!(c.0, 18, "the high-rate records are protobuf");
-        assert_eq!(protobuf().len(), 18, "{:?}", protobuf());
+        assert_eq!(c.0, 19, "the high-rate records are protobuf");
+        assert_eq!(protobuf().len(), 19, "{:?}", protobuf());
         for event in [VEHICLE_STATUS.name, MISSION_PROGRESS.name, LOG.name] {
             assert!(!protobuf().contains(&event), "{event} stays JSON");
         }
@@ -291,6 +294,7 @@ mod tests {
             INNOVATIONS_BARO,
             INNOVATIONS_MAG,
             INNOVATIONS_DRAG,
+            VISION,
             SETPOINT_POSITION,
             SETPOINT_VELOCITY,
             SETPOINT_ATTITUDE,

@@ -50,7 +50,11 @@ pub fn fly(
 ) {
     while sim.time_s() < limit_s {
         let frame = sim.frame().clone();
-        let input = StepInput::with_truth(&frame.sensors, frame.gps.as_ref(), &frame.truth);
+        let input = StepInput {
+            scan: frame.scan.as_ref(),
+            features: frame.features.as_ref(),
+            ..StepInput::with_truth(&frame.sensors, frame.gps.as_ref(), &frame.truth)
+        };
         let out = ap.step(&input);
         let step = Step {
             t_s: sim.time_s(),

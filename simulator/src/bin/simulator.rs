@@ -77,11 +77,23 @@ struct Args {
     #[arg(long, value_name = "FILE")]
     world: Option<PathBuf>,
     /// Scan with the vehicle's range sensor (`[simulator.range_sensor]`: a 3-D lidar, by
-    /// default 72 x 19 rays over 360 x +-45 deg, 5 m, 10 Hz) against the world's blocks, walls
+    /// default 100 x 31 rays over 360 x +-45 deg, 5 m, 10 Hz) against the world's blocks, walls
     /// and floor (the ground alone without a world), and send each scan to the autopilot as
     /// RANGE_SCAN rows (our `sitl` dialect, id 53000). `sitl --explore` turns it on.
     #[arg(long)]
     range_sensor: bool,
+    /// Take frames with the vehicle's stereo camera (the vehicle file's `[camera]`: intrinsics
+    /// and mounting; `[simulator.camera]`: by default 20 Hz, 1 px noise, at most 150 features,
+    /// 30 ms latency) of the world's landmarks (points on its blocks, walls, floor and
+    /// ceiling; a ground grid without a world) seen in both images and not hidden by a block,
+    /// and send each frame to the autopilot as STEREO_FEATURES parts (our `sitl` dialect, id
+    /// 53001): per feature its landmark's id and its pixels in the left and right images.
+    #[arg(long)]
+    camera: bool,
+    /// GPS-denied flight: send no HIL_GPS at all (fixes are still drawn, so every other noise
+    /// stream is as with GPS; a `gps-on` fault does not bring them back).
+    #[arg(long)]
+    no_gps: bool,
     /// Stop when standard input closes (used by the `sitl` launcher).
     #[arg(long, hide = true)]
     watch_stdin: bool,
@@ -120,6 +132,8 @@ fn real_main() -> Result<()> {
         frame_rate_hz: args.frame_rate,
         world,
         range_sensor: args.range_sensor,
+        camera: args.camera,
+        no_gps: args.no_gps,
         ..SimConfig::default()
     };
     let mut sim = Simulation::from_vehicle(&doc, config)?;
@@ -158,6 +172,15 @@ fn real_main() -> Result<()> {
         report.frames,
         report.truth_hash
     );
+    if let Some(c) = report.camera {
+        eprintln!(
+            "simulator: camera: {} frames sent ({} taken), {} features ({:.1} per frame)",
+            c.frames,
+            c.captured,
+            c.features,
+            c.features as f64 / c.frames.max(1) as f64
+        );
+    }
     std::process::exit(match report.outcome {
         Outcome::Stopped => 0,
         Outcome::Crashed => 2,

@@ -44,6 +44,16 @@ struct Args {
     /// replans_periodic.
     #[arg(long, requires = "world")]
     explore: bool,
+    /// GPS on (default) or off: with off the simulator sends no GPS at all and the vehicle
+    /// flies on its stereo camera (the simulator's --camera: features of the world's block
+    /// faces, walls and floor, or of the ground, fused by the ES-EKF against the landmark map;
+    /// the vehicle file's [camera]) with the IMU, barometer and magnetometer. The summary gains
+    /// est_final_error_m, est_drift_percent, vision_frames, vision_features_per_frame.
+    #[arg(long, default_value = "on", value_parser = ["on", "off"])]
+    gps: String,
+    /// Turn the stereo camera on with GPS too (its features fused beside GPS).
+    #[arg(long)]
+    camera: bool,
     /// Stock vehicle (x500, qball-x4, crazyflie) or a vehicle file (.toml/.json).
     #[arg(long, default_value = "x500")]
     vehicle: String,
@@ -216,6 +226,8 @@ async fn real_main() -> Result<i32> {
         autopilot_args: vec![],
         world: args.world.clone(),
         explore: args.explore,
+        gps: args.gps == "on",
+        camera: args.camera,
     };
     let flown = std::sync::Arc::new(std::sync::Mutex::new(None));
     let flown_by_client = flown.clone();
@@ -384,6 +396,15 @@ fn print_summary(s: &Summary) {
     ) {
         eprintln!(
             "  estimate vs truth  horizontal {h:.3} m, vertical {v:.3} m rms (raw GPS {g:.3} m), attitude {a:.2} deg"
+        );
+    }
+    if let (Some(e), Some(d)) = (s.est_final_error_m, s.est_drift_percent) {
+        eprintln!("  estimate at end    {e:.3} m off the truth ({d:.2} % of the distance flown)");
+    }
+    if let (Some(n), Some(k)) = (s.vision_frames, s.vision_features_per_frame) {
+        eprintln!(
+            "  vision             {n} stereo frames, {k:.1} features fused per frame, GPS {}",
+            s.gps
         );
     }
     if let Some(p) = s.innovation_pass_fraction {

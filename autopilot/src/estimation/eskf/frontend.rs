@@ -35,19 +35,30 @@
 //!    ([`super::drag`]).
 //! 5. Bookkeeping: the last report of each sensor, accept/reject counters, health.
 //!
-//! Validity: aligned, at least one GPS position fused since, the last accepted GPS position no
-//! older than `dead_reckoning_timeout_s`, and the horizontal position sigma within
+//! Stereo frames ([`EstimatorFrontEnd::fuse_vision`], after the step of the frame they arrived
+//! with; `ev_ctrl` on, a camera and landmark map given by [`EstimatorFrontEnd::set_vision`]):
+//! each feature's id is looked up in the landmark map (unknown ids are skipped and counted) and
+//! the frame fused against the state at its image time ([`super::vision`]); the ids' track
+//! lengths are kept for the log. Without GPS: when the alignment has seen stereo frames but no
+//! fix, it starts the filter at [`EstimatorFrontEnd::set_initial_position`] (where the vehicle
+//! stands: a world's start, or home) with that uncertainty, and vision corrects it.
+//!
+//! Validity: aligned, at least one GPS position or aiding stereo frame fused since, the last
+//! one no older than `dead_reckoning_timeout_s`, and the horizontal position sigma within
 //! `max_horizontal_pos_sigma_m`.
 
 use link::geo::{dipole_field_ned_gauss, Geodetic, LocalFrame};
 use link::hil::{BaroSample, GpsFix, SensorFrame};
+use link::vision::{FeatureFrame, StereoCamera};
 use link::GRAVITY_MPS2;
+use missions::landmarks::LandmarkMap;
 use nalgebra::{UnitQuaternion, Vector3};
 use serde::Serialize;
 
 use super::baro::BaroOffsetEstimator;
 use super::gps::GpsObservation;
 use super::mag::heading_from_mag;
+use super::vision::{StereoFeature, VisionReport};
 use super::{Eskf, EskfParams, FusionError, FusionReport, InitialSigmas, MagFusion, NominalState};
 use crate::types::NavState;
 
@@ -117,6 +128,23 @@ pub struct EstimatorStats {
     /// Magnetometer fusions of either kind (`mag_fusion`).
     pub mag: FusionCounters,
     pub drag: FusionCounters,
+    pub vision: VisionCounters,
+}
+
+/// Stereo frames and features, for logs and the summary.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct VisionCounters {
+    /// Frames received (with the filter running and `ev_ctrl` on).
+    pub frames: u64,
+    /// Frames that fused at least [`MIN_VISION_FEATURES`] features.
+    pub frames_aiding: u64,
+    /// Frames refused whole: taken after the filter's time or before its history.
+    pub frames_refused: u64,
+    pub features_fused: u64,
+    /// Features gated out.
+    pub features_rejected: u64,
+    /// Features skipped: an id not in the landmark map, predicted behind the camera.
+    pub features_skipped: u64,
 }
 
 /// One aiding source's latest outcome.
@@ -172,6 +200,23 @@ pub struct StepFusions {
     /// 3-axis field fusion (`mag_fusion = field`).
     pub mag_field: Option<FusionReport<3>>,
     pub drag: Option<FusionReport<2>>,
+    pub vision: Option<VisionStep>,
+}
+
+/// Upper ends of the track-length histogram's bins, frames (the last bin: longer).
+pub const TRACK_BINS: [u32; 8] = [1, 2, 4, 8, 16, 32, 64, u32::MAX];
+
+/// One stereo frame's fusion with its features' tracks.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct VisionStep {
+    /// Image time, us.
+    pub image_time_us: u64,
+    pub report: VisionReport,
+    /// Mean over the frame's features of how many consecutive frames each id has been seen.
+    pub mean_track_frames: f64,
+    /// Tracks that ended with this frame (ids of the previous frame not in it), counted per
+    /// length bin ([`TRACK_BINS`]).
+    pub ended_tracks: [u32; 8],
 }
 
 /// Per-sensor health and the overall validity.
@@ -186,7 +231,23 @@ pub struct Health {
     pub baro: bool,
     /// A magnetometer sample was accepted within `mag_timeout_s`.
     pub mag: bool,
+    /// A stereo frame aided the filter within [`VISION_TIMEOUT_S`].
+    pub vision: bool,
     pub valid: bool,
+}
+
+/// A frame aids the filter when it fuses at least this many features.
+pub const MIN_VISION_FEATURES: u32 = 3;
+/// Vision is healthy while a frame has aided within this time, s.
+pub const VISION_TIMEOUT_S: f64 = 1.0;
+/// A stereo frame up to this far after the filter's time is taken as current, us.
+const VISION_FUTURE_TOLERANCE_US: u64 = 10_000;
+
+/// The camera and the landmarks it sees (the known map, as seed 2's course).
+#[derive(Debug, Clone)]
+struct VisionSetup {
+    camera: StereoCamera,
+    landmarks: LandmarkMap,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -210,6 +271,8 @@ struct Alignment {
     gps_pos_sum: Vector3<f64>,
     gps_eph_sum_m: f64,
     gps_epv_sum_m: f64,
+    /// Stereo frames received during the alignment.
+    vision_frames: u32,
 }
 
 /// Recent barometer samples, to pair with a GPS height measured at the same time.
@@ -306,6 +369,15 @@ pub struct EstimatorFrontEnd {
     drag_window: DragWindow,
     drag: SensorStatus<2>,
     last_step: StepFusions,
+    vision: Option<VisionSetup>,
+    /// Where the alignment puts the vehicle without GPS (NED, 1-sigma per axis, m).
+    initial_position: Option<(Vector3<f64>, f64)>,
+    vision_counters: VisionCounters,
+    last_vision_report: Option<VisionReport>,
+    /// Last frame that aided the filter, us.
+    last_vision_aiding_us: Option<u64>,
+    /// Feature id -> consecutive frames seen, for the ids of the latest frame.
+    tracks: std::collections::BTreeMap<u32, u32>,
 }
 
 fn finite3(v: &Vector3<f64>) -> bool {
@@ -341,7 +413,110 @@ impl EstimatorFrontEnd {
             drag_window: DragWindow::default(),
             drag: SensorStatus::default(),
             last_step: StepFusions::default(),
+            vision: None,
+            initial_position: None,
+            vision_counters: VisionCounters::default(),
+            last_vision_report: None,
+            last_vision_aiding_us: None,
+            tracks: std::collections::BTreeMap::new(),
         }
+    }
+
+    /// Vision aiding: the stereo camera's geometry and the landmark map its feature ids index.
+    pub fn set_vision(&mut self, camera: StereoCamera, landmarks: LandmarkMap) {
+        self.vision = Some(VisionSetup { camera, landmarks });
+    }
+
+    /// Where the vehicle stands when the alignment ends without a GPS fix but with stereo
+    /// frames (GPS-denied flight): NED position and its 1-sigma per axis, m.
+    pub fn set_initial_position(&mut self, pos_ned_m: Vector3<f64>, sigma_m: f64) {
+        self.initial_position = Some((pos_ned_m, sigma_m));
+    }
+
+    /// One stereo frame (its `time_us` is the image time, before the latest [`Self::step`]'s).
+    /// Before the alignment it only counts towards aligning without GPS.
+    pub fn fuse_vision(&mut self, frame: &FeatureFrame) {
+        if self.params.ev_ctrl == 0 {
+            return;
+        }
+        let Some(setup) = &self.vision else {
+            return;
+        };
+        let Some(eskf) = self.eskf.as_mut() else {
+            self.align.vision_frames += 1;
+            return;
+        };
+        let c = &mut self.vision_counters;
+        c.frames += 1;
+        if frame.time_us > self.filter_time_us + VISION_FUTURE_TOLERANCE_US {
+            c.frames_refused += 1;
+            return;
+        }
+        let mut unknown = 0u32;
+        let features: Vec<StereoFeature> = frame
+            .features
+            .iter()
+            .filter_map(|f| {
+                let l = setup.landmarks.position(f.id);
+                unknown += u32::from(l.is_none());
+                Some(StereoFeature {
+                    landmark_ned_m: l?,
+                    left_px: f.left_px,
+                    right_px: f.right_px,
+                })
+            })
+            .collect();
+        let mut tracks = std::collections::BTreeMap::new();
+        for f in &frame.features {
+            tracks.insert(f.id, self.tracks.get(&f.id).map_or(1, |n| n + 1));
+        }
+        let mut ended_tracks = [0u32; 8];
+        for (id, n) in &self.tracks {
+            if !tracks.contains_key(id) {
+                let bin = TRACK_BINS.iter().position(|&hi| *n <= hi).unwrap_or(7);
+                ended_tracks[bin] += 1;
+            }
+        }
+        let mean_track_frames = if tracks.is_empty() {
+            0.0
+        } else {
+            tracks.values().map(|&n| f64::from(n)).sum::<f64>() / tracks.len() as f64
+        };
+        self.tracks = tracks;
+        let age_s = self.filter_time_us.saturating_sub(frame.time_us) as f64 * 1e-6;
+        let p = &self.params;
+        match eskf.fuse_stereo_frame(
+            &setup.camera,
+            &features,
+            age_s,
+            p.vision_noise_px,
+            p.vision_gate_sigma,
+        ) {
+            Ok(mut r) => {
+                r.features += unknown;
+                r.skipped += unknown;
+                c.features_fused += u64::from(r.fused);
+                c.features_rejected += u64::from(r.rejected);
+                c.features_skipped += u64::from(r.skipped);
+                if r.fused >= MIN_VISION_FEATURES {
+                    c.frames_aiding += 1;
+                    self.last_vision_aiding_us = Some(self.filter_time_us);
+                }
+                self.last_vision_report = Some(r);
+                self.last_step.vision = Some(VisionStep {
+                    image_time_us: frame.time_us,
+                    report: r,
+                    mean_track_frames,
+                    ended_tracks,
+                });
+            }
+            Err(_) => c.frames_refused += 1,
+        }
+    }
+
+    /// The latest stereo frame's fusion.
+    pub fn last_vision_report(&self) -> Option<&VisionReport> {
+        self.last_vision_report.as_ref()
     }
 
     /// One simulator frame (see the module docs). Returns the state while valid.
@@ -504,7 +679,8 @@ impl EstimatorFrontEnd {
         }
         let a = &self.align;
         let long_enough = (t_us - a.start_us) as f64 * 1e-6 >= self.params.align_duration_s;
-        if long_enough && a.mag_n > 0 && a.gps_n > 0 {
+        let vision_start = a.vision_frames > 0 && self.initial_position.is_some();
+        if long_enough && a.mag_n > 0 && (a.gps_n > 0 || vision_start) {
             self.initialise();
         }
     }
@@ -522,10 +698,18 @@ impl EstimatorFrontEnd {
         let field_dir = UnitQuaternion::from_euler_angles(0.0, 0.0, p.mag_declination_rad)
             * dipole_field_ned_gauss(lat_deg).normalize();
         self.earth_field_ned_gauss = Some(field_dir * mag.norm());
-        let n = f64::from(a.gps_n);
-        let pos = a.gps_pos_sum / n;
-        let eph = (a.gps_eph_sum_m / n).max(p.gps_pos_noise_min_m) / n.sqrt();
-        let epv = (a.gps_epv_sum_m / n).max(p.gps_pos_noise_min_m) / n.sqrt();
+        let (pos, eph, epv) = match (a.gps_n, self.initial_position) {
+            // GPS-denied, with stereo frames: the position given, for vision to correct.
+            (0, Some((pos, sigma))) => (pos, sigma, sigma),
+            _ => {
+                let n = f64::from(a.gps_n.max(1));
+                (
+                    a.gps_pos_sum / n,
+                    (a.gps_eph_sum_m / n).max(p.gps_pos_noise_min_m) / n.sqrt(),
+                    (a.gps_epv_sum_m / n).max(p.gps_pos_noise_min_m) / n.sqrt(),
+                )
+            }
+        };
         let nominal =
             NominalState::at_rest(pos, UnitQuaternion::from_euler_angles(roll, pitch, yaw));
         let sigmas = InitialSigmas {
@@ -779,9 +963,13 @@ impl EstimatorFrontEnd {
         };
         let p = &self.params;
         let s = eskf.sigmas().pos_ned_m;
-        self.last_gps_aiding_us.is_some_and(|t| {
-            (self.filter_time_us.saturating_sub(t) as f64) * 1e-6 <= p.dead_reckoning_timeout_s
-        }) && s.x.max(s.y) <= p.max_horizontal_pos_sigma_m
+        let recent = |t: Option<u64>| {
+            t.is_some_and(|t| {
+                (self.filter_time_us.saturating_sub(t) as f64) * 1e-6 <= p.dead_reckoning_timeout_s
+            })
+        };
+        (recent(self.last_gps_aiding_us) || recent(self.last_vision_aiding_us))
+            && s.x.max(s.y) <= p.max_horizontal_pos_sigma_m
     }
 
     pub fn aligned(&self) -> bool {
@@ -800,6 +988,9 @@ impl EstimatorFrontEnd {
             gps: self.gps_pos.fresh(now, p.gps_timeout_s),
             baro: self.baro.fresh(now, p.baro_timeout_s),
             mag: self.mag.fresh(now, p.mag_timeout_s) || self.mag_field.fresh(now, p.mag_timeout_s),
+            vision: self
+                .last_vision_aiding_us
+                .is_some_and(|t| (now.saturating_sub(t) as f64) * 1e-6 <= VISION_TIMEOUT_S),
             valid: self.valid(),
         }
     }
@@ -816,6 +1007,7 @@ impl EstimatorFrontEnd {
                 failed: self.mag.counters.failed + self.mag_field.counters.failed,
             },
             drag: self.drag.counters,
+            vision: self.vision_counters,
         }
     }
 
@@ -956,6 +1148,86 @@ mod tests {
             fe.gps_position_status().last_report.unwrap().innovation.z,
             0.0
         );
+    }
+
+    /// The ground grid as a downward camera 3 m up sees it from `pos`, noise-free, at `t_us`.
+    fn ground_frame(
+        cam: &StereoCamera,
+        map: &LandmarkMap,
+        pos: &Vector3<f64>,
+        t_us: u64,
+    ) -> FeatureFrame {
+        let mut near = Vec::new();
+        map.within(pos, cam.max_range_m, &mut near);
+        FeatureFrame {
+            time_us: t_us,
+            features: near
+                .iter()
+                .filter_map(|(id, l)| {
+                    let (a, b) = cam.project(&cam.body_to_camera(&(l - pos)))?;
+                    (cam.in_image(&a) && cam.in_image(&b)).then_some(link::vision::Feature {
+                        id: *id,
+                        left_px: a,
+                        right_px: b,
+                    })
+                })
+                .collect(),
+        }
+    }
+
+    /// No GPS at all, a downward stereo camera over the ground grid: the alignment starts the
+    /// filter at the position given, 0.2 m off the truth, and the frames (30 ms old, at 20 Hz)
+    /// make it valid and pull it onto the truth; a frame from the future and ids not in the map
+    /// are refused and counted.
+    #[test]
+    fn aligns_without_gps_on_stereo_frames_and_vision_corrects_the_start() {
+        let cam = StereoCamera {
+            pitch_down_deg: 90.0,
+            min_range_m: 0.3,
+            max_range_m: 10.0,
+            ..StereoCamera::default()
+        };
+        let map = LandmarkMap::new(None, 0.5);
+        let truth = Vector3::new(0.0, 0.0, -3.0);
+        let mut fe = EstimatorFrontEnd::new(EskfParams::default(), Some(HOME));
+        fe.set_vision(cam.clone(), map.clone());
+        fe.set_initial_position(truth + Vector3::new(0.2, -0.1, 0.1), 0.3);
+        let mut valid_at = None;
+        for k in 0..1000u64 {
+            let t = k * 4000;
+            let out = fe.step(&frame(t), None);
+            if out.is_some() && valid_at.is_none() {
+                valid_at = Some(t);
+            }
+            if k % 12 == 11 {
+                fe.fuse_vision(&ground_frame(&cam, &map, &truth, t - 28_000));
+            }
+        }
+        assert!(fe.aligned());
+        let t = valid_at.expect("valid on vision alone");
+        assert!(t < 2_400_000, "valid at {t} us");
+        let nav = fe.nav_state().unwrap();
+        assert!((nav.pos_ned_m - truth).norm() < 0.01, "{}", nav.pos_ned_m);
+        let h = fe.health();
+        assert!(h.vision && h.valid && !h.gps, "{h:?}");
+        let v = fe.stats().vision;
+        assert!(v.frames_aiding > 10 && v.features_rejected == 0, "{v:?}");
+        let r = fe.last_vision_report().unwrap();
+        assert!(r.fused > 20, "{r:?}");
+        // Noise-free frames at 1 px assumed noise: innovations well below a pixel.
+        assert!(r.innovation_rms_px < 0.5, "{r:?}");
+        let track = fe.last_step().vision.map(|v| v.mean_track_frames);
+        assert!(track.is_none(), "the last step fused no frame");
+        // From the future: refused whole.
+        let before = fe.stats().vision.frames_refused;
+        fe.fuse_vision(&ground_frame(&cam, &map, &truth, 10_000_000));
+        assert_eq!(fe.stats().vision.frames_refused, before + 1);
+        // Ids the map does not have are skipped.
+        let mut f = ground_frame(&cam, &map, &truth, 3_990_000);
+        f.features[0].id = 7;
+        fe.fuse_vision(&f);
+        assert_eq!(fe.last_vision_report().unwrap().skipped, 1);
+        assert!(fe.last_step().vision.unwrap().mean_track_frames > 10.0);
     }
 
     #[test]

@@ -1,9 +1,13 @@
-//! A fixed ring of past nominal positions and velocities for delayed measurements (no heap).
+//! A fixed ring of past nominal states for delayed measurements (no heap): position, velocity
+//! and the attitude's gyro-only part.
 //!
 //! Each snapshot also holds the correction sums at its time, so a lookup can add every
-//! correction injected since (see the delay section of the module docs of [`super`]).
+//! correction injected since (see the delay section of the module docs of [`super`]). The
+//! attitude is kept as the running product of the gyro increments (`gyro_rotation`): the
+//! attitude at a past time is the current one turned back by the gyro rotation since, which
+//! carries every attitude correction injected since as the position sums do.
 
-use nalgebra::Vector3;
+use nalgebra::{UnitQuaternion, Vector3};
 
 /// Snapshots kept: at 250 Hz, 0.256 s of history (the simulator's GPS latency is 0.05 s).
 pub const HISTORY_LEN: usize = 64;
@@ -16,6 +20,8 @@ pub(crate) struct Snapshot {
     pub vel_ned_mps: Vector3<f64>,
     pub corr_pos_m: Vector3<f64>,
     pub corr_vel_mps: Vector3<f64>,
+    /// Product of every integrated gyro increment up to this time (body frame).
+    pub gyro_rotation: UnitQuaternion<f64>,
 }
 
 impl Snapshot {
@@ -25,6 +31,7 @@ impl Snapshot {
         vel_ned_mps: Vector3::new(0.0, 0.0, 0.0),
         corr_pos_m: Vector3::new(0.0, 0.0, 0.0),
         corr_vel_mps: Vector3::new(0.0, 0.0, 0.0),
+        gyro_rotation: UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(1.0, 0.0, 0.0, 0.0)),
     };
 
     fn lerp(&self, other: &Self, w: f64) -> Self {
@@ -34,6 +41,7 @@ impl Snapshot {
             vel_ned_mps: self.vel_ned_mps.lerp(&other.vel_ned_mps, w),
             corr_pos_m: self.corr_pos_m.lerp(&other.corr_pos_m, w),
             corr_vel_mps: self.corr_vel_mps.lerp(&other.corr_vel_mps, w),
+            gyro_rotation: self.gyro_rotation.nlerp(&other.gyro_rotation, w),
         }
     }
 }

@@ -67,6 +67,7 @@ pub mod gps;
 mod history;
 pub mod mag;
 pub mod params;
+pub mod vision;
 
 use link::GRAVITY_MPS2;
 use nalgebra::{Matrix3, SMatrix, SVector, UnitQuaternion, Vector2, Vector3};
@@ -207,6 +208,19 @@ pub struct EskfParams {
     pub mag_gate_sigma: f64,
     /// Drag gate, sigma (PX4 uses 5).
     pub drag_gate_sigma: f64,
+
+    // ---- vision (see [`vision`]) ----
+    /// Vision aiding (PX4 EKF2_EV_CTRL's role): 1 fuses the stereo camera's features of known
+    /// landmarks when frames arrive, 0 ignores them.
+    pub ev_ctrl: u8,
+    /// Pixel noise per image coordinate of a stereo feature, px (the simulator's is 1).
+    pub vision_noise_px: f64,
+    /// Stereo feature gate, sigma per coordinate.
+    pub vision_gate_sigma: f64,
+    /// Scale of the four IMU process-noise variances (white noise and bias random walks) in
+    /// `Qi`: seed 2's lesson, made a parameter. Above 1 the filter trusts its prediction less and
+    /// the aiding more (seed 2 used 9 against a confidently wrong VIO estimate).
+    pub imu_noise_scale: f64,
     /// How the magnetometer is fused: `field` (3-axis, against the earth-field model) or
     /// `heading` (PX4 EKF2_MAG_TYPE). See [`mag`].
     pub mag_fusion: MagFusion,
@@ -287,6 +301,10 @@ impl Default for EskfParams {
             baro_gate_sigma: 5.0,
             mag_gate_sigma: 5.0,
             drag_gate_sigma: 5.0,
+            ev_ctrl: 1,
+            vision_noise_px: 1.0,
+            vision_gate_sigma: 5.0,
+            imu_noise_scale: 1.0,
             mag_fusion: MagFusion::Field,
             align_duration_s: 2.0,
             align_max_accel_deviation_mps2: 1.0,
@@ -356,6 +374,9 @@ impl EskfParams {
             ("baro_gate_sigma", self.baro_gate_sigma),
             ("mag_gate_sigma", self.mag_gate_sigma),
             ("drag_gate_sigma", self.drag_gate_sigma),
+            ("vision_noise_px", self.vision_noise_px),
+            ("vision_gate_sigma", self.vision_gate_sigma),
+            ("imu_noise_scale", self.imu_noise_scale),
             ("drag_noise_mps2", self.drag_noise_mps2),
             ("drag_window_s", self.drag_window_s),
             ("align_duration_s", self.align_duration_s),
@@ -411,6 +432,15 @@ impl EskfParams {
                 format!(
                     "must be at most {MAX_PREDICT_DT_S} s, got {}",
                     self.max_imu_dt_s
+                ),
+            ));
+        }
+        if self.ev_ctrl > 1 {
+            return Err((
+                "eskf.ev_ctrl".into(),
+                format!(
+                    "must be 0 (off) or 1 (stereo features), got {}",
+                    self.ev_ctrl
                 ),
             ));
         }
@@ -621,6 +651,8 @@ pub struct Eskf {
     /// Sums of every position and velocity correction injected (for the delayed state).
     corr_pos_m: Vector3<f64>,
     corr_vel_mps: Vector3<f64>,
+    /// Product of every gyro increment integrated (for the delayed attitude).
+    gyro_rotation: UnitQuaternion<f64>,
 }
 
 fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
@@ -653,6 +685,7 @@ impl Eskf {
             elapsed_s: 0.0,
             corr_pos_m: Vector3::zeros(),
             corr_vel_mps: Vector3::zeros(),
+            gyro_rotation: UnitQuaternion::identity(),
         };
         f.reset(nominal, sigmas);
         f
@@ -792,6 +825,7 @@ impl Eskf {
         self.x.pos_ned_m += self.x.vel_ned_mps * dt + acc_ned * (0.5 * dt * dt);
         self.x.vel_ned_mps += acc_ned * dt;
         self.x.attitude = UnitQuaternion::new_normalize((self.x.attitude * dq).into_inner());
+        self.gyro_rotation = UnitQuaternion::new_normalize((self.gyro_rotation * dq).into_inner());
 
         let dv_dtheta = -(r0 * skew(&a)) * dt;
         let dv_dab = -r0 * dt;
@@ -799,16 +833,17 @@ impl Eskf {
         propagate_covariance(&mut self.p, dt, &dv_dtheta, &dv_dab, &dtheta_dtheta);
 
         let p = &self.params;
+        let k = p.imu_noise_scale * dt;
         let q_diag = [
-            (VEL, p.accel_noise_mps2_per_rthz.powi(2) * dt),
-            (ATT, p.gyro_noise_radps_per_rthz.powi(2) * dt),
+            (VEL, p.accel_noise_mps2_per_rthz.powi(2) * k),
+            (ATT, p.gyro_noise_radps_per_rthz.powi(2) * k),
             (
                 ACCEL_BIAS,
-                p.accel_bias_random_walk_mps3_per_rthz.powi(2) * dt,
+                p.accel_bias_random_walk_mps3_per_rthz.powi(2) * k,
             ),
             (
                 GYRO_BIAS,
-                p.gyro_bias_random_walk_radps2_per_rthz.powi(2) * dt,
+                p.gyro_bias_random_walk_radps2_per_rthz.powi(2) * k,
             ),
         ];
         for (i, q) in q_diag {
@@ -1087,7 +1122,31 @@ impl Eskf {
             vel_ned_mps: self.x.vel_ned_mps,
             corr_pos_m: self.corr_pos_m,
             corr_vel_mps: self.corr_vel_mps,
+            gyro_rotation: self.gyro_rotation,
         });
+    }
+
+    /// The attitude `age_s` ago (the current one turned back by the gyro rotation since, so
+    /// every attitude correction injected since applies to it too), and the rotation `R(D)`
+    /// that maps the current local attitude error to that one's: `dtheta(t - age) = R(D)
+    /// dtheta(t)`, with `D` the gyro rotation from then to now (`q_then = q_now D^-1`, so
+    /// `q_now Exp(dtheta) D^-1 = q_then Exp(R(D) dtheta)`).
+    pub(crate) fn delayed_attitude(
+        &self,
+        age_s: f64,
+    ) -> Result<(UnitQuaternion<f64>, Matrix3<f64>), FusionError> {
+        if !age_s.is_finite() {
+            return Err(FusionError::NonFinite);
+        }
+        let span_s = self.history.span_s();
+        let Some(s) = self.history.at(self.elapsed_s - age_s.max(0.0)) else {
+            return Err(FusionError::OutsideHistory { age_s, span_s });
+        };
+        let since = s.gyro_rotation.inverse() * self.gyro_rotation;
+        Ok((
+            self.x.attitude * since.inverse(),
+            *since.to_rotation_matrix().matrix(),
+        ))
     }
 
     /// Symmetrises `P` and bounds its diagonal: a variance below its block's minimum (or not
