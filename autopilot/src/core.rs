@@ -545,7 +545,7 @@ impl Autopilot {
             let missing: Vec<&str> = [
                 (h.imu, "IMU"),
                 (h.aligned, "alignment"),
-                (h.gps || h.vision, aiding),
+                (h.gps || h.vision || h.at_rest, aiding),
                 (h.baro, "barometer"),
                 (h.mag, "magnetometer"),
             ]

@@ -521,12 +521,18 @@ mod tests {
             let c: crate::vision::StereoCamera = v.section("camera").unwrap();
             c.validate().unwrap();
         }
-        // The crazyflie's looks forward (seed 2's course camera: the defaults), the others'
-        // down.
+        // The crazyflie's looks forward (seed 2's course camera: the defaults, tracking from
+        // 0.5 m instead of 1 m), the others' down.
         let camera = |name| -> crate::vision::StereoCamera {
             VehicleDoc::load(name).unwrap().section("camera").unwrap()
         };
-        assert_eq!(camera("crazyflie"), crate::vision::StereoCamera::default());
+        assert_eq!(
+            camera("crazyflie"),
+            crate::vision::StereoCamera {
+                min_range_m: 0.5,
+                ..crate::vision::StereoCamera::default()
+            }
+        );
         for name in ["x500", "qball-x4"] {
             let c = camera(name);
             assert_eq!(

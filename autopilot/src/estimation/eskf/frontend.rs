@@ -233,6 +233,9 @@ pub struct Health {
     pub mag: bool,
     /// A stereo frame aided the filter within [`VISION_TIMEOUT_S`].
     pub vision: bool,
+    /// On the ground without GPS, with stereo frames arriving: the position is held where
+    /// the vehicle came to rest ([`EstimatorFrontEnd::fuse_vision`]; PX4's fake position).
+    pub at_rest: bool,
     pub valid: bool,
 }
 
@@ -240,6 +243,10 @@ pub struct Health {
 pub const MIN_VISION_FEATURES: u32 = 3;
 /// Vision is healthy while a frame has aided within this time, s.
 pub const VISION_TIMEOUT_S: f64 = 1.0;
+/// At rest on the ground without GPS: the position held, 1 sigma, m (PX4 EKF2's fake position
+/// noise is 0.5 m), and the velocity, m/s.
+const REST_POSITION_SIGMA_M: f64 = 0.5;
+const REST_VELOCITY_SIGMA_MPS: f64 = 0.1;
 /// A stereo frame up to this far after the filter's time is taken as current, us.
 const VISION_FUTURE_TOLERANCE_US: u64 = 10_000;
 
@@ -378,6 +385,10 @@ pub struct EstimatorFrontEnd {
     last_vision_aiding_us: Option<u64>,
     /// Feature id -> consecutive frames seen, for the ids of the latest frame.
     tracks: std::collections::BTreeMap<u32, u32>,
+    /// Where the vehicle came to rest on the ground without GPS (held there), NED m.
+    rest_position: Option<Vector3<f64>>,
+    /// Last at-rest position fusion, us.
+    last_rest_aiding_us: Option<u64>,
 }
 
 fn finite3(v: &Vector3<f64>) -> bool {
@@ -419,6 +430,8 @@ impl EstimatorFrontEnd {
             last_vision_report: None,
             last_vision_aiding_us: None,
             tracks: std::collections::BTreeMap::new(),
+            rest_position: None,
+            last_rest_aiding_us: None,
         }
     }
 
@@ -439,11 +452,18 @@ impl EstimatorFrontEnd {
         if self.params.ev_ctrl == 0 {
             return;
         }
+        if self.vision.is_none() {
+            return;
+        }
+        if self.eskf.is_none() {
+            self.align.vision_frames += 1;
+            return;
+        }
+        self.hold_at_rest();
         let Some(setup) = &self.vision else {
             return;
         };
         let Some(eskf) = self.eskf.as_mut() else {
-            self.align.vision_frames += 1;
             return;
         };
         let c = &mut self.vision_counters;
@@ -511,6 +531,36 @@ impl EstimatorFrontEnd {
                 });
             }
             Err(_) => c.frames_refused += 1,
+        }
+    }
+
+    /// On the ground without GPS (a downward camera sees nothing there): holds the position
+    /// where the vehicle came to rest, `REST_POSITION_SIGMA_M` horizontally, and zero velocity,
+    /// at the camera's rate, as PX4's EKF2 fuses a fake position when it has no aiding. In the
+    /// air, or with GPS, nothing.
+    fn hold_at_rest(&mut self) {
+        let now = self.filter_time_us;
+        if self.in_air || self.gps_pos.fresh(now, self.params.gps_timeout_s) {
+            self.rest_position = None;
+            return;
+        }
+        let Some(eskf) = self.eskf.as_mut() else {
+            return;
+        };
+        let pos = *self.rest_position.get_or_insert(eskf.nominal().pos_ned_m);
+        let obs = GpsObservation {
+            pos_ned_m: pos,
+            vel_ned_mps: Vector3::zeros(),
+            pos_sigma_ned_m: Vector3::repeat(REST_POSITION_SIGMA_M),
+            vel_sigma_mps: REST_VELOCITY_SIGMA_MPS,
+            age_s: 0.0,
+        };
+        let pos_ok = eskf
+            .fuse_gps_position(&obs, false)
+            .is_ok_and(|r| r.accepted);
+        let vel_ok = eskf.fuse_gps_velocity(&obs).is_ok_and(|r| r.accepted);
+        if pos_ok && vel_ok {
+            self.last_rest_aiding_us = Some(now);
         }
     }
 
@@ -968,7 +1018,11 @@ impl EstimatorFrontEnd {
                 (self.filter_time_us.saturating_sub(t) as f64) * 1e-6 <= p.dead_reckoning_timeout_s
             })
         };
-        (recent(self.last_gps_aiding_us) || recent(self.last_vision_aiding_us))
+        // Held at rest counts as aided: a take-off then dead-reckons until the camera sees
+        // the ground (or GPS returns), within the same timeout.
+        (recent(self.last_gps_aiding_us)
+            || recent(self.last_vision_aiding_us)
+            || recent(self.last_rest_aiding_us))
             && s.x.max(s.y) <= p.max_horizontal_pos_sigma_m
     }
 
@@ -991,6 +1045,10 @@ impl EstimatorFrontEnd {
             vision: self
                 .last_vision_aiding_us
                 .is_some_and(|t| (now.saturating_sub(t) as f64) * 1e-6 <= VISION_TIMEOUT_S),
+            at_rest: !self.in_air
+                && self
+                    .last_rest_aiding_us
+                    .is_some_and(|t| (now.saturating_sub(t) as f64) * 1e-6 <= VISION_TIMEOUT_S),
             valid: self.valid(),
         }
     }

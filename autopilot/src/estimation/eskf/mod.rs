@@ -219,7 +219,12 @@ pub struct EskfParams {
     pub vision_gate_sigma: f64,
     /// Scale of the four IMU process-noise variances (white noise and bias random walks) in
     /// `Qi`: seed 2's lesson, made a parameter. Above 1 the filter trusts its prediction less and
-    /// the aiding more (seed 2 used 9 against a confidently wrong VIO estimate).
+    /// the aiding more (seed 2 used 9 against a confidently wrong VIO estimate). Default 9:
+    /// the simulated IMU is sampled, not integrated, at the frame rate, so the trapezoidal
+    /// prediction misses the rotor-rate wiggle between samples; with 1 the GPS-denied VIO
+    /// flights were overconfident (position NEES 136 for 3, 2 of 5 box flights lost) and with 9
+    /// consistent (2.6), and the GPS flights as accurate or slightly better
+    /// (BENCHMARKS.md, `cargo bench -p autopilot --bench vio`).
     pub imu_noise_scale: f64,
     /// How the magnetometer is fused: `field` (3-axis, against the earth-field model) or
     /// `heading` (PX4 EKF2_MAG_TYPE). See [`mag`].
@@ -304,7 +309,7 @@ impl Default for EskfParams {
             ev_ctrl: 1,
             vision_noise_px: 1.0,
             vision_gate_sigma: 5.0,
-            imu_noise_scale: 1.0,
+            imu_noise_scale: 9.0,
             mag_fusion: MagFusion::Field,
             align_duration_s: 2.0,
             align_max_accel_deviation_mps2: 1.0,
@@ -1455,13 +1460,15 @@ mod tests {
         let fx = dense_fx(&x0, &accel, &gyro, dt);
         let mut expect = fx * p0 * fx.transpose();
         let prm = EskfParams::default();
+        // The IMU's four noise variances are scaled by EKF2_IMU_QSCALE.
+        let q = prm.imu_noise_scale * dt;
         for k in 0..3 {
-            expect[(VEL + k, VEL + k)] += prm.accel_noise_mps2_per_rthz.powi(2) * dt;
-            expect[(ATT + k, ATT + k)] += prm.gyro_noise_radps_per_rthz.powi(2) * dt;
+            expect[(VEL + k, VEL + k)] += prm.accel_noise_mps2_per_rthz.powi(2) * q;
+            expect[(ATT + k, ATT + k)] += prm.gyro_noise_radps_per_rthz.powi(2) * q;
             expect[(ACCEL_BIAS + k, ACCEL_BIAS + k)] +=
-                prm.accel_bias_random_walk_mps3_per_rthz.powi(2) * dt;
+                prm.accel_bias_random_walk_mps3_per_rthz.powi(2) * q;
             expect[(GYRO_BIAS + k, GYRO_BIAS + k)] +=
-                prm.gyro_bias_random_walk_radps2_per_rthz.powi(2) * dt;
+                prm.gyro_bias_random_walk_radps2_per_rthz.powi(2) * q;
         }
         for k in 0..2 {
             expect[(WIND + k, WIND + k)] += prm.wind_random_walk_mps2_per_rthz.powi(2) * dt;
