@@ -43,6 +43,9 @@ struct Case {
 struct Flight {
     nees6: Vec<f64>,
     nees3: Vec<f64>,
+    nees_att: Vec<f64>,
+    /// Yaw error / its sigma, squared (1-D).
+    nees_yaw: Vec<f64>,
     pos_err_sq: f64,
     att_err_sq_deg2: f64,
     n: u64,
@@ -89,6 +92,8 @@ fn fly(case: &Case, seed: u64, q_scale: f64) -> Flight {
     let mut f = Flight {
         nees6: Vec::new(),
         nees3: Vec::new(),
+        nees_att: Vec::new(),
+        nees_yaw: Vec::new(),
         pos_err_sq: 0.0,
         att_err_sq_deg2: 0.0,
         n: 0,
@@ -115,7 +120,8 @@ fn fly(case: &Case, seed: u64, q_scale: f64) -> Flight {
                 next_sample_s = t + SAMPLE_S;
                 let x = eskf.nominal();
                 let p = eskf.covariance();
-                let dp = x.pos_ned_m - local.to_ned(&frame.truth.position);
+                // The error state is truth minus estimate (dp and dtheta alike).
+                let dp = local.to_ned(&frame.truth.position) - x.pos_ned_m;
                 // q_true = q_est Exp(dtheta): dtheta = Log(q_est^-1 q_true).
                 let dth = (x.attitude.inverse() * frame.truth.attitude).scaled_axis();
                 let e = Vector6::new(dp.x, dp.y, dp.z, dth.x, dth.y, dth.z);
@@ -133,6 +139,15 @@ fn fly(case: &Case, seed: u64, q_scale: f64) -> Flight {
                 f.nees6.push((e.transpose() * i6 * e)[0]);
                 let dp3: Vector3<f64> = dp;
                 f.nees3.push((dp3.transpose() * i3 * dp3)[0]);
+                let pa: Matrix3<f64> = p.fixed_view::<3, 3>(ATT, ATT).into_owned();
+                if let Some(ia) = pa.try_inverse() {
+                    f.nees_att.push((dth.transpose() * ia * dth)[0]);
+                }
+                // The heading error: the NED-z component of the local error, with its variance.
+                let z_b = x.attitude.inverse() * Vector3::z();
+                let yaw_err = dth.dot(&z_b);
+                f.nees_yaw
+                    .push(yaw_err * yaw_err / (z_b.transpose() * pa * z_b)[0]);
                 f.pos_err_sq += dp.norm_squared();
                 f.att_err_sq_deg2 += dth.norm().to_degrees().powi(2);
                 f.n += 1;
@@ -174,6 +189,20 @@ fn report(case: &Case, flights: &[Flight], label: &str) {
     };
     let pose = line(6.0, &|f| &f.nees6);
     let pos = line(3.0, &|f| &f.nees3);
+    let att = line(3.0, &|f| &f.nees_att);
+    let yaw = line(1.0, &|f| &f.nees_yaw);
+    if std::env::var_os("VIO_SERIES").is_some() {
+        for k in (0..len).step_by(10) {
+            let m = |get: &dyn Fn(&Flight) -> f64| flights.iter().map(get).sum::<f64>() / n;
+            println!(
+                "  t+{:5.1} s  pos {:8.2}  att {:8.2}  yaw {:8.2}",
+                k as f64 * SAMPLE_S,
+                m(&|f| f.nees3[k]),
+                m(&|f| f.nees_att[k]),
+                m(&|f| f.nees_yaw[k])
+            );
+        }
+    }
     let samples: u64 = flights.iter().map(|f| f.n).sum();
     let pos_rms = (flights.iter().map(|f| f.pos_err_sq).sum::<f64>() / samples as f64).sqrt();
     let att_rms = (flights.iter().map(|f| f.att_err_sq_deg2).sum::<f64>() / samples as f64).sqrt();
@@ -181,7 +210,7 @@ fn report(case: &Case, flights: &[Flight], label: &str) {
     let rtf = flights.iter().map(|f| f.sim_s).sum::<f64>()
         / flights.iter().map(|f| f.wall_s).sum::<f64>();
     println!(
-        "{:<34} {label:<11} {pos}; {pose}; rms {pos_rms:.3} m, {att_rms:.2} deg; {landed}/{} landed; {rtf:.0}x real time",
+        "{:<34} {label:<11} position {pos}; attitude {att}; heading {yaw}; pose {pose}; rms {pos_rms:.3} m, {att_rms:.2} deg; {landed}/{} landed; {rtf:.0}x real time",
         case.name,
         flights.len()
     );

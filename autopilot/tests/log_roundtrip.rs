@@ -266,8 +266,8 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
             )
             .unwrap();
             if k % 12 == 0 {
-                // A stereo frame (20 Hz in the estimator, 30 ms old).
-                let fused = 15 + (k / 12 % 5) as u32;
+                // A stereo frame (20 Hz in the estimator, 30 ms old; here every 12th 50 Hz step).
+                let fused = 15 + (k / 60 % 5) as u32;
                 let v = autopilot::estimation::eskf::frontend::VisionStep {
                     image_time_us: t_us.saturating_sub(30_000),
                     report: autopilot::estimation::eskf::vision::VisionReport {
@@ -708,6 +708,17 @@ fn review_reads_back_the_numbers_of_a_synthetic_flight() {
         0.01,
         "estimator rate",
     );
+    // A stereo frame every 12th 50 Hz step, each with one rejected feature and tracks ended in
+    // the 1-frame and 5-8-frame bins; the estimate's drift sampled along the distance.
+    let v = r.vision.as_ref().expect("the vision section");
+    assert_eq!(v.frames, 60 * 50 / 12);
+    assert_eq!(v.rejected, v.frames);
+    assert_eq!(v.ended_tracks[0], v.frames);
+    assert_eq!(v.ended_tracks[3], 2 * v.frames);
+    approx(v.fused_per_frame, 17.0, 0.05, "fused per frame");
+    approx(v.mean_nis, 4.0, 0.1, "mean NIS");
+    assert!(v.drift.len() >= 10, "{:?}", v.drift);
+    assert!(v.drift.windows(2).all(|w| w[1].0 > w[0].0), "{:?}", v.drift);
 
     // Known errors come back.
     let e = r.estimator_position_error.unwrap();

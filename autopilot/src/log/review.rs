@@ -145,6 +145,8 @@ pub struct FlightLog {
     pub logs: Series<Log>,
     pub gcs_commands: Series<GcsCommandRecord>,
     pub parameters: Series<ParameterRecord>,
+    /// One record per stereo frame fused (`/estimator/vision`).
+    pub vision: Series<VisionRecord>,
     /// The world's blocks (the `world` entity of `/scene/mission`); empty without a world.
     pub blocks: Vec<LoggedBlock>,
     /// Every route planned around the world's blocks or the fence, in time order (the `route`
@@ -323,6 +325,7 @@ enum Kind {
     GcsCommand,
     Parameter,
     Scene,
+    Vision,
 }
 
 fn kind_of(topic: &str) -> Kind {
@@ -350,6 +353,7 @@ fn kind_of(topic: &str) -> Kind {
         t if t == topics::GCS_COMMANDS.name => Kind::GcsCommand,
         t if t == topics::PARAMETERS.name => Kind::Parameter,
         t if t == topics::SCENE_MISSION.name => Kind::Scene,
+        t if t == topics::VISION.name => Kind::Vision,
         _ => Kind::Ignored,
     }
 }
@@ -536,6 +540,7 @@ pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<FlightLog, ReviewError> {
                             Kind::GcsCommand => push(&mut log.gcs_commands, t, &data, dec),
                             Kind::Parameter => push(&mut log.parameters, t, &data, dec),
                             Kind::Scene => read_scene(&mut log, t, &data, dec),
+                            Kind::Vision => push(&mut log.vision, t, &data, dec),
                         };
                         if !ok {
                             if let Some(s) = log.topics.get_mut(topic) {
@@ -615,6 +620,7 @@ fn sort_all(log: &mut FlightLog) {
     sort_series(&mut log.logs);
     sort_series(&mut log.gcs_commands);
     sort_series(&mut log.parameters);
+    sort_series(&mut log.vision);
     if !log.routes.is_sorted_by(|a, b| a.t_s <= b.t_s) {
         log.routes.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
     }
@@ -927,6 +933,91 @@ pub struct ReviewReport {
     pub anomalies: Vec<Anomaly>,
     /// The world's blocks and the planned routes (`null`: the log has neither).
     pub world: Option<WorldReport>,
+    /// The stereo camera's fusion and the estimate's drift over distance (`null`: no
+    /// `/estimator/vision`).
+    pub vision: Option<VisionReview>,
+}
+
+/// What `/estimator/vision` says about a flight, and how the estimate drifted with distance.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct VisionReview {
+    pub frames: u64,
+    /// Frames that fused no feature.
+    pub frames_without_features: u64,
+    pub features_per_frame: f64,
+    pub fused_per_frame: f64,
+    pub rejected: u64,
+    pub skipped: u64,
+    /// Mean over frames with features fused.
+    pub innovation_rms_px: f64,
+    pub mean_nis: f64,
+    /// Tracks ended per length bin: 1, 2, 3-4, 5-8, 9-16, 17-32, 33-64, more frames.
+    pub ended_tracks: [u64; 8],
+    /// (true distance flown so far, m; 3-D estimate error there, m) at every tenth of the
+    /// flight's distance.
+    pub drift: Vec<(f64, f64)>,
+}
+
+fn vision_review(log: &FlightLog, est_pos_err: &[(f64, Vector3<f64>)]) -> Option<VisionReview> {
+    if log.vision.is_empty() {
+        return None;
+    }
+    let v = &log.vision;
+    let n = v.len() as f64;
+    let with: Vec<&VisionRecord> = v.iter().map(|(_, r)| r).filter(|r| r.fused > 0).collect();
+    let mean = |f: &dyn Fn(&VisionRecord) -> f64| {
+        with.iter().map(|r| f(r)).sum::<f64>() / with.len().max(1) as f64
+    };
+    let mut ended_tracks = [0u64; 8];
+    for (_, r) in v {
+        for (k, c) in r.ended_tracks.iter().enumerate().take(8) {
+            ended_tracks[k] += u64::from(*c);
+        }
+    }
+    // The true distance flown up to each estimate-error sample, then a sample per tenth.
+    let mut drift = Vec::new();
+    if log.truth.len() >= 2 && !est_pos_err.is_empty() {
+        let mut dist = Vec::with_capacity(log.truth.len());
+        let mut d = 0.0;
+        dist.push((log.truth[0].0, 0.0));
+        for w in log.truth.windows(2) {
+            d += (truth_pos(&w[1].1) - truth_pos(&w[0].1)).norm();
+            dist.push((w[1].0, d));
+        }
+        let total = d;
+        let at = |t: f64| {
+            let k = dist.partition_point(|(ti, _)| *ti <= t);
+            dist[k.saturating_sub(1)].1
+        };
+        let mut next = 0.0;
+        for (t, e) in est_pos_err {
+            let s = at(*t);
+            if s >= next {
+                drift.push((s, e.norm()));
+                next = s + total / 10.0;
+                if total <= 0.0 {
+                    break;
+                }
+            }
+        }
+        if let Some((t, e)) = est_pos_err.last() {
+            if drift.last().is_some_and(|(s, _)| *s < at(*t)) {
+                drift.push((at(*t), e.norm()));
+            }
+        }
+    }
+    Some(VisionReview {
+        frames: v.len() as u64,
+        frames_without_features: v.iter().filter(|(_, r)| r.fused == 0).count() as u64,
+        features_per_frame: v.iter().map(|(_, r)| f64::from(r.features)).sum::<f64>() / n,
+        fused_per_frame: v.iter().map(|(_, r)| f64::from(r.fused)).sum::<f64>() / n,
+        rejected: v.iter().map(|(_, r)| u64::from(r.rejected)).sum(),
+        skipped: v.iter().map(|(_, r)| u64::from(r.skipped)).sum(),
+        innovation_rms_px: mean(&|r| r.innovation_rms_px),
+        mean_nis: mean(&|r| r.mean_nis),
+        ended_tracks,
+        drift,
+    })
 }
 
 /// Reads `path` and computes its report.
@@ -1076,6 +1167,7 @@ impl ReviewReport {
                 .collect(),
             anomalies: Vec::new(),
             world: world_report(log, &counts),
+            vision: vision_review(log, &est_pos_err),
         };
         let anomalies = anomalies(log, &report);
         Self {
@@ -1599,6 +1691,41 @@ impl fmt::Display for ReviewReport {
                 f,
                 "  distance flown {d:.1} m (truth), max altitude {:.1} m",
                 self.max_altitude_m.unwrap_or(0.0)
+            )?;
+        }
+        if let Some(v) = &self.vision {
+            writeln!(
+                f,
+                "Vision: {} stereo frames ({} without a feature fused), {:.1} features per frame, {:.1} fused; {} gated, {} skipped; innovation {:.2} px RMS, NIS {:.2} (about 4)",
+                v.frames,
+                v.frames_without_features,
+                v.features_per_frame,
+                v.fused_per_frame,
+                v.rejected,
+                v.skipped,
+                v.innovation_rms_px,
+                v.mean_nis
+            )?;
+            let bins = ["1", "2", "3-4", "5-8", "9-16", "17-32", "33-64", ">64"];
+            let hist: Vec<String> = bins
+                .iter()
+                .zip(&v.ended_tracks)
+                .map(|(b, c)| format!("{b}: {c}"))
+                .collect();
+            writeln!(
+                f,
+                "  feature tracks ended, by length in frames: {}",
+                hist.join(", ")
+            )?;
+            let drift: Vec<String> = v
+                .drift
+                .iter()
+                .map(|(d, e)| format!("{e:.3} m at {d:.1} m"))
+                .collect();
+            writeln!(
+                f,
+                "  estimate error over distance flown: {}",
+                drift.join(", ")
             )?;
         }
         if let Some(w) = &self.world {

@@ -14,7 +14,7 @@ use tests::{launch, sibling_binary_dir, LaunchOptions, Summary};
 #[derive(Debug, Parser)]
 #[command(
     version,
-    after_help = "Examples:\n  sitl --mission missions/examples/default.plan\n  sitl --scenario hover\n  sitl --scenario box --log-dir logs/    (prints the log's path for `autopilot review`)\n  sitl --scenario box --vehicle qball-x4 --controller se3 --summary-json out/box.json\n  sitl --scenario hover --wind 5:270:1 --speed 1\n  sitl --world missions/worlds/pillars.json --vehicle crazyflie\n\nScenarios: hover (take off to 2 m, hold 10 s, land), step-z and step-xy (1 m steps),\nbox (a 3 m square), qball-paper (seed 1 section IV replayed: PNG figures and a table).\n--world FILE alone flies the world's start to its goal (take-off to start's height, a waypoint\nat the goal, land; collisions crash); with --mission FILE that mission in the world; not with\n--scenario. Without --scenario, --mission or --world: serve ground stations in real time. Vehicles: x500 (default), qball-x4, crazyflie, or a vehicle file."
+    after_help = "Examples:\n  sitl --mission missions/examples/default.plan\n  sitl --scenario hover\n  sitl --scenario box --log-dir logs/    (prints the log's path for `autopilot review`)\n  sitl --scenario box --vehicle qball-x4 --controller se3 --summary-json out/box.json\n  sitl --scenario hover --wind 5:270:1 --speed 1\n  sitl --world missions/worlds/pillars.json --vehicle crazyflie\n  sitl --world missions/worlds/course/maze.json --vehicle crazyflie --gps off    (GPS-denied, on the stereo camera)\n\nScenarios: hover (take off to 2 m, hold 10 s, land), step-z and step-xy (1 m steps),\nbox (a 3 m square), qball-paper (seed 1 section IV replayed: PNG figures and a table).\n--world FILE alone flies the world's start to its goal (take-off to start's height, a waypoint\nat the goal, land; collisions crash); with --mission FILE that mission in the world; not with\n--scenario. Without --scenario, --mission or --world: serve ground stations in real time. Vehicles: x500 (default), qball-x4, crazyflie, or a vehicle file."
 )]
 struct Args {
     /// Bring-up scenario: hover, step-z, step-xy, box. Without one, both processes run and the
@@ -394,8 +394,13 @@ fn print_summary(s: &Summary) {
         s.est_attitude_rms_deg,
         s.gps_rms_horizontal_m,
     ) {
+        let raw = if s.gps == "off" {
+            "no GPS".to_string()
+        } else {
+            format!("raw GPS {g:.3} m")
+        };
         eprintln!(
-            "  estimate vs truth  horizontal {h:.3} m, vertical {v:.3} m rms (raw GPS {g:.3} m), attitude {a:.2} deg"
+            "  estimate vs truth  horizontal {h:.3} m, vertical {v:.3} m rms ({raw}), attitude {a:.2} deg"
         );
     }
     if let (Some(e), Some(d)) = (s.est_final_error_m, s.est_drift_percent) {
