@@ -115,9 +115,12 @@ fn a_box_flight_leaves_one_log_that_reads_back_and_agrees_with_the_summary() {
     bin_dir();
     let dir = scratch("box");
     let logs = dir.join("logs");
+    // With the stereo camera beside GPS, so that every topic (`/estimator/vision` too) is in
+    // the log the independent reader checks.
     let args = [
         "--scenario",
         "box",
+        "--camera",
         "--no-gcs",
         "--log-dir",
         logs.to_str().unwrap(),

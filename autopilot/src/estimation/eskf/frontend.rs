@@ -145,6 +145,9 @@ pub struct VisionCounters {
     pub features_rejected: u64,
     /// Features skipped: an id not in the landmark map, predicted behind the camera.
     pub features_skipped: u64,
+    /// Position uncertainty reset after frames of features were gated out for
+    /// [`VISION_RESET_TIMEOUT_S`].
+    pub resets: u64,
 }
 
 /// One aiding source's latest outcome.
@@ -241,6 +244,12 @@ pub struct Health {
 
 /// A frame aids the filter when it fuses at least this many features.
 pub const MIN_VISION_FEATURES: u32 = 3;
+/// Frames with features, every one gated out, for this long: the position's uncertainty is
+/// reset ([`Eskf::inflate_position`]), s.
+pub const VISION_RESET_TIMEOUT_S: f64 = 0.5;
+/// The position and velocity uncertainty of that reset, 1 sigma per axis.
+const VISION_RESET_SIGMA_M: f64 = 2.0;
+const VISION_RESET_SIGMA_MPS: f64 = 1.0;
 /// Vision is healthy while a frame has aided within this time, s.
 pub const VISION_TIMEOUT_S: f64 = 1.0;
 /// At rest on the ground without GPS: the position held, 1 sigma, m (PX4 EKF2's fake position
@@ -360,6 +369,8 @@ pub struct EstimatorFrontEnd {
     filter_time_us: u64,
     last_gps_time_us: Option<u64>,
     gps_pos_rejected: Rejections,
+    /// Stereo frames whose features were gated out, in a row.
+    vision_rejected: Rejections,
     gps_vel_rejected: Rejections,
     /// Last GPS position fused or reset to (dead-reckoning timeout), us.
     last_gps_aiding_us: Option<u64>,
@@ -411,6 +422,7 @@ impl EstimatorFrontEnd {
             filter_time_us: 0,
             last_gps_time_us: None,
             gps_pos_rejected: Rejections::default(),
+            vision_rejected: Rejections::default(),
             gps_vel_rejected: Rejections::default(),
             last_gps_aiding_us: None,
             inputs: InputCounters::default(),
@@ -518,9 +530,20 @@ impl EstimatorFrontEnd {
                 c.features_fused += u64::from(r.fused);
                 c.features_rejected += u64::from(r.rejected);
                 c.features_skipped += u64::from(r.skipped);
+                let now = self.filter_time_us;
                 if r.fused >= MIN_VISION_FEATURES {
                     c.frames_aiding += 1;
-                    self.last_vision_aiding_us = Some(self.filter_time_us);
+                    self.last_vision_aiding_us = Some(now);
+                    self.vision_rejected.end();
+                } else if r.rejected >= MIN_VISION_FEATURES
+                    && self.vision_rejected.lasted(now, VISION_RESET_TIMEOUT_S)
+                {
+                    // The camera sees landmarks the filter cannot place: it has drifted (a
+                    // take-off without GPS, a GPS glitch fused). Uncertain again, the next
+                    // frame's features pass their gates and pull it back.
+                    eskf.inflate_position(VISION_RESET_SIGMA_M, VISION_RESET_SIGMA_MPS);
+                    c.resets += 1;
+                    self.vision_rejected.end();
                 }
                 self.last_vision_report = Some(r);
                 self.last_step.vision = Some(VisionStep {
@@ -1286,6 +1309,43 @@ mod tests {
         fe.fuse_vision(&f);
         assert_eq!(fe.last_vision_report().unwrap().skipped, 1);
         assert!(fe.last_step().vision.unwrap().mean_track_frames > 10.0);
+    }
+
+    /// An estimate that has drifted 1.5 m (the frames now come from elsewhere) sees every
+    /// feature gated out; after 0.5 s of that its position is uncertain again and the frames
+    /// pull it onto the landmarks.
+    #[test]
+    fn features_gated_out_for_half_a_second_reset_the_position_uncertainty() {
+        let cam = StereoCamera {
+            pitch_down_deg: 90.0,
+            min_range_m: 0.3,
+            max_range_m: 10.0,
+            ..StereoCamera::default()
+        };
+        let map = LandmarkMap::new(None, 0.5);
+        let truth = Vector3::new(0.0, 0.0, -3.0);
+        let mut fe = EstimatorFrontEnd::new(EskfParams::default(), Some(HOME));
+        fe.set_vision(cam.clone(), map.clone());
+        fe.set_initial_position(truth, 0.3);
+        let moved = truth + Vector3::new(1.5, 0.0, 0.0);
+        let mut rejected_frames = 0;
+        for k in 0..1500u64 {
+            let t = k * 4000;
+            fe.step(&frame(t), None);
+            if k % 12 == 11 {
+                let from = if k < 750 { truth } else { moved };
+                fe.fuse_vision(&ground_frame(&cam, &map, &from, t - 28_000));
+                if k >= 750 && fe.last_vision_report().is_some_and(|r| r.fused == 0) {
+                    rejected_frames += 1;
+                }
+            }
+        }
+        let v = fe.stats().vision;
+        assert_eq!(v.resets, 1, "{v:?}");
+        // 0.5 s at 20 Hz, give or take the frame that starts the run.
+        assert!((9..=12).contains(&rejected_frames), "{rejected_frames}");
+        let nav = fe.nav_state().unwrap();
+        assert!((nav.pos_ned_m - moved).norm() < 0.02, "{}", nav.pos_ned_m);
     }
 
     #[test]

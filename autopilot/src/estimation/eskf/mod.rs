@@ -1102,6 +1102,22 @@ impl Eskf {
         Ok(())
     }
 
+    /// Gives the position (and velocity) back its uncertainty, `sigma_pos_m` and
+    /// `sigma_vel_mps` per axis with no correlation to the rest, keeping the estimate: after
+    /// an aiding source's measurements have been rejected for too long the filter, not the
+    /// source, is likely wrong, and the next measurements may then pull it back (PX4 resets to
+    /// the source; with features of known landmarks the filter re-converges on them instead).
+    pub fn inflate_position(&mut self, sigma_pos_m: f64, sigma_vel_mps: f64) {
+        for (idx, sigma) in [(POS, sigma_pos_m), (VEL, sigma_vel_mps)] {
+            self.p.fixed_rows_mut::<3>(idx).fill(0.0);
+            self.p.fixed_columns_mut::<3>(idx).fill(0.0);
+            for k in 0..3 {
+                self.p[(idx + k, idx + k)] = sigma * sigma;
+            }
+        }
+        self.condition_covariance();
+    }
+
     /// The nominal position and velocity `age_s` ago, corrected by everything injected since.
     pub(crate) fn delayed_pos_vel(
         &self,
