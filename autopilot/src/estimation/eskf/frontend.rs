@@ -478,6 +478,7 @@ impl EstimatorFrontEnd {
         let Some(eskf) = self.eskf.as_mut() else {
             return;
         };
+        eskf.set_vision_aided();
         let c = &mut self.vision_counters;
         c.frames += 1;
         if frame.time_us > self.filter_time_us + VISION_FUTURE_TOLERANCE_US {

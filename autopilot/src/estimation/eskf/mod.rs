@@ -219,12 +219,13 @@ pub struct EskfParams {
     pub vision_gate_sigma: f64,
     /// Scale of the four IMU process-noise variances (white noise and bias random walks) in
     /// `Qi`: seed 2's lesson, made a parameter. Above 1 the filter trusts its prediction less and
-    /// the aiding more (seed 2 used 9 against a confidently wrong VIO estimate). Default 9:
-    /// the simulated IMU is sampled, not integrated, at the frame rate, so the trapezoidal
-    /// prediction misses the rotor-rate wiggle between samples; with 1 the GPS-denied VIO
-    /// flights were overconfident (position NEES 136 for 3, 2 of 5 box flights lost) and with 9
-    /// consistent (2.6), and the GPS flights as accurate or slightly better
-    /// (BENCHMARKS.md, `cargo bench -p autopilot --bench vio`).
+    /// the aiding more (seed 2 used 9 against a confidently wrong VIO estimate). 0 (the
+    /// default) is automatic: [`AUTO_VISION_IMU_NOISE_SCALE`] once stereo frames aid the filter
+    /// ([`Eskf::set_vision_aided`]), else 1. The simulated IMU is sampled, not integrated, at
+    /// the frame rate, so the prediction misses the rotor-rate wiggle between samples; against
+    /// 1 px features at 20 Hz that made the VIO estimate confidently wrong (position NEES 136
+    /// for 3, 2 of 5 box flights lost), against GPS it does not matter (and 9 let a crazyflie's
+    /// take-off wander with the GPS noise). BENCHMARKS.md, `cargo bench -p autopilot --bench vio`.
     pub imu_noise_scale: f64,
     /// How the magnetometer is fused: `field` (3-axis, against the earth-field model) or
     /// `heading` (PX4 EKF2_MAG_TYPE). See [`mag`].
@@ -309,7 +310,7 @@ impl Default for EskfParams {
             ev_ctrl: 1,
             vision_noise_px: 1.0,
             vision_gate_sigma: 5.0,
-            imu_noise_scale: 9.0,
+            imu_noise_scale: 0.0,
             mag_fusion: MagFusion::Field,
             align_duration_s: 2.0,
             align_max_accel_deviation_mps2: 1.0,
@@ -381,7 +382,6 @@ impl EskfParams {
             ("drag_gate_sigma", self.drag_gate_sigma),
             ("vision_noise_px", self.vision_noise_px),
             ("vision_gate_sigma", self.vision_gate_sigma),
-            ("imu_noise_scale", self.imu_noise_scale),
             ("drag_noise_mps2", self.drag_noise_mps2),
             ("drag_window_s", self.drag_window_s),
             ("align_duration_s", self.align_duration_s),
@@ -437,6 +437,15 @@ impl EskfParams {
                 format!(
                     "must be at most {MAX_PREDICT_DT_S} s, got {}",
                     self.max_imu_dt_s
+                ),
+            ));
+        }
+        if !(self.imu_noise_scale == 0.0 || (0.1..=100.0).contains(&self.imu_noise_scale)) {
+            return Err((
+                "eskf.imu_noise_scale".into(),
+                format!(
+                    "must be 0 (automatic) or 0.1..=100, got {}",
+                    self.imu_noise_scale
                 ),
             ));
         }
@@ -658,7 +667,12 @@ pub struct Eskf {
     corr_vel_mps: Vector3<f64>,
     /// Product of every gyro increment integrated (for the delayed attitude).
     gyro_rotation: UnitQuaternion<f64>,
+    /// Stereo frames aid the filter (the automatic IMU noise scale).
+    vision_aided: bool,
 }
+
+/// The automatic `imu_noise_scale` while stereo frames aid the filter: seed 2's 9.
+pub const AUTO_VISION_IMU_NOISE_SCALE: f64 = 9.0;
 
 fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
@@ -691,6 +705,7 @@ impl Eskf {
             corr_pos_m: Vector3::zeros(),
             corr_vel_mps: Vector3::zeros(),
             gyro_rotation: UnitQuaternion::identity(),
+            vision_aided: false,
         };
         f.reset(nominal, sigmas);
         f
@@ -838,7 +853,7 @@ impl Eskf {
         propagate_covariance(&mut self.p, dt, &dv_dtheta, &dv_dab, &dtheta_dtheta);
 
         let p = &self.params;
-        let k = p.imu_noise_scale * dt;
+        let k = self.imu_noise_scale() * dt;
         let q_diag = [
             (VEL, p.accel_noise_mps2_per_rthz.powi(2) * k),
             (ATT, p.gyro_noise_radps_per_rthz.powi(2) * k),
@@ -1100,6 +1115,21 @@ impl Eskf {
         }
         self.condition_covariance();
         Ok(())
+    }
+
+    /// Stereo frames aid the filter from now on: an automatic `imu_noise_scale` becomes
+    /// [`AUTO_VISION_IMU_NOISE_SCALE`].
+    pub fn set_vision_aided(&mut self) {
+        self.vision_aided = true;
+    }
+
+    /// The IMU process-noise scale in use (`imu_noise_scale`, or its automatic value).
+    pub fn imu_noise_scale(&self) -> f64 {
+        match self.params.imu_noise_scale {
+            s if s > 0.0 => s,
+            _ if self.vision_aided => AUTO_VISION_IMU_NOISE_SCALE,
+            _ => 1.0,
+        }
     }
 
     /// Gives the position (and velocity) back its uncertainty, `sigma_pos_m` and
@@ -1476,8 +1506,8 @@ mod tests {
         let fx = dense_fx(&x0, &accel, &gyro, dt);
         let mut expect = fx * p0 * fx.transpose();
         let prm = EskfParams::default();
-        // The IMU's four noise variances are scaled by EKF2_IMU_QSCALE.
-        let q = prm.imu_noise_scale * dt;
+        // The IMU's four noise variances are scaled by EKF2_IMU_QSCALE (1 without vision).
+        let q = f.imu_noise_scale() * dt;
         for k in 0..3 {
             expect[(VEL + k, VEL + k)] += prm.accel_noise_mps2_per_rthz.powi(2) * q;
             expect[(ATT + k, ATT + k)] += prm.gyro_noise_radps_per_rthz.powi(2) * q;

@@ -224,9 +224,9 @@ impl EskfParams {
         real(
             "EKF2_IMU_QSCALE",
             "",
-            0.1,
+            0.0,
             100.0,
-            "Scale of the IMU noise and random-walk variances in the process noise (seed 2's fix for a confidently wrong estimate: 9)",
+            "Scale of the IMU noise and random-walk variances in the process noise; 0: automatic (9, seed 2's value, while stereo frames aid, else 1)",
             |p| p.imu_noise_scale,
             |p, v| p.imu_noise_scale = v,
         ),
