@@ -480,14 +480,19 @@ mod tests {
         .unwrap()
     }
 
-    fn run(seed: u64, frames: usize) -> (String, Vec<Frame>) {
-        let mut s = sim(seed);
+    /// `frames` frames of a slightly asymmetric climb from the 51st on: the truth hash and
+    /// every frame.
+    fn climb(s: &mut Simulation, frames: usize) -> (String, Vec<Frame>) {
         let mut out = vec![];
         for k in 0..frames {
             let u = if k > 50 { 0.8 } else { 0.0 };
             out.push(s.advance(&[u, u, u * 0.999, u]).clone());
         }
         (s.truth_hash(), out)
+    }
+
+    fn run(seed: u64, frames: usize) -> (String, Vec<Frame>) {
+        climb(&mut sim(seed), frames)
     }
 
     #[test]
@@ -506,12 +511,7 @@ mod tests {
         let doc = VehicleDoc::load("x500").unwrap();
         let mut s = Simulation::from_vehicle(&doc, config).unwrap();
         s.schedule_faults(&[Fault::parse("gps-on@1").unwrap()]);
-        let mut out = vec![];
-        for k in 0..frames {
-            let u = if k > 50 { 0.8 } else { 0.0 };
-            out.push(s.advance(&[u, u, u * 0.999, u]).clone());
-        }
-        (s.truth_hash(), out)
+        climb(&mut s, frames)
     }
 
     /// The camera and GPS denial add or drop their own outputs and change nothing else: the

@@ -186,9 +186,13 @@ impl<const N: usize> SensorStatus<N> {
     }
 
     fn fresh(&self, now_us: u64, timeout_s: f64) -> bool {
-        self.last_accepted_us
-            .is_some_and(|t| (now_us.saturating_sub(t) as f64) * 1e-6 <= timeout_s)
+        within(self.last_accepted_us, now_us, timeout_s)
     }
+}
+
+/// `t_us` happened at most `timeout_s` before `now_us`.
+fn within(t_us: Option<u64>, now_us: u64, timeout_s: f64) -> bool {
+    t_us.is_some_and(|t| (now_us.saturating_sub(t) as f64) * 1e-6 <= timeout_s)
 }
 
 /// The fusion reports produced by the latest [`EstimatorFrontEnd::step`] (for logging every
@@ -1037,11 +1041,7 @@ impl EstimatorFrontEnd {
         };
         let p = &self.params;
         let s = eskf.sigmas().pos_ned_m;
-        let recent = |t: Option<u64>| {
-            t.is_some_and(|t| {
-                (self.filter_time_us.saturating_sub(t) as f64) * 1e-6 <= p.dead_reckoning_timeout_s
-            })
-        };
+        let recent = |t: Option<u64>| within(t, self.filter_time_us, p.dead_reckoning_timeout_s);
         // Held at rest counts as aided: a take-off then dead-reckons until the camera sees
         // the ground (or GPS returns), within the same timeout.
         (recent(self.last_gps_aiding_us)
@@ -1066,13 +1066,8 @@ impl EstimatorFrontEnd {
             gps: self.gps_pos.fresh(now, p.gps_timeout_s),
             baro: self.baro.fresh(now, p.baro_timeout_s),
             mag: self.mag.fresh(now, p.mag_timeout_s) || self.mag_field.fresh(now, p.mag_timeout_s),
-            vision: self
-                .last_vision_aiding_us
-                .is_some_and(|t| (now.saturating_sub(t) as f64) * 1e-6 <= VISION_TIMEOUT_S),
-            at_rest: !self.in_air
-                && self
-                    .last_rest_aiding_us
-                    .is_some_and(|t| (now.saturating_sub(t) as f64) * 1e-6 <= VISION_TIMEOUT_S),
+            vision: within(self.last_vision_aiding_us, now, VISION_TIMEOUT_S),
+            at_rest: !self.in_air && within(self.last_rest_aiding_us, now, VISION_TIMEOUT_S),
             valid: self.valid(),
         }
     }
@@ -1257,12 +1252,9 @@ mod tests {
         }
     }
 
-    /// No GPS at all, a downward stereo camera over the ground grid: the alignment starts the
-    /// filter at the position given, 0.2 m off the truth, and the frames (30 ms old, at 20 Hz)
-    /// make it valid and pull it onto the truth; a frame from the future and ids not in the map
-    /// are refused and counted.
-    #[test]
-    fn aligns_without_gps_on_stereo_frames_and_vision_corrects_the_start() {
+    /// A downward stereo camera (0.3..10 m), the ground grid every 0.5 m, the vehicle's true
+    /// position 3 m up, and a front-end without GPS given both.
+    fn downward_vision() -> (StereoCamera, LandmarkMap, Vector3<f64>, EstimatorFrontEnd) {
         let cam = StereoCamera {
             pitch_down_deg: 90.0,
             min_range_m: 0.3,
@@ -1270,9 +1262,18 @@ mod tests {
             ..StereoCamera::default()
         };
         let map = LandmarkMap::new(None, 0.5);
-        let truth = Vector3::new(0.0, 0.0, -3.0);
         let mut fe = EstimatorFrontEnd::new(EskfParams::default(), Some(HOME));
         fe.set_vision(cam.clone(), map.clone());
+        (cam, map, Vector3::new(0.0, 0.0, -3.0), fe)
+    }
+
+    /// No GPS at all, a downward stereo camera over the ground grid: the alignment starts the
+    /// filter at the position given, 0.2 m off the truth, and the frames (30 ms old, at 20 Hz)
+    /// make it valid and pull it onto the truth; a frame from the future and ids not in the map
+    /// are refused and counted.
+    #[test]
+    fn aligns_without_gps_on_stereo_frames_and_vision_corrects_the_start() {
+        let (cam, map, truth, mut fe) = downward_vision();
         fe.set_initial_position(truth + Vector3::new(0.2, -0.1, 0.1), 0.3);
         let mut valid_at = None;
         for k in 0..1000u64 {
@@ -1317,16 +1318,7 @@ mod tests {
     /// pull it onto the landmarks.
     #[test]
     fn features_gated_out_for_half_a_second_reset_the_position_uncertainty() {
-        let cam = StereoCamera {
-            pitch_down_deg: 90.0,
-            min_range_m: 0.3,
-            max_range_m: 10.0,
-            ..StereoCamera::default()
-        };
-        let map = LandmarkMap::new(None, 0.5);
-        let truth = Vector3::new(0.0, 0.0, -3.0);
-        let mut fe = EstimatorFrontEnd::new(EskfParams::default(), Some(HOME));
-        fe.set_vision(cam.clone(), map.clone());
+        let (cam, map, truth, mut fe) = downward_vision();
         fe.set_initial_position(truth, 0.3);
         let moved = truth + Vector3::new(1.5, 0.0, 0.0);
         let mut rejected_frames = 0;
