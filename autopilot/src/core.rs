@@ -585,6 +585,16 @@ impl Autopilot {
         self.commander.command(cmd)
     }
 
+    /// An offboard setpoint from a ground station or companion, between two steps.
+    pub fn offboard_setpoint(
+        &mut self,
+        input: &crate::vehicle::OffboardInput,
+    ) -> Result<(), String> {
+        self.commander
+            .offboard_setpoint(input)
+            .map_err(|e| format!("setpoint refused: {e}"))
+    }
+
     /// What the vehicle said since the last call (for ground stations, the log, the console).
     pub fn drain_events(&mut self) -> Vec<VehicleEvent> {
         self.commander.drain_events()

@@ -7,13 +7,43 @@ use std::time::Duration;
 use tests::clients::{free_tcp_port, free_udp_port, repo_root, run_client, scratch, ServingSitl};
 
 fn serve(name: &str, port: u16) -> ServingSitl {
+    serve_at(name, port, 8)
+}
+
+fn serve_at(name: &str, port: u16, speed: u32) -> ServingSitl {
     let args: Vec<String> = vec![
         "--gcs".into(),
         format!("udpout:127.0.0.1:{port}"),
         "--speed".into(),
-        "8".into(),
+        speed.to_string(),
     ];
     ServingSitl::serve_in(env!("CARGO_BIN_EXE_sitl").as_ref(), &scratch(name), &args)
+}
+
+// The offboard clients stream setpoints on the wall clock at 20 Hz while COM_OF_LOSS_T (1 s)
+// counts simulated time: at 4x a stream is lost after 250 ms of wall time without a setpoint,
+// five periods, which a loaded CI machine does not reach.
+
+#[test]
+fn mavsdk_offboard_flies_position_velocity_body_and_global_setpoints_as_commanded() {
+    let port = free_udp_port();
+    let mut sitl = serve_at("mavsdk-offboard", port, 4);
+    sitl.run_and_finish(
+        "mavsdk_offboard.py",
+        &[port.to_string(), free_tcp_port().to_string()],
+        Duration::from_secs(240),
+    );
+}
+
+#[test]
+fn a_pymavlink_companion_takes_off_in_offboard_and_its_lost_stream_holds_the_vehicle() {
+    let port = free_udp_port();
+    let mut sitl = serve_at("pymavlink-offboard", port, 4);
+    sitl.run_and_finish(
+        "pymavlink_offboard.py",
+        &[port.to_string()],
+        Duration::from_secs(180),
+    );
 }
 
 #[test]

@@ -20,8 +20,13 @@ use nalgebra::Vector3;
 
 use crate::navigation::mission::{executor::mission_ned, CrossTrack, MissionExecutor};
 use crate::navigation::modes::{
-    hold::Hold, land::Land, mission as mission_mode, rtl::Return, takeoff::TakeoffMode, ActiveMode,
-    ModeContext, ModeOutput, ModeRequest, ModeStep,
+    hold::Hold,
+    land::Land,
+    mission as mission_mode,
+    offboard::{Offboard, OffboardTarget},
+    rtl::Return,
+    takeoff::TakeoffMode,
+    ActiveMode, ModeContext, ModeOutput, ModeRequest, ModeStep,
 };
 use crate::navigation::planning::explore::LocalMap;
 use crate::navigation::planning::route::{exclusion_zones, RouteParams, RoutePlanner};
@@ -29,7 +34,7 @@ use crate::navigation::NavParams;
 use crate::types::{NavState, PositionSetpoint};
 pub use crate::vehicle::{
     CommandOutcome, FailsafeAction, FailsafeEvent, FlightMode, Home, LandedState, MissionProgress,
-    Severity, VehicleCommand, VehicleEvent,
+    OffboardFrame, OffboardInput, Severity, VehicleCommand, VehicleEvent,
 };
 pub use params::CommanderParams;
 
@@ -121,6 +126,10 @@ pub struct Commander {
     /// Mean square of the distance from the position setpoint while flying on it, m^2 (an
     /// exponential average over [`TRACKING_TAU_S`]).
     tracking_ms_m2: f64,
+    /// The latest offboard setpoint, in the local frame, and when it came (s).
+    offboard: Option<(f64, OffboardTarget)>,
+    /// The offboard stream was lost while in OFFBOARD (cleared by the next setpoint).
+    offboard_lost: bool,
 }
 
 /// Time constant of the tracking-error average the planner's uncertainty uses, s.
@@ -153,6 +162,8 @@ impl Commander {
             route: RoutePlanner::new(None, 0.0, RouteParams::default()),
             explore: None,
             tracking_ms_m2: 0.0,
+            offboard: None,
+            offboard_lost: false,
         }
     }
 
@@ -259,28 +270,33 @@ impl Commander {
             };
             self.text(sev, ev.text.clone());
             if ev.active {
-                let outcome = match ev.action {
-                    // Already in Hold (a reposition flies in Hold): stop the move here.
-                    FailsafeAction::Hold if self.mode == FlightMode::Hold => {
-                        if let Some(ctx) = self.context() {
-                            let hold = Hold::enter(&ctx);
-                            self.flight = Flight::Air(ActiveMode::Hold(hold));
-                        }
-                        None
-                    }
-                    FailsafeAction::Hold => Some(self.switch_mode(FlightMode::Hold)),
-                    FailsafeAction::Return => match self.switch_mode(FlightMode::Return) {
-                        CommandOutcome::Accepted => Some(CommandOutcome::Accepted),
-                        _ => Some(self.switch_mode(FlightMode::Land)),
-                    },
-                    FailsafeAction::Land => Some(self.switch_mode(FlightMode::Land)),
-                    FailsafeAction::None | FailsafeAction::Warn => None,
-                };
-                if let Some(CommandOutcome::Denied(w) | CommandOutcome::Failed(w)) = outcome {
-                    self.text(Severity::Critical, format!("Failsafe action failed: {w}"));
-                }
+                self.failsafe_action(ev.action);
             }
             self.events.push(VehicleEvent::Failsafe(ev));
+        }
+    }
+
+    /// What a failsafe does, in the air.
+    fn failsafe_action(&mut self, action: FailsafeAction) {
+        let outcome = match action {
+            // Already in Hold (a reposition flies in Hold): stop the move here.
+            FailsafeAction::Hold if self.mode == FlightMode::Hold => {
+                if let Some(ctx) = self.context() {
+                    let hold = Hold::enter(&ctx);
+                    self.flight = Flight::Air(ActiveMode::Hold(hold));
+                }
+                None
+            }
+            FailsafeAction::Hold => Some(self.switch_mode(FlightMode::Hold)),
+            FailsafeAction::Return => match self.switch_mode(FlightMode::Return) {
+                CommandOutcome::Accepted => Some(CommandOutcome::Accepted),
+                _ => Some(self.switch_mode(FlightMode::Land)),
+            },
+            FailsafeAction::Land => Some(self.switch_mode(FlightMode::Land)),
+            FailsafeAction::None | FailsafeAction::Warn => None,
+        };
+        if let Some(CommandOutcome::Denied(w) | CommandOutcome::Failed(w)) = outcome {
+            self.text(Severity::Critical, format!("Failsafe action failed: {w}"));
         }
     }
 
@@ -597,6 +613,11 @@ impl Commander {
                 "Arming denied: no navigation state".into(),
             );
         }
+        if self.mode == FlightMode::Offboard && !self.offboard_signal() {
+            return CommandOutcome::Denied(
+                "Arming denied: Offboard mode without offboard setpoints".into(),
+            );
+        }
         self.armed = true;
         self.armed_at_s = self.t_s;
         self.set_home_here();
@@ -686,8 +707,72 @@ impl Commander {
                 }
                 self.set_mode(m);
             }
+            FlightMode::Offboard => {
+                if !self.offboard_signal() {
+                    return Denied(
+                        "Offboard mode denied: no setpoints streaming (send SET_POSITION_TARGET_* \
+                         faster than COM_OF_LOSS_T before switching)"
+                            .into(),
+                    );
+                }
+                self.offboard_lost = false;
+                if self.in_air() {
+                    self.enter_from_context(true, |ctx, _| {
+                        ActiveMode::Offboard(Offboard::enter(ctx))
+                    });
+                }
+                self.set_mode(m);
+            }
         }
         Accepted
+    }
+
+    /// An offboard setpoint (SET_POSITION_TARGET_LOCAL_NED or _GLOBAL_INT), placed in the local
+    /// frame from where the vehicle is now. Taken in any mode (a companion streams before it
+    /// switches to OFFBOARD); flown in OFFBOARD. `Err` says why it cannot be used (nothing
+    /// changes).
+    pub fn offboard_setpoint(&mut self, input: &OffboardInput) -> Result<(), String> {
+        let (Some(nav), Some(local)) = (self.nav, self.local) else {
+            return Err("no position estimate yet".into());
+        };
+        let target = offboard_target(input, &nav, &local, self.home.as_ref())?;
+        self.offboard = Some((self.t_s, target));
+        if self.offboard_lost && self.mode == FlightMode::Offboard {
+            self.offboard_lost = false;
+        }
+        Ok(())
+    }
+
+    /// A setpoint came within COM_OF_LOSS_T.
+    pub fn offboard_signal(&self) -> bool {
+        self.offboard
+            .is_some_and(|(t, _)| self.t_s - t <= self.cfg.offboard_loss_s)
+    }
+
+    /// In OFFBOARD with the stream gone for COM_OF_LOSS_T: COM_OBL_RC_ACT, once.
+    fn check_offboard_stream(&mut self) {
+        if self.mode != FlightMode::Offboard || self.offboard_lost || self.offboard_signal() {
+            return;
+        }
+        self.offboard_lost = true;
+        let action = params::offboard_loss_action(self.cfg.offboard_loss_action);
+        let text = format!(
+            "Offboard setpoints lost for {:.1} s (COM_OF_LOSS_T): {}",
+            self.cfg.offboard_loss_s,
+            action.name()
+        );
+        self.text(Severity::Critical, text.clone());
+        if self.in_air() {
+            self.failsafe_action(action);
+        } else {
+            self.set_mode(FlightMode::Hold);
+        }
+        self.events.push(VehicleEvent::Failsafe(FailsafeEvent {
+            kind: "offboard_lost",
+            action,
+            active: true,
+            text,
+        }));
     }
 
     fn start_takeoff(&mut self, rel_alt_m: f64) {
@@ -723,6 +808,17 @@ impl Commander {
             Flight::Air(ActiveMode::Mission) => self.mission.path(),
             _ => None,
         }
+    }
+
+    /// Armed on the ground (or landed) in OFFBOARD, with a setpoint that asks to fly.
+    fn offboard_lift_off(&self) -> bool {
+        self.mode == FlightMode::Offboard
+            && self.armed
+            && matches!(self.flight, Flight::Ground | Flight::Landed { .. })
+            && self.offboard_signal()
+            && self
+                .offboard
+                .is_some_and(|(_, t)| t.wants_air(self.home.map_or(0.0, |h| h.ned.z)))
     }
 
     fn above_ground(&self, nav: &NavState) -> bool {
@@ -769,6 +865,7 @@ impl Commander {
             return Demand::Off;
         }
         self.run_failsafes(nav);
+        self.check_offboard_stream();
         let out = self.fly(t_s);
         match out {
             None => {
@@ -813,6 +910,9 @@ impl Commander {
 
     /// The setpoint of the mode being flown; `None` on the ground.
     fn fly(&mut self, t_s: f64) -> Option<(PositionSetpoint, bool)> {
+        if self.offboard_lift_off() {
+            self.enter_from_context(false, |ctx, _| ActiveMode::Offboard(Offboard::enter(ctx)));
+        }
         let mode = match self.flight {
             Flight::Ground => {
                 let limit = self.cfg.disarm_preflight_s;
@@ -845,6 +945,10 @@ impl Commander {
             ActiveMode::Mission => mission_mode::update(&mut self.mission, &ctx, &mut out),
             ActiveMode::Return(r) => r.update(&ctx, &mut out),
             ActiveMode::Land(l) => l.update(&ctx),
+            ActiveMode::Offboard(o) => match self.offboard {
+                Some((_, target)) => o.update(&ctx, &target),
+                None => ModeStep::hold(ctx.hold_position(), ctx.current_yaw()),
+            },
         });
         // The mode's new state first: what it asked for may switch modes.
         self.flight = Flight::Air(mode);
@@ -859,6 +963,105 @@ impl Commander {
             }
         }
     }
+}
+
+/// Largest offboard position, m from the local origin (100 km), velocity, m/s, and
+/// acceleration, m/s^2, taken: beyond them a setpoint is a mistake, not a flight.
+const OFFBOARD_MAX_POS_M: f64 = 1e5;
+const OFFBOARD_MAX_VEL_MPS: f64 = 100.0;
+const OFFBOARD_MAX_ACC_MPS2: f64 = 100.0;
+
+/// An offboard input in the local NED frame, from where the vehicle is (`nav`).
+fn offboard_target(
+    input: &OffboardInput,
+    nav: &NavState,
+    local: &LocalFrame,
+    home: Option<&Home>,
+) -> Result<OffboardTarget, String> {
+    let heading = nav.attitude.euler_angles().2;
+    let (c, s) = (heading.cos(), heading.sin());
+    // Heading-aligned (forward, right, down) to NED; a horizontal pair with a NaN is uncontrolled.
+    let rotate = |v: Vector3<f64>| {
+        if v.x.is_finite() && v.y.is_finite() {
+            Vector3::new(c * v.x - s * v.y, s * v.x + c * v.y, v.z)
+        } else {
+            Vector3::new(f64::NAN, f64::NAN, v.z)
+        }
+    };
+    let p = input.position;
+    let pos = match input.frame {
+        OffboardFrame::LocalNed | OffboardFrame::BodyNed => p,
+        OffboardFrame::LocalOffsetNed => nav.pos_ned_m + p,
+        OffboardFrame::BodyOffsetNed => nav.pos_ned_m + rotate(p),
+        OffboardFrame::GlobalAmsl | OffboardFrame::GlobalRelativeHome => {
+            let here = local.to_geodetic(&nav.pos_ned_m);
+            let base = match input.frame {
+                OffboardFrame::GlobalAmsl => 0.0,
+                _ => match home {
+                    Some(h) => h.geo.alt_amsl_m,
+                    None => return Err("an altitude above home, but no home yet".into()),
+                },
+            };
+            let horizontal = p.x.is_finite() && p.y.is_finite();
+            if horizontal
+                && !(missions::error::LAT_RANGE_DEG.0..=missions::error::LAT_RANGE_DEG.1)
+                    .contains(&p.x)
+            {
+                return Err(format!("latitude {} deg is out of range", p.x));
+            }
+            if horizontal
+                && !(missions::error::LON_RANGE_DEG.0..=missions::error::LON_RANGE_DEG.1)
+                    .contains(&p.y)
+            {
+                return Err(format!("longitude {} deg is out of range", p.y));
+            }
+            let g = Geodetic {
+                lat_deg: if horizontal { p.x } else { here.lat_deg },
+                lon_deg: if horizontal { p.y } else { here.lon_deg },
+                alt_amsl_m: if p.z.is_finite() {
+                    base + p.z
+                } else {
+                    here.alt_amsl_m
+                },
+            };
+            let n = local.to_ned(&g);
+            Vector3::new(
+                if horizontal { n.x } else { f64::NAN },
+                if horizontal { n.y } else { f64::NAN },
+                if p.z.is_finite() { n.z } else { f64::NAN },
+            )
+        }
+    };
+    let body = matches!(
+        input.frame,
+        OffboardFrame::BodyNed | OffboardFrame::BodyOffsetNed
+    );
+    let (vel, acc) = if body {
+        (rotate(input.velocity_mps), rotate(input.acceleration_mps2))
+    } else {
+        (input.velocity_mps, input.acceleration_mps2)
+    };
+    let check = |what: &str, v: &Vector3<f64>, max: f64, unit: &str| {
+        for (i, axis) in ["north", "east", "down"].iter().enumerate() {
+            if v[i].is_finite() && v[i].abs() > max {
+                return Err(format!(
+                    "{what} {axis} {:.3e} {unit} is beyond {max:.0e} {unit}",
+                    v[i]
+                ));
+            }
+        }
+        Ok(())
+    };
+    check("position", &pos, OFFBOARD_MAX_POS_M, "m")?;
+    check("velocity", &vel, OFFBOARD_MAX_VEL_MPS, "m/s")?;
+    check("acceleration", &acc, OFFBOARD_MAX_ACC_MPS2, "m/s^2")?;
+    Ok(OffboardTarget {
+        pos_ned_m: pos,
+        vel_ned_mps: vel,
+        acc_ned_mps2: acc,
+        yaw_rad: input.yaw_rad,
+        yaw_rate_radps: input.yaw_rate_radps,
+    })
 }
 
 #[cfg(test)]
@@ -1219,5 +1422,129 @@ mod tests {
             r.c.command(VehicleCommand::Arm { force: true }),
             CommandOutcome::Accepted
         );
+    }
+
+    fn offboard_ned(frame: OffboardFrame, p: [f64; 3]) -> OffboardInput {
+        let nan = Vector3::repeat(f64::NAN);
+        OffboardInput {
+            frame,
+            position: Vector3::from(p),
+            velocity_mps: nan,
+            acceleration_mps2: nan,
+            yaw_rad: f64::NAN,
+            yaw_rate_radps: f64::NAN,
+        }
+    }
+
+    #[test]
+    fn offboard_needs_a_stream_takes_off_from_the_ground_follows_it_and_lands_and_disarms() {
+        let mut r = Rig::new();
+        r.step(0.02);
+        let ground = offboard_ned(OffboardFrame::LocalNed, [0.0, 0.0, 0.0]);
+        assert!(matches!(
+            r.c.command(VehicleCommand::SetMode(FlightMode::Offboard)),
+            CommandOutcome::Denied(w) if w.contains("no setpoints")
+        ));
+        r.c.offboard_setpoint(&ground).unwrap();
+        assert_eq!(
+            r.c.command(VehicleCommand::SetMode(FlightMode::Offboard)),
+            CommandOutcome::Accepted
+        );
+        assert_eq!(
+            r.c.command(VehicleCommand::Arm { force: false }),
+            CommandOutcome::Accepted
+        );
+        // Armed in OFFBOARD with a setpoint on the ground: idle there.
+        for _ in 0..10 {
+            r.c.offboard_setpoint(&ground).unwrap();
+            assert_eq!(r.step(0.05), Demand::Idle);
+        }
+        let up = offboard_ned(OffboardFrame::LocalNed, [2.0, -1.0, -5.0]);
+        r.c.offboard_setpoint(&up).unwrap();
+        r.step(0.05);
+        assert!(r.c.in_air());
+        assert_eq!(r.pos, Vector3::new(2.0, -1.0, -5.0));
+        r.step(0.05); // the commander sees the vehicle there
+                      // Offsets are from where the vehicle is; the body frames turn with the heading (0 here).
+        r.c.offboard_setpoint(&offboard_ned(
+            OffboardFrame::LocalOffsetNed,
+            [1.0, 0.0, f64::NAN],
+        ))
+        .unwrap();
+        r.step(0.05);
+        assert_eq!(r.pos, Vector3::new(3.0, -1.0, -5.0), "NaN down: holds");
+        r.step(0.05);
+        r.c.offboard_setpoint(&offboard_ned(OffboardFrame::BodyOffsetNed, [0.0, 2.0, 0.0]))
+            .unwrap();
+        r.step(0.05);
+        assert_eq!(r.pos, Vector3::new(3.0, 1.0, -5.0));
+        // A global setpoint above home.
+        let g = r.local.to_geodetic(&Vector3::new(-4.0, 6.0, 0.0));
+        r.c.offboard_setpoint(&OffboardInput {
+            frame: OffboardFrame::GlobalRelativeHome,
+            position: Vector3::new(g.lat_deg, g.lon_deg, 7.0),
+            ..offboard_ned(OffboardFrame::LocalNed, [0.0; 3])
+        })
+        .unwrap();
+        r.step(0.05);
+        assert!(
+            (r.pos - Vector3::new(-4.0, 6.0, -7.0)).norm() < 1e-6,
+            "{:?}",
+            r.pos
+        );
+        // Down to the ground: touch-down, then disarm after COM_DISARM_LAND.
+        let t0 = r.t;
+        while r.c.armed() {
+            assert!(r.t - t0 < 5.0, "no touch-down and disarm");
+            r.c.offboard_setpoint(&ground).unwrap();
+            r.step(0.05);
+        }
+        assert!(r.t - t0 >= 2.0, "COM_DISARM_LAND after the touch-down");
+        assert_eq!(r.c.mode(), FlightMode::Hold, "as after every landing");
+        // Beyond 100 km: refused, the last setpoint stays.
+        assert!(r
+            .c
+            .offboard_setpoint(&offboard_ned(OffboardFrame::LocalNed, [2e5, 0.0, -5.0]))
+            .unwrap_err()
+            .contains("position north"));
+    }
+
+    #[test]
+    fn a_lost_offboard_stream_does_com_obl_rc_act_once() {
+        for (code, after) in [
+            (0u8, FlightMode::Hold),
+            (4, FlightMode::Land),
+            (3, FlightMode::Return),
+        ] {
+            let mut r = Rig::new();
+            let cfg = CommanderParams {
+                offboard_loss_action: code,
+                ..Default::default()
+            };
+            r.c.set_params(NavParams::default(), cfg);
+            r.step(0.02);
+            let up = offboard_ned(OffboardFrame::LocalNed, [0.0, 0.0, -5.0]);
+            r.c.offboard_setpoint(&up).unwrap();
+            r.c.command(VehicleCommand::SetMode(FlightMode::Offboard));
+            r.c.command(VehicleCommand::Arm { force: false });
+            for _ in 0..20 {
+                r.c.offboard_setpoint(&up).unwrap();
+                r.step(0.05);
+            }
+            assert_eq!(r.pos.z, -5.0);
+            r.texts();
+            // The stream stops: COM_OF_LOSS_T (1 s) later, the action, said once.
+            r.until(1.2, "offboard loss", |r| r.c.mode() != FlightMode::Offboard);
+            assert_eq!(r.c.mode(), after, "COM_OBL_RC_ACT {code}");
+            let texts = r.texts();
+            assert_eq!(
+                texts
+                    .iter()
+                    .filter(|t| t.contains("Offboard setpoints lost"))
+                    .count(),
+                1,
+                "{texts:?}"
+            );
+        }
     }
 }

@@ -23,6 +23,10 @@ pub struct CommanderParams {
     pub fence_max_horizontal_m: f64,
     /// Largest height above home, m; 0 off (GF_MAX_VER_DIST).
     pub fence_max_vertical_m: f64,
+    /// Offboard setpoints older than this are lost, s (COM_OF_LOSS_T).
+    pub offboard_loss_s: f64,
+    /// What offboard loss does, PX4's code (COM_OBL_RC_ACT): see [`offboard_loss_action`].
+    pub offboard_loss_action: u8,
 }
 
 impl Default for CommanderParams {
@@ -35,7 +39,30 @@ impl Default for CommanderParams {
             fence_action: FailsafeAction::Warn,
             fence_max_horizontal_m: 0.0,
             fence_max_vertical_m: 0.0,
+            offboard_loss_s: 1.0,
+            offboard_loss_action: 0,
         }
+    }
+}
+
+/// COM_OBL_RC_ACT's codes. PX4's 0-2 (Position, Altitude, Manual) fly on the sticks; with no
+/// manual control input here they hold position, as 5 (Hold) does. 6 (terminate) and 7
+/// (disarm) are not offered.
+const OFFBOARD_LOSS_ACTIONS: &[(i32, &str)] = &[
+    (0, "position (hold here)"),
+    (1, "altitude (hold here)"),
+    (2, "manual (hold here)"),
+    (3, "return"),
+    (4, "land"),
+    (5, "hold"),
+];
+
+/// What COM_OBL_RC_ACT's `code` does here.
+pub fn offboard_loss_action(code: u8) -> FailsafeAction {
+    match code {
+        3 => FailsafeAction::Return,
+        4 => FailsafeAction::Land,
+        _ => FailsafeAction::Hold,
     }
 }
 
@@ -110,6 +137,22 @@ impl CommanderParams {
             "Largest height above home (0 = off)",
             |p| p.fence_max_vertical_m,
             |p, v| p.fence_max_vertical_m = v,
+        ),
+        real(
+            "COM_OF_LOSS_T",
+            "s",
+            0.1,
+            60.0,
+            "Offboard setpoints older than this are lost (simulated time)",
+            |p| p.offboard_loss_s,
+            |p, v| p.offboard_loss_s = v,
+        ),
+        choice(
+            "COM_OBL_RC_ACT",
+            OFFBOARD_LOSS_ACTIONS,
+            "Offboard-loss action",
+            |p| f64::from(p.offboard_loss_action),
+            |p, v| p.offboard_loss_action = v as u8,
         ),
     ];
 }

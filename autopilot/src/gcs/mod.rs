@@ -17,6 +17,7 @@
 
 pub mod io;
 pub mod mission;
+pub mod offboard;
 pub mod telemetry;
 
 use std::collections::HashMap;
@@ -41,8 +42,8 @@ use crate::navigation::planning::route::RoutePlanner;
 use crate::params::ParamStore;
 use crate::types::NavState;
 use crate::vehicle::{
-    CommandOutcome, FlightMode, Home, LandedState, MissionProgress, Severity, VehicleCommand,
-    VehicleEvent,
+    CommandOutcome, FlightMode, Home, LandedState, MissionProgress, OffboardInput, Severity,
+    VehicleCommand, VehicleEvent,
 };
 pub use io::{parse_link, LinkSpec, DEFAULT_GCS_LINKS};
 use link::param::ParamError;
@@ -162,6 +163,9 @@ pub enum Action {
     /// The stored list of this kind changed (a complete upload or a clear): install
     /// [`GcsServer::plan`]'s list on the vehicle.
     PlanChanged(MissionType),
+    /// An offboard setpoint for the commander (no reply; a refusal goes to
+    /// [`GcsServer::setpoint_refused`]).
+    Offboard(OffboardInput),
 }
 
 /// How a command is answered once the vehicle has decided.
@@ -217,6 +221,9 @@ pub struct GcsStats {
     pub uploads_rejected: u64,
     pub uploads_timed_out: u64,
     pub params_set: u64,
+    /// Offboard setpoints taken, and refused (undecodable or unusable).
+    pub setpoints: u64,
+    pub setpoints_refused: u64,
 }
 
 #[derive(Debug)]
@@ -238,7 +245,13 @@ pub struct GcsServer {
     next_text_id: u16,
     /// Last time anything arrived on any link (outlives a pruned peer's link).
     last_heard: Option<Duration>,
+    /// When a refused offboard setpoint was last reported (a stream of bad ones is reported
+    /// once every [`SETPOINT_WARNING_EVERY`]).
+    setpoint_warned: Option<Duration>,
 }
+
+/// How often a stream of refused offboard setpoints is reported.
+const SETPOINT_WARNING_EVERY: Duration = Duration::from_secs(5);
 
 impl GcsServer {
     pub fn new(links: usize) -> Self {
@@ -260,6 +273,7 @@ impl GcsServer {
             after_ack: Vec::new(),
             next_text_id: 1,
             last_heard: None,
+            setpoint_warned: None,
         }
     }
 
@@ -566,12 +580,44 @@ impl GcsServer {
                 VehicleCommand::SetMissionCurrent(m.seq),
                 Reply::MissionSetCurrent,
             ),
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) => {
+                self.setpoint(offboard::decode_local(m), now)
+            }
+            MavMessage::SET_POSITION_TARGET_GLOBAL_INT(m) => {
+                self.setpoint(offboard::decode_global(m), now)
+            }
             MavMessage::HEARTBEAT(_) => Vec::new(),
             other => {
                 let check = |l: &PlanList| check_plan(v, l);
                 let notes = self.missions.handle(link, from, frame, other, now, &check);
                 self.apply_mission_notes(notes, v)
             }
+        }
+    }
+
+    fn setpoint(&mut self, decoded: Result<OffboardInput, String>, now: Duration) -> Vec<Action> {
+        match decoded {
+            Ok(input) => {
+                self.stats.setpoints += 1;
+                vec![Action::Offboard(input)]
+            }
+            Err(why) => {
+                self.setpoint_refused(&why, now);
+                Vec::new()
+            }
+        }
+    }
+
+    /// An offboard setpoint that could not be used (`why`): counted, and said in a STATUSTEXT
+    /// at most every 5 s (a companion streams at 20-50 Hz).
+    pub fn setpoint_refused(&mut self, why: &str, now: Duration) {
+        self.stats.setpoints_refused += 1;
+        if self
+            .setpoint_warned
+            .is_none_or(|t| now.saturating_sub(t) >= SETPOINT_WARNING_EVERY)
+        {
+            self.setpoint_warned = Some(now);
+            self.say(Severity::Warning, &format!("Offboard: {why}"));
         }
     }
 
@@ -1123,6 +1169,8 @@ fn target_of(msg: &MavMessage) -> Option<(u8, u8)> {
         MavMessage::MISSION_CLEAR_ALL(m) => (m.target_system, m.target_component),
         MavMessage::MISSION_SET_CURRENT(m) => (m.target_system, m.target_component),
         MavMessage::SET_MODE(m) => (m.target_system, 0),
+        MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) => (m.target_system, m.target_component),
+        MavMessage::SET_POSITION_TARGET_GLOBAL_INT(m) => (m.target_system, m.target_component),
         _ => return None,
     })
 }

@@ -63,6 +63,8 @@ struct Rig {
     answer: Box<dyn Fn(&VehicleCommand) -> CommandOutcome>,
     commands: Vec<VehicleCommand>,
     installed: Vec<MissionType>,
+    /// Offboard setpoints handed to the vehicle.
+    setpoints: Vec<crate::vehicle::OffboardInput>,
     /// Known obstacles (none by default).
     route: Option<RoutePlanner>,
 }
@@ -90,6 +92,7 @@ impl Rig {
             answer: Box::new(|_| CommandOutcome::Accepted),
             commands: Vec::new(),
             installed: Vec::new(),
+            setpoints: Vec::new(),
             route: None,
         }
     }
@@ -167,6 +170,7 @@ impl Rig {
                     self.server = server;
                 }
                 Action::PlanChanged(kind) => self.installed.push(kind),
+                Action::Offboard(input) => self.setpoints.push(input),
             }
         }
     }
@@ -1154,4 +1158,66 @@ fn a_mission_leg_with_no_way_around_known_obstacles_is_refused_naming_the_item()
     r.route = None;
     let m = upload(&mut r, 0, MAVSDK, &[10.0, 60.0, 30.0]);
     assert_eq!(acks(&m), [MavMissionResult::MAV_MISSION_ACCEPTED]);
+}
+
+fn position_target(x: f32, frame: MavFrame, target: (u8, u8)) -> MavMessage {
+    MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        x,
+        y: 0.0,
+        z: -5.0,
+        type_mask: PositionTargetTypemask::from_bits_truncate(0b0000_1101_1111_1000),
+        target_system: target.0,
+        target_component: target.1,
+        coordinate_frame: frame,
+        ..Default::default()
+    })
+}
+
+#[test]
+fn offboard_setpoints_reach_the_vehicle_and_a_stream_of_bad_ones_is_reported_every_5_s() {
+    let mut r = Rig::new(1);
+    r.send(
+        0,
+        MAVSDK,
+        &position_target(3.0, MavFrame::MAV_FRAME_LOCAL_NED, (1, 1)),
+    );
+    assert_eq!(r.setpoints.len(), 1);
+    assert_eq!(r.setpoints[0].position, Vector3::new(3.0, 0.0, -5.0));
+    assert!(r.out().is_empty(), "a setpoint has no reply");
+    // For another vehicle: not taken.
+    r.send(
+        0,
+        MAVSDK,
+        &position_target(3.0, MavFrame::MAV_FRAME_LOCAL_NED, (2, 1)),
+    );
+    assert_eq!(r.setpoints.len(), 1);
+    // A frame the message does not take, 50 times in a second: one warning naming it.
+    for _ in 0..50 {
+        r.send(
+            0,
+            MAVSDK,
+            &position_target(3.0, MavFrame::MAV_FRAME_GLOBAL_INT, (1, 1)),
+        );
+        r.now += Duration::from_millis(20);
+    }
+    let msgs = r.messages();
+    let texts = Rig::texts(&msgs);
+    assert_eq!(texts.len(), 1, "{texts:?}");
+    assert!(texts[0].contains("MAV_FRAME_GLOBAL_INT"), "{}", texts[0]);
+    assert_eq!(r.setpoints.len(), 1);
+    assert_eq!(r.server.stats().setpoints_refused, 50);
+    r.now += Duration::from_secs(5);
+    r.send(
+        0,
+        MAVSDK,
+        &position_target(f32::NAN, MavFrame::MAV_FRAME_BODY_OFFSET_NED, (1, 1)),
+    );
+    assert_eq!(r.setpoints.len(), 2, "NaN: that axis is not controlled");
+    r.send(
+        0,
+        MAVSDK,
+        &position_target(f32::INFINITY, MavFrame::MAV_FRAME_LOCAL_NED, (1, 1)),
+    );
+    let msgs = r.messages();
+    assert_eq!(Rig::texts(&msgs).len(), 1, "5 s later: said again");
 }

@@ -93,6 +93,40 @@ pub enum VehicleCommand {
     SetMissionCurrent(u16),
 }
 
+/// The frame an offboard setpoint is given in (SET_POSITION_TARGET_LOCAL_NED's and
+/// _GLOBAL_INT's `coordinate_frame`, as MAVLink defines them).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum OffboardFrame {
+    /// MAV_FRAME_LOCAL_NED: from the local origin, north-east-down.
+    LocalNed,
+    /// MAV_FRAME_LOCAL_OFFSET_NED: the position from where the vehicle is; velocities NED.
+    LocalOffsetNed,
+    /// MAV_FRAME_BODY_NED: the position as LOCAL_NED; velocity and acceleration in the
+    /// heading-aligned frame (forward, right, down).
+    BodyNed,
+    /// MAV_FRAME_BODY_OFFSET_NED: the position from where the vehicle is, and velocity and
+    /// acceleration, in the heading-aligned frame.
+    BodyOffsetNed,
+    /// MAV_FRAME_GLOBAL(_INT): latitude, longitude (deg) and altitude AMSL (m); velocities NED.
+    GlobalAmsl,
+    /// MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT), and _TERRAIN_ALT (the ground here is flat at home's
+    /// altitude): altitude above home.
+    GlobalRelativeHome,
+}
+
+/// One offboard setpoint as a companion computer or MAVSDK's Offboard plugin streams it: each
+/// component is NaN when it is not controlled (its ignore bit set), else finite.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OffboardInput {
+    pub frame: OffboardFrame,
+    /// Position: metres in the local frames; (lat deg, lon deg, alt m) in the global ones.
+    pub position: Vector3<f64>,
+    pub velocity_mps: Vector3<f64>,
+    pub acceleration_mps2: Vector3<f64>,
+    pub yaw_rad: f64,
+    pub yaw_rate_radps: f64,
+}
+
 /// How a command ended (maps to MAV_RESULT).
 #[derive(Debug, Clone, PartialEq)]
 pub enum CommandOutcome {
@@ -197,7 +231,7 @@ impl FailsafeAction {
 /// A failsafe that started (`active`) or cleared.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FailsafeEvent {
-    /// `"gcs_lost"` or `"geofence"`.
+    /// `"gcs_lost"`, `"geofence"` or `"offboard_lost"`.
     pub kind: &'static str,
     pub action: FailsafeAction,
     pub active: bool,

@@ -23,8 +23,8 @@ pub mod auto_sub {
     pub const LAND: u8 = 6;
 }
 
-/// The modes this vehicle flies. Manual modes need a pilot on sticks and OFFBOARD a companion
-/// setpoint stream; neither exists here, so switching to them is refused with a reason.
+/// The modes this vehicle flies. Manual modes need a pilot on sticks, which does not exist here,
+/// so switching to them is refused with a reason. OFFBOARD flies a companion's setpoint stream.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
 pub enum FlightMode {
     /// AUTO.TAKEOFF: climb to MIS_TAKEOFF_ALT (or the commanded altitude), then Hold.
@@ -37,6 +37,8 @@ pub enum FlightMode {
     Return,
     /// AUTO.LAND.
     Land,
+    /// OFFBOARD: fly the setpoints a companion computer streams (SET_POSITION_TARGET_*).
+    Offboard,
 }
 
 impl FlightMode {
@@ -46,12 +48,16 @@ impl FlightMode {
     }
 
     pub fn main_sub(self) -> (u8, u8) {
+        if self == Self::Offboard {
+            return (main_mode::OFFBOARD, 0);
+        }
         let sub = match self {
             Self::Takeoff => auto_sub::TAKEOFF,
             Self::Hold => auto_sub::LOITER,
             Self::Mission => auto_sub::MISSION,
             Self::Return => auto_sub::RTL,
             Self::Land => auto_sub::LAND,
+            Self::Offboard => 0,
         };
         (main_mode::AUTO, sub)
     }
@@ -64,6 +70,7 @@ impl FlightMode {
             Self::Mission => "Mission",
             Self::Return => "Return",
             Self::Land => "Land",
+            Self::Offboard => "Offboard",
         }
     }
 
@@ -75,6 +82,7 @@ impl FlightMode {
             Self::Mission => "AUTO.MISSION",
             Self::Return => "AUTO.RTL",
             Self::Land => "AUTO.LAND",
+            Self::Offboard => "OFFBOARD",
         }
     }
 
@@ -92,7 +100,7 @@ impl FlightMode {
                 "{} needs manual control input, which this SITL vehicle has no source of",
                 main_name(main)
             )),
-            (OFFBOARD, _) => Err("OFFBOARD is not supported".into()),
+            (OFFBOARD, _) => Ok(Self::Offboard),
             (AUTO, s) => Err(format!("AUTO sub-mode {s} is not supported")),
             (m, _) => Err(format!("unknown PX4 main mode {m}")),
         }
@@ -164,13 +172,15 @@ mod tests {
             FlightMode::Mission,
             FlightMode::Return,
             FlightMode::Land,
+            FlightMode::Offboard,
         ] {
             assert_eq!(FlightMode::from_custom_mode(m.custom_mode()), Ok(m));
         }
+        assert_eq!(FlightMode::Offboard.custom_mode(), 0x0006_0000);
         assert!(FlightMode::from_main_sub(3, 0)
             .unwrap_err()
             .contains("POSCTL"));
-        assert!(FlightMode::from_main_sub(6, 0).is_err());
+        assert!(FlightMode::from_main_sub(8, 0).is_err());
     }
 
     #[test]

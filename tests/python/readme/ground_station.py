@@ -179,7 +179,8 @@ def pymavlink_snippet(path):
 def mavsdk_classic_snippet(path):
     loop = asyncio.new_event_loop()
     asyncio.set_event_loop(loop)
-    ns = run_snippet(path, 40)
+    # 90 s: the offboard snippet waits for the estimator, then flies for a few seconds.
+    ns = run_snippet(path, 90)
     drone = ns.get("drone")
     if drone is None:
         fail("the snippet defines no System drone")

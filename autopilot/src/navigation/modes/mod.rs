@@ -14,12 +14,14 @@
 //!   [`crate::navigation::mission::MissionExecutor`].
 //! * [`rtl`]: climb, fly home, wait, land (AUTO.RTL).
 //! * [`land`]: descend at the landing speed until touch-down (AUTO.LAND).
+//! * [`offboard`]: fly a companion computer's setpoint stream (OFFBOARD).
 //!
 //! Positions NED from the local origin, m; yaw rad; times simulation seconds.
 
 pub mod hold;
 pub mod land;
 pub mod mission;
+pub mod offboard;
 pub mod rtl;
 pub mod takeoff;
 
@@ -81,7 +83,12 @@ impl ModeContext<'_> {
 
     /// More than half a metre above home.
     pub fn above_ground(&self) -> bool {
-        self.home_z() - self.nav.pos_ned_m.z > 0.5
+        self.above_ground_m() > 0.5
+    }
+
+    /// Height above home (above the local origin before home is set), m.
+    pub fn above_ground_m(&self) -> f64 {
+        self.home_z() - self.nav.pos_ned_m.z
     }
 }
 
@@ -144,6 +151,7 @@ pub enum ActiveMode {
     Mission,
     Return(rtl::Return),
     Land(land::Land),
+    Offboard(offboard::Offboard),
 }
 
 impl ActiveMode {
@@ -155,6 +163,7 @@ impl ActiveMode {
             Self::Mission => FlightMode::Mission,
             Self::Return(_) => FlightMode::Return,
             Self::Land(_) => FlightMode::Land,
+            Self::Offboard(_) => FlightMode::Offboard,
         }
     }
 
