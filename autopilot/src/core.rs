@@ -482,6 +482,20 @@ impl Autopilot {
                 };
                 (Some(w), Some(setpoint))
             }
+            Demand::Attitude(a) => {
+                self.landing = false;
+                let rotors = 4.0 * self.airframe.max_thrust_per_rotor_n();
+                let thrust_n = (a.thrust * rotors).clamp(self.thrust_floor_n, rotors);
+                let w = self.controller.attitude_rates(
+                    &nav,
+                    a.attitude,
+                    &a.body_rates_radps,
+                    thrust_n,
+                    dt,
+                    self.last_saturated,
+                );
+                (Some(w), None)
+            }
         };
         let stages = match (&demand, contact) {
             (Demand::Fly { .. }, false) => self.controller.stages(),
@@ -593,6 +607,11 @@ impl Autopilot {
         self.commander
             .offboard_setpoint(input)
             .map_err(|e| format!("setpoint refused: {e}"))
+    }
+
+    /// An offboard attitude or body-rate setpoint, between two steps.
+    pub fn offboard_attitude(&mut self, a: &crate::vehicle::OffboardAttitude) {
+        self.commander.offboard_attitude(a);
     }
 
     /// What the vehicle said since the last call (for ground stations, the log, the console).

@@ -434,6 +434,7 @@ impl<'a> Node<'a> {
                     self.gcs.param_done(p, result, &view(self.ap));
                 }
                 Action::PlanChanged(kind) => self.ap.install_plan(kind, self.gcs.plan()),
+                Action::OffboardAttitude(a) => self.ap.offboard_attitude(&a),
                 Action::Offboard(input) => {
                     if let Err(why) = self.ap.offboard_setpoint(&input) {
                         self.gcs.setpoint_refused(&why, self.started.elapsed());

@@ -36,6 +36,25 @@ fn mavsdk_offboard_flies_position_velocity_body_and_global_setpoints_as_commande
 }
 
 #[test]
+fn mavsdk_offboard_attitude_and_body_rates_are_flown_as_commanded() {
+    let airframe = link::airframe::VehicleDoc::load(link::airframe::DEFAULT_VEHICLE)
+        .expect("stock vehicle")
+        .airframe;
+    let hover = airframe.weight_n() / (4.0 * airframe.max_thrust_per_rotor_n());
+    let port = free_udp_port();
+    let mut sitl = serve_at("mavsdk-offboard-attitude", port, 4);
+    sitl.run_and_finish(
+        "mavsdk_offboard_attitude.py",
+        &[
+            port.to_string(),
+            free_tcp_port().to_string(),
+            format!("{hover:.4}"),
+        ],
+        Duration::from_secs(240),
+    );
+}
+
+#[test]
 fn a_pymavlink_companion_takes_off_in_offboard_and_its_lost_stream_holds_the_vehicle() {
     let port = free_udp_port();
     let mut sitl = serve_at("pymavlink-offboard", port, 4);

@@ -23,7 +23,7 @@ use crate::navigation::modes::{
     hold::Hold,
     land::Land,
     mission as mission_mode,
-    offboard::{Offboard, OffboardTarget},
+    offboard::{Offboard, OffboardSetpoint, OffboardTarget},
     rtl::Return,
     takeoff::TakeoffMode,
     ActiveMode, ModeContext, ModeOutput, ModeRequest, ModeStep,
@@ -34,7 +34,7 @@ use crate::navigation::NavParams;
 use crate::types::{NavState, PositionSetpoint};
 pub use crate::vehicle::{
     CommandOutcome, FailsafeAction, FailsafeEvent, FlightMode, Home, LandedState, MissionProgress,
-    OffboardFrame, OffboardInput, Severity, VehicleCommand, VehicleEvent,
+    OffboardAttitude, OffboardFrame, OffboardInput, Severity, VehicleCommand, VehicleEvent,
 };
 pub use params::CommanderParams;
 
@@ -55,6 +55,9 @@ pub enum Demand {
         setpoint: PositionSetpoint,
         landing: bool,
     },
+    /// Offboard: fly this attitude (or these body rates) at this thrust, the position loops
+    /// bypassed.
+    Attitude(OffboardAttitude),
 }
 
 /// Where the vehicle is, for the commander.
@@ -127,7 +130,7 @@ pub struct Commander {
     /// exponential average over [`TRACKING_TAU_S`]).
     tracking_ms_m2: f64,
     /// The latest offboard setpoint, in the local frame, and when it came (s).
-    offboard: Option<(f64, OffboardTarget)>,
+    offboard: Option<(f64, OffboardSetpoint)>,
     /// The offboard stream was lost while in OFFBOARD (cleared by the next setpoint).
     offboard_lost: bool,
 }
@@ -736,11 +739,20 @@ impl Commander {
             return Err("no position estimate yet".into());
         };
         let target = offboard_target(input, &nav, &local, self.home.as_ref())?;
-        self.offboard = Some((self.t_s, target));
+        self.take_offboard(OffboardSetpoint::Target(target));
+        Ok(())
+    }
+
+    /// An offboard attitude or body-rate setpoint with a thrust (SET_ATTITUDE_TARGET).
+    pub fn offboard_attitude(&mut self, a: &OffboardAttitude) {
+        self.take_offboard(OffboardSetpoint::Attitude(*a));
+    }
+
+    fn take_offboard(&mut self, sp: OffboardSetpoint) {
+        self.offboard = Some((self.t_s, sp));
         if self.offboard_lost && self.mode == FlightMode::Offboard {
             self.offboard_lost = false;
         }
-        Ok(())
     }
 
     /// A setpoint came within COM_OF_LOSS_T.
@@ -866,7 +878,17 @@ impl Commander {
         }
         self.run_failsafes(nav);
         self.check_offboard_stream();
-        let out = self.fly(t_s);
+        let out = match self.fly(t_s) {
+            Some(Err(a)) => {
+                // The position and heading now, for a position setpoint or a mode after this.
+                let yaw = nav.attitude.euler_angles().2;
+                self.yaw_sp = Some(yaw);
+                self.last_setpoint = Some(PositionSetpoint::hold(nav.pos_ned_m, yaw));
+                return Demand::Attitude(a);
+            }
+            Some(Ok(flown)) => Some(flown),
+            None => None,
+        };
         match out {
             None => {
                 self.last_setpoint = None;
@@ -908,8 +930,9 @@ impl Commander {
         self.route.set_uncertainty(u);
     }
 
-    /// The setpoint of the mode being flown; `None` on the ground.
-    fn fly(&mut self, t_s: f64) -> Option<(PositionSetpoint, bool)> {
+    /// The setpoint of the mode being flown (`Err`: an offboard attitude); `None` on the
+    /// ground.
+    fn fly(&mut self, t_s: f64) -> Option<Result<(PositionSetpoint, bool), OffboardAttitude>> {
         if self.offboard_lift_off() {
             self.enter_from_context(false, |ctx, _| ActiveMode::Offboard(Offboard::enter(ctx)));
         }
@@ -955,7 +978,8 @@ impl Commander {
         self.apply(out);
         let step = step?;
         match step {
-            ModeStep::Fly { setpoint, landing } => Some((setpoint, landing)),
+            ModeStep::Fly { setpoint, landing } => Some(Ok((setpoint, landing))),
+            ModeStep::Attitude(a) => Some(Err(a)),
             ModeStep::Touchdown => {
                 self.flight = Flight::Landed { since_s: t_s };
                 self.text(Severity::Info, "Landed");
@@ -1545,6 +1569,41 @@ mod tests {
                 1,
                 "{texts:?}"
             );
+        }
+    }
+
+    #[test]
+    fn an_offboard_attitude_bypasses_the_position_loops_and_hold_after_it_holds_there() {
+        let mut r = Rig::new();
+        r.step(0.02);
+        let level = OffboardAttitude {
+            attitude: Some(UnitQuaternion::identity()),
+            body_rates_radps: Vector3::zeros(),
+            thrust: 0.0,
+        };
+        r.c.offboard_attitude(&level);
+        r.c.command(VehicleCommand::SetMode(FlightMode::Offboard));
+        r.c.command(VehicleCommand::Arm { force: false });
+        assert_eq!(r.step(0.05), Demand::Idle, "no thrust: idle on the ground");
+        let climb = OffboardAttitude {
+            thrust: 0.7,
+            ..level
+        };
+        r.c.offboard_attitude(&climb);
+        assert_eq!(r.step(0.05), Demand::Attitude(climb));
+        assert!(r.c.in_air());
+        r.pos = Vector3::new(1.0, 2.0, -3.0);
+        r.c.offboard_attitude(&climb);
+        r.step(0.05);
+        assert_eq!(
+            r.c.command(VehicleCommand::SetMode(FlightMode::Hold)),
+            CommandOutcome::Accepted
+        );
+        match r.step(0.05) {
+            Demand::Fly { setpoint, .. } => {
+                assert_eq!(setpoint.pos_ned_m, Vector3::new(1.0, 2.0, -3.0))
+            }
+            other => panic!("{other:?}"),
         }
     }
 }

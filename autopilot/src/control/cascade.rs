@@ -221,6 +221,40 @@ impl Cascade {
         self.inertia.component_mul(&alpha) + w.cross(&self.inertia.component_mul(&w))
     }
 
+    /// The inner loops alone (offboard attitude or rates): the attitude when given, else the
+    /// body rates (NaN: 0), at this collective thrust. The outer loops' state is reset.
+    pub fn attitude_rates(
+        &mut self,
+        s: &NavState,
+        attitude: Option<UnitQuaternion<f64>>,
+        rates_frd_radps: &Vector3<f64>,
+        thrust_n: f64,
+        dt: f64,
+        saturated: bool,
+    ) -> ThrustTorque {
+        self.vel.iter_mut().for_each(Pid::reset);
+        self.velocity = None;
+        self.stages = None;
+        let rates = match attitude {
+            Some(q) => self.attitude(
+                s,
+                &AttitudeSetpoint {
+                    attitude: q,
+                    thrust_n,
+                },
+            ),
+            None => RateSetpoint {
+                rates_frd_radps: rates_frd_radps
+                    .map(|r| if r.is_finite() { r } else { 0.0 })
+                    .zip_map(&self.max_rates_radps, |r, m| r.clamp(-m, m)),
+            },
+        };
+        ThrustTorque {
+            torque_frd_nm: self.rates(s, &rates, dt, saturated),
+            thrust_n,
+        }
+    }
+
     pub fn update(
         &mut self,
         s: &NavState,

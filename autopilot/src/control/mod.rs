@@ -145,6 +145,30 @@ impl PositionController {
         }
     }
 
+    /// The attitude (when given) or body-rate loop alone, at a collective thrust, N (offboard
+    /// SET_ATTITUDE_TARGET).
+    pub fn attitude_rates(
+        &mut self,
+        state: &NavState,
+        attitude: Option<nalgebra::UnitQuaternion<f64>>,
+        rates_frd_radps: &Vector3<f64>,
+        thrust_n: f64,
+        dt: f64,
+        actuators_saturated: bool,
+    ) -> ThrustTorque {
+        match self {
+            Self::Cascade(c) => c.attitude_rates(
+                state,
+                attitude,
+                rates_frd_radps,
+                thrust_n,
+                dt,
+                actuators_saturated,
+            ),
+            Self::Se3(c) => c.attitude_rates(state, attitude, rates_frd_radps, thrust_n),
+        }
+    }
+
     pub fn reset(&mut self) {
         match self {
             Self::Cascade(c) => c.reset(),

@@ -96,6 +96,42 @@ impl Se3 {
         self.stages
     }
 
+    /// The attitude law alone (offboard attitude or rates): the geometric attitude error to the
+    /// attitude when given (rates damped to 0), else the rate error to the body rates (NaN: 0),
+    /// at this collective thrust. The position integral is reset.
+    pub fn attitude_rates(
+        &mut self,
+        s: &NavState,
+        attitude: Option<UnitQuaternion<f64>>,
+        rates_frd_radps: &Vector3<f64>,
+        thrust_n: f64,
+    ) -> ThrustTorque {
+        self.integral = Vector3::zeros();
+        self.stages = None;
+        let w = s.rates_frd_radps;
+        let (e_r, w_des) = match attitude {
+            Some(q) => {
+                let rd = q.to_rotation_matrix();
+                let r = s.attitude.to_rotation_matrix();
+                let (rd, rm) = (rd.matrix(), r.matrix());
+                (
+                    vee(&(rd.transpose() * rm - rm.transpose() * rd)) * 0.5,
+                    Vector3::zeros(),
+                )
+            }
+            None => (
+                Vector3::zeros(),
+                rates_frd_radps.map(|r| if r.is_finite() { r } else { 0.0 }),
+            ),
+        };
+        let alpha = -self.kr.component_mul(&e_r) - self.kw.component_mul(&(w - w_des));
+        ThrustTorque {
+            torque_frd_nm: self.inertia.component_mul(&alpha)
+                + w.cross(&self.inertia.component_mul(&w)),
+            thrust_n,
+        }
+    }
+
     pub fn update(
         &mut self,
         s: &NavState,

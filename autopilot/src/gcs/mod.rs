@@ -42,8 +42,8 @@ use crate::navigation::planning::route::RoutePlanner;
 use crate::params::ParamStore;
 use crate::types::NavState;
 use crate::vehicle::{
-    CommandOutcome, FlightMode, Home, LandedState, MissionProgress, OffboardInput, Severity,
-    VehicleCommand, VehicleEvent,
+    CommandOutcome, FlightMode, Home, LandedState, MissionProgress, OffboardAttitude,
+    OffboardInput, Severity, VehicleCommand, VehicleEvent,
 };
 pub use io::{parse_link, LinkSpec, DEFAULT_GCS_LINKS};
 use link::param::ParamError;
@@ -166,6 +166,8 @@ pub enum Action {
     /// An offboard setpoint for the commander (no reply; a refusal goes to
     /// [`GcsServer::setpoint_refused`]).
     Offboard(OffboardInput),
+    /// An offboard attitude or body-rate setpoint (SET_ATTITUDE_TARGET).
+    OffboardAttitude(OffboardAttitude),
 }
 
 /// How a command is answered once the vehicle has decided.
@@ -586,6 +588,16 @@ impl GcsServer {
             MavMessage::SET_POSITION_TARGET_GLOBAL_INT(m) => {
                 self.setpoint(offboard::decode_global(m), now)
             }
+            MavMessage::SET_ATTITUDE_TARGET(m) => match offboard::decode_attitude(m) {
+                Ok(a) => {
+                    self.stats.setpoints += 1;
+                    vec![Action::OffboardAttitude(a)]
+                }
+                Err(why) => {
+                    self.setpoint_refused(&why, now);
+                    Vec::new()
+                }
+            },
             MavMessage::HEARTBEAT(_) => Vec::new(),
             other => {
                 let check = |l: &PlanList| check_plan(v, l);
@@ -1171,6 +1183,7 @@ fn target_of(msg: &MavMessage) -> Option<(u8, u8)> {
         MavMessage::SET_MODE(m) => (m.target_system, 0),
         MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) => (m.target_system, m.target_component),
         MavMessage::SET_POSITION_TARGET_GLOBAL_INT(m) => (m.target_system, m.target_component),
+        MavMessage::SET_ATTITUDE_TARGET(m) => (m.target_system, m.target_component),
         _ => return None,
     })
 }

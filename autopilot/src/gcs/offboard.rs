@@ -11,7 +11,9 @@
 use link::common::*;
 use nalgebra::Vector3;
 
-use crate::vehicle::{OffboardFrame, OffboardInput};
+use nalgebra::{Quaternion, UnitQuaternion};
+
+use crate::vehicle::{OffboardAttitude, OffboardFrame, OffboardInput};
 
 type Mask = PositionTargetTypemask;
 
@@ -153,6 +155,74 @@ pub fn decode_global(m: &SET_POSITION_TARGET_GLOBAL_INT_DATA) -> Result<Offboard
     )
 }
 
+/// SET_ATTITUDE_TARGET: the attitude (unless its ignore bit is set), else the body rates, and
+/// the thrust, which must be given (0..1). A quaternion off unit length by more than 10 %, an
+/// infinity, a thrust outside 0..1 or given as a body vector (`thrust_body`) is refused.
+pub fn decode_attitude(m: &SET_ATTITUDE_TARGET_DATA) -> Result<OffboardAttitude, String> {
+    use AttitudeTargetTypemask as A;
+    let mask = m.type_mask;
+    if mask.contains(A::ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE) {
+        return Err("attitude setpoint without a thrust (type_mask bit 7) refused".into());
+    }
+    if mask.contains(A::ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET) {
+        return Err("thrust_body (type_mask bit 6) refused: give the collective thrust".into());
+    }
+    if !(m.thrust.is_finite() && (0.0..=1.0).contains(&m.thrust)) {
+        return Err(format!(
+            "attitude setpoint with thrust {} refused: 0..1",
+            m.thrust
+        ));
+    }
+    let attitude = if mask.contains(A::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE) {
+        None
+    } else {
+        let q = Quaternion::new(
+            f64::from(m.q[0]),
+            f64::from(m.q[1]),
+            f64::from(m.q[2]),
+            f64::from(m.q[3]),
+        );
+        let n = q.norm();
+        if !(n.is_finite() && (n - 1.0).abs() <= 0.1) {
+            return Err(format!(
+                "attitude setpoint with quaternion {:?} (norm {n:.3}) refused",
+                m.q
+            ));
+        }
+        Some(UnitQuaternion::from_quaternion(q))
+    };
+    let rate = |bit: A, v: f32, what: &str| -> Result<f64, String> {
+        if attitude.is_some() || mask.contains(bit) || v.is_nan() {
+            Ok(f64::NAN)
+        } else if v.is_finite() {
+            Ok(f64::from(v))
+        } else {
+            Err(format!("attitude setpoint with {what} = {v} refused"))
+        }
+    };
+    Ok(OffboardAttitude {
+        attitude,
+        body_rates_radps: Vector3::new(
+            rate(
+                A::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE,
+                m.body_roll_rate,
+                "body_roll_rate",
+            )?,
+            rate(
+                A::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE,
+                m.body_pitch_rate,
+                "body_pitch_rate",
+            )?,
+            rate(
+                A::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
+                m.body_yaw_rate,
+                "body_yaw_rate",
+            )?,
+        ),
+        thrust: f64::from(m.thrust),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -207,6 +277,48 @@ mod tests {
             ..Default::default()
         };
         assert!(decode_global(&g).is_err());
+    }
+
+    #[test]
+    fn attitude_targets_fly_the_attitude_else_the_rates_and_need_a_thrust() {
+        // MAVSDK's set_attitude: rates ignored, a unit quaternion, thrust.
+        let m = SET_ATTITUDE_TARGET_DATA {
+            q: [1.0, 0.0, 0.0, 0.0],
+            thrust: 0.6,
+            type_mask: AttitudeTargetTypemask::from_bits_truncate(0b0000_0111),
+            ..Default::default()
+        };
+        let a = decode_attitude(&m).unwrap();
+        assert_eq!(a.attitude, Some(UnitQuaternion::identity()));
+        assert!(a.body_rates_radps.iter().all(|r| r.is_nan()));
+        assert_eq!(a.thrust, 0.6f32 as f64);
+        // MAVSDK's set_attitude_rate: attitude ignored.
+        let r = SET_ATTITUDE_TARGET_DATA {
+            body_yaw_rate: 0.5,
+            thrust: 0.5,
+            type_mask: AttitudeTargetTypemask::from_bits_truncate(0b1000_0000),
+            ..Default::default()
+        };
+        let a = decode_attitude(&r).unwrap();
+        assert_eq!(a.attitude, None);
+        assert_eq!(a.body_rates_radps, Vector3::new(0.0, 0.0, 0.5));
+        for bad in [
+            SET_ATTITUDE_TARGET_DATA { thrust: 1.5, ..m },
+            SET_ATTITUDE_TARGET_DATA {
+                q: [2.0, 0.0, 0.0, 0.0],
+                ..m
+            },
+            SET_ATTITUDE_TARGET_DATA {
+                type_mask: AttitudeTargetTypemask::from_bits_truncate(0b0100_0111),
+                ..m
+            },
+            SET_ATTITUDE_TARGET_DATA {
+                body_yaw_rate: f32::INFINITY,
+                ..r
+            },
+        ] {
+            assert!(decode_attitude(&bad).unwrap_err().contains("refused"));
+        }
     }
 
     #[test]

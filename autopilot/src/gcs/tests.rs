@@ -171,6 +171,7 @@ impl Rig {
                 }
                 Action::PlanChanged(kind) => self.installed.push(kind),
                 Action::Offboard(input) => self.setpoints.push(input),
+                Action::OffboardAttitude(_) => {}
             }
         }
     }

@@ -127,6 +127,18 @@ pub struct OffboardInput {
     pub yaw_rate_radps: f64,
 }
 
+/// An offboard attitude or body-rate setpoint (SET_ATTITUDE_TARGET; MAVSDK's
+/// `set_attitude` and `set_attitude_rate`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OffboardAttitude {
+    /// Body to NED (`None`: fly the rates).
+    pub attitude: Option<nalgebra::UnitQuaternion<f64>>,
+    /// Body rates, FRD, rad/s (NaN: not controlled); flown when no attitude is given.
+    pub body_rates_radps: Vector3<f64>,
+    /// Collective thrust, 0..1 of the rotors' maximum.
+    pub thrust: f64,
+}
+
 /// How a command ended (maps to MAV_RESULT).
 #[derive(Debug, Clone, PartialEq)]
 pub enum CommandOutcome {

@@ -127,6 +127,8 @@ pub enum ModeStep {
     },
     /// Touched down: the vehicle is on the ground now.
     Touchdown,
+    /// Offboard attitude or body rates with a thrust: the position loops are bypassed.
+    Attitude(crate::vehicle::OffboardAttitude),
 }
 
 impl ModeStep {

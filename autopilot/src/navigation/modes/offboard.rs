@@ -12,6 +12,29 @@ use nalgebra::Vector3;
 
 use super::{ModeContext, ModeStep};
 use crate::types::PositionSetpoint;
+use crate::vehicle::OffboardAttitude;
+
+/// What the companion streams: positions, velocities and accelerations, or an attitude (or
+/// body rates) with a thrust.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum OffboardSetpoint {
+    Target(OffboardTarget),
+    Attitude(OffboardAttitude),
+}
+
+/// An attitude setpoint with at least this thrust (of the rotors' maximum) takes an armed
+/// vehicle off the ground.
+pub const ATTITUDE_LIFT_OFF_THRUST: f64 = 0.1;
+
+impl OffboardSetpoint {
+    /// Whether this asks an armed vehicle on the ground at `home_z` (down, m) to fly.
+    pub fn wants_air(&self, home_z: f64) -> bool {
+        match self {
+            Self::Target(t) => t.wants_air(home_z),
+            Self::Attitude(a) => a.thrust >= ATTITUDE_LIFT_OFF_THRUST,
+        }
+    }
+}
 
 /// A setpoint in the local NED frame, m, m/s, m/s^2: NaN components are not controlled.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -74,9 +97,23 @@ impl Offboard {
         }
     }
 
+    /// What to fly for `sp` now: an attitude setpoint as it is (the position and yaw flown
+    /// since are where the vehicle is, for a later position setpoint or a switch to Hold).
+    pub fn update(&mut self, ctx: &ModeContext<'_>, sp: &OffboardSetpoint) -> ModeStep {
+        match sp {
+            OffboardSetpoint::Target(t) => self.update_target(ctx, t),
+            OffboardSetpoint::Attitude(a) => {
+                self.t_s = ctx.t_s;
+                self.hold = ctx.nav.pos_ned_m;
+                self.yaw = ctx.nav.attitude.euler_angles().2;
+                ModeStep::Attitude(*a)
+            }
+        }
+    }
+
     /// The setpoint for `target` now (`landing`: the target is on the ground near home, so the
     /// land detector runs; a touch-down it confirms ends the flight).
-    pub fn update(&mut self, ctx: &ModeContext<'_>, target: &OffboardTarget) -> ModeStep {
+    fn update_target(&mut self, ctx: &ModeContext<'_>, target: &OffboardTarget) -> ModeStep {
         let dt = (ctx.t_s - self.t_s).clamp(0.0, 0.1);
         self.t_s = ctx.t_s;
         let landing = target.wants_ground(ctx.home_z()) && ctx.above_ground_m() < 1.0;
@@ -175,9 +212,9 @@ mod tests {
             route: None,
             explore: None,
         };
-        match o.update(&ctx, tg) {
+        match o.update(&ctx, &OffboardSetpoint::Target(*tg)) {
             ModeStep::Fly { setpoint, .. } => setpoint,
-            ModeStep::Touchdown => panic!("touched down"),
+            other => panic!("{other:?}"),
         }
     }
 
