@@ -123,6 +123,9 @@ pub struct Autopilot {
     landing: bool,
     last_gps: Option<GpsFix>,
     last_sensors: Option<SensorFrame>,
+    /// The latest magnetometer and barometer readings (they do not come every frame).
+    last_mag_gauss: Option<Vector3<f64>>,
+    last_baro: Option<link::hil::BaroSample>,
     last_nav: Option<NavState>,
     /// Airborne: from lift-off until ground contact or disarming (the estimator's drag model
     /// holds only in the air).
@@ -319,6 +322,8 @@ impl Autopilot {
             landing: false,
             last_gps: None,
             last_sensors: None,
+            last_mag_gauss: None,
+            last_baro: None,
             last_nav: None,
             in_air: false,
             armed_down_m: 0.0,
@@ -381,6 +386,12 @@ impl Autopilot {
 
         let nav = self.nav_state(input);
         self.last_sensors = Some(*input.sensors);
+        if let Some(m) = input.sensors.mag_frd_gauss {
+            self.last_mag_gauss = Some(m);
+        }
+        if let Some(b) = input.sensors.baro {
+            self.last_baro = Some(b);
+        }
         if let Some(g) = input.gps {
             self.last_gps = Some(*g);
         }
@@ -715,6 +726,11 @@ impl Autopilot {
 
     pub fn last_gps(&self) -> Option<&GpsFix> {
         self.last_gps.as_ref()
+    }
+
+    /// The latest magnetometer (gauss, FRD) and barometer readings.
+    pub fn last_mag_baro(&self) -> (Option<Vector3<f64>>, Option<link::hil::BaroSample>) {
+        (self.last_mag_gauss, self.last_baro)
     }
 
     pub fn last_sensors(&self) -> Option<&SensorFrame> {

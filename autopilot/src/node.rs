@@ -198,6 +198,10 @@ pub fn view(ap: &Autopilot) -> VehicleView<'_> {
         health,
         ready_to_arm: ap.prearm_failure_now().is_none(),
         params: ap.param_store(),
+        sensors: ap.last_sensors(),
+        mag_gauss: ap.last_mag_baro().0,
+        baro: ap.last_mag_baro().1,
+        setpoint: c.last_setpoint(),
         route: Some(c.route_planner()).filter(|r| r.active()),
     }
 }
@@ -307,7 +311,11 @@ impl<'a> Node<'a> {
         if let Some(d) = &data {
             load_data(d, ap, &mut gcs);
         }
-        let obs = FlightObserver::new(ap, FlightLogger::with_config(opts.log.clone()));
+        let logger = FlightLogger::with_config(opts.log.clone());
+        if let (Some(cfg), Some(watch)) = (&opts.log, logger.open_file_watch()) {
+            gcs.set_log_store(Box::new(LogDir::new(cfg.dir.clone(), watch)));
+        }
+        let obs = FlightObserver::new(ap, logger);
         Ok(Self {
             gcs_decoders: Vec::new(),
             gcs_seq: Vec::new(),
@@ -829,4 +837,91 @@ fn header(seq: &mut u8) -> MavHeader {
     };
     *seq = seq.wrapping_add(1);
     h
+}
+
+/// The log directory as ground stations download it (LOG_REQUEST_LIST / _DATA, LOG_ERASE): its
+/// `*.mcap` flight logs by name (their names start with the UTC time they opened), the one
+/// being written left out.
+struct LogDir {
+    dir: std::path::PathBuf,
+    open: crate::log::OpenFileWatch,
+    listed: Vec<std::path::PathBuf>,
+    /// The file last read from, kept open across a transfer's 90-byte reads.
+    reading: Option<(usize, std::fs::File)>,
+}
+
+impl LogDir {
+    fn new(dir: std::path::PathBuf, open: crate::log::OpenFileWatch) -> Self {
+        Self {
+            dir,
+            open,
+            listed: Vec::new(),
+            reading: None,
+        }
+    }
+}
+
+impl crate::gcs::logs::LogStore for LogDir {
+    fn list(&mut self) -> Vec<crate::gcs::logs::LogFileInfo> {
+        let open = self.open.current();
+        let mut files: Vec<(std::path::PathBuf, std::fs::Metadata)> = std::fs::read_dir(&self.dir)
+            .into_iter()
+            .flatten()
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+            .filter(|p| open.as_ref() != Some(p))
+            .filter_map(|p| std::fs::metadata(&p).ok().map(|m| (p, m)))
+            .filter(|(_, m)| m.is_file() && m.len() <= u64::from(u32::MAX))
+            .collect();
+        files.sort_by(|a, b| a.0.cmp(&b.0));
+        files.truncate(usize::from(u16::MAX));
+        self.reading = None;
+        self.listed = files.iter().map(|(p, _)| p.clone()).collect();
+        files
+            .iter()
+            .map(|(p, m)| crate::gcs::logs::LogFileInfo {
+                size: m.len() as u32,
+                time_utc: p
+                    .file_name()
+                    .and_then(|n| n.to_str())
+                    .and_then(crate::log::flight::log_name_time)
+                    .and_then(|t| u32::try_from(t).ok())
+                    .unwrap_or(0),
+            })
+            .collect()
+    }
+
+    fn read(&mut self, index: usize, ofs: u64, buf: &mut [u8]) -> std::io::Result<usize> {
+        use std::io::{Read, Seek, SeekFrom};
+        if self.reading.as_ref().is_none_or(|(i, _)| *i != index) {
+            let path = self
+                .listed
+                .get(index)
+                .ok_or_else(|| std::io::Error::other("no such log"))?;
+            self.reading = Some((index, std::fs::File::open(path)?));
+        }
+        let Some((_, f)) = self.reading.as_mut() else {
+            return Ok(0);
+        };
+        f.seek(SeekFrom::Start(ofs))?;
+        let mut n = 0;
+        while n < buf.len() {
+            match f.read(&mut buf[n..])? {
+                0 => break,
+                k => n += k,
+            }
+        }
+        Ok(n)
+    }
+
+    fn erase(&mut self) -> std::io::Result<usize> {
+        self.reading = None;
+        let mut n = 0;
+        for p in std::mem::take(&mut self.listed) {
+            std::fs::remove_file(&p)?;
+            n += 1;
+        }
+        Ok(n)
+    }
 }

@@ -318,6 +318,11 @@ impl Commander {
         self.cfg = cfg;
     }
 
+    /// The position setpoint flown at the last step (None on the ground).
+    pub fn last_setpoint(&self) -> Option<&PositionSetpoint> {
+        self.last_setpoint.as_ref()
+    }
+
     pub fn mode(&self) -> FlightMode {
         self.mode
     }

@@ -16,6 +16,7 @@
 #![allow(deprecated)]
 
 pub mod io;
+pub mod logs;
 pub mod mission;
 pub mod offboard;
 pub mod telemetry;
@@ -107,6 +108,12 @@ pub struct VehicleView<'a> {
     pub params: &'a ParamStore,
     /// The known obstacles an uploaded mission is checked against (`None`: none known).
     pub route: Option<&'a RoutePlanner>,
+    /// The latest IMU frame, and the latest magnetometer and barometer readings.
+    pub sensors: Option<&'a link::hil::SensorFrame>,
+    pub mag_gauss: Option<Vector3<f64>>,
+    pub baro: Option<link::hil::BaroSample>,
+    /// The position setpoint flown at the last step.
+    pub setpoint: Option<&'a crate::types::PositionSetpoint>,
 }
 
 /// An upload's last check: with obstacles known, each leg of a mission must have a way
@@ -250,6 +257,8 @@ pub struct GcsServer {
     /// When a refused offboard setpoint was last reported (a stream of bad ones is reported
     /// once every [`SETPOINT_WARNING_EVERY`]).
     setpoint_warned: Option<Duration>,
+    /// Log download (LOG_REQUEST_LIST / _DATA / _END, LOG_ERASE).
+    logs: logs::LogService,
 }
 
 /// How often a stream of refused offboard setpoints is reported.
@@ -276,6 +285,7 @@ impl GcsServer {
             next_text_id: 1,
             last_heard: None,
             setpoint_warned: None,
+            logs: logs::LogService::default(),
         }
     }
 
@@ -416,6 +426,9 @@ impl GcsServer {
         if std::mem::take(&mut self.mission_current_dirty) {
             self.send(Dest::All, telemetry::mission_current(v));
         }
+        let mut sent = Vec::new();
+        self.logs.tick(&mut sent);
+        self.send_all(sent);
         let notes = self.missions.tick(now);
         // A tick only re-requests items and times uploads out: no plan changes here.
         let _ = self.apply_mission_notes(notes, v);
@@ -452,6 +465,22 @@ impl GcsServer {
         }
     }
 
+    /// Where downloadable logs come from (none until the node sets its log directory).
+    pub fn set_log_store(&mut self, store: Box<dyn logs::LogStore>) {
+        self.logs = logs::LogService::new(store);
+    }
+
+    /// LOG_DATA packets sent so far.
+    pub fn log_packets(&self) -> u64 {
+        self.logs.packets
+    }
+
+    fn send_all(&mut self, msgs: Vec<(Dest, MavMessage)>) {
+        for (d, m) in msgs {
+            self.send(d, m);
+        }
+    }
+
     /// Seconds since any ground station was heard on any link (None: never).
     pub fn silence(&self, now: Duration) -> Option<Duration> {
         self.last_heard.map(|t| now.saturating_sub(t))
@@ -482,6 +511,14 @@ impl GcsServer {
                 self.stats.not_for_us += 1;
                 return Vec::new();
             }
+        }
+        let mut sent = Vec::new();
+        if let Some(notes) = self.logs.handle(link, msg, v.armed, &mut sent) {
+            self.send_all(sent);
+            for logs::LogNote::Text(sev, t) in notes {
+                self.say(sev, &t);
+            }
+            return Vec::new();
         }
         let pending = |command, reply| {
             vec![Action::Command(PendingCommand {
@@ -1088,9 +1125,9 @@ impl GcsServer {
         v: &VehicleView<'_>,
     ) -> Result<CommandOutcome, MavResult> {
         if id == HOME_POSITION_DATA::ID && v.home.is_none() {
-            return Ok(CommandOutcome::TemporarilyRejected(
-                "No home position yet (waiting for a valid position)".into(),
-            ));
+            // As PX4: TEMPORARILY_REJECTED and no STATUSTEXT (MAVSDK asks every second until
+            // home is set; a CRITICAL line each time is noise).
+            return Err(MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
         }
         match telemetry::build(id, v, 0) {
             Some(m) => {
@@ -1184,6 +1221,10 @@ fn target_of(msg: &MavMessage) -> Option<(u8, u8)> {
         MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) => (m.target_system, m.target_component),
         MavMessage::SET_POSITION_TARGET_GLOBAL_INT(m) => (m.target_system, m.target_component),
         MavMessage::SET_ATTITUDE_TARGET(m) => (m.target_system, m.target_component),
+        MavMessage::LOG_REQUEST_LIST(m) => (m.target_system, m.target_component),
+        MavMessage::LOG_REQUEST_DATA(m) => (m.target_system, m.target_component),
+        MavMessage::LOG_REQUEST_END(m) => (m.target_system, m.target_component),
+        MavMessage::LOG_ERASE(m) => (m.target_system, m.target_component),
         _ => return None,
     })
 }

@@ -10,6 +10,7 @@ use std::time::Duration;
 use link::common::*;
 use link::geo::{deg_to_e7, m_to_mm, mps_to_cmps_i16};
 use link::MavMessage;
+use nalgebra::Vector3;
 
 use super::VehicleView;
 use crate::vehicle::{FlightMode, LandedState, MissionProgress, Severity};
@@ -169,6 +170,138 @@ pub fn build(id: u32, v: &VehicleView<'_>, unix_us: u64) -> Option<MavMessage> {
                 vx: n.vel_ned_mps.x as f32,
                 vy: n.vel_ned_mps.y as f32,
                 vz: n.vel_ned_mps.z as f32,
+            })
+        }
+        HIGHRES_IMU_DATA::ID => {
+            let i = v.sensors?;
+            let mut fields = HighresImuUpdatedFlags::from_bits_truncate(0b11_1111);
+            let mag = v.mag_gauss.unwrap_or_else(Vector3::zeros);
+            if v.mag_gauss.is_some() {
+                fields |= HighresImuUpdatedFlags::from_bits_truncate(0b1_1100_0000);
+            }
+            let baro = v.baro.unwrap_or(link::hil::BaroSample {
+                abs_pressure_hpa: 0.0,
+                pressure_alt_m: 0.0,
+                temperature_c: 0.0,
+            });
+            if v.baro.is_some() {
+                fields |= HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_ABS_PRESSURE
+                    | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_PRESSURE_ALT
+                    | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_TEMPERATURE;
+            }
+            MavMessage::HIGHRES_IMU(HIGHRES_IMU_DATA {
+                time_usec: i.time_us,
+                xacc: i.accel_frd_mps2.x as f32,
+                yacc: i.accel_frd_mps2.y as f32,
+                zacc: i.accel_frd_mps2.z as f32,
+                xgyro: i.gyro_frd_radps.x as f32,
+                ygyro: i.gyro_frd_radps.y as f32,
+                zgyro: i.gyro_frd_radps.z as f32,
+                xmag: mag.x as f32,
+                ymag: mag.y as f32,
+                zmag: mag.z as f32,
+                abs_pressure: baro.abs_pressure_hpa as f32,
+                diff_pressure: 0.0,
+                pressure_alt: baro.pressure_alt_m as f32,
+                temperature: baro.temperature_c as f32,
+                fields_updated: fields,
+                id: 0,
+            })
+        }
+        SCALED_IMU_DATA::ID | RAW_IMU_DATA::ID => {
+            // milli-g, mrad/s, milligauss (RAW_IMU: the same scaled values, as PX4 SITL
+            // sends no raw ADC counts either).
+            let i = v.sensors?;
+            let mg = |a: f64| {
+                (a / link::GRAVITY_MPS2 * 1000.0)
+                    .round()
+                    .clamp(-32767.0, 32767.0) as i16
+            };
+            let mrad = |w: f64| (w * 1000.0).round().clamp(-32767.0, 32767.0) as i16;
+            let mgauss = |b: f64| (b * 1000.0).round().clamp(-32767.0, 32767.0) as i16;
+            let mag = v.mag_gauss.unwrap_or_else(Vector3::zeros);
+            let temperature = v.baro.map_or(0, |b| {
+                (b.temperature_c * 100.0).round().clamp(-32767.0, 32767.0) as i16
+            });
+            let (a, w) = (i.accel_frd_mps2, i.gyro_frd_radps);
+            if id == SCALED_IMU_DATA::ID {
+                MavMessage::SCALED_IMU(SCALED_IMU_DATA {
+                    time_boot_ms: t_ms,
+                    xacc: mg(a.x),
+                    yacc: mg(a.y),
+                    zacc: mg(a.z),
+                    xgyro: mrad(w.x),
+                    ygyro: mrad(w.y),
+                    zgyro: mrad(w.z),
+                    xmag: mgauss(mag.x),
+                    ymag: mgauss(mag.y),
+                    zmag: mgauss(mag.z),
+                    temperature,
+                })
+            } else {
+                MavMessage::RAW_IMU(RAW_IMU_DATA {
+                    time_usec: i.time_us,
+                    xacc: mg(a.x),
+                    yacc: mg(a.y),
+                    zacc: mg(a.z),
+                    xgyro: mrad(w.x),
+                    ygyro: mrad(w.y),
+                    zgyro: mrad(w.z),
+                    xmag: mgauss(mag.x),
+                    ymag: mgauss(mag.y),
+                    zmag: mgauss(mag.z),
+                    id: 0,
+                    temperature,
+                })
+            }
+        }
+        ODOMETRY_DATA::ID => {
+            // The estimate: position NED, attitude, velocity in the body frame, as PX4 sends it
+            // (covariances unknown: NaN in their first element).
+            let n = nav?;
+            let q = n.attitude.quaternion();
+            let vb = n.attitude.inverse_transform_vector(&n.vel_ned_mps);
+            let mut unknown = [0.0f32; 21];
+            unknown[0] = f32::NAN;
+            MavMessage::ODOMETRY(ODOMETRY_DATA {
+                time_usec: n.time_us,
+                x: n.pos_ned_m.x as f32,
+                y: n.pos_ned_m.y as f32,
+                z: n.pos_ned_m.z as f32,
+                q: [q.w as f32, q.i as f32, q.j as f32, q.k as f32],
+                vx: vb.x as f32,
+                vy: vb.y as f32,
+                vz: vb.z as f32,
+                rollspeed: n.rates_frd_radps.x as f32,
+                pitchspeed: n.rates_frd_radps.y as f32,
+                yawspeed: n.rates_frd_radps.z as f32,
+                pose_covariance: unknown,
+                velocity_covariance: unknown,
+                frame_id: MavFrame::MAV_FRAME_LOCAL_NED,
+                child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
+                reset_counter: 0,
+                estimator_type: MavEstimatorType::MAV_ESTIMATOR_TYPE_AUTOPILOT,
+                quality: -1,
+            })
+        }
+        POSITION_TARGET_LOCAL_NED_DATA::ID => {
+            // The position setpoint flown (velocity and acceleration its feed-forward).
+            let sp = v.setpoint?;
+            MavMessage::POSITION_TARGET_LOCAL_NED(POSITION_TARGET_LOCAL_NED_DATA {
+                time_boot_ms: t_ms,
+                x: sp.pos_ned_m.x as f32,
+                y: sp.pos_ned_m.y as f32,
+                z: sp.pos_ned_m.z as f32,
+                vx: sp.vel_ff_ned_mps.x as f32,
+                vy: sp.vel_ff_ned_mps.y as f32,
+                vz: sp.vel_ff_ned_mps.z as f32,
+                afx: sp.acc_ff_ned_mps2.x as f32,
+                afy: sp.acc_ff_ned_mps2.y as f32,
+                afz: sp.acc_ff_ned_mps2.z as f32,
+                yaw: sp.yaw_rad as f32,
+                yaw_rate: 0.0,
+                type_mask: PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
+                coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
             })
         }
         ATTITUDE_DATA::ID => {

@@ -57,6 +57,10 @@ struct Rig {
     nav: NavState,
     local: LocalFrame,
     home: Home,
+    /// The IMU frame the view shows (level, at rest).
+    sensors: link::hil::SensorFrame,
+    /// Home is set (else the view has none, as before the first valid position).
+    home_set: bool,
     mode: FlightMode,
     armed: bool,
     /// What the vehicle answers to commands (default: accepted).
@@ -93,6 +97,14 @@ impl Rig {
             commands: Vec::new(),
             installed: Vec::new(),
             setpoints: Vec::new(),
+            home_set: true,
+            sensors: link::hil::SensorFrame {
+                time_us: 1_000_000,
+                accel_frd_mps2: Vector3::new(0.0, 0.0, -9.80665),
+                gyro_frd_radps: Vector3::new(0.001, 0.0, 0.0),
+                mag_frd_gauss: None,
+                baro: None,
+            },
             route: None,
         }
     }
@@ -102,7 +114,7 @@ impl Rig {
             time_us: Some(self.nav.time_us),
             nav: Some(&self.nav),
             local: Some(&self.local),
-            home: Some(&self.home),
+            home: self.home_set.then_some(&self.home),
             mode: self.mode,
             armed: self.armed,
             landed_state: LandedState::OnGround,
@@ -123,6 +135,10 @@ impl Rig {
             },
             ready_to_arm: true,
             params: &self.params,
+            sensors: Some(&self.sensors),
+            mag_gauss: Some(Vector3::new(0.2, 0.0, 0.4)),
+            baro: None,
+            setpoint: None,
             route: self.route.as_ref(),
         }
     }
@@ -1221,4 +1237,84 @@ fn offboard_setpoints_reach_the_vehicle_and_a_stream_of_bad_ones_is_reported_eve
     );
     let msgs = r.messages();
     assert_eq!(Rig::texts(&msgs).len(), 1, "5 s later: said again");
+}
+
+#[test]
+fn home_asked_for_before_there_is_one_is_temporarily_rejected_without_a_statustext() {
+    let mut r = Rig::new(1);
+    r.home_set = false;
+    let ask = command_long(
+        MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        [HOME_POSITION_DATA::ID as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        (1, 1),
+    );
+    r.send(0, MAVSDK, &ask);
+    let m = r.messages();
+    assert!(
+        matches!(&m[..], [MavMessage::COMMAND_ACK(a)]
+            if a.result == MavResult::MAV_RESULT_TEMPORARILY_REJECTED),
+        "{m:?}"
+    );
+    r.home_set = true;
+    r.send(0, MAVSDK, &ask);
+    assert!(matches!(
+        &r.messages()[..],
+        [MavMessage::COMMAND_ACK(_), MavMessage::HOME_POSITION(_)]
+    ));
+}
+
+#[test]
+fn imu_and_odometry_streams_start_at_the_rate_a_client_asks_for() {
+    let mut r = Rig::new(1);
+    let interval = |id: u32, us: f32| {
+        command_long(
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            [id as f32, us, 0.0, 0.0, 0.0, 0.0, 0.0],
+            (1, 1),
+        )
+    };
+    // MAVSDK's set_rate_imu(200), set_rate_scaled_imu(10), set_rate_odometry(50).
+    for (id, us) in [
+        (HIGHRES_IMU_DATA::ID, 5_000.0),
+        (SCALED_IMU_DATA::ID, 100_000.0),
+        (ODOMETRY_DATA::ID, 20_000.0),
+    ] {
+        r.send(0, MAVSDK, &interval(id, us));
+        assert_eq!(
+            command_acks(&r.messages()),
+            vec![(
+                MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                MavResult::MAV_RESULT_ACCEPTED
+            )]
+        );
+    }
+    let (mut hi, mut scaled, mut odo) = (0, 0, 0);
+    for _ in 0..200 {
+        r.advance(Duration::from_millis(5));
+        for m in r.messages() {
+            match m {
+                MavMessage::HIGHRES_IMU(i) => {
+                    hi += 1;
+                    assert_eq!((i.zacc, i.xgyro, i.zmag), (-9.80665, 0.001, 0.4));
+                }
+                MavMessage::SCALED_IMU(i) => {
+                    scaled += 1;
+                    assert_eq!(
+                        (i.zacc, i.xgyro, i.xmag),
+                        (-1000, 1, 200),
+                        "mg, mrad/s, mgauss"
+                    );
+                }
+                MavMessage::ODOMETRY(o) => {
+                    odo += 1;
+                    assert_eq!(o.frame_id, MavFrame::MAV_FRAME_LOCAL_NED);
+                }
+                _ => {}
+            }
+        }
+    }
+    // One second of ticks every 5 ms.
+    assert!((190..=201).contains(&hi), "HIGHRES_IMU at 200 Hz: {hi}");
+    assert!((9..=11).contains(&scaled), "SCALED_IMU at 10 Hz: {scaled}");
+    assert!((45..=51).contains(&odo), "ODOMETRY at 50 Hz: {odo}");
 }

@@ -269,6 +269,17 @@ enum Item {
     Sync(mpsc::Sender<()>),
 }
 
+/// Which flight-log file is open ([`FlightLogger::open_file_watch`]).
+#[derive(Debug, Clone)]
+pub struct OpenFileWatch(Arc<Mutex<Shared>>);
+
+impl OpenFileWatch {
+    /// The file being written now, as of its last open or close.
+    pub fn current(&self) -> Option<PathBuf> {
+        self.0.lock().ok()?.current.clone()
+    }
+}
+
 /// What the worker tells the flight loop.
 #[derive(Debug, Default)]
 struct Shared {
@@ -352,6 +363,30 @@ fn utc_stamp(unix_s: u64) -> String {
     )
 }
 
+/// The UNIX time a flight log's name says it opened (`flight-YYYYMMDDTHHMMSSZ-...`, what
+/// [`utc_stamp`] wrote); `None` for any other name.
+pub fn log_name_time(name: &str) -> Option<u64> {
+    let s = name.strip_prefix("flight-")?.get(..16)?;
+    let b = s.as_bytes();
+    if b[8] != b'T' || b[15] != b'Z' {
+        return None;
+    }
+    let num = |r: std::ops::Range<usize>| s.get(r)?.parse::<i64>().ok();
+    let (y, m, d) = (num(0..4)?, num(4..6)?, num(6..8)?);
+    let (hh, mm, ss) = (num(9..11)?, num(11..13)?, num(13..15)?);
+    if !(1..=12).contains(&m) || !(1..=31).contains(&d) || hh > 23 || mm > 59 || ss > 59 {
+        return None;
+    }
+    // Howard Hinnant's days_from_civil, the inverse of utc_stamp's.
+    let y = if m <= 2 { y - 1 } else { y };
+    let era = y.div_euclid(400);
+    let yoe = y - era * 400;
+    let doy = (153 * ((m + 9) % 12) + 2) / 5 + d - 1;
+    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+    let days = era * 146_097 + doe - 719_468;
+    u64::try_from(days * 86_400 + hh * 3600 + mm * 60 + ss).ok()
+}
+
 /// Every numeric leaf of a serialized parameter struct, as `a.b[i]` names.
 fn flatten_parameters(prefix: &str, v: &serde_json::Value, out: &mut Vec<(String, f64)>) {
     use serde_json::Value;
@@ -409,6 +444,14 @@ impl FlightLogger {
             last_step_us: None,
             finished: None,
         }
+    }
+
+    /// A handle that tells, from another part of the node, which file is being written now
+    /// (`None` when logging is off).
+    pub fn open_file_watch(&self) -> Option<OpenFileWatch> {
+        self.worker
+            .as_ref()
+            .map(|w| OpenFileWatch(Arc::clone(&w.shared)))
     }
 
     pub fn enabled(&self) -> bool {
@@ -1493,6 +1536,16 @@ impl Drop for FlightLogger {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_log_name_gives_back_the_utc_second_its_stamp_was_written_for() {
+        for t in [0, 951_782_400, 1_798_099_187, 4_102_444_799] {
+            let name = format!("flight-{}-p1-1.mcap", utc_stamp(t));
+            assert_eq!(log_name_time(&name), Some(t), "{name}");
+        }
+        assert_eq!(log_name_time("notes.mcap"), None);
+        assert_eq!(log_name_time("flight-20261324T075947Z-p1-1.mcap"), None);
+    }
 
     #[test]
     fn utc_stamps_match_known_dates() {

@@ -31,7 +31,9 @@ pub mod review;
 pub mod schema;
 pub mod topics;
 
-pub use flight::{default_log_dir, FlightLogConfig, FlightLogger, LogEvent, LoggedFlight};
+pub use flight::{
+    default_log_dir, FlightLogConfig, FlightLogger, LogEvent, LoggedFlight, OpenFileWatch,
+};
 pub use html::write_html;
 pub use plots::write_plots;
 pub use recorder::{

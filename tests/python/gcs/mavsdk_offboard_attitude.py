@@ -1,4 +1,5 @@
-"""MAVSDK-Python classic (gRPC) Offboard attitude and body-rate control, as MAVSDK's
+"""MAVSDK-Python classic (gRPC): the IMU and odometry streams at the rates asked for, then
+Offboard attitude and body-rate control, as MAVSDK's
 offboard_attitude example flies it: climb on thrust alone, roll 20 deg, pitch -15 deg facing
 east, yaw at 30 deg/s on body rates; each checked against the vehicle's reported attitude and
 rates (within 3 deg, 0.1 rad/s); then level, stop offboard (Hold), land and disarm.
@@ -72,6 +73,20 @@ async def main():
         if h.is_global_position_ok and h.is_home_position_ok and h.is_armable:
             break
     print(f"healthy; hover thrust {hover:.3f}", flush=True)
+
+    # The IMU and odometry streams MAVSDK's telemetry plugin asks for, at its rates.
+    await drone.telemetry.set_rate_imu(200.0)
+    async for imu in drone.telemetry.imu():
+        break
+    if abs(imu.acceleration_frd.down_m_s2 + 9.81) > 0.5 or imu.magnetic_field_frd.down_gauss == 0:
+        fail(f"IMU at rest: {imu}")
+    await drone.telemetry.set_rate_odometry(50.0)
+    async for odo in drone.telemetry.odometry():
+        break
+    # (MAVSDK's Odometry.MavFrame knows no MAV_FRAME_LOCAL_NED, PX4's frame too: it reads UNDEF.)
+    if abs(odo.position_body.z_m) > 0.5 or abs(odo.q.w) < 0.99:
+        fail(f"odometry on the ground: {odo}")
+    print("IMU and odometry streams", flush=True)
 
     await drone.action.arm()
     await drone.offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.0))
