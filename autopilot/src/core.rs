@@ -620,6 +620,11 @@ impl Autopilot {
             .map_err(|e| format!("setpoint refused: {e}"))
     }
 
+    /// Failures a ground station injected, for the simulator (sent with the next answer).
+    pub fn take_sim_faults(&mut self) -> Vec<crate::vehicle::SimFault> {
+        self.commander.take_sim_faults()
+    }
+
     /// An offboard attitude or body-rate setpoint, between two steps.
     pub fn offboard_attitude(&mut self, a: &crate::vehicle::OffboardAttitude) {
         self.commander.offboard_attitude(a);

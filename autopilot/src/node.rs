@@ -202,6 +202,7 @@ pub fn view(ap: &Autopilot) -> VehicleView<'_> {
         mag_gauss: ap.last_mag_baro().0,
         baro: ap.last_mag_baro().1,
         setpoint: c.last_setpoint(),
+        orbit: c.orbit_circle(),
         route: Some(c.route_planner()).filter(|r| r.active()),
     }
 }
@@ -594,6 +595,29 @@ impl<'a> Node<'a> {
             &MavMessage::HIL_ACTUATOR_CONTROLS(out.command.to_mavlink()),
             &mut self.last_answer,
         );
+        // Injected failures ride in the same datagram (a re-sent answer repeats them; each is
+        // idempotent in the simulator).
+        for f in self.ap.take_sim_faults() {
+            let (unit, kind, instance) = f.to_mavlink();
+            encode(
+                MavlinkVersion::V2,
+                header(&mut self.seq),
+                &link::command_long(
+                    link::common::MavCmd::MAV_CMD_INJECT_FAILURE,
+                    [
+                        f32::from(unit),
+                        f32::from(kind),
+                        f32::from(instance),
+                        0.0,
+                        0.0,
+                        0.0,
+                        0.0,
+                    ],
+                    (0, 0),
+                ),
+                &mut self.last_answer,
+            );
+        }
         self.socket.send_to(&self.last_answer, from)?;
         // After answering: the simulator integrates while the frame is scored and logged.
         self.obs.observe(self.ap, &input, &out);

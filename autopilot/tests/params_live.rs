@@ -9,7 +9,7 @@ use std::ops::ControlFlow;
 use std::time::Duration;
 
 use autopilot::core::{Autopilot, FlightStatus};
-use autopilot::gcs::{Action, GcsServer, Outgoing};
+use autopilot::gcs::{Action, Dest, GcsServer, Outgoing};
 use autopilot::node::view;
 use autopilot::params::{ParamStore, StateSourceKind};
 use autopilot::vehicle::{CommandOutcome, VehicleCommand};
@@ -20,8 +20,8 @@ use link::mavlink::{MavHeader, MavlinkVersion};
 use link::param::{ParamKind, ParamMeta};
 use simulator::SimConfig;
 
-/// A PARAM_SET from a MAVSDK-like client through the server; the actions applied as
-/// `autopilot::node` applies them. Returns the PARAM_VALUE answers.
+/// A PARAM_SET from a script through the server (REAL32, a plain number); the actions applied
+/// as `autopilot::node` applies them. Returns the PARAM_VALUE answers, decoded.
 fn param_set(server: &mut GcsServer, ap: &mut Autopilot, name: &str, value: f32) -> Vec<f32> {
     let msg = MavMessage::PARAM_SET(PARAM_SET_DATA {
         param_value: value,
@@ -50,10 +50,15 @@ fn param_set(server: &mut GcsServer, ap: &mut Autopilot, name: &str, value: f32)
     server
         .drain_output()
         .filter_map(|(d, o)| match (d, o) {
-            (_, Outgoing::Message(MavMessage::PARAM_VALUE(v)))
+            // The answer to the client (the change is also announced to every link).
+            (Dest::Link(_), Outgoing::Message(MavMessage::PARAM_VALUE(v)))
                 if v.param_id.to_str().unwrap_or("") == name =>
             {
-                Some(v.param_value)
+                // A whole-numbered parameter travels as PX4's INT32: the integer's bytes.
+                Some(match v.param_type {
+                    MavParamType::MAV_PARAM_TYPE_INT32 => v.param_value.to_bits() as i32 as f32,
+                    _ => v.param_value,
+                })
             }
             _ => None,
         })

@@ -164,7 +164,7 @@ pub enum ParamError {
     /// -0 or a subnormal REAL32 (below 1.2e-38): the bit patterns of the integers i32::MIN and
     /// 1..8388607 sent bytewise (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE), never a
     /// setting anyone means; refused for every parameter, real or whole.
-    #[error("{name} = {shown} is not a usable value ({why}); this vehicle takes parameter values as plain REAL32 numbers (C cast), not integers sent bytewise")]
+    #[error("{name} = {shown} is not a usable value ({why}); send a whole-numbered parameter typed INT32 with the integer's bytes (as PX4 takes it) or typed REAL32 as a plain number")]
     NotPlain {
         name: &'static str,
         value: f64,

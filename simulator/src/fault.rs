@@ -5,12 +5,17 @@
 //! | `motorN-off` (N = 1..4, wire order) | that motor stops producing thrust |
 //! | `gps-off` | no more GPS fixes |
 //! | `gps-on` | GPS fixes resume |
+//!
+//! At run time the autopilot forwards a ground station's MAV_CMD_INJECT_FAILURE (GPS off/ok,
+//! motor N off/ok, N = 0 for all) over the simulator link; [`from_inject_failure`] reads it.
 
 use link::airframe::MOTOR_COUNT;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum FaultKind {
     MotorOff(usize),
+    /// A stopped motor runs again.
+    MotorOn(usize),
     GpsOff,
     GpsOn,
 }
@@ -50,6 +55,32 @@ impl Fault {
     }
 }
 
+/// The faults a MAV_CMD_INJECT_FAILURE (FAILURE_UNIT, FAILURE_TYPE, instance) asks for; empty
+/// when it is not one the simulator makes.
+pub fn from_inject_failure(unit: u16, kind: u8, instance: u8) -> Vec<FaultKind> {
+    let motors = |on: bool| -> Vec<FaultKind> {
+        let pick = |i| {
+            if on {
+                FaultKind::MotorOn(i)
+            } else {
+                FaultKind::MotorOff(i)
+            }
+        };
+        match usize::from(instance) {
+            0 => (0..MOTOR_COUNT).map(pick).collect(),
+            n if n <= MOTOR_COUNT => vec![pick(n - 1)],
+            _ => Vec::new(),
+        }
+    };
+    match (unit, kind) {
+        (4, 1) => vec![FaultKind::GpsOff],
+        (4, 0) => vec![FaultKind::GpsOn],
+        (101, 1) => motors(false),
+        (101, 0) => motors(true),
+        _ => Vec::new(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -69,5 +100,18 @@ mod tests {
             .unwrap_err()
             .contains("KIND@SECONDS"));
         assert!(Fault::parse("gps-off@-1").is_err());
+    }
+
+    #[test]
+    fn inject_failure_reads_gps_and_motors_and_nothing_else() {
+        assert_eq!(from_inject_failure(4, 1, 0), [FaultKind::GpsOff]);
+        assert_eq!(from_inject_failure(4, 0, 0), [FaultKind::GpsOn]);
+        assert_eq!(from_inject_failure(101, 1, 2), [FaultKind::MotorOff(1)]);
+        assert_eq!(from_inject_failure(101, 0, 0).len(), MOTOR_COUNT);
+        assert!(from_inject_failure(101, 1, 9).is_empty());
+        assert!(
+            from_inject_failure(2, 1, 0).is_empty(),
+            "mag: not simulated"
+        );
     }
 }

@@ -202,6 +202,7 @@ pub fn run(
 
         // Wait for the answer to this frame.
         let mut command: Option<ActuatorCommand> = None;
+        let mut injected: Vec<crate::fault::FaultKind> = Vec::new();
         let wait_start = Instant::now();
         let mut last_send = Instant::now();
         loop {
@@ -217,10 +218,21 @@ pub fn run(
                 let mut heard = false;
                 decoder.decode(&rx[..n], |f| {
                     heard = true;
-                    if let Ok(MavMessage::HIL_ACTUATOR_CONTROLS(m)) = &f.message {
-                        if m.time_usec == t_us {
+                    match &f.message {
+                        Ok(MavMessage::HIL_ACTUATOR_CONTROLS(m)) if m.time_usec == t_us => {
                             command = Some(ActuatorCommand::from_mavlink(m));
                         }
+                        // A ground station's failure injection, forwarded by the autopilot.
+                        Ok(MavMessage::COMMAND_LONG(c))
+                            if c.command == link::common::MavCmd::MAV_CMD_INJECT_FAILURE =>
+                        {
+                            injected.extend(crate::fault::from_inject_failure(
+                                c.param1 as u16,
+                                c.param2 as u8,
+                                c.param3 as u8,
+                            ));
+                        }
+                        _ => {}
                     }
                 });
                 if heard {
@@ -292,6 +304,12 @@ pub fn run(
             continue;
         }
         let motors = command.map(|c| c.motors).unwrap_or([0.0; 4]);
+        let now = sim.time_s();
+        let due: Vec<crate::fault::Fault> = injected
+            .drain(..)
+            .map(|kind| crate::fault::Fault { kind, at_s: now })
+            .collect();
+        sim.schedule_faults(&due);
         let seen = sim.contacts.len();
         let faults_seen = sim.applied_faults.len();
         sim.advance(&motors);

@@ -318,6 +318,10 @@ impl Simulation {
                     self.motor_failed[i] = true;
                     format!("motor{}-off", i + 1)
                 }
+                FaultKind::MotorOn(i) => {
+                    self.motor_failed[i] = false;
+                    format!("motor{}-on", i + 1)
+                }
                 FaultKind::GpsOff => {
                     self.sensors.gps_enabled = false;
                     "gps-off".to_string()

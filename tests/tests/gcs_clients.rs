@@ -81,6 +81,32 @@ fn mavsdk_lists_downloads_byte_for_byte_and_erases_the_flight_logs_over_mavlink(
 }
 
 #[test]
+fn mavsdk_do_orbit_rounds_its_circle_within_half_a_metre_both_ways() {
+    let port = free_udp_port();
+    let mut sitl = serve_at("mavsdk-orbit", port, 4);
+    sitl.run_and_finish(
+        "mavsdk_orbit.py",
+        &[port.to_string(), free_tcp_port().to_string()],
+        Duration::from_secs(240),
+    );
+}
+
+#[test]
+fn mavsdk_failure_injection_reaches_the_simulator_and_the_estimator() {
+    let port = free_udp_port();
+    let mut sitl = serve_at("mavsdk-failure", port, 4);
+    sitl.run_and_finish(
+        "mavsdk_failure.py",
+        &[port.to_string(), free_tcp_port().to_string()],
+        Duration::from_secs(200),
+    );
+    // Made by the simulator, over the simulator link, while the autopilot flew.
+    let log = sitl.log();
+    assert!(log.contains("simulator: fault gps-off injected"), "{log}");
+    assert!(log.contains("simulator: fault gps-on injected"), "{log}");
+}
+
+#[test]
 fn a_pymavlink_companion_takes_off_in_offboard_and_its_lost_stream_holds_the_vehicle() {
     let port = free_udp_port();
     let mut sitl = serve_at("pymavlink-offboard", port, 4);

@@ -24,6 +24,7 @@ use crate::navigation::modes::{
     land::Land,
     mission as mission_mode,
     offboard::{Offboard, OffboardSetpoint, OffboardTarget},
+    orbit::{Orbit, OrbitCircle, OrbitYaw},
     rtl::Return,
     takeoff::TakeoffMode,
     ActiveMode, ModeContext, ModeOutput, ModeRequest, ModeStep,
@@ -34,7 +35,8 @@ use crate::navigation::NavParams;
 use crate::types::{NavState, PositionSetpoint};
 pub use crate::vehicle::{
     CommandOutcome, FailsafeAction, FailsafeEvent, FlightMode, Home, LandedState, MissionProgress,
-    OffboardAttitude, OffboardFrame, OffboardInput, Severity, VehicleCommand, VehicleEvent,
+    OffboardAttitude, OffboardFrame, OffboardInput, Severity, SimFault, VehicleCommand,
+    VehicleEvent,
 };
 pub use params::CommanderParams;
 
@@ -133,6 +135,8 @@ pub struct Commander {
     offboard: Option<(f64, OffboardSetpoint)>,
     /// The offboard stream was lost while in OFFBOARD (cleared by the next setpoint).
     offboard_lost: bool,
+    /// Failures for the simulator to make (MAV_CMD_INJECT_FAILURE), sent with the next answer.
+    sim_faults: Vec<SimFault>,
 }
 
 /// Time constant of the tracking-error average the planner's uncertainty uses, s.
@@ -167,6 +171,7 @@ impl Commander {
             tracking_ms_m2: 0.0,
             offboard: None,
             offboard_lost: false,
+            sim_faults: Vec::new(),
         }
     }
 
@@ -570,6 +575,39 @@ impl Commander {
                 }
                 Accepted
             }
+            VehicleCommand::Orbit {
+                radius_m,
+                speed_mps,
+                yaw_behaviour,
+                center_lat_lon,
+                alt_amsl_m,
+            } => self.orbit(
+                radius_m,
+                speed_mps,
+                yaw_behaviour,
+                center_lat_lon,
+                alt_amsl_m,
+            ),
+            VehicleCommand::InjectFailure {
+                unit,
+                kind,
+                instance,
+            } => {
+                if !self.cfg.failure_injection {
+                    return Denied("Failure injection denied: SYS_FAILURE_EN is 0".into());
+                }
+                match SimFault::from_mavlink(unit, kind, instance) {
+                    Some(f) => {
+                        self.sim_faults.push(f);
+                        self.text(Severity::Warning, format!("Failure injected: {}", f.name()));
+                        Accepted
+                    }
+                    None => Denied(format!(
+                        "Failure injection denied: unit {unit} type {kind} instance {instance} is \
+                         not simulated (GPS off/ok, motor 0-4 off/ok)"
+                    )),
+                }
+            }
             VehicleCommand::SetMissionCurrent(seq) => {
                 let mut out = ModeOutput::default();
                 let r = self.mission.set_current(seq, &mut out);
@@ -715,6 +753,11 @@ impl Commander {
                 }
                 self.set_mode(m);
             }
+            FlightMode::Orbit => {
+                return Denied(
+                    "Orbit is started with MAV_CMD_DO_ORBIT (radius, speed, centre)".into(),
+                )
+            }
             FlightMode::Offboard => {
                 if !self.offboard_signal() {
                     return Denied(
@@ -733,6 +776,106 @@ impl Commander {
             }
         }
         Accepted
+    }
+
+    /// DO_ORBIT: a circle from the parts given, the current orbit's or the defaults for the
+    /// rest; flown from where the vehicle is (it flies to the circle first).
+    fn orbit(
+        &mut self,
+        radius_m: Option<f64>,
+        speed_mps: Option<f64>,
+        yaw_behaviour: Option<u8>,
+        center_lat_lon: Option<(f64, f64)>,
+        alt_amsl_m: Option<f64>,
+    ) -> CommandOutcome {
+        use crate::navigation::modes::orbit::RADIUS_RANGE_M;
+        use CommandOutcome::*;
+        if !self.in_air() {
+            return Denied("Orbit denied: not flying".into());
+        }
+        let current = match &self.flight {
+            Flight::Air(ActiveMode::Orbit(o)) => Some(o.circle),
+            _ => None,
+        };
+        let radius = radius_m.or(current.map(|c| c.radius_m)).unwrap_or(10.0);
+        if !(RADIUS_RANGE_M.0..=RADIUS_RANGE_M.1).contains(&radius.abs()) {
+            return Denied(format!(
+                "Orbit denied: radius (param1) {radius} m is outside {}..{} either way",
+                RADIUS_RANGE_M.0, RADIUS_RANGE_M.1
+            ));
+        }
+        let speed = speed_mps.or(current.map(|c| c.speed_mps)).unwrap_or(1.0);
+        if !(speed.is_finite() && speed > 0.0) {
+            return Denied(format!(
+                "Orbit denied: speed (param2) {speed} m/s must be above 0"
+            ));
+        }
+        let yaw = match yaw_behaviour {
+            None => current.map_or(OrbitYaw::FaceCenter, |c| c.yaw),
+            Some(code) => match OrbitYaw::from_code(code) {
+                Some(y) => y,
+                None => {
+                    return Denied(format!(
+                        "Orbit denied: yaw behaviour (param3) {code} is not 0-3 (4, on the sticks, \
+                         has no manual control here)"
+                    ))
+                }
+            },
+        };
+        let Some(ctx) = self.context() else {
+            return TemporarilyRejected("Orbit: no position estimate".into());
+        };
+        let here = ctx.local.to_geodetic(&ctx.hold_position());
+        let center_geo = Geodetic {
+            lat_deg: center_lat_lon.map_or(
+                current.map_or(here.lat_deg, |c| {
+                    ctx.local.to_geodetic(&c.center_ned_m).lat_deg
+                }),
+                |l| l.0,
+            ),
+            lon_deg: center_lat_lon.map_or(
+                current.map_or(here.lon_deg, |c| {
+                    ctx.local.to_geodetic(&c.center_ned_m).lon_deg
+                }),
+                |l| l.1,
+            ),
+            alt_amsl_m: alt_amsl_m.unwrap_or(here.alt_amsl_m),
+        };
+        let circle = OrbitCircle {
+            center_ned_m: ctx.local.to_ned(&center_geo),
+            radius_m: radius,
+            speed_mps: speed,
+            yaw,
+        };
+        let orbit = Orbit::enter(&ctx, circle);
+        let limit = orbit.speed_limit(&ctx);
+        if limit < speed - 1e-6 {
+            self.text(
+                Severity::Info,
+                format!(
+                    "Orbit speed {speed:.1} m/s limited to {limit:.1} m/s on a {:.0} m radius",
+                    radius.abs()
+                ),
+            );
+        }
+        self.enter(ActiveMode::Orbit(orbit), true);
+        self.set_mode(FlightMode::Orbit);
+        Accepted
+    }
+
+    /// The failures injected since the last call, for the simulator.
+    pub fn take_sim_faults(&mut self) -> Vec<SimFault> {
+        std::mem::take(&mut self.sim_faults)
+    }
+
+    /// The circle being flown (ORBIT_EXECUTION_STATUS), as (centre, signed radius m).
+    pub fn orbit_circle(&self) -> Option<(Geodetic, f64)> {
+        match (&self.flight, &self.local) {
+            (Flight::Air(ActiveMode::Orbit(o)), Some(local)) => {
+                Some((local.to_geodetic(&o.circle.center_ned_m), o.circle.radius_m))
+            }
+            _ => None,
+        }
     }
 
     /// An offboard setpoint (SET_POSITION_TARGET_LOCAL_NED or _GLOBAL_INT), placed in the local
@@ -973,6 +1116,7 @@ impl Commander {
             ActiveMode::Mission => mission_mode::update(&mut self.mission, &ctx, &mut out),
             ActiveMode::Return(r) => r.update(&ctx, &mut out),
             ActiveMode::Land(l) => l.update(&ctx),
+            ActiveMode::Orbit(o) => o.update(&ctx),
             ActiveMode::Offboard(o) => match self.offboard {
                 Some((_, target)) => o.update(&ctx, &target),
                 None => ModeStep::hold(ctx.hold_position(), ctx.current_yaw()),
@@ -1610,5 +1754,107 @@ mod tests {
             }
             other => panic!("{other:?}"),
         }
+    }
+
+    #[test]
+    fn an_orbit_flies_to_its_circle_then_rounds_it_clockwise_facing_the_centre() {
+        let mut r = Rig::new();
+        r.step(0.02);
+        let orbit = |r: &mut Rig, radius: f64, center: Option<Vector3<f64>>| {
+            let c = center.map(|c| {
+                let g = r.local.to_geodetic(&c);
+                (g.lat_deg, g.lon_deg)
+            });
+            r.c.command(VehicleCommand::Orbit {
+                radius_m: Some(radius),
+                speed_mps: Some(2.0),
+                yaw_behaviour: Some(0),
+                center_lat_lon: c,
+                alt_amsl_m: None,
+            })
+        };
+        assert!(
+            matches!(orbit(&mut r, 5.0, None), CommandOutcome::Denied(w) if w.contains("not flying"))
+        );
+        r.c.command(VehicleCommand::Arm { force: false });
+        r.c.command(VehicleCommand::Takeoff { alt_amsl_m: None });
+        r.until(30.0, "takeoff", |r| {
+            r.c.mode() == FlightMode::Hold && r.c.in_air()
+        });
+        assert!(
+            matches!(orbit(&mut r, 0.5, None), CommandOutcome::Denied(w) if w.contains("radius"))
+        );
+        let center = Vector3::new(10.0, 0.0, r.pos.z);
+        assert_eq!(orbit(&mut r, 5.0, Some(center)), CommandOutcome::Accepted);
+        assert_eq!(r.c.mode(), FlightMode::Orbit);
+        // The approach: to the circle's nearest point (5 m short of the centre).
+        r.until(30.0, "on the circle", |r| {
+            (r.pos - Vector3::new(5.0, 0.0, center.z)).norm() < 1e-6
+        });
+        let mut last = None;
+        let mut turned = 0.0;
+        for _ in 0..1000 {
+            r.step(0.02);
+            let d = r.pos - center;
+            assert!(
+                (d.norm() - 5.0).abs() < 1e-6,
+                "off the radius: {}",
+                d.norm()
+            );
+            let theta = d.y.atan2(d.x);
+            if let Some(prev) = last {
+                let step = wrap_pi(theta - prev);
+                assert!(step >= -1e-9, "clockwise from above: the angle grows");
+                turned += step;
+            }
+            last = Some(theta);
+        }
+        // 20 s at up to 2 m/s on 5 m: more than a turn.
+        assert!(turned > 2.0 * std::f64::consts::PI, "turned {turned} rad");
+        let yaw = r.c.last_setpoint().unwrap().yaw_rad;
+        let to_center = (center - r.pos).y.atan2((center - r.pos).x);
+        assert!(wrap_pi(yaw - to_center).abs() < 0.1, "nose to the centre");
+        let (c, radius) = r.c.orbit_circle().unwrap();
+        assert_eq!(radius, 5.0);
+        assert!((r.local.to_ned(&c) - center).norm() < 1e-6);
+    }
+
+    #[test]
+    fn injected_failures_need_sys_failure_en_and_queue_for_the_simulator() {
+        let mut r = Rig::new();
+        r.step(0.02);
+        let gps_off = VehicleCommand::InjectFailure {
+            unit: 4,
+            kind: 1,
+            instance: 0,
+        };
+        assert!(
+            matches!(r.c.command(gps_off), CommandOutcome::Denied(w) if w.contains("SYS_FAILURE_EN"))
+        );
+        let cfg = CommanderParams {
+            failure_injection: true,
+            ..Default::default()
+        };
+        r.c.set_params(NavParams::default(), cfg);
+        assert_eq!(r.c.command(gps_off), CommandOutcome::Accepted);
+        let motor = VehicleCommand::InjectFailure {
+            unit: 101,
+            kind: 1,
+            instance: 3,
+        };
+        assert_eq!(r.c.command(motor), CommandOutcome::Accepted);
+        let mag_stuck = VehicleCommand::InjectFailure {
+            unit: 2,
+            kind: 2,
+            instance: 0,
+        };
+        assert!(
+            matches!(r.c.command(mag_stuck), CommandOutcome::Denied(w) if w.contains("not simulated"))
+        );
+        assert_eq!(
+            r.c.take_sim_faults(),
+            [SimFault::GpsOff, SimFault::MotorOff(3)]
+        );
+        assert!(r.c.take_sim_faults().is_empty(), "sent once");
     }
 }

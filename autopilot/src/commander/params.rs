@@ -1,7 +1,7 @@
 //! The commander's parameters: disarming and failsafes (PX4 names), with their MAVLink
 //! definitions ([`CommanderParams::PARAMS`]).
 
-use link::param::{choice, real, ParamSpec};
+use link::param::{choice, flag, real, ParamSpec};
 use serde::{Deserialize, Serialize};
 
 use crate::vehicle::FailsafeAction;
@@ -27,6 +27,8 @@ pub struct CommanderParams {
     pub offboard_loss_s: f64,
     /// What offboard loss does, PX4's code (COM_OBL_RC_ACT): see [`offboard_loss_action`].
     pub offboard_loss_action: u8,
+    /// MAV_CMD_INJECT_FAILURE is taken (SYS_FAILURE_EN).
+    pub failure_injection: bool,
 }
 
 impl Default for CommanderParams {
@@ -41,6 +43,7 @@ impl Default for CommanderParams {
             fence_max_vertical_m: 0.0,
             offboard_loss_s: 1.0,
             offboard_loss_action: 0,
+            failure_injection: false,
         }
     }
 }
@@ -153,6 +156,12 @@ impl CommanderParams {
             "Offboard-loss action",
             |p| f64::from(p.offboard_loss_action),
             |p, v| p.offboard_loss_action = v as u8,
+        ),
+        flag(
+            "SYS_FAILURE_EN",
+            "Take MAV_CMD_INJECT_FAILURE (GPS off/ok, motor N off/ok, made by the simulator)",
+            |p| f64::from(u8::from(p.failure_injection)),
+            |p, v| p.failure_injection = v != 0.0,
         ),
     ];
 }

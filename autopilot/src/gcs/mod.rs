@@ -114,6 +114,8 @@ pub struct VehicleView<'a> {
     pub baro: Option<link::hil::BaroSample>,
     /// The position setpoint flown at the last step.
     pub setpoint: Option<&'a crate::types::PositionSetpoint>,
+    /// Orbiting: the circle's centre and signed radius (m, positive clockwise).
+    pub orbit: Option<(Geodetic, f64)>,
 }
 
 /// An upload's last check: with obstacles known, each leg of a mission must have a way
@@ -581,11 +583,14 @@ impl GcsServer {
                 }
                 Vec::new()
             }
-            MavMessage::PARAM_SET(s) => vec![Action::SetParam(PendingParam {
-                name: param_name(&s.param_id).to_string(),
-                value: s.param_value,
-                link,
-            })],
+            MavMessage::PARAM_SET(s) => {
+                let name = param_name(&s.param_id).to_string();
+                vec![Action::SetParam(PendingParam {
+                    value: param_set_value(&name, s.param_value, s.param_type),
+                    name,
+                    link,
+                })]
+            }
             MavMessage::PING(p) => {
                 if p.target_system == 0 {
                     self.send(
@@ -699,7 +704,11 @@ impl GcsServer {
                     name: p.name.clone(),
                     value: f64::from(p.value),
                 });
+                // The answer to the client that set it, then the change announced to every
+                // link, as PX4 announces a changed parameter (MAVSDK's parameter
+                // subscriptions, e.g. its Failure plugin's SYS_FAILURE_EN, follow those).
                 if let Some(m) = param_value(v.params, i) {
+                    self.send(Dest::Link(p.link), m.clone());
                     self.send(Dest::All, m);
                 }
             }
@@ -980,29 +989,47 @@ impl GcsServer {
                     Ok(VehicleCommand::SetMissionCurrent(seq as u16))
                 }
             }
+            MAV_CMD_INJECT_FAILURE => {
+                let code = |i: usize, field: &str, max: f64| -> Result<f64, String> {
+                    match ranged(field, p[i], (0.0, max))? {
+                        Some(v) if v.fract() == 0.0 => Ok(v),
+                        Some(v) => Err(format!("{field} {v} is not whole")),
+                        None => Ok(0.0),
+                    }
+                };
+                let checked = || -> Result<VehicleCommand, String> {
+                    Ok(VehicleCommand::InjectFailure {
+                        unit: code(0, "failure unit (param1)", 65535.0)? as u16,
+                        kind: code(1, "failure type (param2)", 255.0)? as u8,
+                        instance: code(2, "instance (param3)", 255.0)? as u8,
+                    })
+                };
+                checked().or_else(|why| {
+                    done(CommandOutcome::Denied(format!(
+                        "Failure injection denied: {why}"
+                    )))
+                })
+            }
+            MAV_CMD_DO_ORBIT => {
+                let checked = || -> Result<VehicleCommand, String> {
+                    let radius = ranged("radius (param1), m", p[0], (-1000.0, 1000.0))?;
+                    let speed = ranged("speed (param2), m/s", p[1], (0.0, 100.0))?;
+                    let yaw = ranged("yaw behaviour (param3)", p[2], (0.0, 255.0))?;
+                    Ok(VehicleCommand::Orbit {
+                        radius_m: radius,
+                        speed_mps: speed,
+                        yaw_behaviour: yaw.map(|y| y as u8),
+                        center_lat_lon: lat_lon_of(int, &p)?,
+                        alt_amsl_m: ranged("altitude (param7), m AMSL", p[6], ALT_AMSL_RANGE_M)?,
+                    })
+                };
+                checked()
+                    .or_else(|why| done(CommandOutcome::Denied(format!("Orbit denied: {why}"))))
+            }
             MAV_CMD_DO_REPOSITION => {
                 let checked = || -> Result<VehicleCommand, String> {
-                    const LAT: &str = "latitude (param5), deg";
-                    const LON: &str = "longitude (param6), deg";
-                    let lat_lon = match int {
-                        Some((x, y, _)) if x != 0 || y != 0 => {
-                            let (lat, lon) = (e7_to_deg(x), e7_to_deg(y));
-                            ranged_f64(LAT, lat, LAT_RANGE_DEG)?;
-                            ranged_f64(LON, lon, LON_RANGE_DEG)?;
-                            Some((lat, lon))
-                        }
-                        Some(_) => None,
-                        None if p[4].is_nan() && p[5].is_nan() => None,
-                        None if p[4] == 0.0 && p[5] == 0.0 => None,
-                        None if p[4].is_nan() || p[5].is_nan() => {
-                            return Err("latitude and longitude must be given together".into())
-                        }
-                        None => {
-                            ranged(LAT, p[4], LAT_RANGE_DEG)?.zip(ranged(LON, p[5], LON_RANGE_DEG)?)
-                        }
-                    };
                     Ok(VehicleCommand::Reposition {
-                        lat_lon,
+                        lat_lon: lat_lon_of(int, &p)?,
                         alt_amsl_m: ranged("altitude (param7), m AMSL", p[6], ALT_AMSL_RANGE_M)?,
                         yaw_rad: ranged("yaw (param4), rad", p[3], YAW_RANGE_RAD)?,
                     })
@@ -1149,6 +1176,32 @@ const YAW_RANGE_RAD: (f64, f64) = (-std::f64::consts::TAU, std::f64::consts::TAU
 
 /// A command parameter within `range` (the mission items' ranges, `missions::error`): NaN is
 /// "not given" (`None`); a value outside, an infinity included, is refused naming the field.
+/// A command's latitude and longitude (COMMAND_INT's x, y in degE7; COMMAND_LONG's param5,
+/// param6 in degrees): `None` when both are 0 or NaN (not given), an error when out of range or
+/// only one is given.
+fn lat_lon_of(
+    int: Option<(i32, i32, MavFrame)>,
+    p: &[f32; 7],
+) -> Result<Option<(f64, f64)>, String> {
+    const LAT: &str = "latitude (param5), deg";
+    const LON: &str = "longitude (param6), deg";
+    match int {
+        Some((x, y, _)) if x != 0 || y != 0 => {
+            let (lat, lon) = (e7_to_deg(x), e7_to_deg(y));
+            ranged_f64(LAT, lat, LAT_RANGE_DEG)?;
+            ranged_f64(LON, lon, LON_RANGE_DEG)?;
+            Ok(Some((lat, lon)))
+        }
+        Some(_) => Ok(None),
+        None if p[4].is_nan() && p[5].is_nan() => Ok(None),
+        None if p[4] == 0.0 && p[5] == 0.0 => Ok(None),
+        None if p[4].is_nan() || p[5].is_nan() => {
+            Err("latitude and longitude must be given together".into())
+        }
+        None => Ok(ranged(LAT, p[4], LAT_RANGE_DEG)?.zip(ranged(LON, p[5], LON_RANGE_DEG)?)),
+    }
+}
+
 fn ranged(field: &str, v: f32, range: (f64, f64)) -> Result<Option<f64>, String> {
     check_range(field, f64::from(v), range, || short(v))
 }
@@ -1235,14 +1288,53 @@ fn param_name(id: &link::mavlink::types::CharArray<16>) -> &str {
     std::str::from_utf8(&bytes[..end]).unwrap_or("")
 }
 
+/// Whole-numbered parameters (integers, flags, codes) travel as PX4's INT32 parameters do: typed
+/// MAV_PARAM_TYPE_INT32, the integer's bytes in the REAL32 field
+/// (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE, which MAVSDK, QGroundControl and MAVProxy
+/// use with PX4). Real ones are REAL32 values.
+fn wire_type(kind: link::param::ParamKind) -> MavParamType {
+    match kind {
+        link::param::ParamKind::Real => MavParamType::MAV_PARAM_TYPE_REAL32,
+        _ => MavParamType::MAV_PARAM_TYPE_INT32,
+    }
+}
+
+/// A PARAM_SET's value as a number: for a whole-numbered parameter sent with an integer type,
+/// the integer in its bytes (bytewise, as PX4 reads it); sent as REAL32 (a script that writes
+/// `param_set_send(name, 2.0, REAL32)`), the float itself, which must then be whole. An unknown
+/// name keeps the value as sent (it is refused by name).
+fn param_set_value(name: &str, value: f32, sent_as: MavParamType) -> f32 {
+    let whole = ParamStore::index_of(name)
+        .and_then(ParamStore::def)
+        .is_some_and(|d| wire_type(d.kind) == MavParamType::MAV_PARAM_TYPE_INT32);
+    let bits = value.to_bits();
+    match sent_as {
+        MavParamType::MAV_PARAM_TYPE_REAL32 | MavParamType::MAV_PARAM_TYPE_REAL64 => value,
+        _ if !whole => value,
+        MavParamType::MAV_PARAM_TYPE_UINT8 => (bits & 0xff) as f32,
+        MavParamType::MAV_PARAM_TYPE_INT8 => f32::from(bits as u8 as i8),
+        MavParamType::MAV_PARAM_TYPE_UINT16 => (bits & 0xffff) as f32,
+        MavParamType::MAV_PARAM_TYPE_INT16 => f32::from(bits as u16 as i16),
+        MavParamType::MAV_PARAM_TYPE_UINT32 => bits as f32,
+        _ => bits as i32 as f32,
+    }
+}
+
 fn param_value(store: &ParamStore, index: usize) -> Option<MavMessage> {
     let def = ParamStore::def(index)?;
+    let value = store.value(index)?;
+    let param_type = wire_type(def.kind);
+    let param_value = if param_type == MavParamType::MAV_PARAM_TYPE_INT32 {
+        f32::from_bits(value as i32 as u32)
+    } else {
+        value
+    };
     Some(MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
-        param_value: store.value(index)?,
+        param_value,
         param_count: store.len() as u16,
         param_index: index as u16,
         param_id: def.name.into(),
-        param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+        param_type,
     }))
 }
 

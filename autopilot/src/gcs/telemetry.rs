@@ -31,6 +31,8 @@ pub const DEFAULT_STREAMS: &[(u32, u64)] = &[
     (MISSION_CURRENT_DATA::ID, 1000),
     (NAV_CONTROLLER_OUTPUT_DATA::ID, 250),
     (SYSTEM_TIME_DATA::ID, 1000),
+    // Only while orbiting.
+    (ORBIT_EXECUTION_STATUS_DATA::ID, 500),
 ];
 
 use link::mavlink::MessageData;
@@ -170,6 +172,17 @@ pub fn build(id: u32, v: &VehicleView<'_>, unix_us: u64) -> Option<MavMessage> {
                 vx: n.vel_ned_mps.x as f32,
                 vy: n.vel_ned_mps.y as f32,
                 vz: n.vel_ned_mps.z as f32,
+            })
+        }
+        ORBIT_EXECUTION_STATUS_DATA::ID => {
+            let (c, radius) = v.orbit?;
+            MavMessage::ORBIT_EXECUTION_STATUS(ORBIT_EXECUTION_STATUS_DATA {
+                time_usec: v.time_us.unwrap_or(0),
+                radius: radius as f32,
+                frame: MavFrame::MAV_FRAME_GLOBAL,
+                x: deg_to_e7(c.lat_deg),
+                y: deg_to_e7(c.lon_deg),
+                z: c.alt_amsl_m as f32,
             })
         }
         HIGHRES_IMU_DATA::ID => {
@@ -334,6 +347,11 @@ pub fn build(id: u32, v: &VehicleView<'_>, unix_us: u64) -> Option<MavMessage> {
         }
         GPS_RAW_INT_DATA::ID => {
             let g = v.gps?;
+            // No fix for a second (the receiver off, a failure injected): the last position,
+            // no fix, no satellites.
+            let stale = v
+                .time_us
+                .is_some_and(|t| t.saturating_sub(g.time_us) > 1_000_000);
             let vel = g.vel_ned_mps;
             let speed = (vel.x * vel.x + vel.y * vel.y).sqrt();
             MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
@@ -345,12 +363,12 @@ pub fn build(id: u32, v: &VehicleView<'_>, unix_us: u64) -> Option<MavMessage> {
                 epv: (g.epv_m * 100.0).clamp(0.0, 65534.0) as u16,
                 vel: (speed * 100.0).clamp(0.0, 65534.0) as u16,
                 cog: (vel.y.atan2(vel.x).to_degrees().rem_euclid(360.0) * 100.0) as u16,
-                fix_type: if g.fix_type >= 3 {
+                fix_type: if g.fix_type >= 3 && !stale {
                     GpsFixType::GPS_FIX_TYPE_3D_FIX
                 } else {
                     GpsFixType::GPS_FIX_TYPE_NO_FIX
                 },
-                satellites_visible: g.satellites,
+                satellites_visible: if stale { 0 } else { g.satellites },
                 ..Default::default()
             })
         }
@@ -458,7 +476,7 @@ pub fn autopilot_version() -> MavMessage {
             | C::MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
             | C::MAV_PROTOCOL_CAPABILITY_MISSION_INT
             | C::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-            | C::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+            | C::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
             | C::MAV_PROTOCOL_CAPABILITY_MAVLINK2
             | C::MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
             | C::MAV_PROTOCOL_CAPABILITY_MISSION_RALLY,

@@ -57,6 +57,8 @@ struct Rig {
     nav: NavState,
     local: LocalFrame,
     home: Home,
+    /// The circle being orbited (centre, signed radius).
+    orbit: Option<(Geodetic, f64)>,
     /// The IMU frame the view shows (level, at rest).
     sensors: link::hil::SensorFrame,
     /// Home is set (else the view has none, as before the first valid position).
@@ -98,6 +100,7 @@ impl Rig {
             installed: Vec::new(),
             setpoints: Vec::new(),
             home_set: true,
+            orbit: None,
             sensors: link::hil::SensorFrame {
                 time_us: 1_000_000,
                 accel_frd_mps2: Vector3::new(0.0, 0.0, -9.80665),
@@ -139,6 +142,7 @@ impl Rig {
             mag_gauss: Some(Vector3::new(0.2, 0.0, 0.4)),
             baro: None,
             setpoint: None,
+            orbit: self.orbit,
             route: self.route.as_ref(),
         }
     }
@@ -635,12 +639,16 @@ fn clearing_the_mission_clears_it_on_the_vehicle_too() {
     assert!(r.server.plan().mission.is_empty());
 }
 
+/// (name, value, index, count) of each PARAM_VALUE, an INT32 one's value decoded from its bytes.
 fn param_values(msgs: &[MavMessage]) -> Vec<(String, f32, u16, u16)> {
     msgs.iter()
         .filter_map(|m| match m {
             MavMessage::PARAM_VALUE(p) => Some((
                 p.param_id.to_str().unwrap_or("").to_string(),
-                p.param_value,
+                match p.param_type {
+                    MavParamType::MAV_PARAM_TYPE_INT32 => p.param_value.to_bits() as i32 as f32,
+                    _ => p.param_value,
+                },
                 p.param_index,
                 p.param_count,
             )),
@@ -1317,4 +1325,96 @@ fn imu_and_odometry_streams_start_at_the_rate_a_client_asks_for() {
     assert!((190..=201).contains(&hi), "HIGHRES_IMU at 200 Hz: {hi}");
     assert!((9..=11).contains(&scaled), "SCALED_IMU at 10 Hz: {scaled}");
     assert!((45..=51).contains(&odo), "ODOMETRY at 50 Hz: {odo}");
+}
+
+#[test]
+fn orbit_execution_status_streams_while_orbiting_only() {
+    let mut r = Rig::new(1);
+    let statuses = |r: &mut Rig| {
+        let mut n = Vec::new();
+        for _ in 0..200 {
+            r.advance(Duration::from_millis(5));
+            n.extend(r.messages().into_iter().filter_map(|m| match m {
+                MavMessage::ORBIT_EXECUTION_STATUS(s) => Some(s),
+                _ => None,
+            }));
+        }
+        n
+    };
+    assert!(statuses(&mut r).is_empty());
+    r.orbit = Some((HOME, -12.5));
+    let s = statuses(&mut r);
+    assert!((2..=3).contains(&s.len()), "2 Hz: {}", s.len());
+    assert_eq!(s[0].radius, -12.5);
+    assert_eq!(
+        (s[0].x, s[0].frame),
+        (473_977_420, MavFrame::MAV_FRAME_GLOBAL)
+    );
+}
+
+#[test]
+fn whole_parameters_travel_as_px4_int32_bytewise_and_reals_as_real32() {
+    let mut r = Rig::new(1);
+    let read = |r: &mut Rig, name: &str| {
+        r.send(
+            0,
+            MAVSDK,
+            &MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+                param_index: -1,
+                target_system: 1,
+                target_component: 1,
+                param_id: name.into(),
+            }),
+        );
+        match &r.messages()[..] {
+            [MavMessage::PARAM_VALUE(p)] => (p.param_type, p.param_value),
+            other => panic!("{other:?}"),
+        }
+    };
+    assert_eq!(
+        read(&mut r, "GF_ACTION"),
+        (MavParamType::MAV_PARAM_TYPE_INT32, f32::from_bits(1)),
+        "warn (1), its bytes"
+    );
+    assert_eq!(
+        read(&mut r, "MPC_XY_CRUISE"),
+        (MavParamType::MAV_PARAM_TYPE_REAL32, 5.0)
+    );
+    // MAVSDK's set_param_int("GF_ACTION", 3): INT32, the integer's bytes.
+    let set = |r: &mut Rig, name: &str, value: f32, t: MavParamType| {
+        r.send(
+            0,
+            MAVSDK,
+            &MavMessage::PARAM_SET(PARAM_SET_DATA {
+                param_value: value,
+                target_system: 1,
+                target_component: 1,
+                param_id: name.into(),
+                param_type: t,
+            }),
+        );
+    };
+    set(
+        &mut r,
+        "GF_ACTION",
+        f32::from_bits(3),
+        MavParamType::MAV_PARAM_TYPE_INT32,
+    );
+    assert_eq!(r.params.get("GF_ACTION"), Some(3.0));
+    // A plain script's REAL32 2.0: taken as the number.
+    set(
+        &mut r,
+        "GF_ACTION",
+        2.0,
+        MavParamType::MAV_PARAM_TYPE_REAL32,
+    );
+    assert_eq!(r.params.get("GF_ACTION"), Some(2.0));
+    // An 8-bit type's bytes (pymavlink's mavparm for UINT8).
+    set(
+        &mut r,
+        "GF_ACTION",
+        f32::from_bits(5),
+        MavParamType::MAV_PARAM_TYPE_UINT8,
+    );
+    assert_eq!(r.params.get("GF_ACTION"), Some(5.0));
 }

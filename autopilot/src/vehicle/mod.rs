@@ -91,6 +91,67 @@ pub enum VehicleCommand {
     /// DO_SET_HOME: `None` = here.
     SetHome(Option<Geodetic>),
     SetMissionCurrent(u16),
+    /// MAV_CMD_DO_ORBIT: `None` parts keep the current orbit's, else the defaults (10 m, 1 m/s,
+    /// nose to the centre, centred here, at this altitude).
+    Orbit {
+        /// Positive clockwise seen from above, m.
+        radius_m: Option<f64>,
+        speed_mps: Option<f64>,
+        /// ORBIT_YAW_BEHAVIOUR 0..3.
+        yaw_behaviour: Option<u8>,
+        center_lat_lon: Option<(f64, f64)>,
+        alt_amsl_m: Option<f64>,
+    },
+    /// MAV_CMD_INJECT_FAILURE: FAILURE_UNIT, FAILURE_TYPE, instance (0: all).
+    InjectFailure {
+        unit: u16,
+        kind: u8,
+        instance: u8,
+    },
+}
+
+/// A failure the simulator is asked to make (over the simulator link, MAV_CMD_INJECT_FAILURE).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SimFault {
+    GpsOff,
+    GpsOn,
+    /// Motor, 1-based as PX4 numbers them (0: all).
+    MotorOff(u8),
+    MotorOn(u8),
+}
+
+impl SimFault {
+    /// FAILURE_UNIT, FAILURE_TYPE, instance.
+    pub fn to_mavlink(self) -> (u16, u8, u8) {
+        match self {
+            Self::GpsOff => (4, 1, 0),
+            Self::GpsOn => (4, 0, 0),
+            Self::MotorOff(i) => (101, 1, i),
+            Self::MotorOn(i) => (101, 0, i),
+        }
+    }
+
+    /// What MAV_CMD_INJECT_FAILURE asks, if the simulator makes it.
+    pub fn from_mavlink(unit: u16, kind: u8, instance: u8) -> Option<Self> {
+        match (unit, kind) {
+            (4, 1) => Some(Self::GpsOff),
+            (4, 0) => Some(Self::GpsOn),
+            (101, 1) if instance <= 4 => Some(Self::MotorOff(instance)),
+            (101, 0) if instance <= 4 => Some(Self::MotorOn(instance)),
+            _ => None,
+        }
+    }
+
+    pub fn name(self) -> String {
+        match self {
+            Self::GpsOff => "GPS off".into(),
+            Self::GpsOn => "GPS ok".into(),
+            Self::MotorOff(0) => "every motor off".into(),
+            Self::MotorOn(0) => "every motor ok".into(),
+            Self::MotorOff(i) => format!("motor {i} off"),
+            Self::MotorOn(i) => format!("motor {i} ok"),
+        }
+    }
 }
 
 /// The frame an offboard setpoint is given in (SET_POSITION_TARGET_LOCAL_NED's and

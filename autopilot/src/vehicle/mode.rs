@@ -39,6 +39,13 @@ pub enum FlightMode {
     Land,
     /// OFFBOARD: fly the setpoints a companion computer streams (SET_POSITION_TARGET_*).
     Offboard,
+    /// ORBIT (MAV_CMD_DO_ORBIT): round a circle. PX4 reports it as POSCTL's ORBIT sub-mode.
+    Orbit,
+}
+
+/// PX4 POSCTL sub-modes.
+pub mod posctl_sub {
+    pub const ORBIT: u8 = 1;
 }
 
 impl FlightMode {
@@ -51,13 +58,16 @@ impl FlightMode {
         if self == Self::Offboard {
             return (main_mode::OFFBOARD, 0);
         }
+        if self == Self::Orbit {
+            return (main_mode::POSCTL, posctl_sub::ORBIT);
+        }
         let sub = match self {
             Self::Takeoff => auto_sub::TAKEOFF,
             Self::Hold => auto_sub::LOITER,
             Self::Mission => auto_sub::MISSION,
             Self::Return => auto_sub::RTL,
             Self::Land => auto_sub::LAND,
-            Self::Offboard => 0,
+            Self::Offboard | Self::Orbit => 0,
         };
         (main_mode::AUTO, sub)
     }
@@ -71,6 +81,7 @@ impl FlightMode {
             Self::Return => "Return",
             Self::Land => "Land",
             Self::Offboard => "Offboard",
+            Self::Orbit => "Orbit",
         }
     }
 
@@ -83,6 +94,7 @@ impl FlightMode {
             Self::Return => "AUTO.RTL",
             Self::Land => "AUTO.LAND",
             Self::Offboard => "OFFBOARD",
+            Self::Orbit => "ORBIT",
         }
     }
 
@@ -96,6 +108,9 @@ impl FlightMode {
             (AUTO, auto_sub::MISSION) => Ok(Self::Mission),
             (AUTO, auto_sub::RTL) => Ok(Self::Return),
             (AUTO, auto_sub::LAND) => Ok(Self::Land),
+            (POSCTL, posctl_sub::ORBIT) => {
+                Err("ORBIT is entered with MAV_CMD_DO_ORBIT (a circle to fly)".into())
+            }
             (MANUAL | ALTCTL | POSCTL | ACRO | STABILIZED, _) => Err(format!(
                 "{} needs manual control input, which this SITL vehicle has no source of",
                 main_name(main)

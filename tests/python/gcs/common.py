@@ -2,6 +2,7 @@
 
 Every wait has a timeout; a failed expectation raises with what was seen.
 """
+import os
 import socket
 import sys
 import time
@@ -12,8 +13,11 @@ PREARM = mavutil.mavlink.MAV_SYS_STATUS_PREARM_CHECK
 
 
 def fail(msg):
+    """Prints why and exits at once with status 1: from inside a MAVSDK script's event loop too,
+    where SystemExit would wait for mavsdk_server's gRPC threads and hang the client."""
     print(f"FAIL: {msg}", flush=True)
-    sys.exit(1)
+    sys.stderr.flush()
+    os._exit(1)
 
 
 def connect(port, timeout=15):

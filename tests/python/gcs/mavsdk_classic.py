@@ -31,6 +31,13 @@ async def main():
     await drone.param.set_param_float("MIS_TAKEOFF_ALT", 3.0)
     if abs(await drone.param.get_param_float("MIS_TAKEOFF_ALT") - 3.0) > 1e-6:
         fail("parameter did not read back")
+    # An integer parameter through the int API (PX4's INT32, bytewise), as MAVSDK's examples
+    # set SYS_FAILURE_EN or NAV_DLL_ACT.
+    await drone.param.set_param_int("NAV_DLL_ACT", 2)
+    if await drone.param.get_param_int("NAV_DLL_ACT") != 2:
+        fail("integer parameter did not read back")
+    await drone.param.set_param_int("NAV_DLL_ACT", 0)
+    print("float and int parameters set and read back", flush=True)
 
     await drone.action.arm()
     await drone.action.takeoff()

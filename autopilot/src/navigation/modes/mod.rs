@@ -15,6 +15,7 @@
 //! * [`rtl`]: climb, fly home, wait, land (AUTO.RTL).
 //! * [`land`]: descend at the landing speed until touch-down (AUTO.LAND).
 //! * [`offboard`]: fly a companion computer's setpoint stream (OFFBOARD).
+//! * [`orbit`]: round a circle (MAV_CMD_DO_ORBIT).
 //!
 //! Positions NED from the local origin, m; yaw rad; times simulation seconds.
 
@@ -22,6 +23,7 @@ pub mod hold;
 pub mod land;
 pub mod mission;
 pub mod offboard;
+pub mod orbit;
 pub mod rtl;
 pub mod takeoff;
 
@@ -154,6 +156,7 @@ pub enum ActiveMode {
     Return(rtl::Return),
     Land(land::Land),
     Offboard(offboard::Offboard),
+    Orbit(orbit::Orbit),
 }
 
 impl ActiveMode {
@@ -166,6 +169,7 @@ impl ActiveMode {
             Self::Return(_) => FlightMode::Return,
             Self::Land(_) => FlightMode::Land,
             Self::Offboard(_) => FlightMode::Offboard,
+            Self::Orbit(_) => FlightMode::Orbit,
         }
     }
 

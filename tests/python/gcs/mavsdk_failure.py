@@ -1,0 +1,87 @@
+"""MAVSDK-Python classic (gRPC) Failure plugin, as MAVSDK's failure_injection example uses it:
+refused while SYS_FAILURE_EN is 0; with it set (through the int parameter API), GPS off injected
+in a hover reaches the simulator over the simulator link and the estimator (GPS unhealthy, no
+fix), GPS ok brings it back; then land.
+
+usage: mavsdk_failure.py UDP_PORT GRPC_PORT
+"""
+import asyncio
+import sys
+import time
+
+from mavsdk_grpc.failure import FailureError, FailureType, FailureUnit
+
+from common import fail, mavsdk_connected
+
+port, grpc_port = int(sys.argv[1]), int(sys.argv[2])
+latest = {}
+
+
+async def watch(drone):
+    async def health():
+        async for h in drone.telemetry.health():
+            latest["health"] = h
+
+    async def gps():
+        async for g in drone.telemetry.gps_info():
+            latest["gps"] = g
+
+    for f in (health, gps):
+        asyncio.ensure_future(f())
+
+
+async def until(what, timeout, cond):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if "health" in latest and "gps" in latest and cond():
+            return
+        await asyncio.sleep(0.05)
+    fail(f"{what} not within {timeout} s (health {latest.get('health')}, gps {latest.get('gps')})")
+
+
+async def main():
+    drone = await mavsdk_connected(port, grpc_port)
+    await watch(drone)
+    await until("healthy", 60, lambda: latest["health"].is_global_position_ok and latest["health"].is_armable)
+
+    try:
+        await drone.failure.inject(FailureUnit.SENSOR_GPS, FailureType.OFF, 0)
+        fail("failure injected with SYS_FAILURE_EN 0")
+    except FailureError as e:
+        print("refused while SYS_FAILURE_EN is 0:", e._result.result, flush=True)
+    await drone.param.set_param_int("SYS_FAILURE_EN", 1)
+
+    await drone.action.arm()
+    await drone.action.takeoff()
+    async for p in drone.telemetry.position():
+        if p.relative_altitude_m > 2.0:
+            break
+
+    await drone.failure.inject(FailureUnit.SENSOR_GPS, FailureType.OFF, 0)
+    await until("GPS unhealthy, no fix", 20,
+                lambda: not latest["health"].is_global_position_ok and str(latest["gps"].fix_type) == "NO_FIX")
+    print("GPS off reached the estimator:", latest["gps"], flush=True)
+    await drone.failure.inject(FailureUnit.SENSOR_GPS, FailureType.OK, 0)
+    await until("GPS back", 20,
+                lambda: latest["health"].is_global_position_ok and str(latest["gps"].fix_type) == "FIX_3D")
+    print("GPS ok again", flush=True)
+
+    # A failure the simulator does not make: refused.
+    try:
+        await drone.failure.inject(FailureUnit.SENSOR_MAG, FailureType.STUCK, 0)
+        fail("a stuck magnetometer was accepted")
+    except FailureError as e:
+        print("stuck magnetometer refused:", e._result.result, flush=True)
+
+    await drone.action.land()
+    async for a in drone.telemetry.armed():
+        if not a:
+            break
+    print("landed and disarmed", flush=True)
+    print("OK")
+
+
+try:
+    asyncio.run(asyncio.wait_for(main(), 150))
+except asyncio.TimeoutError:
+    fail("timed out")
