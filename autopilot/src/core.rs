@@ -625,6 +625,11 @@ impl Autopilot {
         self.commander.take_sim_faults()
     }
 
+    /// A ground station's sticks (MANUAL_CONTROL), between two steps.
+    pub fn manual_input(&mut self, sticks: crate::navigation::modes::position::Sticks) {
+        self.commander.manual_input(sticks);
+    }
+
     /// An offboard attitude or body-rate setpoint, between two steps.
     pub fn offboard_attitude(&mut self, a: &crate::vehicle::OffboardAttitude) {
         self.commander.offboard_attitude(a);

@@ -107,6 +107,17 @@ fn mavsdk_failure_injection_reaches_the_simulator_and_the_estimator() {
 }
 
 #[test]
+fn mavsdk_manual_control_flies_position_mode_on_the_sticks_and_returns_when_they_stop() {
+    let port = free_udp_port();
+    let mut sitl = serve_at("mavsdk-manual", port, 4);
+    sitl.run_and_finish(
+        "mavsdk_manual.py",
+        &[port.to_string(), free_tcp_port().to_string()],
+        Duration::from_secs(240),
+    );
+}
+
+#[test]
 fn a_pymavlink_companion_takes_off_in_offboard_and_its_lost_stream_holds_the_vehicle() {
     let port = free_udp_port();
     let mut sitl = serve_at("pymavlink-offboard", port, 4);

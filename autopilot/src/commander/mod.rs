@@ -25,6 +25,7 @@ use crate::navigation::modes::{
     mission as mission_mode,
     offboard::{Offboard, OffboardSetpoint, OffboardTarget},
     orbit::{Orbit, OrbitCircle, OrbitYaw},
+    position::{PositionMode, Sticks},
     rtl::Return,
     takeoff::TakeoffMode,
     ActiveMode, ModeContext, ModeOutput, ModeRequest, ModeStep,
@@ -137,6 +138,10 @@ pub struct Commander {
     offboard_lost: bool,
     /// Failures for the simulator to make (MAV_CMD_INJECT_FAILURE), sent with the next answer.
     sim_faults: Vec<SimFault>,
+    /// The latest sticks (MANUAL_CONTROL) and when they came, s.
+    manual: Option<(f64, Sticks)>,
+    /// Manual control was lost in Position mode (cleared by the next input).
+    manual_lost: bool,
 }
 
 /// Time constant of the tracking-error average the planner's uncertainty uses, s.
@@ -172,6 +177,8 @@ impl Commander {
             offboard: None,
             offboard_lost: false,
             sim_faults: Vec::new(),
+            manual: None,
+            manual_lost: false,
         }
     }
 
@@ -664,6 +671,11 @@ impl Commander {
                 "Arming denied: Offboard mode without offboard setpoints".into(),
             );
         }
+        if self.mode == FlightMode::Position && !self.manual_signal() {
+            return CommandOutcome::Denied(
+                "Arming denied: Position mode without manual control input".into(),
+            );
+        }
         self.armed = true;
         self.armed_at_s = self.t_s;
         self.set_home_here();
@@ -757,6 +769,22 @@ impl Commander {
                 return Denied(
                     "Orbit is started with MAV_CMD_DO_ORBIT (radius, speed, centre)".into(),
                 )
+            }
+            FlightMode::Position => {
+                if !self.manual_signal() {
+                    return Denied(
+                        "Position mode denied: no manual control input (send MANUAL_CONTROL \
+                         faster than COM_RC_LOSS_T first)"
+                            .into(),
+                    );
+                }
+                self.manual_lost = false;
+                if self.in_air() {
+                    self.enter_from_context(true, |ctx, _| {
+                        ActiveMode::Position(PositionMode::enter(ctx))
+                    });
+                }
+                self.set_mode(m);
             }
             FlightMode::Offboard => {
                 if !self.offboard_signal() {
@@ -903,6 +931,46 @@ impl Commander {
         }
     }
 
+    /// MANUAL_CONTROL's sticks (x, y, r -1..1, z 0..1), taken in any mode; flown in Position.
+    pub fn manual_input(&mut self, sticks: Sticks) {
+        self.manual = Some((self.t_s, sticks));
+        if self.mode == FlightMode::Position {
+            self.manual_lost = false;
+        }
+    }
+
+    /// Sticks came within COM_RC_LOSS_T.
+    pub fn manual_signal(&self) -> bool {
+        self.manual
+            .is_some_and(|(t, _)| self.t_s - t <= self.cfg.manual_loss_s)
+    }
+
+    /// In Position mode with the sticks gone for COM_RC_LOSS_T: NAV_RCL_ACT, once.
+    fn check_manual_stream(&mut self) {
+        if self.mode != FlightMode::Position || self.manual_lost || self.manual_signal() {
+            return;
+        }
+        self.manual_lost = true;
+        let action = self.cfg.manual_loss_action;
+        let text = format!(
+            "Manual control lost for {:.1} s (COM_RC_LOSS_T): {}",
+            self.cfg.manual_loss_s,
+            action.name()
+        );
+        self.text(Severity::Critical, text.clone());
+        if self.in_air() {
+            self.failsafe_action(action);
+        } else {
+            self.set_mode(FlightMode::Hold);
+        }
+        self.events.push(VehicleEvent::Failsafe(FailsafeEvent {
+            kind: "manual_lost",
+            action,
+            active: true,
+            text,
+        }));
+    }
+
     /// A setpoint came within COM_OF_LOSS_T.
     pub fn offboard_signal(&self) -> bool {
         self.offboard
@@ -1026,6 +1094,7 @@ impl Commander {
         }
         self.run_failsafes(nav);
         self.check_offboard_stream();
+        self.check_manual_stream();
         let out = match self.fly(t_s) {
             Some(Err(a)) => {
                 // The position and heading now, for a position setpoint or a mode after this.
@@ -1084,6 +1153,16 @@ impl Commander {
         if self.offboard_lift_off() {
             self.enter_from_context(false, |ctx, _| ActiveMode::Offboard(Offboard::enter(ctx)));
         }
+        if self.mode == FlightMode::Position
+            && self.armed
+            && matches!(self.flight, Flight::Ground | Flight::Landed { .. })
+            && self.manual_signal()
+            && self.manual.is_some_and(|(_, s)| s.wants_air())
+        {
+            self.enter_from_context(false, |ctx, _| {
+                ActiveMode::Position(PositionMode::enter(ctx))
+            });
+        }
         let mode = match self.flight {
             Flight::Ground => {
                 let limit = self.cfg.disarm_preflight_s;
@@ -1117,6 +1196,10 @@ impl Commander {
             ActiveMode::Return(r) => r.update(&ctx, &mut out),
             ActiveMode::Land(l) => l.update(&ctx),
             ActiveMode::Orbit(o) => o.update(&ctx),
+            ActiveMode::Position(p) => {
+                let sticks = self.manual.map_or(Sticks::CENTRED, |(_, s)| s);
+                p.update(&ctx, &sticks)
+            }
             ActiveMode::Offboard(o) => match self.offboard {
                 Some((_, target)) => o.update(&ctx, &target),
                 None => ModeStep::hold(ctx.hold_position(), ctx.current_yaw()),
@@ -1856,5 +1939,36 @@ mod tests {
             [SimFault::GpsOff, SimFault::MotorOff(3)]
         );
         assert!(r.c.take_sim_faults().is_empty(), "sent once");
+    }
+
+    #[test]
+    fn position_mode_needs_sticks_holds_when_centred_and_returns_when_they_stop() {
+        let mut r = Rig::new();
+        r.step(0.02);
+        assert!(matches!(
+            r.c.command(VehicleCommand::SetMode(FlightMode::Position)),
+            CommandOutcome::Denied(w) if w.contains("MANUAL_CONTROL")
+        ));
+        r.c.command(VehicleCommand::Arm { force: false });
+        r.c.command(VehicleCommand::Takeoff { alt_amsl_m: None });
+        r.until(30.0, "takeoff", |r| {
+            r.c.mode() == FlightMode::Hold && r.c.in_air()
+        });
+        let here = r.pos;
+        r.c.manual_input(Sticks::CENTRED);
+        assert_eq!(
+            r.c.command(VehicleCommand::SetMode(FlightMode::Position)),
+            CommandOutcome::Accepted
+        );
+        for _ in 0..10 {
+            r.c.manual_input(Sticks::CENTRED);
+            r.step(0.05);
+        }
+        assert!((r.pos - here).norm() < 1e-9, "centred sticks hold");
+        // The sticks stop: COM_RC_LOSS_T (0.5 s) later, NAV_RCL_ACT (return).
+        r.until(0.7, "manual-control loss", |r| {
+            r.c.mode() != FlightMode::Position
+        });
+        assert_eq!(r.c.mode(), FlightMode::Return);
     }
 }

@@ -29,6 +29,10 @@ pub struct CommanderParams {
     pub offboard_loss_action: u8,
     /// MAV_CMD_INJECT_FAILURE is taken (SYS_FAILURE_EN).
     pub failure_injection: bool,
+    /// Manual control input older than this is lost, s (COM_RC_LOSS_T).
+    pub manual_loss_s: f64,
+    /// What manual-control loss in Position mode does (NAV_RCL_ACT).
+    pub manual_loss_action: FailsafeAction,
 }
 
 impl Default for CommanderParams {
@@ -44,6 +48,8 @@ impl Default for CommanderParams {
             offboard_loss_s: 1.0,
             offboard_loss_action: 0,
             failure_injection: false,
+            manual_loss_s: 0.5,
+            manual_loss_action: FailsafeAction::Return,
         }
     }
 }
@@ -59,6 +65,9 @@ const OFFBOARD_LOSS_ACTIONS: &[(i32, &str)] = &[
     (4, "land"),
     (5, "hold"),
 ];
+
+/// NAV_RCL_ACT's codes (PX4's 5, terminate, and 6, lockdown, are not offered).
+const MANUAL_LOSS_ACTIONS: &[(i32, &str)] = &[(1, "hold"), (2, "return"), (3, "land")];
 
 /// What COM_OBL_RC_ACT's `code` does here.
 pub fn offboard_loss_action(code: u8) -> FailsafeAction {
@@ -156,6 +165,22 @@ impl CommanderParams {
             "Offboard-loss action",
             |p| f64::from(p.offboard_loss_action),
             |p, v| p.offboard_loss_action = v as u8,
+        ),
+        real(
+            "COM_RC_LOSS_T",
+            "s",
+            0.1,
+            35.0,
+            "MANUAL_CONTROL older than this is lost (simulated time)",
+            |p| p.manual_loss_s,
+            |p, v| p.manual_loss_s = v,
+        ),
+        choice(
+            "NAV_RCL_ACT",
+            MANUAL_LOSS_ACTIONS,
+            "Manual-control loss action in Position mode",
+            |p| f64::from(p.manual_loss_action.manual_loss_code()),
+            |p, v| p.manual_loss_action = FailsafeAction::from_manual_loss_param(v as u8),
         ),
         flag(
             "SYS_FAILURE_EN",

@@ -177,6 +177,8 @@ pub enum Action {
     Offboard(OffboardInput),
     /// An offboard attitude or body-rate setpoint (SET_ATTITUDE_TARGET).
     OffboardAttitude(OffboardAttitude),
+    /// Sticks (MANUAL_CONTROL) for the Position mode.
+    Manual(crate::navigation::modes::position::Sticks),
 }
 
 /// How a command is answered once the vehicle has decided.
@@ -640,6 +642,22 @@ impl GcsServer {
                     Vec::new()
                 }
             },
+            MavMessage::MANUAL_CONTROL(m) => {
+                // Each axis over 1000 (INT16_MAX: not given, centred); z is the throttle 0..1000.
+                let axis = |v: i16, centre: f64| {
+                    if v == i16::MAX {
+                        centre
+                    } else {
+                        (f64::from(v) / 1000.0).clamp(-1.0, 1.0)
+                    }
+                };
+                vec![Action::Manual(crate::navigation::modes::position::Sticks {
+                    forward: axis(m.x, 0.0),
+                    right: axis(m.y, 0.0),
+                    throttle: axis(m.z, 0.5).clamp(0.0, 1.0),
+                    yaw: axis(m.r, 0.0),
+                })]
+            }
             MavMessage::HEARTBEAT(_) => Vec::new(),
             other => {
                 let check = |l: &PlanList| check_plan(v, l);
@@ -1274,6 +1292,7 @@ fn target_of(msg: &MavMessage) -> Option<(u8, u8)> {
         MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) => (m.target_system, m.target_component),
         MavMessage::SET_POSITION_TARGET_GLOBAL_INT(m) => (m.target_system, m.target_component),
         MavMessage::SET_ATTITUDE_TARGET(m) => (m.target_system, m.target_component),
+        MavMessage::MANUAL_CONTROL(m) => (m.target, 0),
         MavMessage::LOG_REQUEST_LIST(m) => (m.target_system, m.target_component),
         MavMessage::LOG_REQUEST_DATA(m) => (m.target_system, m.target_component),
         MavMessage::LOG_REQUEST_END(m) => (m.target_system, m.target_component),

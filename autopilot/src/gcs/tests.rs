@@ -191,7 +191,7 @@ impl Rig {
                 }
                 Action::PlanChanged(kind) => self.installed.push(kind),
                 Action::Offboard(input) => self.setpoints.push(input),
-                Action::OffboardAttitude(_) => {}
+                Action::OffboardAttitude(_) | Action::Manual(_) => {}
             }
         }
     }
@@ -1140,13 +1140,13 @@ fn set_mode_has_no_ack_but_a_heartbeat_with_the_mode_in_force() {
         0,
         MAVSDK,
         &MavMessage::SET_MODE(SET_MODE_DATA {
-            custom_mode: 3 << 16,
+            custom_mode: 2 << 16,
             target_system: 1,
             base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
         }),
     );
     let m = r.messages();
-    assert!(Rig::texts(&m)[0].contains("POSCTL"), "{:?}", Rig::texts(&m));
+    assert!(Rig::texts(&m)[0].contains("ALTCTL"), "{:?}", Rig::texts(&m));
     assert!(m.iter().any(|x| matches!(x, MavMessage::HEARTBEAT(h) if h.custom_mode == FlightMode::Mission.custom_mode())));
 }
 

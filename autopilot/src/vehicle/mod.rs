@@ -279,6 +279,24 @@ impl FailsafeAction {
         }
     }
 
+    /// NAV_RCL_ACT: 1 hold, 2 return, 3 land.
+    pub fn from_manual_loss_param(v: u8) -> Self {
+        match v {
+            1 => Self::Hold,
+            3 => Self::Land,
+            _ => Self::Return,
+        }
+    }
+
+    /// NAV_RCL_ACT's code.
+    pub fn manual_loss_code(self) -> u8 {
+        match self {
+            Self::Hold | Self::None | Self::Warn => 1,
+            Self::Land => 3,
+            Self::Return => 2,
+        }
+    }
+
     /// GF_ACTION's code.
     pub fn fence_code(self) -> u8 {
         match self {

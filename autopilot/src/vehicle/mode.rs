@@ -41,6 +41,8 @@ pub enum FlightMode {
     Offboard,
     /// ORBIT (MAV_CMD_DO_ORBIT): round a circle. PX4 reports it as POSCTL's ORBIT sub-mode.
     Orbit,
+    /// POSCTL ("Position"): fly on the sticks of MANUAL_CONTROL.
+    Position,
 }
 
 /// PX4 POSCTL sub-modes.
@@ -61,13 +63,16 @@ impl FlightMode {
         if self == Self::Orbit {
             return (main_mode::POSCTL, posctl_sub::ORBIT);
         }
+        if self == Self::Position {
+            return (main_mode::POSCTL, 0);
+        }
         let sub = match self {
             Self::Takeoff => auto_sub::TAKEOFF,
             Self::Hold => auto_sub::LOITER,
             Self::Mission => auto_sub::MISSION,
             Self::Return => auto_sub::RTL,
             Self::Land => auto_sub::LAND,
-            Self::Offboard | Self::Orbit => 0,
+            Self::Offboard | Self::Orbit | Self::Position => 0,
         };
         (main_mode::AUTO, sub)
     }
@@ -82,6 +87,7 @@ impl FlightMode {
             Self::Land => "Land",
             Self::Offboard => "Offboard",
             Self::Orbit => "Orbit",
+            Self::Position => "Position",
         }
     }
 
@@ -95,6 +101,7 @@ impl FlightMode {
             Self::Land => "AUTO.LAND",
             Self::Offboard => "OFFBOARD",
             Self::Orbit => "ORBIT",
+            Self::Position => "POSCTL",
         }
     }
 
@@ -111,8 +118,10 @@ impl FlightMode {
             (POSCTL, posctl_sub::ORBIT) => {
                 Err("ORBIT is entered with MAV_CMD_DO_ORBIT (a circle to fly)".into())
             }
+            (POSCTL, 0) => Ok(Self::Position),
             (MANUAL | ALTCTL | POSCTL | ACRO | STABILIZED, _) => Err(format!(
-                "{} needs manual control input, which this SITL vehicle has no source of",
+                "{} flies attitude or rates on the sticks, which this SITL vehicle does not \
+                 (POSCTL does, from MANUAL_CONTROL)",
                 main_name(main)
             )),
             (OFFBOARD, _) => Ok(Self::Offboard),
@@ -192,9 +201,10 @@ mod tests {
             assert_eq!(FlightMode::from_custom_mode(m.custom_mode()), Ok(m));
         }
         assert_eq!(FlightMode::Offboard.custom_mode(), 0x0006_0000);
-        assert!(FlightMode::from_main_sub(3, 0)
+        assert_eq!(FlightMode::from_main_sub(3, 0), Ok(FlightMode::Position));
+        assert!(FlightMode::from_main_sub(2, 0)
             .unwrap_err()
-            .contains("POSCTL"));
+            .contains("ALTCTL"));
         assert!(FlightMode::from_main_sub(8, 0).is_err());
     }
 
@@ -206,9 +216,10 @@ mod tests {
         assert_eq!(FlightMode::from_px4_request(129, 4, 3), Ok(Hold));
         assert_eq!(FlightMode::from_px4_request(157, 4, 6), Ok(Land));
         assert_eq!(FlightMode::from_px4_request(1, 4, 0), Ok(Mission));
-        assert!(FlightMode::from_px4_request(1, 3, 0)
+        assert_eq!(FlightMode::from_px4_request(1, 3, 0), Ok(Position));
+        assert!(FlightMode::from_px4_request(1, 2, 0)
             .unwrap_err()
-            .contains("POSCTL"));
+            .contains("ALTCTL"));
         // Base-mode flags only: MAVProxy's `mode 4`, MAV_MODE_AUTO_ARMED (220), MAV_MODE_AUTO_DISARMED (92).
         for base in [4, 220, 92] {
             assert_eq!(FlightMode::from_px4_request(base, 0, 0), Ok(Mission));

@@ -16,6 +16,7 @@
 //! * [`land`]: descend at the landing speed until touch-down (AUTO.LAND).
 //! * [`offboard`]: fly a companion computer's setpoint stream (OFFBOARD).
 //! * [`orbit`]: round a circle (MAV_CMD_DO_ORBIT).
+//! * [`position`]: fly on a ground station's sticks (POSCTL, MANUAL_CONTROL).
 //!
 //! Positions NED from the local origin, m; yaw rad; times simulation seconds.
 
@@ -24,6 +25,7 @@ pub mod land;
 pub mod mission;
 pub mod offboard;
 pub mod orbit;
+pub mod position;
 pub mod rtl;
 pub mod takeoff;
 
@@ -157,6 +159,7 @@ pub enum ActiveMode {
     Land(land::Land),
     Offboard(offboard::Offboard),
     Orbit(orbit::Orbit),
+    Position(position::PositionMode),
 }
 
 impl ActiveMode {
@@ -170,6 +173,7 @@ impl ActiveMode {
             Self::Land(_) => FlightMode::Land,
             Self::Offboard(_) => FlightMode::Offboard,
             Self::Orbit(_) => FlightMode::Orbit,
+            Self::Position(_) => FlightMode::Position,
         }
     }
 

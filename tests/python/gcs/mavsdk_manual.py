@@ -1,0 +1,125 @@
+"""MAVSDK-Python classic (gRPC) ManualControl, as MAVSDK's manual_control example uses it:
+sticks streamed at 20 Hz, take off, start position control (POSCTL); centred sticks hold the
+position (within 0.5 m for 2 s), the pitch stick flies forward and the roll stick right at the
+speed their deflection asks (within 0.3 m/s), the throttle climbs; then the sticks stop and
+manual-control loss returns the vehicle home (NAV_RCL_ACT 2), where it lands.
+
+usage: mavsdk_manual.py UDP_PORT GRPC_PORT
+"""
+import asyncio
+import math
+import sys
+import time
+
+from common import fail, mavsdk_connected
+
+port, grpc_port = int(sys.argv[1]), int(sys.argv[2])
+latest = {}
+sticks = {"v": (0.0, 0.0, 0.5, 0.0), "on": True}
+
+
+async def stream(drone):
+    while True:
+        if sticks["on"]:
+            await drone.manual_control.set_manual_control_input(*sticks["v"])
+        await asyncio.sleep(0.05)
+
+
+async def watch(drone):
+    async def pv():
+        async for x in drone.telemetry.position_velocity_ned():
+            latest["pv"] = x
+
+    async def mode():
+        async for x in drone.telemetry.flight_mode():
+            latest["mode"] = str(x)
+
+    async def heading():
+        async for x in drone.telemetry.heading():
+            latest["heading"] = x.heading_deg
+
+    for f in (pv, mode, heading):
+        asyncio.ensure_future(f())
+
+
+async def until(what, timeout, cond):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if "pv" in latest and "heading" in latest and cond():
+            return
+        await asyncio.sleep(0.05)
+    fail(f"{what} not within {timeout} s ({latest.get('pv')}, mode {latest.get('mode')})")
+
+
+def pos():
+    p = latest["pv"].position
+    return (p.north_m, p.east_m, p.down_m)
+
+
+def vel():
+    v = latest["pv"].velocity
+    return (v.north_m_s, v.east_m_s, v.down_m_s)
+
+
+async def main():
+    drone = await mavsdk_connected(port, grpc_port)
+    await watch(drone)
+    async for h in drone.telemetry.health():
+        if h.is_global_position_ok and h.is_home_position_ok and h.is_armable:
+            break
+    # COM_RC_LOSS_T counts simulated time: at 4x its 0.5 s are 125 ms of wall time, 2.5 periods
+    # of a 20 Hz Python stream; 2 s (500 ms of wall time) keep a loaded machine from losing it.
+    await drone.param.set_param_float("COM_RC_LOSS_T", 2.0)
+    asyncio.ensure_future(stream(drone))
+    await drone.action.arm()
+    await drone.action.takeoff()
+    await until("take-off", 40, lambda: -pos()[2] > 2.0)
+    await asyncio.sleep(1.0)
+    await drone.manual_control.start_position_control()
+    await until("POSCTL", 5, lambda: latest.get("mode") == "POSCTL")
+    print("position control", flush=True)
+
+    here = pos()
+    end = time.time() + 2.0
+    worst = 0.0
+    while time.time() < end:
+        worst = max(worst, math.dist(pos(), here))
+        if worst > 0.5:
+            fail(f"centred sticks: drifted {worst:.2f} m")
+        await asyncio.sleep(0.05)
+    print(f"centred sticks hold: worst {worst:.2f} m", flush=True)
+
+    # Half pitch forward: (0.5 - 0.1) / 0.9 of 10 m/s along the heading.
+    want = (0.5 - 0.1) / 0.9 * 10.0
+    h = math.radians(latest["heading"])
+    sticks["v"] = (0.5, 0.0, 0.5, 0.0)
+    await asyncio.sleep(1.5)
+    await until("forward at the stick's speed", 20,
+                lambda: math.dist(vel()[:2], (want * math.cos(h), want * math.sin(h))) < 0.3)
+    print(f"pitch stick: {vel()[0]:.2f} N {vel()[1]:.2f} E m/s for {want:.2f} m/s forward", flush=True)
+    # Quarter roll right, throttle up.
+    want = (0.25 - 0.1) / 0.9 * 10.0
+    sticks["v"] = (0.0, 0.25, 0.8, 0.0)
+    climb = (0.6 - 0.1) / 0.9 * 3.0
+    right = (-math.sin(h) * want, math.cos(h) * want)
+    await until("right and up at the sticks' speeds", 20,
+                lambda: math.dist(vel()[:2], right) < 0.3 and abs(-vel()[2] - climb) < 0.3)
+    print(f"roll and throttle: {vel()} m/s", flush=True)
+    sticks["v"] = (0.0, 0.0, 0.5, 0.0)
+    await until("stopped", 20, lambda: math.hypot(*vel()) < 0.2)
+
+    # The sticks stop: after COM_RC_LOSS_T the vehicle returns (NAV_RCL_ACT 2) and lands.
+    sticks["on"] = False
+    await until("Return on manual-control loss", 10, lambda: latest.get("mode") == "RETURN_TO_LAUNCH")
+    print("manual control lost: returning", flush=True)
+    async for a in drone.telemetry.armed():
+        if not a:
+            break
+    print("landed and disarmed", flush=True)
+    print("OK")
+
+
+try:
+    asyncio.run(asyncio.wait_for(main(), 200))
+except asyncio.TimeoutError:
+    fail("timed out")
