@@ -316,6 +316,15 @@ impl<'a> Node<'a> {
         if let (Some(cfg), Some(watch)) = (&opts.log, logger.open_file_watch()) {
             gcs.set_log_store(Box::new(LogDir::new(cfg.dir.clone(), watch)));
         }
+        // MAVLink FTP, read-only: /logs (the flight logs) and /data (the data directory).
+        let mut roots = Vec::new();
+        if let Some(cfg) = &opts.log {
+            roots.push(("logs", cfg.dir.clone()));
+        }
+        if let Some(d) = &opts.data_dir {
+            roots.push(("data", d.clone()));
+        }
+        gcs.set_file_tree(Box::new(FtpDirs { roots }));
         let obs = FlightObserver::new(ap, logger);
         Ok(Self {
             gcs_decoders: Vec::new(),
@@ -946,6 +955,95 @@ impl crate::gcs::logs::LogStore for LogDir {
         for p in std::mem::take(&mut self.listed) {
             std::fs::remove_file(&p)?;
             n += 1;
+        }
+        Ok(n)
+    }
+}
+
+/// MAVLink FTP's read-only tree: each root a directory of this machine under `/NAME`. Paths
+/// with `..` or a root not listed are not found; symbolic links are not followed out of it.
+struct FtpDirs {
+    roots: Vec<(&'static str, std::path::PathBuf)>,
+}
+
+impl FtpDirs {
+    /// The file or directory a served path names.
+    fn resolve(&self, path: &str) -> Option<std::path::PathBuf> {
+        let mut parts = path.split('/').filter(|p| !p.is_empty() && *p != ".");
+        let root = parts.next()?;
+        let (_, dir) = self.roots.iter().find(|(n, _)| *n == root)?;
+        let mut p = dir.clone();
+        for part in parts {
+            if part == ".." || part.contains('\\') {
+                return None;
+            }
+            p.push(part);
+        }
+        let meta = std::fs::symlink_metadata(&p).ok()?;
+        (!meta.file_type().is_symlink()).then_some(p)
+    }
+}
+
+impl crate::gcs::ftp::FileTree for FtpDirs {
+    fn list(&mut self, path: &str) -> Option<Vec<crate::gcs::ftp::Entry>> {
+        use crate::gcs::ftp::Entry;
+        if path.split('/').all(|p| p.is_empty() || p == ".") {
+            return Some(
+                self.roots
+                    .iter()
+                    .map(|(n, _)| Entry::Dir {
+                        name: (*n).to_string(),
+                    })
+                    .collect(),
+            );
+        }
+        let dir = self.resolve(path)?;
+        let mut entries: Vec<Entry> = std::fs::read_dir(&dir)
+            .ok()?
+            .flatten()
+            .filter_map(|e| {
+                let name = e.file_name().to_str()?.to_string();
+                let meta = std::fs::symlink_metadata(e.path()).ok()?;
+                if meta.is_dir() {
+                    Some(Entry::Dir { name })
+                } else if meta.is_file() {
+                    Some(Entry::File {
+                        name,
+                        size: u32::try_from(meta.len()).unwrap_or(u32::MAX),
+                    })
+                } else {
+                    None
+                }
+            })
+            .collect();
+        entries.sort_by(|a, b| {
+            let key = |e: &Entry| match e {
+                Entry::Dir { name } | Entry::File { name, .. } => name.clone(),
+            };
+            key(a).cmp(&key(b))
+        });
+        Some(entries)
+    }
+
+    fn size(&mut self, path: &str) -> Option<u32> {
+        let meta = std::fs::metadata(self.resolve(path)?).ok()?;
+        meta.is_file()
+            .then(|| u32::try_from(meta.len()).unwrap_or(u32::MAX))
+    }
+
+    fn read(&mut self, path: &str, offset: u32, buf: &mut [u8]) -> std::io::Result<usize> {
+        use std::io::{Read, Seek, SeekFrom};
+        let p = self
+            .resolve(path)
+            .ok_or_else(|| std::io::Error::other("not found"))?;
+        let mut f = std::fs::File::open(p)?;
+        f.seek(SeekFrom::Start(u64::from(offset)))?;
+        let mut n = 0;
+        while n < buf.len() {
+            match f.read(&mut buf[n..])? {
+                0 => break,
+                k => n += k,
+            }
         }
         Ok(n)
     }

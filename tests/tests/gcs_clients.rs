@@ -118,6 +118,32 @@ fn mavsdk_manual_control_flies_position_mode_on_the_sticks_and_returns_when_they
 }
 
 #[test]
+fn mavsdk_ftp_lists_and_downloads_the_flight_log_byte_for_byte_and_cannot_remove_it() {
+    let port = free_udp_port();
+    let dir = scratch("mavsdk-ftp");
+    let logs = dir.join("logs");
+    let args: Vec<String> = vec![
+        "--gcs".into(),
+        format!("udpout:127.0.0.1:{port}"),
+        "--speed".into(),
+        "8".into(),
+        "--log-dir".into(),
+        logs.display().to_string(),
+    ];
+    let mut sitl = ServingSitl::serve_in(env!("CARGO_BIN_EXE_sitl").as_ref(), &dir, &args);
+    sitl.run_and_finish(
+        "mavsdk_ftp.py",
+        &[
+            port.to_string(),
+            free_tcp_port().to_string(),
+            logs.display().to_string(),
+            dir.display().to_string(),
+        ],
+        Duration::from_secs(170),
+    );
+}
+
+#[test]
 fn a_pymavlink_companion_takes_off_in_offboard_and_its_lost_stream_holds_the_vehicle() {
     let port = free_udp_port();
     let mut sitl = serve_at("pymavlink-offboard", port, 4);

@@ -15,6 +15,7 @@
 // pymavlink scripts, MAVProxy and QGC still send them.
 #![allow(deprecated)]
 
+pub mod ftp;
 pub mod io;
 pub mod logs;
 pub mod mission;
@@ -263,6 +264,8 @@ pub struct GcsServer {
     setpoint_warned: Option<Duration>,
     /// Log download (LOG_REQUEST_LIST / _DATA / _END, LOG_ERASE).
     logs: logs::LogService,
+    /// MAVLink FTP, read-only.
+    ftp: ftp::FtpService,
 }
 
 /// How often a stream of refused offboard setpoints is reported.
@@ -290,6 +293,7 @@ impl GcsServer {
             last_heard: None,
             setpoint_warned: None,
             logs: logs::LogService::default(),
+            ftp: ftp::FtpService::default(),
         }
     }
 
@@ -432,6 +436,7 @@ impl GcsServer {
         }
         let mut sent = Vec::new();
         self.logs.tick(&mut sent);
+        self.ftp.tick(&mut sent);
         self.send_all(sent);
         let notes = self.missions.tick(now);
         // A tick only re-requests items and times uploads out: no plan changes here.
@@ -472,6 +477,11 @@ impl GcsServer {
     /// Where downloadable logs come from (none until the node sets its log directory).
     pub fn set_log_store(&mut self, store: Box<dyn logs::LogStore>) {
         self.logs = logs::LogService::new(store);
+    }
+
+    /// What MAVLink FTP serves (nothing until the node sets its directories).
+    pub fn set_file_tree(&mut self, tree: Box<dyn ftp::FileTree>) {
+        self.ftp = ftp::FtpService::new(tree);
     }
 
     /// LOG_DATA packets sent so far.
@@ -517,6 +527,11 @@ impl GcsServer {
             }
         }
         let mut sent = Vec::new();
+        if let MavMessage::FILE_TRANSFER_PROTOCOL(m) = msg {
+            self.ftp.handle(link, from, m, &mut sent);
+            self.send_all(sent);
+            return Vec::new();
+        }
         if let Some(notes) = self.logs.handle(link, msg, v.armed, &mut sent) {
             self.send_all(sent);
             for logs::LogNote::Text(sev, t) in notes {
@@ -1293,6 +1308,7 @@ fn target_of(msg: &MavMessage) -> Option<(u8, u8)> {
         MavMessage::SET_POSITION_TARGET_GLOBAL_INT(m) => (m.target_system, m.target_component),
         MavMessage::SET_ATTITUDE_TARGET(m) => (m.target_system, m.target_component),
         MavMessage::MANUAL_CONTROL(m) => (m.target, 0),
+        MavMessage::FILE_TRANSFER_PROTOCOL(m) => (m.target_system, m.target_component),
         MavMessage::LOG_REQUEST_LIST(m) => (m.target_system, m.target_component),
         MavMessage::LOG_REQUEST_DATA(m) => (m.target_system, m.target_component),
         MavMessage::LOG_REQUEST_END(m) => (m.target_system, m.target_component),
