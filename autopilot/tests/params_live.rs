@@ -147,6 +147,14 @@ fn every_published_parameter_set_over_mavlink_reaches_its_module() {
             let d = ParamStore::def(i).unwrap();
             let mut ap = autopilot(vehicle);
             let mut server = GcsServer::new(1);
+            if d.read_only {
+                // It describes the vehicle: another value is refused, the value is answered.
+                let v = ap.param_store().get(d.name).unwrap();
+                let answers = param_set(&mut server, &mut ap, d.name, (v + 1.0) as f32);
+                assert_eq!(answers, [v as f32], "{vehicle} {}: read-only", d.name);
+                assert_eq!(ap.param_store().get(d.name), Some(v));
+                continue;
+            }
             let before = live(&ap);
             let current = ap.param_store().get(d.name).unwrap();
             let value = another_value(d, current);

@@ -29,6 +29,8 @@ pub struct ParamMeta {
     pub kind: ParamKind,
     /// A change takes effect at the next start only.
     pub reboot_required: bool,
+    /// It describes the vehicle and cannot be changed ([`fixed`]).
+    pub read_only: bool,
     pub description: &'static str,
 }
 
@@ -62,11 +64,35 @@ const fn spec<T>(
             max,
             kind,
             reboot_required: false,
+            read_only: false,
             description,
         },
         get,
         set,
     }
+}
+
+/// A whole number that describes the vehicle and cannot be changed (a PX4 parameter ground
+/// stations read, such as SYS_AUTOSTART): always `value`; setting it to anything else is
+/// refused, to `value` is a no-op.
+pub const fn fixed<T>(
+    name: &'static str,
+    value: f64,
+    description: &'static str,
+    get: fn(&T) -> f64,
+) -> ParamSpec<T> {
+    let mut s = spec(
+        name,
+        "",
+        value,
+        value,
+        ParamKind::Integer,
+        description,
+        get,
+        |_, _| {},
+    );
+    s.meta.read_only = true;
+    s
 }
 
 /// A real number in `min..=max`.
@@ -150,6 +176,8 @@ pub const fn flag<T>(
 pub enum ParamError {
     #[error("no parameter named {0:?}")]
     Unknown(String),
+    #[error("{name} is read-only: it describes the simulated vehicle")]
+    ReadOnly { name: &'static str },
     #[error("{name} = {value} is out of range [{min}, {max}]")]
     OutOfRange {
         name: &'static str,
@@ -201,6 +229,9 @@ impl ParamMeta {
                 why,
             });
         }
+        if self.read_only && value != self.min {
+            return Err(ParamError::ReadOnly { name });
+        }
         if value < self.min || value > self.max {
             return Err(ParamError::OutOfRange {
                 name,
@@ -243,6 +274,9 @@ impl ParamMeta {
         }
         if self.reboot_required {
             s.push_str(" [restart to apply]");
+        }
+        if self.read_only {
+            s.push_str(" [read-only]");
         }
         s
     }

@@ -1,7 +1,7 @@
 //! The commander's parameters: disarming and failsafes (PX4 names), with their MAVLink
 //! definitions ([`CommanderParams::PARAMS`]).
 
-use link::param::{choice, flag, real, ParamSpec};
+use link::param::{choice, fixed, flag, real, ParamSpec};
 use serde::{Deserialize, Serialize};
 
 use crate::vehicle::FailsafeAction;
@@ -181,6 +181,38 @@ impl CommanderParams {
             "Manual-control loss action in Position mode",
             |p| f64::from(p.manual_loss_action.manual_loss_code()),
             |p, v| p.manual_loss_action = FailsafeAction::from_manual_loss_param(v as u8),
+        ),
+        // What QGroundControl's PX4 setup pages read (AirframeComponent, SensorsComponent,
+        // PX4RadioComponent); read-only: the simulated vehicle needs no setup.
+        fixed(
+            "SYS_AUTOSTART",
+            4001.0,
+            "Airframe: 4001, PX4's generic quadrotor x (the vehicle file says which)",
+            |_| 4001.0,
+        ),
+        fixed(
+            "CAL_GYRO0_ID",
+            1_310_988.0,
+            "Device id of the simulated gyroscope (calibrated: nothing to do)",
+            |_| 1_310_988.0,
+        ),
+        fixed(
+            "CAL_ACC0_ID",
+            1_310_988.0,
+            "Device id of the simulated accelerometer (calibrated: nothing to do)",
+            |_| 1_310_988.0,
+        ),
+        fixed(
+            "CAL_MAG0_ID",
+            197_388.0,
+            "Device id of the simulated magnetometer (calibrated: nothing to do)",
+            |_| 197_388.0,
+        ),
+        fixed(
+            "COM_RC_IN_MODE",
+            1.0,
+            "Stick input: 1, MAVLink MANUAL_CONTROL only (no RC receiver)",
+            |_| 1.0,
         ),
         flag(
             "SYS_FAILURE_EN",

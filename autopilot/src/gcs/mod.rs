@@ -1123,6 +1123,25 @@ impl GcsServer {
                 let id = f(0).unwrap_or(-1.0);
                 if id < 0.0 {
                     Err(Err(MavResult::MAV_RESULT_DENIED))
+                } else if id as u32 == AVAILABLE_MODES_DATA::ID {
+                    // param2: the mode's index, 1..n, or 0 for all of them.
+                    let index = f(1).unwrap_or(0.0);
+                    let modes = telemetry::available_modes();
+                    let n = modes.len();
+                    if index == 0.0 {
+                        for m in modes {
+                            self.after_ack.push((Dest::Link(link), m));
+                        }
+                        done(CommandOutcome::Accepted)
+                    } else if index >= 1.0 && index <= n as f64 && index.fract() == 0.0 {
+                        let m = modes.into_iter().nth(index as usize - 1);
+                        self.after_ack.extend(m.map(|m| (Dest::Link(link), m)));
+                        done(CommandOutcome::Accepted)
+                    } else {
+                        done(CommandOutcome::Denied(format!(
+                            "AVAILABLE_MODES: mode index (param2) {index} is not 0..{n}"
+                        )))
+                    }
                 } else {
                     Err(self.request_message(link, id as u32, v))
                 }

@@ -45,6 +45,75 @@ pub fn default_interval(id: u32) -> Option<Duration> {
         .map(|(_, ms)| Duration::from_millis(*ms))
 }
 
+/// AVAILABLE_MODES, one per mode this vehicle flies, as PX4 lists its modes (QGC's flight-mode
+/// menu shows these instead of its built-in PX4 list). Orbit is entered with DO_ORBIT, not
+/// selected: not user selectable.
+pub fn available_modes() -> Vec<MavMessage> {
+    use MavStandardMode as S;
+    let modes = [
+        (
+            FlightMode::Position,
+            S::MAV_STANDARD_MODE_POSITION_HOLD,
+            false,
+            false,
+        ),
+        (
+            FlightMode::Hold,
+            S::MAV_STANDARD_MODE_NON_STANDARD,
+            true,
+            false,
+        ),
+        (
+            FlightMode::Mission,
+            S::MAV_STANDARD_MODE_MISSION,
+            true,
+            false,
+        ),
+        (
+            FlightMode::Return,
+            S::MAV_STANDARD_MODE_SAFE_RECOVERY,
+            true,
+            false,
+        ),
+        (FlightMode::Land, S::MAV_STANDARD_MODE_LAND, true, false),
+        (
+            FlightMode::Takeoff,
+            S::MAV_STANDARD_MODE_TAKEOFF,
+            true,
+            false,
+        ),
+        (
+            FlightMode::Offboard,
+            S::MAV_STANDARD_MODE_NON_STANDARD,
+            false,
+            false,
+        ),
+        (FlightMode::Orbit, S::MAV_STANDARD_MODE_ORBIT, false, true),
+    ];
+    let n = modes.len() as u8;
+    modes
+        .iter()
+        .enumerate()
+        .map(|(i, &(mode, standard, auto, not_selectable))| {
+            let mut properties = MavModeProperty::empty();
+            if auto {
+                properties |= MavModeProperty::MAV_MODE_PROPERTY_AUTO_MODE;
+            }
+            if not_selectable {
+                properties |= MavModeProperty::MAV_MODE_PROPERTY_NOT_USER_SELECTABLE;
+            }
+            MavMessage::AVAILABLE_MODES(AVAILABLE_MODES_DATA {
+                custom_mode: mode.custom_mode(),
+                properties,
+                number_modes: n,
+                mode_index: i as u8 + 1,
+                standard_mode: standard,
+                mode_name: mode.name().into(),
+            })
+        })
+        .collect()
+}
+
 pub fn heartbeat(v: &VehicleView<'_>) -> MavMessage {
     let mut base_mode = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         | MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED

@@ -1418,3 +1418,70 @@ fn whole_parameters_travel_as_px4_int32_bytewise_and_reals_as_real32() {
     );
     assert_eq!(r.params.get("GF_ACTION"), Some(5.0));
 }
+
+#[test]
+fn available_modes_lists_the_modes_this_vehicle_flies_one_by_one_or_all() {
+    let mut r = Rig::new(1);
+    let ask = |r: &mut Rig, index: f32| {
+        r.send(
+            0,
+            MAVSDK,
+            &command_long(
+                MavCmd::MAV_CMD_REQUEST_MESSAGE,
+                [
+                    AVAILABLE_MODES_DATA::ID as f32,
+                    index,
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                ],
+                (1, 1),
+            ),
+        );
+        r.messages()
+    };
+    // QGC asks for index 1, reads number_modes, then asks for each.
+    let m = ask(&mut r, 1.0);
+    let first = match &m[..] {
+        [MavMessage::COMMAND_ACK(a), MavMessage::AVAILABLE_MODES(m)]
+            if a.result == MavResult::MAV_RESULT_ACCEPTED =>
+        {
+            m.clone()
+        }
+        other => panic!("{other:?}"),
+    };
+    assert_eq!(first.mode_index, 1);
+    let all: Vec<AVAILABLE_MODES_DATA> = ask(&mut r, 0.0)
+        .into_iter()
+        .filter_map(|m| match m {
+            MavMessage::AVAILABLE_MODES(m) => Some(m),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(all.len(), usize::from(first.number_modes));
+    for m in &all {
+        // Every selectable one is a mode SET_MODE takes; Orbit is entered with DO_ORBIT.
+        if m.properties
+            .contains(MavModeProperty::MAV_MODE_PROPERTY_NOT_USER_SELECTABLE)
+        {
+            assert_eq!(m.mode_name.to_str().unwrap(), "Orbit");
+            continue;
+        }
+        let mode = FlightMode::from_custom_mode(m.custom_mode).expect("a mode it flies");
+        assert_eq!(m.mode_name.to_str().unwrap(), mode.name());
+    }
+    assert!(all
+        .iter()
+        .any(|m| m.custom_mode == FlightMode::Mission.custom_mode()
+            && m.standard_mode == MavStandardMode::MAV_STANDARD_MODE_MISSION));
+    let past = ask(&mut r, f32::from(first.number_modes) + 1.0);
+    assert_eq!(
+        command_acks(&past),
+        vec![(
+            MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            MavResult::MAV_RESULT_DENIED
+        )]
+    );
+}
