@@ -203,6 +203,22 @@ pub fn view(ap: &Autopilot) -> VehicleView<'_> {
         baro: ap.last_mag_baro().1,
         setpoint: c.last_setpoint(),
         orbit: c.orbit_circle(),
+        estimator: ap.estimator().map(|est| {
+            let h = est.health();
+            let ratio = |r: Option<f64>| r.unwrap_or(0.0);
+            let sig = est.eskf().map(|e| e.sigmas().pos_ned_m);
+            crate::gcs::EstimatorView {
+                vel_ratio: ratio(est.gps_velocity_status().last_report.map(|r| r.test_ratio)),
+                pos_horiz_ratio: ratio(est.gps_position_status().last_report.map(|r| r.test_ratio)),
+                pos_vert_ratio: ratio(est.baro_status().last_report.map(|r| r.test_ratio)),
+                mag_ratio: ratio(est.mag_status().last_report.map(|r| r.test_ratio)),
+                pos_horiz_sigma_m: sig.map_or(0.0, |s| s.x.hypot(s.y)),
+                pos_vert_sigma_m: sig.map_or(0.0, |s| s.z),
+                valid: h.valid,
+                gps: h.gps,
+                baro: h.baro,
+            }
+        }),
         route: Some(c.route_planner()).filter(|r| r.active()),
     }
 }

@@ -117,6 +117,25 @@ pub struct VehicleView<'a> {
     pub setpoint: Option<&'a crate::types::PositionSetpoint>,
     /// Orbiting: the circle's centre and signed radius (m, positive clockwise).
     pub orbit: Option<(Geodetic, f64)>,
+    /// The ES-EKF's state for ESTIMATOR_STATUS (`None`: flying on truth).
+    pub estimator: Option<EstimatorView>,
+}
+
+/// What ESTIMATOR_STATUS reports: the latest test ratios (innovation^2 / (gate^2 variance),
+/// above 1 rejected), the position sigmas, and which solutions are valid.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct EstimatorView {
+    pub vel_ratio: f64,
+    pub pos_horiz_ratio: f64,
+    pub pos_vert_ratio: f64,
+    pub mag_ratio: f64,
+    pub pos_horiz_sigma_m: f64,
+    pub pos_vert_sigma_m: f64,
+    /// The filter's solution is valid (attitude, velocity, relative position).
+    pub valid: bool,
+    /// GPS aids it (absolute horizontal position), the barometer (absolute height).
+    pub gps: bool,
+    pub baro: bool,
 }
 
 /// An upload's last check: with obstacles known, each leg of a mission must have a way

@@ -243,6 +243,35 @@ pub fn build(id: u32, v: &VehicleView<'_>, unix_us: u64) -> Option<MavMessage> {
                 vz: n.vel_ned_mps.z as f32,
             })
         }
+        ESTIMATOR_STATUS_DATA::ID => {
+            let e = v.estimator?;
+            use EstimatorStatusFlags as F;
+            let mut flags = F::empty();
+            if e.valid {
+                flags |= F::ESTIMATOR_ATTITUDE
+                    | F::ESTIMATOR_VELOCITY_HORIZ
+                    | F::ESTIMATOR_VELOCITY_VERT
+                    | F::ESTIMATOR_POS_HORIZ_REL;
+                if e.gps {
+                    flags |= F::ESTIMATOR_POS_HORIZ_ABS;
+                }
+                if e.baro {
+                    flags |= F::ESTIMATOR_POS_VERT_ABS;
+                }
+            }
+            MavMessage::ESTIMATOR_STATUS(ESTIMATOR_STATUS_DATA {
+                time_usec: v.time_us.unwrap_or(0),
+                vel_ratio: e.vel_ratio as f32,
+                pos_horiz_ratio: e.pos_horiz_ratio as f32,
+                pos_vert_ratio: e.pos_vert_ratio as f32,
+                mag_ratio: e.mag_ratio as f32,
+                hagl_ratio: 0.0,
+                tas_ratio: 0.0,
+                pos_horiz_accuracy: e.pos_horiz_sigma_m as f32,
+                pos_vert_accuracy: e.pos_vert_sigma_m as f32,
+                flags,
+            })
+        }
         ORBIT_EXECUTION_STATUS_DATA::ID => {
             let (c, radius) = v.orbit?;
             MavMessage::ORBIT_EXECUTION_STATUS(ORBIT_EXECUTION_STATUS_DATA {

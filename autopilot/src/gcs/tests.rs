@@ -59,6 +59,8 @@ struct Rig {
     home: Home,
     /// The circle being orbited (centre, signed radius).
     orbit: Option<(Geodetic, f64)>,
+    /// What the estimator reports (None: flying on truth).
+    estimator: Option<EstimatorView>,
     /// The IMU frame the view shows (level, at rest).
     sensors: link::hil::SensorFrame,
     /// Home is set (else the view has none, as before the first valid position).
@@ -101,6 +103,7 @@ impl Rig {
             setpoints: Vec::new(),
             home_set: true,
             orbit: None,
+            estimator: None,
             sensors: link::hil::SensorFrame {
                 time_us: 1_000_000,
                 accel_frd_mps2: Vector3::new(0.0, 0.0, -9.80665),
@@ -143,6 +146,7 @@ impl Rig {
             baro: None,
             setpoint: None,
             orbit: self.orbit,
+            estimator: self.estimator,
             route: self.route.as_ref(),
         }
     }
@@ -1483,5 +1487,63 @@ fn available_modes_lists_the_modes_this_vehicle_flies_one_by_one_or_all() {
             MavCmd::MAV_CMD_REQUEST_MESSAGE,
             MavResult::MAV_RESULT_DENIED
         )]
+    );
+}
+
+#[test]
+fn estimator_status_reports_ratios_accuracy_and_which_solutions_are_valid() {
+    let mut r = Rig::new(1);
+    let ask = |r: &mut Rig| {
+        r.send(
+            0,
+            MAVSDK,
+            &command_long(
+                MavCmd::MAV_CMD_REQUEST_MESSAGE,
+                [
+                    ESTIMATOR_STATUS_DATA::ID as f32,
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                ],
+                (1, 1),
+            ),
+        );
+        r.messages()
+    };
+    // On truth there is no estimator: nothing to send.
+    assert_eq!(
+        command_acks(&ask(&mut r)),
+        vec![(
+            MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            MavResult::MAV_RESULT_UNSUPPORTED
+        )]
+    );
+    r.estimator = Some(EstimatorView {
+        vel_ratio: 0.1,
+        pos_horiz_ratio: 0.25,
+        pos_vert_ratio: 0.5,
+        mag_ratio: 0.05,
+        pos_horiz_sigma_m: 0.4,
+        pos_vert_sigma_m: 0.3,
+        valid: true,
+        gps: false,
+        baro: true,
+    });
+    let m = ask(&mut r);
+    let Some(MavMessage::ESTIMATOR_STATUS(s)) = m.get(1) else {
+        panic!("{m:?}")
+    };
+    assert_eq!((s.pos_horiz_ratio, s.pos_horiz_accuracy), (0.25, 0.4));
+    assert!(s.flags.contains(EstimatorStatusFlags::ESTIMATOR_ATTITUDE));
+    assert!(s
+        .flags
+        .contains(EstimatorStatusFlags::ESTIMATOR_POS_VERT_ABS));
+    assert!(
+        !s.flags
+            .contains(EstimatorStatusFlags::ESTIMATOR_POS_HORIZ_ABS),
+        "no GPS: no absolute horizontal position"
     );
 }

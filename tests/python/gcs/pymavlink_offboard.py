@@ -1,4 +1,4 @@
-"""pymavlink as a companion computer: stream SET_POSITION_TARGET_LOCAL_NED at 20 Hz, switch to
+"""pymavlink as a companion computer: ESTIMATOR_STATUS on request, then stream SET_POSITION_TARGET_LOCAL_NED at 20 Hz, switch to
 OFFBOARD (DO_SET_MODE main mode 6), arm, take off on the stream, fly an acceleration setpoint,
 send one setpoint in a frame the message does not take (a STATUSTEXT names it), then stop the
 stream: the vehicle must say the stream is lost and hold where it is (COM_OBL_RC_ACT 0). Then
@@ -20,6 +20,15 @@ port = int(sys.argv[1])
 m = connect(port)
 wait_armable(m)
 print("armable", flush=True)
+
+# The estimator's status, as QGC's EKF indicator and PX4 tools read it.
+if command(m, ml.MAV_CMD_REQUEST_MESSAGE, ml.MAVLINK_MSG_ID_ESTIMATOR_STATUS) != ml.MAV_RESULT_ACCEPTED:
+    fail("REQUEST_MESSAGE ESTIMATOR_STATUS refused")
+est = recv(m, "ESTIMATOR_STATUS", 3)
+want = ml.ESTIMATOR_ATTITUDE | ml.ESTIMATOR_POS_HORIZ_ABS | ml.ESTIMATOR_POS_VERT_ABS
+if est is None or est.flags & want != want or not 0 <= est.pos_horiz_ratio < 1 or est.pos_horiz_accuracy <= 0:
+    fail(f"ESTIMATOR_STATUS on the ground: {est}")
+print("estimator status:", est.flags, round(est.pos_horiz_ratio, 3), round(est.pos_horiz_accuracy, 3), flush=True)
 
 POSITION_ONLY = 0b0000_1101_1111_1000  # x, y, z and yaw
 ACCEL_ONLY = 0b0000_1100_0011_1111  # afx, afy, afz and yaw
