@@ -144,6 +144,17 @@ fn mavsdk_ftp_lists_and_downloads_the_flight_log_byte_for_byte_and_cannot_remove
 }
 
 #[test]
+fn mavsdk_native_offboard_and_manual_control_work_through_the_4x_binding() {
+    let port = free_udp_port();
+    let mut sitl = serve_at("mavsdk-native-offboard", port, 4);
+    sitl.run_and_finish(
+        "mavsdk_native_offboard.py",
+        &[port.to_string()],
+        Duration::from_secs(200),
+    );
+}
+
+#[test]
 fn a_pymavlink_companion_takes_off_in_offboard_and_its_lost_stream_holds_the_vehicle() {
     let port = free_udp_port();
     let mut sitl = serve_at("pymavlink-offboard", port, 4);
