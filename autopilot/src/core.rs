@@ -625,6 +625,11 @@ impl Autopilot {
         self.commander.take_sim_faults()
     }
 
+    /// A ground station's FOLLOW_TARGET, between two steps.
+    pub fn follow_target(&mut self, position: link::geo::Geodetic, vel_ned_mps: Vector3<f64>) {
+        self.commander.follow_target_input(position, vel_ned_mps);
+    }
+
     /// A ground station's sticks (MANUAL_CONTROL), between two steps.
     pub fn manual_input(&mut self, sticks: crate::navigation::modes::position::Sticks) {
         self.commander.manual_input(sticks);

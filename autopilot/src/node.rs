@@ -470,6 +470,7 @@ impl<'a> Node<'a> {
                 Action::PlanChanged(kind) => self.ap.install_plan(kind, self.gcs.plan()),
                 Action::OffboardAttitude(a) => self.ap.offboard_attitude(&a),
                 Action::Manual(sticks) => self.ap.manual_input(sticks),
+                Action::FollowTarget(g, v) => self.ap.follow_target(g, v),
                 Action::Offboard(input) => {
                     if let Err(why) = self.ap.offboard_setpoint(&input) {
                         self.gcs.setpoint_refused(&why, self.started.elapsed());

@@ -155,6 +155,17 @@ fn mavsdk_native_offboard_and_manual_control_work_through_the_4x_binding() {
 }
 
 #[test]
+fn mavsdk_follow_me_follows_a_walking_target_at_its_distance_and_height() {
+    let port = free_udp_port();
+    let mut sitl = serve_at("mavsdk-follow", port, 4);
+    sitl.run_and_finish(
+        "mavsdk_follow.py",
+        &[port.to_string(), free_tcp_port().to_string(), "4".into()],
+        Duration::from_secs(200),
+    );
+}
+
+#[test]
 fn a_pymavlink_companion_takes_off_in_offboard_and_its_lost_stream_holds_the_vehicle() {
     let port = free_udp_port();
     let mut sitl = serve_at("pymavlink-offboard", port, 4);

@@ -20,6 +20,7 @@ use nalgebra::Vector3;
 
 use crate::navigation::mission::{executor::mission_ned, CrossTrack, MissionExecutor};
 use crate::navigation::modes::{
+    follow::{Follow, FollowConfig, FollowTarget},
     hold::Hold,
     land::Land,
     mission as mission_mode,
@@ -142,6 +143,8 @@ pub struct Commander {
     manual: Option<(f64, Sticks)>,
     /// Manual control was lost in Position mode (cleared by the next input).
     manual_lost: bool,
+    /// The latest FOLLOW_TARGET, in the local frame.
+    follow_target: Option<FollowTarget>,
 }
 
 /// Time constant of the tracking-error average the planner's uncertainty uses, s.
@@ -179,6 +182,7 @@ impl Commander {
             sim_faults: Vec::new(),
             manual: None,
             manual_lost: false,
+            follow_target: None,
         }
     }
 
@@ -770,6 +774,13 @@ impl Commander {
                     "Orbit is started with MAV_CMD_DO_ORBIT (radius, speed, centre)".into(),
                 )
             }
+            FlightMode::FollowMe => {
+                if !self.in_air() {
+                    return Denied("Follow Me denied: not flying (take off first)".into());
+                }
+                self.enter_from_context(true, |ctx, _| ActiveMode::Follow(Follow::enter(ctx)));
+                self.set_mode(m);
+            }
             FlightMode::Position => {
                 if !self.manual_signal() {
                     return Denied(
@@ -928,6 +939,18 @@ impl Commander {
         self.offboard = Some((self.t_s, sp));
         if self.offboard_lost && self.mode == FlightMode::Offboard {
             self.offboard_lost = false;
+        }
+    }
+
+    /// FOLLOW_TARGET: where the target is (lat, lon deg, alt m AMSL) and its velocity NED (m/s;
+    /// zero when not given); flown in Follow Me.
+    pub fn follow_target_input(&mut self, position: Geodetic, vel_ned_mps: Vector3<f64>) {
+        if let Some(local) = self.local {
+            self.follow_target = Some(FollowTarget {
+                t_s: self.t_s,
+                pos_ned_m: local.to_ned(&position),
+                vel_ned_mps,
+            });
         }
     }
 
@@ -1196,6 +1219,18 @@ impl Commander {
             ActiveMode::Return(r) => r.update(&ctx, &mut out),
             ActiveMode::Land(l) => l.update(&ctx),
             ActiveMode::Orbit(o) => o.update(&ctx),
+            ActiveMode::Follow(f) => {
+                let c = &self.cfg;
+                let cfg = FollowConfig {
+                    height_m: c.follow_height_m,
+                    distance_m: c.follow_distance_m,
+                    angle_deg: c.follow_angle_deg,
+                    alt_mode: c.follow_alt_mode,
+                    max_vel_mps: c.follow_max_vel_mps,
+                    responsiveness: c.follow_responsiveness,
+                };
+                f.update(&ctx, self.follow_target.as_ref(), &cfg)
+            }
             ActiveMode::Position(p) => {
                 let sticks = self.manual.map_or(Sticks::CENTRED, |(_, s)| s);
                 p.update(&ctx, &sticks)

@@ -33,6 +33,15 @@ pub struct CommanderParams {
     pub manual_loss_s: f64,
     /// What manual-control loss in Position mode does (NAV_RCL_ACT).
     pub manual_loss_action: FailsafeAction,
+    /// Follow Me: height (FLW_TGT_HT), distance (FLW_TGT_DST), angle from the target's
+    /// course (FLW_TGT_FA, deg, 180 behind), altitude mode (FLW_TGT_ALT_M), speed limit
+    /// (FLW_TGT_MAX_VEL), responsiveness (FLW_TGT_RS, 0 raw .. 1 smoothest).
+    pub follow_height_m: f64,
+    pub follow_distance_m: f64,
+    pub follow_angle_deg: f64,
+    pub follow_alt_mode: u8,
+    pub follow_max_vel_mps: f64,
+    pub follow_responsiveness: f64,
 }
 
 impl Default for CommanderParams {
@@ -50,6 +59,12 @@ impl Default for CommanderParams {
             failure_injection: false,
             manual_loss_s: 0.5,
             manual_loss_action: FailsafeAction::Return,
+            follow_height_m: 8.0,
+            follow_distance_m: 8.0,
+            follow_angle_deg: 180.0,
+            follow_alt_mode: 0,
+            follow_max_vel_mps: 10.0,
+            follow_responsiveness: 0.1,
         }
     }
 }
@@ -64,6 +79,13 @@ const OFFBOARD_LOSS_ACTIONS: &[(i32, &str)] = &[
     (3, "return"),
     (4, "land"),
     (5, "hold"),
+];
+
+/// FLW_TGT_ALT_M's codes (the ground is flat here: terrain following is the fixed height).
+const FOLLOW_ALT_MODES: &[(i32, &str)] = &[
+    (0, "2D, fixed height above home"),
+    (1, "2D with terrain (flat: as 0)"),
+    (2, "3D, above the target"),
 ];
 
 /// NAV_RCL_ACT's codes (PX4's 5, terminate, and 6, lockdown, are not offered).
@@ -213,6 +235,58 @@ impl CommanderParams {
             1.0,
             "Stick input: 1, MAVLink MANUAL_CONTROL only (no RC receiver)",
             |_| 1.0,
+        ),
+        real(
+            "FLW_TGT_HT",
+            "m",
+            1.0,
+            500.0,
+            "Follow Me height above home (altitude mode 2: above the target)",
+            |p| p.follow_height_m,
+            |p, v| p.follow_height_m = v,
+        ),
+        real(
+            "FLW_TGT_DST",
+            "m",
+            1.0,
+            500.0,
+            "Follow Me horizontal distance from the target",
+            |p| p.follow_distance_m,
+            |p, v| p.follow_distance_m = v,
+        ),
+        real(
+            "FLW_TGT_FA",
+            "deg",
+            -180.0,
+            180.0,
+            "Follow Me angle from the target's course (0 ahead, 90 right, 180 behind)",
+            |p| p.follow_angle_deg,
+            |p, v| p.follow_angle_deg = v,
+        ),
+        choice(
+            "FLW_TGT_ALT_M",
+            FOLLOW_ALT_MODES,
+            "Follow Me altitude mode",
+            |p| f64::from(p.follow_alt_mode),
+            |p, v| p.follow_alt_mode = v as u8,
+        ),
+        real(
+            "FLW_TGT_MAX_VEL",
+            "m/s",
+            0.0,
+            20.0,
+            "Follow Me largest speed fed forward from the target's",
+            |p| p.follow_max_vel_mps,
+            |p, v| p.follow_max_vel_mps = v,
+        ),
+        real(
+            "FLW_TGT_RS",
+            "",
+            0.0,
+            1.0,
+            "Follow Me smoothing of the target's position (0 none .. 1 most)",
+            |p| p.follow_responsiveness,
+            |p, v| p.follow_responsiveness = v,
         ),
         flag(
             "SYS_FAILURE_EN",

@@ -199,6 +199,8 @@ pub enum Action {
     OffboardAttitude(OffboardAttitude),
     /// Sticks (MANUAL_CONTROL) for the Position mode.
     Manual(crate::navigation::modes::position::Sticks),
+    /// FOLLOW_TARGET: the target's position and velocity NED, for Follow Me.
+    FollowTarget(Geodetic, Vector3<f64>),
 }
 
 /// How a command is answered once the vehicle has decided.
@@ -691,6 +693,38 @@ impl GcsServer {
                     throttle: axis(m.z, 0.5).clamp(0.0, 1.0),
                     yaw: axis(m.r, 0.0),
                 })]
+            }
+            MavMessage::FOLLOW_TARGET(t) => {
+                let (lat, lon) = (e7_to_deg(t.lat), e7_to_deg(t.lon));
+                let vel = if t.est_capabilities & 2 != 0 && t.vel.iter().all(|v| v.is_finite()) {
+                    Vector3::new(
+                        f64::from(t.vel[0]),
+                        f64::from(t.vel[1]),
+                        f64::from(t.vel[2]),
+                    )
+                } else {
+                    Vector3::zeros()
+                };
+                let ok = (LAT_RANGE_DEG.0..=LAT_RANGE_DEG.1).contains(&lat)
+                    && (LON_RANGE_DEG.0..=LON_RANGE_DEG.1).contains(&lon)
+                    && t.alt.is_finite()
+                    && (t.lat != 0 || t.lon != 0);
+                if ok {
+                    vec![Action::FollowTarget(
+                        Geodetic {
+                            lat_deg: lat,
+                            lon_deg: lon,
+                            alt_amsl_m: f64::from(t.alt),
+                        },
+                        vel,
+                    )]
+                } else {
+                    self.setpoint_refused(
+                        &format!("FOLLOW_TARGET at {lat}, {lon}, {} m refused", t.alt),
+                        now,
+                    );
+                    Vec::new()
+                }
             }
             MavMessage::HEARTBEAT(_) => Vec::new(),
             other => {

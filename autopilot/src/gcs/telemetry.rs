@@ -88,6 +88,12 @@ pub fn available_modes() -> Vec<MavMessage> {
             false,
             false,
         ),
+        (
+            FlightMode::FollowMe,
+            S::MAV_STANDARD_MODE_NON_STANDARD,
+            true,
+            false,
+        ),
         (FlightMode::Orbit, S::MAV_STANDARD_MODE_ORBIT, false, true),
     ];
     let n = modes.len() as u8;

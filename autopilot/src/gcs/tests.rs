@@ -195,7 +195,7 @@ impl Rig {
                 }
                 Action::PlanChanged(kind) => self.installed.push(kind),
                 Action::Offboard(input) => self.setpoints.push(input),
-                Action::OffboardAttitude(_) | Action::Manual(_) => {}
+                Action::OffboardAttitude(_) | Action::Manual(_) | Action::FollowTarget(..) => {}
             }
         }
     }

@@ -21,6 +21,7 @@ pub mod auto_sub {
     pub const MISSION: u8 = 4;
     pub const RTL: u8 = 5;
     pub const LAND: u8 = 6;
+    pub const FOLLOW_TARGET: u8 = 8;
 }
 
 /// The modes this vehicle flies. Manual modes need a pilot on sticks, which does not exist here,
@@ -43,6 +44,8 @@ pub enum FlightMode {
     Orbit,
     /// POSCTL ("Position"): fly on the sticks of MANUAL_CONTROL.
     Position,
+    /// AUTO.FOLLOW_TARGET ("Follow Me"): follow the FOLLOW_TARGET a ground station streams.
+    FollowMe,
 }
 
 /// PX4 POSCTL sub-modes.
@@ -72,6 +75,7 @@ impl FlightMode {
             Self::Mission => auto_sub::MISSION,
             Self::Return => auto_sub::RTL,
             Self::Land => auto_sub::LAND,
+            Self::FollowMe => auto_sub::FOLLOW_TARGET,
             Self::Offboard | Self::Orbit | Self::Position => 0,
         };
         (main_mode::AUTO, sub)
@@ -88,6 +92,7 @@ impl FlightMode {
             Self::Offboard => "Offboard",
             Self::Orbit => "Orbit",
             Self::Position => "Position",
+            Self::FollowMe => "Follow Me",
         }
     }
 
@@ -102,6 +107,7 @@ impl FlightMode {
             Self::Offboard => "OFFBOARD",
             Self::Orbit => "ORBIT",
             Self::Position => "POSCTL",
+            Self::FollowMe => "AUTO.FOLLOW_TARGET",
         }
     }
 
@@ -115,6 +121,7 @@ impl FlightMode {
             (AUTO, auto_sub::MISSION) => Ok(Self::Mission),
             (AUTO, auto_sub::RTL) => Ok(Self::Return),
             (AUTO, auto_sub::LAND) => Ok(Self::Land),
+            (AUTO, auto_sub::FOLLOW_TARGET) => Ok(Self::FollowMe),
             (POSCTL, posctl_sub::ORBIT) => {
                 Err("ORBIT is entered with MAV_CMD_DO_ORBIT (a circle to fly)".into())
             }

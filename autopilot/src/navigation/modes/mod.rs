@@ -17,9 +17,11 @@
 //! * [`offboard`]: fly a companion computer's setpoint stream (OFFBOARD).
 //! * [`orbit`]: round a circle (MAV_CMD_DO_ORBIT).
 //! * [`position`]: fly on a ground station's sticks (POSCTL, MANUAL_CONTROL).
+//! * [`follow`]: follow a ground station's FOLLOW_TARGET (AUTO.FOLLOW_TARGET).
 //!
 //! Positions NED from the local origin, m; yaw rad; times simulation seconds.
 
+pub mod follow;
 pub mod hold;
 pub mod land;
 pub mod mission;
@@ -160,6 +162,7 @@ pub enum ActiveMode {
     Offboard(offboard::Offboard),
     Orbit(orbit::Orbit),
     Position(position::PositionMode),
+    Follow(follow::Follow),
 }
 
 impl ActiveMode {
@@ -174,6 +177,7 @@ impl ActiveMode {
             Self::Offboard(_) => FlightMode::Offboard,
             Self::Orbit(_) => FlightMode::Orbit,
             Self::Position(_) => FlightMode::Position,
+            Self::Follow(_) => FlightMode::FollowMe,
         }
     }
 
