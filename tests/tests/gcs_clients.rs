@@ -20,19 +20,61 @@ fn serve_at(name: &str, port: u16, speed: u32) -> ServingSitl {
     ServingSitl::serve_in(env!("CARGO_BIN_EXE_sitl").as_ref(), &scratch(name), &args)
 }
 
-// The offboard clients stream setpoints on the wall clock at 20 Hz while COM_OF_LOSS_T (1 s)
+// The offboard and manual clients stream on the wall clock at 20 Hz while COM_OF_LOSS_T (1 s)
 // counts simulated time: at 4x a stream is lost after 250 ms of wall time without a setpoint,
 // five periods, which a loaded CI machine does not reach.
 
+/// Runs `script UDP_PORT [GRPC_PORT] EXTRA...` (the gRPC port for a MAVSDK classic client, whose
+/// mavsdk_server listens there) against `sitl` serving udpout:UDP_PORT at 4x, to its end;
+/// returns the stopped sitl for checks of its log.
+fn client_at_4x(
+    name: &str,
+    script: &str,
+    grpc: bool,
+    extra: &[String],
+    limit_s: u64,
+) -> ServingSitl {
+    let port = free_udp_port();
+    let mut sitl = serve_at(name, port, 4);
+    let mut args = vec![port.to_string()];
+    if grpc {
+        args.push(free_tcp_port().to_string());
+    }
+    args.extend(extra.iter().cloned());
+    sitl.run_and_finish(script, &args, Duration::from_secs(limit_s));
+    sitl
+}
+
+/// Runs the MAVSDK classic `script UDP_PORT GRPC_PORT LOG_DIR OUT_DIR` against `sitl` at 8x
+/// with its flight logs in LOG_DIR, to its end.
+fn client_with_logs(name: &str, script: &str, limit_s: u64) {
+    let port = free_udp_port();
+    let dir = scratch(name);
+    let logs = dir.join("logs");
+    let args: Vec<String> = vec![
+        "--gcs".into(),
+        format!("udpout:127.0.0.1:{port}"),
+        "--speed".into(),
+        "8".into(),
+        "--log-dir".into(),
+        logs.display().to_string(),
+    ];
+    let mut sitl = ServingSitl::serve_in(env!("CARGO_BIN_EXE_sitl").as_ref(), &dir, &args);
+    sitl.run_and_finish(
+        script,
+        &[
+            port.to_string(),
+            free_tcp_port().to_string(),
+            logs.display().to_string(),
+            dir.display().to_string(),
+        ],
+        Duration::from_secs(limit_s),
+    );
+}
+
 #[test]
 fn mavsdk_offboard_flies_position_velocity_body_and_global_setpoints_as_commanded() {
-    let port = free_udp_port();
-    let mut sitl = serve_at("mavsdk-offboard", port, 4);
-    sitl.run_and_finish(
-        "mavsdk_offboard.py",
-        &[port.to_string(), free_tcp_port().to_string()],
-        Duration::from_secs(240),
-    );
+    client_at_4x("mavsdk-offboard", "mavsdk_offboard.py", true, &[], 240);
 }
 
 #[test]
@@ -41,65 +83,28 @@ fn mavsdk_offboard_attitude_and_body_rates_are_flown_as_commanded() {
         .expect("stock vehicle")
         .airframe;
     let hover = airframe.weight_n() / (4.0 * airframe.max_thrust_per_rotor_n());
-    let port = free_udp_port();
-    let mut sitl = serve_at("mavsdk-offboard-attitude", port, 4);
-    sitl.run_and_finish(
+    client_at_4x(
+        "mavsdk-offboard-attitude",
         "mavsdk_offboard_attitude.py",
-        &[
-            port.to_string(),
-            free_tcp_port().to_string(),
-            format!("{hover:.4}"),
-        ],
-        Duration::from_secs(240),
+        true,
+        &[format!("{hover:.4}")],
+        240,
     );
 }
 
 #[test]
 fn mavsdk_lists_downloads_byte_for_byte_and_erases_the_flight_logs_over_mavlink() {
-    let port = free_udp_port();
-    let dir = scratch("mavsdk-logs");
-    let logs = dir.join("logs");
-    let args: Vec<String> = vec![
-        "--gcs".into(),
-        format!("udpout:127.0.0.1:{port}"),
-        "--speed".into(),
-        "8".into(),
-        "--log-dir".into(),
-        logs.display().to_string(),
-    ];
-    let mut sitl = ServingSitl::serve_in(env!("CARGO_BIN_EXE_sitl").as_ref(), &dir, &args);
-    sitl.run_and_finish(
-        "mavsdk_logs.py",
-        &[
-            port.to_string(),
-            free_tcp_port().to_string(),
-            logs.display().to_string(),
-            dir.display().to_string(),
-        ],
-        Duration::from_secs(170),
-    );
+    client_with_logs("mavsdk-logs", "mavsdk_logs.py", 170);
 }
 
 #[test]
 fn mavsdk_do_orbit_rounds_its_circle_within_half_a_metre_both_ways() {
-    let port = free_udp_port();
-    let mut sitl = serve_at("mavsdk-orbit", port, 4);
-    sitl.run_and_finish(
-        "mavsdk_orbit.py",
-        &[port.to_string(), free_tcp_port().to_string()],
-        Duration::from_secs(240),
-    );
+    client_at_4x("mavsdk-orbit", "mavsdk_orbit.py", true, &[], 240);
 }
 
 #[test]
 fn mavsdk_failure_injection_reaches_the_simulator_and_the_estimator() {
-    let port = free_udp_port();
-    let mut sitl = serve_at("mavsdk-failure", port, 4);
-    sitl.run_and_finish(
-        "mavsdk_failure.py",
-        &[port.to_string(), free_tcp_port().to_string()],
-        Duration::from_secs(200),
-    );
+    let sitl = client_at_4x("mavsdk-failure", "mavsdk_failure.py", true, &[], 200);
     // Made by the simulator, over the simulator link, while the autopilot flew.
     let log = sitl.log();
     assert!(log.contains("simulator: fault gps-off injected"), "{log}");
@@ -108,71 +113,44 @@ fn mavsdk_failure_injection_reaches_the_simulator_and_the_estimator() {
 
 #[test]
 fn mavsdk_manual_control_flies_position_mode_on_the_sticks_and_returns_when_they_stop() {
-    let port = free_udp_port();
-    let mut sitl = serve_at("mavsdk-manual", port, 4);
-    sitl.run_and_finish(
-        "mavsdk_manual.py",
-        &[port.to_string(), free_tcp_port().to_string()],
-        Duration::from_secs(240),
-    );
+    client_at_4x("mavsdk-manual", "mavsdk_manual.py", true, &[], 240);
 }
 
 #[test]
 fn mavsdk_ftp_lists_and_downloads_the_flight_log_byte_for_byte_and_cannot_remove_it() {
-    let port = free_udp_port();
-    let dir = scratch("mavsdk-ftp");
-    let logs = dir.join("logs");
-    let args: Vec<String> = vec![
-        "--gcs".into(),
-        format!("udpout:127.0.0.1:{port}"),
-        "--speed".into(),
-        "8".into(),
-        "--log-dir".into(),
-        logs.display().to_string(),
-    ];
-    let mut sitl = ServingSitl::serve_in(env!("CARGO_BIN_EXE_sitl").as_ref(), &dir, &args);
-    sitl.run_and_finish(
-        "mavsdk_ftp.py",
-        &[
-            port.to_string(),
-            free_tcp_port().to_string(),
-            logs.display().to_string(),
-            dir.display().to_string(),
-        ],
-        Duration::from_secs(170),
-    );
+    client_with_logs("mavsdk-ftp", "mavsdk_ftp.py", 170);
 }
 
 #[test]
 fn mavsdk_native_offboard_and_manual_control_work_through_the_4x_binding() {
-    let port = free_udp_port();
-    let mut sitl = serve_at("mavsdk-native-offboard", port, 4);
-    sitl.run_and_finish(
+    client_at_4x(
+        "mavsdk-native-offboard",
         "mavsdk_native_offboard.py",
-        &[port.to_string()],
-        Duration::from_secs(200),
+        false,
+        &[],
+        200,
     );
 }
 
 #[test]
 fn mavsdk_follow_me_follows_a_walking_target_at_its_distance_and_height() {
-    let port = free_udp_port();
-    let mut sitl = serve_at("mavsdk-follow", port, 4);
-    sitl.run_and_finish(
+    client_at_4x(
+        "mavsdk-follow",
         "mavsdk_follow.py",
-        &[port.to_string(), free_tcp_port().to_string(), "4".into()],
-        Duration::from_secs(200),
+        true,
+        &["4".into()],
+        200,
     );
 }
 
 #[test]
 fn a_pymavlink_companion_takes_off_in_offboard_and_its_lost_stream_holds_the_vehicle() {
-    let port = free_udp_port();
-    let mut sitl = serve_at("pymavlink-offboard", port, 4);
-    sitl.run_and_finish(
+    client_at_4x(
+        "pymavlink-offboard",
         "pymavlink_offboard.py",
-        &[port.to_string()],
-        Duration::from_secs(180),
+        false,
+        &[],
+        180,
     );
 }
 

@@ -980,6 +980,12 @@ impl Commander {
             self.cfg.manual_loss_s,
             action.name()
         );
+        self.stream_lost("manual_lost", action, text);
+    }
+
+    /// A command stream (offboard setpoints, sticks) went quiet in the mode that flies on it:
+    /// say so, then `action` in the air (Hold on the ground), and record the failsafe.
+    fn stream_lost(&mut self, kind: &'static str, action: FailsafeAction, text: String) {
         self.text(Severity::Critical, text.clone());
         if self.in_air() {
             self.failsafe_action(action);
@@ -987,7 +993,7 @@ impl Commander {
             self.set_mode(FlightMode::Hold);
         }
         self.events.push(VehicleEvent::Failsafe(FailsafeEvent {
-            kind: "manual_lost",
+            kind,
             action,
             active: true,
             text,
@@ -1012,18 +1018,7 @@ impl Commander {
             self.cfg.offboard_loss_s,
             action.name()
         );
-        self.text(Severity::Critical, text.clone());
-        if self.in_air() {
-            self.failsafe_action(action);
-        } else {
-            self.set_mode(FlightMode::Hold);
-        }
-        self.events.push(VehicleEvent::Failsafe(FailsafeEvent {
-            kind: "offboard_lost",
-            action,
-            active: true,
-            text,
-        }));
+        self.stream_lost("offboard_lost", action, text);
     }
 
     fn start_takeoff(&mut self, rel_alt_m: f64) {

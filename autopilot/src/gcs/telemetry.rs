@@ -290,38 +290,32 @@ pub fn build(id: u32, v: &VehicleView<'_>, unix_us: u64) -> Option<MavMessage> {
             })
         }
         HIGHRES_IMU_DATA::ID => {
-            let i = v.sensors?;
-            let mut fields = HighresImuUpdatedFlags::from_bits_truncate(0b11_1111);
-            let mag = v.mag_gauss.unwrap_or_else(Vector3::zeros);
-            if v.mag_gauss.is_some() {
-                fields |= HighresImuUpdatedFlags::from_bits_truncate(0b1_1100_0000);
+            // The latest IMU frame with the latest magnetometer and barometer readings, encoded
+            // as HIL_SENSOR is (the same fields, the same updated-field bits).
+            let h = link::hil::SensorFrame {
+                mag_frd_gauss: v.mag_gauss,
+                baro: v.baro,
+                ..*v.sensors?
             }
-            let baro = v.baro.unwrap_or(link::hil::BaroSample {
-                abs_pressure_hpa: 0.0,
-                pressure_alt_m: 0.0,
-                temperature_c: 0.0,
-            });
-            if v.baro.is_some() {
-                fields |= HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_ABS_PRESSURE
-                    | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_PRESSURE_ALT
-                    | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_TEMPERATURE;
-            }
+            .to_mavlink();
             MavMessage::HIGHRES_IMU(HIGHRES_IMU_DATA {
-                time_usec: i.time_us,
-                xacc: i.accel_frd_mps2.x as f32,
-                yacc: i.accel_frd_mps2.y as f32,
-                zacc: i.accel_frd_mps2.z as f32,
-                xgyro: i.gyro_frd_radps.x as f32,
-                ygyro: i.gyro_frd_radps.y as f32,
-                zgyro: i.gyro_frd_radps.z as f32,
-                xmag: mag.x as f32,
-                ymag: mag.y as f32,
-                zmag: mag.z as f32,
-                abs_pressure: baro.abs_pressure_hpa as f32,
-                diff_pressure: 0.0,
-                pressure_alt: baro.pressure_alt_m as f32,
-                temperature: baro.temperature_c as f32,
-                fields_updated: fields,
+                time_usec: h.time_usec,
+                xacc: h.xacc,
+                yacc: h.yacc,
+                zacc: h.zacc,
+                xgyro: h.xgyro,
+                ygyro: h.ygyro,
+                zgyro: h.zgyro,
+                xmag: h.xmag,
+                ymag: h.ymag,
+                zmag: h.zmag,
+                abs_pressure: h.abs_pressure,
+                diff_pressure: h.diff_pressure,
+                pressure_alt: h.pressure_alt,
+                temperature: h.temperature,
+                fields_updated: HighresImuUpdatedFlags::from_bits_truncate(
+                    h.fields_updated.bits() as u16
+                ),
                 id: 0,
             })
         }
