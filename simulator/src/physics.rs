@@ -284,7 +284,7 @@ impl Quadrotor {
         let accel = (next.vel_ned_mps - s.vel_ned_mps) / dt;
         self.state = next;
         self.accel_ned_mps2 = accel;
-        self.resolve_ground(&u, wind_ned, ground, dt)
+        self.resolve_ground(&u, wind_ned, ground, dt, &s)
     }
 
     fn tilt_deg(&self) -> f64 {
@@ -324,6 +324,7 @@ impl Quadrotor {
         wind_ned: &Vector3<f64>,
         ground_down_m: f64,
         dt: f64,
+        before: &BodyState,
     ) -> Option<ContactEvent> {
         if self.on_ground {
             // Lift off only when the net vertical force points up.
@@ -332,6 +333,13 @@ impl Quadrotor {
                 self.on_ground = false;
                 return Some(ContactEvent::Liftoff);
             }
+            // Standing, the legs take the motors' torques: the body turns only at the rate it
+            // had (the levelling's, which the gyro reported), not by what the torques would
+            // have spun up within the step (a rotation no gyro saw: held at a constant small
+            // tilt while the gyro read the levelling rate, the estimator's attitude drifted
+            // away on the ground at ~3 deg/s under a crazyflie's wound-up rate loop).
+            self.state.attitude =
+                before.attitude * UnitQuaternion::from_scaled_axis(before.rates_frd_radps * dt);
             self.rest_on_ground(Some(dt));
             return None;
         }
@@ -591,6 +599,26 @@ mod tests {
         assert!(q.on_ground, "0.3 command is below hover for the crazyflie");
         assert_eq!(q.state.pos_ned_m, Vector3::zeros());
         assert!((q.specific_force_frd() - Vector3::new(0.0, 0.0, -GRAVITY_MPS2)).norm() < 1e-12);
+    }
+
+    /// Standing with the motors far from even (a rate loop wound up against the ground) but
+    /// below lift-off: the legs take the torque, the body stays level with zero rates (what the
+    /// gyro reads), and nothing turns it that the rates do not say.
+    #[test]
+    fn the_ground_takes_uneven_motor_torques() {
+        let mut q = vehicle("crazyflie", Drag::default());
+        for k in 0..2000 {
+            let (before, rates) = (q.state.attitude, q.state.rates_frd_radps);
+            q.step(&[0.45, 0.0, 0.3, 0.2], &Vector3::zeros(), 0.001);
+            assert!(q.on_ground, "step {k}: lifted off");
+            let turned = (before.inverse() * q.state.attitude).angle();
+            assert!(
+                (turned - rates.norm() * 0.001).abs() < 1e-9,
+                "step {k}: {turned}"
+            );
+            assert!(q.state.rates_frd_radps.norm() < 1e-9, "step {k}");
+        }
+        assert!(q.tilt_deg() < 1e-9, "{}", q.tilt_deg());
     }
 
     /// `steps` ms with the motors off and no wind; the contact events.
