@@ -413,6 +413,31 @@ impl OccupancyGrid {
             .is_some_and(|v| !self.occupied_index(self.index(v)))
     }
 
+    /// The free voxel among `v`'s 26 neighbours whose centre is nearest to `p_ned_m` (ties: the
+    /// first in index order), if any.
+    pub fn nearest_free_neighbour(&self, v: Voxel, p_ned_m: &Vector3<f64>) -> Option<Voxel> {
+        let mut best: Option<(f64, Voxel)> = None;
+        for di in -1i64..=1 {
+            for dj in -1i64..=1 {
+                for dk in -1i64..=1 {
+                    let n = [v[0] as i64 + di, v[1] as i64 + dj, v[2] as i64 + dk];
+                    if n.iter().any(|&c| c < 0) {
+                        continue;
+                    }
+                    let n = [n[0] as usize, n[1] as usize, n[2] as usize];
+                    if self.is_occupied(n) {
+                        continue;
+                    }
+                    let d = (self.center_ned_m(n) - p_ned_m).norm();
+                    if best.is_none_or(|(b, _)| d < b) {
+                        best = Some((d, n));
+                    }
+                }
+            }
+        }
+        best.map(|(_, n)| n)
+    }
+
     /// Every point of the segment sampled at a quarter voxel (ends included) is in a free voxel.
     pub fn segment_is_free(&self, a_ned_m: &Vector3<f64>, b_ned_m: &Vector3<f64>) -> bool {
         let d = b_ned_m - a_ned_m;

@@ -202,6 +202,11 @@ impl PlannedPath {
 
 /// Plans from `from` to `to` on `grid` (built at `params`' resolution and margin): search, then
 /// collision-aware RDP, then (if `line_of_sight`) the line-of-sight shortcut.
+///
+/// A start in an occupied voxel next to a free one (a vehicle that drifted, or stopped a few
+/// millimetres past a voxel face, into the inflation) is searched from that free neighbour,
+/// the one whose centre is nearest: the path's first hop leads out of the margin. A goal must
+/// be in a free voxel.
 pub fn plan(
     grid: &OccupancyGrid,
     from_ned_m: Vector3<f64>,
@@ -225,18 +230,24 @@ pub fn plan(
         let v = grid
             .voxel_of(&p)
             .ok_or(PlanError::Outside { what, pos_ned_m: p })?;
-        if grid.is_occupied(v) {
-            return Err(PlanError::Blocked {
-                what,
-                pos_ned_m: p,
-                nearest: None,
-            });
-        }
-        *slot = v;
+        let free = if !grid.is_occupied(v) {
+            Some(v)
+        } else if what == "start" {
+            grid.nearest_free_neighbour(v, &p)
+        } else {
+            None
+        };
+        *slot = free.ok_or(PlanError::Blocked {
+            what,
+            pos_ned_m: p,
+            nearest: None,
+        })?;
     }
+    let escaped = grid.voxel_of(&from_ned_m) != Some(ends[0]);
     let found = search(grid, ends[0], ends[1], params.algorithm)?;
     let n = found.voxels.len();
     let dense_ned_m: Vec<Vector3<f64>> = std::iter::once(from_ned_m)
+        .chain(escaped.then(|| grid.center_ned_m(ends[0])))
         .chain(
             found
                 .voxels
@@ -294,12 +305,21 @@ impl Planner {
         &self.params
     }
 
-    /// [`plan`] on this map; a blocked start or goal names the nearest obstacle.
+    /// [`plan`] on this map; a blocked start or goal names the nearest obstacle. A start inside
+    /// an obstacle (or touching it) is blocked; one only within the margin is led out.
     pub fn plan(
         &self,
         from_ned_m: Vector3<f64>,
         to_ned_m: Vector3<f64>,
     ) -> Result<PlannedPath, PlanError> {
+        let at_start = self.map.clearance(&from_ned_m);
+        if at_start.distance_m <= 0.0 {
+            return Err(PlanError::Blocked {
+                what: "start",
+                pos_ned_m: from_ned_m,
+                nearest: Some(at_start),
+            });
+        }
         plan(&self.grid, from_ned_m, to_ned_m, &self.params).map_err(|e| match e {
             PlanError::Blocked {
                 what, pos_ned_m, ..

@@ -256,19 +256,35 @@ fn blocked_and_outside_ends_are_named() {
     let w = world("maze.json");
     let p = planner(&w, PlanParams::default());
     let start = w.start_ned_m.unwrap();
-    // maze.json blocks[1] is the wall x 0..0.1, y 1..6: 0.1 m east of it is within the margin.
-    let near_wall = Vector3::new(3.0, 0.2, -1.5);
-    match p.plan(near_wall, w.goal_ned_m.unwrap()).unwrap_err() {
+    // maze.json blocks[1] is the wall x 0..0.1, y 1..6: a start inside it is refused.
+    let in_wall = Vector3::new(3.0, 0.05, -1.5);
+    match p.plan(in_wall, w.goal_ned_m.unwrap()).unwrap_err() {
         PlanError::Blocked {
             what: "start",
             nearest: Some(c),
             ..
         } => {
             assert_eq!(c.obstacle, ObstacleId::Block(1));
-            assert!((c.distance_m - 0.1).abs() < 1e-9);
+            assert!((c.distance_m + 0.05).abs() < 1e-9, "{}", c.distance_m);
         }
         other => panic!("{other}"),
     }
+    // 0.1 m east of it is within the 0.2 m margin (an occupied voxel): the path leads out of
+    // the margin first, through the nearest free voxel's centre, then on to the goal.
+    let near_wall = Vector3::new(3.0, 0.2, -1.5);
+    assert!(!p.grid().is_free_at(&near_wall));
+    let out = p.plan(near_wall, w.goal_ned_m.unwrap()).unwrap();
+    assert_eq!(out.dense_ned_m[0], near_wall);
+    let first = out.dense_ned_m[1];
+    assert!(p.grid().is_free_at(&first));
+    assert!((first - near_wall).norm() < 0.25 * 3f64.sqrt(), "{first}");
+    assert!(KnownMap::from_world(&w).clearance(&first).distance_m > 0.2);
+    assert_eq!(out.dense_ned_m.last(), w.goal_ned_m.as_ref());
+    // A goal within the margin stays refused: the vehicle would have to stop there.
+    assert!(matches!(
+        p.plan(w.start_ned_m.unwrap(), near_wall),
+        Err(PlanError::Blocked { what: "goal", .. })
+    ));
     assert!(matches!(
         p.plan(start, Vector3::new(5.0, 5.0, -10.0)),
         Err(PlanError::Outside { what: "goal", .. })
