@@ -147,8 +147,10 @@ fn solve_knots(
         let hfk = DMatrix::from_fn(fi.len(), ki.len(), |r, c| h[(fi[r], ki[c])]);
         let xk = DMatrix::from_fn(ki.len(), 3, |r, c| known[(ki[r], c)]);
         let rhs = -(hfk * xk);
-        let x = match hff.clone().cholesky() {
-            Some(ch) => ch.solve(&rhs),
+        // The legs couple neighbouring knots only: the system is banded (a knot's velocity
+        // reaches the next one's acceleration, 3 places on), so its Cholesky factor is too.
+        let x = match solve_banded_spd(&hff, &rhs) {
+            Some(x) => x,
             None => hff.lu().solve(&rhs).unwrap_or_else(|| rhs * 0.0),
         };
         for (r, &i) in fi.iter().enumerate() {
@@ -162,6 +164,61 @@ fn solve_knots(
         }
     }
     (vel, acc)
+}
+
+/// Solves `a x = rhs` for a symmetric positive definite `a` by a Cholesky factorisation kept
+/// within `a`'s band (the widest distance of a non-zero from the diagonal): O(n b^2) instead of
+/// O(n^3). `None` if `a` is not positive definite.
+fn solve_banded_spd(a: &DMatrix<f64>, rhs: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+    let n = a.nrows();
+    let mut band = 0;
+    for r in 0..n {
+        for c in 0..r {
+            if a[(r, c)] != 0.0 {
+                band = band.max(r - c);
+                break;
+            }
+        }
+    }
+    // Lower factor, row r holding columns r - band ..= r.
+    let mut l = DMatrix::<f64>::zeros(n, n);
+    for j in 0..n {
+        let lo = j.saturating_sub(band);
+        let mut d = a[(j, j)];
+        for k in lo..j {
+            d -= l[(j, k)] * l[(j, k)];
+        }
+        if !(d > 0.0 && d.is_finite()) {
+            return None;
+        }
+        let d = d.sqrt();
+        l[(j, j)] = d;
+        for i in j + 1..=(j + band).min(n - 1) {
+            let mut s = a[(i, j)];
+            for k in i.saturating_sub(band)..j {
+                s -= l[(i, k)] * l[(j, k)];
+            }
+            l[(i, j)] = s / d;
+        }
+    }
+    let mut x = rhs.clone();
+    for c in 0..x.ncols() {
+        for i in 0..n {
+            let mut s = x[(i, c)];
+            for k in i.saturating_sub(band)..i {
+                s -= l[(i, k)] * x[(k, c)];
+            }
+            x[(i, c)] = s / l[(i, i)];
+        }
+        for i in (0..n).rev() {
+            let mut s = x[(i, c)];
+            for k in i + 1..=(i + band).min(n - 1) {
+                s -= l[(k, i)] * x[(k, c)];
+            }
+            x[(i, c)] = s / l[(i, i)];
+        }
+    }
+    Some(x)
 }
 
 /// How far over its limits leg `i` goes: the largest of the speed ratios, the square root of
@@ -410,6 +467,29 @@ mod tests {
         max_climb_mps: 2.0,
         max_descent_mps: 1.0,
     };
+
+    /// The banded solve agrees with a dense Cholesky on banded SPD systems of several widths
+    /// (B B^T + I with B lower-banded), and refuses a matrix that is not positive definite.
+    #[test]
+    fn the_banded_solve_matches_the_dense_one() {
+        for (n, band) in [(1, 0), (7, 1), (40, 3), (61, 5)] {
+            let b = DMatrix::from_fn(n, n, |r, c| {
+                if c <= r && r - c <= band {
+                    ((r * 7 + c * 3) as f64).sin() + if r == c { 2.0 } else { 0.0 }
+                } else {
+                    0.0
+                }
+            });
+            let a = &b * b.transpose() + DMatrix::identity(n, n);
+            let rhs = DMatrix::from_fn(n, 3, |r, c| ((r + 5 * c) as f64).cos());
+            let x = solve_banded_spd(&a, &rhs).unwrap();
+            let dense = a.clone().cholesky().unwrap().solve(&rhs);
+            assert!((&x - &dense).abs().max() < 1e-9, "n {n} band {band}");
+            assert!((&a * &x - &rhs).abs().max() < 1e-9);
+        }
+        let indefinite = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
+        assert!(solve_banded_spd(&indefinite, &DMatrix::zeros(2, 1)).is_none());
+    }
 
     fn pt(n: f64, e: f64, d: f64) -> SplinePoint {
         SplinePoint {
