@@ -87,6 +87,7 @@ fn limits() -> MoveLimits {
             max_climb_mps: n.max_climb_mps,
             max_descent_mps: n.max_descent_mps,
         },
+        acc_lead_s: n.acc_lead_s,
     }
 }
 

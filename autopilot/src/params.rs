@@ -90,6 +90,13 @@ impl AutopilotParams {
         range("max_rate_roll_dps", c.max_rate_roll_dps, 10.0, 2000.0)?;
         range("max_rate_pitch_dps", c.max_rate_pitch_dps, 10.0, 2000.0)?;
         range("max_rate_yaw_dps", c.max_rate_yaw_dps, 10.0, 2000.0)?;
+        range("drag_z_linear_per_s", c.drag_z_linear_per_s, 0.0, 100.0)?;
+        range(
+            "drag_z_quadratic_per_m",
+            c.drag_z_quadratic_per_m,
+            0.0,
+            100.0,
+        )?;
         for (name, v) in [
             ("pos_p", c.pos_p),
             ("vel_p", c.vel_p),

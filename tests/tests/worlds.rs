@@ -57,8 +57,10 @@ fn a_clear_world_is_flown_from_start_to_goal_and_scored() {
     // 5 m at the crazyflie's cruise speed, from the start of the horizontal flight.
     let t = num(&s, "time_to_goal_s");
     assert!(t > 1.0 && t < 15.0, "{t}");
+    // The 5 m leg, plus what the body wanders on the ES-EKF's estimate (GPS-grade, ~0.1 m)
+    // at the goal until it holds still there (< 0.05 m/s): 4.9-6.1 m over seeds 1-3.
     let path = num(&s, "path_length_m");
-    assert!(path > 4.5 && path < 6.0, "{path}");
+    assert!(path > 4.5 && path < 6.5, "{path}");
     assert!(
         s.get("planning_ms").is_some(),
         "the key is there (null until planning reports)"

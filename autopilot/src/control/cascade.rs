@@ -124,6 +124,9 @@ impl Cascade {
                 let v = sp.vel_ff_ned_mps[i];
                 a[i] = lin[i] * v + quad[i] * v.abs() * v;
             }
+            let v = sp.vel_ff_ned_mps.z;
+            a.z = self.params.drag_z_linear_per_s * v
+                + self.params.drag_z_quadratic_per_m * v.abs() * v;
         }
         a
     }

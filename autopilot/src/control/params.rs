@@ -40,6 +40,11 @@ pub struct ControlParams {
     /// cascade's velocity loop, so its integrators do not carry the drag of a fast leg into
     /// the stop (MPC_DRAG_FF; off: the integrators take the drag out, as before).
     pub drag_feedforward: bool,
+    /// The vertical drag MPC_DRAG_FF feeds forward: linear (1/s) and quadratic (1/m)
+    /// deceleration per unit mass along the vertical (the estimator models only the
+    /// horizontal drag). 0: none.
+    pub drag_z_linear_per_s: f64,
+    pub drag_z_quadratic_per_m: f64,
 
     // Cascade (seed 1): position P (1/s), velocity PID (1/s, 1/s^2, -), attitude P (1/s),
     // rate PID (1/s, 1/s^2, -), each [x/roll, y/pitch, z/yaw].
@@ -77,6 +82,8 @@ impl Default for ControlParams {
             max_rate_pitch_dps: 220.0,
             max_rate_yaw_dps: 120.0,
             drag_feedforward: false,
+            drag_z_linear_per_s: 0.0,
+            drag_z_quadratic_per_m: 0.0,
             pos_p: [1.2, 1.2, 1.4],
             vel_p: [4.0, 4.0, 5.0],
             vel_i: [2.5, 2.5, 2.5],

@@ -174,6 +174,10 @@ pub struct GuidanceParams {
     /// Min-jerk: the reference slows beyond this distance from the vehicle and stops at twice
     /// it, m.
     pub max_lag_m: f64,
+    /// Min-jerk: the acceleration fed forward is the reference's this far ahead, s (the lag of
+    /// the tilt that makes a horizontal acceleration; 0: the reference's own). Vertical
+    /// acceleration is thrust and is not led.
+    pub acc_lead_s: f64,
     pub yaw: YawMode,
 }
 
@@ -191,6 +195,7 @@ impl Default for GuidanceParams {
             stop_turn_deg: 150.0,
             capture_distance_m: 5.0,
             max_lag_m: 3.0,
+            acc_lead_s: 0.0,
             yaw: YawMode::AlongTrack,
         }
     }
@@ -234,6 +239,13 @@ impl GuidanceParams {
                     expected: "finite and > 0",
                 });
             }
+        }
+        if !(self.acc_lead_s.is_finite() && (0.0..=1.0).contains(&self.acc_lead_s)) {
+            return Err(GuidanceError::InvalidParameter {
+                name: "acc_lead_s",
+                value: self.acc_lead_s,
+                expected: "0 to 1 s",
+            });
         }
         if !(self.min_speed_mps.is_finite() && self.min_speed_mps >= 0.0) {
             return Err(GuidanceError::InvalidParameter {
@@ -950,7 +962,7 @@ impl PathFollower {
         let lag = (p_ref - pos).norm();
         let rate = (2.0 - lag / max_lag).clamp(0.0, 1.0);
         ps.tau_s += dt * rate;
-        let (p, v, a) = ps.plan.sample(ps.tau_s);
+        let (p, v, a) = ps.plan.sample_led(ps.tau_s, self.params.acc_lead_s * rate);
         (
             PositionSetpoint {
                 pos_ned_m: p,

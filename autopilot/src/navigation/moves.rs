@@ -26,6 +26,7 @@ pub fn guidance_params(p: &NavParams, cruise: f64) -> GuidanceParams {
         max_descent_mps: p.max_descent_mps,
         max_acc_mps2: p.max_acc_mps2,
         max_jerk_mps3: p.max_jerk_mps3,
+        acc_lead_s: p.acc_lead_s,
         ..GuidanceParams::default()
     }
 }

@@ -71,6 +71,10 @@ pub struct NavParams {
     pub max_acc_mps2: f64,
     /// Jerk limit of minimum-jerk plans, m/s^3 (MPC_JERK_AUTO).
     pub max_jerk_mps3: f64,
+    /// Lead of the horizontal acceleration fed forward along minimum-jerk plans, s
+    /// (MPC_ACC_FF_LEAD, ours): the attitude loop's lag, so that the tilt is there when the
+    /// reference accelerates.
+    pub acc_lead_s: f64,
     /// The position controller's climb and descent limits, m/s: not parameters of their own
     /// (MPC_Z_VEL_MAX_UP / _DN are the controller's), copied in so that what is planned is
     /// what the controller flies.
@@ -95,6 +99,7 @@ impl Default for NavParams {
             trajectory: MissionTrajectory::MinJerk,
             max_acc_mps2: r32(3.0),
             max_jerk_mps3: r32(4.0),
+            acc_lead_s: 0.0,
             max_climb_mps: r32(3.0),
             max_descent_mps: r32(1.5),
         }
@@ -228,6 +233,15 @@ impl NavParams {
             "Jerk limit of minimum-jerk mission paths",
             |p| p.max_jerk_mps3,
             |p, v| p.max_jerk_mps3 = v,
+        ),
+        real(
+            "MPC_ACC_FF_LEAD",
+            "s",
+            0.0,
+            1.0,
+            "Lead of the horizontal acceleration fed forward along minimum-jerk paths (the attitude loop's lag)",
+            |p| p.acc_lead_s,
+            |p, v| p.acc_lead_s = v,
         ),
     ];
 }

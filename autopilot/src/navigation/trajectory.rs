@@ -270,6 +270,19 @@ impl MinJerkPlan {
         }
     }
 
+    /// [`Self::sample`] with the horizontal acceleration taken `lead_s` ahead (MPC_ACC_FF_LEAD:
+    /// the tilt that makes it lags; the vertical is thrust and is not led). Past the end the
+    /// plan is at rest, so the lead runs out at the stop.
+    pub fn sample_led(&self, t_s: f64, lead_s: f64) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
+        let (p, v, mut a) = self.sample(t_s);
+        if lead_s > 0.0 {
+            let (_, _, ahead) = self.sample(t_s + lead_s);
+            a.x = ahead.x;
+            a.y = ahead.y;
+        }
+        (p, v, a)
+    }
+
     /// Peaks over the whole plan.
     pub fn peaks(&self) -> Peaks {
         self.segments

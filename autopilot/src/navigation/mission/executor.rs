@@ -201,16 +201,23 @@ enum PathStart {
 /// a point to stop at, among obstacles).
 const EXPLORE_MAX_RADIUS_M: f64 = 0.3;
 
-/// The limits of an online move from the navigation parameters in force.
-fn move_limits(c: &ModeContext<'_>) -> MoveLimits {
+/// The limits of an online move from the navigation parameters in force, capped by the
+/// exploration's (`map`'s PLN_EXP_ACC / PLN_EXP_JERK): a trajectory replanned on a map seen a
+/// moment ago is flown more gently than one planned on a known world.
+fn move_limits(
+    c: &ModeContext<'_>,
+    map: &crate::navigation::planning::explore::LocalMap,
+) -> MoveLimits {
+    let e = map.params();
     MoveLimits {
         cruise_mps: c.cruise_mps(),
         spline: SplineLimits {
-            max_acc_mps2: c.params.max_acc_mps2,
-            max_jerk_mps3: c.params.max_jerk_mps3,
+            max_acc_mps2: c.params.max_acc_mps2.min(e.max_acc_mps2),
+            max_jerk_mps3: c.params.max_jerk_mps3.min(e.max_jerk_mps3),
             max_climb_mps: c.params.max_climb_mps,
             max_descent_mps: c.params.max_descent_mps,
         },
+        acc_lead_s: c.params.acc_lead_s,
     }
 }
 
@@ -590,7 +597,7 @@ impl MissionExecutor {
                         continue;
                     };
                     let was_stuck = mv.stuck;
-                    let (sp, replan) = mv.update(t_s, map, &nav.pos_ned_m, &move_limits(&c));
+                    let (sp, replan) = mv.update(t_s, map, &nav.pos_ned_m, &move_limits(&c, map));
                     if let Some(r) = replan {
                         if mv.stuck && !was_stuck {
                             out.text(
@@ -909,7 +916,7 @@ impl MissionExecutor {
             to,
             radius,
             c.current_yaw(),
-            &move_limits(c),
+            &move_limits(c, map),
         );
         if mv.stuck {
             out.text(

@@ -109,6 +109,10 @@ pub struct ExploreParams {
     /// estimate's error, which the map drawn at the estimated pose does not show.
     pub check_margin_m: f64,
     pub rdp_epsilon_m: f64,
+    /// Acceleration and jerk caps of the replanned trajectories, m/s^2 and m/s^3 (the lower
+    /// of these and the mission's limits).
+    pub max_acc_mps2: f64,
+    pub max_jerk_mps3: f64,
 }
 
 impl ExploreParams {
@@ -928,6 +932,9 @@ pub struct Replan {
 pub struct MoveLimits {
     pub cruise_mps: f64,
     pub spline: SplineLimits,
+    /// The horizontal acceleration fed forward is the trajectory's this far ahead, s
+    /// (MPC_ACC_FF_LEAD).
+    pub acc_lead_s: f64,
 }
 
 /// A move to `goal` replanned online on a [`LocalMap`] (see the module doc).
@@ -1089,7 +1096,7 @@ impl OnlineMove {
                 }
             }
         }
-        let (p, v, a) = sample(&self.traj, t_s - self.t0_s);
+        let (p, v, a) = self.traj.sample_led(t_s - self.t0_s, lim.acc_lead_s);
         let sp = PositionSetpoint {
             pos_ned_m: p,
             vel_ff_ned_mps: v,
@@ -1242,6 +1249,8 @@ mod tests {
             period_s: 0.25,
             check_margin_m: 0.0,
             rdp_epsilon_m: 0.1,
+            max_acc_mps2: 3.0,
+            max_jerk_mps3: 4.0,
         }
     }
 
@@ -1459,6 +1468,7 @@ mod tests {
     fn limits() -> MoveLimits {
         MoveLimits {
             cruise_mps: 2.0,
+            acc_lead_s: 0.0,
             spline: SplineLimits {
                 max_acc_mps2: 4.0,
                 max_jerk_mps3: 20.0,

@@ -100,6 +100,10 @@ pub struct RouteParams {
     /// Exploring: clearance beyond the body the trajectory check keeps, m (PLN_EXP_CHK; at
     /// most PLN_MARGIN, which the planner keeps).
     pub explore_check_m: f64,
+    /// Exploring: acceleration and jerk caps of the replanned trajectories (PLN_EXP_ACC,
+    /// PLN_EXP_JERK; the lower of these and MPC_ACC_HOR / MPC_JERK_AUTO).
+    pub explore_max_acc_mps2: f64,
+    pub explore_max_jerk_mps3: f64,
 }
 
 /// Defaults are REAL32 values, so that a value read back over MAVLink equals the default.
@@ -125,6 +129,8 @@ impl Default for RouteParams {
             explore_near_m: r32(2.0),
             explore_period_s: r32(0.25),
             explore_check_m: r32(0.0),
+            explore_max_acc_mps2: r32(3.0),
+            explore_max_jerk_mps3: r32(4.0),
         }
     }
 }
@@ -141,6 +147,8 @@ impl RouteParams {
             period_s: self.explore_period_s,
             check_margin_m: self.explore_check_m.min(self.margin_m),
             rdp_epsilon_m: self.rdp_epsilon_m,
+            max_acc_mps2: self.explore_max_acc_mps2,
+            max_jerk_mps3: self.explore_max_jerk_mps3,
         }
     }
 
@@ -277,6 +285,24 @@ impl RouteParams {
             "Exploring: clearance beyond the body the trajectory check keeps (at most PLN_MARGIN)",
             |p| p.explore_check_m,
             |p, v| p.explore_check_m = v,
+        ),
+        real(
+            "PLN_EXP_ACC",
+            "m/s^2",
+            0.5,
+            15.0,
+            "Exploring: acceleration cap of the replanned trajectories (the lower of this and MPC_ACC_HOR)",
+            |p| p.explore_max_acc_mps2,
+            |p, v| p.explore_max_acc_mps2 = v,
+        ),
+        real(
+            "PLN_EXP_JERK",
+            "m/s^3",
+            0.5,
+            80.0,
+            "Exploring: jerk cap of the replanned trajectories (the lower of this and MPC_JERK_AUTO)",
+            |p| p.explore_max_jerk_mps3,
+            |p, v| p.explore_max_jerk_mps3 = v,
         ),
     ];
 }
