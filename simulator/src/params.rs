@@ -322,17 +322,16 @@ impl SimSection {
     }
 }
 
-/// Steady wind plus gusts (a first-order Gauss-Markov process per axis).
+/// Steady wind plus gusts (Dryden turbulence, MIL-F-8785C low altitude: [`crate::wind`]).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Wind {
     /// Horizontal wind speed, m/s.
     pub speed_mps: f64,
     /// Direction the wind blows FROM, degrees clockwise from north (meteorological).
     pub from_deg: f64,
-    /// Standard deviation of the gusts on each axis, m/s.
+    /// Horizontal turbulence intensity (sigma_u = sigma_v), m/s; the vertical one follows the
+    /// standard's ratio at the vehicle's height.
     pub gust_sigma_mps: f64,
-    /// Correlation time of the gusts, s.
-    pub gust_time_constant_s: f64,
 }
 
 impl Default for Wind {
@@ -341,7 +340,6 @@ impl Default for Wind {
             speed_mps: 0.0,
             from_deg: 0.0,
             gust_sigma_mps: 0.0,
-            gust_time_constant_s: 2.0,
         }
     }
 }

@@ -238,7 +238,10 @@ impl Simulation {
         let motors = &motors;
         let v_start = self.quad.state.vel_ned_mps;
         for k in 0..self.substeps {
-            let wind = self.wind.step(self.physics_dt_s);
+            let s = &self.quad.state;
+            let wind = self
+                .wind
+                .step(self.physics_dt_s, -s.pos_ned_m.z, &s.vel_ned_mps);
             let before = self.quad.state.pos_ned_m;
             if let Some(ev) = self.quad.step(motors, &wind, self.physics_dt_s) {
                 self.record_contact(ev);
