@@ -509,10 +509,17 @@ fn circle_flight_is_more_accurate_than_the_raw_gps() {
 }
 
 /// (1) Mid-flight, the filter is re-initialised 10 m and 30 degrees away from the truth, with
-/// matching uncertainty. It converges to 1 m and 3 degrees.
+/// matching uncertainty. It converges to 1 m and 3 degrees: within 10 s with the drag fused
+/// (EKF2_DRAG_CTRL, the default; this is what the drag fusion buys: the body-frame specific
+/// force against GPS velocity makes heading and tilt observable in a hover), ~29 s on GPS and
+/// mag alone.
 #[test]
 fn converges_from_a_poor_initial_guess() {
     let mut rig = Rig::trajectory(31, Plan::hover(5.0), |_| {});
+    rig.fe.set_params(&EskfParams {
+        drag_fusion: true,
+        ..x500_eskf_params()
+    });
     rig.run_until(15.0, |_| {});
     let offset = Vector3::new(8.0, -5.0, 3.0);
     {

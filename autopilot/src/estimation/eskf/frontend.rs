@@ -329,6 +329,40 @@ struct DragWindow {
     sum_xy_mps2: nalgebra::Vector2<f64>,
 }
 
+/// Whether the drag model is trusted now: its averages are fused only after [`DRAG_PROBES`] in
+/// a row passed well within their gate as probes (computed on a copy of the filter: neither
+/// fused nor counted), and one rejection, or one fusion near the gate, suspends it for [`DRAG_SUSPEND_S`] (doubled by each rejection
+/// up to [`DRAG_SUSPEND_MAX_S`], back to the first after [`DRAG_TRUSTED_S`] of fusing without
+/// one), after which it is probed again. The model (body drag in still or steadily moving air, the wind a slow random walk)
+/// does not hold in gusts, nor before the wind state knows a strong steady wind; there this
+/// keeps it out, where a gated-out run of drag fusions used to cost attitude.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum DragTrust {
+    Probing(u32),
+    Fusing { since_us: u64 },
+    Suspended { until_us: u64 },
+}
+
+impl Default for DragTrust {
+    fn default() -> Self {
+        Self::Probing(0)
+    }
+}
+
+/// Passing probes in a row before the drag is fused (2 s of 0.05 s averages); a probe passes
+/// with a test ratio below [`DRAG_PROBE_RATIO`] (half the gate's sigmas) ...
+pub const DRAG_PROBES: u32 = 40;
+pub const DRAG_PROBE_RATIO: f64 = 0.25;
+/// ... and a fusion above this ratio (0.7 of the gate's sigmas) suspends the fusion, before a
+/// rejection: a model that stops holding is taken out on its way to the gate.
+pub const DRAG_SUSPEND_RATIO: f64 = 0.5;
+/// A rejected drag average suspends the drag fusion this long, s ...
+pub const DRAG_SUSPEND_S: f64 = 5.0;
+/// ... doubled by each rejection up to this ...
+pub const DRAG_SUSPEND_MAX_S: f64 = 80.0;
+/// ... and back to the first after this long fusing without one.
+pub const DRAG_TRUSTED_S: f64 = 30.0;
+
 /// One GPS measurement's (position's or velocity's) rejections in a row: the state is reset
 /// to the measurement once they have lasted its reset timeout.
 #[derive(Debug, Clone, Copy, Default)]
@@ -389,6 +423,9 @@ pub struct EstimatorFrontEnd {
     /// The commander's in-air state (drag is fused only in the air).
     in_air: bool,
     drag_window: DragWindow,
+    drag_trust: DragTrust,
+    /// The next suspension of the drag fusion, s.
+    drag_suspend_s: f64,
     drag: SensorStatus<2>,
     last_step: StepFusions,
     vision: Option<VisionSetup>,
@@ -438,6 +475,8 @@ impl EstimatorFrontEnd {
             earth_field_ned_gauss: None,
             in_air: false,
             drag_window: DragWindow::default(),
+            drag_trust: DragTrust::default(),
+            drag_suspend_s: DRAG_SUSPEND_S,
             drag: SensorStatus::default(),
             last_step: StepFusions::default(),
             vision: None,
@@ -853,8 +892,9 @@ impl EstimatorFrontEnd {
         let Some(eskf) = self.eskf.as_mut() else {
             return;
         };
-        if !self.in_air || !eskf.has_drag_model() {
+        if !self.in_air || !self.params.drag_fusion || !eskf.has_drag_model() {
             self.drag_window = DragWindow::default();
+            self.drag_trust = DragTrust::default();
             return;
         }
         let w = &mut self.drag_window;
@@ -869,8 +909,36 @@ impl EstimatorFrontEnd {
         }
         let mean = w.sum_xy_mps2 / f64::from(w.n);
         self.drag_window = DragWindow::default();
-        let r = eskf.fuse_drag(&mean);
-        self.last_step.drag = self.drag.record(self.filter_time_us, r);
+        let t = self.filter_time_us;
+        let suspend = DragTrust::Suspended {
+            until_us: t + (self.drag_suspend_s * 1e6) as u64,
+        };
+        match self.drag_trust {
+            DragTrust::Suspended { until_us } if t < until_us => {}
+            DragTrust::Suspended { .. } | DragTrust::Probing(_) => {
+                let n = match self.drag_trust {
+                    DragTrust::Probing(n) => n,
+                    _ => 0,
+                };
+                let passed = matches!(eskf.clone().fuse_drag(&mean),
+                    Ok(r) if r.accepted && r.test_ratio < DRAG_PROBE_RATIO);
+                self.drag_trust = match (passed, n + 1 >= DRAG_PROBES) {
+                    (false, _) => suspend,
+                    (true, true) => DragTrust::Fusing { since_us: t },
+                    (true, false) => DragTrust::Probing(n + 1),
+                };
+            }
+            DragTrust::Fusing { since_us } => {
+                let r = eskf.fuse_drag(&mean);
+                if matches!(r, Ok(ref x) if !x.accepted || x.test_ratio > DRAG_SUSPEND_RATIO) {
+                    self.drag_trust = suspend;
+                    self.drag_suspend_s = (2.0 * self.drag_suspend_s).min(DRAG_SUSPEND_MAX_S);
+                } else if (t.saturating_sub(since_us) as f64) * 1e-6 >= DRAG_TRUSTED_S {
+                    self.drag_suspend_s = DRAG_SUSPEND_S;
+                }
+                self.last_step.drag = self.drag.record(t, r);
+            }
+        }
     }
 
     /// The commander's in-air state (PX4's land detector): the drag model holds only in the

@@ -183,8 +183,11 @@ pub struct EskfParams {
     /// Random walk of the barometer's offset to the local frame, m/sqrt(s).
     pub baro_offset_random_walk_m_per_rthz: f64,
 
-    // ---- drag model (see [`drag`]; all zero, the default, turns the drag fusion off, as
-    // PX4 ships EKF2_DRAG_CTRL) ----
+    // ---- drag model (see [`drag`]; all zero, the default, has none; the coefficients also
+    // serve the cascade's MPC_DRAG_FF) ----
+    /// Fuse the drag model where it holds (EKF2_DRAG_CTRL; the front end probes it first and
+    /// suspends it on a rejection: in gusts and before the wind is known it is out).
+    pub drag_fusion: bool,
     /// Linear drag per unit mass along body x and y, 1/s (PX4 EKF2_MCOEF, rotor momentum drag).
     pub drag_linear_per_s: [f64; 2],
     /// Quadratic drag per unit mass along body x and y, 1/m (PX4's bluff-body term,
@@ -298,6 +301,7 @@ impl Default for EskfParams {
             mag_heading_noise_min_rad: 0.005,
             mag_declination_rad: 0.0,
             baro_offset_random_walk_m_per_rthz: 0.01,
+            drag_fusion: true,
             drag_linear_per_s: [0.0; 2],
             drag_quadratic_per_m: [0.0; 2],
             drag_noise_mps2: 0.05,

@@ -4,7 +4,7 @@
 //! deviations per sample), except EKF2_MAG_DECL (degrees) and EKF2_NOAID_TOUT (microseconds),
 //! which keep PX4's.
 
-use link::param::{choice, integer, real, ParamSpec};
+use link::param::{choice, flag, integer, real, ParamSpec};
 
 use super::{EskfParams, MagFusion};
 
@@ -126,6 +126,12 @@ impl EskfParams {
             "Magnetometer innovation gate, standard deviations",
             |p| p.mag_gate_sigma,
             |p, v| p.mag_gate_sigma = v,
+        ),
+        flag(
+            "EKF2_DRAG_CTRL",
+            "Fuse the drag model (the vehicle file's drag coefficients) where its innovations show it holds",
+            |p| f64::from(u8::from(p.drag_fusion)),
+            |p, v| p.drag_fusion = v != 0.0,
         ),
         real(
             "EKF2_DRAG_GATE",
