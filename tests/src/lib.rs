@@ -142,6 +142,9 @@ pub struct Summary {
     pub gps_rms_horizontal_m: Option<f64>,
     /// Fraction of estimator fusions whose innovation test ratio was below 1.
     pub innovation_pass_fraction: Option<f64>,
+    /// The same per aiding source (`gps_pos`, `gps_vel`, `baro`, `mag`, `drag`, those that
+    /// were gated at least once).
+    pub innovation_pass_by_kind: Option<std::collections::BTreeMap<String, f64>>,
     pub max_touchdown_speed_mps: Option<f64>,
     pub truth_hash: Option<String>,
     pub autopilot_timeouts: Option<u64>,
@@ -532,6 +535,20 @@ fn summarize(
         )
     };
     let f = |v: &Value, k: &str| v.get(k).and_then(Value::as_f64);
+    let pass_by_kind = |ap: &Value| {
+        let stats = ap.get("estimator_stats")?.as_object()?;
+        let by: std::collections::BTreeMap<String, f64> =
+            ["gps_pos", "gps_vel", "baro", "mag", "drag"]
+                .iter()
+                .filter_map(|k| {
+                    let c = stats.get(*k)?;
+                    let accepted = c.get("accepted")?.as_f64()?;
+                    let gated = accepted + c.get("rejected")?.as_f64()?;
+                    (gated > 0.0).then(|| (k.to_string(), accepted / gated))
+                })
+                .collect();
+        Some(by)
+    };
     // A simulator killed mid-flight wrote no report: the autopilot's last frame is the time.
     let sim_time_s = f(&sim, "sim_time_s")
         .or_else(|| f(&ap, "sim_time_s"))
@@ -563,6 +580,7 @@ fn summarize(
         est_attitude_rms_deg: eskf.then(|| f(&ap, "est_attitude_rms_deg")).flatten(),
         gps_rms_horizontal_m: eskf.then(|| f(&ap, "gps_rms_horizontal_m")).flatten(),
         innovation_pass_fraction: f(&ap, "innovation_pass_fraction"),
+        innovation_pass_by_kind: pass_by_kind(&ap),
         max_touchdown_speed_mps: f(&sim, "max_touchdown_speed_mps"),
         truth_hash: sim
             .get("truth_hash")

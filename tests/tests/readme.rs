@@ -1149,12 +1149,15 @@ fn review(ctx: &Ctx, p: &Place, cmd: &str) -> Result<String, String> {
 }
 
 /// The benchmarks in their cheapest form: one run per configuration, a 1-minute flight for the
-/// review timing; `--nav-compare` has no knob and runs as written.
+/// review timing, the wind sweep on one vehicle, two winds and one seed; `--nav-compare` has no
+/// knob and runs as written.
 fn bench(ctx: &Ctx, p: &Place, cmd: &str) -> Result<String, String> {
     let w = words(cmd);
     let has = |f: &str| w.iter().any(|a| a == f);
     let mut run = cmd.to_string();
-    if !has("--nav-compare") {
+    if has("--wind-sweep") {
+        run.push_str(" --sweep-vehicles x500 --sweep-seeds 1 --sweep-winds 0,5:270:1");
+    } else if !has("--nav-compare") {
         run.push_str(" --runs 1");
     }
     if has("--log-compare") {
@@ -1169,6 +1172,15 @@ fn bench(ctx: &Ctx, p: &Place, cmd: &str) -> Result<String, String> {
             "log size: median",
             "MB per flight minute",
             "review of the ",
+        ]
+    } else if has("--wind-sweep") {
+        vec![
+            "| vehicle | flight | wind | landed |",
+            "| x500 | box | 0 | 1/1 |",
+            "| x500 | box | 5:270:1 | 1/1 |",
+            "| x500 | square-20m.plan | 5:270:1 | 1/1 |",
+            "| x500 | survey-lawnmower.waypoints | 0 | 1/1 |",
+            "0 flight(s) failed to run",
         ]
     } else if has("--nav-compare") {
         vec![

@@ -107,6 +107,62 @@ fn steps_and_box_complete_through_both_processes() {
     }
 }
 
+/// Issue 15's targets in wind, through both processes on the ES-EKF, the x500, a seed the wind
+/// sweep does not fly: the box and the 20 m square in 5 m/s with 1 m/s gusts (Dryden) land,
+/// keep the estimate within 0.5 m and half the raw GPS error, the attitude within 1 deg, every
+/// kind of fusion within its gate at least 99 % of the time (the drag fusion takes itself out
+/// where its model does not hold), and the square within 1 m of its path; in 8 m/s with 2 m/s
+/// gusts they land with the estimate within the same bounds. (At 8-10 m/s the attitude and
+/// fusion targets are not met on every seed, nor on the qball-x4 and the crazyflie: the
+/// table of `sitl-bench --wind-sweep` in BENCHMARKS.md.)
+#[test]
+fn the_eskf_holds_its_targets_in_wind_and_gusts() {
+    bin_dir();
+    let square = clients::repo_root().join("missions/examples/square-20m.plan");
+    let square = square.to_str().unwrap();
+    for (wind, all) in [("5:270:1", true), ("8:0:2", false)] {
+        for flight in [["--scenario", "box"], ["--mission", square]] {
+            let name = format!(
+                "wind-{}-{}",
+                flight[0].trim_start_matches('-'),
+                wind.replace(':', "_")
+            );
+            let (code, s, err) = sitl(
+                &name,
+                &[flight[0], flight[1], "--wind", wind, "--seed", "4"],
+            );
+            let what = format!("x500 {} in {wind}", flight[1]);
+            assert_eq!(
+                (code, s["outcome"].as_str()),
+                (0, Some("landed")),
+                "{what}: {err}"
+            );
+            let h = num(&s, "est_rms_horizontal_m");
+            let gh = num(&s, "gps_rms_horizontal_m");
+            assert!(
+                h <= 0.5 && h <= 0.5 * gh,
+                "{what}: horizontal {h} vs GPS {gh}"
+            );
+            if !all {
+                continue;
+            }
+            let att = num(&s, "est_attitude_rms_deg");
+            assert!(att <= 1.0, "{what}: attitude {att} deg");
+            let by = s["innovation_pass_by_kind"].as_object().expect("per kind");
+            for k in ["gps_pos", "gps_vel", "baro", "mag"] {
+                assert!(by.contains_key(k), "{what}: no {k} fusions: {by:?}");
+            }
+            for (k, f) in by {
+                assert!(f.as_f64().unwrap() >= 0.99, "{what}: {k} {f}");
+            }
+            if flight[0] == "--mission" {
+                let dev = num(&s, "max_cross_track_m");
+                assert!(dev <= 1.0, "{what}: path deviation {dev} m");
+            }
+        }
+    }
+}
+
 /// Issue 3's targets through both processes, with the ES-EKF flying: estimate vs truth, raw GPS
 /// for comparison, innovation test ratios, and hover tracking on the estimate.
 #[test]

@@ -11,6 +11,11 @@
 //! log's size per flight minute; and the review of a long flight (`--review-minutes`, flown in
 //! one process with the logger on).
 //!
+//! `--wind-sweep` flies the box scenario and two missions (the 20 m square, the survey) on
+//! every stock vehicle in several winds and seeds (`sitl --no-gcs --speed max`, two flights at a
+//! time) and prints issue 15's table: estimator and raw GPS RMS, attitude RMS, the fewest
+//! fusions of any kind within their gate, the largest path deviation, each against its target.
+//!
 //! `--nav-compare` flies a mission (`--mission`, default the 20 m square, in `--wind`, default
 //! 5 m/s from 270 deg) through both processes and the MAVLink mission protocol with the ES-EKF
 //! flying, once per waypoint switching and trajectory kind (NAV_WP_SWITCH, NAV_TRAJ_TYPE, set in
@@ -64,6 +69,18 @@ struct Args {
     /// Wind for --nav-compare, SPEED[:FROM_DEG[:GUST]].
     #[arg(long, default_value = "5:270")]
     wind: String,
+    /// Fly the wind sweep (issue 15's table) and print it.
+    #[arg(long)]
+    wind_sweep: bool,
+    /// Winds of the sweep, comma-separated SPEED[:FROM_DEG[:GUST]].
+    #[arg(long, default_value = "0,5:270:1,8:0:2,10:45:2")]
+    sweep_winds: String,
+    /// Vehicles of the sweep, comma-separated.
+    #[arg(long, default_value = "x500,qball-x4,crazyflie")]
+    sweep_vehicles: String,
+    /// Seeds per vehicle, flight and wind (1..=N).
+    #[arg(long, default_value_t = 3)]
+    sweep_seeds: u64,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -574,9 +591,208 @@ fn nav_compare(args: &Args) -> Result<()> {
     Ok(())
 }
 
+/// One sweep flight's numbers (from its summary).
+#[derive(Debug, Clone, Default)]
+struct SweepFlight {
+    landed: bool,
+    est_m: f64,
+    gps_m: f64,
+    att_deg: f64,
+    /// The fewest fusions of any kind within their gate, and that kind.
+    pass: (f64, String),
+    path_m: Option<f64>,
+}
+
+fn sweep_flight(
+    bin: &Path,
+    flight: &str,
+    vehicle: &str,
+    wind: &str,
+    seed: u64,
+) -> Result<SweepFlight> {
+    let dir = scratch(&format!(
+        "sweep-{vehicle}-{seed}-{}-{}",
+        flight.replace('/', "_"),
+        wind.replace(':', "_")
+    ));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir)?;
+    let summary = dir.join("summary.json");
+    let mut cmd = std::process::Command::new(bin.join("sitl"));
+    if flight == "box" {
+        cmd.args(["--scenario", "box"]);
+    } else {
+        let plan = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../missions/examples")
+            .join(flight);
+        cmd.arg("--mission").arg(plan.canonicalize()?);
+    }
+    cmd.args([
+        "--vehicle",
+        vehicle,
+        "--wind",
+        wind,
+        "--seed",
+        &seed.to_string(),
+    ])
+    .args(["--no-gcs", "--speed", "max", "--no-log"])
+    .arg("--data-dir")
+    .arg(dir.join("data"))
+    .arg("--work-dir")
+    .arg(dir.join("work"))
+    .arg("--summary-json")
+    .arg(&summary);
+    let out = cmd.output()?;
+    let text = std::fs::read_to_string(&summary).map_err(|e| {
+        anyhow::anyhow!(
+            "sitl wrote no summary ({e}):\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        )
+    })?;
+    let s: serde_json::Value = serde_json::from_str(&text)?;
+    let _ = std::fs::remove_dir_all(&dir);
+    let num = |k: &str| s[k].as_f64().unwrap_or(f64::NAN);
+    let pass = s["innovation_pass_by_kind"]
+        .as_object()
+        .into_iter()
+        .flatten()
+        .filter_map(|(k, v)| Some((v.as_f64()?, k.clone())))
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+        .unwrap_or((f64::NAN, "-".into()));
+    Ok(SweepFlight {
+        landed: s["outcome"] == "landed",
+        est_m: num("est_rms_horizontal_m"),
+        gps_m: num("gps_rms_horizontal_m"),
+        att_deg: num("est_attitude_rms_deg"),
+        pass,
+        path_m: s["max_cross_track_m"].as_f64(),
+    })
+}
+
+fn wind_sweep(args: &Args) -> Result<()> {
+    let bin = sibling_binary_dir()?;
+    let winds: Vec<&str> = args.sweep_winds.split(',').map(str::trim).collect();
+    for w in &winds {
+        simulator::params::Wind::parse(w).map_err(|e| anyhow::anyhow!("--sweep-winds: {e}"))?;
+    }
+    let vehicles: Vec<&str> = args.sweep_vehicles.split(',').map(str::trim).collect();
+    let flights = ["box", "square-20m.plan", "survey-lawnmower.waypoints"];
+    let mut jobs = Vec::new();
+    for v in &vehicles {
+        for f in flights {
+            for w in &winds {
+                for seed in 1..=args.sweep_seeds {
+                    jobs.push((v.to_string(), f, w.to_string(), seed));
+                }
+            }
+        }
+    }
+    let total = jobs.len();
+    let threads = std::thread::available_parallelism()
+        .map_or(2, |n| n.get())
+        .min(total.max(1));
+    eprintln!("sitl-bench: wind sweep, {total} flights, {threads} at a time");
+    let queue = std::sync::Mutex::new(jobs.into_iter().enumerate());
+    let results = std::sync::Mutex::new(Vec::new());
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    std::thread::scope(|sc| {
+        for _ in 0..threads {
+            sc.spawn(|| loop {
+                let Some((i, (v, f, w, seed))) = queue.lock().unwrap().next() else {
+                    break;
+                };
+                let r = sweep_flight(&bin, f, &v, &w, seed);
+                let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
+                eprintln!(
+                    "  [{n}/{total}] {v} {f} wind {w} seed {seed}: {}",
+                    match &r {
+                        Ok(x) if x.landed => "landed".to_string(),
+                        Ok(_) => "NOT landed".to_string(),
+                        Err(e) => format!("error: {e}"),
+                    }
+                );
+                results.lock().unwrap().push((i, v, f, w, r));
+            });
+        }
+    });
+    let mut results = results.into_inner().unwrap();
+    results.sort_by_key(|r| r.0);
+    println!(
+        "Wind sweep: `sitl --scenario box` or `--mission missions/examples/F` `--vehicle V --wind W \
+         --seed 1..{} --no-gcs --speed max`, ES-EKF. Worst over the seeds; targets (issue 15): \
+         estimator <= 0.5 m and <= 0.5x GPS, attitude <= 1 deg, >= 99 % of every kind's fusions \
+         within the gate, missions within 1 m of the planned path (winds up to 5 m/s).",
+        args.sweep_seeds
+    );
+    println!("| vehicle | flight | wind | landed | estimator RMS m | GPS RMS m | attitude RMS deg | fewest in gate | max path deviation m | targets |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    let mut misses = 0;
+    for v in &vehicles {
+        for f in flights {
+            for w in &winds {
+                let rows: Vec<&SweepFlight> = results
+                    .iter()
+                    .filter(|r| r.1 == *v && r.2 == f && r.3 == *w)
+                    .filter_map(|r| r.4.as_ref().ok())
+                    .collect();
+                let n = rows.len();
+                let max = |g: &dyn Fn(&SweepFlight) -> f64| {
+                    rows.iter().map(|r| g(r)).fold(f64::NAN, f64::max)
+                };
+                let landed = rows.iter().filter(|r| r.landed).count();
+                let est = max(&|r| r.est_m);
+                let gps = rows.iter().map(|r| r.gps_m).fold(f64::NAN, f64::min);
+                let att = max(&|r| r.att_deg);
+                let pass = rows
+                    .iter()
+                    .map(|r| r.pass.clone())
+                    .min_by(|a, b| a.0.total_cmp(&b.0))
+                    .unwrap_or((f64::NAN, "-".into()));
+                let path = rows
+                    .iter()
+                    .filter_map(|r| r.path_m)
+                    .fold(f64::NAN, f64::max);
+                let speed = simulator::params::Wind::parse(w).map_or(0.0, |x| x.speed_mps);
+                // NaN (no such number: nothing flew) is a miss too.
+                let within = |x: f64, limit: f64| x <= limit;
+                let mut miss = Vec::new();
+                if landed < args.sweep_seeds as usize {
+                    miss.push("landing");
+                }
+                if !(within(est, 0.5) && within(est, 0.5 * gps)) {
+                    miss.push("estimator");
+                }
+                if !within(att, 1.0) {
+                    miss.push("attitude");
+                }
+                if !within(0.99, pass.0) {
+                    miss.push("fusions");
+                }
+                if f != "box" && speed <= 5.0 && !within(path, 1.0) {
+                    miss.push("path");
+                }
+                misses += usize::from(!miss.is_empty());
+                println!(
+                    "| {v} | {f} | {w} | {landed}/{n} | {est:.3} | {gps:.3} | {att:.2} | {:.2} % ({}) | {} | {} |",
+                    pass.0 * 100.0,
+                    pass.1,
+                    if f == "box" { "-".to_string() } else { format!("{path:.2}") },
+                    if miss.is_empty() { "met".to_string() } else { format!("**missed: {}**", miss.join(", ")) }
+                );
+            }
+        }
+    }
+    let errors = results.iter().filter(|r| r.4.is_err()).count();
+    println!("\n{misses} row(s) miss a target; {errors} flight(s) failed to run.");
+    Ok(())
+}
+
 #[tokio::main(flavor = "current_thread")]
 async fn main() -> Result<()> {
     let args = Args::parse();
+    if args.wind_sweep {
+        return wind_sweep(&args);
+    }
     if args.nav_compare {
         return nav_compare(&args);
     }

@@ -413,8 +413,15 @@ fn print_summary(s: &Summary) {
         );
     }
     if let Some(p) = s.innovation_pass_fraction {
+        let worst = s
+            .innovation_pass_by_kind
+            .iter()
+            .flatten()
+            .min_by(|a, b| a.1.total_cmp(b.1))
+            .map(|(k, f)| format!(" (fewest: {k} {:.2} %)", f * 100.0))
+            .unwrap_or_default();
         eprintln!(
-            "  innovations        test ratio < 1 in {:.2} % of fusions",
+            "  innovations        test ratio < 1 in {:.2} % of fusions{worst}",
             p * 100.0
         );
     }
