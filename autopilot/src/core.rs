@@ -424,7 +424,7 @@ impl Autopilot {
             (false, false)
         };
         let pos_sigma_m = match &self.source {
-            StateSource::Eskf(est) => est.eskf().map_or(0.0, |e| e.sigmas().pos_ned_m.norm()),
+            StateSource::Eskf(est) => est.eskf().map_or(0.0, |e| e.worst_position_sigma_m()),
             StateSource::Truth => 0.0,
         };
         if let (Some(scan), Some(map)) = (input.scan, self.commander.explore_map_mut()) {

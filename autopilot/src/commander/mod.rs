@@ -1080,8 +1080,8 @@ pub struct StepContext<'a> {
     pub prearm_failure: Option<&'a str>,
     /// The land detector confirmed touch-down.
     pub landed: bool,
-    /// The state source's position uncertainty, m (the root of the estimator's position
-    /// variances summed; 0 on truth).
+    /// The state source's position uncertainty, m (the estimator's position sigma along its
+    /// worst direction; 0 on truth).
     pub pos_sigma_m: f64,
 }
 

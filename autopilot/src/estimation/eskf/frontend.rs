@@ -331,11 +331,12 @@ struct DragWindow {
 
 /// Whether the drag model is trusted now: its averages are fused only after [`DRAG_PROBES`] in
 /// a row passed well within their gate as probes (computed on a copy of the filter: neither
-/// fused nor counted), and one rejection, or one fusion near the gate, suspends it for [`DRAG_SUSPEND_S`] (doubled by each rejection
-/// up to [`DRAG_SUSPEND_MAX_S`], back to the first after [`DRAG_TRUSTED_S`] of fusing without
-/// one), after which it is probed again. The model (body drag in still or steadily moving air, the wind a slow random walk)
-/// does not hold in gusts, nor before the wind state knows a strong steady wind; there this
-/// keeps it out, where a gated-out run of drag fusions used to cost attitude.
+/// fused nor counted), and one rejection, or one fusion near the gate, suspends it for
+/// [`DRAG_SUSPEND_S`] (doubled by each such fusion up to [`DRAG_SUSPEND_MAX_S`], back to the
+/// first after [`DRAG_TRUSTED_S`] of fusing without one), after which it is probed again. The
+/// model (body drag in still or steadily moving air, the wind a slow random walk) does not
+/// hold in gusts, nor before the wind state knows a strong steady wind; there this keeps it
+/// out, where a gated-out run of drag fusions used to cost attitude.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum DragTrust {
     Probing(u32),

@@ -794,6 +794,20 @@ impl Eskf {
         &self.p
     }
 
+    /// The position's standard deviation along its worst direction, m: the square root of the
+    /// largest eigenvalue of the position covariance (what a distance to an obstacle, measured
+    /// along one direction, can be off by at 1 sigma; the norm of the per-axis sigmas
+    /// overstates it by up to sqrt(3)).
+    pub fn worst_position_sigma_m(&self) -> f64 {
+        let block = self.p.fixed_view::<3, 3>(POS, POS).into_owned();
+        let block = (block + block.transpose()) * 0.5;
+        block
+            .symmetric_eigenvalues()
+            .iter()
+            .fold(0.0f64, |m, &l| m.max(l))
+            .sqrt()
+    }
+
     /// Standard deviations of the error state.
     pub fn sigmas(&self) -> ErrorSigmas {
         let s = |i: usize| {
@@ -1354,6 +1368,24 @@ mod tests {
 
     fn rest_accel() -> Vector3<f64> {
         Vector3::new(0.0, 0.0, -GRAVITY_MPS2)
+    }
+
+    /// The worst-direction position sigma is the largest axis sigma for an uncorrelated
+    /// covariance (not their norm), and follows a correlation off the axes.
+    #[test]
+    fn the_worst_position_sigma_is_the_largest_eigenvalues_root() {
+        let sigmas = InitialSigmas {
+            pos_ned_m: Vector3::new(0.3, 0.4, 0.1),
+            ..TEST_SIGMAS
+        };
+        let x = NominalState::at_rest(Vector3::zeros(), UnitQuaternion::identity());
+        let mut f = Eskf::new(EskfParams::default(), x, &sigmas);
+        assert!((f.worst_position_sigma_m() - 0.4).abs() < 1e-12);
+        assert!(f.sigmas().pos_ned_m.norm() > 0.5);
+        // North and east errors fully correlated (0.3 and 0.4 m): one 0.5 m direction.
+        f.p[(POS, POS + 1)] = 0.12;
+        f.p[(POS + 1, POS)] = 0.12;
+        assert!((f.worst_position_sigma_m() - 0.5).abs() < 1e-9);
     }
 
     #[test]
