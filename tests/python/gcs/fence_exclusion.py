@@ -183,6 +183,8 @@ where = {}
 reached, texts_seen, samples, prev = [], [], 0, None
 max_off_leg1 = 0.0
 biggest_gap = (0.0, 0.0, 0.0)
+MAX_CURVE_S = 1.0
+unvouched = []
 armed_seen, complete = False, False
 deadline = time.time() + 60
 while True:
@@ -201,8 +203,15 @@ while True:
         # through both positions and velocities, not the chord, which cuts into a zone the
         # vehicle flies around): nothing slips between two samples. They come every 0.2 s of
         # flight or so, but the streams run on the wall clock, and when the simulator catches
-        # up after a stall (a busy machine) two samples may be seconds apart.
-        pts = [p] if prev is None else between(prev, prev_v, p, v, t_s - prev_t)
+        # up after a stall (a busy machine) two samples may be seconds apart: over more than
+        # MAX_CURVE_S of flight a cubic through the ends is no evidence either way (a 6.3 s,
+        # 19 m stretch around the circle's arc cut 0.3 m into it on a loaded CI machine while
+        # the vehicle kept 0.7 m out), so only the sample itself is checked there, and the
+        # stretch is counted (and more than 20 m between two samples still fails below).
+        long_gap = prev is not None and t_s - prev_t > MAX_CURVE_S
+        if long_gap:
+            unvouched.append((round(t_s - prev_t, 2), round(math.dist(p, prev), 1)))
+        pts = [p] if prev is None or long_gap else between(prev, prev_v, p, v, t_s - prev_t)
         for name, f in clearance.items():
             for q in pts:
                 d = f(q) - body
@@ -232,7 +241,8 @@ while True:
         if armed_seen and not armed:
             break
 print(f"landed and disarmed: {samples} positions, reached {reached}; farthest apart: {biggest_gap[0]:.2f} m, "
-      f"{biggest_gap[1]:.2f} s (at t = {biggest_gap[2]:.1f} s)", flush=True)
+      f"{biggest_gap[1]:.2f} s (at t = {biggest_gap[2]:.1f} s); stretches over {MAX_CURVE_S} s between "
+      f"samples (only their ends checked, s and m): {unvouched}", flush=True)
 for name in closest:
     (n, e), ts, _ = where[name]
     print(f"closest approach to the exclusion {name}: {closest[name]:.2f} m beyond the body radius "
