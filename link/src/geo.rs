@@ -131,6 +131,11 @@ pub fn dipole_field_ned_gauss(lat_deg: f64) -> Vector3<f64> {
     Vector3::new(incl.cos(), 0.0, incl.sin()) * strength
 }
 
+/// An angle wrapped into [-pi, pi), rad (headings, yaw errors).
+pub fn wrap_pi(a: f64) -> f64 {
+    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+}
+
 /// Degrees to the MAVLink `degE7` integer (rounded to nearest).
 pub fn deg_to_e7(deg: f64) -> i32 {
     (deg * 1e7).round() as i32
@@ -159,6 +164,23 @@ mod tests {
 
     fn frame() -> LocalFrame {
         LocalFrame::new(Geodetic::DEFAULT_HOME)
+    }
+
+    #[test]
+    fn angles_wrap_into_minus_pi_to_pi() {
+        use std::f64::consts::PI;
+        for (a, want) in [
+            (0.0, 0.0),
+            (3.0 * PI / 2.0, -PI / 2.0),
+            (-3.0 * PI / 2.0, PI / 2.0),
+        ] {
+            assert!((wrap_pi(a) - want).abs() < 1e-12, "{a}");
+        }
+        assert_eq!(wrap_pi(PI), -PI);
+        for k in -50..50 {
+            let w = wrap_pi(0.37 * f64::from(k));
+            assert!((-PI..PI).contains(&w), "{w}");
+        }
     }
 
     #[test]

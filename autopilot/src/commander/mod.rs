@@ -14,6 +14,7 @@
 pub mod failsafe;
 pub mod params;
 
+use link::geo::wrap_pi;
 use link::geo::{Geodetic, LocalFrame};
 use missions::item::MissionItem;
 use nalgebra::Vector3;
@@ -1083,10 +1084,6 @@ pub struct StepContext<'a> {
     /// The state source's position uncertainty, m (the estimator's position sigma along its
     /// worst direction; 0 on truth).
     pub pos_sigma_m: f64,
-}
-
-fn wrap_pi(a: f64) -> f64 {
-    (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
 }
 
 impl Commander {

@@ -34,16 +34,13 @@
 //! (rad). This is what PX4 does on the ground and with EKF2_MAG_TYPE = heading; it needs no field
 //! model, and a disturbed field cannot tilt the estimate.
 
+use link::geo::wrap_pi;
 use nalgebra::{UnitQuaternion, Vector3};
 
 use super::{skew, Eskf, FusionError, FusionReport, ScalarObservation, SparseRow, ATT};
 
 /// Horizontal field weaker than this gives no usable heading, gauss.
 const MIN_HORIZONTAL_FIELD_GAUSS: f64 = 0.02;
-
-fn wrap_pi(a: f64) -> f64 {
-    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
-}
 
 /// The heading innovation for attitude `attitude` and body field `mag_frd_gauss` (rad), and the
 /// horizontal field strength (gauss).

@@ -8,6 +8,7 @@
 //! estimate's velocity. The commander decodes the frames ([`crate::vehicle::OffboardFrame`])
 //! into the local NED [`OffboardTarget`] when a setpoint arrives, and watches the stream.
 
+use link::geo::wrap_pi;
 use nalgebra::Vector3;
 
 use super::{ModeContext, ModeStep};
@@ -156,10 +157,6 @@ impl Offboard {
             landing,
         }
     }
-}
-
-fn wrap_pi(a: f64) -> f64 {
-    (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
 }
 
 #[cfg(test)]

@@ -6,6 +6,7 @@
 //! The setpoint on the circle carries the tangential velocity and the centripetal acceleration
 //! as feed-forward, so the path follows the circle rather than lagging inside it.
 
+use link::geo::wrap_pi;
 use nalgebra::Vector3;
 
 use super::{ModeContext, ModeStep};
@@ -161,8 +162,4 @@ impl Orbit {
             climb_override_mps: None,
         })
     }
-}
-
-fn wrap_pi(a: f64) -> f64 {
-    (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
 }
