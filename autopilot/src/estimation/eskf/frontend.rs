@@ -1272,6 +1272,45 @@ mod tests {
         out
     }
 
+    /// The drag fusion's guard: in the air it is only probed for its first 2 s (nothing
+    /// fused or counted), then fused; a sideways push the model cannot explain (a gust) stops it
+    /// at once, with at most one fusion counted as rejected, and nothing is fused while it is
+    /// suspended.
+    #[test]
+    fn the_drag_is_probed_before_it_is_fused_and_suspended_by_a_gust() {
+        let params = EskfParams {
+            drag_linear_per_s: [0.05, 0.05],
+            drag_quadratic_per_m: [0.02, 0.02],
+            ..EskfParams::default()
+        };
+        let mut fe = EstimatorFrontEnd::new(params, Some(HOME));
+        run(&mut fe, 0, 800);
+        assert!(fe.health().valid);
+        fe.set_in_air(true);
+        let mut t = 800 * 4000;
+        let mut fly = |fe: &mut EstimatorFrontEnd, frames: u64, push_mps2: f64| {
+            for _ in 0..frames {
+                let mut f = frame(t);
+                f.accel_frd_mps2.x += push_mps2;
+                let g = (t % 100_000 == 52_000).then(|| fix(t - 52_000));
+                fe.step(&f, g.as_ref());
+                t += 4000;
+            }
+        };
+        fly(&mut fe, 375, 0.0);
+        let d = fe.stats().drag;
+        assert_eq!((d.accepted, d.rejected), (0, 0), "1.5 s in: still probing");
+        fly(&mut fe, 500, 0.0);
+        let d = fe.stats().drag;
+        assert!(d.accepted > 10 && d.rejected == 0, "{d:?}");
+        fly(&mut fe, 250, 2.0);
+        let pushed = fe.stats().drag;
+        assert!(pushed.rejected <= 1, "{pushed:?}");
+        assert!(pushed.accepted <= d.accepted + 1, "{pushed:?} after {d:?}");
+        fly(&mut fe, 750, 0.0);
+        assert_eq!(fe.stats().drag, pushed, "suspended for 5 s");
+    }
+
     #[test]
     fn aligns_at_rest_then_becomes_valid_with_gps() {
         let mut fe = EstimatorFrontEnd::new(EskfParams::default(), Some(HOME));
