@@ -93,6 +93,23 @@ async def mavsdk_connected(port, grpc_port):
     return drone
 
 
+async def mavsdk_disarmed(drone):
+    """Returns once a MAVSDK System's telemetry reports the vehicle disarmed (after a landing or
+    a return); the script's own timeout bounds the wait."""
+    async for armed in drone.telemetry.armed():
+        if not armed:
+            return
+
+
+def run_mavsdk(main, timeout_s):
+    """Runs a MAVSDK script's `main` coroutine, failing with "timed out" after TIMEOUT_S s."""
+    import asyncio
+    try:
+        asyncio.run(asyncio.wait_for(main(), timeout_s))
+    except asyncio.TimeoutError:
+        fail("timed out")
+
+
 def mavsdk_waypoint(lat, lon, alt):
     """A classic MAVSDK MissionItem: fly through at 3 m/s, 1 m acceptance, no camera or action."""
     from mavsdk_grpc.mission import MissionItem

@@ -4,7 +4,6 @@ download and compare, a geofence.
 
 usage: mavsdk_classic.py UDP_PORT GRPC_PORT
 """
-import asyncio
 import math
 import sys
 import time
@@ -12,7 +11,7 @@ import time
 from mavsdk_grpc.geofence import FenceType, GeofenceData, Point, Polygon
 from mavsdk_grpc.mission import MissionPlan
 
-from common import fail, mavsdk_connected, mavsdk_waypoint
+from common import fail, mavsdk_connected, mavsdk_disarmed, mavsdk_waypoint, run_mavsdk
 
 port, grpc_port = int(sys.argv[1]), int(sys.argv[2])
 
@@ -45,9 +44,7 @@ async def main():
         if p.relative_altitude_m > 2.7:
             break
     await drone.action.land()
-    async for a in drone.telemetry.armed():
-        if not a:
-            break
+    await mavsdk_disarmed(drone)
     print("takeoff and land done", flush=True)
 
     async for home in drone.telemetry.home():
@@ -70,9 +67,7 @@ async def main():
         if mp.current == mp.total:
             break
     print("mission progress reached", last, flush=True)
-    async for a in drone.telemetry.armed():
-        if not a:
-            break
+    await mavsdk_disarmed(drone)
     print("returned, landed, disarmed", flush=True)
 
     dl = await drone.mission.download_mission()
@@ -90,7 +85,4 @@ async def main():
     print("OK")
 
 
-try:
-    asyncio.run(asyncio.wait_for(main(), 150))
-except asyncio.TimeoutError:
-    fail("timed out")
+run_mavsdk(main, 150)

@@ -11,7 +11,7 @@ import time
 
 from mavsdk_grpc.failure import FailureError, FailureType, FailureUnit
 
-from common import fail, mavsdk_connected
+from common import fail, mavsdk_connected, mavsdk_disarmed, run_mavsdk
 
 port, grpc_port = int(sys.argv[1]), int(sys.argv[2])
 latest = {}
@@ -74,14 +74,9 @@ async def main():
         print("stuck magnetometer refused:", e._result.result, flush=True)
 
     await drone.action.land()
-    async for a in drone.telemetry.armed():
-        if not a:
-            break
+    await mavsdk_disarmed(drone)
     print("landed and disarmed", flush=True)
     print("OK")
 
 
-try:
-    asyncio.run(asyncio.wait_for(main(), 150))
-except asyncio.TimeoutError:
-    fail("timed out")
+run_mavsdk(main, 150)

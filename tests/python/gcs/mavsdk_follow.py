@@ -12,7 +12,7 @@ import time
 
 from mavsdk_grpc.follow_me import Config, TargetLocation
 
-from common import fail, mavsdk_connected
+from common import fail, mavsdk_connected, mavsdk_disarmed, run_mavsdk
 
 port, grpc_port, speed = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3])
 K = 1.0 / 111_320.0
@@ -97,14 +97,9 @@ async def main():
     walker.cancel()
     await drone.follow_me.stop()
     await drone.action.land()
-    async for a in drone.telemetry.armed():
-        if not a:
-            break
+    await mavsdk_disarmed(drone)
     print("landed and disarmed", flush=True)
     print("OK")
 
 
-try:
-    asyncio.run(asyncio.wait_for(main(), 150))
-except asyncio.TimeoutError:
-    fail("timed out")
+run_mavsdk(main, 150)

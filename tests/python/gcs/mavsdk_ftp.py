@@ -12,7 +12,7 @@ import time
 
 from mavsdk_grpc.ftp import FtpError
 
-from common import fail, mavsdk_connected
+from common import fail, mavsdk_connected, mavsdk_disarmed, run_mavsdk
 
 port, grpc_port, log_dir, out_dir = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3], sys.argv[4]
 
@@ -28,9 +28,7 @@ async def main():
         if p.relative_altitude_m > 2.0:
             break
     await drone.action.land()
-    async for a in drone.telemetry.armed():
-        if not a:
-            break
+    await mavsdk_disarmed(drone)
 
     root = (await drone.ftp.list_directory("/")).entries
     print("/:", root, flush=True)
@@ -78,7 +76,4 @@ async def main():
     print("OK")
 
 
-try:
-    asyncio.run(asyncio.wait_for(main(), 150))
-except asyncio.TimeoutError:
-    fail("timed out")
+run_mavsdk(main, 150)

@@ -13,7 +13,7 @@ import time
 
 from mavsdk_grpc.log_files import LogFilesError
 
-from common import fail, mavsdk_connected
+from common import fail, mavsdk_connected, mavsdk_disarmed, run_mavsdk
 
 port, grpc_port, log_dir, out_dir = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3], sys.argv[4]
 
@@ -39,9 +39,7 @@ async def main():
         if p.relative_altitude_m > 2.0:
             break
     await drone.action.land()
-    async for a in drone.telemetry.armed():
-        if not a:
-            break
+    await mavsdk_disarmed(drone)
     print("flew and landed", flush=True)
 
     # The flight's log closes a few simulated seconds after disarming; then it is listed.
@@ -88,7 +86,4 @@ async def main():
     print("OK")
 
 
-try:
-    asyncio.run(asyncio.wait_for(main(), 150))
-except asyncio.TimeoutError:
-    fail("timed out")
+run_mavsdk(main, 150)

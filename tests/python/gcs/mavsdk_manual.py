@@ -11,7 +11,7 @@ import math
 import sys
 import time
 
-from common import fail, mavsdk_connected
+from common import fail, mavsdk_connected, mavsdk_disarmed, run_mavsdk
 
 port, grpc_port = int(sys.argv[1]), int(sys.argv[2])
 latest = {}
@@ -112,14 +112,9 @@ async def main():
     sticks["on"] = False
     await until("Return on manual-control loss", 10, lambda: latest.get("mode") == "RETURN_TO_LAUNCH")
     print("manual control lost: returning", flush=True)
-    async for a in drone.telemetry.armed():
-        if not a:
-            break
+    await mavsdk_disarmed(drone)
     print("landed and disarmed", flush=True)
     print("OK")
 
 
-try:
-    asyncio.run(asyncio.wait_for(main(), 200))
-except asyncio.TimeoutError:
-    fail("timed out")
+run_mavsdk(main, 200)

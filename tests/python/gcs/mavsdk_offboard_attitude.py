@@ -14,7 +14,7 @@ import time
 
 from mavsdk_grpc.offboard import Attitude, AttitudeRate
 
-from common import fail, mavsdk_connected
+from common import fail, mavsdk_connected, mavsdk_disarmed, run_mavsdk
 
 port, grpc_port, hover = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3])
 latest = {}
@@ -115,14 +115,9 @@ async def main():
     await drone.offboard.stop()
     await until("Hold after offboard stop", 10, lambda: latest.get("mode") == "HOLD")
     await drone.action.land()
-    async for a in drone.telemetry.armed():
-        if not a:
-            break
+    await mavsdk_disarmed(drone)
     print("landed and disarmed", flush=True)
     print("OK")
 
 
-try:
-    asyncio.run(asyncio.wait_for(main(), 200))
-except asyncio.TimeoutError:
-    fail("timed out")
+run_mavsdk(main, 200)

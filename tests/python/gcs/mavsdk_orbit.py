@@ -12,7 +12,7 @@ import time
 
 from mavsdk_grpc.action import OrbitYawBehavior
 
-from common import fail, mavsdk_connected
+from common import fail, mavsdk_connected, mavsdk_disarmed, run_mavsdk
 
 port, grpc_port = int(sys.argv[1]), int(sys.argv[2])
 latest = {}
@@ -118,14 +118,9 @@ async def main():
         print("0.2 m radius refused:", e, flush=True)
 
     await drone.action.return_to_launch()
-    async for a in drone.telemetry.armed():
-        if not a:
-            break
+    await mavsdk_disarmed(drone)
     print("returned, landed and disarmed", flush=True)
     print("OK")
 
 
-try:
-    asyncio.run(asyncio.wait_for(main(), 200))
-except asyncio.TimeoutError:
-    fail("timed out")
+run_mavsdk(main, 200)
