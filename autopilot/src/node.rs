@@ -944,7 +944,6 @@ impl crate::gcs::logs::LogStore for LogDir {
     }
 
     fn read(&mut self, index: usize, ofs: u64, buf: &mut [u8]) -> std::io::Result<usize> {
-        use std::io::{Read, Seek, SeekFrom};
         if self.reading.as_ref().is_none_or(|(i, _)| *i != index) {
             let path = self
                 .listed
@@ -955,15 +954,7 @@ impl crate::gcs::logs::LogStore for LogDir {
         let Some((_, f)) = self.reading.as_mut() else {
             return Ok(0);
         };
-        f.seek(SeekFrom::Start(ofs))?;
-        let mut n = 0;
-        while n < buf.len() {
-            match f.read(&mut buf[n..])? {
-                0 => break,
-                k => n += k,
-            }
-        }
-        Ok(n)
+        read_at(f, ofs, buf)
     }
 
     fn erase(&mut self) -> std::io::Result<usize> {
@@ -1049,19 +1040,23 @@ impl crate::gcs::ftp::FileTree for FtpDirs {
     }
 
     fn read(&mut self, path: &str, offset: u32, buf: &mut [u8]) -> std::io::Result<usize> {
-        use std::io::{Read, Seek, SeekFrom};
         let p = self
             .resolve(path)
             .ok_or_else(|| std::io::Error::other("not found"))?;
-        let mut f = std::fs::File::open(p)?;
-        f.seek(SeekFrom::Start(u64::from(offset)))?;
-        let mut n = 0;
-        while n < buf.len() {
-            match f.read(&mut buf[n..])? {
-                0 => break,
-                k => n += k,
-            }
-        }
-        Ok(n)
+        read_at(&mut std::fs::File::open(p)?, u64::from(offset), buf)
     }
+}
+
+/// Fills `buf` from `f` at byte `ofs`, short only at the end of the file: the bytes read.
+fn read_at(f: &mut std::fs::File, ofs: u64, buf: &mut [u8]) -> std::io::Result<usize> {
+    use std::io::{Read, Seek, SeekFrom};
+    f.seek(SeekFrom::Start(ofs))?;
+    let mut n = 0;
+    while n < buf.len() {
+        match f.read(&mut buf[n..])? {
+            0 => break,
+            k => n += k,
+        }
+    }
+    Ok(n)
 }
