@@ -179,12 +179,16 @@ impl RangeSensorParams {
 /// shared `[camera]` table, [`link::vision::StereoCamera`]): frames at `rate_hz` on the frame
 /// clock, each delivered `latency_s` after it was taken (with the first lockstep frame at or
 /// after that time), at most `max_features` features per frame, each pixel coordinate with
-/// independent Gaussian noise of `pixel_sigma_px`. Taking frames only with the simulator's
-/// `--camera`. Defaults: 20 Hz, 1 px, 150 features, 30 ms (a VIO front end's tracker on a
-/// global-shutter stereo pair, as the EuRoC VI-sensor's).
+/// independent Gaussian noise of `pixel_sigma_px`. Frames are taken when the vehicle carries
+/// the camera (`enabled`) or the simulator is asked to (`--camera`); `--camera off` leaves a
+/// carried camera off. Defaults: not carried, 20 Hz, 1 px, 150 features, 30 ms (a VIO front
+/// end's tracker on a global-shutter stereo pair, as the EuRoC VI-sensor's).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CameraParams {
+    /// The vehicle carries the camera: its frames are taken without `--camera` (seed 2's
+    /// crazyflie flies with its stereo pair).
+    pub enabled: bool,
     pub rate_hz: f64,
     /// Standard deviation of each of u_left, v_left, u_right, v_right, px.
     pub pixel_sigma_px: f64,
@@ -197,6 +201,7 @@ pub struct CameraParams {
 impl Default for CameraParams {
     fn default() -> Self {
         Self {
+            enabled: false,
             rate_hz: 20.0,
             pixel_sigma_px: 1.0,
             max_features: 150,

@@ -68,8 +68,10 @@ pub struct LaunchOptions {
     /// The simulator sends GPS fixes (`--gps on`, the default); off: none at all
     /// (GPS-denied; the camera then comes on too).
     pub gps: bool,
-    /// The simulator's stereo camera (`--camera`), its features fused by the ES-EKF.
-    pub camera: bool,
+    /// The simulator's stereo camera (`--camera on|off`), its features fused by the ES-EKF;
+    /// `None`: as the vehicle file says (`[simulator.camera] enabled`: the stock crazyflie
+    /// carries one), but off when exploring (no landmark map).
+    pub camera: Option<bool>,
 }
 
 impl LaunchOptions {
@@ -105,14 +107,27 @@ impl LaunchOptions {
             world: None,
             explore: false,
             gps: true,
-            camera: false,
+            camera: None,
         }
     }
 
-    /// The simulator's camera is on (`camera`, or GPS-denied).
+    /// The simulator's camera is on (`camera`, else the vehicle file's `[simulator.camera]
+    /// enabled` unless exploring, where the autopilot has no landmark map to fuse the
+    /// features against; or GPS-denied).
     pub fn camera_on(&self) -> bool {
-        self.camera || !self.gps
+        self.camera
+            .unwrap_or_else(|| !self.explore && vehicle_carries_camera(&self.vehicle))
+            || !self.gps
     }
+}
+
+/// The vehicle file (stock name or path) says its vehicle carries the stereo camera. A file
+/// that does not load says no here; the simulator names what is wrong with it.
+pub fn vehicle_carries_camera(vehicle: &str) -> bool {
+    link::airframe::VehicleDoc::load(vehicle)
+        .ok()
+        .and_then(|d| d.section::<simulator::params::SimSection>("simulator").ok())
+        .is_some_and(|s| s.camera.enabled)
 }
 
 /// The launcher's summary: a public interface (scripts and CI read it); keys are only added.
@@ -331,9 +346,9 @@ pub async fn launch(
     if !opts.gps {
         sim_args.push("--no-gps".into());
     }
-    if opts.camera_on() {
-        sim_args.push("--camera".into());
-    }
+    // Always said, so that the simulator does what the summary reports.
+    let camera = if opts.camera_on() { "on" } else { "off" };
+    sim_args.extend(["--camera".into(), camera.into()]);
     // A crash (the ground or a world's block) ends every kind of run at once.
     sim_args.push("--exit-on-crash".into());
     if opts.is_flight() {
@@ -704,6 +719,30 @@ mod tests {
             world: world.map(PathBuf::from),
             ..LaunchOptions::headless("crazyflie", PathBuf::from("w"), PathBuf::from("b"))
         }
+    }
+
+    #[test]
+    fn the_camera_is_on_as_the_vehicle_file_says_unless_told_or_exploring() {
+        let with = |vehicle: &str, camera, explore, gps| LaunchOptions {
+            camera,
+            explore,
+            gps,
+            ..LaunchOptions::headless(vehicle, PathBuf::from("w"), PathBuf::from("b"))
+        };
+        // The stock crazyflie carries its camera; the x500 and qball-x4 do not.
+        assert!(vehicle_carries_camera("crazyflie"));
+        assert!(!vehicle_carries_camera("x500") && !vehicle_carries_camera("qball-x4"));
+        assert!(!vehicle_carries_camera("no-such-vehicle.toml"));
+        assert!(with("crazyflie", None, false, true).camera_on());
+        assert!(!with("x500", None, false, true).camera_on());
+        // Told: either way, for any vehicle.
+        assert!(!with("crazyflie", Some(false), false, true).camera_on());
+        assert!(with("x500", Some(true), false, true).camera_on());
+        // Exploring: no landmark map, so a carried camera stays off unless asked for.
+        assert!(!with("crazyflie", None, true, true).camera_on());
+        assert!(with("crazyflie", Some(true), true, true).camera_on());
+        // GPS-denied: always on.
+        assert!(with("x500", Some(false), false, false).camera_on());
     }
 
     #[test]

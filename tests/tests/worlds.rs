@@ -48,19 +48,22 @@ fn a_clear_world_is_flown_from_start_to_goal_and_scored() {
     assert_eq!(s["collisions"], 0, "{err}");
     assert!(s["collision"].is_null());
     assert_eq!(s["waypoints_reached"], 3, "take-off, goal, land: {s}");
-    // Stopped near the goal (ES-EKF: its error is a tenth of a metre or so).
+    // Stopped near the goal: the crazyflie carries its stereo camera, so the ES-EKF fuses the
+    // hall's landmarks beside GPS and is within centimetres (0.008-0.042 m over seeds 1-5;
+    // on GPS alone, `--camera off`, 0.11-0.15 m).
+    assert_eq!(s["camera"], true, "the vehicle file's camera");
     let goal_error = num(&s, "goal_error_m");
-    assert!(goal_error < 0.3, "{goal_error}");
+    assert!(goal_error < 0.1, "{goal_error}");
     // The nearest obstacles are 1 m from the straight line; the body is 0.1 m.
     let clearance = num(&s, "min_clearance_m");
     assert!(clearance > 0.5 && clearance < 0.95, "{clearance}");
     // 5 m at the crazyflie's cruise speed, from the start of the horizontal flight.
     let t = num(&s, "time_to_goal_s");
     assert!(t > 1.0 && t < 15.0, "{t}");
-    // The 5 m leg, plus what the body wanders on the ES-EKF's estimate (GPS-grade, ~0.1 m)
-    // at the goal until it holds still there (< 0.05 m/s): 4.9-6.1 m over seeds 1-3.
+    // The 5 m leg, plus what the body wanders on the estimate at the goal until it holds
+    // still there (< 0.05 m/s): 5.03-5.33 m over seeds 1-5 (on GPS alone 5.1-6.2 m).
     let path = num(&s, "path_length_m");
-    assert!(path > 4.5 && path < 6.5, "{path}");
+    assert!(path > 4.5 && path < 5.8, "{path}");
     assert!(
         s.get("planning_ms").is_some(),
         "the key is there (null until planning reports)"
@@ -239,6 +242,8 @@ fn an_unknown_world_is_explored_with_the_range_sensor_and_flown_without_a_collis
     );
     assert_eq!((code, s["outcome"].as_str()), (0, Some("landed")), "{err}");
     assert_eq!(s["explore"], true);
+    // The crazyflie's carried camera stays off: there is no landmark map to fuse it against.
+    assert_eq!(s["camera"], false);
     assert_eq!(s["collisions"], 0, "{err}");
     let ap = &s["autopilot_report"];
     // The autopilot was told the bounds only, and found the walls with its scans.

@@ -88,8 +88,10 @@ struct Args {
     /// ceiling; a ground grid without a world) seen in both images and not hidden by a block,
     /// and send each frame to the autopilot as STEREO_FEATURES parts (our `sitl` dialect, id
     /// 53001): per feature its landmark's id and its pixels in the left and right images.
-    #[arg(long)]
-    camera: bool,
+    /// Without the flag: on if the vehicle carries it (`[simulator.camera] enabled`, as the
+    /// stock crazyflie does); `--camera off` leaves a carried camera off.
+    #[arg(long, num_args = 0..=1, default_missing_value = "on", value_parser = ["on", "off"])]
+    camera: Option<String>,
     /// GPS-denied flight: send no HIL_GPS at all (fixes are still drawn, so every other noise
     /// stream is as with GPS; a `gps-on` fault does not bring them back).
     #[arg(long)]
@@ -124,6 +126,11 @@ fn real_main() -> Result<()> {
         }
         None => None,
     };
+    let carried = doc
+        .section::<simulator::params::SimSection>("simulator")?
+        .camera
+        .enabled;
+    let camera = args.camera.as_deref().map_or(carried, |c| c == "on");
     let config = SimConfig {
         seed: args.seed,
         home: args.home,
@@ -132,7 +139,7 @@ fn real_main() -> Result<()> {
         frame_rate_hz: args.frame_rate,
         world,
         range_sensor: args.range_sensor,
-        camera: args.camera,
+        camera,
         no_gps: args.no_gps,
         ..SimConfig::default()
     };

@@ -51,9 +51,13 @@ struct Args {
     /// est_final_error_m, est_drift_percent, vision_frames, vision_features_per_frame.
     #[arg(long, default_value = "on", value_parser = ["on", "off"])]
     gps: String,
-    /// Turn the stereo camera on with GPS too (its features fused beside GPS).
-    #[arg(long)]
-    camera: bool,
+    /// The stereo camera on (`--camera`, its features fused beside GPS) or off (`--camera
+    /// off`); without the flag as the vehicle file says (`[simulator.camera] enabled`: the
+    /// stock crazyflie carries seed 2's stereo pair, the x500 and qball-x4 do not), except
+    /// with --explore, where the autopilot has no landmark map to fuse its features against.
+    /// `--gps off` always turns it on.
+    #[arg(long, num_args = 0..=1, default_missing_value = "on", value_parser = ["on", "off"])]
+    camera: Option<String>,
     /// Stock vehicle (x500, qball-x4, crazyflie) or a vehicle file (.toml/.json).
     #[arg(long, default_value = "x500")]
     vehicle: String,
@@ -135,6 +139,12 @@ async fn real_main() -> Result<i32> {
         if let Err(e) = missions::scenario::Scenario::builtin(s) {
             bail!(e);
         }
+    }
+    if args.explore && args.camera.as_deref() == Some("on") {
+        eprintln!(
+            "sitl: warning: --explore gives the autopilot no landmark map, so the camera's \
+             features are taken but not fused (the map-free VIO is not built)"
+        );
     }
     let timeout = args.timeout.unwrap_or(if args.mission.is_some() {
         MISSION_TIMEOUT_S
@@ -227,7 +237,7 @@ async fn real_main() -> Result<i32> {
         world: args.world.clone(),
         explore: args.explore,
         gps: args.gps == "on",
-        camera: args.camera,
+        camera: args.camera.as_deref().map(|c| c == "on"),
     };
     let flown = std::sync::Arc::new(std::sync::Mutex::new(None));
     let flown_by_client = flown.clone();
