@@ -196,17 +196,6 @@ impl ScenarioStart {
     }
 }
 
-/// The position controller's thrust and tilt limits for `airframe`.
-fn thrust_limits(airframe: &Airframe, c: &ControlParams) -> ThrustLimits {
-    let weight = airframe.weight_n();
-    let rotor_max = 4.0 * airframe.max_thrust_per_rotor_n();
-    ThrustLimits {
-        min_n: c.min_thrust_to_weight * weight,
-        max_n: (c.max_thrust_to_weight * weight).min(0.95 * rotor_max),
-        max_tilt_rad: c.max_tilt_deg.to_radians(),
-    }
-}
-
 /// 1-sigma of the position a GPS-denied alignment starts from (the vehicle stands where the
 /// world's start or home says, give or take its placement), m.
 const INITIAL_POSITION_SIGMA_M: f64 = 0.3;
@@ -282,7 +271,7 @@ impl Autopilot {
         scenario: Option<Scenario>,
     ) -> Self {
         let c = &params.control;
-        let limits = thrust_limits(&airframe, c);
+        let limits = ThrustLimits::for_airframe(&airframe, c);
         let inertia = Vector3::from(airframe.inertia_kgm2);
         let controller = match c.controller {
             ControllerKind::Cascade => {
@@ -697,7 +686,7 @@ impl Autopilot {
         let p = store.params();
         self.commander.set_params(p.nav_params(), p.commander);
         self.commander.set_route_params(p.planning);
-        let limits = thrust_limits(&self.airframe, &p.control);
+        let limits = ThrustLimits::for_airframe(&self.airframe, &p.control);
         self.controller.set_params(&p.control, limits);
         self.controller
             .set_drag_model(p.eskf.drag_linear_per_s, p.eskf.drag_quadratic_per_m);

@@ -82,6 +82,7 @@ impl AutopilotParams {
         range("max_tilt_deg", c.max_tilt_deg, 5.0, 80.0)?;
         range("max_thrust_to_weight", c.max_thrust_to_weight, 1.05, 10.0)?;
         range("min_thrust_to_weight", c.min_thrust_to_weight, 0.0, 0.9)?;
+        range("xy_thrust_margin", c.xy_thrust_margin, 0.0, 0.5)?;
         range("idle_thrust_fraction", c.idle_thrust_fraction, 0.0, 0.3)?;
         range("actuator_lead_gain", c.actuator_lead_gain, 0.0, 20.0)?;
         range("max_speed_xy_mps", c.max_speed_xy_mps, 0.1, 100.0)?;

@@ -158,12 +158,7 @@ impl TrajectoryPilot {
         let params: AutopilotParams = doc.section("autopilot").unwrap();
         let c = &params.control;
         let a: &Airframe = &doc.airframe;
-        let weight = a.weight_n();
-        let limits = ThrustLimits {
-            min_n: c.min_thrust_to_weight * weight,
-            max_n: (c.max_thrust_to_weight * weight).min(0.95 * 4.0 * a.max_thrust_per_rotor_n()),
-            max_tilt_rad: c.max_tilt_deg.to_radians(),
-        };
+        let limits = ThrustLimits::for_airframe(a, c);
         Self {
             cascade: Cascade::new(c, a.mass_kg, Vector3::from(a.inertia_kgm2), limits),
             mixer: Mixer::new(a, c.idle_thrust_fraction, c.actuator_lead_gain),

@@ -98,13 +98,7 @@ pub fn fly_square(o: &SquareOptions) -> Result<SquareResult, String> {
     }
     let airframe = doc.airframe.clone();
     let c = &params.control;
-    let weight = airframe.weight_n();
-    let limits = ThrustLimits {
-        min_n: c.min_thrust_to_weight * weight,
-        max_n: (c.max_thrust_to_weight * weight)
-            .min(0.95 * 4.0 * airframe.max_thrust_per_rotor_n()),
-        max_tilt_rad: c.max_tilt_deg.to_radians(),
-    };
+    let limits = ThrustLimits::for_airframe(&airframe, c);
     let inertia = Vector3::from(airframe.inertia_kgm2);
     let mut controller = match c.controller {
         ControllerKind::Cascade => {

@@ -292,6 +292,7 @@ mod tests {
             min_n: 0.03,
             max_n: 0.9,
             max_tilt_rad: 45f64.to_radians(),
+            xy_margin_n: 0.27,
         };
         let nav = NavState {
             time_us: 0,

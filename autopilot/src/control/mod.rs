@@ -20,6 +20,7 @@ use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::types::{ControlStages, NavState, PositionSetpoint, ThrustTorque};
+use params::ControlParams;
 
 /// Which position/attitude controller flies.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -57,6 +58,26 @@ pub struct ThrustLimits {
     pub min_n: f64,
     pub max_n: f64,
     pub max_tilt_rad: f64,
+    /// Horizontal thrust kept when the vertical saturates, N (PX4's MPC_THR_XY_MARG times
+    /// the ceiling): a climb at full thrust still leaves this much for holding the track.
+    pub xy_margin_n: f64,
+}
+
+impl ThrustLimits {
+    /// The position controller's thrust and tilt limits for `airframe` with `c`'s
+    /// MC_TWR_MIN / MC_TWR_MAX (the ceiling also capped at 95 % of the rotors'),
+    /// MPC_TILTMAX_AIR and MPC_THR_XY_MARG.
+    pub fn for_airframe(airframe: &link::airframe::Airframe, c: &ControlParams) -> Self {
+        let weight = airframe.weight_n();
+        let rotor_max = 4.0 * airframe.max_thrust_per_rotor_n();
+        let max_n = (c.max_thrust_to_weight * weight).min(0.95 * rotor_max);
+        Self {
+            min_n: c.min_thrust_to_weight * weight,
+            max_n,
+            max_tilt_rad: c.max_tilt_deg.to_radians(),
+            xy_margin_n: c.xy_thrust_margin * max_n,
+        }
+    }
 }
 
 /// Which parts of a desired force the limits cut.
@@ -67,19 +88,23 @@ pub struct LimitFlags {
 }
 
 /// Limits a desired force (NED, N; its z must point up, i.e. be negative) to the thrust range
-/// and tilt, giving priority to the vertical component.
+/// and tilt, giving priority to the vertical component but for a horizontal margin (as PX4's
+/// position control: the vertical may take the ceiling less what the horizontal asks, up to
+/// `xy_margin_n`).
 pub fn limit_force(f: Vector3<f64>, lim: &ThrustLimits) -> (Vector3<f64>, LimitFlags) {
     let mut flags = LimitFlags::default();
+    let mut h = Vector3::new(f.x, f.y, 0.0);
+    let kept = h.norm().min(lim.xy_margin_n.clamp(0.0, lim.max_n));
+    let max_up = (lim.max_n * lim.max_n - kept * kept).sqrt().max(lim.min_n);
     let mut up = -f.z;
     if up < lim.min_n {
         up = lim.min_n;
         flags.vertical = true;
     }
-    if up > lim.max_n {
-        up = lim.max_n;
+    if up > max_up {
+        up = max_up;
         flags.vertical = true;
     }
-    let mut h = Vector3::new(f.x, f.y, 0.0);
     let max_h_tilt = up * lim.max_tilt_rad.tan();
     let max_h_thrust = (lim.max_n * lim.max_n - up * up).max(0.0).sqrt();
     let max_h = max_h_tilt.min(max_h_thrust);
@@ -242,6 +267,7 @@ mod tests {
             min_n: 1.0,
             max_n: 20.0,
             max_tilt_rad: 35f64.to_radians(),
+            xy_margin_n: 0.0,
         };
         let (f, flags) = limit_force(Vector3::new(30.0, 0.0, -10.0), &lim);
         assert!(flags.horizontal && !flags.vertical);
@@ -251,5 +277,36 @@ mod tests {
         assert!(flags.vertical && (f.z + 20.0).abs() < 1e-12);
         let (f, _) = limit_force(Vector3::new(0.0, 0.0, 5.0), &lim);
         assert!((f.z + 1.0).abs() < 1e-12, "never asks for downward thrust");
+    }
+
+    /// PX4's MPC_THR_XY_MARG: at a saturated climb the horizontal keeps its margin (without
+    /// it, all of the ceiling went up and the track was let go), and nothing changes when the
+    /// thrust is not saturated or nothing horizontal is asked for.
+    #[test]
+    fn a_saturated_climb_keeps_the_horizontal_margin() {
+        let lim = |xy_margin_n| ThrustLimits {
+            min_n: 1.0,
+            max_n: 20.0,
+            max_tilt_rad: 45f64.to_radians(),
+            xy_margin_n,
+        };
+        let climb = Vector3::new(8.0, 0.0, -25.0);
+        let (f, flags) = limit_force(climb, &lim(0.0));
+        assert!(flags.vertical && flags.horizontal);
+        assert!((f.z + 20.0).abs() < 1e-12 && f.x.abs() < 1e-9, "{f}");
+        let (f, flags) = limit_force(climb, &lim(6.0));
+        assert!(flags.vertical);
+        assert!((f.x - 6.0).abs() < 1e-9, "the margin: {f}");
+        assert!((f.norm() - 20.0).abs() < 1e-9, "at the ceiling: {f}");
+        // Less asked than the margin: all of it, the vertical takes the rest.
+        let (f, _) = limit_force(Vector3::new(3.0, 0.0, -25.0), &lim(6.0));
+        assert!(
+            (f.x - 3.0).abs() < 1e-9 && (f.norm() - 20.0).abs() < 1e-9,
+            "{f}"
+        );
+        // Straight up, or within the ceiling: as without a margin.
+        for want in [Vector3::new(0.0, 0.0, -25.0), Vector3::new(5.0, 0.0, -12.0)] {
+            assert_eq!(limit_force(want, &lim(6.0)), limit_force(want, &lim(0.0)));
+        }
     }
 }

@@ -20,6 +20,9 @@ pub struct ControlParams {
     pub max_thrust_to_weight: f64,
     /// Collective thrust floor in flight as a multiple of the weight.
     pub min_thrust_to_weight: f64,
+    /// Horizontal thrust kept when the vertical saturates, fraction of the thrust ceiling
+    /// (PX4 MPC_THR_XY_MARG).
+    pub xy_thrust_margin: f64,
     /// Per-rotor idle thrust while armed, fraction of the rotor's maximum.
     pub idle_thrust_fraction: f64,
     /// Actuator-state feedback gain of the mixer's lag compensation (0 = off).
@@ -73,6 +76,7 @@ impl Default for ControlParams {
             max_tilt_deg: 35.0,
             max_thrust_to_weight: 3.0,
             min_thrust_to_weight: 0.1,
+            xy_thrust_margin: 0.3,
             idle_thrust_fraction: 0.01,
             actuator_lead_gain: 3.0,
             max_speed_xy_mps: 8.0,
@@ -189,6 +193,15 @@ impl ControlParams {
             "Collective thrust floor in flight, multiple of the weight",
             |p| p.min_thrust_to_weight,
             |p, v| p.min_thrust_to_weight = v,
+        ),
+        real(
+            "MPC_THR_XY_MARG",
+            "",
+            0.0,
+            0.5,
+            "Horizontal thrust kept when the vertical saturates, fraction of the thrust ceiling",
+            |p| p.xy_thrust_margin,
+            |p, v| p.xy_thrust_margin = v,
         ),
         real(
             "MC_IDLE_THR",
