@@ -44,7 +44,9 @@
 //!     with a feed-forward velocity along the leg, piecewise constant: the leg's speed, reduced
 //!     to the corner speed near a turn ("speed reductions if there is a sharp turn"), and a
 //!     braking ramp `sqrt(2 a r)` to a stop (the last waypoint, or a turn sharper than
-//!     `stop_turn_deg`). The corner speed is the fastest at which the turn stays within the
+//!     `stop_turn_deg`) and the same ramp away from it; a stop completes within the acceptance
+//!     radius once the vehicle is at the waypoint along its leg (within 0.2 m), so a wide
+//!     radius does not start the next leg metres away at speed. The corner speed is the fastest at which the turn stays within the
 //!     waypoint's acceptance radius at `max_acc_mps2` ([`super::switching::corner_speed_mps`]),
 //!     never below `min_speed_mps` (the turn is designed for [`CORNER_MARGIN`] of the radius,
 //!     the rest is left for tracking error); fly-by switches at the turn anticipation for that speed
@@ -79,6 +81,12 @@ use crate::types::{NavState, PositionSetpoint};
 /// Turns are designed to stay within this fraction of the acceptance radius, leaving the rest
 /// for the vehicle's tracking error.
 pub const CORNER_MARGIN: f64 = 0.75;
+/// Constant velocity: a stop completes within this much of its waypoint along the leg (and
+/// within the acceptance radius), m.
+const STOP_REACHED_M: f64 = 0.2;
+/// Constant velocity: the reference speed leaving a stop, before the acceleration ramp takes
+/// over, m/s (so the ramp starts).
+const STOP_START_MPS: f64 = 0.3;
 
 /// A waypoint of the path, NED.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -317,6 +325,21 @@ pub struct TurnArc {
     pub sweep_rad: f64,
 }
 
+/// Index of the segment of `points` nearest to `p` (segment `k` joins points `k` and `k + 1`;
+/// a single point is segment 0); `None` when empty.
+fn nearest_segment(points: &[Vector3<f64>], p: &Vector3<f64>) -> Option<usize> {
+    if points.len() < 2 {
+        return (!points.is_empty()).then_some(0);
+    }
+    (0..points.len() - 1)
+        .map(|k| {
+            let d = super::track::distance_to_polyline_m(&points[k..k + 2], p);
+            (k, d)
+        })
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(k, _)| k)
+}
+
 impl TurnArc {
     fn new(
         w: Vector3<f64>,
@@ -402,6 +425,30 @@ pub struct PathFollower {
     replan_pending: bool,
     /// The vehicle has come off the fly-by arc onto the current leg.
     arc_done: bool,
+    /// The planned path ([`Self::planned_path`]).
+    planned: Vec<Vector3<f64>>,
+}
+
+/// Time step at which a min-jerk plan is sampled for the planned path, s.
+const PLANNED_PATH_DT_S: f64 = 0.01;
+/// How far the planned path's polyline may be from the curve it stands for, m (its samples
+/// are thinned by RDP to this; an arc's chords are kept within it).
+const PLANNED_PATH_TOLERANCE_M: f64 = 0.002;
+
+/// `plan` sampled from `from_s` to its end, thinned to [`PLANNED_PATH_TOLERANCE_M`].
+fn sampled_plan(plan: &MinJerkPlan, from_s: f64) -> Vec<Vector3<f64>> {
+    let end = plan.duration_s();
+    let n = ((end - from_s).max(0.0) / PLANNED_PATH_DT_S).ceil() as usize;
+    let pts: Vec<Vector3<f64>> = (0..=n)
+        .map(|k| {
+            plan.sample((from_s + k as f64 * PLANNED_PATH_DT_S).min(end))
+                .0
+        })
+        .collect();
+    super::planning::rdp::rdp(&pts, PLANNED_PATH_TOLERANCE_M)
+        .into_iter()
+        .map(|i| pts[i])
+        .collect()
 }
 
 impl PathFollower {
@@ -420,6 +467,7 @@ impl PathFollower {
             plan: None,
             replan_pending: false,
             arc_done: false,
+            planned: Vec::new(),
         })
     }
 
@@ -488,7 +536,57 @@ impl PathFollower {
                 tau_s: 0.0,
             });
         }
+        self.planned = match &self.plan {
+            Some(ps) => sampled_plan(&ps.plan, 0.0),
+            None => self.constant_velocity_path(),
+        };
         Ok(())
+    }
+
+    /// The path the follower means to fly, as a polyline (NED, m): what "off the path" is
+    /// measured from (the summary's `max_cross_track_m`, the log's `path_deviation_m`, the
+    /// review). It starts where the legs start and goes through every fly-over waypoint;
+    /// a fly-by corner is its turn, not the waypoint:
+    ///
+    /// * constant velocity: the straight legs, and at each fly-by corner the arc tangent to
+    ///   both legs that the follower turns on after switching (`anticipation_m` before and
+    ///   after the waypoint);
+    /// * minimum jerk: the plan's reference itself (corner blends or the spline through the
+    ///   points), sampled every 10 ms; a re-plan (a new cruise speed) keeps what was planned
+    ///   up to where it re-planned from.
+    ///
+    /// Within 2 mm of the curve; empty without legs.
+    pub fn planned_path(&self) -> &[Vector3<f64>] {
+        &self.planned
+    }
+
+    /// The constant-velocity planned path: straight legs, fly-by corners as their arcs.
+    fn constant_velocity_path(&self) -> Vec<Vector3<f64>> {
+        let Some(first) = self.tracks.first() else {
+            return Vec::new();
+        };
+        let mut out = vec![first.from_ned_m];
+        for (i, w) in self.waypoints.iter().enumerate() {
+            match self.corners.get(i).and_then(|c| c.arc) {
+                Some(arc) => {
+                    // Chords within the tolerance: sagitta r (1 - cos(step / 2)).
+                    let step = 2.0
+                        * (1.0 - PLANNED_PATH_TOLERANCE_M / arc.radius_m)
+                            .clamp(-1.0, 1.0)
+                            .acos();
+                    let n = ((arc.sweep_rad / step.max(1e-3)).ceil() as usize).clamp(1, 720);
+                    let axis = nalgebra::Unit::new_normalize(arc.axis);
+                    for k in 0..=n {
+                        let phi = arc.sweep_rad * k as f64 / n as f64;
+                        let dir =
+                            nalgebra::UnitQuaternion::from_axis_angle(&axis, phi) * arc.start_dir;
+                        out.push(arc.center_ned_m + dir * arc.radius_m);
+                    }
+                }
+                None => out.push(w.pos_ned_m),
+            }
+        }
+        out
     }
 
     /// Changes the cruise speed (DO_CHANGE_SPEED, MPC_XY_CRUISE). Constant-velocity guidance
@@ -506,6 +604,8 @@ impl PathFollower {
         self.compute_corners();
         if self.plan.is_some() {
             self.replan_pending = true;
+        } else if !self.waypoints.is_empty() {
+            self.planned = self.constant_velocity_path();
         }
         Ok(())
     }
@@ -552,15 +652,16 @@ impl PathFollower {
             .collect()
     }
 
-    /// Distance of `pos_ned_m` from the whole path (its closed segments), m. Unlike dZ, which is
-    /// measured against the leg being flown and jumps by `d sin(theta)` at a fly-by switch,
-    /// this is what a person sees as "off the path": a fly-by corner cut or a fly-over
-    /// overshoot. 0 without waypoints.
+    /// Distance of `pos_ned_m` from the whole planned path ([`Self::planned_path`]), m.
+    /// Unlike dZ, which is measured against the leg being flown and jumps by `d sin(theta)`
+    /// at a fly-by switch, this is what a person sees as "off the path": a fly-over
+    /// overshoot, or a fly-by corner cut deeper or wider than its planned turn. 0 without
+    /// waypoints.
     pub fn path_deviation_m(&self, pos_ned_m: &Vector3<f64>) -> f64 {
         if self.waypoints.is_empty() {
             return 0.0;
         }
-        super::track::distance_to_polyline_m(&self.polyline(), pos_ned_m)
+        super::track::distance_to_polyline_m(&self.planned, pos_ned_m)
     }
 
     /// The fly-by switching distance at waypoint `i` as used by [`Self::update`], m.
@@ -611,7 +712,12 @@ impl PathFollower {
                 // the point (its clock waits for a lagging vehicle) is the switch.
                 self.spline_passed(i)
             } else if self.corners[i].stop && self.params.min_speed_mps == 0.0 {
-                dev.distance_to_end_m <= w.acceptance_radius_m || track.direction().is_none()
+                // Within the acceptance radius and at the waypoint along the leg: a radius
+                // wider than the braking distance must not end the stop early (the next leg
+                // would start metres from where the vehicle is, still moving).
+                let at = dev.along_track_m >= track.length_m() - STOP_REACHED_M;
+                (dev.distance_to_end_m <= w.acceptance_radius_m && at)
+                    || track.direction().is_none()
             } else {
                 let strategy = if last {
                     WaypointSwitch::FlyOver
@@ -895,6 +1001,14 @@ impl PathFollower {
             if !prev.stop && along < prev.slow_after_m {
                 v = v.min(prev.speed_mps);
             }
+            if prev.stop && p.min_speed_mps == 0.0 {
+                // Away from a stop as it was braked into: at the acceleration limit.
+                v = v.min(
+                    (2.0 * p.max_acc_mps2 * along.max(0.0))
+                        .sqrt()
+                        .max(STOP_START_MPS),
+                );
+            }
         }
         let stopping = here.stop && p.min_speed_mps == 0.0;
         if stopping {
@@ -1019,6 +1133,11 @@ impl PathFollower {
         let from = ps.offset + to_point;
         let rest = tau_next - t_r;
         let plan = self.build_plan(p, v, a, from);
+        // The planned path: what was planned up to `p` (on a straight piece), then the new plan.
+        if let Some(k) = nearest_segment(&self.planned, &p) {
+            self.planned.truncate(k + 1);
+        }
+        self.planned.extend(sampled_plan(&plan, 0.0));
         // The follower adds dt again in min_jerk_setpoint; start so that it lands on `rest`.
         self.plan = Some(PlanState {
             plan,
@@ -1086,6 +1205,8 @@ mod tests {
         max_speed: f64,
         finished_at: Option<f64>,
         max_path_dev: f64,
+        /// From the follower's own planned path (fly-by corners as their turns).
+        max_planned_dev: f64,
     }
 
     fn fly(params: GuidanceParams, wps: &[Waypoint], start: Vector3<f64>, t_max: f64) -> Flight {
@@ -1102,6 +1223,7 @@ mod tests {
             max_speed: 0.0,
             finished_at: None,
             max_path_dev: 0.0,
+            max_planned_dev: 0.0,
         };
         let poly: Vec<Vector3<f64>> = std::iter::once(start)
             .chain(wps.iter().map(|w| w.pos_ned_m))
@@ -1118,6 +1240,7 @@ mod tests {
             out.max_path_dev = out
                 .max_path_dev
                 .max(super::super::track::distance_to_polyline_m(&poly, &m.p));
+            out.max_planned_dev = out.max_planned_dev.max(f.path_deviation_m(&m.p));
             if g.finished && out.finished_at.is_none() {
                 out.finished_at = Some(t);
             }
@@ -1126,6 +1249,44 @@ mod tests {
             t += dt;
         }
         out
+    }
+
+    /// Constant velocity at a stop (a reversal) with a 5 m acceptance radius: the stop is
+    /// flown to the waypoint, not ended 5 m short with the next leg started at speed (which
+    /// swung the x500 1.6 m off the path in wind), and the next leg starts on the ramp.
+    #[test]
+    fn a_wide_acceptance_radius_does_not_end_a_stop_early() {
+        let wps = [
+            wp(20.0, 0.0, -10.0, 5.0),
+            wp(2.0, 1.0, -10.0, 5.0),
+            wp(2.0, 15.0, -10.0, 5.0),
+        ];
+        let params = GuidanceParams {
+            cruise_speed_mps: 10.0,
+            ..GuidanceParams::default()
+        };
+        let mut f = PathFollower::new(params).unwrap();
+        f.set_legs(&wps, Vector3::new(0.0, 0.0, -10.0)).unwrap();
+        assert!(f.corners()[0].stop && f.corners()[0].arc.is_none());
+        let r = fly(params, &wps, Vector3::new(0.0, 0.0, -10.0), 40.0);
+        assert!(r.finished_at.is_some(), "{:?}", r.reached);
+        assert!(r.min_dist[0] < 0.4, "came to the stop: {}", r.min_dist[0]);
+        assert!(r.max_planned_dev < 0.5, "{}", r.max_planned_dev);
+        // Leaving the stop on the ramp: the reference speed grows as sqrt(2 a s).
+        let mut f2 = PathFollower::new(params).unwrap();
+        f2.set_legs(&wps, Vector3::new(0.0, 0.0, -10.0)).unwrap();
+        let at_stop = nav(
+            wps[0].pos_ned_m + Vector3::new(-0.1, 0.0, 0.0),
+            Vector3::zeros(),
+        );
+        let g = f2.update(0.0, &at_stop);
+        assert_eq!(g.reached, Some(0));
+        let g = f2.update(0.01, &at_stop);
+        assert!(
+            g.setpoint.vel_ff_ned_mps.norm() < 1.0,
+            "{}",
+            g.setpoint.vel_ff_ned_mps
+        );
     }
 
     #[test]
@@ -1430,12 +1591,120 @@ mod tests {
 
     #[test]
     fn path_deviation_is_the_distance_from_the_polyline() {
-        let mut f = PathFollower::new(GuidanceParams::default()).unwrap();
+        // Fly-over: the planned path is the polyline itself.
+        let over = GuidanceParams {
+            switching: WaypointSwitch::FlyOver,
+            ..GuidanceParams::default()
+        };
+        let mut f = PathFollower::new(over).unwrap();
         f.set_legs(&square(1.0), Vector3::new(0.0, 0.0, -10.0))
             .unwrap();
         assert_eq!(f.polyline().len(), 5);
+        assert_eq!(f.planned_path(), &f.polyline()[..]);
         assert!((f.path_deviation_m(&Vector3::new(10.0, 0.5, -10.0)) - 0.5).abs() < 1e-12);
         assert!((f.path_deviation_m(&Vector3::new(19.0, 1.0, -10.0)) - 1.0).abs() < 1e-12);
+        assert_eq!(f.path_deviation_m(&Vector3::new(20.0, 0.0, -10.0)), 0.0);
+    }
+
+    /// Fly-by at constant velocity: each corner of the planned path is the arc the follower
+    /// turns on, so flying that arc is on the path and the waypoint itself is off it by
+    /// `r (1 / cos(turn / 2) - 1)`; the straight legs are as before.
+    #[test]
+    fn a_fly_by_corner_is_planned_as_its_turn_arc() {
+        let mut f = PathFollower::new(GuidanceParams::default()).unwrap();
+        f.set_legs(&square(1.0), Vector3::new(0.0, 0.0, -10.0))
+            .unwrap();
+        let arc = f.corners()[0].arc.expect("a fly-by arc");
+        assert!(arc.radius_m > 1.0, "{arc:?}");
+        let mid = nalgebra::UnitQuaternion::from_axis_angle(
+            &nalgebra::Unit::new_normalize(arc.axis),
+            0.5 * arc.sweep_rad,
+        ) * arc.start_dir;
+        let on_arc = arc.center_ned_m + mid * arc.radius_m;
+        assert!(
+            f.path_deviation_m(&on_arc) < PLANNED_PATH_TOLERANCE_M,
+            "{on_arc}"
+        );
+        let corner = Vector3::new(20.0, 0.0, -10.0);
+        let cut = arc.radius_m * (1.0 / (0.25 * std::f64::consts::PI).cos() - 1.0);
+        // The chords run inside the arc, so the corner is at most the tolerance further.
+        let d = f.path_deviation_m(&corner);
+        assert!(
+            d >= cut - 1e-9 && d < cut + PLANNED_PATH_TOLERANCE_M,
+            "{d} {cut}"
+        );
+        assert!((f.path_deviation_m(&Vector3::new(10.0, 0.5, -10.0)) - 0.5).abs() < 1e-12);
+        // A new cruise speed re-plans the corners, and the path with them.
+        let before = f.planned_path().to_vec();
+        f.set_cruise_speed(2.0).unwrap();
+        assert_ne!(f.planned_path(), &before[..]);
+        let arc2 = f.corners()[0].arc.unwrap();
+        assert!(arc2.radius_m < arc.radius_m, "{arc2:?}");
+    }
+
+    /// Minimum jerk: the planned path is the plan's reference; every reference point the
+    /// follower flies is on it, and a re-plan keeps the part already planned.
+    #[test]
+    fn a_min_jerk_plan_is_its_own_planned_path() {
+        for switching in [WaypointSwitch::FlyBy, WaypointSwitch::FlyOver] {
+            let p = GuidanceParams {
+                switching,
+                trajectory: TrajectoryKind::MinJerk,
+                ..GuidanceParams::default()
+            };
+            let mut f = PathFollower::new(p).unwrap();
+            let start = Vector3::new(0.0, 0.0, -10.0);
+            f.set_legs(&square(2.0), start).unwrap();
+            assert_eq!(f.planned_path()[0], start);
+            let plan = f.plan().unwrap().clone();
+            let mut t = 0.0;
+            while t < plan.duration_s() {
+                let (q, _, _) = plan.sample(t);
+                assert!(
+                    f.path_deviation_m(&q) < 1.5 * PLANNED_PATH_TOLERANCE_M,
+                    "{switching:?} at {t} s: {q}"
+                );
+                t += 0.0137;
+            }
+            // Straight legs collapse: far fewer points than samples.
+            let samples = (plan.duration_s() / PLANNED_PATH_DT_S) as usize;
+            assert!(
+                f.planned_path().len() < samples / 4,
+                "{}",
+                f.planned_path().len()
+            );
+            // Fly the first leg part-way, then a new cruise speed: the path up to the re-plan
+            // stays, the rest is the new plan's.
+            let mut pos = start;
+            for k in 0..200 {
+                let g = f.update(k as f64 * 0.02, &nav(pos, Vector3::zeros()));
+                pos = g.setpoint.pos_ned_m;
+            }
+            f.set_cruise_speed(2.0).unwrap();
+            let mut k = 200;
+            while f.plan().unwrap().duration_s() == plan.duration_s() && k < 1500 {
+                let g = f.update(k as f64 * 0.02, &nav(pos, Vector3::zeros()));
+                pos = g.setpoint.pos_ned_m;
+                k += 1;
+            }
+            assert!(k < 1500, "{switching:?}: never re-planned");
+            assert_eq!(f.planned_path()[0], start, "{switching:?}");
+            assert!(
+                f.path_deviation_m(&Vector3::new(1.0, 0.0, -10.0)) < 1e-4,
+                "{:?}",
+                &f.planned_path()[..6.min(f.planned_path().len())]
+            );
+            let new = f.plan().unwrap().clone();
+            let mut t = 0.0;
+            while t < new.duration_s() {
+                let (q, _, _) = new.sample(t);
+                assert!(
+                    f.path_deviation_m(&q) < 1.5 * PLANNED_PATH_TOLERANCE_M,
+                    "{q}"
+                );
+                t += 0.0137;
+            }
+        }
     }
 
     #[test]

@@ -77,6 +77,11 @@ impl PlannedMove {
     pub fn done(&self) -> bool {
         self.finished
     }
+
+    /// The route as the follower plans to fly it ([`PathFollower::planned_path`]).
+    pub fn planned_path(&self) -> &[Vector3<f64>] {
+        self.follower.planned_path()
+    }
 }
 
 /// Two planned moves are the same move when they fly the same route from the same start.

@@ -28,7 +28,7 @@ use crate::navigation::moves::{guidance_params, Goto, Move, PlannedMove};
 use crate::navigation::planning::explore::{MoveLimits, OnlineMove};
 use crate::navigation::planning::route::{Route, RoutePoint};
 use crate::navigation::spline::SplineLimits;
-use crate::navigation::track::{distance_to_polyline_m, Track};
+use crate::navigation::track::Track;
 use crate::vehicle::{Home, LandedState, MissionProgress, PlannedRoute, Severity, VehicleEvent};
 
 /// Seed 1's signed lateral deviation from the current leg (dZ, left positive) and the
@@ -114,8 +114,6 @@ enum State {
 #[derive(Debug, Clone)]
 struct PathRun {
     follower: PathFollower,
-    /// The run as a polyline: where it starts, then its waypoints.
-    polyline: Vec<Vector3<f64>>,
     /// Per follower waypoint: its mission item (`None`: a planned point).
     seqs: Vec<Option<u16>>,
     /// Per follower waypoint: the mission item its leg ends at.
@@ -433,13 +431,15 @@ impl MissionExecutor {
         }
     }
 
-    /// The waypoint run being flown, as a polyline (NED, m): where it started, then its
-    /// waypoints.
+    /// The waypoint run being flown, as its planned path (NED, m; fly-by corners as their
+    /// turns: [`PathFollower::planned_path`]).
     pub fn path(&self) -> Option<&[Vector3<f64>]> {
         match self.state {
-            State::Running(Some(StepExec::Path)) => self.path.as_ref().map(|p| &p.polyline[..]),
+            State::Running(Some(StepExec::Path)) => {
+                self.path.as_ref().map(|p| p.follower.planned_path())
+            }
             State::Running(Some(StepExec::Planned { .. })) => {
-                self.planned.as_ref().map(|p| &p.polyline[..])
+                self.planned.as_ref().map(|p| p.planned_path())
             }
             _ => None,
         }
@@ -537,7 +537,7 @@ impl MissionExecutor {
                     let leg = run.follower.tracks().get(target).copied();
                     self.cross_track = Some(CrossTrack {
                         dz_m: g.cross_track_m,
-                        path_deviation_m: distance_to_polyline_m(&run.polyline, &nav.pos_ned_m),
+                        path_deviation_m: run.follower.path_deviation_m(&nav.pos_ned_m),
                         wp_distance_m: (wp - nav.pos_ned_m).norm(),
                         target_seq: run.leg_seqs[target],
                         from_seq: run.leg_seqs[target.saturating_sub(1)],
@@ -1060,7 +1060,6 @@ impl MissionExecutor {
         }
         let last = run.last().expect("non-empty");
         self.path = Some(PathRun {
-            polyline: follower.polyline(),
             follower,
             seqs: route.points.iter().map(|p| p.seq).collect(),
             leg_seqs,
