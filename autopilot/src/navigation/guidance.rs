@@ -44,9 +44,9 @@
 //!     with a feed-forward velocity along the leg, piecewise constant: the leg's speed, reduced
 //!     to the corner speed near a turn ("speed reductions if there is a sharp turn"), and a
 //!     braking ramp `sqrt(2 a r)` to a stop (the last waypoint, or a turn sharper than
-//!     `stop_turn_deg`) and the same ramp away from it; a stop completes within the acceptance
-//!     radius once the vehicle is at the waypoint along its leg (within 0.2 m), so a wide
-//!     radius does not start the next leg metres away at speed. The corner speed is the fastest at which the turn stays within the
+//!     `stop_turn_deg`) and the same ramp away from it; a stop between legs completes within
+//!     the acceptance radius once the vehicle is at the waypoint along its leg (within 0.2 m),
+//!     so a wide radius does not start the next leg metres away at speed. The corner speed is the fastest at which the turn stays within the
 //!     waypoint's acceptance radius at `max_acc_mps2` ([`super::switching::corner_speed_mps`]),
 //!     never below `min_speed_mps` (the turn is designed for [`CORNER_MARGIN`] of the radius,
 //!     the rest is left for tracking error); fly-by switches at the turn anticipation for that speed
@@ -712,10 +712,15 @@ impl PathFollower {
                 // the point (its clock waits for a lagging vehicle) is the switch.
                 self.spline_passed(i)
             } else if self.corners[i].stop && self.params.min_speed_mps == 0.0 {
-                // Within the acceptance radius and at the waypoint along the leg: a radius
-                // wider than the braking distance must not end the stop early (the next leg
-                // would start metres from where the vehicle is, still moving).
-                let at = dev.along_track_m >= track.length_m() - STOP_REACHED_M;
+                // Constant velocity, a stop between legs: within the acceptance radius and at
+                // the waypoint along the leg, so that a radius wider than the braking distance
+                // does not end the stop early (the next leg would start metres from where the
+                // vehicle is, with its full speed fed forward at once). The last waypoint, and
+                // a minimum-jerk plan's stops (its reference is continuous), are reached at
+                // the radius, as PX4 reaches a mission item.
+                let at = self.params.trajectory != TrajectoryKind::ConstantVelocity
+                    || last
+                    || dev.along_track_m >= track.length_m() - STOP_REACHED_M;
                 (dev.distance_to_end_m <= w.acceptance_radius_m && at)
                     || track.direction().is_none()
             } else {
