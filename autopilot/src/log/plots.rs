@@ -4,8 +4,8 @@
 //! | file | what |
 //! |---|---|
 //! | `track_plan.png` | plan view, east vs north, equal scale: desired path (setpoints, green), true (red dotted), estimated (black), GPS measured (blue dots), mission targets (after seed 1 Figs. 8-9) |
-//! | `world_top.png` | top view of a world flight, east vs north, equal scale: the blocks' footprints (grey), every planned route (later over earlier), true and estimated path |
-//! | `world_side.png` | side view of a world flight: altitude vs distance along the true track; the blocks the track passes over or under (dark grey) and those beside it (light grey, within [`SIDE_CORRIDOR_M`]), the planned routes, true and estimated path |
+//! | `world_top.png` | top view of a world flight, east vs north, equal scale: the blocks' footprints (grey), every planned route (later over earlier), the reference flown through it (the position setpoint: the spline or blends the follower flies, green), true and estimated path |
+//! | `world_side.png` | side view of a world flight: altitude vs distance along the true track; the blocks the track passes over or under (dark grey) and those beside it (light grey, within [`SIDE_CORRIDOR_M`]), the planned routes, the reference flown, true and estimated path |
 //! | `estimation_error.png` | estimate - truth per N/E/D axis over time with the filter's ±1 sigma, and the GPS error for comparison (after seed 1 Figs. 10-11) |
 //! | `altitude_velocity.png` | altitude and N/E/D velocity: setpoint (the velocity loop's, else the trajectory feed-forward), estimate, truth |
 //! | `attitude.png` | roll, pitch, yaw: setpoint, estimate, truth |
@@ -578,7 +578,16 @@ fn top_view(log: &FlightLog) -> Panel {
     for l in route_lines(log, |_, pts| pts.iter().map(|v| en(*v)).collect()) {
         p = p.line(l);
     }
-    p.true_and_estimated_tracks(log)
+    p.line(Line::new(
+        "reference flown (position setpoint: the trajectory through the route)",
+        DESIRED,
+        Style::Thin,
+        log.position_setpoints
+            .iter()
+            .map(|(_, s)| en(sp_pos(s)))
+            .collect(),
+    ))
+    .true_and_estimated_tracks(log)
 }
 
 /// Horizontal distance flown along the true track at each truth sample, m: (time, distance).
@@ -702,6 +711,15 @@ fn side_view(log: &FlightLog) -> Panel {
         p = p.line(l);
     }
     p.line(Line::new(
+        "reference flown (position setpoint, at the true track's distance at its time)",
+        DESIRED,
+        Style::Thin,
+        log.position_setpoints
+            .iter()
+            .filter_map(|(t, sp)| interpolate(&along, *t).map(|s| (s, -sp_pos(sp).z)))
+            .collect(),
+    ))
+    .line(Line::new(
         "true",
         TRUE,
         Style::Dotted,
