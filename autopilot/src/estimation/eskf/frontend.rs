@@ -36,7 +36,8 @@
 //! 5. Bookkeeping: the last report of each sensor, accept/reject counters, health.
 //!
 //! Stereo frames ([`EstimatorFrontEnd::fuse_vision`], after the step of the frame they arrived
-//! with; `ev_ctrl` on, a camera and landmark map given by [`EstimatorFrontEnd::set_vision`]):
+//! with; `ev_ctrl` on, a camera and landmark map given by [`EstimatorFrontEnd::set_vision`], and
+//! a home given, since the map is placed at home; without one they are counted and not used):
 //! each feature's id is looked up in the landmark map (unknown ids are skipped and counted) and
 //! the frame fused against the state at its image time ([`super::vision`]); the ids' track
 //! lengths are kept for the log. Without GPS: when the alignment has seen stereo frames but no
@@ -140,6 +141,10 @@ pub struct VisionCounters {
     pub frames_aiding: u64,
     /// Frames refused whole: taken after the filter's time or before its history.
     pub frames_refused: u64,
+    /// Frames not used at all because no home was given: the landmark map is placed at home,
+    /// and a local frame made from the first GPS fix is off by that fix's error (metres), so
+    /// fusing against it fought the barometer and never let the vehicle arm.
+    pub frames_unplaced: u64,
     pub features_fused: u64,
     /// Features gated out.
     pub features_rejected: u64,
@@ -399,6 +404,9 @@ pub struct EstimatorFrontEnd {
     local: Option<LocalFrame>,
     eskf: Option<Eskf>,
     baro_offset: Option<BaroOffsetEstimator>,
+    /// The local frame is a given home's, not the first fix's: only then are the landmark
+    /// map's positions (placed at home) where the camera sees them.
+    home_given: bool,
     align: Alignment,
     baro_ring: BaroRing,
     last_frame_us: Option<u64>,
@@ -455,6 +463,7 @@ impl EstimatorFrontEnd {
         Self {
             params,
             local: home.map(LocalFrame::new),
+            home_given: home.is_some(),
             eskf: None,
             baro_offset: None,
             align: Alignment::default(),
@@ -509,6 +518,10 @@ impl EstimatorFrontEnd {
             return;
         }
         if self.vision.is_none() {
+            return;
+        }
+        if !self.home_given {
+            self.vision_counters.frames_unplaced += 1;
             return;
         }
         if self.eskf.is_none() {
@@ -1419,6 +1432,35 @@ mod tests {
         fe.fuse_vision(&f);
         assert_eq!(fe.last_vision_report().unwrap().skipped, 1);
         assert!(fe.last_step().vision.unwrap().mean_track_frames > 10.0);
+    }
+
+    /// Without a home the landmark map cannot be placed (the first fix makes the origin, off
+    /// by that fix's error), so the frames are counted and not used: the same frames that
+    /// align and aid the filter with a home neither start it nor count as aiding.
+    #[test]
+    fn without_a_home_stereo_frames_are_not_used() {
+        let (cam, map, truth, _) = downward_vision();
+        let mut fe = EstimatorFrontEnd::new(EskfParams::default(), None);
+        fe.set_vision(cam.clone(), map.clone());
+        fe.set_initial_position(truth, 0.3);
+        for k in 0..1000u64 {
+            let t = k * 4000;
+            let _ = fe.step(&frame(t), None);
+            if k % 12 == 11 {
+                fe.fuse_vision(&ground_frame(&cam, &map, &truth, t - 28_000));
+            }
+        }
+        assert!(
+            !fe.aligned(),
+            "no GPS, no placed map: nothing to start from"
+        );
+        let v = fe.stats().vision;
+        assert_eq!(v.frames_unplaced, 83, "{v:?}");
+        assert_eq!(
+            (v.frames, v.frames_aiding, v.features_fused),
+            (0, 0, 0),
+            "{v:?}"
+        );
     }
 
     /// An estimate that has drifted 1.5 m (the frames now come from elsewhere) sees every
