@@ -64,6 +64,15 @@ pub struct Aabb {
     pub max_ned_m: Vector3<f64>,
 }
 
+/// How far below a block's top a body's centre over the block's footprint still counts as on
+/// that top, m: the simulator's physics stands it back on top at its next step (and judges the
+/// touch-down there), and its collision monitor does not call it a collision. A vehicle
+/// settling back after a lift-off sinks a millimetre or so (an x500 taking off from
+/// over_under's start block was a "collision" at 1 mm), a touch-down at 1.5 m/s about 6 mm per
+/// 250 Hz step; a body this far below a top over its footprint has not come through a side,
+/// which is judged before the centre gets over the footprint.
+pub const TOP_CONTACT_M: f64 = 0.05;
+
 /// Down coordinate of what stands below `p`: the highest top of `boxes` that `p` is over
 /// ([`Aabb::is_over_top`] with `tolerance_m`), else `floor_down_m`; with the box's index.
 pub fn ground_below<'a>(

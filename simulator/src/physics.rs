@@ -121,10 +121,11 @@ impl Quadrotor {
         self.rest_on_ground(None);
     }
 
-    /// Down coordinate of the surface below `p`: the highest pad top under it at or below it,
+    /// Down coordinate of the surface below `p`: the highest pad top under it at or below it
+    /// (or at most [`missions::world::TOP_CONTACT_M`] above it: sunk into it within a step),
     /// else the ground (0).
     pub fn ground_below_m(&self, p: &Vector3<f64>) -> f64 {
-        ground_below(&self.pads, p, 1e-9, 0.0).1
+        ground_below(&self.pads, p, missions::world::TOP_CONTACT_M, 0.0).1
     }
 
     pub fn airframe(&self) -> &Airframe {

@@ -235,9 +235,9 @@ impl CollisionChecker {
 }
 
 /// How far below a block's top the centre may be and still stand on it, m: the physics puts
-/// a vehicle that sinks into what it stands on back on top at its next step (a lift-off can
-/// first move it down by rounding).
-const ON_TOP_TOLERANCE_M: f64 = 1e-3;
+/// a vehicle that sinks into what it stands on back on top at its next step (the same
+/// tolerance as the physics').
+const ON_TOP_TOLERANCE_M: f64 = missions::world::TOP_CONTACT_M;
 
 /// Why a world cannot be flown by this vehicle; names the file and the field, like the
 /// parser's errors (`maze.json: start: ...`).
@@ -907,8 +907,14 @@ mod tests {
             0.0,
             "beside it"
         );
-        // Resting on the top (the body's lower half below it) is no contact ...
+        // Resting on the top (the body's lower half below it) is no contact, nor is settling a
+        // few millimetres into it after a lift-off (the physics stands it back on top; an x500
+        // leaving over_under's start block sank 1 mm and was a collision) ...
         assert!(c.contact_at(&Vector3::new(5.0, 5.0, -2.0)).is_none());
+        assert!(c.contact_at(&Vector3::new(5.0, 5.0, -1.997)).is_none());
+        assert_eq!(c.ground_below_m(&Vector3::new(5.0, 5.0, -1.997)), -2.0);
+        // ... while deeper than the tolerance, over the footprint, is inside the block.
+        assert!(c.contact_at(&Vector3::new(5.0, 5.0, -1.9)).is_some());
         // ... but the same height just outside the footprint touches the side, and the top's
         // edge seen from beside it is an edge.
         let side = c.contact_at(&Vector3::new(5.0, 6.05, -1.9)).unwrap();
