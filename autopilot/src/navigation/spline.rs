@@ -225,20 +225,27 @@ fn solve_banded_spd(a: &DMatrix<f64>, rhs: &DMatrix<f64>) -> Option<DMatrix<f64>
 /// the acceleration ratio and the cube root of the jerk ratio (a leg stretched by that factor in
 /// time, all else equal, meets them).
 fn excess(qn: &Quintic, leg_speed: f64, lim: &SplineLimits) -> f64 {
-    let mut r: f64 = 0.0;
+    // The peaks (of the squares) first, the roots once: every ratio is a non-decreasing function
+    // of its peak, so this is the largest of the per-sample ratios without a square and a cube
+    // root per sample (the cube root was 40 % of over_under's planning, then `hypot` 25 %; the
+    // horizontal speed is now the root of its square, not `hypot`, within an ulp).
+    let (mut speed2, mut up, mut down, mut acc2, mut jerk2) =
+        (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
     for s in 0..=SAMPLES {
         let t = qn.duration_s * s as f64 / SAMPLES as f64;
         let (_, v, a) = qn.sample(t);
         let j = qn.jerk(t);
-        let climb = (-v.z).max(0.0) / lim.max_climb_mps;
-        let descent = v.z.max(0.0) / lim.max_descent_mps;
-        r = r
-            .max(v.x.hypot(v.y) / leg_speed)
-            .max(climb)
-            .max(descent)
-            .max((a.norm() / lim.max_acc_mps2).sqrt())
-            .max((j.norm() / lim.max_jerk_mps3).cbrt());
+        speed2 = speed2.max(v.x * v.x + v.y * v.y);
+        up = up.max((-v.z).max(0.0));
+        down = down.max(v.z.max(0.0));
+        acc2 = acc2.max(a.norm_squared());
+        jerk2 = jerk2.max(j.norm_squared());
     }
+    let r = (speed2.sqrt() / leg_speed)
+        .max(up / lim.max_climb_mps)
+        .max(down / lim.max_descent_mps)
+        .max((acc2.sqrt() / lim.max_acc_mps2).sqrt())
+        .max((jerk2.sqrt() / lim.max_jerk_mps3).cbrt());
     r / AIM
 }
 

@@ -138,19 +138,24 @@ impl Quintic {
         c[3] * 6.0 + (c[4] * 24.0 + c[5] * (60.0 * t)) * t
     }
 
-    /// Peak speed, acceleration and jerk, sampled.
+    /// Peak speed, acceleration and jerk, sampled. (The squares' peaks, rooted once: the same
+    /// numbers, as a norm is the root of its square.)
     pub fn peaks(&self) -> Peaks {
         let mut pk = Peaks::default();
         for k in 0..=PEAK_SAMPLES {
             let t = self.duration_s * k as f64 / PEAK_SAMPLES as f64;
             let (_, v, a) = self.sample(t);
             pk = pk.max(Peaks {
-                speed_mps: v.norm(),
-                acc_mps2: a.norm(),
-                jerk_mps3: self.jerk(t).norm(),
+                speed_mps: v.norm_squared(),
+                acc_mps2: a.norm_squared(),
+                jerk_mps3: self.jerk(t).norm_squared(),
             });
         }
-        pk
+        Peaks {
+            speed_mps: pk.speed_mps.sqrt(),
+            acc_mps2: pk.acc_mps2.sqrt(),
+            jerk_mps3: pk.jerk_mps3.sqrt(),
+        }
     }
 }
 
