@@ -1149,14 +1149,16 @@ fn review(ctx: &Ctx, p: &Place, cmd: &str) -> Result<String, String> {
 }
 
 /// The benchmarks in their cheapest form: one run per configuration, a 1-minute flight for the
-/// review timing, the wind sweep on one vehicle, two winds and one seed; `--nav-compare` has no
-/// knob and runs as written.
+/// review timing, the wind sweep on one vehicle, two winds and one seed, the mission sweep on one
+/// mission (its four ways of flying); `--nav-compare` has no knob and runs as written.
 fn bench(ctx: &Ctx, p: &Place, cmd: &str) -> Result<String, String> {
     let w = words(cmd);
     let has = |f: &str| w.iter().any(|a| a == f);
     let mut run = cmd.to_string();
     if has("--wind-sweep") {
         run.push_str(" --sweep-vehicles x500 --sweep-seeds 1 --sweep-winds 0,5:270:1");
+    } else if has("--mission-sweep") {
+        run.push_str(" --mission-seeds 1");
     } else if !has("--nav-compare") {
         run.push_str(" --runs 1");
     }
@@ -1181,6 +1183,14 @@ fn bench(ctx: &Ctx, p: &Place, cmd: &str) -> Result<String, String> {
             "| x500 | square-20m.plan | 5:270:1 | 1/1 |",
             "| x500 | survey-lawnmower.waypoints | 0 | 1/1 |",
             "0 flight(s) failed to run",
+        ]
+    } else if has("--mission-sweep") {
+        vec![
+            "| switch / trajectory | flown | landed, every item |",
+            "| fly-by / constant velocity | 1 | 1 |",
+            "| fly-over / constant velocity | 1 | 1 |",
+            "| fly-by / minimum jerk | 1 | 1 |",
+            "| fly-over / minimum jerk | 1 | 1 |",
         ]
     } else if has("--nav-compare") {
         vec![

@@ -81,6 +81,18 @@ struct Args {
     /// Seeds per vehicle, flight and wind (1..=N).
     #[arg(long, default_value_t = 3)]
     sweep_seeds: u64,
+    /// Fly random missions (3-6 waypoints, legs 10-50 m, 5-20 m up, from home or not, one
+    /// acceptance radius of 0-5 m and one DO_CHANGE_SPEED of 2-12 m/s each) with fly-by and
+    /// fly-over, constant velocity and minimum jerk, in wind from a direction drawn per seed,
+    /// and print their deviation from the planned path (issue 15).
+    #[arg(long)]
+    mission_sweep: bool,
+    /// Missions of --mission-sweep (seeds 1..=N).
+    #[arg(long, default_value_t = 20)]
+    mission_seeds: u64,
+    /// Wind of --mission-sweep, SPEED:GUST_SIGMA (m/s; the direction is drawn per seed).
+    #[arg(long, default_value = "5:1")]
+    mission_wind: String,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -669,6 +681,42 @@ fn sweep_flight(
     })
 }
 
+/// Two (or as many as there are cores) at a time.
+fn parallelism(jobs: usize) -> usize {
+    std::thread::available_parallelism()
+        .map_or(2, |n| n.get())
+        .min(jobs.max(1))
+}
+
+/// Runs `f` on every job, [`parallelism`] at a time, printing `[n/total] what` as each ends;
+/// the results in the jobs' order, each with its job.
+fn in_parallel<J: Sync + Send, R: Send>(
+    jobs: Vec<J>,
+    f: impl Fn(&J) -> (String, R) + Sync,
+) -> Vec<(J, R)> {
+    let total = jobs.len();
+    let threads = parallelism(total);
+    let queue = std::sync::Mutex::new(jobs.into_iter().enumerate());
+    let results = std::sync::Mutex::new(Vec::new());
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    std::thread::scope(|sc| {
+        for _ in 0..threads {
+            sc.spawn(|| loop {
+                let Some((i, job)) = queue.lock().unwrap().next() else {
+                    break;
+                };
+                let (what, r) = f(&job);
+                let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
+                eprintln!("  [{n}/{total}] {what}");
+                results.lock().unwrap().push((i, job, r));
+            });
+        }
+    });
+    let mut results = results.into_inner().unwrap();
+    results.sort_by_key(|r| r.0);
+    results.into_iter().map(|(_, j, r)| (j, r)).collect()
+}
+
 fn wind_sweep(args: &Args) -> Result<()> {
     let bin = sibling_binary_dir()?;
     let winds: Vec<&str> = args.sweep_winds.split(',').map(str::trim).collect();
@@ -687,36 +735,23 @@ fn wind_sweep(args: &Args) -> Result<()> {
             }
         }
     }
-    let total = jobs.len();
-    let threads = std::thread::available_parallelism()
-        .map_or(2, |n| n.get())
-        .min(total.max(1));
-    eprintln!("sitl-bench: wind sweep, {total} flights, {threads} at a time");
-    let queue = std::sync::Mutex::new(jobs.into_iter().enumerate());
-    let results = std::sync::Mutex::new(Vec::new());
-    let done = std::sync::atomic::AtomicUsize::new(0);
-    std::thread::scope(|sc| {
-        for _ in 0..threads {
-            sc.spawn(|| loop {
-                let Some((i, (v, f, w, seed))) = queue.lock().unwrap().next() else {
-                    break;
-                };
-                let r = sweep_flight(&bin, f, &v, &w, seed);
-                let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
-                eprintln!(
-                    "  [{n}/{total}] {v} {f} wind {w} seed {seed}: {}",
-                    match &r {
-                        Ok(x) if x.landed => "landed".to_string(),
-                        Ok(_) => "NOT landed".to_string(),
-                        Err(e) => format!("error: {e}"),
-                    }
-                );
-                results.lock().unwrap().push((i, v, f, w, r));
-            });
-        }
-    });
-    let mut results = results.into_inner().unwrap();
-    results.sort_by_key(|r| r.0);
+    eprintln!(
+        "sitl-bench: wind sweep, {} flights, {} at a time",
+        jobs.len(),
+        parallelism(jobs.len())
+    );
+    let results: Vec<_> = in_parallel(jobs, |(v, f, w, seed)| {
+        let r = sweep_flight(&bin, f, v, w, *seed);
+        let said = match &r {
+            Ok(x) if x.landed => "landed".to_string(),
+            Ok(_) => "NOT landed".to_string(),
+            Err(e) => format!("error: {e}"),
+        };
+        (format!("{v} {f} wind {w} seed {seed}: {said}"), r)
+    })
+    .into_iter()
+    .map(|((v, f, w, _), r)| (0, v, f, w, r))
+    .collect();
     println!(
         "Wind sweep: `sitl --scenario box` or `--mission missions/examples/F` `--vehicle V --wind W \
          --seed 1..{} --no-gcs --speed max`, ES-EKF. Worst over the seeds; targets (issue 15): \
@@ -787,11 +822,241 @@ fn wind_sweep(args: &Args) -> Result<()> {
     Ok(())
 }
 
+/// One random mission of `--mission-sweep` (seed `seed`): the QGC plan, and what it asks.
+struct SweepMission {
+    plan: serde_json::Value,
+    waypoints: usize,
+    speed_mps: f64,
+    acceptance_m: f64,
+    from_home: bool,
+    wind_from_deg: u32,
+}
+
+fn sweep_mission(seed: u64) -> SweepMission {
+    let mut rng = link::rng::Rng::new(0x5eed_0000 + seed);
+    let mut pick = |lo: f64, hi: f64| lo + (hi - lo) * rng.uniform();
+    let home = link::geo::Geodetic::new(47.397742, 8.545594, 488.0).expect("home");
+    let frame = link::geo::LocalFrame::new(home);
+    let n = 3 + (pick(0.0, 4.0) as usize).min(3);
+    let speed = [2.0, 4.0, 6.0, 8.0, 10.0, 12.0][(pick(0.0, 6.0) as usize).min(5)];
+    let radius = [0.0, 0.5, 1.0, 2.0, 3.0, 5.0][(pick(0.0, 6.0) as usize).min(5)];
+    let from_home = pick(0.0, 1.0) < 0.5;
+    let wind_from_deg = pick(0.0, 360.0) as u32 % 360;
+    let item = |seq: usize, command: u32, frame: u32, params: serde_json::Value| {
+        serde_json::json!({"autoContinue": true, "command": command, "doJumpId": seq,
+            "frame": frame, "params": params, "type": "SimpleItem"})
+    };
+    let climb = pick(5.0, 15.0);
+    let mut items = vec![
+        item(
+            1,
+            22,
+            3,
+            serde_json::json!([0, 0, 0, null, home.lat_deg, home.lon_deg, climb]),
+        ),
+        item(2, 178, 2, serde_json::json!([1, speed, -1, 0, 0, 0, 0])),
+    ];
+    let (mut north, mut east) = if from_home {
+        (0.0, 0.0)
+    } else {
+        (pick(-40.0, 40.0), pick(-40.0, 40.0))
+    };
+    for k in 0..n {
+        if k == 0 && from_home {
+            (north, east) = (pick(-40.0, 40.0), pick(-40.0, 40.0));
+        } else if k > 0 {
+            let (bearing, length) = (pick(0.0, std::f64::consts::TAU), pick(10.0, 50.0));
+            north += length * bearing.cos();
+            east += length * bearing.sin();
+        }
+        let alt = pick(5.0, 20.0);
+        let g = frame.to_geodetic(&Vector3::new(north, east, 0.0));
+        items.push(item(
+            3 + k,
+            16,
+            3,
+            serde_json::json!([0, radius, 0, null, g.lat_deg, g.lon_deg, alt]),
+        ));
+    }
+    items.push(item(3 + n, 20, 2, serde_json::json!([0, 0, 0, 0, 0, 0, 0])));
+    let plan = serde_json::json!({"fileType": "Plan", "groundStation": "sitl-bench", "version": 1,
+        "geoFence": {"circles": [], "polygons": [], "version": 2},
+        "rallyPoints": {"points": [], "version": 2},
+        "mission": {"cruiseSpeed": 15, "firmwareType": 12, "globalPlanAltitudeMode": 1,
+            "hoverSpeed": 5, "items": items,
+            "plannedHomePosition": [home.lat_deg, home.lon_deg, home.alt_amsl_m],
+            "vehicleType": 2, "version": 2}});
+    SweepMission {
+        plan,
+        waypoints: n,
+        speed_mps: speed,
+        acceptance_m: radius,
+        from_home,
+        wind_from_deg,
+    }
+}
+
+/// What one `--mission-sweep` flight gave: (landed with every item reached, max and RMS
+/// deviation from the planned path).
+fn mission_sweep_flight(
+    bin: &Path,
+    args: &Args,
+    seed: u64,
+    fly_over: bool,
+    min_jerk: bool,
+) -> Result<(bool, f64, f64)> {
+    let m = sweep_mission(seed);
+    let (speed, gust) = args
+        .mission_wind
+        .split_once(':')
+        .ok_or_else(|| anyhow::anyhow!("--mission-wind: SPEED:GUST_SIGMA"))?;
+    let wind = format!("{speed}:{}:{gust}", m.wind_from_deg);
+    let dir = scratch(&format!(
+        "msweep-{seed}-{}{}",
+        u8::from(fly_over),
+        u8::from(min_jerk)
+    ));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(dir.join("data"))?;
+    let plan = dir.join("mission.plan");
+    std::fs::write(&plan, serde_json::to_string_pretty(&m.plan)?)?;
+    std::fs::write(
+        dir.join("data/params.json"),
+        format!(
+            "{{\"NAV_WP_SWITCH\": {}, \"NAV_TRAJ_TYPE\": {}}}",
+            u8::from(fly_over),
+            u8::from(min_jerk)
+        ),
+    )?;
+    let summary = dir.join("summary.json");
+    let out = std::process::Command::new(bin.join("sitl"))
+        .arg("--mission")
+        .arg(&plan)
+        .args(["--wind", &wind, "--seed", &seed.to_string()])
+        .args(["--vehicle", &args.vehicle])
+        .args(["--no-gcs", "--speed", "max", "--no-log"])
+        .arg("--data-dir")
+        .arg(dir.join("data"))
+        .arg("--work-dir")
+        .arg(dir.join("work"))
+        .arg("--summary-json")
+        .arg(&summary)
+        .output()?;
+    let text = std::fs::read_to_string(&summary).map_err(|e| {
+        anyhow::anyhow!(
+            "sitl wrote no summary ({e}):\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        )
+    })?;
+    let s: serde_json::Value = serde_json::from_str(&text)?;
+    let _ = std::fs::remove_dir_all(&dir);
+    let all = s["outcome"] == "landed" && s["waypoints_reached"] == s["waypoints_total"];
+    let num = |k: &str| s[k].as_f64().unwrap_or(f64::NAN);
+    Ok((all, num("max_cross_track_m"), num("rms_cross_track_m")))
+}
+
+fn mission_sweep(args: &Args) -> Result<()> {
+    let bin = sibling_binary_dir()?;
+    let combos = [(false, false), (true, false), (false, true), (true, true)];
+    let jobs: Vec<(u64, bool, bool)> = (1..=args.mission_seeds)
+        .flat_map(|seed| combos.iter().map(move |&(o, j)| (seed, o, j)))
+        .collect();
+    eprintln!(
+        "sitl-bench: mission sweep, {} flights, {} at a time",
+        jobs.len(),
+        parallelism(jobs.len())
+    );
+    let name = |o: bool, j: bool| {
+        format!(
+            "{} / {}",
+            if o { "fly-over" } else { "fly-by" },
+            if j {
+                "minimum jerk"
+            } else {
+                "constant velocity"
+            }
+        )
+    };
+    let results = in_parallel(jobs, |&(seed, o, j)| {
+        let r = mission_sweep_flight(&bin, args, seed, o, j);
+        let said = match &r {
+            Ok((true, max, _)) => format!("max {max:.2} m"),
+            Ok((false, _, _)) => "NOT landed with every item".to_string(),
+            Err(e) => format!("error: {e}"),
+        };
+        (format!("mission {seed} {}: {said}", name(o, j)), r)
+    });
+    println!(
+        "Mission sweep: {} random missions (`sitl-bench --mission-sweep`: 3-6 waypoints, legs \
+         10-50 m, 5-20 m up, from home or not, acceptance radius 0-5 m, DO_CHANGE_SPEED 2-12 \
+         m/s), `sitl --mission M --vehicle {} --wind {}:FROM:{} --seed N --no-gcs --speed max`, \
+         the wind's direction drawn per mission. Deviation: the true position's distance from \
+         the planned path (README, \"The planned path\"); target (issue 15): within 1 m.",
+        args.mission_seeds,
+        args.vehicle,
+        args.mission_wind.split(':').next().unwrap_or("?"),
+        args.mission_wind.split(':').nth(1).unwrap_or("?"),
+    );
+    println!("| switch / trajectory | flown | landed, every item | max deviation m | median of the maxima m | over 1 m |");
+    println!("|---|---|---|---|---|---|");
+    for &(o, j) in &combos {
+        let rows: Vec<(bool, f64, f64)> = results
+            .iter()
+            .filter(|((_, ro, rj), _)| (*ro, *rj) == (o, j))
+            .filter_map(|(_, r)| r.as_ref().ok().copied())
+            .collect();
+        let mut maxima: Vec<f64> = rows.iter().map(|r| r.1).collect();
+        maxima.sort_by(f64::total_cmp);
+        println!(
+            "| {} | {} | {} | {:.2} | {:.2} | {} |",
+            name(o, j),
+            rows.len(),
+            rows.iter().filter(|r| r.0).count(),
+            maxima.last().copied().unwrap_or(f64::NAN),
+            maxima.get(maxima.len() / 2).copied().unwrap_or(f64::NAN),
+            maxima.iter().filter(|&&m| m.is_nan() || m > 1.0).count(),
+        );
+    }
+    println!("\nOver 1 m (or not landed with every item):");
+    for ((seed, o, j), r) in &results {
+        let m = sweep_mission(*seed);
+        let show = match r {
+            Ok((true, max, _)) if *max <= 1.0 => continue,
+            Ok((all, max, rms)) => format!(
+                "max {max:.2} m, RMS {rms:.2} m{}",
+                if *all {
+                    ""
+                } else {
+                    ", NOT landed with every item"
+                }
+            ),
+            Err(e) => format!("error: {e}"),
+        };
+        println!(
+            "* mission {seed}, {}: {} waypoints, {} m/s, radius {} m, {}, wind from {} deg: {show}",
+            name(*o, *j),
+            m.waypoints,
+            m.speed_mps,
+            m.acceptance_m,
+            if m.from_home {
+                "first leg from home"
+            } else {
+                "first waypoint away from home"
+            },
+            m.wind_from_deg
+        );
+    }
+    Ok(())
+}
+
 #[tokio::main(flavor = "current_thread")]
 async fn main() -> Result<()> {
     let args = Args::parse();
     if args.wind_sweep {
         return wind_sweep(&args);
+    }
+    if args.mission_sweep {
+        return mission_sweep(&args);
     }
     if args.nav_compare {
         return nav_compare(&args);
