@@ -194,11 +194,27 @@ pub fn distance_to_polyline_m(points: &[Vector3<f64>], pos_ned_m: &Vector3<f64>)
     match points {
         [] => f64::INFINITY,
         [p] => (pos_ned_m - p).norm(),
+        // Squared distances, one root at the end: this runs every step over a planned path
+        // of up to a few thousand points (a survey's min-jerk turns).
         _ => points
             .windows(2)
-            .map(|w| Track::new(w[0], w[1]).distance_to_segment_m(pos_ned_m))
-            .fold(f64::INFINITY, f64::min),
+            .map(|w| squared_distance_to_segment(&w[0], &w[1], pos_ned_m))
+            .fold(f64::INFINITY, f64::min)
+            .sqrt(),
     }
+}
+
+/// Squared distance from `p` to the closed segment `a`-`b`, m^2.
+fn squared_distance_to_segment(a: &Vector3<f64>, b: &Vector3<f64>, p: &Vector3<f64>) -> f64 {
+    let ab = b - a;
+    let ap = p - a;
+    let l2 = ab.norm_squared();
+    let t = if l2 > 0.0 {
+        (ap.dot(&ab) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (ap - ab * t).norm_squared()
 }
 
 #[cfg(test)]
