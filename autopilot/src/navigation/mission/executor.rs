@@ -763,7 +763,25 @@ impl MissionExecutor {
                     Altitude::Amsl(a) => a - c.home.map_or(0.0, |h| h.geo.alt_amsl_m),
                 };
                 let in_air = c.above_ground();
-                let target_z = c.home_z() - rel.max(0.5);
+                let mut target_z = c.home_z() - rel.max(0.5);
+                // In a known world, not into what is above: the climb ends where it keeps the
+                // planner's clearance.
+                if let Some(z) = c
+                    .route
+                    .filter(|_| !in_air)
+                    .and_then(|r| r.climb_end_down_m(&from, target_z))
+                {
+                    out.text(
+                        Severity::Warning,
+                        format!(
+                            "Takeoff: climbing to {:.2} m above home, not {:.2} m: the \
+                             planner's clearance from what is above",
+                            c.home_z() - z,
+                            rel.max(0.5)
+                        ),
+                    );
+                    target_z = z;
+                }
                 let target = Vector3::new(
                     from.x,
                     from.y,

@@ -741,6 +741,34 @@ impl RoutePlanner {
         })
     }
 
+    /// Where a vertical climb from `from` to `target_down_m` (NED down, above `from`) may end:
+    /// the target when it keeps the body, `PLN_MARGIN` and the uncertainty's clearance
+    /// ([`Self::wanted_extra_m`]) from every block, wall and zone; else the highest point of
+    /// the climb that does (a start just under a ceiling: the x500 below over_under's, 0.13 m
+    /// beyond its body, overshot into it on the estimate), else the one with the most room.
+    /// `None`: the target is fine.
+    pub fn climb_end_down_m(&self, from: &Vector3<f64>, target_down_m: f64) -> Option<f64> {
+        const STEP_M: f64 = 0.02;
+        let need = self.inflation_m() + self.wanted_extra_m();
+        let at = |z: f64| self.clearance_m(&Vector3::new(from.x, from.y, z));
+        if target_down_m >= from.z || at(target_down_m) >= need {
+            return None;
+        }
+        let steps = ((from.z - target_down_m) / STEP_M).ceil() as usize;
+        let mut best = (target_down_m, at(target_down_m));
+        for k in 1..=steps {
+            let z = (target_down_m + k as f64 * STEP_M).min(from.z);
+            let c = at(z);
+            if c >= need {
+                return Some(z);
+            }
+            if c > best.1 {
+                best = (z, c);
+            }
+        }
+        Some(best.0)
+    }
+
     /// Distance from `p` to the nearest block, wall or zone, m (negative inside).
     fn clearance_m(&self, p: &Vector3<f64>) -> f64 {
         let zones = self
@@ -1225,6 +1253,32 @@ mod tests {
             &guidance(TrajectoryKind::MinJerk),
         );
         assert!(!open.unwrap().spline);
+    }
+
+    /// A take-off under a ceiling: the climb ends where the body, the margin and the
+    /// uncertainty's clearance fit below it, and a target with room is left alone.
+    #[test]
+    fn a_climb_under_a_ceiling_ends_where_the_clearance_fits() {
+        // A 3 m room; the vehicle stands on the floor at (5, 5).
+        let w = world(r#"{"bounds": {"extents": [0, 10, 0, 10, 0, 3]}, "blocks": []}"#);
+        let mut r = RoutePlanner::new(Some((&w, Vector3::zeros())), 0.37, RouteParams::default());
+        let from = Vector3::new(5.0, 5.0, 0.0);
+        // 2 m up: 1 m below the ceiling, room enough.
+        assert_eq!(r.climb_end_down_m(&from, -2.0), None);
+        // 2.8 m up: 0.2 m below it, less than the 0.37 m body and the 0.1 m margin.
+        let z = r.climb_end_down_m(&from, -2.8).unwrap();
+        assert!((-z - (3.0 - 0.47)).abs() <= 0.02 + 1e-9, "{z}");
+        // With 0.08 m of position uncertainty (PLN_UNC_K 3: 0.2 m more), lower still.
+        r.set_uncertainty(0.08);
+        let z = r.climb_end_down_m(&from, -2.8).unwrap();
+        assert!((-z - (3.0 - 0.67)).abs() <= 0.02 + 1e-9, "{z}");
+        // A climb that starts above its target, or a room too low for the body: never above
+        // where it started.
+        assert_eq!(r.climb_end_down_m(&from, 0.5), None);
+        let low = world(r#"{"bounds": {"extents": [0, 10, 0, 10, 0, 0.5]}, "blocks": []}"#);
+        let r = RoutePlanner::new(Some((&low, Vector3::zeros())), 0.37, RouteParams::default());
+        let z = r.climb_end_down_m(&from, -0.4).unwrap();
+        assert!((-0.4..=0.0).contains(&z), "{z}");
     }
 
     #[test]
