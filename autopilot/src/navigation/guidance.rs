@@ -1661,16 +1661,20 @@ mod tests {
             let start = Vector3::new(0.0, 0.0, -10.0);
             f.set_legs(&square(2.0), start).unwrap();
             assert_eq!(f.planned_path()[0], start);
+            // Every reference point of `plan` is on the planned path.
+            let on_path = |f: &PathFollower, plan: &MinJerkPlan| {
+                let mut t = 0.0;
+                while t < plan.duration_s() {
+                    let (q, _, _) = plan.sample(t);
+                    assert!(
+                        f.path_deviation_m(&q) < 1.5 * PLANNED_PATH_TOLERANCE_M,
+                        "{switching:?} at {t} s: {q}"
+                    );
+                    t += 0.0137;
+                }
+            };
             let plan = f.plan().unwrap().clone();
-            let mut t = 0.0;
-            while t < plan.duration_s() {
-                let (q, _, _) = plan.sample(t);
-                assert!(
-                    f.path_deviation_m(&q) < 1.5 * PLANNED_PATH_TOLERANCE_M,
-                    "{switching:?} at {t} s: {q}"
-                );
-                t += 0.0137;
-            }
+            on_path(&f, &plan);
             // Straight legs collapse: far fewer points than samples.
             let samples = (plan.duration_s() / PLANNED_PATH_DT_S) as usize;
             assert!(
@@ -1699,16 +1703,7 @@ mod tests {
                 "{:?}",
                 &f.planned_path()[..6.min(f.planned_path().len())]
             );
-            let new = f.plan().unwrap().clone();
-            let mut t = 0.0;
-            while t < new.duration_s() {
-                let (q, _, _) = new.sample(t);
-                assert!(
-                    f.path_deviation_m(&q) < 1.5 * PLANNED_PATH_TOLERANCE_M,
-                    "{q}"
-                );
-                t += 0.0137;
-            }
+            on_path(&f, f.plan().unwrap());
         }
     }
 

@@ -474,13 +474,10 @@ async fn log_compare(args: &Args) -> Result<()> {
     Ok(())
 }
 
-/// One `sitl --mission` flight with NAV_WP_SWITCH / NAV_TRAJ_TYPE preset; its summary and log.
-fn nav_flight(args: &Args, plan: &Path, fly_over: bool, min_jerk: bool) -> Result<NavRow> {
-    let dir = scratch(&format!(
-        "nav-{}-{}",
-        u8::from(fly_over),
-        u8::from(min_jerk)
-    ));
+/// A fresh scratch directory `tag` whose `data/` presets NAV_WP_SWITCH and NAV_TRAJ_TYPE (the
+/// autopilot's `--data-dir` reads `params.json` at start).
+fn preset_nav_dir(tag: &str, fly_over: bool, min_jerk: bool) -> Result<PathBuf> {
+    let dir = scratch(tag);
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(dir.join("data"))?;
     std::fs::write(
@@ -491,6 +488,24 @@ fn nav_flight(args: &Args, plan: &Path, fly_over: bool, min_jerk: bool) -> Resul
             u8::from(min_jerk)
         ),
     )?;
+    Ok(dir)
+}
+
+/// The summary `sitl` wrote to `summary`, or an error with what it said on stderr.
+fn read_summary(summary: &Path, out: &std::process::Output) -> Result<serde_json::Value> {
+    let text = std::fs::read_to_string(summary).map_err(|e| {
+        anyhow::anyhow!(
+            "sitl wrote no summary ({e}):\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        )
+    })?;
+    Ok(serde_json::from_str(&text)?)
+}
+
+/// One `sitl --mission` flight with NAV_WP_SWITCH / NAV_TRAJ_TYPE preset; its summary and log.
+fn nav_flight(args: &Args, plan: &Path, fly_over: bool, min_jerk: bool) -> Result<NavRow> {
+    let tag = format!("nav-{}-{}", u8::from(fly_over), u8::from(min_jerk));
+    let dir = preset_nav_dir(&tag, fly_over, min_jerk)?;
     let summary = dir.join("summary.json");
     let out = std::process::Command::new(sibling_binary_dir()?.join("sitl"))
         .arg("--mission")
@@ -655,13 +670,7 @@ fn sweep_flight(
     .arg("--summary-json")
     .arg(&summary);
     let out = cmd.output()?;
-    let text = std::fs::read_to_string(&summary).map_err(|e| {
-        anyhow::anyhow!(
-            "sitl wrote no summary ({e}):\n{}",
-            String::from_utf8_lossy(&out.stderr)
-        )
-    })?;
-    let s: serde_json::Value = serde_json::from_str(&text)?;
+    let s = read_summary(&summary, &out)?;
     let _ = std::fs::remove_dir_all(&dir);
     let num = |k: &str| s[k].as_f64().unwrap_or(f64::NAN);
     let pass = s["innovation_pass_by_kind"]
@@ -911,23 +920,10 @@ fn mission_sweep_flight(
         .split_once(':')
         .ok_or_else(|| anyhow::anyhow!("--mission-wind: SPEED:GUST_SIGMA"))?;
     let wind = format!("{speed}:{}:{gust}", m.wind_from_deg);
-    let dir = scratch(&format!(
-        "msweep-{seed}-{}{}",
-        u8::from(fly_over),
-        u8::from(min_jerk)
-    ));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(dir.join("data"))?;
+    let tag = format!("msweep-{seed}-{}{}", u8::from(fly_over), u8::from(min_jerk));
+    let dir = preset_nav_dir(&tag, fly_over, min_jerk)?;
     let plan = dir.join("mission.plan");
     std::fs::write(&plan, serde_json::to_string_pretty(&m.plan)?)?;
-    std::fs::write(
-        dir.join("data/params.json"),
-        format!(
-            "{{\"NAV_WP_SWITCH\": {}, \"NAV_TRAJ_TYPE\": {}}}",
-            u8::from(fly_over),
-            u8::from(min_jerk)
-        ),
-    )?;
     let summary = dir.join("summary.json");
     let out = std::process::Command::new(bin.join("sitl"))
         .arg("--mission")
@@ -942,13 +938,7 @@ fn mission_sweep_flight(
         .arg("--summary-json")
         .arg(&summary)
         .output()?;
-    let text = std::fs::read_to_string(&summary).map_err(|e| {
-        anyhow::anyhow!(
-            "sitl wrote no summary ({e}):\n{}",
-            String::from_utf8_lossy(&out.stderr)
-        )
-    })?;
-    let s: serde_json::Value = serde_json::from_str(&text)?;
+    let s = read_summary(&summary, &out)?;
     let _ = std::fs::remove_dir_all(&dir);
     let all = s["outcome"] == "landed" && s["waypoints_reached"] == s["waypoints_total"];
     let num = |k: &str| s[k].as_f64().unwrap_or(f64::NAN);
