@@ -506,6 +506,8 @@ fn summarize(
     interrupted: bool,
     wall_time_s: f64,
 ) -> Summary {
+    // Loads the vehicle file: once here.
+    let camera = opts.camera_on();
     let sim_outcome = sim.get("outcome").and_then(Value::as_str).unwrap_or("");
     let ap_outcome = ap.get("outcome").and_then(Value::as_str).unwrap_or("");
     let crashed = sim.get("crashed").and_then(Value::as_bool).unwrap_or(false);
@@ -641,16 +643,14 @@ fn summarize(
         replans_collision: ap.get("replans_collision").and_then(Value::as_u64),
         replans_periodic: ap.get("replans_periodic").and_then(Value::as_u64),
         gps: if opts.gps { "on" } else { "off" }.into(),
-        camera: opts.camera_on(),
+        camera,
         est_final_error_m: eskf.then(|| f(&ap, "est_final_error_m")).flatten(),
         est_final_horizontal_m: eskf.then(|| f(&ap, "est_final_horizontal_m")).flatten(),
         est_drift_percent: eskf.then(|| f(&ap, "est_drift_percent")).flatten(),
-        vision_frames: opts
-            .camera_on()
+        vision_frames: camera
             .then(|| ap["estimator_stats"]["vision"]["frames"].as_u64())
             .flatten(),
-        vision_features_per_frame: opts
-            .camera_on()
+        vision_features_per_frame: camera
             .then(|| {
                 let v = &ap["estimator_stats"]["vision"];
                 let n = v["frames"].as_u64()?;
