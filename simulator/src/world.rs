@@ -399,7 +399,9 @@ fn arr(v: Vector3<f64>) -> [f64; 3] {
 ///   after the vertical take-off (the launcher's mission item 1).
 /// * **Stopped at the goal**: after leaving, the first instant within [`GOAL_RADIUS_M`] of `goal`
 ///   (3-D) with a speed below [`STOP_MPS`], or, if the landing begins first, the first instant
-///   there descending faster than [`LANDING_MPS`] with a horizontal speed below [`STILL_LAND_MPS`].
+///   there descending faster than [`LANDING_MPS`] with a horizontal speed below [`STILL_LAND_MPS`],
+///   or, for a vehicle that hovers on a wandering estimate (the qball-x4 on GPS drifts at
+///   0.08 m/s), the first instant of [`SETTLE_S`] spent there below [`SETTLED_MPS`].
 /// * `goal_error_m` is the distance from `goal` at that stop, `time_to_goal_s` the time from
 ///   leaving to the stop, `path_length_m` the true path flown between them.
 #[derive(Debug, Clone, PartialEq)]
@@ -411,6 +413,8 @@ pub struct CourseTiming {
     prev: Option<Vector3<f64>>,
     still: (f64, f64),
     left: Option<(f64, f64)>,
+    /// Since when it has been near the goal below [`SETTLED_MPS`]: the stop it would be.
+    settling: Option<GoalStop>,
     stop: Option<GoalStop>,
 }
 
@@ -429,6 +433,8 @@ pub const GOAL_RADIUS_M: f64 = 0.5;
 pub const STOP_MPS: f64 = 0.05;
 pub const LANDING_MPS: f64 = 0.1;
 pub const STILL_LAND_MPS: f64 = 0.1;
+pub const SETTLED_MPS: f64 = 0.15;
+pub const SETTLE_S: f64 = 1.0;
 
 impl CourseTiming {
     pub fn new(start_ned_m: Vector3<f64>, goal_ned_m: Vector3<f64>) -> Self {
@@ -441,6 +447,7 @@ impl CourseTiming {
             prev: None,
             still: (0.0, 0.0),
             left: None,
+            settling: None,
             stop: None,
         }
     }
@@ -468,13 +475,21 @@ impl CourseTiming {
         let error = (p_ned_m - self.goal_ned_m).norm();
         let stopped = v_ned_mps.norm() < STOP_MPS;
         let landing = v_ned_mps.z > LANDING_MPS && horizontal < STILL_LAND_MPS;
+        let here = GoalStop {
+            left_start_at_s: left_s,
+            stopped_at_s: t_s,
+            goal_error_m: error,
+            path_length_m: self.path_m - left_path,
+        };
         if error < GOAL_RADIUS_M && (stopped || landing) {
-            self.stop = Some(GoalStop {
-                left_start_at_s: left_s,
-                stopped_at_s: t_s,
-                goal_error_m: error,
-                path_length_m: self.path_m - left_path,
-            });
+            self.stop = Some(here);
+        } else if error < GOAL_RADIUS_M && v_ned_mps.norm() < SETTLED_MPS {
+            let since = *self.settling.get_or_insert(here);
+            if t_s - since.stopped_at_s >= SETTLE_S {
+                self.stop = Some(since);
+            }
+        } else {
+            self.settling = None;
         }
     }
 
@@ -1046,6 +1061,39 @@ mod tests {
             &mut t,
         );
         assert_eq!(c.stop(), Some(s));
+    }
+
+    #[test]
+    fn a_hover_that_wanders_near_the_goal_is_a_stop_once_it_has_settled() {
+        let start = Vector3::new(0.0, 0.0, -1.0);
+        let goal = Vector3::new(0.0, 2.0, -1.0);
+        let mut c = CourseTiming::new(start, goal);
+        c.update(0.0, &start, &Vector3::zeros());
+        c.update(
+            1.0,
+            &Vector3::new(0.0, 1.0, -1.0),
+            &Vector3::new(0.0, 1.0, 0.0),
+        );
+        // Near the goal at 0.08 m/s, never below 0.05: a stop from 2 s once 1 s has passed;
+        // a moment at 0.2 m/s before that starts the wait again.
+        for (t, v) in [
+            (2.0, 0.08),
+            (2.5, 0.2),
+            (2.6, 0.08),
+            (3.0, 0.08),
+            (3.5, 0.08),
+        ] {
+            c.update(t, &Vector3::new(0.0, 1.9, -1.0), &Vector3::new(0.0, v, 0.0));
+            assert_eq!(c.stop(), None, "{t}");
+        }
+        c.update(
+            3.6,
+            &Vector3::new(0.0, 1.9, -1.0),
+            &Vector3::new(0.0, 0.08, 0.0),
+        );
+        let s = c.stop().unwrap();
+        assert_eq!(s.stopped_at_s, 2.6);
+        assert!((s.goal_error_m - 0.1).abs() < 1e-9);
     }
 
     #[test]

@@ -91,6 +91,11 @@ impl PartialEq for PlannedMove {
     }
 }
 
+/// A minimum-jerk segment's peak acceleration over D/T^2 (10/sqrt(3)).
+const MIN_JERK_PEAK_ACC: f64 = 5.773_502_691_896_258;
+/// ... and its peak jerk over D/T^3.
+const MIN_JERK_PEAK_JERK: f64 = 60.0;
+
 /// A straight move of the setpoint on a minimum-jerk profile.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Move {
@@ -117,9 +122,15 @@ impl Move {
         } else {
             p.max_descent_mps
         };
-        // Minimum-jerk peak speed is 1.875 x the mean speed.
+        // Minimum-jerk peak speed is 1.875 x the mean speed; its peak acceleration
+        // 10/sqrt(3) D/T^2 and peak jerk 60 D/T^3 keep within MPC_ACC_HOR and MPC_JERK_AUTO
+        // (a short move, e.g. a landing moved aside by 0.25 m, would otherwise ask for tens of
+        // m/s^2 over its 0.2 s).
+        let distance = d.norm();
         let duration = (1.875 * horizontal / cruise.max(0.1))
             .max(1.875 * d.z.abs() / vz.max(0.1))
+            .max((MIN_JERK_PEAK_ACC * distance / p.max_acc_mps2.max(0.1)).sqrt())
+            .max((MIN_JERK_PEAK_JERK * distance / p.max_jerk_mps3.max(0.1)).cbrt())
             .max(0.2);
         Self {
             seg: MinJerkSegment {
@@ -182,5 +193,65 @@ impl Goto {
             }
         }
         self.arrived_s.map(|a| t_s - a)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The largest acceleration and jerk the move's setpoints ask for, sampled every ms.
+    fn peaks(mv: &Move) -> (f64, f64) {
+        let dt = 1e-3;
+        let n = (mv.seg.duration_s / dt).ceil() as usize;
+        let acc: Vec<Vector3<f64>> = (0..=n)
+            .map(|k| mv.setpoint(mv.start_s + k as f64 * dt).acc_ff_ned_mps2)
+            .collect();
+        let a = acc.iter().map(|a| a.norm()).fold(0.0, f64::max);
+        let j = acc
+            .windows(2)
+            .map(|w| (w[1] - w[0]).norm() / dt)
+            .fold(0.0, f64::max);
+        (a, j)
+    }
+
+    #[test]
+    fn a_short_move_keeps_within_the_acceleration_and_jerk_limits() {
+        let p = NavParams::default();
+        for d in [0.05, 0.25, 1.0, 3.0] {
+            for dir in [
+                Vector3::new(1.0, 1.0, 0.0).normalize(),
+                Vector3::new(0.0, 0.0, 1.0),
+                Vector3::new(0.3, -0.4, -0.5).normalize(),
+            ] {
+                let mv = Move::new(Vector3::zeros(), dir * d, 10.0, &p, 5.0, 0.0);
+                let (a, j) = peaks(&mv);
+                assert!(a <= p.max_acc_mps2 * 1.001, "{d} m: {a} m/s^2");
+                assert!(j <= p.max_jerk_mps3 * 1.01, "{d} m: {j} m/s^3");
+                let end = mv.setpoint(mv.start_s + mv.seg.duration_s).pos_ned_m;
+                assert!((end - dir * d).norm() < 1e-9, "{d} m: ends at {end}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_long_move_is_timed_by_the_cruise_speed() {
+        let p = NavParams::default();
+        let mv = Move::new(
+            Vector3::zeros(),
+            Vector3::new(100.0, 0.0, 0.0),
+            0.0,
+            &p,
+            5.0,
+            0.0,
+        );
+        let peak = (0..=1000)
+            .map(|k| {
+                mv.setpoint(k as f64 * mv.seg.duration_s / 1000.0)
+                    .vel_ff_ned_mps
+                    .norm()
+            })
+            .fold(0.0, f64::max);
+        assert!((peak - 5.0).abs() < 0.01, "peak speed {peak}");
     }
 }

@@ -1099,6 +1099,23 @@ const LAND_ASIDE_SETTLE_S: f64 = 1.0;
 /// The event saying a route was planned from `from`, and a warning when it keeps less
 /// clearance than the position uncertainty asks for (the way is narrower).
 pub fn push_planned(out: &mut ModeOutput, to_seq: Option<u16>, from: Vector3<f64>, r: &Route) {
+    for m in &r.moved {
+        let d = m.to_ned_m - m.from_ned_m;
+        out.text(
+            Severity::Warning,
+            format!(
+                "{}: {:.2} m from the nearest obstacle, the planner keeps {:.2} m (body, \
+                 PLN_MARGIN, uncertainty): flying to {:.2} m north, {:.2} m east, {:.2} m up of it",
+                m.seq
+                    .map_or("The target".to_string(), |s| format!("Mission item {s}")),
+                m.clearance_m,
+                m.need_m,
+                d.x,
+                d.y,
+                -d.z
+            ),
+        );
+    }
     let to = to_seq.map_or(String::new(), |s| format!(" to item {s}"));
     out.text(
         Severity::Info,

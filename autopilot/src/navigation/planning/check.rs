@@ -285,11 +285,28 @@ pub fn check_trajectory(
         let samples = sampler.sample_positions(&w, params.sample_spacing_m);
         let clearance: Vec<f64> = samples.iter().map(|p| map.clearance_m(p)).collect();
         let min_clearance_m = clearance.iter().copied().fold(f64::INFINITY, f64::min);
+        // A trajectory that starts (or ends) closer than required, a vehicle hovering near a
+        // wall, may stay that close until it first clears, never closer than its end (by more
+        // than half a sample spacing); one that never clears fails.
+        let slack = 0.5 * params.sample_spacing_m;
+        let last = clearance.len().saturating_sub(1);
+        let lead = clearance.iter().position(|&c| c >= required);
+        let tail = clearance.iter().rposition(|&c| c >= required);
+        let need = |s: usize| {
+            let mut r = required;
+            if lead.is_some_and(|l| s < l) {
+                r = r.min(clearance[0] - slack);
+            }
+            if tail.is_some_and(|t| s > t) {
+                r = r.min(clearance[last] - slack);
+            }
+            r
+        };
         // The deepest sample of each run of failing samples.
         let mut worst: Vec<usize> = Vec::new();
         let mut in_run = false;
         for (s, &c) in clearance.iter().enumerate() {
-            if c < required {
+            if c < need(s) {
                 match (in_run, worst.last_mut()) {
                     (true, Some(last)) if c < clearance[*last] => *last = s,
                     (true, _) => {}
@@ -469,6 +486,23 @@ mod tests {
                 r.report.min_clearance_m
             );
         }
+    }
+
+    #[test]
+    fn a_start_closer_than_the_body_may_leave_but_not_come_closer() {
+        // Hovering 7 cm from the block's face (a 0.1 m body wants 0.11 m): straight away from
+        // it is flown; a first move 4 cm closer still is not.
+        let away = [v(3.0, 0.93, -1.5), v(3.0, -0.5, -1.5)];
+        let r = check_corner(&away, &[0, 1], &StraightLegs).unwrap();
+        assert!((r.report.min_clearance_m - 0.07).abs() < 1e-9);
+        let closer = [v(3.0, 0.93, -1.5), v(3.0, 0.97, -1.5), v(3.0, -0.5, -1.5)];
+        assert!(matches!(
+            check_corner(&closer, &[0, 1, 2], &StraightLegs),
+            Err(PlanError::TrajectoryCollides { .. })
+        ));
+        // Ending there, come straight at it: flown too (the same rule at the end).
+        let back = [v(3.0, -0.5, -1.5), v(3.0, 0.93, -1.5)];
+        assert!(check_corner(&back, &[0, 1], &StraightLegs).is_ok());
     }
 
     #[test]

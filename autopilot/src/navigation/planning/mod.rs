@@ -278,6 +278,41 @@ pub fn plan(
     Ok(path)
 }
 
+/// The nearest centre of a voxel free in `grid`, within `reach_m` of `p`, that `joins` accepts
+/// (a straight way there from `p`); `None` if there is none.
+pub(crate) fn nearest_free_centre(
+    grid: &OccupancyGrid,
+    p: &Vector3<f64>,
+    reach_m: f64,
+    joins: impl Fn(&Vector3<f64>) -> bool,
+) -> Option<Vector3<f64>> {
+    let r = grid.resolution_m();
+    let n = (reach_m / r).ceil() as i64;
+    let at = grid.voxel_of(p)?;
+    let dims = grid.dims();
+    let mut best: Option<(f64, Vector3<f64>)> = None;
+    for i in -n..=n {
+        for j in -n..=n {
+            for k in -n..=n {
+                let v = [(at[0] as i64 + i), (at[1] as i64 + j), (at[2] as i64 + k)];
+                if (0..3).any(|a| v[a] < 0 || v[a] >= dims[a] as i64) {
+                    continue;
+                }
+                let v = [v[0] as usize, v[1] as usize, v[2] as usize];
+                let c = grid.center_ned_m(v);
+                let d = (c - p).norm();
+                if d > reach_m || best.is_some_and(|(bd, _)| bd <= d) || grid.is_occupied(v) {
+                    continue;
+                }
+                if joins(&c) {
+                    best = Some((d, c));
+                }
+            }
+        }
+    }
+    best.map(|(_, c)| c)
+}
+
 /// A known map with its grid, built once for many plans.
 #[derive(Debug, Clone)]
 pub struct Planner {
@@ -320,7 +355,47 @@ impl Planner {
                 nearest: Some(at_start),
             });
         }
-        plan(&self.grid, from_ned_m, to_ned_m, &self.params).map_err(|e| match e {
+        // A goal whose voxel is occupied though the goal itself keeps the margin (its voxel's
+        // centre is nearer the obstacle): led in from the nearest free voxel, as a start is
+        // led out. One within the margin stays refused: the vehicle would stop there.
+        let at_goal = self.map.clearance(&to_ned_m).distance_m;
+        let goal = match self.grid.voxel_of(&to_ned_m) {
+            Some(v) if self.grid.is_occupied(v) && at_goal >= self.params.margin_m => {
+                self.escape(&to_ned_m, at_goal).unwrap_or(to_ned_m)
+            }
+            _ => to_ned_m,
+        };
+        let planned = match plan(&self.grid, from_ned_m, goal, &self.params) {
+            // A start deeper in the margin than a neighbouring voxel leads out of (a vehicle
+            // 0.39 m from a wall with a 0.35 m body and a 0.45 m inflation): led out along a
+            // straight segment that gets no closer to anything than it is, to the nearest free
+            // voxel within the inflation and two voxels.
+            Err(PlanError::Blocked { what: "start", .. }) => {
+                match self.escape(&from_ned_m, at_start.distance_m) {
+                    Some(out) => plan(&self.grid, out, goal, &self.params).map(|mut p| {
+                        p.dense_ned_m.insert(0, from_ned_m);
+                        let kept = std::iter::once(0)
+                            .chain(p.waypoint_indices.iter().map(|i| i + 1))
+                            .collect();
+                        p.set_waypoints(kept);
+                        p
+                    }),
+                    None => plan(&self.grid, from_ned_m, goal, &self.params),
+                }
+            }
+            r => r,
+        }
+        .map(|mut p| {
+            if goal != to_ned_m {
+                p.dense_ned_m.push(to_ned_m);
+                let mut kept = std::mem::take(&mut p.waypoint_indices);
+                kept.push(p.dense_ned_m.len() - 1);
+                p.set_waypoints(kept);
+            }
+            p.dense_length_m = polyline_length_m(&p.dense_ned_m);
+            p
+        });
+        planned.map_err(|e| match e {
             PlanError::Blocked {
                 what, pos_ned_m, ..
             } => PlanError::Blocked {
@@ -329,6 +404,16 @@ impl Planner {
                 nearest: Some(self.map.clearance(&pos_ned_m)),
             },
             other => other,
+        })
+    }
+
+    /// Where a start `clearance_m` from the nearest obstacle, inside the inflation, is led
+    /// out to (see [`Self::plan`]).
+    fn escape(&self, p: &Vector3<f64>, clearance_m: f64) -> Option<Vector3<f64>> {
+        let need = self.params.margin_m.min(clearance_m) - 1e-6;
+        let reach = self.params.margin_m + 2.0 * self.params.resolution_m;
+        nearest_free_centre(&self.grid, p, reach, |c| {
+            route::segment_clears(|q| self.map.clearance(q).distance_m, p, c, need)
         })
     }
 

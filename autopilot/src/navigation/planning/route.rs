@@ -363,6 +363,20 @@ pub struct Route {
     /// Checked, and to be flown, as the minimum-jerk spline (PLN_SMOOTH); else with the
     /// caller's own trajectory.
     pub spline: bool,
+    /// The run's points that were closer to an obstacle than the planner keeps, and where
+    /// they were moved to ([`RoutePlanner::clear_spot`]).
+    pub moved: Vec<MovedPoint>,
+}
+
+/// A run point moved away from an obstacle it was too close to.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MovedPoint {
+    pub seq: Option<u16>,
+    pub from_ned_m: Vector3<f64>,
+    pub to_ned_m: Vector3<f64>,
+    /// Its clearance where it was asked for, and the clearance kept, m.
+    pub clearance_m: f64,
+    pub need_m: f64,
 }
 
 /// Length of the polyline from `from` through `points`, m.
@@ -386,6 +400,7 @@ impl Route {
             extra_clearance_m: 0.0,
             wanted_extra_m: 0.0,
             spline: false,
+            moved: Vec::new(),
         }
     }
 
@@ -746,7 +761,7 @@ impl RoutePlanner {
     /// ([`Self::wanted_extra_m`]) from every block, wall and zone; else the highest point of
     /// the climb that does (a start just under a ceiling: the x500 below over_under's, 0.13 m
     /// beyond its body, overshot into it on the estimate), else the one with the most room.
-    /// `None`: the target is fine.
+    /// `None`: the target is fine, or no lower point has more room.
     pub fn climb_end_down_m(&self, from: &Vector3<f64>, target_down_m: f64) -> Option<f64> {
         const STEP_M: f64 = 0.02;
         let need = self.inflation_m() + self.wanted_extra_m();
@@ -766,7 +781,48 @@ impl RoutePlanner {
                 best = (z, c);
             }
         }
-        Some(best.0)
+        // The target itself has the most room: nothing to change.
+        (best.0 != target_down_m).then_some(best.0)
+    }
+
+    /// Where a point of a run asked for at `p` is flown to: `None` when it keeps the body,
+    /// `PLN_MARGIN` and the uncertainty's clearance ([`Self::wanted_extra_m`]) from every
+    /// block, wall and zone (as a take-off's climb does, [`Self::climb_end_down_m`]); else the
+    /// nearest point that does, looked for along the 26 grid directions out to that clearance
+    /// (a goal 0.5 m under over_under's ceiling for the qball-x4's 0.35 m body, which the
+    /// estimate's 0.1 m vertical error then overshot into). `None` too when there is no such
+    /// point that near (the point is kept, and the route plans to it as it is).
+    pub fn clear_spot(&self, p: &Vector3<f64>) -> Option<(Vector3<f64>, f64, f64)> {
+        const STEP_M: f64 = 0.02;
+        let need = self.inflation_m() + self.wanted_extra_m();
+        let here = self.clearance_m(p);
+        if here >= need || here <= 0.0 {
+            return None;
+        }
+        let dirs: Vec<Vector3<f64>> = (-1i32..=1)
+            .flat_map(|x| (-1i32..=1).flat_map(move |y| (-1i32..=1).map(move |z| (x, y, z))))
+            .filter(|&d| d != (0, 0, 0))
+            .map(|(x, y, z)| Vector3::new(f64::from(x), f64::from(y), f64::from(z)).normalize())
+            .collect();
+        let steps = (need / STEP_M).ceil() as usize;
+        for k in 1..=steps {
+            let r = k as f64 * STEP_M;
+            let best = dirs
+                .iter()
+                .map(|d| {
+                    let q = p + d * r;
+                    (q, self.clearance_m(&q))
+                })
+                .filter(|(_, c)| *c >= need)
+                .fold(None, |b: Option<(Vector3<f64>, f64)>, x| match b {
+                    Some(b) if b.1 >= x.1 => Some(b),
+                    _ => Some(x),
+                });
+            if let Some((q, _)) = best {
+                return Some((q, here, need));
+            }
+        }
+        None
     }
 
     /// Distance from `p` to the nearest block, wall or zone, m (negative inside).
@@ -790,10 +846,42 @@ impl RoutePlanner {
         run: &[RoutePoint],
         guidance: &GuidanceParams,
     ) -> Result<Route, RouteError> {
-        let straight = || Route::straight(from, run);
         if run.is_empty() || !self.active() {
-            return Ok(straight());
+            return Ok(Route::straight(from, run));
         }
+        // A point too close to an obstacle is flown to where it keeps the clearance.
+        let mut moved = Vec::new();
+        let run: Vec<RoutePoint> = run
+            .iter()
+            .map(|p| match self.clear_spot(&p.pos_ned_m) {
+                Some((q, clearance_m, need_m)) => {
+                    moved.push(MovedPoint {
+                        seq: p.seq,
+                        from_ned_m: p.pos_ned_m,
+                        to_ned_m: q,
+                        clearance_m,
+                        need_m,
+                    });
+                    RoutePoint { pos_ned_m: q, ..*p }
+                }
+                None => *p,
+            })
+            .collect();
+        let mut route = self.route_clear(from, &run, guidance)?;
+        // Straight legs to a moved point are still not the run asked for.
+        route.planned |= !moved.is_empty();
+        route.moved = moved;
+        Ok(route)
+    }
+
+    /// [`Self::route`] once every run point keeps its clearance.
+    fn route_clear(
+        &self,
+        from: Vector3<f64>,
+        run: &[RoutePoint],
+        guidance: &GuidanceParams,
+    ) -> Result<Route, RouteError> {
+        let straight = || Route::straight(from, run);
         let polyline: Vec<Vector3<f64>> = std::iter::once(from)
             .chain(run.iter().map(|p| p.pos_ned_m))
             .collect();
@@ -931,36 +1019,46 @@ impl RoutePlanner {
             extra_clearance_m: f64::from(extra_kept) * EXTRA_STEP_M,
             wanted_extra_m: self.wanted_extra_m(),
             spline,
+            moved: Vec::new(),
         })
     }
 
     /// Where to land from `p` (NED): `p` itself when the column below it, down to the ground
     /// there (the floor, or the top of the block under it), clears every other obstacle by the
-    /// inflation; else the nearest point at `p`'s height, within [`LAND_SEARCH_M`], whose
-    /// column clears and that a straight segment from `p` reaches with the inflation. `None`
-    /// without a world, or when there is no such point (then land where it is).
+    /// inflation and the uncertainty's extra clearance (on a block's top, the centre that far
+    /// inside its edge less the body); else the nearest point at `p`'s height, within
+    /// [`LAND_SEARCH_M`], whose column clears and that a straight segment from `p` reaches with
+    /// the inflation. The extra clearance is tried widest first, as a route's is, down to none
+    /// (the x500 descending 0.51 m from over_under's last block, 0.04 m beyond its inflation,
+    /// drifted 0.14 m into it). `None` without a world, or when there is no such point (then
+    /// land where it is).
     pub fn landing_spot(&self, p: Vector3<f64>) -> Option<Vector3<f64>> {
         let map = self.world.as_ref()?;
         if !self.params.enabled {
             return None;
         }
-        let need = self.inflation_m();
-        if self.column_clears(map, &p, need) {
-            return Some(p);
-        }
         let step = self.params.resolution_m.clamp(0.05, 0.5);
-        // The move there may start closer than the inflation (it is already there), never
-        // get closer than it starts.
-        let move_need = need.min(self.clearance_m(&p));
         let clearance = |q: &Vector3<f64>| self.clearance_m(q);
-        nearest_on_rings(&p, step, LAND_SEARCH_M, |c| {
-            self.column_clears(map, c, need) && segment_clears(clearance, &p, c, move_need)
+        self.tiers().into_iter().find_map(|extra| {
+            let extra = f64::from(extra) * EXTRA_STEP_M;
+            let need = self.inflation_m() + extra;
+            if self.column_clears(map, &p, need, extra) {
+                return Some(p);
+            }
+            // The move there may start closer than the inflation (it is already there), never
+            // get closer than it starts.
+            let move_need = self.inflation_m().min(self.clearance_m(&p));
+            nearest_on_rings(&p, step, LAND_SEARCH_M, |c| {
+                self.column_clears(map, c, need, extra)
+                    && segment_clears(clearance, &p, c, move_need)
+            })
         })
     }
 
     /// The vertical column from `p` down to the ground below it clears every block but the one
-    /// it ends on, the side walls and the zones by `need`.
-    fn column_clears(&self, map: &KnownMap, p: &Vector3<f64>, need: f64) -> bool {
+    /// it ends on, the side walls and the zones by `need`; on a block's top, the centre is
+    /// inside its edge by `PLN_MARGIN` and `extra`.
+    fn column_clears(&self, map: &KnownMap, p: &Vector3<f64>, need: f64, extra: f64) -> bool {
         let b = &map.bounds;
         let inside = |q: &Vector3<f64>| {
             q.x - b.min_ned_m.x >= need
@@ -975,6 +1073,19 @@ impl RoutePlanner {
         let (pad, ground) = ground_below(&map.blocks, p, 0.0, b.max_ned_m.z);
         if self.zones.iter().any(|z| z.signed_distance_m(p) < need) {
             return false;
+        }
+        // A block's top is landed on with the centre well inside its edge (the qball-x4
+        // landing 0.08 m inside over_under's last low block drifted past the edge and came
+        // down on it).
+        if let Some(top) = pad.map(|i| &map.blocks[i]) {
+            if (p.x - top.min_ned_m.x)
+                .min(top.max_ned_m.x - p.x)
+                .min(p.y - top.min_ned_m.y)
+                .min(top.max_ned_m.y - p.y)
+                < self.params.margin_m + extra
+            {
+                return false;
+            }
         }
         let n = (((ground - p.z) / 0.05).ceil().max(1.0)) as usize;
         (0..=n).all(|k| {
@@ -1036,7 +1147,7 @@ fn plan_leg(
 /// Every point of the segment from `a` to `b` is at least `need_m` from every obstacle, by
 /// `clearance` (sphere tracing: a clearance is 1-Lipschitz, so a step by the clearance to
 /// spare skips nothing).
-fn segment_clears(
+pub(crate) fn segment_clears(
     clearance: impl Fn(&Vector3<f64>) -> f64,
     a: &Vector3<f64>,
     b: &Vector3<f64>,
@@ -1091,35 +1202,23 @@ fn portal(wide: &Planner, base: &Planner, p: Vector3<f64>) -> Option<Vector3<f64
     if g.is_free_at(&p) {
         return Some(p);
     }
-    if !b.is_free_at(&p) {
+    // An end inside the base grid's inflation too (a take-off that drifted towards a wall) is
+    // joined by a segment that gets no closer to anything than the end is (on the exact map).
+    let inside = !b.is_free_at(&p);
+    let start_clearance = base.map().clearance(&p).distance_m;
+    if inside && start_clearance <= 0.0 {
         return None;
     }
-    let r = g.resolution_m();
-    let reach = (g.margin_m() - b.margin_m()).max(0.0) + 2.0 * r;
-    let n = (reach / r).ceil() as i64;
-    let at = g.voxel_of(&p)?;
-    let dims = g.dims();
-    let mut best: Option<(f64, Vector3<f64>)> = None;
-    for i in -n..=n {
-        for j in -n..=n {
-            for k in -n..=n {
-                let v = [(at[0] as i64 + i), (at[1] as i64 + j), (at[2] as i64 + k)];
-                if (0..3).any(|a| v[a] < 0 || v[a] >= dims[a] as i64) {
-                    continue;
-                }
-                let v = [v[0] as usize, v[1] as usize, v[2] as usize];
-                let c = g.center_ned_m(v);
-                let d = (c - p).norm();
-                if d > reach || best.is_some_and(|(bd, _)| bd <= d) || g.is_occupied(v) {
-                    continue;
-                }
-                if b.segment_is_free(&p, &c) {
-                    best = Some((d, c));
-                }
-            }
+    let joins = |c: &Vector3<f64>| {
+        if inside {
+            let need = b.margin_m().min(start_clearance) - 1e-6;
+            segment_clears(|q| base.map().clearance(q).distance_m, &p, c, need)
+        } else {
+            b.segment_is_free(&p, c)
         }
-    }
-    best.map(|(_, c)| c)
+    };
+    let reach = (g.margin_m() - b.margin_m()).max(0.0) + 2.0 * g.resolution_m();
+    super::nearest_free_centre(g, &p, reach, joins)
 }
 
 fn invalid_corner(v: f64) -> PlanError {
@@ -1281,6 +1380,47 @@ mod tests {
         assert!((-0.4..=0.0).contains(&z), "{z}");
     }
 
+    /// A waypoint closer to the ceiling or a wall than the planner keeps is flown to the
+    /// nearest point that keeps it, and the route says so; one with room is left alone.
+    #[test]
+    fn a_waypoint_too_close_to_an_obstacle_is_flown_where_the_clearance_fits() {
+        let w = walled();
+        let mut r = RoutePlanner::new(Some((&w, Vector3::zeros())), 0.37, RouteParams::default());
+        let from = Vector3::new(1.0, 1.0, -1.5);
+        let g = guidance(TrajectoryKind::MinJerk);
+        // 0.3 m under the 3 m ceiling, beyond the wall: the body and margin want 0.47 m.
+        let to = [point(1.0, 9.0, -2.7, 3)];
+        for (uncertainty, need) in [(0.0, 0.47), (0.08, 0.67)] {
+            r.set_uncertainty(uncertainty);
+            let route = r.route(from, &to, &g).unwrap();
+            let m = route.moved.first().expect("moved");
+            assert_eq!((route.moved.len(), m.seq), (1, Some(3)));
+            let last = route.points.last().unwrap();
+            assert_eq!((last.seq, last.pos_ned_m), (Some(3), m.to_ned_m));
+            assert!(
+                (m.clearance_m - 0.3).abs() < 1e-9 && (m.need_m - need).abs() < 1e-6,
+                "{m:?}"
+            );
+            // Straight down, no farther than it must (a 2 cm step).
+            let d = m.to_ned_m - m.from_ned_m;
+            assert!(d.xy().norm() < 1e-9, "{d}");
+            assert!((d.z - (need - 0.3)).abs() <= 0.02 + 1e-9, "{d}");
+        }
+        // In a corner under the ceiling (0.2 m from the east wall too): away from both.
+        r.set_uncertainty(0.0);
+        let route = r.route(from, &[point(1.0, 9.8, -2.7, 4)], &g).unwrap();
+        let to = route.points.last().unwrap().pos_ned_m;
+        assert!(r.clearance_m(&to) >= 0.47 - 1e-9, "{to}");
+        assert!(to.y < 9.8 && to.z > -2.7, "{to}");
+        // With room: where it was asked for.
+        let route = r.route(from, &[point(1.0, 9.0, -1.5, 3)], &g).unwrap();
+        assert!(route.moved.is_empty());
+        assert_eq!(
+            route.points.last().unwrap().pos_ned_m,
+            Vector3::new(1.0, 9.0, -1.5)
+        );
+    }
+
     #[test]
     fn position_uncertainty_buys_clearance_where_there_is_room() {
         let w = walled();
@@ -1367,11 +1507,31 @@ mod tests {
         assert_ne!(spot, p);
         assert_eq!(spot.z, p.z, "moves at its height");
         assert!((spot - p).norm() <= 0.25, "the nearest: {spot}");
-        let over_top = (4.0..=6.0).contains(&spot.x) && (4.0..=6.0).contains(&spot.y);
+        // On the top, the centre is inside its edge by the margin (0.1 m).
+        let fits = |spot: Vector3<f64>| {
+            let over_top = (4.1..=5.9).contains(&spot.x) && (4.1..=5.9).contains(&spot.y);
+            let beside = w.blocks[0]
+                .aabb
+                .signed_distance_m(&Vector3::new(spot.x, spot.y, -0.5));
+            over_top || beside >= 0.2
+        };
+        assert!(fits(spot), "{spot}");
+        // 5 cm inside the top's edge: a drift would bring it down on the edge.
+        let p = Vector3::new(5.0, 5.95, -2.0);
+        let spot = r.landing_spot(p).unwrap();
+        assert_ne!(spot, p);
+        assert!(fits(spot), "{spot}");
+        // 0.5 m beside it: clear by the inflation; with 0.2 m of position uncertainty
+        // (PLN_UNC_K 3: 0.6 m more) farther away, where the whole clearance fits.
+        let p = Vector3::new(5.0, 6.5, -2.0);
+        assert_eq!(r.landing_spot(p), Some(p));
+        let mut wary = r.clone();
+        wary.set_uncertainty(0.2);
+        let spot = wary.landing_spot(p).unwrap();
         let beside = w.blocks[0]
             .aabb
             .signed_distance_m(&Vector3::new(spot.x, spot.y, -0.5));
-        assert!(over_top || beside >= 0.2, "{spot}: {beside}");
+        assert!(beside >= 0.8 - 1e-6, "{spot}: {beside}");
         // 5 cm from a wall of the room: away from it.
         let spot = r.landing_spot(Vector3::new(9.95, 2.0, -2.0)).unwrap();
         assert!(spot.x <= 10.0 - 0.2 + 1e-9, "{spot}");

@@ -280,6 +280,43 @@ fn blocked_and_outside_ends_are_named() {
     assert!((first - near_wall).norm() < 0.25 * 3f64.sqrt(), "{first}");
     assert!(KnownMap::from_world(&w).clearance(&first).distance_m > 0.2);
     assert_eq!(out.dense_ned_m.last(), w.goal_ned_m.as_ref());
+    // Deeper in the margin than a neighbouring voxel leads out of (0.12 m from a wall, a 0.6 m
+    // margin at 0.25 m voxels): led out to the nearest free voxel along a segment that gets no
+    // closer to the wall than the start, then on.
+    let map = open_box();
+    let wide = Planner::new(
+        map.clone(),
+        PlanParams {
+            margin_m: 0.6,
+            ..PlanParams::default()
+        },
+    )
+    .unwrap();
+    let deep = Vector3::new(15.0, 0.12, -2.5);
+    let out = wide.plan(deep, Vector3::new(15.0, 8.0, -2.5)).unwrap();
+    assert_eq!(out.dense_ned_m[0], deep);
+    assert!(map.clearance(&out.dense_ned_m[1]).distance_m >= 0.6);
+    let worst = out
+        .waypoints_ned_m
+        .windows(2)
+        .flat_map(|s| (0..=100).map(move |k| s[0] + (s[1] - s[0]) * (f64::from(k) / 100.0)))
+        .map(|q| map.clearance(&q).distance_m)
+        .fold(f64::INFINITY, f64::min);
+    assert!(worst >= 0.12 - 1e-9, "{worst}");
+    // A goal that keeps the margin (0.48 m from the wall, a 0.45 m margin) in a voxel whose
+    // centre does not (0.375 m): led in from the nearest free voxel, and the path ends on it.
+    let mid = Planner::new(
+        map.clone(),
+        PlanParams {
+            margin_m: 0.45,
+            ..PlanParams::default()
+        },
+    )
+    .unwrap();
+    let goal = Vector3::new(15.0, 9.52, -2.5);
+    assert!(!mid.grid().is_free_at(&goal));
+    let path = mid.plan(Vector3::new(15.0, 2.0, -2.5), goal).unwrap();
+    assert_eq!(path.waypoints_ned_m.last(), Some(&goal));
     // A goal within the margin stays refused: the vehicle would have to stop there.
     assert!(matches!(
         p.plan(w.start_ned_m.unwrap(), near_wall),
