@@ -5,11 +5,16 @@ then take-off, two waypoints and a landing flown with every GLOBAL_POSITION_INT 
 the zones with the client's own geometry (the body radius counted), every item reached once,
 and the closest approach to each zone printed.
 
-usage: fence_exclusion.py PORT BODY_RADIUS_M [--planning-off]
+usage: fence_exclusion.py PORT BODY_RADIUS_M [--planning-off] [--log-checked]
 
 --planning-off sets PLN_ENABLE 0 before the flight: the legs are flown straight through the
 zones, and the check must fail saying which zone was entered (the test of the checker).
+--log-checked: the caller also checks the true path in the flight log against the zones (printed
+as a ZONES line), so two reported positions too far apart to vouch for the way between them (the
+streams run on the wall clock: a busy machine stalls them while simulated time runs on) are
+reported, not a failure.
 """
+import json
 import math
 import sys
 import time
@@ -20,6 +25,9 @@ from common import command, connect, fail, home_position, recv, wait_armable
 
 port, body = int(sys.argv[1]), float(sys.argv[2])
 planning_off = "--planning-off" in sys.argv[3:]
+# The caller checks the flight log's true path against the zones too (every physics sample the
+# log keeps): a stretch between two reported positions too long to vouch for is then left to it.
+log_checked = "--log-checked" in sys.argv[3:]
 ml = mavutil.mavlink
 t0 = time.time()
 m = connect(port)
@@ -55,6 +63,10 @@ WP1, WP2 = (50.0, 0.0), (50.0, 50.0)
 # second leg (given by its vertices' lat/lon; the checks below use only those).
 circle_c, circle_r = geo(25.0, 0.0), 15.0
 pentagon = [geo(n, e) for n, e in [(58.0, 20.0), (61.0, 28.0), (53.0, 33.0), (42.0, 29.0), (44.0, 21.0)]]
+
+# For the caller's check of the true path in the flight log: the zones as uploaded (lat/lon).
+print("ZONES " + json.dumps({"home": [lat0, lon0], "circle": {"center": list(circle_c), "radius_m": circle_r},
+                             "polygon": [list(v) for v in pentagon]}), flush=True)
 
 
 def in_polygon(p, poly):
@@ -248,7 +260,10 @@ for name in closest:
     print(f"closest approach to the exclusion {name}: {closest[name]:.2f} m beyond the body radius "
           f"({closest[name] + body:.2f} m from the centre of the vehicle) at {n:.1f} m north, {e:.1f} m east, "
           f"t = {ts:.1f} s", flush=True)
-if biggest_gap[0] > 20:
+if biggest_gap[0] > 20 and log_checked:
+    print(f"two positions {biggest_gap[0]:.1f} m apart (t = {biggest_gap[2]:.1f} s): left to the flight log's "
+          "true path", flush=True)
+elif biggest_gap[0] > 20:
     fail(f"two positions {biggest_gap[0]:.1f} m apart (t = {biggest_gap[2]:.1f} s): "
          "too far apart to vouch for the way between them")
 # The route the autopilot flew around the circle: off the straight leg by about its radius.
