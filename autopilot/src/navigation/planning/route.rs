@@ -1108,8 +1108,18 @@ impl RoutePlanner {
         if self.world.is_none() && self.straight_is_clear(polyline, 0.0) {
             return Ok(());
         }
+        // Each item where the flight will fly it ([`Self::route`]): one closer to an obstacle
+        // than the planner keeps is moved to where the clearance fits.
+        let polyline: Vec<Vector3<f64>> = polyline
+            .iter()
+            .enumerate()
+            .map(|(k, p)| match self.clear_spot(p) {
+                Some((q, ..)) if k > 0 => q,
+                _ => *p,
+            })
+            .collect();
         let planner = self
-            .map_for(polyline, false, 0)
+            .map_for(&polyline, false, 0)
             .map_err(|error| RouteError { leg: 0, error })?;
         for (k, w) in polyline.windows(2).enumerate() {
             if (w[1] - w[0]).norm() < 1e-9 {
@@ -1412,6 +1422,10 @@ mod tests {
         let to = route.points.last().unwrap().pos_ned_m;
         assert!(r.clearance_m(&to) >= 0.47 - 1e-9, "{to}");
         assert!(to.y < 9.8 && to.z > -2.7, "{to}");
+        // The upload's check agrees: 0.25 m under the ceiling, inside the 0.47 m inflation,
+        // is accepted (flown lower); inside the wall is not.
+        assert!(r.check_legs(&[from, Vector3::new(1.0, 9.0, -2.75)]).is_ok());
+        assert!(r.check_legs(&[from, Vector3::new(4.0, 4.5, -1.5)]).is_err());
         // With room: where it was asked for.
         let route = r.route(from, &[point(1.0, 9.0, -1.5, 3)], &g).unwrap();
         assert!(route.moved.is_empty());
