@@ -100,8 +100,131 @@ fn leg_hessian(t: f64) -> SMatrix<f64, 6, 6> {
     l.transpose() * q * l
 }
 
-/// Knot states (velocity, acceleration per knot) minimising the jerk over legs of `durations`.
+/// How far apart two free states a leg couples can be among the free states (a knot's
+/// velocity and the next knot's acceleration): the band of the free block.
+const KNOT_BAND: usize = 3;
+
+/// Knot states (velocity, acceleration per knot) minimising the jerk over legs of `durations`:
+/// the free states' block assembled and factorised in band storage, O(n) (the dense assembly,
+/// [`solve_knots_dense`], cost O(n^2) per time allocation and was most of a planned route's
+/// time: the time allocation solves it once per trial); the dense solve if the band's
+/// factorisation fails (not expected: the block is positive definite).
 fn solve_knots(
+    q: &[Vector3<f64>],
+    free: &[bool],
+    start_vel: Vector3<f64>,
+    start_acc: Vector3<f64>,
+    durations: &[f64],
+) -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
+    const NONE: usize = usize::MAX;
+    let n = durations.len();
+    // Each state's place among the free ones (velocity, then acceleration, per free knot).
+    let mut place = vec![NONE; 3 * (n + 1)];
+    let mut nf = 0;
+    for k in 0..=n {
+        if free[k] {
+            place[3 * k + 1] = nf;
+            place[3 * k + 2] = nf + 1;
+            nf += 2;
+        }
+    }
+    let mut vel = vec![Vector3::zeros(); n + 1];
+    let mut acc = vec![Vector3::zeros(); n + 1];
+    vel[0] = start_vel;
+    acc[0] = start_acc;
+    if nf == 0 {
+        return (vel, acc);
+    }
+    // Known states: every position, the start's velocity and acceleration, rest elsewhere.
+    let known = |state: usize| -> Vector3<f64> {
+        let k = state / 3;
+        match (state % 3, k) {
+            (0, _) => q[k],
+            (1, 0) => start_vel,
+            (2, 0) => start_acc,
+            _ => Vector3::zeros(),
+        }
+    };
+    // Lower band: a[r][d] is the block's entry (r, r - d).
+    let mut a = vec![[0.0f64; KNOT_BAND + 1]; nf];
+    let mut rhs = vec![Vector3::zeros(); nf];
+    for (i, &t) in durations.iter().enumerate() {
+        let hl = leg_hessian(t);
+        for r in 0..6 {
+            let pr = place[3 * i + r];
+            if pr == NONE {
+                continue;
+            }
+            for c in 0..6 {
+                let pc = place[3 * i + c];
+                if pc == NONE {
+                    rhs[pr] -= known(3 * i + c) * hl[(r, c)];
+                } else if pc <= pr {
+                    a[pr][pr - pc] += hl[(r, c)];
+                }
+            }
+        }
+    }
+    let Some(x) = solve_band_spd(&a, &rhs) else {
+        return solve_knots_dense(q, free, start_vel, start_acc, durations);
+    };
+    for k in 0..=n {
+        if free[k] {
+            vel[k] = x[place[3 * k + 1]];
+            acc[k] = x[place[3 * k + 2]];
+        }
+    }
+    (vel, acc)
+}
+
+/// Solves `a x = rhs` for a symmetric positive definite `a` given by its lower band
+/// (`a[r][d]` = entry (r, r - d), d up to [`KNOT_BAND`]), three right-hand sides at once;
+/// `None` if `a` is not positive definite.
+fn solve_band_spd(a: &[[f64; KNOT_BAND + 1]], rhs: &[Vector3<f64>]) -> Option<Vec<Vector3<f64>>> {
+    let n = a.len();
+    let b = KNOT_BAND;
+    // l[i][d] = L(i, i - d).
+    let mut l = vec![[0.0f64; KNOT_BAND + 1]; n];
+    for j in 0..n {
+        let lo = j.saturating_sub(b);
+        let mut d = a[j][0];
+        for k in lo..j {
+            d -= l[j][j - k] * l[j][j - k];
+        }
+        if !(d > 0.0 && d.is_finite()) {
+            return None;
+        }
+        let d = d.sqrt();
+        l[j][0] = d;
+        for i in j + 1..=(j + b).min(n - 1) {
+            let mut s = a[i][i - j];
+            for k in i.saturating_sub(b)..j {
+                s -= l[i][i - k] * l[j][j - k];
+            }
+            l[i][i - j] = s / d;
+        }
+    }
+    let mut x = rhs.to_vec();
+    for i in 0..n {
+        let mut s = x[i];
+        for k in i.saturating_sub(b)..i {
+            s -= x[k] * l[i][i - k];
+        }
+        x[i] = s / l[i][0];
+    }
+    for i in (0..n).rev() {
+        let mut s = x[i];
+        for k in i + 1..=(i + b).min(n - 1) {
+            s -= x[k] * l[k][k - i];
+        }
+        x[i] = s / l[i][0];
+    }
+    Some(x)
+}
+
+/// [`solve_knots`] on dense matrices: its fallback, and what the band version is checked
+/// against.
+fn solve_knots_dense(
     q: &[Vector3<f64>],
     free: &[bool],
     start_vel: Vector3<f64>,
@@ -388,6 +511,14 @@ pub fn plan_spline(
             .map(|(i, qn)| excess(qn, speed[i], lim))
             .fold(0.0, f64::max)
     };
+    // Whether every leg keeps its limits, looked at from leg `i` outwards (a trial shortens
+    // leg `i`: it and its neighbours are the likeliest to break one, and the first that does
+    // decides): the same answer as `worst(..) <= 1.0`, mostly sooner.
+    let within_limits_from = |quintics: &[Quintic], i: usize| {
+        let m = quintics.len();
+        let ok = |k: usize| excess(&quintics[k], speed[k], lim) <= 1.0;
+        (0..m).all(|d| (d > i || ok(i - d)) && (d == 0 || i + d >= m || ok(i + d)))
+    };
     // All legs stretched (or shrunk) together until the worst meets its limit: with the start
     // and the end at rest this is a time scaling, exact in one step; a moving start takes a few.
     let mut quintics = build(&free, &durations);
@@ -437,7 +568,7 @@ pub fn plan_spline(
                     }
                     durations[i] = keep * step;
                     let trial = build(&free, &durations);
-                    if worst(&trial) <= 1.0 {
+                    if within_limits_from(&trial, i) {
                         quintics = trial;
                         shrunk = true;
                     } else {
@@ -496,6 +627,35 @@ mod tests {
         }
         let indefinite = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
         assert!(solve_banded_spd(&indefinite, &DMatrix::zeros(2, 1)).is_none());
+    }
+
+    /// The band assembly and solve give the dense solve's knot states, with stops, a moving
+    /// start and uneven durations.
+    #[test]
+    fn the_band_knot_solve_matches_the_dense_one() {
+        for n in [1usize, 2, 5, 17, 60] {
+            let q: Vec<Vector3<f64>> = (0..=n)
+                .map(|k| {
+                    let k = k as f64;
+                    Vector3::new(1.3 * k, (0.7 * k).sin() * 2.0, -1.0 - (0.3 * k).cos())
+                })
+                .collect();
+            let free: Vec<bool> = (0..=n).map(|k| k > 0 && k < n && k % 7 != 3).collect();
+            let durations: Vec<f64> = (0..n).map(|i| 0.4 + 0.3 * ((i * 5 % 11) as f64)).collect();
+            let (v0, a0) = (Vector3::new(0.5, -0.2, 0.1), Vector3::new(0.0, 0.3, 0.0));
+            let (vb, ab) = solve_knots(&q, &free, v0, a0, &durations);
+            let (vd, ad) = solve_knots_dense(&q, &free, v0, a0, &durations);
+            for k in 0..=n {
+                assert!(
+                    (vb[k] - vd[k]).norm() < 1e-9 * (1.0 + vd[k].norm()),
+                    "n {n} v{k}"
+                );
+                assert!(
+                    (ab[k] - ad[k]).norm() < 1e-9 * (1.0 + ad[k].norm()),
+                    "n {n} a{k}"
+                );
+            }
+        }
     }
 
     fn pt(n: f64, e: f64, d: f64) -> SplinePoint {
