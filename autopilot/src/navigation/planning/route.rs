@@ -368,6 +368,21 @@ pub struct Route {
     pub moved: Vec<MovedPoint>,
 }
 
+/// A run's legs planned on one grid, before the trajectory check ([`RoutePlanner::route`]).
+#[derive(Debug, Clone)]
+struct LegPlan {
+    planner: Arc<Planner>,
+    /// The searches' paths joined, from the start.
+    dense: Vec<Vector3<f64>>,
+    /// The dense points kept as waypoints.
+    kept: Vec<usize>,
+    /// Which run point (index) a dense point is, if any.
+    owner: Vec<Option<usize>>,
+    nodes: usize,
+    /// The least extra clearance of the legs, in steps.
+    extra_kept: u32,
+}
+
 /// A run point moved away from an obstacle it was too close to.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MovedPoint {
@@ -895,27 +910,50 @@ impl RoutePlanner {
         }
         // The tight grids first (the body and the margin, seed 2's inflation, and the
         // uncertainty's extra); where the path between their voxel centres passes too close for
-        // the trajectory check, the wide ones.
+        // the trajectory check, the wide ones. Where the spline is asked for, it is tried on
+        // both before the straight legs and blends are (on the tight grid, then the wide): a
+        // spline that clears on the wide grid beats legs on the tight one, and the legs' own
+        // check (with its repair rounds) is paid for only when no spline clears.
         let tiers = self.tiers();
-        match self.route_on(false, from, run, &polyline, guidance, &tiers) {
+        let spline = GuidanceParams {
+            trajectory: TrajectoryKind::Spline,
+            ..*guidance
+        };
+        let smooth = self.params.smooth && guidance.trajectory == TrajectoryKind::MinJerk;
+        let tight = self.legs_on(false, from, &polyline, &tiers)?;
+        let mut wide: Option<Result<LegPlan, RouteError>> = None;
+        let mut wide_legs = |this: &Self| {
+            wide.get_or_insert_with(|| this.legs_on(true, from, &polyline, &tiers))
+                .clone()
+        };
+        if smooth {
+            if let Ok(r) = self.finish(&tight, from, run, &polyline, spline) {
+                return Ok(r);
+            }
+            if let Ok(r) =
+                wide_legs(self).and_then(|w| self.finish(&w, from, run, &polyline, spline))
+            {
+                return Ok(r);
+            }
+        }
+        match self.finish(&tight, from, run, &polyline, *guidance) {
             Err(RouteError {
                 error: PlanError::TrajectoryCollides { .. },
                 ..
-            }) => self.route_on(true, from, run, &polyline, guidance, &tiers),
+            }) => wide_legs(self).and_then(|w| self.finish(&w, from, run, &polyline, *guidance)),
             r => r,
         }
     }
 
-    #[allow(clippy::too_many_arguments)]
-    fn route_on(
+    /// The legs of a run planned on the tight or the `wide` grids (with the extra clearance
+    /// where there is room), joined into one dense path whose run points stay.
+    fn legs_on(
         &self,
         wide: bool,
         from: Vector3<f64>,
-        run: &[RoutePoint],
         polyline: &[Vector3<f64>],
-        guidance: &GuidanceParams,
         tiers: &[u32],
-    ) -> Result<Route, RouteError> {
+    ) -> Result<LegPlan, RouteError> {
         let err = |leg, error| RouteError { leg, error };
         let planner = self.map_for(polyline, wide, 0).map_err(|e| err(0, e))?;
         // The wider grids that could be built (one that cannot is skipped: the margin's decides).
@@ -924,7 +962,6 @@ impl RoutePlanner {
             .filter(|&&e| e > 0)
             .filter_map(|&e| self.map_for(polyline, wide, e).ok().map(|g| (e, g)))
             .collect();
-        // Each leg planned; the legs joined into one dense path whose run points stay.
         let mut dense = vec![from];
         let mut kept = vec![0usize];
         let mut owner: Vec<Option<usize>> = vec![None];
@@ -955,43 +992,60 @@ impl RoutePlanner {
             kept.extend(leg.waypoint_indices.iter().skip(1).map(|i| base + i));
             owner[dense.len() - 1] = Some(k);
         }
+        Ok(LegPlan {
+            planner,
+            dense,
+            kept,
+            owner,
+            nodes,
+            extra_kept,
+        })
+    }
+
+    /// The route from planned legs, its trajectory (flown with `g`: the spline, or the
+    /// caller's legs and blends) checked against the map and repaired.
+    fn finish(
+        &self,
+        legs: &LegPlan,
+        from: Vector3<f64>,
+        run: &[RoutePoint],
+        polyline: &[Vector3<f64>],
+        g: GuidanceParams,
+    ) -> Result<Route, RouteError> {
+        let err = |leg, error| RouteError { leg, error };
+        let LegPlan {
+            planner,
+            dense,
+            kept,
+            owner,
+            nodes,
+            extra_kept,
+        } = legs;
         let corner = self.params.corner_radius_m;
-        let check = |g: GuidanceParams| {
-            let sampler =
-                FollowerReference::new(g, corner).map_err(|_| err(0, invalid_corner(corner)))?;
-            // The spline leaves the legs: it must keep the whole margin the legs were planned
-            // with (the grid's inflation), not only the half the legs' blends may use.
-            let params = match g.trajectory {
-                TrajectoryKind::Spline => TrajectoryCheckParams {
-                    body_radius_m: self.inflation_m(),
-                    ..self.check_params()
-                },
-                _ => self.check_params(),
-            };
-            Ok::<_, RouteError>(
-                check_trajectory(planner.map(), &dense, &kept, &sampler, &params)
-                    .map(|c| (c, g.trajectory == TrajectoryKind::Spline)),
-            )
+        let sampler =
+            FollowerReference::new(g, corner).map_err(|_| err(0, invalid_corner(corner)))?;
+        let spline = g.trajectory == TrajectoryKind::Spline;
+        // The spline leaves the legs: it must keep the whole margin the legs were planned with
+        // (the grid's inflation), not only the half the legs' blends may use.
+        let params = if spline {
+            TrajectoryCheckParams {
+                body_radius_m: self.inflation_m(),
+                ..self.check_params()
+            }
+        } else {
+            self.check_params()
         };
-        // The spline first where asked for; the straight legs and blends where it cannot be
-        // made to clear.
-        let spline = GuidanceParams {
-            trajectory: TrajectoryKind::Spline,
-            ..*guidance
-        };
-        let smooth = self.params.smooth && guidance.trajectory == TrajectoryKind::MinJerk;
-        let checked = match smooth.then(|| check(spline)).transpose()? {
-            Some(Ok(c)) => Ok(c),
-            _ => check(*guidance)?,
-        };
-        let (checked, spline) = checked.map_err(|e| {
-            // Name the leg the contact is nearest to.
-            let leg = match &e {
-                PlanError::TrajectoryCollides { at_ned_m, .. } => nearest_leg(polyline, at_ned_m),
-                _ => 0,
-            };
-            err(leg, e)
-        })?;
+        let checked =
+            check_trajectory(planner.map(), dense, kept, &sampler, &params).map_err(|e| {
+                // Name the leg the contact is nearest to.
+                let leg = match &e {
+                    PlanError::TrajectoryCollides { at_ned_m, .. } => {
+                        nearest_leg(polyline, at_ned_m)
+                    }
+                    _ => 0,
+                };
+                err(leg, e)
+            })?;
         let points: Vec<RoutePoint> = checked
             .waypoint_indices
             .iter()
@@ -1012,11 +1066,11 @@ impl RoutePlanner {
         Ok(Route {
             points,
             planned: true,
-            nodes_expanded: nodes,
+            nodes_expanded: *nodes,
             length_m,
             min_clearance_m: Some(checked.report.min_clearance_m),
             uncertainty_m: self.uncertainty_m,
-            extra_clearance_m: f64::from(extra_kept) * EXTRA_STEP_M,
+            extra_clearance_m: f64::from(*extra_kept) * EXTRA_STEP_M,
             wanted_extra_m: self.wanted_extra_m(),
             spline,
             moved: Vec::new(),
