@@ -187,6 +187,12 @@ pub struct GuidanceParams {
     /// acceleration is thrust and is not led.
     pub acc_lead_s: f64,
     pub yaw: YawMode,
+    /// Constant velocity, fly-over: after passing over a waypoint the reference flies the
+    /// planned turn back onto the next leg ([`FlyOverTurn`], outside the corner, within
+    /// [`CORNER_MARGIN`] of the acceptance radius), and the planned path includes it; off, it
+    /// switches straight to the next leg and the vehicle's own overshoot is the turn (seed 1's
+    /// replay, which measures that overshoot).
+    pub fly_over_turn: bool,
 }
 
 impl Default for GuidanceParams {
@@ -205,6 +211,7 @@ impl Default for GuidanceParams {
             max_lag_m: 3.0,
             acc_lead_s: 0.0,
             yaw: YawMode::AlongTrack,
+            fly_over_turn: true,
         }
     }
 }
@@ -325,6 +332,147 @@ pub struct TurnArc {
     pub sweep_rad: f64,
 }
 
+/// A constant-velocity fly-over turn, flown after passing over the waypoint: an arc of radius
+/// `R` from the waypoint, tangent to the incoming leg, turning past the outgoing leg's direction
+/// by an intercept angle; a straight intercept; and an arc of the same radius back onto the
+/// outgoing leg, tangent to it (ARINC 424's fly-over turn with a rejoin). Its swing beyond the
+/// outgoing leg's line is `R (1 - cos theta)` ([`super::switching::fly_over_overshoot_m`]), so
+/// the radius that keeps it within [`CORNER_MARGIN`] of the acceptance radius is the one the
+/// corner speed was already chosen for. Sampled: positions, unit tangents and curvature vectors
+/// (towards the turn's centre, 1/m).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FlyOverTurn {
+    pub points: Vec<Vector3<f64>>,
+    tangents: Vec<Vector3<f64>>,
+    curvature: Vec<Vector3<f64>>,
+    /// Where it rejoins the outgoing leg, m after the waypoint.
+    pub rejoin_m: f64,
+    /// Its largest curvature, 1/m (`1 / R`): the corner speed keeps `v^2 / R` within
+    /// `max_acc_mps2`.
+    pub max_curvature_per_m: f64,
+    /// The steepest its tangent points down and up (NED z of the unit tangent): the corner
+    /// speed keeps the turn's vertical speed within the descent and climb limits (a turn over
+    /// a peak between a climb and a descent swings up, then must come down the descent).
+    pub max_down_slope: f64,
+    pub max_up_slope: f64,
+}
+
+/// The steepest intercept of the outgoing leg after a fly-over turn, rad.
+const FLY_OVER_INTERCEPT_RAD: f64 = std::f64::consts::FRAC_PI_4;
+/// A fly-over turn smaller than this (a tiny acceptance radius) is not drawn, m.
+const FLY_OVER_TURN_MIN_M: f64 = 0.05;
+
+impl FlyOverTurn {
+    /// The turn at `w` from `u_in` to `u_out` (unit vectors, `theta` apart) with radius `r`.
+    fn new(w: Vector3<f64>, u_in: Vector3<f64>, u_out: Vector3<f64>, r: f64) -> Option<Self> {
+        let theta = turn_angle_rad(Some(u_in), Some(u_out));
+        let outside = u_in - u_out * u_in.dot(&u_out);
+        if theta < 1e-3 || outside.norm() < 1e-9 || !(r > 0.0 && r.is_finite()) {
+            return None;
+        }
+        // In the legs' plane: x along the outgoing leg, y to the outside of the corner (where
+        // the incoming leg comes from); headings measured from x towards y.
+        let (ex, ey) = (u_out, outside.normalize());
+        let at = |x: f64, y: f64| w + ex * x + ey * y;
+        let dir = |psi: f64| ex * psi.cos() + ey * psi.sin();
+        let (alpha, straight_per_r) = Self::intercept(theta);
+        let straight = r * straight_per_r;
+        let step = 2.0 * (1.0 - PLANNED_PATH_TOLERANCE_M / r).clamp(-1.0, 1.0).acos();
+        let step = step.clamp(1e-3, 0.05);
+        let (mut points, mut tangents, mut curvature) = (Vec::new(), Vec::new(), Vec::new());
+        // Arc 1, clockwise from heading theta to -alpha about (R sin theta, -R cos theta).
+        let c1 = (r * theta.sin(), -r * theta.cos());
+        let n1 = (((theta + alpha) / step).ceil() as usize).max(2);
+        for k in 0..=n1 {
+            let psi = theta - (theta + alpha) * k as f64 / n1 as f64;
+            let p = at(c1.0 - r * psi.sin(), c1.1 + r * psi.cos());
+            points.push(p);
+            tangents.push(dir(psi));
+            curvature.push((at(c1.0, c1.1) - p) / (r * r));
+        }
+        // The intercept, then arc 2, anticlockwise from -alpha to 0 about (x2, R).
+        let (x1, y1) = (
+            r * (theta.sin() + alpha.sin()),
+            r * (alpha.cos() - theta.cos()),
+        );
+        let (xs, ys) = (x1 + straight * alpha.cos(), y1 - straight * alpha.sin());
+        if straight > 1e-9 {
+            points.push(at(xs, ys));
+            tangents.push(dir(-alpha));
+            curvature.push(Vector3::zeros());
+        }
+        let x2 = xs + r * alpha.sin();
+        let n2 = ((alpha / step).ceil() as usize).max(2);
+        for k in 1..=n2 {
+            let psi = -alpha + alpha * k as f64 / n2 as f64;
+            let p = at(x2 + r * psi.sin(), r - r * psi.cos());
+            points.push(p);
+            tangents.push(dir(psi));
+            curvature.push((at(x2, r) - p) / (r * r));
+        }
+        // Exactly on the outgoing leg at the end.
+        if let Some(last) = points.last_mut() {
+            *last = at(x2, 0.0);
+        }
+        let max_down_slope = tangents.iter().map(|t| t.z).fold(0.0, f64::max);
+        let max_up_slope = tangents.iter().map(|t| -t.z).fold(0.0, f64::max);
+        Some(Self {
+            points,
+            tangents,
+            curvature,
+            rejoin_m: x2,
+            max_curvature_per_m: 1.0 / r,
+            max_down_slope,
+            max_up_slope,
+        })
+    }
+
+    /// How far after the waypoint a turn of radius `r` rejoins the outgoing leg, m (it scales
+    /// with `r`).
+    fn rejoin_per_radius(theta: f64) -> f64 {
+        let (alpha, straight) = Self::intercept(theta);
+        theta.sin() + 2.0 * alpha.sin() + straight * alpha.cos()
+    }
+
+    /// The intercept angle after a turn of `theta` and the straight's length per metre of
+    /// radius: as steep as [`FLY_OVER_INTERCEPT_RAD`] where the straight between the arcs has
+    /// room (`2 cos alpha >= 1 + cos theta`), else the two arcs meet.
+    fn intercept(theta: f64) -> (f64, f64) {
+        let alpha = FLY_OVER_INTERCEPT_RAD.min(((1.0 + theta.cos()) / 2.0).clamp(-1.0, 1.0).acos());
+        let straight = ((2.0 * alpha.cos() - 1.0 - theta.cos()) / alpha.sin().max(1e-9)).max(0.0);
+        (alpha, straight)
+    }
+
+    /// The point of the turn nearest to `p`, searched from sample `from` on (the follower's
+    /// progress, so that a vehicle thrown wide is not handed a later part of the turn): the
+    /// point, its tangent, its curvature vector, the segment it is on and whether that is the
+    /// turn's end.
+    fn closest(
+        &self,
+        p: &Vector3<f64>,
+        from: usize,
+    ) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>, usize, bool) {
+        let last = self.points.len() - 2;
+        let lo = from.saturating_sub(1).min(last);
+        let hi = (from + 24).min(last);
+        let mut best = (f64::INFINITY, lo, 0.0);
+        for k in lo..=hi {
+            let (a, b) = (self.points[k], self.points[k + 1]);
+            let ab = b - a;
+            let s = ((p - a).dot(&ab) / ab.norm_squared().max(1e-18)).clamp(0.0, 1.0);
+            let d = (a + ab * s - p).norm_squared();
+            if d < best.0 {
+                best = (d, k, s);
+            }
+        }
+        let (_, k, s) = best;
+        let q = self.points[k] + (self.points[k + 1] - self.points[k]) * s;
+        let t = (self.tangents[k] * (1.0 - s) + self.tangents[k + 1] * s).normalize();
+        let c = self.curvature[k] * (1.0 - s) + self.curvature[k + 1] * s;
+        (q, t, c, k, k == last && s >= 1.0 - 1e-9)
+    }
+}
+
 /// Index of the segment of `points` nearest to `p` (segment `k` joins points `k` and `k + 1`;
 /// a single point is segment 0); `None` when empty.
 fn nearest_segment(points: &[Vector3<f64>], p: &Vector3<f64>) -> Option<usize> {
@@ -423,8 +571,14 @@ pub struct PathFollower {
     last_yaw_rad: Option<f64>,
     plan: Option<PlanState>,
     replan_pending: bool,
-    /// The vehicle has come off the fly-by arc onto the current leg.
+    /// The vehicle has come off the fly-by arc (or the fly-over turn) onto the current leg.
     arc_done: bool,
+    /// Constant-velocity fly-over turns, per waypoint ([`GuidanceParams::fly_over_turn`]).
+    turns: Vec<Option<FlyOverTurn>>,
+    /// The sample of the fly-over turn being flown the vehicle has got to.
+    turn_k: usize,
+    /// The vehicle has passed over the waypoint the fly-over turn starts at.
+    turn_started: bool,
     /// The planned path ([`Self::planned_path`]).
     planned: Vec<Vector3<f64>>,
 }
@@ -467,6 +621,9 @@ impl PathFollower {
             plan: None,
             replan_pending: false,
             arc_done: false,
+            turns: Vec::new(),
+            turn_k: 0,
+            turn_started: false,
             planned: Vec::new(),
         })
     }
@@ -524,6 +681,8 @@ impl PathFollower {
             .collect();
         self.current = 0;
         self.arc_done = false;
+        self.turn_k = 0;
+        self.turn_started = false;
         self.finished = waypoints.is_empty();
         self.replan_pending = false;
         self.plan = None;
@@ -583,10 +742,20 @@ impl PathFollower {
                         out.push(arc.center_ned_m + dir * arc.radius_m);
                     }
                 }
-                None => out.push(w.pos_ned_m),
+                None => {
+                    out.push(w.pos_ned_m);
+                    if let Some(turn) = self.turns.get(i).and_then(Option::as_ref) {
+                        out.extend(turn.points.iter().skip(1));
+                    }
+                }
             }
         }
         out
+    }
+
+    /// The constant-velocity fly-over turn after waypoint `i`, if it has one.
+    pub fn fly_over_turn(&self, i: usize) -> Option<&FlyOverTurn> {
+        self.turns.get(i).and_then(Option::as_ref)
     }
 
     /// Changes the cruise speed (DO_CHANGE_SPEED, MPC_XY_CRUISE). Constant-velocity guidance
@@ -744,6 +913,8 @@ impl PathFollower {
                 } else {
                     self.current += 1;
                     self.arc_done = false;
+                    self.turn_k = 0;
+                    self.turn_started = false;
                     dev = self.tracks[self.current].deviation(&pos);
                 }
             }
@@ -818,6 +989,7 @@ impl PathFollower {
         let n = self.waypoints.len();
         let a = p.max_acc_mps2;
         let mut corners = Vec::with_capacity(n);
+        let mut turns = Vec::with_capacity(n);
         for i in 0..n {
             let last = i + 1 == n;
             let (u_in, u_out) = self.corner_directions(i);
@@ -867,6 +1039,39 @@ impl PathFollower {
                     WaypointSwitch::FlyOver => (v, 0.0),
                 }
             };
+            // Constant velocity, fly-over: the planned turn, and its corner speed from its
+            // curvature.
+            let turn_shape = match (p.switching, stop, u_in, u_out) {
+                (WaypointSwitch::FlyOver, false, Some(ui), Some(uo))
+                    if p.fly_over_turn
+                        && p.trajectory == TrajectoryKind::ConstantVelocity
+                        && turn > 1e-3 =>
+                {
+                    // The radius the corner speed allows (its swing within the margin of the
+                    // acceptance radius), smaller where the rejoin would pass the middle of
+                    // the outgoing leg.
+                    let next_len = self.tracks[i + 1..]
+                        .iter()
+                        .map(Track::length_m)
+                        .find(|l| *l > 1e-6)
+                        .unwrap_or(0.0);
+                    let r = turn_radius_m(speed, a)
+                        .min(0.5 * next_len / FlyOverTurn::rejoin_per_radius(turn).max(1e-9));
+                    (r * (1.0 - turn.cos()) >= FLY_OVER_TURN_MIN_M)
+                        .then(|| FlyOverTurn::new(self.waypoints[i].pos_ned_m, ui, uo, r))
+                        .flatten()
+                }
+                _ => None,
+            };
+            let speed = match &turn_shape {
+                Some(t) => v_in
+                    .min(v_out)
+                    .min((a / t.max_curvature_per_m.max(1e-9)).sqrt())
+                    .min(p.max_descent_mps / t.max_down_slope.max(1e-9))
+                    .min(p.max_climb_mps / t.max_up_slope.max(1e-9))
+                    .max(p.min_speed_mps),
+                None => speed,
+            };
             let arc = match (p.switching, stop, u_in, u_out) {
                 (WaypointSwitch::FlyBy, false, Some(ui), Some(uo)) => {
                     TurnArc::new(self.waypoints[i].pos_ned_m, ui, uo, anticipation, turn)
@@ -874,17 +1079,22 @@ impl PathFollower {
                 _ => None,
             };
             let decel = |v_leg: f64| ((v_leg * v_leg - speed * speed).max(0.0)) / (2.0 * a);
+            let after = turn_shape
+                .as_ref()
+                .map_or(anticipation.max(turn_radius_m(speed, a)), |t| t.rejoin_m);
             corners.push(Corner {
                 turn_rad: turn,
                 stop,
                 speed_mps: speed,
                 anticipation_m: anticipation,
                 slow_before_m: anticipation + decel(v_in),
-                slow_after_m: anticipation.max(turn_radius_m(speed, a)) + decel(v_out),
+                slow_after_m: after + decel(v_out),
                 arc,
             });
+            turns.push(turn_shape);
         }
         self.corners = corners;
+        self.turns = turns;
     }
 
     /// Whether the spline's reference has passed waypoint `i`.
@@ -981,6 +1191,8 @@ impl PathFollower {
             &PlanLimits {
                 max_acc_mps2: p.max_acc_mps2,
                 max_jerk_mps3: p.max_jerk_mps3,
+                max_climb_mps: p.max_climb_mps,
+                max_descent_mps: p.max_descent_mps,
             },
         )
     }
@@ -1044,6 +1256,46 @@ impl PathFollower {
                         pos_ned_m: pos + offset,
                         vel_ff_ned_mps: tangent * v,
                         acc_ff_ned_mps2: centripetal,
+                        yaw_rad: 0.0,
+                        climb_override_mps: None,
+                    },
+                    v,
+                );
+            }
+        }
+        // Fly-over: over the waypoint first (a switch inside the acceptance radius comes before
+        // it), then the planned turn, until it rejoins the current leg.
+        if let Some(turn) = (i > 0 && !self.arc_done)
+            .then(|| self.turns[i - 1].as_ref())
+            .flatten()
+        {
+            let v = self.corners[i - 1].speed_mps.min(v).max(p.min_speed_mps);
+            let prev = &self.tracks[i - 1];
+            let d = prev.deviation(pos);
+            // Once over the waypoint, the turn (a sharp one heads back along the leg it left).
+            self.turn_started |= d.along_track_m >= prev.length_m();
+            let (target, tangent, curvature) = if !self.turn_started {
+                let u = prev.direction().unwrap_or_else(Vector3::zeros);
+                (prev.point_at(d.along_track_m), u, Vector3::zeros())
+            } else {
+                let (q, t, c, k, end) = turn.closest(pos, self.turn_k);
+                self.turn_k = k;
+                if end {
+                    self.arc_done = true;
+                }
+                (q, t, c)
+            };
+            if !self.arc_done {
+                let mut offset = target - pos;
+                let n = offset.norm();
+                if n > p.capture_distance_m {
+                    offset *= p.capture_distance_m / n;
+                }
+                return (
+                    PositionSetpoint {
+                        pos_ned_m: pos + offset,
+                        vel_ff_ned_mps: tangent * v,
+                        acc_ff_ned_mps2: curvature * (v * v),
                         yaw_rad: 0.0,
                         climb_override_mps: None,
                     },
@@ -1254,6 +1506,120 @@ mod tests {
             t += dt;
         }
         out
+    }
+
+    /// Constant velocity, fly-over: the corner is flown over its waypoint and then as its
+    /// planned turn, outside the corner within 0.75 of the acceptance radius, and the planned
+    /// path is that turn, so a wide radius flown at speed stays on the path; without the turn
+    /// (seed 1's replay) the vehicle's own swing leaves it.
+    #[test]
+    fn a_fly_over_corner_is_flown_and_planned_as_its_turn() {
+        for (r, v) in [(1.0, 3.0), (3.0, 5.0), (5.0, 8.0), (5.0, 12.0)] {
+            let params = GuidanceParams {
+                switching: WaypointSwitch::FlyOver,
+                cruise_speed_mps: v,
+                ..GuidanceParams::default()
+            };
+            let start = Vector3::new(0.0, 0.0, -10.0);
+            let wps = square(r);
+            let mut f = PathFollower::new(params).unwrap();
+            f.set_legs(&wps, start).unwrap();
+            let turn = f.fly_over_turn(0).expect("a fly-over turn").clone();
+            // Over the waypoint, then out beyond the next leg's line (east of north 20 m) by
+            // at most 0.75 r, back onto it tangentially.
+            assert_eq!(turn.points[0], wps[0].pos_ned_m);
+            let swing = turn.points.iter().map(|q| q.x - 20.0).fold(0.0, f64::max);
+            assert!(
+                swing > 0.1 * r && swing <= 0.75 * r + 1e-6,
+                "r {r}: {swing}"
+            );
+            let end = *turn.points.last().unwrap();
+            assert!((end.x - 20.0).abs() < 1e-9 && end.y > 0.0, "{end}");
+            assert!(f.path_deviation_m(&turn.points[40]) < PLANNED_PATH_TOLERANCE_M);
+            // The corner speed keeps the turn's curvature within the acceleration limit.
+            let c = f.corners()[0].speed_mps;
+            assert!(
+                c * c * turn.max_curvature_per_m <= params.max_acc_mps2 + 1e-9,
+                "{c}"
+            );
+            let flown = fly(params, &wps, start, 120.0);
+            assert!(
+                flown.finished_at.is_some(),
+                "r {r} v {v}: {:?}",
+                flown.reached
+            );
+            assert!(
+                flown.min_dist[0] < 0.3 + 0.1 * r,
+                "over it: {}",
+                flown.min_dist[0]
+            );
+            assert!(
+                flown.max_planned_dev < 0.5,
+                "r {r} v {v}: {}",
+                flown.max_planned_dev
+            );
+            let plain = fly(
+                GuidanceParams {
+                    fly_over_turn: false,
+                    ..params
+                },
+                &wps,
+                start,
+                120.0,
+            );
+            println!(
+                "r {r} v {v}: turn {:.3} m, plain {:.3} m, corner {c:.2} m/s",
+                flown.max_planned_dev, plain.max_planned_dev
+            );
+            // Over a peak (a climb, then a steep descent): the turn swings up, and its speed
+            // keeps the way down within the descent limit.
+            let peak = [
+                wp(20.0, 0.0, -18.0, r),
+                wp(40.0, 0.0, -6.0, r),
+                wp(60.0, 0.0, -6.0, r),
+            ];
+            let mut fp = PathFollower::new(params).unwrap();
+            fp.set_legs(&peak, start).unwrap();
+            let t = fp.fly_over_turn(0).expect("a turn over the peak");
+            let down = fp.corners()[0].speed_mps * t.max_down_slope;
+            assert!(
+                down <= params.max_descent_mps + 1e-9,
+                "r {r} v {v}: {down} m/s down"
+            );
+            let flown = fly(params, &peak, start, 200.0);
+            assert!(
+                flown.finished_at.is_some(),
+                "peak, r {r} v {v}: {:?}",
+                flown.reached
+            );
+            assert!(
+                flown.max_planned_dev < 1.0,
+                "peak r {r} v {v}: {}",
+                flown.max_planned_dev
+            );
+            // A sharp corner (146 deg): the turn heads back along the leg it came in on, and
+            // is still flown through to the end, not back to the waypoint.
+            let sharp = [
+                wp(20.0, 0.0, -10.0, r),
+                wp(8.0, 8.0, -10.0, r),
+                wp(8.0, 20.0, -10.0, r),
+            ];
+            let flown = fly(params, &sharp, start, 120.0);
+            assert!(
+                flown.finished_at.is_some(),
+                "sharp, r {r} v {v}: {:?}",
+                flown.reached
+            );
+            assert_eq!(
+                flown.reached.iter().map(|x| x.0).collect::<Vec<_>>(),
+                [0, 1, 2]
+            );
+            assert!(
+                flown.max_planned_dev < 0.6,
+                "sharp r {r} v {v}: {}",
+                flown.max_planned_dev
+            );
+        }
     }
 
     /// Constant velocity at a stop (a reversal) with a 5 m acceptance radius: the stop is
@@ -1596,10 +1962,22 @@ mod tests {
 
     #[test]
     fn path_deviation_is_the_distance_from_the_polyline() {
-        // Fly-over: the planned path is the polyline itself.
-        let over = GuidanceParams {
+        // Fly-over without its planned turns (seed 1's replay): the planned path is the
+        // polyline itself. With them it still goes through every waypoint.
+        let with_turns = GuidanceParams {
             switching: WaypointSwitch::FlyOver,
             ..GuidanceParams::default()
+        };
+        let mut f = PathFollower::new(with_turns).unwrap();
+        f.set_legs(&square(1.0), Vector3::new(0.0, 0.0, -10.0))
+            .unwrap();
+        assert!(f.planned_path().len() > 5);
+        for w in square(1.0) {
+            assert!(f.path_deviation_m(&w.pos_ned_m) < 1e-9, "{w:?}");
+        }
+        let over = GuidanceParams {
+            fly_over_turn: false,
+            ..with_turns
         };
         let mut f = PathFollower::new(over).unwrap();
         f.set_legs(&square(1.0), Vector3::new(0.0, 0.0, -10.0))

@@ -166,6 +166,10 @@ pub struct PlanLimits {
     pub max_acc_mps2: f64,
     /// m/s^3.
     pub max_jerk_mps3: f64,
+    /// Vertical speed limits a corner blend keeps, m/s (the straight legs' speeds already
+    /// do): a blend over a peak or a valley swings beyond both legs' slopes.
+    pub max_climb_mps: f64,
+    pub max_descent_mps: f64,
 }
 
 /// How a [`MinJerkPlan`] turns at an interior waypoint.
@@ -334,7 +338,7 @@ fn bisect(mut lo: f64, mut hi: f64, iterations: usize, holds: impl Fn(f64) -> bo
 /// A blend quintic from `(a, ua)` to `(b, ub)` (unit boundary velocities) with the shortest
 /// duration whose speed never exceeds the boundary speed: the blend is flown at (at most) the
 /// corner speed. Shorter blends must speed up in the middle; longer ones slow down and loop.
-fn unit_blend(
+pub(crate) fn unit_blend(
     a: Vector3<f64>,
     ua: Vector3<f64>,
     b: Vector3<f64>,
@@ -351,6 +355,17 @@ fn unit_blend(
     }
     let (_, hi) = bisect(lo, hi, 50, too_fast);
     make(hi)
+}
+
+/// The fastest a unit-speed blend climbs and descends (NED: up is -z), m/s per m/s of its
+/// speed.
+fn vertical_peaks(unit: &Quintic) -> (f64, f64) {
+    (0..=PEAK_SAMPLES).fold((0.0f64, 0.0f64), |(up, down), k| {
+        let v = unit
+            .sample(unit.duration_s * k as f64 / PEAK_SAMPLES as f64)
+            .1;
+        (up.max(-v.z), down.max(v.z))
+    })
 }
 
 /// A unit-speed blend and the speed-scaled version at `speed`.
@@ -490,10 +505,13 @@ pub fn plan_min_jerk(
             }
             (Some(u), _) => {
                 let pk = u.peaks();
+                let (up, down) = vertical_peaks(u);
                 v_lim
                     .min((lim.max_acc_mps2 / pk.acc_mps2.max(1e-12)).sqrt())
                     .min((lim.max_jerk_mps3 / pk.jerk_mps3.max(1e-12)).cbrt())
                     .min(v_lim / pk.speed_mps.max(1e-12))
+                    .min(lim.max_climb_mps / up.max(1e-12))
+                    .min(lim.max_descent_mps / down.max(1e-12))
             }
         };
         let (unit, in_m, out_m) = if speed > 1e-6 {
@@ -688,6 +706,8 @@ mod tests {
     const LIM: PlanLimits = PlanLimits {
         max_acc_mps2: 3.0,
         max_jerk_mps3: 4.0,
+        max_climb_mps: f64::INFINITY,
+        max_descent_mps: f64::INFINITY,
     };
 
     fn shapes() -> [(&'static str, Vec<PlanPoint>); 3] {
@@ -702,6 +722,69 @@ mod tests {
             ),
             ("stop", square_points(|_| CornerShape::Stop)),
         ]
+    }
+
+    /// Over a peak (a climb, then a steep descent), a corner blend swings beyond both legs'
+    /// slopes; its speed keeps the climb and the descent within their limits, as the legs do.
+    #[test]
+    fn a_blend_over_a_peak_keeps_the_vertical_limits() {
+        let lim = PlanLimits {
+            max_climb_mps: 3.0,
+            max_descent_mps: 1.5,
+            ..LIM
+        };
+        let start = Vector3::new(0.0, 0.0, -18.0);
+        let mut broke = 0;
+        for corner in [
+            CornerShape::FlyOver { rejoin_m: 3.0 },
+            CornerShape::FlyOver { rejoin_m: 8.0 },
+            CornerShape::FlyBy {
+                anticipation_m: 3.0,
+            },
+            CornerShape::FlyBy {
+                anticipation_m: 8.0,
+            },
+        ] {
+            // Legs whose own slopes keep the limits at their speeds (6 m up over 20 m at 10 m/s
+            // is 2.9 m/s up; 12 m down over 20 m at 1.5 m/s vertical is 2.9 m/s along): only the
+            // blend could break them.
+            let pts = [
+                PlanPoint {
+                    pos_ned_m: Vector3::new(20.0, 0.0, -24.0),
+                    leg_speed_mps: 10.0,
+                    corner,
+                    corner_speed_mps: f64::INFINITY,
+                },
+                PlanPoint {
+                    pos_ned_m: Vector3::new(40.0, 0.0, -12.0),
+                    leg_speed_mps: 1.5 * (400.0f64 + 144.0).sqrt() / 12.0,
+                    corner: CornerShape::Stop,
+                    corner_speed_mps: f64::INFINITY,
+                },
+            ];
+            let plan = plan_min_jerk(start, 0.0, &pts, &lim);
+            let (mut up, mut down) = (0.0f64, 0.0f64);
+            let n = 4000;
+            for k in 0..=n {
+                let v = plan.sample(plan.duration_s() * k as f64 / n as f64).1;
+                up = up.max(-v.z);
+                down = down.max(v.z);
+            }
+            assert!(
+                down <= 1.5 * 1.001 && up <= 3.0 * 1.001,
+                "{corner:?}: up {up}, down {down}"
+            );
+            let free = plan_min_jerk(start, 0.0, &pts, &LIM);
+            let fastest = (0..=n)
+                .map(|k| free.sample(free.duration_s() * k as f64 / n as f64).1.z)
+                .fold(0.0, f64::max);
+            println!("{corner:?}: down {down:.2} m/s, without the limit {fastest:.2} m/s");
+            if fastest > 1.5 * 1.05 {
+                broke += 1;
+            }
+        }
+        // Without the vertical limits some of these blends do descend too fast.
+        assert!(broke > 0);
     }
 
     #[test]
@@ -753,6 +836,7 @@ mod tests {
         let fast = PlanLimits {
             max_acc_mps2: 6.0,
             max_jerk_mps3: 20.0,
+            ..LIM
         };
         let pts = &shapes()[0].1;
         assert!(

@@ -906,14 +906,15 @@ fn sweep_mission(seed: u64) -> SweepMission {
 }
 
 /// What one `--mission-sweep` flight gave: (landed with every item reached, max and RMS
-/// deviation from the planned path).
+/// deviation from the planned path, and the flight's directory, kept (mission, parameters,
+/// summary) when it missed the 1 m target so that it can be flown again).
 fn mission_sweep_flight(
     bin: &Path,
     args: &Args,
     seed: u64,
     fly_over: bool,
     min_jerk: bool,
-) -> Result<(bool, f64, f64)> {
+) -> Result<(bool, f64, f64, Option<PathBuf>)> {
     let m = sweep_mission(seed);
     let (speed, gust) = args
         .mission_wind
@@ -939,10 +940,17 @@ fn mission_sweep_flight(
         .arg(&summary)
         .output()?;
     let s = read_summary(&summary, &out)?;
-    let _ = std::fs::remove_dir_all(&dir);
     let all = s["outcome"] == "landed" && s["waypoints_reached"] == s["waypoints_total"];
     let num = |k: &str| s[k].as_f64().unwrap_or(f64::NAN);
-    Ok((all, num("max_cross_track_m"), num("rms_cross_track_m")))
+    let max = num("max_cross_track_m");
+    let kept = if all && max <= 1.0 {
+        let _ = std::fs::remove_dir_all(&dir);
+        None
+    } else {
+        let _ = std::fs::remove_dir_all(dir.join("work"));
+        Some(dir)
+    };
+    Ok((all, max, num("rms_cross_track_m"), kept))
 }
 
 fn mission_sweep(args: &Args) -> Result<()> {
@@ -970,8 +978,8 @@ fn mission_sweep(args: &Args) -> Result<()> {
     let results = in_parallel(jobs, |&(seed, o, j)| {
         let r = mission_sweep_flight(&bin, args, seed, o, j);
         let said = match &r {
-            Ok((true, max, _)) => format!("max {max:.2} m"),
-            Ok((false, _, _)) => "NOT landed with every item".to_string(),
+            Ok((true, max, _, _)) => format!("max {max:.2} m"),
+            Ok((false, _, _, _)) => "NOT landed with every item".to_string(),
             Err(e) => format!("error: {e}"),
         };
         (format!("mission {seed} {}: {said}", name(o, j)), r)
@@ -993,7 +1001,7 @@ fn mission_sweep(args: &Args) -> Result<()> {
         let rows: Vec<(bool, f64, f64)> = results
             .iter()
             .filter(|((_, ro, rj), _)| (*ro, *rj) == (o, j))
-            .filter_map(|(_, r)| r.as_ref().ok().copied())
+            .filter_map(|(_, r)| r.as_ref().ok().map(|r| (r.0, r.1, r.2)))
             .collect();
         let mut maxima: Vec<f64> = rows.iter().map(|r| r.1).collect();
         maxima.sort_by(f64::total_cmp);
@@ -1011,14 +1019,18 @@ fn mission_sweep(args: &Args) -> Result<()> {
     for ((seed, o, j), r) in &results {
         let m = sweep_mission(*seed);
         let show = match r {
-            Ok((true, max, _)) if *max <= 1.0 => continue,
-            Ok((all, max, rms)) => format!(
-                "max {max:.2} m, RMS {rms:.2} m{}",
+            Ok((true, max, _, _)) if *max <= 1.0 => continue,
+            Ok((all, max, rms, kept)) => format!(
+                "max {max:.2} m, RMS {rms:.2} m{}{}",
                 if *all {
                     ""
                 } else {
                     ", NOT landed with every item"
-                }
+                },
+                kept.as_ref().map_or(String::new(), |d| format!(
+                    " (kept in {}: `mission.plan`, the parameters in `data/`, `summary.json`)",
+                    d.display()
+                ))
             ),
             Err(e) => format!("error: {e}"),
         };

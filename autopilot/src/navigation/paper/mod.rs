@@ -210,6 +210,8 @@ pub fn guidance_params(
         // Intercepts at up to about 50 degrees: k_p * capture ~ 1.1 V.
         capture_distance_m: 1.1 * speed_mps / opts.aircraft.position_gain_per_s,
         yaw: YawMode::Hold,
+        // Seed 1's fly-over is the aircraft's own overshoot after the switch.
+        fly_over_turn: false,
         ..GuidanceParams::default()
     }
 }

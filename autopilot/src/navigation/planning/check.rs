@@ -172,14 +172,23 @@ impl TrajectorySampler for FollowerReference {
                     };
                     let after_prev = match i {
                         0 => 0.0,
-                        _ => corners[i - 1]
-                            .arc
-                            .map_or(0.0, |_| corners[i - 1].anticipation_m),
+                        _ => match f.fly_over_turn(i - 1) {
+                            Some(t) => t.rejoin_m,
+                            None => corners[i - 1]
+                                .arc
+                                .map_or(0.0, |_| corners[i - 1].anticipation_m),
+                        },
                     };
                     let before_here = corners[i].arc.map_or(0.0, |_| corners[i].anticipation_m);
                     let (s, e) = (a + u * after_prev, b - u * before_here);
                     out.push(s);
                     push_segment(&mut out, s, e, spacing_m);
+                    if let Some(turn) = f.fly_over_turn(i) {
+                        // The fly-over turn after the waypoint, back onto the next leg.
+                        for w in turn.points.windows(2) {
+                            push_segment(&mut out, w[0], w[1], spacing_m);
+                        }
+                    }
                     if let Some(arc) = corners[i].arc {
                         let axis = Unit::new_normalize(arc.axis);
                         let n = (arc.radius_m * arc.sweep_rad / spacing_m).ceil().max(1.0) as usize;
