@@ -1063,17 +1063,23 @@ mod tests {
         assert_eq!(c.stop(), Some(s));
     }
 
-    #[test]
-    fn a_hover_that_wanders_near_the_goal_is_a_stop_once_it_has_settled() {
+    /// A course timer from (0, 0) to a goal 2 m east, 1 m up, after the vehicle left the
+    /// start at t = 0 and is half way there at 1 m/s at t = 1 s.
+    fn left_for_a_goal_2_m_east() -> CourseTiming {
         let start = Vector3::new(0.0, 0.0, -1.0);
-        let goal = Vector3::new(0.0, 2.0, -1.0);
-        let mut c = CourseTiming::new(start, goal);
+        let mut c = CourseTiming::new(start, Vector3::new(0.0, 2.0, -1.0));
         c.update(0.0, &start, &Vector3::zeros());
         c.update(
             1.0,
             &Vector3::new(0.0, 1.0, -1.0),
             &Vector3::new(0.0, 1.0, 0.0),
         );
+        c
+    }
+
+    #[test]
+    fn a_hover_that_wanders_near_the_goal_is_a_stop_once_it_has_settled() {
+        let mut c = left_for_a_goal_2_m_east();
         // Near the goal at 0.08 m/s, never below 0.05: a stop from 2 s once 1 s has passed;
         // a moment at 0.2 m/s before that starts the wait again.
         for (t, v) in [
@@ -1098,15 +1104,7 @@ mod tests {
 
     #[test]
     fn a_landing_that_begins_before_a_full_stop_ends_the_course() {
-        let start = Vector3::new(0.0, 0.0, -1.0);
-        let goal = Vector3::new(0.0, 2.0, -1.0);
-        let mut c = CourseTiming::new(start, goal);
-        c.update(0.0, &start, &Vector3::zeros());
-        c.update(
-            1.0,
-            &Vector3::new(0.0, 1.0, -1.0),
-            &Vector3::new(0.0, 1.0, 0.0),
-        );
+        let mut c = left_for_a_goal_2_m_east();
         // 3 cm short, drifting at 0.08 m/s, and already descending at 0.3 m/s: landing.
         c.update(
             2.0,
