@@ -198,6 +198,24 @@ impl PlannedPath {
         self.length_m = polyline_length_m(&self.waypoints_ned_m);
         self.waypoint_indices = indices;
     }
+
+    /// The path led in from `start` and out to `end` (each a waypoint of its own) where they
+    /// are given: a search that began or ended at a voxel beside the real end.
+    pub(crate) fn join_ends(&mut self, start: Option<Vector3<f64>>, end: Option<Vector3<f64>>) {
+        let mut kept = std::mem::take(&mut self.waypoint_indices);
+        if let Some(a) = start {
+            self.dense_ned_m.insert(0, a);
+            kept = std::iter::once(0)
+                .chain(kept.iter().map(|i| i + 1))
+                .collect();
+        }
+        if let Some(b) = end {
+            self.dense_ned_m.push(b);
+            kept.push(self.dense_ned_m.len() - 1);
+        }
+        self.dense_length_m = polyline_length_m(&self.dense_ned_m);
+        self.set_waypoints(kept);
+    }
 }
 
 /// Plans from `from` to `to` on `grid` (built at `params`' resolution and margin): search, then
@@ -373,11 +391,7 @@ impl Planner {
             Err(PlanError::Blocked { what: "start", .. }) => {
                 match self.escape(&from_ned_m, at_start.distance_m) {
                     Some(out) => plan(&self.grid, out, goal, &self.params).map(|mut p| {
-                        p.dense_ned_m.insert(0, from_ned_m);
-                        let kept = std::iter::once(0)
-                            .chain(p.waypoint_indices.iter().map(|i| i + 1))
-                            .collect();
-                        p.set_waypoints(kept);
+                        p.join_ends(Some(from_ned_m), None);
                         p
                     }),
                     None => plan(&self.grid, from_ned_m, goal, &self.params),
@@ -387,12 +401,8 @@ impl Planner {
         }
         .map(|mut p| {
             if goal != to_ned_m {
-                p.dense_ned_m.push(to_ned_m);
-                let mut kept = std::mem::take(&mut p.waypoint_indices);
-                kept.push(p.dense_ned_m.len() - 1);
-                p.set_waypoints(kept);
+                p.join_ends(None, Some(to_ned_m));
             }
-            p.dense_length_m = polyline_length_m(&p.dense_ned_m);
             p
         });
         planned.map_err(|e| match e {
@@ -410,11 +420,19 @@ impl Planner {
     /// Where a start `clearance_m` from the nearest obstacle, inside the inflation, is led
     /// out to (see [`Self::plan`]).
     fn escape(&self, p: &Vector3<f64>, clearance_m: f64) -> Option<Vector3<f64>> {
-        let need = self.params.margin_m.min(clearance_m) - 1e-6;
         let reach = self.params.margin_m + 2.0 * self.params.resolution_m;
-        nearest_free_centre(&self.grid, p, reach, |c| {
-            route::segment_clears(|q| self.map.clearance(q).distance_m, p, c, need)
-        })
+        nearest_free_centre(&self.grid, p, reach, self.leaves(p, clearance_m))
+    }
+
+    /// Whether the straight segment from `p` (`clearance_m` from the nearest obstacle, inside
+    /// the margin) to a point gets no closer to anything than `p` is, on the exact map.
+    pub(crate) fn leaves<'a>(
+        &'a self,
+        p: &'a Vector3<f64>,
+        clearance_m: f64,
+    ) -> impl Fn(&Vector3<f64>) -> bool + 'a {
+        let need = self.params.margin_m.min(clearance_m) - 1e-6;
+        move |c| route::segment_clears(|q| self.map.clearance(q).distance_m, p, c, need)
     }
 
     /// [`Self::plan`], then the trajectory `sampler` draws through the waypoints is checked

@@ -645,6 +645,12 @@ impl RoutePlanner {
         self.body_radius_m + self.params.margin_m
     }
 
+    /// The clearance a point the vehicle climbs to or is sent to keeps: the inflation and the
+    /// uncertainty's extra ([`Self::climb_end_down_m`], [`Self::clear_spot`]).
+    fn keep_m(&self) -> f64 {
+        self.inflation_m() + self.wanted_extra_m()
+    }
+
     /// The grid inflation for `extra` steps of extra clearance; the `wide` grid's is at least
     /// so much that the paths between its free voxel centres clear the trajectory check's
     /// requirement (they pass at most half a voxel diagonal closer).
@@ -779,7 +785,7 @@ impl RoutePlanner {
     /// `None`: the target is fine, or no lower point has more room.
     pub fn climb_end_down_m(&self, from: &Vector3<f64>, target_down_m: f64) -> Option<f64> {
         const STEP_M: f64 = 0.02;
-        let need = self.inflation_m() + self.wanted_extra_m();
+        let need = self.keep_m();
         let at = |z: f64| self.clearance_m(&Vector3::new(from.x, from.y, z));
         if target_down_m >= from.z || at(target_down_m) >= need {
             return None;
@@ -809,7 +815,7 @@ impl RoutePlanner {
     /// point that near (the point is kept, and the route plans to it as it is).
     pub fn clear_spot(&self, p: &Vector3<f64>) -> Option<(Vector3<f64>, f64, f64)> {
         const STEP_M: f64 = 0.02;
-        let need = self.inflation_m() + self.wanted_extra_m();
+        let need = self.keep_m();
         let here = self.clearance_m(p);
         if here >= need || here <= 0.0 {
             return None;
@@ -921,18 +927,19 @@ impl RoutePlanner {
         };
         let smooth = self.params.smooth && guidance.trajectory == TrajectoryKind::MinJerk;
         let tight = self.legs_on(false, from, &polyline, &tiers)?;
-        let mut wide: Option<Result<LegPlan, RouteError>> = None;
-        let mut wide_legs = |this: &Self| {
-            wide.get_or_insert_with(|| this.legs_on(true, from, &polyline, &tiers))
-                .clone()
+        // The wide grid's legs, planned once, when first asked for.
+        let wide = std::cell::OnceCell::new();
+        let on_wide = |g: GuidanceParams| match wide
+            .get_or_init(|| self.legs_on(true, from, &polyline, &tiers))
+        {
+            Ok(w) => self.finish(w, from, run, &polyline, g),
+            Err(e) => Err(e.clone()),
         };
         if smooth {
             if let Ok(r) = self.finish(&tight, from, run, &polyline, spline) {
                 return Ok(r);
             }
-            if let Ok(r) =
-                wide_legs(self).and_then(|w| self.finish(&w, from, run, &polyline, spline))
-            {
+            if let Ok(r) = on_wide(spline) {
                 return Ok(r);
             }
         }
@@ -940,7 +947,7 @@ impl RoutePlanner {
             Err(RouteError {
                 error: PlanError::TrajectoryCollides { .. },
                 ..
-            }) => wide_legs(self).and_then(|w| self.finish(&w, from, run, &polyline, *guidance)),
+            }) => on_wide(*guidance),
             r => r,
         }
     }
@@ -1095,24 +1102,23 @@ impl RoutePlanner {
         let clearance = |q: &Vector3<f64>| self.clearance_m(q);
         self.tiers().into_iter().find_map(|extra| {
             let extra = f64::from(extra) * EXTRA_STEP_M;
-            let need = self.inflation_m() + extra;
-            if self.column_clears(map, &p, need, extra) {
+            if self.column_clears(map, &p, extra) {
                 return Some(p);
             }
             // The move there may start closer than the inflation (it is already there), never
             // get closer than it starts.
             let move_need = self.inflation_m().min(self.clearance_m(&p));
             nearest_on_rings(&p, step, LAND_SEARCH_M, |c| {
-                self.column_clears(map, c, need, extra)
-                    && segment_clears(clearance, &p, c, move_need)
+                self.column_clears(map, c, extra) && segment_clears(clearance, &p, c, move_need)
             })
         })
     }
 
     /// The vertical column from `p` down to the ground below it clears every block but the one
-    /// it ends on, the side walls and the zones by `need`; on a block's top, the centre is
-    /// inside its edge by `PLN_MARGIN` and `extra`.
-    fn column_clears(&self, map: &KnownMap, p: &Vector3<f64>, need: f64, extra: f64) -> bool {
+    /// it ends on, the side walls and the zones by the inflation and `extra`; on a block's top,
+    /// the centre is inside its edge by `PLN_MARGIN` and `extra`.
+    fn column_clears(&self, map: &KnownMap, p: &Vector3<f64>, extra: f64) -> bool {
+        let need = self.inflation_m() + extra;
         let b = &map.bounds;
         let inside = |q: &Vector3<f64>| {
             q.x - b.min_ned_m.x >= need
@@ -1244,17 +1250,7 @@ fn plan_entering(
 ) -> Option<PlannedPath> {
     let (a2, b2) = (portal(wide, base, a)?, portal(wide, base, b)?);
     let mut p = wide.plan(a2, b2).ok()?;
-    if a2 != a {
-        p.dense_ned_m.insert(0, a);
-        let shifted = p.waypoint_indices.iter().map(|i| i + 1);
-        p.waypoint_indices = std::iter::once(0).chain(shifted).collect();
-    }
-    if b2 != b {
-        p.dense_ned_m.push(b);
-        p.waypoint_indices.push(p.dense_ned_m.len() - 1);
-    }
-    let kept = std::mem::take(&mut p.waypoint_indices);
-    p.set_waypoints(kept);
+    p.join_ends((a2 != a).then_some(a), (b2 != b).then_some(b));
     Some(p)
 }
 
@@ -1273,10 +1269,10 @@ fn portal(wide: &Planner, base: &Planner, p: Vector3<f64>) -> Option<Vector3<f64
     if inside && start_clearance <= 0.0 {
         return None;
     }
+    let leaves = base.leaves(&p, start_clearance);
     let joins = |c: &Vector3<f64>| {
         if inside {
-            let need = b.margin_m().min(start_clearance) - 1e-6;
-            segment_clears(|q| base.map().clearance(q).distance_m, &p, c, need)
+            leaves(c)
         } else {
             b.segment_is_free(&p, c)
         }
