@@ -473,6 +473,29 @@ impl FlyOverTurn {
     }
 }
 
+/// A constant-velocity setpoint towards `target` (the path's point for the vehicle at `pos`),
+/// at most `capture_m` from the vehicle, with the path's velocity and acceleration fed forward.
+fn captured(
+    pos: &Vector3<f64>,
+    target: Vector3<f64>,
+    vel: Vector3<f64>,
+    acc: Vector3<f64>,
+    capture_m: f64,
+) -> PositionSetpoint {
+    let mut offset = target - pos;
+    let n = offset.norm();
+    if n > capture_m {
+        offset *= capture_m / n;
+    }
+    PositionSetpoint {
+        pos_ned_m: pos + offset,
+        vel_ff_ned_mps: vel,
+        acc_ff_ned_mps2: acc,
+        yaw_rad: 0.0,
+        climb_override_mps: None,
+    }
+}
+
 /// Index of the segment of `points` nearest to `p` (segment `k` joins points `k` and `k + 1`;
 /// a single point is segment 0); `None` when empty.
 fn nearest_segment(points: &[Vector3<f64>], p: &Vector3<f64>) -> Option<usize> {
@@ -1244,21 +1267,10 @@ impl PathFollower {
                 self.arc_done = true;
             } else {
                 let v = self.corners[i - 1].speed_mps.min(v).max(p.min_speed_mps);
-                let mut offset = on_arc - pos;
-                let n = offset.norm();
-                if n > p.capture_distance_m {
-                    offset *= p.capture_distance_m / n;
-                }
                 let centripetal =
                     (arc.center_ned_m - on_arc) * (v * v / (arc.radius_m * arc.radius_m));
                 return (
-                    PositionSetpoint {
-                        pos_ned_m: pos + offset,
-                        vel_ff_ned_mps: tangent * v,
-                        acc_ff_ned_mps2: centripetal,
-                        yaw_rad: 0.0,
-                        climb_override_mps: None,
-                    },
+                    captured(pos, on_arc, tangent * v, centripetal, p.capture_distance_m),
                     v,
                 );
             }
@@ -1286,38 +1298,18 @@ impl PathFollower {
                 (q, t, c)
             };
             if !self.arc_done {
-                let mut offset = target - pos;
-                let n = offset.norm();
-                if n > p.capture_distance_m {
-                    offset *= p.capture_distance_m / n;
-                }
+                let acc = curvature * (v * v);
                 return (
-                    PositionSetpoint {
-                        pos_ned_m: pos + offset,
-                        vel_ff_ned_mps: tangent * v,
-                        acc_ff_ned_mps2: curvature * (v * v),
-                        yaw_rad: 0.0,
-                        climb_override_mps: None,
-                    },
+                    captured(pos, target, tangent * v, acc, p.capture_distance_m),
                     v,
                 );
             }
         }
         let target_along = if stopping { along.min(length) } else { along };
-        let mut offset = track.point_at(target_along) - pos;
-        let n = offset.norm();
-        if n > p.capture_distance_m {
-            offset *= p.capture_distance_m / n;
-        }
         let u = track.direction().unwrap_or_else(Vector3::zeros);
+        let target = track.point_at(target_along);
         (
-            PositionSetpoint {
-                pos_ned_m: pos + offset,
-                vel_ff_ned_mps: u * v,
-                acc_ff_ned_mps2: Vector3::zeros(),
-                yaw_rad: 0.0,
-                climb_override_mps: None,
-            },
+            captured(pos, target, u * v, Vector3::zeros(), p.capture_distance_m),
             v,
         )
     }

@@ -78,6 +78,9 @@ pub struct Peaks {
     pub speed_mps: f64,
     pub acc_mps2: f64,
     pub jerk_mps3: f64,
+    /// The fastest climb and descent (NED: up is -z), m/s.
+    pub climb_mps: f64,
+    pub descent_mps: f64,
 }
 
 impl Peaks {
@@ -86,6 +89,8 @@ impl Peaks {
             speed_mps: self.speed_mps.max(o.speed_mps),
             acc_mps2: self.acc_mps2.max(o.acc_mps2),
             jerk_mps3: self.jerk_mps3.max(o.jerk_mps3),
+            climb_mps: self.climb_mps.max(o.climb_mps),
+            descent_mps: self.descent_mps.max(o.descent_mps),
         }
     }
 }
@@ -149,12 +154,15 @@ impl Quintic {
                 speed_mps: v.norm_squared(),
                 acc_mps2: a.norm_squared(),
                 jerk_mps3: self.jerk(t).norm_squared(),
+                climb_mps: -v.z,
+                descent_mps: v.z,
             });
         }
         Peaks {
             speed_mps: pk.speed_mps.sqrt(),
             acc_mps2: pk.acc_mps2.sqrt(),
             jerk_mps3: pk.jerk_mps3.sqrt(),
+            ..pk
         }
     }
 }
@@ -357,17 +365,6 @@ pub(crate) fn unit_blend(
     make(hi)
 }
 
-/// The fastest a unit-speed blend climbs and descends (NED: up is -z), m/s per m/s of its
-/// speed.
-fn vertical_peaks(unit: &Quintic) -> (f64, f64) {
-    (0..=PEAK_SAMPLES).fold((0.0f64, 0.0f64), |(up, down), k| {
-        let v = unit
-            .sample(unit.duration_s * k as f64 / PEAK_SAMPLES as f64)
-            .1;
-        (up.max(-v.z), down.max(v.z))
-    })
-}
-
 /// A unit-speed blend and the speed-scaled version at `speed`.
 fn scaled_blend(unit: &Quintic, speed: f64) -> Quintic {
     let (a, ua, _) = unit.sample(0.0);
@@ -505,13 +502,12 @@ pub fn plan_min_jerk(
             }
             (Some(u), _) => {
                 let pk = u.peaks();
-                let (up, down) = vertical_peaks(u);
                 v_lim
                     .min((lim.max_acc_mps2 / pk.acc_mps2.max(1e-12)).sqrt())
                     .min((lim.max_jerk_mps3 / pk.jerk_mps3.max(1e-12)).cbrt())
                     .min(v_lim / pk.speed_mps.max(1e-12))
-                    .min(lim.max_climb_mps / up.max(1e-12))
-                    .min(lim.max_descent_mps / down.max(1e-12))
+                    .min(lim.max_climb_mps / pk.climb_mps.max(1e-12))
+                    .min(lim.max_descent_mps / pk.descent_mps.max(1e-12))
             }
         };
         let (unit, in_m, out_m) = if speed > 1e-6 {
