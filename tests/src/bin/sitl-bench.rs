@@ -491,6 +491,20 @@ fn preset_nav_dir(tag: &str, fly_over: bool, min_jerk: bool) -> Result<PathBuf> 
     Ok(dir)
 }
 
+/// `sitl` (from `bin`) run in scratch directory `dir`: its data directory `dir/data`, work
+/// directory `dir/work` and summary `dir/summary.json` (returned); the caller adds the flight.
+fn sitl_in(bin: &Path, dir: &Path) -> (std::process::Command, PathBuf) {
+    let summary = dir.join("summary.json");
+    let mut cmd = std::process::Command::new(bin.join("sitl"));
+    cmd.arg("--data-dir")
+        .arg(dir.join("data"))
+        .arg("--work-dir")
+        .arg(dir.join("work"))
+        .arg("--summary-json")
+        .arg(&summary);
+    (cmd, summary)
+}
+
 /// The summary `sitl` wrote to `summary`, or an error with what it said on stderr.
 fn read_summary(summary: &Path, out: &std::process::Output) -> Result<serde_json::Value> {
     let text = std::fs::read_to_string(summary).map_err(|e| {
@@ -506,17 +520,11 @@ fn read_summary(summary: &Path, out: &std::process::Output) -> Result<serde_json
 fn nav_flight(args: &Args, plan: &Path, fly_over: bool, min_jerk: bool) -> Result<NavRow> {
     let tag = format!("nav-{}-{}", u8::from(fly_over), u8::from(min_jerk));
     let dir = preset_nav_dir(&tag, fly_over, min_jerk)?;
-    let summary = dir.join("summary.json");
-    let out = std::process::Command::new(sibling_binary_dir()?.join("sitl"))
+    let (mut cmd, summary) = sitl_in(&sibling_binary_dir()?, &dir);
+    let out = cmd
         .arg("--mission")
         .arg(plan)
         .args(["--wind", &args.wind, "--vehicle", &args.vehicle, "--no-gcs"])
-        .arg("--data-dir")
-        .arg(dir.join("data"))
-        .arg("--work-dir")
-        .arg(dir.join("work"))
-        .arg("--summary-json")
-        .arg(&summary)
         .output()?;
     ensure!(
         out.status.success(),
@@ -644,8 +652,7 @@ fn sweep_flight(
     ));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir)?;
-    let summary = dir.join("summary.json");
-    let mut cmd = std::process::Command::new(bin.join("sitl"));
+    let (mut cmd, summary) = sitl_in(bin, &dir);
     if flight == "box" {
         cmd.args(["--scenario", "box"]);
     } else {
@@ -662,13 +669,7 @@ fn sweep_flight(
         "--seed",
         &seed.to_string(),
     ])
-    .args(["--no-gcs", "--speed", "max", "--no-log"])
-    .arg("--data-dir")
-    .arg(dir.join("data"))
-    .arg("--work-dir")
-    .arg(dir.join("work"))
-    .arg("--summary-json")
-    .arg(&summary);
+    .args(["--no-gcs", "--speed", "max", "--no-log"]);
     let out = cmd.output()?;
     let s = read_summary(&summary, &out)?;
     let _ = std::fs::remove_dir_all(&dir);
@@ -757,10 +758,7 @@ fn wind_sweep(args: &Args) -> Result<()> {
             Err(e) => format!("error: {e}"),
         };
         (format!("{v} {f} wind {w} seed {seed}: {said}"), r)
-    })
-    .into_iter()
-    .map(|((v, f, w, _), r)| (0, v, f, w, r))
-    .collect();
+    });
     println!(
         "Wind sweep: `sitl --scenario box` or `--mission missions/examples/F` `--vehicle V --wind W \
          --seed 1..{} --no-gcs --speed max`, ES-EKF. Worst over the seeds; targets (issue 15): \
@@ -776,8 +774,8 @@ fn wind_sweep(args: &Args) -> Result<()> {
             for w in &winds {
                 let rows: Vec<&SweepFlight> = results
                     .iter()
-                    .filter(|r| r.1 == *v && r.2 == f && r.3 == *w)
-                    .filter_map(|r| r.4.as_ref().ok())
+                    .filter(|((rv, rf, rw, _), _)| rv == v && *rf == f && rw == w)
+                    .filter_map(|(_, r)| r.as_ref().ok())
                     .collect();
                 let n = rows.len();
                 let max = |g: &dyn Fn(&SweepFlight) -> f64| {
@@ -826,7 +824,7 @@ fn wind_sweep(args: &Args) -> Result<()> {
             }
         }
     }
-    let errors = results.iter().filter(|r| r.4.is_err()).count();
+    let errors = results.iter().filter(|(_, r)| r.is_err()).count();
     println!("\n{misses} row(s) miss a target; {errors} flight(s) failed to run.");
     Ok(())
 }
@@ -925,19 +923,13 @@ fn mission_sweep_flight(
     let dir = preset_nav_dir(&tag, fly_over, min_jerk)?;
     let plan = dir.join("mission.plan");
     std::fs::write(&plan, serde_json::to_string_pretty(&m.plan)?)?;
-    let summary = dir.join("summary.json");
-    let out = std::process::Command::new(bin.join("sitl"))
+    let (mut cmd, summary) = sitl_in(bin, &dir);
+    let out = cmd
         .arg("--mission")
         .arg(&plan)
         .args(["--wind", &wind, "--seed", &seed.to_string()])
         .args(["--vehicle", &args.vehicle])
         .args(["--no-gcs", "--speed", "max", "--no-log"])
-        .arg("--data-dir")
-        .arg(dir.join("data"))
-        .arg("--work-dir")
-        .arg(dir.join("work"))
-        .arg("--summary-json")
-        .arg(&summary)
         .output()?;
     let s = read_summary(&summary, &out)?;
     let all = s["outcome"] == "landed" && s["waypoints_reached"] == s["waypoints_total"];
