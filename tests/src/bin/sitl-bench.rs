@@ -93,6 +93,13 @@ struct Args {
     /// Wind of --mission-sweep, SPEED:GUST_SIGMA (m/s; the direction is drawn per seed).
     #[arg(long, default_value = "5:1")]
     mission_wind: String,
+    /// Fly the two-process runs quiet, then with N busy processes beside them (each a loop
+    /// that burns a core), and print both medians side by side.
+    #[arg(long, value_name = "N")]
+    contention: Option<usize>,
+    /// Burn a core until killed (what --contention starts).
+    #[arg(long, hide = true)]
+    burn: bool,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -266,6 +273,76 @@ fn batch_flight(
         );
     }
     Ok((sim.time_s(), start.elapsed().as_secs_f64(), paths))
+}
+
+/// Two-process runs of the scenario: each run's real-time factor.
+async fn two_process_rtfs(args: &Args, tag: &str) -> Result<Vec<f64>> {
+    let logging = if args.no_log {
+        Logging::Off
+    } else {
+        Logging::Inline
+    };
+    let mut v = Vec::new();
+    for i in 0..args.runs {
+        let (s, _) = two_process(args, &format!("{tag}{i}"), logging).await?;
+        v.push(s.real_time_factor);
+    }
+    Ok(v)
+}
+
+/// `--contention N`: the same runs quiet and beside N processes that each burn a core.
+async fn contention(args: &Args, n: usize) -> Result<()> {
+    println!(
+        "sitl-bench --contention {n}: scenario {} on {}, two processes, --speed max, flight log {}, {} runs each, on {} cores",
+        args.scenario,
+        args.vehicle,
+        if args.no_log { "off" } else { "on" },
+        args.runs,
+        std::thread::available_parallelism().map_or(1, |c| c.get())
+    );
+    let quiet = two_process_rtfs(args, "quiet").await?;
+    let me = std::env::current_exe()?;
+    let mut burners = (0..n)
+        .map(|_| {
+            std::process::Command::new(&me)
+                .arg("--burn")
+                .stdout(std::process::Stdio::null())
+                .spawn()
+        })
+        .collect::<std::io::Result<Vec<_>>>()?;
+    // Let the burners reach the run queue before measuring.
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let busy = two_process_rtfs(args, "busy").await;
+    for b in &mut burners {
+        let _ = b.kill();
+        let _ = b.wait();
+    }
+    let busy = busy?;
+    let list = |v: &[f64]| {
+        v.iter()
+            .map(|x| format!("{x:.0}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    println!(
+        "  quiet:                     median {:.0}x ({})",
+        median(quiet.clone()),
+        list(&quiet)
+    );
+    println!(
+        "  beside {n} busy process(es): median {:.0}x ({})",
+        median(busy.clone()),
+        list(&busy)
+    );
+    Ok(())
+}
+
+/// Burns a core until killed.
+fn burn() -> ! {
+    let mut x: u64 = 1;
+    loop {
+        x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+    }
 }
 
 async fn rtf(args: &Args) -> Result<()> {
@@ -1046,6 +1123,12 @@ fn mission_sweep(args: &Args) -> Result<()> {
 #[tokio::main(flavor = "current_thread")]
 async fn main() -> Result<()> {
     let args = Args::parse();
+    if args.burn {
+        burn();
+    }
+    if let Some(n) = args.contention {
+        return contention(&args, n).await;
+    }
     if args.wind_sweep {
         return wind_sweep(&args);
     }
