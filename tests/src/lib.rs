@@ -8,6 +8,7 @@
 //! Children are stopped by closing their standard input (each runs with `--watch-stdin`): a
 //! clean stop that writes their reports, and one that also happens when the launcher dies.
 
+pub mod campaign;
 pub mod clients;
 pub mod mission_client;
 pub mod readme;

@@ -276,6 +276,10 @@ fn ctx(name: &str) -> Arc<Ctx> {
         "autopilot review".into(),
         help_text(&bin, &["autopilot", "review", "--help"]),
     );
+    help.insert(
+        "sitl campaign".into(),
+        help_text(&bin, &["sitl", "campaign", "--help"]),
+    );
     let md = fs::read_to_string(repo.join("README.md")).unwrap();
     let keys = |a: &str, u: &str| readme::keys_after(&md, a, u).unwrap_or_else(|e| panic!("{e}"));
     Arc::new(Ctx {
@@ -473,10 +477,11 @@ fn option(ctx: &Ctx, prog: &str, flag: &str) -> Option<bool> {
     let help = ctx.help.get(prog)?;
     help.lines().find_map(|l| {
         let l = l.trim_start();
-        let l = l
-            .strip_prefix("-")
-            .and_then(|l| l.split_once(", "))
-            .map_or(l, |(_, r)| r);
+        // `-s, --long ...`: the long form (a description's own ", " is not a short flag's).
+        let l = match l.as_bytes() {
+            [b'-', c, b',', b' ', ..] if *c != b'-' => &l[4..],
+            _ => l,
+        };
         let rest = l.strip_prefix(flag)?;
         if rest.is_empty() {
             Some(false)
@@ -687,6 +692,16 @@ fn shell(ctx: &Ctx, name: &str, cmd: &str, section: &str) -> Result<Vec<Job>, St
             Ok(format!("options of {prog}"))
         })]);
     }
+    if prog == "sitl" && args.first().map(String::as_str) == Some("campaign") {
+        if args.len() == 1 {
+            return Ok(vec![job(name, false, move |c, p| {
+                help_recipe(c, p, &format!("{cmd} --help")).map(|_| "a subcommand".into())
+            })]);
+        }
+        return Ok(vec![job(name, true, move |c, p| {
+            campaign(c, p, &cmd, &args)
+        })]);
+    }
     Ok(vec![match prog.as_str() {
         "sitl" if arg(&args, "--scenario") == Some("qball-paper") => {
             job(name, true, move |c, p| {
@@ -717,6 +732,61 @@ fn shell(ctx: &Ctx, name: &str, cmd: &str, section: &str) -> Result<Vec<Job>, St
 
 // ---------------------------------------------------------------------------------------------
 // Checks
+
+/// `sitl campaign ...`: exit 0, every flight of the spec flown and recorded, the summary, the
+/// table and the report written. `sitl campaign merge DIR` merges a small campaign flown into
+/// DIR first (each recipe runs in a place of its own).
+fn campaign(c: &Ctx, p: &Place, cmd: &str, args: &[String]) -> Result<String, String> {
+    let out_dir = if args.get(1).map(String::as_str) == Some("merge") {
+        let dir = args.get(2).ok_or("merge names no directory")?.clone();
+        let first =
+            format!("target/release/sitl campaign --scenario hover --seeds 1..2 --out {dir}");
+        let o = sh(c, p, &p.work, &first, Duration::from_secs(120), &[]);
+        if o.code != Some(0) {
+            return Err(format!(
+                "the campaign to merge: exit code {:?}\n{}",
+                o.code,
+                o.show()
+            ));
+        }
+        dir
+    } else {
+        arg(args, "--out")
+            .ok_or("a campaign without --out")?
+            .to_string()
+    };
+    let o = sh(c, p, &p.work, cmd, Duration::from_secs(600), &[]);
+    if o.code != Some(0) {
+        return Err(format!("exit code {:?}\n{}", o.code, o.show()));
+    }
+    let dir = p.work.join(&out_dir);
+    let s = json(&dir.join("summary.json"))?;
+    let flights = s["flights"].as_u64().unwrap_or(0);
+    if flights == 0 || s["finished"].as_u64() != Some(flights) {
+        return Err(format!(
+            "summary.json: {} of {} flights flown",
+            s["finished"], s["flights"]
+        ));
+    }
+    let lines = fs::read_to_string(dir.join("results.jsonl"))
+        .map_err(|e| format!("results.jsonl: {e}"))?
+        .lines()
+        .count() as u64;
+    if lines != flights {
+        return Err(format!(
+            "results.jsonl has {lines} lines for {flights} flights"
+        ));
+    }
+    for f in ["results.csv", "report.html"] {
+        if !dir.join(f).is_file() {
+            return Err(format!("{f} not written in {}", dir.display()));
+        }
+    }
+    Ok(format!(
+        "{flights} flights, success rate {}, in {:.1} s",
+        s["success_rate"], o.wall_s
+    ))
+}
 
 /// The summary `sitl` prints on stderr.
 #[derive(Debug, Default)]

@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Result};
 use clap::Parser;
+use tests::campaign::spec::{OneOrMany, Random, Seeds, Spec};
 use tests::{launch, sibling_binary_dir, LaunchOptions, Summary};
 
 /// Software-in-the-loop quadrotor: starts `simulator` and `autopilot` as separate processes
@@ -14,9 +15,12 @@ use tests::{launch, sibling_binary_dir, LaunchOptions, Summary};
 #[derive(Debug, Parser)]
 #[command(
     version,
-    after_help = "Examples:\n  sitl --mission missions/examples/default.plan\n  sitl --scenario hover\n  sitl --scenario box --log-dir logs/    (prints the log's path for `autopilot review`)\n  sitl --scenario box --vehicle qball-x4 --controller se3 --summary-json out/box.json\n  sitl --scenario hover --wind 5:270:1 --speed 1\n  sitl --world missions/worlds/pillars.json --vehicle crazyflie\n  sitl --world missions/worlds/course/maze.json --vehicle crazyflie --gps off    (GPS-denied, on the stereo camera)\n\nScenarios: hover (take off to 2 m, hold 10 s, land), step-z and step-xy (1 m steps),\nbox (a 3 m square), qball-paper (seed 1 section IV replayed: PNG figures and a table).\n--world FILE alone flies the world's start to its goal (take-off to start's height, a waypoint\nat the goal, land; collisions crash); with --mission FILE that mission in the world; not with\n--scenario. Without --scenario, --mission or --world: serve ground stations in real time. Vehicles: x500 (default), qball-x4, crazyflie, or a vehicle file."
+    args_conflicts_with_subcommands = true,
+    after_help = "Examples:\n  sitl --mission missions/examples/default.plan\n  sitl --scenario hover\n  sitl --scenario box --log-dir logs/    (prints the log's path for `autopilot review`)\n  sitl --scenario box --vehicle qball-x4 --controller se3 --summary-json out/box.json\n  sitl --scenario hover --wind 5:270:1 --speed 1\n  sitl --world missions/worlds/pillars.json --vehicle crazyflie\n  sitl --world missions/worlds/course/maze.json --vehicle crazyflie --gps off    (GPS-denied, on the stereo camera)\n  sitl campaign --mission missions/examples/default.plan --seeds 1..10 --wind 0 --wind 5:270:1 --out out/campaign    (20 flights in parallel: `sitl campaign --help`)\n\nScenarios: hover (take off to 2 m, hold 10 s, land), step-z and step-xy (1 m steps),\nbox (a 3 m square), qball-paper (seed 1 section IV replayed: PNG figures and a table).\n--world FILE alone flies the world's start to its goal (take-off to start's height, a waypoint\nat the goal, land; collisions crash); with --mission FILE that mission in the world; not with\n--scenario. Without --scenario, --mission or --world: serve ground stations in real time. Vehicles: x500 (default), qball-x4, crazyflie, or a vehicle file."
 )]
 struct Args {
+    #[command(subcommand)]
+    command: Option<Command>,
     /// Bring-up scenario: hover, step-z, step-xy, box. Without one, both processes run and the
     /// vehicle waits on the ground until Ctrl-C.
     #[arg(long, conflicts_with = "mission")]
@@ -118,6 +122,306 @@ struct Args {
     no_log: bool,
 }
 
+#[derive(Debug, clap::Subcommand)]
+enum Command {
+    /// Fly many seeded flights from one spec (a grid over the flight flags and random draws),
+    /// in parallel, and aggregate them.
+    Campaign(CampaignArgs),
+}
+
+/// `sitl campaign [SPEC] --out DIR [flags]`: every combination of the flight flags' values
+/// (repeat a flag for a grid axis, e.g. `--wind 0 --wind 5:270:1`) times `--seeds`, times
+/// `--draws` random draws, each flight one `sitl` run (simulator and autopilot on ports of
+/// their own), `--jobs` at a time. Writes DIR/results.jsonl (one flight's inputs and summary
+/// per line), DIR/summary.json (flights, landed, crashed, success_rate, percentiles, the worst
+/// flights), DIR/results.csv and DIR/report.html; keeps the worst flights' logs and reviews
+/// under DIR/flights/. A re-run with the same DIR flies only what is not flown yet.
+///
+/// Exit code: 0 every flight flown and the success rate at least --min-success-rate, 6 below
+/// it, 4 interrupted (run again to resume), 1 error.
+#[derive(Debug, clap::Args)]
+#[command(
+    args_conflicts_with_subcommands = true,
+    after_help = "Examples:\n  sitl campaign --mission missions/examples/default.plan --seeds 1..20 --out out/c1\n  sitl campaign --scenario box --vehicle x500 --vehicle qball-x4 --seeds 1..5 --wind-speed 0..5 --gust-sigma 0..1 --out out/c2\n  sitl campaign missions/campaigns/square-wind.toml --out out/c3 --jobs 2\n  sitl campaign merge out/c3\n\nOn Slurm (DIR and the binaries on a file system every node mounts):\n  sitl campaign missions/campaigns/square-wind.toml --out /shared/c4 --slurm --slurm-tasks 8\n  sitl campaign merge /shared/c4    (by hand; the merge job does it after the array)\n\nA spec file (TOML or JSON) holds the same keys as the flags (scenario, mission, world, explore,\nvehicle, controller, state_source, gps, camera, home, wind, seeds, fault, faults, timeout, speed,\nkeep_logs, worst_by, name), each one value or a list (a grid axis), and a [random] table (draws,\nseed, wind_speed = [LO, HI], wind_from, gust_sigma, and lists to pick from: vehicle, mission,\nworld, controller, state_source, faults). Flags override the file's keys. See README, Campaigns."
+)]
+struct CampaignArgs {
+    #[command(subcommand)]
+    sub: Option<CampaignSub>,
+    /// Campaign spec file (.toml or .json); relative paths in it are from its directory.
+    spec: Option<PathBuf>,
+    /// The campaign directory (results, summary, report, kept logs). A directory that holds a
+    /// campaign resumes it; without a spec or flight flags, with the spec it was run with.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Flights in parallel (default: the machine's cores).
+    #[arg(long, value_name = "N")]
+    jobs: Option<usize>,
+    /// Name of the campaign (default: the spec's, else DIR's name).
+    #[arg(long)]
+    name: Option<String>,
+    /// Seeds: 1..200 (inclusive), 1,3,7 (default 1).
+    #[arg(long)]
+    seeds: Option<String>,
+    /// Scenario(s) (repeat for an axis).
+    #[arg(long)]
+    scenario: Vec<String>,
+    /// Mission file(s).
+    #[arg(long)]
+    mission: Vec<PathBuf>,
+    /// World file(s).
+    #[arg(long)]
+    world: Vec<PathBuf>,
+    /// Fly the worlds known only by their bounds (sitl --explore).
+    #[arg(long)]
+    explore: bool,
+    /// Vehicle(s): x500, qball-x4, crazyflie or vehicle files.
+    #[arg(long)]
+    vehicle: Vec<String>,
+    /// Position controller(s): cascade, se3.
+    #[arg(long)]
+    controller: Vec<String>,
+    /// State source(s): eskf, truth.
+    #[arg(long)]
+    state_source: Vec<String>,
+    /// GPS: on, off.
+    #[arg(long)]
+    gps: Vec<String>,
+    /// The stereo camera: on, off.
+    #[arg(long)]
+    camera: Option<String>,
+    /// Home(s) LAT,LON,ALT.
+    #[arg(long)]
+    home: Vec<String>,
+    /// Wind(s) SPEED[:FROM_DEG[:GUST_SIGMA]].
+    #[arg(long)]
+    wind: Vec<String>,
+    /// A fault every flight gets, KIND@SECONDS (repeatable).
+    #[arg(long)]
+    fault: Vec<String>,
+    /// A fault set as an axis: KIND@S[,KIND@S...] or none (repeat for each set).
+    #[arg(long)]
+    faults: Vec<String>,
+    /// Simulated-seconds limit of each flight.
+    #[arg(long, value_name = "S")]
+    timeout: Option<f64>,
+    /// sitl --speed of each flight (default max).
+    #[arg(long)]
+    speed: Option<String>,
+    /// Random draws per grid point.
+    #[arg(long, value_name = "N")]
+    draws: Option<usize>,
+    /// Seed of the random draws (default 1).
+    #[arg(long)]
+    draw_seed: Option<u64>,
+    /// Draw the wind speed uniformly in LO..HI m/s (direction 0..360 unless --wind-from).
+    #[arg(long, value_name = "LO..HI")]
+    wind_speed: Option<String>,
+    /// Draw the direction the wind blows from in LO..HI degrees.
+    #[arg(long, value_name = "LO..HI")]
+    wind_from: Option<String>,
+    /// Draw the gust sigma in LO..HI m/s.
+    #[arg(long, value_name = "LO..HI")]
+    gust_sigma: Option<String>,
+    /// How many of the worst flights keep their flight logs (default 10).
+    #[arg(long, value_name = "N")]
+    keep_logs: Option<usize>,
+    /// The summary key ranking landed flights (default max_cross_track_m, else goal_error_m,
+    /// else max_tracking_error_m).
+    #[arg(long, value_name = "KEY")]
+    worst_by: Option<String>,
+    /// Exit 6 when fewer flights than this fraction landed.
+    #[arg(long, default_value_t = 1.0, value_name = "FRACTION")]
+    min_success_rate: f64,
+    /// Submit to Slurm instead of flying here: an `sbatch --array` of chunks of flights and a
+    /// merge job after it (`--dependency=afterok`). DIR and the sitl binaries must be on a
+    /// file system every node sees.
+    #[arg(long)]
+    slurm: bool,
+    /// Array tasks (chunks) of a --slurm campaign (default: 8, at most the flights).
+    #[arg(long, value_name = "N")]
+    slurm_tasks: Option<usize>,
+    /// An extra sbatch argument for every job (repeatable): --sbatch-arg=--partition=cpu.
+    #[arg(long, value_name = "ARG", allow_hyphen_values = true)]
+    sbatch_arg: Vec<String>,
+    /// With --slurm: wait for the merge job and print its summary.
+    #[arg(long)]
+    slurm_wait: bool,
+}
+
+#[derive(Debug, clap::Subcommand)]
+enum CampaignSub {
+    /// Merge a campaign directory's results (a Slurm array's parts) into results.jsonl, and
+    /// write summary.json, results.csv and report.html.
+    Merge {
+        dir: PathBuf,
+        /// Exit 6 when fewer flights than this fraction landed.
+        #[arg(long, default_value_t = 1.0, value_name = "FRACTION")]
+        min_success_rate: f64,
+    },
+    /// Fly chunk K of N of a prepared campaign (what a Slurm array task runs).
+    #[command(hide = true)]
+    Chunk {
+        dir: PathBuf,
+        k: usize,
+        n: usize,
+        #[arg(long, default_value_t = 1)]
+        jobs: usize,
+    },
+}
+
+/// `LO..HI` as `[LO, HI]`.
+fn range_arg(flag: &str, s: &str) -> Result<[f64; 2]> {
+    let (a, b) = s
+        .split_once("..")
+        .ok_or_else(|| anyhow::anyhow!("--{flag} {s:?}: expected LO..HI, e.g. 0..8"))?;
+    let num = |x: &str| {
+        x.trim()
+            .parse::<f64>()
+            .map_err(|_| anyhow::anyhow!("--{flag} {s:?}: {x:?} is not a number"))
+    };
+    Ok([num(a)?, num(b)?])
+}
+
+fn axis<T: Clone>(v: &[T]) -> Option<OneOrMany<T>> {
+    match v.len() {
+        0 => None,
+        1 => Some(OneOrMany::One(v[0].clone())),
+        _ => Some(OneOrMany::Many(v.to_vec())),
+    }
+}
+
+/// The spec the flags give (each `None` where no flag was given).
+fn flags_spec(a: &CampaignArgs) -> Result<Spec> {
+    let cwd = std::env::current_dir()?;
+    let mut spec = Spec {
+        name: a.name.clone(),
+        scenario: axis(&a.scenario),
+        mission: axis(&a.mission),
+        world: axis(&a.world),
+        explore: a.explore.then_some(true),
+        vehicle: axis(&a.vehicle),
+        controller: axis(&a.controller),
+        state_source: axis(&a.state_source),
+        gps: axis(&a.gps),
+        camera: a.camera.clone(),
+        home: axis(&a.home),
+        wind: axis(&a.wind),
+        seeds: a.seeds.clone().map(Seeds::Text),
+        fault: (!a.fault.is_empty()).then(|| a.fault.clone()),
+        faults: (!a.faults.is_empty()).then(|| {
+            a.faults
+                .iter()
+                .map(|s| {
+                    s.split(',')
+                        .map(str::trim)
+                        .filter(|f| !f.is_empty() && *f != "none")
+                        .map(str::to_string)
+                        .collect()
+                })
+                .collect()
+        }),
+        timeout: a.timeout,
+        speed: a.speed.clone(),
+        random: None,
+        keep_logs: a.keep_logs,
+        worst_by: a.worst_by.clone(),
+    };
+    let drawn = a.draws.is_some()
+        || a.draw_seed.is_some()
+        || a.wind_speed.is_some()
+        || a.wind_from.is_some()
+        || a.gust_sigma.is_some();
+    if drawn {
+        spec.random = Some(Random {
+            draws: a.draws,
+            seed: a.draw_seed,
+            wind_speed: a
+                .wind_speed
+                .as_deref()
+                .map(|s| range_arg("wind-speed", s))
+                .transpose()?,
+            wind_from: a
+                .wind_from
+                .as_deref()
+                .map(|s| range_arg("wind-from", s))
+                .transpose()?,
+            gust_sigma: a
+                .gust_sigma
+                .as_deref()
+                .map(|s| range_arg("gust-sigma", s))
+                .transpose()?,
+            ..Random::default()
+        });
+    }
+    spec.rebase(&cwd);
+    Ok(spec)
+}
+
+async fn campaign(a: CampaignArgs) -> Result<i32> {
+    let sitl = std::env::current_exe()?;
+    let jobs = a
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    if jobs == 0 {
+        bail!("--jobs 0: at least 1");
+    }
+    let rate_ok = |r: f64| (0.0..=1.0).contains(&r);
+    match a.sub {
+        Some(CampaignSub::Merge {
+            dir,
+            min_success_rate,
+        }) => {
+            if !rate_ok(min_success_rate) {
+                bail!("--min-success-rate {min_success_rate}: a fraction in 0..1");
+            }
+            return tests::campaign::merge(&dir, min_success_rate);
+        }
+        Some(CampaignSub::Chunk { dir, k, n, jobs }) => {
+            return tests::campaign::run_chunk(&dir, k, n, jobs, sitl).await;
+        }
+        None => {}
+    }
+    if !rate_ok(a.min_success_rate) {
+        bail!(
+            "--min-success-rate {}: a fraction in 0..1",
+            a.min_success_rate
+        );
+    }
+    let Some(out) = a.out.clone() else {
+        bail!(
+            "sitl campaign: --out DIR is needed (where the results, the summary and the report go)"
+        );
+    };
+    let flags = flags_spec(&a)?;
+    let spec = match &a.spec {
+        Some(p) => Spec::load(p)?.overlay(flags),
+        None if flags == Spec::default() && out.join("campaign.json").is_file() => {
+            eprintln!(
+                "sitl campaign: resuming {} with the spec it was run with",
+                out.display()
+            );
+            tests::campaign::CampaignFile::load(&out)?.spec
+        }
+        None => flags,
+    };
+    let opts = tests::campaign::RunOptions {
+        out,
+        jobs,
+        sitl,
+        min_success_rate: a.min_success_rate,
+        chunk: None,
+    };
+    if a.slurm {
+        let slurm = tests::campaign::SlurmOptions {
+            tasks: a.slurm_tasks.unwrap_or(8),
+            sbatch_args: a.sbatch_arg.clone(),
+            wait: a.slurm_wait,
+        };
+        return tests::campaign::submit_slurm(spec, &opts, &slurm);
+    }
+    tests::campaign::run_local(spec, &opts).await
+}
+
 /// Default simulated-time limit of a scenario or a world's start-to-goal flight, s.
 const FLIGHT_TIMEOUT_S: f64 = 300.0;
 /// Default simulated-time limit of a `--mission` flight, s: half an hour, longer than the stock
@@ -131,7 +435,10 @@ async fn main() {
 }
 
 async fn real_main() -> Result<i32> {
-    let args = Args::parse();
+    let mut args = Args::parse();
+    if let Some(Command::Campaign(c)) = args.command.take() {
+        return campaign(c).await;
+    }
     if args.scenario.as_deref() == Some("qball-paper") {
         return qball_paper(&args);
     }
