@@ -64,6 +64,8 @@ pub struct NodeOptions {
     pub data_dir: Option<PathBuf>,
     /// Flight logs (`None`: none are written).
     pub log: Option<FlightLogConfig>,
+    /// The vehicle's MAVLink system id on the ground-station links.
+    pub system_id: u8,
 }
 
 /// Written as JSON to `--report` at exit.
@@ -320,7 +322,7 @@ impl<'a> Node<'a> {
             eprintln!("autopilot: ground-station link {spec} (local {bound})");
         }
         // One server link per peer (channel); they open as the peers come (udpout's at once).
-        let mut gcs = GcsServer::new(0);
+        let mut gcs = GcsServer::new(0).with_system_id(opts.system_id);
         let data = match &opts.data_dir {
             Some(d) => Some(DataDir::open(d).map_err(std::io::Error::other)?),
             None => None,
@@ -817,7 +819,7 @@ fn flush_gcs(gcs: &mut GcsServer, links: &Links, seq: &mut [u8]) {
             }
             buf.clear();
             let h = MavHeader {
-                system_id: crate::gcs::SYSTEM_ID.into(),
+                system_id: gcs.system_id().into(),
                 component_id: crate::gcs::COMPONENT_ID,
                 sequence: seq[l],
             };

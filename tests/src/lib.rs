@@ -73,6 +73,8 @@ pub struct LaunchOptions {
     /// `None`: as the vehicle file says (`[simulator.camera] enabled`: the stock crazyflie
     /// carries one), but off when exploring (no landmark map).
     pub camera: Option<bool>,
+    /// The autopilot's MAVLink system id (`--sys-id`; 1 + i for `sitl --instances` instance i).
+    pub system_id: u8,
 }
 
 impl LaunchOptions {
@@ -109,6 +111,7 @@ impl LaunchOptions {
             explore: false,
             gps: true,
             camera: None,
+            system_id: 1,
         }
     }
 
@@ -222,6 +225,12 @@ pub struct Summary {
     pub vision_features_per_frame: Option<f64>,
     pub simulator_report: Value,
     pub autopilot_report: Value,
+    /// The vehicle's MAVLink system id.
+    pub system_id: u8,
+    /// `sitl --instances N` (N > 1): every vehicle's summary, instance 0 first (the keys above
+    /// are instance 0's, but `outcome`, `message` and the times, which are all of them);
+    /// `null` for one vehicle.
+    pub instances: Option<Vec<Summary>>,
 }
 
 impl Summary {
@@ -448,6 +457,9 @@ pub async fn launch(
         }
         None => ap_args.push("--no-log".into()),
     }
+    if opts.system_id != 1 {
+        ap_args.extend(["--sys-id".into(), opts.system_id.to_string()]);
+    }
     ap_args.extend(opts.autopilot_args.iter().cloned());
     let mut ap = match spawn(&opts.bin_dir.join("autopilot"), &ap_args, Stdio::inherit()) {
         Ok(c) => Proc::new(c),
@@ -660,6 +672,8 @@ fn summarize(
             .flatten(),
         simulator_report: sim,
         autopilot_report: ap,
+        system_id: opts.system_id,
+        instances: None,
     }
 }
 

@@ -108,6 +108,9 @@ struct Gcs {
     time_boot_ms: Option<u32>,
     /// Messages decoded from a datagram but not yet returned (a datagram may hold several).
     pending: std::collections::VecDeque<MavMessage>,
+    /// The vehicle's system id: the first autopilot (component 1) heard on this link (1 + i for
+    /// `sitl --instances` instance i).
+    vehicle: Option<u8>,
 }
 
 impl Gcs {
@@ -127,7 +130,12 @@ impl Gcs {
         Ok(())
     }
 
-    /// Next message from system 1 within `timeout` (None on timeout).
+    /// The vehicle's (system, component) to address.
+    fn target(&self) -> (u8, u8) {
+        (self.vehicle.unwrap_or(1), 1)
+    }
+
+    /// Next message from the vehicle within `timeout` (None on timeout).
     async fn recv(&mut self, timeout: Duration) -> Result<Option<MavMessage>> {
         let deadline = tokio::time::Instant::now() + timeout;
         loop {
@@ -168,8 +176,10 @@ impl Gcs {
             let (n, from) = r?;
             self.peer.get_or_insert(from);
             let pending = &mut self.pending;
+            let vehicle = &mut self.vehicle;
             self.decoder.decode(&self.rx[..n], |f| {
-                if f.header.system_id == 1 {
+                let sys = f.header.system_id as u8;
+                if f.header.component_id == 1 && *vehicle.get_or_insert(sys) == sys {
                     if let Ok(m) = f.message {
                         pending.push_back(m);
                     }
@@ -192,7 +202,7 @@ impl Gcs {
 
     async fn command(&mut self, cmd: MavCmd, p: [f32; 7]) -> Result<MavResult> {
         for _ in 0..5 {
-            self.send(link::command_long(cmd, p, (1, 1))).await?;
+            self.send(link::command_long(cmd, p, self.target())).await?;
             let until = Instant::now() + Duration::from_millis(500);
             while Instant::now() < until {
                 if let Some(MavMessage::COMMAND_ACK(a)) = self
@@ -218,7 +228,7 @@ impl Gcs {
             }
             self.send(MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
                 count,
-                target_system: 1,
+                target_system: self.target().0,
                 target_component: 1,
                 mission_type: kind.to_mav(),
                 opaque_id: 0,
@@ -235,9 +245,11 @@ impl Gcs {
                 match m {
                     MavMessage::MISSION_REQUEST_INT(r) if r.mission_type == kind.to_mav() => {
                         last = Instant::now();
-                        let item = plan.mission_item_int(kind, r.seq, 1, 1).ok_or_else(|| {
-                            anyhow!("vehicle asked for item {} of {count}", r.seq)
-                        })?;
+                        let item = plan
+                            .mission_item_int(kind, r.seq, self.target().0, 1)
+                            .ok_or_else(|| {
+                                anyhow!("vehicle asked for item {} of {count}", r.seq)
+                            })?;
                         self.send(MavMessage::MISSION_ITEM_INT(item)).await?;
                     }
                     MavMessage::MISSION_ACK(a) if a.mission_type == kind.to_mav() => {
@@ -284,6 +296,7 @@ pub async fn fly(socket: UdpSocket, plan: Plan, limit: Duration) -> Result<Missi
         text_open: None,
         time_boot_ms: None,
         pending: std::collections::VecDeque::new(),
+        vehicle: None,
     };
     let wall = Instant::now();
     let deadline = wall + limit;

@@ -72,6 +72,10 @@ struct Args {
     /// Busy-poll window in microseconds before a blocking receive.
     #[arg(long, default_value_t = 300)]
     spin_us: u64,
+    /// MAVLink system id on the ground-station links (1..=250; PX4's MAV_SYS_ID; `sitl
+    /// --instances N` gives instance i the id 1 + i).
+    #[arg(long, default_value_t = autopilot::gcs::SYSTEM_ID, value_parser = clap::value_parser!(u8).range(1..=250))]
+    sys_id: u8,
     /// Ground-station link: udpout:HOST:PORT, udpin:HOST:PORT or tcpin:HOST:PORT (repeatable;
     /// replaces the PX4 SITL defaults udpout:127.0.0.1:14550 for QGC/MAVProxy/pymavlink and
     /// udpout:127.0.0.1:14540 for MAVSDK).
@@ -221,6 +225,7 @@ fn real_main() -> Result<()> {
         },
         report: args.report,
         spin: Duration::from_micros(args.spin_us),
+        system_id: args.sys_id,
         vehicle: doc.name.clone(),
         gcs: if args.no_gcs {
             vec![]

@@ -240,6 +240,7 @@ impl MissionService {
         frame: &Frame<'_>,
         now: Duration,
         check: &PlanCheck<'_>,
+        system_id: u8,
     ) -> Vec<Note> {
         if frame.message_id != MISSION_ITEM_INT_DATA::ID
             && frame.message_id != MISSION_ITEM_DATA::ID
@@ -247,7 +248,7 @@ impl MissionService {
             return Vec::new();
         }
         match RawMissionItem::from_payload(frame.message_id, frame.payload, frame.version) {
-            Ok(raw) if for_us(raw.target_system, raw.target_component) => {
+            Ok(raw) if for_us(system_id, raw.target_system, raw.target_component) => {
                 self.item(link, from, &raw, now, check)
             }
             _ => Vec::new(),

@@ -51,7 +51,8 @@ pub use io::{parse_link, LinkSpec, DEFAULT_GCS_LINKS};
 use link::param::ParamError;
 use mission::MissionService;
 
-/// The vehicle's MAVLink identity.
+/// The vehicle's MAVLink system id unless told otherwise (`GcsServer::with_system_id`; `sitl
+/// --instances N` gives instance i the id 1 + i, as PX4's `-i`).
 pub const SYSTEM_ID: u8 = 1;
 pub const COMPONENT_ID: u8 = 1;
 
@@ -287,6 +288,8 @@ pub struct GcsServer {
     logs: logs::LogService,
     /// MAVLink FTP, read-only.
     ftp: ftp::FtpService,
+    /// This vehicle's MAVLink system id.
+    system_id: u8,
 }
 
 /// How often a stream of refused offboard setpoints is reported.
@@ -315,7 +318,19 @@ impl GcsServer {
             setpoint_warned: None,
             logs: logs::LogService::default(),
             ftp: ftp::FtpService::default(),
+            system_id: SYSTEM_ID,
         }
+    }
+
+    /// The server of the vehicle with MAVLink system id `id` (1..=250; PX4's MAV_SYS_ID).
+    pub fn with_system_id(mut self, id: u8) -> Self {
+        self.system_id = id;
+        self
+    }
+
+    /// This vehicle's MAVLink system id.
+    pub fn system_id(&self) -> u8 {
+        self.system_id
     }
 
     /// A new peer on link `id` (maybe the id of one that left): served from scratch, with
@@ -542,7 +557,7 @@ impl GcsServer {
             Err(_) => return self.handle_undecodable(link, frame, from, now, v),
         };
         if let Some((ts, tc)) = target_of(msg) {
-            if !for_us(ts, tc) {
+            if !for_us(self.system_id, ts, tc) {
                 self.stats.not_for_us += 1;
                 return Vec::new();
             }
@@ -912,7 +927,7 @@ impl GcsServer {
                 p[..n].copy_from_slice(&frame.payload[..n]);
                 let command = u16::from_le_bytes([p[28], p[29]]);
                 let (ts, tc) = (p[30], p[31]);
-                if !for_us(ts, tc) {
+                if !for_us(self.system_id, ts, tc) {
                     self.stats.not_for_us += 1;
                     return Vec::new();
                 }
@@ -925,7 +940,9 @@ impl GcsServer {
             }
             _ => {
                 let check = |l: &PlanList| check_plan(v, l);
-                let notes = self.missions.handle_raw(link, from, frame, now, &check);
+                let notes =
+                    self.missions
+                        .handle_raw(link, from, frame, now, &check, self.system_id);
                 self.apply_mission_notes(notes, v)
             }
         }
@@ -1352,9 +1369,9 @@ fn result_name(r: MavResult) -> &'static str {
     }
 }
 
-/// Messages addressed to system 0 (broadcast) or 1, component 0 or 1, are ours.
-fn for_us(target_system: u8, target_component: u8) -> bool {
-    (target_system == 0 || target_system == SYSTEM_ID)
+/// Messages addressed to system 0 (broadcast) or ours (`system_id`), component 0 or 1, are ours.
+fn for_us(system_id: u8, target_system: u8, target_component: u8) -> bool {
+    (target_system == 0 || target_system == system_id)
         && (target_component == 0 || target_component == COMPONENT_ID)
 }
 

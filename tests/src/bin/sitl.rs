@@ -120,6 +120,14 @@ struct Args {
     /// Record no flight log.
     #[arg(long, conflicts_with = "log_dir")]
     no_log: bool,
+    /// Fly N vehicles (PX4's `-i` convention): instance i has MAVLink system id 1 + i, its
+    /// own simulator, autopilot and data directory (DIR-i beside the default), a home 3 m north
+    /// of the one before and seed + i; all send to udp 14550 (QGroundControl sees every system
+    /// id) and instance i to 14540 + i (MAVSDK). A --gcs port written PORT+i is PORT + i for
+    /// instance i. With --mission or a scenario every vehicle flies it; the summary's
+    /// `instances` holds each vehicle's.
+    #[arg(long, default_value_t = 1, value_name = "N", value_parser = clap::value_parser!(u8).range(1..=16))]
+    instances: u8,
 }
 
 #[derive(Debug, clap::Subcommand)]
@@ -142,7 +150,7 @@ enum Command {
 #[derive(Debug, clap::Args)]
 #[command(
     args_conflicts_with_subcommands = true,
-    after_help = "Examples:\n  sitl campaign --mission missions/examples/default.plan --seeds 1..20 --out out/c1\n  sitl campaign --scenario box --vehicle x500 --vehicle qball-x4 --seeds 1..5 --wind-speed 0..5 --gust-sigma 0..1 --out out/c2\n  sitl campaign missions/campaigns/square-wind.toml --out out/c3 --jobs 2\n  sitl campaign merge out/c3\n\nOn Slurm (DIR and the binaries on a file system every node mounts):\n  sitl campaign missions/campaigns/square-wind.toml --out /shared/c4 --slurm --slurm-tasks 8\n  sitl campaign merge /shared/c4    (by hand; the merge job does it after the array)\n\nA spec file (TOML or JSON) holds the same keys as the flags (scenario, mission, world, explore,\nvehicle, controller, state_source, gps, camera, home, wind, seeds, fault, faults, timeout, speed,\nkeep_logs, worst_by, name), each one value or a list (a grid axis), and a [random] table (draws,\nseed, wind_speed = [LO, HI], wind_from, gust_sigma, and lists to pick from: vehicle, mission,\nworld, controller, state_source, faults). Flags override the file's keys. See README, Campaigns."
+    after_help = "Examples:\n  sitl campaign --mission missions/examples/default.plan --seeds 1..20 --out out/c1\n  sitl campaign --scenario box --vehicle x500 --vehicle qball-x4 --seeds 1..5 --wind-speed 0..5 --gust-sigma 0..1 --out out/c2\n  sitl campaign missions/campaigns/square-wind.toml --out out/c3 --jobs 2\n  sitl campaign merge out/c3\n\nOn Slurm (DIR and the binaries on a file system every node mounts):\n  sitl campaign missions/campaigns/square-wind.toml --out /shared/c4 --slurm --slurm-tasks 8\n  sitl campaign merge /shared/c4    (by hand; the merge job does it after the array)\n\nA spec file (TOML or JSON) holds the same keys as the flags (scenario, mission, world, explore,\nvehicle, controller, state_source, gps, camera, home, wind, seeds, fault, faults, timeout, speed,\ninstances, keep_logs, worst_by, name), each one value or a list (a grid axis), and a [random] table (draws,\nseed, wind_speed = [LO, HI], wind_from, gust_sigma, and lists to pick from: vehicle, mission,\nworld, controller, state_source, faults). Flags override the file's keys. See README, Campaigns."
 )]
 struct CampaignArgs {
     #[command(subcommand)]
@@ -207,6 +215,9 @@ struct CampaignArgs {
     /// sitl --speed of each flight (default max).
     #[arg(long)]
     speed: Option<String>,
+    /// Vehicles per flight (sitl --instances; repeat for an axis).
+    #[arg(long, value_name = "N")]
+    instances: Vec<u8>,
     /// Random draws per grid point.
     #[arg(long, value_name = "N")]
     draws: Option<usize>,
@@ -322,6 +333,7 @@ fn flags_spec(a: &CampaignArgs) -> Result<Spec> {
         }),
         timeout: a.timeout,
         speed: a.speed.clone(),
+        instances: axis(&a.instances),
         random: None,
         keep_logs: a.keep_logs,
         worst_by: a.worst_by.clone(),
@@ -490,31 +502,13 @@ async fn real_main() -> Result<i32> {
         .work_dir
         .clone()
         .unwrap_or_else(|| std::env::temp_dir().join(format!("sitl-{}", std::process::id())));
-    // With --mission the launcher is a ground station on a link of its own.
-    let (mission_socket, mission_link) = if plan.is_some() {
-        let s = tokio::net::UdpSocket::bind("127.0.0.1:0").await?;
-        let link = format!("udpout:{}", s.local_addr()?);
-        (Some(s), Some(link))
-    } else {
-        (None, None)
-    };
-    let mut gcs = if args.no_gcs {
+    let base_gcs = if args.no_gcs {
         Some(vec![])
     } else if args.gcs.is_empty() {
         None
     } else {
         Some(args.gcs.clone())
     };
-    if let Some(l) = &mission_link {
-        let mut links = gcs.unwrap_or_else(|| {
-            autopilot::gcs::DEFAULT_GCS_LINKS
-                .iter()
-                .map(|s| s.to_string())
-                .collect()
-        });
-        links.push(l.clone());
-        gcs = Some(links);
-    }
     let log_dir = (!args.no_log).then(|| {
         args.log_dir
             .clone()
@@ -523,109 +517,152 @@ async fn real_main() -> Result<i32> {
                 None => autopilot::log::default_log_dir(),
             })
     });
-    let opts = LaunchOptions {
-        scenario: args.scenario.clone(),
-        vehicle: args.vehicle.clone(),
-        controller: args.controller.clone(),
-        state_source: args.state_source.clone(),
-        speed,
-        seed: args.seed,
-        home: args.home.clone(),
-        wind: args.wind.clone(),
-        faults: args.fault.clone(),
-        timeout_s: timeout,
-        work_dir,
-        bin_dir: sibling_binary_dir()?,
-        gcs,
-        data_dir: args.data_dir.clone(),
-        log_dir,
-        scripted_arming: plan.is_some(),
-        autopilot_args: vec![],
-        world: args.world.clone(),
-        explore: args.explore,
-        gps: args.gps == "on",
-        camera: args.camera.as_deref().map(|c| c == "on"),
-    };
-    let flown = std::sync::Arc::new(std::sync::Mutex::new(None));
-    let flown_by_client = flown.clone();
-    let limit = std::time::Duration::from_secs_f64(timeout.max(10.0) + 60.0);
-    let mission_plan = plan.clone();
-    let interrupt = async move {
-        let client = async {
-            match (mission_socket, mission_plan) {
-                (Some(s), Some(p)) => {
-                    let r = tests::mission_client::fly(s, p, limit).await;
-                    if let Err(e) = &r {
-                        eprintln!("sitl: mission: {e:#}");
-                    }
-                    *flown_by_client.lock().expect("lock") = Some(r);
-                }
-                _ => std::future::pending::<()>().await,
-            }
+    let n = args.instances;
+    let vehicle_name = link::airframe::VehicleDoc::load(&args.vehicle)?.name;
+    let base_home = link::geo::Geodetic::parse(&args.home).map_err(anyhow::Error::msg)?;
+    let mut runs = Vec::new();
+    for i in 0..n {
+        // With --mission the launcher is a ground station on a link of its own, per vehicle.
+        let mission_socket = match plan {
+            Some(_) => Some(tokio::net::UdpSocket::bind("127.0.0.1:0").await?),
+            None => None,
         };
-        tokio::select! {
-            _ = tokio::signal::ctrl_c() => eprintln!("sitl: interrupted; stopping both processes"),
-            _ = client => {}
+        let mut gcs = instance_links(&base_gcs, i, n)?;
+        if let Some(s) = &mission_socket {
+            let mut links = gcs.unwrap_or_else(|| {
+                autopilot::gcs::DEFAULT_GCS_LINKS
+                    .iter()
+                    .map(|s| s.to_string())
+                    .collect()
+            });
+            links.push(format!("udpout:{}", s.local_addr()?));
+            gcs = Some(links);
         }
-    };
-    let mut summary = launch(&opts, interrupt).await?;
-    if let Some(plan) = &plan {
-        summary.mission = Some(match (&args.mission, &args.world) {
-            (Some(p), _) => p.display().to_string(),
-            (None, Some(w)) => format!("{}: start to goal", w.display()),
-            (None, None) => unreachable!("a plan comes from --mission or --world"),
-        });
-        summary.waypoints_total =
-            Some(plan.mission.iter().filter(|i| i.is_navigation()).count() as u64);
-        let ap = &summary.autopilot_report;
-        if let (Some(a), Some(l)) = (ap["armed_at_s"].as_f64(), ap["landed_at_s"].as_f64()) {
-            summary.mission_time_s = Some(l - a);
-        }
-        summary.max_cross_track_m = ap["max_cross_track_m"].as_f64();
-        summary.rms_cross_track_m = ap["rms_cross_track_m"].as_f64();
-        // Reached items as the vehicle counted them (the client's MISSION_ITEM_REACHED count
-        // can miss the last ones when the autopilot ends the flight at the disarm).
-        let reached = ap["items_reached"].as_array().map(|a| a.len() as u64);
-        summary.waypoints_reached = reached;
-        let result = flown.lock().expect("lock").take();
-        if summary.outcome == "landed" {
-            summary.message = format!(
-                "mission flown: {} of {} navigation items reached, landed and disarmed",
-                reached.unwrap_or(0),
-                summary.waypoints_total.unwrap_or(0)
-            );
-        }
-        match result {
-            Some(Ok(o)) => {
-                if o.reached.len() as u64 != reached.unwrap_or(0) {
-                    eprintln!(
-                        "sitl: note: the ground-station client saw {} MISSION_ITEM_REACHED, the vehicle reached {}",
-                        o.reached.len(),
-                        reached.unwrap_or(0)
-                    );
-                }
-                if o.landed && summary.outcome == "aborted" {
-                    summary.outcome = "landed".into();
-                    summary.message = format!(
-                        "mission flown: {} of {} navigation items reached, landed and disarmed",
-                        o.reached.len(),
-                        summary.waypoints_total.unwrap_or(0)
-                    );
-                }
-            }
-            Some(Err(e)) if summary.outcome == "aborted" => {
-                match e.downcast_ref::<tests::mission_client::MissionRejected>() {
-                    Some(r) => {
-                        summary.outcome = "mission_rejected".into();
-                        summary.message = r.to_string();
+        let opts = LaunchOptions {
+            scenario: args.scenario.clone(),
+            vehicle: args.vehicle.clone(),
+            controller: args.controller.clone(),
+            state_source: args.state_source.clone(),
+            speed: speed.clone(),
+            // Each vehicle its own noise and gusts.
+            seed: args.seed + u64::from(i),
+            home: instance_home(&base_home, &args.home, i),
+            wind: args.wind.clone(),
+            faults: args.fault.clone(),
+            timeout_s: timeout,
+            work_dir: if n > 1 {
+                work_dir.join(format!("instance-{i}"))
+            } else {
+                work_dir.clone()
+            },
+            bin_dir: sibling_binary_dir()?,
+            gcs,
+            data_dir: instance_data_dir(args.data_dir.as_deref(), &vehicle_name, i),
+            log_dir: log_dir.clone(),
+            scripted_arming: plan.is_some(),
+            autopilot_args: vec![],
+            world: args.world.clone(),
+            explore: args.explore,
+            gps: args.gps == "on",
+            camera: args.camera.as_deref().map(|c| c == "on"),
+            system_id: 1 + i,
+        };
+        runs.push((opts, mission_socket));
+    }
+    if n > 1 {
+        eprintln!(
+            "sitl: {n} vehicles (system ids 1..{n}), each its own simulator and autopilot; ground stations: udp port 14550 for all of them, 14540+i for instance i (MAVSDK)"
+        );
+    }
+    // Ctrl-C stops every vehicle.
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    let limit = std::time::Duration::from_secs_f64(timeout.max(10.0) + 60.0);
+    let mut set = tokio::task::JoinSet::new();
+    for (i, (opts, mission_socket)) in runs.into_iter().enumerate() {
+        let mut stop_rx = stop_rx.clone();
+        let mission_plan = plan.clone();
+        set.spawn(async move {
+            let flown = std::sync::Arc::new(std::sync::Mutex::new(None));
+            let flown_by_client = flown.clone();
+            let interrupt = async move {
+                let client = async {
+                    match (mission_socket, mission_plan) {
+                        (Some(s), Some(p)) => {
+                            let r = tests::mission_client::fly(s, p, limit).await;
+                            if let Err(e) = &r {
+                                eprintln!("sitl: mission: {e:#}");
+                            }
+                            *flown_by_client.lock().expect("lock") = Some(r);
+                        }
+                        _ => std::future::pending::<()>().await,
                     }
-                    None => summary.message = format!("mission failed: {e:#}"),
+                };
+                tokio::select! {
+                    _ = stop_rx.wait_for(|s| *s) => {}
+                    _ = client => {}
+                }
+            };
+            let summary = launch(&opts, interrupt).await;
+            let result = flown.lock().expect("lock").take();
+            (i, opts, summary, result)
+        });
+    }
+    let mut done = Vec::new();
+    let mut interrupted = false;
+    while !set.is_empty() {
+        tokio::select! {
+            r = set.join_next() => {
+                if let Some(r) = r {
+                    done.push(r.map_err(|e| anyhow::anyhow!("a vehicle's launcher failed: {e}"))?);
                 }
             }
-            _ => {}
+            _ = tokio::signal::ctrl_c(), if !interrupted => {
+                eprintln!("sitl: interrupted; stopping every process");
+                interrupted = true;
+                let _ = stop_tx.send(true);
+            }
         }
     }
-    print_summary(&summary);
+    done.sort_by_key(|d| d.0);
+    let mut summaries = Vec::new();
+    for (_, _, summary, result) in done {
+        let mut summary = summary?;
+        if let Some(plan) = &plan {
+            mission_summary(&mut summary, plan, &args, result);
+        }
+        summaries.push(summary);
+    }
+    let mut summary = summaries[0].clone();
+    if n > 1 {
+        for s in &summaries {
+            eprintln!(
+                "\n  vehicle {} (system id {}):",
+                s.system_id - 1,
+                s.system_id
+            );
+            print_summary(s);
+        }
+        // The run's outcome is the worst vehicle's; its wall time the whole run's.
+        if let Some(bad) = summaries.iter().find(|s| s.outcome != "landed") {
+            summary.outcome = bad.outcome.clone();
+            summary.message = format!(
+                "vehicle {} (system id {}): {}",
+                bad.system_id - 1,
+                bad.system_id,
+                bad.message
+            );
+        } else {
+            summary.message = format!("all {n} vehicles: {}", summary.message);
+        }
+        summary.wall_time_s = summaries.iter().map(|s| s.wall_time_s).fold(0.0, f64::max);
+        eprintln!(
+            "  all vehicles       {} ({})\n",
+            summary.outcome, summary.message
+        );
+        summary.instances = Some(summaries);
+    } else {
+        print_summary(&summary);
+    }
     if let Some(path) = &args.summary_json {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir)?;
@@ -634,9 +671,138 @@ async fn real_main() -> Result<i32> {
         eprintln!("sitl: summary written to {}", path.display());
     }
     if args.work_dir.is_none() {
-        let _ = std::fs::remove_dir_all(&opts.work_dir);
+        let _ = std::fs::remove_dir_all(&work_dir);
     }
     Ok(summary.exit_code())
+}
+
+/// Instance `i`'s ground-station links: the defaults are PX4's (`udpout` to 14550 for every
+/// vehicle, to 14540 + i for MAVSDK); a given link is the same for every vehicle, but a port
+/// written `PORT+i` is PORT + i for instance i (a link that binds must be, or the vehicles
+/// would bind one port).
+fn instance_links(base: &Option<Vec<String>>, i: u8, n: u8) -> Result<Option<Vec<String>>> {
+    let Some(links) = base else {
+        return Ok((n > 1).then(|| {
+            vec![
+                "udpout:127.0.0.1:14550".to_string(),
+                format!("udpout:127.0.0.1:{}", 14540 + u16::from(i)),
+            ]
+        }));
+    };
+    links
+        .iter()
+        .map(|l| {
+            let Some(stem) = l.strip_suffix("+i") else {
+                if n > 1 && !l.starts_with("udpout:") {
+                    bail!("--gcs {l}: with --instances {n} every vehicle would bind this port; write its port as PORT+i");
+                }
+                return Ok(l.clone());
+            };
+            let (head, port) = stem
+                .rsplit_once(':')
+                .ok_or_else(|| anyhow::anyhow!("--gcs {l}: expected KIND:HOST:PORT+i"))?;
+            let port: u16 = port
+                .parse()
+                .map_err(|_| anyhow::anyhow!("--gcs {l}: {port:?} is not a port"))?;
+            let p = port
+                .checked_add(u16::from(i))
+                .ok_or_else(|| anyhow::anyhow!("--gcs {l}: port {port} + {i} is past 65535"))?;
+            Ok(format!("{head}:{p}"))
+        })
+        .collect::<Result<Vec<_>>>()
+        .map(Some)
+}
+
+/// Instance `i`'s home: 3 m north of instance i - 1's (PX4's multi-vehicle SITL spawns its
+/// vehicles apart too), so a map shows them side by side.
+fn instance_home(home: &link::geo::Geodetic, given: &str, i: u8) -> String {
+    if i == 0 {
+        return given.to_string();
+    }
+    let g = link::geo::LocalFrame::new(*home).to_geodetic(&nalgebra::Vector3::new(
+        3.0 * f64::from(i),
+        0.0,
+        0.0,
+    ));
+    format!("{:.8},{:.8},{}", g.lat_deg, g.lon_deg, g.alt_amsl_m)
+}
+
+/// Instance `i`'s data directory (plan and parameters): instance 0's is the one a single
+/// vehicle uses; instance i's is beside it, with `-i` appended (as PX4 keeps one per instance).
+fn instance_data_dir(given: Option<&std::path::Path>, vehicle: &str, i: u8) -> Option<PathBuf> {
+    if i == 0 {
+        return given.map(PathBuf::from);
+    }
+    let base = given
+        .map(PathBuf::from)
+        .unwrap_or_else(|| autopilot::datadir::default_dir(vehicle));
+    let name = base
+        .file_name()
+        .map_or("data".into(), |n| n.to_string_lossy().into_owned());
+    Some(base.with_file_name(format!("{name}-{i}")))
+}
+
+/// The mission keys of a `--mission` / `--world` flight's summary, from the vehicle's report
+/// and the launcher's ground-station client.
+fn mission_summary(
+    summary: &mut Summary,
+    plan: &missions::item::Plan,
+    args: &Args,
+    result: Option<Result<tests::mission_client::MissionOutcome>>,
+) {
+    summary.mission = Some(match (&args.mission, &args.world) {
+        (Some(p), _) => p.display().to_string(),
+        (None, Some(w)) => format!("{}: start to goal", w.display()),
+        (None, None) => unreachable!("a plan comes from --mission or --world"),
+    });
+    summary.waypoints_total =
+        Some(plan.mission.iter().filter(|i| i.is_navigation()).count() as u64);
+    let ap = &summary.autopilot_report;
+    if let (Some(a), Some(l)) = (ap["armed_at_s"].as_f64(), ap["landed_at_s"].as_f64()) {
+        summary.mission_time_s = Some(l - a);
+    }
+    summary.max_cross_track_m = ap["max_cross_track_m"].as_f64();
+    summary.rms_cross_track_m = ap["rms_cross_track_m"].as_f64();
+    // Reached items as the vehicle counted them (the client's MISSION_ITEM_REACHED count can
+    // miss the last ones when the autopilot ends the flight at the disarm).
+    let reached = ap["items_reached"].as_array().map(|a| a.len() as u64);
+    summary.waypoints_reached = reached;
+    if summary.outcome == "landed" {
+        summary.message = format!(
+            "mission flown: {} of {} navigation items reached, landed and disarmed",
+            reached.unwrap_or(0),
+            summary.waypoints_total.unwrap_or(0)
+        );
+    }
+    match result {
+        Some(Ok(o)) => {
+            if o.reached.len() as u64 != reached.unwrap_or(0) {
+                eprintln!(
+                    "sitl: note: the ground-station client saw {} MISSION_ITEM_REACHED, the vehicle reached {}",
+                    o.reached.len(),
+                    reached.unwrap_or(0)
+                );
+            }
+            if o.landed && summary.outcome == "aborted" {
+                summary.outcome = "landed".into();
+                summary.message = format!(
+                    "mission flown: {} of {} navigation items reached, landed and disarmed",
+                    o.reached.len(),
+                    summary.waypoints_total.unwrap_or(0)
+                );
+            }
+        }
+        Some(Err(e)) if summary.outcome == "aborted" => {
+            match e.downcast_ref::<tests::mission_client::MissionRejected>() {
+                Some(r) => {
+                    summary.outcome = "mission_rejected".into();
+                    summary.message = r.to_string();
+                }
+                None => summary.message = format!("mission failed: {e:#}"),
+            }
+        }
+        _ => {}
+    }
 }
 
 /// Seed 1 section IV replayed (no processes: a 2-D point-mass aircraft with the same guidance,

@@ -126,6 +126,9 @@ pub struct Spec {
     pub timeout: Option<f64>,
     /// `sitl --speed` of each flight (default max).
     pub speed: Option<String>,
+    /// Vehicles per flight (`sitl --instances`): a flight of N vehicles, each its own
+    /// simulator and autopilot, scored by the worst of them.
+    pub instances: Option<OneOrMany<u8>>,
     pub random: Option<Random>,
     /// How many of the worst flights keep their flight logs (default 10).
     pub keep_logs: Option<usize>,
@@ -201,6 +204,7 @@ impl Spec {
             faults,
             timeout,
             speed,
+            instances,
             keep_logs,
             worst_by
         );
@@ -248,6 +252,10 @@ pub struct FlightInputs {
     pub speed: String,
     /// The random draw's number at this grid point (`null` without draws).
     pub draw: Option<usize>,
+    /// Vehicles in the flight (`sitl --instances`); absent for one (and then left out of the
+    /// id's text, so a one-vehicle flight's id is what it was before the key existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub instances: Option<u8>,
 }
 
 impl FlightInputs {
@@ -286,6 +294,9 @@ impl FlightInputs {
         }
         if !self.fault.is_empty() {
             parts.push(format!("fault {}", self.fault.join(",")));
+        }
+        if let Some(n) = self.instances {
+            parts.push(format!("{n} vehicles"));
         }
         parts.join(", ")
     }
@@ -332,8 +343,16 @@ impl FlightInputs {
         if self.explore {
             a.push("--explore".into());
         }
+        if let Some(n) = self.instances {
+            push_instances(&mut a, n);
+        }
         a
     }
+}
+
+fn push_instances(a: &mut Vec<String>, n: u8) {
+    a.push("--instances".into());
+    a.push(n.to_string());
 }
 
 /// FNV-1a, 64 bits: a stable hash for ids (the standard library's is not stable across
@@ -445,6 +464,11 @@ fn check(inputs: &FlightInputs, checked: &mut BTreeMap<String, ()>) -> Result<()
             bail!("timeout {t}: must be a positive number of seconds");
         }
     }
+    if let Some(n) = inputs.instances {
+        if !(1..=16).contains(&n) {
+            bail!("instances {n}: 1 to 16 vehicles");
+        }
+    }
     if inputs.explore && inputs.world.is_none() {
         bail!("explore: needs a world");
     }
@@ -515,6 +539,14 @@ pub fn expand(spec: &Spec) -> Result<Vec<Flight>> {
         None => vec![1],
         Some(s) => s.values()?,
     };
+    let instance_counts: Vec<Option<u8>> = match &spec.instances {
+        None => vec![None],
+        // One vehicle is the plain flight (the same id as without the key).
+        Some(v) => nonempty(v.values(), "instances")?
+            .into_iter()
+            .map(|n| (n != 1).then_some(n))
+            .collect(),
+    };
     let random = spec.random.clone();
     let draws = random.as_ref().map(|r| r.draws.unwrap_or(1));
     if draws == Some(0) {
@@ -547,74 +579,81 @@ pub fn expand(spec: &Spec) -> Result<Vec<Flight>> {
                                 for home in &homes {
                                     for wind in &winds {
                                         for faults in &fault_sets {
-                                            for &seed in &seeds {
-                                                let base = FlightInputs {
-                                                    scenario: scenario.clone(),
-                                                    mission: mission.clone(),
-                                                    world: world.clone(),
-                                                    explore: spec.explore.unwrap_or(false),
-                                                    vehicle: vehicle
-                                                        .clone()
-                                                        .unwrap_or_else(|| "x500".into()),
-                                                    controller: controller.clone(),
-                                                    state_source: source.clone(),
-                                                    gps: g.clone().unwrap_or_else(|| "on".into()),
-                                                    camera: spec.camera.clone(),
-                                                    home: home.clone(),
-                                                    wind: wind
-                                                        .clone()
-                                                        .unwrap_or_else(|| "0".into()),
-                                                    seed,
-                                                    fault: spec
-                                                        .fault
-                                                        .iter()
-                                                        .flatten()
-                                                        .chain(faults)
-                                                        .cloned()
-                                                        .collect(),
-                                                    timeout: spec.timeout,
-                                                    speed: speed.clone(),
-                                                    draw: None,
-                                                };
-                                                let flights = match (&random, draws) {
-                                                    (Some(r), Some(n)) => (0..n)
-                                                        .map(|k| {
-                                                            drawn(
-                                                                &base,
-                                                                r,
-                                                                k,
-                                                                &r_missions,
-                                                                &r_worlds,
-                                                            )
-                                                        })
-                                                        .collect::<Result<Vec<_>>>()?,
-                                                    _ => vec![base],
-                                                };
-                                                for inputs in flights {
-                                                    check(&inputs, &mut checked).map_err(|e| {
-                                                        anyhow!(
+                                            for &instances in &instance_counts {
+                                                for &seed in &seeds {
+                                                    let base = FlightInputs {
+                                                        scenario: scenario.clone(),
+                                                        mission: mission.clone(),
+                                                        world: world.clone(),
+                                                        explore: spec.explore.unwrap_or(false),
+                                                        vehicle: vehicle
+                                                            .clone()
+                                                            .unwrap_or_else(|| "x500".into()),
+                                                        controller: controller.clone(),
+                                                        state_source: source.clone(),
+                                                        gps: g
+                                                            .clone()
+                                                            .unwrap_or_else(|| "on".into()),
+                                                        camera: spec.camera.clone(),
+                                                        home: home.clone(),
+                                                        wind: wind
+                                                            .clone()
+                                                            .unwrap_or_else(|| "0".into()),
+                                                        seed,
+                                                        fault: spec
+                                                            .fault
+                                                            .iter()
+                                                            .flatten()
+                                                            .chain(faults)
+                                                            .cloned()
+                                                            .collect(),
+                                                        timeout: spec.timeout,
+                                                        speed: speed.clone(),
+                                                        draw: None,
+                                                        instances,
+                                                    };
+                                                    let flights = match (&random, draws) {
+                                                        (Some(r), Some(n)) => (0..n)
+                                                            .map(|k| {
+                                                                drawn(
+                                                                    &base,
+                                                                    r,
+                                                                    k,
+                                                                    &r_missions,
+                                                                    &r_worlds,
+                                                                )
+                                                            })
+                                                            .collect::<Result<Vec<_>>>()?,
+                                                        _ => vec![base],
+                                                    };
+                                                    for inputs in flights {
+                                                        check(&inputs, &mut checked).map_err(
+                                                            |e| {
+                                                                anyhow!(
                                                             "campaign flight {} ({}): {e:#}",
                                                             out.len() + 1,
                                                             inputs.label()
                                                         )
-                                                    })?;
-                                                    let id = inputs.id();
-                                                    if let Some(first) =
-                                                        seen.insert(id.clone(), out.len())
-                                                    {
-                                                        bail!(
+                                                            },
+                                                        )?;
+                                                        let id = inputs.id();
+                                                        if let Some(first) =
+                                                            seen.insert(id.clone(), out.len())
+                                                        {
+                                                            bail!(
                                                             "campaign flights {} and {} are the same flight ({}): a grid axis lists a value twice",
                                                             first + 1,
                                                             out.len() + 1,
                                                             inputs.label()
                                                         );
+                                                        }
+                                                        out.push(Flight {
+                                                            index: out.len(),
+                                                            id,
+                                                            label: inputs.label(),
+                                                            inputs,
+                                                        });
                                                     }
-                                                    out.push(Flight {
-                                                        index: out.len(),
-                                                        id,
-                                                        label: inputs.label(),
-                                                        inputs,
-                                                    });
                                                 }
                                             }
                                         }
@@ -723,6 +762,29 @@ mod tests {
         assert_eq!(f[6].inputs.vehicle, "crazyflie");
         let ids: std::collections::BTreeSet<_> = f.iter().map(|f| f.id.clone()).collect();
         assert_eq!(ids.len(), 12);
+    }
+
+    #[test]
+    fn one_vehicle_is_the_plain_flight_and_more_fly_with_instances() {
+        let plain = expand(&hover()).unwrap();
+        let both = expand(&Spec {
+            instances: Some(OneOrMany::Many(vec![1, 2])),
+            ..hover()
+        })
+        .unwrap();
+        assert_eq!(both.len(), 2);
+        assert_eq!(both[0].id, plain[0].id);
+        assert_eq!(both[1].inputs.instances, Some(2));
+        assert!(both[1]
+            .inputs
+            .sitl_args()
+            .windows(2)
+            .any(|w| w == ["--instances", "2"]));
+        assert!(expand(&Spec {
+            instances: Some(OneOrMany::One(17)),
+            ..hover()
+        })
+        .is_err());
     }
 
     #[test]
