@@ -8,10 +8,10 @@
 //! On a busy machine a bare spin starves the very peer it waits for (measured: 22x beside one
 //! process burning a core, 2x beside two, against ~300x quiet). So the spin adapts: it polls
 //! without yielding for [`PURE_SPIN`] while answers come that fast, yields between polls
-//! after that (`sched_yield` hands a runnable peer the core at once), and blocks outright for
-//! a while once a yield comes back only after another process's whole slice (every core busy:
-//! then the scheduler serves a sleeper's wake-up first). `sitl-bench --contention N` measures
-//! it (BENCHMARKS.md, "Speed on a busy machine").
+//! after that (`sched_yield` hands a runnable peer the core at once), and polls without
+//! yielding again for a while once a yield comes back only after another process's whole
+//! slice (every core busy: each yield would give a slice away). `sitl-bench --contention N`
+//! measures it (BENCHMARKS.md, "Speed on a busy machine").
 
 use std::io::{self, ErrorKind};
 use std::net::{SocketAddr, UdpSocket};
@@ -36,16 +36,17 @@ pub struct LockstepSocket {
     /// The current no-yield window: [`PURE_SPIN`] while answers come within it, none after
     /// one that did not, growing back by [`PURE_SPIN_STEP`] per answer within it.
     pure_spin: Duration,
-    /// Receives left that block at once: after a yield that handed the core away for a whole
-    /// slice (every core busy), spinning only burns the core the peer needs, and a sleeper's
-    /// wake-up is what the scheduler serves first.
-    block_next: u32,
+    /// Receives left that poll without yielding for the whole spin window: after a yield that
+    /// handed the core away for a whole slice (every core busy), a yield gives the core to
+    /// another process for its slice each time, while a poll keeps it for as long as the
+    /// scheduler lets this process run, which is when its peer's answer can be taken.
+    spin_next: u32,
     blocking: bool,
 }
 
-/// Receives that block at once after a yield that gave the core away for a whole slice, before
-/// spinning is tried again.
-const BLOCK_RUN: u32 = 64;
+/// Receives that poll without yielding after a yield that gave the core away for a whole
+/// slice, before yielding is tried again.
+const SPIN_RUN: u32 = 64;
 /// A yield that returns after this handed the core to another process for its slice.
 const SATURATED_YIELD: Duration = Duration::from_micros(500);
 
@@ -57,7 +58,7 @@ impl LockstepSocket {
             socket,
             spin,
             pure_spin: PURE_SPIN,
-            block_next: 0,
+            spin_next: 0,
             blocking: false,
         })
     }
@@ -83,12 +84,9 @@ impl LockstepSocket {
         timeout: Duration,
     ) -> io::Result<Option<(usize, SocketAddr)>> {
         let start = Instant::now();
-        let spin = if self.block_next > 0 {
-            self.block_next -= 1;
-            Duration::ZERO
-        } else {
-            self.spin.min(timeout)
-        };
+        let spin = self.spin.min(timeout);
+        let no_yield = self.spin_next > 0;
+        self.spin_next = self.spin_next.saturating_sub(1);
         loop {
             if self.blocking {
                 self.socket.set_nonblocking(true)?;
@@ -108,7 +106,7 @@ impl LockstepSocket {
                 return Ok(None);
             }
             if elapsed < spin {
-                if elapsed < self.pure_spin {
+                if no_yield || elapsed < self.pure_spin {
                     std::hint::spin_loop();
                 } else {
                     // Then yield, not spin: on a busy machine the peer we wait for may be
@@ -118,7 +116,7 @@ impl LockstepSocket {
                     std::thread::yield_now();
                     if t.elapsed() >= SATURATED_YIELD {
                         // Another process had the core for a whole slice: every core is busy.
-                        self.block_next = BLOCK_RUN;
+                        self.spin_next = SPIN_RUN;
                     }
                 }
                 continue;
@@ -207,17 +205,17 @@ mod tests {
     }
 
     #[test]
-    fn a_receive_in_a_blocking_run_still_gets_its_datagram_and_the_run_ends() {
+    fn a_receive_in_a_no_yield_run_still_gets_its_datagram_and_the_run_ends() {
         let any: SocketAddr = "127.0.0.1:0".parse().unwrap();
         let mut a = LockstepSocket::bind(any, Duration::from_micros(300)).unwrap();
         let b = LockstepSocket::bind(any, Duration::ZERO).unwrap();
-        a.block_next = 2;
+        a.spin_next = 2;
         let mut buf = [0u8; 64];
         for i in 0..3u8 {
             b.send_to(&[i], a.local_addr().unwrap()).unwrap();
             let (n, _) = a.recv(&mut buf, Duration::from_secs(2)).unwrap().unwrap();
             assert_eq!(&buf[..n], &[i]);
         }
-        assert_eq!(a.block_next, 0);
+        assert_eq!(a.spin_next, 0);
     }
 }

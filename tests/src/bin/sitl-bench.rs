@@ -100,6 +100,11 @@ struct Args {
     /// Burn a core until killed (what --contention starts).
     #[arg(long, hide = true)]
     burn: bool,
+    /// Campaign throughput: N seeds of the default mission through `sitl campaign`, one flight
+    /// at a time, then as many as cores, then (when `sbatch` answers, e.g. with SLURM_CONF set)
+    /// as a Slurm array of one task per core; flights per minute of each.
+    #[arg(long, value_name = "N")]
+    throughput: Option<u64>,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -334,6 +339,70 @@ async fn contention(args: &Args, n: usize) -> Result<()> {
         median(busy.clone()),
         list(&busy)
     );
+    Ok(())
+}
+
+/// `--throughput N`: flights per minute of `sitl campaign` on the default mission.
+fn throughput(n: u64) -> Result<()> {
+    let sitl = sibling_binary_dir()?.join("sitl");
+    let mission = tests::clients::repo_root().join("missions/examples/default.plan");
+    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+    println!(
+        "sitl-bench --throughput {n}: `sitl campaign` of the default mission, seeds 1..{n}, flight log on, {cores} cores"
+    );
+    let run = |tag: &str, extra: &[String]| -> Result<f64> {
+        let out = scratch(&format!("throughput-{tag}"));
+        let _ = std::fs::remove_dir_all(&out);
+        let start = Instant::now();
+        let o = std::process::Command::new(&sitl)
+            .arg("campaign")
+            .arg("--mission")
+            .arg(&mission)
+            .args(["--seeds", &format!("1..{n}"), "--keep-logs", "0"])
+            .arg("--out")
+            .arg(&out)
+            .args(extra)
+            .stdin(std::process::Stdio::null())
+            .output()?;
+        let wall = start.elapsed().as_secs_f64();
+        let summary: serde_json::Value = std::fs::read_to_string(out.join("summary.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+            .unwrap_or_default();
+        let _ = std::fs::remove_dir_all(&out);
+        ensure!(
+            o.status.success() && summary["finished"].as_u64() == Some(n),
+            "campaign {tag} failed: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        Ok(n as f64 / wall * 60.0)
+    };
+    let one = run("jobs1", &["--jobs".into(), "1".into()])?;
+    println!("  local pool, 1 flight at a time:     {one:.0} flights per minute");
+    let all = run("jobsN", &["--jobs".into(), cores.to_string()])?;
+    println!("  local pool, {cores} flights at a time:     {all:.0} flights per minute");
+    let slurm_up = std::process::Command::new("sinfo")
+        .arg("-h")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if slurm_up {
+        let s = run(
+            "slurm",
+            &[
+                "--slurm".into(),
+                "--slurm-wait".into(),
+                "--slurm-tasks".into(),
+                cores.to_string(),
+                "--jobs".into(),
+                "1".into(),
+            ],
+        )?;
+        println!(
+            "  Slurm array, {cores} tasks (submission to merged result, scheduler latency included): {s:.0} flights per minute"
+        );
+    } else {
+        println!("  Slurm: not measured (sinfo does not answer; start one with tests/slurm/cluster.sh and set SLURM_CONF)");
+    }
     Ok(())
 }
 
@@ -1128,6 +1197,9 @@ async fn main() -> Result<()> {
     }
     if let Some(n) = args.contention {
         return contention(&args, n).await;
+    }
+    if let Some(n) = args.throughput {
+        return throughput(n);
     }
     if args.wind_sweep {
         return wind_sweep(&args);
