@@ -1229,6 +1229,9 @@ fn bench(ctx: &Ctx, p: &Place, cmd: &str) -> Result<String, String> {
         run.push_str(" --sweep-vehicles x500 --sweep-seeds 1 --sweep-winds 0,5:270:1");
     } else if has("--mission-sweep") {
         run.push_str(" --mission-seeds 1");
+    } else if has("--throughput") {
+        // Its cheapest form: two flights.
+        run = run.replace(&format!("--throughput {}", arg(&w, "--throughput").unwrap_or("")), "--throughput 2");
     } else if !has("--nav-compare") {
         run.push_str(" --runs 1");
     }
@@ -1261,6 +1264,14 @@ fn bench(ctx: &Ctx, p: &Place, cmd: &str) -> Result<String, String> {
             "| fly-over / constant velocity | 1 | 1 |",
             "| fly-by / minimum jerk | 1 | 1 |",
             "| fly-over / minimum jerk | 1 | 1 |",
+        ]
+    } else if has("--contention") {
+        vec!["  quiet:", "busy process(es): median"]
+    } else if has("--throughput") {
+        vec![
+            "local pool, 1 flight at a time:",
+            "flights at a time:",
+            "Slurm",
         ]
     } else if has("--nav-compare") {
         vec![
