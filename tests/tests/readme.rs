@@ -1231,7 +1231,10 @@ fn bench(ctx: &Ctx, p: &Place, cmd: &str) -> Result<String, String> {
         run.push_str(" --mission-seeds 1");
     } else if has("--throughput") {
         // Its cheapest form: two flights.
-        run = run.replace(&format!("--throughput {}", arg(&w, "--throughput").unwrap_or("")), "--throughput 2");
+        run = run.replace(
+            &format!("--throughput {}", arg(&w, "--throughput").unwrap_or("")),
+            "--throughput 2",
+        );
     } else if !has("--nav-compare") {
         run.push_str(" --runs 1");
     }

@@ -111,6 +111,17 @@ pub struct FlightLogConfig {
 }
 
 impl FlightLogConfig {
+    /// For a flight in one process (the pure simulator stepped in the caller's loop, as the
+    /// benchmarks and the in-process tests fly): no peer waits between frames, so nothing is
+    /// paced, and each chunk is compressed in one go when it closes (one zstd block per 128 kB
+    /// instead of one per [`DEFAULT_COMPRESS_SLICE_BYTES`]: the entropy tables are built once
+    /// per block, which was half of the logger's cost there).
+    pub fn in_process(dir: impl Into<PathBuf>, vehicle: &str) -> Self {
+        let mut c = Self::new(dir, vehicle);
+        c.recorder.compress_slice_bytes = 0;
+        c
+    }
+
     pub fn new(dir: impl Into<PathBuf>, vehicle: &str) -> Self {
         Self {
             dir: dir.into(),

@@ -209,7 +209,7 @@ fn batch_flight(
     let mut sim = Simulation::from_vehicle(&doc, config.clone())?;
     let mut ap = Autopilot::new(&doc, None, None, Some(config.home), Some(scenario))?;
     let logger = FlightLogger::with_config(log_dir.map(|d| {
-        let mut c = FlightLogConfig::new(d, &doc.name);
+        let mut c = FlightLogConfig::in_process(d, &doc.name);
         if let Some(b) = std::env::var("SITL_BENCH_SLICE")
             .ok()
             .and_then(|v| v.parse().ok())
