@@ -151,10 +151,13 @@ const HEARTBEAT_INTERVAL: Duration = Duration::from_millis(200);
 const SYSTEM_ID: u32 = 1;
 const COMPONENT_ID: u8 = 1;
 
-/// One simulator frame being assembled from a datagram.
+/// What the simulator sent for the next frame, gathered across datagrams: a simulator may send
+/// HIL_SENSOR, HIL_GPS and HIL_STATE_QUATERNION in one datagram (ours) or each in its own, in
+/// any grouping (jMAVSim: one message per datagram). HIL_SENSOR steps the frame, as PX4's
+/// simulator_mavlink does (the lockstep is on its time); a fix or a truth state that came in
+/// an earlier datagram is stepped with it.
 #[derive(Debug, Default)]
 struct Incoming {
-    sensors: Option<SensorFrame>,
     gps: Option<GpsFix>,
     truth: Option<TruthState>,
 }
@@ -248,6 +251,12 @@ struct Node<'a> {
     features: link::vision::FeatureAssembler,
     /// A complete stereo frame not stepped yet.
     pending_features: Option<link::vision::FeatureFrame>,
+    /// A fix and a truth state not stepped yet ([`Incoming`]).
+    incoming: Incoming,
+    /// A HIL_STATE_QUATERNION has come: the simulator sends the truth without being asked
+    /// (ours does; jMAVSim only after a SET_MESSAGE_INTERVAL for it, which each answer
+    /// carries until then).
+    truth_heard: bool,
     seq: u8,
     tx: Vec<u8>,
     last_time: Option<u64>,
@@ -362,6 +371,8 @@ impl<'a> Node<'a> {
             pending_scan: None,
             features: link::vision::FeatureAssembler::default(),
             pending_features: None,
+            incoming: Incoming::default(),
+            truth_heard: false,
             seq: 0,
             tx: Vec::with_capacity(128),
             last_time: None,
@@ -529,7 +540,8 @@ impl<'a> Node<'a> {
         if Some(from) == self.links.waker_addr() {
             return Ok(Flow::Continue);
         }
-        let mut inc = Incoming::default();
+        let mut sensors = None;
+        let inc = &mut self.incoming;
         let scans = &mut self.scans;
         let pending_scan = &mut self.pending_scan;
         let features = &mut self.features;
@@ -548,14 +560,14 @@ impl<'a> Node<'a> {
                 }
                 _ => {}
             },
-            Ok(MavMessage::HIL_SENSOR(m)) => inc.sensors = Some(SensorFrame::from_mavlink(&m)),
+            Ok(MavMessage::HIL_SENSOR(m)) => sensors = Some(SensorFrame::from_mavlink(&m)),
             Ok(MavMessage::HIL_GPS(m)) => inc.gps = Some(GpsFix::from_mavlink(&m)),
             Ok(MavMessage::HIL_STATE_QUATERNION(m)) => {
                 inc.truth = Some(TruthState::from_mavlink(&m))
             }
             _ => {}
         });
-        let Some(sensors) = inc.sensors else {
+        let Some(sensors) = sensors else {
             return Ok(Flow::Continue);
         };
         self.last_heard = Instant::now();
@@ -585,6 +597,7 @@ impl<'a> Node<'a> {
                 // it again, a step later, would make the map depend on wall-clock resends.
                 self.pending_scan = None;
                 self.pending_features = None;
+                self.incoming = Incoming::default();
                 self.socket.send_to(&self.last_answer, from)?;
                 return Ok(Flow::Continue);
             }
@@ -602,6 +615,8 @@ impl<'a> Node<'a> {
         self.last_time = Some(t);
         let scan = self.pending_scan.take();
         let features = self.pending_features.take();
+        let inc = std::mem::take(&mut self.incoming);
+        self.truth_heard |= inc.truth.is_some();
         let input = StepInput {
             sensors: &sensors,
             gps: inc.gps.as_ref(),
@@ -642,6 +657,20 @@ impl<'a> Node<'a> {
                         0.0,
                         0.0,
                     ],
+                    (0, 0),
+                ),
+                &mut self.last_answer,
+            );
+        }
+        if !self.truth_heard {
+            // Ask for the truth at the frame rate (PX4's lockstep rate; jMAVSim sends
+            // HIL_STATE_QUATERNION only when asked).
+            encode(
+                MavlinkVersion::V2,
+                header(&mut self.seq),
+                &link::command_long(
+                    link::common::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                    [115.0, 4000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
                     (0, 0),
                 ),
                 &mut self.last_answer,

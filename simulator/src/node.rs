@@ -73,6 +73,18 @@ pub struct NodeOptions {
     pub spin: Duration,
     pub vehicle: String,
     pub seed: u64,
+    /// Each message in a datagram of its own (as jMAVSim sends), the frame's HIL_SENSOR where
+    /// it says; `None`: one datagram per frame.
+    pub split_datagrams: Option<SensorAt>,
+    /// Send HIL_STATE_QUATERNION only after a SET_MESSAGE_INTERVAL for it (jMAVSim's way).
+    pub truth_on_request: bool,
+}
+
+/// Where a split frame's HIL_SENSOR goes among its datagrams.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SensorAt {
+    First,
+    Last,
 }
 
 /// How a run ended.
@@ -159,6 +171,10 @@ pub fn run(
     let wall_start = Instant::now();
     let mut decoder = Decoder::new();
     let mut datagram = Vec::with_capacity(512);
+    // `split_datagrams`: the frame's messages, one datagram each.
+    let mut parts: Vec<Vec<u8>> = Vec::new();
+    // `truth_on_request`: a SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION (115) has come.
+    let mut truth_requested = false;
     let mut rx = [0u8; MAX_DATAGRAM];
     let mut peer: Option<SocketAddr> = None;
     let mut state = LinkState::WaitingForAutopilot;
@@ -194,10 +210,21 @@ pub fn run(
             }
         }
 
-        encode_frame(&sim, &mut datagram, &mut seq);
+        let with_truth = !opts.truth_on_request || truth_requested;
+        if let Some(at) = opts.split_datagrams {
+            parts = encode_sim_frame_split(sim.frame(), &mut seq, at, with_truth);
+        } else {
+            encode_frame(&sim, &mut datagram, &mut seq, with_truth);
+        }
         let t_us = sim.time_us();
         if let Some(p) = peer {
-            socket.send_to(&datagram, p)?;
+            send_frame(
+                &socket,
+                opts.split_datagrams.is_some(),
+                &datagram,
+                &parts,
+                p,
+            )?;
         }
 
         // Wait for the answer to this frame.
@@ -221,6 +248,15 @@ pub fn run(
                     match &f.message {
                         Ok(MavMessage::HIL_ACTUATOR_CONTROLS(m)) if m.time_usec == t_us => {
                             command = Some(ActuatorCommand::from_mavlink(m));
+                        }
+                        Ok(MavMessage::COMMAND_LONG(c))
+                            if c.command == link::common::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL
+                                && c.param1 == 115.0 =>
+                        {
+                            if !truth_requested && opts.truth_on_request {
+                                eprintln!("simulator: HIL_STATE_QUATERNION asked for; sending it from now on");
+                            }
+                            truth_requested = true;
                         }
                         // A ground station's failure injection, forwarded by the autopilot.
                         Ok(MavMessage::COMMAND_LONG(c))
@@ -290,7 +326,13 @@ pub fn run(
                         break;
                     }
                     if let Some(p) = peer {
-                        socket.send_to(&datagram, p)?;
+                        send_frame(
+                            &socket,
+                            opts.split_datagrams.is_some(),
+                            &datagram,
+                            &parts,
+                            p,
+                        )?;
                         resent += 1;
                     }
                     last_send = Instant::now();
@@ -408,14 +450,54 @@ fn make_report(
     }
 }
 
-/// One lockstep frame as one datagram.
-pub fn encode_frame(sim: &Simulation, out: &mut Vec<u8>, seq: &mut u8) {
-    encode_sim_frame(sim.frame(), out, seq);
+/// Sends a frame: the one datagram, or its parts one by one.
+fn send_frame(
+    socket: &LockstepSocket,
+    split: bool,
+    datagram: &[u8],
+    parts: &[Vec<u8>],
+    to: SocketAddr,
+) -> std::io::Result<()> {
+    if split {
+        for p in parts {
+            socket.send_to(p, to)?;
+        }
+        Ok(())
+    } else {
+        socket.send_to(datagram, to)
+    }
 }
 
-/// `f` as one datagram: HIL_SENSOR, HIL_GPS, HIL_STATE_QUATERNION, RANGE_SCAN rows,
-/// STEREO_FEATURES parts.
-pub fn encode_sim_frame(f: &Frame, out: &mut Vec<u8>, seq: &mut u8) {
+/// `f` as one datagram per message (jMAVSim's way), the same messages with the same sequence
+/// numbers as [`encode_sim_frame`] puts in one: HIL_SENSOR (which steps the frame: PX4's
+/// simulator_mavlink locksteps on its time) first or last, then or before it HIL_GPS,
+/// HIL_STATE_QUATERNION, the scan's rows and the feature frame's parts.
+pub fn encode_sim_frame_split(
+    f: &Frame,
+    seq: &mut u8,
+    sensor: SensorAt,
+    with_truth: bool,
+) -> Vec<Vec<u8>> {
+    let mut one = Vec::new();
+    encode_sim_frame(f, &mut one, seq, with_truth);
+    let mut frames = Vec::new();
+    Decoder::new().decode(&one, |fr| frames.push(fr.raw.to_vec()));
+    // HIL_SENSOR is the first message of the datagram.
+    if sensor == SensorAt::Last && !frames.is_empty() {
+        let s = frames.remove(0);
+        frames.push(s);
+    }
+    frames
+}
+
+/// One lockstep frame as one datagram.
+pub fn encode_frame(sim: &Simulation, out: &mut Vec<u8>, seq: &mut u8, with_truth: bool) {
+    encode_sim_frame(sim.frame(), out, seq, with_truth);
+}
+
+/// `f` as one datagram: HIL_SENSOR, HIL_GPS, HIL_STATE_QUATERNION (unless not `with_truth`),
+/// RANGE_SCAN rows, STEREO_FEATURES parts.
+pub fn encode_sim_frame(f: &Frame, out: &mut Vec<u8>, seq: &mut u8, with_truth: bool) {
     out.clear();
     let mut next_header = || {
         let header = MavHeader {
@@ -429,7 +511,7 @@ pub fn encode_sim_frame(f: &Frame, out: &mut Vec<u8>, seq: &mut u8) {
     for msg in [
         Some(MavMessage::HIL_SENSOR(f.sensors.to_mavlink())),
         f.gps.as_ref().map(|g| MavMessage::HIL_GPS(g.to_mavlink())),
-        Some(MavMessage::HIL_STATE_QUATERNION(f.truth.to_mavlink())),
+        with_truth.then(|| MavMessage::HIL_STATE_QUATERNION(f.truth.to_mavlink())),
     ]
     .into_iter()
     .flatten()
@@ -513,7 +595,7 @@ mod tests {
         f.features = Some(features.clone());
         let mut out = Vec::new();
         let mut seq = 0;
-        encode_sim_frame(&f, &mut out, &mut seq);
+        encode_sim_frame(&f, &mut out, &mut seq, true);
         // 3 + 64 + 13 messages.
         assert_eq!(seq, 80);
         assert!(out.len() < MAX_DATAGRAM, "{} bytes", out.len());

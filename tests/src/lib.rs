@@ -60,6 +60,8 @@ pub struct LaunchOptions {
     pub scripted_arming: bool,
     /// More arguments for the autopilot (benchmarks).
     pub autopilot_args: Vec<String>,
+    /// More arguments for the simulator (`sitl --simulator-arg`).
+    pub simulator_args: Vec<String>,
     /// An obstacle world for both processes (`--world`): the simulator starts the vehicle
     /// below its `start` and ends the flight at a collision; the autopilot loads it too.
     pub world: Option<PathBuf>,
@@ -107,6 +109,7 @@ impl LaunchOptions {
             log_dir: None,
             scripted_arming: false,
             autopilot_args: vec![],
+            simulator_args: vec![],
             world: None,
             explore: false,
             gps: true,
@@ -361,6 +364,7 @@ pub async fn launch(
     sim_args.extend(["--camera".into(), camera.into()]);
     // A crash (the ground or a world's block) ends every kind of run at once.
     sim_args.push("--exit-on-crash".into());
+    sim_args.extend(opts.simulator_args.iter().cloned());
     if opts.is_flight() {
         // A flight with an end also ends at its simulated-time limit; serving ground stations
         // (no scenario, mission or world) runs until stopped.

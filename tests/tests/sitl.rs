@@ -655,3 +655,34 @@ fn a_restarted_simulator_resets_the_autopilot() {
     assert!(err.contains("simulator is back"), "{err}");
     assert!(err.contains("restarted); resetting"), "{err}");
 }
+
+/// Issue 19: a simulator may send HIL_SENSOR, HIL_GPS and HIL_STATE_QUATERNION each in its own
+/// datagram (jMAVSim does). Ours does so with `--split-datagrams`: with HIL_SENSOR last the
+/// flight is bit for bit the one-datagram flight; with it first, a fix reaches the estimator
+/// with the next frame, and the flight still aligns, arms and lands on the estimate. With
+/// `--truth-on-request` the simulator sends the truth only once asked (jMAVSim's way): the
+/// autopilot's SET_MESSAGE_INTERVAL for it gets it, so the estimate is still scored.
+#[test]
+fn a_simulator_that_sends_each_message_in_its_own_datagram_is_flown() {
+    bin_dir();
+    let run = |name: &str, extra: &[&str]| {
+        let mut args = vec!["--scenario", "box", "--no-log"];
+        args.extend_from_slice(extra);
+        let (code, s, err) = sitl(name, &args);
+        assert_eq!(code, 0, "{name}: {err}");
+        assert_eq!(s["outcome"], "landed", "{name}");
+        s
+    };
+    let one = run("split-none", &[]);
+    let last = run("split-last", &["--simulator-arg=--split-datagrams"]);
+    assert_eq!(one["truth_hash"], last["truth_hash"]);
+    let first = run(
+        "split-first",
+        &[
+            "--simulator-arg=--split-datagrams=sensor-first",
+            "--simulator-arg=--truth-on-request",
+        ],
+    );
+    assert!(num(&first, "est_rms_horizontal_m") < 0.5, "{first}");
+    assert!(num(&first, "max_tracking_error_m") < 1.0, "{first}");
+}

@@ -65,6 +65,17 @@ struct Args {
     /// Busy-poll window in microseconds before a blocking receive (speed vs. idle CPU).
     #[arg(long, default_value_t = 300)]
     spin_us: u64,
+    /// Send each MAVLink message in a datagram of its own, as jMAVSim does, instead of one
+    /// datagram per frame: `sensor-last` (the default: HIL_GPS and HIL_STATE_QUATERNION before
+    /// the frame's HIL_SENSOR, the same flight as one datagram) or `sensor-first` (after it:
+    /// a fix then reaches the autopilot with the next frame). For testing an autopilot against
+    /// a simulator that splits.
+    #[arg(long, num_args = 0..=1, default_missing_value = "sensor-last", value_parser = ["sensor-last", "sensor-first"])]
+    split_datagrams: Option<String>,
+    /// Send HIL_STATE_QUATERNION (the truth) only once the autopilot asks for it with a
+    /// SET_MESSAGE_INTERVAL for message 115, as jMAVSim does.
+    #[arg(long)]
+    truth_on_request: bool,
     /// Inject a fault KIND@SECONDS (repeatable): motor1-off..motor4-off, gps-off, gps-on.
     #[arg(long, value_parser = simulator::fault::Fault::parse)]
     fault: Vec<simulator::fault::Fault>,
@@ -168,6 +179,12 @@ fn real_main() -> Result<()> {
         spin: Duration::from_micros(args.spin_us),
         vehicle: doc.name.clone(),
         seed: args.seed,
+        split_datagrams: match args.split_datagrams.as_deref() {
+            None => None,
+            Some("sensor-first") => Some(node::SensorAt::First),
+            Some(_) => Some(node::SensorAt::Last),
+        },
+        truth_on_request: args.truth_on_request,
     };
     let report = node::run(sim, &opts, stop)
         .with_context(|| format!("simulator link on udp://{}", opts.bind))?;

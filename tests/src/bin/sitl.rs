@@ -128,6 +128,10 @@ struct Args {
     /// `instances` holds each vehicle's.
     #[arg(long, default_value_t = 1, value_name = "N", value_parser = clap::value_parser!(u8).range(1..=16))]
     instances: u8,
+    /// One more argument for the simulator (repeatable), e.g. --simulator-arg=--split-datagrams
+    /// (each message in a datagram of its own, as jMAVSim sends); `simulator --help` lists them.
+    #[arg(long, value_name = "ARG", allow_hyphen_values = true)]
+    simulator_arg: Vec<String>,
 }
 
 #[derive(Debug, clap::Subcommand)]
@@ -561,6 +565,7 @@ async fn real_main() -> Result<i32> {
             log_dir: log_dir.clone(),
             scripted_arming: plan.is_some(),
             autopilot_args: vec![],
+            simulator_args: args.simulator_arg.clone(),
             world: args.world.clone(),
             explore: args.explore,
             gps: args.gps == "on",
