@@ -416,6 +416,9 @@ pub struct SimConfig {
     /// and the GPS stream itself, stays as without it; a `gps-on` fault does not bring them
     /// back).
     pub no_gps: bool,
+    /// Stamp each HIL_GPS with the time it is sent instead of the time it was measured
+    /// (`gps_latency_s` earlier), as jMAVSim does: the autopilot then needs EKF2_GPS_DELAY.
+    pub gps_stamped_at_send: bool,
 }
 
 impl Default for SimConfig {
@@ -431,6 +434,7 @@ impl Default for SimConfig {
             range_sensor: false,
             camera: false,
             no_gps: false,
+            gps_stamped_at_send: false,
         }
     }
 }

@@ -371,6 +371,13 @@ impl Simulation {
         let (sensors, gps) = self.sensors.sample(self.time_us, &self.quad);
         // GPS-denied: the fix was drawn (every stream as with GPS) and is not published.
         let gps = gps.filter(|_| !self.config.no_gps);
+        let gps = match gps {
+            Some(mut g) if self.config.gps_stamped_at_send => {
+                g.time_us = self.time_us;
+                Some(g)
+            }
+            g => g,
+        };
         let s = &self.quad.state;
         for v in s
             .pos_ned_m

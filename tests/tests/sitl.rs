@@ -686,3 +686,37 @@ fn a_simulator_that_sends_each_message_in_its_own_datagram_is_flown() {
     assert!(num(&first, "est_rms_horizontal_m") < 0.5, "{first}");
     assert!(num(&first, "max_tracking_error_m") < 1.0, "{first}");
 }
+
+/// Issue 19: a simulator that stamps HIL_GPS when it sends it (jMAVSim) rather than when the
+/// fix was measured. EKF2_GPS_DELAY set to the fixes' age (52 ms here: 50 ms of latency, sent
+/// with the next 4 ms frame) gives back the measurement times, and the flight is bit for bit
+/// the one against a simulator that stamps them; without it the estimator fuses each fix
+/// against the wrong state, and the flight differs.
+#[test]
+fn ekf2_gps_delay_undoes_a_simulator_that_stamps_its_fixes_when_sent() {
+    bin_dir();
+    let sitl_bin = Path::new(env!("CARGO_BIN_EXE_sitl"));
+    let fly = |name: &str, delay_ms: Option<f64>, stamped_at_send: bool| {
+        let dir = scratch(name);
+        if let Some(d) = delay_ms {
+            std::fs::create_dir_all(dir.join("data")).unwrap();
+            std::fs::write(
+                dir.join("data/params.json"),
+                format!("{{\"EKF2_GPS_DELAY\": {d}}}"),
+            )
+            .unwrap();
+        }
+        let mut args = vec!["--scenario", "box", "--no-gcs", "--no-log"];
+        if stamped_at_send {
+            args.push("--simulator-arg=--gps-stamped-at-send");
+        }
+        let r = run_sitl(sitl_bin, &dir, &args, Duration::from_secs(120));
+        assert_eq!(r.code, 0, "{name}: {}", r.stderr);
+        r.summary()["truth_hash"].as_str().unwrap().to_string()
+    };
+    let measured = fly("gps-stamp-measured", None, false);
+    let undone = fly("gps-stamp-delay", Some(52.0), true);
+    let ignored = fly("gps-stamp-no-delay", None, true);
+    assert_eq!(measured, undone);
+    assert_ne!(measured, ignored);
+}

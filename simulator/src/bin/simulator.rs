@@ -107,6 +107,11 @@ struct Args {
     /// stream is as with GPS; a `gps-on` fault does not bring them back).
     #[arg(long)]
     no_gps: bool,
+    /// Stamp each HIL_GPS with the time it is sent, not the time it was measured (the fix is
+    /// then as old as the vehicle file's gps_latency_s, 50 ms by default, at its stamp), as
+    /// jMAVSim does; an autopilot needs PX4's EKF2_GPS_DELAY for it.
+    #[arg(long)]
+    gps_stamped_at_send: bool,
     /// Stop when standard input closes (used by the `sitl` launcher).
     #[arg(long, hide = true)]
     watch_stdin: bool,
@@ -152,6 +157,7 @@ fn real_main() -> Result<()> {
         range_sensor: args.range_sensor,
         camera,
         no_gps: args.no_gps,
+        gps_stamped_at_send: args.gps_stamped_at_send,
         ..SimConfig::default()
     };
     let mut sim = Simulation::from_vehicle(&doc, config)?;

@@ -652,6 +652,14 @@ impl EstimatorFrontEnd {
 
     /// One simulator frame (see the module docs). Returns the state while valid.
     pub fn step(&mut self, sensors: &SensorFrame, gps: Option<&GpsFix>) -> Option<NavState> {
+        // EKF2_GPS_DELAY: the fix was measured that long before its stamp.
+        let delayed = gps.map(|g| GpsFix {
+            time_us: g
+                .time_us
+                .saturating_sub((self.params.gps_delay_s * 1e6).round() as u64),
+            ..*g
+        });
+        let gps = delayed.as_ref();
         self.last_step = StepFusions::default();
         self.inputs.frames += 1;
         let t_us = sensors.time_us;

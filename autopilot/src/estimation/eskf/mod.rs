@@ -202,6 +202,11 @@ pub struct EskfParams {
     // standard deviations of its predicted spread ----
     /// GPS position gate, sigma (PX4 EKF2_GPS_P_GATE).
     pub gps_pos_gate_sigma: f64,
+    /// How long before its HIL_GPS timestamp a fix was measured, s (PX4 EKF2_GPS_DELAY, in
+    /// ms there). 0 for our simulator, which stamps a fix with its measurement time; a
+    /// simulator that stamps at send time (jMAVSim: a fix ~200 ms old) needs its age here.
+    /// At most [`MAX_GPS_DELAY_S`]: the delayed-state history is that long.
+    pub gps_delay_s: f64,
     /// GPS velocity gate, sigma (PX4 EKF2_GPS_V_GATE).
     pub gps_vel_gate_sigma: f64,
     /// Barometer gate, sigma (PX4 EKF2_BARO_GATE); also gates the baro-offset learning.
@@ -280,6 +285,10 @@ pub struct EskfParams {
     pub mag_max_gauss: f64,
 }
 
+/// Longest GPS delay (`EskfParams::gps_delay_s`): the delayed-state history (64 frames at
+/// 250 Hz, 0.256 s) less a frame.
+pub const MAX_GPS_DELAY_S: f64 = 0.25;
+
 impl Default for EskfParams {
     fn default() -> Self {
         Self {
@@ -307,6 +316,7 @@ impl Default for EskfParams {
             drag_noise_mps2: 0.05,
             drag_window_s: 0.05,
             gps_pos_gate_sigma: 5.0,
+            gps_delay_s: 0.0,
             gps_vel_gate_sigma: 5.0,
             baro_gate_sigma: 5.0,
             mag_gate_sigma: 5.0,
@@ -426,6 +436,15 @@ impl EskfParams {
                     format!("must be finite numbers >= 0, got {k:?}"),
                 ));
             }
+        }
+        if !(self.gps_delay_s.is_finite() && (0.0..=MAX_GPS_DELAY_S).contains(&self.gps_delay_s)) {
+            return Err((
+                "eskf.gps_delay_s".into(),
+                format!(
+                    "must be within 0..{MAX_GPS_DELAY_S} s (the delayed-state history), got {}",
+                    self.gps_delay_s
+                ),
+            ));
         }
         if !self.mag_declination_rad.is_finite()
             || self.mag_declination_rad.abs() > std::f64::consts::PI

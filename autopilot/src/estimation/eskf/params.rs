@@ -101,6 +101,15 @@ impl EskfParams {
             |p, v| p.gps_pos_gate_sigma = v,
         ),
         real(
+            "EKF2_GPS_DELAY",
+            "ms",
+            0.0,
+            super::MAX_GPS_DELAY_S * 1e3,
+            "GPS measurement delay: how long before its timestamp a fix was measured (0 for this simulator, which stamps the measurement time; ~200 for jMAVSim)",
+            |p| p.gps_delay_s * 1e3,
+            |p, v| p.gps_delay_s = v * 1e-3,
+        ),
+        real(
             "EKF2_GPS_V_GATE",
             "",
             1.0,
