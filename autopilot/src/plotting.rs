@@ -30,6 +30,18 @@ pub const ESTIMATE: RGBColor = BLACK;
 /// Raw measurements (GPS fixes, noisy positions).
 pub const MEASURED: RGBColor = RGBColor(30, 90, 200);
 
+/// Colours of several series of one kind (motors, axes, flights), in order.
+pub const SERIES: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+];
+
 /// Registers the embedded DejaVu Sans (regular and bold) as [`FONT`], once per process.
 /// The extent of some lines' points: ((x min, x max), (y min, y max)); (inf, -inf) on an axis
 /// without points.

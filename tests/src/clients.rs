@@ -223,6 +223,36 @@ pub fn free_tcp_port() -> u16 {
         .port()
 }
 
+/// Runs `sitl campaign ARGS` (binary `sitl_bin`) with `env` added, at most `limit`: (exit code,
+/// standard error). Its output goes to a file, so a long campaign cannot fill a pipe.
+pub fn run_campaign(
+    sitl_bin: &Path,
+    args: &[&str],
+    env: &[(&str, &Path)],
+    limit: Duration,
+) -> (i32, String) {
+    let log = std::env::temp_dir().join(format!(
+        "sitl-campaign-{}-{}.err",
+        std::process::id(),
+        CAMPAIGN_RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+    ));
+    let mut cmd = Command::new(sitl_bin);
+    cmd.arg("campaign")
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log).expect("stderr file"));
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    let out = wait_with_deadline(cmd.spawn().expect("spawn sitl campaign"), limit);
+    let err = std::fs::read_to_string(&log).unwrap_or_default();
+    let _ = std::fs::remove_file(&log);
+    (out.status.code().unwrap_or(-1), err)
+}
+
+static CAMPAIGN_RUNS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
 /// A fresh scratch directory for one test.
 pub fn scratch(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("sitl-test-{}-{name}", std::process::id()));

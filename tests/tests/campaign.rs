@@ -6,11 +6,10 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use serde_json::Value;
-use tests::clients::{bin_dir, run_sitl, scratch, wait_with_deadline};
+use tests::clients::{bin_dir, run_campaign, run_sitl, scratch};
 
 fn sitl_bin() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_sitl"))
@@ -18,19 +17,7 @@ fn sitl_bin() -> PathBuf {
 
 /// Runs `sitl campaign ARGS`: (exit code, stderr).
 fn campaign(args: &[&str]) -> (i32, String) {
-    let child = Command::new(sitl_bin())
-        .arg("campaign")
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn sitl campaign");
-    let out = wait_with_deadline(child, Duration::from_secs(300));
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    run_campaign(&sitl_bin(), args, &[], Duration::from_secs(300))
 }
 
 fn lines(p: &Path) -> Vec<Value> {

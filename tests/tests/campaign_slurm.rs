@@ -10,7 +10,7 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use serde_json::Value;
-use tests::clients::{bin_dir, repo_root, scratch, wait_with_deadline};
+use tests::clients::{bin_dir, repo_root, run_campaign, scratch, wait_with_deadline};
 
 struct Cluster {
     dir: PathBuf,
@@ -54,19 +54,12 @@ impl Drop for Cluster {
 }
 
 fn campaign(args: &[&str], slurm_conf: Option<&Path>) -> (i32, String) {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_sitl"));
-    cmd.arg("campaign")
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped());
-    if let Some(c) = slurm_conf {
-        cmd.env("SLURM_CONF", c);
-    }
-    let out = wait_with_deadline(cmd.spawn().expect("spawn"), Duration::from_secs(600));
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
+    let env: Vec<(&str, &Path)> = slurm_conf.map(|c| ("SLURM_CONF", c)).into_iter().collect();
+    run_campaign(
+        Path::new(env!("CARGO_BIN_EXE_sitl")),
+        args,
+        &env,
+        Duration::from_secs(600),
     )
 }
 

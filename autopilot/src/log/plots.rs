@@ -59,16 +59,7 @@ const WIDTH: u32 = 1400;
 const ROW_HEIGHT: u32 = 300;
 
 const SIGMA: RGBColor = RGBColor(150, 150, 150);
-const MOTOR_COLORS: [RGBColor; 8] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(127, 127, 127),
-    RGBColor(188, 189, 34),
-];
+const MOTOR_COLORS: [RGBColor; 8] = crate::plotting::SERIES;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Style {

@@ -105,14 +105,7 @@ pub fn track_of(log: &Path, label: &str) -> Result<Track> {
     })
 }
 
-const TRACK_COLOURS: [RGBColor; 6] = [
-    RGBColor(215, 25, 28),
-    RGBColor(30, 90, 200),
-    RGBColor(0, 150, 60),
-    RGBColor(230, 130, 0),
-    RGBColor(130, 60, 170),
-    RGBColor(90, 90, 90),
-];
+const TRACK_COLOURS: [RGBColor; 8] = plotting::SERIES;
 
 /// The worst flights' true tracks over each other, top view.
 fn tracks_png(path: &Path, tracks: &[Track]) -> Result<()> {
