@@ -10,7 +10,7 @@ import math
 import sys
 import time
 
-from mavsdk_grpc.follow_me import Config, TargetLocation
+from mavsdk_grpc.follow_me import Config, FollowMeError, FollowMeResult, TargetLocation
 
 from common import fail, mavsdk_connected, mavsdk_disarmed, run_mavsdk
 
@@ -55,13 +55,25 @@ async def main():
             now = time.time()
             target_n += (now - t_wall) * speed * 1.0  # 1 m/s of simulated time north
             t_wall = now
-            await drone.follow_me.set_target_location(
-                TargetLocation(home.latitude_deg + target_n * K, home.longitude_deg,
-                               home.absolute_altitude_m, 1.0, 0.0, 0.0))
+            try:
+                await drone.follow_me.set_target_location(
+                    TargetLocation(home.latitude_deg + target_n * K, home.longitude_deg,
+                                   home.absolute_altitude_m, 1.0, 0.0, 0.0))
+            except FollowMeError as e:
+                # NOT_ACTIVE until MAVSDK has seen the mode in a HEARTBEAT: on a loaded
+                # machine that can come after start() returns. A careful client sends again.
+                if e._result.result != FollowMeResult.Result.NOT_ACTIVE:
+                    raise
             await asyncio.sleep(0.2)
 
-    # MAVSDK sends target locations only once Follow Me is active (else NOT_ACTIVE).
+    # MAVSDK sends target locations only once Follow Me is active (else NOT_ACTIVE): start,
+    # then wait until its telemetry shows the mode.
     await drone.follow_me.start()
+    until = time.time() + 20
+    while latest.get("mode") != "FOLLOW_ME":
+        if time.time() > until:
+            fail(f"Follow Me started, but the mode stays {latest.get('mode')}")
+        await asyncio.sleep(0.05)
     walker = asyncio.ensure_future(walk())
     deadline = time.time() + 40
     while True:
@@ -71,6 +83,8 @@ async def main():
         err = math.dist((n, e, p.relative_altitude_m), (target_n - 5.0, 0.0, 8.0))
         if err < 2.0 and latest.get("mode") == "FOLLOW_ME":
             break
+        if walker.done():
+            fail(f"the target stream stopped: {walker.exception()}")
         if time.time() > deadline:
             fail(f"not 5 m behind the target at 8 m: at ({n:.1f}, {e:.1f}, {p.relative_altitude_m:.1f}), "
                  f"target {target_n:.1f} m north, mode {latest.get('mode')}")
