@@ -19,6 +19,9 @@ use missions::scenario::Scenario;
 /// messages: it answers each HIL_SENSOR frame with HIL_ACTUATOR_CONTROLS; start it before or
 /// after the simulator) and records every flight to an MCAP log (see --log-dir). `autopilot
 /// review FLIGHT.mcap` reads such a log back.
+/// The lockstep's frame period (the simulator's IMU rate, 250 Hz), s.
+const FRAME_PERIOD_S: f64 = 0.004;
+
 #[derive(Debug, Parser)]
 #[command(
     version,
@@ -183,6 +186,19 @@ fn real_main() -> Result<()> {
         args.home,
         scenario,
     )?;
+    // A lag-compensation gain the rotors cannot take at the lockstep's 4 ms frames is bounded
+    // by the mixer (Mixer::max_lead_gain); say so once, here.
+    if let Some(g) = ap.param_store().get("MC_ACT_LEAD") {
+        let bound = autopilot::control::mixer::Mixer::new(&doc.airframe, 0.0, g)
+            .max_lead_gain(FRAME_PERIOD_S);
+        if g > bound {
+            eprintln!(
+                "autopilot: warning: MC_ACT_LEAD {g} is more than {}'s rotors settle with at {:.0} ms frames (their time constant makes {bound:.2} the most); using {bound:.2}",
+                doc.name,
+                FRAME_PERIOD_S * 1e3
+            );
+        }
+    }
     if let Some(path) = &args.world {
         let world = missions::world::World::load(path)?;
         for k in &world.ignored_keys {

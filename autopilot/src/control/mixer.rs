@@ -18,6 +18,10 @@ use nalgebra::{Matrix4, Vector3, Vector4};
 
 use crate::types::{MotorCommands, ThrustTorque};
 
+/// How much of the modelled rotor's error may come back, with the opposite sign, a period
+/// later under the lag compensation ([`Mixer::max_lead_gain`]).
+const MAX_LEAD_CONTRACTION: f64 = 0.5;
+
 #[derive(Debug, Clone)]
 pub struct Mixer {
     airframe: Airframe,
@@ -116,8 +120,37 @@ impl Mixer {
         }
     }
 
+    /// The fastest time constant of the rotors' model, s.
+    fn rotor_time_constant_s(&self) -> f64 {
+        match self.airframe.rotor {
+            RotorModel::FirstOrder {
+                bandwidth_radps, ..
+            } => 1.0 / bandwidth_radps,
+            RotorModel::RotorSpeed {
+                time_constant_up_s,
+                time_constant_down_s,
+                ..
+            } => time_constant_up_s.min(time_constant_down_s),
+        }
+    }
+
+    /// The largest lag-compensation gain that keeps the modelled rotor settling at a command
+    /// period `dt`. With `a = exp(-dt / tau)`, the lead `u = target + g (target - state)` makes
+    /// the model's error shrink by `a - g (1 - a)` per period: beyond `(1 + a) / (1 - a)` it
+    /// grows, alternating (a 5 ms rotor at 4 ms frames, jMAVSim's, with gain 3: commands
+    /// swinging 0 <-> 0.9 every frame). The bound keeps that factor within -0.5.
+    pub fn max_lead_gain(&self, dt: f64) -> f64 {
+        let a = (-dt / self.rotor_time_constant_s()).exp();
+        (a + MAX_LEAD_CONTRACTION) / (1.0 - a)
+    }
+
+    /// The gain used at period `dt`: the asked one, bounded by [`Self::max_lead_gain`].
+    pub fn lead_gain_at(&self, dt: f64) -> f64 {
+        self.lead_gain.min(self.max_lead_gain(dt))
+    }
+
     fn command_rotor(&mut self, i: usize, thrust_n: f64, dt: f64) -> f64 {
-        let g = self.lead_gain;
+        let g = self.lead_gain_at(dt);
         match self.airframe.rotor {
             RotorModel::FirstOrder {
                 gain_n,
@@ -300,6 +333,40 @@ mod tests {
         assert!(sat);
         let back = m.wrench_of(&t);
         assert!((back.torque_frd_nm.y - 1e-3).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_lead_gain_too_high_for_fast_rotors_is_bounded_so_the_commands_settle() {
+        let doc = VehicleDoc::load("x500").unwrap();
+        let mut fast = doc.airframe.clone();
+        if let RotorModel::RotorSpeed {
+            time_constant_up_s,
+            time_constant_down_s,
+            ..
+        } = &mut fast.rotor
+        {
+            *time_constant_up_s = 0.005;
+            *time_constant_down_s = 0.005;
+        }
+        let dt = 0.004;
+        let mut m = Mixer::new(&fast, 0.05, 3.0);
+        assert!(m.max_lead_gain(dt) < 3.0);
+        assert!((m.lead_gain_at(dt) - m.max_lead_gain(dt)).abs() < 1e-12);
+        // The x500's own 12.5 ms rotors keep the asked gain.
+        assert_eq!(Mixer::new(&doc.airframe, 0.05, 3.0).lead_gain_at(dt), 3.0);
+        // A steady thrust: the commands settle instead of alternating 0 <-> 1.
+        let hover = ThrustTorque {
+            thrust_n: 0.5 * fast.max_thrust_per_rotor_n() * 4.0,
+            torque_frd_nm: Vector3::zeros(),
+        };
+        let mut last = [0.0; 4];
+        for _ in 0..200 {
+            last = m.mix(&hover, dt).motors;
+        }
+        let next = m.mix(&hover, dt).motors;
+        for i in 0..4 {
+            assert!((next[i] - last[i]).abs() < 1e-3, "{last:?} -> {next:?}");
+        }
     }
 
     #[test]
