@@ -117,6 +117,8 @@ pub struct InputCounters {
     pub baro_invalid: u64,
     /// Magnetometer samples refused (not finite, magnitude out of range).
     pub mag_invalid: u64,
+    /// Zero-velocity fusions on the ground (landed and still).
+    pub zero_velocity_fusions: u64,
 }
 
 /// Everything counted, for logs and SYS_STATUS.
@@ -265,6 +267,13 @@ pub const VISION_TIMEOUT_S: f64 = 1.0;
 /// noise is 0.5 m), and the velocity, m/s.
 const REST_POSITION_SIGMA_M: f64 = 0.5;
 const REST_VELOCITY_SIGMA_MPS: f64 = 0.1;
+/// Landed and still: zero velocity is fused this often, with this 1-sigma noise per axis
+/// (PX4 EKF2's zero-velocity update: every 200 ms, 0.2 m/s once the tilt is aligned).
+const ZERO_VELOCITY_INTERVAL_US: u64 = 200_000;
+const ZERO_VELOCITY_SIGMA_MPS: f64 = 0.2;
+/// A measured magnetic inclination this far from the dipole model's at home replaces it as the
+/// earth field's (the field is not the model's: another simulator's, or the real one).
+const MAG_INCLINATION_TRUST_RAD: f64 = 1.5 * std::f64::consts::PI / 180.0;
 /// A stereo frame up to this far after the filter's time is taken as current, us.
 const VISION_FUTURE_TOLERANCE_US: u64 = 10_000;
 
@@ -450,6 +459,10 @@ pub struct EstimatorFrontEnd {
     rest_position: Option<Vector3<f64>>,
     /// Last at-rest position fusion, us.
     last_rest_aiding_us: Option<u64>,
+    /// Last zero-velocity fusion on the ground, us.
+    last_zero_velocity_us: Option<u64>,
+    /// The field's inclination at the alignment, measured and modelled, rad.
+    mag_inclination: Option<(f64, f64)>,
 }
 
 fn finite3(v: &Vector3<f64>) -> bool {
@@ -497,6 +510,8 @@ impl EstimatorFrontEnd {
             tracks: std::collections::BTreeMap::new(),
             rest_position: None,
             last_rest_aiding_us: None,
+            last_zero_velocity_us: None,
+            mag_inclination: None,
         }
     }
 
@@ -691,8 +706,44 @@ impl EstimatorFrontEnd {
             if let Some(g) = gps {
                 self.fuse_gps(g);
             }
+            if let Some(imu) = imu {
+                self.fuse_zero_velocity(&imu);
+            }
         }
         self.output()
+    }
+
+    /// On the ground (the commander says not in the air) and still (the alignment's
+    /// stillness test), zero velocity every [`ZERO_VELOCITY_INTERVAL_US`], as PX4's EKF2 does:
+    /// a simulator whose ground contact stops the vehicle with no accelerometer impulse
+    /// (jMAVSim) otherwise leaves the estimate descending after touchdown until the delayed GPS
+    /// velocity catches up.
+    fn fuse_zero_velocity(&mut self, imu: &ImuSample) {
+        let p = &self.params;
+        let still = (imu.accel_frd_mps2.norm() - GRAVITY_MPS2).abs()
+            <= p.align_max_accel_deviation_mps2
+            && imu.gyro_frd_radps.norm() <= p.align_max_rate_radps;
+        let now = self.filter_time_us;
+        let due = self
+            .last_zero_velocity_us
+            .is_none_or(|t| now >= t + ZERO_VELOCITY_INTERVAL_US);
+        if self.in_air || !still || !due {
+            return;
+        }
+        let Some(eskf) = self.eskf.as_mut() else {
+            return;
+        };
+        let obs = GpsObservation {
+            pos_ned_m: Vector3::zeros(),
+            vel_ned_mps: Vector3::zeros(),
+            pos_sigma_ned_m: Vector3::repeat(f64::INFINITY),
+            vel_sigma_mps: ZERO_VELOCITY_SIGMA_MPS,
+            age_s: 0.0,
+        };
+        if eskf.fuse_gps_velocity(&obs).is_ok_and(|r| r.accepted) {
+            self.inputs.zero_velocity_fusions += 1;
+        }
+        self.last_zero_velocity_us = Some(now);
     }
 
     fn check_imu(&mut self, s: &SensorFrame) -> Option<ImuSample> {
@@ -832,10 +883,26 @@ impl EstimatorFrontEnd {
         let pitch = f.x.atan2(f.y.hypot(f.z));
         let mag = a.mag_sum / f64::from(a.mag_n);
         let yaw = heading_from_mag(&mag, roll, pitch, p.mag_declination_rad);
+        // The field's inclination as measured (the averaged field levelled by the averaged
+        // roll and pitch), its declination from EKF2_MAG_DECL: a simulator's (or the real)
+        // field need not be the dipole model's at home (jMAVSim's is fixed at 63.4 deg, the
+        // model's 65.4 at Zurich: 2 deg of pitch error fused into every 3-axis update).
+        let levelled = UnitQuaternion::from_euler_angles(roll, pitch, 0.0) * mag;
+        let measured = levelled.z.atan2(levelled.x.hypot(levelled.y));
         // A GPS fix has been averaged, so the local frame exists.
-        let lat_deg = self.local.map_or(0.0, |l| l.home.lat_deg);
+        let model = dipole_field_ned_gauss(self.local.map_or(0.0, |l| l.home.lat_deg));
+        let modelled = model.z.atan2(model.x);
+        // Within the levelling's own error (an accelerometer bias of 0.1 m/s^2 tilts it by
+        // 0.6 deg) the model is the better reference: the field fusion then observes that
+        // tilt and the bias behind it.
+        let inclination = if (measured - modelled).abs() > MAG_INCLINATION_TRUST_RAD {
+            measured
+        } else {
+            modelled
+        };
+        self.mag_inclination = Some((measured, modelled));
         let field_dir = UnitQuaternion::from_euler_angles(0.0, 0.0, p.mag_declination_rad)
-            * dipole_field_ned_gauss(lat_deg).normalize();
+            * Vector3::new(inclination.cos(), 0.0, inclination.sin());
         self.earth_field_ned_gauss = Some(field_dir * mag.norm());
         let (pos, eph, epv) = match (a.gps_n, self.initial_position) {
             // GPS-denied, with stereo frames: the position given, for vision to correct.
@@ -1211,6 +1278,12 @@ impl EstimatorFrontEnd {
 
     /// The earth field the 3-axis magnetometer fusion compares with, NED, gauss (after the
     /// alignment).
+    /// The magnetic inclination at the alignment, (measured, dipole model at home), rad: the
+    /// measured one is the earth field's when they differ by more than 1.5 deg.
+    pub fn mag_inclination(&self) -> Option<(f64, f64)> {
+        self.mag_inclination
+    }
+
     pub fn earth_field_ned_gauss(&self) -> Option<&Vector3<f64>> {
         self.earth_field_ned_gauss.as_ref()
     }
@@ -1354,6 +1427,63 @@ mod tests {
             fe.gps_position_status().last_report.unwrap().innovation.z,
             0.0
         );
+    }
+
+    /// A field unlike the dipole model's (jMAVSim's fixed one: inclination 63.4 deg, the
+    /// model's 65.4 at home) is taken as measured; the model's own is kept.
+    #[test]
+    fn the_earth_field_inclination_is_measured_when_it_is_not_the_models() {
+        let jmavsim = Vector3::new(0.21506, 0.01021, 0.42974);
+        let mut fe = EstimatorFrontEnd::new(EskfParams::default(), Some(HOME));
+        for k in 0..800u64 {
+            let t = k * 4000;
+            let mut f = frame(t);
+            f.mag_frd_gauss = f.mag_frd_gauss.map(|_| jmavsim);
+            let g = (t % 100_000 == 52_000).then(|| fix(t - 52_000));
+            fe.step(&f, g.as_ref());
+        }
+        let (measured, modelled) = fe.mag_inclination().expect("aligned");
+        assert!((measured.to_degrees() - 63.4).abs() < 0.05, "{measured}");
+        assert!((modelled.to_degrees() - 65.4).abs() < 0.1, "{modelled}");
+        let e = fe.earth_field_ned_gauss().unwrap();
+        assert!((e.z.atan2(e.x.hypot(e.y)) - measured).abs() < 1e-9, "{e}");
+        assert!((e.norm() - jmavsim.norm()).abs() < 1e-9);
+
+        let mut fe = EstimatorFrontEnd::new(EskfParams::default(), Some(HOME));
+        run(&mut fe, 0, 800);
+        let e = fe.earth_field_ned_gauss().unwrap();
+        let model = dipole_field_ned_gauss(HOME.lat_deg);
+        assert!((e.normalize() - model.normalize()).norm() < 1e-9, "{e}");
+    }
+
+    /// On the ground and still, zero velocity is fused every 200 ms; in the air, never. A
+    /// velocity error on the ground (a touchdown the accelerometer did not see) is removed.
+    #[test]
+    fn zero_velocity_is_fused_on_the_ground_only() {
+        let mut fe = EstimatorFrontEnd::new(EskfParams::default(), Some(HOME));
+        run(&mut fe, 0, 800);
+        let before = fe.stats().inputs.zero_velocity_fusions;
+        assert!(before > 0);
+        // 0.5 m/s downwards in the state, as after an unseen touchdown; GPS velocity is zero
+        // too, so the check is how fast: the zero-velocity fusions add to it.
+        let wrong = GpsObservation {
+            pos_ned_m: Vector3::zeros(),
+            vel_ned_mps: Vector3::new(0.0, 0.0, 0.5),
+            pos_sigma_ned_m: Vector3::repeat(1.0),
+            vel_sigma_mps: 0.3,
+            age_s: 0.0,
+        };
+        fe.eskf_mut()
+            .unwrap()
+            .reset_velocity_to_gps(&wrong)
+            .unwrap();
+        let nav = run(&mut fe, 800 * 4000, 125).unwrap();
+        let after = fe.stats().inputs.zero_velocity_fusions;
+        assert!((2..=3).contains(&(after - before)), "{}", after - before);
+        assert!(nav.vel_ned_mps.norm() < 0.1, "{}", nav.vel_ned_mps);
+        fe.set_in_air(true);
+        run(&mut fe, 925 * 4000, 250);
+        assert_eq!(fe.stats().inputs.zero_velocity_fusions, after);
     }
 
     /// The ground grid as a downward camera 3 m up sees it from `pos`, noise-free, at `t_us`.
