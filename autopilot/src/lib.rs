@@ -25,6 +25,7 @@ pub mod observer;
 pub mod params;
 pub mod plotting;
 pub mod score;
+pub mod simlink;
 pub mod step;
 pub mod types;
 pub mod vehicle;

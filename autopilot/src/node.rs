@@ -28,7 +28,7 @@ use std::time::{Duration, Instant};
 use link::codec::{encode, encode_raw_v2, Decoder};
 use link::hil::{GpsFix, SensorFrame, TruthState};
 use link::mavlink::{MavHeader, MavlinkVersion};
-use link::udp::{LockstepSocket, MAX_DATAGRAM};
+use link::udp::MAX_DATAGRAM;
 use link::MavMessage;
 use missions::item::MissionType;
 use serde::Serialize;
@@ -43,11 +43,18 @@ use crate::estimation::eskf::frontend::EstimatorStats;
 use crate::log::{FlightLogConfig, FlightLogger};
 use crate::observer::FlightObserver;
 use crate::score::{EstimatorSummary, ScoreSummary};
+use crate::simlink::{SimLink, SimLinkSpec};
 
 #[derive(Debug, Clone)]
 pub struct NodeOptions {
-    pub sim: SocketAddr,
+    pub sim: SimLinkSpec,
+    /// The UDP socket's local address (port 0: any; a simulator that answers only its first
+    /// peer, as jMAVSim, hears a restarted autopilot only on the same port).
     pub bind: SocketAddr,
+    /// How HIL_STATE_QUATERNION's `alt` reads.
+    pub truth_alt: TruthAltitude,
+    /// Parameters set at start (`--param`), over the data directory's.
+    pub params: Vec<(String, f32)>,
     /// Wall-clock silence after which the simulator is reported missing.
     pub sim_timeout: Duration,
     /// Exit once the scenario has landed and disarmed.
@@ -68,6 +75,39 @@ pub struct NodeOptions {
     pub system_id: u8,
 }
 
+/// How the simulator's HIL_STATE_QUATERNION `alt` reads (`--truth-alt`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum TruthAltitude {
+    /// Millimetres above mean sea level: the message's definition, what PX4's
+    /// simulator_mavlink reads, what our simulator and Gazebo write.
+    #[default]
+    Amsl,
+    /// Millimetres of NED z (down) from the simulator's origin, which is the autopilot's home
+    /// (jMAVSim writes `1000 * position.z`). The truth is used once the home is known.
+    LocalDown,
+}
+
+impl TruthAltitude {
+    pub fn parse(s: &str) -> Result<Self, String> {
+        match s {
+            "amsl" => Ok(Self::Amsl),
+            "local-down" => Ok(Self::LocalDown),
+            _ => Err(format!(
+                "{s:?}: use amsl (PX4's reading, our simulator, Gazebo) or local-down (jMAVSim)"
+            )),
+        }
+    }
+}
+
+/// A first frame stamped at or after this (in us, 2001-09-09) is on the Unix-epoch clock
+/// (jMAVSim): times are then counted from that frame.
+const EPOCH_CLOCK_US: u64 = 1_000_000_000_000_000;
+/// On the epoch clock, a frame this much after the previous one is a restarted simulator.
+const EPOCH_RESTART_GAP_US: u64 = 5_000_000;
+/// An answer not followed by a frame within this (wall clock) is sent again: a simulator that
+/// never resends its frame (jMAVSim) waits for ever when a datagram is lost.
+const ANSWER_RESEND: Duration = Duration::from_millis(100);
+
 /// Written as JSON to `--report` at exit.
 #[derive(Debug, Clone, Serialize)]
 pub struct Report {
@@ -87,6 +127,12 @@ pub struct Report {
     pub frames: u64,
     pub duplicate_frames: u64,
     pub simulator_restarts: u64,
+    /// Answers sent again after no frame came for 100 ms (a lost datagram, a simulator that
+    /// does not resend).
+    pub answer_resends: u64,
+    /// The simulator's clock at its first frame, us, when it runs on the Unix epoch (then
+    /// every time here counts from that frame); 0 otherwise.
+    pub sim_clock_base_us: u64,
     pub link_bad_crc: u64,
     pub link_truncated: u64,
     pub link_unknown_ids: u64,
@@ -232,7 +278,7 @@ pub fn view(ap: &Autopilot) -> VehicleView<'_> {
 struct Node<'a> {
     ap: &'a mut Autopilot,
     opts: &'a NodeOptions,
-    socket: LockstepSocket,
+    socket: SimLink,
     links: Links,
     gcs: GcsServer,
     gcs_decoders: Vec<Decoder>,
@@ -261,7 +307,17 @@ struct Node<'a> {
     tx: Vec<u8>,
     last_time: Option<u64>,
     last_answer: Vec<u8>,
+    /// When the last answer went out (wall clock), for [`ANSWER_RESEND`].
+    answered_at: Option<Instant>,
+    answer_resends: u64,
+    /// The simulator's clock at its first frame when that is the Unix epoch ([`EPOCH_CLOCK_US`]),
+    /// else 0; `None` before the first frame.
+    time_base_us: Option<u64>,
+    /// The last frame's time as sent (before the epoch base is taken off).
+    last_raw_time: Option<u64>,
     last_heard: Instant,
+    /// Where the last frame came from (answers resent go there).
+    last_peer: Option<SocketAddr>,
     last_heartbeat: Option<Instant>,
     connected: bool,
     silent_reported: bool,
@@ -302,6 +358,7 @@ pub fn run(
         };
         node.obs.log.poll();
         let Some((n, from)) = node.socket.recv(&mut rx, wait)? else {
+            node.resend_if_stale()?;
             continue;
         };
         if node.on_sim_datagram(&rx[..n], from)? == Flow::Landed {
@@ -314,19 +371,37 @@ pub fn run(
 
 impl<'a> Node<'a> {
     fn open(ap: &'a mut Autopilot, opts: &'a NodeOptions) -> std::io::Result<Self> {
-        let socket = LockstepSocket::bind(opts.bind, opts.spin)?;
-        if let Ok(local) = socket.local_addr() {
+        let socket = SimLink::open(opts.sim, opts.bind, opts.spin)?;
+        if let Some(local) = socket.wake_addr() {
             // A stop (stdin closed, SIGTERM) wakes the wait for the simulator's frame.
             link::shutdown::wake_on_stop(local);
         }
-        eprintln!(
-            "autopilot: {} ({} control, {} state); waiting for the simulator at udp://{}",
-            opts.vehicle,
-            ap.controller(),
-            ap.state_source(),
-            opts.sim
-        );
-        let links = Links::open(&opts.gcs, socket.local_addr().ok())?;
+        let local = socket
+            .local_addr()
+            .map_or_else(|_| "?".to_string(), |a| a.to_string());
+        match opts.sim {
+            SimLinkSpec::Udp(_) => eprintln!(
+                "autopilot: {} ({} control, {} state); waiting for the simulator at {} (local udp://{local})",
+                opts.vehicle,
+                ap.controller(),
+                ap.state_source(),
+                opts.sim
+            ),
+            SimLinkSpec::Tcp(_) => eprintln!(
+                "autopilot: {} ({} control, {} state); connecting to the simulator at {}",
+                opts.vehicle,
+                ap.controller(),
+                ap.state_source(),
+                opts.sim
+            ),
+            SimLinkSpec::TcpIn(_) => eprintln!(
+                "autopilot: {} ({} control, {} state); waiting for the simulator to connect to tcp://{local}",
+                opts.vehicle,
+                ap.controller(),
+                ap.state_source(),
+            ),
+        }
+        let links = Links::open(&opts.gcs, socket.wake_addr())?;
         for (spec, bound) in links.specs().iter().zip(&links.bound) {
             eprintln!("autopilot: ground-station link {spec} (local {bound})");
         }
@@ -338,6 +413,12 @@ impl<'a> Node<'a> {
         };
         if let Some(d) = &data {
             load_data(d, ap, &mut gcs);
+        }
+        for (name, v) in &opts.params {
+            // Checked by the caller already; over what the data directory restored.
+            if let Err(e) = ap.set_param(name, *v) {
+                eprintln!("autopilot: --param {name}: {e}");
+            }
         }
         let logger = FlightLogger::with_config(opts.log.clone());
         if let (Some(cfg), Some(watch)) = (&opts.log, logger.open_file_watch()) {
@@ -377,7 +458,12 @@ impl<'a> Node<'a> {
             tx: Vec::with_capacity(128),
             last_time: None,
             last_answer: Vec::new(),
+            answered_at: None,
+            answer_resends: 0,
+            time_base_us: None,
+            last_raw_time: None,
             last_heard: Instant::now(),
+            last_peer: None,
             last_heartbeat: None,
             connected: false,
             silent_reported: false,
@@ -402,16 +488,72 @@ impl<'a> Node<'a> {
             self.tx.clear();
             let hb = crate::gcs::telemetry::heartbeat(&view(self.ap));
             encode(MavlinkVersion::V2, header(&mut self.seq), &hb, &mut self.tx);
-            self.socket.send_to(&self.tx, self.opts.sim)?;
+            if !self.connected {
+                // Motors off, for no frame (time u64::MAX): a simulator that matches answers to
+                // its frames (ours) ignores it; one that steps on any answer and never resends
+                // (jMAVSim) is released from waiting for the answer of an autopilot that died.
+                let idle = link::hil::ActuatorCommand {
+                    time_us: u64::MAX,
+                    motors: [0.0; link::airframe::MOTOR_COUNT],
+                    armed: false,
+                };
+                encode(
+                    MavlinkVersion::V2,
+                    header(&mut self.seq),
+                    &MavMessage::HIL_ACTUATOR_CONTROLS(idle.to_mavlink()),
+                    &mut self.tx,
+                );
+            }
+            self.socket.send_to(&self.tx, self.opts.sim.addr())?;
             self.last_heartbeat = Some(Instant::now());
         }
         if self.connected && !self.silent_reported && silent {
             eprintln!(
-                "autopilot: simulator silent for {:.1} s; waiting for it at udp://{}",
+                "autopilot: simulator silent for {:.1} s; waiting for it at {}",
                 self.opts.sim_timeout.as_secs_f64(),
                 self.opts.sim
             );
             self.silent_reported = true;
+        }
+        if !self.connected
+            && !self.silent_reported
+            && self.started.elapsed() > Duration::from_secs(5)
+        {
+            let hint = match self.opts.sim {
+                SimLinkSpec::Udp(_) if self.opts.bind.port() == 0 => {
+                    "; is it running there? (A simulator that answers only its first peer, as                      jMAVSim -udp, never hears an autopilot restarted on a new port: restart it                      too, or give the autopilot a fixed --bind 127.0.0.1:PORT)"
+                }
+                SimLinkSpec::Udp(_) => "; is it running there?",
+                SimLinkSpec::Tcp(_) => {
+                    "; is it listening there? (jMAVSim: -tcp; Gazebo Classic: the PX4 plugin's \
+                     mavlink_tcp_port, 4560)"
+                }
+                SimLinkSpec::TcpIn(_) => {
+                    "; start it with this address (jMAVSim: -tcp HOST:PORT; Gazebo: the PX4                      plugin's mavlink_tcp_port)"
+                }
+            };
+            eprintln!(
+                "autopilot: no frames from the simulator at {} after 5 s{hint}",
+                self.opts.sim
+            );
+            self.silent_reported = true;
+        }
+        Ok(())
+    }
+
+    /// No frame since the last answer for [`ANSWER_RESEND`]: the answer (or the frame) was
+    /// lost, and a simulator that never resends (jMAVSim) waits for ever. Sends the answer
+    /// again; a simulator that resends its frames matches answers to them and ignores this.
+    fn resend_if_stale(&mut self) -> std::io::Result<()> {
+        let stale = self
+            .answered_at
+            .is_some_and(|t| t.elapsed() >= ANSWER_RESEND);
+        if self.connected && stale && !self.last_answer.is_empty() {
+            if let Some(peer) = self.last_peer {
+                self.socket.send_to(&self.last_answer, peer)?;
+                self.answered_at = Some(Instant::now());
+                self.answer_resends += 1;
+            }
         }
         Ok(())
     }
@@ -534,6 +676,73 @@ impl<'a> Node<'a> {
             .record_events(self.ap, &events, self.gcs.take_log_events());
     }
 
+    /// Takes the epoch base off a frame's time ([`EPOCH_CLOCK_US`]): jMAVSim stamps its frames
+    /// with the Unix time, and reports, logs and the summary count from the first frame.
+    fn rebase(&mut self, t: &mut u64) {
+        let raw = *t;
+        let base = match self.time_base_us {
+            None => {
+                let base = if raw >= EPOCH_CLOCK_US { raw } else { 0 };
+                if base > 0 {
+                    eprintln!(
+                        "autopilot: the simulator's clock is the Unix time ({:.3} s at its first \
+                         frame); times here count from that frame",
+                        raw as f64 * 1e-6
+                    );
+                }
+                self.time_base_us = Some(base);
+                base
+            }
+            Some(base)
+                if base > 0
+                    && self
+                        .last_raw_time
+                        .is_some_and(|p| raw > p.saturating_add(EPOCH_RESTART_GAP_US)) =>
+            {
+                // A simulator on the epoch clock that restarted starts later, not earlier:
+                // count from this frame (the time going back then resets the core).
+                self.time_base_us = Some(raw);
+                raw
+            }
+            Some(base) => base,
+        };
+        self.last_raw_time = Some(raw);
+        *t = raw.saturating_sub(base);
+    }
+
+    /// The fix and the truth of frame `t` on the frames' clock, and the truth's altitude read
+    /// as `--truth-alt` says. A fix's stamp is its measurement time when it is on that clock
+    /// (not after the frame it came with, at most 1 s before it: ours, jMAVSim's); any other
+    /// (a UTC time, as PX4's simulator_mavlink reads HIL_GPS.time_usec, or none) is replaced
+    /// by the frame's time, its arrival. EKF2_GPS_DELAY is taken off either.
+    fn place_in_time(&self, inc: &mut Incoming, t: u64) {
+        const WINDOW_US: u64 = 1_000_000;
+        let base = self.time_base_us.unwrap_or(0);
+        let on_clock = |stamp: u64| {
+            let rel = stamp.saturating_sub(base);
+            if stamp >= base && rel <= t && rel + WINDOW_US >= t {
+                rel
+            } else {
+                t
+            }
+        };
+        if let Some(g) = inc.gps.as_mut() {
+            g.time_us = on_clock(g.time_us);
+        }
+        if let Some(tr) = inc.truth.as_mut() {
+            tr.time_us = on_clock(tr.time_us);
+        }
+        if self.opts.truth_alt == TruthAltitude::LocalDown {
+            inc.truth = match self.ap.local_frame() {
+                Some(l) => inc
+                    .truth
+                    .map(|tr| tr.with_local_down_altitude(l.home.alt_amsl_m)),
+                // Not placeable before the home is known.
+                None => None,
+            };
+        }
+    }
+
     /// One datagram on the simulator socket: a frame is stepped and answered (a repeated one
     /// answered again, an older one resets the core), then scored and logged.
     fn on_sim_datagram(&mut self, bytes: &[u8], from: SocketAddr) -> std::io::Result<Flow> {
@@ -567,17 +776,23 @@ impl<'a> Node<'a> {
             }
             _ => {}
         });
-        let Some(sensors) = sensors else {
+        let Some(mut sensors) = sensors else {
             return Ok(Flow::Continue);
         };
+        self.rebase(&mut sensors.time_us);
         self.last_heard = Instant::now();
+        self.last_peer = Some(from);
         if !self.connected || self.silent_reported {
             eprintln!(
-                "autopilot: simulator {} at udp://{from}, t = {:.3} s",
+                "autopilot: simulator {} at {}://{from}, t = {:.3} s",
                 if self.connected {
                     "is back"
                 } else {
                     "connected"
+                },
+                match self.opts.sim {
+                    SimLinkSpec::Udp(_) => "udp",
+                    SimLinkSpec::Tcp(_) | SimLinkSpec::TcpIn(_) => "tcp",
                 },
                 sensors.time_us as f64 * 1e-6
             );
@@ -599,6 +814,7 @@ impl<'a> Node<'a> {
                 self.pending_features = None;
                 self.incoming = Incoming::default();
                 self.socket.send_to(&self.last_answer, from)?;
+                self.answered_at = Some(Instant::now());
                 return Ok(Flow::Continue);
             }
             Some(prev) if t < prev => {
@@ -615,8 +831,9 @@ impl<'a> Node<'a> {
         self.last_time = Some(t);
         let scan = self.pending_scan.take();
         let features = self.pending_features.take();
-        let inc = std::mem::take(&mut self.incoming);
+        let mut inc = std::mem::take(&mut self.incoming);
         self.truth_heard |= inc.truth.is_some();
+        self.place_in_time(&mut inc, t);
         let input = StepInput {
             sensors: &sensors,
             gps: inc.gps.as_ref(),
@@ -677,6 +894,7 @@ impl<'a> Node<'a> {
             );
         }
         self.socket.send_to(&self.last_answer, from)?;
+        self.answered_at = Some(Instant::now());
         // After answering: the simulator integrates while the frame is scored and logged.
         self.obs.observe(self.ap, &input, &out);
         if self.ap.status() == FlightStatus::Landed && self.opts.exit_when_landed {
@@ -721,6 +939,8 @@ impl<'a> Node<'a> {
             frames: self.frames,
             duplicate_frames: self.duplicates,
             simulator_restarts: self.restarts,
+            answer_resends: self.answer_resends,
+            sim_clock_base_us: self.time_base_us.unwrap_or(0),
             link_bad_crc: s.bad_crc,
             link_truncated: s.truncated,
             link_unknown_ids: s.unknown_id,

@@ -73,6 +73,9 @@ impl FlightObserver {
             time_us: input.sensors.time_us,
             truth: input.truth,
             gps: input.gps,
+            gps_delay_us: ap
+                .estimator()
+                .map_or(0, |e| (e.params().gps_delay_s * 1e6).round() as u64),
             nav: out.nav.as_ref(),
             setpoint: out.setpoint.as_ref(),
             landing: out.landing,

@@ -334,6 +334,8 @@ pub struct ScoredFrame<'a> {
     pub time_us: u64,
     pub truth: Option<&'a link::hil::TruthState>,
     pub gps: Option<&'a link::hil::GpsFix>,
+    /// EKF2_GPS_DELAY, us: a fix was measured that long before its stamp.
+    pub gps_delay_us: u64,
     /// The estimate the controllers flew on.
     pub nav: Option<&'a crate::types::NavState>,
     pub setpoint: Option<&'a crate::types::PositionSetpoint>,
@@ -380,7 +382,8 @@ impl FlightScore {
                     .record_estimate(&n.pos_ned_m, &n.attitude, &true_pos, &tr.attitude);
             }
             if let Some(g) = f.gps {
-                if let Some((_, p)) = self.truth_history.iter().find(|(t, _)| *t == g.time_us) {
+                let measured = g.time_us.saturating_sub(f.gps_delay_us);
+                if let Some((_, p)) = self.truth_history.iter().find(|(t, _)| *t == measured) {
                     self.estimator.record_gps(&local.to_ned(&g.position), p);
                 }
             }

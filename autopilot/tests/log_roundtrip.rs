@@ -380,7 +380,7 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
             rates_frd_radps: rates,
             position: frame.to_geodetic(&pos),
             vel_ned_mps: sp_vel,
-            accel_frd_mps2: Vector3::new(0.0, 0.0, -9.80665),
+            accel_ned_mps2: Vector3::zeros(),
         };
         if rec.wants(topics::TRUTH, t_us) {
             rec.record(topics::TRUTH, t_us, &TruthStateRecord::new(&truth, &frame))
@@ -1264,7 +1264,7 @@ fn fly_world(
             rates_frd_radps: Vector3::zeros(),
             position: frame.to_geodetic(&pos),
             vel_ned_mps: Vector3::zeros(),
-            accel_frd_mps2: Vector3::new(0.0, 0.0, -9.80665),
+            accel_ned_mps2: Vector3::zeros(),
         };
         rec.record(topics::TRUTH, t_us, &TruthStateRecord::new(&truth, &frame))
             .unwrap();

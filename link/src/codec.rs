@@ -51,6 +51,34 @@ pub struct DecodeStats {
     pub junk_bytes: u64,
 }
 
+/// The length of the front of a byte stream (TCP) that holds only whole frames: it ends
+/// before the first frame whose bytes have not all come. Bytes before a start marker are
+/// included (the decoder counts them as junk). A stream is reliable, so a frame's length
+/// byte is trusted here; [`Decoder::decode`] still checks each CRC.
+pub fn complete_prefix(buf: &[u8]) -> usize {
+    let mut i = 0;
+    while i < buf.len() {
+        let b = &buf[i..];
+        let total = match b[0] {
+            STX_V2 if b.len() >= 3 => {
+                let signed = b[2] & IFLAG_SIGNED != 0;
+                V2_HEADER + usize::from(b[1]) + 2 + if signed { SIGNATURE_LEN } else { 0 }
+            }
+            STX_V1 if b.len() >= 2 => V1_HEADER + usize::from(b[1]) + 2,
+            STX_V2 | STX_V1 => return i,
+            _ => {
+                i += 1;
+                continue;
+            }
+        };
+        if b.len() < total {
+            return i;
+        }
+        i += total;
+    }
+    i
+}
+
 /// Stateless datagram decoder with counters.
 #[derive(Debug, Default)]
 pub struct Decoder {
@@ -386,5 +414,23 @@ mod tests {
         let mut seen = None;
         d.decode(&buf, |f| seen = Some(f.header));
         assert_eq!(seen, Some(header()));
+    }
+
+    #[test]
+    fn a_stream_prefix_holds_whole_frames_only() {
+        let mut bytes = vec![0x00, 0x11];
+        let hb = MavMessage::HEARTBEAT(crate::common::HEARTBEAT_DATA::default());
+        encode(MavlinkVersion::V2, MavHeader::default(), &hb, &mut bytes);
+        let one = bytes.len();
+        encode(MavlinkVersion::V1, MavHeader::default(), &hb, &mut bytes);
+        let two = bytes.len();
+        assert_eq!(complete_prefix(&bytes), two);
+        for cut in one..two {
+            assert_eq!(complete_prefix(&bytes[..cut]), one, "cut at {cut}");
+        }
+        for cut in 2..one {
+            assert_eq!(complete_prefix(&bytes[..cut]), 2, "cut at {cut}");
+        }
+        assert_eq!(complete_prefix(&[]), 0);
     }
 }

@@ -8,9 +8,16 @@
 //! | autopilot -> sim | HIL_ACTUATOR_CONTROLS (motors 0..1 in [`crate::airframe`] order) | [`ActuatorCommand`] |
 //!
 //! Units on the wire are PX4's: m/s^2, rad/s, gauss, hPa, degE7, mm, cm/s, cm. Each lockstep frame
-//! of the simulator is one datagram holding HIL_SENSOR, optionally HIL_GPS, and
+//! of our simulator is one datagram holding HIL_SENSOR, optionally HIL_GPS, and
 //! HIL_STATE_QUATERNION, all with the same `time_usec`; the autopilot answers it with one
-//! HIL_ACTUATOR_CONTROLS carrying that same `time_usec`.
+//! HIL_ACTUATOR_CONTROLS carrying that same `time_usec`. Other simulators group them otherwise
+//! (jMAVSim: one message per datagram), which the autopilot's node accepts.
+//!
+//! Fields read as PX4's simulator_mavlink reads them, where the message definition and the
+//! simulators differ: HIL_STATE_QUATERNION `alt` is AMSL mm (jMAVSim writes NED z instead: the
+//! autopilot's `--truth-alt local-down`), its `xacc..zacc` are the NED kinematic acceleration
+//! times 1000 (PX4: `xacc / 1000` into the ground-truth `ax`; the definition says body mG).
+//! See docs/NOTES.md, "Other simulators on the simulator link".
 
 use mavlink::dialects::common::{
     GpsFixType, HilActuatorControlsFlags, HilSensorUpdatedFlags, MavModeFlag,
@@ -177,8 +184,10 @@ pub struct TruthState {
     pub rates_frd_radps: Vector3<f64>,
     pub position: Geodetic,
     pub vel_ned_mps: Vector3<f64>,
-    /// Specific force in the body frame, m/s^2 (mG on the wire).
-    pub accel_frd_mps2: Vector3<f64>,
+    /// Acceleration in NED (kinematic: 0 at rest), m/s^2. On the wire `xacc..zacc` carry it
+    /// times 1000, as PX4's simulator_mavlink reads them (`xacc / 1000` into the ground-truth
+    /// local position's `ax`) and jMAVSim writes them; not the message definition's body mG.
+    pub accel_ned_mps2: Vector3<f64>,
 }
 
 /// A position from the wire's degE7 latitude and longitude and mm altitude.
@@ -195,12 +204,26 @@ fn cmps_to_mps(x: i16, y: i16, z: i16) -> Vector3<f64> {
     Vector3::new(x, y, z).map(|v| f64::from(v) / 100.0)
 }
 
-const MG_PER_MPS2: f64 = 1000.0 / crate::GRAVITY_MPS2;
+/// Wire units of HIL_STATE_QUATERNION's `xacc..zacc` per m/s^2 (PX4 divides by 1000).
+const ACC_WIRE_PER_MPS2: f64 = 1000.0;
 
 impl TruthState {
+    /// The specific force in the body frame (what an ideal accelerometer reads), m/s^2.
+    pub fn specific_force_frd(&self) -> Vector3<f64> {
+        self.attitude.inverse()
+            * (self.accel_ned_mps2 - Vector3::new(0.0, 0.0, crate::GRAVITY_MPS2))
+    }
+
+    /// `alt` read as jMAVSim writes it: millimetres of NED z (down) from its origin, not AMSL
+    /// (`--truth-alt local-down`): the altitude becomes `origin_alt_m - z`.
+    pub fn with_local_down_altitude(mut self, origin_alt_m: f64) -> Self {
+        self.position.alt_amsl_m = origin_alt_m - self.position.alt_amsl_m;
+        self
+    }
+
     pub fn to_mavlink(&self) -> HIL_STATE_QUATERNION_DATA {
         let q = self.attitude.quaternion();
-        let mg = |a: f64| (a * MG_PER_MPS2).round().clamp(-32_768.0, 32_767.0) as i16;
+        let acc = |a: f64| (a * ACC_WIRE_PER_MPS2).round().clamp(-32_768.0, 32_767.0) as i16;
         let speed = (self.vel_ned_mps.norm() * 100.0)
             .round()
             .clamp(0.0, 65_534.0) as u16;
@@ -218,9 +241,9 @@ impl TruthState {
             vz: mps_to_cmps_i16(self.vel_ned_mps.z),
             ind_airspeed: speed,
             true_airspeed: speed,
-            xacc: mg(self.accel_frd_mps2.x),
-            yacc: mg(self.accel_frd_mps2.y),
-            zacc: mg(self.accel_frd_mps2.z),
+            xacc: acc(self.accel_ned_mps2.x),
+            yacc: acc(self.accel_ned_mps2.y),
+            zacc: acc(self.accel_ned_mps2.z),
         }
     }
 
@@ -236,10 +259,10 @@ impl TruthState {
             ),
             position: geodetic_from_wire(m.lat, m.lon, m.alt),
             vel_ned_mps: cmps_to_mps(m.vx, m.vy, m.vz),
-            accel_frd_mps2: Vector3::new(
-                f64::from(m.xacc) / MG_PER_MPS2,
-                f64::from(m.yacc) / MG_PER_MPS2,
-                f64::from(m.zacc) / MG_PER_MPS2,
+            accel_ned_mps2: Vector3::new(
+                f64::from(m.xacc) / ACC_WIRE_PER_MPS2,
+                f64::from(m.yacc) / ACC_WIRE_PER_MPS2,
+                f64::from(m.zacc) / ACC_WIRE_PER_MPS2,
             ),
         }
     }
@@ -354,13 +377,31 @@ mod tests {
             rates_frd_radps: Vector3::new(0.1, 0.2, 0.3),
             position: Geodetic::DEFAULT_HOME,
             vel_ned_mps: Vector3::new(1.0, -1.0, 0.5),
-            accel_frd_mps2: Vector3::new(0.0, 0.0, -9.80665),
+            accel_ned_mps2: Vector3::new(0.5, 0.0, -1.0),
         };
         let m = t.to_mavlink();
         assert!((f64::from(m.attitude_quaternion[0]) - att.w).abs() < 1e-6);
-        assert_eq!(m.zacc, -1000, "1 g is 1000 mG");
+        assert_eq!(
+            (m.xacc, m.zacc),
+            (500, -1000),
+            "NED acceleration times 1000, as PX4 reads it"
+        );
         let back = TruthState::from_mavlink(&m);
         assert!(back.attitude.angle_to(&att) < 1e-6);
+        assert!((back.accel_ned_mps2 - t.accel_ned_mps2).norm() < 1e-9);
+        // At rest and level an accelerometer reads -g along body z.
+        let rest = TruthState {
+            attitude: UnitQuaternion::identity(),
+            accel_ned_mps2: Vector3::zeros(),
+            ..t
+        };
+        let f = rest.specific_force_frd();
+        assert!((f - Vector3::new(0.0, 0.0, -crate::GRAVITY_MPS2)).norm() < 1e-12);
+        // jMAVSim's alt: 1000 x NED z from its origin; 2 m up is -2000.
+        let mut up = t.to_mavlink();
+        up.alt = -2000;
+        let back = TruthState::from_mavlink(&up).with_local_down_altitude(488.0);
+        assert!((back.position.alt_amsl_m - 490.0).abs() < 1e-9);
     }
 
     #[test]

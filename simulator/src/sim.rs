@@ -203,7 +203,7 @@ impl Simulation {
                     rates_frd_radps: Vector3::zeros(),
                     position: config.home,
                     vel_ned_mps: Vector3::zeros(),
-                    accel_frd_mps2: Vector3::zeros(),
+                    accel_ned_mps2: Vector3::zeros(),
                 },
             },
             hash: TruthHash::new(),
@@ -410,7 +410,9 @@ impl Simulation {
                 rates_frd_radps: s.rates_frd_radps,
                 position: self.local.to_geodetic(&s.pos_ned_m),
                 vel_ned_mps: s.vel_ned_mps,
-                accel_frd_mps2: self.quad.specific_force_frd(),
+                // Kinematic, in NED (PX4's reading of HIL_STATE_QUATERNION's xacc..zacc).
+                accel_ned_mps2: s.attitude * self.quad.specific_force_frd()
+                    + Vector3::new(0.0, 0.0, link::GRAVITY_MPS2),
             },
         };
     }

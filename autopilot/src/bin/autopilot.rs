@@ -7,7 +7,8 @@ use std::time::Duration;
 use anyhow::{bail, Context, Result};
 use autopilot::control::ControllerKind;
 use autopilot::core::Autopilot;
-use autopilot::node::{self, NodeOptions};
+use autopilot::node::{self, NodeOptions, TruthAltitude};
+use autopilot::simlink::SimLinkSpec;
 use clap::Parser;
 use link::airframe::VehicleDoc;
 use link::geo::Geodetic;
@@ -34,12 +35,26 @@ struct Args {
     /// Stock vehicle (x500, qball-x4, crazyflie) or a vehicle file; must match the simulator's.
     #[arg(long, default_value = link::airframe::DEFAULT_VEHICLE)]
     vehicle: String,
-    /// Address of the simulator link.
-    #[arg(long, default_value = "127.0.0.1:4560")]
-    sim: SocketAddr,
-    /// Local address to bind (port 0 = any).
+    /// The simulator link: HOST:PORT (or udp:HOST:PORT) sends to a UDP simulator there (ours,
+    /// jMAVSim -udp PORT); tcp:HOST:PORT connects to a TCP simulator listening there, as PX4
+    /// does to 4560 (jMAVSim -tcp, Gazebo Classic's PX4 plugin); tcpin:HOST:PORT listens
+    /// there for a simulator that connects.
+    #[arg(long, default_value = "127.0.0.1:4560", value_parser = SimLinkSpec::parse)]
+    sim: SimLinkSpec,
+    /// Local UDP address to bind (port 0 = any). Give a fixed port to restart the autopilot
+    /// against a simulator that answers only its first peer (jMAVSim -udp).
     #[arg(long, default_value = "127.0.0.1:0")]
     bind: SocketAddr,
+    /// How the simulator's HIL_STATE_QUATERNION `alt` reads: amsl (mm above sea level, PX4's
+    /// reading; our simulator, Gazebo) or local-down (mm of NED z from the simulator's origin
+    /// at home, as jMAVSim writes it). The truth scores and logs only; flights never read it.
+    #[arg(long, default_value = "amsl", value_parser = TruthAltitude::parse)]
+    truth_alt: TruthAltitude,
+    /// Set a parameter at start, NAME=VALUE (repeatable; over the vehicle file's and the data
+    /// directory's values, not saved), as a PX4 startup script's `param set`: e.g.
+    /// EKF2_GPS_DELAY=200 EKF2_MAG_DECL=2.7 for jMAVSim. `autopilot params` lists them.
+    #[arg(long = "param", value_name = "NAME=VALUE", value_parser = parse_key_value)]
+    params: Vec<(String, String)>,
     /// Bring-up scenario to fly on its own: hover, step-z, step-xy, box. Without one the
     /// vehicle waits on the ground, disarmed.
     #[arg(long)]
@@ -227,10 +242,24 @@ fn real_main() -> Result<()> {
             s.y, s.x, s.z
         );
     }
+    let mut params = Vec::new();
+    for (name, value) in &args.params {
+        let v: f32 = value
+            .trim()
+            .parse()
+            .ok()
+            .filter(|v: &f32| v.is_finite())
+            .with_context(|| format!("--param {name}={value}: the value is not a number"))?;
+        ap.set_param(name, v)
+            .map_err(|e| anyhow::anyhow!("--param {name}={value}: {e}"))?;
+        params.push((name.clone(), v));
+    }
     let stop = link::shutdown::install(args.watch_stdin).context("installing signal handlers")?;
     let opts = NodeOptions {
         sim: args.sim,
         bind: args.bind,
+        truth_alt: args.truth_alt,
+        params,
         sim_timeout: Duration::from_secs_f64(args.sim_timeout),
         exit_when_landed: args.scenario.is_some() || args.exit_when_landed,
         hold_for_arm: match args.hold_for_arm {
@@ -279,8 +308,8 @@ fn real_main() -> Result<()> {
         Some(c) => eprintln!("autopilot: flight logs in {}", c.dir.display()),
         None => eprintln!("autopilot: no flight log (--no-log)"),
     }
-    let report = node::run(&mut ap, &opts, stop)
-        .with_context(|| format!("simulator link to udp://{}", opts.sim))?;
+    let report =
+        node::run(&mut ap, &opts, stop).with_context(|| format!("simulator link {}", opts.sim))?;
     eprintln!(
         "autopilot: done ({}): {:.1} s simulated, tracking error max {:.3} m, rms {:.3} m",
         report.outcome,

@@ -1620,6 +1620,9 @@ pub struct TruthStateRecord {
     pub lat_deg: f64,
     pub lon_deg: f64,
     pub alt_amsl_m: f64,
+    /// Kinematic acceleration, NED (HIL_STATE_QUATERNION's xacc..zacc as PX4 reads them).
+    #[serde(default)]
+    pub accel_ned_mps2: Vec3,
 }
 
 impl TruthStateRecord {
@@ -1630,10 +1633,11 @@ impl TruthStateRecord {
             attitude: Quat::from_unit(&t.attitude),
             euler_deg: EulerDeg::from_unit(&t.attitude),
             rates_frd_radps: Vec3::rounded(&t.rates_frd_radps, RATE_DP),
-            accel_frd_mps2: Vec3::rounded(&t.accel_frd_mps2, 4),
+            accel_frd_mps2: Vec3::rounded(&t.specific_force_frd(), 4),
             lat_deg: round_dp(t.position.lat_deg, LATLON_DP),
             lon_deg: round_dp(t.position.lon_deg, LATLON_DP),
             alt_amsl_m: round_dp(t.position.alt_amsl_m, POS_DP),
+            accel_ned_mps2: Vec3::rounded(&t.accel_ned_mps2, 4),
         }
     }
 }
@@ -1660,6 +1664,10 @@ log_schema!(
             ("lat_deg", schema::double("latitude, deg")),
             ("lon_deg", schema::double("longitude, deg")),
             ("alt_amsl_m", schema::number("altitude AMSL, m")),
+            (
+                "accel_ned_mps2",
+                Vec3::schema("kinematic acceleration, NED, m/s^2")
+            ),
         ],
         &[
             "pos_ned_m",
