@@ -324,10 +324,14 @@ pub enum VehicleError {
 }
 
 /// The stock vehicles, compiled in.
-pub const EMBEDDED_VEHICLES: [(&str, &str); 3] = [
+pub const EMBEDDED_VEHICLES: [(&str, &str); 4] = [
     ("x500", include_str!("../vehicles/x500.toml")),
     ("qball-x4", include_str!("../vehicles/qball-x4.toml")),
     ("crazyflie", include_str!("../vehicles/crazyflie.toml")),
+    (
+        "jmavsim-quad",
+        include_str!("../vehicles/jmavsim-quad.toml"),
+    ),
 ];
 
 /// The vehicle used when none is named.
