@@ -130,6 +130,8 @@ pub struct Autopilot {
     /// Airborne: from lift-off until ground contact or disarming (the estimator's drag model
     /// holds only in the air).
     in_air: bool,
+    /// Disarmed or in ground contact: the estimator may fuse zero velocity.
+    at_rest: bool,
     /// Estimated down position when the vehicle armed, m.
     armed_down_m: f64,
 }
@@ -315,6 +317,7 @@ impl Autopilot {
             last_baro: None,
             last_nav: None,
             in_air: false,
+            at_rest: true,
             armed_down_m: 0.0,
             airframe,
             params,
@@ -386,6 +389,7 @@ impl Autopilot {
         }
         let Some(nav) = nav else {
             self.in_air = false;
+            self.at_rest = true;
             let motors = self.mixer.off(dt);
             return self.output(t_us, None, None, None, None, motors);
         };
@@ -435,6 +439,9 @@ impl Autopilot {
             self.controller.reset();
             self.armed_down_m = nav.pos_ned_m.z;
         }
+        // At rest for the estimator's zero-velocity fusion: disarmed, or the land detector's
+        // ground contact (PX4's EKF2 takes vehicle_at_rest from its land detector).
+        self.at_rest = !armed || contact || landed;
         self.in_air = armed
             && airborne(
                 self.in_air,
@@ -759,6 +766,7 @@ impl Autopilot {
             }
             StateSource::Eskf(est) => {
                 est.set_in_air(self.in_air);
+                est.set_at_rest(self.at_rest);
                 let mut nav = est.step(input.sensors, input.gps);
                 if let Some(f) = input.features {
                     est.fuse_vision(f);

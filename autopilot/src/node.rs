@@ -521,16 +521,16 @@ impl<'a> Node<'a> {
         {
             let hint = match self.opts.sim {
                 SimLinkSpec::Udp(_) if self.opts.bind.port() == 0 => {
-                    "; is it running there? (A simulator that answers only its first peer, as                      jMAVSim -udp, never hears an autopilot restarted on a new port: restart it                      too, or give the autopilot a fixed --bind 127.0.0.1:PORT)"
+                    "; is it running there? (A simulator that answers only its first peer, as \
+                     jMAVSim -udp, never hears an autopilot restarted on a new port: restart it \
+                     too, or give the autopilot a fixed --bind 127.0.0.1:PORT)"
                 }
                 SimLinkSpec::Udp(_) => "; is it running there?",
                 SimLinkSpec::Tcp(_) => {
                     "; is it listening there? (jMAVSim: -tcp; Gazebo Classic: the PX4 plugin's \
                      mavlink_tcp_port, 4560)"
                 }
-                SimLinkSpec::TcpIn(_) => {
-                    "; start it with this address (jMAVSim: -tcp HOST:PORT; Gazebo: the PX4                      plugin's mavlink_tcp_port)"
-                }
+                SimLinkSpec::TcpIn(_) => "; is it connecting to this address?",
             };
             eprintln!(
                 "autopilot: no frames from the simulator at {} after 5 s{hint}",

@@ -51,7 +51,11 @@ const NAME: &str = "jmavsim-double";
     jmavsim-quad` for the autopilot). An autopilot flying it needs a GPS delay of 200 ms \
     (PX4's EKF2_GPS_DELAY), the magnetic field's declination (2.72 deg) and inclination \
     (63.4 deg), epoch timestamps, jMAVSim's truth meanings (alt = 1000 x NED z, xacc..zacc = \
-    NED acceleration x 1000), and to resend its answer when a frame is lost."
+    NED acceleration x 1000), to resend its answer when a frame is lost, and an \
+    accelerometer process noise that covers a ground stopping the vehicle with no \
+    accelerometer impulse. Ours: autopilot --truth-alt local-down --param EKF2_GPS_DELAY=200 \
+    --param EKF2_MAG_DECL=2.72 --param EKF2_ACC_NOISE=0.03 (README, \"Against another \
+    simulator\")."
 )]
 struct Args {
     /// UDP port to listen on at 127.0.0.1 (jMAVSim's -udp; 0 = any free port). The bound

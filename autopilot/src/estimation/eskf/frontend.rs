@@ -440,6 +440,8 @@ pub struct EstimatorFrontEnd {
     earth_field_ned_gauss: Option<Vector3<f64>>,
     /// The commander's in-air state (drag is fused only in the air).
     in_air: bool,
+    /// Disarmed or in ground contact (the land detector's): zero velocity may be fused.
+    at_rest: bool,
     drag_window: DragWindow,
     drag_trust: DragTrust,
     /// The next suspension of the drag fusion, s.
@@ -497,6 +499,7 @@ impl EstimatorFrontEnd {
             mag_field: SensorStatus::default(),
             earth_field_ned_gauss: None,
             in_air: false,
+            at_rest: true,
             drag_window: DragWindow::default(),
             drag_trust: DragTrust::default(),
             drag_suspend_s: DRAG_SUSPEND_S,
@@ -713,11 +716,12 @@ impl EstimatorFrontEnd {
         self.output()
     }
 
-    /// On the ground (the commander says not in the air) and still (the alignment's
-    /// stillness test), zero velocity every [`ZERO_VELOCITY_INTERVAL_US`], as PX4's EKF2 does:
-    /// a simulator whose ground contact stops the vehicle with no accelerometer impulse
-    /// (jMAVSim) otherwise leaves the estimate descending after touchdown until the delayed GPS
-    /// velocity catches up.
+    /// At rest (disarmed, or in the land detector's ground contact: [`Self::set_at_rest`]; not
+    /// merely out of the air, which the last metre of a landing is) and still (the alignment's
+    /// stillness test), zero velocity every [`ZERO_VELOCITY_INTERVAL_US`], as PX4's EKF2 does
+    /// with its land detector's at-rest flag: a simulator whose ground contact stops the
+    /// vehicle with no accelerometer impulse (jMAVSim) otherwise leaves the estimate moving
+    /// after touchdown until the delayed GPS velocity catches up.
     fn fuse_zero_velocity(&mut self, imu: &ImuSample) {
         let p = &self.params;
         let still = (imu.accel_frd_mps2.norm() - GRAVITY_MPS2).abs()
@@ -727,7 +731,7 @@ impl EstimatorFrontEnd {
         let due = self
             .last_zero_velocity_us
             .is_none_or(|t| now >= t + ZERO_VELOCITY_INTERVAL_US);
-        if self.in_air || !still || !due {
+        if self.in_air || !self.at_rest || !still || !due {
             return;
         }
         let Some(eskf) = self.eskf.as_mut() else {
@@ -1032,6 +1036,12 @@ impl EstimatorFrontEnd {
 
     /// The commander's in-air state (PX4's land detector): the drag model holds only in the
     /// air, where nothing but the rotors and the air pushes on the vehicle.
+    /// Disarmed, or the land detector's ground contact: with a still IMU, zero velocity is
+    /// fused ([`ZERO_VELOCITY_INTERVAL_US`]). On by default (a front-end alone is on the ground).
+    pub fn set_at_rest(&mut self, at_rest: bool) {
+        self.at_rest = at_rest;
+    }
+
     pub fn set_in_air(&mut self, in_air: bool) {
         self.in_air = in_air;
     }
@@ -1456,7 +1466,8 @@ mod tests {
         assert!((e.normalize() - model.normalize()).norm() < 1e-9, "{e}");
     }
 
-    /// On the ground and still, zero velocity is fused every 200 ms; in the air, never. A
+    /// At rest and still, zero velocity is fused every 200 ms; in the air, or out of it but
+    /// not at rest (a landing's last metre), never. A
     /// velocity error on the ground (a touchdown the accelerometer did not see) is removed.
     #[test]
     fn zero_velocity_is_fused_on_the_ground_only() {
@@ -1482,7 +1493,12 @@ mod tests {
         assert!((2..=3).contains(&(after - before)), "{}", after - before);
         assert!(nav.vel_ned_mps.norm() < 0.1, "{}", nav.vel_ned_mps);
         fe.set_in_air(true);
+        fe.set_at_rest(false);
         run(&mut fe, 925 * 4000, 250);
+        assert_eq!(fe.stats().inputs.zero_velocity_fusions, after);
+        // The last metre of a landing: not in the air for the drag model, not at rest either.
+        fe.set_in_air(false);
+        run(&mut fe, 1175 * 4000, 250);
         assert_eq!(fe.stats().inputs.zero_velocity_fusions, after);
     }
 
