@@ -11,6 +11,8 @@ use crate::params::SavedParams;
 
 pub const PLAN_FILE: &str = "plan.plan";
 pub const PARAMS_FILE: &str = "params.json";
+/// The MAVLink 2 signing key: 64 hex digits, mode 0600 (SETUP_SIGNING writes it; a user may).
+pub const SIGNING_KEY_FILE: &str = "signing.key";
 
 #[derive(Debug, Clone)]
 pub struct DataDir {
@@ -108,10 +110,58 @@ impl DataDir {
         self.write_atomic(PARAMS_FILE, text.as_bytes())
     }
 
+    /// The stored signing key (`None`: none stored). A file that is not 64 hex digits is an
+    /// error naming it (and left where it is: the vehicle then runs unsigned, and says so).
+    pub fn load_signing_key(&self) -> Result<Option<[u8; 32]>, String> {
+        let p = self.dir.join(SIGNING_KEY_FILE);
+        let text = match std::fs::read_to_string(&p) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(format!("cannot read {}: {e}", p.display())),
+        };
+        link::signing::parse_key_hex(&text)
+            .map(Some)
+            .ok_or_else(|| {
+                format!(
+                    "{} is not a signing key (64 hex digits); signing is off until it is",
+                    p.display()
+                )
+            })
+    }
+
+    /// Stores the signing key, readable by the owner only; `None` removes it.
+    pub fn save_signing_key(&self, key: Option<&[u8; 32]>) -> Result<(), String> {
+        let Some(key) = key else {
+            let p = self.dir.join(SIGNING_KEY_FILE);
+            return match std::fs::remove_file(&p) {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                    Err(format!("cannot remove {}: {e}", p.display()))
+                }
+                _ => Ok(()),
+            };
+        };
+        let text = format!("{}\n", link::signing::key_hex(key));
+        self.write_atomic_mode(SIGNING_KEY_FILE, text.as_bytes(), Some(0o600))
+    }
+
     fn write_atomic(&self, name: &str, bytes: &[u8]) -> Result<(), String> {
+        self.write_atomic_mode(name, bytes, None)
+    }
+
+    fn write_atomic_mode(&self, name: &str, bytes: &[u8], mode: Option<u32>) -> Result<(), String> {
+        use std::io::Write;
+        use std::os::unix::fs::OpenOptionsExt;
         let tmp = self.dir.join(format!(".{name}.tmp"));
         let dst = self.dir.join(name);
-        std::fs::write(&tmp, bytes)
+        let _ = std::fs::remove_file(&tmp);
+        let mut open = std::fs::OpenOptions::new();
+        open.write(true).create_new(true);
+        if let Some(m) = mode {
+            // Created with it: never readable by others, not even between create and chmod.
+            open.mode(m);
+        }
+        open.open(&tmp)
+            .and_then(|mut f| f.write_all(bytes))
             .and_then(|()| std::fs::rename(&tmp, &dst))
             .map_err(|e| format!("cannot write {}: {e}", dst.display()))
     }
@@ -145,6 +195,27 @@ mod tests {
         saved.insert("MPC_XY_CRUISE".into(), 3.5);
         d.save_params(&saved).unwrap();
         assert_eq!(d.load_params().unwrap(), saved);
+    }
+
+    #[test]
+    fn the_signing_key_is_stored_for_the_owner_only() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tmp("key");
+        let d = DataDir::open(&dir).unwrap();
+        assert_eq!(d.load_signing_key().unwrap(), None);
+        let key = [0xA5; 32];
+        d.save_signing_key(Some(&key)).unwrap();
+        assert_eq!(d.load_signing_key().unwrap(), Some(key));
+        let mode = std::fs::metadata(dir.join(SIGNING_KEY_FILE))
+            .unwrap()
+            .permissions()
+            .mode();
+        assert_eq!(mode & 0o777, 0o600);
+        std::fs::write(dir.join(SIGNING_KEY_FILE), "not a key").unwrap();
+        let e = d.load_signing_key().unwrap_err();
+        assert!(e.contains("signing.key") && e.contains("64 hex"), "{e}");
+        d.save_signing_key(None).unwrap();
+        assert_eq!(d.load_signing_key().unwrap(), None);
     }
 
     #[test]

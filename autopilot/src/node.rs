@@ -27,7 +27,7 @@ use std::time::{Duration, Instant};
 
 use link::codec::{encode, encode_raw_v2, Decoder};
 use link::hil::{GpsFix, SensorFrame, TruthState};
-use link::mavlink::{MavHeader, MavlinkVersion};
+use link::mavlink::{MavHeader, MavlinkVersion, Message};
 use link::udp::MAX_DATAGRAM;
 use link::MavMessage;
 use missions::item::MissionType;
@@ -38,6 +38,7 @@ use crate::core::{Autopilot, FlightStatus, StepInput};
 use crate::datadir::DataDir;
 use crate::gcs::io::{Incoming as LinkEvent, LinkSpec, Links};
 use crate::gcs::{Action, Dest, GcsServer, GcsStats, Outgoing, SensorHealth, VehicleView};
+use crate::vehicle::Severity;
 
 use crate::estimation::eskf::frontend::EstimatorStats;
 use crate::log::{FlightLogConfig, FlightLogger};
@@ -148,6 +149,8 @@ pub struct Report {
     pub gcs_link_bad_crc: u64,
     pub gcs_link_truncated: u64,
     pub gcs_link_unknown_ids: u64,
+    /// What MAVLink 2 signing dropped (MAV_SIGN_CFG with a key).
+    pub gcs_signing: SigningStats,
     /// Flight mode at exit (PX4 name).
     pub mode: &'static str,
     pub mission_items: usize,
@@ -274,6 +277,36 @@ pub fn view(ap: &Autopilot) -> VehicleView<'_> {
     }
 }
 
+/// MAVLink 2 signing on the ground-station links: the data directory's key (SETUP_SIGNING
+/// writes it), used while MAV_SIGN_CFG is not 0.
+#[derive(Debug)]
+struct GcsSigning {
+    signer: link::signing::Signer,
+    verifier: link::signing::Verifier,
+}
+
+impl GcsSigning {
+    fn new(key: [u8; 32], initial_timestamp: u64) -> Self {
+        Self {
+            signer: link::signing::Signer::new(key, initial_timestamp),
+            verifier: link::signing::Verifier::new(key),
+        }
+    }
+}
+
+/// What the signing check dropped.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct SigningStats {
+    /// Unsigned frames dropped (HEARTBEAT and RADIO_STATUS pass, as in PX4).
+    pub unsigned_dropped: u64,
+    /// Frames signed with another key, or altered.
+    pub bad_signatures: u64,
+    /// Frames whose timestamp did not advance (a replay).
+    pub replays: u64,
+    /// SETUP_SIGNING refused (armed, not from this machine, no data directory).
+    pub setups_refused: u64,
+}
+
 /// The node's state: the core, its links and what it has counted.
 struct Node<'a> {
     ap: &'a mut Autopilot,
@@ -283,6 +316,8 @@ struct Node<'a> {
     gcs: GcsServer,
     gcs_decoders: Vec<Decoder>,
     gcs_seq: Vec<u8>,
+    signing: Option<GcsSigning>,
+    signing_stats: SigningStats,
     data: Option<DataDir>,
     obs: FlightObserver,
     arm_hold: Option<ArmHold>,
@@ -414,6 +449,25 @@ impl<'a> Node<'a> {
         if let Some(d) = &data {
             load_data(d, ap, &mut gcs);
         }
+        let signing = match data.as_ref().map(DataDir::load_signing_key) {
+            Some(Ok(Some(key))) => {
+                let cfg = ap.param_store().get("MAV_SIGN_CFG").unwrap_or(0.0);
+                eprintln!(
+                    "autopilot: MAVLink 2 signing key loaded ({}, MAV_SIGN_CFG {cfg})",
+                    if cfg > 0.0 {
+                        "frames signed, unsigned ones dropped"
+                    } else {
+                        "not used while MAV_SIGN_CFG is 0"
+                    }
+                );
+                Some(GcsSigning::new(key, signing_now()))
+            }
+            Some(Err(e)) => {
+                eprintln!("autopilot: warning: {e}");
+                None
+            }
+            _ => None,
+        };
         for (name, v) in &opts.params {
             // Checked by the caller already; over what the data directory restored.
             if let Err(e) = ap.set_param(name, *v) {
@@ -437,6 +491,8 @@ impl<'a> Node<'a> {
         Ok(Self {
             gcs_decoders: Vec::new(),
             gcs_seq: Vec::new(),
+            signing,
+            signing_stats: SigningStats::default(),
             ap,
             opts,
             socket,
@@ -474,6 +530,69 @@ impl<'a> Node<'a> {
             core_wall: Duration::ZERO,
             planning_wall: Duration::ZERO,
         })
+    }
+
+    /// A key is stored and MAV_SIGN_CFG is not 0: frames are signed and checked.
+    fn signing_required(&self) -> bool {
+        self.signing.is_some() && required_now(self.ap)
+    }
+
+    /// SETUP_SIGNING (it reached here signed with the current key if one is in use): taken
+    /// only while disarmed and from this machine (a remote station cannot set or change the
+    /// key: PX4 takes it over USB only), and kept in the data directory (mode 0600). A zero
+    /// key and timestamp clear it. No answer is defined; a STATUSTEXT says what happened.
+    fn setup_signing(&mut self, link: usize, m: &link::common::SETUP_SIGNING_DATA) {
+        let ours = m.target_system == 0 || m.target_system == self.gcs.system_id();
+        if !ours {
+            return;
+        }
+        let local = self
+            .links
+            .peer_addr(link)
+            .is_some_and(|a| a.ip().is_loopback());
+        let refused = if self.ap.armed() {
+            Some("armed")
+        } else if !local {
+            Some("only a ground station on this machine may set the key")
+        } else if self.data.is_none() {
+            Some("no data directory to keep the key in")
+        } else {
+            None
+        };
+        if let Some(why) = refused {
+            self.signing_stats.setups_refused += 1;
+            self.gcs
+                .say(Severity::Warning, &format!("Signing setup refused: {why}"));
+            return;
+        }
+        let Some(d) = &self.data else {
+            return;
+        };
+        let clear = m.secret_key.iter().all(|b| *b == 0) && m.initial_timestamp == 0;
+        let saved = d.save_signing_key((!clear).then_some(&m.secret_key));
+        match (saved, clear) {
+            (Err(e), _) => {
+                eprintln!("autopilot: {e}");
+                self.gcs.say(
+                    Severity::Error,
+                    "Signing setup failed: the key could not be stored",
+                );
+            }
+            (Ok(()), true) => {
+                self.signing = None;
+                self.gcs.say(Severity::Info, "Signing key cleared");
+            }
+            (Ok(()), false) => {
+                let start = m.initial_timestamp.max(signing_now());
+                self.signing = Some(GcsSigning::new(m.secret_key, start));
+                let text = if required_now(self.ap) {
+                    "Signing key set: frames signed, unsigned ones dropped"
+                } else {
+                    "Signing key set; set MAV_SIGN_CFG 1 to require it"
+                };
+                self.gcs.say(Severity::Info, text);
+            }
+        }
     }
 
     /// Until frames arrive (or while the simulator is silent), a HEARTBEAT every 200 ms.
@@ -586,11 +705,46 @@ impl<'a> Node<'a> {
                 continue;
             }
             let mut actions = Vec::new();
+            let mut setups = Vec::new();
+            let required = self.signing_required();
+            let now_ts = signing_now();
             let (gcs, ap) = (&mut self.gcs, &*self.ap);
+            let (signing, stats) = (&mut self.signing, &mut self.signing_stats);
             let t0 = Instant::now();
             self.gcs_decoders[link].decode(&bytes, |f| {
+                if let Some(sg) = signing.as_mut().filter(|_| required) {
+                    use link::signing::Rejection;
+                    match sg.verifier.check(&f, now_ts) {
+                        Ok(()) => {}
+                        // What PX4 lets through unsigned: discovery and the radio's status.
+                        Err(Rejection::Unsigned)
+                            if matches!(
+                                f.message,
+                                Ok(MavMessage::HEARTBEAT(_) | MavMessage::RADIO_STATUS(_))
+                            ) => {}
+                        Err(Rejection::Unsigned) => {
+                            stats.unsigned_dropped += 1;
+                            return;
+                        }
+                        Err(Rejection::BadSignature) => {
+                            stats.bad_signatures += 1;
+                            return;
+                        }
+                        Err(Rejection::Replayed) => {
+                            stats.replays += 1;
+                            return;
+                        }
+                    }
+                }
+                if let Ok(MavMessage::SETUP_SIGNING(m)) = &f.message {
+                    setups.push(m.clone());
+                    return;
+                }
                 actions.extend(gcs.handle(link, &f, now, &view(ap)));
             });
+            for m in setups {
+                self.setup_signing(link, &m);
+            }
             self.apply(actions);
             self.core_wall += t0.elapsed();
             self.forward_events();
@@ -603,7 +757,8 @@ impl<'a> Node<'a> {
             self.gcs.tick(now, unix_us(), &view(self.ap));
             self.forward_events();
         }
-        flush_gcs(&mut self.gcs, &self.links, &mut self.gcs_seq);
+        let signing = self.signing.as_mut().filter(|_| required_now(self.ap));
+        flush_gcs(&mut self.gcs, &self.links, &mut self.gcs_seq, signing);
         if let Some(d) = &self.data {
             persist(d, self.ap, &mut self.gcs);
         }
@@ -903,7 +1058,8 @@ impl<'a> Node<'a> {
                 t as f64 * 1e-6
             );
             // Tell the ground stations (the disarm's HEARTBEAT) before leaving.
-            flush_gcs(&mut self.gcs, &self.links, &mut self.gcs_seq);
+            let signing = self.signing.as_mut().filter(|_| required_now(self.ap));
+            flush_gcs(&mut self.gcs, &self.links, &mut self.gcs_seq, signing);
             return Ok(Flow::Landed);
         }
         Ok(Flow::Continue)
@@ -949,6 +1105,7 @@ impl<'a> Node<'a> {
             gcs_link_bad_crc: decoders.iter().map(|d| d.stats.bad_crc).sum(),
             gcs_link_truncated: decoders.iter().map(|d| d.stats.truncated).sum(),
             gcs_link_unknown_ids: decoders.iter().map(|d| d.stats.unknown_id).sum(),
+            gcs_signing: self.signing_stats,
             mode: ap.commander().mode().name(),
             mission_items: self.gcs.plan().mission.len(),
             fence_items: self.gcs.plan().fence.len(),
@@ -1054,7 +1211,23 @@ impl ArmHold {
 }
 
 /// Sends what the server queued, each link with its own sequence numbers.
-fn flush_gcs(gcs: &mut GcsServer, links: &Links, seq: &mut [u8]) {
+/// MAV_SIGN_CFG is not 0.
+fn required_now(ap: &Autopilot) -> bool {
+    ap.param_store().get("MAV_SIGN_CFG").unwrap_or(0.0) > 0.0
+}
+
+/// The signing timestamp now (wall clock, as the spec wants).
+fn signing_now() -> u64 {
+    link::signing::timestamp_from_unix_us(unix_us())
+}
+
+fn flush_gcs(
+    gcs: &mut GcsServer,
+    links: &Links,
+    seq: &mut [u8],
+    mut signing: Option<&mut GcsSigning>,
+) {
+    let now_ts = signing.as_ref().map_or(0, |_| signing_now());
     let mut buf = Vec::with_capacity(280);
     let out: Vec<_> = gcs.drain_output().collect();
     for (dest, msg) in out {
@@ -1073,11 +1246,19 @@ fn flush_gcs(gcs: &mut GcsServer, links: &Links, seq: &mut [u8]) {
                 sequence: seq[l],
             };
             seq[l] = seq[l].wrapping_add(1);
-            match &msg {
-                Outgoing::Message(m) => encode(MavlinkVersion::V2, h, m, &mut buf),
+            let id = match &msg {
+                Outgoing::Message(m) => {
+                    encode(MavlinkVersion::V2, h, m, &mut buf);
+                    m.message_id()
+                }
                 Outgoing::Raw(id, payload) => {
                     let _ = encode_raw_v2(h, *id, payload, &mut buf);
+                    *id
                 }
+            };
+            if let Some(sg) = signing.as_deref_mut() {
+                let extra = MavMessage::extra_crc(id);
+                sg.signer.sign(&mut buf, 0, extra, l as u8, now_ts);
             }
             links.send(l, &buf);
         }
@@ -1233,7 +1414,8 @@ impl FtpDirs {
         let (_, dir) = self.roots.iter().find(|(n, _)| *n == root)?;
         let mut p = dir.clone();
         for part in parts {
-            if part == ".." || part.contains('\\') {
+            // The signing key is never served (a station that read it could sign as anyone).
+            if part == ".." || part.contains('\\') || part == crate::datadir::SIGNING_KEY_FILE {
                 return None;
             }
             p.push(part);
@@ -1262,6 +1444,9 @@ impl crate::gcs::ftp::FileTree for FtpDirs {
             .flatten()
             .filter_map(|e| {
                 let name = e.file_name().to_str()?.to_string();
+                if name == crate::datadir::SIGNING_KEY_FILE {
+                    return None;
+                }
                 let meta = std::fs::symlink_metadata(e.path()).ok()?;
                 if meta.is_dir() {
                     Some(Entry::Dir { name })
@@ -1310,4 +1495,37 @@ fn read_at(f: &mut std::fs::File, ofs: u64, buf: &mut [u8]) -> std::io::Result<u
         }
     }
     Ok(n)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gcs::ftp::{Entry, FileTree};
+
+    /// MAVLink FTP serves the data directory, but never the signing key.
+    #[test]
+    fn ftp_never_serves_the_signing_key() {
+        let dir = std::env::temp_dir().join(format!("ftp-key-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let d = DataDir::open(&dir).unwrap();
+        d.save_signing_key(Some(&[1; 32])).unwrap();
+        std::fs::write(dir.join("params.json"), "{}").unwrap();
+        let mut ftp = FtpDirs {
+            roots: vec![("data", dir.clone())],
+        };
+        let names: Vec<String> = ftp
+            .list("/data")
+            .unwrap()
+            .into_iter()
+            .map(|e| match e {
+                Entry::Dir { name } | Entry::File { name, .. } => name,
+            })
+            .collect();
+        assert_eq!(names, vec!["params.json".to_string()]);
+        assert_eq!(ftp.size("/data/signing.key"), None);
+        let mut buf = [0u8; 64];
+        assert!(ftp.read("/data/signing.key", 0, &mut buf).is_err());
+        assert!(ftp.read("/data/./signing.key", 0, &mut buf).is_err());
+        assert_eq!(ftp.size("/data/params.json"), Some(2));
+    }
 }

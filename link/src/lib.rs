@@ -21,6 +21,7 @@ pub mod param;
 pub mod range;
 pub mod rng;
 pub mod shutdown;
+pub mod signing;
 pub mod udp;
 pub mod validate;
 pub mod vision;

@@ -42,6 +42,9 @@ pub struct CommanderParams {
     pub follow_alt_mode: u8,
     pub follow_max_vel_mps: f64,
     pub follow_responsiveness: f64,
+    /// MAVLink 2 signing (MAV_SIGN_CFG): 0 off; 1 or 2, with a key stored, every frame sent
+    /// is signed and unsigned ones are dropped (PX4: 1 "except on USB", which SITL has not).
+    pub signing: u8,
 }
 
 impl Default for CommanderParams {
@@ -65,6 +68,7 @@ impl Default for CommanderParams {
             follow_alt_mode: 0,
             follow_max_vel_mps: 10.0,
             follow_responsiveness: 0.1,
+            signing: 0,
         }
     }
 }
@@ -101,6 +105,12 @@ pub fn offboard_loss_action(code: u8) -> FailsafeAction {
 }
 
 /// NAV_DLL_ACT's codes.
+/// MAV_SIGN_CFG's codes (PX4's; SITL has no USB, so 1 and 2 do the same).
+const SIGNING_MODES: &[(i32, &str)] = &[
+    (0, "disabled"),
+    (1, "enabled (except on USB)"),
+    (2, "always"),
+];
 const LINK_LOSS_ACTIONS: &[(i32, &str)] = &[(0, "none"), (1, "hold"), (2, "return"), (3, "land")];
 /// GF_ACTION's codes (4, terminate, is not offered).
 const FENCE_ACTIONS: &[(i32, &str)] = &[
@@ -287,6 +297,13 @@ impl CommanderParams {
             "Follow Me smoothing of the target's position (0 none .. 1 most)",
             |p| p.follow_responsiveness,
             |p, v| p.follow_responsiveness = v,
+        ),
+        choice(
+            "MAV_SIGN_CFG",
+            SIGNING_MODES,
+            "MAVLink 2 signing, with a key set (SETUP_SIGNING or the data directory's signing.key): frames signed, unsigned ones dropped but HEARTBEAT and RADIO_STATUS",
+            |p| f64::from(p.signing),
+            |p, v| p.signing = v as u8,
         ),
         flag(
             "SYS_FAILURE_EN",

@@ -54,8 +54,8 @@ pub enum Incoming {
 #[derive(Debug)]
 enum Peer {
     Udp(SocketAddr),
-    /// A TCP client, by connection number.
-    Tcp(u64),
+    /// A TCP client, by connection number, and its address.
+    Tcp(u64, SocketAddr),
 }
 
 #[derive(Debug)]
@@ -108,7 +108,7 @@ impl Channels {
     fn find_tcp(&self, link: LinkId, conn: u64) -> Option<ChannelId> {
         self.slots.iter().position(|c| {
             c.as_ref()
-                .is_some_and(|c| c.link == link && matches!(c.peer, Peer::Tcp(n) if n == conn))
+                .is_some_and(|c| c.link == link && matches!(c.peer, Peer::Tcp(n, _) if n == conn))
         })
     }
 }
@@ -362,7 +362,7 @@ impl Links {
                                         let ch = channels
                                             .lock()
                                             .expect("channels")
-                                            .open(id, Peer::Tcp(conn));
+                                            .open(id, Peer::Tcp(conn, from));
                                         accept_clients.lock().expect("clients lock").push((conn, w));
                                         if !notify(&tx, Incoming::Opened(ch, format!("{name} from {from}"))) {
                                             return;
@@ -444,6 +444,17 @@ impl Links {
 
     /// Sends bytes to one peer. Errors are not fatal: a ground station that is not running is
     /// normal; a channel that has closed meanwhile sends nothing.
+    /// The channel's peer address: the UDP sender (or udpout target), the TCP client.
+    pub fn peer_addr(&self, channel: ChannelId) -> Option<SocketAddr> {
+        let c = self.channels.lock().expect("channels");
+        c.slots
+            .get(channel)
+            .and_then(Option::as_ref)
+            .map(|ch| match ch.peer {
+                Peer::Udp(a) | Peer::Tcp(_, a) => a,
+            })
+    }
+
     pub fn send(&self, channel: ChannelId, bytes: &[u8]) {
         let target = {
             let c = self.channels.lock().expect("channels");
@@ -455,7 +466,7 @@ impl Links {
                 }) => Some((*link, Some(*a), 0)),
                 Some(Channel {
                     link,
-                    peer: Peer::Tcp(n),
+                    peer: Peer::Tcp(n, _),
                     ..
                 }) => Some((*link, None, *n)),
                 None => None,

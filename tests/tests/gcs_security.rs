@@ -1,0 +1,79 @@
+//! The ground-station surface's security: MAVLink 2 signing end to end with a real pymavlink
+//! client (tests/python/gcs/signing.py): the key set by SETUP_SIGNING from this machine and
+//! kept in the data directory for the owner only, a signed station flying a mission, unsigned
+//! and wrongly signed stations refused everything but the vehicle's HEARTBEAT.
+//!
+//! They need the release binaries and the venv's clients: `scripts/test.sh` builds and installs
+//! both first.
+
+use std::os::unix::fs::PermissionsExt;
+use std::time::Duration;
+
+use tests::clients::{bin_dir, free_udp_port, scratch, ServingSitl};
+
+/// The autopilot's report under the sitl work directory `dir`.
+fn autopilot_report(dir: &std::path::Path) -> serde_json::Value {
+    fn find(d: &std::path::Path) -> Option<std::path::PathBuf> {
+        for e in std::fs::read_dir(d).ok()?.flatten() {
+            let p = e.path();
+            if p.file_name().is_some_and(|n| n == "autopilot-report.json") {
+                return Some(p);
+            }
+            if p.is_dir() {
+                if let Some(f) = find(&p) {
+                    return Some(f);
+                }
+            }
+        }
+        None
+    }
+    let path = find(dir).expect("the autopilot wrote its report");
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+#[test]
+fn a_signed_station_flies_a_mission_and_unsigned_or_wrongly_signed_ones_are_refused() {
+    bin_dir();
+    let (pa, pb) = (free_udp_port(), free_udp_port());
+    let dir = scratch("signing");
+    let args: Vec<String> = vec![
+        "--gcs".into(),
+        format!("udpout:127.0.0.1:{pa}"),
+        "--gcs".into(),
+        format!("udpout:127.0.0.1:{pb}"),
+        "--speed".into(),
+        "4".into(),
+    ];
+    let mut sitl = ServingSitl::serve_in(env!("CARGO_BIN_EXE_sitl").as_ref(), &dir, &args);
+    let (out, _) = sitl.run_and_finish(
+        "signing.py",
+        &[pa.to_string(), pb.to_string()],
+        Duration::from_secs(240),
+    );
+    for line in [
+        "vehicle signs",
+        "unsigned station: refused",
+        "station with a wrong key: refused",
+        "signed upload accepted",
+        "setup refused while armed",
+        "mission flown signed",
+    ] {
+        assert!(out.contains(line), "{line:?} missing:\n{out}");
+    }
+    // The key as MAVProxy derives it from the passphrase, stored for the owner only.
+    let key_file = dir.join("data/signing.key");
+    let stored = std::fs::read_to_string(&key_file).expect("signing.key");
+    let want = out
+        .lines()
+        .find_map(|l| l.strip_prefix("key "))
+        .expect("the client printed its key");
+    assert_eq!(stored.trim(), want.trim());
+    let mode = std::fs::metadata(&key_file).unwrap().permissions().mode();
+    assert_eq!(mode & 0o777, 0o600, "signing.key mode {mode:o}");
+    let r = autopilot_report(&dir);
+    let s = &r["gcs_signing"];
+    println!("signing counters: {s}");
+    assert!(s["unsigned_dropped"].as_u64().unwrap() >= 3, "{s}");
+    assert!(s["bad_signatures"].as_u64().unwrap() >= 3, "{s}");
+    assert_eq!(s["setups_refused"], 1, "{s}");
+}
