@@ -77,3 +77,34 @@ fn a_signed_station_flies_a_mission_and_unsigned_or_wrongly_signed_ones_are_refu
     assert!(s["bad_signatures"].as_u64().unwrap() >= 3, "{s}");
     assert_eq!(s["setups_refused"], 1, "{s}");
 }
+
+/// MAVProxy's own `signing setup`, typed at its console: it sets the key, arms and disarms
+/// signed, while an unsigned pymavlink station on the other link is refused.
+#[test]
+fn mavproxy_signing_setup_arms_signed_and_an_unsigned_station_is_refused() {
+    bin_dir();
+    let (pm, po) = (free_udp_port(), free_udp_port());
+    let dir = scratch("signing-mavproxy");
+    let args: Vec<String> = vec![
+        "--gcs".into(),
+        format!("udpout:127.0.0.1:{pm}"),
+        "--gcs".into(),
+        format!("udpout:127.0.0.1:{po}"),
+    ];
+    let mut sitl = ServingSitl::serve_in(env!("CARGO_BIN_EXE_sitl").as_ref(), &dir, &args);
+    let (out, _) = sitl.run_and_finish(
+        "mavproxy_signing.py",
+        &[pm.to_string(), po.to_string(), dir.display().to_string()],
+        Duration::from_secs(120),
+    );
+    for line in [
+        "MAVProxy set the key",
+        "unsigned station refused",
+        "MAVProxy armed, signed",
+    ] {
+        assert!(out.contains(line), "{line:?} missing:\n{out}");
+    }
+    assert!(dir.join("data/signing.key").exists());
+    let s = &autopilot_report(&dir)["gcs_signing"];
+    assert!(s["unsigned_dropped"].as_u64().unwrap() >= 1, "{s}");
+}

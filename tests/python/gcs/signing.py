@@ -16,7 +16,7 @@ import time
 
 from pymavlink import mavutil
 
-from common import command, connect, fail, home_position, recv, wait_armable, wait_disarmed
+from common import command, connect, fail, recv, wait_armable, wait_disarmed
 
 ml = mavutil.mavlink
 pa, pb = int(sys.argv[1]), int(sys.argv[2])
@@ -34,11 +34,11 @@ if v is None or struct.unpack("<i", struct.pack("<f", v.param_value))[0] != 1:
 initial = int((time.time() - 1420070400) * 1e5)
 a.mav.setup_signing_send(1, 1, key, initial)
 a.setup_signing(key, sign_outgoing=True)
-text = recv(a, "STATUSTEXT", 5, lambda t: "Signing key set" in t.text)
+text = recv(a, "STATUSTEXT", 10, lambda t: "Signing key set" in t.text)
 if text is None:
     fail("no 'Signing key set' STATUSTEXT")
 print("key set:", text.text, flush=True)
-hb = recv(a, "HEARTBEAT", 5, lambda h: h.get_srcSystem() == 1)
+hb = recv(a, "HEARTBEAT", 10, lambda h: h.get_srcSystem() == 1)
 if hb is None or not hb.get_signed():
     fail(f"the vehicle's HEARTBEAT is not signed: {hb}")
 print("vehicle signs", flush=True)
@@ -69,7 +69,12 @@ refused(b, "station with a wrong key")
 
 # A, signed, flies a mission: a triangle at 6 m, legs not from home.
 wait_armable(a)
-home = home_position(a)
+# HOME_POSITION on request (a loaded machine may take a while after the idle wait above).
+a.mav.command_long_send(1, 1, ml.MAV_CMD_REQUEST_MESSAGE, 0, ml.MAVLINK_MSG_ID_HOME_POSITION,
+                        0, 0, 0, 0, 0, 0)
+home = recv(a, "HOME_POSITION", 10)
+if home is None:
+    fail("no HOME_POSITION for the signed station")
 lat0, lon0 = home.latitude * 1e-7, home.longitude * 1e-7
 pts = [(6, 4), (12, 10), (4, 12)]
 # Item fields, sent with the connection's own (MAVLink 2, signing) encoder: the module-level
@@ -97,7 +102,7 @@ while True:
     a.mav.mission_item_int_send(1, 1, seq, ml.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, cmd, 0, 1,
                                 0, accept, 0, float("nan"), x, y, z, ml.MAV_MISSION_TYPE_MISSION)
 print("signed upload accepted", flush=True)
-if command(a, ml.MAV_CMD_COMPONENT_ARM_DISARM, 1) != ml.MAV_RESULT_ACCEPTED:
+if command(a, ml.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout=10) != ml.MAV_RESULT_ACCEPTED:
     fail("signed arm refused")
 # Armed, the key cannot be changed, not even by the signed station.
 a.mav.setup_signing_send(1, 1, hashlib.sha256(b"another").digest(), int((time.time() - 1420070400) * 1e5))
@@ -105,7 +110,7 @@ t = recv(a, "STATUSTEXT", 5, lambda t: "Signing setup refused" in t.text)
 if t is None or "armed" not in t.text:
     fail(f"SETUP_SIGNING while armed not refused: {t}")
 print("setup refused while armed", flush=True)
-if command(a, ml.MAV_CMD_MISSION_START, 0, 0) != ml.MAV_RESULT_ACCEPTED:
+if command(a, ml.MAV_CMD_MISSION_START, 0, 0, timeout=10) != ml.MAV_RESULT_ACCEPTED:
     fail("signed mission start refused")
 reached = set()
 deadline = time.time() + 120
