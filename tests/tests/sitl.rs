@@ -107,6 +107,35 @@ fn steps_and_box_complete_through_both_processes() {
     }
 }
 
+/// Homes south of the equator and west of Greenwich: a leading minus sign is a value, not an
+/// option, in `sitl --home` and in the children it is passed on to; the ES-EKF aligns and flies
+/// there (the magnetic field points up in the south: its inclination is negative).
+#[test]
+fn homes_in_every_hemisphere_fly() {
+    bin_dir();
+    let mut hashes = std::collections::BTreeSet::new();
+    for (name, home) in [
+        ("sydney", "-33.8688,151.2093,40"),
+        ("santiago", "-33.4489,-70.6693,570"),
+        ("boulder", "40.015,-105.2705,1655"),
+    ] {
+        let (code, s, err) = sitl(
+            &format!("home-{name}"),
+            &["--scenario", "box", "--home", home, "--speed", "max"],
+        );
+        assert_eq!(code, 0, "{name}: {err}");
+        assert_eq!(s["outcome"], "landed", "{name}: {s}");
+        let (h, att) = (
+            num(&s, "est_rms_horizontal_m"),
+            num(&s, "est_attitude_rms_deg"),
+        );
+        assert!(h < 0.3 && att < 1.5, "{name}: estimator {h} m, {att} deg");
+        hashes.insert(s["truth_hash"].as_str().unwrap().to_string());
+    }
+    // Each home reached the simulator (its field, its gravity): three different flights.
+    assert_eq!(hashes.len(), 3, "{hashes:?}");
+}
+
 /// Issue 15's targets in wind, through both processes on the ES-EKF, the x500, a seed the wind
 /// sweep does not fly: the box and the 20 m square in 5 m/s with 1 m/s gusts (Dryden) land,
 /// keep the estimate within 0.5 m and half the raw GPS error, the attitude within 1 deg, every

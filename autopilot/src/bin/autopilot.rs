@@ -68,7 +68,7 @@ struct Args {
     #[arg(long)]
     state_source: Option<autopilot::params::StateSourceKind>,
     /// Geodetic home LAT,LON,ALT, the local origin (default: the first position received).
-    #[arg(long, value_parser = Geodetic::parse)]
+    #[arg(long, value_parser = Geodetic::parse, allow_hyphen_values = true)]
     home: Option<Geodetic>,
     /// Obstacle world to plan every leg around (seed 2's course map format, e.g.
     /// ../shared/worlds/maze.json): its origin at --home, x east, y north, z up. The uploaded

@@ -42,7 +42,7 @@ struct Args {
     #[arg(long, default_value = "127.0.0.1")]
     bind: IpAddr,
     /// Geodetic home LAT,LON,ALT (degrees, degrees, metres AMSL): where the vehicle starts.
-    #[arg(long, default_value = "47.397742,8.545594,488", value_parser = Geodetic::parse)]
+    #[arg(long, default_value = "47.397742,8.545594,488", value_parser = Geodetic::parse, allow_hyphen_values = true)]
     home: Geodetic,
     /// Seconds (wall clock) without an answer before running on with motors off.
     #[arg(long, default_value_t = 1.0)]

@@ -89,7 +89,7 @@ struct Args {
     epoch_us: Option<u64>,
     /// The origin LAT,LON,ALT (degrees, degrees, metres AMSL): where the vehicle starts, on the
     /// ground (jMAVSim's DEFAULT_ORIGIN_POS, or PX4_HOME_LAT/LON/ALT).
-    #[arg(long, value_name = "LAT,LON,ALT", default_value = "47.397742,8.545594,488", value_parser = Geodetic::parse)]
+    #[arg(long, value_name = "LAT,LON,ALT", default_value = "47.397742,8.545594,488", value_parser = Geodetic::parse, allow_hyphen_values = true)]
     home: Geodetic,
     /// Wind N,E,D in m/s (the air's velocity, NED): the air relaxes to it with jMAVSim's 2 s
     /// time constant from calm at the start.

@@ -79,7 +79,11 @@ struct Args {
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Geodetic home LAT,LON,ALT.
-    #[arg(long, default_value = "47.397742,8.545594,488")]
+    #[arg(
+        long,
+        default_value = "47.397742,8.545594,488",
+        allow_hyphen_values = true
+    )]
     home: String,
     /// Wind SPEED[:FROM_DEG[:GUST_SIGMA]] (m/s, degrees the wind blows from, m/s).
     #[arg(long, default_value = "0")]
@@ -202,7 +206,7 @@ struct CampaignArgs {
     #[arg(long)]
     camera: Option<String>,
     /// Home(s) LAT,LON,ALT.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     home: Vec<String>,
     /// Wind(s) SPEED[:FROM_DEG[:GUST_SIGMA]].
     #[arg(long)]
