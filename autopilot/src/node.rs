@@ -56,6 +56,8 @@ pub struct NodeOptions {
     pub truth_alt: TruthAltitude,
     /// Parameters set at start (`--param`), over the data directory's.
     pub params: Vec<(String, f32)>,
+    /// Ground-station system ids taken (`--gcs-allow`); empty: every one.
+    pub gcs_allow: Vec<u8>,
     /// Wall-clock silence after which the simulator is reported missing.
     pub sim_timeout: Duration,
     /// Exit once the scenario has landed and disarmed.
@@ -151,6 +153,8 @@ pub struct Report {
     pub gcs_link_unknown_ids: u64,
     /// What MAVLink 2 signing dropped (MAV_SIGN_CFG with a key).
     pub gcs_signing: SigningStats,
+    /// Frames from a system id `--gcs-allow` does not list (dropped).
+    pub gcs_not_allowed: u64,
     /// Flight mode at exit (PX4 name).
     pub mode: &'static str,
     pub mission_items: usize,
@@ -318,6 +322,7 @@ struct Node<'a> {
     gcs_seq: Vec<u8>,
     signing: Option<GcsSigning>,
     signing_stats: SigningStats,
+    gcs_not_allowed: u64,
     data: Option<DataDir>,
     obs: FlightObserver,
     arm_hold: Option<ArmHold>,
@@ -493,6 +498,7 @@ impl<'a> Node<'a> {
             gcs_seq: Vec::new(),
             signing,
             signing_stats: SigningStats::default(),
+            gcs_not_allowed: 0,
             ap,
             opts,
             socket,
@@ -710,8 +716,13 @@ impl<'a> Node<'a> {
             let now_ts = signing_now();
             let (gcs, ap) = (&mut self.gcs, &*self.ap);
             let (signing, stats) = (&mut self.signing, &mut self.signing_stats);
+            let (allow, not_allowed) = (&self.opts.gcs_allow, &mut self.gcs_not_allowed);
             let t0 = Instant::now();
             self.gcs_decoders[link].decode(&bytes, |f| {
+                if !allow.is_empty() && !allow.contains(&(f.header.system_id as u8)) {
+                    *not_allowed += 1;
+                    return;
+                }
                 if let Some(sg) = signing.as_mut().filter(|_| required) {
                     use link::signing::Rejection;
                     match sg.verifier.check(&f, now_ts) {
@@ -1106,6 +1117,7 @@ impl<'a> Node<'a> {
             gcs_link_truncated: decoders.iter().map(|d| d.stats.truncated).sum(),
             gcs_link_unknown_ids: decoders.iter().map(|d| d.stats.unknown_id).sum(),
             gcs_signing: self.signing_stats,
+            gcs_not_allowed: self.gcs_not_allowed,
             mode: ap.commander().mode().name(),
             mission_items: self.gcs.plan().mission.len(),
             fence_items: self.gcs.plan().fence.len(),

@@ -108,3 +108,36 @@ fn mavproxy_signing_setup_arms_signed_and_an_unsigned_station_is_refused() {
     let s = &autopilot_report(&dir)["gcs_signing"];
     assert!(s["unsigned_dropped"].as_u64().unwrap() >= 1, "{s}");
 }
+
+/// `sitl --gcs-allow 255`: the listed system is served, another is ignored entirely.
+#[test]
+fn gcs_allow_serves_the_listed_system_only() {
+    bin_dir();
+    let (pa, pc) = (free_udp_port(), free_udp_port());
+    let dir = scratch("gcs-allow");
+    let args: Vec<String> = vec![
+        "--gcs".into(),
+        format!("udpout:127.0.0.1:{pa}"),
+        "--gcs".into(),
+        format!("udpout:127.0.0.1:{pc}"),
+        "--gcs-allow".into(),
+        "255".into(),
+        "--speed".into(),
+        "4".into(),
+    ];
+    let mut sitl = ServingSitl::serve_in(env!("CARGO_BIN_EXE_sitl").as_ref(), &dir, &args);
+    let (out, _) = sitl.run_and_finish(
+        "gcs_allow.py",
+        &[pa.to_string(), pc.to_string()],
+        Duration::from_secs(120),
+    );
+    for line in ["system 200 ignored", "system 255 served"] {
+        assert!(out.contains(line), "{line:?} missing:\n{out}");
+    }
+    let r = autopilot_report(&dir);
+    assert!(
+        r["gcs_not_allowed"].as_u64().unwrap() >= 3,
+        "{}",
+        r["gcs_not_allowed"]
+    );
+}

@@ -102,6 +102,11 @@ struct Args {
     /// Open no ground-station links.
     #[arg(long)]
     no_gcs: bool,
+    /// Take frames only from these MAVLink system ids (repeatable; e.g. 255, QGC's and
+    /// MAVProxy's); every other sender is ignored, HEARTBEATs too. Default: every system, as
+    /// PX4 (with MAV_SIGN_CFG, only holders of the key).
+    #[arg(long = "gcs-allow", value_name = "SYSID", value_parser = clap::value_parser!(u8).range(1..=255))]
+    gcs_allow: Vec<u8>,
     /// Directory where the uploaded plan and changed parameters persist across restarts
     /// (default: $XDG_STATE_HOME or ~/.local/state, under sitl-autopilot/VEHICLE).
     #[arg(long)]
@@ -260,6 +265,7 @@ fn real_main() -> Result<()> {
         bind: args.bind,
         truth_alt: args.truth_alt,
         params,
+        gcs_allow: args.gcs_allow.clone(),
         sim_timeout: Duration::from_secs_f64(args.sim_timeout),
         exit_when_landed: args.scenario.is_some() || args.exit_when_landed,
         hold_for_arm: match args.hold_for_arm {

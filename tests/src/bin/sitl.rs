@@ -132,6 +132,11 @@ struct Args {
     /// `instances` holds each vehicle's.
     #[arg(long, default_value_t = 1, value_name = "N", value_parser = clap::value_parser!(u8).range(1..=16))]
     instances: u8,
+    /// Take ground-station frames only from this MAVLink system id (repeatable; the autopilot's
+    /// --gcs-allow): 255 is QGC's and MAVProxy's, MAVSDK's 245. Every other sender is ignored.
+    /// `--mission`'s own ground station (255) is always allowed.
+    #[arg(long = "gcs-allow", value_name = "SYSID", value_parser = clap::value_parser!(u8).range(1..=255))]
+    gcs_allow: Vec<u8>,
     /// One more argument for the simulator (repeatable), e.g. --simulator-arg=--split-datagrams
     /// (each message in a datagram of its own, as jMAVSim sends); `simulator --help` lists them.
     #[arg(long, value_name = "ARG", allow_hyphen_values = true)]
@@ -568,7 +573,7 @@ async fn real_main() -> Result<i32> {
             data_dir: instance_data_dir(args.data_dir.as_deref(), &vehicle_name, i),
             log_dir: log_dir.clone(),
             scripted_arming: plan.is_some(),
-            autopilot_args: vec![],
+            autopilot_args: gcs_allow_args(&args.gcs_allow, plan.is_some()),
             simulator_args: args.simulator_arg.clone(),
             world: args.world.clone(),
             explore: args.explore,
@@ -955,4 +960,16 @@ fn print_summary(s: &Summary) {
         eprintln!("                     (review: autopilot review {p} --html review.html)");
     }
     eprintln!();
+}
+
+/// The autopilot's `--gcs-allow` arguments: the listed ids, and 255 (the launcher's own ground
+/// station) when it flies a mission.
+fn gcs_allow_args(allow: &[u8], launcher_flies: bool) -> Vec<String> {
+    let mut ids = allow.to_vec();
+    if launcher_flies && !ids.is_empty() && !ids.contains(&255) {
+        ids.push(255);
+    }
+    ids.iter()
+        .flat_map(|id| ["--gcs-allow".to_string(), id.to_string()])
+        .collect()
 }
