@@ -115,3 +115,11 @@ def mavsdk_waypoint(lat, lon, alt):
     from mavsdk_grpc.mission import MissionItem
     return MissionItem(lat, lon, alt, 3.0, True, float("nan"), float("nan"), MissionItem.CameraAction.NONE,
                        float("nan"), float("nan"), 1.0, float("nan"), float("nan"), MissionItem.VehicleAction.NONE)
+
+
+def drain(m, limit_s=2.0):
+    """Reads and drops what is waiting on a connection that was not read for a while: its
+    socket buffer is full of telemetry, and an answer arriving now would be dropped."""
+    deadline = time.time() + limit_s
+    while time.time() < deadline and m.recv_match(blocking=False) is not None:
+        pass

@@ -7,7 +7,7 @@ import sys
 
 from pymavlink import mavutil
 
-from common import command, connect, fail, recv, wait_armable
+from common import command, connect, drain, fail, recv, wait_armable
 
 ml = mavutil.mavlink
 pa, pc = int(sys.argv[1]), int(sys.argv[2])
@@ -27,8 +27,13 @@ if recv(c, ["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"], 2) is not 
     fail("system 200's mission upload was answered")
 print("system 200 ignored", flush=True)
 
-a.mav.param_request_read_send(1, 1, b"MPC_XY_CRUISE", -1)
-if recv(a, "PARAM_VALUE", 5, lambda p: p.param_id == "MPC_XY_CRUISE") is None:
+# A was not read while C was tried: empty its socket first, then ask (twice if need be: UDP).
+drain(a)
+for attempt in range(3):
+    a.mav.param_request_read_send(1, 1, b"MPC_XY_CRUISE", -1)
+    if recv(a, "PARAM_VALUE", 3, lambda p: p.param_id == "MPC_XY_CRUISE") is not None:
+        break
+else:
     fail("system 255 could not read a parameter")
 wait_armable(a)
 if command(a, ml.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout=10) != ml.MAV_RESULT_ACCEPTED:

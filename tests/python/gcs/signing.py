@@ -16,7 +16,7 @@ import time
 
 from pymavlink import mavutil
 
-from common import command, connect, fail, recv, wait_armable, wait_disarmed
+from common import command, connect, drain, fail, recv, wait_armable, wait_disarmed
 
 ml = mavutil.mavlink
 pa, pb = int(sys.argv[1]), int(sys.argv[2])
@@ -67,7 +67,9 @@ b.setup_signing(hashlib.sha256(b"wrong passphrase").digest(), sign_outgoing=True
                 allow_unsigned_callback=lambda mav, msg_id: True)
 refused(b, "station with a wrong key")
 
-# A, signed, flies a mission: a triangle at 6 m, legs not from home.
+# A, signed, flies a mission: a triangle at 6 m, legs not from home. A was not read while B
+# was tried: empty its socket first (an answer arriving into a full buffer is dropped).
+drain(a)
 wait_armable(a)
 # HOME_POSITION on request (a loaded machine may take a while after the idle wait above).
 a.mav.command_long_send(1, 1, ml.MAV_CMD_REQUEST_MESSAGE, 0, ml.MAVLINK_MSG_ID_HOME_POSITION,
