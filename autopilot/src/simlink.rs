@@ -180,19 +180,27 @@ impl SimLink {
 
 impl TcpLink {
     fn send(&mut self, buf: &[u8]) -> io::Result<()> {
-        let Some((stream, peer)) = self.stream.as_mut() else {
+        let Some((stream, _)) = self.stream.as_mut() else {
             return Ok(());
         };
         match stream.write_all(buf) {
             Ok(()) => Ok(()),
             Err(e) if lost(&e) => {
-                eprintln!("autopilot: simulator at tcp://{peer} closed the connection ({e})");
-                self.stream = None;
-                self.buf.clear();
+                let why = format!("closed the connection ({e})");
+                self.drop_connection(&why);
                 Ok(())
             }
             Err(e) => Err(e),
         }
+    }
+
+    /// The simulator went away: says so, forgets the connection (and what it half sent); the
+    /// next receive waits for (or makes) a new one.
+    fn drop_connection(&mut self, why: &str) {
+        if let Some((_, peer)) = self.stream.take() {
+            eprintln!("autopilot: simulator at tcp://{peer} {why}");
+        }
+        self.buf.clear();
     }
 
     fn recv(
@@ -244,9 +252,7 @@ impl TcpLink {
             let mut chunk = [0u8; 4096];
             match stream.read(&mut chunk) {
                 Ok(0) => {
-                    eprintln!("autopilot: simulator at tcp://{peer} closed the connection");
-                    self.stream = None;
-                    self.buf.clear();
+                    self.drop_connection("closed the connection");
                     return Ok(None);
                 }
                 Ok(n) => self.buf.extend_from_slice(&chunk[..n]),
@@ -255,9 +261,7 @@ impl TcpLink {
                 }
                 Err(e) if e.kind() == ErrorKind::Interrupted => {}
                 Err(e) if lost(&e) => {
-                    eprintln!("autopilot: simulator at tcp://{peer} dropped the connection ({e})");
-                    self.stream = None;
-                    self.buf.clear();
+                    self.drop_connection(&format!("dropped the connection ({e})"));
                     return Ok(None);
                 }
                 Err(e) => return Err(e),

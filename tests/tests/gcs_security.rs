@@ -11,26 +11,6 @@ use std::time::Duration;
 
 use tests::clients::{bin_dir, free_udp_port, scratch, ServingSitl};
 
-/// The autopilot's report under the sitl work directory `dir`.
-fn autopilot_report(dir: &std::path::Path) -> serde_json::Value {
-    fn find(d: &std::path::Path) -> Option<std::path::PathBuf> {
-        for e in std::fs::read_dir(d).ok()?.flatten() {
-            let p = e.path();
-            if p.file_name().is_some_and(|n| n == "autopilot-report.json") {
-                return Some(p);
-            }
-            if p.is_dir() {
-                if let Some(f) = find(&p) {
-                    return Some(f);
-                }
-            }
-        }
-        None
-    }
-    let path = find(dir).expect("the autopilot wrote its report");
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
-}
-
 #[test]
 fn a_signed_station_flies_a_mission_and_unsigned_or_wrongly_signed_ones_are_refused() {
     bin_dir();
@@ -45,7 +25,7 @@ fn a_signed_station_flies_a_mission_and_unsigned_or_wrongly_signed_ones_are_refu
         "4".into(),
     ];
     let mut sitl = ServingSitl::serve_in(env!("CARGO_BIN_EXE_sitl").as_ref(), &dir, &args);
-    let (out, _) = sitl.run_and_finish(
+    let (out, summary) = sitl.run_and_finish(
         "signing.py",
         &[pa.to_string(), pb.to_string()],
         Duration::from_secs(240),
@@ -70,8 +50,7 @@ fn a_signed_station_flies_a_mission_and_unsigned_or_wrongly_signed_ones_are_refu
     assert_eq!(stored.trim(), want.trim());
     let mode = std::fs::metadata(&key_file).unwrap().permissions().mode();
     assert_eq!(mode & 0o777, 0o600, "signing.key mode {mode:o}");
-    let r = autopilot_report(&dir);
-    let s = &r["gcs_signing"];
+    let s = &summary["autopilot_report"]["gcs_signing"];
     println!("signing counters: {s}");
     assert!(s["unsigned_dropped"].as_u64().unwrap() >= 3, "{s}");
     assert!(s["bad_signatures"].as_u64().unwrap() >= 3, "{s}");
@@ -92,7 +71,7 @@ fn mavproxy_signing_setup_arms_signed_and_an_unsigned_station_is_refused() {
         format!("udpout:127.0.0.1:{po}"),
     ];
     let mut sitl = ServingSitl::serve_in(env!("CARGO_BIN_EXE_sitl").as_ref(), &dir, &args);
-    let (out, _) = sitl.run_and_finish(
+    let (out, summary) = sitl.run_and_finish(
         "mavproxy_signing.py",
         &[pm.to_string(), po.to_string(), dir.display().to_string()],
         Duration::from_secs(120),
@@ -105,7 +84,7 @@ fn mavproxy_signing_setup_arms_signed_and_an_unsigned_station_is_refused() {
         assert!(out.contains(line), "{line:?} missing:\n{out}");
     }
     assert!(dir.join("data/signing.key").exists());
-    let s = &autopilot_report(&dir)["gcs_signing"];
+    let s = &summary["autopilot_report"]["gcs_signing"];
     assert!(s["unsigned_dropped"].as_u64().unwrap() >= 1, "{s}");
 }
 
@@ -126,7 +105,7 @@ fn gcs_allow_serves_the_listed_system_only() {
         "4".into(),
     ];
     let mut sitl = ServingSitl::serve_in(env!("CARGO_BIN_EXE_sitl").as_ref(), &dir, &args);
-    let (out, _) = sitl.run_and_finish(
+    let (out, summary) = sitl.run_and_finish(
         "gcs_allow.py",
         &[pa.to_string(), pc.to_string()],
         Duration::from_secs(120),
@@ -134,7 +113,7 @@ fn gcs_allow_serves_the_listed_system_only() {
     for line in ["system 200 ignored", "system 255 served"] {
         assert!(out.contains(line), "{line:?} missing:\n{out}");
     }
-    let r = autopilot_report(&dir);
+    let r = &summary["autopilot_report"];
     assert!(
         r["gcs_not_allowed"].as_u64().unwrap() >= 3,
         "{}",

@@ -291,6 +291,15 @@ struct ImuSample {
     gyro_frd_radps: Vector3<f64>,
 }
 
+impl ImuSample {
+    /// The alignment's stillness test (also the zero-velocity fusion's): specific force
+    /// within `align_max_accel_deviation_mps2` of g, rates within `align_max_rate_radps`.
+    fn is_still(&self, p: &EskfParams) -> bool {
+        (self.accel_frd_mps2.norm() - GRAVITY_MPS2).abs() <= p.align_max_accel_deviation_mps2
+            && self.gyro_frd_radps.norm() <= p.align_max_rate_radps
+    }
+}
+
 /// Averages of a still period.
 #[derive(Debug, Clone, Copy, Default)]
 struct Alignment {
@@ -724,9 +733,7 @@ impl EstimatorFrontEnd {
     /// after touchdown until the delayed GPS velocity catches up.
     fn fuse_zero_velocity(&mut self, imu: &ImuSample) {
         let p = &self.params;
-        let still = (imu.accel_frd_mps2.norm() - GRAVITY_MPS2).abs()
-            <= p.align_max_accel_deviation_mps2
-            && imu.gyro_frd_radps.norm() <= p.align_max_rate_radps;
+        let still = imu.is_still(p);
         let now = self.filter_time_us;
         let due = self
             .last_zero_velocity_us
@@ -832,9 +839,7 @@ impl EstimatorFrontEnd {
             return;
         };
         let p = &self.params;
-        let still = (imu.accel_frd_mps2.norm() - GRAVITY_MPS2).abs()
-            <= p.align_max_accel_deviation_mps2
-            && imu.gyro_frd_radps.norm() <= p.align_max_rate_radps;
+        let still = imu.is_still(p);
         if !still {
             if self.align.imu_n > 0 {
                 self.inputs.align_restarts += 1;
