@@ -19,7 +19,7 @@ use missions::scenario::Scenario;
 use missions::world::World;
 use nalgebra::Vector3;
 
-use crate::commander::{Commander, Demand, StepContext};
+use crate::commander::{Aiding, Commander, Demand, StepContext};
 use crate::control::cascade::Cascade;
 use crate::control::mixer::Mixer;
 use crate::control::se3::Se3;
@@ -420,6 +420,16 @@ impl Autopilot {
             StateSource::Eskf(est) => est.eskf().map_or(0.0, |e| e.worst_position_sigma_m()),
             StateSource::Truth => 0.0,
         };
+        let aiding = match &self.source {
+            StateSource::Eskf(est) => {
+                let h = est.health();
+                Aiding {
+                    position: h.valid,
+                    gps: h.gps,
+                }
+            }
+            StateSource::Truth => Aiding::FULL,
+        };
         if let (Some(scan), Some(map)) = (input.scan, self.commander.explore_map_mut()) {
             map.insert_scan(scan, &nav.pos_ned_m, &nav.attitude);
         }
@@ -432,6 +442,7 @@ impl Autopilot {
                 prearm_failure: prearm.as_deref(),
                 landed,
                 pos_sigma_m,
+                aiding,
             },
         );
         let armed = self.commander.armed();
@@ -774,6 +785,12 @@ impl Autopilot {
                 }
                 if self.local.is_none() {
                     self.local = est.local_frame().copied();
+                }
+                // Armed, a position no longer valid is still flown on (the attitude and the
+                // barometric height hold): the commander's position-loss failsafe descends on
+                // it, as PX4's Descend does, instead of the motors stopping.
+                if nav.is_none() && self.commander.armed() {
+                    nav = est.nav_state();
                 }
                 nav
             }

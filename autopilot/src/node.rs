@@ -162,6 +162,8 @@ pub struct Report {
     pub rally_items: usize,
     /// Missions reached, in order (MISSION_ITEM_REACHED seqs).
     pub items_reached: Vec<u16>,
+    /// Every failsafe's start and end, in order (`t_s`, `kind`, `action`, `active`, `text`).
+    pub failsafes: Vec<crate::observer::FailsafeRecord>,
     /// The flight log of this run (the last one when there were several flights).
     pub log_path: Option<String>,
     /// Every flight log of this run, in order.
@@ -273,6 +275,7 @@ pub fn view(ap: &Autopilot) -> VehicleView<'_> {
                 pos_horiz_sigma_m: sig.map_or(0.0, |s| s.x.hypot(s.y)),
                 pos_vert_sigma_m: sig.map_or(0.0, |s| s.z),
                 valid: h.valid,
+                aligned: h.aligned,
                 gps: h.gps,
                 baro: h.baro,
             }
@@ -1123,6 +1126,7 @@ impl<'a> Node<'a> {
             fence_items: self.gcs.plan().fence.len(),
             rally_items: self.gcs.plan().rally.len(),
             items_reached: self.obs.items_reached.clone(),
+            failsafes: self.obs.failsafes.clone(),
             log_path: log_paths.last().cloned(),
             log_paths,
             world: ap.world().map(|w| w.name.clone()),

@@ -22,6 +22,22 @@ pub struct FlightObserver {
     pub replans: ReplanCounts,
     /// Occupied voxels of the explored map already drawn in the scene.
     map_drawn: usize,
+    /// Every failsafe start and end, in order.
+    pub failsafes: Vec<FailsafeRecord>,
+}
+
+/// One failsafe's start or end (the report's `failsafes`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct FailsafeRecord {
+    /// Simulation time, s.
+    pub t_s: f64,
+    /// `gcs_lost`, `geofence`, `offboard_lost`, `manual_lost`, `position_lost`, `battery`, ...
+    pub kind: String,
+    /// What it did (`hold`, `return`, `land`, `warn`, ...).
+    pub action: String,
+    /// Started (true) or ended.
+    pub active: bool,
+    pub text: String,
 }
 
 /// Replans of the online planner, by reason.
@@ -59,6 +75,7 @@ impl FlightObserver {
             routes: Vec::new(),
             replans: ReplanCounts::default(),
             map_drawn: 0,
+            failsafes: Vec::new(),
         }
     }
 
@@ -158,6 +175,13 @@ impl FlightObserver {
                     log.on_event(time_us, e);
                 }
                 VehicleEvent::Failsafe(f) => {
+                    self.failsafes.push(FailsafeRecord {
+                        t_s: time_us as f64 * 1e-6,
+                        kind: f.kind.to_string(),
+                        action: f.action.name().to_string(),
+                        active: f.active,
+                        text: f.text.clone(),
+                    });
                     let e = LogEvent::Failsafe {
                         kind: f.kind.to_string(),
                         action: f.action.name().to_string(),

@@ -10,7 +10,9 @@ SPEC_JSON (all keys optional):
    "rate_tolerance": 0.03,                       relative, plus 2 messages
    "max_time_s": 60.0,                           log times are simulation time: none later
    "allow_truncated": false,                     a file without footer passes (a killed process)
-   "protobuf_topics": ["/sensors/imu", ...]}     these must be protobuf, the others JSON
+   "protobuf_topics": ["/sensors/imu", ...],     these must be protobuf, the others JSON
+   "texts": {"/vehicle/failsafe": ["lost"], ...}} each phrase in some JSON message's
+                                                 text, message, detail or kind on that topic
 
 The file is read front to back with the streaming reader, so a file cut off by a killed
 process is read up to its last complete chunk. Checked: every channel has a schema, either
@@ -45,6 +47,8 @@ def main(argv):
     required = {}
     validators = {}  # channel id -> JSON Schema validator
     invalid = set()  # topics with a message that does not validate (reported once)
+    want_texts = spec.get("texts", {})
+    texts = {topic: [] for topic in want_texts}  # topic -> the texts its messages carry
     protobuf = DecoderFactory()
     decoders = {}  # channel id -> protobuf decoder
     want_protobuf = set(spec.get("protobuf_topics", []))
@@ -114,6 +118,8 @@ def main(argv):
                         continue
                     try:
                         msg = json.loads(record.data)
+                        if topic in texts:
+                            texts[topic].append(" ".join(str(msg.get(k, "")) for k in ("text", "message", "detail", "kind")))
                         missing = [k for k in required.get(record.channel_id, []) if k not in msg]
                         if missing:
                             failures.append(f"{topic}: message lacks required fields {missing}")
@@ -144,6 +150,10 @@ def main(argv):
     for topic in spec.get("expected_topics", []):
         if topic not in counts:
             failures.append(f"expected topic {topic} is missing")
+    for topic, phrases in want_texts.items():
+        for phrase in phrases:
+            if not any(phrase in t for t in texts[topic]):
+                failures.append(f"{topic}: no message says {phrase!r} (of {len(texts[topic])})")
     tol = spec.get("rate_tolerance", 0.03)
     rates = {}
     for topic, hz in spec.get("rates_hz", {}).items():

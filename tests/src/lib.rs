@@ -227,6 +227,9 @@ pub struct Summary {
     /// With the camera: stereo frames fused, and features fused per frame.
     pub vision_frames: Option<u64>,
     pub vision_features_per_frame: Option<f64>,
+    /// The failsafes that started, in order: `{t_s, kind, action, text}` (`kind`:
+    /// `gcs_lost`, `geofence`, `offboard_lost`, `manual_lost`, `position_lost`, ...).
+    pub failsafes: Vec<Value>,
     pub simulator_report: Value,
     pub autopilot_report: Value,
     /// The vehicle's MAVLink system id.
@@ -675,6 +678,21 @@ fn summarize(
                 Some(v["features_fused"].as_u64()? as f64 / n.max(1) as f64)
             })
             .flatten(),
+        failsafes: ap["failsafes"]
+            .as_array()
+            .map(|a| {
+                a.iter()
+                    .filter(|f| f["active"] == true)
+                    .map(|f| {
+                        let mut f = f.clone();
+                        if let Some(o) = f.as_object_mut() {
+                            o.remove("active");
+                        }
+                        f
+                    })
+                    .collect()
+            })
+            .unwrap_or_default(),
         simulator_report: sim,
         autopilot_report: ap,
         system_id: opts.system_id,

@@ -296,7 +296,7 @@ fn a_mission_that_crashes_ends_at_once_as_crashed() {
             "--mission",
             &plan,
             "--fault",
-            "gps-off@20",
+            "motor2-off@20",
             "--speed",
             "max",
         ],
@@ -314,6 +314,82 @@ fn a_mission_that_crashes_ends_at_once_as_crashed() {
         "{:?}",
         started.elapsed()
     );
+}
+
+/// Issue 18: GPS lost during a mission. The ES-EKF dead-reckons on the IMU for EKF2_NOAID_TOUT
+/// (the mission goes on), then its position is invalid: the motors used to stop there and the
+/// vehicle fell (8.9 m/s at t = 36 s). Now the commander descends after COM_POS_FS_DELAY on the
+/// attitude and the barometer and lands softly, saying so; with GPS back during the descent
+/// it lands where it is, on its position again.
+#[test]
+fn a_gps_lost_in_a_mission_dead_reckons_then_descends_and_lands() {
+    bin_dir();
+    let square = clients::repo_root()
+        .join("missions/examples/square-20m.plan")
+        .display()
+        .to_string();
+    for (name, plan, faults) in [
+        ("gps-lost", default_plan(), vec!["gps-off@20"]),
+        ("gps-back", square.clone(), vec!["gps-off@14", "gps-on@33"]),
+    ] {
+        let mut args = vec!["--mission", &plan, "--speed", "max"];
+        for f in &faults {
+            args.extend(["--fault", f]);
+        }
+        let (code, s, err) = sitl(name, &args);
+        assert_eq!(s["outcome"], "landed", "{name}: {err}");
+        assert_eq!(code, 0, "{name}");
+        assert!(err.contains("GPS lost: dead reckoning"), "{name}: {err}");
+        let f = s["failsafes"].as_array().expect("failsafes");
+        assert_eq!(f.len(), 1, "{name}: {f:?}");
+        assert_eq!(f[0]["kind"], "position_lost", "{name}");
+        assert_eq!(f[0]["action"], "land", "{name}");
+        let t = f[0]["t_s"].as_f64().unwrap();
+        let lost_at: f64 = faults[0][8..].parse().unwrap();
+        // EKF2_NOAID_TOUT (15 s) plus COM_POS_FS_DELAY (1 s) after the last fix, give or take
+        // the GPS timeout and a frame.
+        assert!(
+            (lost_at + 15.0..lost_at + 17.5).contains(&t),
+            "{name}: failsafe at {t} s"
+        );
+        assert!(
+            num(&s, "max_touchdown_speed_mps") < 1.0,
+            "{name}: a soft landing: {s}"
+        );
+        if faults.len() > 1 {
+            assert!(
+                err.contains("GPS regained") && err.contains("landing here"),
+                "{name}: {err}"
+            );
+        }
+        let ap = &s["autopilot_report"];
+        // The report keeps the end too, when the position came back.
+        let records = if faults.len() > 1 { 2 } else { 1 };
+        assert_eq!(ap["failsafes"].as_array().map(Vec::len), Some(records));
+        // The log carries the failsafe and its STATUSTEXT, read back by the independent reader.
+        let log = s["log_path"].as_str().expect("a flight log");
+        let out = Command::new(clients::python())
+            .arg(clients::repo_root().join("tests/python/check_flight_log.py"))
+            .arg(log)
+            .arg(
+                serde_json::json!({
+                    "expected_topics": ["/vehicle/failsafe"],
+                    "texts": {
+                        "/vehicle/failsafe": ["position estimate lost"],
+                        "/log": ["GPS lost: dead reckoning", "descending"],
+                    },
+                })
+                .to_string(),
+            )
+            .output()
+            .expect("python");
+        assert!(
+            out.status.success(),
+            "{name}: {}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
 }
 
 /// ... and a mission flight ends at its simulated-time limit like a scenario.

@@ -146,6 +146,29 @@ pub struct Commander {
     manual_lost: bool,
     /// The latest FOLLOW_TARGET, in the local frame.
     follow_target: Option<FollowTarget>,
+    /// The state source's aiding at the latest step.
+    aiding: Aiding,
+    /// Since when the position estimate is invalid in the air, s.
+    position_invalid_since_s: Option<f64>,
+    /// The position-loss failsafe is active (descending on the attitude and the barometer).
+    position_lost: bool,
+}
+
+/// What the state source is aided by, for the commander's failsafes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Aiding {
+    /// The position estimate is valid (aided within EKF2_NOAID_TOUT, its sigma within bounds).
+    pub position: bool,
+    /// GPS fixes are being accepted.
+    pub gps: bool,
+}
+
+impl Aiding {
+    /// Truth, or a healthy GPS-aided estimate.
+    pub const FULL: Self = Self {
+        position: true,
+        gps: true,
+    };
 }
 
 /// Time constant of the tracking-error average the planner's uncertainty uses, s.
@@ -184,6 +207,9 @@ impl Commander {
             manual: None,
             manual_lost: false,
             follow_target: None,
+            aiding: Aiding::FULL,
+            position_invalid_since_s: None,
+            position_lost: false,
         }
     }
 
@@ -261,7 +287,67 @@ impl Commander {
         (self.failsafes.link_lost(), self.failsafes.fence_breached())
     }
 
+    /// GPS loss and return (said), and the position-loss failsafe: with the position invalid
+    /// in the air for COM_POS_FS_DELAY, descend (PX4's Descend); once it is valid again, land
+    /// where the vehicle is (PX4 leaves Descend for Land when Land becomes possible).
+    fn watch_aiding(&mut self, t_s: f64, before: Aiding, now: Aiding) {
+        let in_air = self.in_air();
+        if in_air && before.gps && !now.gps {
+            self.text(
+                Severity::Warning,
+                "GPS lost: dead reckoning on the IMU (EKF2_NOAID_TOUT)",
+            );
+        }
+        if in_air && !before.gps && now.gps {
+            self.text(Severity::Info, "GPS regained");
+        }
+        if now.position || !in_air {
+            self.position_invalid_since_s = None;
+        } else {
+            self.position_invalid_since_s.get_or_insert(t_s);
+        }
+        let lost_for = self.position_invalid_since_s.map(|s| t_s - s);
+        if !self.position_lost && lost_for.is_some_and(|d| d >= self.cfg.position_loss_delay_s) {
+            self.position_lost = true;
+            let text = format!(
+                "Failsafe: position estimate lost for {:.1} s (COM_POS_FS_DELAY), descending",
+                self.cfg.position_loss_delay_s
+            );
+            self.text(Severity::Critical, text.clone());
+            self.events.push(VehicleEvent::Failsafe(FailsafeEvent {
+                kind: "position_lost",
+                action: FailsafeAction::Land,
+                active: true,
+                text,
+            }));
+            self.flight = Flight::Air(ActiveMode::Land(Land::descend()));
+            self.set_mode(FlightMode::Land);
+        } else if self.position_lost && now.position {
+            self.position_lost = false;
+            let text = "Position estimate regained: landing here".to_string();
+            self.text(Severity::Info, text.clone());
+            self.events.push(VehicleEvent::Failsafe(FailsafeEvent {
+                kind: "position_lost",
+                action: FailsafeAction::Land,
+                active: false,
+                text,
+            }));
+            if matches!(self.flight, Flight::Air(ActiveMode::Land(l)) if l.is_descend()) {
+                self.enter_from_context(false, |ctx, _| ActiveMode::Land(Land::enter(ctx)));
+            }
+        }
+    }
+
+    /// The position-loss failsafe is descending (no mode that needs a position is taken).
+    pub fn position_lost(&self) -> bool {
+        self.position_lost
+    }
+
     fn run_failsafes(&mut self, nav: &NavState) {
+        if self.position_lost {
+            // A fence or a return on a position nobody knows: the descent goes on.
+            return;
+        }
         let in_air = self.in_air() && self.above_ground(nav);
         let Some(fence) = self.fence.as_ref() else {
             return;
@@ -482,6 +568,12 @@ impl Commander {
     /// Handles a ground-station command.
     pub fn command(&mut self, cmd: VehicleCommand) -> CommandOutcome {
         use CommandOutcome::*;
+        if self.position_lost && self.armed && cmd.needs_position() {
+            return Denied(
+                "Denied: no position estimate (descending until it returns or the vehicle lands)"
+                    .into(),
+            );
+        }
         match cmd {
             VehicleCommand::Arm { force } => self.arm(force),
             VehicleCommand::Disarm { force } => {
@@ -1084,6 +1176,7 @@ pub struct StepContext<'a> {
     /// The state source's position uncertainty, m (the estimator's position sigma along its
     /// worst direction; 0 on truth).
     pub pos_sigma_m: f64,
+    pub aiding: Aiding,
 }
 
 impl Commander {
@@ -1104,9 +1197,13 @@ impl Commander {
             self.set_home_here();
         }
         self.track_uncertainty(dt, nav, ctx.pos_sigma_m);
+        let aiding = std::mem::replace(&mut self.aiding, ctx.aiding);
         if !self.armed {
+            self.position_invalid_since_s = None;
+            self.position_lost = false;
             return Demand::Off;
         }
+        self.watch_aiding(t_s, aiding, ctx.aiding);
         self.run_failsafes(nav);
         self.check_offboard_stream();
         self.check_manual_stream();
@@ -1367,6 +1464,7 @@ mod tests {
         pos: Vector3<f64>,
         t: f64,
         landing_on_ground: bool,
+        aiding: Aiding,
     }
 
     impl Rig {
@@ -1377,6 +1475,7 @@ mod tests {
                 pos: Vector3::zeros(),
                 t: 0.0,
                 landing_on_ground: false,
+                aiding: Aiding::FULL,
             }
         }
 
@@ -1397,6 +1496,7 @@ mod tests {
                     prearm_failure: None,
                     landed: self.landing_on_ground,
                     pos_sigma_m: 0.0,
+                    aiding: self.aiding,
                 },
             );
             match d {
@@ -1533,6 +1633,69 @@ mod tests {
                 _ => None,
             })
             .collect()
+    }
+
+    #[test]
+    fn a_lost_position_descends_after_com_pos_fs_delay_and_lands_where_it_returns() {
+        let mut r = airborne_rig(|p| p.position_loss_delay_s = 2.0);
+        r.reposition(&HOME_OFFSET);
+        r.step(1.0);
+        r.c.drain_events();
+        r.aiding = Aiding {
+            position: true,
+            gps: false,
+        };
+        r.step(0.02);
+        assert!(r.texts().iter().any(|t| t.contains("GPS lost")));
+        // Dead reckoning: the move goes on while the estimate is valid.
+        r.step(0.5);
+        assert_eq!(r.c.mode(), FlightMode::Hold);
+        r.aiding.position = false;
+        for _ in 0..90 {
+            r.step(0.02);
+        }
+        assert_eq!(r.c.mode(), FlightMode::Hold, "not before COM_POS_FS_DELAY");
+        r.until(0.3, "descend", |r| r.c.mode() == FlightMode::Land);
+        assert!(r.c.position_lost());
+        let f = failsafes(&mut r);
+        assert_eq!(
+            f.iter().map(|f| (f.kind, f.active)).collect::<Vec<_>>(),
+            [("position_lost", true)]
+        );
+        // Nothing that needs a position is taken; Land is.
+        for cmd in [
+            VehicleCommand::Return,
+            VehicleCommand::SetMode(FlightMode::Hold),
+            VehicleCommand::MissionStart { first: None },
+        ] {
+            assert!(
+                matches!(r.c.command(cmd), CommandOutcome::Denied(w) if w.contains("no position")),
+                "{cmd:?}"
+            );
+        }
+        assert_eq!(r.c.command(VehicleCommand::Land), CommandOutcome::Accepted);
+        // Descending straight down where the estimate is (no horizontal target).
+        let z0 = r.pos.z;
+        r.step(1.0);
+        r.step(0.02);
+        assert!(r.pos.z > z0 + 0.3, "descends: {} -> {}", z0, r.pos.z);
+        // The position returns: land here, an ordinary landing.
+        r.aiding = Aiding::FULL;
+        r.step(0.02);
+        assert!(!r.c.position_lost());
+        let f = failsafes(&mut r);
+        assert_eq!(
+            f.iter().map(|f| (f.kind, f.active)).collect::<Vec<_>>(),
+            [("position_lost", false)]
+        );
+        let here = r.pos;
+        r.until(60.0, "landed", |r| !r.c.armed());
+        assert!(
+            (r.pos.xy() - here.xy()).norm() < 0.01,
+            "{:?} -> {:?}",
+            here,
+            r.pos
+        );
     }
 
     #[test]
@@ -1691,6 +1854,7 @@ mod tests {
                 prearm_failure: Some("estimator not ready (GPS not healthy)"),
                 landed: false,
                 pos_sigma_m: 0.0,
+                aiding: Aiding::FULL,
             },
         );
         match r.c.command(VehicleCommand::Arm { force: false }) {

@@ -45,6 +45,9 @@ pub struct CommanderParams {
     /// MAVLink 2 signing (MAV_SIGN_CFG): 0 off; 1 or 2, with a key stored, every frame sent
     /// is signed and unsigned ones are dropped (PX4: 1 "except on USB", which SITL has not).
     pub signing: u8,
+    /// The position estimate invalid this long in the air starts the position-loss failsafe
+    /// (a descent), s (COM_POS_FS_DELAY).
+    pub position_loss_delay_s: f64,
 }
 
 impl Default for CommanderParams {
@@ -69,6 +72,7 @@ impl Default for CommanderParams {
             follow_max_vel_mps: 10.0,
             follow_responsiveness: 0.1,
             signing: 0,
+            position_loss_delay_s: 1.0,
         }
     }
 }
@@ -104,13 +108,13 @@ pub fn offboard_loss_action(code: u8) -> FailsafeAction {
     }
 }
 
-/// NAV_DLL_ACT's codes.
 /// MAV_SIGN_CFG's codes (PX4's; SITL has no USB, so 1 and 2 do the same).
 const SIGNING_MODES: &[(i32, &str)] = &[
     (0, "disabled"),
     (1, "enabled (except on USB)"),
     (2, "always"),
 ];
+/// NAV_DLL_ACT's codes.
 const LINK_LOSS_ACTIONS: &[(i32, &str)] = &[(0, "none"), (1, "hold"), (2, "return"), (3, "land")];
 /// GF_ACTION's codes (4, terminate, is not offered).
 const FENCE_ACTIONS: &[(i32, &str)] = &[
@@ -304,6 +308,15 @@ impl CommanderParams {
             "MAVLink 2 signing, with a key set (SETUP_SIGNING or the data directory's signing.key): frames signed, unsigned ones dropped but HEARTBEAT and RADIO_STATUS",
             |p| f64::from(p.signing),
             |p, v| p.signing = v as u8,
+        ),
+        real(
+            "COM_POS_FS_DELAY",
+            "s",
+            1.0,
+            100.0,
+            "Position estimate invalid this long in the air: descend (and land where it returns)",
+            |p| p.position_loss_delay_s,
+            |p, v| p.position_loss_delay_s = v,
         ),
         flag(
             "SYS_FAILURE_EN",

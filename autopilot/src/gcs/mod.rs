@@ -134,6 +134,9 @@ pub struct EstimatorView {
     pub pos_vert_sigma_m: f64,
     /// The filter's solution is valid (attitude, velocity, relative position).
     pub valid: bool,
+    /// Aligned: the attitude (and the barometric height) hold even when the position does
+    /// not (dead reckoning timed out).
+    pub aligned: bool,
     /// GPS aids it (absolute horizontal position), the barometer (absolute height).
     pub gps: bool,
     pub baro: bool,

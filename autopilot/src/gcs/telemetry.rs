@@ -253,16 +253,16 @@ pub fn build(id: u32, v: &VehicleView<'_>, unix_us: u64) -> Option<MavMessage> {
             let e = v.estimator?;
             use EstimatorStatusFlags as F;
             let mut flags = F::empty();
-            if e.valid {
-                flags |= F::ESTIMATOR_ATTITUDE
-                    | F::ESTIMATOR_VELOCITY_HORIZ
-                    | F::ESTIMATOR_VELOCITY_VERT
-                    | F::ESTIMATOR_POS_HORIZ_REL;
-                if e.gps {
-                    flags |= F::ESTIMATOR_POS_HORIZ_ABS;
-                }
+            if e.aligned || e.valid {
+                flags |= F::ESTIMATOR_ATTITUDE | F::ESTIMATOR_VELOCITY_VERT;
                 if e.baro {
                     flags |= F::ESTIMATOR_POS_VERT_ABS;
+                }
+            }
+            if e.valid {
+                flags |= F::ESTIMATOR_VELOCITY_HORIZ | F::ESTIMATOR_POS_HORIZ_REL;
+                if e.gps {
+                    flags |= F::ESTIMATOR_POS_HORIZ_ABS;
                 }
             }
             MavMessage::ESTIMATOR_STATUS(ESTIMATOR_STATUS_DATA {

@@ -1529,6 +1529,7 @@ fn estimator_status_reports_ratios_accuracy_and_which_solutions_are_valid() {
         pos_horiz_sigma_m: 0.4,
         pos_vert_sigma_m: 0.3,
         valid: true,
+        aligned: true,
         gps: false,
         baro: true,
     });
@@ -1546,4 +1547,17 @@ fn estimator_status_reports_ratios_accuracy_and_which_solutions_are_valid() {
             .contains(EstimatorStatusFlags::ESTIMATOR_POS_HORIZ_ABS),
         "no GPS: no absolute horizontal position"
     );
+    // Dead reckoning timed out: the attitude and the height hold, the horizontal does not.
+    r.estimator = r.estimator.map(|e| EstimatorView { valid: false, ..e });
+    let m = ask(&mut r);
+    let Some(MavMessage::ESTIMATOR_STATUS(s)) = m.get(1) else {
+        panic!("{m:?}")
+    };
+    assert!(s.flags.contains(EstimatorStatusFlags::ESTIMATOR_ATTITUDE));
+    assert!(s
+        .flags
+        .contains(EstimatorStatusFlags::ESTIMATOR_POS_VERT_ABS));
+    assert!(!s
+        .flags
+        .contains(EstimatorStatusFlags::ESTIMATOR_POS_HORIZ_REL));
 }

@@ -110,6 +110,27 @@ pub enum VehicleCommand {
     },
 }
 
+impl VehicleCommand {
+    /// It flies somewhere (or holds a place): not taken without a position estimate.
+    pub fn needs_position(&self) -> bool {
+        match self {
+            Self::Takeoff { .. }
+            | Self::Return
+            | Self::MissionStart { .. }
+            | Self::Reposition { .. }
+            | Self::Orbit { .. }
+            | Self::SetMissionCurrent(_) => true,
+            Self::SetMode(m) => *m != FlightMode::Land,
+            Self::Arm { .. }
+            | Self::Disarm { .. }
+            | Self::Land
+            | Self::ChangeSpeed(_)
+            | Self::SetHome(_)
+            | Self::InjectFailure { .. } => false,
+        }
+    }
+}
+
 /// A failure the simulator is asked to make (over the simulator link, MAV_CMD_INJECT_FAILURE).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SimFault {
@@ -322,7 +343,7 @@ impl FailsafeAction {
 /// A failsafe that started (`active`) or cleared.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FailsafeEvent {
-    /// `"gcs_lost"`, `"geofence"` or `"offboard_lost"`.
+    /// `"gcs_lost"`, `"geofence"`, `"offboard_lost"`, `"position_lost"`.
     pub kind: &'static str,
     pub action: FailsafeAction,
     pub active: bool,

@@ -949,6 +949,15 @@ fn print_summary(s: &Summary) {
             );
         }
     }
+    for f in &s.failsafes {
+        eprintln!(
+            "  failsafe           t = {:.1} s {} ({}): {}",
+            f["t_s"].as_f64().unwrap_or(f64::NAN),
+            f["kind"].as_str().unwrap_or("?"),
+            f["action"].as_str().unwrap_or("?"),
+            f["text"].as_str().unwrap_or("")
+        );
+    }
     if let Some(t) = s.mission_time_s {
         eprintln!("  mission time       {t:.1} s from arming to disarming");
     }

@@ -24,26 +24,40 @@ pub fn land_setpoint(ctx: &ModeContext<'_>, p: Vector3<f64>, yaw: f64) -> Positi
     sp
 }
 
-/// Landing over a position.
+/// Landing over a position, or (no position estimate) straight down wherever the vehicle is.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Land {
-    over: Vector3<f64>,
+    /// `None`: PX4's Descend, the position-loss failsafe's landing. The horizontal setpoint
+    /// follows the estimate, so only its velocity is held at zero (drift-limited by the
+    /// drag and magnetometer fusion), and the height comes from the barometer.
+    over: Option<Vector3<f64>>,
 }
 
 impl Land {
     /// Lands below where the vehicle is asked to be now.
     pub fn enter(ctx: &ModeContext<'_>) -> Self {
         Self {
-            over: ctx.hold_position(),
+            over: Some(ctx.hold_position()),
         }
+    }
+
+    /// Descends without a position to hold.
+    pub fn descend() -> Self {
+        Self { over: None }
+    }
+
+    /// PX4's Descend (no horizontal position held).
+    pub fn is_descend(&self) -> bool {
+        self.over.is_none()
     }
 
     pub fn update(&mut self, ctx: &ModeContext<'_>) -> ModeStep {
         if ctx.landed {
             return ModeStep::Touchdown;
         }
+        let over = self.over.unwrap_or(ctx.nav.pos_ned_m);
         ModeStep::Fly {
-            setpoint: land_setpoint(ctx, self.over, ctx.current_yaw()),
+            setpoint: land_setpoint(ctx, over, ctx.current_yaw()),
             landing: true,
         }
     }
