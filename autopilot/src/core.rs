@@ -93,6 +93,9 @@ impl LandDetector {
     }
 }
 
+/// A battery reading older than this is none (the simulator stopped sending it), us.
+pub const BATTERY_TIMEOUT_US: u64 = 5_000_000;
+
 #[derive(Debug)]
 pub struct Autopilot {
     params: AutopilotParams,
@@ -122,6 +125,8 @@ pub struct Autopilot {
     /// The last demand was a landing descent (feeds the land detector).
     landing: bool,
     last_gps: Option<GpsFix>,
+    /// The latest battery reading and its frame time, us.
+    last_battery: Option<(u64, link::battery::BatteryReading)>,
     last_sensors: Option<SensorFrame>,
     /// The latest magnetometer and barometer readings (they do not come every frame).
     last_mag_gauss: Option<Vector3<f64>>,
@@ -312,6 +317,7 @@ impl Autopilot {
             param_store: ParamStore::new(params.clone()),
             landing: false,
             last_gps: None,
+            last_battery: None,
             last_sensors: None,
             last_mag_gauss: None,
             last_baro: None,
@@ -387,6 +393,9 @@ impl Autopilot {
         if let Some(g) = input.gps {
             self.last_gps = Some(*g);
         }
+        if let Some(b) = input.battery {
+            self.last_battery = Some((t_us, *b));
+        }
         let Some(nav) = nav else {
             self.in_air = false;
             self.at_rest = true;
@@ -443,6 +452,7 @@ impl Autopilot {
                 landed,
                 pos_sigma_m,
                 aiding,
+                battery_remaining: self.battery_now(t_us).map(|b| b.remaining),
             },
         );
         let armed = self.commander.armed();
@@ -729,6 +739,7 @@ impl Autopilot {
     /// [`Self::prearm_failure`] at the latest step's time.
     pub fn prearm_failure_now(&self) -> Option<String> {
         self.prearm_failure(self.last_time_us.unwrap_or(0) as f64 * 1e-6)
+            .or_else(|| self.commander.battery_prearm_failure())
     }
 
     /// Collective thrust of the latest step as a fraction of the rotors' maximum.
@@ -744,6 +755,20 @@ impl Autopilot {
     /// distance from.
     pub fn path(&self) -> Option<&[Vector3<f64>]> {
         self.commander.path()
+    }
+
+    /// The battery's latest reading if it is fresh at `t_us` (no older than
+    /// [`BATTERY_TIMEOUT_US`]).
+    fn battery_now(&self, t_us: u64) -> Option<&link::battery::BatteryReading> {
+        self.last_battery
+            .as_ref()
+            .filter(|(at, _)| t_us.saturating_sub(*at) <= BATTERY_TIMEOUT_US)
+            .map(|(_, b)| b)
+    }
+
+    /// The battery's latest reading, if fresh (none from a simulator without a battery).
+    pub fn battery(&self) -> Option<&link::battery::BatteryReading> {
+        self.battery_now(self.last_time_us.unwrap_or(0))
     }
 
     pub fn last_gps(&self) -> Option<&GpsFix> {

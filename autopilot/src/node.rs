@@ -215,6 +215,7 @@ const COMPONENT_ID: u8 = 1;
 struct Incoming {
     gps: Option<GpsFix>,
     truth: Option<TruthState>,
+    battery: Option<link::battery::BatteryReading>,
 }
 
 /// What the ground-station server may read of the vehicle now.
@@ -281,6 +282,7 @@ pub fn view(ap: &Autopilot) -> VehicleView<'_> {
             }
         }),
         route: Some(c.route_planner()).filter(|r| r.active()),
+        battery: ap.battery().map(|b| (*b, c.battery_level())),
     }
 }
 
@@ -940,6 +942,9 @@ impl<'a> Node<'a> {
             },
             Ok(MavMessage::HIL_SENSOR(m)) => sensors = Some(SensorFrame::from_mavlink(&m)),
             Ok(MavMessage::HIL_GPS(m)) => inc.gps = Some(GpsFix::from_mavlink(&m)),
+            Ok(MavMessage::BATTERY_STATUS(m)) => {
+                inc.battery = link::battery::BatteryReading::from_mavlink(&m)
+            }
             Ok(MavMessage::HIL_STATE_QUATERNION(m)) => {
                 inc.truth = Some(TruthState::from_mavlink(&m))
             }
@@ -1009,6 +1014,7 @@ impl<'a> Node<'a> {
             truth: inc.truth.as_ref(),
             scan: scan.as_ref(),
             features: features.as_ref(),
+            battery: inc.battery.as_ref(),
         };
         let t0 = Instant::now();
         let out = self.ap.step(&input);

@@ -3,6 +3,7 @@
 //! and tests) and the [`FlightStatus`]. Plain data, below [`crate::core`] (which re-exports it)
 //! and the shells that read it (the observer, the flight log), so that those never need the core.
 
+use link::battery::BatteryReading;
 use link::hil::{ActuatorCommand, GpsFix, SensorFrame, TruthState};
 use link::range::RangeScan;
 use link::vision::FeatureFrame;
@@ -23,6 +24,8 @@ pub struct StepInput<'a> {
     /// A stereo frame delivered with this frame (the simulator's `--camera`; its `time_us` is
     /// the image time, a latency earlier).
     pub features: Option<&'a FeatureFrame>,
+    /// The battery's reading, when the simulator sent one with this frame.
+    pub battery: Option<&'a BatteryReading>,
 }
 
 impl<'a> StepInput<'a> {
@@ -39,6 +42,7 @@ impl<'a> StepInput<'a> {
             truth: Some(truth),
             scan: None,
             features: None,
+            battery: None,
         }
     }
 }

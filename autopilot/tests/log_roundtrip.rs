@@ -330,6 +330,18 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
             };
             rec.record(topics::GPS, t_us, &GpsRecord::new(&fix, Some(&frame)))
                 .unwrap();
+            // The battery at 10 Hz too, draining 0.1 % a second.
+            let battery = link::battery::BatteryReading {
+                voltage_v: 16.0 - 0.01 * t,
+                cells: 4,
+                current_a: 18.0,
+                consumed_mah: 5.0 * t,
+                consumed_j: 288.0 * t,
+                remaining: 1.0 - 0.001 * t,
+                temperature_c: 25.0,
+            };
+            rec.record(topics::BATTERY, t_us, &BatteryRecord::new(&battery))
+                .unwrap();
             rec.record(
                 topics::LOCATION,
                 t_us,

@@ -4,6 +4,7 @@
 //! * [`hil`]: the simulator link (PX4's HIL_* message set) as typed SI structs.
 //! * [`geo`]: WGS-84 home, NED offsets <-> latitude/longitude/altitude, wire units.
 //! * [`airframe`]: the vehicle description both ends load: mass, inertia, rotor layout and order.
+//! * [`battery`]: a battery's reading (BATTERY_STATUS on the simulator link).
 //! * [`range`]: a range sensor's scan (rows of rays) and its wire form in the [`sitl`] dialect.
 //! * [`vision`]: a stereo camera (the vehicle file's `[camera]`) and its feature frames on the wire.
 //! * [`udp`]: a lockstep-friendly UDP endpoint (spin briefly, then block).
@@ -14,6 +15,7 @@
 //! exist only inside the conversion functions of [`hil`] and [`geo`].
 
 pub mod airframe;
+pub mod battery;
 pub mod codec;
 pub mod geo;
 pub mod hil;

@@ -3,9 +3,10 @@
 //! Pure core ([`sim::Simulation`], stepped one lockstep frame at a time) built from
 //! [`physics`] (6-DOF rigid body, rotor models, drag, ground contact), [`wind`],
 //! [`sensors`], [`range`] (the range sensor's rays) and [`camera`] (the stereo camera's
-//! features); [`world`] checks the body against a world's blocks and bounds at every physics
+//! features), [`battery`] (the pack the rotors draw); [`world`] checks the body against a world's blocks and bounds at every physics
 //! step (with [`SimConfig::world`]) and scores the course; [`node`] is the I/O shell that speaks the HIL message set over UDP in lockstep.
 
+pub mod battery;
 pub mod camera;
 pub mod fault;
 pub mod node;

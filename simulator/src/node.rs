@@ -123,6 +123,10 @@ pub struct Report {
     /// With `--camera`: frames and features sent.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub camera: Option<CameraCounts>,
+    /// The battery's last reading (`voltage_v`, `current_a`, `consumed_mah`, `remaining`, ...;
+    /// `null` without `[simulator.battery]`) and when it cut the motors off, s.
+    pub battery: Option<link::battery::BatteryReading>,
+    pub battery_cut_off_at_s: Option<f64>,
 }
 
 /// The stereo camera's counters in the report.
@@ -179,6 +183,7 @@ pub fn run(
     let mut peer: Option<SocketAddr> = None;
     let mut state = LinkState::WaitingForAutopilot;
     let mut seq: u8 = 0;
+    let mut battery_said = false;
     let mut frames = 0u64;
     let mut timeouts = 0u64;
     let mut resent = 0u64;
@@ -358,6 +363,13 @@ pub fn run(
         for (t, what) in &sim.applied_faults[faults_seen..] {
             eprintln!("simulator: fault {what} injected at t = {t:.2} s");
         }
+        if sim.battery_cut_off_at_s.is_some() && !battery_said {
+            battery_said = true;
+            eprintln!(
+                "simulator: BATTERY EMPTY at t = {:.2} s: the ESCs lost power, the motors stopped",
+                sim.time_s()
+            );
+        }
         frames += 1;
         let mut crashed_now = false;
         for c in &sim.contacts[seen..] {
@@ -447,6 +459,8 @@ fn make_report(
             frames: c.frames,
             features: c.features,
         }),
+        battery: sim.battery_reading(),
+        battery_cut_off_at_s: sim.battery_cut_off_at_s,
     }
 }
 
@@ -532,6 +546,14 @@ pub fn encode_sim_frame(f: &Frame, out: &mut Vec<u8>, seq: &mut u8, with_truth: 
             encode(MavlinkVersion::V2, next_header(), &msg, out);
         }
     }
+    if let Some(b) = &f.battery {
+        encode(
+            MavlinkVersion::V2,
+            next_header(),
+            &b.to_mavlink(0, b.pack_state()),
+            out,
+        );
+    }
 }
 
 #[cfg(test)]
@@ -596,8 +618,9 @@ mod tests {
         let mut out = Vec::new();
         let mut seq = 0;
         encode_sim_frame(&f, &mut out, &mut seq, true);
-        // 3 + 64 + 13 messages.
-        assert_eq!(seq, 80);
+        // 3 + 64 + 13 messages, and the battery's.
+        assert!(f.battery.is_some());
+        assert_eq!(seq, 81);
         assert!(out.len() < MAX_DATAGRAM, "{} bytes", out.len());
         assert!(out.len() < 64 * 1024);
         let mut d = Decoder::new();
@@ -614,7 +637,7 @@ mod tests {
             }
         });
         assert!(sensor);
-        assert_eq!(d.stats.frames, 80);
+        assert_eq!(d.stats.frames, 81);
         assert_eq!(got.map(|g| g.features.len()), Some(255));
     }
 }

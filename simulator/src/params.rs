@@ -239,6 +239,7 @@ pub struct SimSection {
     pub sensors: Sensors,
     pub range_sensor: RangeSensorParams,
     pub camera: CameraParams,
+    pub battery: crate::battery::BatteryParams,
 }
 
 impl SimSection {
@@ -317,6 +318,7 @@ impl SimSection {
         }
         self.range_sensor.validate()?;
         self.camera.validate()?;
+        self.battery.validate()?;
         if s.gps_latency_s > 1.0 {
             return Err((
                 "simulator.sensors.gps_latency_s".into(),
@@ -419,6 +421,8 @@ pub struct SimConfig {
     /// Stamp each HIL_GPS with the time it is sent instead of the time it was measured
     /// (`gps_latency_s` earlier), as jMAVSim does: the autopilot then needs EKF2_GPS_DELAY.
     pub gps_stamped_at_send: bool,
+    /// The battery's charge at the start, 0..=1, over the vehicle file's `initial_charge`.
+    pub battery_charge: Option<f64>,
 }
 
 impl Default for SimConfig {
@@ -435,6 +439,7 @@ impl Default for SimConfig {
             camera: false,
             no_gps: false,
             gps_stamped_at_send: false,
+            battery_charge: None,
         }
     }
 }

@@ -159,6 +159,11 @@ impl Quadrotor {
         }
     }
 
+    /// Each rotor's thrust now, N.
+    pub fn rotor_thrusts_n(&self) -> [f64; MOTOR_COUNT] {
+        self.thrusts(&self.state.rotor)
+    }
+
     /// Total rotor thrust, N (for tests and telemetry).
     pub fn total_thrust_n(&self) -> f64 {
         self.thrusts(&self.state.rotor).iter().sum()

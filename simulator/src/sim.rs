@@ -26,7 +26,10 @@ use crate::rng::Rng;
 use crate::sensors::SensorSuite;
 use crate::wind::WindModel;
 use crate::world::{WorldMonitor, WorldSetupError};
+use link::battery::BatteryReading;
 use link::range::RangeScan;
+
+use crate::battery::Battery;
 
 /// What the simulator publishes for one instant.
 #[derive(Debug, Clone, PartialEq)]
@@ -39,6 +42,8 @@ pub struct Frame {
     /// A stereo feature frame delivered at this frame (with [`SimConfig::camera`], at its
     /// rate; taken its latency earlier, stamped with that time).
     pub features: Option<FeatureFrame>,
+    /// The battery's reading at this frame (at `[simulator.battery] rate_hz`).
+    pub battery: Option<BatteryReading>,
 }
 
 /// A contact event with its time.
@@ -93,6 +98,11 @@ pub struct Simulation {
     world: Option<WorldMonitor>,
     range: Option<RangeSensor>,
     camera: Option<StereoCameraSensor>,
+    /// `[simulator.battery]` (None when not enabled), and when it was last read, us.
+    battery: Option<Battery>,
+    battery_read_us: Option<u64>,
+    /// When the battery cut the motors off, s.
+    pub battery_cut_off_at_s: Option<f64>,
 }
 
 /// Error building a simulation.
@@ -177,6 +187,13 @@ impl Simulation {
         } else {
             None
         };
+        let battery = config.section.battery.enabled.then(|| {
+            let mut p = config.section.battery.clone();
+            if let Some(c) = config.battery_charge {
+                p.initial_charge = c.clamp(0.0, 1.0);
+            }
+            Battery::new(p)
+        });
         let mut sim = Self {
             quad,
             sensors,
@@ -197,6 +214,7 @@ impl Simulation {
                 gps: None,
                 scan: None,
                 features: None,
+                battery: None,
                 truth: TruthState {
                     time_us: 0,
                     attitude: Default::default(),
@@ -215,6 +233,9 @@ impl Simulation {
             world,
             range,
             camera,
+            battery,
+            battery_read_us: None,
+            battery_cut_off_at_s: None,
         };
         sim.sample();
         Ok(sim)
@@ -230,8 +251,9 @@ impl Simulation {
     pub fn advance(&mut self, motors: &[f64; MOTOR_COUNT]) -> &Frame {
         self.apply_due_faults();
         let mut motors = *motors;
+        let no_power = self.battery.as_ref().is_some_and(Battery::cut_off);
         for (m, failed) in motors.iter_mut().zip(self.motor_failed) {
-            if failed {
+            if failed || no_power {
                 *m = 0.0;
             }
         }
@@ -252,6 +274,18 @@ impl Simulation {
         // delta-velocity IMU), so a contact impulse shorter than the period still shows.
         self.quad.accel_ned_mps2 =
             (self.quad.state.vel_ned_mps - v_start) * (1e6 / self.frame_us as f64);
+        if let Some(b) = &mut self.battery {
+            let was_cut = b.cut_off();
+            let thrusts = self.quad.rotor_thrusts_n();
+            b.step(
+                self.frame_us as f64 * 1e-6,
+                &thrusts,
+                self.quad.airframe().weight_n(),
+            );
+            if b.cut_off() && !was_cut {
+                self.battery_cut_off_at_s = Some((self.time_us + self.frame_us) as f64 * 1e-6);
+            }
+        }
         self.time_us += self.frame_us;
         self.sample();
         if let Some(w) = &mut self.world {
@@ -399,11 +433,25 @@ impl Simulation {
             .camera
             .as_mut()
             .and_then(|c| c.sample(self.time_us, &s.pos_ned_m, &s.attitude));
+        let battery = match &self.battery {
+            Some(b) => {
+                let period_us = (1e6 / b.params().rate_hz).round().max(1.0) as u64;
+                let due = self
+                    .battery_read_us
+                    .is_none_or(|t| self.time_us >= t + period_us);
+                if due {
+                    self.battery_read_us = Some(self.time_us);
+                }
+                due.then(|| b.reading())
+            }
+            None => None,
+        };
         self.current = Frame {
             sensors,
             gps,
             scan,
             features,
+            battery,
             truth: TruthState {
                 time_us: self.time_us,
                 attitude: s.attitude,
@@ -415,6 +463,11 @@ impl Simulation {
                     + Vector3::new(0.0, 0.0, link::GRAVITY_MPS2),
             },
         };
+    }
+
+    /// The battery's reading now (None without `[simulator.battery]`).
+    pub fn battery_reading(&self) -> Option<BatteryReading> {
+        self.battery.as_ref().map(Battery::reading)
     }
 
     /// The stereo camera (with [`SimConfig::camera`]): its counters.
@@ -773,6 +826,48 @@ mod tests {
         assert!(s.quad().state.rotor[1] > 0.0);
         assert_eq!(gps_after, 0);
         assert_eq!(s.applied_faults.len(), 2);
+    }
+
+    #[test]
+    fn the_battery_is_read_at_its_rate_drains_with_thrust_and_stops_the_motors_when_empty() {
+        let doc = VehicleDoc::load("x500").unwrap();
+        let mut s = Simulation::from_vehicle(
+            &doc,
+            SimConfig {
+                battery_charge: Some(0.002),
+                ..SimConfig::default()
+            },
+        )
+        .unwrap();
+        let mut readings = vec![];
+        let mut spinning_at_cut = None;
+        for _ in 0..1000 {
+            let f = s.advance(&[0.9; 4]).clone();
+            if let Some(b) = f.battery {
+                readings.push((s.time_s(), b));
+            }
+            if s.battery_cut_off_at_s.is_some() && spinning_at_cut.is_none() {
+                spinning_at_cut = Some(s.quad().state.rotor[0]);
+            }
+        }
+        // 10 Hz on the frame clock.
+        assert_eq!(readings.len(), 40, "{}", readings.len());
+        assert!((readings[1].0 - readings[0].0 - 0.1).abs() < 1e-9);
+        // 0.9 throttle draws more than the hover current; 10 mAh last about a second.
+        assert!(readings[2].1.current_a > 20.0, "{:?}", readings[2].1);
+        let cut = s.battery_cut_off_at_s.expect("the pack ran empty");
+        assert!((0.3..2.0).contains(&cut), "cut off at {cut} s");
+        assert!(spinning_at_cut.unwrap() > 100.0);
+        assert!(
+            s.quad().state.rotor.iter().all(|w| *w < 1.0),
+            "the motors stopped"
+        );
+        let last = readings.last().unwrap().1;
+        assert_eq!(last.remaining, 0.0);
+        // Without a battery section the simulator sends none.
+        let mut off = sim(1);
+        off.battery = None;
+        assert!((0..100).all(|_| off.advance(&[0.5; 4]).battery.is_none()));
     }
 
     #[test]

@@ -283,6 +283,9 @@ impl Gcs {
     }
 }
 
+/// How long a vehicle may take to become ready to arm, simulated ms.
+const READY_WITHIN_MS: u32 = 60_000;
+
 /// Flies `plan`: upload, arm, mission, until disarmed after landing or `limit` wall time.
 pub async fn fly(socket: UdpSocket, plan: Plan, limit: Duration) -> Result<MissionOutcome> {
     let mut g = Gcs {
@@ -321,10 +324,26 @@ pub async fn fly(socket: UdpSocket, plan: Plan, limit: Duration) -> Result<Missi
     if r != MavResult::MAV_RESULT_ACCEPTED {
         eprintln!("sitl: the vehicle refused a faster SYS_STATUS ({r:?}); arming may start late");
     }
-    // Ready to arm: PREARM_CHECK healthy in SYS_STATUS.
+    // Ready to arm: PREARM_CHECK healthy in SYS_STATUS, within a minute of simulated time
+    // (the estimator needs about 8 s): a vehicle that refuses (a critical battery, a sensor
+    // that never comes up) says why in a STATUSTEXT, which the error repeats.
+    let mut first_ms = None;
     loop {
         if Instant::now() > deadline {
             bail!("the vehicle did not become ready to arm");
+        }
+        if let Some(now) = g.time_boot_ms {
+            let since = now.saturating_sub(*first_ms.get_or_insert(now));
+            if since > READY_WITHIN_MS {
+                bail!(
+                    "the vehicle did not become ready to arm within {} s of simulated time{}",
+                    READY_WITHIN_MS / 1000,
+                    g.texts
+                        .last()
+                        .map(|t| format!(" (it said: {t})"))
+                        .unwrap_or_default()
+                );
+            }
         }
         if let Some(MavMessage::SYS_STATUS(s)) = g.recv(Duration::from_secs(1)).await? {
             if s.onboard_control_sensors_health

@@ -152,6 +152,35 @@ pub struct Commander {
     position_invalid_since_s: Option<f64>,
     /// The position-loss failsafe is active (descending on the attitude and the barometer).
     position_lost: bool,
+    /// The battery's charge left at the latest step (None: no reading), and the worst warning
+    /// level reached in this flight (it does not recover while armed, as PX4's).
+    battery_remaining: Option<f64>,
+    battery_level: BatteryLevel,
+}
+
+/// PX4's battery warning levels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Default)]
+pub enum BatteryLevel {
+    #[default]
+    Ok,
+    Low,
+    Critical,
+    Emergency,
+}
+
+impl BatteryLevel {
+    /// The level of `remaining` (0..1) under the thresholds of `c`.
+    pub fn of(remaining: f64, c: &CommanderParams) -> Self {
+        if remaining < c.battery_emergency {
+            Self::Emergency
+        } else if remaining < c.battery_critical {
+            Self::Critical
+        } else if remaining < c.battery_low {
+            Self::Low
+        } else {
+            Self::Ok
+        }
+    }
 }
 
 /// What the state source is aided by, for the commander's failsafes.
@@ -210,6 +239,8 @@ impl Commander {
             aiding: Aiding::FULL,
             position_invalid_since_s: None,
             position_lost: false,
+            battery_remaining: None,
+            battery_level: BatteryLevel::Ok,
         }
     }
 
@@ -336,6 +367,94 @@ impl Commander {
                 self.enter_from_context(false, |ctx, _| ActiveMode::Land(Land::enter(ctx)));
             }
         }
+    }
+
+    /// The battery's warning level: said once per level reached; at critical and emergency
+    /// COM_LOW_BAT_ACT acts (2: land; 3: return at critical, land at emergency; 0: warn).
+    /// A landing already under way is left alone, and so is the position-loss descent.
+    fn watch_battery(&mut self) {
+        let Some(r) = self.battery_remaining else {
+            return;
+        };
+        let level = BatteryLevel::of(r, &self.cfg);
+        if level <= self.battery_level {
+            return;
+        }
+        self.battery_level = level;
+        let pct = |v: f64| format!("{:.0} %", v * 100.0);
+        let c = &self.cfg;
+        let action = match (level, c.low_battery_action) {
+            (BatteryLevel::Ok | BatteryLevel::Low, _) | (_, 0) => FailsafeAction::Warn,
+            (BatteryLevel::Critical, 3) => FailsafeAction::Return,
+            _ => FailsafeAction::Land,
+        };
+        let (kind, what, threshold) = match level {
+            BatteryLevel::Low => ("battery_low", "Low battery", ("BAT_LOW_THR", c.battery_low)),
+            BatteryLevel::Critical => (
+                "battery_critical",
+                "Critical battery",
+                ("BAT_CRIT_THR", c.battery_critical),
+            ),
+            _ => (
+                "battery_emergency",
+                "Emergency battery",
+                ("BAT_EMERGEN_THR", c.battery_emergency),
+            ),
+        };
+        let in_air = self.in_air();
+        let doing = match action {
+            _ if !self.armed => "",
+            FailsafeAction::Return if in_air => "returning to launch",
+            FailsafeAction::Land if in_air => "landing",
+            _ if level == BatteryLevel::Low || !in_air => "",
+            _ => "land now (COM_LOW_BAT_ACT 0: warning only)",
+        };
+        let text = format!(
+            "{what}: {} left ({} {}){}{doing}",
+            pct(r),
+            threshold.0,
+            pct(threshold.1),
+            if doing.is_empty() { "" } else { ", " },
+        );
+        let sev = if level == BatteryLevel::Low {
+            Severity::Warning
+        } else {
+            Severity::Critical
+        };
+        self.text(sev, text.clone());
+        self.events.push(VehicleEvent::Failsafe(FailsafeEvent {
+            kind,
+            action,
+            active: true,
+            text,
+        }));
+        let landing = self.mode == FlightMode::Land || self.position_lost;
+        match action {
+            _ if !in_air || landing => {}
+            FailsafeAction::Return if self.mode != FlightMode::Return => {
+                self.failsafe_action(FailsafeAction::Return)
+            }
+            FailsafeAction::Land => self.failsafe_action(FailsafeAction::Land),
+            _ => {}
+        }
+    }
+
+    /// Why the battery refuses arming: at or below its critical level (PX4 arms on a low one,
+    /// with a warning).
+    pub fn battery_prearm_failure(&self) -> Option<String> {
+        let r = self.battery_remaining?;
+        (BatteryLevel::of(r, &self.cfg) >= BatteryLevel::Critical).then(|| {
+            format!(
+                "battery at {:.0} % (BAT_CRIT_THR {:.0} %)",
+                r * 100.0,
+                self.cfg.battery_critical * 100.0
+            )
+        })
+    }
+
+    /// The battery's warning level reached in this flight.
+    pub fn battery_level(&self) -> BatteryLevel {
+        self.battery_level
     }
 
     /// The position-loss failsafe is descending (no mode that needs a position is taken).
@@ -763,6 +882,9 @@ impl Commander {
                 "Arming denied: no navigation state".into(),
             );
         }
+        if let Some(why) = self.battery_prearm_failure().filter(|_| !force) {
+            return CommandOutcome::Denied(format!("Arming denied: {why}"));
+        }
         if self.mode == FlightMode::Offboard && !self.offboard_signal() {
             return CommandOutcome::Denied(
                 "Arming denied: Offboard mode without offboard setpoints".into(),
@@ -1177,6 +1299,8 @@ pub struct StepContext<'a> {
     /// worst direction; 0 on truth).
     pub pos_sigma_m: f64,
     pub aiding: Aiding,
+    /// The battery's charge left, 0..1 (None: no battery reading).
+    pub battery_remaining: Option<f64>,
 }
 
 impl Commander {
@@ -1198,12 +1322,20 @@ impl Commander {
         }
         self.track_uncertainty(dt, nav, ctx.pos_sigma_m);
         let aiding = std::mem::replace(&mut self.aiding, ctx.aiding);
+        self.battery_remaining = ctx.battery_remaining;
         if !self.armed {
             self.position_invalid_since_s = None;
             self.position_lost = false;
+            // Disarmed, a fresh pack starts the count again.
+            let level = ctx
+                .battery_remaining
+                .map_or(BatteryLevel::Ok, |r| BatteryLevel::of(r, &self.cfg));
+            self.battery_level = self.battery_level.min(level);
+            self.watch_battery();
             return Demand::Off;
         }
         self.watch_aiding(t_s, aiding, ctx.aiding);
+        self.watch_battery();
         self.run_failsafes(nav);
         self.check_offboard_stream();
         self.check_manual_stream();
@@ -1465,6 +1597,7 @@ mod tests {
         t: f64,
         landing_on_ground: bool,
         aiding: Aiding,
+        battery: Option<f64>,
     }
 
     impl Rig {
@@ -1476,6 +1609,7 @@ mod tests {
                 t: 0.0,
                 landing_on_ground: false,
                 aiding: Aiding::FULL,
+                battery: None,
             }
         }
 
@@ -1497,6 +1631,7 @@ mod tests {
                     landed: self.landing_on_ground,
                     pos_sigma_m: 0.0,
                     aiding: self.aiding,
+                    battery_remaining: self.battery,
                 },
             );
             match d {
@@ -1699,6 +1834,64 @@ mod tests {
     }
 
     #[test]
+    fn battery_levels_warn_once_each_and_act_per_com_low_bat_act() {
+        let mut r = airborne_rig(|p| p.low_battery_action = 3);
+        r.battery = Some(0.5);
+        r.step(0.02);
+        r.c.drain_events();
+        let step_at = |r: &mut Rig, charge: f64| {
+            r.battery = Some(charge);
+            r.step(0.02);
+            r.step(0.02);
+            failsafes(r)
+                .into_iter()
+                .map(|f| (f.kind, f.action))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(
+            step_at(&mut r, 0.14),
+            [("battery_low", FailsafeAction::Warn)]
+        );
+        assert_eq!(r.c.mode(), FlightMode::Hold);
+        // A reading back above a level (the sag gone) is no new warning.
+        assert!(step_at(&mut r, 0.16).is_empty());
+        assert!(step_at(&mut r, 0.13).is_empty());
+        assert_eq!(
+            step_at(&mut r, 0.065),
+            [("battery_critical", FailsafeAction::Return)]
+        );
+        assert_eq!(r.c.mode(), FlightMode::Return);
+        assert_eq!(
+            step_at(&mut r, 0.045),
+            [("battery_emergency", FailsafeAction::Land)]
+        );
+        assert_eq!(r.c.mode(), FlightMode::Land);
+        // Code 2 lands at the critical level; 0 only warns.
+        for (code, mode) in [(2, FlightMode::Land), (0, FlightMode::Hold)] {
+            let mut r = airborne_rig(|p| p.low_battery_action = code);
+            r.battery = Some(0.06);
+            r.step(0.02);
+            assert_eq!(r.c.mode(), mode, "COM_LOW_BAT_ACT {code}");
+            assert_eq!(r.c.battery_level(), BatteryLevel::Critical);
+        }
+        // On the ground at the critical level arming is refused, with the number.
+        let mut g = Rig::new();
+        g.battery = Some(0.06);
+        g.step(0.02);
+        match g.c.command(VehicleCommand::Arm { force: false }) {
+            CommandOutcome::Denied(w) => assert!(w.contains("battery at 6 %"), "{w}"),
+            o => panic!("{o:?}"),
+        }
+        g.battery = Some(0.9);
+        g.step(0.02);
+        assert_eq!(
+            g.c.command(VehicleCommand::Arm { force: false }),
+            CommandOutcome::Accepted,
+            "a fresh pack"
+        );
+    }
+
+    #[test]
     fn a_geofence_breach_switches_to_return_once_and_says_why() {
         let mut r = airborne_rig(|p| {
             p.fence_max_horizontal_m = 15.0;
@@ -1855,6 +2048,7 @@ mod tests {
                 landed: false,
                 pos_sigma_m: 0.0,
                 aiding: Aiding::FULL,
+                battery_remaining: None,
             },
         );
         match r.c.command(VehicleCommand::Arm { force: false }) {

@@ -48,6 +48,14 @@ pub struct CommanderParams {
     /// The position estimate invalid this long in the air starts the position-loss failsafe
     /// (a descent), s (COM_POS_FS_DELAY).
     pub position_loss_delay_s: f64,
+    /// Battery warning levels, charge left 0..1: low (BAT_LOW_THR), critical (BAT_CRIT_THR),
+    /// emergency (BAT_EMERGEN_THR).
+    pub battery_low: f64,
+    pub battery_critical: f64,
+    pub battery_emergency: f64,
+    /// What a critical and an emergency battery do, PX4's code (COM_LOW_BAT_ACT): 0 warn,
+    /// 2 land, 3 return at critical and land at emergency.
+    pub low_battery_action: u8,
 }
 
 impl Default for CommanderParams {
@@ -73,6 +81,10 @@ impl Default for CommanderParams {
             follow_responsiveness: 0.1,
             signing: 0,
             position_loss_delay_s: 1.0,
+            battery_low: 0.15,
+            battery_critical: 0.07,
+            battery_emergency: 0.05,
+            low_battery_action: 0,
         }
     }
 }
@@ -107,6 +119,13 @@ pub fn offboard_loss_action(code: u8) -> FailsafeAction {
         _ => FailsafeAction::Hold,
     }
 }
+
+/// COM_LOW_BAT_ACT's codes (PX4's; its 1 is not defined).
+const LOW_BATTERY_ACTIONS: &[(i32, &str)] = &[
+    (0, "warning"),
+    (2, "land"),
+    (3, "return at critical level, land at emergency level"),
+];
 
 /// MAV_SIGN_CFG's codes (PX4's; SITL has no USB, so 1 and 2 do the same).
 const SIGNING_MODES: &[(i32, &str)] = &[
@@ -317,6 +336,40 @@ impl CommanderParams {
             "Position estimate invalid this long in the air: descend (and land where it returns)",
             |p| p.position_loss_delay_s,
             |p, v| p.position_loss_delay_s = v,
+        ),
+        real(
+            "BAT_LOW_THR",
+            "",
+            0.12,
+            0.5,
+            "Battery low: warn at this charge left (fraction)",
+            |p| p.battery_low,
+            |p, v| p.battery_low = v,
+        ),
+        real(
+            "BAT_CRIT_THR",
+            "",
+            0.05,
+            0.5,
+            "Battery critical: COM_LOW_BAT_ACT at this charge left (fraction)",
+            |p| p.battery_critical,
+            |p, v| p.battery_critical = v,
+        ),
+        real(
+            "BAT_EMERGEN_THR",
+            "",
+            0.03,
+            0.5,
+            "Battery emergency: land at this charge left (fraction; with COM_LOW_BAT_ACT 2 or 3)",
+            |p| p.battery_emergency,
+            |p, v| p.battery_emergency = v,
+        ),
+        choice(
+            "COM_LOW_BAT_ACT",
+            LOW_BATTERY_ACTIONS,
+            "What a critical and an emergency battery do",
+            |p| f64::from(p.low_battery_action),
+            |p, v| p.low_battery_action = v as u8,
         ),
         flag(
             "SYS_FAILURE_EN",

@@ -120,6 +120,12 @@ pub struct VehicleView<'a> {
     pub orbit: Option<(Geodetic, f64)>,
     /// The ES-EKF's state for ESTIMATOR_STATUS (`None`: flying on truth).
     pub estimator: Option<EstimatorView>,
+    /// The battery's reading and the warning level reached (`None`: the simulator sends no
+    /// battery).
+    pub battery: Option<(
+        link::battery::BatteryReading,
+        crate::commander::BatteryLevel,
+    )>,
 }
 
 /// What ESTIMATOR_STATUS reports: the latest test ratios (innovation^2 / (gate^2 variance),

@@ -156,15 +156,24 @@ fn sensors_bits(v: &VehicleView<'_>) -> (MavSysStatusSensor, MavSysStatusSensor)
         | S::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
         | S::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
         | S::MAV_SYS_STATUS_AHRS
-        | S::MAV_SYS_STATUS_PREARM_CHECK
-        | S::MAV_SYS_STATUS_SENSOR_BATTERY;
+        | S::MAV_SYS_STATUS_PREARM_CHECK;
     let mut health = S::MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
         | S::MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
         | S::MAV_SYS_STATUS_SENSOR_YAW_POSITION
         | S::MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
         | S::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
-        | S::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-        | S::MAV_SYS_STATUS_SENSOR_BATTERY;
+        | S::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS;
+    // A battery is present when the simulator reports one; healthy above its critical level.
+    let (present, battery_ok) = match v.battery {
+        Some((_, level)) => (
+            present | S::MAV_SYS_STATUS_SENSOR_BATTERY,
+            level < crate::commander::BatteryLevel::Critical,
+        ),
+        None => (present, false),
+    };
+    if battery_ok {
+        health |= S::MAV_SYS_STATUS_SENSOR_BATTERY;
+    }
     let h = &v.health;
     let mut set = |ok: bool, bit: S| {
         if ok {
@@ -190,9 +199,16 @@ pub fn sys_status(v: &VehicleView<'_>) -> MavMessage {
         onboard_control_sensors_enabled: present,
         onboard_control_sensors_health: health,
         load: 100,
-        voltage_battery: 16_200,
-        current_battery: -1,
-        battery_remaining: 100,
+        // MAVLink's "unknown" without a battery: UINT16_MAX mV, -1 cA, -1 %.
+        voltage_battery: v.battery.map_or(u16::MAX, |(b, _)| {
+            (b.voltage_v * 1000.0).round().clamp(0.0, 65_534.0) as u16
+        }),
+        current_battery: v.battery.map_or(-1, |(b, _)| {
+            (b.current_a * 100.0).round().clamp(0.0, 32_767.0) as i16
+        }),
+        battery_remaining: v.battery.map_or(-1, |(b, _)| {
+            (b.remaining * 100.0).round().clamp(0.0, 100.0) as i8
+        }),
         ..Default::default()
     })
 }
@@ -472,19 +488,18 @@ pub fn build(id: u32, v: &VehicleView<'_>, unix_us: u64) -> Option<MavMessage> {
         }
         HOME_POSITION_DATA::ID => home_position(v)?,
         BATTERY_STATUS_DATA::ID => {
-            let mut voltages = [u16::MAX; 10];
-            voltages[0] = 16_200;
-            MavMessage::BATTERY_STATUS(BATTERY_STATUS_DATA {
-                voltages,
-                current_battery: -1,
-                current_consumed: -1,
-                energy_consumed: -1,
-                temperature: i16::MAX,
-                battery_function: MavBatteryFunction::MAV_BATTERY_FUNCTION_ALL,
-                mavtype: MavBatteryType::MAV_BATTERY_TYPE_LIPO,
-                battery_remaining: 100,
-                ..Default::default()
-            })
+            // The simulator's reading with this vehicle's warning level (BAT_*_THR).
+            let (b, level) = v.battery?;
+            use crate::commander::BatteryLevel as L;
+            use MavBatteryChargeState as C;
+            let state = match level {
+                _ if b.remaining <= 0.0 => C::MAV_BATTERY_CHARGE_STATE_UNHEALTHY,
+                L::Ok => C::MAV_BATTERY_CHARGE_STATE_OK,
+                L::Low => C::MAV_BATTERY_CHARGE_STATE_LOW,
+                L::Critical => C::MAV_BATTERY_CHARGE_STATE_CRITICAL,
+                L::Emergency => C::MAV_BATTERY_CHARGE_STATE_EMERGENCY,
+            };
+            b.to_mavlink(0, state)
         }
         VFR_HUD_DATA::ID => {
             let n = nav?;

@@ -61,6 +61,11 @@ struct Rig {
     orbit: Option<(Geodetic, f64)>,
     /// What the estimator reports (None: flying on truth).
     estimator: Option<EstimatorView>,
+    /// The battery (None: no reading).
+    battery: Option<(
+        link::battery::BatteryReading,
+        crate::commander::BatteryLevel,
+    )>,
     /// The IMU frame the view shows (level, at rest).
     sensors: link::hil::SensorFrame,
     /// Home is set (else the view has none, as before the first valid position).
@@ -104,6 +109,7 @@ impl Rig {
             home_set: true,
             orbit: None,
             estimator: None,
+            battery: None,
             sensors: link::hil::SensorFrame {
                 time_us: 1_000_000,
                 accel_frd_mps2: Vector3::new(0.0, 0.0, -9.80665),
@@ -147,6 +153,7 @@ impl Rig {
             setpoint: None,
             orbit: self.orbit,
             estimator: self.estimator,
+            battery: self.battery,
             route: self.route.as_ref(),
         }
     }

@@ -240,6 +240,7 @@ struct Snapshot {
     sensors: SensorFrame,
     gps: Option<GpsFix>,
     truth: Option<TruthState>,
+    battery: Option<link::battery::BatteryReading>,
     out: StepOutput,
     estimator: Option<EstimatorSnapshot>,
     local: Option<LocalFrame>,
@@ -252,6 +253,7 @@ impl Snapshot {
             sensors: *input.sensors,
             gps: input.gps.copied(),
             truth: input.truth.copied(),
+            battery: input.battery.copied(),
             out: *out,
             estimator: ctx.estimator.map(|est| EstimatorSnapshot {
                 nav: est.nav_state(),
@@ -1080,6 +1082,9 @@ impl Files {
                 }
             }
             let rec = &mut o.rec;
+            if let Some(b) = &snap.battery {
+                rec.record(topics::BATTERY, t, &BatteryRecord::new(b))?;
+            }
 
             // Estimator.
             if let Some(est) = &snap.estimator {

@@ -1547,6 +1547,35 @@ pub struct FailsafeRecord {
 
 log_schema!(derived FailsafeRecord, "autopilot.Failsafe");
 
+/// The battery as the simulator reads it (`/battery`, at its rate, 10 Hz by default).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct BatteryRecord {
+    /// Terminal voltage under the present load, V.
+    pub voltage_v: f64,
+    /// Current drawn, A.
+    pub current_a: f64,
+    /// Charge drawn since the start, mAh.
+    pub consumed_mah: f64,
+    /// Charge left, 0..1.
+    pub remaining: f64,
+    /// Series cells.
+    pub cells: u8,
+}
+
+impl BatteryRecord {
+    pub fn new(b: &link::battery::BatteryReading) -> Self {
+        Self {
+            voltage_v: b.voltage_v,
+            current_a: b.current_a,
+            consumed_mah: b.consumed_mah,
+            remaining: b.remaining,
+            cells: b.cells,
+        }
+    }
+}
+
+log_schema!(derived BatteryRecord, "autopilot.Battery");
+
 /// A ground-station command and the autopilot's answer (`/gcs/commands`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct GcsCommandRecord {

@@ -142,9 +142,11 @@ pub const POSE_TRUTH: Topic<PoseInFrame> =
     Topic::new(27, "/pose/truth").at_most_hz(10.0).shifted_ms(8);
 pub const TF: Topic<FrameTransform> = Topic::new(28, "/tf").at_most_hz(10.0).shifted_ms(8);
 pub const SCENE_MISSION: Topic<SceneUpdate> = Topic::new(29, "/scene/mission");
+/// The battery's readings.
+pub const BATTERY: Topic<BatteryRecord> = Topic::new(32, "/battery");
 
 /// Number of topics: every [`Topic::id`] is below it.
-pub const COUNT: usize = 32;
+pub const COUNT: usize = 33;
 
 /// Every topic name with its schema name, in the order above (for docs, checks and tests).
 pub fn all() -> Vec<(&'static str, &'static str)> {
@@ -201,6 +203,7 @@ pub fn visit_all(v: &mut impl TopicVisitor) {
     v.topic(POSE_TRUTH);
     v.topic(TF);
     v.topic(SCENE_MISSION);
+    v.topic(BATTERY);
 }
 
 /// Every topic name with its schema name and whether it is protobuf ([`LogSchema::PROTOBUF`]).
@@ -316,6 +319,7 @@ mod tests {
             POSE_TRUTH,
             TF,
             SCENE_MISSION,
+            BATTERY,
         ];
         assert_eq!(v.len(), all().len(), "every topic of all() is listed here");
         assert_eq!(v.len(), COUNT);

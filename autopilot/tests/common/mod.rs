@@ -53,6 +53,7 @@ pub fn fly(
         let input = StepInput {
             scan: frame.scan.as_ref(),
             features: frame.features.as_ref(),
+            battery: frame.battery.as_ref(),
             ..StepInput::with_truth(&frame.sensors, frame.gps.as_ref(), &frame.truth)
         };
         let out = ap.step(&input);

@@ -112,6 +112,10 @@ struct Args {
     /// jMAVSim does; an autopilot needs PX4's EKF2_GPS_DELAY for it.
     #[arg(long)]
     gps_stamped_at_send: bool,
+    /// The battery's charge at the start, 0..1 (the vehicle file's `[simulator.battery]
+    /// initial_charge`, 1 by default): e.g. 0.2 to see the low-battery failsafes soon.
+    #[arg(long, value_name = "FRACTION")]
+    battery_charge: Option<f64>,
     /// Stop when standard input closes (used by the `sitl` launcher).
     #[arg(long, hide = true)]
     watch_stdin: bool,
@@ -129,6 +133,11 @@ fn real_main() -> Result<()> {
     if let Some(t) = args.max_sim_time {
         if !(t.is_finite() && t > 0.0) {
             bail!("--max-sim-time must be a positive number of seconds");
+        }
+    }
+    if let Some(c) = args.battery_charge {
+        if !(c.is_finite() && (0.0..=1.0).contains(&c)) {
+            bail!("--battery-charge must be a fraction in [0, 1], got {c}");
         }
     }
     let doc = VehicleDoc::load(&args.vehicle)?;
@@ -158,6 +167,7 @@ fn real_main() -> Result<()> {
         camera,
         no_gps: args.no_gps,
         gps_stamped_at_send: args.gps_stamped_at_send,
+        battery_charge: args.battery_charge,
         ..SimConfig::default()
     };
     let mut sim = Simulation::from_vehicle(&doc, config)?;

@@ -228,7 +228,10 @@ fn batch_flight(
     let mut frame_ns: Vec<u64> = Vec::with_capacity(1 << 20);
     while sim.time_s() < 3600.0 && ap.status() != FlightStatus::Landed {
         let f = sim.frame().clone();
-        let input = StepInput::with_truth(&f.sensors, f.gps.as_ref(), &f.truth);
+        let input = StepInput {
+            battery: f.battery.as_ref(),
+            ..StepInput::with_truth(&f.sensors, f.gps.as_ref(), &f.truth)
+        };
         let out = ap.step(&input);
         let t0 = Instant::now();
         obs.after_step(&mut ap, &input, &out);

@@ -137,6 +137,14 @@ struct Args {
     /// `--mission`'s own ground station (255) is always allowed.
     #[arg(long = "gcs-allow", value_name = "SYSID", value_parser = clap::value_parser!(u8).range(1..=255))]
     gcs_allow: Vec<u8>,
+    /// Set an autopilot parameter for this run (repeatable; the autopilot's --param), e.g.
+    /// --param COM_LOW_BAT_ACT=3; applied over the data directory's stored values, not saved.
+    #[arg(long = "param", value_name = "NAME=VALUE")]
+    param: Vec<String>,
+    /// The battery's charge at the start, 0..1 (the simulator's --battery-charge; the vehicle
+    /// file's `[simulator.battery]` has the pack), e.g. 0.2 to meet the low-battery failsafe.
+    #[arg(long, value_name = "FRACTION")]
+    battery_charge: Option<f64>,
     /// One more argument for the simulator (repeatable), e.g. --simulator-arg=--split-datagrams
     /// (each message in a datagram of its own, as jMAVSim sends); `simulator --help` lists them.
     #[arg(long, value_name = "ARG", allow_hyphen_values = true)]
@@ -573,8 +581,20 @@ async fn real_main() -> Result<i32> {
             data_dir: instance_data_dir(args.data_dir.as_deref(), &vehicle_name, i),
             log_dir: log_dir.clone(),
             scripted_arming: plan.is_some(),
-            autopilot_args: gcs_allow_args(&args.gcs_allow, plan.is_some()),
-            simulator_args: args.simulator_arg.clone(),
+            autopilot_args: gcs_allow_args(&args.gcs_allow, plan.is_some())
+                .into_iter()
+                .chain(
+                    args.param
+                        .iter()
+                        .flat_map(|p| ["--param".to_string(), p.clone()]),
+                )
+                .collect(),
+            simulator_args: args
+                .battery_charge
+                .iter()
+                .flat_map(|c| ["--battery-charge".to_string(), c.to_string()])
+                .chain(args.simulator_arg.iter().cloned())
+                .collect(),
             world: args.world.clone(),
             explore: args.explore,
             gps: args.gps == "on",

@@ -1,0 +1,187 @@
+//! Failures and what the vehicle does (issue 18): the battery's warning levels and
+//! COM_LOW_BAT_ACT, flown end to end with the real binaries; the battery as a pymavlink ground
+//! station reads it. (GPS loss is in sitl.rs, beside the crash tests.)
+//!
+//! They need the release binaries and the venv's clients: `scripts/test.sh` builds and installs
+//! both first.
+
+use std::path::Path;
+use std::process::Command;
+use std::time::Duration;
+
+use serde_json::Value;
+use tests::clients::{self, bin_dir, free_udp_port, run_sitl, scratch, ServingSitl};
+
+fn square() -> String {
+    clients::repo_root()
+        .join("missions/examples/square-20m.plan")
+        .display()
+        .to_string()
+}
+
+fn fly(name: &str, args: &[&str]) -> (i32, Value, String) {
+    let args = [args, &["--no-gcs", "--speed", "max"]].concat();
+    let r = run_sitl(
+        Path::new(env!("CARGO_BIN_EXE_sitl")),
+        &scratch(name),
+        &args,
+        Duration::from_secs(120),
+    );
+    (r.code, r.summary(), r.stderr)
+}
+
+fn kinds(s: &Value) -> Vec<(String, String)> {
+    s["failsafes"]
+        .as_array()
+        .expect("failsafes")
+        .iter()
+        .map(|f| {
+            (
+                f["kind"].as_str().unwrap_or("?").to_string(),
+                f["action"].as_str().unwrap_or("?").to_string(),
+            )
+        })
+        .collect()
+}
+
+fn final_distance_from_home_m(s: &Value) -> f64 {
+    let p = &s["simulator_report"]["final_pos_ned_m"];
+    p[0].as_f64().unwrap().hypot(p[1].as_f64().unwrap())
+}
+
+/// A 20 m square started on a nearly empty pack: warned on the ground (low), then at the
+/// critical level COM_LOW_BAT_ACT 3 returns home and the emergency level lands it; 2 lands
+/// where the critical level finds it; 0 (PX4's default) only warns. Each says so, in the
+/// summary, the STATUSTEXT and the log, and every flight lands.
+#[test]
+fn the_battery_warns_then_returns_or_lands_as_com_low_bat_act_says() {
+    bin_dir();
+    let plan = square();
+    // return: the critical level comes on the square's second leg.
+    let (code, s, err) = fly(
+        "battery-return",
+        &[
+            "--mission",
+            &plan,
+            "--battery-charge",
+            "0.09",
+            "--param",
+            "COM_LOW_BAT_ACT=3",
+        ],
+    );
+    assert_eq!((code, s["outcome"].as_str()), (0, Some("landed")), "{err}");
+    assert_eq!(
+        kinds(&s),
+        [
+            ("battery_low".to_string(), "warn".to_string()),
+            ("battery_critical".into(), "rtl".into()),
+            ("battery_emergency".into(), "land".into()),
+        ]
+    );
+    assert!(err.contains("Critical battery") && err.contains("returning to launch"));
+    let home = final_distance_from_home_m(&s);
+    assert!(home < 1.5, "returned home: landed {home:.2} m from it");
+    assert!(
+        s["waypoints_reached"].as_u64().unwrap() < s["waypoints_total"].as_u64().unwrap(),
+        "the mission was cut short"
+    );
+    // The log has the pack's readings, falling, and the failsafes.
+    let log = s["log_path"].as_str().expect("a flight log");
+    let out = Command::new(clients::python())
+        .arg(clients::repo_root().join("tests/python/check_flight_log.py"))
+        .arg(log)
+        .arg(
+            serde_json::json!({
+                "expected_topics": ["/battery", "/vehicle/failsafe"],
+                "rates_hz": {"/battery": 10.0},
+                "texts": {"/vehicle/failsafe": ["battery_critical", "battery_emergency"]},
+            })
+            .to_string(),
+        )
+        .output()
+        .expect("python");
+    assert!(
+        out.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    // land: down where the critical level came, far from home.
+    let (code, s, err) = fly(
+        "battery-land",
+        &[
+            "--mission",
+            &plan,
+            "--battery-charge",
+            "0.09",
+            "--param",
+            "COM_LOW_BAT_ACT=2",
+        ],
+    );
+    assert_eq!((code, s["outcome"].as_str()), (0, Some("landed")), "{err}");
+    assert_eq!(kinds(&s)[1], ("battery_critical".into(), "land".into()));
+    let away = final_distance_from_home_m(&s);
+    assert!(away > 5.0, "landed where it was, {away:.2} m from home");
+
+    // warning only (PX4's default): the mission is flown to its end on 8 %.
+    let (code, s, err) = fly(
+        "battery-warn",
+        &["--mission", &plan, "--battery-charge", "0.08"],
+    );
+    assert_eq!((code, s["outcome"].as_str()), (0, Some("landed")), "{err}");
+    assert!(
+        kinds(&s).iter().all(|(_, a)| a == "warn"),
+        "{:?}",
+        kinds(&s)
+    );
+    assert_eq!(s["waypoints_reached"], s["waypoints_total"]);
+    let left = s["simulator_report"]["battery"]["remaining"]
+        .as_f64()
+        .unwrap();
+    assert!(left < 0.05, "{left}");
+}
+
+/// A pack at or below the critical level is refused: the launcher says why and ends the run.
+#[test]
+fn a_critical_battery_is_refused_at_arming_and_the_run_says_why() {
+    bin_dir();
+    let (code, s, err) = fly(
+        "battery-refused",
+        &["--mission", &square(), "--battery-charge", "0.06"],
+    );
+    assert_eq!(s["outcome"], "aborted", "{err}");
+    assert_eq!(code, 4);
+    let msg = s["message"].as_str().unwrap();
+    assert!(
+        msg.contains("not become ready to arm") && msg.contains("Critical battery: 6 %"),
+        "{msg}"
+    );
+    assert!(s["sim_time_s"].as_f64().unwrap() < 90.0, "{s}");
+}
+
+/// pymavlink reads the pack in BATTERY_STATUS and SYS_STATUS, sets COM_LOW_BAT_ACT as an
+/// INT32, and sees the rotors' current and the sag in the air.
+#[test]
+fn a_ground_station_reads_the_battery_and_its_load() {
+    bin_dir();
+    let port = free_udp_port();
+    let dir = scratch("battery-gcs");
+    let args: Vec<String> = vec![
+        "--gcs".into(),
+        format!("udpout:127.0.0.1:{port}"),
+        "--speed".into(),
+        "4".into(),
+        "--battery-charge".into(),
+        "0.5".into(),
+    ];
+    let mut sitl = ServingSitl::serve_in(env!("CARGO_BIN_EXE_sitl").as_ref(), &dir, &args);
+    let (out, summary) = sitl.run_and_finish(
+        "battery.py",
+        &[port.to_string(), "0.5".into(), "4".into()],
+        Duration::from_secs(180),
+    );
+    println!("{out}");
+    let b = &summary["simulator_report"]["battery"];
+    assert!(b["consumed_mah"].as_f64().unwrap() > 1.0, "{b}");
+}
