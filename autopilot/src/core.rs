@@ -127,6 +127,8 @@ pub struct Autopilot {
     last_gps: Option<GpsFix>,
     /// The latest battery reading and its frame time, us.
     last_battery: Option<(u64, link::battery::BatteryReading)>,
+    /// The motor commands of the latest step, 0..1.
+    last_motors: [f64; 4],
     last_sensors: Option<SensorFrame>,
     /// The latest magnetometer and barometer readings (they do not come every frame).
     last_mag_gauss: Option<Vector3<f64>>,
@@ -318,6 +320,7 @@ impl Autopilot {
             landing: false,
             last_gps: None,
             last_battery: None,
+            last_motors: [0.0; 4],
             last_sensors: None,
             last_mag_gauss: None,
             last_baro: None,
@@ -453,6 +456,7 @@ impl Autopilot {
                 pos_sigma_m,
                 aiding,
                 battery_remaining: self.battery_now(t_us).map(|b| b.remaining),
+                motors: self.last_motors,
             },
         );
         let armed = self.commander.armed();
@@ -471,11 +475,13 @@ impl Autopilot {
                 nav.pos_ned_m.z,
                 self.armed_down_m,
             );
-        if was_armed && !armed {
+        if was_armed && !armed && !self.commander.terminated() {
             self.landed_at_s = Some(t_s);
         }
         self.status = if armed {
             FlightStatus::Flying
+        } else if self.commander.terminated() {
+            FlightStatus::Terminated
         } else if self.landed_at_s.is_some() {
             FlightStatus::Landed
         } else {
@@ -534,6 +540,7 @@ impl Autopilot {
             None => self.mixer.off(dt),
         };
         self.last_saturated = motors.saturated;
+        self.last_motors = motors.motors;
         if demand == Demand::Idle {
             // Idle on the ground is the rotors' floor by request, not a saturation to report
             // (the controller, reset meanwhile, still starts from the floor).

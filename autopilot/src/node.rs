@@ -258,6 +258,7 @@ pub fn view(ap: &Autopilot) -> VehicleView<'_> {
         throttle: ap.throttle_fraction(),
         health,
         ready_to_arm: ap.prearm_failure_now().is_none(),
+        terminated: c.terminated(),
         params: ap.param_store(),
         sensors: ap.last_sensors(),
         mag_gauss: ap.last_mag_baro().0,

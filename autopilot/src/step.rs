@@ -56,6 +56,8 @@ pub enum FlightStatus {
     Flying,
     /// Landed and disarmed after a flight.
     Landed,
+    /// The failure detector terminated the flight in the air: motors off, falling.
+    Terminated,
 }
 
 /// What the core publishes each step (for logs, telemetry, scoring and tests).

@@ -533,11 +533,23 @@ fn summarize(
     let ap_outcome = ap.get("outcome").and_then(Value::as_str).unwrap_or("");
     let crashed = sim.get("crashed").and_then(Value::as_bool).unwrap_or(false);
     let collision = world_collision(&sim);
+    // A flight the autopilot terminated (its failure detector) says so with the crash.
+    let terminated = ap["failsafes"].as_array().and_then(|a| {
+        a.iter()
+            .find(|f| f["action"] == "terminate" && f["active"] == true)
+            .map(|f| {
+                format!(
+                    "; the autopilot terminated the flight at t = {:.2} s: {}",
+                    f["t_s"].as_f64().unwrap_or(f64::NAN),
+                    f["text"].as_str().unwrap_or("")
+                )
+            })
+    });
     let (outcome, message) = if crashed {
         (
             "crashed",
             match &collision {
-                Value::Null => ground_crash(&sim),
+                Value::Null => ground_crash(&sim) + terminated.as_deref().unwrap_or(""),
                 c => format!(
                     "collision with {} at t = {:.2} s, at ({:.2}, {:.2}, {:.2}) m in the world's axes",
                     c["what"].as_str().unwrap_or("?"),

@@ -388,7 +388,10 @@ pub async fn fly(socket: UdpSocket, plan: Plan, limit: Duration) -> Result<Missi
                 let armed = h
                     .base_mode
                     .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
-                if was_armed && !armed {
+                // A flight termination (the failure detector stopped the motors in the air)
+                // is no landing: the run ends with the crash that follows.
+                let terminated = h.system_status == MavState::MAV_STATE_FLIGHT_TERMINATION;
+                if was_armed && !armed && !terminated {
                     out.landed = true;
                     break;
                 }

@@ -264,6 +264,21 @@ fn a_crash_is_detected_and_reported() {
         err.contains("fault motor1-off injected") && err.contains("CRASH"),
         "{err}"
     );
+    // The failure detector saw it first (roll beyond FD_FAIL_R for FD_FAIL_R_TTRI), named the
+    // motor and stopped the others; the crash message says so.
+    let f = s["failsafes"].as_array().expect("failsafes");
+    assert_eq!(f.len(), 1, "{f:?}");
+    assert_eq!(
+        (f[0]["kind"].as_str(), f[0]["action"].as_str()),
+        (Some("attitude_failure"), Some("terminate"))
+    );
+    let t = f[0]["t_s"].as_f64().unwrap();
+    assert!((18.0..19.5).contains(&t), "detected at {t} s");
+    let msg = s["message"].as_str().unwrap();
+    assert!(
+        msg.contains("terminated the flight") && msg.contains("motor 1 commanded"),
+        "{msg}"
+    );
 }
 
 #[test]

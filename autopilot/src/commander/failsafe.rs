@@ -288,6 +288,7 @@ fn describe(a: FailsafeAction) -> &'static str {
         FailsafeAction::Hold => "holding position",
         FailsafeAction::Return => "returning to launch",
         FailsafeAction::Land => "landing",
+        FailsafeAction::Terminate => "terminating (motors off)",
     }
 }
 

@@ -156,6 +156,11 @@ pub struct Commander {
     /// level reached in this flight (it does not recover while armed, as PX4's).
     battery_remaining: Option<f64>,
     battery_level: BatteryLevel,
+    /// Since when roll or pitch is beyond FD_FAIL_R / FD_FAIL_P in the air, s (each its own).
+    roll_beyond_since_s: Option<f64>,
+    pitch_beyond_since_s: Option<f64>,
+    /// The flight was terminated in the air (motors stopped; not a landing). Cleared at arming.
+    terminated: bool,
 }
 
 /// PX4's battery warning levels.
@@ -241,6 +246,9 @@ impl Commander {
             position_lost: false,
             battery_remaining: None,
             battery_level: BatteryLevel::Ok,
+            roll_beyond_since_s: None,
+            pitch_beyond_since_s: None,
+            terminated: false,
         }
     }
 
@@ -369,6 +377,76 @@ impl Commander {
         }
     }
 
+    /// PX4's failure detector: roll beyond FD_FAIL_R for FD_FAIL_R_TTRI, or pitch beyond
+    /// FD_FAIL_P for FD_FAIL_P_TTRI, in the air, is a vehicle out of control (a quadrotor that
+    /// lost a rotor tumbles): flight termination stops the motors (unless CBRK_FLIGHTTERM is
+    /// 121212), saying which motor the controller was driving hardest (the lost one: the
+    /// controller asks it for the thrust it no longer makes). Returns whether it terminated.
+    fn detect_attitude_failure(&mut self, t_s: f64, nav: &NavState, motors: &[f64; 4]) -> bool {
+        let c = &self.cfg;
+        if !self.in_air() || c.flight_termination_breaker == params::FLIGHT_TERMINATION_DISABLED {
+            self.roll_beyond_since_s = None;
+            self.pitch_beyond_since_s = None;
+            return false;
+        }
+        let (roll, pitch, _) = nav.attitude.euler_angles();
+        let (roll, pitch) = (roll.to_degrees(), pitch.to_degrees());
+        let since = |beyond: bool, at: &mut Option<f64>| {
+            if beyond {
+                Some(t_s - *at.get_or_insert(t_s))
+            } else {
+                *at = None;
+                None
+            }
+        };
+        let roll_for = since(
+            roll.abs() > c.fd_fail_roll_deg,
+            &mut self.roll_beyond_since_s,
+        );
+        let pitch_for = since(
+            pitch.abs() > c.fd_fail_pitch_deg,
+            &mut self.pitch_beyond_since_s,
+        );
+        let why = match (roll_for, pitch_for) {
+            (Some(d), _) if d >= c.fd_fail_roll_time_s => format!(
+                "roll {roll:.0} deg beyond FD_FAIL_R {:.0} deg for {:.1} s",
+                c.fd_fail_roll_deg, c.fd_fail_roll_time_s
+            ),
+            (_, Some(d)) if d >= c.fd_fail_pitch_time_s => format!(
+                "pitch {pitch:.0} deg beyond FD_FAIL_P {:.0} deg for {:.1} s",
+                c.fd_fail_pitch_deg, c.fd_fail_pitch_time_s
+            ),
+            _ => return false,
+        };
+        let (hardest, u) = motors
+            .iter()
+            .copied()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .unwrap_or((0, 0.0));
+        let suspect = if u >= 0.95 {
+            format!(
+                "; motor {} commanded {:.0} %: likely failed",
+                hardest + 1,
+                u * 100.0
+            )
+        } else {
+            String::new()
+        };
+        let text = format!("Critical failure: {why}{suspect}; flight termination, motors off");
+        self.text(Severity::Emergency, text.clone());
+        self.events.push(VehicleEvent::Failsafe(FailsafeEvent {
+            kind: "attitude_failure",
+            action: FailsafeAction::Terminate,
+            active: true,
+            text,
+        }));
+        self.roll_beyond_since_s = None;
+        self.pitch_beyond_since_s = None;
+        self.failsafe_action(FailsafeAction::Terminate);
+        true
+    }
+
     /// The battery's warning level: said once per level reached; at critical and emergency
     /// COM_LOW_BAT_ACT acts (2: land; 3: return at critical, land at emergency; 0: warn).
     /// A landing already under way is left alone, and so is the position-loss descent.
@@ -452,6 +530,11 @@ impl Commander {
         })
     }
 
+    /// The last disarm was a flight termination in the air (the vehicle falls; not landed).
+    pub fn terminated(&self) -> bool {
+        self.terminated
+    }
+
     /// The battery's warning level reached in this flight.
     pub fn battery_level(&self) -> BatteryLevel {
         self.battery_level
@@ -518,6 +601,11 @@ impl Commander {
                 _ => Some(self.switch_mode(FlightMode::Land)),
             },
             FailsafeAction::Land => Some(self.switch_mode(FlightMode::Land)),
+            FailsafeAction::Terminate => {
+                self.terminated = self.in_air();
+                self.disarm("flight termination");
+                None
+            }
             FailsafeAction::None | FailsafeAction::Warn => None,
         };
         if let Some(CommandOutcome::Denied(w) | CommandOutcome::Failed(w)) = outcome {
@@ -896,6 +984,7 @@ impl Commander {
             );
         }
         self.armed = true;
+        self.terminated = false;
         self.armed_at_s = self.t_s;
         self.set_home_here();
         self.events.push(VehicleEvent::Armed);
@@ -1301,6 +1390,8 @@ pub struct StepContext<'a> {
     pub aiding: Aiding,
     /// The battery's charge left, 0..1 (None: no battery reading).
     pub battery_remaining: Option<f64>,
+    /// The motor commands of the previous step, 0..1 (for the failure detector's report).
+    pub motors: [f64; 4],
 }
 
 impl Commander {
@@ -1332,6 +1423,9 @@ impl Commander {
                 .map_or(BatteryLevel::Ok, |r| BatteryLevel::of(r, &self.cfg));
             self.battery_level = self.battery_level.min(level);
             self.watch_battery();
+            return Demand::Off;
+        }
+        if self.detect_attitude_failure(t_s, nav, &ctx.motors) {
             return Demand::Off;
         }
         self.watch_aiding(t_s, aiding, ctx.aiding);
@@ -1598,6 +1692,8 @@ mod tests {
         landing_on_ground: bool,
         aiding: Aiding,
         battery: Option<f64>,
+        /// The vehicle's roll, rad (level by default).
+        roll: f64,
     }
 
     impl Rig {
@@ -1610,6 +1706,7 @@ mod tests {
                 landing_on_ground: false,
                 aiding: Aiding::FULL,
                 battery: None,
+                roll: 0.0,
             }
         }
 
@@ -1619,7 +1716,7 @@ mod tests {
                 time_us: (self.t * 1e6) as u64,
                 pos_ned_m: self.pos,
                 vel_ned_mps: Vector3::zeros(),
-                attitude: UnitQuaternion::identity(),
+                attitude: UnitQuaternion::from_euler_angles(self.roll, 0.0, 0.0),
                 rates_frd_radps: Vector3::zeros(),
             };
             let d = self.c.update(
@@ -1632,6 +1729,7 @@ mod tests {
                     pos_sigma_m: 0.0,
                     aiding: self.aiding,
                     battery_remaining: self.battery,
+                    motors: [0.5, 1.0, 0.4, 0.5],
                 },
             );
             match d {
@@ -1831,6 +1929,41 @@ mod tests {
             here,
             r.pos
         );
+    }
+
+    #[test]
+    fn a_vehicle_rolled_beyond_fd_fail_r_for_its_time_is_terminated_unless_the_breaker_is_set() {
+        let mut r = airborne_rig(|_| {});
+        r.c.drain_events();
+        // 70 deg for less than FD_FAIL_R_TTRI (0.3 s), then level: nothing.
+        r.roll = 70f64.to_radians();
+        for _ in 0..12 {
+            r.step(0.02);
+        }
+        r.roll = 0.0;
+        r.step(0.02);
+        assert!(r.c.armed() && failsafes(&mut r).is_empty());
+        // Held beyond: terminated, naming the motor driven hardest.
+        r.roll = 70f64.to_radians();
+        r.until(0.4, "terminated", |r| !r.c.armed());
+        assert!(r.c.terminated());
+        let f = failsafes(&mut r);
+        assert_eq!(
+            (f[0].kind, f[0].action),
+            ("attitude_failure", FailsafeAction::Terminate)
+        );
+        assert!(
+            f[0].text.contains("motor 2 commanded 100 %"),
+            "{}",
+            f[0].text
+        );
+        // CBRK_FLIGHTTERM 121212: flown on, however tilted.
+        let mut r = airborne_rig(|p| p.flight_termination_breaker = 121_212);
+        r.roll = 80f64.to_radians();
+        for _ in 0..50 {
+            r.step(0.02);
+        }
+        assert!(r.c.armed() && !r.c.terminated());
     }
 
     #[test]
@@ -2049,6 +2182,7 @@ mod tests {
                 pos_sigma_m: 0.0,
                 aiding: Aiding::FULL,
                 battery_remaining: None,
+                motors: [0.0; 4],
             },
         );
         match r.c.command(VehicleCommand::Arm { force: false }) {

@@ -1,7 +1,7 @@
 //! The commander's parameters: disarming and failsafes (PX4 names), with their MAVLink
 //! definitions ([`CommanderParams::PARAMS`]).
 
-use link::param::{choice, fixed, flag, real, ParamSpec};
+use link::param::{choice, fixed, flag, integer, real, ParamSpec};
 use serde::{Deserialize, Serialize};
 
 use crate::vehicle::FailsafeAction;
@@ -56,7 +56,18 @@ pub struct CommanderParams {
     /// What a critical and an emergency battery do, PX4's code (COM_LOW_BAT_ACT): 0 warn,
     /// 2 land, 3 return at critical and land at emergency.
     pub low_battery_action: u8,
+    /// Failure detector: roll (FD_FAIL_R) and pitch (FD_FAIL_P) limits, deg, and how long
+    /// beyond them (FD_FAIL_R_TTRI, FD_FAIL_P_TTRI), s, before flight termination.
+    pub fd_fail_roll_deg: f64,
+    pub fd_fail_pitch_deg: f64,
+    pub fd_fail_roll_time_s: f64,
+    pub fd_fail_pitch_time_s: f64,
+    /// CBRK_FLIGHTTERM: 121212 disables flight termination (PX4's own default); 0 here.
+    pub flight_termination_breaker: u32,
 }
+
+/// CBRK_FLIGHTTERM's value that disables flight termination.
+pub const FLIGHT_TERMINATION_DISABLED: u32 = 121_212;
 
 impl Default for CommanderParams {
     fn default() -> Self {
@@ -85,6 +96,11 @@ impl Default for CommanderParams {
             battery_critical: 0.07,
             battery_emergency: 0.05,
             low_battery_action: 0,
+            fd_fail_roll_deg: 60.0,
+            fd_fail_pitch_deg: 60.0,
+            fd_fail_roll_time_s: 0.3,
+            fd_fail_pitch_time_s: 0.3,
+            flight_termination_breaker: 0,
         }
     }
 }
@@ -370,6 +386,50 @@ impl CommanderParams {
             "What a critical and an emergency battery do",
             |p| f64::from(p.low_battery_action),
             |p, v| p.low_battery_action = v as u8,
+        ),
+        real(
+            "FD_FAIL_R",
+            "deg",
+            60.0,
+            180.0,
+            "Failure detector: roll beyond this is a failure",
+            |p| p.fd_fail_roll_deg,
+            |p, v| p.fd_fail_roll_deg = v,
+        ),
+        real(
+            "FD_FAIL_P",
+            "deg",
+            60.0,
+            180.0,
+            "Failure detector: pitch beyond this is a failure",
+            |p| p.fd_fail_pitch_deg,
+            |p, v| p.fd_fail_pitch_deg = v,
+        ),
+        real(
+            "FD_FAIL_R_TTRI",
+            "s",
+            0.02,
+            5.0,
+            "Failure detector: roll beyond FD_FAIL_R this long terminates the flight",
+            |p| p.fd_fail_roll_time_s,
+            |p, v| p.fd_fail_roll_time_s = v,
+        ),
+        real(
+            "FD_FAIL_P_TTRI",
+            "s",
+            0.02,
+            5.0,
+            "Failure detector: pitch beyond FD_FAIL_P this long terminates the flight",
+            |p| p.fd_fail_pitch_time_s,
+            |p, v| p.fd_fail_pitch_time_s = v,
+        ),
+        integer(
+            "CBRK_FLIGHTTERM",
+            0.0,
+            121_212.0,
+            "Circuit breaker: 121212 disables flight termination by the failure detector",
+            |p| f64::from(p.flight_termination_breaker),
+            |p, v| p.flight_termination_breaker = v as u32,
         ),
         flag(
             "SYS_FAILURE_EN",

@@ -107,6 +107,8 @@ pub struct VehicleView<'a> {
     pub throttle: f64,
     pub health: SensorHealth,
     pub ready_to_arm: bool,
+    /// The failure detector terminated the flight (HEARTBEAT: MAV_STATE_FLIGHT_TERMINATION).
+    pub terminated: bool,
     pub params: &'a ParamStore,
     /// The known obstacles an uploaded mission is checked against (`None`: none known).
     pub route: Option<&'a RoutePlanner>,

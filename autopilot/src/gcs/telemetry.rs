@@ -133,7 +133,9 @@ pub fn heartbeat(v: &VehicleView<'_>) -> MavMessage {
         mavtype: MavType::MAV_TYPE_QUADROTOR,
         autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
         base_mode,
-        system_status: if v.armed {
+        system_status: if v.terminated {
+            MavState::MAV_STATE_FLIGHT_TERMINATION
+        } else if v.armed {
             MavState::MAV_STATE_ACTIVE
         } else {
             MavState::MAV_STATE_STANDBY

@@ -146,6 +146,7 @@ impl Rig {
                 attitude: true,
             },
             ready_to_arm: true,
+            terminated: false,
             params: &self.params,
             sensors: Some(&self.sensors),
             mag_gauss: Some(Vector3::new(0.2, 0.0, 0.4)),

@@ -351,6 +351,7 @@ fn status_name(s: FlightStatus) -> &'static str {
         FlightStatus::Waiting => "waiting",
         FlightStatus::Flying => "flying",
         FlightStatus::Landed => "landed",
+        FlightStatus::Terminated => "terminated",
     }
 }
 

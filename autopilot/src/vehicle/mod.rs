@@ -266,6 +266,9 @@ pub enum FailsafeAction {
     Hold,
     Return,
     Land,
+    /// Flight termination: the motors are stopped (the failure detector's, not offered by
+    /// the link-loss, manual-loss or fence parameters here).
+    Terminate,
 }
 
 impl FailsafeAction {
@@ -293,7 +296,7 @@ impl FailsafeAction {
     /// NAV_DLL_ACT's code (Warn, which it has not, reads as none).
     pub fn link_loss_code(self) -> u8 {
         match self {
-            Self::None | Self::Warn => 0,
+            Self::None | Self::Warn | Self::Terminate => 0,
             Self::Hold => 1,
             Self::Return => 2,
             Self::Land => 3,
@@ -312,7 +315,7 @@ impl FailsafeAction {
     /// NAV_RCL_ACT's code.
     pub fn manual_loss_code(self) -> u8 {
         match self {
-            Self::Hold | Self::None | Self::Warn => 1,
+            Self::Hold | Self::None | Self::Warn | Self::Terminate => 1,
             Self::Land => 3,
             Self::Return => 2,
         }
@@ -325,6 +328,7 @@ impl FailsafeAction {
             Self::Warn => 1,
             Self::Hold => 2,
             Self::Return => 3,
+            Self::Terminate => 4,
             Self::Land => 5,
         }
     }
@@ -336,6 +340,7 @@ impl FailsafeAction {
             Self::Hold => "hold",
             Self::Return => "rtl",
             Self::Land => "land",
+            Self::Terminate => "terminate",
         }
     }
 }
