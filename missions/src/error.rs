@@ -47,6 +47,10 @@ pub enum ItemErrorKind {
     /// item from the one before it.
     #[error("no way around the obstacles from the item before: {0}")]
     NoRoute(String),
+    /// The vehicle cannot or may not fly it (PX4's MissionFeasibilityChecker): outside the
+    /// geofence, too far from home or from the item before.
+    #[error("{0}")]
+    Infeasible(String),
 }
 
 /// Why a param value is refused.
@@ -110,7 +114,7 @@ impl ItemError {
             },
             ItemErrorKind::InvalidSequence(_) => MAV_MISSION_INVALID_SEQUENCE,
             ItemErrorKind::NoSpace { .. } => MAV_MISSION_NO_SPACE,
-            ItemErrorKind::NoRoute(_) => MAV_MISSION_ERROR,
+            ItemErrorKind::NoRoute(_) | ItemErrorKind::Infeasible(_) => MAV_MISSION_ERROR,
         }
     }
 }

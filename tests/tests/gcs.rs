@@ -198,22 +198,33 @@ fn review_json(summary: &serde_json::Value) -> serde_json::Value {
 
 #[test]
 fn a_geofence_breach_during_a_mission_returns_home_and_the_log_shows_why() {
-    // GF_MAX_HOR_DIST 12 m with GF_ACTION 3 (return), stored as a ground station would leave
-    // them; the 20 m square leaves the fence on its first leg.
+    // pymavlink uploads a 20 m square with no fence, then sets GF_MAX_HOR_DIST 12 m and
+    // GF_ACTION 3 (return): the same square is refused at upload now (PX4's feasibility
+    // check) and the stored one kept; flown, it leaves the fence on its first leg.
+    let port = tests::clients::free_udp_port();
     let dir = scratch("mission-geofence");
-    std::fs::create_dir_all(dir.join("data")).unwrap();
-    std::fs::write(
-        dir.join("data/params.json"),
-        r#"{"GF_MAX_HOR_DIST": 12.0, "GF_ACTION": 3}"#,
-    )
-    .unwrap();
-    let plan = tests::clients::repo_root().join("missions/examples/square-20m.plan");
-    let (code, s, err) = sitl_run_in(&dir, &["--mission", plan.to_str().unwrap(), "--no-gcs"]);
-    assert_eq!(code, 0, "{s}\n{err}");
-    assert_eq!(s["outcome"], "landed", "{err}");
-    assert!(err.contains("Geofence breached"), "{err}");
-    let reached = s["waypoints_reached"].as_u64().unwrap();
-    assert!(reached < s["waypoints_total"].as_u64().unwrap(), "{s}");
+    let args: Vec<String> = vec![
+        "--gcs".into(),
+        format!("udpout:127.0.0.1:{port}"),
+        "--speed".into(),
+        "4".into(),
+    ];
+    let mut sitl =
+        tests::clients::ServingSitl::serve_in(env!("CARGO_BIN_EXE_sitl").as_ref(), &dir, &args);
+    let (out, s) = sitl.run_and_finish(
+        "geofence_breach.py",
+        &[port.to_string()],
+        Duration::from_secs(240),
+    );
+    for line in [
+        "accepted without a fence",
+        "item 1: outside the geofence: 20 m from home (GF_MAX_HOR_DIST 12 m)",
+        "(MIS_DIST_1WP 5 m)",
+        "the stored mission is the one accepted before",
+        "in flight: Geofence breached",
+    ] {
+        assert!(out.contains(line), "{line:?} missing:\n{out}");
+    }
     let end = &s["simulator_report"]["final_pos_ned_m"];
     let home_dist = (end[0].as_f64().unwrap().powi(2) + end[1].as_f64().unwrap().powi(2)).sqrt();
     assert!(home_dist < 1.5, "landed {home_dist} m from home");

@@ -64,6 +64,11 @@ pub struct CommanderParams {
     pub fd_fail_pitch_time_s: f64,
     /// CBRK_FLIGHTTERM: 121212 disables flight termination (PX4's own default); 0 here.
     pub flight_termination_breaker: u32,
+    /// Mission feasibility at upload: the first waypoint at most this far from home (or
+    /// the vehicle in the air), m; 0 off (MIS_DIST_1WP).
+    pub mission_first_wp_max_m: f64,
+    /// ... and consecutive waypoints at most this far apart, m; 0 off (MIS_DIST_WPS).
+    pub mission_wp_spacing_max_m: f64,
 }
 
 /// CBRK_FLIGHTTERM's value that disables flight termination.
@@ -101,6 +106,8 @@ impl Default for CommanderParams {
             fd_fail_roll_time_s: 0.3,
             fd_fail_pitch_time_s: 0.3,
             flight_termination_breaker: 0,
+            mission_first_wp_max_m: 900.0,
+            mission_wp_spacing_max_m: 900.0,
         }
     }
 }
@@ -430,6 +437,24 @@ impl CommanderParams {
             "Circuit breaker: 121212 disables flight termination by the failure detector",
             |p| f64::from(p.flight_termination_breaker),
             |p, v| p.flight_termination_breaker = v as u32,
+        ),
+        real(
+            "MIS_DIST_1WP",
+            "m",
+            0.0,
+            10_000.0,
+            "Largest distance from home (or the vehicle in the air) to a mission's first waypoint (0 = off)",
+            |p| p.mission_first_wp_max_m,
+            |p, v| p.mission_first_wp_max_m = v,
+        ),
+        real(
+            "MIS_DIST_WPS",
+            "m",
+            0.0,
+            10_000.0,
+            "Largest distance between consecutive mission waypoints (0 = off)",
+            |p| p.mission_wp_spacing_max_m,
+            |p, v| p.mission_wp_spacing_max_m = v,
         ),
         flag(
             "SYS_FAILURE_EN",

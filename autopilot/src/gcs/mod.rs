@@ -154,10 +154,16 @@ pub struct EstimatorView {
 /// around them (from where the mission starts: the vehicle in the air, else home at the
 /// take-off height). Before home is known nothing is checked (the legs are planned in flight,
 /// and a leg with no way holds there).
-pub fn check_plan(v: &VehicleView<'_>, list: &PlanList) -> Result<(), ItemError> {
-    let (PlanList::Mission(items), Some(route), Some(local), Some(home)) =
-        (list, v.route, v.local, v.home)
-    else {
+pub fn check_plan(
+    v: &VehicleView<'_>,
+    fence: &[missions::item::FenceItem],
+    list: &PlanList,
+) -> Result<(), ItemError> {
+    let (PlanList::Mission(items), Some(local), Some(home)) = (list, v.local, v.home) else {
+        return Ok(());
+    };
+    check_feasible(v, fence, items, local, home)?;
+    let Some(route) = v.route else {
         return Ok(());
     };
     let in_air = v.landed_state == LandedState::InAir;
@@ -192,6 +198,98 @@ pub fn check_plan(v: &VehicleView<'_>, list: &PlanList) -> Result<(), ItemError>
             kind: ItemErrorKind::NoRoute(e.error.to_string()),
         }
     })
+}
+
+/// PX4's MissionFeasibilityChecker, for a multicopter: every positioned item inside the
+/// geofence (GF_MAX_HOR_DIST / GF_MAX_VER_DIST from home and the uploaded fence's zones,
+/// unless GF_ACTION is none), the first waypoint within MIS_DIST_1WP of home (of the vehicle,
+/// in the air), consecutive waypoints within MIS_DIST_WPS. The first item that fails is named.
+fn check_feasible(
+    v: &VehicleView<'_>,
+    fence_items: &[missions::item::FenceItem],
+    items: &[MissionItem],
+    local: &LocalFrame,
+    home: &Home,
+) -> Result<(), ItemError> {
+    let c = &v.params.params().commander;
+    let refuse = |seq: usize, why: String| ItemError {
+        mission_type: MissionType::Mission,
+        seq: seq as u16,
+        kind: ItemErrorKind::Infeasible(why),
+    };
+    let fence = crate::commander::failsafe::Fence::new(fence_items, local);
+    let in_air = v.landed_state == LandedState::InAir;
+    let mut last: Option<(usize, Vector3<f64>)> = None;
+    for (seq, item) in items.iter().enumerate() {
+        let Some(pos) = item.position() else {
+            continue;
+        };
+        let p = crate::navigation::mission::executor::mission_ned(local, home, &pos);
+        let d = p - home.ned;
+        let horizontal = d.xy().norm();
+        if c.fence_action != crate::vehicle::FailsafeAction::None {
+            if c.fence_max_horizontal_m > 0.0 && horizontal > c.fence_max_horizontal_m {
+                return Err(refuse(
+                    seq,
+                    format!(
+                        "outside the geofence: {horizontal:.0} m from home (GF_MAX_HOR_DIST {:.0} m)",
+                        c.fence_max_horizontal_m
+                    ),
+                ));
+            }
+            let above = -d.z;
+            let altitude_given = !matches!(item, MissionItem::NavLand { .. });
+            if altitude_given && c.fence_max_vertical_m > 0.0 && above > c.fence_max_vertical_m {
+                return Err(refuse(
+                    seq,
+                    format!(
+                        "outside the geofence: {above:.0} m above home (GF_MAX_VER_DIST {:.0} m)",
+                        c.fence_max_vertical_m
+                    ),
+                ));
+            }
+            if let Some(why) = fence.breach(&Vector3::new(p.x, p.y, home.ned.z)) {
+                return Err(refuse(seq, format!("outside the geofence: {why}")));
+            }
+        }
+        if !item.is_navigation() {
+            continue;
+        }
+        match last {
+            None if c.mission_first_wp_max_m > 0.0 => {
+                let from = match v.nav {
+                    Some(n) if in_air => n.pos_ned_m,
+                    _ => home.ned,
+                };
+                let dist = (p - from).xy().norm();
+                if dist > c.mission_first_wp_max_m {
+                    return Err(refuse(
+                        seq,
+                        format!(
+                            "the first waypoint is {dist:.0} m from {} (MIS_DIST_1WP {:.0} m)",
+                            if in_air { "the vehicle" } else { "home" },
+                            c.mission_first_wp_max_m
+                        ),
+                    ));
+                }
+            }
+            Some((prev, q)) if c.mission_wp_spacing_max_m > 0.0 => {
+                let dist = (p - q).xy().norm();
+                if dist > c.mission_wp_spacing_max_m {
+                    return Err(refuse(
+                        seq,
+                        format!(
+                            "{dist:.0} m from item {prev} (MIS_DIST_WPS {:.0} m)",
+                            c.mission_wp_spacing_max_m
+                        ),
+                    ));
+                }
+            }
+            _ => {}
+        }
+        last = Some((seq, p));
+    }
+    Ok(())
 }
 
 /// What the vehicle should do for a ground station; the node applies it and reports back.
@@ -754,7 +852,8 @@ impl GcsServer {
             }
             MavMessage::HEARTBEAT(_) => Vec::new(),
             other => {
-                let check = |l: &PlanList| check_plan(v, l);
+                let fence = self.plan().fence.clone();
+                let check = |l: &PlanList| check_plan(v, &fence, l);
                 let notes = self.missions.handle(link, from, frame, other, now, &check);
                 self.apply_mission_notes(notes, v)
             }
@@ -950,7 +1049,8 @@ impl GcsServer {
                 Vec::new()
             }
             _ => {
-                let check = |l: &PlanList| check_plan(v, l);
+                let fence = self.plan().fence.clone();
+                let check = |l: &PlanList| check_plan(v, &fence, l);
                 let notes =
                     self.missions
                         .handle_raw(link, from, frame, now, &check, self.system_id);

@@ -1569,3 +1569,75 @@ fn estimator_status_reports_ratios_accuracy_and_which_solutions_are_valid() {
         .flags
         .contains(EstimatorStatusFlags::ESTIMATOR_POS_HORIZ_REL));
 }
+
+/// PX4's MissionFeasibilityChecker: the first item that leaves the geofence (distance and
+/// height from home, the uploaded zones) or breaks MIS_DIST_1WP / MIS_DIST_WPS is named.
+#[test]
+fn infeasible_missions_are_refused_naming_the_item_and_the_limit() {
+    let mut r = Rig::new(1);
+    let local = r.local;
+    let wp = |n: f64, e: f64, alt: f64| {
+        let g = local.to_geodetic(&Vector3::new(n, e, 0.0));
+        MissionItem::NavWaypoint {
+            position: missions::item::MissionPosition::relative_home(g.lat_deg, g.lon_deg, alt),
+            hold_s: 0.0,
+            acceptance_radius_m: Some(1.0),
+            pass_radius_m: 0.0,
+            yaw_deg: None,
+        }
+    };
+    let check = |r: &Rig, items: Vec<MissionItem>, fence: &[missions::item::FenceItem]| {
+        check_plan(&r.view(), fence, &PlanList::Mission(items))
+            .err()
+            .map(|e| e.to_string())
+    };
+    let square = || vec![wp(20.0, 0.0, 5.0), wp(20.0, 20.0, 30.0), wp(0.0, 20.0, 5.0)];
+    assert_eq!(check(&r, square(), &[]), None);
+    for (name, value) in [("GF_MAX_HOR_DIST", 25.0), ("GF_MAX_VER_DIST", 10.0)] {
+        r.params.set(name, value).unwrap();
+    }
+    let e = check(&r, square(), &[]).expect("refused");
+    assert!(
+        e.contains("item 1") && e.contains("28 m from home (GF_MAX_HOR_DIST 25 m)"),
+        "{e}"
+    );
+    r.params.set("GF_MAX_HOR_DIST", 50.0).unwrap();
+    let e = check(&r, square(), &[]).expect("refused");
+    assert!(
+        e.contains("item 1") && e.contains("GF_MAX_VER_DIST 10 m"),
+        "{e}"
+    );
+    // A fence whose action is none is not enforced, so not checked either.
+    r.params.set("GF_ACTION", 0.0).unwrap();
+    assert_eq!(check(&r, square(), &[]), None);
+    r.params.set("GF_ACTION", 1.0).unwrap();
+    r.params.set("GF_MAX_VER_DIST", 0.0).unwrap();
+    // The uploaded fence: an inclusion circle of 15 m around home.
+    let circle = missions::item::FenceItem::Circle {
+        zone: missions::item::FenceZone::Inclusion { group: 0 },
+        radius_m: 15.0,
+        center: missions::item::LatLon {
+            lat_deg: local.home.lat_deg,
+            lon_deg: local.home.lon_deg,
+        },
+    };
+    let e = check(&r, square(), std::slice::from_ref(&circle)).expect("refused");
+    assert!(
+        e.contains("item 0") && e.contains("outside the geofence"),
+        "{e}"
+    );
+    // Distances: the first waypoint from home, then between waypoints.
+    r.params.set("MIS_DIST_1WP", 10.0).unwrap();
+    let e = check(&r, square(), &[]).expect("refused");
+    assert!(
+        e.contains("item 0") && e.contains("20 m from home (MIS_DIST_1WP 10 m)"),
+        "{e}"
+    );
+    r.params.set("MIS_DIST_1WP", 0.0).unwrap();
+    r.params.set("MIS_DIST_WPS", 15.0).unwrap();
+    let e = check(&r, square(), &[]).expect("refused");
+    assert!(
+        e.contains("item 1") && e.contains("20 m from item 0 (MIS_DIST_WPS 15 m)"),
+        "{e}"
+    );
+}
