@@ -133,6 +133,9 @@ pub struct Report {
     /// Answers sent again after no frame came for 100 ms (a lost datagram, a simulator that
     /// does not resend).
     pub answer_resends: u64,
+    /// Datagrams on the simulator socket from another address than the `--sim` simulator's
+    /// (ignored: a stray or hostile sender cannot inject sensor frames).
+    pub sim_foreign_datagrams: u64,
     /// The simulator's clock at its first frame, us, when it runs on the Unix epoch (then
     /// every time here counts from that frame); 0 otherwise.
     pub sim_clock_base_us: u64,
@@ -356,6 +359,7 @@ struct Node<'a> {
     /// When the last answer went out (wall clock), for [`ANSWER_RESEND`].
     answered_at: Option<Instant>,
     answer_resends: u64,
+    sim_foreign_datagrams: u64,
     /// The simulator's clock at its first frame when that is the Unix epoch ([`EPOCH_CLOCK_US`]),
     /// else 0; `None` before the first frame.
     time_base_us: Option<u64>,
@@ -528,6 +532,7 @@ impl<'a> Node<'a> {
             last_answer: Vec::new(),
             answered_at: None,
             answer_resends: 0,
+            sim_foreign_datagrams: 0,
             time_base_us: None,
             last_raw_time: None,
             last_heard: Instant::now(),
@@ -921,6 +926,17 @@ impl<'a> Node<'a> {
         if Some(from) == self.links.waker_addr() {
             return Ok(Flow::Continue);
         }
+        if let SimLinkSpec::Udp(sim) = self.opts.sim {
+            if from != sim {
+                if self.sim_foreign_datagrams == 0 {
+                    eprintln!(
+                        "autopilot: datagrams from {from} on the simulator link are ignored: the simulator is {sim} (--sim)"
+                    );
+                }
+                self.sim_foreign_datagrams += 1;
+                return Ok(Flow::Continue);
+            }
+        }
         let mut sensors = None;
         let inc = &mut self.incoming;
         let scans = &mut self.scans;
@@ -1117,6 +1133,7 @@ impl<'a> Node<'a> {
             duplicate_frames: self.duplicates,
             simulator_restarts: self.restarts,
             answer_resends: self.answer_resends,
+            sim_foreign_datagrams: self.sim_foreign_datagrams,
             sim_clock_base_us: self.time_base_us.unwrap_or(0),
             link_bad_crc: s.bad_crc,
             link_truncated: s.truncated,
