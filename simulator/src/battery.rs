@@ -7,7 +7,9 @@
 //! * **Voltage.** Per cell, the open-circuit voltage of a LiPo cell at the state of charge
 //!   (a piecewise-linear discharge curve, [`OPEN_CIRCUIT_V`]), times the cells, less the
 //!   current through the pack's internal resistance (the sag a climb shows).
-//! * **Empty.** At no charge left, or a loaded cell below `cutoff_cell_v`, the ESCs lose power:
+//! * **Empty.** At no charge left, or a loaded cell below `cutoff_cell_v` for
+//!   [`CUTOFF_DELAY_S`] (an ESC's low-voltage cut-off is filtered: a burst of full throttle
+//!   sags a pack for a moment without cutting it), the ESCs lose power:
 //!   the motors stop (the vehicle falls; that is the failure the autopilot's battery
 //!   failsafe must avoid). Above that the voltage does not change the thrust (PX4 compensates
 //!   the thrust for the voltage; the rotor model is at its nominal voltage).
@@ -34,6 +36,9 @@ pub const OPEN_CIRCUIT_V: &[(f64, f64)] = &[
     (0.90, 4.06),
     (1.00, 4.20),
 ];
+
+/// A loaded cell below the cut-off voltage this long cuts the ESCs, s.
+pub const CUTOFF_DELAY_S: f64 = 2.0;
 
 /// A cell's open-circuit voltage at `soc` (clamped to 0..=1), V.
 pub fn open_circuit_cell_v(soc: f64) -> f64 {
@@ -133,6 +138,8 @@ pub struct Battery {
     voltage_v: f64,
     /// The ESCs lost power (stays so).
     cut_off: bool,
+    /// How long a loaded cell has been below the cut-off voltage, s.
+    below_cutoff_s: f64,
 }
 
 impl Battery {
@@ -146,6 +153,7 @@ impl Battery {
             current_a: 0.0,
             voltage_v: 0.0,
             cut_off: false,
+            below_cutoff_s: 0.0,
         };
         b.voltage_v = b.terminal_v(b.p.avionics_current_a);
         b.current_a = b.p.avionics_current_a;
@@ -182,7 +190,12 @@ impl Battery {
         self.voltage_v = self.terminal_v(current).max(0.0);
         self.consumed_j += self.voltage_v * current * dt_s;
         let cell_v = self.voltage_v / f64::from(self.p.cells);
-        if self.charge_mah <= 0.0 || cell_v < self.p.cutoff_cell_v {
+        self.below_cutoff_s = if cell_v < self.p.cutoff_cell_v {
+            self.below_cutoff_s + dt_s
+        } else {
+            0.0
+        };
+        if self.charge_mah <= 0.0 || self.below_cutoff_s >= CUTOFF_DELAY_S {
             self.cut_off = true;
         }
     }
@@ -252,6 +265,16 @@ mod tests {
         let minutes = t / 60.0;
         assert!((15.5..16.3).contains(&minutes), "{minutes} min");
         assert_eq!(b.reading().remaining, 0.0);
+        // A burst that sags a cell under the cut-off for less than CUTOFF_DELAY_S does not
+        // cut a charged pack; held, it does.
+        let mut burst = Battery::new(p.clone());
+        for _ in 0..19 {
+            burst.step(0.1, &[60.0; 4], weight);
+        }
+        assert!(burst.reading().voltage_v / 4.0 < p.cutoff_cell_v);
+        assert!(!burst.cut_off(), "{:?}", burst.reading());
+        burst.step(0.2, &[60.0; 4], weight);
+        assert!(burst.cut_off());
         // Cut off, the rotors draw nothing.
         b.step(0.1, &hover, weight);
         assert!((b.reading().current_a - p.avionics_current_a).abs() < 1e-9);

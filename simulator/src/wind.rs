@@ -42,12 +42,27 @@ pub fn low_altitude_scales(h_m: f64) -> (f64, f64, f64) {
 #[derive(Debug, Clone, Copy, Default)]
 struct SecondOrder {
     x: Vector2<f64>,
+    /// The pole of the previous step (0 before the first).
+    p: f64,
 }
 
 impl SecondOrder {
     /// Steps by `dt` with correlation time `t` and intensity `sigma`; `n` two unit normals.
+    ///
+    /// The pole moves with the airspeed. The states are rescaled when it does so that `p^2 x1`
+    /// and `p x2` (the output's two parts, each of variance sigma^2 / 4 in the stationary state
+    /// whatever p) carry over: the gust is continuous and keeps its intensity. Without it the
+    /// output jumped with p^2, and a gust that sped the vehicle up (a higher airspeed, a
+    /// higher p) grew itself: a qball-x4 landing in 4.7 m/s of wind with 1.9 m/s gusts ran
+    /// away to 10^6 m/s.
     fn step(&mut self, dt: f64, t: f64, sigma: f64, n: [f64; 2]) -> f64 {
         let p = 1.0 / t;
+        if self.p > 0.0 && self.p != p {
+            let r = self.p / p;
+            self.x[0] *= r * r;
+            self.x[1] *= r;
+        }
+        self.p = p;
         let e = (-p * dt).exp();
         // e^{A dt} for A = [[0, 1], [-p^2, -2p]] (a double pole at -p).
         let phi = Matrix2::new(
@@ -254,5 +269,31 @@ mod tests {
         }
         let sigma = (sq / n as f64).sqrt();
         assert!((sigma - 2.0).abs() < 0.1, "{sigma}");
+    }
+
+    /// The gust is continuous when the airspeed jumps, and a vehicle that the gust itself
+    /// speeds up (the airspeed fed back from the gust) keeps the gust at its intensity.
+    #[test]
+    fn the_gust_is_continuous_in_the_airspeed_and_does_not_feed_itself() {
+        let p = params(5.0, 2.0);
+        let steady = p.steady_ned_mps();
+        let mut m = WindModel::new(p, Rng::new(3));
+        let mut g = Vector3::zeros();
+        for _ in 0..20_000 {
+            g = m.step(0.001, 3.0, &steady) - steady;
+        }
+        // From hovering in the wind to 30 m/s through the air in one step: no jump.
+        let after = m.step(0.001, 3.0, &(steady + Vector3::new(0.0, 30.0, 0.0))) - steady;
+        assert!((after - g).norm() < 0.5, "{g:?} -> {after:?}");
+        // A vehicle blown along by the gust (its velocity the gust's, amplified): bounded.
+        let mut m = WindModel::new(p, Rng::new(4));
+        let mut vel = steady;
+        let mut worst: f64 = 0.0;
+        for _ in 0..120_000 {
+            let gust = m.step(0.001, 3.0, &vel) - steady;
+            vel = steady + 3.0 * gust;
+            worst = worst.max(gust.norm());
+        }
+        assert!(worst < 6.0 * 2.0, "gust grew to {worst} m/s");
     }
 }

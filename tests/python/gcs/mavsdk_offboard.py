@@ -87,6 +87,11 @@ async def main():
     print("healthy", flush=True)
     async for home in drone.telemetry.home():
         break
+    # COM_OF_LOSS_T counts simulated time: at --speed 4 its 1 s is 0.25 s of wall time, which
+    # a client on a loaded machine (CI, two cores) can miss between two of MAVSDK's 20 Hz
+    # setpoints; this script checks the setpoints are flown, not the loss timing (the
+    # pymavlink companion test does that), so the loss waits 4 s (1 s of wall time).
+    await drone.param.set_param_float("COM_OF_LOSS_T", 4.0)
 
     # Starting without a setpoint is refused, as PX4 refuses it.
     try:
