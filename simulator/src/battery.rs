@@ -3,7 +3,10 @@
 //!
 //! * **Current.** Each rotor draws `hover_current_a / 4 * (T / T_hover)^1.5`, `T_hover` a
 //!   quarter of the weight: the induced power of momentum theory (`P ~ T^1.5`) at a constant
-//!   voltage, scaled to the pack's measured hover current, plus `avionics_current_a` always.
+//!   voltage, scaled to the pack's measured hover current, the rotors together at most
+//!   `max_current_a` (the motors' and ESCs' limit: a rotor model whose full command is many
+//!   times the hover thrust, seed 1's qball-x4, would otherwise draw kiloamperes), plus
+//!   `avionics_current_a` always.
 //! * **Voltage.** Per cell, the open-circuit voltage of a LiPo cell at the state of charge
 //!   (a piecewise-linear discharge curve, [`OPEN_CIRCUIT_V`]), times the cells, less the
 //!   current through the pack's internal resistance (the sag a climb shows).
@@ -66,6 +69,8 @@ pub struct BatteryParams {
     pub internal_resistance_ohm: f64,
     /// What the rotors draw together hovering, A.
     pub hover_current_a: f64,
+    /// What the rotors draw together at most, A (the motors' and ESCs' limit).
+    pub max_current_a: f64,
     /// Drawn always (flight controller, radio), A.
     pub avionics_current_a: f64,
     /// A loaded cell below this cuts the ESCs, V.
@@ -84,6 +89,7 @@ impl Default for BatteryParams {
             initial_charge: 1.0,
             internal_resistance_ohm: 0.02,
             hover_current_a: 18.0,
+            max_current_a: 90.0,
             avionics_current_a: 0.5,
             cutoff_cell_v: 3.0,
             temperature_c: 25.0,
@@ -109,6 +115,7 @@ impl BatteryParams {
         for (n, v) in [
             ("internal_resistance_ohm", self.internal_resistance_ohm),
             ("hover_current_a", self.hover_current_a),
+            ("max_current_a", self.max_current_a),
             ("avionics_current_a", self.avionics_current_a),
         ] {
             validate::non_negative(format_args!("simulator.battery.{n}"), v)?;
@@ -180,7 +187,8 @@ impl Battery {
             thrusts_n
                 .iter()
                 .map(|t| share * (t.max(0.0) / per_rotor_hover).powf(1.5))
-                .sum()
+                .sum::<f64>()
+                .min(self.p.max_current_a)
         };
         let current = rotors + self.p.avionics_current_a;
         let mah = current * dt_s / 3.6;
@@ -251,7 +259,10 @@ mod tests {
         assert!((r.current_a - (p.hover_current_a + p.avionics_current_a)).abs() < 1e-9);
         // Full: 4 x 4.2 V less 18.5 A through 20 mOhm.
         assert!((r.voltage_v - (16.8 - 18.5 * 0.02)).abs() < 1e-3, "{r:?}");
-        // Twice the thrust: 2^1.5 the rotors' current.
+        // Twice the thrust: 2^1.5 the rotors' current; never more than max_current_a.
+        let mut b3 = Battery::new(p.clone());
+        b3.step(0.004, &[100.0; 4], weight);
+        assert!((b3.reading().current_a - (p.max_current_a + p.avionics_current_a)).abs() < 1e-9);
         let mut b2 = Battery::new(p.clone());
         b2.step(0.004, &[10.0; 4], weight);
         assert!((b2.reading().current_a - (18.0 * 2f64.powf(1.5) + 0.5)).abs() < 1e-9);
@@ -267,7 +278,10 @@ mod tests {
         assert_eq!(b.reading().remaining, 0.0);
         // A burst that sags a cell under the cut-off for less than CUTOFF_DELAY_S does not
         // cut a charged pack; held, it does.
-        let mut burst = Battery::new(p.clone());
+        let mut burst = Battery::new(BatteryParams {
+            max_current_a: 1000.0,
+            ..p.clone()
+        });
         for _ in 0..19 {
             burst.step(0.1, &[60.0; 4], weight);
         }
