@@ -73,10 +73,20 @@ fn airborne(was: bool, contact: bool, landing: bool, down_m: f64, armed_down_m: 
 }
 
 impl LandDetector {
-    /// Returns (ground contact, landed).
-    fn update(&mut self, t_s: f64, nav: &NavState, thrust_n: f64, weight_n: f64) -> (bool, bool) {
+    /// Returns (ground contact, landed). Without a valid horizontal estimate (the
+    /// position-loss descent) the horizontal speed is not looked at, as PX4's land detector
+    /// ignores an invalid one: a dead-reckoned velocity drifts and would keep the vehicle
+    /// "moving" on the ground for ever.
+    fn update(
+        &mut self,
+        t_s: f64,
+        nav: &NavState,
+        thrust_n: f64,
+        weight_n: f64,
+        horizontal_valid: bool,
+    ) -> (bool, bool) {
         let v = nav.vel_ned_mps;
-        let still = v.z.abs() < 0.25 && (v.x * v.x + v.y * v.y).sqrt() < 0.5;
+        let still = v.z.abs() < 0.25 && (!horizontal_valid || (v.x * v.x + v.y * v.y).sqrt() < 0.5);
         if !still {
             *self = Self::default();
             return (false, false);
@@ -421,9 +431,18 @@ impl Autopilot {
             self.first_valid_s.get_or_insert(t_s);
         }
         let prearm = self.prearm_failure(t_s);
+        let horizontal_valid = match &self.source {
+            StateSource::Eskf(est) => est.valid(),
+            StateSource::Truth => true,
+        };
         let (contact, landed) = if self.landing {
-            self.land
-                .update(t_s, &nav, self.last_thrust_n, self.airframe.weight_n())
+            self.land.update(
+                t_s,
+                &nav,
+                self.last_thrust_n,
+                self.airframe.weight_n(),
+                horizontal_valid,
+            )
         } else {
             self.land = LandDetector::default();
             (false, false)

@@ -343,11 +343,35 @@ fn a_gps_lost_in_a_mission_dead_reckons_then_descends_and_lands() {
         .join("missions/examples/square-20m.plan")
         .display()
         .to_string();
-    for (name, plan, faults) in [
-        ("gps-lost", default_plan(), vec!["gps-off@20"]),
-        ("gps-back", square.clone(), vec!["gps-off@14", "gps-on@33"]),
+    for (name, plan, faults, wind) in [
+        ("gps-lost", default_plan(), vec!["gps-off@20"], "0"),
+        (
+            "gps-back",
+            square.clone(),
+            vec!["gps-off@14", "gps-on@33"],
+            "0",
+        ),
+        // Found by the soak: in wind the descent's touchdown went past the vertical velocity,
+        // every barometer sample after it was rejected and the estimate sank through the
+        // ground; the vehicle never saw itself land (a 600 s timeout). The height is reset to
+        // the barometer after 2 s of rejections now.
+        (
+            "gps-lost-wind",
+            square.clone(),
+            vec!["gps-off@20"],
+            "3.98:332:0.65",
+        ),
     ] {
-        let mut args = vec!["--mission", &plan, "--speed", "max"];
+        let mut args = vec![
+            "--mission",
+            &plan,
+            "--speed",
+            "max",
+            "--wind",
+            wind,
+            "--seed",
+            "25",
+        ];
         for f in &faults {
             args.extend(["--fault", f]);
         }

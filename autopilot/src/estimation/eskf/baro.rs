@@ -9,7 +9,7 @@
 //! bias estimator with GPS as the height reference), so it never sees the filter's own height
 //! and there is no feedback loop. It starts from the alignment's averages.
 
-use super::{Eskf, FusionError, FusionReport, ScalarObservation, SparseRow, POS};
+use super::{Eskf, FusionError, FusionReport, ScalarObservation, SparseRow, POS, VEL};
 
 impl Eskf {
     /// Fuses a barometric altitude `alt_amsl_m` (m AMSL) with noise `sigma_m`, given the
@@ -29,6 +29,35 @@ impl Eskf {
             }],
             self.params.baro_gate_sigma,
         )
+    }
+}
+
+impl Eskf {
+    /// Sets the height to the barometer's (`p_z = offset - alt`) with variance `sigma_m^2`, and
+    /// gives the vertical velocity back its uncertainty (`vel_sigma_mps`), both uncorrelated:
+    /// what PX4 does when its height reference has been rejected for too long (a touchdown
+    /// the filter did not follow, dead-reckoning without GPS).
+    pub fn reset_height_to_baro(
+        &mut self,
+        alt_amsl_m: f64,
+        offset_m: f64,
+        sigma_m: f64,
+        vel_sigma_mps: f64,
+    ) -> Result<(), FusionError> {
+        let z = offset_m - alt_amsl_m;
+        let jump = z - self.x.pos_ned_m.z;
+        if !jump.is_finite() || !sigma_m.is_finite() || !vel_sigma_mps.is_finite() {
+            return Err(FusionError::NonFinite);
+        }
+        self.x.pos_ned_m.z = z;
+        self.corr_pos_m.z += jump;
+        for (idx, sigma) in [(POS + 2, sigma_m), (VEL + 2, vel_sigma_mps)] {
+            self.p.row_mut(idx).fill(0.0);
+            self.p.column_mut(idx).fill(0.0);
+            self.p[(idx, idx)] = sigma * sigma;
+        }
+        self.condition_covariance();
+        Ok(())
     }
 }
 

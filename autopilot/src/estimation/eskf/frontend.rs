@@ -109,6 +109,8 @@ pub struct InputCounters {
     pub gps_stale: u64,
     /// Position resets to GPS after a long rejection.
     pub gps_resets: u64,
+    /// Height resets to the barometer after [`BARO_RESET_TIMEOUT_S`] of rejections.
+    pub baro_resets: u64,
     /// Velocity resets to GPS after a long rejection.
     pub gps_velocity_resets: u64,
     /// GPS heights that failed the baro-offset gate.
@@ -408,6 +410,11 @@ impl Rejections {
     }
 }
 
+/// The barometer, the height reference, rejected this long: the height is reset to it, s.
+pub const BARO_RESET_TIMEOUT_S: f64 = 2.0;
+/// The vertical velocity's uncertainty after such a reset, 1 sigma, m/s.
+const BARO_RESET_VEL_SIGMA_MPS: f64 = 0.5;
+
 /// Baro samples this close to a GPS measurement time pair with it, us.
 const BARO_PAIRING_TOLERANCE_US: u64 = 25_000;
 /// A GPS fix up to this far after the filter's time is taken as current, us.
@@ -434,6 +441,8 @@ pub struct EstimatorFrontEnd {
     filter_time_us: u64,
     last_gps_time_us: Option<u64>,
     gps_pos_rejected: Rejections,
+    /// Barometer fusions rejected in a row (a height reset after [`BARO_RESET_TIMEOUT_S`]).
+    baro_rejected: Rejections,
     /// Stereo frames whose features were gated out, in a row.
     vision_rejected: Rejections,
     gps_vel_rejected: Rejections,
@@ -497,6 +506,7 @@ impl EstimatorFrontEnd {
             filter_time_us: 0,
             last_gps_time_us: None,
             gps_pos_rejected: Rejections::default(),
+            baro_rejected: Rejections::default(),
             vision_rejected: Rejections::default(),
             gps_vel_rejected: Rejections::default(),
             last_gps_aiding_us: None,
@@ -1084,7 +1094,32 @@ impl EstimatorFrontEnd {
             offset.offset_m(),
             self.params.baro_noise_m,
         );
-        self.last_step.baro = self.baro.record(self.filter_time_us, r);
+        let now = self.filter_time_us;
+        self.last_step.baro = self.baro.record(now, r);
+        match self.last_step.baro {
+            Some(rep) if rep.accepted => self.baro_rejected.end(),
+            Some(_) => {
+                // A run of rejections of the height reference does not end by itself: the
+                // filter believes its own height (PX4 resets to the reference then). Seen on a
+                // GPS-less descent whose touchdown the vertical velocity missed: every baro
+                // sample after it was rejected and the estimate sank through the ground.
+                let due = self.baro_rejected.lasted(now, BARO_RESET_TIMEOUT_S);
+                if due
+                    && eskf
+                        .reset_height_to_baro(
+                            b.pressure_alt_m,
+                            offset.offset_m(),
+                            self.params.baro_noise_m,
+                            BARO_RESET_VEL_SIGMA_MPS,
+                        )
+                        .is_ok()
+                {
+                    self.inputs.baro_resets += 1;
+                    self.baro_rejected.end();
+                }
+            }
+            None => {}
+        }
     }
 
     fn fuse_gps(&mut self, g: &GpsFix) {
