@@ -164,7 +164,9 @@ bad = [takeoff, wp(1, *WP1), wp(2, 25.0, 3.0)]
 r, said = upload(bad, G, "mission with a waypoint inside the circle")
 if r == ml.MAV_MISSION_ACCEPTED:
     fail("a mission with item 2 inside the exclusion circle was accepted")
-if not any("item 2" in t and "no way around" in t for t in said):
+# Refused at upload either way: as outside the geofence (the feasibility check, PX4's) or,
+# with the feasibility check passed, as having no way around the zones.
+if not any("item 2" in t and ("no way around" in t or "geofence" in t) for t in said):
     fail(f"the refusal (MISSION_ACK type {r}) did not name item 2: STATUSTEXT {said}")
 print(f"refused: MISSION_ACK type {r}, {[t for t in said if 'item 2' in t][0]!r}", flush=True)
 
