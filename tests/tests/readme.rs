@@ -253,6 +253,7 @@ struct Ctx {
 const BINARIES: &[&str] = &[
     "sitl",
     "sitl-bench",
+    "fuzz-soak",
     "autopilot",
     "simulator",
     "qball-paper",
@@ -723,6 +724,24 @@ fn shell(ctx: &Ctx, name: &str, cmd: &str, section: &str) -> Result<Vec<Job>, St
             })
         }
         "sitl-bench" => job(name, true, move |c, p| bench(c, p, &cmd)),
+        // The fuzzer: the mission flown to its end under the frames, and it says so.
+        "fuzz-soak" => job(name, true, move |c, p| {
+            let out = sh(c, p, &p.work, &cmd, Duration::from_secs(240), &[]);
+            out.ok()?;
+            for want in [
+                "frames sent",
+                "the autopilot's decoder saw",
+                "largest HEARTBEAT gap",
+            ] {
+                if !out.stdout.contains(want) {
+                    return Err(format!("no {want:?} in its output\n{}", out.show()));
+                }
+            }
+            if !out.stdout.lines().any(|l| l == "OK") {
+                return Err(format!("no OK\n{}", out.show()));
+            }
+            Ok("the mission flown to its end under the fuzz".into())
+        }),
         "qball-paper" => job(name, true, move |c, p| {
             paper(c, p, &cmd, &args, &p.work.clone())
         }),
