@@ -423,34 +423,8 @@ impl Autopilot {
                 alt_amsl_m: 0.0,
             })
         });
-        let valid = match &self.source {
-            StateSource::Eskf(est) => est.health().valid,
-            StateSource::Truth => true,
-        };
-        if valid {
-            self.first_valid_s.get_or_insert(t_s);
-        }
-        let prearm = self.prearm_failure(t_s);
-        let horizontal_valid = match &self.source {
-            StateSource::Eskf(est) => est.valid(),
-            StateSource::Truth => true,
-        };
-        let (contact, landed) = if self.landing {
-            self.land.update(
-                t_s,
-                &nav,
-                self.last_thrust_n,
-                self.airframe.weight_n(),
-                horizontal_valid,
-            )
-        } else {
-            self.land = LandDetector::default();
-            (false, false)
-        };
-        let pos_sigma_m = match &self.source {
-            StateSource::Eskf(est) => est.eskf().map_or(0.0, |e| e.worst_position_sigma_m()),
-            StateSource::Truth => 0.0,
-        };
+        // The estimator's health, once per step: the arming clock, the land detector and the
+        // commander's failsafes all read it.
         let aiding = match &self.source {
             StateSource::Eskf(est) => {
                 let h = est.health();
@@ -460,6 +434,26 @@ impl Autopilot {
                 }
             }
             StateSource::Truth => Aiding::FULL,
+        };
+        if aiding.position {
+            self.first_valid_s.get_or_insert(t_s);
+        }
+        let prearm = self.prearm_failure(t_s);
+        let (contact, landed) = if self.landing {
+            self.land.update(
+                t_s,
+                &nav,
+                self.last_thrust_n,
+                self.airframe.weight_n(),
+                aiding.position,
+            )
+        } else {
+            self.land = LandDetector::default();
+            (false, false)
+        };
+        let pos_sigma_m = match &self.source {
+            StateSource::Eskf(est) => est.eskf().map_or(0.0, |e| e.worst_position_sigma_m()),
+            StateSource::Truth => 0.0,
         };
         if let (Some(scan), Some(map)) = (input.scan, self.commander.explore_map_mut()) {
             map.insert_scan(scan, &nav.pos_ned_m, &nav.attitude);

@@ -208,6 +208,30 @@ pub fn python() -> PathBuf {
     p
 }
 
+/// Runs tests/python/check_flight_log.py (the reference `mcap` reader) with `py` on `log`
+/// against `spec` (its JSON keys: expected topics, rates, texts, ...): (passed, its JSON output).
+pub fn check_flight_log(
+    py: &Path,
+    log: &Path,
+    spec: &serde_json::Value,
+) -> (bool, serde_json::Value) {
+    let child = Command::new(py)
+        .arg(repo_root().join("tests/python/check_flight_log.py"))
+        .arg(log)
+        .arg(spec.to_string())
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("python");
+    let out = wait_with_deadline(child, Duration::from_secs(120));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    eprint!("{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_str(&stdout)
+        .unwrap_or_else(|e| panic!("check_flight_log.py printed no JSON ({e}): {stdout}"));
+    (out.status.success(), v)
+}
+
 /// A UDP port that was free a moment ago (the OS picks it).
 pub fn free_udp_port() -> u16 {
     UdpSocket::bind("127.0.0.1:0")

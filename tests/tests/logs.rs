@@ -31,20 +31,6 @@ fn run(cmd: &mut Command, limit: Duration) -> Output {
     wait_with_deadline(child, limit)
 }
 
-/// Runs tests/python/check_flight_log.py; returns (passed, its JSON output).
-fn check_with_python(py: &Path, log: &Path, spec: &Value) -> (bool, Value) {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/check_flight_log.py");
-    let out = run(
-        Command::new(py).arg(script).arg(log).arg(spec.to_string()),
-        Duration::from_secs(120),
-    );
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    eprint!("{}", String::from_utf8_lossy(&out.stderr));
-    let v: Value = serde_json::from_str(&stdout)
-        .unwrap_or_else(|e| panic!("check_flight_log.py printed no JSON ({e}): {stdout}"));
-    (out.status.success(), v)
-}
-
 fn num(v: &Value, path: &str) -> f64 {
     v.pointer(path)
         .and_then(Value::as_f64)
@@ -149,7 +135,7 @@ fn a_box_flight_leaves_one_log_that_reads_back_and_agrees_with_the_summary() {
             "max_time_s": sim_time_s,
             "protobuf_topics": topics::protobuf(),
         });
-        let (ok, v) = check_with_python(&py, log, &spec);
+        let (ok, v) = tests::clients::check_flight_log(&py, log, &spec);
         println!("python: {} messages, rates {}", v["messages"], v["rates"]);
         assert!(ok, "check_flight_log.py failed: {}", v["failures"]);
         assert_eq!(v["complete"], true);
@@ -365,7 +351,7 @@ fn a_killed_autopilot_leaves_a_log_readable_up_to_its_last_flush() {
 
     let python_messages = python_with_mcap().map(|py| {
         let spec = json!({"allow_truncated": true, "expected_topics": ["/sensors/imu", "/estimator/state", "/vehicle/status"]});
-        let (ok, v) = check_with_python(&py, log, &spec);
+        let (ok, v) = tests::clients::check_flight_log(&py, log, &spec);
         assert!(ok, "check_flight_log.py failed on the cut-off log: {}", v["failures"]);
         assert_eq!(v["complete"], false, "a killed recorder wrote no footer");
         v["messages"].as_u64().unwrap()
@@ -511,7 +497,7 @@ fn sigterm_closes_the_log_with_its_summary_and_index() {
     assert_eq!(files.len(), 1, "{files:?}");
     assert!(err.contains("closed (the autopilot stopped)"), "{err}");
     if let Some(py) = python_with_mcap() {
-        let (ok, v) = check_with_python(&py, &files[0], &json!({}));
+        let (ok, v) = tests::clients::check_flight_log(&py, &files[0], &json!({}));
         assert!(ok, "{}", v["failures"]);
         assert_eq!(v["complete"], true, "summary, index and footer written");
     }

@@ -6,7 +6,6 @@
 //! both first.
 
 use std::path::Path;
-use std::process::Command;
 use std::time::Duration;
 
 use serde_json::Value;
@@ -87,25 +86,16 @@ fn the_battery_warns_then_returns_or_lands_as_com_low_bat_act_says() {
     );
     // The log has the pack's readings, falling, and the failsafes.
     let log = s["log_path"].as_str().expect("a flight log");
-    let out = Command::new(clients::python())
-        .arg(clients::repo_root().join("tests/python/check_flight_log.py"))
-        .arg(log)
-        .arg(
-            serde_json::json!({
-                "expected_topics": ["/battery", "/vehicle/failsafe"],
-                "rates_hz": {"/battery": 10.0},
-                "texts": {"/vehicle/failsafe": ["battery_critical", "battery_emergency"]},
-            })
-            .to_string(),
-        )
-        .output()
-        .expect("python");
-    assert!(
-        out.status.success(),
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
+    let (ok, v) = clients::check_flight_log(
+        &clients::python(),
+        Path::new(log),
+        &serde_json::json!({
+            "expected_topics": ["/battery", "/vehicle/failsafe"],
+            "rates_hz": {"/battery": 10.0},
+            "texts": {"/vehicle/failsafe": ["battery_critical", "battery_emergency"]},
+        }),
     );
+    assert!(ok, "{}", v["failures"]);
 
     // land: down where the critical level came, far from home.
     let (code, s, err) = fly(

@@ -407,27 +407,18 @@ fn a_gps_lost_in_a_mission_dead_reckons_then_descends_and_lands() {
         assert_eq!(ap["failsafes"].as_array().map(Vec::len), Some(records));
         // The log carries the failsafe and its STATUSTEXT, read back by the independent reader.
         let log = s["log_path"].as_str().expect("a flight log");
-        let out = Command::new(clients::python())
-            .arg(clients::repo_root().join("tests/python/check_flight_log.py"))
-            .arg(log)
-            .arg(
-                serde_json::json!({
-                    "expected_topics": ["/vehicle/failsafe"],
-                    "texts": {
-                        "/vehicle/failsafe": ["position estimate lost"],
-                        "/log": ["GPS lost: dead reckoning", "descending"],
-                    },
-                })
-                .to_string(),
-            )
-            .output()
-            .expect("python");
-        assert!(
-            out.status.success(),
-            "{name}: {}{}",
-            String::from_utf8_lossy(&out.stdout),
-            String::from_utf8_lossy(&out.stderr)
+        let (ok, v) = clients::check_flight_log(
+            &clients::python(),
+            Path::new(log),
+            &serde_json::json!({
+                "expected_topics": ["/vehicle/failsafe"],
+                "texts": {
+                    "/vehicle/failsafe": ["position estimate lost"],
+                    "/log": ["GPS lost: dead reckoning", "descending"],
+                },
+            }),
         );
+        assert!(ok, "{name}: {}", v["failures"]);
     }
 }
 

@@ -352,25 +352,25 @@ impl Commander {
                 "Failsafe: position estimate lost for {:.1} s (COM_POS_FS_DELAY), descending",
                 self.cfg.position_loss_delay_s
             );
-            self.text(Severity::Critical, text.clone());
-            self.events.push(VehicleEvent::Failsafe(FailsafeEvent {
-                kind: "position_lost",
-                action: FailsafeAction::Land,
-                active: true,
+            self.say_failsafe(
+                Severity::Critical,
+                "position_lost",
+                FailsafeAction::Land,
+                true,
                 text,
-            }));
+            );
             self.flight = Flight::Air(ActiveMode::Land(Land::descend()));
             self.set_mode(FlightMode::Land);
         } else if self.position_lost && now.position {
             self.position_lost = false;
             let text = "Position estimate regained: landing here".to_string();
-            self.text(Severity::Info, text.clone());
-            self.events.push(VehicleEvent::Failsafe(FailsafeEvent {
-                kind: "position_lost",
-                action: FailsafeAction::Land,
-                active: false,
+            self.say_failsafe(
+                Severity::Info,
+                "position_lost",
+                FailsafeAction::Land,
+                false,
                 text,
-            }));
+            );
             if matches!(self.flight, Flight::Air(ActiveMode::Land(l)) if l.is_descend()) {
                 self.enter_from_context(false, |ctx, _| ActiveMode::Land(Land::enter(ctx)));
             }
@@ -434,13 +434,13 @@ impl Commander {
             String::new()
         };
         let text = format!("Critical failure: {why}{suspect}; flight termination, motors off");
-        self.text(Severity::Emergency, text.clone());
-        self.events.push(VehicleEvent::Failsafe(FailsafeEvent {
-            kind: "attitude_failure",
-            action: FailsafeAction::Terminate,
-            active: true,
+        self.say_failsafe(
+            Severity::Emergency,
+            "attitude_failure",
+            FailsafeAction::Terminate,
+            true,
             text,
-        }));
+        );
         self.roll_beyond_since_s = None;
         self.pitch_beyond_since_s = None;
         self.failsafe_action(FailsafeAction::Terminate);
@@ -499,13 +499,7 @@ impl Commander {
         } else {
             Severity::Critical
         };
-        self.text(sev, text.clone());
-        self.events.push(VehicleEvent::Failsafe(FailsafeEvent {
-            kind,
-            action,
-            active: true,
-            text,
-        }));
+        self.say_failsafe(sev, kind, action, true, text);
         let landing = self.mode == FlightMode::Land || self.position_lost;
         match action {
             _ if !in_air || landing => {}
@@ -538,6 +532,24 @@ impl Commander {
     /// The battery's warning level reached in this flight.
     pub fn battery_level(&self) -> BatteryLevel {
         self.battery_level
+    }
+
+    /// Says a failsafe's start or end to the pilot and queues it for the log and the report.
+    fn say_failsafe(
+        &mut self,
+        sev: Severity,
+        kind: &'static str,
+        action: FailsafeAction,
+        active: bool,
+        text: String,
+    ) {
+        self.text(sev, text.clone());
+        self.events.push(VehicleEvent::Failsafe(FailsafeEvent {
+            kind,
+            action,
+            active,
+            text,
+        }));
     }
 
     /// The position-loss failsafe is descending (no mode that needs a position is taken).

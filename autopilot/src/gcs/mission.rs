@@ -93,9 +93,10 @@ fn check_item(kind: MissionType, seq: u16, f: &ItemFields) -> Result<(), ItemErr
     }
 }
 
-/// The vehicle's own check of a complete, valid list before it replaces the stored one (the
-/// legs of a mission against known obstacles).
-pub type PlanCheck<'a> = dyn Fn(&PlanList) -> Result<(), ItemError> + 'a;
+/// The vehicle's own check of a complete, valid list before it replaces the stored one (a
+/// mission's feasibility against the stored fence, its legs against known obstacles), given
+/// the plan stored now.
+pub type PlanCheck<'a> = dyn Fn(&Plan, &PlanList) -> Result<(), ItemError> + 'a;
 
 fn kind_of(t: MavMissionType) -> Option<MissionType> {
     MissionType::from_mav(t)
@@ -345,7 +346,9 @@ impl MissionService {
             return vec![Self::request(link, from, kind, next + 1)];
         }
         let items = std::mem::take(&mut u.items);
-        match PlanList::from_fields(kind, &items).and_then(|list| check(&list).map(|()| list)) {
+        match PlanList::from_fields(kind, &items)
+            .and_then(|list| check(&self.plan, &list).map(|()| list))
+        {
             Ok(list) => {
                 self.plan.replace(list);
                 self.finish(link, from, kind, raw.seq, Ok(()))

@@ -852,8 +852,7 @@ impl GcsServer {
             }
             MavMessage::HEARTBEAT(_) => Vec::new(),
             other => {
-                let fence = self.plan().fence.clone();
-                let check = |l: &PlanList| check_plan(v, &fence, l);
+                let check = |p: &Plan, l: &PlanList| check_plan(v, &p.fence, l);
                 let notes = self.missions.handle(link, from, frame, other, now, &check);
                 self.apply_mission_notes(notes, v)
             }
@@ -1049,8 +1048,7 @@ impl GcsServer {
                 Vec::new()
             }
             _ => {
-                let fence = self.plan().fence.clone();
-                let check = |l: &PlanList| check_plan(v, &fence, l);
+                let check = |p: &Plan, l: &PlanList| check_plan(v, &p.fence, l);
                 let notes =
                     self.missions
                         .handle_raw(link, from, frame, now, &check, self.system_id);

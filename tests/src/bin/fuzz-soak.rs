@@ -82,6 +82,18 @@ const KINDS: [Kind; 8] = [
     Kind::SimLink,
 ];
 
+/// A ground station's HEARTBEAT.
+fn gcs_heartbeat(custom_mode: u32) -> MavMessage {
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode,
+        mavtype: MavType::MAV_TYPE_GCS,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+        base_mode: MavModeFlag::empty(),
+        system_status: MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    })
+}
+
 struct Gen {
     rng: Rng,
     seq: u8,
@@ -206,14 +218,7 @@ impl Gen {
                 autocontinue: 1,
                 mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
             }),
-            _ => MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-                custom_mode: self.rng.next_u64() as u32,
-                mavtype: MavType::MAV_TYPE_GCS,
-                autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
-                base_mode: MavModeFlag::empty(),
-                system_status: MavState::MAV_STATE_ACTIVE,
-                mavlink_version: 3,
-            }),
+            _ => gcs_heartbeat(self.rng.next_u64() as u32),
         }
     }
 
@@ -452,14 +457,7 @@ fn main() -> Result<()> {
         // A HEARTBEAT of our own so that the vehicle keeps us as a peer, then the frames once
         // it flies.
         if last_hb.is_none() || !armed_seen || total >= args.frames {
-            let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-                custom_mode: 0,
-                mavtype: MavType::MAV_TYPE_GCS,
-                autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
-                base_mode: MavModeFlag::empty(),
-                system_status: MavState::MAV_STATE_ACTIVE,
-                mavlink_version: 3,
-            });
+            let hb = gcs_heartbeat(0);
             buf.clear();
             let h = g.header();
             encode(MavlinkVersion::V2, h, &hb, &mut buf);
