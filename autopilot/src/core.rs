@@ -431,6 +431,7 @@ impl Autopilot {
                 Aiding {
                     position: h.valid,
                     gps: h.gps,
+                    faults: h.faults,
                 }
             }
             StateSource::Truth => Aiding::FULL,
@@ -598,6 +599,14 @@ impl Autopilot {
     pub fn prearm_failure(&self, t_s: f64) -> Option<String> {
         if let StateSource::Eskf(est) = &self.source {
             let h = est.health();
+            let failed: Vec<String> = h
+                .faults
+                .iter()
+                .filter_map(|(name, f)| f.map(|f| format!("{name} {}", f.describe(name))))
+                .collect();
+            if !failed.is_empty() {
+                return Some(format!("sensor failure: {}", failed.join(", ")));
+            }
             // Position aiding: GPS, or the stereo camera once its frames arrive.
             let aiding = if est.stats().vision.frames > 0 {
                 "GPS or vision"

@@ -227,11 +227,13 @@ pub fn view(ap: &Autopilot) -> VehicleView<'_> {
     let health = match ap.estimator() {
         Some(est) => {
             let h = est.health();
+            let f = h.faults;
             SensorHealth {
-                imu: h.imu,
-                mag: h.mag,
-                baro: h.baro,
-                gps: h.gps,
+                gyro: h.imu && f.gyro.is_none(),
+                accel: h.imu && f.accel.is_none(),
+                mag: h.mag && f.mag.is_none(),
+                baro: h.baro && f.baro.is_none(),
+                gps: h.gps && f.gps.is_none(),
                 attitude: h.valid,
             }
         }
@@ -239,7 +241,8 @@ pub fn view(ap: &Autopilot) -> VehicleView<'_> {
         None => {
             let fresh = ap.nav().is_some();
             SensorHealth {
-                imu: fresh,
+                gyro: fresh,
+                accel: fresh,
                 mag: fresh,
                 baro: fresh,
                 gps: fresh,

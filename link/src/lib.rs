@@ -5,6 +5,7 @@
 //! * [`geo`]: WGS-84 home, NED offsets <-> latitude/longitude/altitude, wire units.
 //! * [`airframe`]: the vehicle description both ends load: mass, inertia, rotor layout and order.
 //! * [`battery`]: a battery's reading (BATTERY_STATUS on the simulator link).
+//! * [`failure`]: the failures the simulator makes (`--fault`, MAV_CMD_INJECT_FAILURE).
 //! * [`range`]: a range sensor's scan (rows of rays) and its wire form in the [`sitl`] dialect.
 //! * [`vision`]: a stereo camera (the vehicle file's `[camera]`) and its feature frames on the wire.
 //! * [`udp`]: a lockstep-friendly UDP endpoint (spin briefly, then block).
@@ -17,6 +18,7 @@
 pub mod airframe;
 pub mod battery;
 pub mod codec;
+pub mod failure;
 pub mod geo;
 pub mod hil;
 pub mod param;

@@ -234,7 +234,7 @@ pub fn run(
 
         // Wait for the answer to this frame.
         let mut command: Option<ActuatorCommand> = None;
-        let mut injected: Vec<crate::fault::FaultKind> = Vec::new();
+        let mut injected: Vec<link::failure::Failure> = Vec::new();
         let wait_start = Instant::now();
         let mut last_send = Instant::now();
         loop {

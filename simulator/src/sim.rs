@@ -18,7 +18,7 @@ use nalgebra::Vector3;
 use serde::Serialize;
 
 use crate::camera::StereoCameraSensor;
-use crate::fault::{Fault, FaultKind};
+use crate::fault::Fault;
 use crate::params::{SimConfig, SimSection};
 use crate::physics::{ContactEvent, Quadrotor};
 use crate::range::RangeSensor;
@@ -27,6 +27,7 @@ use crate::sensors::SensorSuite;
 use crate::wind::WindModel;
 use crate::world::{WorldMonitor, WorldSetupError};
 use link::battery::BatteryReading;
+use link::failure::{FailureType, FailureUnit};
 use link::range::RangeScan;
 
 use crate::battery::Battery;
@@ -101,6 +102,8 @@ pub struct Simulation {
     /// `[simulator.battery]` (None when not enabled), and when it was last read, us.
     battery: Option<Battery>,
     battery_read_us: Option<u64>,
+    /// `battery-off`: no readings are sent (the pack still powers the motors).
+    battery_failed: bool,
     /// When the battery cut the motors off, s.
     pub battery_cut_off_at_s: Option<f64>,
 }
@@ -235,6 +238,7 @@ impl Simulation {
             camera,
             battery,
             battery_read_us: None,
+            battery_failed: false,
             battery_cut_off_at_s: None,
         };
         sim.sample();
@@ -350,24 +354,23 @@ impl Simulation {
         let now = self.time_s();
         while self.faults.first().is_some_and(|f| f.at_s <= now + 1e-9) {
             let f = self.faults.remove(0);
-            let what = match f.kind {
-                FaultKind::MotorOff(i) => {
-                    self.motor_failed[i] = true;
-                    format!("motor{}-off", i + 1)
+            let k = f.kind.kind;
+            let faults = &mut self.sensors.faults;
+            match f.kind.unit {
+                FailureUnit::Motor(0) => self.motor_failed = [k == FailureType::Off; MOTOR_COUNT],
+                FailureUnit::Motor(i) => {
+                    if let Some(m) = self.motor_failed.get_mut(usize::from(i) - 1) {
+                        *m = k == FailureType::Off;
+                    }
                 }
-                FaultKind::MotorOn(i) => {
-                    self.motor_failed[i] = false;
-                    format!("motor{}-on", i + 1)
-                }
-                FaultKind::GpsOff => {
-                    self.sensors.gps_enabled = false;
-                    "gps-off".to_string()
-                }
-                FaultKind::GpsOn => {
-                    self.sensors.gps_enabled = true;
-                    "gps-on".to_string()
-                }
-            };
+                FailureUnit::Gyro => faults.gyro = k,
+                FailureUnit::Accel => faults.accel = k,
+                FailureUnit::Mag => faults.mag = k,
+                FailureUnit::Baro => faults.baro = k,
+                FailureUnit::Gps => faults.gps = k,
+                FailureUnit::Battery => self.battery_failed = k == FailureType::Off,
+            }
+            let what = f.kind.to_string();
             self.applied_faults.push((now, what));
         }
     }
@@ -442,7 +445,7 @@ impl Simulation {
                 if due {
                     self.battery_read_us = Some(self.time_us);
                 }
-                due.then(|| b.reading())
+                (due && !self.battery_failed).then(|| b.reading())
             }
             None => None,
         };
@@ -574,6 +577,82 @@ mod tests {
         assert_ne!(f1, f3, "the sensor noise depends on the seed");
         // Same commands: truth is identical across seeds (noise is only in the sensors).
         assert_eq!(h1, h3);
+    }
+
+    /// Sensor failures act on the outputs only: off removes them, stuck repeats the last one,
+    /// wrong offsets it, garbage replaces it; the truth and every stream not failed are bit
+    /// for bit those of a run without failures, and `ok` brings the sensor back on its own
+    /// noise as if it had never failed.
+    #[test]
+    fn sensor_failures_change_only_the_failed_outputs() {
+        let (h0, base) = run(7, 700);
+        let mut s = sim(7);
+        // 250 Hz frames: 1 s is frame 250.
+        s.schedule_faults(
+            &[
+                "baro-stuck@1",
+                "mag-off@1",
+                "gps-wrong@1",
+                "gyro-wrong@1",
+                "baro-ok@2",
+                "mag-ok@2",
+                "gps-ok@2",
+                "gyro-ok@2",
+            ]
+            .map(|f| Fault::parse(f).unwrap()),
+        );
+        let (h1, failed) = climb(&mut s, 700);
+        assert_eq!(h0, h1, "the flight is the same");
+        let mut stuck_baro = None;
+        for (k, (a, b)) in base.iter().zip(&failed).enumerate() {
+            let t = a.sensors.time_us as f64 * 1e-6;
+            assert_eq!(a.truth, b.truth, "{k}");
+            assert_eq!(a.sensors.accel_frd_mps2, b.sensors.accel_frd_mps2, "{k}");
+            let during = t > 1.0 + 1e-9 && t < 2.0 - 1e-9;
+            if !during && t > 2.05 {
+                // Back, on the noise it would have had (the GPS after its latency).
+                assert_eq!(a.sensors, b.sensors, "{k} at {t}");
+                if a.gps.is_some_and(|g| g.time_us > 2_000_000) {
+                    assert_eq!(a.gps, b.gps, "{k} at {t}");
+                }
+            }
+            if during {
+                assert_eq!(b.sensors.mag_frd_gauss, None, "mag off at {t}");
+                let dg = b.sensors.gyro_frd_radps - a.sensors.gyro_frd_radps;
+                assert!(
+                    (dg - Vector3::repeat(0.1)).norm() < 1e-12,
+                    "gyro wrong at {t}: {dg}"
+                );
+                if let Some(bb) = b.sensors.baro {
+                    let v = *stuck_baro.get_or_insert(bb.pressure_alt_m);
+                    assert_eq!(bb.pressure_alt_m, v, "baro stuck at {t}");
+                }
+            }
+            if let (Some(ga), Some(gb)) = (a.gps, b.gps) {
+                if ga.time_us > 1_000_000 && ga.time_us < 1_950_000 {
+                    let d = s.local.to_ned(&gb.position) - s.local.to_ned(&ga.position);
+                    assert!(
+                        (d - Vector3::new(30.0, 0.0, 0.0)).norm() < 1e-3,
+                        "gps wrong: {d}"
+                    );
+                }
+            }
+        }
+        assert!(stuck_baro.is_some());
+        // Garbage: spread over the sensor's range, from its own stream (repeatable).
+        let garbage = |seed| {
+            let mut s = sim(seed);
+            s.schedule_faults(&[Fault::parse("accel-garbage@1").unwrap()]);
+            climb(&mut s, 400).1
+        };
+        let g = garbage(7);
+        assert_eq!(g, garbage(7));
+        let spread = g[300..]
+            .iter()
+            .map(|f| f.sensors.accel_frd_mps2.norm())
+            .fold(0.0, f64::max);
+        assert!(spread > 40.0, "{spread}");
+        assert_eq!(g[..250], base[..250]);
     }
 
     fn run_with(config: SimConfig, frames: usize) -> (String, Vec<Frame>) {

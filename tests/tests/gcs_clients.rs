@@ -108,7 +108,10 @@ fn mavsdk_failure_injection_reaches_the_simulator_and_the_estimator() {
     // Made by the simulator, over the simulator link, while the autopilot flew.
     let log = sitl.log();
     assert!(log.contains("simulator: fault gps-off injected"), "{log}");
-    assert!(log.contains("simulator: fault gps-on injected"), "{log}");
+    assert!(log.contains("simulator: fault gps-ok injected"), "{log}");
+    // The stuck magnetometer was found by the autopilot's sensor check and said.
+    assert!(log.contains("simulator: fault mag-stuck injected"), "{log}");
+    assert!(log.contains("Magnetometer failed: stuck"), "{log}");
 }
 
 #[test]

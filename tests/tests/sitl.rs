@@ -422,6 +422,185 @@ fn a_gps_lost_in_a_mission_dead_reckons_then_descends_and_lands() {
     }
 }
 
+/// Issue 18 / 20: sensor failures (PX4's FAILURE_TYPE stuck, garbage, wrong, made by the
+/// simulator) during a mission. Before the estimator's sensor checks, a barometer stepped 20 m
+/// kept the vehicle hovering 20 m "above" the ground until the timeout, garbage GPS fixes were
+/// fused until it crashed, a stuck GPS drifted it 11 km away, and a stuck accelerometer
+/// dropped it. Now each is found, said, recorded and answered as the commander's table says;
+/// the flights are on two plans, two seeds and in wind.
+#[test]
+fn sensor_failures_are_found_said_and_answered() {
+    bin_dir();
+    let square = clients::repo_root()
+        .join("missions/examples/square-20m.plan")
+        .display()
+        .to_string();
+    // (name, plan, fault, wind, outcome, failsafe kinds with their actions, said)
+    type Case<'a> = (
+        &'a str,
+        String,
+        &'a str,
+        &'a str,
+        &'a str,
+        &'a [(&'a str, &'a str)],
+        &'a str,
+    );
+    let cases: [Case; 6] = [
+        (
+            "baro-wrong",
+            default_plan(),
+            "baro-wrong@20",
+            "0",
+            "landed",
+            &[("baro_failure", "warn")],
+            "Barometer failed: inconsistent",
+        ),
+        (
+            "baro-garbage-wind",
+            square.clone(),
+            "baro-garbage@15",
+            "4:120:0.8",
+            "landed",
+            &[("baro_failure", "warn")],
+            "height from GPS",
+        ),
+        (
+            "gps-garbage",
+            default_plan(),
+            "gps-garbage@20",
+            "0",
+            "landed",
+            &[("gps_failure", "warn"), ("position_lost", "land")],
+            "GPS failed: implausible",
+        ),
+        (
+            "gps-stuck-wind",
+            square.clone(),
+            "gps-stuck@18",
+            "3:45:0.5",
+            "landed",
+            &[("gps_failure", "warn"), ("position_lost", "land")],
+            "GPS failed: stuck",
+        ),
+        (
+            "accel-stuck",
+            square.clone(),
+            "accel-stuck@16",
+            "0",
+            "landed",
+            &[("accel_failure", "land")],
+            "Accelerometer failed: stuck",
+        ),
+        (
+            "gyro-stuck",
+            default_plan(),
+            "gyro-stuck@20",
+            "0",
+            "crashed",
+            &[("gyro_failure", "terminate")],
+            "Gyro failed: stuck",
+        ),
+    ];
+    for (i, (name, plan, fault, wind, outcome, kinds, said)) in cases.iter().enumerate() {
+        let seed = (31 + i).to_string();
+        let (code, s, err) = sitl(
+            name,
+            &[
+                "--mission",
+                plan,
+                "--speed",
+                "max",
+                "--wind",
+                wind,
+                "--seed",
+                &seed,
+                "--fault",
+                fault,
+            ],
+        );
+        assert_eq!(s["outcome"], *outcome, "{name}: {err}");
+        assert_eq!(code, if *outcome == "landed" { 0 } else { 2 }, "{name}");
+        let f = s["failsafes"].as_array().expect("failsafes");
+        let got: Vec<(&str, &str)> = f
+            .iter()
+            .map(|x| (x["kind"].as_str().unwrap(), x["action"].as_str().unwrap()))
+            .collect();
+        assert_eq!(got, *kinds, "{name}: {f:?}");
+        let at: f64 = fault.split('@').nth(1).unwrap().parse().unwrap();
+        let t = f[0]["t_s"].as_f64().unwrap();
+        // Stuck: 0.2-1 s of repeats; implausible: a few bad pairs; inconsistent: the baro's
+        // 2 s of rejections.
+        assert!((at..at + 4.0).contains(&t), "{name}: found at {t} s");
+        assert!(err.contains(said), "{name}: {err}");
+        if *outcome == "landed" {
+            assert!(
+                num(&s, "max_touchdown_speed_mps") < 1.0,
+                "{name}: a soft landing: {s}"
+            );
+            // Not where the failure would have put it: the estimate stayed near the truth.
+            assert!(num(&s, "est_final_error_m") < 3.0, "{name}: {s}");
+        } else {
+            assert!(
+                s["message"].as_str().unwrap().contains("terminat"),
+                "{name}: {s}"
+            );
+        }
+    }
+    // The log of one carries the failure and its STATUSTEXT, read by the independent reader.
+    let (_, s, _) = sitl(
+        "baro-stuck-log",
+        &[
+            "--mission",
+            &square,
+            "--speed",
+            "max",
+            "--fault",
+            "baro-stuck@15",
+        ],
+    );
+    assert_eq!(s["outcome"], "landed");
+    let log = s["log_path"].as_str().expect("a flight log");
+    let (ok, v) = clients::check_flight_log(
+        &clients::python(),
+        Path::new(log),
+        &serde_json::json!({
+            "expected_topics": ["/vehicle/failsafe"],
+            "texts": {
+                "/vehicle/failsafe": ["Barometer failed: stuck"],
+                "/log": ["Barometer failed: stuck", "height from GPS"],
+            },
+        }),
+    );
+    assert!(ok, "{}", v["failures"]);
+}
+
+/// A sensor that fails before take-off refuses the arming, naming it.
+#[test]
+fn a_sensor_failed_on_the_ground_refuses_the_arming() {
+    bin_dir();
+    let plan = default_plan();
+    let (code, s, err) = sitl(
+        "prearm-mag",
+        &[
+            "--mission",
+            &plan,
+            "--speed",
+            "max",
+            "--fault",
+            "mag-stuck@0.5",
+        ],
+    );
+    assert_eq!(s["outcome"], "aborted", "{err}");
+    assert_eq!(code, 4);
+    let msg = s["message"].as_str().unwrap();
+    assert!(
+        msg.contains("ready to arm") && msg.contains("Magnetometer failed: stuck"),
+        "{msg}"
+    );
+    assert_eq!(s["failsafes"][0]["kind"], "mag_failure");
+    assert_eq!(s["failsafes"][0]["action"], "warn");
+}
+
 /// ... and a mission flight ends at its simulated-time limit like a scenario.
 #[test]
 fn a_mission_that_does_not_end_in_time_is_a_timeout() {

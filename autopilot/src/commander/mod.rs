@@ -19,6 +19,7 @@ use link::geo::{Geodetic, LocalFrame};
 use missions::item::MissionItem;
 use nalgebra::Vector3;
 
+use crate::estimation::eskf::validator::SensorFaults;
 use crate::navigation::mission::{executor::mission_ned, CrossTrack, MissionExecutor};
 use crate::navigation::modes::{
     follow::{Follow, FollowConfig, FollowTarget},
@@ -195,6 +196,8 @@ pub struct Aiding {
     pub position: bool,
     /// GPS fixes are being accepted.
     pub gps: bool,
+    /// Sensors the estimator found stuck, implausible or inconsistent (and does not use).
+    pub faults: SensorFaults,
 }
 
 impl Aiding {
@@ -202,6 +205,13 @@ impl Aiding {
     pub const FULL: Self = Self {
         position: true,
         gps: true,
+        faults: SensorFaults {
+            gyro: None,
+            accel: None,
+            mag: None,
+            baro: None,
+            gps: None,
+        },
     };
 }
 
@@ -375,6 +385,88 @@ impl Commander {
                 self.enter_from_context(false, |ctx, _| ActiveMode::Land(Land::enter(ctx)));
             }
         }
+    }
+
+    /// The estimator's sensor checks: each fault found is said and recorded, with what the
+    /// vehicle does about it in the air (PX4's answer to each, as far as one sensor of each
+    /// kind allows):
+    /// * gyro: nothing can stand in for it: flight termination (unless CBRK_FLIGHTTERM);
+    /// * accelerometer: the estimator flies on a stand-in (the specific force of unaccelerated
+    ///   flight) corrected by GPS and barometer: land;
+    /// * magnetometer: heading on the gyro and the GPS velocity: carry on;
+    /// * barometer: height on the GPS: carry on;
+    /// * GPS: not used; the estimator dead-reckons and the position-loss failsafe (COM_POS_FS_DELAY)
+    ///   acts if it does not come back.
+    ///
+    /// A sensor that passes its checks again is said to be back. Returns whether the vehicle
+    /// was terminated.
+    fn watch_sensors(&mut self, before: SensorFaults, now: SensorFaults) -> bool {
+        let mut terminate = false;
+        for ((name, was), (_, is)) in before.iter().zip(now.iter()) {
+            let (label, kind) = match name {
+                "gyro" => ("Gyro", "gyro_failure"),
+                "accel" => ("Accelerometer", "accel_failure"),
+                "mag" => ("Magnetometer", "mag_failure"),
+                "baro" => ("Barometer", "baro_failure"),
+                _ => ("GPS", "gps_failure"),
+            };
+            match (was, is) {
+                (None, Some(f)) => {
+                    let breaker =
+                        self.cfg.flight_termination_breaker == params::FLIGHT_TERMINATION_DISABLED;
+                    let (sev, action, doing) = match name {
+                        _ if !self.armed => {
+                            (Severity::Critical, FailsafeAction::Warn, "arming refused")
+                        }
+                        "gyro" if !breaker => (
+                            Severity::Emergency,
+                            FailsafeAction::Terminate,
+                            "no attitude without it: flight termination, motors off",
+                        ),
+                        "gyro" => (
+                            Severity::Emergency,
+                            FailsafeAction::Warn,
+                            "no attitude without it (CBRK_FLIGHTTERM: no termination)",
+                        ),
+                        "accel" if !self.position_lost => (
+                            Severity::Critical,
+                            FailsafeAction::Land,
+                            "flying on a stand-in, landing",
+                        ),
+                        "mag" => (
+                            Severity::Warning,
+                            FailsafeAction::Warn,
+                            "heading on the gyro and GPS",
+                        ),
+                        "baro" => (Severity::Warning, FailsafeAction::Warn, "height from GPS"),
+                        "gps" => (
+                            Severity::Critical,
+                            FailsafeAction::Warn,
+                            "not used, dead reckoning",
+                        ),
+                        _ => (Severity::Critical, FailsafeAction::Warn, "landing"),
+                    };
+                    let text = format!("{label} failed: {}; {doing}", f.describe(name));
+                    self.say_failsafe(sev, kind, action, true, text);
+                    match action {
+                        FailsafeAction::Terminate => terminate = true,
+                        FailsafeAction::Land if self.mode != FlightMode::Land => {
+                            self.failsafe_action(FailsafeAction::Land)
+                        }
+                        _ => {}
+                    }
+                }
+                (Some(_), None) => {
+                    let text = format!("{label} passes its checks again: in use");
+                    self.say_failsafe(Severity::Info, kind, FailsafeAction::Warn, false, text);
+                }
+                _ => {}
+            }
+        }
+        if terminate {
+            self.failsafe_action(FailsafeAction::Terminate);
+        }
+        terminate
     }
 
     /// PX4's failure detector: roll beyond FD_FAIL_R for FD_FAIL_R_TTRI, or pitch beyond
@@ -920,15 +1012,12 @@ impl Commander {
                     return Denied("Failure injection denied: SYS_FAILURE_EN is 0".into());
                 }
                 match SimFault::from_mavlink(unit, kind, instance) {
-                    Some(f) => {
+                    Ok(f) => {
                         self.sim_faults.push(f);
-                        self.text(Severity::Warning, format!("Failure injected: {}", f.name()));
+                        self.text(Severity::Warning, format!("Failure injected: {f}"));
                         Accepted
                     }
-                    None => Denied(format!(
-                        "Failure injection denied: unit {unit} type {kind} instance {instance} is \
-                         not simulated (GPS off/ok, motor 0-4 off/ok)"
-                    )),
+                    Err(why) => Denied(format!("Failure injection denied: {why}")),
                 }
             }
             VehicleCommand::SetMissionCurrent(seq) => {
@@ -1426,6 +1515,9 @@ impl Commander {
         self.track_uncertainty(dt, nav, ctx.pos_sigma_m);
         let aiding = std::mem::replace(&mut self.aiding, ctx.aiding);
         self.battery_remaining = ctx.battery_remaining;
+        if self.watch_sensors(aiding.faults, ctx.aiding.faults) {
+            return Demand::Off;
+        }
         if !self.armed {
             self.position_invalid_since_s = None;
             self.position_lost = false;
@@ -1889,6 +1981,7 @@ mod tests {
         r.aiding = Aiding {
             position: true,
             gps: false,
+            ..Aiding::FULL
         };
         r.step(0.02);
         assert!(r.texts().iter().any(|t| t.contains("GPS lost")));
@@ -2457,17 +2550,20 @@ mod tests {
             instance: 3,
         };
         assert_eq!(r.c.command(motor), CommandOutcome::Accepted);
-        let mag_stuck = VehicleCommand::InjectFailure {
-            unit: 2,
-            kind: 2,
+        let lidar = VehicleCommand::InjectFailure {
+            unit: 7,
+            kind: 1,
             instance: 0,
         };
         assert!(
-            matches!(r.c.command(mag_stuck), CommandOutcome::Denied(w) if w.contains("not simulated"))
+            matches!(r.c.command(lidar), CommandOutcome::Denied(w) if w.contains("not simulated"))
         );
         assert_eq!(
-            r.c.take_sim_faults(),
-            [SimFault::GpsOff, SimFault::MotorOff(3)]
+            r.c.take_sim_faults()
+                .iter()
+                .map(ToString::to_string)
+                .collect::<Vec<_>>(),
+            ["gps-off", "motor3-off"]
         );
         assert!(r.c.take_sim_faults().is_empty(), "sent once");
     }

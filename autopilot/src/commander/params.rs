@@ -458,7 +458,7 @@ impl CommanderParams {
         ),
         flag(
             "SYS_FAILURE_EN",
-            "Take MAV_CMD_INJECT_FAILURE (GPS off/ok, motor N off/ok, made by the simulator)",
+            "Take MAV_CMD_INJECT_FAILURE (GPS, mag, baro, gyro, accel, battery, motor failures, made by the simulator)",
             |p| f64::from(u8::from(p.failure_injection)),
             |p, v| p.failure_injection = v != 0.0,
         ),

@@ -79,7 +79,9 @@ pub enum Dest {
 /// Which sensors the estimator finds healthy (all of them, flying on truth with a state).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct SensorHealth {
-    pub imu: bool,
+    /// In use and not found faulty (the estimator's sensor checks).
+    pub gyro: bool,
+    pub accel: bool,
     pub mag: bool,
     pub baro: bool,
     pub gps: bool,

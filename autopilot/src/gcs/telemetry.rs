@@ -182,10 +182,8 @@ fn sensors_bits(v: &VehicleView<'_>) -> (MavSysStatusSensor, MavSysStatusSensor)
             health |= bit;
         }
     };
-    set(
-        h.imu,
-        S::MAV_SYS_STATUS_SENSOR_3D_GYRO | S::MAV_SYS_STATUS_SENSOR_3D_ACCEL,
-    );
+    set(h.gyro, S::MAV_SYS_STATUS_SENSOR_3D_GYRO);
+    set(h.accel, S::MAV_SYS_STATUS_SENSOR_3D_ACCEL);
     set(h.mag, S::MAV_SYS_STATUS_SENSOR_3D_MAG);
     set(h.baro, S::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE);
     set(h.gps, S::MAV_SYS_STATUS_SENSOR_GPS);

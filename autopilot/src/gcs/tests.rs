@@ -139,7 +139,8 @@ impl Rig {
             gps: None,
             throttle: 0.0,
             health: SensorHealth {
-                imu: true,
+                gyro: true,
+                accel: true,
                 mag: true,
                 baro: true,
                 gps: true,

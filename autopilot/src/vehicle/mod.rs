@@ -132,48 +132,7 @@ impl VehicleCommand {
 }
 
 /// A failure the simulator is asked to make (over the simulator link, MAV_CMD_INJECT_FAILURE).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum SimFault {
-    GpsOff,
-    GpsOn,
-    /// Motor, 1-based as PX4 numbers them (0: all).
-    MotorOff(u8),
-    MotorOn(u8),
-}
-
-impl SimFault {
-    /// FAILURE_UNIT, FAILURE_TYPE, instance.
-    pub fn to_mavlink(self) -> (u16, u8, u8) {
-        match self {
-            Self::GpsOff => (4, 1, 0),
-            Self::GpsOn => (4, 0, 0),
-            Self::MotorOff(i) => (101, 1, i),
-            Self::MotorOn(i) => (101, 0, i),
-        }
-    }
-
-    /// What MAV_CMD_INJECT_FAILURE asks, if the simulator makes it.
-    pub fn from_mavlink(unit: u16, kind: u8, instance: u8) -> Option<Self> {
-        match (unit, kind) {
-            (4, 1) => Some(Self::GpsOff),
-            (4, 0) => Some(Self::GpsOn),
-            (101, 1) if instance <= 4 => Some(Self::MotorOff(instance)),
-            (101, 0) if instance <= 4 => Some(Self::MotorOn(instance)),
-            _ => None,
-        }
-    }
-
-    pub fn name(self) -> String {
-        match self {
-            Self::GpsOff => "GPS off".into(),
-            Self::GpsOn => "GPS ok".into(),
-            Self::MotorOff(0) => "every motor off".into(),
-            Self::MotorOn(0) => "every motor ok".into(),
-            Self::MotorOff(i) => format!("motor {i} off"),
-            Self::MotorOn(i) => format!("motor {i} ok"),
-        }
-    }
-}
+pub use link::failure::Failure as SimFault;
 
 /// The frame an offboard setpoint is given in (SET_POSITION_TARGET_LOCAL_NED's and
 /// _GLOBAL_INT's `coordinate_frame`, as MAVLink defines them).

@@ -76,7 +76,12 @@ struct Args {
     /// SET_MESSAGE_INTERVAL for message 115, as jMAVSim does.
     #[arg(long)]
     truth_on_request: bool,
-    /// Inject a fault KIND@SECONDS (repeatable): motor1-off..motor4-off, gps-off, gps-on.
+    /// Inject a fault KIND@SECONDS (repeatable): motor1-off..motor4-off (motorN-ok), and
+    /// UNIT-TYPE with UNIT gps, mag, baro (off, stuck, garbage, wrong, ok), gyro, accel (stuck,
+    /// garbage, wrong, ok), battery (off, ok); gps-on is gps-ok. PX4's FAILURE_TYPEs: stuck
+    /// repeats the last output, garbage is uniform noise over the sensor's range, wrong is an
+    /// offset (gyro 0.1 rad/s, accel 1 m/s^2 per axis, baro +20 m, GPS 30 m north, mag turned
+    /// 90 deg).
     #[arg(long, value_parser = simulator::fault::Fault::parse)]
     fault: Vec<simulator::fault::Fault>,
     /// Obstacle world (seed 2's course format, e.g. ../shared/worlds/maze.json) placed at home

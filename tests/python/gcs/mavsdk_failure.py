@@ -1,7 +1,8 @@
 """MAVSDK-Python classic (gRPC) Failure plugin, as MAVSDK's failure_injection example uses it:
 refused while SYS_FAILURE_EN is 0; with it set (through the int parameter API), GPS off injected
 in a hover reaches the simulator over the simulator link and the estimator (GPS unhealthy, no
-fix), GPS ok brings it back; then land.
+fix), GPS ok brings it back; a stuck magnetometer is found by the sensor check (SYS_STATUS
+health); a failure the simulator does not make is refused; then land.
 
 usage: mavsdk_failure.py UDP_PORT GRPC_PORT
 """
@@ -66,12 +67,18 @@ async def main():
                 lambda: latest["health"].is_global_position_ok and str(latest["gps"].fix_type) == "FIX_3D")
     print("GPS ok again", flush=True)
 
-    # A failure the simulator does not make: refused.
+    # A stuck magnetometer: the autopilot's sensor check finds it and says so in SYS_STATUS.
+    await drone.failure.inject(FailureUnit.SENSOR_MAG, FailureType.STUCK, 0)
+    await until("magnetometer unhealthy", 20, lambda: not latest["health"].is_magnetometer_calibration_ok)
+    print("stuck magnetometer reached the sensor check:", latest["health"], flush=True)
+    await drone.failure.inject(FailureUnit.SENSOR_MAG, FailureType.OK, 0)
+
+    # A failure the simulator does not make (a multicopter has no airspeed sensor): refused.
     try:
-        await drone.failure.inject(FailureUnit.SENSOR_MAG, FailureType.STUCK, 0)
-        fail("a stuck magnetometer was accepted")
+        await drone.failure.inject(FailureUnit.SENSOR_AIRSPEED, FailureType.OFF, 0)
+        fail("an airspeed failure was accepted")
     except FailureError as e:
-        print("stuck magnetometer refused:", e._result.result, flush=True)
+        print("airspeed failure refused:", e._result.result, flush=True)
 
     await drone.action.land()
     await mavsdk_disarmed(drone)

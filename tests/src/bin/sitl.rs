@@ -89,7 +89,8 @@ struct Args {
     #[arg(long, default_value = "0")]
     wind: String,
     /// Inject a simulator fault KIND@SECONDS (repeatable): motor1-off..motor4-off, gps-off,
-    /// gps-on.
+    /// gps-on, and the sensor failures gps-, mag-, baro-{off,stuck,garbage,wrong,ok},
+    /// gyro-, accel-{stuck,garbage,wrong,ok}, battery-{off,ok} (see `simulator --help`).
     #[arg(long)]
     fault: Vec<String>,
     /// Simulated-seconds limit of a scenario, mission or world flight (outcome "timeout", exit

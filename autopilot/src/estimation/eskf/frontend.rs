@@ -59,6 +59,10 @@ use serde::Serialize;
 use super::baro::BaroOffsetEstimator;
 use super::gps::GpsObservation;
 use super::mag::heading_from_mag;
+use super::validator::{
+    JumpCheck, SensorFault, SensorFaults, StuckCheck, ACCEL_JUMP_MPS2, GYRO_JUMP_RADPS,
+    STUCK_BARO_SAMPLES, STUCK_GPS_FIXES, STUCK_IMU_SAMPLES, STUCK_MAG_SAMPLES,
+};
 use super::vision::{StereoFeature, VisionReport};
 use super::{Eskf, EskfParams, FusionError, FusionReport, InitialSigmas, MagFusion, NominalState};
 use crate::types::NavState;
@@ -121,6 +125,8 @@ pub struct InputCounters {
     pub mag_invalid: u64,
     /// Zero-velocity fusions on the ground (landed and still).
     pub zero_velocity_fusions: u64,
+    /// Sensor faults found ([`super::validator`]; each onset counted once).
+    pub sensor_faults: u64,
 }
 
 /// Everything counted, for logs and SYS_STATUS.
@@ -249,6 +255,8 @@ pub struct Health {
     pub mag: bool,
     /// A stereo frame aided the filter within [`VISION_TIMEOUT_S`].
     pub vision: bool,
+    /// Sensors found stuck, implausible or inconsistent, and not used ([`super::validator`]).
+    pub faults: SensorFaults,
     /// On the ground without GPS, with stereo frames arriving: the position is held where
     /// the vehicle came to rest ([`EstimatorFrontEnd::fuse_vision`]; PX4's fake position).
     pub at_rest: bool,
@@ -415,12 +423,83 @@ pub const BARO_RESET_TIMEOUT_S: f64 = 2.0;
 /// The vertical velocity's uncertainty after such a reset, 1 sigma, m/s.
 const BARO_RESET_VEL_SIGMA_MPS: f64 = 0.5;
 
+/// The velocity's extra process noise while the accelerometer is replaced by its stand-in
+/// (what a multirotor's manoeuvres add to one g along body up), m/s^2/sqrt(Hz).
+const ACCEL_STAND_IN_NOISE_MPS2_PER_RTHZ: f64 = 1.0;
+/// A faulty barometer or magnetometer is probed against the estimate without being fused; it
+/// is used again after this long passing its gate, s.
+pub const SENSOR_RECOVER_S: f64 = 5.0;
+/// The GPS height agreed with the estimate within this long: a barometer rejected for
+/// [`BARO_RESET_TIMEOUT_S`] is the one at fault (not reset to), and the GPS becomes the height
+/// reference, s (PX4's EKF2 declares a baro fault and falls back to GPS height the same way).
+const GPS_HEIGHT_AGREES_S: f64 = 1.0;
+/// The magnetometer gated out this long while GPS velocities are accepted: it is faulty, s.
+pub const MAG_FAULT_S: f64 = 5.0;
+/// GPS fix-to-fix consistency: the displacement against the mean velocity times the interval,
+/// allowed `GPS_JUMP_SIGMAS` x the reported accuracy plus a metre (and what an acceleration of
+/// 5 m/s^2 adds); 3 of the last 10 pairs beyond it make the GPS implausible, 10 good pairs in
+/// a row clear it. Fixes further apart than `GPS_PAIR_MAX_S` are not paired.
+const GPS_JUMP_SIGMAS: f64 = 5.0;
+const GPS_PAIR_MAX_S: f64 = 1.0;
+const GPS_BAD_PAIRS: u32 = 3;
+const GPS_PAIR_WINDOW: u32 = 10;
+
 /// Baro samples this close to a GPS measurement time pair with it, us.
 const BARO_PAIRING_TOLERANCE_US: u64 = 25_000;
 /// A GPS fix up to this far after the filter's time is taken as current, us.
 const GPS_FUTURE_TOLERANCE_US: u64 = 10_000;
 /// Faster GPS velocities are absurd for this vehicle class, m/s.
 const MAX_GPS_SPEED_MPS: f64 = 100.0;
+
+/// The sensor checks' state ([`super::validator`] and the innovation-based ones).
+#[derive(Debug, Clone)]
+struct SensorChecks {
+    gyro_stuck: StuckCheck<3>,
+    accel_stuck: StuckCheck<3>,
+    gyro_jump: JumpCheck,
+    accel_jump: JumpCheck,
+    mag_stuck: StuckCheck<3>,
+    baro_stuck: StuckCheck<1>,
+    gps_stuck: StuckCheck<6>,
+    /// The previous fix and its NED position, for the pair check.
+    gps_last: Option<(GpsFix, Vector3<f64>)>,
+    /// The last [`GPS_PAIR_WINDOW`] pairs, a bit set for each inconsistent one (newest lowest).
+    gps_bad_pairs: u32,
+    gps_implausible: bool,
+    /// Magnetometer fusions rejected in a row.
+    mag_rejected: Rejections,
+    /// A faulty barometer or magnetometer passing its probe since, us.
+    baro_probe_since_us: Option<u64>,
+    mag_probe_since_us: Option<u64>,
+    /// Last GPS height within the baro gate of the estimate, us.
+    gps_height_agrees_us: Option<u64>,
+    /// The innovation-based faults (the stuck and implausible ones are the checks' own).
+    baro_inconsistent: bool,
+    mag_inconsistent: bool,
+}
+
+impl Default for SensorChecks {
+    fn default() -> Self {
+        Self {
+            gyro_stuck: StuckCheck::new(STUCK_IMU_SAMPLES),
+            accel_stuck: StuckCheck::new(STUCK_IMU_SAMPLES),
+            gyro_jump: JumpCheck::new(GYRO_JUMP_RADPS),
+            accel_jump: JumpCheck::new(ACCEL_JUMP_MPS2),
+            mag_stuck: StuckCheck::new(STUCK_MAG_SAMPLES),
+            baro_stuck: StuckCheck::new(STUCK_BARO_SAMPLES),
+            gps_stuck: StuckCheck::new(STUCK_GPS_FIXES),
+            gps_last: None,
+            gps_bad_pairs: 0,
+            gps_implausible: false,
+            mag_rejected: Rejections::default(),
+            baro_probe_since_us: None,
+            mag_probe_since_us: None,
+            gps_height_agrees_us: None,
+            baro_inconsistent: false,
+            mag_inconsistent: false,
+        }
+    }
+}
 
 /// See the module docs.
 #[derive(Debug, Clone)]
@@ -483,6 +562,9 @@ pub struct EstimatorFrontEnd {
     last_zero_velocity_us: Option<u64>,
     /// The field's inclination at the alignment, measured and modelled, rad.
     mag_inclination: Option<(f64, f64)>,
+    checks: SensorChecks,
+    /// What the checks found, as of the latest frame.
+    faults: SensorFaults,
 }
 
 fn finite3(v: &Vector3<f64>) -> bool {
@@ -534,6 +616,8 @@ impl EstimatorFrontEnd {
             last_rest_aiding_us: None,
             last_zero_velocity_us: None,
             mag_inclination: None,
+            checks: SensorChecks::default(),
+            faults: SensorFaults::default(),
         }
     }
 
@@ -712,6 +796,8 @@ impl EstimatorFrontEnd {
         }
         self.last_frame_us = Some(t_us);
         let imu = self.check_imu(sensors);
+        let frame = self.checked_frame(sensors);
+        let sensors = &frame;
         if self.eskf.is_none() {
             self.align_step(t_us, imu, sensors, gps);
         } else {
@@ -732,7 +818,71 @@ impl EstimatorFrontEnd {
                 self.fuse_zero_velocity(&imu);
             }
         }
+        self.update_faults();
         self.output()
+    }
+
+    /// The frame with a stuck magnetometer's or barometer's sample taken out.
+    fn checked_frame(&mut self, s: &SensorFrame) -> SensorFrame {
+        let c = &mut self.checks;
+        let mut out = *s;
+        if let Some(m) = s.mag_frd_gauss {
+            if c.mag_stuck.update([m.x, m.y, m.z]) {
+                out.mag_frd_gauss = None;
+            }
+        }
+        if let Some(b) = s.baro {
+            if c.baro_stuck.update([b.pressure_alt_m]) {
+                out.baro = None;
+            }
+        }
+        out
+    }
+
+    /// The faults as the checks now stand; each onset counted.
+    fn update_faults(&mut self) {
+        let c = &self.checks;
+        let pick = |stuck: bool, other: Option<SensorFault>| {
+            if stuck {
+                Some(SensorFault::Stuck)
+            } else {
+                other
+            }
+        };
+        let now = SensorFaults {
+            gyro: pick(
+                c.gyro_stuck.stuck(),
+                c.gyro_jump.faulty().then_some(SensorFault::Implausible),
+            ),
+            accel: pick(
+                c.accel_stuck.stuck(),
+                c.accel_jump.faulty().then_some(SensorFault::Implausible),
+            ),
+            mag: pick(
+                c.mag_stuck.stuck(),
+                c.mag_inconsistent.then_some(SensorFault::Inconsistent),
+            ),
+            baro: pick(
+                c.baro_stuck.stuck(),
+                c.baro_inconsistent.then_some(SensorFault::Inconsistent),
+            ),
+            gps: pick(
+                c.gps_stuck.stuck(),
+                c.gps_implausible.then_some(SensorFault::Implausible),
+            ),
+        };
+        let onsets = now
+            .iter()
+            .zip(self.faults.iter())
+            .filter(|((_, n), (_, b))| n.is_some() && b.is_none())
+            .count();
+        self.inputs.sensor_faults += onsets as u64;
+        self.faults = now;
+    }
+
+    /// The sensors found faulty ([`super::validator`]), as of the latest frame.
+    pub fn sensor_faults(&self) -> SensorFaults {
+        self.faults
     }
 
     /// At rest (disarmed, or in the land detector's ground contact: [`Self::set_at_rest`]; not
@@ -778,10 +928,24 @@ impl EstimatorFrontEnd {
             self.inputs.imu_out_of_range += 1;
             return None;
         }
+        let c = &mut self.checks;
+        let (g, a) = (s.gyro_frd_radps, s.accel_frd_mps2);
+        c.gyro_stuck.update([g.x, g.y, g.z]);
+        c.gyro_jump.update([g.x, g.y, g.z]);
+        let accel_stuck = c.accel_stuck.update([a.x, a.y, a.z]);
+        let accel_jumps = c.accel_jump.update([a.x, a.y, a.z]);
+        // A failed accelerometer is replaced by the specific force of unaccelerated flight
+        // (thrust along body up, one g): a multirotor's is close to it outside manoeuvres, and
+        // the GPS and barometer fusions correct the rest. The gyro has no stand-in.
+        let accel = if accel_stuck || accel_jumps {
+            Vector3::new(0.0, 0.0, -GRAVITY_MPS2)
+        } else {
+            a
+        };
         Some(ImuSample {
             time_us: s.time_us,
-            accel_frd_mps2: s.accel_frd_mps2,
-            gyro_frd_radps: s.gyro_frd_radps,
+            accel_frd_mps2: accel,
+            gyro_frd_radps: g,
         })
     }
 
@@ -835,7 +999,41 @@ impl EstimatorFrontEnd {
             self.inputs.gps_invalid += 1;
             return None;
         }
-        Some(pos)
+        self.gps_plausible(g, &pos).then_some(pos)
+    }
+
+    /// The GPS checks ([`super::validator`]): the same fix over and over is stuck; fixes whose
+    /// positions do not follow their own velocities are implausible. Whether the fix is usable.
+    fn gps_plausible(&mut self, g: &GpsFix, pos: &Vector3<f64>) -> bool {
+        let c = &mut self.checks;
+        let v = g.vel_ned_mps;
+        let stuck = c.gps_stuck.update([
+            g.position.lat_deg,
+            g.position.lon_deg,
+            g.position.alt_amsl_m,
+            v.x,
+            v.y,
+            v.z,
+        ]);
+        if let Some((g0, p0)) = c.gps_last {
+            let dt = g.time_us.saturating_sub(g0.time_us) as f64 * 1e-6;
+            if dt > 0.0 && dt <= GPS_PAIR_MAX_S {
+                let miss = pos - p0 - (v + g0.vel_ned_mps) * (0.5 * dt);
+                let slack = 1.0 + 2.5 * dt * dt;
+                let h_tol = GPS_JUMP_SIGMAS * g0.eph_m.max(g.eph_m) + slack;
+                let v_tol = GPS_JUMP_SIGMAS * g0.epv_m.max(g.epv_m) + slack;
+                let bad = miss.xy().norm() > h_tol || miss.z.abs() > v_tol;
+                c.gps_bad_pairs =
+                    ((c.gps_bad_pairs << 1) | u32::from(bad)) & ((1 << GPS_PAIR_WINDOW) - 1);
+                if c.gps_bad_pairs.count_ones() >= GPS_BAD_PAIRS {
+                    c.gps_implausible = true;
+                } else if c.gps_bad_pairs == 0 {
+                    c.gps_implausible = false;
+                }
+            }
+        }
+        c.gps_last = Some((*g, *pos));
+        !stuck && !c.gps_implausible
     }
 
     fn align_step(
@@ -964,9 +1162,15 @@ impl EstimatorFrontEnd {
     }
 
     fn propagate(&mut self, imu: &ImuSample) {
+        let accel_failed = self.checks.accel_stuck.stuck() || self.checks.accel_jump.faulty();
         let (Some(prev), Some(eskf)) = (self.last_imu, self.eskf.as_mut()) else {
             return;
         };
+        eskf.set_accel_stand_in(if accel_failed {
+            ACCEL_STAND_IN_NOISE_MPS2_PER_RTHZ
+        } else {
+            0.0
+        });
         let p = &self.params;
         let dt = (imu.time_us.saturating_sub(prev.time_us)) as f64 * 1e-6;
         let result = if dt > p.max_imu_dt_s {
@@ -1000,7 +1204,8 @@ impl EstimatorFrontEnd {
         let Some(eskf) = self.eskf.as_mut() else {
             return;
         };
-        if !self.in_air || !self.params.drag_fusion || !eskf.has_drag_model() {
+        let accel_failed = self.checks.accel_stuck.stuck() || self.checks.accel_jump.faulty();
+        if !self.in_air || !self.params.drag_fusion || !eskf.has_drag_model() || accel_failed {
             self.drag_window = DragWindow::default();
             self.drag_trust = DragTrust::default();
             return;
@@ -1069,15 +1274,49 @@ impl EstimatorFrontEnd {
             return;
         };
         let t = self.filter_time_us;
-        match (self.params.mag_fusion, self.earth_field_ned_gauss) {
+        let field = self.earth_field_ned_gauss;
+        let fuse = |eskf: &mut Eskf| match (self.params.mag_fusion, field) {
+            (MagFusion::Field, Some(field)) => eskf.fuse_mag_field(m, &field).map(|r| r.accepted),
+            _ => eskf.fuse_mag_heading(m).map(|r| r.accepted),
+        };
+        let c = &mut self.checks;
+        if c.mag_inconsistent {
+            // Probed on a copy of the filter, not fused.
+            if fuse(&mut eskf.clone()).unwrap_or(false) {
+                let since = *c.mag_probe_since_us.get_or_insert(t);
+                if (t - since) as f64 * 1e-6 >= SENSOR_RECOVER_S {
+                    c.mag_inconsistent = false;
+                    c.mag_rejected.end();
+                }
+            } else {
+                c.mag_probe_since_us = None;
+            }
+            return;
+        }
+        let accepted = match (self.params.mag_fusion, field) {
             (MagFusion::Field, Some(field)) => {
                 let r = eskf.fuse_mag_field(m, &field);
                 self.last_step.mag_field = self.mag_field.record(t, r);
+                self.last_step.mag_field.map(|r| r.accepted)
             }
             _ => {
                 let r = eskf.fuse_mag_heading(m);
                 self.last_step.mag = self.mag.record(t, r);
+                self.last_step.mag.map(|r| r.accepted)
             }
+        };
+        match accepted {
+            Some(true) => c.mag_rejected.end(),
+            Some(false) => {
+                // Gated out for long while the GPS velocities (which see a heading error once
+                // the vehicle moves) keep being accepted: the magnetometer is at fault.
+                let gps_agrees = self.gps_vel.fresh(t, 1.0);
+                if c.mag_rejected.lasted(t, MAG_FAULT_S) && gps_agrees {
+                    c.mag_inconsistent = true;
+                    c.mag_probe_since_us = None;
+                }
+            }
+            None => {}
         }
     }
 
@@ -1089,15 +1328,41 @@ impl EstimatorFrontEnd {
         let (Some(eskf), Some(offset)) = (self.eskf.as_mut(), self.baro_offset) else {
             return;
         };
+        let now = self.filter_time_us;
+        let c = &mut self.checks;
+        if c.baro_inconsistent {
+            // Probed against the estimate (now on the GPS height), not fused.
+            let innovation = b.pressure_alt_m - (offset.offset_m() - eskf.nominal().pos_ned_m.z);
+            let var = eskf.sigmas().pos_ned_m.z.powi(2) + self.params.baro_noise_m.powi(2);
+            let gate = self.params.baro_gate_sigma;
+            if innovation * innovation <= gate * gate * var {
+                let since = *c.baro_probe_since_us.get_or_insert(now);
+                if (now - since) as f64 * 1e-6 >= SENSOR_RECOVER_S {
+                    c.baro_inconsistent = false;
+                    self.baro_rejected.end();
+                }
+            } else {
+                c.baro_probe_since_us = None;
+            }
+            return;
+        }
         let r = eskf.fuse_baro(
             b.pressure_alt_m,
             offset.offset_m(),
             self.params.baro_noise_m,
         );
-        let now = self.filter_time_us;
         self.last_step.baro = self.baro.record(now, r);
         match self.last_step.baro {
             Some(rep) if rep.accepted => self.baro_rejected.end(),
+            Some(_)
+                if self.baro_rejected.lasted(now, BARO_RESET_TIMEOUT_S)
+                    && within(c.gps_height_agrees_us, now, GPS_HEIGHT_AGREES_S) =>
+            {
+                // The barometer disagrees with an estimate the GPS height agrees with: the
+                // barometer is at fault. The GPS becomes the height reference.
+                c.baro_inconsistent = true;
+                c.baro_probe_since_us = None;
+            }
             Some(_) => {
                 // A run of rejections of the height reference does not end by itself: the
                 // filter believes its own height (PX4 resets to the reference then). Seen on a
@@ -1146,11 +1411,22 @@ impl EstimatorFrontEnd {
         };
         self.update_baro_offset(g.time_us, &obs);
         let now = self.filter_time_us;
-        let baro_is_reference =
-            self.baro_offset.is_some() && self.baro.fresh(now, self.params.baro_timeout_s);
+        let baro_is_reference = self.baro_offset.is_some()
+            && self.baro.fresh(now, self.params.baro_timeout_s)
+            && !self.checks.baro_inconsistent;
         let Some(eskf) = self.eskf.as_mut() else {
             return;
         };
+        {
+            // Does the GPS height agree with the estimate (at the baro gate)?
+            let z_sigma = eskf.sigmas().pos_ned_m.z;
+            let innovation = obs.pos_ned_m.z - eskf.nominal().pos_ned_m.z;
+            let gate = self.params.baro_gate_sigma;
+            if innovation.powi(2) <= gate * gate * (z_sigma.powi(2) + obs.pos_sigma_ned_m.z.powi(2))
+            {
+                self.checks.gps_height_agrees_us = Some(now);
+            }
+        }
         let p = &self.params;
         let r = eskf.fuse_gps_position(&obs, !baro_is_reference);
         let pos_report = self.gps_pos.record(now, r);
@@ -1275,6 +1551,7 @@ impl EstimatorFrontEnd {
             mag: self.mag.fresh(now, p.mag_timeout_s) || self.mag_field.fresh(now, p.mag_timeout_s),
             vision: within(self.last_vision_aiding_us, now, VISION_TIMEOUT_S),
             at_rest: !self.in_air && within(self.last_rest_aiding_us, now, VISION_TIMEOUT_S),
+            faults: self.faults,
             valid: self.valid(),
         }
     }
@@ -1414,6 +1691,109 @@ mod tests {
             out = fe.step(&frame(t), g.as_ref());
         }
         out
+    }
+
+    /// At rest with a little noise on every sensor (so that the stuck checks arm), the
+    /// barometer offset by `baro_step(t)` and GPS fixes only while `gps(t)`.
+    fn run_noisy(
+        fe: &mut EstimatorFrontEnd,
+        from_us: u64,
+        frames: u64,
+        baro_step: impl Fn(u64) -> f64,
+        gps: impl Fn(u64) -> bool,
+    ) {
+        let mut rng = link::rng::Rng::new(from_us + 3);
+        for k in 0..frames {
+            let t = from_us + k * 4000;
+            let mut f = frame(t);
+            f.accel_frd_mps2 += rng.normal3(0.01);
+            f.gyro_frd_radps += rng.normal3(0.001);
+            f.mag_frd_gauss = f.mag_frd_gauss.map(|m| m + rng.normal3(0.001));
+            f.baro = f.baro.map(|b| BaroSample {
+                pressure_alt_m: b.pressure_alt_m + 0.05 * rng.normal() + baro_step(t),
+                ..b
+            });
+            let g = (t % 100_000 == 52_000 && gps(t)).then(|| {
+                let mut g = fix(t - 52_000);
+                let n = rng.normal3(0.3);
+                g.position = LocalFrame::new(HOME).to_geodetic(&n);
+                g
+            });
+            fe.step(&f, g.as_ref());
+        }
+    }
+
+    /// A barometer that steps 20 m while the GPS height agrees with the estimate is the one at
+    /// fault: not reset to, the GPS height carries the estimate, and once the barometer agrees
+    /// again for 5 s it is used again. Without GPS the same step is believed (the height reset,
+    /// as before: nothing else knows better).
+    #[test]
+    fn a_barometer_the_gps_disagrees_with_is_faulty_and_one_without_gps_is_believed() {
+        let mut fe = EstimatorFrontEnd::new(EskfParams::default(), Some(HOME));
+        let step = |t: u64| {
+            if (10_000_000..25_000_000).contains(&t) {
+                20.0
+            } else {
+                0.0
+            }
+        };
+        run_noisy(&mut fe, 0, 2500, step, |_| true);
+        assert!(fe.valid());
+        assert_eq!(fe.sensor_faults(), SensorFaults::default());
+        run_noisy(&mut fe, 10_000_000, 1000, step, |_| true);
+        assert_eq!(fe.sensor_faults().baro, Some(SensorFault::Inconsistent));
+        assert_eq!(fe.stats().inputs.baro_resets, 0);
+        run_noisy(&mut fe, 14_000_000, 2750, step, |_| true);
+        let z = fe.nav_state().unwrap().pos_ned_m.z;
+        assert!(z.abs() < 1.0, "the height stayed on GPS: {z}");
+        assert!(!fe.health().baro, "not fused");
+        run_noisy(&mut fe, 25_000_000, 2000, step, |_| true);
+        assert_eq!(fe.sensor_faults().baro, None, "back after agreeing for 5 s");
+        assert!(fe.health().baro);
+        assert_eq!(fe.stats().inputs.sensor_faults, 1);
+
+        let mut fe = EstimatorFrontEnd::new(EskfParams::default(), Some(HOME));
+        run_noisy(&mut fe, 0, 2500, step, |_| true);
+        run_noisy(&mut fe, 10_000_000, 1000, step, |_| false);
+        assert_eq!(fe.sensor_faults().baro, None);
+        assert_eq!(fe.stats().inputs.baro_resets, 1);
+    }
+
+    /// The GPS checks: the same fix over and over is stuck, fixes that jump about are
+    /// implausible; neither is fused, and good fixes clear them.
+    #[test]
+    fn a_stuck_or_jumping_gps_is_not_fused() {
+        let mut fe = EstimatorFrontEnd::new(EskfParams::default(), Some(HOME));
+        run_noisy(&mut fe, 0, 2500, |_| 0.0, |_| true);
+        assert_eq!(fe.sensor_faults().gps, None);
+        // Stuck: the same fix with new times.
+        let frozen = fix(0);
+        for k in 0..500u64 {
+            let t = 10_000_000 + k * 4000;
+            let g = (t % 100_000 == 52_000).then(|| GpsFix {
+                time_us: t - 52_000,
+                ..frozen
+            });
+            fe.step(&frame(t), g.as_ref());
+        }
+        assert_eq!(fe.sensor_faults().gps, Some(SensorFault::Stuck));
+        assert!(!fe.health().gps, "not fused");
+        run_noisy(&mut fe, 12_000_000, 250, |_| 0.0, |_| true);
+        assert_eq!(fe.sensor_faults().gps, None);
+        // Jumping: 50 m back and forth.
+        for k in 0..250u64 {
+            let t = 14_000_000 + k * 4000;
+            let g = (t % 100_000 == 52_000).then(|| {
+                let mut g = fix(t - 52_000);
+                let east = if (t / 100_000) % 2 == 0 { 50.0 } else { -50.0 };
+                g.position = LocalFrame::new(HOME).to_geodetic(&Vector3::new(0.0, east, 0.0));
+                g
+            });
+            fe.step(&frame(t), g.as_ref());
+        }
+        assert_eq!(fe.sensor_faults().gps, Some(SensorFault::Implausible));
+        let p = fe.nav_state().unwrap().pos_ned_m;
+        assert!(p.xy().norm() < 1.0, "not pulled about: {p}");
     }
 
     /// The drag fusion's guard: in the air it is only probed for its first 2 s (nothing

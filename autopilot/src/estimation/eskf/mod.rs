@@ -67,6 +67,7 @@ pub mod gps;
 mod history;
 pub mod mag;
 pub mod params;
+pub mod validator;
 pub mod vision;
 
 use link::GRAVITY_MPS2;
@@ -692,6 +693,9 @@ pub struct Eskf {
     gyro_rotation: UnitQuaternion<f64>,
     /// Stereo frames aid the filter (the automatic IMU noise scale).
     vision_aided: bool,
+    /// Extra velocity process noise while the accelerometer is replaced by a stand-in
+    /// ([`Eskf::set_accel_stand_in`]), m/s^2/sqrt(Hz).
+    stand_in_noise_mps2_per_rthz: f64,
 }
 
 /// The automatic `imu_noise_scale` while stereo frames aid the filter: seed 2's 9.
@@ -729,6 +733,7 @@ impl Eskf {
             corr_vel_mps: Vector3::zeros(),
             gyro_rotation: UnitQuaternion::identity(),
             vision_aided: false,
+            stand_in_noise_mps2_per_rthz: 0.0,
         };
         f.reset(nominal, sigmas);
         f
@@ -907,6 +912,10 @@ impl Eskf {
             for k in i..i + 3 {
                 self.p[(k, k)] += q;
             }
+        }
+        let q_stand_in = self.stand_in_noise_mps2_per_rthz.powi(2) * dt;
+        for k in VEL..VEL + 3 {
+            self.p[(k, k)] += q_stand_in;
         }
         let q_wind = p.wind_random_walk_mps2_per_rthz.powi(2) * dt;
         self.p[(WIND, WIND)] += q_wind;
@@ -1161,6 +1170,14 @@ impl Eskf {
     }
 
     /// The IMU process-noise scale in use (`imu_noise_scale`, or its automatic value).
+    /// The accelerometer has failed and [`Eskf::predict`] is given a stand-in (the specific
+    /// force of unaccelerated flight): the velocity's process noise grows by what the stand-in
+    /// misses (`noise` m/s^2/sqrt(Hz); 0 when the accelerometer is back), so that the GPS and
+    /// barometer carry the velocity.
+    pub fn set_accel_stand_in(&mut self, noise_mps2_per_rthz: f64) {
+        self.stand_in_noise_mps2_per_rthz = noise_mps2_per_rthz;
+    }
+
     pub fn imu_noise_scale(&self) -> f64 {
         match self.params.imu_noise_scale {
             s if s > 0.0 => s,
