@@ -470,6 +470,12 @@ impl Autopilot {
                 pos_sigma_m,
                 aiding,
                 battery_remaining: self.battery_now(t_us).map(|b| b.remaining),
+                battery_draw: self.battery_now(t_us).map(|b| {
+                    crate::commander::flight_time::BatteryDraw {
+                        current_a: b.current_a,
+                        consumed_mah: b.consumed_mah,
+                    }
+                }),
                 motors: self.last_motors,
             },
         );

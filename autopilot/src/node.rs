@@ -290,6 +290,7 @@ pub fn view(ap: &Autopilot) -> VehicleView<'_> {
         }),
         route: Some(c.route_planner()).filter(|r| r.active()),
         battery: ap.battery().map(|b| (*b, c.battery_level())),
+        flight_time_left_s: c.flight_time_left_s(),
     }
 }
 

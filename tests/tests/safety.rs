@@ -66,6 +66,9 @@ fn the_battery_warns_then_returns_or_lands_as_com_low_bat_act_says() {
             "0.09",
             "--param",
             "COM_LOW_BAT_ACT=3",
+            // The levels alone: no flight-time estimate (its own test is below).
+            "--param",
+            "COM_FLTT_LOW_ACT=0",
         ],
     );
     assert_eq!((code, s["outcome"].as_str()), (0, Some("landed")), "{err}");
@@ -107,6 +110,8 @@ fn the_battery_warns_then_returns_or_lands_as_com_low_bat_act_says() {
             "0.09",
             "--param",
             "COM_LOW_BAT_ACT=2",
+            "--param",
+            "COM_FLTT_LOW_ACT=0",
         ],
     );
     assert_eq!((code, s["outcome"].as_str()), (0, Some("landed")), "{err}");
@@ -117,7 +122,14 @@ fn the_battery_warns_then_returns_or_lands_as_com_low_bat_act_says() {
     // warning only (PX4's default): the mission is flown to its end on 8 %.
     let (code, s, err) = fly(
         "battery-warn",
-        &["--mission", &plan, "--battery-charge", "0.08"],
+        &[
+            "--mission",
+            &plan,
+            "--battery-charge",
+            "0.08",
+            "--param",
+            "COM_FLTT_LOW_ACT=0",
+        ],
     );
     assert_eq!((code, s["outcome"].as_str()), (0, Some("landed")), "{err}");
     assert!(
@@ -138,7 +150,14 @@ fn a_critical_battery_is_refused_at_arming_and_the_run_says_why() {
     bin_dir();
     let (code, s, err) = fly(
         "battery-refused",
-        &["--mission", &square(), "--battery-charge", "0.06"],
+        &[
+            "--mission",
+            &square(),
+            "--battery-charge",
+            "0.06",
+            "--param",
+            "COM_FLTT_LOW_ACT=0",
+        ],
     );
     assert_eq!(s["outcome"], "aborted", "{err}");
     assert_eq!(code, 4);
@@ -148,6 +167,84 @@ fn a_critical_battery_is_refused_at_arming_and_the_run_says_why() {
         "{msg}"
     );
     assert!(s["sim_time_s"].as_f64().unwrap() < 90.0, "{s}");
+}
+
+/// PX4's flight-time estimate (BAT1_CAPACITY, BAT_AVRG_CURRENT; RTL_TIME_FACTOR x the
+/// return's time + RTL_TIME_MARGIN): a mission the pack cannot fly and come back from is
+/// refused at upload, naming the first item beyond it, and the old plan kept; one the
+/// expected current made look possible returns home once the current drawn in flight says it
+/// is not (COM_FLTT_LOW_ACT 3, PX4's default).
+#[test]
+fn the_flight_time_left_refuses_a_mission_it_cannot_fly_and_returns_in_time() {
+    bin_dir();
+    let survey = clients::repo_root()
+        .join("missions/examples/survey-lawnmower.waypoints")
+        .display()
+        .to_string();
+    let (code, s, err) = fly(
+        "flight-time-refused",
+        &["--mission", &survey, "--battery-charge", "0.18"],
+    );
+    assert_eq!(
+        (code, s["outcome"].as_str()),
+        (5, Some("mission_rejected")),
+        "{err}"
+    );
+    let msg = s["message"].as_str().unwrap();
+    assert!(
+        msg.contains("mission item")
+            && msg.contains("beyond the battery")
+            && msg.contains("previous plan kept"),
+        "{msg}"
+    );
+    // A bigger pack flies it whole.
+    let (code, s, err) = fly(
+        "flight-time-enough",
+        &[
+            "--mission",
+            &survey,
+            "--battery-charge",
+            "0.35",
+            "--seed",
+            "3",
+        ],
+    );
+    assert_eq!((code, s["outcome"].as_str()), (0, Some("landed")), "{err}");
+    assert_eq!(s["waypoints_reached"], s["waypoints_total"]);
+    assert!(
+        kinds(&s).iter().all(|(k, _)| k != "flight_time_low"),
+        "{:?}",
+        kinds(&s)
+    );
+    // Told to expect a third of the current it draws: accepted, then the in-flight average
+    // says the truth and it returns home with time to land.
+    let (code, s, err) = fly(
+        "flight-time-return",
+        &[
+            "--mission",
+            &survey,
+            "--battery-charge",
+            "0.18",
+            "--param",
+            "BAT_AVRG_CURRENT=6",
+            "--wind",
+            "3:60:0.5",
+        ],
+    );
+    assert_eq!((code, s["outcome"].as_str()), (0, Some("landed")), "{err}");
+    let k = kinds(&s);
+    assert!(
+        k.contains(&("flight_time_low".to_string(), "rtl".to_string())),
+        "{k:?}"
+    );
+    assert!(err.contains("Remaining flight time low"), "{err}");
+    let home = final_distance_from_home_m(&s);
+    assert!(home < 1.5, "returned home: landed {home:.2} m from it");
+    assert!(s["waypoints_reached"].as_u64().unwrap() < s["waypoints_total"].as_u64().unwrap());
+    let left = s["simulator_report"]["battery"]["remaining"]
+        .as_f64()
+        .unwrap();
+    assert!(left > 0.03, "landed with charge left: {left}");
 }
 
 /// pymavlink reads the pack in BATTERY_STATUS and SYS_STATUS, sets COM_LOW_BAT_ACT as an

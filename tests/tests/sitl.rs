@@ -546,6 +546,49 @@ fn sensor_failures_are_found_said_and_answered() {
             );
         }
     }
+    // A bias step (PX4's FAILURE_TYPE_WRONG on the IMU) is no fault to find: the estimator
+    // must learn it. The gyro's crashed the vehicle (the bias random walk cannot follow a step);
+    // the velocity resets and the long magnetometer rejection now reopen the attitude and bias
+    // uncertainties, and the filter learns it.
+    for (name, plan, fault, wind) in [
+        ("gyro-wrong", default_plan(), "gyro-wrong@20", "0"),
+        (
+            "gyro-wrong-wind",
+            square.clone(),
+            "gyro-wrong@12",
+            "3:300:0.5",
+        ),
+        ("accel-wrong", square.clone(), "accel-wrong@15", "0"),
+    ] {
+        let (code, s, err) = sitl(
+            name,
+            &[
+                "--mission",
+                &plan,
+                "--speed",
+                "max",
+                "--wind",
+                wind,
+                "--seed",
+                "44",
+                "--fault",
+                fault,
+            ],
+        );
+        assert_eq!(
+            (code, s["outcome"].as_str()),
+            (0, Some("landed")),
+            "{name}: {err}"
+        );
+        assert_eq!(
+            s["failsafes"].as_array().map(Vec::len),
+            Some(0),
+            "{name}: {s}"
+        );
+        assert!(num(&s, "est_final_error_m") < 1.0, "{name}: {s}");
+        let reopens = &s["autopilot_report"]["estimator_stats"]["inputs"]["imu_error_reopens"];
+        assert!(reopens.as_u64().unwrap() >= 1, "{name}: {reopens}");
+    }
     // The log of one carries the failure and its STATUSTEXT, read by the independent reader.
     let (_, s, _) = sitl(
         "baro-stuck-log",

@@ -12,6 +12,7 @@
 //! Everything a ground station should hear about is queued as [`VehicleEvent`]s.
 
 pub mod failsafe;
+pub mod flight_time;
 pub mod params;
 
 use link::geo::wrap_pi;
@@ -157,6 +158,11 @@ pub struct Commander {
     /// level reached in this flight (it does not recover while armed, as PX4's).
     battery_remaining: Option<f64>,
     battery_level: BatteryLevel,
+    /// The battery's draw (current, charge drawn) and the flight time left on it.
+    battery_draw: Option<flight_time::BatteryDraw>,
+    flight_time: flight_time::FlightTime,
+    /// The flight-time-low failsafe has started in this flight.
+    flight_time_low: bool,
     /// Since when roll or pitch is beyond FD_FAIL_R / FD_FAIL_P in the air, s (each its own).
     roll_beyond_since_s: Option<f64>,
     pitch_beyond_since_s: Option<f64>,
@@ -256,6 +262,9 @@ impl Commander {
             position_lost: false,
             battery_remaining: None,
             battery_level: BatteryLevel::Ok,
+            battery_draw: None,
+            flight_time: flight_time::FlightTime::default(),
+            flight_time_low: false,
             roll_beyond_since_s: None,
             pitch_beyond_since_s: None,
             terminated: false,
@@ -601,6 +610,66 @@ impl Commander {
             FailsafeAction::Land => self.failsafe_action(FailsafeAction::Land),
             _ => {}
         }
+    }
+
+    /// PX4's remaining-flight-time failsafe: in the air, the flight time left on the battery
+    /// (its charge at the in-flight average current) below the return's safe estimate
+    /// (RTL_TIME_FACTOR x its time + RTL_TIME_MARGIN) returns home (COM_FLTT_LOW_ACT 3) or
+    /// warns (1), once per flight; a return or landing already under way is left alone.
+    fn watch_flight_time(&mut self, nav: &NavState) {
+        let c = &self.cfg;
+        if self.flight_time_low || c.flight_time_low_action == 0 || !self.in_air() {
+            return;
+        }
+        let (Some(r), Some(home)) = (self.battery_remaining, self.home.as_ref()) else {
+            return;
+        };
+        let p = c.flight_time();
+        let Some(left) = self.flight_time.time_left_s(r, &p) else {
+            return;
+        };
+        let need = flight_time::with_safety(
+            flight_time::return_time_s(&nav.pos_ned_m, &home.ned, &self.params),
+            &p,
+        );
+        if left >= need {
+            return;
+        }
+        self.flight_time_low = true;
+        let under_way =
+            matches!(self.mode, FlightMode::Return | FlightMode::Land) || self.position_lost;
+        let action = if c.flight_time_low_action == 3 && !under_way {
+            FailsafeAction::Return
+        } else {
+            FailsafeAction::Warn
+        };
+        let text = format!(
+            "Remaining flight time low: {left:.0} s left, a return needs {need:.0} s \
+             (RTL_TIME_FACTOR {:.1}, RTL_TIME_MARGIN {:.0} s){}",
+            p.rtl_time_factor,
+            p.rtl_time_margin_s,
+            if action == FailsafeAction::Return {
+                ": returning"
+            } else {
+                ""
+            }
+        );
+        self.say_failsafe(Severity::Critical, "flight_time_low", action, true, text);
+        if action == FailsafeAction::Return {
+            self.failsafe_action(FailsafeAction::Return);
+        }
+    }
+
+    /// The flight time left on the battery now, s (None: no reading, or its capacity or
+    /// current unknown).
+    pub fn flight_time_left_s(&self) -> Option<f64> {
+        self.flight_time
+            .time_left_s(self.battery_remaining?, &self.cfg.flight_time())
+    }
+
+    /// The flight-time estimate (for the mission check at upload).
+    pub fn flight_time(&self) -> &flight_time::FlightTime {
+        &self.flight_time
     }
 
     /// Why the battery refuses arming: at or below its critical level (PX4 arms on a low one,
@@ -1491,6 +1560,8 @@ pub struct StepContext<'a> {
     pub aiding: Aiding,
     /// The battery's charge left, 0..1 (None: no battery reading).
     pub battery_remaining: Option<f64>,
+    /// ... and its draw (BATTERY_STATUS's current and charge drawn).
+    pub battery_draw: Option<flight_time::BatteryDraw>,
     /// The motor commands of the previous step, 0..1 (for the failure detector's report).
     pub motors: [f64; 4],
 }
@@ -1515,12 +1586,17 @@ impl Commander {
         self.track_uncertainty(dt, nav, ctx.pos_sigma_m);
         let aiding = std::mem::replace(&mut self.aiding, ctx.aiding);
         self.battery_remaining = ctx.battery_remaining;
+        self.battery_draw = ctx.battery_draw;
+        if let (Some(r), Some(d)) = (ctx.battery_remaining, ctx.battery_draw) {
+            self.flight_time.update(dt, r, d, self.in_air());
+        }
         if self.watch_sensors(aiding.faults, ctx.aiding.faults) {
             return Demand::Off;
         }
         if !self.armed {
             self.position_invalid_since_s = None;
             self.position_lost = false;
+            self.flight_time_low = false;
             // Disarmed, a fresh pack starts the count again.
             let level = ctx
                 .battery_remaining
@@ -1534,6 +1610,7 @@ impl Commander {
         }
         self.watch_aiding(t_s, aiding, ctx.aiding);
         self.watch_battery();
+        self.watch_flight_time(nav);
         self.run_failsafes(nav);
         self.check_offboard_stream();
         self.check_manual_stream();
@@ -1796,6 +1873,7 @@ mod tests {
         landing_on_ground: bool,
         aiding: Aiding,
         battery: Option<f64>,
+        draw: Option<flight_time::BatteryDraw>,
         /// The vehicle's roll, rad (level by default).
         roll: f64,
     }
@@ -1810,6 +1888,7 @@ mod tests {
                 landing_on_ground: false,
                 aiding: Aiding::FULL,
                 battery: None,
+                draw: None,
                 roll: 0.0,
             }
         }
@@ -1833,6 +1912,7 @@ mod tests {
                     pos_sigma_m: 0.0,
                     aiding: self.aiding,
                     battery_remaining: self.battery,
+                    battery_draw: self.draw,
                     motors: [0.5, 1.0, 0.4, 0.5],
                 },
             );
@@ -2287,6 +2367,7 @@ mod tests {
                 pos_sigma_m: 0.0,
                 aiding: Aiding::FULL,
                 battery_remaining: None,
+                battery_draw: None,
                 motors: [0.0; 4],
             },
         );

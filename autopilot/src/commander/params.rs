@@ -69,6 +69,31 @@ pub struct CommanderParams {
     pub mission_first_wp_max_m: f64,
     /// ... and consecutive waypoints at most this far apart, m; 0 off (MIS_DIST_WPS).
     pub mission_wp_spacing_max_m: f64,
+    /// The pack's capacity, mAh; -1 unknown (learned in flight) (BAT1_CAPACITY; the stock
+    /// vehicle files set their pack's).
+    pub battery_capacity_mah: f64,
+    /// The current expected in flight before the in-flight average is known, A
+    /// (BAT_AVRG_CURRENT; the vehicle files set their hover current).
+    pub battery_average_current_a: f64,
+    /// What a flight time left below the return's safe estimate does (COM_FLTT_LOW_ACT):
+    /// 0 nothing, 1 warn, 3 return.
+    pub flight_time_low_action: u8,
+    /// The return's safe estimate: this factor times the time, plus the margin, s
+    /// (RTL_TIME_FACTOR, RTL_TIME_MARGIN).
+    pub rtl_time_factor: f64,
+    pub rtl_time_margin_s: f64,
+}
+
+impl CommanderParams {
+    /// The flight-time estimate's parameters.
+    pub fn flight_time(&self) -> super::flight_time::FlightTimeParams {
+        super::flight_time::FlightTimeParams {
+            capacity_mah: self.battery_capacity_mah,
+            average_current_a: self.battery_average_current_a,
+            rtl_time_factor: self.rtl_time_factor,
+            rtl_time_margin_s: self.rtl_time_margin_s,
+        }
+    }
 }
 
 /// CBRK_FLIGHTTERM's value that disables flight termination.
@@ -108,6 +133,11 @@ impl Default for CommanderParams {
             flight_termination_breaker: 0,
             mission_first_wp_max_m: 900.0,
             mission_wp_spacing_max_m: 900.0,
+            battery_capacity_mah: -1.0,
+            battery_average_current_a: 15.0,
+            flight_time_low_action: 3,
+            rtl_time_factor: 1.1,
+            rtl_time_margin_s: 100.0,
         }
     }
 }
@@ -144,6 +174,9 @@ pub fn offboard_loss_action(code: u8) -> FailsafeAction {
 }
 
 /// COM_LOW_BAT_ACT's codes (PX4's; its 1 is not defined).
+/// COM_FLTT_LOW_ACT's codes (PX4's; 2 is not used there either).
+const FLIGHT_TIME_LOW_ACTIONS: &[(i32, &str)] = &[(0, "none"), (1, "warning"), (3, "return")];
+
 const LOW_BATTERY_ACTIONS: &[(i32, &str)] = &[
     (0, "warning"),
     (2, "land"),
@@ -393,6 +426,49 @@ impl CommanderParams {
             "What a critical and an emergency battery do",
             |p| f64::from(p.low_battery_action),
             |p, v| p.low_battery_action = v as u8,
+        ),
+        real(
+            "BAT1_CAPACITY",
+            "mAh",
+            -1.0,
+            100_000.0,
+            "Battery capacity (-1: unknown, learned in flight from the charge drawn)",
+            |p| p.battery_capacity_mah,
+            |p, v| p.battery_capacity_mah = v,
+        ),
+        real(
+            "BAT_AVRG_CURRENT",
+            "A",
+            0.0,
+            500.0,
+            "Current expected in flight, until the in-flight average is known (0: unknown)",
+            |p| p.battery_average_current_a,
+            |p, v| p.battery_average_current_a = v,
+        ),
+        choice(
+            "COM_FLTT_LOW_ACT",
+            FLIGHT_TIME_LOW_ACTIONS,
+            "What a flight time left below the return's safe estimate does",
+            |p| f64::from(p.flight_time_low_action),
+            |p, v| p.flight_time_low_action = v as u8,
+        ),
+        real(
+            "RTL_TIME_FACTOR",
+            "",
+            1.0,
+            2.0,
+            "The return's safe estimate: this factor times its time (plus RTL_TIME_MARGIN)",
+            |p| p.rtl_time_factor,
+            |p, v| p.rtl_time_factor = v,
+        ),
+        real(
+            "RTL_TIME_MARGIN",
+            "s",
+            0.0,
+            3600.0,
+            "The return's safe estimate: plus this margin",
+            |p| p.rtl_time_margin_s,
+            |p, v| p.rtl_time_margin_s = v,
         ),
         real(
             "FD_FAIL_R",

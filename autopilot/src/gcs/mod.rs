@@ -130,6 +130,9 @@ pub struct VehicleView<'a> {
         link::battery::BatteryReading,
         crate::commander::BatteryLevel,
     )>,
+    /// The flight time left on the battery, s (None: no reading, or its capacity or current
+    /// unknown).
+    pub flight_time_left_s: Option<f64>,
 }
 
 /// What ESTIMATOR_STATUS reports: the latest test ratios (innovation^2 / (gate^2 variance),
@@ -290,6 +293,66 @@ fn check_feasible(
             _ => {}
         }
         last = Some((seq, p));
+    }
+    check_flight_time(v, items, local, home)
+}
+
+/// ... and the battery: flown to each navigation item in turn (at MPC_XY_CRUISE, a stop at
+/// each, loiters and holds included) and returned from it, within the flight time left
+/// (RTL_TIME_FACTOR x the time + RTL_TIME_MARGIN, as the flight-time-low failsafe counts it);
+/// the first item that is not is named. Not checked without a battery reading, a capacity or
+/// a current to count with, or with COM_FLTT_LOW_ACT 0.
+fn check_flight_time(
+    v: &VehicleView<'_>,
+    items: &[MissionItem],
+    local: &LocalFrame,
+    home: &Home,
+) -> Result<(), ItemError> {
+    use crate::commander::flight_time::{mission_time_s, return_time_s, with_safety};
+    let all = v.params.params();
+    // Not enforced in flight (COM_FLTT_LOW_ACT 0), not refused at upload either.
+    let (Some(left), true) = (
+        v.flight_time_left_s,
+        all.commander.flight_time_low_action != 0,
+    ) else {
+        return Ok(());
+    };
+    let (nav, p) = (&all.nav, all.commander.flight_time());
+    let in_air = v.landed_state == LandedState::InAir;
+    let start = match v.nav {
+        Some(n) if in_air => n.pos_ned_m,
+        _ => Vector3::new(home.ned.x, home.ned.y, home.ned.z - nav.takeoff_alt_m),
+    };
+    let climb = if in_air {
+        0.0
+    } else {
+        nav.takeoff_alt_m / nav.takeoff_speed_mps.max(0.1)
+    };
+    let points = crate::navigation::mission::executor::mission_polyline(items, local, home, start);
+    let mut flown = climb;
+    for w in points.windows(2) {
+        let (Some(seq), to) = w[1] else {
+            continue;
+        };
+        let hold = match items.get(usize::from(seq)) {
+            Some(MissionItem::NavWaypoint { hold_s, .. }) => *hold_s,
+            Some(MissionItem::NavLoiterTime { time_s, .. }) => *time_s,
+            _ => 0.0,
+        };
+        flown += mission_time_s(&[w[0].1, to], hold, nav);
+        let need = with_safety(flown + return_time_s(&to, &home.ned, nav), &p);
+        if need > left {
+            return Err(ItemError {
+                mission_type: MissionType::Mission,
+                seq,
+                kind: ItemErrorKind::Infeasible(format!(
+                    "beyond the battery: flying there and back needs about {need:.0} s \
+                     (RTL_TIME_FACTOR {:.1}, RTL_TIME_MARGIN {:.0} s), the battery has about \
+                     {left:.0} s left",
+                    p.rtl_time_factor, p.rtl_time_margin_s
+                )),
+            });
+        }
     }
     Ok(())
 }

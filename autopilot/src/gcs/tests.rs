@@ -156,6 +156,7 @@ impl Rig {
             orbit: self.orbit,
             estimator: self.estimator,
             battery: self.battery,
+            flight_time_left_s: None,
             route: self.route.as_ref(),
         }
     }

@@ -68,8 +68,9 @@ async def main():
         if h.is_global_position_ok and h.is_home_position_ok and h.is_armable:
             break
     # COM_RC_LOSS_T counts simulated time: at 4x its 0.5 s are 125 ms of wall time, 2.5 periods
-    # of a 20 Hz Python stream; 2 s (500 ms of wall time) keep a loaded machine from losing it.
-    await drone.param.set_param_float("COM_RC_LOSS_T", 2.0)
+    # of a 20 Hz Python stream; 4 s (1 s of wall time) keep a loaded machine from losing it (at
+    # 2 s a clean-clone run beside a compile lost it and the vehicle held instead of flying).
+    await drone.param.set_param_float("COM_RC_LOSS_T", 4.0)
     asyncio.ensure_future(stream(drone))
     await drone.action.arm()
     await drone.action.takeoff()

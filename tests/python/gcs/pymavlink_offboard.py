@@ -13,7 +13,7 @@ import time
 
 from pymavlink import mavutil
 
-from common import command, connect, fail, recv, wait_armable, wait_disarmed
+from common import command, connect, drain, fail, recv, wait_armable, wait_disarmed
 
 ml = mavutil.mavlink
 port = int(sys.argv[1])
@@ -48,6 +48,13 @@ def stream():
         time.sleep(0.05)
 
 
+# COM_OF_LOSS_T counts simulated time: at --speed 4 its 1 s is 0.25 s of wall time, which a
+# loaded machine's scheduler can hold this 20 Hz thread for (the vehicle then holds, and the
+# acceleration setpoint below is never flown). 4 s of simulated time is 1 s of wall time.
+drain(m)
+m.mav.param_set_send(1, 1, b"COM_OF_LOSS_T", 4.0, ml.MAV_PARAM_TYPE_REAL32)
+if recv(m, "PARAM_VALUE", 3, lambda v: v.param_id == "COM_OF_LOSS_T" and abs(v.param_value - 4.0) < 1e-6) is None:
+    fail("COM_OF_LOSS_T not set")
 threading.Thread(target=stream, daemon=True).start()
 time.sleep(0.3)
 

@@ -127,6 +127,9 @@ pub struct InputCounters {
     pub zero_velocity_fusions: u64,
     /// Sensor faults found ([`super::validator`]; each onset counted once).
     pub sensor_faults: u64,
+    /// Attitude and IMU-bias uncertainties reopened after a GPS velocity reset or a long
+    /// magnetometer rejection ([`Eskf::reopen_imu_errors`]).
+    pub imu_error_reopens: u64,
 }
 
 /// Everything counted, for logs and SYS_STATUS.
@@ -429,12 +432,23 @@ const ACCEL_STAND_IN_NOISE_MPS2_PER_RTHZ: f64 = 1.0;
 /// A faulty barometer or magnetometer is probed against the estimate without being fused; it
 /// is used again after this long passing its gate, s.
 pub const SENSOR_RECOVER_S: f64 = 5.0;
-/// The GPS height agreed with the estimate within this long: a barometer rejected for
-/// [`BARO_RESET_TIMEOUT_S`] is the one at fault (not reset to), and the GPS becomes the height
-/// reference, s (PX4's EKF2 declares a baro fault and falls back to GPS height the same way).
+/// The GPS height disagreed with the barometer (their pairing in the baro offset's update)
+/// within this long: a barometer rejected for [`BARO_RESET_TIMEOUT_S`] is the one at fault
+/// (not reset to), and the GPS becomes the height reference, s (PX4's EKF2 declares a baro
+/// fault and falls back to GPS height the same way).
 const GPS_HEIGHT_AGREES_S: f64 = 1.0;
 /// The magnetometer gated out this long while GPS velocities are accepted: it is faulty, s.
 pub const MAG_FAULT_S: f64 = 5.0;
+/// The magnetometer gated out this long: the heading and gyro bias are reopened, once per run
+/// of rejections, s.
+pub const MAG_REOPEN_S: f64 = 2.0;
+/// What a velocity reset or a long magnetometer rejection reopens ([`Eskf::reopen_imu_errors`]):
+/// tilt and heading, rad (5 and 10 deg), the gyro bias, rad/s (PX4's EKF2_GYR_B_LIM is 0.15), the
+/// accelerometer bias, m/s^2 (EKF2_ABL_LIM 0.4).
+const REOPEN_TILT_SIGMA_RAD: f64 = 0.087;
+const REOPEN_YAW_SIGMA_RAD: f64 = 0.17;
+const REOPEN_GYRO_BIAS_SIGMA_RADPS: f64 = 0.1;
+const REOPEN_ACCEL_BIAS_SIGMA_MPS2: f64 = 0.5;
 /// GPS fix-to-fix consistency: the displacement against the mean velocity times the interval,
 /// allowed `GPS_JUMP_SIGMAS` x the reported accuracy plus a metre (and what an acceleration of
 /// 5 m/s^2 adds); 3 of the last 10 pairs beyond it make the GPS implausible, 10 good pairs in
@@ -466,13 +480,15 @@ struct SensorChecks {
     /// The last [`GPS_PAIR_WINDOW`] pairs, a bit set for each inconsistent one (newest lowest).
     gps_bad_pairs: u32,
     gps_implausible: bool,
-    /// Magnetometer fusions rejected in a row.
+    /// Magnetometer fusions rejected in a row, and whether that run has reopened the heading.
     mag_rejected: Rejections,
+    mag_reopened: bool,
     /// A faulty barometer or magnetometer passing its probe since, us.
     baro_probe_since_us: Option<u64>,
     mag_probe_since_us: Option<u64>,
-    /// Last GPS height within the baro gate of the estimate, us.
-    gps_height_agrees_us: Option<u64>,
+    /// The latest pairing of a GPS height with a barometer sample (the baro offset's update):
+    /// its time, us, and whether the two agreed.
+    baro_gps_pair: Option<(u64, bool)>,
     /// The innovation-based faults (the stuck and implausible ones are the checks' own).
     baro_inconsistent: bool,
     mag_inconsistent: bool,
@@ -492,9 +508,10 @@ impl Default for SensorChecks {
             gps_bad_pairs: 0,
             gps_implausible: false,
             mag_rejected: Rejections::default(),
+            mag_reopened: false,
             baro_probe_since_us: None,
             mag_probe_since_us: None,
-            gps_height_agrees_us: None,
+            baro_gps_pair: None,
             baro_inconsistent: false,
             mag_inconsistent: false,
         }
@@ -1306,10 +1323,27 @@ impl EstimatorFrontEnd {
             }
         };
         match accepted {
-            Some(true) => c.mag_rejected.end(),
+            Some(true) => {
+                c.mag_rejected.end();
+                c.mag_reopened = false;
+            }
             Some(false) => {
-                // Gated out for long while the GPS velocities (which see a heading error once
-                // the vehicle moves) keep being accepted: the magnetometer is at fault.
+                // Gated out for a while: the heading and the gyro bias behind it are reopened
+                // once (a gyro bias step turns the heading away from a good magnetometer,
+                // which then agrees again); gated out for long still, while the GPS
+                // velocities (which see a heading error once the vehicle moves) keep being
+                // accepted: the magnetometer is at fault.
+                let since = c.mag_rejected.since_us.unwrap_or(t);
+                let lasted_s = (t - since) as f64 * 1e-6;
+                if lasted_s >= MAG_REOPEN_S && !c.mag_reopened {
+                    c.mag_reopened = true;
+                    eskf.reopen_imu_errors(
+                        &Vector3::new(0.0, 0.0, REOPEN_YAW_SIGMA_RAD),
+                        REOPEN_GYRO_BIAS_SIGMA_RADPS,
+                        0.0,
+                    );
+                    self.inputs.imu_error_reopens += 1;
+                }
                 let gps_agrees = self.gps_vel.fresh(t, 1.0);
                 if c.mag_rejected.lasted(t, MAG_FAULT_S) && gps_agrees {
                     c.mag_inconsistent = true;
@@ -1356,10 +1390,13 @@ impl EstimatorFrontEnd {
             Some(rep) if rep.accepted => self.baro_rejected.end(),
             Some(_)
                 if self.baro_rejected.lasted(now, BARO_RESET_TIMEOUT_S)
-                    && within(c.gps_height_agrees_us, now, GPS_HEIGHT_AGREES_S) =>
+                    && matches!(c.baro_gps_pair, Some((t, false))
+                        if within(Some(t), now, GPS_HEIGHT_AGREES_S)) =>
             {
-                // The barometer disagrees with an estimate the GPS height agrees with: the
-                // barometer is at fault. The GPS becomes the height reference.
+                // The barometer disagrees with the estimate and with the GPS height: two
+                // against one, the barometer is at fault (when the barometer and the GPS agree,
+                // the estimate is, and it is reset below). The GPS becomes the height
+                // reference.
                 c.baro_inconsistent = true;
                 c.baro_probe_since_us = None;
             }
@@ -1417,16 +1454,6 @@ impl EstimatorFrontEnd {
         let Some(eskf) = self.eskf.as_mut() else {
             return;
         };
-        {
-            // Does the GPS height agree with the estimate (at the baro gate)?
-            let z_sigma = eskf.sigmas().pos_ned_m.z;
-            let innovation = obs.pos_ned_m.z - eskf.nominal().pos_ned_m.z;
-            let gate = self.params.baro_gate_sigma;
-            if innovation.powi(2) <= gate * gate * (z_sigma.powi(2) + obs.pos_sigma_ned_m.z.powi(2))
-            {
-                self.checks.gps_height_agrees_us = Some(now);
-            }
-        }
         let p = &self.params;
         let r = eskf.fuse_gps_position(&obs, !baro_is_reference);
         let pos_report = self.gps_pos.record(now, r);
@@ -1456,6 +1483,13 @@ impl EstimatorFrontEnd {
                 if due && eskf.reset_velocity_to_gps(&obs).is_ok() {
                     self.inputs.gps_velocity_resets += 1;
                     self.gps_vel_rejected.end();
+                    // What made the velocity wrong for that long: a tilt, or a bias step.
+                    eskf.reopen_imu_errors(
+                        &Vector3::new(REOPEN_TILT_SIGMA_RAD, REOPEN_TILT_SIGMA_RAD, 0.0),
+                        REOPEN_GYRO_BIAS_SIGMA_RADPS,
+                        REOPEN_ACCEL_BIAS_SIGMA_MPS2,
+                    );
+                    self.inputs.imu_error_reopens += 1;
                 }
             }
             None => {}
@@ -1474,11 +1508,13 @@ impl EstimatorFrontEnd {
                 let y = alt + obs.pos_ned_m.z;
                 let gate = self.params.baro_gate_sigma;
                 let s = e.sigma_m().powi(2) + var;
-                if (y - e.offset_m()).powi(2) <= gate * gate * s {
+                let agrees = (y - e.offset_m()).powi(2) <= gate * gate * s;
+                if agrees {
                     e.update(t_s, alt, obs.pos_ned_m.z, var);
                 } else {
                     self.inputs.baro_offset_rejected += 1;
                 }
+                self.checks.baro_gps_pair = Some((gps_time_us, agrees));
             }
             None => {
                 let mut e = BaroOffsetEstimator::new(

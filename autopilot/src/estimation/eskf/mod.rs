@@ -1202,6 +1202,33 @@ impl Eskf {
         self.condition_covariance();
     }
 
+    /// Reopens the states that drive the velocity and heading (the attitude, `att_sigma_rad`
+    /// per axis, and the IMU biases) to at least these 1-sigma uncertainties, keeping the
+    /// estimate and its correlations (adding to the diagonal keeps P positive definite): after
+    /// a long rejection the filter, not the sensor, is likely wrong, and its own confidence in
+    /// an attitude or a bias that a step in the IMU has made wrong would otherwise keep it so
+    /// (the bias random walks cannot follow a step).
+    pub fn reopen_imu_errors(
+        &mut self,
+        att_sigma_rad: &Vector3<f64>,
+        gyro_bias_sigma_radps: f64,
+        accel_bias_sigma_mps2: f64,
+    ) {
+        for k in 0..3 {
+            for (i, sigma) in [
+                (ATT + k, att_sigma_rad[k]),
+                (GYRO_BIAS + k, gyro_bias_sigma_radps),
+                (ACCEL_BIAS + k, accel_bias_sigma_mps2),
+            ] {
+                let want = sigma * sigma;
+                if self.p[(i, i)] < want {
+                    self.p[(i, i)] = want;
+                }
+            }
+        }
+        self.condition_covariance();
+    }
+
     /// The nominal position and velocity `age_s` ago, corrected by everything injected since.
     pub(crate) fn delayed_pos_vel(
         &self,
