@@ -445,7 +445,25 @@ fn sensor_failures_are_found_said_and_answered() {
         &'a [(&'a str, &'a str)],
         &'a str,
     );
-    let cases: [Case; 6] = [
+    let cases: [Case; 8] = [
+        (
+            "mag-off",
+            default_plan(),
+            "mag-off@20",
+            "0",
+            "landed",
+            &[("mag_failure", "warn")],
+            "Magnetometer failed: no data",
+        ),
+        (
+            "battery-off",
+            square.clone(),
+            "battery-off@12",
+            "2:10:0.3",
+            "landed",
+            &[("battery_missing", "warn")],
+            "Battery: no reading",
+        ),
         (
             "baro-wrong",
             default_plan(),
@@ -529,16 +547,20 @@ fn sensor_failures_are_found_said_and_answered() {
         let at: f64 = fault.split('@').nth(1).unwrap().parse().unwrap();
         let t = f[0]["t_s"].as_f64().unwrap();
         // Stuck: 0.2-1 s of repeats; implausible: a few bad pairs; inconsistent: the baro's
-        // 2 s of rejections.
-        assert!((at..at + 4.0).contains(&t), "{name}: found at {t} s");
+        // 2 s of rejections; missing: 1 s (the battery's reading: 5 s).
+        assert!((at..at + 5.5).contains(&t), "{name}: found at {t} s");
         assert!(err.contains(said), "{name}: {err}");
         if *outcome == "landed" {
             assert!(
                 num(&s, "max_touchdown_speed_mps") < 1.0,
                 "{name}: a soft landing: {s}"
             );
-            // Not where the failure would have put it: the estimate stayed near the truth.
-            assert!(num(&s, "est_final_error_m") < 3.0, "{name}: {s}");
+            // Not where the failure would have put it (a stuck GPS drifted the estimate 11 km,
+            // garbage 1 km, a stepped barometer 20 m): near the truth. Without GPS, 15 s of
+            // dead reckoning and the descent after it drift a few metres in wind.
+            let bound = if fault.starts_with("gps") { 10.0 } else { 3.0 };
+            let off = num(&s, "est_final_error_m");
+            assert!(off < bound, "{name}: the estimate ended {off:.2} m off");
         } else {
             assert!(
                 s["message"].as_str().unwrap().contains("terminat"),

@@ -163,6 +163,8 @@ pub struct Commander {
     flight_time: flight_time::FlightTime,
     /// The flight-time-low failsafe has started in this flight.
     flight_time_low: bool,
+    /// The battery's reading was there and has stopped.
+    battery_lost: bool,
     /// Since when roll or pitch is beyond FD_FAIL_R / FD_FAIL_P in the air, s (each its own).
     roll_beyond_since_s: Option<f64>,
     pitch_beyond_since_s: Option<f64>,
@@ -265,6 +267,7 @@ impl Commander {
             battery_draw: None,
             flight_time: flight_time::FlightTime::default(),
             flight_time_low: false,
+            battery_lost: false,
             roll_beyond_since_s: None,
             pitch_beyond_since_s: None,
             terminated: false,
@@ -1585,6 +1588,29 @@ impl Commander {
         }
         self.track_uncertainty(dt, nav, ctx.pos_sigma_m);
         let aiding = std::mem::replace(&mut self.aiding, ctx.aiding);
+        match (self.battery_remaining, ctx.battery_remaining) {
+            (Some(_), None) => self.say_failsafe(
+                Severity::Warning,
+                "battery_missing",
+                FailsafeAction::Warn,
+                true,
+                "Battery: no reading for 5 s; the battery levels and the flight time cannot act"
+                    .into(),
+            ),
+            (None, Some(_)) if self.battery_lost => self.say_failsafe(
+                Severity::Info,
+                "battery_missing",
+                FailsafeAction::Warn,
+                false,
+                "Battery reading back".into(),
+            ),
+            _ => {}
+        }
+        self.battery_lost = match (self.battery_remaining, ctx.battery_remaining) {
+            (Some(_), None) => true,
+            (_, Some(_)) => false,
+            _ => self.battery_lost,
+        };
         self.battery_remaining = ctx.battery_remaining;
         self.battery_draw = ctx.battery_draw;
         if let (Some(r), Some(d)) = (ctx.battery_remaining, ctx.battery_draw) {

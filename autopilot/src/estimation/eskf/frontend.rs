@@ -60,7 +60,7 @@ use super::baro::BaroOffsetEstimator;
 use super::gps::GpsObservation;
 use super::mag::heading_from_mag;
 use super::validator::{
-    JumpCheck, SensorFault, SensorFaults, StuckCheck, ACCEL_JUMP_MPS2, GYRO_JUMP_RADPS,
+    JumpCheck, SensorFault, SensorFaults, StuckCheck, ACCEL_JUMP_MPS2, GYRO_JUMP_RADPS, MISSING_S,
     STUCK_BARO_SAMPLES, STUCK_GPS_FIXES, STUCK_IMU_SAMPLES, STUCK_MAG_SAMPLES,
 };
 use super::vision::{StereoFeature, VisionReport};
@@ -489,6 +489,9 @@ struct SensorChecks {
     /// The latest pairing of a GPS height with a barometer sample (the baro offset's update):
     /// its time, us, and whether the two agreed.
     baro_gps_pair: Option<(u64, bool)>,
+    /// The last magnetometer and barometer samples (whatever the checks said of them), us.
+    mag_seen_us: Option<u64>,
+    baro_seen_us: Option<u64>,
     /// The innovation-based faults (the stuck and implausible ones are the checks' own).
     baro_inconsistent: bool,
     mag_inconsistent: bool,
@@ -512,6 +515,8 @@ impl Default for SensorChecks {
             baro_probe_since_us: None,
             mag_probe_since_us: None,
             baro_gps_pair: None,
+            mag_seen_us: None,
+            baro_seen_us: None,
             baro_inconsistent: false,
             mag_inconsistent: false,
         }
@@ -843,6 +848,12 @@ impl EstimatorFrontEnd {
     fn checked_frame(&mut self, s: &SensorFrame) -> SensorFrame {
         let c = &mut self.checks;
         let mut out = *s;
+        if s.mag_frd_gauss.is_some() {
+            c.mag_seen_us = Some(s.time_us);
+        }
+        if s.baro.is_some() {
+            c.baro_seen_us = Some(s.time_us);
+        }
         if let Some(m) = s.mag_frd_gauss {
             if c.mag_stuck.update([m.x, m.y, m.z]) {
                 out.mag_frd_gauss = None;
@@ -859,6 +870,11 @@ impl EstimatorFrontEnd {
     /// The faults as the checks now stand; each onset counted.
     fn update_faults(&mut self) {
         let c = &self.checks;
+        let t_us = self.last_frame_us.unwrap_or(0);
+        let missing = |seen: Option<u64>| {
+            seen.is_some_and(|t| (t_us.saturating_sub(t)) as f64 * 1e-6 >= MISSING_S)
+                .then_some(SensorFault::Missing)
+        };
         let pick = |stuck: bool, other: Option<SensorFault>| {
             if stuck {
                 Some(SensorFault::Stuck)
@@ -877,11 +893,15 @@ impl EstimatorFrontEnd {
             ),
             mag: pick(
                 c.mag_stuck.stuck(),
-                c.mag_inconsistent.then_some(SensorFault::Inconsistent),
+                c.mag_inconsistent
+                    .then_some(SensorFault::Inconsistent)
+                    .or(missing(c.mag_seen_us)),
             ),
             baro: pick(
                 c.baro_stuck.stuck(),
-                c.baro_inconsistent.then_some(SensorFault::Inconsistent),
+                c.baro_inconsistent
+                    .then_some(SensorFault::Inconsistent)
+                    .or(missing(c.baro_seen_us)),
             ),
             gps: pick(
                 c.gps_stuck.stuck(),
@@ -1335,7 +1355,7 @@ impl EstimatorFrontEnd {
                 // accepted: the magnetometer is at fault.
                 let since = c.mag_rejected.since_us.unwrap_or(t);
                 let lasted_s = (t - since) as f64 * 1e-6;
-                if lasted_s >= MAG_REOPEN_S && !c.mag_reopened {
+                if lasted_s >= MAG_REOPEN_S && !c.mag_reopened && self.in_air {
                     c.mag_reopened = true;
                     eskf.reopen_imu_errors(
                         &Vector3::new(0.0, 0.0, REOPEN_YAW_SIGMA_RAD),
@@ -1483,13 +1503,18 @@ impl EstimatorFrontEnd {
                 if due && eskf.reset_velocity_to_gps(&obs).is_ok() {
                     self.inputs.gps_velocity_resets += 1;
                     self.gps_vel_rejected.end();
-                    // What made the velocity wrong for that long: a tilt, or a bias step.
-                    eskf.reopen_imu_errors(
-                        &Vector3::new(REOPEN_TILT_SIGMA_RAD, REOPEN_TILT_SIGMA_RAD, 0.0),
-                        REOPEN_GYRO_BIAS_SIGMA_RADPS,
-                        REOPEN_ACCEL_BIAS_SIGMA_MPS2,
-                    );
-                    self.inputs.imu_error_reopens += 1;
+                    // What made the velocity wrong for that long: a tilt, or a bias step. Not
+                    // on the ground or in a landing's last metre: a touchdown's impulse is
+                    // what made it wrong there, and an attitude let loose at the touchdown
+                    // tips the vehicle over.
+                    if self.in_air {
+                        eskf.reopen_imu_errors(
+                            &Vector3::new(REOPEN_TILT_SIGMA_RAD, REOPEN_TILT_SIGMA_RAD, 0.0),
+                            REOPEN_GYRO_BIAS_SIGMA_RADPS,
+                            REOPEN_ACCEL_BIAS_SIGMA_MPS2,
+                        );
+                        self.inputs.imu_error_reopens += 1;
+                    }
                 }
             }
             None => {}

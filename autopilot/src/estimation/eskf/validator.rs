@@ -22,7 +22,13 @@ pub enum SensorFault {
     Implausible,
     /// Gated out against the estimate for long while the other aids agree with it.
     Inconsistent,
+    /// Samples came and have stopped for [`MISSING_S`] (the magnetometer, the barometer; a
+    /// GPS that stops is the estimator's GPS loss).
+    Missing,
 }
+
+/// A magnetometer or barometer that has sent samples and then none for this long is missing, s.
+pub const MISSING_S: f64 = 1.0;
 
 impl SensorFault {
     /// In words, for `sensor` ("gyro", "accel", "mag", "baro", "gps").
@@ -34,6 +40,7 @@ impl SensorFault {
             }
             Self::Implausible => "implausible (jumps no airframe makes)",
             Self::Inconsistent => "inconsistent with the other sensors",
+            Self::Missing => "no data (none for 1 s)",
         }
     }
 }
