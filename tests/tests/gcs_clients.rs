@@ -114,6 +114,28 @@ fn mavsdk_failure_injection_reaches_the_simulator_and_the_estimator() {
     assert!(log.contains("Magnetometer failed: stuck"), "{log}");
 }
 
+/// MAVSDK's calibration example: PX4's `[cal]` protocol, as MAVSDK parses it.
+#[test]
+fn mavsdk_calibrations_run_to_done_or_fail_saying_why() {
+    let sitl = client_at_4x(
+        "mavsdk-calibration",
+        "mavsdk_calibration.py",
+        true,
+        &[],
+        150,
+    );
+    let log = sitl.log();
+    assert!(log.contains("[cal] calibration done: gyro"), "{log}");
+    assert!(
+        log.contains("[cal] calibration failed: mag: needs rotating"),
+        "{log}"
+    );
+    assert!(
+        log.contains("cannot be turned through its orientations"),
+        "{log}"
+    );
+}
+
 #[test]
 fn mavsdk_manual_control_flies_position_mode_on_the_sticks_and_returns_when_they_stop() {
     client_at_4x("mavsdk-manual", "mavsdk_manual.py", true, &[], 240);

@@ -39,9 +39,9 @@ use crate::navigation::planning::route::{exclusion_zones, RouteParams, RoutePlan
 use crate::navigation::NavParams;
 use crate::types::{NavState, PositionSetpoint};
 pub use crate::vehicle::{
-    CommandOutcome, FailsafeAction, FailsafeEvent, FlightMode, Home, LandedState, MissionProgress,
-    OffboardAttitude, OffboardFrame, OffboardInput, Severity, SimFault, VehicleCommand,
-    VehicleEvent,
+    Calibration, CommandOutcome, FailsafeAction, FailsafeEvent, FlightMode, Home, LandedState,
+    MissionProgress, OffboardAttitude, OffboardFrame, OffboardInput, Severity, SimFault,
+    VehicleCommand, VehicleEvent,
 };
 pub use params::CommanderParams;
 
@@ -142,6 +142,8 @@ pub struct Commander {
     offboard_lost: bool,
     /// Failures for the simulator to make (MAV_CMD_INJECT_FAILURE), sent with the next answer.
     sim_faults: Vec<SimFault>,
+    /// A calibration under way: what, when it started (s), and the last tenth said.
+    calibration: Option<(Calibration, f64, u32)>,
     /// The latest sticks (MANUAL_CONTROL) and when they came, s.
     manual: Option<(f64, Sticks)>,
     /// Manual control was lost in Position mode (cleared by the next input).
@@ -223,6 +225,9 @@ impl Aiding {
     };
 }
 
+/// How long a gyro, barometer or level calibration runs, s of simulated time.
+pub const CALIBRATION_S: f64 = 2.0;
+
 /// Time constant of the tracking-error average the planner's uncertainty uses, s.
 const TRACKING_TAU_S: f64 = 3.0;
 
@@ -256,6 +261,7 @@ impl Commander {
             offboard: None,
             offboard_lost: false,
             sim_faults: Vec::new(),
+            calibration: None,
             manual: None,
             manual_lost: false,
             follow_target: None,
@@ -1075,6 +1081,7 @@ impl Commander {
                 center_lat_lon,
                 alt_amsl_m,
             ),
+            VehicleCommand::Calibrate(what) => self.calibrate(what),
             VehicleCommand::InjectFailure {
                 unit,
                 kind,
@@ -1379,6 +1386,72 @@ impl Commander {
         Accepted
     }
 
+    /// MAV_CMD_PREFLIGHT_CALIBRATION, answered as PX4 SITL does in its `[cal]` STATUSTEXT
+    /// protocol (what QGC's and MAVSDK's calibration pages parse): the gyro, the barometer and
+    /// the level horizon run for [`CALIBRATION_S`] with progress, then are done; the
+    /// accelerometer and the magnetometer need the vehicle turned through its orientations,
+    /// which nobody can do to a simulated one, so they fail at once, saying so (the simulated
+    /// sensors come calibrated). Refused armed or while another runs; all zeros cancels.
+    fn calibrate(&mut self, what: Option<Calibration>) -> CommandOutcome {
+        let Some(c) = what else {
+            if self.calibration.take().is_some() {
+                self.text(Severity::Info, "[cal] calibration cancelled");
+            }
+            return CommandOutcome::Accepted;
+        };
+        if self.armed {
+            return CommandOutcome::Denied("Calibration denied: disarm first".into());
+        }
+        if let Some((running, _, _)) = self.calibration {
+            return CommandOutcome::Denied(format!(
+                "Calibration denied: the {} calibration is running",
+                running.name()
+            ));
+        }
+        self.text(
+            Severity::Info,
+            format!("[cal] calibration started: 2 {}", c.name()),
+        );
+        match c {
+            Calibration::Accel | Calibration::Mag => {
+                // One STATUSTEXT (50 characters) for the parsers, the reason after it.
+                self.text(
+                    Severity::Critical,
+                    format!("[cal] calibration failed: {}: needs rotating", c.name()),
+                );
+                self.text(
+                    Severity::Info,
+                    "Calibration: a simulated vehicle cannot be turned through its \
+                     orientations; its sensors come calibrated",
+                );
+            }
+            _ => {
+                self.text(Severity::Info, "[cal] progress <0>");
+                self.calibration = Some((c, self.t_s, 0));
+            }
+        }
+        CommandOutcome::Accepted
+    }
+
+    /// A calibration's progress each tenth of [`CALIBRATION_S`], then done.
+    fn run_calibration(&mut self, t_s: f64) {
+        let Some((c, since, said)) = self.calibration else {
+            return;
+        };
+        let tenth = (((t_s - since) / CALIBRATION_S * 10.0).floor().max(0.0) as u32).min(10);
+        if tenth > said {
+            self.text(Severity::Info, format!("[cal] progress <{}>", tenth * 10));
+            self.calibration = Some((c, since, tenth));
+        }
+        if tenth >= 10 {
+            self.calibration = None;
+            self.text(
+                Severity::Info,
+                format!("[cal] calibration done: {}", c.name()),
+            );
+        }
+    }
+
     /// The failures injected since the last call, for the simulator.
     pub fn take_sim_faults(&mut self) -> Vec<SimFault> {
         std::mem::take(&mut self.sim_faults)
@@ -1587,6 +1660,7 @@ impl Commander {
             self.set_home_here();
         }
         self.track_uncertainty(dt, nav, ctx.pos_sigma_m);
+        self.run_calibration(t_s);
         let aiding = std::mem::replace(&mut self.aiding, ctx.aiding);
         match (self.battery_remaining, ctx.battery_remaining) {
             (Some(_), None) => self.say_failsafe(
@@ -2631,6 +2705,58 @@ mod tests {
         let (c, radius) = r.c.orbit_circle().unwrap();
         assert_eq!(radius, 5.0);
         assert!((r.local.to_ned(&c) - center).norm() < 1e-6);
+    }
+
+    #[test]
+    fn calibrations_follow_px4s_cal_protocol() {
+        let mut r = Rig::new();
+        r.step(0.02);
+        r.c.drain_events();
+        let cal = |c| VehicleCommand::Calibrate(Some(c));
+        assert_eq!(
+            r.c.command(cal(Calibration::Gyro)),
+            CommandOutcome::Accepted
+        );
+        assert!(
+            matches!(r.c.command(cal(Calibration::Level)), CommandOutcome::Denied(w) if w.contains("gyro calibration is running"))
+        );
+        let mut said = r.texts();
+        for _ in 0..150 {
+            r.step(0.02);
+            said.extend(r.texts());
+        }
+        let progress: Vec<&String> = said
+            .iter()
+            .filter(|t| t.starts_with("[cal] progress"))
+            .collect();
+        assert_eq!(progress.len(), 11, "{said:?}");
+        assert_eq!(
+            said.first().map(String::as_str),
+            Some("[cal] calibration started: 2 gyro")
+        );
+        assert_eq!(
+            said.last().map(String::as_str),
+            Some("[cal] calibration done: gyro")
+        );
+        // The accelerometer needs turning: it fails at once, within one STATUSTEXT.
+        assert_eq!(
+            r.c.command(cal(Calibration::Accel)),
+            CommandOutcome::Accepted
+        );
+        let t = r.texts();
+        assert!(
+            t[1].starts_with("[cal] calibration failed: accel") && t[1].len() <= 50,
+            "{t:?}"
+        );
+        // Cancelled by all zeros; refused armed.
+        r.c.command(cal(Calibration::Baro));
+        r.c.command(VehicleCommand::Calibrate(None));
+        assert!(r.texts().iter().any(|t| t == "[cal] calibration cancelled"));
+        r.c.command(VehicleCommand::Arm { force: false });
+        assert!(r.c.armed());
+        assert!(
+            matches!(r.c.command(cal(Calibration::Gyro)), CommandOutcome::Denied(w) if w.contains("disarm"))
+        );
     }
 
     #[test]

@@ -1258,6 +1258,29 @@ impl GcsServer {
                 let first = f(0).filter(|v| *v > 0.0).map(|v| v as u16);
                 Ok(VehicleCommand::MissionStart { first })
             }
+            MAV_CMD_PREFLIGHT_CALIBRATION => {
+                use crate::vehicle::Calibration as C;
+                let on = |i: usize| f(i).unwrap_or(0.0);
+                let asked: Vec<C> = [
+                    (on(0) == 1.0, C::Gyro),
+                    (on(1) == 1.0, C::Mag),
+                    (on(2) == 1.0, C::Baro),
+                    (on(4) == 1.0 || on(4) == 4.0, C::Accel),
+                    (on(4) == 2.0, C::Level),
+                ]
+                .into_iter()
+                .filter_map(|(a, c)| a.then_some(c))
+                .collect();
+                let others = [3, 5, 6].iter().any(|&i| on(i) != 0.0);
+                match (asked.as_slice(), others) {
+                    ([], false) => Ok(VehicleCommand::Calibrate(None)),
+                    ([c], false) => Ok(VehicleCommand::Calibrate(Some(*c))),
+                    _ => done(CommandOutcome::Denied(
+                        "Calibration denied: one sensor at a time (gyro, mag, baro, accel, level)"
+                            .into(),
+                    )),
+                }
+            }
             MAV_CMD_DO_SET_MISSION_CURRENT => {
                 let seq = f(0).unwrap_or(-1.0);
                 if seq < 0.0 {

@@ -108,6 +108,36 @@ pub enum VehicleCommand {
         kind: u8,
         instance: u8,
     },
+    /// MAV_CMD_PREFLIGHT_CALIBRATION (None: every parameter 0, cancel one under way).
+    Calibrate(Option<Calibration>),
+}
+
+/// What MAV_CMD_PREFLIGHT_CALIBRATION asks for (one at a time, as PX4 takes it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Calibration {
+    /// param1 1.
+    Gyro,
+    /// param2 1.
+    Mag,
+    /// param3 1 (PX4: the barometer's offset).
+    Baro,
+    /// param5 1 or 4 (simple).
+    Accel,
+    /// param5 2: the board's level horizon.
+    Level,
+}
+
+impl Calibration {
+    /// The name in PX4's `[cal]` texts.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Gyro => "gyro",
+            Self::Mag => "mag",
+            Self::Baro => "baro",
+            Self::Accel => "accel",
+            Self::Level => "level",
+        }
+    }
 }
 
 impl VehicleCommand {
@@ -126,7 +156,8 @@ impl VehicleCommand {
             | Self::Land
             | Self::ChangeSpeed(_)
             | Self::SetHome(_)
-            | Self::InjectFailure { .. } => false,
+            | Self::InjectFailure { .. }
+            | Self::Calibrate(_) => false,
         }
     }
 }

@@ -265,6 +265,23 @@ impl FlightInputs {
         format!("{:012x}", fnv1a(text.as_bytes()) >> 16)
     }
 
+    /// The grid point's key for its random draws: the id of its inputs with the mission and
+    /// world files by name only, so that a clone of the repository elsewhere (another user's
+    /// checkout, a CI runner's temporary directory) draws the same winds for the same spec.
+    pub fn draw_key(&self) -> String {
+        let by_name = |p: &Option<String>| {
+            p.as_ref().map(|p| {
+                Path::new(p)
+                    .file_name()
+                    .map_or(p.clone(), |n| n.to_string_lossy().into_owned())
+            })
+        };
+        let mut f = self.clone();
+        f.mission = by_name(&f.mission);
+        f.world = by_name(&f.world);
+        f.id()
+    }
+
     /// A short description for progress lines and the report.
     pub fn label(&self) -> String {
         let mut parts = vec![];
@@ -669,8 +686,9 @@ pub fn expand(spec: &Spec) -> Result<Vec<Flight>> {
     Ok(out)
 }
 
-/// Draw `k` at the grid point `base`: its RNG is seeded by the draw seed, the grid point's id
-/// and `k`, so a flight's draw does not depend on what else the spec holds.
+/// Draw `k` at the grid point `base`: its RNG is seeded by the draw seed, the grid point's
+/// [`FlightInputs::draw_key`] and `k`, so a flight's draw does not depend on what else the
+/// spec holds, nor on where its files are.
 fn drawn(
     base: &FlightInputs,
     r: &Random,
@@ -678,7 +696,7 @@ fn drawn(
     missions: &Option<Vec<String>>,
     worlds: &Option<Vec<String>>,
 ) -> Result<FlightInputs> {
-    let salt = fnv1a(format!("{}:{}:{k}", r.seed.unwrap_or(1), base.id()).as_bytes());
+    let salt = fnv1a(format!("{}:{}:{k}", r.seed.unwrap_or(1), base.draw_key()).as_bytes());
     let mut rng = link::rng::Rng::new(salt);
     let mut f = base.clone();
     f.draw = Some(k);
@@ -785,6 +803,34 @@ mod tests {
             ..hover()
         })
         .is_err());
+    }
+
+    /// Found by the README's campaign recipe on clean clones: the draws were salted with the
+    /// id, which holds the mission's resolved path, so every checkout (a CI runner's
+    /// temporary directory) drew other winds and the same spec flew other flights.
+    #[test]
+    fn a_draw_does_not_depend_on_where_the_files_are() {
+        let r = Random {
+            wind_speed: Some([0.0, 8.0]),
+            ..Random::default()
+        };
+        let at = |dir: &str| FlightInputs {
+            mission: Some(format!("{dir}/missions/examples/square-20m.plan")),
+            ..expand(&hover()).unwrap()[0].inputs.clone()
+        };
+        let here = drawn(&at("/work/main"), &r, 0, &None, &None).unwrap();
+        let there = drawn(&at("/tmp/tmp.Xy12"), &r, 0, &None, &None).unwrap();
+        assert_eq!(here.wind, there.wind);
+        assert_ne!(
+            here.id(),
+            there.id(),
+            "the ids (result files) stay per checkout"
+        );
+        let other = FlightInputs {
+            mission: Some("/work/main/missions/examples/default.plan".into()),
+            ..at("/work/main")
+        };
+        assert_ne!(drawn(&other, &r, 0, &None, &None).unwrap().wind, here.wind);
     }
 
     #[test]
