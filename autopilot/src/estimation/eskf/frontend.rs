@@ -465,6 +465,25 @@ const GPS_FUTURE_TOLERANCE_US: u64 = 10_000;
 /// Faster GPS velocities are absurd for this vehicle class, m/s.
 const MAX_GPS_SPEED_MPS: f64 = 100.0;
 
+/// A faulty sensor's probes against the estimate: it is used again once they have passed for
+/// [`SENSOR_RECOVER_S`] in a row.
+#[derive(Debug, Clone, Copy, Default)]
+struct Probe {
+    passing_since_us: Option<u64>,
+}
+
+impl Probe {
+    /// One probe at `now`; whether the sensor has now passed long enough.
+    fn recovered(&mut self, now: u64, passed: bool) -> bool {
+        if !passed {
+            self.passing_since_us = None;
+            return false;
+        }
+        let since = *self.passing_since_us.get_or_insert(now);
+        (now - since) as f64 * 1e-6 >= SENSOR_RECOVER_S
+    }
+}
+
 /// The sensor checks' state ([`super::validator`] and the innovation-based ones).
 #[derive(Debug, Clone)]
 struct SensorChecks {
@@ -483,9 +502,9 @@ struct SensorChecks {
     /// Magnetometer fusions rejected in a row, and whether that run has reopened the heading.
     mag_rejected: Rejections,
     mag_reopened: bool,
-    /// A faulty barometer or magnetometer passing its probe since, us.
-    baro_probe_since_us: Option<u64>,
-    mag_probe_since_us: Option<u64>,
+    /// A faulty barometer's or magnetometer's probes.
+    baro_probe: Probe,
+    mag_probe: Probe,
     /// The latest pairing of a GPS height with a barometer sample (the baro offset's update):
     /// its time, us, and whether the two agreed.
     baro_gps_pair: Option<(u64, bool)>,
@@ -512,8 +531,8 @@ impl Default for SensorChecks {
             gps_implausible: false,
             mag_rejected: Rejections::default(),
             mag_reopened: false,
-            baro_probe_since_us: None,
-            mag_probe_since_us: None,
+            baro_probe: Probe::default(),
+            mag_probe: Probe::default(),
             baro_gps_pair: None,
             mag_seen_us: None,
             baro_seen_us: None,
@@ -1319,14 +1338,11 @@ impl EstimatorFrontEnd {
         let c = &mut self.checks;
         if c.mag_inconsistent {
             // Probed on a copy of the filter, not fused.
-            if fuse(&mut eskf.clone()).unwrap_or(false) {
-                let since = *c.mag_probe_since_us.get_or_insert(t);
-                if (t - since) as f64 * 1e-6 >= SENSOR_RECOVER_S {
-                    c.mag_inconsistent = false;
-                    c.mag_rejected.end();
-                }
-            } else {
-                c.mag_probe_since_us = None;
+            if c.mag_probe
+                .recovered(t, fuse(&mut eskf.clone()).unwrap_or(false))
+            {
+                c.mag_inconsistent = false;
+                c.mag_rejected.end();
             }
             return;
         }
@@ -1367,7 +1383,7 @@ impl EstimatorFrontEnd {
                 let gps_agrees = self.gps_vel.fresh(t, 1.0);
                 if c.mag_rejected.lasted(t, MAG_FAULT_S) && gps_agrees {
                     c.mag_inconsistent = true;
-                    c.mag_probe_since_us = None;
+                    c.mag_probe = Probe::default();
                 }
             }
             None => {}
@@ -1389,14 +1405,11 @@ impl EstimatorFrontEnd {
             let innovation = b.pressure_alt_m - (offset.offset_m() - eskf.nominal().pos_ned_m.z);
             let var = eskf.sigmas().pos_ned_m.z.powi(2) + self.params.baro_noise_m.powi(2);
             let gate = self.params.baro_gate_sigma;
-            if innovation * innovation <= gate * gate * var {
-                let since = *c.baro_probe_since_us.get_or_insert(now);
-                if (now - since) as f64 * 1e-6 >= SENSOR_RECOVER_S {
-                    c.baro_inconsistent = false;
-                    self.baro_rejected.end();
-                }
-            } else {
-                c.baro_probe_since_us = None;
+            if c.baro_probe
+                .recovered(now, innovation * innovation <= gate * gate * var)
+            {
+                c.baro_inconsistent = false;
+                self.baro_rejected.end();
             }
             return;
         }
@@ -1418,7 +1431,7 @@ impl EstimatorFrontEnd {
                 // the estimate is, and it is reset below). The GPS becomes the height
                 // reference.
                 c.baro_inconsistent = true;
-                c.baro_probe_since_us = None;
+                c.baro_probe = Probe::default();
             }
             Some(_) => {
                 // A run of rejections of the height reference does not end by itself: the
