@@ -459,6 +459,7 @@ impl Autopilot {
         if let (Some(scan), Some(map)) = (input.scan, self.commander.explore_map_mut()) {
             map.insert_scan(scan, &nav.pos_ned_m, &nav.attitude);
         }
+        let battery = self.battery_now(t_us).copied();
         let was_armed = self.commander.armed();
         let demand = self.commander.update(
             t_s,
@@ -469,12 +470,10 @@ impl Autopilot {
                 landed,
                 pos_sigma_m,
                 aiding,
-                battery_remaining: self.battery_now(t_us).map(|b| b.remaining),
-                battery_draw: self.battery_now(t_us).map(|b| {
-                    crate::commander::flight_time::BatteryDraw {
-                        current_a: b.current_a,
-                        consumed_mah: b.consumed_mah,
-                    }
+                battery_remaining: battery.map(|b| b.remaining),
+                battery_draw: battery.map(|b| crate::commander::flight_time::BatteryDraw {
+                    current_a: b.current_a,
+                    consumed_mah: b.consumed_mah,
                 }),
                 motors: self.last_motors,
             },

@@ -160,8 +160,7 @@ pub struct Commander {
     /// level reached in this flight (it does not recover while armed, as PX4's).
     battery_remaining: Option<f64>,
     battery_level: BatteryLevel,
-    /// The battery's draw (current, charge drawn) and the flight time left on it.
-    battery_draw: Option<flight_time::BatteryDraw>,
+    /// The flight time left on the battery (from its draw).
     flight_time: flight_time::FlightTime,
     /// The flight-time-low failsafe has started in this flight.
     flight_time_low: bool,
@@ -270,7 +269,6 @@ impl Commander {
             position_lost: false,
             battery_remaining: None,
             battery_level: BatteryLevel::Ok,
-            battery_draw: None,
             flight_time: flight_time::FlightTime::default(),
             flight_time_low: false,
             battery_lost: false,
@@ -674,11 +672,6 @@ impl Commander {
     pub fn flight_time_left_s(&self) -> Option<f64> {
         self.flight_time
             .time_left_s(self.battery_remaining?, &self.cfg.flight_time())
-    }
-
-    /// The flight-time estimate (for the mission check at upload).
-    pub fn flight_time(&self) -> &flight_time::FlightTime {
-        &self.flight_time
     }
 
     /// Why the battery refuses arming: at or below its critical level (PX4 arms on a low one,
@@ -1663,30 +1656,31 @@ impl Commander {
         self.run_calibration(t_s);
         let aiding = std::mem::replace(&mut self.aiding, ctx.aiding);
         match (self.battery_remaining, ctx.battery_remaining) {
-            (Some(_), None) => self.say_failsafe(
-                Severity::Warning,
-                "battery_missing",
-                FailsafeAction::Warn,
-                true,
-                "Battery: no reading for 5 s; the battery levels and the flight time cannot act"
+            (Some(_), None) => {
+                self.battery_lost = true;
+                self.say_failsafe(
+                    Severity::Warning,
+                    "battery_missing",
+                    FailsafeAction::Warn,
+                    true,
+                    "Battery: no reading for 5 s; the battery levels and the flight time cannot \
+                     act"
                     .into(),
-            ),
-            (None, Some(_)) if self.battery_lost => self.say_failsafe(
-                Severity::Info,
-                "battery_missing",
-                FailsafeAction::Warn,
-                false,
-                "Battery reading back".into(),
-            ),
+                );
+            }
+            (None, Some(_)) if self.battery_lost => {
+                self.battery_lost = false;
+                self.say_failsafe(
+                    Severity::Info,
+                    "battery_missing",
+                    FailsafeAction::Warn,
+                    false,
+                    "Battery reading back".into(),
+                );
+            }
             _ => {}
         }
-        self.battery_lost = match (self.battery_remaining, ctx.battery_remaining) {
-            (Some(_), None) => true,
-            (_, Some(_)) => false,
-            _ => self.battery_lost,
-        };
         self.battery_remaining = ctx.battery_remaining;
-        self.battery_draw = ctx.battery_draw;
         if let (Some(r), Some(d)) = (ctx.battery_remaining, ctx.battery_draw) {
             self.flight_time.update(dt, r, d, self.in_air());
         }
