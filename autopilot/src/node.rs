@@ -37,6 +37,7 @@ use crate::commander::{FlightMode, VehicleEvent};
 use crate::core::{Autopilot, FlightStatus, StepInput};
 use crate::datadir::DataDir;
 use crate::gcs::io::{Incoming as LinkEvent, LinkSpec, Links};
+use crate::gcs::link_fault::{LinkFault, LinkState};
 use crate::gcs::{Action, Dest, GcsServer, GcsStats, Outgoing, SensorHealth, VehicleView};
 use crate::vehicle::Severity;
 
@@ -76,6 +77,9 @@ pub struct NodeOptions {
     pub log: Option<FlightLogConfig>,
     /// The vehicle's MAVLink system id on the ground-station links.
     pub system_id: u8,
+    /// `--fault`s the autopilot makes (the ground-station links', [`LinkFault`]), with their
+    /// times in simulated s.
+    pub faults: Vec<(link::failure::Failure, f64)>,
 }
 
 /// How the simulator's HIL_STATE_QUATERNION `alt` reads (`--truth-alt`).
@@ -158,6 +162,10 @@ pub struct Report {
     pub gcs_signing: SigningStats,
     /// Frames from a system id `--gcs-allow` does not list (dropped).
     pub gcs_not_allowed: u64,
+    /// Ground-station datagrams a `mavlink-off` / `mavlink-intermittent` fault lost: heard
+    /// from the stations, and sent to them.
+    pub gcs_datagrams_lost_in: u64,
+    pub gcs_datagrams_lost_out: u64,
     /// Flight mode at exit (PX4 name).
     pub mode: &'static str,
     pub mission_items: usize,
@@ -336,6 +344,8 @@ struct Node<'a> {
     signing: Option<GcsSigning>,
     signing_stats: SigningStats,
     gcs_not_allowed: u64,
+    /// `mavlink-off` / `mavlink-intermittent` (the ground-station links' own failure).
+    link_fault: LinkFault,
     data: Option<DataDir>,
     obs: FlightObserver,
     arm_hold: Option<ArmHold>,
@@ -513,6 +523,7 @@ impl<'a> Node<'a> {
             signing,
             signing_stats: SigningStats::default(),
             gcs_not_allowed: 0,
+            link_fault: LinkFault::new(&opts.faults, u64::from(opts.system_id)),
             ap,
             opts,
             socket,
@@ -702,7 +713,15 @@ impl<'a> Node<'a> {
     /// answers go out, a changed plan or parameter is saved.
     fn on_gcs(&mut self) {
         let now = self.started.elapsed();
-        let silence = self.gcs.silence(now).map(|d| d.as_secs_f64());
+        let sim_now_s = self.ap.time_us().map_or(0.0, |t| t as f64 * 1e-6);
+        for s in self.link_fault.step(sim_now_s) {
+            eprintln!(
+                "autopilot: fault at t = {sim_now_s:.2} s: the ground-station links {}",
+                describe_link_state(s)
+            );
+        }
+        let wall = self.gcs.silence(now).map(|d| d.as_secs_f64());
+        let silence = self.link_fault.silence_s(wall, sim_now_s);
         self.ap.set_gcs_silence(silence);
         while let Some(incoming) = self.links.try_recv() {
             let (link, bytes) = match incoming {
@@ -720,6 +739,7 @@ impl<'a> Node<'a> {
                     self.gcs.close_link(ch);
                     continue;
                 }
+                LinkEvent::Data(_, _) if !self.link_fault.pass_in() => continue,
                 LinkEvent::Data(ch, bytes) => (ch, bytes),
             };
             if link >= self.gcs_decoders.len() {
@@ -784,7 +804,13 @@ impl<'a> Node<'a> {
             self.forward_events();
         }
         let signing = self.signing.as_mut().filter(|_| required_now(self.ap));
-        flush_gcs(&mut self.gcs, &self.links, &mut self.gcs_seq, signing);
+        flush_gcs(
+            &mut self.gcs,
+            &self.links,
+            &mut self.gcs_seq,
+            signing,
+            &mut self.link_fault,
+        );
         if let Some(d) = &self.data {
             persist(d, self.ap, &mut self.gcs);
         }
@@ -1055,6 +1081,16 @@ impl<'a> Node<'a> {
         // Injected failures ride in the same datagram (a re-sent answer repeats them; each is
         // idempotent in the simulator).
         for f in self.ap.take_sim_faults() {
+            if let Some(s) = crate::gcs::link_fault::state_of(f) {
+                // The ground-station links' failure is the autopilot's own to make.
+                self.link_fault.set(s, t as f64 * 1e-6);
+                eprintln!(
+                    "autopilot: fault injected at t = {:.2} s: the ground-station links {}",
+                    t as f64 * 1e-6,
+                    describe_link_state(s)
+                );
+                continue;
+            }
             let (unit, kind, instance) = f.to_mavlink();
             encode(
                 MavlinkVersion::V2,
@@ -1100,7 +1136,13 @@ impl<'a> Node<'a> {
             );
             // Tell the ground stations (the disarm's HEARTBEAT) before leaving.
             let signing = self.signing.as_mut().filter(|_| required_now(self.ap));
-            flush_gcs(&mut self.gcs, &self.links, &mut self.gcs_seq, signing);
+            flush_gcs(
+                &mut self.gcs,
+                &self.links,
+                &mut self.gcs_seq,
+                signing,
+                &mut self.link_fault,
+            );
             return Ok(Flow::Landed);
         }
         Ok(Flow::Continue)
@@ -1149,6 +1191,8 @@ impl<'a> Node<'a> {
             gcs_link_unknown_ids: decoders.iter().map(|d| d.stats.unknown_id).sum(),
             gcs_signing: self.signing_stats,
             gcs_not_allowed: self.gcs_not_allowed,
+            gcs_datagrams_lost_in: self.link_fault.lost_in,
+            gcs_datagrams_lost_out: self.link_fault.lost_out,
             mode: ap.commander().mode().name(),
             mission_items: self.gcs.plan().mission.len(),
             fence_items: self.gcs.plan().fence.len(),
@@ -1270,6 +1314,7 @@ fn flush_gcs(
     links: &Links,
     seq: &mut [u8],
     mut signing: Option<&mut GcsSigning>,
+    fault: &mut LinkFault,
 ) {
     let now_ts = signing.as_ref().map_or(0, |_| signing_now());
     let mut buf = Vec::with_capacity(280);
@@ -1304,8 +1349,20 @@ fn flush_gcs(
                 let extra = MavMessage::extra_crc(id);
                 sg.signer.sign(&mut buf, 0, extra, l as u8, now_ts);
             }
-            links.send(l, &buf);
+            if fault.pass_out() {
+                links.send(l, &buf);
+            }
         }
+    }
+}
+
+fn describe_link_state(s: LinkState) -> &'static str {
+    match s {
+        LinkState::Off => "are off (mavlink-off: nothing sent or heard)",
+        LinkState::Intermittent => {
+            "lose a quarter of their datagrams each way (mavlink-intermittent)"
+        }
+        LinkState::Ok => "are back (mavlink-ok)",
     }
 }
 

@@ -1,4 +1,4 @@
-//! Failures the simulator makes: the vocabulary of `--fault KIND@T` and of MAV_CMD_INJECT_FAILURE
+//! Failures the simulator makes (and the autopilot, of its ground-station links): the vocabulary of `--fault KIND@T` and of MAV_CMD_INJECT_FAILURE
 //! (PX4's FAILURE_UNIT, FAILURE_TYPE, instance), shared by both processes so that a name, a
 //! command and what the simulator does are one table.
 //!
@@ -10,6 +10,8 @@
 //! | `gps` (4) | off, stuck, garbage, wrong | stuck: the last fix repeats with a new time; garbage: positions within ~1 km, random velocities; wrong: every position 30 m north |
 //! | `battery` (100) | off | no more battery readings |
 //! | `motorN` (101, instance N; 0: all) | off | the motor stops producing thrust |
+//! | `mavlink` (105) | off, intermittent | **made by the autopilot**: its ground-station links go silent both ways (off), or lose a quarter of their datagrams each way (intermittent) |
+//! | `simlink` (200: ours, not in MAVLink's FAILURE_UNIT) | intermittent | the simulator loses a twentieth of the lockstep datagrams each way (its resend recovers them: the flight is the same, only slower) |
 //!
 //! `ok` (FAILURE_TYPE_OK) ends any of them; `gps-on` is kept as the older name of `gps-ok`.
 //! The IMU cannot be switched off: every simulator frame carries it.
@@ -27,6 +29,17 @@ pub enum FailureUnit {
     Battery,
     /// A motor, 1-based in wire order (0: every motor).
     Motor(u8),
+    /// The ground-station links (FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL): the autopilot's.
+    Mavlink,
+    /// The lockstep link between the simulator and the autopilot.
+    SimLink,
+}
+
+/// Which process makes a failure.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Maker {
+    Simulator,
+    Autopilot,
 }
 
 /// PX4's FAILURE_TYPE, as far as the simulator makes it.
@@ -37,6 +50,8 @@ pub enum FailureType {
     Stuck,
     Garbage,
     Wrong,
+    /// Some of the datagrams lost (FAILURE_TYPE_INTERMITTENT).
+    Intermittent,
 }
 
 /// One failure (or its end, [`FailureType::Ok`]).
@@ -49,7 +64,11 @@ pub struct Failure {
 /// The names `--fault` takes, for usage lines.
 pub const NAMES: &str = "motor1-off..motor4-off, motorN-on, gps-off|stuck|garbage|wrong|ok \
      (gps-on), mag-off|stuck|garbage|wrong|ok, baro-off|stuck|garbage|wrong|ok, \
-     gyro-stuck|garbage|wrong|ok, accel-stuck|garbage|wrong|ok, battery-off|ok";
+     gyro-stuck|garbage|wrong|ok, accel-stuck|garbage|wrong|ok, battery-off|ok, \
+     mavlink-off|intermittent|ok, simlink-intermittent|ok";
+
+/// The simulator link's FAILURE_UNIT: ours (MAVLink's stops at 105, the MAVLink signal).
+pub const SIMLINK_UNIT: u16 = 200;
 
 /// The most motors a failure can name.
 const MAX_MOTORS: u8 = 4;
@@ -64,6 +83,16 @@ impl FailureUnit {
             Self::Gps => (4, 0),
             Self::Battery => (100, 0),
             Self::Motor(i) => (101, i),
+            Self::Mavlink => (105, 0),
+            Self::SimLink => (SIMLINK_UNIT, 0),
+        }
+    }
+
+    /// The process that makes this unit's failures.
+    pub fn maker(self) -> Maker {
+        match self {
+            Self::Mavlink => Maker::Autopilot,
+            _ => Maker::Simulator,
         }
     }
 
@@ -77,6 +106,8 @@ impl FailureUnit {
             Self::Battery => "battery".into(),
             Self::Motor(0) => "motors".into(),
             Self::Motor(i) => format!("motor{i}"),
+            Self::Mavlink => "mavlink".into(),
+            Self::SimLink => "simlink".into(),
         }
     }
 
@@ -85,8 +116,12 @@ impl FailureUnit {
         use FailureType::*;
         match self {
             Self::Gyro | Self::Accel => matches!(kind, Ok | Stuck | Garbage | Wrong),
-            Self::Mag | Self::Baro | Self::Gps => true,
+            Self::Mag | Self::Baro | Self::Gps => {
+                matches!(kind, Ok | Off | Stuck | Garbage | Wrong)
+            }
             Self::Battery | Self::Motor(_) => matches!(kind, Ok | Off),
+            Self::Mavlink => matches!(kind, Ok | Off | Intermittent),
+            Self::SimLink => matches!(kind, Ok | Intermittent),
         }
     }
 }
@@ -99,6 +134,7 @@ impl FailureType {
             Self::Stuck => 2,
             Self::Garbage => 3,
             Self::Wrong => 4,
+            Self::Intermittent => 7,
         }
     }
 
@@ -109,6 +145,7 @@ impl FailureType {
             2 => Self::Stuck,
             3 => Self::Garbage,
             4 => Self::Wrong,
+            7 => Self::Intermittent,
             _ => return None,
         })
     }
@@ -120,6 +157,7 @@ impl FailureType {
             Self::Stuck => "stuck",
             Self::Garbage => "garbage",
             Self::Wrong => "wrong",
+            Self::Intermittent => "intermittent",
         }
     }
 }
@@ -142,6 +180,7 @@ impl Failure {
             "stuck" => FailureType::Stuck,
             "garbage" => FailureType::Garbage,
             "wrong" => FailureType::Wrong,
+            "intermittent" => FailureType::Intermittent,
             _ => return Err(bad()),
         };
         let unit = match unit {
@@ -151,6 +190,8 @@ impl Failure {
             "baro" => FailureUnit::Baro,
             "gps" => FailureUnit::Gps,
             "battery" => FailureUnit::Battery,
+            "mavlink" => FailureUnit::Mavlink,
+            "simlink" => FailureUnit::SimLink,
             m => {
                 let n: u8 = m
                     .strip_prefix("motor")
@@ -166,7 +207,7 @@ impl Failure {
         }
         if !unit.makes(kind) {
             return Err(format!(
-                "{s:?}: the simulator does not make {} {} (it makes {NAMES})",
+                "{s:?}: {} cannot fail {} here (the failures are {NAMES})",
                 unit.name(),
                 kind.name()
             ));
@@ -174,11 +215,25 @@ impl Failure {
         Ok(Self { unit, kind })
     }
 
+    /// `KIND@SECONDS` (seconds of simulated time, >= 0), as `--fault` takes it.
+    pub fn parse_timed(s: &str) -> Result<(Self, f64), String> {
+        let usage = || format!("expected KIND@SECONDS with KIND one of {NAMES}; got {s:?}");
+        let (kind, at) = s.split_once('@').ok_or_else(usage)?;
+        let at_s: f64 = at
+            .trim()
+            .parse()
+            .ok()
+            .filter(|t: &f64| t.is_finite() && *t >= 0.0)
+            .ok_or_else(usage)?;
+        let kind = Self::parse(kind).map_err(|e| format!("{e} (in {s:?}, KIND@SECONDS)"))?;
+        Ok((kind, at_s))
+    }
+
     /// MAV_CMD_INJECT_FAILURE's param1..3 (FAILURE_UNIT, FAILURE_TYPE, instance), or why the
     /// simulator cannot make it.
     pub fn from_mavlink(unit: u16, kind: u8, instance: u8) -> Result<Self, String> {
         let t = FailureType::from_code(kind)
-            .ok_or_else(|| format!("failure type {kind} is not simulated (0-4)"))?;
+            .ok_or_else(|| format!("failure type {kind} is not simulated (0-4, 7)"))?;
         let u = match unit {
             0 => FailureUnit::Gyro,
             1 => FailureUnit::Accel,
@@ -188,10 +243,12 @@ impl Failure {
             100 => FailureUnit::Battery,
             101 if instance <= MAX_MOTORS => FailureUnit::Motor(instance),
             101 => return Err(format!("motor {instance} does not exist (0-{MAX_MOTORS})")),
+            105 => FailureUnit::Mavlink,
+            SIMLINK_UNIT => FailureUnit::SimLink,
             _ => {
                 return Err(format!(
                     "failure unit {unit} is not simulated (gyro 0, accel 1, mag 2, baro 3, \
-                     gps 4, battery 100, motor 101)"
+                     gps 4, battery 100, motor 101, mavlink 105, simlink {SIMLINK_UNIT})"
                 ))
             }
         };
@@ -203,6 +260,11 @@ impl Failure {
             ));
         }
         Ok(Self { unit: u, kind: t })
+    }
+
+    /// The process that makes it.
+    pub fn maker(self) -> Maker {
+        self.unit.maker()
     }
 
     pub fn to_mavlink(self) -> (u16, u8, u8) {
@@ -237,6 +299,11 @@ mod tests {
             "battery-off",
             "motor3-off",
             "motor3-ok",
+            "mavlink-off",
+            "mavlink-intermittent",
+            "mavlink-ok",
+            "simlink-intermittent",
+            "simlink-ok",
         ] {
             let f = Failure::parse(name).unwrap();
             assert_eq!(f.to_string(), name);
@@ -261,12 +328,14 @@ mod tests {
     #[test]
     fn what_is_not_made_is_named() {
         for (name, says) in [
-            ("gyro-off", "does not make gyro off"),
-            ("battery-stuck", "does not make battery stuck"),
+            ("gyro-off", "gyro cannot fail off"),
+            ("battery-stuck", "battery cannot fail stuck"),
             ("motor5-off", "unknown failure"),
             ("mag-on", "unknown failure"),
             ("lidar-off", "unknown failure"),
             ("gps", "unknown failure"),
+            ("simlink-off", "simlink cannot fail off"),
+            ("gps-intermittent", "gps cannot fail intermittent"),
         ] {
             let e = Failure::parse(name).unwrap_err();
             assert!(e.contains(says), "{name}: {e}");
@@ -274,9 +343,17 @@ mod tests {
         assert!(Failure::from_mavlink(5, 1, 0)
             .unwrap_err()
             .contains("unit 5"));
-        assert!(Failure::from_mavlink(4, 7, 0)
+        assert!(Failure::from_mavlink(4, 6, 0)
             .unwrap_err()
-            .contains("type 7"));
+            .contains("type 6"));
+        assert_eq!(
+            Failure::parse("mavlink-off").unwrap().maker(),
+            Maker::Autopilot
+        );
+        assert_eq!(
+            Failure::parse("simlink-intermittent").unwrap().maker(),
+            Maker::Simulator
+        );
         assert!(Failure::from_mavlink(101, 1, 9)
             .unwrap_err()
             .contains("motor 9"));

@@ -5,7 +5,7 @@
 //! At run time the autopilot forwards a ground station's MAV_CMD_INJECT_FAILURE over the
 //! simulator link; [`from_inject_failure`] reads it.
 
-use link::failure::{Failure, NAMES};
+use link::failure::Failure;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Fault {
@@ -15,15 +15,13 @@ pub struct Fault {
 
 impl Fault {
     pub fn parse(s: &str) -> Result<Self, String> {
-        let usage = || format!("expected KIND@SECONDS with KIND one of {NAMES}; got {s:?}");
-        let (kind, at) = s.split_once('@').ok_or_else(usage)?;
-        let at_s: f64 = at
-            .trim()
-            .parse()
-            .ok()
-            .filter(|t: &f64| t.is_finite() && *t >= 0.0)
-            .ok_or_else(usage)?;
-        let kind = Failure::parse(kind).map_err(|e| format!("{e} (in {s:?}, KIND@SECONDS)"))?;
+        let (kind, at_s) = Failure::parse_timed(s)?;
+        if kind.maker() != link::failure::Maker::Simulator {
+            return Err(format!(
+                "{kind} is made by the autopilot (its ground-station links): give it to the \
+                 autopilot's --fault, or to sitl's, which passes each fault to its maker"
+            ));
+        }
         Ok(Self { kind, at_s })
     }
 }
@@ -31,7 +29,9 @@ impl Fault {
 /// The failure a MAV_CMD_INJECT_FAILURE (FAILURE_UNIT, FAILURE_TYPE, instance) asks for, when
 /// the simulator makes it (the autopilot forwards only those).
 pub fn from_inject_failure(unit: u16, kind: u8, instance: u8) -> Option<Failure> {
-    Failure::from_mavlink(unit, kind, instance).ok()
+    Failure::from_mavlink(unit, kind, instance)
+        .ok()
+        .filter(|f| f.maker() == link::failure::Maker::Simulator)
 }
 
 #[cfg(test)]
@@ -60,9 +60,13 @@ mod tests {
             .unwrap_err()
             .contains("KIND@SECONDS"));
         assert!(Fault::parse("gps-off@-1").is_err());
+        assert!(Fault::parse("mavlink-off@1")
+            .unwrap_err()
+            .contains("autopilot's --fault"));
+        assert!(Fault::parse("simlink-intermittent@1").is_ok());
         assert!(Fault::parse("gyro-off@1")
             .unwrap_err()
-            .contains("does not make gyro off"));
+            .contains("gyro cannot fail off"));
     }
 
     #[test]

@@ -112,6 +112,8 @@ pub struct Report {
     pub max_touchdown_speed_mps: f64,
     pub autopilot_timeouts: u64,
     pub frames_resent: u64,
+    /// Datagrams the `simlink-intermittent` fault lost, both ways.
+    pub link_datagrams_lost: u64,
     pub link_bad_crc: u64,
     pub link_truncated: u64,
     pub link_unknown_ids: u64,
@@ -192,6 +194,7 @@ pub fn run(
     let mut pace_wall0 = Instant::now();
     let mut pace_sim0 = 0.0;
     let mut last_wait_notice = Instant::now();
+    let mut loss = LinkLoss::new(opts.seed);
 
     while !stop.load(Ordering::Relaxed) {
         if let Some(limit) = opts.max_sim_time_s {
@@ -222,6 +225,7 @@ pub fn run(
             encode_frame(&sim, &mut datagram, &mut seq, with_truth);
         }
         let t_us = sim.time_us();
+        loss.active = sim.link_lossy();
         if let Some(p) = peer {
             send_frame(
                 &socket,
@@ -229,6 +233,7 @@ pub fn run(
                 &datagram,
                 &parts,
                 p,
+                &mut loss,
             )?;
         }
 
@@ -245,7 +250,7 @@ pub fn run(
                 LinkState::FreeRunning => Duration::ZERO,
                 _ => RESEND_INTERVAL.saturating_sub(last_send.elapsed()),
             };
-            let got = socket.recv(&mut rx, budget)?;
+            let got = socket.recv(&mut rx, budget)?.filter(|_| !loss.lose());
             if let Some((n, from)) = got {
                 let mut heard = false;
                 decoder.decode(&rx[..n], |f| {
@@ -337,6 +342,7 @@ pub fn run(
                             &datagram,
                             &parts,
                             p,
+                            &mut loss,
                         )?;
                         resent += 1;
                     }
@@ -411,7 +417,8 @@ pub fn run(
     }
 
     let s = decoder.stats;
-    let report = make_report(&sim, opts, outcome, wall_start, frames, timeouts, resent, s);
+    let mut report = make_report(&sim, opts, outcome, wall_start, frames, timeouts, resent, s);
+    report.link_datagrams_lost = loss.lost;
     if let Some(path) = &opts.report {
         let text = serde_json::to_string_pretty(&report).expect("report serializes");
         std::fs::write(path, text)?;
@@ -449,6 +456,7 @@ fn make_report(
             .fold(0.0, f64::max),
         autopilot_timeouts: timeouts,
         frames_resent: resent,
+        link_datagrams_lost: 0,
         link_bad_crc: s.bad_crc,
         link_truncated: s.truncated,
         link_unknown_ids: s.unknown_id,
@@ -471,14 +479,48 @@ fn send_frame(
     datagram: &[u8],
     parts: &[Vec<u8>],
     to: SocketAddr,
+    loss: &mut LinkLoss,
 ) -> std::io::Result<()> {
     if split {
         for p in parts {
-            socket.send_to(p, to)?;
+            if !loss.lose() {
+                socket.send_to(p, to)?;
+            }
         }
+        Ok(())
+    } else if loss.lose() {
         Ok(())
     } else {
         socket.send_to(datagram, to)
+    }
+}
+
+/// `simlink-intermittent`: while `active`, each datagram either way is lost with probability
+/// [`LinkLoss::P`] (an own random stream: the flight's noise and gusts are not drawn from).
+struct LinkLoss {
+    rng: link::rng::SplitMix64,
+    pub active: bool,
+    pub lost: u64,
+}
+
+impl LinkLoss {
+    /// One datagram in twenty: at 250 frames a second each loss costs a 10 ms resend, so a
+    /// lossy link flies at ~5-10x real time instead of hundreds.
+    const P: f64 = 0.05;
+
+    fn new(seed: u64) -> Self {
+        Self {
+            rng: link::rng::SplitMix64::new(seed ^ 0x5157_4c4f_5353_0000),
+            active: false,
+            lost: 0,
+        }
+    }
+
+    /// Whether the next datagram is lost.
+    fn lose(&mut self) -> bool {
+        let lost = self.active && self.rng.uniform_open() < Self::P;
+        self.lost += u64::from(lost);
+        lost
     }
 }
 

@@ -109,7 +109,8 @@ fn faulty3(
     wrong: impl Fn(Vector3<f64>) -> Vector3<f64>,
 ) -> Option<Vector3<f64>> {
     let out = match fault {
-        FailureType::Ok => Some(reading),
+        // Intermittent is the links' only (the failure table does not make it for a sensor).
+        FailureType::Ok | FailureType::Intermittent => Some(reading),
         FailureType::Off => None,
         FailureType::Stuck => Some(last.unwrap_or(reading)),
         FailureType::Garbage => garbage,
@@ -209,7 +210,7 @@ impl SensorSuite {
         let baro = match baro {
             Some(b) => {
                 let alt = match f.baro {
-                    FailureType::Ok => Some(b.pressure_alt_m),
+                    FailureType::Ok | FailureType::Intermittent => Some(b.pressure_alt_m),
                     FailureType::Off => None,
                     FailureType::Stuck => Some(
                         self.last
@@ -236,7 +237,7 @@ impl SensorSuite {
         let fix = match fix {
             Some(x) => {
                 let out = match f.gps {
-                    FailureType::Ok => Some(x),
+                    FailureType::Ok | FailureType::Intermittent => Some(x),
                     FailureType::Off => None,
                     FailureType::Stuck => Some(GpsFix {
                         time_us: t_us,

@@ -104,6 +104,8 @@ pub struct Simulation {
     battery_read_us: Option<u64>,
     /// `battery-off`: no readings are sent (the pack still powers the motors).
     battery_failed: bool,
+    /// `simlink-intermittent`: the node loses some of the link's datagrams.
+    link_lossy: bool,
     /// When the battery cut the motors off, s.
     pub battery_cut_off_at_s: Option<f64>,
 }
@@ -239,6 +241,7 @@ impl Simulation {
             battery,
             battery_read_us: None,
             battery_failed: false,
+            link_lossy: false,
             battery_cut_off_at_s: None,
         };
         sim.sample();
@@ -344,6 +347,11 @@ impl Simulation {
         self.world.as_ref()
     }
 
+    /// A `simlink-intermittent` fault is on: the I/O shell should lose some datagrams.
+    pub fn link_lossy(&self) -> bool {
+        self.link_lossy
+    }
+
     /// Schedules faults (see [`crate::fault`]).
     pub fn schedule_faults(&mut self, faults: &[Fault]) {
         self.faults.extend_from_slice(faults);
@@ -369,6 +377,9 @@ impl Simulation {
                 FailureUnit::Baro => faults.baro = k,
                 FailureUnit::Gps => faults.gps = k,
                 FailureUnit::Battery => self.battery_failed = k == FailureType::Off,
+                FailureUnit::SimLink => self.link_lossy = k == FailureType::Intermittent,
+                // The autopilot's (its ground-station links): not scheduled here.
+                FailureUnit::Mavlink => continue,
             }
             let what = f.kind.to_string();
             self.applied_faults.push((now, what));

@@ -347,7 +347,13 @@ pub async fn launch(
         sim_report.display().to_string(),
         "--watch-stdin".into(),
     ];
-    for f in &opts.faults {
+    // Each fault to the process that makes it (the ground-station links' to the autopilot;
+    // one that does not parse goes to the simulator, whose error names what is wrong).
+    let (ap_faults, sim_faults): (Vec<&String>, Vec<&String>) = opts.faults.iter().partition(|f| {
+        link::failure::Failure::parse_timed(f)
+            .is_ok_and(|(k, _)| k.maker() == link::failure::Maker::Autopilot)
+    });
+    for f in sim_faults {
         sim_args.extend(["--fault".into(), f.clone()]);
     }
     if opts.scripted_arming {
@@ -467,6 +473,9 @@ pub async fn launch(
     }
     if opts.system_id != 1 {
         ap_args.extend(["--sys-id".into(), opts.system_id.to_string()]);
+    }
+    for f in ap_faults {
+        ap_args.extend(["--fault".into(), f.clone()]);
     }
     ap_args.extend(opts.autopilot_args.iter().cloned());
     let mut ap = match spawn(&opts.bin_dir.join("autopilot"), &ap_args, Stdio::inherit()) {

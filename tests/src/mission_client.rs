@@ -201,9 +201,11 @@ impl Gcs {
     }
 
     async fn command(&mut self, cmd: MavCmd, p: [f32; 7]) -> Result<MavResult> {
-        for _ in 0..5 {
+        // Sent again after 400 ms without an answer, 10 times (a lossy link loses the command
+        // or its ACK; every command the launcher sends may be repeated).
+        for _ in 0..10 {
             self.send(link::command_long(cmd, p, self.target())).await?;
-            let until = Instant::now() + Duration::from_millis(500);
+            let until = Instant::now() + Duration::from_millis(400);
             while Instant::now() < until {
                 if let Some(MavMessage::COMMAND_ACK(a)) = self
                     .recv(until.saturating_duration_since(Instant::now()))
@@ -215,69 +217,81 @@ impl Gcs {
                 }
             }
         }
-        bail!("no COMMAND_ACK for {cmd:?} after 5 tries")
+        bail!("no COMMAND_ACK for {cmd:?} after 10 tries")
     }
 
     async fn upload(&mut self, plan: &Plan, kind: MissionType) -> Result<()> {
         let count = plan.count(kind) as u16;
-        let mut tries = 0;
-        'again: loop {
-            tries += 1;
-            if tries > 5 {
-                bail!("{kind} upload: the vehicle did not answer MISSION_COUNT");
-            }
-            self.send(MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
-                count,
-                target_system: self.target().0,
-                target_component: 1,
-                mission_type: kind.to_mav(),
-                opaque_id: 0,
-            }))
-            .await?;
-            let mut last = Instant::now();
-            loop {
-                if last.elapsed() > Duration::from_secs(2) {
-                    continue 'again;
-                }
-                let Some(m) = self.recv(Duration::from_millis(500)).await? else {
-                    continue;
-                };
-                match m {
-                    MavMessage::MISSION_REQUEST_INT(r) if r.mission_type == kind.to_mav() => {
-                        last = Instant::now();
-                        let item = plan
-                            .mission_item_int(kind, r.seq, self.target().0, 1)
-                            .ok_or_else(|| {
-                                anyhow!("vehicle asked for item {} of {count}", r.seq)
-                            })?;
-                        self.send(MavMessage::MISSION_ITEM_INT(item)).await?;
-                    }
-                    MavMessage::MISSION_ACK(a) if a.mission_type == kind.to_mav() => {
-                        if a.mavtype == MavMissionResult::MAV_MISSION_ACCEPTED {
-                            return Ok(());
+        // The mission protocol's retry, as MAVSDK's: when the vehicle is silent for a step's
+        // timeout the last message goes again (a lost MISSION_COUNT, item or request), up
+        // to RETRIES times in a row; each answer starts the count afresh.
+        const STEP: Duration = Duration::from_millis(400);
+        const RETRIES: u32 = 12;
+        let mut last_sent = MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+            count,
+            target_system: self.target().0,
+            target_component: 1,
+            mission_type: kind.to_mav(),
+            opaque_id: 0,
+        });
+        self.send(last_sent.clone()).await?;
+        let mut silent = 0;
+        let mut last = Instant::now();
+        loop {
+            if last.elapsed() > STEP {
+                silent += 1;
+                if silent > RETRIES {
+                    bail!(
+                        "{kind} upload: the vehicle did not answer ({RETRIES} tries of {} ms, {})",
+                        STEP.as_millis(),
+                        match &last_sent {
+                            MavMessage::MISSION_COUNT(_) => "MISSION_COUNT".to_string(),
+                            MavMessage::MISSION_ITEM_INT(i) => format!("item {}", i.seq),
+                            _ => "?".to_string(),
                         }
-                        // The vehicle's STATUSTEXT with the reason comes just before or
-                        // just after its MISSION_ACK.
-                        let mut reason = self.texts.last().cloned();
-                        let until = Instant::now() + Duration::from_millis(300);
-                        while Instant::now() < until {
-                            let left = until.saturating_duration_since(Instant::now());
-                            if let Some(MavMessage::STATUSTEXT(_)) = self.recv(left).await? {
-                                reason = self.texts.last().cloned();
-                                if self.text_open.is_none() {
-                                    break;
-                                }
+                    );
+                }
+                self.send(last_sent.clone()).await?;
+                last = Instant::now();
+            }
+            let Some(m) = self.recv(Duration::from_millis(100)).await? else {
+                continue;
+            };
+            match m {
+                MavMessage::MISSION_REQUEST_INT(r) if r.mission_type == kind.to_mav() => {
+                    last = Instant::now();
+                    silent = 0;
+                    let item = plan
+                        .mission_item_int(kind, r.seq, self.target().0, 1)
+                        .ok_or_else(|| anyhow!("vehicle asked for item {} of {count}", r.seq))?;
+                    last_sent = MavMessage::MISSION_ITEM_INT(item);
+                    self.send(last_sent.clone()).await?;
+                }
+                MavMessage::MISSION_ACK(a) if a.mission_type == kind.to_mav() => {
+                    if a.mavtype == MavMissionResult::MAV_MISSION_ACCEPTED {
+                        return Ok(());
+                    }
+                    // The vehicle's STATUSTEXT with the reason comes just before or
+                    // just after its MISSION_ACK.
+                    let mut reason = self.texts.last().cloned();
+                    let until = Instant::now() + Duration::from_millis(300);
+                    while Instant::now() < until {
+                        let left = until.saturating_duration_since(Instant::now());
+                        if let Some(MavMessage::STATUSTEXT(_)) = self.recv(left).await? {
+                            reason = self.texts.last().cloned();
+                            if self.text_open.is_none() {
+                                break;
                             }
                         }
-                        return Err(MissionRejected {
-                            kind,
-                            result: format!("{:?}", a.mavtype),
-                            reason: reason.unwrap_or_default(),
-                        }
-                        .into());
                     }
-                    _ => {}
+                    return Err(MissionRejected {
+                        kind,
+                        result: format!("{:?}", a.mavtype),
+                        reason: reason.unwrap_or_default(),
+                    }
+                    .into());
                 }
+                _ => {}
             }
         }
     }

@@ -272,3 +272,110 @@ fn a_ground_station_reads_the_battery_and_its_load() {
     let b = &summary["simulator_report"]["battery"];
     assert!(b["consumed_mah"].as_f64().unwrap() > 1.0, "{b}");
 }
+
+/// The links as faults (issue 18's soak). A simulator link that loses 1 datagram in 20 flies
+/// the same flight bit for bit (the lockstep's resend recovers every loss); so does a
+/// ground-station link that loses a quarter each way from the start, through the launcher's
+/// upload, arming and mission start. Ground-station links that go off for longer than
+/// COM_DL_LOSS_T bring the vehicle home under NAV_DLL_ACT 2 (the loss counted in simulated
+/// time, since it happens in the simulation), said in the summary and the log; links back
+/// within COM_DL_LOSS_T change nothing.
+#[test]
+fn lost_datagrams_change_no_flight_and_a_lost_ground_station_brings_the_vehicle_home() {
+    bin_dir();
+    let plan = square();
+    let base = ["--mission", &plan, "--seed", "4", "--wind", "3:60:0.5"];
+    let (code, clean, err) = fly("links-clean", &base);
+    assert_eq!(code, 0, "{err}");
+    let hash = clean["truth_hash"].as_str().unwrap().to_string();
+    for (name, faults) in [
+        (
+            "links-simlink-lossy",
+            &["simlink-intermittent@4", "simlink-ok@40"][..],
+        ),
+        ("links-mavlink-lossy", &["mavlink-intermittent@0"][..]),
+    ] {
+        let args: Vec<&str> = base
+            .iter()
+            .copied()
+            .chain(faults.iter().flat_map(|f| ["--fault", *f]))
+            .collect();
+        let (code, s, err) = fly(name, &args);
+        assert_eq!(
+            (code, s["outcome"].as_str()),
+            (0, Some("landed")),
+            "{name}: {err}"
+        );
+        assert_eq!(s["truth_hash"], hash.as_str(), "{name}: the same flight");
+        let lost = if name.contains("simlink") {
+            s["simulator_report"]["link_datagrams_lost"]
+                .as_u64()
+                .unwrap()
+        } else {
+            s["autopilot_report"]["gcs_datagrams_lost_out"]
+                .as_u64()
+                .unwrap()
+        };
+        assert!(lost >= 10, "{name}: {lost} datagrams lost");
+    }
+
+    let default_plan = clients::repo_root()
+        .join("missions/examples/default.plan")
+        .display()
+        .to_string();
+    let lost = [
+        "--mission",
+        &default_plan,
+        "--param",
+        "NAV_DLL_ACT=2",
+        "--fault",
+        "mavlink-off@20",
+    ];
+    let (code, s, err) = fly("links-mavlink-off", &lost);
+    assert_eq!((code, s["outcome"].as_str()), (0, Some("landed")), "{err}");
+    assert_eq!(kinds(&s), [("gcs_lost".to_string(), "rtl".to_string())]);
+    let t = s["failsafes"][0]["t_s"].as_f64().unwrap();
+    assert!(
+        (30.0..30.5).contains(&t),
+        "lost 10 simulated s after 20 s: {t}"
+    );
+    assert!(
+        s["message"]
+            .as_str()
+            .unwrap()
+            .contains("after the gcs_lost failsafe (rtl)"),
+        "{}",
+        s["message"]
+    );
+    let home = final_distance_from_home_m(&s);
+    assert!(home < 1.5, "returned home: landed {home:.2} m from it");
+    assert!(s["waypoints_reached"].as_u64().unwrap() < s["waypoints_total"].as_u64().unwrap());
+    assert!(
+        s["autopilot_report"]["gcs_datagrams_lost_out"]
+            .as_u64()
+            .unwrap()
+            > 10
+    );
+    let log = s["log_path"].as_str().expect("log_path");
+    let out = clients::autopilot_review(&[log, "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let review: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let said = review["failsafes"].to_string();
+    assert!(said.contains("gcs_lost triggered -> rtl"), "{said}");
+    assert!(
+        review["metadata"].to_string().contains("mavlink-off@20"),
+        "{}",
+        review["metadata"]
+    );
+
+    // Back 6 s later: no failsafe, the whole mission.
+    let back = [&lost[..], &["--fault", "mavlink-ok@26"]].concat();
+    let (code, s, err) = fly("links-mavlink-back", &back);
+    assert_eq!((code, s["outcome"].as_str()), (0, Some("landed")), "{err}");
+    assert!(kinds(&s).is_empty(), "{:?}", kinds(&s));
+    assert_eq!(s["waypoints_reached"], s["waypoints_total"]);
+}

@@ -107,6 +107,12 @@ struct Args {
     /// PX4 (with MAV_SIGN_CFG, only holders of the key).
     #[arg(long = "gcs-allow", value_name = "SYSID", value_parser = clap::value_parser!(u8).range(1..=255))]
     gcs_allow: Vec<u8>,
+    /// A failure the autopilot makes, KIND@SECONDS of simulated time (repeatable): the
+    /// ground-station links' own, mavlink-off (silent both ways), mavlink-intermittent (a
+    /// quarter of the datagrams lost each way), mavlink-ok. The simulator makes the others
+    /// (its --fault; `sitl --fault` gives each to its maker).
+    #[arg(long, value_name = "KIND@SECONDS", value_parser = parse_own_fault)]
+    fault: Vec<(link::failure::Failure, f64)>,
     /// Directory where the uploaded plan and changed parameters persist across restarts
     /// (default: $XDG_STATE_HOME or ~/.local/state, under sitl-autopilot/VEHICLE).
     #[arg(long)]
@@ -277,6 +283,7 @@ fn real_main() -> Result<()> {
         report: args.report,
         spin: Duration::from_micros(args.spin_us),
         system_id: args.sys_id,
+        faults: args.fault.clone(),
         vehicle: doc.name.clone(),
         gcs: if args.no_gcs {
             vec![]
@@ -345,4 +352,17 @@ fn parse_bounds(s: &str) -> Result<missions::world::Aabb, String> {
         ));
     }
     Ok(missions::world::Aabb::from_world_extents(e))
+}
+
+/// `--fault`: only what the autopilot makes.
+fn parse_own_fault(s: &str) -> Result<(link::failure::Failure, f64), String> {
+    let (f, t) = link::failure::Failure::parse_timed(s)?;
+    if f.maker() != link::failure::Maker::Autopilot {
+        return Err(format!(
+            "{f} is made by the simulator: give it to the simulator's --fault (sitl's --fault \
+             gives each fault to its maker); the autopilot makes mavlink-off, \
+             mavlink-intermittent and mavlink-ok"
+        ));
+    }
+    Ok((f, t))
 }

@@ -534,7 +534,7 @@ impl CommanderParams {
         ),
         flag(
             "SYS_FAILURE_EN",
-            "Take MAV_CMD_INJECT_FAILURE (GPS, mag, baro, gyro, accel, battery, motor failures, made by the simulator)",
+            "Take MAV_CMD_INJECT_FAILURE (GPS, mag, baro, gyro, accel, battery, motor, simulator-link failures, made by the simulator; the MAVLink signal, by the autopilot)",
             |p| f64::from(u8::from(p.failure_injection)),
             |p, v| p.failure_injection = v != 0.0,
         ),

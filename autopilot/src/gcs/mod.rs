@@ -17,6 +17,7 @@
 
 pub mod ftp;
 pub mod io;
+pub mod link_fault;
 pub mod logs;
 pub mod mission;
 pub mod offboard;

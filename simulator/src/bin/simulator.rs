@@ -81,7 +81,8 @@ struct Args {
     /// garbage, wrong, ok), battery (off, ok); gps-on is gps-ok. PX4's FAILURE_TYPEs: stuck
     /// repeats the last output, garbage is uniform noise over the sensor's range, wrong is an
     /// offset (gyro 0.1 rad/s, accel 1 m/s^2 per axis, baro +20 m, GPS 30 m north, mag turned
-    /// 90 deg).
+    /// 90 deg); simlink-intermittent loses 1 in 20 of the lockstep datagrams each way (the
+    /// resend recovers them: the same flight, slower), simlink-ok ends it.
     #[arg(long, value_parser = simulator::fault::Fault::parse)]
     fault: Vec<simulator::fault::Fault>,
     /// Obstacle world (seed 2's course format, e.g. ../shared/worlds/maze.json) placed at home

@@ -88,9 +88,12 @@ struct Args {
     /// Wind SPEED[:FROM_DEG[:GUST_SIGMA]] (m/s, degrees the wind blows from, m/s).
     #[arg(long, default_value = "0")]
     wind: String,
-    /// Inject a simulator fault KIND@SECONDS (repeatable): motor1-off..motor4-off, gps-off,
+    /// Inject a fault KIND@SECONDS (repeatable): motor1-off..motor4-off, gps-off,
     /// gps-on, and the sensor failures gps-, mag-, baro-{off,stuck,garbage,wrong,ok},
-    /// gyro-, accel-{stuck,garbage,wrong,ok}, battery-{off,ok} (see `simulator --help`).
+    /// gyro-, accel-{stuck,garbage,wrong,ok}, battery-{off,ok} (see `simulator --help`); the
+    /// links: simlink-intermittent (1 in 20 lockstep datagrams lost: the same flight, slower),
+    /// mavlink-off, mavlink-intermittent (the ground-station links silent, or a quarter lost;
+    /// NAV_DLL_ACT says what link loss does), simlink-ok / mavlink-ok.
     #[arg(long)]
     fault: Vec<String>,
     /// Simulated-seconds limit of a scenario, mission or world flight (outcome "timeout", exit
@@ -172,7 +175,7 @@ enum Command {
 #[derive(Debug, clap::Args)]
 #[command(
     args_conflicts_with_subcommands = true,
-    after_help = "Examples:\n  sitl campaign --mission missions/examples/default.plan --seeds 1..20 --out out/c1\n  sitl campaign --scenario box --vehicle x500 --vehicle qball-x4 --seeds 1..5 --wind-speed 0..5 --gust-sigma 0..1 --out out/c2\n  sitl campaign missions/campaigns/square-wind.toml --out out/c3 --jobs 2\n  sitl campaign merge out/c3\n\nOn Slurm (DIR and the binaries on a file system every node mounts):\n  sitl campaign missions/campaigns/square-wind.toml --out /shared/c4 --slurm --slurm-tasks 8\n  sitl campaign merge /shared/c4    (by hand; the merge job does it after the array)\n\nA spec file (TOML or JSON) holds the same keys as the flags (scenario, mission, world, explore,\nvehicle, controller, state_source, gps, camera, home, wind, seeds, fault, faults, timeout, speed,\ninstances, keep_logs, worst_by, name), each one value or a list (a grid axis), and a [random] table (draws,\nseed, wind_speed = [LO, HI], wind_from, gust_sigma, and lists to pick from: vehicle, mission,\nworld, controller, state_source, faults). Flags override the file's keys. See README, Campaigns."
+    after_help = "Examples:\n  sitl campaign --mission missions/examples/default.plan --seeds 1..20 --out out/c1\n  sitl campaign --scenario box --vehicle x500 --vehicle qball-x4 --seeds 1..5 --wind-speed 0..5 --gust-sigma 0..1 --out out/c2\n  sitl campaign missions/campaigns/square-wind.toml --out out/c3 --jobs 2\n  sitl campaign merge out/c3\n\nOn Slurm (DIR and the binaries on a file system every node mounts):\n  sitl campaign missions/campaigns/square-wind.toml --out /shared/c4 --slurm --slurm-tasks 8\n  sitl campaign merge /shared/c4    (by hand; the merge job does it after the array)\n\nA spec file (TOML or JSON) holds the same keys as the flags (scenario, mission, world, explore,\nvehicle, controller, state_source, gps, camera, home, wind, seeds, fault, faults, param, timeout,\nspeed, instances, keep_logs, worst_by, name), each one value or a list (a grid axis), and a [random] table (draws,\nseed, wind_speed = [LO, HI], wind_from, gust_sigma, and lists to pick from: vehicle, mission,\nworld, controller, state_source, faults). Flags override the file's keys. See README, Campaigns."
 )]
 struct CampaignArgs {
     #[command(subcommand)]
@@ -231,6 +234,9 @@ struct CampaignArgs {
     /// A fault set as an axis: KIND@S[,KIND@S...] or none (repeat for each set).
     #[arg(long)]
     faults: Vec<String>,
+    /// An autopilot parameter every flight gets, NAME=VALUE (repeatable; sitl --param).
+    #[arg(long = "param", value_name = "NAME=VALUE")]
+    param: Vec<String>,
     /// Simulated-seconds limit of each flight.
     #[arg(long, value_name = "S")]
     timeout: Option<f64>,
@@ -341,6 +347,7 @@ fn flags_spec(a: &CampaignArgs) -> Result<Spec> {
         wind: axis(&a.wind),
         seeds: a.seeds.clone().map(Seeds::Text),
         fault: (!a.fault.is_empty()).then(|| a.fault.clone()),
+        param: (!a.param.is_empty()).then(|| a.param.clone()),
         faults: (!a.faults.is_empty()).then(|| {
             a.faults
                 .iter()
@@ -802,9 +809,23 @@ fn mission_summary(
     // miss the last ones when the autopilot ends the flight at the disarm).
     let reached = ap["items_reached"].as_array().map(|a| a.len() as u64);
     summary.waypoints_reached = reached;
+    // A landing a failsafe brought about says which (the first that acted).
+    let after = summary
+        .failsafes
+        .iter()
+        .find(|f| f["action"] != "warn")
+        .map(|f| {
+            format!(
+                " after the {} failsafe ({}) at t = {:.1} s",
+                f["kind"].as_str().unwrap_or("?"),
+                f["action"].as_str().unwrap_or("?"),
+                f["t_s"].as_f64().unwrap_or(f64::NAN)
+            )
+        })
+        .unwrap_or_default();
     if summary.outcome == "landed" {
         summary.message = format!(
-            "mission flown: {} of {} navigation items reached, landed and disarmed",
+            "mission flown: {} of {} navigation items reached, landed and disarmed{after}",
             reached.unwrap_or(0),
             summary.waypoints_total.unwrap_or(0)
         );
@@ -821,7 +842,7 @@ fn mission_summary(
             if o.landed && summary.outcome == "aborted" {
                 summary.outcome = "landed".into();
                 summary.message = format!(
-                    "mission flown: {} of {} navigation items reached, landed and disarmed",
+                    "mission flown: {} of {} navigation items reached, landed and disarmed{after}",
                     o.reached.len(),
                     summary.waypoints_total.unwrap_or(0)
                 );

@@ -122,6 +122,9 @@ pub struct Spec {
     pub fault: Option<Vec<String>>,
     /// A grid axis of fault sets: `[[], ["gps-off@20"], ["motor1-off@30"]]`.
     pub faults: Option<Vec<Vec<String>>>,
+    /// Autopilot parameters every flight gets (`sitl --param NAME=VALUE`, repeatable), e.g.
+    /// `["NAV_DLL_ACT=2"]`.
+    pub param: Option<Vec<String>>,
     /// Simulated-seconds limit of each flight (`sitl --timeout`).
     pub timeout: Option<f64>,
     /// `sitl --speed` of each flight (default max).
@@ -202,6 +205,7 @@ impl Spec {
             seeds,
             fault,
             faults,
+            param,
             timeout,
             speed,
             instances,
@@ -248,6 +252,9 @@ pub struct FlightInputs {
     pub wind: String,
     pub seed: u64,
     pub fault: Vec<String>,
+    /// `sitl --param`s (absent when none, so that a flight's id is what it was before the key).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub param: Vec<String>,
     pub timeout: Option<f64>,
     pub speed: String,
     /// The random draw's number at this grid point (`null` without draws).
@@ -353,6 +360,9 @@ impl FlightInputs {
         for f in &self.fault {
             push("--fault", f);
         }
+        for p in &self.param {
+            push("--param", p);
+        }
         if let Some(t) = self.timeout {
             push("--timeout", &t.to_string());
         }
@@ -437,9 +447,25 @@ fn check(inputs: &FlightInputs, checked: &mut BTreeMap<String, ()>) -> Result<()
     })?;
     for f in &inputs.fault {
         once(format!("fault {f}"), &|| {
-            simulator::fault::Fault::parse(f)
+            link::failure::Failure::parse_timed(f)
                 .map(|_| ())
                 .map_err(|e| anyhow!("fault {f:?}: {e}"))
+        })?;
+    }
+    for p in &inputs.param {
+        once(format!("param {p} on {}", inputs.vehicle), &|| {
+            let (name, value) = p
+                .split_once('=')
+                .ok_or_else(|| anyhow!("param {p:?}: expected NAME=VALUE"))?;
+            let v: f32 = value
+                .trim()
+                .parse()
+                .map_err(|_| anyhow!("param {p:?}: the value is not a number"))?;
+            let doc = link::airframe::VehicleDoc::load(&inputs.vehicle)?;
+            let mut ap = autopilot::Autopilot::new(&doc, None, None, None, None)?;
+            ap.set_param(name.trim(), v)
+                .map(|_| ())
+                .map_err(|e| anyhow!("param {p:?}: {e}"))
         })?;
     }
     once(format!("speed {}", inputs.speed), &|| {
@@ -624,6 +650,10 @@ pub fn expand(spec: &Spec) -> Result<Vec<Flight>> {
                                                             .chain(faults)
                                                             .cloned()
                                                             .collect(),
+                                                        param: spec
+                                                            .param
+                                                            .clone()
+                                                            .unwrap_or_default(),
                                                         timeout: spec.timeout,
                                                         speed: speed.clone(),
                                                         draw: None,
@@ -884,6 +914,44 @@ mod tests {
         };
         assert!(format!("{:#}", expand(&spec).unwrap_err()).contains("same flight"));
         assert!(expand(&Spec::default()).is_err());
+        for (param, says) in [
+            ("NAV_DLL_ACT=7", "NAV_DLL_ACT"),
+            ("NO_SUCH_PARAM=1", "NO_SUCH_PARAM"),
+            ("NAV_DLL_ACT", "NAME=VALUE"),
+            ("NAV_DLL_ACT=two", "not a number"),
+        ] {
+            let spec = Spec {
+                param: Some(vec![param.into()]),
+                ..hover()
+            };
+            let e = format!("{:#}", expand(&spec).unwrap_err());
+            assert!(e.contains(says), "{param}: {e}");
+        }
+        let spec = Spec {
+            fault: Some(vec!["mavlink-stuck@3".into()]),
+            ..hover()
+        };
+        assert!(format!("{:#}", expand(&spec).unwrap_err()).contains("mavlink-stuck"));
+    }
+
+    #[test]
+    fn parameters_reach_every_flight_and_leave_the_plain_ids_alone() {
+        let plain = expand(&hover()).unwrap();
+        let with = expand(&Spec {
+            param: Some(vec!["NAV_DLL_ACT=2".into()]),
+            fault: Some(vec!["mavlink-off@5".into()]),
+            ..hover()
+        })
+        .unwrap();
+        assert!(with[0]
+            .inputs
+            .sitl_args()
+            .windows(2)
+            .any(|w| w == ["--param", "NAV_DLL_ACT=2"]));
+        assert_ne!(with[0].id, plain[0].id);
+        assert!(!serde_json::to_string(&plain[0].inputs)
+            .unwrap()
+            .contains("param"));
     }
 
     #[test]
