@@ -6,7 +6,9 @@
 //!   else 0.0.0.0 (the user asked for a ground station elsewhere).
 //! * `udpin:HOST:PORT`: listen; answer every peer that has written to it, at most
 //!   [`MAX_UDP_PEERS`] at a time, each dropped after [`PEER_TIMEOUT`] of silence (so spoofed
-//!   one-datagram senders do not each get a telemetry stream).
+//!   one-datagram senders do not each get a telemetry stream); each peer's telemetry
+//!   streams are held to [`super::STREAM_BYTES_PER_S`] (one spoofed SET_MESSAGE_INTERVAL
+//!   for every stream does not turn into megabytes a second at a third party).
 //! * `tcpin:HOST:PORT`: listen for TCP clients (MAVLink byte stream), at most
 //!   [`MAX_TCP_CLIENTS`] at a time (more are closed at once).
 //!

@@ -407,10 +407,24 @@ pub struct PendingParam {
     link: LinkId,
 }
 
+/// Most bytes of telemetry streams a second to one peer (a link's channel). The default
+/// streams take ~3 kB/s, MAVSDK's `set_rate_imu(200)` adds 15 kB/s and its odometry at
+/// 50 Hz 12 kB/s; the cap keeps one datagram from a spoofed source (SET_MESSAGE_INTERVAL for
+/// every stream at 10 kHz) from turning into megabytes a second at a third party. Messages
+/// over it wait for the next tick (the stream slows down); answers to requests, and what
+/// goes to every station (HEARTBEAT, STATUSTEXT), are not counted.
+pub const STREAM_BYTES_PER_S: f64 = 50_000.0;
+/// What a peer's stream budget holds at most (a fifth of a second's worth), bytes.
+const STREAM_BURST_BYTES: f64 = 10_000.0;
+
 #[derive(Debug, Default)]
 struct LinkState {
     /// Served (a peer is there); a closed link streams nothing.
     open: bool,
+    /// Stream bytes this peer may still be sent ([`STREAM_BYTES_PER_S`]), and when that was
+    /// worked out.
+    stream_budget: f64,
+    budget_at: Option<Duration>,
     /// Stream interval overrides from SET_MESSAGE_INTERVAL (`None` = stopped).
     intervals: HashMap<u32, Option<Duration>>,
     last_sent: HashMap<u32, Duration>,
@@ -418,6 +432,30 @@ struct LinkState {
     last_heard: Option<Duration>,
     /// A client spoke MAVLink 1 only so far.
     seen_v2: bool,
+}
+
+impl LinkState {
+    /// A link with a peer there, its stream budget full.
+    fn opened() -> Self {
+        Self {
+            open: true,
+            stream_budget: STREAM_BURST_BYTES,
+            ..Self::default()
+        }
+    }
+}
+
+/// A MAVLink 2 frame's bytes on the wire for `m` (header, payload with its trailing zeros
+/// cut, checksum).
+fn frame_bytes(m: &MavMessage) -> f64 {
+    let mut buf = Vec::with_capacity(280);
+    link::codec::encode(
+        MavlinkVersion::V2,
+        link::mavlink::MavHeader::default(),
+        m,
+        &mut buf,
+    );
+    buf.len() as f64
 }
 
 /// Counters for the report and the log.
@@ -435,6 +473,8 @@ pub struct GcsStats {
     /// Offboard setpoints taken, and refused (undecodable or unusable).
     pub setpoints: u64,
     pub setpoints_refused: u64,
+    /// Stream messages held back by a peer's [`STREAM_BYTES_PER_S`].
+    pub streams_rate_limited: u64,
 }
 
 #[derive(Debug)]
@@ -473,12 +513,7 @@ const SETPOINT_WARNING_EVERY: Duration = Duration::from_secs(5);
 impl GcsServer {
     pub fn new(links: usize) -> Self {
         Self {
-            links: (0..links)
-                .map(|_| LinkState {
-                    open: true,
-                    ..LinkState::default()
-                })
-                .collect(),
+            links: (0..links).map(|_| LinkState::opened()).collect(),
             out: Vec::new(),
             missions: MissionService::default(),
             stats: GcsStats::default(),
@@ -515,10 +550,7 @@ impl GcsServer {
             self.links.resize_with(id + 1, LinkState::default);
             self.link_names.resize_with(id + 1, String::new);
         }
-        self.links[id] = LinkState {
-            open: true,
-            ..LinkState::default()
-        };
+        self.links[id] = LinkState::opened();
         self.link_names[id] = name;
         self.missions.forget_link(id);
     }
@@ -672,13 +704,31 @@ impl GcsServer {
                         .filter_map(|(id, i)| i.map(|i| (*id, i))),
                 )
                 .collect();
+            // The longest-waiting first: when the budget runs short every stream slows
+            // alike, none starves behind the ones listed before it.
+            let mut streams = streams;
+            let l = &self.links[link];
+            streams.sort_by_key(|(id, _)| l.last_sent.get(id).copied());
+            let l = &mut self.links[link];
+            let dt = l
+                .budget_at
+                .map_or(0.0, |t| now.saturating_sub(t).as_secs_f64());
+            l.stream_budget = (l.stream_budget + dt * STREAM_BYTES_PER_S).min(STREAM_BURST_BYTES);
+            l.budget_at = Some(now);
             for (id, interval) in streams {
                 let last = self.links[link].last_sent.get(&id).copied();
                 if last.is_some_and(|l| now.saturating_sub(l) < interval) {
                     continue;
                 }
                 if let Some(m) = telemetry::build(id, v, unix_us) {
-                    self.links[link].last_sent.insert(id, now);
+                    let bytes = frame_bytes(&m);
+                    let l = &mut self.links[link];
+                    if l.stream_budget < bytes {
+                        self.stats.streams_rate_limited += 1;
+                        continue;
+                    }
+                    l.stream_budget -= bytes;
+                    l.last_sent.insert(id, now);
                     self.send(Dest::Link(link), m);
                 }
             }

@@ -1643,3 +1643,88 @@ fn infeasible_missions_are_refused_naming_the_item_and_the_limit() {
         "{e}"
     );
 }
+
+/// One peer asking for every stream at 10 kHz (one spoofed datagram each) gets at most
+/// STREAM_BYTES_PER_S of them; the streams slow down rather than stop, and another peer's
+/// default streams are untouched.
+#[test]
+fn a_peer_asking_for_everything_at_10_khz_gets_no_more_than_its_stream_budget() {
+    let mut r = Rig::new(2);
+    let every: Vec<u32> = telemetry::DEFAULT_STREAMS
+        .iter()
+        .map(|(id, _)| *id)
+        .chain([
+            HIGHRES_IMU_DATA::ID,
+            ODOMETRY_DATA::ID,
+            SCALED_IMU_DATA::ID,
+            ESTIMATOR_STATUS_DATA::ID,
+            POSITION_TARGET_LOCAL_NED_DATA::ID,
+        ])
+        .collect();
+    for id in every {
+        r.send(
+            0,
+            PYMAVLINK,
+            &command_long(
+                MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                [id as f32, 100.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                (1, 1),
+            ),
+        );
+    }
+    r.out();
+    let (mut bytes, mut imu) = ([0.0f64; 2], 0);
+    let mut other_attitude = 0;
+    let mut per_id = std::collections::BTreeMap::<u32, u32>::new();
+    for _ in 0..400 {
+        r.advance(Duration::from_millis(5));
+        for (d, m) in r.out() {
+            let Ok(m) = m else { continue };
+            let Dest::Link(l) = d else { continue };
+            bytes[l] += frame_bytes(&m);
+            if l == 0 {
+                *per_id.entry(m.message_id()).or_default() += 1;
+            }
+            match (l, &m) {
+                (0, MavMessage::HIGHRES_IMU(_)) => imu += 1,
+                (1, MavMessage::ATTITUDE(_)) => other_attitude += 1,
+                _ => {}
+            }
+        }
+    }
+    // Two seconds: at most the budget's rate and its burst.
+    let cap = 2.0 * STREAM_BYTES_PER_S + STREAM_BURST_BYTES;
+    assert!(
+        bytes[0] <= cap,
+        "{} bytes in 2 s to the greedy peer",
+        bytes[0]
+    );
+    assert!(
+        bytes[0] > 0.8 * 2.0 * STREAM_BYTES_PER_S,
+        "{} bytes",
+        bytes[0]
+    );
+    assert!(imu >= 100, "slowed, not stopped: {imu} HIGHRES_IMU");
+    assert!(r.server.stats().streams_rate_limited > 100);
+    // Each stream slowed alike: none starves behind the others.
+    for id in [
+        ATTITUDE_DATA::ID,
+        SYS_STATUS_DATA::ID,
+        VFR_HUD_DATA::ID,
+        SYSTEM_TIME_DATA::ID,
+        ODOMETRY_DATA::ID,
+        HIGHRES_IMU_DATA::ID,
+    ] {
+        let n = per_id.get(&id).copied().unwrap_or(0);
+        assert!(n >= 100, "message {id}: {n} in 2 s ({per_id:?})");
+    }
+    // The other peer's default ATTITUDE (50 Hz at PX4's rate here, or the stream default).
+    let default_hz = 1000.0
+        / telemetry::default_interval(ATTITUDE_DATA::ID)
+            .unwrap()
+            .as_millis() as f64;
+    assert!(
+        (f64::from(other_attitude) - 2.0 * default_hz).abs() <= 2.0,
+        "{other_attitude} ATTITUDE at {default_hz} Hz"
+    );
+}
