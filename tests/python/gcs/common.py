@@ -123,3 +123,40 @@ def drain(m, limit_s=2.0):
     deadline = time.time() + limit_s
     while time.time() < deadline and m.recv_match(blocking=False) is not None:
         pass
+
+
+def upload_items(m, items, mission_type, what, timeout=10.0, after_refusal_s=3.0):
+    """Uploads `items` ((frame, command, (p1, p2, p3, p4), lat_deg, lon_deg, alt), seq = the
+    index) by the mission protocol: MISSION_COUNT, then the MISSION_ITEM_INT each
+    MISSION_REQUEST(_INT) asks for. Returns the MISSION_ACK's type and the STATUSTEXTs said
+    meanwhile (chunks of one text joined by id); after a refusal it waits for the text that
+    says "rejected" to end (a text's last chunk is under 50 bytes), at most `after_refusal_s`."""
+    ml = mavutil.mavlink
+    drain(m)
+    m.mav.mission_count_send(1, 1, len(items), mission_type)
+    deadline, said, result = time.time() + timeout, {}, None
+    while True:
+        if time.time() > deadline:
+            if result is not None:
+                return result, list(said.values())
+            fail(f"{what} upload did not finish in {timeout:.0f} s")
+        msg = m.recv_match(type=["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK", "STATUSTEXT"],
+                           blocking=True, timeout=0.2)
+        if msg is None:
+            continue
+        if msg.get_type() == "STATUSTEXT":
+            key = msg.id or object()
+            said[key] = said.get(key, "") + msg.text
+            if result is not None and "rejected" in said[key] and len(msg.text.encode()) < 50:
+                return result, list(said.values())
+            continue
+        if msg.mission_type != mission_type or result is not None:
+            continue
+        if msg.get_type() == "MISSION_ACK":
+            if msg.type == ml.MAV_MISSION_ACCEPTED:
+                return msg.type, list(said.values())
+            result, deadline = msg.type, time.time() + after_refusal_s
+            continue
+        frame, cmd, p, lat, lon, alt = items[msg.seq]
+        m.mav.mission_item_int_send(1, 1, msg.seq, frame, cmd, 0, 1, *p, int(round(lat * 1e7)),
+                                    int(round(lon * 1e7)), alt, mission_type)

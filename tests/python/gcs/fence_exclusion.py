@@ -21,7 +21,7 @@ import time
 
 from pymavlink import mavutil
 
-from common import command, connect, fail, home_position, recv, wait_armable
+from common import command, connect, fail, home_position, recv, upload_items, wait_armable
 
 port, body = int(sys.argv[1]), float(sys.argv[2])
 planning_off = "--planning-off" in sys.argv[3:]
@@ -51,10 +51,6 @@ def geo(n, e):
 
 def ne(lat, lon):
     return math.radians(lat - lat0) * M_PER_RAD_N, math.radians(lon - lon0) * M_PER_RAD_E
-
-
-def e7(v):
-    return int(round(v * 1e7))
 
 
 # The mission's legs: take-off above home, 50 m north, then 50 m east, land there.
@@ -109,36 +105,8 @@ def between(p0, v0, p1, v1, dt):
 
 
 def upload(items, mission_type, what):
-    """MISSION_COUNT, the MISSION_ITEM_INTs the vehicle asks for: the MISSION_ACK's result and,
-    for a refusal, the STATUSTEXTs until the one saying so has ended, within 3 s (chunks joined
-    by id; a text's last chunk is shorter than 50 bytes)."""
-    m.mav.mission_count_send(1, 1, len(items), mission_type)
-    deadline = time.time() + 10
-    said, result = {}, None
-    while True:
-        if time.time() > deadline:
-            if result is not None:
-                return result, list(said.values())
-            fail(f"{what} upload did not finish in 10 s")
-        msg = m.recv_match(type=["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK", "STATUSTEXT"],
-                           blocking=True, timeout=0.2)
-        if msg is None:
-            continue
-        if msg.get_type() == "STATUSTEXT":
-            key = msg.id or object()
-            said[key] = said.get(key, "") + msg.text
-            if result is not None and "rejected" in said[key] and len(msg.text.encode()) < 50:
-                return result, list(said.values())
-            continue
-        if msg.mission_type != mission_type or result is not None:
-            continue
-        if msg.get_type() == "MISSION_ACK":
-            if msg.type == ml.MAV_MISSION_ACCEPTED:
-                return msg.type, list(said.values())
-            result, deadline = msg.type, time.time() + 3
-            continue
-        seq, frame, cmd, p, lat, lon, alt = items[msg.seq]
-        m.mav.mission_item_int_send(1, 1, seq, frame, cmd, 0, 1, *p, e7(lat), e7(lon), alt, mission_type)
+    """The MISSION_ACK's result and, for a refusal, the STATUSTEXTs saying why."""
+    return upload_items(m, [i[1:] for i in items], mission_type, what)
 
 
 F, G = ml.MAV_MISSION_TYPE_FENCE, ml.MAV_MISSION_TYPE_MISSION

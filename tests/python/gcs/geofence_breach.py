@@ -16,7 +16,7 @@ import time
 
 from pymavlink import mavutil
 
-from common import command, connect, drain, fail, home_position, recv, wait_armable, wait_disarmed
+from common import command, connect, drain, fail, home_position, recv, upload_items, wait_armable, wait_disarmed
 
 ml = mavutil.mavlink
 port = int(sys.argv[1])
@@ -32,10 +32,6 @@ def geo(n, e):
     return (lat0 + n / 111_320.0, lon0 + e / (111_320.0 * math.cos(math.radians(lat0))))
 
 
-def e7(deg):
-    return int(round(deg * 1e7))
-
-
 def square(side):
     items = [(ml.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, math.nan), lat0, lon0, 5.0)]
     for n, e in [(side, 0), (side, side), (0, side), (0, 0)]:
@@ -45,32 +41,8 @@ def square(side):
 
 
 def upload(items):
-    """The MISSION_ACK type and the STATUSTEXTs said meanwhile (and for 1 s after a refusal)."""
-    drain(m)
-    m.mav.mission_count_send(1, 1, len(items), MISSION)
-    deadline, said, result = time.time() + 10, {}, None
-    while time.time() < deadline:
-        msg = m.recv_match(type=["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK", "STATUSTEXT"],
-                           blocking=True, timeout=0.2)
-        if msg is None:
-            continue
-        if msg.get_type() == "STATUSTEXT":
-            # Chunks of one text share an id (MAVLink 2 STATUSTEXT of more than 50 bytes).
-            key = msg.id or object()
-            said[key] = said.get(key, "") + msg.text
-            continue
-        if msg.mission_type != MISSION or result is not None:
-            continue
-        if msg.get_type() == "MISSION_ACK":
-            if msg.type == ml.MAV_MISSION_ACCEPTED:
-                return msg.type, list(said.values())
-            result, deadline = msg.type, time.time() + 1.0
-            continue
-        cmd, p, lat, lon, alt = items[msg.seq]
-        m.mav.mission_item_int_send(1, 1, msg.seq, REL, cmd, 0, 1, *p, e7(lat), e7(lon), alt, MISSION)
-    if result is None:
-        fail("upload did not finish in 10 s")
-    return result, list(said.values())
+    """The MISSION_ACK type and the STATUSTEXTs said meanwhile."""
+    return upload_items(m, [(REL, *i) for i in items], MISSION, "mission")
 
 
 def download():
