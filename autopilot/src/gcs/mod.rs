@@ -172,12 +172,26 @@ pub fn check_plan(
     let Some(route) = v.route else {
         return Ok(());
     };
-    let in_air = v.landed_state == LandedState::InAir;
-    let start = match v.nav {
-        Some(n) if in_air => n.pos_ned_m,
+    let (start, _) = mission_start(v, items, home);
+    let points = mission_polyline(items, local, home, start);
+    let polyline: Vec<Vector3<f64>> = points.iter().map(|(_, p)| *p).collect();
+    route.check_legs(&polyline).map_err(|e| {
+        let seq = points.get(e.leg + 1).and_then(|(s, _)| *s).unwrap_or(0);
+        ItemError {
+            mission_type: MissionType::Mission,
+            seq,
+            kind: ItemErrorKind::NoRoute(e.error.to_string()),
+        }
+    })
+}
+
+/// Where a mission starts, and the climb to it: the vehicle in the air (no climb), else above
+/// home at the take-off height, the mission's own take-off item's (its climb is from the
+/// ground) or, without one first, MIS_TAKEOFF_ALT (as flown).
+fn mission_start(v: &VehicleView<'_>, items: &[MissionItem], home: &Home) -> (Vector3<f64>, f64) {
+    match v.nav {
+        Some(n) if v.landed_state == LandedState::InAir => (n.pos_ned_m, 0.0),
         _ => {
-            // Above home at the take-off height: the mission's own take-off item's (its
-            // climb is from the ground) or, without one first, MIS_TAKEOFF_ALT (as flown).
             let first_takeoff = items
                 .iter()
                 .find(|i| i.is_navigation())
@@ -191,19 +205,9 @@ pub fn check_plan(
                     _ => None,
                 });
             let alt = first_takeoff.unwrap_or(v.params.params().nav.takeoff_alt_m);
-            Vector3::new(home.ned.x, home.ned.y, home.ned.z - alt)
+            (Vector3::new(home.ned.x, home.ned.y, home.ned.z - alt), alt)
         }
-    };
-    let points = mission_polyline(items, local, home, start);
-    let polyline: Vec<Vector3<f64>> = points.iter().map(|(_, p)| *p).collect();
-    route.check_legs(&polyline).map_err(|e| {
-        let seq = points.get(e.leg + 1).and_then(|(s, _)| *s).unwrap_or(0);
-        ItemError {
-            mission_type: MissionType::Mission,
-            seq,
-            kind: ItemErrorKind::NoRoute(e.error.to_string()),
-        }
-    })
+    }
 }
 
 /// PX4's MissionFeasibilityChecker, for a multicopter: every positioned item inside the
@@ -319,16 +323,8 @@ fn check_flight_time(
         return Ok(());
     };
     let (nav, p) = (&all.nav, all.commander.flight_time());
-    let in_air = v.landed_state == LandedState::InAir;
-    let start = match v.nav {
-        Some(n) if in_air => n.pos_ned_m,
-        _ => Vector3::new(home.ned.x, home.ned.y, home.ned.z - nav.takeoff_alt_m),
-    };
-    let climb = if in_air {
-        0.0
-    } else {
-        nav.takeoff_alt_m / nav.takeoff_speed_mps.max(0.1)
-    };
+    let (start, climb_m) = mission_start(v, items, home);
+    let climb = climb_m / nav.takeoff_speed_mps.max(0.1);
     let points = crate::navigation::mission::executor::mission_polyline(items, local, home, start);
     let mut flown = climb;
     for w in points.windows(2) {

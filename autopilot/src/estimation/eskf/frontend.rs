@@ -1330,10 +1330,14 @@ impl EstimatorFrontEnd {
             return;
         };
         let t = self.filter_time_us;
-        let field = self.earth_field_ned_gauss;
-        let fuse = |eskf: &mut Eskf| match (self.params.mag_fusion, field) {
-            (MagFusion::Field, Some(field)) => eskf.fuse_mag_field(m, &field).map(|r| r.accepted),
-            _ => eskf.fuse_mag_heading(m).map(|r| r.accepted),
+        // The 3-axis field where asked for and known, else the heading alone.
+        let field = match (self.params.mag_fusion, self.earth_field_ned_gauss) {
+            (MagFusion::Field, Some(field)) => Some(field),
+            _ => None,
+        };
+        let fuse = |eskf: &mut Eskf| match field {
+            Some(field) => eskf.fuse_mag_field(m, &field).map(|r| r.accepted),
+            None => eskf.fuse_mag_heading(m).map(|r| r.accepted),
         };
         let c = &mut self.checks;
         if c.mag_inconsistent {
@@ -1346,13 +1350,13 @@ impl EstimatorFrontEnd {
             }
             return;
         }
-        let accepted = match (self.params.mag_fusion, field) {
-            (MagFusion::Field, Some(field)) => {
+        let accepted = match field {
+            Some(field) => {
                 let r = eskf.fuse_mag_field(m, &field);
                 self.last_step.mag_field = self.mag_field.record(t, r);
                 self.last_step.mag_field.map(|r| r.accepted)
             }
-            _ => {
+            None => {
                 let r = eskf.fuse_mag_heading(m);
                 self.last_step.mag = self.mag.record(t, r);
                 self.last_step.mag.map(|r| r.accepted)
