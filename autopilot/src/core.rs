@@ -139,6 +139,8 @@ pub struct Autopilot {
     last_battery: Option<(u64, link::battery::BatteryReading)>,
     /// The motor commands of the latest step, 0..1.
     last_motors: [f64; 4],
+    /// The accelerometer's vibration and clipping (MAVLink VIBRATION).
+    vibration: crate::vibration::VibrationMeter,
     last_sensors: Option<SensorFrame>,
     /// The latest magnetometer and barometer readings (they do not come every frame).
     last_mag_gauss: Option<Vector3<f64>>,
@@ -331,6 +333,7 @@ impl Autopilot {
             last_gps: None,
             last_battery: None,
             last_motors: [0.0; 4],
+            vibration: crate::vibration::VibrationMeter::default(),
             last_sensors: None,
             last_mag_gauss: None,
             last_baro: None,
@@ -397,6 +400,7 @@ impl Autopilot {
 
         let nav = self.nav_state(input);
         self.last_sensors = Some(*input.sensors);
+        self.vibration.step(&input.sensors.accel_frd_mps2);
         if let Some(m) = input.sensors.mag_frd_gauss {
             self.last_mag_gauss = Some(m);
         }
@@ -774,6 +778,16 @@ impl Autopilot {
     pub fn prearm_failure_now(&self) -> Option<String> {
         self.prearm_failure(self.last_time_us.unwrap_or(0) as f64 * 1e-6)
             .or_else(|| self.commander.battery_prearm_failure())
+    }
+
+    /// The motors' commands of the latest step, 0..1 in wire order.
+    pub fn last_motors(&self) -> [f64; 4] {
+        self.last_motors
+    }
+
+    /// The accelerometer's vibration level and clipping so far.
+    pub fn vibration(&self) -> &crate::vibration::VibrationMeter {
+        &self.vibration
     }
 
     /// Collective thrust of the latest step as a fraction of the rotors' maximum.

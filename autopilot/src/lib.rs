@@ -29,5 +29,6 @@ pub mod simlink;
 pub mod step;
 pub mod types;
 pub mod vehicle;
+pub mod vibration;
 
 pub use crate::core::{Autopilot, StepInput, StepOutput};

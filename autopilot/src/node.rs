@@ -298,6 +298,12 @@ pub fn view(ap: &Autopilot) -> VehicleView<'_> {
         }),
         route: Some(c.route_planner()).filter(|r| r.active()),
         battery: ap.battery().map(|b| (*b, c.battery_level())),
+        motors: ap.last_motors(),
+        vibration: ap.last_sensors().map(|_| *ap.vibration()),
+        wind: ap
+            .estimator()
+            .and_then(|est| est.eskf())
+            .map(|e| (e.nominal().wind_ne_mps, e.wind_sigma_ne_mps())),
         flight_time_left_s: c.flight_time_left_s(),
     }
 }

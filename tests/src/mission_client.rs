@@ -111,6 +111,9 @@ struct Gcs {
     /// The vehicle's system id: the first autopilot (component 1) heard on this link (1 + i for
     /// `sitl --instances` instance i).
     vehicle: Option<u8>,
+    /// When our last HEARTBEAT went out: a ground station sends one every second, and a
+    /// vehicle with NAV_DLL_ACT set counts COM_DL_LOSS_T of silence as a lost link.
+    heartbeat_at: Option<Instant>,
 }
 
 impl Gcs {
@@ -135,10 +138,27 @@ impl Gcs {
         (self.vehicle.unwrap_or(1), 1)
     }
 
-    /// Next message from the vehicle within `timeout` (None on timeout).
+    /// Next message from the vehicle within `timeout` (None on timeout); our HEARTBEAT goes
+    /// out meanwhile whenever a second has passed.
     async fn recv(&mut self, timeout: Duration) -> Result<Option<MavMessage>> {
         let deadline = tokio::time::Instant::now() + timeout;
         loop {
+            if self.peer.is_some()
+                && self
+                    .heartbeat_at
+                    .is_none_or(|t| t.elapsed() >= Duration::from_secs(1))
+            {
+                self.heartbeat_at = Some(Instant::now());
+                self.send(MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                    custom_mode: 0,
+                    mavtype: MavType::MAV_TYPE_GCS,
+                    autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+                    base_mode: MavModeFlag::empty(),
+                    system_status: MavState::MAV_STATE_ACTIVE,
+                    mavlink_version: 3,
+                }))
+                .await?;
+            }
             if let Some(m) = self.pending.pop_front() {
                 match &m {
                     MavMessage::STATUSTEXT(t) => {
@@ -314,6 +334,7 @@ pub async fn fly(socket: UdpSocket, plan: Plan, limit: Duration) -> Result<Missi
         time_boot_ms: None,
         pending: std::collections::VecDeque::new(),
         vehicle: None,
+        heartbeat_at: None,
     };
     let wall = Instant::now();
     let deadline = wall + limit;

@@ -334,3 +334,31 @@ fn sitl_replays_seed_1_section_iv_with_figures_and_a_table() {
         );
     }
 }
+
+/// VIBRATION, ACTUATOR_OUTPUT_STATUS and WIND_COV on request (issue 20's telemetry streams),
+/// read by pymavlink through a hover in a 4 m/s wind from the west: the motors near hover,
+/// nothing clipped, the estimator's wind within 1.5 m/s of the simulated one.
+#[test]
+fn vibration_actuator_outputs_and_the_estimated_wind_stream_on_request() {
+    let port = tests::clients::free_udp_port();
+    let dir = scratch("streams-wind");
+    let args: Vec<String> = [
+        "--gcs",
+        &format!("udpout:127.0.0.1:{port}"),
+        "--speed",
+        "4",
+        "--wind",
+        "4:270",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let mut sitl =
+        tests::clients::ServingSitl::serve_in(env!("CARGO_BIN_EXE_sitl").as_ref(), &dir, &args);
+    let (out, _) = sitl.run_and_finish(
+        "streams.py",
+        &[port.to_string(), "0".into(), "4".into()],
+        Duration::from_secs(120),
+    );
+    assert!(out.contains("hover: motors"), "{out}");
+}

@@ -372,6 +372,32 @@ fn lost_datagrams_change_no_flight_and_a_lost_ground_station_brings_the_vehicle_
         review["metadata"]
     );
 
+    // Found by the soak: the launcher's own ground station fell silent after arming, so a
+    // flight longer than COM_DL_LOSS_T of wall time (a loaded machine, a slow --speed) was
+    // "lost" with no fault at all. It sends its HEARTBEAT every second now.
+    let slow = clients::run_sitl(
+        Path::new(env!("CARGO_BIN_EXE_sitl")),
+        &scratch("links-slow-launcher"),
+        &[
+            "--mission",
+            &plan,
+            "--param",
+            "NAV_DLL_ACT=2",
+            "--no-gcs",
+            "--speed",
+            "5",
+        ],
+        Duration::from_secs(120),
+    );
+    let s = slow.summary();
+    assert_eq!(s["outcome"], "landed", "{}", slow.stderr);
+    assert!(
+        s["wall_time_s"].as_f64().unwrap() > 12.0,
+        "longer than COM_DL_LOSS_T"
+    );
+    assert!(kinds(&s).is_empty(), "{:?}", kinds(&s));
+    assert_eq!(s["waypoints_reached"], s["waypoints_total"]);
+
     // Back 6 s later: no failsafe, the whole mission.
     let back = [&lost[..], &["--fault", "mavlink-ok@26"]].concat();
     let (code, s, err) = fly("links-mavlink-back", &back);

@@ -134,6 +134,12 @@ pub struct VehicleView<'a> {
     /// The flight time left on the battery, s (None: no reading, or its capacity or current
     /// unknown).
     pub flight_time_left_s: Option<f64>,
+    /// The motors' commands, 0..1 in wire order (ACTUATOR_OUTPUT_STATUS).
+    pub motors: [f64; 4],
+    /// The accelerometer's vibration and clipping (VIBRATION).
+    pub vibration: Option<crate::vibration::VibrationMeter>,
+    /// The ES-EKF's horizontal wind (north, east) and its sigmas, m/s (WIND_COV).
+    pub wind: Option<(nalgebra::Vector2<f64>, nalgebra::Vector2<f64>)>,
 }
 
 /// What ESTIMATOR_STATUS reports: the latest test ratios (innovation^2 / (gate^2 variance),

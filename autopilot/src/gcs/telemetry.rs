@@ -335,6 +335,51 @@ pub fn build(id: u32, v: &VehicleView<'_>, unix_us: u64) -> Option<MavMessage> {
                 id: 0,
             })
         }
+        VIBRATION_DATA::ID => {
+            let vib = v.vibration?;
+            MavMessage::VIBRATION(VIBRATION_DATA {
+                time_usec: v.time_us.unwrap_or(0),
+                vibration_x: vib.level_mps2.x as f32,
+                vibration_y: vib.level_mps2.y as f32,
+                vibration_z: vib.level_mps2.z as f32,
+                // One accelerometer: its clipped samples, all axes.
+                clipping_0: vib.clipped.iter().fold(0u32, |a, c| a.saturating_add(*c)),
+                clipping_1: 0,
+                clipping_2: 0,
+            })
+        }
+        ACTUATOR_OUTPUT_STATUS_DATA::ID => {
+            // The motors' commands, 0..1 (as HIL_ACTUATOR_CONTROLS carries them); the four
+            // outputs are active while armed.
+            let mut actuator = [0.0f32; 32];
+            for (a, m) in actuator.iter_mut().zip(v.motors) {
+                *a = if v.armed { m as f32 } else { 0.0 };
+            }
+            MavMessage::ACTUATOR_OUTPUT_STATUS(ACTUATOR_OUTPUT_STATUS_DATA {
+                time_usec: v.time_us.unwrap_or(0),
+                active: if v.armed { 0b1111 } else { 0 },
+                actuator,
+            })
+        }
+        WIND_COV_DATA::ID => {
+            let (w, sigma) = v.wind?;
+            let var = (sigma.x * sigma.x + sigma.y * sigma.y) as f32;
+            MavMessage::WIND_COV(WIND_COV_DATA {
+                time_usec: v.time_us.unwrap_or(0),
+                wind_x: w.x as f32,
+                wind_y: w.y as f32,
+                // The ES-EKF has no vertical wind.
+                wind_z: 0.0,
+                var_horiz: var,
+                var_vert: f32::NAN,
+                wind_alt: match (nav, local) {
+                    (Some(n), Some(l)) => l.to_geodetic(&n.pos_ned_m).alt_amsl_m as f32,
+                    _ => f32::NAN,
+                },
+                horiz_accuracy: var.sqrt(),
+                vert_accuracy: f32::NAN,
+            })
+        }
         SCALED_IMU_DATA::ID | RAW_IMU_DATA::ID => {
             // milli-g, mrad/s, milligauss (RAW_IMU: the same scaled values, as PX4 SITL
             // sends no raw ADC counts either).

@@ -158,6 +158,16 @@ impl Rig {
             battery: self.battery,
             flight_time_left_s: None,
             route: self.route.as_ref(),
+            motors: [0.25, 0.5, 0.75, 1.0],
+            vibration: Some(crate::vibration::VibrationMeter {
+                level_mps2: Vector3::new(0.1, 0.2, 0.3),
+                clipped: [0, 0, 7],
+                ..Default::default()
+            }),
+            wind: Some((
+                nalgebra::Vector2::new(3.0, -4.0),
+                nalgebra::Vector2::new(0.3, 0.4),
+            )),
         }
     }
 

@@ -52,6 +52,55 @@ impl Eskf {
         (f, u)
     }
 
+    /// The horizontal wind (north, east, m/s) that makes the drag model explain the body x
+    /// and y specific force `f` (m/s^2) at the current velocity, attitude and accelerometer
+    /// bias: each axis's drag `-(k1 u + k2 |u| u)` inverted for the air-relative body velocity
+    /// (the body z one kept as estimated), turned to NED and taken from the ground velocity.
+    pub fn wind_from_drag(&self, f: &Vector2<f64>) -> Option<Vector2<f64>> {
+        if !self.has_drag_model() || !f.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        let p = &self.params;
+        // The body z air velocity depends on the wind through the tilt: a few rounds of
+        // inverting x and y with z from the previous round's wind (converges at once in
+        // level flight).
+        let mut w = self.x.wind_ne_mps;
+        for _ in 0..4 {
+            let air = self.x.vel_ned_mps - nalgebra::Vector3::new(w.x, w.y, 0.0);
+            let mut u = self.x.attitude.inverse_transform_vector(&air);
+            for i in 0..2 {
+                let (k1, k2) = (p.drag_linear_per_s[i], p.drag_quadratic_per_m[i]);
+                // k2 |u| u + k1 u = g, g the drag's push reversed.
+                let g = -(f[i] - self.x.accel_bias_frd_mps2[i]);
+                u[i] = if k2 > 0.0 {
+                    g.signum() * (-k1 + (k1 * k1 + 4.0 * k2 * g.abs()).sqrt()) / (2.0 * k2)
+                } else if k1 > 0.0 {
+                    g / k1
+                } else {
+                    return None;
+                };
+            }
+            let air_ned = self.x.attitude.transform_vector(&u);
+            w = self.x.vel_ned_mps.xy() - air_ned.xy();
+        }
+        w.iter().all(|v| v.is_finite()).then_some(w)
+    }
+
+    /// Sets the wind to `w` (north, east, m/s) with `sigma_mps` per axis, uncorrelated with
+    /// the rest of the state (a reset, as PX4's wind reset).
+    pub fn reset_wind(&mut self, w: &Vector2<f64>, sigma_mps: f64) {
+        self.x.wind_ne_mps = *w;
+        for k in 0..2 {
+            let i = WIND + k;
+            for j in 0..self.p.ncols() {
+                self.p[(i, j)] = 0.0;
+                self.p[(j, i)] = 0.0;
+            }
+            self.p[(i, i)] = sigma_mps * sigma_mps;
+        }
+        self.condition_covariance();
+    }
+
     /// Fuses the body x and y specific force averaged over a window ending now (m/s^2, as the
     /// accelerometer reads it). Gate: `drag_gate_sigma`.
     pub fn fuse_drag(
@@ -116,6 +165,22 @@ mod tests {
 
     fn filter(p: EskfParams, x: NominalState) -> Eskf {
         Eskf::new(p, x, &super::super::TEST_SIGMAS)
+    }
+
+    #[test]
+    fn the_wind_from_drag_explains_the_specific_force_it_came_from() {
+        let truth = filter(params(), state());
+        let (f, _) = truth.predicted_specific_force_xy();
+        // A filter that knows everything but the wind (zero): inverting the drag finds it.
+        let mut x = state();
+        x.wind_ne_mps = Vector2::zeros();
+        let mut e = filter(params(), x);
+        let w = e.wind_from_drag(&f).unwrap();
+        assert!((w - state().wind_ne_mps).norm() < 1e-3, "{w}");
+        e.reset_wind(&w, 0.5);
+        let (g, _) = e.predicted_specific_force_xy();
+        assert!((g - f).norm() < 1e-3);
+        assert!((e.wind_sigma_ne_mps() - Vector2::new(0.5, 0.5)).norm() < 1e-12);
     }
 
     /// `x ⊕ dx` for the states the drag model reads.

@@ -130,6 +130,8 @@ pub struct InputCounters {
     /// Attitude and IMU-bias uncertainties reopened after a GPS velocity reset or a long
     /// magnetometer rejection ([`Eskf::reopen_imu_errors`]).
     pub imu_error_reopens: u64,
+    /// Winds set from the drag model (a probe that failed because the wind was not known).
+    pub wind_resets: u64,
 }
 
 /// Everything counted, for logs and SYS_STATUS.
@@ -399,6 +401,10 @@ pub const DRAG_SUSPEND_S: f64 = 5.0;
 pub const DRAG_SUSPEND_MAX_S: f64 = 80.0;
 /// ... and back to the first after this long fusing without one.
 pub const DRAG_TRUSTED_S: f64 = 30.0;
+/// At most one wind reset from the drag model this often, s.
+pub const WIND_RESET_S: f64 = 10.0;
+/// The wind's sigma after a reset from the drag model, m/s.
+const WIND_RESET_SIGMA_MPS: f64 = 1.0;
 
 /// One GPS measurement's (position's or velocity's) rejections in a row: the state is reset
 /// to the measurement once they have lasted its reset timeout.
@@ -582,6 +588,8 @@ pub struct EstimatorFrontEnd {
     at_rest: bool,
     drag_window: DragWindow,
     drag_trust: DragTrust,
+    /// When the wind was last set from the drag model (filter time, us).
+    wind_reset_us: Option<u64>,
     /// The next suspension of the drag fusion, s.
     drag_suspend_s: f64,
     drag: SensorStatus<2>,
@@ -644,6 +652,7 @@ impl EstimatorFrontEnd {
             at_rest: true,
             drag_window: DragWindow::default(),
             drag_trust: DragTrust::default(),
+            wind_reset_us: None,
             drag_suspend_s: DRAG_SUSPEND_S,
             drag: SensorStatus::default(),
             last_step: StepFusions::default(),
@@ -1291,6 +1300,29 @@ impl EstimatorFrontEnd {
                 };
                 let passed = matches!(eskf.clone().fuse_drag(&mean),
                     Ok(r) if r.accepted && r.test_ratio < DRAG_PROBE_RATIO);
+                // A probe that fails for a wind the filter has not learnt (it learns the wind
+                // only from drag, which it does not fuse while the probes fail: a steady wind
+                // would keep it out for good): the wind is set to what the drag model says,
+                // while GPS velocities are accepted, and the probes start again. A wind
+                // within 3 sigma of the estimate is not the probe's trouble.
+                let reset_due = self
+                    .wind_reset_us
+                    .is_none_or(|at| (t.saturating_sub(at) as f64) * 1e-6 >= WIND_RESET_S);
+                let new_wind = (!passed && reset_due && self.gps_vel.fresh(t, 1.0))
+                    .then(|| eskf.wind_from_drag(&mean))
+                    .flatten()
+                    .filter(|w| {
+                        let d = w - eskf.nominal().wind_ne_mps;
+                        let s = eskf.wind_sigma_ne_mps();
+                        (d.x / s.x).hypot(d.y / s.y) > 3.0
+                    });
+                if let Some(w) = new_wind {
+                    eskf.reset_wind(&w, WIND_RESET_SIGMA_MPS);
+                    self.wind_reset_us = Some(t);
+                    self.inputs.wind_resets += 1;
+                    self.drag_trust = DragTrust::Probing(0);
+                    return;
+                }
                 self.drag_trust = match (passed, n + 1 >= DRAG_PROBES) {
                     (false, _) => suspend,
                     (true, true) => DragTrust::Fusing { since_us: t },
