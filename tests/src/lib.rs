@@ -10,6 +10,7 @@
 
 pub mod campaign;
 pub mod clients;
+pub mod file_fuzz;
 pub mod jmavsim_double;
 pub mod mission_client;
 pub mod readme;
