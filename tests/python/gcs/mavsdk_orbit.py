@@ -57,6 +57,7 @@ async def one_turn(what, center, radius, clockwise, heading_of):
     turned = 0.0
     worst = 0.0
     worst_heading = 0.0
+    recent = []
     deadline = time.time() + 60
     while turned < 2 * math.pi:
         n, e = offset_from(center)
@@ -70,8 +71,17 @@ async def one_turn(what, center, radius, clockwise, heading_of):
                 fail(f"{what}: going round the wrong way ({step:.3f} rad)")
             turned += abs(step)
         last = a
-        want = math.degrees(heading_of(a)) % 360
-        err = abs((latest["heading"] - want + 180) % 360 - 180)
+        # The heading and the position reach this script as two telemetry streams, each read
+        # by its own task: on a loaded machine one is a few hundred ms older than the other.
+        # So the heading is held against the positions of the last 0.3 s, the closest one.
+        now = time.time()
+        recent.append((now, a))
+        while recent[0][0] < now - 0.3:
+            recent.pop(0)
+        wants = [math.degrees(heading_of(b)) % 360 for _, b in recent]
+        errs = [abs((latest["heading"] - w + 180) % 360 - 180) for w in wants]
+        err = min(errs)
+        want = wants[errs.index(err)]
         worst_heading = max(worst_heading, err)
         if err > 15:
             fail(f"{what}: heading {latest['heading']:.1f}, expected {want:.1f}")
