@@ -809,6 +809,15 @@ impl<'a> Node<'a> {
             self.gcs.tick(now, unix_us(), &view(self.ap));
             self.forward_events();
         }
+        self.flush_gcs();
+        if let Some(d) = &self.data {
+            persist(d, self.ap, &mut self.gcs);
+        }
+    }
+
+    /// The server's output to the ground stations (signed when signing is in force, through
+    /// the links' own failure when one is injected).
+    fn flush_gcs(&mut self) {
         let signing = self.signing.as_mut().filter(|_| required_now(self.ap));
         flush_gcs(
             &mut self.gcs,
@@ -817,9 +826,6 @@ impl<'a> Node<'a> {
             signing,
             &mut self.link_fault,
         );
-        if let Some(d) = &self.data {
-            persist(d, self.ap, &mut self.gcs);
-        }
     }
 
     /// What the ground-station server asked of the vehicle, applied, with the outcome back to
@@ -1141,14 +1147,7 @@ impl<'a> Node<'a> {
                 t as f64 * 1e-6
             );
             // Tell the ground stations (the disarm's HEARTBEAT) before leaving.
-            let signing = self.signing.as_mut().filter(|_| required_now(self.ap));
-            flush_gcs(
-                &mut self.gcs,
-                &self.links,
-                &mut self.gcs_seq,
-                signing,
-                &mut self.link_fault,
-            );
+            self.flush_gcs();
             return Ok(Flow::Landed);
         }
         Ok(Flow::Continue)

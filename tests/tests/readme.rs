@@ -254,6 +254,7 @@ const BINARIES: &[&str] = &[
     "sitl",
     "sitl-bench",
     "fuzz-soak",
+    "fuzz-files",
     "autopilot",
     "simulator",
     "qball-paper",
@@ -742,6 +743,20 @@ fn shell(ctx: &Ctx, name: &str, cmd: &str, section: &str) -> Result<Vec<Job>, St
             }
             Ok("the mission flown to its end under the fuzz".into())
         }),
+        // The file fuzzer: every kind read, no panic, no silent refusal.
+        "fuzz-files" => job(name, true, move |c, p| {
+            let out = sh(c, p, &p.work, &cmd, Duration::from_secs(240), &[]);
+            out.ok()?;
+            for kind in ["plan", "wpl", "world", "vehicle"] {
+                if !out.stdout.contains(&format!("fuzz-files: {kind} ")) {
+                    return Err(format!("no {kind} line in its output\n{}", out.show()));
+                }
+            }
+            if !out.stdout.contains(" 0 panics, 0 silent refusals") {
+                return Err(format!("no clean total\n{}", out.show()));
+            }
+            Ok("every file kind fuzzed, no panic".into())
+        }),
         "qball-paper" => job(name, true, move |c, p| {
             paper(c, p, &cmd, &args, &p.work.clone())
         }),
@@ -914,7 +929,12 @@ fn flight_checks(
         let n: Vec<&str> = p.message.split_whitespace().collect();
         let ok =
             p.message.starts_with("mission flown:") && n.len() > 4 && n[2] == n[4] && n[2] != "0";
-        if want == Expect::Landed && !ok {
+        // A recipe that injects a fault may land early: on the failsafe it then names.
+        let after_failsafe = arg(args, "--fault").is_some()
+            && p.message.starts_with("mission flown:")
+            && p.message.contains("landed and disarmed after the ")
+            && p.message.contains(" failsafe (");
+        if want == Expect::Landed && !ok && !after_failsafe {
             return fail(format!(
                 "{m}: not every navigation item reached: {}",
                 p.message

@@ -70,7 +70,7 @@ fn main() -> anyhow::Result<()> {
         for (i, f) in seeds.iter().enumerate() {
             k.add(&run(kind, f, a.seed + i as u64, count, &a.scratch));
         }
-        eprintln!(
+        println!(
             "fuzz-files: {:8} {} files, {} inputs: {} accepted, {} refused, {} panics, {} silent refusals ({:.1} s)",
             kind.name(),
             seeds.len(),
@@ -82,12 +82,12 @@ fn main() -> anyhow::Result<()> {
             t0.elapsed().as_secs_f64()
         );
         for p in &k.panics {
-            eprintln!("  panic: {p}");
+            println!("  panic: {p}");
         }
         failed |= !k.panics.is_empty() || k.silent_refusals > 0;
         total.add(&k);
     }
-    eprintln!(
+    println!(
         "fuzz-files: {} inputs, {} panics, {} silent refusals",
         total.inputs,
         total.panics.len(),
