@@ -21,6 +21,7 @@ pub mod codec;
 pub mod failure;
 pub mod geo;
 pub mod hil;
+pub mod loss;
 pub mod param;
 pub mod range;
 pub mod rng;

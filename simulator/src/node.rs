@@ -418,7 +418,7 @@ pub fn run(
 
     let s = decoder.stats;
     let mut report = make_report(&sim, opts, outcome, wall_start, frames, timeouts, resent, s);
-    report.link_datagrams_lost = loss.lost;
+    report.link_datagrams_lost = loss.loss.lost;
     if let Some(path) = &opts.report {
         let text = serde_json::to_string_pretty(&report).expect("report serializes");
         std::fs::write(path, text)?;
@@ -496,11 +496,10 @@ fn send_frame(
 }
 
 /// `simlink-intermittent`: while `active`, each datagram either way is lost with probability
-/// [`LinkLoss::P`] (an own random stream: the flight's noise and gusts are not drawn from).
+/// [`LinkLoss::P`] ([`link::loss::RandomLoss`]).
 struct LinkLoss {
-    rng: link::rng::SplitMix64,
-    pub active: bool,
-    pub lost: u64,
+    loss: link::loss::RandomLoss,
+    active: bool,
 }
 
 impl LinkLoss {
@@ -510,17 +509,14 @@ impl LinkLoss {
 
     fn new(seed: u64) -> Self {
         Self {
-            rng: link::rng::SplitMix64::new(seed ^ 0x5157_4c4f_5353_0000),
+            loss: link::loss::RandomLoss::new(seed ^ 0x5157_4c4f_5353_0000, Self::P),
             active: false,
-            lost: 0,
         }
     }
 
     /// Whether the next datagram is lost.
     fn lose(&mut self) -> bool {
-        let lost = self.active && self.rng.uniform_open() < Self::P;
-        self.lost += u64::from(lost);
-        lost
+        self.active && self.loss.lose()
     }
 }
 

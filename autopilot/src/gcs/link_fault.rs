@@ -12,7 +12,7 @@
 //! simulated seconds apart).
 
 use link::failure::{Failure, FailureType, FailureUnit};
-use link::rng::SplitMix64;
+use link::loss::RandomLoss;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum LinkState {
@@ -27,7 +27,8 @@ pub struct LinkFault {
     state: LinkState,
     /// When the links went off, simulated s.
     off_since_s: Option<f64>,
-    rng: SplitMix64,
+    /// The intermittent state's losses.
+    loss: RandomLoss,
     /// Datagrams the fault kept from the ground stations and from the vehicle.
     pub lost_in: u64,
     pub lost_out: u64,
@@ -57,7 +58,7 @@ impl LinkFault {
             schedule,
             state: LinkState::Ok,
             off_since_s: None,
-            rng: SplitMix64::new(seed ^ 0x004d_4156_4c49_4e4b),
+            loss: RandomLoss::new(seed ^ 0x004d_4156_4c49_4e4b, Self::P),
             lost_in: 0,
             lost_out: 0,
         }
@@ -111,7 +112,7 @@ impl LinkFault {
         match self.state {
             LinkState::Ok => true,
             LinkState::Off => false,
-            LinkState::Intermittent => self.rng.uniform_open() >= Self::P,
+            LinkState::Intermittent => !self.loss.lose(),
         }
     }
 
