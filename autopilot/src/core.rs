@@ -850,6 +850,7 @@ impl Autopilot {
             }
             StateSource::Eskf(est) => {
                 est.set_in_air(self.in_air);
+                est.set_armed(self.commander.armed());
                 est.set_at_rest(self.at_rest);
                 let mut nav = est.step(input.sensors, input.gps);
                 if let Some(f) = input.features {

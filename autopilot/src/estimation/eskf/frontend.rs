@@ -584,6 +584,9 @@ pub struct EstimatorFrontEnd {
     earth_field_ned_gauss: Option<Vector3<f64>>,
     /// The commander's in-air state (drag is fused only in the air).
     in_air: bool,
+    /// Armed (with `in_air`: an armed vehicle on the ground, whose accelerometer the ground
+    /// knocks).
+    armed: bool,
     /// Disarmed or in ground contact (the land detector's): zero velocity may be fused.
     at_rest: bool,
     drag_window: DragWindow,
@@ -649,6 +652,7 @@ impl EstimatorFrontEnd {
             mag_field: SensorStatus::default(),
             earth_field_ned_gauss: None,
             in_air: false,
+            armed: false,
             at_rest: true,
             drag_window: DragWindow::default(),
             drag_trust: DragTrust::default(),
@@ -998,7 +1002,8 @@ impl EstimatorFrontEnd {
         c.gyro_stuck.update([g.x, g.y, g.z]);
         c.gyro_jump.update([g.x, g.y, g.z]);
         let accel_stuck = c.accel_stuck.update([a.x, a.y, a.z]);
-        let accel_jumps = c.accel_jump.update([a.x, a.y, a.z]);
+        let knocks = self.armed && !self.in_air;
+        let accel_jumps = c.accel_jump.update_counting([a.x, a.y, a.z], !knocks);
         // A failed accelerometer is replaced by the specific force of unaccelerated flight
         // (thrust along body up, one g): a multirotor's is close to it outside manoeuvres, and
         // the GPS and barometer fusions correct the rest. The gyro has no stand-in.
@@ -1342,16 +1347,24 @@ impl EstimatorFrontEnd {
         }
     }
 
-    /// The commander's in-air state (PX4's land detector): the drag model holds only in the
-    /// air, where nothing but the rotors and the air pushes on the vehicle.
     /// Disarmed, or the land detector's ground contact: with a still IMU, zero velocity is
     /// fused ([`ZERO_VELOCITY_INTERVAL_US`]). On by default (a front-end alone is on the ground).
     pub fn set_at_rest(&mut self, at_rest: bool) {
         self.at_rest = at_rest;
     }
 
+    /// The commander's in-air state (PX4's land detector): the drag model holds only in the
+    /// air, where nothing but the rotors and the air pushes on the vehicle.
     pub fn set_in_air(&mut self, in_air: bool) {
         self.in_air = in_air;
+    }
+
+    /// Whether the vehicle is armed. Armed and not in the air (spooling up, touching down, a
+    /// landed vehicle rocked by the wind before it disarms), the ground's knocks make the
+    /// accelerometer jump as a faulty one does, so its jumps are not counted then; disarmed
+    /// or in the air they are. Off by default.
+    pub fn set_armed(&mut self, armed: bool) {
+        self.armed = armed;
     }
 
     fn fuse_mag(&mut self, m: &Vector3<f64>) {
@@ -1867,6 +1880,38 @@ mod tests {
         run_noisy(&mut fe, 10_000_000, 1000, step, |_| false);
         assert_eq!(fe.sensor_faults().baro, None);
         assert_eq!(fe.stats().inputs.baro_resets, 1);
+    }
+
+    /// The accelerometer's jump check: a run of jumps (a knocked or failing sensor) is a fault
+    /// disarmed or in the air, and is not counted while the vehicle is armed on the ground
+    /// (the ground's knocks at a touchdown in wind).
+    #[test]
+    fn accelerometer_jumps_are_a_fault_except_when_armed_on_the_ground() {
+        let knocked = |fe: &mut EstimatorFrontEnd, from_us: u64| {
+            for k in 0..100u64 {
+                let t = from_us + k * 4000;
+                let mut f = frame(t);
+                f.accel_frd_mps2.x += if k % 2 == 0 { 25.0 } else { -25.0 };
+                fe.step(&f, None);
+            }
+            fe.sensor_faults().accel
+        };
+        for (armed, in_air, fault) in [
+            (false, false, Some(SensorFault::Implausible)),
+            (true, true, Some(SensorFault::Implausible)),
+            (true, false, None),
+        ] {
+            let mut fe = EstimatorFrontEnd::new(EskfParams::default(), Some(HOME));
+            run_noisy(&mut fe, 0, 2500, |_| 0.0, |_| true);
+            assert_eq!(fe.sensor_faults().accel, None);
+            fe.set_armed(armed);
+            fe.set_in_air(in_air);
+            assert_eq!(
+                knocked(&mut fe, 10_000_000),
+                fault,
+                "armed {armed}, in air {in_air}"
+            );
+        }
     }
 
     /// The GPS checks: the same fix over and over is stuck, fixes that jump about are

@@ -152,7 +152,14 @@ impl JumpCheck {
 
     /// Takes a reading; true while the sensor is implausible.
     pub fn update(&mut self, v: [f64; 3]) -> bool {
-        if let Some(l) = self.last {
+        self.update_counting(v, true)
+    }
+
+    /// [`Self::update`], with the jumps counted only if `count` (a reading whose jumps are
+    /// expected, an armed vehicle's on the ground, still ends the quiet window that clears a
+    /// fault).
+    pub fn update_counting(&mut self, v: [f64; 3], count: bool) -> bool {
+        if let (Some(l), true) = (self.last, count) {
             let d2: f64 = (0..3).map(|i| (v[i] - l[i]).powi(2)).sum();
             if d2 > self.limit * self.limit {
                 self.jumps += 1;
