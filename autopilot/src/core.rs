@@ -103,6 +103,17 @@ impl LandDetector {
     }
 }
 
+/// The navigation's parameters for `airframe`: with its hover thrust and thrust ceiling (the
+/// stick modes' throttle).
+fn nav_params(p: &AutopilotParams, airframe: &Airframe) -> crate::navigation::NavParams {
+    let ceiling_n = ThrustLimits::for_airframe(airframe, &p.control).max_n;
+    crate::navigation::NavParams {
+        hover_thrust: airframe.weight_n() / ceiling_n,
+        ceiling_thrust: ceiling_n / (4.0 * airframe.max_thrust_per_rotor_n()),
+        ..p.nav_params()
+    }
+}
+
 /// A battery reading older than this is none (the simulator stopped sending it), us.
 pub const BATTERY_TIMEOUT_US: u64 = 5_000_000;
 
@@ -327,7 +338,7 @@ impl Autopilot {
             landed_at_s: None,
             frame_dt_s: 0.004,
             thrust_floor_n: limits.min_n,
-            commander: Commander::new(params.nav_params(), params.commander),
+            commander: Commander::new(nav_params(&params, &airframe), params.commander),
             param_store: ParamStore::new(params.clone()),
             landing: false,
             last_gps: None,
@@ -539,8 +550,11 @@ impl Autopilot {
                 };
                 (Some(w), Some(setpoint))
             }
-            Demand::Attitude(a) => {
-                self.landing = false;
+            Demand::Attitude {
+                setpoint: a,
+                landing,
+            } => {
+                self.landing = landing;
                 let rotors = 4.0 * self.airframe.max_thrust_per_rotor_n();
                 let thrust_n = (a.thrust * rotors).clamp(self.thrust_floor_n, rotors);
                 let w = self.controller.attitude_rates(
@@ -686,7 +700,7 @@ impl Autopilot {
     }
 
     /// A ground station's sticks (MANUAL_CONTROL), between two steps.
-    pub fn manual_input(&mut self, sticks: crate::navigation::modes::position::Sticks) {
+    pub fn manual_input(&mut self, sticks: crate::navigation::modes::manual::Sticks) {
         self.commander.manual_input(sticks);
     }
 
@@ -750,7 +764,8 @@ impl Autopilot {
             None => std::borrow::Cow::Borrowed(&self.param_store),
         };
         let p = store.params();
-        self.commander.set_params(p.nav_params(), p.commander);
+        self.commander
+            .set_params(nav_params(p, &self.airframe), p.commander);
         self.commander.set_route_params(p.planning);
         let limits = ThrustLimits::for_airframe(&self.airframe, &p.control);
         self.controller.set_params(&p.control, limits);

@@ -27,6 +27,10 @@ pub struct PositionSetpoint {
     /// When set, the vertical axis tracks this speed (down positive) instead of a position,
     /// as during a landing.
     pub climb_override_mps: Option<f64>,
+    /// Axes (north, east, down) flown on `acc_ff_ned_mps2` alone: no position or velocity
+    /// loop and no integrator on them (PX4's NaN position and velocity setpoints: ALTCTL's
+    /// horizontal, an offboard acceleration-only axis). A vehicle so flown drifts with the wind.
+    pub acceleration_only: [bool; 3],
 }
 
 impl PositionSetpoint {
@@ -37,6 +41,7 @@ impl PositionSetpoint {
             acc_ff_ned_mps2: Vector3::zeros(),
             yaw_rad,
             climb_override_mps: None,
+            acceleration_only: [false; 3],
         }
     }
 }

@@ -112,6 +112,7 @@ impl Plan {
                 acc_ff_ned_mps2: a,
                 yaw_rad: 0.0,
                 climb_override_mps: None,
+                acceleration_only: [false; 3],
             };
         }
         let top = climb.to;
@@ -140,6 +141,7 @@ impl Plan {
                 .rem_euclid(std::f64::consts::TAU)
                 - std::f64::consts::PI,
             climb_override_mps: None,
+            acceleration_only: [false; 3],
         }
     }
 }

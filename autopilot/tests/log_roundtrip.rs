@@ -455,6 +455,7 @@ fn fly(name: &str, duration_s: f64, options: RecorderOptions) -> Flight {
                 acc_ff_ned_mps2: Vector3::zeros(),
                 yaw_rad: yaw,
                 climb_override_mps: None,
+                acceleration_only: [false; 3],
             };
             rec.record(
                 topics::SETPOINT_POSITION,

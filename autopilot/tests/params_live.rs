@@ -110,9 +110,19 @@ fn live(ap: &Autopilot) -> String {
 /// The modules hold exactly what the parameter table holds.
 fn assert_modules_follow_the_table(ap: &Autopilot, context: &str) {
     let p = ap.params();
+    // The hover thrust and the thrust ceiling are the airframe's, not parameters.
+    let nav = ap.commander().params();
+    assert!(
+        nav.hover_thrust > 0.1 && nav.hover_thrust < 0.9,
+        "{context}: {nav:?}"
+    );
     assert_eq!(
-        ap.commander().params(),
-        &p.nav_params(),
+        nav,
+        &autopilot::navigation::NavParams {
+            hover_thrust: nav.hover_thrust,
+            ceiling_thrust: nav.ceiling_thrust,
+            ..p.nav_params()
+        },
         "{context}: commander"
     );
     assert_eq!(

@@ -60,8 +60,6 @@ pub enum ParamFault {
     Missing,
     #[error("{value} is outside {min}..={max}")]
     OutOfRange { value: f64, min: f64, max: f64 },
-    #[error("{0} must be greater than 0")]
-    NotPositive(f64),
     #[error("{0} is not a whole number")]
     NotWhole(f64),
     #[error("{value} is not one of {allowed}")]

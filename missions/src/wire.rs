@@ -179,21 +179,6 @@ impl<'a> ParamCheck<'a> {
         self.check_range(param, field, v, range).map(Some)
     }
 
-    /// A strictly positive value that must be given.
-    pub(crate) fn positive(
-        &self,
-        param: u8,
-        field: &'static str,
-        max: f64,
-    ) -> Result<f64, ItemError> {
-        let v = self.required(param, field, (f64::NEG_INFINITY, max))?;
-        if v > 0.0 {
-            Ok(v)
-        } else {
-            Err(self.fault(param, field, ParamFault::NotPositive(v)))
-        }
-    }
-
     /// A whole number that must be given (MAVLink sends counts and indices as floats).
     pub(crate) fn whole(
         &self,
@@ -756,7 +741,9 @@ impl PlanItem for FenceItem {
             Ok(FenceItem::Circle {
                 zone,
                 center: c.lat_lon()?,
-                radius_m: c.positive(1, "radius, m", MAX_RADIUS_M)?,
+                // PX4 stores any radius; 0 is a circle with nothing in it (the vehicle
+                // ignores it, as PX4 does), a negative one is a mistake.
+                radius_m: c.required(1, "radius, m", (0.0, MAX_RADIUS_M))?,
             })
         };
         match f.command {
@@ -1382,6 +1369,30 @@ mod tests {
                 MissionItem::from_fields(0, &f).unwrap().position(),
                 Some(pos(alt_frame))
             );
+        }
+    }
+
+    /// A fence circle of radius 0 is stored as PX4 stores it; a negative or missing radius is
+    /// refused naming the parameter.
+    #[test]
+    fn a_zero_radius_circle_is_taken_and_a_negative_one_refused() {
+        let circle = |command, radius| ItemFields {
+            command,
+            frame: 0,
+            params: [radius, 0.0, 0.0, 0.0, LAT, LON, 0.0],
+            autocontinue: false,
+        };
+        for command in [5003, 5004] {
+            match FenceItem::from_fields(4, &circle(command, 0.0)).unwrap() {
+                FenceItem::Circle { radius_m, .. } => assert_eq!(radius_m, 0.0),
+                other => panic!("{other:?}"),
+            }
+            for bad in [-1.0, f64::NAN] {
+                let e = FenceItem::from_fields(4, &circle(command, bad))
+                    .unwrap_err()
+                    .to_string();
+                assert!(e.contains("item 4") && e.contains("radius"), "{e}");
+            }
         }
     }
 

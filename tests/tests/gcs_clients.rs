@@ -45,6 +45,33 @@ fn client_at_4x(
     sitl
 }
 
+/// [`client_at_4x`] at `speed` with `sitl_args` added to sitl's (a wind, a vehicle).
+fn client_with(
+    name: &str,
+    script: &str,
+    grpc: bool,
+    speed: u32,
+    sitl_args: &[&str],
+    limit_s: u64,
+) -> ServingSitl {
+    let port = free_udp_port();
+    let mut args: Vec<String> = vec![
+        "--gcs".into(),
+        format!("udpout:127.0.0.1:{port}"),
+        "--speed".into(),
+        speed.to_string(),
+    ];
+    args.extend(sitl_args.iter().map(|a| a.to_string()));
+    let mut sitl =
+        ServingSitl::serve_in(env!("CARGO_BIN_EXE_sitl").as_ref(), &scratch(name), &args);
+    let mut script_args = vec![port.to_string()];
+    if grpc {
+        script_args.push(free_tcp_port().to_string());
+    }
+    sitl.run_and_finish(script, &script_args, Duration::from_secs(limit_s));
+    sitl
+}
+
 /// Runs the MAVSDK classic `script UDP_PORT GRPC_PORT LOG_DIR OUT_DIR` against `sitl` at 8x
 /// with its flight logs in LOG_DIR, to its end.
 fn client_with_logs(name: &str, script: &str, limit_s: u64) {
@@ -139,6 +166,41 @@ fn mavsdk_calibrations_run_to_done_or_fail_saying_why() {
 #[test]
 fn mavsdk_manual_control_flies_position_mode_on_the_sticks_and_returns_when_they_stop() {
     client_at_4x("mavsdk-manual", "mavsdk_manual.py", true, &[], 240);
+}
+
+/// ALTCTL in wind from the west: level and drifting east with centred sticks, tilting on them.
+#[test]
+fn mavsdk_altitude_control_holds_the_altitude_tilts_on_the_sticks_and_drifts_with_the_wind() {
+    let sitl = client_with(
+        "mavsdk-altitude",
+        "mavsdk_altitude.py",
+        true,
+        4,
+        &["--wind", "4:270:0"],
+        240,
+    );
+    let log = sitl.log();
+    assert!(log.contains("mode Altitude"), "{log}");
+}
+
+/// STABILIZED and ACRO from pymavlink's MANUAL_CONTROL: the throttle is the thrust, the sticks
+/// an attitude or rates; landed on the throttle, the vehicle disarms itself.
+#[test]
+fn a_pymavlink_pilot_flies_stabilized_and_acro_and_lands_on_the_throttle() {
+    let sitl = client_with(
+        "pymavlink-stabilized",
+        "pymavlink_stabilized.py",
+        false,
+        2,
+        &[],
+        240,
+    );
+    let log = sitl.log();
+    assert!(
+        log.contains("mode Stabilized") && log.contains("mode Acro"),
+        "{log}"
+    );
+    assert!(log.contains("Disarmed (landed)"), "{log}");
 }
 
 #[test]

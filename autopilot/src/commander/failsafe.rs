@@ -85,6 +85,10 @@ impl Fence {
                     }
                     i += n;
                 }
+                // A circle of radius 0 holds nothing: as an exclusion it excludes nothing, as
+                // an inclusion it cannot hold home, and PX4 drops such a zone ("Geofence
+                // invalid, doesn't contain Home position"); so is it here.
+                FenceItem::Circle { radius_m, .. } if *radius_m <= 0.0 => i += 1,
                 FenceItem::Circle {
                     zone,
                     center,
@@ -406,6 +410,31 @@ mod tests {
         let mut ground = input(&f, pos, Some(60.0));
         ground.in_air = false;
         assert!(Failsafes::default().check(&p, &ground).is_empty());
+    }
+
+    #[test]
+    fn circles_of_radius_zero_hold_nothing_and_are_ignored() {
+        let local = LocalFrame::new(Geodetic {
+            lat_deg: 47.0,
+            lon_deg: 8.0,
+            alt_amsl_m: 400.0,
+        });
+        let centre = LatLon {
+            lat_deg: 47.0,
+            lon_deg: 8.0,
+        };
+        for zone in [FenceZone::Inclusion { group: 0 }, FenceZone::Exclusion] {
+            let fence = Fence::new(
+                &[FenceItem::Circle {
+                    zone,
+                    center: centre,
+                    radius_m: 0.0,
+                }],
+                &local,
+            );
+            assert_eq!(fence, Fence::default(), "{zone:?}");
+            assert_eq!(fence.breach(&Vector3::new(5.0, 0.0, -3.0)), None);
+        }
     }
 
     #[test]

@@ -26,10 +26,10 @@ use crate::navigation::modes::{
     follow::{Follow, FollowConfig, FollowTarget},
     hold::Hold,
     land::Land,
+    manual::{ManualMode, Sticks},
     mission as mission_mode,
     offboard::{Offboard, OffboardSetpoint, OffboardTarget},
     orbit::{Orbit, OrbitCircle, OrbitYaw},
-    position::{PositionMode, Sticks},
     rtl::Return,
     takeoff::TakeoffMode,
     ActiveMode, ModeContext, ModeOutput, ModeRequest, ModeStep,
@@ -62,9 +62,12 @@ pub enum Demand {
         setpoint: PositionSetpoint,
         landing: bool,
     },
-    /// Offboard: fly this attitude (or these body rates) at this thrust, the position loops
-    /// bypassed.
-    Attitude(OffboardAttitude),
+    /// Offboard, or a manual attitude mode: fly this attitude (or these body rates) at this
+    /// thrust, the position loops bypassed. `landing` arms the land detector.
+    Attitude {
+        setpoint: OffboardAttitude,
+        landing: bool,
+    },
 }
 
 /// Where the vehicle is, for the commander.
@@ -146,7 +149,7 @@ pub struct Commander {
     calibration: Option<(Calibration, f64, u32)>,
     /// The latest sticks (MANUAL_CONTROL) and when they came, s.
     manual: Option<(f64, Sticks)>,
-    /// Manual control was lost in Position mode (cleared by the next input).
+    /// Manual control was lost in a stick mode (cleared by the next input).
     manual_lost: bool,
     /// The latest FOLLOW_TARGET, in the local frame.
     follow_target: Option<FollowTarget>,
@@ -309,6 +312,24 @@ impl Commander {
 
     /// The uploaded fence plan (placed in the local frame once there is one).
     pub fn set_fence(&mut self, items: Vec<missions::item::FenceItem>) {
+        for (seq, it) in items.iter().enumerate() {
+            if let missions::item::FenceItem::Circle {
+                zone: missions::item::FenceZone::Inclusion { .. },
+                radius_m,
+                ..
+            } = it
+            {
+                if *radius_m <= 0.0 {
+                    self.text(
+                        Severity::Warning,
+                        format!(
+                            "Fence item {seq}: an inclusion circle of radius 0 holds nothing, \
+                             not even home: ignored"
+                        ),
+                    );
+                }
+            }
+        }
         self.fence_items = items;
         self.fence = None;
         // Placed now when the frame is known, so that a mission uploaded next is checked
@@ -398,7 +419,7 @@ impl Commander {
                 text,
             );
             if matches!(self.flight, Flight::Air(ActiveMode::Land(l)) if l.is_descend()) {
-                self.enter_from_context(false, |ctx, _| ActiveMode::Land(Land::enter(ctx)));
+                self.enter_from_context(false, |ctx, _| ActiveMode::Land(Land::here(ctx)));
             }
         }
     }
@@ -1151,10 +1172,11 @@ impl Commander {
                 "Arming denied: Offboard mode without offboard setpoints".into(),
             );
         }
-        if self.mode == FlightMode::Position && !self.manual_signal() {
-            return CommandOutcome::Denied(
-                "Arming denied: Position mode without manual control input".into(),
-            );
+        if self.mode.on_sticks() && !self.manual_signal() {
+            return CommandOutcome::Denied(format!(
+                "Arming denied: {} mode without manual control input",
+                self.mode
+            ));
         }
         self.armed = true;
         self.terminated = false;
@@ -1258,18 +1280,21 @@ impl Commander {
                 self.enter_from_context(true, |ctx, _| ActiveMode::Follow(Follow::enter(ctx)));
                 self.set_mode(m);
             }
-            FlightMode::Position => {
+            FlightMode::Position
+            | FlightMode::Altitude
+            | FlightMode::Stabilized
+            | FlightMode::Manual
+            | FlightMode::Acro => {
                 if !self.manual_signal() {
-                    return Denied(
-                        "Position mode denied: no manual control input (send MANUAL_CONTROL \
-                         faster than COM_RC_LOSS_T first)"
-                            .into(),
-                    );
+                    return Denied(format!(
+                        "{m} mode denied: no manual control input (send MANUAL_CONTROL faster \
+                         than COM_RC_LOSS_T first)"
+                    ));
                 }
                 self.manual_lost = false;
                 if self.in_air() {
                     self.enter_from_context(true, |ctx, _| {
-                        ActiveMode::Position(PositionMode::enter(ctx))
+                        ActiveMode::Manual(ManualMode::enter(ctx, m))
                     });
                 }
                 self.set_mode(m);
@@ -1497,10 +1522,11 @@ impl Commander {
         }
     }
 
-    /// MANUAL_CONTROL's sticks (x, y, r -1..1, z 0..1), taken in any mode; flown in Position.
+    /// MANUAL_CONTROL's sticks (x, y, r -1..1, z 0..1), taken in any mode; flown in the
+    /// stick modes ([`FlightMode::on_sticks`]).
     pub fn manual_input(&mut self, sticks: Sticks) {
         self.manual = Some((self.t_s, sticks));
-        if self.mode == FlightMode::Position {
+        if self.mode.on_sticks() {
             self.manual_lost = false;
         }
     }
@@ -1511,9 +1537,9 @@ impl Commander {
             .is_some_and(|(t, _)| self.t_s - t <= self.cfg.manual_loss_s)
     }
 
-    /// In Position mode with the sticks gone for COM_RC_LOSS_T: NAV_RCL_ACT, once.
+    /// In a stick mode with the sticks gone for COM_RC_LOSS_T: NAV_RCL_ACT, once.
     fn check_manual_stream(&mut self) {
-        if self.mode != FlightMode::Position || self.manual_lost || self.manual_signal() {
+        if !self.mode.on_sticks() || self.manual_lost || self.manual_signal() {
             return;
         }
         self.manual_lost = true;
@@ -1709,12 +1735,12 @@ impl Commander {
         self.check_offboard_stream();
         self.check_manual_stream();
         let out = match self.fly(t_s) {
-            Some(Err(a)) => {
+            Some(Err((setpoint, landing))) => {
                 // The position and heading now, for a position setpoint or a mode after this.
                 let yaw = nav.attitude.euler_angles().2;
                 self.yaw_sp = Some(yaw);
                 self.last_setpoint = Some(PositionSetpoint::hold(nav.pos_ned_m, yaw));
-                return Demand::Attitude(a);
+                return Demand::Attitude { setpoint, landing };
             }
             Some(Ok(flown)) => Some(flown),
             None => None,
@@ -1760,20 +1786,24 @@ impl Commander {
         self.route.set_uncertainty(u);
     }
 
-    /// The setpoint of the mode being flown (`Err`: an offboard attitude); `None` on the
-    /// ground.
-    fn fly(&mut self, t_s: f64) -> Option<Result<(PositionSetpoint, bool), OffboardAttitude>> {
+    /// The setpoint of the mode being flown and whether it is a landing (`Err`: an attitude);
+    /// `None` on the ground.
+    fn fly(
+        &mut self,
+        t_s: f64,
+    ) -> Option<Result<(PositionSetpoint, bool), (OffboardAttitude, bool)>> {
         if self.offboard_lift_off() {
             self.enter_from_context(false, |ctx, _| ActiveMode::Offboard(Offboard::enter(ctx)));
         }
-        if self.mode == FlightMode::Position
+        if self.mode.on_sticks()
             && self.armed
             && matches!(self.flight, Flight::Ground | Flight::Landed { .. })
             && self.manual_signal()
             && self.manual.is_some_and(|(_, s)| s.wants_air())
         {
+            let mode = self.mode;
             self.enter_from_context(false, |ctx, _| {
-                ActiveMode::Position(PositionMode::enter(ctx))
+                ActiveMode::Manual(ManualMode::enter(ctx, mode))
             });
         }
         let mode = match self.flight {
@@ -1821,9 +1851,9 @@ impl Commander {
                 };
                 f.update(&ctx, self.follow_target.as_ref(), &cfg)
             }
-            ActiveMode::Position(p) => {
+            ActiveMode::Manual(m) => {
                 let sticks = self.manual.map_or(Sticks::CENTRED, |(_, s)| s);
-                p.update(&ctx, &sticks)
+                m.update(&ctx, &sticks)
             }
             ActiveMode::Offboard(o) => match self.offboard {
                 Some((_, target)) => o.update(&ctx, &target),
@@ -1836,7 +1866,7 @@ impl Commander {
         let step = step?;
         match step {
             ModeStep::Fly { setpoint, landing } => Some(Ok((setpoint, landing))),
-            ModeStep::Attitude(a) => Some(Err(a)),
+            ModeStep::Attitude { setpoint, landing } => Some(Err((setpoint, landing))),
             ModeStep::Touchdown => {
                 self.flight = Flight::Landed { since_s: t_s };
                 self.text(Severity::Info, "Landed");
@@ -2021,6 +2051,9 @@ mod tests {
                     }
                     self.landing_on_ground = landing && self.pos.z >= -1e-9;
                 }
+                Demand::Attitude { landing, .. } => {
+                    self.landing_on_ground = landing && self.pos.z >= -1e-9
+                }
                 _ => self.landing_on_ground = false,
             }
             d
@@ -2191,8 +2224,11 @@ mod tests {
         r.step(1.0);
         r.step(0.02);
         assert!(r.pos.z > z0 + 0.3, "descends: {} -> {}", z0, r.pos.z);
-        // The position returns: land here, an ordinary landing.
+        // The position returns with the estimate reset 12 m east of where the dead reckoning
+        // had it: land here, over the new estimate, an ordinary landing.
         r.aiding = Aiding::FULL;
+        r.pos.y += 12.0;
+        let here = r.pos;
         r.step(0.02);
         assert!(!r.c.position_lost());
         let f = failsafes(&mut r);
@@ -2200,7 +2236,6 @@ mod tests {
             f.iter().map(|f| (f.kind, f.active)).collect::<Vec<_>>(),
             [("position_lost", false)]
         );
-        let here = r.pos;
         r.until(60.0, "landed", |r| !r.c.armed());
         assert!(
             (r.pos.xy() - here.xy()).norm() < 0.01,
@@ -2621,7 +2656,13 @@ mod tests {
             ..level
         };
         r.c.offboard_attitude(&climb);
-        assert_eq!(r.step(0.05), Demand::Attitude(climb));
+        assert_eq!(
+            r.step(0.05),
+            Demand::Attitude {
+                setpoint: climb,
+                landing: false
+            }
+        );
         assert!(r.c.in_air());
         r.pos = Vector3::new(1.0, 2.0, -3.0);
         r.c.offboard_attitude(&climb);
@@ -2824,5 +2865,91 @@ mod tests {
             r.c.mode() != FlightMode::Position
         });
         assert_eq!(r.c.mode(), FlightMode::Return);
+    }
+
+    /// The attitude stick modes: refused without sticks; armed on the ground the throttle
+    /// below lift-off idles, above it flies the sticks' attitude and thrust past the position
+    /// loops, and back down on the ground the land detector ends the flight.
+    #[test]
+    fn stabilized_takes_off_on_the_throttle_and_lands_when_it_comes_down() {
+        let mut r = Rig::new();
+        r.step(0.02);
+        assert!(matches!(
+            r.c.command(VehicleCommand::SetMode(FlightMode::Stabilized)),
+            CommandOutcome::Denied(w) if w.contains("Stabilized mode denied")
+        ));
+        let throttle = |throttle| Sticks {
+            throttle,
+            ..Sticks::CENTRED
+        };
+        r.c.manual_input(throttle(0.0));
+        assert_eq!(
+            r.c.command(VehicleCommand::SetMode(FlightMode::Stabilized)),
+            CommandOutcome::Accepted
+        );
+        assert_eq!(
+            r.c.command(VehicleCommand::Arm { force: false }),
+            CommandOutcome::Accepted
+        );
+        r.c.manual_input(throttle(0.3));
+        assert_eq!(r.step(0.05), Demand::Idle, "below lift-off: idle");
+        r.c.manual_input(throttle(0.8));
+        match r.step(0.05) {
+            Demand::Attitude { setpoint, landing } => {
+                assert!(!landing);
+                assert!(
+                    setpoint.thrust > 0.5,
+                    "above the hover thrust: {}",
+                    setpoint.thrust
+                );
+                let (roll, pitch, _) = setpoint.attitude.expect("an attitude").euler_angles();
+                assert!(
+                    roll.abs() < 1e-9 && pitch.abs() < 1e-9,
+                    "centred sticks: level"
+                );
+            }
+            other => panic!("{other:?}"),
+        }
+        assert!(r.c.in_air());
+        assert_eq!(r.c.mode(), FlightMode::Stabilized);
+        // Throttle down, on the ground (the rig does not move on an attitude): landed, then
+        // disarmed.
+        for _ in 0..200 {
+            r.c.manual_input(throttle(0.1));
+            r.step(0.05);
+            if !r.c.armed() {
+                break;
+            }
+        }
+        assert!(!r.c.armed(), "landed and disarmed within 10 s");
+        assert!(!r.c.in_air());
+    }
+
+    /// ALTCTL: the horizontal axes are flown on the sticks' acceleration alone (none when
+    /// centred: level, drifting), the altitude held.
+    #[test]
+    fn altitude_mode_holds_the_altitude_and_leaves_the_position_free() {
+        let mut r = Rig::new();
+        r.step(0.02);
+        r.c.command(VehicleCommand::Arm { force: false });
+        r.c.command(VehicleCommand::Takeoff { alt_amsl_m: None });
+        r.until(30.0, "takeoff", |r| {
+            r.c.mode() == FlightMode::Hold && r.c.in_air()
+        });
+        let z = r.pos.z;
+        r.c.manual_input(Sticks::CENTRED);
+        assert_eq!(
+            r.c.command(VehicleCommand::SetMode(FlightMode::Altitude)),
+            CommandOutcome::Accepted
+        );
+        r.c.manual_input(Sticks::CENTRED);
+        match r.step(0.05) {
+            Demand::Fly { setpoint, .. } => {
+                assert_eq!(setpoint.acceleration_only, [true, true, false]);
+                assert_eq!(setpoint.acc_ff_ned_mps2.xy(), nalgebra::Vector2::zeros());
+                assert!((setpoint.pos_ned_m.z - z).abs() < 1e-9, "the altitude held");
+            }
+            other => panic!("{other:?}"),
+        }
     }
 }

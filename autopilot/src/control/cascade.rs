@@ -120,13 +120,15 @@ impl Cascade {
         let mut a = Vector3::zeros();
         if self.params.drag_feedforward {
             let (lin, quad) = self.drag;
-            for i in 0..2 {
+            for i in (0..2).filter(|&i| !sp.acceleration_only[i]) {
                 let v = sp.vel_ff_ned_mps[i];
                 a[i] = lin[i] * v + quad[i] * v.abs() * v;
             }
             let v = sp.vel_ff_ned_mps.z;
-            a.z = self.params.drag_z_linear_per_s * v
-                + self.params.drag_z_quadratic_per_m * v.abs() * v;
+            if !sp.acceleration_only[2] {
+                a.z = self.params.drag_z_linear_per_s * v
+                    + self.params.drag_z_quadratic_per_m * v.abs() * v;
+            }
         }
         a
     }
@@ -161,12 +163,16 @@ impl Cascade {
             v_sp.y *= k;
         }
         v_sp.z = v_sp.z.clamp(-self.max_climb_mps, self.max_descent_mps);
+        // An acceleration-only axis has no velocity to track: its setpoint is the estimate.
+        for i in (0..3).filter(|&i| sp.acceleration_only[i]) {
+            v_sp[i] = s.vel_ned_mps[i];
+        }
 
         // The force limits of the previous step decide which integrators may run.
         let f_free = force_for_acceleration(self.mass_kg, &self.acc_guess(s, &v_sp, sp));
         let (_, flags) = limit_force(f_free, &self.limits);
         let mut acc = sp.acc_ff_ned_mps2 + self.drag_ff(sp);
-        for i in 0..3 {
+        for i in (0..3).filter(|&i| !sp.acceleration_only[i]) {
             let hold = if i < 2 {
                 flags.horizontal
             } else {
@@ -188,7 +194,7 @@ impl Cascade {
 
     fn acc_guess(&self, s: &NavState, v_sp: &Vector3<f64>, sp: &PositionSetpoint) -> Vector3<f64> {
         let mut a = sp.acc_ff_ned_mps2 + self.drag_ff(sp);
-        for i in 0..3 {
+        for i in (0..3).filter(|&i| !sp.acceleration_only[i]) {
             a[i] += self.vel[i].kp * (v_sp[i] - s.vel_ned_mps[i])
                 + self.vel[i].ki * self.vel[i].integral();
         }

@@ -145,11 +145,15 @@ impl Se3 {
             e_p.z = 0.0;
             e_v.z = s.vel_ned_mps.z - down;
         }
+        // An acceleration-only axis: no error and no integral on it.
+        let free = Vector3::from_fn(|i, _| f64::from(u8::from(!sp.acceleration_only[i])));
+        e_p.component_mul_assign(&free);
+        e_v.component_mul_assign(&free);
         let acc_des = |integral: &Vector3<f64>| {
             sp.acc_ff_ned_mps2
                 - self.kp.component_mul(&e_p)
                 - self.kd.component_mul(&e_v)
-                - self.ki.component_mul(integral)
+                - self.ki.component_mul(&integral.component_mul(&free))
         };
         let acc_sp = acc_des(&self.integral);
         let (f, flags) = limit_force(force_for_acceleration(self.mass_kg, &acc_sp), &self.limits);
@@ -160,7 +164,7 @@ impl Se3 {
                 } else {
                     flags.vertical
                 };
-                if !hold {
+                if !hold && !sp.acceleration_only[i] {
                     // The sliding variable e_v + (K_p/K_d) e_p is near zero along a damped
                     // approach, so a step's transient does not wind the integral up; in steady
                     // state it integrates the position error.

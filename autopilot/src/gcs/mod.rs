@@ -375,8 +375,8 @@ pub enum Action {
     Offboard(OffboardInput),
     /// An offboard attitude or body-rate setpoint (SET_ATTITUDE_TARGET).
     OffboardAttitude(OffboardAttitude),
-    /// Sticks (MANUAL_CONTROL) for the Position mode.
-    Manual(crate::navigation::modes::position::Sticks),
+    /// Sticks (MANUAL_CONTROL) for the stick modes.
+    Manual(crate::navigation::modes::manual::Sticks),
     /// FOLLOW_TARGET: the target's position and velocity NED, for Follow Me.
     FollowTarget(Geodetic, Vector3<f64>),
 }
@@ -929,7 +929,7 @@ impl GcsServer {
                         (f64::from(v) / 1000.0).clamp(-1.0, 1.0)
                     }
                 };
-                vec![Action::Manual(crate::navigation::modes::position::Sticks {
+                vec![Action::Manual(crate::navigation::modes::manual::Sticks {
                     forward: axis(m.x, 0.0),
                     right: axis(m.y, 0.0),
                     throttle: axis(m.z, 0.5).clamp(0.0, 1.0),

@@ -52,6 +52,30 @@ pub fn available_modes() -> Vec<MavMessage> {
     use MavStandardMode as S;
     let modes = [
         (
+            FlightMode::Manual,
+            S::MAV_STANDARD_MODE_NON_STANDARD,
+            false,
+            false,
+        ),
+        (
+            FlightMode::Stabilized,
+            S::MAV_STANDARD_MODE_NON_STANDARD,
+            false,
+            false,
+        ),
+        (
+            FlightMode::Acro,
+            S::MAV_STANDARD_MODE_NON_STANDARD,
+            false,
+            false,
+        ),
+        (
+            FlightMode::Altitude,
+            S::MAV_STANDARD_MODE_ALTITUDE_HOLD,
+            false,
+            false,
+        ),
+        (
             FlightMode::Position,
             S::MAV_STANDARD_MODE_POSITION_HOLD,
             false,

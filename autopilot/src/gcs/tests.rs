@@ -1159,18 +1159,24 @@ fn set_mode_has_no_ack_but_a_heartbeat_with_the_mode_in_force() {
         }
         other => panic!("{other:?}"),
     }
-    // A PX4 mode this vehicle cannot fly: refused with the reason, the heartbeat unchanged.
+    // A PX4 mode this vehicle cannot fly (AUTO.PRECLAND): refused with the reason, the
+    // heartbeat unchanged.
     r.send(
         0,
         MAVSDK,
         &MavMessage::SET_MODE(SET_MODE_DATA {
-            custom_mode: 2 << 16,
+            custom_mode: (9 << 24) | (4 << 16),
             target_system: 1,
             base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
         }),
     );
     let m = r.messages();
-    assert!(Rig::texts(&m)[0].contains("ALTCTL"), "{:?}", Rig::texts(&m));
+    assert!(
+        Rig::texts(&m)
+            .first()
+            .is_some_and(|t| t.contains("sub-mode 9")),
+        "{m:?}"
+    );
     assert!(m.iter().any(|x| matches!(x, MavMessage::HEARTBEAT(h) if h.custom_mode == FlightMode::Mission.custom_mode())));
 }
 

@@ -1815,6 +1815,7 @@ mod tests {
         holds_to_schema(&PositionSetpointRecord::new(&sp));
         holds_to_schema(&PositionSetpointRecord::new(&PositionSetpoint {
             climb_override_mps: Some(0.5),
+            acceleration_only: [false; 3],
             ..sp
         }));
         holds_to_schema(&AttitudeSetpointRecord::new(&AttitudeSetpoint {

@@ -493,6 +493,7 @@ fn captured(
         acc_ff_ned_mps2: acc,
         yaw_rad: 0.0,
         climb_override_mps: None,
+        acceleration_only: [false; 3],
     }
 }
 
@@ -1333,6 +1334,7 @@ impl PathFollower {
                 acc_ff_ned_mps2: a * (rate * rate),
                 yaw_rad: 0.0,
                 climb_override_mps: None,
+                acceleration_only: [false; 3],
             },
             v.norm() * rate,
         )

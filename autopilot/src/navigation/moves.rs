@@ -164,6 +164,7 @@ impl Move {
             acc_ff_ned_mps2: a,
             yaw_rad: self.yaw_rad,
             climb_override_mps: None,
+            acceleration_only: [false; 3],
         }
     }
 

@@ -82,6 +82,26 @@ pub struct NavParams {
     pub max_climb_mps: f64,
     #[serde(skip)]
     pub max_descent_mps: f64,
+    /// Tilt at full deflection in ALTCTL, STABILIZED and MANUAL, deg (MPC_MAN_TILT_MAX).
+    pub manual_tilt_max_deg: f64,
+    /// Yaw rate at full deflection in the stick modes but ACRO, deg/s (MPC_MAN_Y_MAX).
+    pub manual_yaw_rate_max_degps: f64,
+    /// Thrust at the throttle's bottom in STABILIZED, MANUAL and ACRO, of the thrust ceiling
+    /// (MPC_MANTHR_MIN).
+    pub manual_thrust_min: f64,
+    /// ACRO's roll, pitch and yaw rates at full deflection, deg/s (MC_ACRO_R_MAX,
+    /// MC_ACRO_P_MAX, MC_ACRO_Y_MAX).
+    pub acro_rate_max_degps: [f64; 3],
+    /// The thrust that holds the vehicle up, of the thrust ceiling: the throttle's centre in
+    /// STABILIZED, MANUAL and ACRO. Not a parameter: the airframe's weight over the ceiling
+    /// (PX4's MPC_THR_HOVER once its hover-thrust estimator has converged).
+    #[serde(skip)]
+    pub hover_thrust: f64,
+    /// The thrust ceiling (MC_TWR_MAX times the weight, at most 95 % of the rotors'), of the
+    /// rotors' maximum: the throttle's top in STABILIZED, MANUAL and ACRO (PX4's
+    /// MPC_THR_MAX). Not a parameter: the airframe's and MC_TWR_MAX's.
+    #[serde(skip)]
+    pub ceiling_thrust: f64,
 }
 
 impl Default for NavParams {
@@ -102,6 +122,12 @@ impl Default for NavParams {
             acc_lead_s: 0.0,
             max_climb_mps: r32(3.0),
             max_descent_mps: r32(1.5),
+            manual_tilt_max_deg: r32(35.0),
+            manual_yaw_rate_max_degps: r32(150.0),
+            manual_thrust_min: r32(0.08),
+            acro_rate_max_degps: [r32(720.0), r32(720.0), r32(540.0)],
+            hover_thrust: 0.5,
+            ceiling_thrust: 1.0,
         }
     }
 }
@@ -242,6 +268,60 @@ impl NavParams {
             "Lead of the horizontal acceleration fed forward along minimum-jerk paths (the attitude loop's lag)",
             |p| p.acc_lead_s,
             |p, v| p.acc_lead_s = v,
+        ),
+        real(
+            "MPC_MAN_TILT_MAX",
+            "deg",
+            1.0,
+            85.0,
+            "Tilt at full stick deflection in Altitude, Stabilized and Manual",
+            |p| p.manual_tilt_max_deg,
+            |p, v| p.manual_tilt_max_deg = v,
+        ),
+        real(
+            "MPC_MAN_Y_MAX",
+            "deg/s",
+            0.0,
+            400.0,
+            "Yaw rate at full yaw-stick deflection (the stick modes but Acro)",
+            |p| p.manual_yaw_rate_max_degps,
+            |p, v| p.manual_yaw_rate_max_degps = v,
+        ),
+        real(
+            "MPC_MANTHR_MIN",
+            "",
+            0.0,
+            0.5,
+            "Thrust at the throttle's bottom in Stabilized, Manual and Acro, of the thrust ceiling",
+            |p| p.manual_thrust_min,
+            |p, v| p.manual_thrust_min = v,
+        ),
+        real(
+            "MC_ACRO_R_MAX",
+            "deg/s",
+            0.0,
+            1800.0,
+            "Acro roll rate at full stick deflection",
+            |p| p.acro_rate_max_degps[0],
+            |p, v| p.acro_rate_max_degps[0] = v,
+        ),
+        real(
+            "MC_ACRO_P_MAX",
+            "deg/s",
+            0.0,
+            1800.0,
+            "Acro pitch rate at full stick deflection",
+            |p| p.acro_rate_max_degps[1],
+            |p, v| p.acro_rate_max_degps[1] = v,
+        ),
+        real(
+            "MC_ACRO_Y_MAX",
+            "deg/s",
+            0.0,
+            1800.0,
+            "Acro yaw rate at full stick deflection",
+            |p| p.acro_rate_max_degps[2],
+            |p, v| p.acro_rate_max_degps[2] = v,
         ),
     ];
 }

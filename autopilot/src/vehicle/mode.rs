@@ -24,8 +24,8 @@ pub mod auto_sub {
     pub const FOLLOW_TARGET: u8 = 8;
 }
 
-/// The modes this vehicle flies. Manual modes need a pilot on sticks, which does not exist here,
-/// so switching to them is refused with a reason. OFFBOARD flies a companion's setpoint stream.
+/// The modes this vehicle flies. The stick modes fly on MANUAL_CONTROL (a ground station's
+/// virtual joystick); OFFBOARD flies a companion's setpoint stream.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
 pub enum FlightMode {
     /// AUTO.TAKEOFF: climb to MIS_TAKEOFF_ALT (or the commanded altitude), then Hold.
@@ -42,8 +42,16 @@ pub enum FlightMode {
     Offboard,
     /// ORBIT (MAV_CMD_DO_ORBIT): round a circle. PX4 reports it as POSCTL's ORBIT sub-mode.
     Orbit,
-    /// POSCTL ("Position"): fly on the sticks of MANUAL_CONTROL.
+    /// POSCTL ("Position"): fly on the sticks of MANUAL_CONTROL, position held when centred.
     Position,
+    /// ALTCTL ("Altitude"): the sticks tilt, the altitude is held; nothing holds the position.
+    Altitude,
+    /// STABILIZED: the sticks tilt, the throttle is the thrust.
+    Stabilized,
+    /// MANUAL: on a multicopter, STABILIZED (PX4 flies both alike).
+    Manual,
+    /// ACRO: the sticks are body rates, the throttle the thrust.
+    Acro,
     /// AUTO.FOLLOW_TARGET ("Follow Me"): follow the FOLLOW_TARGET a ground station streams.
     FollowMe,
 }
@@ -66,8 +74,13 @@ impl FlightMode {
         if self == Self::Orbit {
             return (main_mode::POSCTL, posctl_sub::ORBIT);
         }
-        if self == Self::Position {
-            return (main_mode::POSCTL, 0);
+        match self {
+            Self::Position => return (main_mode::POSCTL, 0),
+            Self::Altitude => return (main_mode::ALTCTL, 0),
+            Self::Stabilized => return (main_mode::STABILIZED, 0),
+            Self::Manual => return (main_mode::MANUAL, 0),
+            Self::Acro => return (main_mode::ACRO, 0),
+            _ => {}
         }
         let sub = match self {
             Self::Takeoff => auto_sub::TAKEOFF,
@@ -76,7 +89,13 @@ impl FlightMode {
             Self::Return => auto_sub::RTL,
             Self::Land => auto_sub::LAND,
             Self::FollowMe => auto_sub::FOLLOW_TARGET,
-            Self::Offboard | Self::Orbit | Self::Position => 0,
+            Self::Offboard
+            | Self::Orbit
+            | Self::Position
+            | Self::Altitude
+            | Self::Stabilized
+            | Self::Manual
+            | Self::Acro => 0,
         };
         (main_mode::AUTO, sub)
     }
@@ -92,6 +111,10 @@ impl FlightMode {
             Self::Offboard => "Offboard",
             Self::Orbit => "Orbit",
             Self::Position => "Position",
+            Self::Altitude => "Altitude",
+            Self::Stabilized => "Stabilized",
+            Self::Manual => "Manual",
+            Self::Acro => "Acro",
             Self::FollowMe => "Follow Me",
         }
     }
@@ -107,6 +130,10 @@ impl FlightMode {
             Self::Offboard => "OFFBOARD",
             Self::Orbit => "ORBIT",
             Self::Position => "POSCTL",
+            Self::Altitude => "ALTCTL",
+            Self::Stabilized => "STABILIZED",
+            Self::Manual => "MANUAL",
+            Self::Acro => "ACRO",
             Self::FollowMe => "AUTO.FOLLOW_TARGET",
         }
     }
@@ -126,15 +153,24 @@ impl FlightMode {
                 Err("ORBIT is entered with MAV_CMD_DO_ORBIT (a circle to fly)".into())
             }
             (POSCTL, 0) => Ok(Self::Position),
-            (MANUAL | ALTCTL | POSCTL | ACRO | STABILIZED, _) => Err(format!(
-                "{} flies attitude or rates on the sticks, which this SITL vehicle does not \
-                 (POSCTL does, from MANUAL_CONTROL)",
-                main_name(main)
-            )),
+            (POSCTL, s) => Err(format!("POSCTL sub-mode {s} is not supported")),
+            (ALTCTL, _) => Ok(Self::Altitude),
+            (STABILIZED, _) => Ok(Self::Stabilized),
+            (MANUAL, _) => Ok(Self::Manual),
+            (ACRO, _) => Ok(Self::Acro),
             (OFFBOARD, _) => Ok(Self::Offboard),
             (AUTO, s) => Err(format!("AUTO sub-mode {s} is not supported")),
             (m, _) => Err(format!("unknown PX4 main mode {m}")),
         }
+    }
+
+    /// The modes flown on MANUAL_CONTROL's sticks (entered only while they stream; their loss
+    /// is NAV_RCL_ACT).
+    pub fn on_sticks(self) -> bool {
+        matches!(
+            self,
+            Self::Position | Self::Altitude | Self::Stabilized | Self::Manual | Self::Acro
+        )
     }
 
     /// Decodes a packed `custom_mode` (SET_MODE, HEARTBEAT).
@@ -146,10 +182,13 @@ impl FlightMode {
     /// With MAV_MODE_FLAG_CUSTOM_MODE_ENABLED in the base mode: the PX4 custom mode, where AUTO
     /// without a sub-mode means MISSION. Without it, the base mode's flags: AUTO_ENABLED means
     /// MISSION (what MAVProxy's numeric `mode 4` and scripts sending MAV_MODE_AUTO_ARMED ask
-    /// for), MANUAL_INPUT_ENABLED a manual mode.
+    /// for), MANUAL_INPUT_ENABLED a stick mode: POSCTL with GUIDED_ENABLED, STABILIZED with
+    /// STABILIZE_ENABLED, else MANUAL.
     pub fn from_px4_request(base_mode: u8, main: u8, sub: u8) -> Result<Self, String> {
         const CUSTOM_MODE_ENABLED: u8 = 1;
         const AUTO_ENABLED: u8 = 4;
+        const GUIDED_ENABLED: u8 = 8;
+        const STABILIZE_ENABLED: u8 = 16;
         const MANUAL_INPUT_ENABLED: u8 = 64;
         if base_mode & CUSTOM_MODE_ENABLED != 0 {
             if main == main_mode::AUTO && sub == 0 {
@@ -159,27 +198,18 @@ impl FlightMode {
         } else if base_mode & AUTO_ENABLED != 0 {
             Ok(Self::Mission)
         } else if base_mode & MANUAL_INPUT_ENABLED != 0 {
-            Err(
-                "manual modes need manual control input, which this SITL vehicle has no source of"
-                    .into(),
-            )
+            Ok(if base_mode & GUIDED_ENABLED != 0 {
+                Self::Position
+            } else if base_mode & STABILIZE_ENABLED != 0 {
+                Self::Stabilized
+            } else {
+                Self::Manual
+            })
         } else {
             Err(format!(
                 "base mode {base_mode:#x} names no mode (no custom-mode, auto or manual-input flag)"
             ))
         }
-    }
-}
-
-fn main_name(main: u8) -> &'static str {
-    use main_mode::*;
-    match main {
-        MANUAL => "MANUAL",
-        ALTCTL => "ALTCTL",
-        POSCTL => "POSCTL",
-        ACRO => "ACRO",
-        STABILIZED => "STABILIZED",
-        _ => "this mode",
     }
 }
 
@@ -209,9 +239,19 @@ mod tests {
         }
         assert_eq!(FlightMode::Offboard.custom_mode(), 0x0006_0000);
         assert_eq!(FlightMode::from_main_sub(3, 0), Ok(FlightMode::Position));
-        assert!(FlightMode::from_main_sub(2, 0)
-            .unwrap_err()
-            .contains("ALTCTL"));
+        for m in [
+            FlightMode::Position,
+            FlightMode::Altitude,
+            FlightMode::Stabilized,
+            FlightMode::Manual,
+            FlightMode::Acro,
+        ] {
+            assert!(m.on_sticks());
+            assert_eq!(FlightMode::from_custom_mode(m.custom_mode()), Ok(m));
+        }
+        assert_eq!(FlightMode::Altitude.custom_mode(), 0x0002_0000);
+        assert_eq!(FlightMode::Stabilized.custom_mode(), 0x0007_0000);
+        assert!(FlightMode::from_main_sub(3, 7).is_err());
         assert!(FlightMode::from_main_sub(8, 0).is_err());
     }
 
@@ -224,17 +264,17 @@ mod tests {
         assert_eq!(FlightMode::from_px4_request(157, 4, 6), Ok(Land));
         assert_eq!(FlightMode::from_px4_request(1, 4, 0), Ok(Mission));
         assert_eq!(FlightMode::from_px4_request(1, 3, 0), Ok(Position));
-        assert!(FlightMode::from_px4_request(1, 2, 0)
-            .unwrap_err()
-            .contains("ALTCTL"));
+        assert_eq!(FlightMode::from_px4_request(1, 2, 0), Ok(Altitude));
+        assert_eq!(FlightMode::from_px4_request(1, 7, 0), Ok(Stabilized));
         // Base-mode flags only: MAVProxy's `mode 4`, MAV_MODE_AUTO_ARMED (220), MAV_MODE_AUTO_DISARMED (92).
         for base in [4, 220, 92] {
             assert_eq!(FlightMode::from_px4_request(base, 0, 0), Ok(Mission));
         }
-        // MAV_MODE_MANUAL_ARMED (192), and nothing at all.
-        assert!(FlightMode::from_px4_request(192, 0, 0)
-            .unwrap_err()
-            .contains("manual"));
+        // MAV_MODE_MANUAL_ARMED (192), MAV_MODE_STABILIZE_ARMED (208), MAV_MODE_GUIDED_ARMED
+        // (216), as PX4's commander decodes them; and nothing at all.
+        assert_eq!(FlightMode::from_px4_request(192, 0, 0), Ok(Manual));
+        assert_eq!(FlightMode::from_px4_request(208, 0, 0), Ok(Stabilized));
+        assert_eq!(FlightMode::from_px4_request(216, 0, 0), Ok(Position));
         assert!(FlightMode::from_px4_request(0, 4, 4).is_err());
     }
 }

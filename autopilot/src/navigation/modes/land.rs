@@ -41,6 +41,15 @@ impl Land {
         }
     }
 
+    /// Lands below where the estimate is now. After a position-estimate reset (GPS back after
+    /// dead reckoning) the last setpoint is where the old estimate was, metres from the
+    /// vehicle: landing there would race the descent sideways to it.
+    pub fn here(ctx: &ModeContext<'_>) -> Self {
+        Self {
+            over: Some(ctx.nav.pos_ned_m),
+        }
+    }
+
     /// Descends without a position to hold.
     pub fn descend() -> Self {
         Self { over: None }

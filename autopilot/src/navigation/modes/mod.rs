@@ -16,7 +16,8 @@
 //! * [`land`]: descend at the landing speed until touch-down (AUTO.LAND).
 //! * [`offboard`]: fly a companion computer's setpoint stream (OFFBOARD).
 //! * [`orbit`]: round a circle (MAV_CMD_DO_ORBIT).
-//! * [`position`]: fly on a ground station's sticks (POSCTL, MANUAL_CONTROL).
+//! * [`manual`]: fly on a ground station's sticks (POSCTL, ALTCTL, STABILIZED, MANUAL, ACRO;
+//!   MANUAL_CONTROL).
 //! * [`follow`]: follow a ground station's FOLLOW_TARGET (AUTO.FOLLOW_TARGET).
 //!
 //! Positions NED from the local origin, m; yaw rad; times simulation seconds.
@@ -24,10 +25,10 @@
 pub mod follow;
 pub mod hold;
 pub mod land;
+pub mod manual;
 pub mod mission;
 pub mod offboard;
 pub mod orbit;
-pub mod position;
 pub mod rtl;
 pub mod takeoff;
 
@@ -133,8 +134,12 @@ pub enum ModeStep {
     },
     /// Touched down: the vehicle is on the ground now.
     Touchdown,
-    /// Offboard attitude or body rates with a thrust: the position loops are bypassed.
-    Attitude(crate::vehicle::OffboardAttitude),
+    /// An attitude or body rates with a thrust (offboard, the manual attitude modes): the
+    /// position loops are bypassed. `landing` arms the land detector.
+    Attitude {
+        setpoint: crate::vehicle::OffboardAttitude,
+        landing: bool,
+    },
 }
 
 impl ModeStep {
@@ -161,7 +166,7 @@ pub enum ActiveMode {
     Land(land::Land),
     Offboard(offboard::Offboard),
     Orbit(orbit::Orbit),
-    Position(position::PositionMode),
+    Manual(manual::ManualMode),
     Follow(follow::Follow),
 }
 
@@ -176,7 +181,7 @@ impl ActiveMode {
             Self::Land(_) => FlightMode::Land,
             Self::Offboard(_) => FlightMode::Offboard,
             Self::Orbit(_) => FlightMode::Orbit,
-            Self::Position(_) => FlightMode::Position,
+            Self::Manual(m) => m.flight_mode(),
             Self::Follow(_) => FlightMode::FollowMe,
         }
     }

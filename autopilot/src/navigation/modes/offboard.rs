@@ -4,8 +4,9 @@
 //! was. Yaw follows the yaw given, else turns at the yaw rate given, else stays.
 //!
 //! A velocity-only axis is flown as PX4 flies it: no position is held (the position setpoint is
-//! the estimate itself), the velocity is the setpoint; acceleration-only likewise with the
-//! estimate's velocity. The commander decodes the frames ([`crate::vehicle::OffboardFrame`])
+//! the estimate itself), the velocity is the setpoint; an acceleration-only axis is flown on
+//! the acceleration alone, with no velocity loop or integrator on it
+//! ([`PositionSetpoint::acceleration_only`]). The commander decodes the frames ([`crate::vehicle::OffboardFrame`])
 //! into the local NED [`OffboardTarget`] when a setpoint arrives, and watches the stream.
 
 use link::geo::wrap_pi;
@@ -107,7 +108,10 @@ impl Offboard {
                 self.t_s = ctx.t_s;
                 self.hold = ctx.nav.pos_ned_m;
                 self.yaw = ctx.nav.attitude.euler_angles().2;
-                ModeStep::Attitude(*a)
+                ModeStep::Attitude {
+                    setpoint: *a,
+                    landing: false,
+                }
             }
         }
     }
@@ -141,6 +145,7 @@ impl Offboard {
                 sp.pos_ned_m[i] = ctx.nav.pos_ned_m[i];
                 sp.vel_ff_ned_mps[i] = ctx.nav.vel_ned_mps[i];
                 sp.acc_ff_ned_mps2[i] = a;
+                sp.acceleration_only[i] = true;
             }
             self.hold[i] = sp.pos_ned_m[i];
         }
@@ -240,6 +245,7 @@ mod tests {
         assert_eq!(sp.pos_ned_m.z, n.pos_ned_m.z);
         assert_eq!(sp.vel_ff_ned_mps.z, n.vel_ned_mps.z);
         assert_eq!(sp.acc_ff_ned_mps2.z, -1.0);
+        assert_eq!(sp.acceleration_only, [false, false, true]);
         // The axes left with nothing hold the last position flown on them.
         assert_eq!(sp.pos_ned_m.x, 10.0);
         assert_eq!(sp.pos_ned_m.y, 2.5);

@@ -160,6 +160,7 @@ impl Orbit {
             acc_ff_ned_mps2: -radial * (v * v / r) + tangent * (dv / dt.max(1e-9)),
             yaw_rad: yaw,
             climb_override_mps: None,
+            acceleration_only: [false; 3],
         })
     }
 }

@@ -1103,6 +1103,7 @@ impl OnlineMove {
             acc_ff_ned_mps2: a,
             yaw_rad: self.yaw_rad,
             climb_override_mps: None,
+            acceleration_only: [false; 3],
         };
         (sp, replan)
     }

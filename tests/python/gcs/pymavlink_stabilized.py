@@ -1,0 +1,168 @@
+"""pymavlink as a pilot on a virtual joystick (MANUAL_CONTROL at 20 Hz): STABILIZED (DO_SET_MODE
+main mode 7) is refused without sticks and taken with them; armed, the throttle below centre
+idles on the ground and above it takes off (the throttle is the thrust: the vehicle climbs);
+the roll stick at half tilts it half of MPC_MAN_TILT_MAX (17.5 deg); ACRO (main mode 5) turns
+the roll stick into a roll rate (a tenth of MC_ACRO_R_MAX, 72 deg/s), and back in STABILIZED
+the centred sticks level the vehicle again. Then the pilot flies the throttle down to the
+ground and the vehicle lands and disarms on its own (COM_DISARM_LAND).
+
+usage: pymavlink_stabilized.py UDP_PORT
+"""
+import math
+import sys
+import threading
+import time
+
+from pymavlink import mavutil
+
+from common import command, connect, drain, fail, recv, wait_armable, wait_disarmed
+
+ml = mavutil.mavlink
+port = int(sys.argv[1])
+m = connect(port)
+wait_armable(m)
+print("armable", flush=True)
+
+lock = threading.Lock()
+sticks = {"x": 0, "y": 0, "z": 0, "r": 0, "on": False}
+state = {}
+
+
+def stream():
+    while True:
+        with lock:
+            s = dict(sticks)
+        if s["on"]:
+            m.mav.manual_control_send(1, s["x"], s["y"], s["z"], s["r"], 0)
+        time.sleep(0.05)
+
+
+def set_sticks(**kw):
+    with lock:
+        sticks.update(kw)
+
+
+def set_mode(main):
+    return command(m, ml.MAV_CMD_DO_SET_MODE, ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, 0)
+
+
+def read_until(what, timeout, cond):
+    """Reads ATTITUDE and LOCAL_POSITION_NED into `state` until cond(state) holds."""
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        msg = m.recv_match(type=["ATTITUDE", "LOCAL_POSITION_NED", "HEARTBEAT"], blocking=True, timeout=0.2)
+        if msg is None:
+            continue
+        if msg.get_type() == "HEARTBEAT":
+            if msg.get_srcSystem() == 1 and msg.get_srcComponent() == 1:
+                state["mode"] = (msg.custom_mode >> 16) & 0xFF
+                state["armed"] = bool(msg.base_mode & ml.MAV_MODE_FLAG_SAFETY_ARMED)
+        else:
+            state[msg.get_type()] = msg
+        if "ATTITUDE" in state and "LOCAL_POSITION_NED" in state and cond(state):
+            return
+    fail(f"{what} not within {timeout} s: {state}")
+
+
+def up():
+    return -state["LOCAL_POSITION_NED"].z
+
+
+def climb():
+    return -state["LOCAL_POSITION_NED"].vz
+
+
+def roll_deg():
+    return math.degrees(state["ATTITUDE"].roll)
+
+
+# COM_RC_LOSS_T counts simulated time (see mavsdk_manual.py).
+drain(m)
+m.mav.param_set_send(1, 1, b"COM_RC_LOSS_T", 4.0, ml.MAV_PARAM_TYPE_REAL32)
+if recv(m, "PARAM_VALUE", 3, lambda v: v.param_id == "COM_RC_LOSS_T" and abs(v.param_value - 4.0) < 1e-6) is None:
+    fail("COM_RC_LOSS_T not set")
+
+if set_mode(7) != ml.MAV_RESULT_DENIED:
+    fail("STABILIZED taken without manual control input")
+threading.Thread(target=stream, daemon=True).start()
+set_sticks(on=True)
+time.sleep(0.5)
+if set_mode(7) != ml.MAV_RESULT_ACCEPTED:
+    fail("STABILIZED refused with the sticks streaming")
+read_until("STABILIZED in the HEARTBEAT", 5, lambda s: s.get("mode") == 7)
+print("stabilized", flush=True)
+
+if command(m, ml.MAV_CMD_COMPONENT_ARM_DISARM, 1) != ml.MAV_RESULT_ACCEPTED:
+    fail("arming refused")
+set_sticks(z=300)
+time.sleep(1.0)
+read_until("a fresh position", 3, lambda s: True)
+if up() > 0.2:
+    fail(f"throttle at 0.3 left the ground: {up():.2f} m")
+print("throttle below centre: on the ground", flush=True)
+
+# The throttle is the thrust: above the hover thrust the vehicle climbs, faster and faster.
+set_sticks(z=700)
+read_until("lift-off", 20, lambda s: up() > 1.0 and climb() > 0.5)
+print(f"throttle 0.7: climbing {climb():.2f} m/s at {up():.1f} m", flush=True)
+
+
+def pilot(target_climb):
+    """A pilot's throttle for a climb rate (m/s up): a proportional hand on the throttle."""
+    z = 500 + 300 * (target_climb - climb())
+    set_sticks(z=int(max(150, min(850, z))))
+
+
+# Level off near 4 m, then half roll right: half the tilt limit.
+deadline = time.time() + 20
+while time.time() < deadline and up() < 4.0:
+    read_until("climbing", 2, lambda s: True)
+    pilot(0.5)
+set_sticks(y=500)
+t_end = time.time() + 20
+while time.time() < t_end:
+    read_until("flying", 2, lambda s: True)
+    pilot(0.0)
+    if abs(roll_deg() - 17.5) < 3.0:
+        break
+else:
+    fail(f"roll at half stick: {roll_deg():.1f} deg")
+print(f"roll stick at half: roll {roll_deg():.1f} deg", flush=True)
+set_sticks(y=0)
+
+# ACRO: the roll stick is a roll rate.
+if set_mode(5) != ml.MAV_RESULT_ACCEPTED:
+    fail("ACRO refused")
+set_sticks(y=100)
+t_end = time.time() + 10
+while time.time() < t_end:
+    read_until("flying acro", 2, lambda s: True)
+    pilot(0.0)
+    if abs(math.degrees(state["ATTITUDE"].rollspeed) - 72.0) < 15.0:
+        break
+else:
+    fail(f"acro roll rate: {math.degrees(state['ATTITUDE'].rollspeed):.1f} deg/s for 72")
+print(f"acro: roll rate {math.degrees(state['ATTITUDE'].rollspeed):.0f} deg/s", flush=True)
+set_sticks(y=0)
+if set_mode(7) != ml.MAV_RESULT_ACCEPTED:
+    fail("STABILIZED refused after ACRO")
+t_end = time.time() + 10
+while time.time() < t_end:
+    read_until("levelling", 2, lambda s: True)
+    pilot(0.0)
+    a = state["ATTITUDE"]
+    if abs(math.degrees(a.roll)) < 3.0 and abs(math.degrees(a.pitch)) < 3.0:
+        break
+else:
+    fail(f"not level again in STABILIZED: {state['ATTITUDE']}")
+print(f"stabilized again: level at {up():.1f} m", flush=True)
+
+# Down to the ground on the throttle; the vehicle lands and disarms itself.
+t_end = time.time() + 40
+while time.time() < t_end and up() > 0.15:
+    read_until("descending", 2, lambda s: True)
+    pilot(-0.6)
+set_sticks(z=0)
+wait_disarmed(m, 20)
+print("landed and disarmed", flush=True)
+print("OK")
