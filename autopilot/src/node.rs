@@ -521,7 +521,13 @@ impl<'a> Node<'a> {
         if let Some(d) = &opts.data_dir {
             roots.push(("data", d.clone()));
         }
-        gcs.set_file_tree(Box::new(FtpDirs { roots }));
+        // /meta: the component metadata (the parameter table, with this vehicle's defaults).
+        let meta = crate::gcs::metadata::ComponentMetadata::new(ap.param_store().metadata_json());
+        gcs.set_component_metadata(meta.clone());
+        gcs.set_file_tree(Box::new(FtpDirs {
+            roots,
+            meta: Some(meta),
+        }));
         let obs = FlightObserver::new(ap, logger);
         Ok(Self {
             gcs_decoders: Vec::new(),
@@ -1506,10 +1512,12 @@ impl crate::gcs::logs::LogStore for LogDir {
     }
 }
 
-/// MAVLink FTP's read-only tree: each root a directory of this machine under `/NAME`. Paths
-/// with `..` or a root not listed are not found; symbolic links are not followed out of it.
+/// MAVLink FTP's read-only tree: each root a directory of this machine under `/NAME`, and the
+/// generated component metadata under `/meta`. Paths with `..` or a root not listed are not
+/// found; symbolic links are not followed out of it.
 struct FtpDirs {
     roots: Vec<(&'static str, std::path::PathBuf)>,
+    meta: Option<crate::gcs::metadata::ComponentMetadata>,
 }
 
 impl FtpDirs {
@@ -1531,18 +1539,42 @@ impl FtpDirs {
     }
 }
 
+impl FtpDirs {
+    /// The generated file at `path`, if it names one.
+    fn meta_file(&self, path: &str) -> Option<&[u8]> {
+        self.meta.as_ref()?.file(path)
+    }
+}
+
 impl crate::gcs::ftp::FileTree for FtpDirs {
     fn list(&mut self, path: &str) -> Option<Vec<crate::gcs::ftp::Entry>> {
         use crate::gcs::ftp::Entry;
         if path.split('/').all(|p| p.is_empty() || p == ".") {
+            let mut names: Vec<&str> = self.roots.iter().map(|(n, _)| *n).collect();
+            if self.meta.is_some() {
+                names.push("meta");
+            }
             return Some(
-                self.roots
-                    .iter()
-                    .map(|(n, _)| Entry::Dir {
-                        name: (*n).to_string(),
+                names
+                    .into_iter()
+                    .map(|n| Entry::Dir {
+                        name: n.to_string(),
                     })
                     .collect(),
             );
+        }
+        if let Some(meta) = &self.meta {
+            if path.trim_matches('/') == "meta" {
+                return Some(
+                    meta.listing()
+                        .into_iter()
+                        .map(|(name, size)| Entry::File {
+                            name: name.to_string(),
+                            size: size as u32,
+                        })
+                        .collect(),
+                );
+            }
         }
         let dir = self.resolve(path)?;
         let mut entries: Vec<Entry> = std::fs::read_dir(&dir)
@@ -1576,12 +1608,21 @@ impl crate::gcs::ftp::FileTree for FtpDirs {
     }
 
     fn size(&mut self, path: &str) -> Option<u32> {
+        if let Some(f) = self.meta_file(path) {
+            return Some(f.len() as u32);
+        }
         let meta = std::fs::metadata(self.resolve(path)?).ok()?;
         meta.is_file()
             .then(|| u32::try_from(meta.len()).unwrap_or(u32::MAX))
     }
 
     fn read(&mut self, path: &str, offset: u32, buf: &mut [u8]) -> std::io::Result<usize> {
+        if let Some(f) = self.meta_file(path) {
+            let rest = f.get(offset as usize..).unwrap_or_default();
+            let n = rest.len().min(buf.len());
+            buf[..n].copy_from_slice(&rest[..n]);
+            return Ok(n);
+        }
         let p = self
             .resolve(path)
             .ok_or_else(|| std::io::Error::other("not found"))?;
@@ -1618,6 +1659,7 @@ mod tests {
         std::fs::write(dir.join("params.json"), "{}").unwrap();
         let mut ftp = FtpDirs {
             roots: vec![("data", dir.clone())],
+            meta: None,
         };
         let names: Vec<String> = ftp
             .list("/data")

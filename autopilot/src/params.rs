@@ -162,6 +162,17 @@ const GROUPS: [Group; 5] = [
 ];
 
 impl Group {
+    /// The group a ground station files the parameter under.
+    fn title(self) -> &'static str {
+        match self {
+            Self::Nav => "Navigation",
+            Self::Commander => "Commander",
+            Self::Control => "Control",
+            Self::Eskf => "Estimator",
+            Self::Planning => "Planning",
+        }
+    }
+
     fn len(self) -> usize {
         match self {
             Self::Nav => NavParams::PARAMS.len(),
@@ -338,6 +349,67 @@ impl ParamStore {
             }
         }
         out
+    }
+
+    /// The parameter metadata as PX4 publishes it (`parameters.json`, version 1, what MAVSDK's
+    /// ComponentMetadata and QGC's parameter editor read): every parameter as a Float (each is
+    /// sent as REAL32), the vehicle's default, its unit, range, group and description;
+    /// whole-number kinds with no decimals, enumerations and booleans with their values.
+    pub fn metadata_json(&self) -> Vec<u8> {
+        let params: Vec<serde_json::Value> = (0..self.len())
+            .filter_map(|i| {
+                let (g, k) = Self::entry(i)?;
+                let d = Self::def(i)?;
+                let mut p = serde_json::json!({
+                    "name": d.name,
+                    "type": "Float",
+                    "default": g.get(k, &self.defaults) as f32,
+                    "group": g.title(),
+                    "category": "Standard",
+                    "shortDesc": d.description,
+                    "rebootRequired": d.reboot_required,
+                });
+                let o = p.as_object_mut().expect("an object");
+                if !d.unit.is_empty() {
+                    o.insert("units".into(), d.unit.into());
+                }
+                match d.kind {
+                    ParamKind::Real => {
+                        o.insert("min".into(), d.min.into());
+                        o.insert("max".into(), d.max.into());
+                    }
+                    ParamKind::Integer => {
+                        o.insert("min".into(), d.min.into());
+                        o.insert("max".into(), d.max.into());
+                        o.insert("decimalPlaces".into(), 0.into());
+                    }
+                    ParamKind::Bool => {
+                        o.insert("decimalPlaces".into(), 0.into());
+                        o.insert(
+                            "values".into(),
+                            serde_json::json!([
+                                {"value": 0, "description": "Disabled"},
+                                {"value": 1, "description": "Enabled"},
+                            ]),
+                        );
+                    }
+                    ParamKind::Enum(choices) => {
+                        o.insert("decimalPlaces".into(), 0.into());
+                        let values: Vec<serde_json::Value> = choices
+                            .iter()
+                            .map(|(v, m)| serde_json::json!({"value": v, "description": m}))
+                            .collect();
+                        o.insert("values".into(), values.into());
+                    }
+                }
+                if d.read_only {
+                    o.insert("readOnly".into(), true.into());
+                }
+                Some(p)
+            })
+            .collect();
+        let doc = serde_json::json!({"version": 1, "parameters": params});
+        serde_json::to_vec(&doc).expect("metadata serializes")
     }
 
     /// Applies stored values; returns one message per value that could not be applied (an

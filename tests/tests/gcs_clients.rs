@@ -203,6 +203,22 @@ fn a_pymavlink_pilot_flies_stabilized_and_acro_and_lands_on_the_throttle() {
     assert!(log.contains("Disarmed (landed)"), "{log}");
 }
 
+/// The 4.x native binding's other plugins: info, param, geofence, telemetry rates, FTP, log
+/// files, failure injection.
+#[test]
+fn mavsdk_native_binding_info_param_geofence_imu_ftp_logs_and_failure_plugins_work() {
+    let sitl = client_with(
+        "mavsdk-native-plugins",
+        "mavsdk_native_plugins.py",
+        false,
+        4,
+        &[],
+        200,
+    );
+    let log = sitl.log();
+    assert!(log.contains("simulator: fault gps-off injected"), "{log}");
+}
+
 #[test]
 fn mavsdk_ftp_lists_and_downloads_the_flight_log_byte_for_byte_and_cannot_remove_it() {
     client_with_logs("mavsdk-ftp", "mavsdk_ftp.py", 170);

@@ -140,6 +140,11 @@ impl Default for FtpService {
     }
 }
 
+/// CRC-32 of `bytes` as MAVLink FTP's CalcFileCRC32 computes it (see [`crc32_update`]).
+pub fn crc32(bytes: &[u8]) -> u32 {
+    crc32_update(0, bytes)
+}
+
 /// CRC-32 as MAVLink FTP's CalcFileCRC32 (PX4's crc32part: the IEEE polynomial, reflected,
 /// initial value 0, no final xor).
 fn crc32_update(mut crc: u32, bytes: &[u8]) -> u32 {

@@ -19,6 +19,7 @@ pub mod ftp;
 pub mod io;
 pub mod link_fault;
 pub mod logs;
+pub mod metadata;
 pub mod mission;
 pub mod offboard;
 pub mod telemetry;
@@ -505,6 +506,8 @@ pub struct GcsServer {
     logs: logs::LogService,
     /// MAVLink FTP, read-only.
     ftp: ftp::FtpService,
+    /// The component metadata COMPONENT_METADATA names (served on FTP by the file tree).
+    metadata: Option<metadata::ComponentMetadata>,
     /// This vehicle's MAVLink system id.
     system_id: u8,
 }
@@ -530,6 +533,7 @@ impl GcsServer {
             setpoint_warned: None,
             logs: logs::LogService::default(),
             ftp: ftp::FtpService::default(),
+            metadata: None,
             system_id: SYSTEM_ID,
         }
     }
@@ -745,6 +749,12 @@ impl GcsServer {
     /// What MAVLink FTP serves (nothing until the node sets its directories).
     pub fn set_file_tree(&mut self, tree: Box<dyn ftp::FileTree>) {
         self.ftp = ftp::FtpService::new(tree);
+    }
+
+    /// Answers REQUEST_MESSAGE(COMPONENT_METADATA) with `m`'s general file (which the file tree
+    /// must serve under `/meta`); without it the request is UNSUPPORTED.
+    pub fn set_component_metadata(&mut self, m: metadata::ComponentMetadata) {
+        self.metadata = Some(m);
     }
 
     /// LOG_DATA packets sent so far.
@@ -1527,6 +1537,13 @@ impl GcsServer {
             // As PX4: TEMPORARILY_REJECTED and no STATUSTEXT (MAVSDK asks every second until
             // home is set; a CRITICAL line each time is noise).
             return Err(MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+        }
+        if id == COMPONENT_METADATA_DATA::ID {
+            if let Some(meta) = &self.metadata {
+                let t_ms = v.time_us.map_or(0, |t| (t / 1000) as u32);
+                self.after_ack.push((Dest::Link(link), meta.message(t_ms)));
+                return Ok(CommandOutcome::Accepted);
+            }
         }
         match telemetry::build(id, v, 0) {
             Some(m) => {

@@ -1,7 +1,9 @@
 """MAVSDK-Python classic (gRPC) FollowMe, as MAVSDK's follow_me example uses it: take off,
 set_config (height, distance, behind), start, then stream a target walking north at 1 m/s
 (simulated) with set_target_location; the vehicle follows it: within 2 m of the point the
-distance behind it and at the height, nose to it. Then stop (Hold) and land.
+distance behind it and at the height, nose to it. Then the target turns east, and the vehicle
+swings round behind it on its new course (within 2.5 m of the point 5 m west of it). Then stop
+(Hold) and land.
 
 usage: mavsdk_follow.py UDP_PORT GRPC_PORT SPEED
 """
@@ -46,19 +48,25 @@ async def main():
         if p.relative_altitude_m > 2.0:
             break
     await drone.follow_me.set_config(Config(8.0, 5.0, 0.1, Config.FollowAltitudeMode.CONSTANT, 10.0, 180.0))
-    target_n = 10.0
+    target_n, target_e, east = 10.0, 0.0, False
     t_wall = time.time()
+    cos_lat = math.cos(math.radians(home.latitude_deg))
 
     async def walk():
-        nonlocal target_n, t_wall
+        nonlocal target_n, target_e, t_wall
         while True:
             now = time.time()
-            target_n += (now - t_wall) * speed * 1.0  # 1 m/s of simulated time north
+            step = (now - t_wall) * speed * 1.0  # 1 m/s of simulated time, north then east
+            if east:
+                target_e += step
+            else:
+                target_n += step
             t_wall = now
             try:
                 await drone.follow_me.set_target_location(
-                    TargetLocation(home.latitude_deg + target_n * K, home.longitude_deg,
-                                   home.absolute_altitude_m, 1.0, 0.0, 0.0))
+                    TargetLocation(home.latitude_deg + target_n * K,
+                                   home.longitude_deg + target_e * K / cos_lat,
+                                   home.absolute_altitude_m, 0.0 if east else 1.0, 1.0 if east else 0.0, 0.0))
             except FollowMeError as e:
                 # NOT_ACTIVE until MAVSDK has seen the mode in a HEARTBEAT: on a loaded
                 # machine that can come after start() returns. A careful client sends again.
@@ -108,6 +116,25 @@ async def main():
     if target_n < 15.0:
         fail(f"the target only walked to {target_n:.1f} m north")
     print(f"kept following: worst {worst:.2f} m along the track (target at {target_n:.1f} m north)", flush=True)
+
+    # The target turns east: the vehicle swings round behind it, 5 m west of it.
+    east = True
+    deadline = time.time() + 40
+    while True:
+        p = latest["position"]
+        n = (p.latitude_deg - home.latitude_deg) / K
+        e = (p.longitude_deg - home.longitude_deg) / K * cos_lat
+        err = math.dist((n, e, p.relative_altitude_m), (target_n, target_e - 5.0, 8.0))
+        if err < 2.5:
+            break
+        if walker.done():
+            fail(f"the target stream stopped: {walker.exception()}")
+        if time.time() > deadline:
+            fail(f"not 5 m behind the turned target: at ({n:.1f}, {e:.1f}, {p.relative_altitude_m:.1f}), "
+                 f"target ({target_n:.1f}, {target_e:.1f})")
+        await asyncio.sleep(0.05)
+    print(f"turned with the target: {err:.2f} m from 5 m west of it ({target_n:.1f} N, {target_e:.1f} E)",
+          flush=True)
     walker.cancel()
     await drone.follow_me.stop()
     await drone.action.land()
