@@ -512,6 +512,26 @@ pub struct GcsServer {
     system_id: u8,
 }
 
+/// PARAM_ERROR for a refused PARAM_SET of `name` (parameter `index`, if it exists).
+fn param_error(name: &str, index: Option<usize>, e: &ParamError) -> MavMessage {
+    let error = match e {
+        ParamError::Unknown(_) => MavParamError::MAV_PARAM_ERROR_DOES_NOT_EXIST,
+        ParamError::ReadOnly { .. } => MavParamError::MAV_PARAM_ERROR_READ_ONLY,
+        ParamError::OutOfRange { .. } => MavParamError::MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE,
+        _ => MavParamError::MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE,
+    };
+    let mut id = [0u8; 16];
+    let n = name.len().min(16);
+    id[..n].copy_from_slice(&name.as_bytes()[..n]);
+    MavMessage::PARAM_ERROR(PARAM_ERROR_DATA {
+        param_index: index.and_then(|i| i16::try_from(i).ok()).unwrap_or(-1),
+        target_system: 0,
+        target_component: 0,
+        param_id: id.into(),
+        error,
+    })
+}
+
 /// How often a stream of refused offboard setpoints is reported.
 const SETPOINT_WARNING_EVERY: Duration = Duration::from_secs(5);
 
@@ -1052,9 +1072,11 @@ impl GcsServer {
             }
             Err(e) => {
                 self.say(Severity::Warning, &format!("Param set refused: {e}"));
-                if let Some(m) =
-                    ParamStore::index_of(&p.name).and_then(|i| param_value(v.params, i))
-                {
+                // PARAM_ERROR first, which ends MAVSDK's retries with the reason (without it
+                // a client retries an unknown name until its timeout); then the value in force.
+                let index = ParamStore::index_of(&p.name);
+                self.send(Dest::Link(p.link), param_error(&p.name, index, &e));
+                if let Some(m) = index.and_then(|i| param_value(v.params, i)) {
                     self.send(Dest::Link(p.link), m);
                 }
             }

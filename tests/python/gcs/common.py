@@ -101,6 +101,54 @@ async def mavsdk_disarmed(drone):
             return
 
 
+class MavsdkPilot:
+    """A MAVSDK classic System flown on the sticks: streams `sticks` ((pitch, roll, throttle,
+    yaw), set `.on` False to stop) at 20 Hz, keeps the latest of each telemetry stream it is
+    asked to watch, and waits on conditions over them with a timeout."""
+
+    def __init__(self, drone, watch):
+        import asyncio
+        self.drone, self.latest = drone, {}
+        self.sticks, self.on = (0.0, 0.0, 0.5, 0.0), True
+        self.needed = [k for k in watch if k != "mode"]
+
+        def keep(name, gen):
+            async def run():
+                async for x in gen():
+                    self.latest[name] = str(x) if name == "mode" else x
+            return run()
+
+        for name, gen in watch.items():
+            asyncio.ensure_future(keep(name, gen))
+        asyncio.ensure_future(self._stream())
+
+    async def _stream(self):
+        import asyncio
+        while True:
+            if self.on:
+                await self.drone.manual_control.set_manual_control_input(*self.sticks)
+            await asyncio.sleep(0.05)
+
+    async def until(self, what, timeout, cond):
+        """Waits until cond() holds (once every watched stream has a value); fails after
+        TIMEOUT s naming what was awaited and the latest values."""
+        import asyncio
+        deadline = time.time() + timeout
+        while time.time() < deadline:
+            if all(k in self.latest for k in self.needed) and cond():
+                return
+            await asyncio.sleep(0.05)
+        fail(f"{what} not within {timeout} s ({self.latest})")
+
+    def pos(self):
+        p = self.latest["pv"].position
+        return (p.north_m, p.east_m, p.down_m)
+
+    def vel(self):
+        v = self.latest["pv"].velocity
+        return (v.north_m_s, v.east_m_s, v.down_m_s)
+
+
 def run_mavsdk(main, timeout_s):
     """Runs a MAVSDK script's `main` coroutine, failing with "timed out" after TIMEOUT_S s."""
     import asyncio

@@ -14,71 +14,27 @@ import math
 import sys
 import time
 
-from common import fail, mavsdk_connected, mavsdk_disarmed, run_mavsdk
+from common import MavsdkPilot, fail, mavsdk_connected, mavsdk_disarmed, run_mavsdk
 
 port, grpc_port = int(sys.argv[1]), int(sys.argv[2])
-latest = {}
-sticks = {"v": (0.0, 0.0, 0.5, 0.0), "on": True}
-
-
-async def stream(drone):
-    while True:
-        if sticks["on"]:
-            await drone.manual_control.set_manual_control_input(*sticks["v"])
-        await asyncio.sleep(0.05)
-
-
-async def watch(drone):
-    async def pv():
-        async for x in drone.telemetry.position_velocity_ned():
-            latest["pv"] = x
-
-    async def mode():
-        async for x in drone.telemetry.flight_mode():
-            latest["mode"] = str(x)
-
-    async def attitude():
-        async for x in drone.telemetry.attitude_euler():
-            latest["att"] = x
-
-    for f in (pv, mode, attitude):
-        asyncio.ensure_future(f())
-
-
-async def until(what, timeout, cond):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        if "pv" in latest and "att" in latest and cond():
-            return
-        await asyncio.sleep(0.05)
-    fail(f"{what} not within {timeout} s ({latest.get('pv')}, {latest.get('att')}, mode {latest.get('mode')})")
-
-
-def pos():
-    p = latest["pv"].position
-    return (p.north_m, p.east_m, p.down_m)
-
-
-def vel():
-    v = latest["pv"].velocity
-    return (v.north_m_s, v.east_m_s, v.down_m_s)
-
-
-def tilt():
-    a = latest["att"]
-    return a.roll_deg, a.pitch_deg
 
 
 async def main():
     drone = await mavsdk_connected(port, grpc_port)
-    await watch(drone)
+    t = drone.telemetry
+    pilot = MavsdkPilot(drone, {"pv": t.position_velocity_ned, "mode": t.flight_mode, "att": t.attitude_euler})
+    latest, until, pos, vel = pilot.latest, pilot.until, pilot.pos, pilot.vel
+
+    def tilt():
+        a = latest["att"]
+        return a.roll_deg, a.pitch_deg
+
     async for h in drone.telemetry.health():
         if h.is_global_position_ok and h.is_home_position_ok and h.is_armable:
             break
     # COM_RC_LOSS_T counts simulated time (see mavsdk_manual.py): 4 s keep a loaded machine
     # from losing a 20 Hz Python stream at 4x.
     await drone.param.set_param_float("COM_RC_LOSS_T", 4.0)
-    asyncio.ensure_future(stream(drone))
     await drone.action.arm()
     await drone.action.takeoff()
     await until("take-off", 40, lambda: -pos()[2] > 2.0)
@@ -108,22 +64,22 @@ async def main():
           f"drifted {drift[0]:.1f} N {drift[1]:.1f} E m with the wind", flush=True)
 
     # Half roll right: half the tilt limit.
-    sticks["v"] = (0.0, 0.5, 0.5, 0.0)
+    pilot.sticks = (0.0, 0.5, 0.5, 0.0)
     await until("roll at half stick", 10, lambda: abs(tilt()[0] - 17.5) < 3.0)
     await asyncio.sleep(0.5)
     if abs(tilt()[0] - 17.5) > 3.0 or abs(pos()[2] - here[2]) > 1.0:
         fail(f"half roll: {tilt()} deg, altitude {pos()[2]:.2f} m (held {here[2]:.2f})")
     print(f"roll stick at half: roll {tilt()[0]:.1f} deg", flush=True)
     # Half pitch forward: nose down by half the limit.
-    sticks["v"] = (0.5, 0.0, 0.5, 0.0)
+    pilot.sticks = (0.5, 0.0, 0.5, 0.0)
     await until("pitch at half stick", 10, lambda: abs(tilt()[1] + 17.5) < 3.0 and abs(tilt()[0]) < 3.0)
     print(f"pitch stick at half: pitch {tilt()[1]:.1f} deg", flush=True)
     # Throttle up: (0.6 - 0.1) / 0.9 of MPC_Z_VEL_MAX_UP (3 m/s).
     climb = (0.6 - 0.1) / 0.9 * 3.0
-    sticks["v"] = (0.0, 0.0, 0.8, 0.0)
+    pilot.sticks = (0.0, 0.0, 0.8, 0.0)
     await until("climb at the throttle's speed", 15, lambda: abs(-vel()[2] - climb) < 0.3)
     print(f"throttle: climbing {-vel()[2]:.2f} m/s for {climb:.2f}", flush=True)
-    sticks["v"] = (0.0, 0.0, 0.5, 0.0)
+    pilot.sticks = (0.0, 0.0, 0.5, 0.0)
 
     # Position control stops the drift.
     await drone.manual_control.start_position_control()
@@ -131,7 +87,7 @@ async def main():
     await until("stopped in POSCTL", 30, lambda: math.hypot(*vel()) < 0.3)
     print("position control: stopped", flush=True)
 
-    sticks["on"] = False
+    pilot.on = False
     await until("Return on manual-control loss", 10, lambda: latest.get("mode") == "RETURN_TO_LAUNCH")
     print("manual control lost: returning", flush=True)
     await mavsdk_disarmed(drone)

@@ -11,59 +11,16 @@ import math
 import sys
 import time
 
-from common import fail, mavsdk_connected, mavsdk_disarmed, run_mavsdk
+from common import MavsdkPilot, fail, mavsdk_connected, mavsdk_disarmed, run_mavsdk
 
 port, grpc_port = int(sys.argv[1]), int(sys.argv[2])
-latest = {}
-sticks = {"v": (0.0, 0.0, 0.5, 0.0), "on": True}
-
-
-async def stream(drone):
-    while True:
-        if sticks["on"]:
-            await drone.manual_control.set_manual_control_input(*sticks["v"])
-        await asyncio.sleep(0.05)
-
-
-async def watch(drone):
-    async def pv():
-        async for x in drone.telemetry.position_velocity_ned():
-            latest["pv"] = x
-
-    async def mode():
-        async for x in drone.telemetry.flight_mode():
-            latest["mode"] = str(x)
-
-    async def heading():
-        async for x in drone.telemetry.heading():
-            latest["heading"] = x.heading_deg
-
-    for f in (pv, mode, heading):
-        asyncio.ensure_future(f())
-
-
-async def until(what, timeout, cond):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        if "pv" in latest and "heading" in latest and cond():
-            return
-        await asyncio.sleep(0.05)
-    fail(f"{what} not within {timeout} s ({latest.get('pv')}, mode {latest.get('mode')})")
-
-
-def pos():
-    p = latest["pv"].position
-    return (p.north_m, p.east_m, p.down_m)
-
-
-def vel():
-    v = latest["pv"].velocity
-    return (v.north_m_s, v.east_m_s, v.down_m_s)
 
 
 async def main():
     drone = await mavsdk_connected(port, grpc_port)
-    await watch(drone)
+    t = drone.telemetry
+    pilot = MavsdkPilot(drone, {"pv": t.position_velocity_ned, "mode": t.flight_mode, "heading": t.heading})
+    latest, until, pos, vel = pilot.latest, pilot.until, pilot.pos, pilot.vel
     async for h in drone.telemetry.health():
         if h.is_global_position_ok and h.is_home_position_ok and h.is_armable:
             break
@@ -71,7 +28,6 @@ async def main():
     # of a 20 Hz Python stream; 4 s (1 s of wall time) keep a loaded machine from losing it (at
     # 2 s a clean-clone run beside a compile lost it and the vehicle held instead of flying).
     await drone.param.set_param_float("COM_RC_LOSS_T", 4.0)
-    asyncio.ensure_future(stream(drone))
     await drone.action.arm()
     await drone.action.takeoff()
     await until("take-off", 40, lambda: -pos()[2] > 2.0)
@@ -92,25 +48,25 @@ async def main():
 
     # Half pitch forward: (0.5 - 0.1) / 0.9 of 10 m/s along the heading.
     want = (0.5 - 0.1) / 0.9 * 10.0
-    h = math.radians(latest["heading"])
-    sticks["v"] = (0.5, 0.0, 0.5, 0.0)
+    h = math.radians(latest["heading"].heading_deg)
+    pilot.sticks = (0.5, 0.0, 0.5, 0.0)
     await asyncio.sleep(1.5)
     await until("forward at the stick's speed", 20,
                 lambda: math.dist(vel()[:2], (want * math.cos(h), want * math.sin(h))) < 0.3)
     print(f"pitch stick: {vel()[0]:.2f} N {vel()[1]:.2f} E m/s for {want:.2f} m/s forward", flush=True)
     # Quarter roll right, throttle up.
     want = (0.25 - 0.1) / 0.9 * 10.0
-    sticks["v"] = (0.0, 0.25, 0.8, 0.0)
+    pilot.sticks = (0.0, 0.25, 0.8, 0.0)
     climb = (0.6 - 0.1) / 0.9 * 3.0
     right = (-math.sin(h) * want, math.cos(h) * want)
     await until("right and up at the sticks' speeds", 20,
                 lambda: math.dist(vel()[:2], right) < 0.3 and abs(-vel()[2] - climb) < 0.3)
     print(f"roll and throttle: {vel()} m/s", flush=True)
-    sticks["v"] = (0.0, 0.0, 0.5, 0.0)
+    pilot.sticks = (0.0, 0.0, 0.5, 0.0)
     await until("stopped", 20, lambda: math.hypot(*vel()) < 0.2)
 
     # The sticks stop: after COM_RC_LOSS_T the vehicle returns (NAV_RCL_ACT 2) and lands.
-    sticks["on"] = False
+    pilot.on = False
     await until("Return on manual-control loss", 10, lambda: latest.get("mode") == "RETURN_TO_LAUNCH")
     print("manual control lost: returning", flush=True)
     await mavsdk_disarmed(drone)

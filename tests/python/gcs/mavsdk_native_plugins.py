@@ -1,7 +1,8 @@
 """MAVSDK-Python 4.x native binding (`import mavsdk`): the plugins beyond action, mission and
 offboard, each through its own API call and checked against what the vehicle did:
 * Info: the flight software version is PX4-shaped (major 1);
-* Param: read MPC_XY_CRUISE, set it and read it back, and an unknown name is refused;
+* Param: read MPC_XY_CRUISE, set it and read it back; an unknown name is refused at once
+  (PARAM_ERROR DOES_NOT_EXIST, no retries), an out-of-range value likewise (VALUE_OUT_OF_RANGE);
 * Geofence: upload an inclusion polygon round home and an exclusion circle, download them back
   the same (a circle of radius 0, which the vehicle stores as PX4 does, this binding refuses
   itself with INVALID_ARGUMENT before sending anything);
@@ -30,7 +31,7 @@ from mavsdk.plugins.ftp import Ftp
 from mavsdk.plugins.geofence import Circle, FenceType, Geofence, GeofenceData, Point, Polygon
 from mavsdk.plugins.info import Info
 from mavsdk.plugins.log_files import LogFiles, LogFilesError, LogFilesResult
-from mavsdk.plugins.param import Param, ParamError
+from mavsdk.plugins.param import Param, ParamError, ParamResult
 from mavsdk.plugins.telemetry import Telemetry
 
 port = int(sys.argv[1])
@@ -75,11 +76,18 @@ if abs(cruise - 5.0) > 1e-6:
 param.set_param_float("MPC_XY_CRUISE", 6.5)
 if abs(param.get_param_float("MPC_XY_CRUISE") - 6.5) > 1e-6:
     fail("MPC_XY_CRUISE not set")
-try:
-    param.set_param_float("NO_SUCH_PARAM", 1.0)
-    fail("an unknown parameter was set")
-except ParamError as e:
-    print(f"param: MPC_XY_CRUISE 5 -> 6.5; unknown name refused ({e.args[0]})", flush=True)
+for name, value, why in [("NO_SUCH_PARAM", 1.0, ParamResult.DOES_NOT_EXIST),
+                         ("MPC_XY_CRUISE", 1000.0, ParamResult.VALUE_OUT_OF_RANGE)]:
+    t0 = time.time()
+    try:
+        param.set_param_float(name, value)
+        fail(f"{name} = {value} was set")
+    except ParamError as e:
+        if e.args[0] != why or time.time() - t0 > 1.0:
+            fail(f"{name} = {value}: {e.args[0]} after {time.time() - t0:.2f} s, not {why} at once")
+if abs(param.get_param_float("MPC_XY_CRUISE") - 6.5) > 1e-6:
+    fail("a refused value changed MPC_XY_CRUISE")
+print("param: MPC_XY_CRUISE 5 -> 6.5; an unknown name and an out-of-range value refused at once", flush=True)
 
 # Geofence: a 100 m square round home (inclusion) and a 5 m circle 20 m north (exclusion).
 home = until("home", 10, lambda: (lambda h: h if h.latitude_deg != 0 and not math.isnan(h.latitude_deg) else None)(telemetry.home()))

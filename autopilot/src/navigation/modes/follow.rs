@@ -160,6 +160,7 @@ impl Follow {
 
 #[cfg(test)]
 mod tests {
+    use super::super::flying_context;
     use super::*;
     use crate::navigation::NavParams;
     use crate::types::{NavState, PositionSetpoint};
@@ -185,20 +186,7 @@ mod tests {
             alt_amsl_m: 400.0,
         });
         let params = NavParams::default();
-        let ctx = ModeContext {
-            t_s,
-            nav: &nav,
-            local: &local,
-            home: None,
-            params: &params,
-            cruise_override: None,
-            last_setpoint_ned_m: None,
-            yaw_sp_rad: None,
-            landed: false,
-            in_air: true,
-            route: None,
-            explore: None,
-        };
+        let ctx = flying_context(t_s, &nav, &local, &params);
         match f.update(&ctx, Some(target), cfg) {
             ModeStep::Fly { setpoint, .. } => setpoint,
             other => panic!("{other:?}"),
@@ -231,20 +219,7 @@ mod tests {
             alt_amsl_m: 400.0,
         });
         let params = NavParams::default();
-        let mut f = Follow::enter(&ModeContext {
-            t_s: 0.0,
-            nav: &nav,
-            local: &local,
-            home: None,
-            params: &params,
-            cruise_override: None,
-            last_setpoint_ned_m: None,
-            yaw_sp_rad: None,
-            landed: false,
-            in_air: true,
-            route: None,
-            explore: None,
-        });
+        let mut f = Follow::enter(&flying_context(0.0, &nav, &local, &params));
         // North at 1 m/s for 10 s, then east at 1 m/s for 10 s; a sample every 0.5 s.
         let mut pos = Vector3::new(10.0, 0.0, 0.0);
         let mut sp = None;

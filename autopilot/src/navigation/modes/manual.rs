@@ -246,6 +246,7 @@ impl ManualMode {
 
 #[cfg(test)]
 mod tests {
+    use super::super::flying_context;
     use super::*;
     use crate::navigation::NavParams;
     use crate::types::NavState;
@@ -316,20 +317,7 @@ mod tests {
             alt_amsl_m: 400.0,
         });
         let params = NavParams::default();
-        let ctx = ModeContext {
-            t_s,
-            nav: &r.nav,
-            local: &local,
-            home: None,
-            params: &params,
-            cruise_override: None,
-            last_setpoint_ned_m: None,
-            yaw_sp_rad: None,
-            landed: false,
-            in_air: true,
-            route: None,
-            explore: None,
-        };
+        let ctx = flying_context(t_s, &r.nav, &local, &params);
         let mode = r.mode;
         r.m.get_or_insert_with(|| ManualMode::enter(&ctx, mode))
             .update(&ctx, sticks)

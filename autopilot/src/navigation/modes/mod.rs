@@ -197,3 +197,27 @@ impl ActiveMode {
         }
     }
 }
+
+/// A mode's context for unit tests: flying at `t_s` on `nav`, no home, route or setpoint yet.
+#[cfg(test)]
+pub(crate) fn flying_context<'a>(
+    t_s: f64,
+    nav: &'a NavState,
+    local: &'a LocalFrame,
+    params: &'a NavParams,
+) -> ModeContext<'a> {
+    ModeContext {
+        t_s,
+        nav,
+        local,
+        home: None,
+        params,
+        cruise_override: None,
+        last_setpoint_ned_m: None,
+        yaw_sp_rad: None,
+        landed: false,
+        in_air: true,
+        route: None,
+        explore: None,
+    }
+}
