@@ -149,8 +149,11 @@ pub struct Commander {
     calibration: Option<(Calibration, f64, u32)>,
     /// The latest sticks (MANUAL_CONTROL) and when they came, s.
     manual: Option<(f64, Sticks)>,
-    /// Manual control was lost in a stick mode (cleared by the next input).
+    /// Manual control was lost (cleared by the next input).
     manual_lost: bool,
+    /// Sticks were streaming when the vehicle armed (a manual-control loss outside the stick
+    /// modes counts only then, as PX4 ignores it for a flight armed without them).
+    manual_at_arming: bool,
     /// The latest FOLLOW_TARGET, in the local frame.
     follow_target: Option<FollowTarget>,
     /// The state source's aiding at the latest step.
@@ -266,6 +269,7 @@ impl Commander {
             calibration: None,
             manual: None,
             manual_lost: false,
+            manual_at_arming: false,
             follow_target: None,
             aiding: Aiding::FULL,
             position_invalid_since_s: None,
@@ -1179,6 +1183,7 @@ impl Commander {
             ));
         }
         self.armed = true;
+        self.manual_at_arming = self.manual_signal();
         self.terminated = false;
         self.armed_at_s = self.t_s;
         self.set_home_here();
@@ -1526,9 +1531,7 @@ impl Commander {
     /// stick modes ([`FlightMode::on_sticks`]).
     pub fn manual_input(&mut self, sticks: Sticks) {
         self.manual = Some((self.t_s, sticks));
-        if self.mode.on_sticks() {
-            self.manual_lost = false;
-        }
+        self.manual_lost = false;
     }
 
     /// Sticks came within COM_RC_LOSS_T.
@@ -1537,9 +1540,24 @@ impl Commander {
             .is_some_and(|(t, _)| self.t_s - t <= self.cfg.manual_loss_s)
     }
 
-    /// In a stick mode with the sticks gone for COM_RC_LOSS_T: NAV_RCL_ACT, once.
+    /// The sticks gone for COM_RC_LOSS_T: NAV_RCL_ACT, once, in a stick mode; in the air in
+    /// another mode too, as PX4, when they were there at arming and COM_RCL_EXCEPT does not
+    /// except the mode (a return or a landing is already the safe end and goes on).
     fn check_manual_stream(&mut self) {
-        if !self.mode.on_sticks() || self.manual_lost || self.manual_signal() {
+        if self.manual_lost || self.manual_signal() {
+            return;
+        }
+        let except = self.cfg.manual_loss_except;
+        let applies = match self.mode {
+            m if m.on_sticks() => true,
+            FlightMode::Return | FlightMode::Land => false,
+            _ if !self.armed || !self.in_air() || !self.manual_at_arming => false,
+            FlightMode::Mission => except & 1 == 0,
+            FlightMode::Hold | FlightMode::Takeoff => except & 2 == 0,
+            FlightMode::Offboard => except & 4 == 0,
+            _ => true,
+        };
+        if !applies {
             return;
         }
         self.manual_lost = true;
@@ -2865,6 +2883,44 @@ mod tests {
             r.c.mode() != FlightMode::Position
         });
         assert_eq!(r.c.mode(), FlightMode::Return);
+    }
+
+    /// Sticks there at arming, then lost in Hold: NAV_RCL_ACT (return), unless COM_RCL_EXCEPT
+    /// excepts Hold; a flight armed without sticks never counts their absence.
+    #[test]
+    fn a_manual_control_loss_outside_the_stick_modes_follows_com_rcl_except() {
+        for (except, sticks_at_arming, returns) in
+            [(0, true, true), (2, true, false), (0, false, false)]
+        {
+            let mut r = Rig::new();
+            r.c.cfg.manual_loss_except = except;
+            r.step(0.02);
+            if sticks_at_arming {
+                r.c.manual_input(Sticks::CENTRED);
+            }
+            r.c.command(VehicleCommand::Arm { force: false });
+            r.c.command(VehicleCommand::Takeoff { alt_amsl_m: None });
+            // The sticks stream through the take-off, then stop in Hold.
+            for _ in 0..600 {
+                if sticks_at_arming {
+                    r.c.manual_input(Sticks::CENTRED);
+                }
+                r.step(0.05);
+                if r.c.mode() == FlightMode::Hold && r.c.in_air() {
+                    break;
+                }
+            }
+            assert!(r.c.in_air() && r.c.mode() == FlightMode::Hold);
+            for _ in 0..40 {
+                r.step(0.05);
+            }
+            assert_eq!(
+                r.c.mode() == FlightMode::Return,
+                returns,
+                "COM_RCL_EXCEPT {except}, sticks at arming {sticks_at_arming}: {:?}",
+                r.c.mode()
+            );
+        }
     }
 
     /// The attitude stick modes: refused without sticks; armed on the ground the throttle

@@ -31,8 +31,12 @@ pub struct CommanderParams {
     pub failure_injection: bool,
     /// Manual control input older than this is lost, s (COM_RC_LOSS_T).
     pub manual_loss_s: f64,
-    /// What manual-control loss in Position mode does (NAV_RCL_ACT).
+    /// What manual-control loss does (NAV_RCL_ACT): in a stick mode, and in the modes
+    /// COM_RCL_EXCEPT does not except when sticks were there at arming.
     pub manual_loss_action: FailsafeAction,
+    /// COM_RCL_EXCEPT: the modes in which a manual-control loss is ignored (bit 0 Mission,
+    /// bit 1 Hold and Takeoff, bit 2 Offboard), as PX4's.
+    pub manual_loss_except: u8,
     /// Follow Me: height (FLW_TGT_HT), distance (FLW_TGT_DST), angle from the target's
     /// course (FLW_TGT_FA, deg, 180 behind), altitude mode (FLW_TGT_ALT_M), speed limit
     /// (FLW_TGT_MAX_VEL), responsiveness (FLW_TGT_RS, 0 raw .. 1 smoothest).
@@ -114,6 +118,7 @@ impl Default for CommanderParams {
             failure_injection: false,
             manual_loss_s: 0.5,
             manual_loss_action: FailsafeAction::Return,
+            manual_loss_except: 0,
             follow_height_m: 8.0,
             follow_distance_m: 8.0,
             follow_angle_deg: 180.0,
@@ -289,9 +294,17 @@ impl CommanderParams {
         choice(
             "NAV_RCL_ACT",
             MANUAL_LOSS_ACTIONS,
-            "Manual-control loss action in Position mode",
+            "Manual-control loss action (the stick modes, and the others unless COM_RCL_EXCEPT)",
             |p| f64::from(p.manual_loss_action.manual_loss_code()),
             |p, v| p.manual_loss_action = FailsafeAction::from_manual_loss_param(v as u8),
+        ),
+        integer(
+            "COM_RCL_EXCEPT",
+            0.0,
+            7.0,
+            "Modes in which manual-control loss is ignored (bits: 0 Mission, 1 Hold and Takeoff, 2 Offboard; only when sticks were there at arming)",
+            |p| f64::from(p.manual_loss_except),
+            |p, v| p.manual_loss_except = v as u8,
         ),
         // What QGroundControl's PX4 setup pages read (AirframeComponent, SensorsComponent,
         // PX4RadioComponent); read-only: the simulated vehicle needs no setup.
