@@ -517,17 +517,18 @@ fn param_error(name: &str, index: Option<usize>, e: &ParamError) -> MavMessage {
     let error = match e {
         ParamError::Unknown(_) => MavParamError::MAV_PARAM_ERROR_DOES_NOT_EXIST,
         ParamError::ReadOnly { .. } => MavParamError::MAV_PARAM_ERROR_READ_ONLY,
-        ParamError::OutOfRange { .. } => MavParamError::MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE,
-        _ => MavParamError::MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE,
+        ParamError::OutOfRange { .. }
+        | ParamError::NotInteger { .. }
+        | ParamError::NotFinite { .. }
+        | ParamError::NotPlain { .. }
+        | ParamError::NotAChoice { .. } => MavParamError::MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE,
     };
-    let mut id = [0u8; 16];
-    let n = name.len().min(16);
-    id[..n].copy_from_slice(&name.as_bytes()[..n]);
     MavMessage::PARAM_ERROR(PARAM_ERROR_DATA {
         param_index: index.and_then(|i| i16::try_from(i).ok()).unwrap_or(-1),
         target_system: 0,
         target_component: 0,
-        param_id: id.into(),
+        // PARAM_SET's own 16-byte name, so it fits.
+        param_id: name.into(),
         error,
     })
 }
@@ -1562,7 +1563,7 @@ impl GcsServer {
         }
         if id == COMPONENT_METADATA_DATA::ID {
             if let Some(meta) = &self.metadata {
-                let t_ms = v.time_us.map_or(0, |t| (t / 1000) as u32);
+                let t_ms = telemetry::time_boot_ms(v);
                 self.after_ack.push((Dest::Link(link), meta.message(t_ms)));
                 return Ok(CommandOutcome::Accepted);
             }

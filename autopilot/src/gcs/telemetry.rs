@@ -250,9 +250,14 @@ pub fn extended_sys_state(v: &VehicleView<'_>) -> MavMessage {
     })
 }
 
+/// The messages' `time_boot_ms`: the vehicle's time, ms (0 before its first frame).
+pub fn time_boot_ms(v: &VehicleView<'_>) -> u32 {
+    v.time_us.map_or(0, |t| (t / 1000) as u32)
+}
+
 /// The message for a stream id, if there is something to say.
 pub fn build(id: u32, v: &VehicleView<'_>, unix_us: u64) -> Option<MavMessage> {
-    let t_ms = v.time_us.map_or(0, |t| (t / 1000) as u32);
+    let t_ms = time_boot_ms(v);
     let nav = v.nav;
     let local = v.local;
     Some(match id {

@@ -101,6 +101,30 @@ async def mavsdk_disarmed(drone):
             return
 
 
+def until(what, timeout, cond, period=0.05):
+    """Polls cond() until it gives something true, which is returned; fails after TIMEOUT s."""
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        v = cond()
+        if v:
+            return v
+        time.sleep(period)
+    fail(f"{what} not within {timeout} s")
+
+
+def native_autopilot(port, timeout=15.0):
+    """MAVSDK-Python 4.x native: a ground station's Mavsdk listening on udp PORT and the first
+    autopilot it hears, once connected."""
+    from mavsdk import ComponentType, Configuration, Mavsdk
+    mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    mavsdk.add_any_connection(f"udpin://0.0.0.0:{port}")
+    system = mavsdk.first_autopilot(timeout)
+    if system is None:
+        fail(f"no autopilot within {timeout:.0f} s")
+    until("connected", 10, system.is_connected)
+    return mavsdk, system
+
+
 class MavsdkPilot:
     """A MAVSDK classic System flown on the sticks: streams `sticks` ((pitch, roll, throttle,
     yaw), set `.on` False to stop) at 20 Hz, keeps the latest of each telemetry stream it is

@@ -8,7 +8,7 @@ import math
 import sys
 import time
 
-from mavsdk import ComponentType, Configuration, Mavsdk
+from common import fail, native_autopilot, until
 from mavsdk.plugins.action import Action
 from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan
 from mavsdk.plugins.telemetry import Telemetry
@@ -16,28 +16,9 @@ from mavsdk.plugins.telemetry import Telemetry
 port = int(sys.argv[1])
 
 
-def fail(msg):
-    print(f"FAIL: {msg}", flush=True)
-    sys.exit(1)
 
 
-def until(what, timeout, cond, period=0.05):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        v = cond()
-        if v:
-            return v
-        time.sleep(period)
-    fail(f"{what} not within {timeout} s")
-
-
-mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-res = mavsdk.add_any_connection(f"udpin://0.0.0.0:{port}")
-print("connection", res, flush=True)
-system = mavsdk.first_autopilot(15.0)
-if system is None:
-    fail("no autopilot within 15 s")
-until("connected", 10, system.is_connected)
+mavsdk, system = native_autopilot(port)
 print("autopilot", system.get_system_id(), system.autopilot_type(), flush=True)
 action, mission, telemetry = Action(system), Mission(system), Telemetry(system)
 

@@ -9,7 +9,7 @@ import sys
 import threading
 import time
 
-from mavsdk import ComponentType, Configuration, Mavsdk
+from common import fail, native_autopilot, until
 from mavsdk.plugins.action import Action
 from mavsdk.plugins.manual_control import ManualControl
 from mavsdk.plugins.offboard import Offboard, PositionNedYaw, VelocityNedYaw
@@ -19,27 +19,9 @@ from mavsdk.plugins.telemetry import FlightMode, Telemetry
 port = int(sys.argv[1])
 
 
-def fail(msg):
-    print(f"FAIL: {msg}", flush=True)
-    import os
-    os._exit(1)
 
 
-def until(what, timeout, cond, period=0.05):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        v = cond()
-        if v:
-            return v
-        time.sleep(period)
-    fail(f"{what} not within {timeout} s")
-
-
-mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-mavsdk.add_any_connection(f"udpin://0.0.0.0:{port}")
-system = mavsdk.first_autopilot(15.0)
-if system is None:
-    fail("no autopilot within 15 s")
+mavsdk, system = native_autopilot(port)
 action, offboard, telemetry = Action(system), Offboard(system), Telemetry(system)
 manual = ManualControl(system)
 until("health ok", 60, lambda: (lambda h: h.is_global_position_ok and h.is_armable)(telemetry.health()))

@@ -18,13 +18,12 @@ offboard, each through its own API call and checked against what the vehicle did
 usage: mavsdk_native_plugins.py UDP_PORT
 """
 import math
-import os
 import sys
 import time
 
 import json
 
-from mavsdk import ComponentType, Configuration, Mavsdk
+from common import fail, native_autopilot, until
 from mavsdk.plugins.component_metadata import ComponentMetadata, ComponentMetadataError, MetadataType
 from mavsdk.plugins.failure import Failure, FailureType, FailureUnit
 from mavsdk.plugins.ftp import Ftp
@@ -37,27 +36,9 @@ from mavsdk.plugins.telemetry import Telemetry
 port = int(sys.argv[1])
 
 
-def fail(msg):
-    print(f"FAIL: {msg}", flush=True)
-    os._exit(1)
 
 
-def until(what, timeout, cond, period=0.05):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        v = cond()
-        if v:
-            return v
-        time.sleep(period)
-    fail(f"{what} not within {timeout} s")
-
-
-mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-mavsdk.add_any_connection(f"udpin://0.0.0.0:{port}")
-system = mavsdk.first_autopilot(15.0)
-if system is None:
-    fail("no autopilot within 15 s")
-until("connected", 10, system.is_connected)
+mavsdk, system = native_autopilot(port)
 telemetry = Telemetry(system)
 until("health ok", 60, lambda: telemetry.health().is_global_position_ok and telemetry.health().is_home_position_ok)
 print("healthy", flush=True)

@@ -167,12 +167,8 @@ mod tests {
     use link::geo::{Geodetic, LocalFrame};
     use nalgebra::UnitQuaternion;
 
-    fn setpoint(
-        f: &mut Follow,
-        t_s: f64,
-        target: &FollowTarget,
-        cfg: &FollowConfig,
-    ) -> PositionSetpoint {
+    /// `f` of the context of a vehicle hovering 8 m up over the origin at `t_s`.
+    fn hovering<R>(t_s: f64, f: impl FnOnce(&ModeContext<'_>) -> R) -> R {
         let nav = NavState {
             time_us: (t_s * 1e6) as u64,
             pos_ned_m: Vector3::new(0.0, 0.0, -8.0),
@@ -186,11 +182,19 @@ mod tests {
             alt_amsl_m: 400.0,
         });
         let params = NavParams::default();
-        let ctx = flying_context(t_s, &nav, &local, &params);
-        match f.update(&ctx, Some(target), cfg) {
+        f(&flying_context(t_s, &nav, &local, &params))
+    }
+
+    fn setpoint(
+        f: &mut Follow,
+        t_s: f64,
+        target: &FollowTarget,
+        cfg: &FollowConfig,
+    ) -> PositionSetpoint {
+        hovering(t_s, |ctx| match f.update(ctx, Some(target), cfg) {
             ModeStep::Fly { setpoint, .. } => setpoint,
             other => panic!("{other:?}"),
-        }
+        })
     }
 
     /// A target that sends positions only (as MAVSDK's FollowMe does), walking north and then
@@ -206,20 +210,7 @@ mod tests {
             max_vel_mps: 10.0,
             responsiveness: 0.0,
         };
-        let nav = NavState {
-            time_us: 0,
-            pos_ned_m: Vector3::new(0.0, 0.0, -8.0),
-            vel_ned_mps: Vector3::zeros(),
-            attitude: UnitQuaternion::identity(),
-            rates_frd_radps: Vector3::zeros(),
-        };
-        let local = LocalFrame::new(Geodetic {
-            lat_deg: 47.0,
-            lon_deg: 8.0,
-            alt_amsl_m: 400.0,
-        });
-        let params = NavParams::default();
-        let mut f = Follow::enter(&flying_context(0.0, &nav, &local, &params));
+        let mut f = hovering(0.0, Follow::enter);
         // North at 1 m/s for 10 s, then east at 1 m/s for 10 s; a sample every 0.5 s.
         let mut pos = Vector3::new(10.0, 0.0, 0.0);
         let mut sp = None;
