@@ -247,7 +247,7 @@ fn mavsdk_follow_me_follows_a_walking_target_at_its_distance_and_height() {
 }
 
 #[test]
-fn a_pymavlink_companion_takes_off_in_offboard_and_its_lost_stream_holds_the_vehicle() {
+fn a_pymavlink_companion_in_offboard_losing_its_stream_holds_or_hands_over_to_the_sticks() {
     client_at_4x(
         "pymavlink-offboard",
         "pymavlink_offboard.py",

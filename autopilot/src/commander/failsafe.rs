@@ -293,6 +293,7 @@ fn describe(a: FailsafeAction) -> &'static str {
         FailsafeAction::Return => "returning to launch",
         FailsafeAction::Land => "landing",
         FailsafeAction::Terminate => "terminating (motors off)",
+        FailsafeAction::Pilot => "handing over to the sticks",
     }
 }
 

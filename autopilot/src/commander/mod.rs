@@ -806,7 +806,7 @@ impl Commander {
                 self.disarm("flight termination");
                 None
             }
-            FailsafeAction::None | FailsafeAction::Warn => None,
+            FailsafeAction::None | FailsafeAction::Warn | FailsafeAction::Pilot => None,
         };
         if let Some(CommandOutcome::Denied(w) | CommandOutcome::Failed(w)) = outcome {
             self.text(Severity::Critical, format!("Failsafe action failed: {w}"));
@@ -1599,7 +1599,29 @@ impl Commander {
             return;
         }
         self.offboard_lost = true;
-        let action = params::offboard_loss_action(self.cfg.offboard_loss_action);
+        let code = self.cfg.offboard_loss_action;
+        if let Some(m) = params::offboard_loss_stick_mode(code).filter(|_| self.manual_signal()) {
+            // The pilot's sticks are there: PX4 hands the vehicle to them.
+            let text = format!(
+                "Offboard setpoints lost for {:.1} s (COM_OF_LOSS_T): {m} mode on the sticks",
+                self.cfg.offboard_loss_s
+            );
+            self.text(Severity::Critical, text.clone());
+            let mut action = FailsafeAction::Pilot;
+            if let CommandOutcome::Denied(w) | CommandOutcome::Failed(w) = self.switch_mode(m) {
+                self.text(Severity::Critical, format!("Failsafe action failed: {w}"));
+                action = FailsafeAction::Hold;
+                self.failsafe_action(action);
+            }
+            self.events.push(VehicleEvent::Failsafe(FailsafeEvent {
+                kind: "offboard_lost",
+                action,
+                active: true,
+                text,
+            }));
+            return;
+        }
+        let action = params::offboard_loss_action(code);
         let text = format!(
             "Offboard setpoints lost for {:.1} s (COM_OF_LOSS_T): {}",
             self.cfg.offboard_loss_s,
@@ -2653,6 +2675,57 @@ mod tests {
                 1,
                 "{texts:?}"
             );
+        }
+    }
+
+    #[test]
+    fn a_lost_offboard_stream_hands_over_to_the_sticks_when_they_stream() {
+        for (code, after) in [
+            (0u8, FlightMode::Position),
+            (1, FlightMode::Altitude),
+            (2, FlightMode::Manual),
+            (4, FlightMode::Land),
+        ] {
+            let mut r = Rig::new();
+            let cfg = CommanderParams {
+                offboard_loss_action: code,
+                ..Default::default()
+            };
+            r.c.set_params(NavParams::default(), cfg);
+            r.step(0.02);
+            let up = offboard_ned(OffboardFrame::LocalNed, [0.0, 0.0, -5.0]);
+            r.c.manual_input(Sticks::CENTRED);
+            r.c.offboard_setpoint(&up).unwrap();
+            r.c.command(VehicleCommand::SetMode(FlightMode::Offboard));
+            r.c.command(VehicleCommand::Arm { force: false });
+            for _ in 0..20 {
+                r.c.offboard_setpoint(&up).unwrap();
+                r.c.manual_input(Sticks::CENTRED);
+                r.step(0.05);
+            }
+            assert_eq!(r.c.mode(), FlightMode::Offboard);
+            r.c.drain_events();
+            // The setpoints stop, the sticks go on.
+            for _ in 0..40 {
+                r.c.manual_input(Sticks::CENTRED);
+                r.step(0.05);
+            }
+            assert_eq!(r.c.mode(), after, "COM_OBL_RC_ACT {code}");
+            let failsafes: Vec<_> =
+                r.c.drain_events()
+                    .into_iter()
+                    .filter_map(|e| match e {
+                        VehicleEvent::Failsafe(f) => Some(f),
+                        _ => None,
+                    })
+                    .collect();
+            assert_eq!(failsafes.len(), 1, "{failsafes:?}");
+            assert_eq!(failsafes[0].kind, "offboard_lost");
+            let pilot = matches!(
+                after,
+                FlightMode::Position | FlightMode::Altitude | FlightMode::Manual
+            );
+            assert_eq!(failsafes[0].action == FailsafeAction::Pilot, pilot);
         }
     }
 

@@ -4,7 +4,7 @@
 use link::param::{choice, fixed, flag, integer, real, ParamSpec};
 use serde::{Deserialize, Serialize};
 
-use crate::vehicle::FailsafeAction;
+use crate::vehicle::{FailsafeAction, FlightMode};
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -147,13 +147,13 @@ impl Default for CommanderParams {
     }
 }
 
-/// COM_OBL_RC_ACT's codes. PX4's 0-2 (Position, Altitude, Manual) fly on the sticks; with no
-/// manual control input here they hold position, as 5 (Hold) does. 6 (terminate) and 7
-/// (disarm) are not offered.
+/// COM_OBL_RC_ACT's codes. PX4's 0-2 (Position, Altitude, Manual) hand the vehicle to the
+/// sticks when MANUAL_CONTROL is streaming; with no manual control input they hold position, as
+/// 5 (Hold) does. 6 (terminate) and 7 (disarm) are not offered.
 const OFFBOARD_LOSS_ACTIONS: &[(i32, &str)] = &[
-    (0, "position (hold here)"),
-    (1, "altitude (hold here)"),
-    (2, "manual (hold here)"),
+    (0, "position mode (hold without sticks)"),
+    (1, "altitude mode (hold without sticks)"),
+    (2, "manual mode (hold without sticks)"),
     (3, "return"),
     (4, "land"),
     (5, "hold"),
@@ -169,7 +169,17 @@ const FOLLOW_ALT_MODES: &[(i32, &str)] = &[
 /// NAV_RCL_ACT's codes (PX4's 5, terminate, and 6, lockdown, are not offered).
 const MANUAL_LOSS_ACTIONS: &[(i32, &str)] = &[(1, "hold"), (2, "return"), (3, "land")];
 
-/// What COM_OBL_RC_ACT's `code` does here.
+/// The stick mode COM_OBL_RC_ACT's `code` hands over to when the sticks are there.
+pub fn offboard_loss_stick_mode(code: u8) -> Option<FlightMode> {
+    match code {
+        0 => Some(FlightMode::Position),
+        1 => Some(FlightMode::Altitude),
+        2 => Some(FlightMode::Manual),
+        _ => None,
+    }
+}
+
+/// What COM_OBL_RC_ACT's `code` does here without sticks.
 pub fn offboard_loss_action(code: u8) -> FailsafeAction {
     match code {
         3 => FailsafeAction::Return,

@@ -259,6 +259,9 @@ pub enum FailsafeAction {
     /// Flight termination: the motors are stopped (the failure detector's, not offered by
     /// the link-loss, manual-loss or fence parameters here).
     Terminate,
+    /// The vehicle is handed to the pilot's sticks in a stick mode (COM_OBL_RC_ACT 0-2 with
+    /// MANUAL_CONTROL streaming).
+    Pilot,
 }
 
 impl FailsafeAction {
@@ -286,7 +289,7 @@ impl FailsafeAction {
     /// NAV_DLL_ACT's code (Warn, which it has not, reads as none).
     pub fn link_loss_code(self) -> u8 {
         match self {
-            Self::None | Self::Warn | Self::Terminate => 0,
+            Self::None | Self::Warn | Self::Terminate | Self::Pilot => 0,
             Self::Hold => 1,
             Self::Return => 2,
             Self::Land => 3,
@@ -305,7 +308,7 @@ impl FailsafeAction {
     /// NAV_RCL_ACT's code.
     pub fn manual_loss_code(self) -> u8 {
         match self {
-            Self::Hold | Self::None | Self::Warn | Self::Terminate => 1,
+            Self::Hold | Self::None | Self::Warn | Self::Terminate | Self::Pilot => 1,
             Self::Land => 3,
             Self::Return => 2,
         }
@@ -314,7 +317,7 @@ impl FailsafeAction {
     /// GF_ACTION's code.
     pub fn fence_code(self) -> u8 {
         match self {
-            Self::None => 0,
+            Self::None | Self::Pilot => 0,
             Self::Warn => 1,
             Self::Hold => 2,
             Self::Return => 3,
@@ -331,6 +334,7 @@ impl FailsafeAction {
             Self::Return => "rtl",
             Self::Land => "land",
             Self::Terminate => "terminate",
+            Self::Pilot => "pilot",
         }
     }
 }

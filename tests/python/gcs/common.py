@@ -47,6 +47,27 @@ def recv(m, type_, timeout, cond=lambda msg: True):
     return None
 
 
+def statustext(m, timeout, cond=lambda text: True):
+    """The next whole STATUSTEXT (chunks with one id joined, MAVLink 2's statustext_long way)
+    whose text satisfies `cond`, or None after `timeout` seconds."""
+    deadline = time.time() + timeout
+    parts = {}
+    while time.time() < deadline:
+        s = m.recv_match(type="STATUSTEXT", blocking=True, timeout=max(0.0, deadline - time.time()))
+        if s is None:
+            break
+        if s.get_srcSystem() != 1:
+            continue
+        sid = getattr(s, "id", 0)
+        parts.setdefault(sid, []).append(s.text)
+        # A chunk shorter than the 50-character field ends its text (an id of 0 is unchunked).
+        if sid == 0 or len(s.text) < 50:
+            text = "".join(parts.pop(sid))
+            if cond(text):
+                return text
+    return None
+
+
 def wait_armable(m, timeout=60):
     s = recv(m, "SYS_STATUS", timeout, lambda s: s.onboard_control_sensors_health & PREARM)
     if s is None:

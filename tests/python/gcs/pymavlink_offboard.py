@@ -1,8 +1,10 @@
 """pymavlink as a companion computer: ESTIMATOR_STATUS on request, then stream SET_POSITION_TARGET_LOCAL_NED at 20 Hz, switch to
 OFFBOARD (DO_SET_MODE main mode 6), arm, take off on the stream, fly an acceleration setpoint,
 send one setpoint in a frame the message does not take (a STATUSTEXT names it), then stop the
-stream: the vehicle must say the stream is lost and hold where it is (COM_OBL_RC_ACT 0). Then
-land with NAV_LAND and disarm.
+stream: the vehicle must say the stream is lost and hold where it is (COM_OBL_RC_ACT 0 without
+sticks). Then, with centred sticks streaming (MANUAL_CONTROL), OFFBOARD again and the setpoints
+stopped a second time: COM_OBL_RC_ACT 0 hands the vehicle to the sticks in POSCTL, which holds
+it. Then land with NAV_LAND and disarm.
 
 usage: pymavlink_offboard.py UDP_PORT
 """
@@ -13,7 +15,7 @@ import time
 
 from pymavlink import mavutil
 
-from common import command, connect, drain, fail, recv, wait_armable, wait_disarmed
+from common import command, connect, drain, fail, recv, statustext, wait_armable, wait_disarmed
 
 ml = mavutil.mavlink
 port = int(sys.argv[1])
@@ -38,6 +40,9 @@ streaming.set()
 lock = threading.Lock()
 
 
+sticks = threading.Event()
+
+
 def stream():
     while True:
         if streaming.is_set():
@@ -45,6 +50,8 @@ def stream():
                 t = dict(target)
             m.mav.set_position_target_local_ned_send(
                 0, 1, 1, t["frame"], t["mask"], *t["p"], 0, 0, 0, *t["a"], 0.0, 0.0)
+        if sticks.is_set():
+            m.mav.manual_control_send(1, 0, 0, 500, 0, 0)  # centred: x, y, z (throttle), r
         time.sleep(0.05)
 
 
@@ -127,6 +134,33 @@ while time.time() < end:
     if math.dist((p.x, p.y, p.z), (here.x, here.y, here.z)) > 0.5:
         fail(f"Hold drifted from {here} to {p}")
 print("holds where the stream was lost", flush=True)
+
+# Sticks streaming, OFFBOARD again, the setpoints stopped again: handed to the sticks (POSCTL).
+with lock:
+    target.update(p=(here.x, here.y, here.z))
+sticks.set()
+streaming.set()
+time.sleep(0.5)
+r = command(m, ml.MAV_CMD_DO_SET_MODE, ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)
+if r != ml.MAV_RESULT_ACCEPTED:
+    fail(f"DO_SET_MODE OFFBOARD again: result {r}")
+if recv(m, "HEARTBEAT", 3, lambda h: h.get_srcSystem() == 1 and (h.custom_mode >> 16) & 0xFF == 6) is None:
+    fail("HEARTBEAT does not show OFFBOARD again")
+streaming.clear()
+t = statustext(m, 10, lambda text: "Offboard setpoints lost" in text)
+if t is None or "Position mode on the sticks" not in t:
+    fail(f"no STATUSTEXT for the stream lost with sticks there: {t}")
+print("lost with sticks:", t, flush=True)
+hb = recv(m, "HEARTBEAT", 3, lambda h: h.get_srcSystem() == 1 and h.custom_mode == 0x00030000)
+if hb is None:
+    fail("not in POSCTL after the stream was lost with sticks streaming")
+here = local()
+end = time.time() + 2.0
+while time.time() < end:
+    p = local()
+    if math.dist((p.x, p.y, p.z), (here.x, here.y, here.z)) > 0.5:
+        fail(f"POSCTL on centred sticks drifted from {here} to {p}")
+print("POSCTL on centred sticks holds", flush=True)
 
 if command(m, ml.MAV_CMD_NAV_LAND) != ml.MAV_RESULT_ACCEPTED:
     fail("NAV_LAND refused")
