@@ -206,7 +206,7 @@ fn a_pymavlink_pilot_flies_stabilized_and_acro_and_lands_on_the_throttle() {
 /// The 4.x native binding's other plugins: info, param, geofence, telemetry rates, FTP, log
 /// files, failure injection.
 #[test]
-fn mavsdk_native_binding_info_param_geofence_imu_ftp_logs_and_failure_plugins_work() {
+fn mavsdk_native_binding_info_param_geofence_imu_ftp_logs_failure_and_calibration_plugins_work() {
     let sitl = client_with(
         "mavsdk-native-plugins",
         "mavsdk_native_plugins.py",
@@ -217,6 +217,7 @@ fn mavsdk_native_binding_info_param_geofence_imu_ftp_logs_and_failure_plugins_wo
     );
     let log = sitl.log();
     assert!(log.contains("simulator: fault gps-off injected"), "{log}");
+    assert!(log.contains("[cal] calibration done: gyro"), "{log}");
 }
 
 #[test]

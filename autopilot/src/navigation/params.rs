@@ -92,6 +92,12 @@ pub struct NavParams {
     /// ACRO's roll, pitch and yaw rates at full deflection, deg/s (MC_ACRO_R_MAX,
     /// MC_ACRO_P_MAX, MC_ACRO_Y_MAX).
     pub acro_rate_max_degps: [f64; 3],
+    /// ACRO's stick expo, roll and pitch then yaw (MC_ACRO_EXPO, MC_ACRO_EXPO_Y): 0 linear,
+    /// 1 cubic.
+    pub acro_expo: [f64; 2],
+    /// ACRO's super-expo, roll and pitch then yaw (MC_ACRO_SUPEXPO, MC_ACRO_SUPEXPOY): 0 none,
+    /// up to 0.95 ever softer round the centre.
+    pub acro_superexpo: [f64; 2],
     /// The thrust that holds the vehicle up, of the thrust ceiling: the throttle's centre in
     /// STABILIZED, MANUAL and ACRO. Not a parameter: the airframe's weight over the ceiling
     /// (PX4's MPC_THR_HOVER once its hover-thrust estimator has converged).
@@ -126,6 +132,8 @@ impl Default for NavParams {
             manual_yaw_rate_max_degps: r32(150.0),
             manual_thrust_min: r32(0.08),
             acro_rate_max_degps: [r32(720.0), r32(720.0), r32(540.0)],
+            acro_expo: [r32(0.69), r32(0.69)],
+            acro_superexpo: [r32(0.7), r32(0.7)],
             hover_thrust: 0.5,
             ceiling_thrust: 1.0,
         }
@@ -322,6 +330,42 @@ impl NavParams {
             "Acro yaw rate at full stick deflection",
             |p| p.acro_rate_max_degps[2],
             |p, v| p.acro_rate_max_degps[2] = v,
+        ),
+        real(
+            "MC_ACRO_EXPO",
+            "",
+            0.0,
+            1.0,
+            "Acro expo of the roll and pitch sticks (0 linear, 1 cubic)",
+            |p| p.acro_expo[0],
+            |p, v| p.acro_expo[0] = v,
+        ),
+        real(
+            "MC_ACRO_EXPO_Y",
+            "",
+            0.0,
+            1.0,
+            "Acro expo of the yaw stick (0 linear, 1 cubic)",
+            |p| p.acro_expo[1],
+            |p, v| p.acro_expo[1] = v,
+        ),
+        real(
+            "MC_ACRO_SUPEXPO",
+            "",
+            0.0,
+            0.95,
+            "Acro super-expo of the roll and pitch sticks (0 none)",
+            |p| p.acro_superexpo[0],
+            |p, v| p.acro_superexpo[0] = v,
+        ),
+        real(
+            "MC_ACRO_SUPEXPOY",
+            "",
+            0.0,
+            0.95,
+            "Acro super-expo of the yaw stick (0 none)",
+            |p| p.acro_superexpo[1],
+            |p, v| p.acro_superexpo[1] = v,
         ),
     ];
 }

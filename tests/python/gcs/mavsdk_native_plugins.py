@@ -13,17 +13,22 @@ offboard, each through its own API call and checked against what the vehicle did
 * Failure: with SYS_FAILURE_EN 1, inject GPS off: the global position goes bad in the vehicle's
   health; GPS ok brings it back;
 * ComponentMetadata: the autopilot's parameter metadata (COMPONENT_METADATA, then MAVLink FTP)
-  lists every parameter with its default, unit and range.
+  lists every parameter with its default, unit and range;
+* Calibration: a gyro calibration on the ground reports progress and ends in SUCCESS (PX4's
+  `[cal]` STATUSTEXT protocol, which this plugin parses).
+(Tune is not here: this binding's TuneDescription cannot be sent, its C struct takes one int
+for the list of song elements.)
 
 usage: mavsdk_native_plugins.py UDP_PORT
 """
+import json
 import math
 import sys
+import threading
 import time
 
-import json
-
 from common import fail, native_autopilot, until
+from mavsdk.plugins.calibration import Calibration, CalibrationResult
 from mavsdk.plugins.component_metadata import ComponentMetadata, ComponentMetadataError, MetadataType
 from mavsdk.plugins.failure import Failure, FailureType, FailureUnit
 from mavsdk.plugins.ftp import Ftp
@@ -34,9 +39,6 @@ from mavsdk.plugins.param import Param, ParamError, ParamResult
 from mavsdk.plugins.telemetry import Telemetry
 
 port = int(sys.argv[1])
-
-
-
 
 mavsdk, system = native_autopilot(port)
 telemetry = Telemetry(system)
@@ -146,5 +148,26 @@ if len(by_name) != count:
     fail(f"parameter metadata lists {len(by_name)} parameters, the vehicle sends {count}")
 print(f"component metadata: {len(by_name)} parameters, MPC_XY_CRUISE {cruise['default']} {cruise['units']} "
       f"in {cruise['min']}..{cruise['max']}", flush=True)
+
+# Calibration: the gyro, on the ground, through the [cal] protocol.
+progress = []
+ended = threading.Event()
+outcome = []
+
+
+def on_calibration(result, data, _):
+    if result == CalibrationResult.NEXT:
+        progress.append(data.progress if data.has_progress else data.status_text)
+    else:
+        outcome.append(result)
+        ended.set()
+
+
+Calibration(system).calibrate_gyro_async(on_calibration)
+if not ended.wait(30):
+    fail(f"gyro calibration did not end in 30 s (progress {progress})")
+if outcome[0] != CalibrationResult.SUCCESS or not progress:
+    fail(f"gyro calibration: {outcome[0]!r} after progress {progress}")
+print(f"calibration: gyro {outcome[0].name} after {len(progress)} progress reports", flush=True)
 mavsdk.destroy()
 print("OK")

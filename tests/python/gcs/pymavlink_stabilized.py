@@ -2,7 +2,8 @@
 main mode 7) is refused without sticks and taken with them; armed, the throttle below centre
 idles on the ground and above it takes off (the throttle is the thrust: the vehicle climbs);
 the roll stick at half tilts it half of MPC_MAN_TILT_MAX (17.5 deg); ACRO (main mode 5) turns
-the roll stick into a roll rate (a tenth of MC_ACRO_R_MAX, 72 deg/s), and back in STABILIZED
+the roll stick into a roll rate (0.3 of a stick through PX4's super-expo, MC_ACRO_EXPO 0.69 and
+MC_ACRO_SUPEXPO 0.7, is 0.042 of MC_ACRO_R_MAX: 31 deg/s, not linear 216), and back in STABILIZED
 the centred sticks level the vehicle again. Then the pilot flies the throttle down to the
 ground and the vehicle lands and disarms on its own (COM_DISARM_LAND).
 
@@ -133,15 +134,16 @@ set_sticks(y=0)
 # ACRO: the roll stick is a roll rate.
 if set_mode(5) != ml.MAV_RESULT_ACCEPTED:
     fail("ACRO refused")
-set_sticks(y=100)
+ACRO_WANT = 720.0 * (0.31 * 0.3 + 0.69 * 0.3**3) * 0.3 / (1.0 - 0.7 * 0.3)
+set_sticks(y=300)
 t_end = time.time() + 10
 while time.time() < t_end:
     read_until("flying acro", 2, lambda s: True)
     pilot(0.0)
-    if abs(math.degrees(state["ATTITUDE"].rollspeed) - 72.0) < 15.0:
+    if abs(math.degrees(state["ATTITUDE"].rollspeed) - ACRO_WANT) < 15.0:
         break
 else:
-    fail(f"acro roll rate: {math.degrees(state['ATTITUDE'].rollspeed):.1f} deg/s for 72")
+    fail(f"acro roll rate: {math.degrees(state['ATTITUDE'].rollspeed):.1f} deg/s for {ACRO_WANT:.0f}")
 print(f"acro: roll rate {math.degrees(state['ATTITUDE'].rollspeed):.0f} deg/s", flush=True)
 set_sticks(y=0)
 if set_mode(7) != ml.MAV_RESULT_ACCEPTED:

@@ -13,7 +13,8 @@
 //!   MPC_MANTHR_MIN, centre the hover thrust, top the thrust ceiling, MC_TWR_MAX times the
 //!   weight) and nothing holds the altitude.
 //! * **ACRO**: the sticks are body rates (MC_ACRO_R_MAX, MC_ACRO_P_MAX, MC_ACRO_Y_MAX at full
-//!   deflection, linear), the throttle the thrust as in STABILIZED; nothing levels the vehicle.
+//!   deflection, through PX4's super-expo curve, MC_ACRO_EXPO and MC_ACRO_SUPEXPO), the
+//!   throttle the thrust as in STABILIZED; nothing levels the vehicle.
 //!
 //! In POSCTL and ALTCTL the throttle stick is the climb (centre holds the altitude; up to
 //! MPC_Z_VEL_MAX_UP, down to MPC_Z_VEL_MAX_DN); in every mode but ACRO the yaw stick is the yaw
@@ -110,6 +111,16 @@ fn dead_zone(s: f64) -> f64 {
     }
 }
 
+/// PX4's stick curve (`math::superexpo`): the expo `(1 - e) x + e x^3` blends linear and
+/// cubic, the super-expo `(1 - g) / (1 - g |x|)` softens the centre further; full deflection
+/// stays full.
+fn superexpo(x: f64, e: f64, g: f64) -> f64 {
+    let x = x.clamp(-1.0, 1.0);
+    let e = e.clamp(0.0, 1.0);
+    let g = g.clamp(0.0, 0.99);
+    ((1.0 - e) * x + e * x * x * x) * (1.0 - g) / (1.0 - x.abs() * g)
+}
+
 /// One of the stick modes, flying.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ManualMode {
@@ -155,12 +166,13 @@ impl ManualMode {
             FlightMode::Acro => {
                 let p = ctx.params;
                 let r = p.acro_rate_max_degps.map(f64::to_radians);
+                let (e, g) = (p.acro_expo, p.acro_superexpo);
                 let setpoint = OffboardAttitude {
                     attitude: None,
                     body_rates_radps: Vector3::new(
-                        sticks.right.clamp(-1.0, 1.0) * r[0],
-                        -sticks.forward.clamp(-1.0, 1.0) * r[1],
-                        sticks.yaw.clamp(-1.0, 1.0) * r[2],
+                        superexpo(sticks.right, e[0], g[0]) * r[0],
+                        -superexpo(sticks.forward, e[0], g[0]) * r[1],
+                        superexpo(sticks.yaw, e[1], g[1]) * r[2],
                     ),
                     thrust: sticks.thrust(p.manual_thrust_min, p.hover_thrust) * p.ceiling_thrust,
                 };
@@ -405,7 +417,26 @@ mod tests {
         );
     }
 
-    /// ACRO: the sticks are body rates; nothing levels the vehicle.
+    /// The stick curve is odd, rising, full at full deflection, linear with no expo.
+    #[test]
+    fn the_superexpo_curve_keeps_full_deflection_and_softens_the_centre() {
+        for (e, g) in [(0.0, 0.0), (0.69, 0.7), (1.0, 0.95), (0.3, 0.0)] {
+            assert!((superexpo(1.0, e, g) - 1.0).abs() < 1e-12);
+            assert!((superexpo(2.0, e, g) - 1.0).abs() < 1e-12, "clamped");
+            let mut last = -1.0;
+            for i in -100..=100 {
+                let x = f64::from(i) / 100.0;
+                let y = superexpo(x, e, g);
+                assert!((y + superexpo(-x, e, g)).abs() < 1e-12);
+                assert!(y >= last - 1e-12, "rising at {x}");
+                assert!(y.abs() <= x.abs() + 1e-12, "never above linear at {x}");
+                last = y;
+            }
+        }
+        assert_eq!(superexpo(0.4, 0.0, 0.0), 0.4);
+    }
+
+    /// ACRO: the sticks are body rates, through PX4's super-expo; nothing levels the vehicle.
     #[test]
     fn acro_flies_the_sticks_as_body_rates() {
         let mut m = flying(FlightMode::Acro);
@@ -420,10 +451,12 @@ mod tests {
         };
         assert!(setpoint.attitude.is_none());
         let r = setpoint.body_rates_radps.map(f64::to_degrees);
-        assert!(
-            (r - Vector3::new(-360.0, -180.0, 540.0)).norm() < 1e-9,
-            "{r}"
-        );
+        // MC_ACRO_EXPO 0.69, MC_ACRO_SUPEXPO 0.7: half a stick is 0.111 of full, a quarter
+        // 0.0366, full stays full.
+        let curve = |x: f64| (0.31 * x + 0.69 * x.powi(3)) * 0.3 / (1.0 - 0.7 * x.abs());
+        let want = Vector3::new(720.0 * curve(-0.5), -720.0 * curve(0.25), 540.0);
+        assert!((r - want).norm() < 1e-3, "{r} for {want}");
+        assert!((curve(-0.5) + 0.1113).abs() < 1e-4);
         assert!((setpoint.thrust - NavParams::default().hover_thrust).abs() < 1e-12);
     }
 }
