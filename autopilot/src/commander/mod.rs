@@ -515,9 +515,14 @@ impl Commander {
     /// lost a rotor tumbles): flight termination stops the motors (unless CBRK_FLIGHTTERM is
     /// 121212), saying which motor the controller was driving hardest (the lost one: the
     /// controller asks it for the thrust it no longer makes). Returns whether it terminated.
+    /// As PX4's, it does not watch ACRO: there nothing holds the attitude, and a flip is the
+    /// pilot's.
     fn detect_attitude_failure(&mut self, t_s: f64, nav: &NavState, motors: &[f64; 4]) -> bool {
         let c = &self.cfg;
-        if !self.in_air() || c.flight_termination_breaker == params::FLIGHT_TERMINATION_DISABLED {
+        if !self.in_air()
+            || self.mode == FlightMode::Acro
+            || c.flight_termination_breaker == params::FLIGHT_TERMINATION_DISABLED
+        {
             self.roll_beyond_since_s = None;
             self.pitch_beyond_since_s = None;
             return false;
@@ -2286,7 +2291,8 @@ mod tests {
     }
 
     #[test]
-    fn a_vehicle_rolled_beyond_fd_fail_r_for_its_time_is_terminated_unless_the_breaker_is_set() {
+    fn a_vehicle_rolled_beyond_fd_fail_r_for_its_time_is_terminated_unless_the_breaker_is_set_or_in_acro(
+    ) {
         let mut r = airborne_rig(|_| {});
         r.c.drain_events();
         // 70 deg for less than FD_FAIL_R_TTRI (0.3 s), then level: nothing.
@@ -2315,6 +2321,19 @@ mod tests {
         let mut r = airborne_rig(|p| p.flight_termination_breaker = 121_212);
         r.roll = 80f64.to_radians();
         for _ in 0..50 {
+            r.step(0.02);
+        }
+        assert!(r.c.armed() && !r.c.terminated());
+        // ACRO, as PX4's failure detector: not watched (a flip is the pilot's).
+        let mut r = airborne_rig(|_| {});
+        r.c.manual_input(Sticks::CENTRED);
+        assert_eq!(
+            r.c.command(VehicleCommand::SetMode(FlightMode::Acro)),
+            CommandOutcome::Accepted
+        );
+        r.roll = 120f64.to_radians();
+        for _ in 0..50 {
+            r.c.manual_input(Sticks::CENTRED);
             r.step(0.02);
         }
         assert!(r.c.armed() && !r.c.terminated());
