@@ -115,10 +115,14 @@ impl FlightLogConfig {
     /// benchmarks and the in-process tests fly): no peer waits between frames, so nothing is
     /// paced, and each chunk is compressed in one go when it closes (one zstd block per 128 kB
     /// instead of one per [`DEFAULT_COMPRESS_SLICE_BYTES`]: the entropy tables are built once
-    /// per block, which was half of the logger's cost there).
+    /// per block, which was half of the logger's cost there). With a second core the logging
+    /// runs on its own thread ([`Self::background`]): no lockstep peer competes for that core
+    /// here, so the flight loop keeps only the snapshot's copy (hover, 2 cores: the logger's
+    /// cost fell from +61..70 % of the batch flight to +10..20 %).
     pub fn in_process(dir: impl Into<PathBuf>, vehicle: &str) -> Self {
         let mut c = Self::new(dir, vehicle);
         c.recorder.compress_slice_bytes = 0;
+        c.background = std::thread::available_parallelism().is_ok_and(|n| n.get() >= 2);
         c
     }
 

@@ -222,6 +222,9 @@ fn batch_flight(
         {
             c.recorder.compression_level = l;
         }
+        if let Ok(b) = std::env::var("SITL_BENCH_BACKGROUND") {
+            c.background = b == "1";
+        }
         c
     }));
     let mut obs = FlightObserver::new(&ap, logger);
