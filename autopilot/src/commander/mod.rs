@@ -2658,6 +2658,35 @@ mod tests {
             .contains("position north"));
     }
 
+    /// Armed in OFFBOARD and flown to 5 m on a setpoint stream, with COM_OBL_RC_ACT `code`,
+    /// with centred sticks streaming too when `sticks`.
+    fn offboard_at_5m(code: u8, sticks: bool) -> Rig {
+        let mut r = Rig::new();
+        let cfg = CommanderParams {
+            offboard_loss_action: code,
+            ..Default::default()
+        };
+        r.c.set_params(NavParams::default(), cfg);
+        r.step(0.02);
+        let up = offboard_ned(OffboardFrame::LocalNed, [0.0, 0.0, -5.0]);
+        let feed = |r: &mut Rig| {
+            r.c.offboard_setpoint(&up).unwrap();
+            if sticks {
+                r.c.manual_input(Sticks::CENTRED);
+            }
+        };
+        feed(&mut r);
+        r.c.command(VehicleCommand::SetMode(FlightMode::Offboard));
+        r.c.command(VehicleCommand::Arm { force: false });
+        for _ in 0..20 {
+            feed(&mut r);
+            r.step(0.05);
+        }
+        assert_eq!(r.pos.z, -5.0);
+        assert_eq!(r.c.mode(), FlightMode::Offboard);
+        r
+    }
+
     #[test]
     fn a_lost_offboard_stream_does_com_obl_rc_act_once() {
         for (code, after) in [
@@ -2665,22 +2694,7 @@ mod tests {
             (4, FlightMode::Land),
             (3, FlightMode::Return),
         ] {
-            let mut r = Rig::new();
-            let cfg = CommanderParams {
-                offboard_loss_action: code,
-                ..Default::default()
-            };
-            r.c.set_params(NavParams::default(), cfg);
-            r.step(0.02);
-            let up = offboard_ned(OffboardFrame::LocalNed, [0.0, 0.0, -5.0]);
-            r.c.offboard_setpoint(&up).unwrap();
-            r.c.command(VehicleCommand::SetMode(FlightMode::Offboard));
-            r.c.command(VehicleCommand::Arm { force: false });
-            for _ in 0..20 {
-                r.c.offboard_setpoint(&up).unwrap();
-                r.step(0.05);
-            }
-            assert_eq!(r.pos.z, -5.0);
+            let mut r = offboard_at_5m(code, false);
             r.texts();
             // The stream stops: COM_OF_LOSS_T (1 s) later, the action, said once.
             r.until(1.2, "offboard loss", |r| r.c.mode() != FlightMode::Offboard);
@@ -2705,24 +2719,7 @@ mod tests {
             (2, FlightMode::Manual),
             (4, FlightMode::Land),
         ] {
-            let mut r = Rig::new();
-            let cfg = CommanderParams {
-                offboard_loss_action: code,
-                ..Default::default()
-            };
-            r.c.set_params(NavParams::default(), cfg);
-            r.step(0.02);
-            let up = offboard_ned(OffboardFrame::LocalNed, [0.0, 0.0, -5.0]);
-            r.c.manual_input(Sticks::CENTRED);
-            r.c.offboard_setpoint(&up).unwrap();
-            r.c.command(VehicleCommand::SetMode(FlightMode::Offboard));
-            r.c.command(VehicleCommand::Arm { force: false });
-            for _ in 0..20 {
-                r.c.offboard_setpoint(&up).unwrap();
-                r.c.manual_input(Sticks::CENTRED);
-                r.step(0.05);
-            }
-            assert_eq!(r.c.mode(), FlightMode::Offboard);
+            let mut r = offboard_at_5m(code, true);
             r.c.drain_events();
             // The setpoints stop, the sticks go on.
             for _ in 0..40 {

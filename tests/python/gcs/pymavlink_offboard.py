@@ -82,6 +82,15 @@ def until_at(n, e, d, tol, timeout):
     fail(f"not within {tol} m of {(n, e, d)} in {timeout} s: {p}")
 
 
+def holds(here, what, for_s=2.0, tol=0.5):
+    """The vehicle stays within `tol` m of `here` for `for_s` seconds."""
+    end = time.time() + for_s
+    while time.time() < end:
+        p = local()
+        if math.dist((p.x, p.y, p.z), (here.x, here.y, here.z)) > tol:
+            fail(f"{what} drifted from {here} to {p}")
+
+
 r = command(m, ml.MAV_CMD_DO_SET_MODE, ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)
 if r != ml.MAV_RESULT_ACCEPTED:
     fail(f"DO_SET_MODE OFFBOARD: result {r}")
@@ -128,11 +137,7 @@ print("lost:", t.text, flush=True)
 hb = recv(m, "HEARTBEAT", 3, lambda h: h.get_srcSystem() == 1 and h.custom_mode == 0x03040000)
 if hb is None:
     fail("not in Hold after the stream was lost")
-end = time.time() + 2.0
-while time.time() < end:
-    p = local()
-    if math.dist((p.x, p.y, p.z), (here.x, here.y, here.z)) > 0.5:
-        fail(f"Hold drifted from {here} to {p}")
+holds(here, "Hold")
 print("holds where the stream was lost", flush=True)
 
 # Sticks streaming, OFFBOARD again, the setpoints stopped again: handed to the sticks (POSCTL).
@@ -154,12 +159,7 @@ print("lost with sticks:", t, flush=True)
 hb = recv(m, "HEARTBEAT", 3, lambda h: h.get_srcSystem() == 1 and h.custom_mode == 0x00030000)
 if hb is None:
     fail("not in POSCTL after the stream was lost with sticks streaming")
-here = local()
-end = time.time() + 2.0
-while time.time() < end:
-    p = local()
-    if math.dist((p.x, p.y, p.z), (here.x, here.y, here.z)) > 0.5:
-        fail(f"POSCTL on centred sticks drifted from {here} to {p}")
+holds(local(), "POSCTL on centred sticks")
 print("POSCTL on centred sticks holds", flush=True)
 
 if command(m, ml.MAV_CMD_NAV_LAND) != ml.MAV_RESULT_ACCEPTED:
