@@ -4,7 +4,7 @@ idles on the ground and above it takes off (the throttle is the thrust: the vehi
 the roll stick at half tilts it half of MPC_MAN_TILT_MAX (17.5 deg); ACRO (main mode 5) turns
 the roll stick into a roll rate (0.3 of a stick through PX4's super-expo, MC_ACRO_EXPO 0.69 and
 MC_ACRO_SUPEXPO 0.7, is 0.042 of MC_ACRO_R_MAX: 31 deg/s, not linear 216), and back in STABILIZED
-the centred sticks level the vehicle again. Then the pilot flies the throttle down to the
+the centred sticks level the vehicle again; once its drift has died out on drag, the pilot flies the throttle down to the
 ground and the vehicle lands and disarms on its own (COM_DISARM_LAND).
 
 usage: pymavlink_stabilized.py UDP_PORT
@@ -136,15 +136,21 @@ if set_mode(5) != ml.MAV_RESULT_ACCEPTED:
     fail("ACRO refused")
 ACRO_WANT = 720.0 * (0.31 * 0.3 + 0.69 * 0.3**3) * 0.3 / (1.0 - 0.7 * 0.3)
 set_sticks(y=300)
-t_end = time.time() + 10
+# The rate settles within a tenth of a second; the median over the next half second of
+# simulated time (at 2x) is the rate flown.
+rates = []
+t_settle = time.time() + 0.1
+t_end = t_settle + 0.25
 while time.time() < t_end:
     read_until("flying acro", 2, lambda s: True)
     pilot(0.0)
-    if abs(math.degrees(state["ATTITUDE"].rollspeed) - ACRO_WANT) < 15.0:
-        break
-else:
-    fail(f"acro roll rate: {math.degrees(state['ATTITUDE'].rollspeed):.1f} deg/s for {ACRO_WANT:.0f}")
-print(f"acro: roll rate {math.degrees(state['ATTITUDE'].rollspeed):.0f} deg/s", flush=True)
+    if time.time() > t_settle:
+        rates.append(math.degrees(state["ATTITUDE"].rollspeed))
+rates.sort()
+rate = rates[len(rates) // 2] if rates else float("nan")
+if not abs(rate - ACRO_WANT) < 8.0:
+    fail(f"acro roll rate: median {rate:.1f} deg/s of {len(rates)} samples for {ACRO_WANT:.0f}")
+print(f"acro: roll rate {rate:.0f} deg/s (median of {len(rates)}) for {ACRO_WANT:.0f}", flush=True)
 set_sticks(y=0)
 if set_mode(7) != ml.MAV_RESULT_ACCEPTED:
     fail("STABILIZED refused after ACRO")
@@ -158,6 +164,18 @@ while time.time() < t_end:
 else:
     fail(f"not level again in STABILIZED: {state['ATTITUDE']}")
 print(f"stabilized again: level at {up():.1f} m", flush=True)
+
+# Nothing holds the position in STABILIZED: the drift the roll started dies out on drag alone
+# before the pilot lands (a touch-down faster than 2 m/s sideways is a crash).
+t_end = time.time() + 30
+while time.time() < t_end:
+    read_until("drift dying out", 2, lambda s: True)
+    pilot(0.0)
+    p = state["LOCAL_POSITION_NED"]
+    if math.hypot(p.vx, p.vy) < 0.5:
+        break
+else:
+    fail(f"still drifting: {state['LOCAL_POSITION_NED']}")
 
 # Down to the ground on the throttle; the vehicle lands and disarms itself.
 t_end = time.time() + 40
