@@ -114,21 +114,32 @@ def pilot(target_climb):
     set_sticks(z=int(max(150, min(850, z))))
 
 
+def settled(what, value, settle_s, window_s):
+    """The median of `value()` over `window_s` seconds (wall) once `settle_s` have passed, the
+    pilot holding the height meanwhile, and how many samples it took: the response flown, not
+    the first sample that passes through a band on its way."""
+    samples = []
+    t_settle = time.time() + settle_s
+    t_end = t_settle + window_s
+    while time.time() < t_end:
+        read_until(what, 2, lambda s: True)
+        pilot(0.0)
+        if time.time() > t_settle:
+            samples.append(value())
+    samples.sort()
+    return (samples[len(samples) // 2] if samples else float("nan")), len(samples)
+
+
 # Level off near 4 m, then half roll right: half the tilt limit.
 deadline = time.time() + 20
 while time.time() < deadline and up() < 4.0:
     read_until("climbing", 2, lambda s: True)
     pilot(0.5)
 set_sticks(y=500)
-t_end = time.time() + 20
-while time.time() < t_end:
-    read_until("flying", 2, lambda s: True)
-    pilot(0.0)
-    if abs(roll_deg() - 17.5) < 3.0:
-        break
-else:
-    fail(f"roll at half stick: {roll_deg():.1f} deg")
-print(f"roll stick at half: roll {roll_deg():.1f} deg", flush=True)
+roll, n = settled("flying", roll_deg, 0.3, 0.25)
+if not abs(roll - 17.5) < 3.0:
+    fail(f"roll at half stick: median {roll:.1f} deg of {n} samples for 17.5")
+print(f"roll stick at half: roll {roll:.1f} deg (median of {n}) for 17.5", flush=True)
 set_sticks(y=0)
 
 # ACRO: the roll stick is a roll rate.
@@ -136,21 +147,10 @@ if set_mode(5) != ml.MAV_RESULT_ACCEPTED:
     fail("ACRO refused")
 ACRO_WANT = 720.0 * (0.31 * 0.3 + 0.69 * 0.3**3) * 0.3 / (1.0 - 0.7 * 0.3)
 set_sticks(y=300)
-# The rate settles within a tenth of a second; the median over the next half second of
-# simulated time (at 2x) is the rate flown.
-rates = []
-t_settle = time.time() + 0.1
-t_end = t_settle + 0.25
-while time.time() < t_end:
-    read_until("flying acro", 2, lambda s: True)
-    pilot(0.0)
-    if time.time() > t_settle:
-        rates.append(math.degrees(state["ATTITUDE"].rollspeed))
-rates.sort()
-rate = rates[len(rates) // 2] if rates else float("nan")
+rate, n = settled("flying acro", lambda: math.degrees(state["ATTITUDE"].rollspeed), 0.1, 0.25)
 if not abs(rate - ACRO_WANT) < 8.0:
-    fail(f"acro roll rate: median {rate:.1f} deg/s of {len(rates)} samples for {ACRO_WANT:.0f}")
-print(f"acro: roll rate {rate:.0f} deg/s (median of {len(rates)}) for {ACRO_WANT:.0f}", flush=True)
+    fail(f"acro roll rate: median {rate:.1f} deg/s of {n} samples for {ACRO_WANT:.0f}")
+print(f"acro: roll rate {rate:.0f} deg/s (median of {n}) for {ACRO_WANT:.0f}", flush=True)
 set_sticks(y=0)
 if set_mode(7) != ml.MAV_RESULT_ACCEPTED:
     fail("STABILIZED refused after ACRO")
