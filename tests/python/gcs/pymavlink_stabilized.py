@@ -4,7 +4,7 @@ idles on the ground and above it takes off (the throttle is the thrust: the vehi
 the roll stick at half tilts it half of MPC_MAN_TILT_MAX (17.5 deg); ACRO (main mode 5) turns
 the roll stick into a roll rate (0.3 of a stick through PX4's super-expo, MC_ACRO_EXPO 0.69 and
 MC_ACRO_SUPEXPO 0.7, is 0.042 of MC_ACRO_R_MAX: 31 deg/s, not linear 216), and back in STABILIZED
-the centred sticks level the vehicle again; once its drift has died out on drag, the pilot flies the throttle down to the
+the centred sticks level the vehicle again; steering against its drift, the pilot flies the throttle down to the
 ground and the vehicle lands and disarms on its own (COM_DISARM_LAND).
 
 usage: pymavlink_stabilized.py UDP_PORT
@@ -165,12 +165,31 @@ else:
     fail(f"not level again in STABILIZED: {state['ATTITUDE']}")
 print(f"stabilized again: level at {up():.1f} m", flush=True)
 
-# Nothing holds the position in STABILIZED: the drift the roll started dies out on drag alone
-# before the pilot lands (a touch-down faster than 2 m/s sideways is a crash).
+# Nothing holds the position in STABILIZED: the pilot steers against the drift the roll started
+# (and the wind's, if any) before landing: a touch-down faster than 2 m/s sideways is a crash.
+drift = {"n": 0.0, "e": 0.0, "t": None}
+
+
+def steer():
+    """A pilot's hand on the roll and pitch sticks against the drift (proportional-integral
+    on the ground speed, in the heading's frame)."""
+    p, a = state["LOCAL_POSITION_NED"], state["ATTITUDE"]
+    now = time.time()
+    dt = 0.0 if drift["t"] is None else min(0.2, now - drift["t"])
+    drift["t"] = now
+    drift["n"] += p.vx * dt
+    drift["e"] += p.vy * dt
+    vn, ve = 150 * p.vx + 60 * drift["n"], 150 * p.vy + 60 * drift["e"]
+    c, s_ = math.cos(a.yaw), math.sin(a.yaw)
+    fwd, right = c * vn + s_ * ve, -s_ * vn + c * ve
+    set_sticks(x=int(max(-350, min(350, -fwd))), y=int(max(-350, min(350, -right))))
+
+
 t_end = time.time() + 30
 while time.time() < t_end:
-    read_until("drift dying out", 2, lambda s: True)
+    read_until("stopping the drift", 2, lambda s: True)
     pilot(0.0)
+    steer()
     p = state["LOCAL_POSITION_NED"]
     if math.hypot(p.vx, p.vy) < 0.5:
         break
@@ -182,7 +201,8 @@ t_end = time.time() + 40
 while time.time() < t_end and up() > 0.15:
     read_until("descending", 2, lambda s: True)
     pilot(-0.6)
-set_sticks(z=0)
+    steer()
+set_sticks(x=0, y=0, z=0)
 wait_disarmed(m, 20)
 print("landed and disarmed", flush=True)
 print("OK")
