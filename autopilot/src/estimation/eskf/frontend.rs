@@ -401,6 +401,25 @@ pub const DRAG_SUSPEND_S: f64 = 5.0;
 pub const DRAG_SUSPEND_MAX_S: f64 = 80.0;
 /// ... and back to the first after this long fusing without one.
 pub const DRAG_TRUSTED_S: f64 = 30.0;
+/// Drag fusions over which their normalised innovation squared is averaged (1 s), from the
+/// start of each fusing spell ...
+pub const DRAG_NIS_FUSIONS: f64 = 20.0;
+
+/// ... and above this average the drag fusion is suspended as for a rejection: the model does
+/// not hold. In smooth air, steady wind or not, the average stays at 0.11-0.15 (the drag noise
+/// is conservative); in Dryden gusts of 1-2 m/s sigma it runs at 1.2-3.8, each fusion inside
+/// the gate but the innovations twice to five times what the model allows, and fusing them
+/// turned the heading (0:0:2, x500, 10 seeds: attitude RMS mean 1.08 deg, worst 1.80, against
+/// 0.84 and 1.31 with this check).
+pub const DRAG_NIS_MAX: f64 = 0.5;
+
+/// A drag fusion's normalised innovation squared, the mean of its axes'.
+fn drag_nis(r: &FusionReport<2>) -> f64 {
+    r.innovation
+        .component_mul(&r.innovation)
+        .component_div(&r.innovation_variance)
+        .mean()
+}
 /// At most one wind reset from the drag model this often, s.
 pub const WIND_RESET_S: f64 = 10.0;
 /// The wind's sigma after a reset from the drag model, m/s.
@@ -595,6 +614,9 @@ pub struct EstimatorFrontEnd {
     wind_reset_us: Option<u64>,
     /// The next suspension of the drag fusion, s.
     drag_suspend_s: f64,
+    /// The drag fusions' normalised innovation squared per axis (`innovation^2 / variance`,
+    /// 1 where the model holds), averaged over about [`DRAG_NIS_FUSIONS`] fusions.
+    drag_nis: f64,
     drag: SensorStatus<2>,
     last_step: StepFusions,
     vision: Option<VisionSetup>,
@@ -658,6 +680,7 @@ impl EstimatorFrontEnd {
             drag_trust: DragTrust::default(),
             wind_reset_us: None,
             drag_suspend_s: DRAG_SUSPEND_S,
+            drag_nis: 0.0,
             drag: SensorStatus::default(),
             last_step: StepFusions::default(),
             vision: None,
@@ -1330,13 +1353,22 @@ impl EstimatorFrontEnd {
                 }
                 self.drag_trust = match (passed, n + 1 >= DRAG_PROBES) {
                     (false, _) => suspend,
-                    (true, true) => DragTrust::Fusing { since_us: t },
+                    (true, true) => {
+                        self.drag_nis = 0.0;
+                        DragTrust::Fusing { since_us: t }
+                    }
                     (true, false) => DragTrust::Probing(n + 1),
                 };
             }
             DragTrust::Fusing { since_us } => {
                 let r = eskf.fuse_drag(&mean);
-                if matches!(r, Ok(ref x) if !x.accepted || x.test_ratio > DRAG_SUSPEND_RATIO) {
+                if let Ok(x) = &r {
+                    self.drag_nis += (drag_nis(x) - self.drag_nis) / DRAG_NIS_FUSIONS;
+                }
+                let unsteady = self.drag_nis > DRAG_NIS_MAX;
+                if unsteady
+                    || matches!(r, Ok(ref x) if !x.accepted || x.test_ratio > DRAG_SUSPEND_RATIO)
+                {
                     self.drag_trust = suspend;
                     self.drag_suspend_s = (2.0 * self.drag_suspend_s).min(DRAG_SUSPEND_MAX_S);
                 } else if (t.saturating_sub(since_us) as f64) * 1e-6 >= DRAG_TRUSTED_S {
@@ -1988,6 +2020,52 @@ mod tests {
         assert!(pushed.accepted <= d.accepted + 1, "{pushed:?} after {d:?}");
         fly(&mut fe, 750, 0.0);
         assert_eq!(fe.stats().drag, pushed, "suspended for 5 s");
+    }
+
+    /// Turbulence: drag averages each inside the gate (about 2 sigma) but all of them large,
+    /// one way then the other, as gusts push: the mean normalised innovation squared shows the
+    /// model does not hold, and the fusion is suspended within a second of it.
+    #[test]
+    fn drag_innovations_consistently_larger_than_the_model_allows_suspend_the_drag_fusion() {
+        let params = EskfParams {
+            drag_linear_per_s: [0.05, 0.05],
+            drag_quadratic_per_m: [0.02, 0.02],
+            ..EskfParams::default()
+        };
+        let mut fe = EstimatorFrontEnd::new(params, Some(HOME));
+        run(&mut fe, 0, 800);
+        fe.set_in_air(true);
+        let mut t = 800 * 4000;
+        let mut fly = |fe: &mut EstimatorFrontEnd, frames: u64, gust_mps2: f64| {
+            for k in 0..frames {
+                let mut f = frame(t);
+                // Each 0.05 s average pushed one way, the next the other, on both axes.
+                let push = if (k / 13) % 2 == 0 {
+                    gust_mps2
+                } else {
+                    -gust_mps2
+                };
+                f.accel_frd_mps2.x += push;
+                f.accel_frd_mps2.y -= push;
+                let g = (t % 100_000 == 52_000).then(|| fix(t - 52_000));
+                fe.step(&f, g.as_ref());
+                t += 4000;
+            }
+        };
+        fly(&mut fe, 1000, 0.0);
+        let calm = fe.stats().drag;
+        assert!(calm.accepted > 20 && calm.rejected == 0, "{calm:?}");
+        let ratio = fe.drag_status().last_report.unwrap().test_ratio;
+        assert!(ratio < 0.05, "smooth air: {ratio}");
+        fly(&mut fe, 250, 0.1);
+        let gusty = fe.stats().drag;
+        assert!(gusty.rejected == 0, "each inside the gate: {gusty:?}");
+        assert!(
+            gusty.accepted > calm.accepted && gusty.accepted <= calm.accepted + 20,
+            "{gusty:?} after {calm:?}"
+        );
+        fly(&mut fe, 1000, 0.1);
+        assert_eq!(fe.stats().drag, gusty, "suspended");
     }
 
     #[test]
