@@ -232,6 +232,63 @@ pub fn check_flight_log(
     (out.status.success(), v)
 }
 
+/// Set in the environment of a test re-run inside its own network namespace.
+const IN_OWN_NETNS: &str = "SITL_TEST_IN_OWN_NETNS";
+
+/// Brings the namespace's loopback up (a new one starts down; `ip` may not be installed, so
+/// through Python's ioctl), then runs the test binary given as `$0` with `$@`.
+const LOOPBACK_UP_THEN_EXEC: &str = r#"python3 -c '
+import fcntl, socket, struct
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+ifr = struct.pack("16sh14s", b"lo", 0, b"")
+flags = struct.unpack("16sh14s", fcntl.ioctl(s, 0x8913, ifr))[1]
+fcntl.ioctl(s, 0x8914, struct.pack("16sh14s", b"lo", flags | 1, b""))
+' && exec "$0" "$@""#;
+
+/// For a test that must use the ground stations' well-known ports (14550, 14540), which any
+/// other `sitl` on the machine also sends to: runs the calling test (`test_name`, as libtest
+/// names it) again in a network namespace of its own (`unshare -n`, as root), where those
+/// ports are its alone. Returns whether the caller should run the test's body itself: true
+/// inside that namespace, or where none can be made (not root, no `unshare`: said on stderr,
+/// and the host's loopback is used); false once the run inside has passed (it panics with the
+/// run's output when that failed).
+pub fn in_own_network_namespace(test_name: &str) -> bool {
+    if std::env::var_os(IN_OWN_NETNS).is_some() {
+        return true;
+    }
+    let can = Command::new("unshare")
+        .args(["-n", "true"])
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if !can {
+        eprintln!(
+            "{test_name}: no network namespace here (needs root and unshare); on the host's \
+             loopback, where another sitl sending to the same ports would disturb it"
+        );
+        return true;
+    }
+    let exe = std::env::current_exe().expect("the test binary's path");
+    let out = Command::new("unshare")
+        .args(["-n", "sh", "-c", LOOPBACK_UP_THEN_EXEC])
+        .arg(&exe)
+        .args([test_name, "--exact", "--nocapture", "--test-threads=1"])
+        .env(IN_OWN_NETNS, "1")
+        .output()
+        .expect("unshare runs");
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        out.status.success() && text.contains("test result: ok. 1 passed"),
+        "{test_name} in its own network namespace failed ({}):\n{text}",
+        out.status
+    );
+    false
+}
+
 /// A UDP port that was free a moment ago (the OS picks it).
 pub fn free_udp_port() -> u16 {
     UdpSocket::bind("127.0.0.1:0")

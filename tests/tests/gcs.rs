@@ -1,12 +1,14 @@
 //! Real ground-station clients against the real binaries over UDP: pymavlink and MAVSDK-Python
 //! (classic gRPC API). Each test runs its own `sitl` serving ground stations, on its own port
 //! and data directory (the pymavlink test uses PX4 SITL's default 14550, as users do; it is
-//! the only test on that port).
+//! the only test on that port, and runs in a network namespace of its own where it can, so a
+//! `sitl` elsewhere on the machine, which sends to 14550 by default, cannot disturb it).
 
 use std::time::Duration;
 
 use tests::clients::{
-    exit_and_stderr, free_tcp_port, free_udp_port, run_sitl, scratch, ServingSitl,
+    exit_and_stderr, free_tcp_port, free_udp_port, in_own_network_namespace, run_sitl, scratch,
+    ServingSitl,
 };
 
 fn serve(name: &str, extra: &[&str]) -> ServingSitl {
@@ -16,6 +18,12 @@ fn serve(name: &str, extra: &[&str]) -> ServingSitl {
 
 #[test]
 fn pymavlink_uploads_a_wpl_mission_on_14550_flies_it_and_sets_parameters() {
+    // 14550 is every sitl's default: alone on it in a network namespace of its own, as root.
+    if !in_own_network_namespace(
+        "pymavlink_uploads_a_wpl_mission_on_14550_flies_it_and_sets_parameters",
+    ) {
+        return;
+    }
     // Default links (udpout 14550 and 14540), as PX4 SITL.
     let mut sitl = serve("pymavlink", &["--speed", "8"]);
     let work = sitl.dir.display().to_string();
