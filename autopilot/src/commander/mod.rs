@@ -737,6 +737,17 @@ impl Commander {
         text: String,
     ) {
         self.text(sev, text.clone());
+        self.record_failsafe(kind, action, active, text);
+    }
+
+    /// Queues a failsafe's start or end for the log and the report (nothing said).
+    fn record_failsafe(
+        &mut self,
+        kind: &'static str,
+        action: FailsafeAction,
+        active: bool,
+        text: String,
+    ) {
         self.events.push(VehicleEvent::Failsafe(FailsafeEvent {
             kind,
             action,
@@ -1584,12 +1595,7 @@ impl Commander {
         } else {
             self.set_mode(FlightMode::Hold);
         }
-        self.events.push(VehicleEvent::Failsafe(FailsafeEvent {
-            kind,
-            action,
-            active: true,
-            text,
-        }));
+        self.record_failsafe(kind, action, true, text);
     }
 
     /// A setpoint came within COM_OF_LOSS_T.
@@ -1618,12 +1624,7 @@ impl Commander {
                 action = FailsafeAction::Hold;
                 self.failsafe_action(action);
             }
-            self.events.push(VehicleEvent::Failsafe(FailsafeEvent {
-                kind: "offboard_lost",
-                action,
-                active: true,
-                text,
-            }));
+            self.record_failsafe("offboard_lost", action, true, text);
             return;
         }
         let action = params::offboard_loss_action(code);

@@ -1983,12 +1983,9 @@ mod tests {
         assert!(p.xy().norm() < 1.0, "not pulled about: {p}");
     }
 
-    /// The drag fusion's guard: in the air it is only probed for its first 2 s (nothing
-    /// fused or counted), then fused; a sideways push the model cannot explain (a gust) stops it
-    /// at once, with at most one fusion counted as rejected, and nothing is fused while it is
-    /// suspended.
-    #[test]
-    fn the_drag_is_probed_before_it_is_fused_and_suspended_by_a_gust() {
+    /// A front-end with a drag model, aligned with GPS on the ground for 3.2 s and now in the
+    /// air; and the time of its next frame, us.
+    fn aligned_with_drag_in_air() -> (EstimatorFrontEnd, u64) {
         let params = EskfParams {
             drag_linear_per_s: [0.05, 0.05],
             drag_quadratic_per_m: [0.02, 0.02],
@@ -1998,7 +1995,16 @@ mod tests {
         run(&mut fe, 0, 800);
         assert!(fe.health().valid);
         fe.set_in_air(true);
-        let mut t = 800 * 4000;
+        (fe, 800 * 4000)
+    }
+
+    /// The drag fusion's guard: in the air it is only probed for its first 2 s (nothing
+    /// fused or counted), then fused; a sideways push the model cannot explain (a gust) stops it
+    /// at once, with at most one fusion counted as rejected, and nothing is fused while it is
+    /// suspended.
+    #[test]
+    fn the_drag_is_probed_before_it_is_fused_and_suspended_by_a_gust() {
+        let (mut fe, mut t) = aligned_with_drag_in_air();
         let mut fly = |fe: &mut EstimatorFrontEnd, frames: u64, push_mps2: f64| {
             for _ in 0..frames {
                 let mut f = frame(t);
@@ -2027,15 +2033,7 @@ mod tests {
     /// model does not hold, and the fusion is suspended within a second of it.
     #[test]
     fn drag_innovations_consistently_larger_than_the_model_allows_suspend_the_drag_fusion() {
-        let params = EskfParams {
-            drag_linear_per_s: [0.05, 0.05],
-            drag_quadratic_per_m: [0.02, 0.02],
-            ..EskfParams::default()
-        };
-        let mut fe = EstimatorFrontEnd::new(params, Some(HOME));
-        run(&mut fe, 0, 800);
-        fe.set_in_air(true);
-        let mut t = 800 * 4000;
+        let (mut fe, mut t) = aligned_with_drag_in_air();
         let mut fly = |fe: &mut EstimatorFrontEnd, frames: u64, gust_mps2: f64| {
             for k in 0..frames {
                 let mut f = frame(t);
